@@ -1,0 +1,1 @@
+"""The bus between guidance and robots (in-process by default) and its message types."""

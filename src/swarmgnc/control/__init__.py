@@ -1,0 +1,1 @@
+"""Controllers: quadrotor backstepping and cascaded PID, the mixer, ground-robot backstepping, Kanayama and PID."""

@@ -1,0 +1,1 @@
+"""Guidance: paths, the reference model, potential fields, coverage planning."""

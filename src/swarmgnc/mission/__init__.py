@@ -1,0 +1,1 @@
+"""Missions: the scenario schema, tasks, allocation and metrics."""

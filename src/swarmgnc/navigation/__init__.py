@@ -1,0 +1,1 @@
+"""Navigation filters: attitude and position/velocity complementary filters, wheel odometry fusion."""

@@ -1,0 +1,1 @@
+"""Sensor models (IMU, magnetometer, GNSS, barometer, wheel encoders, motion capture), seeded."""

@@ -1,0 +1,1 @@
+"""The simulator: compiled fast loops per robot kind and the multi-rate engine."""
