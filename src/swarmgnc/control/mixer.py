@@ -1,0 +1,98 @@
+"""Control allocation for the X-frame quadrotor: wrench [T, τx, τy, τz] → rotor speeds (MATH_SPEC §1.2).
+
+The exact inverse of the mixer gives Ω_i² = ¼ [T/c_t + s_x,i τx/(d c_t) + s_y,i τy/(d c_t) + s_z,i τz/c_q].
+When that leaves [Ω_min², Ω_max²] the allocator gives up authority in the order yaw, then thrust, then
+roll/pitch (roll/pitch has the highest priority, as in PX4), and raises a flag per axis so that the
+controllers' anti-windup stops integrating into the saturation.
+
+Saturation flags (float64 array of 4, 1.0 = saturated):
+``SAT_THRUST_HIGH`` thrust reduced, ``SAT_THRUST_LOW`` thrust raised, ``SAT_ROLL_PITCH`` roll/pitch torques
+scaled down, ``SAT_YAW`` yaw torque scaled down.
+"""
+
+import math
+
+import numpy as np
+
+from swarmgnc.core.jit import njit
+from swarmgnc.vehicles.quadrotor import Q_ARM, Q_CQ, Q_CT, Q_OMEGA_MAX, Q_OMEGA_MIN
+
+SAT_THRUST_HIGH = 0
+SAT_THRUST_LOW = 1
+SAT_ROLL_PITCH = 2
+SAT_YAW = 3
+
+# sign pattern of M (rotors 1 front-right, 2 front-left, 3 rear-left, 4 rear-right)
+S_X = np.array([-1.0, 1.0, 1.0, -1.0])
+S_Y = np.array([1.0, 1.0, -1.0, -1.0])
+S_Z = np.array([1.0, -1.0, 1.0, -1.0])
+
+
+def mixer_matrix(P) -> np.ndarray:
+    """M with [T, τx, τy, τz] = M [Ω1², Ω2², Ω3², Ω4²]."""
+    ct, d, cq = P[Q_CT], P[Q_ARM], P[Q_CQ]
+    return np.array([np.full(4, ct), d * ct * S_X, d * ct * S_Y, cq * S_Z])
+
+
+def mixer_inverse(P) -> np.ndarray:
+    """The exact inverse of ``mixer_matrix`` (its rows' sign patterns are orthogonal)."""
+    ct, d, cq = P[Q_CT], P[Q_ARM], P[Q_CQ]
+    return 0.25 * np.column_stack([np.full(4, 1.0 / ct), S_X / (d * ct), S_Y / (d * ct), S_Z / cq])
+
+
+@njit
+def allocate(u, P, omega_cmd, flags):
+    """Rotor-speed commands for the wrench ``u``, saturated with priority roll/pitch > thrust > yaw."""
+    ct = P[Q_CT]
+    d = P[Q_ARM]
+    cq = P[Q_CQ]
+    lo = P[Q_OMEGA_MIN] * P[Q_OMEGA_MIN]
+    hi = P[Q_OMEGA_MAX] * P[Q_OMEGA_MAX]
+    for i in range(4):
+        flags[i] = 0.0
+
+    base_t = 0.25 * u[0] / ct
+    rp = np.empty(4)
+    yw = np.empty(4)
+    for i in range(4):
+        rp[i] = 0.25 * (S_X[i] * u[1] + S_Y[i] * u[2]) / (d * ct)
+        yw[i] = 0.25 * S_Z[i] * u[3] / cq
+
+    # 1. roll/pitch must fit inside the rotor range on its own
+    rp_min = rp.min()
+    rp_max = rp.max()
+    spread = rp_max - rp_min
+    if spread > hi - lo:
+        scale = (hi - lo) / spread
+        for i in range(4):
+            rp[i] *= scale
+        rp_min *= scale
+        rp_max *= scale
+        flags[SAT_ROLL_PITCH] = 1.0
+
+    # 2. shift the collective so that every rotor fits
+    t_hi = hi - rp_max
+    t_lo = lo - rp_min
+    if base_t > t_hi:
+        base_t = t_hi
+        flags[SAT_THRUST_HIGH] = 1.0
+    elif base_t < t_lo:
+        base_t = t_lo
+        flags[SAT_THRUST_LOW] = 1.0
+
+    # 3. as much yaw as the remaining headroom allows
+    k = 1.0
+    for i in range(4):
+        b = base_t + rp[i]
+        if yw[i] > 0.0:
+            k = min(k, (hi - b) / yw[i])
+        elif yw[i] < 0.0:
+            k = min(k, (lo - b) / yw[i])
+    if k < 1.0:
+        k = max(k, 0.0)
+        flags[SAT_YAW] = 1.0
+
+    for i in range(4):
+        w2 = base_t + rp[i] + k * yw[i]
+        w2 = min(max(w2, lo), hi)
+        omega_cmd[i] = math.sqrt(w2)

@@ -1,0 +1,111 @@
+"""Motion capture: pose samples at the system's frame rate, with noise and latency.
+
+Indoor systems (Vicon/OptiTrack class, as in the paper's indoor tests) deliver position and attitude at
+100–120 Hz with about 1 mm / 0.2° noise and about 10 ms of latency. The buffer keeps the recent samples
+so that a reader at time t gets the newest sample taken at or before ``t - latency``.
+
+Kernel API (all arrays float64):
+- ``new_buffer(params) -> buf``: an (MOCAP_SLOTS + 1, 8) array; row 0 is a header
+  ``[n_taken, next_sample_time, ...]``, rows 1.. a ring of ``[t, px, py, pz, qw, qx, qy, qz]``.
+- ``mocap_update(t, p, q, params_arr, buf, stream)``: takes a noisy sample when one is due.
+- ``mocap_read(t, params_arr, buf, out_p, out_q) -> bool``: the delayed sample; False until one exists.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from swarmgnc.core import rng
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import quat_exp, quat_mul, quat_normalize
+
+M_RATE = 0
+M_POS_SIGMA = 1
+M_ATT_SIGMA = 2
+M_LATENCY = 3
+MOCAP_NPARAM = 4
+
+MOCAP_SLOTS = 64
+_HDR_COUNT = 0
+_HDR_NEXT = 1
+
+
+@dataclass
+class MocapParams:
+    """Motion-capture characteristics (defaults: a Vicon/OptiTrack-class indoor system)."""
+
+    rate_hz: float = 120.0
+    position_sigma_m: float = 1e-3
+    attitude_sigma_deg: float = 0.2
+    latency_s: float = 0.01
+
+    def __post_init__(self):
+        if not self.rate_hz > 0:
+            raise UserError(f"mocap.rate_hz: must be positive, got {self.rate_hz}")
+        for name in ("position_sigma_m", "attitude_sigma_deg", "latency_s"):
+            if getattr(self, name) < 0:
+                raise UserError(f"mocap.{name}: must be zero or positive, got {getattr(self, name)}")
+        if self.latency_s * self.rate_hz > MOCAP_SLOTS - 4:
+            raise UserError(f"mocap.latency_s: {self.latency_s} s is too long for the {MOCAP_SLOTS}-sample buffer")
+
+    def to_array(self) -> np.ndarray:
+        out = np.zeros(MOCAP_NPARAM)
+        out[M_RATE] = self.rate_hz
+        out[M_POS_SIGMA] = self.position_sigma_m
+        out[M_ATT_SIGMA] = np.deg2rad(self.attitude_sigma_deg)
+        out[M_LATENCY] = self.latency_s
+        return out
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def new_buffer(params: MocapParams | None = None) -> np.ndarray:
+    buf = np.zeros((MOCAP_SLOTS + 1, 8))
+    buf[0, _HDR_NEXT] = 0.0
+    return buf
+
+
+@njit
+def mocap_update(t, p, q, params, buf, stream):
+    """Take a sample of the true pose (p, q) if one is due at time t."""
+    if t + 1e-12 < buf[0, _HDR_NEXT]:
+        return
+    n = int(buf[0, _HDR_COUNT])
+    row = 1 + n % MOCAP_SLOTS
+    buf[row, 0] = t
+    sp = params[M_POS_SIGMA]
+    for i in range(3):
+        buf[row, 1 + i] = p[i] + sp * rng.normal(stream)
+    qn = quat_normalize(quat_mul(q, quat_exp(rng.normal3(stream, params[M_ATT_SIGMA]))))
+    for i in range(4):
+        buf[row, 4 + i] = qn[i]
+    buf[0, _HDR_COUNT] = n + 1
+    # next epoch on the fixed frame grid, robust to callers stepping in uneven increments
+    period = 1.0 / params[M_RATE]
+    nxt = buf[0, _HDR_NEXT] + period
+    while nxt <= t + 1e-12:
+        nxt += period
+    buf[0, _HDR_NEXT] = nxt
+
+
+@njit
+def mocap_read(t, params, buf, out_p, out_q):
+    """Write into out_p/out_q the newest sample taken at or before t - latency; False if none yet."""
+    n = int(buf[0, _HDR_COUNT])
+    limit = t - params[M_LATENCY] + 1e-12
+    k = n - 1
+    lowest = max(0, n - MOCAP_SLOTS)
+    while k >= lowest:
+        row = 1 + k % MOCAP_SLOTS
+        if buf[row, 0] <= limit:
+            for i in range(3):
+                out_p[i] = buf[row, 1 + i]
+            for i in range(4):
+                out_q[i] = buf[row, 4 + i]
+            return True
+        k -= 1
+    return False

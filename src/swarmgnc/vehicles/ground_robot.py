@@ -1,0 +1,330 @@
+"""Ground-robot plants in the NED plane: differential drive and car-like (kinematic bicycle) (MATH_SPEC §2).
+
+Both are driven through the same command ``(v, ω)``: forward speed (m/s) and yaw rate (rad/s, about
++z down, so positive ω turns clockwise seen from above, from North toward East).
+
+Differential drive (NED, ψ clockwise):
+    ẋ = v cos ψ,  ẏ = v sin ψ,  ψ̇ = ω,  v = r (ω_R + ω_L)/2,  ω = r (ω_L − ω_R)/d
+    inverse: ω_R = (v − ω d/2)/r,  ω_L = (v + ω d/2)/r
+Car-like (kinematic bicycle about the rear axle, wheelbase L):
+    ẋ = v cos ψ,  ẏ = v sin ψ,  ψ̇ = v tan δ / L,  steering command δ_c = atan(ω L / v), |δ| ≤ δ_max
+
+Actuators: a command is first scaled as a whole (v and ω by one factor, so the curvature ω/v is
+kept) until |v| ≤ v_max, |ω| ≤ ω_max and every wheel speed ≤ ω_w,max. The wheels (or the drive and the
+steering of the car) then follow with a first-order lag and an acceleration (or steering-rate) limit.
+Optional slip: a fraction of each wheel's speed is lost, ``s = slip_fraction + n`` with ``n`` a seeded
+first-order Gauss–Markov process (std ``slip_sigma``, correlation time ``slip_tau_s``), so
+ground speed = r ω_wheel (1 − s).
+
+State ``x`` (STATE_SIZE, float64): see the ``S_*`` constants. The pose integrates as an exact arc
+over each physics step (v and ω held).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from swarmgnc.core import rng
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import wrap_angle
+
+KIND_DIFFDRIVE = 0
+KIND_CAR = 1
+KINDS = {"diffdrive": KIND_DIFFDRIVE, "car": KIND_CAR}
+
+# state layout
+S_X = 0  # north (m)
+S_Y = 1  # east (m)
+S_PSI = 2  # heading from North toward East (rad, wrapped to (-π, π])
+S_V = 3  # actual forward ground speed (m/s), slip included
+S_W = 4  # actual yaw rate (rad/s)
+S_ACT1 = 5  # diffdrive: right wheel speed (rad/s); car: drive speed at the wheels (m/s)
+S_ACT2 = 6  # diffdrive: left wheel speed (rad/s); car: steering angle δ (rad)
+S_SLIP1 = 7  # Gauss–Markov slip noise, right wheel (car: drive)
+S_SLIP2 = 8  # Gauss–Markov slip noise, left wheel
+STATE_SIZE = 9
+
+# packed parameter layout
+G_KIND = 0
+G_WHEEL_RADIUS = 1
+G_TRACK = 2
+G_WHEELBASE = 3
+G_V_MAX = 4
+G_OMEGA_MAX = 5
+G_WHEEL_SPEED_MAX = 6
+G_ACCEL_MAX = 7
+G_WHEEL_LAG = 8
+G_STEER_MAX = 9
+G_STEER_RATE_MAX = 10
+G_STEER_LAG = 11
+G_SLIP_FRACTION = 12
+G_SLIP_SIGMA = 13
+G_SLIP_TAU = 14
+G_NPARAM = 15
+
+_MAX_SLIP = 0.9  # never lose more than 90 % of a wheel's speed (keeps the model meaningful)
+
+
+@dataclass
+class GroundRobotParams:
+    """Physical parameters of a ground robot (SI). A preset is data: override any field with ``replace``.
+
+    ``kind`` is ``"diffdrive"`` (wheel_radius, track, wheel_speed_max used) or ``"car"`` (wheelbase,
+    steering limits used; the drive is one speed with the same lag and acceleration limit).
+    """
+
+    kind: str = "diffdrive"
+    wheel_radius_m: float = 0.05  # r
+    track_m: float = 0.30  # d, distance between the wheels
+    wheelbase_m: float = 0.45  # L (car only)
+    v_max_mps: float = 5.0
+    omega_max_radps: float = 10.0
+    wheel_speed_max_radps: float = 120.0  # ω_w,max (diffdrive)
+    accel_max_mps2: float = 10.0  # per-wheel (diffdrive) or drive (car) acceleration limit
+    wheel_lag_s: float = 0.05  # τ_w, first-order lag of wheel (or drive) speed; 0 = ideal
+    steer_max_deg: float = 30.0  # δ_max (car)
+    steer_rate_max_degps: float = 360.0  # steering rate limit (car)
+    steer_lag_s: float = 0.05  # steering servo lag (car); 0 = ideal
+    slip_fraction: float = 0.0  # mean fraction of wheel speed lost (0 = no slip)
+    slip_sigma: float = 0.0  # std of the slip fraction's random part
+    slip_tau_s: float = 0.5  # correlation time of the slip noise
+    radius_m: float = 0.25  # footprint radius for collisions
+    name: str = "custom"
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise UserError(f"ground_robot.kind: must be one of {sorted(KINDS)}, got {self.kind!r}")
+        positive = ("wheel_radius_m", "track_m", "wheelbase_m", "v_max_mps", "omega_max_radps",
+                    "wheel_speed_max_radps", "accel_max_mps2", "steer_max_deg", "steer_rate_max_degps",
+                    "slip_tau_s", "radius_m")
+        for key in positive:
+            value = getattr(self, key)
+            if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
+                raise UserError(f"ground_robot.{key}: must be a positive number, got {value}")
+        for key in ("wheel_lag_s", "steer_lag_s", "slip_sigma"):
+            value = getattr(self, key)
+            if not (isinstance(value, (int, float)) and value >= 0 and math.isfinite(value)):
+                raise UserError(f"ground_robot.{key}: must be zero or positive, got {value}")
+        if not 0.0 <= self.slip_fraction < _MAX_SLIP:
+            raise UserError(f"ground_robot.slip_fraction: must be in [0, {_MAX_SLIP}), got {self.slip_fraction}")
+        if self.steer_max_deg >= 89.0:
+            raise UserError(f"ground_robot.steer_max_deg: must be below 89°, got {self.steer_max_deg}")
+
+    @property
+    def kind_id(self) -> int:
+        return KINDS[self.kind]
+
+    def min_turn_radius_m(self) -> float:
+        """Tightest turn (m): 0 for a differential drive (turns in place)."""
+        if self.kind == "car":
+            return self.wheelbase_m / math.tan(math.radians(self.steer_max_deg))
+        return 0.0
+
+    def to_array(self) -> np.ndarray:
+        out = np.zeros(G_NPARAM)
+        out[G_KIND] = self.kind_id
+        out[G_WHEEL_RADIUS] = self.wheel_radius_m
+        out[G_TRACK] = self.track_m
+        out[G_WHEELBASE] = self.wheelbase_m
+        out[G_V_MAX] = self.v_max_mps
+        out[G_OMEGA_MAX] = self.omega_max_radps
+        out[G_WHEEL_SPEED_MAX] = self.wheel_speed_max_radps
+        out[G_ACCEL_MAX] = self.accel_max_mps2
+        out[G_WHEEL_LAG] = self.wheel_lag_s
+        out[G_STEER_MAX] = math.radians(self.steer_max_deg)
+        out[G_STEER_RATE_MAX] = math.radians(self.steer_rate_max_degps)
+        out[G_STEER_LAG] = self.steer_lag_s
+        out[G_SLIP_FRACTION] = self.slip_fraction
+        out[G_SLIP_SIGMA] = self.slip_sigma
+        out[G_SLIP_TAU] = self.slip_tau_s
+        return out
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def indoor_diffdrive(**overrides) -> GroundRobotParams:
+    """A small indoor differential-drive robot able to reach 4 m/s (the paper's indoor robot).
+
+    r = 5 cm, d = 30 cm (MATH_SPEC §2 placeholders). 120 rad/s wheels allow 4 m/s while turning at
+    8 rad/s on a 0.5 m corner (outer wheel (4 + 8·0.15)/0.05 = 104 rad/s).
+    """
+    base = GroundRobotParams(kind="diffdrive", wheel_radius_m=0.05, track_m=0.30, v_max_mps=5.0,
+                             omega_max_radps=10.0, wheel_speed_max_radps=120.0, accel_max_mps2=10.0,
+                             wheel_lag_s=0.05, radius_m=0.2, name="indoor_diffdrive")
+    return replace(base, **overrides)
+
+
+def outdoor_car(**overrides) -> GroundRobotParams:
+    """A car-like (Ackermann) robot for 5 m/s campus patrols: 1/5-scale chassis, 0.55 m wheelbase,
+    ±30° steering (minimum turn radius 0.95 m), 3 m/s² drive."""
+    base = GroundRobotParams(kind="car", wheel_radius_m=0.1, track_m=0.45, wheelbase_m=0.55, v_max_mps=6.0,
+                             omega_max_radps=3.0, wheel_speed_max_radps=80.0, accel_max_mps2=3.0,
+                             wheel_lag_s=0.1, steer_max_deg=30.0, steer_rate_max_degps=180.0,
+                             steer_lag_s=0.05, radius_m=0.5, name="outdoor_car")
+    return replace(base, **overrides)
+
+
+PRESETS = {"indoor_diffdrive": indoor_diffdrive, "outdoor_car": outdoor_car}
+
+
+def preset(name: str, **overrides) -> GroundRobotParams:
+    """A named preset (``indoor_diffdrive`` or ``outdoor_car``) with optional field overrides."""
+    if name not in PRESETS:
+        raise UserError(f"ground_robot.preset: unknown preset {name!r}; known: {sorted(PRESETS)}")
+    return PRESETS[name](**overrides)
+
+
+def initial_state(x: float = 0.0, y: float = 0.0, psi: float = 0.0) -> np.ndarray:
+    """A robot at rest at (x, y) (m, NED) with heading ψ (rad)."""
+    state = np.zeros(STATE_SIZE)
+    state[S_X] = x
+    state[S_Y] = y
+    state[S_PSI] = psi
+    return state
+
+
+# ------------------------------------------------------------------------------------------------ kernels
+
+
+@njit
+def saturate_command(v, w, params, out):
+    """Scale (v, ω) by one factor ≤ 1 so every limit holds; the curvature ω/v is kept. Writes out[0:2]."""
+    scale = 1.0
+    vmax = params[G_V_MAX]
+    wmax = params[G_OMEGA_MAX]
+    if abs(v) > vmax:
+        scale = min(scale, vmax / abs(v))
+    if abs(w) > wmax:
+        scale = min(scale, wmax / abs(w))
+    if params[G_KIND] == KIND_DIFFDRIVE:
+        r = params[G_WHEEL_RADIUS]
+        half = 0.5 * params[G_TRACK]
+        wheel_max = params[G_WHEEL_SPEED_MAX]
+        wr = abs((v - w * half) / r)
+        wl = abs((v + w * half) / r)
+        biggest = max(wr, wl)
+        if biggest > wheel_max:
+            scale = min(scale, wheel_max / biggest)
+    out[0] = v * scale
+    out[1] = w * scale
+    return scale
+
+
+@njit
+def _lag_toward(current, target, alpha, rate_max, dt):
+    """One step of a first-order lag (alpha = 1 − e^{−dt/τ}) with a rate limit."""
+    step = alpha * (target - current)
+    limit = rate_max * dt
+    if step > limit:
+        step = limit
+    elif step < -limit:
+        step = -limit
+    return current + step
+
+
+@njit
+def _slip_noise_step(n, params, dt, stream):
+    """Exact discretisation of a Gauss–Markov process with std σ and correlation time τ."""
+    decay = math.exp(-dt / params[G_SLIP_TAU])
+    return n * decay + params[G_SLIP_SIGMA] * math.sqrt(1.0 - decay * decay) * rng.normal(stream)
+
+
+@njit
+def _slip(params, noise):
+    s = params[G_SLIP_FRACTION] + noise
+    if s < 0.0:
+        return 0.0
+    if s > _MAX_SLIP:
+        return _MAX_SLIP
+    return s
+
+
+@njit
+def ground_robot_step(state, cmd_v, cmd_w, params, dt, stream, sat):
+    """Advance the plant by dt (s) under the command (v m/s, ω rad/s). ``sat`` (2,) is scratch space.
+
+    Returns the scale factor applied by the saturation (1.0 = the command was feasible).
+    """
+    scale = saturate_command(cmd_v, cmd_w, params, sat)
+    v_c = sat[0]
+    w_c = sat[1]
+    lag = params[G_WHEEL_LAG]
+    alpha = 1.0 if lag <= 0.0 else 1.0 - math.exp(-dt / lag)
+    with_slip = params[G_SLIP_FRACTION] > 0.0 or params[G_SLIP_SIGMA] > 0.0
+    if with_slip and params[G_SLIP_SIGMA] > 0.0:
+        state[S_SLIP1] = _slip_noise_step(state[S_SLIP1], params, dt, stream)
+        state[S_SLIP2] = _slip_noise_step(state[S_SLIP2], params, dt, stream)
+    if params[G_KIND] == KIND_DIFFDRIVE:
+        r = params[G_WHEEL_RADIUS]
+        d = params[G_TRACK]
+        wheel_accel = params[G_ACCEL_MAX] / r
+        target_r = (v_c - 0.5 * w_c * d) / r
+        target_l = (v_c + 0.5 * w_c * d) / r
+        state[S_ACT1] = _lag_toward(state[S_ACT1], target_r, alpha, wheel_accel, dt)
+        state[S_ACT2] = _lag_toward(state[S_ACT2], target_l, alpha, wheel_accel, dt)
+        ground_r = r * state[S_ACT1]
+        ground_l = r * state[S_ACT2]
+        if with_slip:
+            ground_r *= 1.0 - _slip(params, state[S_SLIP1])
+            ground_l *= 1.0 - _slip(params, state[S_SLIP2])
+        v = 0.5 * (ground_r + ground_l)
+        w = (ground_l - ground_r) / d  # NED: left wheel faster turns clockwise (toward East)
+    else:
+        L = params[G_WHEELBASE]
+        steer_max = params[G_STEER_MAX]
+        # steering = atan(ω L / v); at a standstill the car cannot turn, so hold the wheel angle
+        if abs(v_c) > 1e-6:
+            steer_c = math.atan(w_c * L / v_c)
+        else:
+            steer_c = state[S_ACT2]
+        steer_c = min(steer_max, max(-steer_max, steer_c))
+        slag = params[G_STEER_LAG]
+        salpha = 1.0 if slag <= 0.0 else 1.0 - math.exp(-dt / slag)
+        state[S_ACT1] = _lag_toward(state[S_ACT1], v_c, alpha, params[G_ACCEL_MAX], dt)
+        state[S_ACT2] = _lag_toward(state[S_ACT2], steer_c, salpha, params[G_STEER_RATE_MAX], dt)
+        v = state[S_ACT1]
+        if with_slip:
+            v *= 1.0 - _slip(params, state[S_SLIP1])
+        w = v * math.tan(state[S_ACT2]) / L
+    # exact arc with (v, ω) held over the step
+    psi = state[S_PSI]
+    dpsi = w * dt
+    if abs(dpsi) > 1e-9:
+        radius = v / w
+        state[S_X] += radius * (math.sin(psi + dpsi) - math.sin(psi))
+        state[S_Y] -= radius * (math.cos(psi + dpsi) - math.cos(psi))
+    else:
+        mid = psi + 0.5 * dpsi
+        state[S_X] += v * dt * math.cos(mid)
+        state[S_Y] += v * dt * math.sin(mid)
+    state[S_PSI] = wrap_angle(psi + dpsi)
+    state[S_V] = v
+    state[S_W] = w
+    return scale
+
+
+class GroundRobot:
+    """A plant with its state and its slip-noise stream, stepped from Python (tests, user loops).
+
+    The fast loop (``swarmgnc.sim.ground_loop``) calls the kernel directly instead.
+    """
+
+    def __init__(self, params: GroundRobotParams, x: float = 0.0, y: float = 0.0, psi: float = 0.0,
+                 seed: int = 0, name: str = "ugv0"):
+        self.params = params
+        self.params_array = params.to_array()
+        self.state = initial_state(x, y, psi)
+        self.stream = rng.make_stream(seed, f"{name}/slip")
+        self._scratch = np.zeros(2)
+
+    def step(self, v_cmd: float, w_cmd: float, dt: float, n: int = 1) -> np.ndarray:
+        """Hold the command (m/s, rad/s) for n steps of dt (s); returns the state (a view)."""
+        for _ in range(int(n)):
+            ground_robot_step(self.state, float(v_cmd), float(w_cmd), self.params_array, float(dt),
+                              self.stream, self._scratch)
+        return self.state

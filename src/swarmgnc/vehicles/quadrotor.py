@@ -1,0 +1,302 @@
+"""Quadrotor 6-DOF plant: rigid body in NED/FRD, four rotors in an X frame, motor lag, gyroscopic
+torque, rotor and body drag against the air-relative velocity (MATH_SPEC §1).
+
+State ``x`` (17, float64): ``p[0:3]`` NED position, ``v[3:6]`` inertial velocity, ``q[6:10]`` attitude
+(Hamilton, scalar first, body→world), ``ω[10:13]`` body rates (FRD), ``Ω[13:17]`` rotor speeds (rad/s).
+Rotors: 1 front-right, 2 front-left, 3 rear-left, 4 rear-right; 1 and 3 spin CCW seen from above.
+
+Equations (inertial form, MATH_SPEC Eq. 1e, 1c, 1d):
+    ṗ = v,  m v̇ = −T r3 + m g u3 + R f_B + f_ext,  J ω̇ = τ − ω × Jω + τ_gyro,  q̇ = ½ q ⊗ [0, ω],
+    Ω̇ = (Ω_cmd − Ω)/τ_m,
+with f_B = −D_r v_rel,B − c_D ∘ ‖v_rel,B‖ v_rel,B (rotor drag, linear; body drag, quadratic) and
+v_rel = v − w the velocity relative to the air. τ_gyro = −ω × (J_m Σ s_i Ω_i u3) (MATH_SPEC §1.2).
+The wind is sampled once per physics step (held over the step's RK4 stages).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+
+GRAVITY = 9.80665
+STATE_SIZE = 17
+
+# indices into the packed parameter array
+Q_MASS = 0
+Q_JXX = 1
+Q_JYY = 2
+Q_JZZ = 3
+Q_ARM = 4  # moment arm d = ℓ_arm/√2 (X frame)
+Q_CT = 5
+Q_CQ = 6
+Q_TAU_M = 7
+Q_OMEGA_MIN = 8
+Q_OMEGA_MAX = 9
+Q_JM = 10
+Q_DRX = 11
+Q_DRY = 12
+Q_DRZ = 13
+Q_CDX = 14
+Q_CDY = 15
+Q_CDZ = 16
+Q_NPARAM = 17
+
+# spin direction of each rotor about +z_B (down): CCW seen from above = −1
+SPIN = np.array([-1.0, 1.0, -1.0, 1.0])
+
+
+@dataclass
+class QuadrotorParams:
+    """Physical parameters of a quadrotor. A preset is data: override any field by name."""
+
+    mass: float
+    inertia: tuple = (0.015, 0.015, 0.025)  # principal moments Jxx, Jyy, Jzz (kg m²)
+    arm_length: float = 0.18  # rotor-to-centre distance ℓ_arm (m); moment arm d = ℓ_arm/√2
+    thrust_coeff: float = 1.2e-5  # c_t (N s²): T_i = c_t Ω_i²
+    torque_coeff: float = 1.9e-7  # c_q (N m s²): yaw reaction c_q Ω_i²
+    motor_time_constant: float = 0.03  # τ_m (s)
+    rotor_speed_min: float = 0.0  # (rad/s)
+    rotor_speed_max: float = 1100.0  # (rad/s)
+    rotor_inertia: float = 3e-5  # J_m (kg m²), for the gyroscopic torque
+    rotor_drag: tuple = (0.2, 0.2, 0.1)  # D_r, linear drag in the body frame (kg/s)
+    body_drag: tuple = (0.0, 0.0, 0.0)  # c_D per body axis, quadratic (N per (m/s)²)
+    radius: float = 0.25  # bounding radius for collisions (m)
+    name: str = "custom"
+
+    def __post_init__(self):
+        self.inertia = tuple(float(v) for v in self.inertia)
+        self.rotor_drag = tuple(float(v) for v in self.rotor_drag)
+        self.body_drag = tuple(float(v) for v in self.body_drag)
+        positive = ("mass", "arm_length", "thrust_coeff", "torque_coeff", "motor_time_constant",
+                    "rotor_speed_max", "radius")
+        for key in positive:
+            value = getattr(self, key)
+            if not (value > 0 and math.isfinite(value)):
+                raise UserError(f"quadrotor.{key}: must be a positive number, got {value}")
+        if len(self.inertia) != 3 or min(self.inertia) <= 0:
+            raise UserError(f"quadrotor.inertia: needs three positive moments, got {self.inertia}")
+        for key in ("rotor_drag", "body_drag"):
+            vals = getattr(self, key)
+            if len(vals) != 3 or min(vals) < 0:
+                raise UserError(f"quadrotor.{key}: needs three values >= 0, got {vals}")
+        if not 0 <= self.rotor_speed_min < self.rotor_speed_max:
+            raise UserError(
+                f"quadrotor.rotor_speed_min: must be in [0, rotor_speed_max), got {self.rotor_speed_min}")
+        if self.rotor_inertia < 0:
+            raise UserError(f"quadrotor.rotor_inertia: must be >= 0, got {self.rotor_inertia}")
+        if self.max_thrust <= self.mass * GRAVITY:
+            raise UserError(
+                f"quadrotor.rotor_speed_max: {self.rotor_speed_max} rad/s gives {self.max_thrust:.2f} N, "
+                f"not enough to lift {self.mass} kg")
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "QuadrotorParams":
+        if name not in PRESETS:
+            raise UserError(f"quadrotor preset: unknown preset {name!r} (known: {', '.join(sorted(PRESETS))})")
+        base = PRESETS[name]
+        known = {f.name for f in fields(cls)}
+        for key in overrides:
+            if key not in known:
+                raise UserError(f"quadrotor.{key}: unknown parameter (known: {', '.join(sorted(known))})")
+        return replace(base, **overrides)
+
+    @property
+    def moment_arm(self) -> float:
+        return self.arm_length / math.sqrt(2.0)
+
+    @property
+    def max_thrust(self) -> float:
+        return 4.0 * self.thrust_coeff * self.rotor_speed_max**2
+
+    @property
+    def min_thrust(self) -> float:
+        return 4.0 * self.thrust_coeff * self.rotor_speed_min**2
+
+    @property
+    def hover_rotor_speed(self) -> float:
+        return math.sqrt(self.mass * GRAVITY / (4.0 * self.thrust_coeff))
+
+    def to_array(self) -> np.ndarray:
+        a = np.zeros(Q_NPARAM)
+        a[Q_MASS] = self.mass
+        a[Q_JXX:Q_JZZ + 1] = self.inertia
+        a[Q_ARM] = self.moment_arm
+        a[Q_CT] = self.thrust_coeff
+        a[Q_CQ] = self.torque_coeff
+        a[Q_TAU_M] = self.motor_time_constant
+        a[Q_OMEGA_MIN] = self.rotor_speed_min
+        a[Q_OMEGA_MAX] = self.rotor_speed_max
+        a[Q_JM] = self.rotor_inertia
+        a[Q_DRX:Q_DRZ + 1] = self.rotor_drag
+        a[Q_CDX:Q_CDZ + 1] = self.body_drag
+        return a
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _hummingbird() -> QuadrotorParams:
+    # RotorPy's Hummingbird (AscTec): mass, inertia, arm, k_eta, k_m, motor constant, max speed and
+    # parasitic drag as RotorPy ships them. RotorPy models rotor drag per rotor as k_d Ω_i v (k_d = 1.19e-4,
+    # k_z = 2.32e-4); here it is linearised at the hover rotor speed (469 rad/s): D_r = 4 Ω_h (k_d, k_d, k_z).
+    # RotorPy gives no rotor inertia; 2.5e-6 kg m² (a 5" prop and bell) is our estimate.
+    omega_h = math.sqrt(0.5 * GRAVITY / (4 * 5.57e-6))
+    return QuadrotorParams(
+        name="hummingbird", mass=0.5, inertia=(3.65e-3, 3.68e-3, 7.03e-3), arm_length=0.17,
+        thrust_coeff=5.57e-6, torque_coeff=1.36e-7, motor_time_constant=0.005,
+        rotor_speed_min=0.0, rotor_speed_max=1500.0, rotor_inertia=2.5e-6,
+        rotor_drag=(4 * omega_h * 1.19e-4, 4 * omega_h * 1.19e-4, 4 * omega_h * 2.32e-4),
+        body_drag=(5e-3, 5e-3, 1e-2), radius=0.2)
+
+
+def _aero() -> QuadrotorParams:
+    # Intel Aero-class 1.3 kg quadrotor with MATH_SPEC §1.4's placeholder values (not identified on hardware).
+    # Body drag ½ρC_D A ≈ ½·1.2·1.0·0.02 m² ≈ 0.012 N/(m/s)² is our estimate for a 36 cm frame.
+    return QuadrotorParams(
+        name="aero", mass=1.3, inertia=(0.015, 0.015, 0.025), arm_length=0.18, thrust_coeff=1.2e-5,
+        torque_coeff=1.9e-7, motor_time_constant=0.03, rotor_speed_min=100.0, rotor_speed_max=1100.0,
+        rotor_inertia=3e-5, rotor_drag=(0.2, 0.2, 0.1), body_drag=(0.012, 0.012, 0.02), radius=0.3)
+
+
+PRESETS = {"hummingbird": _hummingbird(), "aero": _aero()}
+
+
+def hover_state(position=(0.0, 0.0, -1.0), yaw: float = 0.0, params: QuadrotorParams | None = None) -> np.ndarray:
+    """A state at rest at ``position`` (NED) with heading ``yaw`` and rotors at hover speed."""
+    x = np.zeros(STATE_SIZE)
+    x[0:3] = position
+    x[6] = math.cos(yaw / 2)
+    x[9] = math.sin(yaw / 2)
+    if params is not None:
+        x[13:17] = params.hover_rotor_speed
+    return x
+
+
+@njit
+def rotor_wrench(omega, P, out):
+    """Total thrust and body torques [T, τx, τy, τz] of rotor speeds ``omega`` (MATH_SPEC §1.2)."""
+    ct = P[Q_CT]
+    d = P[Q_ARM]
+    cq = P[Q_CQ]
+    w1 = omega[0] * omega[0]
+    w2 = omega[1] * omega[1]
+    w3 = omega[2] * omega[2]
+    w4 = omega[3] * omega[3]
+    out[0] = ct * (w1 + w2 + w3 + w4)
+    out[1] = d * ct * (-w1 + w2 + w3 - w4)
+    out[2] = d * ct * (w1 + w2 - w3 - w4)
+    out[3] = cq * (w1 - w2 + w3 - w4)
+
+
+@njit
+def quad_derivative(x, omega_cmd, wind, f_ext, P, dx):
+    """dx = f(x): the time derivative of the 17-state for rotor commands, air velocity and external force."""
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    wx, wy, wz = x[10], x[11], x[12]
+    o1, o2, o3, o4 = x[13], x[14], x[15], x[16]
+    m = P[Q_MASS]
+    ct = P[Q_CT]
+    d = P[Q_ARM]
+    cq = P[Q_CQ]
+    s1, s2, s3, s4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4
+    T = ct * (s1 + s2 + s3 + s4)
+    tx = d * ct * (-s1 + s2 + s3 - s4)
+    ty = d * ct * (s1 + s2 - s3 - s4)
+    tz = cq * (s1 - s2 + s3 - s4)
+
+    # rotation matrix (body→world)
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r01 = 2.0 * (qx * qy - qw * qz)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r20 = 2.0 * (qx * qz - qw * qy)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+
+    # drag against the air-relative velocity, in the body frame
+    ax_ = x[3] - wind[0]
+    ay_ = x[4] - wind[1]
+    az_ = x[5] - wind[2]
+    ub = r00 * ax_ + r10 * ay_ + r20 * az_
+    vb = r01 * ax_ + r11 * ay_ + r21 * az_
+    wb = r02 * ax_ + r12 * ay_ + r22 * az_
+    speed = math.sqrt(ub * ub + vb * vb + wb * wb)
+    fbx = -P[Q_DRX] * ub - P[Q_CDX] * speed * ub
+    fby = -P[Q_DRY] * vb - P[Q_CDY] * speed * vb
+    fbz = -P[Q_DRZ] * wb - P[Q_CDZ] * speed * wb
+
+    fx = -T * r02 + r00 * fbx + r01 * fby + r02 * fbz + f_ext[0]
+    fy = -T * r12 + r10 * fbx + r11 * fby + r12 * fbz + f_ext[1]
+    fz = -T * r22 + r20 * fbx + r21 * fby + r22 * fbz + f_ext[2]
+
+    dx[0] = x[3]
+    dx[1] = x[4]
+    dx[2] = x[5]
+    dx[3] = fx / m
+    dx[4] = fy / m
+    dx[5] = fz / m + GRAVITY
+
+    # q̇ = ½ q ⊗ [0, ω]
+    dx[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    dx[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dx[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    dx[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+
+    jx, jy, jz = P[Q_JXX], P[Q_JYY], P[Q_JZZ]
+    hs = P[Q_JM] * (-o1 + o2 - o3 + o4)  # rotor angular momentum about +z_B
+    # J ω̇ = τ − ω × Jω + τ_gyro,  τ_gyro = −ω × (h u3) = h [−q, p, 0]
+    dx[10] = (tx - (wy * jz * wz - wz * jy * wy) - hs * wy) / jx
+    dx[11] = (ty - (wz * jx * wx - wx * jz * wz) + hs * wx) / jy
+    dx[12] = (tz - (wx * jy * wy - wy * jx * wx)) / jz
+
+    inv_tau = 1.0 / P[Q_TAU_M]
+    for i in range(4):
+        dx[13 + i] = (omega_cmd[i] - x[13 + i]) * inv_tau
+
+
+@njit
+def quad_rk4_step(x, omega_cmd, wind, f_ext, P, dt, scratch):
+    """Advance ``x`` in place by one RK4 step of ``dt``; ``scratch`` is a (5, 17) work array."""
+    k1 = scratch[0]
+    k2 = scratch[1]
+    k3 = scratch[2]
+    k4 = scratch[3]
+    xt = scratch[4]
+    n = x.shape[0]
+    quad_derivative(x, omega_cmd, wind, f_ext, P, k1)
+    for i in range(n):
+        xt[i] = x[i] + 0.5 * dt * k1[i]
+    quad_derivative(xt, omega_cmd, wind, f_ext, P, k2)
+    for i in range(n):
+        xt[i] = x[i] + 0.5 * dt * k2[i]
+    quad_derivative(xt, omega_cmd, wind, f_ext, P, k3)
+    for i in range(n):
+        xt[i] = x[i] + dt * k3[i]
+    quad_derivative(xt, omega_cmd, wind, f_ext, P, k4)
+    for i in range(n):
+        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for i in range(6, 10):
+        x[i] /= qn
+
+
+@njit
+def specific_force_body(x, omega_cmd, wind, f_ext, P, dx):
+    """What an ideal accelerometer at the centre of mass reads: R^T (v̇ − g u3) (MATH_SPEC §1.5)."""
+    quad_derivative(x, omega_cmd, wind, f_ext, P, dx)
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    ax_ = dx[3]
+    ay_ = dx[4]
+    az_ = dx[5] - GRAVITY
+    out = np.empty(3)
+    out[0] = (1.0 - 2.0 * (qy * qy + qz * qz)) * ax_ + 2.0 * (qx * qy + qw * qz) * ay_ + 2.0 * (qx * qz - qw * qy) * az_
+    out[1] = 2.0 * (qx * qy - qw * qz) * ax_ + (1.0 - 2.0 * (qx * qx + qz * qz)) * ay_ + 2.0 * (qy * qz + qw * qx) * az_
+    out[2] = 2.0 * (qx * qz + qw * qy) * ax_ + 2.0 * (qy * qz - qw * qx) * ay_ + (1.0 - 2.0 * (qx * qx + qy * qy)) * az_
+    return out

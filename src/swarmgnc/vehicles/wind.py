@@ -1,0 +1,159 @@
+"""Wind: a constant mean, seeded gusts per axis (first-order Gauss–Markov, or Dryden's first-order
+(longitudinal) form with time constant L/V applied per axis) and fan jets
+(MATH_SPEC §1.3). They add up: w(t, p) = w_mean + w_gust(t) + Σ w_fan(p).
+
+Fan jet (an exit point p_f blowing along the unit direction n_f):
+    w_fan(p) = W0 · D0/(D0 + s) · exp(−ρ_r²/(2 b(s)²)) · n_f,   s = n_f·(p − p_f) ≥ 0,
+    ρ_r = ‖(I − n_f n_fᵀ)(p − p_f)‖,  b(s) = b0 + 0.1 s;  zero behind the fan (s < 0).
+
+Packed array (float64): ``[W_MEAN:+3 mean, W_GUST_MODEL, W_SIGMA:+3, W_SCALE:+3 (τ in s for
+Gauss–Markov, length L in m for Dryden), W_NFAN, fans ...]``; each fan is 9 numbers
+``[p_f(3), n_f(3), W0, D0, b0]``. The gust state is its own array (``gust_state_new``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarmgnc.core import rng
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+
+GUST_NONE = 0
+GUST_GAUSS_MARKOV = 1
+GUST_DRYDEN = 2
+_GUST_MODELS = {"none": GUST_NONE, "gauss_markov": GUST_GAUSS_MARKOV, "dryden": GUST_DRYDEN}
+
+W_MEAN = 0
+W_GUST_MODEL = 3
+W_SIGMA = 4
+W_SCALE = 7
+W_NFAN = 10
+W_FAN0 = 11
+FAN_SIZE = 9
+
+
+@dataclass
+class Fan:
+    """A fan jet: exit point (NED, m), blowing direction, exit speed W0 (m/s), exit diameter D0 (m),
+    jet half-width at the exit b0 (m)."""
+
+    position: tuple
+    direction: tuple = (0.0, 1.0, 0.0)
+    speed: float = 5.0
+    diameter: float = 0.5
+    width: float = 0.25
+
+    def __post_init__(self):
+        self.position = tuple(float(v) for v in self.position)
+        d = np.asarray(self.direction, dtype=float)
+        if d.shape != (3,) or not np.linalg.norm(d) > 0:
+            raise UserError(f"fan.direction: needs a non-zero 3-vector, got {self.direction}")
+        self.direction = tuple(d / np.linalg.norm(d))
+        if len(self.position) != 3:
+            raise UserError(f"fan.position: needs 3 coordinates, got {self.position}")
+        for key in ("diameter", "width"):
+            if not getattr(self, key) > 0:
+                raise UserError(f"fan.{key}: must be positive, got {getattr(self, key)}")
+        if self.speed < 0:
+            raise UserError(f"fan.speed: must be >= 0, got {self.speed}")
+
+
+@dataclass
+class WindParams:
+    """Mean wind (NED, m/s), gusts (model, σ per axis in m/s, scale per axis), fans."""
+
+    mean: tuple = (0.0, 0.0, 0.0)
+    gust_model: str = "none"
+    gust_sigma: tuple = (0.0, 0.0, 0.0)
+    gust_scale: tuple = (2.0, 2.0, 2.0)  # τ (s) for gauss_markov; length scale L (m) for dryden
+    fans: list = field(default_factory=list)
+
+    def __post_init__(self):
+        if self.gust_model not in _GUST_MODELS:
+            raise UserError(f"wind.gust_model: unknown model {self.gust_model!r} (known: {', '.join(_GUST_MODELS)})")
+        for key in ("mean", "gust_sigma", "gust_scale"):
+            vals = tuple(float(v) for v in getattr(self, key))
+            if len(vals) != 3:
+                raise UserError(f"wind.{key}: needs 3 values, got {vals}")
+            setattr(self, key, vals)
+        if min(self.gust_sigma) < 0:
+            raise UserError(f"wind.gust_sigma: must be >= 0, got {self.gust_sigma}")
+        if min(self.gust_scale) <= 0:
+            raise UserError(f"wind.gust_scale: must be positive, got {self.gust_scale}")
+        self.fans = [f if isinstance(f, Fan) else Fan(**f) for f in self.fans]
+
+    def to_array(self) -> np.ndarray:
+        a = np.zeros(W_FAN0 + FAN_SIZE * len(self.fans))
+        a[W_MEAN:W_MEAN + 3] = self.mean
+        a[W_GUST_MODEL] = _GUST_MODELS[self.gust_model]
+        a[W_SIGMA:W_SIGMA + 3] = self.gust_sigma
+        a[W_SCALE:W_SCALE + 3] = self.gust_scale
+        a[W_NFAN] = len(self.fans)
+        for k, f in enumerate(self.fans):
+            o = W_FAN0 + FAN_SIZE * k
+            a[o:o + 3] = f.position
+            a[o + 3:o + 6] = f.direction
+            a[o + 6] = f.speed
+            a[o + 7] = f.diameter
+            a[o + 8] = f.width
+        return a
+
+
+def gust_state_new() -> np.ndarray:
+    """Per-axis gust filter states (row 0 is the gust velocity; row 1 is reserved for higher-order forms)."""
+    return np.zeros((2, 3))
+
+
+@njit
+def fan_velocity(W, p, out):
+    """Add the air velocity of every fan at position p into ``out``."""
+    nfan = int(W[W_NFAN])
+    for k in range(nfan):
+        o = W_FAN0 + FAN_SIZE * k
+        dx = p[0] - W[o]
+        dy = p[1] - W[o + 1]
+        dz = p[2] - W[o + 2]
+        nx, ny, nz = W[o + 3], W[o + 4], W[o + 5]
+        s = nx * dx + ny * dy + nz * dz
+        if s < 0.0:
+            continue
+        rx = dx - s * nx
+        ry = dy - s * ny
+        rz = dz - s * nz
+        b = W[o + 8] + 0.1 * s
+        mag = W[o + 6] * W[o + 7] / (W[o + 7] + s) * math.exp(-(rx * rx + ry * ry + rz * rz) / (2.0 * b * b))
+        out[0] += mag * nx
+        out[1] += mag * ny
+        out[2] += mag * nz
+
+
+@njit
+def gust_step(W, gust, airspeed, dt, stream):
+    """Advance the gust filters by dt (exact discretisation of each first-order stage)."""
+    model = int(W[W_GUST_MODEL])
+    if model == GUST_NONE:
+        return
+    for i in range(3):
+        sigma = W[W_SIGMA + i]
+        if sigma == 0.0:
+            continue
+        if model == GUST_GAUSS_MARKOV:
+            tau = W[W_SCALE + i]
+        else:
+            # Dryden: time constant L/V; a hovering vehicle still sees the gusts advect at ≥ 1 m/s
+            tau = W[W_SCALE + i] / max(airspeed, 1.0)
+        a = math.exp(-dt / tau)
+        # first-order shaping filter with stationary std sigma (exact discretisation)
+        gust[0, i] = a * gust[0, i] + sigma * math.sqrt(1.0 - a * a) * rng.normal(stream)
+
+
+@njit
+def wind_at(W, gust, p, out):
+    """Air velocity (NED, m/s) at position p: mean + gust + fans."""
+    for i in range(3):
+        out[i] = W[W_MEAN + i] + gust[0, i]
+    fan_velocity(W, p, out)

@@ -1,0 +1,143 @@
+"""MATH_SPEC §11 tests 1 (frames) and 2 (mixer), and the plant's physics."""
+
+import math
+
+import numpy as np
+import pytest
+
+from swarmgnc.control.mixer import SAT_ROLL_PITCH, SAT_THRUST_HIGH, SAT_YAW, allocate, mixer_inverse, mixer_matrix
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.rotations import euler_zyx_to_quat
+from swarmgnc.vehicles.quadrotor import (
+    GRAVITY, QuadrotorParams, hover_state, quad_derivative, quad_rk4_step, rotor_wrench, specific_force_body)
+
+ZERO3 = np.zeros(3)
+
+
+@pytest.fixture(params=["aero", "hummingbird"])
+def params(request):
+    return QuadrotorParams.preset(request.param)
+
+
+def test_hover_is_an_equilibrium(params):
+    P = params.to_array()
+    x = hover_state((0, 0, -1), params=params)
+    dx = np.zeros(17)
+    quad_derivative(x, x[13:17].copy(), ZERO3, ZERO3, P, dx)
+    np.testing.assert_allclose(dx, 0.0, atol=1e-12)  # ṗ = 0, v̇ = 0, ω̇ = 0 with T = m g and R = I
+    f = specific_force_body(x, x[13:17].copy(), ZERO3, ZERO3, P, dx)
+    np.testing.assert_allclose(f, [0, 0, -GRAVITY], atol=1e-12)  # level accelerometer reads [0, 0, −g]
+
+
+def test_mixer_inverse_is_exact(params):
+    P = params.to_array()
+    np.testing.assert_allclose(mixer_inverse(P) @ mixer_matrix(P), np.eye(4), atol=1e-10)
+
+
+def test_front_right_rotor_signs(params):
+    P = params.to_array()
+    u = np.zeros(4)
+    rotor_wrench(np.array([500.0, 0, 0, 0]), P, u)
+    assert u[0] > 0 and u[1] < 0 and u[2] > 0 and u[3] > 0  # negative roll, positive pitch, positive yaw
+
+
+def test_allocate_inverts_feasible_wrench(params):
+    P = params.to_array()
+    u = np.array([params.mass * GRAVITY, 0.02, -0.01, 0.003])
+    om, flags = np.zeros(4), np.zeros(4)
+    allocate(u, P, om, flags)
+    back = np.zeros(4)
+    rotor_wrench(om, P, back)
+    np.testing.assert_allclose(back, u, rtol=1e-9, atol=1e-12)
+    assert not flags.any()
+
+
+def test_allocate_priority_roll_pitch_over_yaw():
+    p = QuadrotorParams.preset("aero")
+    P = p.to_array()
+    om, flags = np.zeros(4), np.zeros(4)
+    u = np.array([p.mass * GRAVITY, 0.5, 0.0, 0.5])  # yaw far beyond the headroom
+    allocate(u, P, om, flags)
+    back = np.zeros(4)
+    rotor_wrench(om, P, back)
+    assert flags[SAT_YAW] == 1 and flags[SAT_ROLL_PITCH] == 0
+    assert back[1] == pytest.approx(0.5, rel=1e-9)  # roll kept exactly
+    assert back[0] == pytest.approx(u[0], rel=1e-9)  # thrust kept
+    assert 0 <= back[3] < 0.5
+    assert np.all(om <= p.rotor_speed_max + 1e-9) and np.all(om >= p.rotor_speed_min - 1e-9)
+    # thrust beyond the maximum is reduced and flagged
+    allocate(np.array([10 * p.max_thrust, 0, 0, 0]), P, om, flags)
+    assert flags[SAT_THRUST_HIGH] == 1
+    np.testing.assert_allclose(om, p.rotor_speed_max)
+
+
+def test_free_fall_and_thrust_axis():
+    p = QuadrotorParams.preset("aero", rotor_speed_min=0.0, rotor_drag=(0, 0, 0), body_drag=(0, 0, 0))
+    P = p.to_array()
+    x = hover_state((0, 0, -10), params=p)
+    x[13:17] = 0.0
+    scratch = np.zeros((5, 17))
+    for _ in range(1000):
+        quad_rk4_step(x, np.zeros(4), ZERO3, ZERO3, P, 1e-3, scratch)
+    assert x[2] == pytest.approx(-10 + 0.5 * GRAVITY, abs=1e-9)
+    assert x[5] == pytest.approx(GRAVITY, abs=1e-9)
+    # a 30° roll (right side down) tilts the thrust to push east (+y)
+    x = hover_state((0, 0, -10), params=p)
+    x[6:10] = euler_zyx_to_quat(math.radians(30), 0, 0)
+    dx = np.zeros(17)
+    quad_derivative(x, x[13:17].copy(), ZERO3, ZERO3, P, dx)
+    assert dx[4] == pytest.approx(GRAVITY * math.tan(0) + math.sin(math.radians(30)) * GRAVITY, rel=1e-9)
+
+
+def test_drag_opposes_relative_wind_and_energy():
+    p = QuadrotorParams.preset("aero")
+    P = p.to_array()
+    x = hover_state(params=p)
+    dx = np.zeros(17)
+    quad_derivative(x, x[13:17].copy(), np.array([3.0, 0, 0]), ZERO3, P, dx)
+    assert dx[3] > 0  # wind from the south pushes north
+    x[3] = 3.0
+    quad_derivative(x, x[13:17].copy(), np.array([3.0, 0, 0]), ZERO3, P, dx)
+    assert abs(dx[3]) < 1e-12  # moving with the air: no drag
+
+
+def test_gyroscopic_torque_sign():
+    # rotors spinning with net angular momentum h along +z_B; body rolling at p: τ_gyro = h [−q, p, 0] → +y
+    p = QuadrotorParams.preset("aero", rotor_drag=(0, 0, 0), body_drag=(0, 0, 0))
+    P = p.to_array()
+    x = hover_state(params=p)
+    x[13:17] = [400.0, 600.0, 400.0, 600.0]  # CW rotors faster: h = J_m (−400 + 600 − 400 + 600) > 0
+    x[10] = 1.0
+    dx = np.zeros(17)
+    cmd = x[13:17].copy()
+    quad_derivative(x, cmd, ZERO3, ZERO3, P, dx)
+    h = p.rotor_inertia * 400.0
+    assert dx[11] == pytest.approx(h * 1.0 / p.inertia[1], rel=1e-9)
+
+
+def test_motor_lag_time_constant():
+    p = QuadrotorParams.preset("hummingbird")
+    P = p.to_array()
+    x = hover_state(params=p)
+    x[13:17] = 400.0
+    scratch = np.zeros((5, 17))
+    cmd = np.full(4, 500.0)
+    steps = int(round(p.motor_time_constant / 1e-4))
+    for _ in range(steps):
+        quad_rk4_step(x, cmd, ZERO3, ZERO3, P, 1e-4, scratch)
+    assert x[13] == pytest.approx(500 - 100 * math.exp(-1), rel=1e-6)
+
+
+def test_presets_and_overrides():
+    hb = QuadrotorParams.preset("hummingbird")
+    assert hb.mass == 0.5 and hb.inertia == (3.65e-3, 3.68e-3, 7.03e-3)
+    assert hb.moment_arm == pytest.approx(0.17 / math.sqrt(2))
+    assert QuadrotorParams.preset("aero", mass=1.5).mass == 1.5
+    with pytest.raises(UserError, match="quadrotor.mass"):
+        QuadrotorParams.preset("aero", mass=-1)
+    with pytest.raises(UserError, match="unknown preset"):
+        QuadrotorParams.preset("nope")
+    with pytest.raises(UserError, match="quadrotor.masss"):
+        QuadrotorParams.preset("aero", masss=1)
+    with pytest.raises(UserError, match="not enough to lift"):
+        QuadrotorParams.preset("aero", mass=10)
