@@ -1,0 +1,441 @@
+"""Geometric paths p_d(γ) in NED with derivatives to 4th order in γ (MATH_SPEC §3.2, §3.8).
+
+Every path is packed into one flat float64 "path table" (``Path.to_array()``) that the compiled
+``path_jet(table, gamma, out)`` evaluates without allocating. There are two table kinds:
+
+* ``KIND_CIRCLE``: an analytic horizontal circle, γ = arc length (m), ‖p'‖ = 1.
+* ``KIND_PPOLY``: a piecewise degree-5 polynomial in the local variable ``u = γ − b_i`` on each
+  segment ``[b_i, b_{i+1})``. Polylines (degree 1), the smoothed square (periodic quintic B-spline)
+  and interpolating splines all share this one evaluator; a binary search finds the segment.
+
+Closed paths wrap γ into ``[γ0, γ1)``; open paths clamp γ to ``[γ0, γ1]`` and, outside that range,
+return the end point with zero derivatives (the reference stops there).
+
+Table layout (indices are module constants)::
+
+    [PT_KIND, PT_CLOSED, PT_G0, PT_G1, PT_NSEG, data...]
+    circle data : centre x, y, z (m, NED), radius (m), direction (+1 clockwise seen from above,
+                  i.e. from North toward East), phase (rad, angle of the start point from North)
+    ppoly data  : breakpoints b_0..b_nseg (nseg+1 values), then coefficients c[i, axis, k]
+                  (nseg x 3 x 6, row-major), p_axis(γ) = Σ_k c[i, axis, k] u^k
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.interpolate import BSpline, make_interp_spline
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+
+KIND_CIRCLE = 0
+KIND_PPOLY = 1
+
+PT_KIND = 0
+PT_CLOSED = 1
+PT_G0 = 2
+PT_G1 = 3
+PT_NSEG = 4
+PT_DATA = 5
+
+# circle data, relative to PT_DATA
+CIRC_CX = 0
+CIRC_CY = 1
+CIRC_CZ = 2
+CIRC_RADIUS = 3
+CIRC_DIR = 4
+CIRC_PHASE = 5
+CIRC_SIZE = 6
+
+PPOLY_DEGREE = 5
+PPOLY_NCOEF = PPOLY_DEGREE + 1
+
+
+# ---------------------------------------------------------------------------------------------
+# compiled evaluation
+
+
+@njit
+def _find_segment(table, nseg, g):
+    """Index i of the segment with b_i <= g < b_{i+1} (binary search; g already inside the range)."""
+    lo = 0
+    hi = nseg - 1
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if table[PT_DATA + mid] <= g:
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
+@njit
+def path_jet(table, gamma, out):
+    """Fill ``out`` (5, 3) with rows p, p', p'', p''', p'''' of the path at ``gamma`` (m, NED, per γ).
+
+    Closed paths wrap γ; open paths clamp it and return zero derivatives beyond either end.
+    """
+    g0 = table[PT_G0]
+    g1 = table[PT_G1]
+    closed = table[PT_CLOSED] > 0.5
+    outside = False
+    g = gamma
+    if closed:
+        period = g1 - g0
+        g = g0 + (gamma - g0) % period
+        if g >= g1:  # rounding of the modulo
+            g = g0
+    elif gamma <= g0:
+        g = g0
+        outside = gamma < g0
+    elif gamma >= g1:
+        g = g1
+        outside = gamma > g1
+
+    if table[PT_KIND] < 0.5:
+        d = PT_DATA
+        radius = table[d + CIRC_RADIUS]
+        w = table[d + CIRC_DIR] / radius  # dθ/dγ
+        theta = table[d + CIRC_PHASE] + w * (g - g0)
+        scale = radius
+        for k in range(5):
+            # k-th derivative of r [cos θ, sin θ] is r w^k [cos(θ + kπ/2), sin(θ + kπ/2)]
+            a = theta + 0.5 * np.pi * k
+            out[k, 0] = scale * np.cos(a)
+            out[k, 1] = scale * np.sin(a)
+            out[k, 2] = 0.0
+            scale *= w
+        out[0, 0] += table[d + CIRC_CX]
+        out[0, 1] += table[d + CIRC_CY]
+        out[0, 2] += table[d + CIRC_CZ]
+    else:
+        nseg = int(table[PT_NSEG])
+        i = _find_segment(table, nseg, g)
+        u = g - table[PT_DATA + i]
+        base = PT_DATA + nseg + 1 + i * 3 * PPOLY_NCOEF
+        for axis in range(3):
+            c0 = base + axis * PPOLY_NCOEF
+            for r in range(5):
+                # Horner on the r-th derivative: Σ_{k>=r} k!/(k-r)! c_k u^(k-r)
+                acc = 0.0
+                for k in range(PPOLY_DEGREE, r - 1, -1):
+                    fall = 1.0
+                    for j in range(r):
+                        fall *= k - j
+                    acc = acc * u + fall * table[c0 + k]
+                out[r, axis] = acc
+    if outside:
+        for r in range(1, 5):
+            for axis in range(3):
+                out[r, axis] = 0.0
+
+
+@njit
+def path_closest_gamma(table, p, n_samples):
+    """γ of the path point closest to ``p`` (m, NED): a grid search then Newton refinement."""
+    g0 = table[PT_G0]
+    g1 = table[PT_G1]
+    jet = np.empty((5, 3))
+    best_g = g0
+    best_d = np.inf
+    for s in range(n_samples + 1):
+        g = g0 + (g1 - g0) * s / n_samples
+        path_jet(table, g, jet)
+        d = 0.0
+        for a in range(3):
+            d += (jet[0, a] - p[a]) ** 2
+        if d < best_d:
+            best_d = d
+            best_g = g
+    # Newton on f(γ) = p'·(p_d − p), f' = p''·(p_d − p) + ‖p'‖², with a step limit of one grid cell
+    cell = (g1 - g0) / n_samples
+    g = best_g
+    closed = table[PT_CLOSED] > 0.5
+    for _ in range(20):
+        path_jet(table, g, jet)
+        f = 0.0
+        fp = 0.0
+        for a in range(3):
+            e = jet[0, a] - p[a]
+            f += jet[1, a] * e
+            fp += jet[2, a] * e + jet[1, a] * jet[1, a]
+        if fp <= 1e-12:
+            break
+        step = -f / fp
+        if step > cell:
+            step = cell
+        elif step < -cell:
+            step = -cell
+        g += step
+        if not closed:
+            g = min(max(g, g0), g1)
+        if abs(step) < 1e-12 * max(1.0, abs(g1 - g0)):
+            break
+    if closed:
+        g = g0 + (g - g0) % (g1 - g0)
+    return g
+
+
+# ---------------------------------------------------------------------------------------------
+# Python classes
+
+
+class Path:
+    """Base class. Subclasses fill ``self._table`` and may override ``closest_gamma`` and ``length``."""
+
+    _table: np.ndarray
+
+    def to_array(self) -> np.ndarray:
+        """The flat float64 path table read by the compiled ``path_jet`` (layout in the module doc)."""
+        return self._table.copy()
+
+    @property
+    def closed(self) -> bool:
+        return bool(self._table[PT_CLOSED] > 0.5)
+
+    @property
+    def gamma_range(self) -> tuple[float, float]:
+        """(γ0, γ1): the parameter interval of one lap (closed) or of the whole path (open)."""
+        return float(self._table[PT_G0]), float(self._table[PT_G1])
+
+    @property
+    def period(self) -> float | None:
+        """γ length of one lap for closed paths, None for open ones."""
+        g0, g1 = self.gamma_range
+        return g1 - g0 if self.closed else None
+
+    def jet(self, gamma) -> np.ndarray:
+        """(5, 3) rows p, p', p'', p''', p'''' at a scalar γ; (n, 5, 3) for an array of γ."""
+        g = np.asarray(gamma, dtype=float)
+        flat = g.reshape(-1)
+        out = np.empty((flat.size, 5, 3))
+        for i, gi in enumerate(flat):
+            path_jet(self._table, float(gi), out[i])
+        return out[0] if g.ndim == 0 else out.reshape(g.shape + (5, 3))
+
+    def speed_norm(self, gamma):
+        """‖p'(γ)‖ (m per unit γ; 1 for arc-length paths)."""
+        j = self.jet(gamma)
+        return np.linalg.norm(j[..., 1, :], axis=-1)
+
+    def closest_gamma(self, p) -> float:
+        """γ of the path point closest to the NED point ``p`` (m)."""
+        n = max(400, 16 * int(self._table[PT_NSEG]))
+        return float(path_closest_gamma(self._table, np.asarray(p, dtype=float), n))
+
+    @property
+    def length(self) -> float:
+        """Length in metres of one lap (closed) or of the whole path (open): Gauss–Legendre of ‖p'‖."""
+        nseg = int(self._table[PT_NSEG])
+        breaks = self._table[PT_DATA:PT_DATA + nseg + 1]
+        x, w = np.polynomial.legendre.leggauss(8)
+        total = 0.0
+        for a, b in zip(breaks[:-1], breaks[1:]):
+            gs = 0.5 * (b - a) * x + 0.5 * (a + b)
+            total += 0.5 * (b - a) * float(np.dot(w, self.speed_norm(gs)))
+        return total
+
+
+def _as_point(value, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size != 3 or not np.all(np.isfinite(arr)):
+        raise UserError(f"{name}: expected 3 finite numbers (x, y, z in metres, NED)")
+    return arr
+
+
+class Circle(Path):
+    """Horizontal circle at the NED point ``center`` (z = −altitude), γ = arc length in metres.
+
+    ``clockwise=True`` turns from North toward East (clockwise seen from above). ``phase`` (rad) is the
+    angle, from North toward East, of the start point γ = 0 seen from the centre.
+    """
+
+    def __init__(self, center=(0.0, 0.0, -1.0), radius: float = 1.5, clockwise: bool = True,
+                 phase: float = 0.0):
+        c = _as_point(center, "center")
+        if not (radius > 0.0 and math.isfinite(radius)):
+            raise UserError("radius: must be a positive number of metres")
+        if not math.isfinite(phase):
+            raise UserError("phase: must be finite")
+        self.center = c
+        self.radius = float(radius)
+        self.clockwise = bool(clockwise)
+        self.phase = float(phase)
+        t = np.zeros(PT_DATA + CIRC_SIZE)
+        t[PT_KIND] = KIND_CIRCLE
+        t[PT_CLOSED] = 1.0
+        t[PT_G0] = 0.0
+        t[PT_G1] = 2.0 * math.pi * self.radius
+        t[PT_NSEG] = 1.0
+        t[PT_DATA + CIRC_CX:PT_DATA + CIRC_CZ + 1] = c
+        t[PT_DATA + CIRC_RADIUS] = self.radius
+        t[PT_DATA + CIRC_DIR] = 1.0 if self.clockwise else -1.0
+        t[PT_DATA + CIRC_PHASE] = self.phase
+        self._table = t
+
+    def closest_gamma(self, p) -> float:
+        p = np.asarray(p, dtype=float)
+        dx, dy = p[0] - self.center[0], p[1] - self.center[1]
+        if dx * dx + dy * dy < 1e-24:
+            return 0.0
+        theta = math.atan2(dy, dx)
+        sign = 1.0 if self.clockwise else -1.0
+        return float(((theta - self.phase) * sign * self.radius) % (2.0 * math.pi * self.radius))
+
+    @property
+    def length(self) -> float:
+        return 2.0 * math.pi * self.radius
+
+
+def _ppoly_table(breaks: np.ndarray, coeffs: np.ndarray, closed: bool) -> np.ndarray:
+    """Pack breakpoints (nseg+1,) and coefficients (nseg, 3, 6) into a KIND_PPOLY table."""
+    nseg = coeffs.shape[0]
+    t = np.empty(PT_DATA + nseg + 1 + nseg * 3 * PPOLY_NCOEF)
+    t[PT_KIND] = KIND_PPOLY
+    t[PT_CLOSED] = 1.0 if closed else 0.0
+    t[PT_G0] = breaks[0]
+    t[PT_G1] = breaks[-1]
+    t[PT_NSEG] = nseg
+    t[PT_DATA:PT_DATA + nseg + 1] = breaks
+    t[PT_DATA + nseg + 1:] = coeffs.reshape(-1)
+    return t
+
+
+def _ppoly_from_bspline(spl: BSpline, a: float, b: float):
+    """Taylor coefficients of a (vector) B-spline of degree ≤ 5 on each knot span inside [a, b]."""
+    k = spl.k
+    knots = np.unique(spl.t)
+    breaks = knots[(knots >= a - 1e-12) & (knots <= b + 1e-12)]
+    nseg = breaks.size - 1
+    coeffs = np.zeros((nseg, 3, PPOLY_NCOEF))
+    left = breaks[:-1]
+    mid = 0.5 * (breaks[:-1] + breaks[1:])
+    for r in range(k + 1):
+        # derivatives below the degree are continuous at the knots; the top one is constant per span
+        x = left if r < k else mid
+        coeffs[:, :, r] = spl(x, nu=r) / math.factorial(r)
+    return breaks, coeffs
+
+
+class Polyline(Path):
+    """Piecewise-linear open path through ``waypoints`` (N, 3) NED metres; γ = arc length.
+
+    Only C⁰: p' jumps at the vertices and higher derivatives are zero. Good for PID and ground robots;
+    the backstepping controller needs a C⁴ path (use ``SplinePath``).
+    """
+
+    def __init__(self, waypoints):
+        w = np.asarray(waypoints, dtype=float)
+        if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] < 2 or not np.all(np.isfinite(w)):
+            raise UserError("waypoints: expected an (N, 3) array of finite NED metres with N >= 2")
+        seg = np.diff(w, axis=0)
+        lengths = np.linalg.norm(seg, axis=1)
+        if np.any(lengths < 1e-9):
+            raise UserError("waypoints: consecutive waypoints must differ")
+        breaks = np.concatenate([[0.0], np.cumsum(lengths)])
+        coeffs = np.zeros((seg.shape[0], 3, PPOLY_NCOEF))
+        coeffs[:, :, 0] = w[:-1]
+        coeffs[:, :, 1] = seg / lengths[:, None]
+        self.waypoints = w
+        self._table = _ppoly_table(breaks, coeffs, closed=False)
+
+    @property
+    def length(self) -> float:
+        return float(self._table[PT_G1] - self._table[PT_G0])
+
+
+class SmoothSquare(Path):
+    """Square with C⁴ rounded corners: a periodic quintic B-spline (MATH_SPEC §3.8). Closed.
+
+    ``side`` (m) edge length, ``center`` (x, y) NED metres, ``z`` NED (−altitude). The control polygon
+    holds the corners plus equally spaced collinear points on every edge, so each edge is exactly
+    straight except within ``corner_blend`` (m) of a corner, where the spline leaves the edge and cuts
+    the corner (it does not pass through the corner point). ``corner_blend`` is rounded so that the
+    control spacing h = corner_blend/2 divides the side, with at least 5 spans per edge.
+
+    γ is the spline parameter in metres, with knot spacing h: on the straight parts ‖p'‖ = 1 exactly
+    (γ = arc length there); inside the corners ‖p'‖ < 1. γ = 0 is where the first edge (from the
+    south-west corner) becomes straight. ``clockwise=True`` goes North first, then East.
+    """
+
+    def __init__(self, side: float = 3.0, center=(0.0, 0.0), z: float = -1.0,
+                 corner_blend: float = 0.5, clockwise: bool = True):
+        if not (side > 0.0 and math.isfinite(side)):
+            raise UserError("side: must be a positive number of metres")
+        if not (corner_blend > 0.0 and math.isfinite(corner_blend)):
+            raise UserError("corner_blend: must be a positive number of metres")
+        if corner_blend > 0.4 * side:
+            raise UserError("corner_blend: must be at most 0.4 * side so that the edges keep a straight part")
+        c = np.asarray(center, dtype=float).reshape(-1)
+        if c.size != 2 or not np.all(np.isfinite(c)) or not math.isfinite(z):
+            raise UserError("center: expected (x, y) finite NED metres and a finite z")
+        spans = max(5, int(round(side / (0.5 * corner_blend))))  # n_e + 1 control spacings per edge
+        h = side / spans
+        half = 0.5 * side
+        corners = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])  # SW NW NE SE
+        if not clockwise:
+            corners = corners[[0, 3, 2, 1]]
+        pts = []
+        for i in range(4):
+            a, b = corners[i], corners[(i + 1) % 4]
+            for j in range(spans):
+                pts.append(a + (b - a) * j / spans)
+        ctrl = np.zeros((len(pts), 3))
+        ctrl[:, :2] = np.asarray(pts) + c
+        ctrl[:, 2] = z
+        n = ctrl.shape[0]
+        k = PPOLY_DEGREE
+        ext = np.vstack([ctrl, ctrl[:k]])  # periodic: repeat the first k control points
+        knots = (np.arange(n + k + k + 1) - k) * h
+        spl = BSpline(knots, ext, k, extrapolate=False)
+        breaks, coeffs = _ppoly_from_bspline(spl, 0.0, n * h)
+        self.side = float(side)
+        self.corner_blend = 2.0 * h
+        self.spacing = h
+        self.control_points = ctrl
+        self.center = np.array([c[0], c[1], z])
+        self._table = _ppoly_table(breaks, coeffs, closed=True)
+
+
+class SplinePath(Path):
+    """C⁴ quintic spline interpolating ``waypoints`` (N, 3) NED metres, γ = cumulative chord length.
+
+    Open (default): natural end conditions p''' = p'''' = 0 at both ends. ``closed=True``: periodic
+    through the waypoints and back to the first. ‖p'‖ ≈ 1 but not exactly (chord-length parameter).
+    """
+
+    def __init__(self, waypoints, closed: bool = False):
+        w = np.asarray(waypoints, dtype=float)
+        if w.ndim != 2 or w.shape[1] != 3 or not np.all(np.isfinite(w)):
+            raise UserError("waypoints: expected an (N, 3) array of finite NED metres")
+        if closed:
+            if w.shape[0] < 3:
+                raise UserError("waypoints: a closed spline needs at least 3 waypoints")
+            w = np.vstack([w, w[:1]])
+        elif w.shape[0] < 2:
+            raise UserError("waypoints: an open spline needs at least 2 waypoints")
+        chords = np.linalg.norm(np.diff(w, axis=0), axis=1)
+        if np.any(chords < 1e-9):
+            raise UserError("waypoints: consecutive waypoints must differ")
+        s = np.concatenate([[0.0], np.cumsum(chords)])
+        if closed:
+            if w.shape[0] < 7:
+                # a periodic quintic needs more sites than its degree: insert chord midpoints
+                mids = 0.5 * (w[:-1] + w[1:])
+                dense = np.empty((2 * (w.shape[0] - 1) + 1, 3))
+                dense[0::2] = w
+                dense[1::2] = mids
+                w = dense
+                s_dense = np.empty(dense.shape[0])
+                s_dense[0::2] = s
+                s_dense[1::2] = 0.5 * (s[:-1] + s[1:])
+                s = s_dense
+            spl = make_interp_spline(s, w, k=PPOLY_DEGREE, bc_type="periodic")
+        else:
+            end = [(3, np.zeros(3)), (4, np.zeros(3))]
+            spl = make_interp_spline(s, w, k=PPOLY_DEGREE, bc_type=(end, end))
+        breaks, coeffs = _ppoly_from_bspline(spl, s[0], s[-1])
+        self.waypoints = np.asarray(waypoints, dtype=float)
+        self._table = _ppoly_table(breaks, coeffs, closed=closed)
