@@ -1,0 +1,206 @@
+"""Ground-robot backstepping tracking controller (MATH_SPEC §4.3), with every singularity rule of §4.3.
+
+This law is derived in swarmgnc's MATH_SPEC [D]: it has the structure of the paper's Eq. (11)–(12) (a
+virtual control on sin ε3, then a division by a cosine-type term) but it is not the paper's printed law,
+which is singular at v_d = 0 and at |ε3| = π/2 (MATH_SPEC §4.2).
+
+With the errors ε1, ε2, ε3 of §4.1 (see ``ugv_kanayama`` for the shared interface):
+    sgn = +1 if v_d ≥ 0 else −1
+    ρ(ε2) = a k ε2 / sqrt(1 + k² ε2²),  ρ'(ε2) = a k (1 + k² ε2²)^(−3/2)      (0 < a < 1)
+    z   = sin ε3 + sgn ρ(ε2)                 (sin ε3 minus its virtual value −sgn ρ)
+    v_c = v_d cos ε3 + K_x ε1
+    D   = cos ε3 + sgn ρ' ε1
+    ω_c = [cos ε3 ω_d + sgn ρ' v_d sin ε3 + k_z z + v_d ε2] / D
+    V = ½ε1² + ½ε2² + ½z²,   V̇ = −K_x ε1² − |v_d| ε2 ρ(ε2) − k_z z² ≤ 0.
+
+Singularity rules, in order of precedence:
+3. at the first call, a heading error above 90° starts a turn in place (v_c = 0,
+   ω_c = ω_d + K_ψ0 ŝin ε3) that lasts until |ε3| < ``turn_exit_deg``;
+2. |v_d| < v_min: posture mode, v_c = K_x ε1, ω_c = ω_d + K_ψ0 ŝin ε3;
+1. D < D_min: the Kanayama law (§4.4) until D > D_min + hysteresis;
+4. the output is scaled by one factor (curvature kept) to |v_c| ≤ v_max, |ω_c| ≤ ω_max.
+Here ŝin ε3 is sin ε3 for |ε3| ≤ 90° and ±1 beyond, so a robot facing backwards still turns at the full
+rate K_ψ0 instead of stalling at the unstable equilibrium ε3 = π of sin.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from swarmgnc.control.ugv_kanayama import (
+    MODE_BS,
+    MODE_KANAYAMA,
+    MODE_POSTURE,
+    MODE_TURN_IN_PLACE,
+    OUT_LYAP,
+    OUT_MODE,
+    OUT_V,
+    OUT_W,
+    REF_V,
+    REF_W,
+    check_positive_fields,
+    kanayama_law,
+    saturate_output,
+    tracking_errors,
+)
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+
+NAME = "bs"
+
+# packed gains
+B_KX = 0
+B_A = 1
+B_K = 2
+B_KZ = 3
+B_D_MIN = 4
+B_D_HYST = 5
+B_V_MIN = 6
+B_KPSI0 = 7
+B_TURN_IN_PLACE = 8
+B_TURN_EXIT = 9
+B_KY = 10
+B_KTHETA = 11
+B_V_MAX = 12
+B_W_MAX = 13
+B_NPARAM = 14
+
+# controller memory
+BM_STARTED = 0
+BM_TURNING = 1
+BM_FALLBACK = 2
+BM_EVENTS = 3  # how many times the D < D_min fallback was entered
+
+
+@dataclass
+class BacksteppingUGVParams:
+    """Gains and singularity thresholds (MATH_SPEC §4.3 defaults; the fallback uses §4.4's K_y, K_θ)."""
+
+    k_x: float = 2.0  # K_x (1/s)
+    a: float = 0.9  # bound of the virtual sin ε3, 0 < a < 1
+    k: float = 2.0  # shape of ρ (1/m)
+    k_z: float = 4.0  # (1/s)
+    d_min: float = 0.3  # switch to Kanayama below this D
+    d_hysteresis: float = 0.1  # return to BS above d_min + d_hysteresis
+    v_min_mps: float = 0.05  # posture mode below this |v_d|
+    k_psi0: float = 2.0  # posture-mode heading gain (1/s)
+    turn_in_place: bool = True  # rule 3 (disable for car-like robots, which cannot turn in place)
+    turn_exit_deg: float = 30.0  # the turn in place ends below this heading error
+    k_y: float = 4.0  # Kanayama fallback (1/m²)
+    k_theta: float = 4.0  # Kanayama fallback (1/m)
+    v_max_mps: float = 5.0
+    omega_max_radps: float = 10.0
+
+    def __post_init__(self):
+        check_positive_fields("controller.bs", self, ("k_x", "k", "k_z", "d_min", "v_min_mps", "k_psi0",
+                                               "turn_exit_deg", "k_y", "k_theta", "v_max_mps", "omega_max_radps"))
+        if not 0.0 < self.a < 1.0:
+            raise UserError(f"controller.bs.a: must be in (0, 1), got {self.a}")
+        if not self.d_min < 1.0:
+            raise UserError(f"controller.bs.d_min: must be below 1 (D = 1 with zero error), got {self.d_min}")
+        if not self.d_hysteresis >= 0.0:
+            raise UserError(f"controller.bs.d_hysteresis: must be zero or positive, got {self.d_hysteresis}")
+        if not self.turn_exit_deg < 90.0:
+            raise UserError(f"controller.bs.turn_exit_deg: must be below 90, got {self.turn_exit_deg}")
+
+    def to_array(self) -> np.ndarray:
+        out = np.zeros(B_NPARAM)
+        out[B_KX] = self.k_x
+        out[B_A] = self.a
+        out[B_K] = self.k
+        out[B_KZ] = self.k_z
+        out[B_D_MIN] = self.d_min
+        out[B_D_HYST] = self.d_hysteresis
+        out[B_V_MIN] = self.v_min_mps
+        out[B_KPSI0] = self.k_psi0
+        out[B_TURN_IN_PLACE] = 1.0 if self.turn_in_place else 0.0
+        out[B_TURN_EXIT] = math.radians(self.turn_exit_deg)
+        out[B_KY] = self.k_y
+        out[B_KTHETA] = self.k_theta
+        out[B_V_MAX] = self.v_max_mps
+        out[B_W_MAX] = self.omega_max_radps
+        return out
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@njit
+def _sin_full(e3):
+    """sin ε3 up to 90°, ±1 beyond (keeps the posture turn at full rate when facing backwards)."""
+    if e3 > 0.5 * math.pi:
+        return 1.0
+    if e3 < -0.5 * math.pi:
+        return -1.0
+    return math.sin(e3)
+
+
+@njit
+def bs_lyapunov(e1, e2, e3, v_d, a, k):
+    """V = ½ε1² + ½ε2² + ½z² of the BS law."""
+    sgn = 1.0 if v_d >= 0.0 else -1.0
+    rho = a * k * e2 / math.sqrt(1.0 + k * k * e2 * e2)
+    z = math.sin(e3) + sgn * rho
+    return 0.5 * (e1 * e1 + e2 * e2 + z * z)
+
+
+@njit
+def backstepping_control(meas, ref, gains, mem, dt, out):
+    """Backstepping law with its singularity rules (interface: see ``ugv_kanayama``)."""
+    err = np.empty(3)
+    tracking_errors(meas, ref, err)
+    e1 = err[0]
+    e2 = err[1]
+    e3 = err[2]
+    v_d = ref[REF_V]
+    w_d = ref[REF_W]
+    k_x = gains[B_KX]
+    a = gains[B_A]
+    k = gains[B_K]
+    sgn = 1.0 if v_d >= 0.0 else -1.0
+    q = 1.0 + k * k * e2 * e2
+    rho = a * k * e2 / math.sqrt(q)
+    drho = a * k / (q * math.sqrt(q))
+    cos3 = math.cos(e3)
+    sin3 = math.sin(e3)
+    z = sin3 + sgn * rho
+    D = cos3 + sgn * drho * e1
+
+    # rule 1 bookkeeping every call, so the hysteresis state is right whichever mode runs
+    if mem[BM_FALLBACK] == 0.0 and D < gains[B_D_MIN]:
+        mem[BM_FALLBACK] = 1.0
+        mem[BM_EVENTS] += 1.0
+    elif mem[BM_FALLBACK] != 0.0 and D > gains[B_D_MIN] + gains[B_D_HYST]:
+        mem[BM_FALLBACK] = 0.0
+
+    # rule 3: a large initial heading error starts a turn in place
+    if mem[BM_STARTED] == 0.0:
+        mem[BM_STARTED] = 1.0
+        if gains[B_TURN_IN_PLACE] != 0.0 and abs(e3) > 0.5 * math.pi:
+            mem[BM_TURNING] = 1.0
+    if mem[BM_TURNING] != 0.0 and abs(e3) < gains[B_TURN_EXIT]:
+        mem[BM_TURNING] = 0.0
+
+    if mem[BM_TURNING] != 0.0:
+        out[OUT_V] = 0.0
+        out[OUT_W] = w_d + gains[B_KPSI0] * _sin_full(e3)
+        out[OUT_MODE] = MODE_TURN_IN_PLACE
+        out[OUT_LYAP] = np.nan
+    elif abs(v_d) < gains[B_V_MIN]:
+        # rule 2: lateral error is not controllable without forward motion
+        out[OUT_V] = k_x * e1
+        out[OUT_W] = w_d + gains[B_KPSI0] * _sin_full(e3)
+        out[OUT_MODE] = MODE_POSTURE
+        out[OUT_LYAP] = np.nan
+    elif mem[BM_FALLBACK] != 0.0:
+        kanayama_law(e1, e2, e3, v_d, w_d, k_x, gains[B_KY], gains[B_KTHETA], out)
+        out[OUT_MODE] = MODE_KANAYAMA
+    else:
+        out[OUT_V] = v_d * cos3 + k_x * e1
+        out[OUT_W] = (cos3 * w_d + sgn * drho * v_d * sin3 + gains[B_KZ] * z + v_d * e2) / D
+        out[OUT_MODE] = MODE_BS
+        out[OUT_LYAP] = 0.5 * (e1 * e1 + e2 * e2 + z * z)
+    saturate_output(out, gains[B_V_MAX], gains[B_W_MAX])

@@ -1,0 +1,151 @@
+"""Kanayama tracking controller for ground robots (MATH_SPEC §4.4), and the tracking errors of §4.1
+shared by every ground-robot controller.
+
+Common interface of the ground-robot controllers (``ugv_backstepping``, ``ugv_kanayama``, ``ugv_pid``):
+- measurement ``meas`` (MEAS_SIZE,): ``[x, y, ψ, ω]`` — NED position (m), heading (rad, from North toward
+  East) and measured yaw rate (rad/s, about +z down);
+- reference ``ref`` (REF_SIZE,): ``[x_d, y_d, ψ_d, v_d, ω_d]`` (m, m, rad, m/s, rad/s), which must satisfy
+  the unicycle kinematics;
+- ``gains`` from the controller's ``*Params.to_array()``, ``mem`` (MEM_SIZE,) the controller's own memory
+  (integrators, mode flags; zeros at start), ``dt`` the controller period (s);
+- output ``out`` (OUT_SIZE,): ``[v_c, ω_c, mode, V]`` — commanded speed (m/s) and yaw rate (rad/s), the
+  active mode (``MODE_*``) and the Lyapunov value of the active law (NaN where none applies).
+
+Errors (robot frame):
+    ε1 = (x_d − x) cos ψ + (y_d − y) sin ψ   (along track),  ε2 = −(x_d − x) sin ψ + (y_d − y) cos ψ
+    (cross track, positive when the reference is to the robot's right),  ε3 = wrap(ψ_d − ψ).
+Kanayama (1990):
+    v_c = v_d cos ε3 + K_x ε1,   ω_c = ω_d + v_d K_y ε2 + |v_d| K_θ sin ε3,
+    V = ½(ε1² + ε2²) + (1 − cos ε3)/K_y,  V̇ = −K_x ε1² − (|v_d| K_θ / K_y) sin² ε3 ≤ 0.
+Outputs are saturated by one common factor (curvature kept) to |v_c| ≤ v_max, |ω_c| ≤ ω_max.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import wrap_angle
+
+NAME = "kanayama"
+
+# measurement layout
+MEAS_X = 0
+MEAS_Y = 1
+MEAS_PSI = 2
+MEAS_W = 3
+MEAS_SIZE = 4
+
+# reference layout (guidance.ground_reference writes the same columns)
+REF_X = 0
+REF_Y = 1
+REF_PSI = 2
+REF_V = 3
+REF_W = 4
+REF_SIZE = 5
+
+# output layout
+OUT_V = 0
+OUT_W = 1
+OUT_MODE = 2
+OUT_LYAP = 3
+OUT_SIZE = 4
+
+MEM_SIZE = 4
+
+# modes reported in out[OUT_MODE]
+MODE_BS = 0
+MODE_KANAYAMA = 1
+MODE_POSTURE = 2
+MODE_TURN_IN_PLACE = 3
+MODE_PID = 4
+MODE_NAMES = {MODE_BS: "bs", MODE_KANAYAMA: "kanayama", MODE_POSTURE: "posture",
+              MODE_TURN_IN_PLACE: "turn_in_place", MODE_PID: "pid"}
+
+# packed gains
+K_KX = 0
+K_KY = 1
+K_KTHETA = 2
+K_V_MAX = 3
+K_W_MAX = 4
+K_NPARAM = 5
+
+
+def check_positive_fields(prefix: str, obj, names) -> None:
+    for key in names:
+        value = getattr(obj, key)
+        if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
+            raise UserError(f"{prefix}.{key}: must be a positive number, got {value}")
+
+
+@dataclass
+class KanayamaParams:
+    """Gains of the Kanayama law (MATH_SPEC §4.4 defaults; K_y = K_θ²/4 is critically damped)."""
+
+    k_x: float = 2.0  # 1/s
+    k_y: float = 4.0  # 1/m²
+    k_theta: float = 4.0  # 1/m
+    v_max_mps: float = 5.0
+    omega_max_radps: float = 10.0
+
+    def __post_init__(self):
+        check_positive_fields("controller.kanayama", self, ("k_x", "k_y", "k_theta", "v_max_mps", "omega_max_radps"))
+
+    def to_array(self) -> np.ndarray:
+        out = np.zeros(K_NPARAM)
+        out[K_KX] = self.k_x
+        out[K_KY] = self.k_y
+        out[K_KTHETA] = self.k_theta
+        out[K_V_MAX] = self.v_max_mps
+        out[K_W_MAX] = self.omega_max_radps
+        return out
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@njit
+def tracking_errors(meas, ref, out):
+    """ε1, ε2, ε3 of MATH_SPEC §4.1 into out[0:3]."""
+    dx = ref[REF_X] - meas[MEAS_X]
+    dy = ref[REF_Y] - meas[MEAS_Y]
+    c = math.cos(meas[MEAS_PSI])
+    s = math.sin(meas[MEAS_PSI])
+    out[0] = dx * c + dy * s
+    out[1] = -dx * s + dy * c
+    out[2] = wrap_angle(ref[REF_PSI] - meas[MEAS_PSI])
+
+
+@njit
+def saturate_output(out, v_max, w_max):
+    """Scale out[0:2] = (v_c, ω_c) by one factor so |v_c| ≤ v_max and |ω_c| ≤ ω_max; returns the factor."""
+    scale = 1.0
+    if abs(out[OUT_V]) > v_max:
+        scale = v_max / abs(out[OUT_V])
+    if abs(out[OUT_W]) * scale > w_max:
+        scale = w_max / abs(out[OUT_W])
+    out[OUT_V] *= scale
+    out[OUT_W] *= scale
+    return scale
+
+
+@njit
+def kanayama_law(e1, e2, e3, v_d, w_d, k_x, k_y, k_theta, out):
+    """The unsaturated Kanayama law; writes v_c, ω_c, V into out."""
+    out[OUT_V] = v_d * math.cos(e3) + k_x * e1
+    out[OUT_W] = w_d + v_d * k_y * e2 + abs(v_d) * k_theta * math.sin(e3)
+    out[OUT_LYAP] = 0.5 * (e1 * e1 + e2 * e2) + (1.0 - math.cos(e3)) / k_y
+
+
+@njit
+def kanayama_control(meas, ref, gains, mem, dt, out):
+    """Kanayama tracking law (see the module docstring for the interface). ``mem`` is unused."""
+    err = np.empty(3)
+    tracking_errors(meas, ref, err)
+    kanayama_law(err[0], err[1], err[2], ref[REF_V], ref[REF_W], gains[K_KX], gains[K_KY], gains[K_KTHETA], out)
+    out[OUT_MODE] = MODE_KANAYAMA
+    saturate_output(out, gains[K_V_MAX], gains[K_W_MAX])

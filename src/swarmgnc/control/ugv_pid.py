@@ -1,0 +1,121 @@
+"""Ground-robot PID baseline: speed PI on the along-track error, heading PID with a Stanley-like
+cross-track correction (MATH_SPEC §5.2; derived in swarmgnc's MATH_SPEC [D]).
+
+With the errors ε1, ε2, ε3 of §4.1 (interface: see ``ugv_kanayama``):
+    speed:   v_c = v_d + K_pv ε1 + I_v,            I_v += K_iv ε1 Δt
+    heading: e_ψ = wrap(ε3 + atan(K_ct ε2))
+             ω_c = ω_d + K_pψ e_ψ + I_ψ − K_dψ (ω_meas − ω_d)   (D on the measured yaw rate)
+             I_ψ += K_iψ e_ψ Δt
+Both integrators are clamped to ±I_lim and frozen while their output is saturated and the error would
+push it further (conditional integration). The output is then scaled by one factor (curvature kept) to
+|v_c| ≤ v_max, |ω_c| ≤ ω_max.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from swarmgnc.control.ugv_kanayama import (
+    MEAS_W,
+    MODE_PID,
+    OUT_LYAP,
+    OUT_MODE,
+    OUT_V,
+    OUT_W,
+    REF_V,
+    REF_W,
+    check_positive_fields,
+    saturate_output,
+    tracking_errors,
+)
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import wrap_angle
+
+NAME = "pid"
+
+P_KPV = 0
+P_KIV = 1
+P_KPPSI = 2
+P_KIPSI = 3
+P_KDPSI = 4
+P_KCT = 5
+P_ILIM = 6
+P_V_MAX = 7
+P_W_MAX = 8
+P_NPARAM = 9
+
+# controller memory
+PM_IV = 0  # speed integrator (m/s)
+PM_IPSI = 1  # heading integrator (rad/s)
+
+
+@dataclass
+class PIDUGVParams:
+    """Gains of the ground-robot PID (MATH_SPEC §5.2 defaults)."""
+
+    k_pv: float = 1.5  # 1/s
+    k_iv: float = 0.3  # 1/s²
+    k_ppsi: float = 4.0  # 1/s
+    k_ipsi: float = 0.2  # 1/s²
+    k_dpsi: float = 0.1  # dimensionless
+    k_ct: float = 1.5  # rad/m
+    i_lim: float = 1.0  # integrator clamp (m/s for I_v, rad/s for I_ψ)
+    v_max_mps: float = 5.0
+    omega_max_radps: float = 10.0
+
+    def __post_init__(self):
+        check_positive_fields("controller.pid", self, ("k_ppsi", "k_ct", "v_max_mps", "omega_max_radps"))
+        for key in ("k_pv", "k_iv", "k_ipsi", "k_dpsi", "i_lim"):
+            value = getattr(self, key)
+            if not (isinstance(value, (int, float)) and value >= 0 and math.isfinite(value)):
+                raise UserError(f"controller.pid.{key}: must be zero or positive, got {value}")
+
+    def to_array(self) -> np.ndarray:
+        out = np.zeros(P_NPARAM)
+        out[P_KPV] = self.k_pv
+        out[P_KIV] = self.k_iv
+        out[P_KPPSI] = self.k_ppsi
+        out[P_KIPSI] = self.k_ipsi
+        out[P_KDPSI] = self.k_dpsi
+        out[P_KCT] = self.k_ct
+        out[P_ILIM] = self.i_lim
+        out[P_V_MAX] = self.v_max_mps
+        out[P_W_MAX] = self.omega_max_radps
+        return out
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@njit
+def _integrate(integ, rate, dt, raw_output, limit, clamp):
+    """Conditional integration: skip when the output is beyond its limit and the error pushes outward."""
+    if abs(raw_output) > limit and rate * raw_output > 0.0:
+        return integ
+    integ += rate * dt
+    return min(clamp, max(-clamp, integ))
+
+
+@njit
+def pid_control(meas, ref, gains, mem, dt, out):
+    """Heading-plus-speed PID (interface: see ``ugv_kanayama``)."""
+    err = np.empty(3)
+    tracking_errors(meas, ref, err)
+    e1 = err[0]
+    v_d = ref[REF_V]
+    w_d = ref[REF_W]
+    e_psi = wrap_angle(err[2] + math.atan(gains[P_KCT] * err[1]))
+    v_raw = v_d + gains[P_KPV] * e1 + mem[PM_IV]
+    w_raw = w_d + gains[P_KPPSI] * e_psi + mem[PM_IPSI] - gains[P_KDPSI] * (meas[MEAS_W] - w_d)
+    out[OUT_V] = v_raw
+    out[OUT_W] = w_raw
+    out[OUT_MODE] = MODE_PID
+    out[OUT_LYAP] = np.nan
+    saturate_output(out, gains[P_V_MAX], gains[P_W_MAX])
+    lim = gains[P_ILIM]
+    mem[PM_IV] = _integrate(mem[PM_IV], gains[P_KIV] * e1, dt, v_raw, gains[P_V_MAX], lim)
+    mem[PM_IPSI] = _integrate(mem[PM_IPSI], gains[P_KIPSI] * e_psi, dt, w_raw, gains[P_W_MAX], lim)
