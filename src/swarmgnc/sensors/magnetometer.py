@@ -1,0 +1,183 @@
+"""Three-axis magnetometer (MATH_SPEC §1.5, §7.2).
+
+    m_m = R^T (m_0 + m_dist(p)) + b_hi + n_m          (tesla, body frame FRD)
+
+``m_0`` is the site's field in NED from its total intensity F, inclination I (positive down) and
+declination D (east of true north): ``m_0 = F [cos I cos D, cos I sin D, sin I]``. ``b_hi`` is the
+residual hard-iron offset (body frame, constant). ``m_dist`` is an optional local disturbance: a
+constant extra field (NED) inside axis-aligned boxes, e.g. near steel structures or power cables.
+
+Default values:
+  * site: Zarqa, Jordan (the paper's Hashemite University campus): F ≈ 44.5 µT, I ≈ 47°, D ≈ 4.5° E,
+    rounded values of the World Magnetic Model for 2022 (approximate; set your own site).
+  * noise 0.3 µT per axis (1σ) at 50 Hz, the order of the HMC5883L / IST8310 compasses on Pixhawk
+    GPS masts (HMC5883L: 2 mG ≈ 0.2 µT resolution at its default gain).
+  * residual hard-iron offset after calibration: (0.2, −0.1, 0.15) µT.
+Parameters are given in µT (names end in ``_ut``); the kernel works and outputs in tesla.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rng import make_stream, normal
+from swarmgnc.core.rotations import quat_to_rot
+from swarmgnc.sensors.imu import check_vector, sample_decimation, validate_fields
+
+MAX_REGIONS = 8
+"""Most disturbance boxes a magnetometer can hold."""
+
+UT = 1e-6  # tesla per microtesla
+
+# ---- parameter array layout ------------------------------------------------------------------
+P_RATE = 0
+P_FIELD_NED = 1  # 3: m_0 (T)
+P_NOISE = 4  # T, 1σ per axis per sample
+P_HARD_IRON = 5  # 3: body-frame offset (T)
+P_N_REGIONS = 8
+P_REGIONS = 9  # MAX_REGIONS x 9: box (x_min, x_max, y_min, y_max, z_min, z_max) + field NED (T)
+REGION_SIZE = 9
+N_PARAMS = P_REGIONS + MAX_REGIONS * REGION_SIZE
+
+# ---- state --------------------------------------------------------------------------------------
+S_DECIM = 0
+N_STATE = 1
+
+# ---- output -------------------------------------------------------------------------------------
+OUT_NEW = 0
+OUT_T = 1
+OUT_FIELD = 2  # 3: m_m (T, body)
+N_OUT = 5
+
+
+def field_ned(strength_ut: float, inclination_deg: float, declination_deg: float) -> np.ndarray:
+    """The Earth field in NED (tesla) from intensity (µT), inclination and declination (deg)."""
+    inc = math.radians(inclination_deg)
+    dec = math.radians(declination_deg)
+    return strength_ut * UT * np.array(
+        [math.cos(inc) * math.cos(dec), math.cos(inc) * math.sin(dec), math.sin(inc)]
+    )
+
+
+@dataclass
+class MagDisturbance:
+    """A local field disturbance: ``field_ut`` (NED, µT) added inside an axis-aligned NED box (m)."""
+
+    box: tuple  # (x_min, x_max, y_min, y_max, z_min, z_max), m, NED
+    field_ut: tuple  # (N, E, D), µT
+
+    def __post_init__(self):
+        self.box = check_vector("magnetometer.disturbances.box", self.box, 6)
+        self.field_ut = check_vector("magnetometer.disturbances.field_ut", self.field_ut, 3)
+        b = self.box
+        if not (b[0] < b[1] and b[2] < b[3] and b[4] < b[5]):
+            raise UserError("magnetometer.disturbances.box: need x_min < x_max, y_min < y_max, z_min < z_max")
+
+
+@dataclass
+class MagnetometerParams:
+    """Magnetometer parameters; field values in µT, angles in degrees (defaults: see module)."""
+
+    rate_hz: float = 50.0
+    strength_ut: float = 44.5
+    inclination_deg: float = 47.0
+    declination_deg: float = 4.5
+    noise_ut: float = 0.3
+    hard_iron_ut: tuple = (0.2, -0.1, 0.15)
+    disturbances: list = field(default_factory=list)  # list of MagDisturbance (or dicts)
+
+    def __post_init__(self):
+        validate_fields(
+            self,
+            "magnetometer",
+            vector_fields=("hard_iron_ut",),
+            zero_ok=("noise_ut",),
+            signed=("inclination_deg", "declination_deg"),
+        )
+        if not -90.0 <= self.inclination_deg <= 90.0:
+            raise UserError(f"magnetometer.inclination_deg: must be in [-90, 90], got {self.inclination_deg}")
+        if not -180.0 <= self.declination_deg <= 180.0:
+            raise UserError(f"magnetometer.declination_deg: must be in [-180, 180], got {self.declination_deg}")
+        regions = [d if isinstance(d, MagDisturbance) else MagDisturbance(**d) for d in self.disturbances]
+        if len(regions) > MAX_REGIONS:
+            raise UserError(f"magnetometer.disturbances: at most {MAX_REGIONS} regions, got {len(regions)}")
+        self.disturbances = regions
+
+    @property
+    def field_ned(self) -> np.ndarray:
+        """The site's field m_0 in NED (tesla)."""
+        return field_ned(self.strength_ut, self.inclination_deg, self.declination_deg)
+
+    def to_array(self) -> np.ndarray:
+        a = np.zeros(N_PARAMS)
+        a[P_RATE] = self.rate_hz
+        a[P_FIELD_NED : P_FIELD_NED + 3] = self.field_ned
+        a[P_NOISE] = self.noise_ut * UT
+        a[P_HARD_IRON : P_HARD_IRON + 3] = np.array(self.hard_iron_ut) * UT
+        a[P_N_REGIONS] = len(self.disturbances)
+        for k, d in enumerate(self.disturbances):
+            base = P_REGIONS + k * REGION_SIZE
+            a[base : base + 6] = d.box
+            a[base + 6 : base + 9] = np.array(d.field_ut) * UT
+        return a
+
+
+@njit
+def mag_init(prm, state, decimation):
+    state[S_DECIM] = decimation
+
+
+@njit
+def mag_world_field(prm, p):
+    """Field in NED (T) at NED position ``p`` (m): the Earth field plus any disturbance box."""
+    m = prm[P_FIELD_NED : P_FIELD_NED + 3].copy()
+    for k in range(int(prm[P_N_REGIONS])):
+        base = P_REGIONS + k * REGION_SIZE
+        inside = True
+        for axis in range(3):
+            if p[axis] < prm[base + 2 * axis] or p[axis] > prm[base + 2 * axis + 1]:
+                inside = False
+        if inside:
+            for axis in range(3):
+                m[axis] += prm[base + 6 + axis]
+    return m
+
+
+@njit
+def mag_step(prm, state, rng, step, t, q, p, out):
+    """Called every physics step with the true attitude ``q`` (body-to-world) and NED position
+    ``p`` (m). On a sample step writes m_m (T, body) and out[OUT_NEW] = 1, else out[OUT_NEW] = 0."""
+    if step % int(state[S_DECIM]) != 0:
+        out[OUT_NEW] = 0.0
+        return
+    m_body = quat_to_rot(q).T @ mag_world_field(prm, p)
+    for i in range(3):
+        out[OUT_FIELD + i] = m_body[i] + prm[P_HARD_IRON + i] + prm[P_NOISE] * normal(rng)
+    out[OUT_T] = t
+    out[OUT_NEW] = 1.0
+
+
+class Magnetometer:
+    """A seeded magnetometer (Python holder of parameters, state, RNG stream, output)."""
+
+    def __init__(self, params: MagnetometerParams, physics_rate_hz: float, seed: int = 0, name: str = "mag"):
+        self.params = params
+        self.decimation = sample_decimation(params.rate_hz, physics_rate_hz, "magnetometer.rate_hz")
+        self.prm = params.to_array()
+        self.state = np.zeros(N_STATE)
+        self.rng = make_stream(seed, name)
+        self.out = np.zeros(N_OUT)
+        mag_init(self.prm, self.state, float(self.decimation))
+
+    def step(self, step: int, t: float, q, p) -> bool:
+        mag_step(self.prm, self.state, self.rng, step, t, np.asarray(q, float), np.asarray(p, float), self.out)
+        return self.out[OUT_NEW] > 0.5
+
+    @property
+    def field(self) -> np.ndarray:
+        return self.out[OUT_FIELD : OUT_FIELD + 3].copy()
