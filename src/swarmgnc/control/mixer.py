@@ -5,9 +5,10 @@ When that leaves [Ω_min², Ω_max²] the allocator gives up authority in the or
 roll/pitch (roll/pitch has the highest priority, as in PX4), and raises a flag per axis so that the
 controllers' anti-windup stops integrating into the saturation.
 
-Saturation flags (float64 array of 4, 1.0 = saturated):
-``SAT_THRUST_HIGH`` thrust reduced, ``SAT_THRUST_LOW`` thrust raised, ``SAT_ROLL_PITCH`` roll/pitch torques
-scaled down, ``SAT_YAW`` yaw torque scaled down.
+Saturation flags (float64 array of ``N_SAT_FLAGS``, 1.0 = saturated), per axis and direction so that an
+integrator is frozen only in the direction it cannot push further:
+``SAT_T_HIGH`` / ``SAT_T_LOW`` collective thrust clipped high / low; ``SAT_TX_POS`` / ``SAT_TX_NEG`` the
+delivered τx is smaller / larger than requested (roll scaled down); likewise ``SAT_TY_*`` and ``SAT_TZ_*``.
 """
 
 import math
@@ -17,10 +18,15 @@ import numpy as np
 from swarmgnc.core.jit import njit
 from swarmgnc.vehicles.quadrotor import Q_ARM, Q_CQ, Q_CT, Q_OMEGA_MAX, Q_OMEGA_MIN
 
-SAT_THRUST_HIGH = 0
-SAT_THRUST_LOW = 1
-SAT_ROLL_PITCH = 2
-SAT_YAW = 3
+SAT_T_HIGH = 0
+SAT_T_LOW = 1
+SAT_TX_POS = 2
+SAT_TX_NEG = 3
+SAT_TY_POS = 4
+SAT_TY_NEG = 5
+SAT_TZ_POS = 6
+SAT_TZ_NEG = 7
+N_SAT_FLAGS = 8
 
 # sign pattern of M (rotors 1 front-right, 2 front-left, 3 rear-left, 4 rear-right)
 S_X = np.array([-1.0, 1.0, 1.0, -1.0])
@@ -48,7 +54,7 @@ def allocate(u, P, omega_cmd, flags):
     cq = P[Q_CQ]
     lo = P[Q_OMEGA_MIN] * P[Q_OMEGA_MIN]
     hi = P[Q_OMEGA_MAX] * P[Q_OMEGA_MAX]
-    for i in range(4):
+    for i in range(N_SAT_FLAGS):
         flags[i] = 0.0
 
     base_t = 0.25 * u[0] / ct
@@ -68,17 +74,24 @@ def allocate(u, P, omega_cmd, flags):
             rp[i] *= scale
         rp_min *= scale
         rp_max *= scale
-        flags[SAT_ROLL_PITCH] = 1.0
+        if u[1] > 0.0:
+            flags[SAT_TX_POS] = 1.0
+        elif u[1] < 0.0:
+            flags[SAT_TX_NEG] = 1.0
+        if u[2] > 0.0:
+            flags[SAT_TY_POS] = 1.0
+        elif u[2] < 0.0:
+            flags[SAT_TY_NEG] = 1.0
 
     # 2. shift the collective so that every rotor fits
     t_hi = hi - rp_max
     t_lo = lo - rp_min
     if base_t > t_hi:
         base_t = t_hi
-        flags[SAT_THRUST_HIGH] = 1.0
+        flags[SAT_T_HIGH] = 1.0
     elif base_t < t_lo:
         base_t = t_lo
-        flags[SAT_THRUST_LOW] = 1.0
+        flags[SAT_T_LOW] = 1.0
 
     # 3. as much yaw as the remaining headroom allows
     k = 1.0
@@ -90,7 +103,7 @@ def allocate(u, P, omega_cmd, flags):
             k = min(k, (lo - b) / yw[i])
     if k < 1.0:
         k = max(k, 0.0)
-        flags[SAT_YAW] = 1.0
+        flags[SAT_TZ_POS if u[3] > 0.0 else SAT_TZ_NEG] = 1.0
 
     for i in range(4):
         w2 = base_t + rp[i] + k * yw[i]

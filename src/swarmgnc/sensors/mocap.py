@@ -9,6 +9,7 @@ Kernel API (all arrays float64):
   ``[n_taken, next_sample_time, ...]``, rows 1.. a ring of ``[t, px, py, pz, qw, qx, qy, qz]``.
 - ``mocap_update(t, p, q, params_arr, buf, stream)``: takes a noisy sample when one is due.
 - ``mocap_read(t, params_arr, buf, out_p, out_q) -> bool``: the delayed sample; False until one exists.
+- ``mocap_read_stamped(...) -> float``: the same, returning the sample's time stamp (−1.0 if none yet).
 """
 
 from __future__ import annotations
@@ -95,6 +96,12 @@ def mocap_update(t, p, q, params, buf, stream):
 @njit
 def mocap_read(t, params, buf, out_p, out_q):
     """Write into out_p/out_q the newest sample taken at or before t - latency; False if none yet."""
+    return mocap_read_stamped(t, params, buf, out_p, out_q) >= 0.0
+
+
+@njit
+def mocap_read_stamped(t, params, buf, out_p, out_q):
+    """Like ``mocap_read``, returning the time stamp of the sample written (−1.0 if none yet)."""
     n = int(buf[0, _HDR_COUNT])
     limit = t - params[M_LATENCY] + 1e-12
     k = n - 1
@@ -106,6 +113,6 @@ def mocap_read(t, params, buf, out_p, out_q):
                 out_p[i] = buf[row, 1 + i]
             for i in range(4):
                 out_q[i] = buf[row, 4 + i]
-            return True
+            return buf[row, 0]
         k -= 1
-    return False
+    return -1.0

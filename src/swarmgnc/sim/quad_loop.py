@@ -1,0 +1,456 @@
+"""The quadrotor's compiled fast loop (DESIGN "The two loops").
+
+One call of ``quad_advance`` advances one quadrotor by ``n_steps`` physics steps (normally one guidance
+period): state source → reference → controller → allocator at the control rate, wind and RK4 plant at the
+physics rate, a log row at the log rate. No Python runs per physics step.
+
+State sources (what the onboard controller sees; it never reads the plant state otherwise):
+* ``truth``: the plant state itself (controller-only studies).
+* ``mocap``: motion-capture pose (``sensors.mocap``: rate, noise, latency) fused with an accelerometer at the
+  physics rate in a small position/velocity complementary filter (the position-only variant of MATH_SPEC §8.2,
+  triple pole at −ω_c, the latency compensated by back-propagating the estimate), attitude from the mocap
+  sample, body rates from a noisy gyro — what an indoor quadrotor flying on mocap runs.
+* ``estimated``: IMU, magnetometer, GNSS and barometer through the attitude and position complementary
+  filters (``sim.estimated_state``).
+
+References:
+* ``REF_PATH``: path following. The path parameter γ follows the timing law of MATH_SPEC §3.6 (its
+  critically damped chain gives γ̇…γ⁗), and p_d(γ(t)) with its time jet goes to the controller. The PID gets
+  the same time-synchronised reference (position, velocity and acceleration feed-forward).
+* ``REF_TRAJECTORY``: a 4th-order reference model (MATH_SPEC §6.5) driven by an acceleration command held
+  over the guidance period — how potential-field guidance drives a robot.
+
+The Python class ``QuadSim`` holds the configuration, the state buffers and the log, and is what users call.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from swarmgnc.control import backstepping as bs
+from swarmgnc.control import pid
+from swarmgnc.control.mixer import N_SAT_FLAGS, allocate
+from swarmgnc.core import rng
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import quat_to_rot
+from swarmgnc.guidance.reference_model import reference_model_jet, reference_model_step
+from swarmgnc.sensors.mocap import MocapParams, mocap_read_stamped, mocap_update, new_buffer
+from swarmgnc.vehicles.quadrotor import (
+    GRAVITY, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state, quad_rk4_step)
+from swarmgnc.vehicles.wind import WindParams, gust_state_new, gust_step, wind_at
+
+SRC_TRUTH = 0
+SRC_MOCAP = 1
+SRC_ESTIMATED = 2
+SOURCES = {"truth": SRC_TRUTH, "mocap": SRC_MOCAP, "estimated": SRC_ESTIMATED}
+
+CTRL_BS = 0
+CTRL_PID = 1
+CONTROLLERS = {"bs": CTRL_BS, "pid": CTRL_PID}
+
+REF_PATH = 0
+REF_TRAJECTORY = 1
+
+# log columns
+L_T = 0
+L_P = 1
+L_V = 4
+L_Q = 7
+L_W = 11
+L_ROTOR = 14
+L_PREF = 18
+L_VREF = 21
+L_PEST = 24
+L_VEST = 27
+L_U = 30
+L_SAT = 34
+L_GAMMA = 35
+L_WIND = 36
+L_LYAP = 39
+LOG_COLS = 40
+
+# mocap-source filter state ("src" array)
+S_P = 0  # p̂ (3)
+S_V = 3  # v̂ (3)
+S_Q = 6  # attitude from the last mocap sample (4)
+S_W = 10  # measured body rates (3)
+S_LAST = 13  # time stamp of the last mocap sample fused
+S_VALID = 14  # 1 once a sample has been fused
+S_F = 15  # measured specific force, body (3)
+SRC_SIZE = 18
+
+# source parameters ("src_par" array)
+SP_OMEGA_C = 0  # complementary-filter bandwidth (rad/s)
+SP_GYRO_SIGMA = 1  # gyro white noise per sample (rad/s)
+SP_ACC_SIGMA = 2  # accelerometer white noise per sample (m/s²)
+SRC_PAR_SIZE = 3
+
+
+@njit
+def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src_par, tmp_p, tmp_q):
+    """Update the mocap state source by one physics step (sample, predict with the IMU, correct)."""
+    mocap_update(t, x[0:3], x[6:10], mocap_par, mocap_buf, stream)
+    # IMU at the physics rate
+    sa = src_par[SP_ACC_SIGMA]
+    sg = src_par[SP_GYRO_SIGMA]
+    for i in range(3):
+        src[S_F + i] = spec_force_b[i] + sa * rng.normal(stream)
+        src[S_W + i] = x[10 + i] + sg * rng.normal(stream)
+    stamp = mocap_read_stamped(t, mocap_par, mocap_buf, tmp_p, tmp_q)
+    if stamp < 0.0:
+        return
+    if src[S_VALID] == 0.0:
+        for i in range(3):
+            src[S_P + i] = tmp_p[i]
+            src[S_V + i] = 0.0
+        for i in range(4):
+            src[S_Q + i] = tmp_q[i]
+        src[S_VALID] = 1.0
+        src[S_LAST] = stamp
+        return
+    # predict p̂, v̂ with the accelerometer rotated by the latest attitude
+    R = quat_to_rot(src[S_Q:S_Q + 4])
+    a = R @ src[S_F:S_F + 3]
+    a[2] += GRAVITY
+    for i in range(3):
+        src[S_P + i] += dt * src[S_V + i] + 0.5 * dt * dt * a[i]
+        src[S_V + i] += dt * a[i]
+    if stamp > src[S_LAST]:
+        # correct with the new (delayed) sample against the estimate back-propagated to its time stamp
+        tm = stamp - src[S_LAST]
+        lag = t - stamp
+        wc = src_par[SP_OMEGA_C]
+        kp = min(3.0 * wc * tm, 1.0)
+        kv = 3.0 * wc * wc * tm
+        for i in range(3):
+            innov = tmp_p[i] - (src[S_P + i] - lag * src[S_V + i])
+            src[S_P + i] += kp * innov
+            src[S_V + i] += kv * innov
+        for i in range(4):
+            src[S_Q + i] = tmp_q[i]
+        src[S_LAST] = stamp
+
+
+@njit
+def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
+                 x, P, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force,
+                 src_kind, mocap_par, mocap_buf, stream, src, src_par,
+                 ctrl_kind, bs_gains, bs_state, pid_gains, pid_state,
+                 ref_kind, path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet,
+                 log, log_row):
+    """Advance by ``n_steps`` physics steps; return the next free log row. See the module docstring."""
+    dt_c = dt * ctrl_every
+    mass = P[Q_MASS]
+    J = np.empty(3)
+    J[0] = P[Q_JXX]
+    J[1] = P[Q_JYY]
+    J[2] = P[Q_JZZ]
+    T_min = 4.0 * P[5] * P[8] * P[8]
+    T_max = 4.0 * P[5] * P[9] * P[9]
+    meas_p = np.empty(3)
+    meas_v = np.empty(3)
+    meas_q = np.empty(4)
+    meas_w = np.empty(3)
+    tmp_p = np.empty(3)
+    tmp_q = np.empty(4)
+    acc_nan = np.full(3, np.nan)
+    ctrl_out = np.zeros(bs.O_SIZE)
+    meas_x = np.zeros(13)
+    lyap = 0.0
+    for k in range(n_steps):
+        step = step0 + k
+        t = step * dt
+        # --- what the onboard computer sees ---
+        if src_kind == SRC_MOCAP:
+            _mocap_source(t, dt, x, spec_force, mocap_par, mocap_buf, stream, src, src_par, tmp_p, tmp_q)
+        # --- control step ---
+        if step % ctrl_every == 0:
+            if src_kind == SRC_TRUTH or src[S_VALID] == 0.0:
+                for i in range(3):
+                    meas_p[i] = x[i]
+                    meas_v[i] = x[3 + i]
+                    meas_w[i] = x[10 + i]
+                for i in range(4):
+                    meas_q[i] = x[6 + i]
+            else:
+                for i in range(3):
+                    meas_p[i] = src[S_P + i]
+                    meas_v[i] = src[S_V + i]
+                    meas_w[i] = src[S_W + i]
+                for i in range(4):
+                    meas_q[i] = src[S_Q + i]
+            for i in range(3):
+                meas_x[i] = meas_p[i]
+                meas_x[3 + i] = meas_v[i]
+                meas_x[10 + i] = meas_w[i]
+            for i in range(4):
+                meas_x[6 + i] = meas_q[i]
+            if ref_kind == REF_TRAJECTORY:
+                reference_model_jet(refm_state, a_cmd, refm_par[0], refm_par[1], ref_jet)
+            if ctrl_kind == CTRL_BS:
+                if ref_kind == REF_PATH:
+                    bs.bs_step_path(meas_x, t, dt_c, path_table, settings, yaw_ref, bs_gains, mass, J,
+                                    bs_state, ref_jet, ctrl_out)
+                else:
+                    bs.bs_step_traj(meas_x, dt_c, ref_jet, yaw_ref, settings, bs_gains, mass, J, bs_state,
+                                    ctrl_out)
+                for i in range(4):
+                    wrench[i] = ctrl_out[i]
+                lyap = ctrl_out[bs.O_V]
+            else:
+                if ref_kind == REF_PATH:
+                    # the same time-synchronised reference as the backstepping controller's (w_at = 0)
+                    chain = bs_state[bs.CS_GAMMA:bs.CS_GAMMA + 4]
+                    u_gamma = bs.path_reference(path_table, chain, t, settings, bs_gains, meas_p, meas_v, ref_jet)
+                    bs.gamma_chain_advance(chain, u_gamma, bs_gains[bs.G_WGAM], bs_gains[bs.G_ZGAM], dt_c)
+                pid.pid_control(meas_p, meas_v, meas_q, meas_w, acc_nan, ref_jet, yaw_ref, pid_gains, mass, J,
+                                T_min, T_max, sat_flags, False, pid_state, dt_c, wrench)
+            if ref_kind == REF_TRAJECTORY:
+                reference_model_step(refm_state, a_cmd, refm_par[0], refm_par[1], dt_c)
+            allocate(wrench, P, omega_cmd, sat_flags)
+        # --- environment and plant ---
+        gust_step(W, gust, math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), dt, stream)
+        wind_at(W, gust, x[0:3], wind_now)
+        quad_rk4_step(x, omega_cmd, wind_now, f_ext, P, dt, scratch)
+        # the accelerometer reads the specific force of the step just taken (its first RK4 stage)
+        R_true = quat_to_rot(x[6:10])
+        d0 = scratch[0]
+        spec_force[0] = d0[3]
+        spec_force[1] = d0[4]
+        spec_force[2] = d0[5] - GRAVITY
+        sf = R_true.T @ spec_force
+        for i in range(3):
+            spec_force[i] = sf[i]
+        # --- log ---
+        if (step + 1) % log_every == 0 and log_row < log.shape[0]:
+            row = log[log_row]
+            row[L_T] = t + dt
+            for i in range(17):
+                row[L_P + i] = x[i]
+            for i in range(3):
+                row[L_PREF + i] = ref_jet[0, i]
+                row[L_VREF + i] = ref_jet[1, i]
+                row[L_WIND + i] = wind_now[i]
+                if src_kind == SRC_TRUTH:
+                    row[L_PEST + i] = x[i]
+                    row[L_VEST + i] = x[3 + i]
+                else:
+                    row[L_PEST + i] = src[S_P + i]
+                    row[L_VEST + i] = src[S_V + i]
+            for i in range(4):
+                row[L_U + i] = wrench[i]
+            s = 0.0
+            for i in range(sat_flags.shape[0]):
+                s = max(s, sat_flags[i])
+            row[L_SAT] = s
+            row[L_GAMMA] = bs_state[bs.CS_GAMMA]
+            row[L_LYAP] = lyap
+            log_row += 1
+    return log_row
+
+
+@dataclass
+class QuadSimConfig:
+    """Everything one simulated quadrotor needs. Rates in Hz must divide ``physics_hz``."""
+
+    preset: str = "aero"
+    overrides: dict = field(default_factory=dict)  # QuadrotorParams fields to change
+    controller: str = "bs"  # "bs" | "pid"
+    bs_gains: "bs.BacksteppingGains | None" = None
+    bs_estimator: bool = True  # the disturbance-force estimator (k_d > 0)
+    pid_gains: "pid.PidGains | None" = None
+    pid_acceleration_ff: bool = True
+    path: object = None  # a guidance.paths.Path; None = trajectory mode driven by set_acceleration_command
+    speed: float = 1.0  # v_ref along the path (m/s)
+    speed_ramp_s: float = 2.0  # v_ref ramps from 0 over this time
+    yaw: float = 0.0  # constant heading reference (rad)
+    yaw_mode: str = "constant"  # "constant" | "heading" (of the path / reference velocity)
+    initial_state: object = None  # 17-state; default: hovering at the path's start (or the origin, 1 m up)
+    state_source: str = "mocap"
+    mocap: MocapParams = field(default_factory=MocapParams)
+    mocap_filter_bandwidth: float = 4.0  # ω_c of the mocap source's complementary filter (rad/s)
+    gyro_noise: float = 0.003  # per-sample gyro noise of the mocap source (rad/s)
+    accel_noise: float = 0.03  # per-sample accelerometer noise of the mocap source (m/s²)
+    wind: WindParams = field(default_factory=WindParams)
+    reference_model_omega: float = 8.0  # ω_f of the trajectory-mode reference model (rad/s)
+    physics_hz: int = 1000
+    control_hz: int = 500
+    guidance_hz: int = 50
+    log_hz: int = 100
+    seed: int = 0
+    name: str = "quad"
+
+    def validate(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise UserError(f"controller: unknown controller {self.controller!r} (known: {', '.join(CONTROLLERS)})")
+        if self.state_source not in SOURCES:
+            raise UserError(f"state_source: unknown source {self.state_source!r} (known: {', '.join(SOURCES)})")
+        for key in ("physics_hz", "control_hz", "guidance_hz", "log_hz"):
+            value = getattr(self, key)
+            if not isinstance(value, (int, np.integer)) or value <= 0:
+                raise UserError(f"{key}: must be a positive integer, got {value!r}")
+            if self.physics_hz % value:
+                raise UserError(f"{key}: {value} Hz does not divide the physics rate of {self.physics_hz} Hz")
+        if not self.speed > 0:
+            raise UserError(f"speed: must be positive, got {self.speed}")
+        if self.speed_ramp_s < 0:
+            raise UserError(f"speed_ramp_s: must be >= 0, got {self.speed_ramp_s}")
+
+
+@dataclass
+class QuadLog:
+    """What a run recorded, one row per log period (arrays over time)."""
+
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    q: np.ndarray
+    omega: np.ndarray
+    rotors: np.ndarray
+    p_ref: np.ndarray
+    v_ref: np.ndarray
+    p_est: np.ndarray
+    v_est: np.ndarray
+    wrench: np.ndarray
+    saturated: np.ndarray
+    gamma: np.ndarray
+    wind: np.ndarray
+    lyapunov: np.ndarray
+
+    @classmethod
+    def from_rows(cls, rows: np.ndarray) -> "QuadLog":
+        return cls(t=rows[:, L_T], p=rows[:, L_P:L_P + 3], v=rows[:, L_V:L_V + 3], q=rows[:, L_Q:L_Q + 4],
+                   omega=rows[:, L_W:L_W + 3], rotors=rows[:, L_ROTOR:L_ROTOR + 4],
+                   p_ref=rows[:, L_PREF:L_PREF + 3], v_ref=rows[:, L_VREF:L_VREF + 3],
+                   p_est=rows[:, L_PEST:L_PEST + 3], v_est=rows[:, L_VEST:L_VEST + 3], wrench=rows[:, L_U:L_U + 4],
+                   saturated=rows[:, L_SAT] > 0, gamma=rows[:, L_GAMMA], wind=rows[:, L_WIND:L_WIND + 3],
+                   lyapunov=rows[:, L_LYAP])
+
+    @property
+    def tilt(self) -> np.ndarray:
+        """Angle between the body z axis and the vertical (rad)."""
+        q = self.q
+        return np.arccos(np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0))
+
+
+class QuadSim:
+    """One simulated quadrotor: plant, wind, state source, reference and controller in a compiled loop.
+
+    >>> from swarmgnc.guidance.paths import Circle
+    >>> sim = QuadSim(QuadSimConfig(path=Circle(center=(0, 0, -1.2), radius=1.5), speed=1.0))
+    >>> log = sim.run(5.0)
+    """
+
+    def __init__(self, config: QuadSimConfig):
+        config.validate()
+        self.config = c = config
+        self.params = QuadrotorParams.preset(c.preset, **c.overrides)
+        self.P = self.params.to_array()
+        self.W = c.wind.to_array()
+        self.gust = gust_state_new()
+        self.dt = 1.0 / c.physics_hz
+        self.ctrl_every = c.physics_hz // c.control_hz
+        self.log_every = c.physics_hz // c.log_hz
+        self.steps_per_period = c.physics_hz // c.guidance_hz
+        self.step = 0
+        self.stream = rng.make_stream(c.seed, f"{c.name}/sim")
+        self.f_ext = np.zeros(3)
+        self.omega_cmd = np.zeros(4)
+        self.wrench = np.zeros(4)
+        self.sat_flags = np.zeros(N_SAT_FLAGS)
+        self.scratch = np.zeros((5, STATE_SIZE))
+        self.wind_now = np.zeros(3)
+        self.spec_force = np.array([0.0, 0.0, -GRAVITY])
+        self.ref_jet = np.zeros((5, 3))
+        self.yaw_ref = np.array([c.yaw, 0.0, 0.0])
+        # reference
+        self.ref_kind = REF_PATH if c.path is not None else REF_TRAJECTORY
+        self.path_table = c.path.to_array() if c.path is not None else np.zeros(8)
+        self.settings = bs.path_settings(c.speed, c.speed_ramp_s, 0.0, c.yaw_mode, c.yaw)
+        self.a_cmd = np.zeros(3)
+        self.refm_par = np.array([c.reference_model_omega, 1.0])
+        # initial state
+        if c.initial_state is not None:
+            self.x = np.array(c.initial_state, dtype=float)
+            if self.x.shape != (STATE_SIZE,):
+                raise UserError(f"initial_state: needs {STATE_SIZE} numbers, got shape {self.x.shape}")
+        elif c.path is not None:
+            g0 = c.path.gamma_range[0]
+            self.x = hover_state(c.path.jet(g0)[0], c.yaw, self.params)
+        else:
+            self.x = hover_state((0.0, 0.0, -1.0), c.yaw, self.params)
+        self.omega_cmd[:] = self.x[13:17]
+        self.refm_state = np.zeros((4, 3))
+        self.refm_state[0] = self.x[0:3]
+        self.refm_state[1] = self.x[3:6]
+        # controller
+        gains = c.bs_gains or bs.BacksteppingGains()
+        gains = replace(gains, t_min=self.params.min_thrust, t_max=self.params.max_thrust,
+                        k_d=gains.k_d if c.bs_estimator else 0.0)
+        self.bs_gains = gains.to_array()
+        # the controller state also carries the path parameter's chain, used by either controller
+        self.bs_state = bs.init_controller_state(self.path_table if c.path is not None else None, self.x[0:3], c.yaw)
+        pg = c.pid_gains or pid.PidGains(use_acceleration_ff=c.pid_acceleration_ff)
+        self.pid_gains = pg.to_array()
+        self.pid_state = pid.pid_state_init()
+        self.ctrl_kind = CONTROLLERS[c.controller]
+        # state source
+        self.src_kind = SOURCES[c.state_source]
+        self.mocap_par = c.mocap.to_array()
+        self.mocap_buf = new_buffer(c.mocap)
+        self.src = np.zeros(SRC_SIZE)
+        self.src_par = np.array([c.mocap_filter_bandwidth, c.gyro_noise, c.accel_noise])
+        if self.src_kind == SRC_ESTIMATED:
+            raise UserError("state_source: 'estimated' is not available for the quadrotor yet")
+        self._rows = np.zeros((0, LOG_COLS))
+        self._log_row = 0
+
+    @property
+    def time(self) -> float:
+        return self.step * self.dt
+
+    def set_acceleration_command(self, a_cmd) -> None:
+        """Trajectory mode: the acceleration command (NED, m/s²) held until the next call."""
+        self.a_cmd[:] = a_cmd
+
+    def _ensure_log(self, n_steps: int) -> None:
+        need = self._log_row + n_steps // self.log_every + 1
+        if need > self._rows.shape[0]:
+            grown = np.zeros((max(need, 2 * self._rows.shape[0]), LOG_COLS))
+            grown[: self._log_row] = self._rows[: self._log_row]
+            self._rows = grown
+
+    def advance(self, n_steps: int | None = None) -> None:
+        """Advance by ``n_steps`` physics steps (default: one guidance period)."""
+        n = self.steps_per_period if n_steps is None else int(n_steps)
+        self._ensure_log(n)
+        self._log_row = quad_advance(
+            n, self.step, self.dt, self.ctrl_every, self.log_every,
+            self.x, self.P, self.W, self.gust, self.f_ext, self.omega_cmd, self.wrench, self.sat_flags,
+            self.scratch, self.wind_now, self.spec_force,
+            self.src_kind, self.mocap_par, self.mocap_buf, self.stream, self.src, self.src_par,
+            self.ctrl_kind, self.bs_gains, self.bs_state, self.pid_gains, self.pid_state,
+            self.ref_kind, self.path_table, self.settings, self.refm_state, self.a_cmd,
+            self.refm_par, self.yaw_ref, self.ref_jet, self._rows, self._log_row)
+        self.step += n
+
+    def run(self, duration: float, progress: bool = False) -> QuadLog:
+        """Advance for ``duration`` seconds (in guidance periods) and return the whole log so far."""
+        if not duration > 0:
+            raise UserError(f"duration: must be positive, got {duration}")
+        total = int(round(duration / self.dt))
+        chunk = self.steps_per_period * 50  # one second of guidance periods per compiled call
+        done = 0
+        while done < total:
+            n = min(chunk, total - done)
+            self.advance(n)
+            done += n
+        return self.log
+
+    @property
+    def log(self) -> QuadLog:
+        return QuadLog.from_rows(self._rows[: self._log_row].copy())
