@@ -531,16 +531,31 @@ class PotentialFieldGuidance:
 
     # -- neighbours ------------------------------------------------------------------------------
 
-    def _search_reach(self, speeds, obstacle_speed_max):
-        """Largest centre distance at which any repulsion (Ge–Cui, emergency or barrier) can act."""
-        prm = self.prm
-        v_rel = (speeds.max() if len(speeds) else 0.0) + max(speeds.max() if len(speeds) else 0.0,
-                                                             obstacle_speed_max)
-        stopping = v_rel ** 2 / (2.0 * prm[:, P_A_MAX].min())
-        return float(np.max(np.maximum(prm[:, P_RHO_0], prm[:, P_RHO_STATIC])) + stopping)
+    def _reach(self, speeds):
+        """Per-body search radius in clearance [m]: beyond it no repulsion (Ge–Cui, emergency or
+        barrier) can act on a pair in which this body is the faster one.
 
-    def _robot_pairs(self, p, reach):
-        """Unordered robot pairs (i < j) within reach + both radii, in the drone-scaled metric."""
+        A repulsion needs ρ_s < ρ_0 + v_RO²/(2 a_max), and v_RO ≤ ‖v_i‖ + ‖v_j‖ ≤ 2 max(‖v_i‖, ‖v_j‖),
+        so querying around every body with its own speed finds every pair at least once.
+        """
+        prm = self.prm
+        base = float(np.max(np.maximum(prm[:, P_RHO_0], prm[:, P_RHO_STATIC])))
+        return base + (2.0 * speeds) ** 2 / (2.0 * float(prm[:, P_A_MAX].min()))
+
+    @staticmethod
+    def _ball_pairs(tree_from, points, radii, tree_to_size):
+        """(query index, tree index) pairs with the tree point within each query point's radius."""
+        if len(points) == 0 or tree_to_size == 0:
+            return np.zeros((0, 2), dtype=int)
+        hits = tree_from.query_ball_point(points, radii)
+        counts = np.fromiter((len(h) for h in hits), dtype=int, count=len(hits))
+        if counts.sum() == 0:
+            return np.zeros((0, 2), dtype=int)
+        return np.column_stack([np.repeat(np.arange(len(points)), counts),
+                                np.concatenate([np.asarray(h, dtype=int) for h in hits if h])])
+
+    def _robot_pairs(self, p, speeds):
+        """Unordered robot pairs (i < j) that may interact, in the drone-scaled metric."""
         n = self.n
         if n < 2:
             return np.zeros((0, 2), dtype=int)
@@ -549,10 +564,14 @@ class PotentialFieldGuidance:
             return np.column_stack([i, j])
         # build the tree with the smallest vertical scale: a superset of every pair's own metric
         s_min = float(self.prm[~self.is_ugv, P_Z_SCALE].min()) if np.any(~self.is_ugv) else 1.0
-        tree = cKDTree(p * (1.0, 1.0, s_min))
-        return tree.query_pairs(reach + 2.0 * float(self.radii.max()), output_type="ndarray").reshape(-1, 2)
+        scaled = p * (1.0, 1.0, s_min)
+        tree = cKDTree(scaled)
+        found = self._ball_pairs(tree, scaled, self._reach(speeds) + 2.0 * float(self.radii.max()), n)
+        lo, hi = np.minimum(found[:, 0], found[:, 1]), np.maximum(found[:, 0], found[:, 1])
+        keys = np.unique(lo[lo != hi] * n + hi[lo != hi])
+        return np.column_stack([keys // n, keys % n])
 
-    def _obstacle_pairs(self, p, obstacles: Obstacles, reach):
+    def _obstacle_pairs(self, p, speeds, obstacles: Obstacles):
         """(robot, obstacle) index pairs whose horizontal distance may be within reach."""
         m = len(obstacles.radii)
         if m == 0 or self.n == 0:
@@ -560,11 +579,15 @@ class PotentialFieldGuidance:
         if self.neighbour_search == "brute":
             i, j = np.meshgrid(np.arange(self.n), np.arange(m), indexing="ij")
             return np.column_stack([i.ravel(), j.ravel()])
-        # horizontal distance never exceeds the 3-D distance to the segment, so a 2-D tree is a superset
-        r = reach + float(self.radii.max()) + float(obstacles.radii.max())
-        coo = cKDTree(p[:, :2]).sparse_distance_matrix(cKDTree(obstacles.positions[:, :2]), r,
-                                                       output_type="ndarray")
-        return np.column_stack([coo["i"], coo["j"]]).astype(int)
+        # horizontal distance never exceeds the 3-D distance to the segment, so 2-D trees are a superset
+        pad = float(self.radii.max()) + float(obstacles.radii.max())
+        robots_xy, obstacles_xy = p[:, :2], obstacles.positions[:, :2]
+        obs_speeds = np.linalg.norm(obstacles.velocities, axis=1)
+        from_robots = self._ball_pairs(cKDTree(obstacles_xy), robots_xy, self._reach(speeds) + pad, m)
+        from_obstacles = self._ball_pairs(cKDTree(robots_xy), obstacles_xy, self._reach(obs_speeds) + pad, self.n)
+        keys = np.unique(np.concatenate([from_robots[:, 0] * m + from_robots[:, 1],
+                                         from_obstacles[:, 1] * m + from_obstacles[:, 0]]))
+        return np.column_stack([keys // m, keys % m])
 
     # -- one step --------------------------------------------------------------------------------
 
@@ -673,15 +696,11 @@ class PotentialFieldGuidance:
         """Sum of the repulsions on each robot, and the per-robot flags."""
         n = self.n
         speeds = np.linalg.norm(v, axis=1)
-        obs_speed = float(np.max(np.linalg.norm(obstacles.velocities, axis=1))) if len(obstacles.radii) else 0.0
-        for poly in obstacles.polygons:
-            obs_speed = max(obs_speed, float(np.linalg.norm(poly.velocity)))
-        reach = self._search_reach(speeds, obs_speed) if n else 0.0
 
         rows, d_list, ev_list, rsum_list, horiz_list, scale_list = [], [], [], [], [], []
 
         # robots against robots: both directions of every pair
-        pairs = self._robot_pairs(p, reach)
+        pairs = self._robot_pairs(p, speeds)
         if len(pairs) and len(self._excluded_keys):
             lo, hi = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
             pairs = pairs[~np.isin(lo * n + hi, self._excluded_keys)]
@@ -697,7 +716,7 @@ class PotentialFieldGuidance:
             scale_list.append(np.where(both_drones, self.prm[i, P_Z_SCALE], 1.0))
 
         # round obstacles: closest point on each vertical segment
-        op = self._obstacle_pairs(p, obstacles, reach)
+        op = self._obstacle_pairs(p, speeds, obstacles)
         if len(op):
             i, j = op[:, 0], op[:, 1]
             centre = obstacles.positions[j]
@@ -719,6 +738,9 @@ class PotentialFieldGuidance:
             for poly in obstacles.polygons:
                 centre, radius = poly.bounding_circle()
                 if tree is not None:
+                    # the fastest robot and the prism's own speed bound the closing speed of every robot
+                    top = max(float(speeds.max()), float(np.linalg.norm(poly.velocity)))
+                    reach = float(self._reach(np.array([top]))[0])
                     idx = np.asarray(tree.query_ball_point(centre, radius + reach + float(self.radii.max())),
                                      dtype=int)
                 else:
