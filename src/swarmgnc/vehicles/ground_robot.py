@@ -150,11 +150,12 @@ class GroundRobotParams:
 def indoor_diffdrive(**overrides) -> GroundRobotParams:
     """A small indoor differential-drive robot able to reach 4 m/s (the paper's indoor robot).
 
-    r = 5 cm, d = 30 cm (MATH_SPEC §2 placeholders). 120 rad/s wheels allow 4 m/s while turning at
-    8 rad/s on a 0.5 m corner (outer wheel (4 + 8·0.15)/0.05 = 104 rad/s).
+    r = 5 cm, d = 30 cm, τ_w = 0.05 s (MATH_SPEC §2 placeholders). 120 rad/s wheels allow 4 m/s while
+    turning at 8 rad/s on a 0.5 m corner (outer wheel (4 + 8·0.15)/0.05 = 104 rad/s) with a margin up to
+    ω_max = 12 rad/s; 20 m/s² per wheel lets the yaw rate change by 8 rad/s in about 0.06 s.
     """
     base = GroundRobotParams(kind="diffdrive", wheel_radius_m=0.05, track_m=0.30, v_max_mps=5.0,
-                             omega_max_radps=10.0, wheel_speed_max_radps=120.0, accel_max_mps2=10.0,
+                             omega_max_radps=12.0, wheel_speed_max_radps=120.0, accel_max_mps2=20.0,
                              wheel_lag_s=0.05, radius_m=0.2, name="indoor_diffdrive")
     return replace(base, **overrides)
 

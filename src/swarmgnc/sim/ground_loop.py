@@ -1,0 +1,327 @@
+"""The ground robot's fast loop: plant, state source, controller and log in one compiled function that
+advances a robot by one guidance period (DESIGN "The two loops").
+
+Per physics step k (t = k dt): the motion-capture sensor takes a sample when one is due; at a controller
+tick the state source gives the pose (``truth``, or the latest delayed noisy ``mocap`` sample with a yaw
+rate from differenced mocap headings, low-passed), the controller (``bs``, ``kanayama`` or ``pid``)
+computes (v_c, ω_c) against the reference of that tick, a log row is written at the log ticks (a
+multiple of the controller period, so the reference in the log is the exact one at that time); then the
+plant advances by dt with the held command.
+
+``GroundRobotSim`` wraps it: ``.run(duration) -> dict of arrays``. Same seed ⇒ identical numbers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from swarmgnc.control import ugv_backstepping, ugv_kanayama, ugv_pid
+from swarmgnc.control.ugv_backstepping import BacksteppingUGVParams, backstepping_control
+from swarmgnc.control.ugv_kanayama import (
+    MEAS_PSI,
+    MEAS_SIZE,
+    MEAS_W,
+    MEAS_X,
+    MEAS_Y,
+    MEM_SIZE,
+    OUT_LYAP,
+    OUT_MODE,
+    OUT_SIZE,
+    OUT_V,
+    OUT_W,
+    REF_SIZE,
+    KanayamaParams,
+    kanayama_control,
+)
+from swarmgnc.control.ugv_pid import PIDUGVParams, pid_control
+from swarmgnc.core import rng
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import euler_zyx_to_quat, quat_to_euler_zyx, wrap_angle
+from swarmgnc.guidance import ground_reference
+from swarmgnc.sensors.mocap import MocapParams, mocap_read, mocap_update, new_buffer
+from swarmgnc.vehicles.ground_robot import (
+    S_PSI,
+    S_V,
+    S_W,
+    S_X,
+    S_Y,
+    GroundRobotParams,
+    ground_robot_step,
+    initial_state,
+)
+
+assert ground_reference.REF_SIZE == REF_SIZE  # the guidance and control layers agree on the columns
+
+CTRL_BS = 0
+CTRL_KANAYAMA = 1
+CTRL_PID = 2
+CONTROLLERS = {
+    ugv_backstepping.NAME: (CTRL_BS, BacksteppingUGVParams),
+    ugv_kanayama.NAME: (CTRL_KANAYAMA, KanayamaParams),
+    ugv_pid.NAME: (CTRL_PID, PIDUGVParams),
+}
+
+SOURCE_TRUTH = 0
+SOURCE_MOCAP = 1
+SOURCES = {"truth": SOURCE_TRUTH, "mocap": SOURCE_MOCAP}
+
+# log columns
+L_T = 0
+L_X = 1
+L_Y = 2
+L_PSI = 3
+L_VX = 4
+L_VY = 5
+L_V = 6
+L_W = 7
+L_XD = 8
+L_YD = 9
+L_PSID = 10
+L_VD = 11
+L_WD = 12
+L_VC = 13
+L_WC = 14
+L_MODE = 15
+L_LYAP = 16
+L_XE = 17
+L_YE = 18
+L_PSIE = 19
+L_WE = 20
+L_NCOL = 21
+LOG_NAMES = ("t", "x", "y", "psi", "vx", "vy", "v", "omega", "x_d", "y_d", "psi_d", "v_d", "omega_d",
+             "v_cmd", "omega_cmd", "mode", "lyapunov", "x_est", "y_est", "psi_est", "omega_est")
+
+# estimator memory (mocap source)
+E_HAVE = 0
+E_PSI = 1
+E_T = 2
+E_W = 3
+E_QW = 4  # last quaternion seen (to detect a new sample), 4 values
+E_SIZE = 8
+
+_YAW_RATE_CUTOFF_HZ = 15.0  # low-pass on the differenced mocap heading
+
+
+@njit
+def _run_controller(kind, meas, ref, gains, mem, dt, out):
+    if kind == CTRL_BS:
+        backstepping_control(meas, ref, gains, mem, dt, out)
+    elif kind == CTRL_KANAYAMA:
+        kanayama_control(meas, ref, gains, mem, dt, out)
+    else:
+        pid_control(meas, ref, gains, mem, dt, out)
+
+
+@njit
+def _mocap_estimate(t, state, mocap_params, mocap_buf, est, meas, p3, q4):
+    """Pose from the latest delayed mocap sample; yaw rate from successive samples. False before any."""
+    if not mocap_read(t, mocap_params, mocap_buf, p3, q4):
+        return False
+    new = est[E_HAVE] == 0.0
+    for i in range(4):
+        if q4[i] != est[E_QW + i]:
+            new = True
+    if new:
+        psi = quat_to_euler_zyx(q4)[2]
+        if est[E_HAVE] != 0.0 and t > est[E_T]:
+            rate = wrap_angle(psi - est[E_PSI]) / (t - est[E_T])
+            alpha = 1.0 - math.exp(-2.0 * math.pi * _YAW_RATE_CUTOFF_HZ * (t - est[E_T]))
+            est[E_W] += alpha * (rate - est[E_W])
+        est[E_HAVE] = 1.0
+        est[E_PSI] = psi
+        est[E_T] = t
+        for i in range(4):
+            est[E_QW + i] = q4[i]
+    meas[MEAS_X] = p3[0]
+    meas[MEAS_Y] = p3[1]
+    meas[MEAS_PSI] = est[E_PSI]
+    meas[MEAS_W] = est[E_W]
+    return True
+
+
+@njit
+def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gains, mem, ctrl_div, refs,
+                      source, mocap_params, mocap_buf, mocap_stream, est, cmd, log_div, log, n_log):
+    """Advance one robot by n_steps physics steps of dt (s) from step index k0.
+
+    ``refs`` holds one reference row per controller tick in [k0, k0 + n_steps) (ticks at k % ctrl_div
+    == 0, in order); ``cmd`` (OUT_SIZE,) carries the held command across calls; log rows are written
+    from ``n_log`` at the log ticks (log_div a multiple of ctrl_div). Returns the new log count.
+    """
+    meas = np.zeros(MEAS_SIZE)
+    p3 = np.zeros(3)
+    q4 = np.zeros(4)
+    sat = np.zeros(2)
+    dt_ctrl = dt * ctrl_div
+    j = 0
+    for i in range(n_steps):
+        k = k0 + i
+        t = k * dt
+        if source == SOURCE_MOCAP:
+            p3[0] = state[S_X]
+            p3[1] = state[S_Y]
+            p3[2] = 0.0
+            mocap_update(t, p3, euler_zyx_to_quat(0.0, 0.0, state[S_PSI]), mocap_params, mocap_buf, mocap_stream)
+        if k % ctrl_div == 0:
+            ref = refs[j]
+            j += 1
+            have = True
+            if source == SOURCE_MOCAP:
+                have = _mocap_estimate(t, state, mocap_params, mocap_buf, est, meas, p3, q4)
+            else:
+                meas[MEAS_X] = state[S_X]
+                meas[MEAS_Y] = state[S_Y]
+                meas[MEAS_PSI] = state[S_PSI]
+                meas[MEAS_W] = state[S_W]
+            if have:
+                _run_controller(ctrl_kind, meas, ref, gains, mem, dt_ctrl, cmd)
+            else:  # no pose yet: stand still
+                cmd[OUT_V] = 0.0
+                cmd[OUT_W] = 0.0
+                cmd[OUT_MODE] = -1.0
+                cmd[OUT_LYAP] = np.nan
+            if k % log_div == 0 and n_log < log.shape[0]:
+                row = log[n_log]
+                row[L_T] = t
+                row[L_X] = state[S_X]
+                row[L_Y] = state[S_Y]
+                row[L_PSI] = state[S_PSI]
+                row[L_VX] = state[S_V] * math.cos(state[S_PSI])
+                row[L_VY] = state[S_V] * math.sin(state[S_PSI])
+                row[L_V] = state[S_V]
+                row[L_W] = state[S_W]
+                for c in range(REF_SIZE):
+                    row[L_XD + c] = ref[c]
+                row[L_VC] = cmd[OUT_V]
+                row[L_WC] = cmd[OUT_W]
+                row[L_MODE] = cmd[OUT_MODE]
+                row[L_LYAP] = cmd[OUT_LYAP]
+                row[L_XE] = meas[MEAS_X]
+                row[L_YE] = meas[MEAS_Y]
+                row[L_PSIE] = meas[MEAS_PSI]
+                row[L_WE] = meas[MEAS_W]
+                n_log += 1
+        ground_robot_step(state, cmd[OUT_V], cmd[OUT_W], plant, dt, slip_stream, sat)
+    return n_log
+
+
+def make_controller_params(name: str, robot: GroundRobotParams, **overrides):
+    """Default gains of controller ``name`` (bs, kanayama, pid) with the robot's v_max and ω_max."""
+    if name not in CONTROLLERS:
+        raise UserError(f"controller: unknown controller {name!r}; known: {sorted(CONTROLLERS)}")
+    cls = CONTROLLERS[name][1]
+    fields = {"v_max_mps": robot.v_max_mps, "omega_max_radps": robot.omega_max_radps}
+    if name == ugv_backstepping.NAME and robot.kind == "car":
+        fields["turn_in_place"] = False  # a car cannot turn in place
+    fields.update(overrides)
+    return cls(**fields)
+
+
+def _controller_name(params) -> str:
+    for name, (_, cls) in CONTROLLERS.items():
+        if isinstance(params, cls):
+            return name
+    raise UserError(f"controller: expected one of {sorted(CONTROLLERS)} or its params, got {type(params).__name__}")
+
+
+class GroundRobotSim:
+    """One ground robot following a reference with its compiled fast loop.
+
+    ``robot``: ``GroundRobotParams`` (see ``vehicles.ground_robot`` presets); ``controller``: a name
+    (``bs``, ``kanayama``, ``pid``) or a params object of one; ``reference``: any object with
+    ``sample(t) -> (N, 5)`` rows [x_d, y_d, ψ_d, v_d, ω_d] (e.g. ``guidance.ground_reference.GroundReference``);
+    ``pose0``: initial (x, y, ψ) (m, m, rad), default the reference's pose at t = 0; rates in Hz (the
+    controller and log rates must divide the physics rate, the log rate the controller rate);
+    ``state_source``: ``truth`` or ``mocap``.
+    """
+
+    def __init__(self, robot: GroundRobotParams, controller="bs", reference=None, pose0=None, *,
+                 physics_hz: float = 1000.0, control_hz: float = 100.0, guidance_hz: float = 50.0,
+                 log_hz: float = 100.0, state_source: str = "truth", mocap: MocapParams | None = None,
+                 seed: int = 0, name: str = "ugv0"):
+        if reference is None or not hasattr(reference, "sample"):
+            raise UserError("reference: expected an object with sample(t) -> (N, 5) rows (x, y, psi, v, omega)")
+        if state_source not in SOURCES:
+            raise UserError(f"state_source: must be one of {sorted(SOURCES)}, got {state_source!r}")
+        self.ctrl_div = self._divisor(physics_hz, control_hz, "control_hz")
+        self.guidance_div = self._divisor(physics_hz, guidance_hz, "guidance_hz")
+        self.log_div = self._divisor(physics_hz, log_hz, "log_hz")
+        if self.log_div % self.ctrl_div:
+            raise UserError(f"log_hz: must divide control_hz ({control_hz} Hz), got {log_hz}")
+        self.dt = 1.0 / physics_hz
+        self.robot = robot
+        self.controller_params = (make_controller_params(controller, robot) if isinstance(controller, str)
+                                  else controller)
+        self.controller_name = _controller_name(self.controller_params)
+        self.ctrl_kind = CONTROLLERS[self.controller_name][0]
+        self.reference = reference
+        self.state_source = state_source
+        self.mocap = mocap or MocapParams()
+        self.seed = int(seed)
+        self.name = name
+        if pose0 is None:
+            r0 = np.asarray(reference.sample(np.array([0.0])))[0]
+            pose0 = (r0[0], r0[1], r0[2])
+        self.pose0 = tuple(float(v) for v in pose0)
+        self.reset()
+
+    @staticmethod
+    def _divisor(physics_hz, rate, name) -> int:
+        if not (rate > 0 and math.isfinite(rate)):
+            raise UserError(f"{name}: must be a positive number of Hz, got {rate}")
+        div = physics_hz / rate
+        if abs(div - round(div)) > 1e-9 or round(div) < 1:
+            raise UserError(f"{name}: {rate} Hz must divide the physics rate {physics_hz} Hz")
+        return int(round(div))
+
+    def reset(self) -> None:
+        """Back to t = 0: initial pose, zero controller memory, fresh seeded streams."""
+        self.state = initial_state(*self.pose0)
+        self.plant = self.robot.to_array()
+        self.gains = self.controller_params.to_array()
+        self.mem = np.zeros(MEM_SIZE)
+        self.cmd = np.zeros(OUT_SIZE)
+        self.est = np.zeros(E_SIZE)
+        self.mocap_params = self.mocap.to_array()
+        self.mocap_buf = new_buffer(self.mocap)
+        self.slip_stream = rng.make_stream(self.seed, f"{self.name}/slip")
+        self.mocap_stream = rng.make_stream(self.seed, f"{self.name}/mocap")
+        self.step_index = 0
+
+    @property
+    def time(self) -> float:
+        return self.step_index * self.dt
+
+    def run(self, duration: float) -> dict:
+        """Simulate ``duration`` seconds from the current time; returns the log as a dict of 1-D arrays."""
+        n_total = int(round(duration / self.dt))
+        if n_total <= 0:
+            raise UserError(f"duration: must be at least one physics step ({self.dt} s), got {duration}")
+        k0 = self.step_index
+        ticks = np.arange(k0, k0 + n_total)
+        ctrl_ticks = ticks[ticks % self.ctrl_div == 0]
+        refs = np.ascontiguousarray(self.reference.sample(ctrl_ticks * self.dt), dtype=float)
+        if refs.shape != (ctrl_ticks.size, REF_SIZE) or not np.all(np.isfinite(refs)):
+            raise UserError("reference: sample(t) must return finite (N, 5) rows")
+        log = np.full((int(np.count_nonzero(ticks % self.log_div == 0)), L_NCOL), np.nan)
+        n_log = 0
+        j = 0
+        k = k0
+        end = k0 + n_total
+        while k < end:
+            n = min(self.guidance_div - (k % self.guidance_div), end - k)
+            c = self.ctrl_div
+            n_ctrl = (k + n + c - 1) // c - (k + c - 1) // c  # controller ticks in [k, k + n)
+            n_log = ground_run_period(k, n, self.dt, self.state, self.plant, self.slip_stream, self.ctrl_kind,
+                                      self.gains, self.mem, self.ctrl_div, refs[j:j + n_ctrl],
+                                      SOURCES[self.state_source], self.mocap_params, self.mocap_buf,
+                                      self.mocap_stream, self.est, self.cmd, self.log_div, log, n_log)
+            j += n_ctrl
+            k += n
+        self.step_index = end
+        out = {name: log[:n_log, i].copy() for i, name in enumerate(LOG_NAMES)}
+        out["mode"] = out["mode"].astype(int)
+        return out
