@@ -1,0 +1,804 @@
+"""Quadrotor backstepping path-following controller (MATH_SPEC §3).
+
+The law is the one derived in swarmgnc's MATH_SPEC §3 [D]: it has the structure printed in the Drones
+2022 paper (errors e1..e4, smooth saturation σ(e1), thrust T = T_d r3ᵀr3d, torque τ = J ω̇_c + ω × Jω,
+yaw and timing law), and a strict Lyapunov function (§3.7); it is not claimed to be the exact law of
+Cabecinhas et al. (TCST 2015). Frames: world NED, body FRD, R body→world, ω body rates (rad/s), SI.
+
+Compiled kernels (numba, float64 arrays; all work with NUMBA_DISABLE_JIT=1)::
+
+    bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out)
+        One evaluation of §3.3 steps 1–21 for the state p, v (NED, m, m/s), R (3, 3), omega (3,),
+        the reference jet ref (5, 3) = p_d..p⁗_d in time, the yaw jet yaw (3,) = ψ_d, ψ̇_d, ψ̈_d,
+        the disturbance-force estimate dhat (3,) N. Writes ``out`` (O_SIZE,), see the O_* indices:
+        wrench [T, τx, τy, τz] in out[O_T:O_T+4], e1, e2, σ, σ̇, the Lyapunov value V (§3.7, without
+        the unknown ‖d̃‖² term), the projected estimator rate d̂̇, and the jets used by the tests.
+        τ̂_gyro (rotor gyroscopic torque) is not compensated (taken as 0).
+
+    bs_step_path(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, state, ref, out)
+        Full per-control-step work in path-following mode: timing law and γ chain (§3.6), Faà di
+        Bruno reference jet (§3.2) into ``ref`` (5, 3), yaw reference, ``bs_control``, then advance the
+        γ chain and the disturbance estimate by ``dt`` (s). ``x`` is the estimated state (≥ 13):
+        p[0:3], v[3:6], q[6:10] (Hamilton, scalar first, body→world), ω[10:13]; the 17-element plant
+        layout works as is. ``t`` (s) is the time (for the v_ref ramp), ``table`` a path table
+        (swarmgnc.guidance.paths), ``settings`` (S_SIZE,) from ``path_settings`` (v_ref, ramp, yaw mode),
+        ``yaw_in`` (3,) the yaw jet used in YAW_GIVEN mode, ``state`` (CS_SIZE,) the controller state
+        (γ chain, d̂, held heading) updated in place. Wrench and diagnostics in ``out``.
+
+    bs_step_traj(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, out)
+        Trajectory-tracking mode (γ ≡ t): ``ref`` (5, 3) is given (e.g. by the reference model,
+        swarmgnc.guidance.reference_model). Yaw from ``settings``: constant, heading of ṗ_d (held when
+        the horizontal reference speed is below 0.05 m/s), or ``yaw_in``. Updates d̂ in ``state``.
+
+Helpers: ``sigma_jet``, ``normalize_jet``, ``desired_frame_jet`` (§3.4), ``disturbance_rate`` and
+``disturbance_update`` (§3.5), ``path_reference`` and ``gamma_chain_advance`` (§3.6),
+``lyapunov_value`` (§3.7).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import cross, quat_to_rot, rot_to_euler_zyx
+from swarmgnc.guidance.paths import PT_CLOSED, PT_G0, PT_G1, path_closest_gamma, path_jet
+
+GRAVITY = 9.80665
+
+# ---- gains array (BacksteppingGains.to_array) -------------------------------------------------
+G_K1 = 0
+G_K2 = 1
+G_PMAX = 2
+G_LSIG = 3
+G_K3 = 4
+G_K4 = 5
+G_L1 = 6
+G_L2 = 7
+G_KD = 8
+G_DMAX = 9  # N; a negative value means 0.5 m g (resolved in the kernel, which knows the mass)
+G_WGAM = 10
+G_ZGAM = 11
+G_KGAM = 12
+G_SGAM = 13
+G_WAT = 14
+G_NMIN = 15
+G_TMIN = 16
+G_TMAX = 17
+G_SIZE = 18
+
+# ---- settings array (path_settings) ------------------------------------------------------------
+S_VREF = 0  # m/s along the path
+S_RAMP = 1  # s, smoothstep ramp of v_ref from 0 (0 = no ramp)
+S_T0 = 2  # s, time at which the ramp starts
+S_YAW_MODE = 3  # YAW_CONSTANT, YAW_HEADING or YAW_GIVEN
+S_YAW = 4  # rad, the constant yaw of YAW_CONSTANT
+S_SIZE = 5
+
+YAW_CONSTANT = 0
+YAW_HEADING = 1
+YAW_GIVEN = 2
+YAW_MODES = {"constant": YAW_CONSTANT, "heading": YAW_HEADING, "given": YAW_GIVEN}
+
+# ---- controller state (updated in place) ---------------------------------------------------------
+CS_GAMMA = 0  # γ, γ̇, γ̈, γ⃛ at CS_GAMMA .. CS_GAMMA + 3
+CS_DHAT = 4  # d̂ (3,), N
+CS_PSI_HOLD = 7  # last valid heading (rad), used when the heading is undefined
+CS_SIZE = 8
+
+# ---- out array (bs_control and the step kernels) -------------------------------------------------
+O_T = 0  # thrust T (N); O_T:O_T+4 is the wrench [T, τx, τy, τz]
+O_TAU = 1  # τ (3,), N·m, body FRD
+O_E1 = 4
+O_E2 = 7
+O_SIG = 10
+O_SIGDOT = 13
+O_V = 16  # Lyapunov value of §3.7 without the ‖d̃‖² term
+O_DHATDOT = 19  # projected d̂̇ (3,), N/s
+O_TD = 22  # T_d (N)
+O_TDOT = 23  # Ṫ (N/s), derivative of the unclipped T
+O_TD_DOT = 24  # Ṫ_d (N/s)
+O_TVEC = 25  # t_d (3,), m/s²
+O_TVEC_DOT = 28  # ṫ_d (3,)
+O_TVEC_DDOT = 31  # ẗ_d (3,)
+O_R3D = 34
+O_OMEGA_D = 37
+O_OMEGA_D_DOT = 40
+O_OMEGA_DOT_C = 43
+O_E4 = 46
+O_Z_PSI = 49
+O_Z2 = 50
+O_GAMMA = 51  # γ, γ̇ at the start of the step (path mode)
+O_GAMMA_DOT = 52
+O_U_GAMMA = 53
+O_PSI_D = 54  # yaw jet used (3,)
+O_FLAGS = 57  # guard bitmask: FLAG_NMIN | FLAG_TCLIP | FLAG_TILT
+O_SIZE = 58
+
+FLAG_NMIN = 1  # ‖t_d‖ < n_min, t_d rescaled
+FLAG_TCLIP = 2  # T clipped to [T_min, T_max]
+FLAG_TILT = 4  # r3ᵀ r3d ≤ 0, T set to T_min
+
+HEADING_MIN_SPEED = 0.05  # m/s (or m per unit γ): below it the heading is held
+
+
+@dataclass(frozen=True)
+class BacksteppingGains:
+    """Gains of the backstepping controller, timing law and estimator (MATH_SPEC §3.5–3.8).
+
+    Translation k1 (1/s), k2 (-, > 1/4), saturation P_max and ℓσ (m); tilt k3, k4 (1/s); yaw l1, l2 (1/s);
+    disturbance estimator k_d (N/(m·s), 0 disables) with bound d_max (N, None = 0.5 m g); timing law
+    ω_γ (rad/s), ζ_γ, k_γ (1/s), s_γ (units of γ̇), w_at ∈ {0, 1}; thrust-direction guard n_min (m/s²)
+    and thrust limits T_min, T_max (N).
+    """
+
+    k1: float = 2.0
+    k2: float = 1.5
+    p_max: float = 1.0
+    l_sigma: float = 1.0
+    k3: float = 10.0
+    k4: float = 10.0
+    l1: float = 3.0
+    l2: float = 6.0
+    k_d: float = 1.0
+    d_max: float | None = None
+    omega_gamma: float = 8.0
+    zeta_gamma: float = 1.0
+    k_gamma: float = 1.0
+    s_gamma: float = 2.0
+    w_at: float = 0.0
+    n_min: float = 0.2 * GRAVITY
+    t_min: float = 0.0
+    t_max: float = math.inf
+
+    def __post_init__(self):
+        positive = ("k1", "p_max", "l_sigma", "k3", "k4", "l1", "l2", "omega_gamma", "zeta_gamma",
+                    "k_gamma", "s_gamma", "n_min")
+        for name in positive:
+            val = getattr(self, name)
+            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0.0):
+                raise UserError(f"{name}: must be a positive finite number")
+        if not (math.isfinite(self.k2) and self.k2 > 0.25):
+            raise UserError("k2: must be greater than 1/4 (Lyapunov condition, MATH_SPEC §3.7)")
+        if not (math.isfinite(self.k_d) and self.k_d >= 0.0):
+            raise UserError("k_d: must be >= 0 (0 disables the disturbance estimator)")
+        if self.d_max is not None and not (math.isfinite(self.d_max) and self.d_max > 0.0):
+            raise UserError("d_max: must be a positive number of newtons (or None for 0.5 m g)")
+        if self.w_at not in (0, 1, 0.0, 1.0):
+            raise UserError("w_at: must be 0 (speed profile) or 1 (along-track term of the paper)")
+        if not (math.isfinite(self.t_min) and self.t_min >= 0.0):
+            raise UserError("t_min: must be >= 0 N")
+        if not (self.t_max > self.t_min):
+            raise UserError("t_max: must be greater than t_min")
+
+    def to_array(self) -> np.ndarray:
+        a = np.empty(G_SIZE)
+        a[G_K1] = self.k1
+        a[G_K2] = self.k2
+        a[G_PMAX] = self.p_max
+        a[G_LSIG] = self.l_sigma
+        a[G_K3] = self.k3
+        a[G_K4] = self.k4
+        a[G_L1] = self.l1
+        a[G_L2] = self.l2
+        a[G_KD] = self.k_d
+        a[G_DMAX] = -1.0 if self.d_max is None else self.d_max
+        a[G_WGAM] = self.omega_gamma
+        a[G_ZGAM] = self.zeta_gamma
+        a[G_KGAM] = self.k_gamma
+        a[G_SGAM] = self.s_gamma
+        a[G_WAT] = self.w_at
+        a[G_NMIN] = self.n_min
+        a[G_TMIN] = self.t_min
+        a[G_TMAX] = self.t_max
+        return a
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def path_settings(v_ref: float = 1.0, ramp_time: float = 0.0, t0: float = 0.0, yaw_mode: str = "constant",
+                  yaw: float = 0.0) -> np.ndarray:
+    """Pack the path-following settings: v_ref (m/s), v_ref ramp time (s, smoothstep from 0 starting at
+    ``t0``), yaw mode ("constant" at ``yaw`` rad, "heading" of the path tangent / reference velocity,
+    or "given" by the caller's yaw jet)."""
+    if not math.isfinite(v_ref):
+        raise UserError("v_ref: must be finite (m/s)")
+    if not (math.isfinite(ramp_time) and ramp_time >= 0.0):
+        raise UserError("ramp_time: must be >= 0 s")
+    if yaw_mode not in YAW_MODES:
+        raise UserError(f"yaw_mode: must be one of {sorted(YAW_MODES)}")
+    if not (math.isfinite(yaw) and math.isfinite(t0)):
+        raise UserError("yaw: must be finite (rad)")
+    s = np.zeros(S_SIZE)
+    s[S_VREF] = v_ref
+    s[S_RAMP] = ramp_time
+    s[S_T0] = t0
+    s[S_YAW_MODE] = YAW_MODES[yaw_mode]
+    s[S_YAW] = yaw
+    return s
+
+
+# ================================================================================================
+# §3.4 jets
+
+
+@njit
+def sigma_jet(x0, x1, x2, x3, p_max, ell, out):
+    """σ(x) = P_max a/sqrt(1 + ‖a‖²), a = x/ℓσ, and its time derivatives to 3rd order.
+
+    ``x0..x3`` are e1 and its time derivatives (3,); ``out`` (4, 3) gets σ, σ̇, σ̈, σ⃛. Derivatives of
+    unknown higher orders may be passed as zeros: row r depends only on x0..xr.
+    """
+    a0 = x0 / ell
+    a1 = x1 / ell
+    a2 = x2 / ell
+    a3 = x3 / ell
+    s = 1.0 / np.sqrt(1.0 + np.dot(a0, a0))
+    u = np.dot(a0, a1)
+    ud = np.dot(a1, a1) + np.dot(a0, a2)
+    udd = 3.0 * np.dot(a1, a2) + np.dot(a0, a3)
+    s3 = s * s * s
+    s5 = s3 * s * s
+    s7 = s5 * s * s
+    sd = -s3 * u
+    sdd = 3.0 * s5 * u * u - s3 * ud
+    sddd = -15.0 * s7 * u * u * u + 9.0 * s5 * u * ud - s3 * udd
+    for i in range(3):
+        out[0, i] = p_max * s * a0[i]
+        out[1, i] = p_max * (sd * a0[i] + s * a1[i])
+        out[2, i] = p_max * (sdd * a0[i] + 2.0 * sd * a1[i] + s * a2[i])
+        out[3, i] = p_max * (sddd * a0[i] + 3.0 * sdd * a1[i] + 3.0 * sd * a2[i] + s * a3[i])
+
+
+@njit
+def normalize_jet(t0, t1, t2, out):
+    """u = t/‖t‖ and its first two time derivatives into ``out`` (3, 3); returns n = ‖t‖ (> 0)."""
+    n = np.sqrt(np.dot(t0, t0))
+    u0 = t0 / n
+    u1 = (t1 - u0 * np.dot(u0, t1)) / n
+    u2 = (t2 - (np.dot(u1, t1) + np.dot(u0, t2)) * u0 - 2.0 * np.dot(u0, t1) * u1) / n
+    out[0] = u0
+    out[1] = u1
+    out[2] = u2
+    return n
+
+
+@njit
+def desired_frame_jet(r3d, r3d1, r3d2, psi, psi1, psi2, Rd, Rd1, Rd2):
+    """R_d = [r1d r2d r3d] from the thrust axis and the yaw, with Ṙ_d and R̈_d (§3.4), into (3, 3)s."""
+    cp = np.cos(psi)
+    sp = np.sin(psi)
+    h = np.array([cp, sp, 0.0])
+    hp = np.array([-sp, cp, 0.0])
+    h1 = psi1 * hp
+    h2 = psi2 * hp - psi1 * psi1 * h
+    c0 = cross(r3d, h)
+    c1 = cross(r3d1, h) + cross(r3d, h1)
+    c2 = cross(r3d2, h) + 2.0 * cross(r3d1, h1) + cross(r3d, h2)
+    r2 = np.empty((3, 3))
+    normalize_jet(c0, c1, c2, r2)
+    r1_0 = cross(r2[0], r3d)
+    r1_1 = cross(r2[1], r3d) + cross(r2[0], r3d1)
+    r1_2 = cross(r2[2], r3d) + 2.0 * cross(r2[1], r3d1) + cross(r2[0], r3d2)
+    for i in range(3):
+        Rd[i, 0] = r1_0[i]
+        Rd[i, 1] = r2[0, i]
+        Rd[i, 2] = r3d[i]
+        Rd1[i, 0] = r1_1[i]
+        Rd1[i, 1] = r2[1, i]
+        Rd1[i, 2] = r3d1[i]
+        Rd2[i, 0] = r1_2[i]
+        Rd2[i, 1] = r2[2, i]
+        Rd2[i, 2] = r3d2[i]
+
+
+@njit
+def _vex_antisym(M):
+    """vex of the antisymmetric part of M (= vex(skew(M)))."""
+    out = np.empty(3)
+    out[0] = 0.5 * (M[2, 1] - M[1, 2])
+    out[1] = 0.5 * (M[0, 2] - M[2, 0])
+    out[2] = 0.5 * (M[1, 0] - M[0, 1])
+    return out
+
+
+@njit
+def _su3(x):
+    """S(u3) x = u3 × x."""
+    return np.array([-x[1], x[0], 0.0])
+
+
+@njit
+def _su3_sq(x):
+    """S(u3)² x = −Π⊥ x."""
+    return np.array([-x[0], -x[1], 0.0])
+
+
+# ================================================================================================
+# §3.5 disturbance estimator
+
+
+@njit
+def _d_max(gains, mass):
+    return gains[G_DMAX] if gains[G_DMAX] > 0.0 else 0.5 * mass * GRAVITY
+
+
+@njit
+def disturbance_rate(dhat, e2, k_d, d_max, out):
+    """d̂̇ = Proj(k_d e2, d̂) into ``out`` (3,): the radial part is removed on the ball ‖d̂‖ = d_max."""
+    for i in range(3):
+        out[i] = k_d * e2[i]
+    nd2 = np.dot(dhat, dhat)
+    if nd2 >= d_max * d_max and nd2 > 0.0:
+        radial = np.dot(dhat, out)
+        if radial > 0.0:
+            for i in range(3):
+                out[i] -= dhat[i] * radial / nd2
+
+
+@njit
+def disturbance_update(dhat, dhat_dot, d_max, dt):
+    """Euler step d̂ += d̂̇ dt in place, then clip ‖d̂‖ ≤ d_max (rounding guard of the projection)."""
+    for i in range(3):
+        dhat[i] += dhat_dot[i] * dt
+    nd = np.sqrt(np.dot(dhat, dhat))
+    if nd > d_max:
+        for i in range(3):
+            dhat[i] *= d_max / nd
+
+
+# ================================================================================================
+# §3.3 control law
+
+
+@njit
+def lyapunov_value(e1, e2, r3, r3d, e4, p_max, ell):
+    """V of §3.7 (without the ‖d̃‖² term): P_max ℓσ(√(1+‖e1/ℓσ‖²) − 1) + ½‖e2‖² + (1 − r3ᵀr3d) + ½‖e4‖²."""
+    a = e1 / ell
+    e3 = r3 - r3d  # 1 − r3ᵀr3d = ½‖e3‖² for unit vectors, without the cancellation near zero
+    return (p_max * ell * (np.sqrt(1.0 + np.dot(a, a)) - 1.0) + 0.5 * np.dot(e2, e2)
+            + 0.5 * np.dot(e3, e3) + 0.5 * np.dot(e4, e4))
+
+
+@njit
+def bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
+    """One backstepping evaluation, MATH_SPEC §3.3 steps 1–21 in order (see the module doc)."""
+    k1 = gains[G_K1]
+    k2 = gains[G_K2]
+    p_max = gains[G_PMAX]
+    ell = gains[G_LSIG]
+    k3 = gains[G_K3]
+    k4 = gains[G_K4]
+    l1 = gains[G_L1]
+    l2 = gains[G_L2]
+    k_d = gains[G_KD]
+    m = mass
+    u3 = np.array([0.0, 0.0, 1.0])
+    g_u3 = GRAVITY * u3
+    zero = np.zeros(3)
+    sj = np.empty((4, 3))
+    flags = 0
+
+    # 1. position and velocity errors
+    e1 = p - ref[0]
+    e1d = v - ref[1]
+    # 2. σ, σ̇
+    sigma_jet(e1, e1d, zero, zero, p_max, ell, sj)
+    sig = sj[0].copy()
+    sigd = sj[1].copy()
+    # 3.
+    e2 = sig + e1d / k1
+    # estimator rates (certainty equivalence): d̂̇ = Proj(k_d e2), d̂̈ = k_d ė2 (after step 7)
+    dhat_dot = np.empty(3)
+    disturbance_rate(dhat, e2, k_d, _d_max(gains, m), dhat_dot)
+    # 4. desired thrust vector (m/s²) and its guard
+    td = k1 * k1 * k2 * e2 + k1 * sigd + g_u3 + dhat / m - ref[2]
+    n_raw = np.sqrt(np.dot(td, td))
+    n_min = gains[G_NMIN]
+    if n_raw < n_min:
+        flags |= FLAG_NMIN
+    n = max(n_raw, n_min)
+    T_d = m * n
+    if n_raw > 1e-9:
+        r3d = td / n_raw
+        n_dir = n_raw  # the direction's derivatives scale with the raw norm
+    else:
+        r3d = u3.copy()
+        n_dir = n_min
+    # 5. thrust on the actual axis
+    r3 = R[:, 2].copy()
+    T = T_d * np.dot(r3, r3d)
+    # 6. model-predicted error acceleration
+    e1dd = -T * r3 / m + g_u3 + dhat / m - ref[2]
+    # 7.
+    sigma_jet(e1, e1d, e1dd, zero, p_max, ell, sj)
+    sigdd = sj[2].copy()
+    e2d = sigd + e1dd / k1
+    dhat_ddot = k_d * e2d
+    # 8.
+    td1 = k1 * k1 * k2 * e2d + k1 * sigdd + dhat_dot / m - ref[3]
+    T_d_dot = m * np.dot(r3d, td1) if (flags & FLAG_NMIN) == 0 else 0.0
+    r3d1 = (td1 - r3d * np.dot(r3d, td1)) / n_dir
+    # 9. ṙ3 = R S(ω) u3 = R (ω × u3)
+    r3_dot = R @ np.array([omega[1], -omega[0], 0.0])
+    T_dot = T_d_dot * np.dot(r3, r3d) + T_d * (np.dot(r3_dot, r3d) + np.dot(r3, r3d1))
+    # 10.
+    e1ddd = -(T_dot * r3 + T * r3_dot) / m + dhat_dot / m - ref[3]
+    # 11.
+    sigma_jet(e1, e1d, e1dd, e1ddd, p_max, ell, sj)
+    sigddd = sj[3].copy()
+    e2dd = sigdd + e1ddd / k1
+    # 12.
+    td2 = k1 * k1 * k2 * e2dd + k1 * sigddd + dhat_ddot / m - ref[4]
+    nj = np.empty((3, 3))
+    if n_raw > 1e-9:
+        normalize_jet(td, td1, td2, nj)
+        r3d2 = nj[2].copy()
+    else:
+        r3d2 = (td2 - r3d * np.dot(r3d, td2)) / n_dir
+    # 13. desired frame and its derivatives
+    Rd = np.empty((3, 3))
+    Rd1 = np.empty((3, 3))
+    Rd2 = np.empty((3, 3))
+    desired_frame_jet(r3d, r3d1, r3d2, yaw[0], yaw[1], yaw[2], Rd, Rd1, Rd2)
+    # 14.
+    omega_d = _vex_antisym(Rd.T @ Rd1)
+    omega_d_dot = _vex_antisym(Rd.T @ Rd2)
+    # 15. body-frame quantities
+    Rt = R.T
+    b = Rt @ r3d
+    b_dot = -cross(omega, b) + Rt @ r3d1
+    RtRd = Rt @ Rd
+    w_d = RtRd @ omega_d
+    w_d_dot = -cross(omega, w_d) + RtRd @ omega_d_dot
+    # 16.
+    Rte2 = Rt @ e2
+    e4 = _su3(omega - w_d) - k3 * _su3_sq(b) - (T_d / (m * k1)) * _su3_sq(Rte2)
+    # 17. d/dt (T_d Rᵀ e2)
+    Dz = T_d_dot * Rte2 - T_d * cross(omega, Rte2) + T_d * (Rt @ e2d)
+    # 18.
+    Z = -k4 * e4 - b + k3 * _su3_sq(b_dot) + _su3_sq(Dz) / (m * k1)
+    # 19. yaw: z_ψ = r2dᵀ r1 ≈ sin(ψ − ψ_d)
+    r1 = R[:, 0].copy()
+    r2d = Rd[:, 1].copy()
+    r2d1 = Rd1[:, 1].copy()
+    z_psi = np.dot(r2d, r1)
+    z_psi_dot = np.dot(r2d1, r1) + np.dot(r2d, R @ np.array([0.0, omega[2], -omega[1]]))
+    omega3d = w_d[2]
+    omega3d_dot = w_d_dot[2]
+    z2 = omega[2] - omega3d + l1 * z_psi
+    omega3c_dot = -l2 * z2 + omega3d_dot - l1 * z_psi_dot
+    # 20. ω̇_c = Π⊥(S(u3)ᵀ Z + ẇ_d) + u3 ω̇3c, with S(u3)ᵀ Z = [Z_y, −Z_x, 0]
+    omega_dot_c = np.array([Z[1] + w_d_dot[0], -Z[0] + w_d_dot[1], omega3c_dot])
+    # 21. τ = J ω̇_c + ω × Jω   (τ̂_gyro = 0)
+    Jw = J_diag * omega
+    tau = J_diag * omega_dot_c + cross(omega, Jw)
+
+    # guards on the thrust (§3.8); they act after the law, so the jets above stay exact
+    T_out = T
+    if np.dot(r3, r3d) <= 0.0:
+        T_out = gains[G_TMIN]
+        flags |= FLAG_TILT
+    elif T < gains[G_TMIN] or T > gains[G_TMAX]:
+        T_out = min(max(T, gains[G_TMIN]), gains[G_TMAX])
+        flags |= FLAG_TCLIP
+
+    out[O_T] = T_out
+    for i in range(3):
+        out[O_TAU + i] = tau[i]
+        out[O_E1 + i] = e1[i]
+        out[O_E2 + i] = e2[i]
+        out[O_SIG + i] = sig[i]
+        out[O_SIGDOT + i] = sigd[i]
+        out[O_DHATDOT + i] = dhat_dot[i]
+        out[O_TVEC + i] = td[i]
+        out[O_TVEC_DOT + i] = td1[i]
+        out[O_TVEC_DDOT + i] = td2[i]
+        out[O_R3D + i] = r3d[i]
+        out[O_OMEGA_D + i] = omega_d[i]
+        out[O_OMEGA_D_DOT + i] = omega_d_dot[i]
+        out[O_OMEGA_DOT_C + i] = omega_dot_c[i]
+        out[O_E4 + i] = e4[i]
+        out[O_PSI_D + i] = yaw[i]
+    out[O_V] = lyapunov_value(e1, e2, r3, r3d, e4, p_max, ell)
+    out[O_TD] = T_d
+    out[O_TDOT] = T_dot
+    out[O_TD_DOT] = T_d_dot
+    out[O_Z_PSI] = z_psi
+    out[O_Z2] = z2
+    out[O_FLAGS] = flags
+
+
+# ================================================================================================
+# §3.6 timing law and γ chain; §3.2 Faà di Bruno and yaw references
+
+
+@njit
+def _vref_ramp(settings, t):
+    """(v_ref_eff, dv_ref_eff/dt) with a smoothstep ramp from 0 over S_RAMP seconds after S_T0."""
+    v = settings[S_VREF]
+    ramp = settings[S_RAMP]
+    if ramp <= 0.0:
+        return v, 0.0
+    tau = (t - settings[S_T0]) / ramp
+    if tau <= 0.0:
+        return 0.0, 0.0
+    if tau >= 1.0:
+        return v, 0.0
+    return v * tau * tau * (3.0 - 2.0 * tau), v * 6.0 * tau * (1.0 - tau) / ramp
+
+
+@njit
+def faa_di_bruno(pj, g1, g2, g3, g4, out):
+    """Time jet (5, 3) of p_d(γ(t)) from the γ-jet ``pj`` (5, 3) and γ̇..γ⁗ (MATH_SPEC §3.2)."""
+    for i in range(3):
+        d1 = pj[1, i]
+        d2 = pj[2, i]
+        d3 = pj[3, i]
+        d4 = pj[4, i]
+        out[0, i] = pj[0, i]
+        out[1, i] = d1 * g1
+        out[2, i] = d2 * g1 * g1 + d1 * g2
+        out[3, i] = d3 * g1 * g1 * g1 + 3.0 * d2 * g1 * g2 + d1 * g3
+        out[4, i] = (d4 * g1 ** 4 + 6.0 * d3 * g1 * g1 * g2 + 3.0 * d2 * g2 * g2
+                     + 4.0 * d2 * g1 * g3 + d1 * g4)
+
+
+@njit
+def path_reference(table, chain, t, settings, gains, p, v, ref):
+    """Timing law of §3.6 at the current chain state (γ, γ̇, γ̈, γ⃛) and vehicle p, v (NED, SI).
+
+    Fills ``ref`` (5, 3) with the time jet of p_d(γ(t)) (Faà di Bruno, γ⁗ algebraic in u_γ) and returns
+    u_γ (the commanded γ̈ fed to the chain). On an open path the desired γ̇ drops to 0 past the end.
+    """
+    k1 = gains[G_K1]
+    k2 = gains[G_K2]
+    wg = gains[G_WGAM]
+    zg = gains[G_ZGAM]
+    sg = gains[G_SGAM]
+    gamma = chain[0]
+    g1 = chain[1]
+    g2 = chain[2]
+    g3 = chain[3]
+    pj = np.empty((5, 3))
+    path_jet(table, gamma, pj)
+    vref, vref_dot = _vref_ramp(settings, t)
+    speed = np.sqrt(np.dot(pj[1], pj[1]))
+    at_end = table[PT_CLOSED] < 0.5 and ((gamma >= table[PT_G1] and vref > 0.0)
+                                         or (gamma <= table[PT_G0] and vref < 0.0))
+    if speed < 1e-9 or at_end:
+        gd = 0.0
+        dgd = 0.0
+        gd_t = 0.0
+    else:
+        gd = vref / speed  # desired γ̇
+        dgd = -vref * np.dot(pj[1], pj[2]) / (speed * speed * speed)  # dγ̇_d/dγ
+        gd_t = vref_dot / speed  # ∂γ̇_d/∂t from the ramp
+    xi = g1 - gd
+    u_gamma = dgd * g1 + gd_t - gains[G_KGAM] * sg * xi / np.sqrt(sg * sg + xi * xi)
+    if gains[G_WAT] != 0.0 and speed >= 1e-9:
+        # along-track term (the paper's Eq. 8, fixed): needs e2 and σ̇ at the current reference point
+        e1 = p - pj[0]
+        e1d = v - pj[1] * g1
+        sj = np.empty((4, 3))
+        zero = np.zeros(3)
+        sigma_jet(e1, e1d, zero, zero, gains[G_PMAX], gains[G_LSIG], sj)
+        e2 = sj[0] + e1d / k1
+        w = k1 * k1 * k2 * e2 + k1 * sj[1] - pj[2] * g1 * g1
+        u_gamma += gains[G_WAT] * np.dot(pj[1], w) / (speed * speed)
+    g4 = wg * wg * (u_gamma - g2) - 2.0 * zg * wg * g3
+    faa_di_bruno(pj, g1, g2, g3, g4, ref)
+    return u_gamma
+
+
+@njit
+def gamma_chain_advance(chain, u_gamma, omega_gamma, zeta_gamma, dt):
+    """Advance (γ, γ̇, γ̈, γ⃛) by dt with u_γ held: γ⁗ = ω_γ²(u_γ − γ̈) − 2ζ_γω_γγ⃛ (RK4)."""
+    w2 = omega_gamma * omega_gamma
+    c = 2.0 * zeta_gamma * omega_gamma
+    x0, x1, x2, x3 = chain[0], chain[1], chain[2], chain[3]
+    h = 0.5 * dt
+    a1, a2, a3, a4 = x1, x2, x3, w2 * (u_gamma - x2) - c * x3
+    b1, b2, b3 = x1 + h * a2, x2 + h * a3, x3 + h * a4
+    b4 = w2 * (u_gamma - b2) - c * b3
+    c1, c2, c3 = x1 + h * b2, x2 + h * b3, x3 + h * b4
+    c4 = w2 * (u_gamma - c2) - c * c3
+    d1, d2, d3 = x1 + dt * c2, x2 + dt * c3, x3 + dt * c4
+    d4 = w2 * (u_gamma - d2) - c * d3
+    s = dt / 6.0
+    chain[0] = x0 + s * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+    chain[1] = x1 + s * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+    chain[2] = x2 + s * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+    chain[3] = x3 + s * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+
+
+@njit
+def heading_jet(d1, d2, d3, out):
+    """Heading ψ = atan2(y', x') of the horizontal part of d1 and its first two derivatives, given d1 and
+    its derivatives d2, d3 (3,) with respect to the same variable. Returns False (out untouched) if
+    ‖d1_xy‖ < HEADING_MIN_SPEED."""
+    x1, y1 = d1[0], d1[1]
+    den = x1 * x1 + y1 * y1
+    if den < HEADING_MIN_SPEED * HEADING_MIN_SPEED:
+        return False
+    num = x1 * d2[1] - y1 * d2[0]
+    num_d = x1 * d3[1] - y1 * d3[0]
+    den_d = 2.0 * (x1 * d2[0] + y1 * d2[1])
+    out[0] = np.arctan2(y1, x1)
+    out[1] = num / den
+    out[2] = (num_d * den - num * den_d) / (den * den)
+    return True
+
+
+@njit
+def _yaw_reference(settings, yaw_in, heading, ok, state, yaw):
+    """Select the yaw jet by mode; in heading mode hold the last valid heading when undefined."""
+    mode = int(settings[S_YAW_MODE])
+    if mode == YAW_GIVEN:
+        yaw[0], yaw[1], yaw[2] = yaw_in[0], yaw_in[1], yaw_in[2]
+    elif mode == YAW_HEADING:
+        if ok:
+            yaw[0], yaw[1], yaw[2] = heading[0], heading[1], heading[2]
+            state[CS_PSI_HOLD] = heading[0]
+        else:
+            yaw[0], yaw[1], yaw[2] = state[CS_PSI_HOLD], 0.0, 0.0
+    else:
+        yaw[0], yaw[1], yaw[2] = settings[S_YAW], 0.0, 0.0
+
+
+@njit
+def _state_rotation(x):
+    q = x[6:10] / np.sqrt(np.dot(x[6:10], x[6:10]))
+    return quat_to_rot(q)
+
+
+@njit
+def bs_step_path(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, state, ref, out):
+    """Path-following control step (see the module doc for the arguments)."""
+    p = x[0:3].copy()
+    v = x[3:6].copy()
+    R = _state_rotation(x)
+    omega = x[10:13].copy()
+    chain = state[CS_GAMMA:CS_GAMMA + 4]
+    u_gamma = path_reference(table, chain, t, settings, gains, p, v, ref)
+    # heading of the path tangent: ψ(γ), ψ'(γ), ψ''(γ), then in time by the chain rule
+    pj = np.empty((5, 3))
+    path_jet(table, chain[0], pj)
+    hg = np.empty(3)
+    ok = heading_jet(pj[1], pj[2], pj[3], hg)
+    heading = np.array([hg[0], hg[1] * chain[1], hg[2] * chain[1] * chain[1] + hg[1] * chain[2]])
+    yaw = np.empty(3)
+    _yaw_reference(settings, yaw_in, heading, ok, state, yaw)
+    dhat = state[CS_DHAT:CS_DHAT + 3]
+    bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out)
+    out[O_GAMMA] = chain[0]
+    out[O_GAMMA_DOT] = chain[1]
+    out[O_U_GAMMA] = u_gamma
+    gamma_chain_advance(chain, u_gamma, gains[G_WGAM], gains[G_ZGAM], dt)
+    disturbance_update(dhat, out[O_DHATDOT:O_DHATDOT + 3], _d_max(gains, mass), dt)
+
+
+@njit
+def bs_step_traj(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, out):
+    """Trajectory-tracking control step, γ ≡ t (see the module doc for the arguments)."""
+    p = x[0:3].copy()
+    v = x[3:6].copy()
+    R = _state_rotation(x)
+    omega = x[10:13].copy()
+    hg = np.empty(3)
+    ok = heading_jet(ref[1], ref[2], ref[3], hg)
+    yaw = np.empty(3)
+    _yaw_reference(settings, yaw_in, hg, ok, state, yaw)
+    dhat = state[CS_DHAT:CS_DHAT + 3]
+    bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out)
+    out[O_GAMMA] = 0.0
+    out[O_GAMMA_DOT] = 1.0
+    out[O_U_GAMMA] = 0.0
+    disturbance_update(dhat, out[O_DHATDOT:O_DHATDOT + 3], _d_max(gains, mass), dt)
+
+
+# ================================================================================================
+# Python wrapper
+
+
+def init_controller_state(table, p, yaw: float = 0.0) -> np.ndarray:
+    """A fresh controller state: γ at the path point closest to ``p`` (if a path table is given), γ̇ =
+    γ̈ = γ⃛ = 0, d̂ = 0, held heading = ``yaw`` (rad)."""
+    s = np.zeros(CS_SIZE)
+    if table is not None:
+        s[CS_GAMMA] = path_closest_gamma(table, np.asarray(p, dtype=float), 400)
+    s[CS_PSI_HOLD] = yaw
+    return s
+
+
+def _as_state13(state) -> np.ndarray:
+    """Accept a ≥13-vector [p, v, q, ω, ...] or a tuple (p, v, R, ω)."""
+    if isinstance(state, (tuple, list)) and len(state) == 4:
+        p, v, R, w = (np.asarray(a, dtype=float) for a in state)
+        from swarmgnc.core.rotations import rot_to_quat
+
+        return np.concatenate([p, v, rot_to_quat(np.ascontiguousarray(R)), w])
+    x = np.asarray(state, dtype=float).reshape(-1)
+    if x.size < 13:
+        raise UserError("state: expected [p, v, q, ω, ...] (>= 13 numbers) or (p, v, R, ω)")
+    return np.ascontiguousarray(x[:13])
+
+
+class BacksteppingController:
+    """Backstepping controller for a quadrotor (MATH_SPEC §3; derived in swarmgnc's MATH_SPEC).
+
+    ``gains`` a ``BacksteppingGains``; ``mass`` (kg) and ``J`` (3 diagonal values or a (3, 3) diagonal
+    matrix, kg·m²) are the controller's nominal model. With a ``path`` (swarmgnc.guidance.paths.Path) it
+    follows the path at ``v_ref`` (m/s) using the timing law; without one it tracks the reference jet
+    passed to ``step`` (trajectory mode). ``yaw_mode``: "constant" (at ``yaw`` rad), "heading" (path
+    tangent, or reference velocity in trajectory mode) or "given" (``yaw_ref`` passed to ``step``).
+    """
+
+    def __init__(self, gains: BacksteppingGains | None = None, mass: float = 1.3,
+                 J=(0.015, 0.015, 0.025), path=None, v_ref: float = 1.0, yaw_mode: str = "constant",
+                 yaw: float = 0.0, ramp_time: float = 0.0):
+        self.gains = gains if gains is not None else BacksteppingGains()
+        if not (math.isfinite(mass) and mass > 0.0):
+            raise UserError("mass: must be a positive number of kg")
+        J = np.asarray(J, dtype=float)
+        J_diag = np.diag(J).copy() if J.ndim == 2 else J.reshape(-1)
+        if J_diag.size != 3 or not np.all(J_diag > 0.0):
+            raise UserError("J: expected 3 positive diagonal inertias (kg m^2)")
+        self.mass = float(mass)
+        self.J_diag = J_diag
+        self.path = path
+        self.table = path.to_array() if path is not None else None
+        self.settings = path_settings(v_ref=v_ref, ramp_time=ramp_time, yaw_mode=yaw_mode, yaw=yaw)
+        self.gains_arr = self.gains.to_array()
+        self.state = init_controller_state(None, np.zeros(3), yaw)
+        self.ref = np.zeros((5, 3))
+        self.out = np.zeros(O_SIZE)
+        self._initialised = False
+
+    def reset(self, state, t0: float = 0.0) -> None:
+        """Initialise γ at the path point closest to the vehicle, γ̇ = γ̈ = γ⃛ = 0, d̂ = 0; the v_ref ramp
+        starts at ``t0``; the held heading starts at the vehicle's yaw."""
+        x = _as_state13(state)
+        yaw0 = float(rot_to_euler_zyx(_state_rotation(x))[2])
+        if int(self.settings[S_YAW_MODE]) == YAW_CONSTANT:
+            yaw0 = float(self.settings[S_YAW])
+        self.state = init_controller_state(self.table, x[0:3], yaw0)
+        self.settings[S_T0] = t0
+        self._initialised = True
+
+    @property
+    def gamma(self) -> np.ndarray:
+        """(γ, γ̇, γ̈, γ⃛) of the path-parameter chain."""
+        return self.state[CS_GAMMA:CS_GAMMA + 4].copy()
+
+    @property
+    def dhat(self) -> np.ndarray:
+        """Disturbance-force estimate (N, NED)."""
+        return self.state[CS_DHAT:CS_DHAT + 3].copy()
+
+    def step(self, state, t: float, dt: float, ref=None, yaw_ref=None) -> np.ndarray:
+        """Wrench [T, τx, τy, τz] (N, N·m) for the current state; advances the internal states by dt.
+
+        ``state``: [p, v, q, ω, ...] (≥ 13) or (p, v, R, ω). Trajectory mode (no path): ``ref`` (5, 3) is
+        required. ``yaw_ref`` (3,) is used in "given" yaw mode. Diagnostics are in ``self.out``.
+        """
+        x = _as_state13(state)
+        if not self._initialised:
+            self.reset(x, t0=t)
+        yaw_in = np.zeros(3) if yaw_ref is None else np.asarray(yaw_ref, dtype=float)
+        if int(self.settings[S_YAW_MODE]) == YAW_GIVEN and yaw_ref is None:
+            raise UserError("yaw_ref: required in 'given' yaw mode")
+        if self.table is not None:
+            bs_step_path(x, float(t), float(dt), self.table, self.settings, yaw_in, self.gains_arr,
+                         self.mass, self.J_diag, self.state, self.ref, self.out)
+        else:
+            if ref is None:
+                raise UserError("ref: a (5, 3) reference jet is required without a path")
+            self.ref[:] = np.asarray(ref, dtype=float)
+            bs_step_traj(x, float(dt), self.ref, yaw_in, self.settings, self.gains_arr, self.mass,
+                         self.J_diag, self.state, self.out)
+        return self.out[O_T:O_T + 4].copy()
