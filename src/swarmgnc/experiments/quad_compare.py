@@ -109,7 +109,7 @@ def run(out, speeds=(1.0, 3.0, 4.0), radius=1.5, height=1.2, laps=3, preset="aer
 def summary_markdown(rows, radius, height, laps, preset, state_source) -> str:
     cols = [("controller", "controller", ""), ("speed_mps", "speed (m/s)", ".1f")]
     for key in METRICS:
-        cols += [(key, key.upper().replace("MSE_", "MSE_"), ".4f"), ("paper_" + key, "paper", ".4f")]
+        cols += [(key, "MSE_" + key[4:], ".4f"), ("paper_" + key, "paper", ".4f")]
     cols += [("rmse_xy", "RMSE_xy (m)", ".3f"), ("saturated_fraction", "saturated", ".3f"),
              ("max_tilt_deg", "max tilt (°)", ".1f")]
     return (f"# Quadrotor PID vs backstepping on a circle (the paper's Table 2)\n\n"
