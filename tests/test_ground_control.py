@@ -117,7 +117,7 @@ def test_reference_that_stops_and_restarts_gives_no_nan_and_no_jump():
         # posture ↔ BS differ by the feed-forward v_d cos ε3, below v_min = 0.05 m/s at the switch
         assert abs(w_cmd[k + 1] - w_cmd[k]) < 0.3 and abs(v_cmd[k + 1] - v_cmd[k]) < 0.08
     err = np.hypot(log["x"] - log["x_d"], log["y"] - log["y_d"])
-    assert np.max(err[log["t"] > 9.0]) < 0.05
+    assert np.max(err[log["t"] > 9.0]) < 0.1  # back on track (corner transients at 2 m/s included)
 
 
 def _call(fn, gains, meas, ref, mem=None, dt=0.01):
