@@ -1,0 +1,106 @@
+"""The quadrotor fast loop and the paper's quadrotor experiments (issue: foundation)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.guidance.paths import Circle
+from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
+from swarmgnc.vehicles.wind import WindParams
+
+
+def _gusty(seed, controller="bs"):
+    wind = WindParams(mean=(1.0, 0.0, 0.0), gust_model="gauss_markov", gust_sigma=(0.5, 0.5, 0.2))
+    return QuadSim(QuadSimConfig(controller=controller, path=Circle(center=(0, 0, -1.2), radius=1.5), speed=2.0,
+                                 state_source="mocap", wind=wind, seed=seed))
+
+
+def test_same_seed_same_numbers():
+    a = _gusty(5).run(3.0)
+    b = _gusty(5).run(3.0)
+    np.testing.assert_array_equal(a.p, b.p)
+    np.testing.assert_array_equal(a.wrench, b.wrench)
+    c = _gusty(6).run(3.0)
+    assert np.max(np.abs(a.p - c.p)) > 1e-6
+
+
+def test_advance_in_pieces_equals_one_run():
+    a = _gusty(1)
+    a.run(2.0)
+    b = _gusty(1)
+    for _ in range(100):
+        b.advance()  # one guidance period (20 ms) at a time
+    np.testing.assert_array_equal(a.log.p, b.log.p)
+
+
+def test_trajectory_mode_goes_to_a_point():
+    for controller in ("bs", "pid"):
+        sim = QuadSim(QuadSimConfig(controller=controller, state_source="truth"))
+        target = np.array([2.0, -1.0, -2.0])
+        for _ in range(400):  # 8 s of a simple PD acceleration command on the reference model's state
+            pr, vr = sim.refm_state[0], sim.refm_state[1]
+            sim.set_acceleration_command(np.clip(1.0 * (target - pr) - 1.6 * vr, -2, 2))
+            sim.advance()
+        log = sim.log
+        assert np.linalg.norm(log.p[-1] - target) < 0.1, controller
+
+
+def test_rates_must_divide_the_physics_rate():
+    with pytest.raises(UserError, match="control_hz: 300 Hz does not divide"):
+        QuadSim(QuadSimConfig(control_hz=300))
+    with pytest.raises(UserError, match="state_source"):
+        QuadSim(QuadSimConfig(state_source="gps"))
+
+
+def test_quad_compare_backstepping_beats_pid(tmp_path):
+    from swarmgnc.experiments import quad_compare
+
+    payload = quad_compare.run(tmp_path, quiet=True)
+    rows = {(r["controller"], r["speed_mps"]): r for r in payload["rows"]}
+    gaps = []
+    for speed in (1.0, 3.0, 4.0):
+        b, p = rows[("bs", speed)], rows[("pid", speed)]
+        assert b["finite"] and p["finite"]
+        assert b["mse_xy"] < p["mse_xy"] and b["mse_vxy"] < p["mse_vxy"]
+        gaps.append(p["mse_xy"] - b["mse_xy"])
+        for r in (b, p):
+            assert all(np.isfinite(r[k]) for k in ("mse_xy", "mse_vxy", "mse_z", "mse_vz"))
+            assert 0.0 <= r["saturated_fraction"] <= 1.0
+    assert gaps[0] < gaps[1] < gaps[2]  # the gap grows with speed
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["experiment"] == "quad-compare" and len(saved["rows"]) == 9
+    assert saved["rows"][0]["paper_mse_xy"] == pytest.approx(0.0996)
+    assert (tmp_path / "paths.png").stat().st_size > 10_000
+    assert "| bs | 1.0 |" in (tmp_path / "summary.md").read_text()
+
+
+def test_fan_estimator_keeps_backstepping_close(tmp_path):
+    from swarmgnc.experiments import fan
+
+    payload = fan.run(tmp_path, quiet=True)
+    dev = {r["controller"]: r["max_deviation_m"] for r in payload["rows"]}
+    assert dev["pid"] == pytest.approx(0.42, abs=0.02)
+    assert dev["bs"] < 0.08
+    assert dev["bs"] < dev["bs_no_estimator"] < dev["pid"]
+
+
+def test_cli_bad_value_is_one_line_exit_2():
+    r = subprocess.run([sys.executable, "-m", "swarmgnc.cli", "experiment", "quad-compare", "--speeds", "1,-3"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "--speeds" in r.stderr
+
+
+def test_runs_without_jit():
+    code = ("from swarmgnc.guidance.paths import Circle\n"
+            "from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig\n"
+            "log = QuadSim(QuadSimConfig(path=Circle(center=(0,0,-1),radius=1.0), speed=1.0)).run(0.1)\n"
+            "import numpy as np; assert np.all(np.isfinite(log.p)) and len(log.t) == 10\n")
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
