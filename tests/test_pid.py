@@ -263,6 +263,23 @@ def test_vertical_anti_windup_while_thrust_saturated():
     assert over_no > 2 * over_aw + 0.1
 
 
+def test_horizontal_tracking_anti_windup_under_tilt_limit():
+    # a 10 m move with a 15° tilt limit: the acceleration demand is cut for seconds
+    refs = constant_refs([10.0, 0.0, -1.0], 12.0)
+    xs_aw, _, ints_aw = run(hover_x0(), refs, gains=PidGains(tilt_max_deg=15.0))
+    xs_no, _, ints_no = run(hover_x0(), refs, gains=PidGains(tilt_max_deg=15.0, anti_windup=False))
+    # without the tracking term the x integrator winds up positive (toward the target) and overshoots
+    assert ints_no[:, 0].max() > 3.0
+    assert ints_aw[:, 0].max() < 0.1
+    over_aw = xs_aw[:, 0].max() - 10.0
+    over_no = xs_no[:, 0].max() - 10.0
+    assert over_aw < 0.4  # measured 0.22 m
+    assert over_no > 5 * over_aw  # measured 4.7 m
+    # the price of the tracking term: the integrator it drove negative unwinds slowly (K_vi = 0.4 s⁻²),
+    # leaving a 0.2 m tail at 12 s
+    assert abs(xs_aw[-1, 0] - 10.0) < 0.3
+
+
 def test_vertical_integrator_clamped_to_g():
     # a much heavier vehicle than the nominal model with a thrust cap: the integrator would need > g
     refs = constant_refs([0.0, 0.0, -2.0], 4.0)
