@@ -1,0 +1,294 @@
+"""Readers for recorded datasets: timestamped sensor streams for the navigation filters.
+
+* ``read_broad(path)``: a BROAD trial (HDF5; Laidig et al., Data 6(7), 2021, CC BY 4.0). Sensor axes
+  as recorded (a z-up body), reference ``opt_quat`` body→ENU.
+* ``read_ulog(path)``: a PX4 ULog (pyulog): ``sensor_combined`` (gyro, accelerometer, magnetometer,
+  baro) and ``vehicle_attitude`` (PX4 EKF2, body FRD→NED) as the reference.
+* ``read_rosbag(path)``: a ROS 1 bag (rosbags) with ``/imu/data`` (sensor_msgs/Imu), a wheel odometry
+  topic (nav_msgs/Odometry) and ``/fix`` (sensor_msgs/NavSatFix). GPS fixes are converted once, here,
+  to local NED about the first valid fix (pymap3d).
+
+Times are float seconds from the first sample of the file. A file that is not what its reader expects
+(wrong format, missing datasets/topics/fields, truncated) raises ``UserError("<file>: <problem>")``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+
+
+@dataclass(frozen=True)
+class BroadTrial:
+    """One BROAD trial. ``t`` s; ``gyr`` rad/s, ``acc`` m/s², ``mag`` µT (N, 3), sensor axes;
+    ``opt_quat`` (N, 4) body→ENU, scalar first, NaN where markers were lost; ``opt_pos`` m;
+    ``movement`` (N,) bool, the samples that are scored; ``rate`` Hz."""
+
+    name: str
+    rate: float
+    t: np.ndarray
+    gyr: np.ndarray
+    acc: np.ndarray
+    mag: np.ndarray
+    opt_quat: np.ndarray
+    opt_pos: np.ndarray
+    movement: np.ndarray
+
+
+@dataclass(frozen=True)
+class UlogFlight:
+    """IMU streams and PX4's attitude from a ULog. ``t`` s; ``gyr`` rad/s, ``acc`` m/s², ``mag`` gauss
+    (N, 3) in the autopilot's body frame (FRD); ``mag_fresh`` (N,) bool marks rows with a new
+    magnetometer sample; ``baro_alt`` m (N,) or None; ``ref_t`` (M,) s and ``ref_q`` (M, 4): PX4's
+    ``vehicle_attitude`` body→NED, scalar first."""
+
+    name: str
+    t: np.ndarray
+    gyr: np.ndarray
+    acc: np.ndarray
+    mag: np.ndarray
+    mag_fresh: np.ndarray
+    baro_alt: np.ndarray | None
+    ref_t: np.ndarray
+    ref_q: np.ndarray
+
+
+@dataclass(frozen=True)
+class RosbagDrive:
+    """A ground-robot drive from a ROS 1 bag. All ``*_t`` in s from the bag's first message.
+
+    IMU (sensor frame, as recorded): ``imu_gyr`` rad/s, ``imu_acc`` m/s², ``imu_q`` the IMU's own
+    orientation (ROS convention, scalar first here). Odometry (ROS odom frame, z up): ``odom_xy`` m,
+    ``odom_yaw`` rad (counter-clockwise), ``odom_v`` m/s (forward), ``odom_w`` rad/s (z up).
+    GPS: ``gps_ned`` (K, 3) m about ``origin`` = (lat°, lon°, h m) of the first valid fix;
+    ``gps_sigma_h`` (K,) m from the reported covariance (NaN if unknown); ``gps_status`` (K,) int."""
+
+    name: str
+    imu_t: np.ndarray
+    imu_gyr: np.ndarray
+    imu_acc: np.ndarray
+    imu_q: np.ndarray
+    odom_t: np.ndarray
+    odom_xy: np.ndarray
+    odom_yaw: np.ndarray
+    odom_v: np.ndarray
+    odom_w: np.ndarray
+    gps_t: np.ndarray
+    gps_ned: np.ndarray
+    gps_sigma_h: np.ndarray
+    gps_status: np.ndarray
+    origin: tuple[float, float, float]
+
+
+def _existing(path) -> Path:
+    p = Path(path)
+    if not p.exists():
+        raise UserError(f"{p}: no such file")
+    if not p.is_file():
+        raise UserError(f"{p}: not a file")
+    return p
+
+
+# ---------------------------------------------------------------------------------------------- BROAD
+
+_BROAD_FIELDS = ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "opt_pos", "movement")
+
+
+def read_broad(path) -> BroadTrial:
+    """Read a BROAD HDF5 trial (datasets ``imu_gyr``, ``imu_acc``, ``imu_mag``, ``opt_quat``,
+    ``opt_pos``, ``movement``; attribute ``sampling_rate``)."""
+    import h5py
+
+    p = _existing(path)
+    try:
+        f = h5py.File(p, "r")
+    except OSError as exc:
+        raise UserError(f"{p}: not a readable HDF5 file ({exc.__class__.__name__})") from None
+    try:
+        with f:
+            missing = [k for k in _BROAD_FIELDS if k not in f]
+            if missing:
+                raise UserError(f"{p}: not a BROAD trial, missing dataset(s) {', '.join(missing)}")
+            if "sampling_rate" not in f.attrs:
+                raise UserError(f"{p}: not a BROAD trial, missing attribute sampling_rate")
+            try:
+                data = {k: np.asarray(f[k][()]) for k in _BROAD_FIELDS}
+                rate = float(np.asarray(f.attrs["sampling_rate"]).ravel()[0])
+            except (OSError, KeyError, ValueError, TypeError) as exc:
+                raise UserError(f"{p}: truncated or corrupt HDF5 data ({exc})") from None
+    except OSError as exc:
+        raise UserError(f"{p}: truncated or corrupt HDF5 file ({exc})") from None
+    n = data["imu_gyr"].shape[0] if data["imu_gyr"].ndim == 2 else -1
+    for k in ("imu_gyr", "imu_acc", "imu_mag", "opt_pos"):
+        if data[k].shape != (n, 3):
+            raise UserError(f"{p}: dataset {k} has shape {data[k].shape}, expected ({n}, 3)")
+    if data["opt_quat"].shape != (n, 4):
+        raise UserError(f"{p}: dataset opt_quat has shape {data['opt_quat'].shape}, expected ({n}, 4)")
+    movement = data["movement"].reshape(-1).astype(bool)
+    if movement.shape != (n,):
+        raise UserError(f"{p}: dataset movement has {movement.size} samples, expected {n}")
+    if not (rate > 0 and np.isfinite(rate)):
+        raise UserError(f"{p}: sampling_rate must be positive, got {rate}")
+    if n < 2:
+        raise UserError(f"{p}: too few samples ({n})")
+    for k in ("imu_gyr", "imu_acc", "imu_mag"):
+        if not np.all(np.isfinite(data[k])):
+            raise UserError(f"{p}: dataset {k} contains non-finite values")
+    return BroadTrial(
+        name=p.stem,
+        rate=rate,
+        t=np.arange(n) / rate,
+        gyr=np.ascontiguousarray(data["imu_gyr"], float),
+        acc=np.ascontiguousarray(data["imu_acc"], float),
+        mag=np.ascontiguousarray(data["imu_mag"], float),
+        opt_quat=np.ascontiguousarray(data["opt_quat"], float),
+        opt_pos=np.ascontiguousarray(data["opt_pos"], float),
+        movement=movement,
+    )
+
+
+# ----------------------------------------------------------------------------------------------- ULog
+
+
+def _ulog_topic(ulog, p, name):
+    for d in ulog.data_list:
+        if d.name == name and d.multi_id == 0:
+            return d.data
+    raise UserError(f"{p}: ULog has no topic {name}")
+
+
+def _ulog_field(data, p, topic, field):
+    if field not in data:
+        raise UserError(f"{p}: ULog topic {topic} has no field {field}")
+    return np.asarray(data[field], float)
+
+
+def read_ulog(path) -> UlogFlight:
+    """Read a PX4 ULog: ``sensor_combined`` (gyro_rad, accelerometer_m_s2, magnetometer_ga,
+    optional baro_alt_meter) and ``vehicle_attitude`` (q) as the reference."""
+    from pyulog import ULog
+
+    p = _existing(path)
+    with open(p, "rb") as fh:
+        head = fh.read(7)
+    if head != b"ULog\x01\x12\x35":
+        raise UserError(f"{p}: not a ULog file (bad header)")
+    try:
+        ulog = ULog(str(p), ["sensor_combined", "vehicle_attitude"])
+    except Exception as exc:  # pyulog raises many kinds on corrupt input
+        raise UserError(f"{p}: cannot parse ULog ({exc.__class__.__name__}: {exc})") from None
+    sc = _ulog_topic(ulog, p, "sensor_combined")
+    va = _ulog_topic(ulog, p, "vehicle_attitude")
+    ts = _ulog_field(sc, p, "sensor_combined", "timestamp") * 1e-6
+    gyr = np.column_stack([_ulog_field(sc, p, "sensor_combined", f"gyro_rad[{i}]") for i in range(3)])
+    acc = np.column_stack([_ulog_field(sc, p, "sensor_combined", f"accelerometer_m_s2[{i}]") for i in range(3)])
+    mag = np.column_stack([_ulog_field(sc, p, "sensor_combined", f"magnetometer_ga[{i}]") for i in range(3)])
+    baro = np.asarray(sc["baro_alt_meter"], float) if "baro_alt_meter" in sc else None
+    rt = _ulog_field(va, p, "vehicle_attitude", "timestamp") * 1e-6
+    rq = np.column_stack([_ulog_field(va, p, "vehicle_attitude", f"q[{i}]") for i in range(4)])
+    if ts.size < 10 or rt.size < 2:
+        raise UserError(f"{p}: too few samples (sensor_combined {ts.size}, vehicle_attitude {rt.size})")
+    # the magnetometer is logged at the IMU rate but only changes at its own rate: flag new samples
+    fresh = np.ones(ts.size, dtype=bool)
+    fresh[1:] = np.any(np.diff(mag, axis=0) != 0.0, axis=1)
+    t0 = ts[0]
+    return UlogFlight(
+        name=p.stem,
+        t=ts - t0,
+        gyr=np.ascontiguousarray(gyr),
+        acc=np.ascontiguousarray(acc),
+        mag=np.ascontiguousarray(mag),
+        mag_fresh=fresh,
+        baro_alt=baro,
+        ref_t=rt - t0,
+        ref_q=np.ascontiguousarray(rq),
+    )
+
+
+# -------------------------------------------------------------------------------------------- ROS bag
+
+_ODOM_TOPICS = ("/husky_velocity_controller/odom", "/odometry/wheel", "/odom", "/jackal_velocity_controller/odom")
+
+
+def read_rosbag(path, imu_topic: str = "/imu/data", odom_topic: str | None = None,
+                fix_topic: str = "/fix") -> RosbagDrive:
+    """Read a ROS 1 bag with an IMU, wheel odometry and GPS fixes (``odom_topic`` None = the first of
+    the usual names present)."""
+    from rosbags.highlevel import AnyReader
+
+    p = _existing(path)
+    with open(p, "rb") as fh:
+        head = fh.read(13)
+    if head != b"#ROSBAG V2.0\n":
+        raise UserError(f"{p}: not a ROS 1 bag (bad header)")
+    try:
+        reader = AnyReader([p])
+        reader.open()
+    except Exception as exc:  # rosbags raises its own error types on corrupt input
+        raise UserError(f"{p}: cannot open ROS bag ({exc.__class__.__name__}: {exc})") from None
+    try:
+        topics = {c.topic for c in reader.connections}
+        if odom_topic is None:
+            odom_topic = next((t for t in _ODOM_TOPICS if t in topics), None)
+            if odom_topic is None:
+                raise UserError(f"{p}: ROS bag has no wheel odometry topic (looked for {', '.join(_ODOM_TOPICS)})")
+        for topic in (imu_topic, odom_topic, fix_topic):
+            if topic not in topics:
+                raise UserError(f"{p}: ROS bag has no topic {topic}")
+        imu, odom, fix = [], [], []
+        wanted = [c for c in reader.connections if c.topic in (imu_topic, odom_topic, fix_topic)]
+        for con, _, raw in reader.messages(connections=wanted):
+            m = reader.deserialize(raw, con.msgtype)
+            ts = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+            if con.topic == imu_topic:
+                w, a, q = m.angular_velocity, m.linear_acceleration, m.orientation
+                imu.append((ts, w.x, w.y, w.z, a.x, a.y, a.z, q.w, q.x, q.y, q.z))
+            elif con.topic == odom_topic:
+                pp, qq = m.pose.pose.position, m.pose.pose.orientation
+                yaw = np.arctan2(2.0 * (qq.w * qq.z + qq.x * qq.y), 1.0 - 2.0 * (qq.y ** 2 + qq.z ** 2))
+                odom.append((ts, pp.x, pp.y, yaw, m.twist.twist.linear.x, m.twist.twist.angular.z))
+            else:
+                cov = np.asarray(m.position_covariance, float)
+                sig = float(np.sqrt(0.5 * (cov[0] + cov[4]))) if cov.size == 9 and cov[0] > 0 else np.nan
+                fix.append((ts, m.latitude, m.longitude, m.altitude, m.status.status, sig))
+    except UserError:
+        raise
+    except Exception as exc:
+        raise UserError(f"{p}: truncated or corrupt ROS bag ({exc.__class__.__name__}: {exc})") from None
+    finally:
+        reader.close()
+    for name, rows in (("IMU", imu), ("odometry", odom), ("GPS", fix)):
+        if len(rows) < 2:
+            raise UserError(f"{p}: too few {name} messages ({len(rows)})")
+    imu_a = np.array(sorted(imu))
+    odom_a = np.array(sorted(odom))
+    fix_a = np.array(sorted(fix))
+    fix_a = fix_a[np.isfinite(fix_a[:, 1]) & np.isfinite(fix_a[:, 2]) & (fix_a[:, 4] >= 0)]
+    if len(fix_a) < 2:
+        raise UserError(f"{p}: fewer than two valid GPS fixes")
+    t0 = min(imu_a[0, 0], odom_a[0, 0], fix_a[0, 0])
+    import pymap3d
+
+    lat0, lon0, h0 = fix_a[0, 1], fix_a[0, 2], fix_a[0, 3]
+    n, e, d = pymap3d.geodetic2ned(fix_a[:, 1], fix_a[:, 2], fix_a[:, 3], lat0, lon0, h0)
+    return RosbagDrive(
+        name=p.stem,
+        imu_t=imu_a[:, 0] - t0,
+        imu_gyr=np.ascontiguousarray(imu_a[:, 1:4]),
+        imu_acc=np.ascontiguousarray(imu_a[:, 4:7]),
+        imu_q=np.ascontiguousarray(imu_a[:, 7:11]),
+        odom_t=odom_a[:, 0] - t0,
+        odom_xy=np.ascontiguousarray(odom_a[:, 1:3]),
+        odom_yaw=odom_a[:, 3],
+        odom_v=odom_a[:, 4],
+        odom_w=odom_a[:, 5],
+        gps_t=fix_a[:, 0] - t0,
+        gps_ned=np.column_stack([n, e, d]),
+        gps_sigma_h=fix_a[:, 5],
+        gps_status=fix_a[:, 4].astype(int),
+        origin=(float(lat0), float(lon0), float(h0)),
+    )

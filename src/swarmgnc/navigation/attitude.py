@@ -1,0 +1,580 @@
+"""Attitude complementary filter: Mahony's explicit complementary filter with gyro-bias estimation
+(MATH_SPEC §7; Mahony, Hamel & Pflimlin 2008), discrete quaternion form of §7.3.
+
+Frames: the world frame is NED, the estimate ``q`` is the Hamilton quaternion (scalar first) from the
+body frame to NED. The body frame is whatever the sensor axes are (FRD on our vehicles; a z-up sensor
+such as BROAD's works too, because only the world frame enters the filter through
+``v_0a = [0, 0, -1]``: the specific force at rest points up). Units: gyro rad/s, accelerometer m/s²
+(specific force), magnetometer any unit (only its direction, its norm relative to the learned norm and
+its dip angle are used), time s.
+
+Per sample (§7.3, in this order)::
+
+    R̂ = R(q̂);  v̂_a = R̂ᵀ v_0a;  ω_mes = w_a k_a (v_a × v̂_a) + w_m k_m e_m
+    ω_c = ω_y − b̂ + k_P ω_mes;  q̂ ← q̂ ⊗ exp_q(ω_c T), normalise, canonical sign (q0 ≥ 0)
+    b̂ ← clip(b̂ − T k_I ω_mes, ±b_max)
+
+``e_m`` is the heading-only magnetometer term ``((v_m × v̂_m)·ẑ_b) ẑ_b`` with the inclination-free
+reference ``v_0m = normalize([|h_xy| cos D, |h_xy| sin D, h_z])``, ``h = R̂ v_m`` (``mag_mode = 0``,
+the default), or the full vector term ``v_m × v̂_m`` with ``v_0m`` from inclination/declination
+(``mag_mode = 1``). ``w_a``/``w_m`` are the gates, our additions to §7.2 (derived in swarmgnc's
+MATH_SPEC, not the paper's law):
+
+* accelerometer: ``w_a = 1`` if ``| ‖a‖ − g | < acc_gate·g`` else 0 (§7.2);
+* magnetometer: ``w_m = 1`` if the norm is within ``mag_norm_tol`` (relative) of the reference norm
+  and the dip angle within ``mag_dip_tol`` of the reference dip, else 0. The references are learned
+  during initialisation (mean of the first samples) unless given (``mag_norm_ref``/``mag_dip_ref``).
+
+Rest detection (our addition): the gyro and the accelerometer are low-passed (time constant
+``rest_tau``); the sensor is at rest when ``|ω − ω_lp| < rest_gyr_th``, ``|a − a_lp| < rest_acc_th``
+and ``|ω_lp| < b_max`` have held for ``rest_time``. At rest the bias is pulled towards ``ω_lp`` with
+time constant ``rest_bias_tau`` and the integral term is frozen (it would double-count).
+
+Initialisation (§7.3): the first ``init_time`` seconds of samples are averaged; roll and pitch come
+from the mean accelerometer, yaw from the tilt-compensated mean magnetometer (or 0 without one). For
+the next ``fast_time`` seconds the proportional gain is ``k_p_fast``.
+
+Kernels (compiled; float64 arrays; also run with ``NUMBA_DISABLE_JIT=1``)::
+
+    attitude_update(state, params, gyr, acc, mag, has_mag, dt) -> None
+        one IMU sample; updates ``state`` in place. ``mag`` is ignored when ``has_mag`` is False.
+    attitude_run(state, params, dt, gyr, acc, mag, has_mag, out_q, out_bias) -> None
+        N samples (gyr, acc, mag: (N, 3); has_mag: (N,) bool; dt: (N,) s) writing (N, 4) and (N, 3).
+    attitude_set(state, q, bias) -> None
+        skip initialisation: start from a known attitude (mocap, truth) and bias.
+
+State array ``state`` (length ``N_STATE``), indices are the module constants ``S_*``:
+``S_Q`` 0:4 quaternion body→NED; ``S_BIAS`` 4:7 gyro bias rad/s; ``S_INIT`` 7 (1 once initialised);
+``S_TIME`` 8 time since start s; ``S_REST_T`` 9 rest duration s; ``S_REST`` 10 rest flag;
+``S_GYR_LP`` 11:14, ``S_ACC_LP`` 14:17 low-passed gyro / accel; ``S_W_ACC`` 17, ``S_W_MAG`` 18 the
+last gate weights; ``S_MAG_NORM`` 19, ``S_MAG_DIP`` 20 magnetometer references (norm in the sensor's
+unit, dip rad positive down); ``S_N_INIT`` 21 samples averaged; ``S_ACC_SUM`` 22:25,
+``S_MAG_SUM`` 25:28 sums for the initialisation; ``S_N_MAG_INIT`` 28.
+
+Parameter array (``AttitudeFilterParams.to_array()``), indices ``P_*`` below.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import cross, euler_zyx_to_quat, quat_exp, quat_mul, quat_to_rot, rot_to_quat
+
+G = 9.80665
+
+# parameter indices
+P_KP = 0
+P_KI = 1
+P_KA = 2
+P_KM = 3
+P_BMAX = 4
+P_ACC_GATE = 5
+P_G = 6
+P_MAG_MODE = 7
+P_INCL = 8
+P_DECL = 9
+P_MAG_NORM_TOL = 10
+P_MAG_DIP_TOL = 11
+P_MAG_NORM_REF = 12
+P_MAG_DIP_REF = 13
+P_REST_TAU = 14
+P_REST_GYR_TH = 15
+P_REST_ACC_TH = 16
+P_REST_TIME = 17
+P_REST_BIAS_TAU = 18
+P_INIT_TIME = 19
+P_KP_FAST = 20
+P_FAST_TIME = 21
+P_ACC_REF_Z = 22
+P_ACC_TAU = 23
+P_MAG_TAU = 24
+N_PARAMS = 25
+
+# state indices
+S_Q = 0
+S_BIAS = 4
+S_INIT = 7
+S_TIME = 8
+S_REST_T = 9
+S_REST = 10
+S_GYR_LP = 11
+S_ACC_LP = 14
+S_W_ACC = 17
+S_W_MAG = 18
+S_MAG_NORM = 19
+S_MAG_DIP = 20
+S_N_INIT = 21
+S_ACC_SUM = 22
+S_MAG_SUM = 25
+S_N_MAG_INIT = 28
+S_ACC_E = 29
+S_MAG_E = 32
+S_MAG_E_OK = 35
+N_STATE = 36
+
+
+@dataclass
+class AttitudeFilterParams:
+    """Gains and options of the attitude filter. Defaults per MATH_SPEC §7.3 (Mahony's experiments).
+
+    Gains: ``k_p`` rad/s, ``k_i`` s⁻², ``k_a``/``k_m`` dimensionless weights, ``b_max`` rad/s.
+    ``acc_gate`` is a fraction of g. ``mag_mode`` 0 = heading-only (recommended), 1 = full vector.
+    ``inclination``/``declination`` rad (inclination positive down; only the declination is used in
+    heading-only mode). ``mag_norm_tol`` relative, ``mag_dip_tol`` rad; ``mag_norm_ref``/``mag_dip_ref``
+    NaN = learn at initialisation. Rest detection: ``rest_tau`` s, ``rest_gyr_th`` rad/s,
+    ``rest_acc_th`` m/s², ``rest_time`` s, ``rest_bias_tau`` s (0 disables rest bias learning).
+    ``init_time`` s of samples averaged to initialise; ``k_p_fast`` used for ``fast_time`` s after it.
+    ``acc_ref_z`` is the z of v_0a: −1 in NED; +1 exists only for the sign-convention regression test.
+    """
+
+    k_p: float = 1.0
+    k_i: float = 0.3
+    k_a: float = 1.0
+    k_m: float = 1.0
+    b_max: float = 0.2
+    acc_gate: float = 0.15
+    g: float = G
+    mag_mode: int = 0
+    inclination: float = 0.0
+    declination: float = 0.0
+    mag_norm_tol: float = 0.1
+    mag_dip_tol: float = math.radians(5.0)
+    mag_norm_ref: float = float("nan")
+    mag_dip_ref: float = float("nan")
+    rest_tau: float = 0.5
+    rest_gyr_th: float = math.radians(2.0)
+    rest_acc_th: float = 0.5
+    rest_time: float = 1.5
+    rest_bias_tau: float = 2.0
+    init_time: float = 0.1
+    k_p_fast: float = 10.0
+    fast_time: float = 2.0
+    acc_ref_z: float = -1.0
+    acc_tau: float = 0.0
+    mag_tau: float = 0.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("mag_norm_ref", "mag_dip_ref"):
+                if not (math.isnan(v) or math.isfinite(v)):
+                    raise UserError(f"{f.name}: must be finite or NaN, got {v!r}")
+                continue
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise UserError(f"{f.name}: must be a finite number, got {v!r}")
+        for name in ("k_p", "k_i", "k_a", "k_m", "b_max", "acc_gate", "mag_norm_tol", "mag_dip_tol",
+                     "rest_gyr_th", "rest_acc_th", "rest_time", "rest_bias_tau", "init_time",
+                     "k_p_fast", "fast_time", "acc_tau", "mag_tau"):
+            if getattr(self, name) < 0:
+                raise UserError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        for name in ("g", "rest_tau"):
+            if getattr(self, name) <= 0:
+                raise UserError(f"{name}: must be > 0, got {getattr(self, name)!r}")
+        if self.mag_mode not in (0, 1):
+            raise UserError(f"mag_mode: must be 0 (heading-only) or 1 (full vector), got {self.mag_mode!r}")
+        if self.acc_ref_z not in (-1.0, 1.0):
+            raise UserError(f"acc_ref_z: must be -1 (NED) or +1, got {self.acc_ref_z!r}")
+
+    @classmethod
+    def robust(cls, **overrides) -> "AttitudeFilterParams":
+        """The one parameter set used on recorded data (BROAD, PX4 logs, ROS bags), chosen once for
+        all BROAD trials: world-frame low-pass of accelerometer (3 s) and magnetometer (3 s), lower
+        tilt gain, heading gain 0.9 rad/s, no integral term (the bias is learned at rest), tighter
+        magnetic dip gate. Derived in swarmgnc's MATH_SPEC notes, not the paper's law."""
+        base = dict(k_p=0.3, k_i=0.0, k_a=1.0, k_m=3.0, acc_gate=0.5, acc_tau=3.0, mag_tau=3.0,
+                    mag_dip_tol=math.radians(2.0))
+        base.update(overrides)
+        return cls(**base)
+
+    def to_array(self) -> np.ndarray:
+        p = np.zeros(N_PARAMS)
+        p[P_KP] = self.k_p
+        p[P_KI] = self.k_i
+        p[P_KA] = self.k_a
+        p[P_KM] = self.k_m
+        p[P_BMAX] = self.b_max
+        p[P_ACC_GATE] = self.acc_gate
+        p[P_G] = self.g
+        p[P_MAG_MODE] = self.mag_mode
+        p[P_INCL] = self.inclination
+        p[P_DECL] = self.declination
+        p[P_MAG_NORM_TOL] = self.mag_norm_tol
+        p[P_MAG_DIP_TOL] = self.mag_dip_tol
+        p[P_MAG_NORM_REF] = self.mag_norm_ref
+        p[P_MAG_DIP_REF] = self.mag_dip_ref
+        p[P_REST_TAU] = self.rest_tau
+        p[P_REST_GYR_TH] = self.rest_gyr_th
+        p[P_REST_ACC_TH] = self.rest_acc_th
+        p[P_REST_TIME] = self.rest_time
+        p[P_REST_BIAS_TAU] = self.rest_bias_tau
+        p[P_INIT_TIME] = self.init_time
+        p[P_KP_FAST] = self.k_p_fast
+        p[P_FAST_TIME] = self.fast_time
+        p[P_ACC_REF_Z] = self.acc_ref_z
+        p[P_ACC_TAU] = self.acc_tau
+        p[P_MAG_TAU] = self.mag_tau
+        return p
+
+
+def new_state() -> np.ndarray:
+    """A fresh, uninitialised filter state."""
+    s = np.zeros(N_STATE)
+    s[S_Q] = 1.0
+    s[S_MAG_NORM] = np.nan
+    s[S_MAG_DIP] = np.nan
+    return s
+
+
+@njit
+def _norm3(v):
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+@njit
+def attitude_from_acc_mag(acc, mag, has_mag, declination):
+    """Body→NED quaternion from a specific-force vector (roll, pitch) and a magnetometer vector (yaw).
+
+    Works for any body axes: the world z axis (down) is the direction opposite to ``acc``; north is
+    the horizontal part of ``mag`` rotated by the declination.
+    """
+    down = -acc / _norm3(acc)  # world z (down) expressed in body axes
+    if has_mag and _norm3(mag) > 0.0:
+        m = mag / _norm3(mag)
+    else:
+        # no magnetometer: take the body x axis (or y if x is vertical) as "north", i.e. yaw ~ 0
+        m = np.zeros(3)
+        m[0] = 1.0
+        if abs(down[0]) > 0.9:
+            m[0] = 0.0
+            m[1] = 1.0
+    east = cross(down, m)
+    east = east / _norm3(east)
+    north = cross(east, down)
+    # rows = world axes in body coordinates, so R maps body to world
+    R = np.empty((3, 3))
+    for j in range(3):
+        R[0, j] = north[j]
+        R[1, j] = east[j]
+        R[2, j] = down[j]
+    # magnetic north -> true north: rotate by the declination about "down"
+    qz = euler_zyx_to_quat(0.0, 0.0, declination)
+    q = quat_mul(qz, rot_to_quat(R))
+    if q[0] < 0.0:
+        q = -q
+    return q
+
+
+@njit
+def attitude_set(state, q, bias):
+    """Start from a known attitude ``q`` (body→NED) and gyro bias (rad/s): no averaging phase."""
+    for i in range(4):
+        state[S_Q + i] = q[i]
+    for i in range(3):
+        state[S_BIAS + i] = bias[i]
+    state[S_ACC_E] = 0.0
+    state[S_ACC_E + 1] = 0.0
+    state[S_ACC_E + 2] = -1.0
+    state[S_INIT] = 1.0
+
+
+@njit
+def _initialise(state, params):
+    n = state[S_N_INIT]
+    acc = np.empty(3)
+    mag = np.empty(3)
+    for i in range(3):
+        acc[i] = state[S_ACC_SUM + i] / n
+    nm = state[S_N_MAG_INIT]
+    if nm > 0:
+        for i in range(3):
+            mag[i] = state[S_MAG_SUM + i] / nm
+    else:
+        mag[:] = 0.0
+    q = attitude_from_acc_mag(acc, mag, nm > 0, params[P_DECL])
+    for i in range(4):
+        state[S_Q + i] = q[i]
+    accw = quat_to_rot(q) @ acc
+    for i in range(3):
+        state[S_ACC_E + i] = accw[i]
+    if nm > 0:
+        # learn the expected field: its norm and its dip angle (positive down)
+        R = quat_to_rot(q)
+        h = R @ mag
+        mn = _norm3(mag)
+        if math.isnan(params[P_MAG_NORM_REF]):
+            state[S_MAG_NORM] = mn
+        else:
+            state[S_MAG_NORM] = params[P_MAG_NORM_REF]
+        if math.isnan(params[P_MAG_DIP_REF]):
+            state[S_MAG_DIP] = math.asin(min(1.0, max(-1.0, h[2] / mn)))
+        else:
+            state[S_MAG_DIP] = params[P_MAG_DIP_REF]
+    state[S_INIT] = 1.0
+
+
+@njit
+def _mag_gate(state, params, mag, R):
+    """1 if the magnetometer agrees with the learned field (norm and dip), else 0."""
+    mn = _norm3(mag)
+    if mn <= 0.0:
+        return 0.0
+    ref_n = state[S_MAG_NORM]
+    if math.isnan(ref_n):
+        ref_n = params[P_MAG_NORM_REF]
+    if not math.isnan(ref_n):
+        if abs(mn - ref_n) > params[P_MAG_NORM_TOL] * ref_n:
+            return 0.0
+    ref_dip = state[S_MAG_DIP]
+    if math.isnan(ref_dip):
+        ref_dip = params[P_MAG_DIP_REF]
+    if not math.isnan(ref_dip):
+        h = R @ mag
+        dip = math.asin(min(1.0, max(-1.0, h[2] / mn)))
+        if abs(dip - ref_dip) > params[P_MAG_DIP_TOL]:
+            return 0.0
+    return 1.0
+
+
+@njit
+def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
+    """One IMU sample (gyro rad/s, specific force m/s², magnetometer any unit, dt s). In place."""
+    state[S_TIME] += dt
+
+    # rest detection on low-passed signals (first-order, time constant rest_tau)
+    alpha = min(1.0, dt / params[P_REST_TAU])
+    if state[S_TIME] <= dt * 1.5:
+        for i in range(3):
+            state[S_GYR_LP + i] = gyr[i]
+            state[S_ACC_LP + i] = acc[i]
+    dg = 0.0
+    da = 0.0
+    glp = 0.0
+    for i in range(3):
+        state[S_GYR_LP + i] += alpha * (gyr[i] - state[S_GYR_LP + i])
+        state[S_ACC_LP + i] += alpha * (acc[i] - state[S_ACC_LP + i])
+        dg += (gyr[i] - state[S_GYR_LP + i]) ** 2
+        da += (acc[i] - state[S_ACC_LP + i]) ** 2
+        glp += state[S_GYR_LP + i] ** 2
+    quiet = (math.sqrt(dg) < params[P_REST_GYR_TH] and math.sqrt(da) < params[P_REST_ACC_TH]
+             and math.sqrt(glp) < params[P_BMAX])
+    if quiet:
+        state[S_REST_T] += dt
+    else:
+        state[S_REST_T] = 0.0
+    at_rest = state[S_REST_T] >= params[P_REST_TIME]
+    state[S_REST] = 1.0 if at_rest else 0.0
+
+    # initialisation: average the first init_time seconds, then set roll/pitch/yaw from them
+    if state[S_INIT] == 0.0:
+        state[S_N_INIT] += 1.0
+        for i in range(3):
+            state[S_ACC_SUM + i] += acc[i]
+        if has_mag:
+            state[S_N_MAG_INIT] += 1.0
+            for i in range(3):
+                state[S_MAG_SUM + i] += mag[i]
+        if state[S_TIME] >= params[P_INIT_TIME]:
+            _initialise(state, params)
+            state[S_TIME] = 0.0  # fast-gain phase counts from here
+        return
+
+    q = state[S_Q:S_Q + 4].copy()
+    b = state[S_BIAS:S_BIAS + 3].copy()
+    R = quat_to_rot(q)
+
+    omega_mes = np.zeros(3)
+    # accelerometer: v_a x (R^T v_0a), gated on | |a| - g | < acc_gate g
+    an = _norm3(acc)
+    w_a = 0.0
+    use_lp = params[P_ACC_TAU] > 0.0
+    if use_lp:
+        # low-pass the specific force in the (estimated) world frame: translational accelerations
+        # average out, the vertical stays. The vector is rotated with every correction below, so the
+        # correction sees the present error, not a delayed one.
+        beta_a = min(1.0, dt / params[P_ACC_TAU])
+        aw = R @ acc
+        for i in range(3):
+            state[S_ACC_E + i] += beta_a * (aw[i] - state[S_ACC_E + i])
+        aw_lp = state[S_ACC_E:S_ACC_E + 3].copy()
+        an_lp = _norm3(aw_lp)
+    if an > 0.0 and abs(an - params[P_G]) < params[P_ACC_GATE] * params[P_G]:
+        w_a = 1.0
+        if use_lp:
+            va = (R.T @ aw_lp) / an_lp
+        else:
+            va = acc / an
+        va_hat = R[2, :] * params[P_ACC_REF_Z]  # R^T [0, 0, acc_ref_z]
+        e = cross(va, va_hat)
+        for i in range(3):
+            omega_mes[i] += params[P_KA] * e[i]
+    state[S_W_ACC] = w_a
+
+    w_m = 0.0
+    if has_mag:
+        w_m = _mag_gate(state, params, mag, R)
+        if w_m > 0.0 and params[P_MAG_TAU] > 0.0:
+            # low-pass the field in the estimated world frame (rotated with the corrections, as the
+            # accelerometer's): heading noise averages out
+            mw = R @ (mag / _norm3(mag))
+            if state[S_MAG_E_OK] == 0.0:
+                for i in range(3):
+                    state[S_MAG_E + i] = mw[i]
+                state[S_MAG_E_OK] = 1.0
+            beta_m = min(1.0, dt / params[P_MAG_TAU])
+            for i in range(3):
+                state[S_MAG_E + i] += beta_m * (mw[i] - state[S_MAG_E + i])
+    if params[P_MAG_TAU] > 0.0 and state[S_MAG_E_OK] == 1.0 and (has_mag and w_m > 0.0):
+        mag_used = R.T @ state[S_MAG_E:S_MAG_E + 3]
+    else:
+        mag_used = mag
+    if has_mag:
+        if w_m > 0.0:
+            vm = mag_used / _norm3(mag_used)
+            cd = math.cos(params[P_DECL])
+            sd = math.sin(params[P_DECL])
+            if params[P_MAG_MODE] == 0.0:
+                # heading-only: inclination-free reference, correction about body "down" only
+                h = R @ vm
+                hxy = math.sqrt(h[0] * h[0] + h[1] * h[1])
+                v0 = np.empty(3)
+                v0[0] = hxy * cd
+                v0[1] = hxy * sd
+                v0[2] = h[2]
+                vm_hat = R.T @ v0
+                e = cross(vm, vm_hat)
+                zb = R[2, :]  # R^T u3
+                s = e[0] * zb[0] + e[1] * zb[1] + e[2] * zb[2]
+                for i in range(3):
+                    omega_mes[i] += params[P_KM] * s * zb[i]
+            else:
+                ci = math.cos(params[P_INCL])
+                v0 = np.empty(3)
+                v0[0] = ci * cd
+                v0[1] = ci * sd
+                v0[2] = math.sin(params[P_INCL])
+                vm_hat = R.T @ v0
+                e = cross(vm, vm_hat)
+                for i in range(3):
+                    omega_mes[i] += params[P_KM] * e[i]
+    state[S_W_MAG] = w_m
+
+    kp = params[P_KP]
+    if state[S_TIME] < params[P_FAST_TIME]:
+        kp = params[P_KP_FAST]
+    omega_c = np.empty(3)
+    for i in range(3):
+        omega_c[i] = gyr[i] - b[i] + kp * omega_mes[i]
+    qn = quat_mul(q, quat_exp(omega_c * dt))
+    n = math.sqrt(qn[0] ** 2 + qn[1] ** 2 + qn[2] ** 2 + qn[3] ** 2)
+    qn = qn / n
+    if qn[0] < 0.0:
+        qn = -qn
+    if use_lp or (params[P_MAG_TAU] > 0.0 and state[S_MAG_E_OK] == 1.0):
+        # the correction k_P ω_mes T (body) is the world rotation R̂ k_P ω_mes T: apply it to the
+        # low-passed vector too, so it stays expressed in the corrected world frame
+        Rd = quat_to_rot(quat_exp(quat_to_rot(qn) @ (kp * omega_mes * dt)))
+        aw_new = Rd @ state[S_ACC_E:S_ACC_E + 3]
+        mw_new = Rd @ state[S_MAG_E:S_MAG_E + 3]
+        for i in range(3):
+            state[S_ACC_E + i] = aw_new[i]
+            state[S_MAG_E + i] = mw_new[i]
+    for i in range(4):
+        state[S_Q + i] = qn[i]
+
+    bmax = params[P_BMAX]
+    if at_rest and params[P_REST_BIAS_TAU] > 0.0:
+        # at rest the gyro reads its bias: pull the estimate there, freeze the integral term
+        beta = min(1.0, dt / params[P_REST_BIAS_TAU])
+        for i in range(3):
+            b[i] += beta * (state[S_GYR_LP + i] - b[i])
+    else:
+        for i in range(3):
+            b[i] -= dt * params[P_KI] * omega_mes[i]
+    for i in range(3):
+        state[S_BIAS + i] = min(bmax, max(-bmax, b[i]))
+
+
+@njit
+def attitude_run(state, params, dt, gyr, acc, mag, has_mag, out_q, out_bias):
+    """Run ``attitude_update`` over N samples; writes the estimate after each sample."""
+    for k in range(gyr.shape[0]):
+        attitude_update(state, params, gyr[k], acc[k], mag[k], has_mag[k], dt[k])
+        for i in range(4):
+            out_q[k, i] = state[S_Q + i]
+        for i in range(3):
+            out_bias[k, i] = state[S_BIAS + i]
+
+
+class AttitudeFilter:
+    """The attitude filter around the compiled kernels: sample by sample or over recorded arrays.
+
+    >>> f = AttitudeFilter()
+    >>> f.update(gyr, acc, mag, dt)      # one sample; f.q is body→NED [w, x, y, z]
+    >>> q, bias = f.run(t, gyr, acc, mag)  # whole arrays (N, 3); t (N,) s
+    """
+
+    def __init__(self, params: AttitudeFilterParams | None = None):
+        self.params = params if params is not None else AttitudeFilterParams()
+        self._p = self.params.to_array()
+        self.state = new_state()
+
+    def reset(self, q=None, bias=None) -> None:
+        """Forget everything; with ``q`` (and optional ``bias``), start from that attitude."""
+        self.state = new_state()
+        if q is not None:
+            attitude_set(self.state, np.asarray(q, float), np.zeros(3) if bias is None else np.asarray(bias, float))
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.state[S_Q:S_Q + 4].copy()
+
+    @property
+    def bias(self) -> np.ndarray:
+        return self.state[S_BIAS:S_BIAS + 3].copy()
+
+    @property
+    def initialised(self) -> bool:
+        return bool(self.state[S_INIT])
+
+    @property
+    def at_rest(self) -> bool:
+        return bool(self.state[S_REST])
+
+    def update(self, gyr, acc, mag=None, dt: float = 0.005) -> np.ndarray:
+        has_mag = mag is not None
+        m = np.zeros(3) if mag is None else np.asarray(mag, float)
+        attitude_update(self.state, self._p, np.asarray(gyr, float), np.asarray(acc, float), m, has_mag, float(dt))
+        return self.q
+
+    def run(self, t, gyr, acc, mag=None, has_mag=None):
+        """Filter whole arrays: ``t`` (N,) s, ``gyr``/``acc``/``mag`` (N, 3). Returns (q (N,4), bias (N,3)).
+
+        ``mag`` may be None (no magnetometer) and ``has_mag`` (N,) bool marks fresh magnetometer
+        samples (default: all rows where ``mag`` is finite). The first step uses the median period.
+        """
+        t = np.asarray(t, float)
+        gyr = np.ascontiguousarray(gyr, float)
+        acc = np.ascontiguousarray(acc, float)
+        n = gyr.shape[0]
+        if mag is None:
+            mag = np.zeros((n, 3))
+            has_mag = np.zeros(n, dtype=np.bool_)
+        else:
+            mag = np.ascontiguousarray(mag, float)
+            if has_mag is None:
+                has_mag = np.all(np.isfinite(mag), axis=1)
+            mag = np.where(np.isfinite(mag), mag, 0.0)
+        has_mag = np.ascontiguousarray(has_mag, dtype=np.bool_)
+        dt = np.diff(t, prepend=t[0])
+        if n > 1:
+            dt[0] = float(np.median(np.diff(t)))
+        dt = np.clip(dt, 0.0, None)
+        out_q = np.empty((n, 4))
+        out_b = np.empty((n, 3))
+        attitude_run(self.state, self._p, dt, gyr, acc, mag, has_mag, out_q, out_b)
+        return out_q, out_b
