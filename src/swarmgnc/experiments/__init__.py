@@ -8,4 +8,5 @@ EXPERIMENTS = {
     # name on the command line: (module, one-line help)
     "quad-compare": ("swarmgnc.experiments.quad_compare", "Table 2: quadrotor PID vs backstepping on a circle"),
     "fan": ("swarmgnc.experiments.fan", "Fan disturbance: square path through a calibrated jet"),
+    "ugv-compare": ("swarmgnc.experiments.ugv_compare", "Table 3: ground robot PID vs backstepping (and Kanayama) on a square"),
 }
