@@ -82,8 +82,9 @@ def _rk4(x, u, mass, Jd, dt):
 
 
 @njit
-def _simulate(x0, refs, yaws, gains, mass, Jd, t_min, t_max, dt, log_state):
-    """Closed loop for refs.shape[0] steps; returns the plant states (N+1, 13), the controller outputs
+def _simulate(x0, refs, yaws, gains, mass, Jd, t_min, t_max, dt, log_state, plant_mass):
+    """Closed loop for refs.shape[0] steps (the plant may be heavier than the controller's nominal
+    ``mass``); returns the plant states (N+1, 13), the controller outputs
     (N, PID_OUT_SIZE) and, per step, the velocity and rate integrators (N, 6)."""
     n = refs.shape[0]
     xs = np.empty((n + 1, 13))
@@ -101,17 +102,17 @@ def _simulate(x0, refs, yaws, gains, mass, Jd, t_min, t_max, dt, log_state):
         outs[k] = out
         ints[k, 0:3] = state[S_VEL_INT:S_VEL_INT + 3]
         ints[k, 3:6] = state[S_RATE_INT:S_RATE_INT + 3]
-        x = _rk4(x, out[0:4], mass, Jd, dt)
+        x = _rk4(x, out[0:4], plant_mass, Jd, dt)
         xs[k + 1] = x
     return xs, outs, ints
 
 
-def run(x0, refs, yaws=None, gains=None, t_max=T_MAX, t_min=0.0, mass=MASS):
+def run(x0, refs, yaws=None, gains=None, t_max=T_MAX, t_min=0.0, mass=MASS, plant_mass=None):
     gains = gains if gains is not None else PidGains()
     if yaws is None:
         yaws = np.zeros((refs.shape[0], 3))
     return _simulate(np.asarray(x0, dtype=float), refs, yaws, gains.to_array(), mass, J, t_min, t_max, DT,
-                     pid_state_init().shape[0])
+                     pid_state_init().shape[0], mass if plant_mass is None else plant_mass)
 
 
 def hover_x0(p=(0.0, 0.0, -1.0), roll=0.0, pitch=0.0, yaw=0.0):
@@ -280,11 +281,22 @@ def test_horizontal_tracking_anti_windup_under_tilt_limit():
     assert abs(xs_aw[-1, 0] - 10.0) < 0.3
 
 
+def test_vertical_integrator_removes_a_mass_error():
+    # the vehicle is 40 % heavier than the controller thinks: I_v,z must supply −0.4 g
+    xs, _, ints = run(hover_x0(), constant_refs([0.0, 0.0, -1.0], 12.0), plant_mass=1.4 * MASS)
+    assert ints[-1, 2] == pytest.approx(-0.4 * GRAVITY, rel=0.02)
+    assert abs(xs[-1, 2] + 1.0) < 0.01
+    assert np.abs(xs[:, 2] + 1.0).max() < 0.8  # measured sag 0.59 m; at 12 s 6 mm
+
+
 def test_vertical_integrator_clamped_to_g():
-    # a much heavier vehicle than the nominal model with a thrust cap: the integrator would need > g
-    refs = constant_refs([0.0, 0.0, -2.0], 4.0)
-    _, _, ints = run(hover_x0(), refs, mass=MASS, t_max=0.9 * MASS * GRAVITY)
-    assert np.abs(ints[:, 2]).max() <= GRAVITY + 1e-12
+    # 2.5 × the nominal mass would need I_v,z = −1.5 g: the clamp holds it at −g (and the vehicle sinks)
+    refs = constant_refs([0.0, 0.0, -1.0], 4.0)
+    xs, _, ints = run(hover_x0(), refs, plant_mass=2.5 * MASS)
+    assert ints[:, 2].min() == pytest.approx(-GRAVITY, rel=1e-12)
+    assert xs[-1, 2] > -1.0 + 0.5
+    _, _, ints_no = run(hover_x0(), refs, plant_mass=2.5 * MASS, gains=PidGains(anti_windup=False))
+    assert ints_no[:, 2].min() < -1.2 * GRAVITY
 
 
 # ---------------------------------------------------------------------------------------------------
