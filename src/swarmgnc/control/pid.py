@@ -159,9 +159,11 @@ class PidGains:
     """Gains and limits of the cascaded PID (MATH_SPEC §5.1 defaults, SI).
 
     Vectors are per world axis (x, y, z = N, E, D) for the position/velocity loops and per body axis
-    (roll, pitch, yaw) for the attitude/rate loops. The experiments run with both feed-forwards on
-    (``use_velocity_ff``, ``use_acceleration_ff``) unless they say otherwise; without the acceleration
-    feed-forward the 3–4 m/s circles are lost, as MATH_SPEC §5.1 notes.
+    (roll, pitch, yaw) for the attitude/rate loops.
+
+    Feed-forwards: both ``use_velocity_ff`` and ``use_acceleration_ff`` are on by default, and that is the
+    baseline configuration experiments should use and name; MATH_SPEC §5.1 asks for the a_ff-off variant
+    to be run as well: without it the 3–4 m/s circles are lost (MSE_xy ≈ 4 m² on the ideal model).
     """
 
     k_pos: tuple = (1.0, 1.0, 1.0)  # s⁻¹
