@@ -360,3 +360,30 @@ def test_spatial_index_matches_brute_force_on_200_robots():
     near = brute.min_clearance < 1.0
     assert near.sum() > 20
     np.testing.assert_allclose(tree.min_clearance[near], brute.min_clearance[near], rtol=1e-12)
+
+
+def test_backstepping_drone_reference_is_the_fourth_order_model():
+    from swarmgnc.guidance.reference_model import ReferenceModel
+
+    g = PotentialFieldGuidance(PotentialFieldParams(), [KIND_DRONE, KIND_DRONE], [0.3, 0.3],
+                               controllers=["bs", "pid"], omega_f=8.0)
+    p = np.array([[0.0, 0.0, -1.0], [0.0, 10.0, -1.0]])
+    v = np.zeros((2, 3))
+    goal = Targets(np.array([[2.0, -1.0, -1.5], [2.0, 11.0, -1.5]]), np.zeros((2, 3)))
+    shadow = ReferenceModel(8.0, 1.0, p0=p[0])
+    dt, prev = 0.02, None
+    for _ in range(600):
+        out = g.step(RobotStates(p, v), goal, None, dt)
+        jet = shadow.step(out.a_cmd[0], dt)
+        np.testing.assert_allclose(out.bs_jet[0], jet, atol=1e-12)  # the same model, same input
+        np.testing.assert_allclose(out.p_ref[0], shadow.state[0], atol=1e-12)
+        if prev is not None:  # the jet starts where the previous step's reference ended: no jumps
+            np.testing.assert_allclose(out.bs_jet[0, 0], prev, atol=1e-12)
+        prev = out.p_ref[0].copy()
+        assert np.all(np.isnan(out.bs_jet[1]))
+        p, v = out.p_ref, out.v_ref  # perfect trackers
+    # the loop is closed on the model's state: it settles on the target without an offset
+    np.testing.assert_allclose(p, goal.positions, atol=2e-3)
+    assert np.max(np.abs(out.bs_jet[0, 1:])) < 1e-2
+    with pytest.raises(UserError, match=r"^controllers\[0\]:"):
+        PotentialFieldGuidance(PotentialFieldParams(), [KIND_UGV], [0.3], controllers=["bs"])

@@ -22,7 +22,7 @@ Typical use::
     guidance = PotentialFieldGuidance(PotentialFieldParams(), kinds=[KIND_DRONE] * 3, radii=[0.3] * 3)
     out = guidance.step(RobotStates(p, v), Targets(p_tar, v_tar), Obstacles.spheres(...), dt=0.05)
     out.p_ref, out.v_ref, out.a_ref        # PID set-point and feed-forwards (§6.4)
-    out.a_cmd                              # input of the fourth-order reference model for BS (§6.5)
+    out.bs_jet                             # (N, 5, 3) jets of the §6.5 reference model, BS drones
     out.v_d, out.psi_d, out.omega_d        # ground-robot commands (§6.4)
 """
 
@@ -35,9 +35,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from swarmgnc.core.errors import UserError
+from swarmgnc.guidance.reference_model import ReferenceModel
 
 KIND_DRONE = 0
 KIND_UGV = 1
+
+CONTROLLERS = ("pid", "bs", "ugv")
 
 # Column of each field in PotentialFieldParams.to_array() (one row per robot).
 P_K_P_XY = 0
@@ -351,15 +354,21 @@ class GuidanceOutput:
 
     Forces (N, 3) [m/s²]: ``f_att``, ``f_rep`` (repulsion, emergency and vortex terms), ``f_tot``.
     ``a_cmd`` (N, 3): the saturated acceleration of the virtual reference (after the speed limit).
-    ``p_ref``, ``v_ref``, ``a_ref`` (N, 3): the reference after the step (``a_ref = a_cmd``) — the PID's
-    set-point and feed-forwards; BS drones feed ``a_cmd`` into the reference model (§6.5).
+    ``p_ref``, ``v_ref``, ``a_ref`` (N, 3): the reference after the step — the PID's set-point and
+    feed-forwards (``a_ref = a_cmd``); for BS drones the reference model's state (``a_ref = a_r``).
     ``v_d`` [m/s], ``psi_d`` [rad], ``omega_d`` [rad/s] (N,): ground-robot commands (§6.4), also
     computed for drones (ignore them there).
     Flags (N,): ``repulsion_active`` (any repulsion, barrier or emergency term acting),
     ``emergency`` (Ge–Cui undefined region or overlap: collision not avoidable by braking at a_max),
     ``escaping`` (local-minimum escape active), ``leash`` (the reference was pulled back this step).
-    ``min_clearance`` (N,) [m]: smallest clearance to any body within the search radius (inf if none).
+    ``min_clearance`` (N,) [m]: smallest clearance to any body within the search radius (inf if none;
+    every body within the influence distance ρ_0 is always found).
     ``n_interactions``: robot–body pairs evaluated (for the cost).
+    ``bs_jet`` (N, 5, 3): for backstepping drones the reference model's jet p_d … p⁗_d at the start of
+    the step (§6.5, trajectory-tracking mode γ ≡ t), and ``bs_state`` (N, 4, 3) its state
+    (p_r, v_r, a_r, j_r) at the start of the step, so that a fast loop can integrate
+    ``reference_model_step`` with ``a_cmd`` held over the guidance period and land on ``p_ref``,
+    ``v_ref``; NaN for the other robots.
     """
 
     f_att: np.ndarray
@@ -378,6 +387,8 @@ class GuidanceOutput:
     leash: np.ndarray
     min_clearance: np.ndarray
     n_interactions: int
+    bs_jet: np.ndarray
+    bs_state: np.ndarray
 
 
 # --------------------------------------------------------------------------------------------------
@@ -484,13 +495,17 @@ class PotentialFieldGuidance:
     robots with different limits). ``kinds`` (N,): ``KIND_DRONE`` or ``KIND_UGV``. ``radii`` (N,) [m]:
     body radii. ``exclude_pairs``: robot index pairs that must not repel each other (a drone tracking the
     ground robot below it). ``neighbour_search``: ``"kdtree"`` (default) or ``"brute"`` (all pairs; for
-    checks).
+    checks). ``controllers`` (N,): ``"pid"``, ``"bs"`` (drones) or ``"ugv"`` (ground robots); default
+    ``"pid"`` for drones and ``"ugv"`` for ground robots. For a ``"bs"`` drone the virtual reference is
+    the fourth-order reference model of §6.5 (``omega_f`` [rad/s], ``zeta_f``) driven by ``a_cmd``, so
+    the attraction closes the loop on the smooth reference the controller actually tracks.
 
     Ground robots move in the horizontal plane: their vertical force, acceleration and speed are 0 and
     their reference keeps the robot's z.
     """
 
-    def __init__(self, params, kinds, radii, exclude_pairs=(), neighbour_search: str = "kdtree"):
+    def __init__(self, params, kinds, radii, exclude_pairs=(), neighbour_search: str = "kdtree",
+                 controllers=None, omega_f: float = 8.0, zeta_f: float = 1.0):
         kinds = np.asarray(kinds, dtype=int).reshape(-1)
         n = len(kinds)
         if np.any((kinds != KIND_DRONE) & (kinds != KIND_UGV)):
@@ -518,6 +533,19 @@ class PotentialFieldGuidance:
                 raise UserError(f"exclude_pairs: ({i}, {j}) is not a pair of two robots out of {n}")
             self._excluded.add((min(i, j), max(i, j)))
         self._excluded_keys = np.array(sorted(a * n + b for a, b in self._excluded), dtype=np.int64)
+        if controllers is None:
+            controllers = ["ugv" if k == KIND_UGV else "pid" for k in kinds]
+        controllers = list(controllers)
+        if len(controllers) != n:
+            raise UserError(f"controllers: expected {n} entries, got {len(controllers)}")
+        for i, (c, k) in enumerate(zip(controllers, kinds)):
+            if c not in CONTROLLERS:
+                raise UserError(f"controllers[{i}]: expected one of {', '.join(CONTROLLERS)}, got {c!r}")
+            if (c == "ugv") != (k == KIND_UGV):
+                raise UserError(f"controllers[{i}]: {c!r} does not fit a {'ground robot' if k else 'drone'}")
+        self.controllers = controllers
+        self.bs_index = np.array([i for i, c in enumerate(controllers) if c == "bs"], dtype=int)
+        self._models = {int(i): ReferenceModel(omega_f, zeta_f) for i in self.bs_index}
         self.reset()
 
     def reset(self) -> None:
@@ -528,6 +556,7 @@ class PotentialFieldGuidance:
         self.stuck_time = np.zeros(self.n)
         self.escape_time = np.zeros(self.n)
         self.escaping = np.zeros(self.n, dtype=bool)
+        self._fresh = True
 
     # -- neighbours ------------------------------------------------------------------------------
 
@@ -654,16 +683,31 @@ class PotentialFieldGuidance:
         if np.any(over_z):
             a_cmd[over_z, 2] = (np.sign(v_new[over_z, 2]) * prm[over_z, P_V_LIM_Z] - v_r[over_z, 2]) / dt
         a_cmd[ugv, 2] = 0.0
+        a_r = a_cmd.copy()
         v_r = v_r + a_cmd * dt
         p_r = p_r + v_r * dt
         p_r[ugv, 2] = p[ugv, 2]
         v_r[ugv, 2] = 0.0
+        # §6.4 BS drones: the reference is the §6.5 model driven by a_cmd (it replaces the integration)
+        bs_jet = np.full((n, 5, 3), np.nan)
+        bs_state = np.full((n, 4, 3), np.nan)
+        for i in self.bs_index:
+            model = self._models[int(i)]
+            if self._fresh:
+                model.reset(self.p_ref[i], self.v_ref[i])
+            bs_state[i] = model.state
+            bs_jet[i] = model.step(a_cmd[i], dt)
+            p_r[i], v_r[i], a_r[i] = model.state[0], model.state[1], model.state[2]
+        self._fresh = False
         gap = p_r - p
         gap_norm = np.linalg.norm(gap, axis=1)
         leash = gap_norm > prm[:, P_L_MAX]
         if np.any(leash):
             p_r[leash] = p[leash] + gap[leash] * (prm[leash, P_L_MAX] / gap_norm[leash])[:, None]
             v_r[leash] = v[leash]
+            for i in self.bs_index[leash[self.bs_index]]:
+                self._models[int(i)].reset(p_r[i], v_r[i])
+                a_r[i] = 0.0
         self.p_ref, self.v_ref = p_r, v_r
 
         # §6.4 ground-robot commands, with the heading held at low speed
@@ -676,9 +720,9 @@ class PotentialFieldGuidance:
 
         return GuidanceOutput(
             f_att=f_att, f_rep=f_rep + vortex, f_tot=f_tot, a_cmd=a_cmd, p_ref=p_r.copy(), v_ref=v_r.copy(),
-            a_ref=a_cmd.copy(), v_d=speed_xy, psi_d=psi.copy(), omega_d=omega,
+            a_ref=a_r, v_d=speed_xy, psi_d=psi.copy(), omega_d=omega,
             repulsion_active=rep_active, emergency=emergency, escaping=self.escaping.copy(), leash=leash,
-            min_clearance=min_clear, n_interactions=n_inter)
+            min_clearance=min_clear, n_interactions=n_inter, bs_jet=bs_jet, bs_state=bs_state)
 
     def _update_escape(self, f_norm, delta_p, rep_active, dt):
         """Local-minimum detector of §6.6: ‖f_tot‖ < f_stuck while far from the target for t_stuck."""
