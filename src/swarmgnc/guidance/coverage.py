@@ -107,7 +107,7 @@ class SurveySpec:
         return self.footprint[1] * (1.0 - self.forward_overlap)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DroneSurvey:
     """One drone's share: its ``part`` of the polygon (north/east) and its ``area_m2``; ``waypoints``
     (N, 3) NED at z = −altitude, from above the launch point through the lanes and back;
@@ -129,7 +129,7 @@ class DroneSurvey:
         return self.path_length_m / speed_m_s
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SurveyPlan:
     """The plan for the team: the ``polygon`` (north/east), the lane ``heading`` [rad], the footprint
     and spacings [m], and one ``DroneSurvey`` per drone (in the order of the launch points given)."""

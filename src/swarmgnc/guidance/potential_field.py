@@ -180,7 +180,7 @@ def _as_points(name: str, a, n: int | None = None) -> np.ndarray:
     return arr
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RobotStates:
     """Measured (or true) state of every robot: positions, velocities (N, 3) NED [m, m/s], and optional
     headings (N,) [rad] used to initialise the ground robots' held heading."""
@@ -190,7 +190,7 @@ class RobotStates:
     yaw: np.ndarray | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Targets:
     """What each robot is attracted to: positions and velocities (N, 3) NED [m, m/s].
     A drone following a ground robot uses ``p_ugv + [0, 0, −h]`` and ``v_ugv`` (§6.1)."""
@@ -199,7 +199,7 @@ class Targets:
     velocities: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PolygonObstacle:
     """A vertical prism: a simple polygon in the horizontal plane (vertices (K, 2), north/east [m])
     between ``z_top`` and ``z_bottom`` (NED, so z_top < z_bottom; a 10 m tall building on the ground is
@@ -283,7 +283,7 @@ class PolygonObstacle:
         return centre, float(np.max(np.linalg.norm(self.vertices - centre, axis=1)))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Obstacles:
     """Obstacles for one guidance step, in NED [m, m/s].
 
@@ -348,7 +348,7 @@ class Obstacles:
                          self.polygons + other.polygons)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GuidanceOutput:
     """One guidance step for N robots (NED, SI).
 
