@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from swarmgnc.control.ugv_kanayama import MODE_KANAYAMA
 from swarmgnc.cli import nonnegative_int, positive_float, positive_float_list, positive_int
 from swarmgnc.core.errors import UserError
 from swarmgnc.experiments.common import markdown_table, prepare_out_dir, tracking_metrics, write_metrics
@@ -68,7 +69,7 @@ def run_case(controller: str, speed: float, side: float = 4.0, corner_radius: fl
         "paper_mse_vxy": paper[1],
         "cross_track_rmse": float(np.sqrt(np.mean(cross**2))),
         "cross_track_max": float(np.max(cross)),
-        "fallback_fraction": float(np.mean(modes == 1)) if controller == "bs" else None,
+        "fallback_fraction": float(np.mean(modes == MODE_KANAYAMA)) if controller == "bs" else None,
         "n_samples": int(np.count_nonzero(scored)),
     }
     return row, log

@@ -116,7 +116,7 @@ def _run_controller(kind, meas, ref, gains, mem, dt, out):
 
 
 @njit
-def _mocap_estimate(t, state, mocap_params, mocap_buf, est, meas, p3, q4):
+def _mocap_estimate(t, mocap_params, mocap_buf, est, meas, p3, q4):
     """Pose from the latest delayed mocap sample; yaw rate from successive samples. False before any."""
     if not mocap_read(t, mocap_params, mocap_buf, p3, q4):
         return False
@@ -170,7 +170,7 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
             j += 1
             have = True
             if source == SOURCE_MOCAP:
-                have = _mocap_estimate(t, state, mocap_params, mocap_buf, est, meas, p3, q4)
+                have = _mocap_estimate(t, mocap_params, mocap_buf, est, meas, p3, q4)
             else:
                 meas[MEAS_X] = state[S_X]
                 meas[MEAS_Y] = state[S_Y]
