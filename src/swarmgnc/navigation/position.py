@@ -1,0 +1,437 @@
+"""Position/velocity complementary filter (MATH_SPEC §8; corrected paper Eq. 23, derived in swarmgnc's
+MATH_SPEC): IMU-rate prediction, GNSS and barometer corrections at their own rates, latency
+compensation with a ring buffer, accelerometer-bias estimation, dead reckoning through a GNSS
+dropout and re-acquisition after it.
+
+Frames and units: world NED (m, m/s), accelerometer specific force in the body frame (m/s²), the
+attitude ``q`` body→NED from the attitude filter (§7). Barometer input is an altitude in m (up);
+``pressure_to_altitude`` converts a pressure.
+
+Per IMU step (§8.2)::
+
+    a_I = R̂ (a_m − b̂_a) + g u3;   p̂ ← p̂ + T v̂ + T²/2 a_I;   v̂ ← v̂ + T a_I
+
+GNSS epoch (Variant A, position only; triple pole ``k_p = 3ω, k_v = 3ω², k_b = ω³`` per axis)::
+
+    p̃ = p_meas − p̂(t_meas);  δp = T_m k_p∘p̃;  δv = T_m k_v∘p̃;  b̂_a −= T_m R̂ᵀ (k_b∘p̃)
+    p̂ += δp + δv τ;  v̂ += δv              (τ = latency; p̂(t_meas) from the ring buffer)
+
+Variant B (GNSS velocity): ``p̂ += T_m k_p p̃; v̂ += T_m k_v ṽ; b̂_a −= T_m R̂ᵀ (k_b ṽ)`` with the
+B gains. The barometer corrects z only (Variant A, vertical gains) with ``z_meas = −(h − h0) + b_baro``;
+GNSS altitude slowly estimates ``b_baro`` (``k_bb``). Gate: a fix whose horizontal innovation exceeds
+``gate_sigma·σ`` is rejected; if fixes keep being rejected for ``reject_reset_time`` the filter
+re-acquires. Dropout: no accepted fix for ``> 2 T_gnss`` sets ``degraded``; horizontal corrections
+stop, the barometer's bias update keeps only its body-z component. Re-acquisition: if ``|p̃| < reacq_dist``
+normal gains resume, else p̂ (and v̂ with GNSS velocity) is reset to the fix; the applied offset is in
+``S_RESET_DP`` and ``S_RESET_COUNT`` increments, so a controller can shift its reference.
+
+Kernels::
+
+    position_predict(state, params, q, acc, dt, hist) -> None
+    position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok) -> int
+        0 accepted, 1 rejected (gate or quality), 2 re-acquired (reset); the latency is params[P_LATENCY]
+    position_baro(state, params, q, h_baro) -> None
+    position_run(state, params, hist, kind, t, data, q, out) -> None
+        a merged, time-sorted event list: kind 0 = IMU (data[0:3] = accel, dt = t − previous IMU
+        time), 1 = GNSS (data[0:3] position, data[3:6] velocity or NaN, data[6] fix ok),
+        2 = barometer (data[0] altitude); ``q`` (N, 4) attitude per row; ``out`` (N, 6) p, v.
+
+State ``state`` (``N_STATE``): ``S_P`` 0:3, ``S_V`` 3:6, ``S_BA`` 6:9, ``S_BBARO`` 9, ``S_T`` 10 time s,
+``S_T_GNSS`` 11 time of the last accepted fix, ``S_DEGRADED`` 12, ``S_RESET_COUNT`` 13,
+``S_RESET_DP`` 14:17, ``S_T_REJECT`` 17 time of the first of the current run of rejections (NaN none),
+``S_H0`` 18 barometer reference altitude (NaN = take the first sample), ``S_Z_BARO`` 19 last corrected
+baro z, ``S_HAVE_BARO`` 20, ``S_HIST_HEAD`` 21, ``S_HIST_N`` 22, ``S_GNSS_EVER`` 23.
+History ``hist`` (``hist_len``, 7): rows ``t, p(3), v(3)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import quat_to_rot
+
+G = 9.80665
+
+P_KP = 0  # 0:3 Variant A gains per axis (x, y from GNSS; z from the barometer, or GNSS without one)
+P_KV = 3
+P_KB = 6
+P_KP_B = 9  # 9:12 Variant B gains
+P_KV_B = 12
+P_KB_B = 15
+P_T_GNSS = 18
+P_T_BARO = 19
+P_LATENCY = 20
+P_SIGMA_H = 21
+P_GATE_SIGMA = 22
+P_REACQ_DIST = 23
+P_REJECT_RESET_TIME = 24
+P_K_BB = 25
+P_USE_BARO = 26
+P_USE_GNSS_VEL = 27
+P_G = 28
+P_HIST_LEN = 29
+N_PARAMS = 30
+
+S_P = 0
+S_V = 3
+S_BA = 6
+S_BBARO = 9
+S_T = 10
+S_T_GNSS = 11
+S_DEGRADED = 12
+S_RESET_COUNT = 13
+S_RESET_DP = 14
+S_T_REJECT = 17
+S_H0 = 18
+S_Z_BARO = 19
+S_HAVE_BARO = 20
+S_HIST_HEAD = 21
+S_HIST_N = 22
+S_GNSS_EVER = 23
+N_STATE = 24
+
+
+def triple_pole_gains(omega_c: float) -> tuple[float, float, float]:
+    """Variant A gains (k_p, k_v, k_b) putting the error polynomial s³+k_p s²+k_v s+k_b at (s+ω_c)³."""
+    return 3.0 * omega_c, 3.0 * omega_c ** 2, omega_c ** 3
+
+
+def pressure_to_altitude(pressure, p0):
+    """Barometric altitude (m) from pressure and reference pressure (same unit), MATH_SPEC §8.3."""
+    return 44330.77 * (1.0 - (np.asarray(pressure, float) / p0) ** 0.190263)
+
+
+@dataclass
+class PositionFilterParams:
+    """Gains (continuous time, multiplied by the measurement period) and options. Defaults §8.2:
+    horizontal ω_c = 1 rad/s (GNSS 5 Hz), vertical ω_c = 1.5 rad/s (barometer 50 Hz).
+
+    ``omega_h``/``omega_v`` rad/s set the Variant A triple-pole gains and the Variant B gains
+    (``k_p = ω``, ``k_v = 2ω``, ``k_b = ω²``: critically damped (v, b) and a first-order p).
+    ``t_gnss``/``t_baro`` s nominal periods; ``latency`` s of the GNSS; ``sigma_h`` m horizontal GNSS
+    noise for the innovation gate ``gate_sigma`` σ; ``reacq_dist`` m; ``reject_reset_time`` s;
+    ``k_bb`` s⁻¹ baro-offset rate; ``use_baro`` (z from the barometer; else from GNSS);
+    ``use_gnss_velocity`` (Variant B when a fix carries velocity); ``hist_len`` ring-buffer rows.
+    """
+
+    omega_h: float = 1.0
+    omega_v: float = 1.5
+    t_gnss: float = 0.2
+    t_baro: float = 0.02
+    latency: float = 0.0
+    sigma_h: float = 1.0
+    gate_sigma: float = 5.0
+    reacq_dist: float = 2.0
+    reject_reset_time: float = 2.0
+    k_bb: float = 0.01
+    use_baro: bool = True
+    use_gnss_velocity: bool = False
+    g: float = G
+    hist_len: int = 256
+
+    def __post_init__(self):
+        for name in ("omega_h", "omega_v", "t_gnss", "t_baro", "sigma_h", "gate_sigma", "reacq_dist",
+                     "reject_reset_time", "g"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise UserError(f"{name}: must be a positive finite number, got {v!r}")
+        for name in ("latency", "k_bb"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise UserError(f"{name}: must be >= 0, got {v!r}")
+        if int(self.hist_len) < 2:
+            raise UserError(f"hist_len: must be >= 2, got {self.hist_len!r}")
+        kp, _, _ = triple_pole_gains(self.omega_h)
+        if kp * self.t_gnss >= 1.0:
+            raise UserError(f"omega_h: k_p·T_gnss = {kp * self.t_gnss:.2f} must be < 1 (MATH_SPEC §8.2)")
+        kpv, _, _ = triple_pole_gains(self.omega_v)
+        if self.use_baro and kpv * self.t_baro >= 1.0:
+            raise UserError(f"omega_v: k_p·T_baro = {kpv * self.t_baro:.2f} must be < 1 (MATH_SPEC §8.2)")
+
+    def to_array(self) -> np.ndarray:
+        p = np.zeros(N_PARAMS)
+        kph, kvh, kbh = triple_pole_gains(self.omega_h)
+        kpv, kvv, kbv = triple_pole_gains(self.omega_v)
+        if not self.use_baro:
+            kpv, kvv, kbv = triple_pole_gains(self.omega_h)
+        p[P_KP:P_KP + 3] = (kph, kph, kpv)
+        p[P_KV:P_KV + 3] = (kvh, kvh, kvv)
+        p[P_KB:P_KB + 3] = (kbh, kbh, kbv)
+        w = self.omega_h
+        p[P_KP_B:P_KP_B + 3] = w
+        p[P_KV_B:P_KV_B + 3] = 2.0 * w
+        p[P_KB_B:P_KB_B + 3] = w * w
+        p[P_T_GNSS] = self.t_gnss
+        p[P_T_BARO] = self.t_baro
+        p[P_LATENCY] = self.latency
+        p[P_SIGMA_H] = self.sigma_h
+        p[P_GATE_SIGMA] = self.gate_sigma
+        p[P_REACQ_DIST] = self.reacq_dist
+        p[P_REJECT_RESET_TIME] = self.reject_reset_time
+        p[P_K_BB] = self.k_bb
+        p[P_USE_BARO] = 1.0 if self.use_baro else 0.0
+        p[P_USE_GNSS_VEL] = 1.0 if self.use_gnss_velocity else 0.0
+        p[P_G] = self.g
+        p[P_HIST_LEN] = int(self.hist_len)
+        return p
+
+
+def new_state(p0=None, v0=None) -> np.ndarray:
+    s = np.zeros(N_STATE)
+    if p0 is not None:
+        s[S_P:S_P + 3] = p0
+    if v0 is not None:
+        s[S_V:S_V + 3] = v0
+    s[S_T_GNSS] = -1e9
+    s[S_T_REJECT] = np.nan
+    s[S_H0] = np.nan
+    return s
+
+
+def new_history(params: PositionFilterParams) -> np.ndarray:
+    return np.zeros((int(params.hist_len), 7))
+
+
+@njit
+def position_predict(state, params, q, acc, dt, hist):
+    """IMU step: strapdown prediction with the attitude ``q`` (body→NED) and specific force ``acc``."""
+    R = quat_to_rot(q)
+    ab = np.empty(3)
+    for i in range(3):
+        ab[i] = acc[i] - state[S_BA + i]
+    aI = R @ ab
+    aI[2] += params[P_G]
+    for i in range(3):
+        state[S_P + i] += dt * state[S_V + i] + 0.5 * dt * dt * aI[i]
+        state[S_V + i] += dt * aI[i]
+    state[S_T] += dt
+    # dropout: no accepted fix for more than two GNSS periods
+    if state[S_GNSS_EVER] > 0.0 and state[S_T] - state[S_T_GNSS] > 2.0 * params[P_T_GNSS]:
+        state[S_DEGRADED] = 1.0
+    # ring buffer of (t, p, v) for latency compensation
+    L = hist.shape[0]
+    h = int(state[S_HIST_HEAD])
+    hist[h, 0] = state[S_T]
+    for i in range(3):
+        hist[h, 1 + i] = state[S_P + i]
+        hist[h, 4 + i] = state[S_V + i]
+    state[S_HIST_HEAD] = (h + 1) % L
+    state[S_HIST_N] = min(L, state[S_HIST_N] + 1)
+
+
+@njit
+def _buffered(state, hist, t_meas, out_p, out_v):
+    """The buffered state at or just before t_meas (the current state if none is older)."""
+    L = hist.shape[0]
+    n = int(state[S_HIST_N])
+    h = int(state[S_HIST_HEAD])
+    for i in range(3):
+        out_p[i] = state[S_P + i]
+        out_v[i] = state[S_V + i]
+    if t_meas >= state[S_T] or n == 0:
+        return state[S_T]
+    t_found = state[S_T]
+    for k in range(1, n + 1):
+        j = (h - k) % L
+        if hist[j, 0] <= t_meas + 1e-9:
+            for i in range(3):
+                out_p[i] = hist[j, 1 + i]
+                out_v[i] = hist[j, 4 + i]
+            return hist[j, 0]
+        t_found = hist[j, 0]
+        for i in range(3):
+            out_p[i] = hist[j, 1 + i]
+            out_v[i] = hist[j, 4 + i]
+    return t_found
+
+
+@njit
+def _shift_history(state, hist, t_from, dp, dv):
+    """Apply a correction made at t_from to the buffered states after it (keeps later innovations honest)."""
+    n = int(state[S_HIST_N])
+    h = int(state[S_HIST_HEAD])
+    L = hist.shape[0]
+    for k in range(1, n + 1):
+        j = (h - k) % L
+        if hist[j, 0] < t_from:
+            break
+        tau = hist[j, 0] - t_from
+        for i in range(3):
+            hist[j, 1 + i] += dp[i] + dv[i] * tau
+            hist[j, 4 + i] += dv[i]
+
+
+@njit
+def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
+    """GNSS epoch: gate, latency-compensated correction, dropout and re-acquisition (§8.3)."""
+    if not fix_ok:
+        return 1
+    tau = params[P_LATENCY]
+    t_meas = state[S_T] - tau
+    pb = np.empty(3)
+    vb = np.empty(3)
+    t_b = _buffered(state, hist, t_meas, pb, vb)
+    tau_eff = state[S_T] - t_b
+    use_z = params[P_USE_BARO] == 0.0
+    pt = np.zeros(3)
+    for i in range(3):
+        pt[i] = p_meas[i] - pb[i]
+    dh = math.sqrt(pt[0] * pt[0] + pt[1] * pt[1])
+    first = state[S_GNSS_EVER] == 0.0
+    degraded = state[S_DEGRADED] > 0.0
+    reset = first
+    if not first and not degraded and dh > params[P_GATE_SIGMA] * params[P_SIGMA_H]:
+        # outlier? reject, unless the rejections persist (then the estimate is what is wrong)
+        if math.isnan(state[S_T_REJECT]):
+            state[S_T_REJECT] = state[S_T]
+        if state[S_T] - state[S_T_REJECT] < params[P_REJECT_RESET_TIME]:
+            return 1
+        reset = True
+    if degraded and dh >= params[P_REACQ_DIST]:
+        reset = True
+    state[S_T_REJECT] = np.nan
+    if use_z == False and params[P_USE_BARO] > 0.0 and state[S_HAVE_BARO] > 0.0:
+        # GNSS altitude slowly calibrates the barometer offset
+        state[S_BBARO] += params[P_T_GNSS] * params[P_K_BB] * (p_meas[2] - state[S_Z_BARO])
+    n_axes = 3 if use_z else 2
+    if reset:
+        dp = np.zeros(3)
+        dv = np.zeros(3)
+        for i in range(n_axes):
+            dp[i] = p_meas[i] + (state[S_V + i] * tau_eff) - state[S_P + i]
+            state[S_P + i] += dp[i]
+            state[S_RESET_DP + i] = dp[i]
+            if has_vel and params[P_USE_GNSS_VEL] > 0.0:
+                dv[i] = v_meas[i] - state[S_V + i]
+                state[S_V + i] = v_meas[i]
+        if not first:
+            state[S_RESET_COUNT] += 1.0
+        _shift_history(state, hist, state[S_T] + 1.0, dp, dv)  # nothing newer: history is stale anyway
+        state[S_HIST_N] = 0.0
+        state[S_GNSS_EVER] = 1.0
+        state[S_T_GNSS] = state[S_T]
+        state[S_DEGRADED] = 0.0
+        return 2
+    Tm = params[P_T_GNSS]
+    R = quat_to_rot(q)
+    dp = np.zeros(3)
+    dv = np.zeros(3)
+    corr_b = np.zeros(3)
+    variant_b = has_vel and params[P_USE_GNSS_VEL] > 0.0
+    for i in range(n_axes):
+        if variant_b:
+            vt = v_meas[i] - vb[i]
+            dp[i] = Tm * params[P_KP_B + i] * pt[i]
+            dv[i] = Tm * params[P_KV_B + i] * vt
+            corr_b[i] = Tm * params[P_KB_B + i] * vt
+        else:
+            dp[i] = Tm * params[P_KP + i] * pt[i]
+            dv[i] = Tm * params[P_KV + i] * pt[i]
+            corr_b[i] = Tm * params[P_KB + i] * pt[i]
+    db = R.T @ corr_b
+    for i in range(3):
+        state[S_P + i] += dp[i] + dv[i] * tau_eff
+        state[S_V + i] += dv[i]
+        state[S_BA + i] -= db[i]
+    _shift_history(state, hist, t_b, dp, dv)
+    state[S_GNSS_EVER] = 1.0
+    state[S_T_GNSS] = state[S_T]
+    state[S_DEGRADED] = 0.0
+    return 0
+
+
+@njit
+def position_baro(state, params, q, h_baro):
+    """Barometer epoch: altitude ``h_baro`` m (up) corrects the z channel (Variant A, vertical gains)."""
+    if math.isnan(state[S_H0]):
+        state[S_H0] = h_baro + state[S_P + 2]  # so the first reading agrees with the estimate
+    z_meas = -(h_baro - state[S_H0]) + state[S_BBARO]
+    state[S_Z_BARO] = z_meas
+    state[S_HAVE_BARO] = 1.0
+    if params[P_USE_BARO] == 0.0:
+        return
+    Tm = params[P_T_BARO]
+    pt = z_meas - state[S_P + 2]
+    state[S_P + 2] += Tm * params[P_KP + 2] * pt
+    state[S_V + 2] += Tm * params[P_KV + 2] * pt
+    R = quat_to_rot(q)
+    corr = np.zeros(3)
+    corr[2] = Tm * params[P_KB + 2] * pt
+    db = R.T @ corr
+    if state[S_DEGRADED] > 0.0:
+        # dropout: freeze the horizontal (body x, y) bias components
+        db[0] = 0.0
+        db[1] = 0.0
+    for i in range(3):
+        state[S_BA + i] -= db[i]
+
+
+@njit
+def position_run(state, params, hist, kind, t, data, q, out):
+    """Run a merged, time-sorted event list (see the module docstring). ``out`` (N, 6): p, v."""
+    t_prev = t[0]
+    for k in range(kind.shape[0]):
+        if kind[k] == 0:
+            dt = t[k] - t_prev
+            t_prev = t[k]
+            position_predict(state, params, q[k], data[k, 0:3], dt, hist)
+        elif kind[k] == 1:
+            position_gnss(state, params, q[k], data[k, 0:3], data[k, 3:6], not math.isnan(data[k, 3]),
+                          data[k, 6] > 0.5, hist)
+        else:
+            position_baro(state, params, q[k], data[k, 0])
+        for i in range(6):
+            out[k, i] = state[i]
+
+
+class PositionFilter:
+    """The position/velocity filter around the kernels.
+
+    >>> f = PositionFilter(PositionFilterParams(latency=0.1))
+    >>> f.predict(q, acc, dt)                 # every IMU sample (q from the attitude filter)
+    >>> f.gnss(q, p_ned, v_ned=None)          # at a fix; f.baro(q, altitude) at a baro sample
+    >>> f.p, f.v, f.accel_bias, f.degraded
+    """
+
+    def __init__(self, params: PositionFilterParams | None = None, p0=None, v0=None):
+        self.params = params if params is not None else PositionFilterParams()
+        self._p = self.params.to_array()
+        self.state = new_state(p0, v0)
+        self.hist = new_history(self.params)
+
+    def predict(self, q, acc, dt: float) -> None:
+        position_predict(self.state, self._p, np.asarray(q, float), np.asarray(acc, float), float(dt), self.hist)
+
+    def gnss(self, q, p_ned, v_ned=None, fix_ok: bool = True) -> int:
+        has_vel = v_ned is not None
+        v = np.zeros(3) if v_ned is None else np.asarray(v_ned, float)
+        return int(position_gnss(self.state, self._p, np.asarray(q, float), np.asarray(p_ned, float), v,
+                                 has_vel, bool(fix_ok), self.hist))
+
+    def baro(self, q, altitude_m: float) -> None:
+        position_baro(self.state, self._p, np.asarray(q, float), float(altitude_m))
+
+    @property
+    def p(self):
+        return self.state[S_P:S_P + 3].copy()
+
+    @property
+    def v(self):
+        return self.state[S_V:S_V + 3].copy()
+
+    @property
+    def accel_bias(self):
+        return self.state[S_BA:S_BA + 3].copy()
+
+    @property
+    def degraded(self) -> bool:
+        return bool(self.state[S_DEGRADED])
+
+    @property
+    def reset_count(self) -> int:
+        return int(self.state[S_RESET_COUNT])
