@@ -116,7 +116,8 @@ O_GAMMA_DOT = 52
 O_U_GAMMA = 53
 O_PSI_D = 54  # yaw jet used (3,)
 O_FLAGS = 57  # guard bitmask: FLAG_NMIN | FLAG_TCLIP | FLAG_TILT
-O_SIZE = 58
+O_VDOT = 58  # V̇ predicted by §3.7 for the exact model (no disturbance, no guard active)
+O_SIZE = 59
 
 FLAG_NMIN = 1  # ‖t_d‖ < n_min, t_d rescaled
 FLAG_TCLIP = 2  # T clipped to [T_min, T_max]
@@ -505,6 +506,9 @@ def bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
         out[O_E4 + i] = e4[i]
         out[O_PSI_D + i] = yaw[i]
     out[O_V] = lyapunov_value(e1, e2, r3, r3d, e4, p_max, ell)
+    # §3.7: V̇ = −k1 [σ; e2]ᵀ [[1, −½], [−½, k2]] [σ; e2] − k3 ‖Π⊥ Rᵀ r3d‖² − k4 ‖e4‖²
+    out[O_VDOT] = (-k1 * (np.dot(sig, sig) - np.dot(sig, e2) + k2 * np.dot(e2, e2))
+                   - k3 * (b[0] * b[0] + b[1] * b[1]) - k4 * np.dot(e4, e4))
     out[O_TD] = T_d
     out[O_TDOT] = T_dot
     out[O_TD_DOT] = T_d_dot
