@@ -23,7 +23,9 @@ MATH_SPEC, not the paper's law):
 * accelerometer: ``w_a = 1`` if ``| ‖a‖ − g | < acc_gate·g`` else 0 (§7.2);
 * magnetometer: ``w_m = 1`` if the norm is within ``mag_norm_tol`` (relative) of the reference norm
   and the dip angle within ``mag_dip_tol`` of the reference dip, else 0. The references are learned
-  during initialisation (mean of the first samples) unless given (``mag_norm_ref``/``mag_dip_ref``).
+  during initialisation (mean of the first samples) unless given (``mag_norm_ref``/``mag_dip_ref``);
+  after ``attitude_set`` only the norm is learned (from the first sample) and the dip is checked only
+  if ``mag_dip_ref`` is given.
 
 Rest detection (our addition): the gyro and the accelerometer are low-passed (time constant
 ``rest_tau``); the sensor is at rest when ``|ω − ω_lp| < rest_gyr_th``, ``|a − a_lp| < rest_acc_th``
@@ -415,6 +417,13 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
     state[S_W_ACC] = w_a
 
     w_m = 0.0
+    if has_mag and math.isnan(state[S_MAG_NORM]) and _norm3(mag) > 0.0:
+        # started from a given attitude (attitude_set): the norm reference comes from the first
+        # sample (it does not depend on the attitude, which may be a poor guess); the dip is then
+        # only checked if mag_dip_ref is given
+        mn = _norm3(mag)
+        state[S_MAG_NORM] = mn if math.isnan(params[P_MAG_NORM_REF]) else params[P_MAG_NORM_REF]
+        state[S_MAG_DIP] = params[P_MAG_DIP_REF]
     if has_mag:
         w_m = _mag_gate(state, params, mag, R)
         if w_m > 0.0 and params[P_MAG_TAU] > 0.0:
