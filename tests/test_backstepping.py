@@ -12,7 +12,7 @@ from swarmgnc.control.backstepping import (
     bs_control, disturbance_rate, disturbance_update)
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.rotations import euler_zyx_to_quat, euler_zyx_to_rot, quat_to_rot, rot_to_euler_zyx
-from swarmgnc.guidance.paths import Circle, SplinePath
+from swarmgnc.guidance.paths import Circle, SmoothSquare, SplinePath
 from swarmgnc.guidance.reference_model import ReferenceModel
 
 RADIUS, SPEED = 1.5, 3.0
@@ -140,19 +140,31 @@ def run_path(ctrl, x, t_end, dt=2e-3, force=None):
 
 def test_path_following_circle_with_timing_law_and_heading():
     circle = Circle(center=(0.0, 0.0, -1.0), radius=RADIUS)
-    ctrl = BacksteppingController(BacksteppingGains(), MASS, J_DIAG, path=circle, v_ref=SPEED,
+    ctrl = BacksteppingController(BacksteppingGains(k_d=0.0), MASS, J_DIAG, path=circle, v_ref=SPEED,
                                   yaw_mode="heading", ramp_time=2.0)
     x0 = state13([1.0, 1.2, -0.6])
     ctrl.reset(x0)
     assert ctrl.gamma[0] == pytest.approx(circle.closest_gamma(x0[:3]), abs=1e-9)
     x, errs, V = run_path(ctrl, x0, 6.0)
     assert ctrl.gamma[1] == pytest.approx(SPEED, abs=1e-2)  # γ̇ → v_ref (arc-length path)
-    assert errs[-500:].max() < 0.02
-    assert V[-1] < 1e-3 * V[0]
+    # 500 Hz zero-order hold on an ideal model: a few 1e-5 m remain (measured 3e-5 m)
+    assert errs[-500:].max() < 2e-4
+    assert V[-1] < 1e-6 * V[0]
     # the body x axis points along the path tangent
     tangent = circle.jet(ctrl.gamma[0])[1]
     heading = rot_to_euler_zyx(quat_to_rot(x[6:10]))[2]
     assert abs((heading - math.atan2(tangent[1], tangent[0]) + math.pi) % (2 * math.pi) - math.pi) < 0.02
+
+
+def test_square_path_with_along_track_timing_term():
+    """The C⁴ square at 3 m/s with the seed-like timing law (w_at = 1): corners are tracked closely."""
+    square = SmoothSquare(side=3.0, z=-1.0, corner_blend=0.6)
+    ctrl = BacksteppingController(BacksteppingGains(k_d=0.0, w_at=1.0), MASS, J_DIAG, path=square,
+                                  v_ref=SPEED, yaw_mode="heading", ramp_time=2.0)
+    _, errs, _ = run_path(ctrl, state13([1.0, 1.2, -0.6]), 8.0)
+    assert errs[-1000:].max() < 0.01  # measured 3.4 mm over the last 2 s (several corners)
+    assert ctrl.gamma[0] > 1.5 * square.period  # it kept going round
+    assert int(ctrl.out[O_FLAGS]) == 0
 
 
 def test_disturbance_estimator_lowers_the_steady_error_in_constant_wind():

@@ -30,6 +30,8 @@ Compiled kernels (numba, float64 arrays; all work with NUMBA_DISABLE_JIT=1)::
         swarmgnc.guidance.reference_model). Yaw from ``settings``: constant, heading of ṗ_d (held when
         the horizontal reference speed is below 0.05 m/s), or ``yaw_in``. Updates d̂ in ``state``.
 
+``bs_step`` is an alias of ``bs_step_path``.
+
 Helpers: ``sigma_jet``, ``normalize_jet``, ``desired_frame_jet`` (§3.4), ``disturbance_rate`` and
 ``disturbance_update`` (§3.5), ``path_reference`` and ``gamma_chain_advance`` (§3.6),
 ``lyapunov_value`` (§3.7).
@@ -133,7 +135,11 @@ class BacksteppingGains:
     Translation k1 (1/s), k2 (-, > 1/4), saturation P_max and ℓσ (m); tilt k3, k4 (1/s); yaw l1, l2 (1/s);
     disturbance estimator k_d (N/(m·s), 0 disables) with bound d_max (N, None = 0.5 m g); timing law
     ω_γ (rad/s), ζ_γ, k_γ (1/s), s_γ (units of γ̇), w_at ∈ {0, 1}; thrust-direction guard n_min (m/s²)
-    and thrust limits T_min, T_max (N).
+    and thrust limits T_min, T_max (N). T_max defaults to +inf: the mixer's rotor limits are the real
+    bound; pass the vehicle's 4 c_t Ω_max² to keep the controller's bookkeeping consistent.
+
+    The estimator is an integral action: with the default k_d = 1 a transient leaves a d̂ that decays
+    slowly (seconds), so on an exact model the residual error decays slower than with k_d = 0.
     """
 
     k1: float = 2.0
@@ -703,6 +709,9 @@ def bs_step_traj(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, out):
     out[O_GAMMA_DOT] = 1.0
     out[O_U_GAMMA] = 0.0
     disturbance_update(dhat, out[O_DHATDOT:O_DHATDOT + 3], _d_max(gains, mass), dt)
+
+
+bs_step = bs_step_path
 
 
 # ================================================================================================
