@@ -46,7 +46,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.rotations import cross, quat_to_rot, rot_to_euler_zyx
+from swarmgnc.core.rotations import cross, quat_to_rot, rot_to_euler_zyx, rot_to_quat
 from swarmgnc.guidance.paths import PT_CLOSED, PT_G0, PT_G1, path_closest_gamma, path_jet
 
 GRAVITY = 9.80665
@@ -732,8 +732,6 @@ def _as_state13(state) -> np.ndarray:
     """Accept a ≥13-vector [p, v, q, ω, ...] or a tuple (p, v, R, ω)."""
     if isinstance(state, (tuple, list)) and len(state) == 4:
         p, v, R, w = (np.asarray(a, dtype=float) for a in state)
-        from swarmgnc.core.rotations import rot_to_quat
-
         return np.concatenate([p, v, rot_to_quat(np.ascontiguousarray(R)), w])
     x = np.asarray(state, dtype=float).reshape(-1)
     if x.size < 13:
