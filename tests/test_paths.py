@@ -142,6 +142,19 @@ def test_smooth_square_is_c4_but_not_c5_at_the_joints():
     assert max(jumps5) > 1.0  # corners really are quintic blends, not C⁵ curves
 
 
+@pytest.mark.parametrize("radius", [0.1, 0.3])
+def test_smooth_square_corner_radius_is_the_smallest_radius_of_curvature(radius):
+    sq = SmoothSquare(side=3.0, corner_radius=radius)
+    j = sq.jet(np.linspace(0.0, sq.period, 40001))
+    d1, d2 = j[:, 1], j[:, 2]
+    curvature = np.abs(np.cross(d1, d2)[:, 2]) / np.linalg.norm(d1, axis=1) ** 3
+    # the blend is rounded to a whole number of control spacings, hence the loose tolerance
+    assert 1.0 / curvature.max() == pytest.approx(sq.corner_radius, rel=1e-4)
+    assert sq.corner_radius == pytest.approx(radius, rel=0.1)
+    with pytest.raises(UserError, match="corner_radius"):
+        SmoothSquare(side=3.0, corner_radius=0.5)
+
+
 def test_closest_gamma_finds_the_foot_point():
     for name, path in all_paths().items():
         g0, g1 = path.gamma_range

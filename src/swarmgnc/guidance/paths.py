@@ -50,6 +50,10 @@ CIRC_PHASE = 5
 CIRC_SIZE = 6
 
 PPOLY_DEGREE = 5
+
+# smallest radius of curvature of a SmoothSquare corner per metre of corner_blend (uniform periodic
+# quintic B-spline through a right-angle corner of collinear control points)
+CORNER_RADIUS_PER_BLEND = 3.0 / (8.0 * math.sqrt(2.0))
 PPOLY_NCOEF = PPOLY_DEGREE + 1
 
 
@@ -355,15 +359,32 @@ class SmoothSquare(Path):
     the corner (it does not pass through the corner point). ``corner_blend`` is rounded so that the
     control spacing h = corner_blend/2 divides the side, with at least 5 spans per edge.
 
+    Alternatively give ``corner_radius`` (m), the smallest radius of curvature, reached at the corner
+    apex: it is ``CORNER_RADIUS_PER_BLEND`` = 3/(8√2) ≈ 0.265 times corner_blend, so a corner is much
+    tighter than a circular fillet tangent at the same points (the peak lateral acceleration at speed v
+    is v²/corner_radius). Straight edges need corner_blend ≤ 0.4 side, i.e. corner_radius ≤ 0.106 side.
+
     γ is the spline parameter in metres, with knot spacing h: on the straight parts ‖p'‖ = 1 exactly
-    (γ = arc length there); inside the corners ‖p'‖ < 1. γ = 0 is where the first edge (from the
-    south-west corner) becomes straight. ``clockwise=True`` goes North first, then East.
+    (γ = arc length there); inside the corners ‖p'‖ < 1 (down to 1/√2). γ = 0 is where the first edge
+    (from the south-west corner) becomes straight. ``clockwise=True`` goes North first, then East.
     """
 
     def __init__(self, side: float = 3.0, center=(0.0, 0.0), z: float = -1.0,
-                 corner_blend: float = 0.5, clockwise: bool = True):
+                 corner_blend: float | None = None, clockwise: bool = True,
+                 corner_radius: float | None = None):
         if not (side > 0.0 and math.isfinite(side)):
             raise UserError("side: must be a positive number of metres")
+        if corner_blend is not None and corner_radius is not None:
+            raise UserError("corner_radius: give either corner_blend or corner_radius, not both")
+        if corner_radius is not None:
+            if not (corner_radius > 0.0 and math.isfinite(corner_radius)):
+                raise UserError("corner_radius: must be a positive number of metres")
+            corner_blend = corner_radius / CORNER_RADIUS_PER_BLEND
+            if corner_blend > 0.4 * side:
+                raise UserError(f"corner_radius: must be at most {0.4 * CORNER_RADIUS_PER_BLEND:.4f} * side "
+                                "so that the edges keep a straight part")
+        elif corner_blend is None:
+            corner_blend = 0.5
         if not (corner_blend > 0.0 and math.isfinite(corner_blend)):
             raise UserError("corner_blend: must be a positive number of metres")
         if corner_blend > 0.4 * side:
@@ -393,6 +414,7 @@ class SmoothSquare(Path):
         breaks, coeffs = _ppoly_from_bspline(spl, 0.0, n * h)
         self.side = float(side)
         self.corner_blend = 2.0 * h
+        self.corner_radius = CORNER_RADIUS_PER_BLEND * self.corner_blend
         self.spacing = h
         self.control_points = ctrl
         self.center = np.array([c[0], c[1], z])
