@@ -20,6 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import quat_conj, quat_mul
+
+# body→NED to body→ENU: the NED→ENU rotation (x_E = y_N, y_E = x_N, z_E = −z_N), 180° about (1, 1, 0)/√2
+Q_ENU_FROM_NED = np.array([0.0, 1.0 / np.sqrt(2.0), 1.0 / np.sqrt(2.0), 0.0])
 
 
 @dataclass(frozen=True)
@@ -149,6 +154,53 @@ def read_broad(path) -> BroadTrial:
         opt_pos=np.ascontiguousarray(data["opt_pos"], float),
         movement=movement,
     )
+
+
+@njit
+def _left_multiply(a, Q, out):
+    for k in range(Q.shape[0]):
+        out[k] = quat_mul(a, Q[k])
+
+
+def left_multiply(a, Q) -> np.ndarray:
+    """a ⊗ Q[k] for each row of Q (N, 4): a change of world frame."""
+    Q = np.ascontiguousarray(Q, float)
+    out = np.empty_like(Q)
+    _left_multiply(np.asarray(a, float), Q, out)
+    return out
+
+
+def ned_to_enu(q_ned) -> np.ndarray:
+    """Body→NED quaternions (N, 4) to body→ENU (the body frame is unchanged)."""
+    return left_multiply(Q_ENU_FROM_NED, q_ned)
+
+
+@njit
+def _error_quats(qe, qr, out):
+    for k in range(qe.shape[0]):
+        out[k] = quat_mul(qe[k], quat_conj(qr[k]))
+
+
+def broad_rmse(q_est, q_ref, movement) -> dict:
+    """BROAD's metric (data README): e = q_est ⊗ q_ref⁻¹ (both body→ENU); total 2·acos|e_w|,
+    heading 2·atan(|e_z|/|e_w|), inclination 2·acos√(e_w² + e_z²); RMSE in degrees over the
+    ``movement`` samples with finite ground truth. No offset is removed."""
+    q_est = np.ascontiguousarray(q_est, float)
+    q_ref = np.ascontiguousarray(q_ref, float)
+    ok = np.asarray(movement, bool) & np.all(np.isfinite(q_ref), axis=1) & np.all(np.isfinite(q_est), axis=1)
+    if not ok.any():
+        return {"total_rmse_deg": float("nan"), "heading_rmse_deg": float("nan"), "inclination_rmse_deg": float("nan")}
+    e = np.empty((int(ok.sum()), 4))
+    _error_quats(np.ascontiguousarray(q_est[ok]), np.ascontiguousarray(q_ref[ok]), e)
+    w = np.abs(e[:, 0])
+    total = 2.0 * np.arccos(np.clip(w, 0.0, 1.0))
+    heading = 2.0 * np.arctan(np.abs(e[:, 3]) / np.maximum(w, 1e-300))
+    incl = 2.0 * np.arccos(np.clip(np.sqrt(e[:, 0] ** 2 + e[:, 3] ** 2), 0.0, 1.0))
+
+    def rmse(x):
+        return float(np.degrees(np.sqrt(np.mean(x ** 2))))
+
+    return {"total_rmse_deg": rmse(total), "heading_rmse_deg": rmse(heading), "inclination_rmse_deg": rmse(incl)}
 
 
 # ----------------------------------------------------------------------------------------------- ULog

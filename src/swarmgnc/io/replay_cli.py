@@ -1,0 +1,318 @@
+"""``swarmgnc replay``: the navigation filters on data recorded by others.
+
+* ``replay broad FILE... [--json]``: the attitude filter (one parameter set,
+  ``AttitudeFilterParams.robust()``) on BROAD trials, scored with the benchmark's own metric beside
+  vqf (9-axis offline VQF, PyPI) and the ``ahrs`` package's Madgwick (β 0.12) and Mahony
+  (k_P 0.74, k_I 0.0012). The peers are test/benchmark dependencies, imported lazily.
+* ``replay ulog FILE [--json] [--out DIR]``: the attitude filter on a PX4 log against PX4's EKF2
+  attitude in the same log, with a figure.
+* ``replay rosbag FILE [--json] [--out DIR]``: ground-robot fusion (wheel odometry + IMU heading +
+  GPS, MATH_SPEC §9) on a ROS 1 bag; distance to the GPS fixes of the fused track and of
+  odometry-only dead reckoning, with a map figure.
+
+A file that is not what its reader expects ends as one line naming it and the problem (exit 2).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import quat_mul, quat_to_rot, quats_to_euler_zyx
+from swarmgnc.io import datasets
+from swarmgnc.navigation.attitude import AttitudeFilter, AttitudeFilterParams, attitude_from_acc_mag
+from swarmgnc.navigation.odometry import OdometryFusion, OdometryFusionParams
+
+# ahrs' Madgwick works in a north-west-up earth frame (as BROAD's example C code, which turns it by
+# +90° about z to get ENU; we do the same). ahrs' Mahony already outputs body→ENU (checked on BROAD:
+# its estimate agrees with the optical reference without any rotation, and its RMSE then matches the
+# data README's figure).
+Q_ENU_FROM_NWU = np.array([1.0 / math.sqrt(2.0), 0.0, 0.0, 1.0 / math.sqrt(2.0)])
+Q_NWU_FROM_NED = np.array([0.0, 1.0, 0.0, 0.0])
+
+BROAD_FILTERS = ("swarmgnc", "vqf", "madgwick", "mahony")
+
+
+# ------------------------------------------------------------------------------------------- BROAD
+
+
+def _peer_quats(name: str, trial: datasets.BroadTrial):
+    """Body→ENU estimates of a peer filter, or a one-line reason it could not run."""
+    ts = 1.0 / trial.rate
+    q0_ned = attitude_from_acc_mag(trial.acc[0], trial.mag[0], True, 0.0)
+    if name == "vqf":
+        try:
+            from vqf import offlineVQF
+        except ImportError:
+            return None, "vqf is not installed (pip install vqf)"
+        out = offlineVQF(np.ascontiguousarray(trial.gyr), np.ascontiguousarray(trial.acc),
+                         np.ascontiguousarray(trial.mag), ts)
+        return np.asarray(out["quat9D"]), None  # vqf's earth frame is ENU already
+    try:
+        import ahrs.filters as af
+    except ImportError:
+        return None, "ahrs is not installed (pip install ahrs)"
+    if name == "madgwick":
+        # initial state from the first accelerometer/magnetometer sample, as BROAD's example code does
+        q0 = quat_mul(Q_NWU_FROM_NED, q0_ned)
+        q = af.Madgwick(gyr=trial.gyr, acc=trial.acc, mag=trial.mag, frequency=trial.rate, gain=0.12, q0=q0).Q
+        return datasets.left_multiply(Q_ENU_FROM_NWU, q), None
+    if name == "mahony":
+        q0 = quat_mul(datasets.Q_ENU_FROM_NED, q0_ned)
+        q = af.Mahony(gyr=trial.gyr, acc=trial.acc, mag=trial.mag, frequency=trial.rate,
+                      k_P=0.74, k_I=0.0012, q0=q0).Q
+        return np.asarray(q), None
+    raise ValueError(name)
+
+
+def run_broad_trial(trial: datasets.BroadTrial, filters=BROAD_FILTERS, params: AttitudeFilterParams | None = None):
+    """Rows ``{trial, filter, total_rmse_deg, heading_rmse_deg, inclination_rmse_deg}`` and notes."""
+    rows, notes = [], []
+    for name in filters:
+        if name == "swarmgnc":
+            f = AttitudeFilter(params if params is not None else AttitudeFilterParams.robust())
+            q_ned, _ = f.run(trial.t, trial.gyr, trial.acc, trial.mag)
+            q = datasets.ned_to_enu(q_ned)
+        else:
+            q, why = _peer_quats(name, trial)
+            if q is None:
+                notes.append(f"{name}: skipped, {why}")
+                continue
+        row = {"trial": trial.name, "filter": name}
+        row.update(datasets.broad_rmse(q, trial.opt_quat, trial.movement))
+        rows.append(row)
+    return rows, notes
+
+
+def _cmd_broad(args) -> int:
+    trials = [datasets.read_broad(f) for f in args.files]  # read all first: a bad file fails fast
+    filters = BROAD_FILTERS if not args.only_swarmgnc else ("swarmgnc",)
+    rows, notes = [], []
+    for trial in trials:
+        r, n = run_broad_trial(trial, filters)
+        rows += r
+        notes += [x for x in n if x not in notes]
+    if args.json:
+        print(json.dumps({"rows": rows}))
+        return 0
+    print(f"{'trial':40s} {'filter':9s} {'total°':>7s} {'heading°':>9s} {'incl.°':>7s}")
+    for r in rows:
+        print(f"{r['trial']:40s} {r['filter']:9s} {r['total_rmse_deg']:7.2f} {r['heading_rmse_deg']:9.2f} "
+              f"{r['inclination_rmse_deg']:7.2f}")
+    for name in filters:
+        vals = [r["total_rmse_deg"] for r in rows if r["filter"] == name]
+        if vals:
+            print(f"{'mean':40s} {name:9s} {np.mean(vals):7.2f}")
+    for n in notes:
+        print(n)
+    return 0
+
+
+# -------------------------------------------------------------------------------------------- ULog
+
+
+def replay_ulog(flight: datasets.UlogFlight, params: AttitudeFilterParams | None = None) -> dict:
+    """Run the attitude filter on a PX4 log; errors against EKF2 at its timestamps (degrees)."""
+    f = AttitudeFilter(params if params is not None else AttitudeFilterParams.robust())
+    q, bias = f.run(flight.t, flight.gyr, flight.acc, flight.mag, flight.mag_fresh)
+    # our estimate at each reference time: the last IMU sample at or before it
+    idx = np.clip(np.searchsorted(flight.t, flight.ref_t, side="right") - 1, 0, len(flight.t) - 1)
+    valid = (flight.ref_t >= flight.t[0] + 2.0) & np.all(np.isfinite(flight.ref_q), axis=1)
+    ours = quats_to_euler_zyx(np.ascontiguousarray(q[idx]))
+    ref = quats_to_euler_zyx(np.ascontiguousarray(flight.ref_q))
+    err = np.degrees(np.angle(np.exp(1j * (ours - ref))))[valid]
+    total = np.degrees([_angle(a, b) for a, b in zip(q[idx][valid], flight.ref_q[valid])])
+
+    def stats(x):
+        return {"rmse_deg": float(np.sqrt(np.mean(x ** 2))), "max_deg": float(np.max(np.abs(x)))}
+
+    out = {"file": flight.name, "samples": int(len(flight.t)), "reference_samples": int(valid.sum()),
+           "duration_s": float(flight.t[-1] - flight.t[0])}
+    for i, name in enumerate(("roll", "pitch", "yaw")):
+        out[name] = stats(err[:, i])
+    out["total"] = stats(total)
+    out["gyro_bias_rad_s"] = [float(b) for b in bias[-1]]
+    out["_series"] = (flight.ref_t[valid], np.degrees(ours[valid]), np.degrees(ref[valid]))
+    return out
+
+
+def _angle(a, b):
+    d = abs(float(np.dot(a, b))) / (np.linalg.norm(a) * np.linalg.norm(b))
+    return 2.0 * math.acos(min(1.0, d))
+
+
+def _ulog_figure(res, out_dir: Path) -> Path:
+    from swarmgnc.io.figures import new_figure, save
+
+    t, ours, ref = res["_series"]
+    fig, axes = new_figure(1, 3, size=(9.0, 2.6))
+    for i, name in enumerate(("roll", "pitch", "yaw")):
+        ax = axes[i, 0]
+        ax.plot(t, ref[:, i], color="k", lw=1.0, label="PX4 EKF2")
+        ax.plot(t, ours[:, i], color="tab:blue", lw=1.0, ls="--", label="swarmgnc attitude CF")
+        ax.set_ylabel(f"{name} (deg)")
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(loc="best")
+    axes[2, 0].set_xlabel("time (s)")
+    axes[0, 0].set_title(f"{res['file']}: attitude vs PX4 EKF2 (sample log from PX4/pyulog, BSD-3)")
+    return save(fig, out_dir / "ulog_attitude.png")
+
+
+def _public(res: dict) -> dict:
+    return {k: v for k, v in res.items() if not k.startswith("_")}
+
+
+def _cmd_ulog(args) -> int:
+    flight = datasets.read_ulog(args.file)
+    res = replay_ulog(flight)
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig = _ulog_figure(res, out_dir)
+    pub = _public(res)
+    pub["figure"] = str(fig)
+    if args.json:
+        print(json.dumps(pub))
+        return 0
+    print(f"{flight.name}: {pub['duration_s']:.1f} s, {pub['reference_samples']} EKF2 samples")
+    for name in ("roll", "pitch", "yaw", "total"):
+        print(f"  {name:5s} RMSE {pub[name]['rmse_deg']:6.2f}°  max {pub[name]['max_deg']:6.2f}°")
+    print(f"  figure: {fig}")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------- ROS bag
+
+
+def imu_heading_increments(drive: datasets.RosbagDrive, at_t) -> np.ndarray:
+    """Heading (rad, NED: about down) accumulated from the IMU gyro by the attitude filter, at ``at_t``.
+
+    The filter (no magnetometer) gives the sensor→NED attitude whatever the mounting; the yaw rate
+    of the vehicle is the world-vertical component of the bias-corrected gyro, R̂ (ω − b̂)."""
+    f = AttitudeFilter(AttitudeFilterParams.robust())
+    q, b = f.run(drive.imu_t, drive.imu_gyr, drive.imu_acc)
+    rate = _down_rate(np.ascontiguousarray(q), np.ascontiguousarray(drive.imu_gyr - b))
+    psi = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(drive.imu_t))])
+    return np.interp(at_t, drive.imu_t, psi)
+
+
+@njit
+def _down_rate(Q, W):
+    out = np.empty(Q.shape[0])
+    for k in range(Q.shape[0]):
+        out[k] = (quat_to_rot(Q[k]) @ W[k])[2]
+    return out
+
+
+def replay_rosbag(drive: datasets.RosbagDrive, params: OdometryFusionParams | None = None) -> dict:
+    """Fused track (odometry + IMU heading + GPS) and two dead-reckoning baselines, scored against GPS."""
+    t_gnss = float(np.median(np.diff(drive.gps_t)))
+    if params is None:
+        params = OdometryFusionParams(t_gnss=t_gnss, k_p=min(1.0, 0.9 / t_gnss), k_s=0.0)
+    # wheel distance per odometry step: the pose increment along the odometry heading (signed)
+    dxy = np.diff(drive.odom_xy, axis=0, prepend=drive.odom_xy[:1])
+    ds = dxy[:, 0] * np.cos(drive.odom_yaw) + dxy[:, 1] * np.sin(drive.odom_yaw)
+    psi_imu = imu_heading_increments(drive, drive.odom_t)
+    dpsi_imu = np.diff(psi_imu, prepend=psi_imu[0])
+    # ROS odometry yaw is counter-clockwise about z up; NED heading turns the other way
+    dpsi_wheel = -np.diff(np.unwrap(drive.odom_yaw), prepend=drive.odom_yaw[0])
+    gps = drive.gps_ned[:, :2]
+
+    tracks = {}
+    fused = OdometryFusion(params)
+    tracks["fused"] = fused.run(drive.odom_t, ds, dpsi_imu, drive.gps_t, gps)
+    # dead reckoning: start at the first fix, heading from the first track_len metres of GPS track,
+    # then no GPS at all (k_p = k_h = 0; the first heading match is always applied in full)
+    dr = dict(k_p=0.0, k_s=0.0, k_h=0.0, t_gnss=t_gnss, gate=1e12, v_min=params.v_min, track_len=params.track_len)
+    tracks["odometry_imu_heading"] = OdometryFusion(OdometryFusionParams(**dr)).run(
+        drive.odom_t, ds, dpsi_imu, drive.gps_t, gps)
+    tracks["odometry_only"] = OdometryFusion(OdometryFusionParams(**dr)).run(
+        drive.odom_t, ds, dpsi_wheel, drive.gps_t, gps)
+
+    res = {"file": drive.name, "duration_s": float(drive.odom_t[-1] - drive.odom_t[0]),
+           "gps_fixes": int(len(drive.gps_t)),
+           "odometry_path_m": float(np.sum(np.abs(ds))),
+           "gps_path_m": float(np.sum(np.linalg.norm(np.diff(gps, axis=0), axis=1))),
+           "origin_lat_lon_h": list(drive.origin), "k_p": params.k_p, "t_gnss_s": t_gnss}
+    for name, tr in tracks.items():
+        x = np.interp(drive.gps_t, tr[:, 0], tr[:, 1])
+        y = np.interp(drive.gps_t, tr[:, 0], tr[:, 2])
+        d = np.hypot(x - gps[:, 0], y - gps[:, 1])
+        res[name] = {"mean_dist_to_gps_m": float(d.mean()), "rms_dist_to_gps_m": float(np.sqrt(np.mean(d ** 2))),
+                     "max_dist_to_gps_m": float(d.max()), "final_dist_to_gps_m": float(d[-1])}
+    res["fused"]["scale"] = fused.scale
+    res["_tracks"] = tracks
+    res["_gps"] = gps
+    return res
+
+
+def _rosbag_figure(res, out_dir: Path) -> Path:
+    from swarmgnc.io.figures import new_figure, save, top_view
+
+    fig, axes = new_figure(1, 1, size=(7.0, 7.0))
+    ax = axes[0, 0]
+    gps = res["_gps"]
+    ax.plot(gps[:, 1], gps[:, 0], ".", ms=2.5, color="0.5", label="GPS fixes")
+    styles = {"fused": dict(color="tab:blue", lw=1.5, label="fused (odometry + IMU heading + GPS)"),
+              "odometry_imu_heading": dict(color="tab:green", lw=1.0, label="dead reckoning, IMU heading"),
+              "odometry_only": dict(color="tab:red", lw=1.0, label="dead reckoning, wheel odometry only")}
+    for name, st in styles.items():
+        tr = res["_tracks"][name]
+        top_view(ax, tr[:, 1], tr[:, 2], **st)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{res['file']} (robot_localization test data, BSD-3)")
+    return save(fig, out_dir / "rosbag_map.png")
+
+
+def _cmd_rosbag(args) -> int:
+    drive = datasets.read_rosbag(args.file)
+    res = replay_rosbag(drive)
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig = _rosbag_figure(res, out_dir)
+    pub = _public(res)
+    pub["figure"] = str(fig)
+    if args.json:
+        print(json.dumps(pub))
+        return 0
+    print(f"{drive.name}: {pub['duration_s']:.0f} s, {pub['gps_fixes']} GPS fixes, odometry path "
+          f"{pub['odometry_path_m']:.0f} m, GPS path {pub['gps_path_m']:.0f} m")
+    for name in ("fused", "odometry_imu_heading", "odometry_only"):
+        r = pub[name]
+        print(f"  {name:22s} distance to GPS: mean {r['mean_dist_to_gps_m']:6.2f} m  rms {r['rms_dist_to_gps_m']:6.2f} m"
+              f"  max {r['max_dist_to_gps_m']:6.2f} m  final {r['final_dist_to_gps_m']:6.2f} m")
+    print(f"  figure: {fig}")
+    return 0
+
+
+# -------------------------------------------------------------------------------------------- CLI
+
+
+def add_commands(subparsers) -> None:
+    rp = subparsers.add_parser("replay", help="run the navigation filters on recorded data")
+    sub = rp.add_subparsers(dest="replay", metavar="KIND", required=True)
+
+    p = sub.add_parser("broad", help="attitude filter on BROAD trials vs vqf, Madgwick, Mahony")
+    p.add_argument("files", nargs="+", metavar="FILE", help="BROAD HDF5 trial(s)")
+    p.add_argument("--json", action="store_true", help='print {"rows": [...]} instead of a table')
+    p.add_argument("--only-swarmgnc", action="store_true", help="skip the peer filters")
+    p.set_defaults(handler=_cmd_broad)
+
+    p = sub.add_parser("ulog", help="attitude filter on a PX4 ULog vs PX4's EKF2")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--out", default="runs/replay-ulog", help="figure folder (default: %(default)s)")
+    p.set_defaults(handler=_cmd_ulog)
+
+    p = sub.add_parser("rosbag", help="ground-robot fusion on a ROS 1 bag (odometry + IMU + GPS)")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--out", default="runs/replay-rosbag", help="figure folder (default: %(default)s)")
+    p.set_defaults(handler=_cmd_rosbag)
+
+
+__all__ = ["add_commands", "run_broad_trial", "replay_ulog", "replay_rosbag", "UserError"]
