@@ -417,6 +417,26 @@ class QuadSim:
         """Trajectory mode: the acceleration command (NED, m/s²) held until the next call."""
         self.a_cmd[:] = a_cmd
 
+    def set_reference(self, position, velocity, acceleration, k_p: float = 4.0, k_v: float = 4.0) -> None:
+        """Trajectory mode: follow a guidance reference (p, v) and its acceleration command a, given once
+        per guidance period.
+
+        The onboard reference model is driven by ``a + k_p (p − p_m) + k_v (v − v_m)``, so that it stays on
+        the guidance's reference (p_m, v_m: the model's own state) even when guidance resets its reference
+        (a leash, a new task); its bandwidth (√k_p = 2 rad/s) stays well below the model's ω_f."""
+        pm, vm = self.refm_state[0], self.refm_state[1]
+        self.a_cmd[:] = (np.asarray(acceleration, float) + k_p * (np.asarray(position, float) - pm)
+                         + k_v * (np.asarray(velocity, float) - vm))
+
+    def estimate(self):
+        """What the onboard computer believes: (p, v, q, ω) from the state source (truth before the first
+        mocap sample)."""
+        if self.src_kind == SRC_TRUTH or self.src[S_VALID] == 0.0:
+            return self.x[0:3].copy(), self.x[3:6].copy(), self.x[6:10].copy(), self.x[10:13].copy()
+        src = self.src
+        return (src[S_P:S_P + 3].copy(), src[S_V:S_V + 3].copy(), src[S_Q:S_Q + 4].copy(),
+                src[S_W:S_W + 3].copy())
+
     def _ensure_log(self, n_steps: int) -> None:
         need = self._log_row + n_steps // self.log_every + 1
         if need > self._rows.shape[0]:

@@ -1,0 +1,95 @@
+"""Per-robot and per-mission metrics of a run (the shape of metrics.json).
+
+Tracking errors are against each robot's task target (MATH_SPEC §10's MSE, in m² and m²/s²): for a robot
+tracking another (``track``, ``follow_leader``) that is the other robot's position plus the offset — the
+paper's "tracking drone vs ground robot" accuracy; for route tasks it is the moving point on the route
+("carrot"). Cross-track error is the horizontal distance to the planned route. Separations are clearances:
+centre distance minus the two radii (a drone tracking the ground robot below it is not counted against it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarmgnc.mission import tasks as T
+
+TRACKING_TASKS = ("track", "follow_leader")
+
+
+def _mse(a, b):
+    e = a - b
+    ok = np.all(np.isfinite(e), axis=1)
+    e = e[ok]
+    if len(e) == 0:
+        return None, None
+    return float(np.mean(np.sum(e[:, :2] ** 2, axis=1))), float(np.mean(e[:, 2] ** 2))
+
+
+def robot_metrics(engine, record) -> dict:
+    out = {}
+    for i, rid in enumerate(engine.ids):
+        tr = record.robots[rid]
+        tasks = engine._all_tasks(rid)
+        kinds = [tk.kind for tk in tasks]
+        steps = np.linalg.norm(np.diff(tr.p, axis=0), axis=1) if len(tr.p) > 1 else np.zeros(0)
+        m = {"kind": tr.kind, "tasks": kinds, "distance_m": float(np.sum(steps[np.isfinite(steps)]))}
+        finite = [tk for tk in tasks if tk.finite]
+        m["completed"] = bool(all(tk.done for tk in finite)) if finite else None
+        m["mission_time_s"] = (float(max(tk.done_t for tk in finite)) if finite and all(tk.done for tk in finite)
+                               else None)
+        p_tar, v_tar = engine.targets[rid]
+        # score while a task gives a target (not while holding), from 2 s after the start
+        scored = tr.t >= 2.0
+        m["mse_xy"], m["mse_z"] = _mse(tr.p[scored], p_tar[scored])
+        m["mse_vxy"], m["mse_vz"] = _mse(tr.v[scored], v_tar[scored])
+        if tr.kind == "ground":
+            m["mse_z"] = m["mse_vz"] = None
+        m["tracks"] = next((tk.target_id if hasattr(tk, "target_id") else tk.leader_id
+                            for tk in tasks if tk.kind in TRACKING_TASKS), None)
+        routes = [tk for tk in tasks if isinstance(tk, T.RouteTask) and tk.route is not None]
+        if routes:
+            ct = np.concatenate([rt.route.cross_track(tr.p[(tr.t >= (rt.start_s or 0.0))]) for rt in routes[:1]])
+            m["cross_track_rmse_m"] = float(np.sqrt(np.mean(ct ** 2)))
+            m["cross_track_max_m"] = float(np.max(ct))
+        m["min_separation_m"] = float(engine.min_clear_robot[i])
+        m["min_obstacle_clearance_m"] = float(engine.min_clear_obstacle[i])
+        m["repulsion_active_s"] = float(engine.repulsion_time[i])
+        m["photos"] = int(sum(len(tk.photos) for tk in tasks if isinstance(tk, T.SurveyTask)))
+        out[rid] = m
+    return out
+
+
+def mission_metrics(engine, record, robots: dict) -> dict:
+    from shapely.geometry import Polygon
+    from shapely.ops import unary_union
+
+    m = {
+        "mission_time_s": float(engine.done_at if engine.done_at is not None else engine.end_t),
+        "simulated_s": float(engine.end_t),
+        "completed": bool(engine.completed),
+        "interrupted": bool(engine.interrupted),
+        "collisions": int(engine.collisions),
+        "obstacle_collisions": int(engine.obstacle_collisions),
+        "min_separation_m": float(np.min(engine.min_clear_robot)) if len(engine.ids) > 1 else None,
+        "min_obstacle_clearance_m": float(np.min(engine.min_clear_obstacle)) if engine.world.obstacle_specs else None,
+        "photos": int(len(record.photos)),
+        "repulsion_active_s": float(np.sum(engine.repulsion_time)),
+        "events": {},
+    }
+    for e in record.events:
+        m["events"][e.kind] = m["events"].get(e.kind, 0) + 1
+    if engine.surveys:
+        fractions = []
+        for plan in engine.surveys:
+            foot = [Polygon(p.footprint) for p in record.photos]
+            covered = unary_union(foot).intersection(plan.polygon).area if foot else 0.0
+            fractions.append(covered / plan.polygon.area)
+        m["coverage_fraction"] = float(min(fractions))
+        m["survey_area_m2"] = float(sum(plan.polygon.area for plan in engine.surveys))
+    return m
+
+
+def compute(engine, record) -> dict:
+    robots = robot_metrics(engine, record)
+    mission = mission_metrics(engine, record, robots)
+    return {"scenario": record.scenario, "seed": record.seed, "mission": mission, "robots": robots}

@@ -1,0 +1,449 @@
+"""The scenario file: a pydantic schema for worlds, robots, tasks and the run (DESIGN "Scenarios").
+
+Positions are NED metres about the scenario's origin (``[north, east, down]``; a ground robot's down is
+ignored) unless given in latitude/longitude, in fields whose names end in ``_lla``
+(``[lat_deg, lon_deg, alt_m]``) or ``_ll`` (``[lat_deg, lon_deg]``); those are converted once, at load time,
+about ``world.origin`` with pymap3d. Angles in fields ending in ``_deg`` are degrees. Unknown keys are
+errors (a typo is never silently ignored).
+
+``load_scenario(path_or_name)`` returns a validated ``Scenario`` or raises ``UserError`` naming the field's
+path and the reason.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from swarmgnc.core.errors import UserError
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=False)
+
+
+def _finite(values, name):
+    arr = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite numbers")
+    return values
+
+
+# ---------------------------------------------------------------------------------------------- world
+
+
+class Origin(Strict):
+    lat_deg: float = Field(ge=-90, le=90)
+    lon_deg: float = Field(ge=-180, le=180)
+    alt_m: float = 0.0
+
+
+class MovingPath(Strict):
+    """An obstacle moving along waypoints at a constant speed (looping or back and forth)."""
+
+    waypoints: list[Vec3] | None = None
+    waypoints_ll: list[Vec2] | None = None
+    speed: float = Field(gt=0)
+    mode: Literal["loop", "back_and_forth", "once"] = "loop"
+    start_s: float = Field(default=0.0, ge=0)
+
+    @model_validator(mode="after")
+    def _one_kind(self):
+        if (self.waypoints is None) == (self.waypoints_ll is None):
+            raise ValueError("give exactly one of waypoints or waypoints_ll")
+        n = len(self.waypoints if self.waypoints is not None else self.waypoints_ll)
+        if n < 2:
+            raise ValueError("a moving path needs at least 2 waypoints")
+        return self
+
+
+class Obstacle(Strict):
+    id: str
+    shape: Literal["circle", "box", "polygon"] = "circle"
+    position: Vec3 | None = None  # centre (circle, box)
+    position_ll: Vec2 | None = None
+    radius: float | None = Field(default=None, gt=0)  # circle (a vertical cylinder)
+    size: Vec2 | None = None  # box: (length north, width east) in m
+    yaw_deg: float = 0.0  # box
+    vertices: list[Vec2] | None = None  # polygon, (north, east)
+    vertices_ll: list[Vec2] | None = None
+    height: float = Field(default=math.inf, gt=0)  # from the ground up (m); inf = a column
+    path: MovingPath | None = None  # moving obstacle
+
+    @model_validator(mode="after")
+    def _geometry(self):
+        if self.shape == "circle":
+            if self.radius is None:
+                raise ValueError("a circle needs a radius")
+        if self.shape == "box" and (self.size is None or min(self.size) <= 0):
+            raise ValueError("a box needs a positive size [length, width]")
+        if self.shape in ("circle", "box") and self.position is None and self.position_ll is None \
+                and self.path is None:
+            raise ValueError("needs a position (or a path)")
+        if self.shape == "polygon":
+            verts = self.vertices if self.vertices is not None else self.vertices_ll
+            if not verts or len(verts) < 3:
+                raise ValueError("a polygon needs at least 3 vertices")
+        return self
+
+
+class FanSpec(Strict):
+    position: Vec3
+    direction: Vec3 = (0.0, 1.0, 0.0)
+    speed: float = Field(default=5.0, ge=0)
+    diameter: float = Field(default=0.5, gt=0)
+    width: float = Field(default=0.25, gt=0)
+
+
+class WindSpec(Strict):
+    mean: Vec3 = (0.0, 0.0, 0.0)
+    gust_model: Literal["none", "gauss_markov", "dryden"] = "none"
+    gust_sigma: Vec3 = (0.0, 0.0, 0.0)
+    gust_scale: Vec3 = (2.0, 2.0, 2.0)
+    fans: list[FanSpec] = []
+
+
+class World(Strict):
+    origin: Origin | None = None
+    obstacles: list[Obstacle] = []
+    wind: WindSpec = WindSpec()
+
+
+# ---------------------------------------------------------------------------------------------- robots
+
+
+class InitialPose(Strict):
+    position: Vec3 | None = None
+    position_lla: Vec3 | None = None
+    position_ll: Vec2 | None = None  # ground robots / drones on the ground
+    yaw_deg: float = 0.0
+
+    @model_validator(mode="after")
+    def _one(self):
+        given = [x for x in (self.position, self.position_lla, self.position_ll) if x is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of position, position_lla or position_ll")
+        return self
+
+
+class MocapSpec(Strict):
+    rate_hz: float = Field(default=120.0, gt=0)
+    position_sigma_m: float = Field(default=1e-3, ge=0)
+    attitude_sigma_deg: float = Field(default=0.2, ge=0)
+    latency_s: float = Field(default=0.01, ge=0)
+
+
+class Robot(Strict):
+    id: str
+    kind: Literal["quadrotor", "ground"]
+    preset: str
+    overrides: dict[str, object] = {}
+    initial: InitialPose
+    controller: str = "bs"  # quadrotor: bs | pid; ground: bs | kanayama | pid
+    gains: dict[str, object] = {}
+    state_source: Literal["truth", "mocap", "estimated"] = "mocap"
+    mocap: MocapSpec = MocapSpec()
+    control_hz: int = Field(default=0, ge=0)  # 0 = the kind's default (quadrotor 500, ground 100)
+    guidance: dict[str, object] = {}  # potential-field parameter overrides (guidance.potential_field)
+
+    @field_validator("id")
+    @classmethod
+    def _id(cls, v):
+        if not v or not v.replace("_", "").replace("-", "").isalnum():
+            raise ValueError("ids are letters, digits, '_' and '-'")
+        return v
+
+    @model_validator(mode="after")
+    def _preset_and_controller(self):
+        from swarmgnc.vehicles import ground_robot
+        from swarmgnc.vehicles.quadrotor import PRESETS as QUAD_PRESETS
+
+        presets = QUAD_PRESETS if self.kind == "quadrotor" else ground_robot.PRESETS
+        if self.preset not in presets:
+            raise ValueError(f"unknown preset {self.preset!r} for a {self.kind} (known: {', '.join(sorted(presets))})")
+        controllers = ("bs", "pid") if self.kind == "quadrotor" else ("bs", "kanayama", "pid")
+        if self.controller not in controllers:
+            raise ValueError(f"unknown controller {self.controller!r} for a {self.kind} "
+                             f"(known: {', '.join(controllers)})")
+        try:
+            self.vehicle_params()
+        except UserError as exc:
+            raise ValueError(f"overrides: {exc}") from None
+        except TypeError as exc:
+            raise ValueError(f"overrides: {exc}") from None
+        return self
+
+    def vehicle_params(self):
+        """The plant parameters: the preset with the overrides applied (validated)."""
+        from swarmgnc.vehicles import ground_robot
+        from swarmgnc.vehicles.quadrotor import QuadrotorParams
+
+        if self.kind == "quadrotor":
+            return QuadrotorParams.preset(self.preset, **self.overrides)
+        known = set(ground_robot.GroundRobotParams.__dataclass_fields__)
+        for key in self.overrides:
+            if key not in known:
+                raise UserError(f"ground_robot.{key}: unknown parameter (known: {', '.join(sorted(known))})")
+        return ground_robot.preset(self.preset, **self.overrides)
+
+
+# ---------------------------------------------------------------------------------------------- tasks
+
+
+class TaskBase(Strict):
+    robots: list[str] = []
+    robot: str | None = None
+    start_s: float = Field(default=0.0, ge=0)  # the task starts no earlier than this
+    until_s: float | None = Field(default=None, gt=0)  # and ends no later than this
+
+    @model_validator(mode="after")
+    def _robots(self):
+        if self.robot is not None:
+            if self.robots:
+                raise ValueError("give robot or robots, not both")
+            self.robots = [self.robot]
+            self.robot = None
+        if not self.robots:
+            raise ValueError("names no robot (robot: ID or robots: [ID, ...])")
+        return self
+
+
+class HoverTask(TaskBase):
+    type: Literal["hover"]
+    position: Vec3 | None = None  # default: where the robot is when the task starts
+    position_lla: Vec3 | None = None
+
+
+class GotoTask(TaskBase):
+    type: Literal["goto"]
+    position: Vec3 | None = None
+    position_lla: Vec3 | None = None
+    speed: float = Field(default=1.0, gt=0)
+    tolerance_m: float = Field(default=0.3, gt=0)
+
+    @model_validator(mode="after")
+    def _target(self):
+        if (self.position is None) == (self.position_lla is None):
+            raise ValueError("give exactly one of position or position_lla")
+        return self
+
+
+class WaypointsTask(TaskBase):
+    type: Literal["waypoints"]
+    waypoints: list[Vec3] | None = None
+    waypoints_lla: list[Vec3] | None = None
+    waypoints_ll: list[Vec2] | None = None  # ground robots
+    speed: float = Field(default=1.0, gt=0)
+    loop: bool = False
+    laps: int = Field(default=1, ge=1)  # when loop is true
+    tolerance_m: float = Field(default=0.5, gt=0)
+    corner_radius_m: float = Field(default=0.0, ge=0)  # round the corners of the route (ground robots)
+
+    @model_validator(mode="after")
+    def _wps(self):
+        given = [x for x in (self.waypoints, self.waypoints_lla, self.waypoints_ll) if x is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of waypoints, waypoints_lla or waypoints_ll")
+        if len(given[0]) < 1:
+            raise ValueError("needs at least one waypoint")
+        return self
+
+
+class TrackTask(TaskBase):
+    type: Literal["track"]
+    target: str  # the id of the robot to follow
+    offset: Vec3 = (0.0, 0.0, -1.2)  # NED offset from the target (default 1.2 m above)
+
+
+class FollowLeaderTask(TaskBase):
+    type: Literal["follow_leader"]
+    leader: str
+    offsets: list[Vec3]  # one per follower, in the leader's heading frame (forward, right, down)
+    heading_frame: bool = True  # False: offsets in NED
+
+
+class CameraSpecModel(Strict):
+    hfov_deg: float = Field(default=73.7, gt=0, lt=180)
+    vfov_deg: float = Field(default=53.1, gt=0, lt=180)
+
+
+class SurveyTask(TaskBase):
+    type: Literal["survey"]
+    polygon: list[Vec2] | None = None  # (north, east) m
+    polygon_ll: list[Vec2] | None = None  # (lat, lon) deg
+    altitude_m: float = Field(gt=0)
+    camera: CameraSpecModel = CameraSpecModel()
+    side_overlap: float = Field(default=0.2, ge=0, lt=1)
+    forward_overlap: float = Field(default=0.2, ge=0, lt=1)
+    speed: float = Field(default=5.0, gt=0)
+    split: Literal["equal_area", "speed"] = "equal_area"
+    lane_heading_deg: float | None = None
+    photo_tolerance_m: float = Field(default=2.0, gt=0)
+
+    @model_validator(mode="after")
+    def _poly(self):
+        if (self.polygon is None) == (self.polygon_ll is None):
+            raise ValueError("give exactly one of polygon or polygon_ll")
+        verts = self.polygon if self.polygon is not None else self.polygon_ll
+        if len(verts) < 3:
+            raise ValueError("the polygon is empty: it needs at least 3 vertices")
+        return self
+
+
+class PatrolTask(TaskBase):
+    type: Literal["patrol"]
+    route: list[Vec3] | None = None
+    route_ll: list[Vec2] | None = None
+    routes: list[list[Vec3]] | None = None  # one route per robot (allocated by nearest start)
+    routes_ll: list[list[Vec2]] | None = None
+    speed: float = Field(default=5.0, gt=0)
+    return_to_start: bool = True
+    corner_radius_m: float = Field(default=3.0, ge=0)
+    tolerance_m: float = Field(default=2.0, gt=0)
+
+    @model_validator(mode="after")
+    def _route(self):
+        given = [x for x in (self.route, self.route_ll, self.routes, self.routes_ll) if x is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of route, route_ll, routes or routes_ll")
+        return self
+
+
+Task = Annotated[Union[HoverTask, GotoTask, WaypointsTask, TrackTask, FollowLeaderTask, SurveyTask, PatrolTask],
+                 Field(discriminator="type")]
+
+
+# ---------------------------------------------------------------------------------------------- run
+
+
+class RunSpec(Strict):
+    duration_s: float = Field(gt=0)
+    physics_hz: int = Field(default=1000, gt=0)
+    guidance_hz: int = Field(default=50, gt=0)
+    log_hz: int = Field(default=50, gt=0)
+    stop_when_done: bool = True
+
+    @model_validator(mode="after")
+    def _rates(self):
+        for name in ("guidance_hz", "log_hz"):
+            rate = getattr(self, name)
+            if self.physics_hz % rate:
+                raise ValueError(f"{name} = {rate} Hz does not divide physics_hz = {self.physics_hz} Hz")
+        if self.log_hz > self.guidance_hz or self.guidance_hz % self.log_hz:
+            raise ValueError(f"log_hz = {self.log_hz} Hz must divide guidance_hz = {self.guidance_hz} Hz")
+        return self
+
+
+class Scenario(Strict):
+    name: str
+    description: str = ""
+    seed: int = Field(default=0, ge=0)
+    world: World = World()
+    robots: list[Robot]
+    tasks: list[Task] = []
+    run: RunSpec
+
+    @model_validator(mode="after")
+    def _references(self):
+        ids = [r.id for r in self.robots]
+        if not ids:
+            raise ValueError("robots: at least one robot is needed")
+        dup = {i for i in ids if ids.count(i) > 1}
+        if dup:
+            raise ValueError(f"robots: duplicate id {sorted(dup)[0]!r}")
+        kinds = {r.id: r.kind for r in self.robots}
+        for k, task in enumerate(self.tasks):
+            for rid in task.robots:
+                if rid not in kinds:
+                    raise ValueError(f"tasks[{k}].robots: unknown robot {rid!r}")
+            for key in ("target", "leader"):
+                other = getattr(task, key, None)
+                if other is not None and other not in kinds:
+                    raise ValueError(f"tasks[{k}].{key}: unknown robot {other!r}")
+            if isinstance(task, FollowLeaderTask) and len(task.offsets) != len(task.robots):
+                raise ValueError(f"tasks[{k}].offsets: {len(task.offsets)} offsets for {len(task.robots)} followers")
+            if isinstance(task, SurveyTask) and any(kinds[r] != "quadrotor" for r in task.robots):
+                raise ValueError(f"tasks[{k}].robots: a survey needs quadrotors")
+        for r in self.robots:
+            if r.control_hz and self.run.physics_hz % r.control_hz:
+                raise ValueError(f"robots.{r.id}.control_hz: {r.control_hz} Hz does not divide physics_hz = "
+                                 f"{self.run.physics_hz} Hz")
+        needs_origin = _uses_geodetic(self.model_dump())
+        if needs_origin and self.world.origin is None:
+            raise ValueError("world.origin: needed to convert the latitude/longitude fields")
+        return self
+
+
+def _uses_geodetic(data) -> bool:
+    if isinstance(data, dict):
+        return any((k.endswith("_lla") or k.endswith("_ll")) and v is not None for k, v in data.items()) or \
+            any(_uses_geodetic(v) for v in data.values())
+    if isinstance(data, list):
+        return any(_uses_geodetic(v) for v in data)
+    return False
+
+
+# ---------------------------------------------------------------------------------------------- loading
+
+
+def _format_error(err: ValidationError, source: str) -> str:
+    first = err.errors()[0]
+    loc = ".".join(str(p) for p in first["loc"] if not (isinstance(p, str) and p in _TASK_TAGS))
+    msg = first["msg"]
+    if first["type"] == "extra_forbidden":
+        msg = "unknown key (a typo?)"
+    msg = msg.removeprefix("Value error, ")
+    more = len(err.errors()) - 1
+    tail = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
+    return f"{source}: {loc + ': ' if loc else ''}{msg}{tail}"
+
+
+_TASK_TAGS = {"hover", "goto", "waypoints", "track", "follow_leader", "survey", "patrol"}
+
+
+def shipped_scenarios() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.yaml"))}
+
+
+def resolve(name_or_path: str) -> Path:
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        if not path.is_file():
+            raise UserError(f"{name_or_path}: no such scenario file")
+        return path
+    shipped = shipped_scenarios()
+    if name_or_path in shipped:
+        return shipped[name_or_path]
+    raise UserError(f"{name_or_path}: not a file and not a shipped scenario (see `swarmgnc scenarios`)")
+
+
+def parse_scenario(data, source: str = "scenario") -> Scenario:
+    if not isinstance(data, dict):
+        raise UserError(f"{source}: expected a mapping of keys (name, robots, tasks, run, ...), got {type(data).__name__}")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise UserError(_format_error(exc, source)) from None
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    path = resolve(str(name_or_path))
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise UserError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{path}: cannot read: {exc}") from None
+    return parse_scenario(data, str(path))

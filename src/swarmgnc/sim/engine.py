@@ -1,0 +1,378 @@
+"""The mission engine: the multi-rate scheduler of DESIGN "The two loops" for N heterogeneous robots.
+
+Each guidance period (20–50 Hz): every robot publishes its onboard ``StateEstimate`` on the bus; each robot's
+current task turns the estimates into a moving target; potential-field guidance (vectorised over all robots,
+neighbours through a k-d tree) turns targets, neighbours and obstacles into one ``Reference`` per robot; the
+bus hands each robot its reference; every robot's compiled fast loop advances one guidance period. The true
+states are only read for the record, the separation metrics and collision detection (two bodies closer than
+the sum of their radii: counted and reported, never passed through silently).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from swarmgnc.comms.bus import InProcessBus
+from swarmgnc.comms.messages import Event, Reference
+from swarmgnc.core.errors import UserError
+from swarmgnc.guidance import potential_field as pf
+from swarmgnc.mission import tasks as T
+from swarmgnc.mission.record import ObstacleTrack, Photo, RobotTrack, RunRecord, RunSink
+from swarmgnc.mission.world import World
+from swarmgnc.sim.agents import GroundAgent, QuadAgent
+
+
+class MissionEngine:
+    def __init__(self, scenario, seed: int | None = None, sink: RunSink | None = None):
+        self.scenario = sc = scenario
+        self.seed = sc.seed if seed is None else int(seed)
+        self.sink = sink or RunSink()
+        self.bus = InProcessBus()
+        self.world = World(sc)
+        run = sc.run
+        self.dt = 1.0 / run.guidance_hz
+        self.n_ticks = int(round(run.duration_s * run.guidance_hz))
+        self.log_every = run.guidance_hz // run.log_hz
+        self.ids = [r.id for r in sc.robots]
+        self.index = {rid: i for i, rid in enumerate(self.ids)}
+        self.agents = []
+        for spec in sc.robots:
+            pos, yaw = self.world.initial_pose(spec)
+            try:
+                if spec.kind == "quadrotor":
+                    agent = QuadAgent(spec, pos, yaw, self.world.wind, self.seed, run.physics_hz, run.guidance_hz,
+                                      run.log_hz)
+                else:
+                    agent = GroundAgent(spec, pos, yaw, self.seed, run.physics_hz, run.guidance_hz)
+            except UserError as exc:
+                msg = str(exc)
+                raise UserError(msg if msg.startswith("robots.") else f"robots.{spec.id}: {msg}") from None
+            self.agents.append(agent)
+        self.radii = np.array([a.radius for a in self.agents])
+        self.queues = {rid: [] for rid in self.ids}
+        self._build_tasks()
+        self._build_guidance()
+        self.events: list[Event] = []
+        self.bus.on_event(self._on_event)
+
+    # ------------------------------------------------------------------------------------ set-up
+    def _build_tasks(self):
+        sc, w = self.scenario, self.world
+        self.surveys = []
+        for k, task in enumerate(sc.tasks):
+            common = dict(start_s=task.start_s, until_s=task.until_s)
+            if task.type == "hover":
+                pos = w.point(task.position, task.position_lla)
+                for rid in task.robots:
+                    self.queues[rid].append(T.HoverTask(rid, pos, **common))
+            elif task.type == "goto":
+                pos = w.point(task.position, task.position_lla)
+                for rid in task.robots:
+                    self.queues[rid].append(T.GotoTask(rid, pos, task.speed, tolerance=task.tolerance_m, **common))
+            elif task.type == "waypoints":
+                wps = w.points(task.waypoints, task.waypoints_lla, task.waypoints_ll)
+                for rid in task.robots:
+                    self.queues[rid].append(T.RouteTask(rid, wps, task.speed, closed=task.loop,
+                                                        laps=task.laps if task.loop else 1,
+                                                        tolerance=task.tolerance_m,
+                                                        corner_radius=task.corner_radius_m, **common))
+            elif task.type == "track":
+                for rid in task.robots:
+                    self.queues[rid].append(T.TrackTask(rid, task.target, task.offset, **common))
+            elif task.type == "follow_leader":
+                for rid, off in zip(task.robots, task.offsets):
+                    self.queues[rid].append(T.FollowLeaderTask(rid, task.leader, off, task.heading_frame, **common))
+            elif task.type == "survey":
+                self._plan_survey(k, task, common)
+            elif task.type == "patrol":
+                self._allocate_patrol(k, task, common)
+
+    def _plan_survey(self, k, task, common):
+        from swarmgnc.guidance.coverage import CameraSpec, SurveySpec, plan_survey
+
+        verts = self.world.polygon(task.polygon, task.polygon_ll)
+        launch = np.array([self.world.initial_pose(self.scenario.robots[self.index[r]])[0] for r in task.robots])
+        spec = SurveySpec(altitude_m=task.altitude_m,
+                          camera=CameraSpec(task.camera.hfov_deg, task.camera.vfov_deg),
+                          side_overlap=task.side_overlap, forward_overlap=task.forward_overlap,
+                          lane_heading_deg=task.lane_heading_deg, split=task.split)
+        speeds = [task.speed] * len(task.robots) if task.split == "speed" else None
+        try:
+            plan = plan_survey(verts, launch, spec, speeds)
+        except UserError as exc:
+            raise UserError(f"tasks[{k}]: {exc}") from None
+        for rid, share in zip(task.robots, plan.drones):
+            rt = T.SurveyTask(rid, share.waypoints, share.photo_points, task.speed, plan.footprint, plan.heading,
+                              photo_tolerance=task.photo_tolerance_m, **common)
+            self.queues[rid].append(rt)
+        self.surveys.append(plan)
+
+    def _allocate_patrol(self, k, task, common):
+        from scipy.optimize import linear_sum_assignment
+
+        w = self.world
+        if task.route is not None or task.route_ll is not None:
+            routes = [w.points(task.route, None, task.route_ll)] * len(task.robots)
+            assign = list(range(len(task.robots)))
+        else:
+            routes = [w.points(r, None, None) for r in task.routes] if task.routes is not None else \
+                [w.points(None, None, r) for r in task.routes_ll]
+            if len(routes) < len(task.robots):
+                raise UserError(f"tasks[{k}].routes: {len(routes)} routes for {len(task.robots)} robots")
+            starts = np.array([w.initial_pose(self.scenario.robots[self.index[r]])[0][:2] for r in task.robots])
+            cost = np.array([[np.linalg.norm(s - r[0, :2]) for r in routes] for s in starts])
+            _, assign = linear_sum_assignment(cost)
+        for rid, j in zip(task.robots, assign):
+            route = routes[j]
+            start = w.initial_pose(self.scenario.robots[self.index[rid]])[0]
+            if task.return_to_start:
+                route = np.vstack([route, start[None]])
+            rt = T.RouteTask(rid, route, task.speed, tolerance=task.tolerance_m, corner_radius=task.corner_radius_m,
+                             **common)
+            rt.kind = "patrol"
+            self.queues[rid].append(rt)
+
+    def _build_guidance(self):
+        sc = self.scenario
+        params, kinds, controllers = [], [], []
+        for spec in sc.robots:
+            speeds = [getattr(t, "speed", 0.0) for t in self.queues[spec.id]] + [0.0]
+            base = {"v_lim_xy": max(1.5, 1.25 * max(speeds))}
+            base.update(spec.guidance)
+            try:
+                params.append(pf.PotentialFieldParams(**base))
+            except TypeError as exc:
+                raise UserError(f"robots.{spec.id}.guidance: {exc}") from None
+            except UserError as exc:
+                raise UserError(f"robots.{spec.id}.guidance: {exc}") from None
+            kinds.append(pf.KIND_DRONE if spec.kind == "quadrotor" else pf.KIND_UGV)
+            controllers.append("ugv" if spec.kind == "ground" else spec.controller)
+        exclude = set()
+        for rid, queue in self.queues.items():
+            for t in queue:
+                if isinstance(t, T.TrackTask):
+                    exclude.add((self.index[rid], self.index[t.target_id]))
+        self.guidance = pf.PotentialFieldGuidance(params, kinds, self.radii, exclude_pairs=sorted(exclude),
+                                                  controllers=controllers)
+        self.excluded = exclude
+
+    # ------------------------------------------------------------------------------------ running
+    def _on_event(self, event: Event):
+        self.events.append(event)
+        self.sink.write_event(event)
+
+    def _current_task(self, rid, t, me):
+        queue = self.queues[rid]
+        while queue:
+            task = queue[0]
+            if task.done or (task.until_s is not None and t >= task.until_s):
+                if not task.done:
+                    task.finish(t, self.bus.publish_event, reason="until_s")
+                self._finished.setdefault(rid, []).append(queue.pop(0))
+                continue
+            if t < task.start_s:
+                return None
+            if not task.started:
+                task.start(t, me)
+                self.bus.publish_event(Event(t, rid, "task_start", {"task": task.kind}))
+            return task
+        return None
+
+    def run(self, progress: bool = False) -> RunRecord:
+        n = len(self.agents)
+        self._finished = {}
+        self.hold = {}
+        rec_n = self.n_ticks // self.log_every + 1
+        buf = {key: np.full((rec_n, n, 3), np.nan) for key in ("p", "v", "p_ref", "v_ref", "p_est", "p_tar", "v_tar")}
+        buf_q = np.full((rec_n, n, 4), np.nan)
+        rec_t = np.full(rec_n, np.nan)
+        rep = np.zeros((rec_n, n), dtype=bool)
+        sep_t, sep_min = [], []
+        self.min_clear_robot = np.full(n, np.inf)
+        self.min_clear_obstacle = np.full(n, np.inf)
+        self.repulsion_time = np.zeros(n)
+        rep_prev = np.zeros(n, dtype=bool)
+        emerg_prev = np.zeros(n, dtype=bool)
+        in_contact = set()
+        self.collisions = 0
+        self.obstacle_collisions = 0
+        self._obstacle_contact = np.zeros(n, dtype=bool)
+        tracking = {rid: [] for rid in self.ids}
+        obstacle_tracks = {o["id"]: [] for o in self.world.obstacle_specs}
+        self.sink.start(self.scenario.name, self.seed, {a.id: a.kind for a in self.agents}, self.world.obstacle_specs)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=self.n_ticks * self.dt, unit="sim s", delay=1.0, leave=False,
+                       bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
+        k_rec = 0
+        self.interrupted = False
+        self.completed = False
+        done_at = None
+        t = 0.0
+        try:
+            for k in range(self.n_ticks + 1):
+                t = k * self.dt
+                self._t = t
+                states = {}
+                for a in self.agents:
+                    est = a.estimate(t)
+                    self.bus.publish_state(est)
+                    states[a.id] = est
+                p_est = np.array([states[i].position for i in self.ids])
+                v_est = np.array([states[i].velocity for i in self.ids])
+                p_tar = p_est.copy()
+                v_tar = np.zeros((n, 3))
+                finite_left = 0
+                for i, rid in enumerate(self.ids):
+                    task = self._current_task(rid, t, states[rid])
+                    if task is None:
+                        hold = self.hold.setdefault(rid, p_est[i].copy())
+                        p_tar[i], v_tar[i] = hold, 0.0
+                    else:
+                        self.hold.pop(rid, None)
+                        pt, vt = task.target(t, self.dt, states[rid], states, self.bus.publish_event)
+                        p_tar[i], v_tar[i] = pt, vt
+                    finite_left += sum(1 for tk in self.queues[rid] if tk.finite and not tk.done)
+                obstacles, obstacle_pos = self.world.obstacles_at(t)
+                out = self.guidance.step(pf.RobotStates(p_est, v_est), pf.Targets(p_tar, v_tar), obstacles, self.dt)
+                for i, a in enumerate(self.agents):
+                    ref = Reference(a.id, t, tuple(out.p_ref[i]), tuple(out.v_ref[i]), tuple(out.a_ref[i]),
+                                    tuple(out.a_cmd[i]), float(out.psi_d[i]), float(out.omega_d[i]))
+                    self.bus.publish_reference(ref)
+                    a.apply(self.bus.reference_for(a.id))
+                # truth, for the record and the safety metrics only
+                truth = [a.truth() for a in self.agents]
+                p_true = np.array([x[0] for x in truth])
+                self._separation(t, p_true, in_contact, sep_t, sep_min)
+                self._obstacle_clearance(p_true, obstacle_pos)
+                active = out.repulsion_active
+                self.repulsion_time += active * self.dt
+                for i in np.flatnonzero(active != rep_prev):
+                    kind = "repulsion_start" if active[i] else "repulsion_end"
+                    self.bus.publish_event(Event(t, self.ids[i], kind, {}))
+                for i in np.flatnonzero(out.emergency & ~emerg_prev):
+                    self.bus.publish_event(Event(t, self.ids[i], "emergency", {"min_clearance_m": float(out.min_clearance[i])}))
+                rep_prev, emerg_prev = active.copy(), out.emergency.copy()
+                if k % self.log_every == 0 and k_rec < rec_n:
+                    rec_t[k_rec] = t
+                    buf["p"][k_rec] = p_true
+                    buf["v"][k_rec] = [x[1] for x in truth]
+                    buf_q[k_rec] = [x[2] for x in truth]
+                    buf["p_ref"][k_rec] = out.p_ref
+                    buf["v_ref"][k_rec] = out.v_ref
+                    buf["p_est"][k_rec] = p_est
+                    buf["p_tar"][k_rec] = p_tar
+                    buf["v_tar"][k_rec] = v_tar
+                    rep[k_rec] = active
+                    for oid, pos in obstacle_pos.items():
+                        obstacle_tracks[oid].append(pos)
+                    self.sink.write_states(t, {rid: {"p": p_true[i], "v": buf["v"][k_rec][i], "q": buf_q[k_rec][i],
+                                                     "p_ref": out.p_ref[i], "v_ref": out.v_ref[i],
+                                                     "p_est": p_est[i]} for i, rid in enumerate(self.ids)})
+                    if obstacle_pos:
+                        self.sink.write_obstacles(t, obstacle_pos)
+                    k_rec += 1
+                if finite_left == 0 and self._has_finite:
+                    if done_at is None:
+                        done_at = t
+                        self.completed = True
+                        self.bus.publish_event(Event(t, "", "mission_complete", {}))
+                    if self.scenario.run.stop_when_done and t >= done_at + 1.0:
+                        break
+                if k == self.n_ticks:
+                    break
+                for a in self.agents:
+                    a.advance()
+                if bar is not None and k % 50 == 0:
+                    bar.update(50 * self.dt)
+        except KeyboardInterrupt:
+            self.interrupted = True
+        finally:
+            if bar is not None:
+                bar.close()
+            self.sink.finish()
+        self.end_t = t
+        self.done_at = done_at
+        m = k_rec
+        record = RunRecord(scenario=self.scenario.name, seed=self.seed, description=self.scenario.description,
+                           interrupted=self.interrupted, completed=self.completed)
+        for i, a in enumerate(self.agents):
+            record.robots[a.id] = RobotTrack(
+                robot_id=a.id, kind=a.kind, radius=float(self.radii[i]), t=rec_t[:m].copy(), p=buf["p"][:m, i].copy(),
+                v=buf["v"][:m, i].copy(), q=buf_q[:m, i].copy(), p_ref=buf["p_ref"][:m, i].copy(),
+                v_ref=buf["v_ref"][:m, i].copy(), p_est=buf["p_est"][:m, i].copy(), repulsion=rep[:m, i].copy(),
+                task=",".join(tk.kind for tk in self._all_tasks(a.id)))
+        self.targets = {rid: (buf["p_tar"][:m, i].copy(), buf["v_tar"][:m, i].copy()) for i, rid in enumerate(self.ids)}
+        for o in self.world.obstacle_specs:
+            track = np.array(obstacle_tracks[o["id"]]) if obstacle_tracks[o["id"]] else np.zeros((0, 3))
+            record.obstacles.append(ObstacleTrack(o["id"], o["shape"], o["size"], o["height"], rec_t[:len(track)].copy(),
+                                                  track))
+        for rid in self.ids:
+            for tk in self._all_tasks(rid):
+                if isinstance(tk, T.SurveyTask):
+                    record.photos += [Photo(tp, rid, tuple(pp), fp) for tp, pp, fp in tk.photos]
+                pts = tk.route_points()
+                if pts is not None and tk.kind != "goto":
+                    record.planned_routes[rid] = pts
+        record.survey_areas = [np.array(plan.polygon.exterior.coords)[:-1] for plan in self.surveys]
+        record.separation_t = np.array(sep_t)
+        record.min_separation = np.array(sep_min)
+        record.events = list(self.events)
+        return record
+
+    @property
+    def _has_finite(self) -> bool:
+        return any(tk.finite for rid in self.ids for tk in self._all_tasks(rid))
+
+    def _all_tasks(self, rid):
+        return self._finished.get(rid, []) + self.queues[rid]
+
+    def _separation(self, t, p, in_contact, sep_t, sep_min):
+        """Clearances between robots (k-d tree; N log N) and collision events."""
+        n = len(p)
+        if n < 2:
+            return
+        tree = cKDTree(p)
+        d, j = tree.query(p, k=2)
+        near = j[:, 1]
+        clear = d[:, 1] - self.radii - self.radii[near]
+        # a tracking pair (drone above its ground robot) is not a separation to keep
+        if self.excluded:
+            for i in range(n):
+                if (i, near[i]) in self.excluded or (near[i], i) in self.excluded:
+                    dd, jj = tree.query(p[i], k=min(n, 3))
+                    others = [(x, y) for x, y in zip(np.atleast_1d(dd), np.atleast_1d(jj))
+                              if y != i and (i, y) not in self.excluded and (y, i) not in self.excluded]
+                    clear[i] = (others[0][0] - self.radii[i] - self.radii[others[0][1]]) if others else np.inf
+        self.min_clear_robot = np.minimum(self.min_clear_robot, clear)
+        sep_t.append(t)
+        sep_min.append(float(np.min(clear)))
+        r_max = 2 * float(self.radii.max())
+        touching = set()
+        for a, b in tree.query_pairs(r_max):
+            if np.linalg.norm(p[a] - p[b]) < self.radii[a] + self.radii[b]:
+                touching.add((a, b))
+        for a, b in touching - in_contact:
+            self.collisions += 1
+            self.bus.publish_event(Event(t, self.ids[a], "collision", {"with": self.ids[b],
+                                                                      "distance_m": float(np.linalg.norm(p[a] - p[b]))}))
+        in_contact.clear()
+        in_contact.update(touching)
+
+    def _obstacle_clearance(self, p, obstacle_pos):
+        if not self.world.obstacle_specs:
+            return
+        clear = self.world.clearances(p, self.radii)
+        self.min_clear_obstacle = np.minimum(self.min_clear_obstacle, clear)
+        touching = clear < 0.0
+        for i in np.flatnonzero(touching & ~self._obstacle_contact):
+            self.obstacle_collisions += 1
+            self.bus.publish_event(Event(self._t, self.ids[i], "collision", {"with": "obstacle",
+                                                                            "clearance_m": float(clear[i])}))
+        self._obstacle_contact = touching
