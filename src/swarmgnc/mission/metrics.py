@@ -46,9 +46,16 @@ def robot_metrics(engine, record) -> dict:
             m["mse_z"] = m["mse_vz"] = None
         m["tracks"] = next((tk.target_id if hasattr(tk, "target_id") else tk.leader_id
                             for tk in tasks if tk.kind in TRACKING_TASKS), None)
-        routes = [tk for tk in tasks if isinstance(tk, T.RouteTask) and tk.route is not None]
-        if routes:
-            ct = np.concatenate([rt.route.cross_track(tr.p[(tr.t >= (rt.start_s or 0.0))]) for rt in routes[:1]])
+        # cross-track error to each route while the robot was flying it (a goto's straight leg excluded)
+        pieces = []
+        for rt in tasks:
+            if isinstance(rt, T.RouteTask) and rt.route is not None and rt.kind != "goto":
+                end = rt.done_t if rt.done_t is not None else np.inf
+                window = (tr.t >= rt.started_t) & (tr.t <= end)
+                if np.any(window):
+                    pieces.append(rt.route.cross_track(tr.p[window]))
+        if pieces:
+            ct = np.concatenate(pieces)
             m["cross_track_rmse_m"] = float(np.sqrt(np.mean(ct ** 2)))
             m["cross_track_max_m"] = float(np.max(ct))
         m["min_separation_m"] = float(engine.min_clear_robot[i])
@@ -92,4 +99,9 @@ def mission_metrics(engine, record, robots: dict) -> dict:
 def compute(engine, record) -> dict:
     robots = robot_metrics(engine, record)
     mission = mission_metrics(engine, record, robots)
+    # the paper's figures beside ours, as paper_<metric>
+    for key, values in engine.scenario.paper.items():
+        target = mission if key == "mission" else robots.get(key)
+        if target is not None:
+            target.update({f"paper_{k}": v for k, v in values.items()})
     return {"scenario": record.scenario, "seed": record.seed, "mission": mission, "robots": robots}

@@ -352,6 +352,8 @@ class Scenario(Strict):
     robots: list[Robot]
     tasks: list[Task] = []
     run: RunSpec
+    # the paper's published figures, printed beside ours: {"mission": {metric: value}, ROBOT_ID: {metric: value}}
+    paper: dict[str, dict[str, float]] = {}
 
     @model_validator(mode="after")
     def _references(self):

@@ -31,9 +31,11 @@ class TaskRuntime:
         self.done = False
         self.done_t: float | None = None
         self.started = False
+        self.started_t: float | None = None
 
     def start(self, t: float, me: StateEstimate) -> None:
         self.started = True
+        self.started_t = t
 
     def target(self, t: float, dt: float, me: StateEstimate, states: dict, emit):
         """(p_tar, v_tar) for this guidance step; may call ``emit(Event)``."""

@@ -84,6 +84,8 @@ tasks:
   - {type: goto, robot: traveller, position: [-1.5, -1.5, -1.2], speed: 0.5}
   - {type: hover, robot: traveller, position: [-1.5, -1.5, -1.2], until_s: 32}
   - {type: goto, robot: traveller, position: [2.5, 2.5, -1.2], speed: 0.6, start_s: 32}
+paper:  # the paper's tracking accuracy of the tracking drone against the ground robot (units as printed)
+  tracker: {mse_xy: 0.173, mse_z: 0.046, mse_vxy: 0.125}
 run:
   duration_s: 75
   physics_hz: 1000

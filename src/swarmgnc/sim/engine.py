@@ -27,6 +27,10 @@ from swarmgnc.sim.agents import GroundAgent, QuadAgent
 
 
 class MissionEngine:
+    """Runs a validated ``Scenario``. ``sink`` (optional) receives states and events as the run goes; the
+    caller finishes it (``sink.finish(...)``, from a ``finally:``) once the metrics are known. A Ctrl-C during
+    ``run`` stops the run and returns the record of what ran, marked ``interrupted``."""
+
     def __init__(self, scenario, seed: int | None = None, sink: RunSink | None = None):
         self.scenario = sc = scenario
         self.seed = sc.seed if seed is None else int(seed)
@@ -296,7 +300,6 @@ class MissionEngine:
         finally:
             if bar is not None:
                 bar.close()
-            self.sink.finish()
         self.end_t = t
         self.done_at = done_at
         m = k_rec

@@ -1,0 +1,140 @@
+"""``swarmgnc run``, ``swarmgnc validate`` and ``swarmgnc scenarios``."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from swarmgnc.core.errors import UserError
+
+
+def add_commands(sub) -> None:
+    from swarmgnc.cli import nonnegative_int
+
+    p = sub.add_parser("run", help="run a mission scenario (a shipped NAME or a FILE) and write its outputs",
+                       description="Run a mission scenario and write metrics.json, summary.md, figures, "
+                                   "report.html and log.mcap into the output folder.")
+    p.add_argument("scenario", metavar="NAME|FILE", help="a shipped scenario (see `swarmgnc scenarios`) or a YAML file")
+    p.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
+    p.add_argument("--seed", type=nonnegative_int, default=None, help="random seed (default: the scenario's)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary on the terminal")
+    p.set_defaults(handler=run_cli)
+
+    v = sub.add_parser("validate", help="check a scenario file without running it",
+                       description="Check a scenario: schema, references between robots and tasks, rates, presets.")
+    v.add_argument("scenario", metavar="NAME|FILE")
+    v.set_defaults(handler=validate_cli)
+
+    s = sub.add_parser("scenarios", help="list the shipped scenarios", description="List the shipped scenarios.")
+    s.set_defaults(handler=scenarios_cli)
+
+
+def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: bool = False):
+    """Run a validated scenario and write every output; returns (record, metrics, files)."""
+    from swarmgnc.io.mcap_log import McapSink
+    from swarmgnc.io.mission_figures import write_figures
+    from swarmgnc.io.report import write_report, write_summary
+    from swarmgnc.mission import metrics as mission_metrics
+    from swarmgnc.sim.engine import MissionEngine
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    engine = MissionEngine(scenario, seed=seed)
+    sink = McapSink(out_dir / "log.mcap")
+    engine.sink = sink
+    try:
+        record = engine.run(progress=progress)
+        payload = mission_metrics.compute(engine, record)
+        record.metrics = payload
+        (out_dir / "metrics.json").write_text(json.dumps(_json_safe(payload), indent=2) + "\n")
+        sink.finish(metrics=_json_safe(payload), interrupted=record.interrupted)
+    finally:
+        sink.finish()
+    figures = write_figures(record, out_dir)
+    files = [out_dir / "metrics.json", write_summary(record, out_dir), write_report(record, out_dir, figures),
+             out_dir / "log.mcap", *figures]
+    return record, payload, files
+
+
+def _json_safe(value):
+    import math
+
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def run_cli(args) -> int:
+    from swarmgnc.mission.schema import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    out_dir = Path(args.out) if args.out else Path("runs") / scenario.name
+    t0 = time.perf_counter()
+    record, payload, files = run_scenario(scenario, out_dir, seed=args.seed, progress=not args.quiet)
+    wall = time.perf_counter() - t0
+    if not args.quiet:
+        m = payload["mission"]
+        status = "interrupted" if m["interrupted"] else ("completed" if m["completed"] else "not completed")
+        print(f"{scenario.name}: {status} in {m['mission_time_s']:.1f} s of mission time "
+              f"({m['simulated_s']:.1f} s simulated, {wall:.1f} s wall); collisions {m['collisions']}, "
+              f"min separation {_fmt(m['min_separation_m'])} m, photos {m['photos']}"
+              + (f", coverage {m['coverage_fraction']:.3f}" if "coverage_fraction" in m else ""))
+        for rid, r in payload["robots"].items():
+            bits = [f"{r['kind']:9}", f"{r['distance_m']:8.1f} m"]
+            if r.get("mse_xy") is not None:
+                bits.append(f"MSE_xy {r['mse_xy']:.3f}")
+            if r.get("mse_z") is not None:
+                bits.append(f"MSE_z {r['mse_z']:.3f}")
+            if r.get("mse_vxy") is not None:
+                bits.append(f"MSE_vxy {r['mse_vxy']:.3f}")
+            if r.get("mission_time_s") is not None:
+                bits.append(f"done at {r['mission_time_s']:.1f} s")
+            bits.append(f"repulsion {r['repulsion_active_s']:.1f} s")
+            print(f"  {rid:12} " + "  ".join(bits))
+        print("wrote " + ", ".join(str(f) for f in files))
+    if record.interrupted:
+        sys.stderr.write(f"swarmgnc: interrupted at t = {record.robots[next(iter(record.robots))].t[-1]:.1f} s; "
+                         f"{out_dir / 'log.mcap'} holds what ran\n")
+        return 130
+    return 0
+
+
+def _fmt(v):
+    return "–" if v is None else f"{v:.3f}"
+
+
+def validate_cli(args) -> int:
+    from swarmgnc.mission.schema import load_scenario
+    from swarmgnc.sim.engine import MissionEngine
+
+    scenario = load_scenario(args.scenario)
+    MissionEngine(scenario)  # builds robots, plans surveys and patrols: catches what the schema cannot
+    print(f"{args.scenario}: valid ({len(scenario.robots)} robots, {len(scenario.tasks)} tasks, "
+          f"{scenario.run.duration_s:g} s)")
+    return 0
+
+
+def scenarios_cli(args) -> int:
+    import yaml
+
+    from swarmgnc.mission.schema import shipped_scenarios
+
+    for name, path in shipped_scenarios().items():
+        try:
+            desc = yaml.safe_load(path.read_text()).get("description", "")
+        except Exception:  # a broken shipped file still gets listed
+            desc = "(unreadable)"
+        print(f"{name:24} {desc}")
+    return 0
