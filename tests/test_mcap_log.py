@@ -261,3 +261,20 @@ def test_messages_validate_against_their_schemas(tmp_path):
     # a wrong field type is caught by the same schema (the check can fail)
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate({"timestamp": {"sec": -1, "nsec": 0}}, pose_in_frame_schema())
+
+
+def test_event_data_with_numpy_arrays_and_nan(tmp_path):
+    path = tmp_path / "ev.mcap"
+    with McapSink(path) as sink:
+        sink.start("ev", 0, {"d1": "quadrotor"}, [])
+        sink.write_event(Event(1.5, "d1", "photo", {"position": np.array([1.0, 2.0, -10.0]),
+                                                    "footprint": np.array([[0, 0], [2, 0], [2, 3], [0, 3.0]]),
+                                                    "quality": np.float64(np.nan)}))
+    msgs, _ = _read(path)
+    log = [m[3] for m in msgs if m[0] == "/events"][-1]
+    assert '"footprint":[[0.0,0.0],[2.0,0.0]' in log["message"] and '"quality":null' in log["message"]
+    photo = [m[3]["entities"][0] for m in msgs if m[0] == "/scene"][-1]
+    assert photo["id"] == "photo/d1/1500000000"
+    assert [(p["x"], p["y"]) for p in photo["lines"][0]["points"]] == [(0, 0), (2, 0), (2, 3), (0, 3)]
+    assert len(photo["triangles"][0]["points"]) == 6  # two triangles fan the rectangle
+    assert photo["spheres"][0]["pose"]["position"] == {"x": 1.0, "y": 2.0, "z": -10.0}

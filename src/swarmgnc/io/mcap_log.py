@@ -7,18 +7,18 @@
 
 Encoding: JSON messages with ``jsonschema`` schemas, Foxglove's well-known schemas where they fit:
 
-==============================  ======================  ==========================================
-topic                           schema                  content
-==============================  ======================  ==========================================
-``/tf``                         foxglove.FrameTransforms  "world" (z up, ENU) → "ned" (our frame)
-``/robots/<id>/pose``           foxglove.PoseInFrame    true position and attitude (frame "ned")
-``/robots/<id>/reference``      foxglove.PoseInFrame    the reference the controller tracked
-``/robots/<id>/estimate``       foxglove.PoseInFrame    the onboard estimate
-``/robots/<id>/velocity``       swarmgnc.Velocity       true and reference velocity, speed (plots)
-``/scene``                      foxglove.SceneUpdate    robots, obstacles, routes, photo footprints
-``/events``                     foxglove.Log            events (photo, waypoint, repulsion, ...)
-``/metrics``                    swarmgnc.Metrics        the metrics.json payload, once, at the end
-==============================  ======================  ==========================================
+- ``/tf`` (foxglove.FrameTransforms): "world" (z up, ENU) → "ned" (our frame), once at the start.
+- ``/robots/<id>/pose`` (foxglove.PoseInFrame): true position and attitude, frame "ned".
+- ``/robots/<id>/reference`` (foxglove.PoseInFrame): the reference the controller tracked.
+- ``/robots/<id>/estimate`` (foxglove.PoseInFrame): the onboard estimate.
+- ``/robots/<id>/velocity`` (swarmgnc.Velocity): true and reference velocity, speed, repulsion flag.
+- ``/team/poses``, ``/team/references``, ``/team/estimates`` (foxglove.PosesInFrame) instead of the
+  per-robot topics for teams over ``per_robot_limit`` robots; the ids, in order, on ``/team/ids``.
+- ``/scene`` (foxglove.SceneUpdate): robots (drones as discs, ground robots as boxes, coloured by
+  kind), obstacles (cylinders, boxes, polygon prisms as lines), routes and survey areas, photo
+  footprints (line loop + translucent triangles) and camera positions.
+- ``/events`` (foxglove.Log): events; collisions and faults at ERROR, emergency at WARNING.
+- ``/metrics`` (swarmgnc.Metrics, plain JSON): the metrics.json payload, once, at the end.
 
 Frames: everything is published in frame ``"ned"`` (x north, y east, z down, metres; body FRD,
 quaternions body→world). Foxglove's 3D panel assumes z up, so ``/tf`` relates ``"ned"`` to a z-up
@@ -26,8 +26,11 @@ quaternions body→world). Foxglove's 3D panel assumes z up, so ``/tf`` relates 
 is up. Time: ``log_time`` = ``publish_time`` = message ``timestamp`` = nanoseconds since the mission
 start plus ``epoch_ns`` (0 by default, so Foxglove shows the run starting at 1970-01-01T00:00:00).
 
-Reference and estimate poses carry the true attitude only if no ``q_ref`` / ``q_est`` is given: a
-reference has no attitude of its own, so its orientation is the identity (an arrow pointing north).
+A photo event (kind containing "photo") with ``data["footprint"]`` ((K, 2) north, east) and
+``data["position"]`` (NED) is also drawn on ``/scene``; ``write_photo`` does the same directly.
+
+A reference has no attitude of its own, so its pose's orientation is the identity (pointing north);
+the estimate's orientation is ``q_est`` when the engine gives one, else the identity.
 """
 
 from __future__ import annotations
@@ -240,7 +243,20 @@ _VEL_FMT = ('{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"ned","velocity":{"x":
             '"velocity_ref":{"x":%.6f,"y":%.6f,"z":%.6f},"speed":%.6f,"repulsion":%s}')
 _TEAM_POSE_FMT = ('{"position":{"x":%.6f,"y":%.6f,"z":%.6f},'
                   '"orientation":{"x":%.8f,"y":%.8f,"z":%.8f,"w":%.8f}}')
+_PRIMITIVE_FMT = ('{"pose":{"position":{"x":%.4f,"y":%.4f,"z":%.4f},"orientation":{"x":%.6f,"y":%.6f,"z":%.6f,'
+                  '"w":%.6f}},"size":{"x":%.4f,"y":%.4f,"z":%.4f},"color":{"r":%.3f,"g":%.3f,"b":%.3f,"a":%.3f}}')
 _IDENTITY_WXYZ = (1.0, 0.0, 0.0, 0.0)
+
+
+def _jsonable(value):
+    """JSON-safe copy: numpy arrays to lists, numpy scalars to Python, NaN/inf to null."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    elif isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    elif isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return _clean(value)
 
 
 def _stamp(t_ns: int) -> dict:
@@ -357,7 +373,7 @@ class McapSink(RunSink):
             self._t_last_ns = t_ns
 
     def _publish(self, topic: str, schema: str, t_ns: int, message: dict) -> None:
-        self._add(self._channel(topic, schema), t_ns, json.dumps(_clean(message), separators=(",", ":")).encode())
+        self._add(self._channel(topic, schema), t_ns, json.dumps(_jsonable(message), separators=(",", ":")).encode())
 
     @staticmethod
     def _due(t: float, rate: float | None, last_tick: int) -> int | None:
@@ -514,7 +530,7 @@ class McapSink(RunSink):
         if self.finished:
             return
         t_ns = self._ns(event.t)
-        data = _clean(dict(event.data)) if event.data else {}
+        data = _jsonable(dict(event.data)) if event.data else {}
         text = f"{event.kind} {event.robot_id}" + (f": {json.dumps(data, separators=(',', ':'))}" if data else "")
         self._publish("/events", "foxglove.Log", t_ns, {
             "timestamp": _stamp(t_ns), "level": _event_level(event.kind), "message": text,
@@ -602,28 +618,31 @@ class McapSink(RunSink):
 
     # --- scene entities ---------------------------------------------------------------------------
     def _write_robot_scene(self, t_ns: int, states: dict[str, dict]) -> None:
+        # string templates again: this entity holds every robot and is rewritten at the scene rate
         spheres, cubes, texts = [], [], []
         label = len(states) <= MAX_LABELS
         for rid, st in states.items():
-            p = np.asarray(st["p"], dtype=float)
-            if not np.all(np.isfinite(p)):
+            p = tuple(np.asarray(st["p"], dtype=float).tolist())
+            q = tuple(np.asarray(st["q"], dtype=float).tolist()) if "q" in st else _IDENTITY_WXYZ
+            if not _finite(p + q):
                 continue
-            q = np.asarray(st["q"], dtype=float) if "q" in st else _IDENTITY_WXYZ
             kind = self._kinds.get(rid, "")
             d = 2.0 * self._radii.get(rid, 0.25)
-            colour = _rgba(KIND_COLOURS.get(kind, OTHER_COLOUR))
-            if kind == "ground":
-                cubes.append({"pose": _pose_dict(p, q), "size": {"x": d, "y": 0.8 * d, "z": 0.5 * d},
-                              "color": colour})
-            else:
-                spheres.append({"pose": _pose_dict(p, q), "size": {"x": d, "y": d, "z": 0.4 * d},
-                                "color": colour})
+            colour = KIND_COLOURS.get(kind, OTHER_COLOUR)
+            pose = p + (q[1], q[2], q[3], q[0])
+            if kind == "ground":  # a flat box, oriented by the robot's heading
+                cubes.append(_PRIMITIVE_FMT % (pose + (d, 0.8 * d, 0.5 * d) + colour))
+            else:  # a flattened sphere: a drone's disc
+                spheres.append(_PRIMITIVE_FMT % (pose + (d, d, 0.4 * d) + colour))
             if label:
-                texts.append({"pose": _pose_dict((p[0], p[1], p[2] - d)), "billboard": True, "font_size": 14.0,
-                              "scale_invariant": True, "color": _rgba((1, 1, 1, 1)), "text": rid})
-        self._publish("/scene", "foxglove.SceneUpdate", t_ns, {"deletions": [], "entities": [{
-            "timestamp": _stamp(t_ns), "frame_id": NED_FRAME, "id": "robots", "lifetime": {"sec": 0, "nsec": 0},
-            "frame_locked": False, "metadata": [], "spheres": spheres, "cubes": cubes, "texts": texts}]})
+                texts.append(json.dumps({"pose": _pose_dict((p[0], p[1], p[2] - d)), "billboard": True,
+                                         "font_size": 14.0, "scale_invariant": True,
+                                         "color": _rgba((1.0, 1.0, 1.0, 1.0)), "text": rid}))
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        msg = ('{"deletions":[],"entities":[{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"ned","id":"robots",'
+               '"lifetime":{"sec":0,"nsec":0},"frame_locked":false,"metadata":[],"spheres":[%s],"cubes":[%s],'
+               '"texts":[%s]}]}' % (sec, nsec, ",".join(spheres), ",".join(cubes), ",".join(texts)))
+        self._add(self._channel("/scene", "foxglove.SceneUpdate"), t_ns, msg.encode())
 
     def _obstacle_entity(self, t_ns: int) -> dict:
         cylinders, cubes, lines = [], [], []
