@@ -158,11 +158,11 @@ def test_path_following_circle_with_timing_law_and_heading():
 
 def test_square_path_with_along_track_timing_term():
     """The C⁴ square at 3 m/s with the seed-like timing law (w_at = 1): corners are tracked closely."""
-    square = SmoothSquare(side=3.0, z=-1.0, corner_blend=0.6)
+    square = SmoothSquare(side=3.0, z=-1.0, corner_radius=0.5)
     ctrl = BacksteppingController(BacksteppingGains(k_d=0.0, w_at=1.0), MASS, J_DIAG, path=square,
                                   v_ref=SPEED, yaw_mode="heading", ramp_time=2.0)
     _, errs, _ = run_path(ctrl, state13([1.0, 1.2, -0.6]), 8.0)
-    assert errs[-1000:].max() < 0.01  # measured 3.4 mm over the last 2 s (several corners)
+    assert errs[-1000:].max() < 0.01  # measured 2.4 mm over the last 2 s (several corners)
     assert ctrl.gamma[0] > 1.5 * square.period  # it kept going round
     assert int(ctrl.out[O_FLAGS]) == 0
 

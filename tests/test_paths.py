@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from swarmgnc.core.errors import UserError
-from swarmgnc.guidance.paths import (PT_DATA, PT_NSEG, Circle, Polyline, SmoothSquare, SplinePath,
-                                     path_jet)
+from swarmgnc.guidance.paths import (CORNER_RADIUS_PER_BLEND, PT_DATA, PT_NSEG, Circle, Polyline,
+                                     SmoothSquare, SplinePath, path_jet)
 from swarmgnc.guidance.reference_model import ReferenceModel, reference_model_jet, reference_model_step
 
 WAYPOINTS = np.array([[0.0, 0.0, -1.0], [2.0, 0.0, -1.0], [2.5, 2.0, -1.5], [0.0, 3.0, -1.2],
@@ -19,6 +19,7 @@ def all_paths():
         "circle": Circle(center=(1.0, -2.0, -1.5), radius=1.5, clockwise=True, phase=0.3),
         "circle_ccw": Circle(center=(0.0, 0.0, -1.0), radius=2.0, clockwise=False),
         "square": SmoothSquare(side=3.0, center=(0.5, -0.5), z=-1.2, corner_blend=0.5),
+        "square_fillet": SmoothSquare(side=4.0, center=(0.5, -0.5), z=-1.2, corner_radius=0.5),
         "spline_open": SplinePath(WAYPOINTS),
         "spline_closed": SplinePath(WAYPOINTS, closed=True),
         "polyline": Polyline(WAYPOINTS),
@@ -65,7 +66,7 @@ def test_circle_geometry_and_direction():
     assert c.period == pytest.approx(2 * math.pi * 1.5)
 
 
-@pytest.mark.parametrize("name", ["circle", "square", "spline_closed"])
+@pytest.mark.parametrize("name", ["circle", "square", "square_fillet", "spline_closed"])
 def test_closed_paths_wrap(name):
     path = all_paths()[name]
     for g in (0.37, 2.9):
@@ -104,34 +105,66 @@ def test_spline_interpolates_waypoints():
         assert sp.length > s[-1]
 
 
-def test_smooth_square_edges_straight_and_inside():
-    side, blend = 3.0, 0.5
-    sq = SmoothSquare(side=side, center=(0.0, 0.0), z=-1.0, corner_blend=blend)
+SQUARES = {
+    "blend": dict(side=3.0, center=(0.0, 0.0), z=-1.0, corner_blend=0.5),
+    "fillet": dict(side=3.0, center=(0.0, 0.0), z=-1.0, corner_radius=0.5),
+}
+
+
+@pytest.mark.parametrize("kind", list(SQUARES))
+def test_smooth_square_edges_straight_and_inside(kind):
+    sq = SmoothSquare(**SQUARES[kind])
+    side = 3.0
     half = side / 2
+    margin = sq.straight_margin
     g = np.linspace(0.0, sq.period, 4001)
     j = sq.jet(g)
     p = j[:, 0]
     assert np.all(np.abs(p[:, :2]) <= half + 1e-12)
     assert np.allclose(p[:, 2], -1.0)
-    # points within `blend` of no corner lie exactly on an edge, with p'' = 0 and unit speed there
+    # points farther than `margin` from every corner lie exactly on an edge, with p'' = 0, unit speed
     on_edge = (np.abs(np.abs(p[:, 0]) - half) < 1e-12) | (np.abs(np.abs(p[:, 1]) - half) < 1e-12)
-    straight = np.abs(p[:, :2]).min(axis=1) <= half - blend - 1e-9
+    straight = np.abs(p[:, :2]).min(axis=1) <= half - margin - 1e-9
     assert np.all(on_edge[straight])
     assert np.abs(j[straight, 2]).max() < 1e-9
     assert np.allclose(np.linalg.norm(j[straight, 1], axis=1), 1.0, atol=1e-9)
-    # ...and the straight parts are most of the edge: 4 (side - 2 blend) of arc length
+    # ...and the straight parts are most of the edge: 4 (side - 2 margin) of arc length
     dg = g[1] - g[0]
-    assert straight.sum() * dg == pytest.approx(4 * (side - 2 * blend), abs=8 * dg)
-    # corners are cut: the length sits between the chord cut and the sharp square
-    assert 4 * (side - 2 * blend) + 4 * blend * math.sqrt(2) < sq.length < 4 * side
+    assert straight.sum() * dg == pytest.approx(4 * (side - 2 * margin), abs=8 * dg)
     # clockwise seen from above: starts on the west edge heading North
     assert np.allclose(j[0, 1], [1.0, 0.0, 0.0], atol=1e-9)
     assert j[0, 0, 1] == pytest.approx(-half)
 
 
-def test_smooth_square_is_c4_but_not_c5_at_the_joints():
-    sq = SmoothSquare(side=3.0, corner_blend=0.6)
-    eps = 1e-9
+def test_smooth_square_blend_length_and_corner_curvature():
+    blend = 0.5
+    sq = SmoothSquare(side=3.0, corner_blend=blend)
+    # corners are cut: the length sits between the chord cut and the sharp square
+    assert 4 * (3.0 - 2 * blend) + 4 * blend * math.sqrt(2) < sq.length < 4 * 3.0
+    j = sq.jet(np.linspace(0.0, sq.period, 40001))
+    curvature = np.abs(np.cross(j[:, 1], j[:, 2])[:, 2]) / np.linalg.norm(j[:, 1], axis=1) ** 3
+    assert 1.0 / curvature.max() == pytest.approx(CORNER_RADIUS_PER_BLEND * blend, rel=1e-4)
+
+
+@pytest.mark.parametrize("radius", [0.2, 0.5, 0.8])
+def test_smooth_square_fillet_follows_the_corner_radius(radius):
+    sq = SmoothSquare(side=3.0, corner_radius=radius)
+    j = sq.jet(np.linspace(0.0, sq.period, 40001))
+    speed = np.linalg.norm(j[:, 1], axis=1)
+    curvature = np.abs(np.cross(j[:, 1], j[:, 2])[:, 2]) / speed ** 3
+    r_min = 1.0 / curvature.max()
+    assert 0.97 * radius < r_min <= radius  # the spline averages the fillet polygon slightly inward
+    assert np.abs(speed - 1.0).max() < 0.05  # near arc length everywhere
+    ideal = 4 * (3.0 - 2 * radius) + 2 * math.pi * radius  # the square with exact circular fillets
+    assert sq.length == pytest.approx(ideal, rel=0.01)
+    with pytest.raises(UserError, match="corner_radius"):
+        SmoothSquare(side=3.0, corner_radius=1.4)
+
+
+@pytest.mark.parametrize("kind", list(SQUARES))
+def test_smooth_square_is_c4_but_not_c5_at_the_joints(kind):
+    sq = SmoothSquare(**SQUARES[kind])
+    eps = 1e-11
     jumps5 = []
     for b in breakpoints(sq)[1:-1]:
         left = sq.jet(b - eps)
@@ -140,19 +173,6 @@ def test_smooth_square_is_c4_but_not_c5_at_the_joints():
         # the 5th derivative (per-segment constant) is what may jump
         jumps5.append(np.abs(sq.jet(b + 1e-3)[4] - sq.jet(b - 1e-3)[4]).max() / 2e-3)
     assert max(jumps5) > 1.0  # corners really are quintic blends, not C⁵ curves
-
-
-@pytest.mark.parametrize("radius", [0.1, 0.3])
-def test_smooth_square_corner_radius_is_the_smallest_radius_of_curvature(radius):
-    sq = SmoothSquare(side=3.0, corner_radius=radius)
-    j = sq.jet(np.linspace(0.0, sq.period, 40001))
-    d1, d2 = j[:, 1], j[:, 2]
-    curvature = np.abs(np.cross(d1, d2)[:, 2]) / np.linalg.norm(d1, axis=1) ** 3
-    # the blend is rounded to a whole number of control spacings, hence the loose tolerance
-    assert 1.0 / curvature.max() == pytest.approx(sq.corner_radius, rel=1e-4)
-    assert sq.corner_radius == pytest.approx(radius, rel=0.1)
-    with pytest.raises(UserError, match="corner_radius"):
-        SmoothSquare(side=3.0, corner_radius=0.5)
 
 
 def test_closest_gamma_finds_the_foot_point():

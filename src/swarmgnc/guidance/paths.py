@@ -353,56 +353,63 @@ class Polyline(Path):
 class SmoothSquare(Path):
     """Square with C⁴ rounded corners: a periodic quintic B-spline (MATH_SPEC §3.8). Closed.
 
-    ``side`` (m) edge length, ``center`` (x, y) NED metres, ``z`` NED (−altitude). The control polygon
-    holds the corners plus equally spaced collinear points on every edge, so each edge is exactly
-    straight except within ``corner_blend`` (m) of a corner, where the spline leaves the edge and cuts
-    the corner (it does not pass through the corner point). ``corner_blend`` is rounded so that the
-    control spacing h = corner_blend/2 divides the side, with at least 5 spans per edge.
+    ``side`` (m) edge length, ``center`` (x, y) NED metres, ``z`` NED (−altitude). Every edge of the
+    control polygon is a row of equally spaced collinear points, so the spline is exactly straight on
+    each edge away from the corners. Two corner shapes:
 
-    Alternatively give ``corner_radius`` (m), the smallest radius of curvature, reached at the corner
-    apex: it is ``CORNER_RADIUS_PER_BLEND`` = 3/(8√2) ≈ 0.265 times corner_blend, so a corner is much
-    tighter than a circular fillet tangent at the same points (the peak lateral acceleration at speed v
-    is v²/corner_radius). Straight edges need corner_blend ≤ 0.4 side, i.e. corner_radius ≤ 0.106 side.
+    * ``corner_radius`` (m), RECOMMENDED: the control polygon follows a circular fillet of that radius
+      (≥ 4 spans per quarter arc), so the corner curvature is close to 1/corner_radius (a few % tighter,
+      from the B-spline's averaging) and rises smoothly (C⁴) from 0 on the edges. Straight within
+      ``straight_margin`` = corner_radius + 2 h of each corner.
+    * ``corner_blend`` (m), the default (0.5) when neither is given: the control polygon keeps the sharp
+      corner; the spline leaves the edge ``corner_blend`` before the corner and cuts it. This corner is
+      tight: its smallest radius of curvature is ``CORNER_RADIUS_PER_BLEND`` = 3/(8√2) ≈ 0.265 times
+      corner_blend (0.13 m for the default), i.e. a lateral acceleration v²/(0.265 corner_blend) at speed
+      v. ``corner_blend`` is rounded so that h = corner_blend/2 divides the side (≥ 5 spans per edge).
 
-    γ is the spline parameter in metres, with knot spacing h: on the straight parts ‖p'‖ = 1 exactly
-    (γ = arc length there); inside the corners ‖p'‖ < 1 (down to 1/√2). γ = 0 is where the first edge
-    (from the south-west corner) becomes straight. ``clockwise=True`` goes North first, then East.
+    ``spacing`` (m) is the control-point spacing h of the fillet mode (default min(side/20, π r/12)).
+    γ is the spline parameter in metres with knot spacing h: on the straight parts ‖p'‖ = 1 exactly
+    (γ = arc length there); in the corners ‖p'‖ differs from 1 (down to 1/√2 with corner_blend,
+    within a few % with corner_radius). γ = 0 lies on the first edge (North-going, west side, for
+    ``clockwise=True``), two control spacings past the end of the south-west corner.
     """
 
     def __init__(self, side: float = 3.0, center=(0.0, 0.0), z: float = -1.0,
                  corner_blend: float | None = None, clockwise: bool = True,
-                 corner_radius: float | None = None):
+                 corner_radius: float | None = None, spacing: float | None = None):
         if not (side > 0.0 and math.isfinite(side)):
             raise UserError("side: must be a positive number of metres")
         if corner_blend is not None and corner_radius is not None:
             raise UserError("corner_radius: give either corner_blend or corner_radius, not both")
-        if corner_radius is not None:
-            if not (corner_radius > 0.0 and math.isfinite(corner_radius)):
-                raise UserError("corner_radius: must be a positive number of metres")
-            corner_blend = corner_radius / CORNER_RADIUS_PER_BLEND
-            if corner_blend > 0.4 * side:
-                raise UserError(f"corner_radius: must be at most {0.4 * CORNER_RADIUS_PER_BLEND:.4f} * side "
-                                "so that the edges keep a straight part")
-        elif corner_blend is None:
-            corner_blend = 0.5
-        if not (corner_blend > 0.0 and math.isfinite(corner_blend)):
-            raise UserError("corner_blend: must be a positive number of metres")
-        if corner_blend > 0.4 * side:
-            raise UserError("corner_blend: must be at most 0.4 * side so that the edges keep a straight part")
         c = np.asarray(center, dtype=float).reshape(-1)
         if c.size != 2 or not np.all(np.isfinite(c)) or not math.isfinite(z):
             raise UserError("center: expected (x, y) finite NED metres and a finite z")
-        spans = max(5, int(round(side / (0.5 * corner_blend))))  # n_e + 1 control spacings per edge
-        h = side / spans
         half = 0.5 * side
         corners = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])  # SW NW NE SE
         if not clockwise:
             corners = corners[[0, 3, 2, 1]]
-        pts = []
-        for i in range(4):
-            a, b = corners[i], corners[(i + 1) % 4]
-            for j in range(spans):
-                pts.append(a + (b - a) * j / spans)
+        if corner_radius is not None:
+            pts, h = self._fillet_polygon(corners, side, corner_radius, spacing)
+            self.corner_radius = float(corner_radius)
+            self.corner_blend = None
+            self.straight_margin = self.corner_radius + 2.0 * h
+        else:
+            if corner_blend is None:
+                corner_blend = 0.5
+            if not (corner_blend > 0.0 and math.isfinite(corner_blend)):
+                raise UserError("corner_blend: must be a positive number of metres")
+            if corner_blend > 0.4 * side:
+                raise UserError("corner_blend: must be at most 0.4 * side so that the edges keep a straight part")
+            spans = max(5, int(round(side / (0.5 * corner_blend))))  # control spacings per edge
+            h = side / spans
+            pts = []
+            for i in range(4):
+                a, b = corners[i], corners[(i + 1) % 4]
+                for j in range(spans):
+                    pts.append(a + (b - a) * j / spans)
+            self.corner_blend = 2.0 * h
+            self.corner_radius = CORNER_RADIUS_PER_BLEND * self.corner_blend
+            self.straight_margin = self.corner_blend
         ctrl = np.zeros((len(pts), 3))
         ctrl[:, :2] = np.asarray(pts) + c
         ctrl[:, 2] = z
@@ -413,12 +420,40 @@ class SmoothSquare(Path):
         spl = BSpline(knots, ext, k, extrapolate=False)
         breaks, coeffs = _ppoly_from_bspline(spl, 0.0, n * h)
         self.side = float(side)
-        self.corner_blend = 2.0 * h
-        self.corner_radius = CORNER_RADIUS_PER_BLEND * self.corner_blend
         self.spacing = h
         self.control_points = ctrl
         self.center = np.array([c[0], c[1], z])
         self._table = _ppoly_table(breaks, coeffs, closed=True)
+
+    @staticmethod
+    def _fillet_polygon(corners, side, radius, spacing):
+        """Control points along the straight parts and the quarter-circle fillets, spacing ≈ h."""
+        if not (radius > 0.0 and math.isfinite(radius)):
+            raise UserError("corner_radius: must be a positive number of metres")
+        straight = side - 2.0 * radius
+        arc = 0.5 * math.pi * radius
+        target = spacing if spacing is not None else min(side / 20.0, arc / 6.0)
+        if not (target > 0.0 and math.isfinite(target)):
+            raise UserError("spacing: must be a positive number of metres")
+        if straight < 5.0 * target:
+            raise UserError("corner_radius: too large for the side; the edges need a straight part of "
+                            "at least 5 control spacings (side - 2 corner_radius >= 5 spacing)")
+        n_s = max(5, int(math.ceil(straight / target)))
+        h = straight / n_s
+        n_a = max(4, int(round(arc / h)))
+        pts = []
+        for i in range(4):
+            a, b = corners[i], corners[(i + 1) % 4]
+            d_in = (b - a) / side
+            d_out = (corners[(i + 2) % 4] - b) / side
+            start = a + radius * d_in
+            for j in range(n_s):
+                pts.append(start + d_in * h * j)
+            centre = b - radius * d_in + radius * d_out
+            for j in range(n_a):
+                phi = 0.5 * math.pi * j / n_a
+                pts.append(centre + radius * (-math.cos(phi) * d_out + math.sin(phi) * d_in))
+        return pts, h
 
 
 class SplinePath(Path):
