@@ -109,10 +109,14 @@ def read_broad(path) -> BroadTrial:
     import h5py
 
     p = _existing(path)
+    with open(p, "rb") as fh:
+        signature = fh.read(8)
+    if signature != b"\x89HDF\r\n\x1a\n":
+        raise UserError(f"{p}: not an HDF5 file (bad signature)")
     try:
         f = h5py.File(p, "r")
-    except OSError as exc:
-        raise UserError(f"{p}: not a readable HDF5 file ({exc.__class__.__name__})") from None
+    except OSError:
+        raise UserError(f"{p}: truncated or corrupt HDF5 file (cannot be opened)") from None
     try:
         with f:
             missing = [k for k in _BROAD_FIELDS if k not in f]
@@ -219,6 +223,17 @@ def _ulog_field(data, p, topic, field):
     return np.asarray(data[field], float)
 
 
+def _ulog_ends_cleanly(p: Path) -> bool:
+    """Walk the ULog message headers (uint16 size, uint8 type): False if the last message is cut off."""
+    data = p.read_bytes()
+    pos = 16  # file header: magic (7), version (1), timestamp (8)
+    n = len(data)
+    while pos + 3 <= n:
+        size = data[pos] | (data[pos + 1] << 8)
+        pos += 3 + size
+    return pos == n
+
+
 def read_ulog(path) -> UlogFlight:
     """Read a PX4 ULog: ``sensor_combined`` (gyro_rad, accelerometer_m_s2, magnetometer_ga,
     optional baro_alt_meter) and ``vehicle_attitude`` (q) as the reference."""
@@ -229,10 +244,12 @@ def read_ulog(path) -> UlogFlight:
         head = fh.read(7)
     if head != b"ULog\x01\x12\x35":
         raise UserError(f"{p}: not a ULog file (bad header)")
+    if not _ulog_ends_cleanly(p):
+        raise UserError(f"{p}: truncated ULog (the last message is cut off)")
     try:
         ulog = ULog(str(p), ["sensor_combined", "vehicle_attitude"])
     except Exception as exc:  # pyulog raises many kinds on corrupt input
-        raise UserError(f"{p}: cannot parse ULog ({exc.__class__.__name__}: {exc})") from None
+        raise UserError(f"{p}: corrupt ULog ({exc.__class__.__name__}: {exc})") from None
     sc = _ulog_topic(ulog, p, "sensor_combined")
     va = _ulog_topic(ulog, p, "vehicle_attitude")
     ts = _ulog_field(sc, p, "sensor_combined", "timestamp") * 1e-6
@@ -281,7 +298,7 @@ def read_rosbag(path, imu_topic: str = "/imu/data", odom_topic: str | None = Non
         reader = AnyReader([p])
         reader.open()
     except Exception as exc:  # rosbags raises its own error types on corrupt input
-        raise UserError(f"{p}: cannot open ROS bag ({exc.__class__.__name__}: {exc})") from None
+        raise UserError(f"{p}: truncated or corrupt ROS bag ({exc.__class__.__name__}: {exc})") from None
     try:
         topics = {c.topic for c in reader.connections}
         if odom_topic is None:
