@@ -216,10 +216,22 @@ def test_interrupted_run_leaves_a_readable_file(tmp_path):
                     raise KeyboardInterrupt
     msgs, summary = _read(path)
     assert sum(m[0] == "/robots/d1/pose" for m in msgs) == 21
+    assert not any(m[0] == "/scene" and m[2] == 0 and m[3]["entities"][0]["id"] == "obstacles" for m in msgs)
     assert sum(m[0] == "/scene" and m[3]["entities"][0]["id"] == "obstacles" for m in msgs) == 1  # static
     last = [m[3] for m in msgs if m[0] == "/events"][-1]
     assert "interrupted at t = 2.000 s" in last["message"] and last["level"] == 3
     assert summary.statistics.message_end_time == round(2.0 * 1e9)
+
+
+def test_obstacle_with_a_start_position_is_drawn_at_once(tmp_path):
+    path = tmp_path / "static.mcap"
+    with McapSink(path) as sink:
+        sink.start("s", 0, {}, [{"id": "b", "shape": "box", "size": {"half_extents": (2.0, 1.0)}, "height": 5.0,
+                                 "position": (3.0, 4.0, 0.0)}])
+    msgs, _ = _read(path)
+    cube = [m[3]["entities"][0] for m in msgs if m[0] == "/scene"][0]["cubes"][0]
+    assert cube["size"] == {"x": 4.0, "y": 2.0, "z": 5.0}
+    assert cube["pose"]["position"] == {"x": 3.0, "y": 4.0, "z": -2.5}
 
 
 def test_large_team_uses_team_topics(tmp_path):
@@ -250,12 +262,18 @@ def test_bad_options_are_refused(tmp_path):
 def test_messages_validate_against_their_schemas(tmp_path):
     jsonschema = pytest.importorskip("jsonschema")
     path = write_record(synthetic_record(duration=2.0), tmp_path / "log.mcap")
-    seen = set()
+    seen, validators = Counter(), {}
     with open(path, "rb") as f:
         for sch, ch, msg in make_reader(f).iter_messages():
-            schema = json.loads(sch.data)
-            jsonschema.validate(json.loads(msg.data), schema)
-            seen.add(sch.name)
+            if seen[ch.topic] >= 5:  # a few of each topic are enough (they come from one template)
+                continue
+            if sch.name not in validators:
+                schema = json.loads(sch.data)
+                jsonschema.validators.validator_for(schema).check_schema(schema)
+                validators[sch.name] = jsonschema.validators.validator_for(schema)(schema)
+            validators[sch.name].validate(json.loads(msg.data))
+            seen[ch.topic] += 1
+    seen = set(validators)
     assert {"foxglove.PoseInFrame", "foxglove.SceneUpdate", "foxglove.Log", "foxglove.FrameTransforms",
             "swarmgnc.Velocity", "swarmgnc.Metrics"} <= seen
     # a wrong field type is caught by the same schema (the check can fail)
@@ -278,3 +296,43 @@ def test_event_data_with_numpy_arrays_and_nan(tmp_path):
     assert [(p["x"], p["y"]) for p in photo["lines"][0]["points"]] == [(0, 0), (2, 0), (2, 3), (0, 3)]
     assert len(photo["triangles"][0]["points"]) == 6  # two triangles fan the rectangle
     assert photo["spheres"][0]["pose"]["position"] == {"x": 1.0, "y": 2.0, "z": -10.0}
+
+
+_CHILD = """
+import sys, time
+import numpy as np
+from swarmgnc.io.mcap_log import McapSink
+sink = McapSink(sys.argv[1], rate_hz=None)   # no with-block, no finally: the safety net is the finalizer
+sink.start("sigint", 0, {"d1": "quadrotor"}, [])
+k = 0
+while True:
+    sink.write_states(0.02 * k, {"d1": {"p": np.array([float(k), 0.0, -1.0]), "q": np.array([1.0, 0, 0, 0])}})
+    if k == 10:
+        print("ready", flush=True)
+    k += 1
+    time.sleep(0.002)
+"""
+
+
+def test_ctrl_c_in_a_real_process_leaves_a_readable_file(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "sigint.mcap"
+    child = subprocess.Popen([sys.executable, "-c", _CHILD, str(path)], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        time.sleep(0.2)
+        child.send_signal(signal.SIGINT)
+        _, err = child.communicate(timeout=30)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert "KeyboardInterrupt" in err
+    msgs, summary = _read(path)
+    poses = [m[3]["pose"]["position"]["x"] for m in msgs if m[0] == "/robots/d1/pose"]
+    assert len(poses) > 10 and poses == [float(k) for k in range(len(poses))]
+    assert summary.statistics.message_count == len(msgs)

@@ -398,15 +398,19 @@ class McapSink(RunSink):
 
     # --- RunSink ----------------------------------------------------------------------------------
     def start(self, scenario: str, seed: int, robots: dict, obstacles: list[dict]) -> None:
-        """``robots``: id → kind, or id → {"kind", "radius"}; ``obstacles``: dicts id, shape, size, height."""
+        """``robots``: id → kind, or id → {"kind", "radius"}; ``obstacles``: dicts id, shape, size, height
+        and optionally "position" (NED centre at the start, m) to draw them before any ``write_obstacles``."""
         self._started = True
         for rid, spec in robots.items():
             if isinstance(spec, dict):
                 self._add_robot(rid, spec.get("kind", ""), spec.get("radius"))
             else:
                 self._add_robot(rid, str(spec))
+        initial = {}
         for ob in obstacles:
             self._obstacles[str(ob["id"])] = dict(ob)
+            if ob.get("position") is not None:  # optional: drawn at once, even if never streamed
+                initial[str(ob["id"])] = np.asarray(ob["position"], dtype=float)
         self._writer.add_metadata("swarmgnc", {
             "scenario": str(scenario), "seed": str(seed), "frame": "ned (x north, y east, z down, m)",
             "display_frame": "world (x east, y north, z up); /tf relates it to ned",
@@ -423,6 +427,8 @@ class McapSink(RunSink):
             "timestamp": _stamp(t0), "level": LOG_INFO, "name": "swarmgnc",
             "message": f"run start: scenario {scenario}, seed {seed}, {len(self._kinds)} robots",
             "file": "", "line": 0})
+        if initial:
+            self.write_obstacles(0.0, initial)
 
     def write_states(self, t: float, states: dict[str, dict]) -> None:
         """Per robot id: {"p", "v", "q", "p_ref", "v_ref", "p_est"} arrays (NED, m, m/s) at time t (s).
