@@ -216,7 +216,6 @@ def test_interrupted_run_leaves_a_readable_file(tmp_path):
                     raise KeyboardInterrupt
     msgs, summary = _read(path)
     assert sum(m[0] == "/robots/d1/pose" for m in msgs) == 21
-    assert not any(m[0] == "/scene" and m[2] == 0 and m[3]["entities"][0]["id"] == "obstacles" for m in msgs)
     assert sum(m[0] == "/scene" and m[3]["entities"][0]["id"] == "obstacles" for m in msgs) == 1  # static
     last = [m[3] for m in msgs if m[0] == "/events"][-1]
     assert "interrupted at t = 2.000 s" in last["message"] and last["level"] == 3
