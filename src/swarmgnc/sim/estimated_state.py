@@ -23,10 +23,26 @@ Quadrotor (``quad_estimate_step``): IMU, magnetometer, GNSS and barometer.
   A small world-frame attitude error δ (R̂ = exp(δ×) R) makes F_I = F_G + δ × F_G, so
   δ ≈ (F_G × F_I)/(|F_G||F_I|). Until the next fix the attitude filter is fed the accelerometer vector
   that carries exactly that error, ``g R̂ᵀ normalise(−u3 − δ × u3)``, so its own §7.3 correction
-  k_a (v_a × v̂_a) = −R̂ᵀ δ⊥ removes it. Without recent fixes (indoors, dropout) the raw accelerometer
-  goes to the filter, with its norm gate.
+  k_a (v_a × v̂_a) = −R̂ᵀ δ⊥ removes it. δ is the error averaged over the baseline; the corrections
+  fed since the baseline's middle are booked (D) and subtracted, so the delay does not make the loop
+  ring. Because F_I uses the raw accelerometer, the attitude absorbs the horizontal part of an
+  accelerometer bias; the position filter's b̂_a keeps only its vertical part (two integrators on one
+  error would random-walk against each other).
+  GNSS outage: while the vehicle accelerates (horizontal specific force > ``outage_level_accel``) the
+  tilt is held on the gyro (the accelerometer term is fed zero error) for up to ``tilt_freeze_max_s``;
+  near-level flight uses the raw accelerometer with its norm gate, as without GNSS (indoors).
 
-Ground robot (``ground_estimate_step``): see the ground section below.
+Ground robot (``ground_estimate_step``): IMU, magnetometer, GNSS and wheel encoders (MATH_SPEC §9).
+  * every IMU sample: attitude filter (raw accelerometer: a ground robot's accelerations are small);
+  * every encoder sample: the odometry fusion (``navigation.odometry``) predicts with the wheel
+    distance and the attitude filter's heading increment (not the encoders' δψ, which slips);
+  * every GNSS fix: moved forward by the odometry displacement since its measurement time (the
+    latency), then the fusion's position / scale / track-heading correction.
+  * Initialisation: the fusion starts at the first valid fix with the attitude filter's heading
+    (magnetometer); ``valid`` is 0 before. ``degraded``: the fusion's dropout flag.
+  The plant gives wheel speeds; the kernel integrates them into the wheel angles the encoders read.
+  A car-like robot passes its drive speed / r as both wheel speeds (heading comes from the IMU).
+  If the plant already models wheel slip, set the encoders' ``slip_sigma`` to 0.
 
 Array conventions: parameters ``prm`` and state ``st`` are flat float64 arrays packing the sensors' and
 filters' own arrays at the offsets ``QP_*`` / ``QS_*``; ``hist`` is the position filter's ring buffer;
@@ -44,10 +60,12 @@ import numpy as np
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rng import make_stream
-from swarmgnc.core.rotations import cross, quat_to_rot
+from swarmgnc.core.rotations import cross, euler_zyx_to_quat, quat_to_euler_zyx, quat_to_rot, wrap_angle
 from swarmgnc.navigation import attitude as att
+from swarmgnc.navigation import odometry as odo
 from swarmgnc.navigation import position as pos
 from swarmgnc.sensors import barometer as baro
+from swarmgnc.sensors import encoders as enc
 from swarmgnc.sensors import gnss
 from swarmgnc.sensors import imu
 from swarmgnc.sensors import magnetometer as mag
@@ -58,6 +76,7 @@ RNG_IMU = 0
 RNG_MAG = 1
 RNG_GNSS = 2
 RNG_BARO = 3
+RNG_ENC = 3  # the ground robot has encoders where the quadrotor has a barometer
 N_STREAMS = 4
 
 # ---- estimate (out) layout -----------------------------------------------------------------------
@@ -73,7 +92,9 @@ E_ACC_BIAS = 19  # b̂_a (3), body
 E_RESET_COUNT = 22  # re-acquisition resets so far (a controller may shift its reference)
 E_RESET_DP = 23  # the last reset's position offset (3)
 E_TILT_AIDED = 26  # 1 while the GNSS-aided tilt reference feeds the attitude filter
-N_EST = 27
+E_PSI = 27  # heading ψ̂ (rad, from north towards east): quad: yaw of q̂; ground: the fused heading
+E_SPEED = 28  # horizontal speed (m/s); ground: signed forward speed from the encoders
+N_EST = 29
 
 # ---- quadrotor parameter packing ------------------------------------------------------------
 QP_IMU = 0
@@ -93,7 +114,8 @@ EP_TILT_BASELINE = 5  # s
 EP_TILT_HOLD = 6  # s: the tilt reference expires this long after its fix
 EP_USE_GNSS_VEL = 7
 EP_TILT_FREEZE_MAX = 8  # s: longest gyro-only tilt through a GNSS outage before the raw accelerometer
-N_EP = 9
+EP_LEVEL_ACC = 9  # m/s²: below this horizontal specific force the raw accelerometer is trusted in an outage
+N_EP = 10
 QP_SIZE = QP_EST + N_EP
 
 # ---- quadrotor state packing --------------------------------------------------------------------
@@ -121,7 +143,8 @@ ES_FIX_HEAD = 14
 ES_FIX_N = 15
 ES_D = 16  # 3: tilt correction applied so far through the aided accelerometer (rad, NED)
 ES_D_REF = 19  # 3: ES_D at the middle of the baseline that gave ES_DELTA
-ES_C_RING = 22  # C_SLOTS x (t, C(3), D(3)) at the GNSS sampling instants
+ES_FH = 22  # 2: horizontal specific force in the estimated world frame, low-passed (m/s²)
+ES_C_RING = 24  # C_SLOTS x (t, C(3), D(3)) at the GNSS sampling instants
 C_SLOTS = 32
 C_SLOT = 7
 ES_FIX_RING = ES_C_RING + C_SLOTS * C_SLOT  # FIX_SLOTS x (t_meas, v(3), C(3), D(3))
@@ -140,7 +163,9 @@ class QuadEstimatorConfig:
     ``tilt_aiding``: the GNSS-aided tilt reference (module docstring), baseline ``tilt_baseline_s`` s.
     ``use_gnss_velocity``: the position filter's Variant B (GNSS velocity) instead of Variant A.
     ``tilt_freeze_max_s``: through a GNSS outage after aided flight, the tilt is held on the gyro for
-    up to this long (s), then the raw accelerometer takes over again.
+    up to this long (s), then the raw accelerometer takes over again. The hold applies only while the
+    vehicle accelerates: with the horizontal specific force (estimated world frame, low-passed 0.5 s)
+    below ``outage_level_accel`` m/s² the raw accelerometer is right and gyro drift is not.
     """
 
     imu: imu.ImuParams = field(default_factory=imu.ImuParams)
@@ -153,6 +178,7 @@ class QuadEstimatorConfig:
     tilt_baseline_s: float = 1.0
     use_gnss_velocity: bool = True
     tilt_freeze_max_s: float = 30.0
+    outage_level_accel: float = 0.3
 
     def __post_init__(self):
         if not self.tilt_freeze_max_s >= 0.0:
@@ -224,6 +250,7 @@ class QuadEstimator:
         e[EP_TILT_HOLD] = 2.5 / c.gnss.rate_hz
         e[EP_USE_GNSS_VEL] = 1.0 if c.use_gnss_velocity else 0.0
         e[EP_TILT_FREEZE_MAX] = c.tilt_freeze_max_s
+        e[EP_LEVEL_ACC] = c.outage_level_accel
 
         self.streams = np.zeros((N_STREAMS, 4), dtype=np.uint64)
         self.streams[RNG_IMU] = make_stream(seed, f"{name}/imu")
@@ -350,7 +377,8 @@ def _imu_tick(step, t, prm, st, hist):
     aided = False
     since = t - es[ES_DELTA_T]
     usable = ep[EP_TILT_AIDING] > 0.0 and a_st[att.S_INIT] > 0.0 and a_st[att.S_TIME] >= a_prm[att.P_FAST_TIME]
-    if usable and ep[EP_TILT_HOLD] < since <= ep[EP_TILT_FREEZE_MAX]:
+    accelerating = math.sqrt(es[ES_FH] ** 2 + es[ES_FH + 1] ** 2) > ep[EP_LEVEL_ACC]
+    if usable and ep[EP_TILT_HOLD] < since <= ep[EP_TILT_FREEZE_MAX] and accelerating:
         # GNSS outage after aided flight: the raw accelerometer would pull the tilt towards the
         # apparent vertical of an accelerating vehicle, so hold the tilt on the gyro instead (a vector
         # equal to the estimate's own vertical makes the accelerometer term zero)
@@ -390,6 +418,9 @@ def _imu_tick(step, t, prm, st, hist):
     fw = R @ acc
     for i in range(3):
         es[ES_C + i] += fw[i] * dt
+    lp = min(1.0, dt / 0.5)
+    for i in range(2):
+        es[ES_FH + i] += lp * (fw[i] - es[ES_FH + i])
     gd = int(ep[EP_GNSS_DECIM])
     if step % gd < int(ep[EP_IMU_DECIM]):
         # a GNSS sampling instant: remember C for the fix taken now (it arrives after the latency)
@@ -433,6 +464,17 @@ def _gnss_tick(t, prm, st, hist):
         if code == 1:
             return  # rejected: neither its position nor its velocity is trusted
         es[ES_T_FIX] = t
+        if ep[EP_TILT_AIDING] > 0.0:
+            # the tilt reference already matches R̂ a_m to the GNSS: the horizontal (world) part of an
+            # accelerometer bias is absorbed by the attitude. A second integrator on the same error
+            # (the position filter's b̂_a) would random-walk against it, so keep only its vertical part.
+            R = quat_to_rot(q)
+            bw = R @ p_st[pos.S_BA:pos.S_BA + 3]
+            bw[0] = 0.0
+            bw[1] = 0.0
+            bb = R.T @ bw
+            for i in range(3):
+                p_st[pos.S_BA + i] = bb[i]
     if ep[EP_TILT_AIDING] > 0.0:
         _tilt_from_fix(ep, es, t, go[gnss.OUT_T], v_meas)
 
@@ -484,6 +526,8 @@ def _write_quad_out(t, st, out):
     out[E_DEGRADED] = p_st[pos.S_DEGRADED] if ready else 1.0
     out[E_T_SINCE_FIX] = t - es[ES_T_FIX]
     out[E_RESET_COUNT] = p_st[pos.S_RESET_COUNT]
+    out[E_PSI] = quat_to_euler_zyx(a_st[att.S_Q:att.S_Q + 4].copy())[2]
+    out[E_SPEED] = math.sqrt(out[E_V] ** 2 + out[E_V + 1] ** 2)
 
 
 @njit
@@ -492,5 +536,332 @@ def quad_estimate_run(step0, dt, P, V, Q, W, F, prm, st, hist, streams, out, log
     for k in range(P.shape[0]):
         step = step0 + k
         quad_estimate_step(step, step * dt, P[k], V[k], Q[k], W[k], F[k], prm, st, hist, streams, out)
+        for j in range(N_EST):
+            log[k, j] = out[j]
+
+
+# =====================================================================================================
+# ground robot
+# =====================================================================================================
+GP_IMU = 0
+GP_MAG = GP_IMU + imu.N_PARAMS
+GP_GNSS = GP_MAG + mag.N_PARAMS
+GP_ENC = GP_GNSS + gnss.N_PARAMS
+GP_ATT = GP_ENC + enc.N_PARAMS
+GP_WHEEL = GP_ATT + att.N_PARAMS
+GP_ODO = GP_WHEEL + odo.N_WHEEL_PARAMS
+GP_EST = GP_ODO + odo.N_PARAMS
+# the ground estimator's own parameters, relative to GP_EST
+GEP_DT = 0  # physics step (s)
+GEP_ENC_DT = 1  # encoder sample period (s)
+GEP_USE_MAG = 2
+GEP_LATENCY = 3  # s
+GEP_IMU_DT = 4
+GEP_ACC_COMP = 5  # 0/1: subtract the odometry's kinematic acceleration from the accelerometer
+GEP_VDOT_TAU = 6  # s
+N_GEP = 7
+GP_SIZE = GP_EST + N_GEP
+
+GS_IMU = 0
+GS_IMU_OUT = GS_IMU + imu.N_STATE
+GS_MAG = GS_IMU_OUT + imu.N_OUT
+GS_MAG_OUT = GS_MAG + mag.N_STATE
+GS_GNSS = GS_MAG_OUT + mag.N_OUT
+GS_GNSS_OUT = GS_GNSS + gnss.N_STATE
+GS_ENC = GS_GNSS_OUT + gnss.N_OUT
+GS_ENC_OUT = GS_ENC + enc.N_STATE
+GS_ATT = GS_ENC_OUT + enc.N_OUT
+GS_ODO = GS_ATT + att.N_STATE
+GS_EST = GS_ODO + odo.N_STATE
+# the ground estimator's own state, relative to GS_EST
+GE_ANGLE = 0  # 2: integrated wheel angles R, L (rad)
+GE_V_PREV = 2  # plant speed at the previous step (for v̇)
+GE_STARTED = 3
+GE_YAW_PREV = 4  # attitude-filter yaw at the previous encoder sample
+GE_HAVE_YAW = 5
+GE_READY = 6
+GE_T_FIX = 7
+GE_HAVE_MAG = 8
+GE_GYRO = 9  # 3: bias-corrected gyro
+GE_SPEED = 12  # encoder speed ŝ δs/dt (m/s)
+GE_RING_HEAD = 13
+GE_VDOT = 14  # low-passed derivative of GE_SPEED (m/s²)
+GE_RING = 15  # GE_RING_SLOTS x (t, odo_x, odo_y): the odometry-only displacement at encoder samples
+GE_RING_SLOTS = 32
+N_GE = GE_RING + GE_RING_SLOTS * 3
+GS_SIZE = GS_EST + N_GE
+
+
+@dataclass
+class GroundEstimatorConfig:
+    """Sensors and filters of a ground robot on estimated state (IMU, magnetometer, GNSS, encoders).
+
+    ``wheels`` is the odometry's geometry; None: taken from ``wheel_radius_m``/``track_m`` (the
+    plant's) and the encoders' ticks and gear. ``attitude``/``odometry`` None: the filters' defaults
+    with the site's declination and the GNSS period. ``use_magnetometer``: heading-only magnetometer
+    correction in the attitude filter (§9: motors distort the field; k_m is lowered to 0.3).
+    ``accel_compensation``: the accelerometer goes to the attitude filter minus the body-frame
+    kinematic acceleration of a level robot, ``[v̇, v ω, 0]`` (FRD), from the encoder speed and the
+    gyro, so that turning and speeding up do not tilt the estimate (and, through the inclined field,
+    its heading)."""
+
+    imu: imu.ImuParams = field(default_factory=imu.ImuParams)
+    magnetometer: mag.MagnetometerParams = field(default_factory=mag.MagnetometerParams)
+    gnss: gnss.GnssParams = field(default_factory=gnss.GnssParams)
+    encoders: enc.EncoderParams = field(default_factory=enc.EncoderParams)
+    wheel_radius_m: float = 0.05
+    track_m: float = 0.30
+    wheels: odo.WheelParams | None = None
+    attitude: att.AttitudeFilterParams | None = None
+    odometry: odo.OdometryFusionParams | None = None
+    use_magnetometer: bool = True
+    accel_compensation: bool = True
+
+    def wheel_params(self) -> odo.WheelParams:
+        if self.wheels is not None:
+            return self.wheels
+        return odo.WheelParams(radius=self.wheel_radius_m, track=self.track_m,
+                               ticks_per_rev=self.encoders.ticks_per_rev, gear=self.encoders.gear_ratio)
+
+    def attitude_params(self) -> att.AttitudeFilterParams:
+        if self.attitude is not None:
+            return self.attitude
+        m = self.magnetometer
+        return att.AttitudeFilterParams(inclination=math.radians(m.inclination_deg),
+                                        declination=math.radians(m.declination_deg), k_m=0.3)
+
+    def odometry_params(self) -> odo.OdometryFusionParams:
+        if self.odometry is not None:
+            return self.odometry
+        return odo.OdometryFusionParams(t_gnss=1.0 / self.gnss.rate_hz)
+
+
+class GroundEstimator:
+    """The packed arrays of one ground robot's estimated-state source.
+
+    The fast loop calls ``ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r,
+    wheel_rate_l, est.prm, est.st, est.streams, est.out)`` every physics step."""
+
+    def __init__(self, config: GroundEstimatorConfig, physics_rate_hz: float, seed: int = 0, name: str = "ugv"):
+        self.config = c = config
+        self.physics_rate_hz = float(physics_rate_hz)
+        imu_dec = sample_decimation(c.imu.rate_hz, physics_rate_hz, "imu.rate_hz")
+        mag_dec = sample_decimation(c.magnetometer.rate_hz, physics_rate_hz, "magnetometer.rate_hz")
+        gnss_dec = sample_decimation(c.gnss.rate_hz, physics_rate_hz, "gnss.rate_hz")
+        enc_dec = sample_decimation(c.encoders.rate_hz, physics_rate_hz, "encoders.rate_hz")
+        lat_steps = gnss.latency_steps(c.gnss.latency_s, physics_rate_hz)
+        if lat_steps // gnss_dec + 2 > gnss.QUEUE_SLOTS:
+            raise UserError(f"gnss.latency_s: {c.gnss.latency_s:g} s is more than {gnss.QUEUE_SLOTS - 2} fix periods")
+        if c.gnss.latency_s * c.encoders.rate_hz > GE_RING_SLOTS - 2:
+            raise UserError("gnss.latency_s: longer than the odometry history kept for latency compensation")
+        self.attitude_params = c.attitude_params()
+        self.odometry_params = c.odometry_params()
+        self.wheel_params = c.wheel_params()
+
+        self.prm = np.zeros(GP_SIZE)
+        self.prm[GP_IMU:GP_MAG] = c.imu.to_array()
+        self.prm[GP_MAG:GP_GNSS] = c.magnetometer.to_array()
+        self.prm[GP_GNSS:GP_ENC] = c.gnss.to_array()
+        self.prm[GP_ENC:GP_ATT] = c.encoders.to_array()
+        self.prm[GP_ATT:GP_WHEEL] = self.attitude_params.to_array()
+        self.prm[GP_WHEEL:GP_ODO] = self.wheel_params.to_array()
+        self.prm[GP_ODO:GP_EST] = self.odometry_params.to_array()
+        e = self.prm[GP_EST:GP_SIZE]
+        e[GEP_DT] = 1.0 / physics_rate_hz
+        e[GEP_ENC_DT] = 1.0 / c.encoders.rate_hz
+        e[GEP_USE_MAG] = 1.0 if c.use_magnetometer else 0.0
+        e[GEP_LATENCY] = lat_steps / physics_rate_hz
+        e[GEP_IMU_DT] = 1.0 / c.imu.rate_hz
+        e[GEP_ACC_COMP] = 1.0 if c.accel_compensation else 0.0
+        e[GEP_VDOT_TAU] = 0.2
+
+        self.streams = np.zeros((N_STREAMS, 4), dtype=np.uint64)
+        self.streams[RNG_IMU] = make_stream(seed, f"{name}/imu")
+        self.streams[RNG_MAG] = make_stream(seed, f"{name}/magnetometer")
+        self.streams[RNG_GNSS] = make_stream(seed, f"{name}/gnss")
+        self.streams[RNG_ENC] = make_stream(seed, f"{name}/encoders")
+
+        self.st = np.zeros(GS_SIZE)
+        imu.imu_init(self.prm[GP_IMU:GP_MAG], self.st[GS_IMU:GS_IMU_OUT], self.streams[RNG_IMU], float(imu_dec))
+        mag.mag_init(self.prm[GP_MAG:GP_GNSS], self.st[GS_MAG:GS_MAG_OUT], float(mag_dec))
+        gnss.gnss_init(self.prm[GP_GNSS:GP_ENC], self.st[GS_GNSS:GS_GNSS_OUT], self.streams[RNG_GNSS],
+                       float(gnss_dec), float(lat_steps))
+        enc.encoders_init(self.prm[GP_ENC:GP_ATT], self.st[GS_ENC:GS_ENC_OUT], float(enc_dec))
+        self.st[GS_ATT:GS_ODO] = att.new_state()
+        self.st[GS_ODO:GS_EST] = odo.new_state()
+        self.st[GS_EST + GE_T_FIX] = -np.inf
+        for k in range(GE_RING_SLOTS):
+            self.st[GS_EST + GE_RING + 3 * k] = -np.inf
+        self.out = np.zeros(N_EST)
+        self.out[E_Q] = 1.0
+
+    def step(self, step: int, t: float, x: float, y: float, psi: float, v: float, omega: float,
+             wheel_rate_r: float, wheel_rate_l: float) -> None:
+        ground_estimate_step(int(step), float(t), float(x), float(y), float(psi), float(v), float(omega),
+                             float(wheel_rate_r), float(wheel_rate_l), self.prm, self.st, self.streams, self.out)
+
+    def run(self, step0: int, X) -> np.ndarray:
+        """Feed N physics steps of truth rows ``X`` (N, 7) = x, y, ψ, v, ω, wheel rate R, L;
+        returns the estimates (N, N_EST)."""
+        log = np.zeros((len(X), N_EST))
+        ground_estimate_run(int(step0), np.ascontiguousarray(X, float), self.prm, self.st, self.streams,
+                            self.out, log)
+        return log
+
+
+@njit
+def _odo_displacement_at(ge, t_meas, tol):
+    """(found, x, y) of the odometry-only displacement stored at time t_meas (within tol s)."""
+    for k in range(GE_RING_SLOTS):
+        b = GE_RING + 3 * k
+        if abs(ge[b] - t_meas) <= tol:
+            return True, ge[b + 1], ge[b + 2]
+    return False, 0.0, 0.0
+
+
+@njit
+def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_l, prm, st, streams, out):
+    """One physics step of the ground robot's estimated-state source.
+
+    Truth in: planar pose ``x``, ``y`` (NED m), heading ``psi`` (rad), forward speed ``v`` (m/s), yaw
+    rate ``omega`` (rad/s, about z down), wheel speeds (rad/s, positive rolling forward). The robot is
+    level: the IMU sees ω_b = [0, 0, ω] and f_b = R^T(a − g u3) with a from v̇ and v ω."""
+    ep = prm[GP_EST:GP_SIZE]
+    ge = st[GS_EST:GS_SIZE]
+    dt = ep[GEP_DT]
+    # truth -> sensor inputs
+    if ge[GE_STARTED] == 0.0:
+        ge[GE_STARTED] = 1.0
+        ge[GE_V_PREV] = v
+    else:
+        ge[GE_ANGLE] += wheel_rate_r * dt
+        ge[GE_ANGLE + 1] += wheel_rate_l * dt
+    vdot = (v - ge[GE_V_PREV]) / dt
+    ge[GE_V_PREV] = v
+    c = math.cos(psi)
+    s = math.sin(psi)
+    acc_w = np.empty(3)
+    acc_w[0] = vdot * c - v * omega * s
+    acc_w[1] = vdot * s + v * omega * c
+    acc_w[2] = 0.0
+    q = euler_zyx_to_quat(0.0, 0.0, psi)
+    f_b = imu.specific_force_body(q, acc_w)
+    w_b = np.zeros(3)
+    w_b[2] = omega
+    p = np.empty(3)
+    p[0] = x
+    p[1] = y
+    p[2] = 0.0
+    vw = np.empty(3)
+    vw[0] = v * c
+    vw[1] = v * s
+    vw[2] = 0.0
+
+    imu.imu_step(prm[GP_IMU:GP_MAG], st[GS_IMU:GS_IMU_OUT], streams[RNG_IMU], step, t, w_b, f_b,
+                 st[GS_IMU_OUT:GS_MAG])
+    mag.mag_step(prm[GP_MAG:GP_GNSS], st[GS_MAG:GS_MAG_OUT], streams[RNG_MAG], step, t, q, p,
+                 st[GS_MAG_OUT:GS_GNSS])
+    gnss.gnss_step(prm[GP_GNSS:GP_ENC], st[GS_GNSS:GS_GNSS_OUT], streams[RNG_GNSS], step, t, p, vw,
+                   st[GS_GNSS_OUT:GS_ENC])
+    enc.encoders_step(prm[GP_ENC:GP_ATT], st[GS_ENC:GS_ENC_OUT], streams[RNG_ENC], step, t,
+                      ge[GE_ANGLE], ge[GE_ANGLE + 1], st[GS_ENC_OUT:GS_ATT])
+
+    a_st = st[GS_ATT:GS_ODO]
+    a_prm = prm[GP_ATT:GP_WHEEL]
+    o_st = st[GS_ODO:GS_EST]
+    o_prm = prm[GP_ODO:GP_EST]
+    if st[GS_MAG_OUT + mag.OUT_NEW] > 0.0 and ep[GEP_USE_MAG] > 0.0:
+        ge[GE_HAVE_MAG] = 1.0
+    io = st[GS_IMU_OUT:GS_MAG]
+    if io[imu.OUT_NEW] > 0.0:
+        gyro = io[imu.OUT_GYRO:imu.OUT_GYRO + 3].copy()
+        acc_att = io[imu.OUT_ACCEL:imu.OUT_ACCEL + 3].copy()
+        if ep[GEP_ACC_COMP] > 0.0 and ge[GE_READY] > 0.0:
+            acc_att[0] -= ge[GE_VDOT]
+            acc_att[1] -= ge[GE_SPEED] * (gyro[2] - a_st[att.S_BIAS + 2])
+        att.attitude_update(a_st, a_prm, gyro, acc_att,
+                            st[GS_MAG_OUT + mag.OUT_FIELD:GS_MAG_OUT + mag.OUT_FIELD + 3].copy(),
+                            ge[GE_HAVE_MAG] > 0.0, ep[GEP_IMU_DT])
+        for i in range(3):
+            ge[GE_GYRO + i] = gyro[i] - a_st[att.S_BIAS + i]
+
+    eo = st[GS_ENC_OUT:GS_ATT]
+    if eo[enc.OUT_NEW] > 0.0 and a_st[att.S_INIT] > 0.0:
+        yaw = quat_to_euler_zyx(a_st[att.S_Q:att.S_Q + 4].copy())[2]
+        dpsi = 0.0
+        if ge[GE_HAVE_YAW] > 0.0:
+            dpsi = wrap_angle(yaw - ge[GE_YAW_PREV])
+        ge[GE_YAW_PREV] = yaw
+        ge[GE_HAVE_YAW] = 1.0
+        ds, _ = odo.wheel_increments(eo[enc.OUT_DTICKS_R], eo[enc.OUT_DTICKS_L], prm[GP_WHEEL:GP_ODO])
+        if ge[GE_READY] > 0.0:
+            odo.odometry_fusion_predict(o_st, o_prm, ds, dpsi, ep[GEP_ENC_DT])
+            speed = o_st[odo.S_SCALE] * ds / ep[GEP_ENC_DT]
+            alpha = 1.0 - math.exp(-ep[GEP_ENC_DT] / ep[GEP_VDOT_TAU])
+            ge[GE_VDOT] += alpha * ((speed - ge[GE_SPEED]) / ep[GEP_ENC_DT] - ge[GE_VDOT])
+            ge[GE_SPEED] = speed
+        head = int(ge[GE_RING_HEAD])
+        b = GE_RING + 3 * head
+        ge[b] = t
+        ge[b + 1] = o_st[odo.S_ODO_X]
+        ge[b + 2] = o_st[odo.S_ODO_Y]
+        ge[GE_RING_HEAD] = (head + 1) % GE_RING_SLOTS
+
+    go = st[GS_GNSS_OUT:GS_ENC]
+    if go[gnss.OUT_NEW] > 0.0 and go[gnss.OUT_FIX] > 2.5 and a_st[att.S_INIT] > 0.0 and ge[GE_HAVE_YAW] > 0.0:
+        pm = go[gnss.OUT_POS:gnss.OUT_POS + 2].copy()
+        if ge[GE_READY] == 0.0:
+            # first fix: start the fusion there, heading from the attitude filter (magnetometer)
+            o_st[:] = 0.0
+            o_st[odo.S_PSI] = ge[GE_YAW_PREV]
+            o_st[odo.S_SCALE] = 1.0
+            o_st[odo.S_T_GNSS] = -1e9
+            o_st[odo.S_HEADING_OK] = 1.0
+            o_st[odo.S_T_REJECT] = np.nan
+            odo.odometry_fusion_gnss(o_st, o_prm, pm)
+            ge[GE_READY] = 1.0
+            ge[GE_T_FIX] = t
+        else:
+            # latency: move the fix forward by the odometry displacement since it was measured
+            found, ox, oy = _odo_displacement_at(ge, go[gnss.OUT_T], 0.5 * ep[GEP_ENC_DT] + 1e-9)
+            if found:
+                pm[0] += o_st[odo.S_ODO_X] - ox
+                pm[1] += o_st[odo.S_ODO_Y] - oy
+            if odo.odometry_fusion_gnss(o_st, o_prm, pm) != 1:
+                ge[GE_T_FIX] = t
+
+    # the estimate
+    for i in range(4):
+        out[E_Q + i] = a_st[att.S_Q + i]
+    psi_hat = o_st[odo.S_PSI] if ge[GE_READY] > 0.0 else (ge[GE_YAW_PREV] if ge[GE_HAVE_YAW] > 0.0 else 0.0)
+    out[E_P] = o_st[odo.S_X]
+    out[E_P + 1] = o_st[odo.S_Y]
+    out[E_P + 2] = 0.0
+    out[E_V] = ge[GE_SPEED] * math.cos(psi_hat)
+    out[E_V + 1] = ge[GE_SPEED] * math.sin(psi_hat)
+    out[E_V + 2] = 0.0
+    for i in range(3):
+        out[E_W + i] = ge[GE_GYRO + i]
+        out[E_GYRO_BIAS + i] = a_st[att.S_BIAS + i]
+        out[E_ACC_BIAS + i] = 0.0
+        out[E_RESET_DP + i] = 0.0
+    ready = ge[GE_READY] > 0.0
+    out[E_VALID] = 1.0 if ready else 0.0
+    out[E_DEGRADED] = o_st[odo.S_DEGRADED] if ready else 1.0
+    out[E_T_SINCE_FIX] = t - ge[GE_T_FIX]
+    out[E_RESET_COUNT] = o_st[odo.S_N_RESET]
+    out[E_TILT_AIDED] = 0.0
+    out[E_PSI] = psi_hat
+    out[E_SPEED] = ge[GE_SPEED]
+
+
+@njit
+def ground_estimate_run(step0, X, prm, st, streams, out, log):
+    """``ground_estimate_step`` over N rows of truth ``X`` (x, y, ψ, v, ω, wheel rate R, L)."""
+    dt = prm[GP_EST + GEP_DT]
+    for k in range(X.shape[0]):
+        step = step0 + k
+        r = X[k]
+        ground_estimate_step(step, step * dt, r[0], r[1], r[2], r[3], r[4], r[5], r[6], prm, st, streams, out)
         for j in range(N_EST):
             log[k, j] = out[j]

@@ -1,0 +1,187 @@
+"""The `navigation: estimated` state source: analytic truth trajectories through sensors and filters."""
+
+import math
+
+import numpy as np
+import pytest
+
+from swarmgnc.core.rotations import quat_angle_between, rot_to_quat
+from swarmgnc.sensors.gnss import GnssParams
+from swarmgnc.sim import estimated_state as es
+
+G = 9.80665
+PHYSICS = 1000.0
+
+
+def smoothstep(x):
+    """C² ramp 0 → 1 and its derivative."""
+    x = np.clip(x, 0.0, 1.0)
+    return 10 * x**3 - 15 * x**4 + 6 * x**5, 30 * x**2 - 60 * x**3 + 30 * x**4
+
+
+def quad_circle(duration, radius=6.0, speed=3.0, rest=3.0, ramp=3.0, height=10.0):
+    """Hover at rest, then speed up along a circle; yaw along the velocity; attitude consistent with
+    the acceleration (body z against the specific force). Returns t, p, v, q, ω_body, f_body."""
+    t = np.arange(int(duration * PHYSICS)) / PHYSICS
+    x = (t - rest) / ramp
+    s5, ds5 = smoothstep(x)
+    V = speed * s5
+    Vd = speed * ds5 / ramp * ((x > 0) & (x < 1))
+    s = np.concatenate([[0.0], np.cumsum(0.5 * (V[1:] + V[:-1]) / PHYSICS)])
+    th = s / radius
+    c, sn = np.cos(th), np.sin(th)
+    zero = np.zeros_like(t)
+    P = np.stack([radius * c, radius * sn, zero - height], 1)
+    Vel = np.stack([-V * sn, V * c, zero], 1)
+    A = np.stack([-Vd * sn - V**2 / radius * c, Vd * c - V**2 / radius * sn, zero], 1)
+    fw = A.copy()
+    fw[:, 2] -= G
+    zb = -fw / np.linalg.norm(fw, axis=1)[:, None]
+    psi = th + math.pi / 2
+    xc = np.stack([np.cos(psi), np.sin(psi), zero], 1)
+    yb = np.cross(zb, xc)
+    yb /= np.linalg.norm(yb, axis=1)[:, None]
+    xb = np.cross(yb, zb)
+    R = np.stack([xb, yb, zb], 2)
+    Q = np.array([rot_to_quat(r) for r in R])
+    Rdot = np.gradient(R, 1.0 / PHYSICS, axis=0)
+    Om = np.einsum("nji,njk->nik", R, Rdot)  # R^T Ṙ = S(ω)
+    W = np.stack([Om[:, 2, 1] - Om[:, 1, 2], Om[:, 0, 2] - Om[:, 2, 0], Om[:, 1, 0] - Om[:, 0, 1]], 1) / 2
+    F = np.einsum("nji,nj->ni", R, fw)
+    return t, P, Vel, Q, W, F
+
+
+def run_quad(cfg, duration, seed=1, chunk=500, **traj):
+    """Run the estimator over the circle; also record the GNSS's slowly varying error per chunk."""
+    t, P, V, Q, W, F = quad_circle(duration, **traj)
+    est = es.QuadEstimator(cfg, PHYSICS, seed=seed)
+    logs, gm = [], []
+    for k in range(0, len(t), chunk):
+        gm.append(np.repeat(est.gnss_error[None], min(chunk, len(t) - k), axis=0))
+        logs.append(est.run(k, P[k:k + chunk], V[k:k + chunk], Q[k:k + chunk], W[k:k + chunk], F[k:k + chunk]))
+    log = np.concatenate(logs)
+    att_err = np.degrees([quat_angle_between(a, b) for a, b in zip(log[:, es.E_Q:es.E_Q + 4], Q)])
+    return dict(t=t, P=P, V=V, W=W, log=log, gm=np.concatenate(gm), att=att_err, est=est)
+
+
+def rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+@pytest.fixture(scope="module")
+def circle():
+    return run_quad(es.QuadEstimatorConfig(), 30.0)
+
+
+def test_quadrotor_circle_attitude_position_velocity(circle):
+    t, P, V, log, gm = circle["t"], circle["P"], circle["V"], circle["log"], circle["gm"]
+    settled = t >= 6.0
+    # attitude within ~1° in the 3 m/s turn (1.5 m/s² centripetal, a banked, yawing vehicle)
+    assert rms(circle["att"][settled]) < 1.0
+    assert circle["att"][settled].max() < 2.0
+    # position: the filter follows the GNSS, whose slowly varying error it cannot know, closely
+    e_h = log[:, es.E_P:es.E_P + 2] - P[:, :2]
+    assert rms(np.linalg.norm(e_h - gm[:, :2], axis=1)[settled]) < 0.3
+    assert rms(np.linalg.norm(e_h, axis=1)[settled]) < 0.3 + rms(np.linalg.norm(gm[:, :2], axis=1))
+    # height: the barometer, referenced at the first fix, holds z within 0.3 m of that fix's error
+    e_z = log[:, es.E_P + 2] - P[:, 2]
+    assert rms((e_z - gm[0, 2])[settled]) < 0.3
+    assert rms(np.linalg.norm(log[:, es.E_V:es.E_V + 3] - V, axis=1)[settled]) < 0.15
+    # body rates: bias-corrected gyro, so within a few noise sigmas of the truth
+    e_w = log[:, es.E_W:es.E_W + 3] - circle["W"]
+    assert rms(e_w[settled]) < 0.01
+    assert np.all(log[settled, es.E_VALID] == 1.0) and not log[settled, es.E_DEGRADED].any()
+
+
+def test_initialisation_at_rest_and_first_fix(circle):
+    t, P, log, est = circle["t"], circle["P"], circle["log"], circle["est"]
+    first = np.argmax(log[:, es.E_VALID] > 0)
+    # valid after the attitude filter's averaging (0.1 s) and the first fix's latency (0.11 s)
+    assert 0.1 <= t[first] <= 0.35
+    assert not log[:first, es.E_VALID].any()
+    assert np.linalg.norm(log[first, es.E_P:es.E_P + 3] - P[first]) < 3.0
+    # the gyro bias (turn-on 0.5 °/s) is being learned at rest (the filter's rest detection needs
+    # 1.5 s, then pulls with a 2 s time constant) and is learned by the end of the flight
+    at_rest_end = np.searchsorted(t, 3.0)
+    b_true = est.true_gyro_bias
+    b_err = np.linalg.norm(log[:, es.E_GYRO_BIAS:es.E_GYRO_BIAS + 3] - b_true, axis=1)
+    assert b_err[at_rest_end] < 0.6 * np.linalg.norm(b_true)
+    # in the turn the gyro's 0.5 % scale error adds ≈ 2.5e-3 rad/s at 0.5 rad/s, which the filter
+    # absorbs only partly: the corrected rate keeps an offset well below the raw turn-on bias
+    last = t > t[-1] - 5.0
+    offset = np.mean(log[last, es.E_W:es.E_W + 3] - circle["W"][last], axis=0)
+    assert np.linalg.norm(offset) < 4e-3 < np.linalg.norm(b_true)
+
+
+def test_without_tilt_aiding_the_turn_tilts_the_estimate():
+    """The GNSS-aided tilt reference is what keeps the attitude in sustained turns."""
+    res = run_quad(es.QuadEstimatorConfig(tilt_aiding=False), 20.0, chunk=20000)
+    assert rms(res["att"][res["t"] >= 8.0]) > 3.0
+
+
+def test_gnss_dropout_degraded_flag_and_bounded_drift():
+    cfg = es.QuadEstimatorConfig(gnss=GnssParams(dropout_windows=[(12.0, 22.0)]))
+    for speed, drift_bound in ((0.0, 1.0), (3.0, 8.0)):
+        res = run_quad(cfg, 26.0, speed=speed)
+        t, P, log, gm = res["t"], res["P"], res["log"], res["gm"]
+        deg = log[:, es.E_DEGRADED] > 0
+        # raised after 2 GNSS periods without a fix (plus the latency), cleared by the first new fix
+        assert not deg[(t > 1.0) & (t < 12.0)].any()
+        assert deg[(t > 12.6) & (t < 22.0)].all()
+        assert not deg[t > 22.5].any()
+        e_h = np.linalg.norm(log[:, es.E_P:es.E_P + 2] - P[:, :2] - gm[:, :2], axis=1)
+        inside = (t >= 12.0) & (t < 22.2)
+        assert e_h[inside].max() < drift_bound
+        assert e_h[t > 24.0].max() < 0.6  # re-converged
+        # the barometer keeps z; the gyro holds the tilt through the outage
+        e_z = log[:, es.E_P + 2] - P[:, 2] - gm[0, 2]
+        assert np.abs(e_z[inside]).max() < 0.3
+        assert res["att"][inside].max() < 2.5
+
+
+def test_same_seed_same_estimates():
+    a = run_quad(es.QuadEstimatorConfig(), 2.0, chunk=5000)["log"]
+    b = run_quad(es.QuadEstimatorConfig(), 2.0, chunk=5000)["log"]
+    c = run_quad(es.QuadEstimatorConfig(), 2.0, seed=2, chunk=5000)["log"]
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+# ---- ground robot ---------------------------------------------------------------------------------
+def ugv_drive(duration, speed=2.0, rest=3.0, ramp=2.0, r=0.05, d=0.30, psi0=0.3):
+    """Rest, then weave (yaw rate 0.25 sin(2πt/20) rad/s) at ``speed``; rows x, y, ψ, v, ω, ω_R, ω_L."""
+    n = int(duration * PHYSICS)
+    dt = 1.0 / PHYSICS
+    t = np.arange(n) * dt
+    s5, _ = smoothstep((t - rest) / ramp)
+    v = speed * s5
+    om = 0.25 * np.sin(2 * np.pi * t / 20.0) * (t > rest)
+    psi = psi0 + np.concatenate([[0.0], np.cumsum(om[:-1] * dt)])
+    mid = psi[:-1] + 0.5 * om[:-1] * dt
+    X = np.concatenate([[0.0], np.cumsum(v[:-1] * np.cos(mid) * dt)])
+    Y = np.concatenate([[0.0], np.cumsum(v[:-1] * np.sin(mid) * dt)])
+    wheel_r = (v - om * d / 2) / r
+    wheel_l = (v + om * d / 2) / r
+    return t, np.stack([X, Y, (psi + np.pi) % (2 * np.pi) - np.pi, v, om, wheel_r, wheel_l], 1)
+
+
+def test_ground_robot_heading_position_and_dropout():
+    t, X = ugv_drive(50.0)
+    cfg = es.GroundEstimatorConfig(gnss=GnssParams(dropout_windows=[(30.0, 40.0)]))
+    est = es.GroundEstimator(cfg, PHYSICS, seed=1)
+    logs, gm = [], []
+    for k in range(0, len(t), 1000):
+        gm.append(np.repeat(est.st[es.GS_GNSS + 2:es.GS_GNSS + 4][None], 1000, axis=0))
+        logs.append(est.run(k, X[k:k + 1000]))
+    log, gm = np.concatenate(logs), np.concatenate(gm)
+    moving = (t > 6.0) & (t < 30.0)
+    e_psi = np.degrees((log[:, es.E_PSI] - X[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+    assert rms(e_psi[moving]) < 2.0
+    e_h = np.linalg.norm(log[:, es.E_P:es.E_P + 2] - X[:, :2] - gm, axis=1)
+    assert rms(e_h[moving]) < 0.4
+    assert rms(log[moving, es.E_SPEED] - X[moving, 3]) < 0.1
+    # 10 s of odometry-only dead reckoning at 2 m/s (20 m): drift stays well under a metre
+    inside = (t >= 30.0) & (t < 40.2)
+    assert log[(t > 30.7) & (t < 40.0), es.E_DEGRADED].all()
+    assert e_h[inside].max() < 1.0
+    assert not log[t > 41.0, es.E_DEGRADED].any()
