@@ -51,7 +51,9 @@ State array ``state`` (length ``N_STATE``), indices are the module constants ``S
 ``S_GYR_LP`` 11:14, ``S_ACC_LP`` 14:17 low-passed gyro / accel; ``S_W_ACC`` 17, ``S_W_MAG`` 18 the
 last gate weights; ``S_MAG_NORM`` 19, ``S_MAG_DIP`` 20 magnetometer references (norm in the sensor's
 unit, dip rad positive down); ``S_N_INIT`` 21 samples averaged; ``S_ACC_SUM`` 22:25,
-``S_MAG_SUM`` 25:28 sums for the initialisation; ``S_N_MAG_INIT`` 28.
+``S_MAG_SUM`` 25:28 sums for the initialisation; ``S_N_MAG_INIT`` 28; ``S_ACC_E`` 29:32 and
+``S_MAG_E`` 32:35 the world-frame low-passed accelerometer / magnetometer directions (``acc_tau``,
+``mag_tau`` > 0), ``S_MAG_E_OK`` 35, ``S_T_MAG`` 36 time of the last magnetometer sample.
 
 Parameter array (``AttitudeFilterParams.to_array()``), indices ``P_*`` below.
 """
@@ -117,7 +119,8 @@ S_N_MAG_INIT = 28
 S_ACC_E = 29
 S_MAG_E = 32
 S_MAG_E_OK = 35
-N_STATE = 36
+S_T_MAG = 36
+N_STATE = 37
 
 
 @dataclass
@@ -424,7 +427,10 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
         mn = _norm3(mag)
         state[S_MAG_NORM] = mn if math.isnan(params[P_MAG_NORM_REF]) else params[P_MAG_NORM_REF]
         state[S_MAG_DIP] = params[P_MAG_DIP_REF]
+    mag_gap = dt
     if has_mag:
+        mag_gap = max(dt, min(1.0, state[S_TIME] - state[S_T_MAG]))
+        state[S_T_MAG] = state[S_TIME]
         w_m = _mag_gate(state, params, mag, R)
         if w_m > 0.0 and params[P_MAG_TAU] > 0.0:
             # low-pass the field in the estimated world frame (rotated with the corrections, as the
@@ -434,7 +440,8 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
                 for i in range(3):
                     state[S_MAG_E + i] = mw[i]
                 state[S_MAG_E_OK] = 1.0
-            beta_m = min(1.0, dt / params[P_MAG_TAU])
+            # the magnetometer may run slower than the IMU: weight by the time since its last sample
+            beta_m = min(1.0, mag_gap / params[P_MAG_TAU])
             for i in range(3):
                 state[S_MAG_E + i] += beta_m * (mw[i] - state[S_MAG_E + i])
     if params[P_MAG_TAU] > 0.0 and state[S_MAG_E_OK] == 1.0 and (has_mag and w_m > 0.0):
