@@ -54,6 +54,9 @@ def robot_metrics(engine, record) -> dict:
                 window = (tr.t >= rt.started_t) & (tr.t <= end)
                 if np.any(window):
                     pieces.append(rt.route.cross_track(tr.p[window]))
+        planned = [rt.route.length for rt in tasks if isinstance(rt, T.RouteTask) and rt.route is not None]
+        if planned:
+            m["route_length_m"] = float(sum(planned))
         if pieces:
             ct = np.concatenate(pieces)
             m["cross_track_rmse_m"] = float(np.sqrt(np.mean(ct ** 2)))
@@ -87,12 +90,12 @@ def mission_metrics(engine, record, robots: dict) -> dict:
         m["events"][e.kind] = m["events"].get(e.kind, 0) + 1
     if engine.surveys:
         fractions = []
-        for plan in engine.surveys:
-            foot = [Polygon(p.footprint) for p in record.photos]
-            covered = unary_union(foot).intersection(plan.polygon).area if foot else 0.0
-            fractions.append(covered / plan.polygon.area)
+        foot = unary_union([Polygon(p.footprint) for p in record.photos]) if record.photos else None
+        for area, _ in engine.surveys:
+            covered = foot.intersection(area).area if foot is not None else 0.0
+            fractions.append(covered / area.area)
         m["coverage_fraction"] = float(min(fractions))
-        m["survey_area_m2"] = float(sum(plan.polygon.area for plan in engine.surveys))
+        m["survey_area_m2"] = float(sum(area.area for area, _ in engine.surveys))
     return m
 
 

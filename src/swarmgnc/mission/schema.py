@@ -286,9 +286,14 @@ class SurveyTask(TaskBase):
     side_overlap: float = Field(default=0.2, ge=0, lt=1)
     forward_overlap: float = Field(default=0.2, ge=0, lt=1)
     speed: float = Field(default=5.0, gt=0)
-    split: Literal["equal_area", "speed"] = "equal_area"
+    # equal_area; speed (area ∝ each drone's speed); balanced (areas adjusted until every drone's whole route,
+    # transit included, takes the same time)
+    split: Literal["equal_area", "speed", "balanced"] = "equal_area"
     lane_heading_deg: float | None = None
     photo_tolerance_m: float = Field(default=2.0, gt=0)
+    # lanes are planned over the area grown by this margin, so that photos taken a little off their trigger
+    # points (real flight) still cover the area's edges
+    coverage_margin_m: float = Field(default=3.0, ge=0)
 
     @model_validator(mode="after")
     def _poly(self):

@@ -190,6 +190,8 @@ class SurveyTask(RouteTask):
         self.photo_tolerance = photo_tolerance
         self.next_photo = 0
         self.progress_k = 0
+        self._last_dist = np.inf
+        self._last_p = None
         self.photos = []  # (t, position, footprint (4, 2))
 
     def start(self, t, me):
@@ -208,11 +210,24 @@ class SurveyTask(RouteTask):
         # the drone's progress: closest route point in a window ahead of the last one (never jumps lanes)
         lo, hi = self.progress_k, min(len(pts), self.progress_k + 400)
         self.progress_k = lo + int(np.argmin(np.linalg.norm(pts[lo:hi] - p, axis=1)))
-        while self.next_photo < len(self.photo_points) and self.progress_k >= self._photo_k[self.next_photo]:
-            fp = footprint_polygon(p, self.footprint_wh, self.heading)
-            self.photos.append((t, p.copy(), fp))
-            emit(Event(t, self.robot_id, "photo", {"index": self.next_photo, "position": [float(x) for x in p]}))
+        # trigger at the closest approach to the trigger point: the first step at which the distance grows
+        # again, once the drone came within the tolerance or its progress passed the point (a corner cut)
+        while self.next_photo < len(self.photo_points):
+            pp = self.photo_points[self.next_photo]
+            dist = float(np.linalg.norm(p[:2] - pp[:2]))
+            passed = self.progress_k >= self._photo_k[self.next_photo]
+            closest = self._last_dist
+            if not (dist > closest and (closest <= self.photo_tolerance or passed)):
+                self._last_dist = dist
+                self._last_p = p.copy()
+                break
+            at, t_at = self._last_p, t - dt
+            fp = footprint_polygon(at, self.footprint_wh, self.heading)
+            self.photos.append((t_at, at.copy(), fp))
+            emit(Event(t_at, self.robot_id, "photo", {"index": self.next_photo, "position": [float(x) for x in at],
+                                                      "footprint": fp.tolist()}))
             self.next_photo += 1
+            self._last_dist = np.inf
         return super().target(t, dt, me, states, emit)
 
 

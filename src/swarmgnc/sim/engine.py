@@ -96,24 +96,37 @@ class MissionEngine:
                 self._allocate_patrol(k, task, common)
 
     def _plan_survey(self, k, task, common):
-        from swarmgnc.guidance.coverage import CameraSpec, SurveySpec, plan_survey
+        from swarmgnc.guidance.coverage import CameraSpec, SurveySpec, plan_survey, survey_polygon
 
         verts = self.world.polygon(task.polygon, task.polygon_ll)
+        area = survey_polygon(verts, f"tasks[{k}].polygon")
+        if task.coverage_margin_m > 0:
+            grown = area.buffer(task.coverage_margin_m, join_style="mitre")
+            verts = np.array(grown.exterior.coords)[:-1]
         launch = np.array([self.world.initial_pose(self.scenario.robots[self.index[r]])[0] for r in task.robots])
         spec = SurveySpec(altitude_m=task.altitude_m,
                           camera=CameraSpec(task.camera.hfov_deg, task.camera.vfov_deg),
                           side_overlap=task.side_overlap, forward_overlap=task.forward_overlap,
-                          lane_heading_deg=task.lane_heading_deg, split=task.split)
-        speeds = [task.speed] * len(task.robots) if task.split == "speed" else None
+                          lane_heading_deg=task.lane_heading_deg,
+                          split="equal_area" if task.split == "equal_area" else "speed")
+        weights = np.full(len(task.robots), task.speed)
         try:
-            plan = plan_survey(verts, launch, spec, speeds)
+            plan = plan_survey(verts, launch, spec, weights if task.split != "equal_area" else None)
+            if task.split == "balanced" and len(task.robots) > 1:
+                # shrink the share of a drone whose route (transit included) is longer than the others'
+                for _ in range(8):
+                    lengths = np.array([d.path_length_m for d in plan.drones])
+                    if lengths.max() - lengths.min() < 0.03 * lengths.mean():
+                        break
+                    weights = weights * (lengths.mean() / lengths) ** 1.5
+                    plan = plan_survey(verts, launch, spec, weights)
         except UserError as exc:
             raise UserError(f"tasks[{k}]: {exc}") from None
         for rid, share in zip(task.robots, plan.drones):
             rt = T.SurveyTask(rid, share.waypoints, share.photo_points, task.speed, plan.footprint, plan.heading,
                               photo_tolerance=task.photo_tolerance_m, **common)
             self.queues[rid].append(rt)
-        self.surveys.append(plan)
+        self.surveys.append((area, plan))
 
     def _allocate_patrol(self, k, task, common):
         from scipy.optimize import linear_sum_assignment
@@ -207,7 +220,13 @@ class MissionEngine:
         self._obstacle_contact = np.zeros(n, dtype=bool)
         tracking = {rid: [] for rid in self.ids}
         obstacle_tracks = {o["id"]: [] for o in self.world.obstacle_specs}
-        self.sink.start(self.scenario.name, self.seed, {a.id: a.kind for a in self.agents}, self.world.obstacle_specs)
+        self.sink.start(self.scenario.name, self.seed,
+                        {a.id: {"kind": a.kind, "radius": float(a.radius)} for a in self.agents},
+                        [dict(o, position=o["centre"]) for o in self.world.obstacle_specs])
+        if hasattr(self.sink, "write_static_scene"):
+            planned = {rid: tk.raw_waypoints for rid in self.ids for tk in self.queues[rid]
+                       if isinstance(tk, T.RouteTask) and tk.kind != "goto"}
+            self.sink.write_static_scene(planned, [np.array(a.exterior.coords)[:-1] for a, _ in self.surveys])
         bar = None
         if progress:
             from tqdm import tqdm
@@ -323,7 +342,7 @@ class MissionEngine:
                 pts = tk.route_points()
                 if pts is not None and tk.kind != "goto":
                     record.planned_routes[rid] = pts
-        record.survey_areas = [np.array(plan.polygon.exterior.coords)[:-1] for plan in self.surveys]
+        record.survey_areas = [np.array(area.exterior.coords)[:-1] for area, _ in self.surveys]
         record.separation_t = np.array(sep_t)
         record.min_separation = np.array(sep_min)
         record.events = list(self.events)
