@@ -61,11 +61,37 @@ def robot_metrics(engine, record) -> dict:
             ct = np.concatenate(pieces)
             m["cross_track_rmse_m"] = float(np.sqrt(np.mean(ct ** 2)))
             m["cross_track_max_m"] = float(np.max(ct))
+        for tk in tasks:
+            if isinstance(tk, T.FollowLeaderTask):
+                m.update(_formation(tk, tr, record.robots[tk.leader_id], engine))
         m["min_separation_m"] = float(engine.min_clear_robot[i])
         m["min_obstacle_clearance_m"] = float(engine.min_clear_obstacle[i])
         m["repulsion_active_s"] = float(engine.repulsion_time[i])
         m["photos"] = int(sum(len(tk.photos) for tk in tasks if isinstance(tk, T.SurveyTask)))
         out[rid] = m
+    return out
+
+
+def _formation(task, me, leader, engine) -> dict:
+    """Distance to the leader against its set value (the offset's length), once the formation has formed
+    (from the first moment it stays within 10 % of it for 5 s) and while the leader is still on its way."""
+    d_set = float(np.linalg.norm(task.offset))
+    d = np.linalg.norm(me.p - leader.p, axis=1)
+    rel = np.abs(d - d_set) / d_set
+    close = rel <= 0.1
+    hold = max(1, int(round(5.0 / np.median(np.diff(me.t))))) if len(me.t) > 1 else 1
+    run = np.convolve(close.astype(int), np.ones(hold, dtype=int), mode="valid")  # samples close in each window
+    formed = np.flatnonzero(run == hold)
+    out = {"formation_distance_set_m": d_set}
+    if len(formed) == 0:
+        out["formation_formed_s"] = None
+        return out
+    leader_tasks = [tk for tk in engine._all_tasks(task.leader_id) if tk.finite]
+    end = max((tk.done_t for tk in leader_tasks if tk.done_t is not None), default=np.inf)
+    window = (np.arange(len(d)) >= formed[0]) & (me.t <= end)
+    out["formation_formed_s"] = float(me.t[formed[0]])
+    out["formation_distance_dev_max_frac"] = float(np.max(rel[window]))
+    out["formation_distance_dev_rms_frac"] = float(np.sqrt(np.mean(rel[window] ** 2)))
     return out
 
 
