@@ -185,3 +185,31 @@ def test_ground_robot_heading_position_and_dropout():
     assert log[(t > 30.7) & (t < 40.0), es.E_DEGRADED].all()
     assert e_h[inside].max() < 1.0
     assert not log[t > 41.0, es.E_DEGRADED].any()
+
+
+def test_gnss_outliers_are_rejected():
+    cfg = es.QuadEstimatorConfig(gnss=GnssParams(outlier_probability=0.05))
+    res = run_quad(cfg, 20.0, chunk=2000)
+    assert res["est"].st[es.QS_GNSS + 7] >= 3  # some outliers were produced (S_N_OUTLIERS)
+    t, P, log, gm = res["t"], res["P"], res["log"], res["gm"]
+    e_h = np.linalg.norm(log[:, es.E_P:es.E_P + 2] - P[:, :2] - gm[:, :2], axis=1)
+    assert e_h[t > 6.0].max() < 0.6
+
+
+def test_magnetic_disturbance_is_gated():
+    """A 20 µT (east) disturbance over part of the circle: the norm/dip gate keeps the heading (the heading is
+    on the gyro while inside, so it drifts a little); without the gate the heading is pulled away."""
+    from swarmgnc.navigation.attitude import AttitudeFilterParams
+    from swarmgnc.sensors.magnetometer import MagnetometerParams
+
+    box = {"box": (-10.0, 10.0, 3.0, 10.0, -20.0, 0.0), "field_ut": (0.0, 20.0, 0.0)}
+    mag = MagnetometerParams(disturbances=[box])
+    gated = run_quad(es.QuadEstimatorConfig(magnetometer=mag), 20.0, chunk=20000)
+    ungated_att = AttitudeFilterParams(inclination=math.radians(47.0), declination=math.radians(4.5),
+                                       mag_norm_tol=10.0, mag_dip_tol=math.pi)
+    ungated = run_quad(es.QuadEstimatorConfig(magnetometer=mag, attitude=ungated_att), 20.0, chunk=20000)
+    settled = gated["t"] >= 6.0
+    inside = settled & (gated["P"][:, 1] > 3.0)
+    assert inside.mean() > 0.2  # the path does cross the disturbance
+    assert gated["att"][settled].max() < 3.5 and rms(gated["att"][settled]) < 2.0
+    assert ungated["att"][settled].max() > 10.0
