@@ -61,10 +61,13 @@ def test_triple_pole_gains():
     assert np.allclose(np.roots([1, kp, kv, kb]), -2.0, atol=1e-4)
 
 
-def _fly(dropout=(20.0, 30.0), t_end=40.0, latency=0.0, seed=1, bias=(0.05, -0.04, 0.03), outlier_at=None):
-    """A level vehicle on a 2 m circle at 0.5 rad/s; IMU 200 Hz, GNSS 5 Hz (σ 2 cm), baro 50 Hz (σ 1 cm)."""
+def _fly(dropout=(20.0, 30.0), t_end=40.0, latency=0.0, seed=1, bias=(0.05, -0.04, 0.03), outlier_at=None,
+         filter_latency=None):
+    """A level vehicle on a 2 m circle at 0.5 rad/s; IMU 200 Hz, GNSS 5 Hz (σ 2 cm), baro 50 Hz (σ 1 cm).
+    ``latency``: age of the fixes; ``filter_latency``: what the filter is told (default: the truth)."""
     rng = np.random.default_rng(seed)
-    params = PositionFilterParams(latency=latency, sigma_h=0.5)
+    told = latency if filter_latency is None else filter_latency
+    params = PositionFilterParams(latency=told, sigma_h=0.5)
     r, w = 2.0, 0.5
     f = PositionFilter(params, p0=[r, 0.0, -5.0], v0=[0.0, r * w, 0.0])
     dt = 0.005
@@ -110,33 +113,14 @@ def test_dropout_drift_bounded_and_baro_holds_z():
 
 
 def test_latency_compensation_removes_lag_error():
-    lag, _ = _fly(dropout=(1e9, 1e9), t_end=20.0, latency=0.15)
-    f_params_off = dict(dropout=(1e9, 1e9), t_end=20.0, latency=0.15)
-    # the same delayed fixes fed to a filter that assumes no latency
-    rng_out, _ = _fly_no_comp(**f_params_off)
-    comp = np.linalg.norm(lag[lag[:, 0] > 10, 1:3], axis=1).mean()
-    nocomp = np.linalg.norm(rng_out[rng_out[:, 0] > 10, 1:3], axis=1).mean()
-    assert comp < 0.03
-    assert nocomp > 3 * comp
-
-
-def _fly_no_comp(**kw):
-    # delayed fixes, filter told latency = 0: monkey-patch by building the filter inside _fly with latency
-    # in the measurement only
-    import swarmgnc.navigation.position as pos
-
-    orig = PositionFilterParams.__init__
-
-    def patched(self, *a, **k):
-        k["latency"] = 0.0
-        orig(self, *a, **k)
-
-    PositionFilterParams.__init__ = patched
-    try:
-        return _fly(**kw)
-    finally:
-        PositionFilterParams.__init__ = orig
-        assert pos.PositionFilterParams.__init__ is orig
+    # fixes 0.15 s old on a 1 m/s circle: compensated, the error stays at the noise level; a filter
+    # that ignores the latency lags by ~0.15 m
+    comp, _ = _fly(dropout=(1e9, 1e9), t_end=20.0, latency=0.15)
+    naive, _ = _fly(dropout=(1e9, 1e9), t_end=20.0, latency=0.15, filter_latency=0.0)
+    e_comp = np.linalg.norm(comp[comp[:, 0] > 10, 1:3], axis=1).mean()
+    e_naive = np.linalg.norm(naive[naive[:, 0] > 10, 1:3], axis=1).mean()
+    assert e_comp < 0.03
+    assert e_naive > 3 * e_comp
 
 
 def test_outlier_rejected():

@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import quat_mul, quat_to_rot, quats_to_euler_zyx
 from swarmgnc.io import datasets
@@ -110,6 +109,9 @@ def _cmd_broad(args) -> int:
             print(f"{'mean':40s} {name:9s} {np.mean(vals):7.2f}")
     for n in notes:
         print(n)
+    if "vqf" in filters:
+        print("vqf = 9-axis offlineVQF (acausal, as in the data README); swarmgnc = one parameter set, "
+              "AttitudeFilterParams.robust(), causal")
     return 0
 
 
@@ -315,4 +317,4 @@ def add_commands(subparsers) -> None:
     p.set_defaults(handler=_cmd_rosbag)
 
 
-__all__ = ["add_commands", "run_broad_trial", "replay_ulog", "replay_rosbag", "UserError"]
+__all__ = ["add_commands", "run_broad_trial", "replay_ulog", "replay_rosbag"]

@@ -295,7 +295,7 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
     if degraded and dh >= params[P_REACQ_DIST]:
         reset = True
     state[S_T_REJECT] = np.nan
-    if use_z == False and params[P_USE_BARO] > 0.0 and state[S_HAVE_BARO] > 0.0:
+    if not use_z and state[S_HAVE_BARO] > 0.0:
         # GNSS altitude slowly calibrates the barometer offset
         state[S_BBARO] += params[P_T_GNSS] * params[P_K_BB] * (p_meas[2] - state[S_Z_BARO])
     n_axes = 3 if use_z else 2
@@ -311,8 +311,7 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
                 state[S_V + i] = v_meas[i]
         if not first:
             state[S_RESET_COUNT] += 1.0
-        _shift_history(state, hist, state[S_T] + 1.0, dp, dv)  # nothing newer: history is stale anyway
-        state[S_HIST_N] = 0.0
+        state[S_HIST_N] = 0.0  # the buffered states are from before the jump: forget them
         state[S_GNSS_EVER] = 1.0
         state[S_T_GNSS] = state[S_T]
         state[S_DEGRADED] = 0.0
