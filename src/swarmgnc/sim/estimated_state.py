@@ -14,12 +14,12 @@ Quadrotor (``quad_estimate_step``): IMU, magnetometer, GNSS and barometer.
     the barometer is referenced to that altitude. ``valid`` is 0 until both are done.
   * ``degraded`` is the position filter's dropout flag: no accepted fix for more than 2 T_gnss.
 
-  GNSS-aided tilt reference (derived in swarmgnc's MATH_SPEC sense of §7.2's "subtract the
-  GNSS-derived acceleration"; not the cited paper's law): in sustained accelerated flight the
+  GNSS-aided tilt reference (our addition: neither the cited paper's law nor written out in MATH_SPEC;
+  it implements §7.2's advice to "subtract the GNSS-derived acceleration"): in sustained accelerated flight the
   accelerometer does not point along gravity, and §7.2's gate then removes the tilt correction
   altogether. Instead, over a baseline of ~1 s between two fixes j, k (at their measurement times,
   so the latency cancels) the velocity change seen by the GNSS, F_G = v_k − v_j − g u3 Δt, is compared
-  with the integral of the specific force rotated by the estimated attitude, F_I = ∫ R̂ (a_m − b̂_a) dt.
+  with the integral of the specific force rotated by the estimated attitude, F_I = ∫ R̂ a_m dt.
   A small world-frame attitude error δ (R̂ = exp(δ×) R) makes F_I = F_G + δ × F_G, so
   δ ≈ (F_G × F_I)/(|F_G||F_I|). Until the next fix the attitude filter is fed the accelerometer vector
   that carries exactly that error, ``g R̂ᵀ normalise(−u3 − δ × u3)``, so its own §7.3 correction
@@ -33,7 +33,8 @@ Quadrotor (``quad_estimate_step``): IMU, magnetometer, GNSS and barometer.
   near-level flight uses the raw accelerometer with its norm gate, as without GNSS (indoors).
 
 Ground robot (``ground_estimate_step``): IMU, magnetometer, GNSS and wheel encoders (MATH_SPEC §9).
-  * every IMU sample: attitude filter (raw accelerometer: a ground robot's accelerations are small);
+  * every IMU sample: attitude filter, fed the accelerometer minus the kinematic acceleration of a
+    level robot [v̇, v ω, 0] (encoder speed, gyro), so that turns do not tilt the estimate;
   * every encoder sample: the odometry fusion (``navigation.odometry``) predicts with the wheel
     distance and the attitude filter's heading increment (not the encoders' δψ, which slips);
   * every GNSS fix: moved forward by the odometry displacement since its measurement time (the
@@ -376,6 +377,7 @@ def _imu_tick(step, t, prm, st, hist):
     acc_att = acc.copy()
     aided = False
     since = t - es[ES_DELTA_T]
+    # not during the attitude filter's fast-gain start: k_P T_gnss > 1 would over-correct a held δ
     usable = ep[EP_TILT_AIDING] > 0.0 and a_st[att.S_INIT] > 0.0 and a_st[att.S_TIME] >= a_prm[att.P_FAST_TIME]
     accelerating = math.sqrt(es[ES_FH] ** 2 + es[ES_FH + 1] ** 2) > ep[EP_LEVEL_ACC]
     if usable and ep[EP_TILT_HOLD] < since <= ep[EP_TILT_FREEZE_MAX] and accelerating:
@@ -386,7 +388,6 @@ def _imu_tick(step, t, prm, st, hist):
         acc_att = -GRAVITY * R[2, :]
     elif usable and since <= ep[EP_TILT_HOLD]:
         # feed the accelerometer vector that carries the remaining GNSS-derived error δ − (D − D_ref)
-        # (not during the filter's fast-gain start: k_P T_gnss > 1 would over-correct a held δ)
         dx = es[ES_DELTA] - (es[ES_D] - es[ES_D_REF])
         dy = es[ES_DELTA + 1] - (es[ES_D + 1] - es[ES_D_REF + 1])
         R = quat_to_rot(a_st[att.S_Q:att.S_Q + 4])
