@@ -76,7 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="store_true", help="print the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_experiments(sub)
-    for extra in ("swarmgnc.io.replay_cli", "swarmgnc.mission.cli", "swarmgnc.experiments.bench_cli"):
+    for extra in ("swarmgnc.io.replay_cli", "swarmgnc.mission.cli", "swarmgnc.experiments.bench_cli",
+                  "swarmgnc.mission.sweep_cli"):
         try:
             module = importlib.import_module(extra)
         except ModuleNotFoundError as exc:
