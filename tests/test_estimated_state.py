@@ -213,3 +213,35 @@ def test_magnetic_disturbance_is_gated():
     assert inside.mean() > 0.2  # the path does cross the disturbance
     assert gated["att"][settled].max() < 3.5 and rms(gated["att"][settled]) < 2.0
     assert ungated["att"][settled].max() > 10.0
+
+
+def test_steady_slow_turns_are_not_taken_for_rest():
+    """0.1 rad/s is below the attitude filter's rest-detector rate bound; the estimators know better
+    (wheels turn, the corrected gyro shows a rotation) and do not learn the turn rate as gyro bias."""
+    from swarmgnc.core.rotations import euler_zyx_to_quat
+
+    n = int(30 * PHYSICS)
+    t = np.arange(n) / PHYSICS
+    rate = np.where(t > 3.0, 0.1, 0.0)
+    yaw = np.concatenate([[0.0], np.cumsum(rate[:-1]) / PHYSICS])
+    # a quadrotor yawing slowly in hover
+    Q = np.array([euler_zyx_to_quat(0.0, 0.0, y) for y in yaw])
+    P = np.tile([0.0, 0.0, -5.0], (n, 1))
+    W = np.zeros((n, 3))
+    W[:, 2] = rate
+    F = np.tile([0.0, 0.0, -G], (n, 1))
+    quad = es.QuadEstimator(es.QuadEstimatorConfig(), PHYSICS, seed=1)
+    log = quad.run(0, P, np.zeros((n, 3)), Q, W, F)
+    assert abs(log[-1, es.E_GYRO_BIAS + 2] - quad.true_gyro_bias[2]) < 0.01
+    err = np.degrees([quat_angle_between(a, b) for a, b in zip(log[t > 5, es.E_Q:es.E_Q + 4], Q[t > 5])])
+    assert err.max() < 3.0
+    # a ground robot in a steady 1 m/s, 0.1 rad/s turn
+    v = np.where(t > 3.0, 1.0, 0.0)
+    X = np.concatenate([[0.0], np.cumsum(v[:-1] * np.cos(yaw[:-1])) / PHYSICS])
+    Y = np.concatenate([[0.0], np.cumsum(v[:-1] * np.sin(yaw[:-1])) / PHYSICS])
+    rows = np.stack([X, Y, yaw, v, rate, (v - rate * 0.15) / 0.05, (v + rate * 0.15) / 0.05], 1)
+    ugv = es.GroundEstimator(es.GroundEstimatorConfig(), PHYSICS, seed=1)
+    log = ugv.run(0, rows)
+    assert abs(log[-1, es.E_GYRO_BIAS + 2] - ugv.st[es.GS_IMU + 4]) < 0.01
+    e_psi = np.degrees((log[:, es.E_PSI] - yaw + np.pi) % (2 * np.pi) - np.pi)
+    assert np.abs(e_psi[t > 5]).max() < 3.0

@@ -13,6 +13,9 @@ Quadrotor (``quad_estimate_step``): IMU, magnetometer, GNSS and barometer.
     position filter starts at the first valid GNSS fix, with p̂ = fix + v_fix·latency and v̂ = v_fix;
     the barometer is referenced to that altitude. ``valid`` is 0 until both are done.
   * ``degraded`` is the position filter's dropout flag: no accepted fix for more than 2 T_gnss.
+  * Rest: while the vehicle moves (|v̂| > 0.3 m/s; ground: a wheel turned) or turns (low-passed
+    bias-corrected rate > 2 °/s) the attitude filter runs with its rest bias learning off, so a
+    steady slow turn, which its rest detector cannot tell from rest, does not become gyro bias.
 
   GNSS-aided tilt reference (our addition: neither the cited paper's law nor written out in MATH_SPEC;
   it implements §7.2's advice to "subtract the GNSS-derived acceleration"): in sustained accelerated flight the
@@ -104,7 +107,8 @@ QP_GNSS = QP_MAG + mag.N_PARAMS
 QP_BARO = QP_GNSS + gnss.N_PARAMS
 QP_ATT = QP_BARO + baro.N_PARAMS
 QP_POS = QP_ATT + att.N_PARAMS
-QP_EST = QP_POS + pos.N_PARAMS
+QP_ATT_MOVING = QP_POS + pos.N_PARAMS  # the attitude parameters without rest bias learning
+QP_EST = QP_ATT_MOVING + att.N_PARAMS
 # the estimator's own parameters, relative to QP_EST
 EP_IMU_DT = 0  # s
 EP_IMU_DECIM = 1
@@ -116,7 +120,8 @@ EP_TILT_HOLD = 6  # s: the tilt reference expires this long after its fix
 EP_USE_GNSS_VEL = 7
 EP_TILT_FREEZE_MAX = 8  # s: longest gyro-only tilt through a GNSS outage before the raw accelerometer
 EP_LEVEL_ACC = 9  # m/s²: below this horizontal specific force the raw accelerometer is trusted in an outage
-N_EP = 10
+EP_MOVING_SPEED = 10  # m/s: above this estimated speed the vehicle is not at rest
+N_EP = 11
 QP_SIZE = QP_EST + N_EP
 
 # ---- quadrotor state packing --------------------------------------------------------------------
@@ -211,6 +216,12 @@ class QuadEstimatorConfig:
         )
 
 
+def _without_rest_learning(params: att.AttitudeFilterParams) -> np.ndarray:
+    a = params.to_array()
+    a[att.P_REST_BIAS_TAU] = 0.0  # 0 disables the rest bias pull (the integral term runs instead)
+    return a
+
+
 class QuadEstimator:
     """The packed arrays of one quadrotor's estimated-state source, and Python access to them.
 
@@ -240,7 +251,8 @@ class QuadEstimator:
         self.prm[QP_GNSS:QP_BARO] = c.gnss.to_array()
         self.prm[QP_BARO:QP_ATT] = c.barometer.to_array()
         self.prm[QP_ATT:QP_POS] = self.attitude_params.to_array()
-        self.prm[QP_POS:QP_EST] = self.position_params.to_array()
+        self.prm[QP_POS:QP_ATT_MOVING] = self.position_params.to_array()
+        self.prm[QP_ATT_MOVING:QP_EST] = _without_rest_learning(self.attitude_params)
         e = self.prm[QP_EST:QP_SIZE]
         e[EP_IMU_DT] = 1.0 / c.imu.rate_hz
         e[EP_IMU_DECIM] = imu_dec
@@ -252,6 +264,7 @@ class QuadEstimator:
         e[EP_USE_GNSS_VEL] = 1.0 if c.use_gnss_velocity else 0.0
         e[EP_TILT_FREEZE_MAX] = c.tilt_freeze_max_s
         e[EP_LEVEL_ACC] = c.outage_level_accel
+        e[EP_MOVING_SPEED] = 0.3
 
         self.streams = np.zeros((N_STREAMS, 4), dtype=np.uint64)
         self.streams[RNG_IMU] = make_stream(seed, f"{name}/imu")
@@ -304,6 +317,18 @@ class QuadEstimator:
 @njit
 def _norm3(v):
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+TURNING_RATE = math.radians(2.0)
+"""rad/s: a low-passed bias-corrected rate above this is a turn, not rest (3σ of the turn-on bias
+is 1.5 °/s, so a real bias is still learned at rest)."""
+
+
+@njit
+def _turning(a_st):
+    """True if the attitude filter's low-passed gyro, less its bias estimate, shows a rotation."""
+    w = a_st[att.S_GYR_LP:att.S_GYR_LP + 3] - a_st[att.S_BIAS:att.S_BIAS + 3]
+    return a_st[att.S_INIT] > 0.0 and _norm3(w) > TURNING_RATE
 
 
 @njit
@@ -368,9 +393,13 @@ def _imu_tick(step, t, prm, st, hist):
     es = st[QS_EST:QS_SIZE]
     io = st[QS_IMU_OUT:QS_IMU_OUT + imu.N_OUT]
     a_st = st[QS_ATT:QS_POS]
-    a_prm = prm[QP_ATT:QP_POS]
     p_st = st[QS_POS:QS_EST]
-    p_prm = prm[QP_POS:QP_EST]
+    p_prm = prm[QP_POS:QP_ATT_MOVING]
+    # a vehicle known to move or turn is not at rest, whatever the attitude filter's rest detector
+    # says (a steady slow turn looks like rest to it, and would teach it the turn rate as gyro bias)
+    moving = ((es[ES_POS_READY] > 0.0 and _norm3(p_st[pos.S_V:pos.S_V + 3]) > ep[EP_MOVING_SPEED])
+              or _turning(a_st))
+    a_prm = prm[QP_ATT_MOVING:QP_EST] if moving else prm[QP_ATT:QP_POS]
     dt = ep[EP_IMU_DT]
     gyro = io[imu.OUT_GYRO:imu.OUT_GYRO + 3].copy()
     acc = io[imu.OUT_ACCEL:imu.OUT_ACCEL + 3].copy()
@@ -444,7 +473,7 @@ def _gnss_tick(t, prm, st, hist):
     go = st[QS_GNSS_OUT:QS_GNSS_OUT + gnss.N_OUT]
     a_st = st[QS_ATT:QS_POS]
     p_st = st[QS_POS:QS_EST]
-    p_prm = prm[QP_POS:QP_EST]
+    p_prm = prm[QP_POS:QP_ATT_MOVING]
     if go[gnss.OUT_FIX] < 2.5 or a_st[att.S_INIT] == 0.0:
         return
     p_meas = go[gnss.OUT_POS:gnss.OUT_POS + 3].copy()
@@ -504,7 +533,7 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
     p_st = st[QS_POS:QS_EST]
     a_st = st[QS_ATT:QS_POS]
     if st[QS_BARO_OUT + baro.OUT_NEW] > 0.0 and es[ES_POS_READY] > 0.0:
-        pos.position_baro(p_st, prm[QP_POS:QP_EST], a_st[att.S_Q:att.S_Q + 4].copy(), st[QS_BARO_OUT + baro.OUT_ALT])
+        pos.position_baro(p_st, prm[QP_POS:QP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4].copy(), st[QS_BARO_OUT + baro.OUT_ALT])
     _write_quad_out(t, st, out)
 
 
@@ -551,7 +580,8 @@ GP_ENC = GP_GNSS + gnss.N_PARAMS
 GP_ATT = GP_ENC + enc.N_PARAMS
 GP_WHEEL = GP_ATT + att.N_PARAMS
 GP_ODO = GP_WHEEL + odo.N_WHEEL_PARAMS
-GP_EST = GP_ODO + odo.N_PARAMS
+GP_ATT_MOVING = GP_ODO + odo.N_PARAMS  # the attitude parameters without rest bias learning
+GP_EST = GP_ATT_MOVING + att.N_PARAMS
 # the ground estimator's own parameters, relative to GP_EST
 GEP_DT = 0  # physics step (s)
 GEP_ENC_DT = 1  # encoder sample period (s)
@@ -587,7 +617,8 @@ GE_GYRO = 9  # 3: bias-corrected gyro
 GE_SPEED = 12  # encoder speed ŝ δs/dt (m/s)
 GE_RING_HEAD = 13
 GE_VDOT = 14  # low-passed derivative of GE_SPEED (m/s²)
-GE_RING = 15  # GE_RING_SLOTS x (t, odo_x, odo_y): the odometry-only displacement at encoder samples
+GE_MOVING = 15  # 1 when the last encoder sample saw a wheel turn
+GE_RING = 16  # GE_RING_SLOTS x (t, odo_x, odo_y): the odometry-only displacement at encoder samples
 GE_RING_SLOTS = 32
 N_GE = GE_RING + GE_RING_SLOTS * 3
 GS_SIZE = GS_EST + N_GE
@@ -666,7 +697,8 @@ class GroundEstimator:
         self.prm[GP_ENC:GP_ATT] = c.encoders.to_array()
         self.prm[GP_ATT:GP_WHEEL] = self.attitude_params.to_array()
         self.prm[GP_WHEEL:GP_ODO] = self.wheel_params.to_array()
-        self.prm[GP_ODO:GP_EST] = self.odometry_params.to_array()
+        self.prm[GP_ODO:GP_ATT_MOVING] = self.odometry_params.to_array()
+        self.prm[GP_ATT_MOVING:GP_EST] = _without_rest_learning(self.attitude_params)
         e = self.prm[GP_EST:GP_SIZE]
         e[GEP_DT] = 1.0 / physics_rate_hz
         e[GEP_ENC_DT] = 1.0 / c.encoders.rate_hz
@@ -768,9 +800,12 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
                       ge[GE_ANGLE], ge[GE_ANGLE + 1], st[GS_ENC_OUT:GS_ATT])
 
     a_st = st[GS_ATT:GS_ODO]
-    a_prm = prm[GP_ATT:GP_WHEEL]
+    # turning wheels or a turning body mean no rest, whatever the attitude filter's rest detector
+    # says (a steady slow turn looks like rest to it, and would teach it the turn rate as gyro bias)
+    moving = ge[GE_MOVING] > 0.0 or _turning(a_st)
+    a_prm = prm[GP_ATT_MOVING:GP_EST] if moving else prm[GP_ATT:GP_WHEEL]
     o_st = st[GS_ODO:GS_EST]
-    o_prm = prm[GP_ODO:GP_EST]
+    o_prm = prm[GP_ODO:GP_ATT_MOVING]
     if st[GS_MAG_OUT + mag.OUT_NEW] > 0.0 and ep[GEP_USE_MAG] > 0.0:
         ge[GE_HAVE_MAG] = 1.0
     io = st[GS_IMU_OUT:GS_MAG]
@@ -795,6 +830,7 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
         ge[GE_YAW_PREV] = yaw
         ge[GE_HAVE_YAW] = 1.0
         ds, _ = odo.wheel_increments(eo[enc.OUT_DTICKS_R], eo[enc.OUT_DTICKS_L], prm[GP_WHEEL:GP_ODO])
+        ge[GE_MOVING] = 1.0 if (eo[enc.OUT_DTICKS_R] != 0.0 or eo[enc.OUT_DTICKS_L] != 0.0) else 0.0
         if ge[GE_READY] > 0.0:
             odo.odometry_fusion_predict(o_st, o_prm, ds, dpsi, ep[GEP_ENC_DT])
             speed = o_st[odo.S_SCALE] * ds / ep[GEP_ENC_DT]
