@@ -1,0 +1,175 @@
+"""Scenario files, the mission engine and the paper's missions end to end (issue: guidance and missions)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.mission.cli import run_scenario
+from swarmgnc.mission.schema import load_scenario, parse_scenario, shipped_scenarios
+
+TINY = {
+    "name": "tiny",
+    "robots": [
+        {"id": "d1", "kind": "quadrotor", "preset": "aero", "initial": {"position": [0, 0, -1]}},
+        {"id": "g1", "kind": "ground", "preset": "indoor_diffdrive", "initial": {"position": [3, 0, 0]}},
+    ],
+    "tasks": [
+        {"type": "goto", "robot": "d1", "position": [2, 2, -1.5], "speed": 1.0},
+        {"type": "waypoints", "robot": "g1", "waypoints": [[3, 3, 0], [0, 3, 0]], "speed": 0.8},
+    ],
+    "run": {"duration_s": 12},
+}
+
+
+def _swarmgnc(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "swarmgnc.cli", *args], capture_output=True, text=True, **kw)
+
+
+def _broken(tmp_path, edit):
+    doc = json.loads(json.dumps(TINY))
+    edit(doc)
+    path = tmp_path / "broken.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@pytest.mark.parametrize("edit, expect", [
+    (lambda d: d["robots"][0].update(presett="aero"), "robots.0.presett: unknown key"),
+    (lambda d: d["robots"][0].update(overrides={"mass": -1.0}), "quadrotor.mass: must be a positive number"),
+    (lambda d: d["run"].update(guidance_hz=300), "guidance_hz = 300 Hz does not divide physics_hz = 1000 Hz"),
+    (lambda d: d["robots"][0].update(preset="nano"), "unknown preset 'nano'"),
+    (lambda d: d["tasks"].append({"type": "survey", "robot": "d1", "polygon": [], "altitude_m": 30}),
+     "tasks.2: the polygon is empty"),
+    (lambda d: d["tasks"].append({"type": "track", "robot": "d1", "target": "nobody"}),
+     "tasks[2].target: unknown robot 'nobody'"),
+])
+def test_bad_scenarios_are_refused_with_the_field_and_reason(tmp_path, edit, expect):
+    path = _broken(tmp_path, edit)
+    for command in ("validate", "run"):
+        r = _swarmgnc(command, str(path), "--out", str(tmp_path / "out")) if command == "run" else \
+            _swarmgnc(command, str(path))
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and expect in lines[0] and str(path) in lines[0], r.stderr
+    assert not (tmp_path / "out" / "metrics.json").exists()
+
+
+def test_bad_yaml_and_missing_file(tmp_path):
+    path = tmp_path / "x.yaml"
+    path.write_text("name: [unclosed\n")
+    r = _swarmgnc("validate", str(path))
+    assert r.returncode == 2 and "not valid YAML" in r.stderr
+    r = _swarmgnc("validate", str(tmp_path / "nope.yaml"))
+    assert r.returncode == 2 and "no such scenario file" in r.stderr
+
+
+def test_every_shipped_scenario_validates():
+    names = set(shipped_scenarios())
+    assert {"paper-indoor-gnc", "paper-leader-follower", "paper-survey-3", "paper-survey-1", "paper-ugv-patrol",
+            "solar-farm-inspection"} <= names
+    for name in names:
+        load_scenario(name)
+    r = _swarmgnc("scenarios")
+    assert r.returncode == 0 and all(n in r.stdout for n in names)
+
+
+def test_tiny_mission_completes_and_is_deterministic(tmp_path):
+    sc = parse_scenario(TINY)
+    rec1, m1, files = run_scenario(sc, tmp_path / "a")
+    rec2, m2, _ = run_scenario(sc, tmp_path / "b")
+    assert m1["mission"]["completed"] and m1["mission"]["collisions"] == 0
+    assert m1 == m2  # same scenario, same seed, same numbers
+    d1 = rec1.robots["d1"]
+    assert np.linalg.norm(d1.p[-1] - [2, 2, -1.5]) < 0.35
+    for name in ("metrics.json", "summary.md", "report.html", "log.mcap", "top_view.png"):
+        assert (tmp_path / "a" / name).stat().st_size > 0
+    _, m3, _ = run_scenario(sc, tmp_path / "c", seed=7)
+    assert m3["seed"] == 7 and m3["robots"]["d1"]["mse_xy"] != m1["robots"]["d1"]["mse_xy"]
+
+
+def _mcap_topics(path):
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        return {ch.topic for ch in reader.get_summary().channels.values()}, \
+            sum(1 for _ in make_reader(open(path, "rb")).iter_messages())
+
+
+def test_paper_indoor_gnc(tmp_path):
+    record, payload, _ = run_scenario(load_scenario("paper-indoor-gnc"), tmp_path)
+    mission, tracker = payload["mission"], payload["robots"]["tracker"]
+    assert mission["completed"] and mission["collisions"] == 0
+    # never closer than the sum of radii (clearance ≥ 0), but close enough that avoidance was needed
+    assert 0.0 < mission["min_separation_m"] < 1.0
+    # the tracking accuracy is reported beside the paper's
+    for key in ("mse_xy", "mse_z", "mse_vxy"):
+        assert tracker[key] is not None and tracker["paper_" + key] > 0
+    assert tracker["mse_xy"] < 0.173 and tracker["tracks"] == "ugv"
+    # repulsion is active around both encounters (t ≈ 20 s and t ≈ 38–42 s) and not in between
+    starts = [e.t for e in record.events if e.kind == "repulsion_start" and e.robot_id == "tracker"]
+    assert any(15 < t < 24 for t in starts) and any(35 < t < 46 for t in starts)
+    assert not any(28 < t < 34 for t in starts)
+    topics, n = _mcap_topics(tmp_path / "log.mcap")
+    assert {"/robots/tracker/pose", "/events", "/scene", "/metrics", "/tf"} <= topics and n > 1000
+
+
+def test_leader_follower_keeps_formation(tmp_path):
+    _, payload, _ = run_scenario(load_scenario("paper-leader-follower"), tmp_path)
+    assert payload["mission"]["collisions"] == 0 and payload["mission"]["completed"]
+    assert 120 < payload["mission"]["mission_time_s"] < 160  # the paper: 140 s
+    for f in ("follower1", "follower2"):
+        r = payload["robots"][f]
+        assert r["formation_formed_s"] < 40
+        assert r["formation_distance_dev_max_frac"] < 0.2  # within ±20 % of the set distance
+
+
+def test_interrupted_run_leaves_a_readable_log(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "swarmgnc.cli", "run", "paper-leader-follower", "--out",
+                             str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = out / "log.mcap"
+    deadline = time.time() + 240
+    while time.time() < deadline and not (log.exists() and log.stat().st_size > 20_000):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    topics, n = _mcap_topics(log)
+    assert "/robots/leader/pose" in topics and n > 10
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["mission"]["interrupted"] is True and not saved["mission"]["completed"]
+
+
+def test_survey_three_drones_cover_the_area_faster_than_one(tmp_path):
+    _, three, _ = run_scenario(load_scenario("paper-survey-3"), tmp_path / "3")
+    _, one, _ = run_scenario(load_scenario("paper-survey-1"), tmp_path / "1")
+    for m in (three["mission"], one["mission"]):
+        assert m["completed"] and m["collisions"] == 0
+        assert m["coverage_fraction"] > 1 - 1e-9  # every point of the polygon inside a footprint
+        assert abs(m["survey_area_m2"] - 87_000) < 200
+        assert 15 <= m["photos"] <= 40
+    t3, t1 = three["mission"]["mission_time_s"], one["mission"]["mission_time_s"]
+    print(f"survey: three drones {t3:.0f} s, one drone {t1:.0f} s (paper: ~160 s vs ~330 s)")
+    assert t3 < 0.65 * t1
+
+
+def test_ugv_patrol_routes_completed(tmp_path):
+    _, payload, _ = run_scenario(load_scenario("paper-ugv-patrol"), tmp_path)
+    assert payload["mission"]["completed"] and payload["mission"]["collisions"] == 0
+    for rid, length, paper_time in (("car1", 1770, 390), ("car2", 2390, 490)):
+        r = payload["robots"][rid]
+        assert abs(r["route_length_m"] - length) < 0.03 * length
+        assert r["cross_track_rmse_m"] < 1.0
+        # 5 m/s plus launch, corners and return: within 15 % of the paper's time
+        assert abs(r["mission_time_s"] - paper_time) < 0.15 * paper_time
