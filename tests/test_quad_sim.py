@@ -104,3 +104,19 @@ def test_runs_without_jit():
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_backstepping_still_ahead_on_estimated_state(tmp_path):
+    """Outdoor sensors (IMU + magnetometer + GNSS + barometer through the filters) instead of mocap."""
+    from swarmgnc.experiments import quad_compare
+
+    payload = quad_compare.run(tmp_path, speeds=(1.0, 3.0, 4.0), state_source="estimated", seed=1, quiet=True)
+    rows = {(r["controller"], r["speed_mps"]): r for r in payload["rows"]}
+    for speed in (1.0, 3.0, 4.0):
+        b, p = rows[("bs", speed)], rows[("pid", speed)]
+        assert b["finite"] and p["finite"] and 0 < b["nav_rmse_m"] < 5
+        # what the controller can act on: its tracking error in its own navigation frame
+        assert b["nav_frame_mse_xy"] < p["nav_frame_mse_xy"] and b["nav_frame_mse_vxy"] < p["nav_frame_mse_vxy"]
+    for speed in (3.0, 4.0):  # against the truth too, where the navigation error does not swamp it
+        assert rows[("bs", speed)]["mse_xy"] < rows[("pid", speed)]["mse_xy"]
+        assert rows[("bs", speed)]["mse_vxy"] < rows[("pid", speed)]["mse_vxy"]

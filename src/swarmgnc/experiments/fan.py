@@ -46,6 +46,7 @@ def add_arguments(p):
     p.add_argument("--state-source", default="mocap", choices=["truth", "mocap", "estimated"],
                    help="what the controllers see (default: %(default)s)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
 class _Route:
@@ -181,5 +182,5 @@ def run_cli(args) -> int:
     run(args.out, side=args.side, speed=args.speed, height=args.height, laps=args.laps,
         target_deviation=args.target_deviation, fan_speed=args.fan_speed, fan_diameter=args.fan_diameter,
         kd=args.kd, preset=args.preset,
-        state_source=args.state_source, seed=args.seed)
+        state_source=args.state_source, seed=args.seed, quiet=args.quiet)
     return 0

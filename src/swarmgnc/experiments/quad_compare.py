@@ -44,6 +44,7 @@ def add_arguments(p):
     p.add_argument("--state-source", default="mocap", choices=["truth", "mocap", "estimated"],
                    help="what the controllers see (default: %(default)s)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
 def run_one(controller: str, speed: float, radius: float, height: float, laps: int, preset: str,
@@ -55,7 +56,8 @@ def run_one(controller: str, speed: float, radius: float, height: float, laps: i
     path = Circle(center=(0.0, 0.0, -height), radius=radius)
     ramp = 2.0
     lap_len = 2 * math.pi * radius
-    duration = ramp + laps * lap_len / speed + 0.5
+    align = 3.0 if state_source == "estimated" else 0.0  # navigation aligns before the flight starts
+    duration = align + ramp + laps * lap_len / speed + 0.5
     cfg = QuadSimConfig(
         preset=preset, controller="pid" if controller.startswith("pid") else "bs",
         pid_acceleration_ff=(controller != "pid_no_aff"), path=path, speed=speed, speed_ramp_s=ramp,
@@ -71,6 +73,12 @@ def run_one(controller: str, speed: float, radius: float, height: float, laps: i
     m["saturated_fraction"] = float(np.mean(log.saturated[scored]))
     m["max_tilt_deg"] = float(np.degrees(np.max(log.tilt[scored])))
     m["finite"] = bool(np.all(np.isfinite(log.p)))
+    # how far the state the controller flew on was from the truth (0 for the truth source)
+    m["nav_rmse_m"] = float(np.sqrt(np.mean(np.sum((log.p_est - log.p)[scored] ** 2, axis=1))))
+    # the tracking error as the vehicle's own navigation sees it: what the controller can act on
+    nav = tracking_metrics(log.p_est[scored], log.v_est[scored], log.p_ref[scored], log.v_ref[scored])
+    m["nav_frame_mse_xy"] = nav["mse_xy"]
+    m["nav_frame_mse_vxy"] = nav["mse_vxy"]
     return m, log
 
 
@@ -110,14 +118,18 @@ def summary_markdown(rows, radius, height, laps, preset, state_source) -> str:
     cols = [("controller", "controller", ""), ("speed_mps", "speed (m/s)", ".1f")]
     for key in METRICS:
         cols += [(key, "MSE_" + key[4:], ".4f"), ("paper_" + key, "paper", ".4f")]
-    cols += [("rmse_xy", "RMSE_xy (m)", ".3f"), ("saturated_fraction", "saturated", ".3f"),
-             ("max_tilt_deg", "max tilt (°)", ".1f")]
+    cols += [("rmse_xy", "RMSE_xy (m)", ".3f"), ("nav_rmse_m", "nav. error (m)", ".3f"),
+             ("nav_frame_mse_xy", "MSE_xy nav. frame", ".4f"), ("nav_frame_mse_vxy", "MSE_vxy nav. frame", ".4f"),
+             ("saturated_fraction", "saturated", ".3f"), ("max_tilt_deg", "max tilt (°)", ".1f")]
     return (f"# Quadrotor PID vs backstepping on a circle (the paper's Table 2)\n\n"
             f"Circle radius {radius} m at {height} m height, {laps} laps (all but the first scored), preset "
             f"`{preset}`, state source `{state_source}`. MSE in m² and m²/s² against the time-synchronised "
             f"reference (MATH_SPEC §10). `pid` uses velocity and acceleration feed-forward, `pid_no_aff` only "
             f"velocity feed-forward. 'saturated' is the fraction of scored samples with any rotor-allocation "
-            f"saturation flag raised.\n\n" + markdown_table(rows, cols) + "\n")
+            f"saturation flag raised; 'nav. error' the RMS distance between the position the controller flew on "
+            f"and the truth (with `estimated`, GNSS's slowly varying error — including its vertical offset at "
+            f"the first fix — is part of every MSE against the truth, for both controllers alike); 'nav. frame' the "
+            f"MSE of the onboard estimate against the reference, the error the controller sees and acts on.\n\n" + markdown_table(rows, cols) + "\n")
 
 
 def plot_paths(path, logs, speeds):
@@ -137,5 +149,5 @@ def plot_paths(path, logs, speeds):
 
 def run_cli(args) -> int:
     run(args.out, speeds=args.speeds, radius=args.radius, height=args.height, laps=args.laps,
-        preset=args.preset, state_source=args.state_source, seed=args.seed)
+        preset=args.preset, state_source=args.state_source, seed=args.seed, quiet=args.quiet)
     return 0

@@ -11,7 +11,9 @@ State sources (what the onboard controller sees; it never reads the plant state 
   triple pole at −ω_c, the latency compensated by back-propagating the estimate), attitude from the mocap
   sample, body rates from a noisy gyro — what an indoor quadrotor flying on mocap runs.
 * ``estimated``: IMU, magnetometer, GNSS and barometer through the attitude and position complementary
-  filters (``sim.estimated_state``).
+  filters (``sim.estimated_state``), every physics step. For ``navigation_align_s`` (3 s) the rotor commands
+  are held at their initial (hover) values while navigation aligns, as a real vehicle does on the pad, and
+  the path's speed ramp starts after it.
 
 References:
 * ``REF_PATH``: path following. The path parameter γ follows the timing law of MATH_SPEC §3.6 (its
@@ -39,6 +41,7 @@ from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import quat_to_rot
 from swarmgnc.guidance.reference_model import reference_model_jet, reference_model_step
 from swarmgnc.sensors.mocap import MocapParams, mocap_read_stamped, mocap_update, new_buffer
+from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.quadrotor import (
     GRAVITY, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state, quad_rk4_step)
 from swarmgnc.vehicles.wind import WindParams, gust_state_new, gust_step, wind_at
@@ -87,7 +90,8 @@ SRC_SIZE = 18
 SP_OMEGA_C = 0  # complementary-filter bandwidth (rad/s)
 SP_GYRO_SIGMA = 1  # gyro white noise per sample (rad/s)
 SP_ACC_SIGMA = 2  # accelerometer white noise per sample (m/s²)
-SRC_PAR_SIZE = 3
+SP_ALIGN = 3  # estimated source: hold the rotor commands until this time (s), while navigation aligns
+SRC_PAR_SIZE = 4
 
 
 @njit
@@ -139,6 +143,7 @@ def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src
 def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                  x, P, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force,
                  src_kind, mocap_par, mocap_buf, stream, src, src_par,
+                 est_prm, est_st, est_hist, est_streams, est_out,
                  ctrl_kind, bs_gains, bs_state, pid_gains, pid_state,
                  ref_kind, path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet,
                  log, log_row):
@@ -167,9 +172,22 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
         # --- what the onboard computer sees ---
         if src_kind == SRC_MOCAP:
             _mocap_source(t, dt, x, spec_force, mocap_par, mocap_buf, stream, src, src_par, tmp_p, tmp_q)
+        elif src_kind == SRC_ESTIMATED:
+            es.quad_estimate_step(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, est_prm, est_st,
+                                  est_hist, est_streams, est_out)
         # --- control step ---
-        if step % ctrl_every == 0:
-            if src_kind == SRC_TRUTH or src[S_VALID] == 0.0:
+        if step % ctrl_every == 0 and src_kind == SRC_ESTIMATED and (est_out[es.E_VALID] == 0.0
+                                                                     or t < src_par[SP_ALIGN]):
+            pass  # navigation aligning (pre-flight, as a real vehicle on the pad): hold the rotor commands
+        elif step % ctrl_every == 0:
+            if src_kind == SRC_ESTIMATED:
+                for i in range(3):
+                    meas_p[i] = est_out[es.E_P + i]
+                    meas_v[i] = est_out[es.E_V + i]
+                    meas_w[i] = est_out[es.E_W + i]
+                for i in range(4):
+                    meas_q[i] = est_out[es.E_Q + i]
+            elif src_kind == SRC_TRUTH or src[S_VALID] == 0.0:
                 for i in range(3):
                     meas_p[i] = x[i]
                     meas_v[i] = x[3 + i]
@@ -238,6 +256,9 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                 if src_kind == SRC_TRUTH:
                     row[L_PEST + i] = x[i]
                     row[L_VEST + i] = x[3 + i]
+                elif src_kind == SRC_ESTIMATED:
+                    row[L_PEST + i] = est_out[es.E_P + i]
+                    row[L_VEST + i] = est_out[es.E_V + i]
                 else:
                     row[L_PEST + i] = src[S_P + i]
                     row[L_VEST + i] = src[S_V + i]
@@ -275,6 +296,8 @@ class QuadSimConfig:
     mocap_filter_bandwidth: float = 4.0  # ω_c of the mocap source's complementary filter (rad/s)
     gyro_noise: float = 0.003  # per-sample gyro noise of the mocap source (rad/s)
     accel_noise: float = 0.03  # per-sample accelerometer noise of the mocap source (m/s²)
+    navigation: "es.QuadEstimatorConfig | None" = None  # sensors and filters of the `estimated` source
+    navigation_align_s: float = 3.0  # `estimated`: rotor commands held (hover) this long while navigation aligns
     wind: WindParams = field(default_factory=WindParams)
     reference_model_omega: float = 8.0  # ω_f of the trajectory-mode reference model (rad/s)
     physics_hz: int = 1000
@@ -370,7 +393,8 @@ class QuadSim:
         # reference
         self.ref_kind = REF_PATH if c.path is not None else REF_TRAJECTORY
         self.path_table = c.path.to_array() if c.path is not None else np.zeros(8)
-        self.settings = bs.path_settings(c.speed, c.speed_ramp_s, 0.0, c.yaw_mode, c.yaw)
+        t0 = c.navigation_align_s if c.state_source == "estimated" else 0.0
+        self.settings = bs.path_settings(c.speed, c.speed_ramp_s, t0, c.yaw_mode, c.yaw)
         self.a_cmd = np.zeros(3)
         self.refm_par = np.array([c.reference_model_omega, 1.0])
         # initial state
@@ -403,9 +427,16 @@ class QuadSim:
         self.mocap_par = c.mocap.to_array()
         self.mocap_buf = new_buffer(c.mocap)
         self.src = np.zeros(SRC_SIZE)
-        self.src_par = np.array([c.mocap_filter_bandwidth, c.gyro_noise, c.accel_noise])
+        align = c.navigation_align_s if self.src_kind == SRC_ESTIMATED else 0.0
+        self.src_par = np.array([c.mocap_filter_bandwidth, c.gyro_noise, c.accel_noise, align])
         if self.src_kind == SRC_ESTIMATED:
-            raise UserError("state_source: 'estimated' is not available for the quadrotor yet")
+            est = es.QuadEstimator(c.navigation or es.QuadEstimatorConfig(), c.physics_hz, seed=c.seed, name=c.name)
+            self.est_arrays = (est.prm, est.st, est.hist, est.streams, est.out)
+            self.estimator = est
+        else:
+            self.est_arrays = (np.zeros(1), np.zeros(1), np.zeros((1, 1)), np.zeros((es.N_STREAMS, 4), np.uint64),
+                               np.zeros(es.N_EST))
+            self.estimator = None
         self._rows = np.zeros((0, LOG_COLS))
         self._log_row = 0
 
@@ -431,6 +462,10 @@ class QuadSim:
     def estimate(self):
         """What the onboard computer believes: (p, v, q, ω) from the state source (truth before the first
         mocap sample)."""
+        if self.src_kind == SRC_ESTIMATED:
+            o = self.est_arrays[4]
+            return o[es.E_P:es.E_P + 3].copy(), o[es.E_V:es.E_V + 3].copy(), o[es.E_Q:es.E_Q + 4].copy(), \
+                o[es.E_W:es.E_W + 3].copy()
         if self.src_kind == SRC_TRUTH or self.src[S_VALID] == 0.0:
             return self.x[0:3].copy(), self.x[3:6].copy(), self.x[6:10].copy(), self.x[10:13].copy()
         src = self.src
@@ -453,6 +488,7 @@ class QuadSim:
             self.x, self.P, self.W, self.gust, self.f_ext, self.omega_cmd, self.wrench, self.sat_flags,
             self.scratch, self.wind_now, self.spec_force,
             self.src_kind, self.mocap_par, self.mocap_buf, self.stream, self.src, self.src_par,
+            *self.est_arrays,
             self.ctrl_kind, self.bs_gains, self.bs_state, self.pid_gains, self.pid_state,
             self.ref_kind, self.path_table, self.settings, self.refm_state, self.a_cmd,
             self.refm_par, self.yaw_ref, self.ref_jet, self._rows, self._log_row)
