@@ -131,7 +131,7 @@ def _step(node, key: str, where: str, create: bool):
                 raise UserError(f"{where}: no key {key!r}")
             node[key] = {}
         return node[key]
-    raise UserError(f"{where}: {type(node).__name__} value has no key {key!r}")
+    raise UserError(f"{where}: {where.rsplit('.', 1)[0]} is {node!r}, not a mapping or a list")
 
 
 def set_path(doc: dict, path: str, value) -> None:
@@ -148,7 +148,7 @@ def set_path(doc: dict, path: str, value) -> None:
     elif isinstance(node, dict):
         node[last] = value
     else:
-        raise UserError(f"{path}: {'.'.join(keys[:-1])} is a {type(node).__name__}, not a mapping")
+        raise UserError(f"{path}: {'.'.join(keys[:-1])} is {node!r}, not a mapping")
 
 
 def apply_overrides(doc: dict, overrides) -> dict:
@@ -411,12 +411,11 @@ def _run_local(plan: SweepPlan, jobs: int, collect) -> None:
             except Exception as exc:  # the worker itself died (killed, out of memory)
                 collect(_failed_row(*futures[fut], exc))
     except KeyboardInterrupt:
-        for fut in futures:
-            fut.cancel()
-        # workers ignore SIGINT; stop the ones this sweep started
+        # workers ignore SIGINT; stop the ones this sweep started. The pool then marks every pending future
+        # broken by itself (cancelling them first makes CPython 3.11's pool manager thread fail on them).
         for proc in list(getattr(pool, "_processes", {}).values()):
             proc.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
+        pool.shutdown(wait=True)
         raise
     pool.shutdown(wait=True)
 
@@ -616,7 +615,7 @@ def write_summary(result: SweepResult, agg: list[dict], path: Path) -> Path:
         stats = by_point.get(g, {})
         if len(plan.grid) > 1 or point:
             lines += [f"## Grid point {g}: {point_label(point)}", ""]
-        lines += ["| metric | n | mean | std | p5 | p50 | p95 | worst | missing |", "|---|---|---|---|---|---|---|---|---|"]
+        lines += ["| metric | n | mean | std | p5 | p50 | p95 | worst | missing |", "|---" * 9 + "|"]
         for key in keys:
             e = stats.get(key)
             if e is None:
