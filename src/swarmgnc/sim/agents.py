@@ -84,8 +84,6 @@ class GroundAgent:
         self.id = spec.id
         params = spec.vehicle_params()
         self.radius = params.radius_m
-        if spec.state_source == "estimated":
-            raise UserError(f"robots.{spec.id}.state_source: 'estimated' is not available for ground robots yet")
         try:
             ctrl = make_controller_params(spec.controller, params, **dict(spec.gains))
         except TypeError as exc:
@@ -145,7 +143,7 @@ class GroundAgent:
         k0 = s.step_index
         n_log = ground_run_period(k0, self.n_steps, s.dt, s.state, s.plant, s.slip_stream, s.ctrl_kind, s.gains,
                                   s.mem, s.ctrl_div, self.refs, SOURCES[s.state_source], s.mocap_params,
-                                  s.mocap_buf, s.mocap_stream, s.est, s.cmd, s.log_div, self.log, 0)
+                                  s.mocap_buf, s.mocap_stream, s.est, s.cmd, s.log_div, self.log, 0, *s.nav_arrays)
         s.step_index = k0 + self.n_steps
         if n_log > 0:
             row = self.log[n_log - 1]

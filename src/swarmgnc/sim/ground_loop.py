@@ -3,7 +3,9 @@ advances a robot by one guidance period (DESIGN "The two loops").
 
 Per physics step k (t = k dt): the motion-capture sensor takes a sample when one is due; at a controller
 tick the state source gives the pose (``truth``, or the latest delayed noisy ``mocap`` sample with a yaw
-rate from differenced mocap headings, low-passed), the controller (``bs``, ``kanayama`` or ``pid``)
+rate from differenced mocap headings, low-passed; or ``estimated``: IMU, magnetometer, GNSS and wheel encoders
+through the odometry fusion of ``sim.estimated_state``, the robot standing still until it is initialised), the
+controller (``bs``, ``kanayama`` or ``pid``)
 computes (v_c, ω_c) against the reference of that tick, a log row is written at the log ticks (a
 multiple of the controller period, so the reference in the log is the exact one at that time); then the
 plant advances by dt with the held command.
@@ -42,7 +44,13 @@ from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import euler_zyx_to_quat, quat_to_euler_zyx, wrap_angle
 from swarmgnc.guidance import ground_reference
 from swarmgnc.sensors.mocap import MocapParams, mocap_read, mocap_update, new_buffer
+from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.ground_robot import (
+    G_KIND,
+    G_WHEEL_RADIUS,
+    KIND_CAR,
+    S_ACT1,
+    S_ACT2,
     S_PSI,
     S_V,
     S_W,
@@ -66,7 +74,8 @@ CONTROLLERS = {
 
 SOURCE_TRUTH = 0
 SOURCE_MOCAP = 1
-SOURCES = {"truth": SOURCE_TRUTH, "mocap": SOURCE_MOCAP}
+SOURCE_ESTIMATED = 2
+SOURCES = {"truth": SOURCE_TRUTH, "mocap": SOURCE_MOCAP, "estimated": SOURCE_ESTIMATED}
 
 # log columns
 L_T = 0
@@ -144,7 +153,8 @@ def _mocap_estimate(t, mocap_params, mocap_buf, est, meas, p3, q4):
 
 @njit
 def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gains, mem, ctrl_div, refs,
-                      source, mocap_params, mocap_buf, mocap_stream, est, cmd, log_div, log, n_log):
+                      source, mocap_params, mocap_buf, mocap_stream, est, cmd, log_div, log, n_log,
+                      nav_prm, nav_st, nav_streams, nav_out):
     """Advance one robot by n_steps physics steps of dt (s) from step index k0.
 
     ``refs`` holds one reference row per controller tick in [k0, k0 + n_steps) (ticks at k % ctrl_div
@@ -165,12 +175,27 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
             p3[1] = state[S_Y]
             p3[2] = 0.0
             mocap_update(t, p3, euler_zyx_to_quat(0.0, 0.0, state[S_PSI]), mocap_params, mocap_buf, mocap_stream)
+        elif source == SOURCE_ESTIMATED:
+            if plant[G_KIND] == KIND_CAR:  # one drive speed: both "wheels" turn at v / r
+                w_r = state[S_ACT1] / plant[G_WHEEL_RADIUS]
+                w_l = w_r
+            else:
+                w_r = state[S_ACT1]
+                w_l = state[S_ACT2]
+            es.ground_estimate_step(k, t, state[S_X], state[S_Y], state[S_PSI], state[S_V], state[S_W], w_r, w_l,
+                                    nav_prm, nav_st, nav_streams, nav_out)
         if k % ctrl_div == 0:
             ref = refs[j]
             j += 1
             have = True
             if source == SOURCE_MOCAP:
                 have = _mocap_estimate(t, mocap_params, mocap_buf, est, meas, p3, q4)
+            elif source == SOURCE_ESTIMATED:
+                have = nav_out[es.E_VALID] != 0.0
+                meas[MEAS_X] = nav_out[es.E_P]
+                meas[MEAS_Y] = nav_out[es.E_P + 1]
+                meas[MEAS_PSI] = nav_out[es.E_PSI]
+                meas[MEAS_W] = nav_out[es.E_W + 2]
             else:
                 meas[MEAS_X] = state[S_X]
                 meas[MEAS_Y] = state[S_Y]
@@ -235,13 +260,14 @@ class GroundRobotSim:
     ``sample(t) -> (N, 5)`` rows [x_d, y_d, ψ_d, v_d, ω_d] (e.g. ``guidance.ground_reference.GroundReference``);
     ``pose0``: initial (x, y, ψ) (m, m, rad), default the reference's pose at t = 0; rates in Hz (the
     controller and log rates must divide the physics rate, the log rate the controller rate);
-    ``state_source``: ``truth`` or ``mocap``.
+    ``state_source``: ``truth``, ``mocap`` or ``estimated`` (``navigation``: its sensors and filters, a
+    ``sim.estimated_state.GroundEstimatorConfig``; default: the robot's wheel geometry and typical sensors).
     """
 
     def __init__(self, robot: GroundRobotParams, controller="bs", reference=None, pose0=None, *,
                  physics_hz: float = 1000.0, control_hz: float = 100.0, guidance_hz: float = 50.0,
                  log_hz: float = 100.0, state_source: str = "truth", mocap: MocapParams | None = None,
-                 seed: int = 0, name: str = "ugv0"):
+                 navigation: "es.GroundEstimatorConfig | None" = None, seed: int = 0, name: str = "ugv0"):
         if reference is None or not hasattr(reference, "sample"):
             raise UserError("reference: expected an object with sample(t) -> (N, 5) rows (x, y, psi, v, omega)")
         if state_source not in SOURCES:
@@ -260,6 +286,8 @@ class GroundRobotSim:
         self.reference = reference
         self.state_source = state_source
         self.mocap = mocap or MocapParams()
+        self.navigation = navigation
+        self.physics_hz = physics_hz
         self.seed = int(seed)
         self.name = name
         if pose0 is None:
@@ -289,6 +317,13 @@ class GroundRobotSim:
         self.mocap_buf = new_buffer(self.mocap)
         self.slip_stream = rng.make_stream(self.seed, f"{self.name}/slip")
         self.mocap_stream = rng.make_stream(self.seed, f"{self.name}/mocap")
+        if self.state_source == "estimated":
+            cfg = self.navigation or es.GroundEstimatorConfig(wheel_radius_m=self.robot.wheel_radius_m,
+                                                              track_m=self.robot.track_m)
+            nav = es.GroundEstimator(cfg, self.physics_hz, seed=self.seed, name=self.name)
+            self.nav_arrays = (nav.prm, nav.st, nav.streams, nav.out)
+        else:
+            self.nav_arrays = (np.zeros(1), np.zeros(1), np.zeros((es.N_STREAMS, 4), np.uint64), np.zeros(es.N_EST))
         self.step_index = 0
 
     @property
@@ -318,7 +353,8 @@ class GroundRobotSim:
             n_log = ground_run_period(k, n, self.dt, self.state, self.plant, self.slip_stream, self.ctrl_kind,
                                       self.gains, self.mem, self.ctrl_div, refs[j:j + n_ctrl],
                                       SOURCES[self.state_source], self.mocap_params, self.mocap_buf,
-                                      self.mocap_stream, self.est, self.cmd, self.log_div, log, n_log)
+                                      self.mocap_stream, self.est, self.cmd, self.log_div, log, n_log,
+                                      *self.nav_arrays)
             j += n_ctrl
             k += n
         self.step_index = end
