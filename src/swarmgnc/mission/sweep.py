@@ -631,6 +631,19 @@ def write_summary(result: SweepResult, agg: list[dict], path: Path) -> Path:
     return path
 
 
+def _short_label(point, g: int, n_grid: int) -> str:
+    """A tick label: the values for small grids (the axis names their keys), the grid index otherwise."""
+    if not point or n_grid > 8:
+        return str(g)
+    return "\n".join(str(v) for _, v in point)
+
+
+def _axis_label(plan) -> str:
+    if not plan.sets or len(plan.grid) > 8:
+        return "grid point" if len(plan.grid) > 1 else ""
+    return "\n".join(s.path.rsplit(".", 1)[-1] for s in plan.sets)
+
+
 def write_figure(result: SweepResult, path: Path, max_metrics: int = 4) -> Path | None:
     """Box plots of a few key metrics (the ones that vary), one box per grid point."""
     import matplotlib
@@ -656,10 +669,10 @@ def write_figure(result: SweepResult, path: Path, max_metrics: int = 4) -> Path 
         for g in range(n_grid):
             vals = [_number(r.get(key)) for r in ok if r["grid"] == g]
             data.append([v for v in vals if v is not None] or [float("nan")])
-            labels.append(str(g))
+            labels.append(_short_label(result.plan.grid[g], g, n_grid))
         ax.boxplot(data, showmeans=True)
-        ax.set_xticks(range(1, n_grid + 1), labels)
-        ax.set_xlabel("grid point" if n_grid > 1 else "")
+        ax.set_xticks(range(1, n_grid + 1), labels, fontsize=8)
+        ax.set_xlabel(_axis_label(result.plan), fontsize=8)
         ax.set_title(key.replace("robots.", ""), fontsize=9)
         ax.grid(True, alpha=0.3)
     fig.suptitle(f"{result.plan.name}: {len(result.plan.seeds)} seeds per grid point", fontsize=10)
