@@ -9,4 +9,5 @@ EXPERIMENTS = {
     "quad-compare": ("swarmgnc.experiments.quad_compare", "Table 2: quadrotor PID vs backstepping on a circle"),
     "fan": ("swarmgnc.experiments.fan", "Fan disturbance: square path through a calibrated jet"),
     "ugv-compare": ("swarmgnc.experiments.ugv_compare", "Table 3: ground robot PID vs backstepping (and Kanayama) on a square"),
+    "nav": ("swarmgnc.experiments.nav", "Quadrotor and ground robot on estimated state through a GNSS dropout"),
 }

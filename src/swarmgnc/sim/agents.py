@@ -79,7 +79,7 @@ class GroundAgent:
     kind = "ground"
 
     def __init__(self, spec, position, yaw, seed, physics_hz, guidance_hz):
-        from swarmgnc.sim.ground_loop import GroundRobotSim, make_controller_params
+        from swarmgnc.sim.ground_loop import L_NCOL, GroundRobotSim, make_controller_params
 
         self.id = spec.id
         params = spec.vehicle_params()
@@ -96,7 +96,7 @@ class GroundAgent:
         self.n_steps = self.sim.guidance_div
         self.ticks = self.n_steps // self.sim.ctrl_div + 1
         self.refs = np.tile(np.array([position[0], position[1], yaw, 0.0, 0.0]), (self.ticks, 1))
-        self.log = np.full((self.ticks + 1, 21), np.nan)
+        self.log = np.full((self.ticks + 1, L_NCOL), np.nan)
         self.est = np.array([position[0], position[1], yaw, 0.0])
         self.z = float(position[2]) if len(position) > 2 else 0.0
 

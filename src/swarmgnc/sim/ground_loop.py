@@ -99,9 +99,12 @@ L_XE = 17
 L_YE = 18
 L_PSIE = 19
 L_WE = 20
-L_NCOL = 21
+L_VE = 21  # estimated forward speed (estimated source; NaN otherwise)
+L_DEG = 22  # 1 while navigation dead-reckons (estimated source)
+L_NCOL = 23
 LOG_NAMES = ("t", "x", "y", "psi", "vx", "vy", "v", "omega", "x_d", "y_d", "psi_d", "v_d", "omega_d",
-             "v_cmd", "omega_cmd", "mode", "lyapunov", "x_est", "y_est", "psi_est", "omega_est")
+             "v_cmd", "omega_cmd", "mode", "lyapunov", "x_est", "y_est", "psi_est", "omega_est", "v_est",
+             "degraded")
 
 # estimator memory (mocap source)
 E_HAVE = 0
@@ -228,6 +231,8 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
                 row[L_YE] = meas[MEAS_Y]
                 row[L_PSIE] = meas[MEAS_PSI]
                 row[L_WE] = meas[MEAS_W]
+                row[L_VE] = nav_out[es.E_SPEED] if source == SOURCE_ESTIMATED else np.nan
+                row[L_DEG] = nav_out[es.E_DEGRADED] if source == SOURCE_ESTIMATED else 0.0
                 n_log += 1
         ground_robot_step(state, cmd[OUT_V], cmd[OUT_W], plant, dt, slip_stream, sat)
     return n_log

@@ -74,7 +74,9 @@ L_SAT = 34
 L_GAMMA = 35
 L_WIND = 36
 L_LYAP = 39
-LOG_COLS = 40
+L_QEST = 40  # attitude the controller flew on (4)
+L_DEGRADED = 44  # 1 while navigation dead-reckons (GNSS dropout)
+LOG_COLS = 45
 
 # mocap-source filter state ("src" array)
 S_P = 0  # p̂ (3)
@@ -263,6 +265,14 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                     row[L_PEST + i] = src[S_P + i]
                     row[L_VEST + i] = src[S_V + i]
             for i in range(4):
+                if src_kind == SRC_TRUTH:
+                    row[L_QEST + i] = x[6 + i]
+                elif src_kind == SRC_ESTIMATED:
+                    row[L_QEST + i] = est_out[es.E_Q + i]
+                else:
+                    row[L_QEST + i] = src[S_Q + i]
+            row[L_DEGRADED] = est_out[es.E_DEGRADED] if src_kind == SRC_ESTIMATED else 0.0
+            for i in range(4):
                 row[L_U + i] = wrench[i]
             s = 0.0
             for i in range(sat_flags.shape[0]):
@@ -343,6 +353,8 @@ class QuadLog:
     gamma: np.ndarray
     wind: np.ndarray
     lyapunov: np.ndarray
+    q_est: np.ndarray
+    degraded: np.ndarray
 
     @classmethod
     def from_rows(cls, rows: np.ndarray) -> "QuadLog":
@@ -351,7 +363,7 @@ class QuadLog:
                    p_ref=rows[:, L_PREF:L_PREF + 3], v_ref=rows[:, L_VREF:L_VREF + 3],
                    p_est=rows[:, L_PEST:L_PEST + 3], v_est=rows[:, L_VEST:L_VEST + 3], wrench=rows[:, L_U:L_U + 4],
                    saturated=rows[:, L_SAT] > 0, gamma=rows[:, L_GAMMA], wind=rows[:, L_WIND:L_WIND + 3],
-                   lyapunov=rows[:, L_LYAP])
+                   lyapunov=rows[:, L_LYAP], q_est=rows[:, L_QEST:L_QEST + 4], degraded=rows[:, L_DEGRADED] > 0)
 
     @property
     def tilt(self) -> np.ndarray:
