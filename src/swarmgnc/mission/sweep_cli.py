@@ -50,20 +50,21 @@ def sweep_cli(args) -> int:
         raise UserError("--scheduler: only with --executor dask")
     plan = sweep.load_plan(args.scenario, args.sets, args.seeds, args.seed0)  # every grid point checked here
     out_dir = Path(args.out) if args.out else Path("runs") / f"sweep-{plan.name}"
-    out_dir.mkdir(parents=True, exist_ok=True)
     if not args.quiet:
         print(f"{plan.name}: {len(plan.grid)} grid point(s) × {len(plan.seeds)} seed(s) = {plan.n_runs} runs "
-              f"on {args.executor} ({args.jobs or sweep.default_jobs()} job(s))")
+              + (f"on the Dask cluster at {args.scheduler}" if args.scheduler else
+                 f"on {args.jobs or sweep.default_jobs()} {'Dask' if args.executor == 'dask' else 'local'} worker(s)"))
     result, finished = None, []
     try:
         result = sweep.run_sweep(plan, executor=args.executor, jobs=args.jobs, scheduler=args.scheduler,
                                  progress=not args.quiet, on_row=finished.append)
     finally:
         # whatever finished is kept, also when the sweep stopped on an error of its own (a lost scheduler)
-        if result is None:
-            result = sweep.SweepResult(plan, sorted(finished, key=lambda r: (r["grid"], r["seed"])),
-                                       interrupted=True, executor=args.executor, jobs=args.jobs or 0)
-        files = sweep.write_outputs(result, out_dir)
+        if result is None and finished:
+            partial = sweep.SweepResult(plan, sorted(finished, key=lambda r: (r["grid"], r["seed"])),
+                                        interrupted=True, executor=args.executor, jobs=args.jobs or 0)
+            sweep.write_outputs(partial, out_dir)
+    files = sweep.write_outputs(result, out_dir)
     if not args.quiet:
         print(Path(files[2]).read_text().split("\n## Failed runs")[0].strip())
         print("wrote " + ", ".join(str(f) for f in files))
