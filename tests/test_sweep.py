@@ -136,6 +136,7 @@ def test_aggregate_statistics_worst_rule_missing_and_failed():
     mse = [0.1, 0.4, 0.2, 0.3, 0.05]
     rows = [_row(0, s, **{"mission.min_separation_m": sep[s], "robots.d.mse_xy": mse[s],
                           "mission.completed": s != 1, "robots.d.min_obstacle_clearance_m": math.inf,
+                          "mission.mission_time_s": 63.84,
                           "robots.d.paper_mse_xy": 0.17, "robots.d.kind": "quadrotor",
                           **({"mission.events.repulsion_start": 2} if s == 0 else {})})
             for s in range(5)]
@@ -151,6 +152,8 @@ def test_aggregate_statistics_worst_rule_missing_and_failed():
     assert a["worst"] == 0.4  # a tracking error: the largest is the worst
     assert agg["mission.min_separation_m"]["worst"] == 0.3  # a separation: the smallest is the worst
     assert agg["mission.completed"]["mean"] == pytest.approx(0.8) and agg["mission.completed"]["worst"] == 0.0
+    const = agg["mission.mission_time_s"]  # a constant metric: its exact value, no rounding noise
+    assert const["mean"] == 63.84 and const["std"] == 0.0 and const["worst"] == 63.84
     inf = agg["robots.d.min_obstacle_clearance_m"]  # no obstacle: missing, not a number
     assert inf["count"] == 0 and inf["n_missing"] == 5 and inf["mean"] is None
     ev = agg["mission.events.repulsion_start"]  # an event kind absent from a run happened 0 times there

@@ -259,11 +259,9 @@ def run_one(doc: dict, overrides, seed: int, grid: int = 0) -> dict:
     """Run one grid point with one seed, no files; returns the row: ``grid``, ``seed``, ``status``
     (``ok`` or ``error``), ``error`` (the message), ``wall_s`` and the flattened metrics. Never raises for a
     failing run (its error goes into the row)."""
-    _single_threaded()
     t0 = time.perf_counter()
     row = {"grid": int(grid), "seed": int(seed), "status": "ok", "error": ""}
     try:
-        _one_numba_thread()
         from swarmgnc.mission import metrics as mission_metrics
         from swarmgnc.sim.engine import MissionEngine
 
@@ -278,6 +276,14 @@ def run_one(doc: dict, overrides, seed: int, grid: int = 0) -> dict:
         row["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
     row["wall_s"] = time.perf_counter() - t0
     return row
+
+
+def worker_task(doc: dict, overrides, seed: int, grid: int = 0) -> dict:
+    """``run_one`` as a sweep worker runs it: single-threaded compiled code (the cores belong to the other
+    workers)."""
+    _single_threaded()
+    _one_numba_thread()
+    return run_one(doc, overrides, seed, grid)
 
 
 # ---------------------------------------------------------------------------------------------- the sweep
@@ -404,7 +410,7 @@ def _run_local(plan: SweepPlan, jobs: int, collect) -> None:
     futures = {}
     try:
         for g, point, seed in plan.tasks():
-            futures[pool.submit(run_one, plan.doc, point, seed, g)] = (g, seed)
+            futures[pool.submit(worker_task, plan.doc, point, seed, g)] = (g, seed)
         for fut in as_completed(futures):
             try:
                 collect(fut.result())
@@ -442,7 +448,7 @@ def _run_dask(plan: SweepPlan, jobs: int, scheduler: str | None, collect) -> Non
     try:
         [doc] = client.scatter([plan.doc], broadcast=True)  # one copy per worker, not one per run
         for g, point, seed in plan.tasks():
-            fut = client.submit(run_one, doc, point, seed, g, pure=False)
+            fut = client.submit(worker_task, doc, point, seed, g, pure=False)
             futures[fut] = (g, seed)
         for fut in as_completed(list(futures)):
             try:
@@ -502,9 +508,11 @@ def summarize(values: list, metric: str) -> dict:
         return out
     arr = np.asarray(numbers, dtype=float)
     p5, p50, p95 = np.percentile(arr, [5, 50, 95])
+    # about the first value: fewer rounding errors, and a constant metric gets its exact mean and std 0
+    shifted = arr - arr[0]
     out.update({
-        "mean": float(np.mean(arr)),
-        "std": float(np.std(arr, ddof=1)) if len(arr) > 1 else None,
+        "mean": float(arr[0] + np.mean(shifted)),
+        "std": float(np.std(shifted, ddof=1)) if len(arr) > 1 else None,
         "p5": float(p5), "p50": float(p50), "p95": float(p95),
         "worst": float(np.min(arr) if worst_is_min(metric) else np.max(arr)),
     })
