@@ -83,6 +83,7 @@ def test_quick_scaling_rows(quick_payload):
         assert row["collisions"] == 0  # separate cells: nobody comes near anybody
     slope = rows["scaling_cost_slope"]
     assert math.isfinite(slope["value"]) and 0.0 < slope["value"] < 3.0
+    assert math.isfinite(slope["slope_cpu"]) and 0.0 < slope["slope_cpu"] < 3.0
     assert (out / "scaling.png").stat().st_size > 5000
 
 

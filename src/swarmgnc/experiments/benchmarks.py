@@ -508,7 +508,7 @@ def scaling_figure(cases: list[dict], path: Path) -> Path:
         grid = np.geomspace(n[k0], n.max(), 20)
         a2.loglog(grid, cost[k0] * grid / n[k0], "--", color="grey", label="∝ N")
         a2.loglog(grid, cost[k0] * grid * np.log(grid) / (n[k0] * math.log(n[k0]) if n[k0] > 1 else 1.0), ":",
-                  color="grey", label="∝ N log N")
+                  color="tab:red", label="∝ N log N")
     a2.set_xlabel("robots N")
     a2.set_title("cost")
     a2.legend()
@@ -556,10 +556,12 @@ def bench_scaling(quick: bool = False, out_dir: Path | None = None, plan=None) -
     big = [c for c in cases if c["n"] >= min(100, max(x["n"] for x in cases) / 10)]
     if len(big) >= 2:
         slope = log_log_slope([c["n"] for c in big], [c["cost_per_sim_s"] for c in big])
+        slope_cpu = log_log_slope([c["n"] for c in big], [c["cpu_s"] / c["sim_s"] for c in big])
         rows.append(result("scaling_cost_slope", slope, "d log(cost) / d log(N)", big[-1]["n"],
                            f"least-squares slope of log(wall s per simulated s) against log(N) over N = "
                            f"{', '.join(str(c['n']) for c in big)} (1 = linear; N log N from 100 to 1,000 is "
-                           f"{NLOGN_SLOPE_100_1000:.2f})"))
+                           f"{NLOGN_SLOPE_100_1000:.2f}); slope_cpu: the same with process CPU time",
+                           slope_cpu=slope_cpu, nlogn_slope=NLOGN_SLOPE_100_1000))
     largest = cases[-1]
     rows.append(result("scaling_collisions_largest", largest["collisions"], "collisions", largest["n"],
                        f"robot–robot contacts (centres closer than the sum of radii) in the N = {largest['n']} run; "
