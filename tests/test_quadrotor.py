@@ -31,7 +31,7 @@ def test_hover_is_an_equilibrium(params):
 
 
 def test_mixer_inverse_is_exact(params):
-    P = params.to_array()
+    P = params.allocator_array()
     np.testing.assert_allclose(mixer_inverse(P) @ mixer_matrix(P), np.eye(4), atol=1e-10)
 
 
@@ -46,7 +46,7 @@ def test_allocate_inverts_feasible_wrench(params):
     P = params.to_array()
     u = np.array([params.mass * GRAVITY, 0.02, -0.01, 0.003])
     om, flags = np.zeros(4), np.zeros(N_SAT_FLAGS)
-    allocate(u, P, om, flags)
+    allocate(u, params.allocator_array(), om, flags)
     back = np.zeros(4)
     rotor_wrench(om, P, back)
     np.testing.assert_allclose(back, u, rtol=1e-9, atol=1e-12)
@@ -56,9 +56,10 @@ def test_allocate_inverts_feasible_wrench(params):
 def test_allocate_priority_roll_pitch_over_yaw():
     p = QuadrotorParams.preset("aero")
     P = p.to_array()
+    A = p.allocator_array()
     om, flags = np.zeros(4), np.zeros(N_SAT_FLAGS)
     u = np.array([p.mass * GRAVITY, 0.5, 0.0, 0.5])  # yaw far beyond the headroom
-    allocate(u, P, om, flags)
+    allocate(u, A, om, flags)
     back = np.zeros(4)
     rotor_wrench(om, P, back)
     assert flags[SAT_TZ_POS] == 1 and flags[SAT_TX_POS] == 0 and flags[SAT_TX_NEG] == 0
@@ -67,7 +68,7 @@ def test_allocate_priority_roll_pitch_over_yaw():
     assert 0 <= back[3] < 0.5
     assert np.all(om <= p.rotor_speed_max + 1e-9) and np.all(om >= p.rotor_speed_min - 1e-9)
     # thrust beyond the maximum is reduced and flagged
-    allocate(np.array([10 * p.max_thrust, 0, 0, 0]), P, om, flags)
+    allocate(np.array([10 * p.max_thrust, 0, 0, 0]), A, om, flags)
     assert flags[SAT_T_HIGH] == 1
     np.testing.assert_allclose(om, p.rotor_speed_max)
 

@@ -16,7 +16,14 @@ import math
 import numpy as np
 
 from swarmgnc.core.jit import njit
-from swarmgnc.vehicles.quadrotor import Q_ARM, Q_CQ, Q_CT, Q_OMEGA_MAX, Q_OMEGA_MIN
+
+# the allocator's parameter array (``QuadrotorParams.allocator_array()`` packs it in this order)
+A_CT = 0  # c_t (N s²)
+A_ARM = 1  # moment arm d = ℓ_arm/√2 (m)
+A_CQ = 2  # c_q (N m s²)
+A_OMEGA_MIN = 3  # rad/s
+A_OMEGA_MAX = 4  # rad/s
+A_SIZE = 5
 
 SAT_T_HIGH = 0
 SAT_T_LOW = 1
@@ -35,25 +42,27 @@ S_Z = np.array([1.0, -1.0, 1.0, -1.0])
 
 
 def mixer_matrix(P) -> np.ndarray:
-    """M with [T, τx, τy, τz] = M [Ω1², Ω2², Ω3², Ω4²]."""
-    ct, d, cq = P[Q_CT], P[Q_ARM], P[Q_CQ]
+    """M with [T, τx, τy, τz] = M [Ω1², Ω2², Ω3², Ω4²]; ``P`` is the allocator array (A_*)."""
+    ct, d, cq = P[A_CT], P[A_ARM], P[A_CQ]
     return np.array([np.full(4, ct), d * ct * S_X, d * ct * S_Y, cq * S_Z])
 
 
 def mixer_inverse(P) -> np.ndarray:
     """The exact inverse of ``mixer_matrix`` (its rows' sign patterns are orthogonal)."""
-    ct, d, cq = P[Q_CT], P[Q_ARM], P[Q_CQ]
+    ct, d, cq = P[A_CT], P[A_ARM], P[A_CQ]
     return 0.25 * np.column_stack([np.full(4, 1.0 / ct), S_X / (d * ct), S_Y / (d * ct), S_Z / cq])
 
 
 @njit
 def allocate(u, P, omega_cmd, flags):
-    """Rotor-speed commands for the wrench ``u``, saturated with priority roll/pitch > thrust > yaw."""
-    ct = P[Q_CT]
-    d = P[Q_ARM]
-    cq = P[Q_CQ]
-    lo = P[Q_OMEGA_MIN] * P[Q_OMEGA_MIN]
-    hi = P[Q_OMEGA_MAX] * P[Q_OMEGA_MAX]
+    """Rotor-speed commands for the wrench ``u``, saturated with priority roll/pitch > thrust > yaw.
+
+    ``P``: the allocator array (``A_*``, from ``QuadrotorParams.allocator_array()``)."""
+    ct = P[A_CT]
+    d = P[A_ARM]
+    cq = P[A_CQ]
+    lo = P[A_OMEGA_MIN] * P[A_OMEGA_MIN]
+    hi = P[A_OMEGA_MAX] * P[A_OMEGA_MAX]
     for i in range(N_SAT_FLAGS):
         flags[i] = 0.0
 

@@ -70,6 +70,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from swarmgnc.control.mixer import (  # noqa: F401 - re-exported: the flags the anti-windup reads
+    N_SAT_FLAGS, SAT_T_HIGH, SAT_T_LOW, SAT_TX_NEG, SAT_TX_POS, SAT_TY_NEG, SAT_TY_POS, SAT_TZ_NEG, SAT_TZ_POS)
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import cross, quat_conj, quat_mul, quat_to_rot, rot_to_quat
@@ -119,16 +121,8 @@ S_TICK = 31  # call counter modulo posvel_divider
 S_INIT = 32  # 0 before the first call, 1 after
 PID_STATE_SIZE = 33
 
-# ---- allocator saturation flags ----
-SAT_T_HIGH = 0
-SAT_T_LOW = 1
-SAT_TX_POS = 2
-SAT_TX_NEG = 3
-SAT_TY_POS = 4
-SAT_TY_NEG = 5
-SAT_TZ_POS = 6
-SAT_TZ_NEG = 7
-SAT_FLAGS_SIZE = 8
+# ---- allocator saturation flags: the allocator's (control/mixer.py) ----
+SAT_FLAGS_SIZE = N_SAT_FLAGS
 
 # ---- outputs ----
 OUT_THRUST = 0  # T (N)

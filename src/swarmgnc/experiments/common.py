@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmgnc.core.serialize import json_safe
+
 
 def tracking_metrics(pos, vel, pos_ref, vel_ref) -> dict:
     """The paper's tracking metrics (MATH_SPEC §10): MSE of the error to the time-synchronised reference.
@@ -37,25 +39,9 @@ def prepare_out_dir(out: str | Path) -> Path:
     return path
 
 
-def _clean(value):
-    """JSON-safe: numpy scalars to Python, NaN/inf to None (JSON has no NaN)."""
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
-
-
 def write_metrics(out_dir: Path, payload: dict) -> Path:
     path = Path(out_dir) / "metrics.json"
-    path.write_text(json.dumps(_clean(payload), indent=2) + "\n")
+    path.write_text(json.dumps(json_safe(payload), indent=2) + "\n")
     return path
 
 

@@ -44,7 +44,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from swarmgnc.core.errors import UserError
-from swarmgnc.experiments.common import _clean  # JSON-safe values (numpy → Python, NaN → null)
+from swarmgnc.core.serialize import json_safe
 from swarmgnc.mission.record import RunRecord, RunSink
 
 NED_FRAME = "ned"
@@ -256,7 +256,7 @@ def _jsonable(value):
         return {str(k): _jsonable(v) for k, v in value.items()}
     elif isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
-    return _clean(value)
+    return json_safe(value)
 
 
 def _stamp(t_ns: int) -> dict:

@@ -15,7 +15,8 @@ import json
 from collections import Counter
 from pathlib import Path
 
-from swarmgnc.experiments.common import _clean, markdown_table
+from swarmgnc.core.serialize import json_safe
+from swarmgnc.experiments.common import markdown_table
 from swarmgnc.mission.record import RunRecord
 
 MAX_EVENTS_LISTED = 50
@@ -49,7 +50,7 @@ figcaption { color: #555; font-size: 0.9em; }
 
 def format_value(value) -> str:
     """A metric value as text: 4 significant digits, yes/no for booleans, – for missing or NaN."""
-    value = _clean(value)  # numpy → Python, NaN/inf → None
+    value = json_safe(value)  # numpy → Python, NaN/inf → None
     if value is None:
         return "–"
     if isinstance(value, bool):

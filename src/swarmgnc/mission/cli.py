@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from swarmgnc.core.errors import UserError
+from swarmgnc.core.serialize import json_safe
 
 
 def add_commands(sub) -> None:
@@ -47,33 +48,14 @@ def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: boo
         record = engine.run(progress=progress)
         payload = mission_metrics.compute(engine, record)
         record.metrics = payload
-        (out_dir / "metrics.json").write_text(json.dumps(_json_safe(payload), indent=2) + "\n")
-        sink.finish(metrics=_json_safe(payload), interrupted=record.interrupted)
+        (out_dir / "metrics.json").write_text(json.dumps(json_safe(payload), indent=2) + "\n")
+        sink.finish(metrics=json_safe(payload), interrupted=record.interrupted)
     finally:
         sink.finish()
     figures = write_figures(record, out_dir)
     files = [out_dir / "metrics.json", write_summary(record, out_dir), write_report(record, out_dir, figures),
              out_dir / "log.mcap", *figures]
     return record, payload, files
-
-
-def _json_safe(value):
-    import math
-
-    import numpy as np
-
-    if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 def run_cli(args) -> int:

@@ -424,11 +424,12 @@ def shipped_scenarios() -> dict[str, Path]:
 
 def resolve(name_or_path: str) -> Path:
     path = Path(name_or_path)
-    if path.suffix in (".yaml", ".yml") or path.exists():
-        if not path.is_file():
-            raise UserError(f"{name_or_path}: no such scenario file")
-        return path
     shipped = shipped_scenarios()
+    # a shipped name wins over a folder of the same name (an output folder, say); a file path is a file
+    if path.is_file():
+        return path
+    if path.suffix in (".yaml", ".yml") or len(path.parts) > 1:
+        raise UserError(f"{name_or_path}: no such scenario file")
     if name_or_path in shipped:
         return shipped[name_or_path]
     raise UserError(f"{name_or_path}: not a file and not a shipped scenario (see `swarmgnc scenarios`)")

@@ -143,7 +143,7 @@ def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src
 
 @njit
 def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
-                 x, P, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force,
+                 x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force,
                  src_kind, mocap_par, mocap_buf, stream, src, src_par,
                  est_prm, est_st, est_hist, est_streams, est_out,
                  ctrl_kind, bs_gains, bs_state, pid_gains, pid_state,
@@ -231,7 +231,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                                 T_min, T_max, sat_flags, False, pid_state, dt_c, wrench)
             if ref_kind == REF_TRAJECTORY:
                 reference_model_step(refm_state, a_cmd, refm_par[0], refm_par[1], dt_c)
-            allocate(wrench, P, omega_cmd, sat_flags)
+            allocate(wrench, A, omega_cmd, sat_flags)
         # --- environment and plant ---
         gust_step(W, gust, math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), dt, stream)
         wind_at(W, gust, x[0:3], wind_now)
@@ -385,6 +385,7 @@ class QuadSim:
         self.config = c = config
         self.params = QuadrotorParams.preset(c.preset, **c.overrides)
         self.P = self.params.to_array()
+        self.A = self.params.allocator_array()
         self.W = c.wind.to_array()
         self.gust = gust_state_new()
         self.dt = 1.0 / c.physics_hz
@@ -497,7 +498,7 @@ class QuadSim:
         self._ensure_log(n)
         self._log_row = quad_advance(
             n, self.step, self.dt, self.ctrl_every, self.log_every,
-            self.x, self.P, self.W, self.gust, self.f_ext, self.omega_cmd, self.wrench, self.sat_flags,
+            self.x, self.P, self.A, self.W, self.gust, self.f_ext, self.omega_cmd, self.wrench, self.sat_flags,
             self.scratch, self.wind_now, self.spec_force,
             self.src_kind, self.mocap_par, self.mocap_buf, self.stream, self.src, self.src_par,
             *self.est_arrays,

@@ -136,6 +136,12 @@ class QuadrotorParams:
         a[Q_CDX:Q_CDZ + 1] = self.body_drag
         return a
 
+    def allocator_array(self) -> np.ndarray:
+        """What the control allocator needs, in its order: [c_t, d, c_q, Ω_min, Ω_max]
+        (``swarmgnc.control.mixer.A_*``)."""
+        return np.array([self.thrust_coeff, self.moment_arm, self.torque_coeff, self.rotor_speed_min,
+                         self.rotor_speed_max])
+
     def as_dict(self) -> dict:
         return asdict(self)
 
