@@ -42,7 +42,8 @@ def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: boo
 
     out_dir.mkdir(parents=True, exist_ok=True)
     engine = MissionEngine(scenario, seed=seed)
-    sink = McapSink(out_dir / "log.mcap")
+    # states at 25 Hz are smooth in Foxglove and cost half of the guidance rate's messages
+    sink = McapSink(out_dir / "log.mcap", rate_hz=min(25.0, scenario.run.log_hz))
     engine.sink = sink
     try:
         record = engine.run(progress=progress)

@@ -360,32 +360,46 @@ class MissionEngine:
         n = len(p)
         if n < 2:
             return
-        tree = cKDTree(p)
-        d, j = tree.query(p, k=2)
-        near = j[:, 1]
-        clear = d[:, 1] - self.radii - self.radii[near]
-        # a tracking pair (drone above its ground robot) is not a separation to keep
-        if self.excluded:
-            for i in range(n):
-                if (i, near[i]) in self.excluded or (near[i], i) in self.excluded:
-                    dd, jj = tree.query(p[i], k=min(n, 3))
-                    others = [(x, y) for x, y in zip(np.atleast_1d(dd), np.atleast_1d(jj))
-                              if y != i and (i, y) not in self.excluded and (y, i) not in self.excluded]
-                    clear[i] = (others[0][0] - self.radii[i] - self.radii[others[0][1]]) if others else np.inf
+        if n <= 64:
+            clear, pairs = self._separation_small(p)
+        else:
+            clear, pairs = self._separation_tree(p)
         self.min_clear_robot = np.minimum(self.min_clear_robot, clear)
         sep_t.append(t)
         sep_min.append(float(np.min(clear)))
-        r_max = 2 * float(self.radii.max())
-        touching = set()
-        for a, b in tree.query_pairs(r_max):
-            if np.linalg.norm(p[a] - p[b]) < self.radii[a] + self.radii[b]:
-                touching.add((a, b))
+        touching = {(a, b) for a, b in pairs if np.linalg.norm(p[a] - p[b]) < self.radii[a] + self.radii[b]}
         for a, b in touching - in_contact:
             self.collisions += 1
             self.bus.publish_event(Event(t, self.ids[a], "collision", {"with": self.ids[b],
                                                                       "distance_m": float(np.linalg.norm(p[a] - p[b]))}))
         in_contact.clear()
         in_contact.update(touching)
+
+    def _separation_small(self, p):
+        """All pairs at once (a few robots: cheaper than building a tree). Returns each robot's clearance to
+        its closest robot (tracking pairs excluded) and the pairs close enough to touch."""
+        d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
+        gap = d - self.radii[:, None] - self.radii[None, :]
+        np.fill_diagonal(gap, np.inf)
+        touch = np.argwhere(np.triu(gap < 0.0, 1))
+        for a, b in self.excluded:
+            gap[a, b] = gap[b, a] = np.inf
+        return gap.min(axis=1), [tuple(x) for x in touch]
+
+    def _separation_tree(self, p):
+        """The same for a large team, through a k-d tree (N log N)."""
+        n = len(p)
+        tree = cKDTree(p)
+        k = min(n, 4)
+        d, j = tree.query(p, k=k)
+        clear = np.full(n, np.inf)
+        for col in range(1, k):  # the closest neighbour that is not a tracking partner
+            other = j[:, col]
+            gap = d[:, col] - self.radii - self.radii[other]
+            ok = np.array([(i, o) not in self.excluded and (o, i) not in self.excluded for i, o in enumerate(other)])
+            clear = np.where(np.isinf(clear) & ok, gap, clear)
+        pairs = list(tree.query_pairs(2 * float(self.radii.max())))
+        return clear, pairs
 
     def _obstacle_clearance(self, p, obstacle_pos):
         if not self.world.obstacle_specs:
