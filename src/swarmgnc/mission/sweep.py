@@ -238,11 +238,13 @@ def _single_threaded():
 
 
 def _one_numba_thread():
-    """For workers started elsewhere (an existing Dask cluster) whose environment the sweep does not set."""
+    """For workers started elsewhere (an existing Dask cluster) whose environment the sweep does not set.
+    Only then: launching numba's thread pool in a worker that does not need it delays its shutdown."""
     try:
         import numba
 
-        numba.set_num_threads(1)
+        if numba.config.NUMBA_NUM_THREADS > 1:
+            numba.set_num_threads(1)
     except (ImportError, ValueError, RuntimeError):
         pass
 
@@ -440,7 +442,7 @@ def _run_dask(plan: SweepPlan, jobs: int, scheduler: str | None, collect) -> Non
             raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     else:
         cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None,
+                               dashboard_address="127.0.0.1:0",  # any free port: sweeps may run side by side
                                env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
                                     "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})
         client = Client(cluster)
