@@ -46,7 +46,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.rotations import cross, quat_to_rot, rot_to_euler_zyx, rot_to_quat
+from swarmgnc.core.rotations import quat_normalize, quat_to_rot, rot_to_euler_zyx, rot_to_quat
 from swarmgnc.guidance.paths import PT_CLOSED, PT_G0, PT_G1, path_closest_gamma, path_jet
 
 GRAVITY = 9.80665
@@ -230,7 +230,148 @@ def path_settings(v_ref: float = 1.0, ramp_time: float = 0.0, t0: float = 0.0, y
 
 
 # ================================================================================================
+# 3-vectors as tuples
+#
+# The kernels carry 3-vectors as tuples of floats: numba keeps them in registers, whereas every
+# np.empty(3), slice copy or array expression (a * b + c makes temporaries) is a heap allocation, and
+# np.dot / @ on tiny arrays are BLAS calls; the law in vector form made dozens of each per call.
+# The helpers keep numpy's operation order (e.g. a division stays a division), so the results equal
+# the plain vector form to rounding.
+
+
+@njit
+def _v3(a):
+    """(a[0], a[1], a[2]) of a 1-D array or view."""
+    return (a[0], a[1], a[2])
+
+
+@njit
+def _row3(M, i):
+    return (M[i, 0], M[i, 1], M[i, 2])
+
+
+@njit
+def _col3(M, j):
+    return (M[0, j], M[1, j], M[2, j])
+
+
+@njit
+def _put3(out, k, a):
+    """out[k:k+3] = a."""
+    out[k] = a[0]
+    out[k + 1] = a[1]
+    out[k + 2] = a[2]
+
+
+@njit
+def _add3(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@njit
+def _sub3(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@njit
+def _scale3(s, a):
+    """s a."""
+    return (s * a[0], s * a[1], s * a[2])
+
+
+@njit
+def _div3(a, s):
+    """a / s."""
+    return (a[0] / s, a[1] / s, a[2] / s)
+
+
+@njit
+def _dot3(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit
+def _cross3(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit
+def _matvec3(M, a):
+    """M a for a (3, 3) array M."""
+    return (M[0, 0] * a[0] + M[0, 1] * a[1] + M[0, 2] * a[2],
+            M[1, 0] * a[0] + M[1, 1] * a[1] + M[1, 2] * a[2],
+            M[2, 0] * a[0] + M[2, 1] * a[1] + M[2, 2] * a[2])
+
+
+@njit
+def _matTvec3(M, a):
+    """Mᵀ a for a (3, 3) array M."""
+    return (M[0, 0] * a[0] + M[1, 0] * a[1] + M[2, 0] * a[2],
+            M[0, 1] * a[0] + M[1, 1] * a[1] + M[2, 1] * a[2],
+            M[0, 2] * a[0] + M[1, 2] * a[1] + M[2, 2] * a[2])
+
+
+@njit
+def _cols_times3(c0, c1, c2, w):
+    """[c0 c1 c2] w: the matrix with columns c0, c1, c2 times w."""
+    return (c0[0] * w[0] + c1[0] * w[1] + c2[0] * w[2],
+            c0[1] * w[0] + c1[1] * w[1] + c2[1] * w[2],
+            c0[2] * w[0] + c1[2] * w[1] + c2[2] * w[2])
+
+
+@njit
+def _vex_antisym_gram(a0, a1, a2, b0, b1, b2):
+    """vex of the antisymmetric part of AᵀB, A = [a0 a1 a2] and B = [b0 b1 b2] by columns."""
+    return (0.5 * (_dot3(a2, b1) - _dot3(a1, b2)),
+            0.5 * (_dot3(a0, b2) - _dot3(a2, b0)),
+            0.5 * (_dot3(a1, b0) - _dot3(a0, b1)))
+
+
+@njit
+def _su3(x):
+    """S(u3) x = u3 × x."""
+    return (-x[1], x[0], 0.0)
+
+
+@njit
+def _su3_sq(x):
+    """S(u3)² x = −Π⊥ x."""
+    return (-x[0], -x[1], 0.0)
+
+
+# ================================================================================================
 # §3.4 jets
+
+
+@njit
+def _sigma_jet3(x0, x1, x2, x3, p_max, ell):
+    """σ, σ̇, σ̈, σ⃛ (tuples) of ``sigma_jet`` from e1 and its derivatives x0..x3 (tuples)."""
+    a0 = _div3(x0, ell)
+    a1 = _div3(x1, ell)
+    a2 = _div3(x2, ell)
+    a3 = _div3(x3, ell)
+    s = 1.0 / np.sqrt(1.0 + _dot3(a0, a0))
+    u = _dot3(a0, a1)
+    ud = _dot3(a1, a1) + _dot3(a0, a2)
+    udd = 3.0 * _dot3(a1, a2) + _dot3(a0, a3)
+    s3 = s * s * s
+    s5 = s3 * s * s
+    s7 = s5 * s * s
+    sd = -s3 * u
+    sdd = 3.0 * s5 * u * u - s3 * ud
+    sddd = -15.0 * s7 * u * u * u + 9.0 * s5 * u * ud - s3 * udd
+    c0 = p_max * s
+    sig0 = (c0 * a0[0], c0 * a0[1], c0 * a0[2])
+    sig1 = (p_max * (sd * a0[0] + s * a1[0]),
+            p_max * (sd * a0[1] + s * a1[1]),
+            p_max * (sd * a0[2] + s * a1[2]))
+    sig2 = (p_max * (sdd * a0[0] + 2.0 * sd * a1[0] + s * a2[0]),
+            p_max * (sdd * a0[1] + 2.0 * sd * a1[1] + s * a2[1]),
+            p_max * (sdd * a0[2] + 2.0 * sd * a1[2] + s * a2[2]))
+    sig3 = (p_max * (sddd * a0[0] + 3.0 * sdd * a1[0] + 3.0 * sd * a2[0] + s * a3[0]),
+            p_max * (sddd * a0[1] + 3.0 * sdd * a1[1] + 3.0 * sd * a2[1] + s * a3[1]),
+            p_max * (sddd * a0[2] + 3.0 * sdd * a1[2] + 3.0 * sd * a2[2] + s * a3[2]))
+    return sig0, sig1, sig2, sig3
 
 
 @njit
@@ -240,89 +381,73 @@ def sigma_jet(x0, x1, x2, x3, p_max, ell, out):
     ``x0..x3`` are e1 and its time derivatives (3,); ``out`` (4, 3) gets σ, σ̇, σ̈, σ⃛. Derivatives of
     unknown higher orders may be passed as zeros: row r depends only on x0..xr.
     """
-    a0 = x0 / ell
-    a1 = x1 / ell
-    a2 = x2 / ell
-    a3 = x3 / ell
-    s = 1.0 / np.sqrt(1.0 + np.dot(a0, a0))
-    u = np.dot(a0, a1)
-    ud = np.dot(a1, a1) + np.dot(a0, a2)
-    udd = 3.0 * np.dot(a1, a2) + np.dot(a0, a3)
-    s3 = s * s * s
-    s5 = s3 * s * s
-    s7 = s5 * s * s
-    sd = -s3 * u
-    sdd = 3.0 * s5 * u * u - s3 * ud
-    sddd = -15.0 * s7 * u * u * u + 9.0 * s5 * u * ud - s3 * udd
-    for i in range(3):
-        out[0, i] = p_max * s * a0[i]
-        out[1, i] = p_max * (sd * a0[i] + s * a1[i])
-        out[2, i] = p_max * (sdd * a0[i] + 2.0 * sd * a1[i] + s * a2[i])
-        out[3, i] = p_max * (sddd * a0[i] + 3.0 * sdd * a1[i] + 3.0 * sd * a2[i] + s * a3[i])
+    jet = _sigma_jet3(_v3(x0), _v3(x1), _v3(x2), _v3(x3), p_max, ell)
+    for r in range(4):
+        for i in range(3):
+            out[r, i] = jet[r][i]
+
+
+@njit
+def _normalize_jet3(t0, t1, t2):
+    """(n, u0, u1, u2) of ``normalize_jet`` for tuples."""
+    n = np.sqrt(_dot3(t0, t0))
+    u0 = _div3(t0, n)
+    c1 = _dot3(u0, t1)
+    u1 = _div3(_sub3(t1, _scale3(c1, u0)), n)
+    # u2 = (t2 − (u1ᵀt1 + u0ᵀt2) u0 − 2 (u0ᵀt1) u1) / n
+    c2 = _dot3(u1, t1) + _dot3(u0, t2)
+    c3 = 2.0 * c1
+    u2 = ((t2[0] - c2 * u0[0] - c3 * u1[0]) / n,
+          (t2[1] - c2 * u0[1] - c3 * u1[1]) / n,
+          (t2[2] - c2 * u0[2] - c3 * u1[2]) / n)
+    return n, u0, u1, u2
 
 
 @njit
 def normalize_jet(t0, t1, t2, out):
     """u = t/‖t‖ and its first two time derivatives into ``out`` (3, 3); returns n = ‖t‖ (> 0)."""
-    n = np.sqrt(np.dot(t0, t0))
-    u0 = t0 / n
-    u1 = (t1 - u0 * np.dot(u0, t1)) / n
-    u2 = (t2 - (np.dot(u1, t1) + np.dot(u0, t2)) * u0 - 2.0 * np.dot(u0, t1) * u1) / n
-    out[0] = u0
-    out[1] = u1
-    out[2] = u2
+    n, u0, u1, u2 = _normalize_jet3(_v3(t0), _v3(t1), _v3(t2))
+    _put3(out[0], 0, u0)
+    _put3(out[1], 0, u1)
+    _put3(out[2], 0, u2)
     return n
+
+
+@njit
+def _desired_frame3(r3d, r3d1, r3d2, psi, psi1, psi2):
+    """Columns r1d, r2d of R_d and their first two derivatives (tuples): (r1, r1', r1'', r2, r2', r2'')."""
+    cp = np.cos(psi)
+    sp = np.sin(psi)
+    h = (cp, sp, 0.0)
+    hp = (-sp, cp, 0.0)
+    h1 = _scale3(psi1, hp)
+    h2 = _sub3(_scale3(psi2, hp), _scale3(psi1 * psi1, h))
+    # r2d = normalize(r3d × h) and its jet
+    c0 = _cross3(r3d, h)
+    c1 = _add3(_cross3(r3d1, h), _cross3(r3d, h1))
+    c2 = _add3(_add3(_cross3(r3d2, h), _scale3(2.0, _cross3(r3d1, h1))), _cross3(r3d, h2))
+    _, r2_0, r2_1, r2_2 = _normalize_jet3(c0, c1, c2)
+    # r1d = r2d × r3d and its jet
+    r1_0 = _cross3(r2_0, r3d)
+    r1_1 = _add3(_cross3(r2_1, r3d), _cross3(r2_0, r3d1))
+    r1_2 = _add3(_add3(_cross3(r2_2, r3d), _scale3(2.0, _cross3(r2_1, r3d1))), _cross3(r2_0, r3d2))
+    return r1_0, r1_1, r1_2, r2_0, r2_1, r2_2
 
 
 @njit
 def desired_frame_jet(r3d, r3d1, r3d2, psi, psi1, psi2, Rd, Rd1, Rd2):
     """R_d = [r1d r2d r3d] from the thrust axis and the yaw, with Ṙ_d and R̈_d (§3.4), into (3, 3)s."""
-    cp = np.cos(psi)
-    sp = np.sin(psi)
-    h = np.array([cp, sp, 0.0])
-    hp = np.array([-sp, cp, 0.0])
-    h1 = psi1 * hp
-    h2 = psi2 * hp - psi1 * psi1 * h
-    c0 = cross(r3d, h)
-    c1 = cross(r3d1, h) + cross(r3d, h1)
-    c2 = cross(r3d2, h) + 2.0 * cross(r3d1, h1) + cross(r3d, h2)
-    r2 = np.empty((3, 3))
-    normalize_jet(c0, c1, c2, r2)
-    r1_0 = cross(r2[0], r3d)
-    r1_1 = cross(r2[1], r3d) + cross(r2[0], r3d1)
-    r1_2 = cross(r2[2], r3d) + 2.0 * cross(r2[1], r3d1) + cross(r2[0], r3d2)
+    r1_0, r1_1, r1_2, r2_0, r2_1, r2_2 = _desired_frame3(_v3(r3d), _v3(r3d1), _v3(r3d2), psi, psi1, psi2)
     for i in range(3):
         Rd[i, 0] = r1_0[i]
-        Rd[i, 1] = r2[0, i]
+        Rd[i, 1] = r2_0[i]
         Rd[i, 2] = r3d[i]
         Rd1[i, 0] = r1_1[i]
-        Rd1[i, 1] = r2[1, i]
+        Rd1[i, 1] = r2_1[i]
         Rd1[i, 2] = r3d1[i]
         Rd2[i, 0] = r1_2[i]
-        Rd2[i, 1] = r2[2, i]
+        Rd2[i, 1] = r2_2[i]
         Rd2[i, 2] = r3d2[i]
-
-
-@njit
-def _vex_antisym(M):
-    """vex of the antisymmetric part of M (= vex(skew(M)))."""
-    out = np.empty(3)
-    out[0] = 0.5 * (M[2, 1] - M[1, 2])
-    out[1] = 0.5 * (M[0, 2] - M[2, 0])
-    out[2] = 0.5 * (M[1, 0] - M[0, 1])
-    return out
-
-
-@njit
-def _su3(x):
-    """S(u3) x = u3 × x."""
-    return np.array([-x[1], x[0], 0.0])
-
-
-@njit
-def _su3_sq(x):
-    """S(u3)² x = −Π⊥ x."""
-    return np.array([-x[0], -x[1], 0.0])
 
 
 # ================================================================================================
@@ -335,16 +460,21 @@ def _d_max(gains, mass):
 
 
 @njit
+def _disturbance_rate3(dhat, e2, k_d, d_max):
+    """``disturbance_rate`` for tuples; returns d̂̇."""
+    r = _scale3(k_d, e2)
+    nd2 = _dot3(dhat, dhat)
+    if nd2 >= d_max * d_max and nd2 > 0.0:
+        radial = _dot3(dhat, r)
+        if radial > 0.0:
+            r = (r[0] - dhat[0] * radial / nd2, r[1] - dhat[1] * radial / nd2, r[2] - dhat[2] * radial / nd2)
+    return r
+
+
+@njit
 def disturbance_rate(dhat, e2, k_d, d_max, out):
     """d̂̇ = Proj(k_d e2, d̂) into ``out`` (3,): the radial part is removed on the ball ‖d̂‖ = d_max."""
-    for i in range(3):
-        out[i] = k_d * e2[i]
-    nd2 = np.dot(dhat, dhat)
-    if nd2 >= d_max * d_max and nd2 > 0.0:
-        radial = np.dot(dhat, out)
-        if radial > 0.0:
-            for i in range(3):
-                out[i] -= dhat[i] * radial / nd2
+    _put3(out, 0, _disturbance_rate3(_v3(dhat), _v3(e2), k_d, d_max))
 
 
 @njit
@@ -352,7 +482,7 @@ def disturbance_update(dhat, dhat_dot, d_max, dt):
     """Euler step d̂ += d̂̇ dt in place, then clip ‖d̂‖ ≤ d_max (rounding guard of the projection)."""
     for i in range(3):
         dhat[i] += dhat_dot[i] * dt
-    nd = np.sqrt(np.dot(dhat, dhat))
+    nd = np.sqrt(dhat[0] * dhat[0] + dhat[1] * dhat[1] + dhat[2] * dhat[2])
     if nd > d_max:
         for i in range(3):
             dhat[i] *= d_max / nd
@@ -363,17 +493,22 @@ def disturbance_update(dhat, dhat_dot, d_max, dt):
 
 
 @njit
-def lyapunov_value(e1, e2, r3, r3d, e4, p_max, ell):
-    """V of §3.7 (without the ‖d̃‖² term): P_max ℓσ(√(1+‖e1/ℓσ‖²) − 1) + ½‖e2‖² + (1 − r3ᵀr3d) + ½‖e4‖²."""
-    a = e1 / ell
-    e3 = r3 - r3d  # 1 − r3ᵀr3d = ½‖e3‖² for unit vectors, without the cancellation near zero
-    return (p_max * ell * (np.sqrt(1.0 + np.dot(a, a)) - 1.0) + 0.5 * np.dot(e2, e2)
-            + 0.5 * np.dot(e3, e3) + 0.5 * np.dot(e4, e4))
+def _lyapunov3(e1, e2, r3, r3d, e4, p_max, ell):
+    a = _div3(e1, ell)
+    e3 = _sub3(r3, r3d)  # 1 − r3ᵀr3d = ½‖e3‖² for unit vectors, without the cancellation near zero
+    return (p_max * ell * (np.sqrt(1.0 + _dot3(a, a)) - 1.0) + 0.5 * _dot3(e2, e2)
+            + 0.5 * _dot3(e3, e3) + 0.5 * _dot3(e4, e4))
 
 
 @njit
-def bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
-    """One backstepping evaluation, MATH_SPEC §3.3 steps 1–21 in order (see the module doc)."""
+def lyapunov_value(e1, e2, r3, r3d, e4, p_max, ell):
+    """V of §3.7 (without the ‖d̃‖² term): P_max ℓσ(√(1+‖e1/ℓσ‖²) − 1) + ½‖e2‖² + (1 − r3ᵀr3d) + ½‖e4‖²."""
+    return _lyapunov3(_v3(e1), _v3(e2), _v3(r3), _v3(r3d), _v3(e4), p_max, ell)
+
+
+@njit
+def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
+    """``bs_control`` with p, v, ω, the yaw jet and d̂ as tuples (R (3, 3), ref (5, 3) arrays)."""
     k1 = gains[G_K1]
     k2 = gains[G_K2]
     p_max = gains[G_PMAX]
@@ -384,110 +519,127 @@ def bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     l2 = gains[G_L2]
     k_d = gains[G_KD]
     m = mass
-    u3 = np.array([0.0, 0.0, 1.0])
-    g_u3 = GRAVITY * u3
-    zero = np.zeros(3)
-    sj = np.empty((4, 3))
+    kk2 = k1 * k1 * k2
+    u3 = (0.0, 0.0, 1.0)
+    g_u3 = (0.0, 0.0, GRAVITY)
+    zero = (0.0, 0.0, 0.0)
+    dhat_m = _div3(dhat, m)
+    ref2 = _row3(ref, 2)
+    ref3 = _row3(ref, 3)
     flags = 0
 
     # 1. position and velocity errors
-    e1 = p - ref[0]
-    e1d = v - ref[1]
+    e1 = _sub3(p, _row3(ref, 0))
+    e1d = _sub3(v, _row3(ref, 1))
     # 2. σ, σ̇
-    sigma_jet(e1, e1d, zero, zero, p_max, ell, sj)
-    sig = sj[0].copy()
-    sigd = sj[1].copy()
-    # 3.
-    e2 = sig + e1d / k1
+    sig, sigd, _, _ = _sigma_jet3(e1, e1d, zero, zero, p_max, ell)
+    # 3. e2 = σ + ė1/k1
+    e2 = _add3(sig, _div3(e1d, k1))
     # estimator rates (certainty equivalence): d̂̇ = Proj(k_d e2), d̂̈ = k_d ė2 (after step 7)
-    dhat_dot = np.empty(3)
-    disturbance_rate(dhat, e2, k_d, _d_max(gains, m), dhat_dot)
-    # 4. desired thrust vector (m/s²) and its guard
-    td = k1 * k1 * k2 * e2 + k1 * sigd + g_u3 + dhat / m - ref[2]
-    n_raw = np.sqrt(np.dot(td, td))
+    dhat_dot = _disturbance_rate3(dhat, e2, k_d, _d_max(gains, m))
+    dhat_dot_m = _div3(dhat_dot, m)
+    # 4. desired thrust vector t_d = k1²k2 e2 + k1 σ̇ + g u3 + d̂/m − p̈_d (m/s²) and its guard
+    td = (kk2 * e2[0] + k1 * sigd[0] + g_u3[0] + dhat_m[0] - ref2[0],
+          kk2 * e2[1] + k1 * sigd[1] + g_u3[1] + dhat_m[1] - ref2[1],
+          kk2 * e2[2] + k1 * sigd[2] + g_u3[2] + dhat_m[2] - ref2[2])
+    n_raw = np.sqrt(_dot3(td, td))
     n_min = gains[G_NMIN]
     if n_raw < n_min:
         flags |= FLAG_NMIN
     n = max(n_raw, n_min)
     T_d = m * n
     if n_raw > 1e-9:
-        r3d = td / n_raw
+        r3d = _div3(td, n_raw)
         n_dir = n_raw  # the direction's derivatives scale with the raw norm
     else:
-        r3d = u3.copy()
+        r3d = u3
         n_dir = n_min
     # 5. thrust on the actual axis
-    r3 = R[:, 2].copy()
-    T = T_d * np.dot(r3, r3d)
-    # 6. model-predicted error acceleration
-    e1dd = -T * r3 / m + g_u3 + dhat / m - ref[2]
-    # 7.
-    sigma_jet(e1, e1d, e1dd, zero, p_max, ell, sj)
-    sigdd = sj[2].copy()
-    e2d = sigd + e1dd / k1
-    dhat_ddot = k_d * e2d
-    # 8.
-    td1 = k1 * k1 * k2 * e2d + k1 * sigdd + dhat_dot / m - ref[3]
-    T_d_dot = m * np.dot(r3d, td1) if (flags & FLAG_NMIN) == 0 else 0.0
-    r3d1 = (td1 - r3d * np.dot(r3d, td1)) / n_dir
+    r3 = _col3(R, 2)
+    r3_r3d = _dot3(r3, r3d)
+    T = T_d * r3_r3d
+    # 6. model-predicted error acceleration ë1 = −T r3/m + g u3 + d̂/m − p̈_d
+    e1dd = (-T * r3[0] / m + g_u3[0] + dhat_m[0] - ref2[0],
+            -T * r3[1] / m + g_u3[1] + dhat_m[1] - ref2[1],
+            -T * r3[2] / m + g_u3[2] + dhat_m[2] - ref2[2])
+    # 7. σ̈, ė2 = σ̇ + ë1/k1
+    _, _, sigdd, _ = _sigma_jet3(e1, e1d, e1dd, zero, p_max, ell)
+    e2d = _add3(sigd, _div3(e1dd, k1))
+    dhat_ddot = _scale3(k_d, e2d)
+    # 8. ṫ_d = k1²k2 ė2 + k1 σ̈ + d̂̇/m − p⃛_d, Ṫ_d, ṙ3d
+    td1 = (kk2 * e2d[0] + k1 * sigdd[0] + dhat_dot_m[0] - ref3[0],
+           kk2 * e2d[1] + k1 * sigdd[1] + dhat_dot_m[1] - ref3[1],
+           kk2 * e2d[2] + k1 * sigdd[2] + dhat_dot_m[2] - ref3[2])
+    r3d_td1 = _dot3(r3d, td1)
+    T_d_dot = m * r3d_td1 if (flags & FLAG_NMIN) == 0 else 0.0
+    r3d1 = _div3(_sub3(td1, _scale3(r3d_td1, r3d)), n_dir)
     # 9. ṙ3 = R S(ω) u3 = R (ω × u3)
-    r3_dot = R @ np.array([omega[1], -omega[0], 0.0])
-    T_dot = T_d_dot * np.dot(r3, r3d) + T_d * (np.dot(r3_dot, r3d) + np.dot(r3, r3d1))
-    # 10.
-    e1ddd = -(T_dot * r3 + T * r3_dot) / m + dhat_dot / m - ref[3]
-    # 11.
-    sigma_jet(e1, e1d, e1dd, e1ddd, p_max, ell, sj)
-    sigddd = sj[3].copy()
-    e2dd = sigdd + e1ddd / k1
-    # 12.
-    td2 = k1 * k1 * k2 * e2dd + k1 * sigddd + dhat_ddot / m - ref[4]
-    nj = np.empty((3, 3))
+    r3_dot = _matvec3(R, (omega[1], -omega[0], 0.0))
+    T_dot = T_d_dot * r3_r3d + T_d * (_dot3(r3_dot, r3d) + _dot3(r3, r3d1))
+    # 10. e⃛1 = −(Ṫ r3 + T ṙ3)/m + d̂̇/m − p⃛_d
+    e1ddd = (-(T_dot * r3[0] + T * r3_dot[0]) / m + dhat_dot_m[0] - ref3[0],
+             -(T_dot * r3[1] + T * r3_dot[1]) / m + dhat_dot_m[1] - ref3[1],
+             -(T_dot * r3[2] + T * r3_dot[2]) / m + dhat_dot_m[2] - ref3[2])
+    # 11. σ⃛, ë2 = σ̈ + e⃛1/k1
+    _, _, _, sigddd = _sigma_jet3(e1, e1d, e1dd, e1ddd, p_max, ell)
+    e2dd = _add3(sigdd, _div3(e1ddd, k1))
+    # 12. ẗ_d = k1²k2 ë2 + k1 σ⃛ + d̂̈/m − p⁗_d, r̈3d
+    td2 = (kk2 * e2dd[0] + k1 * sigddd[0] + dhat_ddot[0] / m - ref[4, 0],
+           kk2 * e2dd[1] + k1 * sigddd[1] + dhat_ddot[1] / m - ref[4, 1],
+           kk2 * e2dd[2] + k1 * sigddd[2] + dhat_ddot[2] / m - ref[4, 2])
     if n_raw > 1e-9:
-        normalize_jet(td, td1, td2, nj)
-        r3d2 = nj[2].copy()
+        _, _, _, r3d2 = _normalize_jet3(td, td1, td2)
     else:
-        r3d2 = (td2 - r3d * np.dot(r3d, td2)) / n_dir
-    # 13. desired frame and its derivatives
-    Rd = np.empty((3, 3))
-    Rd1 = np.empty((3, 3))
-    Rd2 = np.empty((3, 3))
-    desired_frame_jet(r3d, r3d1, r3d2, yaw[0], yaw[1], yaw[2], Rd, Rd1, Rd2)
-    # 14.
-    omega_d = _vex_antisym(Rd.T @ Rd1)
-    omega_d_dot = _vex_antisym(Rd.T @ Rd2)
-    # 15. body-frame quantities
-    Rt = R.T
-    b = Rt @ r3d
-    b_dot = -cross(omega, b) + Rt @ r3d1
-    RtRd = Rt @ Rd
-    w_d = RtRd @ omega_d
-    w_d_dot = -cross(omega, w_d) + RtRd @ omega_d_dot
-    # 16.
-    Rte2 = Rt @ e2
-    e4 = _su3(omega - w_d) - k3 * _su3_sq(b) - (T_d / (m * k1)) * _su3_sq(Rte2)
-    # 17. d/dt (T_d Rᵀ e2)
-    Dz = T_d_dot * Rte2 - T_d * cross(omega, Rte2) + T_d * (Rt @ e2d)
-    # 18.
-    Z = -k4 * e4 - b + k3 * _su3_sq(b_dot) + _su3_sq(Dz) / (m * k1)
-    # 19. yaw: z_ψ = r2dᵀ r1 ≈ sin(ψ − ψ_d)
-    r1 = R[:, 0].copy()
-    r2d = Rd[:, 1].copy()
-    r2d1 = Rd1[:, 1].copy()
-    z_psi = np.dot(r2d, r1)
-    z_psi_dot = np.dot(r2d1, r1) + np.dot(r2d, R @ np.array([0.0, omega[2], -omega[1]]))
+        r3d2 = _div3(_sub3(td2, _scale3(_dot3(r3d, td2), r3d)), n_dir)
+    # 13. desired frame R_d = [r1d r2d r3d] and its derivatives, by columns
+    r1d, r1d1, r1d2, r2d, r2d1, r2d2 = _desired_frame3(r3d, r3d1, r3d2, yaw[0], yaw[1], yaw[2])
+    # 14. ω_d = vex(R_dᵀ Ṙ_d), ω̇_d = vex(R_dᵀ R̈_d) (antisymmetric parts)
+    omega_d = _vex_antisym_gram(r1d, r2d, r3d, r1d1, r2d1, r3d1)
+    omega_d_dot = _vex_antisym_gram(r1d, r2d, r3d, r1d2, r2d2, r3d2)
+    # 15. body-frame quantities: b = Rᵀr3d, ḃ = −ω × b + Rᵀṙ3d, w_d = RᵀR_d ω_d, ẇ_d = −ω × w_d + RᵀR_d ω̇_d
+    b = _matTvec3(R, r3d)
+    b_dot = _add3(_scale3(-1.0, _cross3(omega, b)), _matTvec3(R, r3d1))
+    w_d = _matTvec3(R, _cols_times3(r1d, r2d, r3d, omega_d))
+    w_d_dot = _add3(_scale3(-1.0, _cross3(omega, w_d)), _matTvec3(R, _cols_times3(r1d, r2d, r3d, omega_d_dot)))
+    # 16. e4 = S(u3)(ω − w_d) − k3 S(u3)² b − T_d/(m k1) S(u3)² Rᵀe2
+    Rte2 = _matTvec3(R, e2)
+    c_e2 = T_d / (m * k1)
+    s_w = _su3(_sub3(omega, w_d))
+    s_b = _su3_sq(b)
+    s_e2 = _su3_sq(Rte2)
+    e4 = (s_w[0] - k3 * s_b[0] - c_e2 * s_e2[0],
+          s_w[1] - k3 * s_b[1] - c_e2 * s_e2[1],
+          s_w[2] - k3 * s_b[2] - c_e2 * s_e2[2])
+    # 17. D_z = d/dt (T_d Rᵀ e2) = Ṫ_d Rᵀe2 − T_d ω × Rᵀe2 + T_d Rᵀė2
+    w_e2 = _cross3(omega, Rte2)
+    Rte2d = _matTvec3(R, e2d)
+    Dz = (T_d_dot * Rte2[0] - T_d * w_e2[0] + T_d * Rte2d[0],
+          T_d_dot * Rte2[1] - T_d * w_e2[1] + T_d * Rte2d[1],
+          T_d_dot * Rte2[2] - T_d * w_e2[2] + T_d * Rte2d[2])
+    # 18. Z = −k4 e4 − b + k3 S(u3)² ḃ + S(u3)² D_z / (m k1)   (only Z_x, Z_y are used)
+    s_bd = _su3_sq(b_dot)
+    s_dz = _su3_sq(Dz)
+    mk1 = m * k1
+    Z0 = -k4 * e4[0] - b[0] + k3 * s_bd[0] + s_dz[0] / mk1
+    Z1 = -k4 * e4[1] - b[1] + k3 * s_bd[1] + s_dz[1] / mk1
+    # 19. yaw: z_ψ = r2dᵀ r1 ≈ sin(ψ − ψ_d), ṙ1 = R (ω × u1)
+    r1 = _col3(R, 0)
+    z_psi = _dot3(r2d, r1)
+    z_psi_dot = _dot3(r2d1, r1) + _dot3(r2d, _matvec3(R, (0.0, omega[2], -omega[1])))
     omega3d = w_d[2]
     omega3d_dot = w_d_dot[2]
     z2 = omega[2] - omega3d + l1 * z_psi
     omega3c_dot = -l2 * z2 + omega3d_dot - l1 * z_psi_dot
     # 20. ω̇_c = Π⊥(S(u3)ᵀ Z + ẇ_d) + u3 ω̇3c, with S(u3)ᵀ Z = [Z_y, −Z_x, 0]
-    omega_dot_c = np.array([Z[1] + w_d_dot[0], -Z[0] + w_d_dot[1], omega3c_dot])
+    omega_dot_c = (Z1 + w_d_dot[0], -Z0 + w_d_dot[1], omega3c_dot)
     # 21. τ = J ω̇_c + ω × Jω   (τ̂_gyro = 0)
-    Jw = J_diag * omega
-    tau = J_diag * omega_dot_c + cross(omega, Jw)
+    Jw = (J_diag[0] * omega[0], J_diag[1] * omega[1], J_diag[2] * omega[2])
+    tau = _add3((J_diag[0] * omega_dot_c[0], J_diag[1] * omega_dot_c[1], J_diag[2] * omega_dot_c[2]),
+                _cross3(omega, Jw))
 
     # guards on the thrust (§3.8); they act after the law, so the jets above stay exact
     T_out = T
-    if np.dot(r3, r3d) <= 0.0:
+    if r3_r3d <= 0.0:
         T_out = gains[G_TMIN]
         flags |= FLAG_TILT
     elif T < gains[G_TMIN] or T > gains[G_TMAX]:
@@ -495,32 +647,37 @@ def bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
         flags |= FLAG_TCLIP
 
     out[O_T] = T_out
-    for i in range(3):
-        out[O_TAU + i] = tau[i]
-        out[O_E1 + i] = e1[i]
-        out[O_E2 + i] = e2[i]
-        out[O_SIG + i] = sig[i]
-        out[O_SIGDOT + i] = sigd[i]
-        out[O_DHATDOT + i] = dhat_dot[i]
-        out[O_TVEC + i] = td[i]
-        out[O_TVEC_DOT + i] = td1[i]
-        out[O_TVEC_DDOT + i] = td2[i]
-        out[O_R3D + i] = r3d[i]
-        out[O_OMEGA_D + i] = omega_d[i]
-        out[O_OMEGA_D_DOT + i] = omega_d_dot[i]
-        out[O_OMEGA_DOT_C + i] = omega_dot_c[i]
-        out[O_E4 + i] = e4[i]
-        out[O_PSI_D + i] = yaw[i]
-    out[O_V] = lyapunov_value(e1, e2, r3, r3d, e4, p_max, ell)
+    _put3(out, O_TAU, tau)
+    _put3(out, O_E1, e1)
+    _put3(out, O_E2, e2)
+    _put3(out, O_SIG, sig)
+    _put3(out, O_SIGDOT, sigd)
+    _put3(out, O_DHATDOT, dhat_dot)
+    _put3(out, O_TVEC, td)
+    _put3(out, O_TVEC_DOT, td1)
+    _put3(out, O_TVEC_DDOT, td2)
+    _put3(out, O_R3D, r3d)
+    _put3(out, O_OMEGA_D, omega_d)
+    _put3(out, O_OMEGA_D_DOT, omega_d_dot)
+    _put3(out, O_OMEGA_DOT_C, omega_dot_c)
+    _put3(out, O_E4, e4)
+    _put3(out, O_PSI_D, yaw)
+    out[O_V] = _lyapunov3(e1, e2, r3, r3d, e4, p_max, ell)
     # §3.7: V̇ = −k1 [σ; e2]ᵀ [[1, −½], [−½, k2]] [σ; e2] − k3 ‖Π⊥ Rᵀ r3d‖² − k4 ‖e4‖²
-    out[O_VDOT] = (-k1 * (np.dot(sig, sig) - np.dot(sig, e2) + k2 * np.dot(e2, e2))
-                   - k3 * (b[0] * b[0] + b[1] * b[1]) - k4 * np.dot(e4, e4))
+    out[O_VDOT] = (-k1 * (_dot3(sig, sig) - _dot3(sig, e2) + k2 * _dot3(e2, e2))
+                   - k3 * (b[0] * b[0] + b[1] * b[1]) - k4 * _dot3(e4, e4))
     out[O_TD] = T_d
     out[O_TDOT] = T_dot
     out[O_TD_DOT] = T_d_dot
     out[O_Z_PSI] = z_psi
     out[O_Z2] = z2
     out[O_FLAGS] = flags
+
+
+@njit
+def bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
+    """One backstepping evaluation, MATH_SPEC §3.3 steps 1–21 in order (see the module doc)."""
+    _bs_law(_v3(p), _v3(v), R, _v3(omega), ref, _v3(yaw), _v3(dhat), gains, mass, J_diag, out)
 
 
 # ================================================================================================
@@ -559,12 +716,8 @@ def faa_di_bruno(pj, g1, g2, g3, g4, out):
 
 
 @njit
-def path_reference(table, chain, t, settings, gains, p, v, ref):
-    """Timing law of §3.6 at the current chain state (γ, γ̇, γ̈, γ⃛) and vehicle p, v (NED, SI).
-
-    Fills ``ref`` (5, 3) with the time jet of p_d(γ(t)) (Faà di Bruno, γ⁗ algebraic in u_γ) and returns
-    u_γ (the commanded γ̈ fed to the chain). On an open path the desired γ̇ drops to 0 past the end.
-    """
+def _path_reference(table, chain, t, settings, gains, p, v, ref, pj):
+    """``path_reference`` with p, v as tuples; leaves the path's γ-jet at γ in ``pj`` (5, 3)."""
     k1 = gains[G_K1]
     k2 = gains[G_K2]
     wg = gains[G_WGAM]
@@ -574,10 +727,10 @@ def path_reference(table, chain, t, settings, gains, p, v, ref):
     g1 = chain[1]
     g2 = chain[2]
     g3 = chain[3]
-    pj = np.empty((5, 3))
     path_jet(table, gamma, pj)
+    d1 = _row3(pj, 1)
     vref, vref_dot = _vref_ramp(settings, t)
-    speed = np.sqrt(np.dot(pj[1], pj[1]))
+    speed = np.sqrt(_dot3(d1, d1))
     at_end = table[PT_CLOSED] < 0.5 and ((gamma >= table[PT_G1] and vref > 0.0)
                                          or (gamma <= table[PT_G0] and vref < 0.0))
     if speed < 1e-9 or at_end:
@@ -586,23 +739,37 @@ def path_reference(table, chain, t, settings, gains, p, v, ref):
         gd_t = 0.0
     else:
         gd = vref / speed  # desired γ̇
-        dgd = -vref * np.dot(pj[1], pj[2]) / (speed * speed * speed)  # dγ̇_d/dγ
+        dgd = -vref * _dot3(d1, _row3(pj, 2)) / (speed * speed * speed)  # dγ̇_d/dγ
         gd_t = vref_dot / speed  # ∂γ̇_d/∂t from the ramp
     xi = g1 - gd
     u_gamma = dgd * g1 + gd_t - gains[G_KGAM] * sg * xi / np.sqrt(sg * sg + xi * xi)
     if gains[G_WAT] != 0.0 and speed >= 1e-9:
         # along-track term (the paper's Eq. 8, fixed): needs e2 and σ̇ at the current reference point
-        e1 = p - pj[0]
-        e1d = v - pj[1] * g1
-        sj = np.empty((4, 3))
-        zero = np.zeros(3)
-        sigma_jet(e1, e1d, zero, zero, gains[G_PMAX], gains[G_LSIG], sj)
-        e2 = sj[0] + e1d / k1
-        w = k1 * k1 * k2 * e2 + k1 * sj[1] - pj[2] * g1 * g1
-        u_gamma += gains[G_WAT] * np.dot(pj[1], w) / (speed * speed)
+        e1 = _sub3(p, _row3(pj, 0))
+        e1d = _sub3(v, _scale3(g1, d1))
+        zero = (0.0, 0.0, 0.0)
+        sig, sigd, _, _ = _sigma_jet3(e1, e1d, zero, zero, gains[G_PMAX], gains[G_LSIG])
+        e2 = _add3(sig, _div3(e1d, k1))
+        # w = k1²k2 e2 + k1 σ̇ − p''_d γ̇²
+        kk2 = k1 * k1 * k2
+        w = (kk2 * e2[0] + k1 * sigd[0] - pj[2, 0] * g1 * g1,
+             kk2 * e2[1] + k1 * sigd[1] - pj[2, 1] * g1 * g1,
+             kk2 * e2[2] + k1 * sigd[2] - pj[2, 2] * g1 * g1)
+        u_gamma += gains[G_WAT] * _dot3(d1, w) / (speed * speed)
     g4 = wg * wg * (u_gamma - g2) - 2.0 * zg * wg * g3
     faa_di_bruno(pj, g1, g2, g3, g4, ref)
     return u_gamma
+
+
+@njit
+def path_reference(table, chain, t, settings, gains, p, v, ref):
+    """Timing law of §3.6 at the current chain state (γ, γ̇, γ̈, γ⃛) and vehicle p, v (NED, SI).
+
+    Fills ``ref`` (5, 3) with the time jet of p_d(γ(t)) (Faà di Bruno, γ⁗ algebraic in u_γ) and returns
+    u_γ (the commanded γ̈ fed to the chain). On an open path the desired γ̇ drops to 0 past the end.
+    """
+    pj = np.empty((5, 3))
+    return _path_reference(table, chain, t, settings, gains, _v3(p), _v3(v), ref, pj)
 
 
 @njit
@@ -627,6 +794,20 @@ def gamma_chain_advance(chain, u_gamma, omega_gamma, zeta_gamma, dt):
 
 
 @njit
+def _heading_jet3(M, r):
+    """``heading_jet`` of the rows r, r+1, r+2 of M (the first derivative and the next two): returns
+    (ok, ψ, ψ', ψ''), the angles being 0 when not ok."""
+    x1, y1 = M[r, 0], M[r, 1]
+    den = x1 * x1 + y1 * y1
+    if den < HEADING_MIN_SPEED * HEADING_MIN_SPEED:
+        return False, 0.0, 0.0, 0.0
+    num = x1 * M[r + 1, 1] - y1 * M[r + 1, 0]
+    num_d = x1 * M[r + 2, 1] - y1 * M[r + 2, 0]
+    den_d = 2.0 * (x1 * M[r + 1, 0] + y1 * M[r + 1, 1])
+    return True, np.arctan2(y1, x1), num / den, (num_d * den - num * den_d) / (den * den)
+
+
+@njit
 def heading_jet(d1, d2, d3, out):
     """Heading ψ = atan2(y', x') of the horizontal part of d1 and its first two derivatives, given d1 and
     its derivatives d2, d3 (3,) with respect to the same variable. Returns False (out untouched) if
@@ -645,46 +826,40 @@ def heading_jet(d1, d2, d3, out):
 
 
 @njit
-def _yaw_reference(settings, yaw_in, heading, ok, state, yaw):
-    """Select the yaw jet by mode; in heading mode hold the last valid heading when undefined."""
+def _yaw_reference(settings, yaw_in, heading, ok, state):
+    """The yaw jet (tuple) by mode; in heading mode hold the last valid heading when undefined."""
     mode = int(settings[S_YAW_MODE])
     if mode == YAW_GIVEN:
-        yaw[0], yaw[1], yaw[2] = yaw_in[0], yaw_in[1], yaw_in[2]
-    elif mode == YAW_HEADING:
+        return (yaw_in[0], yaw_in[1], yaw_in[2])
+    if mode == YAW_HEADING:
         if ok:
-            yaw[0], yaw[1], yaw[2] = heading[0], heading[1], heading[2]
             state[CS_PSI_HOLD] = heading[0]
-        else:
-            yaw[0], yaw[1], yaw[2] = state[CS_PSI_HOLD], 0.0, 0.0
-    else:
-        yaw[0], yaw[1], yaw[2] = settings[S_YAW], 0.0, 0.0
+            return heading
+        return (state[CS_PSI_HOLD], 0.0, 0.0)
+    return (settings[S_YAW], 0.0, 0.0)
 
 
 @njit
 def _state_rotation(x):
-    q = x[6:10] / np.sqrt(np.dot(x[6:10], x[6:10]))
-    return quat_to_rot(q)
+    return quat_to_rot(quat_normalize(x[6:10]))
 
 
 @njit
 def bs_step_path(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, state, ref, out):
     """Path-following control step (see the module doc for the arguments)."""
-    p = x[0:3].copy()
-    v = x[3:6].copy()
+    p = _v3(x[0:3])
+    v = _v3(x[3:6])
     R = _state_rotation(x)
-    omega = x[10:13].copy()
+    omega = _v3(x[10:13])
     chain = state[CS_GAMMA:CS_GAMMA + 4]
-    u_gamma = path_reference(table, chain, t, settings, gains, p, v, ref)
+    pj = np.empty((5, 3))  # the path's γ-jet at γ, from the timing law
+    u_gamma = _path_reference(table, chain, t, settings, gains, p, v, ref, pj)
     # heading of the path tangent: ψ(γ), ψ'(γ), ψ''(γ), then in time by the chain rule
-    pj = np.empty((5, 3))
-    path_jet(table, chain[0], pj)
-    hg = np.empty(3)
-    ok = heading_jet(pj[1], pj[2], pj[3], hg)
-    heading = np.array([hg[0], hg[1] * chain[1], hg[2] * chain[1] * chain[1] + hg[1] * chain[2]])
-    yaw = np.empty(3)
-    _yaw_reference(settings, yaw_in, heading, ok, state, yaw)
+    ok, h0, h1, h2 = _heading_jet3(pj, 1)
+    heading = (h0, h1 * chain[1], h2 * chain[1] * chain[1] + h1 * chain[2])
+    yaw = _yaw_reference(settings, yaw_in, heading, ok, state)
     dhat = state[CS_DHAT:CS_DHAT + 3]
-    bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out)
+    _bs_law(p, v, R, omega, ref, yaw, _v3(dhat), gains, mass, J_diag, out)
     out[O_GAMMA] = chain[0]
     out[O_GAMMA_DOT] = chain[1]
     out[O_U_GAMMA] = u_gamma
@@ -695,16 +870,14 @@ def bs_step_path(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, state, 
 @njit
 def bs_step_traj(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, out):
     """Trajectory-tracking control step, γ ≡ t (see the module doc for the arguments)."""
-    p = x[0:3].copy()
-    v = x[3:6].copy()
+    p = _v3(x[0:3])
+    v = _v3(x[3:6])
     R = _state_rotation(x)
-    omega = x[10:13].copy()
-    hg = np.empty(3)
-    ok = heading_jet(ref[1], ref[2], ref[3], hg)
-    yaw = np.empty(3)
-    _yaw_reference(settings, yaw_in, hg, ok, state, yaw)
+    omega = _v3(x[10:13])
+    ok, h0, h1, h2 = _heading_jet3(ref, 1)
+    yaw = _yaw_reference(settings, yaw_in, (h0, h1, h2), ok, state)
     dhat = state[CS_DHAT:CS_DHAT + 3]
-    bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out)
+    _bs_law(p, v, R, omega, ref, yaw, _v3(dhat), gains, mass, J_diag, out)
     out[O_GAMMA] = 0.0
     out[O_GAMMA_DOT] = 1.0
     out[O_U_GAMMA] = 0.0
