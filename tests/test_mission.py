@@ -173,3 +173,14 @@ def test_ugv_patrol_routes_completed(tmp_path):
         assert r["cross_track_rmse_m"] < 1.0
         # 5 m/s plus launch, corners and return: within 15 % of the paper's time
         assert abs(r["mission_time_s"] - paper_time) < 0.15 * paper_time
+
+
+def test_the_scenario_example_in_the_docs_validates_and_runs(tmp_path):
+    text = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text()
+    example = text.split("```yaml\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "example.yaml"
+    path.write_text(example)
+    sc = load_scenario(str(path))
+    sc.run.duration_s = 8.0  # a short piece of it is enough here
+    _, payload, _ = run_scenario(sc, tmp_path / "out")
+    assert payload["mission"]["collisions"] == 0 and payload["robots"]["drone"]["tracks"] == "ugv"
