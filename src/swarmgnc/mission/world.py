@@ -105,6 +105,8 @@ class World:
 
     def obstacles_at(self, t):
         """The potential field's obstacles at time t, and each obstacle's centre (for the record)."""
+        if not self._moving and getattr(self, "_last", None) is not None:
+            return self._last  # nothing moves: the same obstacles every step
         centres, vels, radii, halfh = [], [], [], []
         polygons = []
         positions = {}

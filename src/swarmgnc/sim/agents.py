@@ -11,7 +11,6 @@ import numpy as np
 
 from swarmgnc.comms.messages import Reference, StateEstimate
 from swarmgnc.core.errors import UserError
-from swarmgnc.core.rotations import euler_zyx_to_quat
 from swarmgnc.sensors.mocap import MocapParams
 
 
@@ -105,7 +104,7 @@ class GroundAgent:
 
         x, y, psi, w = self.est
         speed = self.sim.cmd[OUT_V]  # the commanded speed, which the robot knows (no truth is read)
-        q = euler_zyx_to_quat(0.0, 0.0, psi)
+        q = (math.cos(0.5 * psi), 0.0, 0.0, math.sin(0.5 * psi))  # yaw only
         return StateEstimate(self.id, t, (x, y, self.z), (speed * math.cos(psi), speed * math.sin(psi), 0.0),
                              tuple(q), (0.0, 0.0, w))
 
@@ -115,7 +114,7 @@ class GroundAgent:
         s = self.sim.state
         p = np.array([s[S_X], s[S_Y], self.z])
         v = np.array([s[S_V] * math.cos(s[S_PSI]), s[S_V] * math.sin(s[S_PSI]), 0.0])
-        return p, v, euler_zyx_to_quat(0.0, 0.0, s[S_PSI])
+        return p, v, np.array([math.cos(0.5 * s[S_PSI]), 0.0, 0.0, math.sin(0.5 * s[S_PSI])])
 
     def apply(self, ref: Reference) -> None:
         """Per controller tick of the next period: the reference point moving at (v_d, ω_d) from p_r."""

@@ -173,8 +173,10 @@ class MissionEngine:
             for t in queue:
                 if isinstance(t, T.TrackTask):
                     exclude.add((self.index[rid], self.index[t.target_id]))
+        # a few robots: checking every pair is cheaper than building a k-d tree each step
+        search = "brute" if len(self.ids) <= 16 else "kdtree"
         self.guidance = pf.PotentialFieldGuidance(params, kinds, self.radii, exclude_pairs=sorted(exclude),
-                                                  controllers=controllers)
+                                                  neighbour_search=search, controllers=controllers)
         self.excluded = exclude
 
     # ------------------------------------------------------------------------------------ running
