@@ -213,16 +213,27 @@ def local_two_jobs(tmp_path_factory):
     base = tmp_path_factory.mktemp("sweep")
     path = base / "tiny.yaml"
     path.write_text(TINY)
+    # one run in this process first: it fills the compile cache once (the workers then load it rather than
+    # compiling the same kernels side by side), and its row is the reference for the workers' rows
+    import yaml
+
+    reference = sweep.run_one(yaml.safe_load(TINY), (("robots.drone.guidance.k_p_xy", 2),), seed=12, grid=1)
     out = base / "local2"
     code = main(["sweep", str(path), "--seeds", "4", "--seed0", "10", "--set", GRID, "--jobs", "2",
                  "--out", str(out), "--quiet"])
-    return path, out, code
+    return path, out, code, reference
 
 
 def test_local_sweep_writes_its_files_and_applies_the_grid(local_two_jobs):
-    path, out, code = local_two_jobs
+    path, out, code, reference = local_two_jobs
     assert code == 0
     runs = list(csv.DictReader(open(out / "runs.csv")))
+    # a worker process gives the very numbers of a run in this process
+    worker_row = next(r for r in runs if r["grid"] == "1" and r["seed"] == "12")
+    assert reference["status"] == "ok"
+    for key, value in reference.items():
+        if key not in ("wall_s", "grid", "seed", "status", "error"):
+            assert worker_row[key] == str(sweep._cell(value)), key
     assert [(int(r["grid"]), int(r["seed"])) for r in runs] == [(g, s) for g in (0, 1) for s in range(10, 14)]
     assert all(r["status"] == "ok" for r in runs)
     # the override reached the runs: a stiffer attraction tracks the moving goto carrot much more closely
@@ -240,7 +251,7 @@ def test_local_sweep_writes_its_files_and_applies_the_grid(local_two_jobs):
 
 
 def test_dask_local_cluster_and_job_counts_give_identical_aggregates(local_two_jobs, tmp_path):
-    path, out, _ = local_two_jobs
+    path, out, _, _ = local_two_jobs
     pytest.importorskip("distributed")
     plan = sweep.load_plan(str(path), [sweep.parse_set(GRID)], 4, seed0=10)
 
