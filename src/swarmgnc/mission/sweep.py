@@ -13,7 +13,7 @@ same seeds are used at every grid point (common random numbers), so differences 
 blurred by different noise draws.
 
 Aggregation per grid point and metric (``aggregate``): count of runs with a number, count missing (None, NaN
-or ±inf — e.g. an obstacle clearance with no obstacles), mean, sample standard deviation (ddof = 1; NaN for a
+or ±inf — e.g. an obstacle clearance with no obstacles), mean, sample standard deviation (ddof = 1; none for a
 single value), the 5th/50th/95th percentiles (numpy's linear interpolation) and the worst case. Worst is the
 maximum, except for metrics where lower is worse (``worst_is_min``: separations, clearances, coverage,
 completion, photos), where it is the minimum. Booleans count as 0/1 (the mean of ``completed`` is the success
@@ -60,10 +60,6 @@ class SetSpec:
 
     path: str
     values: tuple
-
-    @property
-    def label(self) -> str:
-        return self.path
 
 
 def split_values(text: str) -> list[str]:
