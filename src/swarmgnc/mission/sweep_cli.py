@@ -25,7 +25,9 @@ def add_commands(sub) -> None:
         "sweep", help="Monte Carlo over seeds and grids over scenario fields, aggregated",
         description="Run a scenario over seeds (Monte Carlo) and over a grid of field values (--set), in local "
                     "processes or on Dask, and write runs.csv, aggregate.csv (mean, std, p5/p50/p95, worst of every "
-                    "metric per grid point), summary.md and sweep.png. No per-run files.")
+                    "metric per grid point), summary.md and sweep.png. No per-run files. Exit status: 0 all runs ran, 1 some "
+                    "failed (listed in summary.md), 2 a bad option or field (nothing ran), 130 interrupted (what "
+                    "finished is written).")
     p.add_argument("scenario", metavar="NAME|FILE", help="a shipped scenario (see `swarmgnc scenarios`) or a YAML file")
     p.add_argument("--seeds", type=positive_int, default=10, help="seeds per grid point (default 10)")
     p.add_argument("--seed0", type=nonnegative_int, default=None,
