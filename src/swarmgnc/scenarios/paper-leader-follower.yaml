@@ -8,19 +8,19 @@
 # have to fly 1.5 times the leader's speed through each corner), corners rounded with
 # a 50 m radius (2.2 m/s² of centripetal acceleration at 10.5 m/s). Potential-field gains scaled for
 # 10 m/s as MATH_SPEC §10.5.1 suggests (v_lim 12 m/s, ρ0 8 m, a_max 4 m/s²; η = 20 m³/s² so that the repulsion at a few metres matches the indoor one's strength).
-# Outdoors the state would come from GNSS-aided navigation; this scenario flies on the true state until the
-# estimated source lands for the mission engine.
+# Each drone flies on its own navigation (IMU, magnetometer, GNSS, barometer through the complementary
+# filters), with independent sensor errors.
 name: paper-leader-follower
 description: A leader drone flies four waypoints at ~10 m/s, two followers keep formation (paper §6.3)
 seed: 0
 robots:
   - {id: leader, kind: quadrotor, preset: aero, initial: {position: [0.0, 0.0, -2.0]}, controller: bs,
-     state_source: truth, guidance: &fast {v_lim_xy: 12.0, v_lim_z: 4.0, a_lim_xy: 4.0, a_lim_z: 2.0, a_max: 4.0,
+     state_source: estimated, guidance: &fast {v_lim_xy: 12.0, v_lim_z: 4.0, a_lim_xy: 4.0, a_lim_z: 2.0, a_max: 4.0,
                                           rho_0: 8.0, eta: 20.0, l_max: 5.0}}
   - {id: follower1, kind: quadrotor, preset: aero, initial: {position: [-6.0, -6.0, -2.0]}, controller: bs,
-     state_source: truth, guidance: *fast}
+     state_source: estimated, guidance: *fast}
   - {id: follower2, kind: quadrotor, preset: aero, initial: {position: [-6.0, 6.0, -2.0]}, controller: bs,
-     state_source: truth, guidance: *fast}
+     state_source: estimated, guidance: *fast}
 tasks:
   - type: waypoints
     robot: leader

@@ -1,19 +1,18 @@
-# The single-drone version of paper-survey-3 (Drones 2022, §6.3; MATH_SPEC §10.5.2): an area of
-# ≈ 87,000 m² split into three portions, each covered with a lawn-mower pattern, 24 photos in total, in
-# ≈ 160 s with three drones (vs ≈ 330 s with one: see paper-survey-1).
+# The single-drone version of paper-survey-3 (Drones 2022, §6.3; MATH_SPEC §10.5.2): the paper's ≈ 87,000 m²
+# campus area surveyed by one drone in ≈ 330 s (vs ≈ 160 s with three: see paper-survey-3).
 #
-# The paper shows the area only on a campus map; this is a synthetic pentagon of 87,000 m² in
-# latitude/longitude about an origin on the Hashemite University campus (approximate). Our choices: survey
-# altitude 80 m, a Phantom-4-Pro-like camera (73.7° × 53.1°), 20 % side and forward overlap, 6 m/s, the three
-# drones launched side by side at the polygon's southern corner, equal-area split. The time includes the
-# climb to 80 m, the transit to each share and the return to the launch point, as in the paper.
+# The same synthetic pentagon of 87,000 m² in latitude/longitude as paper-survey-3 (the paper shows the area only
+# on a campus map), the same camera (73.7° × 53.1°), altitude 80 m, 20 % side and forward overlap and 6 m/s; the
+# drone is launched at the polygon's southern corner. The time includes the climb to 80 m, the transit and the
+# return to the launch point, as in the paper. The drone flies on its own navigation (IMU, magnetometer, GNSS,
+# barometer).
 name: paper-survey-1
 description: One drone surveys an ~87,000 m² campus area with photos (paper §6.3)
 seed: 0
 world:
   origin: {lat_deg: 32.1030, lon_deg: 36.1830, alt_m: 580.0}
 robots:
-  - {id: d1, kind: quadrotor, preset: aero, initial: {position: [0.0, 0.0, -2.0]}, controller: bs, state_source: truth,
+  - {id: d1, kind: quadrotor, preset: aero, initial: {position: [0.0, 0.0, -2.0]}, controller: bs, state_source: estimated,
      guidance: &outdoor {k_p_xy: 1.0, k_p_z: 1.0, a_lim_xy: 3.0, a_lim_z: 2.0, v_lim_z: 4.0, rho_0: 5.0, eta: 5.0,
                          a_max: 3.0, l_max: 5.0}}
 tasks:

@@ -7,19 +7,20 @@
 # altitude 80 m, a Phantom-4-Pro-like camera (73.7° × 53.1°), 20 % side and forward overlap, 6 m/s, the three
 # drones launched side by side at the polygon's southern corner, the area split so that the three routes
 # (transit included) take about the same time. The time includes the
-# climb to 80 m, the transit to each share and the return to the launch point, as in the paper.
+# climb to 80 m, the transit to each share and the return to the launch point, as in the paper. Each
+# drone flies on its own navigation (IMU, magnetometer, GNSS, barometer).
 name: paper-survey-3
 description: Three drones survey an ~87,000 m² campus area with photos (paper §6.3)
 seed: 0
 world:
   origin: {lat_deg: 32.1030, lon_deg: 36.1830, alt_m: 580.0}
 robots:
-  - {id: d1, kind: quadrotor, preset: aero, initial: {position: [0.0, -8.0, -2.0]}, controller: bs, state_source: truth,
+  - {id: d1, kind: quadrotor, preset: aero, initial: {position: [0.0, -8.0, -2.0]}, controller: bs, state_source: estimated,
      guidance: &outdoor {k_p_xy: 1.0, k_p_z: 1.0, a_lim_xy: 3.0, a_lim_z: 2.0, v_lim_z: 4.0, rho_0: 5.0, eta: 5.0,
                          a_max: 3.0, l_max: 5.0}}
-  - {id: d2, kind: quadrotor, preset: aero, initial: {position: [0.0, 0.0, -2.0]}, controller: bs, state_source: truth,
+  - {id: d2, kind: quadrotor, preset: aero, initial: {position: [0.0, 0.0, -2.0]}, controller: bs, state_source: estimated,
      guidance: *outdoor}
-  - {id: d3, kind: quadrotor, preset: aero, initial: {position: [0.0, 8.0, -2.0]}, controller: bs, state_source: truth,
+  - {id: d3, kind: quadrotor, preset: aero, initial: {position: [0.0, 8.0, -2.0]}, controller: bs, state_source: estimated,
      guidance: *outdoor}
 tasks:
   - type: survey

@@ -6,9 +6,8 @@
 # The paper shows the routes only on a map of the Hashemite University campus; these are synthetic
 # rectangular-block routes of the same lengths (1770 m and 2390 m, including the leg back to the start),
 # given in latitude/longitude about an origin on that campus (32.1030 N, 36.1830 E, 580 m; approximate).
-# Corners are rounded with a 6 m radius (a car-like robot cannot turn in place). The robots localise on
-# motion capture-like pose measurements here; GNSS + wheel odometry fusion replaces it once navigation
-# lands for ground robots.
+# Corners are rounded with a 6 m radius (a car-like robot cannot turn in place). Each robot localises with
+# its own IMU, magnetometer, GNSS and wheel encoders through the odometry fusion.
 name: paper-ugv-patrol
 description: Two car-like robots patrol campus routes of ~1770 m and ~2390 m at 5 m/s (paper §6.3)
 seed: 0
@@ -20,16 +19,14 @@ robots:
     preset: outdoor_car
     initial: {position: [0.0, 4.0, 0.0], yaw_deg: 90}
     controller: bs
-    state_source: mocap
-    mocap: {position_sigma_m: 0.02, attitude_sigma_deg: 0.5, rate_hz: 50, latency_s: 0.05}
+    state_source: estimated
     guidance: {k_p_xy: 0.5, v_lim_xy: 5.5, a_lim_xy: 2.5, rho_0: 5.0, eta: 5.0, l_max: 5.0}
   - id: car2
     kind: ground
     preset: outdoor_car
     initial: {position: [-4.0, 0.0, 0.0], yaw_deg: 180}
     controller: bs
-    state_source: mocap
-    mocap: {position_sigma_m: 0.02, attitude_sigma_deg: 0.5, rate_hz: 50, latency_s: 0.05}
+    state_source: estimated
     guidance: {k_p_xy: 0.5, v_lim_xy: 5.5, a_lim_xy: 2.5, rho_0: 5.0, eta: 5.0, l_max: 5.0}
 tasks:
   - type: patrol

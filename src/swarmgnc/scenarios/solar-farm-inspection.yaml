@@ -5,8 +5,8 @@
 #   above the first ground robot as it drives the aisles (close-up inspection); two car-like ground robots
 #   patrol — one serpentines through the five aisles, the other drives the perimeter.
 # - Wind: 3 m/s from the west with Dryden-like gusts (σ 1 m/s horizontal, 0.3 m/s vertical).
-# Every number here is our choice. State sources: truth for this first version (an outdoor team would fly on
-# GNSS-aided navigation).
+# Every number here is our choice. Every robot runs on its own navigation (IMU, magnetometer, GNSS, and
+# barometer or wheel encoders).
 name: solar-farm-inspection
 description: 3 drones and 2 ground robots inspect a solar farm among moving obstacles, in wind (our own)
 seed: 0
@@ -32,18 +32,18 @@ world:
       path: {waypoints: [[95.0, 40.0, 0.0], [-5.0, 80.0, 0.0]], speed: 1.0, mode: once, start_s: 20.0}
 robots:
   - {id: survey1, kind: quadrotor, preset: aero, initial: {position: [-5.0, -12.0, -2.0]}, controller: bs,
-     state_source: truth, guidance: &drone {v_lim_xy: 6.0, v_lim_z: 3.0, a_lim_xy: 3.0, a_lim_z: 2.0, rho_0: 6.0,
+     state_source: estimated, guidance: &drone {v_lim_xy: 6.0, v_lim_z: 3.0, a_lim_xy: 3.0, a_lim_z: 2.0, rho_0: 6.0,
                                           eta: 5.0, a_max: 3.0, l_max: 4.0}}
   - {id: survey2, kind: quadrotor, preset: aero, initial: {position: [-5.0, -4.0, -2.0]}, controller: bs,
-     state_source: truth, guidance: *drone}
+     state_source: estimated, guidance: *drone}
   - {id: inspector, kind: quadrotor, preset: aero, initial: {position: [22.0, -8.0, -2.0]}, controller: pid,
-     state_source: truth, guidance: {k_p_xy: 1.5, v_lim_xy: 5.0, v_lim_z: 2.0, rho_0: 4.0, eta: 2.0, a_max: 3.0,
+     state_source: estimated, guidance: {k_p_xy: 1.5, v_lim_xy: 5.0, v_lim_z: 2.0, rho_0: 4.0, eta: 2.0, a_max: 3.0,
                                      l_max: 3.0}}
   - {id: car1, kind: ground, preset: outdoor_car, initial: {position: [25.0, -5.0, 0.0], yaw_deg: 90},
-     controller: bs, state_source: truth,
+     controller: bs, state_source: estimated,
      guidance: &car {k_p_xy: 0.8, v_lim_xy: 3.5, a_lim_xy: 2.0, rho_0: 4.0, eta: 2.0, a_max: 2.0, l_max: 3.0}}
   - {id: car2, kind: ground, preset: outdoor_car, initial: {position: [10.0, -8.0, 0.0], yaw_deg: 90},
-     controller: kanayama, state_source: truth, guidance: *car}
+     controller: kanayama, state_source: estimated, guidance: *car}
 tasks:
   - type: survey
     robots: [survey1, survey2]
