@@ -35,7 +35,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from swarmgnc.core.errors import UserError
-from swarmgnc.guidance.reference_model import ReferenceModel
+from swarmgnc.core.jit import njit
+from swarmgnc.guidance.reference_model import ReferenceModel, reference_model_jet, reference_model_step
 
 KIND_DRONE = 0
 KIND_UGV = 1
@@ -488,6 +489,304 @@ def repulsion(d, ev, r_sum, prm, horizontal=None):
     return force, active, emergency, barrier, rho_s
 
 
+# --------------------------------------------------------------------------------------------------
+# Compiled kernels of PotentialFieldGuidance.step: the same arithmetic as ``repulsion`` and the
+# vectorised §6.3–6.4 update above, one interaction or one robot at a time, so a step of a small team
+# costs one kernel call instead of a few hundred numpy calls on 3-element arrays.
+
+@njit
+def _smoothstep_scalar(x):
+    x = min(max(x, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+@njit
+def _interaction(d0, d1, d2, e0, e1, e2, r_sum, prm, i, horizontal):
+    """``repulsion`` for one interaction of robot ``i``: (f0, f1, f2, active, emergency, barrier, ρ_s)."""
+    rho_c = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if rho_c > 1e-12:
+        n0, n1, n2 = d0 / rho_c, d1 / rho_c, d2 / rho_c
+    else:
+        n0, n1, n2 = 1.0, 0.0, 0.0
+    v_ro = e0 * n0 + e1 * n1 + e2 * n2
+    p0, p1, p2 = e0 - v_ro * n0, e1 - v_ro * n1, e2 - v_ro * n2
+    if horizontal:
+        p2 = p2 * 0.0
+    rho_s = rho_c - r_sum
+    eta, rho_0, a_max = prm[i, P_ETA], prm[i, P_RHO_0], prm[i, P_A_MAX]
+    approaching = v_ro > 0
+    rho_m = v_ro ** 2 / (2.0 * a_max) if approaching else 0.0
+    delta = rho_s - rho_m
+    emergency = (approaching and delta <= 0) or rho_s <= 0
+    active = approaching and delta > 0 and delta < rho_0 and not emergency
+    f0 = f1 = f2 = 0.0
+    if active:
+        dl2 = delta ** 2
+        c1 = -(eta / dl2 * (1.0 + v_ro / a_max))
+        c2 = eta * v_ro / (rho_c * a_max * dl2)
+        v_eps = prm[i, P_V_EPS]
+        h = _smoothstep_scalar(v_ro / v_eps) if v_eps > 0 else 1.0
+        width = prm[i, P_TAPER_FRACTION] * rho_0
+        taper = _smoothstep_scalar((rho_0 - delta) / width) if width > 0 else 1.0
+        g = h * taper
+        f0 = g * (c1 * n0 + c2 * p0)
+        f1 = g * (c1 * n1 + c2 * p1)
+        f2 = g * (c1 * n2 + c2 * p2)
+    if emergency:
+        vp_norm = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        if vp_norm > 1e-9:
+            s0, s1, s2 = p0 / vp_norm, p1 / vp_norm, p2 / vp_norm
+        else:
+            s0 = s1 = s2 = 0.0
+        a_lim, gain = prm[i, P_A_LIM_XY], prm[i, P_EMERGENCY_SIDE_GAIN]
+        f0 = a_lim * (-n0 + gain * s0)
+        f1 = a_lim * (-n1 + gain * s1)
+        f2 = a_lim * (-n2 + gain * s2)
+    rho_st = prm[i, P_RHO_STATIC]
+    barrier = rho_s > 0 and rho_s < rho_st and prm[i, P_ETA_STATIC] > 0
+    if barrier:
+        mag = prm[i, P_ETA_STATIC] * (1.0 / rho_s - 1.0 / rho_st) / rho_s ** 2
+        f0 -= mag * n0
+        f1 -= mag * n1
+        f2 -= mag * n2
+    return f0, f1, f2, active, emergency, barrier, rho_s
+
+
+@njit
+def _add_interaction(i, f0, f1, f2, act, emer, barrier, rho_s, f_rep, active, emergency, min_clear):
+    f_rep[i, 0] += f0
+    f_rep[i, 1] += f1
+    f_rep[i, 2] += f2
+    if act or emer or barrier:
+        active[i] = True
+    if emer:
+        emergency[i] = True
+    if rho_s < min_clear[i]:
+        min_clear[i] = rho_s
+
+
+@njit
+def _accumulate_repulsion(p, v, prm, radii, is_ugv, pairs, obs_pairs, obs_p, obs_v, obs_r, obs_hh,
+                          poly_rows, poly_d, poly_ev, poly_rsum, f_rep, active, emergency, min_clear):
+    """Sum the repulsions on every robot in the order of ``_repulsion``: robot pairs (lo ← hi, then
+    hi ← lo), round obstacles, prisms. ``p``, ``v``: where the repulsion is evaluated (N, 3)."""
+    f_rep[:] = 0.0
+    active[:] = False
+    emergency[:] = False
+    min_clear[:] = np.inf
+    for direction in range(2):
+        for k in range(pairs.shape[0]):
+            i = pairs[k, direction]
+            j = pairs[k, 1 - direction]
+            # ellipsoidal metric between drones: z-scaled space, gradient mapped back (F = S F')
+            s = prm[i, P_Z_SCALE] if (not is_ugv[i] and not is_ugv[j]) else 1.0
+            f0, f1, f2, act, emer, bar, rho_s = _interaction(
+                p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], (p[j, 2] - p[i, 2]) * s,
+                v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], (v[i, 2] - v[j, 2]) * s,
+                radii[i] + radii[j], prm, i, False)
+            _add_interaction(i, f0, f1, f2 * s, act, emer, bar, rho_s, f_rep, active, emergency, min_clear)
+    for k in range(obs_pairs.shape[0]):
+        i = obs_pairs[k, 0]
+        j = obs_pairs[k, 1]
+        hh = obs_hh[j]
+        dz = p[i, 2] - obs_p[j, 2]
+        within = abs(dz) < hh
+        cz = obs_p[j, 2] + min(max(dz, -hh), hh)
+        f0, f1, f2, act, emer, bar, rho_s = _interaction(
+            obs_p[j, 0] - p[i, 0], obs_p[j, 1] - p[i, 1], cz - p[i, 2],
+            v[i, 0] - obs_v[j, 0], v[i, 1] - obs_v[j, 1], v[i, 2] - obs_v[j, 2],
+            radii[i] + obs_r[j], prm, i, within)
+        _add_interaction(i, f0, f1, f2, act, emer, bar, rho_s, f_rep, active, emergency, min_clear)
+    for k in range(poly_rows.shape[0]):
+        i = poly_rows[k]
+        f0, f1, f2, act, emer, bar, rho_s = _interaction(
+            poly_d[k, 0], poly_d[k, 1], poly_d[k, 2], poly_ev[k, 0], poly_ev[k, 1], poly_ev[k, 2],
+            poly_rsum[k], prm, i, False)
+        _add_interaction(i, f0, f1, f2, act, emer, bar, rho_s, f_rep, active, emergency, min_clear)
+    return 2 * pairs.shape[0] + obs_pairs.shape[0] + poly_rows.shape[0]
+
+
+@njit
+def _evaluation_state(p, v, p_ref, v_ref, prm, is_ugv, p_src, v_src):
+    """Measured velocities with the ground robots' vertical part removed (written into ``v``'s copy
+    ``v_src`` rows where measured) and the state the repulsion is evaluated at (§6.3)."""
+    for i in range(p.shape[0]):
+        measured = prm[i, P_REPULSION_FROM_MEASURED] > 0.5
+        for ax in range(3):
+            if measured:
+                p_src[i, ax] = p[i, ax]
+                v_src[i, ax] = 0.0 if (ax == 2 and is_ugv[i]) else v[i, ax]
+            else:
+                p_src[i, ax] = p_ref[i, ax]
+                v_src[i, ax] = v_ref[i, ax]
+
+
+@njit
+def _finite(arr):
+    for i in range(arr.shape[0]):
+        for ax in range(arr.shape[1]):
+            if not math.isfinite(arr[i, ax]):
+                return False
+    return True
+
+
+@njit
+def _all_finite(a, b, c, d):
+    """Whether four (N, 3) arrays hold finite numbers only."""
+    return _finite(a) and _finite(b) and _finite(c) and _finite(d)
+
+
+@njit
+def _advance(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, psi_hold, stuck_time, escape_time, escaping,
+             f_rep, rep_active, emergency, dt, bs_index, bs_states, omega_f, zeta_f, fresh,
+             vec_out, scal_out, leash, new_ref, new_time, bs_jet, bs_state):
+    """Everything of ``step`` after the repulsion, one robot at a time (§6.1, §6.3, §6.4, §6.6).
+
+    ``vec_out`` rows: f_att, f_rep + vortex, f_tot, a_cmd, p_ref, v_ref, a_ref (each (N, 3));
+    ``scal_out`` rows: v_d, psi_d, omega_d; ``new_ref`` (2, N, 3) and ``new_time`` (3, N): the next
+    p_ref, v_ref and psi_hold, stuck_time, escape_time. ``escaping`` is updated in place.
+    """
+    n = p.shape[0]
+    bs_slot = np.full(n, -1)
+    for b in range(bs_index.shape[0]):
+        bs_slot[bs_index[b]] = b
+    f_att_o, f_rep_o, f_tot_o, a_cmd_o = vec_out[0], vec_out[1], vec_out[2], vec_out[3]
+    p_ref_o, v_ref_o, a_ref_o = vec_out[4], vec_out[5], vec_out[6]
+    v = np.empty(3)
+    v_tar = np.empty(3)
+    f_att = np.empty(3)
+    vortex = np.zeros(3)
+    a = np.empty(3)
+    v_r = np.empty(3)
+    p_r = np.empty(3)
+    a_r = np.empty(3)
+    for i in range(n):
+        ugv = is_ugv[i]
+        for ax in range(3):
+            v[ax] = v_meas[i, ax]
+            v_tar[ax] = v_tar_in[i, ax]
+        if ugv:
+            v[2] = 0.0
+            v_tar[2] = 0.0
+        # §6.1 attraction at the virtual reference
+        kp_xy, kp_z = 2.0 * prm[i, P_K_P_XY], 2.0 * prm[i, P_K_P_Z]
+        kv_xy, kv_z = 2.0 * prm[i, P_K_V_XY], 2.0 * prm[i, P_K_V_Z]
+        f_att[0] = kp_xy * (p_tar[i, 0] - p_ref[i, 0]) + kv_xy * (v_tar[0] - v_ref[i, 0])
+        f_att[1] = kp_xy * (p_tar[i, 1] - p_ref[i, 1]) + kv_xy * (v_tar[1] - v_ref[i, 1])
+        f_att[2] = 0.0 if ugv else kp_z * (p_tar[i, 2] - p_ref[i, 2]) + kv_z * (v_tar[2] - v_ref[i, 2])
+        # §6.6 local minimum: vortex (repulsion turned 90° about the down axis) while escaping
+        dp0, dp1, dp2 = p_tar[i, 0] - p_ref[i, 0], p_tar[i, 1] - p_ref[i, 1], p_tar[i, 2] - p_ref[i, 2]
+        delta_p = math.sqrt(dp0 * dp0 + dp1 * dp1 + dp2 * dp2)
+        side = prm[i, P_VORTEX_SIDE] * prm[i, P_VORTEX_GAIN]
+        if escaping[i]:
+            vortex[0] = -side * f_rep[i, 1]
+            vortex[1] = side * f_rep[i, 0]
+        else:
+            vortex[0] = 0.0
+            vortex[1] = 0.0
+        # in the undefined region braking comes first: drop the attraction
+        for ax in range(3):
+            f_att_o[i, ax] = f_att[ax]
+            f_rep_o[i, ax] = f_rep[i, ax] + vortex[ax]
+            f_tot_o[i, ax] = f_rep[i, ax] if emergency[i] else f_att[ax] + f_rep[i, ax] + vortex[ax]
+        if ugv:
+            f_tot_o[i, 2] = 0.0
+        # §6.6 local-minimum detector: ‖f_att + f_rep‖ < f_stuck while far from the target for t_stuck
+        s0, s1, s2 = f_att[0] + f_rep[i, 0], f_att[1] + f_rep[i, 1], f_att[2] + f_rep[i, 2]
+        f_norm = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+        stuck = f_norm < prm[i, P_F_STUCK] and delta_p > prm[i, P_P_STUCK]
+        t_stuck = stuck_time[i] + dt if stuck else 0.0
+        start = not escaping[i] and t_stuck > prm[i, P_T_STUCK]
+        esc = escaping[i] or start
+        t_esc = escape_time[i] + dt if (esc and not start) else 0.0
+        done = esc and (delta_p <= prm[i, P_P_STUCK] or t_esc > prm[i, P_T_ESCAPE])
+        escaping[i] = esc and not done
+        if start or done:
+            t_stuck = 0.0
+        new_time[1, i] = t_stuck
+        new_time[2, i] = t_esc
+        # §6.3 saturation (horizontal and vertical limits), speed limit, integration, leash
+        for ax in range(3):
+            a[ax] = f_tot_o[i, ax]
+        a_xy = math.sqrt(a[0] * a[0] + a[1] * a[1])
+        g = min(1.0, prm[i, P_A_LIM_XY] / max(a_xy, 1e-300))
+        a[0] *= g
+        a[1] *= g
+        a_lim_z = prm[i, P_A_LIM_Z]
+        a[2] = min(max(a[2], -a_lim_z), a_lim_z)
+        vn0, vn1, vn2 = v_ref[i, 0] + a[0] * dt, v_ref[i, 1] + a[1] * dt, v_ref[i, 2] + a[2] * dt
+        s_xy = math.sqrt(vn0 * vn0 + vn1 * vn1)
+        v_lim_xy = prm[i, P_V_LIM_XY]
+        if s_xy > v_lim_xy:
+            r = v_lim_xy / s_xy
+            a[0] = (vn0 * r - v_ref[i, 0]) / dt
+            a[1] = (vn1 * r - v_ref[i, 1]) / dt
+        v_lim_z = prm[i, P_V_LIM_Z]
+        if abs(vn2) > v_lim_z:
+            a[2] = (np.sign(vn2) * v_lim_z - v_ref[i, 2]) / dt
+        if ugv:
+            a[2] = 0.0
+        for ax in range(3):
+            a_cmd_o[i, ax] = a[ax]
+            a_r[ax] = a[ax]
+            v_r[ax] = v_ref[i, ax] + a[ax] * dt
+            p_r[ax] = p_ref[i, ax] + v_r[ax] * dt
+        if ugv:
+            p_r[2] = p[i, 2]
+            v_r[2] = 0.0
+        # §6.4 BS drones: the reference is the §6.5 model driven by a_cmd (it replaces the integration)
+        b = bs_slot[i]
+        if b >= 0:
+            st = bs_states[b]
+            if fresh:
+                for ax in range(3):
+                    st[0, ax] = p_ref[i, ax]
+                    st[1, ax] = v_ref[i, ax]
+                    st[2, ax] = 0.0
+                    st[3, ax] = 0.0
+            bs_state[i] = st
+            reference_model_jet(st, a_cmd_o[i], omega_f, zeta_f, bs_jet[i])
+            reference_model_step(st, a_cmd_o[i], omega_f, zeta_f, dt)
+            for ax in range(3):
+                p_r[ax] = st[0, ax]
+                v_r[ax] = st[1, ax]
+                a_r[ax] = st[2, ax]
+        g0, g1, g2 = p_r[0] - p[i, 0], p_r[1] - p[i, 1], p_r[2] - p[i, 2]
+        gap_norm = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+        l_max = prm[i, P_L_MAX]
+        leash[i] = gap_norm > l_max
+        if leash[i]:
+            r = l_max / gap_norm
+            p_r[0], p_r[1], p_r[2] = p[i, 0] + g0 * r, p[i, 1] + g1 * r, p[i, 2] + g2 * r
+            for ax in range(3):
+                v_r[ax] = v[ax]
+            if b >= 0:
+                st = bs_states[b]
+                for ax in range(3):
+                    st[0, ax] = p_r[ax]
+                    st[1, ax] = v_r[ax]
+                    st[2, ax] = 0.0
+                    st[3, ax] = 0.0
+                    a_r[ax] = 0.0
+        for ax in range(3):
+            p_ref_o[i, ax] = p_r[ax]
+            v_ref_o[i, ax] = v_r[ax]
+            a_ref_o[i, ax] = a_r[ax]
+            new_ref[0, i, ax] = p_r[ax]
+            new_ref[1, i, ax] = v_r[ax]
+        # §6.4 ground-robot commands, with the heading held at low speed
+        speed_xy = math.hypot(v_r[0], v_r[1])
+        scal_out[0, i] = speed_xy
+        if speed_xy >= max(prm[i, P_V_MIN], 1e-9):
+            psi = math.atan2(v_r[1], v_r[0])
+            scal_out[2, i] = (v_r[0] * a[1] - v_r[1] * a[0]) / speed_xy ** 2
+        else:
+            psi = psi_hold[i]
+            scal_out[2, i] = 0.0
+        scal_out[1, i] = psi
+        new_time[0, i] = psi
+
+
 class PotentialFieldGuidance:
     """Centralised potential-field guidance for N robots (MATH_SPEC §6).
 
@@ -546,6 +845,28 @@ class PotentialFieldGuidance:
         self.controllers = controllers
         self.bs_index = np.array([i for i, c in enumerate(controllers) if c == "bs"], dtype=int)
         self._models = {int(i): ReferenceModel(omega_f, zeta_f) for i in self.bs_index}
+        # the models' states live in one (n_bs, 4, 3) array the step kernel advances in place
+        self._omega_f, self._zeta_f = float(omega_f), float(zeta_f)
+        self._bs_states = np.zeros((len(self.bs_index), 4, 3))
+        for b, i in enumerate(self.bs_index):
+            model = self._models[int(i)]
+            self._bs_states[b] = model.state
+            model.state = self._bs_states[b]
+        # what does not change between steps
+        self._prm = np.ascontiguousarray(self.prm)
+        self._radii = np.ascontiguousarray(radii)
+        self._is_ugv = np.ascontiguousarray(self.is_ugv)
+        self._radius_max = float(radii.max()) if n else 0.0
+        self._reach_base = float(np.max(np.maximum(self.prm[:, P_RHO_0], self.prm[:, P_RHO_STATIC]))) if n else 0.0
+        self._reach_a_max = float(self.prm[:, P_A_MAX].min()) if n else 1.0
+        self._s_min = float(self.prm[~self.is_ugv, P_Z_SCALE].min()) if np.any(~self.is_ugv) else 1.0
+        self._tree_scale = np.array([1.0, 1.0, self._s_min])
+        self._brute_pairs = self._without_excluded(np.column_stack(np.triu_indices(n, 1)).astype(np.int64))
+        self._brute_obstacle_pairs = {}
+        self._no_pairs = np.zeros((0, 2), dtype=np.int64)
+        self._no_rows = np.zeros(0, dtype=np.int64)
+        self._no_vectors = np.zeros((0, 3))
+        self._no_scalars = np.zeros(0)
         self.reset()
 
     def reset(self) -> None:
@@ -567,9 +888,13 @@ class PotentialFieldGuidance:
         A repulsion needs ρ_s < ρ_0 + v_RO²/(2 a_max), and v_RO ≤ ‖v_i‖ + ‖v_j‖ ≤ 2 max(‖v_i‖, ‖v_j‖),
         so querying around every body with its own speed finds every pair at least once.
         """
-        prm = self.prm
-        base = float(np.max(np.maximum(prm[:, P_RHO_0], prm[:, P_RHO_STATIC])))
-        return base + (2.0 * speeds) ** 2 / (2.0 * float(prm[:, P_A_MAX].min()))
+        return self._reach_base + (2.0 * speeds) ** 2 / (2.0 * self._reach_a_max)
+
+    def _without_excluded(self, pairs):
+        """Drop the excluded pairs from (lo, hi) index pairs."""
+        if len(pairs) == 0 or len(self._excluded_keys) == 0:
+            return pairs
+        return pairs[~np.isin(pairs[:, 0] * self.n + pairs[:, 1], self._excluded_keys)]
 
     @staticmethod
     def _ball_pairs(tree_from, points, radii, tree_to_size):
@@ -584,244 +909,159 @@ class PotentialFieldGuidance:
                                 np.concatenate([np.asarray(h, dtype=int) for h in hits if h])])
 
     def _robot_pairs(self, p, speeds):
-        """Unordered robot pairs (i < j) that may interact, in the drone-scaled metric."""
+        """Unordered robot pairs (i < j, sorted by i then j, excluded pairs dropped) that may interact,
+        in the drone-scaled metric: those within the larger of the two bodies' search radii."""
         n = self.n
         if n < 2:
-            return np.zeros((0, 2), dtype=int)
+            return self._no_pairs
         if self.neighbour_search == "brute":
-            i, j = np.triu_indices(n, 1)
-            return np.column_stack([i, j])
+            return self._brute_pairs
         # build the tree with the smallest vertical scale: a superset of every pair's own metric
-        s_min = float(self.prm[~self.is_ugv, P_Z_SCALE].min()) if np.any(~self.is_ugv) else 1.0
-        scaled = p * (1.0, 1.0, s_min)
-        tree = cKDTree(scaled)
-        found = self._ball_pairs(tree, scaled, self._reach(speeds) + 2.0 * float(self.radii.max()), n)
+        scaled = p * self._tree_scale
+        radius = self._reach(speeds) + 2.0 * self._radius_max
+        # one fixed-radius search at the largest radius, then each pair against the larger of its two
+        found = cKDTree(scaled).query_pairs(float(radius.max()), output_type="ndarray")
+        if len(found) == 0:
+            return self._no_pairs
         lo, hi = np.minimum(found[:, 0], found[:, 1]), np.maximum(found[:, 0], found[:, 1])
-        keys = np.unique(lo[lo != hi] * n + hi[lo != hi])
-        return np.column_stack([keys // n, keys % n])
+        diff = scaled[hi] - scaled[lo]
+        d2 = diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1] + diff[:, 2] * diff[:, 2]
+        r = np.maximum(radius[lo], radius[hi])
+        keys = np.sort(lo[d2 <= r * r] * n + hi[d2 <= r * r])
+        return self._without_excluded(np.column_stack([keys // n, keys % n]))
 
     def _obstacle_pairs(self, p, speeds, obstacles: Obstacles):
         """(robot, obstacle) index pairs whose horizontal distance may be within reach."""
         m = len(obstacles.radii)
         if m == 0 or self.n == 0:
-            return np.zeros((0, 2), dtype=int)
+            return self._no_pairs
         if self.neighbour_search == "brute":
-            i, j = np.meshgrid(np.arange(self.n), np.arange(m), indexing="ij")
-            return np.column_stack([i.ravel(), j.ravel()])
+            pairs = self._brute_obstacle_pairs.get(m)
+            if pairs is None:
+                i, j = np.meshgrid(np.arange(self.n), np.arange(m), indexing="ij")
+                pairs = self._brute_obstacle_pairs[m] = np.column_stack([i.ravel(), j.ravel()]).astype(np.int64)
+            return pairs
         # horizontal distance never exceeds the 3-D distance to the segment, so 2-D trees are a superset
-        pad = float(self.radii.max()) + float(obstacles.radii.max())
+        pad = self._radius_max + float(obstacles.radii.max())
         robots_xy, obstacles_xy = p[:, :2], obstacles.positions[:, :2]
         obs_speeds = np.linalg.norm(obstacles.velocities, axis=1)
         from_robots = self._ball_pairs(cKDTree(obstacles_xy), robots_xy, self._reach(speeds) + pad, m)
         from_obstacles = self._ball_pairs(cKDTree(robots_xy), obstacles_xy, self._reach(obs_speeds) + pad, self.n)
         keys = np.unique(np.concatenate([from_robots[:, 0] * m + from_robots[:, 1],
                                          from_obstacles[:, 1] * m + from_obstacles[:, 0]]))
-        return np.column_stack([keys // m, keys % m])
+        return np.column_stack([keys // m, keys % m]).astype(np.int64)
+
+    def _polygon_interactions(self, p, v, speeds, polygons):
+        """Rows, robot → closest point vectors, relative velocities and radius sums of every prism
+        interaction (the prism treated as a point obstacle for this step)."""
+        n = self.n
+        rows, d_list, ev_list, rsum_list = [], [], [], []
+        tree = cKDTree(p[:, :2]) if self.neighbour_search == "kdtree" else None
+        for poly in polygons:
+            centre, radius = poly.bounding_circle()
+            if tree is not None:
+                # the fastest robot and the prism's own speed bound the closing speed of every robot
+                top = max(float(speeds.max()), float(np.linalg.norm(poly.velocity)))
+                reach = float(self._reach(np.array([top]))[0])
+                idx = np.asarray(tree.query_ball_point(centre, radius + reach + self._radius_max), dtype=int)
+            else:
+                idx = np.arange(n)
+            if len(idx) == 0:
+                continue
+            closest, inside = poly.closest_points(p[idx])
+            d = closest - p[idx]
+            # inside the body the closest boundary point is the way out: the body lies opposite
+            d[inside] *= -1.0
+            r_sum = self.radii[idx].copy()
+            rows.append(idx)
+            d_list.append(d)
+            ev_list.append(v[idx] - poly.velocity)
+            # inside: force an overlap (negative clearance) so the emergency push applies
+            rsum_list.append(np.where(inside, np.linalg.norm(d, axis=1) + r_sum + 1e-6, r_sum))
+        if not rows:
+            return self._no_rows, self._no_vectors, self._no_vectors, self._no_scalars
+        return (np.concatenate(rows).astype(np.int64), np.ascontiguousarray(np.concatenate(d_list)),
+                np.ascontiguousarray(np.concatenate(ev_list)), np.concatenate(rsum_list))
 
     # -- one step --------------------------------------------------------------------------------
+
+    def _points(self, robots: RobotStates, targets: Targets):
+        """The four (N, 3) input arrays, validated; arrays already float64, C-ordered and of the right
+        shape are used as they are (one compiled finiteness check for all four)."""
+        n = self.n
+        arrays = (robots.positions, robots.velocities, targets.positions, targets.velocities)
+        if all(type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (n, 3) and a.flags.c_contiguous
+               for a in arrays):
+            if _all_finite(arrays[0], arrays[1], arrays[2], arrays[3]):
+                return arrays
+        names = ("robots.positions", "robots.velocities", "targets.positions", "targets.velocities")
+        return tuple(np.ascontiguousarray(_as_points(name, a, n)) for name, a in zip(names, arrays))
 
     def step(self, robots: RobotStates, targets: Targets, obstacles: Obstacles | None, dt: float) -> GuidanceOutput:
         """Advance every robot's virtual reference by ``dt`` [s] (§6.3) and return the outputs (§6.4)."""
         if not (dt > 0 and math.isfinite(dt)):
             raise UserError(f"dt: must be a positive finite time step, got {dt!r}")
+        dt = float(dt)
         n = self.n
-        p = _as_points("robots.positions", robots.positions, n)
-        v = _as_points("robots.velocities", robots.velocities, n).copy()
-        p_tar = _as_points("targets.positions", targets.positions, n)
-        v_tar = _as_points("targets.velocities", targets.velocities, n).copy()
-        obstacles = obstacles if obstacles is not None else Obstacles()
-        prm = self.prm
-        ugv = self.is_ugv
-        v[ugv, 2] = 0.0
-        v_tar[ugv, 2] = 0.0
+        p, v, p_tar, v_tar = self._points(robots, targets)
+        prm, ugv = self._prm, self._is_ugv
 
         if self.p_ref is None:
+            v0 = v.copy()
+            v0[ugv, 2] = 0.0
             self.p_ref = p.copy()
-            self.v_ref = v.copy()
+            self.v_ref = v0
             if robots.yaw is not None:
                 self.psi_hold = np.asarray(robots.yaw, dtype=float).reshape(n).copy()
             else:
-                self.psi_hold = np.where(np.hypot(v[:, 0], v[:, 1]) > 0, np.arctan2(v[:, 1], v[:, 0]), 0.0)
-        p_r, v_r = self.p_ref, self.v_ref
+                self.psi_hold = np.where(np.hypot(v0[:, 0], v0[:, 1]) > 0, np.arctan2(v0[:, 1], v0[:, 0]), 0.0)
+        p_ref, v_ref = self.p_ref, self.v_ref
 
-        # §6.1 attraction at the virtual reference
-        f_att = attractive_force(p_r, v_r, p_tar, v_tar, prm)
-        f_att[ugv, 2] = 0.0
+        # §6.2 repulsion from every body within reach, at the measured state or the reference
+        p_src = np.empty((n, 3))
+        v_src = np.empty((n, 3))
+        _evaluation_state(p, v, p_ref, v_ref, prm, ugv, p_src, v_src)
+        has_round = obstacles is not None and len(obstacles.radii) > 0
+        has_polygons = obstacles is not None and len(obstacles.polygons) > 0 and n > 0
+        if self.neighbour_search == "kdtree" or has_polygons:
+            speeds = np.sqrt(np.einsum("ij,ij->i", v_src, v_src))
+        else:
+            speeds = None  # brute force: every pair, no search radius needed
+        pairs = self._robot_pairs(p_src, speeds)
+        if has_round:
+            obs_pairs = self._obstacle_pairs(p_src, speeds, obstacles)
+            obs_arrays = (np.ascontiguousarray(obstacles.positions), np.ascontiguousarray(obstacles.velocities),
+                          np.ascontiguousarray(obstacles.radii), np.ascontiguousarray(obstacles.half_heights))
+        else:
+            obs_pairs = self._no_pairs
+            obs_arrays = (self._no_vectors, self._no_vectors, self._no_scalars, self._no_scalars)
+        if has_polygons:
+            poly = self._polygon_interactions(p_src, v_src, speeds, obstacles.polygons)
+        else:
+            poly = (self._no_rows, self._no_vectors, self._no_vectors, self._no_scalars)
+        f_rep = np.empty((n, 3))
+        flags = np.empty((4, n), dtype=bool)  # repulsion_active, emergency, escaping, leash
+        min_clear = np.empty(n)
+        n_inter = _accumulate_repulsion(p_src, v_src, prm, self._radii, ugv, pairs, obs_pairs, *obs_arrays, *poly,
+                                        f_rep, flags[0], flags[1], min_clear)
 
-        # §6.2 repulsion from every body within reach
-        measured = prm[:, P_REPULSION_FROM_MEASURED] > 0.5
-        p_src = np.where(measured[:, None], p, p_r)
-        v_src = np.where(measured[:, None], v, v_r)
-        f_rep, flags = self._repulsion(p_src, v_src, obstacles)
-        rep_active, emergency, min_clear, n_inter = flags
-
-        # §6.6 local minimum: vortex (repulsion turned 90° about the down axis) while escaping
-        delta_p = np.linalg.norm(p_tar - p_r, axis=1)
-        side = prm[:, P_VORTEX_SIDE] * prm[:, P_VORTEX_GAIN]
-        vortex = np.zeros((n, 3))
-        vortex[:, 0] = -side * f_rep[:, 1]
-        vortex[:, 1] = side * f_rep[:, 0]
-        vortex[~self.escaping] = 0.0
-
-        # in the undefined region braking comes first: drop the attraction
-        f_tot = np.where(emergency[:, None], f_rep, f_att + f_rep + vortex)
-        f_tot[ugv, 2] = 0.0
-        self._update_escape(np.linalg.norm(f_att + f_rep, axis=1), delta_p, rep_active, dt)
-
-        # §6.3 saturation (horizontal and vertical limits), speed limit, integration, leash
-        a_cmd = f_tot.copy()
-        a_xy = np.linalg.norm(a_cmd[:, :2], axis=1)
-        a_cmd[:, :2] *= np.minimum(1.0, prm[:, P_A_LIM_XY] / np.maximum(a_xy, 1e-300))[:, None]
-        a_cmd[:, 2] = np.clip(a_cmd[:, 2], -prm[:, P_A_LIM_Z], prm[:, P_A_LIM_Z])
-        v_new = v_r + a_cmd * dt
-        s_xy = np.linalg.norm(v_new[:, :2], axis=1)
-        over = s_xy > prm[:, P_V_LIM_XY]
-        if np.any(over):
-            limited = v_new[over, :2] * (prm[over, P_V_LIM_XY] / s_xy[over])[:, None]
-            a_cmd[over, :2] = (limited - v_r[over, :2]) / dt
-        over_z = np.abs(v_new[:, 2]) > prm[:, P_V_LIM_Z]
-        if np.any(over_z):
-            a_cmd[over_z, 2] = (np.sign(v_new[over_z, 2]) * prm[over_z, P_V_LIM_Z] - v_r[over_z, 2]) / dt
-        a_cmd[ugv, 2] = 0.0
-        a_r = a_cmd.copy()
-        v_r = v_r + a_cmd * dt
-        p_r = p_r + v_r * dt
-        p_r[ugv, 2] = p[ugv, 2]
-        v_r[ugv, 2] = 0.0
-        # §6.4 BS drones: the reference is the §6.5 model driven by a_cmd (it replaces the integration)
+        # §6.1, §6.3, §6.4, §6.6 for every robot
+        vec_out = np.empty((7, n, 3))
+        scal_out = np.empty((3, n))
+        new_ref = np.empty((2, n, 3))
+        new_time = np.empty((3, n))
         bs_jet = np.full((n, 5, 3), np.nan)
         bs_state = np.full((n, 4, 3), np.nan)
-        for i in self.bs_index:
-            model = self._models[int(i)]
-            if self._fresh:
-                model.reset(self.p_ref[i], self.v_ref[i])
-            bs_state[i] = model.state
-            bs_jet[i] = model.step(a_cmd[i], dt)
-            p_r[i], v_r[i], a_r[i] = model.state[0], model.state[1], model.state[2]
+        _advance(p, v, p_tar, v_tar, prm, ugv, p_ref, v_ref, self.psi_hold, self.stuck_time, self.escape_time,
+                 self.escaping, f_rep, flags[0], flags[1], dt, self.bs_index, self._bs_states, self._omega_f,
+                 self._zeta_f, self._fresh, vec_out, scal_out, flags[3], new_ref, new_time, bs_jet, bs_state)
         self._fresh = False
-        gap = p_r - p
-        gap_norm = np.linalg.norm(gap, axis=1)
-        leash = gap_norm > prm[:, P_L_MAX]
-        if np.any(leash):
-            p_r[leash] = p[leash] + gap[leash] * (prm[leash, P_L_MAX] / gap_norm[leash])[:, None]
-            v_r[leash] = v[leash]
-            for i in self.bs_index[leash[self.bs_index]]:
-                self._models[int(i)].reset(p_r[i], v_r[i])
-                a_r[i] = 0.0
-        self.p_ref, self.v_ref = p_r, v_r
-
-        # §6.4 ground-robot commands, with the heading held at low speed
-        speed_xy = np.hypot(v_r[:, 0], v_r[:, 1])
-        moving = speed_xy >= np.maximum(prm[:, P_V_MIN], 1e-9)
-        psi = np.where(moving, np.arctan2(v_r[:, 1], v_r[:, 0]), self.psi_hold)
-        omega = np.where(moving, (v_r[:, 0] * a_cmd[:, 1] - v_r[:, 1] * a_cmd[:, 0])
-                         / np.where(moving, speed_xy ** 2, 1.0), 0.0)
-        self.psi_hold = psi
+        flags[2] = self.escaping
+        self.p_ref, self.v_ref = new_ref[0], new_ref[1]
+        self.psi_hold, self.stuck_time, self.escape_time = new_time[0], new_time[1], new_time[2]
 
         return GuidanceOutput(
-            f_att=f_att, f_rep=f_rep + vortex, f_tot=f_tot, a_cmd=a_cmd, p_ref=p_r.copy(), v_ref=v_r.copy(),
-            a_ref=a_r, v_d=speed_xy, psi_d=psi.copy(), omega_d=omega,
-            repulsion_active=rep_active, emergency=emergency, escaping=self.escaping.copy(), leash=leash,
-            min_clearance=min_clear, n_interactions=n_inter, bs_jet=bs_jet, bs_state=bs_state)
-
-    def _update_escape(self, f_norm, delta_p, rep_active, dt):
-        """Local-minimum detector of §6.6: ‖f_tot‖ < f_stuck while far from the target for t_stuck."""
-        prm = self.prm
-        stuck = (f_norm < prm[:, P_F_STUCK]) & (delta_p > prm[:, P_P_STUCK])
-        self.stuck_time = np.where(stuck, self.stuck_time + dt, 0.0)
-        start = ~self.escaping & (self.stuck_time > prm[:, P_T_STUCK])
-        self.escaping |= start
-        self.escape_time = np.where(self.escaping & ~start, self.escape_time + dt, 0.0)
-        done = self.escaping & ((delta_p <= prm[:, P_P_STUCK]) | (self.escape_time > prm[:, P_T_ESCAPE]))
-        self.escaping &= ~done
-        self.stuck_time[start | done] = 0.0
-
-    def _repulsion(self, p, v, obstacles: Obstacles):
-        """Sum of the repulsions on each robot, and the per-robot flags."""
-        n = self.n
-        speeds = np.linalg.norm(v, axis=1)
-
-        rows, d_list, ev_list, rsum_list, horiz_list, scale_list = [], [], [], [], [], []
-
-        # robots against robots: both directions of every pair
-        pairs = self._robot_pairs(p, speeds)
-        if len(pairs) and len(self._excluded_keys):
-            lo, hi = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
-            pairs = pairs[~np.isin(lo * n + hi, self._excluded_keys)]
-        if len(pairs):
-            i = np.concatenate([pairs[:, 0], pairs[:, 1]])
-            j = np.concatenate([pairs[:, 1], pairs[:, 0]])
-            rows.append(i)
-            d_list.append(p[j] - p[i])
-            ev_list.append(v[i] - v[j])
-            rsum_list.append(self.radii[i] + self.radii[j])
-            horiz_list.append(np.zeros(len(i), dtype=bool))
-            both_drones = ~self.is_ugv[i] & ~self.is_ugv[j]
-            scale_list.append(np.where(both_drones, self.prm[i, P_Z_SCALE], 1.0))
-
-        # round obstacles: closest point on each vertical segment
-        op = self._obstacle_pairs(p, speeds, obstacles)
-        if len(op):
-            i, j = op[:, 0], op[:, 1]
-            centre = obstacles.positions[j]
-            hh = obstacles.half_heights[j]
-            dz = p[i, 2] - centre[:, 2]
-            within = np.abs(dz) < hh
-            closest = centre.copy()
-            closest[:, 2] += np.clip(dz, -hh, hh)
-            rows.append(i)
-            d_list.append(closest - p[i])
-            ev_list.append(v[i] - obstacles.velocities[j])
-            rsum_list.append(self.radii[i] + obstacles.radii[j])
-            horiz_list.append(within)
-            scale_list.append(np.ones(len(i)))
-
-        # prisms: closest point, treated as a point obstacle for this step
-        if obstacles.polygons and n:
-            tree = cKDTree(p[:, :2]) if self.neighbour_search == "kdtree" else None
-            for poly in obstacles.polygons:
-                centre, radius = poly.bounding_circle()
-                if tree is not None:
-                    # the fastest robot and the prism's own speed bound the closing speed of every robot
-                    top = max(float(speeds.max()), float(np.linalg.norm(poly.velocity)))
-                    reach = float(self._reach(np.array([top]))[0])
-                    idx = np.asarray(tree.query_ball_point(centre, radius + reach + float(self.radii.max())),
-                                     dtype=int)
-                else:
-                    idx = np.arange(n)
-                if len(idx) == 0:
-                    continue
-                closest, inside = poly.closest_points(p[idx])
-                d = closest - p[idx]
-                # inside the body the closest boundary point is the way out: the body lies opposite
-                d[inside] *= -1.0
-                r_sum = self.radii[idx].copy()
-                rows.append(idx)
-                d_list.append(d)
-                ev_list.append(v[idx] - poly.velocity)
-                # inside: force an overlap (negative clearance) so the emergency push applies
-                rsum_list.append(np.where(inside, np.linalg.norm(d, axis=1) + r_sum + 1e-6, r_sum))
-                horiz_list.append(np.zeros(len(idx), dtype=bool))
-                scale_list.append(np.ones(len(idx)))
-
-        f_rep = np.zeros((n, 3))
-        active = np.zeros(n, dtype=bool)
-        emergency = np.zeros(n, dtype=bool)
-        min_clear = np.full(n, np.inf)
-        if not rows:
-            return f_rep, (active, emergency, min_clear, 0)
-        i = np.concatenate(rows)
-        d = np.concatenate(d_list)
-        ev = np.concatenate(ev_list)
-        r_sum = np.concatenate(rsum_list)
-        horiz = np.concatenate(horiz_list)
-        s = np.concatenate(scale_list)
-        # ellipsoidal metric between drones: work in z-scaled space, map the gradient back (F = S F')
-        scale = np.column_stack([np.ones_like(s), np.ones_like(s), s])
-        force, act, emer, barrier, clearance = repulsion(d * scale, ev * scale, r_sum, self.prm[i], horiz)
-        force *= scale
-        np.add.at(f_rep, i, force)
-        np.logical_or.at(active, i, act | emer | barrier)
-        np.logical_or.at(emergency, i, emer)
-        np.minimum.at(min_clear, i, clearance)
-        return f_rep, (active, emergency, min_clear, len(i))
+            f_att=vec_out[0], f_rep=vec_out[1], f_tot=vec_out[2], a_cmd=vec_out[3], p_ref=vec_out[4],
+            v_ref=vec_out[5], a_ref=vec_out[6], v_d=scal_out[0], psi_d=scal_out[1], omega_d=scal_out[2],
+            repulsion_active=flags[0], emergency=flags[1], escaping=flags[2], leash=flags[3],
+            min_clearance=min_clear, n_interactions=int(n_inter), bs_jet=bs_jet, bs_state=bs_state)
