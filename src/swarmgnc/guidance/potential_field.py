@@ -861,7 +861,9 @@ class PotentialFieldGuidance:
         self._reach_a_max = float(self.prm[:, P_A_MAX].min()) if n else 1.0
         self._s_min = float(self.prm[~self.is_ugv, P_Z_SCALE].min()) if np.any(~self.is_ugv) else 1.0
         self._tree_scale = np.array([1.0, 1.0, self._s_min])
-        self._brute_pairs = self._without_excluded(np.column_stack(np.triu_indices(n, 1)).astype(np.int64))
+        self._brute_pairs = None
+        if neighbour_search == "brute":
+            self._brute_pairs = self._without_excluded(np.column_stack(np.triu_indices(n, 1)).astype(np.int64))
         self._brute_obstacle_pairs = {}
         self._no_pairs = np.zeros((0, 2), dtype=np.int64)
         self._no_rows = np.zeros(0, dtype=np.int64)
