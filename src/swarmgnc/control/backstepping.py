@@ -21,7 +21,7 @@ Compiled kernels (numba, float64 arrays; all work with NUMBA_DISABLE_JIT=1)::
         γ chain and the disturbance estimate by ``dt`` (s). ``x`` is the estimated state (≥ 13):
         p[0:3], v[3:6], q[6:10] (Hamilton, scalar first, body→world), ω[10:13]; the 17-element plant
         layout works as is. ``t`` (s) is the time (for the v_ref ramp), ``table`` a path table
-        (swarmgnc.guidance.paths), ``settings`` (S_SIZE,) from ``path_settings`` (v_ref, ramp, yaw mode),
+        (built by swarmgnc.guidance.paths, read by swarmgnc.core.curves), ``settings`` (S_SIZE,) from ``path_settings`` (v_ref, ramp, yaw mode),
         ``yaw_in`` (3,) the yaw jet used in YAW_GIVEN mode, ``state`` (CS_SIZE,) the controller state
         (γ chain, d̂, held heading) updated in place. Wrench and diagnostics in ``out``.
 
@@ -47,7 +47,7 @@ import numpy as np
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import quat_normalize, quat_to_rot, rot_to_euler_zyx, rot_to_quat
-from swarmgnc.guidance.paths import PT_CLOSED, PT_G0, PT_G1, path_closest_gamma, path_jet
+from swarmgnc.core.curves import PT_CLOSED, PT_G0, PT_G1, path_closest_gamma, path_jet
 
 GRAVITY = 9.80665
 

@@ -1,7 +1,7 @@
 """Geometric paths p_d(γ) in NED with derivatives to 4th order in γ (MATH_SPEC §3.2, §3.8).
 
 Every path is packed into one flat float64 "path table" (``Path.to_array()``) that the compiled
-``path_jet(table, gamma, out)`` evaluates without allocating. There are two table kinds:
+``path_jet(table, gamma, out)`` (in ``swarmgnc.core.curves``, re-exported here) evaluates without allocating. There are two table kinds:
 
 * ``KIND_CIRCLE``: an analytic horizontal circle, γ = arc length (m), ‖p'‖ = 1.
 * ``KIND_PPOLY``: a piecewise degree-5 polynomial in the local variable ``u = γ − b_i`` on each
@@ -27,159 +27,14 @@ import math
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 
+from swarmgnc.core.curves import (  # noqa: F401 - the table layout and its compiled evaluator
+    KIND_CIRCLE, KIND_PPOLY, PT_KIND, PT_CLOSED, PT_G0, PT_G1, PT_NSEG, PT_DATA, CIRC_CX, CIRC_CY, CIRC_CZ,
+    CIRC_RADIUS, CIRC_DIR, CIRC_PHASE, CIRC_SIZE, PPOLY_DEGREE, PPOLY_NCOEF, path_jet, path_closest_gamma)
 from swarmgnc.core.errors import UserError
-from swarmgnc.core.jit import njit
-
-KIND_CIRCLE = 0
-KIND_PPOLY = 1
-
-PT_KIND = 0
-PT_CLOSED = 1
-PT_G0 = 2
-PT_G1 = 3
-PT_NSEG = 4
-PT_DATA = 5
-
-# circle data, relative to PT_DATA
-CIRC_CX = 0
-CIRC_CY = 1
-CIRC_CZ = 2
-CIRC_RADIUS = 3
-CIRC_DIR = 4
-CIRC_PHASE = 5
-CIRC_SIZE = 6
-
-PPOLY_DEGREE = 5
 
 # smallest radius of curvature of a SmoothSquare corner per metre of corner_blend (uniform periodic
 # quintic B-spline through a right-angle corner of collinear control points)
 CORNER_RADIUS_PER_BLEND = 3.0 / (8.0 * math.sqrt(2.0))
-PPOLY_NCOEF = PPOLY_DEGREE + 1
-
-
-# ---------------------------------------------------------------------------------------------
-# compiled evaluation
-
-
-@njit
-def _find_segment(table, nseg, g):
-    """Index i of the segment with b_i <= g < b_{i+1} (binary search; g already inside the range)."""
-    lo = 0
-    hi = nseg - 1
-    while lo < hi:
-        mid = (lo + hi + 1) // 2
-        if table[PT_DATA + mid] <= g:
-            lo = mid
-        else:
-            hi = mid - 1
-    return lo
-
-
-@njit
-def path_jet(table, gamma, out):
-    """Fill ``out`` (5, 3) with rows p, p', p'', p''', p'''' of the path at ``gamma`` (m, NED, per γ).
-
-    Closed paths wrap γ; open paths clamp it and return zero derivatives beyond either end.
-    """
-    g0 = table[PT_G0]
-    g1 = table[PT_G1]
-    closed = table[PT_CLOSED] > 0.5
-    outside = False
-    g = gamma
-    if closed:
-        period = g1 - g0
-        g = g0 + (gamma - g0) % period
-        if g >= g1:  # rounding of the modulo
-            g = g0
-    elif gamma <= g0:
-        g = g0
-        outside = gamma < g0
-    elif gamma >= g1:
-        g = g1
-        outside = gamma > g1
-
-    if table[PT_KIND] < 0.5:
-        d = PT_DATA
-        radius = table[d + CIRC_RADIUS]
-        w = table[d + CIRC_DIR] / radius  # dθ/dγ
-        theta = table[d + CIRC_PHASE] + w * (g - g0)
-        scale = radius
-        for k in range(5):
-            # k-th derivative of r [cos θ, sin θ] is r w^k [cos(θ + kπ/2), sin(θ + kπ/2)]
-            a = theta + 0.5 * np.pi * k
-            out[k, 0] = scale * np.cos(a)
-            out[k, 1] = scale * np.sin(a)
-            out[k, 2] = 0.0
-            scale *= w
-        out[0, 0] += table[d + CIRC_CX]
-        out[0, 1] += table[d + CIRC_CY]
-        out[0, 2] += table[d + CIRC_CZ]
-    else:
-        nseg = int(table[PT_NSEG])
-        i = _find_segment(table, nseg, g)
-        u = g - table[PT_DATA + i]
-        base = PT_DATA + nseg + 1 + i * 3 * PPOLY_NCOEF
-        for axis in range(3):
-            c0 = base + axis * PPOLY_NCOEF
-            for r in range(5):
-                # Horner on the r-th derivative: Σ_{k>=r} k!/(k-r)! c_k u^(k-r)
-                acc = 0.0
-                for k in range(PPOLY_DEGREE, r - 1, -1):
-                    fall = 1.0
-                    for j in range(r):
-                        fall *= k - j
-                    acc = acc * u + fall * table[c0 + k]
-                out[r, axis] = acc
-    if outside:
-        for r in range(1, 5):
-            for axis in range(3):
-                out[r, axis] = 0.0
-
-
-@njit
-def path_closest_gamma(table, p, n_samples):
-    """γ of the path point closest to ``p`` (m, NED): a grid search then Newton refinement."""
-    g0 = table[PT_G0]
-    g1 = table[PT_G1]
-    jet = np.empty((5, 3))
-    best_g = g0
-    best_d = np.inf
-    for s in range(n_samples + 1):
-        g = g0 + (g1 - g0) * s / n_samples
-        path_jet(table, g, jet)
-        d = 0.0
-        for a in range(3):
-            d += (jet[0, a] - p[a]) ** 2
-        if d < best_d:
-            best_d = d
-            best_g = g
-    # Newton on f(γ) = p'·(p_d − p), f' = p''·(p_d − p) + ‖p'‖², with a step limit of one grid cell
-    cell = (g1 - g0) / n_samples
-    g = best_g
-    closed = table[PT_CLOSED] > 0.5
-    for _ in range(20):
-        path_jet(table, g, jet)
-        f = 0.0
-        fp = 0.0
-        for a in range(3):
-            e = jet[0, a] - p[a]
-            f += jet[1, a] * e
-            fp += jet[2, a] * e + jet[1, a] * jet[1, a]
-        if fp <= 1e-12:
-            break
-        step = -f / fp
-        if step > cell:
-            step = cell
-        elif step < -cell:
-            step = -cell
-        g += step
-        if not closed:
-            g = min(max(g, g0), g1)
-        if abs(step) < 1e-12 * max(1.0, abs(g1 - g0)):
-            break
-    if closed:
-        g = g0 + (g - g0) % (g1 - g0)
-    return g
 
 
 # ---------------------------------------------------------------------------------------------
