@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from swarmgnc.core.errors import UserError
-from swarmgnc.mission.cli import run_scenario
+from swarmgnc.experiments.mission_run import run_scenario
 from swarmgnc.mission.schema import load_scenario, parse_scenario, shipped_scenarios
 
 TINY = {

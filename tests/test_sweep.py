@@ -12,7 +12,7 @@ import pytest
 
 from swarmgnc.cli import main
 from swarmgnc.core.errors import UserError
-from swarmgnc.mission import sweep
+from swarmgnc.experiments import sweep
 
 TINY = """\
 name: tiny-goto

@@ -10,6 +10,8 @@ import argparse
 import importlib
 import sys
 
+from swarmgnc.core.argtypes import (  # noqa: F401 - re-exported for command modules
+    nonnegative_int, positive_float, positive_float_list, positive_int)
 from swarmgnc.core.errors import UserError
 
 
@@ -19,44 +21,6 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message):  # noqa: D401 - argparse API
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)
-
-
-def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0 or value != value or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
-    return value
-
-
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
-
-
-def nonnegative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be zero or a positive integer, got {text!r}")
-    return value
-
-
-def positive_float_list(text: str) -> list[float]:
-    """A comma-separated list of positive numbers, e.g. ``1,3,4``."""
-    parts = [p for p in text.split(",") if p.strip()]
-    if not parts:
-        raise argparse.ArgumentTypeError("expected a comma-separated list of numbers")
-    return [positive_float(p.strip()) for p in parts]
 
 
 def _add_experiments(sub) -> None:
@@ -72,12 +36,13 @@ def _add_experiments(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="swarmgnc", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = OneLineParser(prog="swarmgnc", description="swarmgnc: guidance, navigation and control for teams of "
+                                                        "quadrotors and ground robots, with its own simulator.")
     parser.add_argument("--version", action="store_true", help="print the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_experiments(sub)
-    for extra in ("swarmgnc.io.replay_cli", "swarmgnc.mission.cli", "swarmgnc.experiments.bench_cli",
-                  "swarmgnc.mission.sweep_cli"):
+    for extra in ("swarmgnc.io.replay_cli", "swarmgnc.experiments.mission_run", "swarmgnc.experiments.bench_cli",
+                  "swarmgnc.experiments.sweep_cli"):
         try:
             module = importlib.import_module(extra)
         except ModuleNotFoundError as exc:

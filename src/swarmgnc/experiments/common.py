@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmgnc.core.serialize import json_safe
+from swarmgnc.io.tables import markdown_table  # noqa: F401 - the experiments' tables
 
 
 def tracking_metrics(pos, vel, pos_ref, vel_ref) -> dict:
@@ -43,22 +44,3 @@ def write_metrics(out_dir: Path, payload: dict) -> Path:
     path = Path(out_dir) / "metrics.json"
     path.write_text(json.dumps(json_safe(payload), indent=2) + "\n")
     return path
-
-
-def markdown_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
-    """A markdown table; ``columns`` are (key, header, format) with format like '.4f' or '' for str."""
-    head = "| " + " | ".join(h for _, h, _ in columns) + " |"
-    rule = "|" + "|".join("---" for _ in columns) + "|"
-    lines = [head, rule]
-    for row in rows:
-        cells = []
-        for key, _, fmt in columns:
-            v = row.get(key)
-            if v is None or (isinstance(v, float) and not math.isfinite(v)):
-                cells.append("–")
-            elif fmt:
-                cells.append(format(v, fmt))
-            else:
-                cells.append(str(v))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarmgnc.cli import nonnegative_int, positive_float, positive_int
+from swarmgnc.core.argtypes import nonnegative_int, positive_float, positive_int
 from swarmgnc.experiments.common import markdown_table, prepare_out_dir, write_metrics
 
 NAME = "fan"

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from swarmgnc.cli import nonnegative_int, positive_float
+from swarmgnc.core.argtypes import nonnegative_int, positive_float
 from swarmgnc.experiments.common import markdown_table, prepare_out_dir, write_metrics
 
 NAME = "nav"

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from swarmgnc.cli import nonnegative_int, positive_float, positive_float_list, positive_int
+from swarmgnc.core.argtypes import nonnegative_int, positive_float, positive_float_list, positive_int
 from swarmgnc.experiments.common import markdown_table, prepare_out_dir, tracking_metrics, write_metrics
 
 NAME = "quad-compare"

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from swarmgnc.cli import nonnegative_int, positive_float, positive_float_list, positive_int
+from swarmgnc.core.argtypes import nonnegative_int, positive_float, positive_float_list, positive_int
 from swarmgnc.control.ugv_kanayama import MODE_KANAYAMA
 from swarmgnc.core.errors import UserError
 from swarmgnc.experiments.common import markdown_table, prepare_out_dir, tracking_metrics, write_metrics

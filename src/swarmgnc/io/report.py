@@ -16,7 +16,7 @@ from collections import Counter
 from pathlib import Path
 
 from swarmgnc.core.serialize import json_safe
-from swarmgnc.experiments.common import markdown_table
+from swarmgnc.io.tables import markdown_table
 from swarmgnc.mission.record import RunRecord
 
 MAX_EVENTS_LISTED = 50

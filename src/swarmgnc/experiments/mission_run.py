@@ -12,7 +12,7 @@ from swarmgnc.core.serialize import json_safe
 
 
 def add_commands(sub) -> None:
-    from swarmgnc.cli import nonnegative_int
+    from swarmgnc.core.argtypes import nonnegative_int
 
     p = sub.add_parser("run", help="run a mission scenario (a shipped NAME or a FILE) and write its outputs",
                        description="Run a mission scenario and write metrics.json, summary.md, figures, "

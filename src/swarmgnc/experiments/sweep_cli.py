@@ -1,4 +1,4 @@
-"""``swarmgnc sweep``: Monte Carlo over seeds and grids over scenario fields (see ``swarmgnc.mission.sweep``)."""
+"""``swarmgnc sweep``: Monte Carlo over seeds and grids over scenario fields (see ``swarmgnc.experiments.sweep``)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from swarmgnc.core.errors import UserError
 
 
 def _set_arg(text: str):
-    from swarmgnc.mission.sweep import parse_set
+    from swarmgnc.experiments.sweep import parse_set
 
     try:
         return parse_set(text)
@@ -19,7 +19,7 @@ def _set_arg(text: str):
 
 
 def add_commands(sub) -> None:
-    from swarmgnc.cli import nonnegative_int, positive_int
+    from swarmgnc.core.argtypes import nonnegative_int, positive_int
 
     p = sub.add_parser(
         "sweep", help="Monte Carlo over seeds and grids over scenario fields, aggregated",
@@ -46,7 +46,7 @@ def add_commands(sub) -> None:
 
 
 def sweep_cli(args) -> int:
-    from swarmgnc.mission import sweep
+    from swarmgnc.experiments import sweep
 
     if args.scheduler and args.executor != "dask":
         raise UserError("--scheduler: only with --executor dask")
