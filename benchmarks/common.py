@@ -31,3 +31,35 @@ def main(name: str, doc: str | None, argv=None) -> int:
     else:
         print(format_machine(payload["machine"]))
     return 0
+
+
+def loop_main(doc: str, name: str, build, steps_of, controllers, setup: str, argv=None) -> int:
+    """The command line of the one-robot loop scripts: median physics steps/s of ``build(controller, seed)``
+    runs after a warm-up that compiles the kernels; ``steps_of(sim)`` reads the physics steps a run took;
+    ``setup`` is formatted with ``controller``, ``seconds`` and ``repeats``."""
+    import statistics
+    import time
+
+    ap = argparse.ArgumentParser(description=doc.strip().splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--controller", default="bs", choices=list(controllers))
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    build(args.controller).run(1.0)  # compile / load the cache
+    rates = []
+    for seed in range(args.repeats):
+        sim = build(args.controller, seed)
+        t0 = time.perf_counter()
+        sim.run(args.seconds)
+        rates.append(steps_of(sim) / (time.perf_counter() - t0))
+    value = statistics.median(rates)
+    row = result(f"{name}_{args.controller}", value, "physics steps/s", 1,
+                 setup.format(controller=args.controller.upper(), seconds=args.seconds, repeats=args.repeats),
+                 real_time_factor=value / 1000.0, runs=rates)
+    if args.json:
+        print(dumps({"machine": machine_info(), "results": [row]}))
+    else:
+        print(row["setup"])
+        print(f"  {value:,.0f} physics steps/s  (real-time factor {value / 1000.0:.0f}×)")
+    return 0

@@ -1,23 +1,10 @@
 """Geometric paths p_d(γ) in NED with derivatives to 4th order in γ (MATH_SPEC §3.2, §3.8).
 
 Every path is packed into one flat float64 "path table" (``Path.to_array()``) that the compiled
-``path_jet(table, gamma, out)`` (in ``swarmgnc.core.curves``, re-exported here) evaluates without allocating. There are two table kinds:
-
-* ``KIND_CIRCLE``: an analytic horizontal circle, γ = arc length (m), ‖p'‖ = 1.
-* ``KIND_PPOLY``: a piecewise degree-5 polynomial in the local variable ``u = γ − b_i`` on each
-  segment ``[b_i, b_{i+1})``. Polylines (degree 1), the smoothed square (periodic quintic B-spline)
-  and interpolating splines all share this one evaluator; a binary search finds the segment.
-
-Closed paths wrap γ into ``[γ0, γ1)``; open paths clamp γ to ``[γ0, γ1]`` and, outside that range,
-return the end point with zero derivatives (the reference stops there).
-
-Table layout (indices are module constants)::
-
-    [PT_KIND, PT_CLOSED, PT_G0, PT_G1, PT_NSEG, data...]
-    circle data : centre x, y, z (m, NED), radius (m), direction (+1 clockwise seen from above,
-                  i.e. from North toward East), phase (rad, angle of the start point from North)
-    ppoly data  : breakpoints b_0..b_nseg (nseg+1 values), then coefficients c[i, axis, k]
-                  (nseg x 3 x 6, row-major), p_axis(γ) = Σ_k c[i, axis, k] u^k
+``path_jet(table, gamma, out)`` evaluates without allocating; the table layout and the evaluator are in
+``swarmgnc.core.curves`` (re-exported here), so that controllers can follow a path. Circles are analytic
+(γ = arc length); polylines (degree 1), the smoothed square (periodic quintic B-spline) and interpolating
+splines are piecewise degree-5 polynomials sharing one evaluator.
 """
 
 from __future__ import annotations
