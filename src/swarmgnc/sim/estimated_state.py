@@ -222,6 +222,14 @@ def _without_rest_learning(params: att.AttitudeFilterParams) -> np.ndarray:
     return a
 
 
+def _sensor_streams(seed: int, name: str, fourth: str) -> np.ndarray:
+    """One random stream per sensor: IMU, magnetometer, GNSS and the fourth (barometer or encoders)."""
+    streams = np.zeros((N_STREAMS, 4), dtype=np.uint64)
+    for row, sensor in ((RNG_IMU, "imu"), (RNG_MAG, "magnetometer"), (RNG_GNSS, "gnss"), (RNG_BARO, fourth)):
+        streams[row] = make_stream(seed, f"{name}/{sensor}")
+    return streams
+
+
 class QuadEstimator:
     """The packed arrays of one quadrotor's estimated-state source, and Python access to them.
 
@@ -266,11 +274,7 @@ class QuadEstimator:
         e[EP_LEVEL_ACC] = c.outage_level_accel
         e[EP_MOVING_SPEED] = 0.3
 
-        self.streams = np.zeros((N_STREAMS, 4), dtype=np.uint64)
-        self.streams[RNG_IMU] = make_stream(seed, f"{name}/imu")
-        self.streams[RNG_MAG] = make_stream(seed, f"{name}/magnetometer")
-        self.streams[RNG_GNSS] = make_stream(seed, f"{name}/gnss")
-        self.streams[RNG_BARO] = make_stream(seed, f"{name}/barometer")
+        self.streams = _sensor_streams(seed, name, "barometer")
 
         self.st = np.zeros(QS_SIZE)
         imu.imu_init(self.prm[QP_IMU:QP_MAG], self.st[QS_IMU:QS_IMU_OUT], self.streams[RNG_IMU], float(imu_dec))
@@ -708,11 +712,7 @@ class GroundEstimator:
         e[GEP_ACC_COMP] = 1.0 if c.accel_compensation else 0.0
         e[GEP_VDOT_TAU] = 0.2
 
-        self.streams = np.zeros((N_STREAMS, 4), dtype=np.uint64)
-        self.streams[RNG_IMU] = make_stream(seed, f"{name}/imu")
-        self.streams[RNG_MAG] = make_stream(seed, f"{name}/magnetometer")
-        self.streams[RNG_GNSS] = make_stream(seed, f"{name}/gnss")
-        self.streams[RNG_ENC] = make_stream(seed, f"{name}/encoders")
+        self.streams = _sensor_streams(seed, name, "encoders")
 
         self.st = np.zeros(GS_SIZE)
         imu.imu_init(self.prm[GP_IMU:GP_MAG], self.st[GS_IMU:GS_IMU_OUT], self.streams[RNG_IMU], float(imu_dec))
