@@ -73,17 +73,18 @@ def run_cli(args) -> int:
         print(f"{scenario.name}: {status} in {m['mission_time_s']:.1f} s of mission time "
               f"({m['simulated_s']:.1f} s simulated, {wall:.1f} s wall); collisions {m['collisions']}, "
               f"min separation {_fmt(m['min_separation_m'])} m, photos {m['photos']}"
-              + (f", coverage {m['coverage_fraction']:.3f}" if "coverage_fraction" in m else ""))
+              + (f", coverage {m['coverage_fraction']:.3f}" if "coverage_fraction" in m else "")
+              + (f" (paper: {m['paper_mission_time_s']:g} s" + (f", {m['paper_photos']:g} photos" if "paper_photos" in m else "")
+                 + ")" if "paper_mission_time_s" in m else ""))
         for rid, r in payload["robots"].items():
             bits = [f"{r['kind']:9}", f"{r['distance_m']:8.1f} m"]
-            if r.get("mse_xy") is not None:
-                bits.append(f"MSE_xy {r['mse_xy']:.3f}")
-            if r.get("mse_z") is not None:
-                bits.append(f"MSE_z {r['mse_z']:.3f}")
-            if r.get("mse_vxy") is not None:
-                bits.append(f"MSE_vxy {r['mse_vxy']:.3f}")
+            for key, label in (("mse_xy", "MSE_xy"), ("mse_z", "MSE_z"), ("mse_vxy", "MSE_vxy")):
+                if r.get(key) is not None:
+                    paper = r.get("paper_" + key)
+                    bits.append(f"{label} {r[key]:.3f}" + (f" (paper {paper:g})" if paper is not None else ""))
             if r.get("mission_time_s") is not None:
-                bits.append(f"done at {r['mission_time_s']:.1f} s")
+                paper = r.get("paper_mission_time_s")
+                bits.append(f"done at {r['mission_time_s']:.1f} s" + (f" (paper {paper:g} s)" if paper else ""))
             bits.append(f"repulsion {r['repulsion_active_s']:.1f} s")
             print(f"  {rid:12} " + "  ".join(bits))
         print("wrote " + ", ".join(str(f) for f in files))
