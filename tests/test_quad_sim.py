@@ -120,3 +120,17 @@ def test_backstepping_still_ahead_on_estimated_state(tmp_path):
     for speed in (3.0, 4.0):  # against the truth too, where the navigation error does not swamp it
         assert rows[("bs", speed)]["mse_xy"] < rows[("pid", speed)]["mse_xy"]
         assert rows[("bs", speed)]["mse_vxy"] < rows[("pid", speed)]["mse_vxy"]
+
+
+def test_drag_feedforward_lowers_the_tracking_error():
+    """The BS controller's nominal rotor drag at the reference velocity, fed forward (MATH_SPEC §3.5's MAY)."""
+    from swarmgnc.experiments.common import tracking_metrics
+
+    errs = {}
+    for ff in (False, True):
+        sim = QuadSim(QuadSimConfig(controller="bs", path=Circle(center=(0, 0, -1.2), radius=1.5), speed=3.0,
+                                    state_source="truth", bs_drag_feedforward=ff, bs_estimator=False))
+        log = sim.run(8.0)
+        late = log.t > 4.0
+        errs[ff] = tracking_metrics(log.p[late], log.v[late], log.p_ref[late], log.v_ref[late])["mse_xy"]
+    assert errs[True] < 0.3 * errs[False]

@@ -70,7 +70,8 @@ G_WAT = 14
 G_NMIN = 15
 G_TMIN = 16
 G_TMAX = 17
-G_SIZE = 18
+G_DRAG = 18  # nominal linear drag (3,) in kg/s for the drag feed-forward; 0 = none
+G_SIZE = 21
 
 # ---- settings array (path_settings) ------------------------------------------------------------
 S_VREF = 0  # m/s along the path
@@ -160,8 +161,13 @@ class BacksteppingGains:
     n_min: float = 0.2 * GRAVITY
     t_min: float = 0.0
     t_max: float = math.inf
+    drag: tuple = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
+        drag = tuple(float(x) for x in self.drag)
+        if len(drag) != 3 or not all(math.isfinite(x) and x >= 0.0 for x in drag):
+            raise UserError("drag: needs three finite values >= 0 (kg/s)")
+        object.__setattr__(self, "drag", drag)
         positive = ("k1", "p_max", "l_sigma", "k3", "k4", "l1", "l2", "omega_gamma", "zeta_gamma",
                     "k_gamma", "s_gamma", "n_min")
         for name in positive:
@@ -201,6 +207,7 @@ class BacksteppingGains:
         a[G_NMIN] = self.n_min
         a[G_TMIN] = self.t_min
         a[G_TMAX] = self.t_max
+        a[G_DRAG:G_DRAG + 3] = self.drag
         return a
 
     def as_dict(self) -> dict:
@@ -523,9 +530,16 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     u3 = (0.0, 0.0, 1.0)
     g_u3 = (0.0, 0.0, GRAVITY)
     zero = (0.0, 0.0, 0.0)
-    dhat_m = _div3(dhat, m)
     ref2 = _row3(ref, 2)
     ref3 = _row3(ref, 3)
+    # known force: the rotor drag at the reference velocity, −D ṗ_d, with its exact time derivatives
+    # −D p̈_d, −D p⃛_d (a known signal, like p̈_d, so the Lyapunov decrease of §3.7 is kept)
+    dx, dy, dz = gains[G_DRAG], gains[G_DRAG + 1], gains[G_DRAG + 2]
+    ref1 = _row3(ref, 1)
+    f_ff = (-dx * ref1[0], -dy * ref1[1], -dz * ref1[2])
+    f_ff_dot = (-dx * ref2[0], -dy * ref2[1], -dz * ref2[2])
+    f_ff_ddot = (-dx * ref3[0], -dy * ref3[1], -dz * ref3[2])
+    dhat_m = _div3(_add3(dhat, f_ff), m)
     flags = 0
 
     # 1. position and velocity errors
@@ -537,7 +551,7 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     e2 = _add3(sig, _div3(e1d, k1))
     # estimator rates (certainty equivalence): d̂̇ = Proj(k_d e2), d̂̈ = k_d ė2 (after step 7)
     dhat_dot = _disturbance_rate3(dhat, e2, k_d, _d_max(gains, m))
-    dhat_dot_m = _div3(dhat_dot, m)
+    dhat_dot_m = _div3(_add3(dhat_dot, f_ff_dot), m)
     # 4. desired thrust vector t_d = k1²k2 e2 + k1 σ̇ + g u3 + d̂/m − p̈_d (m/s²) and its guard
     td = (kk2 * e2[0] + k1 * sigd[0] + g_u3[0] + dhat_m[0] - ref2[0],
           kk2 * e2[1] + k1 * sigd[1] + g_u3[1] + dhat_m[1] - ref2[1],
@@ -565,7 +579,7 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     # 7. σ̈, ė2 = σ̇ + ë1/k1
     _, _, sigdd, _ = _sigma_jet3(e1, e1d, e1dd, zero, p_max, ell)
     e2d = _add3(sigd, _div3(e1dd, k1))
-    dhat_ddot = _scale3(k_d, e2d)
+    dhat_ddot = _add3(_scale3(k_d, e2d), f_ff_ddot)
     # 8. ṫ_d = k1²k2 ė2 + k1 σ̈ + d̂̇/m − p⃛_d, Ṫ_d, ṙ3d
     td1 = (kk2 * e2d[0] + k1 * sigdd[0] + dhat_dot_m[0] - ref3[0],
            kk2 * e2d[1] + k1 * sigdd[1] + dhat_dot_m[1] - ref3[1],

@@ -293,6 +293,7 @@ class QuadSimConfig:
     controller: str = "bs"  # "bs" | "pid"
     bs_gains: "bs.BacksteppingGains | None" = None
     bs_estimator: bool = True  # the disturbance-force estimator (k_d > 0)
+    bs_drag_feedforward: bool = True  # feed the preset's rotor drag at the reference velocity forward (BS)
     pid_gains: "pid.PidGains | None" = None
     pid_acceleration_ff: bool = True
     path: object = None  # a guidance.paths.Path; None = trajectory mode driven by set_acceleration_command
@@ -426,8 +427,11 @@ class QuadSim:
         self.refm_state[1] = self.x[3:6]
         # controller
         gains = c.bs_gains or bs.BacksteppingGains()
+        drag = gains.drag
+        if c.bs_drag_feedforward and not any(drag):
+            drag = self.params.rotor_drag  # the controller's nominal model knows the rotor drag
         gains = replace(gains, t_min=self.params.min_thrust, t_max=self.params.max_thrust,
-                        k_d=gains.k_d if c.bs_estimator else 0.0)
+                        k_d=gains.k_d if c.bs_estimator else 0.0, drag=drag if c.bs_drag_feedforward else (0.0,) * 3)
         self.bs_gains = gains.to_array()
         # the controller state also carries the path parameter's chain, used by either controller
         self.bs_state = bs.init_controller_state(self.path_table if c.path is not None else None, self.x[0:3], c.yaw)
