@@ -13,7 +13,10 @@ Compiled kernels (numba, float64 arrays; all work with NUMBA_DISABLE_JIT=1)::
         the disturbance-force estimate dhat (3,) N. Writes ``out`` (O_SIZE,), see the O_* indices:
         wrench [T, τx, τy, τz] in out[O_T:O_T+4], e1, e2, σ, σ̇, the Lyapunov value V (§3.7, without
         the unknown ‖d̃‖² term), the projected estimator rate d̂̇, and the jets used by the tests.
-        τ̂_gyro (rotor gyroscopic torque) is not compensated (taken as 0).
+        τ̂_gyro (rotor gyroscopic torque) is not compensated (taken as 0). With a nominal linear drag
+        ``drag`` (gains, kg/s), the known force −D ṗ_d and its exact derivatives −D p̈_d, −D p⃛_d are added to
+        d̂, d̂̇, d̂̈ (MATH_SPEC §3.5's drag feed-forward, evaluated at the reference velocity so that it is a
+        known smooth signal and §3.7's decrease is kept).
 
     bs_step_path(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, state, ref, out)
         Full per-control-step work in path-following mode: timing law and γ chain (§3.6), Faà di
