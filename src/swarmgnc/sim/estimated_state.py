@@ -407,7 +407,7 @@ def _imu_tick(step, t, prm, st, hist):
     dt = ep[EP_IMU_DT]
     gyro = io[imu.OUT_GYRO:imu.OUT_GYRO + 3].copy()
     acc = io[imu.OUT_ACCEL:imu.OUT_ACCEL + 3].copy()
-    acc_att = acc.copy()
+    acc_att = acc  # replaced (never written in place) when the tilt reference applies
     aided = False
     since = t - es[ES_DELTA_T]
     # not during the attitude filter's fast-gain start: k_P T_gnss > 1 would over-correct a held δ
@@ -530,13 +530,22 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
     es = st[QS_EST:QS_SIZE]
     if st[QS_MAG_OUT + mag.OUT_NEW] > 0.0:
         es[ES_MAG_PENDING] = 1.0
-    if st[QS_IMU_OUT + imu.OUT_NEW] > 0.0:
+    new_imu = st[QS_IMU_OUT + imu.OUT_NEW] > 0.0
+    new_gnss = st[QS_GNSS_OUT + gnss.OUT_NEW] > 0.0
+    new_baro = st[QS_BARO_OUT + baro.OUT_NEW] > 0.0
+    if not (new_imu or new_gnss or new_baro) and out[E_VALID] > 0.0:
+        # no sample reached the filters (most physics steps): the estimate written on the last step
+        # is still exact, only the time since the fix moves. Before ``valid`` (``out`` may not have
+        # been written yet) the whole estimate is written every step.
+        out[E_T_SINCE_FIX] = t - es[ES_T_FIX]
+        return
+    if new_imu:
         out[E_TILT_AIDED] = _imu_tick(step, t, prm, st, hist)
-    if st[QS_GNSS_OUT + gnss.OUT_NEW] > 0.0:
+    if new_gnss:
         _gnss_tick(t, prm, st, hist)
     p_st = st[QS_POS:QS_EST]
     a_st = st[QS_ATT:QS_POS]
-    if st[QS_BARO_OUT + baro.OUT_NEW] > 0.0 and es[ES_POS_READY] > 0.0:
+    if new_baro and es[ES_POS_READY] > 0.0:
         pos.position_baro(p_st, prm[QP_POS:QP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4].copy(), st[QS_BARO_OUT + baro.OUT_ALT])
     _write_quad_out(t, st, out)
 
@@ -560,7 +569,7 @@ def _write_quad_out(t, st, out):
     out[E_DEGRADED] = p_st[pos.S_DEGRADED] if ready else 1.0
     out[E_T_SINCE_FIX] = t - es[ES_T_FIX]
     out[E_RESET_COUNT] = p_st[pos.S_RESET_COUNT]
-    out[E_PSI] = quat_to_euler_zyx(a_st[att.S_Q:att.S_Q + 4].copy())[2]
+    out[E_PSI] = quat_to_euler_zyx(a_st[att.S_Q:att.S_Q + 4])[2]
     out[E_SPEED] = math.sqrt(out[E_V] ** 2 + out[E_V + 1] ** 2)
 
 
