@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmgnc.core.argtypes import nonnegative_int
 from swarmgnc.core.serialize import json_safe
 from swarmgnc.io.tables import markdown_table  # noqa: F401 - the experiments' tables
 
@@ -44,3 +45,12 @@ def write_metrics(out_dir: Path, payload: dict) -> Path:
     path = Path(out_dir) / "metrics.json"
     path.write_text(json.dumps(json_safe(payload), indent=2) + "\n")
     return path
+
+
+def add_quadrotor_options(p) -> None:
+    """The options every quadrotor experiment takes: preset, state source, seed, quiet."""
+    p.add_argument("--preset", default="aero", help="quadrotor preset (default: %(default)s)")
+    p.add_argument("--state-source", default="mocap", choices=["truth", "mocap", "estimated"],
+                   help="what the controllers see (default: %(default)s)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")

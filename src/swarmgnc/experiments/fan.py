@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarmgnc.core.argtypes import nonnegative_int, positive_float, positive_int
-from swarmgnc.experiments.common import markdown_table, prepare_out_dir, write_metrics
+from swarmgnc.core.argtypes import positive_float, positive_int
+from swarmgnc.experiments.common import add_quadrotor_options, markdown_table, prepare_out_dir, write_metrics
 
 NAME = "fan"
 PAPER_MAX_DEV = {"pid": 0.424, "bs": 0.05}
@@ -42,11 +42,7 @@ def add_arguments(p):
                    help="fan exit diameter D0 in m; the jet half-width at the exit is half of it (default: %(default)s)")
     p.add_argument("--kd", type=positive_float, default=20.0,
                    help="backstepping disturbance-estimator gain k_d in N/(m·s) (default: %(default)s)")
-    p.add_argument("--preset", default="aero", help="quadrotor preset (default: %(default)s)")
-    p.add_argument("--state-source", default="mocap", choices=["truth", "mocap", "estimated"],
-                   help="what the controllers see (default: %(default)s)")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default: %(default)s)")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quadrotor_options(p)
 
 
 class _Route:

@@ -14,8 +14,9 @@ import math
 
 import numpy as np
 
-from swarmgnc.core.argtypes import nonnegative_int, positive_float, positive_float_list, positive_int
-from swarmgnc.experiments.common import markdown_table, prepare_out_dir, tracking_metrics, write_metrics
+from swarmgnc.core.argtypes import positive_float, positive_float_list, positive_int
+from swarmgnc.experiments.common import (
+    add_quadrotor_options, markdown_table, prepare_out_dir, tracking_metrics, write_metrics)
 
 NAME = "quad-compare"
 
@@ -40,11 +41,7 @@ def add_arguments(p):
     p.add_argument("--height", type=positive_float, default=1.2, help="flight height in m (default: %(default)s)")
     p.add_argument("--laps", type=positive_int, default=3,
                    help="laps flown; all but the first are scored (default: %(default)s, minimum 2)")
-    p.add_argument("--preset", default="aero", help="quadrotor preset (default: %(default)s)")
-    p.add_argument("--state-source", default="mocap", choices=["truth", "mocap", "estimated"],
-                   help="what the controllers see (default: %(default)s)")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default: %(default)s)")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quadrotor_options(p)
 
 
 def run_one(controller: str, speed: float, radius: float, height: float, laps: int, preset: str,

@@ -169,14 +169,20 @@ def _public(res: dict) -> dict:
     return {k: v for k, v in res.items() if not k.startswith("_")}
 
 
+def _with_figure(res: dict, out, figure) -> dict:
+    """Draw ``figure(res, out_dir)`` into ``out`` and return the public results with the figure's path."""
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig = figure(res, out_dir)
+    pub = _public(res)
+    pub["figure"] = str(fig)
+    return pub
+
+
 def _cmd_ulog(args) -> int:
     flight = datasets.read_ulog(args.file)
     res = replay_ulog(flight)
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fig = _ulog_figure(res, out_dir)
-    pub = _public(res)
-    pub["figure"] = str(fig)
+    pub = _with_figure(res, args.out, _ulog_figure)
     if args.json:
         print(json.dumps(pub))
         return 0
@@ -273,11 +279,7 @@ def _rosbag_figure(res, out_dir: Path) -> Path:
 def _cmd_rosbag(args) -> int:
     drive = datasets.read_rosbag(args.file)
     res = replay_rosbag(drive)
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fig = _rosbag_figure(res, out_dir)
-    pub = _public(res)
-    pub["figure"] = str(fig)
+    pub = _with_figure(res, args.out, _rosbag_figure)
     if args.json:
         print(json.dumps(pub))
         return 0
