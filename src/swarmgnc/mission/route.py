@@ -6,6 +6,8 @@ Frames: NED metres. The carrot is the moving target that potential-field attract
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from swarmgnc.core.errors import UserError
@@ -21,12 +23,7 @@ class Route:
         pts = np.vstack([w, w[:1]]) if closed and len(w) > 2 else w
         if corner_radius > 0 and len(pts) >= 3:
             pts = _round_corners(pts, corner_radius, closed and len(w) > 2)
-        dense = [pts[0]]
-        for a, b in zip(pts[:-1], pts[1:]):
-            n = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)))
-            for k in range(1, n + 1):
-                dense.append(a + (b - a) * k / n)
-        self.points = np.array(dense)
+        self.points = _dense_points(pts, spacing)
         seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
         self.s = np.concatenate([[0.0], np.cumsum(seg)])
         self.length = float(self.s[-1])
@@ -61,6 +58,33 @@ class Route:
         return d
 
 
+def _dense_points(pts: np.ndarray, spacing: float) -> np.ndarray:
+    """The polyline ``pts`` resampled: each leg a -> b cut into n = ceil(|b - a| / spacing) equal steps,
+    point k at a + (b - a) * k / n (the same floating-point operations as a loop over legs and steps)."""
+    if len(pts) < 2:
+        return pts[:1].copy()
+    legs = pts[1:] - pts[:-1]
+    # per leg, as the reference loop did (np.linalg.norm of each leg; a last-bit change could change n)
+    n = np.array([max(1, int(np.ceil(np.linalg.norm(d) / spacing))) for d in legs])
+    leg = np.repeat(np.arange(len(legs)), n)
+    k = np.arange(1, int(n.sum()) + 1) - np.repeat(np.cumsum(n) - n, n)  # 1..n within each leg
+    steps = pts[:-1][leg] + legs[leg] * k[:, None] / n[leg][:, None]
+    return np.vstack([pts[:1], steps])
+
+
+def norm3(d) -> float:
+    """Length of one 3-vector as sqrt((x*x + y*y) + z*z): the formula ``norm3_rows`` uses on many rows, so the
+    per-task and the batched paths agree to the last bit (np.linalg.norm goes through a BLAS dot)."""
+    x, y, z = d.tolist() if isinstance(d, np.ndarray) else d
+    return math.sqrt(x * x + y * y + z * z)
+
+
+def norm3_rows(d: np.ndarray) -> np.ndarray:
+    """Length of each row of ``d`` (M, 3), the same floating-point operations as ``norm3``."""
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    return np.sqrt(x * x + y * y + z * z)
+
+
 def _round_corners(pts: np.ndarray, radius: float, closed: bool) -> np.ndarray:
     """Replace each interior corner by a circular arc of ``radius`` tangent to both legs (horizontal)."""
     out = [pts[0]]
@@ -88,6 +112,8 @@ def _fillet(a, b, c, radius, n=12):
     theta = np.arccos(cos_t)  # interior angle
     if theta > np.pi - 1e-3:
         return [b]  # straight through
+    if theta < 1e-3:
+        return [b]  # a U-turn: no arc is tangent to both legs (the fillet's centre would be 0/0)
     d = min(radius / np.tan(theta / 2), 0.45 * lu, 0.45 * lv)
     r = d * np.tan(theta / 2)
     p1 = b + u * (d / lu)
@@ -132,7 +158,7 @@ class Carrot:
 
     def advance(self, dt: float, robot_p) -> None:
         p, _ = self.route.at(self._wrap(self.s))
-        lag = float(np.linalg.norm(np.asarray(robot_p) - p))
+        lag = norm3(np.asarray(robot_p) - p)
         if lag <= self.slow_m:
             gain = 1.0
         elif lag >= self.stop_m:

@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from swarmgnc.comms.messages import Event, StateEstimate
-from swarmgnc.mission.route import Carrot, Route
+from swarmgnc.mission.route import Carrot, Route, norm3, norm3_rows
 
 
 def _vec(x):
@@ -108,17 +108,21 @@ class RouteTask(TaskRuntime):
         if self.next_wp < len(self.raw_waypoints):
             wp = self.raw_waypoints[self.next_wp]
             s_here = c.s % self.route.length if self.closed and self.route.length > 0 else c.s
-            if np.linalg.norm(p - wp) <= self.tolerance and s_here >= self._wp_s[self.next_wp] - 2 * self.tolerance:
-                emit(Event(t, self.robot_id, "waypoint_reached", {"index": self.next_wp, "lap": self.lap,
-                                                                   "position": [float(x) for x in wp]}))
-                self.next_wp += 1
-                if self.next_wp == len(self.raw_waypoints) and self.closed and self.lap + 1 < self.laps:
-                    self.lap += 1
-                    self.next_wp = 0
+            if norm3(p - wp) <= self.tolerance and s_here >= self._wp_s[self.next_wp] - 2 * self.tolerance:
+                self._waypoint_reached(t, emit)
         p_tar, v_tar = c.target()
-        if c.done and np.linalg.norm(p - p_tar) <= self.tolerance:
+        if c.done and norm3(p - p_tar) <= self.tolerance:
             self.finish(t, emit)
         return p_tar, v_tar
+
+    def _waypoint_reached(self, t, emit):
+        wp = self.raw_waypoints[self.next_wp]
+        emit(Event(t, self.robot_id, "waypoint_reached", {"index": self.next_wp, "lap": self.lap,
+                                                           "position": [float(x) for x in wp]}))
+        self.next_wp += 1
+        if self.next_wp == len(self.raw_waypoints) and self.closed and self.lap + 1 < self.laps:
+            self.lap += 1
+            self.next_wp = 0
 
     def route_points(self):
         return self.route.points if self.route is not None else self.raw_waypoints
@@ -129,6 +133,145 @@ class GotoTask(RouteTask):
 
     def __init__(self, robot_id, position, speed, tolerance=0.3, **kw):
         super().__init__(robot_id, [position], speed, tolerance=tolerance, **kw)
+
+
+def batchable(task) -> bool:
+    """True for the tasks ``route_targets`` takes: RouteTask (waypoints, patrol) and GotoTask, not their
+    subclasses (a SurveyTask keeps its own per-robot photo logic)."""
+    return type(task) is RouteTask or type(task) is GotoTask
+
+
+class RouteBatch:
+    """``RouteTask.target`` for many tasks at once, vectorised with numpy over the tasks.
+
+    ``targets(tasks, t, dt, positions, emit)`` takes M started, not-done tasks (``batchable``) and the robots'
+    estimated positions (M, 3) and returns (p_tar, v_tar), both (M, 3), bit-identical to
+    ``[task.target(t, dt, me_i, states, emit) for task in tasks]`` with ``me_i.position == positions[i]``. It
+    reads each task's state (carrot s, elapsed; next_wp, lap) from the objects and writes it back, so a caller
+    may mix this and the per-task path from one tick to the next. Events are emitted in the order the per-task
+    calls would: task by task in list order, a task's waypoint_reached before its task_done.
+
+    The M routes are packed once per list of tasks (their dense points concatenated, the key (task index,
+    arc length) as one complex array so one searchsorted finds every carrot's segment); the pack is rebuilt
+    when the list changes (compared by the tasks' identities). A task's route must not change once started.
+    """
+
+    def __init__(self):
+        self._key = None
+        self._tasks = ()
+
+    def _pack(self, tasks):
+        self._key = tuple(map(id, tasks))
+        self._tasks = tuple(tasks)  # keeps the tasks alive, so their ids stay theirs while cached
+        m = len(tasks)
+        # a one-point route (length 0) is padded to two equal points so that segment k, k + 1 always exists
+        points = [tk.route.points if len(tk.route.points) > 1 else np.repeat(tk.route.points, 2, axis=0)
+                  for tk in tasks]
+        arc = [tk.route.s if len(tk.route.s) > 1 else np.zeros(2) for tk in tasks]
+        n = np.array([len(x) for x in points])
+        self.off = np.cumsum(n) - n
+        self.last_k = n - 2
+        self.points = np.concatenate(points) if m else np.zeros((0, 3))
+        self.arc = np.concatenate(arc) if m else np.zeros(0)
+        # lexicographic (task index, s): complex numbers sort by real part, then imaginary part
+        self.keys = np.empty(len(self.arc), dtype=complex)
+        self.keys.real = np.repeat(np.arange(m), n)
+        self.keys.imag = self.arc
+        self.task_index = np.arange(m, dtype=float)
+        self.query = np.empty(m, dtype=complex)
+        self.query.real = self.task_index
+        carrots = [tk.carrot for tk in tasks]
+        self.length = np.array([tk.route.length for tk in tasks], dtype=float)
+        self.zero_length = np.flatnonzero(self.length == 0.0)
+        self.wrap = np.array([tk.route.closed for tk in tasks], dtype=bool) & (self.length > 0)
+        self.wrap_length = np.where(self.wrap, self.length, 1.0)
+        self.total = np.array([c.total for c in carrots], dtype=float)
+        self.speed = np.array([c.speed for c in carrots], dtype=float)
+        self.slow_m = np.array([c.slow_m for c in carrots], dtype=float)
+        self.stop_m = np.array([c.stop_m for c in carrots], dtype=float)
+        self.ramp_s = np.array([c.ramp_s for c in carrots], dtype=float)
+        self.tolerance = np.array([tk.tolerance for tk in tasks], dtype=float)
+        # waypoints to report, packed; one dummy row at the end for tasks without any
+        n_wp = np.array([len(tk.raw_waypoints) for tk in tasks], dtype=int)
+        self.n_wp = n_wp
+        self.wp_off = np.cumsum(n_wp) - n_wp
+        self.wp = np.concatenate([tk.raw_waypoints for tk in tasks] + [np.zeros((1, 3))])
+        self.wp_s_min = np.concatenate([np.asarray(tk._wp_s, dtype=float).reshape(-1) - 2 * tk.tolerance
+                                        for tk in tasks] + [np.zeros(1)])
+
+    def _wrap(self, s):
+        return np.where(self.wrap, s % self.wrap_length, s)
+
+    def _at(self, s):
+        """``Route.at`` for every task: positions (M, 3) and unit tangents (M, 3) at arc lengths s (M,)."""
+        s = np.minimum(np.maximum(s, 0.0), self.length)
+        self.query.imag = s
+        k = np.searchsorted(self.keys, self.query, side="right") - 1 - self.off
+        k = self.off + np.minimum(np.maximum(k, 0), self.last_k)
+        s0 = self.arc[k]
+        ds = self.arc[k + 1] - s0
+        flat = ds == 0
+        ds_or_1 = np.where(flat, 1.0, ds)
+        u = np.where(flat, 0.0, (s - s0) / ds_or_1)
+        p0 = self.points[k]
+        step = self.points[k + 1] - p0
+        p = p0 + u[:, None] * step
+        tangent = np.where(flat[:, None], 0.0, step / ds_or_1[:, None])
+        if len(self.zero_length):
+            p[self.zero_length] = self.points[self.off[self.zero_length]]
+            tangent[self.zero_length] = 0.0
+        return p, tangent
+
+    def targets(self, tasks, t, dt, positions, emit):
+        if tuple(map(id, tasks)) != self._key:
+            self._pack(tasks)
+        m = len(tasks)
+        if m == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        positions = np.asarray(positions, dtype=float)
+        state = np.array([(tk.carrot.s, tk.carrot.elapsed, tk.next_wp, tk.lap) for tk in tasks], dtype=float)
+        s, elapsed = state[:, 0], state[:, 1]
+        next_wp = state[:, 2].astype(int)
+        # Carrot.advance
+        p, _ = self._at(self._wrap(s))
+        lag = norm3_rows(positions - p)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            between = 1.0 - (lag - self.slow_m) / (self.stop_m - self.slow_m)
+            gain = np.where(lag <= self.slow_m, 1.0, np.where(lag >= self.stop_m, 0.0, between))
+            elapsed = elapsed + dt
+            ramp = np.where(self.ramp_s > 0, np.minimum(1.0, elapsed / self.ramp_s), 1.0)
+        v_now = self.speed * gain * ramp
+        s = np.minimum(self.total, s + v_now * dt)
+        # the next waypoint reached?
+        has_wp = next_wp < self.n_wp
+        row = np.where(has_wp, self.wp_off + next_wp, len(self.wp) - 1)
+        reached = has_wp & (norm3_rows(positions - self.wp[row]) <= self.tolerance) & \
+            (self._wrap(s) >= self.wp_s_min[row])
+        # Carrot.target and the end of the task
+        p_tar, tangent = self._at(self._wrap(s))
+        carrot_done = s >= self.total - 1e-9
+        v_tar = tangent * np.where(carrot_done, 0.0, v_now)[:, None]
+        arrived = carrot_done & (norm3_rows(positions - p_tar) <= self.tolerance)
+        for tk, s_i, e_i, v_i in zip(tasks, s.tolist(), elapsed.tolist(), v_now.tolist()):
+            c = tk.carrot
+            c.s, c.elapsed, c.v_now = s_i, e_i, v_i
+        for i in np.flatnonzero(reached | arrived).tolist():
+            tk = tasks[i]
+            if reached[i]:
+                tk._waypoint_reached(t, emit)
+            if arrived[i]:
+                tk.finish(t, emit)
+        return p_tar, v_tar
+
+
+_default_batch = RouteBatch()
+
+
+def route_targets(tasks, t, dt, positions, emit):
+    """(p_tar (M, 3), v_tar (M, 3)) of M started, not-done ``batchable`` tasks at once: what
+    ``[task.target(t, dt, me_i, states, emit) for task in tasks]`` returns and does, with
+    ``me_i.position == positions[i]`` (see ``RouteBatch``; this uses one module-wide cache)."""
+    return _default_batch.targets(tasks, t, dt, positions, emit)
 
 
 class TrackTask(TaskRuntime):

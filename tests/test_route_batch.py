@@ -1,0 +1,236 @@
+"""The batched route targets (``tasks.route_targets``) against the per-task path (``RouteTask.target``):
+identical targets, events and task states, tick by tick; and the vectorised ``Route`` sampling.
+
+``python tests/test_route_batch.py`` times one guidance tick of M = 1000 goto tasks both ways (not a test).
+"""
+
+import copy
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from swarmgnc.comms.messages import StateEstimate
+from swarmgnc.mission import tasks as T
+from swarmgnc.mission.route import Route
+
+DT = 0.02
+
+
+def _me(rid, p):
+    return StateEstimate(rid, 0.0, tuple(float(x) for x in p), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+
+
+def _random_task(rng, i):
+    rid = f"r{i}"
+    start_s = float(rng.choice([0.0, 0.0, rng.uniform(0, 2)]))
+    kind = rng.choice(["goto", "goto", "open", "closed", "rounded", "patrol"])
+    speed = float(rng.uniform(1.0, 8.0))
+    if kind == "goto":
+        # a few gotos to where the robot already is (a zero-length route)
+        pos = np.zeros(3) if rng.random() < 0.1 else rng.normal(0, 6, 3)
+        return T.GotoTask(rid, pos, speed, tolerance=float(rng.uniform(0.2, 0.6)), start_s=start_s)
+    wps = rng.normal(0, 3, (int(rng.integers(2, 6)), 3))
+    if rng.random() < 0.3:
+        wps = np.round(wps)  # grid points: exact leg lengths
+    closed = kind in ("closed", "patrol")
+    tk = T.RouteTask(rid, wps, speed, closed=closed, laps=int(rng.integers(1, 4)) if closed else 1,
+                     tolerance=float(rng.uniform(0.3, 1.0)),
+                     corner_radius=float(rng.uniform(0.5, 3.0)) if kind in ("rounded", "patrol") else 0.0,
+                     from_start=bool(rng.random() < 0.8), start_s=start_s)
+    if kind == "patrol":
+        tk.kind = "patrol"
+    return tk
+
+
+def _move(rng, p, p_tar, mode):
+    """Robots that follow, lag (stand still), overtake (jump past the carrot) or jitter about the target."""
+    if mode == "lag":
+        return p
+    if mode == "overtake":
+        return p_tar + 1.5 * (p_tar - p) + rng.normal(0, 0.05, 3)
+    return p + 0.6 * (p_tar - p) + rng.normal(0, 0.05, 3)
+
+
+def _state(tk):
+    c = tk.carrot
+    return (tk.done, tk.done_t, tk.next_wp, tk.lap) + ((c.s, c.elapsed, c.v_now) if c is not None else ())
+
+
+def _run_both(seed, n_tasks, n_ticks, batch_share=0.8):
+    rng = np.random.default_rng(seed)
+    tasks_a = [_random_task(rng, i) for i in range(n_tasks)]  # per-task path
+    # and a few that surely do laps: small closed squares, one with rounded corners, robots that follow
+    square = np.array([[0.0, 0, -2], [2, 0, -2], [2, 2, -2], [0, 2, -2]])
+    laps = [T.RouteTask(f"lap{j}", square + j, 4.0, closed=True, laps=3, corner_radius=0.5 * j, tolerance=0.5,
+                         from_start=False)
+            for j in range(2)]
+    # and zero-length routes: a goto to where the robot is, a one-point route not from the start
+    fixed = laps + [T.GotoTask("still", np.zeros(3), 1.0),
+                    T.RouteTask("point", [[1.0, 1.0, -1.0]], 1.0, from_start=False, start_s=1.0)]
+    tasks_a += fixed
+    n_tasks += len(fixed)
+    tasks_b = copy.deepcopy(tasks_a)  # batch (mixed with per-task on some ticks and tasks)
+    pos = rng.normal(0, 5, (n_tasks, 3))
+    pos[-len(fixed):] = [tk.raw_waypoints[0] for tk in laps] + [np.zeros(3), [3.0, 1.0, -1.0]]
+    pos[[i for i, tk in enumerate(tasks_a) if tk.kind == "goto" and not np.any(tk.raw_waypoints)]] = 0.0
+    modes = rng.choice(["follow", "follow", "lag", "overtake"], n_tasks)
+    modes[-len(fixed):] = "follow"
+    events_a, events_b = [], []
+    batch = T.RouteBatch()
+    n_batched_calls = 0
+    for k in range(n_ticks):
+        t = k * DT
+        active = []
+        for i, (a, b) in enumerate(zip(tasks_a, tasks_b)):
+            if a.done or t < a.start_s:
+                continue
+            if not a.started:
+                a.start(t, _me(a.robot_id, pos[i]))
+                b.start(t, _me(b.robot_id, pos[i]))
+            active.append(i)
+        if rng.random() < 0.05:
+            modes = rng.choice(["follow", "follow", "lag", "overtake"], n_tasks)
+        modes[-len(fixed):] = "follow"
+        for i in active:
+            assert _state(tasks_a[i]) == _state(tasks_b[i])
+        p_a = {}
+        for i in active:
+            p_a[i] = tasks_a[i].target(t, DT, _me(tasks_a[i].robot_id, pos[i]), {}, events_a.append)
+        # the batch copy: a random share through the batch, in a shuffled order; the others per task
+        order = [active[j] for j in rng.permutation(len(active))]
+        in_batch = [i for i in order if rng.random() < batch_share]
+        rest = [i for i in order if i not in in_batch]
+        got = {}
+        for i in rest:
+            got[i] = tasks_b[i].target(t, DT, _me(tasks_b[i].robot_id, pos[i]), {}, events_b.append)
+        if in_batch:
+            n_batched_calls += 1
+            pb, vb = batch.targets([tasks_b[i] for i in in_batch], t, DT, pos[in_batch], events_b.append)
+            got.update({i: (pb[j], vb[j]) for j, i in enumerate(in_batch)})
+        for i in active:
+            assert np.array_equal(p_a[i][0], got[i][0]) and np.array_equal(p_a[i][1], got[i][1]), (k, i)
+            assert np.array_equal(np.signbit(p_a[i][1]), np.signbit(got[i][1]))  # even the signs of zeros
+            pos[i] = _move(rng, pos[i], p_a[i][0], modes[i])
+        for i in active:
+            assert _state(tasks_a[i]) == _state(tasks_b[i]), (k, i)
+    return tasks_a, tasks_b, events_a, events_b, n_batched_calls
+
+
+def _key(e):
+    return (e.t, e.robot_id, e.kind, repr(e.data))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_batch_equals_per_task_targets_events_and_states(seed):
+    tasks_a, tasks_b, ev_a, ev_b, n_batched = _run_both(seed, n_tasks=40, n_ticks=400)
+    assert n_batched > 300
+    # the run exercised what it claims to: waypoints reached, laps, tasks done mid-run and still running
+    kinds = [e.kind for e in ev_a]
+    assert kinds.count("waypoint_reached") > 30 and kinds.count("task_done") >= 8
+    assert sum(e.kind == "waypoint_reached" and e.data["lap"] > 0 for e in ev_a) >= 10
+    done = {tk.robot_id for tk in tasks_a if tk.done}
+    assert {"lap0", "lap1", "still", "point"} <= done and len(done) < len(tasks_a)
+    assert {tk.route.length for tk in tasks_a if tk.robot_id in ("still", "point")} == {0.0}
+    # the same events (the order differs only across robots within a tick: the batch copy is shuffled)
+    assert sorted(map(_key, ev_a)) == sorted(map(_key, ev_b))
+    for a, b in zip(tasks_a, tasks_b):
+        assert _state(a) == _state(b)
+
+
+def test_batch_alone_keeps_the_per_task_event_order():
+    """All tasks through the batch, in list order: the events come in exactly the per-task order."""
+    rng = np.random.default_rng(4)
+    tasks = [_random_task(rng, i) for i in range(30)]
+    twins = copy.deepcopy(tasks)
+    pos = rng.normal(0, 1, (30, 3))
+    for tk, tw, p in zip(tasks, twins, pos):
+        tk.start(0.0, _me(tk.robot_id, p))
+        tw.start(0.0, _me(tw.robot_id, p))
+    ea, eb = [], []
+    batch = T.RouteBatch()
+    for k in range(300):
+        live = [i for i in range(30) if not tasks[i].done]
+        for i in live:
+            tasks[i].target(k * DT, DT, _me(tasks[i].robot_id, pos[i]), {}, ea.append)
+        if live:
+            batch.targets([twins[i] for i in live], k * DT, DT, pos[live], eb.append)
+        for i in live:
+            pos[i] = pos[i] + 0.7 * (twins[i].carrot.target()[0] - pos[i])
+    kinds = [e.kind for e in ea]
+    assert kinds.count("task_done") >= 3 and kinds.count("waypoint_reached") > 10
+    assert [_key(e) for e in ea] == [_key(e) for e in eb]
+
+
+def test_the_cache_follows_the_list_of_tasks():
+    rng = np.random.default_rng(5)
+    tasks = [T.GotoTask(f"g{i}", rng.normal(0, 20, 3), 2.0) for i in range(6)]
+    pos = rng.normal(0, 1, (6, 3))
+    for tk, p in zip(tasks, pos):
+        tk.start(0.0, _me(tk.robot_id, p))
+    batch = T.RouteBatch()
+    p1, _ = batch.targets(tasks, 0.0, DT, pos, lambda e: None)
+    keys = batch.keys
+    batch.targets(tasks, DT, DT, pos, lambda e: None)
+    assert batch.keys is keys  # same list: not repacked
+    sub = tasks[::-2]
+    p2, _ = batch.targets(sub, 2 * DT, DT, pos[::-2], lambda e: None)
+    assert batch.keys is not keys and len(p2) == 3
+    # each target is on its own route, at its own carrot
+    for tk, p in zip(sub, p2):
+        assert np.array_equal(p, tk.carrot.target()[0])
+
+
+def test_route_sampling_matches_the_reference_loop():
+    """The vectorised dense sampling gives the points of the original loop over legs and steps."""
+    rng = np.random.default_rng(6)
+    for _ in range(200):
+        w = rng.normal(0, float(rng.choice([0.1, 5.0, 40.0])), (int(rng.integers(1, 7)), 3))
+        if rng.random() < 0.4:
+            w = np.round(w)
+        spacing = float(rng.choice([0.1, 0.2, 0.5]))
+        r = Route(w, spacing=spacing)
+        dense = [w[0]]
+        for a, b in zip(w[:-1], w[1:]):
+            n = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)))
+            dense += [a + (b - a) * k / n for k in range(1, n + 1)]
+        assert np.array_equal(r.points, np.array(dense))
+        assert r.points.shape[0] == 1 or np.max(np.linalg.norm(np.diff(r.points, axis=0), axis=1)) <= spacing + 1e-12
+
+
+def _bench(m=1000, ticks=50, repeats=7):
+    """Median time of one guidance tick for m goto tasks: per task vs batched."""
+    rng = np.random.default_rng(0)
+    tasks = [T.GotoTask(f"d{i}", rng.uniform(-200, 200, 3) * [1, 1, 0.05], 5.0) for i in range(m)]
+    pos = rng.uniform(-200, 200, (m, 3)) * [1, 1, 0.05]
+    t0 = time.perf_counter()
+    for tk, p in zip(tasks, pos):
+        tk.start(0.0, _me(tk.robot_id, p))
+    start_us = (time.perf_counter() - t0) / m * 1e6
+    mes = [_me(tk.robot_id, p) for tk, p in zip(tasks, pos)]
+    per_task, batched, pack = [], [], []
+    events = []
+    batch = T.RouteBatch()
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for k in range(ticks):
+            for tk, me in zip(tasks, mes):
+                tk.target(k * DT, DT, me, {}, events.append)
+        per_task.append((time.perf_counter() - t0) / ticks)
+        t0 = time.perf_counter()
+        batch._pack(tasks)
+        pack.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for k in range(ticks):
+            batch.targets(tasks, k * DT, DT, pos, events.append)
+        batched.append((time.perf_counter() - t0) / ticks)
+    print(f"M = {m} goto tasks (routes of {np.mean([len(tk.route.points) for tk in tasks]):.0f} points): "
+          f"task start (Route + Carrot) {start_us:.0f} us each")
+    print(f"per tick, medians of {repeats}: per task {np.median(per_task) * 1e3:.2f} ms, "
+          f"batched {np.median(batched) * 1e3:.3f} ms ({np.median(per_task) / np.median(batched):.0f}x); "
+          f"repacking the list {np.median(pack) * 1e3:.2f} ms")
+
+
+if __name__ == "__main__":
+    _bench(int(sys.argv[1]) if len(sys.argv) > 1 else 1000)
