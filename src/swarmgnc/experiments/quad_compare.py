@@ -12,7 +12,7 @@ experiment reports the seed means and, per speed, the paired difference baseline
 same sensor noise: the random streams are per robot and sensor, not per controller) with its 95 % paired-t
 confidence interval and how often BS wins. With the ``estimated`` source the truth error splits exactly as
 
-    MSE(truth − ref) = MSE(truth − estimate) + MSE(estimate − ref) + 2 ⟨(truth − estimate)·(estimate − ref)⟩,
+    MSE(truth − ref) = MSE(truth − est.) + MSE(est. − ref) + 2 ⟨(truth − est.)·(est. − ref)⟩,
 
 the navigation error, the error in the navigation frame (what the controller acts on) and the cross term,
 which is negative when a controller does not follow part of the estimate's wander (its low-pass).
@@ -221,7 +221,7 @@ def claims(comparisons: list[dict], means: list[dict], state_source: str) -> lis
         text = (f"{s:g} m/s vs truth: PID − BS = {c['diff_mean']:+.4f} m² [{c['ci_low']:+.4f}, {c['ci_high']:+.4f}] "
                 f"({size}{100 * c['relative_diff']:+.1f} % of PID's {c['baseline_mean']:.4f} m²), BS better in "
                 f"{c['bs_wins']}/{n} seeds.")
-        if state_source != "truth" and b["nav_frame_mse_xy"] > 0 and p["nav_frame_mse_xy"] > 0:
+        if state_source == "estimated" and b["nav_frame_mse_xy"] > 0 and p["nav_frame_mse_xy"] > 0:
             nav_gap = p["nav_frame_mse_xy"] - b["nav_frame_mse_xy"]
             cross_gap = p["cross_term_xy"] - b["cross_term_xy"]
             text += (f" The navigation error, common to both ({b['nav_error_mse_xy']:.4f} m², "
@@ -402,12 +402,12 @@ def plot_paired(path, runs, comparisons, speeds):
     pick = {(c["speed_mps"], c["key"]): c for c in comparisons if c["baseline"] == "pid"}
     fig, axes = new_figure(ncols=len(speeds), size=(3.6, 4.0))
     for ax, speed in zip(axes[0], speeds):
-        for x, key, label in ((0, "mse_xy", "vs truth"), (1, "nav_frame_mse_xy", "nav. frame")):
+        for x, key in ((0, "mse_xy"), (1, "nav_frame_mse_xy")):
             diffs = [by_key[("pid", speed, s)][key] - by_key[("bs", speed, s)][key] for s in seeds]
             ax.plot(np.full(len(diffs), x) + np.linspace(-0.15, 0.15, len(diffs)), diffs, ".", color="0.6", ms=4)
             c = pick[(speed, key)]
-            ax.errorbar([x + 0.3], [c["diff_mean"]], yerr=[[c["diff_mean"] - c["ci_low"]], [c["ci_high"] - c["diff_mean"]]],
-                        fmt="o", color="k", capsize=4)
+            bar = [[c["diff_mean"] - c["ci_low"]], [c["ci_high"] - c["diff_mean"]]]
+            ax.errorbar([x + 0.3], [c["diff_mean"]], yerr=bar, fmt="o", color="k", capsize=4)
         ax.axhline(0.0, color="tab:red", lw=0.8)
         ax.set_xticks([0, 1], ["vs truth", "nav. frame"])
         ax.set_xlim(-0.5, 1.6)
