@@ -17,13 +17,15 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from swarmgnc.comms.bus import InProcessBus
-from swarmgnc.comms.messages import Event, Reference
+from swarmgnc.comms.messages import Event, References, StateEstimates
 from swarmgnc.core.errors import UserError
 from swarmgnc.guidance import potential_field as pf
 from swarmgnc.mission import tasks as T
 from swarmgnc.mission.record import ObstacleTrack, Photo, RobotTrack, RunRecord, RunSink
 from swarmgnc.mission.world import World
-from swarmgnc.sim.agents import GroundAgent, QuadAgent
+from swarmgnc.sim.agents import Team, build_ground_robot, build_quadrotor
+
+_BATCHED_TASKS = getattr(T, "BATCHED_ROUTE_TASKS", ())
 
 
 class MissionEngine:
@@ -31,7 +33,7 @@ class MissionEngine:
     caller finishes it (``sink.finish(...)``, from a ``finally:``) once the metrics are known. A Ctrl-C during
     ``run`` stops the run and returns the record of what ran, marked ``interrupted``."""
 
-    def __init__(self, scenario, seed: int | None = None, sink: RunSink | None = None):
+    def __init__(self, scenario, seed: int | None = None, sink: RunSink | None = None, threads: int = 1):
         self.scenario = sc = scenario
         self.seed = sc.seed if seed is None else int(seed)
         self.sink = sink or RunSink()
@@ -43,20 +45,25 @@ class MissionEngine:
         self.log_every = run.guidance_hz // run.log_hz
         self.ids = [r.id for r in sc.robots]
         self.index = {rid: i for i, rid in enumerate(self.ids)}
-        self.agents = []
+        sims, radii, kinds, poses = [], [], [], []
         for spec in sc.robots:
             pos, yaw = self.world.initial_pose(spec)
             try:
                 if spec.kind == "quadrotor":
-                    agent = QuadAgent(spec, pos, yaw, self.world.wind, self.seed, run.physics_hz, run.guidance_hz,
-                                      run.log_hz)
+                    sim, radius = build_quadrotor(spec, pos, yaw, self.world.wind, self.seed, run.physics_hz,
+                                                  run.guidance_hz, run.log_hz)
                 else:
-                    agent = GroundAgent(spec, pos, yaw, self.seed, run.physics_hz, run.guidance_hz)
+                    sim, radius = build_ground_robot(spec, pos, yaw, self.seed, run.physics_hz, run.guidance_hz)
             except UserError as exc:
                 msg = str(exc)
                 raise UserError(msg if msg.startswith("robots.") else f"robots.{spec.id}: {msg}") from None
-            self.agents.append(agent)
-        self.radii = np.array([a.radius for a in self.agents])
+            sims.append(sim)
+            radii.append(radius)
+            kinds.append(spec.kind)
+            poses.append((np.asarray(pos, dtype=float), float(yaw)))
+        self.kinds = kinds
+        self.team = Team(self.ids, kinds, sims, poses, threads=threads)
+        self.radii = np.array(radii, dtype=float)
         self.queues = {rid: [] for rid in self.ids}
         self._build_tasks()
         self._build_guidance()
@@ -201,10 +208,73 @@ class MissionEngine:
             return task
         return None
 
+    def _emit(self, event: Event) -> None:
+        """Tasks' events go to the bus; a finished task makes its robot pick its next one next tick."""
+        self.bus.publish_event(event)
+        if event.kind == "task_done":
+            self._due.add(self.index[event.robot_id])
+            self._tasks_changed = True
+
+    def _refresh_tasks(self, t, states: StateEstimates):
+        """Update the current task of the robots that are due (a task ended, or a start or end time came)."""
+        due = self._due | set(np.flatnonzero(self._next_check <= t + 1e-9).tolist())
+        self._due = set()
+        for i in sorted(due):
+            rid = self.ids[i]
+            task = self._current_task(rid, t, states.message(i))
+            self._current[i] = task
+            queue = self.queues[rid]
+            if task is not None:
+                self._next_check[i] = task.until_s if task.until_s is not None else np.inf
+            elif queue:
+                self._next_check[i] = queue[0].start_s  # waiting for its start time
+            else:
+                self._next_check[i] = np.inf
+            self._tasks_changed = True
+        if self._tasks_changed:
+            self._tasks_changed = False
+            self._group_tasks()
+
+    def _group_tasks(self):
+        """Robots by how their target is computed: holding, a route task (batched), or any other task."""
+        self._idle = np.array([i for i in range(len(self.ids)) if self._current[i] is None], dtype=int)
+        batched = {i for i in range(len(self.ids)) if type(self._current[i]) in _BATCHED_TASKS}
+        self._routed = np.array(sorted(batched), dtype=int)
+        self._route_tasks = [self._current[i] for i in self._routed]
+        self._single = [i for i in range(len(self.ids)) if self._current[i] is not None and i not in batched]
+        self._finite_left = sum(1 for rid in self.ids for tk in self.queues[rid] if tk.finite and not tk.done)
+
+    def _targets(self, t, states: StateEstimates):
+        """(p_tar, v_tar) of every robot for this tick."""
+        n = len(self.ids)
+        p_est = states.position
+        p_tar = np.array(p_est)
+        v_tar = np.zeros((n, 3))
+        for i in self._idle:
+            hold = self.hold.setdefault(i, p_est[i].copy())
+            p_tar[i] = hold
+        if len(self._routed):
+            for i in self._routed:
+                self.hold.pop(i, None)
+            pt, vt = T.route_targets(self._route_tasks, t, self.dt, p_est[self._routed], self._emit)
+            p_tar[self._routed] = pt
+            v_tar[self._routed] = vt
+        if self._single:
+            view = states.mapping()
+            for i in self._single:
+                self.hold.pop(i, None)
+                rid = self.ids[i]
+                p_tar[i], v_tar[i] = self._current[i].target(t, self.dt, view[rid], view, self._emit)
+        return p_tar, v_tar
+
     def run(self, progress: bool = False) -> RunRecord:
-        n = len(self.agents)
+        n = len(self.ids)
         self._finished = {}
         self.hold = {}
+        self._current = [None] * n
+        self._next_check = np.zeros(n)  # every robot picks its first task at t = 0
+        self._due = set()
+        self._tasks_changed = True
         rec_n = self.n_ticks // self.log_every + 1
         buf = {key: np.full((rec_n, n, 3), np.nan) for key in ("p", "v", "p_ref", "v_ref", "p_est", "p_tar", "v_tar")}
         buf_q = np.full((rec_n, n, 4), np.nan)
@@ -220,15 +290,15 @@ class MissionEngine:
         self.collisions = 0
         self.obstacle_collisions = 0
         self._obstacle_contact = np.zeros(n, dtype=bool)
-        tracking = {rid: [] for rid in self.ids}
         obstacle_tracks = {o["id"]: [] for o in self.world.obstacle_specs}
         self.sink.start(self.scenario.name, self.seed,
-                        {a.id: {"kind": a.kind, "radius": float(a.radius)} for a in self.agents},
+                        {rid: {"kind": self.kinds[i], "radius": float(self.radii[i])} for i, rid in enumerate(self.ids)},
                         [dict(o, position=o["centre"]) for o in self.world.obstacle_specs])
         if hasattr(self.sink, "write_static_scene"):
             planned = {rid: tk.raw_waypoints for rid in self.ids for tk in self.queues[rid]
                        if isinstance(tk, T.RouteTask) and tk.kind != "goto"}
             self.sink.write_static_scene(planned, [np.array(a.exterior.coords)[:-1] for a, _ in self.surveys])
+        writes_states = type(self.sink).write_states is not RunSink.write_states
         bar = None
         if progress:
             from tqdm import tqdm
@@ -240,40 +310,24 @@ class MissionEngine:
         self.completed = False
         done_at = None
         t = 0.0
+        ids = tuple(self.ids)
         try:
             for k in range(self.n_ticks + 1):
                 t = k * self.dt
                 self._t = t
-                states = {}
-                for a in self.agents:
-                    est = a.estimate(t)
-                    self.bus.publish_state(est)
-                    states[a.id] = est
-                p_est = np.array([states[i].position for i in self.ids])
-                v_est = np.array([states[i].velocity for i in self.ids])
-                p_tar = p_est.copy()
-                v_tar = np.zeros((n, 3))
-                finite_left = 0
-                for i, rid in enumerate(self.ids):
-                    task = self._current_task(rid, t, states[rid])
-                    if task is None:
-                        hold = self.hold.setdefault(rid, p_est[i].copy())
-                        p_tar[i], v_tar[i] = hold, 0.0
-                    else:
-                        self.hold.pop(rid, None)
-                        pt, vt = task.target(t, self.dt, states[rid], states, self.bus.publish_event)
-                        p_tar[i], v_tar[i] = pt, vt
-                    finite_left += sum(1 for tk in self.queues[rid] if tk.finite and not tk.done)
+                self.bus.publish_states(self.team.estimates(t))
+                states = self.bus.state_batch()
+                self._refresh_tasks(t, states)
+                p_tar, v_tar = self._targets(t, states)
+                p_est = states.position
                 obstacles, obstacle_pos = self.world.obstacles_at(t)
-                out = self.guidance.step(pf.RobotStates(p_est, v_est), pf.Targets(p_tar, v_tar), obstacles, self.dt)
-                for i, a in enumerate(self.agents):
-                    ref = Reference(a.id, t, tuple(out.p_ref[i]), tuple(out.v_ref[i]), tuple(out.a_ref[i]),
-                                    tuple(out.a_cmd[i]), float(out.psi_d[i]), float(out.omega_d[i]))
-                    self.bus.publish_reference(ref)
-                    a.apply(self.bus.reference_for(a.id))
+                out = self.guidance.step(pf.RobotStates(p_est, states.velocity), pf.Targets(p_tar, v_tar), obstacles,
+                                         self.dt)
+                self.bus.publish_references(References(ids, t, out.p_ref, out.v_ref, out.a_ref, out.a_cmd, out.psi_d,
+                                                       out.omega_d))
+                self.team.apply(self.bus.references())
                 # truth, for the record and the safety metrics only
-                truth = [a.truth() for a in self.agents]
-                p_true = np.array([x[0] for x in truth])
+                p_true, v_true, q_true = self.team.truth()
                 self._separation(t, p_true, in_contact, sep_t, sep_min)
                 self._obstacle_clearance(p_true, obstacle_pos)
                 active = out.repulsion_active
@@ -287,8 +341,8 @@ class MissionEngine:
                 if k % self.log_every == 0 and k_rec < rec_n:
                     rec_t[k_rec] = t
                     buf["p"][k_rec] = p_true
-                    buf["v"][k_rec] = [x[1] for x in truth]
-                    buf_q[k_rec] = [x[2] for x in truth]
+                    buf["v"][k_rec] = v_true
+                    buf_q[k_rec] = q_true
                     buf["p_ref"][k_rec] = out.p_ref
                     buf["v_ref"][k_rec] = out.v_ref
                     buf["p_est"][k_rec] = p_est
@@ -297,13 +351,16 @@ class MissionEngine:
                     rep[k_rec] = active
                     for oid, pos in obstacle_pos.items():
                         obstacle_tracks[oid].append(pos)
-                    self.sink.write_states(t, {rid: {"p": p_true[i], "v": buf["v"][k_rec][i], "q": buf_q[k_rec][i],
-                                                     "p_ref": out.p_ref[i], "v_ref": out.v_ref[i],
-                                                     "p_est": p_est[i]} for i, rid in enumerate(self.ids)})
+                    if writes_states:
+                        self.sink.write_states(t, {rid: {"p": p_true[i], "v": v_true[i], "q": q_true[i],
+                                                         "p_ref": out.p_ref[i], "v_ref": out.v_ref[i],
+                                                         "p_est": p_est[i]} for i, rid in enumerate(self.ids)})
                     if obstacle_pos:
                         self.sink.write_obstacles(t, obstacle_pos)
                     k_rec += 1
-                if finite_left == 0 and self._has_finite:
+                if self._tasks_changed:  # a task finished during this tick
+                    self._finite_left = sum(1 for rid in self.ids for tk in self.queues[rid] if tk.finite and not tk.done)
+                if self._finite_left == 0 and self._has_finite:
                     if done_at is None:
                         done_at = t
                         self.completed = True
@@ -312,8 +369,7 @@ class MissionEngine:
                         break
                 if k == self.n_ticks:
                     break
-                for a in self.agents:
-                    a.advance()
+                self.team.advance()
                 if bar is not None and k % 50 == 0:
                     bar.update(50 * self.dt)
         except KeyboardInterrupt:
@@ -326,12 +382,12 @@ class MissionEngine:
         m = k_rec
         record = RunRecord(scenario=self.scenario.name, seed=self.seed, description=self.scenario.description,
                            interrupted=self.interrupted, completed=self.completed)
-        for i, a in enumerate(self.agents):
-            record.robots[a.id] = RobotTrack(
-                robot_id=a.id, kind=a.kind, radius=float(self.radii[i]), t=rec_t[:m].copy(), p=buf["p"][:m, i].copy(),
+        for i, rid in enumerate(self.ids):
+            record.robots[rid] = RobotTrack(
+                robot_id=rid, kind=self.kinds[i], radius=float(self.radii[i]), t=rec_t[:m].copy(), p=buf["p"][:m, i].copy(),
                 v=buf["v"][:m, i].copy(), q=buf_q[:m, i].copy(), p_ref=buf["p_ref"][:m, i].copy(),
                 v_ref=buf["v_ref"][:m, i].copy(), p_est=buf["p_est"][:m, i].copy(), repulsion=rep[:m, i].copy(),
-                task=",".join(tk.kind for tk in self._all_tasks(a.id)))
+                task=",".join(tk.kind for tk in self._all_tasks(rid)))
         self.targets = {rid: (buf["p_tar"][:m, i].copy(), buf["v_tar"][:m, i].copy()) for i, rid in enumerate(self.ids)}
         for o in self.world.obstacle_specs:
             track = np.array(obstacle_tracks[o["id"]]) if obstacle_tracks[o["id"]] else np.zeros((0, 3))
@@ -395,10 +451,11 @@ class MissionEngine:
         k = min(n, 4)
         d, j = tree.query(p, k=k)
         clear = np.full(n, np.inf)
+        excluded = np.array([a * n + b for a, b in self.excluded] + [b * n + a for a, b in self.excluded], dtype=int)
         for col in range(1, k):  # the closest neighbour that is not a tracking partner
             other = j[:, col]
             gap = d[:, col] - self.radii - self.radii[other]
-            ok = np.array([(i, o) not in self.excluded and (o, i) not in self.excluded for i, o in enumerate(other)])
+            ok = ~np.isin(np.arange(n) * n + other, excluded)
             clear = np.where(np.isinf(clear) & ok, gap, clear)
         pairs = list(tree.query_pairs(2 * float(self.radii.max())))
         return clear, pairs
