@@ -65,9 +65,15 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from fractions import Fraction
+
+import numba
+from llvmlite import ir
+from numba.extending import intrinsic
+
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.rotations import cross, euler_zyx_to_quat, quat_exp, quat_mul, quat_to_rot, rot_to_quat
+from swarmgnc.core.rotations import cross, euler_zyx_to_quat, quat_mul, quat_to_rot, rot_to_quat
 
 G = 9.80665
 
@@ -235,6 +241,96 @@ def new_state() -> np.ndarray:
     return s
 
 
+# ---- allocation-free 3-D helpers ------------------------------------------------------------------
+# The per-sample kernels below run at the IMU rate inside the fast loop: they keep 3-vectors and the
+# rotation matrix as tuples (no heap arrays, no BLAS call). ``R @ v`` on a (3, 3) array called OpenBLAS's
+# dgemv, whose kernel (Haswell) rounds each row as fma(r2, v2, fma(r0, v0, r1 v1)) and each column of
+# ``R.T @ v`` as fma(r2, v2, fma(r1, v1, r0 v0)) (found by matching it bit for bit); ``mat_vec`` and
+# ``mat_t_vec`` do exactly that, so the filters give the numbers they gave with ``@``, and now the same
+# numbers on every machine whatever BLAS it has.
+if numba.config.DISABLE_JIT:
+    def fma(a, b, c):
+        """a b + c rounded once (exact rational arithmetic: NUMBA_DISABLE_JIT runs are for debugging)."""
+        if math.isfinite(a) and math.isfinite(b) and math.isfinite(c):
+            return float(Fraction(a) * Fraction(b) + Fraction(c))
+        return a * b + c
+else:
+    @intrinsic
+    def fma(typingctx, a, b, c):
+        """a b + c rounded once (LLVM's fma, a fused multiply-add on any x86-64 since Haswell)."""
+        sig = numba.types.float64(numba.types.float64, numba.types.float64, numba.types.float64)
+
+        def codegen(context, builder, signature, args):
+            d = ir.DoubleType()
+            fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+            a_, b_, c_ = (context.cast(builder, v, t, numba.types.float64) for v, t in zip(args, signature.args))
+            return builder.call(fn, [a_, b_, c_])
+
+        return sig, codegen
+
+
+@njit
+def rot_tuple(q):
+    """``quat_to_rot(q)`` as a row-major 9-tuple (r00, r01, r02, r10, …, r22), the same arithmetic."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+            2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+            2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+
+
+@njit
+def mat_vec(R, v):
+    """R v for a 9-tuple R (``rot_tuple``) and a 3-vector v (array or tuple): a 3-tuple."""
+    return (fma(R[2], v[2], fma(R[0], v[0], R[1] * v[1])),
+            fma(R[5], v[2], fma(R[3], v[0], R[4] * v[1])),
+            fma(R[8], v[2], fma(R[6], v[0], R[7] * v[1])))
+
+
+@njit
+def mat_t_vec(R, v):
+    """Rᵀ v for a 9-tuple R (``rot_tuple``) and a 3-vector v: a 3-tuple."""
+    return (fma(R[6], v[2], fma(R[3], v[1], R[0] * v[0])),
+            fma(R[7], v[2], fma(R[4], v[1], R[1] * v[0])),
+            fma(R[8], v[2], fma(R[5], v[1], R[2] * v[0])))
+
+
+@njit
+def cross_tuple(a, b):
+    """a × b as a 3-tuple (``core.rotations.cross``'s arithmetic)."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit
+def quat_exp_tuple(p0, p1, p2):
+    """``core.rotations.quat_exp`` of the rotation vector (p0, p1, p2) as a 4-tuple, the same arithmetic."""
+    a = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if a < 1e-12:
+        w = 1.0 - a * a / 8.0
+        x = 0.5 * p0
+        y = 0.5 * p1
+        z = 0.5 * p2
+        n = np.sqrt(w * w + x * x + y * y + z * z)
+        return (w / n, x / n, y / n, z / n)
+    s = np.sin(0.5 * a) / a
+    return (np.cos(0.5 * a), s * p0, s * p1, s * p2)
+
+
+@njit
+def quat_mul_tuple(a, b):
+    """Hamilton product a ⊗ b as a 4-tuple (``core.rotations.quat_mul``'s arithmetic)."""
+    return (a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+            a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+            a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+            a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0])
+
+
+@njit
+def yaw_of_quat(q):
+    """The ZYX yaw of q (``quat_to_euler_zyx(q)[2]``, the same arithmetic), without arrays."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+
+
 @njit
 def _norm3(v):
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
@@ -324,7 +420,7 @@ def _initialise(state, params):
 
 @njit
 def _mag_gate(state, params, mag, R):
-    """1 if the magnetometer agrees with the learned field (norm and dip), else 0."""
+    """1 if the magnetometer agrees with the learned field (norm and dip), else 0. ``R``: 9-tuple."""
     mn = _norm3(mag)
     if mn <= 0.0:
         return 0.0
@@ -338,16 +434,27 @@ def _mag_gate(state, params, mag, R):
     if math.isnan(ref_dip):
         ref_dip = params[P_MAG_DIP_REF]
     if not math.isnan(ref_dip):
-        h = R @ mag
-        dip = math.asin(min(1.0, max(-1.0, h[2] / mn)))
+        h2 = mat_vec(R, mag)[2]
+        dip = math.asin(min(1.0, max(-1.0, h2 / mn)))
         if abs(dip - ref_dip) > params[P_MAG_DIP_TOL]:
             return 0.0
     return 1.0
 
 
 @njit
+def _rotate_state_vector(state, index, R):
+    """state[index:index+3] ← R state[index:index+3] (R a 9-tuple)."""
+    r = mat_vec(R, (state[index], state[index + 1], state[index + 2]))
+    for i in range(3):
+        state[index + i] = r[i]
+
+
+@njit
 def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
-    """One IMU sample (gyro rad/s, specific force m/s², magnetometer any unit, dt s). In place."""
+    """One IMU sample (gyro rad/s, specific force m/s², magnetometer any unit, dt s). In place.
+
+    ``gyr``, ``acc``, ``mag``: 3-vectors (arrays or tuples), only read. No heap allocation after the
+    initialisation."""
     state[S_TIME] += dt
 
     # rest detection on low-passed signals (first-order, time constant rest_tau)
@@ -388,35 +495,38 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
             state[S_TIME] = 0.0  # fast-gain phase counts from here
         return
 
-    q = state[S_Q:S_Q + 4].copy()
-    b = state[S_BIAS:S_BIAS + 3].copy()
-    R = quat_to_rot(q)
+    q = (state[S_Q], state[S_Q + 1], state[S_Q + 2], state[S_Q + 3])
+    R = rot_tuple(q)
 
-    omega_mes = np.zeros(3)
+    om0 = 0.0  # ω_mes
+    om1 = 0.0
+    om2 = 0.0
     # accelerometer: v_a x (R^T v_0a), gated on | |a| - g | < acc_gate g
     an = _norm3(acc)
     w_a = 0.0
     use_lp = params[P_ACC_TAU] > 0.0
+    an_lp = 1.0
     if use_lp:
         # low-pass the specific force in the (estimated) world frame: translational accelerations
         # average out, the vertical stays. The vector is rotated with every correction below, so the
         # correction sees the present error, not a delayed one.
         beta_a = min(1.0, dt / params[P_ACC_TAU])
-        aw = R @ acc
+        aw = mat_vec(R, acc)
         for i in range(3):
             state[S_ACC_E + i] += beta_a * (aw[i] - state[S_ACC_E + i])
-        aw_lp = state[S_ACC_E:S_ACC_E + 3].copy()
-        an_lp = _norm3(aw_lp)
+        an_lp = _norm3(state[S_ACC_E:S_ACC_E + 3])
     if an > 0.0 and abs(an - params[P_G]) < params[P_ACC_GATE] * params[P_G]:
         w_a = 1.0
         if use_lp:
-            va = (R.T @ aw_lp) / an_lp
+            va = mat_t_vec(R, (state[S_ACC_E], state[S_ACC_E + 1], state[S_ACC_E + 2]))
+            va = (va[0] / an_lp, va[1] / an_lp, va[2] / an_lp)
         else:
-            va = acc / an
-        va_hat = R[2, :] * params[P_ACC_REF_Z]  # R^T [0, 0, acc_ref_z]
-        e = cross(va, va_hat)
-        for i in range(3):
-            omega_mes[i] += params[P_KA] * e[i]
+            va = (acc[0] / an, acc[1] / an, acc[2] / an)
+        z = params[P_ACC_REF_Z]
+        e = cross_tuple(va, (R[6] * z, R[7] * z, R[8] * z))  # va × Rᵀ [0, 0, acc_ref_z]
+        om0 += params[P_KA] * e[0]
+        om1 += params[P_KA] * e[1]
+        om2 += params[P_KA] * e[2]
     state[S_W_ACC] = w_a
 
     w_m = 0.0
@@ -435,7 +545,8 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
         if w_m > 0.0 and params[P_MAG_TAU] > 0.0:
             # low-pass the field in the estimated world frame (rotated with the corrections, as the
             # accelerometer's): heading noise averages out
-            mw = R @ (mag / _norm3(mag))
+            mnorm = _norm3(mag)
+            mw = mat_vec(R, (mag[0] / mnorm, mag[1] / mnorm, mag[2] / mnorm))
             if state[S_MAG_E_OK] == 0.0:
                 for i in range(3):
                     state[S_MAG_E + i] = mw[i]
@@ -444,61 +555,53 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
             beta_m = min(1.0, mag_gap / params[P_MAG_TAU])
             for i in range(3):
                 state[S_MAG_E + i] += beta_m * (mw[i] - state[S_MAG_E + i])
-    if params[P_MAG_TAU] > 0.0 and state[S_MAG_E_OK] == 1.0 and (has_mag and w_m > 0.0):
-        mag_used = R.T @ state[S_MAG_E:S_MAG_E + 3]
-    else:
-        mag_used = mag
-    if has_mag:
-        if w_m > 0.0:
-            vm = mag_used / _norm3(mag_used)
-            cd = math.cos(params[P_DECL])
-            sd = math.sin(params[P_DECL])
-            if params[P_MAG_MODE] == 0.0:
-                # heading-only: inclination-free reference, correction about body "down" only
-                h = R @ vm
-                hxy = math.sqrt(h[0] * h[0] + h[1] * h[1])
-                v0 = np.empty(3)
-                v0[0] = hxy * cd
-                v0[1] = hxy * sd
-                v0[2] = h[2]
-                vm_hat = R.T @ v0
-                e = cross(vm, vm_hat)
-                zb = R[2, :]  # R^T u3
-                s = e[0] * zb[0] + e[1] * zb[1] + e[2] * zb[2]
-                for i in range(3):
-                    omega_mes[i] += params[P_KM] * s * zb[i]
-            else:
-                ci = math.cos(params[P_INCL])
-                v0 = np.empty(3)
-                v0[0] = ci * cd
-                v0[1] = ci * sd
-                v0[2] = math.sin(params[P_INCL])
-                vm_hat = R.T @ v0
-                e = cross(vm, vm_hat)
-                for i in range(3):
-                    omega_mes[i] += params[P_KM] * e[i]
+    if has_mag and w_m > 0.0:
+        if params[P_MAG_TAU] > 0.0 and state[S_MAG_E_OK] == 1.0:
+            mag_used = mat_t_vec(R, (state[S_MAG_E], state[S_MAG_E + 1], state[S_MAG_E + 2]))
+        else:
+            mag_used = (mag[0], mag[1], mag[2])
+        nu = _norm3(mag_used)
+        vm = (mag_used[0] / nu, mag_used[1] / nu, mag_used[2] / nu)
+        cd = math.cos(params[P_DECL])
+        sd = math.sin(params[P_DECL])
+        if params[P_MAG_MODE] == 0.0:
+            # heading-only: inclination-free reference, correction about body "down" only
+            h = mat_vec(R, vm)
+            hxy = math.sqrt(h[0] * h[0] + h[1] * h[1])
+            e = cross_tuple(vm, mat_t_vec(R, (hxy * cd, hxy * sd, h[2])))
+            # about zb = Rᵀ u3 = R[2, :]
+            s = e[0] * R[6] + e[1] * R[7] + e[2] * R[8]
+            om0 += params[P_KM] * s * R[6]
+            om1 += params[P_KM] * s * R[7]
+            om2 += params[P_KM] * s * R[8]
+        else:
+            ci = math.cos(params[P_INCL])
+            e = cross_tuple(vm, mat_t_vec(R, (ci * cd, ci * sd, math.sin(params[P_INCL]))))
+            om0 += params[P_KM] * e[0]
+            om1 += params[P_KM] * e[1]
+            om2 += params[P_KM] * e[2]
     state[S_W_MAG] = w_m
 
     kp = params[P_KP]
     if state[S_TIME] < params[P_FAST_TIME]:
         kp = params[P_KP_FAST]
-    omega_c = np.empty(3)
-    for i in range(3):
-        omega_c[i] = gyr[i] - b[i] + kp * omega_mes[i]
-    qn = quat_mul(q, quat_exp(omega_c * dt))
+    b0 = state[S_BIAS]
+    b1 = state[S_BIAS + 1]
+    b2 = state[S_BIAS + 2]
+    # ω_c = ω_y − b̂ + k_P ω_mes;  q̂ ← q̂ ⊗ exp_q(ω_c T), normalise, canonical sign
+    qn = quat_mul_tuple(q, quat_exp_tuple((gyr[0] - b0 + kp * om0) * dt, (gyr[1] - b1 + kp * om1) * dt,
+                                          (gyr[2] - b2 + kp * om2) * dt))
     n = math.sqrt(qn[0] ** 2 + qn[1] ** 2 + qn[2] ** 2 + qn[3] ** 2)
-    qn = qn / n
+    qn = (qn[0] / n, qn[1] / n, qn[2] / n, qn[3] / n)
     if qn[0] < 0.0:
-        qn = -qn
+        qn = (-qn[0], -qn[1], -qn[2], -qn[3])
     if use_lp or (params[P_MAG_TAU] > 0.0 and state[S_MAG_E_OK] == 1.0):
         # the correction k_P ω_mes T (body) is the world rotation R̂ k_P ω_mes T: apply it to the
         # low-passed vector too, so it stays expressed in the corrected world frame
-        Rd = quat_to_rot(quat_exp(quat_to_rot(qn) @ (kp * omega_mes * dt)))
-        aw_new = Rd @ state[S_ACC_E:S_ACC_E + 3]
-        mw_new = Rd @ state[S_MAG_E:S_MAG_E + 3]
-        for i in range(3):
-            state[S_ACC_E + i] = aw_new[i]
-            state[S_MAG_E + i] = mw_new[i]
+        c = mat_vec(rot_tuple(qn), (kp * om0 * dt, kp * om1 * dt, kp * om2 * dt))
+        Rd = rot_tuple(quat_exp_tuple(c[0], c[1], c[2]))
+        _rotate_state_vector(state, S_ACC_E, Rd)
+        _rotate_state_vector(state, S_MAG_E, Rd)
     for i in range(4):
         state[S_Q + i] = qn[i]
 
@@ -506,13 +609,16 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
     if at_rest and params[P_REST_BIAS_TAU] > 0.0:
         # at rest the gyro reads its bias: pull the estimate there, freeze the integral term
         beta = min(1.0, dt / params[P_REST_BIAS_TAU])
-        for i in range(3):
-            b[i] += beta * (state[S_GYR_LP + i] - b[i])
+        b0 += beta * (state[S_GYR_LP] - b0)
+        b1 += beta * (state[S_GYR_LP + 1] - b1)
+        b2 += beta * (state[S_GYR_LP + 2] - b2)
     else:
-        for i in range(3):
-            b[i] -= dt * params[P_KI] * omega_mes[i]
-    for i in range(3):
-        state[S_BIAS + i] = min(bmax, max(-bmax, b[i]))
+        b0 -= dt * params[P_KI] * om0
+        b1 -= dt * params[P_KI] * om1
+        b2 -= dt * params[P_KI] * om2
+    state[S_BIAS] = min(bmax, max(-bmax, b0))
+    state[S_BIAS + 1] = min(bmax, max(-bmax, b1))
+    state[S_BIAS + 2] = min(bmax, max(-bmax, b2))
 
 
 @njit

@@ -53,7 +53,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.rotations import quat_to_rot
+from swarmgnc.navigation.attitude import mat_t_vec, mat_vec, rot_tuple
 
 G = 9.80665
 
@@ -199,13 +199,10 @@ def new_history(params: PositionFilterParams) -> np.ndarray:
 
 @njit
 def position_predict(state, params, q, acc, dt, hist):
-    """IMU step: strapdown prediction with the attitude ``q`` (body→NED) and specific force ``acc``."""
-    R = quat_to_rot(q)
-    ab = np.empty(3)
-    for i in range(3):
-        ab[i] = acc[i] - state[S_BA + i]
-    aI = R @ ab
-    aI[2] += params[P_G]
+    """IMU step: strapdown prediction with the attitude ``q`` (body→NED) and specific force ``acc``
+    (3-vectors, arrays or tuples). No heap allocation."""
+    a = mat_vec(rot_tuple(q), (acc[0] - state[S_BA], acc[1] - state[S_BA + 1], acc[2] - state[S_BA + 2]))
+    aI = (a[0], a[1], a[2] + params[P_G])
     for i in range(3):
         state[S_P + i] += dt * state[S_V + i] + 0.5 * dt * dt * aI[i]
         state[S_V + i] += dt * aI[i]
@@ -317,7 +314,6 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
         state[S_DEGRADED] = 0.0
         return 2
     Tm = params[P_T_GNSS]
-    R = quat_to_rot(q)
     dp = np.zeros(3)
     dv = np.zeros(3)
     corr_b = np.zeros(3)
@@ -332,7 +328,7 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
             dp[i] = Tm * params[P_KP + i] * pt[i]
             dv[i] = Tm * params[P_KV + i] * pt[i]
             corr_b[i] = Tm * params[P_KB + i] * pt[i]
-    db = R.T @ corr_b
+    db = mat_t_vec(rot_tuple(q), corr_b)
     for i in range(3):
         state[S_P + i] += dp[i] + dv[i] * tau_eff
         state[S_V + i] += dv[i]
@@ -358,14 +354,10 @@ def position_baro(state, params, q, h_baro):
     pt = z_meas - state[S_P + 2]
     state[S_P + 2] += Tm * params[P_KP + 2] * pt
     state[S_V + 2] += Tm * params[P_KV + 2] * pt
-    R = quat_to_rot(q)
-    corr = np.zeros(3)
-    corr[2] = Tm * params[P_KB + 2] * pt
-    db = R.T @ corr
+    db = mat_t_vec(rot_tuple(q), (0.0, 0.0, Tm * params[P_KB + 2] * pt))
     if state[S_DEGRADED] > 0.0:
         # dropout: freeze the horizontal (body x, y) bias components
-        db[0] = 0.0
-        db[1] = 0.0
+        db = (0.0, 0.0, db[2])
     for i in range(3):
         state[S_BA + i] -= db[i]
 

@@ -64,7 +64,7 @@ import numpy as np
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rng import make_stream
-from swarmgnc.core.rotations import cross, euler_zyx_to_quat, quat_to_euler_zyx, quat_to_rot, wrap_angle
+from swarmgnc.core.rotations import euler_zyx_to_quat, wrap_angle
 from swarmgnc.navigation import attitude as att
 from swarmgnc.navigation import odometry as odo
 from swarmgnc.navigation import position as pos
@@ -331,7 +331,8 @@ is 1.5 °/s, so a real bias is still learned at rest)."""
 @njit
 def _turning(a_st):
     """True if the attitude filter's low-passed gyro, less its bias estimate, shows a rotation."""
-    w = a_st[att.S_GYR_LP:att.S_GYR_LP + 3] - a_st[att.S_BIAS:att.S_BIAS + 3]
+    w = (a_st[att.S_GYR_LP] - a_st[att.S_BIAS], a_st[att.S_GYR_LP + 1] - a_st[att.S_BIAS + 1],
+         a_st[att.S_GYR_LP + 2] - a_st[att.S_BIAS + 2])
     return a_st[att.S_INIT] > 0.0 and _norm3(w) > TURNING_RATE
 
 
@@ -373,17 +374,13 @@ def _tilt_from_fix(ep, es, t, t_meas, v_meas):
     if best < 0:
         return
     dt = t_meas - es[best]
-    fg = np.empty(3)
-    fi = np.empty(3)
-    for i in range(3):
-        fg[i] = v_meas[i] - es[best + 1 + i]
-        fi[i] = es[base + 4 + i] - es[best + 4 + i]
-    fg[2] -= GRAVITY * dt
+    fg = (v_meas[0] - es[best + 1], v_meas[1] - es[best + 2], v_meas[2] - es[best + 3] - GRAVITY * dt)
+    fi = (es[base + 4] - es[best + 4], es[base + 5] - es[best + 5], es[base + 6] - es[best + 6])
     ng = _norm3(fg)
     ni = _norm3(fi)
     if ng < 1e-6 or ni < 1e-6:
         return
-    d = cross(fg, fi)
+    d = att.cross_tuple(fg, fi)
     for i in range(3):
         es[ES_DELTA + i] = d[i] / (ng * ni)
         # δ is the mean error over the baseline; what was corrected since its middle is not left
@@ -405,9 +402,9 @@ def _imu_tick(step, t, prm, st, hist):
               or _turning(a_st))
     a_prm = prm[QP_ATT_MOVING:QP_EST] if moving else prm[QP_ATT:QP_POS]
     dt = ep[EP_IMU_DT]
-    gyro = io[imu.OUT_GYRO:imu.OUT_GYRO + 3].copy()
-    acc = io[imu.OUT_ACCEL:imu.OUT_ACCEL + 3].copy()
-    acc_att = acc  # replaced (never written in place) when the tilt reference applies
+    gyro = (io[imu.OUT_GYRO], io[imu.OUT_GYRO + 1], io[imu.OUT_GYRO + 2])
+    acc = (io[imu.OUT_ACCEL], io[imu.OUT_ACCEL + 1], io[imu.OUT_ACCEL + 2])
+    acc_att = acc  # replaced when the tilt reference applies
     aided = False
     since = t - es[ES_DELTA_T]
     # not during the attitude filter's fast-gain start: k_P T_gnss > 1 would over-correct a held δ
@@ -417,19 +414,16 @@ def _imu_tick(step, t, prm, st, hist):
         # GNSS outage after aided flight: the raw accelerometer would pull the tilt towards the
         # apparent vertical of an accelerating vehicle, so hold the tilt on the gyro instead (a vector
         # equal to the estimate's own vertical makes the accelerometer term zero)
-        R = quat_to_rot(a_st[att.S_Q:att.S_Q + 4])
-        acc_att = -GRAVITY * R[2, :]
+        R = att.rot_tuple(a_st[att.S_Q:att.S_Q + 4])
+        acc_att = (-GRAVITY * R[6], -GRAVITY * R[7], -GRAVITY * R[8])
     elif usable and since <= ep[EP_TILT_HOLD]:
         # feed the accelerometer vector that carries the remaining GNSS-derived error δ − (D − D_ref)
         dx = es[ES_DELTA] - (es[ES_D] - es[ES_D_REF])
         dy = es[ES_DELTA + 1] - (es[ES_D + 1] - es[ES_D_REF + 1])
-        R = quat_to_rot(a_st[att.S_Q:att.S_Q + 4])
-        up = np.empty(3)
-        up[0] = -dy  # −u3 − δ × u3 = [−δ_y, δ_x, −1]
-        up[1] = dx
-        up[2] = -1.0
-        up = up / _norm3(up)
-        acc_att = GRAVITY * (R.T @ up)
+        R = att.rot_tuple(a_st[att.S_Q:att.S_Q + 4])
+        n_up = _norm3((-dy, dx, -1.0))  # −u3 − δ × u3 = [−δ_y, δ_x, −1]
+        a = att.mat_t_vec(R, (-dy / n_up, dx / n_up, -1.0 / n_up))
+        acc_att = (GRAVITY * a[0], GRAVITY * a[1], GRAVITY * a[2])
         aided = True
         # the filter will rotate the estimate by −k_a k_P δ dt (world frame): book it
         gain = a_prm[att.P_KA] * a_prm[att.P_KP] * dt
@@ -440,16 +434,15 @@ def _imu_tick(step, t, prm, st, hist):
     # the latest magnetometer sample is used at every IMU tick (held ≤ one magnetometer period):
     # passing it only on the tick after it arrived would cut the heading gain by the rate ratio
     has_mag = es[ES_MAG_PENDING] > 0.0
-    att.attitude_update(a_st, a_prm, gyro, acc_att, mo[mag.OUT_FIELD:mag.OUT_FIELD + 3].copy(), has_mag, dt)
+    att.attitude_update(a_st, a_prm, gyro, acc_att, mo[mag.OUT_FIELD:mag.OUT_FIELD + 3], has_mag, dt)
     for i in range(3):
         es[ES_GYRO + i] = gyro[i] - a_st[att.S_BIAS + i]
     if a_st[att.S_INIT] == 0.0:
         return es_aided
-    q = a_st[att.S_Q:att.S_Q + 4].copy()
+    q = (a_st[att.S_Q], a_st[att.S_Q + 1], a_st[att.S_Q + 2], a_st[att.S_Q + 3])
     # world-frame specific-force integral for the tilt reference. The raw accelerometer, not
     # a_m − b̂_a: with b̂_a inside, a tilt error and a matching b̂_a error would hide each other
-    R = quat_to_rot(q)
-    fw = R @ acc
+    fw = att.mat_vec(att.rot_tuple(q), acc)
     for i in range(3):
         es[ES_C + i] += fw[i] * dt
     lp = min(1.0, dt / 0.5)
@@ -480,9 +473,9 @@ def _gnss_tick(t, prm, st, hist):
     p_prm = prm[QP_POS:QP_ATT_MOVING]
     if go[gnss.OUT_FIX] < 2.5 or a_st[att.S_INIT] == 0.0:
         return
-    p_meas = go[gnss.OUT_POS:gnss.OUT_POS + 3].copy()
-    v_meas = go[gnss.OUT_VEL:gnss.OUT_VEL + 3].copy()
-    q = a_st[att.S_Q:att.S_Q + 4].copy()
+    p_meas = go[gnss.OUT_POS:gnss.OUT_POS + 3]  # views: only read
+    v_meas = go[gnss.OUT_VEL:gnss.OUT_VEL + 3]
+    q = a_st[att.S_Q:att.S_Q + 4]
     if es[ES_POS_READY] == 0.0:
         # first fix: start the position filter there, moved forward by the latency
         lat = ep[EP_LATENCY]
@@ -502,11 +495,9 @@ def _gnss_tick(t, prm, st, hist):
             # the tilt reference already matches R̂ a_m to the GNSS: the horizontal (world) part of an
             # accelerometer bias is absorbed by the attitude. A second integrator on the same error
             # (the position filter's b̂_a) would random-walk against it, so keep only its vertical part.
-            R = quat_to_rot(q)
-            bw = R @ p_st[pos.S_BA:pos.S_BA + 3]
-            bw[0] = 0.0
-            bw[1] = 0.0
-            bb = R.T @ bw
+            R = att.rot_tuple(q)
+            bw = att.mat_vec(R, p_st[pos.S_BA:pos.S_BA + 3])
+            bb = att.mat_t_vec(R, (0.0, 0.0, bw[2]))
             for i in range(3):
                 p_st[pos.S_BA + i] = bb[i]
     if ep[EP_TILT_AIDING] > 0.0:
@@ -546,7 +537,7 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
     p_st = st[QS_POS:QS_EST]
     a_st = st[QS_ATT:QS_POS]
     if new_baro and es[ES_POS_READY] > 0.0:
-        pos.position_baro(p_st, prm[QP_POS:QP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4].copy(), st[QS_BARO_OUT + baro.OUT_ALT])
+        pos.position_baro(p_st, prm[QP_POS:QP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4], st[QS_BARO_OUT + baro.OUT_ALT])
     _write_quad_out(t, st, out)
 
 
@@ -569,7 +560,7 @@ def _write_quad_out(t, st, out):
     out[E_DEGRADED] = p_st[pos.S_DEGRADED] if ready else 1.0
     out[E_T_SINCE_FIX] = t - es[ES_T_FIX]
     out[E_RESET_COUNT] = p_st[pos.S_RESET_COUNT]
-    out[E_PSI] = quat_to_euler_zyx(a_st[att.S_Q:att.S_Q + 4])[2]
+    out[E_PSI] = att.yaw_of_quat(a_st[att.S_Q:att.S_Q + 4])
     out[E_SPEED] = math.sqrt(out[E_V] ** 2 + out[E_V + 1] ** 2)
 
 
@@ -782,22 +773,18 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
     ge[GE_V_PREV] = v
     c = math.cos(psi)
     s = math.sin(psi)
-    acc_w = np.empty(3)
-    acc_w[0] = vdot * c - v * omega * s
-    acc_w[1] = vdot * s + v * omega * c
-    acc_w[2] = 0.0
-    q = euler_zyx_to_quat(0.0, 0.0, psi)
-    f_b = imu.specific_force_body(q, acc_w)
-    w_b = np.zeros(3)
-    w_b[2] = omega
-    p = np.empty(3)
-    p[0] = x
-    p[1] = y
-    p[2] = 0.0
-    vw = np.empty(3)
-    vw[0] = v * c
-    vw[1] = v * s
-    vw[2] = 0.0
+    if step % int(st[GS_IMU + imu.S_DECIM]) == 0 or step % int(st[GS_MAG + mag.S_DECIM]) == 0:
+        # a sample is due: the IMU and the magnetometer need the attitude and the specific force
+        # f_b = Rᵀ (a − g u3) (imu.specific_force_body's arithmetic)
+        qa = euler_zyx_to_quat(0.0, 0.0, psi)
+        q = (qa[0], qa[1], qa[2], qa[3])
+        f_b = att.mat_t_vec(att.rot_tuple(q), (vdot * c - v * omega * s, vdot * s + v * omega * c, 0.0 - GRAVITY))
+    else:  # the sensors do not read them on this step
+        q = (1.0, 0.0, 0.0, 0.0)
+        f_b = (0.0, 0.0, 0.0)
+    w_b = (0.0, 0.0, omega)
+    p = (x, y, 0.0)
+    vw = (v * c, v * s, 0.0)
 
     imu.imu_step(prm[GP_IMU:GP_MAG], st[GS_IMU:GS_IMU_OUT], streams[RNG_IMU], step, t, w_b, f_b,
                  st[GS_IMU_OUT:GS_MAG])
@@ -819,20 +806,19 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
         ge[GE_HAVE_MAG] = 1.0
     io = st[GS_IMU_OUT:GS_MAG]
     if io[imu.OUT_NEW] > 0.0:
-        gyro = io[imu.OUT_GYRO:imu.OUT_GYRO + 3].copy()
-        acc_att = io[imu.OUT_ACCEL:imu.OUT_ACCEL + 3].copy()
+        gyro = (io[imu.OUT_GYRO], io[imu.OUT_GYRO + 1], io[imu.OUT_GYRO + 2])
+        acc_att = (io[imu.OUT_ACCEL], io[imu.OUT_ACCEL + 1], io[imu.OUT_ACCEL + 2])
         if ep[GEP_ACC_COMP] > 0.0 and ge[GE_READY] > 0.0:
-            acc_att[0] -= ge[GE_VDOT]
-            acc_att[1] -= ge[GE_SPEED] * (gyro[2] - a_st[att.S_BIAS + 2])
-        att.attitude_update(a_st, a_prm, gyro, acc_att,
-                            st[GS_MAG_OUT + mag.OUT_FIELD:GS_MAG_OUT + mag.OUT_FIELD + 3].copy(),
+            acc_att = (acc_att[0] - ge[GE_VDOT], acc_att[1] - ge[GE_SPEED] * (gyro[2] - a_st[att.S_BIAS + 2]),
+                       acc_att[2])
+        att.attitude_update(a_st, a_prm, gyro, acc_att, st[GS_MAG_OUT + mag.OUT_FIELD:GS_MAG_OUT + mag.OUT_FIELD + 3],
                             ge[GE_HAVE_MAG] > 0.0, ep[GEP_IMU_DT])
         for i in range(3):
             ge[GE_GYRO + i] = gyro[i] - a_st[att.S_BIAS + i]
 
     eo = st[GS_ENC_OUT:GS_ATT]
     if eo[enc.OUT_NEW] > 0.0 and a_st[att.S_INIT] > 0.0:
-        yaw = quat_to_euler_zyx(a_st[att.S_Q:att.S_Q + 4].copy())[2]
+        yaw = att.yaw_of_quat(a_st[att.S_Q:att.S_Q + 4])
         dpsi = 0.0
         if ge[GE_HAVE_YAW] > 0.0:
             dpsi = wrap_angle(yaw - ge[GE_YAW_PREV])
@@ -855,7 +841,8 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
 
     go = st[GS_GNSS_OUT:GS_ENC]
     if go[gnss.OUT_NEW] > 0.0 and go[gnss.OUT_FIX] > 2.5 and a_st[att.S_INIT] > 0.0 and ge[GE_HAVE_YAW] > 0.0:
-        pm = go[gnss.OUT_POS:gnss.OUT_POS + 2].copy()
+        pm_x = go[gnss.OUT_POS]
+        pm_y = go[gnss.OUT_POS + 1]
         if ge[GE_READY] == 0.0:
             # first fix: start the fusion there, heading from the attitude filter (magnetometer)
             o_st[:] = 0.0
@@ -864,16 +851,16 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
             o_st[odo.S_T_GNSS] = -1e9
             o_st[odo.S_HEADING_OK] = 1.0
             o_st[odo.S_T_REJECT] = np.nan
-            odo.odometry_fusion_gnss(o_st, o_prm, pm)
+            odo.odometry_fusion_gnss(o_st, o_prm, (pm_x, pm_y))
             ge[GE_READY] = 1.0
             ge[GE_T_FIX] = t
         else:
             # latency: move the fix forward by the odometry displacement since it was measured
             found, ox, oy = _odo_displacement_at(ge, go[gnss.OUT_T], 0.5 * ep[GEP_ENC_DT] + 1e-9)
             if found:
-                pm[0] += o_st[odo.S_ODO_X] - ox
-                pm[1] += o_st[odo.S_ODO_Y] - oy
-            if odo.odometry_fusion_gnss(o_st, o_prm, pm) != 1:
+                pm_x += o_st[odo.S_ODO_X] - ox
+                pm_y += o_st[odo.S_ODO_Y] - oy
+            if odo.odometry_fusion_gnss(o_st, o_prm, (pm_x, pm_y)) != 1:
                 ge[GE_T_FIX] = t
 
     # the estimate
