@@ -25,8 +25,6 @@ from swarmgnc.mission.record import ObstacleTrack, Photo, RobotTrack, RunRecord,
 from swarmgnc.mission.world import World
 from swarmgnc.sim.agents import Team, build_ground_robot, build_quadrotor
 
-_BATCHED_TASKS = getattr(T, "BATCHED_ROUTE_TASKS", ())
-
 
 class MissionEngine:
     """Runs a validated ``Scenario``. ``sink`` (optional) receives states and events as the run goes; the
@@ -238,7 +236,7 @@ class MissionEngine:
     def _group_tasks(self):
         """Robots by how their target is computed: holding, a route task (batched), or any other task."""
         self._idle = np.array([i for i in range(len(self.ids)) if self._current[i] is None], dtype=int)
-        batched = {i for i in range(len(self.ids)) if type(self._current[i]) in _BATCHED_TASKS}
+        batched = {i for i in range(len(self.ids)) if self._current[i] is not None and T.batchable(self._current[i])}
         self._routed = np.array(sorted(batched), dtype=int)
         self._route_tasks = [self._current[i] for i in self._routed]
         self._single = [i for i in range(len(self.ids)) if self._current[i] is not None and i not in batched]
@@ -256,7 +254,7 @@ class MissionEngine:
         if len(self._routed):
             for i in self._routed:
                 self.hold.pop(i, None)
-            pt, vt = T.route_targets(self._route_tasks, t, self.dt, p_est[self._routed], self._emit)
+            pt, vt = self._route_batch.targets(self._route_tasks, t, self.dt, p_est[self._routed], self._emit)
             p_tar[self._routed] = pt
             v_tar[self._routed] = vt
         if self._single:
@@ -275,6 +273,7 @@ class MissionEngine:
         self._next_check = np.zeros(n)  # every robot picks its first task at t = 0
         self._due = set()
         self._tasks_changed = True
+        self._route_batch = T.RouteBatch()
         rec_n = self.n_ticks // self.log_every + 1
         buf = {key: np.full((rec_n, n, 3), np.nan) for key in ("p", "v", "p_ref", "v_ref", "p_est", "p_tar", "v_tar")}
         buf_q = np.full((rec_n, n, 4), np.nan)
