@@ -163,23 +163,29 @@ def test_batch_alone_keeps_the_per_task_event_order():
     assert [_key(e) for e in ea] == [_key(e) for e in eb]
 
 
-def test_the_cache_follows_the_list_of_tasks():
+def test_the_pool_follows_the_list_of_tasks():
+    """Lists that shrink, grow, reorder and mostly die: the pool adds new tasks, is rebuilt when mostly dead,
+    and the targets stay those of the per-task path."""
     rng = np.random.default_rng(5)
-    tasks = [T.GotoTask(f"g{i}", rng.normal(0, 20, 3), 2.0) for i in range(6)]
-    pos = rng.normal(0, 1, (6, 3))
-    for tk, p in zip(tasks, pos):
+    tasks = [T.GotoTask(f"g{i}", rng.normal(0, 20, 3), 2.0) for i in range(80)]
+    twins = copy.deepcopy(tasks)
+    pos = rng.normal(0, 1, (80, 3))
+    for tk, tw, p in zip(tasks, twins, pos):
         tk.start(0.0, _me(tk.robot_id, p))
+        tw.start(0.0, _me(tw.robot_id, p))
     batch = T.RouteBatch()
-    p1, _ = batch.targets(tasks, 0.0, DT, pos, lambda e: None)
-    keys = batch.keys
-    batch.targets(tasks, DT, DT, pos, lambda e: None)
-    assert batch.keys is keys  # same list: not repacked
-    sub = tasks[::-2]
-    p2, _ = batch.targets(sub, 2 * DT, DT, pos[::-2], lambda e: None)
-    assert batch.keys is not keys and len(p2) == 3
-    # each target is on its own route, at its own carrot
-    for tk, p in zip(sub, p2):
-        assert np.array_equal(p, tk.carrot.target()[0])
+    pool_sizes = []
+    lists = [range(6), range(6)[::-2], range(10), range(80), range(70, 80), range(75, 78), range(40)]
+    for k, idx in enumerate(lists * 3):
+        idx = list(idx)
+        pb, vb = batch.targets([tasks[i] for i in idx], k * DT, DT, pos[idx], lambda e: None)
+        for j, i in enumerate(idx):
+            pt, vt = twins[i].target(k * DT, DT, _me(twins[i].robot_id, pos[i]), {}, lambda e: None)
+            assert np.array_equal(pb[j], pt) and np.array_equal(vb[j], vt)
+            assert _state(tasks[i]) == _state(twins[i])
+        pool_sizes.append(len(batch._pool))
+    # 6, a subset (no growth), 4 more, all 80, then a tenth of them: rebuilt, ...
+    assert pool_sizes[:7] == [6, 6, 10, 80, 10, 10, 50]
 
 
 def test_route_sampling_matches_the_reference_loop():
@@ -200,36 +206,42 @@ def test_route_sampling_matches_the_reference_loop():
 
 
 def _bench(m=1000, ticks=50, repeats=7):
-    """Median time of one guidance tick for m goto tasks: per task vs batched."""
+    """Median time of one guidance tick for m goto tasks: per task vs batched (the same list every tick, or a
+    list that loses one task every tick), and of pooling m new tasks."""
     rng = np.random.default_rng(0)
-    tasks = [T.GotoTask(f"d{i}", rng.uniform(-200, 200, 3) * [1, 1, 0.05], 5.0) for i in range(m)]
-    pos = rng.uniform(-200, 200, (m, 3)) * [1, 1, 0.05]
+    tasks = [T.GotoTask(f"d{i}", rng.uniform(-100, 100, 3) * [1, 1, 0.05], 5.0) for i in range(m)]
+    pos = rng.uniform(-100, 100, (m, 3)) * [1, 1, 0.05]
     t0 = time.perf_counter()
     for tk, p in zip(tasks, pos):
         tk.start(0.0, _me(tk.robot_id, p))
     start_us = (time.perf_counter() - t0) / m * 1e6
     mes = [_me(tk.robot_id, p) for tk, p in zip(tasks, pos)]
-    per_task, batched, pack = [], [], []
+    per_task, batched, shrinking, pooling = [], [], [], []
     events = []
-    batch = T.RouteBatch()
     for _ in range(repeats):
         t0 = time.perf_counter()
         for k in range(ticks):
             for tk, me in zip(tasks, mes):
                 tk.target(k * DT, DT, me, {}, events.append)
         per_task.append((time.perf_counter() - t0) / ticks)
+        batch = T.RouteBatch()
         t0 = time.perf_counter()
-        batch._pack(tasks)
-        pack.append(time.perf_counter() - t0)
+        batch.targets(tasks, 0.0, DT, pos, events.append)
+        pooling.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         for k in range(ticks):
             batch.targets(tasks, k * DT, DT, pos, events.append)
         batched.append((time.perf_counter() - t0) / ticks)
-    print(f"M = {m} goto tasks (routes of {np.mean([len(tk.route.points) for tk in tasks]):.0f} points): "
+        t0 = time.perf_counter()
+        for k in range(ticks):
+            batch.targets(tasks[k + 1:], k * DT, DT, pos[k + 1:], events.append)
+        shrinking.append((time.perf_counter() - t0) / ticks)
+    med = lambda x: np.median(x) * 1e3  # noqa: E731
+    print(f"M = {m} goto tasks (routes of {np.mean([len(tk.route.points) for tk in tasks]):.0f} points on average): "
           f"task start (Route + Carrot) {start_us:.0f} us each")
-    print(f"per tick, medians of {repeats}: per task {np.median(per_task) * 1e3:.2f} ms, "
-          f"batched {np.median(batched) * 1e3:.3f} ms ({np.median(per_task) / np.median(batched):.0f}x); "
-          f"repacking the list {np.median(pack) * 1e3:.2f} ms")
+    print(f"one tick, medians of {repeats} x {ticks} ticks: per task {med(per_task):.2f} ms; batched "
+          f"{med(batched):.3f} ms ({med(per_task) / med(batched):.0f}x); batched with one task fewer each tick "
+          f"{med(shrinking):.3f} ms; first call (pooling {m} routes) {med(pooling):.2f} ms")
 
 
 if __name__ == "__main__":

@@ -4,11 +4,16 @@ guidance step, decides when it is done, and reports events (waypoint reached, ph
 A robot runs its tasks in the order the scenario lists them; a task starts no earlier than ``start_s``
 and ends at ``until_s`` (if given) or when it is complete. Targets are NED (m, m/s). Potential-field
 guidance then pulls the robot toward the target while keeping it clear of the others.
+
+Many robots on route-following tasks (goto, waypoints, patrol) can be served at once: ``route_targets(tasks,
+t, dt, positions, emit)`` (or a ``RouteBatch`` of one's own) does what each task's ``target`` does, vectorised
+over the tasks and bit-identical to it; ``batchable(task)`` says which tasks it takes.
 """
 
 from __future__ import annotations
 
 import math
+from operator import attrgetter
 
 import numpy as np
 
@@ -147,113 +152,179 @@ class RouteBatch:
     ``targets(tasks, t, dt, positions, emit)`` takes M started, not-done tasks (``batchable``) and the robots'
     estimated positions (M, 3) and returns (p_tar, v_tar), both (M, 3), bit-identical to
     ``[task.target(t, dt, me_i, states, emit) for task in tasks]`` with ``me_i.position == positions[i]``. It
-    reads each task's state (carrot s, elapsed; next_wp, lap) from the objects and writes it back, so a caller
-    may mix this and the per-task path from one tick to the next. Events are emitted in the order the per-task
-    calls would: task by task in list order, a task's waypoint_reached before its task_done.
+    reads each task's state (carrot s and elapsed, next_wp) from the objects and writes it back (carrot s,
+    elapsed, v_now; next_wp, lap, done through the task's own methods), so a caller may mix this and the
+    per-task path from one tick to the next. Events are emitted in the order the per-task calls would: task by
+    task in list order, a task's waypoint_reached before its task_done.
 
-    The M routes are packed once per list of tasks (their dense points concatenated, the key (task index,
-    arc length) as one complex array so one searchsorted finds every carrot's segment); the pack is rebuilt
-    when the list changes (compared by the tasks' identities). A task's route must not change once started.
+    The routes live in a pool: every task's dense points and arc lengths appended once to one buffer, with
+    per-task offsets. A new list of tasks (compared by identity) only looks up its tasks' slots; tasks not yet
+    pooled are appended; the pool is rebuilt when most of it belongs to tasks no longer listed. Each task keeps
+    a hint of its carrot's segment, so finding the segment is a step or two forward from the hint (a binary
+    search on the task's own arc lengths when the hint is behind by more, or past s on a closed route). A
+    task's route must not change once it is pooled (a started task's route never does).
     """
 
-    def __init__(self):
-        self._key = None
-        self._tasks = ()
+    _WALK = 4  # forward steps from the hint before falling back to a binary search
 
-    def _pack(self, tasks):
-        self._key = tuple(map(id, tasks))
-        self._tasks = tuple(tasks)  # keeps the tasks alive, so their ids stay theirs while cached
-        m = len(tasks)
-        # a one-point route (length 0) is padded to two equal points so that segment k, k + 1 always exists
-        points = [tk.route.points if len(tk.route.points) > 1 else np.repeat(tk.route.points, 2, axis=0)
-                  for tk in tasks]
-        arc = [tk.route.s if len(tk.route.s) > 1 else np.zeros(2) for tk in tasks]
-        n = np.array([len(x) for x in points])
-        self.off = np.cumsum(n) - n
-        self.last_k = n - 2
-        self.points = np.concatenate(points) if m else np.zeros((0, 3))
-        self.arc = np.concatenate(arc) if m else np.zeros(0)
-        # lexicographic (task index, s): complex numbers sort by real part, then imaginary part
-        self.keys = np.empty(len(self.arc), dtype=complex)
-        self.keys.real = np.repeat(np.arange(m), n)
-        self.keys.imag = self.arc
-        self.task_index = np.arange(m, dtype=float)
-        self.query = np.empty(m, dtype=complex)
-        self.query.real = self.task_index
-        carrots = [tk.carrot for tk in tasks]
-        self.length = np.array([tk.route.length for tk in tasks], dtype=float)
-        self.zero_length = np.flatnonzero(self.length == 0.0)
-        self.wrap = np.array([tk.route.closed for tk in tasks], dtype=bool) & (self.length > 0)
-        self.wrap_length = np.where(self.wrap, self.length, 1.0)
-        self.total = np.array([c.total for c in carrots], dtype=float)
-        self.speed = np.array([c.speed for c in carrots], dtype=float)
-        self.slow_m = np.array([c.slow_m for c in carrots], dtype=float)
-        self.stop_m = np.array([c.stop_m for c in carrots], dtype=float)
-        self.ramp_s = np.array([c.ramp_s for c in carrots], dtype=float)
-        self.tolerance = np.array([tk.tolerance for tk in tasks], dtype=float)
-        # waypoints to report, packed; one dummy row at the end for tasks without any
-        n_wp = np.array([len(tk.raw_waypoints) for tk in tasks], dtype=int)
-        self.n_wp = n_wp
-        self.wp_off = np.cumsum(n_wp) - n_wp
-        self.wp = np.concatenate([tk.raw_waypoints for tk in tasks] + [np.zeros((1, 3))])
-        self.wp_s_min = np.concatenate([np.asarray(tk._wp_s, dtype=float).reshape(-1) - 2 * tk.tolerance
-                                        for tk in tasks] + [np.zeros(1)])
+    def __init__(self):
+        self._tasks = []
+        self._reset_pool()
+
+    def _reset_pool(self):
+        self._pool = []  # pooled tasks (keeps them alive, so their ids stay theirs while pooled)
+        self._slot = {}  # id(task) -> slot
+        self._points = np.zeros((1024, 3))
+        self._arc = np.zeros(1024)
+        self._used = 0
+        self._const = {name: [] for name in ("off", "end", "length", "closed", "total", "speed", "slow_m", "stop_m",
+                                             "ramp_s", "tolerance", "n_wp", "wp_off")}
+        self._wp, self._wp_s_min = [np.zeros((1, 3))], [np.zeros(1)]  # a dummy row for tasks without waypoints
+        self._n_wp_rows = 1
+        self._hint = np.zeros(0, dtype=np.int64)
+        self._tasks = []
+
+    def _add(self, tk):
+        """Append one task's route and parameters to the pool; returns its slot."""
+        pts, arc = tk.route.points, tk.route.s
+        if len(pts) < 2:  # a one-point route: two equal points, so that segment k, k + 1 always exists
+            pts, arc = np.repeat(pts, 2, axis=0), np.zeros(2)
+        need = self._used + len(pts)
+        if need > len(self._arc):
+            cap = max(need, 2 * len(self._arc))
+            self._points = np.concatenate([self._points[:self._used], np.zeros((cap - self._used, 3))])
+            self._arc = np.concatenate([self._arc[:self._used], np.zeros(cap - self._used)])
+        self._points[self._used:need] = pts
+        self._arc[self._used:need] = arc
+        c, const = tk.carrot, self._const
+        for name, value in (("off", self._used), ("end", need - 1), ("length", tk.route.length),
+                            ("closed", tk.route.closed), ("total", c.total), ("speed", c.speed),
+                            ("slow_m", c.slow_m), ("stop_m", c.stop_m), ("ramp_s", c.ramp_s),
+                            ("tolerance", tk.tolerance), ("n_wp", len(tk.raw_waypoints)),
+                            ("wp_off", self._n_wp_rows)):
+            const[name].append(value)
+        self._wp.append(tk.raw_waypoints)
+        self._wp_s_min.append(np.asarray(tk._wp_s, dtype=float).reshape(-1) - 2 * tk.tolerance)
+        self._n_wp_rows += len(tk.raw_waypoints)
+        self._used = need
+        self._slot[id(tk)] = len(self._pool)
+        self._pool.append(tk)
+        return len(self._pool) - 1
+
+    def _select(self, tasks):
+        """Per-task arrays for this list of tasks (pooling the new ones)."""
+        if len(self._pool) > 64 and len(self._pool) > 2 * len(tasks):
+            self._reset_pool()
+        n_before = len(self._pool)
+        slots = [self._slot.get(id(tk)) for tk in tasks]
+        for i, slot in enumerate(slots):
+            if slot is None:
+                slots[i] = self._add(tasks[i])
+        if len(self._pool) > n_before:
+            self._pool_arrays = {name: np.array(v, dtype=bool if name == "closed" else
+                                                np.int64 if name in ("off", "end", "n_wp", "wp_off") else float)
+                                 for name, v in self._const.items()}
+            self._wp = [np.concatenate(self._wp)]
+            self._wp_s_min = [np.concatenate(self._wp_s_min)]
+            self._hint = np.concatenate([self._hint, self._pool_arrays["off"][n_before:]])
+        sel = np.array(slots, dtype=np.int64)
+        a = {name: v[sel] for name, v in self._pool_arrays.items()}
+        a["last"] = a["end"] - 1  # the last segment's first point
+        a["wrap"] = a["closed"] & (a["length"] > 0)
+        a["wrap_length"] = np.where(a["wrap"], a["length"], 1.0)
+        a["zero_length"] = np.flatnonzero(a["length"] == 0.0)
+        self._any_wrap = bool(a["wrap"].any())
+        self._sel = sel
+        self._cur = a
+        self._tasks = list(tasks)
+        self._carrots = [tk.carrot for tk in tasks]
 
     def _wrap(self, s):
-        return np.where(self.wrap, s % self.wrap_length, s)
+        """``Carrot._wrap``: s modulo the route's length on closed routes."""
+        if not self._any_wrap:
+            return s
+        return np.where(self._cur["wrap"], s % self._cur["wrap_length"], s)
 
-    def _at(self, s):
-        """``Route.at`` for every task: positions (M, 3) and unit tangents (M, 3) at arc lengths s (M,)."""
-        s = np.minimum(np.maximum(s, 0.0), self.length)
-        self.query.imag = s
-        k = np.searchsorted(self.keys, self.query, side="right") - 1 - self.off
-        k = self.off + np.minimum(np.maximum(k, 0), self.last_k)
-        s0 = self.arc[k]
-        ds = self.arc[k + 1] - s0
+    def _segment(self, s, k):
+        """For each task, the index (in the pool) of the last route point with arc length <= s, clamped to the
+        route's last segment: what ``Route.at``'s searchsorted finds, found by walking forward from ``k``."""
+        a, arc = self._cur, self._arc
+        search = arc[k] > s  # the hint is past s (a closed route came round): search afresh
+        for _ in range(self._WALK):
+            nxt = np.minimum(k + 1, a["end"])
+            step = (k < a["end"]) & (arc[nxt] <= s) & ~search
+            if not step.any():
+                break
+            k = k + step
+        else:
+            search |= (k < a["end"]) & (arc[np.minimum(k + 1, a["end"])] <= s)
+        for i in np.flatnonzero(search).tolist():
+            off, end = a["off"][i], a["end"][i]
+            k[i] = off + int(np.searchsorted(arc[off:end + 1], s[i], side="right")) - 1
+        return np.minimum(k, a["last"])
+
+    def _at(self, s, k):
+        """``Route.at`` for every task: positions (M, 3), unit tangents (M, 3) at arc lengths s (M,) (and the
+        segment found, the next hint), from segment hints k."""
+        a = self._cur
+        s = np.minimum(np.maximum(s, 0.0), a["length"])
+        k = self._segment(s, k)
+        s0 = self._arc[k]
+        ds = self._arc[k + 1] - s0
+        p0 = self._points[k]
+        step = self._points[k + 1] - p0
         flat = ds == 0
-        ds_or_1 = np.where(flat, 1.0, ds)
-        u = np.where(flat, 0.0, (s - s0) / ds_or_1)
-        p0 = self.points[k]
-        step = self.points[k + 1] - p0
+        if flat.any():  # a zero-length segment (a repeated point): u = 0, no tangent, as Route.at
+            ds_or_1 = np.where(flat, 1.0, ds)
+            u = np.where(flat, 0.0, (s - s0) / ds_or_1)
+            tangent = np.where(flat[:, None], 0.0, step / ds_or_1[:, None])
+        else:
+            u = (s - s0) / ds
+            tangent = step / ds[:, None]
         p = p0 + u[:, None] * step
-        tangent = np.where(flat[:, None], 0.0, step / ds_or_1[:, None])
-        if len(self.zero_length):
-            p[self.zero_length] = self.points[self.off[self.zero_length]]
-            tangent[self.zero_length] = 0.0
-        return p, tangent
+        z = a["zero_length"]
+        if len(z):
+            p[z] = self._points[a["off"][z]]
+            tangent[z] = 0.0
+        return p, tangent, k
 
     def targets(self, tasks, t, dt, positions, emit):
-        if tuple(map(id, tasks)) != self._key:
-            self._pack(tasks)
+        if not isinstance(tasks, list):
+            tasks = list(tasks)
+        if tasks != self._tasks:  # compared by identity (tasks define no __eq__)
+            self._select(tasks)
         m = len(tasks)
         if m == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
+        a, carrots = self._cur, self._carrots
         positions = np.asarray(positions, dtype=float)
-        state = np.array([(tk.carrot.s, tk.carrot.elapsed, tk.next_wp, tk.lap) for tk in tasks], dtype=float)
-        s, elapsed = state[:, 0], state[:, 1]
-        next_wp = state[:, 2].astype(int)
+        s = np.fromiter(map(_get_s, carrots), float, m)
+        elapsed = np.fromiter(map(_get_elapsed, carrots), float, m)
+        next_wp = np.fromiter(map(_get_next_wp, tasks), np.int64, m)
+        hint = self._hint[self._sel]
         # Carrot.advance
-        p, _ = self._at(self._wrap(s))
+        p, _, hint = self._at(self._wrap(s), hint)
         lag = norm3_rows(positions - p)
+        slow_m, stop_m, ramp_s = a["slow_m"], a["stop_m"], a["ramp_s"]
         with np.errstate(divide="ignore", invalid="ignore"):
-            between = 1.0 - (lag - self.slow_m) / (self.stop_m - self.slow_m)
-            gain = np.where(lag <= self.slow_m, 1.0, np.where(lag >= self.stop_m, 0.0, between))
+            between = 1.0 - (lag - slow_m) / (stop_m - slow_m)
+            gain = np.where(lag <= slow_m, 1.0, np.where(lag >= stop_m, 0.0, between))
             elapsed = elapsed + dt
-            ramp = np.where(self.ramp_s > 0, np.minimum(1.0, elapsed / self.ramp_s), 1.0)
-        v_now = self.speed * gain * ramp
-        s = np.minimum(self.total, s + v_now * dt)
+            ramp = np.where(ramp_s > 0, np.minimum(1.0, elapsed / ramp_s), 1.0)
+        v_now = a["speed"] * gain * ramp
+        s = np.minimum(a["total"], s + v_now * dt)
         # the next waypoint reached?
-        has_wp = next_wp < self.n_wp
-        row = np.where(has_wp, self.wp_off + next_wp, len(self.wp) - 1)
-        reached = has_wp & (norm3_rows(positions - self.wp[row]) <= self.tolerance) & \
-            (self._wrap(s) >= self.wp_s_min[row])
+        has_wp = next_wp < a["n_wp"]
+        row = np.where(has_wp, a["wp_off"] + next_wp, 0)
+        reached = has_wp & (norm3_rows(positions - self._wp[0][row]) <= a["tolerance"]) & \
+            (self._wrap(s) >= self._wp_s_min[0][row])
         # Carrot.target and the end of the task
-        p_tar, tangent = self._at(self._wrap(s))
-        carrot_done = s >= self.total - 1e-9
+        p_tar, tangent, hint = self._at(self._wrap(s), hint)
+        self._hint[self._sel] = hint
+        carrot_done = s >= a["total"] - 1e-9
         v_tar = tangent * np.where(carrot_done, 0.0, v_now)[:, None]
-        arrived = carrot_done & (norm3_rows(positions - p_tar) <= self.tolerance)
-        for tk, s_i, e_i, v_i in zip(tasks, s.tolist(), elapsed.tolist(), v_now.tolist()):
-            c = tk.carrot
+        arrived = carrot_done & (norm3_rows(positions - p_tar) <= a["tolerance"])
+        for c, s_i, e_i, v_i in zip(carrots, s.tolist(), elapsed.tolist(), v_now.tolist()):
             c.s, c.elapsed, c.v_now = s_i, e_i, v_i
         for i in np.flatnonzero(reached | arrived).tolist():
             tk = tasks[i]
@@ -264,13 +335,17 @@ class RouteBatch:
         return p_tar, v_tar
 
 
+_get_s, _get_elapsed, _get_next_wp = attrgetter("s"), attrgetter("elapsed"), attrgetter("next_wp")
+
+
 _default_batch = RouteBatch()
 
 
 def route_targets(tasks, t, dt, positions, emit):
-    """(p_tar (M, 3), v_tar (M, 3)) of M started, not-done ``batchable`` tasks at once: what
+    """(p_tar (M, 3), v_tar (M, 3)) of M distinct, started, not-done ``batchable`` tasks at once: what
     ``[task.target(t, dt, me_i, states, emit) for task in tasks]`` returns and does, with
-    ``me_i.position == positions[i]`` (see ``RouteBatch``; this uses one module-wide cache)."""
+    ``me_i.position == positions[i]`` (see ``RouteBatch``; this one uses a module-wide ``RouteBatch``, an
+    engine may keep its own)."""
     return _default_batch.targets(tasks, t, dt, positions, emit)
 
 
