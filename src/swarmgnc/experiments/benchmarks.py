@@ -440,22 +440,23 @@ def team_scenario(n: int, duration: float) -> dict:
     return mixed_team_scenario(n, duration) if n <= MIXED_UP_TO else sky_grid_scenario(n, duration)
 
 
-def run_team(n: int, duration: float, repeats: int) -> dict:
-    """Time the mission engine on the team of ``n`` robots (in this process): warm-up on a 2-robot team of
-    each kind, then ``repeats`` full runs. The engine is built outside the timed part."""
+def run_team(n: int, duration: float, repeats: int, threads: int = 1) -> dict:
+    """Time the mission engine on the team of ``n`` robots (in this process; ``threads`` for the fleets' fast
+    loops): warm-up on a 2-robot team of each kind, then ``repeats`` full runs. The engine is built outside
+    the timed part."""
     from swarmgnc.mission.schema import parse_scenario
     from swarmgnc.sim.engine import MissionEngine
 
     t0 = time.perf_counter()
     for warm in (mixed_team_scenario(2, 0.2), sky_grid_scenario(2, 0.2)):
-        MissionEngine(parse_scenario(warm)).run()
+        MissionEngine(parse_scenario(warm), threads=threads).run()
     warm_s = time.perf_counter() - t0
     data = team_scenario(n, duration)
     builds = []
 
     def make():
         b0 = time.perf_counter()
-        engine = MissionEngine(parse_scenario(data))
+        engine = MissionEngine(parse_scenario(data), threads=threads)
         builds.append(time.perf_counter() - b0)
         return engine
 
@@ -469,7 +470,7 @@ def run_team(n: int, duration: float, repeats: int) -> dict:
     out = timing.outputs[0]
     physics_hz = data["run"]["physics_hz"]
     wall = timing.median_wall
-    return {"n": n, "team": "mixed" if n <= MIXED_UP_TO else "sky_grid", "sim_s": out["sim_s"],
+    return {"n": n, "threads": threads, "team": "mixed" if n <= MIXED_UP_TO else "sky_grid", "sim_s": out["sim_s"],
             "wall_s": wall, "cpu_s": timing.median_cpu, "walls": timing.wall, "build_s": statistics.median(builds),
             "warmup_s": warm_s, "real_time_factor": out["sim_s"] / wall,
             "robot_steps_per_s": n * out["sim_s"] * physics_hz / wall,
@@ -524,31 +525,39 @@ def _scaling_plan(quick: bool):
     """(N, simulated seconds, repeats) per team."""
     if quick:
         return [(n, 1.0, 1) for n in SCALING_N_QUICK]
-    # the 1,000-drone flight lasts until every crossing is over (10 m at 2 m/s, crossings after ~3 s);
-    # at today's engine speed it is one long run, not a median of several
-    return [(1, 20.0, 3), (10, 20.0, 3), (100, 10.0, 3), (1000, 10.0, 1)]
+    # the 1,000-drone flight lasts until every crossing is over (10 m at 2 m/s, crossings after ~3 s)
+    return [(1, 20.0, 3), (10, 20.0, 3), (100, 10.0, 3), (1000, 10.0, 3)]
 
 
 def bench_scaling(quick: bool = False, out_dir: Path | None = None, plan=None) -> list[dict]:
     """Each team in its own child process (its own peak memory); one row per N, then the slope row."""
     plan = plan or _scaling_plan(quick)
-    cases = []
-    for n, duration, repeats in plan:
+
+    def time_team(n, duration, repeats, threads):
+        # one core means one: numba's thread pool is limited to the threads asked for
         _, _, stdout = _run_child([sys.executable, "-m", "swarmgnc.experiments.benchmarks", "team", str(n),
-                                   str(duration), str(repeats)])
-        cases.append(json.loads(stdout.strip().splitlines()[-1]))
+                                   str(duration), str(repeats), str(threads)],
+                                  env=_python_env(NUMBA_NUM_THREADS=threads))
+        return json.loads(stdout.strip().splitlines()[-1])
+
+    cases = [time_team(n, duration, repeats, 1) for n, duration, repeats in plan]
+    cores = os.cpu_count() or 1
+    parallel = [time_team(*plan[-1], cores)] if cores > 1 and not quick else []
     rows = []
-    for c in cases:
+    for c in cases + parallel:
         team = ("half BS quadrotors (aero, mocap source, 500 Hz control) and half BS diff-drive ground robots "
                 "(mocap, 100 Hz control), each looping a 3 m square in its own cell" if c["team"] == "mixed" else
                 f"quadrotors (aero, BS, mocap source) in a {SKY_SPACING_M:g} m sky grid flying crossing paths "
                 f"({SKY_TRAVEL_M:g} m north or east by alternate rows at {SKY_SPEED:g} m/s, every drone meeting "
                 f"crossing traffic at right angles; repulsion η = {SKY_GUIDANCE['eta']:g} m³/s², "
                 f"ρ0 = {SKY_GUIDANCE['rho_0']:g} m)")
+        threads = c.get("threads", 1)
         rows.append(result(
-            f"scaling_robot_steps_N{c['n']}", c["robot_steps_per_s"], "robot-steps/s", c["n"],
+            f"scaling_robot_steps_N{c['n']}" + (f"_threads{threads}" if threads > 1 else ""), c["robot_steps_per_s"],
+            "robot-steps/s", c["n"],
             f"MissionEngine, {team}; potential-field guidance with mutual avoidance at 50 Hz, 1 kHz physics, "
-            f"record at 10 Hz, {c['sim_s']:g} s simulated, median of {c['repeats']} after a warm-up, one process "
+            f"record at 10 Hz, {c['sim_s']:g} s simulated, median of {c['repeats']} after a warm-up, one process, "
+            + (f"fast loops on {threads} threads " if threads > 1 else "one core ") +
             f"(engine build {c['build_s']:.2f} s not timed)",
             real_time_factor=c["real_time_factor"], wall_s=c["wall_s"], cpu_s=c["cpu_s"],
             peak_rss_mb=c["peak_rss_mb"], collisions=c["collisions"], min_clearance_m=c["min_clearance_m"],
@@ -674,11 +683,12 @@ def run_benchmarks(names=None, quick: bool = False, out_dir: Path | None = None,
 
 def _team_main(argv: list[str]) -> int:
     n, duration, repeats = int(argv[0]), float(argv[1]), int(argv[2])
-    print(json.dumps(json_safe(run_team(n, duration, repeats))))
+    threads = int(argv[3]) if len(argv) > 3 else 1
+    print(json.dumps(json_safe(run_team(n, duration, repeats, threads))))
     return 0
 
 
-if __name__ == "__main__":  # child process of bench_scaling: python -m swarmgnc.experiments.benchmarks team N S R
+if __name__ == "__main__":  # child process of bench_scaling: python -m swarmgnc.experiments.benchmarks team N S R [THREADS]
     if len(sys.argv) >= 2 and sys.argv[1] == "team":
         raise SystemExit(_team_main(sys.argv[2:]))
-    raise SystemExit("usage: python -m swarmgnc.experiments.benchmarks team N SECONDS REPEATS")
+    raise SystemExit("usage: python -m swarmgnc.experiments.benchmarks team N SECONDS REPEATS [THREADS]")

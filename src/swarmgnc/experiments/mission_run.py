@@ -12,7 +12,7 @@ from swarmgnc.core.serialize import json_safe
 
 
 def add_commands(sub) -> None:
-    from swarmgnc.core.argtypes import nonnegative_int
+    from swarmgnc.core.argtypes import nonnegative_int, positive_int
 
     p = sub.add_parser("run", help="run a mission scenario (a shipped NAME or a FILE) and write its outputs",
                        description="Run a mission scenario and write metrics.json, summary.md, figures, "
@@ -21,6 +21,8 @@ def add_commands(sub) -> None:
     p.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
     p.add_argument("--seed", type=nonnegative_int, default=None, help="random seed (default: the scenario's)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary on the terminal")
+    p.add_argument("--threads", type=positive_int, default=1,
+                   help="threads for the robots' fast loops (default 1; results are the same for any count)")
     p.set_defaults(handler=run_cli)
 
     v = sub.add_parser("validate", help="check a scenario file without running it",
@@ -32,7 +34,7 @@ def add_commands(sub) -> None:
     s.set_defaults(handler=scenarios_cli)
 
 
-def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: bool = False):
+def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: bool = False, threads: int = 1):
     """Run a validated scenario and write every output; returns (record, metrics, files)."""
     from swarmgnc.io.mcap_log import McapSink
     from swarmgnc.io.mission_figures import write_figures
@@ -41,7 +43,7 @@ def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: boo
     from swarmgnc.sim.engine import MissionEngine
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    engine = MissionEngine(scenario, seed=seed)
+    engine = MissionEngine(scenario, seed=seed, threads=threads)
     # states at 25 Hz are smooth in Foxglove and cost half of the guidance rate's messages
     sink = McapSink(out_dir / "log.mcap", rate_hz=min(25.0, scenario.run.log_hz))
     engine.sink = sink
@@ -65,7 +67,8 @@ def run_cli(args) -> int:
     scenario = load_scenario(args.scenario)
     out_dir = Path(args.out) if args.out else Path("runs") / scenario.name
     t0 = time.perf_counter()
-    record, payload, files = run_scenario(scenario, out_dir, seed=args.seed, progress=not args.quiet)
+    record, payload, files = run_scenario(scenario, out_dir, seed=args.seed, progress=not args.quiet,
+                                           threads=args.threads)
     wall = time.perf_counter() - t0
     if not args.quiet:
         m = payload["mission"]

@@ -337,6 +337,9 @@ class RunSpec(Strict):
     guidance_hz: int = Field(default=50, gt=0)
     log_hz: int = Field(default=50, gt=0)
     stop_when_done: bool = True
+    # memory for the in-memory record of the run (MB): a run whose record at log_hz would not fit is
+    # recorded at a lower rate (an integer fraction of log_hz), said by a "record_decimated" event
+    record_mb: float = Field(default=1024.0, gt=0)
 
     @model_validator(mode="after")
     def _rates(self):

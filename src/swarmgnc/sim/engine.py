@@ -274,6 +274,7 @@ class MissionEngine:
         self._due = set()
         self._tasks_changed = True
         self._route_batch = T.RouteBatch()
+        decimated = self._bound_record(n)
         rec_n = self.n_ticks // self.log_every + 1
         buf = {key: np.full((rec_n, n, 3), np.nan) for key in ("p", "v", "p_ref", "v_ref", "p_est", "p_tar", "v_tar")}
         buf_q = np.full((rec_n, n, 4), np.nan)
@@ -297,6 +298,8 @@ class MissionEngine:
             planned = {rid: tk.raw_waypoints for rid in self.ids for tk in self.queues[rid]
                        if isinstance(tk, T.RouteTask) and tk.kind != "goto"}
             self.sink.write_static_scene(planned, [np.array(a.exterior.coords)[:-1] for a, _ in self.surveys])
+        if decimated is not None:
+            self.bus.publish_event(decimated)
         writes_states = type(self.sink).write_states is not RunSink.write_states
         bar = None
         if progress:
@@ -404,6 +407,24 @@ class MissionEngine:
         record.min_separation = np.array(sep_min)
         record.events = list(self.events)
         return record
+
+    # bytes per robot per record row: seven 3-vectors and a quaternion (float64) and a flag
+    RECORD_ROW_BYTES = (7 * 3 + 4) * 8 + 1
+
+    def _bound_record(self, n: int) -> Event | None:
+        """Decimate the record so that it fits in ``run.record_mb`` (the record is preallocated); returns the
+        event that says so, if it had to."""
+        run = self.scenario.run
+        self.log_every = run.guidance_hz // run.log_hz
+        budget = run.record_mb * 1e6
+        need = (self.n_ticks // self.log_every + 1) * n * self.RECORD_ROW_BYTES
+        if need > budget:
+            factor = math.ceil(need / budget)
+            self.log_every *= factor
+            return Event(0.0, "", "record_decimated", {
+                "log_hz": run.guidance_hz / self.log_every, "requested_log_hz": run.log_hz,
+                "record_mb": run.record_mb, "needed_mb": round(need / 1e6, 1)})
+        return None
 
     @property
     def _has_finite(self) -> bool:
