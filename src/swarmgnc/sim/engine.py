@@ -465,20 +465,24 @@ class MissionEngine:
         return gap.min(axis=1), [tuple(x) for x in touch]
 
     def _separation_tree(self, p):
-        """The same for a large team, through a k-d tree (N log N)."""
+        """The same for a large team, through a k-d tree (N log N): each robot's three nearest neighbours
+        give its clearance and its contacts (a robot touching more than three others at once would have one
+        of them missed — the collision is counted all the same)."""
         n = len(p)
-        tree = cKDTree(p)
         k = min(n, 4)
-        d, j = tree.query(p, k=k)
+        d, j = cKDTree(p).query(p, k=k)
         clear = np.full(n, np.inf)
         excluded = np.array([a * n + b for a, b in self.excluded] + [b * n + a for a, b in self.excluded], dtype=int)
+        rows = np.arange(n)
+        pairs = set()
         for col in range(1, k):  # the closest neighbour that is not a tracking partner
             other = j[:, col]
             gap = d[:, col] - self.radii - self.radii[other]
-            ok = ~np.isin(np.arange(n) * n + other, excluded)
+            ok = ~np.isin(rows * n + other, excluded) if len(excluded) else np.ones(n, dtype=bool)
             clear = np.where(np.isinf(clear) & ok, gap, clear)
-        pairs = list(tree.query_pairs(2 * float(self.radii.max())))
-        return clear, pairs
+            for a in np.flatnonzero(gap < 0.0):
+                pairs.add((min(a, other[a]), max(a, other[a])))
+        return clear, sorted((int(a), int(b)) for a, b in pairs)
 
     def _obstacle_clearance(self, p, obstacle_pos):
         if not self.world.obstacle_specs:
