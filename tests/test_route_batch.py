@@ -163,6 +163,39 @@ def test_batch_alone_keeps_the_per_task_event_order():
     assert [_key(e) for e in ea] == [_key(e) for e in eb]
 
 
+def test_batch_after_long_per_task_stretches():
+    """Tasks run per task for many ticks between batched ticks (the carrot far past the batch's segment hint,
+    or round a closed route behind it): the batch still finds the segment the per-task path finds."""
+    rng = np.random.default_rng(7)
+    tasks = [T.RouteTask(f"c{i}", rng.normal(0, 4, (4, 3)), 8.0, closed=bool(i % 2), laps=9, tolerance=0.3)
+             for i in range(12)]
+    twins = copy.deepcopy(tasks)
+    pos = rng.normal(0, 1, (12, 3))
+    for tk, tw, p in zip(tasks, twins, pos):
+        tk.start(0.0, _me(tk.robot_id, p))
+        tw.start(0.0, _me(tw.robot_id, p))
+    batch = T.RouteBatch()
+    k = 0
+    for _ in range(25):
+        for _ in range(int(rng.integers(1, 60))):  # a stretch per task for the batch copy
+            live = [i for i in range(12) if not tasks[i].done]
+            for i in live:
+                pa = tasks[i].target(k * DT, DT, _me(tasks[i].robot_id, pos[i]), {}, lambda e: None)
+                pb = twins[i].target(k * DT, DT, _me(twins[i].robot_id, pos[i]), {}, lambda e: None)
+                assert np.array_equal(pa[0], pb[0])
+                pos[i] = pos[i] + 0.7 * (pa[0] - pos[i])
+            k += 1
+        live = [i for i in range(12) if not tasks[i].done]
+        pb, vb = batch.targets([twins[i] for i in live], k * DT, DT, pos[live], lambda e: None)
+        for j, i in enumerate(live):
+            pa, va = tasks[i].target(k * DT, DT, _me(tasks[i].robot_id, pos[i]), {}, lambda e: None)
+            assert np.array_equal(pa, pb[j]) and np.array_equal(va, vb[j]), (k, i)
+            assert _state(tasks[i]) == _state(twins[i])
+            pos[i] = pos[i] + 0.7 * (pa - pos[i])
+        k += 1
+    assert any(tk.lap >= 1 for tk in tasks if tk.closed)
+
+
 def test_the_pool_follows_the_list_of_tasks():
     """Lists that shrink, grow, reorder and mostly die: the pool adds new tasks, is rebuilt when mostly dead,
     and the targets stay those of the per-task path."""

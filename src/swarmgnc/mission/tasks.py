@@ -177,56 +177,63 @@ class RouteBatch:
         self._points = np.zeros((1024, 3))
         self._arc = np.zeros(1024)
         self._used = 0
-        self._const = {name: [] for name in ("off", "end", "length", "closed", "total", "speed", "slow_m", "stop_m",
-                                             "ramp_s", "tolerance", "n_wp", "wp_off")}
-        self._wp, self._wp_s_min = [np.zeros((1, 3))], [np.zeros(1)]  # a dummy row for tasks without waypoints
+        self._pool_arrays = {name: np.zeros(0, dtype=bool if name == "closed" else
+                                            np.int64 if name in ("off", "end", "n_wp", "wp_off") else float)
+                             for name in ("off", "end", "length", "closed", "total", "speed", "slow_m", "stop_m",
+                                          "ramp_s", "tolerance", "n_wp", "wp_off")}
+        self._wp, self._wp_s_min = np.zeros((1, 3)), np.zeros(1)  # a dummy row for tasks without waypoints
         self._n_wp_rows = 1
         self._hint = np.zeros(0, dtype=np.int64)
+        # each task's last carrot target: the (wrapped) arc length and the point there
+        self._last_s, self._last_p = np.zeros(0), np.zeros((0, 3))
         self._tasks = []
 
-    def _add(self, tk):
-        """Append one task's route and parameters to the pool; returns its slot."""
-        pts, arc = tk.route.points, tk.route.s
-        if len(pts) < 2:  # a one-point route: two equal points, so that segment k, k + 1 always exists
-            pts, arc = np.repeat(pts, 2, axis=0), np.zeros(2)
-        need = self._used + len(pts)
-        if need > len(self._arc):
+    def _add(self, new):
+        """Append the routes and parameters of the tasks ``new`` to the pool."""
+        # a one-point route becomes two equal points, so that segment k, k + 1 always exists
+        pts = [tk.route.points if len(tk.route.points) > 1 else np.repeat(tk.route.points, 2, axis=0) for tk in new]
+        arc = [tk.route.s if len(tk.route.s) > 1 else np.zeros(2) for tk in new]
+        n = np.array([len(x) for x in pts], dtype=np.int64)
+        off = self._used + np.cumsum(n) - n
+        need = self._used + int(n.sum())
+        if need > len(self._arc):  # grow the buffers geometrically
             cap = max(need, 2 * len(self._arc))
             self._points = np.concatenate([self._points[:self._used], np.zeros((cap - self._used, 3))])
             self._arc = np.concatenate([self._arc[:self._used], np.zeros(cap - self._used)])
-        self._points[self._used:need] = pts
-        self._arc[self._used:need] = arc
-        c, const = tk.carrot, self._const
-        for name, value in (("off", self._used), ("end", need - 1), ("length", tk.route.length),
-                            ("closed", tk.route.closed), ("total", c.total), ("speed", c.speed),
-                            ("slow_m", c.slow_m), ("stop_m", c.stop_m), ("ramp_s", c.ramp_s),
-                            ("tolerance", tk.tolerance), ("n_wp", len(tk.raw_waypoints)),
-                            ("wp_off", self._n_wp_rows)):
-            const[name].append(value)
-        self._wp.append(tk.raw_waypoints)
-        self._wp_s_min.append(np.asarray(tk._wp_s, dtype=float).reshape(-1) - 2 * tk.tolerance)
-        self._n_wp_rows += len(tk.raw_waypoints)
+        self._points[self._used:need] = np.concatenate(pts)
+        self._arc[self._used:need] = np.concatenate(arc)
         self._used = need
-        self._slot[id(tk)] = len(self._pool)
-        self._pool.append(tk)
-        return len(self._pool) - 1
+        n_wp = np.array([len(tk.raw_waypoints) for tk in new], dtype=np.int64)
+        carrots = [tk.carrot for tk in new]
+        new_rows = {
+            "off": off, "end": off + n - 1, "length": [tk.route.length for tk in new],
+            "closed": [tk.route.closed for tk in new], "total": [c.total for c in carrots],
+            "speed": [c.speed for c in carrots], "slow_m": [c.slow_m for c in carrots],
+            "stop_m": [c.stop_m for c in carrots], "ramp_s": [c.ramp_s for c in carrots],
+            "tolerance": [tk.tolerance for tk in new], "n_wp": n_wp,
+            "wp_off": self._n_wp_rows + np.cumsum(n_wp) - n_wp}
+        for name, rows in new_rows.items():
+            dtype = bool if name == "closed" else np.int64 if name in ("off", "end", "n_wp", "wp_off") else float
+            self._pool_arrays[name] = np.concatenate([self._pool_arrays[name], np.asarray(rows, dtype=dtype)])
+        self._wp = np.concatenate([self._wp] + [tk.raw_waypoints for tk in new])
+        self._wp_s_min = np.concatenate([self._wp_s_min] + [np.asarray(tk._wp_s, dtype=float).reshape(-1)
+                                                            - 2 * tk.tolerance for tk in new])
+        self._n_wp_rows += int(n_wp.sum())
+        self._hint = np.concatenate([self._hint, off])
+        self._last_s = np.concatenate([self._last_s, np.full(len(new), np.nan)])
+        self._last_p = np.concatenate([self._last_p, np.zeros((len(new), 3))])
+        for tk in new:
+            self._slot[id(tk)] = len(self._pool)
+            self._pool.append(tk)
 
     def _select(self, tasks):
         """Per-task arrays for this list of tasks (pooling the new ones)."""
         if len(self._pool) > 64 and len(self._pool) > 2 * len(tasks):
             self._reset_pool()
-        n_before = len(self._pool)
-        slots = [self._slot.get(id(tk)) for tk in tasks]
-        for i, slot in enumerate(slots):
-            if slot is None:
-                slots[i] = self._add(tasks[i])
-        if len(self._pool) > n_before:
-            self._pool_arrays = {name: np.array(v, dtype=bool if name == "closed" else
-                                                np.int64 if name in ("off", "end", "n_wp", "wp_off") else float)
-                                 for name, v in self._const.items()}
-            self._wp = [np.concatenate(self._wp)]
-            self._wp_s_min = [np.concatenate(self._wp_s_min)]
-            self._hint = np.concatenate([self._hint, self._pool_arrays["off"][n_before:]])
+        new = [tk for tk in tasks if id(tk) not in self._slot]
+        if new:
+            self._add(list({id(tk): tk for tk in new}.values()))  # each task once
+        slots = [self._slot[id(tk)] for tk in tasks]
         sel = np.array(slots, dtype=np.int64)
         a = {name: v[sel] for name, v in self._pool_arrays.items()}
         a["last"] = a["end"] - 1  # the last segment's first point
@@ -302,8 +309,12 @@ class RouteBatch:
         elapsed = np.fromiter(map(_get_elapsed, carrots), float, m)
         next_wp = np.fromiter(map(_get_next_wp, tasks), np.int64, m)
         hint = self._hint[self._sel]
-        # Carrot.advance
-        p, _, hint = self._at(self._wrap(s), hint)
+        # Carrot.advance, from the carrots' points: those of the last call if no carrot moved since
+        s_wrapped = self._wrap(s)
+        if np.array_equal(s_wrapped, self._last_s[self._sel]):
+            p = self._last_p[self._sel]
+        else:
+            p, _, hint = self._at(s_wrapped, hint)
         lag = norm3_rows(positions - p)
         slow_m, stop_m, ramp_s = a["slow_m"], a["stop_m"], a["ramp_s"]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -316,11 +327,14 @@ class RouteBatch:
         # the next waypoint reached?
         has_wp = next_wp < a["n_wp"]
         row = np.where(has_wp, a["wp_off"] + next_wp, 0)
-        reached = has_wp & (norm3_rows(positions - self._wp[0][row]) <= a["tolerance"]) & \
-            (self._wrap(s) >= self._wp_s_min[0][row])
+        reached = has_wp & (norm3_rows(positions - self._wp[row]) <= a["tolerance"]) & \
+            (self._wrap(s) >= self._wp_s_min[row])
         # Carrot.target and the end of the task
-        p_tar, tangent, hint = self._at(self._wrap(s), hint)
+        s_wrapped = self._wrap(s)
+        p_tar, tangent, hint = self._at(s_wrapped, hint)
         self._hint[self._sel] = hint
+        self._last_s[self._sel] = s_wrapped
+        self._last_p[self._sel] = p_tar
         carrot_done = s >= a["total"] - 1e-9
         v_tar = tangent * np.where(carrot_done, 0.0, v_now)[:, None]
         arrived = carrot_done & (norm3_rows(positions - p_tar) <= a["tolerance"])
