@@ -100,8 +100,10 @@ def test_batch_messages_round_trip_and_bus():
     assert single[2].position == tuple(batch.position[2])
     again = StateEstimates.join(single)
     assert np.array_equal(again.attitude, batch.attitude) and again.robot_ids == ids
-    with pytest.raises(ValueError):
-        batch.position[0, 0] = 1.0  # read-only: a message cannot change after it was sent
+    source = np.zeros((3, 3))
+    copied = StateEstimates(ids, 0.0, source, source, np.zeros((3, 4)), source)
+    source[0, 0] = 1.0  # the sender changing its arrays afterwards does not change the message
+    assert copied.position[0, 0] == 0.0
     with pytest.raises(ValueError, match="position"):
         StateEstimates(ids, 0.0, np.zeros((2, 3)), np.zeros((3, 3)), np.zeros((3, 4)), np.zeros((3, 3)))
     refs = References(ids, 2.5, *(rng.normal(size=(3, 3)) for _ in range(4)), rng.normal(size=3), rng.normal(size=3))

@@ -78,10 +78,11 @@ class _Batch:
     def __post_init__(self):
         n = len(self.robot_ids)
         for name, tail in self.COLUMNS:
-            arr = np.array(getattr(self, name), dtype=float)  # a copy: the batch owns its numbers
+            # a copy: the batch owns its numbers, and nobody holds a reference to change them. (Not flagged
+            # read-only: numba compiles, and fails to cache, separate machine code for read-only arrays.)
+            arr = np.array(getattr(self, name), dtype=float)
             if arr.shape != (n, *tail):
                 raise ValueError(f"{name}: expected shape {(n, *tail)}, got {arr.shape}")
-            arr.flags.writeable = False
             object.__setattr__(self, name, arr)
 
     def message(self, i: int):
@@ -103,7 +104,7 @@ class _Batch:
 
 @dataclass(frozen=True, eq=False)
 class StateEstimates(_Batch):
-    """The ``StateEstimate`` of many robots at one time, as read-only arrays (row i = ``robot_ids[i]``).
+    """The ``StateEstimate`` of many robots at one time, as arrays (row i = ``robot_ids[i]``).
 
     The in-process bus hands a whole team's estimates over in one piece (no Python object per robot per
     tick); a networked bus sends ``split()`` — the per-robot messages, which are the boundary's contract —
@@ -143,8 +144,8 @@ class _LazyStates(Mapping):
 
 @dataclass(frozen=True, eq=False)
 class References(_Batch):
-    """The ``Reference`` of many robots for one guidance period, as read-only arrays (row i =
-    ``robot_ids[i]``); ``split()`` gives the per-robot messages a networked bus sends."""
+    """The ``Reference`` of many robots for one guidance period, as arrays (row i = ``robot_ids[i]``);
+    ``split()`` gives the per-robot messages a networked bus sends."""
 
     position: np.ndarray  # (n, 3)
     velocity: np.ndarray  # (n, 3)
