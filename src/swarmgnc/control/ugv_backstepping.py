@@ -44,7 +44,7 @@ from swarmgnc.control.ugv_kanayama import (
     check_positive_fields,
     kanayama_law,
     saturate_output,
-    tracking_errors,
+    tracking_error_tuple,
 )
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
@@ -150,11 +150,7 @@ def bs_lyapunov(e1, e2, e3, v_d, a, k):
 @njit
 def backstepping_control(meas, ref, gains, mem, dt, out):
     """Backstepping law with its singularity rules (interface: see ``ugv_kanayama``)."""
-    err = np.empty(3)
-    tracking_errors(meas, ref, err)
-    e1 = err[0]
-    e2 = err[1]
-    e3 = err[2]
+    e1, e2, e3 = tracking_error_tuple(meas, ref)
     v_d = ref[REF_V]
     w_d = ref[REF_W]
     k_x = gains[B_KX]

@@ -109,15 +109,22 @@ class KanayamaParams:
 
 
 @njit
-def tracking_errors(meas, ref, out):
-    """ε1, ε2, ε3 of MATH_SPEC §4.1 into out[0:3]."""
+def tracking_error_tuple(meas, ref):
+    """(ε1, ε2, ε3) of MATH_SPEC §4.1 (a tuple: the controllers run without temporary arrays)."""
     dx = ref[REF_X] - meas[MEAS_X]
     dy = ref[REF_Y] - meas[MEAS_Y]
     c = math.cos(meas[MEAS_PSI])
     s = math.sin(meas[MEAS_PSI])
-    out[0] = dx * c + dy * s
-    out[1] = -dx * s + dy * c
-    out[2] = wrap_angle(ref[REF_PSI] - meas[MEAS_PSI])
+    return dx * c + dy * s, -dx * s + dy * c, wrap_angle(ref[REF_PSI] - meas[MEAS_PSI])
+
+
+@njit
+def tracking_errors(meas, ref, out):
+    """ε1, ε2, ε3 of MATH_SPEC §4.1 into out[0:3]."""
+    e1, e2, e3 = tracking_error_tuple(meas, ref)
+    out[0] = e1
+    out[1] = e2
+    out[2] = e3
 
 
 @njit
@@ -144,8 +151,7 @@ def kanayama_law(e1, e2, e3, v_d, w_d, k_x, k_y, k_theta, out):
 @njit
 def kanayama_control(meas, ref, gains, mem, dt, out):
     """Kanayama tracking law (see the module docstring for the interface). ``mem`` is unused."""
-    err = np.empty(3)
-    tracking_errors(meas, ref, err)
-    kanayama_law(err[0], err[1], err[2], ref[REF_V], ref[REF_W], gains[K_KX], gains[K_KY], gains[K_KTHETA], out)
+    e1, e2, e3 = tracking_error_tuple(meas, ref)
+    kanayama_law(e1, e2, e3, ref[REF_V], ref[REF_W], gains[K_KX], gains[K_KY], gains[K_KTHETA], out)
     out[OUT_MODE] = MODE_KANAYAMA
     saturate_output(out, gains[K_V_MAX], gains[K_W_MAX])

@@ -29,7 +29,7 @@ from swarmgnc.control.ugv_kanayama import (
     REF_W,
     check_positive_fields,
     saturate_output,
-    tracking_errors,
+    tracking_error_tuple,
 )
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
@@ -103,12 +103,10 @@ def _integrate(integ, rate, dt, raw_output, limit, clamp):
 @njit
 def pid_control(meas, ref, gains, mem, dt, out):
     """Heading-plus-speed PID (interface: see ``ugv_kanayama``)."""
-    err = np.empty(3)
-    tracking_errors(meas, ref, err)
-    e1 = err[0]
+    e1, e2, e3 = tracking_error_tuple(meas, ref)
     v_d = ref[REF_V]
     w_d = ref[REF_W]
-    e_psi = wrap_angle(err[2] + math.atan(gains[P_KCT] * err[1]))
+    e_psi = wrap_angle(e3 + math.atan(gains[P_KCT] * e2))
     v_raw = v_d + gains[P_KPV] * e1 + mem[PM_IV]
     w_raw = w_d + gains[P_KPPSI] * e_psi + mem[PM_IPSI] - gains[P_KDPSI] * (meas[MEAS_W] - w_d)
     out[OUT_V] = v_raw

@@ -222,29 +222,23 @@ def position_predict(state, params, q, acc, dt, hist):
 
 
 @njit
-def _buffered(state, hist, t_meas, out_p, out_v):
-    """The buffered state at or just before t_meas (the current state if none is older)."""
+def _buffered(state, hist, t_meas):
+    """(t, row) of the buffered state at or just before t_meas: ``hist[row]``, or row −1 for the current
+    state (when none is older than it, the oldest buffered row)."""
     L = hist.shape[0]
     n = int(state[S_HIST_N])
     h = int(state[S_HIST_HEAD])
-    for i in range(3):
-        out_p[i] = state[S_P + i]
-        out_v[i] = state[S_V + i]
     if t_meas >= state[S_T] or n == 0:
-        return state[S_T]
+        return state[S_T], -1
     t_found = state[S_T]
+    row = -1
     for k in range(1, n + 1):
         j = (h - k) % L
         if hist[j, 0] <= t_meas + 1e-9:
-            for i in range(3):
-                out_p[i] = hist[j, 1 + i]
-                out_v[i] = hist[j, 4 + i]
-            return hist[j, 0]
+            return hist[j, 0], j
         t_found = hist[j, 0]
-        for i in range(3):
-            out_p[i] = hist[j, 1 + i]
-            out_v[i] = hist[j, 4 + i]
-    return t_found
+        row = j
+    return t_found, row
 
 
 @njit
@@ -264,20 +258,32 @@ def _shift_history(state, hist, t_from, dp, dv):
 
 
 @njit
+def _axis_correction(params, i, n_axes, variant_b, Tm, pt, vt):
+    """(δp, δv, b̂_a correction) of one axis from its position and velocity innovations (0 if unused)."""
+    if i >= n_axes:
+        return 0.0, 0.0, 0.0
+    if variant_b:
+        return Tm * params[P_KP_B + i] * pt, Tm * params[P_KV_B + i] * vt, Tm * params[P_KB_B + i] * vt
+    return Tm * params[P_KP + i] * pt, Tm * params[P_KV + i] * pt, Tm * params[P_KB + i] * pt
+
+
+@njit
 def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
     """GNSS epoch: gate, latency-compensated correction, dropout and re-acquisition (§8.3)."""
     if not fix_ok:
         return 1
     tau = params[P_LATENCY]
     t_meas = state[S_T] - tau
-    pb = np.empty(3)
-    vb = np.empty(3)
-    t_b = _buffered(state, hist, t_meas, pb, vb)
+    t_b, row = _buffered(state, hist, t_meas)
+    if row < 0:
+        pb = (state[S_P], state[S_P + 1], state[S_P + 2])
+        vb = (state[S_V], state[S_V + 1], state[S_V + 2])
+    else:
+        pb = (hist[row, 1], hist[row, 2], hist[row, 3])
+        vb = (hist[row, 4], hist[row, 5], hist[row, 6])
     tau_eff = state[S_T] - t_b
     use_z = params[P_USE_BARO] == 0.0
-    pt = np.zeros(3)
-    for i in range(3):
-        pt[i] = p_meas[i] - pb[i]
+    pt = (p_meas[0] - pb[0], p_meas[1] - pb[1], p_meas[2] - pb[2])
     dh = math.sqrt(pt[0] * pt[0] + pt[1] * pt[1])
     first = state[S_GNSS_EVER] == 0.0
     degraded = state[S_DEGRADED] > 0.0
@@ -296,15 +302,13 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
         # GNSS altitude slowly calibrates the barometer offset
         state[S_BBARO] += params[P_T_GNSS] * params[P_K_BB] * (p_meas[2] - state[S_Z_BARO])
     n_axes = 3 if use_z else 2
+    variant_b = has_vel and params[P_USE_GNSS_VEL] > 0.0
     if reset:
-        dp = np.zeros(3)
-        dv = np.zeros(3)
         for i in range(n_axes):
-            dp[i] = p_meas[i] + (state[S_V + i] * tau_eff) - state[S_P + i]
-            state[S_P + i] += dp[i]
-            state[S_RESET_DP + i] = dp[i]
-            if has_vel and params[P_USE_GNSS_VEL] > 0.0:
-                dv[i] = v_meas[i] - state[S_V + i]
+            dp = p_meas[i] + (state[S_V + i] * tau_eff) - state[S_P + i]
+            state[S_P + i] += dp
+            state[S_RESET_DP + i] = dp
+            if variant_b:
                 state[S_V + i] = v_meas[i]
         if not first:
             state[S_RESET_COUNT] += 1.0
@@ -314,21 +318,12 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
         state[S_DEGRADED] = 0.0
         return 2
     Tm = params[P_T_GNSS]
-    dp = np.zeros(3)
-    dv = np.zeros(3)
-    corr_b = np.zeros(3)
-    variant_b = has_vel and params[P_USE_GNSS_VEL] > 0.0
-    for i in range(n_axes):
-        if variant_b:
-            vt = v_meas[i] - vb[i]
-            dp[i] = Tm * params[P_KP_B + i] * pt[i]
-            dv[i] = Tm * params[P_KV_B + i] * vt
-            corr_b[i] = Tm * params[P_KB_B + i] * vt
-        else:
-            dp[i] = Tm * params[P_KP + i] * pt[i]
-            dv[i] = Tm * params[P_KV + i] * pt[i]
-            corr_b[i] = Tm * params[P_KB + i] * pt[i]
-    db = mat_t_vec(rot_tuple(q), corr_b)
+    cx = _axis_correction(params, 0, n_axes, variant_b, Tm, pt[0], v_meas[0] - vb[0])
+    cy = _axis_correction(params, 1, n_axes, variant_b, Tm, pt[1], v_meas[1] - vb[1])
+    cz = _axis_correction(params, 2, n_axes, variant_b, Tm, pt[2], v_meas[2] - vb[2])
+    dp = (cx[0], cy[0], cz[0])
+    dv = (cx[1], cy[1], cz[1])
+    db = mat_t_vec(rot_tuple(q), (cx[2], cy[2], cz[2]))
     for i in range(3):
         state[S_P + i] += dp[i] + dv[i] * tau_eff
         state[S_V + i] += dv[i]

@@ -30,8 +30,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from fractions import Fraction
 
+import numba
 import numpy as np
+from llvmlite import ir
+from numba.extending import intrinsic
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
@@ -75,6 +79,49 @@ N_OUT = 8
 
 
 # ---- helpers shared by all sensors ------------------------------------------------------------
+# Rᵀ v without temporaries: ``quat_to_rot(q).T @ v`` called OpenBLAS's dgemv, which (Haswell kernel)
+# rounds each component as fma(r2i, v2, fma(r1i, v1, r0i v0)); ``rot_t_vec`` does exactly that, so the
+# sensors give the numbers they gave with ``@`` (navigation.attitude holds the same helpers for the
+# filters: the layers keep sensors and navigation apart, the right home for both is core).
+if numba.config.DISABLE_JIT:
+    def fma(a, b, c):
+        """a b + c rounded once (exact rational arithmetic: NUMBA_DISABLE_JIT runs are for debugging)."""
+        if math.isfinite(a) and math.isfinite(b) and math.isfinite(c):
+            return float(Fraction(a) * Fraction(b) + Fraction(c))
+        return a * b + c
+else:
+    @intrinsic
+    def fma(typingctx, a, b, c):
+        """a b + c rounded once (LLVM's fma)."""
+        sig = numba.types.float64(numba.types.float64, numba.types.float64, numba.types.float64)
+
+        def codegen(context, builder, signature, args):
+            d = ir.DoubleType()
+            fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+            a_, b_, c_ = (context.cast(builder, v, t, numba.types.float64) for v, t in zip(args, signature.args))
+            return builder.call(fn, [a_, b_, c_])
+
+        return sig, codegen
+
+
+@njit
+def rot_t_vec(q, v):
+    """R(q)ᵀ v as a 3-tuple (``quat_to_rot(q).T @ v``, the same arithmetic) for a unit quaternion q."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    r00 = 1.0 - 2.0 * (y * y + z * z)
+    r01 = 2.0 * (x * y - w * z)
+    r02 = 2.0 * (x * z + w * y)
+    r10 = 2.0 * (x * y + w * z)
+    r11 = 1.0 - 2.0 * (x * x + z * z)
+    r12 = 2.0 * (y * z - w * x)
+    r20 = 2.0 * (x * z - w * y)
+    r21 = 2.0 * (y * z + w * x)
+    r22 = 1.0 - 2.0 * (x * x + y * y)
+    return (fma(r20, v[2], fma(r10, v[1], r00 * v[0])),
+            fma(r21, v[2], fma(r11, v[1], r01 * v[0])),
+            fma(r22, v[2], fma(r12, v[1], r02 * v[0])))
+
+
 def sample_decimation(rate_hz: float, physics_rate_hz: float, field: str) -> int:
     """Physics steps per sensor sample; the sensor rate must divide the physics rate."""
     if not (physics_rate_hz > 0.0 and math.isfinite(physics_rate_hz)):

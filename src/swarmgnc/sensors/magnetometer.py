@@ -26,8 +26,7 @@ import numpy as np
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rng import make_stream, normal
-from swarmgnc.core.rotations import quat_to_rot
-from swarmgnc.sensors.imu import check_vector, sample_decimation, validate_fields
+from swarmgnc.sensors.imu import check_vector, rot_t_vec, sample_decimation, validate_fields
 
 MAX_REGIONS = 8
 """Most disturbance boxes a magnetometer can hold."""
@@ -134,8 +133,10 @@ def mag_init(prm, state, decimation):
 
 @njit
 def mag_world_field(prm, p):
-    """Field in NED (T) at NED position ``p`` (m): the Earth field plus any disturbance box."""
-    m = prm[P_FIELD_NED : P_FIELD_NED + 3].copy()
+    """Field in NED (T) at NED position ``p`` (m): the Earth field plus any disturbance box (a 3-tuple)."""
+    m0 = prm[P_FIELD_NED]
+    m1 = prm[P_FIELD_NED + 1]
+    m2 = prm[P_FIELD_NED + 2]
     for k in range(int(prm[P_N_REGIONS])):
         base = P_REGIONS + k * REGION_SIZE
         inside = True
@@ -143,9 +144,10 @@ def mag_world_field(prm, p):
             if p[axis] < prm[base + 2 * axis] or p[axis] > prm[base + 2 * axis + 1]:
                 inside = False
         if inside:
-            for axis in range(3):
-                m[axis] += prm[base + 6 + axis]
-    return m
+            m0 += prm[base + 6]
+            m1 += prm[base + 7]
+            m2 += prm[base + 8]
+    return (m0, m1, m2)
 
 
 @njit
@@ -155,7 +157,7 @@ def mag_step(prm, state, rng, step, t, q, p, out):
     if step % int(state[S_DECIM]) != 0:
         out[OUT_NEW] = 0.0
         return
-    m_body = quat_to_rot(q).T @ mag_world_field(prm, p)
+    m_body = rot_t_vec(q, mag_world_field(prm, p))
     for i in range(3):
         out[OUT_FIELD + i] = m_body[i] + prm[P_HARD_IRON + i] + prm[P_NOISE] * normal(rng)
     out[OUT_T] = t

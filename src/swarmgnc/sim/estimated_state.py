@@ -64,7 +64,7 @@ import numpy as np
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rng import make_stream
-from swarmgnc.core.rotations import euler_zyx_to_quat, wrap_angle
+from swarmgnc.core.rotations import wrap_angle
 from swarmgnc.navigation import attitude as att
 from swarmgnc.navigation import odometry as odo
 from swarmgnc.navigation import position as pos
@@ -74,6 +74,7 @@ from swarmgnc.sensors import gnss
 from swarmgnc.sensors import imu
 from swarmgnc.sensors import magnetometer as mag
 from swarmgnc.sensors.imu import GRAVITY, sample_decimation
+from swarmgnc.vehicles.ground_robot import level_quat
 
 # ---- random streams ----------------------------------------------------------------------------
 RNG_IMU = 0
@@ -776,8 +777,7 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
     if step % int(st[GS_IMU + imu.S_DECIM]) == 0 or step % int(st[GS_MAG + mag.S_DECIM]) == 0:
         # a sample is due: the IMU and the magnetometer need the attitude and the specific force
         # f_b = Rᵀ (a − g u3) (imu.specific_force_body's arithmetic)
-        qa = euler_zyx_to_quat(0.0, 0.0, psi)
-        q = (qa[0], qa[1], qa[2], qa[3])
+        q = level_quat(psi)
         f_b = att.mat_t_vec(att.rot_tuple(q), (vdot * c - v * omega * s, vdot * s + v * omega * c, 0.0 - GRAVITY))
     else:  # the sensors do not read them on this step
         q = (1.0, 0.0, 0.0, 0.0)

@@ -41,8 +41,9 @@ from swarmgnc.control.ugv_pid import PIDUGVParams, pid_control
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.rotations import euler_zyx_to_quat, quat_to_euler_zyx, wrap_angle
+from swarmgnc.core.rotations import wrap_angle
 from swarmgnc.guidance import ground_reference
+from swarmgnc.navigation.attitude import yaw_of_quat
 from swarmgnc.sensors.mocap import MocapParams, mocap_read, mocap_update, new_buffer
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.ground_robot import (
@@ -59,6 +60,7 @@ from swarmgnc.vehicles.ground_robot import (
     GroundRobotParams,
     ground_robot_step,
     initial_state,
+    level_quat,
 )
 
 assert ground_reference.REF_SIZE == REF_SIZE  # the guidance and control layers agree on the columns
@@ -137,7 +139,7 @@ def _mocap_estimate(t, mocap_params, mocap_buf, est, meas, p3, q4):
         if q4[i] != est[E_QW + i]:
             new = True
     if new:
-        psi = quat_to_euler_zyx(q4)[2]
+        psi = yaw_of_quat(q4)
         if est[E_HAVE] != 0.0 and t > est[E_T]:
             rate = wrap_angle(psi - est[E_PSI]) / (t - est[E_T])
             alpha = 1.0 - math.exp(-2.0 * math.pi * _YAW_RATE_CUTOFF_HZ * (t - est[E_T]))
@@ -167,6 +169,7 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
     meas = np.zeros(MEAS_SIZE)
     p3 = np.zeros(3)
     q4 = np.zeros(4)
+    q_true = np.zeros(4)  # the true attitude for the mocap sensor
     sat = np.zeros(2)
     dt_ctrl = dt * ctrl_div
     j = 0
@@ -177,7 +180,10 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
             p3[0] = state[S_X]
             p3[1] = state[S_Y]
             p3[2] = 0.0
-            mocap_update(t, p3, euler_zyx_to_quat(0.0, 0.0, state[S_PSI]), mocap_params, mocap_buf, mocap_stream)
+            q = level_quat(state[S_PSI])
+            for c in range(4):
+                q_true[c] = q[c]
+            mocap_update(t, p3, q_true, mocap_params, mocap_buf, mocap_stream)
         elif source == SOURCE_ESTIMATED:
             if plant[G_KIND] == KIND_CAR:  # one drive speed: both "wheels" turn at v / r
                 w_r = state[S_ACT1] / plant[G_WHEEL_RADIUS]

@@ -193,6 +193,42 @@ def initial_state(x: float = 0.0, y: float = 0.0, psi: float = 0.0) -> np.ndarra
 
 
 @njit
+def level_quat(psi):
+    """Body→NED quaternion of a level robot with heading ψ, as a 4-tuple: ``core.rotations``'s
+    ``euler_zyx_to_quat(0, 0, psi)`` with the same arithmetic (ZYX matrix, then Shepperd's method and
+    normalisation), without its three temporary arrays (the sensors take it at every sample)."""
+    cr, sr = np.cos(0.0), np.sin(0.0)
+    cp, sp = np.cos(0.0), np.sin(0.0)
+    cy, sy = np.cos(psi), np.sin(psi)
+    r00 = cy * cp
+    r01 = cy * sp * sr - sy * cr
+    r02 = cy * sp * cr + sy * sr
+    r10 = sy * cp
+    r11 = sy * sp * sr + cy * cr
+    r12 = sy * sp * cr - cy * sr
+    r20 = -sp
+    r21 = cp * sr
+    r22 = cp * cr
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = 2.0 * np.sqrt(1.0 + tr)
+        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * np.sqrt(1.0 + r00 - r11 - r22)
+        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
+    elif r11 > r22:
+        s = 2.0 * np.sqrt(1.0 + r11 - r00 - r22)
+        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
+    else:
+        s = 2.0 * np.sqrt(1.0 + r22 - r00 - r11)
+        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+    if q[0] < 0.0:
+        q = (-q[0], -q[1], -q[2], -q[3])
+    n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+@njit
 def saturate_command(v, w, params, out):
     """Scale (v, ω) by one factor ≤ 1 so every limit holds; the curvature ω/v is kept. Writes out[0:2]."""
     scale = 1.0
