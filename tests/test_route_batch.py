@@ -238,40 +238,49 @@ def test_route_sampling_matches_the_reference_loop():
         assert r.points.shape[0] == 1 or np.max(np.linalg.norm(np.diff(r.points, axis=0), axis=1)) <= spacing + 1e-12
 
 
-def _bench(m=1000, ticks=50, repeats=7):
-    """Median time of one guidance tick for m goto tasks: per task vs batched (the same list every tick, or a
-    list that loses one task every tick), and of pooling m new tasks."""
+class _Me:
+    """The part of a StateEstimate a route task reads."""
+
+    def __init__(self, p):
+        self.position = tuple(p)
+
+
+def _bench(m=1000, ticks=100, repeats=5):
+    """Median time of one guidance tick for m goto tasks whose robots follow their carrots: per task vs batched
+    (the same list every tick, or a list that loses one task every tick), and of pooling m new tasks."""
     rng = np.random.default_rng(0)
-    tasks = [T.GotoTask(f"d{i}", rng.uniform(-100, 100, 3) * [1, 1, 0.05], 5.0) for i in range(m)]
-    pos = rng.uniform(-100, 100, (m, 3)) * [1, 1, 0.05]
+    base = [T.GotoTask(f"d{i}", rng.uniform(-100, 100, 3) * [1, 1, 0.05], 5.0) for i in range(m)]
+    pos0 = rng.uniform(-100, 100, (m, 3)) * [1, 1, 0.05]
     t0 = time.perf_counter()
-    for tk, p in zip(tasks, pos):
+    for tk, p in zip(base, pos0):
         tk.start(0.0, _me(tk.robot_id, p))
     start_us = (time.perf_counter() - t0) / m * 1e6
-    mes = [_me(tk.robot_id, p) for tk, p in zip(tasks, pos)]
     per_task, batched, shrinking, pooling = [], [], [], []
-    events = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        tasks, pos, mes, dt_sum = copy.deepcopy(base), pos0.copy(), [_Me(p) for p in pos0], 0.0
         for k in range(ticks):
-            for tk, me in zip(tasks, mes):
-                tk.target(k * DT, DT, me, {}, events.append)
-        per_task.append((time.perf_counter() - t0) / ticks)
-        batch = T.RouteBatch()
-        t0 = time.perf_counter()
-        batch.targets(tasks, 0.0, DT, pos, events.append)
-        pooling.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        for k in range(ticks):
-            batch.targets(tasks, k * DT, DT, pos, events.append)
-        batched.append((time.perf_counter() - t0) / ticks)
-        t0 = time.perf_counter()
-        for k in range(ticks):
-            batch.targets(tasks[k + 1:], k * DT, DT, pos[k + 1:], events.append)
-        shrinking.append((time.perf_counter() - t0) / ticks)
+            t0 = time.perf_counter()
+            out = [tk.target(k * DT, DT, me, {}, lambda e: None) for tk, me in zip(tasks, mes)]
+            dt_sum += time.perf_counter() - t0
+            for me, (p_tar, _) in zip(mes, out):  # the robot follows its carrot
+                me.position = tuple(p_tar)
+        per_task.append(dt_sum / ticks)
+        for keep, times in ((slice(None), batched), ("shrink", shrinking)):
+            tasks, pos, batch, dt_sum = copy.deepcopy(base), pos0.copy(), T.RouteBatch(), 0.0
+            t0 = time.perf_counter()
+            batch.targets(tasks, 0.0, DT, pos, lambda e: None)
+            if keep != "shrink":
+                pooling.append(time.perf_counter() - t0)
+            for k in range(1, ticks):
+                sel = slice(k, None) if keep == "shrink" else keep
+                t0 = time.perf_counter()
+                p_tar, _ = batch.targets(tasks[sel], k * DT, DT, pos[sel], lambda e: None)
+                dt_sum += time.perf_counter() - t0
+                pos[sel] = p_tar
+            times.append(dt_sum / (ticks - 1))
     med = lambda x: np.median(x) * 1e3  # noqa: E731
-    print(f"M = {m} goto tasks (routes of {np.mean([len(tk.route.points) for tk in tasks]):.0f} points on average): "
-          f"task start (Route + Carrot) {start_us:.0f} us each")
+    print(f"M = {m} goto tasks (routes of {np.mean([len(tk.route.points) for tk in base]):.0f} points on average), "
+          f"robots following their carrots; task start (Route + Carrot) {start_us:.0f} us each")
     print(f"one tick, medians of {repeats} x {ticks} ticks: per task {med(per_task):.2f} ms; batched "
           f"{med(batched):.3f} ms ({med(per_task) / med(batched):.0f}x); batched with one task fewer each tick "
           f"{med(shrinking):.3f} ms; first call (pooling {m} routes) {med(pooling):.2f} ms")
