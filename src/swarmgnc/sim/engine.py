@@ -438,7 +438,7 @@ class MissionEngine:
         n = len(p)
         if n < 2:
             return
-        if n <= 64:
+        if n <= 16:  # a few robots: all pairs at once; more: the k-d tree is cheaper (from 64 robots: 2x)
             clear, pairs = self._separation_small(p)
         else:
             clear, pairs = self._separation_tree(p)
