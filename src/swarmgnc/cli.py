@@ -23,26 +23,34 @@ class OneLineParser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def _add_experiments(sub) -> None:
+# The modules that add top-level commands, and the commands each adds. ``swarmgnc COMMAND ...`` imports only
+# COMMAND's module (and ``swarmgnc experiment NAME`` only NAME's), so a run does not pay for numba kernels,
+# SciPy or data-set readers it never uses. A command missing here still works: it gets the full parser.
+COMMAND_MODULES = {
+    "swarmgnc.io.replay_cli": ("replay",),
+    "swarmgnc.experiments.mission_run": ("run", "validate", "scenarios"),
+    "swarmgnc.experiments.bench_cli": ("bench",),
+    "swarmgnc.experiments.sweep_cli": ("sweep",),
+}
+
+
+def _add_experiments(sub, only: str | None = None) -> None:
+    """The ``experiment`` command; with ``only``, just that experiment's module is imported (the other
+    names stay listed with their help, without options)."""
     from swarmgnc.experiments import EXPERIMENTS
 
     exp = sub.add_parser("experiment", help="run one of the paper's experiments")
     exp_sub = exp.add_subparsers(dest="experiment", metavar="NAME", required=True)
     for name, (module_name, help_text) in EXPERIMENTS.items():
-        module = importlib.import_module(module_name)
         p = exp_sub.add_parser(name, help=help_text, description=help_text)
-        module.add_arguments(p)
-        p.set_defaults(handler=module.run_cli)
+        if only is None or name == only:
+            module = importlib.import_module(module_name)
+            module.add_arguments(p)
+            p.set_defaults(handler=module.run_cli)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="swarmgnc", description="swarmgnc: guidance, navigation and control for teams of "
-                                                        "quadrotors and ground robots, with its own simulator.")
-    parser.add_argument("--version", action="store_true", help="print the version and exit")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    _add_experiments(sub)
-    for extra in ("swarmgnc.io.replay_cli", "swarmgnc.experiments.mission_run", "swarmgnc.experiments.bench_cli",
-                  "swarmgnc.experiments.sweep_cli"):
+def _add_commands(sub, modules) -> None:
+    for extra in modules:
         try:
             module = importlib.import_module(extra)
         except ModuleNotFoundError as exc:
@@ -50,11 +58,39 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue
         module.add_commands(sub)
+
+
+def _command_of(argv) -> tuple[str | None, str | None]:
+    """(command, its first argument) of a command line: the first two words that are not options."""
+    words = [a for a in argv if not a.startswith("-")]
+    return (words[0] if words else None), (words[1] if len(words) > 1 else None)
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The full parser; given ``argv``, one that parses that command line the same way while importing
+    only the modules its command needs."""
+    command, first = _command_of(argv) if argv is not None else (None, None)
+    parser = OneLineParser(prog="swarmgnc", description="swarmgnc: guidance, navigation and control for teams of "
+                                                        "quadrotors and ground robots, with its own simulator.")
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    if command == "experiment":
+        _add_experiments(sub, only=first)
+        return parser
+    modules = [m for m, commands in COMMAND_MODULES.items() if command in commands]
+    if modules:
+        _add_commands(sub, modules)
+        if command in sub.choices:
+            return parser
+        return build_parser()  # the table is out of date: build everything
+    _add_experiments(sub)
+    _add_commands(sub, COMMAND_MODULES)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     if args.version:
         from swarmgnc import __version__
