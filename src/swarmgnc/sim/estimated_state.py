@@ -772,16 +772,20 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
         ge[GE_ANGLE + 1] += wheel_rate_l * dt
     vdot = (v - ge[GE_V_PREV]) / dt
     ge[GE_V_PREV] = v
-    c = math.cos(psi)
-    s = math.sin(psi)
-    if step % int(st[GS_IMU + imu.S_DECIM]) == 0 or step % int(st[GS_MAG + mag.S_DECIM]) == 0:
-        # a sample is due: the IMU and the magnetometer need the attitude and the specific force
+    # the sensors read the truth only at their sampling steps: on the others it is not formed
+    attitude_due = step % int(st[GS_IMU + imu.S_DECIM]) == 0 or step % int(st[GS_MAG + mag.S_DECIM]) == 0
+    c = 1.0
+    s = 0.0
+    if attitude_due or step % int(st[GS_GNSS + gnss.S_DECIM]) == 0:
+        c = math.cos(psi)
+        s = math.sin(psi)
+    q = (1.0, 0.0, 0.0, 0.0)
+    f_b = (0.0, 0.0, 0.0)
+    if attitude_due:
+        # the IMU and the magnetometer need the attitude and the specific force
         # f_b = Rᵀ (a − g u3) (imu.specific_force_body's arithmetic)
         q = level_quat(psi)
         f_b = att.mat_t_vec(att.rot_tuple(q), (vdot * c - v * omega * s, vdot * s + v * omega * c, 0.0 - GRAVITY))
-    else:  # the sensors do not read them on this step
-        q = (1.0, 0.0, 0.0, 0.0)
-        f_b = (0.0, 0.0, 0.0)
     w_b = (0.0, 0.0, omega)
     p = (x, y, 0.0)
     vw = (v * c, v * s, 0.0)
@@ -796,16 +800,23 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
                       ge[GE_ANGLE], ge[GE_ANGLE + 1], st[GS_ENC_OUT:GS_ATT])
 
     a_st = st[GS_ATT:GS_ODO]
-    # turning wheels or a turning body mean no rest, whatever the attitude filter's rest detector
-    # says (a steady slow turn looks like rest to it, and would teach it the turn rate as gyro bias)
-    moving = ge[GE_MOVING] > 0.0 or _turning(a_st)
-    a_prm = prm[GP_ATT_MOVING:GP_EST] if moving else prm[GP_ATT:GP_WHEEL]
     o_st = st[GS_ODO:GS_EST]
     o_prm = prm[GP_ODO:GP_ATT_MOVING]
     if st[GS_MAG_OUT + mag.OUT_NEW] > 0.0 and ep[GEP_USE_MAG] > 0.0:
         ge[GE_HAVE_MAG] = 1.0
     io = st[GS_IMU_OUT:GS_MAG]
+    eo = st[GS_ENC_OUT:GS_ATT]
+    go = st[GS_GNSS_OUT:GS_ENC]
+    if not (io[imu.OUT_NEW] > 0.0 or eo[enc.OUT_NEW] > 0.0 or go[gnss.OUT_NEW] > 0.0) and out[E_VALID] > 0.0:
+        # no sample reached the filters (most physics steps): the estimate written on the last step is
+        # still exact, only the time since the fix moves (as in quad_estimate_step)
+        out[E_T_SINCE_FIX] = t - ge[GE_T_FIX]
+        return
     if io[imu.OUT_NEW] > 0.0:
+        # turning wheels or a turning body mean no rest, whatever the attitude filter's rest detector
+        # says (a steady slow turn looks like rest to it, and would teach it the turn rate as gyro bias)
+        moving = ge[GE_MOVING] > 0.0 or _turning(a_st)
+        a_prm = prm[GP_ATT_MOVING:GP_EST] if moving else prm[GP_ATT:GP_WHEEL]
         gyro = (io[imu.OUT_GYRO], io[imu.OUT_GYRO + 1], io[imu.OUT_GYRO + 2])
         acc_att = (io[imu.OUT_ACCEL], io[imu.OUT_ACCEL + 1], io[imu.OUT_ACCEL + 2])
         if ep[GEP_ACC_COMP] > 0.0 and ge[GE_READY] > 0.0:
@@ -816,7 +827,6 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
         for i in range(3):
             ge[GE_GYRO + i] = gyro[i] - a_st[att.S_BIAS + i]
 
-    eo = st[GS_ENC_OUT:GS_ATT]
     if eo[enc.OUT_NEW] > 0.0 and a_st[att.S_INIT] > 0.0:
         yaw = att.yaw_of_quat(a_st[att.S_Q:att.S_Q + 4])
         dpsi = 0.0
@@ -839,7 +849,6 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
         ge[b + 2] = o_st[odo.S_ODO_Y]
         ge[GE_RING_HEAD] = (head + 1) % GE_RING_SLOTS
 
-    go = st[GS_GNSS_OUT:GS_ENC]
     if go[gnss.OUT_NEW] > 0.0 and go[gnss.OUT_FIX] > 2.5 and a_st[att.S_INIT] > 0.0 and ge[GE_HAVE_YAW] > 0.0:
         pm_x = go[gnss.OUT_POS]
         pm_y = go[gnss.OUT_POS + 1]
@@ -862,8 +871,15 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
                 pm_y += o_st[odo.S_ODO_Y] - oy
             if odo.odometry_fusion_gnss(o_st, o_prm, (pm_x, pm_y)) != 1:
                 ge[GE_T_FIX] = t
+    _write_ground_out(t, st, out)
 
-    # the estimate
+
+@njit
+def _write_ground_out(t, st, out):
+    """The ground robot's estimate from its state."""
+    ge = st[GS_EST:GS_SIZE]
+    a_st = st[GS_ATT:GS_ODO]
+    o_st = st[GS_ODO:GS_EST]
     for i in range(4):
         out[E_Q + i] = a_st[att.S_Q + i]
     psi_hat = o_st[odo.S_PSI] if ge[GE_READY] > 0.0 else (ge[GE_YAW_PREV] if ge[GE_HAVE_YAW] > 0.0 else 0.0)
