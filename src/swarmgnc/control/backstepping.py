@@ -49,7 +49,8 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.rotations import quat_normalize, quat_to_rot, rot_to_euler_zyx, rot_to_quat
+from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_normalize, quat_to_rot, rot_to_euler_zyx,
+                                     rot_to_quat)
 from swarmgnc.core.curves import PT_CLOSED, PT_G0, PT_G1, path_closest_gamma, path_jet
 
 GRAVITY = 9.80665
@@ -785,7 +786,12 @@ def path_reference(table, chain, t, settings, gains, p, v, ref):
     Fills ``ref`` (5, 3) with the time jet of p_d(γ(t)) (Faà di Bruno, γ⁗ algebraic in u_γ) and returns
     u_γ (the commanded γ̈ fed to the chain). On an open path the desired γ̇ drops to 0 past the end.
     """
-    pj = np.empty((5, 3))
+    return path_reference_into(table, chain, t, settings, gains, p, v, ref, np.empty((5, 3)))
+
+
+@njit
+def path_reference_into(table, chain, t, settings, gains, p, v, ref, pj):
+    """``path_reference`` with the caller's work array pj (5, 3) (it is left holding the path's γ-jet)."""
     return _path_reference(table, chain, t, settings, gains, _v3(p), _v3(v), ref, pj)
 
 
@@ -864,12 +870,19 @@ def _state_rotation(x):
 @njit
 def bs_step_path(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, state, ref, out):
     """Path-following control step (see the module doc for the arguments)."""
+    bs_step_path_into(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, state, ref, out,
+                      np.empty((3, 3)), np.empty((5, 3)))
+
+
+@njit
+def bs_step_path_into(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, state, ref, out, R, pj):
+    """``bs_step_path`` with the caller's work arrays R (3, 3) and pj (5, 3) (no allocation per step)."""
     p = _v3(x[0:3])
     v = _v3(x[3:6])
-    R = _state_rotation(x)
+    normalized_quat_to_rot_into(x[6:10], R)
     omega = _v3(x[10:13])
     chain = state[CS_GAMMA:CS_GAMMA + 4]
-    pj = np.empty((5, 3))  # the path's γ-jet at γ, from the timing law
+    # pj: the path's γ-jet at γ, from the timing law
     u_gamma = _path_reference(table, chain, t, settings, gains, p, v, ref, pj)
     # heading of the path tangent: ψ(γ), ψ'(γ), ψ''(γ), then in time by the chain rule
     ok, h0, h1, h2 = _heading_jet3(pj, 1)
@@ -887,9 +900,15 @@ def bs_step_path(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, state, 
 @njit
 def bs_step_traj(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, out):
     """Trajectory-tracking control step, γ ≡ t (see the module doc for the arguments)."""
+    bs_step_traj_into(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, out, np.empty((3, 3)))
+
+
+@njit
+def bs_step_traj_into(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, out, R):
+    """``bs_step_traj`` with the caller's work array R (3, 3) (no allocation per step)."""
     p = _v3(x[0:3])
     v = _v3(x[3:6])
-    R = _state_rotation(x)
+    normalized_quat_to_rot_into(x[6:10], R)
     omega = _v3(x[10:13])
     ok, h0, h1, h2 = _heading_jet3(ref, 1)
     yaw = _yaw_reference(settings, yaw_in, (h0, h1, h2), ok, state)

@@ -54,6 +54,31 @@ def mixer_inverse(P) -> np.ndarray:
 
 
 @njit
+def _min4(a, b, c, d):
+    """The smallest, scanning in order as numpy's ``min`` does (the first of equal values wins)."""
+    m = a
+    if b < m:
+        m = b
+    if c < m:
+        m = c
+    if d < m:
+        m = d
+    return m
+
+
+@njit
+def _max4(a, b, c, d):
+    m = a
+    if b > m:
+        m = b
+    if c > m:
+        m = c
+    if d > m:
+        m = d
+    return m
+
+
+@njit
 def allocate(u, P, omega_cmd, flags):
     """Rotor-speed commands for the wrench ``u``, saturated with priority roll/pitch > thrust > yaw.
 
@@ -67,20 +92,24 @@ def allocate(u, P, omega_cmd, flags):
         flags[i] = 0.0
 
     base_t = 0.25 * u[0] / ct
-    rp = np.empty(4)
-    yw = np.empty(4)
-    for i in range(4):
-        rp[i] = 0.25 * (S_X[i] * u[1] + S_Y[i] * u[2]) / (d * ct)
-        yw[i] = 0.25 * S_Z[i] * u[3] / cq
+    # per-rotor roll/pitch and yaw parts as tuples (registers, not arrays: this runs every control step)
+    rp0, rp1, rp2, rp3 = (0.25 * (S_X[0] * u[1] + S_Y[0] * u[2]) / (d * ct),
+                          0.25 * (S_X[1] * u[1] + S_Y[1] * u[2]) / (d * ct),
+                          0.25 * (S_X[2] * u[1] + S_Y[2] * u[2]) / (d * ct),
+                          0.25 * (S_X[3] * u[1] + S_Y[3] * u[2]) / (d * ct))
+    yw = (0.25 * S_Z[0] * u[3] / cq, 0.25 * S_Z[1] * u[3] / cq, 0.25 * S_Z[2] * u[3] / cq,
+          0.25 * S_Z[3] * u[3] / cq)
 
     # 1. roll/pitch must fit inside the rotor range on its own
-    rp_min = rp.min()
-    rp_max = rp.max()
+    rp_min = _min4(rp0, rp1, rp2, rp3)
+    rp_max = _max4(rp0, rp1, rp2, rp3)
     spread = rp_max - rp_min
     if spread > hi - lo:
         scale = (hi - lo) / spread
-        for i in range(4):
-            rp[i] *= scale
+        rp0 *= scale
+        rp1 *= scale
+        rp2 *= scale
+        rp3 *= scale
         rp_min *= scale
         rp_max *= scale
         if u[1] > 0.0:
@@ -91,6 +120,7 @@ def allocate(u, P, omega_cmd, flags):
             flags[SAT_TY_POS] = 1.0
         elif u[2] < 0.0:
             flags[SAT_TY_NEG] = 1.0
+    rp = (rp0, rp1, rp2, rp3)
 
     # 2. shift the collective so that every rotor fits
     t_hi = hi - rp_max

@@ -2,11 +2,46 @@
 ZYX Euler angles, skew / vex and angle wrapping. All compiled; all take and return float64 arrays.
 
 ZYX Euler: R = Rz(psi) Ry(theta) Rx(phi) (MATH_SPEC §0.1).
+
+The ``*_into`` variants write into caller-provided arrays (no allocation, for the per-step path) and give
+the same numbers as their allocating twins: ``quat_to_rot_into`` as ``quat_to_rot``, ``rot_apply_into`` and
+``rot_apply_t_into`` as the BLAS products ``R @ v`` and ``R.T @ v`` that the kernels used before (the
+fused multiply-adds in OpenBLAS's order for a 3x3 ``dgemv``, see ``fma``).
 """
 
+from fractions import Fraction
+
 import numpy as np
+from numba import config as _numba_config
+from numba.core import types as _types
+from numba.extending import intrinsic as _intrinsic
 
 from swarmgnc.core.jit import njit
+
+
+@_intrinsic
+def _llvm_fma(typingctx, a, b, c):
+    sig = _types.float64(_types.float64, _types.float64, _types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(args[0], args[1], args[2])
+
+    return sig, codegen
+
+
+if _numba_config.DISABLE_JIT:
+    def fma(a, b, c):
+        """a * b + c rounded once (exact rational arithmetic when the JIT is off)."""
+        return float(Fraction(float(a)) * Fraction(float(b)) + Fraction(float(c)))
+else:
+    @njit
+    def fma(a, b, c):
+        """a * b + c rounded once (LLVM's llvm.fma: the hardware instruction, or libm's exact fma).
+
+        The kernels' 3x3 products ``R @ v`` went through OpenBLAS, whose small-``dgemv`` code is compiled
+        with fused multiply-adds; reproducing that order keeps the results bit-identical without a BLAS
+        call and its result array."""
+        return _llvm_fma(float(a), float(b), float(c))
 
 
 @njit
@@ -112,6 +147,48 @@ def quat_to_rot(q):
     R[2, 1] = 2.0 * (y * z + w * x)
     R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
     return R
+
+
+@njit
+def _rot_into(w, x, y, z, R):
+    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[0, 1] = 2.0 * (x * y - w * z)
+    R[0, 2] = 2.0 * (x * z + w * y)
+    R[1, 0] = 2.0 * (x * y + w * z)
+    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[1, 2] = 2.0 * (y * z - w * x)
+    R[2, 0] = 2.0 * (x * z - w * y)
+    R[2, 1] = 2.0 * (y * z + w * x)
+    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@njit
+def quat_to_rot_into(q, R):
+    """``quat_to_rot`` written into ``R`` (3, 3)."""
+    _rot_into(q[0], q[1], q[2], q[3], R)
+
+
+@njit
+def normalized_quat_to_rot_into(q, R):
+    """``quat_to_rot(quat_normalize(q))`` written into ``R`` (3, 3), without the normalised copy."""
+    n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    _rot_into(q[0] / n, q[1] / n, q[2] / n, q[3] / n, R)
+
+
+@njit
+def rot_apply_into(R, v, out):
+    """out = R v for a (3, 3) R, rounded as OpenBLAS's dgemv computes ``R @ v`` (row i: the middle
+    product first, then the first and last fused in). ``out`` must not alias ``v``."""
+    for i in range(3):
+        out[i] = fma(R[i, 2], v[2], fma(R[i, 0], v[0], R[i, 1] * v[1]))
+
+
+@njit
+def rot_apply_t_into(R, v, out):
+    """out = Rᵀ v for a (3, 3) R, rounded as OpenBLAS's dgemv computes ``R.T @ v`` (column i summed in
+    order with fused multiply-adds). ``out`` must not alias ``v``."""
+    for i in range(3):
+        out[i] = fma(R[2, i], v[2], fma(R[1, i], v[1], R[0, i] * v[0]))
 
 
 @njit

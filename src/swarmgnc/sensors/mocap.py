@@ -21,7 +21,6 @@ import numpy as np
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.rotations import quat_exp, quat_mul, quat_normalize
 
 M_RATE = 0
 M_POS_SIGMA = 1
@@ -71,6 +70,41 @@ def new_buffer(params: MocapParams | None = None) -> np.ndarray:
 
 
 @njit
+def _perturb_attitude(q, sigma, stream, out):
+    """out = normalize(q ⊗ exp(φ)), φ ~ N(0, σ² I): ``quat_normalize(quat_mul(q, quat_exp(normal3(stream,
+    σ))))`` in scalars (the same draws and operations, without their four small arrays)."""
+    phi0 = sigma * rng.normal(stream)
+    phi1 = sigma * rng.normal(stream)
+    phi2 = sigma * rng.normal(stream)
+    # quat_exp
+    a = np.sqrt(phi0 * phi0 + phi1 * phi1 + phi2 * phi2)
+    if a < 1e-12:
+        e0 = 1.0 - a * a / 8.0
+        e1 = 0.5 * phi0
+        e2 = 0.5 * phi1
+        e3 = 0.5 * phi2
+        ne = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3)
+        e0, e1, e2, e3 = e0 / ne, e1 / ne, e2 / ne, e3 / ne
+    else:
+        s = np.sin(0.5 * a) / a
+        e0 = np.cos(0.5 * a)
+        e1 = s * phi0
+        e2 = s * phi1
+        e3 = s * phi2
+    # quat_mul(q, e)
+    m0 = q[0] * e0 - q[1] * e1 - q[2] * e2 - q[3] * e3
+    m1 = q[0] * e1 + q[1] * e0 + q[2] * e3 - q[3] * e2
+    m2 = q[0] * e2 - q[1] * e3 + q[2] * e0 + q[3] * e1
+    m3 = q[0] * e3 + q[1] * e2 - q[2] * e1 + q[3] * e0
+    # quat_normalize
+    n = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2 + m3 * m3)
+    out[0] = m0 / n
+    out[1] = m1 / n
+    out[2] = m2 / n
+    out[3] = m3 / n
+
+
+@njit
 def mocap_update(t, p, q, params, buf, stream):
     """Take a sample of the true pose (p, q) if one is due at time t."""
     if t + 1e-12 < buf[0, _HDR_NEXT]:
@@ -81,9 +115,7 @@ def mocap_update(t, p, q, params, buf, stream):
     sp = params[M_POS_SIGMA]
     for i in range(3):
         buf[row, 1 + i] = p[i] + sp * rng.normal(stream)
-    qn = quat_normalize(quat_mul(q, quat_exp(rng.normal3(stream, params[M_ATT_SIGMA]))))
-    for i in range(4):
-        buf[row, 4 + i] = qn[i]
+    _perturb_attitude(q, params[M_ATT_SIGMA], stream, buf[row, 4:8])
     buf[0, _HDR_COUNT] = n + 1
     # next epoch on the fixed frame grid, robust to callers stepping in uneven increments
     period = 1.0 / params[M_RATE]

@@ -38,13 +38,13 @@ from swarmgnc.control.mixer import N_SAT_FLAGS, allocate
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.rotations import quat_to_rot
+from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_into, rot_apply_t_into
 from swarmgnc.guidance.reference_model import reference_model_jet, reference_model_step
 from swarmgnc.sensors.mocap import MocapParams, mocap_read_stamped, mocap_update, new_buffer
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.quadrotor import (
     GRAVITY, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state, quad_rk4_step)
-from swarmgnc.vehicles.wind import WindParams, gust_state_new, gust_step, wind_at
+from swarmgnc.vehicles.wind import WindParams, gust_coefficients, gust_state_new, gust_step_cached, wind_at
 
 SRC_TRUTH = 0
 SRC_MOCAP = 1
@@ -96,9 +96,22 @@ SP_ALIGN = 3  # estimated source: hold the rotor commands until this time (s), w
 SRC_PAR_SIZE = 4
 
 
+# per-call work array of quad_advance (one allocation per call; the per-step path allocates nothing)
+WK_J = 0  # the inertia diagonal (3)
+WK_MEAS = 3  # what the controller sees, laid out as the state: p, v, q, ω (13)
+WK_TMP_P = 16  # a mocap sample read (3)
+WK_TMP_Q = 19  # (4)
+WK_ACC_NAN = 23  # "no accelerometer" for the PID (3)
+WK_VEC = 26  # a 3-vector temporary (3)
+WK_GUST = 29  # Gauss–Markov gust factors (6, vehicles.wind.gust_coefficients)
+WK_CTRL = 35  # the backstepping controller's out array (bs.O_SIZE)
+WK_SIZE = WK_CTRL + bs.O_SIZE
+
+
 @njit
-def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src_par, tmp_p, tmp_q):
-    """Update the mocap state source by one physics step (sample, predict with the IMU, correct)."""
+def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src_par, tmp_p, tmp_q, R, a):
+    """Update the mocap state source by one physics step (sample, predict with the IMU, correct).
+    ``R`` (3, 3) and ``a`` (3,) are work arrays."""
     mocap_update(t, x[0:3], x[6:10], mocap_par, mocap_buf, stream)
     # IMU at the physics rate
     sa = src_par[SP_ACC_SIGMA]
@@ -119,8 +132,8 @@ def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src
         src[S_LAST] = stamp
         return
     # predict p̂, v̂ with the accelerometer rotated by the latest attitude
-    R = quat_to_rot(src[S_Q:S_Q + 4])
-    a = R @ src[S_F:S_F + 3]
+    quat_to_rot_into(src[S_Q:S_Q + 4], R)
+    rot_apply_into(R, src[S_F:S_F + 3], a)
     a[2] += GRAVITY
     for i in range(3):
         src[S_P + i] += dt * src[S_V + i] + 0.5 * dt * dt * a[i]
@@ -152,36 +165,55 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     """Advance by ``n_steps`` physics steps; return the next free log row. See the module docstring."""
     dt_c = dt * ctrl_every
     mass = P[Q_MASS]
-    J = np.empty(3)
+    T_min = 4.0 * P[5] * P[8] * P[8]
+    T_max = 4.0 * P[5] * P[9] * P[9]
+    # work arrays, allocated once per call
+    work = np.zeros(WK_SIZE)
+    rot = np.empty((3, 3, 3))  # rotation matrices: mocap attitude, true attitude, the controller's
+    pj = np.empty((5, 3))  # the path's γ-jet (path mode)
+    J = work[WK_J:WK_J + 3]
     J[0] = P[Q_JXX]
     J[1] = P[Q_JYY]
     J[2] = P[Q_JZZ]
-    T_min = 4.0 * P[5] * P[8] * P[8]
-    T_max = 4.0 * P[5] * P[9] * P[9]
-    meas_p = np.empty(3)
-    meas_v = np.empty(3)
-    meas_q = np.empty(4)
-    meas_w = np.empty(3)
-    tmp_p = np.empty(3)
-    tmp_q = np.empty(4)
-    acc_nan = np.full(3, np.nan)
-    ctrl_out = np.zeros(bs.O_SIZE)
-    meas_x = np.zeros(13)
+    meas_x = work[WK_MEAS:WK_MEAS + 13]
+    meas_p = meas_x[0:3]
+    meas_v = meas_x[3:6]
+    meas_q = meas_x[6:10]
+    meas_w = meas_x[10:13]
+    tmp_p = work[WK_TMP_P:WK_TMP_P + 3]
+    tmp_q = work[WK_TMP_Q:WK_TMP_Q + 4]
+    acc_nan = work[WK_ACC_NAN:WK_ACC_NAN + 3]
+    acc_nan[:] = np.nan
+    vec = work[WK_VEC:WK_VEC + 3]
+    gust_coef = work[WK_GUST:WK_GUST + 6]
+    gust_coefficients(W, dt, gust_coef)
+    ctrl_out = work[WK_CTRL:WK_CTRL + bs.O_SIZE]
+    R_src = rot[0]
+    R_true = rot[1]
+    R_ctrl = rot[2]
+    # step counters instead of two integer divisions per step
+    ctrl_phase = step0 % ctrl_every
+    log_phase = (step0 + 1) % log_every
     lyap = 0.0
     for k in range(n_steps):
         step = step0 + k
         t = step * dt
+        control_now = ctrl_phase == 0
+        ctrl_phase += 1
+        if ctrl_phase == ctrl_every:
+            ctrl_phase = 0
         # --- what the onboard computer sees ---
         if src_kind == SRC_MOCAP:
-            _mocap_source(t, dt, x, spec_force, mocap_par, mocap_buf, stream, src, src_par, tmp_p, tmp_q)
+            _mocap_source(t, dt, x, spec_force, mocap_par, mocap_buf, stream, src, src_par, tmp_p, tmp_q,
+                          R_src, vec)
         elif src_kind == SRC_ESTIMATED:
             es.quad_estimate_step(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, est_prm, est_st,
                                   est_hist, est_streams, est_out)
         # --- control step ---
-        if step % ctrl_every == 0 and src_kind == SRC_ESTIMATED and (est_out[es.E_VALID] == 0.0
-                                                                     or t < src_par[SP_ALIGN]):
+        if control_now and src_kind == SRC_ESTIMATED and (est_out[es.E_VALID] == 0.0 or t < src_par[SP_ALIGN]):
             pass  # navigation aligning (pre-flight, as a real vehicle on the pad): hold the rotor commands
-        elif step % ctrl_every == 0:
+        elif control_now:
+            # meas_p, meas_v, meas_q, meas_w are views into meas_x
             if src_kind == SRC_ESTIMATED:
                 for i in range(3):
                     meas_p[i] = est_out[es.E_P + i]
@@ -190,12 +222,8 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                 for i in range(4):
                     meas_q[i] = est_out[es.E_Q + i]
             elif src_kind == SRC_TRUTH or src[S_VALID] == 0.0:
-                for i in range(3):
-                    meas_p[i] = x[i]
-                    meas_v[i] = x[3 + i]
-                    meas_w[i] = x[10 + i]
-                for i in range(4):
-                    meas_q[i] = x[6 + i]
+                for i in range(13):
+                    meas_x[i] = x[i]
             else:
                 for i in range(3):
                     meas_p[i] = src[S_P + i]
@@ -203,21 +231,15 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                     meas_w[i] = src[S_W + i]
                 for i in range(4):
                     meas_q[i] = src[S_Q + i]
-            for i in range(3):
-                meas_x[i] = meas_p[i]
-                meas_x[3 + i] = meas_v[i]
-                meas_x[10 + i] = meas_w[i]
-            for i in range(4):
-                meas_x[6 + i] = meas_q[i]
             if ref_kind == REF_TRAJECTORY:
                 reference_model_jet(refm_state, a_cmd, refm_par[0], refm_par[1], ref_jet)
             if ctrl_kind == CTRL_BS:
                 if ref_kind == REF_PATH:
-                    bs.bs_step_path(meas_x, t, dt_c, path_table, settings, yaw_ref, bs_gains, mass, J,
-                                    bs_state, ref_jet, ctrl_out)
+                    bs.bs_step_path_into(meas_x, t, dt_c, path_table, settings, yaw_ref, bs_gains, mass, J,
+                                         bs_state, ref_jet, ctrl_out, R_ctrl, pj)
                 else:
-                    bs.bs_step_traj(meas_x, dt_c, ref_jet, yaw_ref, settings, bs_gains, mass, J, bs_state,
-                                    ctrl_out)
+                    bs.bs_step_traj_into(meas_x, dt_c, ref_jet, yaw_ref, settings, bs_gains, mass, J, bs_state,
+                                         ctrl_out, R_ctrl)
                 for i in range(4):
                     wrench[i] = ctrl_out[i]
                 lyap = ctrl_out[bs.O_V]
@@ -225,7 +247,8 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                 if ref_kind == REF_PATH:
                     # the same time-synchronised reference as the backstepping controller's (w_at = 0)
                     chain = bs_state[bs.CS_GAMMA:bs.CS_GAMMA + 4]
-                    u_gamma = bs.path_reference(path_table, chain, t, settings, bs_gains, meas_p, meas_v, ref_jet)
+                    u_gamma = bs.path_reference_into(path_table, chain, t, settings, bs_gains, meas_p, meas_v,
+                                                     ref_jet, pj)
                     bs.gamma_chain_advance(chain, u_gamma, bs_gains[bs.G_WGAM], bs_gains[bs.G_ZGAM], dt_c)
                 pid.pid_control(meas_p, meas_v, meas_q, meas_w, acc_nan, ref_jet, yaw_ref, pid_gains, mass, J,
                                 T_min, T_max, sat_flags, False, pid_state, dt_c, wrench)
@@ -233,20 +256,22 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                 reference_model_step(refm_state, a_cmd, refm_par[0], refm_par[1], dt_c)
             allocate(wrench, A, omega_cmd, sat_flags)
         # --- environment and plant ---
-        gust_step(W, gust, math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), dt, stream)
+        gust_step_cached(W, gust, math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), dt, stream, gust_coef)
         wind_at(W, gust, x[0:3], wind_now)
         quad_rk4_step(x, omega_cmd, wind_now, f_ext, P, dt, scratch)
         # the accelerometer reads the specific force of the step just taken (its first RK4 stage)
-        R_true = quat_to_rot(x[6:10])
+        quat_to_rot_into(x[6:10], R_true)
         d0 = scratch[0]
-        spec_force[0] = d0[3]
-        spec_force[1] = d0[4]
-        spec_force[2] = d0[5] - GRAVITY
-        sf = R_true.T @ spec_force
-        for i in range(3):
-            spec_force[i] = sf[i]
+        vec[0] = d0[3]
+        vec[1] = d0[4]
+        vec[2] = d0[5] - GRAVITY
+        rot_apply_t_into(R_true, vec, spec_force)
         # --- log ---
-        if (step + 1) % log_every == 0 and log_row < log.shape[0]:
+        log_now = log_phase == 0
+        log_phase += 1
+        if log_phase == log_every:
+            log_phase = 0
+        if log_now and log_row < log.shape[0]:
             row = log[log_row]
             row[L_T] = t + dt
             for i in range(17):

@@ -152,6 +152,37 @@ def gust_step(W, gust, airspeed, dt, stream):
 
 
 @njit
+def gust_coefficients(W, dt, coef):
+    """Precompute the Gauss–Markov filter's per-axis factors for a fixed dt into ``coef`` (6,):
+    ``[a_x, a_y, a_z, b_x, b_y, b_z]`` with a = exp(−dt/τ) and b = σ √(1 − a²) (Dryden's depend on the
+    airspeed and are not cached)."""
+    for i in range(6):
+        coef[i] = 0.0
+    if int(W[W_GUST_MODEL]) != GUST_GAUSS_MARKOV:
+        return
+    for i in range(3):
+        if W[W_SIGMA + i] == 0.0:
+            continue
+        a = math.exp(-dt / W[W_SCALE + i])
+        coef[i] = a
+        coef[3 + i] = W[W_SIGMA + i] * math.sqrt(1.0 - a * a)
+
+
+@njit
+def gust_step_cached(W, gust, airspeed, dt, stream, coef):
+    """``gust_step`` with the Gauss–Markov factors from ``gust_coefficients(W, dt, coef)``: the same
+    numbers and draws, without two transcendental functions per axis and step."""
+    model = int(W[W_GUST_MODEL])
+    if model != GUST_GAUSS_MARKOV:
+        gust_step(W, gust, airspeed, dt, stream)
+        return
+    for i in range(3):
+        if W[W_SIGMA + i] == 0.0:
+            continue
+        gust[0, i] = coef[i] * gust[0, i] + coef[3 + i] * rng.normal(stream)
+
+
+@njit
 def wind_at(W, gust, p, out):
     """Air velocity (NED, m/s) at position p: mean + gust + fans."""
     for i in range(3):
