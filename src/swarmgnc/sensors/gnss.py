@@ -261,6 +261,17 @@ def gnss_step(prm, state, rng, step, t, p, v, out):
             state[S_COUNT] -= 1.0
 
 
+@njit
+def gnss_next_event(state, step):
+    """The first step after ``step`` at which ``gnss_step`` takes a fix or delivers one (a caller may
+    skip the calls before it, setting out[OUT_NEW] = 0 itself)."""
+    decim = int(state[S_DECIM])
+    nxt = float(step - step % decim + decim)
+    if state[S_COUNT] > 0.5:
+        nxt = min(nxt, state[S_QUEUE + int(state[S_HEAD]) * SLOT_SIZE])
+    return nxt
+
+
 def latency_steps(latency_s: float, physics_rate_hz: float) -> int:
     """The latency rounded to whole physics steps."""
     return int(round(latency_s * physics_rate_hz))

@@ -157,7 +157,9 @@ C_SLOT = 7
 ES_FIX_RING = ES_C_RING + C_SLOTS * C_SLOT  # FIX_SLOTS x (t_meas, v(3), C(3), D(3))
 FIX_SLOTS = 16
 FIX_SLOT = 10
-N_ES = ES_FIX_RING + FIX_SLOTS * FIX_SLOT
+ES_LAST_STEP = ES_FIX_RING + FIX_SLOTS * FIX_SLOT  # the last step index seen
+ES_NEXT_EVENT = ES_LAST_STEP + 1  # the first step after it at which a sensor samples or delivers
+N_ES = ES_NEXT_EVENT + 1
 QS_SIZE = QS_EST + N_ES
 
 
@@ -338,6 +340,13 @@ def _turning(a_st):
 
 
 @njit
+def _next_sample(step, decim_value):
+    """The first step after ``step`` that is a multiple of the decimation (a sensor's next sample)."""
+    decim = int(decim_value)
+    return float(step - step % decim + decim)
+
+
+@njit
 def _find_c(es, t_meas, tol):
     """Index (into es) of the stored C sample at ``t_meas`` (within ``tol`` s), or −1."""
     for k in range(C_SLOTS):
@@ -511,6 +520,27 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
 
     Truth in: ``p``, ``v`` (NED m, m/s), ``q`` (body→NED), ``omega`` (body rad/s), ``f_body`` the
     specific force R^T(v̇ − g u3) (m/s², body). Estimate out: ``out`` (N_EST), indices E_*."""
+    if st[QS_EST + ES_LAST_STEP] < step < st[QS_EST + ES_NEXT_EVENT] and out[E_VALID] > 0.0:
+        # no sensor samples or delivers on this step (most physics steps): do what their step kernels
+        # would do (flag "no new sample") without calling them; the estimate only ages
+        st[QS_IMU_OUT + imu.OUT_NEW] = 0.0
+        st[QS_MAG_OUT + mag.OUT_NEW] = 0.0
+        st[QS_GNSS_OUT + gnss.OUT_NEW] = 0.0
+        st[QS_BARO_OUT + baro.OUT_NEW] = 0.0
+        st[QS_EST + ES_LAST_STEP] = step
+        out[E_T_SINCE_FIX] = t - st[QS_EST + ES_T_FIX]
+        return
+    _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, out)
+    st[QS_EST + ES_LAST_STEP] = step
+    st[QS_EST + ES_NEXT_EVENT] = min(_next_sample(step, st[QS_IMU + imu.S_DECIM]),
+                                     _next_sample(step, st[QS_MAG + mag.S_DECIM]),
+                                     _next_sample(step, st[QS_BARO + baro.S_DECIM]),
+                                     gnss.gnss_next_event(st[QS_GNSS:QS_GNSS_OUT], step))
+
+
+@njit
+def _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, out):
+    """``quad_estimate_step`` on a step where a sensor may sample: the sensors, then the filters."""
     imu.imu_step(prm[QP_IMU:QP_MAG], st[QS_IMU:QS_IMU_OUT], streams[RNG_IMU], step, t, omega, f_body,
                  st[QS_IMU_OUT:QS_MAG])
     mag.mag_step(prm[QP_MAG:QP_GNSS], st[QS_MAG:QS_MAG_OUT], streams[RNG_MAG], step, t, q, p,
@@ -526,9 +556,9 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
     new_gnss = st[QS_GNSS_OUT + gnss.OUT_NEW] > 0.0
     new_baro = st[QS_BARO_OUT + baro.OUT_NEW] > 0.0
     if not (new_imu or new_gnss or new_baro) and out[E_VALID] > 0.0:
-        # no sample reached the filters (most physics steps): the estimate written on the last step
-        # is still exact, only the time since the fix moves. Before ``valid`` (``out`` may not have
-        # been written yet) the whole estimate is written every step.
+        # no sample reached the filters (say a fix taken, not yet delivered): the estimate written on
+        # the last step is still exact, only the time since the fix moves. Before ``valid`` (``out``
+        # may not have been written yet) the whole estimate is written every step.
         out[E_T_SINCE_FIX] = t - es[ES_T_FIX]
         return
     if new_imu:
@@ -625,7 +655,9 @@ GE_VDOT = 14  # low-passed derivative of GE_SPEED (m/s²)
 GE_MOVING = 15  # 1 when the last encoder sample saw a wheel turn
 GE_RING = 16  # GE_RING_SLOTS x (t, odo_x, odo_y): the odometry-only displacement at encoder samples
 GE_RING_SLOTS = 32
-N_GE = GE_RING + GE_RING_SLOTS * 3
+GE_LAST_STEP = GE_RING + GE_RING_SLOTS * 3  # the last step index seen
+GE_NEXT_EVENT = GE_LAST_STEP + 1  # the first step after it at which a sensor samples or delivers
+N_GE = GE_NEXT_EVENT + 1
 GS_SIZE = GS_EST + N_GE
 
 
@@ -760,18 +792,40 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
     Truth in: planar pose ``x``, ``y`` (NED m), heading ``psi`` (rad), forward speed ``v`` (m/s), yaw
     rate ``omega`` (rad/s, about z down), wheel speeds (rad/s, positive rolling forward). The robot is
     level: the IMU sees ω_b = [0, 0, ω] and f_b = R^T(a − g u3) with a from v̇ and v ω."""
+    g = GS_EST
+    dt = prm[GP_EST + GEP_DT]
+    # truth -> sensor inputs: the wheel angles and the previous speed, every step
+    if st[g + GE_STARTED] == 0.0:
+        st[g + GE_STARTED] = 1.0
+        st[g + GE_V_PREV] = v
+    else:
+        st[g + GE_ANGLE] += wheel_rate_r * dt
+        st[g + GE_ANGLE + 1] += wheel_rate_l * dt
+    v_prev = st[g + GE_V_PREV]
+    st[g + GE_V_PREV] = v
+    if st[g + GE_LAST_STEP] < step < st[g + GE_NEXT_EVENT] and out[E_VALID] > 0.0:
+        # no sensor samples or delivers on this step (most physics steps): do what their step kernels
+        # would do (flag "no new sample") without calling them; the estimate only ages
+        st[GS_IMU_OUT + imu.OUT_NEW] = 0.0
+        st[GS_MAG_OUT + mag.OUT_NEW] = 0.0
+        st[GS_GNSS_OUT + gnss.OUT_NEW] = 0.0
+        st[GS_ENC_OUT + enc.OUT_NEW] = 0.0
+        st[g + GE_LAST_STEP] = step
+        out[E_T_SINCE_FIX] = t - st[g + GE_T_FIX]
+        return
+    _ground_sensor_step(step, t, x, y, psi, v, omega, (v - v_prev) / dt, prm, st, streams, out)
+    st[g + GE_LAST_STEP] = step
+    st[g + GE_NEXT_EVENT] = min(_next_sample(step, st[GS_IMU + imu.S_DECIM]),
+                                _next_sample(step, st[GS_MAG + mag.S_DECIM]),
+                                _next_sample(step, st[GS_ENC + enc.S_DECIM]),
+                                gnss.gnss_next_event(st[GS_GNSS:GS_GNSS_OUT], step))
+
+
+@njit
+def _ground_sensor_step(step, t, x, y, psi, v, omega, vdot, prm, st, streams, out):
+    """``ground_estimate_step`` on a step where a sensor may sample (``vdot``: the plant's v̇)."""
     ep = prm[GP_EST:GP_SIZE]
     ge = st[GS_EST:GS_SIZE]
-    dt = ep[GEP_DT]
-    # truth -> sensor inputs
-    if ge[GE_STARTED] == 0.0:
-        ge[GE_STARTED] = 1.0
-        ge[GE_V_PREV] = v
-    else:
-        ge[GE_ANGLE] += wheel_rate_r * dt
-        ge[GE_ANGLE + 1] += wheel_rate_l * dt
-    vdot = (v - ge[GE_V_PREV]) / dt
-    ge[GE_V_PREV] = v
     # the sensors read the truth only at their sampling steps: on the others it is not formed
     attitude_due = step % int(st[GS_IMU + imu.S_DECIM]) == 0 or step % int(st[GS_MAG + mag.S_DECIM]) == 0
     c = 1.0
