@@ -244,7 +244,8 @@ def new_state() -> np.ndarray:
 # ---- allocation-free 3-D helpers ------------------------------------------------------------------
 # The per-sample kernels below run at the IMU rate inside the fast loop: they keep 3-vectors and the
 # rotation matrix as tuples (no heap arrays, no BLAS call). ``R @ v`` on a (3, 3) array called OpenBLAS's
-# dgemv, whose kernel (Haswell) rounds each row as fma(r2, v2, fma(r0, v0, r1 v1)) and each column of
+# dgemv, whose kernel (its Haswell one, also run on AMD Zen) rounds each row as
+# fma(r2, v2, fma(r0, v0, r1 v1)) and each column of
 # ``R.T @ v`` as fma(r2, v2, fma(r1, v1, r0 v0)) (found by matching it bit for bit); ``mat_vec`` and
 # ``mat_t_vec`` do exactly that, so the filters give the numbers they gave with ``@``, and now the same
 # numbers on every machine whatever BLAS it has.

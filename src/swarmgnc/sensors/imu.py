@@ -79,8 +79,8 @@ N_OUT = 8
 
 
 # ---- helpers shared by all sensors ------------------------------------------------------------
-# Rᵀ v without temporaries: ``quat_to_rot(q).T @ v`` called OpenBLAS's dgemv, which (Haswell kernel)
-# rounds each component as fma(r2i, v2, fma(r1i, v1, r0i v0)); ``rot_t_vec`` does exactly that, so the
+# Rᵀ v without temporaries: ``quat_to_rot(q).T @ v`` called OpenBLAS's dgemv, which (its Haswell kernel,
+# also run on AMD Zen) rounds each component as fma(r2i, v2, fma(r1i, v1, r0i v0)); ``rot_t_vec`` does exactly that, so the
 # sensors give the numbers they gave with ``@`` (navigation.attitude holds the same helpers for the
 # filters: the layers keep sensors and navigation apart, the right home for both is core).
 if numba.config.DISABLE_JIT:

@@ -52,6 +52,12 @@ Array conventions: parameters ``prm`` and state ``st`` are flat float64 arrays p
 filters' own arrays at the offsets ``QP_*`` / ``QS_*``; ``hist`` is the position filter's ring buffer;
 ``streams`` is a (4, 4) uint64 array with one random stream per sensor (rows ``RNG_IMU``, …);
 ``out`` (``N_EST``) holds the estimate, indices ``E_*``.
+
+Speed (no heap allocation per step; DESIGN): a step before the next sensor event (``ES_NEXT_EVENT`` /
+``GE_NEXT_EVENT``: the next sample of any sensor or the next GNSS delivery, set after each full step)
+only flags "no new sample" as the sensor kernels would and ages ``E_T_SINCE_FIX``; a step with samples
+but none reaching the filters keeps the last estimate. Both give exactly what the full path gives
+(tests/test_nav_kernel_event_window.py, test_estimated_state_speed_equivalence.py).
 """
 
 from __future__ import annotations
