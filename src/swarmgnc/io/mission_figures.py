@@ -34,6 +34,18 @@ DPI = 110
 
 FIGURE_NAMES = ("top_view.png", "states.png", "separation.png")
 
+# Margins in inches, fixed instead of ``tight_layout``: tight_layout lays every tick label out once more
+# before the real draw (a sixth of a run's CPU time went to figures). Sized for tick labels of up to six
+# characters ("−12500") and the suptitle; gaps between panels hold the right column's tick labels and a
+# panel title.
+MARGIN_LEFT_IN = 0.85
+MARGIN_RIGHT_IN = 0.2
+MARGIN_BOTTOM_IN = 0.6
+MARGIN_TOP_IN = 0.5
+GAP_COLUMNS_IN = 0.85
+GAP_ROWS_IN = 0.25
+GAP_ROWS_TITLED_IN = 0.4
+
 
 def robot_colours(ids) -> dict:
     """A colour per robot id: tab10 / tab20 for small teams, a continuous colour map for large ones."""
@@ -158,6 +170,7 @@ def plot_top_view(record: RunRecord):
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     fig.suptitle(f"{record.scenario}: top view")
+    _set_margins(fig)
     return fig
 
 
@@ -208,6 +221,7 @@ def plot_states(record: RunRecord):
         handles.append(Line2D([], [], color="0.3", ls="--", label="reference"))
         axes[0, 1].legend(handles=handles, fontsize=7, loc="best", framealpha=0.8)
     fig.suptitle(f"{record.scenario}: positions and velocities (NED, altitude up)")
+    _set_margins(fig, gap_columns_in=GAP_COLUMNS_IN, gap_rows_in=GAP_ROWS_IN)
     return fig
 
 
@@ -261,11 +275,25 @@ def plot_separation(record: RunRecord):
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(f"{record.scenario}: minimum separation (min {d_min:.3f} m)" if len(d)
                  else f"{record.scenario}: minimum separation (no data)")
+    _set_margins(fig, gap_rows_in=GAP_ROWS_TITLED_IN)
     return fig
 
 
+def _set_margins(fig, gap_columns_in: float = 0.0, gap_rows_in: float = 0.0) -> None:
+    """Place the axes grid with the fixed margins above (inches) and these gaps between panels."""
+    width, height = fig.get_size_inches()
+    gs = fig.axes[0].get_subplotspec().get_gridspec()
+    rows, cols = gs.get_geometry()
+    left, right = MARGIN_LEFT_IN / width, 1.0 - MARGIN_RIGHT_IN / width
+    bottom, top = MARGIN_BOTTOM_IN / height, 1.0 - MARGIN_TOP_IN / height
+    # matplotlib gives gaps as fractions of the mean panel size
+    panel_w = ((right - left) * width - (cols - 1) * gap_columns_in) / cols
+    panel_h = ((top - bottom) * height - (rows - 1) * gap_rows_in) / rows
+    fig.subplots_adjust(left=left, right=right, bottom=bottom, top=top, wspace=gap_columns_in / panel_w,
+                        hspace=gap_rows_in / panel_h)
+
+
 def _save(fig, path: Path, dpi: int) -> Path:
-    fig.tight_layout()
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
