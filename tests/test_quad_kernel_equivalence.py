@@ -13,7 +13,7 @@ from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_exp, quat
 from swarmgnc.guidance.paths import Circle
 from swarmgnc.sensors.mocap import _perturb_attitude
 from swarmgnc.sim.quad_loop import L_LYAP, LOG_COLS, QuadSim, QuadSimConfig
-from swarmgnc.vehicles.quadrotor import QuadrotorParams, hover_state
+from swarmgnc.vehicles.quadrotor import GRAVITY, QuadrotorParams, hover_state, quad_derivative, quad_rk4_step
 from swarmgnc.vehicles.wind import WindParams, gust_coefficients, gust_state_new, gust_step, gust_step_cached
 
 
@@ -193,3 +193,59 @@ def test_uneven_advance_pieces_equal_one_run(source):
     keep = np.arange(LOG_COLS) != L_LYAP
     np.testing.assert_array_equal(a._rows[:a._log_row, keep], b._rows[:b._log_row, keep])
     assert a._log_row == 60
+
+
+def _random_states(n, seed):
+    p = QuadrotorParams.preset("aero")
+    g = np.random.default_rng(seed)
+    for _ in range(n):
+        x = hover_state(g.normal(size=3), 0.0, p)
+        x[3:6] = g.normal(0, 2.0, 3)
+        q = g.normal(size=4)
+        x[6:10] = q / np.linalg.norm(q)
+        x[10:13] = g.normal(0, 1.0, 3)
+        x[13:17] = g.uniform(100.0, 1100.0, 4)
+        yield p, x, g.uniform(100.0, 1100.0, 4), g.normal(0, 1.0, 3), g.normal(0, 0.5, 3)
+
+
+def test_quad_derivative_is_the_rigid_body_model():
+    # an independent numpy statement of MATH_SPEC Eq. 1 (rotor wrench, drag, gyroscopic torque, motor lag)
+    for p, x, omega_cmd, wind, f_ext in _random_states(200, 6):
+        P = p.to_array()
+        dx = np.empty(17)
+        quad_derivative(x, omega_cmd, wind, f_ext, P, dx)
+        R = quat_to_rot(x[6:10])
+        w = x[10:13]
+        sq = x[13:17] ** 2
+        T = p.thrust_coeff * sq.sum()
+        d = p.moment_arm * p.thrust_coeff
+        tau = np.array([d * (-sq[0] + sq[1] + sq[2] - sq[3]), d * (sq[0] + sq[1] - sq[2] - sq[3]),
+                        p.torque_coeff * (sq[0] - sq[1] + sq[2] - sq[3])])
+        v_rel_b = R.T @ (x[3:6] - wind)
+        f_b = -np.array(p.rotor_drag) * v_rel_b - np.array(p.body_drag) * np.linalg.norm(v_rel_b) * v_rel_b
+        acc = (-T * R[:, 2] + R @ f_b + f_ext) / p.mass + np.array([0.0, 0.0, GRAVITY])
+        J = np.array(p.inertia)
+        h = p.rotor_inertia * (-x[13] + x[14] - x[15] + x[16])
+        w_dot = (tau - np.cross(w, J * w) - np.cross(w, np.array([0.0, 0.0, h]))) / J
+        q_dot = 0.5 * quat_mul(x[6:10], np.array([0.0, *w]))
+        expected = np.concatenate([x[3:6], acc, q_dot, w_dot, (omega_cmd - x[13:17]) / p.motor_time_constant])
+        np.testing.assert_allclose(dx, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
+
+
+def test_rk4_step_equals_the_array_form_of_rk4():
+    for p, x, omega_cmd, wind, f_ext in _random_states(100, 7):
+        P = p.to_array()
+        dt = 1e-3
+        # the classic array form (as the kernel was written before it kept the stages in tuples)
+        k = np.zeros((4, 17))
+        quad_derivative(x, omega_cmd, wind, f_ext, P, k[0])
+        quad_derivative(x + 0.5 * dt * k[0], omega_cmd, wind, f_ext, P, k[1])
+        quad_derivative(x + 0.5 * dt * k[1], omega_cmd, wind, f_ext, P, k[2])
+        quad_derivative(x + dt * k[2], omega_cmd, wind, f_ext, P, k[3])
+        expected = x + dt / 6.0 * (k[0] + 2.0 * k[1] + 2.0 * k[2] + k[3])
+        expected[6:10] /= np.sqrt(np.sum(expected[6:10] ** 2))
+        got = x.copy()
+        scratch = np.zeros((5, 17))
+        quad_rk4_step(got, omega_cmd, wind, f_ext, P, dt, scratch)
+        np.testing.assert_array_equal(got, expected)
+        np.testing.assert_array_equal(scratch[0], k[0])  # the accelerometer reads the first stage

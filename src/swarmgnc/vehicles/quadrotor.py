@@ -200,11 +200,11 @@ def rotor_wrench(omega, P, out):
 
 
 @njit
-def quad_derivative(x, omega_cmd, wind, f_ext, P, dx):
-    """dx = f(x): the time derivative of the 17-state for rotor commands, air velocity and external force."""
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    wx, wy, wz = x[10], x[11], x[12]
-    o1, o2, o3, o4 = x[13], x[14], x[15], x[16]
+def _derivative(s, omega_cmd, wind, f_ext, P):
+    """``quad_derivative`` of the state as a 17-tuple, returned as a 17-tuple (kept in registers)."""
+    qw, qx, qy, qz = s[6], s[7], s[8], s[9]
+    wx, wy, wz = s[10], s[11], s[12]
+    o1, o2, o3, o4 = s[13], s[14], s[15], s[16]
     m = P[Q_MASS]
     ct = P[Q_CT]
     d = P[Q_ARM]
@@ -227,9 +227,9 @@ def quad_derivative(x, omega_cmd, wind, f_ext, P, dx):
     r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
 
     # drag against the air-relative velocity, in the body frame
-    ax_ = x[3] - wind[0]
-    ay_ = x[4] - wind[1]
-    az_ = x[5] - wind[2]
+    ax_ = s[3] - wind[0]
+    ay_ = s[4] - wind[1]
+    az_ = s[5] - wind[2]
     ub = r00 * ax_ + r10 * ay_ + r20 * az_
     vb = r01 * ax_ + r11 * ay_ + r21 * az_
     wb = r02 * ax_ + r12 * ay_ + r22 * az_
@@ -237,57 +237,79 @@ def quad_derivative(x, omega_cmd, wind, f_ext, P, dx):
     fbx = -P[Q_DRX] * ub - P[Q_CDX] * speed * ub
     fby = -P[Q_DRY] * vb - P[Q_CDY] * speed * vb
     fbz = -P[Q_DRZ] * wb - P[Q_CDZ] * speed * wb
-
     fx = -T * r02 + r00 * fbx + r01 * fby + r02 * fbz + f_ext[0]
     fy = -T * r12 + r10 * fbx + r11 * fby + r12 * fbz + f_ext[1]
     fz = -T * r22 + r20 * fbx + r21 * fby + r22 * fbz + f_ext[2]
-
-    dx[0] = x[3]
-    dx[1] = x[4]
-    dx[2] = x[5]
-    dx[3] = fx / m
-    dx[4] = fy / m
-    dx[5] = fz / m + GRAVITY
-
-    # q̇ = ½ q ⊗ [0, ω]
-    dx[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
-    dx[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
-    dx[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
-    dx[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
-
     jx, jy, jz = P[Q_JXX], P[Q_JYY], P[Q_JZZ]
     hs = P[Q_JM] * (-o1 + o2 - o3 + o4)  # rotor angular momentum about +z_B
-    # J ω̇ = τ − ω × Jω + τ_gyro,  τ_gyro = −ω × (h u3) = h [−q, p, 0]
-    dx[10] = (tx - (wy * jz * wz - wz * jy * wy) - hs * wy) / jx
-    dx[11] = (ty - (wz * jx * wx - wx * jz * wz) + hs * wx) / jy
-    dx[12] = (tz - (wx * jy * wy - wy * jx * wx)) / jz
-
     inv_tau = 1.0 / P[Q_TAU_M]
-    for i in range(4):
-        dx[13 + i] = (omega_cmd[i] - x[13 + i]) * inv_tau
+    # ṗ = v, v̇, q̇ = ½ q ⊗ [0, ω], J ω̇ = τ − ω × Jω + τ_gyro with τ_gyro = −ω × (h u3) = h [−q, p, 0], Ω̇
+    return (s[3], s[4], s[5], fx / m, fy / m, fz / m + GRAVITY,
+            0.5 * (-qx * wx - qy * wy - qz * wz),
+            0.5 * (qw * wx + qy * wz - qz * wy),
+            0.5 * (qw * wy - qx * wz + qz * wx),
+            0.5 * (qw * wz + qx * wy - qy * wx),
+            (tx - (wy * jz * wz - wz * jy * wy) - hs * wy) / jx,
+            (ty - (wz * jx * wx - wx * jz * wz) + hs * wx) / jy,
+            (tz - (wx * jy * wy - wy * jx * wx)) / jz,
+            (omega_cmd[0] - o1) * inv_tau, (omega_cmd[1] - o2) * inv_tau,
+            (omega_cmd[2] - o3) * inv_tau, (omega_cmd[3] - o4) * inv_tau)
+
+
+@njit
+def _axpy17(s, h, k):
+    """s + h k for 17-tuples."""
+    return (s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4], s[5] + h * k[5],
+            s[6] + h * k[6], s[7] + h * k[7], s[8] + h * k[8], s[9] + h * k[9], s[10] + h * k[10], s[11] + h * k[11],
+            s[12] + h * k[12], s[13] + h * k[13], s[14] + h * k[14], s[15] + h * k[15], s[16] + h * k[16])
+
+
+@njit
+def _as_tuple17(x):
+    return (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12], x[13], x[14], x[15],
+            x[16])
+
+
+@njit
+def quad_derivative(x, omega_cmd, wind, f_ext, P, dx):
+    """dx = f(x): the time derivative of the 17-state for rotor commands, air velocity and external force."""
+    d = _derivative(_as_tuple17(x), omega_cmd, wind, f_ext, P)
+    for i in range(STATE_SIZE):
+        dx[i] = d[i]
 
 
 @njit
 def quad_rk4_step(x, omega_cmd, wind, f_ext, P, dt, scratch):
-    """Advance ``x`` in place by one RK4 step of ``dt``; ``scratch`` is a (5, 17) work array."""
-    k1 = scratch[0]
-    k2 = scratch[1]
-    k3 = scratch[2]
-    k4 = scratch[3]
-    xt = scratch[4]
-    n = x.shape[0]
-    quad_derivative(x, omega_cmd, wind, f_ext, P, k1)
-    for i in range(n):
-        xt[i] = x[i] + 0.5 * dt * k1[i]
-    quad_derivative(xt, omega_cmd, wind, f_ext, P, k2)
-    for i in range(n):
-        xt[i] = x[i] + 0.5 * dt * k2[i]
-    quad_derivative(xt, omega_cmd, wind, f_ext, P, k3)
-    for i in range(n):
-        xt[i] = x[i] + dt * k3[i]
-    quad_derivative(xt, omega_cmd, wind, f_ext, P, k4)
-    for i in range(n):
-        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    """Advance ``x`` in place by one RK4 step of ``dt``; ``scratch`` is a (5, 17) work array (row 0 is left
+    holding the first stage, the derivative at the start of the step).
+
+    The stages are 17-tuples rather than rows of ``scratch``: the same operations in the same order as
+    the array form, without storing and reloading every stage."""
+    s = _as_tuple17(x)
+    k1 = _derivative(s, omega_cmd, wind, f_ext, P)
+    k2 = _derivative(_axpy17(s, 0.5 * dt, k1), omega_cmd, wind, f_ext, P)
+    k3 = _derivative(_axpy17(s, 0.5 * dt, k2), omega_cmd, wind, f_ext, P)
+    k4 = _derivative(_axpy17(s, dt, k3), omega_cmd, wind, f_ext, P)
+    for i in range(STATE_SIZE):
+        scratch[0, i] = k1[i]
+    h = dt / 6.0
+    x[0] = s[0] + h * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+    x[1] = s[1] + h * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+    x[2] = s[2] + h * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+    x[3] = s[3] + h * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+    x[4] = s[4] + h * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+    x[5] = s[5] + h * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
+    x[6] = s[6] + h * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6])
+    x[7] = s[7] + h * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7])
+    x[8] = s[8] + h * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8])
+    x[9] = s[9] + h * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9])
+    x[10] = s[10] + h * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10])
+    x[11] = s[11] + h * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11])
+    x[12] = s[12] + h * (k1[12] + 2.0 * k2[12] + 2.0 * k3[12] + k4[12])
+    x[13] = s[13] + h * (k1[13] + 2.0 * k2[13] + 2.0 * k3[13] + k4[13])
+    x[14] = s[14] + h * (k1[14] + 2.0 * k2[14] + 2.0 * k3[14] + k4[14])
+    x[15] = s[15] + h * (k1[15] + 2.0 * k2[15] + 2.0 * k3[15] + k4[15])
+    x[16] = s[16] + h * (k1[16] + 2.0 * k2[16] + 2.0 * k3[16] + k4[16])
     qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
     for i in range(6, 10):
         x[i] /= qn
