@@ -75,3 +75,14 @@ def test_experiment_help_lists_every_experiment(capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert all(name in out for name in EXPERIMENTS)
+
+
+def test_version_imports_no_command_module(capsys):
+    loaded = _modules_after("from swarmgnc.cli import main\nmain(['--version'])")
+    assert not any(m.startswith("swarmgnc.experiments") or m.startswith("swarmgnc.io") for m in loaded)
+    assert HEAVY.isdisjoint(loaded)
+    from swarmgnc import __version__
+    from swarmgnc.cli import main
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == __version__

@@ -77,6 +77,8 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     if command == "experiment":
         _add_experiments(sub, only=first)
         return parser
+    if command is None and argv and "--version" in argv and not {"-h", "--help"} & set(argv):
+        return parser  # `swarmgnc --version` needs no command
     modules = [m for m, commands in COMMAND_MODULES.items() if command in commands]
     if modules:
         _add_commands(sub, modules)
