@@ -355,34 +355,57 @@ def _su3_sq(x):
 
 
 @njit
-def _sigma_jet3(x0, x1, x2, x3, p_max, ell):
-    """σ, σ̇, σ̈, σ⃛ (tuples) of ``sigma_jet`` from e1 and its derivatives x0..x3 (tuples)."""
+def _sigma_stage1(x0, x1, p_max, ell):
+    """σ, σ̇ (tuples) from e1, ė1, and the terms σ̈ and σ⃛ reuse (``_sigma_stage2``, ``_sigma_stage3``): the
+    control law needs σ̈ and σ⃛ later, once ë1 and e⃛1 are known, and this way does not redo the first part."""
     a0 = _div3(x0, ell)
     a1 = _div3(x1, ell)
-    a2 = _div3(x2, ell)
-    a3 = _div3(x3, ell)
     s = 1.0 / np.sqrt(1.0 + _dot3(a0, a0))
     u = _dot3(a0, a1)
-    ud = _dot3(a1, a1) + _dot3(a0, a2)
-    udd = 3.0 * _dot3(a1, a2) + _dot3(a0, a3)
     s3 = s * s * s
     s5 = s3 * s * s
     s7 = s5 * s * s
     sd = -s3 * u
-    sdd = 3.0 * s5 * u * u - s3 * ud
-    sddd = -15.0 * s7 * u * u * u + 9.0 * s5 * u * ud - s3 * udd
     c0 = p_max * s
     sig0 = (c0 * a0[0], c0 * a0[1], c0 * a0[2])
     sig1 = (p_max * (sd * a0[0] + s * a1[0]),
             p_max * (sd * a0[1] + s * a1[1]),
             p_max * (sd * a0[2] + s * a1[2]))
+    return sig0, sig1, (a0, a1, s, s3, s5, s7, u, sd)
+
+
+@njit
+def _sigma_stage2(base, x2, p_max, ell):
+    """σ̈ from ë1 and ``_sigma_stage1``'s terms; returns it and the terms σ⃛ reuses."""
+    a0, a1, s, s3, s5, s7, u, sd = base
+    a2 = _div3(x2, ell)
+    ud = _dot3(a1, a1) + _dot3(a0, a2)
+    sdd = 3.0 * s5 * u * u - s3 * ud
     sig2 = (p_max * (sdd * a0[0] + 2.0 * sd * a1[0] + s * a2[0]),
             p_max * (sdd * a0[1] + 2.0 * sd * a1[1] + s * a2[1]),
             p_max * (sdd * a0[2] + 2.0 * sd * a1[2] + s * a2[2]))
-    sig3 = (p_max * (sddd * a0[0] + 3.0 * sdd * a1[0] + 3.0 * sd * a2[0] + s * a3[0]),
+    return sig2, (a2, ud, sdd)
+
+
+@njit
+def _sigma_stage3(base, base2, x3, p_max, ell):
+    """σ⃛ from e⃛1 and the earlier stages' terms."""
+    a0, a1, s, s3, s5, s7, u, sd = base
+    a2, ud, sdd = base2
+    a3 = _div3(x3, ell)
+    udd = 3.0 * _dot3(a1, a2) + _dot3(a0, a3)
+    sddd = -15.0 * s7 * u * u * u + 9.0 * s5 * u * ud - s3 * udd
+    return (p_max * (sddd * a0[0] + 3.0 * sdd * a1[0] + 3.0 * sd * a2[0] + s * a3[0]),
             p_max * (sddd * a0[1] + 3.0 * sdd * a1[1] + 3.0 * sd * a2[1] + s * a3[1]),
             p_max * (sddd * a0[2] + 3.0 * sdd * a1[2] + 3.0 * sd * a2[2] + s * a3[2]))
-    return sig0, sig1, sig2, sig3
+
+
+@njit
+def _sigma_jet3(x0, x1, x2, x3, p_max, ell):
+    """σ, σ̇, σ̈, σ⃛ (tuples) of ``sigma_jet`` from e1 and its derivatives x0..x3 (tuples)."""
+    sig0, sig1, base = _sigma_stage1(x0, x1, p_max, ell)
+    sig2, base2 = _sigma_stage2(base, x2, p_max, ell)
+    return sig0, sig1, sig2, _sigma_stage3(base, base2, x3, p_max, ell)
 
 
 @njit
@@ -533,7 +556,6 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     kk2 = k1 * k1 * k2
     u3 = (0.0, 0.0, 1.0)
     g_u3 = (0.0, 0.0, GRAVITY)
-    zero = (0.0, 0.0, 0.0)
     ref2 = _row3(ref, 2)
     ref3 = _row3(ref, 3)
     # known force: the rotor drag at the reference velocity, −D ṗ_d, with its exact time derivatives
@@ -550,7 +572,7 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     e1 = _sub3(p, _row3(ref, 0))
     e1d = _sub3(v, _row3(ref, 1))
     # 2. σ, σ̇
-    sig, sigd, _, _ = _sigma_jet3(e1, e1d, zero, zero, p_max, ell)
+    sig, sigd, sig_base = _sigma_stage1(e1, e1d, p_max, ell)
     # 3. e2 = σ + ė1/k1
     e2 = _add3(sig, _div3(e1d, k1))
     # estimator rates (certainty equivalence): d̂̇ = Proj(k_d e2), d̂̈ = k_d ė2 (after step 7)
@@ -581,7 +603,7 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
             -T * r3[1] / m + g_u3[1] + dhat_m[1] - ref2[1],
             -T * r3[2] / m + g_u3[2] + dhat_m[2] - ref2[2])
     # 7. σ̈, ė2 = σ̇ + ë1/k1
-    _, _, sigdd, _ = _sigma_jet3(e1, e1d, e1dd, zero, p_max, ell)
+    sigdd, sig_base2 = _sigma_stage2(sig_base, e1dd, p_max, ell)
     e2d = _add3(sigd, _div3(e1dd, k1))
     dhat_ddot = _add3(_scale3(k_d, e2d), f_ff_ddot)
     # 8. ṫ_d = k1²k2 ė2 + k1 σ̈ + d̂̇/m − p⃛_d, Ṫ_d, ṙ3d
@@ -599,7 +621,7 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
              -(T_dot * r3[1] + T * r3_dot[1]) / m + dhat_dot_m[1] - ref3[1],
              -(T_dot * r3[2] + T * r3_dot[2]) / m + dhat_dot_m[2] - ref3[2])
     # 11. σ⃛, ë2 = σ̈ + e⃛1/k1
-    _, _, _, sigddd = _sigma_jet3(e1, e1d, e1dd, e1ddd, p_max, ell)
+    sigddd = _sigma_stage3(sig_base, sig_base2, e1ddd, p_max, ell)
     e2dd = _add3(sigdd, _div3(e1ddd, k1))
     # 12. ẗ_d = k1²k2 ë2 + k1 σ⃛ + d̂̈/m − p⁗_d, r̈3d
     td2 = (kk2 * e2dd[0] + k1 * sigddd[0] + dhat_ddot[0] / m - ref[4, 0],
