@@ -159,11 +159,35 @@ def test_controller_steps_into_work_arrays_equal_the_allocating_ones():
                              np.empty((3, 3)), np.empty((5, 3)))
     np.testing.assert_array_equal(out1, out2)
     np.testing.assert_array_equal(st1, st2)
+    # the trajectory step against its parts: bs_control on the normalised attitude, then disturbance_update
+    out3 = np.zeros(bs.O_SIZE)
+    constant_yaw = bs.path_settings(1.0, 0.5, 0.0, "constant", 0.3)
+    yaw = np.array([0.3, 0.0, 0.0])
     for k in range(20):
-        bs.bs_step_traj(x, 0.002, ref1, yaw_in, settings, gains, 1.3, J, st1, out1)
-        bs.bs_step_traj_into(x, 0.002, ref1, yaw_in, settings, gains, 1.3, J, st2, out2, np.empty((3, 3)))
-    np.testing.assert_array_equal(out1, out2)
-    np.testing.assert_array_equal(st1, st2)
+        bs.bs_step_traj_into(x, 0.002, ref1, yaw_in, constant_yaw, gains, 1.3, J, st2, out2, np.empty((3, 3)))
+        dhat = st1[bs.CS_DHAT:bs.CS_DHAT + 3]
+        bs.bs_control(x[0:3], x[3:6], quat_to_rot(quat_normalize(x[6:10])), x[10:13], ref1, yaw, dhat.copy(),
+                      gains, 1.3, J, out3)
+        bs.disturbance_update(dhat, out3[bs.O_DHATDOT:bs.O_DHATDOT + 3], 0.5 * 1.3 * GRAVITY, 0.002)
+        np.testing.assert_array_equal(out2[:bs.O_GAMMA], out3[:bs.O_GAMMA])
+        np.testing.assert_array_equal(st2[bs.CS_DHAT:bs.CS_DHAT + 3], dhat)
+    assert np.abs(dhat).max() > 1e-4  # the estimator moved
+
+
+def test_mocap_update_of_the_state_equals_mocap_update():
+    from swarmgnc.sensors.mocap import MocapParams, mocap_update, mocap_update_state, new_buffer
+    mp = MocapParams()
+    par = mp.to_array()
+    b1, b2 = new_buffer(mp), new_buffer(mp)
+    s1 = rng.make_stream(3, "mocap")
+    s2 = s1.copy()
+    x = hover_state((0.1, 0.2, -1.0), 0.4)
+    for k in range(500):
+        x[0] += 1e-3
+        mocap_update(k * 1e-3, x[0:3], x[6:10], par, b1, s1)
+        mocap_update_state(k * 1e-3, x, par, b2, s2)
+    np.testing.assert_array_equal(b1, b2)
+    assert b1[0, 0] == 60  # 120 Hz over 0.5 s
 
 
 @pytest.mark.parametrize("source", ["truth", "mocap"])

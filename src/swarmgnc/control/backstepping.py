@@ -512,6 +512,18 @@ def disturbance_rate(dhat, e2, k_d, d_max, out):
 
 
 @njit
+def _disturbance_update_state(state, out, d_max, dt):
+    """``disturbance_update(state[CS_DHAT:+3], out[O_DHATDOT:+3], ...)`` by index, without the two views."""
+    for i in range(3):
+        state[CS_DHAT + i] += out[O_DHATDOT + i] * dt
+    nd = np.sqrt(state[CS_DHAT] * state[CS_DHAT] + state[CS_DHAT + 1] * state[CS_DHAT + 1]
+                 + state[CS_DHAT + 2] * state[CS_DHAT + 2])
+    if nd > d_max:
+        for i in range(3):
+            state[CS_DHAT + i] *= d_max / nd
+
+
+@njit
 def disturbance_update(dhat, dhat_dot, d_max, dt):
     """Euler step d̂ += d̂̇ dt in place, then clip ‖d̂‖ ≤ d_max (rounding guard of the projection)."""
     for i in range(3):
@@ -899,10 +911,11 @@ def bs_step_path(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, state, 
 @njit
 def bs_step_path_into(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, state, ref, out, R, pj):
     """``bs_step_path`` with the caller's work arrays R (3, 3) and pj (5, 3) (no allocation per step)."""
-    p = _v3(x[0:3])
-    v = _v3(x[3:6])
-    normalized_quat_to_rot_into(x[6:10], R)
-    omega = _v3(x[10:13])
+    # the state read element by element: no array views (each costs a reference count) per control step
+    p = (x[0], x[1], x[2])
+    v = (x[3], x[4], x[5])
+    normalized_quat_to_rot_into((x[6], x[7], x[8], x[9]), R)
+    omega = (x[10], x[11], x[12])
     chain = state[CS_GAMMA:CS_GAMMA + 4]
     # pj: the path's γ-jet at γ, from the timing law
     u_gamma = _path_reference(table, chain, t, settings, gains, p, v, ref, pj)
@@ -910,13 +923,13 @@ def bs_step_path_into(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, st
     ok, h0, h1, h2 = _heading_jet3(pj, 1)
     heading = (h0, h1 * chain[1], h2 * chain[1] * chain[1] + h1 * chain[2])
     yaw = _yaw_reference(settings, yaw_in, heading, ok, state)
-    dhat = state[CS_DHAT:CS_DHAT + 3]
-    _bs_law(p, v, R, omega, ref, yaw, _v3(dhat), gains, mass, J_diag, out)
+    _bs_law(p, v, R, omega, ref, yaw, (state[CS_DHAT], state[CS_DHAT + 1], state[CS_DHAT + 2]), gains, mass,
+            J_diag, out)
     out[O_GAMMA] = chain[0]
     out[O_GAMMA_DOT] = chain[1]
     out[O_U_GAMMA] = u_gamma
     gamma_chain_advance(chain, u_gamma, gains[G_WGAM], gains[G_ZGAM], dt)
-    disturbance_update(dhat, out[O_DHATDOT:O_DHATDOT + 3], _d_max(gains, mass), dt)
+    _disturbance_update_state(state, out, _d_max(gains, mass), dt)
 
 
 @njit
@@ -928,18 +941,19 @@ def bs_step_traj(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, out):
 @njit
 def bs_step_traj_into(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, out, R):
     """``bs_step_traj`` with the caller's work array R (3, 3) (no allocation per step)."""
-    p = _v3(x[0:3])
-    v = _v3(x[3:6])
-    normalized_quat_to_rot_into(x[6:10], R)
-    omega = _v3(x[10:13])
+    # the state read element by element: no array views (each costs a reference count) per control step
+    p = (x[0], x[1], x[2])
+    v = (x[3], x[4], x[5])
+    normalized_quat_to_rot_into((x[6], x[7], x[8], x[9]), R)
+    omega = (x[10], x[11], x[12])
     ok, h0, h1, h2 = _heading_jet3(ref, 1)
     yaw = _yaw_reference(settings, yaw_in, (h0, h1, h2), ok, state)
-    dhat = state[CS_DHAT:CS_DHAT + 3]
-    _bs_law(p, v, R, omega, ref, yaw, _v3(dhat), gains, mass, J_diag, out)
+    _bs_law(p, v, R, omega, ref, yaw, (state[CS_DHAT], state[CS_DHAT + 1], state[CS_DHAT + 2]), gains, mass,
+            J_diag, out)
     out[O_GAMMA] = 0.0
     out[O_GAMMA_DOT] = 1.0
     out[O_U_GAMMA] = 0.0
-    disturbance_update(dhat, out[O_DHATDOT:O_DHATDOT + 3], _d_max(gains, mass), dt)
+    _disturbance_update_state(state, out, _d_max(gains, mass), dt)
 
 
 bs_step = bs_step_path

@@ -164,7 +164,7 @@ def _rot_into(w, x, y, z, R):
 
 @njit
 def quat_to_rot_into(q, R):
-    """``quat_to_rot`` written into ``R`` (3, 3)."""
+    """``quat_to_rot`` written into ``R`` (3, 3); ``q`` may also be a 4-tuple."""
     _rot_into(q[0], q[1], q[2], q[3], R)
 
 
@@ -178,7 +178,7 @@ def normalized_quat_to_rot_into(q, R):
 @njit
 def rot_apply_into(R, v, out):
     """out = R v for a (3, 3) R, rounded as OpenBLAS's dgemv computes ``R @ v`` (row i: the middle
-    product first, then the first and last fused in). ``out`` must not alias ``v``."""
+    product first, then the first and last fused in). ``v``: a 3-array or a 3-tuple, not aliasing ``out``."""
     for i in range(3):
         out[i] = fma(R[i, 2], v[2], fma(R[i, 0], v[0], R[i, 1] * v[1]))
 
@@ -186,7 +186,7 @@ def rot_apply_into(R, v, out):
 @njit
 def rot_apply_t_into(R, v, out):
     """out = Rᵀ v for a (3, 3) R, rounded as OpenBLAS's dgemv computes ``R.T @ v`` (column i summed in
-    order with fused multiply-adds). ``out`` must not alias ``v``."""
+    order with fused multiply-adds). ``v``: a 3-array or a 3-tuple, not aliasing ``out``."""
     for i in range(3):
         out[i] = fma(R[2, i], v[2], fma(R[1, i], v[1], R[0, i] * v[0]))
 

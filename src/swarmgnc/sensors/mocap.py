@@ -7,7 +7,8 @@ so that a reader at time t gets the newest sample taken at or before ``t - laten
 Kernel API (all arrays float64):
 - ``new_buffer(params) -> buf``: an (MOCAP_SLOTS + 1, 8) array; row 0 is a header
   ``[n_taken, next_sample_time, ...]``, rows 1.. a ring of ``[t, px, py, pz, qw, qx, qy, qz]``.
-- ``mocap_update(t, p, q, params_arr, buf, stream)``: takes a noisy sample when one is due.
+- ``mocap_update(t, p, q, params_arr, buf, stream)``: takes a noisy sample when one is due
+  (``mocap_update_state(t, x, ...)``: the same for the plant state x).
 - ``mocap_read(t, params_arr, buf, out_p, out_q) -> bool``: the delayed sample; False until one exists.
 - ``mocap_read_stamped(...) -> float``: the same, returning the sample's time stamp (−1.0 if none yet).
 """
@@ -123,6 +124,15 @@ def mocap_update(t, p, q, params, buf, stream):
     while nxt <= t + 1e-12:
         nxt += period
     buf[0, _HDR_NEXT] = nxt
+
+
+@njit
+def mocap_update_state(t, x, params, buf, stream):
+    """``mocap_update`` of the plant state x (p = x[0:3], q = x[6:10]), read in place: the fast loop calls
+    it every physics step, mostly to find that no sample is due."""
+    if t + 1e-12 < buf[0, _HDR_NEXT]:
+        return
+    mocap_update(t, (x[0], x[1], x[2]), (x[6], x[7], x[8], x[9]), params, buf, stream)
 
 
 @njit

@@ -40,7 +40,7 @@ from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_into, rot_apply_t_into
 from swarmgnc.guidance.reference_model import reference_model_jet, reference_model_step
-from swarmgnc.sensors.mocap import MocapParams, mocap_read_stamped, mocap_update, new_buffer
+from swarmgnc.sensors.mocap import MocapParams, mocap_read_stamped, mocap_update_state, new_buffer
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.quadrotor import (
     GRAVITY, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state, quad_rk4_step)
@@ -112,7 +112,7 @@ WK_SIZE = WK_CTRL + bs.O_SIZE
 def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src_par, tmp_p, tmp_q, R, a):
     """Update the mocap state source by one physics step (sample, predict with the IMU, correct).
     ``R`` (3, 3) and ``a`` (3,) are work arrays."""
-    mocap_update(t, x[0:3], x[6:10], mocap_par, mocap_buf, stream)
+    mocap_update_state(t, x, mocap_par, mocap_buf, stream)
     # IMU at the physics rate
     sa = src_par[SP_ACC_SIGMA]
     sg = src_par[SP_GYRO_SIGMA]
@@ -132,8 +132,9 @@ def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src
         src[S_LAST] = stamp
         return
     # predict p̂, v̂ with the accelerometer rotated by the latest attitude
-    quat_to_rot_into(src[S_Q:S_Q + 4], R)
-    rot_apply_into(R, src[S_F:S_F + 3], a)
+    # (tuples, not slices of src: a view costs a reference count per step)
+    quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R)
+    rot_apply_into(R, (src[S_F], src[S_F + 1], src[S_F + 2]), a)
     a[2] += GRAVITY
     for i in range(3):
         src[S_P + i] += dt * src[S_V + i] + 0.5 * dt * dt * a[i]
@@ -257,15 +258,11 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             allocate(wrench, A, omega_cmd, sat_flags)
         # --- environment and plant ---
         gust_step_cached(W, gust, math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), dt, stream, gust_coef)
-        wind_at(W, gust, x[0:3], wind_now)
+        wind_at(W, gust, (x[0], x[1], x[2]), wind_now)
         quad_rk4_step(x, omega_cmd, wind_now, f_ext, P, dt, scratch)
         # the accelerometer reads the specific force of the step just taken (its first RK4 stage)
-        quat_to_rot_into(x[6:10], R_true)
-        d0 = scratch[0]
-        vec[0] = d0[3]
-        vec[1] = d0[4]
-        vec[2] = d0[5] - GRAVITY
-        rot_apply_t_into(R_true, vec, spec_force)
+        quat_to_rot_into((x[6], x[7], x[8], x[9]), R_true)
+        rot_apply_t_into(R_true, (scratch[0, 3], scratch[0, 4], scratch[0, 5] - GRAVITY), spec_force)
         # --- log ---
         log_now = log_phase == 0
         log_phase += 1
