@@ -9,7 +9,7 @@ from swarmgnc.comms.messages import References, StateEstimate, StateEstimates
 from swarmgnc.sim.fleet import QUAD_ARRAYS, QUAD_TUPLES, GroundFleet, QuadFleet, group_by_shape
 from swarmgnc.sim.ground_loop import GroundRobotSim
 from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
-from swarmgnc.vehicles.ground_robot import S_Y
+from swarmgnc.vehicles.ground_robot import S_X, S_Y
 from swarmgnc.vehicles.ground_robot import preset as ground_preset
 from swarmgnc.vehicles.quadrotor import QuadrotorParams, hover_state
 from swarmgnc.vehicles.wind import WindParams
@@ -28,6 +28,21 @@ def _commands(k, n):
     return 0.3 * a, 0.5 * a, a
 
 
+def _refs(position, velocity, acceleration_command=None, yaw=None, yaw_rate=None):
+    n = len(position)
+    zero3, zero = np.zeros((n, 3)), np.zeros(n)
+    a = zero3 if acceleration_command is None else acceleration_command
+    return References(tuple(f"r{i}" for i in range(n)), 0.0, position, velocity, zero3, a,
+                      zero if yaw is None else yaw, zero if yaw_rate is None else yaw_rate)
+
+
+def _estimates(fleet):
+    n = fleet.n
+    out = tuple(np.full((n, w), np.nan) for w in (3, 3, 4, 3))
+    fleet.write_estimates(np.arange(n), *out)
+    return out
+
+
 @pytest.mark.parametrize("source", ["truth", "mocap", "estimated"])
 @pytest.mark.parametrize("threads", [1, 2])
 def test_quad_fleet_matches_robots_advanced_one_by_one(source, threads):
@@ -38,9 +53,9 @@ def test_quad_fleet_matches_robots_advanced_one_by_one(source, threads):
         for i, s in enumerate(alone):
             s.set_reference(p[i], v[i], a[i])
             s.advance()
-        fleet.apply(p, v, a)
+        fleet.apply(np.arange(len(alone)), _refs(p, v, a))
         fleet.advance()
-    est = fleet.estimates()
+    est = _estimates(fleet)
     for i, s in enumerate(alone):
         assert np.array_equal(s.x, fleet.block["x"][i])
         assert np.array_equal(s.x, fleet_sims[i].x)  # the robot objects see the fleet's state
@@ -53,7 +68,7 @@ def test_quad_fleet_matches_robots_advanced_one_by_one(source, threads):
 
 def test_ground_fleet_matches_per_robot_kernel_calls():
     from swarmgnc.sim.agents import _Hold
-    from swarmgnc.sim.ground_loop import L_NCOL, SOURCES, ground_run_period
+    from swarmgnc.sim.ground_loop import L_NCOL, L_XE, L_YE, SOURCES, ground_run_period
 
     robot = ground_preset("indoor_diffdrive")
 
@@ -70,7 +85,7 @@ def test_ground_fleet_matches_per_robot_kernel_calls():
             pos = np.array([[i + 0.01 * k, 0.02 * k, 0.0] for i in range(3)])
             vel = np.tile([0.5, 1.0, 0.0], (3, 1))
             yaw, rate = np.full(3, 1.1), np.array([0.0, 0.3, -0.2])
-            fleet.apply(pos, vel, yaw, rate)
+            fleet.apply(np.arange(3), _refs(pos, vel, yaw=yaw, yaw_rate=rate))
             refs = fleet.refs.copy()
             fleet.advance()
             for i, s in enumerate(alone):
@@ -81,6 +96,12 @@ def test_ground_fleet_matches_per_robot_kernel_calls():
                 s.step_index += s.guidance_div
         for i, s in enumerate(alone):
             assert np.array_equal(s.state, fleet.block["state"][i])
+        est = _estimates(fleet)
+        # what the robots report is their navigation output of the last controller tick (10 ms ago)
+        last = fleet.log[np.arange(3), fleet.n_log - 1]
+        assert np.array_equal(est[0][:, :2], last[:, [L_XE, L_YE]])
+        if source == "truth":
+            assert np.allclose(est[0][:, :2], fleet.block["state"][:, [S_X, S_Y]], atol=0.03)
         assert np.all(np.abs(fleet.block["state"][:, S_Y]) > 0.5)  # they drove
 
 

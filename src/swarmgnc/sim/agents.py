@@ -88,7 +88,7 @@ class Team:
             members = [i for i in range(self.n) if self.kinds[i] == kind]
             groups = group_by_shape([sims[i] for i in members], names, tuples)
             for g in groups:
-                idx = np.array([members[j] for j in g])
+                idx = np.array([members[j] for j in g], dtype=np.int64)
                 if kind == "quadrotor":
                     fleet = QuadFleet([sims[i] for i in idx], threads=threads)
                 else:
@@ -97,28 +97,25 @@ class Team:
                                         threads=threads)
                 self.fleets.append((fleet, kind, idx))
 
-    def _gather(self, parts, widths):
-        out = [np.empty((self.n, w)) for w in widths]
-        for (fleet, _, idx), arrays in zip(self.fleets, parts):
-            for o, a in zip(out, arrays):
-                o[idx] = a
-        return out
+        # the team's arrays, filled row by row by each fleet's kernels
+        self._est = tuple(np.zeros((self.n, w)) for w in (3, 3, 4, 3))
+        self._truth = tuple(np.zeros((self.n, w)) for w in (3, 3, 4))
 
     def estimates(self, t: float) -> StateEstimates:
         """Every robot's onboard estimate, as one batch message."""
-        p, v, q, w = self._gather([f.estimates() for f, _, _ in self.fleets], (3, 3, 4, 3))
-        return StateEstimates(self.ids, t, p, v, q, w)
+        for fleet, _, rows in self.fleets:
+            fleet.write_estimates(rows, *self._est)
+        return StateEstimates(self.ids, t, *self._est)
 
     def truth(self):
-        """True (p, v, q) arrays — for the record and the safety metrics only."""
-        return self._gather([f.truth() for f, _, _ in self.fleets], (3, 3, 4))
+        """True (p, v, q) arrays (n, 3/3/4) — for the record and the safety metrics only."""
+        for fleet, _, rows in self.fleets:
+            fleet.write_truth(rows, *self._truth)
+        return tuple(a.copy() for a in self._truth)
 
     def apply(self, refs: References) -> None:
-        for fleet, kind, idx in self.fleets:
-            if kind == "quadrotor":
-                fleet.apply(refs.position[idx], refs.velocity[idx], refs.acceleration_command[idx])
-            else:
-                fleet.apply(refs.position[idx], refs.velocity[idx], refs.yaw[idx], refs.yaw_rate[idx])
+        for fleet, _, rows in self.fleets:
+            fleet.apply(rows, refs)
 
     def advance(self) -> None:
         for fleet, _, _ in self.fleets:

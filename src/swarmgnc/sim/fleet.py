@@ -18,14 +18,19 @@ numpy over the fleet.
 
 from __future__ import annotations
 
+import math
+
 
 import numpy as np
 
 from numba import prange
 
+from swarmgnc.control.ugv_kanayama import OUT_V
 from swarmgnc.core.jit import njit, njit_parallel
-from swarmgnc.sim.ground_loop import L_NCOL, ground_run_period
-from swarmgnc.sim.quad_loop import quad_advance
+from swarmgnc.sim.estimated_state import E_P, E_Q, E_V, E_W
+from swarmgnc.sim.ground_loop import L_NCOL, L_PSIE, L_WE, L_XE, L_YE, ground_run_period
+from swarmgnc.sim.quad_loop import S_P, S_Q, S_V, S_VALID, S_W, SRC_ESTIMATED, SRC_TRUTH, quad_advance
+from swarmgnc.vehicles.ground_robot import S_PSI, S_V as G_S_V, S_X, S_Y
 
 
 def _stack(objs, get, set_):
@@ -107,6 +112,46 @@ def quad_fleet_advance_parallel(n_steps, step0, dt, arrays):
         _quad_one(i, n_steps, step0, dt, arrays)
 
 
+@njit
+def quad_fleet_estimates(src_kind, x, src, est_out, rows, p, v, q, w):
+    """Row ``rows[j]`` of (p, v, q, ω) = what quadrotor j's onboard computer believes (``QuadSim.estimate``)."""
+    for j in range(x.shape[0]):
+        r = rows[j]
+        if src_kind[j] == SRC_ESTIMATED:
+            a, o_p, o_v, o_q, o_w = est_out[j], E_P, E_V, E_Q, E_W
+        elif src_kind[j] == SRC_TRUTH or src[j, S_VALID] == 0.0:
+            a, o_p, o_v, o_q, o_w = x[j], 0, 3, 6, 10
+        else:
+            a, o_p, o_v, o_q, o_w = src[j], S_P, S_V, S_Q, S_W
+        for i in range(3):
+            p[r, i] = a[o_p + i]
+            v[r, i] = a[o_v + i]
+            w[r, i] = a[o_w + i]
+        for i in range(4):
+            q[r, i] = a[o_q + i]
+
+
+@njit
+def quad_fleet_truth(x, rows, p, v, q):
+    for j in range(x.shape[0]):
+        r = rows[j]
+        for i in range(3):
+            p[r, i] = x[j, i]
+            v[r, i] = x[j, 3 + i]
+        for i in range(4):
+            q[r, i] = x[j, 6 + i]
+
+
+@njit
+def quad_fleet_apply(refm_state, a_cmd, rows, position, velocity, acceleration, k_p, k_v):
+    """``QuadSim.set_reference`` for every robot: a = a_ref + k_p (p_ref − p_m) + k_v (v_ref − v_m)."""
+    for j in range(a_cmd.shape[0]):
+        r = rows[j]
+        for i in range(3):
+            a_cmd[j, i] = (acceleration[r, i] + k_p * (position[r, i] - refm_state[j, 0, i])
+                           + k_v * (velocity[r, i] - refm_state[j, 1, i]))
+
+
 class QuadFleet:
     """Quadrotors (``QuadSim`` in trajectory mode, same physics rate, arrays of the same shapes) advanced by
     one compiled call per guidance period."""
@@ -140,12 +185,6 @@ class QuadFleet:
             packed.extend(block[name] if name == "est_arrays" else [block[name]])
         packed.append(np.zeros((0, 1)))  # no per-robot fast log: the engine records at the guidance rate
         self._arrays = tuple(packed)
-        from swarmgnc.sim.quad_loop import SRC_ESTIMATED, SRC_TRUTH, S_VALID
-
-        kind = block["src_kind"]
-        self._estimated = kind == SRC_ESTIMATED
-        self._truth = kind == SRC_TRUTH
-        self._s_valid = S_VALID
 
     def advance(self) -> None:
         """One guidance period for every robot."""
@@ -155,29 +194,19 @@ class QuadFleet:
         for s in self.sims:
             s.step = self.step
 
-    def estimates(self):
-        """(p, v, q, ω) arrays (n, 3/3/4/3): what each onboard computer believes (QuadSim.estimate, batched)."""
-        from swarmgnc.sim import estimated_state as es
-        from swarmgnc.sim.quad_loop import S_P, S_Q, S_V, S_W
-
+    def write_estimates(self, rows, p, v, q, w) -> None:
+        """Rows ``rows`` of the team's (p, v, q, ω) arrays = what each onboard computer believes."""
         b = self.block
-        x, src, out = b["x"], b["src"], b["est_arrays"][4]
-        use_truth = (self._truth | (src[:, self._s_valid] == 0.0))[:, None]
-        est = self._estimated[:, None]
-        pick = lambda i_x, i_src, i_out, k: np.where(  # noqa: E731
-            est, out[:, i_out:i_out + k], np.where(use_truth, x[:, i_x:i_x + k], src[:, i_src:i_src + k]))
-        return (pick(0, S_P, es.E_P, 3), pick(3, S_V, es.E_V, 3), pick(6, S_Q, es.E_Q, 4),
-                pick(10, S_W, es.E_W, 3))
+        quad_fleet_estimates(b["src_kind"], b["x"], b["src"], b["est_arrays"][4], rows, p, v, q, w)
 
-    def truth(self):
-        """True (p, v, q) arrays — for the record and collision checks only."""
-        x = self.block["x"]
-        return x[:, 0:3].copy(), x[:, 3:6].copy(), x[:, 6:10].copy()
+    def write_truth(self, rows, p, v, q) -> None:
+        """The true (p, v, q) into rows ``rows`` — for the record and collision checks only."""
+        quad_fleet_truth(self.block["x"], rows, p, v, q)
 
-    def apply(self, position, velocity, acceleration, k_p: float = 4.0, k_v: float = 4.0) -> None:
-        """Guidance references (n, 3) each: QuadSim.set_reference for every robot at once."""
-        m = self.block["refm_state"]
-        self.block["a_cmd"][:] = (acceleration + k_p * (position - m[:, 0]) + k_v * (velocity - m[:, 1]))
+    def apply(self, rows, refs, k_p: float = 4.0, k_v: float = 4.0) -> None:
+        """Rows ``rows`` of a ``References`` batch: ``QuadSim.set_reference`` for every robot at once."""
+        quad_fleet_apply(self.block["refm_state"], self.block["a_cmd"], rows, refs.position, refs.velocity,
+                         refs.acceleration_command, k_p, k_v)
 
 
 # ============================================================================================== ground robots
@@ -187,27 +216,80 @@ GROUND_TUPLES = ("nav_arrays",)
 
 
 @njit
-def _ground_one(i, k0, n_steps, dt, arrays, n_log):
+def _ground_one(i, k0, n_steps, dt, arrays, n_log, est4):
     (state, plant, slip_stream, ctrl_kind, gains, mem, ctrl_div, refs, source, mocap_params, mocap_buf,
      mocap_stream, est, cmd, log_div, log, nav_prm, nav_st, nav_streams, nav_out) = arrays
     n_log[i] = ground_run_period(k0, n_steps, dt, state[i], plant[i], slip_stream[i], ctrl_kind[i], gains[i],
                                  mem[i], ctrl_div[i], refs[i], source[i], mocap_params[i], mocap_buf[i],
                                  mocap_stream[i], est[i], cmd[i], log_div[i], log[i], 0, nav_prm[i], nav_st[i],
                                  nav_streams[i], nav_out[i])
+    # the robot's pose estimate: from the log row of its last controller tick (if navigation gave one)
+    if n_log[i] > 0:
+        row = log[i, n_log[i] - 1]
+        if math.isfinite(row[L_XE]):
+            est4[i, 0], est4[i, 1], est4[i, 2], est4[i, 3] = row[L_XE], row[L_YE], row[L_PSIE], row[L_WE]
 
 
 @njit
-def ground_fleet_advance(k0, n_steps, dt, arrays, n_log):
-    """Advance every ground robot of a fleet by ``n_steps`` physics steps from step ``k0``."""
+def ground_fleet_advance(k0, n_steps, dt, arrays, n_log, est4):
+    """Advance every ground robot of a fleet by ``n_steps`` physics steps from step ``k0``; ``est4`` (n, 4)
+    receives each robot's navigation output (x, y, ψ, ω)."""
     for i in range(n_log.shape[0]):
-        _ground_one(i, k0, n_steps, dt, arrays, n_log)
+        _ground_one(i, k0, n_steps, dt, arrays, n_log, est4)
 
 
 @njit_parallel
-def ground_fleet_advance_parallel(k0, n_steps, dt, arrays, n_log):
+def ground_fleet_advance_parallel(k0, n_steps, dt, arrays, n_log, est4):
     """The same, robots spread over numba's threads."""
     for i in prange(n_log.shape[0]):
-        _ground_one(i, k0, n_steps, dt, arrays, n_log)
+        _ground_one(i, k0, n_steps, dt, arrays, n_log, est4)
+
+
+@njit
+def ground_fleet_estimates(est, cmd, z, rows, p, v, q, w):
+    for j in range(est.shape[0]):
+        r = rows[j]
+        psi = est[j, 2]
+        speed = cmd[j, OUT_V]
+        p[r, 0], p[r, 1], p[r, 2] = est[j, 0], est[j, 1], z[j]
+        v[r, 0], v[r, 1], v[r, 2] = speed * math.cos(psi), speed * math.sin(psi), 0.0
+        q[r, 0], q[r, 1], q[r, 2], q[r, 3] = math.cos(0.5 * psi), 0.0, 0.0, math.sin(0.5 * psi)
+        w[r, 0], w[r, 1], w[r, 2] = 0.0, 0.0, est[j, 3]
+
+
+@njit
+def ground_fleet_truth(state, z, rows, p, v, q):
+    for j in range(state.shape[0]):
+        r = rows[j]
+        psi = state[j, S_PSI]
+        speed = state[j, G_S_V]
+        p[r, 0], p[r, 1], p[r, 2] = state[j, S_X], state[j, S_Y], z[j]
+        v[r, 0], v[r, 1], v[r, 2] = speed * math.cos(psi), speed * math.sin(psi), 0.0
+        q[r, 0], q[r, 1], q[r, 2], q[r, 3] = math.cos(0.5 * psi), 0.0, 0.0, math.sin(0.5 * psi)
+
+
+@njit
+def ground_fleet_references(rows, position, velocity, yaw, yaw_rate, dt_c, refs):
+    """refs[j, k] = the guidance reference of robot rows[j] moved on by k controller ticks: along the circle of
+    speed v_d = |v_r,xy| and turn rate ω_d (a straight line when ω_d ≈ 0)."""
+    for j in range(refs.shape[0]):
+        r = rows[j]
+        v_d = math.hypot(velocity[r, 0], velocity[r, 1])
+        w_d = yaw_rate[r]
+        psi0 = yaw[r]
+        x0, y0 = position[r, 0], position[r, 1]
+        for k in range(refs.shape[1]):
+            tk = dt_c * k
+            psi = psi0 + w_d * tk
+            if abs(w_d) > 1e-9:
+                refs[j, k, 0] = x0 + v_d / w_d * (math.sin(psi) - math.sin(psi0))
+                refs[j, k, 1] = y0 - v_d / w_d * (math.cos(psi) - math.cos(psi0))
+            else:
+                refs[j, k, 0] = x0 + v_d * math.cos(psi0) * tk
+                refs[j, k, 1] = y0 + v_d * math.sin(psi0) * tk
+            refs[j, k, 2] = math.atan2(math.sin(psi), math.cos(psi))
+            refs[j, k, 3] = v_d
+            refs[j, k, 4] = w_d
 
 
 class GroundFleet:
@@ -251,60 +333,23 @@ class GroundFleet:
         self.est = np.column_stack([poses, np.zeros(self.n)])  # x, y, ψ, ω as the robot believes them
         self.z = np.asarray(heights, dtype=float)
 
-    def estimates(self):
-        """(p, v, q, ω) arrays: the robot's own pose estimate; the velocity from the commanded speed (which
-        the robot knows) along its estimated heading; the attitude is the heading only."""
-        from swarmgnc.control.ugv_kanayama import OUT_V
+    def write_estimates(self, rows, p, v, q, w) -> None:
+        """Rows ``rows`` of the team's (p, v, q, ω): the robot's own pose estimate; the velocity from the
+        commanded speed (which the robot knows) along its estimated heading; the attitude is the heading only."""
+        ground_fleet_estimates(self.est, self.block["cmd"], self.z, rows, p, v, q, w)
 
-        x, y, psi, w = self.est.T
-        speed = self.block["cmd"][:, OUT_V]
-        zero = np.zeros(self.n)
-        p = np.column_stack([x, y, self.z])
-        v = np.column_stack([speed * np.cos(psi), speed * np.sin(psi), zero])
-        q = np.column_stack([np.cos(0.5 * psi), zero, zero, np.sin(0.5 * psi)])
-        return p, v, q, np.column_stack([zero, zero, w])
+    def write_truth(self, rows, p, v, q) -> None:
+        ground_fleet_truth(self.block["state"], self.z, rows, p, v, q)
 
-    def truth(self):
-        from swarmgnc.vehicles.ground_robot import S_PSI, S_V, S_X, S_Y
-
-        s = self.block["state"]
-        psi, speed = s[:, S_PSI], s[:, S_V]
-        zero = np.zeros(self.n)
-        p = np.column_stack([s[:, S_X], s[:, S_Y], self.z])
-        v = np.column_stack([speed * np.cos(psi), speed * np.sin(psi), zero])
-        return p, v, np.column_stack([np.cos(0.5 * psi), zero, zero, np.sin(0.5 * psi)])
-
-    def apply(self, position, velocity, yaw, yaw_rate) -> None:
-        """Guidance references for the next period (arrays over the fleet): per controller tick, the point
-        moving from p_r along the circle (or line) of speed |v_r,xy| and turn rate ω_d."""
-        dt_c = self.dt * self.ctrl_div
-        v_d = np.hypot(velocity[:, 0], velocity[:, 1])[:, None]
-        w_d = np.asarray(yaw_rate, dtype=float)[:, None]
-        yaw = np.asarray(yaw, dtype=float)[:, None]
-        tk = dt_c * np.arange(self.ticks)[None, :]
-        psi = yaw + w_d * tk
-        turning = np.abs(w_d) > 1e-9
-        w_safe = np.where(turning, w_d, 1.0)
-        x0, y0 = position[:, 0:1], position[:, 1:2]
-        self.refs[:, :, 0] = np.where(turning, x0 + v_d / w_safe * (np.sin(psi) - np.sin(yaw)),
-                                      x0 + v_d * np.cos(yaw) * tk)
-        self.refs[:, :, 1] = np.where(turning, y0 - v_d / w_safe * (np.cos(psi) - np.cos(yaw)),
-                                      y0 + v_d * np.sin(yaw) * tk)
-        self.refs[:, :, 2] = np.arctan2(np.sin(psi), np.cos(psi))
-        self.refs[:, :, 3] = v_d
-        self.refs[:, :, 4] = w_d
+    def apply(self, rows, refs) -> None:
+        """Rows ``rows`` of a ``References`` batch: per controller tick of the next period, the point moving
+        from p_r along the circle (or line) of speed |v_r,xy| and turn rate ω_d."""
+        ground_fleet_references(rows, refs.position, refs.velocity, refs.yaw, refs.yaw_rate, self.dt * self.ctrl_div,
+                                self.refs)
 
     def advance(self) -> None:
-        from swarmgnc.sim.ground_loop import L_PSIE, L_WE, L_XE, L_YE
-
         kernel = ground_fleet_advance_parallel if self.threads > 1 else ground_fleet_advance
-        kernel(self.k, self.n_steps, self.dt, self._arrays, self.n_log)
+        kernel(self.k, self.n_steps, self.dt, self._arrays, self.n_log, self.est)
         self.k += self.n_steps
         for s in self.sims:
             s.step_index = self.k
-        has = self.n_log > 0
-        rows = self.log[np.arange(self.n), np.maximum(self.n_log - 1, 0)]
-        new = rows[:, [L_XE, L_YE, L_PSIE, L_WE]]
-        ok = has & np.isfinite(rows[:, L_XE])
-        self.est[ok] = new[ok]
-
