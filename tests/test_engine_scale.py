@@ -52,3 +52,9 @@ def test_tree_and_all_pairs_separation_agree():
     assert np.allclose(clear_tree, clear_all)
     assert sorted(pairs_tree) == sorted(tuple(int(v) for v in x) for x in pairs_all)
     assert (3, 7) in pairs_tree and (3, 50) in pairs_tree
+    # a tracking pair (a drone over its ground robot) is no one's nearest neighbour, but still a contact
+    engine.excluded = {(3, 7)}
+    clear_tree, _ = engine._separation_tree(p)
+    clear_all, _ = engine._separation_small(p)
+    assert np.allclose(clear_tree[[3, 7]], clear_all[[3, 7]])
+    assert clear_tree[7] > -0.35  # 7's clearance is no longer its overlap with 3

@@ -465,24 +465,30 @@ class MissionEngine:
         return gap.min(axis=1), [tuple(x) for x in touch]
 
     def _separation_tree(self, p):
-        """The same for a large team, through a k-d tree (N log N): each robot's three nearest neighbours
-        give its clearance and its contacts (a robot touching more than three others at once would have one
-        of them missed — the collision is counted all the same)."""
+        """The same for a large team, through a k-d tree (N log N): each robot's nearest neighbour gives its
+        clearance (the nearest three when tracking pairs are excluded); the few robots in contact with their
+        nearest are then asked for every body they touch."""
         n = len(p)
-        k = min(n, 4)
-        d, j = cKDTree(p).query(p, k=k)
+        tree = cKDTree(p)
+        k = min(n, 4 if self.excluded else 2)
+        d, j = tree.query(p, k=k)
         clear = np.full(n, np.inf)
         excluded = np.array([a * n + b for a, b in self.excluded] + [b * n + a for a, b in self.excluded], dtype=int)
         rows = np.arange(n)
-        pairs = set()
+        touching = np.zeros(n, dtype=bool)
         for col in range(1, k):  # the closest neighbour that is not a tracking partner
             other = j[:, col]
             gap = d[:, col] - self.radii - self.radii[other]
-            ok = ~np.isin(rows * n + other, excluded) if len(excluded) else np.ones(n, dtype=bool)
+            ok = ~np.isin(rows * n + other, excluded) if len(excluded) else True
             clear = np.where(np.isinf(clear) & ok, gap, clear)
-            for a in np.flatnonzero(gap < 0.0):
-                pairs.add((min(a, other[a]), max(a, other[a])))
-        return clear, sorted((int(a), int(b)) for a, b in pairs)
+            touching |= gap < 0.0
+        pairs = set()
+        reach = 2.0 * float(self.radii.max())
+        for a in np.flatnonzero(touching).tolist():
+            for b in tree.query_ball_point(p[a], reach):
+                if b != a and np.linalg.norm(p[a] - p[b]) < self.radii[a] + self.radii[b]:
+                    pairs.add((min(a, b), max(a, b)))
+        return clear, sorted(pairs)
 
     def _obstacle_clearance(self, p, obstacle_pos):
         if not self.world.obstacle_specs:
