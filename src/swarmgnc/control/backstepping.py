@@ -33,7 +33,9 @@ Compiled kernels (numba, float64 arrays; all work with NUMBA_DISABLE_JIT=1)::
         swarmgnc.guidance.reference_model). Yaw from ``settings``: constant, heading of ṗ_d (held when
         the horizontal reference speed is below 0.05 m/s), or ``yaw_in``. Updates d̂ in ``state``.
 
-``bs_step`` is an alias of ``bs_step_path``.
+``bs_step`` is an alias of ``bs_step_path``. ``bs_step_path_into(..., R, pj)``, ``bs_step_traj_into(..., R)``
+and ``path_reference_into(..., pj)`` are the same kernels with the caller's work arrays (R (3, 3), pj (5, 3)),
+for the fast loop, which must not allocate per step.
 
 Helpers: ``sigma_jet``, ``normalize_jet``, ``desired_frame_jet`` (§3.4), ``disturbance_rate`` and
 ``disturbance_update`` (§3.5), ``path_reference`` and ``gamma_chain_advance`` (§3.6),
