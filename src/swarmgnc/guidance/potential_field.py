@@ -607,6 +607,114 @@ def _accumulate_repulsion(p, v, prm, radii, is_ugv, pairs, obs_pairs, obs_p, obs
 
 
 @njit
+def _insertion_sort(a, count):
+    """Sort ``a[:count]`` in place (a robot's few neighbours)."""
+    for k in range(1, count):
+        x = a[k]
+        m = k - 1
+        while m >= 0 and a[m] > x:
+            a[m + 1] = a[m]
+            m -= 1
+        a[m + 1] = x
+
+
+@njit
+def _grid_pairs(p, z_scale, speeds, reach_base, reach_a_max, radius_max, excluded_keys):
+    """Robot pairs (i < j, sorted by i then j, excluded pairs dropped) within the larger of their two
+    search radii in the drone-scaled metric (z multiplied by ``z_scale``): the pairs ``_tree_pairs``
+    finds, from a uniform grid of cells as wide as the largest radius instead of a k-d tree.
+
+    Returns ``(pairs, fits)``; ``fits`` is False (and ``pairs`` empty) when the team spreads over too
+    many cells for an int64 cell key, and the caller falls back to the tree.
+    """
+    n = p.shape[0]
+    radius = np.empty(n)
+    two_a_max = 2.0 * reach_a_max
+    pad = 2.0 * radius_max
+    r_max = 0.0
+    for i in range(n):
+        # the same operations, in the same order, as ``_reach(speeds) + 2 radius_max``
+        t = 2.0 * speeds[i]
+        radius[i] = reach_base + t * t / two_a_max + pad
+        r_max = max(r_max, radius[i])
+    scaled = np.empty((n, 3))
+    low = np.full(3, np.inf)
+    high = np.full(3, -np.inf)
+    for i in range(n):
+        for ax in range(3):
+            x = p[i, ax] * z_scale if ax == 2 else p[i, ax]
+            scaled[i, ax] = x
+            low[ax] = min(low[ax], x)
+            high[ax] = max(high[ax], x)
+    # a little wider than r_max so that rounding never puts two points within r_max two cells apart
+    cell = r_max * (1.0 + 1e-9) + 1e-300
+    dims = np.empty(3, dtype=np.int64)
+    n_cells = 1.0
+    for ax in range(3):
+        span = (high[ax] - low[ax]) / cell + 1.0
+        n_cells *= span
+        if not n_cells < 1e18:
+            return np.zeros((0, 2), dtype=np.int64), False
+        dims[ax] = int(span)
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    cx = np.empty(n, dtype=np.int64)
+    cy = np.empty(n, dtype=np.int64)
+    cz = np.empty(n, dtype=np.int64)
+    keys = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        cx[i] = min(int((scaled[i, 0] - low[0]) / cell), nx - 1)
+        cy[i] = min(int((scaled[i, 1] - low[1]) / cell), ny - 1)
+        cz[i] = min(int((scaled[i, 2] - low[2]) / cell), nz - 1)
+        keys[i] = (cz[i] * ny + cy[i]) * nx + cx[i]
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    out = np.empty((max(16, 4 * n), 2), dtype=np.int64)
+    n_out = 0
+    found = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        count = 0
+        for dz in range(-1, 2):
+            z = cz[i] + dz
+            if z < 0 or z >= nz:
+                continue
+            for dy in range(-1, 2):
+                y = cy[i] + dy
+                if y < 0 or y >= ny:
+                    continue
+                # the three cells along x are consecutive keys: one run of the sorted points
+                row = (z * ny + y) * nx
+                start = np.searchsorted(sorted_keys, row + max(cx[i] - 1, 0))
+                stop = np.searchsorted(sorted_keys, row + min(cx[i] + 1, nx - 1), side="right")
+                for s in range(start, stop):
+                    j = order[s]
+                    if j <= i:
+                        continue
+                    d0 = scaled[j, 0] - scaled[i, 0]
+                    d1 = scaled[j, 1] - scaled[i, 1]
+                    d2 = scaled[j, 2] - scaled[i, 2]
+                    r = max(radius[i], radius[j])
+                    if d0 * d0 + d1 * d1 + d2 * d2 <= r * r:
+                        found[count] = j
+                        count += 1
+        _insertion_sort(found, count)
+        for k in range(count):
+            j = found[k]
+            if excluded_keys.shape[0] > 0:
+                key = i * n + j
+                e = np.searchsorted(excluded_keys, key)
+                if e < excluded_keys.shape[0] and excluded_keys[e] == key:
+                    continue
+            if n_out == out.shape[0]:
+                bigger = np.empty((2 * out.shape[0], 2), dtype=np.int64)
+                bigger[:n_out] = out[:n_out]
+                out = bigger
+            out[n_out, 0] = i
+            out[n_out, 1] = j
+            n_out += 1
+    return out[:n_out].copy(), True
+
+
+@njit
 def _evaluation_state(p, v, p_ref, v_ref, prm, is_ugv, p_src, v_src):
     """Measured velocities with the ground robots' vertical part removed (written into ``v``'s copy
     ``v_src`` rows where measured) and the state the repulsion is evaluated at (§6.3)."""
@@ -913,11 +1021,17 @@ class PotentialFieldGuidance:
     def _robot_pairs(self, p, speeds):
         """Unordered robot pairs (i < j, sorted by i then j, excluded pairs dropped) that may interact,
         in the drone-scaled metric: those within the larger of the two bodies' search radii."""
-        n = self.n
-        if n < 2:
+        if self.n < 2:
             return self._no_pairs
         if self.neighbour_search == "brute":
             return self._brute_pairs
+        pairs, fits = _grid_pairs(p, self._s_min, speeds, self._reach_base, self._reach_a_max, self._radius_max,
+                                  self._excluded_keys)
+        return pairs if fits else self._tree_pairs(p, speeds)
+
+    def _tree_pairs(self, p, speeds):
+        """``_robot_pairs`` from a k-d tree: for teams spread too wide for the grid of ``_grid_pairs``."""
+        n = self.n
         # build the tree with the smallest vertical scale: a superset of every pair's own metric
         scaled = p * self._tree_scale
         radius = self._reach(speeds) + 2.0 * self._radius_max
