@@ -14,7 +14,6 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from swarmgnc.comms.bus import InProcessBus
 from swarmgnc.comms.messages import Event, References, StateEstimates
@@ -468,6 +467,8 @@ class MissionEngine:
         """The same for a large team, through a k-d tree (N log N): each robot's nearest neighbour gives its
         clearance (the nearest three when tracking pairs are excluded); the few robots in contact with their
         nearest are then asked for every body they touch."""
+        from scipy.spatial import cKDTree  # here: a few robots never need it, and its import costs 0.25 s
+
         n = len(p)
         tree = cKDTree(p)
         k = min(n, 4 if self.excluded else 2)
