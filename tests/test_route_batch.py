@@ -221,6 +221,82 @@ def test_the_pool_follows_the_list_of_tasks():
     assert pool_sizes[:7] == [6, 6, 10, 80, 10, 10, 50]
 
 
+def _twins(n, seed):
+    rng = np.random.default_rng(seed)
+    tasks = [T.RouteTask(f"c{i}", rng.normal(0, 2, (3, 3)), 4.0, closed=bool(i % 2), laps=3, tolerance=0.4)
+             for i in range(n)]
+    pos = rng.normal(0, 1, (n, 3))
+    for tk, p in zip(tasks, pos):
+        tk.start(0.0, _me(tk.robot_id, p))
+    return tasks, copy.deepcopy(tasks), pos
+
+
+def test_pooled_state_is_the_tasks_state_and_copies_are_their_own():
+    """While pooled, a task's carrot state and next_wp live in the batch: the objects read and write it, a
+    deepcopy takes the values but not the binding, and a rebuilt pool hands the state back to the objects."""
+    tasks, twins, pos = _twins(6, 8)
+    batch = T.RouteBatch()
+    for k in range(100):
+        batch.targets(tasks, k * DT, DT, pos, lambda e: None)
+        for tw, p in zip(twins, pos):
+            tw.target(k * DT, DT, _me(tw.robot_id, p), {}, lambda e: None)
+        pos = pos + 0.5 * (np.array([tk.carrot.target()[0] for tk in tasks]) - pos)
+    assert not any(tk.done for tk in tasks)
+    assert all(tk._store is batch for tk in tasks) and any(tk.next_wp > 0 for tk in tasks)
+    assert [_state(tk) for tk in tasks] == [_state(tw) for tw in twins]
+    copies = copy.deepcopy(tasks)
+    assert all(c._store is None and c.carrot._store is None for c in copies)
+    assert [_state(c) for c in copies] == [_state(tk) for tk in tasks]
+    copies[0].carrot.s += 1.0  # the copy's carrot is its own
+    assert tasks[0].carrot.s == twins[0].carrot.s != copies[0].carrot.s
+    tasks[1].carrot.s += 0.5  # a write to a pooled task's carrot reaches the pool (and so the next tick)
+    assert batch.carrot_state[tasks[1]._row, 0] == tasks[1].carrot.s
+    batch._reset_pool()
+    assert all(tk._store is None for tk in tasks) and tasks[1].carrot.s == twins[1].carrot.s + 0.5
+
+
+def test_a_task_moved_to_another_batch_or_restarted_leaves_the_first_pool():
+    """Two batches take the same tasks in turn (each pools them anew), and a pooled task is started again
+    (new route and carrot): the targets stay those of the per-task path."""
+    tasks, twins, pos = _twins(8, 9)
+    first, second = T.RouteBatch(), T.RouteBatch()
+    ev_batch, ev_task = [], []
+    for k in range(120):
+        if k == 70:  # start two tasks again, from where their robots are
+            for i in (2, 5):
+                tasks[i].start(k * DT, _me(tasks[i].robot_id, pos[i]))
+                twins[i].start(k * DT, _me(twins[i].robot_id, pos[i]))
+        live = [i for i in range(8) if not tasks[i].done]
+        batch = first if (k // 7) % 2 == 0 else second
+        pb, vb = batch.targets([tasks[i] for i in live], k * DT, DT, pos[live], ev_batch.append)
+        assert all(tasks[i]._store is batch for i in live)
+        for j, i in enumerate(live):
+            pt, vt = twins[i].target(k * DT, DT, _me(twins[i].robot_id, pos[i]), {}, ev_task.append)
+            assert np.array_equal(pb[j], pt) and np.array_equal(vb[j], vt), (k, i)
+            assert _state(tasks[i]) == _state(twins[i])
+            pos[i] = pos[i] + 0.6 * (pt - pos[i])
+    assert [_key(e) for e in ev_batch] == [_key(e) for e in ev_task]
+    assert sum(e.kind == "waypoint_reached" and e.t > 70 * DT for e in ev_batch) >= 5  # after the restarts too
+
+
+def test_a_lost_position_gives_the_per_task_targets():
+    """A robot whose estimate is NaN for a few ticks (a diverged estimator): the comparisons with NaN decide
+    as in the per-task path (the carrot jumps to the route's end there), NaNs and all."""
+    tasks, twins, pos = _twins(4, 10)
+    batch = T.RouteBatch()
+    for k in range(40):
+        p = pos.copy()
+        if 10 <= k < 13:
+            p[[0, 3]] = np.nan
+        pb, vb = batch.targets(tasks, k * DT, DT, p, lambda e: None)
+        for j, tw in enumerate(twins):
+            pt, vt = tw.target(k * DT, DT, _me(tw.robot_id, p[j]), {}, lambda e: None)
+            assert np.array_equal(pb[j], pt, equal_nan=True) and np.array_equal(vb[j], vt, equal_nan=True), (k, j)
+            assert repr(_state(tasks[j])) == repr(_state(tw))  # v_now is NaN there on both paths
+        pos = pos + 0.6 * (pb - pos)
+    assert tasks[0].carrot.s == tasks[0].carrot.total and tasks[1].carrot.s < tasks[1].carrot.total
+
+
 def test_route_sampling_matches_the_reference_loop():
     """The vectorised dense sampling gives the points of the original loop over legs and steps."""
     rng = np.random.default_rng(6)

@@ -131,12 +131,23 @@ def _fillet(a, b, c, radius, n=12):
     return pts
 
 
+# columns of a carrot store's ``carrot_state`` (see ``Carrot.bind``)
+CARROT_S, CARROT_ELAPSED, CARROT_V_NOW = 0, 1, 2
+
+
 class Carrot:
     """A target moving along a route at ``speed``; it slows down when the robot falls behind by more than
-    ``slow_m`` and stops at ``stop_m``, so potential-field attraction never drags a robot across a corner."""
+    ``slow_m`` and stops at ``stop_m``, so potential-field attraction never drags a robot across a corner.
+
+    Its state (``s``, ``elapsed``, ``v_now``) lives in the object, or, while it is bound to a store
+    (``bind(store, row)``, as ``RouteBatch`` does), in row ``row`` of ``store.carrot_state``: the batch then
+    advances many carrots in one compiled call, and the per-task methods read and write the same numbers.
+    """
 
     def __init__(self, route: Route, speed: float, laps: int = 1, slow_m: float | None = None,
                  stop_m: float | None = None, ramp_s: float = 2.0):
+        self._store = None
+        self._row = 0
         self.route = route
         self.speed = speed
         self.total = route.length * (laps if route.closed else 1)
@@ -146,6 +157,58 @@ class Carrot:
         self.ramp_s = ramp_s
         self.elapsed = 0.0
         self.v_now = 0.0
+
+    def bind(self, store, row: int) -> None:
+        """Keep the state in ``store.carrot_state[row]`` from now on (the store may reallocate that array)."""
+        store.carrot_state[row] = (self.s, self.elapsed, self.v_now)
+        self._store, self._row = store, row
+
+    def unbind(self) -> None:
+        """Take the state back from the store into the object."""
+        if self._store is not None:
+            s, elapsed, v_now = self._store.carrot_state[self._row].tolist()
+            self._store = None
+            self.s, self.elapsed, self.v_now = s, elapsed, v_now
+
+    def __getstate__(self):
+        # a copy (deepcopy, pickle) is a carrot of its own: it takes the values, not the binding
+        state = dict(self.__dict__, _store=None, _row=0)
+        state.update(_s=self.s, _elapsed=self.elapsed, _v_now=self.v_now)
+        return state
+
+    # the state: in the object, or in the store's row while bound
+    @property
+    def s(self) -> float:
+        return self._s if self._store is None else float(self._store.carrot_state[self._row, CARROT_S])
+
+    @s.setter
+    def s(self, value):
+        if self._store is None:
+            self._s = value
+        else:
+            self._store.carrot_state[self._row, CARROT_S] = value
+
+    @property
+    def elapsed(self) -> float:
+        return self._elapsed if self._store is None else float(self._store.carrot_state[self._row, CARROT_ELAPSED])
+
+    @elapsed.setter
+    def elapsed(self, value):
+        if self._store is None:
+            self._elapsed = value
+        else:
+            self._store.carrot_state[self._row, CARROT_ELAPSED] = value
+
+    @property
+    def v_now(self) -> float:
+        return self._v_now if self._store is None else float(self._store.carrot_state[self._row, CARROT_V_NOW])
+
+    @v_now.setter
+    def v_now(self, value):
+        if self._store is None:
+            self._v_now = value
+        else:
+            self._store.carrot_state[self._row, CARROT_V_NOW] = value
 
     def _wrap(self, s):
         if self.route.closed and self.route.length > 0:

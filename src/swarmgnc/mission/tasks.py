@@ -7,18 +7,18 @@ guidance then pulls the robot toward the target while keeping it clear of the ot
 
 Many robots on route-following tasks (goto, waypoints, patrol) can be served at once: ``route_targets(tasks,
 t, dt, positions, emit)`` (or a ``RouteBatch`` of one's own) does what each task's ``target`` does, vectorised
-over the tasks and bit-identical to it; ``batchable(task)`` says which tasks it takes.
+over the tasks in one compiled call and bit-identical to it; ``batchable(task)`` says which tasks it takes.
 """
 
 from __future__ import annotations
 
 import math
-from operator import attrgetter
 
 import numpy as np
 
 from swarmgnc.comms.messages import Event, StateEstimate
-from swarmgnc.mission.route import Carrot, Route, norm3, norm3_rows
+from swarmgnc.core.jit import njit
+from swarmgnc.mission.route import CARROT_ELAPSED, CARROT_S, CARROT_V_NOW, Carrot, Route, norm3
 
 
 def _vec(x):
@@ -92,10 +92,46 @@ class RouteTask(TaskRuntime):
         self.from_start = from_start
         self.route: Route | None = None
         self.carrot: Carrot | None = None
+        self._store = None  # the RouteBatch whose pool holds next_wp and the carrot's state, if any
+        self._row = 0
         self.next_wp = 0
         self.lap = 0
 
+    @property
+    def next_wp(self) -> int:
+        """Index of the next waypoint to report (kept in the batch's pool while the task is pooled)."""
+        return self._next_wp if self._store is None else int(self._store.next_wp_state[self._row])
+
+    @next_wp.setter
+    def next_wp(self, value):
+        if self._store is None:
+            self._next_wp = value
+        else:
+            self._store.next_wp_state[self._row] = value
+
+    def _bind(self, store, row):
+        """Keep next_wp and the carrot's state in row ``row`` of ``store``'s arrays (a started task)."""
+        self._unbind()
+        store.next_wp_state[row] = self.next_wp
+        self.carrot.bind(store, row)
+        self._store, self._row = store, row
+
+    def _unbind(self):
+        """Take next_wp and the carrot's state back into the objects; the store then holds a stale row."""
+        store = self._store
+        if store is not None:
+            next_wp = int(store.next_wp_state[self._row])
+            self._store = None
+            self.next_wp = next_wp
+            self.carrot.unbind()
+            store.stale = True
+
+    def __getstate__(self):
+        # a copy (deepcopy, pickle) is a task of its own, not pooled (its carrot copies itself unbound too)
+        return dict(self.__dict__, _store=None, _row=0, _next_wp=self.next_wp)
+
     def start(self, t, me):
+        self._unbind()  # a new route and carrot
         super().start(t, me)
         wps = self.raw_waypoints
         if self.from_start:
@@ -146,210 +182,246 @@ def batchable(task) -> bool:
     return type(task) is RouteTask or type(task) is GotoTask
 
 
+# columns of RouteBatch._par (floats of each pooled task) and RouteBatch._ipar (integers)
+P_LENGTH, P_TOTAL, P_SPEED, P_SLOW_M, P_STOP_M, P_RAMP_S, P_TOLERANCE = 0, 1, 2, 3, 4, 5, 6
+N_PAR = 7
+I_OFF, I_END, I_N_WP, I_WP_OFF, I_WRAP = 0, 1, 2, 3, 4  # route rows off..end; waypoint rows; closed, length > 0
+N_IPAR = 5
+_WALK = 4  # forward steps from a segment hint before falling back to a binary search
+REACHED, ARRIVED = 1, 2  # bits of route_tick's flags
+
+
 class RouteBatch:
-    """``RouteTask.target`` for many tasks at once, vectorised with numpy over the tasks.
+    """``RouteTask.target`` for many tasks at once, in one compiled call (``route_tick``) over the tasks.
 
     ``targets(tasks, t, dt, positions, emit)`` takes M started, not-done tasks (``batchable``) and the robots'
     estimated positions (M, 3) and returns (p_tar, v_tar), both (M, 3), bit-identical to
-    ``[task.target(t, dt, me_i, states, emit) for task in tasks]`` with ``me_i.position == positions[i]``. It
-    reads each task's state (carrot s and elapsed, next_wp) from the objects and writes it back (carrot s,
-    elapsed, v_now; next_wp, lap, done through the task's own methods), so a caller may mix this and the
-    per-task path from one tick to the next. Events are emitted in the order the per-task calls would: task by
-    task in list order, a task's waypoint_reached before its task_done.
+    ``[task.target(t, dt, me_i, states, emit) for task in tasks]`` with ``me_i.position == positions[i]``. Events
+    are emitted in the order the per-task calls would: task by task in list order, a task's waypoint_reached
+    before its task_done (through the task's own ``_waypoint_reached`` and ``finish``).
 
-    The routes live in a pool: every task's dense points and arc lengths appended once to one buffer, with
-    per-task offsets. A new list of tasks (compared by identity) only looks up its tasks' slots; tasks not yet
-    pooled are appended; the pool is rebuilt when most of it belongs to tasks no longer listed. Each task keeps
-    a hint of its carrot's segment, so finding the segment is a step or two forward from the hint (a binary
-    search on the task's own arc lengths when the hint is behind by more, or past s on a closed route). A
-    task's route must not change once it is pooled (a started task's route never does).
+    The routes live in a pool: each task gets a row, its dense points and arc lengths are appended once to one
+    buffer (rows ``off..end`` of it), its parameters go to ``_par`` / ``_ipar``. While a task is pooled, its
+    changing state lives in the pool, not in the objects: the carrot's s, elapsed and v_now in ``carrot_state``,
+    the task's next_wp in ``next_wp_state`` (``RouteTask._bind``; the objects' attributes are properties that
+    read and write the pool's row), so the compiled tick reads and writes no Python object, and a caller may
+    still mix this and the per-task path from one tick to the next (both change the same numbers). Copies of a
+    pooled task (deepcopy, pickle) are unbound; a task pooled by another batch, or started again, leaves this
+    pool (``stale`` tells this batch to look its tasks up again).
+
+    A new list of tasks (compared by identity) only looks up its tasks' rows; tasks not yet pooled are
+    appended; the pool is rebuilt (its tasks unbound) when most of it belongs to tasks no longer listed. Each
+    task keeps a hint of its carrot's segment, so finding the segment is a step or two forward from the hint (a
+    binary search on the task's own arc lengths when the hint is behind by more, or past s on a closed route).
+    A task's route must not change once it is pooled (a started task's route never does).
     """
-
-    _WALK = 4  # forward steps from the hint before falling back to a binary search
 
     def __init__(self):
         self._tasks = []
         self._reset_pool()
 
     def _reset_pool(self):
-        self._pool = []  # pooled tasks (keeps them alive, so their ids stay theirs while pooled)
-        self._slot = {}  # id(task) -> slot
-        self._points = np.zeros((1024, 3))
-        self._arc = np.zeros(1024)
-        self._used = 0
-        self._pool_arrays = {name: np.zeros(0, dtype=bool if name == "closed" else
-                                            np.int64 if name in ("off", "end", "n_wp", "wp_off") else float)
-                             for name in ("off", "end", "length", "closed", "total", "speed", "slow_m", "stop_m",
-                                          "ramp_s", "tolerance", "n_wp", "wp_off")}
-        self._wp, self._wp_s_min = np.zeros((1, 3)), np.zeros(1)  # a dummy row for tasks without waypoints
-        self._n_wp_rows = 1
-        self._hint = np.zeros(0, dtype=np.int64)
-        # each task's last carrot target: the (wrapped) arc length and the point there
-        self._last_s, self._last_p = np.zeros(0), np.zeros((0, 3))
+        for tk in getattr(self, "_pool", ()):
+            if tk._store is self:
+                tk._unbind()
+        self._pool = []  # the task of each row (keeps them alive)
+        self._points, self._arc, self._used = np.zeros((1024, 3)), np.zeros(1024), 0
+        # waypoints and the arc length from which each counts as reached (row 0: a dummy for tasks without any)
+        self._wp, self._wp_s_min, self._n_wp_rows = np.zeros((64, 3)), np.zeros(64), 1
+        self._par, self._ipar = np.zeros((64, N_PAR)), np.zeros((64, N_IPAR), dtype=np.int64)
+        self._hint = np.zeros(64, dtype=np.int64)
+        self.carrot_state = np.zeros((64, 3))
+        self.next_wp_state = np.zeros(64, dtype=np.int64)
         self._tasks = []
+        self.stale = True
 
     def _add(self, new):
-        """Append the routes and parameters of the tasks ``new`` to the pool."""
+        """Pool the started tasks ``new`` (each once): append their routes, parameters and state."""
         # a one-point route becomes two equal points, so that segment k, k + 1 always exists
         pts = [tk.route.points if len(tk.route.points) > 1 else np.repeat(tk.route.points, 2, axis=0) for tk in new]
         arc = [tk.route.s if len(tk.route.s) > 1 else np.zeros(2) for tk in new]
         n = np.array([len(x) for x in pts], dtype=np.int64)
         off = self._used + np.cumsum(n) - n
         need = self._used + int(n.sum())
-        if need > len(self._arc):  # grow the buffers geometrically
-            cap = max(need, 2 * len(self._arc))
-            self._points = np.concatenate([self._points[:self._used], np.zeros((cap - self._used, 3))])
-            self._arc = np.concatenate([self._arc[:self._used], np.zeros(cap - self._used)])
+        self._points, self._arc = _grown(self._points, self._used, need), _grown(self._arc, self._used, need)
         self._points[self._used:need] = np.concatenate(pts)
         self._arc[self._used:need] = np.concatenate(arc)
         self._used = need
         n_wp = np.array([len(tk.raw_waypoints) for tk in new], dtype=np.int64)
-        carrots = [tk.carrot for tk in new]
-        new_rows = {
-            "off": off, "end": off + n - 1, "length": [tk.route.length for tk in new],
-            "closed": [tk.route.closed for tk in new], "total": [c.total for c in carrots],
-            "speed": [c.speed for c in carrots], "slow_m": [c.slow_m for c in carrots],
-            "stop_m": [c.stop_m for c in carrots], "ramp_s": [c.ramp_s for c in carrots],
-            "tolerance": [tk.tolerance for tk in new], "n_wp": n_wp,
-            "wp_off": self._n_wp_rows + np.cumsum(n_wp) - n_wp}
-        for name, rows in new_rows.items():
-            dtype = bool if name == "closed" else np.int64 if name in ("off", "end", "n_wp", "wp_off") else float
-            self._pool_arrays[name] = np.concatenate([self._pool_arrays[name], np.asarray(rows, dtype=dtype)])
-        self._wp = np.concatenate([self._wp] + [tk.raw_waypoints for tk in new])
-        self._wp_s_min = np.concatenate([self._wp_s_min] + [np.asarray(tk._wp_s, dtype=float).reshape(-1)
-                                                            - 2 * tk.tolerance for tk in new])
-        self._n_wp_rows += int(n_wp.sum())
-        self._hint = np.concatenate([self._hint, off])
-        self._last_s = np.concatenate([self._last_s, np.full(len(new), np.nan)])
-        self._last_p = np.concatenate([self._last_p, np.zeros((len(new), 3))])
-        for tk in new:
-            self._slot[id(tk)] = len(self._pool)
+        wp_off = self._n_wp_rows + np.cumsum(n_wp) - n_wp
+        need = self._n_wp_rows + int(n_wp.sum())
+        self._wp, self._wp_s_min = _grown(self._wp, self._n_wp_rows, need), _grown(self._wp_s_min, self._n_wp_rows, need)
+        self._wp[self._n_wp_rows:need] = np.concatenate([tk.raw_waypoints for tk in new])
+        self._wp_s_min[self._n_wp_rows:need] = np.concatenate(
+            [np.asarray(tk._wp_s, dtype=float).reshape(-1) - 2 * tk.tolerance for tk in new])
+        self._n_wp_rows = need
+        rows, need = len(self._pool), len(self._pool) + len(new)
+        for name in ("_par", "_ipar", "_hint", "carrot_state", "next_wp_state"):
+            setattr(self, name, _grown(getattr(self, name), rows, need))
+        for r, tk, o, n_pts, nw, wo in zip(range(rows, need), new, off.tolist(), n.tolist(), n_wp.tolist(),
+                                           wp_off.tolist()):
+            route, c = tk.route, tk.carrot
+            self._par[r] = (route.length, c.total, c.speed, c.slow_m, c.stop_m, c.ramp_s, tk.tolerance)
+            self._ipar[r] = (o, o + n_pts - 1, nw, wo, route.closed and route.length > 0)
+            self._hint[r] = o
             self._pool.append(tk)
+            tk._bind(self, r)
 
     def _select(self, tasks):
-        """Per-task arrays for this list of tasks (pooling the new ones)."""
+        """The pool rows of this list of tasks (pooling the new ones)."""
         if len(self._pool) > 64 and len(self._pool) > 2 * len(tasks):
             self._reset_pool()
-        new = [tk for tk in tasks if id(tk) not in self._slot]
+        new = [tk for tk in tasks if tk._store is not self]
         if new:
             self._add(list({id(tk): tk for tk in new}.values()))  # each task once
-        slots = [self._slot[id(tk)] for tk in tasks]
-        sel = np.array(slots, dtype=np.int64)
-        a = {name: v[sel] for name, v in self._pool_arrays.items()}
-        a["last"] = a["end"] - 1  # the last segment's first point
-        a["wrap"] = a["closed"] & (a["length"] > 0)
-        a["wrap_length"] = np.where(a["wrap"], a["length"], 1.0)
-        a["zero_length"] = np.flatnonzero(a["length"] == 0.0)
-        self._any_wrap = bool(a["wrap"].any())
-        self._sel = sel
-        self._cur = a
+        self._rows = np.array([tk._row for tk in tasks], dtype=np.int64)
         self._tasks = list(tasks)
-        self._carrots = [tk.carrot for tk in tasks]
-
-    def _wrap(self, s):
-        """``Carrot._wrap``: s modulo the route's length on closed routes."""
-        if not self._any_wrap:
-            return s
-        return np.where(self._cur["wrap"], s % self._cur["wrap_length"], s)
-
-    def _segment(self, s, k):
-        """For each task, the index (in the pool) of the last route point with arc length <= s, clamped to the
-        route's last segment: what ``Route.at``'s searchsorted finds, found by walking forward from ``k``."""
-        a, arc = self._cur, self._arc
-        search = arc[k] > s  # the hint is past s (a closed route came round): search afresh
-        for _ in range(self._WALK):
-            nxt = np.minimum(k + 1, a["end"])
-            step = (k < a["end"]) & (arc[nxt] <= s) & ~search
-            if not step.any():
-                break
-            k = k + step
-        else:
-            search |= (k < a["end"]) & (arc[np.minimum(k + 1, a["end"])] <= s)
-        for i in np.flatnonzero(search).tolist():
-            off, end = a["off"][i], a["end"][i]
-            k[i] = off + int(np.searchsorted(arc[off:end + 1], s[i], side="right")) - 1
-        return np.minimum(k, a["last"])
-
-    def _at(self, s, k):
-        """``Route.at`` for every task: positions (M, 3), unit tangents (M, 3) at arc lengths s (M,) (and the
-        segment found, the next hint), from segment hints k."""
-        a = self._cur
-        s = np.minimum(np.maximum(s, 0.0), a["length"])
-        k = self._segment(s, k)
-        s0 = self._arc[k]
-        ds = self._arc[k + 1] - s0
-        p0 = self._points[k]
-        step = self._points[k + 1] - p0
-        flat = ds == 0
-        if flat.any():  # a zero-length segment (a repeated point): u = 0, no tangent, as Route.at
-            ds_or_1 = np.where(flat, 1.0, ds)
-            u = np.where(flat, 0.0, (s - s0) / ds_or_1)
-            tangent = np.where(flat[:, None], 0.0, step / ds_or_1[:, None])
-        else:
-            u = (s - s0) / ds
-            tangent = step / ds[:, None]
-        p = p0 + u[:, None] * step
-        z = a["zero_length"]
-        if len(z):
-            p[z] = self._points[a["off"][z]]
-            tangent[z] = 0.0
-        return p, tangent, k
+        self.stale = False
 
     def targets(self, tasks, t, dt, positions, emit):
         if not isinstance(tasks, list):
             tasks = list(tasks)
-        if tasks != self._tasks:  # compared by identity (tasks define no __eq__)
+        if self.stale or tasks != self._tasks:  # compared by identity (tasks define no __eq__)
             self._select(tasks)
         m = len(tasks)
-        if m == 0:
-            return np.zeros((0, 3)), np.zeros((0, 3))
-        a, carrots = self._cur, self._carrots
-        positions = np.asarray(positions, dtype=float)
-        s = np.fromiter(map(_get_s, carrots), float, m)
-        elapsed = np.fromiter(map(_get_elapsed, carrots), float, m)
-        next_wp = np.fromiter(map(_get_next_wp, tasks), np.int64, m)
-        hint = self._hint[self._sel]
-        # Carrot.advance, from the carrots' points: those of the last call if no carrot moved since
-        s_wrapped = self._wrap(s)
-        if np.array_equal(s_wrapped, self._last_s[self._sel]):
-            p = self._last_p[self._sel]
-        else:
-            p, _, hint = self._at(s_wrapped, hint)
-        lag = norm3_rows(positions - p)
-        slow_m, stop_m, ramp_s = a["slow_m"], a["stop_m"], a["ramp_s"]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            between = 1.0 - (lag - slow_m) / (stop_m - slow_m)
-            gain = np.where(lag <= slow_m, 1.0, np.where(lag >= stop_m, 0.0, between))
-            elapsed = elapsed + dt
-            ramp = np.where(ramp_s > 0, np.minimum(1.0, elapsed / ramp_s), 1.0)
-        v_now = a["speed"] * gain * ramp
-        s = np.minimum(a["total"], s + v_now * dt)
-        # the next waypoint reached?
-        has_wp = next_wp < a["n_wp"]
-        row = np.where(has_wp, a["wp_off"] + next_wp, 0)
-        reached = has_wp & (norm3_rows(positions - self._wp[row]) <= a["tolerance"]) & \
-            (self._wrap(s) >= self._wp_s_min[row])
-        # Carrot.target and the end of the task
-        s_wrapped = self._wrap(s)
-        p_tar, tangent, hint = self._at(s_wrapped, hint)
-        self._hint[self._sel] = hint
-        self._last_s[self._sel] = s_wrapped
-        self._last_p[self._sel] = p_tar
-        carrot_done = s >= a["total"] - 1e-9
-        v_tar = tangent * np.where(carrot_done, 0.0, v_now)[:, None]
-        arrived = carrot_done & (norm3_rows(positions - p_tar) <= a["tolerance"])
-        for c, s_i, e_i, v_i in zip(carrots, s.tolist(), elapsed.tolist(), v_now.tolist()):
-            c.s, c.elapsed, c.v_now = s_i, e_i, v_i
-        for i in np.flatnonzero(reached | arrived).tolist():
-            tk = tasks[i]
-            if reached[i]:
-                tk._waypoint_reached(t, emit)
-            if arrived[i]:
-                tk.finish(t, emit)
+        positions = np.ascontiguousarray(positions, dtype=float)
+        p_tar, v_tar, flags = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, dtype=np.int64)
+        n_flagged = route_tick(self._rows, positions, float(dt), self._par, self._ipar, self._points, self._arc,
+                               self._wp, self._wp_s_min, self.carrot_state, self.next_wp_state, self._hint,
+                               p_tar, v_tar, flags)
+        if n_flagged:
+            for i in np.flatnonzero(flags).tolist():
+                tk = tasks[i]
+                if flags[i] & REACHED:
+                    tk._waypoint_reached(t, emit)
+                if flags[i] & ARRIVED:
+                    tk.finish(t, emit)
         return p_tar, v_tar
 
 
-_get_s, _get_elapsed, _get_next_wp = attrgetter("s"), attrgetter("elapsed"), attrgetter("next_wp")
+def _grown(a, used, need):
+    """``a`` if it has ``need`` rows, else a copy of its first ``used`` rows with room for twice as many."""
+    if need <= len(a):
+        return a
+    out = np.zeros((max(need, 2 * len(a)),) + a.shape[1:], dtype=a.dtype)
+    out[:used] = a[:used]
+    return out
+
+
+@njit
+def route_tick(rows, positions, dt, par, ipar, points, arc, wp, wp_s_min, carrot_state, next_wp, hint,
+               p_tar, v_tar, flags):
+    """One guidance tick of the pooled route tasks ``rows`` (M,) whose robots are at ``positions`` (M, 3):
+    ``Carrot.advance``, the waypoint test and ``Carrot.target`` of ``RouteTask.target``, with the same
+    floating-point operations. Writes p_tar, v_tar (M, 3), the rows' carrot state and segment hints, and
+    flags (M,): REACHED | ARRIVED bits (the caller emits the events); returns how many tasks are flagged."""
+    n_flagged = 0
+    for i in range(len(rows)):
+        j = rows[i]
+        length, total, tolerance = par[j, P_LENGTH], par[j, P_TOTAL], par[j, P_TOLERANCE]
+        off, end, wrap = ipar[j, I_OFF], ipar[j, I_END], ipar[j, I_WRAP] != 0
+        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+        s = carrot_state[j, CARROT_S]
+        # Carrot.advance
+        s_at = s % length if wrap else s
+        cx, cy, cz, tx, ty, tz, k = _route_at(points, arc, off, end, length, s_at, hint[j])
+        dx, dy, dz = x - cx, y - cy, z - cz
+        lag = math.sqrt(dx * dx + dy * dy + dz * dz)
+        slow_m, stop_m = par[j, P_SLOW_M], par[j, P_STOP_M]
+        if lag <= slow_m:
+            gain = 1.0
+        elif lag >= stop_m:
+            gain = 0.0
+        else:
+            gain = 1.0 - (lag - slow_m) / (stop_m - slow_m)
+        elapsed = carrot_state[j, CARROT_ELAPSED] + dt
+        ramp_s = par[j, P_RAMP_S]
+        ramp = 1.0
+        if ramp_s > 0:
+            r = elapsed / ramp_s
+            ramp = r if r < 1.0 else 1.0  # min(1.0, r)
+        v_now = par[j, P_SPEED] * gain * ramp
+        s_next = s + v_now * dt
+        s = s_next if s_next < total else total  # min(total, s_next)
+        s_at = s % length if wrap else s
+        # the next waypoint reached?
+        flag = 0
+        if next_wp[j] < ipar[j, I_N_WP]:
+            w = ipar[j, I_WP_OFF] + next_wp[j]
+            dx, dy, dz = x - wp[w, 0], y - wp[w, 1], z - wp[w, 2]
+            if math.sqrt(dx * dx + dy * dy + dz * dz) <= tolerance and s_at >= wp_s_min[w]:
+                flag = REACHED
+        # Carrot.target and the end of the task
+        cx, cy, cz, tx, ty, tz, k = _route_at(points, arc, off, end, length, s_at, k)
+        hint[j] = k
+        done = s >= total - 1e-9
+        v = 0.0 if done else v_now
+        p_tar[i, 0], p_tar[i, 1], p_tar[i, 2] = cx, cy, cz
+        v_tar[i, 0], v_tar[i, 1], v_tar[i, 2] = tx * v, ty * v, tz * v
+        if done:
+            dx, dy, dz = x - cx, y - cy, z - cz
+            if math.sqrt(dx * dx + dy * dy + dz * dz) <= tolerance:
+                flag |= ARRIVED
+        carrot_state[j, CARROT_S], carrot_state[j, CARROT_ELAPSED], carrot_state[j, CARROT_V_NOW] = s, elapsed, v_now
+        flags[i] = flag
+        if flag:
+            n_flagged += 1
+    return n_flagged
+
+
+@njit
+def _route_at(points, arc, off, end, length, s, k):
+    """``Route.at(s)`` on the pooled route in rows off..end, from the segment hint k: position and unit tangent
+    (6 floats) and the segment found (the next hint)."""
+    if length == 0.0:
+        return points[off, 0], points[off, 1], points[off, 2], 0.0, 0.0, 0.0, k
+    if s < 0.0:  # max(s, 0.0)
+        s = 0.0
+    if length < s:  # min(s, length)
+        s = length
+    k = _segment(arc, off, end, s, k)
+    s0 = arc[k]
+    ds = arc[k + 1] - s0
+    u = 0.0 if ds == 0 else (s - s0) / ds
+    ax, ay, az = points[k, 0], points[k, 1], points[k, 2]
+    bx, by, bz = points[k + 1, 0] - ax, points[k + 1, 1] - ay, points[k + 1, 2] - az
+    if ds > 0:
+        tx, ty, tz = bx / ds, by / ds, bz / ds
+    else:
+        tx, ty, tz = 0.0, 0.0, 0.0
+    return ax + u * bx, ay + u * by, az + u * bz, tx, ty, tz, k
+
+
+@njit
+def _segment(arc, off, end, s, k):
+    """The last row in off..end whose arc length is <= s, clamped to the route's last segment (end - 1): what
+    ``Route.at``'s searchsorted finds, found by walking forward from the hint k."""
+    if s != s:  # NaN: searchsorted places it after every point
+        return end - 1
+    if arc[k] > s:  # the hint is past s (a closed route came round): search afresh
+        k = _last_at_or_below(arc, off, end, s)
+    else:
+        steps = 0
+        while k < end and arc[k + 1] <= s:
+            if steps == _WALK:
+                k = _last_at_or_below(arc, k, end, s)
+                break
+            k += 1
+            steps += 1
+    return min(k, end - 1)
+
+
+@njit
+def _last_at_or_below(arc, lo, end, s):
+    """Binary search in the sorted arc[lo..end] (arc[lo] <= s): the last index whose arc length is <= s."""
+    hi = end + 1  # arc[hi] > s, or past the end
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if arc[mid] <= s:
+            lo = mid
+        else:
+            hi = mid
+    return lo
 
 
 _default_batch = RouteBatch()
