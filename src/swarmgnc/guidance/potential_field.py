@@ -566,25 +566,46 @@ def _add_interaction(i, f0, f1, f2, act, emer, barrier, rho_s, f_rep, active, em
 
 
 @njit
-def _accumulate_repulsion(p, v, prm, radii, is_ugv, pairs, obs_pairs, obs_p, obs_v, obs_r, obs_hh,
+def _accumulate_repulsion(p, v, prm, radii, is_ugv, param_group, pairs, obs_pairs, obs_p, obs_v, obs_r, obs_hh,
                           poly_rows, poly_d, poly_ev, poly_rsum, f_rep, active, emergency, min_clear):
     """Sum the repulsions on every robot in the order of ``_repulsion``: robot pairs (lo ← hi, then
-    hi ← lo), round obstacles, prisms. ``p``, ``v``: where the repulsion is evaluated (N, 3)."""
+    hi ← lo), round obstacles, prisms. ``p``, ``v``: where the repulsion is evaluated (N, 3);
+    ``param_group`` (N,): robots with the same group have bit-identical rows of ``prm``."""
     f_rep[:] = 0.0
     active[:] = False
     emergency[:] = False
     min_clear[:] = np.inf
-    for direction in range(2):
-        for k in range(pairs.shape[0]):
-            i = pairs[k, direction]
-            j = pairs[k, 1 - direction]
-            # ellipsoidal metric between drones: z-scaled space, gradient mapped back (F = S F')
-            s = prm[i, P_Z_SCALE] if (not is_ugv[i] and not is_ugv[j]) else 1.0
+    n_pairs = pairs.shape[0]
+    # hi ← lo of every pair, added after every lo ← hi (the order of the sums)
+    back_force = np.empty((n_pairs, 3))
+    back_clear = np.empty(n_pairs)
+    back_flags = np.empty((n_pairs, 3), dtype=np.bool_)
+    for k in range(n_pairs):
+        i = pairs[k, 0]
+        j = pairs[k, 1]
+        # ellipsoidal metric between drones: z-scaled space, gradient mapped back (F = S F')
+        s = prm[i, P_Z_SCALE] if (not is_ugv[i] and not is_ugv[j]) else 1.0
+        d0, d1, d2 = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], (p[j, 2] - p[i, 2]) * s
+        e0, e1, e2 = v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], (v[i, 2] - v[j, 2]) * s
+        r_sum = radii[i] + radii[j]
+        f0, f1, f2, act, emer, bar, rho_s = _interaction(d0, d1, d2, e0, e1, e2, r_sum, prm, i, False)
+        _add_interaction(i, f0, f1, f2 * s, act, emer, bar, rho_s, f_rep, active, emergency, min_clear)
+        if param_group[i] == param_group[j] and math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) > 1e-12:
+            # same parameters and a direction between the centres: every operation of the interaction
+            # is odd in (d, ev) (ρ, v_RO, Δ and the flags even), so j's force is exactly −i's
+            back_force[k, 0], back_force[k, 1], back_force[k, 2] = -f0, -f1, -(f2 * s)
+        else:
+            s = prm[j, P_Z_SCALE] if (not is_ugv[i] and not is_ugv[j]) else 1.0
             f0, f1, f2, act, emer, bar, rho_s = _interaction(
-                p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], (p[j, 2] - p[i, 2]) * s,
-                v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], (v[i, 2] - v[j, 2]) * s,
-                radii[i] + radii[j], prm, i, False)
-            _add_interaction(i, f0, f1, f2 * s, act, emer, bar, rho_s, f_rep, active, emergency, min_clear)
+                p[i, 0] - p[j, 0], p[i, 1] - p[j, 1], (p[i, 2] - p[j, 2]) * s,
+                v[j, 0] - v[i, 0], v[j, 1] - v[i, 1], (v[j, 2] - v[i, 2]) * s,
+                radii[j] + radii[i], prm, j, False)
+            back_force[k, 0], back_force[k, 1], back_force[k, 2] = f0, f1, f2 * s
+        back_clear[k] = rho_s
+        back_flags[k, 0], back_flags[k, 1], back_flags[k, 2] = act, emer, bar
+    for k in range(n_pairs):
+        _add_interaction(pairs[k, 1], back_force[k, 0], back_force[k, 1], back_force[k, 2], back_flags[k, 0],
+                         back_flags[k, 1], back_flags[k, 2], back_clear[k], f_rep, active, emergency, min_clear)
     for k in range(obs_pairs.shape[0]):
         i = obs_pairs[k, 0]
         j = obs_pairs[k, 1]
@@ -619,13 +640,20 @@ def _insertion_sort(a, count):
 
 
 @njit
+def _cell_bucket(x, y, z, mask):
+    """Bucket of grid cell (x, y, z) in a hash table of ``mask + 1`` buckets (a power of two)."""
+    return ((x * 73856093) ^ (y * 19349663) ^ (z * 83492791)) & mask
+
+
+@njit
 def _grid_pairs(p, z_scale, speeds, reach_base, reach_a_max, radius_max, excluded_keys):
     """Robot pairs (i < j, sorted by i then j, excluded pairs dropped) within the larger of their two
     search radii in the drone-scaled metric (z multiplied by ``z_scale``): the pairs ``_tree_pairs``
-    finds, from a uniform grid of cells as wide as the largest radius instead of a k-d tree.
+    finds, from a uniform grid of cells as wide as the largest radius instead of a k-d tree. Only the
+    occupied cells are stored, hashed into about 2N buckets, so the team may spread over any area.
 
-    Returns ``(pairs, fits)``; ``fits`` is False (and ``pairs`` empty) when the team spreads over too
-    many cells for an int64 cell key, and the caller falls back to the tree.
+    Returns ``(pairs, fits)``; ``fits`` is False (and ``pairs`` empty) when the team spreads over more
+    than 2⁴⁰ cells along an axis, and the caller falls back to the tree.
     """
     n = p.shape[0]
     radius = np.empty(n)
@@ -648,54 +676,54 @@ def _grid_pairs(p, z_scale, speeds, reach_base, reach_a_max, radius_max, exclude
             high[ax] = max(high[ax], x)
     # a little wider than r_max so that rounding never puts two points within r_max two cells apart
     cell = r_max * (1.0 + 1e-9) + 1e-300
-    dims = np.empty(3, dtype=np.int64)
-    n_cells = 1.0
     for ax in range(3):
-        span = (high[ax] - low[ax]) / cell + 1.0
-        n_cells *= span
-        if not n_cells < 1e18:
+        if not (high[ax] - low[ax]) / cell < 2.0 ** 40:
             return np.zeros((0, 2), dtype=np.int64), False
-        dims[ax] = int(span)
-    nx, ny, nz = dims[0], dims[1], dims[2]
-    cx = np.empty(n, dtype=np.int64)
-    cy = np.empty(n, dtype=np.int64)
-    cz = np.empty(n, dtype=np.int64)
-    keys = np.empty(n, dtype=np.int64)
+    cells = np.empty((n, 3), dtype=np.int64)
     for i in range(n):
-        cx[i] = min(int((scaled[i, 0] - low[0]) / cell), nx - 1)
-        cy[i] = min(int((scaled[i, 1] - low[1]) / cell), ny - 1)
-        cz[i] = min(int((scaled[i, 2] - low[2]) / cell), nz - 1)
-        keys[i] = (cz[i] * ny + cy[i]) * nx + cx[i]
-    order = np.argsort(keys)
-    sorted_keys = keys[order]
+        for ax in range(3):
+            cells[i, ax] = int((scaled[i, ax] - low[ax]) / cell)
+    # counting sort of the robots by bucket: bucket b holds members[first[b]:first[b + 1]]
+    n_buckets = 1
+    while n_buckets < 2 * n:
+        n_buckets *= 2
+    mask = n_buckets - 1
+    bucket = np.empty(n, dtype=np.int64)
+    first = np.zeros(n_buckets + 1, dtype=np.int64)
+    for i in range(n):
+        bucket[i] = _cell_bucket(cells[i, 0], cells[i, 1], cells[i, 2], mask)
+        first[bucket[i] + 1] += 1
+    for b in range(n_buckets):
+        first[b + 1] += first[b]
+    fill = first[:-1].copy()
+    members = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        members[fill[bucket[i]]] = i
+        fill[bucket[i]] += 1
+    top_z = 0
+    for i in range(n):
+        top_z = max(top_z, cells[i, 2])
     out = np.empty((max(16, 4 * n), 2), dtype=np.int64)
     n_out = 0
     found = np.empty(n, dtype=np.int64)
     for i in range(n):
         count = 0
-        for dz in range(-1, 2):
-            z = cz[i] + dz
-            if z < 0 or z >= nz:
-                continue
-            for dy in range(-1, 2):
-                y = cy[i] + dy
-                if y < 0 or y >= ny:
-                    continue
-                # the three cells along x are consecutive keys: one run of the sorted points
-                row = (z * ny + y) * nx
-                start = np.searchsorted(sorted_keys, row + max(cx[i] - 1, 0))
-                stop = np.searchsorted(sorted_keys, row + min(cx[i] + 1, nx - 1), side="right")
-                for s in range(start, stop):
-                    j = order[s]
-                    if j <= i:
-                        continue
-                    d0 = scaled[j, 0] - scaled[i, 0]
-                    d1 = scaled[j, 1] - scaled[i, 1]
-                    d2 = scaled[j, 2] - scaled[i, 2]
-                    r = max(radius[i], radius[j])
-                    if d0 * d0 + d1 * d1 + d2 * d2 <= r * r:
-                        found[count] = j
-                        count += 1
+        for z in range(max(cells[i, 2] - 1, 0), min(cells[i, 2] + 1, top_z) + 1):
+            for y in range(cells[i, 1] - 1, cells[i, 1] + 2):
+                for x in range(cells[i, 0] - 1, cells[i, 0] + 2):
+                    b = _cell_bucket(x, y, z, mask)
+                    for m in range(first[b], first[b + 1]):
+                        j = members[m]
+                        # a bucket may also hold other cells: take each robot from its own cell only
+                        if j <= i or cells[j, 0] != x or cells[j, 1] != y or cells[j, 2] != z:
+                            continue
+                        d0 = scaled[j, 0] - scaled[i, 0]
+                        d1 = scaled[j, 1] - scaled[i, 1]
+                        d2 = scaled[j, 2] - scaled[i, 2]
+                        r = max(radius[i], radius[j])
+                        if d0 * d0 + d1 * d1 + d2 * d2 <= r * r:
+                            found[count] = j
+                            count += 1
         _insertion_sort(found, count)
         for k in range(count):
             j = found[k]
@@ -964,6 +992,9 @@ class PotentialFieldGuidance:
         self._prm = np.ascontiguousarray(self.prm)
         self._radii = np.ascontiguousarray(radii)
         self._is_ugv = np.ascontiguousarray(self.is_ugv)
+        # robots whose parameter rows are equal bit for bit share a group (their pair forces mirror)
+        self._param_group = (np.unique(self._prm.view(np.int64), axis=0, return_inverse=True)[1].reshape(-1)
+                             .astype(np.int64) if n else np.zeros(0, dtype=np.int64))
         self._radius_max = float(radii.max()) if n else 0.0
         self._reach_base = float(np.max(np.maximum(self.prm[:, P_RHO_0], self.prm[:, P_RHO_STATIC]))) if n else 0.0
         self._reach_a_max = float(self.prm[:, P_A_MAX].min()) if n else 1.0
@@ -1158,7 +1189,7 @@ class PotentialFieldGuidance:
         f_rep = np.empty((n, 3))
         flags = np.empty((4, n), dtype=bool)  # repulsion_active, emergency, escaping, leash
         min_clear = np.empty(n)
-        n_inter = _accumulate_repulsion(p_src, v_src, prm, self._radii, ugv, pairs, obs_pairs, *obs_arrays, *poly,
+        n_inter = _accumulate_repulsion(p_src, v_src, prm, self._radii, ugv, self._param_group, pairs, obs_pairs, *obs_arrays, *poly,
                                         f_rep, flags[0], flags[1], min_clear)
 
         # §6.1, §6.3, §6.4, §6.6 for every robot
