@@ -780,7 +780,8 @@ def _advance(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, psi_hold, st
 
     ``vec_out`` rows: f_att, f_rep + vortex, f_tot, a_cmd, p_ref, v_ref, a_ref (each (N, 3));
     ``scal_out`` rows: v_d, psi_d, omega_d; ``new_ref`` (2, N, 3) and ``new_time`` (3, N): the next
-    p_ref, v_ref and psi_hold, stuck_time, escape_time. ``escaping`` is updated in place.
+    p_ref, v_ref and psi_hold, stuck_time, escape_time. ``escaping`` is updated in place. ``bs_jet`` and
+    ``bs_state`` rows of the robots without a reference model are set to NaN.
     """
     n = p.shape[0]
     bs_slot = np.full(n, -1)
@@ -880,13 +881,21 @@ def _advance(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, psi_hold, st
                     st[1, ax] = v_ref[i, ax]
                     st[2, ax] = 0.0
                     st[3, ax] = 0.0
-            bs_state[i] = st
+            for row in range(4):
+                for ax in range(3):
+                    bs_state[i, row, ax] = st[row, ax]
             reference_model_jet(st, a_cmd_o[i], omega_f, zeta_f, bs_jet[i])
             reference_model_step(st, a_cmd_o[i], omega_f, zeta_f, dt)
             for ax in range(3):
                 p_r[ax] = st[0, ax]
                 v_r[ax] = st[1, ax]
                 a_r[ax] = st[2, ax]
+        else:
+            for ax in range(3):
+                for row in range(5):
+                    bs_jet[i, row, ax] = np.nan
+                for row in range(4):
+                    bs_state[i, row, ax] = np.nan
         g0, g1, g2 = p_r[0] - p[i, 0], p_r[1] - p[i, 1], p_r[2] - p[i, 2]
         gap_norm = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
         l_max = prm[i, P_L_MAX]
@@ -921,6 +930,42 @@ def _advance(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, psi_hold, st
             scal_out[2, i] = 0.0
         scal_out[1, i] = psi
         new_time[0, i] = psi
+
+
+@njit
+def _field_step(p, v, p_tar, v_tar, prm, is_ugv, radii, param_group, p_src, v_src, pairs, obs_pairs, obs_p, obs_v,
+                obs_r, obs_hh, poly_rows, poly_d, poly_ev, poly_rsum, p_ref, v_ref, psi_hold, stuck_time,
+                escape_time, escaping, dt, bs_index, bs_states, omega_f, zeta_f, fresh):
+    """``_accumulate_repulsion`` then ``_advance`` in one call, into new output arrays: ``vec_out``
+    (7, N, 3), ``scal_out`` (3, N), ``flags`` (4, N: repulsion_active, emergency, escaping, leash),
+    ``min_clear`` (N,), ``new_ref`` (2, N, 3), ``new_time`` (3, N), ``bs_jet``, ``bs_state`` and the
+    number of interactions."""
+    n = p.shape[0]
+    f_rep = np.empty((n, 3))
+    flags = np.empty((4, n), dtype=np.bool_)
+    min_clear = np.empty(n)
+    n_inter = _accumulate_repulsion(p_src, v_src, prm, radii, is_ugv, param_group, pairs, obs_pairs, obs_p, obs_v,
+                                    obs_r, obs_hh, poly_rows, poly_d, poly_ev, poly_rsum, f_rep, flags[0], flags[1],
+                                    min_clear)
+    vec_out = np.empty((7, n, 3))
+    scal_out = np.empty((3, n))
+    new_ref = np.empty((2, n, 3))
+    new_time = np.empty((3, n))
+    bs_jet = np.empty((n, 5, 3))
+    bs_state = np.empty((n, 4, 3))
+    _advance(p, v, p_tar, v_tar, prm, is_ugv, p_ref, v_ref, psi_hold, stuck_time, escape_time, escaping, f_rep,
+             flags[0], flags[1], dt, bs_index, bs_states, omega_f, zeta_f, fresh, vec_out, scal_out, flags[3],
+             new_ref, new_time, bs_jet, bs_state)
+    flags[2] = escaping
+    return vec_out, scal_out, flags, min_clear, new_ref, new_time, bs_jet, bs_state, n_inter
+
+
+def _new_output(fields: dict) -> GuidanceOutput:
+    """A GuidanceOutput of ``fields`` without the frozen dataclass's one object.__setattr__ per field
+    (a third of the cost of a small team's step)."""
+    out = object.__new__(GuidanceOutput)
+    out.__dict__.update(fields)
+    return out
 
 
 class PotentialFieldGuidance:
@@ -1186,29 +1231,17 @@ class PotentialFieldGuidance:
             poly = self._polygon_interactions(p_src, v_src, speeds, obstacles.polygons)
         else:
             poly = (self._no_rows, self._no_vectors, self._no_vectors, self._no_scalars)
-        f_rep = np.empty((n, 3))
-        flags = np.empty((4, n), dtype=bool)  # repulsion_active, emergency, escaping, leash
-        min_clear = np.empty(n)
-        n_inter = _accumulate_repulsion(p_src, v_src, prm, self._radii, ugv, self._param_group, pairs, obs_pairs, *obs_arrays, *poly,
-                                        f_rep, flags[0], flags[1], min_clear)
-
-        # §6.1, §6.3, §6.4, §6.6 for every robot
-        vec_out = np.empty((7, n, 3))
-        scal_out = np.empty((3, n))
-        new_ref = np.empty((2, n, 3))
-        new_time = np.empty((3, n))
-        bs_jet = np.full((n, 5, 3), np.nan)
-        bs_state = np.full((n, 4, 3), np.nan)
-        _advance(p, v, p_tar, v_tar, prm, ugv, p_ref, v_ref, self.psi_hold, self.stuck_time, self.escape_time,
-                 self.escaping, f_rep, flags[0], flags[1], dt, self.bs_index, self._bs_states, self._omega_f,
-                 self._zeta_f, self._fresh, vec_out, scal_out, flags[3], new_ref, new_time, bs_jet, bs_state)
+        # §6.2 sums, then §6.1, §6.3, §6.4, §6.6 for every robot
+        vec_out, scal_out, flags, min_clear, new_ref, new_time, bs_jet, bs_state, n_inter = _field_step(
+            p, v, p_tar, v_tar, prm, ugv, self._radii, self._param_group, p_src, v_src, pairs, obs_pairs, *obs_arrays,
+            *poly, p_ref, v_ref, self.psi_hold, self.stuck_time, self.escape_time, self.escaping, dt, self.bs_index,
+            self._bs_states, self._omega_f, self._zeta_f, self._fresh)
         self._fresh = False
-        flags[2] = self.escaping
         self.p_ref, self.v_ref = new_ref[0], new_ref[1]
         self.psi_hold, self.stuck_time, self.escape_time = new_time[0], new_time[1], new_time[2]
 
-        return GuidanceOutput(
+        return _new_output(dict(
             f_att=vec_out[0], f_rep=vec_out[1], f_tot=vec_out[2], a_cmd=vec_out[3], p_ref=vec_out[4],
             v_ref=vec_out[5], a_ref=vec_out[6], v_d=scal_out[0], psi_d=scal_out[1], omega_d=scal_out[2],
             repulsion_active=flags[0], emergency=flags[1], escaping=flags[2], leash=flags[3],
-            min_clearance=min_clear, n_interactions=int(n_inter), bs_jet=bs_jet, bs_state=bs_state)
+            min_clearance=min_clear, n_interactions=int(n_inter), bs_jet=bs_jet, bs_state=bs_state))
