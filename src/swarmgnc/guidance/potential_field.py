@@ -41,6 +41,8 @@ from swarmgnc.guidance.reference_model import ReferenceModel, reference_model_je
 KIND_DRONE = 0
 KIND_UGV = 1
 
+_FLOAT64 = np.dtype(np.float64)  # numpy's one instance of the native float64 dtype
+
 CONTROLLERS = ("pid", "bs", "ugv")
 
 # Column of each field in PotentialFieldParams.to_array() (one row per robot).
@@ -759,11 +761,14 @@ def _evaluation_state(p, v, p_ref, v_ref, prm, is_ugv, p_src, v_src):
 
 @njit
 def _finite(arr):
-    for i in range(arr.shape[0]):
-        for ax in range(arr.shape[1]):
-            if not math.isfinite(arr[i, ax]):
-                return False
-    return True
+    """Whether a C-ordered float64 array holds finite numbers only: no element has its 11 exponent bits
+    all set (inf or NaN). Integer ORs, without a branch per element, so the loop vectorises."""
+    bits = arr.reshape(-1).view(np.int64)
+    exponent = 0x7FF0000000000000
+    non_finite = False
+    for k in range(bits.shape[0]):
+        non_finite |= (bits[k] & exponent) == exponent
+    return not non_finite
 
 
 @njit
@@ -1182,8 +1187,11 @@ class PotentialFieldGuidance:
         shape are used as they are (one compiled finiteness check for all four)."""
         n = self.n
         arrays = (robots.positions, robots.velocities, targets.positions, targets.velocities)
-        if all(type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (n, 3) and a.flags.c_contiguous
-               for a in arrays):
+        shape = (n, 3)
+        for a in arrays:
+            if type(a) is not np.ndarray or a.dtype is not _FLOAT64 or a.shape != shape or not a.flags.c_contiguous:
+                break
+        else:
             if _all_finite(arrays[0], arrays[1], arrays[2], arrays[3]):
                 return arrays
         names = ("robots.positions", "robots.velocities", "targets.positions", "targets.velocities")
