@@ -13,9 +13,9 @@ these remedies are derived in swarmgnc's MATH_SPEC (§6.3, §6.6), not the cited
 Frames and units: world NED (x north, y east, z down), SI. Forces are accelerations (m/s²) — with η in
 m³/s² both attraction and repulsion are accelerations. Headings from north toward east (rad).
 
-Everything is vectorised over all robots with numpy; neighbours come from a k-d tree
-(``scipy.spatial.cKDTree``) searched only within the distance where a repulsion can act, so the cost
-grows as N log N, not N².
+A step costs a few compiled calls over all robots: robot neighbours come from a hashed uniform grid
+(``_grid_pairs``; a ``scipy.spatial.cKDTree`` for teams spread too wide for it, and for obstacles)
+searched only within the distance where a repulsion can act, so the cost grows as N, not N².
 
 Typical use::
 
@@ -41,7 +41,7 @@ from swarmgnc.guidance.reference_model import ReferenceModel, reference_model_je
 KIND_DRONE = 0
 KIND_UGV = 1
 
-_FLOAT64 = np.dtype(np.float64)  # numpy's one instance of the native float64 dtype
+_FLOAT64 = np.dtype(np.float64)  # compared with dtypes: quicker than with the type np.float64
 
 CONTROLLERS = ("pid", "bs", "ugv")
 
@@ -979,8 +979,8 @@ class PotentialFieldGuidance:
     ``params``: one ``PotentialFieldParams`` for all robots or a sequence of N (e.g. drones and ground
     robots with different limits). ``kinds`` (N,): ``KIND_DRONE`` or ``KIND_UGV``. ``radii`` (N,) [m]:
     body radii. ``exclude_pairs``: robot index pairs that must not repel each other (a drone tracking the
-    ground robot below it). ``neighbour_search``: ``"kdtree"`` (default) or ``"brute"`` (all pairs; for
-    checks). ``controllers`` (N,): ``"pid"``, ``"bs"`` (drones) or ``"ugv"`` (ground robots); default
+    ground robot below it). ``neighbour_search``: ``"kdtree"`` (default: a spatial search, a grid for the
+    robots and k-d trees for the obstacles) or ``"brute"`` (all pairs; for checks). ``controllers`` (N,): ``"pid"``, ``"bs"`` (drones) or ``"ugv"`` (ground robots); default
     ``"pid"`` for drones and ``"ugv"`` for ground robots. For a ``"bs"`` drone the virtual reference is
     the fourth-order reference model of §6.5 (``omega_f`` [rad/s], ``zeta_f``) driven by ``a_cmd``, so
     the attraction closes the loop on the smooth reference the controller actually tracks.
@@ -1189,7 +1189,7 @@ class PotentialFieldGuidance:
         arrays = (robots.positions, robots.velocities, targets.positions, targets.velocities)
         shape = (n, 3)
         for a in arrays:
-            if type(a) is not np.ndarray or a.dtype is not _FLOAT64 or a.shape != shape or not a.flags.c_contiguous:
+            if type(a) is not np.ndarray or a.dtype != _FLOAT64 or a.shape != shape or not a.flags.c_contiguous:
                 break
         else:
             if _all_finite(arrays[0], arrays[1], arrays[2], arrays[3]):
