@@ -6,8 +6,8 @@ and ends at ``until_s`` (if given) or when it is complete. Targets are NED (m, m
 guidance then pulls the robot toward the target while keeping it clear of the others.
 
 Many robots on route-following tasks (goto, waypoints, patrol) can be served at once: ``route_targets(tasks,
-t, dt, positions, emit)`` (or a ``RouteBatch`` of one's own) does what each task's ``target`` does, vectorised
-over the tasks in one compiled call and bit-identical to it; ``batchable(task)`` says which tasks it takes.
+t, dt, positions, emit)`` (or a ``RouteBatch`` of one's own) does what each task's ``target`` does, in one
+compiled call over the tasks and bit-identical to it; ``batchable(task)`` says which tasks it takes.
 """
 
 from __future__ import annotations
@@ -249,8 +249,8 @@ class RouteBatch:
         self._used = need
         n_wp = np.array([len(tk.raw_waypoints) for tk in new], dtype=np.int64)
         wp_off = self._n_wp_rows + np.cumsum(n_wp) - n_wp
-        need = self._n_wp_rows + int(n_wp.sum())
-        self._wp, self._wp_s_min = _grown(self._wp, self._n_wp_rows, need), _grown(self._wp_s_min, self._n_wp_rows, need)
+        used, need = self._n_wp_rows, self._n_wp_rows + int(n_wp.sum())
+        self._wp, self._wp_s_min = _grown(self._wp, used, need), _grown(self._wp_s_min, used, need)
         self._wp[self._n_wp_rows:need] = np.concatenate([tk.raw_waypoints for tk in new])
         self._wp_s_min[self._n_wp_rows:need] = np.concatenate(
             [np.asarray(tk._wp_s, dtype=float).reshape(-1) - 2 * tk.tolerance for tk in new])
@@ -258,12 +258,12 @@ class RouteBatch:
         rows, need = len(self._pool), len(self._pool) + len(new)
         for name in ("_par", "_ipar", "_hint", "carrot_state", "next_wp_state"):
             setattr(self, name, _grown(getattr(self, name), rows, need))
-        for r, tk, o, n_pts, nw, wo in zip(range(rows, need), new, off.tolist(), n.tolist(), n_wp.tolist(),
-                                           wp_off.tolist()):
-            route, c = tk.route, tk.carrot
-            self._par[r] = (route.length, c.total, c.speed, c.slow_m, c.stop_m, c.ramp_s, tk.tolerance)
-            self._ipar[r] = (o, o + n_pts - 1, nw, wo, route.closed and route.length > 0)
-            self._hint[r] = o
+        self._par[rows:need] = [(tk.route.length, tk.carrot.total, tk.carrot.speed, tk.carrot.slow_m,
+                                 tk.carrot.stop_m, tk.carrot.ramp_s, tk.tolerance) for tk in new]
+        wrap = [tk.route.closed and tk.route.length > 0 for tk in new]
+        self._ipar[rows:need] = np.stack([off, off + n - 1, n_wp, wp_off, np.array(wrap, dtype=np.int64)], axis=1)
+        self._hint[rows:need] = off
+        for r, tk in enumerate(new, rows):
             self._pool.append(tk)
             tk._bind(self, r)
 
