@@ -239,6 +239,9 @@ class MissionEngine:
         self._routed = np.array(sorted(batched), dtype=int)
         self._route_tasks = [self._current[i] for i in self._routed]
         self._single = [i for i in range(len(self.ids)) if self._current[i] is not None and i not in batched]
+        for i in range(len(self.ids)):  # a robot with a task forgets where it held
+            if self._current[i] is not None:
+                self.hold.pop(i, None)
         self._finite_left = sum(1 for rid in self.ids for tk in self.queues[rid] if tk.finite and not tk.done)
 
     def _targets(self, t, states: StateEstimates):
@@ -251,15 +254,12 @@ class MissionEngine:
             hold = self.hold.setdefault(i, p_est[i].copy())
             p_tar[i] = hold
         if len(self._routed):
-            for i in self._routed:
-                self.hold.pop(i, None)
             pt, vt = self._route_batch.targets(self._route_tasks, t, self.dt, p_est[self._routed], self._emit)
             p_tar[self._routed] = pt
             v_tar[self._routed] = vt
         if self._single:
             view = states.mapping()
             for i in self._single:
-                self.hold.pop(i, None)
                 rid = self.ids[i]
                 p_tar[i], v_tar[i] = self._current[i].target(t, self.dt, view[rid], view, self._emit)
         return p_tar, v_tar
