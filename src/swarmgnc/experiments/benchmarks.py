@@ -436,11 +436,13 @@ def sky_grid_scenario(n: int, duration: float) -> dict:
                     "stop_when_done": False}}
 
 
-def team_scenario(n: int, duration: float) -> dict:
-    return mixed_team_scenario(n, duration) if n <= MIXED_UP_TO else sky_grid_scenario(n, duration)
+def team_scenario(n: int, duration: float, team: str | None = None) -> dict:
+    """The benchmark team of ``n`` robots: ``team`` "mixed" or "sky_grid" (default: mixed up to 100 robots)."""
+    team = team or ("mixed" if n <= MIXED_UP_TO else "sky_grid")
+    return mixed_team_scenario(n, duration) if team == "mixed" else sky_grid_scenario(n, duration)
 
 
-def run_team(n: int, duration: float, repeats: int, threads: int = 1) -> dict:
+def run_team(n: int, duration: float, repeats: int, threads: int = 1, team: str | None = None) -> dict:
     """Time the mission engine on the team of ``n`` robots (in this process; ``threads`` for the fleets' fast
     loops): warm-up on a 2-robot team of each kind, then ``repeats`` full runs. The engine is built outside
     the timed part."""
@@ -451,7 +453,7 @@ def run_team(n: int, duration: float, repeats: int, threads: int = 1) -> dict:
     for warm in (mixed_team_scenario(2, 0.2), sky_grid_scenario(2, 0.2)):
         MissionEngine(parse_scenario(warm), threads=threads).run()
     warm_s = time.perf_counter() - t0
-    data = team_scenario(n, duration)
+    data = team_scenario(n, duration, team)
     builds = []
 
     def make():
@@ -470,7 +472,8 @@ def run_team(n: int, duration: float, repeats: int, threads: int = 1) -> dict:
     out = timing.outputs[0]
     physics_hz = data["run"]["physics_hz"]
     wall = timing.median_wall
-    return {"n": n, "threads": threads, "team": "mixed" if n <= MIXED_UP_TO else "sky_grid", "sim_s": out["sim_s"],
+    return {"n": n, "threads": threads, "team": "mixed" if data["name"].startswith("bench-mixed") else "sky_grid",
+            "sim_s": out["sim_s"],
             "wall_s": wall, "cpu_s": timing.median_cpu, "walls": timing.wall, "build_s": statistics.median(builds),
             "warmup_s": warm_s, "real_time_factor": out["sim_s"] / wall,
             "robot_steps_per_s": n * out["sim_s"] * physics_hz / wall,
@@ -533,18 +536,24 @@ def bench_scaling(quick: bool = False, out_dir: Path | None = None, plan=None) -
     """Each team in its own child process (its own peak memory); one row per N, then the slope row."""
     plan = plan or _scaling_plan(quick)
 
-    def time_team(n, duration, repeats, threads):
+    def time_team(n, duration, repeats, threads, team=None):
         # one core means one: numba's thread pool is limited to the threads asked for
         _, _, stdout = _run_child([sys.executable, "-m", "swarmgnc.experiments.benchmarks", "team", str(n),
-                                   str(duration), str(repeats), str(threads)],
+                                   str(duration), str(repeats), str(threads)] + ([team] if team else []),
                                   env=_python_env(NUMBA_NUM_THREADS=threads))
         return json.loads(stdout.strip().splitlines()[-1])
 
     cases = [time_team(n, duration, repeats, 1) for n, duration, repeats in plan]
     cores = os.cpu_count() or 1
     parallel = [time_team(*plan[-1], cores)] if cores > 1 and not quick else []
+    # the slope compares like with like: the sky grid at a tenth of the largest team too (the mixed teams are
+    # half ground robots, whose steps cost a third of a drone's)
+    largest = cases[-1]
+    like = []
+    if largest["team"] == "sky_grid" and largest["n"] >= 100:
+        like = [time_team(largest["n"] // 10, *plan[-1][1:], 1, "sky_grid")]
     rows = []
-    for c in cases + parallel:
+    for c in cases + like + parallel:
         team = ("half BS quadrotors (aero, mocap source, 500 Hz control) and half BS diff-drive ground robots "
                 "(mocap, 100 Hz control), each looping a 3 m square in its own cell" if c["team"] == "mixed" else
                 f"quadrotors (aero, BS, mocap source) in a {SKY_SPACING_M:g} m sky grid flying crossing paths "
@@ -552,8 +561,9 @@ def bench_scaling(quick: bool = False, out_dir: Path | None = None, plan=None) -
                 f"crossing traffic at right angles; repulsion η = {SKY_GUIDANCE['eta']:g} m³/s², "
                 f"ρ0 = {SKY_GUIDANCE['rho_0']:g} m)")
         threads = c.get("threads", 1)
+        suffix = (f"_threads{threads}" if threads > 1 else "") + ("_sky_grid" if any(c is x for x in like) else "")
         rows.append(result(
-            f"scaling_robot_steps_N{c['n']}" + (f"_threads{threads}" if threads > 1 else ""), c["robot_steps_per_s"],
+            f"scaling_robot_steps_N{c['n']}" + suffix, c["robot_steps_per_s"],
             "robot-steps/s", c["n"],
             f"MissionEngine, {team}; potential-field guidance with mutual avoidance at 50 Hz, 1 kHz physics, "
             f"record at 10 Hz, {c['sim_s']:g} s simulated, median of {c['repeats']} after a warm-up, one process, "
@@ -562,13 +572,14 @@ def bench_scaling(quick: bool = False, out_dir: Path | None = None, plan=None) -
             real_time_factor=c["real_time_factor"], wall_s=c["wall_s"], cpu_s=c["cpu_s"],
             peak_rss_mb=c["peak_rss_mb"], collisions=c["collisions"], min_clearance_m=c["min_clearance_m"],
             build_s=c["build_s"]))
-    big = [c for c in cases if c["n"] >= min(100, max(x["n"] for x in cases) / 10)]
+    big = like + [largest] if like else [c for c in cases if c["n"] >= min(100, max(x["n"] for x in cases) / 10)]
     if len(big) >= 2:
         slope = log_log_slope([c["n"] for c in big], [c["cost_per_sim_s"] for c in big])
         slope_cpu = log_log_slope([c["n"] for c in big], [c["cpu_s"] / c["sim_s"] for c in big])
         rows.append(result("scaling_cost_slope", slope, "d log(cost) / d log(N)", big[-1]["n"],
                            f"least-squares slope of log(wall s per simulated s) against log(N) over N = "
-                           f"{', '.join(str(c['n']) for c in big)} (1 = linear; N log N from 100 to 1,000 is "
+                           f"{', '.join(str(c['n']) for c in big)} ({' and '.join(sorted({c['team'] for c in big}))} "
+                           f"teams; 1 = linear; N log N from 100 to 1,000 is "
                            f"{NLOGN_SLOPE_100_1000:.2f}); slope_cpu: the same with process CPU time",
                            slope_cpu=slope_cpu, nlogn_slope=NLOGN_SLOPE_100_1000))
     largest = cases[-1]
@@ -684,11 +695,12 @@ def run_benchmarks(names=None, quick: bool = False, out_dir: Path | None = None,
 def _team_main(argv: list[str]) -> int:
     n, duration, repeats = int(argv[0]), float(argv[1]), int(argv[2])
     threads = int(argv[3]) if len(argv) > 3 else 1
-    print(json.dumps(json_safe(run_team(n, duration, repeats, threads))))
+    team = argv[4] if len(argv) > 4 else None
+    print(json.dumps(json_safe(run_team(n, duration, repeats, threads, team))))
     return 0
 
 
-if __name__ == "__main__":  # child process of bench_scaling: python -m swarmgnc.experiments.benchmarks team N S R [THREADS]
+if __name__ == "__main__":  # child process of bench_scaling: python -m swarmgnc.experiments.benchmarks team N S R [THREADS [TEAM]]
     if len(sys.argv) >= 2 and sys.argv[1] == "team":
         raise SystemExit(_team_main(sys.argv[2:]))
-    raise SystemExit("usage: python -m swarmgnc.experiments.benchmarks team N SECONDS REPEATS [THREADS]")
+    raise SystemExit("usage: python -m swarmgnc.experiments.benchmarks team N SECONDS REPEATS [THREADS [mixed|sky_grid]]")
