@@ -65,15 +65,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from fractions import Fraction
-
-import numba
-from llvmlite import ir
-from numba.extending import intrinsic
-
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.rotations import cross, euler_zyx_to_quat, quat_mul, quat_to_rot, rot_to_quat
+from swarmgnc.core.rotations import cross, euler_zyx_to_quat, fma, quat_mul, quat_to_rot, rot_to_quat
 
 G = 9.80665
 
@@ -248,26 +242,7 @@ def new_state() -> np.ndarray:
 # fma(r2, v2, fma(r0, v0, r1 v1)) and each column of
 # ``R.T @ v`` as fma(r2, v2, fma(r1, v1, r0 v0)) (found by matching it bit for bit); ``mat_vec`` and
 # ``mat_t_vec`` do exactly that, so the filters give the numbers they gave with ``@``, and now the same
-# numbers on every machine whatever BLAS it has.
-if numba.config.DISABLE_JIT:
-    def fma(a, b, c):
-        """a b + c rounded once (exact rational arithmetic: NUMBA_DISABLE_JIT runs are for debugging)."""
-        if math.isfinite(a) and math.isfinite(b) and math.isfinite(c):
-            return float(Fraction(a) * Fraction(b) + Fraction(c))
-        return a * b + c
-else:
-    @intrinsic
-    def fma(typingctx, a, b, c):
-        """a b + c rounded once (LLVM's fma, a fused multiply-add on any x86-64 since Haswell)."""
-        sig = numba.types.float64(numba.types.float64, numba.types.float64, numba.types.float64)
-
-        def codegen(context, builder, signature, args):
-            d = ir.DoubleType()
-            fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
-            a_, b_, c_ = (context.cast(builder, v, t, numba.types.float64) for v, t in zip(args, signature.args))
-            return builder.call(fn, [a_, b_, c_])
-
-        return sig, codegen
+# numbers on every machine whatever BLAS it has (``core.rotations.fma``).
 
 
 @njit

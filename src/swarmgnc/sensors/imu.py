@@ -30,17 +30,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from fractions import Fraction
 
-import numba
 import numpy as np
-from llvmlite import ir
-from numba.extending import intrinsic
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rng import make_stream, normal
-from swarmgnc.core.rotations import quat_to_rot
+from swarmgnc.core.rotations import fma, quat_to_rot
 
 GRAVITY = 9.80665
 """Standard gravity (m/s²), MATH_SPEC §0.1."""
@@ -81,27 +77,7 @@ N_OUT = 8
 # ---- helpers shared by all sensors ------------------------------------------------------------
 # Rᵀ v without temporaries: ``quat_to_rot(q).T @ v`` called OpenBLAS's dgemv, which (its Haswell kernel,
 # also run on AMD Zen) rounds each component as fma(r2i, v2, fma(r1i, v1, r0i v0)); ``rot_t_vec`` does exactly that, so the
-# sensors give the numbers they gave with ``@`` (navigation.attitude holds the same helpers for the
-# filters: the layers keep sensors and navigation apart, the right home for both is core).
-if numba.config.DISABLE_JIT:
-    def fma(a, b, c):
-        """a b + c rounded once (exact rational arithmetic: NUMBA_DISABLE_JIT runs are for debugging)."""
-        if math.isfinite(a) and math.isfinite(b) and math.isfinite(c):
-            return float(Fraction(a) * Fraction(b) + Fraction(c))
-        return a * b + c
-else:
-    @intrinsic
-    def fma(typingctx, a, b, c):
-        """a b + c rounded once (LLVM's fma)."""
-        sig = numba.types.float64(numba.types.float64, numba.types.float64, numba.types.float64)
-
-        def codegen(context, builder, signature, args):
-            d = ir.DoubleType()
-            fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
-            a_, b_, c_ = (context.cast(builder, v, t, numba.types.float64) for v, t in zip(args, signature.args))
-            return builder.call(fn, [a_, b_, c_])
-
-        return sig, codegen
+# sensors give the numbers they gave with ``@`` (``fma`` from core.rotations, shared with the filters).
 
 
 @njit
