@@ -320,8 +320,11 @@ def test_ctrl_c_in_a_real_process_leaves_a_readable_file(tmp_path):
     import time
 
     path = tmp_path / "sigint.mcap"
+    # the default SIGINT action in the child, even when this test runs under a parent that ignores SIGINT
+    # (a shell's background job): Python then raises KeyboardInterrupt as in a terminal
     child = subprocess.Popen([sys.executable, "-c", _CHILD, str(path)], stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
+                             stderr=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         assert child.stdout.readline().strip() == "ready"
         time.sleep(0.2)

@@ -135,8 +135,15 @@ def test_leader_follower_keeps_formation(tmp_path):
 
 def test_interrupted_run_leaves_a_readable_log(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "swarmgnc.cli", "run", "paper-leader-follower", "--out",
-                             str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a mission long enough (30 min, not stopping when done) that Ctrl-C lands in the engine, however fast it is
+    doc = yaml.safe_load(shipped_scenarios()["paper-leader-follower"].read_text())
+    doc["run"].update(duration_s=1800.0, stop_when_done=False)
+    scenario = tmp_path / "long.yaml"
+    scenario.write_text(yaml.safe_dump(doc))
+    # SIGINT's default action in the child even under a parent that ignores it (a shell's background job)
+    proc = subprocess.Popen([sys.executable, "-m", "swarmgnc.cli", "run", str(scenario), "--out",
+                             str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     log = out / "log.mcap"
     deadline = time.time() + 240
     while time.time() < deadline and not (log.exists() and log.stat().st_size > 20_000):

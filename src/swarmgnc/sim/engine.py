@@ -402,8 +402,9 @@ class MissionEngine:
                 if pts is not None and tk.kind != "goto":
                     record.planned_routes[rid] = pts
         record.survey_areas = [np.array(area.exterior.coords)[:-1] for area, _ in self.surveys]
-        record.separation_t = np.array(sep_t)
-        record.min_separation = np.array(sep_min)
+        n_sep = min(len(sep_t), len(sep_min))  # a Ctrl-C between the two appends leaves one longer
+        record.separation_t = np.array(sep_t[:n_sep])
+        record.min_separation = np.array(sep_min[:n_sep])
         record.events = list(self.events)
         return record
 
