@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from swarmgnc.core.jit import njit
-from swarmgnc.core.rotations import euler_zyx_to_quat, quat_exp, quat_mul, quat_to_euler_zyx, quat_to_rot
+from swarmgnc.core.rotations import euler_zyx_to_quat, fma, quat_exp, quat_mul, quat_to_euler_zyx, quat_to_rot
 from swarmgnc.navigation import attitude as att
 from swarmgnc.sensors import imu
 from swarmgnc.vehicles.ground_robot import level_quat
@@ -27,14 +27,14 @@ def exact_fma(a, b, c):
 
 
 @njit
-def _fma_pair(a, b, c):
-    return att.fma(a, b, c), imu.fma(a, b, c)
+def _fma_compiled(a, b, c):
+    return fma(a, b, c)  # the one fma the sensor and navigation kernels share
 
 
 def test_fma_rounds_once():
     # 1 + 2^-30 squared is 1 + 2^-29 + 2^-60: a separate multiply rounds the 2^-60 away, a fused one keeps it
     a = 1.0 + 2.0 ** -30
-    assert _fma_pair(a, a, -1.0) == (2.0 ** -29 + 2.0 ** -60, 2.0 ** -29 + 2.0 ** -60)
+    assert _fma_compiled(a, a, -1.0) == 2.0 ** -29 + 2.0 ** -60
     assert a * a - 1.0 == 2.0 ** -29
 
 

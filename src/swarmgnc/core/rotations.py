@@ -135,17 +135,8 @@ def quat_exp(phi):
 @njit
 def quat_to_rot(q):
     """Body-to-world rotation matrix of a unit quaternion."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
     R = np.empty((3, 3))
-    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    R[0, 1] = 2.0 * (x * y - w * z)
-    R[0, 2] = 2.0 * (x * z + w * y)
-    R[1, 0] = 2.0 * (x * y + w * z)
-    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    R[1, 2] = 2.0 * (y * z - w * x)
-    R[2, 0] = 2.0 * (x * z - w * y)
-    R[2, 1] = 2.0 * (y * z + w * x)
-    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    _rot_into(q[0], q[1], q[2], q[3], R)
     return R
 
 
@@ -189,6 +180,71 @@ def rot_apply_t_into(R, v, out):
     order with fused multiply-adds). ``v``: a 3-array or a 3-tuple, not aliasing ``out``."""
     for i in range(3):
         out[i] = fma(R[2, i], v[2], fma(R[1, i], v[1], R[0, i] * v[0]))
+
+
+# ---- tuple forms (no heap arrays), for the per-sample sensor and navigation kernels ----------------
+# Those kernels keep 3-vectors and the
+# rotation matrix as tuples (no heap arrays, no BLAS call). ``R @ v`` on a (3, 3) array called OpenBLAS's
+# dgemv, whose kernel (its Haswell one, also run on AMD Zen) rounds each row as
+# fma(r2, v2, fma(r0, v0, r1 v1)) and each column of
+# ``R.T @ v`` as fma(r2, v2, fma(r1, v1, r0 v0)) (found by matching it bit for bit); ``mat_vec`` and
+# ``mat_t_vec`` do exactly that, so the filters give the numbers they gave with ``@``, and now the same
+# numbers on every machine whatever BLAS it has.
+
+
+@njit
+def rot_tuple(q):
+    """``quat_to_rot(q)`` as a row-major 9-tuple (r00, r01, r02, r10, …, r22), the same arithmetic."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+            2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+            2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+
+
+@njit
+def mat_vec(R, v):
+    """R v for a 9-tuple R (``rot_tuple``) and a 3-vector v (array or tuple): a 3-tuple."""
+    return (fma(R[2], v[2], fma(R[0], v[0], R[1] * v[1])),
+            fma(R[5], v[2], fma(R[3], v[0], R[4] * v[1])),
+            fma(R[8], v[2], fma(R[6], v[0], R[7] * v[1])))
+
+
+@njit
+def mat_t_vec(R, v):
+    """Rᵀ v for a 9-tuple R (``rot_tuple``) and a 3-vector v: a 3-tuple."""
+    return (fma(R[6], v[2], fma(R[3], v[1], R[0] * v[0])),
+            fma(R[7], v[2], fma(R[4], v[1], R[1] * v[0])),
+            fma(R[8], v[2], fma(R[5], v[1], R[2] * v[0])))
+
+
+@njit
+def cross_tuple(a, b):
+    """a × b as a 3-tuple (``core.rotations.cross``'s arithmetic)."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit
+def quat_exp_tuple(p0, p1, p2):
+    """``core.rotations.quat_exp`` of the rotation vector (p0, p1, p2) as a 4-tuple, the same arithmetic."""
+    a = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if a < 1e-12:
+        w = 1.0 - a * a / 8.0
+        x = 0.5 * p0
+        y = 0.5 * p1
+        z = 0.5 * p2
+        n = np.sqrt(w * w + x * x + y * y + z * z)
+        return (w / n, x / n, y / n, z / n)
+    s = np.sin(0.5 * a) / a
+    return (np.cos(0.5 * a), s * p0, s * p1, s * p2)
+
+
+@njit
+def quat_mul_tuple(a, b):
+    """Hamilton product a ⊗ b as a 4-tuple (``core.rotations.quat_mul``'s arithmetic)."""
+    return (a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+            a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+            a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+            a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0])
 
 
 @njit

@@ -36,7 +36,7 @@ import numpy as np
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rng import make_stream, normal
-from swarmgnc.core.rotations import fma, quat_to_rot
+from swarmgnc.core.rotations import mat_t_vec, quat_to_rot, rot_tuple
 
 GRAVITY = 9.80665
 """Standard gravity (m/s²), MATH_SPEC §0.1."""
@@ -75,27 +75,11 @@ N_OUT = 8
 
 
 # ---- helpers shared by all sensors ------------------------------------------------------------
-# Rᵀ v without temporaries: ``quat_to_rot(q).T @ v`` called OpenBLAS's dgemv, which (its Haswell kernel,
-# also run on AMD Zen) rounds each component as fma(r2i, v2, fma(r1i, v1, r0i v0)); ``rot_t_vec`` does exactly that, so the
-# sensors give the numbers they gave with ``@`` (``fma`` from core.rotations, shared with the filters).
-
-
 @njit
 def rot_t_vec(q, v):
-    """R(q)ᵀ v as a 3-tuple (``quat_to_rot(q).T @ v``, the same arithmetic) for a unit quaternion q."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    r00 = 1.0 - 2.0 * (y * y + z * z)
-    r01 = 2.0 * (x * y - w * z)
-    r02 = 2.0 * (x * z + w * y)
-    r10 = 2.0 * (x * y + w * z)
-    r11 = 1.0 - 2.0 * (x * x + z * z)
-    r12 = 2.0 * (y * z - w * x)
-    r20 = 2.0 * (x * z - w * y)
-    r21 = 2.0 * (y * z + w * x)
-    r22 = 1.0 - 2.0 * (x * x + y * y)
-    return (fma(r20, v[2], fma(r10, v[1], r00 * v[0])),
-            fma(r21, v[2], fma(r11, v[1], r01 * v[0])),
-            fma(r22, v[2], fma(r12, v[1], r02 * v[0])))
+    """R(q)ᵀ v as a 3-tuple for a unit quaternion q: ``quat_to_rot(q).T @ v`` with BLAS's rounding (see
+    ``core.rotations.mat_t_vec``), without temporaries."""
+    return mat_t_vec(rot_tuple(q), v)
 
 
 def sample_decimation(rate_hz: float, physics_rate_hz: float, field: str) -> int:

@@ -22,6 +22,7 @@ import numpy as np
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.rotations import quat_exp_tuple, quat_mul_tuple
 
 M_RATE = 0
 M_POS_SIGMA = 1
@@ -77,26 +78,8 @@ def _perturb_attitude(q, sigma, stream, out):
     phi0 = sigma * rng.normal(stream)
     phi1 = sigma * rng.normal(stream)
     phi2 = sigma * rng.normal(stream)
-    # quat_exp
-    a = np.sqrt(phi0 * phi0 + phi1 * phi1 + phi2 * phi2)
-    if a < 1e-12:
-        e0 = 1.0 - a * a / 8.0
-        e1 = 0.5 * phi0
-        e2 = 0.5 * phi1
-        e3 = 0.5 * phi2
-        ne = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3)
-        e0, e1, e2, e3 = e0 / ne, e1 / ne, e2 / ne, e3 / ne
-    else:
-        s = np.sin(0.5 * a) / a
-        e0 = np.cos(0.5 * a)
-        e1 = s * phi0
-        e2 = s * phi1
-        e3 = s * phi2
-    # quat_mul(q, e)
-    m0 = q[0] * e0 - q[1] * e1 - q[2] * e2 - q[3] * e3
-    m1 = q[0] * e1 + q[1] * e0 + q[2] * e3 - q[3] * e2
-    m2 = q[0] * e2 - q[1] * e3 + q[2] * e0 + q[3] * e1
-    m3 = q[0] * e3 + q[1] * e2 - q[2] * e1 + q[3] * e0
+    e = quat_exp_tuple(phi0, phi1, phi2)
+    m0, m1, m2, m3 = quat_mul_tuple(q, e)
     # quat_normalize
     n = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2 + m3 * m3)
     out[0] = m0 / n
