@@ -242,7 +242,11 @@ class MissionEngine:
         for i in range(len(self.ids)):  # a robot with a task forgets where it held
             if self._current[i] is not None:
                 self.hold.pop(i, None)
-        self._finite_left = sum(1 for rid in self.ids for tk in self.queues[rid] if tk.finite and not tk.done)
+        self._finite_left = self._count_finite_left()
+
+    def _count_finite_left(self) -> int:
+        """Tasks that can complete and have not (what mission completion waits for)."""
+        return sum(1 for rid in self.ids for tk in self.queues[rid] if tk.finite and not tk.done)
 
     def _targets(self, t, states: StateEstimates):
         """(p_tar, v_tar) of every robot for this tick."""
@@ -360,7 +364,7 @@ class MissionEngine:
                         self.sink.write_obstacles(t, obstacle_pos)
                     k_rec += 1
                 if self._tasks_changed:  # a task finished during this tick
-                    self._finite_left = sum(1 for rid in self.ids for tk in self.queues[rid] if tk.finite and not tk.done)
+                    self._finite_left = self._count_finite_left()
                 if self._finite_left == 0 and self._has_finite:
                     if done_at is None:
                         done_at = t
