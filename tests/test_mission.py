@@ -158,6 +158,42 @@ def test_interrupted_run_leaves_a_readable_log(tmp_path):
     assert saved["mission"]["interrupted"] is True and not saved["mission"]["completed"]
 
 
+def _raise_in_guidance_at(engine, tick, exc):
+    real_step, calls = engine.guidance.step, [0]
+
+    def step(*a, **kw):
+        calls[0] += 1
+        if calls[0] == tick:
+            raise exc
+        return real_step(*a, **kw)
+
+    engine.guidance.step = step
+
+
+def test_ctrl_c_inside_compiled_code_is_an_interrupt_not_a_crash():
+    # Ctrl-C that lands while a numba kernel calls back into Python surfaces as a SystemError chained to the
+    # KeyboardInterrupt (seen on CI): the run must end as interrupted with its record, like a plain Ctrl-C
+    from swarmgnc.sim.engine import MissionEngine
+
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as ki:
+            raise SystemError("returned a result with an exception set") from ki
+    except SystemError as err:
+        chained = err
+    engine = MissionEngine(parse_scenario(TINY))
+    _raise_in_guidance_at(engine, 101, chained)
+    record = engine.run()
+    assert record.interrupted and not record.completed
+    assert record.robots["d1"].t[-1] == pytest.approx(99 * engine.dt)  # the ticks before the one interrupted
+    # any other SystemError is a real failure and propagates
+    engine = MissionEngine(parse_scenario(TINY))
+    _raise_in_guidance_at(engine, 5, SystemError("a genuine bug"))
+    with pytest.raises(SystemError, match="genuine bug"):
+        engine.run()
+
+
 def test_survey_three_drones_cover_the_area_faster_than_one(tmp_path):
     _, three, _ = run_scenario(load_scenario("paper-survey-3"), tmp_path / "3")
     _, one, _ = run_scenario(load_scenario("paper-survey-1"), tmp_path / "1")

@@ -12,7 +12,7 @@ import sys
 
 from swarmgnc.core.argtypes import (  # noqa: F401 - re-exported for command modules
     nonnegative_int, positive_float, positive_float_list, positive_int)
-from swarmgnc.core.errors import UserError
+from swarmgnc.core.errors import UserError, is_interrupt
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -108,7 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         sys.stderr.write(f"swarmgnc: error: {exc}\n")
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemError) as exc:
+        if not is_interrupt(exc):
+            raise
         sys.stderr.write("swarmgnc: interrupted\n")
         return 130
 

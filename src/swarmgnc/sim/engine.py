@@ -17,7 +17,7 @@ import numpy as np
 
 from swarmgnc.comms.bus import InProcessBus
 from swarmgnc.comms.messages import Event, References, StateEstimates
-from swarmgnc.core.errors import UserError
+from swarmgnc.core.errors import UserError, is_interrupt
 from swarmgnc.guidance import potential_field as pf
 from swarmgnc.mission import tasks as T
 from swarmgnc.mission.record import ObstacleTrack, Photo, RobotTrack, RunRecord, RunSink
@@ -377,7 +377,9 @@ class MissionEngine:
                 self.team.advance()
                 if bar is not None and k % 50 == 0:
                     bar.update(50 * self.dt)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, SystemError) as exc:
+            if not is_interrupt(exc):
+                raise
             self.interrupted = True
         finally:
             if bar is not None:
