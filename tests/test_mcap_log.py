@@ -338,3 +338,27 @@ def test_ctrl_c_in_a_real_process_leaves_a_readable_file(tmp_path):
     poses = [m[3]["pose"]["position"]["x"] for m in msgs if m[0] == "/robots/d1/pose"]
     assert len(poses) > 10 and poses == [float(k) for k in range(len(poses))]
     assert summary.statistics.message_count == len(msgs)
+
+
+def test_ctrl_c_during_a_write_is_raised_after_the_record_is_complete():
+    import os
+    import signal
+
+    from swarmgnc.core.errors import holds_ctrl_c
+
+    steps = []
+
+    @holds_ctrl_c
+    def write_record():
+        steps.append("header")
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C between the two halves of a record
+        steps.append("body")
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            write_record()
+        assert steps == ["header", "body"]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    finally:
+        signal.signal(signal.SIGINT, previous)

@@ -15,3 +15,27 @@ def is_interrupt(exc: BaseException | None) -> bool:
         seen.add(id(exc))
         exc = exc.__cause__ or exc.__context__
     return False
+
+
+def holds_ctrl_c(method):
+    """Decorator: a Ctrl-C that arrives while ``method`` runs is raised when it returns, not in its middle
+    (an MCAP record half written leaves the file unreadable). Only in the main thread, and only while
+    Python's default SIGINT handler is installed; nested calls hold it once."""
+    import functools
+    import signal
+    import threading
+
+    @functools.wraps(method)
+    def wrapper(*args, **kwargs):
+        if (threading.current_thread() is not threading.main_thread()
+                or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+            return method(*args, **kwargs)
+        held = []
+        signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+        try:
+            return method(*args, **kwargs)
+        finally:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+            if held:
+                raise KeyboardInterrupt
+    return wrapper

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from swarmgnc.core.errors import UserError
+from swarmgnc.core.errors import UserError, holds_ctrl_c
 from swarmgnc.core.serialize import json_safe
 from swarmgnc.mission.record import RunRecord, RunSink
 
@@ -397,6 +397,7 @@ class McapSink(RunSink):
         return chans
 
     # --- RunSink ----------------------------------------------------------------------------------
+    @holds_ctrl_c
     def start(self, scenario: str, seed: int, robots: dict, obstacles: list[dict]) -> None:
         """``robots``: id → kind, or id → {"kind", "radius"}; ``obstacles``: dicts id, shape, size, height
         and optionally "position" (NED centre at the start, m) to draw them before any ``write_obstacles``."""
@@ -430,6 +431,7 @@ class McapSink(RunSink):
         if initial:
             self.write_obstacles(0.0, initial)
 
+    @holds_ctrl_c
     def write_states(self, t: float, states: dict[str, dict]) -> None:
         """Per robot id: {"p", "v", "q", "p_ref", "v_ref", "p_est"} arrays (NED, m, m/s) at time t (s).
 
@@ -505,6 +507,7 @@ class McapSink(RunSink):
                 self._add(self._channel(topic, "foxglove.PosesInFrame"), t_ns,
                           (head + ",".join(parts) + "]}").encode())
 
+    @holds_ctrl_c
     def write_obstacles(self, t: float, positions: dict[str, np.ndarray]) -> None:
         """Obstacle id → centre (3,) NED (m) at time t (s). Redrawn only when one has moved (> 1 mm)."""
         if self.finished:
@@ -531,6 +534,7 @@ class McapSink(RunSink):
         self._publish("/scene", "foxglove.SceneUpdate", t_ns, {"deletions": [], "entities": [
             self._obstacle_entity(t_ns)]})
 
+    @holds_ctrl_c
     def write_event(self, event) -> None:
         """An ``Event`` to ``/events``; a photo event with a "footprint" ((K, 2) north, east) is also drawn."""
         if self.finished:
@@ -544,6 +548,7 @@ class McapSink(RunSink):
         if "photo" in event.kind.lower() and event.data and event.data.get("footprint") is not None:
             self.write_photo(event.t, event.robot_id, event.data.get("position"), event.data["footprint"])
 
+    @holds_ctrl_c
     def write_photo(self, t: float, robot_id: str, position, footprint) -> None:
         """A photo's ground footprint ((K, 2) north, east, m) and camera position (NED) on ``/scene``.
 
@@ -572,6 +577,7 @@ class McapSink(RunSink):
                                   "color": _rgba(FOOTPRINT_COLOUR)}]
         self._publish("/scene", "foxglove.SceneUpdate", t_ns, {"deletions": [], "entities": [entity]})
 
+    @holds_ctrl_c
     def write_static_scene(self, routes: dict | None = None, survey_areas: list | None = None) -> None:
         """Planned routes (robot → (K, 3) NED waypoints, dashed in figures) and survey polygons ((K, 2))."""
         t_ns = self._ns(0.0)
@@ -593,12 +599,14 @@ class McapSink(RunSink):
                 "timestamp": _stamp(t_ns), "frame_id": NED_FRAME, "id": "plan", "lifetime": {"sec": 0, "nsec": 0},
                 "frame_locked": False, "metadata": [], "lines": lines}]})
 
+    @holds_ctrl_c
     def write_metrics(self, t: float, metrics: dict) -> None:
         """The metrics.json payload on ``/metrics`` (plain JSON), at time t (s), normally the end."""
         if self.finished or not metrics:
             return
         self._publish("/metrics", "swarmgnc.Metrics", self._ns(t), dict(metrics))
 
+    @holds_ctrl_c
     def finish(self, metrics: dict | None = None, interrupted: bool = False) -> None:
         """Write the metrics (if given) and the file's summary, and close it. Safe to call twice."""
         if self.finished:
