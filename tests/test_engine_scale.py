@@ -41,20 +41,3 @@ def test_threads_do_not_change_the_numbers():
     assert moved > 2.0
 
 
-def test_tree_and_all_pairs_separation_agree():
-    engine = MissionEngine(parse_scenario(sky_grid_scenario(80, 1.0)))
-    rng = np.random.default_rng(5)
-    p = rng.uniform(0.0, 12.0, size=(80, 3))
-    p[7] = p[3] + [0.2, 0.1, 0.0]  # two bodies in contact (radii 0.3 + 0.3)
-    p[50] = p[3] - [0.3, 0.0, 0.1]  # and a third touching the first
-    clear_tree, pairs_tree = engine._separation_tree(p)
-    clear_all, pairs_all = engine._separation_small(p)
-    assert np.allclose(clear_tree, clear_all)
-    assert sorted(pairs_tree) == sorted(tuple(int(v) for v in x) for x in pairs_all)
-    assert (3, 7) in pairs_tree and (3, 50) in pairs_tree
-    # a tracking pair (a drone over its ground robot) is no one's nearest neighbour, but still a contact
-    engine.excluded = {(3, 7)}
-    clear_tree, _ = engine._separation_tree(p)
-    clear_all, _ = engine._separation_small(p)
-    assert np.allclose(clear_tree[[3, 7]], clear_all[[3, 7]])
-    assert clear_tree[7] > -0.35  # 7's clearance is no longer its overlap with 3

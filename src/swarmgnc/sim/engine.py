@@ -23,6 +23,7 @@ from swarmgnc.mission import tasks as T
 from swarmgnc.mission.record import ObstacleTrack, Photo, RobotTrack, RunRecord, RunSink
 from swarmgnc.mission.world import World
 from swarmgnc.sim.agents import Team, build_ground_robot, build_quadrotor
+from swarmgnc.sim.separation import clearances
 
 
 class MissionEngine:
@@ -234,14 +235,14 @@ class MissionEngine:
 
     def _group_tasks(self):
         """Robots by how their target is computed: holding, a route task (batched), or any other task."""
-        self._idle = np.array([i for i in range(len(self.ids)) if self._current[i] is None], dtype=int)
-        batched = {i for i in range(len(self.ids)) if self._current[i] is not None and T.batchable(self._current[i])}
-        self._routed = np.array(sorted(batched), dtype=int)
-        self._route_tasks = [self._current[i] for i in self._routed]
-        self._single = [i for i in range(len(self.ids)) if self._current[i] is not None and i not in batched]
-        for i in range(len(self.ids)):  # a robot with a task forgets where it held
-            if self._current[i] is not None:
-                self.hold.pop(i, None)
+        current = self._current
+        has_task = np.array([task is not None for task in current], dtype=bool)
+        batched = np.array([task is not None and T.batchable(task) for task in current], dtype=bool)
+        self._idle = np.flatnonzero(~has_task)
+        self._routed = np.flatnonzero(batched)
+        self._route_tasks = [current[i] for i in self._routed]
+        self._single = np.flatnonzero(has_task & ~batched).tolist()
+        self._hold[has_task] = np.nan  # a robot with a task forgets where it held
         self._finite_left = self._count_finite_left()
 
     def _count_finite_left(self) -> int:
@@ -254,9 +255,11 @@ class MissionEngine:
         p_est = states.position
         p_tar = np.array(p_est)
         v_tar = np.zeros((n, 3))
-        for i in self._idle:
-            hold = self.hold.setdefault(i, p_est[i].copy())
-            p_tar[i] = hold
+        if len(self._idle):
+            idle = self._idle
+            new = idle[np.isnan(self._hold[idle, 0])]  # robots that just became idle hold where they are
+            self._hold[new] = p_est[new]
+            p_tar[idle] = self._hold[idle]
         if len(self._routed):
             pt, vt = self._route_batch.targets(self._route_tasks, t, self.dt, p_est[self._routed], self._emit)
             p_tar[self._routed] = pt
@@ -271,7 +274,7 @@ class MissionEngine:
     def run(self, progress: bool = False) -> RunRecord:
         n = len(self.ids)
         self._finished = {}
-        self.hold = {}
+        self._hold = np.full((n, 3), np.nan)  # where each idle robot holds (NaN: not holding)
         self._current = [None] * n
         self._next_check = np.zeros(n)  # every robot picks its first task at t = 0
         self._due = set()
@@ -440,63 +443,20 @@ class MissionEngine:
         return self._finished.get(rid, []) + self.queues[rid]
 
     def _separation(self, t, p, in_contact, sep_t, sep_min):
-        """Clearances between robots (k-d tree; N log N) and collision events."""
-        n = len(p)
-        if n < 2:
+        """Clearances between robots (``sim.separation``: a grid, N log N at worst) and collision events."""
+        if len(p) < 2:
             return
-        if n <= 16:  # a few robots: all pairs at once; more: the k-d tree is cheaper (from 64 robots: 2x)
-            clear, pairs = self._separation_small(p)
-        else:
-            clear, pairs = self._separation_tree(p)
+        clear, pairs = clearances(p, self.radii, self.excluded)
         self.min_clear_robot = np.minimum(self.min_clear_robot, clear)
         sep_t.append(t)
         sep_min.append(float(np.min(clear)))
-        touching = {(a, b) for a, b in pairs if np.linalg.norm(p[a] - p[b]) < self.radii[a] + self.radii[b]}
+        touching = set(pairs)
         for a, b in touching - in_contact:
             self.collisions += 1
             self.bus.publish_event(Event(t, self.ids[a], "collision", {"with": self.ids[b],
                                                                       "distance_m": float(np.linalg.norm(p[a] - p[b]))}))
         in_contact.clear()
         in_contact.update(touching)
-
-    def _separation_small(self, p):
-        """All pairs at once (a few robots: cheaper than building a tree). Returns each robot's clearance to
-        its closest robot (tracking pairs excluded) and the pairs close enough to touch."""
-        d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
-        gap = d - self.radii[:, None] - self.radii[None, :]
-        np.fill_diagonal(gap, np.inf)
-        touch = np.argwhere(np.triu(gap < 0.0, 1))
-        for a, b in self.excluded:
-            gap[a, b] = gap[b, a] = np.inf
-        return gap.min(axis=1), [tuple(x) for x in touch]
-
-    def _separation_tree(self, p):
-        """The same for a large team, through a k-d tree (N log N): each robot's nearest neighbour gives its
-        clearance (the nearest three when tracking pairs are excluded); the few robots in contact with their
-        nearest are then asked for every body they touch."""
-        from scipy.spatial import cKDTree  # here: a few robots never need it, and its import costs 0.25 s
-
-        n = len(p)
-        tree = cKDTree(p)
-        k = min(n, 4 if self.excluded else 2)
-        d, j = tree.query(p, k=k)
-        clear = np.full(n, np.inf)
-        excluded = np.array([a * n + b for a, b in self.excluded] + [b * n + a for a, b in self.excluded], dtype=int)
-        rows = np.arange(n)
-        touching = np.zeros(n, dtype=bool)
-        for col in range(1, k):  # the closest neighbour that is not a tracking partner
-            other = j[:, col]
-            gap = d[:, col] - self.radii - self.radii[other]
-            ok = ~np.isin(rows * n + other, excluded) if len(excluded) else True
-            clear = np.where(np.isinf(clear) & ok, gap, clear)
-            touching |= gap < 0.0
-        pairs = set()
-        reach = 2.0 * float(self.radii.max())
-        for a in np.flatnonzero(touching).tolist():
-            for b in tree.query_ball_point(p[a], reach):
-                if b != a and np.linalg.norm(p[a] - p[b]) < self.radii[a] + self.radii[b]:
-                    pairs.add((min(a, b), max(a, b)))
-        return clear, sorted(pairs)
 
     def _obstacle_clearance(self, p, obstacle_pos):
         if not self.world.obstacle_specs:
