@@ -112,9 +112,10 @@ def test_seed_mode_supports_what_the_data_says(four_seeds):
     c = comp[(4.0, "pid", "mse_xy")]  # against the truth at speed: BS well ahead
     assert c["verdict"] == "bs" and c["relative_diff"] > 0.25
     # at 1 m/s the navigation error, the same for both, swamps the controllers' own tracking errors
+    # (over 64 seeds 35x BS's and 15x PID's; four seeds' means scatter, hence the looser 5x)
     b, p = mean[("bs", 1.0)], mean[("pid", 1.0)]
     assert b["nav_error_mse_xy"] == pytest.approx(p["nav_error_mse_xy"], rel=0.01)
-    assert b["nav_error_mse_xy"] > 10 * p["nav_frame_mse_xy"] > 10 * b["nav_frame_mse_xy"]
+    assert b["nav_error_mse_xy"] > 5 * p["nav_frame_mse_xy"] > 5 * b["nav_frame_mse_xy"]
     assert abs(comp[(1.0, "pid", "mse_xy")]["relative_diff"]) < 0.05
     # PID's cross term is the more negative: it follows less of the estimate's wander
     assert p["cross_term_xy"] < b["cross_term_xy"]
