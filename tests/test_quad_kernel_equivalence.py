@@ -273,3 +273,46 @@ def test_rk4_step_equals_the_array_form_of_rk4():
         quad_rk4_step(got, omega_cmd, wind, f_ext, P, dt, scratch)
         np.testing.assert_array_equal(got, expected)
         np.testing.assert_array_equal(scratch[0], k[0])  # the accelerometer reads the first stage
+
+
+@pytest.mark.parametrize("rate, latency", [(120.0, 0.01), (100.0, 0.0), (240.0, 0.05)])
+def test_mocap_visible_count_finds_the_sample_mocap_read_finds(rate, latency):
+    from swarmgnc.sensors.mocap import (MocapParams, mocap_read_stamped, mocap_row, mocap_update,
+                                        mocap_visible_count, new_buffer)
+    mp = MocapParams(rate_hz=rate, latency_s=latency)
+    par = mp.to_array()
+    buf = new_buffer(mp)
+    stream = rng.make_stream(5, "mocap")
+    p_out, q_out = np.empty(3), np.empty(4)
+    count = 0
+    changes = 0
+    for k in range(3000):
+        t = k * 1e-3
+        mocap_update(t, (0.001 * k, 0.0, -1.0), (1.0, 0.0, 0.0, 0.0), par, buf, stream)
+        stamp = mocap_read_stamped(t, par, buf, p_out, q_out)
+        new_count = mocap_visible_count(t, par, buf, count)
+        changes += new_count != count
+        count = new_count
+        if stamp < 0.0:
+            assert count == 0
+        else:
+            row = mocap_row(count - 1)
+            assert buf[row, 0] == stamp
+            np.testing.assert_array_equal(buf[row, 1:4], p_out)
+    # every sample became visible in turn, all but the last latency's worth of them
+    assert changes == count >= int(buf[0, 0]) - latency * rate - 1
+
+
+def test_cached_gust_coefficients_follow_a_change_of_the_wind():
+    from swarmgnc.sim.quad_loop import WK_GUST, _cached_gust_coefficients, new_work
+    work = new_work()
+    W = WindParams(gust_model="gauss_markov", gust_sigma=(0.5, 0.0, 0.2), gust_scale=(2.0, 3.0, 1.5)).to_array()
+    expected = np.empty(6)
+    for change in (None, (4, 0.9), (8, 0.5), (3, 0.0)):  # σ_x, τ_y, the model (none)
+        if change is not None:
+            W[change[0]] = change[1]
+        for dt in (1e-3, 2e-3):
+            _cached_gust_coefficients(W, dt, work)
+            gust_coefficients(W, dt, expected)
+            np.testing.assert_array_equal(work[WK_GUST:WK_GUST + 6], expected)
+    assert expected.max() == 0.0 and work[WK_GUST] == 0.0  # the last model has no gusts

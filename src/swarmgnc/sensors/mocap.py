@@ -11,6 +11,9 @@ Kernel API (all arrays float64):
   (``mocap_update_state(t, x, ...)``: the same for the plant state x).
 - ``mocap_read(t, params_arr, buf, out_p, out_q) -> bool``: the delayed sample; False until one exists.
 - ``mocap_read_stamped(...) -> float``: the same, returning the sample's time stamp (−1.0 if none yet).
+- ``mocap_visible_count(t, params_arr, buf, count) -> int``: how many samples have been taken at or before
+  ``t - latency``, counted on from an earlier answer; ``mocap_row(k)`` is the buffer row of sample k. A reader
+  called every step (the quadrotor's mocap source) keeps the count and reads the ring only when it grows.
 """
 
 from __future__ import annotations
@@ -141,3 +144,25 @@ def mocap_read_stamped(t, params, buf, out_p, out_q):
             return buf[row, 0]
         k -= 1
     return -1.0
+
+
+@njit
+def mocap_row(k):
+    """The buffer row holding sample number k (0 = the first sample taken)."""
+    return 1 + k % MOCAP_SLOTS
+
+
+@njit
+def mocap_visible_count(t, params, buf, count):
+    """The number of samples taken at or before t - latency, given ``count``, that number at an earlier time.
+
+    Samples are taken in time order, so they become visible in that order: only the samples after the first
+    ``count`` need a look (usually one, still too recent). Sample ``count - 1`` is then the one
+    ``mocap_read_stamped`` returns, as long as the reader calls at least once per ``MOCAP_SLOTS`` samples
+    (``MocapParams`` keeps the latency below the ring's length, so a reader called every physics step does)."""
+    n = int(buf[0, _HDR_COUNT])
+    limit = t - params[M_LATENCY] + 1e-12
+    k = max(count, n - MOCAP_SLOTS)
+    while k < n and buf[1 + k % MOCAP_SLOTS, 0] <= limit:
+        k += 1
+    return k

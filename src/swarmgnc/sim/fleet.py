@@ -76,7 +76,8 @@ def group_by_shape(objs, names, tuples=()) -> list[list[int]]:
 QUAD_FIELDS = ("ctrl_every", "x", "P", "A", "W", "gust", "f_ext", "omega_cmd", "wrench", "sat_flags", "scratch",
                "wind_now", "spec_force", "src_kind", "mocap_par", "mocap_buf", "stream", "src", "src_par",
                "est_arrays", "ctrl_kind", "bs_gains", "bs_state", "pid_gains", "pid_state", "ref_kind",
-               "path_table", "settings", "refm_state", "a_cmd", "refm_par", "yaw_ref", "ref_jet")
+               "path_table", "settings", "refm_state", "a_cmd", "refm_par", "yaw_ref", "ref_jet", "work", "rot",
+               "path_jet")
 QUAD_SCALARS = ("ctrl_every", "src_kind", "ctrl_kind", "ref_kind")
 QUAD_ARRAYS = tuple(f for f in QUAD_FIELDS if f not in QUAD_SCALARS and f != "est_arrays")
 QUAD_TUPLES = ("est_arrays",)
@@ -87,7 +88,7 @@ def _quad_one(i, n_steps, step0, dt, arrays):
     (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
      mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
      bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
-     yaw_ref, ref_jet, no_log) = arrays
+     yaw_ref, ref_jet, work, rot, path_jet, no_log) = arrays
     quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
                  x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
                  wind_now[i], spec_force[i],
@@ -95,7 +96,7 @@ def _quad_one(i, n_steps, step0, dt, arrays):
                  est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
                  ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
                  ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
-                 ref_jet[i], no_log, 0)
+                 ref_jet[i], work[i], rot[i], path_jet[i], no_log, 0)
 
 
 @njit

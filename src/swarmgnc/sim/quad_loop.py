@@ -40,11 +40,12 @@ from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_into, rot_apply_t_into
 from swarmgnc.guidance.reference_model import reference_model_jet, reference_model_step
-from swarmgnc.sensors.mocap import MocapParams, mocap_read_stamped, mocap_update_state, new_buffer
+from swarmgnc.sensors.mocap import MocapParams, mocap_row, mocap_update_state, mocap_visible_count, new_buffer
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.quadrotor import (
     GRAVITY, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state, quad_rk4_step)
-from swarmgnc.vehicles.wind import WindParams, gust_coefficients, gust_state_new, gust_step_cached, wind_at
+from swarmgnc.vehicles.wind import (
+    W_GUST_MODEL, W_SCALE, W_SIGMA, WindParams, gust_coefficients, gust_state_new, gust_step_cached, wind_at)
 
 SRC_TRUTH = 0
 SRC_MOCAP = 1
@@ -86,7 +87,8 @@ S_W = 10  # measured body rates (3)
 S_LAST = 13  # time stamp of the last mocap sample fused
 S_VALID = 14  # 1 once a sample has been fused
 S_F = 15  # measured specific force, body (3)
-SRC_SIZE = 18
+S_SEEN = 18  # how many mocap samples were visible (old enough) at the last step (sensors.mocap_visible_count)
+SRC_SIZE = 19
 
 # source parameters ("src_par" array)
 SP_OMEGA_C = 0  # complementary-filter bandwidth (rad/s)
@@ -96,22 +98,52 @@ SP_ALIGN = 3  # estimated source: hold the rotor commands until this time (s), w
 SRC_PAR_SIZE = 4
 
 
-# per-call work array of quad_advance (one allocation per call; the per-step path allocates nothing)
+# work array of quad_advance ("work", held by QuadSim so that a call allocates nothing): scratch values that
+# are rewritten before they are read, and two caches that each call checks against what they depend on
 WK_J = 0  # the inertia diagonal (3)
 WK_MEAS = 3  # what the controller sees, laid out as the state: p, v, q, ω (13)
-WK_TMP_P = 16  # a mocap sample read (3)
-WK_TMP_Q = 19  # (4)
-WK_ACC_NAN = 23  # "no accelerometer" for the PID (3)
-WK_VEC = 26  # a 3-vector temporary (3)
-WK_GUST = 29  # Gauss–Markov gust factors (6, vehicles.wind.gust_coefficients)
-WK_CTRL = 35  # the backstepping controller's out array (bs.O_SIZE)
+WK_ACC_NAN = 16  # "no accelerometer" for the PID (3)
+WK_VEC = 19  # a 3-vector temporary (3)
+WK_GUST = 22  # Gauss–Markov gust factors (6, vehicles.wind.gust_coefficients) ...
+WK_GUST_KEY = 28  # ... computed for this gust model, σ (3), τ (3) and dt (8; NaN = not computed yet)
+WK_CTRL = 36  # the backstepping controller's out array (bs.O_SIZE)
 WK_SIZE = WK_CTRL + bs.O_SIZE
+# the (3, 3, 3) "rot" work array: rotation matrices of the mocap attitude (kept between the samples that
+# change it), of the true attitude and of the controller's attitude
+ROT_SRC = 0
+ROT_TRUE = 1
+ROT_CTRL = 2
+
+
+def new_work() -> np.ndarray:
+    work = np.zeros(WK_SIZE)
+    work[WK_GUST_KEY:WK_GUST_KEY + 8] = np.nan
+    return work
 
 
 @njit
-def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src_par, tmp_p, tmp_q, R, a):
+def _cached_gust_coefficients(W, dt, work):
+    """The Gauss–Markov factors in work[WK_GUST:+6], recomputed only when the gust parameters in W (which a
+    user may change between calls) or dt differ from those they were computed for."""
+    key = work[WK_GUST_KEY:WK_GUST_KEY + 8]
+    same = key[0] == W[W_GUST_MODEL] and key[7] == dt
+    for i in range(3):
+        same = same and key[1 + i] == W[W_SIGMA + i] and key[4 + i] == W[W_SCALE + i]
+    if same:
+        return
+    gust_coefficients(W, dt, work[WK_GUST:WK_GUST + 6])
+    key[0] = W[W_GUST_MODEL]
+    key[7] = dt
+    for i in range(3):
+        key[1 + i] = W[W_SIGMA + i]
+        key[4 + i] = W[W_SCALE + i]
+
+
+@njit
+def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src_par, R, a):
     """Update the mocap state source by one physics step (sample, predict with the IMU, correct).
-    ``R`` (3, 3) and ``a`` (3,) are work arrays."""
+    ``R`` (3, 3) holds the rotation matrix of the attitude src[S_Q] (kept up to date here, the caller sets it
+    at the start of a call); ``a`` (3,) is a work array."""
     mocap_update_state(t, x, mocap_par, mocap_buf, stream)
     # IMU at the physics rate
     sa = src_par[SP_ACC_SIGMA]
@@ -119,27 +151,32 @@ def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src
     for i in range(3):
         src[S_F + i] = spec_force_b[i] + sa * rng.normal(stream)
         src[S_W + i] = x[10 + i] + sg * rng.normal(stream)
-    stamp = mocap_read_stamped(t, mocap_par, mocap_buf, tmp_p, tmp_q)
-    if stamp < 0.0:
+    # the newest sample old enough to be seen (latency): the ring is read only when a new one becomes visible
+    seen = int(src[S_SEEN])
+    visible = mocap_visible_count(t, mocap_par, mocap_buf, seen)
+    if visible == 0:
         return
+    src[S_SEEN] = visible
+    row = mocap_row(visible - 1)
     if src[S_VALID] == 0.0:
         for i in range(3):
-            src[S_P + i] = tmp_p[i]
+            src[S_P + i] = mocap_buf[row, 1 + i]
             src[S_V + i] = 0.0
         for i in range(4):
-            src[S_Q + i] = tmp_q[i]
+            src[S_Q + i] = mocap_buf[row, 4 + i]
         src[S_VALID] = 1.0
-        src[S_LAST] = stamp
+        src[S_LAST] = mocap_buf[row, 0]
+        quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R)
         return
     # predict p̂, v̂ with the accelerometer rotated by the latest attitude
     # (tuples, not slices of src: a view costs a reference count per step)
-    quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R)
     rot_apply_into(R, (src[S_F], src[S_F + 1], src[S_F + 2]), a)
     a[2] += GRAVITY
     for i in range(3):
         src[S_P + i] += dt * src[S_V + i] + 0.5 * dt * dt * a[i]
         src[S_V + i] += dt * a[i]
-    if stamp > src[S_LAST]:
+    stamp = mocap_buf[row, 0]
+    if visible > seen and stamp > src[S_LAST]:
         # correct with the new (delayed) sample against the estimate back-propagated to its time stamp
         tm = stamp - src[S_LAST]
         lag = t - stamp
@@ -147,12 +184,13 @@ def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src
         kp = min(3.0 * wc * tm, 1.0)
         kv = 3.0 * wc * wc * tm
         for i in range(3):
-            innov = tmp_p[i] - (src[S_P + i] - lag * src[S_V + i])
+            innov = mocap_buf[row, 1 + i] - (src[S_P + i] - lag * src[S_V + i])
             src[S_P + i] += kp * innov
             src[S_V + i] += kv * innov
         for i in range(4):
-            src[S_Q + i] = tmp_q[i]
+            src[S_Q + i] = mocap_buf[row, 4 + i]
         src[S_LAST] = stamp
+        quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R)
 
 
 @njit
@@ -162,16 +200,13 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                  est_prm, est_st, est_hist, est_streams, est_out,
                  ctrl_kind, bs_gains, bs_state, pid_gains, pid_state,
                  ref_kind, path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet,
-                 log, log_row):
-    """Advance by ``n_steps`` physics steps; return the next free log row. See the module docstring."""
+                 work, rot, pj, log, log_row):
+    """Advance by ``n_steps`` physics steps; return the next free log row. See the module docstring.
+    ``work`` (WK_SIZE), ``rot`` (3, 3, 3) and ``pj`` (5, 3) are the robot's work arrays."""
     dt_c = dt * ctrl_every
     mass = P[Q_MASS]
     T_min = 4.0 * P[5] * P[8] * P[8]
     T_max = 4.0 * P[5] * P[9] * P[9]
-    # work arrays, allocated once per call
-    work = np.zeros(WK_SIZE)
-    rot = np.empty((3, 3, 3))  # rotation matrices: mocap attitude, true attitude, the controller's
-    pj = np.empty((5, 3))  # the path's γ-jet (path mode)
     J = work[WK_J:WK_J + 3]
     J[0] = P[Q_JXX]
     J[1] = P[Q_JYY]
@@ -181,17 +216,17 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     meas_v = meas_x[3:6]
     meas_q = meas_x[6:10]
     meas_w = meas_x[10:13]
-    tmp_p = work[WK_TMP_P:WK_TMP_P + 3]
-    tmp_q = work[WK_TMP_Q:WK_TMP_Q + 4]
     acc_nan = work[WK_ACC_NAN:WK_ACC_NAN + 3]
     acc_nan[:] = np.nan
     vec = work[WK_VEC:WK_VEC + 3]
+    _cached_gust_coefficients(W, dt, work)
     gust_coef = work[WK_GUST:WK_GUST + 6]
-    gust_coefficients(W, dt, gust_coef)
     ctrl_out = work[WK_CTRL:WK_CTRL + bs.O_SIZE]
-    R_src = rot[0]
-    R_true = rot[1]
-    R_ctrl = rot[2]
+    R_src = rot[ROT_SRC]
+    R_true = rot[ROT_TRUE]
+    R_ctrl = rot[ROT_CTRL]
+    if src_kind == SRC_MOCAP:
+        quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R_src)
     # step counters instead of two integer divisions per step
     ctrl_phase = step0 % ctrl_every
     log_phase = (step0 + 1) % log_every
@@ -205,8 +240,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             ctrl_phase = 0
         # --- what the onboard computer sees ---
         if src_kind == SRC_MOCAP:
-            _mocap_source(t, dt, x, spec_force, mocap_par, mocap_buf, stream, src, src_par, tmp_p, tmp_q,
-                          R_src, vec)
+            _mocap_source(t, dt, x, spec_force, mocap_par, mocap_buf, stream, src, src_par, R_src, vec)
         elif src_kind == SRC_ESTIMATED:
             es.quad_estimate_step(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, est_prm, est_st,
                                   est_hist, est_streams, est_out)
@@ -476,6 +510,9 @@ class QuadSim:
             self.est_arrays = (np.zeros(1), np.zeros(1), np.zeros((1, 1)), np.zeros((es.N_STREAMS, 4), np.uint64),
                                np.zeros(es.N_EST))
             self.estimator = None
+        self.work = new_work()
+        self.rot = np.zeros((3, 3, 3))
+        self.path_jet = np.zeros((5, 3))
         self._rows = np.zeros((0, LOG_COLS))
         self._log_row = 0
 
@@ -530,7 +567,7 @@ class QuadSim:
             *self.est_arrays,
             self.ctrl_kind, self.bs_gains, self.bs_state, self.pid_gains, self.pid_state,
             self.ref_kind, self.path_table, self.settings, self.refm_state, self.a_cmd,
-            self.refm_par, self.yaw_ref, self.ref_jet, self._rows, self._log_row)
+            self.refm_par, self.yaw_ref, self.ref_jet, self.work, self.rot, self.path_jet, self._rows, self._log_row)
         self.step += n
 
     def run(self, duration: float, progress: bool = False) -> QuadLog:
