@@ -83,34 +83,44 @@ QUAD_ARRAYS = tuple(f for f in QUAD_FIELDS if f not in QUAD_SCALARS and f != "es
 QUAD_TUPLES = ("est_arrays",)
 
 
+# The tuple of arrays is unpacked once per call, not per robot, and quad_advance is called right here: a tuple or
+# an array handed to a compiled function costs a reference count up and down per array, and a helper taking the
+# tuple per robot cost ~0.3 µs per robot and call (15 ns per drone-step at 20 steps per call). Hence the two
+# loops below repeat the same call.
 @njit
-def _quad_one(i, n_steps, step0, dt, arrays):
+def quad_fleet_advance(n_steps, step0, dt, arrays):
+    """Advance every quadrotor of a fleet by ``n_steps`` physics steps from step ``step0``."""
     (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
      mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
      bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
      yaw_ref, ref_jet, work, rot, path_jet, no_log) = arrays
-    quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
-                 x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
-                 wind_now[i], spec_force[i],
-                 src_kind[i], mocap_par[i], mocap_buf[i], stream[i], src[i], src_par[i],
-                 est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
-                 ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
-                 ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
-                 ref_jet[i], work[i], rot[i], path_jet[i], no_log, 0)
-
-
-@njit
-def quad_fleet_advance(n_steps, step0, dt, arrays):
-    """Advance every quadrotor of a fleet by ``n_steps`` physics steps from step ``step0``."""
-    for i in range(arrays[1].shape[0]):
-        _quad_one(i, n_steps, step0, dt, arrays)
+    for i in range(x.shape[0]):
+        quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
+                     x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
+                     wind_now[i], spec_force[i],
+                     src_kind[i], mocap_par[i], mocap_buf[i], stream[i], src[i], src_par[i],
+                     est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
+                     ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
+                     ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
+                     ref_jet[i], work[i], rot[i], path_jet[i], no_log, 0)
 
 
 @njit_parallel
 def quad_fleet_advance_parallel(n_steps, step0, dt, arrays):
     """The same, robots spread over numba's threads."""
-    for i in prange(arrays[1].shape[0]):
-        _quad_one(i, n_steps, step0, dt, arrays)
+    (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
+     mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
+     bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
+     yaw_ref, ref_jet, work, rot, path_jet, no_log) = arrays
+    for i in prange(x.shape[0]):
+        quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
+                     x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
+                     wind_now[i], spec_force[i],
+                     src_kind[i], mocap_par[i], mocap_buf[i], stream[i], src[i], src_par[i],
+                     est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
+                     ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
+                     ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
+                     ref_jet[i], work[i], rot[i], path_jet[i], no_log, 0)
 
 
 @njit
