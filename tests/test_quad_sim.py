@@ -134,3 +134,24 @@ def test_drag_feedforward_lowers_the_tracking_error():
         late = log.t > 4.0
         errs[ff] = tracking_metrics(log.p[late], log.v[late], log.p_ref[late], log.v_ref[late])["mse_xy"]
     assert errs[True] < 0.3 * errs[False]
+
+
+def test_mocap_source_gyro_is_sampled_at_the_control_steps_with_its_noise():
+    from swarmgnc.sim.quad_loop import S_W
+    sigma = 0.01
+    sim = QuadSim(QuadSimConfig(state_source="mocap", gyro_noise=sigma, control_hz=250, seed=4))  # every 4th step
+    sim.set_acceleration_command((0.4, -0.3, 0.0))
+    errors, unchanged = [], []
+    for k in range(4000):
+        omega_before = sim.x[10:13].copy()  # the gyro reads the body rates at the start of the step
+        gyro_before = sim.src[S_W:S_W + 3].copy()
+        sim.advance(1)
+        if k % 4 == 0:
+            errors.append(sim.src[S_W:S_W + 3] - omega_before)
+        else:
+            unchanged.append(np.array_equal(sim.src[S_W:S_W + 3], gyro_before))
+    errors = np.array(errors)
+    assert all(unchanged)  # no gyro sample between the control steps
+    assert np.std(errors) == pytest.approx(sigma, rel=0.05)  # 3000 draws: the estimate's spread is ~1.3 %
+    assert np.abs(errors.mean(axis=0)).max() < 4 * sigma / np.sqrt(len(errors))
+    assert np.ptp(sim.x[10:13]) > 0 and np.linalg.norm(sim.x[3:6]) > 0.5  # it flew

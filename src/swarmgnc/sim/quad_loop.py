@@ -9,7 +9,10 @@ State sources (what the onboard controller sees; it never reads the plant state 
 * ``mocap``: motion-capture pose (``sensors.mocap``: rate, noise, latency) fused with an accelerometer at the
   physics rate in a small position/velocity complementary filter (the position-only variant of MATH_SPEC §8.2,
   triple pole at −ω_c, the latency compensated by back-propagating the estimate), attitude from the mocap
-  sample, body rates from a noisy gyro — what an indoor quadrotor flying on mocap runs.
+  sample, body rates from a noisy gyro — what an indoor quadrotor flying on mocap runs. The gyro is sampled
+  at the control steps only, the only ones that read it (the accelerometer feeds the filter every step); a
+  gyro sample between them would be drawn and thrown away. The model is the same as with a gyro sampled
+  every step; the random numbers are not (the stream is consumed in a different order).
 * ``estimated``: IMU, magnetometer, GNSS and barometer through the attitude and position complementary
   filters (``sim.estimated_state``), every physics step. For ``navigation_align_s`` (3 s) the rotor commands
   are held at their initial (hover) values while navigation aligns, as a real vehicle does on the pad, and
@@ -83,7 +86,7 @@ LOG_COLS = 45
 S_P = 0  # p̂ (3)
 S_V = 3  # v̂ (3)
 S_Q = 6  # attitude from the last mocap sample (4)
-S_W = 10  # measured body rates (3)
+S_W = 10  # measured body rates (3), sampled at the control steps
 S_LAST = 13  # time stamp of the last mocap sample fused
 S_VALID = 14  # 1 once a sample has been fused
 S_F = 15  # measured specific force, body (3)
@@ -140,17 +143,20 @@ def _cached_gust_coefficients(W, dt, work):
 
 
 @njit
-def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src_par, R, a):
-    """Update the mocap state source by one physics step (sample, predict with the IMU, correct).
+def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src_par, R, a, control_now):
+    """Update the mocap state source by one physics step (sample, predict with the IMU, correct); the gyro
+    is read only when ``control_now`` (the controller reads it at its steps only).
     ``R`` (3, 3) holds the rotation matrix of the attitude src[S_Q] (kept up to date here, the caller sets it
     at the start of a call); ``a`` (3,) is a work array."""
     mocap_update_state(t, x, mocap_par, mocap_buf, stream)
-    # IMU at the physics rate
+    # accelerometer at the physics rate (the filter's prediction), gyro at the control rate (the controller)
     sa = src_par[SP_ACC_SIGMA]
-    sg = src_par[SP_GYRO_SIGMA]
     for i in range(3):
         src[S_F + i] = spec_force_b[i] + sa * rng.normal(stream)
-        src[S_W + i] = x[10 + i] + sg * rng.normal(stream)
+    if control_now:
+        sg = src_par[SP_GYRO_SIGMA]
+        for i in range(3):
+            src[S_W + i] = x[10 + i] + sg * rng.normal(stream)
     # the newest sample old enough to be seen (latency): the ring is read only when a new one becomes visible
     seen = int(src[S_SEEN])
     visible = mocap_visible_count(t, mocap_par, mocap_buf, seen)
@@ -240,7 +246,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             ctrl_phase = 0
         # --- what the onboard computer sees ---
         if src_kind == SRC_MOCAP:
-            _mocap_source(t, dt, x, spec_force, mocap_par, mocap_buf, stream, src, src_par, R_src, vec)
+            _mocap_source(t, dt, x, spec_force, mocap_par, mocap_buf, stream, src, src_par, R_src, vec, control_now)
         elif src_kind == SRC_ESTIMATED:
             es.quad_estimate_step(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, est_prm, est_st,
                                   est_hist, est_streams, est_out)
