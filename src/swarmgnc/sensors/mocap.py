@@ -8,7 +8,8 @@ Kernel API (all arrays float64):
 - ``new_buffer(params) -> buf``: an (MOCAP_SLOTS + 1, 8) array; row 0 is a header
   ``[n_taken, next_sample_time, ...]``, rows 1.. a ring of ``[t, px, py, pz, qw, qx, qy, qz]``.
 - ``mocap_update(t, p, q, params_arr, buf, stream)``: takes a noisy sample when one is due
-  (``mocap_update_state(t, x, ...)``: the same for the plant state x).
+  (``mocap_update_state(t, x, ...)``: the same for the plant state x; ``mocap_sample_due(t, buf)``: whether
+  one is due).
 - ``mocap_read(t, params_arr, buf, out_p, out_q) -> bool``: the delayed sample; False until one exists.
 - ``mocap_read_stamped(...) -> float``: the same, returning the sample's time stamp (−1.0 if none yet).
 - ``mocap_visible_count(t, params_arr, buf, count) -> int``: how many samples have been taken at or before
@@ -110,6 +111,13 @@ def mocap_update(t, p, q, params, buf, stream):
     while nxt <= t + 1e-12:
         nxt += period
     buf[0, _HDR_NEXT] = nxt
+
+
+@njit
+def mocap_sample_due(t, buf):
+    """Whether ``mocap_update`` at time t would take a sample (a check small enough for the compiler to inline,
+    where a call of ``mocap_update_state`` that finds nothing due costs more than the check)."""
+    return not t + 1e-12 < buf[0, _HDR_NEXT]
 
 
 @njit

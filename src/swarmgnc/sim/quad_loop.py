@@ -43,12 +43,13 @@ from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_into, rot_apply_t_into
 from swarmgnc.guidance.reference_model import reference_model_jet, reference_model_step
-from swarmgnc.sensors.mocap import MocapParams, mocap_row, mocap_update_state, mocap_visible_count, new_buffer
+from swarmgnc.sensors.mocap import (
+    MocapParams, mocap_row, mocap_sample_due, mocap_update_state, mocap_visible_count, new_buffer)
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.quadrotor import (
     GRAVITY, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state, quad_rk4_step)
 from swarmgnc.vehicles.wind import (
-    W_GUST_MODEL, W_SCALE, W_SIGMA, WindParams, gust_coefficients, gust_state_new, gust_step_cached, wind_at)
+    GUST_NONE, W_GUST_MODEL, W_SCALE, W_SIGMA, WindParams, gust_coefficients, gust_state_new, gust_step_cached, wind_at)
 
 SRC_TRUTH = 0
 SRC_MOCAP = 1
@@ -148,7 +149,8 @@ def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src
     is read only when ``control_now`` (the controller reads it at its steps only).
     ``R`` (3, 3) holds the rotation matrix of the attitude src[S_Q] (kept up to date here, the caller sets it
     at the start of a call); ``a`` (3,) is a work array."""
-    mocap_update_state(t, x, mocap_par, mocap_buf, stream)
+    if mocap_sample_due(t, mocap_buf):  # (checked here: a call that finds nothing due costs more)
+        mocap_update_state(t, x, mocap_par, mocap_buf, stream)
     # accelerometer at the physics rate (the filter's prediction), gyro at the control rate (the controller)
     sa = src_par[SP_ACC_SIGMA]
     for i in range(3):
@@ -226,6 +228,8 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     acc_nan[:] = np.nan
     vec = work[WK_VEC:WK_VEC + 3]
     _cached_gust_coefficients(W, dt, work)
+    # without gusts the gust step does nothing (no draws): skip its call, which costs ~30 ns a step
+    gusty = W[W_GUST_MODEL] != GUST_NONE
     gust_coef = work[WK_GUST:WK_GUST + 6]
     ctrl_out = work[WK_CTRL:WK_CTRL + bs.O_SIZE]
     R_src = rot[ROT_SRC]
@@ -297,7 +301,8 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                 reference_model_step(refm_state, a_cmd, refm_par[0], refm_par[1], dt_c)
             allocate(wrench, A, omega_cmd, sat_flags)
         # --- environment and plant ---
-        gust_step_cached(W, gust, math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), dt, stream, gust_coef)
+        if gusty:
+            gust_step_cached(W, gust, math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), dt, stream, gust_coef)
         wind_at(W, gust, (x[0], x[1], x[2]), wind_now)
         quad_rk4_step(x, omega_cmd, wind_now, f_ext, P, dt, scratch)
         # the accelerometer reads the specific force of the step just taken (its first RK4 stage)
