@@ -49,7 +49,8 @@ from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.quadrotor import (
     GRAVITY, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state, quad_rk4_step)
 from swarmgnc.vehicles.wind import (
-    GUST_NONE, W_GUST_MODEL, W_SCALE, W_SIGMA, WindParams, gust_coefficients, gust_state_new, gust_step_cached, wind_at)
+    GUST_NONE, W_GUST_MODEL, W_NFAN, W_SCALE, W_SIGMA, WindParams, gust_coefficients, gust_state_new,
+    gust_step_cached, wind_at)
 
 SRC_TRUTH = 0
 SRC_MOCAP = 1
@@ -144,48 +145,20 @@ def _cached_gust_coefficients(W, dt, work):
 
 
 @njit
-def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src_par, R, a, control_now):
-    """Update the mocap state source by one physics step (sample, predict with the IMU, correct); the gyro
-    is read only when ``control_now`` (the controller reads it at its steps only).
-    ``R`` (3, 3) holds the rotation matrix of the attitude src[S_Q] (kept up to date here, the caller sets it
-    at the start of a call); ``a`` (3,) is a work array."""
-    if mocap_sample_due(t, mocap_buf):  # (checked here: a call that finds nothing due costs more)
-        mocap_update_state(t, x, mocap_par, mocap_buf, stream)
-    # accelerometer at the physics rate (the filter's prediction), gyro at the control rate (the controller)
-    sa = src_par[SP_ACC_SIGMA]
-    for i in range(3):
-        src[S_F + i] = spec_force_b[i] + sa * rng.normal(stream)
-    if control_now:
-        sg = src_par[SP_GYRO_SIGMA]
-        for i in range(3):
-            src[S_W + i] = x[10 + i] + sg * rng.normal(stream)
-    # the newest sample old enough to be seen (latency): the ring is read only when a new one becomes visible
-    seen = int(src[S_SEEN])
-    visible = mocap_visible_count(t, mocap_par, mocap_buf, seen)
-    if visible == 0:
-        return
-    src[S_SEEN] = visible
-    row = mocap_row(visible - 1)
+def _mocap_fuse(t, mocap_buf, row, src, src_par, R):
+    """Fuse the mocap sample in buffer row ``row``, which has just become visible, into the mocap source: the
+    first one initialises p̂ (v̂ = 0), later ones correct p̂, v̂ against the estimate back-propagated to the
+    sample's time stamp; the attitude is the sample's, and ``R`` (3, 3) its rotation matrix.
+
+    The rest of the source (the IMU draws and the prediction, every physics step) is written out in
+    ``quad_advance``: as a call of its own it cost ~40 ns a step in the handling of its array arguments."""
+    stamp = mocap_buf[row, 0]
     if src[S_VALID] == 0.0:
         for i in range(3):
             src[S_P + i] = mocap_buf[row, 1 + i]
             src[S_V + i] = 0.0
-        for i in range(4):
-            src[S_Q + i] = mocap_buf[row, 4 + i]
         src[S_VALID] = 1.0
-        src[S_LAST] = mocap_buf[row, 0]
-        quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R)
-        return
-    # predict p̂, v̂ with the accelerometer rotated by the latest attitude
-    # (tuples, not slices of src: a view costs a reference count per step)
-    rot_apply_into(R, (src[S_F], src[S_F + 1], src[S_F + 2]), a)
-    a[2] += GRAVITY
-    for i in range(3):
-        src[S_P + i] += dt * src[S_V + i] + 0.5 * dt * dt * a[i]
-        src[S_V + i] += dt * a[i]
-    stamp = mocap_buf[row, 0]
-    if visible > seen and stamp > src[S_LAST]:
-        # correct with the new (delayed) sample against the estimate back-propagated to its time stamp
+    elif stamp > src[S_LAST]:
         tm = stamp - src[S_LAST]
         lag = t - stamp
         wc = src_par[SP_OMEGA_C]
@@ -195,10 +168,12 @@ def _mocap_source(t, dt, x, spec_force_b, mocap_par, mocap_buf, stream, src, src
             innov = mocap_buf[row, 1 + i] - (src[S_P + i] - lag * src[S_V + i])
             src[S_P + i] += kp * innov
             src[S_V + i] += kv * innov
-        for i in range(4):
-            src[S_Q + i] = mocap_buf[row, 4 + i]
-        src[S_LAST] = stamp
-        quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R)
+    else:
+        return
+    for i in range(4):
+        src[S_Q + i] = mocap_buf[row, 4 + i]
+    src[S_LAST] = stamp
+    quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R)
 
 
 @njit
@@ -228,15 +203,22 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     acc_nan[:] = np.nan
     vec = work[WK_VEC:WK_VEC + 3]
     _cached_gust_coefficients(W, dt, work)
-    # without gusts the gust step does nothing (no draws): skip its call, which costs ~30 ns a step
+    # without gusts the gust step does nothing (no draws): skip its call, which costs ~30 ns a step; without
+    # fans either, the wind is the same all along the call
     gusty = W[W_GUST_MODEL] != GUST_NONE
+    steady_wind = not gusty and W[W_NFAN] == 0.0
+    if steady_wind and n_steps > 0:
+        wind_at(W, gust, (x[0], x[1], x[2]), wind_now)
     gust_coef = work[WK_GUST:WK_GUST + 6]
     ctrl_out = work[WK_CTRL:WK_CTRL + bs.O_SIZE]
     R_src = rot[ROT_SRC]
     R_true = rot[ROT_TRUE]
     R_ctrl = rot[ROT_CTRL]
     if src_kind == SRC_MOCAP:
+        # the mocap source's rotation of its attitude, rebuilt when a sample is fused
         quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R_src)
+    acc_sigma = src_par[SP_ACC_SIGMA]
+    gyro_sigma = src_par[SP_GYRO_SIGMA]
     # step counters instead of two integer divisions per step
     ctrl_phase = step0 % ctrl_every
     log_phase = (step0 + 1) % log_every
@@ -250,7 +232,28 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             ctrl_phase = 0
         # --- what the onboard computer sees ---
         if src_kind == SRC_MOCAP:
-            _mocap_source(t, dt, x, spec_force, mocap_par, mocap_buf, stream, src, src_par, R_src, vec, control_now)
+            # mocap pose fused with an accelerometer (every step) in the filter; gyro at the control steps (the
+            # controller reads it nowhere else)
+            if mocap_sample_due(t, mocap_buf):  # (checked here: a call that finds nothing due costs more)
+                mocap_update_state(t, x, mocap_par, mocap_buf, stream)
+            for i in range(3):
+                src[S_F + i] = spec_force[i] + acc_sigma * rng.normal(stream)
+            if control_now:
+                for i in range(3):
+                    src[S_W + i] = x[10 + i] + gyro_sigma * rng.normal(stream)
+            # the newest sample old enough to be seen (latency); the ring is read only when a new one shows
+            seen = int(src[S_SEEN])
+            visible = mocap_visible_count(t, mocap_par, mocap_buf, seen)
+            if src[S_VALID] != 0.0:
+                # predict p̂, v̂ with the accelerometer rotated by the attitude of the last sample fused
+                rot_apply_into(R_src, (src[S_F], src[S_F + 1], src[S_F + 2]), vec)
+                vec[2] += GRAVITY
+                for i in range(3):
+                    src[S_P + i] += dt * src[S_V + i] + 0.5 * dt * dt * vec[i]
+                    src[S_V + i] += dt * vec[i]
+            if visible > seen:
+                src[S_SEEN] = visible
+                _mocap_fuse(t, mocap_buf, mocap_row(visible - 1), src, src_par, R_src)
         elif src_kind == SRC_ESTIMATED:
             es.quad_estimate_step(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, est_prm, est_st,
                                   est_hist, est_streams, est_out)
@@ -303,7 +306,8 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
         # --- environment and plant ---
         if gusty:
             gust_step_cached(W, gust, math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), dt, stream, gust_coef)
-        wind_at(W, gust, (x[0], x[1], x[2]), wind_now)
+        if not steady_wind:
+            wind_at(W, gust, (x[0], x[1], x[2]), wind_now)
         quad_rk4_step(x, omega_cmd, wind_now, f_ext, P, dt, scratch)
         # the accelerometer reads the specific force of the step just taken (its first RK4 stage)
         quat_to_rot_into((x[6], x[7], x[8], x[9]), R_true)
