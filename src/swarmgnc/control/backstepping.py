@@ -47,6 +47,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numba
 import numpy as np
 
 from swarmgnc.core.errors import UserError
@@ -54,6 +55,11 @@ from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_normalize, quat_to_rot, rot_to_euler_zyx,
                                      rot_to_quat)
 from swarmgnc.core.curves import PT_CLOSED, PT_G0, PT_G1, path_closest_gamma, path_jet
+
+# The big per-call pieces of the step kernels (the law, the desired frame, the yaw reference), inlined into
+# their callers at numba's level: as separate functions each call passed a dozen arrays (a reference count
+# taken and dropped on each) and spilled the tuples; inlined, the step costs ~15 % less, same arithmetic.
+njit_inline = numba.njit(cache=True, nogil=True, inline="always")
 
 GRAVITY = 9.80665
 
@@ -430,13 +436,18 @@ def _normalize_jet3(t0, t1, t2):
     u0 = _div3(t0, n)
     c1 = _dot3(u0, t1)
     u1 = _div3(_sub3(t1, _scale3(c1, u0)), n)
+    return n, u0, u1, _normalize_jet3_u2(n, u0, u1, c1, t1, t2)
+
+
+@njit
+def _normalize_jet3_u2(n, u0, u1, c1, t1, t2):
+    """u2 of ``_normalize_jet3`` from its n, u0, u1 and c1 = u0ᵀt1."""
     # u2 = (t2 − (u1ᵀt1 + u0ᵀt2) u0 − 2 (u0ᵀt1) u1) / n
     c2 = _dot3(u1, t1) + _dot3(u0, t2)
     c3 = 2.0 * c1
-    u2 = ((t2[0] - c2 * u0[0] - c3 * u1[0]) / n,
-          (t2[1] - c2 * u0[1] - c3 * u1[1]) / n,
-          (t2[2] - c2 * u0[2] - c3 * u1[2]) / n)
-    return n, u0, u1, u2
+    return ((t2[0] - c2 * u0[0] - c3 * u1[0]) / n,
+            (t2[1] - c2 * u0[1] - c3 * u1[1]) / n,
+            (t2[2] - c2 * u0[2] - c3 * u1[2]) / n)
 
 
 @njit
@@ -449,7 +460,7 @@ def normalize_jet(t0, t1, t2, out):
     return n
 
 
-@njit
+@njit_inline
 def _desired_frame3(r3d, r3d1, r3d2, psi, psi1, psi2):
     """Columns r1d, r2d of R_d and their first two derivatives (tuples): (r1, r1', r1'', r2, r2', r2'')."""
     cp = np.cos(psi)
@@ -554,7 +565,7 @@ def lyapunov_value(e1, e2, r3, r3d, e4, p_max, ell):
     return _lyapunov3(_v3(e1), _v3(e2), _v3(r3), _v3(r3d), _v3(e4), p_max, ell)
 
 
-@njit
+@njit_inline
 def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     """``bs_control`` with p, v, ω, the yaw jet and d̂ as tuples (R (3, 3), ref (5, 3) arrays)."""
     k1 = gains[G_K1]
@@ -642,7 +653,8 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
            kk2 * e2dd[1] + k1 * sigddd[1] + dhat_ddot[1] / m - ref[4, 1],
            kk2 * e2dd[2] + k1 * sigddd[2] + dhat_ddot[2] / m - ref[4, 2])
     if n_raw > 1e-9:
-        _, _, _, r3d2 = _normalize_jet3(td, td1, td2)
+        # r3d, ṙ3d are u0, u1 of normalize_jet(t_d, ṫ_d, ẗ_d) (the same operations): only u2 is left to do
+        r3d2 = _normalize_jet3_u2(n_raw, r3d, r3d1, r3d_td1, td1, td2)
     else:
         r3d2 = _div3(_sub3(td2, _scale3(_dot3(r3d, td2), r3d)), n_dir)
     # 13. desired frame R_d = [r1d r2d r3d] and its derivatives, by columns
@@ -852,7 +864,7 @@ def gamma_chain_advance(chain, u_gamma, omega_gamma, zeta_gamma, dt):
     chain[3] = x3 + s * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
 
 
-@njit
+@njit_inline
 def _heading_jet3(M, r):
     """``heading_jet`` of the rows r, r+1, r+2 of M (the first derivative and the next two): returns
     (ok, ψ, ψ', ψ''), the angles being 0 when not ok."""
@@ -884,7 +896,7 @@ def heading_jet(d1, d2, d3, out):
     return True
 
 
-@njit
+@njit_inline
 def _yaw_reference(settings, yaw_in, heading, ok, state):
     """The yaw jet (tuple) by mode; in heading mode hold the last valid heading when undefined."""
     mode = int(settings[S_YAW_MODE])
@@ -921,9 +933,12 @@ def bs_step_path_into(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, st
     chain = state[CS_GAMMA:CS_GAMMA + 4]
     # pj: the path's γ-jet at γ, from the timing law
     u_gamma = _path_reference(table, chain, t, settings, gains, p, v, ref, pj)
-    # heading of the path tangent: ψ(γ), ψ'(γ), ψ''(γ), then in time by the chain rule
-    ok, h0, h1, h2 = _heading_jet3(pj, 1)
-    heading = (h0, h1 * chain[1], h2 * chain[1] * chain[1] + h1 * chain[2])
+    if int(settings[S_YAW_MODE]) == YAW_HEADING:
+        # heading of the path tangent: ψ(γ), ψ'(γ), ψ''(γ), then in time by the chain rule
+        ok, h0, h1, h2 = _heading_jet3(pj, 1)
+        heading = (h0, h1 * chain[1], h2 * chain[1] * chain[1] + h1 * chain[2])
+    else:  # the other modes do not read it
+        ok, heading = False, (0.0, 0.0, 0.0)
     yaw = _yaw_reference(settings, yaw_in, heading, ok, state)
     _bs_law(p, v, R, omega, ref, yaw, (state[CS_DHAT], state[CS_DHAT + 1], state[CS_DHAT + 2]), gains, mass,
             J_diag, out)
@@ -948,7 +963,10 @@ def bs_step_traj_into(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, 
     v = (x[3], x[4], x[5])
     normalized_quat_to_rot_into((x[6], x[7], x[8], x[9]), R)
     omega = (x[10], x[11], x[12])
-    ok, h0, h1, h2 = _heading_jet3(ref, 1)
+    if int(settings[S_YAW_MODE]) == YAW_HEADING:
+        ok, h0, h1, h2 = _heading_jet3(ref, 1)  # heading of the reference velocity
+    else:  # the other modes do not read it
+        ok, h0, h1, h2 = False, 0.0, 0.0, 0.0
     yaw = _yaw_reference(settings, yaw_in, (h0, h1, h2), ok, state)
     _bs_law(p, v, R, omega, ref, yaw, (state[CS_DHAT], state[CS_DHAT + 1], state[CS_DHAT + 2]), gains, mass,
             J_diag, out)
