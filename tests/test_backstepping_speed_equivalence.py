@@ -261,3 +261,62 @@ def test_bs_step_traj_heading_and_hold():
         expect = reference_out(x[0:3], x[3:6], R, x[10:13], ref, yaw, np.zeros(3), g, MASS, J_DIAG)
         expect[bs.O_GAMMA_DOT] = 1.0
         np.testing.assert_allclose(out, expect, rtol=1e-11, atol=1e-11)
+
+
+# ---- bit-for-bit pins of the shortcuts in the law and the step kernels ----------------------------
+
+def test_r3d_jet_from_td_is_normalize_jets_bit_for_bit():
+    """The law takes r3d, ṙ3d as they come (t_d/‖t_d‖ and its derivative) and only adds r̈3d: the result must
+    be exactly normalize_jet(t_d, ṫ_d, ẗ_d), hence the same desired frame and rates, to the last bit."""
+    rng = np.random.default_rng(21)
+    checked = 0
+    for i in range(300):
+        p, v, R, w, ref, yaw, dhat, g = random_case(rng, i)
+        out = np.zeros(bs.O_SIZE)
+        bs.bs_control(p, v, R, w, ref, yaw, dhat, g, MASS, J_DIAG, out)
+        if int(out[bs.O_FLAGS]) & bs.FLAG_NMIN:
+            continue  # guarded: ṙ3d scales with n_min, not with ‖t_d‖
+        td, td1, td2 = (tuple(out[k:k + 3]) for k in (bs.O_TVEC, bs.O_TVEC_DOT, bs.O_TVEC_DDOT))
+        _, u0, u1, u2 = bs._normalize_jet3(td, td1, td2)
+        assert tuple(out[bs.O_R3D:bs.O_R3D + 3]) == u0
+        r1, r1d, r1dd, r2, r2d, r2dd = bs._desired_frame3(u0, u1, u2, yaw[0], yaw[1], yaw[2])
+        assert tuple(out[bs.O_OMEGA_D:bs.O_OMEGA_D + 3]) == bs._vex_antisym_gram(r1, r2, u0, r1d, r2d, u1)
+        assert tuple(out[bs.O_OMEGA_D_DOT:bs.O_OMEGA_D_DOT + 3]) == bs._vex_antisym_gram(r1, r2, u0, r1dd, r2dd, u2)
+        checked += 1
+    assert checked > 200
+
+
+@pytest.mark.parametrize("yaw_mode", ["constant", "given", "heading"])
+def test_bs_step_traj_is_bs_control_bit_for_bit(yaw_mode):
+    """bs_step_traj = normalised rotation, yaw by mode, bs_control, estimator step, exactly; in the constant and
+    given modes the reference's heading (defined here: ṗ_d is fast) is not read and the held heading stays."""
+    from swarmgnc.core.rotations import normalized_quat_to_rot_into
+    rng = np.random.default_rng(8)
+    settings = bs.path_settings(yaw_mode=yaw_mode, yaw=0.4)
+    for i in range(100):
+        x = np.concatenate([rng.uniform(-3, 3, 6), rng.normal(size=4), rng.uniform(-3, 3, 3)])
+        ref = rng.uniform(-3, 3, (5, 3))
+        ref[1, 0:2] = rng.uniform(0.5, 3, 2) * rng.choice([-1.0, 1.0], 2)
+        g = GAIN_SETS[i % len(GAIN_SETS)].to_array()
+        state = np.zeros(bs.CS_SIZE)
+        state[bs.CS_DHAT:bs.CS_DHAT + 3] = rng.uniform(-4, 4, 3)
+        state[bs.CS_PSI_HOLD] = 1.1
+        yaw_in = rng.uniform(-3, 3, 3)
+        if yaw_mode == "heading":
+            yaw = np.zeros(3)
+            assert bs.heading_jet(ref[1], ref[2], ref[3], yaw)
+        else:
+            yaw = yaw_in.copy() if yaw_mode == "given" else np.array([0.4, 0.0, 0.0])
+        R = np.zeros((3, 3))
+        normalized_quat_to_rot_into((x[6], x[7], x[8], x[9]), R)
+        expect = np.zeros(bs.O_SIZE)
+        dhat = state[bs.CS_DHAT:bs.CS_DHAT + 3].copy()
+        bs.bs_control(x[0:3].copy(), x[3:6].copy(), R, x[10:13].copy(), ref, yaw, dhat, g, MASS, J_DIAG, expect)
+        expect[bs.O_GAMMA_DOT] = 1.0
+        d_max = g[bs.G_DMAX] if g[bs.G_DMAX] > 0 else 0.5 * MASS * bs.GRAVITY
+        bs.disturbance_update(dhat, expect[bs.O_DHATDOT:bs.O_DHATDOT + 3].copy(), d_max, 2e-3)
+        out = np.zeros(bs.O_SIZE)
+        bs.bs_step_traj(x, 2e-3, ref, yaw_in, settings, g, MASS, J_DIAG, state, out)
+        assert np.array_equal(out, expect), f"case {i}"
+        assert np.array_equal(state[bs.CS_DHAT:bs.CS_DHAT + 3], dhat)
+        assert state[bs.CS_PSI_HOLD] == (yaw[0] if yaw_mode == "heading" else 1.1)

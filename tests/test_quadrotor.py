@@ -143,3 +143,34 @@ def test_presets_and_overrides():
         QuadrotorParams.preset("aero", masss=1)
     with pytest.raises(UserError, match="not enough to lift"):
         QuadrotorParams.preset("aero", mass=10)
+
+
+def test_rk4_step_is_the_array_form_of_its_stages_bit_for_bit(params):
+    """quad_rk4_step (stages as tuples, the derivative inlined) does exactly the operations of RK4 written with
+    quad_derivative on arrays: every bit of the state and of the first stage agrees."""
+    rng = np.random.default_rng(3)
+    P = params.to_array()
+    scratch = np.zeros((5, 17))
+    for i in range(200):
+        x0 = hover_state(rng.uniform(-5, 5, 3), rng.uniform(-3, 3), params)
+        x0[3:6] = rng.normal(0, 3, 3)
+        x0[6:10] = rng.normal(size=4)
+        x0[6:10] /= np.linalg.norm(x0[6:10])
+        x0[10:13] = rng.normal(0, 2, 3)
+        x0[13:17] *= rng.uniform(0.5, 1.5, 4)
+        cmd = rng.uniform(params.rotor_speed_min, params.rotor_speed_max, 4)
+        wind = rng.normal(0, 3, 3) * (i % 2)
+        f_ext = rng.normal(0, 2, 3) * (i % 3 == 0)
+        dt = (1e-3, 2e-3, 1e-4)[i % 3]
+        k = [np.zeros(17) for _ in range(4)]
+        quad_derivative(x0, cmd, wind, f_ext, P, k[0])
+        quad_derivative(x0 + 0.5 * dt * k[0], cmd, wind, f_ext, P, k[1])
+        quad_derivative(x0 + 0.5 * dt * k[1], cmd, wind, f_ext, P, k[2])
+        quad_derivative(x0 + dt * k[2], cmd, wind, f_ext, P, k[3])
+        expect = x0 + dt / 6.0 * (k[0] + 2.0 * k[1] + 2.0 * k[2] + k[3])
+        q = expect[6:10]
+        expect[6:10] = q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        x = x0.copy()
+        quad_rk4_step(x, cmd, wind, f_ext, P, dt, scratch)
+        assert np.array_equal(x, expect), f"case {i}: {x - expect}"
+        assert np.array_equal(scratch[0], k[0])
