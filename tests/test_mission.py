@@ -227,3 +227,24 @@ def test_the_scenario_example_in_the_docs_validates_and_runs(tmp_path):
     sc.run.duration_s = 8.0  # a short piece of it is enough here
     _, payload, _ = run_scenario(sc, tmp_path / "out")
     assert payload["mission"]["collisions"] == 0 and payload["robots"]["drone"]["tracks"] == "ugv"
+
+
+def test_a_slow_first_tick_says_that_kernels_compile_once(monkeypatch):
+    import io
+    import threading
+
+    from swarmgnc.core import jit
+
+    monkeypatch.setattr(jit, "_compile_notice_said", threading.Event())
+    quiet = io.StringIO()
+    with jit.compile_notice(after_s=5.0, stream=quiet):
+        pass  # a warm cache: done long before the notice is due
+    assert quiet.getvalue() == ""
+    said = io.StringIO()
+    for _ in range(2):
+        with jit.compile_notice(after_s=0.05, stream=said):
+            time.sleep(0.5)
+    assert said.getvalue().count("compiling swarmgnc's kernels") == 1
+    with jit.compile_notice(enabled=False, after_s=0.0, stream=quiet):
+        time.sleep(0.2)
+    assert quiet.getvalue() == ""

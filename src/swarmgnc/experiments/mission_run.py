@@ -36,6 +36,7 @@ def add_commands(sub) -> None:
 
 def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: bool = False, threads: int = 1):
     """Run a validated scenario and write every output; returns (record, metrics, files)."""
+    from swarmgnc.core.jit import compile_notice
     from swarmgnc.io.mcap_log import McapSink
     from swarmgnc.io.mission_figures import write_figures
     from swarmgnc.io.report import write_report, write_summary
@@ -43,7 +44,8 @@ def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: boo
     from swarmgnc.sim.engine import MissionEngine
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    engine = MissionEngine(scenario, seed=seed, threads=threads)
+    with compile_notice(progress):
+        engine = MissionEngine(scenario, seed=seed, threads=threads)
     # states at 25 Hz are smooth in Foxglove and cost half of the guidance rate's messages
     sink = McapSink(out_dir / "log.mcap", rate_hz=min(25.0, scenario.run.log_hz))
     engine.sink = sink

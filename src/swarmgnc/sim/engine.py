@@ -10,6 +10,7 @@ the sum of their radii: counted and reported, never passed through silently).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import replace
 
@@ -18,6 +19,7 @@ import numpy as np
 from swarmgnc.comms.bus import InProcessBus
 from swarmgnc.comms.messages import Event, References, StateEstimates
 from swarmgnc.core.errors import UserError, is_interrupt
+from swarmgnc.core.jit import compile_notice
 from swarmgnc.guidance import potential_field as pf
 from swarmgnc.mission import tasks as T
 from swarmgnc.mission.record import ObstacleTrack, Photo, RobotTrack, RunRecord, RunSink
@@ -308,17 +310,15 @@ class MissionEngine:
             self.bus.publish_event(decimated)
         writes_states = type(self.sink).write_states is not RunSink.write_states
         bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=self.n_ticks * self.dt, unit="sim s", delay=1.0, leave=False,
-                       bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
         k_rec = 0
         self.interrupted = False
         self.completed = False
         done_at = None
         t = 0.0
         ids = tuple(self.ids)
+        # on a cold kernel cache the first tick compiles for a minute, before the progress bar can show
+        first_tick = contextlib.ExitStack()
+        first_tick.enter_context(compile_notice(progress))
         try:
             for k in range(self.n_ticks + 1):
                 t = k * self.dt
@@ -378,6 +378,13 @@ class MissionEngine:
                 if k == self.n_ticks:
                     break
                 self.team.advance()
+                if k == 0:
+                    first_tick.close()
+                    if progress:  # from here, so that its rate and time left do not count the compiling
+                        from tqdm import tqdm
+
+                        bar = tqdm(total=self.n_ticks * self.dt, unit="sim s", delay=1.0, leave=False,
+                                   bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
                 if bar is not None and k % 50 == 0:
                     bar.update(50 * self.dt)
         except (KeyboardInterrupt, SystemError) as exc:
@@ -385,6 +392,7 @@ class MissionEngine:
                 raise
             self.interrupted = True
         finally:
+            first_tick.close()
             if bar is not None:
                 bar.close()
         self.end_t = t
