@@ -1,0 +1,27 @@
+"""The Python examples in the README run as written and do what their comments say."""
+
+import contextlib
+import io
+import re
+from pathlib import Path
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _python_blocks(text):
+    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
+
+
+def test_readme_python_examples_run_and_track_the_circle():
+    blocks = _python_blocks(README.read_text())
+    assert blocks, "the README has no Python example"
+    for code in blocks:
+        out = io.StringIO()
+        namespace = {}
+        with contextlib.redirect_stdout(out):
+            exec(compile(code, str(README), "exec"), namespace)
+        # the library example flies a 1.5 m circle on mocap: its printed worst position error is centimetres,
+        # starting from rest on the path
+        if "QuadSim" in code:
+            worst = float(out.getvalue().split()[-1])
+            assert 0.0 < worst < 0.3
