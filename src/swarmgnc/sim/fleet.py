@@ -29,7 +29,7 @@ from swarmgnc.control.ugv_kanayama import OUT_V
 from swarmgnc.core.jit import njit, njit_parallel
 from swarmgnc.sim.estimated_state import E_P, E_Q, E_V, E_W
 from swarmgnc.sim.ground_loop import L_NCOL, L_PSIE, L_WE, L_XE, L_YE, ground_run_period
-from swarmgnc.sim.quad_loop import S_P, S_Q, S_V, S_VALID, S_W, SRC_ESTIMATED, SRC_TRUTH, quad_advance
+from swarmgnc.sim.quad_loop import S_P, S_Q, S_V, S_VALID, S_W, SRC_ESTIMATED, SRC_TRUTH, borrowed, quad_advance
 from swarmgnc.vehicles.ground_robot import S_PSI, S_V as G_S_V, S_X, S_Y
 
 
@@ -86,14 +86,15 @@ QUAD_TUPLES = ("est_arrays",)
 # The tuple of arrays is unpacked once per call, not per robot, and quad_advance is called right here: a tuple or
 # an array handed to a compiled function costs a reference count up and down per array, and a helper taking the
 # tuple per robot cost ~0.3 µs per robot and call (15 ns per drone-step at 20 steps per call). Hence the two
-# loops below repeat the same call.
+# loops below repeat the same call. The arrays are borrowed (quad_loop.borrowed): the row views and quad_advance
+# inside then count no references, as in prange's body (serial 465 -> 345 ns per drone-step at 20 steps per call).
 @njit
 def quad_fleet_advance(n_steps, step0, dt, arrays):
     """Advance every quadrotor of a fleet by ``n_steps`` physics steps from step ``step0``."""
     (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
      mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
      bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
-     yaw_ref, ref_jet, work, rot, path_jet, no_log) = arrays
+     yaw_ref, ref_jet, work, rot, path_jet, no_log) = borrowed(arrays)
     for i in range(x.shape[0]):
         quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
                      x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
@@ -111,7 +112,7 @@ def quad_fleet_advance_parallel(n_steps, step0, dt, arrays):
     (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
      mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
      bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
-     yaw_ref, ref_jet, work, rot, path_jet, no_log) = arrays
+     yaw_ref, ref_jet, work, rot, path_jet, no_log) = borrowed(arrays)
     for i in prange(x.shape[0]):
         quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
                      x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],

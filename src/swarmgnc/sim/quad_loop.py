@@ -34,6 +34,10 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import config as _numba_config
+from numba.core import types as _types
+from numba.extending import intrinsic as _intrinsic
+from numba.np.arrayobj import make_array as _make_array
 
 from swarmgnc.control import backstepping as bs
 from swarmgnc.control import pid
@@ -118,6 +122,36 @@ WK_SIZE = WK_CTRL + bs.O_SIZE
 ROT_SRC = 0
 ROT_TRUE = 1
 ROT_CTRL = 2
+
+
+@_intrinsic
+def borrowed(typingctx, arrays):
+    """The tuple of arrays ``arrays`` with each array's owner (numba's meminfo) dropped: the same memory, which
+    the caller keeps alive for the call. Every view of an array (``x[i]``, ``x[0:3]``) and every array handed
+    to a compiled function costs an atomic reference count up and down on its owner; on borrowed arrays these
+    find no owner and do nothing. Only for arrays that do not outlive the call.
+
+    numba's ``prange`` loops run their bodies on such arrays already: that was why the 2-thread fleet cost less
+    CPU in total than the serial one (~330 against ~420 ns per drone-step, in the same machine code)."""
+    if not isinstance(arrays, _types.BaseTuple) or not all(isinstance(a, _types.Array) for a in arrays):
+        return None
+
+    def codegen(context, builder, sig, args):
+        out = args[0]
+        for i, ty in enumerate(sig.args[0]):
+            src = _make_array(ty)(context, builder, value=builder.extract_value(args[0], i))
+            dst = _make_array(ty)(context, builder)
+            context.populate_array(dst, data=src.data, shape=src.shape, strides=src.strides, itemsize=src.itemsize,
+                                   meminfo=None)
+            out = builder.insert_value(out, dst._getvalue(), i)
+        return out
+
+    return arrays(arrays), codegen
+
+
+if _numba_config.DISABLE_JIT:
+    def borrowed(arrays):  # noqa: F811 (plain Python has no reference counts to save)
+        return arrays
 
 
 def new_work() -> np.ndarray:
