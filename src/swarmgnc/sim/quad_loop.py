@@ -220,6 +220,13 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                  work, rot, pj, log, log_row):
     """Advance by ``n_steps`` physics steps; return the next free log row. See the module docstring.
     ``work`` (WK_SIZE), ``rot`` (3, 3, 3) and ``pj`` (5, 3) are the robot's work arrays."""
+    # borrowed: the views and calls below count no references (a fleet's arrays come borrowed already)
+    (x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, mocap_par, mocap_buf,
+     stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, bs_gains, bs_state, pid_gains, pid_state,
+     path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet, work, rot, pj, log) = borrowed(
+        (x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, mocap_par, mocap_buf,
+         stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, bs_gains, bs_state, pid_gains,
+         pid_state, path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet, work, rot, pj, log))
     dt_c = dt * ctrl_every
     mass = P[Q_MASS]
     T_min = 4.0 * P[5] * P[8] * P[8]
