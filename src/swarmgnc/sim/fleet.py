@@ -246,6 +246,7 @@ def _ground_one(i, k0, n_steps, dt, arrays, n_log, est4):
 def ground_fleet_advance(k0, n_steps, dt, arrays, n_log, est4):
     """Advance every ground robot of a fleet by ``n_steps`` physics steps from step ``k0``; ``est4`` (n, 4)
     receives each robot's navigation output (x, y, ψ, ω)."""
+    arrays, (n_log, est4) = borrowed(arrays), borrowed((n_log, est4))  # no reference counts (see quad_fleet_advance)
     for i in range(n_log.shape[0]):
         _ground_one(i, k0, n_steps, dt, arrays, n_log, est4)
 
@@ -253,6 +254,7 @@ def ground_fleet_advance(k0, n_steps, dt, arrays, n_log, est4):
 @njit_parallel
 def ground_fleet_advance_parallel(k0, n_steps, dt, arrays, n_log, est4):
     """The same, robots spread over numba's threads."""
+    arrays, (n_log, est4) = borrowed(arrays), borrowed((n_log, est4))
     for i in prange(n_log.shape[0]):
         _ground_one(i, k0, n_steps, dt, arrays, n_log, est4)
 
