@@ -1,0 +1,67 @@
+"""CPU time per drone-step of the quadrotor fleet kernels against the fleet size: ``quad_fleet_advance`` (serial)
+and ``quad_fleet_advance_parallel`` (prange, on however many threads NUMBA_NUM_THREADS gives), on the sky grid's
+drones (aero, BS, mocap source, trajectory mode, no wind) at a fixed number of physics steps per call.
+
+    NUMBA_NUM_THREADS=1 python benchmarks/fleet_kernel.py [--n 10,100,300,1000,3000] [--steps 20] [--repeats 7]
+
+The kernels are timed alternately (process CPU time), ``--repeats`` samples each; prints min and median ns per
+drone-step and the bytes of fleet arrays per drone. This is how the cost of reference counting in the serial
+loop was found (docs/dev/kernels.md, "Borrowed arrays"): the cost was flat in N, and the prange kernel on one
+thread was faster than the serial one until the serial loop borrowed its arrays.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+
+def sky_fleet(n: int):
+    from swarmgnc.sim.fleet import QuadFleet
+    from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
+    from swarmgnc.vehicles.quadrotor import QuadrotorParams, hover_state
+
+    p = QuadrotorParams.preset("aero")
+    cols = max(1, int(np.ceil(np.sqrt(n))))
+    return QuadFleet([QuadSim(QuadSimConfig(path=None, state_source="mocap", seed=0, name=f"d{i}",
+                                            initial_state=hover_state((5.0 * (i // cols), 5.0 * (i % cols), -10.0),
+                                                                      0.0, p)))
+                      for i in range(n)])
+
+
+def main(argv=None) -> int:
+    from swarmgnc.sim import fleet as F
+
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    ap.add_argument("--n", default="10,100,300,1000,3000", help="fleet sizes, comma-separated")
+    ap.add_argument("--steps", type=int, default=20, help="physics steps per kernel call (20 = one guidance period)")
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--drone-steps", type=float, default=1e6, help="drone-steps per timed sample")
+    args = ap.parse_args(argv)
+    kernels = {"serial": F.quad_fleet_advance, "prange": F.quad_fleet_advance_parallel}
+    for n in (int(v) for v in args.n.split(",")):
+        fleet = sky_fleet(n)
+        for kernel in kernels.values():  # compile (or load) before timing
+            kernel(args.steps, 0, fleet.dt, fleet._arrays)
+        step = args.steps
+        calls = max(2, int(args.drone_steps // (args.steps * n)))
+        ns = {name: [] for name in kernels}
+        for rep in range(args.repeats):
+            for name, kernel in kernels.items():
+                fleet.block["a_cmd"][:] = 0.2 * np.sin(np.arange(n) + rep)[:, None]  # keep the drones moving
+                t0 = time.process_time()
+                for _ in range(calls):
+                    kernel(args.steps, step, fleet.dt, fleet._arrays)
+                    step += args.steps
+                ns[name].append((time.process_time() - t0) / (calls * args.steps * n) * 1e9)
+        per_drone = sum(a.nbytes for a in fleet._arrays) / n
+        cells = "  ".join(f"{name} min {min(v):6.1f} median {statistics.median(v):6.1f}" for name, v in ns.items())
+        print(f"N = {n:5d}  {per_drone:6.0f} B per drone  ns per drone-step: {cells}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
