@@ -487,9 +487,10 @@ def log_log_slope(n, cost) -> float:
     return float(np.polyfit(np.log(np.asarray(n, float)), np.log(np.asarray(cost, float)), 1)[0])
 
 
-def scaling_figure(cases: list[dict], path: Path) -> Path:
+def scaling_figure(cases: list[dict], path: Path, like: list[dict] | None = None) -> Path:
     """Log-log figure: robot-steps per second and real-time factor against N, and the cost per simulated
-    second with N and N log N guides through the 100-robot point."""
+    second. ``like``: the teams the slope is taken over (the sky grid at N/10 and N, like for like); the N and
+    N log N guides go through the first of them (else through the 100-robot point)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -506,13 +507,18 @@ def scaling_figure(cases: list[dict], path: Path) -> Path:
     a1.grid(True, which="both", alpha=0.3)
     cost = np.array([c["cost_per_sim_s"] for c in cases])
     a2.loglog(n, cost, "o-", label="wall s per simulated s")
-    ref = n >= min(100, n.max())
-    if ref.sum() >= 1:
-        k0 = int(np.flatnonzero(ref)[0])
-        grid = np.geomspace(n[k0], n.max(), 20)
-        a2.loglog(grid, cost[k0] * grid / n[k0], "--", color="grey", label="∝ N")
-        a2.loglog(grid, cost[k0] * grid * np.log(grid) / (n[k0] * math.log(n[k0]) if n[k0] > 1 else 1.0), ":",
-                  color="tab:red", label="∝ N log N")
+    if like:
+        n_ref = np.array([c["n"] for c in like], float)
+        c_ref = np.array([c["cost_per_sim_s"] for c in like])
+        a2.loglog(n_ref, c_ref, "D-", color="tab:green", label=f"{like[-1]['team'].replace('_', ' ')} teams (the slope's)")
+    else:
+        ref = n >= min(100, n.max())
+        n_ref, c_ref = n[ref], cost[ref]
+    if len(n_ref) >= 1:
+        grid = np.geomspace(n_ref[0], max(n.max(), n_ref.max()), 20)
+        a2.loglog(grid, c_ref[0] * grid / n_ref[0], "--", color="grey", label="∝ N")
+        a2.loglog(grid, c_ref[0] * grid * np.log(grid) / (n_ref[0] * math.log(n_ref[0]) if n_ref[0] > 1 else 1.0),
+                  ":", color="tab:red", label="∝ N log N")
     a2.set_xlabel("robots N")
     a2.set_title("cost")
     a2.legend()
@@ -587,7 +593,7 @@ def bench_scaling(quick: bool = False, out_dir: Path | None = None, plan=None) -
                        f"robot–robot contacts (centres closer than the sum of radii) in the N = {largest['n']} run; "
                        f"smallest clearance {_fmt(largest['min_clearance_m'], 'm')}"))
     if out_dir is not None:
-        fig = scaling_figure(cases, Path(out_dir) / "scaling.png")
+        fig = scaling_figure(cases, Path(out_dir) / "scaling.png", like=like + [largest] if like else None)
         for row in rows:
             row["figure"] = str(fig)
     return rows
