@@ -8,7 +8,6 @@ to ``DIR/bench.json`` and the scaling figure to ``DIR/scaling.png``.
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 
 def add_commands(sub) -> None:
@@ -26,10 +25,10 @@ def add_commands(sub) -> None:
 
 
 def run_cli(args) -> int:
+    from swarmgnc.core.paths import prepare_out_dir
     from swarmgnc.experiments.benchmarks import dumps, format_machine, format_result, run_benchmarks
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_out_dir(args.out)
     stream = sys.stderr if args.json else sys.stdout
 
     def show(row):

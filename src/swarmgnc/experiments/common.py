@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmgnc.core.argtypes import nonnegative_int
+from swarmgnc.core.paths import prepare_out_dir  # noqa: F401 - the experiments' output folders
 from swarmgnc.core.serialize import json_safe
 from swarmgnc.io.tables import markdown_table  # noqa: F401 - the experiments' tables
 
@@ -33,12 +34,6 @@ def tracking_metrics(pos, vel, pos_ref, vel_ref) -> dict:
     for key in list(out):
         out["r" + key] = math.sqrt(out[key])
     return out
-
-
-def prepare_out_dir(out: str | Path) -> Path:
-    path = Path(out)
-    path.mkdir(parents=True, exist_ok=True)
-    return path
 
 
 def write_metrics(out_dir: Path, payload: dict) -> Path:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -37,13 +38,14 @@ def add_commands(sub) -> None:
 def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: bool = False, threads: int = 1):
     """Run a validated scenario and write every output; returns (record, metrics, files)."""
     from swarmgnc.core.jit import compile_notice
+    from swarmgnc.core.paths import prepare_out_dir
     from swarmgnc.io.mcap_log import McapSink
     from swarmgnc.io.mission_figures import write_figures
     from swarmgnc.io.report import write_report, write_summary
     from swarmgnc.mission import metrics as mission_metrics
     from swarmgnc.sim.engine import MissionEngine
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    prepare_out_dir(out_dir)
     with compile_notice(progress):
         engine = MissionEngine(scenario, seed=seed, threads=threads)
     # states at 25 Hz are smooth in Foxglove and cost half of the guidance rate's messages
@@ -64,13 +66,15 @@ def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: boo
 
 
 def run_cli(args) -> int:
+    from swarmgnc.core.paths import prepare_out_dir
     from swarmgnc.mission.schema import load_scenario
 
     scenario = load_scenario(args.scenario)
-    out_dir = Path(args.out) if args.out else Path("runs") / scenario.name
+    out_dir = prepare_out_dir(args.out if args.out is not None else Path("runs") / scenario.name)
     t0 = time.perf_counter()
-    record, payload, files = run_scenario(scenario, out_dir, seed=args.seed, progress=not args.quiet,
-                                           threads=args.threads)
+    with _naming(args.scenario):
+        record, payload, files = run_scenario(scenario, out_dir, seed=args.seed, progress=not args.quiet,
+                                               threads=args.threads)
     wall = time.perf_counter() - t0
     if not args.quiet:
         m = payload["mission"]
@@ -100,6 +104,17 @@ def run_cli(args) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _naming(source: str):
+    """Prefix the scenario's file (or name) to an error the engine finds, as the schema's errors have it."""
+    try:
+        yield
+    except UserError as exc:
+        if str(exc).startswith(f"{source}:"):
+            raise
+        raise UserError(f"{source}: {exc}") from None
+
+
 def _fmt(v):
     return "–" if v is None else f"{v:.3f}"
 
@@ -109,7 +124,8 @@ def validate_cli(args) -> int:
     from swarmgnc.sim.engine import MissionEngine
 
     scenario = load_scenario(args.scenario)
-    MissionEngine(scenario)  # builds robots, plans surveys and patrols: catches what the schema cannot
+    with _naming(args.scenario):
+        MissionEngine(scenario)  # builds robots, plans surveys and patrols: catches what the schema cannot
     print(f"{args.scenario}: valid ({len(scenario.robots)} robots, {len(scenario.tasks)} tasks, "
           f"{scenario.run.duration_s:g} s)")
     return 0

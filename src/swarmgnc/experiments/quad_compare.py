@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from swarmgnc.core.argtypes import positive_float, positive_float_list, positive_int
+from swarmgnc.core.errors import UserError
 from swarmgnc.experiments.common import (
     add_quadrotor_options, markdown_table, prepare_out_dir, tracking_metrics, write_metrics)
 
@@ -86,7 +87,8 @@ def run_one(controller: str, speed: float, radius: float, height: float, laps: i
     gamma = log.gamma
     scored = (gamma >= lap_len) & (gamma <= laps * lap_len)
     if scored.sum() < 10:
-        raise RuntimeError("too few scored samples: increase --laps")
+        raise UserError(f"--speeds: {speed:g} m/s on a {radius:g} m circle leaves {int(scored.sum())} scored samples "
+                        f"(at least 10); lower the speed or raise --radius or --laps")
     m = tracking_metrics(log.p[scored], log.v[scored], log.p_ref[scored], log.v_ref[scored])
     m["max_error_xy_m"] = float(np.max(np.linalg.norm((log.p - log.p_ref)[scored, :2], axis=1)))
     m["saturated_fraction"] = float(np.mean(log.saturated[scored]))
@@ -241,8 +243,6 @@ def claims(comparisons: list[dict], means: list[dict], state_source: str) -> lis
 
 def run(out, speeds=(1.0, 3.0, 4.0), radius=1.5, height=1.2, laps=3, preset="aero", state_source="mocap",
         seed=0, quiet=False, seeds=1, jobs=1):
-    from swarmgnc.core.errors import UserError
-
     if laps < 2:
         raise UserError("--laps: needs at least 2 (the first lap is not scored)")
     if seeds > 1:

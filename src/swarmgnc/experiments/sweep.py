@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarmgnc.core.errors import UserError
+from swarmgnc.core.paths import prepare_out_dir
 
 # Metric-name fragments for which a smaller value is the worse one (the worst case is the minimum).
 LOWER_IS_WORSE = ("separation", "clearance", "coverage", "completed", "photos")
@@ -434,7 +435,7 @@ def _run_dask(plan: SweepPlan, jobs: int, scheduler: str | None, collect) -> Non
     if scheduler:
         try:
             client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:  # ValueError: not an address (no port, say)
             raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     else:
         cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -690,8 +691,7 @@ def write_figure(result: SweepResult, path: Path, max_metrics: int = 4) -> Path 
 
 def write_outputs(result: SweepResult, out_dir: Path, figure: bool = True) -> list[Path]:
     """runs.csv, aggregate.csv, summary.md and sweep.png (when a key metric varies) in ``out_dir``."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = prepare_out_dir(out_dir)
     agg = aggregate(result)
     files = [write_runs_csv(result, out_dir / "runs.csv"), write_aggregate_csv(result, agg, out_dir / "aggregate.csv"),
              write_summary(result, agg, out_dir / "summary.md")]

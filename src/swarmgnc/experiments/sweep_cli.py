@@ -46,12 +46,13 @@ def add_commands(sub) -> None:
 
 
 def sweep_cli(args) -> int:
+    from swarmgnc.core.paths import prepare_out_dir
     from swarmgnc.experiments import sweep
 
     if args.scheduler and args.executor != "dask":
         raise UserError("--scheduler: only with --executor dask")
     plan = sweep.load_plan(args.scenario, args.sets, args.seeds, args.seed0)  # every grid point checked here
-    out_dir = Path(args.out) if args.out else Path("runs") / f"sweep-{plan.name}"
+    out_dir = prepare_out_dir(args.out if args.out is not None else Path("runs") / f"sweep-{plan.name}")
     if not args.quiet:
         print(f"{plan.name}: {len(plan.grid)} grid point(s) × {len(plan.seeds)} seed(s) = {plan.n_runs} runs "
               + (f"on the Dask cluster at {args.scheduler}" if args.scheduler else

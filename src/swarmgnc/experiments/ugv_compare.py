@@ -80,6 +80,7 @@ def run(speeds=(1.0, 3.0, 4.0), side: float = 4.0, corner_radius: float = 0.5, l
     """Run every controller at every speed; write summary.md, metrics.json and the top view if out_dir."""
     if laps < 2:
         raise UserError("laps: need at least 2 (the first lap is not scored)")
+    out = prepare_out_dir(out_dir) if out_dir is not None else None  # a bad folder fails before the runs
     rows, logs = [], {}
     for speed in speeds:
         for controller in CONTROLLERS:
@@ -102,8 +103,7 @@ def run(speeds=(1.0, 3.0, 4.0), side: float = 4.0, corner_radius: float = 0.5, l
         "checks": checks,
         "reproduced": all(c["bs_better_xy"] and c["bs_better_vxy"] for c in checks),
     }
-    if out_dir is not None:
-        out = prepare_out_dir(out_dir)
+    if out is not None:
         write_metrics(out, payload)
         (out / "summary.md").write_text(summary_markdown(payload))
         plot_top_view(out / "top_view.png", logs, speeds, side, corner_radius)

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmgnc.core.jit import njit
+from swarmgnc.core.paths import prepare_out_dir
 from swarmgnc.core.rotations import quat_mul, quat_to_rot, quats_to_euler_zyx
 from swarmgnc.io import datasets
 from swarmgnc.navigation.attitude import AttitudeFilter, AttitudeFilterParams, attitude_from_acc_mag
@@ -171,9 +172,7 @@ def _public(res: dict) -> dict:
 
 def _with_figure(res: dict, out, figure) -> dict:
     """Draw ``figure(res, out_dir)`` into ``out`` and return the public results with the figure's path."""
-    out_dir = Path(out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fig = figure(res, out_dir)
+    fig = figure(res, prepare_out_dir(out))
     pub = _public(res)
     pub["figure"] = str(fig)
     return pub
@@ -181,6 +180,7 @@ def _with_figure(res: dict, out, figure) -> dict:
 
 def _cmd_ulog(args) -> int:
     flight = datasets.read_ulog(args.file)
+    prepare_out_dir(args.out)  # before the filter runs: a bad folder fails at once
     res = replay_ulog(flight)
     pub = _with_figure(res, args.out, _ulog_figure)
     if args.json:
@@ -189,7 +189,7 @@ def _cmd_ulog(args) -> int:
     print(f"{flight.name}: {pub['duration_s']:.1f} s, {pub['reference_samples']} EKF2 samples")
     for name in ("roll", "pitch", "yaw", "total"):
         print(f"  {name:5s} RMSE {pub[name]['rmse_deg']:6.2f}°  max {pub[name]['max_deg']:6.2f}°")
-    print(f"  figure: {fig}")
+    print(f"  figure: {pub['figure']}")
     return 0
 
 
@@ -278,6 +278,7 @@ def _rosbag_figure(res, out_dir: Path) -> Path:
 
 def _cmd_rosbag(args) -> int:
     drive = datasets.read_rosbag(args.file)
+    prepare_out_dir(args.out)
     res = replay_rosbag(drive)
     pub = _with_figure(res, args.out, _rosbag_figure)
     if args.json:
@@ -289,7 +290,7 @@ def _cmd_rosbag(args) -> int:
         r = pub[name]
         print(f"  {name:22s} distance to GPS: mean {r['mean_dist_to_gps_m']:6.2f} m  rms {r['rms_dist_to_gps_m']:6.2f} m"
               f"  max {r['max_dist_to_gps_m']:6.2f} m  final {r['final_dist_to_gps_m']:6.2f} m")
-    print(f"  figure: {fig}")
+    print(f"  figure: {pub['figure']}")
     return 0
 
 
