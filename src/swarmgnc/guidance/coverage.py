@@ -358,6 +358,9 @@ def _plan_part(drone, part, heading, launch, spec: SurveySpec) -> DroneSurvey:
                        photo_points=photo_points, footprints=footprints, path_length_m=path, lanes=len(lanes))
 
 
+MAX_PHOTOS = 100_000
+
+
 def plan_survey(vertices, launch_points, spec: SurveySpec, speeds=None) -> SurveyPlan:
     """Plan a survey of the polygon ``vertices`` ((K, 2) north/east [m]; see
     ``geodetic_to_ned_polygon`` for lat/lon) by the drones launched at ``launch_points`` ((k, 3) NED
@@ -369,6 +372,12 @@ def plan_survey(vertices, launch_points, spec: SurveySpec, speeds=None) -> Surve
     ``SurveyPlan`` whose ``drones`` follow the order of ``launch_points``.
     """
     polygon = survey_polygon(vertices)
+    photos = polygon.area / (spec.lane_spacing * spec.photo_spacing)
+    if photos > MAX_PHOTOS:  # a lane plan this size would not fit in memory, nor a flight in a day
+        width, length = spec.footprint
+        raise UserError(f"altitude_m: {spec.altitude_m:g} m gives a {width:.3g} × {length:.3g} m photo footprint: "
+                        f"the {polygon.area:.3g} m² area would need about {photos:.2g} photos (at most "
+                        f"{MAX_PHOTOS:,}); fly higher or survey a smaller area")
     launch = np.asarray(launch_points, dtype=float)
     if launch.ndim == 1:
         launch = launch[None]

@@ -12,6 +12,7 @@ path and the reason.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Annotated, Literal, Union
@@ -29,7 +30,9 @@ Vec3 = tuple[float, float, float]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=False)
+    # NaN and ±inf are errors in every number (a NaN position would fly the robot nowhere, an infinite duration
+    # never end); the few fields where inf means "none" say so
+    model_config = ConfigDict(extra="forbid", frozen=False, allow_inf_nan=False)
 
 
 def _finite(values, name):
@@ -77,7 +80,7 @@ class Obstacle(Strict):
     yaw_deg: float = 0.0  # box
     vertices: list[Vec2] | None = None  # polygon, (north, east)
     vertices_ll: list[Vec2] | None = None
-    height: float = Field(default=math.inf, gt=0)  # from the ground up (m); inf = a column
+    height: float = Field(default=math.inf, gt=0, allow_inf_nan=True)  # from the ground up (m); inf = a column
     path: MovingPath | None = None  # moving obstacle
 
     @model_validator(mode="after")
@@ -183,6 +186,27 @@ class Robot(Strict):
             raise ValueError(f"overrides: {exc}") from None
         return self
 
+    def unknown_parameter(self) -> str | None:
+        """The reason the first key of gains or guidance that its class lacks is wrong, or None."""
+        for name, given, class_of in (("gains", self.gains, self._gains_class),
+                                      ("guidance", self.guidance, _guidance_class)):
+            if given:  # the classes are imported only when there is something to check
+                known = {f.name for f in dataclasses.fields(class_of())}
+                unknown = sorted(set(given) - known)
+                if unknown:
+                    return f"{name}: unknown parameter {unknown[0]!r} (known: {', '.join(sorted(known))})"
+        return None
+
+    def _gains_class(self):
+        if self.kind == "ground":
+            from swarmgnc.sim.ground_loop import CONTROLLERS
+
+            return CONTROLLERS[self.controller][1]
+        from swarmgnc.control.backstepping import BacksteppingGains
+        from swarmgnc.control.pid import PidGains
+
+        return BacksteppingGains if self.controller == "bs" else PidGains
+
     def vehicle_params(self):
         """The plant parameters: the preset with the overrides applied (validated)."""
         from swarmgnc.vehicles import ground_robot
@@ -197,6 +221,12 @@ class Robot(Strict):
         return ground_robot.preset(self.preset, **self.overrides)
 
 
+def _guidance_class():
+    from swarmgnc.guidance.potential_field import PotentialFieldParams
+
+    return PotentialFieldParams
+
+
 # ---------------------------------------------------------------------------------------------- tasks
 
 
@@ -204,10 +234,12 @@ class TaskBase(Strict):
     robots: list[str] = []
     robot: str | None = None
     start_s: float = Field(default=0.0, ge=0)  # the task starts no earlier than this
-    until_s: float | None = Field(default=None, gt=0)  # and ends no later than this
+    until_s: float | None = Field(default=None, gt=0, allow_inf_nan=True)  # and ends no later than this
 
     @model_validator(mode="after")
     def _robots(self):
+        if self.until_s is not None and self.until_s <= self.start_s:
+            raise ValueError(f"until_s = {self.until_s:g} s must be after start_s = {self.start_s:g} s")
         if self.robot is not None:
             if self.robots:
                 raise ValueError("give robot or robots, not both")
@@ -321,6 +353,15 @@ class PatrolTask(TaskBase):
         given = [x for x in (self.route, self.route_ll, self.routes, self.routes_ll) if x is not None]
         if len(given) != 1:
             raise ValueError("give exactly one of route, route_ll, routes or routes_ll")
+        if self.routes is None and self.routes_ll is None:
+            if not given[0]:
+                raise ValueError("route: needs at least one point")
+            return self
+        if not given[0]:
+            raise ValueError("routes: needs at least one route")
+        for i, route in enumerate(given[0]):
+            if not route:
+                raise ValueError(f"routes[{i}]: a route needs at least one point")
         return self
 
 
@@ -333,7 +374,7 @@ Task = Annotated[Union[HoverTask, GotoTask, WaypointsTask, TrackTask, FollowLead
 
 class RunSpec(Strict):
     duration_s: float = Field(gt=0)
-    physics_hz: int = Field(default=1000, gt=0)
+    physics_hz: int = Field(default=1000, gt=0, le=100_000)  # above 100 kHz a run would never end
     guidance_hz: int = Field(default=50, gt=0)
     log_hz: int = Field(default=50, gt=0)
     stop_when_done: bool = True
@@ -353,7 +394,7 @@ class RunSpec(Strict):
 
 
 class Scenario(Strict):
-    name: str
+    name: str  # also the default output folder's name: runs/<name>
     description: str = ""
     seed: int = Field(default=0, ge=0)
     world: World = World()
@@ -362,6 +403,13 @@ class Scenario(Strict):
     run: RunSpec
     # the paper's published figures, printed beside ours: {"mission": {metric: value}, ROBOT_ID: {metric: value}}
     paper: dict[str, dict[str, float]] = {}
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v):
+        if not v or v.startswith(".") or not v.replace("_", "").replace("-", "").replace(".", "").isalnum():
+            raise ValueError("a name is letters, digits, '_', '-' and '.' (it names the output folder runs/<name>)")
+        return v
 
     @model_validator(mode="after")
     def _references(self):
@@ -380,17 +428,28 @@ class Scenario(Strict):
                 other = getattr(task, key, None)
                 if other is not None and other not in kinds:
                     raise ValueError(f"tasks[{k}].{key}: unknown robot {other!r}")
+            if isinstance(task, TrackTask) and task.target in task.robots:
+                raise ValueError(f"tasks[{k}].target: robot {task.target!r} cannot track itself")
+            if isinstance(task, FollowLeaderTask) and task.leader in task.robots:
+                raise ValueError(f"tasks[{k}].leader: robot {task.leader!r} cannot follow itself")
             if isinstance(task, FollowLeaderTask) and len(task.offsets) != len(task.robots):
                 raise ValueError(f"tasks[{k}].offsets: {len(task.offsets)} offsets for {len(task.robots)} followers")
             if isinstance(task, SurveyTask) and any(kinds[r] != "quadrotor" for r in task.robots):
                 raise ValueError(f"tasks[{k}].robots: a survey needs quadrotors")
         for r in self.robots:
+            unknown = r.unknown_parameter()
+            if unknown:
+                raise ValueError(f"robots.{r.id}.{unknown}")
             if r.control_hz and self.run.physics_hz % r.control_hz:
                 raise ValueError(f"robots.{r.id}.control_hz: {r.control_hz} Hz does not divide physics_hz = "
                                  f"{self.run.physics_hz} Hz")
-        needs_origin = _uses_geodetic(self.model_dump())
-        if needs_origin and self.world.origin is None:
+        dump = self.model_dump()
+        if _uses_geodetic(dump) and self.world.origin is None:
             raise ValueError("world.origin: needed to convert the latitude/longitude fields")
+        bad = _bad_lat_lon(dump)
+        if bad:
+            raise ValueError(f"{bad[0]}: latitude must be in [-90, 90] and longitude in [-180, 180] degrees, "
+                             f"got {list(bad[1])}")
         return self
 
 
@@ -401,6 +460,36 @@ def _uses_geodetic(data) -> bool:
     if isinstance(data, list):
         return any(_uses_geodetic(v) for v in data)
     return False
+
+
+def _points(v):
+    """The points in a point, a list of points or a list of routes of points."""
+    if isinstance(v, (list, tuple)) and v and isinstance(v[0], (int, float)):
+        yield v
+    elif isinstance(v, (list, tuple)):
+        for item in v:
+            yield from _points(item)
+
+
+def _bad_lat_lon(data, where=""):
+    """(field path, point) of the first [lat, lon, ...] point out of range in a ``*_ll``/``*_lla`` field."""
+    if isinstance(data, dict):
+        for k, v in data.items():
+            path = f"{where}.{k}" if where else str(k)
+            if k.endswith("_ll") or k.endswith("_lla"):
+                for p in _points(v):
+                    if not (-90 <= p[0] <= 90 and -180 <= p[1] <= 180):
+                        return path, p
+            else:
+                found = _bad_lat_lon(v, path)
+                if found:
+                    return found
+    elif isinstance(data, list):
+        for i, v in enumerate(data):
+            found = _bad_lat_lon(v, f"{where}.{i}")
+            if found:
+                return found
+    return None
 
 
 # ---------------------------------------------------------------------------------------------- loading
@@ -454,7 +543,8 @@ def load_scenario(name_or_path: str) -> Scenario:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise UserError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+        problem = " ".join(str(getattr(exc, "problem", None) or exc).split())  # one line
+        raise UserError(f"{path}: not valid YAML{where}: {problem}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise UserError(f"{path}: cannot read: {exc}") from None
     return parse_scenario(data, str(path))

@@ -33,6 +33,10 @@ class World:
                 spec["size"] = {"half_extents": (0.5 * o.size[0], 0.5 * o.size[1]), "yaw_deg": o.yaw_deg}
             else:
                 verts = self.polygon(o.vertices, o.vertices_ll)
+                try:  # checked here, at load time, not at the first step of a run
+                    pf.PolygonObstacle(verts)
+                except UserError as exc:
+                    raise UserError(f"world.obstacles.{o.id}.{exc}") from None
                 spec["size"] = {"vertices": [tuple(map(float, v)) for v in verts]}
             if o.path is not None:
                 pts = self.points(o.path.waypoints, None, o.path.waypoints_ll)

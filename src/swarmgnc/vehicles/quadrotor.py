@@ -51,6 +51,11 @@ Q_NPARAM = 17
 SPIN = np.array([-1.0, 1.0, -1.0, 1.0])
 
 
+def _all_numbers(values) -> bool:
+    return all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
+               for v in values)
+
+
 @dataclass
 class QuadrotorParams:
     """Physical parameters of a quadrotor. A preset is data: override any field by name."""
@@ -70,9 +75,17 @@ class QuadrotorParams:
     name: str = "custom"
 
     def __post_init__(self):
-        self.inertia = tuple(float(v) for v in self.inertia)
-        self.rotor_drag = tuple(float(v) for v in self.rotor_drag)
-        self.body_drag = tuple(float(v) for v in self.body_drag)
+        # overrides come from scenario files: a value of the wrong type is named here, not met as a TypeError
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "name":
+                continue
+            if f.name in ("inertia", "rotor_drag", "body_drag"):
+                if isinstance(value, (str, bytes)) or not _all_numbers(value if np.iterable(value) else [value]):
+                    raise UserError(f"quadrotor.{f.name}: needs three finite numbers, got {value!r}")
+                setattr(self, f.name, tuple(float(v) for v in value))
+            elif not _all_numbers([value]):
+                raise UserError(f"quadrotor.{f.name}: must be a finite number, got {value!r}")
         positive = ("mass", "arm_length", "thrust_coeff", "torque_coeff", "motor_time_constant",
                     "rotor_speed_max", "radius")
         for key in positive:
