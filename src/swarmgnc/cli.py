@@ -106,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(handler(args) or 0)
     except UserError as exc:
-        sys.stderr.write(f"swarmgnc: error: {exc}\n")
+        message = " ".join(str(exc).split("\n"))  # one line, whatever a library put in the message
+        sys.stderr.write(f"swarmgnc: error: {message}\n")
         return 2
     except (KeyboardInterrupt, SystemError) as exc:
         if not is_interrupt(exc):

@@ -124,9 +124,15 @@ def read_broad(path) -> BroadTrial:
                 raise UserError(f"{p}: not a BROAD trial, missing dataset(s) {', '.join(missing)}")
             if "sampling_rate" not in f.attrs:
                 raise UserError(f"{p}: not a BROAD trial, missing attribute sampling_rate")
+            not_data = [k for k in _BROAD_FIELDS if not isinstance(f[k], h5py.Dataset)]
+            if not_data:
+                raise UserError(f"{p}: not a BROAD trial, {not_data[0]} is a group, not a dataset")
+            try:
+                rate = float(np.asarray(f.attrs["sampling_rate"]).ravel()[0])
+            except (ValueError, TypeError, IndexError):
+                raise UserError(f"{p}: attribute sampling_rate is not a number") from None
             try:
                 data = {k: np.asarray(f[k][()]) for k in _BROAD_FIELDS}
-                rate = float(np.asarray(f.attrs["sampling_rate"]).ravel()[0])
             except (OSError, KeyError, ValueError, TypeError) as exc:
                 raise UserError(f"{p}: truncated or corrupt HDF5 data ({exc})") from None
     except OSError as exc:
@@ -147,6 +153,8 @@ def read_broad(path) -> BroadTrial:
     for k in ("imu_gyr", "imu_acc", "imu_mag"):
         if not np.all(np.isfinite(data[k])):
             raise UserError(f"{p}: dataset {k} contains non-finite values")
+    if not movement.any():
+        raise UserError(f"{p}: dataset movement marks no sample: nothing to score")
     return BroadTrial(
         name=p.stem,
         rate=rate,
