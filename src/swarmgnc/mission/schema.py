@@ -199,9 +199,10 @@ class Robot(Strict):
 
     def _gains_class(self):
         if self.kind == "ground":
-            from swarmgnc.sim.ground_loop import CONTROLLERS
+            from swarmgnc.control import ugv_backstepping, ugv_kanayama, ugv_pid
 
-            return CONTROLLERS[self.controller][1]
+            return {ugv_backstepping.NAME: ugv_backstepping.BacksteppingUGVParams,
+                    ugv_kanayama.NAME: ugv_kanayama.KanayamaParams, ugv_pid.NAME: ugv_pid.PIDUGVParams}[self.controller]
         from swarmgnc.control.backstepping import BacksteppingGains
         from swarmgnc.control.pid import PidGains
 
