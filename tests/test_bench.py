@@ -133,3 +133,12 @@ def test_helpers():
     assert row["ratio"] == 2.0 and B.side_by_side("x", 4.0, None, "u", 1, "s", "peer")["ratio"] is None
     assert json.loads(B.dumps({"a": [np.float64(np.nan), np.int64(3)]})) == {"a": [None, 3]}
     assert B.peak_rss_mb() > 10
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="VmHWM is Linux's")
+def test_a_team_process_reports_its_own_peak_memory_not_its_parents():
+    held = np.ones(25_000_000)  # 200 MB resident in this (the parent) process
+    child = subprocess.run([sys.executable, "-c", "from swarmgnc.experiments.benchmarks import peak_rss_mb; "
+                            "print(peak_rss_mb())"], capture_output=True, text=True, check=True)
+    assert held.sum() == 25_000_000
+    assert 5.0 < float(child.stdout) < 150.0  # numpy and swarmgnc's top module, not the parent's 200 MB

@@ -122,7 +122,16 @@ def time_repeats(make, run, repeats: int, warmup: int = 1) -> Timing:
 
 
 def peak_rss_mb() -> float:
-    """Peak resident memory of this process so far (MB)."""
+    """Peak resident memory of this process so far (MB). On Linux its own address space's high-water mark
+    (VmHWM): ru_maxrss also counts the parent's resident size at the fork that started this process, so every
+    team run from the bench process reported the bench's own ~540 MB."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0  # kB
+    except OSError:
+        pass
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak / 1024.0 if sys.platform != "darwin" else peak / 2**20  # KiB on Linux, bytes on macOS
 
