@@ -82,8 +82,10 @@ def test_quick_scaling_rows(quick_payload):
         assert row["value"] == pytest.approx(n * 1000.0 * row["real_time_factor"], rel=1e-6)
         assert row["collisions"] == 0  # separate cells: nobody comes near anybody
     slope = rows["scaling_cost_slope"]
-    assert math.isfinite(slope["value"]) and 0.0 < slope["value"] < 3.0
-    assert math.isfinite(slope["slope_cpu"]) and 0.0 < slope["slope_cpu"] < 3.0
+    # well below 2 (measured 0.5-0.8): a kernel compiling inside the timed run of the largest team (cold cache,
+    # a code path the warm-up missed) put it at 3
+    assert math.isfinite(slope["value"]) and 0.0 < slope["value"] < 2.0
+    assert math.isfinite(slope["slope_cpu"]) and 0.0 < slope["slope_cpu"] < 2.0
     assert (out / "scaling.png").stat().st_size > 5000
 
 

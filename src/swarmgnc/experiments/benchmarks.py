@@ -453,13 +453,15 @@ def team_scenario(n: int, duration: float, team: str | None = None) -> dict:
 
 def run_team(n: int, duration: float, repeats: int, threads: int = 1, team: str | None = None) -> dict:
     """Time the mission engine on the team of ``n`` robots (in this process; ``threads`` for the fleets' fast
-    loops): warm-up on a 2-robot team of each kind, then ``repeats`` full runs. The engine is built outside
-    the timed part."""
+    loops): warm-up on a 2-robot mixed team and an 18-drone sky grid, then ``repeats`` full runs. The engine
+    is built outside the timed part."""
     from swarmgnc.mission.schema import parse_scenario
-    from swarmgnc.sim.engine import MissionEngine
+    from swarmgnc.sim.engine import ALL_PAIRS_UP_TO, MissionEngine
 
     t0 = time.perf_counter()
-    for warm in (mixed_team_scenario(2, 0.2), sky_grid_scenario(2, 0.2)):
+    # both kinds, and a team large enough for the spatial neighbour search: its kernel compiles on first use,
+    # and on a cold cache that took ~5 s inside the timed run of the first team past ALL_PAIRS_UP_TO
+    for warm in (mixed_team_scenario(2, 0.2), sky_grid_scenario(ALL_PAIRS_UP_TO + 2, 0.2)):
         MissionEngine(parse_scenario(warm), threads=threads).run()
     warm_s = time.perf_counter() - t0
     data = team_scenario(n, duration, team)

@@ -28,6 +28,10 @@ from swarmgnc.sim.agents import Team, build_ground_robot, build_quadrotor
 from swarmgnc.sim.separation import clearances
 
 
+# a few robots: checking every pair is cheaper than a spatial search each step
+ALL_PAIRS_UP_TO = 16
+
+
 class MissionEngine:
     """Runs a validated ``Scenario``. ``sink`` (optional) receives states and events as the run goes; the
     caller finishes it (``sink.finish(...)``, from a ``finally:``) once the metrics are known. A Ctrl-C during
@@ -180,8 +184,7 @@ class MissionEngine:
             for t in queue:
                 if isinstance(t, T.TrackTask):
                     exclude.add((self.index[rid], self.index[t.target_id]))
-        # a few robots: checking every pair is cheaper than building a k-d tree each step
-        search = "brute" if len(self.ids) <= 16 else "kdtree"
+        search = "brute" if len(self.ids) <= ALL_PAIRS_UP_TO else "kdtree"
         self.guidance = pf.PotentialFieldGuidance(params, kinds, self.radii, exclude_pairs=sorted(exclude),
                                                   neighbour_search=search, controllers=controllers)
         self.excluded = exclude
