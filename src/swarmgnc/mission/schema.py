@@ -199,10 +199,9 @@ class Robot(Strict):
 
     def _gains_class(self):
         if self.kind == "ground":
-            from swarmgnc.control import ugv_backstepping, ugv_kanayama, ugv_pid
+            from swarmgnc.control.ugv_controllers import UGV_PARAMS
 
-            return {ugv_backstepping.NAME: ugv_backstepping.BacksteppingUGVParams,
-                    ugv_kanayama.NAME: ugv_kanayama.KanayamaParams, ugv_pid.NAME: ugv_pid.PIDUGVParams}[self.controller]
+            return UGV_PARAMS[self.controller]
         from swarmgnc.control.backstepping import BacksteppingGains
         from swarmgnc.control.pid import PidGains
 

@@ -20,7 +20,8 @@ import math
 import numpy as np
 
 from swarmgnc.control import ugv_backstepping, ugv_kanayama, ugv_pid
-from swarmgnc.control.ugv_backstepping import BacksteppingUGVParams, backstepping_control
+from swarmgnc.control.ugv_backstepping import backstepping_control
+from swarmgnc.control.ugv_controllers import UGV_PARAMS
 from swarmgnc.control.ugv_kanayama import (
     MEAS_PSI,
     MEAS_SIZE,
@@ -34,10 +35,9 @@ from swarmgnc.control.ugv_kanayama import (
     OUT_V,
     OUT_W,
     REF_SIZE,
-    KanayamaParams,
     kanayama_control,
 )
-from swarmgnc.control.ugv_pid import PIDUGVParams, pid_control
+from swarmgnc.control.ugv_pid import pid_control
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
@@ -68,11 +68,8 @@ assert ground_reference.REF_SIZE == REF_SIZE  # the guidance and control layers 
 CTRL_BS = 0
 CTRL_KANAYAMA = 1
 CTRL_PID = 2
-CONTROLLERS = {
-    ugv_backstepping.NAME: (CTRL_BS, BacksteppingUGVParams),
-    ugv_kanayama.NAME: (CTRL_KANAYAMA, KanayamaParams),
-    ugv_pid.NAME: (CTRL_PID, PIDUGVParams),
-}
+_CTRL_KINDS = {ugv_backstepping.NAME: CTRL_BS, ugv_kanayama.NAME: CTRL_KANAYAMA, ugv_pid.NAME: CTRL_PID}
+CONTROLLERS = {name: (_CTRL_KINDS[name], params) for name, params in UGV_PARAMS.items()}  # name -> (kind, params)
 
 SOURCE_TRUTH = 0
 SOURCE_MOCAP = 1
