@@ -170,9 +170,10 @@ def _public(res: dict) -> dict:
     return {k: v for k, v in res.items() if not k.startswith("_")}
 
 
-def _with_figure(res: dict, out, figure) -> dict:
-    """Draw ``figure(res, out_dir)`` into ``out`` and return the public results with the figure's path."""
-    fig = figure(res, prepare_out_dir(out))
+def _with_figure(res: dict, out_dir: Path, figure) -> dict:
+    """Draw ``figure(res, out_dir)`` into the prepared folder ``out_dir`` and return the public results with the
+    figure's path."""
+    fig = figure(res, out_dir)
     pub = _public(res)
     pub["figure"] = str(fig)
     return pub
@@ -180,9 +181,9 @@ def _with_figure(res: dict, out, figure) -> dict:
 
 def _cmd_ulog(args) -> int:
     flight = datasets.read_ulog(args.file)
-    prepare_out_dir(args.out)  # before the filter runs: a bad folder fails at once
+    out_dir = prepare_out_dir(args.out)  # before the filter runs: a bad folder fails at once
     res = replay_ulog(flight)
-    pub = _with_figure(res, args.out, _ulog_figure)
+    pub = _with_figure(res, out_dir, _ulog_figure)
     if args.json:
         print(json.dumps(pub))
         return 0
@@ -278,9 +279,9 @@ def _rosbag_figure(res, out_dir: Path) -> Path:
 
 def _cmd_rosbag(args) -> int:
     drive = datasets.read_rosbag(args.file)
-    prepare_out_dir(args.out)
+    out_dir = prepare_out_dir(args.out)
     res = replay_rosbag(drive)
-    pub = _with_figure(res, args.out, _rosbag_figure)
+    pub = _with_figure(res, out_dir, _rosbag_figure)
     if args.json:
         print(json.dumps(pub))
         return 0
