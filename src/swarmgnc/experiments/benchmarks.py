@@ -521,7 +521,8 @@ def scaling_figure(cases: list[dict], path: Path, like: list[dict] | None = None
     if like:
         n_ref = np.array([c["n"] for c in like], float)
         c_ref = np.array([c["cost_per_sim_s"] for c in like])
-        a2.loglog(n_ref, c_ref, "D-", color="tab:green", label=f"{like[-1]['team'].replace('_', ' ')} teams (the slope's)")
+        team = like[-1]["team"].replace("_", " ")
+        a2.loglog(n_ref, c_ref, "D-", color="tab:green", label=f"{team} teams (the slope's)")
     else:
         ref = n >= min(100, n.max())
         n_ref, c_ref = n[ref], cost[ref]
