@@ -29,6 +29,10 @@ class StateEstimate:
     velocity: Vec3
     attitude: Quat
     rates: Vec3 = (0.0, 0.0, 0.0)
+    armed: bool = True  # motors armed (a drone on the ground starts disarmed)
+    landed: bool = False  # resting on the ground (PX4's land detector; ground robots: False)
+    crashed: bool = False  # out of the mission: hit the ground, a robot or an obstacle
+    nav_ready: bool = True  # the navigation filters are initialised and converged (SAFETY_SPEC §7)
     healthy: bool = True  # navigation healthy (e.g. no GNSS dropout beyond its limit)
     degraded: bool = False  # dead reckoning / reduced accuracy
 
@@ -73,11 +77,19 @@ class _Batch:
     t: float
 
     COLUMNS: ClassVar[tuple] = ()
+    FLAGS: ClassVar[dict] = {}  # flag column -> its value where the batch was given none
     MESSAGE: ClassVar[type] = type(None)
 
     def __post_init__(self):
         n = len(self.robot_ids)
         for name, tail in self.COLUMNS:
+            if name in self.FLAGS:
+                value = getattr(self, name)
+                flags = np.full(n, self.FLAGS[name], dtype=bool) if value is None else np.array(value, dtype=bool)
+                if flags.shape != (n,):
+                    raise ValueError(f"{name}: expected shape {(n,)}, got {flags.shape}")
+                object.__setattr__(self, name, flags)
+                continue
             # a copy: the batch owns its numbers, and nobody holds a reference to change them. (Not flagged
             # read-only: numba compiles, and fails to cache, separate machine code for read-only arrays.)
             arr = np.array(getattr(self, name), dtype=float)
@@ -88,7 +100,7 @@ class _Batch:
     def message(self, i: int):
         """Robot i's own message."""
         values = [getattr(self, name)[i] for name, _ in self.COLUMNS]
-        return self.MESSAGE(self.robot_ids[i], self.t, *(tuple(v.tolist()) if v.ndim else float(v) for v in values))
+        return self.MESSAGE(self.robot_ids[i], self.t, *(tuple(v.tolist()) if v.ndim else v.item() for v in values))
 
     def split(self) -> list:
         """The per-robot messages (what a networked bus sends)."""
@@ -114,8 +126,14 @@ class StateEstimates(_Batch):
     velocity: np.ndarray  # (n, 3)
     attitude: np.ndarray  # (n, 4)
     rates: np.ndarray  # (n, 3)
+    armed: np.ndarray | None = None  # (n,) bool; None: all True
+    landed: np.ndarray | None = None  # (n,) bool; None: all False
+    crashed: np.ndarray | None = None  # (n,) bool; None: all False
+    nav_ready: np.ndarray | None = None  # (n,) bool; None: all True
 
-    COLUMNS: ClassVar[tuple] = (("position", (3,)), ("velocity", (3,)), ("attitude", (4,)), ("rates", (3,)))
+    COLUMNS: ClassVar[tuple] = (("position", (3,)), ("velocity", (3,)), ("attitude", (4,)), ("rates", (3,)),
+                                ("armed", ()), ("landed", ()), ("crashed", ()), ("nav_ready", ()))
+    FLAGS: ClassVar[dict] = {"armed": True, "landed": False, "crashed": False, "nav_ready": True}
     MESSAGE: ClassVar[type] = StateEstimate
 
     def mapping(self) -> "Mapping[str, StateEstimate]":
