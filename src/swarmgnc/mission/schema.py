@@ -120,6 +120,8 @@ class World(Strict):
     origin: Origin | None = None
     obstacles: list[Obstacle] = []
     wind: WindSpec = WindSpec()
+    # every world has a ground: NED z of the (flat) terrain, metres (0 = the origin's altitude)
+    ground_z_m: float = 0.0
 
 
 # ---------------------------------------------------------------------------------------------- robots
@@ -403,6 +405,9 @@ class Scenario(Strict):
     run: RunSpec
     # the paper's published figures, printed beside ours: {"mission": {metric: value}, ROBOT_ID: {metric: value}}
     paper: dict[str, dict[str, float]] = {}
+    # the safety layer under the guidance (guidance.safety_filter.SafetyParams): {enabled: false} runs the
+    # paper's potential field alone
+    safety: dict[str, object] = {}
 
     @field_validator("name")
     @classmethod
