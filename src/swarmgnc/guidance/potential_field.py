@@ -778,30 +778,18 @@ def _all_finite(a, b, c, d):
 
 
 @njit
-def _advance(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, psi_hold, stuck_time, escape_time, escaping,
-             f_rep, rep_active, emergency, dt, bs_index, bs_states, omega_f, zeta_f, fresh,
-             vec_out, scal_out, leash, new_ref, new_time, bs_jet, bs_state):
-    """Everything of ``step`` after the repulsion, one robot at a time (§6.1, §6.3, §6.4, §6.6).
-
-    ``vec_out`` rows: f_att, f_rep + vortex, f_tot, a_cmd, p_ref, v_ref, a_ref (each (N, 3));
-    ``scal_out`` rows: v_d, psi_d, omega_d; ``new_ref`` (2, N, 3) and ``new_time`` (3, N): the next
-    p_ref, v_ref and psi_hold, stuck_time, escape_time. ``escaping`` is updated in place. ``bs_jet`` and
-    ``bs_state`` rows of the robots without a reference model are set to NaN.
-    """
+def _nominal(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, stuck_time, escape_time, escaping, f_rep,
+             emergency, dt, vec_out, new_time):
+    """The field's command for every robot's virtual reference (§6.1, §6.3 saturation and speed limit, §6.6):
+    fills ``vec_out`` rows f_att, f_rep + vortex, f_tot, a_cmd and ``new_time`` rows stuck_time, escape_time;
+    updates ``escaping`` in place. What the safety layer takes as its nominal command."""
     n = p.shape[0]
-    bs_slot = np.full(n, -1)
-    for b in range(bs_index.shape[0]):
-        bs_slot[bs_index[b]] = b
     f_att_o, f_rep_o, f_tot_o, a_cmd_o = vec_out[0], vec_out[1], vec_out[2], vec_out[3]
-    p_ref_o, v_ref_o, a_ref_o = vec_out[4], vec_out[5], vec_out[6]
     v = np.empty(3)
     v_tar = np.empty(3)
     f_att = np.empty(3)
     vortex = np.zeros(3)
     a = np.empty(3)
-    v_r = np.empty(3)
-    p_r = np.empty(3)
-    a_r = np.empty(3)
     for i in range(n):
         ugv = is_ugv[i]
         for ax in range(3):
@@ -870,6 +858,33 @@ def _advance(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, psi_hold, st
             a[2] = 0.0
         for ax in range(3):
             a_cmd_o[i, ax] = a[ax]
+
+
+@njit
+def _integrate(p, v_meas, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_states, omega_f, zeta_f, fresh,
+               vec_out, scal_out, leash, new_ref, new_time, bs_jet, bs_state):
+    """Every robot's virtual reference driven by ``vec_out``'s a_cmd row (the field's, or the safety layer's):
+    §6.3 integration and leash, §6.4 BS reference model and ground-robot commands; fills the p_ref, v_ref, a_ref
+    rows, ``scal_out``, ``leash``, ``new_ref``, ``new_time`` row psi_hold, ``bs_jet`` and ``bs_state``."""
+    n = p.shape[0]
+    bs_slot = np.full(n, -1)
+    for b in range(bs_index.shape[0]):
+        bs_slot[bs_index[b]] = b
+    a_cmd_o = vec_out[3]
+    p_ref_o, v_ref_o, a_ref_o = vec_out[4], vec_out[5], vec_out[6]
+    v = np.empty(3)
+    a = np.empty(3)
+    v_r = np.empty(3)
+    p_r = np.empty(3)
+    a_r = np.empty(3)
+    for i in range(n):
+        ugv = is_ugv[i]
+        for ax in range(3):
+            v[ax] = v_meas[i, ax]
+        if ugv:
+            v[2] = 0.0
+        for ax in range(3):
+            a[ax] = a_cmd_o[i, ax]
             a_r[ax] = a[ax]
             v_r[ax] = v_ref[i, ax] + a[ax] * dt
             p_r[ax] = p_ref[i, ax] + v_r[ax] * dt
@@ -938,13 +953,12 @@ def _advance(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, psi_hold, st
 
 
 @njit
-def _field_step(p, v, p_tar, v_tar, prm, is_ugv, radii, param_group, p_src, v_src, pairs, obs_pairs, obs_p, obs_v,
-                obs_r, obs_hh, poly_rows, poly_d, poly_ev, poly_rsum, p_ref, v_ref, psi_hold, stuck_time,
-                escape_time, escaping, dt, bs_index, bs_states, omega_f, zeta_f, fresh):
-    """``_accumulate_repulsion`` then ``_advance`` in one call, into new output arrays: ``vec_out``
-    (7, N, 3), ``scal_out`` (3, N), ``flags`` (4, N: repulsion_active, emergency, escaping, leash),
-    ``min_clear`` (N,), ``new_ref`` (2, N, 3), ``new_time`` (3, N), ``bs_jet``, ``bs_state`` and the
-    number of interactions."""
+def _field_front(p, v, p_tar, v_tar, prm, is_ugv, radii, param_group, p_src, v_src, pairs, obs_pairs, obs_p, obs_v,
+                 obs_r, obs_hh, poly_rows, poly_d, poly_ev, poly_rsum, p_ref, v_ref, stuck_time, escape_time, escaping,
+                 dt):
+    """``_accumulate_repulsion`` then ``_nominal``, into new output arrays: ``vec_out`` (7, N, 3; the rows up
+    to a_cmd filled), ``flags`` (4, N: repulsion_active, emergency, escaping, leash), ``min_clear`` (N,),
+    ``new_time`` (3, N; stuck_time and escape_time filled) and the number of interactions."""
     n = p.shape[0]
     f_rep = np.empty((n, 3))
     flags = np.empty((4, n), dtype=np.bool_)
@@ -953,16 +967,26 @@ def _field_step(p, v, p_tar, v_tar, prm, is_ugv, radii, param_group, p_src, v_sr
                                     obs_r, obs_hh, poly_rows, poly_d, poly_ev, poly_rsum, f_rep, flags[0], flags[1],
                                     min_clear)
     vec_out = np.empty((7, n, 3))
+    new_time = np.empty((3, n))
+    _nominal(p, v, p_tar, v_tar, prm, is_ugv, p_ref, v_ref, stuck_time, escape_time, escaping, f_rep, flags[1], dt,
+             vec_out, new_time)
+    flags[2] = escaping
+    return vec_out, flags, min_clear, new_time, n_inter
+
+
+@njit
+def _field_back(p, v, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_states, omega_f, zeta_f, fresh, vec_out,
+                flags, new_time):
+    """``_integrate`` on the a_cmd row of ``vec_out``: returns ``scal_out`` (3, N), ``new_ref`` (2, N, 3),
+    ``bs_jet`` and ``bs_state``; fills the rest of ``vec_out``, ``flags``' leash row and ``new_time``."""
+    n = p.shape[0]
     scal_out = np.empty((3, n))
     new_ref = np.empty((2, n, 3))
-    new_time = np.empty((3, n))
     bs_jet = np.empty((n, 5, 3))
     bs_state = np.empty((n, 4, 3))
-    _advance(p, v, p_tar, v_tar, prm, is_ugv, p_ref, v_ref, psi_hold, stuck_time, escape_time, escaping, f_rep,
-             flags[0], flags[1], dt, bs_index, bs_states, omega_f, zeta_f, fresh, vec_out, scal_out, flags[3],
-             new_ref, new_time, bs_jet, bs_state)
-    flags[2] = escaping
-    return vec_out, scal_out, flags, min_clear, new_ref, new_time, bs_jet, bs_state, n_inter
+    _integrate(p, v, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_states, omega_f, zeta_f, fresh, vec_out,
+               scal_out, flags[3], new_ref, new_time, bs_jet, bs_state)
+    return scal_out, new_ref, bs_jet, bs_state
 
 
 def _new_output(fields: dict) -> GuidanceOutput:
@@ -1182,6 +1206,16 @@ class PotentialFieldGuidance:
 
     # -- one step --------------------------------------------------------------------------------
 
+    def filter_state(self):
+        """(p, v) (N, 3) of what the command of the next step acts on: each robot's virtual reference, for a BS
+        drone the state of its reference model (what the safety layer keeps apart). Valid inside ``step``."""
+        p, v = self.p_ref.copy(), self.v_ref.copy()
+        if len(self.bs_index) and not self._fresh:
+            p[self.bs_index] = self._bs_states[:, 0]
+            v[self.bs_index] = self._bs_states[:, 1]
+        return p, v
+
+
     def _points(self, robots: RobotStates, targets: Targets):
         """The four (N, 3) input arrays, validated; arrays already float64, C-ordered and of the right
         shape are used as they are (one compiled finiteness check for all four)."""
@@ -1197,8 +1231,13 @@ class PotentialFieldGuidance:
         names = ("robots.positions", "robots.velocities", "targets.positions", "targets.velocities")
         return tuple(np.ascontiguousarray(_as_points(name, a, n)) for name, a in zip(names, arrays))
 
-    def step(self, robots: RobotStates, targets: Targets, obstacles: Obstacles | None, dt: float) -> GuidanceOutput:
-        """Advance every robot's virtual reference by ``dt`` [s] (§6.3) and return the outputs (§6.4)."""
+    def step(self, robots: RobotStates, targets: Targets, obstacles: Obstacles | None, dt: float,
+             safety=None) -> GuidanceOutput:
+        """Advance every robot's virtual reference by ``dt`` [s] (§6.3) and return the outputs (§6.4).
+
+        ``safety`` (optional): ``safety(guidance, p, v, a_nom) -> a`` replaces the field's command a_nom (N, 3)
+        of the virtual references before they are integrated (the safety layer; ``filter_state`` gives the
+        states the command acts on)."""
         if not (dt > 0 and math.isfinite(dt)):
             raise UserError(f"dt: must be a positive finite time step, got {dt!r}")
         dt = float(dt)
@@ -1239,11 +1278,15 @@ class PotentialFieldGuidance:
             poly = self._polygon_interactions(p_src, v_src, speeds, obstacles.polygons)
         else:
             poly = (self._no_rows, self._no_vectors, self._no_vectors, self._no_scalars)
-        # §6.2 sums, then §6.1, §6.3, §6.4, §6.6 for every robot
-        vec_out, scal_out, flags, min_clear, new_ref, new_time, bs_jet, bs_state, n_inter = _field_step(
+        # §6.2 sums, then §6.1, §6.3 (the nominal command), the safety layer, §6.3 integration, §6.4, §6.6
+        vec_out, flags, min_clear, new_time, n_inter = _field_front(
             p, v, p_tar, v_tar, prm, ugv, self._radii, self._param_group, p_src, v_src, pairs, obs_pairs, *obs_arrays,
-            *poly, p_ref, v_ref, self.psi_hold, self.stuck_time, self.escape_time, self.escaping, dt, self.bs_index,
-            self._bs_states, self._omega_f, self._zeta_f, self._fresh)
+            *poly, p_ref, v_ref, self.stuck_time, self.escape_time, self.escaping, dt)
+        if safety is not None:
+            vec_out[3] = safety(self, p, v, vec_out[3].copy())
+        scal_out, new_ref, bs_jet, bs_state = _field_back(
+            p, v, prm, ugv, p_ref, v_ref, self.psi_hold, dt, self.bs_index, self._bs_states, self._omega_f,
+            self._zeta_f, self._fresh, vec_out, flags, new_time)
         self._fresh = False
         self.p_ref, self.v_ref = new_ref[0], new_ref[1]
         self.psi_hold, self.stuck_time, self.escape_time = new_time[0], new_time[1], new_time[2]
