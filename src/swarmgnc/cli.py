@@ -1,7 +1,9 @@
 """The ``swarmgnc`` command.
 
-Every user error (a bad option value, a malformed file) ends as one line on stderr and exit status 2;
-results already written stay on disk.
+Exit status: 0 success; 2 a user error (a bad option value, a malformed file: one line on stderr; results
+already written stay on disk); 3 an unsafe mission (``swarmgnc run``: a robot–robot or robot–obstacle
+collision, a crash, a robot below the ground); 4 a failed mission (not completed, or a robot blocked);
+130 interrupted. ``swarmgnc run --help`` lists them; ``mission.metrics.EXIT_STATUS`` is the table.
 """
 
 from __future__ import annotations

@@ -12,12 +12,23 @@ from swarmgnc.core.errors import UserError
 from swarmgnc.core.serialize import json_safe
 
 
+EXIT_HELP = """exit status:
+  0    success: every task completed, no collision, no crash, no robot below ground or blocked
+  2    bad input (a scenario or option refused before anything ran)
+  3    unsafe: a robot-robot or robot-obstacle collision, a crash, or a robot below the ground
+  4    failed: the mission did not complete, or a robot was blocked (and nothing unsafe happened)
+  130  interrupted (Ctrl-C); log.mcap holds what ran"""
+
+
 def add_commands(sub) -> None:
     from swarmgnc.core.argtypes import nonnegative_int, positive_int
 
+    import argparse
+
     p = sub.add_parser("run", help="run a mission scenario (a shipped NAME or a FILE) and write its outputs",
                        description="Run a mission scenario and write metrics.json, summary.md, figures, "
-                                   "report.html and log.mcap into the output folder.")
+                                   "report.html and log.mcap into the output folder.",
+                       epilog=EXIT_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", metavar="NAME|FILE", help="a shipped scenario (see `swarmgnc scenarios`) or a YAML file")
     p.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
     p.add_argument("--seed", type=nonnegative_int, default=None, help="random seed (default: the scenario's)")
@@ -76,7 +87,12 @@ def run_cli(args) -> int:
         record, payload, files = run_scenario(scenario, out_dir, seed=args.seed, progress=not args.quiet,
                                                threads=args.threads)
     wall = time.perf_counter() - t0
+    verdict = payload["outcome"]
+    if args.quiet and not verdict["success"] and not record.interrupted:
+        # said even with --quiet, so that a script learns why the status is not 0
+        sys.stderr.write(f"swarmgnc: {scenario.name}: {verdict['headline']}\n")
     if not args.quiet:
+        print(f"{scenario.name}: {verdict['headline']}")
         m = payload["mission"]
         status = "interrupted" if m["interrupted"] else ("completed" if m["completed"] else "not completed")
         print(f"{scenario.name}: {status} in {m['mission_time_s']:.1f} s of mission time "
@@ -101,7 +117,7 @@ def run_cli(args) -> int:
         sys.stderr.write(f"swarmgnc: interrupted at t = {record.robots[next(iter(record.robots))].t[-1]:.1f} s; "
                          f"{out_dir / 'log.mcap'} holds what ran\n")
         return 130
-    return 0
+    return int(verdict["exit_status"])
 
 
 @contextlib.contextmanager

@@ -1,10 +1,10 @@
 """The run folder's readable outputs: ``report.html`` (self-contained) and ``summary.md`` (the tables).
 
 ``write_report(record, out_dir, figures)`` writes one HTML file with inline CSS and the PNG figures
-embedded as base64 data URIs, so it opens anywhere with no network and no other files: title, scenario,
-seed and status, the mission metrics, the per-robot metrics, any further metric groups of the payload
+embedded as base64 data URIs, so it opens anywhere with no network and no other files: the outcome's
+headline first (UNSAFE / FAILED / OK, from metrics.json's ``outcome``), title, scenario, seed and status, the mission metrics, the per-robot metrics, any further metric groups of the payload
 (e.g. the paper's values), the figures, and the events (counts by kind and the first events).
-``summary_markdown(record)`` gives the same tables as markdown.
+``summary_markdown(record)`` gives the same tables as markdown; its first line is the outcome's headline.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ h1 { font-size: 1.6em; margin-bottom: 0.2em; } h2 { font-size: 1.2em; margin-top
 .meta { color: #555; } .note { padding: 0.6em 1em; border-radius: 4px; margin: 1em 0; }
 .interrupted { background: #fff3cd; border: 1px solid #e0c36a; }
 .incomplete { background: #f8d7da; border: 1px solid #e4a3aa; }
+.unsafe { background: #d9302c; color: #fff; font-size: 1.15em; } .failed { background: #f8d7da; border: 1px solid #c0392b; font-size: 1.15em; }
+.ok { background: #d4edda; border: 1px solid #8fc89b; }
 table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
 th { background: #f2f2f2; } td.key, th.key { text-align: left; font-family: monospace; }
@@ -101,7 +103,28 @@ def _robot_metrics(record: RunRecord) -> dict:
 
 def _extra_groups(record: RunRecord) -> dict:
     """Metric groups beyond scenario/seed/mission/robots (e.g. "paper": the paper's values)."""
-    return {k: v for k, v in record.metrics.items() if k not in ("scenario", "seed", "mission", "robots")}
+    return {k: v for k, v in record.metrics.items() if k not in ("scenario", "seed", "mission", "robots", "outcome")}
+
+
+def _outcome(record: RunRecord) -> dict:
+    """metrics.json's outcome, or one made from the record alone (no metrics yet)."""
+    out = record.metrics.get("outcome")
+    if out:
+        return out
+    mission = record.metrics.get("mission", {})
+    hits = sum(int(mission.get(k) or 0) for k in ("collisions", "obstacle_collisions"))
+    hits = max(hits, sum(1 for e in record.events if e.kind in ("collision", "crash")))
+    if record.interrupted:
+        return {"status": "interrupted", "headline": "INTERRUPTED"}
+    if hits:
+        return {"status": "unsafe", "headline": f"UNSAFE: {hits} collision or crash event{'s' if hits > 1 else ''}"}
+    if not record.completed:
+        return {"status": "failed", "headline": "FAILED: not completed"}
+    return {"status": "ok", "headline": "OK: completed"}
+
+
+OUTCOME_ROWS = ("success", "status", "exit_status", "collisions", "obstacle_collisions", "crashes", "below_ground",
+                "blocked", "deadlocks", "completed")
 
 
 def _status(record: RunRecord) -> str:
@@ -121,12 +144,16 @@ def _event_counts(record: RunRecord) -> list[tuple[str, int, float, float]]:
 
 def summary_markdown(record: RunRecord) -> str:
     """summary.md: status, the mission table, the per-robot table, further metric groups, event counts."""
-    lines = [f"# {record.scenario}", ""]
+    outcome = _outcome(record)
+    lines = [outcome["headline"], "", f"# {record.scenario}", ""]
     if record.description:
         lines += [record.description, ""]
     lines += [f"seed {record.seed} · {len(record.robots)} robots · {_status(record)}", ""]
     if record.interrupted:
         lines += ["> Interrupted: the metrics and figures cover only what ran.", ""]
+    rows = [{"k": k, "v": format_value(outcome[k])} for k in OUTCOME_ROWS if k in outcome]
+    if rows:
+        lines += ["## Outcome", "", markdown_table(rows, [("k", "metric", ""), ("v", "value", "")]), ""]
     mission = _mission_rows(record)
     lines += ["## Mission", ""]
     if mission:
@@ -181,6 +208,9 @@ def report_html(record: RunRecord, figures=()) -> str:
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              f"<title>swarmgnc run: {e(record.scenario)}</title>", f"<style>{_CSS}</style></head><body>",
              f"<h1>swarmgnc run: {e(record.scenario)}</h1>"]
+    outcome = _outcome(record)
+    if outcome["status"] != "interrupted":  # the interrupted note below says it
+        parts.append(f'<div class="note {e(outcome["status"])}" id="outcome"><b>{e(outcome["headline"])}</b></div>')
     if record.description:
         parts.append(f"<p>{e(record.description)}</p>")
     parts.append(f'<p class="meta">scenario <b>{e(record.scenario)}</b> · seed <b>{record.seed}</b> · {e(team)} · '
@@ -194,6 +224,10 @@ def report_html(record: RunRecord, figures=()) -> str:
         parts.append('<div class="note incomplete"><b>Not completed.</b> The run reached its time limit '
                      "before every task was done.</div>")
 
+    rows = [[k, format_value(outcome[k])] for k in OUTCOME_ROWS if k in outcome]
+    if rows:
+        parts.append("<h2>Outcome</h2>")
+        parts.append(_table(["metric", "value"], rows))
     parts.append("<h2>Mission</h2>")
     mission = _mission_rows(record)
     parts.append(_table(["metric", "value"], [list(r) for r in mission]) if mission

@@ -5,6 +5,11 @@ tracking another (``track``, ``follow_leader``) that is the other robot's positi
 paper's "tracking drone vs ground robot" accuracy; for route tasks it is the moving point on the route
 ("carrot"). Cross-track error is the horizontal distance to the planned route. Separations are clearances:
 centre distance minus the two radii (a drone tracking the ground robot below it is not counted against it).
+
+``outcome(engine, record)`` is the verdict of a run (metrics.json's top-level ``outcome``): a run with any
+robot–robot or robot–obstacle collision, crash or robot below the ground is unsafe; one that did not complete
+its tasks, or in which a robot said it was blocked, failed; only the rest succeeded. ``swarmgnc run`` exits
+with ``EXIT_STATUS[status]``.
 """
 
 from __future__ import annotations
@@ -14,6 +19,11 @@ import numpy as np
 from swarmgnc.mission import tasks as T
 
 TRACKING_TASKS = ("track", "follow_leader")
+
+# exit status of ``swarmgnc run`` per outcome; 2 (bad input) and 130 (interrupted) are the CLI's own
+EXIT_OK, EXIT_UNSAFE, EXIT_FAILED = 0, 3, 4
+EXIT_STATUS = {"ok": EXIT_OK, "unsafe": EXIT_UNSAFE, "failed": EXIT_FAILED, "interrupted": 130}
+HEADLINE_ITEMS = 3  # events named in the headline per kind; the rest are counted
 
 
 def _mse(a, b):
@@ -125,6 +135,97 @@ def mission_metrics(engine, record, robots: dict) -> dict:
     return m
 
 
+def _count(value) -> int:
+    """An engine count that may be absent (0), a number, or per-robot numbers/flags (robots with any)."""
+    if value is None:
+        return 0
+    arr = np.asarray(value)
+    if arr.ndim == 0:
+        return int(arr) if np.isfinite(arr) else 0
+    return int(np.count_nonzero(arr))
+
+
+def _speed(data: dict):
+    """The impact speed of a crash event's data, whatever its key ("impact_speed_m_s", "speed", ...)."""
+    for key in ("impact_speed_m_s", "impact_speed", "speed_m_s", "speed"):
+        if isinstance(data.get(key), (int, float)):
+            return float(data[key])
+    v = [data.get(k) for k in ("v_z", "v_xy", "v_z_m_s", "v_xy_m_s") if isinstance(data.get(k), (int, float))]
+    if v:
+        return float(np.hypot(*v)) if len(v) == 2 else abs(float(v[0]))
+    return None
+
+
+def _listed(items: list[str]) -> str:
+    shown = ", ".join(items[:HEADLINE_ITEMS])
+    return shown + (f", … {len(items) - HEADLINE_ITEMS} more" if len(items) > HEADLINE_ITEMS else "")
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else ("es" if word.endswith("sh") else "s"))
+
+
+def outcome(engine, record) -> dict:
+    """The run's verdict: counts of every safety violation and failure, ``success``, ``status`` (ok, unsafe,
+    failed, interrupted), ``exit_status`` and a one-line ``headline`` that leads the console line, summary.md
+    and the report. Counts the engine does not keep yet (crashes, below ground, blocked) are 0 when absent."""
+    events = list(record.events)
+    robot_hits = [e for e in events if e.kind == "collision" and e.data.get("with") != "obstacle"]
+    obstacle_hits = [e for e in events if e.kind == "collision" and e.data.get("with") == "obstacle"]
+    crashes = [e for e in events if e.kind == "crash"]
+    blocked = [e for e in events if e.kind == "blocked"]
+    deadlocks = [e for e in events if e.kind == "deadlock"]
+    n_coll = max(int(getattr(engine, "collisions", 0) or 0), len(robot_hits))
+    n_obst = max(int(getattr(engine, "obstacle_collisions", 0) or 0), len(obstacle_hits))
+    n_crash = max(_count(getattr(engine, "crashes", None)), len(crashes))
+    below = _count(getattr(engine, "below_ground", None))
+    blocked_ids = sorted({e.robot_id for e in blocked})
+    has_finite = bool(getattr(engine, "_has_finite", True))
+    completed = bool(getattr(engine, "completed", record.completed)) if has_finite else None
+    unsafe = n_coll + n_obst + n_crash + below > 0
+    failed = completed is False or bool(blocked_ids)
+    interrupted = bool(getattr(engine, "interrupted", record.interrupted))
+    status = "interrupted" if interrupted else ("unsafe" if unsafe else ("failed" if failed else "ok"))
+
+    bits = []
+    if n_coll:
+        bits.append(_plural(n_coll, "collision") + " (" + _listed(
+            [f"{e.robot_id}–{e.data.get('with', '?')} at {e.t:.1f} s" for e in robot_hits]) + ")")
+    if n_obst:
+        bits.append(_plural(n_obst, "obstacle collision") + " (" + _listed(
+            [f"{e.robot_id} at {e.t:.1f} s" + (f", {e.data['clearance_m']:.2f} m" if "clearance_m" in e.data else "")
+             for e in obstacle_hits]) + ")")
+    if n_crash:
+        items = []
+        for e in crashes:
+            v = _speed(e.data)
+            items.append(f"{e.robot_id} at {e.t:.1f} s" + (f", {v:.1f} m/s" if v is not None else ""))
+        bits.append(_plural(n_crash, "crash") + (" (" + _listed(items) + ")" if items else ""))
+    if below:
+        bits.append(_plural(below, "robot") + " below ground")
+    if blocked_ids:
+        first = {}
+        for e in blocked:
+            first.setdefault(e.robot_id, e)
+        items = [f"{rid} at {first[rid].t:.1f} s" + (f": {first[rid].data['why']}" if first[rid].data.get("why") else "")
+                 for rid in blocked_ids]
+        bits.append(f"{len(blocked_ids)} blocked (" + _listed(items) + ")")
+    if completed is False and not interrupted:
+        bits.append("not completed")
+    if status == "ok":
+        done = getattr(engine, "done_at", None)
+        head = "OK: " + (f"completed in {done:.1f} s" if completed and done is not None else "ran to its end") + \
+            ", 0 collisions, 0 crashes"
+    elif status == "interrupted":
+        head = "INTERRUPTED" + (": " + ", ".join(bits) if bits else "")
+    else:
+        head = ("UNSAFE: " if status == "unsafe" else "FAILED: ") + ", ".join(bits)
+    return {"success": status == "ok", "status": status, "exit_status": EXIT_STATUS[status],
+            "collisions": n_coll, "obstacle_collisions": n_obst, "crashes": n_crash, "below_ground": below,
+            "blocked": len(blocked_ids), "deadlocks": len(deadlocks), "completed": completed,
+            "interrupted": interrupted, "headline": head}
+
+
 def compute(engine, record) -> dict:
     robots = robot_metrics(engine, record)
     mission = mission_metrics(engine, record, robots)
@@ -133,4 +234,5 @@ def compute(engine, record) -> dict:
         target = mission if key == "mission" else robots.get(key)
         if target is not None:
             target.update({f"paper_{k}": v for k, v in values.items()})
-    return {"scenario": record.scenario, "seed": record.seed, "mission": mission, "robots": robots}
+    return {"outcome": outcome(engine, record), "scenario": record.scenario, "seed": record.seed, "mission": mission,
+            "robots": robots}

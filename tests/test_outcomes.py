@@ -1,0 +1,109 @@
+"""Honest outcomes: a run with a collision, crash, robot below ground or blocked robot is not a success; the
+console line, summary.md, report.html and metrics.json lead with it and ``swarmgnc run`` exits 3 or 4."""
+
+import json
+from types import SimpleNamespace
+
+import pytest
+import yaml
+
+from swarmgnc.cli import main
+from swarmgnc.comms.messages import Event
+from swarmgnc.mission import metrics
+from swarmgnc.mission.record import RunRecord
+
+# the potential field turned off entirely, so that nothing but a safety layer could keep them apart
+WEAK = {"eta": 0.0, "eta_static": 0.0, "emergency_side_gain": 0.0, "vortex_gain": 0.0}
+
+
+def _scenario(tmp_path, name, d2_start, d2_goal, safety):
+    data = {
+        "name": name, "seed": 1, "safety": {"enabled": safety},
+        "robots": [
+            {"id": "d1", "kind": "quadrotor", "preset": "aero", "initial": {"position": [0, 0, -2]},
+             "state_source": "mocap", "guidance": dict(WEAK)},
+            {"id": "d2", "kind": "quadrotor", "preset": "aero", "initial": {"position": d2_start},
+             "state_source": "mocap", "guidance": dict(WEAK)},
+        ],
+        "tasks": [{"type": "goto", "robot": "d1", "position": [8, 0, -2], "speed": 2},
+                  {"type": "goto", "robot": "d2", "position": d2_goal, "speed": 2}],
+        "run": {"duration_s": 12, "physics_hz": 1000, "guidance_hz": 50, "log_hz": 10},
+    }
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_head_on_collision_exits_3_and_says_so_first(tmp_path, capsys):
+    path = _scenario(tmp_path, "headon", [8, 0, -2], [0, 0, -2], safety=False)
+    out = tmp_path / "out"
+    status = main(["run", str(path), "--out", str(out)])
+    console = capsys.readouterr().out.splitlines()
+    assert status == metrics.EXIT_UNSAFE == 3
+    assert console[0].startswith("headon: UNSAFE: ") and "collision" in console[0] and "d1–d2" in console[0]
+    first = (out / "summary.md").read_text().splitlines()[0]
+    assert first.startswith("UNSAFE: ") and "collision" in first
+    verdict = json.loads((out / "metrics.json").read_text())["outcome"]
+    assert verdict["success"] is False and verdict["status"] == "unsafe" and verdict["exit_status"] == 3
+    assert verdict["collisions"] >= 1
+    for key in ("obstacle_collisions", "crashes", "below_ground", "blocked", "completed"):
+        assert key in verdict
+    page = (out / "report.html").read_text()
+    banner = page.index('class="note unsafe"')
+    assert banner < page.index("<h2>Mission</h2>") and "UNSAFE: " in page[banner:banner + 300]
+
+
+def test_clean_run_exits_0(tmp_path, capsys):
+    # parallel lanes 4 m apart: nothing to avoid
+    path = _scenario(tmp_path, "lanes", [0, 4, -2], [8, 4, -2], safety=False)
+    out = tmp_path / "out"
+    status = main(["run", str(path), "--out", str(out)])
+    console = capsys.readouterr().out.splitlines()
+    assert status == 0
+    assert console[0].startswith("lanes: OK: completed in ")
+    verdict = json.loads((out / "metrics.json").read_text())["outcome"]
+    assert verdict["success"] is True and verdict["collisions"] == 0 and verdict["completed"] is True
+    assert (out / "summary.md").read_text().startswith("OK: completed in ")
+
+
+def _fake(events, collisions=0, obstacle_collisions=0, completed=True, **extra):
+    engine = SimpleNamespace(collisions=collisions, obstacle_collisions=obstacle_collisions, completed=completed,
+                             interrupted=False, done_at=20.0, _has_finite=True, **extra)
+    record = RunRecord(scenario="x", seed=0, events=events, completed=completed)
+    return engine, record
+
+
+def test_crash_and_below_ground_are_unsafe():
+    engine, record = _fake([Event(30.1, "d5", "crash", {"impact_speed_m_s": 4.2, "cause": "tilt"})], below_ground=1)
+    v = metrics.outcome(engine, record)
+    assert v["status"] == "unsafe" and v["exit_status"] == 3 and v["crashes"] == 1 and v["below_ground"] == 1
+    assert v["headline"] == "UNSAFE: 1 crash (d5 at 30.1 s, 4.2 m/s), 1 robot below ground"
+
+
+def test_obstacle_collision_is_unsafe_even_when_completed():
+    engine, record = _fake([Event(7.25, "d1", "collision", {"with": "obstacle", "clearance_m": -0.2})],
+                           obstacle_collisions=1)
+    v = metrics.outcome(engine, record)
+    assert v["success"] is False and v["obstacle_collisions"] == 1 and v["completed"] is True
+    assert v["headline"] == "UNSAFE: 1 obstacle collision (d1 at 7.2 s, -0.20 m)"
+
+
+@pytest.mark.parametrize("events,completed", [
+    ([Event(12.0, "g1", "blocked", {"where": [1, 2, 0], "why": "no free path"})], True),
+    ([], False),
+])
+def test_blocked_or_not_completed_fails_with_4(events, completed):
+    engine, record = _fake(events, completed=completed)
+    v = metrics.outcome(engine, record)
+    assert v["status"] == "failed" and v["exit_status"] == 4 and not v["success"]
+    if events:
+        assert v["blocked"] == 1 and "g1 at 12.0 s: no free path" in v["headline"]
+    else:
+        assert v["headline"] == "FAILED: not completed"
+
+
+def test_absent_counts_are_zero_and_a_run_without_finite_tasks_can_succeed():
+    engine, record = _fake([], completed=False)
+    engine._has_finite = False  # hover/track only: nothing to complete
+    v = metrics.outcome(engine, record)
+    assert v["success"] is True and v["completed"] is None and v["crashes"] == 0 and v["below_ground"] == 0
