@@ -367,7 +367,49 @@ class PatrolTask(TaskBase):
         return self
 
 
-Task = Annotated[Union[HoverTask, GotoTask, WaypointsTask, TrackTask, FollowLeaderTask, SurveyTask, PatrolTask],
+class TakeoffTask(TaskBase):
+    """Climb vertically from where the drone is to altitude_m above the ground (PX4's takeoff: speed ramped in
+    over ramp_s); a drone starting on the ground waits, disarmed, for its navigation to be ready."""
+
+    type: Literal["takeoff"]
+    altitude_m: float = Field(default=2.5, gt=0)
+    speed: float = Field(default=1.5, gt=0)  # climb speed, m/s
+    ramp_s: float = Field(default=3.0, ge=0)
+
+
+class LandTask(TaskBase):
+    """Land where the drone is, or at position / position_lla / position_ll (its north and east; flown to at
+    the current height first): PX4's descent profile, done once landed for 1 s, then disarmed."""
+
+    type: Literal["land"]
+    position: Vec3 | None = None  # its down is ignored: the drone lands on the ground
+    position_lla: Vec3 | None = None
+    position_ll: Vec2 | None = None
+    speed: float = Field(default=2.0, gt=0)  # horizontal, to above the landing point
+    descent_speed: float = Field(default=1.5, gt=0)  # above 10 m; 0.7 m/s below 5 m, 0.3 m/s below 1 m
+
+    @model_validator(mode="after")
+    def _one_place(self):
+        if sum(x is not None for x in (self.position, self.position_lla, self.position_ll)) > 1:
+            raise ValueError("give at most one of position, position_lla or position_ll")
+        return self
+
+
+class ReturnToLaunchTask(TaskBase):
+    """Climb to altitude_m above the ground if lower, fly to above the launch point (the robot's initial
+    position) at speed, and land there."""
+
+    type: Literal["return_to_launch"]
+    altitude_m: float = Field(default=30.0, gt=0)
+    speed: float = Field(default=5.0, gt=0)
+    descent_speed: float = Field(default=1.5, gt=0)
+
+
+FLIGHT_TASK_TYPES = ("takeoff", "land", "return_to_launch")
+
+
+Task = Annotated[Union[HoverTask, GotoTask, WaypointsTask, TrackTask, FollowLeaderTask, SurveyTask, PatrolTask,
+                       TakeoffTask, LandTask, ReturnToLaunchTask],
                  Field(discriminator="type")]
 
 
@@ -441,6 +483,12 @@ class Scenario(Strict):
                 raise ValueError(f"tasks[{k}].offsets: {len(task.offsets)} offsets for {len(task.robots)} followers")
             if isinstance(task, SurveyTask) and any(kinds[r] != "quadrotor" for r in task.robots):
                 raise ValueError(f"tasks[{k}].robots: a survey needs quadrotors")
+            if task.type in FLIGHT_TASK_TYPES:
+                ground = [r for r in task.robots if kinds[r] != "quadrotor"]
+                if ground:
+                    raise ValueError(f"tasks[{k}].robots: {task.type} is for quadrotors; {ground[0]!r} is a ground "
+                                     f"robot")
+        self._ground_starts()
         for r in self.robots:
             unknown = r.unknown_parameter()
             if unknown:
@@ -456,6 +504,45 @@ class Scenario(Strict):
             raise ValueError(f"{bad[0]}: latitude must be in [-90, 90] and longitude in [-180, 180] degrees, "
                              f"got {list(bad[1])}")
         return self
+
+
+    def _ground_starts(self):
+        """A drone is not started below the ground; one started on it (initial altitude 0) takes off first."""
+        ground_z = self.world.ground_z_m
+        for r in self.robots:
+            if r.kind != "quadrotor":
+                continue
+            ini = r.initial
+            if ini.position is not None and ini.position[2] > ground_z + GROUND_TOLERANCE_M:
+                raise ValueError(f"robots.{r.id}.initial.position: down = {ini.position[2]:g} m is below the ground "
+                                 f"(world.ground_z_m = {ground_z:g} m)")
+            if ini.position_lla is not None and self.world.origin is not None and \
+                    ini.position_lla[2] < self.world.origin.alt_m - ground_z - GROUND_TOLERANCE_M:
+                raise ValueError(f"robots.{r.id}.initial.position_lla: altitude {ini.position_lla[2]:g} m is below "
+                                 f"the ground ({self.world.origin.alt_m - ground_z:g} m)")
+            if not self.starts_on_ground(r):
+                continue
+            first = next(((k, t) for k, t in enumerate(self.tasks) if r.id in t.robots), None)
+            if first is not None and first[1].type not in FLIGHT_TASK_TYPES:
+                raise ValueError(f"tasks[{first[0]}]: robot {r.id!r} starts on the ground (initial altitude 0): its "
+                                 f"first task must be a takeoff, not a {first[1].type}")
+
+    def starts_on_ground(self, robot) -> bool:
+        """True for a quadrotor whose initial position is on the ground (down = world.ground_z_m, a
+        position_ll, or a position_lla at the ground's altitude): it starts landed and disarmed."""
+        if robot.kind != "quadrotor":
+            return False
+        ini, ground_z = robot.initial, self.world.ground_z_m
+        if ini.position_ll is not None:
+            return True
+        if ini.position is not None:
+            return abs(ini.position[2] - ground_z) <= GROUND_TOLERANCE_M
+        origin_alt = self.world.origin.alt_m if self.world.origin is not None else 0.0
+        return abs(ini.position_lla[2] - (origin_alt - ground_z)) <= GROUND_TOLERANCE_M
+
+
+# a drone's initial down within this of the ground's counts as on the ground
+GROUND_TOLERANCE_M = 0.05
 
 
 def _uses_geodetic(data) -> bool:
@@ -512,7 +599,8 @@ def _format_error(err: ValidationError, source: str) -> str:
     return f"{source}: {loc + ': ' if loc else ''}{msg}{tail}"
 
 
-_TASK_TAGS = {"hover", "goto", "waypoints", "track", "follow_leader", "survey", "patrol"}
+_TASK_TAGS = {"hover", "goto", "waypoints", "track", "follow_leader", "survey", "patrol", "takeoff", "land",
+              "return_to_launch"}
 
 
 def shipped_scenarios() -> dict[str, Path]:
