@@ -86,13 +86,14 @@ def _pad_busy(me: StateEstimate, states, xy, radius: float, lower_than_z: float 
 
 
 class _Quiet:
-    """An ``emit`` for a sub-task: its own task_done is not the flight task's (the engine would move on)."""
+    """An ``emit`` for a sub-task: its own task_done is not the flight task's (the engine would move on), and
+    its phases are reported as the flight task's."""
 
     def __init__(self, emit):
         self.emit = emit
 
     def __call__(self, event):
-        if event.kind != "task_done":
+        if event.kind not in ("task_done", "flight_phase"):
             self.emit(event)
 
 
@@ -343,8 +344,8 @@ class ReturnToLaunchTask(FlightTask):
             if not self.leg.done:
                 return p_tar, v_tar
             self._land(t, me)
-        self._phase(t, emit, "land")
         p_tar, v_tar = self.land.target(t, dt, me, states, _Quiet(emit))
+        self._phase(t, emit, self.land.phase)  # descend, landed
         self.ground_mode = self.land.ground_mode
         self.wants_armed = self.land.wants_armed
         if self.land.done:
