@@ -40,7 +40,8 @@ State ``state`` (``N_STATE``): ``S_P`` 0:3, ``S_V`` 3:6, ``S_BA`` 6:9, ``S_BBARO
 ``S_T_GNSS`` 11 time of the last accepted fix, ``S_DEGRADED`` 12, ``S_RESET_COUNT`` 13,
 ``S_RESET_DP`` 14:17, ``S_T_REJECT`` 17 time of the first of the current run of rejections (NaN none),
 ``S_H0`` 18 barometer reference altitude (NaN = take the first sample), ``S_Z_BARO`` 19 last corrected
-baro z, ``S_HAVE_BARO`` 20, ``S_HIST_HEAD`` 21, ``S_HIST_N`` 22, ``S_GNSS_EVER`` 23.
+baro z, ``S_HAVE_BARO`` 20, ``S_HIST_HEAD`` 21, ``S_HIST_N`` 22, ``S_GNSS_EVER`` 23; the last innovations (for the readiness checks):
+``S_INNOV_P`` 24:27 GNSS position, ``S_INNOV_V`` 27:30 GNSS velocity, ``S_INNOV_H`` 30 barometer.
 History ``hist`` (``hist_len``, 7): rows ``t, p(3), v(3)``.
 """
 
@@ -93,7 +94,10 @@ S_HAVE_BARO = 20
 S_HIST_HEAD = 21
 S_HIST_N = 22
 S_GNSS_EVER = 23
-N_STATE = 24
+S_INNOV_P = 24  # 3: the last GNSS position innovation p_meas − p̂(t_meas) (m, NED; NaN: none)
+S_INNOV_V = 27  # 3: the last GNSS velocity innovation (m/s; NaN without a velocity)
+S_INNOV_H = 30  # the last barometer innovation z_meas − ẑ (m)
+N_STATE = 31
 
 
 def triple_pole_gains(omega_c: float) -> tuple[float, float, float]:
@@ -190,6 +194,7 @@ def new_state(p0=None, v0=None) -> np.ndarray:
     s[S_T_GNSS] = -1e9
     s[S_T_REJECT] = np.nan
     s[S_H0] = np.nan
+    s[S_INNOV_P:S_INNOV_H + 1] = np.nan
     return s
 
 
@@ -285,6 +290,9 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
     use_z = params[P_USE_BARO] == 0.0
     pt = (p_meas[0] - pb[0], p_meas[1] - pb[1], p_meas[2] - pb[2])
     dh = math.sqrt(pt[0] * pt[0] + pt[1] * pt[1])
+    for i in range(3):
+        state[S_INNOV_P + i] = pt[i]
+        state[S_INNOV_V + i] = v_meas[i] - vb[i] if has_vel else np.nan
     first = state[S_GNSS_EVER] == 0.0
     degraded = state[S_DEGRADED] > 0.0
     reset = first
@@ -347,6 +355,7 @@ def position_baro(state, params, q, h_baro):
         return
     Tm = params[P_T_BARO]
     pt = z_meas - state[S_P + 2]
+    state[S_INNOV_H] = pt
     state[S_P + 2] += Tm * params[P_KP + 2] * pt
     state[S_V + 2] += Tm * params[P_KV + 2] * pt
     db = mat_t_vec(rot_tuple(q), (0.0, 0.0, Tm * params[P_KB + 2] * pt))

@@ -74,6 +74,7 @@ from swarmgnc.core.rotations import wrap_angle
 from swarmgnc.navigation import attitude as att
 from swarmgnc.navigation import odometry as odo
 from swarmgnc.navigation import position as pos
+from swarmgnc.navigation import readiness as rdy
 from swarmgnc.sensors import barometer as baro
 from swarmgnc.sensors import encoders as enc
 from swarmgnc.sensors import gnss
@@ -105,7 +106,9 @@ E_RESET_DP = 23  # the last reset's position offset (3)
 E_TILT_AIDED = 26  # 1 while the GNSS-aided tilt reference feeds the attitude filter
 E_PSI = 27  # heading ψ̂ (rad, from north towards east): quad: yaw of q̂; ground: the fused heading
 E_SPEED = 28  # horizontal speed (m/s); ground: signed forward speed from the encoders
-N_EST = 29
+E_NAV_READY = 29  # 1 while navigation is ready (navigation.readiness: GNSS gate held, innovations small)
+E_NAV_READY_T = 30  # s: when it last became ready (NaN while not ready)
+N_EST = 31
 
 # ---- quadrotor parameter packing ------------------------------------------------------------
 QP_IMU = 0
@@ -129,7 +132,8 @@ EP_TILT_FREEZE_MAX = 8  # s: longest gyro-only tilt through a GNSS outage before
 EP_LEVEL_ACC = 9  # m/s²: below this horizontal specific force the raw accelerometer is trusted in an outage
 EP_MOVING_SPEED = 10  # m/s: above this estimated speed the vehicle is not at rest
 N_EP = 11
-QP_SIZE = QP_EST + N_EP
+QP_READY = QP_EST + N_EP  # navigation.readiness parameters
+QP_SIZE = QP_READY + rdy.N_PARAMS
 
 # ---- quadrotor state packing --------------------------------------------------------------------
 QS_IMU = 0
@@ -165,8 +169,11 @@ FIX_SLOTS = 16
 FIX_SLOT = 10
 ES_LAST_STEP = ES_FIX_RING + FIX_SLOTS * FIX_SLOT  # the last step index seen
 ES_NEXT_EVENT = ES_LAST_STEP + 1  # the first step after it at which a sensor samples or delivers
-N_ES = ES_NEXT_EVENT + 1
-QS_SIZE = QS_EST + N_ES
+ES_PRIOR = ES_NEXT_EVENT + 1  # 4: the pose the vehicle was placed at (x, y, z NED m, yaw rad): the prior
+ES_PRIOR_SET = ES_PRIOR + 4  # 1 once ES_PRIOR holds it
+N_ES = ES_PRIOR_SET + 1
+QS_READY = QS_EST + N_ES  # navigation.readiness state
+QS_SIZE = QS_READY + rdy.N_STATE
 
 
 @dataclass
@@ -181,6 +188,8 @@ class QuadEstimatorConfig:
     up to this long (s), then the raw accelerometer takes over again. The hold applies only while the
     vehicle accelerates: with the horizontal specific force (estimated world frame, low-passed 0.5 s)
     below ``outage_level_accel`` m/s² the raw accelerometer is right and gyro drift is not.
+    ``readiness``: the ``nav_ready`` limits (``navigation.readiness``); None: the defaults with the
+    receiver's and the barometer's accuracy.
     """
 
     imu: imu.ImuParams = field(default_factory=imu.ImuParams)
@@ -194,6 +203,7 @@ class QuadEstimatorConfig:
     use_gnss_velocity: bool = True
     tilt_freeze_max_s: float = 30.0
     outage_level_accel: float = 0.3
+    readiness: rdy.ReadinessParams | None = None
 
     def __post_init__(self):
         if not self.tilt_freeze_max_s >= 0.0:
@@ -212,6 +222,11 @@ class QuadEstimatorConfig:
         return att.AttitudeFilterParams(inclination=math.radians(m.inclination_deg),
                                         declination=math.radians(m.declination_deg))
 
+    def readiness_params(self) -> rdy.ReadinessParams:
+        if self.readiness is not None:
+            return self.readiness
+        return rdy.ReadinessParams.for_receiver(self.gnss, height_sigma_m=self.barometer.noise_m)
+
     def position_params(self, physics_rate_hz: float) -> pos.PositionFilterParams:
         if self.position is not None:
             return self.position
@@ -223,6 +238,13 @@ class QuadEstimatorConfig:
             sigma_h=math.hypot(g.pos_noise_h, g.gm_sigma_h),
             use_gnss_velocity=self.use_gnss_velocity,
         )
+
+
+def _finite_vector(name, value, n) -> np.ndarray:
+    a = np.asarray(value, dtype=float).reshape(-1)
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise UserError(f"{name}: must be {n} finite numbers, got {value!r}")
+    return a
 
 
 def _without_rest_learning(params: att.AttitudeFilterParams) -> np.ndarray:
@@ -243,9 +265,14 @@ class QuadEstimator:
     """The packed arrays of one quadrotor's estimated-state source, and Python access to them.
 
     The fast loop calls ``quad_estimate_step(step, t, p, v, q, omega, f_body, est.prm, est.st,
-    est.hist, est.streams, est.out)`` every physics step; ``step``/``run`` do the same from Python."""
+    est.hist, est.streams, est.out)`` every physics step; ``step``/``run`` do the same from Python.
 
-    def __init__(self, config: QuadEstimatorConfig, physics_rate_hz: float, seed: int = 0, name: str = "quad"):
+    ``initial_position`` (NED m) / ``initial_yaw`` (rad): where the vehicle was placed (the scenario's initial
+    pose), the estimate until the filters are seeded. None: the plant's pose at the first step, which is the
+    same placement (the vehicle is put there before it starts)."""
+
+    def __init__(self, config: QuadEstimatorConfig, physics_rate_hz: float, seed: int = 0, name: str = "quad",
+                 initial_position=None, initial_yaw: float | None = None):
         self.config = c = config
         self.physics_rate_hz = float(physics_rate_hz)
         imu_dec = sample_decimation(c.imu.rate_hz, physics_rate_hz, "imu.rate_hz")
@@ -282,6 +309,8 @@ class QuadEstimator:
         e[EP_TILT_FREEZE_MAX] = c.tilt_freeze_max_s
         e[EP_LEVEL_ACC] = c.outage_level_accel
         e[EP_MOVING_SPEED] = 0.3
+        self.readiness_params = c.readiness_params()
+        self.prm[QP_READY:QP_SIZE] = self.readiness_params.to_array()
 
         self.streams = _sensor_streams(seed, name, "barometer")
 
@@ -297,9 +326,39 @@ class QuadEstimator:
         self.st[QS_EST + ES_DELTA_T] = -np.inf
         for k in range(C_SLOTS):  # no stored C sample yet
             self.st[QS_EST + ES_C_RING + k * C_SLOT] = -np.inf
+        self.st[QS_READY:QS_SIZE] = rdy.new_state()
         self.hist = pos.new_history(self.position_params)
         self.out = np.zeros(N_EST)
         self.out[E_Q] = 1.0
+        self.out[E_NAV_READY_T] = np.nan
+        if initial_position is not None or initial_yaw is not None:
+            self.set_prior(initial_position if initial_position is not None else (0.0, 0.0, 0.0),
+                           0.0 if initial_yaw is None else initial_yaw)
+
+    def set_prior(self, position, yaw: float = 0.0) -> None:
+        """The pose the vehicle was placed at (NED m, yaw rad): its estimate until the filters are seeded."""
+        p = _finite_vector("navigation: initial_position", position, 3)
+        if not math.isfinite(float(yaw)):
+            raise UserError(f"navigation: initial_yaw must be finite, got {yaw!r}")
+        b = QS_EST + ES_PRIOR
+        self.st[b:b + 3] = p
+        self.st[b + 3] = float(yaw)
+        self.st[QS_EST + ES_PRIOR_SET] = 1.0
+        _write_quad_prior(self.st, self.out)
+
+    @property
+    def nav_ready(self) -> bool:
+        return bool(self.out[E_NAV_READY] > 0.0)
+
+    @property
+    def nav_ready_time(self) -> float:
+        """When navigation last became ready (s; NaN while not ready)."""
+        return float(self.out[E_NAV_READY_T])
+
+    @property
+    def readiness_state(self) -> np.ndarray:
+        """The readiness state machine's array (``navigation.readiness.S_*``), a copy."""
+        return self.st[QS_READY:QS_SIZE].copy()
 
     def step(self, step: int, t: float, p, v, q, omega, f_body) -> None:
         quad_estimate_step(int(step), float(t), np.asarray(p, float), np.asarray(v, float), np.asarray(q, float),
@@ -481,14 +540,36 @@ def _imu_tick(step, t, prm, st, hist):
 
 @njit
 def _gnss_tick(t, prm, st, hist):
+    """A GNSS message: the readiness gate, the filter's correction (or its seeding), the readiness checks."""
+    go = st[QS_GNSS_OUT:QS_GNSS_OUT + gnss.N_OUT]
+    a_st = st[QS_ATT:QS_POS]
+    p_st = st[QS_POS:QS_EST]
+    r_prm = prm[QP_READY:QP_SIZE]
+    r_st = st[QS_READY:QS_SIZE]
+    # the drift limits apply at rest before the first readiness (pre-flight, as PX4 checks them when landed)
+    at_rest = a_st[att.S_REST] > 0.0 and math.isnan(r_st[rdy.S_T_FIRST_READY])
+    good = rdy.readiness_gnss(r_prm, r_st, t, go[gnss.OUT_FIX], go[gnss.OUT_N_SAT], go[gnss.OUT_HDOP],
+                              go[gnss.OUT_VEL:gnss.OUT_VEL + 3], at_rest)
+    if _gnss_fuse(t, prm, st, hist, good):
+        rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(p_st[pos.S_INNOV_P], p_st[pos.S_INNOV_P + 1]))
+        nv = math.hypot(p_st[pos.S_INNOV_V], p_st[pos.S_INNOV_V + 1])
+        if math.isfinite(nv):
+            rdy.readiness_innovation(r_prm, r_st, t, rdy.K_VEL, nv)
+    rdy.readiness_update(r_prm, r_st, t)
+
+
+@njit
+def _gnss_fuse(t, prm, st, hist, good):
+    """The position filter's part of a GNSS message; True if it formed an innovation (a correction).
+    The filter is seeded by the first fix that passes the readiness gate (``good``)."""
     ep = prm[QP_EST:QP_SIZE]
     es = st[QS_EST:QS_SIZE]
     go = st[QS_GNSS_OUT:QS_GNSS_OUT + gnss.N_OUT]
     a_st = st[QS_ATT:QS_POS]
     p_st = st[QS_POS:QS_EST]
     p_prm = prm[QP_POS:QP_ATT_MOVING]
-    if go[gnss.OUT_FIX] < 2.5 or a_st[att.S_INIT] == 0.0:
-        return
+    if go[gnss.OUT_FIX] < 2.5 or a_st[att.S_INIT] == 0.0 or (es[ES_POS_READY] == 0.0 and not good):
+        return False
     p_meas = go[gnss.OUT_POS:gnss.OUT_POS + 3]  # views: only read
     v_meas = go[gnss.OUT_VEL:gnss.OUT_VEL + 3]
     q = a_st[att.S_Q:att.S_Q + 4]
@@ -502,10 +583,12 @@ def _gnss_tick(t, prm, st, hist):
         p_st[pos.S_T_GNSS] = p_st[pos.S_T]
         es[ES_POS_READY] = 1.0
         es[ES_T_FIX] = t
+        formed = False
     else:
         code = pos.position_gnss(p_st, p_prm, q, p_meas, v_meas, ep[EP_USE_GNSS_VEL] > 0.0, True, hist)
+        formed = True
         if code == 1:
-            return  # rejected: neither its position nor its velocity is trusted
+            return formed  # rejected: neither its position nor its velocity is trusted
         es[ES_T_FIX] = t
         if ep[EP_TILT_AIDING] > 0.0:
             # the tilt reference already matches R̂ a_m to the GNSS: the horizontal (world) part of an
@@ -518,6 +601,7 @@ def _gnss_tick(t, prm, st, hist):
                 p_st[pos.S_BA + i] = bb[i]
     if ep[EP_TILT_AIDING] > 0.0:
         _tilt_from_fix(ep, es, t, go[gnss.OUT_T], v_meas)
+    return formed
 
 
 @njit
@@ -526,6 +610,13 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
 
     Truth in: ``p``, ``v`` (NED m, m/s), ``q`` (body→NED), ``omega`` (body rad/s), ``f_body`` the
     specific force R^T(v̇ − g u3) (m/s², body). Estimate out: ``out`` (N_EST), indices E_*."""
+    if st[QS_EST + ES_PRIOR_SET] == 0.0:
+        # no pose given: the vehicle was placed where the plant starts (the scenario's initial pose)
+        b = QS_EST + ES_PRIOR
+        for i in range(3):
+            st[b + i] = p[i]
+        st[b + 3] = att.yaw_of_quat(q)
+        st[QS_EST + ES_PRIOR_SET] = 1.0
     if st[QS_EST + ES_LAST_STEP] < step < st[QS_EST + ES_NEXT_EVENT] and out[E_VALID] > 0.0:
         # no sensor samples or delivers on this step (most physics steps): do what their step kernels
         # would do (flag "no new sample") without calling them; the estimate only ages
@@ -575,7 +666,32 @@ def _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, o
     a_st = st[QS_ATT:QS_POS]
     if new_baro and es[ES_POS_READY] > 0.0:
         pos.position_baro(p_st, prm[QP_POS:QP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4], st[QS_BARO_OUT + baro.OUT_ALT])
+        if not math.isnan(p_st[pos.S_INNOV_H]):
+            rdy.readiness_innovation(prm[QP_READY:QP_SIZE], st[QS_READY:QS_SIZE], t, rdy.K_HGT,
+                                     p_st[pos.S_INNOV_H])
     _write_quad_out(t, st, out)
+
+
+@njit
+def _prior_quat(yaw):
+    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+
+
+@njit
+def _write_quad_prior(st, out):
+    """Before the filters are seeded the estimate is the pose the vehicle was placed at, at rest."""
+    es = st[QS_EST:QS_SIZE]
+    a_st = st[QS_ATT:QS_POS]
+    if es[ES_POS_READY] == 0.0:
+        for i in range(3):
+            out[E_P + i] = es[ES_PRIOR + i]
+            out[E_V + i] = 0.0
+    if a_st[att.S_INIT] == 0.0:
+        qp = _prior_quat(es[ES_PRIOR + 3])
+        for i in range(4):
+            out[E_Q + i] = qp[i]
+        out[E_PSI] = es[ES_PRIOR + 3]
+    out[E_SPEED] = math.sqrt(out[E_V] ** 2 + out[E_V + 1] ** 2)
 
 
 @njit
@@ -583,6 +699,7 @@ def _write_quad_out(t, st, out):
     es = st[QS_EST:QS_SIZE]
     a_st = st[QS_ATT:QS_POS]
     p_st = st[QS_POS:QS_EST]
+    r_st = st[QS_READY:QS_SIZE]
     for i in range(4):
         out[E_Q + i] = a_st[att.S_Q + i]
     for i in range(3):
@@ -599,6 +716,11 @@ def _write_quad_out(t, st, out):
     out[E_RESET_COUNT] = p_st[pos.S_RESET_COUNT]
     out[E_PSI] = att.yaw_of_quat(a_st[att.S_Q:att.S_Q + 4])
     out[E_SPEED] = math.sqrt(out[E_V] ** 2 + out[E_V + 1] ** 2)
+    if not ready:
+        _write_quad_prior(st, out)
+    nav_ready = ready and r_st[rdy.S_READY] > 0.0
+    out[E_NAV_READY] = 1.0 if nav_ready else 0.0
+    out[E_NAV_READY_T] = r_st[rdy.S_T_READY] if nav_ready else np.nan
 
 
 @njit
@@ -632,7 +754,8 @@ GEP_IMU_DT = 4
 GEP_ACC_COMP = 5  # 0/1: subtract the odometry's kinematic acceleration from the accelerometer
 GEP_VDOT_TAU = 6  # s
 N_GEP = 7
-GP_SIZE = GP_EST + N_GEP
+GP_READY = GP_EST + N_GEP  # navigation.readiness parameters
+GP_SIZE = GP_READY + rdy.N_PARAMS
 
 GS_IMU = 0
 GS_IMU_OUT = GS_IMU + imu.N_STATE
@@ -663,8 +786,11 @@ GE_RING = 16  # GE_RING_SLOTS x (t, odo_x, odo_y): the odometry-only displacemen
 GE_RING_SLOTS = 32
 GE_LAST_STEP = GE_RING + GE_RING_SLOTS * 3  # the last step index seen
 GE_NEXT_EVENT = GE_LAST_STEP + 1  # the first step after it at which a sensor samples or delivers
-N_GE = GE_NEXT_EVENT + 1
-GS_SIZE = GS_EST + N_GE
+GE_PRIOR = GE_NEXT_EVENT + 1  # 3: the pose the robot was placed at (x, y NED m, ψ rad): the prior
+GE_PRIOR_SET = GE_PRIOR + 3
+N_GE = GE_PRIOR_SET + 1
+GS_READY = GS_EST + N_GE  # navigation.readiness state
+GS_SIZE = GS_READY + rdy.N_STATE
 
 
 @dataclass
@@ -691,6 +817,13 @@ class GroundEstimatorConfig:
     odometry: odo.OdometryFusionParams | None = None
     use_magnetometer: bool = True
     accel_compensation: bool = True
+    readiness: rdy.ReadinessParams | None = None
+
+    def readiness_params(self) -> rdy.ReadinessParams:
+        """The ``nav_ready`` limits; None: the defaults with the receiver's accuracy (no height channel)."""
+        if self.readiness is not None:
+            return self.readiness
+        return rdy.ReadinessParams.for_receiver(self.gnss)
 
     def wheel_params(self) -> odo.WheelParams:
         if self.wheels is not None:
@@ -715,9 +848,13 @@ class GroundEstimator:
     """The packed arrays of one ground robot's estimated-state source.
 
     The fast loop calls ``ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r,
-    wheel_rate_l, est.prm, est.st, est.streams, est.out)`` every physics step."""
+    wheel_rate_l, est.prm, est.st, est.streams, est.out)`` every physics step.
 
-    def __init__(self, config: GroundEstimatorConfig, physics_rate_hz: float, seed: int = 0, name: str = "ugv"):
+    ``initial_pose`` (x, y NED m, ψ rad): where the robot was placed, its estimate until the fusion is seeded;
+    None: the plant's pose at the first step (the same placement)."""
+
+    def __init__(self, config: GroundEstimatorConfig, physics_rate_hz: float, seed: int = 0, name: str = "ugv",
+                 initial_pose=None):
         self.config = c = config
         self.physics_rate_hz = float(physics_rate_hz)
         imu_dec = sample_decimation(c.imu.rate_hz, physics_rate_hz, "imu.rate_hz")
@@ -750,6 +887,8 @@ class GroundEstimator:
         e[GEP_IMU_DT] = 1.0 / c.imu.rate_hz
         e[GEP_ACC_COMP] = 1.0 if c.accel_compensation else 0.0
         e[GEP_VDOT_TAU] = 0.2
+        self.readiness_params = c.readiness_params()
+        self.prm[GP_READY:GP_SIZE] = self.readiness_params.to_array()
 
         self.streams = _sensor_streams(seed, name, "encoders")
 
@@ -764,8 +903,32 @@ class GroundEstimator:
         self.st[GS_EST + GE_T_FIX] = -np.inf
         for k in range(GE_RING_SLOTS):
             self.st[GS_EST + GE_RING + 3 * k] = -np.inf
+        self.st[GS_READY:GS_SIZE] = rdy.new_state()
         self.out = np.zeros(N_EST)
         self.out[E_Q] = 1.0
+        self.out[E_NAV_READY_T] = np.nan
+        if initial_pose is not None:
+            self.set_prior(initial_pose)
+
+    def set_prior(self, pose) -> None:
+        """The pose the robot was placed at (x, y NED m, ψ rad): its estimate until the fusion is seeded."""
+        a = _finite_vector("navigation: initial_pose", pose, 3)
+        self.st[GS_EST + GE_PRIOR:GS_EST + GE_PRIOR + 3] = a
+        self.st[GS_EST + GE_PRIOR_SET] = 1.0
+        _write_ground_out(0.0, self.st, self.out)
+
+    @property
+    def nav_ready(self) -> bool:
+        return bool(self.out[E_NAV_READY] > 0.0)
+
+    @property
+    def nav_ready_time(self) -> float:
+        """When navigation last became ready (s; NaN while not ready)."""
+        return float(self.out[E_NAV_READY_T])
+
+    @property
+    def readiness_state(self) -> np.ndarray:
+        return self.st[GS_READY:GS_SIZE].copy()
 
     def step(self, step: int, t: float, x: float, y: float, psi: float, v: float, omega: float,
              wheel_rate_r: float, wheel_rate_l: float) -> None:
@@ -804,6 +967,12 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
     if st[g + GE_STARTED] == 0.0:
         st[g + GE_STARTED] = 1.0
         st[g + GE_V_PREV] = v
+        if st[g + GE_PRIOR_SET] == 0.0:
+            # no pose given: the robot was placed where the plant starts (the scenario's initial pose)
+            st[g + GE_PRIOR] = x
+            st[g + GE_PRIOR + 1] = y
+            st[g + GE_PRIOR + 2] = psi
+            st[g + GE_PRIOR_SET] = 1.0
     else:
         st[g + GE_ANGLE] += wheel_rate_r * dt
         st[g + GE_ANGLE + 1] += wheel_rate_l * dt
@@ -909,7 +1078,29 @@ def _ground_sensor_step(step, t, x, y, psi, v, omega, vdot, prm, st, streams, ou
         ge[b + 2] = o_st[odo.S_ODO_Y]
         ge[GE_RING_HEAD] = (head + 1) % GE_RING_SLOTS
 
-    if go[gnss.OUT_NEW] > 0.0 and go[gnss.OUT_FIX] > 2.5 and a_st[att.S_INIT] > 0.0 and ge[GE_HAVE_YAW] > 0.0:
+    if go[gnss.OUT_NEW] > 0.0:
+        _ground_gnss(t, prm, st)
+    _write_ground_out(t, st, out)
+
+
+@njit
+def _ground_gnss(t, prm, st):
+    """A GNSS message: the readiness gate, the fusion's correction (or its seeding by the first good fix), the
+    readiness checks (position innovation; GNSS velocity against the encoder speed along the fused heading)."""
+    ep = prm[GP_EST:GP_SIZE]
+    ge = st[GS_EST:GS_SIZE]
+    a_st = st[GS_ATT:GS_ODO]
+    o_st = st[GS_ODO:GS_EST]
+    o_prm = prm[GP_ODO:GP_ATT_MOVING]
+    go = st[GS_GNSS_OUT:GS_ENC]
+    r_prm = prm[GP_READY:GP_SIZE]
+    r_st = st[GS_READY:GS_SIZE]
+    # still wheels: at rest, so the drift limits apply (before the first readiness, as PX4 checks them landed)
+    at_rest = ge[GE_MOVING] == 0.0 and math.isnan(r_st[rdy.S_T_FIRST_READY])
+    good = rdy.readiness_gnss(r_prm, r_st, t, go[gnss.OUT_FIX], go[gnss.OUT_N_SAT], go[gnss.OUT_HDOP],
+                              go[gnss.OUT_VEL:gnss.OUT_VEL + 3], at_rest)
+    if (go[gnss.OUT_FIX] > 2.5 and a_st[att.S_INIT] > 0.0 and ge[GE_HAVE_YAW] > 0.0
+            and (ge[GE_READY] > 0.0 or good)):
         pm_x = go[gnss.OUT_POS]
         pm_y = go[gnss.OUT_POS + 1]
         if ge[GE_READY] == 0.0:
@@ -929,9 +1120,14 @@ def _ground_sensor_step(step, t, x, y, psi, v, omega, vdot, prm, st, streams, ou
             if found:
                 pm_x += o_st[odo.S_ODO_X] - ox
                 pm_y += o_st[odo.S_ODO_Y] - oy
+            rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(pm_x - o_st[odo.S_X], pm_y - o_st[odo.S_Y]))
+            c = math.cos(o_st[odo.S_PSI])
+            s = math.sin(o_st[odo.S_PSI])
+            nv = math.hypot(go[gnss.OUT_VEL] - ge[GE_SPEED] * c, go[gnss.OUT_VEL + 1] - ge[GE_SPEED] * s)
+            rdy.readiness_innovation(r_prm, r_st, t, rdy.K_VEL, nv)
             if odo.odometry_fusion_gnss(o_st, o_prm, (pm_x, pm_y)) != 1:
                 ge[GE_T_FIX] = t
-    _write_ground_out(t, st, out)
+    rdy.readiness_update(r_prm, r_st, t)
 
 
 @njit
@@ -942,9 +1138,11 @@ def _write_ground_out(t, st, out):
     o_st = st[GS_ODO:GS_EST]
     for i in range(4):
         out[E_Q + i] = a_st[att.S_Q + i]
-    psi_hat = o_st[odo.S_PSI] if ge[GE_READY] > 0.0 else (ge[GE_YAW_PREV] if ge[GE_HAVE_YAW] > 0.0 else 0.0)
-    out[E_P] = o_st[odo.S_X]
-    out[E_P + 1] = o_st[odo.S_Y]
+    ready = ge[GE_READY] > 0.0
+    psi_hat = o_st[odo.S_PSI] if ready else (ge[GE_YAW_PREV] if ge[GE_HAVE_YAW] > 0.0 else ge[GE_PRIOR + 2])
+    # before the fusion is seeded: the pose the robot was placed at
+    out[E_P] = o_st[odo.S_X] if ready else ge[GE_PRIOR]
+    out[E_P + 1] = o_st[odo.S_Y] if ready else ge[GE_PRIOR + 1]
     out[E_P + 2] = 0.0
     out[E_V] = ge[GE_SPEED] * math.cos(psi_hat)
     out[E_V + 1] = ge[GE_SPEED] * math.sin(psi_hat)
@@ -954,7 +1152,6 @@ def _write_ground_out(t, st, out):
         out[E_GYRO_BIAS + i] = a_st[att.S_BIAS + i]
         out[E_ACC_BIAS + i] = 0.0
         out[E_RESET_DP + i] = 0.0
-    ready = ge[GE_READY] > 0.0
     out[E_VALID] = 1.0 if ready else 0.0
     out[E_DEGRADED] = o_st[odo.S_DEGRADED] if ready else 1.0
     out[E_T_SINCE_FIX] = t - ge[GE_T_FIX]
@@ -962,6 +1159,10 @@ def _write_ground_out(t, st, out):
     out[E_TILT_AIDED] = 0.0
     out[E_PSI] = psi_hat
     out[E_SPEED] = ge[GE_SPEED]
+    r_st = st[GS_READY:GS_SIZE]
+    nav_ready = ready and r_st[rdy.S_READY] > 0.0
+    out[E_NAV_READY] = 1.0 if nav_ready else 0.0
+    out[E_NAV_READY_T] = r_st[rdy.S_T_READY] if nav_ready else np.nan
 
 
 @njit
@@ -974,3 +1175,35 @@ def ground_estimate_run(step0, X, prm, st, streams, out, log):
         ground_estimate_step(step, step * dt, r[0], r[1], r[2], r[3], r[4], r[5], r[6], prm, st, streams, out)
         for j in range(N_EST):
             log[k, j] = out[j]
+
+
+# =====================================================================================================
+# navigation readiness of a fleet
+# =====================================================================================================
+@njit
+def nav_ready_into(estimated, est_out, t, rows, ready, ready_time):
+    """Row ``rows[j]`` of ``ready`` / ``ready_time`` for robot j of a fleet: its ``E_NAV_READY`` / ``E_NAV_READY_T``
+    if it is on ``estimated`` state (``estimated[j]`` True; ``est_out[j]`` its estimator's ``out``), else (motion
+    capture, truth) ready from t = 0. ``ready_time`` is NaN while not ready."""
+    for j in range(est_out.shape[0]):
+        r = rows[j]
+        if estimated[j]:
+            ready[r] = est_out[j, E_NAV_READY] > 0.0
+            ready_time[r] = est_out[j, E_NAV_READY_T]
+        else:
+            ready[r] = t >= 0.0
+            ready_time[r] = 0.0 if t >= 0.0 else np.nan
+
+
+def nav_ready_flags(estimated, est_out, t: float = 0.0):
+    """(ready (N,) bool, ready_time (N,) s) of N robots from their estimators' ``out`` rows ``est_out`` (N, N_EST)
+    and ``estimated`` (N,) bool (False: motion capture or truth, ready from t = 0; their rows are not read)."""
+    est_out = np.asarray(est_out, dtype=float).reshape(-1, N_EST)
+    estimated = np.asarray(estimated, dtype=np.bool_).reshape(-1)
+    if estimated.shape[0] != est_out.shape[0]:
+        raise ValueError("nav_ready_flags: estimated and est_out differ in length")
+    n = est_out.shape[0]
+    ready = np.zeros(n, dtype=np.bool_)
+    ready_time = np.full(n, np.nan)
+    nav_ready_into(estimated, est_out, float(t), np.arange(n), ready, ready_time)
+    return ready, ready_time
