@@ -8,20 +8,26 @@
 # have to fly 1.5 times the leader's speed through each corner), corners rounded with
 # a 50 m radius (2.2 m/s² of centripetal acceleration at 10.5 m/s). Potential-field gains scaled for
 # 10 m/s as MATH_SPEC §10.5.1 suggests (v_lim 12 m/s, ρ0 8 m, a_max 4 m/s²; η = 20 m³/s² so that the repulsion at a few metres matches the indoor one's strength).
+# The three drones start on the ground, disarmed, and take off (to 2.5 m, PX4's takeoff) once their navigation
+# is ready; the leader then flies the loop and returns to its launch point to land; the followers keep the
+# formation (down with the leader as it lands: they stop 5 m and 10 m above the ground) until 240 s, then land
+# where they are. The mission time (the paper's 140 s) is the leader's loop: from its start to its last
+# waypoint, the takeoff and the landings not in it.
 # Each drone flies on its own navigation (IMU, magnetometer, GNSS, barometer through the complementary
 # filters), with independent sensor errors.
 name: paper-leader-follower
 description: A leader drone flies four waypoints at ~10 m/s, two followers keep formation (paper §6.3)
 seed: 0
 robots:
-  - {id: leader, kind: quadrotor, preset: aero, initial: {position: [0.0, 0.0, -2.0]}, controller: bs,
+  - {id: leader, kind: quadrotor, preset: aero, initial: {position: [0.0, 0.0, 0.0]}, controller: bs,
      state_source: estimated, guidance: &fast {v_lim_xy: 12.0, v_lim_z: 4.0, a_lim_xy: 4.0, a_lim_z: 2.0, a_max: 4.0,
                                           rho_0: 8.0, eta: 20.0, l_max: 5.0}}
-  - {id: follower1, kind: quadrotor, preset: aero, initial: {position: [-6.0, -6.0, -2.0]}, controller: bs,
+  - {id: follower1, kind: quadrotor, preset: aero, initial: {position: [-6.0, -6.0, 0.0]}, controller: bs,
      state_source: estimated, guidance: *fast}
-  - {id: follower2, kind: quadrotor, preset: aero, initial: {position: [-6.0, 6.0, -2.0]}, controller: bs,
+  - {id: follower2, kind: quadrotor, preset: aero, initial: {position: [-6.0, 6.0, 0.0]}, controller: bs,
      state_source: estimated, guidance: *fast}
 tasks:
+  - {type: takeoff, robots: [leader, follower1, follower2], altitude_m: 2.5}
   - type: waypoints
     robot: leader
     speed: 10.5
@@ -37,10 +43,13 @@ tasks:
     leader: leader
     offsets: [[-20.0, -15.0, -5.0], [-20.0, 15.0, -10.0]]
     heading_frame: false
+    until_s: 240
+  - {type: return_to_launch, robot: leader, altitude_m: 40.0, speed: 5.0}
+  - {type: land, robots: [follower1, follower2]}
 paper:
   mission: {mission_time_s: 140}
 run:
-  duration_s: 200
+  duration_s: 300
   physics_hz: 1000
   guidance_hz: 20
   log_hz: 10
