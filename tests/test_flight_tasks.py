@@ -267,6 +267,8 @@ def test_engine_helpers_for_robots_without_a_flight_task():
     # a drone on the ground without a flight task stays there, disarmed
     assert not F.wants_armed_of(hover, grounded) and F.stays_on_ground(hover, grounded)
     assert F.wants_armed_of(None, flying) and not F.stays_on_ground(None, flying)
+    # landed with its motors on after a flight task: it disarms (PX4's COM_DISARM_LAND)
+    assert not F.wants_armed_of(hover, _me((0, 0, 0), armed=True, landed=True))
     tk = F.TakeoffTask("d1")
     tk.start(0.0, grounded)
     tk.target(0.0, DT, _me((0, 0, 0), armed=False, landed=True, nav_ready=True), {}, _Events())
@@ -330,3 +332,24 @@ def test_schema_refuses_bad_flight_tasks_in_one_line_naming_the_field(doc, messa
         parse_scenario(doc)
     text = str(err.value)
     assert message in text and "\n" not in text
+
+
+def test_team_helpers_match_the_per_robot_ones():
+    flags = [(False, True), (True, True), (True, False), (True, False), (False, False)]
+    tk = F.TakeoffTask("d1")
+    tk.start(0.0, _me((0, 0, 0), armed=False, landed=True))
+    tk.target(0.0, DT, _me((0, 0, 0), armed=False, landed=True, nav_ready=True), {}, _Events())
+    land = F.LandTask("d1")
+    land.start(0.0, _me((0, 0, -4), armed=True))
+    land.target(0.0, DT, _me((0, 0, -4), armed=True), {}, _Events())
+    tasks = [tk, None, land, T.HoverTask("d1"), None]
+    armed, landed = np.array([a for a, _ in flags]), np.array([b for _, b in flags])
+    want = F.armed_wanted(tasks, armed, landed)
+    modes = F.ground_modes(tasks, armed, landed, np.zeros(5, dtype=bool))
+    for i, task in enumerate(tasks):
+        me = _me((0, 0, 0), armed=bool(armed[i]), landed=bool(landed[i]))
+        assert want[i] == F.wants_armed_of(task, me)
+    assert want.tolist() == [True, False, True, True, False]
+    assert modes.tolist() == [F.GROUND_NONE, F.GROUND_NONE, F.GROUND_LANDING, F.GROUND_FLIGHT, F.GROUND_NONE]
+    # a ground robot has no ground row whatever it runs
+    assert F.ground_modes([None], [True], [False], [True]).tolist() == [F.GROUND_NONE]

@@ -369,12 +369,36 @@ def ground_mode_of(task, me: StateEstimate) -> int:
 
 
 def wants_armed_of(task, me: StateEstimate) -> bool:
-    """Whether a drone's motors should be armed: a flight task decides; any other task (or none) keeps them as
-    they are, so a drone on the ground without a flight task stays on the ground, disarmed."""
+    """Whether a drone's motors should be armed: a flight task decides; with any other task (or none) a drone in
+    the air stays armed and one on the ground disarms (PX4's COM_DISARM_LAND), so it stays on the ground."""
     wanted = getattr(task, "wants_armed", None)
     if wanted is not None:
         return bool(wanted)
-    return bool(me.armed)
+    return bool(me.armed and not me.landed)
+
+
+def armed_wanted(tasks, armed, landed) -> np.ndarray:
+    """``wants_armed_of`` for a team at once: ``tasks`` each robot's current task (or None), ``armed`` and
+    ``landed`` (N,) bool (a batch estimate's flags); (N,) bool."""
+    out = np.asarray(armed, dtype=bool) & ~np.asarray(landed, dtype=bool)
+    for i, task in enumerate(tasks):
+        wanted = getattr(task, "wants_armed", None)
+        if wanted is not None:
+            out[i] = bool(wanted)
+    return out
+
+
+def ground_modes(tasks, armed, landed, planar) -> np.ndarray:
+    """``ground_mode_of`` for a team at once ((N,) int8); ``planar`` (N,) marks ground robots (no ground row:
+    they drive on it). A landed drone has none whatever its task says."""
+    armed, landed, planar = (np.asarray(x, dtype=bool) for x in (armed, landed, planar))
+    out = np.where(landed | ~armed | planar, GROUND_NONE, GROUND_FLIGHT).astype(np.int8)
+    for i, task in enumerate(tasks):
+        mode = getattr(task, "ground_mode", None)
+        if mode is not None and not planar[i]:
+            out[i] = mode
+    out[landed & ~planar] = GROUND_NONE
+    return out
 
 
 def stays_on_ground(task, me: StateEstimate) -> bool:
