@@ -23,8 +23,10 @@ def _mocap(spec) -> MocapParams:
                        attitude_sigma_deg=m.attitude_sigma_deg, latency_s=m.latency_s)
 
 
-def build_quadrotor(spec, position, yaw, wind, seed, physics_hz, guidance_hz, log_hz):
-    """(QuadSim in trajectory mode, body radius m) for a scenario's quadrotor entry."""
+def build_quadrotor(spec, position, yaw, wind, seed, physics_hz, guidance_hz, log_hz, ground_z=0.0):
+    """(QuadSim in trajectory mode, body radius m) for a scenario's quadrotor entry. ``ground_z``: the world's
+    ground (NED z, ``world.ground_z_m``); a drone whose initial position is on it (within
+    ``quad_loop.ON_GROUND_TOL``) is built resting there, landed and disarmed."""
     from swarmgnc.control.backstepping import BacksteppingGains
     from swarmgnc.control.pid import PidGains
     from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
@@ -41,7 +43,8 @@ def build_quadrotor(spec, position, yaw, wind, seed, physics_hz, guidance_hz, lo
         preset=spec.preset, overrides=dict(spec.overrides), controller=spec.controller, bs_gains=bs_gains,
         pid_gains=pid_gains, path=None, yaw=yaw, initial_state=hover_state(position, yaw, params),
         state_source=spec.state_source, mocap=_mocap(spec), wind=wind, physics_hz=physics_hz,
-        control_hz=spec.control_hz or 500, guidance_hz=guidance_hz, log_hz=log_hz, seed=seed, name=spec.id)
+        control_hz=spec.control_hz or 500, guidance_hz=guidance_hz, log_hz=log_hz, seed=seed, name=spec.id,
+        ground_z=float(ground_z))
     return QuadSim(cfg), params.radius
 
 
@@ -100,12 +103,64 @@ class Team:
         # the team's arrays, filled row by row by each fleet's kernels
         self._est = tuple(np.zeros((self.n, w)) for w in (3, 3, 4, 3))
         self._truth = tuple(np.zeros((self.n, w)) for w in (3, 3, 4))
+        self._where = {}  # robot index → (fleet, row in the fleet)
+        for fleet, _, rows in self.fleets:
+            for j, i in enumerate(rows):
+                self._where[int(i)] = (fleet, j)
 
     def estimates(self, t: float) -> StateEstimates:
-        """Every robot's onboard estimate, as one batch message."""
+        """Every robot's onboard estimate, as one batch message, with its armed / landed / crashed flags (the
+        landed flag is the robot's LANDED latch)."""
         for fleet, _, rows in self.fleets:
             fleet.write_estimates(rows, *self._est)
-        return StateEstimates(self.ids, t, *self._est)
+        armed, landed, crashed = self._flags()
+        return StateEstimates(self.ids, t, *self._est, armed=armed, landed=landed, crashed=crashed)
+
+    def _flags(self):
+        """(armed, landed, crashed) (n,) bool arrays, numpy over each fleet (no Python per robot)."""
+        from swarmgnc.sim.quad_loop import G_ARMED, G_CRASHED, G_LANDED
+
+        armed, landed, crashed = np.ones(self.n, bool), np.zeros(self.n, bool), np.zeros(self.n, bool)
+        for fleet, kind, rows in self.fleets:
+            if kind == "quadrotor":
+                g = fleet.block["gnd"]
+                armed[rows] = g[:, G_ARMED] != 0.0
+                landed[rows] = g[:, G_LANDED] != 0.0
+                crashed[rows] = g[:, G_CRASHED] != 0.0
+        return armed, landed, crashed
+
+    def set_armed(self, i: int, armed: bool) -> None:
+        """Arm or disarm robot ``i`` (scenario order). Ground robots are always armed: disarming one is refused."""
+        if not 0 <= int(i) < self.n:
+            raise UserError(f"set_armed: no robot {i} (the team has {self.n})")
+        if self.kinds[int(i)] != "quadrotor":
+            if not armed:
+                raise UserError(f"{self.ids[int(i)]}: a ground robot cannot be disarmed")
+            return
+        fleet, j = self._where[int(i)]
+        fleet.set_armed(j, armed)
+
+    def status(self) -> dict:
+        """(n,) arrays in robot order: ``armed``, ``landed``, ``crashed``, ``crash_time`` (NaN if none),
+        ``below_ground_clamps``, ``recovering`` (attitude recovery active), ``recoveries``, ``loss_of_control``
+        (episodes); ``crash_info``: robot id → crash record (``quad_loop.ground_crash_info``) for the crashed
+        ones. Ground robots: armed, never landed or crashed."""
+        out = {"armed": np.ones(self.n, bool), "landed": np.zeros(self.n, bool), "crashed": np.zeros(self.n, bool),
+               "crash_time": np.full(self.n, np.nan), "below_ground_clamps": np.zeros(self.n, np.int64),
+               "recovering": np.zeros(self.n, bool), "recoveries": np.zeros(self.n, np.int64),
+               "loss_of_control": np.zeros(self.n, np.int64)}
+        info = {}
+        for fleet, kind, rows in self.fleets:
+            if kind != "quadrotor":
+                continue
+            st = fleet.status()
+            for key, arr in out.items():
+                arr[rows] = st[key]
+            for j, rec in enumerate(st["crash_info"]):
+                if rec is not None:
+                    info[self.ids[int(rows[j])]] = rec
+        out["crash_info"] = info
+        return out
 
     def truth(self):
         """True (p, v, q) arrays (n, 3/3/4) — for the record and the safety metrics only."""

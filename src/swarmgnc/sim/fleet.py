@@ -77,7 +77,7 @@ QUAD_FIELDS = ("ctrl_every", "x", "P", "A", "W", "gust", "f_ext", "omega_cmd", "
                "wind_now", "spec_force", "src_kind", "mocap_par", "mocap_buf", "stream", "src", "src_par",
                "est_arrays", "ctrl_kind", "bs_gains", "bs_state", "pid_gains", "pid_state", "ref_kind",
                "path_table", "settings", "refm_state", "a_cmd", "refm_par", "yaw_ref", "ref_jet", "work", "rot",
-               "path_jet")
+               "path_jet", "gnd")
 QUAD_SCALARS = ("ctrl_every", "src_kind", "ctrl_kind", "ref_kind")
 QUAD_ARRAYS = tuple(f for f in QUAD_FIELDS if f not in QUAD_SCALARS and f != "est_arrays")
 QUAD_TUPLES = ("est_arrays",)
@@ -94,7 +94,7 @@ def quad_fleet_advance(n_steps, step0, dt, arrays):
     (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
      mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
      bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
-     yaw_ref, ref_jet, work, rot, path_jet, no_log) = borrowed(arrays)
+     yaw_ref, ref_jet, work, rot, path_jet, gnd, no_log) = borrowed(arrays)
     for i in range(x.shape[0]):
         quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
                      x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
@@ -103,7 +103,7 @@ def quad_fleet_advance(n_steps, step0, dt, arrays):
                      est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
                      ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
                      ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
-                     ref_jet[i], work[i], rot[i], path_jet[i], no_log, 0)
+                     ref_jet[i], work[i], rot[i], path_jet[i], gnd[i], no_log, 0)
 
 
 @njit_parallel
@@ -112,7 +112,7 @@ def quad_fleet_advance_parallel(n_steps, step0, dt, arrays):
     (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
      mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
      bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
-     yaw_ref, ref_jet, work, rot, path_jet, no_log) = borrowed(arrays)
+     yaw_ref, ref_jet, work, rot, path_jet, gnd, no_log) = borrowed(arrays)
     for i in prange(x.shape[0]):
         quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
                      x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
@@ -121,7 +121,7 @@ def quad_fleet_advance_parallel(n_steps, step0, dt, arrays):
                      est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
                      ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
                      ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
-                     ref_jet[i], work[i], rot[i], path_jet[i], no_log, 0)
+                     ref_jet[i], work[i], rot[i], path_jet[i], gnd[i], no_log, 0)
 
 
 @njit
@@ -205,6 +205,24 @@ class QuadFleet:
         self.step += self.steps_per_period
         for s in self.sims:
             s.step = self.step
+
+    def set_armed(self, j: int, armed: bool) -> None:
+        """Arm or disarm the fleet's robot ``j`` (``QuadSim.set_armed``)."""
+        self.sims[j].set_armed(armed)
+
+    def status(self) -> dict:
+        """(n,) arrays over the fleet's robots: armed, landed, crashed, crash_time (NaN if none),
+        below_ground_clamps, recovering, recoveries, loss_of_control; ``crash_info``: a list (None where none)."""
+        from swarmgnc.sim.quad_loop import (
+            G_ARMED, G_CLAMPS, G_CRASH_T, G_CRASHED, G_LANDED, G_LOC_COUNT, G_RECOVER, G_RECOVERIES,
+            ground_crash_info)
+
+        g = self.block["gnd"]
+        return {"armed": g[:, G_ARMED] != 0.0, "landed": g[:, G_LANDED] != 0.0, "crashed": g[:, G_CRASHED] != 0.0,
+                "crash_time": g[:, G_CRASH_T].copy(), "below_ground_clamps": g[:, G_CLAMPS].astype(np.int64),
+                "recovering": g[:, G_RECOVER] != 0.0, "recoveries": g[:, G_RECOVERIES].astype(np.int64),
+                "loss_of_control": g[:, G_LOC_COUNT].astype(np.int64),
+                "crash_info": [ground_crash_info(row) for row in g]}
 
     def write_estimates(self, rows, p, v, q, w) -> None:
         """Rows ``rows`` of the team's (p, v, q, ω) arrays = what each onboard computer believes."""

@@ -51,7 +51,7 @@ from swarmgnc.sensors.mocap import (
     MocapParams, mocap_row, mocap_sample_due, mocap_update_state, mocap_visible_count, new_buffer)
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.quadrotor import (
-    GRAVITY, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state, quad_rk4_step)
+    GRAVITY, Q_ARM, Q_CT, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state, quad_rk4_step)
 from swarmgnc.vehicles.wind import (
     GUST_NONE, W_GUST_MODEL, W_NFAN, W_SCALE, W_SIGMA, WindParams, gust_coefficients, gust_state_new,
     gust_step_cached, wind_at)
@@ -210,6 +210,314 @@ def _mocap_fuse(t, mocap_buf, row, src, src_par, R):
     quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R)
 
 
+# ground, arming and loss-of-control state of a quadrotor ("gnd" array, GND_SIZE), SAFETY_SPEC §6
+G_Z = 0  # NED height of the flat ground (m)
+G_ARMED = 1  # 1 = armed (rotors follow the controller), 0 = rotor commands 0
+G_LANDED = 2  # 1 while the LANDED latch holds the pose
+G_CRASHED = 3  # 1 once crashed: disarmed, resting where it fell, never moves again
+G_CRASH_T = 4  # time of the crash (s; NaN = none)
+G_CRASH_VZ = 5  # vertical speed at the impact (m/s, down positive)
+G_CRASH_VH = 6  # horizontal speed at the impact (m/s)
+G_CRASH_TILT = 7  # tilt at the impact (rad)
+G_CAUSE = 8  # CAUSE_* code
+G_CLAMPS = 9  # how many steps the last-resort clamp put the body back on the ground
+G_CONTACT = 10  # 1 while a foot touched the ground at the last step
+G_RECOVER = 11  # 1 while attitude recovery replaces the controller's output
+G_RECOVERIES = 12  # how many times attitude recovery started
+G_TILT_SINCE = 13  # time the true tilt passed 60° in the air (NaN = it is below)
+G_LOC = 14  # 1 = loss of control (tilt > 60° for 0.3 s in the air), cleared when recovery ends
+G_LOC_COUNT = 15  # how many loss-of-control episodes
+G_REST_P = 16  # pose it rests in, crashed or latched landed: position (3) ...
+G_REST_Q = 19  # ... and attitude (4)
+G_NEAR = 23  # lowest centre z at which no foot can touch: G_Z − arm length (the one test per step)
+GND_SIZE = 24
+CAUSE_NONE = 0
+CAUSE_VZ = 1
+CAUSE_VH = 2
+CAUSE_TILT = 3
+CAUSE_LOC = 4
+CAUSES = {CAUSE_NONE: "", CAUSE_VZ: "vertical_speed", CAUSE_VH: "horizontal_speed", CAUSE_TILT: "tilt",
+          CAUSE_LOC: "loss_of_control"}
+
+# contact and crash constants (SAFETY_SPEC §6)
+CRASH_VZ = 1.0  # m/s down at first contact
+CRASH_VH = 1.0  # m/s horizontal at first contact
+COS_CRASH_TILT = 0.5  # cos 60°
+LOC_TIME = 0.3  # s past 60° in the air (PX4 FD_FAIL_R/P with its 0.3 s trigger)
+CONTACT_MU = 0.5
+CONTACT_V_EPS = 0.05  # m/s, the tanh friction's slip scale
+CONTACT_OMEGA_DT = 0.2  # ω_n dt of the normal spring (ζ = 1): stable for the explicit contact update
+PEN_MAX = 0.05  # m: a foot deeper than this is put back on the ground (the last resort, counted)
+ON_GROUND_TOL = 0.05  # m: a drone built with its centre this close to the ground (or below) starts on it
+LAND_VZ = 0.25  # m/s, the latch's |v_z| (LNDMC_Z_VEL_MAX)
+LAND_VXY = 0.25  # m/s (stricter than the land detector's 1.5: the latch zeroes the velocity)
+LAND_W = math.radians(20.0)  # rad/s
+COS_LAND_TILT = math.cos(math.radians(10.0))
+# attitude recovery
+COS_REC_IN = math.cos(math.radians(45.0))
+COS_REC_OUT = math.cos(math.radians(15.0))
+W2_REC_IN = math.radians(300.0) ** 2
+W2_REC_OUT = math.radians(50.0) ** 2
+REC_KP = 100.0  # 1/s², level-attitude loop (10 rad/s, critically damped)
+REC_KD = 20.0  # 1/s
+REC_KD_YAW = 5.0  # 1/s: yaw rate damped only, no yaw angle (yaw weight 0)
+
+
+def new_ground_state(ground_z: float = 0.0, armed: bool = True, landed: bool = False,
+                     arm_length: float = 0.0) -> np.ndarray:
+    g = np.zeros(GND_SIZE)
+    g[G_Z] = ground_z
+    g[G_ARMED] = 1.0 if armed else 0.0
+    g[G_LANDED] = 1.0 if landed else 0.0
+    g[G_CONTACT] = 1.0 if landed else 0.0
+    g[G_CRASH_T] = np.nan
+    g[G_TILT_SINCE] = np.nan
+    g[G_NEAR] = ground_z - arm_length
+    return g
+
+
+@njit
+def _freeze_level(x, gnd, spec_force, entering):
+    """The LANDED latch: on the ground, level, heading kept, at rest (rotor speeds untouched). ``entering``: the
+    rest pose is taken from ``x`` (and kept in gnd, so that a long rest does not drift by rounding)."""
+    if entering:
+        qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        gnd[G_REST_P] = x[0]
+        gnd[G_REST_P + 1] = x[1]
+        gnd[G_REST_P + 2] = gnd[G_Z]
+        gnd[G_REST_Q] = math.cos(0.5 * yaw)
+        gnd[G_REST_Q + 1] = 0.0
+        gnd[G_REST_Q + 2] = 0.0
+        gnd[G_REST_Q + 3] = math.sin(0.5 * yaw)
+    for i in range(3):
+        x[i] = gnd[G_REST_P + i]
+        x[3 + i] = 0.0
+        x[10 + i] = 0.0
+    for i in range(4):
+        x[6 + i] = gnd[G_REST_Q + i]
+    spec_force[0] = 0.0
+    spec_force[1] = 0.0
+    spec_force[2] = -GRAVITY
+
+
+@njit
+def _ground_step(t, dt, x, P, gnd, spec_force):
+    """Ground contact after the physics step that ended at ``t``: crash at a hard first contact, the LANDED
+    latch, else penalty forces on the four feet (the rotor hubs, body (±d, ±d, 0)): F_n = max(0, kδ + cδ̇),
+    k = mω_n²/4, c = 2mω_n/4 (ζ = 1), ω_n = 0.2/dt; tanh Coulomb friction; applied as one explicit update of
+    v, ω and p (the levelling torque comes from the feet's lever arms). Only called near the ground."""
+    gz = gnd[G_Z]
+    if gnd[G_CRASHED] != 0.0:
+        for i in range(3):
+            x[i] = gnd[G_REST_P + i]
+            x[3 + i] = 0.0
+            x[10 + i] = 0.0
+        for i in range(4):
+            x[6 + i] = gnd[G_REST_Q + i]
+        _rest_force(x, spec_force)
+        return
+    m = P[Q_MASS]
+    d = P[Q_ARM]
+    thrust = P[Q_CT] * (x[13] * x[13] + x[14] * x[14] + x[15] * x[15] + x[16] * x[16])
+    if gnd[G_LANDED] != 0.0:
+        if thrust <= m * GRAVITY:
+            _freeze_level(x, gnd, spec_force, False)
+            return
+        gnd[G_LANDED] = 0.0  # thrust exceeds weight: the plant takes over (the springs still carry it)
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r01 = 2.0 * (qx * qy - qw * qz)
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    r20 = 2.0 * (qx * qz - qw * qy)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    deepest = -1.0
+    for f in range(4):
+        sx = 1.0 if f == 0 or f == 3 else -1.0  # rotor order: front-right, front-left, rear-left, rear-right
+        sy = 1.0 if f == 0 or f == 1 else -1.0
+        deepest = max(deepest, x[2] + d * (sx * r20 + sy * r21) - gz)
+    if deepest <= 0.0:
+        gnd[G_CONTACT] = 0.0
+        return
+    vz = x[5]
+    vh = math.sqrt(x[3] * x[3] + x[4] * x[4])
+    if gnd[G_CONTACT] == 0.0:
+        # first contact: a crash if too fast, too tilted, or after a loss of control
+        cause = CAUSE_NONE
+        if gnd[G_LOC] != 0.0:
+            cause = CAUSE_LOC
+        elif vz > CRASH_VZ:
+            cause = CAUSE_VZ
+        elif vh > CRASH_VH:
+            cause = CAUSE_VH
+        elif r22 < COS_CRASH_TILT:
+            cause = CAUSE_TILT
+        if cause != CAUSE_NONE:
+            _crash(t, x, gnd, cause, deepest, r22, spec_force)
+            return
+    elif r22 < COS_CRASH_TILT:
+        _crash(t, x, gnd, CAUSE_TILT, deepest, r22, spec_force)  # tipped over on the ground
+        return
+    gnd[G_CONTACT] = 1.0
+    wn = CONTACT_OMEGA_DT / dt
+    k = 0.25 * m * wn * wn
+    c = 0.5 * m * wn
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    wx, wy, wz = x[10], x[11], x[12]
+    for f in range(4):
+        sx = 1.0 if f == 0 or f == 3 else -1.0
+        sy = 1.0 if f == 0 or f == 1 else -1.0
+        bx = sx * d
+        by = sy * d
+        pen = x[2] + r20 * bx + r21 * by - gz
+        if pen <= 0.0:
+            continue
+        # foot velocity v + R (ω × r), r = (bx, by, 0)
+        cx = -wz * by
+        cy = wz * bx
+        cz = wx * by - wy * bx
+        vfx = x[3] + r00 * cx + r01 * cy + r02 * cz
+        vfy = x[4] + r10 * cx + r11 * cy + r12 * cz
+        vfz = x[5] + r20 * cx + r21 * cy + r22 * cz
+        fn = max(0.0, k * pen + c * vfz)
+        vt = math.sqrt(vfx * vfx + vfy * vfy)
+        if vt > 1e-12:
+            ft = CONTACT_MU * fn * math.tanh(vt / CONTACT_V_EPS) / vt
+        else:
+            ft = 0.0
+        gx = -ft * vfx  # world force on the foot (the ground pushes up: −z)
+        gy = -ft * vfy
+        gzf = -fn
+        fx += gx
+        fy += gy
+        fz += gzf
+        # body force Rᵀ F, torque r × F_B
+        bfx = r00 * gx + r10 * gy + r20 * gzf
+        bfy = r01 * gx + r11 * gy + r21 * gzf
+        bfz = r02 * gx + r12 * gy + r22 * gzf
+        tx += by * bfz
+        ty += -bx * bfz
+        tz += bx * bfy - by * bfx
+    ax = fx / m
+    ay = fy / m
+    az = fz / m
+    x[3] += ax * dt
+    x[4] += ay * dt
+    x[5] += az * dt
+    x[0] += ax * dt * dt
+    x[1] += ay * dt * dt
+    x[2] += az * dt * dt
+    x[10] += tx / P[Q_JXX] * dt
+    x[11] += ty / P[Q_JYY] * dt
+    x[12] += tz / P[Q_JZZ] * dt
+    # the accelerometer also feels the ground
+    spec_force[0] += r00 * ax + r10 * ay + r20 * az
+    spec_force[1] += r01 * ax + r11 * ay + r21 * az
+    spec_force[2] += r02 * ax + r12 * ay + r22 * az
+    if deepest + az * dt * dt > PEN_MAX:
+        x[2] -= deepest + az * dt * dt - PEN_MAX
+        if x[5] > 0.0:
+            x[5] = 0.0
+        gnd[G_CLAMPS] += 1.0
+    # the LANDED latch: at rest on the ground with less thrust than weight
+    w2 = x[10] * x[10] + x[11] * x[11] + x[12] * x[12]
+    if (thrust < m * GRAVITY and abs(x[5]) < LAND_VZ and x[3] * x[3] + x[4] * x[4] < LAND_VXY * LAND_VXY
+            and w2 < LAND_W * LAND_W and r22 > COS_LAND_TILT):
+        gnd[G_LANDED] = 1.0
+        _freeze_level(x, gnd, spec_force, True)
+
+
+@njit
+def _crash(t, x, gnd, cause, deepest, cos_tilt, spec_force):
+    """Crashed: disarmed, rotors cut, at rest where it touched (lifted so that no foot is below the ground)."""
+    gnd[G_CRASHED] = 1.0
+    gnd[G_ARMED] = 0.0
+    gnd[G_LANDED] = 0.0
+    gnd[G_CONTACT] = 1.0
+    gnd[G_RECOVER] = 0.0
+    gnd[G_CRASH_T] = t
+    gnd[G_CRASH_VZ] = x[5]
+    gnd[G_CRASH_VH] = math.sqrt(x[3] * x[3] + x[4] * x[4])
+    gnd[G_CRASH_TILT] = math.acos(min(1.0, max(-1.0, cos_tilt)))
+    gnd[G_CAUSE] = cause
+    x[2] -= deepest
+    for i in range(3):
+        gnd[G_REST_P + i] = x[i]
+    for i in range(4):
+        gnd[G_REST_Q + i] = x[6 + i]
+    for i in range(3):
+        x[3 + i] = 0.0
+        x[10 + i] = 0.0
+    for i in range(13, 17):
+        x[i] = 0.0
+    _rest_force(x, spec_force)
+
+
+@njit
+def _rest_force(x, spec_force):
+    """What the accelerometer of a body at rest reads: Rᵀ (0, 0, −g)."""
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    spec_force[0] = -GRAVITY * 2.0 * (qx * qz - qw * qy)
+    spec_force[1] = -GRAVITY * 2.0 * (qy * qz + qw * qx)
+    spec_force[2] = -GRAVITY * (1.0 - 2.0 * (qx * qx + qy * qy))
+
+
+@njit
+def _attitude_recovery(t, q, w, x, mass, J, T_min, T_max, gnd, wrench):
+    """SAFETY_SPEC §6: while tilted past 45° or spinning past 300°/s (the controller's own estimate), a
+    level-attitude controller replaces the wrench — tilt first, no yaw angle (rate damped), collective
+    mg/max(cos θ, 0.5), no position loop — until below 15° and 50°/s. Also tracks the true tilt: past 60° for
+    0.3 s in the air is a loss of control (a crash if it then touches the ground)."""
+    n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    r20 = 2.0 * (qx * qz - qw * qy) / n2
+    r21 = 2.0 * (qy * qz + qw * qx) / n2
+    r22 = (qw * qw - qx * qx - qy * qy + qz * qz) / n2
+    w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    if gnd[G_RECOVER] == 0.0:
+        if r22 >= COS_REC_IN and w2 <= W2_REC_IN:
+            return
+        gnd[G_RECOVER] = 1.0
+        gnd[G_RECOVERIES] += 1.0
+    elif r22 > COS_REC_OUT and w2 < W2_REC_OUT:
+        gnd[G_RECOVER] = 0.0
+        gnd[G_LOC] = 0.0
+        gnd[G_TILT_SINCE] = np.nan
+        return
+    # loss of control on the true attitude, in the air only
+    ct = 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8])
+    if ct < COS_CRASH_TILT and gnd[G_CONTACT] == 0.0:
+        if math.isnan(gnd[G_TILT_SINCE]):
+            gnd[G_TILT_SINCE] = t
+        elif t - gnd[G_TILT_SINCE] >= LOC_TIME and gnd[G_LOC] == 0.0:
+            gnd[G_LOC] = 1.0
+            gnd[G_LOC_COUNT] += 1.0
+    else:
+        gnd[G_TILT_SINCE] = np.nan
+    # rotate the body z axis onto the world's down: axis e3 × (Rᵀ e3) in the body frame, angle θ
+    s = math.sqrt(r20 * r20 + r21 * r21)
+    theta = math.atan2(s, r22)
+    if s > 1e-9:
+        ex = -r21 / s * theta
+        ey = r20 / s * theta
+    else:
+        ex = theta  # upright (θ = 0) or exactly inverted: roll over
+        ey = 0.0
+    wrench[1] = J[0] * (REC_KP * ex - REC_KD * w[0])
+    wrench[2] = J[1] * (REC_KP * ey - REC_KD * w[1])
+    wrench[3] = -J[2] * REC_KD_YAW * w[2]
+    wrench[0] = min(T_max, max(T_min, mass * GRAVITY / max(r22, 0.5)))
+
+
 @njit
 def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                  x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force,
@@ -217,16 +525,17 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                  est_prm, est_st, est_hist, est_streams, est_out,
                  ctrl_kind, bs_gains, bs_state, pid_gains, pid_state,
                  ref_kind, path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet,
-                 work, rot, pj, log, log_row):
+                 work, rot, pj, gnd, log, log_row):
     """Advance by ``n_steps`` physics steps; return the next free log row. See the module docstring.
-    ``work`` (WK_SIZE), ``rot`` (3, 3, 3) and ``pj`` (5, 3) are the robot's work arrays."""
+    ``work`` (WK_SIZE), ``rot`` (3, 3, 3) and ``pj`` (5, 3) are the robot's work arrays; ``gnd`` (GND_SIZE) its
+    ground, arming and recovery state."""
     # borrowed: the views and calls below count no references (a fleet's arrays come borrowed already)
     (x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, mocap_par, mocap_buf,
      stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, bs_gains, bs_state, pid_gains, pid_state,
-     path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet, work, rot, pj, log) = borrowed(
+     path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet, work, rot, pj, gnd, log) = borrowed(
         (x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, mocap_par, mocap_buf,
          stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, bs_gains, bs_state, pid_gains,
-         pid_state, path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet, work, rot, pj, log))
+         pid_state, path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet, work, rot, pj, gnd, log))
     dt_c = dt * ctrl_every
     mass = P[Q_MASS]
     T_min = 4.0 * P[5] * P[8] * P[8]
@@ -243,6 +552,8 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     acc_nan = work[WK_ACC_NAN:WK_ACC_NAN + 3]
     acc_nan[:] = np.nan
     vec = work[WK_VEC:WK_VEC + 3]
+    # no foot can touch the ground while the centre is above this (the only ground test of a step in the air)
+    z_near = gnd[G_NEAR]
     _cached_gust_coefficients(W, dt, work)
     # without gusts the gust step does nothing (no draws): skip its call, which costs ~30 ns a step; without
     # fans either, the wind is the same all along the call
@@ -299,7 +610,11 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             es.quad_estimate_step(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, est_prm, est_st,
                                   est_hist, est_streams, est_out)
         # --- control step ---
-        if control_now and src_kind == SRC_ESTIMATED and (est_out[es.E_VALID] == 0.0 or t < src_par[SP_ALIGN]):
+        if control_now and gnd[G_ARMED] == 0.0:
+            for i in range(4):
+                omega_cmd[i] = 0.0  # disarmed (or crashed): motors off
+                wrench[i] = 0.0
+        elif control_now and src_kind == SRC_ESTIMATED and (est_out[es.E_VALID] == 0.0 or t < src_par[SP_ALIGN]):
             pass  # navigation aligning (pre-flight, as a real vehicle on the pad): hold the rotor commands
         elif control_now:
             # meas_p, meas_v, meas_q, meas_w are views into meas_x
@@ -343,6 +658,11 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                                 T_min, T_max, sat_flags, False, pid_state, dt_c, wrench)
             if ref_kind == REF_TRAJECTORY:
                 reference_model_step(refm_state, a_cmd, refm_par[0], refm_par[1], dt_c)
+            # attitude recovery: tested inline on the controller's attitude and rates (a call only when needed)
+            qn2 = meas_q[0] * meas_q[0] + meas_q[1] * meas_q[1] + meas_q[2] * meas_q[2] + meas_q[3] * meas_q[3]
+            if (gnd[G_RECOVER] != 0.0 or meas_w[0] * meas_w[0] + meas_w[1] * meas_w[1] + meas_w[2] * meas_w[2]
+                    > W2_REC_IN or 2.0 * (meas_q[1] * meas_q[1] + meas_q[2] * meas_q[2]) > (1.0 - COS_REC_IN) * qn2):
+                _attitude_recovery(t, meas_q, meas_w, x, mass, J, T_min, T_max, gnd, wrench)
             allocate(wrench, A, omega_cmd, sat_flags)
         # --- environment and plant ---
         if gusty:
@@ -353,6 +673,8 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
         # the accelerometer reads the specific force of the step just taken (its first RK4 stage)
         quat_to_rot_into((x[6], x[7], x[8], x[9]), R_true)
         rot_apply_t_into(R_true, (scratch[0, 3], scratch[0, 4], scratch[0, 5] - GRAVITY), spec_force)
+        if x[2] > z_near:
+            _ground_step(t + dt, dt, x, P, gnd, spec_force)
         # --- log ---
         log_now = log_phase == 0
         log_phase += 1
@@ -396,6 +718,16 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     return log_row
 
 
+def ground_crash_info(g) -> "dict | None":
+    """The crash record of one robot's ground state row ``g`` (None if it has not crashed)."""
+    if g[G_CRASHED] == 0.0:
+        return None
+    return {"time": float(g[G_CRASH_T]), "cause": CAUSES.get(int(g[G_CAUSE]), "unknown"),
+            "impact_vz": float(g[G_CRASH_VZ]), "impact_vh": float(g[G_CRASH_VH]),
+            "tilt_deg": math.degrees(float(g[G_CRASH_TILT])),
+            "position": [float(v) for v in g[G_REST_P:G_REST_P + 3]]}
+
+
 @dataclass
 class QuadSimConfig:
     """Everything one simulated quadrotor needs. Rates in Hz must divide ``physics_hz``."""
@@ -429,6 +761,8 @@ class QuadSimConfig:
     log_hz: int = 100
     seed: int = 0
     name: str = "quad"
+    ground_z: float = 0.0  # NED height of the flat ground (m); a drone built on it starts landed and disarmed
+    armed: "bool | None" = None  # None: armed when built in the air, disarmed when built on the ground
 
     def validate(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -445,6 +779,8 @@ class QuadSimConfig:
             raise UserError(f"speed: must be positive, got {self.speed}")
         if self.speed_ramp_s < 0:
             raise UserError(f"speed_ramp_s: must be >= 0, got {self.speed_ramp_s}")
+        if not isinstance(self.ground_z, (int, float, np.integer, np.floating)) or not math.isfinite(self.ground_z):
+            raise UserError(f"ground_z: must be a finite number, got {self.ground_z!r}")
 
 
 @dataclass
@@ -533,6 +869,17 @@ class QuadSim:
             self.x = hover_state(c.path.jet(g0)[0], c.yaw, self.params)
         else:
             self.x = hover_state((0.0, 0.0, -1.0), c.yaw, self.params)
+        gz = float(c.ground_z)
+        on_ground = bool(self.x[2] >= gz - ON_GROUND_TOL)
+        armed = (not on_ground) if c.armed is None else bool(c.armed)
+        self.gnd = new_ground_state(gz, armed=armed, landed=on_ground, arm_length=self.params.arm_length)
+        if on_ground:
+            # built on the ground: resting level on it, rotors still unless armed (then at hover speed)
+            self.x[3:6] = 0.0
+            self.x[10:13] = 0.0
+            _freeze_level(self.x, self.gnd, self.spec_force, True)
+            if not armed:
+                self.x[13:17] = 0.0
         self.omega_cmd[:] = self.x[13:17]
         self.refm_state = np.zeros((4, 3))
         self.refm_state[0] = self.x[0:3]
@@ -623,8 +970,40 @@ class QuadSim:
             *self.est_arrays,
             self.ctrl_kind, self.bs_gains, self.bs_state, self.pid_gains, self.pid_state,
             self.ref_kind, self.path_table, self.settings, self.refm_state, self.a_cmd,
-            self.refm_par, self.yaw_ref, self.ref_jet, self.work, self.rot, self.path_jet, self._rows, self._log_row)
+            self.refm_par, self.yaw_ref, self.ref_jet, self.work, self.rot, self.path_jet, self.gnd, self._rows,
+            self._log_row)
         self.step += n
+
+    def set_armed(self, armed: bool) -> None:
+        """Arm (the rotors follow the controller) or disarm (rotor commands 0: on the ground it stays, in flight
+        it falls — a kill switch). A crashed drone cannot be armed again."""
+        if armed and self.gnd[G_CRASHED] != 0.0:
+            raise UserError(f"{self.config.name}: crashed at t = {self.gnd[G_CRASH_T]:.2f} s, it cannot be armed")
+        self.gnd[G_ARMED] = 1.0 if armed else 0.0
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.gnd[G_ARMED])
+
+    @property
+    def landed(self) -> bool:
+        return bool(self.gnd[G_LANDED])
+
+    @property
+    def crashed(self) -> bool:
+        return bool(self.gnd[G_CRASHED])
+
+    def crash_info(self) -> "dict | None":
+        """When, where and how it crashed (None if it has not)."""
+        return ground_crash_info(self.gnd)
+
+    def status(self) -> dict:
+        """Arming, landed latch, crash, recovery and clamp counts (one robot; ``QuadFleet.status`` for many)."""
+        g = self.gnd
+        return {"armed": bool(g[G_ARMED]), "landed": bool(g[G_LANDED]), "crashed": bool(g[G_CRASHED]),
+                "crash_time": float(g[G_CRASH_T]), "below_ground_clamps": int(g[G_CLAMPS]),
+                "recovering": bool(g[G_RECOVER]), "recoveries": int(g[G_RECOVERIES]),
+                "loss_of_control": int(g[G_LOC_COUNT]), "crash_info": self.crash_info()}
 
     def run(self, duration: float, progress: bool = False) -> QuadLog:
         """Advance for ``duration`` seconds (in guidance periods) and return the whole log so far."""

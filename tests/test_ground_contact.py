@@ -1,0 +1,181 @@
+"""The ground in the quadrotor fast loop (SAFETY_SPEC §6): contact, crash, the LANDED latch, arming and
+attitude recovery; fleets and single simulators agree on all of it."""
+
+import math
+
+import numpy as np
+import pytest
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.sim.fleet import QuadFleet
+from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
+from swarmgnc.vehicles.quadrotor import GRAVITY, QuadrotorParams, hover_state
+
+P = QuadrotorParams.preset("aero")
+
+
+def _sim(position=(0.0, 0.0, -5.0), roll_deg=0.0, ground_z=0.0, log_hz=1000, **kw):
+    x = hover_state(position, 0.3, P)
+    if roll_deg:
+        h = math.radians(roll_deg) / 2
+        q = np.array([math.cos(h), math.sin(h), 0.0, 0.0])  # body roll, then the heading
+        yaw = np.array([math.cos(0.15), 0.0, 0.0, math.sin(0.15)])
+        w = yaw[0] * q[0] - yaw[3] * q[3]
+        x[6:10] = (w, yaw[0] * q[1] - yaw[3] * q[2], yaw[0] * q[2] + yaw[3] * q[1], yaw[0] * q[3] + yaw[3] * q[0])
+    return QuadSim(QuadSimConfig(initial_state=x, ground_z=ground_z, log_hz=log_hz, **kw))
+
+
+def _fly_reference(sim, z_of_t, duration, x_y=(0.0, 0.0), vz=0.0):
+    """Trajectory mode: hold (x, y) and follow z_of_t(t) with vertical speed vz, one guidance period at a time."""
+    n = int(round(duration * sim.config.guidance_hz))
+    for _ in range(n):
+        t = sim.time
+        sim.set_reference((x_y[0], x_y[1], z_of_t(t)), (0.0, 0.0, vz), (0.0, 0.0, 0.0))
+        sim.advance()
+    return sim.log
+
+
+def test_free_fall_from_5_m_crashes_at_the_impact_speed_and_stays_there():
+    gz = 0.7  # a ground that is not at z = 0
+    # no drag, quick motors: the fall is ballistic, v = sqrt(2 g h)
+    sim = _sim((1.0, -2.0, gz - 5.0), ground_z=gz,
+               overrides=dict(rotor_drag=(0.0, 0.0, 0.0), body_drag=(0.0, 0.0, 0.0), motor_time_constant=0.002))
+    assert sim.armed and not sim.landed
+    sim.set_armed(False)  # the kill switch in flight
+    log = sim.run(4.0)
+    st = sim.status()
+    assert st["crashed"] and not st["armed"] and not st["landed"]
+    info = st["crash_info"]
+    assert info["cause"] == "vertical_speed"
+    assert info["impact_vz"] == pytest.approx(math.sqrt(2 * GRAVITY * 5.0), abs=0.05)
+    assert info["time"] == pytest.approx(math.sqrt(2 * 5.0 / GRAVITY), abs=0.01)
+    assert info["impact_vh"] < 1e-9 and info["tilt_deg"] < 1e-6
+    assert np.isfinite(log.p).all() and np.isfinite(log.v).all() and np.isfinite(log.q).all()
+    assert log.p[:, 2].max() <= gz + 1e-12  # never below the ground
+    after = log.t > info["time"] + 0.01
+    np.testing.assert_allclose(log.p[after], [[1.0, -2.0, gz]] * after.sum(), atol=1e-12)
+    assert np.abs(log.v[after]).max() == 0.0
+    assert log.rotors[-1].max() < 1e-6  # motors off
+    assert st["below_ground_clamps"] == 0
+    with pytest.raises(UserError, match="crashed"):
+        sim.set_armed(True)
+
+
+def test_a_drone_built_on_the_ground_is_landed_disarmed_and_stays_put():
+    sim = _sim((2.0, 3.0, 0.0))
+    assert sim.landed and not sim.armed and not sim.crashed
+    x0 = sim.x.copy()
+    log = sim.run(10.0)
+    assert sim.landed and not sim.crashed
+    np.testing.assert_array_equal(sim.x[0:13], x0[0:13])
+    assert np.abs(log.p - x0[0:3]).max() == 0.0
+    assert np.abs(log.rotors).max() == 0.0
+    # the mocap estimate sees a robot at rest
+    p, v, _, _ = sim.estimate()
+    assert np.abs(p - x0[0:3]).max() < 0.01 and np.abs(v).max() < 0.05
+
+
+def test_slow_descent_under_control_lands_and_arming_plus_climb_lifts_off():
+    sim = _sim((0.0, 0.0, -2.0))
+    # descend at 0.3 m/s to 0.5 m below the ground (a land task keeps pushing down at touchdown)
+    log = _fly_reference(sim, lambda t: min(-2.0 + 0.3 * t, 0.5), 10.0, vz=0.3)
+    st = sim.status()
+    assert st["landed"] and not st["crashed"] and st["below_ground_clamps"] == 0
+    assert log.p[:, 2].max() <= 1e-3  # the feet's springs give way by less than a millimetre
+    assert sim.x[2] == 0.0 and abs(sim.x[7]) == 0.0 and abs(sim.x[8]) == 0.0  # level, on the ground
+    # disarm on the ground, then arm and command a climb to 2 m
+    sim.set_armed(False)
+    sim.run(1.0)
+    assert sim.landed and np.abs(sim.x[13:17]).max() < 1.0
+    sim.set_armed(True)
+    log = _fly_reference(sim, lambda t: -2.0, 6.0)
+    st = sim.status()
+    assert not st["landed"] and not st["crashed"] and st["armed"]
+    assert sim.x[2] == pytest.approx(-2.0, abs=0.15)
+
+
+def test_landing_too_fast_horizontally_is_a_crash():
+    sim = _sim((0.0, 0.0, -1.0))
+    sim.set_armed(False)
+    sim.x[2] = -0.02  # 2 cm up: it touches at 0.6 m/s down ...
+    sim.x[3] = 2.0  # ... sliding in at 2 m/s
+    sim.run(1.0)
+    info = sim.crash_info()
+    assert info is not None and info["cause"] == "horizontal_speed"
+    assert info["impact_vh"] == pytest.approx(2.0, abs=0.1) and info["impact_vz"] < 1.0
+
+
+def test_a_drone_thrown_to_100_deg_roll_at_5_m_recovers_in_the_air():
+    sim = _sim((0.0, 0.0, -5.0), roll_deg=100.0)
+    log = _fly_reference(sim, lambda t: -5.0, 6.0)
+    st = sim.status()
+    assert st["recoveries"] >= 1 and not st["recovering"] and not st["crashed"]
+    assert log.p[:, 2].max() < -1.0  # never near the ground
+    assert log.tilt[-1] < math.radians(5.0) and np.degrees(log.tilt[:50]).max() > 95.0
+    assert np.isfinite(log.p).all()
+    assert sim.x[2] == pytest.approx(-5.0, abs=0.3)  # and then back to position control
+
+
+def test_a_drone_at_170_deg_roll_at_1_m_crashes_without_nan():
+    sim = _sim((0.0, 0.0, -1.0), roll_deg=170.0)
+    log = _fly_reference(sim, lambda t: -1.0, 3.0)
+    st = sim.status()
+    assert st["crashed"] and not st["armed"]
+    assert st["crash_info"]["time"] < 1.0
+    assert np.isfinite(log.p).all() and np.isfinite(log.q).all() and np.isfinite(sim.x).all()
+    assert log.p[:, 2].max() <= 1e-3
+    # it rests where it fell: the last second does not move
+    late = log.t > log.t[-1] - 1.0
+    assert np.ptp(log.p[late], axis=0).max() == 0.0
+
+
+def _mixed(n=3):
+    sims = [_sim((2.0 * i, 0.0, -3.0 if i != 2 else 0.0), log_hz=100) for i in range(n)]
+    return sims
+
+
+def test_fleets_and_single_sims_agree_on_the_ground():
+    alone, in_fleet = _mixed(), _mixed()
+    fleet = QuadFleet(in_fleet)
+    for s in (alone[0], in_fleet[0]):
+        s.set_armed(False)  # falls and crashes
+    for k in range(150):
+        if k == 40:
+            alone[2].set_armed(True)
+            fleet.set_armed(2, True)
+        z = -3.0 if k < 40 else -1.5
+        for i, s in enumerate(alone):
+            s.set_reference((2.0 * i, 0.0, z), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+            s.advance()
+        for i, s in enumerate(in_fleet):
+            s.set_reference((2.0 * i, 0.0, z), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        fleet.advance()
+    st = fleet.status()
+    for i, s in enumerate(alone):
+        assert np.array_equal(s.x, fleet.block["x"][i])
+        assert np.array_equal(s.gnd, fleet.block["gnd"][i], equal_nan=True)
+    assert st["crashed"].tolist() == [True, False, False]
+    assert st["landed"].tolist() == [False, False, False]  # robot 2 lifted off after arming
+    assert fleet.block["x"][2, 2] < -1.0
+    assert st["crash_info"][0]["cause"] == "vertical_speed" and st["crash_info"][1] is None
+
+
+def test_team_status_and_estimate_flags_in_robot_order():
+    from swarmgnc.sim.agents import Team
+
+    sims = _mixed()
+    sims[0].set_armed(False)
+    team = Team(["a", "b", "c"], ["quadrotor"] * 3, sims, [((0.0, 0.0, 0.0), 0.0)] * 3)
+    for _ in range(100):
+        team.advance()
+    st = team.status()
+    assert st["crashed"].tolist() == [True, False, False]
+    assert st["armed"].tolist() == [False, True, False]
+    assert st["landed"].tolist() == [False, False, True]
+    assert np.isnan(st["crash_time"][1:]).all() and st["crash_time"][0] > 0.0
+    assert list(st["crash_info"]) == ["a"]
+    est = team.estimates(2.0)
+    assert est.crashed.tolist() == [True, False, False] and est.landed.tolist() == [False, False, True]
+    assert est.armed.tolist() == [False, True, False]
+    team.set_armed(2, True)
+    assert team.status()["armed"].tolist() == [False, True, True]
