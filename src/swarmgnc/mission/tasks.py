@@ -18,6 +18,7 @@ import numpy as np
 
 from swarmgnc.comms.messages import Event, StateEstimate
 from swarmgnc.core.jit import njit
+from swarmgnc.guidance.route_planner import NoRoute
 from swarmgnc.mission.route import CARROT_ELAPSED, CARROT_S, CARROT_V_NOW, Carrot, Route, norm3
 
 
@@ -137,18 +138,233 @@ class RouteTask(TaskRuntime):
         if self.from_start:
             # leave from where the robot is (the launch leg is part of the mission, as in the paper)
             wps = np.vstack([_vec(me.position)[None], wps])
-        self.route = Route(wps, closed=self.closed, corner_radius=self.corner_radius)
-        self.carrot = Carrot(self.route, self.speed, laps=self.laps)
-        self._wp_s = self.route.waypoint_s[1:] if self.from_start else self.route.waypoint_s
+        self._visits = None
+        self._flown_m = 0.0
+        self.blocked, self._phase, self.replans, self.deadlocks = False, "route", 0, 0
+        self._launch = wps[0].copy() if len(wps) else None
+        self._watch_reset(t)
+        if self.planner is None:
+            self._set_route(Route(wps, closed=self.closed, corner_radius=self.corner_radius), t)
+            self._wp_s = self.route.waypoint_s[1:] if self.from_start else self.route.waypoint_s
+        else:
+            try:
+                pts, at = self._detour(wps, closed=self.closed and len(wps) > 2)
+            except NoRoute as exc:
+                self._block(t, _vec(me.position), exc.why, exc.where)
+                return
+            self._set_route(Route(pts, closed=self.closed, corner_radius=self.corner_radius), t)
+            ws = np.asarray(self.route.waypoint_s)
+            self._wp_s = list(ws[at[1:]] if self.from_start else ws[at])
         self.next_wp = 0
+
+    # --- the global route (a planner set by the engine) --------------------------------------------------
+    planner = None  # a guidance.route_planner.RoutePlanner of the world's static obstacles, or None
+    radius = 0.0  # the robot's radius [m] (the planner inflates the obstacles by radius + clearance)
+    clearance = 0.3  # extra clearance [m]
+    planar = False  # True for a ground robot: plan against every obstacle, whatever its height
+    blocked = False
+    deadlocks = 0
+    replans = 0
+    _visits = None  # after a replan: (waypoint index, lap) of each remaining waypoint, in order
+    _phase = "route"  # "route", or "backoff" for 2 s after a deadlock
+    _flown_m = 0.0
+    _pending = ()
+
+    @property
+    def route_length_m(self) -> float:
+        """Length of the route as planned and replanned: the part flown of each replaced route + the current."""
+        return self._flown_m + (self.route.length if self.route is not None else 0.0)
+
+    def _wps_table(self) -> np.ndarray:
+        """The waypoints reported in order (the raw ones, or the remaining visits after a replan)."""
+        return self._visit_wps if self._visits is not None else self.raw_waypoints
+
+    def _detour(self, wps, closed):
+        """Waypoints with each leg that enters an inflated obstacle replaced by the planner's detour, and the
+        index in the result of each input point. Raises NoRoute."""
+        out, at = [wps[0]], [0]
+        cur = wps[0]
+        legs = list(wps[1:]) + ([wps[0]] if closed else [])
+        for k, b in enumerate(legs):
+            if self.planner.blocks(cur, b, self.radius, self.clearance, self.planar):
+                leg = self.planner.plan(cur, b, self.radius, self.clearance, self.planar)
+                note = self.planner.last_notes
+                if note:
+                    self._pending = tuple(self._pending) + (("route_adjusted", {"leg": k, "notes": list(note)}),)
+            else:
+                leg = np.array([cur, b])
+            if k < len(wps) - 1:
+                out.extend(leg[1:])
+                at.append(len(out) - 1)
+            else:  # the closing leg of a loop: its inner points; Route closes on the first point
+                out.extend(leg[1:-1])
+            cur = leg[-1]
+        return np.array(out), np.array(at, dtype=np.int64)
+
+    def _set_route(self, route, t, carrot=None):
+        self._unbind()
+        self.route = route
+        self.carrot = carrot if carrot is not None else Carrot(route, self.speed, laps=self.laps if route.closed else 1)
+        self._route_changed()
+
+    def _route_changed(self):
+        """Hook: the route was replaced (a SurveyTask re-maps its photo points)."""
+
+    def finish(self, t, emit, reason="complete"):
+        # a blocked task, or one backing off, has not reached its goal: the carrot's end is not the goal
+        if reason == "complete" and (self.blocked or self._phase == "backoff"):
+            return
+        super().finish(t, emit, reason)
+
+    def _block(self, t, p, why, where=None):
+        """Hold at p from now on; the task stays finite and not done (the mission is then not a success)."""
+        self.blocked = True
+        self._phase = "route"
+        self._set_route(Route(np.array([p, p])), t)
+        self._visits, self._visit_wps = [], np.zeros((0, 3))
+        self._wp_s = []
+        self.next_wp = 0
+        where = p if where is None else where
+        self._pending = tuple(self._pending) + (("blocked", {"where": [float(x) for x in where], "why": why,
+                                                             "task": self.kind, "replans": self.replans}),)
+
+    # --- progress watchdog ----------------------------------------------------------------------------------
+    WATCH_EVERY_S = 0.5  # how often the progress is sampled
+    STALL_S = 2.0  # no progress for this long is a deadlock
+    STALL_MPS = 0.05  # progress slower than this (or a quarter of the task's speed) is no progress
+    BACKOFF_S = 2.0
+    MAX_REPLANS = 3
+
+    def _watch_reset(self, t):
+        self._samples = []  # (t, progress along the route [m])
+        self._next_watch = t + self.WATCH_EVERY_S
+        self._proj_k = 0
+        self._progress = 0.0
+
+    def _project(self, p):
+        """Progress along the route [m]: the closest dense route point in a window ahead of the last one."""
+        pts = self.route.points
+        lo, hi = max(0, self._proj_k - 20), min(len(pts), self._proj_k + 200)
+        d = pts[lo:hi] - p[None]
+        k = lo + int(np.argmin(np.einsum("ij,ij->i", d, d)))
+        ds = self.route.s[k] - self.route.s[self._proj_k]
+        if self.route.closed and self.route.length > 0 and k < self._proj_k - 10:
+            ds += self.route.length  # came round the loop
+        self._proj_k = k
+        self._progress += ds
+        return self._progress
+
+    def note_progress(self, t, me, constrained=True, emit=None):
+        """Call once per guidance tick while the task is current. Tracks the robot's progress along its route;
+        after STALL_S without progress (while the goal is away, and ``constrained``: a robot or obstacle row
+        of the safety layer is active, or unknown) it emits ``deadlock``, backs off along the route for
+        BACKOFF_S, then replans from where the robot is; after MAX_REPLANS replans, or when no route exists,
+        it emits ``blocked`` and holds. Returns the events it made (and passes each to ``emit`` if given)."""
+        events = []
+        for kind, data in self._pending:
+            events.append(Event(t, self.robot_id, kind, data))
+        self._pending = ()
+        if self.planner is not None and self.started and not self.done and not self.blocked and self.route is not None:
+            if t + 1e-9 >= self._next_watch:
+                self._next_watch = t + self.WATCH_EVERY_S
+                self._watch(t, _vec(me.position), constrained, events)
+        if emit is not None:
+            for ev in events:
+                emit(ev)
+        return events
+
+    def _watch(self, t, p, constrained, events):
+        if self._phase == "backoff":
+            if t + 1e-9 >= self._backoff_until:
+                self._phase = "route"
+                self._replan(t, p, events)
+            return
+        prog = self._project(p)
+        self._samples.append((t, prog))
+        while self._samples and self._samples[0][0] < t - self.STALL_S - 1e-9:
+            self._samples.pop(0)
+        t0, s0 = self._samples[0]
+        if t - t0 < self.STALL_S - 1e-9 or t - self.started_t < self.STALL_S + self.carrot.ramp_s:
+            return
+        rate = (prog - s0) / (t - t0)
+        goal = self.route.points[-1] if not self.route.closed else None
+        r_goal = max(1.0, 2.0 * self.tolerance)
+        away = goal is None or norm3(p - goal) > r_goal
+        if rate < min(self.STALL_MPS, 0.25 * self.speed) and away and constrained is not False:
+            self.deadlocks += 1
+            events.append(Event(t, self.robot_id, "deadlock", {"where": [float(x) for x in p], "progress_mps": rate,
+                                                               "replans": self.replans, "task": self.kind}))
+            if self.replans >= self.MAX_REPLANS:
+                events.append(Event(t, self.robot_id, "blocked", {
+                    "where": [float(x) for x in p], "task": self.kind, "replans": self.replans,
+                    "why": f"no progress after {self.replans} replans"}))
+                self._block(t, p, "no progress", p)
+                self._pending = ()
+                return
+            self._back_off(t, p)
+
+    def _back_off(self, t, p):
+        """Drive back along the route for BACKOFF_S (at most 1 m at up to 0.5 m/s); the task's route state
+        is kept in ``_resume`` for the replan."""
+        v_b = min(0.5, self.speed)
+        d_b = v_b * self.BACKOFF_S
+        behind, _ = self.route.at(max(0.0, self.route.s[self._proj_k] - d_b))
+        if norm3(behind - p) < 0.2 * d_b:  # at the route's start: straight back from the carrot
+            _, tangent = self.route.at(self.route.s[self._proj_k])
+            behind = p - tangent * d_b
+        self._flown_m += min(self.carrot.s, self.route.length) if not self.route.closed else self.carrot.s
+        self._resume = self._remaining_visits()
+        self._phase = "backoff"
+        self._backoff_until = t + self.BACKOFF_S
+        route = Route(np.array([p, behind]))
+        self._set_route(route, t, Carrot(route, max(route.length / self.BACKOFF_S, 1e-3), ramp_s=0.0))
+        self._wp_s = [math.inf] * len(self._wps_table())
+
+    def _remaining_visits(self):
+        """(waypoint index, lap) of the waypoints not yet reported, in order."""
+        if self._visits is not None:
+            return list(self._visits[self.next_wp:])
+        n = len(self.raw_waypoints)
+        out = [(k, self.lap) for k in range(self.next_wp, n)]
+        if self.closed:
+            out += [(k, lap) for lap in range(self.lap + 1, self.laps) for k in range(n)]
+        return out
+
+    def _replan(self, t, p, events):
+        """A new route from p through the remaining waypoints (a loop's remaining laps unrolled)."""
+        self.replans += 1
+        visits = self._resume
+        wps = [p] + [self.raw_waypoints[k] for k, _ in visits]
+        if self.closed and self.from_start and self._launch is not None:
+            wps.append(self._launch)  # a loop ends where it started
+        try:
+            pts, at = self._detour(np.array(wps), closed=False)
+        except NoRoute as exc:
+            events.append(Event(t, self.robot_id, "blocked", {"where": exc.where, "why": exc.why, "task": self.kind,
+                                                              "replans": self.replans}))
+            self._block(t, p, exc.why, exc.where)
+            self._pending = ()
+            return
+        route = Route(pts, corner_radius=self.corner_radius)
+        self._set_route(route, t, Carrot(route, self.speed))
+        self._visits = visits
+        self._visit_wps = np.array([self.raw_waypoints[k] for k, _ in visits]).reshape(-1, 3)
+        self._wp_s = list(np.asarray(route.waypoint_s)[at[1:1 + len(visits)]])
+        self.next_wp = 0
+        self._watch_reset(t)
+        events.append(Event(t, self.robot_id, "replanned", {"where": [float(x) for x in p], "replans": self.replans,
+                                                            "route_length_m": float(route.length)}))
+
+    _launch = None
 
     def target(self, t, dt, me, states, emit):
         c = self.carrot
         c.advance(dt, me.position)
         p = _vec(me.position)
-        if self.next_wp < len(self.raw_waypoints):
-            wp = self.raw_waypoints[self.next_wp]
-            s_here = c.s % self.route.length if self.closed and self.route.length > 0 else c.s
+        table = self._wps_table()
+        if self.next_wp < len(table):
+            wp = table[self.next_wp]
+            s_here = c.s % self.route.length if self.route.closed and self.route.length > 0 else c.s
             if norm3(p - wp) <= self.tolerance and s_here >= self._wp_s[self.next_wp] - 2 * self.tolerance:
                 self._waypoint_reached(t, emit)
         p_tar, v_tar = c.target()
@@ -157,6 +373,13 @@ class RouteTask(TaskRuntime):
         return p_tar, v_tar
 
     def _waypoint_reached(self, t, emit):
+        if self._visits is not None:  # after a replan: the remaining visits, in order
+            index, lap = self._visits[self.next_wp]
+            self.lap = lap
+            emit(Event(t, self.robot_id, "waypoint_reached", {"index": index, "lap": lap,
+                                                               "position": [float(x) for x in self._visit_wps[self.next_wp]]}))
+            self.next_wp += 1
+            return
         wp = self.raw_waypoints[self.next_wp]
         emit(Event(t, self.robot_id, "waypoint_reached", {"index": self.next_wp, "lap": self.lap,
                                                            "position": [float(x) for x in wp]}))
@@ -247,11 +470,11 @@ class RouteBatch:
         self._points[self._used:need] = np.concatenate(pts)
         self._arc[self._used:need] = np.concatenate(arc)
         self._used = need
-        n_wp = np.array([len(tk.raw_waypoints) for tk in new], dtype=np.int64)
+        n_wp = np.array([len(tk._wps_table()) for tk in new], dtype=np.int64)
         wp_off = self._n_wp_rows + np.cumsum(n_wp) - n_wp
         used, need = self._n_wp_rows, self._n_wp_rows + int(n_wp.sum())
         self._wp, self._wp_s_min = _grown(self._wp, used, need), _grown(self._wp_s_min, used, need)
-        self._wp[self._n_wp_rows:need] = np.concatenate([tk.raw_waypoints for tk in new])
+        self._wp[self._n_wp_rows:need] = np.concatenate([tk._wps_table().reshape(-1, 3) for tk in new])
         self._wp_s_min[self._n_wp_rows:need] = np.concatenate(
             [np.asarray(tk._wp_s, dtype=float).reshape(-1) - 2 * tk.tolerance for tk in new])
         self._n_wp_rows = need
@@ -499,11 +722,16 @@ class SurveyTask(RouteTask):
         self.photos = []  # (t, position, footprint (4, 2))
 
     def start(self, t, me):
+        self.next_photo = 0
         super().start(t, me)
+
+    def _route_changed(self):
+        # the photo points' places on the new route (the ones taken keep a place at its start)
         pts = self.route.points
-        self._photo_k = []
+        self.progress_k = 0
+        self._photo_k = [0] * self.next_photo
         k0 = 0
-        for pp in self.photo_points:
+        for pp in self.photo_points[self.next_photo:]:
             k = k0 + int(np.argmin(np.linalg.norm(pts[k0:] - pp, axis=1)))
             self._photo_k.append(k)
             k0 = k
