@@ -127,6 +127,20 @@ def test_takeoff_carrot_waits_for_a_robot_slower_than_the_profile():
     assert lag.max() < 1.6 and task.done
 
 
+def test_vertical_carrots_never_pull_a_robot_that_is_ahead_back():
+    ev = _Events()
+    task = F.TakeoffTask("d1", altitude_m=10.0, ramp_s=0.0)
+    task.start(0.0, _me((0, 0, 0), armed=True, landed=True))
+    task.target(0.0, DT, _me((0, 0, 0), armed=True, landed=True), {}, ev)
+    p_tar, v_tar = task.target(DT, DT, _me((0, 0, -3.0), armed=True), {}, ev)  # a gust took it 3 m up
+    assert -3.0 - 1e-9 <= p_tar[2] <= -3.0 + F.AHEAD_M + 1e-9 and v_tar[2] < 0
+    task = F.LandTask("d1")
+    task.start(0.0, _me((0, 0, -8.0), armed=True))
+    task.target(0.0, DT, _me((0, 0, -8.0), armed=True), {}, ev)
+    p_tar, v_tar = task.target(DT, DT, _me((0, 0, -5.0), armed=True), {}, ev)  # dropped 3 m
+    assert -5.0 - F.AHEAD_M - 1e-9 <= p_tar[2] <= -5.0 + 1e-9 and v_tar[2] >= 0
+
+
 def test_takeoff_already_high_enough_is_done_at_once_and_waits_for_a_clear_column():
     task = F.TakeoffTask("d1", altitude_m=2.5)
     task.start(0.0, _me((0, 0, -5.0)))
@@ -164,11 +178,15 @@ def test_land_descends_with_the_profile_and_completes_after_landed_held_1_s():
     t = np.array([r[0] for r in log])
     z_tar = np.array([r[2][2] for r in log])
     vz = np.array([r[3][2] for r in log])
-    # the target's speed is the profile's at the target's height (while the robot keeps up)
-    for k in range(0, len(log), 7):
+    # the target's speed ramps in from the hover over 2 s, then is the profile's at the target's height
+    assert vz[int(round(1.0 / DT))] == pytest.approx(0.5 * 1.5, abs=0.1)
+    checked = 0
+    for k in range(int(round(F.DESCENT_RAMP_S / DT)) + 1, len(log), 7):
         h = -z_tar[k] + vz[k] * DT  # the carrot's height before this tick's step
         if h > 0.05:
             assert vz[k] == pytest.approx(F.descent_speed_at(h), abs=0.02)
+            checked += 1
+    assert checked > 20
     assert np.allclose([r[2][:2] for r in log], [2.0, 1.0])  # straight down where it was
     # touchdown, then 1 s landed before done (and disarmed)
     t_touch = t[np.flatnonzero(np.array([r[1][2] for r in log]) >= 0.0)[0]]
@@ -223,8 +241,12 @@ def test_land_on_estimates_that_put_it_underground_still_descends_until_landed()
     task = F.LandTask("d1")
     task.start(0.0, _me((0, 0, -2.0), armed=True))
     ev = _Events()
-    p_tar, v_tar = task.target(0.0, DT, _me((0, 0, 0.3), armed=True, landed=False), {}, ev)
-    assert v_tar[2] == pytest.approx(F.CRAWL_SPEED) and p_tar[2] > 0.3 - 1e-9 and not task.done
+    for k in range(120):
+        z = min(0.3, -2.0 + 0.5 * k * DT * 10)  # the estimate sinks to 0.3 m below the ground and stays there
+        p_tar, v_tar = task.target(k * DT, DT, _me((0, 0, z), armed=True, landed=False), {}, ev)
+    # the target stays below the robot (it is asked down), not at the ground it seems to be under
+    assert p_tar[2] > 0.3 + 0.4 and v_tar[2] >= 0.0 and not task.done
+    assert task.ground_mode == F.GROUND_LANDING
 
 
 # ------------------------------------------------------------------------------------------ return to launch

@@ -38,6 +38,8 @@ LAND_SPEED = 0.7  # MPC_LAND_SPEED, below LAND_ALT2
 CRAWL_SPEED = 0.3  # MPC_LAND_CRWL, below LAND_ALT3
 LAND_ALT1, LAND_ALT2, LAND_ALT3 = 10.0, 5.0, 1.0  # MPC_LAND_ALT1..3 (m above the ground)
 LANDED_HOLD_S = 1.0  # LNDMC_TRIG_TIME
+DESCENT_RAMP_S = 2.0  # the descent's speed ramps in from the hover
+AHEAD_M = 0.3  # a robot further ahead of its vertical carrot than this takes the carrot with it
 FLIGHT_ABOVE_M = 0.5  # the ground row comes on above H_min (0.3 m) + 0.2 m
 
 FLIGHT_PHASE_KINDS = ("takeoff", "land", "return_to_launch")
@@ -137,7 +139,9 @@ class _Climb:
             return np.array([self.anchor[0], self.anchor[1], self.z_c]), np.zeros(3), mode
         self.elapsed += dt
         ramp = 1.0 if self.ramp_s <= 0 else min(1.0, self.elapsed / self.ramp_s)
-        lag = abs(p[2] - self.z_c)
+        if p[2] < self.z_c - AHEAD_M:  # well ahead of the carrot: it does not pull the robot back down
+            self.z_c = max(self.z_goal, float(p[2]) + AHEAD_M)
+        lag = p[2] - self.z_c
         self.v_now = self.speed * ramp * _lag_gain(lag, 0.5, 1.5)
         self.z_c = max(self.z_goal, self.z_c - self.v_now * dt)
         at_top = self.z_c <= self.z_goal
@@ -154,8 +158,10 @@ class _Descent:
     is behind), so the drone touches down even when its height estimate is off, and keeps asking for less
     thrust than its weight once on the ground."""
 
-    def __init__(self, xy, speeds, ground_z, hold_s, clear_radius_m):
+    def __init__(self, xy, speeds, ground_z, hold_s, clear_radius_m, ramp_s=DESCENT_RAMP_S):
         self.xy = _vec(xy)[:2].copy()
+        self.ramp_s = ramp_s  # from hovering to the profile's speed (a step would make the field overshoot it)
+        self.elapsed = 0.0
         self.speeds = speeds  # (fast, land, crawl)
         self.ground_z = ground_z
         self.hold_s = hold_s
@@ -179,10 +185,15 @@ class _Descent:
         # the speed at the carrot's height: it is below the robot, so the slower of the two
         height = self.ground_z - self.z_c
         v = descent_speed_at(height, fast, land, crawl)
+        self.elapsed += dt
+        if self.ramp_s > 0:
+            v *= min(1.0, self.elapsed / self.ramp_s)
         if _pad_busy(me, states, self.xy, self.clear_radius_m, p[2]):
             v = 0.0  # someone is below in the landing column: wait
-        lag = abs(p[2] - self.z_c)
-        v *= _lag_gain(lag, 0.3, 1.0)
+        if p[2] > self.z_c + AHEAD_M:  # well below the carrot: it does not pull the robot back up
+            self.z_c = float(p[2]) - AHEAD_M
+        lag = self.z_c - p[2]
+        v *= _lag_gain(lag, 0.1, 0.6)
         self.z_c += v * dt
         return np.array([self.xy[0], self.xy[1], self.z_c]), np.array([0.0, 0.0, v]), mode
 
