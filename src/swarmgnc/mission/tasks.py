@@ -730,6 +730,9 @@ class SurveyTask(RouteTask):
         pts = self.route.points
         self.progress_k = 0
         self._photo_k = [0] * self.next_photo
+        if self.blocked or self._phase == "backoff":  # not a survey route: only a true closest approach counts
+            self._photo_k += [len(pts) + 1] * (len(self.photo_points) - self.next_photo)
+            return
         k0 = 0
         for pp in self.photo_points[self.next_photo:]:
             k = k0 + int(np.argmin(np.linalg.norm(pts[k0:] - pp, axis=1)))
