@@ -78,7 +78,8 @@ class Stalled:
                 batch.targets([self.task], t, dt, self.p[None], self.events.append)
             else:
                 self.task.target(t, dt, me(self.p), {}, self.events.append)
-            self.task.note_progress(t, me(self.p), emit=self.events.append)
+            if self.task.needs_progress(t):
+                self.task.note_progress(t, me(self.p), emit=self.events.append)
             t += dt
         return [e.kind for e in self.events]
 

@@ -254,6 +254,13 @@ class RouteTask(TaskRuntime):
         self._progress += ds
         return self._progress
 
+    _next_watch = math.inf
+
+    def needs_progress(self, t) -> bool:
+        """True when ``note_progress`` has something to do at t (events to hand over, or a progress sample
+        due): an engine may skip the call, and building ``me``, otherwise."""
+        return bool(self._pending) or (self.planner is not None and t + 1e-9 >= self._next_watch)
+
     def note_progress(self, t, me, constrained=True, emit=None):
         """Call once per guidance tick while the task is current. Tracks the robot's progress along its route;
         after STALL_S without progress (while the goal is away, and ``constrained``: a robot or obstacle row
