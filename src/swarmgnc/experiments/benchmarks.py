@@ -37,6 +37,8 @@ from pathlib import Path
 import numpy as np
 
 BENCHMARKS = ("vs_rotorpy", "scaling", "startup")
+# run only when named (``--only safety``): the safety battery is a mission battery, not a speed figure
+EXTRA_BENCHMARKS = ("safety",)
 
 
 # ================================================================================================ common
@@ -685,7 +687,16 @@ def bench_startup(quick: bool = False) -> list[dict]:
 
 
 # ============================================================================================== runner
-RUNNERS = {"vs_rotorpy": bench_vs_rotorpy, "scaling": bench_scaling, "startup": bench_startup}
+def bench_safety(quick: bool = False, out_dir: Path | None = None, runs: int | None = None, jobs: int = 1,
+                 printer=print) -> list[dict]:
+    """The safety battery and its ORCA peer (``experiments.safety_battery``); tables to runs/bench-safety."""
+    from swarmgnc.experiments.safety_battery import bench_safety as battery
+
+    return battery(quick=quick, runs=runs, jobs=jobs, out_dir=out_dir, printer=printer)[0]
+
+
+RUNNERS = {"vs_rotorpy": bench_vs_rotorpy, "scaling": bench_scaling, "startup": bench_startup,
+           "safety": bench_safety}
 
 
 def run_benchmarks(names=None, quick: bool = False, out_dir: Path | None = None, on_result=None) -> dict:
@@ -698,7 +709,7 @@ def run_benchmarks(names=None, quick: bool = False, out_dir: Path | None = None,
     rows = []
     for name in names:
         if name not in RUNNERS:
-            raise ValueError(f"unknown benchmark {name!r} (known: {', '.join(BENCHMARKS)})")
+            raise ValueError(f"unknown benchmark {name!r} (known: {', '.join(BENCHMARKS + EXTRA_BENCHMARKS)})")
         try:
             new = RUNNERS[name](quick=quick, out_dir=out_dir) if name == "scaling" else RUNNERS[name](quick=quick)
         except Exception as exc:  # noqa: BLE001 - report, keep going with the other benchmarks
