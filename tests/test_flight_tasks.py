@@ -147,15 +147,20 @@ def test_takeoff_already_high_enough_is_done_at_once_and_waits_for_a_clear_colum
     ev = _Events()
     task.target(0.0, DT, _me((0, 0, -5.0)), {}, ev)
     assert task.done and [e.kind for e in ev] == ["task_done"]
-    # someone standing within clear_radius_m horizontally: stay on the ground
+    # someone in the air within clear_radius_m horizontally, above it: stay on the ground
     task = F.TakeoffTask("d1", clear_radius_m=1.0)
     me = _me((0, 0, 0), armed=True, landed=True)
     task.start(0.0, me)
-    states = {"d1": me, "d2": _me((0.6, 0.0, 0.0), rid="d2")}
+    states = {"d1": me, "d2": _me((0.6, 0.0, -2.0), rid="d2")}
     p_tar, _ = task.target(0.0, DT, me, states, ev)
     assert p_tar[2] == 0.0 and task.climb.anchor is None
-    states["d2"] = _me((1.6, 0.0, 0.0), rid="d2")
+    states["d2"] = _me((1.6, 0.0, -2.0), rid="d2")
     p_tar, _ = task.target(0.05, DT, me, states, ev)
+    assert task.climb.anchor is not None
+    # a drone parked beside it on the ground (or seen at the same estimated point) does not hold it
+    task = F.TakeoffTask("d1", clear_radius_m=1.0)
+    task.start(0.0, me)
+    task.target(0.0, DT, me, {"d1": me, "d2": _me((0.0, 0.0, 0.0), rid="d2", landed=True)}, ev)
     assert task.climb.anchor is not None
 
 

@@ -39,6 +39,7 @@ CRAWL_SPEED = 0.3  # MPC_LAND_CRWL, below LAND_ALT3
 LAND_ALT1, LAND_ALT2, LAND_ALT3 = 10.0, 5.0, 1.0  # MPC_LAND_ALT1..3 (m above the ground)
 LANDED_HOLD_S = 1.0  # LNDMC_TRIG_TIME
 DESCENT_RAMP_S = 2.0  # the descent's speed ramps in from the hover
+COLUMN_MARGIN_M = 0.5  # a robot this much higher than a drone on the ground is in its climb's way
 AHEAD_M = 0.3  # a robot further ahead of its vertical carrot than this takes the carrot with it
 FLIGHT_ABOVE_M = 0.5  # the ground row comes on above H_min (0.3 m) + 0.2 m
 
@@ -73,16 +74,20 @@ def _lag_gain(lag: float, slow_m: float, stop_m: float) -> float:
     return 1.0 - (lag - slow_m) / (stop_m - slow_m)
 
 
-def _pad_busy(me: StateEstimate, states, xy, radius: float, lower_than_z: float | None) -> bool:
-    """Another robot (not crashed) within ``radius`` horizontally of ``xy`` (and, if given, lower than z):
-    the column a drone climbs or descends through is not clear."""
+def _column_busy(me: StateEstimate, states, xy, radius: float, below: bool) -> bool:
+    """Another robot (not crashed) within ``radius`` horizontally of ``xy`` and in the column the drone is about
+    to fly through: below it (a descent), or above it and in the air (a climb; robots standing beside it on
+    the ground do not count, so two drones parked close together do not wait for each other for ever)."""
     if radius <= 0 or not states:
         return False
+    z = me.position[2]
     for rid, other in states.items():
         if rid == me.robot_id or getattr(other, "crashed", False):
             continue
         q = other.position
-        if math.hypot(q[0] - xy[0], q[1] - xy[1]) < radius and (lower_than_z is None or q[2] > lower_than_z):
+        if math.hypot(q[0] - xy[0], q[1] - xy[1]) >= radius:
+            continue
+        if (q[2] > z) if below else (q[2] < z - COLUMN_MARGIN_M and not getattr(other, "landed", False)):
             return True
     return False
 
@@ -131,7 +136,7 @@ class _Climb:
             return hold, np.zeros(3), mode
         ready = me.nav_ready and me.armed and not me.crashed
         if self.anchor is None:
-            if not ready or _pad_busy(me, states, p[:2], self.clear_radius_m, None):
+            if not ready or _column_busy(me, states, p[:2], self.clear_radius_m, below=False):
                 return p, np.zeros(3), mode  # stay where it is (on the ground: stay on it)
             self.anchor = p.copy()
             self.z_c = float(p[2])
@@ -188,7 +193,7 @@ class _Descent:
         self.elapsed += dt
         if self.ramp_s > 0:
             v *= min(1.0, self.elapsed / self.ramp_s)
-        if _pad_busy(me, states, self.xy, self.clear_radius_m, p[2]):
+        if _column_busy(me, states, self.xy, self.clear_radius_m, below=True):
             v = 0.0  # someone is below in the landing column: wait
         if p[2] > self.z_c + AHEAD_M:  # well below the carrot: it does not pull the robot back up
             self.z_c = float(p[2]) - AHEAD_M
