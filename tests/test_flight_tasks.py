@@ -145,6 +145,8 @@ def test_takeoff_already_high_enough_is_done_at_once_and_waits_for_a_clear_colum
     task = F.TakeoffTask("d1", altitude_m=2.5)
     task.start(0.0, _me((0, 0, -5.0)))
     ev = _Events()
+    task.target(0.0, DT, _me((0, 0, -5.0), nav_ready=False), {}, ev)  # an estimate not ready is not believed
+    assert not task.done
     task.target(0.0, DT, _me((0, 0, -5.0)), {}, ev)
     assert task.done and [e.kind for e in ev] == ["task_done"]
     # someone in the air within clear_radius_m horizontally, above it: stay on the ground

@@ -126,8 +126,8 @@ class _Climb:
     def step(self, dt, me, states):
         """(p_tar, v_tar, ground_mode); sets ``done``."""
         p = _vec(me.position)
-        if p[2] <= self.z_goal + self.tolerance_m and self.anchor is None:
-            self.done = True  # already at or above the goal
+        if p[2] <= self.z_goal + self.tolerance_m and self.anchor is None and me.nav_ready:
+            self.done = True  # already at or above the goal (an estimate not yet ready is not believed)
         if not self.airborne and self.ground_z - p[2] > FLIGHT_ABOVE_M:
             self.airborne = True
         mode = GROUND_FLIGHT if self.airborne else GROUND_NONE
