@@ -686,7 +686,9 @@ def bench_safety(quick: bool = False, runs: int | None = None, jobs: int = 1, ou
             rows.append(bench_row(f"safety_{fam}_{key}", contacts, "contacts", 0,
                                   f"{label}: {s['runs']} runs, {s['collisions']} robot-robot + "
                                   f"{s['obstacle_collisions']} robot-obstacle collisions, {s['crashes']} crashes, "
-                                  f"{s['below_ground']} below ground; {s['completion_pct']:.1f} % completed",
+                                  f"{s['below_ground']} below ground; "
+                                  + (f"{s['completion_pct']:.1f} % completed" if s["runs"] else "no run ran")
+                                  + (f"; {s['errors']} runs failed to run" if s["errors"] else ""),
                                   **{k: v for k, v in s.items() if k != "variant"}))
     for p in peer_rows or []:
         rows.append(bench_row("safety_swap_vs_orca", p["layer_time_s"], "s", p["n"],
