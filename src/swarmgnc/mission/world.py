@@ -19,6 +19,7 @@ class World:
         self.scenario = scenario
         w = scenario.world
         self.origin = w.origin
+        self.ground_z = float(w.ground_z_m)  # NED z of the flat ground
         self.wind = WindParams(mean=w.wind.mean, gust_model=w.wind.gust_model, gust_sigma=w.wind.gust_sigma,
                                gust_scale=w.wind.gust_scale,
                                fans=[Fan(position=f.position, direction=f.direction, speed=f.speed, diameter=f.diameter,
@@ -90,7 +91,7 @@ class World:
         pos = self.point(ini.position, ini.position_lla, ini.position_ll)
         if spec.kind == "ground":
             pos = pos.copy()
-            pos[2] = 0.0
+            pos[2] = self.ground_z
         return pos, math.radians(ini.yaw_deg)
 
     # --- obstacles over time

@@ -21,6 +21,7 @@ from swarmgnc.comms.messages import Event, References, StateEstimates
 from swarmgnc.core.errors import UserError, is_interrupt
 from swarmgnc.core.jit import compile_notice
 from swarmgnc.guidance import potential_field as pf
+from swarmgnc.mission import flight_tasks as F
 from swarmgnc.mission import tasks as T
 from swarmgnc.mission.record import ObstacleTrack, Photo, RobotTrack, RunRecord, RunSink
 from swarmgnc.mission.world import World
@@ -30,6 +31,10 @@ from swarmgnc.sim.separation import clearances
 
 # a few robots: checking every pair is cheaper than a spatial search each step
 ALL_PAIRS_UP_TO = 16
+# what a planned route keeps from the obstacles beyond the robot's radius [m]
+ROUTE_CLEARANCE_M = 0.3
+# how far below the ground a body's centre may be before it counts as below it (a landed drone rests on it)
+BELOW_GROUND_TOLERANCE_M = 0.02
 
 
 class MissionEngine:
@@ -55,7 +60,7 @@ class MissionEngine:
             try:
                 if spec.kind == "quadrotor":
                     sim, radius = build_quadrotor(spec, pos, yaw, self.world.wind, self.seed, run.physics_hz,
-                                                  run.guidance_hz, run.log_hz)
+                                                  run.guidance_hz, run.log_hz, ground_z=self.world.ground_z)
                 else:
                     sim, radius = build_ground_robot(spec, pos, yaw, self.seed, run.physics_hz, run.guidance_hz)
             except UserError as exc:
@@ -71,6 +76,8 @@ class MissionEngine:
         self.queues = {rid: [] for rid in self.ids}
         self._build_tasks()
         self._build_guidance()
+        self._build_safety()
+        self._build_planner()
         self.events: list[Event] = []
         self.bus.on_event(self._on_event)
 
@@ -78,6 +85,7 @@ class MissionEngine:
     def _build_tasks(self):
         sc, w = self.scenario, self.world
         self.surveys = []
+        gz = w.ground_z
         for k, task in enumerate(sc.tasks):
             common = dict(start_s=task.start_s, until_s=task.until_s)
             if task.type == "hover":
@@ -105,6 +113,21 @@ class MissionEngine:
                 self._plan_survey(k, task, common)
             elif task.type == "patrol":
                 self._allocate_patrol(k, task, common)
+            elif task.type == "takeoff":
+                for rid in task.robots:
+                    self.queues[rid].append(F.TakeoffTask(rid, task.altitude_m, task.speed, task.ramp_s, ground_z=gz,
+                                                          **common))
+            elif task.type == "land":
+                pos = w.point(task.position, task.position_lla, task.position_ll)  # None: where it is
+                for rid in task.robots:
+                    self.queues[rid].append(F.LandTask(rid, pos, speed=task.speed, descent_speed=task.descent_speed,
+                                                       ground_z=gz, **common))
+            elif task.type == "return_to_launch":
+                for rid in task.robots:
+                    launch = w.initial_pose(sc.robots[self.index[rid]])[0]
+                    self.queues[rid].append(F.ReturnToLaunchTask(rid, launch, task.altitude_m, task.speed,
+                                                                 descent_speed=task.descent_speed, ground_z=gz,
+                                                                 **common))
 
     def _plan_survey(self, k, task, common):
         from swarmgnc.guidance.coverage import CameraSpec, SurveySpec, plan_survey, survey_polygon
@@ -189,6 +212,47 @@ class MissionEngine:
                                                   neighbour_search=search, controllers=controllers)
         self.excluded = exclude
 
+    def _build_safety(self):
+        """The safety layer under the field (sim.safety_layer), unless the scenario turns it off."""
+        from swarmgnc.sim.safety_layer import AltitudeLayers, SafetyLayer, safety_params
+
+        sc = self.scenario
+        self.ground_z = float(sc.world.ground_z_m)
+        params = safety_params(dict(sc.safety))
+        self.safety = None
+        if params.enabled:
+            self.safety = SafetyLayer(params, self.guidance, self.radii, [r.state_source for r in sc.robots],
+                                      self.dt, ground_z=self.ground_z)
+            self.layers = AltitudeLayers(len(self.ids))
+
+    def _build_planner(self):
+        """A global route past the world's static obstacles for every route task (guidance.route_planner):
+        legs that would cross an obstacle become detours, planned from where the robot is when the task starts."""
+        from swarmgnc.guidance.route_planner import RoutePlanner
+
+        self.planner = RoutePlanner.from_world(self.world)
+        if not len(self.planner):
+            return
+        clearance = ROUTE_CLEARANCE_M
+        for i, rid in enumerate(self.ids):
+            for tk in self.queues[rid]:
+                if isinstance(tk, T.RouteTask):
+                    tk.planner, tk.radius, tk.clearance = self.planner, float(self.radii[i]), clearance
+                    tk.planar = self.kinds[i] == "ground"
+        for r in sorted(set(self.radii.tolist())):  # the graphs now, not during the run
+            self.planner.graph(r + clearance)
+
+    def _watch_progress(self, t, states):
+        """Each route task's progress watchdog (deadlock → back off and replan → blocked)."""
+        # held back by something: the field's repulsion or the safety layer, at the last tick
+        constrained = self._rep_active.copy()
+        if self.safety is not None:
+            constrained |= self.safety.constrained()
+        for i in self._routed.tolist() + list(self._single):
+            tk = self._current[i]
+            if tk is not None and hasattr(tk, "needs_progress") and tk.needs_progress(t):
+                tk.note_progress(t, states.message(i), constrained=bool(constrained[i]), emit=self._emit)
+
     # ------------------------------------------------------------------------------------ running
     def _on_event(self, event: Event):
         self.events.append(event)
@@ -206,6 +270,10 @@ class MissionEngine:
             if t < task.start_s:
                 return None
             if not task.started:
+                if not me.nav_ready:
+                    self._waiting_nav.add(self.index[rid])
+                    return None  # holds (or stays on the ground) until its navigation is ready
+                self._waiting_nav.discard(self.index[rid])
                 task.start(t, me)
                 self.bus.publish_event(Event(t, rid, "task_start", {"task": task.kind}))
             return task
@@ -220,7 +288,7 @@ class MissionEngine:
 
     def _refresh_tasks(self, t, states: StateEstimates):
         """Update the current task of the robots that are due (a task ended, or a start or end time came)."""
-        due = self._due | set(np.flatnonzero(self._next_check <= t + 1e-9).tolist())
+        due = self._due | self._waiting_nav | set(np.flatnonzero(self._next_check <= t + 1e-9).tolist())
         self._due = set()
         for i in sorted(due):
             rid = self.ids[i]
@@ -283,8 +351,15 @@ class MissionEngine:
         self._current = [None] * n
         self._next_check = np.zeros(n)  # every robot picks its first task at t = 0
         self._due = set()
+        self._waiting_nav = set()
         self._tasks_changed = True
         self._route_batch = T.RouteBatch()
+        self._nav_ready_seen = np.zeros(n, dtype=bool)
+        self._crashed_seen = np.zeros(n, dtype=bool)
+        self.crashes = 0
+        self._below_seen = np.zeros(n, dtype=bool)
+        self.below_ground = 0
+        self._rep_active = np.zeros(n, dtype=bool)
         decimated = self._bound_record(n)
         rec_n = self.n_ticks // self.log_every + 1
         buf = {key: np.full((rec_n, n, 3), np.nan) for key in ("p", "v", "p_ref", "v_ref", "p_est", "p_tar", "v_tar")}
@@ -330,18 +405,28 @@ class MissionEngine:
                 states = self.bus.state_batch()
                 self._refresh_tasks(t, states)
                 p_tar, v_tar = self._targets(t, states)
+                if self.safety is not None:
+                    on_route = np.zeros(n, dtype=bool)
+                    on_route[self._routed] = True
+                    self.layers.apply(states.position, p_tar, v_tar, on_route & ~self.guidance.is_ugv, self.dt)
+                self._watch_progress(t, states)
                 p_est = states.position
                 obstacles, obstacle_pos = self.world.obstacles_at(t)
+                self._flight_status(t, states)
+                if self.safety is not None:
+                    self._prepare_safety(states, obstacles)
                 out = self.guidance.step(pf.RobotStates(p_est, states.velocity), pf.Targets(p_tar, v_tar), obstacles,
-                                         self.dt)
+                                         self.dt, safety=self.safety)
                 self.bus.publish_references(References(ids, t, out.p_ref, out.v_ref, out.a_ref, out.a_cmd, out.psi_d,
                                                        out.omega_d))
                 self.team.apply(self.bus.references())
                 # truth, for the record and the safety metrics only
                 p_true, v_true, q_true = self.team.truth()
                 self._separation(t, p_true, in_contact, sep_t, sep_min)
+                self._below_ground(t, p_true)
                 self._obstacle_clearance(p_true, obstacle_pos)
                 active = out.repulsion_active
+                self._rep_active = active
                 self.repulsion_time += active * self.dt
                 for i in np.flatnonzero(active != rep_prev):
                     kind = "repulsion_start" if active[i] else "repulsion_end"
@@ -428,6 +513,38 @@ class MissionEngine:
         record.events = list(self.events)
         return record
 
+    def _flight_status(self, t, states):
+        """nav_ready and crash events (once each), crashed robots out of the mission, and arming from the tasks."""
+        ready = states.nav_ready
+        for i in np.flatnonzero(ready & ~self._nav_ready_seen):
+            self.bus.publish_event(Event(t, self.ids[i], "nav_ready", {"after_s": round(t, 3)}))
+        self._nav_ready_seen |= ready
+        crashed = states.crashed
+        for i in np.flatnonzero(crashed & ~self._crashed_seen):
+            self.crashes += 1
+            info = self.team.status()["crash_info"].get(self.ids[i], {})
+            self.bus.publish_event(Event(t, self.ids[i], "crash", {k: (v.tolist() if hasattr(v, "tolist") else v)
+                                                                    for k, v in dict(info).items()}))
+            rid = self.ids[i]
+            for task in self.queues[rid]:
+                if not task.done:
+                    task.finish(t, self.bus.publish_event, reason="crashed")
+            self._due.add(i)
+            self._tasks_changed = True
+        self._crashed_seen |= crashed
+        want = F.armed_wanted(self._current, states.armed, states.landed)
+        for i in np.flatnonzero((want != states.armed) & ~crashed & ~self.guidance.is_ugv):
+            self.team.set_armed(int(i), bool(want[i]))
+            self.bus.publish_event(Event(t, self.ids[i], "armed" if want[i] else "disarmed", {}))
+
+    def _prepare_safety(self, states, obstacles):
+        """What the safety layer needs this tick: the obstacles, who responds, each robot's ground mode."""
+        layer = self.safety
+        layer.obstacles = obstacles
+        layer.responsive = ~states.crashed & states.armed & ~states.landed
+        layer.ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.guidance.is_ugv),
+                                       dtype=np.int8)
+
     # bytes per robot per record row: seven 3-vectors and a quaternion (float64) and a flag
     RECORD_ROW_BYTES = (7 * 3 + 4) * 8 + 1
 
@@ -468,6 +585,14 @@ class MissionEngine:
                                                                       "distance_m": float(np.linalg.norm(p[a] - p[b]))}))
         in_contact.clear()
         in_contact.update(touching)
+
+    def _below_ground(self, t, p):
+        """Bodies below the ground (the plant never lets one go there: an event if it ever did)."""
+        below = p[:, 2] > self.ground_z + BELOW_GROUND_TOLERANCE_M
+        for i in np.flatnonzero(below & ~self._below_seen):
+            self.below_ground += 1
+            self.bus.publish_event(Event(t, self.ids[i], "below_ground", {"depth_m": float(p[i, 2] - self.ground_z)}))
+        self._below_seen |= below
 
     def _obstacle_clearance(self, p, obstacle_pos):
         if not self.world.obstacle_specs:

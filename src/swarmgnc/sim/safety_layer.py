@@ -1,0 +1,149 @@
+"""The safety layer between the potential field and the robots (DESIGN "The second wave"; SAFETY_SPEC §2, §9).
+
+Each guidance tick the field computes its command for every robot's virtual reference (the paper's method,
+unchanged); this layer hands that command to the CBF-QP filter (``guidance.safety_filter``), which changes it
+as little as possible so that the references keep their separation from each other, from the obstacles and
+from the ground, within the references' acceleration and speed limits. The references are what the filter
+controls exactly (a double integrator; a BS drone's is its reference model), so the robots inherit the
+separation up to how far each is from its reference: that distance (the tracking error, held as a slowly
+decaying maximum) and the navigation's uncertainty are added to each robot's radius.
+
+``{enabled: false}`` in the scenario's ``safety`` block runs the paper's field alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.guidance import potential_field as pf
+
+# what a robot's navigation adds to its radius: how far its estimate may be from the truth [m]
+NAV_MARGIN_M = {"truth": 0.0, "mocap": 0.02, "estimated": 0.5}
+# per guidance tick, the held tracking error decays by this factor toward the current one
+TRACKING_ERROR_DECAY = 0.995
+# flight modes of the ground barrier (guidance.safety_filter): flight, landing, none (on the ground)
+GROUND_FLIGHT, GROUND_LANDING, GROUND_NONE = 0, 1, 2
+
+
+def safety_params(overrides: dict):
+    """``SafetyParams`` from a scenario's ``safety`` block (unknown keys are one-line errors)."""
+    from swarmgnc.guidance.safety_filter import SafetyParams
+
+    known = {f.name for f in dataclasses.fields(SafetyParams)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise UserError(f"safety: unknown parameter {unknown[0]!r} (known: {', '.join(sorted(known))})")
+    try:
+        return SafetyParams(**overrides)
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"safety: {exc}") from None
+
+
+class SafetyLayer:
+    """The filter of a mission's team, called by ``PotentialFieldGuidance.step`` (its ``safety`` hook).
+
+    Before each step the engine sets ``obstacles`` (the world's, now), ``responsive`` (N,) (False: a robot
+    that will not move — crashed, landed, disarmed — a static obstacle for the others) and ``ground_mode``
+    (N,) (each robot's flight mode)."""
+
+    def __init__(self, params, guidance: pf.PotentialFieldGuidance, radii, state_sources, dt: float,
+                 ground_z: float = 0.0):
+        from swarmgnc.guidance.safety_filter import SafetyFilter
+
+        self.params = params
+        n = guidance.n
+        prm = guidance.prm
+        self.n = n
+        self.nav_margin = np.array([NAV_MARGIN_M[s] for s in state_sources], dtype=float)
+        self.tracking_error = np.zeros(n)
+        self.ground_z = float(ground_z)
+        self.obstacles = None
+        self.responsive = np.ones(n, dtype=bool)
+        self.ground_mode = np.where(guidance.is_ugv, GROUND_NONE, GROUND_FLIGHT).astype(np.int8)
+        self.share = None
+        self.filter = SafetyFilter(params, np.asarray(radii, dtype=float), guidance.is_ugv.copy(),
+                                   prm[:, pf.P_A_LIM_XY].copy(), prm[:, pf.P_A_LIM_Z].copy(),
+                                   prm[:, pf.P_A_LIM_Z].copy(), prm[:, pf.P_V_LIM_XY].copy(),
+                                   prm[:, pf.P_V_LIM_Z].copy(), prm[:, pf.P_V_LIM_Z].copy(), dt)
+        self.last = None
+        # counts over the run, by the filter's status codes (0 kept, 1 modified, 2 slack, 3 relaxed, 4 fallback)
+        self.status_counts = np.zeros(5, dtype=np.int64)
+        self.min_h = np.full(n, np.inf)
+
+    def __call__(self, guidance, p_est, v_est, a_nom):
+        p_f, v_f = guidance.filter_state()
+        err = np.linalg.norm(p_est - p_f, axis=1)
+        self.tracking_error = np.maximum(err, TRACKING_ERROR_DECAY * self.tracking_error)
+        margins = self.tracking_error + self.nav_margin
+        out = self.filter.filter(p_f, v_f, a_nom, margins=margins, obstacles=self.obstacles, ground_z=self.ground_z,
+                                 responsive=self.responsive, ground_mode=self.ground_mode, share=self.share)
+        self.last = out
+        status = np.asarray(out.status)
+        self.status_counts += np.bincount(np.clip(status, 0, 4), minlength=5)[:5]
+        self.min_h = np.minimum(self.min_h, np.asarray(out.min_h))
+        return np.ascontiguousarray(out.u, dtype=float)
+
+    def constrained(self) -> np.ndarray:
+        """(N,) bool: robots whose command the filter changed at the last step."""
+        if self.last is None:
+            return np.zeros(self.n, dtype=bool)
+        return np.asarray(self.last.status) > 0
+
+    def summary(self) -> dict:
+        total = int(self.status_counts.sum())
+        names = ("kept", "modified", "slack", "relaxed", "fallback")
+        out = {f"solves_{k}": int(c) for k, c in zip(names, self.status_counts)}
+        out["solves"] = total
+        out["relaxed_per_1000"] = 1000.0 * float(self.status_counts[2:].sum()) / max(total, 1)
+        return out
+
+
+# course-based altitude layers (SAFETY_SPEC §5): drones whose courses oppose fly half a layer apart
+LAYER_SPACING_M = 0.6  # between the four layers, centred on the route's altitude
+LAYER_SECTORS = 4  # course sectors, each its own layer
+LAYER_CROSSING_COS = 0.7  # courses that differ by more than ~45° cross
+LAYER_RANGE_M = 8.0  # a drone this close horizontally, in the same altitude band, with an opposing course
+LAYER_BAND_M = 1.5
+LAYER_RATE_MPS = 0.5  # how fast a drone moves to, and back from, its layer
+
+
+class AltitudeLayers:
+    """Breaks the symmetric deadlocks of crossing drones before they form: a drone on a route with another
+    drone nearby whose course opposes its own (cos < 0) moves to a layer half a metre above its route if its
+    course is in [0°, 180°) (east of north), below otherwise; with no such neighbour it returns to its
+    route's altitude. Deterministic, and no change at all to a drone that meets nobody head on."""
+
+    def __init__(self, n: int):
+        self.offset = np.zeros(n)
+
+    def apply(self, p, p_tar, v_tar, eligible, dt):
+        """Shifts ``p_tar``'s z in place for the ``eligible`` (N,) drones (on a route task)."""
+        from scipy.spatial import cKDTree
+
+        speed = np.hypot(v_tar[:, 0], v_tar[:, 1])
+        moving = eligible & (speed > 0.1)
+        want = np.zeros(len(p))
+        idx = np.flatnonzero(moving)
+        if len(idx) >= 2:
+            course = np.arctan2(v_tar[idx, 1], v_tar[idx, 0])
+            unit = np.column_stack([np.cos(course), np.sin(course)])
+            pairs = cKDTree(p[idx, :2]).query_pairs(LAYER_RANGE_M, output_type="ndarray")
+            if len(pairs):
+                a, b = pairs[:, 0], pairs[:, 1]
+                near = np.abs(p[idx[a], 2] - p[idx[b], 2]) < LAYER_BAND_M + LAYER_SECTORS * LAYER_SPACING_M
+                crossing = np.einsum("ij,ij->i", unit[a], unit[b]) < LAYER_CROSSING_COS
+                hit = np.zeros(len(idx), dtype=bool)
+                hit[a[near & crossing]] = True
+                hit[b[near & crossing]] = True
+                # sectors 0..3 from north through east; opposite sectors two layers apart (NED: up is -z)
+                sector = np.floor((course % (2 * np.pi)) / (2 * np.pi) * LAYER_SECTORS).astype(int) % LAYER_SECTORS
+                level = np.array([-1.5, -0.5, 1.5, 0.5])[sector] * LAYER_SPACING_M
+                want[idx[hit]] = level[hit]
+        step = LAYER_RATE_MPS * dt
+        self.offset += np.clip(want - self.offset, -step, step)
+        self.offset[~eligible] = 0.0
+        p_tar[:, 2] += self.offset
+        return p_tar
