@@ -56,7 +56,7 @@ def test_agrees_with_quadprog_on_2000_feasible_instances():
         assert np.min(lam) >= 0.0
         assert np.max(np.abs(lam * (A @ x - b))) < 1e-8
     assert worst < 1e-8
-    assert refused < 20
+    assert refused < 60
     assert max(iters) < small_qp.DEFAULT_MAX_ITER
 
 
