@@ -200,3 +200,17 @@ def test_quad_fleet_estimates_start_at_the_placement():
     m = fleet("mocap")
     es.nav_ready_into(m.block["src_kind"] == SRC_ESTIMATED, m.block["est_arrays"][4], 0.0, rows, ready, when)
     assert ready.all() and np.all(when == 0.0)
+
+
+def test_gyro_bias_seeded_from_the_rest_window():
+    """At rest, the attitude initialisation takes the mean gyro as the bias: right after it (0.1 s) the bias
+    estimate is already within the noise of the mean, not 0."""
+    from swarmgnc.sensors.imu import ImuParams
+
+    bias = np.array([0.02, -0.015, 0.01])  # rad/s, ~1.5 °/s
+    cfg = es.QuadEstimatorConfig(imu=ImuParams(gyro_bias=tuple(bias), gyro_turn_on_bias_sigma=0.0))
+    est, log, t = _quad_at_rest((40.0, -40.3, -5.0), 0.3, config=cfg)
+    k = np.argmax(log[:, es.E_VALID] > 0)
+    b_hat = log[k, es.E_GYRO_BIAS:es.E_GYRO_BIAS + 3]
+    assert np.abs(b_hat - est.true_gyro_bias).max() < 0.003
+    assert np.abs(est.true_gyro_bias - bias).max() < 1e-3  # the fixed bias plus a small random walk

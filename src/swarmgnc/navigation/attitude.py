@@ -99,7 +99,8 @@ P_FAST_TIME = 21
 P_ACC_REF_Z = 22
 P_ACC_TAU = 23
 P_MAG_TAU = 24
-N_PARAMS = 25
+P_INIT_BIAS = 25  # 1: the initialisation also takes the mean gyro as the bias, if the window was at rest
+N_PARAMS = 26
 
 # state indices
 S_Q = 0
@@ -122,7 +123,9 @@ S_ACC_E = 29
 S_MAG_E = 32
 S_MAG_E_OK = 35
 S_T_MAG = 36
-N_STATE = 37
+S_GYR_SUM = 37  # 3: gyro sum over the initialisation window
+S_N_QUIET_INIT = 40  # samples of that window that the rest detector found quiet
+N_STATE = 41
 
 
 @dataclass
@@ -136,6 +139,8 @@ class AttitudeFilterParams:
     NaN = learn at initialisation. Rest detection: ``rest_tau`` s, ``rest_gyr_th`` rad/s,
     ``rest_acc_th`` m/s², ``rest_time`` s, ``rest_bias_tau`` s (0 disables rest bias learning).
     ``init_time`` s of samples averaged to initialise; ``k_p_fast`` used for ``fast_time`` s after it.
+    ``init_bias_from_rest``: if every sample of that window was quiet (the rest detector's test), the
+    mean gyro over it seeds the bias (SAFETY_SPEC §7 seeding; off by default for the bare filter).
     ``acc_ref_z`` is the z of v_0a: −1 in NED; +1 exists only for the sign-convention regression test.
     """
 
@@ -164,6 +169,7 @@ class AttitudeFilterParams:
     acc_ref_z: float = -1.0
     acc_tau: float = 0.0
     mag_tau: float = 0.0
+    init_bias_from_rest: bool = False
 
     def __post_init__(self):
         for f in fields(self):
@@ -225,6 +231,7 @@ class AttitudeFilterParams:
         p[P_ACC_REF_Z] = self.acc_ref_z
         p[P_ACC_TAU] = self.acc_tau
         p[P_MAG_TAU] = self.mag_tau
+        p[P_INIT_BIAS] = 1.0 if self.init_bias_from_rest else 0.0
         return p
 
 
@@ -312,6 +319,11 @@ def _initialise(state, params):
     q = attitude_from_acc_mag(acc, mag, nm > 0, params[P_DECL])
     for i in range(4):
         state[S_Q + i] = q[i]
+    if params[P_INIT_BIAS] > 0.0 and state[S_N_QUIET_INIT] >= n:
+        # at rest the whole window: the mean gyro is the bias (plus noise / sqrt(n))
+        for i in range(3):
+            b = state[S_GYR_SUM + i] / n
+            state[S_BIAS + i] = min(params[P_BMAX], max(-params[P_BMAX], b))
     accw = quat_to_rot(q) @ acc
     for i in range(3):
         state[S_ACC_E + i] = accw[i]
@@ -397,8 +409,11 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
     # initialisation: average the first init_time seconds, then set roll/pitch/yaw from them
     if state[S_INIT] == 0.0:
         state[S_N_INIT] += 1.0
+        if quiet:
+            state[S_N_QUIET_INIT] += 1.0
         for i in range(3):
             state[S_ACC_SUM + i] += acc[i]
+            state[S_GYR_SUM + i] += gyr[i]
         if has_mag:
             state[S_N_MAG_INIT] += 1.0
             for i in range(3):

@@ -9,9 +9,16 @@ Quadrotor (``quad_estimate_step``): IMU, magnetometer, GNSS and barometer.
     prediction of the position/velocity filter (§8.2, ``navigation.position``);
   * every GNSS fix: latency-compensated correction (§8.3), every barometer sample: z correction;
   * ω̂ = gyro − b̂ (the attitude filter's bias), at the IMU rate.
-  * Initialisation: the attitude filter averages its first samples (the vehicle starts at rest); the
-    position filter starts at the first valid GNSS fix, with p̂ = fix + v_fix·latency and v̂ = v_fix;
-    the barometer is referenced to that altitude. ``valid`` is 0 until both are done.
+  * Initialisation (SAFETY_SPEC §7 seeding): the attitude filter averages its first samples: roll/pitch
+    from the accelerometer, yaw from the tilt-compensated magnetometer and, if the window was at rest,
+    the gyro bias from the mean gyro. The position filter starts at the first GNSS fix that passes the
+    readiness gate, with p̂ = fix + v_fix·latency and v̂ = v_fix (the receiver has no lever arm); the
+    barometer is referenced to that altitude. ``valid`` is 0 until both are done; until then the
+    estimate is the pose the vehicle was placed at (``initial_position``/``initial_yaw``, else the plant's
+    pose at the first step), at rest — never the origin.
+  * Readiness (``navigation.readiness``): the GNSS gate on every message, the innovation test ratios on
+    every correction, ``E_NAV_READY``/``E_NAV_READY_T`` in the estimate; ``nav_ready_into`` reads them
+    for a fleet.
   * ``degraded`` is the position filter's dropout flag: no accepted fix for more than 2 T_gnss.
   * Rest: while the vehicle moves (|v̂| > 0.3 m/s; ground: a wheel turned) or turns (low-passed
     bias-corrected rate > 2 °/s) the attitude filter runs with its rest bias learning off, so a
@@ -42,8 +49,10 @@ Ground robot (``ground_estimate_step``): IMU, magnetometer, GNSS and wheel encod
     distance and the attitude filter's heading increment (not the encoders' δψ, which slips);
   * every GNSS fix: moved forward by the odometry displacement since its measurement time (the
     latency), then the fusion's position / scale / track-heading correction.
-  * Initialisation: the fusion starts at the first valid fix with the attitude filter's heading
-    (magnetometer); ``valid`` is 0 before. ``degraded``: the fusion's dropout flag.
+  * Initialisation: the fusion starts at the first fix that passes the readiness gate, with the
+    attitude filter's heading (magnetometer); ``valid`` is 0 before, and the estimate is the pose the
+    robot was placed at. Readiness as on the quadrotor (no height channel; the velocity check compares
+    the GNSS velocity with the encoder speed along the fused heading). ``degraded``: the fusion's dropout flag.
   The plant gives wheel speeds; the kernel integrates them into the wheel angles the encoders read.
   A car-like robot passes its drive speed / r as both wheel speeds (heading comes from the IMU).
   If the plant already models wheel slip, set the encoders' ``slip_sigma`` to 0.
@@ -220,7 +229,7 @@ class QuadEstimatorConfig:
             return self.attitude
         m = self.magnetometer
         return att.AttitudeFilterParams(inclination=math.radians(m.inclination_deg),
-                                        declination=math.radians(m.declination_deg))
+                                        declination=math.radians(m.declination_deg), init_bias_from_rest=True)
 
     def readiness_params(self) -> rdy.ReadinessParams:
         if self.readiness is not None:
@@ -836,7 +845,8 @@ class GroundEstimatorConfig:
             return self.attitude
         m = self.magnetometer
         return att.AttitudeFilterParams(inclination=math.radians(m.inclination_deg),
-                                        declination=math.radians(m.declination_deg), k_m=0.3)
+                                        declination=math.radians(m.declination_deg), k_m=0.3,
+                                        init_bias_from_rest=True)
 
     def odometry_params(self) -> odo.OdometryFusionParams:
         if self.odometry is not None:
