@@ -255,6 +255,7 @@ LAND_W = math.radians(20.0)  # rad/s
 COS_LAND_TILT = math.cos(math.radians(10.0))
 # attitude recovery
 COS_REC_IN = math.cos(math.radians(45.0))
+REC_MARGIN = math.radians(15.0)  # ... and this much past the tilt its reference's acceleration asks for
 COS_REC_OUT = math.cos(math.radians(15.0))
 W2_REC_IN = math.radians(300.0) ** 2
 W2_REC_OUT = math.radians(50.0) ** 2
@@ -472,11 +473,13 @@ def _rest_force(x, spec_force):
 
 
 @njit
-def _attitude_recovery(t, q, w, x, mass, J, T_min, T_max, gnd, wrench):
+def _attitude_recovery(t, q, w, x, ref_jet, mass, J, T_min, T_max, gnd, wrench):
     """SAFETY_SPEC §6: while tilted past 45° or spinning past 300°/s (the controller's own estimate), a
     level-attitude controller replaces the wrench — tilt first, no yaw angle (rate damped), collective
-    mg/max(cos θ, 0.5), no position loop — until below 15° and 50°/s. Also tracks the true tilt: past 60° for
-    0.3 s in the air is a loss of control (a crash if it then touches the ground)."""
+    mg/max(cos θ, 0.5), no position loop — until below 15° and 50°/s. A tilt past 45° starts it only when it is
+    also 15° past the tilt the reference asks for (atan of its horizontal acceleration over g − a_z): a drone
+    flying a 47° turn its reference demands is not upset. Also tracks the true tilt: past 60° for 0.3 s in the
+    air is a loss of control (a crash if it then touches the ground)."""
     n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
     r20 = 2.0 * (qx * qz - qw * qy) / n2
@@ -484,8 +487,13 @@ def _attitude_recovery(t, q, w, x, mass, J, T_min, T_max, gnd, wrench):
     r22 = (qw * qw - qx * qx - qy * qy + qz * qz) / n2
     w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
     if gnd[G_RECOVER] == 0.0:
-        if r22 >= COS_REC_IN and w2 <= W2_REC_IN:
-            return
+        if w2 <= W2_REC_IN:
+            if r22 >= COS_REC_IN:
+                return
+            ax, ay, az = ref_jet[2, 0], ref_jet[2, 1], ref_jet[2, 2]
+            tilt_ref = math.atan2(math.sqrt(ax * ax + ay * ay), max(GRAVITY - az, 1e-6))
+            if math.acos(min(1.0, max(-1.0, r22))) <= tilt_ref + REC_MARGIN:
+                return
         gnd[G_RECOVER] = 1.0
         gnd[G_RECOVERIES] += 1.0
     elif r22 > COS_REC_OUT and w2 < W2_REC_OUT:
@@ -662,7 +670,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             qn2 = meas_q[0] * meas_q[0] + meas_q[1] * meas_q[1] + meas_q[2] * meas_q[2] + meas_q[3] * meas_q[3]
             if (gnd[G_RECOVER] != 0.0 or meas_w[0] * meas_w[0] + meas_w[1] * meas_w[1] + meas_w[2] * meas_w[2]
                     > W2_REC_IN or 2.0 * (meas_q[1] * meas_q[1] + meas_q[2] * meas_q[2]) > (1.0 - COS_REC_IN) * qn2):
-                _attitude_recovery(t, meas_q, meas_w, x, mass, J, T_min, T_max, gnd, wrench)
+                _attitude_recovery(t, meas_q, meas_w, x, ref_jet, mass, J, T_min, T_max, gnd, wrench)
             allocate(wrench, A, omega_cmd, sat_flags)
         # --- environment and plant ---
         if gusty:
