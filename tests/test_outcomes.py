@@ -74,10 +74,16 @@ def _fake(events, collisions=0, obstacle_collisions=0, completed=True, **extra):
 
 
 def test_crash_and_below_ground_are_unsafe():
-    engine, record = _fake([Event(30.1, "d5", "crash", {"impact_speed_m_s": 4.2, "cause": "tilt"})], below_ground=1)
+    engine, record = _fake([Event(30.1, "d5", "crash", {"impact_speed_m_s": 4.2})], below_ground=1)
     v = metrics.outcome(engine, record)
     assert v["status"] == "unsafe" and v["exit_status"] == 3 and v["crashes"] == 1 and v["below_ground"] == 1
     assert v["headline"] == "UNSAFE: 1 crash (d5 at 30.1 s, 4.2 m/s), 1 robot below ground"
+
+
+def test_crash_speed_from_the_engine_s_impact_components():
+    data = {"time": 6.4, "cause": "horizontal_speed", "impact_vz": 0.6, "impact_vh": 0.8, "tilt_deg": 26.5}
+    engine, record = _fake([Event(6.4, "d4", "crash", data)], crashes=1)
+    assert metrics.outcome(engine, record)["headline"] == "UNSAFE: 1 crash (d4 at 6.4 s, 1.0 m/s, horizontal speed)"
 
 
 def test_obstacle_collision_is_unsafe_even_when_completed():

@@ -150,7 +150,7 @@ def _speed(data: dict):
     for key in ("impact_speed_m_s", "impact_speed", "speed_m_s", "speed"):
         if isinstance(data.get(key), (int, float)):
             return float(data[key])
-    v = [data.get(k) for k in ("v_z", "v_xy", "v_z_m_s", "v_xy_m_s") if isinstance(data.get(k), (int, float))]
+    v = [data.get(k) for k in ("impact_vz", "impact_vh", "v_z", "v_xy") if isinstance(data.get(k), (int, float))]
     if v:
         return float(np.hypot(*v)) if len(v) == 2 else abs(float(v[0]))
     return None
@@ -199,7 +199,9 @@ def outcome(engine, record) -> dict:
         items = []
         for e in crashes:
             v = _speed(e.data)
-            items.append(f"{e.robot_id} at {e.t:.1f} s" + (f", {v:.1f} m/s" if v is not None else ""))
+            cause = e.data.get("cause")
+            items.append(f"{e.robot_id} at {e.t:.1f} s" + (f", {v:.1f} m/s" if v is not None else "")
+                         + (f", {str(cause).replace('_', ' ')}" if cause else ""))
         bits.append(_plural(n_crash, "crash") + (" (" + _listed(items) + ")" if items else ""))
     if below:
         bits.append(_plural(below, "robot") + " below ground")
