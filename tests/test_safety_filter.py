@@ -102,7 +102,7 @@ def test_the_right_hand_rule_lets_a_head_on_pair_pass():
     assert np.all(t_reach < 12.0)
 
 
-@pytest.mark.parametrize("n, radius, t_max", [(8, 6.0, 20.0), (16, 6.0, 25.0), (32, 7.6, 40.0)])
+@pytest.mark.parametrize("n, radius, t_max", [(8, 6.0, 15.0), (16, 6.0, 20.0), (32, 7.6, 30.0)])
 def test_antipodal_swap(n, radius, t_max):
     p0, goal = antipodal(n, radius)
     sf = drones(n)

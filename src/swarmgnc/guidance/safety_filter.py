@@ -50,8 +50,8 @@ GROUND_NONE = 2
 
 # parameter columns of the per-robot array
 _P_ENABLED, _P_GAMMA, _P_GAMMA_V, _P_ETA, _P_DELTA, _P_TAU_LAG, _P_KZ, _P_CLEAR, _P_VTD, _P_K, _P_KO, _P_RHO, \
-    _P_C_ROBOT, _P_C_SPEED, _P_RIGHT, _P_ID_SHARE = range(16)
-_N_P = 16
+    _P_C_ROBOT, _P_C_SPEED, _P_RIGHT, _P_ID_SHARE, _P_VYIELD = range(17)
+_N_P = 17
 
 # counters returned by the kernel
 _C_NAMES = ("modified", "slack", "relaxed", "fallback", "inside_obstacle", "overlapping_pairs", "stage1_infeasible",
@@ -66,6 +66,8 @@ _CORRIDOR_T = 4.0
 _AXIS_MIN_SPEED = 0.2
 _BIAS_GAIN = 2.0
 _BRUTE_FORCE_UP_TO = 48
+# barrier value [m/s] a pair or obstacle still has when it enters the search radius
+_H_ENTRY = 1.0
 _FALLBACK_CLIMB_BELOW = 1.0
 
 
@@ -93,6 +95,9 @@ class SafetyParams:
     id_share: if > 0.5, of each pair of robots the lower index takes this share of the pair's
         constraint (deterministic symmetry breaking, SAFETY_SPEC §5); 0 = off (shares by braking rate,
         or the ``share`` weights given to ``filter``).
+    vertical_yield: when the right-hand rule acts between drones, also bias u_z by this fraction of α:
+        the drone with the lower index among those ahead climbs, the higher descends (breaks the squeeze
+        of a symmetric swap at one altitude, where no pair row can stop the ring contracting); 0 = off.
     """
 
     enabled: bool = True
@@ -111,6 +116,7 @@ class SafetyParams:
     slack_c_speed: float = 3.0
     right_hand_deg: float = 30.0
     id_share: float = 0.0
+    vertical_yield: float = 1.5
 
     def __post_init__(self):
         def positive(name):
@@ -127,7 +133,8 @@ class SafetyParams:
             raise UserError(f"safety.enabled: must be true or false, got {self.enabled!r}")
         for name in ("gamma", "gamma_v", "slack_weight", "slack_c_robot", "slack_c_speed"):
             positive(name)
-        for name in ("delta_m", "tau_lag_s", "ground_clearance_m", "touchdown_speed", "right_hand_deg"):
+        for name in ("delta_m", "tau_lag_s", "ground_clearance_m", "touchdown_speed", "right_hand_deg",
+                     "vertical_yield"):
             non_negative(name)
         if not (isinstance(self.eta_alpha, (int, float)) and 0 < self.eta_alpha <= 1):
             raise UserError(f"safety.eta_alpha: must be in (0, 1], got {self.eta_alpha!r}")
@@ -146,7 +153,8 @@ class SafetyParams:
         return np.array([float(self.enabled), self.gamma, self.gamma_v, self.eta_alpha, self.delta_m,
                          self.tau_lag_s, self.downwash_kz, self.ground_clearance_m, self.touchdown_speed,
                          self.max_neighbours, self.max_obstacle_rows, self.slack_weight, self.slack_c_robot,
-                         self.slack_c_speed, math.radians(self.right_hand_deg), self.id_share])
+                         self.slack_c_speed, math.radians(self.right_hand_deg), self.id_share,
+                         self.vertical_yield])
 
 
 @dataclass
@@ -176,6 +184,13 @@ def _phi(s, alpha, tau):
         root = math.sqrt(2.0 * alpha * s + alpha * alpha * tau * tau)
         return root - alpha * tau, alpha / root
     return s / tau, 1.0 / tau
+
+
+@njit
+def _entry_gap(v_rel, alpha, tau):
+    """The gap at which a pair closing at ``v_rel`` still has barrier value _H_ENTRY (φ(s) = v_rel + _H_ENTRY)."""
+    q = v_rel + _H_ENTRY + alpha * tau
+    return (q * q - alpha * alpha * tau * tau) / (2.0 * alpha)
 
 
 @njit
@@ -371,30 +386,40 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
         active[i] = ok and responsive[i] and prm[i, _P_ENABLED] > 0.5
         speed[i] = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2) if ok else 0.0
 
-    # neighbour reach: the distance beyond which no closing speed the two can have makes a row bind
+    # neighbour reach: rows enter while their barrier value is still above _H_ENTRY at any closing speed the
+    # two can have, so no row appears at h < 0; farther pairs are not looked at
     kz_max = 1.0
-    gamma_min = np.inf
     tau_max = 0.0
     alpha_min = np.inf
     d_base = 0.0
+    delta_max = 0.0
     right = False
+    n_planar = 0
+    unequal = use_share
     for i in range(n):
         kz_max = max(kz_max, prm[i, _P_KZ])
-        gamma_min = min(gamma_min, prm[i, _P_GAMMA])
         tau_max = max(tau_max, dt + prm[i, _P_TAU_LAG])
         alpha_min = min(alpha_min, alpha[i])
         d_base = max(d_base, radii[i] + margins[i])
+        delta_max = max(delta_max, prm[i, _P_DELTA])
         if prm[i, _P_RIGHT] > 0.0:
             right = True
-    alpha_min = alpha_min / kz_max
+        if planar[i]:
+            n_planar += 1
+        if prm[i, _P_ID_SHARE] > 0.5:
+            unequal = True
+    # the smallest α_ij of any pair: α_i + α_j for equal kinds and default shares, else at least min α
+    if unequal or (0 < n_planar < n):
+        alpha_pair = alpha_min
+    else:
+        alpha_pair = 2.0 * alpha_min
+    alpha_pair = alpha_pair / kz_max
     reach = np.empty(n)
     r_max = 0.0
     for i in range(n):
-        vr = 2.0 * speed[i]
-        reach[i] = (2.0 * d_base + prm[i, _P_DELTA] + vr * (1.0 / gamma_min + tau_max) + vr * vr / (2.0 * alpha_min)
-                    + 0.5)
+        reach[i] = 2.0 * d_base + delta_max + _entry_gap(2.0 * speed[i], alpha_pair, tau_max)
         if right:
-            reach[i] = max(reach[i], _CORRIDOR_LEN + _CORRIDOR_T * speed[i] + 2.0 * d_base)
+            reach[i] = max(reach[i], _CORRIDOR_LEN + 2.0 * d_base)
         r_max = max(r_max, reach[i])
 
     brute = n <= _BRUTE_FORCE_UP_TO
@@ -493,11 +518,13 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
                             nb_list[n_nb] = j
                             n_nb += 1
         ahead = False
+        vote = 0
         ux = u_nom[i, 0] if un_ok else 0.0
         uy = u_nom[i, 1] if un_ok else 0.0
         uz = 0.0 if (pl or not un_ok) else u_nom[i, 2]
         uxy = math.sqrt(ux * ux + uy * uy)
         rh = prm[i, _P_RIGHT]
+        corridor = min(_CORRIDOR_LEN + _CORRIDOR_T * speed[i], reach[i])
         # corridor axis: the direction of travel, or of the command when (nearly) at rest
         vxy_n = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2)
         axis_n = 0.0
@@ -529,8 +556,10 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             if rh > 0.0 and axis_n > 0.0 and active[j]:
                 along = dx * ex + dy * ey
                 lat = -dx * ey + dy * ex
-                if 0.0 < along <= _CORRIDOR_LEN + _CORRIDOR_T * speed[i] and abs(lat) <= _CORRIDOR_HALF and abs(dz) <= _CORRIDOR_HALF:
+                if 0.0 < along <= corridor and abs(lat) <= _CORRIDOR_HALF and abs(dz) <= _CORRIDOR_HALF:
                     ahead = True
+                    if not pl and not planar[j]:
+                        vote += 1 if j > i else -1
             if bb >= _box_max(a0, a1, a2, axy, aup, adn):
                 continue
             n_pair = _keep_smallest(h, a0, a1, a2, bb, 2 if active[j] else 1, kh, ka, kb, ks, n_pair, K)
@@ -557,7 +586,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             dv1 = v[i, 1] - cyl_v[o, 1]
             dv2 = 0.0 if interior else v[i, 2] - cyl_v[o, 2]
             vr = si + math.sqrt(cyl_v[o, 0] ** 2 + cyl_v[o, 1] ** 2 + cyl_v[o, 2] ** 2)
-            reach_o = d_s + vr * (1.0 / gamma_i + tau_i) + vr * vr / (2.0 * alpha[i]) + 0.5
+            reach_o = d_s + _entry_gap(vr, alpha[i], tau_i)
             if dp0 * dp0 + dp1 * dp1 + dp2 * dp2 > reach_o * reach_o:
                 continue
             if dp0 * dp0 + dp1 * dp1 + dp2 * dp2 < (radii[i] + cyl_r[o]) ** 2:
@@ -576,7 +605,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             pz = p[i, 2]
             d_s = radii[i] + prm[i, _P_DELTA] + margins[i]
             vr = si + math.sqrt(poly_v[q, 0] ** 2 + poly_v[q, 1] ** 2 + poly_v[q, 2] ** 2)
-            reach_o = d_s + vr * (1.0 / gamma_i + tau_i) + vr * vr / (2.0 * alpha[i]) + 0.5
+            reach_o = d_s + _entry_gap(vr, alpha[i], tau_i)
             # bounding-box distance first
             bx = max(poly_box[q, 0] - p[i, 0], 0.0, p[i, 0] - poly_box[q, 2])
             by = max(poly_box[q, 1] - p[i, 1], 0.0, p[i, 1] - poly_box[q, 3])
@@ -651,6 +680,10 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             u03[0] = ux
             u03[1] = uy
         u03[2] = uz
+        vy = prm[i, _P_VYIELD]
+        if ahead and vote != 0 and vy > 0.0:
+            # of two drones in each other's way, the lower index climbs and the higher descends
+            u03[2] = uz - (vy * alpha[i] if vote > 0 else -vy * alpha[i])
         # ---- rows
         m = 0
         for k in range(8):
