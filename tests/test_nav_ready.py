@@ -52,9 +52,11 @@ def test_quad_estimate_is_the_placement_until_seeded_then_ready_after_the_hold(p
     assert np.all(np.isnan(log[~ready, es.E_NAV_READY_T]))
     assert np.allclose(log[ready, es.E_NAV_READY_T], t_ready, atol=1e-9)
     assert est.nav_ready and est.nav_ready_time == pytest.approx(t_ready, abs=1e-9)
-    # after nav_ready the estimate is within 1 m of the truth, wherever the vehicle is
-    err = np.linalg.norm(log[ready][:, es.E_P:es.E_P + 3] - p0, axis=1)
-    assert err.max() < 1.0
+    # after nav_ready the estimate is within 1 m of the truth horizontally, wherever the vehicle is; the height
+    # is referenced to the GNSS height at seeding, so it is as good as the receiver's vertical (0.9 m 1σ)
+    err = log[ready][:, es.E_P:es.E_P + 3] - p0
+    assert np.hypot(err[:, 0], err[:, 1]).max() < 1.0
+    assert np.abs(err[:, 2]).max() < 2.5
     # the attitude was seeded from the accelerometer and magnetometer: heading within a few degrees
     assert abs(log[-1, es.E_PSI] - 0.3) < math.radians(5.0)
 
