@@ -1,8 +1,9 @@
 """Cost of the safety filter per robot and tick: N drones spread uniformly in a 60 × 60 × 10 m volume
 (2-12 m above the ground), random velocity directions at 3 m/s, random nominal commands, one thread (the
 kernel is serial). Times ``SafetyFilter.filter`` whole (Python checks included) after a warm-up call that
-compiles it, and prints the median and min µs per robot-tick over the repeats, with the rows per robot and
-how often each stage ran.
+compiles it, and prints the median and min µs per robot-tick over the repeats (wall clock, and the median of
+the process CPU time, which a busy machine inflates less), with the rows per robot and how often each stage
+ran; each repeat is a fresh random team.
 
     python benchmarks/safety_filter.py [--n 1000] [--repeats 21] [--seed 0] [--gamma 1.0]
 """
@@ -40,15 +41,18 @@ def main(argv=None) -> int:
     p, v, u = team(n, args.seed)
     out = sf.filter(p, v, u)                       # compiles (or loads the cache)
     samples = []
+    cpu = []
     for r in range(args.repeats):
         p, v, u = team(n, args.seed + 1 + r)
         t0 = time.perf_counter()
+        c0 = time.process_time()
         out = sf.filter(p, v, u)
+        cpu.append((time.process_time() - c0) / n * 1e6)
         samples.append((time.perf_counter() - t0) / n * 1e6)
     st = np.bincount(out.status, minlength=5) / n
     print(f"safety filter, {n} drones in 60x60x10 m at 3 m/s, gamma {args.gamma}: "
           f"median {statistics.median(samples):.2f} us/robot-tick, min {min(samples):.2f} "
-          f"({args.repeats} repeats); rows/robot {out.n_rows.mean():.1f} (max {out.n_rows.max()}); "
+          f"({args.repeats} repeats; process CPU median {statistics.median(cpu):.2f}); rows/robot {out.n_rows.mean():.1f} (max {out.n_rows.max()}); "
           f"status kept/modified/slack/relaxed/fallback {' / '.join(f'{x:.3f}' for x in st)}")
     return 0
 

@@ -303,3 +303,47 @@ def test_params_are_validated():
         drones(2).filter(np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3)))
     with pytest.raises(UserError):
         SafetyFilter(SafetyParams(), [0.2], [False], -1.0, 1, 1, 1, 1, 1, 0.05)
+
+
+def test_a_symmetric_swap_deadlocks_without_the_breakers_and_passes_with_them():
+    p0, goal = antipodal(8, 6.0)
+    off = drones(8, SafetyParams(right_hand_deg=0.0, vertical_yield=0.0))
+    gap, t_reach, *_ = simulate(off, p0, 15.0, lambda p, v, t: pd(p, v, goal), reach=goal)
+    assert gap >= 0.0
+    assert np.all(np.isnan(t_reach))          # all stuck at the centre: the QP projects u_nom to zero
+    gap, t_reach, *_ = simulate(drones(8), p0, 15.0, lambda p, v, t: pd(p, v, goal), reach=goal)
+    assert gap >= 0.0 and np.all(t_reach < 12.0)
+
+
+def test_downwash_keeps_drones_kz_times_apart_vertically():
+    kz = 3.0
+    sf = drones(2, SafetyParams(downwash_kz=kz, right_hand_deg=0.0))
+    p0 = np.array([[0.0, 0.0, -8.0], [0.0, 0.0, -3.0]])
+    goal = np.array([[0.0, 0.0, -3.0], [0.0, 0.0, -3.0]])      # the top drone descends onto the lower one
+    dz = []
+    simulate(sf, p0, 10.0, lambda p, v, t: pd(p, v, goal, vmax=V_DN), on_step=lambda t, p, v: dz.append(p[1, 2] - p[0, 2]))
+    assert min(dz) >= kz * 2 * R
+    assert min(dz) < kz * 2 * R + 0.4
+
+
+def test_a_low_drone_crossing_a_ground_robot():
+    planar = [True, False]
+    sf = drones(2, SafetyParams(right_hand_deg=0.0), planar=planar)
+    p0 = np.array([[0.0, -6.0, 0.0], [-6.0, 0.0, -0.4]])
+    goal = np.array([[0.0, 6.0, 0.0], [6.0, 0.0, -0.4]])
+    gap, _, st, p, _ = simulate(sf, p0, 10.0, lambda p, v, t: pd(p, v, goal, planar=planar),
+                                ground_mode=np.array([0, 2], np.int8))
+    assert gap >= 0.0
+    assert p[0, 2] == 0.0
+    off = drones(2, SafetyParams(enabled=False), planar=planar)
+    gap_off, *_ = simulate(off, p0, 10.0, lambda p, v, t: pd(p, v, goal, planar=planar))
+    assert gap_off < 0.0
+
+
+def test_disabled_filter_is_the_identity():
+    rng = np.random.default_rng(9)
+    sf = drones(10, SafetyParams(enabled=False))
+    p = rng.uniform(-1, 1, (10, 3))
+    u = rng.normal(0, 9, (10, 3))
+    out = sf.filter(p, rng.normal(size=(10, 3)), u)
+    assert np.array_equal(out.u, u) and np.all(out.status == STATUS_KEPT)
