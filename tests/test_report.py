@@ -171,7 +171,10 @@ def test_summary_markdown_tables(record, tmp_path):
     assert rows["d1"][header.index("mse_xy")] == "0.173"
     assert rows["g1"][header.index("mse_xy")] == "–"
     assert rows["completed"] == ["yes"] and rows["collisions"] == ["1"]
-    assert write_summary(record, tmp_path).read_text().startswith("# synthetic")
+    # the outcome line comes first (a collision is the first thing a run says), then the title
+    lines = write_summary(record, tmp_path).read_text().splitlines()
+    assert lines[0].startswith("UNSAFE") and "1 collision" in lines[0]
+    assert lines[2] == "# synthetic"
     # an extra metric group (e.g. the paper's values) gets its own table
     rec = dataclasses.replace(record, metrics={**record.metrics, "paper": {"mse_xy": 0.173}})
     assert "## paper" in summary_markdown(rec) and "## paper" not in md
