@@ -134,9 +134,10 @@ def _mixed(n=3):
     return sims
 
 
-def test_fleets_and_single_sims_agree_on_the_ground():
+@pytest.mark.parametrize("threads", [1, 2])
+def test_fleets_and_single_sims_agree_on_the_ground(threads):
     alone, in_fleet = _mixed(), _mixed()
-    fleet = QuadFleet(in_fleet)
+    fleet = QuadFleet(in_fleet, threads=threads)
     for s in (alone[0], in_fleet[0]):
         s.set_armed(False)  # falls and crashes
     for k in range(150):
@@ -161,21 +162,34 @@ def test_fleets_and_single_sims_agree_on_the_ground():
 
 
 def test_team_status_and_estimate_flags_in_robot_order():
-    from swarmgnc.sim.agents import Team
+    from swarmgnc.sim.agents import Team, _Hold
+    from swarmgnc.sim.ground_loop import GroundRobotSim
+    from swarmgnc.vehicles.ground_robot import preset as ground_preset
 
     sims = _mixed()
     sims[0].set_armed(False)
-    team = Team(["a", "b", "c"], ["quadrotor"] * 3, sims, [((0.0, 0.0, 0.0), 0.0)] * 3)
+    car = GroundRobotSim(ground_preset("indoor_diffdrive"), "bs", reference=_Hold(5.0, 5.0, 0.0), pose0=(5.0, 5.0, 0.0),
+                         control_hz=100, guidance_hz=50, log_hz=100, state_source="truth", seed=1, name="car")
+    sims.insert(1, car)  # robot order: a, car, b, c
+    kinds = ["quadrotor", "ground", "quadrotor", "quadrotor"]
+    poses = [((0.0, 0.0, -3.0), 0.0), ((5.0, 5.0, 0.0), 0.0), ((2.0, 0.0, -3.0), 0.0), ((4.0, 0.0, 0.0), 0.0)]
+    team = Team(["a", "car", "b", "c"], kinds, sims, poses)
     for _ in range(100):
         team.advance()
     st = team.status()
-    assert st["crashed"].tolist() == [True, False, False]
-    assert st["armed"].tolist() == [False, True, False]
-    assert st["landed"].tolist() == [False, False, True]
-    assert np.isnan(st["crash_time"][1:]).all() and st["crash_time"][0] > 0.0
-    assert list(st["crash_info"]) == ["a"]
+    assert st["crashed"].tolist() == [True, False, False, False]
+    assert st["armed"].tolist() == [False, True, True, False]
+    assert st["landed"].tolist() == [False, False, False, True]
+    assert np.isnan(st["crash_time"][1:]).all() and 0.78 < st["crash_time"][0] < 0.85  # 3 m: 0.78 s without drag and spin-down
+    assert list(st["crash_info"]) == ["a"] and st["crash_info"]["a"]["cause"] == "vertical_speed"
+    assert st["below_ground_clamps"].tolist() == [0, 0, 0, 0]
     est = team.estimates(2.0)
-    assert est.crashed.tolist() == [True, False, False] and est.landed.tolist() == [False, False, True]
-    assert est.armed.tolist() == [False, True, False]
-    team.set_armed(2, True)
-    assert team.status()["armed"].tolist() == [False, True, True]
+    assert est.crashed.tolist() == [True, False, False, False]
+    assert est.landed.tolist() == [False, False, False, True]
+    assert est.armed.tolist() == [False, True, True, False]
+    team.set_armed(3, True)
+    assert team.status()["armed"].tolist() == [False, True, True, True]
+    with pytest.raises(UserError, match="ground robot"):
+        team.set_armed(1, False)
+    with pytest.raises(UserError, match="crashed"):
+        team.set_armed(0, True)
