@@ -193,3 +193,33 @@ def test_team_status_and_estimate_flags_in_robot_order():
         team.set_armed(1, False)
     with pytest.raises(UserError, match="crashed"):
         team.set_armed(0, True)
+
+
+@pytest.mark.parametrize("drop_m, crashes", [(0.03, False), (0.045, False), (0.06, True), (0.3, True)])
+def test_the_crash_speed_is_1_m_per_s_down(drop_m, crashes):
+    # dropped with the rotors off: touches at sqrt(2 g h) = 0.77, 0.94, 1.08, 2.4 m/s
+    sim = _sim((0.0, 0.0, -2.0),
+               overrides=dict(rotor_drag=(0.0, 0.0, 0.0), body_drag=(0.0, 0.0, 0.0), motor_time_constant=0.002))
+    sim.set_armed(False)
+    sim.x[2] = -drop_m
+    sim.x[13:17] = 0.0
+    log = sim.run(1.0)
+    assert sim.crashed == crashes
+    assert sim.landed == (not crashes)
+    assert log.p[:, 2].max() <= 1e-3 and sim.x[2] == 0.0
+    if crashes:
+        assert sim.crash_info()["impact_vz"] == pytest.approx(math.sqrt(2 * GRAVITY * drop_m), rel=0.02)
+
+
+def test_a_run_far_from_the_ground_does_not_depend_on_it():
+    # the ground is one comparison per step away: 1 km below or at z = 0, a flight at 5 m is the same to the bit
+    from swarmgnc.vehicles.wind import WindParams
+
+    wind = WindParams(mean=(1.0, 0.0, 0.0), gust_model="gauss_markov", gust_sigma=(0.5, 0.5, 0.2))
+    logs = []
+    for gz in (0.0, 1000.0):
+        sim = _sim((0.0, 0.0, -5.0), ground_z=gz, wind=wind, seed=4)
+        logs.append(_fly_reference(sim, lambda t: -5.0 + 0.5 * math.sin(t), 4.0, x_y=(1.0, 0.5)))
+        assert sim.status()["recoveries"] == 0
+    np.testing.assert_array_equal(logs[0].p, logs[1].p)
+    np.testing.assert_array_equal(logs[0].rotors, logs[1].rotors)

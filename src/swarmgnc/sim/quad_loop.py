@@ -25,6 +25,20 @@ References:
 * ``REF_TRAJECTORY``: a 4th-order reference model (MATH_SPEC §6.5) driven by an acceleration command held
   over the guidance period — how potential-field guidance drives a robot.
 
+The ground (SAFETY_SPEC §6), per physics step and only when the centre is within an arm's length of it (one
+comparison otherwise; a run that never comes near the ground is bit-identical to one without it):
+* contact on four feet at the rotor hubs: spring-damper normal force (ω_n = 0.2/dt, ζ = 1) and tanh Coulomb
+  friction, applied after the RK4 step as one explicit update of v, ω and p; the accelerometer feels it;
+* a crash at first contact faster than 1 m/s down or sideways, tilted past 60°, or after a loss of control
+  (tilted past 60° for 0.3 s in the air), and when tipping past 60° on the ground: disarmed, rotors stopped,
+  resting where it touched for good, with the time, impact speeds, tilt and cause in ``gnd``;
+* the LANDED latch: at rest on the ground with less thrust than weight, the pose is held (level, heading
+  kept) until the thrust exceeds the weight; a drone built on the ground starts latched and disarmed;
+* a foot more than 5 cm deep is put back (counted in ``gnd[G_CLAMPS]``; it should stay 0).
+Disarmed, the rotor commands are 0. At the control steps, a tilt past 45° (and 15° past what the reference's
+acceleration asks for) or rates past 300°/s hand the rotors to a level-attitude controller until below 15°
+and 50°/s (``_attitude_recovery``).
+
 The Python class ``QuadSim`` holds the configuration, the state buffers and the log, and is what users call.
 """
 
@@ -273,7 +287,7 @@ def new_ground_state(ground_z: float = 0.0, armed: bool = True, landed: bool = F
     g[G_CONTACT] = 1.0 if landed else 0.0
     g[G_CRASH_T] = np.nan
     g[G_TILT_SINCE] = np.nan
-    g[G_NEAR] = ground_z - arm_length
+    g[G_NEAR] = ground_z - arm_length - 0.01  # (1 cm so that a foot exactly at arm's length is still tested)
     return g
 
 
