@@ -347,3 +347,17 @@ def test_disabled_filter_is_the_identity():
     u = rng.normal(0, 9, (10, 3))
     out = sf.filter(p, rng.normal(size=(10, 3)), u)
     assert np.array_equal(out.u, u) and np.all(out.status == STATUS_KEPT)
+
+
+def test_a_hovering_formation_is_left_alone():
+    rng = np.random.default_rng(4)
+    g = np.arange(4) * 1.2
+    p = np.array([[x, y, -5.0] for x in g for y in g])
+    n = len(p)
+    sf = drones(n)
+    for _ in range(20):
+        v = rng.normal(0, 0.05, (n, 3))
+        u = rng.normal(0, 0.15, (n, 3))
+        out = sf.filter(p + rng.normal(0, 0.02, (n, 3)), v, u)
+        assert np.all(out.status == STATUS_KEPT)
+        assert np.array_equal(out.u, u)

@@ -64,10 +64,15 @@ _CORRIDOR_LEN = 3.0
 _CORRIDOR_HALF = 1.0
 _CORRIDOR_T = 4.0
 _AXIS_MIN_SPEED = 0.2
+_AXIS_MIN_ACC = 0.5
 _BIAS_GAIN = 2.0
 _BRUTE_FORCE_UP_TO = 48
 # barrier value [m/s] a pair or obstacle still has when it enters the search radius
 _H_ENTRY = 1.0
+# the deadlock breakers act on a robot ahead closing faster than _CLOSING [m/s] below this barrier value
+# [m/s], or whose row u_nom violates (a formation flying or hovering together is left alone)
+_H_TRIGGER = 2.0
+_CLOSING = 0.3
 _FALLBACK_CLIMB_BELOW = 1.0
 
 
@@ -534,7 +539,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             ex = v[i, 0] / vxy_n
             ey = v[i, 1] / vxy_n
             axis_n = 1.0
-        elif uxy > 1e-6:
+        elif uxy > _AXIS_MIN_ACC:
             ex = ux / uxy
             ey = uy / uxy
             axis_n = 1.0
@@ -553,7 +558,10 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
                 counts[5] += 1
             if h < min_h[i]:
                 min_h[i] = h
-            if rh > 0.0 and axis_n > 0.0 and active[j]:
+            # the breakers act on a robot ahead that blocks u_nom, or that closes fast
+            closing = (dx * (v[i, 0] - v[j, 0]) + dy * (v[i, 1] - v[j, 1])) / math.sqrt(dx * dx + dy * dy + 1e-18)
+            blocks = a0 * ux + a1 * uy + a2 * uz > bb
+            if rh > 0.0 and axis_n > 0.0 and active[j] and (blocks or (h < _H_TRIGGER and closing > _CLOSING)):
                 along = dx * ex + dy * ey
                 lat = -dx * ey + dy * ex
                 if 0.0 < along <= corridor and abs(lat) <= _CORRIDOR_HALF and abs(dz) <= _CORRIDOR_HALF:
