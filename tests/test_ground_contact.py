@@ -223,3 +223,23 @@ def test_a_run_far_from_the_ground_does_not_depend_on_it():
         assert sim.status()["recoveries"] == 0
     np.testing.assert_array_equal(logs[0].p, logs[1].p)
     np.testing.assert_array_equal(logs[0].rotors, logs[1].rotors)
+
+
+def test_team_nav_ready_waits_for_the_estimator_and_the_alignment():
+    from swarmgnc.sim.agents import Team
+
+    sims = [_sim((0.0, 0.0, 0.0), log_hz=100), _sim((3.0, 0.0, 0.0), state_source="estimated", log_hz=100)]
+    team = Team(["m", "e"], ["quadrotor"] * 2, sims, [((0.0, 0.0, 0.0), 0.0), ((3.0, 0.0, 0.0), 0.0)])
+    seen = []
+    for k in range(750):  # 15 s on the ground
+        team.advance()
+        t = (k + 1) / 50
+        est = team.estimates(t)
+        seen.append((t, bool(est.nav_ready[1])))
+        assert est.nav_ready[0]  # motion capture: ready from the start
+        assert est.nav_ready[1] == (sims[1].estimator.nav_ready and t >= sims[1].config.navigation_align_s)
+    assert not any(r for t, r in seen if t < 3.0) and seen[-1][1]  # (ready after the GNSS gate's hold, ~11 s)
+    ready, when = team.nav_ready(15.0)
+    assert ready[0] and when[0] == 0.0
+    assert ready[1] == sims[1].estimator.nav_ready
+    assert sims[1].landed and sims[1].x[2] == 0.0  # disarmed on the ground all along

@@ -114,7 +114,8 @@ class Team:
         for fleet, _, rows in self.fleets:
             fleet.write_estimates(rows, *self._est)
         armed, landed, crashed = self._flags()
-        return StateEstimates(self.ids, t, *self._est, armed=armed, landed=landed, crashed=crashed)
+        ready, _ = self.nav_ready(t)
+        return StateEstimates(self.ids, t, *self._est, armed=armed, landed=landed, crashed=crashed, nav_ready=ready)
 
     def _flags(self):
         """(armed, landed, crashed) (n,) bool arrays, numpy over each fleet (no Python per robot)."""
@@ -128,6 +129,30 @@ class Team:
                 landed[rows] = g[:, G_LANDED] != 0.0
                 crashed[rows] = g[:, G_CRASHED] != 0.0
         return armed, landed, crashed
+
+    def nav_ready(self, t: float):
+        """(ready (n,) bool, ready_time (n,) s, NaN while not ready) in robot order: a robot on ``estimated`` state
+        is ready when its navigation says so (``estimated_state.nav_ready_into``) and, a quadrotor, once its rotor
+        commands are no longer held for the alignment (``navigation_align_s``); motion capture and truth: from
+        t = 0."""
+        from swarmgnc.sim import estimated_state as es
+        from swarmgnc.sim.ground_loop import SOURCES as GROUND_SOURCES
+        from swarmgnc.sim.quad_loop import SP_ALIGN, SRC_ESTIMATED
+
+        ready, when = np.zeros(self.n, bool), np.full(self.n, np.nan)
+        for fleet, kind, rows in self.fleets:
+            b = fleet.block
+            if kind == "quadrotor":
+                estimated = b["src_kind"] == SRC_ESTIMATED
+                es.nav_ready_into(estimated, b["est_arrays"][4], float(t), rows, ready, when)
+                held = estimated & (float(t) < b["src_par"][:, SP_ALIGN])
+                ready[rows[held]] = False
+                when[rows[held]] = np.nan
+            else:
+                source = fleet._arrays[8]
+                es.nav_ready_into(source == GROUND_SOURCES["estimated"], b["nav_arrays"][3], float(t), rows, ready,
+                                  when)
+        return ready, when
 
     def set_armed(self, i: int, armed: bool) -> None:
         """Arm or disarm robot ``i`` (scenario order). Ground robots are always armed: disarming one is refused."""
@@ -160,6 +185,12 @@ class Team:
                 if rec is not None:
                     info[self.ids[int(rows[j])]] = rec
         out["crash_info"] = info
+        return out
+
+    def status_at(self, t: float) -> dict:
+        """``status()`` with ``nav_ready`` and ``nav_ready_time`` (the navigation's readiness needs the time)."""
+        out = self.status()
+        out["nav_ready"], out["nav_ready_time"] = self.nav_ready(t)
         return out
 
     def truth(self):

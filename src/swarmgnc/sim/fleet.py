@@ -192,6 +192,9 @@ class QuadFleet:
             else:
                 block[name] = _stack(self.sims, *_attr(name))
         self.block = block
+        for s in self.sims:  # the estimator object reads the same rows as its simulator (its nav_ready, ...)
+            if getattr(s, "estimator", None) is not None:
+                s.estimator.prm, s.estimator.st, s.estimator.hist, s.estimator.streams, s.estimator.out = s.est_arrays
         packed = []
         for name in QUAD_FIELDS:
             packed.extend(block[name] if name == "est_arrays" else [block[name]])
