@@ -75,8 +75,9 @@ def test_a_drone_built_on_the_ground_is_landed_disarmed_and_stays_put():
     assert np.abs(p - x0[0:3]).max() < 0.01 and np.abs(v).max() < 0.05
 
 
-def test_slow_descent_under_control_lands_and_arming_plus_climb_lifts_off():
-    sim = _sim((0.0, 0.0, -2.0))
+@pytest.mark.parametrize("controller", ["bs", "pid"])
+def test_slow_descent_under_control_lands_and_arming_plus_climb_lifts_off(controller):
+    sim = _sim((0.0, 0.0, -2.0), controller=controller)
     # descend at 0.3 m/s to 0.5 m below the ground (a land task keeps pushing down at touchdown)
     log = _fly_reference(sim, lambda t: min(-2.0 + 0.3 * t, 0.5), 10.0, vz=0.3)
     st = sim.status()

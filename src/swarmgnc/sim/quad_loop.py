@@ -352,7 +352,7 @@ def _ground_step(t, dt, x, P, gnd, spec_force):
     r12 = 2.0 * (qy * qz - qw * qx)
     deepest = -1.0
     for f in range(4):
-        sx = 1.0 if f == 0 or f == 3 else -1.0  # rotor order: front-right, front-left, rear-left, rear-right
+        sx = 1.0 if f == 0 or f == 3 else -1.0  # the four corners (±d, ±d)
         sy = 1.0 if f == 0 or f == 1 else -1.0
         deepest = max(deepest, x[2] + d * (sx * r20 + sy * r21) - gz)
     if deepest <= 0.0:
@@ -669,6 +669,9 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                 for i in range(4):
                     wrench[i] = ctrl_out[i]
                 lyap = ctrl_out[bs.O_V]
+                if gnd[G_LANDED] != 0.0:
+                    for i in range(3):
+                        bs_state[bs.CS_DHAT + i] = 0.0  # the ground's reaction is not a disturbance to learn
             else:
                 if ref_kind == REF_PATH:
                     # the same time-synchronised reference as the backstepping controller's (w_at = 0)
@@ -676,8 +679,9 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                     u_gamma = bs.path_reference_into(path_table, chain, t, settings, bs_gains, meas_p, meas_v,
                                                      ref_jet, pj)
                     bs.gamma_chain_advance(chain, u_gamma, bs_gains[bs.G_WGAM], bs_gains[bs.G_ZGAM], dt_c)
+                # no integration while the LANDED latch holds it (the ground carries what the integrators would)
                 pid.pid_control(meas_p, meas_v, meas_q, meas_w, acc_nan, ref_jet, yaw_ref, pid_gains, mass, J,
-                                T_min, T_max, sat_flags, False, pid_state, dt_c, wrench)
+                                T_min, T_max, sat_flags, gnd[G_LANDED] != 0.0, pid_state, dt_c, wrench)
             if ref_kind == REF_TRAJECTORY:
                 reference_model_step(refm_state, a_cmd, refm_par[0], refm_par[1], dt_c)
             # attitude recovery: tested inline on the controller's attitude and rates (a call only when needed)
