@@ -116,21 +116,22 @@ def test_dropout_longer_than_the_limit_clears_nav_ready_and_a_short_one_does_not
     assert est.nav_ready_time == pytest.approx(t_back, abs=1e-9)
 
 
-def _ground_run(pose0, seconds_rest, seconds_drive, speed=1.0, gnss=None, seed=2):
-    """A ground robot (wheel radius 0.05 m) at rest at ``pose0`` then driving straight at ``speed``."""
+def _ground_run(pose0, seconds_rest, seconds_drive, speed=1.0, gnss=None, seed=2, accel=1.0):
+    """A ground robot (wheel radius 0.05 m) at rest at ``pose0`` then speeding up at ``accel`` m/s² to ``speed`` and
+    driving straight on."""
     cfg = es.GroundEstimatorConfig(gnss=gnss or GnssParams())
     est = es.GroundEstimator(cfg, FS, seed=seed)
     x0, y0, psi = pose0
     n_rest, n_drive = int(seconds_rest * FS), int(seconds_drive * FS)
     t = np.arange(n_rest + n_drive) / FS
-    s = np.concatenate([np.zeros(n_rest), speed * np.arange(1, n_drive + 1) / FS])
-    v = np.concatenate([np.zeros(n_rest), np.full(n_drive, speed)])
+    v = np.clip((t - seconds_rest) * accel, 0.0, speed)
+    s = np.cumsum(v) / FS
     X = np.column_stack([x0 + s * math.cos(psi), y0 + s * math.sin(psi), np.full_like(s, psi), v, np.zeros_like(s),
                          v / cfg.wheel_radius_m, v / cfg.wheel_radius_m])
     return est, est.run(0, X), t, X
 
 
-@pytest.mark.parametrize("pose0", [(-45.0, 35.0, 0.5), (4000.0, 3000.0, 0.5)])
+@pytest.mark.parametrize("pose0", [(-45.0, 35.0, 0.5), (4000.0, 3000.0, 0.5), (50.0, 20.0, math.pi / 2)])
 def test_ground_robot_prior_readiness_and_accuracy(pose0):
     est, log, t, X = _ground_run(pose0, 13.0, 10.0)
     before = log[:, es.E_VALID] == 0
