@@ -73,6 +73,13 @@ _H_ENTRY = 1.0
 # [m/s], or whose row u_nom violates (a formation flying or hovering together is left alone)
 _H_TRIGGER = 2.0
 _CLOSING = 0.3
+# squeeze detection: two engaged neighbours whose horizontal directions are this opposite (cosine), closing
+_OPPOSITE = 0.7
+_SQUEEZE_CLOSING = 0.1
+_H_SQUEEZE = 1.0
+_SQ_GAIN = 0.5
+# barrier value [m/s] at which a robot row takes twice the relaxation of a row at h = 0
+_H_SLACK = 0.5
 _FALLBACK_CLIMB_BELOW = 1.0
 
 
@@ -476,6 +483,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
     ob = np.zeros(kmax)
     osoft = np.zeros(kmax, dtype=np.int64)
     nb_list = np.zeros(max(n, 1), dtype=np.int64)
+    eng = np.zeros((8, 2))
     tol = DEFAULT_TOL
     max_iter = DEFAULT_MAX_ITER
 
@@ -544,6 +552,10 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             ey = uy / uxy
             axis_n = 1.0
         n_pair = 0
+        vyield = prm[i, _P_VYIELD]
+        sandwiched = False
+        n_eng = 0
+        eng_dz = 0.0
         for t in range(n_nb):
             j = nb_list[t]
             dx = p[j, 0] - p[i, 0]
@@ -568,6 +580,18 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
                     ahead = True
                     if not pl and not planar[j]:
                         vote += 1 if j > i else -1
+            if vyield > 0.0 and not sandwiched and h < _H_SQUEEZE and (blocks or closing > _SQUEEZE_CLOSING):
+                # engaged neighbours on opposite sides: no pair row can be met by pushing along its normal
+                hn = math.sqrt(dx * dx + dy * dy)
+                if hn > 1e-9:
+                    for q in range(n_eng):
+                        if eng[q, 0] * dx + eng[q, 1] * dy < -_OPPOSITE * hn:
+                            sandwiched = True
+                    eng_dz += p[i, 2] - p[j, 2]
+                    if n_eng < eng.shape[0]:
+                        eng[n_eng, 0] = dx / hn
+                        eng[n_eng, 1] = dy / hn
+                        n_eng += 1
             if bb >= _box_max(a0, a1, a2, axy, aup, adn):
                 continue
             n_pair = _keep_smallest(h, a0, a1, a2, bb, 2 if active[j] else 1, kh, ka, kb, ks, n_pair, K)
@@ -688,10 +712,23 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             u03[0] = ux
             u03[1] = uy
         u03[2] = uz
-        vy = prm[i, _P_VYIELD]
-        if ahead and vote != 0 and vy > 0.0:
+        if sandwiched:
+            # squeezed between neighbours: alternate by index parity, drones up and down, ground robots
+            # braking or not, so that the row of robots buckles instead of being crushed
+            if pl:
+                if i % 2 == 1 and vxy_n > 1e-9:
+                    u03[0] -= vyield * alpha[i] * v[i, 0] / vxy_n
+                    u03[1] -= vyield * alpha[i] * v[i, 1] / vxy_n
+            else:
+                # away from the engaged neighbours' mean height if there is one, else by parity
+                if abs(eng_dz) > 0.05 * max(n_eng, 1):
+                    up = eng_dz < 0.0
+                else:
+                    up = i % 2 == 0
+                u03[2] = uz - (_SQ_GAIN * alpha[i] if up else -_SQ_GAIN * alpha[i])
+        elif ahead and vote != 0 and vyield > 0.0:
             # of two drones in each other's way, the lower index climbs and the higher descends
-            u03[2] = uz - (vy * alpha[i] if vote > 0 else -vy * alpha[i])
+            u03[2] = uz - (vyield * alpha[i] if vote > 0 else -vyield * alpha[i])
         # ---- rows
         m = 0
         for k in range(8):
@@ -767,7 +804,8 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             A[m, 2] = ka[t, 2]
             bvec[m] = kb[t]
             kind[m] = ks[t]
-            cval[m] = c_robot
+            # relaxation goes first to the rows with the most barrier left
+            cval[m] = c_robot * (1.0 + max(kh[t], 0.0) / _H_SLACK)
             m += 1
         for t in range(n_obs):
             A[m, 0] = oa[t, 0]
@@ -828,7 +866,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
                 u_out[i, 2] = -prm[i, _P_ETA] * aup
         if pl:
             u_out[i, 2] = 0.0
-        if res == STATUS_MODIFIED and not ahead and un_ok and u_out[i, 0] == u_nom[i, 0] and \
+        if res == STATUS_MODIFIED and not ahead and not sandwiched and un_ok and u_out[i, 0] == u_nom[i, 0] and \
                 u_out[i, 1] == u_nom[i, 1] and u_out[i, 2] == (0.0 if pl else u_nom[i, 2]):
             res = STATUS_KEPT
         status[i] = res
