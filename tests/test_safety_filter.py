@@ -361,3 +361,13 @@ def test_a_hovering_formation_is_left_alone():
         out = sf.filter(p + rng.normal(0, 0.02, (n, 3)), v, u)
         assert np.all(out.status == STATUS_KEPT)
         assert np.array_equal(out.u, u)
+
+
+def test_speed_rows_hold_the_speed_limits():
+    speeds = []
+    sf = drones(1)
+    simulate(sf, [[0.0, 0.0, -50.0]], 6.0, lambda p, v, t: np.array([[A_XY * 0.9, 0.0, -A_UP * 0.9]]),
+             on_step=lambda t, p, v: speeds.append((math.hypot(v[0, 0], v[0, 1]), -v[0, 2])))
+    s = np.array(speeds)
+    assert s[:, 0].max() <= V_XY * 1.01 and s[-1, 0] > V_XY * 0.9
+    assert s[:, 1].max() <= V_UP * 1.01 and s[-1, 1] > V_UP * 0.9

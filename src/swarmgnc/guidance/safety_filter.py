@@ -10,8 +10,20 @@ Each robot's desired acceleration ``u_nom`` (gravity excluded) is changed as lit
   non-convex footprints work) and their top or bottom face above or below the footprint;
 - a ground barrier (§2.4), the touchdown form when landing;
 - speed rows and the inscribed input octagon with the vertical bounds (§2.5);
-- staged relaxation when the rows conflict (§2.6): one slack on the soft rows, then on all but the
-  input rows, then a braking fallback.
+- staged relaxation when the rows conflict (§2.6): one slack on the soft rows (a robot row's share of
+  it grows with its barrier value, so the rows nearest contact give least), then on all but the input
+  rows, then a braking fallback.
+
+Deterministic deadlock and squeeze breakers (SAFETY_SPEC §5) shift the nominal command before the QP:
+- right-hand rule: a robot with another ahead (in a corridor along its direction of travel) that blocks
+  u_nom or closes fast gets a bias to its right, ``sin(right_hand_deg) × 2α``; a bias, not a rotation of
+  u_nom, because a tracking command rotated toward its goal leaves the steady-state course unchanged;
+- vertical yield (drones): of the drones ahead, the robot climbs if most have a higher index, descends
+  otherwise, ``vertical_yield × α``;
+- squeeze: a robot with engaged neighbours on opposite sides (a ring of robots contracting, where no pair
+  row can be met by pushing along its own normal) moves vertically away from them (by index parity when
+  level); a ground robot brakes by parity. Without these an exactly symmetric swap ends in a standstill
+  at the centre or, for large rings, in relaxed rows.
 
 Ground robots (``planar``) have no vertical motion: their rows act in xy only and their ``u_z`` is 0.
 Between two ground robots distances are horizontal; between a drone and a ground robot they are 3-D,
@@ -493,9 +505,13 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
         n_rows[i] = 0
         un_ok = math.isfinite(u_nom[i, 0]) and math.isfinite(u_nom[i, 1]) and math.isfinite(u_nom[i, 2])
         if not active[i]:
+            # not filtered (disabled, unresponsive): u_nom; a robot without a finite state: no acceleration
+            ok_i = un_ok and finite[i]
             for k in range(3):
-                u_out[i, k] = u_nom[i, k] if un_ok else 0.0
-            status[i] = STATUS_KEPT if un_ok else STATUS_FALLBACK
+                u_out[i, k] = u_nom[i, k] if ok_i else 0.0
+            status[i] = STATUS_KEPT if ok_i else STATUS_FALLBACK
+            if not ok_i:
+                counts[3] += 1
             if planar[i]:
                 u_out[i, 2] = 0.0
             continue
