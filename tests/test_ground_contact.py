@@ -184,6 +184,7 @@ def test_team_status_and_estimate_flags_in_robot_order():
     assert np.isnan(st["crash_time"][1:]).all() and 0.78 < st["crash_time"][0] < 0.85  # 3 m: 0.78 s without drag and spin-down
     assert list(st["crash_info"]) == ["a"] and st["crash_info"]["a"]["cause"] == "vertical_speed"
     assert st["below_ground_clamps"].tolist() == [0, 0, 0, 0]
+    assert np.all(sims[0].x[13:17] == 0.0)  # its motors stopped (not spinning down into subnormal numbers)
     est = team.estimates(2.0)
     assert est.crashed.tolist() == [True, False, False, False]
     assert est.landed.tolist() == [False, False, False, True]

@@ -636,6 +636,8 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             for i in range(4):
                 omega_cmd[i] = 0.0  # disarmed (or crashed): motors off
                 wrench[i] = 0.0
+                if abs(x[13 + i]) < 1e-3:
+                    x[13 + i] = 0.0  # stopped (an exponential spin-down would reach subnormal numbers, ~100× slower)
         elif control_now and src_kind == SRC_ESTIMATED and (est_out[es.E_VALID] == 0.0 or t < src_par[SP_ALIGN]):
             pass  # navigation aligning (pre-flight, as a real vehicle on the pad): hold the rotor commands
         elif control_now:
