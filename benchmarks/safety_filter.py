@@ -52,7 +52,8 @@ def main(argv=None) -> int:
     st = np.bincount(out.status, minlength=5) / n
     print(f"safety filter, {n} drones in 60x60x10 m at 3 m/s, gamma {args.gamma}: "
           f"median {statistics.median(samples):.2f} us/robot-tick, min {min(samples):.2f} "
-          f"({args.repeats} repeats; process CPU median {statistics.median(cpu):.2f}); rows/robot {out.n_rows.mean():.1f} (max {out.n_rows.max()}); "
+          f"({args.repeats} repeats; process CPU median {statistics.median(cpu):.2f}); "
+          f"rows/robot {out.n_rows.mean():.1f} (max {out.n_rows.max()}); "
           f"status kept/modified/slack/relaxed/fallback {' / '.join(f'{x:.3f}' for x in st)}")
     return 0
 

@@ -321,7 +321,8 @@ def test_downwash_keeps_drones_kz_times_apart_vertically():
     p0 = np.array([[0.0, 0.0, -8.0], [0.0, 0.0, -3.0]])
     goal = np.array([[0.0, 0.0, -3.0], [0.0, 0.0, -3.0]])      # the top drone descends onto the lower one
     dz = []
-    simulate(sf, p0, 10.0, lambda p, v, t: pd(p, v, goal, vmax=V_DN), on_step=lambda t, p, v: dz.append(p[1, 2] - p[0, 2]))
+    simulate(sf, p0, 10.0, lambda p, v, t: pd(p, v, goal, vmax=V_DN),
+             on_step=lambda t, p, v: dz.append(p[1, 2] - p[0, 2]))
     assert min(dz) >= kz * 2 * R
     assert min(dz) < kz * 2 * R + 0.4
 
