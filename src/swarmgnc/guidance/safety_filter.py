@@ -88,8 +88,8 @@ _CLOSING = 0.3
 # squeeze detection: two engaged neighbours whose horizontal directions are this opposite (cosine), closing
 _OPPOSITE = 0.7
 _SQUEEZE_CLOSING = 0.1
-_H_SQUEEZE = 1.0
-_SQ_GAIN = 0.5
+_H_SQUEEZE = 1.5
+_SQ_GAIN = 1.0
 # barrier value [m/s] at which a robot row takes twice the relaxation of a row at h = 0
 _H_SLACK = 0.5
 _FALLBACK_CLIMB_BELOW = 1.0
