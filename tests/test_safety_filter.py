@@ -372,3 +372,29 @@ def test_speed_rows_hold_the_speed_limits():
     s = np.array(speeds)
     assert s[:, 0].max() <= V_XY * 1.01 and s[-1, 0] > V_XY * 0.9
     assert s[:, 1].max() <= V_UP * 1.01 and s[-1, 1] > V_UP * 0.9
+
+
+def test_plain_python_kernel_matches_the_compiled_one():
+    """The per-tick kernel as plain Python (NUMBA_DISABLE_JIT=1 semantics) gives the same commands."""
+    import swarmgnc.guidance.safety_filter as sfm
+
+    rng = np.random.default_rng(0)
+    n = 60                                            # above the brute-force size: the grid path
+    planar = [i % 3 == 0 for i in range(n)]
+    sf = drones(n, planar=planar)
+    p = rng.uniform(-5, 5, (n, 3))
+    p[::3, 2] = 0.0
+    v = rng.normal(size=(n, 3))
+    v[::3, 2] = 0.0
+    u = 3.0 * rng.normal(size=(n, 3))
+    obs = Obstacles.cylinders([[1.0, 1.0]], [0.5]) + Obstacles(polygons=(PolygonObstacle.box((3, 3), (1, 2)),))
+    ref = sf.filter(p, v, u, obstacles=obs)
+    kernel = sfm._filter_kernel
+    try:
+        sfm._filter_kernel = getattr(kernel, "py_func", kernel)
+        plain = sf.filter(p, v, u, obstacles=obs)
+    finally:
+        sfm._filter_kernel = kernel
+    assert np.array_equal(plain.status, ref.status)
+    assert np.allclose(plain.u, ref.u, atol=1e-9)
+    assert len(set(ref.status.tolist())) >= 3          # the instance exercises several stages
