@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarmgnc.mission import flight_tasks as F
 from swarmgnc.mission import tasks as T
 
 TRACKING_TASKS = ("track", "follow_leader")
@@ -45,8 +46,9 @@ def robot_metrics(engine, record) -> dict:
         m = {"kind": tr.kind, "tasks": kinds, "distance_m": float(np.sum(steps[np.isfinite(steps)]))}
         finite = [tk for tk in tasks if tk.finite]
         m["completed"] = bool(all(tk.done for tk in finite)) if finite else None
-        m["mission_time_s"] = (float(max(tk.done_t for tk in finite)) if finite and all(tk.done for tk in finite)
-                               else None)
+        # the mission proper: from its first task's start to its last one's end, takeoff and landing left out
+        start, end = F.mission_window(tasks)
+        m["mission_time_s"] = float(end - start) if start is not None and end is not None else None
         p_tar, v_tar = engine.targets[rid]
         # score while a task gives a target (not while holding), from 2 s after the start
         scored = tr.t >= 2.0
@@ -64,7 +66,8 @@ def robot_metrics(engine, record) -> dict:
                 window = (tr.t >= rt.started_t) & (tr.t <= end)
                 if np.any(window):
                     pieces.append(rt.route.cross_track(tr.p[window]))
-        planned = [rt.route.length for rt in tasks if isinstance(rt, T.RouteTask) and rt.route is not None]
+        planned = [getattr(rt, "route_length_m", rt.route.length) for rt in tasks
+                   if isinstance(rt, T.RouteTask) and rt.route is not None]
         if planned:
             m["route_length_m"] = float(sum(planned))
         if pieces:
@@ -96,13 +99,23 @@ def _formation(task, me, leader, engine) -> dict:
     if len(formed) == 0:
         out["formation_formed_s"] = None
         return out
-    leader_tasks = [tk for tk in engine._all_tasks(task.leader_id) if tk.finite]
+    leader_tasks = [tk for tk in engine._all_tasks(task.leader_id) if tk.finite and tk.kind not in F.FLIGHT_PHASE_KINDS]
     end = max((tk.done_t for tk in leader_tasks if tk.done_t is not None), default=np.inf)
     window = (np.arange(len(d)) >= formed[0]) & (me.t <= end)
     out["formation_formed_s"] = float(me.t[formed[0]])
+    if not np.any(window):  # formed only after the leader's mission proper ended
+        return out
     out["formation_distance_dev_max_frac"] = float(np.max(rel[window]))
     out["formation_distance_dev_rms_frac"] = float(np.sqrt(np.mean(rel[window] ** 2)))
     return out
+
+
+def _mission_time(engine) -> float:
+    """The team's mission proper, takeoffs and landings left out (flight_tasks.mission_span); if it did not
+    end, the time simulated since it began."""
+    start, end = F.mission_span([engine._all_tasks(rid) for rid in engine.ids])
+    start = 0.0 if start is None else start
+    return float((end if end is not None else engine.end_t) - start)
 
 
 def mission_metrics(engine, record, robots: dict) -> dict:
@@ -110,7 +123,7 @@ def mission_metrics(engine, record, robots: dict) -> dict:
     from shapely.ops import unary_union
 
     m = {
-        "mission_time_s": float(engine.done_at if engine.done_at is not None else engine.end_t),
+        "mission_time_s": _mission_time(engine),
         "simulated_s": float(engine.end_t),
         "completed": bool(engine.completed),
         "interrupted": bool(engine.interrupted),

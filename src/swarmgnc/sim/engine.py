@@ -214,15 +214,16 @@ class MissionEngine:
 
     def _build_safety(self):
         """The safety layer under the field (sim.safety_layer), unless the scenario turns it off."""
-        from swarmgnc.sim.safety_layer import AltitudeLayers, SafetyLayer, safety_params
+        from swarmgnc.sim.safety_layer import AltitudeLayers, GroundHold, SafetyLayer, safety_params
 
         sc = self.scenario
         self.ground_z = float(sc.world.ground_z_m)
         params = safety_params(dict(sc.safety))
         self.safety = None
+        self.hook = GroundHold(len(self.ids), self.guidance.is_ugv)  # the field alone: only the ground hold
         if params.enabled:
-            self.safety = SafetyLayer(params, self.guidance, self.radii, [r.state_source for r in sc.robots],
-                                      self.dt, ground_z=self.ground_z)
+            self.safety = self.hook = SafetyLayer(params, self.guidance, self.radii,
+                                                  [r.state_source for r in sc.robots], self.dt, ground_z=self.ground_z)
             self.layers = AltitudeLayers(len(self.ids))
 
     def _build_planner(self):
@@ -413,10 +414,9 @@ class MissionEngine:
                 p_est = states.position
                 obstacles, obstacle_pos = self.world.obstacles_at(t)
                 self._flight_status(t, states)
-                if self.safety is not None:
-                    self._prepare_safety(states, obstacles)
+                self._prepare_safety(states, obstacles)
                 out = self.guidance.step(pf.RobotStates(p_est, states.velocity), pf.Targets(p_tar, v_tar), obstacles,
-                                         self.dt, safety=self.safety)
+                                         self.dt, safety=self.hook)
                 self.bus.publish_references(References(ids, t, out.p_ref, out.v_ref, out.a_ref, out.a_cmd, out.psi_d,
                                                        out.omega_d))
                 self.team.apply(self.bus.references())
@@ -539,7 +539,7 @@ class MissionEngine:
 
     def _prepare_safety(self, states, obstacles):
         """What the safety layer needs this tick: the obstacles, who responds, each robot's ground mode."""
-        layer = self.safety
+        layer = self.hook
         layer.obstacles = obstacles
         layer.responsive = ~states.crashed & states.armed & ~states.landed
         layer.ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.guidance.is_ugv),

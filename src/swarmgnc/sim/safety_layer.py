@@ -28,6 +28,36 @@ TRACKING_ERROR_DECAY = 0.995
 GROUND_FLIGHT, GROUND_LANDING, GROUND_NONE = 0, 1, 2
 
 
+# on the ground and in the first centimetres of a takeoff a drone moves only vertically (PX4 climbs before it
+# moves sideways): the horizontal command only brakes the reference, at this rate [1/s]
+GROUND_HOLD_GAIN = 4.0
+
+
+def hold_on_ground(guidance, a_nom, ground_mode):
+    """``a_nom`` with the horizontal part replaced, for drones near the ground (``ground_mode`` GROUND_NONE), by
+    a brake of their reference's horizontal velocity: a repulsion or a carrot cannot drag a drone sideways
+    along the ground (a crash at 1 m/s)."""
+    near = (np.asarray(ground_mode) == GROUND_NONE) & ~guidance.is_ugv
+    if np.any(near):
+        _, v_f = guidance.filter_state()
+        a_nom[near, :2] = -GROUND_HOLD_GAIN * v_f[near, :2]
+        a_xy = guidance.prm[near, pf.P_A_LIM_XY]
+        norm = np.hypot(a_nom[near, 0], a_nom[near, 1])
+        scale = np.minimum(1.0, a_xy / np.maximum(norm, 1e-12))
+        a_nom[near, :2] *= scale[:, None]
+    return a_nom
+
+
+class GroundHold:
+    """The guidance hook without the safety layer: only ``hold_on_ground``."""
+
+    def __init__(self, n: int, is_ugv):
+        self.ground_mode = np.where(is_ugv, GROUND_NONE, GROUND_FLIGHT).astype(np.int8)
+
+    def __call__(self, guidance, p_est, v_est, a_nom):
+        return hold_on_ground(guidance, a_nom, self.ground_mode)
+
+
 def safety_params(overrides: dict):
     """``SafetyParams`` from a scenario's ``safety`` block (unknown keys are one-line errors)."""
     from swarmgnc.guidance.safety_filter import SafetyParams
@@ -74,6 +104,7 @@ class SafetyLayer:
         self.min_h = np.full(n, np.inf)
 
     def __call__(self, guidance, p_est, v_est, a_nom):
+        a_nom = hold_on_ground(guidance, a_nom, self.ground_mode)
         p_f, v_f = guidance.filter_state()
         err = np.linalg.norm(p_est - p_f, axis=1)
         self.tracking_error = np.maximum(err, TRACKING_ERROR_DECAY * self.tracking_error)
