@@ -245,3 +245,13 @@ def test_team_nav_ready_waits_for_the_estimator_and_the_alignment():
     assert ready[0] and when[0] == 0.0
     assert ready[1] == sims[1].estimator.nav_ready
     assert sims[1].landed and sims[1].x[2] == 0.0  # disarmed on the ground all along
+
+
+def test_no_ground_for_controller_studies_and_bad_ground_values():
+    sim = _sim((0.0, 0.0, -1.0), ground_z=None)
+    sim.set_armed(False)
+    log = sim.run(1.5)
+    assert not sim.crashed and log.p[-1, 2] > 5.0  # fell through where the ground would be
+    for bad in (float("nan"), "0", True):
+        with pytest.raises(UserError, match="ground_z"):
+            _sim(ground_z=bad)

@@ -789,7 +789,8 @@ class QuadSimConfig:
     log_hz: int = 100
     seed: int = 0
     name: str = "quad"
-    ground_z: float = 0.0  # NED height of the flat ground (m); a drone built on it starts landed and disarmed
+    ground_z: "float | None" = 0.0  # NED height of the flat ground (m); a drone built on it starts landed and
+    # disarmed. None: no ground at all (controller-only studies; nothing stops a fall)
     armed: "bool | None" = None  # None: armed when built in the air, disarmed when built on the ground
 
     def validate(self) -> None:
@@ -807,8 +808,9 @@ class QuadSimConfig:
             raise UserError(f"speed: must be positive, got {self.speed}")
         if self.speed_ramp_s < 0:
             raise UserError(f"speed_ramp_s: must be >= 0, got {self.speed_ramp_s}")
-        if not isinstance(self.ground_z, (int, float, np.integer, np.floating)) or not math.isfinite(self.ground_z):
-            raise UserError(f"ground_z: must be a finite number, got {self.ground_z!r}")
+        if self.ground_z is not None and (not isinstance(self.ground_z, (int, float, np.integer, np.floating))
+                                          or isinstance(self.ground_z, bool) or not math.isfinite(self.ground_z)):
+            raise UserError(f"ground_z: must be a finite number or None (no ground), got {self.ground_z!r}")
 
 
 @dataclass
@@ -897,7 +899,7 @@ class QuadSim:
             self.x = hover_state(c.path.jet(g0)[0], c.yaw, self.params)
         else:
             self.x = hover_state((0.0, 0.0, -1.0), c.yaw, self.params)
-        gz = float(c.ground_z)
+        gz = math.inf if c.ground_z is None else float(c.ground_z)  # (inf: never near it)
         on_ground = bool(self.x[2] >= gz - ON_GROUND_TOL)
         armed = (not on_ground) if c.armed is None else bool(c.armed)
         self.gnd = new_ground_state(gz, armed=armed, landed=on_ground, arm_length=self.params.arm_length)
