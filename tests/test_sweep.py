@@ -25,7 +25,7 @@ robots:
   - id: other
     kind: quadrotor
     preset: aero
-    initial: {position: [2.0, 1.0, -1.0]}
+    initial: {position: [2.0, 3.0, -1.0]}
 tasks:
   - {type: goto, robot: drone, position: [2.0, 0.0, -1.0], speed: 1.0}
   - {type: hover, robot: other}

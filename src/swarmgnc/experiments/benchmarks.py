@@ -208,15 +208,17 @@ def _python_env(**extra) -> dict:
     return env
 
 
-def _run_child(args: list[str], env: dict | None = None, cwd: str | None = None, timeout: float = 1800.0):
-    """Run a child process; return (wall s, child CPU s, stdout). Raises RuntimeError if it fails."""
+def _run_child(args: list[str], env: dict | None = None, cwd: str | None = None, timeout: float = 1800.0,
+               ok_codes: tuple = (0,)):
+    """Run a child process; return (wall s, child CPU s, stdout). Raises RuntimeError if its exit status is not
+    one of ``ok_codes``."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(args, env=env, cwd=cwd, capture_output=True, text=True, timeout=timeout)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    if proc.returncode != 0:
+    if proc.returncode not in ok_codes:
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
         raise RuntimeError(f"{' '.join(args[:4])} … failed ({proc.returncode}): " + " | ".join(tail))
     return wall, cpu, proc.stdout
@@ -643,8 +645,9 @@ def _cli_run(scenario: str, folder: Path, env: dict) -> tuple[float, float]:
     """Wall and CPU seconds of ``swarmgnc run SCENARIO --quiet`` in a child process (in an empty folder, so
     that no file there shadows a shipped scenario's name)."""
     out = folder / f"run-{time.monotonic_ns()}"
+    # a shortened mission ends "not completed" (exit 4): only its time counts here
     wall, cpu, _ = _run_child([sys.executable, "-m", "swarmgnc.cli", "run", scenario, "--quiet", "--out", str(out)],
-                              env=env, cwd=str(folder))
+                              env=env, cwd=str(folder), ok_codes=(0, 4))
     return wall, cpu
 
 

@@ -1206,6 +1206,18 @@ class PotentialFieldGuidance:
 
     # -- one step --------------------------------------------------------------------------------
 
+    def hold_references(self, mask, p) -> None:
+        """Put the virtual references of the robots in ``mask`` (N,) at rest at ``p`` (N, 3) (a landed or disarmed
+        drone: its reference is its own pose, so that arming does not throw it at a far reference)."""
+        if self.p_ref is None or not np.any(mask):
+            return
+        self.p_ref[mask] = p[mask]
+        self.v_ref[mask] = 0.0
+        rows = np.flatnonzero(mask[self.bs_index]) if len(self.bs_index) else np.zeros(0, dtype=np.int64)
+        if len(rows):
+            self._bs_states[rows] = 0.0
+            self._bs_states[rows, 0] = p[self.bs_index[rows]]
+
     def filter_state(self):
         """(p, v) (N, 3) of what the command of the next step acts on: each robot's virtual reference, for a BS
         drone the state of its reference model (what the safety layer keeps apart). Valid inside ``step``."""

@@ -414,6 +414,7 @@ class MissionEngine:
                 p_est = states.position
                 obstacles, obstacle_pos = self.world.obstacles_at(t)
                 self._flight_status(t, states)
+                self.guidance.hold_references(~self.guidance.is_ugv & ~states.armed, p_est)  # disarmed: at rest
                 self._prepare_safety(states, obstacles)
                 out = self.guidance.step(pf.RobotStates(p_est, states.velocity), pf.Targets(p_tar, v_tar), obstacles,
                                          self.dt, safety=self.hook)
