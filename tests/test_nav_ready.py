@@ -217,3 +217,33 @@ def test_gyro_bias_seeded_from_the_rest_window():
     b_hat = log[k, es.E_GYRO_BIAS:es.E_GYRO_BIAS + 3]
     assert np.abs(b_hat - est.true_gyro_bias).max() < 0.003
     assert np.abs(est.true_gyro_bias - bias).max() < 1e-3  # the fixed bias plus a small random walk
+
+
+@pytest.mark.parametrize("hold", [False, True])
+def test_ground_robot_in_a_mission_stands_still_until_nav_ready(hold):
+    """``hold_until_nav_ready`` (set for mission robots): no command before nav_ready, not only before the fusion
+    is seeded; without it the robot drives as soon as the first fix seeds the fusion (~0.1 s)."""
+    from swarmgnc.sim.ground_loop import GroundRobotSim
+    from swarmgnc.vehicles.ground_robot import preset
+
+    robot = preset("outdoor_car")
+
+    class Ahead:  # a point running east at 0.5 m/s from (5, 7)
+        def sample(self, t):
+            t = np.asarray(t, float)
+            return np.column_stack([5.0 + 0.0 * t, 7.0 + 0.5 * t, np.full_like(t, math.pi / 2), np.full_like(t, 0.5),
+                                    0.0 * t])
+
+    sim = GroundRobotSim(robot, "bs", reference=Ahead(), pose0=(5.0, 7.0, math.pi / 2), state_source="estimated",
+                         seed=3, hold_until_nav_ready=hold)
+    assert np.array_equal(sim.nav_arrays[3][es.E_P:es.E_P + 2], (5.0, 7.0))  # the prior is the placement
+    log = sim.run(14.0)
+    t_ready = sim.nav_arrays[3][es.E_NAV_READY_T]
+    assert 11.0 < t_ready < 11.7
+    moved = np.hypot(log["x"] - 5.0, log["y"] - 7.0)
+    before = log["t"] < t_ready - 0.05
+    if hold:
+        assert moved[before].max() < 1e-9 and np.all(log["mode"][before] == -1)
+        assert moved[-1] > 0.3  # and it drives once ready
+    else:
+        assert moved[before].max() > 1.0

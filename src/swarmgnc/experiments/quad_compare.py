@@ -16,6 +16,11 @@ confidence interval and how often BS wins. With the ``estimated`` source the tru
 
 the navigation error, the error in the navigation frame (what the controller acts on) and the cross term,
 which is negative when a controller does not follow part of the estimate's wander (its low-pass).
+
+The ``estimated`` source is an outdoor setup: it flies the same circle at ``OUTDOOR_HEIGHT_M`` (5 m) unless a
+height is given. A drone started in the air seeds its height from the first GNSS fix (vertical error ~0.9 m,
+over 1 m on some seeds), and 1.2 m over a real ground is then a crash, not a data point: the horizontal figures
+do not depend on the height. Every run records ``crashed`` (1 if it hit the ground); the summary says so.
 """
 
 from __future__ import annotations
@@ -49,6 +54,15 @@ COMPARED = (("mse_xy", "truth", "MSE_xy"), ("mse_vxy", "truth", "MSE_vxy"),
 CONFIDENCE = 0.95
 # a significant difference smaller than this fraction of the baseline's MSE is called small in the summary
 SMALL_FRACTION = 0.05
+INDOOR_HEIGHT_M = 1.2  # MATH_SPEC §10.1 (motion capture, truth)
+OUTDOOR_HEIGHT_M = 5.0  # the estimated source: several times the navigation's vertical error above the ground
+
+
+def flight_height(height, state_source: str) -> float:
+    """The height flown: ``height`` if given, else 1.2 m indoors (truth, mocap) and 5 m on GNSS (estimated)."""
+    if height is not None:
+        return float(height)
+    return OUTDOOR_HEIGHT_M if state_source == "estimated" else INDOOR_HEIGHT_M
 
 
 def add_arguments(p):
@@ -56,7 +70,9 @@ def add_arguments(p):
     p.add_argument("--speeds", type=positive_float_list, default=[1.0, 3.0, 4.0],
                    help="comma-separated speeds in m/s (default: 1,3,4)")
     p.add_argument("--radius", type=positive_float, default=1.5, help="circle radius in m (default: %(default)s)")
-    p.add_argument("--height", type=positive_float, default=1.2, help="flight height in m (default: %(default)s)")
+    p.add_argument("--height", type=positive_float, default=None,
+                   help=f"flight height in m (default: {INDOOR_HEIGHT_M:g}; {OUTDOOR_HEIGHT_M:g} with "
+                        f"--state-source estimated, whose height comes from GNSS)")
     p.add_argument("--laps", type=positive_int, default=3,
                    help="laps flown; all but the first are scored (default: %(default)s, minimum 2)")
     add_quadrotor_options(p)
@@ -94,6 +110,7 @@ def run_one(controller: str, speed: float, radius: float, height: float, laps: i
     m["saturated_fraction"] = float(np.mean(log.saturated[scored]))
     m["max_tilt_deg"] = float(np.degrees(np.max(log.tilt[scored])))
     m["finite"] = bool(np.all(np.isfinite(log.p)))
+    m["crashed"] = 1.0 if sim.crashed else 0.0  # (a mean over seeds is the fraction that crashed)
     # how far the state the controller flew on was from the truth (0 for the truth source)
     m["nav_rmse_m"] = float(np.sqrt(np.mean(np.sum((log.p_est - log.p)[scored] ** 2, axis=1))))
     # the tracking error as the vehicle's own navigation sees it: what the controller can act on
@@ -241,8 +258,9 @@ def claims(comparisons: list[dict], means: list[dict], state_source: str) -> lis
     return out
 
 
-def run(out, speeds=(1.0, 3.0, 4.0), radius=1.5, height=1.2, laps=3, preset="aero", state_source="mocap",
+def run(out, speeds=(1.0, 3.0, 4.0), radius=1.5, height=None, laps=3, preset="aero", state_source="mocap",
         seed=0, quiet=False, seeds=1, jobs=1):
+    height = flight_height(height, state_source)
     if laps < 2:
         raise UserError("--laps: needs at least 2 (the first lap is not scored)")
     if seeds > 1:
@@ -317,7 +335,7 @@ def run_seeds(out, speeds, radius, height, laps, preset, state_source, first_see
                "rows": rows, "comparisons": comparisons, "claims": sentences, "runs": runs}
     write_metrics(out_dir, payload)
     summary = seeds_summary_markdown(rows, comparisons, sentences, radius, height, laps, preset, state_source,
-                                     seed_list)
+                                     seed_list, runs=runs)
     (out_dir / "summary.md").write_text(summary)
     plot_paths(out_dir / "paths.png", logs, speeds)
     plot_paired(out_dir / "paired.png", runs, comparisons, speeds)
@@ -350,14 +368,25 @@ def _setup_text(radius, height, laps, preset, state_source) -> str:
             f"MSE of the onboard estimate against the reference, the error the controller sees and acts on.")
 
 
+def _crash_text(runs) -> str:
+    crashed = [r for r in runs if r.get("crashed", 0.0) > 0.0]
+    if not crashed:
+        return ""
+    which = ", ".join(f"{r['controller']} {r['speed_mps']:g} m/s" + (f" seed {r['seed']}" if "seed" in r else "")
+                      for r in crashed)
+    return (f"**{len(crashed)} of {len(runs)} runs crashed into the ground** ({which}): the navigation's height "
+            f"error exceeded the flight height; their MSE are those of a wreck.\n\n")
+
+
 def summary_markdown(rows, radius, height, laps, preset, state_source) -> str:
     return (f"# Quadrotor PID vs backstepping on a circle (the paper's Table 2)\n\n"
+            + _crash_text(rows)
             + _setup_text(radius, height, laps, preset, state_source) + "\n\n"
             + markdown_table(rows, _table_columns()) + "\n")
 
 
 def seeds_summary_markdown(rows, comparisons, sentences, radius, height, laps, preset, state_source,
-                           seed_list) -> str:
+                           seed_list, runs=()) -> str:
     extra = (("nav_error_mse_xy", "MSE_xy nav. error", ".4f"), ("cross_term_xy", "cross term", "+.4f"))
     comp_cols = [("speed_mps", "speed (m/s)", ".1f"), ("baseline", "baseline", ""), ("frame", "frame", ""),
                  ("metric", "metric", ""), ("bs_mean", "BS", ".4f"), ("baseline_mean", "baseline", ".4f"),
@@ -365,6 +394,7 @@ def seeds_summary_markdown(rows, comparisons, sentences, radius, height, laps, p
                  ("ci_high", "95 % CI high", "+.4f"), ("bs_wins", "BS wins", "d"), ("n_seeds", "of", "d"),
                  ("verdict", "verdict", "")]
     return (f"# Quadrotor PID vs backstepping on a circle (the paper's Table 2), {len(seed_list)} seeds\n\n"
+            + _crash_text(runs)
             + _setup_text(radius, height, laps, preset, state_source)
             + f" Seeds {seed_list[0]}–{seed_list[-1]}; every number below is a mean over them. 'MSE_xy nav. error' "
               f"is the estimate's own error against the truth and 'cross term' 2⟨(truth − estimate)·(estimate − "

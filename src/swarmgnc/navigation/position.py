@@ -41,7 +41,16 @@ State ``state`` (``N_STATE``): ``S_P`` 0:3, ``S_V`` 3:6, ``S_BA`` 6:9, ``S_BBARO
 ``S_RESET_DP`` 14:17, ``S_T_REJECT`` 17 time of the first of the current run of rejections (NaN none),
 ``S_H0`` 18 barometer reference altitude (NaN = take the first sample), ``S_Z_BARO`` 19 last corrected
 baro z, ``S_HAVE_BARO`` 20, ``S_HIST_HEAD`` 21, ``S_HIST_N`` 22, ``S_GNSS_EVER`` 23; the last innovations (for the readiness checks):
-``S_INNOV_P`` 24:27 GNSS position, ``S_INNOV_V`` 27:30 GNSS velocity, ``S_INNOV_H`` 30 barometer.
+``S_INNOV_P`` 24:27 GNSS position, ``S_INNOV_V`` 27:30 GNSS velocity, ``S_INNOV_H`` 30 barometer;
+``S_GROUNDED`` 31: 1 while the vehicle rests on the ground (``position_ground``).
+
+On the ground (``position_ground``, at the barometer's rate while the vehicle is known to be landed, PX4-like):
+the height is the ground's. Entering, p̂_z is reset to the ground height and v̂_z to 0; then the barometer
+is re-referenced to the ground (its offset low-passed so that it reads the ground, which averages its noise)
+and the ground height is a height measurement with the vertical gains (which also learn the vertical
+accelerometer bias of a still vehicle). GNSS altitude corrects neither the height nor the barometer offset
+while grounded: the ground is the better reference. In flight GNSS altitude only slowly calibrates the
+barometer offset (``k_bb``).
 History ``hist`` (``hist_len``, 7): rows ``t, p(3), v(3)``.
 """
 
@@ -97,7 +106,8 @@ S_GNSS_EVER = 23
 S_INNOV_P = 24  # 3: the last GNSS position innovation p_meas − p̂(t_meas) (m, NED; NaN: none)
 S_INNOV_V = 27  # 3: the last GNSS velocity innovation (m/s; NaN without a velocity)
 S_INNOV_H = 30  # the last barometer innovation z_meas − ẑ (m)
-N_STATE = 31
+S_GROUNDED = 31  # 1 while the vehicle rests on the ground: the ground, not GNSS, references the height
+N_STATE = 32
 
 
 def triple_pole_gains(omega_c: float) -> tuple[float, float, float]:
@@ -287,7 +297,8 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
         pb = (hist[row, 1], hist[row, 2], hist[row, 3])
         vb = (hist[row, 4], hist[row, 5], hist[row, 6])
     tau_eff = state[S_T] - t_b
-    use_z = params[P_USE_BARO] == 0.0
+    grounded = state[S_GROUNDED] > 0.0
+    use_z = params[P_USE_BARO] == 0.0 and not grounded
     pt = (p_meas[0] - pb[0], p_meas[1] - pb[1], p_meas[2] - pb[2])
     dh = math.sqrt(pt[0] * pt[0] + pt[1] * pt[1])
     for i in range(3):
@@ -306,8 +317,8 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
     if degraded and dh >= params[P_REACQ_DIST]:
         reset = True
     state[S_T_REJECT] = np.nan
-    if not use_z and state[S_HAVE_BARO] > 0.0:
-        # GNSS altitude slowly calibrates the barometer offset
+    if not use_z and state[S_HAVE_BARO] > 0.0 and not grounded:
+        # GNSS altitude slowly calibrates the barometer offset (on the ground the ground references it)
         state[S_BBARO] += params[P_T_GNSS] * params[P_K_BB] * (p_meas[2] - state[S_Z_BARO])
     n_axes = 3 if use_z else 2
     variant_b = has_vel and params[P_USE_GNSS_VEL] > 0.0
@@ -362,6 +373,43 @@ def position_baro(state, params, q, h_baro):
     if state[S_DEGRADED] > 0.0:
         # dropout: freeze the horizontal (body x, y) bias components
         db = (0.0, 0.0, db[2])
+    for i in range(3):
+        state[S_BA + i] -= db[i]
+
+
+@njit
+def position_ground(state, params, q, h_baro, z_ground, k_ref, hist):
+    """Barometer epoch while the vehicle rests on the ground at height ``z_ground`` (NED m): the ground is the
+    height (module docstring). ``k_ref`` (0..1] is the barometer re-referencing gain per sample (T_baro / τ)."""
+    if state[S_GROUNDED] == 0.0:
+        # touched down (or seeded on the ground): the height is the ground's, the vehicle is still vertically
+        dz = z_ground - state[S_P + 2]
+        dvz = -state[S_V + 2]
+        state[S_P + 2] = z_ground
+        state[S_V + 2] = 0.0
+        n = int(state[S_HIST_N])
+        h = int(state[S_HIST_HEAD])
+        L = hist.shape[0]
+        for k in range(1, n + 1):
+            j = (h - k) % L
+            hist[j, 3] += dz
+            hist[j, 6] += dvz
+        state[S_GROUNDED] = 1.0
+    if math.isnan(state[S_H0]):
+        state[S_H0] = h_baro + z_ground
+    # re-reference the barometer to the ground: its offset low-passed towards what makes it read the ground
+    z_raw = -(h_baro - state[S_H0]) + state[S_BBARO]
+    state[S_BBARO] += k_ref * (z_ground - z_raw)
+    z_meas = z_raw + k_ref * (z_ground - z_raw)
+    state[S_Z_BARO] = z_meas
+    state[S_HAVE_BARO] = 1.0
+    state[S_INNOV_H] = z_meas - state[S_P + 2]
+    # the ground as the height measurement (vertical gains; corrects v̂_z and the vertical b̂_a too)
+    Tm = params[P_T_BARO]
+    pt = z_ground - state[S_P + 2]
+    state[S_P + 2] += Tm * params[P_KP + 2] * pt
+    state[S_V + 2] += Tm * params[P_KV + 2] * pt
+    db = mat_t_vec(rot_tuple(q), (0.0, 0.0, Tm * params[P_KB + 2] * pt))
     for i in range(3):
         state[S_BA + i] -= db[i]
 

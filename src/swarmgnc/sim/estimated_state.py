@@ -16,6 +16,14 @@ Quadrotor (``quad_estimate_step``): IMU, magnetometer, GNSS and barometer.
     barometer is referenced to that altitude. ``valid`` is 0 until both are done; until then the
     estimate is the pose the vehicle was placed at (``initial_position``/``initial_yaw``, else the plant's
     pose at the first step), at rest — never the origin.
+  * Height anchoring on the ground (PX4-like; ``ES_LANDED`` is the vehicle's land detector, which ``QuadSim``
+    writes from its LANDED latch every physics step): a vehicle seeded while it rests where it was placed takes
+    the placement's height (the ground) as its height, not the first fix's (the receiver's vertical error is
+    ~0.9 m), and the barometer is referenced to it. While landed, every barometer sample is
+    ``navigation.position.position_ground``: the height is reset to the ground at touchdown, the ground is a
+    height measurement and the barometer is re-referenced to it (``GROUND_BARO_TAU``). In flight the GNSS
+    altitude only slowly calibrates the barometer offset (``BARO_OFFSET_RATE``). A vehicle that started in the
+    air takes the height it first touches down at as the ground.
   * Readiness (``navigation.readiness``): the GNSS gate on every message, the innovation test ratios on
     every correction, ``E_NAV_READY``/``E_NAV_READY_T`` in the estimate; ``nav_ready_into`` reads them
     for a fleet.
@@ -180,9 +188,22 @@ ES_LAST_STEP = ES_FIX_RING + FIX_SLOTS * FIX_SLOT  # the last step index seen
 ES_NEXT_EVENT = ES_LAST_STEP + 1  # the first step after it at which a sensor samples or delivers
 ES_PRIOR = ES_NEXT_EVENT + 1  # 4: the pose the vehicle was placed at (x, y, z NED m, yaw rad): the prior
 ES_PRIOR_SET = ES_PRIOR + 4  # 1 once ES_PRIOR holds it
-N_ES = ES_PRIOR_SET + 1
+ES_LANDED = ES_PRIOR_SET + 1  # 1 while the vehicle rests on the ground (its land detector: set by the caller)
+ES_GROUND_Z = ES_LANDED + 1  # NED height of the ground it rests on (m; NaN: not known yet)
+N_ES = ES_GROUND_Z + 1
 QS_READY = QS_EST + N_ES  # navigation.readiness state
 QS_SIZE = QS_READY + rdy.N_STATE
+
+BARO_OFFSET_RATE = 0.001
+"""s⁻¹: in flight the GNSS altitude calibrates the barometer's offset this slowly (τ = 1000 s). The receiver's
+vertical error is slow (Gauss–Markov 0.8 m, τ 120 s: PSD 2σ²τ ≈ 150 m²s below 1/τ) and the barometer's drift
+small (random walk 0.01 m/√s, q = 1e-4 m²/s): the steady Kalman gain of that offset, √(q/R), is ≈ 8e-4 s⁻¹.
+Over a minute's flight the GNSS error then leaks in by ~6 % (the position filter's default 0.01 s⁻¹: 45 %).
+A weather drift (``barometer.drift_rate``, ~0.8 mm/s for 1 hPa in 3 h; 0 by default) would lag by rate/k ≈ 0.8 m:
+for long missions in changing weather raise ``navigation.position.k_bb``."""
+GROUND_BARO_TAU = 1.0
+"""s: on the ground the barometer is re-referenced to the ground with this time constant (averages its 0.1 m
+noise to ≈ 1.5 cm and follows its drift)."""
 
 
 @dataclass
@@ -246,6 +267,7 @@ class QuadEstimatorConfig:
             latency=gnss.latency_steps(g.latency_s, physics_rate_hz) / physics_rate_hz,
             sigma_h=math.hypot(g.pos_noise_h, g.gm_sigma_h),
             use_gnss_velocity=self.use_gnss_velocity,
+            k_bb=BARO_OFFSET_RATE,
         )
 
 
@@ -333,6 +355,7 @@ class QuadEstimator:
         self.st[QS_POS:QS_EST] = pos.new_state()
         self.st[QS_EST + ES_T_FIX] = -np.inf
         self.st[QS_EST + ES_DELTA_T] = -np.inf
+        self.st[QS_EST + ES_GROUND_Z] = np.nan
         for k in range(C_SLOTS):  # no stored C sample yet
             self.st[QS_EST + ES_C_RING + k * C_SLOT] = -np.inf
         self.st[QS_READY:QS_SIZE] = rdy.new_state()
@@ -354,6 +377,21 @@ class QuadEstimator:
         self.st[b + 3] = float(yaw)
         self.st[QS_EST + ES_PRIOR_SET] = 1.0
         _write_quad_prior(self.st, self.out)
+
+    @property
+    def landed(self) -> bool:
+        """Whether the vehicle rests on the ground (its land detector; ``QuadSim`` sets it from the LANDED latch
+        every physics step). While it does, the height estimate is the ground's (module docstring)."""
+        return bool(self.st[QS_EST + ES_LANDED] > 0.0)
+
+    @landed.setter
+    def landed(self, value: bool) -> None:
+        self.st[QS_EST + ES_LANDED] = 1.0 if value else 0.0
+
+    @property
+    def ground_z(self) -> float:
+        """NED height of the ground the estimator references its height to (NaN until it has rested on it)."""
+        return float(self.st[QS_EST + ES_GROUND_Z])
 
     @property
     def nav_ready(self) -> bool:
@@ -588,6 +626,13 @@ def _gnss_fuse(t, prm, st, hist, good):
         for i in range(3):
             p_st[pos.S_P + i] = p_meas[i] + v_meas[i] * lat
             p_st[pos.S_V + i] = v_meas[i]
+        if es[ES_LANDED] > 0.0:
+            # on the ground where it was placed: the height origin is the ground (PX4 at arming), not the
+            # receiver's height, which is ~1 m off; the barometer is referenced to it at its first sample
+            if math.isnan(es[ES_GROUND_Z]):
+                es[ES_GROUND_Z] = es[ES_PRIOR + 2]
+            p_st[pos.S_P + 2] = es[ES_GROUND_Z]
+            p_st[pos.S_V + 2] = 0.0
         p_st[pos.S_GNSS_EVER] = 1.0
         p_st[pos.S_T_GNSS] = p_st[pos.S_T]
         es[ES_POS_READY] = 1.0
@@ -674,7 +719,18 @@ def _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, o
     p_st = st[QS_POS:QS_EST]
     a_st = st[QS_ATT:QS_POS]
     if new_baro and es[ES_POS_READY] > 0.0:
-        pos.position_baro(p_st, prm[QP_POS:QP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4], st[QS_BARO_OUT + baro.OUT_ALT])
+        if es[ES_LANDED] > 0.0:
+            # resting on the ground: the height is the ground's (a vehicle that started in the air takes the
+            # height it touched down at as the ground)
+            if math.isnan(es[ES_GROUND_Z]):
+                es[ES_GROUND_Z] = p_st[pos.S_P + 2]
+            k_ref = min(1.0, prm[QP_POS + pos.P_T_BARO] / GROUND_BARO_TAU)
+            pos.position_ground(p_st, prm[QP_POS:QP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4],
+                                st[QS_BARO_OUT + baro.OUT_ALT], es[ES_GROUND_Z], k_ref, hist)
+        else:
+            p_st[pos.S_GROUNDED] = 0.0
+            pos.position_baro(p_st, prm[QP_POS:QP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4],
+                              st[QS_BARO_OUT + baro.OUT_ALT])
         if not math.isnan(p_st[pos.S_INNOV_H]):
             rdy.readiness_innovation(prm[QP_READY:QP_SIZE], st[QS_READY:QS_SIZE], t, rdy.K_HGT,
                                      p_st[pos.S_INNOV_H])
@@ -762,7 +818,8 @@ GEP_LATENCY = 3  # s
 GEP_IMU_DT = 4
 GEP_ACC_COMP = 5  # 0/1: subtract the odometry's kinematic acceleration from the accelerometer
 GEP_VDOT_TAU = 6  # s
-N_GEP = 7
+GEP_HOLD_UNTIL_READY = 7  # 0/1: the robot's loop (sim.ground_loop) keeps it still until nav_ready, not only valid
+N_GEP = 8
 GP_READY = GP_EST + N_GEP  # navigation.readiness parameters
 GP_SIZE = GP_READY + rdy.N_PARAMS
 

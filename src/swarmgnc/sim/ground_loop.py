@@ -4,7 +4,8 @@ advances a robot by one guidance period (DESIGN "The two loops").
 Per physics step k (t = k dt): the motion-capture sensor takes a sample when one is due; at a controller
 tick the state source gives the pose (``truth``, or the latest delayed noisy ``mocap`` sample with a yaw
 rate from differenced mocap headings, low-passed; or ``estimated``: IMU, magnetometer, GNSS and wheel encoders
-through the odometry fusion of ``sim.estimated_state``, the robot standing still until it is initialised), the
+through the odometry fusion of ``sim.estimated_state``, the robot standing still until it is initialised, or
+with ``hold_until_nav_ready`` (missions) until its navigation is ready), the
 controller (``bs``, ``kanayama`` or ``pid``)
 computes (v_c, ω_c) against the reference of that tick, a log row is written at the log ticks (a
 multiple of the controller period, so the reference in the log is the exact one at that time); then the
@@ -198,6 +199,9 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
                 have = _mocap_estimate(t, mocap_params, mocap_buf, est, meas, p3, q4)
             elif source == SOURCE_ESTIMATED:
                 have = nav_out[es.E_VALID] != 0.0
+                if nav_prm[es.GP_EST + es.GEP_HOLD_UNTIL_READY] != 0.0:
+                    # in a mission: still until navigation is ready (creeping on a fresh, noisy fix drove loops)
+                    have = nav_out[es.E_NAV_READY] != 0.0
                 meas[MEAS_X] = nav_out[es.E_P]
                 meas[MEAS_Y] = nav_out[es.E_P + 1]
                 meas[MEAS_PSI] = nav_out[es.E_PSI]
@@ -269,13 +273,17 @@ class GroundRobotSim:
     ``pose0``: initial (x, y, ψ) (m, m, rad), default the reference's pose at t = 0; rates in Hz (the
     controller and log rates must divide the physics rate, the log rate the controller rate);
     ``state_source``: ``truth``, ``mocap`` or ``estimated`` (``navigation``: its sensors and filters, a
-    ``sim.estimated_state.GroundEstimatorConfig``; default: the robot's wheel geometry and typical sensors).
+    ``sim.estimated_state.GroundEstimatorConfig``; default: the robot's wheel geometry and typical sensors);
+    ``hold_until_nav_ready`` (estimated source): the robot stands still until its navigation is ready
+    (``E_NAV_READY``), not only initialised — what a mission robot does (a car creeping on a fresh fix for the
+    ~11 s before readiness drove loops).
     """
 
     def __init__(self, robot: GroundRobotParams, controller="bs", reference=None, pose0=None, *,
                  physics_hz: float = 1000.0, control_hz: float = 100.0, guidance_hz: float = 50.0,
                  log_hz: float = 100.0, state_source: str = "truth", mocap: MocapParams | None = None,
-                 navigation: "es.GroundEstimatorConfig | None" = None, seed: int = 0, name: str = "ugv0"):
+                 navigation: "es.GroundEstimatorConfig | None" = None, seed: int = 0, name: str = "ugv0",
+                 hold_until_nav_ready: bool = False):
         if reference is None or not hasattr(reference, "sample"):
             raise UserError("reference: expected an object with sample(t) -> (N, 5) rows (x, y, psi, v, omega)")
         if state_source not in SOURCES:
@@ -295,6 +303,7 @@ class GroundRobotSim:
         self.state_source = state_source
         self.mocap = mocap or MocapParams()
         self.navigation = navigation
+        self.hold_until_nav_ready = bool(hold_until_nav_ready)
         self.physics_hz = physics_hz
         self.seed = int(seed)
         self.name = name
@@ -328,7 +337,8 @@ class GroundRobotSim:
         if self.state_source == "estimated":
             cfg = self.navigation or es.GroundEstimatorConfig(wheel_radius_m=self.robot.wheel_radius_m,
                                                               track_m=self.robot.track_m)
-            nav = es.GroundEstimator(cfg, self.physics_hz, seed=self.seed, name=self.name)
+            nav = es.GroundEstimator(cfg, self.physics_hz, seed=self.seed, name=self.name, initial_pose=self.pose0)
+            nav.prm[es.GP_EST + es.GEP_HOLD_UNTIL_READY] = 1.0 if self.hold_until_nav_ready else 0.0
             self.nav_arrays = (nav.prm, nav.st, nav.streams, nav.out)
         else:
             self.nav_arrays = (np.zeros(1), np.zeros(1), np.zeros((es.N_STREAMS, 4), np.uint64), np.zeros(es.N_EST))

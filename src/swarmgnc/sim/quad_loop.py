@@ -629,6 +629,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                 src[S_SEEN] = visible
                 _mocap_fuse(t, mocap_buf, mocap_row(visible - 1), src, src_par, R_src)
         elif src_kind == SRC_ESTIMATED:
+            est_st[es.QS_EST + es.ES_LANDED] = gnd[G_LANDED]  # the land detector: the latch
             es.quad_estimate_step(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, est_prm, est_st,
                                   est_hist, est_streams, est_out)
         # --- control step ---
@@ -936,7 +937,10 @@ class QuadSim:
         align = c.navigation_align_s if self.src_kind == SRC_ESTIMATED else 0.0
         self.src_par = np.array([c.mocap_filter_bandwidth, c.gyro_noise, c.accel_noise, align])
         if self.src_kind == SRC_ESTIMATED:
-            est = es.QuadEstimator(c.navigation or es.QuadEstimatorConfig(), c.physics_hz, seed=c.seed, name=c.name)
+            # the estimate is the placement before the first step; resting on the ground, its height is the ground's
+            est = es.QuadEstimator(c.navigation or es.QuadEstimatorConfig(), c.physics_hz, seed=c.seed, name=c.name,
+                                   initial_position=self.x[0:3], initial_yaw=es.att.yaw_of_quat(self.x[6:10]))
+            est.landed = bool(self.gnd[G_LANDED])
             self.est_arrays = (est.prm, est.st, est.hist, est.streams, est.out)
             self.estimator = est
         else:
