@@ -96,3 +96,40 @@ def test_orca_peer_completes_a_swap_of_four_with_separation():
     assert out["completed"]
     assert 6.0 <= out["completion_s"] < 1.5 * 12.0 / 2.0  # the straight line is 6 s; ORCA detours a little
     assert out["min_separation_m"] >= -0.01 and math.isfinite(out["min_separation_m"])
+
+
+def test_climb_and_descent_follow_px4_profiles():
+    # 12 m: climb 8 s at 1.5 m/s; descent 2 m at 1.5, 5 m blending 1.5 -> 0.7 (ln(1.5/0.7) x 5/0.8 s),
+    # 4 m at 0.7, 1 m at 0.3; and the 1 s landed hold
+    want = 12 / 1.5 + 2 / 1.5 + 5 / 0.8 * math.log(1.5 / 0.7) + 4 / 0.7 + 1 / 0.3 + 1.0
+    assert sb.climb_descent_s(12.0) == pytest.approx(want, rel=1e-4)
+    m = sb.gen_flight(3)
+    assert m.straight_s > sb.climb_descent_s(m.params["altitude_m"])
+
+
+class _Ev:
+    def __init__(self, t, kind, data=None):
+        self.t, self.kind, self.data = t, kind, data or {}
+
+
+class _Engine:
+    def __init__(self, events, completed=True, done_at=30.0):
+        self.events, self.completed, self.done_at = events, completed, done_at
+
+
+def test_completion_means_every_task_done_and_time_from_first_start():
+    clean = {"crashes": 0, "blocked": 0}
+    events = [_Ev(11.0, "task_start"), _Ev(12.5, "task_start"), _Ev(29.0, "task_done", {"reason": "complete"})]
+    assert sb.mission_result(_Engine(events), clean) == (True, 11.0, pytest.approx(19.0))
+    # a crashed robot's task ends too: the engine may call the run complete, the battery does not
+    crashed = events + [_Ev(20.0, "task_done", {"reason": "crashed"})]
+    assert sb.mission_result(_Engine(crashed), dict(clean, crashes=1)) == (False, 11.0, None)
+    assert sb.mission_result(_Engine(events), dict(clean, blocked=1))[0] is False
+    assert sb.mission_result(_Engine(events, completed=False, done_at=None), clean) == (False, 11.0, None)
+
+
+def test_bench_refuses_an_unknown_family():
+    from swarmgnc.core.errors import UserError
+
+    with pytest.raises(UserError, match="unknown family 'swaps'"):
+        sb.bench_safety(families=("swaps",), peer=False, printer=None, progress=False)

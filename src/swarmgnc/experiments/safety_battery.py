@@ -344,6 +344,18 @@ def gen_far_start(seed: int) -> Mission:
                                                      "wind_mean_mps": mean, "gust_sigma_mps": sigma})
 
 
+def climb_descent_s(alt: float) -> float:
+    """The least time of a takeoff to ``alt`` and a landing from it: the climb at PX4's takeoff speed, the
+    descent along the land task's profile (mission.flight_tasks.descent_speed_at: 1.5 m/s high up, 0.7 m/s
+    below 5 m, 0.3 m/s below 1 m) and the landed hold before the task is done."""
+    from swarmgnc.mission import flight_tasks as F
+
+    hs = np.linspace(0.0, alt, 2001)
+    speeds = np.array([F.descent_speed_at(float(h)) for h in hs])
+    descent = float(np.sum(0.5 * (1 / speeds[1:] + 1 / speeds[:-1]) * np.diff(hs)))
+    return alt / F.TAKEOFF_SPEED + descent + F.LANDED_HOLD_S
+
+
 def gen_flight(seed: int) -> Mission:
     """Two or three drones on the ground 3 m apart take off, survey a 40–80 m × 30–60 m area 10–15 m up
     together and land."""
@@ -361,11 +373,11 @@ def gen_flight(seed: int) -> Mission:
               "altitude_m": round(alt, 2), "speed": round(speed, 2), "split": "balanced"},
              {"type": "land", "robots": ids}]
     # straight-line time: a lawnmower over each drone's share at the camera's lane spacing, plus the way there
-    # and back and a climb and descent at 1.5 m/s (SAFETY_SPEC §9's takeoff speed)
+    # and back, the climb and the descent (climb_descent_s)
     hfov = math.radians(73.7)
     lane = 2 * alt * math.tan(hfov / 2) * 0.8
     share = ln * we / n
-    straight = share / lane / speed + 2 * math.hypot(*off) / speed + 2 * alt / 1.5
+    straight = share / lane / speed + 2 * math.hypot(*off) / speed + climb_descent_s(alt)
     sc = {"name": f"safety-flight-{seed}", "seed": int(seed), "robots": robots, "tasks": tasks,
           "run": _run_spec(3 * straight + 60)}
     return Mission("flight", seed, sc, straight, {"drones": n, "area_m2": ln * we, "altitude_m": alt})
@@ -400,6 +412,21 @@ def schema_problem(mission: Mission) -> str | None:
 
 
 # ------------------------------------------------------------------------------------------- running
+def mission_result(engine, verdict) -> tuple[bool, float | None, float | None]:
+    """(completed, start, mission time) of a finished run. Completed: every robot's every task done for its own
+    reason (a crashed robot's task ends too, with reason "crashed": that is not a completed mission), nobody
+    crashed or blocked. The time runs from the first task start (a robot on its own navigation waits for
+    nav_ready first: the wait is not part of the route) to the last task's end; for ``flight`` it includes the
+    takeoff and the landing, which its straight-line time includes too."""
+    starts = [ev.t for ev in engine.events if ev.kind == "task_start"]
+    failed = any(ev.kind == "task_done" and (ev.data or {}).get("reason") in ("crashed", "blocked")
+                 for ev in engine.events)
+    completed = bool(engine.completed) and not failed and verdict["crashes"] == 0 and verdict["blocked"] == 0
+    start = min(starts) if starts else None
+    done = engine.done_at - start if completed and engine.done_at is not None and start is not None else None
+    return completed, start, done
+
+
 def run_mission(mission: Mission, layer: bool) -> dict:
     """Run one mission with the safety layer on or off; one row of results (counts from the engine's outcome)."""
     from swarmgnc.mission.metrics import outcome
@@ -418,10 +445,10 @@ def run_mission(mission: Mission, layer: bool) -> dict:
         return row
     verdict = outcome(engine, record)
     n = len(engine.ids)
-    done = engine.done_at if engine.completed else None
+    completed, start, done = mission_result(engine, verdict)
     row.update({k: verdict[k] for k in ("collisions", "obstacle_collisions", "crashes", "below_ground", "blocked",
                                        "deadlocks", "success", "status")})
-    row.update(completed=bool(engine.completed), mission_time_s=done,
+    row.update(completed=completed, engine_completed=bool(engine.completed), start_s=start, mission_time_s=done,
                time_ratio=(done / mission.straight_s) if done is not None else None,
                min_separation_m=float(np.min(engine.min_clear_robot)) if n > 1 else None,
                min_obstacle_clearance_m=(float(np.min(engine.min_clear_obstacle))
@@ -628,8 +655,9 @@ def battery_markdown(result: dict, peer: list[dict] | None = None) -> str:
     lines = ["# Safety battery", "",
              f"{result['missions']} missions × 2 variants = {result['runs']} runs "
              f"({'quick' if result['quick'] else 'full'} plan, seeds from {result['seed0']}, {result['jobs']} jobs, "
-             f"{result['wall_s']:.0f} s wall). Time ratio: mission time over the slowest robot's straight-line time, "
-             "completed runs only. Separation: robot–robot clearance (centre distance − radii), the run's minimum; "
+             f"{result['wall_s']:.0f} s wall). Time ratio: mission time (first task start to last task end) over the "
+             "slowest robot's straight-line time (distance / commanded speed; flight: with the climb and the "
+             "landing profile), completed runs only (completed: every task done, no crash, nobody blocked). Separation: robot–robot clearance (centre distance − radii), the run's minimum; "
              "p5 over runs.", ""]
     for fam, entry in result["families"].items():
         lines.append(family_table(fam, entry))
@@ -657,10 +685,12 @@ def write_outputs(result: dict, peer, out_dir: Path) -> list[Path]:
 
 
 def bench_safety(quick: bool = False, runs: int | None = None, jobs: int = 1, out_dir: Path | None = None,
-                 peer: bool = True, progress: bool = True, printer=print) -> tuple[list[dict], dict, list]:
+                 peer: bool = True, progress: bool = True, printer=print, seed0: int = 0,
+                 families=FAMILIES) -> tuple[list[dict], dict, list]:
     """``swarmgnc bench --only safety``: the battery (``runs`` missions in all, spread over the families in the
     full plan's proportions; default 1,000, or the quick plan), the ORCA peer, tables printed and written to
-    ``out_dir`` (runs/bench-safety). Returns (bench result rows, battery result, peer rows)."""
+    ``out_dir`` (runs/bench-safety); ``seed0``: the first seed of every family (fresh missions: any other
+    value); ``families``: a subset. Returns (bench result rows, battery result, peer rows)."""
     from swarmgnc.experiments.benchmarks import result as bench_row
 
     if runs is not None:
@@ -668,7 +698,10 @@ def bench_safety(quick: bool = False, runs: int | None = None, jobs: int = 1, ou
         counts = {f: max(1, round(runs * c / total)) for f, c in FULL_COUNTS.items()}
     else:
         counts = None
-    res = run_battery(counts, quick=quick, jobs=jobs, progress=progress)
+    unknown = [f for f in families if f not in FAMILIES]
+    if unknown:
+        raise UserError(f"safety battery: unknown family {unknown[0]!r} (known: {', '.join(FAMILIES)})")
+    res = run_battery(counts, quick=quick, jobs=jobs, seed0=int(seed0), progress=progress, families=tuple(families))
     peer_rows = run_peer((4, 8) if quick else (8, 16, 32), jobs=jobs, progress=progress) if peer else None
     out_dir = Path(out_dir or "runs/bench-safety")
     files = write_outputs(res, peer_rows, out_dir)
