@@ -288,6 +288,30 @@ def test_return_to_launch_above_the_return_altitude_keeps_its_height():
     assert ret[:, 2].max() < -24.5  # never came down before it was home
 
 
+class _WindBlown(_Robot):
+    """A robot that holds a steady 1 m offset east of its target (a position loop without enough integral
+    action in a steady wind)."""
+
+    def follow(self, p_tar, v_tar, dt=DT):
+        super().follow(np.asarray(p_tar, dtype=float) + [0.0, 1.0, 0.0], v_tar, dt)
+
+
+def test_return_to_launch_with_a_steady_offset_still_comes_home_and_lands():
+    # within 0.5 m of home it never comes; 2 m horizontally is home enough, the descent closes the rest
+    task = F.ReturnToLaunchTask("d1", launch_position=(0.0, 0.0, 0.0), altitude_m=10.0, speed=4.0)
+    robot = _WindBlown((30.0, 40.0, -10.0), armed=True, landed=False, v_max_z=2.0, v_max_xy=5.0)
+    ev = _Events()
+    _run(task, robot, 200.0, emit=ev)
+    assert task.done and not task.wants_armed
+    assert [e.data["phase"] for e in ev if e.kind == "flight_phase"] == ["climb", "return", "descend", "landed"]
+    assert robot.p[2] == 0.0 and math.hypot(robot.p[0], robot.p[1]) == pytest.approx(1.0, abs=0.05)
+    # a tighter acceptance than the robot's offset would leave it hovering over home
+    stuck = F.ReturnToLaunchTask("d1", launch_position=(0.0, 0.0, 0.0), altitude_m=10.0, speed=4.0, accept_m=0.5)
+    robot = _WindBlown((30.0, 40.0, -10.0), armed=True, landed=False, v_max_z=2.0, v_max_xy=5.0)
+    _run(stuck, robot, 200.0)
+    assert not stuck.done and robot.p[2] < -9.0
+
+
 def test_engine_helpers_for_robots_without_a_flight_task():
     grounded = _me((0, 0, 0), armed=False, landed=True)
     flying = _me((0, 0, -5), armed=True, landed=False)

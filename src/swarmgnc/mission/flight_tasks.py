@@ -42,6 +42,7 @@ DESCENT_RAMP_S = 2.0  # the descent's speed ramps in from the hover
 COLUMN_MARGIN_M = 0.5  # a robot this much higher than a drone on the ground is in its climb's way
 AHEAD_M = 0.3  # a robot further ahead of its vertical carrot than this takes the carrot with it
 FLIGHT_ABOVE_M = 0.5  # the ground row comes on above H_min (0.3 m) + 0.2 m
+RTL_ACCEPT_M = 2.0  # the return is home within this horizontally (PX4's NAV_ACC_RAD idea; its default is 10 m)
 
 FLIGHT_PHASE_KINDS = ("takeoff", "land", "return_to_launch")
 
@@ -305,15 +306,18 @@ class LandTask(FlightTask):
 class ReturnToLaunchTask(FlightTask):
     """PX4's return: climb vertically to ``altitude_m`` above the ground if lower, fly at that height (or the
     current one, if higher) to above ``launch_position`` at ``speed``, then land there (``LandTask``); done when
-    landed. From the ground elsewhere it takes off first (it wants the motors armed)."""
+    landed. From the ground elsewhere it takes off first (it wants the motors armed). The return leg ends within
+    ``accept_m`` of home horizontally (the descent's carrot is over home, so the drone closes the rest on the way
+    down): a drone holding a steady offset in wind never comes within a tight tolerance and would hover for ever."""
 
     kind = "return_to_launch"
 
     def __init__(self, robot_id, launch_position, altitude_m: float = 30.0, speed: float = 5.0,
                  climb_speed: float = TAKEOFF_SPEED, descent_speed: float = DESCENT_SPEED, ground_z: float = 0.0,
-                 tolerance_m: float = 0.5, clear_radius_m: float = 1.0, **kw):
+                 tolerance_m: float = 0.5, clear_radius_m: float = 1.0, accept_m: float = RTL_ACCEPT_M, **kw):
         super().__init__(robot_id, ground_z=ground_z, **kw)
         self.launch_position = _vec(launch_position).copy()
+        self.accept_m = max(float(accept_m), float(tolerance_m))
         self.altitude_m = float(altitude_m)
         self.speed = float(speed)  # horizontal: the engine's speed limits may count it
         self.climb_speed = float(climb_speed)
@@ -327,7 +331,7 @@ class ReturnToLaunchTask(FlightTask):
         p = _vec(me.position)
         self.wants_armed = bool(me.armed)
         home = self.launch_position[:2]
-        if me.landed and math.hypot(*(p[:2] - home)) <= self.tolerance_m:
+        if me.landed and math.hypot(*(p[:2] - home)) <= self.accept_m:
             self._land(t, me)  # already home: it only has to stay landed
             return
         z_ret = min(self.ground_z - self.altitude_m, float(p[2]))
@@ -337,7 +341,7 @@ class ReturnToLaunchTask(FlightTask):
 
     def _land(self, t, me):
         self.land = LandTask(self.robot_id, position=self.launch_position, speed=self.speed,
-                             descent_speed=self.descent_speed, ground_z=self.ground_z, tolerance_m=self.tolerance_m,
+                             descent_speed=self.descent_speed, ground_z=self.ground_z, tolerance_m=self.accept_m,
                              clear_radius_m=self.clear_radius_m)
         self.land.start(t, me)
 
@@ -351,7 +355,7 @@ class ReturnToLaunchTask(FlightTask):
                     return p_tar, v_tar
             z = min(self.climb.z_goal, float(me.position[2]))
             self.leg = T.GotoTask(self.robot_id, [self.launch_position[0], self.launch_position[1], z], self.speed,
-                                  tolerance=self.tolerance_m)
+                                  tolerance=self.accept_m)
             self.leg.start(t, me)
         if self.land is None:
             self._phase(t, emit, "return")
