@@ -10,9 +10,12 @@ in ``swarmgnc.experiments.benchmarks.run_team``.
 """
 
 import argparse
+import hashlib
 import json
 import statistics
 import time
+
+import numpy as np
 
 
 def main() -> int:
@@ -40,18 +43,23 @@ def main() -> int:
     for warm in (scenario(2, 0.2, "mixed"), scenario(20, 0.2, "sky_grid")):
         MissionEngine(parse_scenario(warm), threads=a.threads).run()
     data = parse_scenario(scenario(n, a.seconds, a.team))
-    walls, out = [], None
+    walls, cpus, out = [], [], None
     for _ in range(a.repeats):
         engine = MissionEngine(data, threads=a.threads)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         engine.run()
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
         out = engine
     wall = statistics.median(walls)
     print(json.dumps({"team": a.team, "n": n, "layer": "n/a" if not layer else ("off" if a.off else "on"),
                       "threads": a.threads, "sim_s": out.end_t, "walls": [round(w, 3) for w in walls],
                       "median_wall_s": round(wall, 3), "real_time_factor": round(out.end_t / wall, 3),
-                      "collisions": int(out.collisions)}))
+                      "median_cpu_s": round(statistics.median(cpus), 3),
+                      "real_time_factor_cpu": round(out.end_t / statistics.median(cpus), 3),
+                      "collisions": int(out.collisions),
+                      # the final true positions, to tell whether two versions flew the same flight
+                      "digest": hashlib.sha1(np.ascontiguousarray(out.team.truth()[0]).tobytes()).hexdigest()[:12]}))
     return 0
 
 
