@@ -71,7 +71,7 @@ def build_ground_robot(spec, position, yaw, seed, physics_hz, guidance_hz):
     sim = GroundRobotSim(params, ctrl, reference=_Hold(position[0], position[1], yaw),
                          pose0=(position[0], position[1], yaw), physics_hz=physics_hz, control_hz=control_hz,
                          guidance_hz=guidance_hz, log_hz=control_hz, state_source=spec.state_source,
-                         mocap=_mocap(spec), seed=seed, name=spec.id)
+                         mocap=_mocap(spec), seed=seed, name=spec.id, hold_until_nav_ready=True)
     return sim, params.radius_m
 
 

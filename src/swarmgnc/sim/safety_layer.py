@@ -109,7 +109,11 @@ class SafetyLayer:
         err = np.linalg.norm(p_est - p_f, axis=1)
         self.tracking_error = np.maximum(err, TRACKING_ERROR_DECAY * self.tracking_error)
         margins = self.tracking_error + self.nav_margin
-        out = self.filter.filter(p_f, v_f, a_nom, margins=margins, obstacles=self.obstacles, ground_z=self.ground_z,
+        # a landing drone's height estimate may put it below the ground it has not touched yet: its touchdown
+        # barrier counts the ground as deeper by the navigation's uncertainty, so that it still comes down (its
+        # land task sets the descent speed) instead of hovering a few centimetres up
+        ground_z = self.ground_z + np.where(self.ground_mode == GROUND_LANDING, self.nav_margin, 0.0)
+        out = self.filter.filter(p_f, v_f, a_nom, margins=margins, obstacles=self.obstacles, ground_z=ground_z,
                                  responsive=self.responsive, ground_mode=self.ground_mode, share=self.share)
         self.last = out
         status = np.asarray(out.status)
