@@ -20,7 +20,9 @@ which is negative when a controller does not follow part of the estimate's wande
 The ``estimated`` source is an outdoor setup: it flies the same circle at ``OUTDOOR_HEIGHT_M`` (5 m) unless a
 height is given. A drone started in the air seeds its height from the first GNSS fix (vertical error ~0.9 m,
 over 1 m on some seeds), and 1.2 m over a real ground is then a crash, not a data point: the horizontal figures
-do not depend on the height. Every run records ``crashed`` (1 if it hit the ground); the summary says so.
+do not depend on the height. Every run records ``crashed`` (1 if it hit the ground). A crashed run is not a
+tracking result: its metrics are NaN, it is kept out of the seed means (``n_seeds`` counts the scored runs,
+``n_crashed`` the others) and its seed out of the pairs at that speed, and the summary lists the crashes.
 """
 
 from __future__ import annotations
@@ -100,6 +102,8 @@ def run_one(controller: str, speed: float, radius: float, height: float, laps: i
     duration = align + ramp + laps * lap_len / speed + 0.5
     sim = QuadSim(cfg)
     log = sim.run(duration)
+    if sim.crashed:
+        return crashed_metrics(sim, log), log
     gamma = log.gamma
     scored = (gamma >= lap_len) & (gamma <= laps * lap_len)
     if scored.sum() < 10:
@@ -110,7 +114,8 @@ def run_one(controller: str, speed: float, radius: float, height: float, laps: i
     m["saturated_fraction"] = float(np.mean(log.saturated[scored]))
     m["max_tilt_deg"] = float(np.degrees(np.max(log.tilt[scored])))
     m["finite"] = bool(np.all(np.isfinite(log.p)))
-    m["crashed"] = 1.0 if sim.crashed else 0.0  # (a mean over seeds is the fraction that crashed)
+    m["crashed"] = 0.0
+    m["crash_time_s"] = math.nan
     # how far the state the controller flew on was from the truth (0 for the truth source)
     m["nav_rmse_m"] = float(np.sqrt(np.mean(np.sum((log.p_est - log.p)[scored] ** 2, axis=1))))
     # the tracking error as the vehicle's own navigation sees it: what the controller can act on
@@ -123,6 +128,25 @@ def run_one(controller: str, speed: float, radius: float, height: float, laps: i
     m["nav_error_mse_xy"] = float(np.mean(np.sum(nav_error ** 2, axis=1)))
     m["cross_term_xy"] = float(2.0 * np.mean(np.sum(nav_error * nav_frame_error, axis=1)))
     return m, log
+
+
+# what a run reports; a crashed run has them all NaN but ``crashed`` and ``crash_time_s``
+RUN_KEYS = ("mse_xy", "mse_vxy", "mse_z", "mse_vz", "rmse_xy", "rmse_vxy", "rmse_z", "rmse_vz", "max_error_xy_m",
+            "saturated_fraction", "max_tilt_deg", "finite", "crashed", "crash_time_s", "nav_rmse_m",
+            "nav_frame_mse_xy", "nav_frame_mse_vxy", "nav_error_mse_xy", "cross_term_xy")
+
+
+def crashed_metrics(sim, log) -> dict:
+    """The metrics of a run that hit the ground: not scored (NaN), with when it crashed."""
+    m = {key: math.nan for key in RUN_KEYS}
+    m["finite"] = bool(np.all(np.isfinite(log.p)))
+    m["crashed"] = 1.0
+    m["crash_time_s"] = float(sim.status()["crash_time"])
+    return m
+
+
+def is_crashed(run: dict) -> bool:
+    return run.get("crashed", 0.0) > 0.0
 
 
 def run_seed(seed: int, speeds, radius, height, laps, preset, state_source, keep_logs=False):
@@ -146,7 +170,7 @@ def paired_difference(x, y, confidence: float = CONFIDENCE) -> dict:
 
     d = np.asarray(x, dtype=float) - np.asarray(y, dtype=float)
     n = d.size
-    mean = float(np.mean(d))
+    mean = float(np.mean(d)) if n else math.nan
     out = dict(n=n, mean=mean, ci_low=math.nan, ci_high=math.nan, p_value=math.nan,
                n_positive=int(np.sum(d > 0)), n_negative=int(np.sum(d < 0)))
     if n >= 2:
@@ -158,7 +182,10 @@ def paired_difference(x, y, confidence: float = CONFIDENCE) -> dict:
 
 
 def verdict(diff: dict) -> str:
-    """'bs' when the CI of baseline − BS lies above 0, 'baseline' when below, 'tie' when it holds 0."""
+    """'bs' when the CI of baseline − BS lies above 0, 'baseline' when below, 'tie' when it holds 0; 'n/a'
+    without an interval (fewer than two pairs)."""
+    if not math.isfinite(diff["ci_low"]):
+        return "n/a"
     if diff["ci_low"] > 0:
         return "bs"
     if diff["ci_high"] < 0:
@@ -171,15 +198,16 @@ def seed_means(runs: list[dict], speeds) -> list[dict]:
     rows = []
     for speed in speeds:
         for ctrl in CONTROLLERS:
-            mine = [r for r in runs if r["controller"] == ctrl and r["speed_mps"] == speed]
-            row = {"controller": ctrl, "speed_mps": speed, "n_seeds": len(mine)}
-            for key, val in mine[0].items():
-                if key in ("controller", "speed_mps", "seed"):
+            every = [r for r in runs if r["controller"] == ctrl and r["speed_mps"] == speed]
+            mine = [r for r in every if not is_crashed(r)]  # a wreck is not a tracking result
+            row = {"controller": ctrl, "speed_mps": speed, "n_seeds": len(mine), "n_crashed": len(every) - len(mine)}
+            for key, val in every[0].items():
+                if key in ("controller", "speed_mps", "seed", "crashed", "crash_time_s"):
                     continue
                 if isinstance(val, bool):
                     row[key] = all(r[key] for r in mine)
                 else:
-                    row[key] = float(np.mean([r[key] for r in mine]))
+                    row[key] = float(np.mean([r[key] for r in mine])) if mine else math.nan
             rows.append(row)
     return rows
 
@@ -187,10 +215,13 @@ def seed_means(runs: list[dict], speeds) -> list[dict]:
 def paired_comparisons(runs: list[dict], speeds) -> list[dict]:
     """Per speed, baseline and compared metric: baseline − BS over the seeds, paired by seed."""
     by_key = {(r["controller"], r["speed_mps"], r["seed"]): r for r in runs}
-    seeds = sorted({r["seed"] for r in runs})
+    all_seeds = sorted({r["seed"] for r in runs})
     out = []
     for speed in speeds:
         for base in BASELINES:
+            # a pair needs both runs scored: a seed on which either crashed is left out at this speed
+            seeds = [s for s in all_seeds if not is_crashed(by_key[("bs", speed, s)])
+                     and not is_crashed(by_key[(base, speed, s)])]
             for key, frame, metric in COMPARED:
                 bs_vals = [by_key[("bs", speed, s)][key] for s in seeds]
                 base_vals = [by_key[(base, speed, s)][key] for s in seeds]
@@ -199,7 +230,8 @@ def paired_comparisons(runs: list[dict], speeds) -> list[dict]:
                                 bs_mean=float(np.mean(bs_vals)), baseline_mean=float(np.mean(base_vals)),
                                 diff_mean=diff["mean"], ci_low=diff["ci_low"], ci_high=diff["ci_high"],
                                 p_value=diff["p_value"], bs_wins=diff["n_positive"], n_seeds=diff["n"],
-                                relative_diff=diff["mean"] / float(np.mean(base_vals)),
+                                n_left_out=len(all_seeds) - len(seeds),
+                                relative_diff=diff["mean"] / float(np.mean(base_vals)) if seeds else math.nan,
                                 verdict=verdict(diff)))
     return out
 
@@ -215,10 +247,11 @@ def claims(comparisons: list[dict], means: list[dict], state_source: str) -> lis
     pick = {(c["speed_mps"], c["frame"], c["metric"]): c for c in comparisons if c["baseline"] == "pid"}
     mean = {(r["controller"], r["speed_mps"]): r for r in means}
     speeds = sorted({c["speed_mps"] for c in comparisons})
-    n = comparisons[0]["n_seeds"]
+    ns = sorted({pick[(s, "truth", "MSE_xy")]["n_seeds"] for s in speeds})
+    n_text = f"{ns[0]}" if len(ns) == 1 else f"{ns[0]}–{ns[-1]}"  # crashed seeds are left out of the pairs
     out = []
     for frame in ("truth", "nav. frame"):
-        groups = {"bs": [], "baseline": [], "tie": []}
+        groups = {"bs": [], "baseline": [], "tie": [], "n/a": []}
         for s in speeds:
             groups[pick[(s, frame, "MSE_xy")]["verdict"]].append(s)
         where = "against the truth" if frame == "truth" else "in the navigation frame (estimate vs reference)"
@@ -232,10 +265,16 @@ def claims(comparisons: list[dict], means: list[dict], state_source: str) -> lis
             parts.append(f"PID ahead at {_speeds_text(groups['baseline'])} (CI excludes 0)")
         if groups["tie"]:
             parts.append(f"no significant difference at {_speeds_text(groups['tie'])}")
-        out.append(f"MSE_xy {where}, {n} seeds: " + "; ".join(parts) + ".")
+        if groups["n/a"]:
+            parts.append(f"too few scored pairs at {_speeds_text(groups['n/a'])}")
+        out.append(f"MSE_xy {where}, {n_text} seeds: " + "; ".join(parts) + ".")
     for s in speeds:
         c = pick[(s, "truth", "MSE_xy")]
         b, p = mean[("bs", s)], mean[("pid", s)]
+        n = c["n_seeds"]
+        if c["verdict"] == "n/a":
+            out.append(f"{s:g} m/s vs truth: {n} scored pair(s), no interval.")
+            continue
         size = "small, " if c["verdict"] != "tie" and abs(c["relative_diff"]) < SMALL_FRACTION else ""
         text = (f"{s:g} m/s vs truth: PID − BS = {c['diff_mean']:+.4f} m² [{c['ci_low']:+.4f}, {c['ci_high']:+.4f}] "
                 f"({size}{100 * c['relative_diff']:+.1f} % of PID's {c['baseline_mean']:.4f} m²), BS better in "
@@ -322,6 +361,8 @@ def run_seeds(out, speeds, radius, height, laps, preset, state_source, first_see
         runs.extend(seed_rows)
     if not quiet:
         print(f"  flew {len(runs)} runs ({n_seeds} seeds × {len(speeds)} speeds × {len(CONTROLLERS)} controllers)")
+        if crash_line(runs):
+            print("  " + crash_line(runs))
 
     rows = seed_means(runs, speeds)
     for row in rows:
@@ -332,7 +373,9 @@ def run_seeds(out, speeds, radius, height, laps, preset, state_source, first_see
     payload = {"experiment": NAME,
                "setup": dict(radius_m=radius, height_m=height, laps=laps, preset=preset, state_source=state_source,
                              seeds=seed_list, confidence=CONFIDENCE),
-               "rows": rows, "comparisons": comparisons, "claims": sentences, "runs": runs}
+               "rows": rows, "comparisons": comparisons, "claims": sentences, "runs": runs,
+               "crashed_runs": [dict(controller=r["controller"], speed_mps=r["speed_mps"], seed=r["seed"],
+                                     crash_time_s=r["crash_time_s"]) for r in runs if is_crashed(r)]}
     write_metrics(out_dir, payload)
     summary = seeds_summary_markdown(rows, comparisons, sentences, radius, height, laps, preset, state_source,
                                      seed_list, runs=runs)
@@ -368,14 +411,24 @@ def _setup_text(radius, height, laps, preset, state_source) -> str:
             f"MSE of the onboard estimate against the reference, the error the controller sees and acts on.")
 
 
-def _crash_text(runs) -> str:
-    crashed = [r for r in runs if r.get("crashed", 0.0) > 0.0]
+def crash_line(runs) -> str:
+    """One line: how many runs crashed, which (controller, speed, seed, when), and that they are not scored;
+    '' if none did."""
+    crashed = [r for r in runs if is_crashed(r)]
     if not crashed:
         return ""
     which = ", ".join(f"{r['controller']} {r['speed_mps']:g} m/s" + (f" seed {r['seed']}" if "seed" in r else "")
+                      + (f" at {r['crash_time_s']:.1f} s" if math.isfinite(r.get("crash_time_s", math.nan)) else "")
                       for r in crashed)
-    return (f"**{len(crashed)} of {len(runs)} runs crashed into the ground** ({which}): the navigation's height "
-            f"error exceeded the flight height; their MSE are those of a wreck.\n\n")
+    seeds = sorted({r["seed"] for r in crashed if "seed" in r})
+    seed_text = f" on seed{'s' if len(seeds) > 1 else ''} {', '.join(str(s) for s in seeds)}" if seeds else ""
+    return (f"{len(crashed)} of {len(runs)} runs crashed into the ground{seed_text} ({which}); they are not "
+            f"scored: kept out of the means, and their seeds out of the pairs at that speed.")
+
+
+def _crash_text(runs) -> str:
+    line = crash_line(runs)
+    return f"**Crashes.** {line}\n\n" if line else ""
 
 
 def summary_markdown(rows, radius, height, laps, preset, state_source) -> str:
@@ -387,7 +440,8 @@ def summary_markdown(rows, radius, height, laps, preset, state_source) -> str:
 
 def seeds_summary_markdown(rows, comparisons, sentences, radius, height, laps, preset, state_source,
                            seed_list, runs=()) -> str:
-    extra = (("nav_error_mse_xy", "MSE_xy nav. error", ".4f"), ("cross_term_xy", "cross term", "+.4f"))
+    extra = (("nav_error_mse_xy", "MSE_xy nav. error", ".4f"), ("cross_term_xy", "cross term", "+.4f"),
+             ("n_seeds", "scored seeds", "d"), ("n_crashed", "crashed", "d"))
     comp_cols = [("speed_mps", "speed (m/s)", ".1f"), ("baseline", "baseline", ""), ("frame", "frame", ""),
                  ("metric", "metric", ""), ("bs_mean", "BS", ".4f"), ("baseline_mean", "baseline", ".4f"),
                  ("diff_mean", "baseline − BS", "+.4f"), ("ci_low", "95 % CI low", "+.4f"),
@@ -436,6 +490,8 @@ def plot_paired(path, runs, comparisons, speeds):
             diffs = [by_key[("pid", speed, s)][key] - by_key[("bs", speed, s)][key] for s in seeds]
             ax.plot(np.full(len(diffs), x) + np.linspace(-0.15, 0.15, len(diffs)), diffs, ".", color="0.6", ms=4)
             c = pick[(speed, key)]
+            if not math.isfinite(c["ci_low"]):
+                continue
             bar = [[c["diff_mean"] - c["ci_low"]], [c["ci_high"] - c["diff_mean"]]]
             ax.errorbar([x + 0.3], [c["diff_mean"]], yerr=bar, fmt="o", color="k", capsize=4)
         ax.axhline(0.0, color="tab:red", lw=0.8)

@@ -19,7 +19,13 @@ step at its sensor events:
    ``estimator_hold_s`` (1 s) ⇒ ``ready``, with the time it happened. A kind with no innovation (a ground
    robot has no height channel) is not checked. The yaw ratio, IMU disagreement and σ limits of §7 are
    not checked: the estimators here are complementary filters without a covariance or a second IMU.
-3. **Loss**: no good GNSS message for more than ``dropout_limit_s`` (``EKF2_NOAID_TOUT`` = 5 s of dead
+3. **Seeding** (``readiness_seed``): a filter is seeded only by a good fix that the ``seed_confirm_fixes`` good
+   fixes before it confirm: each within ``seed_gate_sigma`` of the difference's accuracy (√2·EPH horizontally,
+   √2·EPV vertically, the receiver's figures; the earlier fix moved on by its velocity). One fix is never trusted
+   alone: a receiver outlier (a 10 m jump) taken as the seed puts the height metres off, which the barometer then
+   keeps, and a drone flying a few metres up hits the ground. PX4's EKF2 likewise fuses GNSS only after its
+   quality checks pass; consecutive fixes share their slow error, so they agree to the white noise.
+4. **Loss**: no good GNSS message for more than ``dropout_limit_s`` (``EKF2_NOAID_TOUT`` = 5 s of dead
    reckoning) ⇒ ``ready`` False; regaining it needs the whole gate hold and the estimator checks again.
 
 Robots on motion capture or the truth do not run this: they are ready at t ≥ 0 (``nav_ready_flags``).
@@ -29,6 +35,7 @@ Kernels::
     readiness_gnss(prm, st, t, fix, n_sat, hdop, vel, at_rest) -> bool   every GNSS message; True: good fix
     readiness_innovation(prm, st, t, kind, nu) -> None                   kind K_POS, K_VEL (|ν| m, m/s), K_HGT
     readiness_update(prm, st, t) -> None                                 after the above; the state machine
+    readiness_seed(prm, st, t, pos, vel) -> bool                          a good fix offered as the seed; True: seed
 """
 
 from __future__ import annotations
@@ -60,7 +67,9 @@ P_RATIO_TAU = 18  # s: low-pass of the test ratios
 P_EST_HOLD = 19  # s
 P_DROPOUT_LIMIT = 20  # s
 P_DRIFT_TAU = 21  # s: low-pass of the GNSS velocity for the drift check
-N_PARAMS = 22
+P_SEED_CONFIRM = 22  # earlier good fixes that must agree with the seeding fix
+P_SEED_GATE = 23  # their agreement gate, in σ of the difference of two fixes
+N_PARAMS = 24
 
 K_POS = 0
 K_VEL = 1
@@ -79,7 +88,11 @@ S_LP_T = 10  # 3: time of each ratio's last sample (NaN: no sample yet)
 S_DRIFT = 13  # 3: low-passed GNSS velocity (m/s, NED)
 S_DRIFT_T = 16  # time of its last sample (NaN: none)
 S_GATE_OK = 17  # the last GNSS message passed the gate
-N_STATE = 18
+S_SEED_N = 18  # consecutive mutually consistent good fixes offered for seeding so far
+S_SEED_T = 19  # time of the last of them
+S_SEED_P = 20  # 3: its position (NED m)
+S_SEED_V = 23  # 3: its velocity (NED m/s; NaN: none)
+N_STATE = 26
 
 
 @dataclass
@@ -110,12 +123,18 @@ class ReadinessParams:
     estimator_hold_s: float = 1.0
     dropout_limit_s: float = 5.0
     drift_tau_s: float = 1.0
+    seed_confirm_fixes: int = 2
+    seed_gate_sigma: float = 3.0
 
     def __post_init__(self):
         for name, v in vars(self).items():
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise UserError(f"navigation.readiness.{name}: must be a finite number >= 0, got {v!r}")
-        for name in ("gate_sigma", "sigma_pos_m", "sigma_vel_mps", "sigma_hgt_m", "ratio_tau_s", "drift_tau_s"):
+        if self.seed_confirm_fixes != int(self.seed_confirm_fixes):
+            raise UserError(f"navigation.readiness.seed_confirm_fixes: must be a whole number, got "
+                            f"{self.seed_confirm_fixes!r}")
+        for name in ("gate_sigma", "sigma_pos_m", "sigma_vel_mps", "sigma_hgt_m", "ratio_tau_s", "drift_tau_s",
+                     "seed_gate_sigma"):
             if getattr(self, name) <= 0:
                 raise UserError(f"navigation.readiness.{name}: must be positive, got {getattr(self, name)!r}")
 
@@ -150,6 +169,8 @@ class ReadinessParams:
         a[P_EST_HOLD] = self.estimator_hold_s
         a[P_DROPOUT_LIMIT] = self.dropout_limit_s
         a[P_DRIFT_TAU] = self.drift_tau_s
+        a[P_SEED_CONFIRM] = self.seed_confirm_fixes
+        a[P_SEED_GATE] = self.seed_gate_sigma
         return a
 
 
@@ -162,6 +183,8 @@ def new_state() -> np.ndarray:
     s[S_EST_T0] = np.nan
     s[S_LP_T:S_LP_T + 3] = np.nan
     s[S_DRIFT_T] = np.nan
+    s[S_SEED_T] = np.nan
+    s[S_SEED_P:S_SEED_V + 3] = np.nan
     return s
 
 
@@ -197,7 +220,36 @@ def readiness_gnss(prm, st, t, fix, n_sat, hdop, vel, at_rest):
     else:
         st[S_GATE_T0] = np.nan
         st[S_GATE_OK] = 0.0
+        st[S_SEED_N] = 0.0  # a failing message breaks the run of consistent seeding fixes
     return good
+
+
+@njit
+def _seed_gap(st, i, p, dt):
+    """Axis ``i``: the new fix minus the previous one moved on by its velocity (if it had one)."""
+    v = st[S_SEED_V + i]
+    return p - st[S_SEED_P + i] - (v * dt if math.isfinite(v) else 0.0)
+
+
+@njit
+def readiness_seed(prm, st, t, pos, vel):
+    """A good fix (NED position ``pos``, velocity ``vel`` or NaN) offered at time ``t`` to seed a filter: True when
+    it and the ``P_SEED_CONFIRM`` good fixes before it agree pairwise (module docstring, item 3). A fix that
+    disagrees with the one before starts a new run, so a lone outlier costs a few fixes, never the seed."""
+    agree = False
+    if st[S_SEED_N] > 0.0:
+        dt = t - st[S_SEED_T]
+        dx = _seed_gap(st, 0, pos[0], dt)
+        dy = _seed_gap(st, 1, pos[1], dt)
+        dz = _seed_gap(st, 2, pos[2], dt)
+        k = prm[P_SEED_GATE] * math.sqrt(2.0)
+        agree = math.hypot(dx, dy) <= k * prm[P_EPH] and abs(dz) <= k * prm[P_EPV]
+    st[S_SEED_N] = st[S_SEED_N] + 1.0 if agree else 1.0
+    st[S_SEED_T] = t
+    for i in range(3):
+        st[S_SEED_P + i] = pos[i]
+        st[S_SEED_V + i] = vel[i]
+    return st[S_SEED_N] >= prm[P_SEED_CONFIRM] + 1.0 - 1e-9
 
 
 @njit

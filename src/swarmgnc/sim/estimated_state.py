@@ -12,7 +12,9 @@ Quadrotor (``quad_estimate_step``): IMU, magnetometer, GNSS and barometer.
   * Initialisation (SAFETY_SPEC §7 seeding): the attitude filter averages its first samples: roll/pitch
     from the accelerometer, yaw from the tilt-compensated magnetometer and, if the window was at rest,
     the gyro bias from the mean gyro. The position filter starts at the first GNSS fix that passes the
-    readiness gate, with p̂ = fix + v_fix·latency and v̂ = v_fix (the receiver has no lever arm); the
+    readiness gate and that the ``seed_confirm_fixes`` (2) good fixes before it confirm (within 3σ of their
+    difference; ``readiness.readiness_seed``: a lone outlier never seeds), with p̂ = fix + v_fix·latency and
+    v̂ = v_fix (the receiver has no lever arm); the
     barometer is referenced to that altitude. ``valid`` is 0 until both are done; until then the
     estimate is the pose the vehicle was placed at (``initial_position``/``initial_yaw``, else the plant's
     pose at the first step), at rest — never the origin.
@@ -57,7 +59,8 @@ Ground robot (``ground_estimate_step``): IMU, magnetometer, GNSS and wheel encod
     distance and the attitude filter's heading increment (not the encoders' δψ, which slips);
   * every GNSS fix: moved forward by the odometry displacement since its measurement time (the
     latency), then the fusion's position / scale / track-heading correction.
-  * Initialisation: the fusion starts at the first fix that passes the readiness gate, with the
+  * Initialisation: the fusion starts at the first fix that passes the readiness gate and is confirmed by
+    the good fixes before it (as on the quadrotor), with the
     attitude filter's heading (magnetometer); ``valid`` is 0 before, and the estimate is the pose the
     robot was placed at. Readiness as on the quadrotor (no height channel; the velocity check compares
     the GNSS velocity with the encoder speed along the fused heading). ``degraded``: the fusion's dropout flag.
@@ -608,7 +611,8 @@ def _gnss_tick(t, prm, st, hist):
 @njit
 def _gnss_fuse(t, prm, st, hist, good):
     """The position filter's part of a GNSS message; True if it formed an innovation (a correction).
-    The filter is seeded by the first fix that passes the readiness gate (``good``)."""
+    The filter is seeded by a fix that passes the readiness gate (``good``) and that the good fixes before it
+    confirm (``readiness.readiness_seed``)."""
     ep = prm[QP_EST:QP_SIZE]
     es = st[QS_EST:QS_SIZE]
     go = st[QS_GNSS_OUT:QS_GNSS_OUT + gnss.N_OUT]
@@ -621,7 +625,10 @@ def _gnss_fuse(t, prm, st, hist, good):
     v_meas = go[gnss.OUT_VEL:gnss.OUT_VEL + 3]
     q = a_st[att.S_Q:att.S_Q + 4]
     if es[ES_POS_READY] == 0.0:
-        # first fix: start the position filter there, moved forward by the latency
+        # the seed: a good fix confirmed by the good fixes before it (one outlier must not place the filter)
+        if not rdy.readiness_seed(prm[QP_READY:QP_SIZE], st[QS_READY:QS_SIZE], t, p_meas, v_meas):
+            return False
+        # start the position filter there, moved forward by the latency
         lat = ep[EP_LATENCY]
         for i in range(3):
             p_st[pos.S_P + i] = p_meas[i] + v_meas[i] * lat
@@ -1170,8 +1177,11 @@ def _ground_gnss(t, prm, st):
             and (ge[GE_READY] > 0.0 or good)):
         pm_x = go[gnss.OUT_POS]
         pm_y = go[gnss.OUT_POS + 1]
-        if ge[GE_READY] == 0.0:
-            # first fix: start the fusion there, heading from the attitude filter (magnetometer)
+        if ge[GE_READY] == 0.0 and not rdy.readiness_seed(r_prm, r_st, t, go[gnss.OUT_POS:gnss.OUT_POS + 3],
+                                                          go[gnss.OUT_VEL:gnss.OUT_VEL + 3]):
+            pass  # not confirmed yet by the fixes before it: no seed from a lone fix
+        elif ge[GE_READY] == 0.0:
+            # the confirmed seed: start the fusion there, heading from the attitude filter (magnetometer)
             o_st[:] = 0.0
             o_st[odo.S_PSI] = ge[GE_YAW_PREV]
             o_st[odo.S_SCALE] = 1.0
