@@ -135,3 +135,43 @@ def test_cli_refuses_zero_seeds():
                        capture_output=True, text=True)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "--seeds" in r.stderr
+
+
+def _run(ctrl, speed, seed, mse, crashed=False):
+    keys = dict.fromkeys(quad_compare.RUN_KEYS, math.nan if crashed else mse)
+    keys.update(finite=True, crashed=1.0 if crashed else 0.0, crash_time_s=4.2 if crashed else math.nan)
+    return {"controller": ctrl, "speed_mps": speed, "seed": seed, **keys}
+
+
+def test_a_crashed_run_is_reported_and_kept_out_of_the_statistics():
+    """Seed 2's PID run at 1 m/s crashed: its NaN metrics stay out of the means and its seed out of the pairs at
+    1 m/s only; the crash is one line naming controller, speed and seed; nothing raises."""
+    runs = []
+    for seed, bs in enumerate((0.10, 0.12, 0.11, 0.13)):
+        for speed in (1.0, 3.0):
+            runs += [_run("bs", speed, seed, bs), _run("pid_no_aff", speed, seed, bs + 0.05),
+                     _run("pid", speed, seed, bs + 0.02, crashed=(seed == 2 and speed == 1.0))]
+    means = {(r["controller"], r["speed_mps"]): r for r in quad_compare.seed_means(runs, (1.0, 3.0))}
+    assert means[("pid", 1.0)]["n_seeds"] == 3 and means[("pid", 1.0)]["n_crashed"] == 1
+    assert means[("pid", 1.0)]["mse_xy"] == pytest.approx(np.mean([0.12, 0.14, 0.15]))
+    assert means[("pid", 3.0)]["n_seeds"] == 4 and means[("pid", 3.0)]["n_crashed"] == 0
+    comps = {(c["speed_mps"], c["baseline"], c["key"]): c for c in quad_compare.paired_comparisons(runs, (1.0, 3.0))}
+    c = comps[(1.0, "pid", "mse_xy")]
+    assert c["n_seeds"] == 3 and c["n_left_out"] == 1 and c["diff_mean"] == pytest.approx(0.02)
+    assert c["bs_mean"] == pytest.approx(np.mean([0.10, 0.12, 0.13]))  # BS's seed 2 is out of the pair too
+    assert comps[(1.0, "pid_no_aff", "mse_xy")]["n_seeds"] == 4 and comps[(3.0, "pid", "mse_xy")]["n_seeds"] == 4
+    line = quad_compare.crash_line(runs)
+    assert line.startswith("1 of 24 runs crashed into the ground on seed 2 (pid 1 m/s seed 2 at 4.2 s)")
+    assert "not scored" in line and "\n" not in line
+    sentences = quad_compare.claims(list(comps.values()), list(means.values()), "estimated")
+    assert sentences[0].startswith("MSE_xy against the truth, 3–4 seeds:")
+    assert quad_compare.crash_line([r for r in runs if not quad_compare.is_crashed(r)]) == ""
+
+
+def test_pairs_with_every_seed_crashed_have_no_verdict():
+    runs = [_run(c, 1.0, s, 0.1, crashed=(c == "bs")) for s in range(3) for c in quad_compare.CONTROLLERS]
+    comps = quad_compare.paired_comparisons(runs, (1.0,))
+    assert all(c["n_seeds"] == 0 and c["verdict"] == "n/a" for c in comps)
+    means = {(r["controller"], r["speed_mps"]): r for r in quad_compare.seed_means(runs, (1.0,))}
+    assert math.isnan(means[("bs", 1.0)]["mse_xy"]) and means[("bs", 1.0)]["n_crashed"] == 3
+    assert "too few scored pairs at 1 m/s" in quad_compare.claims(comps, list(means.values()), "estimated")[0]

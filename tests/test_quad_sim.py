@@ -155,3 +155,54 @@ def test_mocap_source_gyro_is_sampled_at_the_control_steps_with_its_noise():
     assert np.std(errors) == pytest.approx(sigma, rel=0.05)  # 3000 draws: the estimate's spread is ~1.3 %
     assert np.abs(errors.mean(axis=0)).max() < 4 * sigma / np.sqrt(len(errors))
     assert np.ptp(sim.x[10:13]) > 0 and np.linalg.norm(sim.x[3:6]) > 0.5  # it flew
+
+
+def test_a_lone_gnss_outlier_never_seeds_the_navigation():
+    """readiness_seed (here with 2 confirming fixes): a fix seeds only when the two good fixes before it agree with it (3σ of the difference of
+    two fixes: √2·EPH horizontally, √2·EPV vertically); an outlier restarts the run instead of becoming the seed."""
+    from swarmgnc.navigation import readiness as rdy
+
+    prm = rdy.ReadinessParams(seed_confirm_fixes=2).to_array()  # EPH 0.45 m, EPV 0.9 m: gates 1.91 m, 3.82 m
+    st = rdy.new_state()
+    v0 = np.zeros(3)
+    fixes = [(5.6, 0.0, -10.6), (0.1, 0.0, 0.2), (0.0, 0.2, -0.1), (0.2, 0.1, 0.0)]
+    seeded = [rdy.readiness_seed(prm, st, 0.2 * k, np.array(f), v0) for k, f in enumerate(fixes)]
+    assert seeded == [False, False, False, True]  # the outlier, then three agreeing fixes
+    # the velocity carries the previous fix on: a vehicle moving at 5 m/s still seeds
+    st = rdy.new_state()
+    v = np.array([5.0, 0.0, 0.0])
+    assert [rdy.readiness_seed(prm, st, 0.2 * k, np.array([1.0 * k, 0.0, 0.0]), v) for k in range(3)] == \
+        [False, False, True]
+    np.testing.assert_allclose(st[rdy.S_SEED_MEAN:rdy.S_SEED_MEAN + 3], [2.0, 0.0, 0.0], atol=1e-12)  # moved on
+    # just outside the vertical gate: no seed; a failing gate message breaks the run
+    st = rdy.new_state()
+    assert not any(rdy.readiness_seed(prm, st, 0.2 * k, np.array([0.0, 0.0, 3.9 * (k % 2)]), v0) for k in range(4))
+    st = rdy.new_state()
+    rdy.readiness_seed(prm, st, 0.0, np.zeros(3), v0)
+    rdy.readiness_seed(prm, st, 0.2, np.zeros(3), v0)
+    rdy.readiness_gnss(prm, st, 0.4, 0.0, 0.0, 99.0, np.full(3, np.nan), False)  # no fix
+    assert not rdy.readiness_seed(prm, st, 0.6, np.zeros(3), v0)
+    # the default, one confirming fix: the second of an agreeing pair seeds, an outlier never does
+    prm1 = rdy.ReadinessParams().to_array()
+    st = rdy.new_state()
+    assert [rdy.readiness_seed(prm1, st, 0.2 * k, np.array(f), v0) for k, f in enumerate(fixes)] == \
+        [False, False, True, True]
+    # the seed is the run's mean: the last three agreeing fixes (the outlier started the run over)
+    np.testing.assert_allclose(st[rdy.S_SEED_MEAN:rdy.S_SEED_MEAN + 3], np.mean(fixes[1:], axis=0), atol=1e-12)
+    with pytest.raises(UserError, match="seed_confirm_fixes"):
+        rdy.ReadinessParams(seed_confirm_fixes=1.5)
+
+
+def test_seed_49_whose_first_fix_is_an_outlier_flies_at_5_m():
+    """Seed 49's first good GNSS fix is a 10 m outlier; seeded from it the drone flew into the ground at 5 m."""
+    from swarmgnc.sim import estimated_state as es
+
+    sim = QuadSim(QuadSimConfig(controller="bs", path=Circle(center=(0, 0, -5.0), radius=1.5), speed=1.0,
+                                state_source="estimated", seed=49))
+    log = sim.run(sim.config.navigation_align_s + 6.0)
+    assert sim.estimator.st[es.QS_GNSS + es.gnss.S_N_OUTLIERS] >= 1  # the outlier happened
+    assert not sim.crashed
+    settled = log.t > sim.config.navigation_align_s
+    assert np.max(np.abs(log.p_est[settled, 2] - log.p[settled, 2])) < 2.5  # the receiver's vertical, not 10 m
+    assert np.max(np.linalg.norm((log.p_est - log.p)[settled, :2], axis=1)) < 2.0
+    assert np.min(-log.p[settled, 2]) > 3.0

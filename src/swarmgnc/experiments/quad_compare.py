@@ -226,12 +226,13 @@ def paired_comparisons(runs: list[dict], speeds) -> list[dict]:
                 bs_vals = [by_key[("bs", speed, s)][key] for s in seeds]
                 base_vals = [by_key[(base, speed, s)][key] for s in seeds]
                 diff = paired_difference(base_vals, bs_vals)
+                base_mean = float(np.mean(base_vals)) if seeds else math.nan
                 out.append(dict(speed_mps=speed, baseline=base, frame=frame, metric=metric, key=key,
-                                bs_mean=float(np.mean(bs_vals)), baseline_mean=float(np.mean(base_vals)),
+                                bs_mean=float(np.mean(bs_vals)) if seeds else math.nan, baseline_mean=base_mean,
                                 diff_mean=diff["mean"], ci_low=diff["ci_low"], ci_high=diff["ci_high"],
                                 p_value=diff["p_value"], bs_wins=diff["n_positive"], n_seeds=diff["n"],
                                 n_left_out=len(all_seeds) - len(seeds),
-                                relative_diff=diff["mean"] / float(np.mean(base_vals)) if seeds else math.nan,
+                                relative_diff=diff["mean"] / base_mean if seeds else math.nan,
                                 verdict=verdict(diff)))
     return out
 

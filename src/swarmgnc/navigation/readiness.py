@@ -21,10 +21,15 @@ step at its sensor events:
    not checked: the estimators here are complementary filters without a covariance or a second IMU.
 3. **Seeding** (``readiness_seed``): a filter is seeded only by a good fix that the ``seed_confirm_fixes`` good
    fixes before it confirm: each within ``seed_gate_sigma`` of the difference's accuracy (√2·EPH horizontally,
-   √2·EPV vertically, the receiver's figures; the earlier fix moved on by its velocity). One fix is never trusted
+   √2·EPV vertically, the receiver's figures; the earlier fix moved on by its velocity). The seed is the mean of
+   the agreeing fixes (moved on to the last one's time), which halves the white noise's variance with two. One
+   fix is never trusted
    alone: a receiver outlier (a 10 m jump) taken as the seed puts the height metres off, which the barometer then
    keeps, and a drone flying a few metres up hits the ground. PX4's EKF2 likewise fuses GNSS only after its
-   quality checks pass; consecutive fixes share their slow error, so they agree to the white noise.
+   quality checks pass; consecutive fixes share their slow error, so they agree to the white noise. One
+   confirming fix is the default: the seed is the later fix of an agreeing pair, so it is an outlier only if
+   two outliers in a row agree (``sensors.gnss``'s outliers are independent single-epoch jumps); a receiver
+   whose glitches last several epochs wants more.
 4. **Loss**: no good GNSS message for more than ``dropout_limit_s`` (``EKF2_NOAID_TOUT`` = 5 s of dead
    reckoning) ⇒ ``ready`` False; regaining it needs the whole gate hold and the estimator checks again.
 
@@ -36,6 +41,7 @@ Kernels::
     readiness_innovation(prm, st, t, kind, nu) -> None                   kind K_POS, K_VEL (|ν| m, m/s), K_HGT
     readiness_update(prm, st, t) -> None                                 after the above; the state machine
     readiness_seed(prm, st, t, pos, vel) -> bool                          a good fix offered as the seed; True: seed
+                                                                         at st[S_SEED_MEAN:S_SEED_MEAN + 3]
 """
 
 from __future__ import annotations
@@ -92,7 +98,8 @@ S_SEED_N = 18  # consecutive mutually consistent good fixes offered for seeding 
 S_SEED_T = 19  # time of the last of them
 S_SEED_P = 20  # 3: its position (NED m)
 S_SEED_V = 23  # 3: its velocity (NED m/s; NaN: none)
-N_STATE = 26
+S_SEED_MEAN = 26  # 3: the mean of the run's fixes, each moved on to S_SEED_T by its velocity: the seed (NED m)
+N_STATE = 29
 
 
 @dataclass
@@ -123,7 +130,7 @@ class ReadinessParams:
     estimator_hold_s: float = 1.0
     dropout_limit_s: float = 5.0
     drift_tau_s: float = 1.0
-    seed_confirm_fixes: int = 2
+    seed_confirm_fixes: int = 1
     seed_gate_sigma: float = 3.0
 
     def __post_init__(self):
@@ -184,7 +191,7 @@ def new_state() -> np.ndarray:
     s[S_LP_T:S_LP_T + 3] = np.nan
     s[S_DRIFT_T] = np.nan
     s[S_SEED_T] = np.nan
-    s[S_SEED_P:S_SEED_V + 3] = np.nan
+    s[S_SEED_P:S_SEED_MEAN + 3] = np.nan
     return s
 
 
@@ -244,7 +251,15 @@ def readiness_seed(prm, st, t, pos, vel):
         dz = _seed_gap(st, 2, pos[2], dt)
         k = prm[P_SEED_GATE] * math.sqrt(2.0)
         agree = math.hypot(dx, dy) <= k * prm[P_EPH] and abs(dz) <= k * prm[P_EPV]
-    st[S_SEED_N] = st[S_SEED_N] + 1.0 if agree else 1.0
+    n = st[S_SEED_N] if agree else 0.0  # fixes in the run before this one
+    for i in range(3):
+        if n > 0.0:
+            v = st[S_SEED_V + i]
+            moved = st[S_SEED_MEAN + i] + (v * (t - st[S_SEED_T]) if math.isfinite(v) else 0.0)
+            st[S_SEED_MEAN + i] = (n * moved + pos[i]) / (n + 1.0)
+        else:
+            st[S_SEED_MEAN + i] = pos[i]
+    st[S_SEED_N] = n + 1.0
     st[S_SEED_T] = t
     for i in range(3):
         st[S_SEED_P + i] = pos[i]

@@ -12,9 +12,9 @@ Quadrotor (``quad_estimate_step``): IMU, magnetometer, GNSS and barometer.
   * Initialisation (SAFETY_SPEC §7 seeding): the attitude filter averages its first samples: roll/pitch
     from the accelerometer, yaw from the tilt-compensated magnetometer and, if the window was at rest,
     the gyro bias from the mean gyro. The position filter starts at the first GNSS fix that passes the
-    readiness gate and that the ``seed_confirm_fixes`` (2) good fixes before it confirm (within 3σ of their
+    readiness gate and that the ``seed_confirm_fixes`` (1) good fixes before it confirm (within 3σ of their
     difference; ``readiness.readiness_seed``: a lone outlier never seeds), with p̂ = fix + v_fix·latency and
-    v̂ = v_fix (the receiver has no lever arm); the
+    v̂ = v_fix, p̂ from the agreeing fixes' mean (the receiver has no lever arm); the
     barometer is referenced to that altitude. ``valid`` is 0 until both are done; until then the
     estimate is the pose the vehicle was placed at (``initial_position``/``initial_yaw``, else the plant's
     pose at the first step), at rest — never the origin.
@@ -628,10 +628,11 @@ def _gnss_fuse(t, prm, st, hist, good):
         # the seed: a good fix confirmed by the good fixes before it (one outlier must not place the filter)
         if not rdy.readiness_seed(prm[QP_READY:QP_SIZE], st[QS_READY:QS_SIZE], t, p_meas, v_meas):
             return False
-        # start the position filter there, moved forward by the latency
+        # start the position filter at the agreeing fixes' mean, moved forward by the latency
         lat = ep[EP_LATENCY]
+        seed_p = st[QS_READY + rdy.S_SEED_MEAN:QS_READY + rdy.S_SEED_MEAN + 3]
         for i in range(3):
-            p_st[pos.S_P + i] = p_meas[i] + v_meas[i] * lat
+            p_st[pos.S_P + i] = seed_p[i] + v_meas[i] * lat
             p_st[pos.S_V + i] = v_meas[i]
         if es[ES_LANDED] > 0.0:
             # on the ground where it was placed: the height origin is the ground (PX4 at arming), not the
@@ -1188,7 +1189,7 @@ def _ground_gnss(t, prm, st):
             o_st[odo.S_T_GNSS] = -1e9
             o_st[odo.S_HEADING_OK] = 1.0
             o_st[odo.S_T_REJECT] = np.nan
-            odo.odometry_fusion_gnss(o_st, o_prm, (pm_x, pm_y))
+            odo.odometry_fusion_gnss(o_st, o_prm, (r_st[rdy.S_SEED_MEAN], r_st[rdy.S_SEED_MEAN + 1]))
             ge[GE_READY] = 1.0
             ge[GE_T_FIX] = t
         else:
