@@ -83,9 +83,10 @@ def test_quadrotor_circle_attitude_position_velocity(circle):
     e_h = log[:, es.E_P:es.E_P + 2] - P[:, :2]
     assert rms(np.linalg.norm(e_h - gm[:, :2], axis=1)[settled]) < 0.3
     assert rms(np.linalg.norm(e_h, axis=1)[settled]) < 0.3 + rms(np.linalg.norm(gm[:, :2], axis=1))
-    # height: the barometer, referenced at the first fix, holds z within 0.3 m of that fix's error
+    # height: the barometer, referenced at the seeding fixes, holds z within 0.3 m of their error
     e_z = log[:, es.E_P + 2] - P[:, 2]
-    assert rms((e_z - gm[0, 2])[settled]) < 0.3
+    z0 = e_z[np.argmax(log[:, es.E_VALID] > 0)]  # the seed's height error: the GNSS's at the seeding fixes
+    assert rms((e_z - z0)[settled]) < 0.3
     assert rms(np.linalg.norm(log[:, es.E_V:es.E_V + 3] - V, axis=1)[settled]) < 0.15
     # body rates: bias-corrected gyro, so within a few noise sigmas of the truth
     e_w = log[:, es.E_W:es.E_W + 3] - circle["W"]
@@ -134,7 +135,8 @@ def test_gnss_dropout_degraded_flag_and_bounded_drift():
         assert e_h[inside].max() < drift_bound
         assert e_h[t > 24.0].max() < 0.6  # re-converged
         # the barometer keeps z; the gyro holds the tilt through the outage
-        e_z = log[:, es.E_P + 2] - P[:, 2] - gm[0, 2]
+        e_z = log[:, es.E_P + 2] - P[:, 2]
+        e_z -= e_z[np.argmax(log[:, es.E_VALID] > 0)]  # the seed's height error (the seeding fixes')
         assert np.abs(e_z[inside]).max() < 0.3
         assert res["att"][inside].max() < 2.5
 

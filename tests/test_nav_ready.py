@@ -212,7 +212,7 @@ def test_gyro_bias_seeded_from_the_rest_window():
 
     bias = np.array([0.02, -0.015, 0.01])  # rad/s, ~1.5 °/s
     cfg = es.QuadEstimatorConfig(imu=ImuParams(gyro_bias=tuple(bias), gyro_turn_on_bias_sigma=0.0))
-    est, log, t = _quad_at_rest((40.0, -40.3, -5.0), 0.3, config=cfg)
+    est, log, t = _quad_at_rest((40.0, -40.3, -5.0), 0.6, config=cfg)  # seeded after a confirming fix (~0.31 s)
     k = np.argmax(log[:, es.E_VALID] > 0)
     b_hat = log[k, es.E_GYRO_BIAS:es.E_GYRO_BIAS + 3]
     assert np.abs(b_hat - est.true_gyro_bias).max() < 0.003
