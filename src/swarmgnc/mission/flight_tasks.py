@@ -397,24 +397,25 @@ def wants_armed_of(task, me: StateEstimate) -> bool:
     return bool(me.armed and not me.landed)
 
 
-def armed_wanted(tasks, armed, landed) -> np.ndarray:
+def armed_wanted(tasks, armed, landed, rows=None) -> np.ndarray:
     """``wants_armed_of`` for a team at once: ``tasks`` each robot's current task (or None), ``armed`` and
-    ``landed`` (N,) bool (a batch estimate's flags); (N,) bool."""
+    ``landed`` (N,) bool (a batch estimate's flags); (N,) bool. ``rows``: the only robots whose task may
+    decide (the others' tasks have no ``wants_armed``); default all."""
     out = np.asarray(armed, dtype=bool) & ~np.asarray(landed, dtype=bool)
-    for i, task in enumerate(tasks):
-        wanted = getattr(task, "wants_armed", None)
+    for i in range(len(tasks)) if rows is None else rows:
+        wanted = getattr(tasks[i], "wants_armed", None)
         if wanted is not None:
             out[i] = bool(wanted)
     return out
 
 
-def ground_modes(tasks, armed, landed, planar) -> np.ndarray:
+def ground_modes(tasks, armed, landed, planar, rows=None) -> np.ndarray:
     """``ground_mode_of`` for a team at once ((N,) int8); ``planar`` (N,) marks ground robots (no ground row:
-    they drive on it). A landed drone has none whatever its task says."""
+    they drive on it). A landed drone has none whatever its task says. ``rows``: as in ``armed_wanted``."""
     armed, landed, planar = (np.asarray(x, dtype=bool) for x in (armed, landed, planar))
     out = np.where(landed | ~armed | planar, GROUND_NONE, GROUND_FLIGHT).astype(np.int8)
-    for i, task in enumerate(tasks):
-        mode = getattr(task, "ground_mode", None)
+    for i in range(len(tasks)) if rows is None else rows:
+        mode = getattr(tasks[i], "ground_mode", None)
         if mode is not None and not planar[i]:
             out[i] = mode
     out[landed & ~planar] = GROUND_NONE

@@ -249,9 +249,8 @@ class MissionEngine:
         constrained = self._rep_active.copy()
         if self.safety is not None:
             constrained |= self.safety.constrained()
-        for i in self._routed.tolist() + list(self._single):
-            tk = self._current[i]
-            if tk is not None and hasattr(tk, "needs_progress") and tk.needs_progress(t):
+        for i, tk in self._watched:
+            if tk.needs_progress(t):
                 tk.note_progress(t, states.message(i), constrained=bool(constrained[i]), emit=self._emit)
 
     # ------------------------------------------------------------------------------------ running
@@ -316,6 +315,14 @@ class MissionEngine:
         self._routed = np.flatnonzero(batched)
         self._route_tasks = [current[i] for i in self._routed]
         self._single = np.flatnonzero(has_task & ~batched).tolist()
+        # the tasks with a progress watchdog, and the robots whose task decides arming and the ground mode
+        # (a flight task): found once per change of tasks, not per tick and robot
+        # (a route task without a planner never has anything to watch or report: its needs_progress stays False)
+        self._watched = [(i, current[i]) for i in self._routed.tolist() + self._single
+                         if hasattr(current[i], "needs_progress")
+                         and (getattr(current[i], "planner", None) is not None or current[i].needs_progress(-math.inf))]
+        self._flight_rows = [i for i, task in enumerate(current) if getattr(task, "ground_mode", None) is not None
+                             or getattr(task, "wants_armed", None) is not None]
         self._hold[has_task] = np.nan  # a robot with a task forgets where it held
         self._finite_left = self._count_finite_left()
 
@@ -533,7 +540,7 @@ class MissionEngine:
             self._due.add(i)
             self._tasks_changed = True
         self._crashed_seen |= crashed
-        want = F.armed_wanted(self._current, states.armed, states.landed)
+        want = F.armed_wanted(self._current, states.armed, states.landed, rows=self._flight_rows)
         for i in np.flatnonzero((want != states.armed) & ~crashed & ~self.guidance.is_ugv):
             self.team.set_armed(int(i), bool(want[i]))
             self.bus.publish_event(Event(t, self.ids[i], "armed" if want[i] else "disarmed", {}))
@@ -543,7 +550,8 @@ class MissionEngine:
         layer = self.hook
         layer.obstacles = obstacles
         layer.responsive = ~states.crashed & states.armed & ~states.landed
-        layer.ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.guidance.is_ugv),
+        layer.ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.guidance.is_ugv,
+                                                       rows=self._flight_rows),
                                        dtype=np.int8)
 
     # bytes per robot per record row: seven 3-vectors and a quaternion (float64) and a flag

@@ -18,6 +18,7 @@ import dataclasses
 import numpy as np
 
 from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
 from swarmgnc.guidance import potential_field as pf
 
 # what a robot's navigation adds to its radius: how far its estimate may be from the truth [m]
@@ -145,6 +146,38 @@ LAYER_BAND_M = 1.5
 LAYER_RATE_MPS = 0.5  # how fast a drone moves to, and back from, its layer
 
 
+@njit
+def _crossing_hits(xy, z, unit, r, band, cos_max, hit):
+    """``hit[k]`` = True for each of the points ``xy`` (M, 2) with another within ``r`` horizontally, within
+    ``band`` in z, whose course ``unit`` (M, 2) differs (cosine < ``cos_max``): a hashed grid of cell r."""
+    m = xy.shape[0]
+    ix = np.floor(xy[:, 0] / r).astype(np.int64)
+    iy = np.floor(xy[:, 1] / r).astype(np.int64)
+    iy0 = iy.min() - 1
+    span = iy.max() - iy0 + 2
+    key = (ix - ix.min() + 1) * span + (iy - iy0)
+    order = np.argsort(key)
+    skey = key[order]
+    r2 = r * r
+    for a in range(m):
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                c = key[a] + dx * span + dy
+                lo = np.searchsorted(skey, c)
+                hi = np.searchsorted(skey, c, side="right")
+                for q in range(lo, hi):
+                    b = order[q]
+                    if b <= a:
+                        continue
+                    ex = xy[a, 0] - xy[b, 0]
+                    ey = xy[a, 1] - xy[b, 1]
+                    if ex * ex + ey * ey > r2 or abs(z[a] - z[b]) >= band:
+                        continue
+                    if unit[a, 0] * unit[b, 0] + unit[a, 1] * unit[b, 1] < cos_max:
+                        hit[a] = True
+                        hit[b] = True
+
+
 class AltitudeLayers:
     """Breaks the symmetric deadlocks of crossing drones before they form: a drone on a route with another
     drone nearby whose course opposes its own (cos < 0) moves to a layer half a metre above its route if its
@@ -156,8 +189,6 @@ class AltitudeLayers:
 
     def apply(self, p, p_tar, v_tar, eligible, dt):
         """Shifts ``p_tar``'s z in place for the ``eligible`` (N,) drones (on a route task)."""
-        from scipy.spatial import cKDTree
-
         speed = np.hypot(v_tar[:, 0], v_tar[:, 1])
         moving = eligible & (speed > 0.1)
         want = np.zeros(len(p))
@@ -165,14 +196,10 @@ class AltitudeLayers:
         if len(idx) >= 2:
             course = np.arctan2(v_tar[idx, 1], v_tar[idx, 0])
             unit = np.column_stack([np.cos(course), np.sin(course)])
-            pairs = cKDTree(p[idx, :2]).query_pairs(LAYER_RANGE_M, output_type="ndarray")
-            if len(pairs):
-                a, b = pairs[:, 0], pairs[:, 1]
-                near = np.abs(p[idx[a], 2] - p[idx[b], 2]) < LAYER_BAND_M + LAYER_SECTORS * LAYER_SPACING_M
-                crossing = np.einsum("ij,ij->i", unit[a], unit[b]) < LAYER_CROSSING_COS
-                hit = np.zeros(len(idx), dtype=bool)
-                hit[a[near & crossing]] = True
-                hit[b[near & crossing]] = True
+            hit = np.zeros(len(idx), dtype=np.bool_)
+            _crossing_hits(np.ascontiguousarray(p[idx, :2]), np.ascontiguousarray(p[idx, 2]), unit, LAYER_RANGE_M,
+                           LAYER_BAND_M + LAYER_SECTORS * LAYER_SPACING_M, LAYER_CROSSING_COS, hit)
+            if hit.any():
                 # sectors 0..3 from north through east; opposite sectors two layers apart (NED: up is -z)
                 sector = np.floor((course % (2 * np.pi)) / (2 * np.pi) * LAYER_SECTORS).astype(int) % LAYER_SECTORS
                 level = np.array([-1.5, -0.5, 1.5, 0.5])[sector] * LAYER_SPACING_M
