@@ -586,15 +586,23 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
                 counts[5] += 1
             if h < min_h[i]:
                 min_h[i] = h
-            # the breakers act on a robot ahead that blocks u_nom, or that closes fast
+            # the breakers act on a robot ahead that blocks u_nom, or that closes fast; not between a drone and a
+            # ground robot a separation apart vertically (a drone tracking the robot below it): they cannot meet
             closing = (dx * (v[i, 0] - v[j, 0]) + dy * (v[i, 1] - v[j, 1])) / math.sqrt(dx * dx + dy * dy + 1e-18)
             blocks = a0 * ux + a1 * uy + a2 * uz > bb
+            if pl != planar[j] and abs(p[j, 2] - p[i, 2]) > radii[i] + radii[j] + prm[i, _P_DELTA] + margins[i] + \
+                    margins[j]:
+                blocks = False
+                closing = 0.0
             if rh > 0.0 and axis_n > 0.0 and active[j] and (blocks or (h < _H_TRIGGER and closing > _CLOSING)):
                 along = dx * ex + dy * ey
                 lat = -dx * ey + dy * ex
                 if 0.0 < along <= corridor and abs(lat) <= _CORRIDOR_HALF and abs(dz) <= _CORRIDOR_HALF:
                     ahead = True
-                    if not pl and not planar[j]:
+                    # the vertical yield only between drones that both come at each other (a swap's deadlock);
+                    # past a hovering or crossing drone the sideways bias is enough
+                    toward = -(dx * v[j, 0] + dy * v[j, 1]) / math.sqrt(dx * dx + dy * dy + 1e-18)
+                    if not pl and not planar[j] and toward > _CLOSING:
                         vote += 1 if j > i else -1
             if vyield > 0.0 and not sandwiched and h < _H_SQUEEZE and (blocks or closing > _SQUEEZE_CLOSING):
                 # engaged neighbours on opposite sides: no pair row can be met by pushing along its normal
