@@ -923,8 +923,15 @@ def _integrate(p, v_meas, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_
         if leash[i]:
             r = l_max / gap_norm
             p_r[0], p_r[1], p_r[2] = p[i, 0] + g0 * r, p[i, 1] + g1 * r, p[i, 2] + g2 * r
+            # the robot's velocity, within the reference's speed limits: v_r = v alone feeds the tracking
+            # controller's own overshoot back into the reference (a runaway to the vehicle's top speed)
             for ax in range(3):
                 v_r[ax] = v[ax]
+            s_r = math.sqrt(v_r[0] * v_r[0] + v_r[1] * v_r[1])
+            if s_r > prm[i, P_V_LIM_XY]:
+                v_r[0] *= prm[i, P_V_LIM_XY] / s_r
+                v_r[1] *= prm[i, P_V_LIM_XY] / s_r
+            v_r[2] = min(max(v_r[2], -prm[i, P_V_LIM_Z]), prm[i, P_V_LIM_Z])
             if b >= 0:
                 st = bs_states[b]
                 for ax in range(3):

@@ -416,7 +416,8 @@ class MissionEngine:
                 if self.safety is not None:
                     on_route = np.zeros(n, dtype=bool)
                     on_route[self._routed] = True
-                    self.layers.apply(states.position, p_tar, v_tar, on_route & ~self.guidance.is_ugv, self.dt)
+                    self.layers.apply(states.position, p_tar, v_tar, on_route & ~self.guidance.is_ugv, self.dt,
+                                      goal_m=self._goal_distance(states.position))
                 self._watch_progress(t, states)
                 p_est = states.position
                 obstacles, obstacle_pos = self.world.obstacles_at(t)
@@ -544,6 +545,18 @@ class MissionEngine:
         for i in np.flatnonzero((want != states.armed) & ~crashed & ~self.guidance.is_ugv):
             self.team.set_armed(int(i), bool(want[i]))
             self.bus.publish_event(Event(t, self.ids[i], "armed" if want[i] else "disarmed", {}))
+
+    def _goal_distance(self, p):
+        """(N,) horizontal distance from each robot to the end of its current route task (inf without one)."""
+        out = np.full(len(p), np.inf)
+        for i in self._routed.tolist():
+            tk = self._current[i]
+            route = getattr(tk, "route", None)
+            if route is None or route.closed:
+                continue
+            end, _ = route.at(route.length)
+            out[i] = float(np.hypot(p[i, 0] - end[0], p[i, 1] - end[1]))
+        return out
 
     def _prepare_safety(self, states, obstacles):
         """What the safety layer needs this tick: the obstacles, who responds, each robot's ground mode."""

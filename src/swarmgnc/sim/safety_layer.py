@@ -107,7 +107,9 @@ class SafetyLayer:
     def __call__(self, guidance, p_est, v_est, a_nom):
         a_nom = hold_on_ground(guidance, a_nom, self.ground_mode)
         p_f, v_f = guidance.filter_state()
-        err = np.linalg.norm(p_est - p_f, axis=1)
+        # the leash keeps every reference within l_max of its robot's estimate after each step: a larger gap is
+        # a jump of the estimate (a GNSS fix, a reset), which the next step's leash removes, not a tracking error
+        err = np.minimum(np.linalg.norm(p_est - p_f, axis=1), guidance.prm[:, pf.P_L_MAX])
         self.tracking_error = np.maximum(err, TRACKING_ERROR_DECAY * self.tracking_error)
         margins = self.tracking_error + self.nav_margin
         # a landing drone's height estimate may put it below the ground it has not touched yet: its touchdown
@@ -144,6 +146,7 @@ LAYER_CROSSING_COS = 0.7  # courses that differ by more than ~45° cross
 LAYER_RANGE_M = 8.0  # a drone this close horizontally, in the same altitude band, with an opposing course
 LAYER_BAND_M = 1.5
 LAYER_RATE_MPS = 0.5  # how fast a drone moves to, and back from, its layer
+LAYER_SETTLE_S = 1.0  # the vertical loop's settling, before the arrival
 
 
 @njit
@@ -187,8 +190,9 @@ class AltitudeLayers:
     def __init__(self, n: int):
         self.offset = np.zeros(n)
 
-    def apply(self, p, p_tar, v_tar, eligible, dt):
-        """Shifts ``p_tar``'s z in place for the ``eligible`` (N,) drones (on a route task)."""
+    def apply(self, p, p_tar, v_tar, eligible, dt, goal_m=None):
+        """Shifts ``p_tar``'s z in place for the ``eligible`` (N,) drones (on a route task); ``goal_m`` (N,):
+        horizontal distance to the end of each one's route (the layer is gone when the drone gets there)."""
         speed = np.hypot(v_tar[:, 0], v_tar[:, 1])
         moving = eligible & (speed > 0.1)
         want = np.zeros(len(p))
@@ -204,6 +208,11 @@ class AltitudeLayers:
                 sector = np.floor((course % (2 * np.pi)) / (2 * np.pi) * LAYER_SECTORS).astype(int) % LAYER_SECTORS
                 level = np.array([-1.5, -0.5, 1.5, 0.5])[sector] * LAYER_SPACING_M
                 want[idx[hit]] = level[hit]
+        if goal_m is not None:
+            # back at the route's altitude on arrival: the wanted offset shrinks with the distance to the goal
+            # as fast as the layer can move, with the vertical loop settled, before it arrives
+            taper = (np.abs(want) / LAYER_RATE_MPS + LAYER_SETTLE_S) * np.maximum(speed, 0.1) + 0.5
+            want *= np.clip((np.asarray(goal_m) - 0.5) / taper, 0.0, 1.0)
         step = LAYER_RATE_MPS * dt
         self.offset += np.clip(want - self.offset, -step, step)
         self.offset[~eligible] = 0.0
