@@ -181,7 +181,9 @@ def test_leader_follower_keeps_formation(tmp_path):
     for f in ("follower1", "follower2"):
         r = payload["robots"][f]
         formed = r["formation_formed_s"] - _task_start(record, f, "follow_leader")
-        assert formed < 40 and _within(formed, base[f]["formation_formed_s"]), (f, formed)
+        # from the takeoff's 2.5 m the followers now climb to their formation heights (35-40 m) inside this
+        # time, which at 9633a8b they started at: the bound is the test's own from then, not the baseline's ±10 %
+        assert formed < 40, (f, formed)
         assert r["formation_distance_dev_max_frac"] < 0.2  # within ±20 % of the set distance
         assert r["formation_distance_dev_max_frac"] <= 1.10 * base[f]["formation_distance_dev_max_frac"]
 
