@@ -36,6 +36,9 @@ def add_commands(sub) -> None:
     p.add_argument("--runs", type=positive_int, default=None,
                    help="safety battery: missions in all, spread over the families (default 1,000; --quick: 9)")
     p.add_argument("--jobs", type=positive_int, default=1, help="safety battery: worker processes (default 1)")
+    p.add_argument("--seed0", type=int, default=0, help="safety battery: first seed of each family (default 0; "
+                                                        "another range gives missions never run before)")
+    p.add_argument("--families", default=None, help="safety battery: only these families, comma-separated")
     p.set_defaults(handler=run_cli)
 
 
@@ -65,8 +68,10 @@ def run_cli(args) -> int:
         from swarmgnc.experiments.benchmarks import bench_safety
 
         safety_out = out if args.out is not None or not speed else prepare_out_dir(Path("runs/bench-safety"))
+        families = tuple(f.strip() for f in args.families.split(",") if f.strip()) if args.families else None
         payload["results"] += bench_safety(quick=args.quick, out_dir=safety_out, runs=args.runs, jobs=args.jobs,
-                                           printer=lambda text: print(text, file=stream, flush=True))
+                                           printer=lambda text: print(text, file=stream, flush=True),
+                                           seed0=args.seed0, families=families)
     text = dumps(payload)
     (out / "bench.json").write_text(text + "\n")
     if args.json:

@@ -691,11 +691,13 @@ def bench_startup(quick: bool = False) -> list[dict]:
 
 # ============================================================================================== runner
 def bench_safety(quick: bool = False, out_dir: Path | None = None, runs: int | None = None, jobs: int = 1,
-                 printer=print) -> list[dict]:
-    """The safety battery and its ORCA peer (``experiments.safety_battery``); tables to runs/bench-safety."""
-    from swarmgnc.experiments.safety_battery import bench_safety as battery
+                 printer=print, seed0: int = 0, families=None) -> list[dict]:
+    """The safety battery and its ORCA peer (``experiments.safety_battery``); tables to runs/bench-safety.
+    ``seed0``: each family's first seed; ``families``: a subset of the families (default all)."""
+    from swarmgnc.experiments import safety_battery as sb
 
-    return battery(quick=quick, runs=runs, jobs=jobs, out_dir=out_dir, printer=printer)[0]
+    return sb.bench_safety(quick=quick, runs=runs, jobs=jobs, out_dir=out_dir, printer=printer, seed0=seed0,
+                           families=sb.FAMILIES if families is None else tuple(families))[0]
 
 
 RUNNERS = {"vs_rotorpy": bench_vs_rotorpy, "scaling": bench_scaling, "startup": bench_startup,
