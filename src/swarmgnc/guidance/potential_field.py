@@ -648,6 +648,29 @@ def _cell_bucket(x, y, z, mask):
 
 
 @njit
+def hash_cells(cells, n):
+    """Counting sort of n points by the hashed bucket of their integer cells (n, 3): bucket b holds
+    members[first[b]:first[b + 1]]; returns (first, members, mask) with 2n or more buckets (a power of two)."""
+    n_buckets = 1
+    while n_buckets < 2 * n:
+        n_buckets *= 2
+    mask = n_buckets - 1
+    bucket = np.empty(n, dtype=np.int64)
+    first = np.zeros(n_buckets + 1, dtype=np.int64)
+    for i in range(n):
+        bucket[i] = _cell_bucket(cells[i, 0], cells[i, 1], cells[i, 2], mask)
+        first[bucket[i] + 1] += 1
+    for b in range(n_buckets):
+        first[b + 1] += first[b]
+    fill = first[:-1].copy()
+    members = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        members[fill[bucket[i]]] = i
+        fill[bucket[i]] += 1
+    return first, members, mask
+
+
+@njit
 def _grid_pairs(p, z_scale, speeds, reach_base, reach_a_max, radius_max, excluded_keys):
     """Robot pairs (i < j, sorted by i then j, excluded pairs dropped) within the larger of their two
     search radii in the drone-scaled metric (z multiplied by ``z_scale``): the pairs ``_tree_pairs``
@@ -685,23 +708,7 @@ def _grid_pairs(p, z_scale, speeds, reach_base, reach_a_max, radius_max, exclude
     for i in range(n):
         for ax in range(3):
             cells[i, ax] = int((scaled[i, ax] - low[ax]) / cell)
-    # counting sort of the robots by bucket: bucket b holds members[first[b]:first[b + 1]]
-    n_buckets = 1
-    while n_buckets < 2 * n:
-        n_buckets *= 2
-    mask = n_buckets - 1
-    bucket = np.empty(n, dtype=np.int64)
-    first = np.zeros(n_buckets + 1, dtype=np.int64)
-    for i in range(n):
-        bucket[i] = _cell_bucket(cells[i, 0], cells[i, 1], cells[i, 2], mask)
-        first[bucket[i] + 1] += 1
-    for b in range(n_buckets):
-        first[b + 1] += first[b]
-    fill = first[:-1].copy()
-    members = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        members[fill[bucket[i]]] = i
-        fill[bucket[i]] += 1
+    first, members, mask = hash_cells(cells, n)
     top_z = 0
     for i in range(n):
         top_z = max(top_z, cells[i, 2])

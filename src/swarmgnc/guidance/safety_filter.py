@@ -47,7 +47,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.guidance.potential_field import Obstacles, _cell_bucket
+from swarmgnc.guidance.potential_field import Obstacles, _cell_bucket, hash_cells
 from swarmgnc.guidance.small_qp import DEFAULT_MAX_ITER, DEFAULT_TOL, MAXITER, OPTIMAL, qp_project
 
 STATUS_KEPT = 0
@@ -368,28 +368,6 @@ def _obstacle_row(i, dp0, dp1, dp2, dv0, dv1, dv2, curvature, d_s, alpha, tau, g
 
 
 @njit
-def _build_grid(key_xyz, cell, n):
-    """Hash the robots' cells: members of bucket b are members[first[b]:first[b + 1]]."""
-    n_buckets = 1
-    while n_buckets < 2 * n:
-        n_buckets *= 2
-    mask = n_buckets - 1
-    first = np.zeros(n_buckets + 1, dtype=np.int64)
-    bucket = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        bucket[i] = _cell_bucket(key_xyz[i, 0], key_xyz[i, 1], key_xyz[i, 2], mask)
-        first[bucket[i] + 1] += 1
-    for b in range(n_buckets):
-        first[b + 1] += first[b]
-    fill = first[:-1].copy()
-    members = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        members[fill[bucket[i]]] = i
-        fill[bucket[i]] += 1
-    return first, members, mask
-
-
-@njit
 def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up, v_dn, dt, margins, ground_z,
                    responsive, ground_mode, share, use_share, cyl_p, cyl_v, cyl_r, cyl_hh, edges, poly_first,
                    poly_z, poly_v, poly_box, u_out, status, min_h, n_rows, slack, counts):
@@ -471,7 +449,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
     members = np.zeros(1, dtype=np.int64)
     mask = 0
     if not brute:
-        first, members, mask = _build_grid(keys, cell, n)
+        first, members, mask = hash_cells(keys, n)
 
     mr = 64
     A = np.zeros((mr, 4))
