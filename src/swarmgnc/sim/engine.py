@@ -417,7 +417,7 @@ class MissionEngine:
                     on_route = np.zeros(n, dtype=bool)
                     on_route[self._routed] = True
                     self.layers.apply(states.position, p_tar, v_tar, on_route & ~self.guidance.is_ugv, self.dt,
-                                      goal_m=self._goal_distance(states.position))
+                                      goal_m=lambda rows: self._goal_distance(states.position, rows))
                 self._watch_progress(t, states)
                 p_est = states.position
                 obstacles, obstacle_pos = self.world.obstacles_at(t)
@@ -546,16 +546,15 @@ class MissionEngine:
             self.team.set_armed(int(i), bool(want[i]))
             self.bus.publish_event(Event(t, self.ids[i], "armed" if want[i] else "disarmed", {}))
 
-    def _goal_distance(self, p):
-        """(N,) horizontal distance from each robot to the end of its current route task (inf without one)."""
-        out = np.full(len(p), np.inf)
-        for i in self._routed.tolist():
-            tk = self._current[i]
-            route = getattr(tk, "route", None)
+    def _goal_distance(self, p, rows):
+        """Horizontal distance from robots ``rows`` to the end of each one's current route task (inf without one)."""
+        out = np.full(len(rows), np.inf)
+        for k, i in enumerate(rows.tolist()):
+            route = getattr(self._current[i], "route", None)
             if route is None or route.closed:
                 continue
-            end, _ = route.at(route.length)
-            out[i] = float(np.hypot(p[i, 0] - end[0], p[i, 1] - end[1]))
+            end = route.points[-1]
+            out[k] = float(np.hypot(p[i, 0] - end[0], p[i, 1] - end[1]))
         return out
 
     def _prepare_safety(self, states, obstacles):

@@ -191,8 +191,9 @@ class AltitudeLayers:
         self.offset = np.zeros(n)
 
     def apply(self, p, p_tar, v_tar, eligible, dt, goal_m=None):
-        """Shifts ``p_tar``'s z in place for the ``eligible`` (N,) drones (on a route task); ``goal_m`` (N,):
-        horizontal distance to the end of each one's route (the layer is gone when the drone gets there)."""
+        """Shifts ``p_tar``'s z in place for the ``eligible`` (N,) drones (on a route task); ``goal_m(rows)``: the
+        horizontal distance of those robots to the end of each one's route (the layer is gone when the drone gets
+        there), asked only for the drones that want a layer."""
         speed = np.hypot(v_tar[:, 0], v_tar[:, 1])
         moving = eligible & (speed > 0.1)
         want = np.zeros(len(p))
@@ -208,11 +209,12 @@ class AltitudeLayers:
                 sector = np.floor((course % (2 * np.pi)) / (2 * np.pi) * LAYER_SECTORS).astype(int) % LAYER_SECTORS
                 level = np.array([-1.5, -0.5, 1.5, 0.5])[sector] * LAYER_SPACING_M
                 want[idx[hit]] = level[hit]
-        if goal_m is not None:
+        layered = np.flatnonzero(want != 0.0)
+        if goal_m is not None and len(layered):
             # back at the route's altitude on arrival: the wanted offset shrinks with the distance to the goal
             # as fast as the layer can move, with the vertical loop settled, before it arrives
-            taper = (np.abs(want) / LAYER_RATE_MPS + LAYER_SETTLE_S) * np.maximum(speed, 0.1) + 0.5
-            want *= np.clip((np.asarray(goal_m) - 0.5) / taper, 0.0, 1.0)
+            taper = (np.abs(want[layered]) / LAYER_RATE_MPS + LAYER_SETTLE_S) * np.maximum(speed[layered], 0.1) + 0.5
+            want[layered] *= np.clip((np.asarray(goal_m(layered)) - 0.5) / taper, 0.0, 1.0)
         step = LAYER_RATE_MPS * dt
         self.offset += np.clip(want - self.offset, -step, step)
         self.offset[~eligible] = 0.0
