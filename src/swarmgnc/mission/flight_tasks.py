@@ -25,9 +25,9 @@ import math
 import numpy as np
 
 from swarmgnc.comms.messages import Event, StateEstimate
+from swarmgnc.guidance.safety_filter import GROUND_FLIGHT, GROUND_LANDING, GROUND_NONE
 from swarmgnc.mission import tasks as T
 
-GROUND_FLIGHT, GROUND_LANDING, GROUND_NONE = 0, 1, 2
 
 # PX4's defaults (SAFETY_SPEC §6)
 TAKEOFF_ALTITUDE_M = 2.5  # mission takeoff altitude

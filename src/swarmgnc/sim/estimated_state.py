@@ -295,7 +295,28 @@ def _sensor_streams(seed: int, name: str, fourth: str) -> np.ndarray:
     return streams
 
 
-class QuadEstimator:
+class _Readiness:
+    """Navigation readiness as an estimator reports it, from its ``out`` row and its state array ``st`` (the
+    readiness state machine at ``st[_READY]``)."""
+
+    _READY = slice(0, 0)
+
+    @property
+    def nav_ready(self) -> bool:
+        return bool(self.out[E_NAV_READY] > 0.0)
+
+    @property
+    def nav_ready_time(self) -> float:
+        """When navigation last became ready (s; NaN while not ready)."""
+        return float(self.out[E_NAV_READY_T])
+
+    @property
+    def readiness_state(self) -> np.ndarray:
+        """The readiness state machine's array (``navigation.readiness.S_*``), a copy."""
+        return self.st[self._READY].copy()
+
+
+class QuadEstimator(_Readiness):
     """The packed arrays of one quadrotor's estimated-state source, and Python access to them.
 
     The fast loop calls ``quad_estimate_step(step, t, p, v, q, omega, f_body, est.prm, est.st,
@@ -304,6 +325,8 @@ class QuadEstimator:
     ``initial_position`` (NED m) / ``initial_yaw`` (rad): where the vehicle was placed (the scenario's initial
     pose), the estimate until the filters are seeded. None: the plant's pose at the first step, which is the
     same placement (the vehicle is put there before it starts)."""
+
+    _READY = slice(QS_READY, QS_SIZE)
 
     def __init__(self, config: QuadEstimatorConfig, physics_rate_hz: float, seed: int = 0, name: str = "quad",
                  initial_position=None, initial_yaw: float | None = None):
@@ -395,20 +418,6 @@ class QuadEstimator:
     def ground_z(self) -> float:
         """NED height of the ground the estimator references its height to (NaN until it has rested on it)."""
         return float(self.st[QS_EST + ES_GROUND_Z])
-
-    @property
-    def nav_ready(self) -> bool:
-        return bool(self.out[E_NAV_READY] > 0.0)
-
-    @property
-    def nav_ready_time(self) -> float:
-        """When navigation last became ready (s; NaN while not ready)."""
-        return float(self.out[E_NAV_READY_T])
-
-    @property
-    def readiness_state(self) -> np.ndarray:
-        """The readiness state machine's array (``navigation.readiness.S_*``), a copy."""
-        return self.st[QS_READY:QS_SIZE].copy()
 
     def step(self, step: int, t: float, p, v, q, omega, f_body) -> None:
         quad_estimate_step(int(step), float(t), np.asarray(p, float), np.asarray(v, float), np.asarray(q, float),
@@ -919,7 +928,7 @@ class GroundEstimatorConfig:
         return odo.OdometryFusionParams(t_gnss=1.0 / self.gnss.rate_hz)
 
 
-class GroundEstimator:
+class GroundEstimator(_Readiness):
     """The packed arrays of one ground robot's estimated-state source.
 
     The fast loop calls ``ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r,
@@ -927,6 +936,8 @@ class GroundEstimator:
 
     ``initial_pose`` (x, y NED m, ψ rad): where the robot was placed, its estimate until the fusion is seeded;
     None: the plant's pose at the first step (the same placement)."""
+
+    _READY = slice(GS_READY, GS_SIZE)
 
     def __init__(self, config: GroundEstimatorConfig, physics_rate_hz: float, seed: int = 0, name: str = "ugv",
                  initial_pose=None):
@@ -991,19 +1002,6 @@ class GroundEstimator:
         self.st[GS_EST + GE_PRIOR:GS_EST + GE_PRIOR + 3] = a
         self.st[GS_EST + GE_PRIOR_SET] = 1.0
         _write_ground_out(0.0, self.st, self.out)
-
-    @property
-    def nav_ready(self) -> bool:
-        return bool(self.out[E_NAV_READY] > 0.0)
-
-    @property
-    def nav_ready_time(self) -> float:
-        """When navigation last became ready (s; NaN while not ready)."""
-        return float(self.out[E_NAV_READY_T])
-
-    @property
-    def readiness_state(self) -> np.ndarray:
-        return self.st[GS_READY:GS_SIZE].copy()
 
     def step(self, step: int, t: float, x: float, y: float, psi: float, v: float, omega: float,
              wheel_rate_r: float, wheel_rate_l: float) -> None:

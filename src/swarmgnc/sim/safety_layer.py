@@ -20,13 +20,13 @@ import numpy as np
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.guidance import potential_field as pf
+from swarmgnc.guidance.safety_filter import GROUND_FLIGHT, GROUND_LANDING, GROUND_NONE
 
 # what a robot's navigation adds to its radius: how far its estimate may be from the truth [m]
 NAV_MARGIN_M = {"truth": 0.0, "mocap": 0.02, "estimated": 0.5}
 # per guidance tick, the held tracking error decays by this factor toward the current one
 TRACKING_ERROR_DECAY = 0.995
 # flight modes of the ground barrier (guidance.safety_filter): flight, landing, none (on the ground)
-GROUND_FLIGHT, GROUND_LANDING, GROUND_NONE = 0, 1, 2
 
 
 # on the ground and in the first centimetres of a takeoff a drone moves only vertically (PX4 climbs before it
@@ -34,13 +34,14 @@ GROUND_FLIGHT, GROUND_LANDING, GROUND_NONE = 0, 1, 2
 GROUND_HOLD_GAIN = 4.0
 
 
-def hold_on_ground(guidance, a_nom, ground_mode):
+def hold_on_ground(guidance, a_nom, ground_mode, v_f=None):
     """``a_nom`` with the horizontal part replaced, for drones near the ground (``ground_mode`` GROUND_NONE), by
-    a brake of their reference's horizontal velocity: a repulsion or a carrot cannot drag a drone sideways
-    along the ground (a crash at 1 m/s)."""
+    a brake of their reference's horizontal velocity (``v_f``: ``guidance.filter_state()``'s, read if not given):
+    a repulsion or a carrot cannot drag a drone sideways along the ground (a crash at 1 m/s)."""
     near = (np.asarray(ground_mode) == GROUND_NONE) & ~guidance.is_ugv
     if np.any(near):
-        _, v_f = guidance.filter_state()
+        if v_f is None:
+            _, v_f = guidance.filter_state()
         a_nom[near, :2] = -GROUND_HOLD_GAIN * v_f[near, :2]
         a_xy = guidance.prm[near, pf.P_A_LIM_XY]
         norm = np.hypot(a_nom[near, 0], a_nom[near, 1])
@@ -105,8 +106,8 @@ class SafetyLayer:
         self.min_h = np.full(n, np.inf)
 
     def __call__(self, guidance, p_est, v_est, a_nom):
-        a_nom = hold_on_ground(guidance, a_nom, self.ground_mode)
         p_f, v_f = guidance.filter_state()
+        a_nom = hold_on_ground(guidance, a_nom, self.ground_mode, v_f)
         # the leash keeps every reference within l_max of its robot's estimate after each step: a larger gap is
         # a jump of the estimate (a GNSS fix, a reset), which the next step's leash removes, not a tracking error
         err = np.minimum(np.linalg.norm(p_est - p_f, axis=1), guidance.prm[:, pf.P_L_MAX])
