@@ -8,10 +8,7 @@ import pytest
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.guidance.potential_field import (
-    KIND_DRONE,
-    KIND_UGV,
-    N_PARAMS,
-    P_ETA,
+    PARAMS,
     Obstacles,
     PolygonObstacle,
     PotentialFieldGuidance,
@@ -132,7 +129,7 @@ def test_vertical_cylinder_force_is_minus_gradient():
 def test_drone_pair_force_in_scaled_metric_is_minus_gradient():
     # two drones: the ellipsoidal metric scales vertical offsets by z_scale; force = −∇ of U in it
     params = PotentialFieldParams(v_eps=0.0, taper_fraction=0.0, rho_static=0.0, eta_static=0.0, z_scale=0.6)
-    g = PotentialFieldGuidance(params, [KIND_DRONE, KIND_DRONE], [0.3, 0.3])
+    g = PotentialFieldGuidance(params, [False, False], [0.3, 0.3])
     p = np.array([[0.0, 0.0, -1.0], [0.9, 0.2, -2.0]])
     v = np.array([[0.6, 0.1, -0.5], [0.0, 0.0, 0.0]])
     out = g.step(RobotStates(p, v), Targets(p, v), None, 0.02)
@@ -169,7 +166,7 @@ def test_remedies_smooth_activation_taper_and_static_barrier():
 
 def test_attraction_is_a_damped_oscillator():
     params = PotentialFieldParams(a_lim_xy=100, a_lim_z=100, v_lim_xy=100, v_lim_z=100, l_max=100)
-    g = PotentialFieldGuidance(params, [KIND_DRONE], [0.3])
+    g = PotentialFieldGuidance(params, [False], [0.3])
     dt, t_end = 0.001, 6.0
     p, v = np.zeros((1, 3)), np.zeros((1, 3))
     target = Targets(np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 3)))
@@ -188,7 +185,7 @@ def test_attraction_is_a_damped_oscillator():
 
 def test_acceleration_and_speed_limits():
     params = PotentialFieldParams(l_max=100.0)
-    g = PotentialFieldGuidance(params, [KIND_DRONE], [0.3])
+    g = PotentialFieldGuidance(params, [False], [0.3])
     p, v = np.zeros((1, 3)), np.zeros((1, 3))
     target = Targets(np.array([[30.0, 40.0, -20.0]]), np.zeros((1, 3)))
     speeds = []
@@ -210,7 +207,7 @@ def test_acceleration_and_speed_limits():
 
 def test_leash_keeps_reference_near_a_stuck_robot():
     params = PotentialFieldParams()
-    g = PotentialFieldGuidance(params, [KIND_DRONE], [0.3])
+    g = PotentialFieldGuidance(params, [False], [0.3])
     p, v = np.zeros((1, 3)), np.array([[0.1, 0.0, 0.0]])
     target = Targets(np.array([[10.0, 0.0, 0.0]]), np.zeros((1, 3)))
     leashed = []
@@ -224,7 +221,7 @@ def test_leash_keeps_reference_near_a_stuck_robot():
 
 
 def test_ugv_outputs_and_heading_hold():
-    g = PotentialFieldGuidance(PotentialFieldParams(), [KIND_UGV], [0.3])
+    g = PotentialFieldGuidance(PotentialFieldParams(), [True], [0.3])
     p, v = np.zeros((1, 3)), np.zeros((1, 3))
     # at rest on its target: speed below v_min, so the initial heading is held and ω_d = 0
     out = g.step(RobotStates(p, v, yaw=np.array([0.7])), Targets(p, v), None, 0.02)
@@ -255,9 +252,9 @@ def test_params_validation_names_the_field():
     with pytest.raises(UserError, match="^v_lim_xy:"):
         PotentialFieldParams(v_lim_xy=float("nan"))
     with pytest.raises(UserError, match="^radii:"):
-        PotentialFieldGuidance(PotentialFieldParams(), [KIND_DRONE], [-0.1])
+        PotentialFieldGuidance(PotentialFieldParams(), [False], [-0.1])
     arr = PotentialFieldParams(eta=0.5).to_array()
-    assert arr.shape == (N_PARAMS,) and arr[P_ETA] == 0.5
+    assert arr.shape == (PARAMS.size,) and arr[PARAMS.eta] == 0.5
 
 
 # ---------------------------------------------------------------------------------------- closed loop
@@ -279,7 +276,7 @@ def _point_mass_run(guidance, p, v, p_tar, obstacles, t_end, dt=0.02):
 
 
 def test_two_drones_head_on_do_not_collide_and_swap():
-    g = PotentialFieldGuidance(PotentialFieldParams(), [KIND_DRONE, KIND_DRONE], [0.3, 0.3])
+    g = PotentialFieldGuidance(PotentialFieldParams(), [False, False], [0.3, 0.3])
     start = np.array([[0.0, 0.0, -1.2], [5.0, 0.0, -1.2]])
     p, sep, _, flags = _point_mass_run(g, start.copy(), np.zeros((2, 3)), start[::-1].copy(), None, 25.0)
     assert sep.min() > 0.6  # sum of the radii
@@ -292,19 +289,19 @@ def test_local_minimum_is_escaped_with_the_vortex():
     # target straight behind a pole: attraction and repulsion cancel on the axis (a local minimum)
     pole = Obstacles.cylinders([[3.0, 0.0]], 0.4)
     start, goal = np.array([[0.0, 0.0, -1.0]]), np.array([[6.0, 0.0, -1.0]])
-    escaping = PotentialFieldGuidance(PotentialFieldParams(), [KIND_DRONE], [0.3])
+    escaping = PotentialFieldGuidance(PotentialFieldParams(), [False], [0.3])
     p, _, clear, flags = _point_mass_run(escaping, start.copy(), np.zeros((1, 3)), goal, pole, 30.0)
     assert any(f[2][0] for f in flags)  # the detector fired
     assert np.linalg.norm(p[0] - goal[0]) < 0.1
     assert clear[:, 0].min() > 0.0  # never touched the pole
-    stuck = PotentialFieldGuidance(PotentialFieldParams(t_stuck=1e6), [KIND_DRONE], [0.3])
+    stuck = PotentialFieldGuidance(PotentialFieldParams(t_stuck=1e6), [False], [0.3])
     p_stuck, _, clear, _ = _point_mass_run(stuck, start.copy(), np.zeros((1, 3)), goal, pole, 30.0)
     assert p_stuck[0, 0] < 3.0 and abs(p_stuck[0, 1]) < 0.05  # without the remedy it stays in front
     assert clear[:, 0].min() > 0.0
 
 
 def test_moving_obstacle_repels_a_hovering_robot():
-    g = PotentialFieldGuidance(PotentialFieldParams(), [KIND_DRONE], [0.3])
+    g = PotentialFieldGuidance(PotentialFieldParams(), [False], [0.3])
     p, v = np.zeros((1, 3)), np.zeros((1, 3))
     incoming = Obstacles.spheres([[1.5, 0.0, 0.0]], 0.3, velocities=[[-0.8, 0.0, 0.0]])
     out = g.step(RobotStates(p, v), Targets(p, v), incoming, 0.02)
@@ -317,7 +314,7 @@ def test_moving_obstacle_repels_a_hovering_robot():
 
 def test_box_obstacle_repels_along_its_normal_and_flags_inside():
     wall = PolygonObstacle.box([2.0, 0.0], [0.4, 6.0], z_top=-3.0, z_bottom=0.0)
-    g = PotentialFieldGuidance(PotentialFieldParams(), [KIND_DRONE, KIND_DRONE], [0.3, 0.3])
+    g = PotentialFieldGuidance(PotentialFieldParams(), [False, False], [0.3, 0.3])
     p = np.array([[0.9, 0.5, -1.0], [2.0, 2.5, -1.5]])  # the second one is inside the box
     v = np.array([[0.5, 0.0, 0.0], [0.0, 0.0, 0.0]])
     out = g.step(RobotStates(p, v), Targets(p, v), Obstacles(polygons=(wall,)), 0.02)
@@ -331,11 +328,11 @@ def test_box_obstacle_repels_along_its_normal_and_flags_inside():
 def test_spatial_index_matches_brute_force_on_200_robots():
     rng = np.random.default_rng(11)
     n = 200
-    kinds = np.where(rng.uniform(size=n) < 0.3, KIND_UGV, KIND_DRONE)
+    kinds = rng.uniform(size=n) < 0.3  # planar (ground robots)
     radii = rng.uniform(0.15, 0.4, n)
     side = 30.0
     p = np.column_stack([rng.uniform(0, side, n), rng.uniform(0, side, n), rng.uniform(-4, 0, n)])
-    p[kinds == KIND_UGV, 2] = 0.0
+    p[kinds, 2] = 0.0
     v = rng.normal(0, 0.5, (n, 3))
     obstacles = Obstacles.spheres(rng.uniform(0, side, (15, 3)) * (1, 1, -0.1), 0.3,
                                   velocities=rng.normal(0, 0.5, (15, 3)))
@@ -365,8 +362,8 @@ def test_spatial_index_matches_brute_force_on_200_robots():
 def test_backstepping_drone_reference_is_the_fourth_order_model():
     from swarmgnc.guidance.reference_model import ReferenceModel
 
-    g = PotentialFieldGuidance(PotentialFieldParams(), [KIND_DRONE, KIND_DRONE], [0.3, 0.3],
-                               controllers=["bs", "pid"], omega_f=8.0)
+    g = PotentialFieldGuidance(PotentialFieldParams(), [False, False], [0.3, 0.3],
+                               smooth_reference=[True, False], omega_f=8.0)
     p = np.array([[0.0, 0.0, -1.0], [0.0, 10.0, -1.0]])
     v = np.zeros((2, 3))
     goal = Targets(np.array([[2.0, -1.0, -1.5], [2.0, 11.0, -1.5]]), np.zeros((2, 3)))
@@ -385,5 +382,5 @@ def test_backstepping_drone_reference_is_the_fourth_order_model():
     # the loop is closed on the model's state: it settles on the target without an offset
     np.testing.assert_allclose(p, goal.positions, atol=2e-3)
     assert np.max(np.abs(out.bs_jet[0, 1:])) < 1e-2
-    with pytest.raises(UserError, match=r"^controllers\[0\]:"):
-        PotentialFieldGuidance(PotentialFieldParams(), [KIND_UGV], [0.3], controllers=["bs"])
+    with pytest.raises(UserError, match=r"^smooth_reference\[0\]:"):
+        PotentialFieldGuidance(PotentialFieldParams(), [True], [0.3], smooth_reference=[True])

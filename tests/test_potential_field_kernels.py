@@ -9,7 +9,7 @@ from swarmgnc.guidance import potential_field as pf
 
 
 def _guidance(n, rng, exclude=(), mixed_params=True):
-    kinds = [pf.KIND_UGV if i % 5 == 4 else pf.KIND_DRONE for i in range(n)]
+    kinds = [True if i % 5 == 4 else False for i in range(n)]
     variants = [pf.PotentialFieldParams(eta=1.0, rho_0=2.5),
                 pf.PotentialFieldParams(rho_0=1.5, z_scale=0.5, a_max=1.0)] if mixed_params else \
         [pf.PotentialFieldParams(eta=1.0, rho_0=2.5)]
@@ -64,7 +64,7 @@ def test_team_spread_too_wide_for_the_grid_falls_back_to_the_tree():
 def _repulsion(g, p, v, pairs, param_group):
     n = len(p)
     f_rep, flags, min_clear = np.empty((n, 3)), np.empty((2, n), dtype=bool), np.empty(n)
-    count = pf._accumulate_repulsion(p, v, g._prm, g._radii, g._is_ugv, param_group, pairs, g._no_pairs,
+    count = pf._accumulate_repulsion(p, v, g._prm, g._radii, g._planar, param_group, pairs, g._no_pairs,
                                      g._no_vectors, g._no_vectors, g._no_scalars, g._no_scalars, g._no_rows,
                                      g._no_vectors, g._no_vectors, g._no_scalars, f_rep, flags[0], flags[1], min_clear)
     return f_rep, flags, min_clear, count
@@ -80,9 +80,9 @@ def test_mirrored_pair_forces_equal_the_forces_from_each_side_bit_for_bit(mixed_
     for trial in range(5):
         p = rng.uniform(-4.0, 4.0, (n, 3))
         p[1] = p[0]  # coincident centres: no direction, not mirrored
-        p[g.is_ugv, 2] = 0.0
+        p[g.planar, 2] = 0.0
         v = rng.normal(0.0, 1.0 + trial, (n, 3))
-        v[g.is_ugv, 2] = 0.0
+        v[g.planar, 2] = 0.0
         pairs = g._robot_pairs(p, np.linalg.norm(v, axis=1))
         fast = _repulsion(g, p, v, pairs, g._param_group)
         plain = _repulsion(g, p, v, pairs, each_alone)

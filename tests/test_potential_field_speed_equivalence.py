@@ -26,7 +26,7 @@ class NumpyReference:
 
     def __init__(self, params, kinds, radii, exclude, controllers, omega_f=8.0):
         self.prm = np.vstack([p.to_array() for p in params])
-        self.ugv = np.asarray(kinds) == pf.KIND_UGV
+        self.ugv = np.asarray(kinds, dtype=bool)
         self.radii = np.asarray(radii, float)
         n = len(kinds)
         self.pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if (i, j) not in exclude]
@@ -40,7 +40,7 @@ class NumpyReference:
         for a, b in (0, 1), (1, 0):  # both directions of every pair
             for pair in self.pairs:
                 i, j = pair[a], pair[b]
-                s = prm[i, pf.P_Z_SCALE] if not (self.ugv[i] or self.ugv[j]) else 1.0
+                s = prm[i, pf.PARAMS.z_scale] if not (self.ugv[i] or self.ugv[j]) else 1.0
                 rows.append(i), d.append(p[j] - p[i]), ev.append(v[i] - v[j])
                 r_sum.append(self.radii[i] + self.radii[j]), horiz.append(False), scale.append(s)
         for i in range(n):
@@ -79,33 +79,33 @@ class NumpyReference:
         p_r, v_r = self.p_ref, self.v_ref
         f_att = pf.attractive_force(p_r, v_r, p_tar, v_tar, prm)
         f_att[ugv, 2] = 0.0
-        measured = (prm[:, pf.P_REPULSION_FROM_MEASURED] > 0.5)[:, None]
+        measured = (prm[:, pf.PARAMS.repulsion_from_measured] > 0.5)[:, None]
         f_rep, active, emergency, min_clear, n_inter = self.repulsion(np.where(measured, p, p_r),
                                                                       np.where(measured, v, v_r), obstacles)
-        side = prm[:, pf.P_VORTEX_SIDE] * prm[:, pf.P_VORTEX_GAIN] * self.escaping
+        side = prm[:, pf.PARAMS.vortex_side] * prm[:, pf.PARAMS.vortex_gain] * self.escaping
         vortex = np.column_stack([-side * f_rep[:, 1], side * f_rep[:, 0], np.zeros(n)])
         f_tot = np.where(emergency[:, None], f_rep, f_att + f_rep + vortex)
         f_tot[ugv, 2] = 0.0
         # §6.6 local-minimum detector
         delta_p = np.linalg.norm(p_tar - p_r, axis=1)
-        stuck = (np.linalg.norm(f_att + f_rep, axis=1) < prm[:, pf.P_F_STUCK]) & (delta_p > prm[:, pf.P_P_STUCK])
+        stuck = (np.linalg.norm(f_att + f_rep, axis=1) < prm[:, pf.PARAMS.f_stuck]) & (delta_p > prm[:, pf.PARAMS.p_stuck])
         self.stuck = np.where(stuck, self.stuck + dt, 0.0)
-        start = ~self.escaping & (self.stuck > prm[:, pf.P_T_STUCK])
+        start = ~self.escaping & (self.stuck > prm[:, pf.PARAMS.t_stuck])
         self.escaping = self.escaping | start
         self.esc_t = np.where(self.escaping & ~start, self.esc_t + dt, 0.0)
-        done = self.escaping & ((delta_p <= prm[:, pf.P_P_STUCK]) | (self.esc_t > prm[:, pf.P_T_ESCAPE]))
+        done = self.escaping & ((delta_p <= prm[:, pf.PARAMS.p_stuck]) | (self.esc_t > prm[:, pf.PARAMS.t_escape]))
         self.escaping = self.escaping & ~done
         self.stuck[start | done] = 0.0
         # §6.3 limits, integration, leash
         a = f_tot.copy()
-        a[:, :2] *= np.minimum(1.0, prm[:, pf.P_A_LIM_XY] / np.maximum(np.linalg.norm(a[:, :2], axis=1), 1e-300))[:, None]
-        a[:, 2] = np.clip(a[:, 2], -prm[:, pf.P_A_LIM_Z], prm[:, pf.P_A_LIM_Z])
+        a[:, :2] *= np.minimum(1.0, prm[:, pf.PARAMS.a_lim_xy] / np.maximum(np.linalg.norm(a[:, :2], axis=1), 1e-300))[:, None]
+        a[:, 2] = np.clip(a[:, 2], -prm[:, pf.PARAMS.a_lim_z], prm[:, pf.PARAMS.a_lim_z])
         v_new = v_r + a * dt
         s_xy = np.linalg.norm(v_new[:, :2], axis=1)
-        for i in np.flatnonzero(s_xy > prm[:, pf.P_V_LIM_XY]):
-            a[i, :2] = (v_new[i, :2] * (prm[i, pf.P_V_LIM_XY] / s_xy[i]) - v_r[i, :2]) / dt
-        for i in np.flatnonzero(np.abs(v_new[:, 2]) > prm[:, pf.P_V_LIM_Z]):
-            a[i, 2] = (np.sign(v_new[i, 2]) * prm[i, pf.P_V_LIM_Z] - v_r[i, 2]) / dt
+        for i in np.flatnonzero(s_xy > prm[:, pf.PARAMS.v_lim_xy]):
+            a[i, :2] = (v_new[i, :2] * (prm[i, pf.PARAMS.v_lim_xy] / s_xy[i]) - v_r[i, :2]) / dt
+        for i in np.flatnonzero(np.abs(v_new[:, 2]) > prm[:, pf.PARAMS.v_lim_z]):
+            a[i, 2] = (np.sign(v_new[i, 2]) * prm[i, pf.PARAMS.v_lim_z] - v_r[i, 2]) / dt
         a[ugv, 2] = 0.0
         a_r = a.copy()
         v_r = v_r + a * dt
@@ -118,16 +118,16 @@ class NumpyReference:
             p_r[i], v_r[i], a_r[i] = self.models[i].state[:3]
         gap = p_r - p
         g = np.linalg.norm(gap, axis=1)
-        leash = g > prm[:, pf.P_L_MAX]
+        leash = g > prm[:, pf.PARAMS.l_max]
         for i in np.flatnonzero(leash):
-            p_r[i] = p[i] + gap[i] * (prm[i, pf.P_L_MAX] / g[i])
+            p_r[i] = p[i] + gap[i] * (prm[i, pf.PARAMS.l_max] / g[i])
             v_r[i] = v[i]
             if i in self.models:
                 self.models[i].reset(p_r[i], v_r[i])
                 a_r[i] = 0.0
         self.p_ref, self.v_ref = p_r, v_r
         speed = np.hypot(v_r[:, 0], v_r[:, 1])
-        moving = speed >= np.maximum(prm[:, pf.P_V_MIN], 1e-9)
+        moving = speed >= np.maximum(prm[:, pf.PARAMS.v_min], 1e-9)
         self.psi = np.where(moving, np.arctan2(v_r[:, 1], v_r[:, 0]), self.psi)
         omega = np.where(moving, (v_r[:, 0] * a[:, 1] - v_r[:, 1] * a[:, 0]) / np.where(moving, speed ** 2, 1.0), 0.0)
         return dict(f_att=f_att, f_rep=f_rep + vortex, f_tot=f_tot, a_cmd=a, p_ref=p_r, v_ref=v_r, a_ref=a_r, v_d=speed,
@@ -139,8 +139,8 @@ class NumpyReference:
 def _mixed_team(n=9, seed=4):
     """Drones (PID and BS) and ground robots close together, with parameters that exercise every branch."""
     rng = np.random.default_rng(seed)
-    kinds = [pf.KIND_UGV if i % 4 == 3 else pf.KIND_DRONE for i in range(n)]
-    controllers = ["ugv" if k == pf.KIND_UGV else ("bs" if i % 3 == 0 else "pid") for i, k in enumerate(kinds)]
+    kinds = [True if i % 4 == 3 else False for i in range(n)]
+    controllers = ["ugv" if k else ("bs" if i % 3 == 0 else "pid") for i, k in enumerate(kinds)]
     variants = [pf.PotentialFieldParams(), pf.PotentialFieldParams(rho_0=1.5, z_scale=0.5, l_max=0.2),
                 pf.PotentialFieldParams(repulsion_from_measured=False, vortex_side=-1, t_stuck=0.3, f_stuck=50.0,
                                          t_escape=1.0),
@@ -148,7 +148,7 @@ def _mixed_team(n=9, seed=4):
     params = [variants[i % 4] for i in range(n)]
     radii = rng.uniform(0.2, 0.35, n)
     p = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(-3, 3, n), rng.uniform(-2.0, -0.8, n)])
-    p[np.array(kinds) == pf.KIND_UGV, 2] = 0.0
+    p[np.array(kinds, dtype=bool), 2] = 0.0
     return params, kinds, controllers, radii, p, rng
 
 
@@ -165,7 +165,7 @@ def _obstacles_at(k, dt):
 def _closed_loop(guidance, p, rng, steps, dt=0.05, reference=None, exclude=()):
     """Imperfect point-mass trackers driven by the guidance; yields (guidance output, reference dict)."""
     n = len(p)
-    ugv = guidance.is_ugv
+    ugv = guidance.planar
     v = rng.normal(0.0, 0.8, (n, 3))
     v[ugv, 2] = 0.0
     goal = -p * (1.0, 1.0, 0.0) + (0.0, 0.0, -1.2)
@@ -201,7 +201,7 @@ def test_compiled_step_matches_numpy_reference_over_a_run():
     params, kinds, controllers, radii, p, rng = _mixed_team()
     exclude = [(0, 1), (2, 5)]
     g = pf.PotentialFieldGuidance(params, kinds, radii, exclude_pairs=exclude, neighbour_search="brute",
-                                  controllers=controllers)
+                                  smooth_reference=[c == "bs" for c in controllers])
     ref = NumpyReference(params, kinds, radii, set(exclude), controllers)
     seen = {name: 0 for name in FLAG_FIELDS}
     for k, (out, want) in enumerate(_closed_loop(g, p, rng, 160, reference=ref)):
@@ -218,7 +218,7 @@ def test_kdtree_matches_all_pairs_over_a_run():
     outs = {}
     for search in ("kdtree", "brute"):
         g = pf.PotentialFieldGuidance(params, kinds, radii, exclude_pairs=[(3, 4)], neighbour_search=search,
-                                      controllers=controllers)
+                                      smooth_reference=[c == "bs" for c in controllers])
         outs[search] = list(_closed_loop(g, p.copy(), np.random.default_rng(1), 60))
     for k, ((tree, _), (brute, _)) in enumerate(zip(outs["kdtree"], outs["brute"])):
         np.testing.assert_allclose(tree.f_rep, brute.f_rep, rtol=1e-12, atol=1e-12, err_msg=f"step {k}")
@@ -238,7 +238,7 @@ import test_potential_field_speed_equivalence as t
 from swarmgnc.guidance import potential_field as pf
 params, kinds, controllers, radii, p, rng = t._mixed_team()
 g = pf.PotentialFieldGuidance(params, kinds, radii, exclude_pairs=[(0, 1)], neighbour_search={search!r},
-                              controllers=controllers)
+                              smooth_reference=[c == "bs" for c in controllers])
 outs = [out for out, _ in t._closed_loop(g, p, rng, 40)]
 np.savez({path!r}, **{{name: np.array([getattr(o, name) for o in outs]) for name in t.OUTPUT_FIELDS + t.FLAG_FIELDS}})
 """
@@ -262,8 +262,8 @@ def test_step_without_numba_gives_the_same_results(tmp_path, search):
 
 
 def test_inputs_other_than_float_arrays_and_invalid_inputs():
-    g = pf.PotentialFieldGuidance(pf.PotentialFieldParams(), [pf.KIND_DRONE] * 2, [0.3, 0.3])
-    h = pf.PotentialFieldGuidance(pf.PotentialFieldParams(), [pf.KIND_DRONE] * 2, [0.3, 0.3])
+    g = pf.PotentialFieldGuidance(pf.PotentialFieldParams(), [False] * 2, [0.3, 0.3])
+    h = pf.PotentialFieldGuidance(pf.PotentialFieldParams(), [False] * 2, [0.3, 0.3])
     p = [[0.0, 0.0, -1.0], [1.2, 0.1, -1.0]]
     v = [[0.5, 0.0, 0.0], [0, 0, 0]]  # integers and lists: converted, same results
     out_lists = g.step(pf.RobotStates(p, v), pf.Targets(p, np.zeros((2, 3), np.float32)), None, 0.02)

@@ -30,7 +30,7 @@ class OneLineParser(argparse.ArgumentParser):
 # SciPy or data-set readers it never uses. A command missing here still works: it gets the full parser.
 COMMAND_MODULES = {
     "swarmgnc.io.replay_cli": ("replay",),
-    "swarmgnc.experiments.mission_run": ("run", "validate", "scenarios"),
+    "swarmgnc.experiments.mission_run": ("run", "validate", "scenarios", "kinds"),
     "swarmgnc.experiments.bench_cli": ("bench",),
     "swarmgnc.experiments.sweep_cli": ("sweep",),
 }

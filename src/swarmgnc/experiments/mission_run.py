@@ -45,6 +45,10 @@ def add_commands(sub) -> None:
     s = sub.add_parser("scenarios", help="list the shipped scenarios", description="List the shipped scenarios.")
     s.set_defaults(handler=scenarios_cli)
 
+    k = sub.add_parser("kinds", help="list the robot kinds, their presets, controllers and state sources",
+                       description="List the registered robot kinds (swarmgnc.robot_kinds) as a Markdown table.")
+    k.set_defaults(handler=kinds_cli)
+
 
 def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: bool = False, threads: int = 1):
     """Run a validated scenario and write every output; returns (record, metrics, files)."""
@@ -144,6 +148,13 @@ def validate_cli(args) -> int:
         MissionEngine(scenario)  # builds robots, plans surveys and patrols: catches what the schema cannot
     print(f"{args.scenario}: valid ({len(scenario.robots)} robots, {len(scenario.tasks)} tasks, "
           f"{scenario.run.duration_s:g} s)")
+    return 0
+
+
+def kinds_cli(args) -> int:
+    from swarmgnc import robot_kinds
+
+    print(robot_kinds.table())
     return 0
 
 

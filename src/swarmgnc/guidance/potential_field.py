@@ -19,7 +19,7 @@ searched only within the distance where a repulsion can act, so the cost grows a
 
 Typical use::
 
-    guidance = PotentialFieldGuidance(PotentialFieldParams(), kinds=[KIND_DRONE] * 3, radii=[0.3] * 3)
+    guidance = PotentialFieldGuidance(PotentialFieldParams(), planar=[False] * 3, radii=[0.3] * 3)
     out = guidance.step(RobotStates(p, v), Targets(p_tar, v_tar), Obstacles.spheres(...), dt=0.05)
     out.p_ref, out.v_ref, out.a_ref        # PID set-point and feed-forwards (§6.4)
     out.bs_jet                             # (N, 5, 3) jets of the §6.5 reference model, BS drones
@@ -36,43 +36,12 @@ from scipy.spatial import cKDTree
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import pack, params_layout
 from swarmgnc.guidance.reference_model import ReferenceModel, reference_model_jet, reference_model_step
 
-KIND_DRONE = 0
-KIND_UGV = 1
 
 _FLOAT64 = np.dtype(np.float64)  # compared with dtypes: quicker than with the type np.float64
 
-CONTROLLERS = ("pid", "bs", "ugv")
-
-# Column of each field in PotentialFieldParams.to_array() (one row per robot).
-P_K_P_XY = 0
-P_K_P_Z = 1
-P_K_V_XY = 2
-P_K_V_Z = 3
-P_ETA = 4
-P_RHO_0 = 5
-P_A_MAX = 6
-P_A_LIM_XY = 7
-P_A_LIM_Z = 8
-P_V_LIM_XY = 9
-P_V_LIM_Z = 10
-P_L_MAX = 11
-P_V_EPS = 12
-P_TAPER_FRACTION = 13
-P_RHO_STATIC = 14
-P_ETA_STATIC = 15
-P_Z_SCALE = 16
-P_EMERGENCY_SIDE_GAIN = 17
-P_F_STUCK = 18
-P_P_STUCK = 19
-P_T_STUCK = 20
-P_T_ESCAPE = 21
-P_VORTEX_GAIN = 22
-P_VORTEX_SIDE = 23
-P_V_MIN = 24
-P_REPULSION_FROM_MEASURED = 25
-N_PARAMS = 26
 
 
 @dataclass(frozen=True)
@@ -157,14 +126,12 @@ class PotentialFieldParams:
             raise UserError(f"vortex_side: must be +1 or -1, got {self.vortex_side!r}")
 
     def to_array(self) -> np.ndarray:
-        """The fields packed in the order of the ``P_*`` constants (float64, booleans as 0/1)."""
-        out = np.empty(N_PARAMS)
-        for i, f in enumerate(fields(self)):
-            out[i] = float(getattr(self, f.name))
-        return out
+        """The fields packed as ``PARAMS`` lays them out (float64, booleans as 0/1)."""
+        return pack(PARAMS, self)
 
 
-assert len(fields(PotentialFieldParams)) == N_PARAMS
+PARAMS = params_layout(PotentialFieldParams, "potential_field_params")
+"""Column of each field in ``PotentialFieldParams.to_array()`` (one row per robot)."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -404,9 +371,9 @@ def smoothstep(x):
 
 
 def attractive_force(p, v, p_tar, v_tar, prm):
-    """§6.1: ``f_A = 2 K_p (p_tar − p) + 2 K_v (v_tar − v)`` for (N, 3) arrays and (N, N_PARAMS) params."""
-    kp = np.column_stack([prm[:, P_K_P_XY], prm[:, P_K_P_XY], prm[:, P_K_P_Z]])
-    kv = np.column_stack([prm[:, P_K_V_XY], prm[:, P_K_V_XY], prm[:, P_K_V_Z]])
+    """§6.1: ``f_A = 2 K_p (p_tar − p) + 2 K_v (v_tar − v)`` for (N, 3) arrays and (N, PARAMS.size) params."""
+    kp = np.column_stack([prm[:, PARAMS.k_p_xy], prm[:, PARAMS.k_p_xy], prm[:, PARAMS.k_p_z]])
+    kv = np.column_stack([prm[:, PARAMS.k_v_xy], prm[:, PARAMS.k_v_xy], prm[:, PARAMS.k_v_z]])
     return 2.0 * kp * (p_tar - p) + 2.0 * kv * (v_tar - v)
 
 
@@ -442,7 +409,7 @@ def repulsion(d, ev, r_sum, prm, horizontal=None):
     """Velocity-aware repulsion of §6.2 with the remedies of §6.6, vectorised over K interactions.
 
     ``d`` (K, 3) robot → closest obstacle point [m]; ``ev`` (K, 3) = v_robot − v_obs [m/s]; ``r_sum`` (K,)
-    [m]; ``prm`` (K, N_PARAMS) the repelled robot's parameters; ``horizontal`` (K,) bool: the obstacle is
+    [m]; ``prm`` (K, PARAMS.size) the repelled robot's parameters; ``horizontal`` (K,) bool: the obstacle is
     a vertical cylinder seen from within its height, so its closest point slides with the robot's z and
     only the horizontal part of v_⊥ steers (the exact gradient of U in that case).
 
@@ -453,7 +420,7 @@ def repulsion(d, ev, r_sum, prm, horizontal=None):
     ``−∇_p U_rep − ∇_v U_rep`` (r1 + r2 of §6.2).
     """
     k = len(d)
-    eta, rho_0, a_max = prm[:, P_ETA], prm[:, P_RHO_0], prm[:, P_A_MAX]
+    eta, rho_0, a_max = prm[:, PARAMS.eta], prm[:, PARAMS.rho_0], prm[:, PARAMS.a_max]
     rho_c, n, v_ro, v_perp, rho_s = _closing_geometry(d, ev, r_sum)
     if horizontal is not None:
         v_perp = np.where(horizontal[:, None], v_perp * (1.0, 1.0, 0.0), v_perp)
@@ -469,9 +436,9 @@ def repulsion(d, ev, r_sum, prm, horizontal=None):
         r1 = -(eta[i] / dl ** 2 * (1.0 + v_ro[i] / a_max[i]))[:, None] * n[i]
         r2 = (eta[i] * v_ro[i] / (rho_c[i] * a_max[i] * dl ** 2))[:, None] * v_perp[i]
         # §6.6: smooth activation in the closing speed and taper of the jump at Δ = ρ_0
-        v_eps = prm[i, P_V_EPS]
+        v_eps = prm[i, PARAMS.v_eps]
         h = np.where(v_eps > 0, smoothstep(v_ro[i] / np.where(v_eps > 0, v_eps, 1.0)), 1.0)
-        width = prm[i, P_TAPER_FRACTION] * rho_0[i]
+        width = prm[i, PARAMS.taper_fraction] * rho_0[i]
         taper = np.where(width > 0, smoothstep((rho_0[i] - dl) / np.where(width > 0, width, 1.0)), 1.0)
         force[i] = (h * taper)[:, None] * (r1 + r2)
     if np.any(emergency):
@@ -480,13 +447,13 @@ def repulsion(d, ev, r_sum, prm, horizontal=None):
         vp = v_perp[i]
         vp_norm = np.linalg.norm(vp, axis=1)
         side = np.where(vp_norm[:, None] > 1e-9, vp / np.where(vp_norm > 1e-9, vp_norm, 1.0)[:, None], 0.0)
-        force[i] = prm[i, P_A_LIM_XY][:, None] * (-n[i] + prm[i, P_EMERGENCY_SIDE_GAIN][:, None] * side)
-    rho_st = prm[:, P_RHO_STATIC]
-    barrier = (rho_s > 0) & (rho_s < rho_st) & (prm[:, P_ETA_STATIC] > 0)
+        force[i] = prm[i, PARAMS.a_lim_xy][:, None] * (-n[i] + prm[i, PARAMS.emergency_side_gain][:, None] * side)
+    rho_st = prm[:, PARAMS.rho_static]
+    barrier = (rho_s > 0) & (rho_s < rho_st) & (prm[:, PARAMS.eta_static] > 0)
     if np.any(barrier):
         # §6.6: Khatib barrier, independent of velocity, zero force at ρ_st
         i = barrier
-        mag = prm[i, P_ETA_STATIC] * (1.0 / rho_s[i] - 1.0 / rho_st[i]) / rho_s[i] ** 2
+        mag = prm[i, PARAMS.eta_static] * (1.0 / rho_s[i] - 1.0 / rho_st[i]) / rho_s[i] ** 2
         force[i] -= mag[:, None] * n[i]
     return force, active, emergency, barrier, rho_s
 
@@ -515,7 +482,7 @@ def _interaction(d0, d1, d2, e0, e1, e2, r_sum, prm, i, horizontal):
     if horizontal:
         p2 = p2 * 0.0
     rho_s = rho_c - r_sum
-    eta, rho_0, a_max = prm[i, P_ETA], prm[i, P_RHO_0], prm[i, P_A_MAX]
+    eta, rho_0, a_max = prm[i, PARAMS.eta], prm[i, PARAMS.rho_0], prm[i, PARAMS.a_max]
     approaching = v_ro > 0
     rho_m = v_ro ** 2 / (2.0 * a_max) if approaching else 0.0
     delta = rho_s - rho_m
@@ -526,9 +493,9 @@ def _interaction(d0, d1, d2, e0, e1, e2, r_sum, prm, i, horizontal):
         dl2 = delta ** 2
         c1 = -(eta / dl2 * (1.0 + v_ro / a_max))
         c2 = eta * v_ro / (rho_c * a_max * dl2)
-        v_eps = prm[i, P_V_EPS]
+        v_eps = prm[i, PARAMS.v_eps]
         h = _smoothstep_scalar(v_ro / v_eps) if v_eps > 0 else 1.0
-        width = prm[i, P_TAPER_FRACTION] * rho_0
+        width = prm[i, PARAMS.taper_fraction] * rho_0
         taper = _smoothstep_scalar((rho_0 - delta) / width) if width > 0 else 1.0
         g = h * taper
         f0 = g * (c1 * n0 + c2 * p0)
@@ -540,14 +507,14 @@ def _interaction(d0, d1, d2, e0, e1, e2, r_sum, prm, i, horizontal):
             s0, s1, s2 = p0 / vp_norm, p1 / vp_norm, p2 / vp_norm
         else:
             s0 = s1 = s2 = 0.0
-        a_lim, gain = prm[i, P_A_LIM_XY], prm[i, P_EMERGENCY_SIDE_GAIN]
+        a_lim, gain = prm[i, PARAMS.a_lim_xy], prm[i, PARAMS.emergency_side_gain]
         f0 = a_lim * (-n0 + gain * s0)
         f1 = a_lim * (-n1 + gain * s1)
         f2 = a_lim * (-n2 + gain * s2)
-    rho_st = prm[i, P_RHO_STATIC]
-    barrier = rho_s > 0 and rho_s < rho_st and prm[i, P_ETA_STATIC] > 0
+    rho_st = prm[i, PARAMS.rho_static]
+    barrier = rho_s > 0 and rho_s < rho_st and prm[i, PARAMS.eta_static] > 0
     if barrier:
-        mag = prm[i, P_ETA_STATIC] * (1.0 / rho_s - 1.0 / rho_st) / rho_s ** 2
+        mag = prm[i, PARAMS.eta_static] * (1.0 / rho_s - 1.0 / rho_st) / rho_s ** 2
         f0 -= mag * n0
         f1 -= mag * n1
         f2 -= mag * n2
@@ -568,7 +535,7 @@ def _add_interaction(i, f0, f1, f2, act, emer, barrier, rho_s, f_rep, active, em
 
 
 @njit
-def _accumulate_repulsion(p, v, prm, radii, is_ugv, param_group, pairs, obs_pairs, obs_p, obs_v, obs_r, obs_hh,
+def _accumulate_repulsion(p, v, prm, radii, planar, param_group, pairs, obs_pairs, obs_p, obs_v, obs_r, obs_hh,
                           poly_rows, poly_d, poly_ev, poly_rsum, f_rep, active, emergency, min_clear):
     """Sum the repulsions on every robot in the order of ``_repulsion``: robot pairs (lo ← hi, then
     hi ← lo), round obstacles, prisms. ``p``, ``v``: where the repulsion is evaluated (N, 3);
@@ -586,7 +553,7 @@ def _accumulate_repulsion(p, v, prm, radii, is_ugv, param_group, pairs, obs_pair
         i = pairs[k, 0]
         j = pairs[k, 1]
         # ellipsoidal metric between drones: z-scaled space, gradient mapped back (F = S F')
-        s = prm[i, P_Z_SCALE] if (not is_ugv[i] and not is_ugv[j]) else 1.0
+        s = prm[i, PARAMS.z_scale] if (not planar[i] and not planar[j]) else 1.0
         d0, d1, d2 = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], (p[j, 2] - p[i, 2]) * s
         e0, e1, e2 = v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], (v[i, 2] - v[j, 2]) * s
         r_sum = radii[i] + radii[j]
@@ -597,7 +564,7 @@ def _accumulate_repulsion(p, v, prm, radii, is_ugv, param_group, pairs, obs_pair
             # is odd in (d, ev) (ρ, v_RO, Δ and the flags even), so j's force is exactly −i's
             back_force[k, 0], back_force[k, 1], back_force[k, 2] = -f0, -f1, -(f2 * s)
         else:
-            s = prm[j, P_Z_SCALE] if (not is_ugv[i] and not is_ugv[j]) else 1.0
+            s = prm[j, PARAMS.z_scale] if (not planar[i] and not planar[j]) else 1.0
             f0, f1, f2, act, emer, bar, rho_s = _interaction(
                 p[i, 0] - p[j, 0], p[i, 1] - p[j, 1], (p[i, 2] - p[j, 2]) * s,
                 v[j, 0] - v[i, 0], v[j, 1] - v[i, 1], (v[j, 2] - v[i, 2]) * s,
@@ -752,15 +719,15 @@ def _grid_pairs(p, z_scale, speeds, reach_base, reach_a_max, radius_max, exclude
 
 
 @njit
-def _evaluation_state(p, v, p_ref, v_ref, prm, is_ugv, p_src, v_src):
+def _evaluation_state(p, v, p_ref, v_ref, prm, planar, p_src, v_src):
     """Measured velocities with the ground robots' vertical part removed (written into ``v``'s copy
     ``v_src`` rows where measured) and the state the repulsion is evaluated at (§6.3)."""
     for i in range(p.shape[0]):
-        measured = prm[i, P_REPULSION_FROM_MEASURED] > 0.5
+        measured = prm[i, PARAMS.repulsion_from_measured] > 0.5
         for ax in range(3):
             if measured:
                 p_src[i, ax] = p[i, ax]
-                v_src[i, ax] = 0.0 if (ax == 2 and is_ugv[i]) else v[i, ax]
+                v_src[i, ax] = 0.0 if (ax == 2 and planar[i]) else v[i, ax]
             else:
                 p_src[i, ax] = p_ref[i, ax]
                 v_src[i, ax] = v_ref[i, ax]
@@ -785,7 +752,7 @@ def _all_finite(a, b, c, d):
 
 
 @njit
-def _nominal(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, stuck_time, escape_time, escaping, f_rep,
+def _nominal(p, v_meas, p_tar, v_tar_in, prm, planar, p_ref, v_ref, stuck_time, escape_time, escaping, f_rep,
              emergency, dt, vec_out, new_time):
     """The field's command for every robot's virtual reference (§6.1, §6.3 saturation and speed limit, §6.6):
     fills ``vec_out`` rows f_att, f_rep + vortex, f_tot, a_cmd and ``new_time`` rows stuck_time, escape_time;
@@ -798,23 +765,23 @@ def _nominal(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, stuck_time, 
     vortex = np.zeros(3)
     a = np.empty(3)
     for i in range(n):
-        ugv = is_ugv[i]
+        flat = planar[i]
         for ax in range(3):
             v[ax] = v_meas[i, ax]
             v_tar[ax] = v_tar_in[i, ax]
-        if ugv:
+        if flat:
             v[2] = 0.0
             v_tar[2] = 0.0
         # §6.1 attraction at the virtual reference
-        kp_xy, kp_z = 2.0 * prm[i, P_K_P_XY], 2.0 * prm[i, P_K_P_Z]
-        kv_xy, kv_z = 2.0 * prm[i, P_K_V_XY], 2.0 * prm[i, P_K_V_Z]
+        kp_xy, kp_z = 2.0 * prm[i, PARAMS.k_p_xy], 2.0 * prm[i, PARAMS.k_p_z]
+        kv_xy, kv_z = 2.0 * prm[i, PARAMS.k_v_xy], 2.0 * prm[i, PARAMS.k_v_z]
         f_att[0] = kp_xy * (p_tar[i, 0] - p_ref[i, 0]) + kv_xy * (v_tar[0] - v_ref[i, 0])
         f_att[1] = kp_xy * (p_tar[i, 1] - p_ref[i, 1]) + kv_xy * (v_tar[1] - v_ref[i, 1])
-        f_att[2] = 0.0 if ugv else kp_z * (p_tar[i, 2] - p_ref[i, 2]) + kv_z * (v_tar[2] - v_ref[i, 2])
+        f_att[2] = 0.0 if flat else kp_z * (p_tar[i, 2] - p_ref[i, 2]) + kv_z * (v_tar[2] - v_ref[i, 2])
         # §6.6 local minimum: vortex (repulsion turned 90° about the down axis) while escaping
         dp0, dp1, dp2 = p_tar[i, 0] - p_ref[i, 0], p_tar[i, 1] - p_ref[i, 1], p_tar[i, 2] - p_ref[i, 2]
         delta_p = math.sqrt(dp0 * dp0 + dp1 * dp1 + dp2 * dp2)
-        side = prm[i, P_VORTEX_SIDE] * prm[i, P_VORTEX_GAIN]
+        side = prm[i, PARAMS.vortex_side] * prm[i, PARAMS.vortex_gain]
         if escaping[i]:
             vortex[0] = -side * f_rep[i, 1]
             vortex[1] = side * f_rep[i, 0]
@@ -826,17 +793,17 @@ def _nominal(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, stuck_time, 
             f_att_o[i, ax] = f_att[ax]
             f_rep_o[i, ax] = f_rep[i, ax] + vortex[ax]
             f_tot_o[i, ax] = f_rep[i, ax] if emergency[i] else f_att[ax] + f_rep[i, ax] + vortex[ax]
-        if ugv:
+        if flat:
             f_tot_o[i, 2] = 0.0
         # §6.6 local-minimum detector: ‖f_att + f_rep‖ < f_stuck while far from the target for t_stuck
         s0, s1, s2 = f_att[0] + f_rep[i, 0], f_att[1] + f_rep[i, 1], f_att[2] + f_rep[i, 2]
         f_norm = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
-        stuck = f_norm < prm[i, P_F_STUCK] and delta_p > prm[i, P_P_STUCK]
+        stuck = f_norm < prm[i, PARAMS.f_stuck] and delta_p > prm[i, PARAMS.p_stuck]
         t_stuck = stuck_time[i] + dt if stuck else 0.0
-        start = not escaping[i] and t_stuck > prm[i, P_T_STUCK]
+        start = not escaping[i] and t_stuck > prm[i, PARAMS.t_stuck]
         esc = escaping[i] or start
         t_esc = escape_time[i] + dt if (esc and not start) else 0.0
-        done = esc and (delta_p <= prm[i, P_P_STUCK] or t_esc > prm[i, P_T_ESCAPE])
+        done = esc and (delta_p <= prm[i, PARAMS.p_stuck] or t_esc > prm[i, PARAMS.t_escape])
         escaping[i] = esc and not done
         if start or done:
             t_stuck = 0.0
@@ -846,29 +813,29 @@ def _nominal(p, v_meas, p_tar, v_tar_in, prm, is_ugv, p_ref, v_ref, stuck_time, 
         for ax in range(3):
             a[ax] = f_tot_o[i, ax]
         a_xy = math.sqrt(a[0] * a[0] + a[1] * a[1])
-        g = min(1.0, prm[i, P_A_LIM_XY] / max(a_xy, 1e-300))
+        g = min(1.0, prm[i, PARAMS.a_lim_xy] / max(a_xy, 1e-300))
         a[0] *= g
         a[1] *= g
-        a_lim_z = prm[i, P_A_LIM_Z]
+        a_lim_z = prm[i, PARAMS.a_lim_z]
         a[2] = min(max(a[2], -a_lim_z), a_lim_z)
         vn0, vn1, vn2 = v_ref[i, 0] + a[0] * dt, v_ref[i, 1] + a[1] * dt, v_ref[i, 2] + a[2] * dt
         s_xy = math.sqrt(vn0 * vn0 + vn1 * vn1)
-        v_lim_xy = prm[i, P_V_LIM_XY]
+        v_lim_xy = prm[i, PARAMS.v_lim_xy]
         if s_xy > v_lim_xy:
             r = v_lim_xy / s_xy
             a[0] = (vn0 * r - v_ref[i, 0]) / dt
             a[1] = (vn1 * r - v_ref[i, 1]) / dt
-        v_lim_z = prm[i, P_V_LIM_Z]
+        v_lim_z = prm[i, PARAMS.v_lim_z]
         if abs(vn2) > v_lim_z:
             a[2] = (np.sign(vn2) * v_lim_z - v_ref[i, 2]) / dt
-        if ugv:
+        if flat:
             a[2] = 0.0
         for ax in range(3):
             a_cmd_o[i, ax] = a[ax]
 
 
 @njit
-def _integrate(p, v_meas, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_states, omega_f, zeta_f, fresh,
+def _integrate(p, v_meas, prm, planar, p_ref, v_ref, psi_hold, dt, bs_index, bs_states, omega_f, zeta_f, fresh,
                vec_out, scal_out, leash, new_ref, new_time, bs_jet, bs_state):
     """Every robot's virtual reference driven by ``vec_out``'s a_cmd row (the field's, or the safety layer's):
     §6.3 integration and leash, §6.4 BS reference model and ground-robot commands; fills the p_ref, v_ref, a_ref
@@ -885,17 +852,17 @@ def _integrate(p, v_meas, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_
     p_r = np.empty(3)
     a_r = np.empty(3)
     for i in range(n):
-        ugv = is_ugv[i]
+        flat = planar[i]
         for ax in range(3):
             v[ax] = v_meas[i, ax]
-        if ugv:
+        if flat:
             v[2] = 0.0
         for ax in range(3):
             a[ax] = a_cmd_o[i, ax]
             a_r[ax] = a[ax]
             v_r[ax] = v_ref[i, ax] + a[ax] * dt
             p_r[ax] = p_ref[i, ax] + v_r[ax] * dt
-        if ugv:
+        if flat:
             p_r[2] = p[i, 2]
             v_r[2] = 0.0
         # §6.4 BS drones: the reference is the §6.5 model driven by a_cmd (it replaces the integration)
@@ -925,7 +892,7 @@ def _integrate(p, v_meas, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_
                     bs_state[i, row, ax] = np.nan
         g0, g1, g2 = p_r[0] - p[i, 0], p_r[1] - p[i, 1], p_r[2] - p[i, 2]
         gap_norm = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
-        l_max = prm[i, P_L_MAX]
+        l_max = prm[i, PARAMS.l_max]
         leash[i] = gap_norm > l_max
         if leash[i]:
             r = l_max / gap_norm
@@ -935,10 +902,10 @@ def _integrate(p, v_meas, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_
             for ax in range(3):
                 v_r[ax] = v[ax]
             s_r = math.sqrt(v_r[0] * v_r[0] + v_r[1] * v_r[1])
-            if s_r > prm[i, P_V_LIM_XY]:
-                v_r[0] *= prm[i, P_V_LIM_XY] / s_r
-                v_r[1] *= prm[i, P_V_LIM_XY] / s_r
-            v_r[2] = min(max(v_r[2], -prm[i, P_V_LIM_Z]), prm[i, P_V_LIM_Z])
+            if s_r > prm[i, PARAMS.v_lim_xy]:
+                v_r[0] *= prm[i, PARAMS.v_lim_xy] / s_r
+                v_r[1] *= prm[i, PARAMS.v_lim_xy] / s_r
+            v_r[2] = min(max(v_r[2], -prm[i, PARAMS.v_lim_z]), prm[i, PARAMS.v_lim_z])
             if b >= 0:
                 st = bs_states[b]
                 for ax in range(3):
@@ -956,7 +923,7 @@ def _integrate(p, v_meas, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_
         # §6.4 ground-robot commands, with the heading held at low speed
         speed_xy = math.hypot(v_r[0], v_r[1])
         scal_out[0, i] = speed_xy
-        if speed_xy >= max(prm[i, P_V_MIN], 1e-9):
+        if speed_xy >= max(prm[i, PARAMS.v_min], 1e-9):
             psi = math.atan2(v_r[1], v_r[0])
             scal_out[2, i] = (v_r[0] * a[1] - v_r[1] * a[0]) / speed_xy ** 2
         else:
@@ -967,7 +934,7 @@ def _integrate(p, v_meas, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_
 
 
 @njit
-def _field_front(p, v, p_tar, v_tar, prm, is_ugv, radii, param_group, p_src, v_src, pairs, obs_pairs, obs_p, obs_v,
+def _field_front(p, v, p_tar, v_tar, prm, planar, radii, param_group, p_src, v_src, pairs, obs_pairs, obs_p, obs_v,
                  obs_r, obs_hh, poly_rows, poly_d, poly_ev, poly_rsum, p_ref, v_ref, stuck_time, escape_time, escaping,
                  dt):
     """``_accumulate_repulsion`` then ``_nominal``, into new output arrays: ``vec_out`` (7, N, 3; the rows up
@@ -977,19 +944,19 @@ def _field_front(p, v, p_tar, v_tar, prm, is_ugv, radii, param_group, p_src, v_s
     f_rep = np.empty((n, 3))
     flags = np.empty((4, n), dtype=np.bool_)
     min_clear = np.empty(n)
-    n_inter = _accumulate_repulsion(p_src, v_src, prm, radii, is_ugv, param_group, pairs, obs_pairs, obs_p, obs_v,
+    n_inter = _accumulate_repulsion(p_src, v_src, prm, radii, planar, param_group, pairs, obs_pairs, obs_p, obs_v,
                                     obs_r, obs_hh, poly_rows, poly_d, poly_ev, poly_rsum, f_rep, flags[0], flags[1],
                                     min_clear)
     vec_out = np.empty((7, n, 3))
     new_time = np.empty((3, n))
-    _nominal(p, v, p_tar, v_tar, prm, is_ugv, p_ref, v_ref, stuck_time, escape_time, escaping, f_rep, flags[1], dt,
+    _nominal(p, v, p_tar, v_tar, prm, planar, p_ref, v_ref, stuck_time, escape_time, escaping, f_rep, flags[1], dt,
              vec_out, new_time)
     flags[2] = escaping
     return vec_out, flags, min_clear, new_time, n_inter
 
 
 @njit
-def _field_back(p, v, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_states, omega_f, zeta_f, fresh, vec_out,
+def _field_back(p, v, prm, planar, p_ref, v_ref, psi_hold, dt, bs_index, bs_states, omega_f, zeta_f, fresh, vec_out,
                 flags, new_time):
     """``_integrate`` on the a_cmd row of ``vec_out``: returns ``scal_out`` (3, N), ``new_ref`` (2, N, 3),
     ``bs_jet`` and ``bs_state``; fills the rest of ``vec_out``, ``flags``' leash row and ``new_time``."""
@@ -998,7 +965,7 @@ def _field_back(p, v, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_stat
     new_ref = np.empty((2, n, 3))
     bs_jet = np.empty((n, 5, 3))
     bs_state = np.empty((n, 4, 3))
-    _integrate(p, v, prm, is_ugv, p_ref, v_ref, psi_hold, dt, bs_index, bs_states, omega_f, zeta_f, fresh, vec_out,
+    _integrate(p, v, prm, planar, p_ref, v_ref, psi_hold, dt, bs_index, bs_states, omega_f, zeta_f, fresh, vec_out,
                scal_out, flags[3], new_ref, new_time, bs_jet, bs_state)
     return scal_out, new_ref, bs_jet, bs_state
 
@@ -1015,24 +982,25 @@ class PotentialFieldGuidance:
     """Centralised potential-field guidance for N robots (MATH_SPEC §6).
 
     ``params``: one ``PotentialFieldParams`` for all robots or a sequence of N (e.g. drones and ground
-    robots with different limits). ``kinds`` (N,): ``KIND_DRONE`` or ``KIND_UGV``. ``radii`` (N,) [m]:
-    body radii. ``exclude_pairs``: robot index pairs that must not repel each other (a drone tracking the
-    ground robot below it). ``neighbour_search``: ``"kdtree"`` (default: a spatial search, a grid for the
-    robots and k-d trees for the obstacles) or ``"brute"`` (all pairs; for checks). ``controllers`` (N,): ``"pid"``, ``"bs"`` (drones) or ``"ugv"`` (ground robots); default
-    ``"pid"`` for drones and ``"ugv"`` for ground robots. For a ``"bs"`` drone the virtual reference is
-    the fourth-order reference model of §6.5 (``omega_f`` [rad/s], ``zeta_f``) driven by ``a_cmd``, so
-    the attraction closes the loop on the smooth reference the controller actually tracks.
+    robots with different limits). ``planar`` (N,): True for a robot that moves on the ground plane (its kind's
+    ``robot_kinds.RobotKind.planar``). ``radii`` (N,) [m]: body radii. ``exclude_pairs``: robot index pairs that
+    must not repel each other (a drone tracking the ground robot below it). ``neighbour_search``: ``"kdtree"``
+    (default: a spatial search, a grid for the robots and k-d trees for the obstacles) or ``"brute"`` (all
+    pairs; for checks). ``smooth_reference`` (N,): True for a robot whose controller wants a smooth reference
+    (``robot_kinds.Controller.smooth_reference``, e.g. backstepping); its virtual reference is then the
+    fourth-order reference model of §6.5 (``omega_f`` [rad/s], ``zeta_f``) driven by ``a_cmd``, so the
+    attraction closes the loop on the smooth reference the controller actually tracks. Default: none.
 
     Ground robots move in the horizontal plane: their vertical force, acceleration and speed are 0 and
     their reference keeps the robot's z.
     """
 
-    def __init__(self, params, kinds, radii, exclude_pairs=(), neighbour_search: str = "kdtree",
-                 controllers=None, omega_f: float = 8.0, zeta_f: float = 1.0):
-        kinds = np.asarray(kinds, dtype=int).reshape(-1)
-        n = len(kinds)
-        if np.any((kinds != KIND_DRONE) & (kinds != KIND_UGV)):
-            raise UserError("kinds: each must be KIND_DRONE (0) or KIND_UGV (1)")
+    def __init__(self, params, planar, radii, exclude_pairs=(), neighbour_search: str = "kdtree",
+                 smooth_reference=None, omega_f: float = 8.0, zeta_f: float = 1.0):
+        planar = np.asarray(planar).reshape(-1)
+        if planar.dtype != bool:
+            raise UserError(f"planar: expected one True/False per robot, got {planar.dtype} values")
+        n = len(planar)
         radii = np.asarray(radii, dtype=float).reshape(-1)
         if radii.shape != (n,) or np.any(~np.isfinite(radii)) or np.any(radii < 0):
             raise UserError(f"radii: expected {n} finite radii >= 0")
@@ -1044,30 +1012,25 @@ class PotentialFieldGuidance:
         if neighbour_search not in ("kdtree", "brute"):
             raise UserError(f"neighbour_search: expected 'kdtree' or 'brute', got {neighbour_search!r}")
         self.n = n
-        self.kinds = kinds
         self.radii = radii
         self.params = params
-        self.prm = np.vstack([p.to_array() for p in params]) if n else np.zeros((0, N_PARAMS))
+        self.prm = np.vstack([p.to_array() for p in params]) if n else np.zeros((0, PARAMS.size))
         self.neighbour_search = neighbour_search
-        self.is_ugv = kinds == KIND_UGV
+        self.planar = planar
         self._excluded = set()
         for i, j in exclude_pairs:
             if not (0 <= i < n and 0 <= j < n) or i == j:
                 raise UserError(f"exclude_pairs: ({i}, {j}) is not a pair of two robots out of {n}")
             self._excluded.add((min(i, j), max(i, j)))
         self._excluded_keys = np.array(sorted(a * n + b for a, b in self._excluded), dtype=np.int64)
-        if controllers is None:
-            controllers = ["ugv" if k == KIND_UGV else "pid" for k in kinds]
-        controllers = list(controllers)
-        if len(controllers) != n:
-            raise UserError(f"controllers: expected {n} entries, got {len(controllers)}")
-        for i, (c, k) in enumerate(zip(controllers, kinds)):
-            if c not in CONTROLLERS:
-                raise UserError(f"controllers[{i}]: expected one of {', '.join(CONTROLLERS)}, got {c!r}")
-            if (c == "ugv") != (k == KIND_UGV):
-                raise UserError(f"controllers[{i}]: {c!r} does not fit a {'ground robot' if k else 'drone'}")
-        self.controllers = controllers
-        self.bs_index = np.array([i for i, c in enumerate(controllers) if c == "bs"], dtype=int)
+        smooth = np.zeros(n, dtype=bool) if smooth_reference is None else np.asarray(smooth_reference).reshape(-1)
+        if smooth.shape != (n,) or smooth.dtype != bool:
+            raise UserError(f"smooth_reference: expected {n} True/False values")
+        if np.any(smooth & planar):
+            i = int(np.flatnonzero(smooth & planar)[0])
+            raise UserError(f"smooth_reference[{i}]: a planar robot's reference is its own (§6.4), not the model's")
+        self.smooth_reference = smooth
+        self.bs_index = np.flatnonzero(smooth).astype(int)
         self._models = {int(i): ReferenceModel(omega_f, zeta_f) for i in self.bs_index}
         # the models' states live in one (n_bs, 4, 3) array the step kernel advances in place
         self._omega_f, self._zeta_f = float(omega_f), float(zeta_f)
@@ -1079,14 +1042,14 @@ class PotentialFieldGuidance:
         # what does not change between steps
         self._prm = np.ascontiguousarray(self.prm)
         self._radii = np.ascontiguousarray(radii)
-        self._is_ugv = np.ascontiguousarray(self.is_ugv)
+        self._planar = np.ascontiguousarray(self.planar)
         # robots whose parameter rows are equal bit for bit share a group (their pair forces mirror)
         self._param_group = (np.unique(self._prm.view(np.int64), axis=0, return_inverse=True)[1].reshape(-1)
                              .astype(np.int64) if n else np.zeros(0, dtype=np.int64))
         self._radius_max = float(radii.max()) if n else 0.0
-        self._reach_base = float(np.max(np.maximum(self.prm[:, P_RHO_0], self.prm[:, P_RHO_STATIC]))) if n else 0.0
-        self._reach_a_max = float(self.prm[:, P_A_MAX].min()) if n else 1.0
-        self._s_min = float(self.prm[~self.is_ugv, P_Z_SCALE].min()) if np.any(~self.is_ugv) else 1.0
+        self._reach_base = float(np.max(np.maximum(self.prm[:, PARAMS.rho_0], self.prm[:, PARAMS.rho_static]))) if n else 0.0
+        self._reach_a_max = float(self.prm[:, PARAMS.a_max].min()) if n else 1.0
+        self._s_min = float(self.prm[~self.planar, PARAMS.z_scale].min()) if np.any(~self.planar) else 1.0
         self._tree_scale = np.array([1.0, 1.0, self._s_min])
         self._brute_pairs = None
         if neighbour_search == "brute":
@@ -1269,11 +1232,11 @@ class PotentialFieldGuidance:
         dt = float(dt)
         n = self.n
         p, v, p_tar, v_tar = self._points(robots, targets)
-        prm, ugv = self._prm, self._is_ugv
+        prm, planar = self._prm, self._planar
 
         if self.p_ref is None:
             v0 = v.copy()
-            v0[ugv, 2] = 0.0
+            v0[planar, 2] = 0.0
             self.p_ref = p.copy()
             self.v_ref = v0
             if robots.yaw is not None:
@@ -1285,7 +1248,7 @@ class PotentialFieldGuidance:
         # §6.2 repulsion from every body within reach, at the measured state or the reference
         p_src = np.empty((n, 3))
         v_src = np.empty((n, 3))
-        _evaluation_state(p, v, p_ref, v_ref, prm, ugv, p_src, v_src)
+        _evaluation_state(p, v, p_ref, v_ref, prm, planar, p_src, v_src)
         has_round = obstacles is not None and len(obstacles.radii) > 0
         has_polygons = obstacles is not None and len(obstacles.polygons) > 0 and n > 0
         if self.neighbour_search == "kdtree" or has_polygons:
@@ -1306,12 +1269,12 @@ class PotentialFieldGuidance:
             poly = (self._no_rows, self._no_vectors, self._no_vectors, self._no_scalars)
         # §6.2 sums, then §6.1, §6.3 (the nominal command), the safety layer, §6.3 integration, §6.4, §6.6
         vec_out, flags, min_clear, new_time, n_inter = _field_front(
-            p, v, p_tar, v_tar, prm, ugv, self._radii, self._param_group, p_src, v_src, pairs, obs_pairs, *obs_arrays,
+            p, v, p_tar, v_tar, prm, planar, self._radii, self._param_group, p_src, v_src, pairs, obs_pairs, *obs_arrays,
             *poly, p_ref, v_ref, self.stuck_time, self.escape_time, self.escaping, dt)
         if safety is not None:
             vec_out[3] = safety(self, p, v, vec_out[3].copy())
         scal_out, new_ref, bs_jet, bs_state = _field_back(
-            p, v, prm, ugv, p_ref, v_ref, self.psi_hold, dt, self.bs_index, self._bs_states, self._omega_f,
+            p, v, prm, planar, p_ref, v_ref, self.psi_hold, dt, self.bs_index, self._bs_states, self._omega_f,
             self._zeta_f, self._fresh, vec_out, flags, new_time)
         self._fresh = False
         self.p_ref, self.v_ref = new_ref[0], new_ref[1]

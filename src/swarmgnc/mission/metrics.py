@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarmgnc import robot_kinds
 from swarmgnc.mission import flight_tasks as F
 from swarmgnc.mission import tasks as T
 
@@ -54,7 +55,7 @@ def robot_metrics(engine, record) -> dict:
         scored = tr.t >= 2.0
         m["mse_xy"], m["mse_z"] = _mse(tr.p[scored], p_tar[scored])
         m["mse_vxy"], m["mse_vz"] = _mse(tr.v[scored], v_tar[scored])
-        if tr.kind == "ground":
+        if robot_kinds.kind(tr.kind).planar:
             m["mse_z"] = m["mse_vz"] = None
         m["tracks"] = next((tk.target_id if hasattr(tk, "target_id") else tk.leader_id
                             for tk in tasks if tk.kind in TRACKING_TASKS), None)

@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from swarmgnc import robot_kinds
 from swarmgnc.core.errors import UserError
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -150,15 +151,15 @@ class MocapSpec(Strict):
 
 class Robot(Strict):
     id: str
-    kind: Literal["quadrotor", "ground"]
+    kind: str  # a registered robot kind (swarmgnc.robot_kinds): quadrotor | ground
     preset: str
     overrides: dict[str, object] = {}
     initial: InitialPose
-    controller: str = "bs"  # quadrotor: bs | pid; ground: bs | kanayama | pid
+    controller: str = "bs"  # one of the kind's controllers (swarmgnc.robot_kinds)
     gains: dict[str, object] = {}
     state_source: Literal["truth", "mocap", "estimated"] = "mocap"
     mocap: MocapSpec = MocapSpec()
-    control_hz: int = Field(default=0, ge=0)  # 0 = the kind's default (quadrotor 500, ground 100)
+    control_hz: int = Field(default=0, ge=0)  # 0 = the kind's default (robot_kinds: quadrotor 500, ground 100)
     guidance: dict[str, object] = {}  # potential-field parameter overrides (guidance.potential_field)
 
     @field_validator("id")
@@ -168,18 +169,29 @@ class Robot(Strict):
             raise ValueError("ids are letters, digits, '_' and '-'")
         return v
 
+    @field_validator("kind")
+    @classmethod
+    def _kind(cls, v):
+        if v not in robot_kinds.names():
+            raise ValueError(f"unknown robot kind {v!r} (known: {', '.join(robot_kinds.names())})")
+        return v
+
+    @property
+    def kind_info(self):
+        return robot_kinds.kind(self.kind)
+
     @model_validator(mode="after")
     def _preset_and_controller(self):
-        from swarmgnc.vehicles import ground_robot
-        from swarmgnc.vehicles.quadrotor import PRESETS as QUAD_PRESETS
-
-        presets = QUAD_PRESETS if self.kind == "quadrotor" else ground_robot.PRESETS
+        info = self.kind_info
+        presets = info.preset_names()
         if self.preset not in presets:
-            raise ValueError(f"unknown preset {self.preset!r} for a {self.kind} (known: {', '.join(sorted(presets))})")
-        controllers = ("bs", "pid") if self.kind == "quadrotor" else ("bs", "kanayama", "pid")
-        if self.controller not in controllers:
+            raise ValueError(f"unknown preset {self.preset!r} for a {self.kind} (known: {', '.join(presets)})")
+        if self.controller not in info.controllers:
             raise ValueError(f"unknown controller {self.controller!r} for a {self.kind} "
-                             f"(known: {', '.join(controllers)})")
+                             f"(known: {', '.join(info.controllers)})")
+        if self.state_source not in info.state_sources:
+            raise ValueError(f"state_source {self.state_source!r} is not available on a {self.kind} "
+                             f"(known: {', '.join(info.state_sources)})")
         try:
             self.vehicle_params()
         except UserError as exc:
@@ -200,27 +212,15 @@ class Robot(Strict):
         return None
 
     def _gains_class(self):
-        if self.kind == "ground":
-            from swarmgnc.control.ugv_controllers import UGV_PARAMS
-
-            return UGV_PARAMS[self.controller]
-        from swarmgnc.control.backstepping import BacksteppingGains
-        from swarmgnc.control.pid import PidGains
-
-        return BacksteppingGains if self.controller == "bs" else PidGains
+        return self.kind_info.controller(self.controller).gains_class()
 
     def vehicle_params(self):
         """The plant parameters: the preset with the overrides applied (validated)."""
-        from swarmgnc.vehicles import ground_robot
-        from swarmgnc.vehicles.quadrotor import QuadrotorParams
+        return self.kind_info.build_params(self.preset, dict(self.overrides))
 
-        if self.kind == "quadrotor":
-            return QuadrotorParams.preset(self.preset, **self.overrides)
-        known = set(ground_robot.GroundRobotParams.__dataclass_fields__)
-        for key in self.overrides:
-            if key not in known:
-                raise UserError(f"ground_robot.{key}: unknown parameter (known: {', '.join(sorted(known))})")
-        return ground_robot.preset(self.preset, **self.overrides)
+    def motion(self):
+        """How this robot moves, for guidance (robot_kinds.Motion)."""
+        return self.kind_info.motion(self.vehicle_params())
 
 
 def _guidance_class():
@@ -481,10 +481,10 @@ class Scenario(Strict):
                 raise ValueError(f"tasks[{k}].leader: robot {task.leader!r} cannot follow itself")
             if isinstance(task, FollowLeaderTask) and len(task.offsets) != len(task.robots):
                 raise ValueError(f"tasks[{k}].offsets: {len(task.offsets)} offsets for {len(task.robots)} followers")
-            if isinstance(task, SurveyTask) and any(kinds[r] != "quadrotor" for r in task.robots):
-                raise ValueError(f"tasks[{k}].robots: a survey needs quadrotors")
+            if isinstance(task, SurveyTask) and not all(robot_kinds.kind(kinds[r]).takes_photos for r in task.robots):
+                raise ValueError(f"tasks[{k}].robots: a survey needs robots that take photos (quadrotors)")
             if task.type in FLIGHT_TASK_TYPES:
-                ground = [r for r in task.robots if kinds[r] != "quadrotor"]
+                ground = [r for r in task.robots if not robot_kinds.kind(kinds[r]).flies]
                 if ground:
                     raise ValueError(f"tasks[{k}].robots: {task.type} is for quadrotors; {ground[0]!r} is a ground "
                                      f"robot")

@@ -89,7 +89,7 @@ class World:
     def initial_pose(self, spec):
         ini = spec.initial
         pos = self.point(ini.position, ini.position_lla, ini.position_ll)
-        if spec.kind == "ground":
+        if spec.kind_info.planar:
             pos = pos.copy()
             pos[2] = self.ground_z
         return pos, math.radians(ini.yaw_deg)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarmgnc import robot_kinds
 from swarmgnc.comms.messages import References, StateEstimates
 from swarmgnc.core.errors import UserError
 from swarmgnc.sensors.mocap import MocapParams
@@ -23,10 +24,12 @@ def _mocap(spec) -> MocapParams:
                        attitude_sigma_deg=m.attitude_sigma_deg, latency_s=m.latency_s)
 
 
-def build_quadrotor(spec, position, yaw, wind, seed, physics_hz, guidance_hz, log_hz, ground_z=0.0):
-    """(QuadSim in trajectory mode, body radius m) for a scenario's quadrotor entry. ``ground_z``: the world's
-    ground (NED z, ``world.ground_z_m``); a drone whose initial position is on it (within
+def build_quadrotor(spec, position, yaw, world, seed, run):
+    """(QuadSim in trajectory mode, body radius m) for a scenario's quadrotor entry in ``world`` (its wind and
+    ground) at ``run``'s rates. A drone whose initial position is on the ground (within
     ``quad_loop.ON_GROUND_TOL``) is built resting there, landed and disarmed."""
+    wind, ground_z = world.wind, world.ground_z
+    physics_hz, guidance_hz, log_hz = run.physics_hz, run.guidance_hz, run.log_hz
     from swarmgnc.control.backstepping import BacksteppingGains
     from swarmgnc.control.pid import PidGains
     from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
@@ -43,7 +46,7 @@ def build_quadrotor(spec, position, yaw, wind, seed, physics_hz, guidance_hz, lo
         preset=spec.preset, overrides=dict(spec.overrides), controller=spec.controller, bs_gains=bs_gains,
         pid_gains=pid_gains, path=None, yaw=yaw, initial_state=hover_state(position, yaw, params),
         state_source=spec.state_source, mocap=_mocap(spec), wind=wind, physics_hz=physics_hz,
-        control_hz=spec.control_hz or 500, guidance_hz=guidance_hz, log_hz=log_hz, seed=seed, name=spec.id,
+        control_hz=spec.control_hz or spec.kind_info.default_control_hz, guidance_hz=guidance_hz, log_hz=log_hz, seed=seed, name=spec.id,
         ground_z=float(ground_z))
     return QuadSim(cfg), params.radius
 
@@ -58,8 +61,9 @@ class _Hold:
         return np.tile(self.row, (np.size(t), 1))
 
 
-def build_ground_robot(spec, position, yaw, seed, physics_hz, guidance_hz):
+def build_ground_robot(spec, position, yaw, world, seed, run):
     """(GroundRobotSim logging at its controller rate, body radius m) for a scenario's ground-robot entry."""
+    physics_hz, guidance_hz = run.physics_hz, run.guidance_hz
     from swarmgnc.sim.ground_loop import GroundRobotSim, make_controller_params
 
     params = spec.vehicle_params()
@@ -67,7 +71,7 @@ def build_ground_robot(spec, position, yaw, seed, physics_hz, guidance_hz):
         ctrl = make_controller_params(spec.controller, params, **dict(spec.gains))
     except TypeError as exc:
         raise UserError(f"robots.{spec.id}.gains: {exc}") from None
-    control_hz = spec.control_hz or 100
+    control_hz = spec.control_hz or spec.kind_info.default_control_hz
     sim = GroundRobotSim(params, ctrl, reference=_Hold(position[0], position[1], yaw),
                          pose0=(position[0], position[1], yaw), physics_hz=physics_hz, control_hz=control_hz,
                          guidance_hz=guidance_hz, log_hz=control_hz, state_source=spec.state_source,
@@ -158,9 +162,9 @@ class Team:
         """Arm or disarm robot ``i`` (scenario order). Ground robots are always armed: disarming one is refused."""
         if not 0 <= int(i) < self.n:
             raise UserError(f"set_armed: no robot {i} (the team has {self.n})")
-        if self.kinds[int(i)] != "quadrotor":
+        if not robot_kinds.kind(self.kinds[int(i)]).flies:
             if not armed:
-                raise UserError(f"{self.ids[int(i)]}: a ground robot cannot be disarmed")
+                raise UserError(f"{self.ids[int(i)]}: a {self.kinds[int(i)]} robot cannot be disarmed")
             return
         fleet, j = self._where[int(i)]
         fleet.set_armed(j, armed)

@@ -25,7 +25,7 @@ from swarmgnc.mission import flight_tasks as F
 from swarmgnc.mission import tasks as T
 from swarmgnc.mission.record import ObstacleTrack, Photo, RobotTrack, RunRecord, RunSink
 from swarmgnc.mission.world import World
-from swarmgnc.sim.agents import Team, build_ground_robot, build_quadrotor
+from swarmgnc.sim.agents import Team
 from swarmgnc.sim.separation import clearances
 
 
@@ -58,11 +58,7 @@ class MissionEngine:
         for spec in sc.robots:
             pos, yaw = self.world.initial_pose(spec)
             try:
-                if spec.kind == "quadrotor":
-                    sim, radius = build_quadrotor(spec, pos, yaw, self.world.wind, self.seed, run.physics_hz,
-                                                  run.guidance_hz, run.log_hz, ground_z=self.world.ground_z)
-                else:
-                    sim, radius = build_ground_robot(spec, pos, yaw, self.seed, run.physics_hz, run.guidance_hz)
+                sim, radius = spec.kind_info.build_sim(spec, pos, yaw, self.world, self.seed, run)
             except UserError as exc:
                 msg = str(exc)
                 raise UserError(msg if msg.startswith("robots.") else f"robots.{spec.id}: {msg}") from None
@@ -189,7 +185,7 @@ class MissionEngine:
 
     def _build_guidance(self):
         sc = self.scenario
-        params, kinds, controllers = [], [], []
+        params = []
         for spec in sc.robots:
             speeds = [getattr(t, "speed", 0.0) for t in self.queues[spec.id]] + [0.0]
             base = {"v_lim_xy": max(1.5, 1.25 * max(speeds))}
@@ -200,16 +196,18 @@ class MissionEngine:
                 raise UserError(f"robots.{spec.id}.guidance: {exc}") from None
             except UserError as exc:
                 raise UserError(f"robots.{spec.id}.guidance: {exc}") from None
-            kinds.append(pf.KIND_DRONE if spec.kind == "quadrotor" else pf.KIND_UGV)
-            controllers.append("ugv" if spec.kind == "ground" else spec.controller)
         exclude = set()
         for rid, queue in self.queues.items():
             for t in queue:
                 if isinstance(t, T.TrackTask):
                     exclude.add((self.index[rid], self.index[t.target_id]))
         search = "brute" if len(self.ids) <= ALL_PAIRS_UP_TO else "kdtree"
-        self.guidance = pf.PotentialFieldGuidance(params, kinds, self.radii, exclude_pairs=sorted(exclude),
-                                                  neighbour_search=search, controllers=controllers)
+        kinds = [spec.kind_info for spec in sc.robots]
+        self.planar = np.array([k.planar for k in kinds], dtype=bool)
+        self.flies = np.array([k.flies for k in kinds], dtype=bool)
+        smooth = [k.controller(spec.controller).smooth_reference for k, spec in zip(kinds, sc.robots)]
+        self.guidance = pf.PotentialFieldGuidance(params, self.planar, self.radii, exclude_pairs=sorted(exclude),
+                                                  neighbour_search=search, smooth_reference=smooth)
         self.excluded = exclude
 
     def _build_safety(self):
@@ -220,7 +218,7 @@ class MissionEngine:
         self.ground_z = float(sc.world.ground_z_m)
         params = safety_params(dict(sc.safety))
         self.safety = None
-        self.hook = GroundHold(len(self.ids), self.guidance.is_ugv)  # the field alone: only the ground hold
+        self.hook = GroundHold(len(self.ids), self.planar)  # the field alone: only the ground hold
         if params.enabled:
             self.safety = self.hook = SafetyLayer(params, self.guidance, self.radii,
                                                   [r.state_source for r in sc.robots], self.dt, ground_z=self.ground_z)
@@ -239,7 +237,7 @@ class MissionEngine:
             for tk in self.queues[rid]:
                 if isinstance(tk, T.RouteTask):
                     tk.planner, tk.radius, tk.clearance = self.planner, float(self.radii[i]), clearance
-                    tk.planar = self.kinds[i] == "ground"
+                    tk.planar = bool(self.planar[i])
         for r in sorted(set(self.radii.tolist())):  # the graphs now, not during the run
             self.planner.graph(r + clearance)
 
@@ -416,13 +414,13 @@ class MissionEngine:
                 if self.safety is not None:
                     on_route = np.zeros(n, dtype=bool)
                     on_route[self._routed] = True
-                    self.layers.apply(states.position, p_tar, v_tar, on_route & ~self.guidance.is_ugv, self.dt,
+                    self.layers.apply(states.position, p_tar, v_tar, on_route & self.flies, self.dt,
                                       goal_m=lambda rows: self._goal_distance(states.position, rows))
                 self._watch_progress(t, states)
                 p_est = states.position
                 obstacles, obstacle_pos = self.world.obstacles_at(t)
                 self._flight_status(t, states)
-                self.guidance.hold_references(~self.guidance.is_ugv & ~states.armed, p_est)  # disarmed: at rest
+                self.guidance.hold_references(self.flies & ~states.armed, p_est)  # disarmed: at rest
                 self._prepare_safety(states, obstacles)
                 out = self.guidance.step(pf.RobotStates(p_est, states.velocity), pf.Targets(p_tar, v_tar), obstacles,
                                          self.dt, safety=self.hook)
@@ -542,7 +540,7 @@ class MissionEngine:
             self._tasks_changed = True
         self._crashed_seen |= crashed
         want = F.armed_wanted(self._current, states.armed, states.landed, rows=self._flight_rows)
-        for i in np.flatnonzero((want != states.armed) & ~crashed & ~self.guidance.is_ugv):
+        for i in np.flatnonzero((want != states.armed) & ~crashed & self.flies):
             self.team.set_armed(int(i), bool(want[i]))
             self.bus.publish_event(Event(t, self.ids[i], "armed" if want[i] else "disarmed", {}))
 
@@ -562,7 +560,7 @@ class MissionEngine:
         layer = self.hook
         layer.obstacles = obstacles
         layer.responsive = ~states.crashed & states.armed & ~states.landed
-        layer.ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.guidance.is_ugv,
+        layer.ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.planar,
                                                        rows=self._flight_rows),
                                        dtype=np.int8)
 

@@ -38,12 +38,12 @@ def hold_on_ground(guidance, a_nom, ground_mode, v_f=None):
     """``a_nom`` with the horizontal part replaced, for drones near the ground (``ground_mode`` GROUND_NONE), by
     a brake of their reference's horizontal velocity (``v_f``: ``guidance.filter_state()``'s, read if not given):
     a repulsion or a carrot cannot drag a drone sideways along the ground (a crash at 1 m/s)."""
-    near = (np.asarray(ground_mode) == GROUND_NONE) & ~guidance.is_ugv
+    near = (np.asarray(ground_mode) == GROUND_NONE) & ~guidance.planar
     if np.any(near):
         if v_f is None:
             _, v_f = guidance.filter_state()
         a_nom[near, :2] = -GROUND_HOLD_GAIN * v_f[near, :2]
-        a_xy = guidance.prm[near, pf.P_A_LIM_XY]
+        a_xy = guidance.prm[near, pf.PARAMS.a_lim_xy]
         norm = np.hypot(a_nom[near, 0], a_nom[near, 1])
         scale = np.minimum(1.0, a_xy / np.maximum(norm, 1e-12))
         a_nom[near, :2] *= scale[:, None]
@@ -53,8 +53,8 @@ def hold_on_ground(guidance, a_nom, ground_mode, v_f=None):
 class GroundHold:
     """The guidance hook without the safety layer: only ``hold_on_ground``."""
 
-    def __init__(self, n: int, is_ugv):
-        self.ground_mode = np.where(is_ugv, GROUND_NONE, GROUND_FLIGHT).astype(np.int8)
+    def __init__(self, n: int, planar):
+        self.ground_mode = np.where(planar, GROUND_NONE, GROUND_FLIGHT).astype(np.int8)
 
     def __call__(self, guidance, p_est, v_est, a_nom):
         return hold_on_ground(guidance, a_nom, self.ground_mode)
@@ -94,12 +94,12 @@ class SafetyLayer:
         self.ground_z = float(ground_z)
         self.obstacles = None
         self.responsive = np.ones(n, dtype=bool)
-        self.ground_mode = np.where(guidance.is_ugv, GROUND_NONE, GROUND_FLIGHT).astype(np.int8)
+        self.ground_mode = np.where(guidance.planar, GROUND_NONE, GROUND_FLIGHT).astype(np.int8)
         self.share = None
-        self.filter = SafetyFilter(params, np.asarray(radii, dtype=float), guidance.is_ugv.copy(),
-                                   prm[:, pf.P_A_LIM_XY].copy(), prm[:, pf.P_A_LIM_Z].copy(),
-                                   prm[:, pf.P_A_LIM_Z].copy(), prm[:, pf.P_V_LIM_XY].copy(),
-                                   prm[:, pf.P_V_LIM_Z].copy(), prm[:, pf.P_V_LIM_Z].copy(), dt)
+        self.filter = SafetyFilter(params, np.asarray(radii, dtype=float), guidance.planar.copy(),
+                                   prm[:, pf.PARAMS.a_lim_xy].copy(), prm[:, pf.PARAMS.a_lim_z].copy(),
+                                   prm[:, pf.PARAMS.a_lim_z].copy(), prm[:, pf.PARAMS.v_lim_xy].copy(),
+                                   prm[:, pf.PARAMS.v_lim_z].copy(), prm[:, pf.PARAMS.v_lim_z].copy(), dt)
         self.last = None
         # counts over the run, by the filter's status codes (0 kept, 1 modified, 2 slack, 3 relaxed, 4 fallback)
         self.status_counts = np.zeros(5, dtype=np.int64)
@@ -110,7 +110,7 @@ class SafetyLayer:
         a_nom = hold_on_ground(guidance, a_nom, self.ground_mode, v_f)
         # the leash keeps every reference within l_max of its robot's estimate after each step: a larger gap is
         # a jump of the estimate (a GNSS fix, a reset), which the next step's leash removes, not a tracking error
-        err = np.minimum(np.linalg.norm(p_est - p_f, axis=1), guidance.prm[:, pf.P_L_MAX])
+        err = np.minimum(np.linalg.norm(p_est - p_f, axis=1), guidance.prm[:, pf.PARAMS.l_max])
         self.tracking_error = np.maximum(err, TRACKING_ERROR_DECAY * self.tracking_error)
         margins = self.tracking_error + self.nav_margin
         # a landing drone's height estimate may put it below the ground it has not touched yet: its touchdown

@@ -177,6 +177,10 @@ def preset(name: str, **overrides) -> GroundRobotParams:
     """A named preset (``indoor_diffdrive`` or ``outdoor_car``) with optional field overrides."""
     if name not in PRESETS:
         raise UserError(f"ground_robot.preset: unknown preset {name!r}; known: {sorted(PRESETS)}")
+    known = set(GroundRobotParams.__dataclass_fields__)
+    for key in overrides:
+        if key not in known:
+            raise UserError(f"ground_robot.{key}: unknown parameter (known: {', '.join(sorted(known))})")
     return PRESETS[name](**overrides)
 
 
