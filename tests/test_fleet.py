@@ -9,7 +9,7 @@ from swarmgnc.comms.messages import References, StateEstimate, StateEstimates
 from swarmgnc.sim.fleet import QUAD_ARRAYS, QUAD_TUPLES, GroundFleet, QuadFleet, group_by_shape
 from swarmgnc.sim.ground_loop import GroundRobotSim
 from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
-from swarmgnc.vehicles.ground_robot import S_X, S_Y
+from swarmgnc.vehicles.ground_robot import STATE
 from swarmgnc.vehicles.ground_robot import preset as ground_preset
 from swarmgnc.vehicles.quadrotor import QuadrotorParams, hover_state
 from swarmgnc.vehicles.wind import WindParams
@@ -101,8 +101,8 @@ def test_ground_fleet_matches_per_robot_kernel_calls():
         last = fleet.log[np.arange(3), fleet.n_log - 1]
         assert np.array_equal(est[0][:, :2], last[:, [L_XE, L_YE]])
         if source == "truth":
-            assert np.allclose(est[0][:, :2], fleet.block["state"][:, [S_X, S_Y]], atol=0.03)
-        assert np.all(np.abs(fleet.block["state"][:, S_Y]) > 0.5)  # they drove
+            assert np.allclose(est[0][:, :2], fleet.block["state"][:, [STATE.x, STATE.y]], atol=0.03)
+        assert np.all(np.abs(fleet.block["state"][:, STATE.y]) > 0.5)  # they drove
 
 
 def test_fleet_groups_by_array_shapes():

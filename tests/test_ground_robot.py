@@ -7,13 +7,8 @@ import pytest
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.vehicles.ground_robot import (
-    S_ACT1,
-    S_ACT2,
-    S_PSI,
-    S_V,
-    S_W,
-    S_X,
-    S_Y,
+    PLANT,
+    STATE,
     GroundRobot,
     GroundRobotParams,
     indoor_diffdrive,
@@ -30,10 +25,10 @@ def test_left_wheel_faster_turns_clockwise_toward_east():
     p = robot.params
     # wheel speeds from the NED inverse: ω_R = (v − ω d/2)/r, ω_L = (v + ω d/2)/r with ω > 0
     robot.step(1.0, 0.5, 0.001, 1)
-    assert robot.state[S_ACT2] > robot.state[S_ACT1]  # left faster
-    assert robot.state[S_ACT1] == pytest.approx((1.0 - 0.5 * p.track_m / 2) / p.wheel_radius_m)
+    assert robot.state[STATE.act2] > robot.state[STATE.act1]  # left faster
+    assert robot.state[STATE.act1] == pytest.approx((1.0 - 0.5 * p.track_m / 2) / p.wheel_radius_m)
     robot.step(1.0, 0.5, 0.001, 999)
-    assert robot.state[S_PSI] > 0 and robot.state[S_Y] > 0  # heading and position swing East
+    assert robot.state[STATE.psi] > 0 and robot.state[STATE.y] > 0  # heading and position swing East
 
 
 def test_exact_arc_integration_closes_a_circle():
@@ -42,11 +37,11 @@ def test_exact_arc_integration_closes_a_circle():
     period = 2 * math.pi / w
     n = int(round(period / 0.001))
     robot.step(1.0, w, period / n, n)
-    assert math.hypot(robot.state[S_X], robot.state[S_Y]) < 1e-9
+    assert math.hypot(robot.state[STATE.x], robot.state[STATE.y]) < 1e-9
     # halfway the robot is 2R due East of the start (turning right from North)
     robot2 = GroundRobot(indoor_diffdrive(**IDEAL))
     robot2.step(1.0, w, period / n, n // 2)
-    assert robot2.state[S_Y] == pytest.approx(2.0, abs=1e-6)
+    assert robot2.state[STATE.y] == pytest.approx(2.0, abs=1e-6)
 
 
 def test_saturation_keeps_curvature_and_every_limit():
@@ -68,13 +63,13 @@ def test_saturation_keeps_curvature_and_every_limit():
 def test_wheel_lag_is_first_order_with_time_constant():
     robot = GroundRobot(indoor_diffdrive(wheel_lag_s=0.05, accel_max_mps2=1e6))
     robot.step(1.0, 0.0, 0.0005, 100)  # one time constant
-    assert robot.state[S_V] == pytest.approx(1.0 - math.exp(-1.0), abs=2e-3)
+    assert robot.state[STATE.v] == pytest.approx(1.0 - math.exp(-1.0), abs=2e-3)
 
 
 def test_acceleration_limit():
     robot = GroundRobot(indoor_diffdrive(wheel_lag_s=0.0, accel_max_mps2=2.0))
     robot.step(4.0, 0.0, 0.001, 500)
-    assert robot.state[S_V] == pytest.approx(1.0, abs=1e-9)  # 2 m/s² for 0.5 s
+    assert robot.state[STATE.v] == pytest.approx(1.0, abs=1e-9)  # 2 m/s² for 0.5 s
 
 
 def test_slip_loses_its_fraction_and_noise_is_seeded():
@@ -82,30 +77,30 @@ def test_slip_loses_its_fraction_and_noise_is_seeded():
     slip = GroundRobot(indoor_diffdrive(slip_fraction=0.1, **IDEAL))
     base.step(2.0, 0.0, 0.001, 1000)
     slip.step(2.0, 0.0, 0.001, 1000)
-    assert slip.state[S_X] == pytest.approx(0.9 * base.state[S_X], rel=1e-9)
+    assert slip.state[STATE.x] == pytest.approx(0.9 * base.state[STATE.x], rel=1e-9)
     noisy = [GroundRobot(indoor_diffdrive(slip_fraction=0.05, slip_sigma=0.03, **IDEAL), seed=s) for s in (1, 1, 2)]
     for r in noisy:
         r.step(2.0, 0.0, 0.001, 2000)
-    assert noisy[0].state[S_X] == noisy[1].state[S_X]
-    assert noisy[0].state[S_X] != noisy[2].state[S_X]
-    assert 0.8 * 4.0 < noisy[0].state[S_X] < 4.0
-    assert abs(noisy[0].state[S_Y]) > 1e-6  # unequal wheel slip makes the robot veer
+    assert noisy[0].state[STATE.x] == noisy[1].state[STATE.x]
+    assert noisy[0].state[STATE.x] != noisy[2].state[STATE.x]
+    assert 0.8 * 4.0 < noisy[0].state[STATE.x] < 4.0
+    assert abs(noisy[0].state[STATE.y]) > 1e-6  # unequal wheel slip makes the robot veer
 
 
 def test_car_steering_from_yaw_rate_and_its_limit():
     car = GroundRobot(outdoor_car(wheel_lag_s=0.0, steer_lag_s=0.0, accel_max_mps2=1e6, steer_rate_max_degps=1e6))
     L = car.params.wheelbase_m
     car.step(2.0, 0.5, 0.001, 10)
-    assert car.state[S_ACT2] == pytest.approx(math.atan(0.5 * L / 2.0))
-    assert car.state[S_W] == pytest.approx(0.5)
+    assert car.state[STATE.act2] == pytest.approx(math.atan(0.5 * L / 2.0))
+    assert car.state[STATE.w] == pytest.approx(0.5)
     # a yaw rate beyond the steering limit gives the minimum turn radius
     car.step(2.0, 2.9, 0.001, 10)
-    assert car.state[S_ACT2] == pytest.approx(math.radians(car.params.steer_max_deg))
-    assert car.state[S_V] / car.state[S_W] == pytest.approx(car.params.min_turn_radius_m())
+    assert car.state[STATE.act2] == pytest.approx(math.radians(car.params.steer_max_deg))
+    assert car.state[STATE.v] / car.state[STATE.w] == pytest.approx(car.params.min_turn_radius_m())
     # at a standstill the car cannot turn
     still = GroundRobot(outdoor_car())
     still.step(0.0, 1.0, 0.001, 1000)
-    assert still.state[S_PSI] == 0.0 and still.state[S_X] == 0.0
+    assert still.state[STATE.psi] == 0.0 and still.state[STATE.x] == 0.0
 
 
 def test_presets_reach_paper_speeds():

@@ -30,7 +30,7 @@ from swarmgnc.core.jit import njit, njit_parallel
 from swarmgnc.sim.estimated_state import E_P, E_Q, E_V, E_W
 from swarmgnc.sim.ground_loop import L_NCOL, L_PSIE, L_WE, L_XE, L_YE, ground_run_period
 from swarmgnc.sim.quad_loop import S_P, S_Q, S_V, S_VALID, S_W, SRC_ESTIMATED, SRC_TRUTH, borrowed, quad_advance
-from swarmgnc.vehicles.ground_robot import S_PSI, S_V as G_S_V, S_X, S_Y
+from swarmgnc.vehicles import ground_robot as gr
 
 
 def _stack(objs, get, set_):
@@ -296,9 +296,9 @@ def ground_fleet_estimates(est, cmd, z, rows, p, v, q, w):
 def ground_fleet_truth(state, z, rows, p, v, q):
     for j in range(state.shape[0]):
         r = rows[j]
-        psi = state[j, S_PSI]
-        speed = state[j, G_S_V]
-        p[r, 0], p[r, 1], p[r, 2] = state[j, S_X], state[j, S_Y], z[j]
+        psi = state[j, gr.STATE.psi]
+        speed = state[j, gr.STATE.v]
+        p[r, 0], p[r, 1], p[r, 2] = state[j, gr.STATE.x], state[j, gr.STATE.y], z[j]
         v[r, 0], v[r, 1], v[r, 2] = speed * math.cos(psi), speed * math.sin(psi), 0.0
         q[r, 0], q[r, 1], q[r, 2], q[r, 3] = math.cos(0.5 * psi), 0.0, 0.0, math.sin(0.5 * psi)
 

@@ -47,17 +47,9 @@ from swarmgnc.guidance import ground_reference
 from swarmgnc.navigation.attitude import yaw_of_quat
 from swarmgnc.sensors.mocap import MocapParams, mocap_read, mocap_update, new_buffer
 from swarmgnc.sim import estimated_state as es
+from swarmgnc.vehicles import ground_robot as gr
 from swarmgnc.vehicles.ground_robot import (
-    G_KIND,
-    G_WHEEL_RADIUS,
     KIND_CAR,
-    S_ACT1,
-    S_ACT2,
-    S_PSI,
-    S_V,
-    S_W,
-    S_X,
-    S_Y,
     GroundRobotParams,
     ground_robot_step,
     initial_state,
@@ -175,21 +167,22 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
         k = k0 + i
         t = k * dt
         if source == SOURCE_MOCAP:
-            p3[0] = state[S_X]
-            p3[1] = state[S_Y]
+            p3[0] = state[gr.STATE.x]
+            p3[1] = state[gr.STATE.y]
             p3[2] = 0.0
-            q = level_quat(state[S_PSI])
+            q = level_quat(state[gr.STATE.psi])
             for c in range(4):
                 q_true[c] = q[c]
             mocap_update(t, p3, q_true, mocap_params, mocap_buf, mocap_stream)
         elif source == SOURCE_ESTIMATED:
-            if plant[G_KIND] == KIND_CAR:  # one drive speed: both "wheels" turn at v / r
-                w_r = state[S_ACT1] / plant[G_WHEEL_RADIUS]
+            if plant[gr.PLANT.kind] == KIND_CAR:  # one drive speed: both "wheels" turn at v / r
+                w_r = state[gr.STATE.act1] / plant[gr.PLANT.wheel_radius]
                 w_l = w_r
             else:
-                w_r = state[S_ACT1]
-                w_l = state[S_ACT2]
-            es.ground_estimate_step(k, t, state[S_X], state[S_Y], state[S_PSI], state[S_V], state[S_W], w_r, w_l,
+                w_r = state[gr.STATE.act1]
+                w_l = state[gr.STATE.act2]
+            es.ground_estimate_step(k, t, state[gr.STATE.x], state[gr.STATE.y], state[gr.STATE.psi],
+                                    state[gr.STATE.v], state[gr.STATE.w], w_r, w_l,
                                     nav_prm, nav_st, nav_streams, nav_out)
         if k % ctrl_div == 0:
             ref = refs[j]
@@ -207,10 +200,10 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
                 meas[MEAS_PSI] = nav_out[es.E_PSI]
                 meas[MEAS_W] = nav_out[es.E_W + 2]
             else:
-                meas[MEAS_X] = state[S_X]
-                meas[MEAS_Y] = state[S_Y]
-                meas[MEAS_PSI] = state[S_PSI]
-                meas[MEAS_W] = state[S_W]
+                meas[MEAS_X] = state[gr.STATE.x]
+                meas[MEAS_Y] = state[gr.STATE.y]
+                meas[MEAS_PSI] = state[gr.STATE.psi]
+                meas[MEAS_W] = state[gr.STATE.w]
             if have:
                 _run_controller(ctrl_kind, meas, ref, gains, mem, dt_ctrl, cmd)
             else:  # no pose yet: stand still
@@ -221,13 +214,13 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
             if k % log_div == 0 and n_log < log.shape[0]:
                 row = log[n_log]
                 row[L_T] = t
-                row[L_X] = state[S_X]
-                row[L_Y] = state[S_Y]
-                row[L_PSI] = state[S_PSI]
-                row[L_VX] = state[S_V] * math.cos(state[S_PSI])
-                row[L_VY] = state[S_V] * math.sin(state[S_PSI])
-                row[L_V] = state[S_V]
-                row[L_W] = state[S_W]
+                row[L_X] = state[gr.STATE.x]
+                row[L_Y] = state[gr.STATE.y]
+                row[L_PSI] = state[gr.STATE.psi]
+                row[L_VX] = state[gr.STATE.v] * math.cos(state[gr.STATE.psi])
+                row[L_VY] = state[gr.STATE.v] * math.sin(state[gr.STATE.psi])
+                row[L_V] = state[gr.STATE.v]
+                row[L_W] = state[gr.STATE.w]
                 for c in range(REF_SIZE):
                     row[L_XD + c] = ref[c]
                 row[L_VC] = cmd[OUT_V]

@@ -16,7 +16,7 @@ Optional slip: a fraction of each wheel's speed is lost, ``s = slip_fraction + n
 first-order Gauss–Markov process (std ``slip_sigma``, correlation time ``slip_tau_s``), so
 ground speed = r ω_wheel (1 − s).
 
-State ``x`` (STATE_SIZE, float64): see the ``S_*`` constants. The pose integrates as an exact arc
+State ``x`` (``STATE.size``, float64): laid out by ``STATE``. The pose integrates as an exact arc
 over each physics step (v and ω held).
 """
 
@@ -30,41 +30,30 @@ import numpy as np
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import wrap_angle
 
 KIND_DIFFDRIVE = 0
 KIND_CAR = 1
 KINDS = {"diffdrive": KIND_DIFFDRIVE, "car": KIND_CAR}
 
-# state layout
-S_X = 0  # north (m)
-S_Y = 1  # east (m)
-S_PSI = 2  # heading from North toward East (rad, wrapped to (-π, π])
-S_V = 3  # actual forward ground speed (m/s), slip included
-S_W = 4  # actual yaw rate (rad/s)
-S_ACT1 = 5  # diffdrive: right wheel speed (rad/s); car: drive speed at the wheels (m/s)
-S_ACT2 = 6  # diffdrive: left wheel speed (rad/s); car: steering angle δ (rad)
-S_SLIP1 = 7  # Gauss–Markov slip noise, right wheel (car: drive)
-S_SLIP2 = 8  # Gauss–Markov slip noise, left wheel
-STATE_SIZE = 9
+STATE = Layout(
+    "ground_robot_state",
+    x=1,  # north (m)
+    y=1,  # east (m)
+    psi=1,  # heading from North toward East (rad, wrapped to (-π, π])
+    v=1,  # actual forward ground speed (m/s), slip included
+    w=1,  # actual yaw rate (rad/s)
+    act1=1,  # diffdrive: right wheel speed (rad/s); car: drive speed at the wheels (m/s)
+    act2=1,  # diffdrive: left wheel speed (rad/s); car: steering angle δ (rad)
+    slip1=1,  # Gauss–Markov slip noise, right wheel (car: drive)
+    slip2=1,  # Gauss–Markov slip noise, left wheel
+)
 
-# packed parameter layout
-G_KIND = 0
-G_WHEEL_RADIUS = 1
-G_TRACK = 2
-G_WHEELBASE = 3
-G_V_MAX = 4
-G_OMEGA_MAX = 5
-G_WHEEL_SPEED_MAX = 6
-G_ACCEL_MAX = 7
-G_WHEEL_LAG = 8
-G_STEER_MAX = 9
-G_STEER_RATE_MAX = 10
-G_STEER_LAG = 11
-G_SLIP_FRACTION = 12
-G_SLIP_SIGMA = 13
-G_SLIP_TAU = 14
-G_NPARAM = 15
+# the packed parameters (GroundRobotParams.to_array): the kind as its id, angles in radians
+PLANT = Layout("ground_robot_params", kind=1, wheel_radius=1, track=1, wheelbase=1, v_max=1, omega_max=1,
+               wheel_speed_max=1, accel_max=1, wheel_lag=1, steer_max=1, steer_rate_max=1, steer_lag=1,
+               slip_fraction=1, slip_sigma=1, slip_tau=1)
 
 _MAX_SLIP = 0.9  # never lose more than 90 % of a wheel's speed (keeps the model meaningful)
 
@@ -125,22 +114,22 @@ class GroundRobotParams:
         return 0.0
 
     def to_array(self) -> np.ndarray:
-        out = np.zeros(G_NPARAM)
-        out[G_KIND] = self.kind_id
-        out[G_WHEEL_RADIUS] = self.wheel_radius_m
-        out[G_TRACK] = self.track_m
-        out[G_WHEELBASE] = self.wheelbase_m
-        out[G_V_MAX] = self.v_max_mps
-        out[G_OMEGA_MAX] = self.omega_max_radps
-        out[G_WHEEL_SPEED_MAX] = self.wheel_speed_max_radps
-        out[G_ACCEL_MAX] = self.accel_max_mps2
-        out[G_WHEEL_LAG] = self.wheel_lag_s
-        out[G_STEER_MAX] = math.radians(self.steer_max_deg)
-        out[G_STEER_RATE_MAX] = math.radians(self.steer_rate_max_degps)
-        out[G_STEER_LAG] = self.steer_lag_s
-        out[G_SLIP_FRACTION] = self.slip_fraction
-        out[G_SLIP_SIGMA] = self.slip_sigma
-        out[G_SLIP_TAU] = self.slip_tau_s
+        out = np.zeros(PLANT.size)
+        out[PLANT.kind] = self.kind_id
+        out[PLANT.wheel_radius] = self.wheel_radius_m
+        out[PLANT.track] = self.track_m
+        out[PLANT.wheelbase] = self.wheelbase_m
+        out[PLANT.v_max] = self.v_max_mps
+        out[PLANT.omega_max] = self.omega_max_radps
+        out[PLANT.wheel_speed_max] = self.wheel_speed_max_radps
+        out[PLANT.accel_max] = self.accel_max_mps2
+        out[PLANT.wheel_lag] = self.wheel_lag_s
+        out[PLANT.steer_max] = math.radians(self.steer_max_deg)
+        out[PLANT.steer_rate_max] = math.radians(self.steer_rate_max_degps)
+        out[PLANT.steer_lag] = self.steer_lag_s
+        out[PLANT.slip_fraction] = self.slip_fraction
+        out[PLANT.slip_sigma] = self.slip_sigma
+        out[PLANT.slip_tau] = self.slip_tau_s
         return out
 
     def as_dict(self) -> dict:
@@ -186,10 +175,10 @@ def preset(name: str, **overrides) -> GroundRobotParams:
 
 def initial_state(x: float = 0.0, y: float = 0.0, psi: float = 0.0) -> np.ndarray:
     """A robot at rest at (x, y) (m, NED) with heading ψ (rad)."""
-    state = np.zeros(STATE_SIZE)
-    state[S_X] = x
-    state[S_Y] = y
-    state[S_PSI] = psi
+    state = np.zeros(STATE.size)
+    state[STATE.x] = x
+    state[STATE.y] = y
+    state[STATE.psi] = psi
     return state
 
 
@@ -236,16 +225,16 @@ def level_quat(psi):
 def saturate_command(v, w, params, out):
     """Scale (v, ω) by one factor ≤ 1 so every limit holds; the curvature ω/v is kept. Writes out[0:2]."""
     scale = 1.0
-    vmax = params[G_V_MAX]
-    wmax = params[G_OMEGA_MAX]
+    vmax = params[PLANT.v_max]
+    wmax = params[PLANT.omega_max]
     if abs(v) > vmax:
         scale = min(scale, vmax / abs(v))
     if abs(w) > wmax:
         scale = min(scale, wmax / abs(w))
-    if params[G_KIND] == KIND_DIFFDRIVE:
-        r = params[G_WHEEL_RADIUS]
-        half = 0.5 * params[G_TRACK]
-        wheel_max = params[G_WHEEL_SPEED_MAX]
+    if params[PLANT.kind] == KIND_DIFFDRIVE:
+        r = params[PLANT.wheel_radius]
+        half = 0.5 * params[PLANT.track]
+        wheel_max = params[PLANT.wheel_speed_max]
         wr = abs((v - w * half) / r)
         wl = abs((v + w * half) / r)
         biggest = max(wr, wl)
@@ -271,13 +260,13 @@ def _lag_toward(current, target, alpha, rate_max, dt):
 @njit
 def _slip_noise_step(n, params, dt, stream):
     """Exact discretisation of a Gauss–Markov process with std σ and correlation time τ."""
-    decay = math.exp(-dt / params[G_SLIP_TAU])
-    return n * decay + params[G_SLIP_SIGMA] * math.sqrt(1.0 - decay * decay) * rng.normal(stream)
+    decay = math.exp(-dt / params[PLANT.slip_tau])
+    return n * decay + params[PLANT.slip_sigma] * math.sqrt(1.0 - decay * decay) * rng.normal(stream)
 
 
 @njit
 def _slip(params, noise):
-    s = params[G_SLIP_FRACTION] + noise
+    s = params[PLANT.slip_fraction] + noise
     if s < 0.0:
         return 0.0
     if s > _MAX_SLIP:
@@ -294,58 +283,58 @@ def ground_robot_step(state, cmd_v, cmd_w, params, dt, stream, sat):
     scale = saturate_command(cmd_v, cmd_w, params, sat)
     v_c = sat[0]
     w_c = sat[1]
-    lag = params[G_WHEEL_LAG]
+    lag = params[PLANT.wheel_lag]
     alpha = 1.0 if lag <= 0.0 else 1.0 - math.exp(-dt / lag)
-    with_slip = params[G_SLIP_FRACTION] > 0.0 or params[G_SLIP_SIGMA] > 0.0
-    if with_slip and params[G_SLIP_SIGMA] > 0.0:
-        state[S_SLIP1] = _slip_noise_step(state[S_SLIP1], params, dt, stream)
-        state[S_SLIP2] = _slip_noise_step(state[S_SLIP2], params, dt, stream)
-    if params[G_KIND] == KIND_DIFFDRIVE:
-        r = params[G_WHEEL_RADIUS]
-        d = params[G_TRACK]
-        wheel_accel = params[G_ACCEL_MAX] / r
+    with_slip = params[PLANT.slip_fraction] > 0.0 or params[PLANT.slip_sigma] > 0.0
+    if with_slip and params[PLANT.slip_sigma] > 0.0:
+        state[STATE.slip1] = _slip_noise_step(state[STATE.slip1], params, dt, stream)
+        state[STATE.slip2] = _slip_noise_step(state[STATE.slip2], params, dt, stream)
+    if params[PLANT.kind] == KIND_DIFFDRIVE:
+        r = params[PLANT.wheel_radius]
+        d = params[PLANT.track]
+        wheel_accel = params[PLANT.accel_max] / r
         target_r = (v_c - 0.5 * w_c * d) / r
         target_l = (v_c + 0.5 * w_c * d) / r
-        state[S_ACT1] = _lag_toward(state[S_ACT1], target_r, alpha, wheel_accel, dt)
-        state[S_ACT2] = _lag_toward(state[S_ACT2], target_l, alpha, wheel_accel, dt)
-        ground_r = r * state[S_ACT1]
-        ground_l = r * state[S_ACT2]
+        state[STATE.act1] = _lag_toward(state[STATE.act1], target_r, alpha, wheel_accel, dt)
+        state[STATE.act2] = _lag_toward(state[STATE.act2], target_l, alpha, wheel_accel, dt)
+        ground_r = r * state[STATE.act1]
+        ground_l = r * state[STATE.act2]
         if with_slip:
-            ground_r *= 1.0 - _slip(params, state[S_SLIP1])
-            ground_l *= 1.0 - _slip(params, state[S_SLIP2])
+            ground_r *= 1.0 - _slip(params, state[STATE.slip1])
+            ground_l *= 1.0 - _slip(params, state[STATE.slip2])
         v = 0.5 * (ground_r + ground_l)
         w = (ground_l - ground_r) / d  # NED: left wheel faster turns clockwise (toward East)
     else:
-        L = params[G_WHEELBASE]
-        steer_max = params[G_STEER_MAX]
+        L = params[PLANT.wheelbase]
+        steer_max = params[PLANT.steer_max]
         # steering = atan(ω L / v); at a standstill the car cannot turn, so hold the wheel angle
         if abs(v_c) > 1e-6:
             steer_c = math.atan(w_c * L / v_c)
         else:
-            steer_c = state[S_ACT2]
+            steer_c = state[STATE.act2]
         steer_c = min(steer_max, max(-steer_max, steer_c))
-        slag = params[G_STEER_LAG]
+        slag = params[PLANT.steer_lag]
         salpha = 1.0 if slag <= 0.0 else 1.0 - math.exp(-dt / slag)
-        state[S_ACT1] = _lag_toward(state[S_ACT1], v_c, alpha, params[G_ACCEL_MAX], dt)
-        state[S_ACT2] = _lag_toward(state[S_ACT2], steer_c, salpha, params[G_STEER_RATE_MAX], dt)
-        v = state[S_ACT1]
+        state[STATE.act1] = _lag_toward(state[STATE.act1], v_c, alpha, params[PLANT.accel_max], dt)
+        state[STATE.act2] = _lag_toward(state[STATE.act2], steer_c, salpha, params[PLANT.steer_rate_max], dt)
+        v = state[STATE.act1]
         if with_slip:
-            v *= 1.0 - _slip(params, state[S_SLIP1])
-        w = v * math.tan(state[S_ACT2]) / L
+            v *= 1.0 - _slip(params, state[STATE.slip1])
+        w = v * math.tan(state[STATE.act2]) / L
     # exact arc with (v, ω) held over the step
-    psi = state[S_PSI]
+    psi = state[STATE.psi]
     dpsi = w * dt
     if abs(dpsi) > 1e-9:
         radius = v / w
-        state[S_X] += radius * (math.sin(psi + dpsi) - math.sin(psi))
-        state[S_Y] -= radius * (math.cos(psi + dpsi) - math.cos(psi))
+        state[STATE.x] += radius * (math.sin(psi + dpsi) - math.sin(psi))
+        state[STATE.y] -= radius * (math.cos(psi + dpsi) - math.cos(psi))
     else:
         mid = psi + 0.5 * dpsi
-        state[S_X] += v * dt * math.cos(mid)
-        state[S_Y] += v * dt * math.sin(mid)
-    state[S_PSI] = wrap_angle(psi + dpsi)
-    state[S_V] = v
-    state[S_W] = w
+        state[STATE.x] += v * dt * math.cos(mid)
+        state[STATE.y] += v * dt * math.sin(mid)
+    state[STATE.psi] = wrap_angle(psi + dpsi)
+    state[STATE.v] = v
+    state[STATE.w] = w
     return scale
 
 
