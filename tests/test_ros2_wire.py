@@ -290,3 +290,69 @@ def test_helper_declares_the_worked_example_and_numbers_samples():
         pub.publish(rm.string_msg("x"))
     ctx.close()
     assert {("undeclare", NODE_TOKEN), ("undeclare", PUB_TOKEN), ("undeclare", KEY)} <= set(session.log)
+
+
+# ---- two real Zenoh peers on loopback ---------------------------------------------------------------------------
+def _peer(zenoh, **endpoints):
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"')
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("adminspace/enabled", "true")  # to read back the port the listener was given
+    for k, v in endpoints.items():
+        cfg.insert_json5(f"{k}/endpoints", json.dumps(v))
+    return zenoh.open(cfg)
+
+
+def test_imu_sample_and_tokens_cross_two_zenoh_peers():
+    zenoh = pytest.importorskip("zenoh")
+    import threading
+    import time
+
+    a = _peer(zenoh, listen=["tcp/127.0.0.1:0"])
+    b = None
+    try:
+        info = [r.ok for r in a.get(f"@/{a.zid()}/peer", timeout=5.0) if r.ok]
+        locator = json.loads(bytes(info[0].payload))["locators"][0]
+        b = _peer(zenoh, connect=[locator], listen=["tcp/127.0.0.1:0"])
+        samples, tokens, got = [], [], threading.Event()
+        reader = SampleReader(rm.IMU)
+
+        def on_sample(s):
+            samples.append(reader.read(s.payload, s.attachment))
+            got.set()
+
+        sub = b.declare_subscriber("0/robot_a1/imu/**", on_sample)
+        tok_sub = b.liveliness().declare_subscriber("@ros2_lv/0/**", lambda s: tokens.append((str(s.kind), str(s.key_expr))),
+                                                    history=True)
+        ctx = Ros2Context(a)
+        node = ctx.node("/robot_a1", "sim_bridge")
+        pub = node.publisher("/robot_a1/imu", rm.IMU, SENSOR_DATA)
+        msg = rm.imu_msg(T_NS, "robot_a1/imu_link", [0.01, -0.02, 0.03], [0.1, 0.2, -9.8], [1, 0, 0, 0])
+        deadline = time.monotonic() + 10.0
+        while not got.wait(0.05) and time.monotonic() < deadline:
+            pub.publish(msg)  # best effort: the route may need a few tries to come up
+        for _ in range(100):  # the tokens may arrive after the first sample
+            if len(tokens) >= 2:  # (kind, key) of each liveliness change
+                break
+            time.sleep(0.05)
+        assert samples and samples[0] is not None, "no sample crossed the two peers"
+        got_msg, att = samples[0]
+        _assert_same(msg, got_msg)
+        assert att.gid == pub.gid and 1 <= att.sequence_number <= pub.sequence_number
+        assert abs(att.source_timestamp_ns - time.time_ns()) < 60 * 10**9
+        alive = {k for kind, k in tokens if "PUT" in kind}
+        assert pub.token_key in alive and node.token_key in alive
+        zid = str(a.zid())
+        assert pub.token_key.startswith(f"@ros2_lv/0/{zid}/0/1/MP/%/%robot_a1/sim_bridge/%robot_a1%imu/")
+        ctx.close()  # peers see the tokens go: a DELETE each
+        for _ in range(100):
+            if sum("DELETE" in kind for kind, _ in tokens) >= 2:
+                break
+            time.sleep(0.05)
+        assert {k for kind, k in tokens if "DELETE" in kind} == {pub.token_key, node.token_key}
+        tok_sub.undeclare()
+        sub.undeclare()
+    finally:
+        if b is not None:
+            b.close()
+        a.close()
