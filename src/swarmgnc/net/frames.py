@@ -27,7 +27,7 @@ _S = math.sqrt(0.5)
 
 def check_vec3(v, what: str) -> np.ndarray:
     a = np.asarray(v, dtype=float)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
+    if a.shape != (3,) or not np.isfinite(a).all():
         raise UserError(f"{what} must be 3 finite numbers, got {v!r}")
     return a
 
@@ -36,7 +36,7 @@ def _cov3(c, what: str) -> np.ndarray:
     a = np.asarray(c, dtype=float)
     if a.shape == (9,):
         a = a.reshape(3, 3)
-    if a.shape != (3, 3) or not np.all(np.isfinite(a)):
+    if a.shape != (3, 3) or not np.isfinite(a).all():
         raise UserError(f"{what} must be a finite 3×3 matrix (or 9 numbers, row-major), got shape {a.shape}")
     return a
 
@@ -71,7 +71,7 @@ body_cov_flu_to_frd = body_cov_frd_to_flu
 
 def check_quat(q, what: str) -> np.ndarray:
     a = np.asarray(q, dtype=float)
-    if a.shape != (4,) or not np.all(np.isfinite(a)) or abs(float(a @ a) - 1.0) > 1e-6:
+    if a.shape != (4,) or not np.isfinite(a).all() or abs(float(a @ a) - 1.0) > 1e-6:
         raise UserError(f"{what} must be a unit quaternion of 4 finite numbers, got {q!r}")
     return a
 

@@ -131,7 +131,7 @@ def _block6(c, transform, what: str) -> np.ndarray:
     a = np.asarray(c, dtype=float)
     if a.shape == (36,):
         a = a.reshape(6, 6)
-    if a.shape != (6, 6) or not np.all(np.isfinite(a)):
+    if a.shape != (6, 6) or not np.isfinite(a).all():
         raise UserError(f"{what} must be a finite 6×6 matrix (or 36 numbers, row-major), got shape {a.shape}")
     T = np.kron(np.eye(2), transform)
     return (T @ a @ T.T).reshape(36)
