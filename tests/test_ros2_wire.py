@@ -81,6 +81,10 @@ def test_the_gid_is_xxh3_128_of_the_token_and_differs_per_entity():
     assert gid(tokens[0]) != gid(tokens[1]) and all(len(gid(t)) == 16 for t in tokens)
 
 
+def _xyz(v):
+    return np.array([v.x, v.y, v.z])
+
+
 # ---- frames --------------------------------------------------------------------------------------------
 def _random_quat(rng):
     q = rng.normal(size=4)
@@ -113,11 +117,11 @@ def test_a_known_ned_state_to_enu_and_back():
     q = _random_quat(rng)
     p, v, w = np.array([12.0, -3.5, -8.0]), np.array([1.5, 0.25, -0.4]), np.array([0.1, -0.2, 0.05])
     odo = rm.decode(rm.encode(rm.odometry_msg(5 * 10**9, "odom", "robot_a1/base_link", p, v, q, w)), rm.ODOMETRY)
-    np.testing.assert_allclose(rm._arr(odo.pose.pose.position), [-3.5, 12.0, 8.0], atol=1e-12)  # ENU, up = 8 m
+    np.testing.assert_allclose(_xyz(odo.pose.pose.position), [-3.5, 12.0, 8.0], atol=1e-12)  # ENU, up = 8 m
     R_enu = quat_to_rot(np.array([odo.pose.pose.orientation.w, odo.pose.pose.orientation.x,
                                   odo.pose.pose.orientation.y, odo.pose.pose.orientation.z]))
     # the twist is in the body (FLU): rotated back to the world it is the NED velocity in ENU
-    np.testing.assert_allclose(R_enu @ rm._arr(odo.twist.twist.linear), frames.ned_to_enu(v), atol=1e-12)
+    np.testing.assert_allclose(R_enu @ _xyz(odo.twist.twist.linear), frames.ned_to_enu(v), atol=1e-12)
     back = rm.odometry_fields(odo)
     for k, expected in (("position", p), ("velocity", v), ("attitude", q), ("rates", w)):
         np.testing.assert_allclose(back[k], expected, atol=1e-12, err_msg=k)
@@ -188,7 +192,7 @@ def test_every_type_round_trips_through_cdr_and_back_to_swarmgnc_frames(ros_type
 def test_imu_without_attitude_says_so_and_no_fix_carries_nan():
     m = rm.decode(rm.encode(rm.imu_msg(1, "a/imu_link", [0, 0, 0], [0, 0, -9.8])), rm.IMU)
     assert m.orientation_covariance[0] == -1.0 and rm.imu_fields(m)["attitude"] is None
-    np.testing.assert_allclose(rm._arr(m.linear_acceleration), [0, 0, 9.8])  # specific force +g up in FLU
+    np.testing.assert_allclose(_xyz(m.linear_acceleration), [0, 0, 9.8])  # specific force +g up in FLU
     f = rm.decode(rm.encode(rm.nav_sat_fix_msg(1, "a/gnss_link", 0, 0, 0, fix=False)), rm.NAV_SAT_FIX)
     assert f.status.status == -1 and np.isnan(f.latitude) and not rm.nav_sat_fix_fields(f)["fix"]
 
@@ -198,8 +202,8 @@ def test_estimate_to_odometry_uses_the_robot_frames():
     m = rm.odometry_from_estimate(est, rm.seconds_to_ns(est.t))
     assert (m.header.frame_id, m.child_frame_id, m.header.stamp.sec, m.header.stamp.nanosec) == \
         ("odom", "robot_a1/base_link", 2, 500_000_000)
-    np.testing.assert_allclose(rm._arr(m.twist.twist.linear), [0.5, 0.0, 0.0], atol=1e-15)  # nose north: forward
-    np.testing.assert_allclose(rm._arr(m.twist.twist.angular), [0.0, 0.0, -0.1], atol=1e-15)  # yaw right = −z FLU
+    np.testing.assert_allclose(_xyz(m.twist.twist.linear), [0.5, 0.0, 0.0], atol=1e-15)  # nose north: forward
+    np.testing.assert_allclose(_xyz(m.twist.twist.angular), [0.0, 0.0, -0.1], atol=1e-15)  # yaw right = −z FLU
 
 
 # ---- malformed input ----------------------------------------------------------------------------------------
