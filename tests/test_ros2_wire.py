@@ -197,6 +197,16 @@ def test_imu_without_attitude_says_so_and_no_fix_carries_nan():
     assert f.status.status == -1 and np.isnan(f.latitude) and not rm.nav_sat_fix_fields(f)["fix"]
 
 
+def test_gnss_from_ned_about_the_origin_and_back():
+    origin = (32.1030, 36.1830, 580.0)  # paper-survey-3's origin
+    m = rm.decode(rm.encode(rm.nav_sat_fix_from_ned(1, "d1/gnss_link", [100.0, -50.0, -20.0], origin)), rm.NAV_SAT_FIX)
+    assert 0.0008 < m.latitude - origin[0] < 0.0010  # 100 m north ≈ 0.0009°
+    assert -0.0006 < m.longitude - origin[1] < -0.0004 and abs(m.altitude - 600.0) < 0.01
+    np.testing.assert_allclose(rm.ned_of_nav_sat_fix(m, origin), [100.0, -50.0, -20.0], atol=1e-6)
+    no_fix = rm.nav_sat_fix_from_ned(1, "d1/gnss_link", [np.nan] * 3, origin, fix=False)
+    assert np.isnan(rm.ned_of_nav_sat_fix(no_fix, origin)).all()
+
+
 def test_estimate_to_odometry_uses_the_robot_frames():
     est = StateEstimate("robot_a1", 2.5, (1.0, 2.0, -3.0), (0.5, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.1))
     m = rm.odometry_from_estimate(est, rm.seconds_to_ns(est.t))

@@ -200,6 +200,25 @@ def nav_sat_fix_fields(msg) -> dict:
                 position_cov=frames.world_cov_enu_to_ned(msg.position_covariance) if known else None)
 
 
+def nav_sat_fix_from_ned(t_ns: int, frame_id: str, position, origin, fix: bool = True, position_cov=None):
+    """NavSatFix of a NED position about the scenario's ``origin`` (lat °, lon °, alt m), the inverse of the
+    geodetic → NED conversion swarmgnc applies at load time (pymap3d, WGS-84)."""
+    import pymap3d
+
+    n, e, d = frames.check_vec3(position, "a NED position") if fix else (0.0, 0.0, 0.0)
+    lat, lon, alt = (float(x) for x in pymap3d.ned2geodetic(n, e, d, *origin))
+    return nav_sat_fix_msg(t_ns, frame_id, lat, lon, alt, fix, position_cov)
+
+
+def ned_of_nav_sat_fix(msg, origin) -> np.ndarray:
+    """The NED position (m) about ``origin`` of a NavSatFix (NaN without a fix)."""
+    import pymap3d
+
+    if msg.status.status < 0:
+        return np.full(3, np.nan)
+    return np.array([float(x) for x in pymap3d.geodetic2ned(msg.latitude, msg.longitude, msg.altitude, *origin)])
+
+
 def fluid_pressure_msg(t_ns: int, frame_id: str, pressure: float, variance: float = 0.0):
     """FluidPressure in pascal (sensor_msgs' unit; swarmgnc's barometer gives Pa)."""
     return _T[FLUID_PRESSURE](header=_header(t_ns, frame_id), fluid_pressure=float(pressure),
