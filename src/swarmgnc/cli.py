@@ -33,6 +33,7 @@ COMMAND_MODULES = {
     "swarmgnc.experiments.mission_run": ("run", "validate", "scenarios", "kinds"),
     "swarmgnc.experiments.bench_cli": ("bench",),
     "swarmgnc.experiments.sweep_cli": ("sweep",),
+    "swarmgnc.mission.plan_cli": ("plan",),
 }
 
 
