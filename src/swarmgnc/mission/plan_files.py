@@ -32,6 +32,8 @@ COMMAND_NAMES = {16: "NAV_WAYPOINT", 17: "NAV_LOITER_UNLIM", 19: "NAV_LOITER_TIM
                  2501: "VIDEO_STOP_CAPTURE"}
 GLOBAL_AMSL, MISSION_FRAME, GLOBAL_RELATIVE = 0, 2, 3
 AMSL_FRAMES, RELATIVE_FRAMES, TERRAIN_FRAMES = (0, 5), (3, 6), (10, 11)
+TAKEOFF_OFFSET_M = 1.0  # a takeoff item further than this from home gets a warning (its position is not flown)
+EARTH_RADIUS_M = 6_371_000.0
 DEFAULT_SPEED = 5.0  # m/s when a plan gives no hoverSpeed (QGC's multirotor default)
 # the camera a swarmgnc survey is written with: any focal length works, the fields of view fix the sensor
 FOCAL_MM, IMAGE_WIDTH_PX = 10.0, 4000
@@ -211,6 +213,7 @@ class _Importer:
         self.m, self.robot, self.ground_alt, self.source = mission, robot, ground_alt, source
         self.speed = mission.speed
         self.tasks, self.run = [], []  # run: the waypoints being grouped, (lla, speed, tolerance)
+        self.here = list(mission.home[:2])  # where the drone is, [lat, lon], for the takeoff's check
         self.warnings = list(mission.warnings)
 
     def skip(self, label: str, why: str):
@@ -267,23 +270,30 @@ class _Importer:
             point = [*self.lat_lon(it), self.ground_alt + self.height(it)]
             if p[0] > 0:
                 self.warnings.append(f"{it.label}: hold time {p[0]:g} s ignored (flown through)")
-            if math.isfinite(p[3]):
+            if math.isfinite(p[3]) and p[3] != 0:  # 0 as well as NaN: WPL writers put 0 for "unset"
                 self.warnings.append(f"{it.label}: yaw {p[3]:g} deg ignored")
             tol = p[1] if math.isfinite(p[1]) and p[1] > 0 else None
+            self.here = point[:2]
             if self.run and (self.run[0][1], self.run[0][2]) != (self.speed, tol):
                 self.flush()
             self.run.append((point, self.speed, tol))
         elif it.command == NAV_TAKEOFF:
             if self.position_frame(it):
                 self.add({"type": "takeoff", "robot": self.robot, "altitude_m": self.height(it)})
+                ll = self.lat_lon(it, needed=False)
+                if ll is not None and _distance_m(ll, self.here) > TAKEOFF_OFFSET_M:
+                    self.warnings.append(f"{it.label}: its position ({_distance_m(ll, self.here):.0f} m from "
+                                         f"the drone) ignored: a takeoff climbs vertically where the drone is")
         elif it.command == NAV_LAND:
             task = {"type": "land", "robot": self.robot}
             ll = self.lat_lon(it, needed=False)
             if ll is not None:
                 task["position_ll"] = ll
+                self.here = ll
             self.add(task)
         elif it.command == NAV_RTL:
             self.add({"type": "return_to_launch", "robot": self.robot})
+            self.here = list(self.m.home[:2])
         elif it.command == DO_CHANGE_SPEED:
             if p[0] in (2.0, 3.0):
                 self.skip(it.label, "climb/descent speeds are not set by a mission")
@@ -311,6 +321,13 @@ class _Importer:
             self.survey(e)
         else:
             self.item(e)
+
+
+def _distance_m(a, b) -> float:
+    """Ground distance between two [lat, lon] points (equirectangular: good to well under 1 % over a few km)."""
+    dlat = math.radians(b[0] - a[0])
+    dlon = math.radians(b[1] - a[1]) * math.cos(math.radians(0.5 * (a[0] + b[0])))
+    return EARTH_RADIUS_M * math.hypot(dlat, dlon)
 
 
 def survey_task(data: dict, robot: str, home_alt: float, speed: float):
@@ -353,6 +370,9 @@ def mission_tasks(mission: Mission, robot: str, ground_alt: float, source: str =
 
 
 # ---------------------------------------------------------------------------------------------- tasks → items
+
+
+EXPORTED_TASKS = ("takeoff", "goto", "waypoints", "survey", "land", "return_to_launch")
 
 
 class _Exporter:
@@ -405,6 +425,9 @@ class _Exporter:
 
     def task(self, k, t):
         w, out = self.w, self.entries
+        if t.type not in EXPORTED_TASKS:
+            self.warnings.append(f"tasks[{k}] ({t.type}): skipped (no mission-file item flies it)")
+            return
         self.lost(k, t, ["start_s", "until_s"])
         if t.type == "takeoff":
             lat, lon, _ = self.lla(self.here)
@@ -429,13 +452,13 @@ class _Exporter:
             pos = w.point(t.position, t.position_lla, t.position_ll)
             lat, lon = self.lla(pos)[:2] if pos is not None else (math.nan, math.nan)
             out.append(self.simple(NAV_LAND, GLOBAL_RELATIVE, [0, 0, 0, math.nan, lat, lon, 0]))
+            where = pos if pos is not None else self.here
+            self.here = [where[0], where[1], w.ground_z]
             self.lost(k, t, ["speed", "descent_speed"])
         elif t.type == "return_to_launch":
             out.append(self.simple(NAV_RTL, MISSION_FRAME, [0] * 7))
             self.here = self.launch
             self.lost(k, t, ["altitude_m", "speed", "descent_speed"])
-        else:
-            self.warnings.append(f"tasks[{k}] ({t.type}): skipped (no mission-file item flies it)")
 
     def survey(self, k, t):
         from swarmgnc.guidance.coverage import CameraSpec, SurveySpec, plan_survey, survey_polygon
