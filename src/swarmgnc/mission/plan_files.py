@@ -513,7 +513,8 @@ def export_entries(scenario, robot_id: str):
         raise UserError("world.origin: needed to write latitude/longitude (give --origin LAT,LON,ALT)")
     ex = _Exporter(scenario, robot_id, World(scenario))
     if ex.robot.kind != "quadrotor":
-        raise UserError(f"--robot: {robot_id!r} is a {ex.robot.kind}; mission files are written for quadrotors")
+        raise UserError(f"--robot: {robot_id!r} is not a quadrotor (kind {ex.robot.kind}); mission files "
+                        f"are written for drones")
     for k, t in enumerate(scenario.tasks):
         if robot_id in t.robots:
             ex.task(k, t)
