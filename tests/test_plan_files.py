@@ -240,3 +240,35 @@ def test_imported_plan_runs_as_a_mission(tmp_path):
     assert d1["tasks"] == ["takeoff", "goto", "land"] and d1["completed"]
     north = pymap3d.geodetic2ned(47.39777, 8.5456, 491.0, 47.3977, 8.5456, 488.0)[0]
     assert d1["route_length_m"] == pytest.approx(north, abs=0.05)  # the goto's leg, from home to the waypoint
+
+
+def test_paper_survey_3_exports_and_reimports_to_the_same_tasks(tmp_path):
+    from swarmgnc.mission.schema import load_scenario
+
+    sc = load_scenario("paper-survey-3")
+    warnings = pf.write_mission_file(sc, "d1", tmp_path / "d1.plan")
+    assert len(warnings) == 2 and "shared by 3 robots" in warnings[0] and "split" in warnings[1]
+    data, in_warnings = scenario_from_mission(pf.read_mission_file(tmp_path / "d1.plan"), "d1",
+                                              {"name": "b", "world": {"origin": sc.world.origin.model_dump()},
+                                               "robots": [], "tasks": [], "run": {"duration_s": 100}})
+    back = parse_scenario(data)
+    assert in_warnings == [] and [t.type for t in back.tasks] == [t.type for t in sc.tasks]
+    assert back.tasks[0].altitude_m == sc.tasks[0].altitude_m
+    s0, s1 = sc.tasks[1], back.tasks[1]
+    assert np.abs(np.array(s0.polygon_ll) - np.array(s1.polygon_ll)).max() < 1e-9  # degrees: < 0.1 mm
+    assert (s1.altitude_m, s1.side_overlap, s1.forward_overlap, s1.speed) == \
+        pytest.approx((s0.altitude_m, s0.side_overlap, s0.forward_overlap, s0.speed))
+    assert (s1.camera.hfov_deg, s1.camera.vfov_deg) == pytest.approx((s0.camera.hfov_deg, s0.camera.vfov_deg))
+    launch = World(back).initial_pose(back.robots[0])[0]
+    assert np.allclose(launch, World(sc).initial_pose(sc.robots[0])[0], atol=1e-6)
+
+
+def test_cli_import_of_a_malformed_file_is_a_one_line_error(tmp_path, capsys):
+    from swarmgnc.cli import main
+
+    (tmp_path / "bad.waypoints").write_text("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\n")
+    assert main(["plan", "import", str(tmp_path / "bad.waypoints"), "--robot", "d1",
+                 "--out", str(tmp_path / "x.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "line 2: expected 12 tab-separated fields" in err
+    assert not (tmp_path / "x.yaml").exists()
