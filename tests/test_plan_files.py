@@ -272,3 +272,25 @@ def test_cli_import_of_a_malformed_file_is_a_one_line_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "line 2: expected 12 tab-separated fields" in err
     assert not (tmp_path / "x.yaml").exists()
+
+
+def test_qgc_manual_camera_survey_keeps_its_spacings():
+    """A survey as QGC writes it with a manual camera (CameraCalc 2: spacings, no overlaps), at AMSL height."""
+    plan = copy.deepcopy(MINIMAL)
+    polygon = [[47.3980, 8.5450], [47.3980, 8.5470], [47.3990, 8.5470], [47.3990, 8.5450]]
+    plan["mission"]["items"][1:2] = [{
+        "type": "ComplexItem", "complexItemType": "survey", "version": 5, "angle": 45, "polygon": polygon,
+        "entryLocation": 0, "flyAlternateTransects": False, "splitConcavePolygons": False,
+        "TransectStyleComplexItem": {"version": 2, "TurnAroundDistance": 5, "Items": [], "CameraCalc": {
+            "version": 2, "CameraName": "Manual (no camera specs)", "DistanceMode": 2, "DistanceToSurface": 528,
+            "AdjustedFootprintSide": 8, "AdjustedFootprintFrontal": 6}}}]
+    tasks, warnings = pf.mission_tasks(pf.read_plan(json.dumps(plan)), "d1", 488.0)
+    survey = parse_scenario({"name": "s", "world": {"origin": ORIGIN}, "run": {"duration_s": 10},
+                             "robots": [{"id": "d1", "kind": "quadrotor", "preset": "aero",
+                                         "initial": {"position": [0, 0, 0]}}], "tasks": tasks}).tasks[1]
+    assert survey.type == "survey" and survey.polygon_ll == [tuple(p) for p in polygon]
+    assert survey.altitude_m == pytest.approx(40.0) and survey.lane_heading_deg == 45.0  # 528 m AMSL − 488 m home
+    spec = SurveySpec(survey.altitude_m, CameraSpec(survey.camera.hfov_deg, survey.camera.vfov_deg),
+                      survey.side_overlap, survey.forward_overlap)
+    assert (spec.lane_spacing, spec.photo_spacing) == pytest.approx((8.0, 6.0), rel=1e-9)
+    assert len(warnings) == 1 and "NAV_TAKEOFF" in warnings[0]

@@ -31,6 +31,7 @@ COMMAND_NAMES = {16: "NAV_WAYPOINT", 17: "NAV_LOITER_UNLIM", 19: "NAV_LOITER_TIM
                  2000: "IMAGE_START_CAPTURE", 2001: "IMAGE_STOP_CAPTURE", 2500: "VIDEO_START_CAPTURE",
                  2501: "VIDEO_STOP_CAPTURE"}
 GLOBAL_AMSL, MISSION_FRAME, GLOBAL_RELATIVE = 0, 2, 3
+ALT_MODE_RELATIVE, ALT_MODE_AMSL = 1, 2  # QGC's altitude modes (globalPlanAltitudeMode, CameraCalc.DistanceMode)
 AMSL_FRAMES, RELATIVE_FRAMES, TERRAIN_FRAMES = (0, 5), (3, 6), (10, 11)
 TAKEOFF_OFFSET_M = 1.0  # a takeoff item further than this from home gets a warning (its position is not flown)
 EARTH_RADIUS_M = 6_371_000.0
@@ -340,7 +341,8 @@ def survey_task(data: dict, robot: str, home_alt: float, speed: float):
     try:
         polygon = [[float(lat), float(lon)] for lat, lon in data["polygon"]]
         h = float(camera["DistanceToSurface"])
-        side, front = float(camera["SideOverlap"]) / 100.0, float(camera["FrontalOverlap"]) / 100.0
+        # a manual camera ("Manual (no camera specs)") has no overlaps: its footprints are the spacings
+        side, front = float(camera.get("SideOverlap", 0)) / 100.0, float(camera.get("FrontalOverlap", 0)) / 100.0
         lane, shot = float(camera["AdjustedFootprintSide"]), float(camera["AdjustedFootprintFrontal"])
         angle = float(data.get("angle", 0.0))
     except (KeyError, TypeError, ValueError) as exc:
@@ -348,7 +350,9 @@ def survey_task(data: dict, robot: str, home_alt: float, speed: float):
     values = [h, side, front, lane, shot, angle, *(c for p in polygon for c in p)]
     if len(polygon) < 3 or not all(math.isfinite(v) for v in values):
         return None, "survey polygon or CameraCalc has a NaN or fewer than 3 vertices"
-    if camera.get("DistanceToSurfaceRelative") is False or camera.get("DistanceMode") == 2:
+    # CameraCalc 1 says DistanceToSurfaceRelative, 2 a DistanceMode (QGC's altitude modes; terrain ones are
+    # above the flat ground here, as relative)
+    if camera.get("DistanceToSurfaceRelative") is False or camera.get("DistanceMode") == ALT_MODE_AMSL:
         h -= home_alt
     if not (h > 0 and 0 <= side < 1 and 0 <= front < 1 and lane > 0 and shot > 0):
         return None, "survey altitude, overlaps or spacings out of range"
@@ -485,8 +489,8 @@ class _Exporter:
         self.here[2] = -t.altitude_m + self.w.ground_z
         hfov, vfov = (math.radians(a) for a in (t.camera.hfov_deg, t.camera.vfov_deg))
         sensor_w, sensor_h = 2 * FOCAL_MM * math.tan(hfov / 2), 2 * FOCAL_MM * math.tan(vfov / 2)
-        camera = {"version": 1, "CameraName": "Custom Camera", "DistanceToSurface": t.altitude_m,
-                  "DistanceToSurfaceRelative": True, "FocalLength": FOCAL_MM, "SensorWidth": sensor_w,
+        camera = {"version": 2, "CameraName": "Custom Camera", "DistanceToSurface": t.altitude_m,
+                  "DistanceMode": ALT_MODE_RELATIVE, "FocalLength": FOCAL_MM, "SensorWidth": sensor_w,
                   "SensorHeight": sensor_h, "ImageWidth": IMAGE_WIDTH_PX,
                   "ImageHeight": round(IMAGE_WIDTH_PX * sensor_h / sensor_w), "Landscape": True,
                   "FixedOrientation": False, "SideOverlap": 100 * t.side_overlap,
@@ -498,7 +502,7 @@ class _Exporter:
         return {"type": "ComplexItem", "complexItemType": "survey", "version": 5, "polygon": polygon,
                 "angle": math.degrees(plan.heading) % 360.0, "entryLocation": 0, "flyAlternateTransects": False,
                 "splitConcavePolygons": False,
-                "TransectStyleComplexItem": {"version": 1, "CameraCalc": camera, "CameraTriggerInTurnAround": True,
+                "TransectStyleComplexItem": {"version": 2, "CameraCalc": camera, "CameraTriggerInTurnAround": True,
                                              "HoverAndCapture": False, "Refly90Degrees": False,
                                              "TurnAroundDistance": 0, "CameraShots": len(plan.drones[0].photo_points),
                                              "VisualTransectPoints": [first[:2], self.lla(lanes[-1])[:2]],
