@@ -170,6 +170,8 @@ def _plan_with(**changes):
     for key, value in changes.items():
         if key == "item1_lat":
             plan["mission"]["items"][1]["params"][4] = value
+        elif key == "item0_alt":
+            plan["mission"]["items"][0]["params"][6] = value
         elif key == "mission_version":
             plan["mission"]["version"] = value
         else:
@@ -183,6 +185,7 @@ def _plan_with(**changes):
     (_plan_with(version=2), "plan version 2 is not supported"),
     (_plan_with(mission_version=1), "mission version 1 is not supported"),
     (_plan_with(item1_lat=None), "mission.items[1] (NAV_WAYPOINT 16): latitude or longitude is NaN"),
+    (_plan_with(item0_alt=0), "mission.items[0] (NAV_TAKEOFF 22): takeoff height 0 m is not above home"),
 ])
 def test_malformed_plan_gives_one_line_error(text, message):
     with pytest.raises(UserError) as err:
@@ -294,3 +297,21 @@ def test_qgc_manual_camera_survey_keeps_its_spacings():
                       survey.side_overlap, survey.forward_overlap)
     assert (spec.lane_spacing, spec.photo_spacing) == pytest.approx((8.0, 6.0), rel=1e-9)
     assert len(warnings) == 1 and "NAV_TAKEOFF" in warnings[0]
+
+
+def test_import_into_a_base_scenario_replaces_only_that_robots_tasks():
+    import yaml
+
+    from swarmgnc.mission.schema import resolve
+
+    base = yaml.safe_load(resolve("paper-survey-3").read_text())
+    data, warnings = scenario_from_mission(pf.read_plan(json.dumps(MINIMAL)), "d2", base, source="m.plan")
+    sc = parse_scenario(data)
+    assert sc.world.origin.lat_deg == base["world"]["origin"]["lat_deg"]  # the base's world is kept
+    mine = [t.type for t in sc.tasks if "d2" in t.robots]
+    assert mine == ["takeoff", "goto", "return_to_launch"]
+    assert [t.robots for t in sc.tasks[:3]] == [["d1", "d3"]] * 3
+    assert sum("d2 taken out of the base's" in w for w in warnings) == 3
+    d2 = next(r for r in sc.robots if r.id == "d2")
+    assert d2.initial.position_ll == (47.3977, 8.5456) and sc.starts_on_ground(d2)
+    assert sc.run.duration_s >= base["run"]["duration_s"]

@@ -117,6 +117,8 @@ def scenario_from_mission(mission, robot: str, base: dict | None = None, name: s
         names = [names] if names is not None else list(t.get("robots", []))
         if robot in names:
             names.remove(robot)
+            warnings.append(f"{source}: {robot} taken out of the base's {t.get('type')} task "
+                            f"({'kept for ' + ', '.join(names) if names else 'dropped'}): the file's tasks replace it")
         if names:
             t["robots"] = names
             kept.append(t)

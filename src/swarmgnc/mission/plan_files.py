@@ -234,7 +234,7 @@ class _Importer:
         lat, lon = item.params[4], item.params[5]
         if not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0.0 and lon == 0.0):
             if needed:
-                raise UserError(f"{self.source}: {item.label}: latitude or longitude is NaN")
+                raise UserError(f"{self.source}: {item.label}: latitude or longitude is NaN (or both 0: unset)")
             return None
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise UserError(f"{self.source}: {item.label}: latitude/longitude out of range: {lat}, {lon}")
@@ -265,6 +265,8 @@ class _Importer:
 
     def item(self, it: Item):
         p = it.params
+        if not it.autocontinue:
+            self.warnings.append(f"{it.label}: autoContinue off ignored (swarmgnc goes on to the next task)")
         if it.command == NAV_WAYPOINT:
             if not self.position_frame(it):
                 return
@@ -280,7 +282,10 @@ class _Importer:
             self.run.append((point, self.speed, tol))
         elif it.command == NAV_TAKEOFF:
             if self.position_frame(it):
-                self.add({"type": "takeoff", "robot": self.robot, "altitude_m": self.height(it)})
+                height = self.height(it)
+                if height <= 0:
+                    raise UserError(f"{self.source}: {it.label}: takeoff height {height:g} m is not above home")
+                self.add({"type": "takeoff", "robot": self.robot, "altitude_m": height})
                 ll = self.lat_lon(it, needed=False)
                 if ll is not None and _distance_m(ll, self.here) > TAKEOFF_OFFSET_M:
                     self.warnings.append(f"{it.label}: its position ({_distance_m(ll, self.here):.0f} m from "
@@ -316,6 +321,7 @@ class _Importer:
                 self.entry(entry)
             return
         self.add(task)
+        self.here = list(self.m.home[:2])  # a swarmgnc survey ends above its launch point
 
     def entry(self, e):
         if isinstance(e, Survey):
