@@ -35,14 +35,14 @@ def test_offsets_columns_and_views():
     view = STATE.view(s)
     np.testing.assert_array_equal(view["bias"], [0.0, 0.0, 5.0])
     assert view["time"] == 8.0
-    assert s[STATE.span("bias")].tolist() == [0.0, 0.0, 5.0]
+    assert s[STATE.span_of("bias")].tolist() == [0.0, 0.0, 5.0]
     with pytest.raises(ValueError, match="expected 8 values"):
         STATE.view(np.zeros(7))
 
 
 def test_params_pack_by_name_and_back():
     lay = params_layout(_Params, labels={"inertia": XYZ})
-    assert lay.fields() == ("mass", "inertia", "armed")  # the name is not a number: left out
+    assert lay.field_names() == ("mass", "inertia", "armed")  # the name is not a number: left out
     a = pack(lay, _Params(mass=2.0))
     np.testing.assert_array_equal(a, [2.0, 0.1, 0.2, 0.3, 1.0])
     assert unpack(lay, a) == {"mass": 2.0, "inertia": (0.1, 0.2, 0.3), "armed": 1.0}

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swarmgnc.core.errors import UserError
-from swarmgnc.guidance.paths import (CORNER_RADIUS_PER_BLEND, PT_DATA, PT_NSEG, Circle, Polyline,
+from swarmgnc.guidance.paths import (CORNER_RADIUS_PER_BLEND, PATH, Circle, Polyline,
                                      SmoothSquare, SplinePath, path_jet)
 from swarmgnc.guidance.reference_model import ReferenceModel, reference_model_jet, reference_model_step
 
@@ -28,8 +28,8 @@ def all_paths():
 
 def breakpoints(path):
     t = path.to_array()
-    n = int(t[PT_NSEG])
-    return t[PT_DATA:PT_DATA + n + 1]
+    n = int(t[PATH.nseg])
+    return t[PATH.size:PATH.size + n + 1]
 
 
 @pytest.mark.parametrize("name", list(all_paths()))

@@ -54,7 +54,7 @@ from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_normalize, quat_to_rot, rot_to_euler_zyx,
                                      rot_to_quat)
-from swarmgnc.core.curves import PT_CLOSED, PT_G0, PT_G1, path_closest_gamma, path_jet
+from swarmgnc.core.curves import PATH, path_closest_gamma, path_jet
 
 # The big per-call pieces of the step kernels (the law, the desired frame, the yaw reference), inlined into
 # their callers at numba's level: as separate functions each call passed a dozen arrays (a reference count
@@ -797,8 +797,8 @@ def _path_reference(table, chain, t, settings, gains, p, v, ref, pj):
     d1 = _row3(pj, 1)
     vref, vref_dot = _vref_ramp(settings, t)
     speed = np.sqrt(_dot3(d1, d1))
-    at_end = table[PT_CLOSED] < 0.5 and ((gamma >= table[PT_G1] and vref > 0.0)
-                                         or (gamma <= table[PT_G0] and vref < 0.0))
+    at_end = table[PATH.closed] < 0.5 and ((gamma >= table[PATH.g1] and vref > 0.0)
+                                         or (gamma <= table[PATH.g0] and vref < 0.0))
     if speed < 1e-9 or at_end:
         gd = 0.0
         dgd = 0.0

@@ -10,9 +10,9 @@ that controllers (which may import ``core`` only) can follow a path. There are t
 Closed paths wrap γ into ``[γ0, γ1)``; open paths clamp γ to ``[γ0, γ1]`` and, outside that range,
 return the end point with zero derivatives (the reference stops there).
 
-Table layout (indices are module constants)::
+Table layout (``PATH`` for the header, ``CIRCLE`` for a circle's data)::
 
-    [PT_KIND, PT_CLOSED, PT_G0, PT_G1, PT_NSEG, data...]
+    [kind, closed, γ0, γ1, nseg, data...]
     circle data : centre x, y, z (m, NED), radius (m), direction (+1 clockwise seen from above,
                   i.e. from North toward East), phase (rad, angle of the start point from North)
     ppoly data  : breakpoints b_0..b_nseg (nseg+1 values), then coefficients c[i, axis, k]
@@ -24,25 +24,14 @@ import math
 import numpy as np
 
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import XYZ, Layout
 
 KIND_CIRCLE = 0
 KIND_PPOLY = 1
 
-PT_KIND = 0
-PT_CLOSED = 1
-PT_G0 = 2
-PT_G1 = 3
-PT_NSEG = 4
-PT_DATA = 5
-
-# circle data, relative to PT_DATA
-CIRC_CX = 0
-CIRC_CY = 1
-CIRC_CZ = 2
-CIRC_RADIUS = 3
-CIRC_DIR = 4
-CIRC_PHASE = 5
-CIRC_SIZE = 6
+PATH = Layout("path_table_header", kind=1, closed=1, g0=1, g1=1, nseg=1)
+"""The table's header; the kind's data follow it (from ``PATH.size``)."""
+CIRCLE = Layout("circle_data", centre=XYZ, radius=1, direction=1, phase=1)
 
 PPOLY_DEGREE = 5
 
@@ -60,7 +49,7 @@ def _find_segment(table, nseg, g):
     hi = nseg - 1
     while lo < hi:
         mid = (lo + hi + 1) // 2
-        if table[PT_DATA + mid] <= g:
+        if table[PATH.size + mid] <= g:
             lo = mid
         else:
             hi = mid - 1
@@ -73,9 +62,9 @@ def path_jet(table, gamma, out):
 
     Closed paths wrap γ; open paths clamp it and return zero derivatives beyond either end.
     """
-    g0 = table[PT_G0]
-    g1 = table[PT_G1]
-    closed = table[PT_CLOSED] > 0.5
+    g0 = table[PATH.g0]
+    g1 = table[PATH.g1]
+    closed = table[PATH.closed] > 0.5
     outside = False
     g = gamma
     if closed:
@@ -90,11 +79,11 @@ def path_jet(table, gamma, out):
         g = g1
         outside = gamma > g1
 
-    if table[PT_KIND] < 0.5:
-        d = PT_DATA
-        radius = table[d + CIRC_RADIUS]
-        w = table[d + CIRC_DIR] / radius  # dθ/dγ
-        theta = table[d + CIRC_PHASE] + w * (g - g0)
+    if table[PATH.kind] < 0.5:
+        d = PATH.size
+        radius = table[d + CIRCLE.radius]
+        w = table[d + CIRCLE.direction] / radius  # dθ/dγ
+        theta = table[d + CIRCLE.phase] + w * (g - g0)
         scale = radius
         for k in range(5):
             # k-th derivative of r [cos θ, sin θ] is r w^k [cos(θ + kπ/2), sin(θ + kπ/2)]
@@ -103,14 +92,14 @@ def path_jet(table, gamma, out):
             out[k, 1] = scale * np.sin(a)
             out[k, 2] = 0.0
             scale *= w
-        out[0, 0] += table[d + CIRC_CX]
-        out[0, 1] += table[d + CIRC_CY]
-        out[0, 2] += table[d + CIRC_CZ]
+        out[0, 0] += table[d + CIRCLE.centre]
+        out[0, 1] += table[d + CIRCLE.centre + 1]
+        out[0, 2] += table[d + CIRCLE.centre + 2]
     else:
-        nseg = int(table[PT_NSEG])
+        nseg = int(table[PATH.nseg])
         i = _find_segment(table, nseg, g)
-        u = g - table[PT_DATA + i]
-        base = PT_DATA + nseg + 1 + i * 3 * PPOLY_NCOEF
+        u = g - table[PATH.size + i]
+        base = PATH.size + nseg + 1 + i * 3 * PPOLY_NCOEF
         for axis in range(3):
             c0 = base + axis * PPOLY_NCOEF
             for r in range(5):
@@ -131,8 +120,8 @@ def path_jet(table, gamma, out):
 @njit
 def path_closest_gamma(table, p, n_samples):
     """γ of the path point closest to ``p`` (m, NED): a grid search then Newton refinement."""
-    g0 = table[PT_G0]
-    g1 = table[PT_G1]
+    g0 = table[PATH.g0]
+    g1 = table[PATH.g1]
     jet = np.empty((5, 3))
     best_g = g0
     best_d = np.inf
@@ -148,7 +137,7 @@ def path_closest_gamma(table, p, n_samples):
     # Newton on f(γ) = p'·(p_d − p), f' = p''·(p_d − p) + ‖p'‖², with a step limit of one grid cell
     cell = (g1 - g0) / n_samples
     g = best_g
-    closed = table[PT_CLOSED] > 0.5
+    closed = table[PATH.closed] > 0.5
     for _ in range(20):
         path_jet(table, g, jet)
         f = 0.0

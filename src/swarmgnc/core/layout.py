@@ -26,7 +26,7 @@ WXYZ = ("w", "x", "y", "z")
 NE = ("n", "e")
 
 # names a layout's fields cannot take: the offsets' tuple has these already, or Python does
-_RESERVED = {"size", "count", "index", "columns", "view", "zeros", "width", "fields", "name", "pack", "unpack"}
+_RESERVED = {"size", "count", "index", "columns", "view", "zeros", "width_of", "span_of", "field_names"}
 
 
 def _components(name: str, spec) -> tuple[str, ...]:
@@ -51,14 +51,14 @@ class _LayoutMethods:
     _widths: dict
     _labels: dict
 
-    def width(self, field: str) -> int:
+    def width_of(self, field: str) -> int:
         return self._widths[field]
 
-    def span(self, field: str) -> slice:
+    def span_of(self, field: str) -> slice:
         start = getattr(self, field)
         return slice(start, start + self._widths[field])
 
-    def fields(self) -> tuple[str, ...]:
+    def field_names(self) -> tuple[str, ...]:
         return tuple(self._widths)
 
     def columns(self, prefix: str = "") -> list[str]:

@@ -15,8 +15,7 @@ import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 
 from swarmgnc.core.curves import (  # noqa: F401 - the table layout and its compiled evaluator
-    KIND_CIRCLE, KIND_PPOLY, PT_KIND, PT_CLOSED, PT_G0, PT_G1, PT_NSEG, PT_DATA, CIRC_CX, CIRC_CY, CIRC_CZ,
-    CIRC_RADIUS, CIRC_DIR, CIRC_PHASE, CIRC_SIZE, PPOLY_DEGREE, PPOLY_NCOEF, path_jet, path_closest_gamma)
+    CIRCLE, KIND_CIRCLE, KIND_PPOLY, PATH, PPOLY_DEGREE, PPOLY_NCOEF, path_closest_gamma, path_jet)
 from swarmgnc.core.errors import UserError
 
 # smallest radius of curvature of a SmoothSquare corner per metre of corner_blend (uniform periodic
@@ -39,12 +38,12 @@ class Path:
 
     @property
     def closed(self) -> bool:
-        return bool(self._table[PT_CLOSED] > 0.5)
+        return bool(self._table[PATH.closed] > 0.5)
 
     @property
     def gamma_range(self) -> tuple[float, float]:
         """(γ0, γ1): the parameter interval of one lap (closed) or of the whole path (open)."""
-        return float(self._table[PT_G0]), float(self._table[PT_G1])
+        return float(self._table[PATH.g0]), float(self._table[PATH.g1])
 
     @property
     def period(self) -> float | None:
@@ -68,14 +67,14 @@ class Path:
 
     def closest_gamma(self, p) -> float:
         """γ of the path point closest to the NED point ``p`` (m)."""
-        n = max(400, 16 * int(self._table[PT_NSEG]))
+        n = max(400, 16 * int(self._table[PATH.nseg]))
         return float(path_closest_gamma(self._table, np.asarray(p, dtype=float), n))
 
     @property
     def length(self) -> float:
         """Length in metres of one lap (closed) or of the whole path (open): Gauss–Legendre of ‖p'‖."""
-        nseg = int(self._table[PT_NSEG])
-        breaks = self._table[PT_DATA:PT_DATA + nseg + 1]
+        nseg = int(self._table[PATH.nseg])
+        breaks = self._table[PATH.size:PATH.size + nseg + 1]
         x, w = np.polynomial.legendre.leggauss(8)
         total = 0.0
         for a, b in zip(breaks[:-1], breaks[1:]):
@@ -109,16 +108,16 @@ class Circle(Path):
         self.radius = float(radius)
         self.clockwise = bool(clockwise)
         self.phase = float(phase)
-        t = np.zeros(PT_DATA + CIRC_SIZE)
-        t[PT_KIND] = KIND_CIRCLE
-        t[PT_CLOSED] = 1.0
-        t[PT_G0] = 0.0
-        t[PT_G1] = 2.0 * math.pi * self.radius
-        t[PT_NSEG] = 1.0
-        t[PT_DATA + CIRC_CX:PT_DATA + CIRC_CZ + 1] = c
-        t[PT_DATA + CIRC_RADIUS] = self.radius
-        t[PT_DATA + CIRC_DIR] = 1.0 if self.clockwise else -1.0
-        t[PT_DATA + CIRC_PHASE] = self.phase
+        t = np.zeros(PATH.size + CIRCLE.size)
+        t[PATH.kind] = KIND_CIRCLE
+        t[PATH.closed] = 1.0
+        t[PATH.g0] = 0.0
+        t[PATH.g1] = 2.0 * math.pi * self.radius
+        t[PATH.nseg] = 1.0
+        t[PATH.size + CIRCLE.centre:PATH.size + CIRCLE.centre + 3] = c
+        t[PATH.size + CIRCLE.radius] = self.radius
+        t[PATH.size + CIRCLE.direction] = 1.0 if self.clockwise else -1.0
+        t[PATH.size + CIRCLE.phase] = self.phase
         self._table = t
 
     def closest_gamma(self, p) -> float:
@@ -138,14 +137,14 @@ class Circle(Path):
 def _ppoly_table(breaks: np.ndarray, coeffs: np.ndarray, closed: bool) -> np.ndarray:
     """Pack breakpoints (nseg+1,) and coefficients (nseg, 3, 6) into a KIND_PPOLY table."""
     nseg = coeffs.shape[0]
-    t = np.empty(PT_DATA + nseg + 1 + nseg * 3 * PPOLY_NCOEF)
-    t[PT_KIND] = KIND_PPOLY
-    t[PT_CLOSED] = 1.0 if closed else 0.0
-    t[PT_G0] = breaks[0]
-    t[PT_G1] = breaks[-1]
-    t[PT_NSEG] = nseg
-    t[PT_DATA:PT_DATA + nseg + 1] = breaks
-    t[PT_DATA + nseg + 1:] = coeffs.reshape(-1)
+    t = np.empty(PATH.size + nseg + 1 + nseg * 3 * PPOLY_NCOEF)
+    t[PATH.kind] = KIND_PPOLY
+    t[PATH.closed] = 1.0 if closed else 0.0
+    t[PATH.g0] = breaks[0]
+    t[PATH.g1] = breaks[-1]
+    t[PATH.nseg] = nseg
+    t[PATH.size:PATH.size + nseg + 1] = breaks
+    t[PATH.size + nseg + 1:] = coeffs.reshape(-1)
     return t
 
 
@@ -189,7 +188,7 @@ class Polyline(Path):
 
     @property
     def length(self) -> float:
-        return float(self._table[PT_G1] - self._table[PT_G0])
+        return float(self._table[PATH.g1] - self._table[PATH.g0])
 
 
 class SmoothSquare(Path):

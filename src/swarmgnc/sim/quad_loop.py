@@ -67,7 +67,7 @@ from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.quadrotor import (
     GRAVITY, Q_ARM, Q_CT, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state, quad_rk4_step)
 from swarmgnc.vehicles.wind import (
-    GUST_NONE, W_GUST_MODEL, W_NFAN, W_SCALE, W_SIGMA, WindParams, gust_coefficients, gust_state_new,
+    GUST_NONE, WIND, WindParams, gust_coefficients, gust_state_new,
     gust_step_cached, wind_at)
 
 SRC_TRUTH = 0
@@ -179,17 +179,17 @@ def _cached_gust_coefficients(W, dt, work):
     """The Gauss–Markov factors in work[WK_GUST:+6], recomputed only when the gust parameters in W (which a
     user may change between calls) or dt differ from those they were computed for."""
     key = work[WK_GUST_KEY:WK_GUST_KEY + 8]
-    same = key[0] == W[W_GUST_MODEL] and key[7] == dt
+    same = key[0] == W[WIND.gust_model] and key[7] == dt
     for i in range(3):
-        same = same and key[1 + i] == W[W_SIGMA + i] and key[4 + i] == W[W_SCALE + i]
+        same = same and key[1 + i] == W[WIND.sigma + i] and key[4 + i] == W[WIND.scale + i]
     if same:
         return
     gust_coefficients(W, dt, work[WK_GUST:WK_GUST + 6])
-    key[0] = W[W_GUST_MODEL]
+    key[0] = W[WIND.gust_model]
     key[7] = dt
     for i in range(3):
-        key[1 + i] = W[W_SIGMA + i]
-        key[4 + i] = W[W_SCALE + i]
+        key[1 + i] = W[WIND.sigma + i]
+        key[4 + i] = W[WIND.scale + i]
 
 
 @njit
@@ -579,8 +579,8 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     _cached_gust_coefficients(W, dt, work)
     # without gusts the gust step does nothing (no draws): skip its call, which costs ~30 ns a step; without
     # fans either, the wind is the same all along the call
-    gusty = W[W_GUST_MODEL] != GUST_NONE
-    steady_wind = not gusty and W[W_NFAN] == 0.0
+    gusty = W[WIND.gust_model] != GUST_NONE
+    steady_wind = not gusty and W[WIND.nfan] == 0.0
     if steady_wind and n_steps > 0:
         wind_at(W, gust, (x[0], x[1], x[2]), wind_now)
     gust_coef = work[WK_GUST:WK_GUST + 6]

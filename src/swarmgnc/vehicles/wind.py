@@ -6,9 +6,8 @@ Fan jet (an exit point p_f blowing along the unit direction n_f):
     w_fan(p) = W0 · D0/(D0 + s) · exp(−ρ_r²/(2 b(s)²)) · n_f,   s = n_f·(p − p_f) ≥ 0,
     ρ_r = ‖(I − n_f n_fᵀ)(p − p_f)‖,  b(s) = b0 + 0.1 s;  zero behind the fan (s < 0).
 
-Packed array (float64): ``[W_MEAN:+3 mean, W_GUST_MODEL, W_SIGMA:+3, W_SCALE:+3 (τ in s for
-Gauss–Markov, length L in m for Dryden), W_NFAN, fans ...]``; each fan is 9 numbers
-``[p_f(3), n_f(3), W0, D0, b0]``. The gust state is its own array (``gust_state_new``).
+Packed array (float64): laid out by ``WIND`` (mean, gust model, σ, scale — τ in s for Gauss–Markov, length
+L in m for Dryden —, the number of fans), then each fan as ``FAN`` lays it out: p_f, n_f, W0, D0, b0. The gust state is its own array (``gust_state_new``).
 """
 
 from __future__ import annotations
@@ -21,19 +20,16 @@ import numpy as np
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import XYZ, Layout, pack
 
 GUST_NONE = 0
 GUST_GAUSS_MARKOV = 1
 GUST_DRYDEN = 2
 _GUST_MODELS = {"none": GUST_NONE, "gauss_markov": GUST_GAUSS_MARKOV, "dryden": GUST_DRYDEN}
 
-W_MEAN = 0
-W_GUST_MODEL = 3
-W_SIGMA = 4
-W_SCALE = 7
-W_NFAN = 10
-W_FAN0 = 11
-FAN_SIZE = 9
+WIND = Layout("wind_params", mean=XYZ, gust_model=1, sigma=XYZ, scale=XYZ, nfan=1)
+"""The packed wind (``WindParams.to_array``); the fans follow it, ``FAN.size`` numbers each."""
+FAN = Layout("fan", position=XYZ, direction=XYZ, speed=1, diameter=1, width=1)
 
 
 @dataclass
@@ -87,19 +83,14 @@ class WindParams:
         self.fans = [f if isinstance(f, Fan) else Fan(**f) for f in self.fans]
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(W_FAN0 + FAN_SIZE * len(self.fans))
-        a[W_MEAN:W_MEAN + 3] = self.mean
-        a[W_GUST_MODEL] = _GUST_MODELS[self.gust_model]
-        a[W_SIGMA:W_SIGMA + 3] = self.gust_sigma
-        a[W_SCALE:W_SCALE + 3] = self.gust_scale
-        a[W_NFAN] = len(self.fans)
+        a = np.zeros(WIND.size + FAN.size * len(self.fans))
+        a[WIND.mean:WIND.mean + 3] = self.mean
+        a[WIND.gust_model] = _GUST_MODELS[self.gust_model]
+        a[WIND.sigma:WIND.sigma + 3] = self.gust_sigma
+        a[WIND.scale:WIND.scale + 3] = self.gust_scale
+        a[WIND.nfan] = len(self.fans)
         for k, f in enumerate(self.fans):
-            o = W_FAN0 + FAN_SIZE * k
-            a[o:o + 3] = f.position
-            a[o + 3:o + 6] = f.direction
-            a[o + 6] = f.speed
-            a[o + 7] = f.diameter
-            a[o + 8] = f.width
+            pack(FAN, f, a[WIND.size + FAN.size * k:WIND.size + FAN.size * (k + 1)])
         return a
 
 
@@ -111,21 +102,22 @@ def gust_state_new() -> np.ndarray:
 @njit
 def fan_velocity(W, p, out):
     """Add the air velocity of every fan at position p into ``out``."""
-    nfan = int(W[W_NFAN])
+    nfan = int(W[WIND.nfan])
     for k in range(nfan):
-        o = W_FAN0 + FAN_SIZE * k
-        dx = p[0] - W[o]
-        dy = p[1] - W[o + 1]
-        dz = p[2] - W[o + 2]
-        nx, ny, nz = W[o + 3], W[o + 4], W[o + 5]
+        o = WIND.size + FAN.size * k
+        dx = p[0] - W[o + FAN.position]
+        dy = p[1] - W[o + FAN.position + 1]
+        dz = p[2] - W[o + FAN.position + 2]
+        nx, ny, nz = W[o + FAN.direction], W[o + FAN.direction + 1], W[o + FAN.direction + 2]
         s = nx * dx + ny * dy + nz * dz
         if s < 0.0:
             continue
         rx = dx - s * nx
         ry = dy - s * ny
         rz = dz - s * nz
-        b = W[o + 8] + 0.1 * s
-        mag = W[o + 6] * W[o + 7] / (W[o + 7] + s) * math.exp(-(rx * rx + ry * ry + rz * rz) / (2.0 * b * b))
+        b = W[o + FAN.width] + 0.1 * s
+        d0 = W[o + FAN.diameter]
+        mag = W[o + FAN.speed] * d0 / (d0 + s) * math.exp(-(rx * rx + ry * ry + rz * rz) / (2.0 * b * b))
         out[0] += mag * nx
         out[1] += mag * ny
         out[2] += mag * nz
@@ -134,18 +126,18 @@ def fan_velocity(W, p, out):
 @njit
 def gust_step(W, gust, airspeed, dt, stream):
     """Advance the gust filters by dt (exact discretisation of each first-order stage)."""
-    model = int(W[W_GUST_MODEL])
+    model = int(W[WIND.gust_model])
     if model == GUST_NONE:
         return
     for i in range(3):
-        sigma = W[W_SIGMA + i]
+        sigma = W[WIND.sigma + i]
         if sigma == 0.0:
             continue
         if model == GUST_GAUSS_MARKOV:
-            tau = W[W_SCALE + i]
+            tau = W[WIND.scale + i]
         else:
             # Dryden: time constant L/V; a hovering vehicle still sees the gusts advect at ≥ 1 m/s
-            tau = W[W_SCALE + i] / max(airspeed, 1.0)
+            tau = W[WIND.scale + i] / max(airspeed, 1.0)
         a = math.exp(-dt / tau)
         # first-order shaping filter with stationary std sigma (exact discretisation)
         gust[0, i] = a * gust[0, i] + sigma * math.sqrt(1.0 - a * a) * rng.normal(stream)
@@ -158,26 +150,26 @@ def gust_coefficients(W, dt, coef):
     airspeed and are not cached)."""
     for i in range(6):
         coef[i] = 0.0
-    if int(W[W_GUST_MODEL]) != GUST_GAUSS_MARKOV:
+    if int(W[WIND.gust_model]) != GUST_GAUSS_MARKOV:
         return
     for i in range(3):
-        if W[W_SIGMA + i] == 0.0:
+        if W[WIND.sigma + i] == 0.0:
             continue
-        a = math.exp(-dt / W[W_SCALE + i])
+        a = math.exp(-dt / W[WIND.scale + i])
         coef[i] = a
-        coef[3 + i] = W[W_SIGMA + i] * math.sqrt(1.0 - a * a)
+        coef[3 + i] = W[WIND.sigma + i] * math.sqrt(1.0 - a * a)
 
 
 @njit
 def gust_step_cached(W, gust, airspeed, dt, stream, coef):
     """``gust_step`` with the Gauss–Markov factors from ``gust_coefficients(W, dt, coef)``: the same
     numbers and draws, without two transcendental functions per axis and step."""
-    model = int(W[W_GUST_MODEL])
+    model = int(W[WIND.gust_model])
     if model != GUST_GAUSS_MARKOV:
         gust_step(W, gust, airspeed, dt, stream)
         return
     for i in range(3):
-        if W[W_SIGMA + i] == 0.0:
+        if W[WIND.sigma + i] == 0.0:
             continue
         gust[0, i] = coef[i] * gust[0, i] + coef[3 + i] * rng.normal(stream)
 
@@ -186,5 +178,5 @@ def gust_step_cached(W, gust, airspeed, dt, stream, coef):
 def wind_at(W, gust, p, out):
     """Air velocity (NED, m/s) at position p: mean + gust + fans."""
     for i in range(3):
-        out[i] = W[W_MEAN + i] + gust[0, i]
+        out[i] = W[WIND.mean + i] + gust[0, i]
     fan_velocity(W, p, out)
