@@ -43,7 +43,8 @@ KIND_UGV = 1
 
 _FLOAT64 = np.dtype(np.float64)  # compared with dtypes: quicker than with the type np.float64
 
-CONTROLLERS = ("pid", "bs", "ugv")
+CONTROLLERS = ("pid", "bs", "se3", "ugv")
+MODEL_TRACKERS = ("bs", "se3")  # drone controllers that fly the reference model's jet (see below)
 
 # Column of each field in PotentialFieldParams.to_array() (one row per robot).
 P_K_P_XY = 0
@@ -1018,8 +1019,9 @@ class PotentialFieldGuidance:
     robots with different limits). ``kinds`` (N,): ``KIND_DRONE`` or ``KIND_UGV``. ``radii`` (N,) [m]:
     body radii. ``exclude_pairs``: robot index pairs that must not repel each other (a drone tracking the
     ground robot below it). ``neighbour_search``: ``"kdtree"`` (default: a spatial search, a grid for the
-    robots and k-d trees for the obstacles) or ``"brute"`` (all pairs; for checks). ``controllers`` (N,): ``"pid"``, ``"bs"`` (drones) or ``"ugv"`` (ground robots); default
-    ``"pid"`` for drones and ``"ugv"`` for ground robots. For a ``"bs"`` drone the virtual reference is
+    robots and k-d trees for the obstacles) or ``"brute"`` (all pairs; for checks). ``controllers`` (N,): ``"pid"``, ``"bs"``,
+    ``"se3"`` (drones) or ``"ugv"`` (ground robots); default ``"pid"`` for drones and ``"ugv"`` for ground
+    robots. For a ``"bs"`` or ``"se3"`` drone the virtual reference is
     the fourth-order reference model of §6.5 (``omega_f`` [rad/s], ``zeta_f``) driven by ``a_cmd``, so
     the attraction closes the loop on the smooth reference the controller actually tracks.
 
@@ -1067,7 +1069,7 @@ class PotentialFieldGuidance:
             if (c == "ugv") != (k == KIND_UGV):
                 raise UserError(f"controllers[{i}]: {c!r} does not fit a {'ground robot' if k else 'drone'}")
         self.controllers = controllers
-        self.bs_index = np.array([i for i, c in enumerate(controllers) if c == "bs"], dtype=int)
+        self.bs_index = np.array([i for i, c in enumerate(controllers) if c in MODEL_TRACKERS], dtype=int)
         self._models = {int(i): ReferenceModel(omega_f, zeta_f) for i in self.bs_index}
         # the models' states live in one (n_bs, 4, 3) array the step kernel advances in place
         self._omega_f, self._zeta_f = float(omega_f), float(zeta_f)

@@ -154,7 +154,7 @@ class Robot(Strict):
     preset: str
     overrides: dict[str, object] = {}
     initial: InitialPose
-    controller: str = "bs"  # quadrotor: bs | pid; ground: bs | kanayama | pid
+    controller: str = "bs"  # quadrotor: bs | pid | se3; ground: bs | kanayama | pid
     gains: dict[str, object] = {}
     state_source: Literal["truth", "mocap", "estimated"] = "mocap"
     mocap: MocapSpec = MocapSpec()
@@ -176,7 +176,7 @@ class Robot(Strict):
         presets = QUAD_PRESETS if self.kind == "quadrotor" else ground_robot.PRESETS
         if self.preset not in presets:
             raise ValueError(f"unknown preset {self.preset!r} for a {self.kind} (known: {', '.join(sorted(presets))})")
-        controllers = ("bs", "pid") if self.kind == "quadrotor" else ("bs", "kanayama", "pid")
+        controllers = ("bs", "pid", "se3") if self.kind == "quadrotor" else ("bs", "kanayama", "pid")
         if self.controller not in controllers:
             raise ValueError(f"unknown controller {self.controller!r} for a {self.kind} "
                              f"(known: {', '.join(controllers)})")
@@ -205,9 +205,10 @@ class Robot(Strict):
 
             return UGV_PARAMS[self.controller]
         from swarmgnc.control.backstepping import BacksteppingGains
+        from swarmgnc.control.geometric import Se3Gains
         from swarmgnc.control.pid import PidGains
 
-        return BacksteppingGains if self.controller == "bs" else PidGains
+        return {"bs": BacksteppingGains, "pid": PidGains, "se3": Se3Gains}[self.controller]
 
     def vehicle_params(self):
         """The plant parameters: the preset with the overrides applied (validated)."""

@@ -28,6 +28,7 @@ def build_quadrotor(spec, position, yaw, wind, seed, physics_hz, guidance_hz, lo
     ground (NED z, ``world.ground_z_m``); a drone whose initial position is on it (within
     ``quad_loop.ON_GROUND_TOL``) is built resting there, landed and disarmed."""
     from swarmgnc.control.backstepping import BacksteppingGains
+    from swarmgnc.control.geometric import Se3Gains
     from swarmgnc.control.pid import PidGains
     from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
     from swarmgnc.vehicles.quadrotor import hover_state
@@ -37,11 +38,12 @@ def build_quadrotor(spec, position, yaw, wind, seed, physics_hz, guidance_hz, lo
     try:
         bs_gains = BacksteppingGains(**gains) if spec.controller == "bs" else None
         pid_gains = PidGains(**gains) if spec.controller == "pid" else None
+        se3_gains = Se3Gains(**gains) if spec.controller == "se3" else None
     except (TypeError, UserError) as exc:
         raise UserError(f"robots.{spec.id}.gains: {exc}") from None
     cfg = QuadSimConfig(
         preset=spec.preset, overrides=dict(spec.overrides), controller=spec.controller, bs_gains=bs_gains,
-        pid_gains=pid_gains, path=None, yaw=yaw, initial_state=hover_state(position, yaw, params),
+        pid_gains=pid_gains, se3_gains=se3_gains, path=None, yaw=yaw, initial_state=hover_state(position, yaw, params),
         state_source=spec.state_source, mocap=_mocap(spec), wind=wind, physics_hz=physics_hz,
         control_hz=spec.control_hz or 500, guidance_hz=guidance_hz, log_hz=log_hz, seed=seed, name=spec.id,
         ground_z=float(ground_z))

@@ -54,6 +54,7 @@ from numba.extending import intrinsic as _intrinsic
 from numba.np.arrayobj import make_array as _make_array
 
 from swarmgnc.control import backstepping as bs
+from swarmgnc.control import geometric as geo
 from swarmgnc.control import pid
 from swarmgnc.control.mixer import N_SAT_FLAGS, allocate
 from swarmgnc.core import rng
@@ -77,7 +78,8 @@ SOURCES = {"truth": SRC_TRUTH, "mocap": SRC_MOCAP, "estimated": SRC_ESTIMATED}
 
 CTRL_BS = 0
 CTRL_PID = 1
-CONTROLLERS = {"bs": CTRL_BS, "pid": CTRL_PID}
+CTRL_SE3 = 2
+CONTROLLERS = {"bs": CTRL_BS, "pid": CTRL_PID, "se3": CTRL_SE3}
 
 REF_PATH = 0
 REF_TRAJECTORY = 1
@@ -682,9 +684,16 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                     u_gamma = bs.path_reference_into(path_table, chain, t, settings, bs_gains, meas_p, meas_v,
                                                      ref_jet, pj)
                     bs.gamma_chain_advance(chain, u_gamma, bs_gains[bs.G_WGAM], bs_gains[bs.G_ZGAM], dt_c)
-                # no integration while the LANDED latch holds it (the ground carries what the integrators would)
-                pid.pid_control(meas_p, meas_v, meas_q, meas_w, acc_nan, ref_jet, yaw_ref, pid_gains, mass, J,
-                                T_min, T_max, sat_flags, gnd[G_LANDED] != 0.0, pid_state, dt_c, wrench)
+                if ctrl_kind == CTRL_PID:
+                    # no integration while the LANDED latch holds it (the ground carries what the integrators would)
+                    pid.pid_control(meas_p, meas_v, meas_q, meas_w, acc_nan, ref_jet, yaw_ref, pid_gains, mass, J,
+                                    T_min, T_max, sat_flags, gnd[G_LANDED] != 0.0, pid_state, dt_c, wrench)
+                else:
+                    # SE(3): the PID's slots carry its gains and state (QuadSim fills them by controller)
+                    geo.se3_step(meas_x, ref_jet, yaw_ref, settings, pid_gains, mass, J, T_min, T_max, pid_state,
+                                 ctrl_out, R_ctrl)
+                    for i in range(4):
+                        wrench[i] = ctrl_out[i]
             if ref_kind == REF_TRAJECTORY:
                 reference_model_step(refm_state, a_cmd, refm_par[0], refm_par[1], dt_c)
             # attitude recovery: tested inline on the controller's attitude and rates (a call only when needed)
@@ -763,12 +772,13 @@ class QuadSimConfig:
 
     preset: str = "aero"
     overrides: dict = field(default_factory=dict)  # QuadrotorParams fields to change
-    controller: str = "bs"  # "bs" | "pid"
+    controller: str = "bs"  # "bs" | "pid" | "se3"
     bs_gains: "bs.BacksteppingGains | None" = None
     bs_estimator: bool = True  # the disturbance-force estimator (k_d > 0)
-    bs_drag_feedforward: bool = True  # feed the preset's rotor drag at the reference velocity forward (BS)
+    bs_drag_feedforward: bool = True  # feed the preset's rotor drag at the reference velocity forward (BS, SE(3))
     pid_gains: "pid.PidGains | None" = None
     pid_acceleration_ff: bool = True
+    se3_gains: "geo.Se3Gains | None" = None
     path: object = None  # a guidance.paths.Path; None = trajectory mode driven by set_acceleration_command
     speed: float = 1.0  # v_ref along the path (m/s)
     speed_ramp_s: float = 2.0  # v_ref ramps from 0 over this time
@@ -925,9 +935,16 @@ class QuadSim:
         self.bs_gains = gains.to_array()
         # the controller state also carries the path parameter's chain, used by either controller
         self.bs_state = bs.init_controller_state(self.path_table if c.path is not None else None, self.x[0:3], c.yaw)
-        pg = c.pid_gains or pid.PidGains(use_acceleration_ff=c.pid_acceleration_ff)
-        self.pid_gains = pg.to_array()
-        self.pid_state = pid.pid_state_init()
+        if c.controller == "se3":  # the SE(3) controller flies on the PID's slots of the loop
+            sg = c.se3_gains or geo.Se3Gains()
+            if c.bs_drag_feedforward and not any(sg.drag):
+                sg = replace(sg, drag=self.params.rotor_drag)
+            self.pid_gains = sg.to_array(self.params.mass, self.params.inertia)
+            self.pid_state = geo.se3_state_init(c.yaw)
+        else:
+            pg = c.pid_gains or pid.PidGains(use_acceleration_ff=c.pid_acceleration_ff)
+            self.pid_gains = pg.to_array()
+            self.pid_state = pid.pid_state_init()
         self.ctrl_kind = CONTROLLERS[c.controller]
         # state source
         self.src_kind = SOURCES[c.state_source]
