@@ -87,7 +87,7 @@ def test_seed_mode_tables_and_decomposition(four_seeds):
     out, payload = four_seeds
     runs, rows, comps = payload["runs"], payload["rows"], payload["comparisons"]
     assert payload["setup"]["seeds"] == [0, 1, 2, 3]
-    assert len(runs) == 4 * 2 * 3 and len(rows) == 2 * 3 and len(comps) == 2 * 2 * 4
+    assert len(runs) == 4 * 2 * 4 and len(rows) == 2 * 4 and len(comps) == 2 * 3 * 4
     for r in runs:  # truth error = navigation error + nav-frame error + cross term, exactly
         assert r["mse_xy"] == pytest.approx(r["nav_error_mse_xy"] + r["nav_frame_mse_xy"] + r["cross_term_xy"],
                                             rel=1e-9)

@@ -73,7 +73,7 @@ def test_quad_compare_backstepping_beats_pid(tmp_path):
             assert 0.0 <= r["saturated_fraction"] <= 1.0
     assert gaps[0] < gaps[1] < gaps[2]  # the gap grows with speed
     saved = json.loads((tmp_path / "metrics.json").read_text())
-    assert saved["experiment"] == "quad-compare" and len(saved["rows"]) == 9
+    assert saved["experiment"] == "quad-compare" and len(saved["rows"]) == 12
     assert saved["rows"][0]["paper_mse_xy"] == pytest.approx(0.0996)
     assert (tmp_path / "paths.png").stat().st_size > 10_000
     assert "| bs | 1.0 |" in (tmp_path / "summary.md").read_text()

@@ -1,11 +1,13 @@
-"""The paper's Table 2: quadrotor PID vs backstepping on a circle at 1, 3 and 4 m/s (MATH_SPEC §10.1).
+"""The paper's Table 2: quadrotor PID vs backstepping on a circle at 1, 3 and 4 m/s (MATH_SPEC §10.1), with the
+geometric SE(3) controller (Lee, Leok & McClamroch, CDC 2010; control/geometric.py) as a third.
 
 Setup (the paper gives only the speeds; the rest is MATH_SPEC §10.1's assumption, every element an option):
 an Aero-class quadrotor on a circle of radius 1.5 m at 1.2 m height, indoor motion capture (120 Hz, 1 mm,
 0.2°, 10 ms latency) with rotor and body drag; start in hover on the circle, ramp the speed over 2 s, fly
 ``laps`` laps and score every lap after the first against the time-synchronised reference p_d(γ(t)).
 The PID flies with velocity and acceleration feed-forward (``pid``) and, as a second baseline, without the
-acceleration feed-forward (``pid_no_aff``).
+acceleration feed-forward (``pid_no_aff``). The SE(3) controller (``se3``) flies with its default gains and the
+preset's rotor drag fed forward, as the backstepping does; it has no integral action.
 
 With ``seeds > 1`` every controller flies every speed with seeds ``seed … seed + seeds − 1`` and the
 experiment reports the seed means and, per speed, the paired difference baseline − BS (same seed, so the
@@ -47,8 +49,8 @@ PAPER = {
     ("pid", 4.0): dict(mse_xy=0.4900, mse_vxy=1.1752, mse_z=0.0754, mse_vz=0.0944),
     ("bs", 4.0): dict(mse_xy=0.1160, mse_vxy=0.4881, mse_z=0.0444, mse_vz=0.0997),
 }
-CONTROLLERS = ("bs", "pid", "pid_no_aff")
-BASELINES = ("pid", "pid_no_aff")  # compared with "bs", seed by seed
+CONTROLLERS = ("bs", "pid", "pid_no_aff", "se3")
+BASELINES = ("pid", "pid_no_aff", "se3")  # compared with "bs", seed by seed
 METRICS = ("mse_xy", "mse_vxy", "mse_z", "mse_vz")
 # the paired comparisons: (row key, frame, metric) — against the truth and in the navigation frame
 COMPARED = (("mse_xy", "truth", "MSE_xy"), ("mse_vxy", "truth", "MSE_vxy"),
@@ -95,7 +97,7 @@ def run_one(controller: str, speed: float, radius: float, height: float, laps: i
     ramp = 2.0
     lap_len = 2 * math.pi * radius
     cfg = QuadSimConfig(
-        preset=preset, controller="pid" if controller.startswith("pid") else "bs",
+        preset=preset, controller="pid" if controller.startswith("pid") else controller,
         pid_acceleration_ff=(controller != "pid_no_aff"), path=path, speed=speed, speed_ramp_s=ramp,
         state_source=state_source, seed=seed)
     align = cfg.navigation_align_s if state_source == "estimated" else 0.0  # navigation aligns before the flight
@@ -199,6 +201,8 @@ def seed_means(runs: list[dict], speeds) -> list[dict]:
     for speed in speeds:
         for ctrl in CONTROLLERS:
             every = [r for r in runs if r["controller"] == ctrl and r["speed_mps"] == speed]
+            if not every:  # a controller not flown
+                continue
             mine = [r for r in every if not is_crashed(r)]  # a wreck is not a tracking result
             row = {"controller": ctrl, "speed_mps": speed, "n_seeds": len(mine), "n_crashed": len(every) - len(mine)}
             for key, val in every[0].items():
@@ -219,6 +223,8 @@ def paired_comparisons(runs: list[dict], speeds) -> list[dict]:
     out = []
     for speed in speeds:
         for base in BASELINES:
+            if not any(r["controller"] == base for r in runs):  # a controller not flown
+                continue
             # a pair needs both runs scored: a seed on which either crashed is left out at this speed
             seeds = [s for s in all_seeds if not is_crashed(by_key[("bs", speed, s)])
                      and not is_crashed(by_key[(base, speed, s)])]
@@ -405,11 +411,12 @@ def _setup_text(radius, height, laps, preset, state_source) -> str:
     return (f"Circle radius {radius} m at {height} m height, {laps} laps (all but the first scored), preset "
             f"`{preset}`, state source `{state_source}`. MSE in m² and m²/s² against the time-synchronised "
             f"reference (MATH_SPEC §10). `pid` uses velocity and acceleration feed-forward, `pid_no_aff` only "
-            f"velocity feed-forward. 'saturated' is the fraction of scored samples with any rotor-allocation "
-            f"saturation flag raised; 'nav. error' the RMS distance between the position the controller flew on "
-            f"and the truth (with `estimated`, GNSS's slowly varying error — including its vertical offset at "
-            f"the first fix — is part of every MSE against the truth, for both controllers alike); 'nav. frame' the "
-            f"MSE of the onboard estimate against the reference, the error the controller sees and acts on.")
+            f"velocity feed-forward, `se3` is the geometric controller of Lee et al. (CDC 2010). 'saturated' is "
+            f"the fraction of scored samples with any rotor-allocation saturation flag raised; 'nav. error' the RMS "
+            f"distance between the position the controller flew on and the truth (with `estimated`, GNSS's slowly "
+            f"varying error — including its vertical offset at the first fix — is part of every MSE against the "
+            f"truth, for every controller alike); 'nav. frame' the MSE of the onboard estimate against the "
+            f"reference, the error the controller sees and acts on.")
 
 
 def crash_line(runs) -> str:
@@ -433,7 +440,7 @@ def _crash_text(runs) -> str:
 
 
 def summary_markdown(rows, radius, height, laps, preset, state_source) -> str:
-    return (f"# Quadrotor PID vs backstepping on a circle (the paper's Table 2)\n\n"
+    return (f"# Quadrotor PID, backstepping and SE(3) on a circle (the paper's Table 2)\n\n"
             + _crash_text(rows)
             + _setup_text(radius, height, laps, preset, state_source) + "\n\n"
             + markdown_table(rows, _table_columns()) + "\n")
@@ -448,7 +455,7 @@ def seeds_summary_markdown(rows, comparisons, sentences, radius, height, laps, p
                  ("diff_mean", "baseline − BS", "+.4f"), ("ci_low", "95 % CI low", "+.4f"),
                  ("ci_high", "95 % CI high", "+.4f"), ("bs_wins", "BS wins", "d"), ("n_seeds", "of", "d"),
                  ("verdict", "verdict", "")]
-    return (f"# Quadrotor PID vs backstepping on a circle (the paper's Table 2), {len(seed_list)} seeds\n\n"
+    return (f"# Quadrotor PID, backstepping and SE(3) on a circle (the paper's Table 2), {len(seed_list)} seeds\n\n"
             + _crash_text(runs)
             + _setup_text(radius, height, laps, preset, state_source)
             + f" Seeds {seed_list[0]}–{seed_list[-1]}; every number below is a mean over them. 'MSE_xy nav. error' "

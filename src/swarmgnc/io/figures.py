@@ -15,6 +15,7 @@ CONTROLLER_STYLE = {
     "bs_no_estimator": dict(color="tab:cyan", label="backstepping, no estimator"),
     "pid": dict(color="tab:red", label="PID"),
     "pid_no_aff": dict(color="tab:orange", label="PID without accel. feed-forward"),
+    "se3": dict(color="tab:purple", label="geometric SE(3)"),
     "kanayama": dict(color="tab:green", label="Kanayama"),
 }
 
