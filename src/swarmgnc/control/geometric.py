@@ -11,8 +11,9 @@ taken with its signs as printed:
     e_R = ½ (R_dᵀR − RᵀR_d)^∨,  e_Ω = Ω − RᵀR_d Ω_d
     M   = −k_R e_R − k_Ω e_Ω + Ω × JΩ − J (Ω̂ RᵀR_d Ω_d − RᵀR_d Ω̇_d)
 
-with the attitude error function Ψ(R, R_d) = ½ tr(I − R_dᵀR) ∈ [0, 2]: the attitude loop converges from every
-attitude with Ψ < 2 (the paper's almost-global property; Ψ = 2 is a 180° error).
+with the attitude error function Ψ(R, R_d) = ½ tr(I − R_dᵀR) ∈ [0, 2]: the attitude error converges
+exponentially from any start with Ψ < 2 and a rate error ‖e_Ω‖² < 2 k_R (2 − Ψ) / λ_min(J) (the paper's
+almost-global region; Ψ = 2 is a 180° error).
 
 Ω_d and Ω̇_d come from R_d, Ṙ_d, R̈_d (Ω̂_d = R_dᵀṘ_d, Ω̂̇_d = R_dᵀR̈_d − Ω̂_d², whose antisymmetric part is
 R_dᵀR̈_d's), hence from ṫ and ẗ: these need ė_v and ë_v, taken from the model with the commanded thrust
