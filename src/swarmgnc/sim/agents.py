@@ -30,21 +30,17 @@ def build_quadrotor(spec, position, yaw, world, seed, run):
     ``quad_loop.ON_GROUND_TOL``) is built resting there, landed and disarmed."""
     wind, ground_z = world.wind, world.ground_z
     physics_hz, guidance_hz, log_hz = run.physics_hz, run.guidance_hz, run.log_hz
-    from swarmgnc.control.backstepping import BacksteppingGains
-    from swarmgnc.control.pid import PidGains
     from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
     from swarmgnc.vehicles.quadrotor import hover_state
 
     params = spec.vehicle_params()
-    gains = dict(spec.gains)
-    try:
-        bs_gains = BacksteppingGains(**gains) if spec.controller == "bs" else None
-        pid_gains = PidGains(**gains) if spec.controller == "pid" else None
+    try:  # the controller's gains class from the registry; QuadSimConfig holds it as "<controller>_gains"
+        gains = {f"{spec.controller}_gains": spec.kind_info.controller(spec.controller).gains_class()(**spec.gains)}
     except (TypeError, UserError) as exc:
         raise UserError(f"robots.{spec.id}.gains: {exc}") from None
     cfg = QuadSimConfig(
-        preset=spec.preset, overrides=dict(spec.overrides), controller=spec.controller, bs_gains=bs_gains,
-        pid_gains=pid_gains, path=None, yaw=yaw, initial_state=hover_state(position, yaw, params),
+        preset=spec.preset, overrides=dict(spec.overrides), controller=spec.controller, **gains,
+        path=None, yaw=yaw, initial_state=hover_state(position, yaw, params),
         state_source=spec.state_source, mocap=_mocap(spec), wind=wind, physics_hz=physics_hz,
         control_hz=spec.control_hz or spec.kind_info.default_control_hz, guidance_hz=guidance_hz, log_hz=log_hz, seed=seed, name=spec.id,
         ground_z=float(ground_z))
