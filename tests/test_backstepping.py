@@ -7,9 +7,15 @@ import pytest
 
 from helpers_quad import G, J_DIAG, MASS, rk4_step, state13
 from swarmgnc.control.backstepping import (
-    FLAG_NMIN, FLAG_TCLIP, O_E1, O_OMEGA_D, O_OMEGA_D_DOT, O_SIZE, O_T, O_TAU, O_TDOT, O_TVEC,
-    O_TVEC_DDOT, O_TVEC_DOT, O_V, O_VDOT, O_FLAGS, O_R3D, BacksteppingController, BacksteppingGains,
-    bs_control, disturbance_rate, disturbance_update)
+    FLAG_NMIN,
+    FLAG_TCLIP,
+    OUT,
+    BacksteppingController,
+    BacksteppingGains,
+    bs_control,
+    disturbance_rate,
+    disturbance_update,
+)
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.rotations import euler_zyx_to_quat, euler_zyx_to_rot, quat_to_rot, rot_to_euler_zyx
 from swarmgnc.guidance.paths import Circle, SmoothSquare, SplinePath
@@ -41,7 +47,7 @@ def continuous_circle_run():
     no disturbance, k_d = 0): the setting in which §3.7 promises V̇ ≤ 0 exactly."""
     gains = BacksteppingGains(k_d=0.0).to_array()
     dt, n = 1e-3, 4000
-    out = np.zeros(O_SIZE)
+    out = np.zeros(OUT.size)
     dhat = np.zeros(3)
     x = state13([0.5, 1.0, -0.3], q=euler_zyx_to_quat(0.2, -0.1, 1.0))
     clock = {"t": 0.0}
@@ -51,9 +57,9 @@ def continuous_circle_run():
         R = quat_to_rot(xs[6:10] / np.linalg.norm(xs[6:10]))
         bs_control(xs[0:3].copy(), xs[3:6].copy(), R, xs[10:13].copy(), circle_ref(ts), yaw_ref(ts),
                    dhat, gains, MASS, J_DIAG, out)
-        return out[O_T:O_T + 4].copy()
+        return out[OUT.t:OUT.t + 4].copy()
 
-    rec = np.empty((n, O_SIZE))
+    rec = np.empty((n, OUT.size))
     for i in range(n):
         control(0.0, x)
         rec[i] = out
@@ -64,45 +70,45 @@ def continuous_circle_run():
 
 def test_hover_with_zero_error_gives_weight_and_no_torque():
     gains = BacksteppingGains().to_array()
-    out = np.zeros(O_SIZE)
+    out = np.zeros(OUT.size)
     for psi in (0.0, 0.7, -2.5):
         ref = np.zeros((5, 3))
         ref[0] = [1.0, -2.0, -3.0]
         R = euler_zyx_to_rot(0.0, 0.0, psi)
         bs_control(ref[0].copy(), np.zeros(3), R, np.zeros(3), ref, np.array([psi, 0.0, 0.0]),
                    np.zeros(3), gains, MASS, J_DIAG, out)
-        assert out[O_T] == pytest.approx(MASS * G, rel=1e-12)
-        assert np.abs(out[O_TAU:O_TAU + 3]).max() < 1e-12
-        assert out[O_V] < 1e-20
+        assert out[OUT.t] == pytest.approx(MASS * G, rel=1e-12)
+        assert np.abs(out[OUT.tau:OUT.tau + 3]).max() < 1e-12
+        assert out[OUT.v] < 1e-20
 
 
 def test_lyapunov_function_never_increases(continuous_circle_run):
     dt, rec, _ = continuous_circle_run
-    V = rec[:, O_V]
+    V = rec[:, OUT.v]
     dV = np.diff(V)
     assert np.all(dV <= 1e-9 * V[:-1]), f"max relative increase {np.max(dV / V[:-1]):.3g}"
     assert V[0] > 10.0  # a real transient: 1.1 m position error, 1 rad yaw error, tilted start
     assert V[-1] < 1e-5 * V[0]
-    assert np.linalg.norm(rec[-1, O_E1:O_E1 + 3]) < 2e-3
+    assert np.linalg.norm(rec[-1, OUT.e1:OUT.e1 + 3]) < 2e-3
 
 
 def test_lyapunov_derivative_is_the_closed_form_of_section_3_7(continuous_circle_run):
     """dV/dt along the trajectory equals −k1[σ;e2]ᵀ[[1,−½],[−½,k2]][σ;e2] − k3‖Π⊥Rᵀr3d‖² − k4‖e4‖²:
     an exact-cancellation check that catches any term missing from the cascade (e.g. −T_d S(ω)Rᵀe2)."""
     dt, rec, _ = continuous_circle_run
-    V = rec[:, O_V]
+    V = rec[:, OUT.v]
     numeric = (V[2:] - V[:-2]) / (2 * dt)
-    analytic = rec[1:-1, O_VDOT]
+    analytic = rec[1:-1, OUT.vdot]
     assert np.all(analytic <= 0.0)
     assert np.max(np.abs(numeric - analytic) / np.maximum(np.abs(analytic), 1e-9)) < 2e-3
 
 
-@pytest.mark.parametrize("value,rate", [(O_TVEC, O_TVEC_DOT), (O_TVEC_DOT, O_TVEC_DDOT), (O_T, O_TDOT),
-                                        (O_OMEGA_D, O_OMEGA_D_DOT)],
+@pytest.mark.parametrize("value,rate", [(OUT.tvec, OUT.tvec_dot), (OUT.tvec_dot, OUT.tvec_ddot), (OUT.t, OUT.tdot),
+                                        (OUT.omega_d, OUT.omega_d_dot)],
                          ids=["t_d", "t_d_dot", "T", "omega_d"])
 def test_jets_match_finite_differences(continuous_circle_run, value, rate):
     dt, rec, _ = continuous_circle_run
-    width = 1 if value == O_T else 3
+    width = 1 if value == OUT.t else 3
     f = rec[:, value:value + width]
     analytic = rec[1:-1, rate:rate + width]
     numeric = (f[2:] - f[:-2]) / (2 * dt)
@@ -132,8 +138,8 @@ def run_path(ctrl, x, t_end, dt=2e-3, force=None):
     V = np.empty(n)
     for i in range(n):
         w = ctrl.step(x, i * dt, dt)
-        errs[i] = np.linalg.norm(ctrl.out[O_E1:O_E1 + 3])
-        V[i] = ctrl.out[O_V]
+        errs[i] = np.linalg.norm(ctrl.out[OUT.e1:OUT.e1 + 3])
+        V[i] = ctrl.out[OUT.v]
         x = rk4_step(x, dt, lambda frac, xs: w, force=force)
     return x, errs, V
 
@@ -164,7 +170,7 @@ def test_square_path_with_along_track_timing_term():
     _, errs, _ = run_path(ctrl, state13([1.0, 1.2, -0.6]), 8.0)
     assert errs[-1000:].max() < 0.01  # measured 2.4 mm over the last 2 s (several corners)
     assert ctrl.gamma[0] > 1.5 * square.period  # it kept going round
-    assert int(ctrl.out[O_FLAGS]) == 0
+    assert int(ctrl.out[OUT.flags]) == 0
 
 
 def test_disturbance_estimator_lowers_the_steady_error_in_constant_wind():
@@ -207,7 +213,7 @@ def test_trajectory_mode_follows_the_reference_model():
         a_cmd = np.array([1.5, 0.0, 0.0]) if t < 2.0 else np.array([-1.5, 0.5, -0.2])
         ref = rm.step(a_cmd, dt)
         w = ctrl.step(x, t, dt, ref=ref)
-        errs.append(np.linalg.norm(ctrl.out[O_E1:O_E1 + 3]))
+        errs.append(np.linalg.norm(ctrl.out[OUT.e1:OUT.e1 + 3]))
         x = rk4_step(x, dt, lambda frac, xs: w)
     assert max(errs) < 0.01
     assert np.linalg.norm(x[3:6] - rm.state[1]) < 0.01
@@ -226,20 +232,20 @@ def test_open_path_stops_at_the_end():
 
 
 def test_thrust_guards():
-    out = np.zeros(O_SIZE)
+    out = np.zeros(OUT.size)
     ref = np.zeros((5, 3))
     ref[2] = [0.0, 0.0, G]  # the reference falls freely: t_d = 0
     gains = BacksteppingGains(k_d=0.0)
     bs_control(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3), ref, np.zeros(3), np.zeros(3),
                gains.to_array(), MASS, J_DIAG, out)
-    assert int(out[O_FLAGS]) & FLAG_NMIN
-    assert out[O_T] == pytest.approx(MASS * gains.n_min)
-    assert np.allclose(out[O_R3D:O_R3D + 3], [0.0, 0.0, 1.0])
+    assert int(out[OUT.flags]) & FLAG_NMIN
+    assert out[OUT.t] == pytest.approx(MASS * gains.n_min)
+    assert np.allclose(out[OUT.r3d:OUT.r3d + 3], [0.0, 0.0, 1.0])
     ref[2] = [0.0, 0.0, -3 * G]  # a 3 g climb with T_max = 2 m g
     bs_control(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3), ref, np.zeros(3), np.zeros(3),
                BacksteppingGains(t_max=2 * MASS * G).to_array(), MASS, J_DIAG, out)
-    assert int(out[O_FLAGS]) & FLAG_TCLIP
-    assert out[O_T] == pytest.approx(2 * MASS * G)
+    assert int(out[OUT.flags]) & FLAG_TCLIP
+    assert out[OUT.t] == pytest.approx(2 * MASS * G)
 
 
 def test_gain_validation():

@@ -70,9 +70,9 @@ def su3_sq(x):
 
 def reference_out(p, v, R, w, ref, yaw, dhat, g, m, J):
     """bs_control's ``out`` array (the O_* entries it fills) computed in vector form."""
-    k1, k2, p_max, ell = g[bs.G_K1], g[bs.G_K2], g[bs.G_PMAX], g[bs.G_LSIG]
-    k3, k4, l1, l2, k_d = g[bs.G_K3], g[bs.G_K4], g[bs.G_L1], g[bs.G_L2], g[bs.G_KD]
-    d_max = g[bs.G_DMAX] if g[bs.G_DMAX] > 0 else 0.5 * m * bs.GRAVITY
+    k1, k2, p_max, ell = g[bs.GAINS.k1], g[bs.GAINS.k2], g[bs.GAINS.pmax], g[bs.GAINS.lsig]
+    k3, k4, l1, l2, k_d = g[bs.GAINS.k3], g[bs.GAINS.k4], g[bs.GAINS.l1], g[bs.GAINS.l2], g[bs.GAINS.kd]
+    d_max = g[bs.GAINS.dmax] if g[bs.GAINS.dmax] > 0 else 0.5 * m * bs.GRAVITY
     gu3 = bs.GRAVITY * U3
     z = np.zeros(3)
     flags = 0
@@ -84,10 +84,10 @@ def reference_out(p, v, R, w, ref, yaw, dhat, g, m, J):
         dhat_dot = dhat_dot - dhat * (dhat @ dhat_dot) / (dhat @ dhat)
     td = k1 ** 2 * k2 * e2 + k1 * sigd + gu3 + dhat / m - ref[2]           # 4
     n_raw = np.linalg.norm(td)
-    if n_raw < g[bs.G_NMIN]:
+    if n_raw < g[bs.GAINS.nmin]:
         flags |= bs.FLAG_NMIN
-    T_d = m * max(n_raw, g[bs.G_NMIN])
-    r3d, n_dir = (td / n_raw, n_raw) if n_raw > 1e-9 else (U3, g[bs.G_NMIN])
+    T_d = m * max(n_raw, g[bs.GAINS.nmin])
+    r3d, n_dir = (td / n_raw, n_raw) if n_raw > 1e-9 else (U3, g[bs.GAINS.nmin])
     r3 = R[:, 2]
     T = T_d * (r3 @ r3d)                                                   # 5
     e1dd = -T * r3 / m + gu3 + dhat / m - ref[2]                           # 6
@@ -123,23 +123,23 @@ def reference_out(p, v, R, w, ref, yaw, dhat, g, m, J):
     tau = J * omega_dot_c + np.cross(w, J * w)                             # 21
     T_out = T
     if r3 @ r3d <= 0.0:
-        T_out, flags = g[bs.G_TMIN], flags | bs.FLAG_TILT
-    elif not g[bs.G_TMIN] <= T <= g[bs.G_TMAX]:
-        T_out, flags = min(max(T, g[bs.G_TMIN]), g[bs.G_TMAX]), flags | bs.FLAG_TCLIP
-    out = np.zeros(bs.O_SIZE)
-    out[bs.O_T] = T_out
-    for k, vec in ((bs.O_TAU, tau), (bs.O_E1, e1), (bs.O_E2, e2), (bs.O_SIG, sig), (bs.O_SIGDOT, sigd),
-                   (bs.O_DHATDOT, dhat_dot), (bs.O_TVEC, td), (bs.O_TVEC_DOT, td1), (bs.O_TVEC_DDOT, td2),
-                   (bs.O_R3D, r3d), (bs.O_OMEGA_D, omega_d), (bs.O_OMEGA_D_DOT, omega_d_dot),
-                   (bs.O_OMEGA_DOT_C, omega_dot_c), (bs.O_E4, e4), (bs.O_PSI_D, yaw)):
+        T_out, flags = g[bs.GAINS.tmin], flags | bs.FLAG_TILT
+    elif not g[bs.GAINS.tmin] <= T <= g[bs.GAINS.tmax]:
+        T_out, flags = min(max(T, g[bs.GAINS.tmin]), g[bs.GAINS.tmax]), flags | bs.FLAG_TCLIP
+    out = np.zeros(bs.OUT.size)
+    out[bs.OUT.t] = T_out
+    for k, vec in ((bs.OUT.tau, tau), (bs.OUT.e1, e1), (bs.OUT.e2, e2), (bs.OUT.sig, sig), (bs.OUT.sigdot, sigd),
+                   (bs.OUT.dhatdot, dhat_dot), (bs.OUT.tvec, td), (bs.OUT.tvec_dot, td1), (bs.OUT.tvec_ddot, td2),
+                   (bs.OUT.r3d, r3d), (bs.OUT.omega_d, omega_d), (bs.OUT.omega_d_dot, omega_d_dot),
+                   (bs.OUT.omega_dot_c, omega_dot_c), (bs.OUT.e4, e4), (bs.OUT.psi_d, yaw)):
         out[k:k + 3] = vec
     a = e1 / ell
-    out[bs.O_V] = (p_max * ell * (math.sqrt(1 + a @ a) - 1) + 0.5 * e2 @ e2
+    out[bs.OUT.v] = (p_max * ell * (math.sqrt(1 + a @ a) - 1) + 0.5 * e2 @ e2
                    + 0.5 * (r3 - r3d) @ (r3 - r3d) + 0.5 * e4 @ e4)
-    out[bs.O_VDOT] = (-k1 * (sig @ sig - sig @ e2 + k2 * e2 @ e2) - k3 * (b[0] ** 2 + b[1] ** 2)
+    out[bs.OUT.vdot] = (-k1 * (sig @ sig - sig @ e2 + k2 * e2 @ e2) - k3 * (b[0] ** 2 + b[1] ** 2)
                       - k4 * e4 @ e4)
-    out[bs.O_TD], out[bs.O_TDOT], out[bs.O_TD_DOT] = T_d, T_dot, T_d_dot
-    out[bs.O_Z_PSI], out[bs.O_Z2], out[bs.O_FLAGS] = z_psi, z2, flags
+    out[bs.OUT.td], out[bs.OUT.tdot], out[bs.OUT.td_dot] = T_d, T_dot, T_d_dot
+    out[bs.OUT.z_psi], out[bs.OUT.z2], out[bs.OUT.flags] = z_psi, z2, flags
     return out
 
 
@@ -167,11 +167,11 @@ def test_bs_control_matches_vector_form_to_rounding():
     seen_flags = 0
     for i in range(150):
         p, v, R, w, ref, yaw, dhat, g = random_case(rng, i)
-        out = np.zeros(bs.O_SIZE)
+        out = np.zeros(bs.OUT.size)
         bs.bs_control(p, v, R, w, ref, yaw, dhat, g, MASS, J_DIAG, out)
         expect = reference_out(p, v, R, w, ref, yaw, dhat, g, MASS, J_DIAG)
         np.testing.assert_allclose(out, expect, rtol=1e-11, atol=1e-11, err_msg=f"case {i}")
-        seen_flags |= int(out[bs.O_FLAGS])
+        seen_flags |= int(out[bs.OUT.flags])
     # the guards were exercised
     assert seen_flags == bs.FLAG_NMIN | bs.FLAG_TCLIP | bs.FLAG_TILT
 
@@ -180,7 +180,7 @@ def expected_path_step(x, t, dt, table, settings, yaw_in, g, state):
     """bs_step_path composed from the public pieces: timing law, heading of the tangent, yaw selection,
     bs_control, γ chain and estimator updates."""
     state = state.copy()
-    chain = state[bs.CS_GAMMA:bs.CS_GAMMA + 4]
+    chain = state[bs.STATE.gamma:bs.STATE.gamma + 4]
     R = quat_to_rot(x[6:10] / np.linalg.norm(x[6:10]))
     ref = np.zeros((5, 3))
     u_gamma = bs.path_reference(table, chain, t, settings, g, x[0:3].copy(), x[3:6].copy(), ref)
@@ -188,23 +188,23 @@ def expected_path_step(x, t, dt, table, settings, yaw_in, g, state):
     path_jet(table, chain[0], pj)
     hg = np.zeros(3)
     ok = bs.heading_jet(pj[1], pj[2], pj[3], hg)
-    mode = int(settings[bs.S_YAW_MODE])
+    mode = int(settings[bs.SETTINGS.yaw_mode])
     if mode == bs.YAW_GIVEN:
         yaw = yaw_in.copy()
     elif mode == bs.YAW_HEADING and ok:
         yaw = np.array([hg[0], hg[1] * chain[1], hg[2] * chain[1] ** 2 + hg[1] * chain[2]])
-        state[bs.CS_PSI_HOLD] = hg[0]
+        state[bs.STATE.psi_hold] = hg[0]
     elif mode == bs.YAW_HEADING:
-        yaw = np.array([state[bs.CS_PSI_HOLD], 0.0, 0.0])
+        yaw = np.array([state[bs.STATE.psi_hold], 0.0, 0.0])
     else:
-        yaw = np.array([settings[bs.S_YAW], 0.0, 0.0])
-    out = np.zeros(bs.O_SIZE)
-    dhat = state[bs.CS_DHAT:bs.CS_DHAT + 3]
+        yaw = np.array([settings[bs.SETTINGS.yaw], 0.0, 0.0])
+    out = np.zeros(bs.OUT.size)
+    dhat = state[bs.STATE.dhat:bs.STATE.dhat + 3]
     bs.bs_control(x[0:3].copy(), x[3:6].copy(), R, x[10:13].copy(), ref, yaw, dhat, g, MASS, J_DIAG, out)
-    out[bs.O_GAMMA], out[bs.O_GAMMA_DOT], out[bs.O_U_GAMMA] = chain[0], chain[1], u_gamma
-    bs.gamma_chain_advance(chain, u_gamma, g[bs.G_WGAM], g[bs.G_ZGAM], dt)
-    d_max = g[bs.G_DMAX] if g[bs.G_DMAX] > 0 else 0.5 * MASS * bs.GRAVITY
-    bs.disturbance_update(dhat, out[bs.O_DHATDOT:bs.O_DHATDOT + 3].copy(), d_max, dt)
+    out[bs.OUT.gamma], out[bs.OUT.gamma_dot], out[bs.OUT.u_gamma] = chain[0], chain[1], u_gamma
+    bs.gamma_chain_advance(chain, u_gamma, g[bs.GAINS.wgam], g[bs.GAINS.zgam], dt)
+    d_max = g[bs.GAINS.dmax] if g[bs.GAINS.dmax] > 0 else 0.5 * MASS * bs.GRAVITY
+    bs.disturbance_update(dhat, out[bs.OUT.dhatdot:bs.OUT.dhatdot + 3].copy(), d_max, dt)
     return out, ref, state
 
 
@@ -223,13 +223,13 @@ def test_bs_step_path_matches_its_pieces(path):
         settings = bs.path_settings(v_ref=rng.uniform(-3, 3), ramp_time=2.0 * (i % 2), t0=0.3,
                                     yaw_mode=("constant", "heading", "given")[i % 3], yaw=0.4)
         g = bs.BacksteppingGains(w_at=float(i % 4 == 0)).to_array()
-        state = np.zeros(bs.CS_SIZE)
+        state = np.zeros(bs.STATE.size)
         state[0] = rng.uniform(g0 - 0.5, g1 + 0.5)
         state[1:4] = rng.uniform(-3, 3, 3) * (i % 7 != 0)
-        state[bs.CS_DHAT:bs.CS_DHAT + 3] = rng.uniform(-4, 4, 3)
+        state[bs.STATE.dhat:bs.STATE.dhat + 3] = rng.uniform(-4, 4, 3)
         yaw_in, t = rng.uniform(-3, 3, 3), rng.uniform(0, 4)
         exp_out, exp_ref, exp_state = expected_path_step(x, t, 2e-3, table, settings, yaw_in, g, state)
-        out, ref = np.zeros(bs.O_SIZE), np.zeros((5, 3))
+        out, ref = np.zeros(bs.OUT.size), np.zeros((5, 3))
         bs.bs_step_path(x, t, 2e-3, table, settings, yaw_in, g, MASS, J_DIAG, state, ref, out)
         np.testing.assert_allclose(ref, exp_ref, rtol=1e-13, atol=1e-13)
         np.testing.assert_allclose(out, exp_out, rtol=1e-11, atol=1e-11, err_msg=f"case {i}")
@@ -246,9 +246,9 @@ def test_bs_step_traj_heading_and_hold():
         ref = rng.uniform(-3, 3, (5, 3))
         if slow:
             ref[1, 0:2] = [0.02, -0.03]
-        state = np.zeros(bs.CS_SIZE)
-        state[bs.CS_PSI_HOLD] = 1.1
-        out = np.zeros(bs.O_SIZE)
+        state = np.zeros(bs.STATE.size)
+        state[bs.STATE.psi_hold] = 1.1
+        out = np.zeros(bs.OUT.size)
         bs.bs_step_traj(x, 2e-3, ref, np.zeros(3), settings, g, MASS, J_DIAG, state, out)
         if slow:
             yaw = np.array([1.1, 0.0, 0.0])
@@ -256,10 +256,10 @@ def test_bs_step_traj_heading_and_hold():
             hg = np.zeros(3)
             assert bs.heading_jet(ref[1], ref[2], ref[3], hg)
             yaw = hg
-        assert state[bs.CS_PSI_HOLD] == pytest.approx(yaw[0], abs=1e-15)
+        assert state[bs.STATE.psi_hold] == pytest.approx(yaw[0], abs=1e-15)
         R = quat_to_rot(x[6:10] / np.linalg.norm(x[6:10]))
         expect = reference_out(x[0:3], x[3:6], R, x[10:13], ref, yaw, np.zeros(3), g, MASS, J_DIAG)
-        expect[bs.O_GAMMA_DOT] = 1.0
+        expect[bs.OUT.gamma_dot] = 1.0
         np.testing.assert_allclose(out, expect, rtol=1e-11, atol=1e-11)
 
 
@@ -272,16 +272,16 @@ def test_r3d_jet_from_td_is_normalize_jets_bit_for_bit():
     checked = 0
     for i in range(300):
         p, v, R, w, ref, yaw, dhat, g = random_case(rng, i)
-        out = np.zeros(bs.O_SIZE)
+        out = np.zeros(bs.OUT.size)
         bs.bs_control(p, v, R, w, ref, yaw, dhat, g, MASS, J_DIAG, out)
-        if int(out[bs.O_FLAGS]) & bs.FLAG_NMIN:
+        if int(out[bs.OUT.flags]) & bs.FLAG_NMIN:
             continue  # guarded: ṙ3d scales with n_min, not with ‖t_d‖
-        td, td1, td2 = (tuple(out[k:k + 3]) for k in (bs.O_TVEC, bs.O_TVEC_DOT, bs.O_TVEC_DDOT))
+        td, td1, td2 = (tuple(out[k:k + 3]) for k in (bs.OUT.tvec, bs.OUT.tvec_dot, bs.OUT.tvec_ddot))
         _, u0, u1, u2 = bs._normalize_jet3(td, td1, td2)
-        assert tuple(out[bs.O_R3D:bs.O_R3D + 3]) == u0
+        assert tuple(out[bs.OUT.r3d:bs.OUT.r3d + 3]) == u0
         r1, r1d, r1dd, r2, r2d, r2dd = bs._desired_frame3(u0, u1, u2, yaw[0], yaw[1], yaw[2])
-        assert tuple(out[bs.O_OMEGA_D:bs.O_OMEGA_D + 3]) == bs._vex_antisym_gram(r1, r2, u0, r1d, r2d, u1)
-        assert tuple(out[bs.O_OMEGA_D_DOT:bs.O_OMEGA_D_DOT + 3]) == bs._vex_antisym_gram(r1, r2, u0, r1dd, r2dd, u2)
+        assert tuple(out[bs.OUT.omega_d:bs.OUT.omega_d + 3]) == bs._vex_antisym_gram(r1, r2, u0, r1d, r2d, u1)
+        assert tuple(out[bs.OUT.omega_d_dot:bs.OUT.omega_d_dot + 3]) == bs._vex_antisym_gram(r1, r2, u0, r1dd, r2dd, u2)
         checked += 1
     assert checked > 200
 
@@ -298,9 +298,9 @@ def test_bs_step_traj_is_bs_control_bit_for_bit(yaw_mode):
         ref = rng.uniform(-3, 3, (5, 3))
         ref[1, 0:2] = rng.uniform(0.5, 3, 2) * rng.choice([-1.0, 1.0], 2)
         g = GAIN_SETS[i % len(GAIN_SETS)].to_array()
-        state = np.zeros(bs.CS_SIZE)
-        state[bs.CS_DHAT:bs.CS_DHAT + 3] = rng.uniform(-4, 4, 3)
-        state[bs.CS_PSI_HOLD] = 1.1
+        state = np.zeros(bs.STATE.size)
+        state[bs.STATE.dhat:bs.STATE.dhat + 3] = rng.uniform(-4, 4, 3)
+        state[bs.STATE.psi_hold] = 1.1
         yaw_in = rng.uniform(-3, 3, 3)
         if yaw_mode == "heading":
             yaw = np.zeros(3)
@@ -309,14 +309,14 @@ def test_bs_step_traj_is_bs_control_bit_for_bit(yaw_mode):
             yaw = yaw_in.copy() if yaw_mode == "given" else np.array([0.4, 0.0, 0.0])
         R = np.zeros((3, 3))
         normalized_quat_to_rot_into((x[6], x[7], x[8], x[9]), R)
-        expect = np.zeros(bs.O_SIZE)
-        dhat = state[bs.CS_DHAT:bs.CS_DHAT + 3].copy()
+        expect = np.zeros(bs.OUT.size)
+        dhat = state[bs.STATE.dhat:bs.STATE.dhat + 3].copy()
         bs.bs_control(x[0:3].copy(), x[3:6].copy(), R, x[10:13].copy(), ref, yaw, dhat, g, MASS, J_DIAG, expect)
-        expect[bs.O_GAMMA_DOT] = 1.0
-        d_max = g[bs.G_DMAX] if g[bs.G_DMAX] > 0 else 0.5 * MASS * bs.GRAVITY
-        bs.disturbance_update(dhat, expect[bs.O_DHATDOT:bs.O_DHATDOT + 3].copy(), d_max, 2e-3)
-        out = np.zeros(bs.O_SIZE)
+        expect[bs.OUT.gamma_dot] = 1.0
+        d_max = g[bs.GAINS.dmax] if g[bs.GAINS.dmax] > 0 else 0.5 * MASS * bs.GRAVITY
+        bs.disturbance_update(dhat, expect[bs.OUT.dhatdot:bs.OUT.dhatdot + 3].copy(), d_max, 2e-3)
+        out = np.zeros(bs.OUT.size)
         bs.bs_step_traj(x, 2e-3, ref, yaw_in, settings, g, MASS, J_DIAG, state, out)
         assert np.array_equal(out, expect), f"case {i}"
-        assert np.array_equal(state[bs.CS_DHAT:bs.CS_DHAT + 3], dhat)
-        assert state[bs.CS_PSI_HOLD] == (yaw[0] if yaw_mode == "heading" else 1.1)
+        assert np.array_equal(state[bs.STATE.dhat:bs.STATE.dhat + 3], dhat)
+        assert state[bs.STATE.psi_hold] == (yaw[0] if yaw_mode == "heading" else 1.1)

@@ -152,7 +152,7 @@ def test_controller_steps_into_work_arrays_equal_the_allocating_ones():
     st1 = bs.init_controller_state(table, x[0:3], 0.3)
     st2 = st1.copy()
     ref1, ref2 = np.zeros((5, 3)), np.zeros((5, 3))
-    out1, out2 = np.zeros(bs.O_SIZE), np.zeros(bs.O_SIZE)
+    out1, out2 = np.zeros(bs.OUT.size), np.zeros(bs.OUT.size)
     for k in range(20):
         bs.bs_step_path(x, 0.002 * k, 0.002, table, settings, yaw_in, gains, 1.3, J, st1, ref1, out1)
         bs.bs_step_path_into(x, 0.002 * k, 0.002, table, settings, yaw_in, gains, 1.3, J, st2, ref2, out2,
@@ -160,17 +160,17 @@ def test_controller_steps_into_work_arrays_equal_the_allocating_ones():
     np.testing.assert_array_equal(out1, out2)
     np.testing.assert_array_equal(st1, st2)
     # the trajectory step against its parts: bs_control on the normalised attitude, then disturbance_update
-    out3 = np.zeros(bs.O_SIZE)
+    out3 = np.zeros(bs.OUT.size)
     constant_yaw = bs.path_settings(1.0, 0.5, 0.0, "constant", 0.3)
     yaw = np.array([0.3, 0.0, 0.0])
     for k in range(20):
         bs.bs_step_traj_into(x, 0.002, ref1, yaw_in, constant_yaw, gains, 1.3, J, st2, out2, np.empty((3, 3)))
-        dhat = st1[bs.CS_DHAT:bs.CS_DHAT + 3]
+        dhat = st1[bs.STATE.dhat:bs.STATE.dhat + 3]
         bs.bs_control(x[0:3], x[3:6], quat_to_rot(quat_normalize(x[6:10])), x[10:13], ref1, yaw, dhat.copy(),
                       gains, 1.3, J, out3)
-        bs.disturbance_update(dhat, out3[bs.O_DHATDOT:bs.O_DHATDOT + 3], 0.5 * 1.3 * GRAVITY, 0.002)
-        np.testing.assert_array_equal(out2[:bs.O_GAMMA], out3[:bs.O_GAMMA])
-        np.testing.assert_array_equal(st2[bs.CS_DHAT:bs.CS_DHAT + 3], dhat)
+        bs.disturbance_update(dhat, out3[bs.OUT.dhatdot:bs.OUT.dhatdot + 3], 0.5 * 1.3 * GRAVITY, 0.002)
+        np.testing.assert_array_equal(out2[:bs.OUT.gamma], out3[:bs.OUT.gamma])
+        np.testing.assert_array_equal(st2[bs.STATE.dhat:bs.STATE.dhat + 3], dhat)
     assert np.abs(dhat).max() > 1e-4  # the estimator moved
 
 

@@ -10,8 +10,8 @@ Compiled kernels (numba, float64 arrays; all work with NUMBA_DISABLE_JIT=1)::
     bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out)
         One evaluation of §3.3 steps 1–21 for the state p, v (NED, m, m/s), R (3, 3), omega (3,),
         the reference jet ref (5, 3) = p_d..p⁗_d in time, the yaw jet yaw (3,) = ψ_d, ψ̇_d, ψ̈_d,
-        the disturbance-force estimate dhat (3,) N. Writes ``out`` (O_SIZE,), see the O_* indices:
-        wrench [T, τx, τy, τz] in out[O_T:O_T+4], e1, e2, σ, σ̇, the Lyapunov value V (§3.7, without
+        the disturbance-force estimate dhat (3,) N. Writes ``out`` (OUT.size,), see the O_* indices:
+        wrench [T, τx, τy, τz] in out[OUT.t:OUT.t+4], e1, e2, σ, σ̇, the Lyapunov value V (§3.7, without
         the unknown ‖d̃‖² term), the projected estimator rate d̂̇, and the jets used by the tests.
         τ̂_gyro (rotor gyroscopic torque) is not compensated (taken as 0). With a nominal linear drag
         ``drag`` (gains, kg/s), the known force −D ṗ_d and its exact derivatives −D p̈_d, −D p⃛_d are added to
@@ -24,8 +24,8 @@ Compiled kernels (numba, float64 arrays; all work with NUMBA_DISABLE_JIT=1)::
         γ chain and the disturbance estimate by ``dt`` (s). ``x`` is the estimated state (≥ 13):
         p[0:3], v[3:6], q[6:10] (Hamilton, scalar first, body→world), ω[10:13]; the 17-element plant
         layout works as is. ``t`` (s) is the time (for the v_ref ramp), ``table`` a path table
-        (built by swarmgnc.guidance.paths, read by swarmgnc.core.curves), ``settings`` (S_SIZE,) from ``path_settings`` (v_ref, ramp, yaw mode),
-        ``yaw_in`` (3,) the yaw jet used in YAW_GIVEN mode, ``state`` (CS_SIZE,) the controller state
+        (built by swarmgnc.guidance.paths, read by swarmgnc.core.curves), ``settings`` (SETTINGS.size,) from ``path_settings`` (v_ref, ramp, yaw mode),
+        ``yaw_in`` (3,) the yaw jet used in YAW_GIVEN mode, ``state`` (STATE.size,) the controller state
         (γ chain, d̂, held heading) updated in place. Wrench and diagnostics in ``out``.
 
     bs_step_traj(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, out)
@@ -52,6 +52,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_normalize, quat_to_rot, rot_to_euler_zyx,
                                      rot_to_quat)
 from swarmgnc.core.curves import PATH, path_closest_gamma, path_jet
@@ -64,34 +65,38 @@ njit_inline = numba.njit(cache=True, nogil=True, inline="always")
 GRAVITY = 9.80665
 
 # ---- gains array (BacksteppingGains.to_array) -------------------------------------------------
-G_K1 = 0
-G_K2 = 1
-G_PMAX = 2
-G_LSIG = 3
-G_K3 = 4
-G_K4 = 5
-G_L1 = 6
-G_L2 = 7
-G_KD = 8
-G_DMAX = 9  # N; a negative value means 0.5 m g (resolved in the kernel, which knows the mass)
-G_WGAM = 10
-G_ZGAM = 11
-G_KGAM = 12
-G_SGAM = 13
-G_WAT = 14
-G_NMIN = 15
-G_TMIN = 16
-G_TMAX = 17
-G_DRAG = 18  # nominal linear drag (3,) in kg/s for the drag feed-forward; 0 = none
-G_SIZE = 21
+GAINS = Layout(
+    "backstepping_gains",
+    k1=1,
+    k2=1,
+    pmax=1,
+    lsig=1,
+    k3=1,
+    k4=1,
+    l1=1,
+    l2=1,
+    kd=1,
+    dmax=1,  # N; a negative value means 0.5 m g (resolved in the kernel, which knows the mass)
+    wgam=1,
+    zgam=1,
+    kgam=1,
+    sgam=1,
+    wat=1,
+    nmin=1,
+    tmin=1,
+    tmax=1,
+    drag=3,  # nominal linear drag (3,) in kg/s for the drag feed-forward; 0 = none
+)
 
 # ---- settings array (path_settings) ------------------------------------------------------------
-S_VREF = 0  # m/s along the path
-S_RAMP = 1  # s, smoothstep ramp of v_ref from 0 (0 = no ramp)
-S_T0 = 2  # s, time at which the ramp starts
-S_YAW_MODE = 3  # YAW_CONSTANT, YAW_HEADING or YAW_GIVEN
-S_YAW = 4  # rad, the constant yaw of YAW_CONSTANT
-S_SIZE = 5
+SETTINGS = Layout(
+    "backstepping_settings",
+    vref=1,  # m/s along the path
+    ramp=1,  # s, smoothstep ramp of v_ref from 0 (0 = no ramp)
+    t0=1,  # s, time at which the ramp starts
+    yaw_mode=1,  # YAW_CONSTANT, YAW_HEADING or YAW_GIVEN
+    yaw=1,  # rad, the constant yaw of YAW_CONSTANT
+)
 
 YAW_CONSTANT = 0
 YAW_HEADING = 1
@@ -99,40 +104,44 @@ YAW_GIVEN = 2
 YAW_MODES = {"constant": YAW_CONSTANT, "heading": YAW_HEADING, "given": YAW_GIVEN}
 
 # ---- controller state (updated in place) ---------------------------------------------------------
-CS_GAMMA = 0  # γ, γ̇, γ̈, γ⃛ at CS_GAMMA .. CS_GAMMA + 3
-CS_DHAT = 4  # d̂ (3,), N
-CS_PSI_HOLD = 7  # last valid heading (rad), used when the heading is undefined
-CS_SIZE = 8
+STATE = Layout(
+    "backstepping_state",
+    gamma=4,  # γ, γ̇, γ̈, γ⃛ at STATE.gamma .. STATE.gamma + 3
+    dhat=3,  # d̂ (3,), N
+    psi_hold=1,  # last valid heading (rad), used when the heading is undefined
+)
 
 # ---- out array (bs_control and the step kernels) -------------------------------------------------
-O_T = 0  # thrust T (N); O_T:O_T+4 is the wrench [T, τx, τy, τz]
-O_TAU = 1  # τ (3,), N·m, body FRD
-O_E1 = 4
-O_E2 = 7
-O_SIG = 10
-O_SIGDOT = 13
-O_V = 16  # Lyapunov value of §3.7 without the ‖d̃‖² term
-O_DHATDOT = 19  # projected d̂̇ (3,), N/s
-O_TD = 22  # T_d (N)
-O_TDOT = 23  # Ṫ (N/s), derivative of the unclipped T
-O_TD_DOT = 24  # Ṫ_d (N/s)
-O_TVEC = 25  # t_d (3,), m/s²
-O_TVEC_DOT = 28  # ṫ_d (3,)
-O_TVEC_DDOT = 31  # ẗ_d (3,)
-O_R3D = 34
-O_OMEGA_D = 37
-O_OMEGA_D_DOT = 40
-O_OMEGA_DOT_C = 43
-O_E4 = 46
-O_Z_PSI = 49
-O_Z2 = 50
-O_GAMMA = 51  # γ, γ̇ at the start of the step (path mode)
-O_GAMMA_DOT = 52
-O_U_GAMMA = 53
-O_PSI_D = 54  # yaw jet used (3,)
-O_FLAGS = 57  # guard bitmask: FLAG_NMIN | FLAG_TCLIP | FLAG_TILT
-O_VDOT = 58  # V̇ predicted by §3.7 for the exact model (no disturbance, no guard active)
-O_SIZE = 59
+OUT = Layout(
+    "backstepping_out",
+    t=1,  # thrust T (N); OUT.t:OUT.t+4 is the wrench [T, τx, τy, τz]
+    tau=3,  # τ (3,), N·m, body FRD
+    e1=3,
+    e2=3,
+    sig=3,
+    sigdot=3,
+    v=3,  # Lyapunov value of §3.7 without the ‖d̃‖² term
+    dhatdot=3,  # projected d̂̇ (3,), N/s
+    td=1,  # T_d (N)
+    tdot=1,  # Ṫ (N/s), derivative of the unclipped T
+    td_dot=1,  # Ṫ_d (N/s)
+    tvec=3,  # t_d (3,), m/s²
+    tvec_dot=3,  # ṫ_d (3,)
+    tvec_ddot=3,  # ẗ_d (3,)
+    r3d=3,
+    omega_d=3,
+    omega_d_dot=3,
+    omega_dot_c=3,
+    e4=3,
+    z_psi=1,
+    z2=1,
+    gamma=1,  # γ, γ̇ at the start of the step (path mode)
+    gamma_dot=1,
+    u_gamma=1,
+    psi_d=3,  # yaw jet used (3,)
+    flags=1,  # guard bitmask: FLAG_NMIN | FLAG_TCLIP | FLAG_TILT
+    vdot=1,  # V̇ predicted by §3.7 for the exact model (no disturbance, no guard active)
+)
 
 FLAG_NMIN = 1  # ‖t_d‖ < n_min, t_d rescaled
 FLAG_TCLIP = 2  # T clipped to [T_min, T_max]
@@ -200,26 +209,26 @@ class BacksteppingGains:
             raise UserError("t_max: must be greater than t_min")
 
     def to_array(self) -> np.ndarray:
-        a = np.empty(G_SIZE)
-        a[G_K1] = self.k1
-        a[G_K2] = self.k2
-        a[G_PMAX] = self.p_max
-        a[G_LSIG] = self.l_sigma
-        a[G_K3] = self.k3
-        a[G_K4] = self.k4
-        a[G_L1] = self.l1
-        a[G_L2] = self.l2
-        a[G_KD] = self.k_d
-        a[G_DMAX] = -1.0 if self.d_max is None else self.d_max
-        a[G_WGAM] = self.omega_gamma
-        a[G_ZGAM] = self.zeta_gamma
-        a[G_KGAM] = self.k_gamma
-        a[G_SGAM] = self.s_gamma
-        a[G_WAT] = self.w_at
-        a[G_NMIN] = self.n_min
-        a[G_TMIN] = self.t_min
-        a[G_TMAX] = self.t_max
-        a[G_DRAG:G_DRAG + 3] = self.drag
+        a = np.empty(GAINS.size)
+        a[GAINS.k1] = self.k1
+        a[GAINS.k2] = self.k2
+        a[GAINS.pmax] = self.p_max
+        a[GAINS.lsig] = self.l_sigma
+        a[GAINS.k3] = self.k3
+        a[GAINS.k4] = self.k4
+        a[GAINS.l1] = self.l1
+        a[GAINS.l2] = self.l2
+        a[GAINS.kd] = self.k_d
+        a[GAINS.dmax] = -1.0 if self.d_max is None else self.d_max
+        a[GAINS.wgam] = self.omega_gamma
+        a[GAINS.zgam] = self.zeta_gamma
+        a[GAINS.kgam] = self.k_gamma
+        a[GAINS.sgam] = self.s_gamma
+        a[GAINS.wat] = self.w_at
+        a[GAINS.nmin] = self.n_min
+        a[GAINS.tmin] = self.t_min
+        a[GAINS.tmax] = self.t_max
+        a[GAINS.drag:GAINS.drag + 3] = self.drag
         return a
 
     def as_dict(self) -> dict:
@@ -239,12 +248,12 @@ def path_settings(v_ref: float = 1.0, ramp_time: float = 0.0, t0: float = 0.0, y
         raise UserError(f"yaw_mode: must be one of {sorted(YAW_MODES)}")
     if not (math.isfinite(yaw) and math.isfinite(t0)):
         raise UserError("yaw: must be finite (rad)")
-    s = np.zeros(S_SIZE)
-    s[S_VREF] = v_ref
-    s[S_RAMP] = ramp_time
-    s[S_T0] = t0
-    s[S_YAW_MODE] = YAW_MODES[yaw_mode]
-    s[S_YAW] = yaw
+    s = np.zeros(SETTINGS.size)
+    s[SETTINGS.vref] = v_ref
+    s[SETTINGS.ramp] = ramp_time
+    s[SETTINGS.t0] = t0
+    s[SETTINGS.yaw_mode] = YAW_MODES[yaw_mode]
+    s[SETTINGS.yaw] = yaw
     return s
 
 
@@ -503,7 +512,7 @@ def desired_frame_jet(r3d, r3d1, r3d2, psi, psi1, psi2, Rd, Rd1, Rd2):
 
 @njit
 def _d_max(gains, mass):
-    return gains[G_DMAX] if gains[G_DMAX] > 0.0 else 0.5 * mass * GRAVITY
+    return gains[GAINS.dmax] if gains[GAINS.dmax] > 0.0 else 0.5 * mass * GRAVITY
 
 
 @njit
@@ -526,14 +535,14 @@ def disturbance_rate(dhat, e2, k_d, d_max, out):
 
 @njit
 def _disturbance_update_state(state, out, d_max, dt):
-    """``disturbance_update(state[CS_DHAT:+3], out[O_DHATDOT:+3], ...)`` by index, without the two views."""
+    """``disturbance_update(state[STATE.dhat:+3], out[OUT.dhatdot:+3], ...)`` by index, without the two views."""
     for i in range(3):
-        state[CS_DHAT + i] += out[O_DHATDOT + i] * dt
-    nd = np.sqrt(state[CS_DHAT] * state[CS_DHAT] + state[CS_DHAT + 1] * state[CS_DHAT + 1]
-                 + state[CS_DHAT + 2] * state[CS_DHAT + 2])
+        state[STATE.dhat + i] += out[OUT.dhatdot + i] * dt
+    nd = np.sqrt(state[STATE.dhat] * state[STATE.dhat] + state[STATE.dhat + 1] * state[STATE.dhat + 1]
+                 + state[STATE.dhat + 2] * state[STATE.dhat + 2])
     if nd > d_max:
         for i in range(3):
-            state[CS_DHAT + i] *= d_max / nd
+            state[STATE.dhat + i] *= d_max / nd
 
 
 @njit
@@ -568,15 +577,15 @@ def lyapunov_value(e1, e2, r3, r3d, e4, p_max, ell):
 @njit_inline
 def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     """``bs_control`` with p, v, ω, the yaw jet and d̂ as tuples (R (3, 3), ref (5, 3) arrays)."""
-    k1 = gains[G_K1]
-    k2 = gains[G_K2]
-    p_max = gains[G_PMAX]
-    ell = gains[G_LSIG]
-    k3 = gains[G_K3]
-    k4 = gains[G_K4]
-    l1 = gains[G_L1]
-    l2 = gains[G_L2]
-    k_d = gains[G_KD]
+    k1 = gains[GAINS.k1]
+    k2 = gains[GAINS.k2]
+    p_max = gains[GAINS.pmax]
+    ell = gains[GAINS.lsig]
+    k3 = gains[GAINS.k3]
+    k4 = gains[GAINS.k4]
+    l1 = gains[GAINS.l1]
+    l2 = gains[GAINS.l2]
+    k_d = gains[GAINS.kd]
     m = mass
     kk2 = k1 * k1 * k2
     u3 = (0.0, 0.0, 1.0)
@@ -585,7 +594,7 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     ref3 = _row3(ref, 3)
     # known force: the rotor drag at the reference velocity, −D ṗ_d, with its exact time derivatives
     # −D p̈_d, −D p⃛_d (a known signal, like p̈_d, so the Lyapunov decrease of §3.7 is kept)
-    dx, dy, dz = gains[G_DRAG], gains[G_DRAG + 1], gains[G_DRAG + 2]
+    dx, dy, dz = gains[GAINS.drag], gains[GAINS.drag + 1], gains[GAINS.drag + 2]
     ref1 = _row3(ref, 1)
     f_ff = (-dx * ref1[0], -dy * ref1[1], -dz * ref1[2])
     f_ff_dot = (-dx * ref2[0], -dy * ref2[1], -dz * ref2[2])
@@ -608,7 +617,7 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
           kk2 * e2[1] + k1 * sigd[1] + g_u3[1] + dhat_m[1] - ref2[1],
           kk2 * e2[2] + k1 * sigd[2] + g_u3[2] + dhat_m[2] - ref2[2])
     n_raw = np.sqrt(_dot3(td, td))
-    n_min = gains[G_NMIN]
+    n_min = gains[GAINS.nmin]
     if n_raw < n_min:
         flags |= FLAG_NMIN
     n = max(n_raw, n_min)
@@ -706,38 +715,38 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     # guards on the thrust (§3.8); they act after the law, so the jets above stay exact
     T_out = T
     if r3_r3d <= 0.0:
-        T_out = gains[G_TMIN]
+        T_out = gains[GAINS.tmin]
         flags |= FLAG_TILT
-    elif T < gains[G_TMIN] or T > gains[G_TMAX]:
-        T_out = min(max(T, gains[G_TMIN]), gains[G_TMAX])
+    elif T < gains[GAINS.tmin] or T > gains[GAINS.tmax]:
+        T_out = min(max(T, gains[GAINS.tmin]), gains[GAINS.tmax])
         flags |= FLAG_TCLIP
 
-    out[O_T] = T_out
-    _put3(out, O_TAU, tau)
-    _put3(out, O_E1, e1)
-    _put3(out, O_E2, e2)
-    _put3(out, O_SIG, sig)
-    _put3(out, O_SIGDOT, sigd)
-    _put3(out, O_DHATDOT, dhat_dot)
-    _put3(out, O_TVEC, td)
-    _put3(out, O_TVEC_DOT, td1)
-    _put3(out, O_TVEC_DDOT, td2)
-    _put3(out, O_R3D, r3d)
-    _put3(out, O_OMEGA_D, omega_d)
-    _put3(out, O_OMEGA_D_DOT, omega_d_dot)
-    _put3(out, O_OMEGA_DOT_C, omega_dot_c)
-    _put3(out, O_E4, e4)
-    _put3(out, O_PSI_D, yaw)
-    out[O_V] = _lyapunov3(e1, e2, r3, r3d, e4, p_max, ell)
+    out[OUT.t] = T_out
+    _put3(out, OUT.tau, tau)
+    _put3(out, OUT.e1, e1)
+    _put3(out, OUT.e2, e2)
+    _put3(out, OUT.sig, sig)
+    _put3(out, OUT.sigdot, sigd)
+    _put3(out, OUT.dhatdot, dhat_dot)
+    _put3(out, OUT.tvec, td)
+    _put3(out, OUT.tvec_dot, td1)
+    _put3(out, OUT.tvec_ddot, td2)
+    _put3(out, OUT.r3d, r3d)
+    _put3(out, OUT.omega_d, omega_d)
+    _put3(out, OUT.omega_d_dot, omega_d_dot)
+    _put3(out, OUT.omega_dot_c, omega_dot_c)
+    _put3(out, OUT.e4, e4)
+    _put3(out, OUT.psi_d, yaw)
+    out[OUT.v] = _lyapunov3(e1, e2, r3, r3d, e4, p_max, ell)
     # §3.7: V̇ = −k1 [σ; e2]ᵀ [[1, −½], [−½, k2]] [σ; e2] − k3 ‖Π⊥ Rᵀ r3d‖² − k4 ‖e4‖²
-    out[O_VDOT] = (-k1 * (_dot3(sig, sig) - _dot3(sig, e2) + k2 * _dot3(e2, e2))
+    out[OUT.vdot] = (-k1 * (_dot3(sig, sig) - _dot3(sig, e2) + k2 * _dot3(e2, e2))
                    - k3 * (b[0] * b[0] + b[1] * b[1]) - k4 * _dot3(e4, e4))
-    out[O_TD] = T_d
-    out[O_TDOT] = T_dot
-    out[O_TD_DOT] = T_d_dot
-    out[O_Z_PSI] = z_psi
-    out[O_Z2] = z2
-    out[O_FLAGS] = flags
+    out[OUT.td] = T_d
+    out[OUT.tdot] = T_dot
+    out[OUT.td_dot] = T_d_dot
+    out[OUT.z_psi] = z_psi
+    out[OUT.z2] = z2
+    out[OUT.flags] = flags
 
 
 @njit
@@ -752,12 +761,12 @@ def bs_control(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
 
 @njit
 def _vref_ramp(settings, t):
-    """(v_ref_eff, dv_ref_eff/dt) with a smoothstep ramp from 0 over S_RAMP seconds after S_T0."""
-    v = settings[S_VREF]
-    ramp = settings[S_RAMP]
+    """(v_ref_eff, dv_ref_eff/dt) with a smoothstep ramp from 0 over SETTINGS.ramp seconds after SETTINGS.t0."""
+    v = settings[SETTINGS.vref]
+    ramp = settings[SETTINGS.ramp]
     if ramp <= 0.0:
         return v, 0.0
-    tau = (t - settings[S_T0]) / ramp
+    tau = (t - settings[SETTINGS.t0]) / ramp
     if tau <= 0.0:
         return 0.0, 0.0
     if tau >= 1.0:
@@ -784,11 +793,11 @@ def faa_di_bruno(pj, g1, g2, g3, g4, out):
 @njit
 def _path_reference(table, chain, t, settings, gains, p, v, ref, pj):
     """``path_reference`` with p, v as tuples; leaves the path's γ-jet at γ in ``pj`` (5, 3)."""
-    k1 = gains[G_K1]
-    k2 = gains[G_K2]
-    wg = gains[G_WGAM]
-    zg = gains[G_ZGAM]
-    sg = gains[G_SGAM]
+    k1 = gains[GAINS.k1]
+    k2 = gains[GAINS.k2]
+    wg = gains[GAINS.wgam]
+    zg = gains[GAINS.zgam]
+    sg = gains[GAINS.sgam]
     gamma = chain[0]
     g1 = chain[1]
     g2 = chain[2]
@@ -808,20 +817,20 @@ def _path_reference(table, chain, t, settings, gains, p, v, ref, pj):
         dgd = -vref * _dot3(d1, _row3(pj, 2)) / (speed * speed * speed)  # dγ̇_d/dγ
         gd_t = vref_dot / speed  # ∂γ̇_d/∂t from the ramp
     xi = g1 - gd
-    u_gamma = dgd * g1 + gd_t - gains[G_KGAM] * sg * xi / np.sqrt(sg * sg + xi * xi)
-    if gains[G_WAT] != 0.0 and speed >= 1e-9:
+    u_gamma = dgd * g1 + gd_t - gains[GAINS.kgam] * sg * xi / np.sqrt(sg * sg + xi * xi)
+    if gains[GAINS.wat] != 0.0 and speed >= 1e-9:
         # along-track term (the paper's Eq. 8, fixed): needs e2 and σ̇ at the current reference point
         e1 = _sub3(p, _row3(pj, 0))
         e1d = _sub3(v, _scale3(g1, d1))
         zero = (0.0, 0.0, 0.0)
-        sig, sigd, _, _ = _sigma_jet3(e1, e1d, zero, zero, gains[G_PMAX], gains[G_LSIG])
+        sig, sigd, _, _ = _sigma_jet3(e1, e1d, zero, zero, gains[GAINS.pmax], gains[GAINS.lsig])
         e2 = _add3(sig, _div3(e1d, k1))
         # w = k1²k2 e2 + k1 σ̇ − p''_d γ̇²
         kk2 = k1 * k1 * k2
         w = (kk2 * e2[0] + k1 * sigd[0] - pj[2, 0] * g1 * g1,
              kk2 * e2[1] + k1 * sigd[1] - pj[2, 1] * g1 * g1,
              kk2 * e2[2] + k1 * sigd[2] - pj[2, 2] * g1 * g1)
-        u_gamma += gains[G_WAT] * _dot3(d1, w) / (speed * speed)
+        u_gamma += gains[GAINS.wat] * _dot3(d1, w) / (speed * speed)
     g4 = wg * wg * (u_gamma - g2) - 2.0 * zg * wg * g3
     faa_di_bruno(pj, g1, g2, g3, g4, ref)
     return u_gamma
@@ -899,15 +908,15 @@ def heading_jet(d1, d2, d3, out):
 @njit_inline
 def _yaw_reference(settings, yaw_in, heading, ok, state):
     """The yaw jet (tuple) by mode; in heading mode hold the last valid heading when undefined."""
-    mode = int(settings[S_YAW_MODE])
+    mode = int(settings[SETTINGS.yaw_mode])
     if mode == YAW_GIVEN:
         return (yaw_in[0], yaw_in[1], yaw_in[2])
     if mode == YAW_HEADING:
         if ok:
-            state[CS_PSI_HOLD] = heading[0]
+            state[STATE.psi_hold] = heading[0]
             return heading
-        return (state[CS_PSI_HOLD], 0.0, 0.0)
-    return (settings[S_YAW], 0.0, 0.0)
+        return (state[STATE.psi_hold], 0.0, 0.0)
+    return (settings[SETTINGS.yaw], 0.0, 0.0)
 
 
 @njit
@@ -930,22 +939,22 @@ def bs_step_path_into(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, st
     v = (x[3], x[4], x[5])
     normalized_quat_to_rot_into((x[6], x[7], x[8], x[9]), R)
     omega = (x[10], x[11], x[12])
-    chain = state[CS_GAMMA:CS_GAMMA + 4]
+    chain = state[STATE.gamma:STATE.gamma + 4]
     # pj: the path's γ-jet at γ, from the timing law
     u_gamma = _path_reference(table, chain, t, settings, gains, p, v, ref, pj)
-    if int(settings[S_YAW_MODE]) == YAW_HEADING:
+    if int(settings[SETTINGS.yaw_mode]) == YAW_HEADING:
         # heading of the path tangent: ψ(γ), ψ'(γ), ψ''(γ), then in time by the chain rule
         ok, h0, h1, h2 = _heading_jet3(pj, 1)
         heading = (h0, h1 * chain[1], h2 * chain[1] * chain[1] + h1 * chain[2])
     else:  # the other modes do not read it
         ok, heading = False, (0.0, 0.0, 0.0)
     yaw = _yaw_reference(settings, yaw_in, heading, ok, state)
-    _bs_law(p, v, R, omega, ref, yaw, (state[CS_DHAT], state[CS_DHAT + 1], state[CS_DHAT + 2]), gains, mass,
+    _bs_law(p, v, R, omega, ref, yaw, (state[STATE.dhat], state[STATE.dhat + 1], state[STATE.dhat + 2]), gains, mass,
             J_diag, out)
-    out[O_GAMMA] = chain[0]
-    out[O_GAMMA_DOT] = chain[1]
-    out[O_U_GAMMA] = u_gamma
-    gamma_chain_advance(chain, u_gamma, gains[G_WGAM], gains[G_ZGAM], dt)
+    out[OUT.gamma] = chain[0]
+    out[OUT.gamma_dot] = chain[1]
+    out[OUT.u_gamma] = u_gamma
+    gamma_chain_advance(chain, u_gamma, gains[GAINS.wgam], gains[GAINS.zgam], dt)
     _disturbance_update_state(state, out, _d_max(gains, mass), dt)
 
 
@@ -963,16 +972,16 @@ def bs_step_traj_into(x, dt, ref, yaw_in, settings, gains, mass, J_diag, state, 
     v = (x[3], x[4], x[5])
     normalized_quat_to_rot_into((x[6], x[7], x[8], x[9]), R)
     omega = (x[10], x[11], x[12])
-    if int(settings[S_YAW_MODE]) == YAW_HEADING:
+    if int(settings[SETTINGS.yaw_mode]) == YAW_HEADING:
         ok, h0, h1, h2 = _heading_jet3(ref, 1)  # heading of the reference velocity
     else:  # the other modes do not read it
         ok, h0, h1, h2 = False, 0.0, 0.0, 0.0
     yaw = _yaw_reference(settings, yaw_in, (h0, h1, h2), ok, state)
-    _bs_law(p, v, R, omega, ref, yaw, (state[CS_DHAT], state[CS_DHAT + 1], state[CS_DHAT + 2]), gains, mass,
+    _bs_law(p, v, R, omega, ref, yaw, (state[STATE.dhat], state[STATE.dhat + 1], state[STATE.dhat + 2]), gains, mass,
             J_diag, out)
-    out[O_GAMMA] = 0.0
-    out[O_GAMMA_DOT] = 1.0
-    out[O_U_GAMMA] = 0.0
+    out[OUT.gamma] = 0.0
+    out[OUT.gamma_dot] = 1.0
+    out[OUT.u_gamma] = 0.0
     _disturbance_update_state(state, out, _d_max(gains, mass), dt)
 
 
@@ -986,10 +995,10 @@ bs_step = bs_step_path
 def init_controller_state(table, p, yaw: float = 0.0) -> np.ndarray:
     """A fresh controller state: γ at the path point closest to ``p`` (if a path table is given), γ̇ =
     γ̈ = γ⃛ = 0, d̂ = 0, held heading = ``yaw`` (rad)."""
-    s = np.zeros(CS_SIZE)
+    s = np.zeros(STATE.size)
     if table is not None:
-        s[CS_GAMMA] = path_closest_gamma(table, np.asarray(p, dtype=float), 400)
-    s[CS_PSI_HOLD] = yaw
+        s[STATE.gamma] = path_closest_gamma(table, np.asarray(p, dtype=float), 400)
+    s[STATE.psi_hold] = yaw
     return s
 
 
@@ -1032,7 +1041,7 @@ class BacksteppingController:
         self.gains_arr = self.gains.to_array()
         self.state = init_controller_state(None, np.zeros(3), yaw)
         self.ref = np.zeros((5, 3))
-        self.out = np.zeros(O_SIZE)
+        self.out = np.zeros(OUT.size)
         self._initialised = False
 
     def reset(self, state, t0: float = 0.0) -> None:
@@ -1040,21 +1049,21 @@ class BacksteppingController:
         starts at ``t0``; the held heading starts at the vehicle's yaw."""
         x = _as_state13(state)
         yaw0 = float(rot_to_euler_zyx(_state_rotation(x))[2])
-        if int(self.settings[S_YAW_MODE]) == YAW_CONSTANT:
-            yaw0 = float(self.settings[S_YAW])
+        if int(self.settings[SETTINGS.yaw_mode]) == YAW_CONSTANT:
+            yaw0 = float(self.settings[SETTINGS.yaw])
         self.state = init_controller_state(self.table, x[0:3], yaw0)
-        self.settings[S_T0] = t0
+        self.settings[SETTINGS.t0] = t0
         self._initialised = True
 
     @property
     def gamma(self) -> np.ndarray:
         """(γ, γ̇, γ̈, γ⃛) of the path-parameter chain."""
-        return self.state[CS_GAMMA:CS_GAMMA + 4].copy()
+        return self.state[STATE.gamma:STATE.gamma + 4].copy()
 
     @property
     def dhat(self) -> np.ndarray:
         """Disturbance-force estimate (N, NED)."""
-        return self.state[CS_DHAT:CS_DHAT + 3].copy()
+        return self.state[STATE.dhat:STATE.dhat + 3].copy()
 
     def step(self, state, t: float, dt: float, ref=None, yaw_ref=None) -> np.ndarray:
         """Wrench [T, τx, τy, τz] (N, N·m) for the current state; advances the internal states by dt.
@@ -1066,7 +1075,7 @@ class BacksteppingController:
         if not self._initialised:
             self.reset(x, t0=t)
         yaw_in = np.zeros(3) if yaw_ref is None else np.asarray(yaw_ref, dtype=float)
-        if int(self.settings[S_YAW_MODE]) == YAW_GIVEN and yaw_ref is None:
+        if int(self.settings[SETTINGS.yaw_mode]) == YAW_GIVEN and yaw_ref is None:
             raise UserError("yaw_ref: required in 'given' yaw mode")
         if self.table is not None:
             bs_step_path(x, float(t), float(dt), self.table, self.settings, yaw_in, self.gains_arr,
@@ -1077,4 +1086,4 @@ class BacksteppingController:
             self.ref[:] = np.asarray(ref, dtype=float)
             bs_step_traj(x, float(dt), self.ref, yaw_in, self.settings, self.gains_arr, self.mass,
                          self.J_diag, self.state, self.out)
-        return self.out[O_T:O_T + 4].copy()
+        return self.out[OUT.t:OUT.t + 4].copy()

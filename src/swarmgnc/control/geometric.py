@@ -48,8 +48,24 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from swarmgnc.control.backstepping import (
-    S_YAW, S_YAW_MODE, YAW_GIVEN, YAW_HEADING, _add3, _col3, _cols_times3, _cross3, _desired_frame3, _dot3,
-    _heading_jet3, _matTvec3, _normalize_jet3, _put3, _row3, _scale3, _sub3, _vex_antisym_gram)
+    SETTINGS,
+    YAW_GIVEN,
+    YAW_HEADING,
+    _add3,
+    _col3,
+    _cols_times3,
+    _cross3,
+    _desired_frame3,
+    _dot3,
+    _heading_jet3,
+    _matTvec3,
+    _normalize_jet3,
+    _put3,
+    _row3,
+    _scale3,
+    _sub3,
+    _vex_antisym_gram,
+)
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import normalized_quat_to_rot_into
@@ -222,7 +238,7 @@ def se3_control(p, v, R, omega, ref, yaw, gains, mass, J_diag, T_min, T_max, out
 def se3_step(x, ref, yaw_in, settings, gains, mass, J_diag, T_min, T_max, state, out, R):
     """One control step on the state x (≥ 13), the yaw by the ``settings`` mode (see the module doc)."""
     normalized_quat_to_rot_into((x[6], x[7], x[8], x[9]), R)
-    mode = int(settings[S_YAW_MODE])
+    mode = int(settings[SETTINGS.yaw_mode])
     if mode == YAW_GIVEN:
         yaw = (yaw_in[0], yaw_in[1], yaw_in[2])
     elif mode == YAW_HEADING:
@@ -233,6 +249,6 @@ def se3_step(x, ref, yaw_in, settings, gains, mass, J_diag, T_min, T_max, state,
         else:
             yaw = (state[SS_PSI_HOLD], 0.0, 0.0)
     else:
-        yaw = (settings[S_YAW], 0.0, 0.0)
+        yaw = (settings[SETTINGS.yaw], 0.0, 0.0)
     _se3_law((x[0], x[1], x[2]), (x[3], x[4], x[5]), R, (x[10], x[11], x[12]), ref, yaw, gains, mass, J_diag,
              T_min, T_max, out)

@@ -131,8 +131,8 @@ WK_ACC_NAN = 16  # "no accelerometer" for the PID (3)
 WK_VEC = 19  # a 3-vector temporary (3)
 WK_GUST = 22  # Gauss–Markov gust factors (6, vehicles.wind.gust_coefficients) ...
 WK_GUST_KEY = 28  # ... computed for this gust model, σ (3), τ (3) and dt (8; NaN = not computed yet)
-WK_CTRL = 36  # the backstepping controller's out array (bs.O_SIZE)
-WK_SIZE = WK_CTRL + bs.O_SIZE
+WK_CTRL = 36  # the backstepping controller's out array (bs.OUT.size)
+WK_SIZE = WK_CTRL + bs.OUT.size
 # the (3, 3, 3) "rot" work array: rotation matrices of the mocap attitude (kept between the samples that
 # change it), of the true attitude and of the controller's attitude
 ROT_SRC = 0
@@ -586,7 +586,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     if steady_wind and n_steps > 0:
         wind_at(W, gust, (x[0], x[1], x[2]), wind_now)
     gust_coef = work[WK_GUST:WK_GUST + 6]
-    ctrl_out = work[WK_CTRL:WK_CTRL + bs.O_SIZE]
+    ctrl_out = work[WK_CTRL:WK_CTRL + bs.OUT.size]
     R_src = rot[ROT_SRC]
     R_true = rot[ROT_TRUE]
     R_ctrl = rot[ROT_CTRL]
@@ -673,17 +673,17 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                                          ctrl_out, R_ctrl)
                 for i in range(4):
                     wrench[i] = ctrl_out[i]
-                lyap = ctrl_out[bs.O_V]
+                lyap = ctrl_out[bs.OUT.v]
                 if gnd[G_LANDED] != 0.0:
                     for i in range(3):
-                        bs_state[bs.CS_DHAT + i] = 0.0  # the ground's reaction is not a disturbance to learn
+                        bs_state[bs.STATE.dhat + i] = 0.0  # the ground's reaction is not a disturbance to learn
             else:
                 if ref_kind == REF_PATH:
                     # the same time-synchronised reference as the backstepping controller's (w_at = 0)
-                    chain = bs_state[bs.CS_GAMMA:bs.CS_GAMMA + 4]
+                    chain = bs_state[bs.STATE.gamma:bs.STATE.gamma + 4]
                     u_gamma = bs.path_reference_into(path_table, chain, t, settings, bs_gains, meas_p, meas_v,
                                                      ref_jet, pj)
-                    bs.gamma_chain_advance(chain, u_gamma, bs_gains[bs.G_WGAM], bs_gains[bs.G_ZGAM], dt_c)
+                    bs.gamma_chain_advance(chain, u_gamma, bs_gains[bs.GAINS.wgam], bs_gains[bs.GAINS.zgam], dt_c)
                 if ctrl_kind == CTRL_PID:
                     # no integration while the LANDED latch holds it (the ground carries what the integrators would)
                     pid.pid_control(meas_p, meas_v, meas_q, meas_w, acc_nan, ref_jet, yaw_ref, pid_gains, mass, J,
@@ -750,7 +750,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             for i in range(sat_flags.shape[0]):
                 s = max(s, sat_flags[i])
             row[L_SAT] = s
-            row[L_GAMMA] = bs_state[bs.CS_GAMMA]
+            row[L_GAMMA] = bs_state[bs.STATE.gamma]
             row[L_LYAP] = lyap
             log_row += 1
     return log_row
