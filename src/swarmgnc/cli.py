@@ -34,6 +34,7 @@ COMMAND_MODULES = {
     "swarmgnc.experiments.bench_cli": ("bench",),
     "swarmgnc.experiments.sweep_cli": ("sweep",),
     "swarmgnc.mission.plan_cli": ("plan",),
+    "swarmgnc.net.certs_cli": ("certs",),
 }
 
 
