@@ -80,6 +80,9 @@ def test_issue_days_and_hosts(tmp_path):
     assert [str(ip) for ip in san.get_values_for_type(x509.IPAddress)] == ["127.0.0.1", "10.0.0.5"]
     assert abs((leaf.not_valid_after_utc - leaf.not_valid_before_utc) - dt.timedelta(days=7, minutes=5)) \
         < dt.timedelta(seconds=5)
+    with pytest.raises(UserError, match="'bad host' is neither an IP address nor a DNS name"):
+        certs.issue(tmp_path, "x", hosts=["bad host"])
+    assert not (tmp_path / "x.pem").exists() and not (tmp_path / "x.key").exists()
     # never outlives its CA
     long = _cert(certs.issue(tmp_path, "d1", days=1000).cert)
     assert long.not_valid_after_utc == _cert(tmp_path / "ca.pem").not_valid_after_utc

@@ -60,16 +60,22 @@ def _check_days(days) -> int:
     return days
 
 
+def check_host(host: str):
+    """An IP address (``ipaddress`` object) or a DNS name (the string); a one-line error otherwise."""
+    try:
+        return ipaddress.ip_address(host)
+    except ValueError:
+        pass
+    if not isinstance(host, str) or not _HOST.fullmatch(host):
+        raise UserError(f"host {host!r} is neither an IP address nor a DNS name")
+    return host
+
+
 def _general_name(host: str):
     from cryptography import x509
 
-    try:
-        return x509.IPAddress(ipaddress.ip_address(host))
-    except ValueError:
-        pass
-    if not _HOST.fullmatch(host):
-        raise UserError(f"host {host!r} is neither an IP address nor a DNS name")
-    return x509.DNSName(host)
+    checked = check_host(host)
+    return x509.DNSName(checked) if isinstance(checked, str) else x509.IPAddress(checked)
 
 
 def _write_private(path: Path, data: bytes, force: bool) -> None:

@@ -126,9 +126,9 @@ def router_config(robot_ids, cert_dir, host: str = "127.0.0.1", port: int = PORT
     then name the address clients connect to: ``swarmgnc certs issue router --host ...``), requires a client
     certificate from the project CA, TLS links only, and the access control of ``access_control``."""
     d = Path(cert_dir).resolve()
-    ca, _ = d / certs.CA_CERT, certs.load_ca(d)
+    certs.load_ca(d)  # a one-line error when there is no CA
     me = certs.find_identity(d, certs.ROUTER)
-    tls = {**_tls_common(ca), "listen_certificate": str(me.cert), "listen_private_key": str(me.key)}
+    tls = {**_tls_common(d / certs.CA_CERT), "listen_certificate": str(me.cert), "listen_private_key": str(me.key)}
     return {"mode": "router",
             "listen": {"endpoints": [_endpoint("tls", host, port)]},
             "connect": {"endpoints": []},
@@ -172,7 +172,7 @@ def plain_router_config(host: str = "0.0.0.0", port: int = PORT) -> dict:
 def _endpoint(proto: str, host: str, port: int) -> str:
     if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
         raise UserError(f"port must be 0–65535, got {port!r}")
-    certs._general_name(host)  # a bad host gets the same one-line error as in a certificate
+    certs.check_host(host)
     return f"{proto}/[{host}]:{port}" if ":" in host else f"{proto}/{host}:{port}"
 
 
