@@ -208,8 +208,8 @@ def test_live_mtls_router_enforces_access_control(pki):
                                                                            observers=["observer"]))))
     opened = [router]
     try:
-        a, coord, obs, intruder = (client(n) for n in ["robot_a", "coordinator", "observer", "intruder"])
-        opened += [a, coord, obs, intruder]
+        a, coord, sim, obs, intruder = (client(n) for n in ["robot_a", "coordinator", "sim", "observer", "intruder"])
+        opened += [a, coord, sim, obs, intruder]
         seen = _Observer(obs)
         _put_until_seen(a, seen, "0/robot_a/odometry", b"ready")
         forged = [("0/robot_b/odometry", b"a as b"), (zc.mission_key("robot_a"), b"a's own mission"),
@@ -217,12 +217,19 @@ def test_live_mtls_router_enforces_access_control(pki):
                   ("0/robot_a/truth/odometry", b"a fakes its truth")]
         for key, payload in forged:
             a.put(key, payload)
+        forged += [("0/robot_a/cmd/wrench", b"sim commands a"), ("0/robot_b/odometry", b"sim as b"),
+                   (zc.mission_key("robot_b"), b"sim commands b")]
+        for key, payload in forged[-3:]:
+            sim.put(key, payload)
         intruder.put("0/intruder/odometry", b"unknown CN")
         intruder.put("0/robot_a/odometry", b"unknown CN as a")
         a.put("0/robot_a/odometry", b"own")  # after the forged ones on the same links: arrives last
         coord.put(zc.mission_key("robot_a"), b"mission")
-        assert seen.wait_for(lambda: {("0/robot_a/odometry", b"own"), (zc.mission_key("robot_a"), b"mission")}
-                             <= set(seen.samples))
+        sim.put("0/robot_b/imu", b"b's imu")
+        sim.put("0/clock", b"tick")
+        allowed = {("0/robot_a/odometry", b"own"), (zc.mission_key("robot_a"), b"mission"),
+                   ("0/robot_b/imu", b"b's imu"), ("0/clock", b"tick")}
+        assert seen.wait_for(lambda: allowed <= set(seen.samples)), allowed - set(seen.samples)
         assert not set(forged) & set(seen.samples)
         assert not [p for _, p in seen.samples if p.startswith(b"unknown CN")]
 
