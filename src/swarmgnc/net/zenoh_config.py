@@ -28,11 +28,9 @@ from pathlib import Path
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.net import certs
+from swarmgnc.net.ros2_names import LIVELINESS_PREFIX as LV
 
 PORT = 7447
-LV = "@ros2_lv"
-# a token's chunks: @ros2_lv/<dom>/<zid>/<nid>/<eid>/<kind>/<enclave>/<namespace>/...
-_TOKEN_NS = LV + "/*/*/*/*/*/*/%{ns}/**"
 # the simulator's topics inside each robot's namespace (docs/network.md key space)
 SIM_TOPICS = ("imu", "mag", "gnss", "baro", "truth")
 SIM_NODE = "sim_bridge"
@@ -70,6 +68,12 @@ def _in_ns(ns: str) -> list[str]:
     return [f"*/{ns}/**"]
 
 
+def _tokens(ns: str, node: str | None = None) -> str:
+    """The liveliness tokens of the nodes in namespace ``/<ns>`` (of one node there): a token's chunks are
+    @ros2_lv/<dom>/<zid>/<nid>/<eid>/<kind>/<enclave>/<namespace>/<node>/..."""
+    return f"{LV}/*/*/*/*/*/*/%{ns}/" + (f"{node}/**" if node else "**")
+
+
 def access_control(robot_ids, observers=()) -> dict:
     """The router's ``access_control`` section for these robots, the coordinator, the sim and read-only
     observers (subjects matched by their certificate's CN over TLS links)."""
@@ -87,21 +91,21 @@ def access_control(robot_ids, observers=()) -> dict:
 
     for r in ids:
         rules += [_rule(f"{r}_write", _WRITE + _SERVE, _in_ns(r)),
-                  _rule(f"{r}_token", ["liveliness_token"], [_TOKEN_NS.format(ns=r)]),
+                  _rule(f"{r}_token", ["liveliness_token"], [_tokens(r)]),
                   # the simulator's topics and node in the robot's namespace stay the simulator's
                   _rule(f"{r}_not_sim", _WRITE + _SERVE, [f"*/{r}/{t}/**" for t in SIM_TOPICS], permission="deny"),
                   _rule(f"{r}_not_sim_token", ["liveliness_token"],
-                        [_TOKEN_NS.format(ns=r)[:-2] + f"{SIM_NODE}/**"], permission="deny")]
+                        [_tokens(r, SIM_NODE)], permission="deny")]
         policy(r, [f"{r}_write", f"{r}_token", f"{r}_not_sim", f"{r}_not_sim_token"])
     c = certs.COORDINATOR
     rules += [_rule(f"{c}_write", _WRITE + _SERVE, _in_ns(c)),
-              _rule(f"{c}_token", ["liveliness_token"], [_TOKEN_NS.format(ns=c)])]
+              _rule(f"{c}_token", ["liveliness_token"], [_tokens(c)])]
     policy(c, [f"{c}_write", f"{c}_token"])
     s = certs.SIM
     rules += [_rule(f"{s}_write", _WRITE + _SERVE,
                     [*_in_ns(s), "*/clock/**", *(f"*/{r}/{t}/**" for r in ids for t in SIM_TOPICS)]),
               _rule(f"{s}_token", ["liveliness_token"],
-                    [_TOKEN_NS.format(ns=s), *(_TOKEN_NS.format(ns=r)[:-2] + f"{SIM_NODE}/**" for r in ids)])]
+                    [_tokens(s), *(_tokens(r, SIM_NODE) for r in ids)])]
     policy(s, [f"{s}_write", f"{s}_token"])
     for o in observers:
         policy(o, [])
