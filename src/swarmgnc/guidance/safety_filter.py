@@ -93,6 +93,9 @@ _SQ_GAIN = 1.0
 # barrier value [m/s] at which a robot row takes twice the relaxation of a row at h = 0
 _H_SLACK = 0.5
 _FALLBACK_CLIMB_BELOW = 1.0
+# a car's reference near a hazard accelerates across the car's heading by at most v²/R_min (what the car can
+# turn at its speed v), and at least this [m/s²] (SAFETY_SPEC §1: a unicycle moves along its axis)
+_LAT_FLOOR = 0.25
 
 
 @dataclass(frozen=True)
@@ -369,7 +372,7 @@ def _obstacle_row(i, dp0, dp1, dp2, dv0, dv1, dv2, curvature, d_s, alpha, tau, g
 
 @njit
 def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up, v_dn, dt, margins, ground_z,
-                   responsive, ground_mode, share, use_share, cyl_p, cyl_v, cyl_r, cyl_hh, edges, poly_first,
+                   responsive, ground_mode, share, use_share, turn_r, heading, gspeed, cyl_p, cyl_v, cyl_r, cyl_hh, edges, poly_first,
                    poly_z, poly_v, poly_box, u_out, status, min_h, n_rows, slack, counts):
     n = p.shape[0]
     n_cyl = cyl_p.shape[0]
@@ -754,6 +757,17 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             bvec[m] = aup
             kind[m] = 0
             m += 1
+        if pl and turn_r[i] > 0.0 and math.isfinite(heading[i]) and n_pair + n_obs > 0:
+            # a car near a hazard: its reference may not step sideways faster than the car can turn, so that the
+            # way out the QP finds is along the car's axis (forward or reversing), which the car can drive
+            a_lat = min(max(gspeed[i] * gspeed[i] / turn_r[i], _LAT_FLOOR), axy)
+            for sgn in (1.0, -1.0):
+                A[m, 0] = -sgn * math.sin(heading[i])
+                A[m, 1] = sgn * math.cos(heading[i])
+                A[m, 2] = 0.0
+                bvec[m] = a_lat
+                kind[m] = 0
+                m += 1
         gv = prm[i, _P_GAMMA_V]
         c_speed = prm[i, _P_C_SPEED]
         c_robot = prm[i, _P_C_ROBOT]
@@ -905,7 +919,7 @@ class SafetyFilter:
     acceleration limits [m/s²]; v_xy, v_up, v_dn (N,) speed limits [m/s]; dt the guidance period [s].
     """
 
-    def __init__(self, params, radii, planar, a_xy, a_up, a_dn, v_xy, v_up, v_dn, dt):
+    def __init__(self, params, radii, planar, a_xy, a_up, a_dn, v_xy, v_up, v_dn, dt, turn_radius=None):
         radii = np.asarray(radii, dtype=float).reshape(-1)
         n = radii.shape[0]
         if n == 0:
@@ -935,6 +949,9 @@ class SafetyFilter:
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise UserError(f"dt: must be a finite number > 0, got {dt!r}")
         self.dt = float(dt)
+        self.turn_radius = np.zeros(n) if turn_radius is None else _per_robot("turn_radius", turn_radius, n)
+        if np.any(self.turn_radius < 0):
+            raise UserError("turn_radius: must be >= 0")
         self._obstacle_cache = (None, None)
 
     def _obstacle_arrays(self, obstacles: Obstacles | None):
@@ -967,14 +984,16 @@ class SafetyFilter:
         return arrays
 
     def filter(self, p, v, u_nom, *, margins=None, obstacles=None, ground_z=0.0, responsive=None,
-               ground_mode=None, share=None) -> SafetyOutput:
+               ground_mode=None, share=None, heading=None, ground_speed=None) -> SafetyOutput:
         """Filter the desired accelerations ``u_nom`` (N, 3) of robots at ``p``, ``v`` (N, 3) NED.
 
         margins (N,): extra radius per robot [m], default 0; obstacles: ``potential_field.Obstacles``;
         ground_z: NED z of the ground under each robot, scalar or (N,); responsive (N,) bool: False for a
         robot that will not react (landed, crashed, disarmed) — a static obstacle for the others, its own
         u is u_nom; ground_mode (N,) int8: 0 flight, 1 landing, 2 no ground row; share (N,) > 0: priority
-        weights of the pair split (a larger share = more responsibility).
+        weights of the pair split (a larger share = more responsibility); heading (N,) [rad] and ground_speed (N,)
+        [m/s]: a ground robot's estimated heading and speed, for the axis rows of robots with a ``turn_radius``
+        (NaN heading: none).
         """
         n = self.n
         p = np.ascontiguousarray(p, dtype=float)
@@ -1002,6 +1021,8 @@ class SafetyFilter:
             if np.any(sh <= 0):
                 raise UserError("share: weights must be > 0")
             use_share = True
+        hd = np.full(n, np.nan) if heading is None else np.ascontiguousarray(np.asarray(heading, float).reshape(n))
+        gs = np.zeros(n) if ground_speed is None else _per_robot("ground_speed", ground_speed, n)
         obs = self._obstacle_arrays(obstacles)
         u = np.empty((n, 3))
         status = np.empty(n, np.int8)
@@ -1010,7 +1031,8 @@ class SafetyFilter:
         slack = np.empty(n)
         counts = np.zeros(_N_C, np.int64)
         _filter_kernel(p, v, u_nom, self._prm, self.radii, self.planar, self.a_xy, self.a_up, self.a_dn,
-                       self.v_xy, self.v_up, self.v_dn, self.dt, margins, gz, resp, gm, sh, use_share, *obs,
+                       self.v_xy, self.v_up, self.v_dn, self.dt, margins, gz, resp, gm, sh, use_share,
+                       self.turn_radius, hd, gs, *obs,
                        u, status, min_h, n_rows, slack, counts)
         c = {name: int(x) for name, x in zip(_C_NAMES, counts)}
         c["max_slack"] = float(slack.max()) if n else 0.0

@@ -199,6 +199,13 @@ class Team:
             fleet.write_truth(rows, *self._truth)
         return tuple(a.copy() for a in self._truth)
 
+    def allow_reverse(self) -> None:
+        """Let the ground robots drive their references backwards (the safety layer's references may back away
+        from a hazard; the paper's field alone keeps its forward-only commands)."""
+        for fleet, kind, _ in self.fleets:
+            if kind == "ground":
+                fleet.allow_reverse = True
+
     def apply(self, refs: References) -> None:
         for fleet, _, rows in self.fleets:
             fleet.apply(rows, refs)

@@ -54,7 +54,7 @@ class MissionEngine:
         self.log_every = run.guidance_hz // run.log_hz
         self.ids = [r.id for r in sc.robots]
         self.index = {rid: i for i, rid in enumerate(self.ids)}
-        sims, radii, kinds, poses = [], [], [], []
+        sims, radii, kinds, poses, turn_radii = [], [], [], [], []
         for spec in sc.robots:
             pos, yaw = self.world.initial_pose(spec)
             try:
@@ -68,11 +68,13 @@ class MissionEngine:
                 raise UserError(msg if msg.startswith("robots.") else f"robots.{spec.id}: {msg}") from None
             sims.append(sim)
             radii.append(radius)
+            turn_radii.append(0.0 if spec.kind == "quadrotor" else sim.robot.min_turn_radius_m())
             kinds.append(spec.kind)
             poses.append((np.asarray(pos, dtype=float), float(yaw)))
         self.kinds = kinds
         self.team = Team(self.ids, kinds, sims, poses, threads=threads)
         self.radii = np.array(radii, dtype=float)
+        self._turn_radii = np.array(turn_radii, dtype=float)
         self.queues = {rid: [] for rid in self.ids}
         self._build_tasks()
         self._build_guidance()
@@ -223,8 +225,10 @@ class MissionEngine:
         self.hook = GroundHold(len(self.ids), self.guidance.is_ugv)  # the field alone: only the ground hold
         if params.enabled:
             self.safety = self.hook = SafetyLayer(params, self.guidance, self.radii,
-                                                  [r.state_source for r in sc.robots], self.dt, ground_z=self.ground_z)
+                                                  [r.state_source for r in sc.robots], self.dt, ground_z=self.ground_z,
+                                                  turn_radii=self._turn_radii)
             self.layers = AltitudeLayers(len(self.ids))
+            self.team.allow_reverse()
 
     def _build_planner(self):
         """A global route past the world's static obstacles for every route task (guidance.route_planner):
@@ -562,6 +566,8 @@ class MissionEngine:
         layer = self.hook
         layer.obstacles = obstacles
         layer.responsive = ~states.crashed & states.armed & ~states.landed
+        q = states.attitude  # a ground robot's attitude is its heading: (cos ψ/2, 0, 0, sin ψ/2)
+        layer.heading = np.where(self.guidance.is_ugv, 2.0 * np.arctan2(q[:, 3], q[:, 0]), np.nan)
         layer.ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.guidance.is_ugv,
                                                        rows=self._flight_rows),
                                        dtype=np.int8)

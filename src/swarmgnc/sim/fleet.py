@@ -303,27 +303,49 @@ def ground_fleet_truth(state, z, rows, p, v, q):
         q[r, 0], q[r, 1], q[r, 2], q[r, 3] = math.cos(0.5 * psi), 0.0, 0.0, math.sin(0.5 * psi)
 
 
+# a ground robot drives its reference backwards when the reference moves against its heading (cosine below
+# -REVERSE_COS), and forwards again above +REVERSE_COS; in between it keeps its direction (hysteresis)
+REVERSE_COS = 0.3
+REVERSE_MIN_SPEED = 0.05  # [m/s] below this the direction is kept (the heading is held anyway)
+
+
 @njit
-def ground_fleet_references(rows, position, velocity, yaw, yaw_rate, dt_c, refs):
+def ground_fleet_references(rows, position, velocity, yaw, yaw_rate, dt_c, refs, heading, reverse, allow_reverse):
     """refs[j, k] = the guidance reference of robot rows[j] moved on by k controller ticks: along the circle of
-    speed v_d = |v_r,xy| and turn rate ω_d (a straight line when ω_d ≈ 0)."""
+    speed v_d = |v_r,xy| and turn rate ω_d (a straight line when ω_d ≈ 0).
+
+    With ``allow_reverse`` (the safety layer's references, which may back away from a hazard) a robot whose
+    reference moves against its estimated ``heading`` (j,) drives it in reverse: ψ_d = ψ_r + π and v_d < 0, the
+    same point path (SAFETY_SPEC §1: a unicycle backs away instead of turning round); ``reverse`` (j,) holds
+    each robot's direction between ticks."""
     for j in range(refs.shape[0]):
         r = rows[j]
         v_d = math.hypot(velocity[r, 0], velocity[r, 1])
         w_d = yaw_rate[r]
         psi0 = yaw[r]
+        if allow_reverse:
+            if v_d > REVERSE_MIN_SPEED:
+                c = (velocity[r, 0] * math.cos(heading[j]) + velocity[r, 1] * math.sin(heading[j])) / v_d
+                if c < -REVERSE_COS:
+                    reverse[j] = True
+                elif c > REVERSE_COS:
+                    reverse[j] = False
+            if reverse[j]:
+                psi0 = psi0 + math.pi
         x0, y0 = position[r, 0], position[r, 1]
+        # the point moves at |v_r| along ψ_r either way; backwards, the robot's heading is ψ_r + π and v_d < 0
+        sgn = -1.0 if (allow_reverse and reverse[j]) else 1.0
         for k in range(refs.shape[1]):
             tk = dt_c * k
             psi = psi0 + w_d * tk
             if abs(w_d) > 1e-9:
-                refs[j, k, 0] = x0 + v_d / w_d * (math.sin(psi) - math.sin(psi0))
-                refs[j, k, 1] = y0 - v_d / w_d * (math.cos(psi) - math.cos(psi0))
+                refs[j, k, 0] = x0 + sgn * v_d / w_d * (math.sin(psi) - math.sin(psi0))
+                refs[j, k, 1] = y0 - sgn * v_d / w_d * (math.cos(psi) - math.cos(psi0))
             else:
-                refs[j, k, 0] = x0 + v_d * math.cos(psi0) * tk
-                refs[j, k, 1] = y0 + v_d * math.sin(psi0) * tk
+                refs[j, k, 0] = x0 + sgn * v_d * math.cos(psi0) * tk
+                refs[j, k, 1] = y0 + sgn * v_d * math.sin(psi0) * tk
             refs[j, k, 2] = math.atan2(math.sin(psi), math.cos(psi))
-            refs[j, k, 3] = v_d
+            refs[j, k, 3] = sgn * v_d
             refs[j, k, 4] = w_d
 
 
@@ -366,6 +388,8 @@ class GroundFleet:
                         self.log, *b["nav_arrays"])
         self.block = b
         self.est = np.column_stack([poses, np.zeros(self.n)])  # x, y, ψ, ω as the robot believes them
+        self.reverse = np.zeros(self.n, dtype=np.bool_)  # driving its reference backwards (allow_reverse)
+        self.allow_reverse = False
         self.z = np.asarray(heights, dtype=float)
 
     def write_estimates(self, rows, p, v, q, w) -> None:
@@ -380,7 +404,7 @@ class GroundFleet:
         """Rows ``rows`` of a ``References`` batch: per controller tick of the next period, the point moving
         from p_r along the circle (or line) of speed |v_r,xy| and turn rate ω_d."""
         ground_fleet_references(rows, refs.position, refs.velocity, refs.yaw, refs.yaw_rate, self.dt * self.ctrl_div,
-                                self.refs)
+                                self.refs, self.est[:, 2], self.reverse, self.allow_reverse)
 
     def advance(self) -> None:
         kernel = ground_fleet_advance_parallel if self.threads > 1 else ground_fleet_advance

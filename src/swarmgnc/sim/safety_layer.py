@@ -79,10 +79,11 @@ class SafetyLayer:
 
     Before each step the engine sets ``obstacles`` (the world's, now), ``responsive`` (N,) (False: a robot
     that will not move — crashed, landed, disarmed — a static obstacle for the others) and ``ground_mode``
-    (N,) (each robot's flight mode)."""
+    (N,) (each robot's flight mode) and ``heading`` (N,) (each ground robot's estimated heading, NaN for drones).
+    ``turn_radii`` (N,): each car's smallest turning radius (0 for a robot that turns in place, and drones)."""
 
     def __init__(self, params, guidance: pf.PotentialFieldGuidance, radii, state_sources, dt: float,
-                 ground_z: float = 0.0):
+                 ground_z: float = 0.0, turn_radii=None):
         from swarmgnc.guidance.safety_filter import SafetyFilter
 
         self.params = params
@@ -96,10 +97,12 @@ class SafetyLayer:
         self.responsive = np.ones(n, dtype=bool)
         self.ground_mode = np.where(guidance.is_ugv, GROUND_NONE, GROUND_FLIGHT).astype(np.int8)
         self.share = None
+        self.heading = np.full(n, np.nan)
         self.filter = SafetyFilter(params, np.asarray(radii, dtype=float), guidance.is_ugv.copy(),
                                    prm[:, pf.P_A_LIM_XY].copy(), prm[:, pf.P_A_LIM_Z].copy(),
                                    prm[:, pf.P_A_LIM_Z].copy(), prm[:, pf.P_V_LIM_XY].copy(),
-                                   prm[:, pf.P_V_LIM_Z].copy(), prm[:, pf.P_V_LIM_Z].copy(), dt)
+                                   prm[:, pf.P_V_LIM_Z].copy(), prm[:, pf.P_V_LIM_Z].copy(), dt,
+                                   turn_radius=turn_radii)
         self.last = None
         # counts over the run, by the filter's status codes (0 kept, 1 modified, 2 slack, 3 relaxed, 4 fallback)
         self.status_counts = np.zeros(5, dtype=np.int64)
@@ -118,7 +121,8 @@ class SafetyLayer:
         # land task sets the descent speed) instead of hovering a few centimetres up
         ground_z = self.ground_z + np.where(self.ground_mode == GROUND_LANDING, self.nav_margin, 0.0)
         out = self.filter.filter(p_f, v_f, a_nom, margins=margins, obstacles=self.obstacles, ground_z=ground_z,
-                                 responsive=self.responsive, ground_mode=self.ground_mode, share=self.share)
+                                 responsive=self.responsive, ground_mode=self.ground_mode, share=self.share,
+                                 heading=self.heading, ground_speed=np.hypot(v_est[:, 0], v_est[:, 1]))
         self.last = out
         status = np.asarray(out.status)
         self.status_counts += np.bincount(np.clip(status, 0, 4), minlength=5)[:5]
