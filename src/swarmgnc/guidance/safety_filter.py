@@ -96,6 +96,8 @@ _FALLBACK_CLIMB_BELOW = 1.0
 # a car's reference near a hazard accelerates across the car's heading by at most v²/R_min (what the car can
 # turn at its speed v), and at least this [m/s²] (SAFETY_SPEC §1: a unicycle moves along its axis)
 _LAT_FLOOR = 0.25
+# how much of the slack a car's moving-obstacle row takes, relative to a robot row at h = 0
+_OBS_SLACK_CAR = 0.2
 
 
 @dataclass(frozen=True)
@@ -829,7 +831,8 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             A[m, 2] = oa[t, 2]
             bvec[m] = ob[t]
             kind[m] = osoft[t]
-            cval[m] = c_robot
+            # a car relaxes its moving-obstacle rows last: the robots it meets brake for it too, the vehicle not
+            cval[m] = c_robot * (_OBS_SLACK_CAR if pl and turn_r[i] > 0.0 else 1.0)
             m += 1
         n_rows[i] = m
         counts[8] += m
