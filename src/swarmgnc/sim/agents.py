@@ -42,8 +42,8 @@ def build_quadrotor(spec, position, yaw, world, seed, run):
         preset=spec.preset, overrides=dict(spec.overrides), controller=spec.controller, **gains,
         path=None, yaw=yaw, initial_state=hover_state(position, yaw, params),
         state_source=spec.state_source, mocap=_mocap(spec), wind=wind, physics_hz=physics_hz,
-        control_hz=spec.control_hz or spec.kind_info.default_control_hz, guidance_hz=guidance_hz, log_hz=log_hz, seed=seed, name=spec.id,
-        ground_z=float(ground_z))
+        control_hz=spec.control_hz or spec.kind_info.default_control_hz, guidance_hz=guidance_hz, log_hz=log_hz,
+        seed=seed, name=spec.id, ground_z=float(ground_z))
     return QuadSim(cfg), params.radius
 
 
