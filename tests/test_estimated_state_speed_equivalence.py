@@ -38,7 +38,7 @@ def test_skipped_steps_hold_the_full_estimate():
         t = k / PHYSICS
         est.step(k, t, P[k], V[k], Q[k], W[k], F[k])
         full[:] = est.out
-        es._write_quad_out(t, est.st, full)
+        es.qnav._write_quad_out(t, est.st[es.QS_ATT:es.QS_SIZE], full)
         np.testing.assert_array_equal(est.out, full, err_msg=f"step {k}")
         if est.st[es.QS_IMU_OUT + es.imu.OUT_NEW] == 0.0 and est.out[es.E_VALID] > 0.0:
             skipped += 1

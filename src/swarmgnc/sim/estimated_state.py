@@ -4,53 +4,12 @@ Called once per physics step with the TRUE plant signals, a kernel here samples 
 (``swarmgnc.sensors``) when they are due, runs the navigation filters on their samples only, and writes
 the estimated state that the onboard controller uses. Nothing but sensor samples reaches the filters.
 
-Quadrotor (``quad_estimate_step``): IMU, magnetometer, GNSS and barometer.
-  * every IMU sample: attitude filter (MATH_SPEC §7, ``navigation.attitude``), then the strapdown
-    prediction of the position/velocity filter (§8.2, ``navigation.position``);
-  * every GNSS fix: latency-compensated correction (§8.3), every barometer sample: z correction;
-  * ω̂ = gyro − b̂ (the attitude filter's bias), at the IMU rate.
-  * Initialisation (SAFETY_SPEC §7 seeding): the attitude filter averages its first samples: roll/pitch
-    from the accelerometer, yaw from the tilt-compensated magnetometer and, if the window was at rest,
-    the gyro bias from the mean gyro. The position filter starts at the first GNSS fix that passes the
-    readiness gate and that the ``seed_confirm_fixes`` (1) good fixes before it confirm (within 3σ of their
-    difference; ``readiness.readiness_seed``: a lone outlier never seeds), with p̂ = fix + v_fix·latency and
-    v̂ = v_fix, p̂ from the agreeing fixes' mean (the receiver has no lever arm); the
-    barometer is referenced to that altitude. ``valid`` is 0 until both are done; until then the
-    estimate is the pose the vehicle was placed at (``initial_position``/``initial_yaw``, else the plant's
-    pose at the first step), at rest — never the origin.
-  * Height anchoring on the ground (PX4-like; ``ES_LANDED`` is the vehicle's land detector, which ``QuadSim``
-    writes from its LANDED latch every physics step): a vehicle seeded while it rests where it was placed takes
-    the placement's height (the ground) as its height, not the first fix's (the receiver's vertical error is
-    ~0.9 m), and the barometer is referenced to it. While landed, every barometer sample is
-    ``navigation.position.position_ground``: the height is reset to the ground at touchdown, the ground is a
-    height measurement and the barometer is re-referenced to it (``GROUND_BARO_TAU``). In flight the GNSS
-    altitude only slowly calibrates the barometer offset (``BARO_OFFSET_RATE``). A vehicle that started in the
-    air takes the height it first touches down at as the ground.
-  * Readiness (``navigation.readiness``): the GNSS gate on every message, the innovation test ratios on
-    every correction, ``E_NAV_READY``/``E_NAV_READY_T`` in the estimate; ``nav_ready_into`` reads them
-    for a fleet.
-  * ``degraded`` is the position filter's dropout flag: no accepted fix for more than 2 T_gnss.
-  * Rest: while the vehicle moves (|v̂| > 0.3 m/s; ground: a wheel turned) or turns (low-passed
-    bias-corrected rate > 2 °/s) the attitude filter runs with its rest bias learning off, so a
-    steady slow turn, which its rest detector cannot tell from rest, does not become gyro bias.
-
-  GNSS-aided tilt reference (our addition: neither the cited paper's law nor written out in MATH_SPEC;
-  it implements §7.2's advice to "subtract the GNSS-derived acceleration"): in sustained accelerated flight the
-  accelerometer does not point along gravity, and §7.2's gate then removes the tilt correction
-  altogether. Instead, over a baseline of ~1 s between two fixes j, k (at their measurement times,
-  so the latency cancels) the velocity change seen by the GNSS, F_G = v_k − v_j − g u3 Δt, is compared
-  with the integral of the specific force rotated by the estimated attitude, F_I = ∫ R̂ a_m dt.
-  A small world-frame attitude error δ (R̂ = exp(δ×) R) makes F_I = F_G + δ × F_G, so
-  δ ≈ (F_G × F_I)/(|F_G||F_I|). Until the next fix the attitude filter is fed the accelerometer vector
-  that carries exactly that error, ``g R̂ᵀ normalise(−u3 − δ × u3)``, so its own §7.3 correction
-  k_a (v_a × v̂_a) = −R̂ᵀ δ⊥ removes it. δ is the error averaged over the baseline; the corrections
-  fed since the baseline's middle are booked (D) and subtracted, so the delay does not make the loop
-  ring. Because F_I uses the raw accelerometer, the attitude absorbs the horizontal part of an
-  accelerometer bias; the position filter's b̂_a keeps only its vertical part (two integrators on one
-  error would random-walk against each other).
-  GNSS outage: while the vehicle accelerates (horizontal specific force > ``outage_level_accel``) the
-  tilt is held on the gyro (the accelerometer term is fed zero error) for up to ``tilt_freeze_max_s``;
-  near-level flight uses the raw accelerometer with its norm gate, as without GNSS (indoors).
+Quadrotor (``quad_estimate_step``): IMU, magnetometer, GNSS and barometer, sampled here from the plant
+(truth) each physics step; their sample records go to ``navigation.quad_nav.quad_nav_update`` (the attitude
+filter, the position/velocity filter, the GNSS-aided tilt reference and readiness: described there), which
+``swarmgnc replay ulog`` also runs on recorded samples. ``ES_LANDED`` (the navigation's land-detector input)
+is written by ``QuadSim`` from its LANDED latch every physics step; the prior is the pose the vehicle was
+placed at (``initial_position``/``initial_yaw``, else the plant's pose at the first step).
 
 Ground robot (``ground_estimate_step``): IMU, magnetometer, GNSS and wheel encoders (MATH_SPEC §9).
   * every IMU sample: attitude filter, fed the accelerometer minus the kinematic acceleration of a
@@ -69,7 +28,8 @@ Ground robot (``ground_estimate_step``): IMU, magnetometer, GNSS and wheel encod
   If the plant already models wheel slip, set the encoders' ``slip_sigma`` to 0.
 
 Array conventions: parameters ``prm`` and state ``st`` are flat float64 arrays packing the sensors' and
-filters' own arrays at the offsets ``QP_*`` / ``QS_*``; ``hist`` is the position filter's ring buffer;
+filters' own arrays at the offsets ``QP_*`` / ``QS_*`` (the quadrotor's navigation part, from ``QP_ATT`` /
+``QS_ATT`` on, is ``navigation.quad_nav``'s ``NP_*`` / ``NS_*`` layout); ``hist`` is the position filter's ring buffer;
 ``streams`` is a (4, 4) uint64 array with one random stream per sensor (rows ``RNG_IMU``, …);
 ``out`` (``N_EST``) holds the estimate, indices ``E_*``.
 
@@ -94,7 +54,14 @@ from swarmgnc.core.rotations import wrap_angle
 from swarmgnc.navigation import attitude as att
 from swarmgnc.navigation import odometry as odo
 from swarmgnc.navigation import position as pos
+from swarmgnc.navigation import quad_nav as qnav
 from swarmgnc.navigation import readiness as rdy
+from swarmgnc.navigation.quad_nav import (  # the estimate layout (shared with the ground robot) and the parts used here
+    BARO_OFFSET_RATE, C_SLOTS, E_ACC_BIAS, E_DEGRADED, E_GYRO_BIAS, E_NAV_READY, E_NAV_READY_T, E_P, E_PSI, E_Q,
+    E_RESET_COUNT, E_RESET_DP, E_SPEED, E_T_SINCE_FIX, E_TILT_AIDED, E_V, E_VALID, E_W, EP_GNSS_DECIM, EP_IMU_DECIM,
+    EP_IMU_DT, ES_GROUND_Z, ES_LANDED, ES_LAST_STEP, ES_NEXT_EVENT, ES_PRIOR, ES_PRIOR_SET, FIX_SLOTS, N_EST,
+    NP_ATT_MOVING, NP_EST, NP_POS, NP_READY, NP_SIZE, NS_EST, NS_POS, NS_READY, NS_SIZE, _turning,
+    _without_rest_learning, quad_nav_age, quad_nav_update)
 from swarmgnc.sensors import barometer as baro
 from swarmgnc.sensors import encoders as enc
 from swarmgnc.sensors import gnss
@@ -111,51 +78,19 @@ RNG_BARO = 3
 RNG_ENC = 3  # the ground robot has encoders where the quadrotor has a barometer
 N_STREAMS = 4
 
-# ---- estimate (out) layout -----------------------------------------------------------------------
-E_P = 0  # p̂ (3), NED m
-E_V = 3  # v̂ (3), NED m/s
-E_Q = 6  # q̂ (4), body→NED
-E_W = 10  # ω̂ (3), body rad/s, bias-corrected gyro
-E_VALID = 13  # 1 once attitude and position are initialised
-E_DEGRADED = 14  # 1 during a GNSS dropout (dead reckoning)
-E_T_SINCE_FIX = 15  # s since the last accepted fix
-E_GYRO_BIAS = 16  # b̂_g (3)
-E_ACC_BIAS = 19  # b̂_a (3), body
-E_RESET_COUNT = 22  # re-acquisition resets so far (a controller may shift its reference)
-E_RESET_DP = 23  # the last reset's position offset (3)
-E_TILT_AIDED = 26  # 1 while the GNSS-aided tilt reference feeds the attitude filter
-E_PSI = 27  # heading ψ̂ (rad, from north towards east): quad: yaw of q̂; ground: the fused heading
-E_SPEED = 28  # horizontal speed (m/s); ground: signed forward speed from the encoders
-E_NAV_READY = 29  # 1 while navigation is ready (navigation.readiness: GNSS gate held, innovations small)
-E_NAV_READY_T = 30  # s: when it last became ready (NaN while not ready)
-N_EST = 31
-
-# ---- quadrotor parameter packing ------------------------------------------------------------
+# ---- quadrotor parameter packing: the sensors', then the navigation's (navigation.quad_nav.NP_*) ----------
 QP_IMU = 0
 QP_MAG = QP_IMU + imu.N_PARAMS
 QP_GNSS = QP_MAG + mag.N_PARAMS
 QP_BARO = QP_GNSS + gnss.N_PARAMS
-QP_ATT = QP_BARO + baro.N_PARAMS
-QP_POS = QP_ATT + att.N_PARAMS
-QP_ATT_MOVING = QP_POS + pos.N_PARAMS  # the attitude parameters without rest bias learning
-QP_EST = QP_ATT_MOVING + att.N_PARAMS
-# the estimator's own parameters, relative to QP_EST
-EP_IMU_DT = 0  # s
-EP_IMU_DECIM = 1
-EP_GNSS_DECIM = 2
-EP_LATENCY = 3  # s (whole physics steps)
-EP_TILT_AIDING = 4  # 0/1
-EP_TILT_BASELINE = 5  # s
-EP_TILT_HOLD = 6  # s: the tilt reference expires this long after its fix
-EP_USE_GNSS_VEL = 7
-EP_TILT_FREEZE_MAX = 8  # s: longest gyro-only tilt through a GNSS outage before the raw accelerometer
-EP_LEVEL_ACC = 9  # m/s²: below this horizontal specific force the raw accelerometer is trusted in an outage
-EP_MOVING_SPEED = 10  # m/s: above this estimated speed the vehicle is not at rest
-N_EP = 11
-QP_READY = QP_EST + N_EP  # navigation.readiness parameters
-QP_SIZE = QP_READY + rdy.N_PARAMS
+QP_ATT = QP_BARO + baro.N_PARAMS  # the navigation's parameters start here
+QP_POS = QP_ATT + NP_POS
+QP_ATT_MOVING = QP_ATT + NP_ATT_MOVING
+QP_EST = QP_ATT + NP_EST
+QP_READY = QP_ATT + NP_READY
+QP_SIZE = QP_ATT + NP_SIZE
 
-# ---- quadrotor state packing --------------------------------------------------------------------
+# ---- quadrotor state packing: the sensors' states and sample records, then the navigation's -------------
 QS_IMU = 0
 QS_IMU_OUT = QS_IMU + imu.N_STATE
 QS_MAG = QS_IMU_OUT + imu.N_OUT
@@ -164,49 +99,11 @@ QS_GNSS = QS_MAG_OUT + mag.N_OUT
 QS_GNSS_OUT = QS_GNSS + gnss.N_STATE
 QS_BARO = QS_GNSS_OUT + gnss.N_OUT
 QS_BARO_OUT = QS_BARO + baro.N_STATE
-QS_ATT = QS_BARO_OUT + baro.N_OUT
-QS_POS = QS_ATT + att.N_STATE
-QS_EST = QS_POS + pos.N_STATE
-# the estimator's own state, relative to QS_EST
-ES_POS_READY = 0
-ES_MAG_PENDING = 1  # 1 once a magnetometer sample exists
-ES_T_FIX = 2  # arrival time of the last accepted fix
-ES_C = 3  # 3: ∫ R̂ (a_m − b̂_a) dt since start (m/s, NED)
-ES_DELTA = 6  # 3: the latest GNSS-derived attitude error δ (rad, NED)
-ES_DELTA_T = 9  # arrival time of the fix that gave δ (−inf: none)
-ES_GYRO = 10  # 3: last bias-corrected gyro
-ES_C_HEAD = 13
-ES_FIX_HEAD = 14
-ES_FIX_N = 15
-ES_D = 16  # 3: tilt correction applied so far through the aided accelerometer (rad, NED)
-ES_D_REF = 19  # 3: ES_D at the middle of the baseline that gave ES_DELTA
-ES_FH = 22  # 2: horizontal specific force in the estimated world frame, low-passed (m/s²)
-ES_C_RING = 24  # C_SLOTS x (t, C(3), D(3)) at the GNSS sampling instants
-C_SLOTS = 32
-C_SLOT = 7
-ES_FIX_RING = ES_C_RING + C_SLOTS * C_SLOT  # FIX_SLOTS x (t_meas, v(3), C(3), D(3))
-FIX_SLOTS = 16
-FIX_SLOT = 10
-ES_LAST_STEP = ES_FIX_RING + FIX_SLOTS * FIX_SLOT  # the last step index seen
-ES_NEXT_EVENT = ES_LAST_STEP + 1  # the first step after it at which a sensor samples or delivers
-ES_PRIOR = ES_NEXT_EVENT + 1  # 4: the pose the vehicle was placed at (x, y, z NED m, yaw rad): the prior
-ES_PRIOR_SET = ES_PRIOR + 4  # 1 once ES_PRIOR holds it
-ES_LANDED = ES_PRIOR_SET + 1  # 1 while the vehicle rests on the ground (its land detector: set by the caller)
-ES_GROUND_Z = ES_LANDED + 1  # NED height of the ground it rests on (m; NaN: not known yet)
-N_ES = ES_GROUND_Z + 1
-QS_READY = QS_EST + N_ES  # navigation.readiness state
-QS_SIZE = QS_READY + rdy.N_STATE
-
-BARO_OFFSET_RATE = 0.001
-"""s⁻¹: in flight the GNSS altitude calibrates the barometer's offset this slowly (τ = 1000 s). The receiver's
-vertical error is slow (Gauss–Markov 0.8 m, τ 120 s: PSD 2σ²τ ≈ 150 m²s below 1/τ) and the barometer's drift
-small (random walk 0.01 m/√s, q = 1e-4 m²/s): the steady Kalman gain of that offset, √(q/R), is ≈ 8e-4 s⁻¹.
-Over a minute's flight the GNSS error then leaks in by ~6 % (the position filter's default 0.01 s⁻¹: 45 %).
-A weather drift (``barometer.drift_rate``, ~0.8 mm/s for 1 hPa in 3 h; 0 by default) would lag by rate/k ≈ 0.8 m:
-for long missions in changing weather raise ``navigation.position.k_bb``."""
-GROUND_BARO_TAU = 1.0
-"""s: on the ground the barometer is re-referenced to the ground with this time constant (averages its 0.1 m
-noise to ≈ 1.5 cm and follows its drift)."""
+QS_ATT = QS_BARO_OUT + baro.N_OUT  # the navigation's state starts here
+QS_POS = QS_ATT + NS_POS
+QS_EST = QS_ATT + NS_EST
+QS_READY = QS_ATT + NS_READY
+QS_SIZE = QS_ATT + NS_SIZE
 
 
 @dataclass
@@ -281,12 +178,6 @@ def _finite_vector(name, value, n) -> np.ndarray:
     return a
 
 
-def _without_rest_learning(params: att.AttitudeFilterParams) -> np.ndarray:
-    a = params.to_array()
-    a[att.P_REST_BIAS_TAU] = 0.0  # 0 disables the rest bias pull (the integral term runs instead)
-    return a
-
-
 def _sensor_streams(seed: int, name: str, fourth: str) -> np.ndarray:
     """One random stream per sensor: IMU, magnetometer, GNSS and the fourth (barometer or encoders)."""
     streams = np.zeros((N_STREAMS, 4), dtype=np.uint64)
@@ -351,23 +242,13 @@ class QuadEstimator(_Readiness):
         self.prm[QP_MAG:QP_GNSS] = c.magnetometer.to_array()
         self.prm[QP_GNSS:QP_BARO] = c.gnss.to_array()
         self.prm[QP_BARO:QP_ATT] = c.barometer.to_array()
-        self.prm[QP_ATT:QP_POS] = self.attitude_params.to_array()
-        self.prm[QP_POS:QP_ATT_MOVING] = self.position_params.to_array()
-        self.prm[QP_ATT_MOVING:QP_EST] = _without_rest_learning(self.attitude_params)
-        e = self.prm[QP_EST:QP_SIZE]
-        e[EP_IMU_DT] = 1.0 / c.imu.rate_hz
-        e[EP_IMU_DECIM] = imu_dec
-        e[EP_GNSS_DECIM] = gnss_dec
-        e[EP_LATENCY] = lat_steps / physics_rate_hz
-        e[EP_TILT_AIDING] = 1.0 if c.tilt_aiding else 0.0
-        e[EP_TILT_BASELINE] = c.tilt_baseline_s
-        e[EP_TILT_HOLD] = 2.5 / c.gnss.rate_hz
-        e[EP_USE_GNSS_VEL] = 1.0 if c.use_gnss_velocity else 0.0
-        e[EP_TILT_FREEZE_MAX] = c.tilt_freeze_max_s
-        e[EP_LEVEL_ACC] = c.outage_level_accel
-        e[EP_MOVING_SPEED] = 0.3
         self.readiness_params = c.readiness_params()
-        self.prm[QP_READY:QP_SIZE] = self.readiness_params.to_array()
+        self.prm[QP_ATT:QP_SIZE] = qnav.quad_nav_params(
+            self.attitude_params, self.position_params, self.readiness_params, imu_dt=1.0 / c.imu.rate_hz,
+            latency=lat_steps / physics_rate_hz, tilt_aiding=c.tilt_aiding, tilt_baseline=c.tilt_baseline_s,
+            tilt_hold=2.5 / c.gnss.rate_hz, use_gnss_velocity=c.use_gnss_velocity,
+            tilt_freeze_max=c.tilt_freeze_max_s, level_accel=c.outage_level_accel, moving_speed=0.3,
+            imu_decim=imu_dec, gnss_decim=gnss_dec)
 
         self.streams = _sensor_streams(seed, name, "barometer")
 
@@ -377,32 +258,16 @@ class QuadEstimator(_Readiness):
         gnss.gnss_init(self.prm[QP_GNSS:QP_BARO], self.st[QS_GNSS:QS_GNSS_OUT], self.streams[RNG_GNSS],
                        float(gnss_dec), float(lat_steps))
         baro.baro_init(self.prm[QP_BARO:QP_ATT], self.st[QS_BARO:QS_BARO_OUT], float(baro_dec))
-        self.st[QS_ATT:QS_POS] = att.new_state()
-        self.st[QS_POS:QS_EST] = pos.new_state()
-        self.st[QS_EST + ES_T_FIX] = -np.inf
-        self.st[QS_EST + ES_DELTA_T] = -np.inf
-        self.st[QS_EST + ES_GROUND_Z] = np.nan
-        for k in range(C_SLOTS):  # no stored C sample yet
-            self.st[QS_EST + ES_C_RING + k * C_SLOT] = -np.inf
-        self.st[QS_READY:QS_SIZE] = rdy.new_state()
+        self.st[QS_ATT:QS_SIZE] = qnav.quad_nav_state()
         self.hist = pos.new_history(self.position_params)
-        self.out = np.zeros(N_EST)
-        self.out[E_Q] = 1.0
-        self.out[E_NAV_READY_T] = np.nan
+        self.out = qnav.new_estimate()
         if initial_position is not None or initial_yaw is not None:
             self.set_prior(initial_position if initial_position is not None else (0.0, 0.0, 0.0),
                            0.0 if initial_yaw is None else initial_yaw)
 
     def set_prior(self, position, yaw: float = 0.0) -> None:
         """The pose the vehicle was placed at (NED m, yaw rad): its estimate until the filters are seeded."""
-        p = _finite_vector("navigation: initial_position", position, 3)
-        if not math.isfinite(float(yaw)):
-            raise UserError(f"navigation: initial_yaw must be finite, got {yaw!r}")
-        b = QS_EST + ES_PRIOR
-        self.st[b:b + 3] = p
-        self.st[b + 3] = float(yaw)
-        self.st[QS_EST + ES_PRIOR_SET] = 1.0
-        _write_quad_prior(self.st, self.out)
+        qnav.set_quad_prior(self.st[QS_ATT:QS_SIZE], self.out, position, yaw)
 
     @property
     def landed(self) -> bool:
@@ -444,235 +309,12 @@ class QuadEstimator(_Readiness):
         return self.st[QS_GNSS + gnss.S_GM:QS_GNSS + gnss.S_GM + 3].copy()
 
 
-# ---- quadrotor kernels ----------------------------------------------------------------------------
-@njit
-def _norm3(v):
-    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-
-
-TURNING_RATE = math.radians(2.0)
-"""rad/s: a low-passed bias-corrected rate above this is a turn, not rest (3σ of the turn-on bias
-is 1.5 °/s, so a real bias is still learned at rest)."""
-
-
-@njit
-def _turning(a_st):
-    """True if the attitude filter's low-passed gyro, less its bias estimate, shows a rotation."""
-    w = (a_st[att.S_GYR_LP] - a_st[att.S_BIAS], a_st[att.S_GYR_LP + 1] - a_st[att.S_BIAS + 1],
-         a_st[att.S_GYR_LP + 2] - a_st[att.S_BIAS + 2])
-    return a_st[att.S_INIT] > 0.0 and _norm3(w) > TURNING_RATE
-
-
+# ---- quadrotor kernels: sample the sensors, then navigation.quad_nav ----------------------------------
 @njit
 def _next_sample(step, decim_value):
     """The first step after ``step`` that is a multiple of the decimation (a sensor's next sample)."""
     decim = int(decim_value)
     return float(step - step % decim + decim)
-
-
-@njit
-def _find_c(es, t_meas, tol):
-    """Index (into es) of the stored C sample at ``t_meas`` (within ``tol`` s), or −1."""
-    for k in range(C_SLOTS):
-        base = ES_C_RING + k * C_SLOT
-        if abs(es[base] - t_meas) <= tol:
-            return base
-    return -1
-
-
-@njit
-def _tilt_from_fix(ep, es, t, t_meas, v_meas):
-    """Store a fix for the tilt reference; with a fix one baseline older, form δ (module docstring)."""
-    cb = _find_c(es, t_meas, ep[EP_IMU_DT])
-    if cb < 0:
-        return
-    head = int(es[ES_FIX_HEAD])
-    base = ES_FIX_RING + head * FIX_SLOT
-    es[base] = t_meas
-    for i in range(3):
-        es[base + 1 + i] = v_meas[i]
-        es[base + 4 + i] = es[cb + 1 + i]
-        es[base + 7 + i] = es[cb + 4 + i]
-    es[ES_FIX_HEAD] = (head + 1) % FIX_SLOTS
-    es[ES_FIX_N] = min(FIX_SLOTS, es[ES_FIX_N] + 1.0)
-    # the stored fix closest to one baseline earlier
-    baseline = ep[EP_TILT_BASELINE]
-    best = -1
-    best_err = 0.5 * baseline
-    for k in range(int(es[ES_FIX_N])):
-        b = ES_FIX_RING + k * FIX_SLOT
-        err = abs(t_meas - es[b] - baseline)
-        if err < best_err:
-            best = b
-            best_err = err
-    if best < 0:
-        return
-    dt = t_meas - es[best]
-    fg = (v_meas[0] - es[best + 1], v_meas[1] - es[best + 2], v_meas[2] - es[best + 3] - GRAVITY * dt)
-    fi = (es[base + 4] - es[best + 4], es[base + 5] - es[best + 5], es[base + 6] - es[best + 6])
-    ng = _norm3(fg)
-    ni = _norm3(fi)
-    if ng < 1e-6 or ni < 1e-6:
-        return
-    d = att.cross_tuple(fg, fi)
-    for i in range(3):
-        es[ES_DELTA + i] = d[i] / (ng * ni)
-        # δ is the mean error over the baseline; what was corrected since its middle is not left
-        es[ES_D_REF + i] = 0.5 * (es[base + 7 + i] + es[best + 7 + i])
-    es[ES_DELTA_T] = t
-
-
-@njit
-def _imu_tick(step, t, prm, st, hist):
-    ep = prm[QP_EST:QP_SIZE]
-    es = st[QS_EST:QS_SIZE]
-    io = st[QS_IMU_OUT:QS_IMU_OUT + imu.N_OUT]
-    a_st = st[QS_ATT:QS_POS]
-    p_st = st[QS_POS:QS_EST]
-    p_prm = prm[QP_POS:QP_ATT_MOVING]
-    # a vehicle known to move or turn is not at rest, whatever the attitude filter's rest detector
-    # says (a steady slow turn looks like rest to it, and would teach it the turn rate as gyro bias)
-    moving = ((es[ES_POS_READY] > 0.0 and _norm3(p_st[pos.S_V:pos.S_V + 3]) > ep[EP_MOVING_SPEED])
-              or _turning(a_st))
-    a_prm = prm[QP_ATT_MOVING:QP_EST] if moving else prm[QP_ATT:QP_POS]
-    dt = ep[EP_IMU_DT]
-    gyro = (io[imu.OUT_GYRO], io[imu.OUT_GYRO + 1], io[imu.OUT_GYRO + 2])
-    acc = (io[imu.OUT_ACCEL], io[imu.OUT_ACCEL + 1], io[imu.OUT_ACCEL + 2])
-    acc_att = acc  # replaced when the tilt reference applies
-    aided = False
-    since = t - es[ES_DELTA_T]
-    # not during the attitude filter's fast-gain start: k_P T_gnss > 1 would over-correct a held δ
-    usable = ep[EP_TILT_AIDING] > 0.0 and a_st[att.S_INIT] > 0.0 and a_st[att.S_TIME] >= a_prm[att.P_FAST_TIME]
-    accelerating = math.sqrt(es[ES_FH] ** 2 + es[ES_FH + 1] ** 2) > ep[EP_LEVEL_ACC]
-    if usable and ep[EP_TILT_HOLD] < since <= ep[EP_TILT_FREEZE_MAX] and accelerating:
-        # GNSS outage after aided flight: the raw accelerometer would pull the tilt towards the
-        # apparent vertical of an accelerating vehicle, so hold the tilt on the gyro instead (a vector
-        # equal to the estimate's own vertical makes the accelerometer term zero)
-        R = att.rot_tuple(a_st[att.S_Q:att.S_Q + 4])
-        acc_att = (-GRAVITY * R[6], -GRAVITY * R[7], -GRAVITY * R[8])
-    elif usable and since <= ep[EP_TILT_HOLD]:
-        # feed the accelerometer vector that carries the remaining GNSS-derived error δ − (D − D_ref)
-        dx = es[ES_DELTA] - (es[ES_D] - es[ES_D_REF])
-        dy = es[ES_DELTA + 1] - (es[ES_D + 1] - es[ES_D_REF + 1])
-        R = att.rot_tuple(a_st[att.S_Q:att.S_Q + 4])
-        n_up = _norm3((-dy, dx, -1.0))  # −u3 − δ × u3 = [−δ_y, δ_x, −1]
-        a = att.mat_t_vec(R, (-dy / n_up, dx / n_up, -1.0 / n_up))
-        acc_att = (GRAVITY * a[0], GRAVITY * a[1], GRAVITY * a[2])
-        aided = True
-        # the filter will rotate the estimate by −k_a k_P δ dt (world frame): book it
-        gain = a_prm[att.P_KA] * a_prm[att.P_KP] * dt
-        es[ES_D] += gain * dx
-        es[ES_D + 1] += gain * dy
-    es_aided = 1.0 if aided else 0.0
-    mo = st[QS_MAG_OUT:QS_MAG_OUT + mag.N_OUT]
-    # the latest magnetometer sample is used at every IMU tick (held ≤ one magnetometer period):
-    # passing it only on the tick after it arrived would cut the heading gain by the rate ratio
-    has_mag = es[ES_MAG_PENDING] > 0.0
-    att.attitude_update(a_st, a_prm, gyro, acc_att, mo[mag.OUT_FIELD:mag.OUT_FIELD + 3], has_mag, dt)
-    for i in range(3):
-        es[ES_GYRO + i] = gyro[i] - a_st[att.S_BIAS + i]
-    if a_st[att.S_INIT] == 0.0:
-        return es_aided
-    q = (a_st[att.S_Q], a_st[att.S_Q + 1], a_st[att.S_Q + 2], a_st[att.S_Q + 3])
-    # world-frame specific-force integral for the tilt reference. The raw accelerometer, not
-    # a_m − b̂_a: with b̂_a inside, a tilt error and a matching b̂_a error would hide each other
-    fw = att.mat_vec(att.rot_tuple(q), acc)
-    for i in range(3):
-        es[ES_C + i] += fw[i] * dt
-    lp = min(1.0, dt / 0.5)
-    for i in range(2):
-        es[ES_FH + i] += lp * (fw[i] - es[ES_FH + i])
-    gd = int(ep[EP_GNSS_DECIM])
-    if step % gd < int(ep[EP_IMU_DECIM]):
-        # a GNSS sampling instant: remember C for the fix taken now (it arrives after the latency)
-        head = int(es[ES_C_HEAD])
-        base = ES_C_RING + head * C_SLOT
-        es[base] = t
-        for i in range(3):
-            es[base + 1 + i] = es[ES_C + i]
-            es[base + 4 + i] = es[ES_D + i]
-        es[ES_C_HEAD] = (head + 1) % C_SLOTS
-    if es[ES_POS_READY] > 0.0:
-        pos.position_predict(p_st, p_prm, q, acc, dt, hist)
-    return es_aided
-
-
-@njit
-def _gnss_tick(t, prm, st, hist):
-    """A GNSS message: the readiness gate, the filter's correction (or its seeding), the readiness checks."""
-    go = st[QS_GNSS_OUT:QS_GNSS_OUT + gnss.N_OUT]
-    a_st = st[QS_ATT:QS_POS]
-    p_st = st[QS_POS:QS_EST]
-    r_prm = prm[QP_READY:QP_SIZE]
-    r_st = st[QS_READY:QS_SIZE]
-    # the drift limits apply at rest before the first readiness (pre-flight, as PX4 checks them when landed)
-    at_rest = a_st[att.S_REST] > 0.0 and math.isnan(r_st[rdy.S_T_FIRST_READY])
-    good = rdy.readiness_gnss(r_prm, r_st, t, go[gnss.OUT_FIX], go[gnss.OUT_N_SAT], go[gnss.OUT_HDOP],
-                              go[gnss.OUT_VEL:gnss.OUT_VEL + 3], at_rest)
-    if _gnss_fuse(t, prm, st, hist, good):
-        rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(p_st[pos.S_INNOV_P], p_st[pos.S_INNOV_P + 1]))
-        nv = math.hypot(p_st[pos.S_INNOV_V], p_st[pos.S_INNOV_V + 1])
-        if math.isfinite(nv):
-            rdy.readiness_innovation(r_prm, r_st, t, rdy.K_VEL, nv)
-    rdy.readiness_update(r_prm, r_st, t)
-
-
-@njit
-def _gnss_fuse(t, prm, st, hist, good):
-    """The position filter's part of a GNSS message; True if it formed an innovation (a correction).
-    The filter is seeded by a fix that passes the readiness gate (``good``) and that the good fixes before it
-    confirm (``readiness.readiness_seed``)."""
-    ep = prm[QP_EST:QP_SIZE]
-    es = st[QS_EST:QS_SIZE]
-    go = st[QS_GNSS_OUT:QS_GNSS_OUT + gnss.N_OUT]
-    a_st = st[QS_ATT:QS_POS]
-    p_st = st[QS_POS:QS_EST]
-    p_prm = prm[QP_POS:QP_ATT_MOVING]
-    if go[gnss.OUT_FIX] < 2.5 or a_st[att.S_INIT] == 0.0 or (es[ES_POS_READY] == 0.0 and not good):
-        return False
-    p_meas = go[gnss.OUT_POS:gnss.OUT_POS + 3]  # views: only read
-    v_meas = go[gnss.OUT_VEL:gnss.OUT_VEL + 3]
-    q = a_st[att.S_Q:att.S_Q + 4]
-    if es[ES_POS_READY] == 0.0:
-        # the seed: a good fix confirmed by the good fixes before it (one outlier must not place the filter)
-        if not rdy.readiness_seed(prm[QP_READY:QP_SIZE], st[QS_READY:QS_SIZE], t, p_meas, v_meas):
-            return False
-        # start the position filter at the agreeing fixes' mean, moved forward by the latency
-        lat = ep[EP_LATENCY]
-        seed_p = st[QS_READY + rdy.S_SEED_MEAN:QS_READY + rdy.S_SEED_MEAN + 3]
-        for i in range(3):
-            p_st[pos.S_P + i] = seed_p[i] + v_meas[i] * lat
-            p_st[pos.S_V + i] = v_meas[i]
-        if es[ES_LANDED] > 0.0:
-            # on the ground where it was placed: the height origin is the ground (PX4 at arming), not the
-            # receiver's height, which is ~1 m off; the barometer is referenced to it at its first sample
-            if math.isnan(es[ES_GROUND_Z]):
-                es[ES_GROUND_Z] = es[ES_PRIOR + 2]
-            p_st[pos.S_P + 2] = es[ES_GROUND_Z]
-            p_st[pos.S_V + 2] = 0.0
-        p_st[pos.S_GNSS_EVER] = 1.0
-        p_st[pos.S_T_GNSS] = p_st[pos.S_T]
-        es[ES_POS_READY] = 1.0
-        es[ES_T_FIX] = t
-        formed = False
-    else:
-        code = pos.position_gnss(p_st, p_prm, q, p_meas, v_meas, ep[EP_USE_GNSS_VEL] > 0.0, True, hist)
-        formed = True
-        if code == 1:
-            return formed  # rejected: neither its position nor its velocity is trusted
-        es[ES_T_FIX] = t
-        if ep[EP_TILT_AIDING] > 0.0:
-            # the tilt reference already matches R̂ a_m to the GNSS: the horizontal (world) part of an
-            # accelerometer bias is absorbed by the attitude. A second integrator on the same error
-            # (the position filter's b̂_a) would random-walk against it, so keep only its vertical part.
-            R = att.rot_tuple(q)
-            bw = att.mat_vec(R, p_st[pos.S_BA:pos.S_BA + 3])
-            bb = att.mat_t_vec(R, (0.0, 0.0, bw[2]))
-            for i in range(3):
-                p_st[pos.S_BA + i] = bb[i]
-    if ep[EP_TILT_AIDING] > 0.0:
-        _tilt_from_fix(ep, es, t, go[gnss.OUT_T], v_meas)
-    return formed
 
 
 @njit
@@ -696,7 +338,7 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
         st[QS_GNSS_OUT + gnss.OUT_NEW] = 0.0
         st[QS_BARO_OUT + baro.OUT_NEW] = 0.0
         st[QS_EST + ES_LAST_STEP] = step
-        out[E_T_SINCE_FIX] = t - st[QS_EST + ES_T_FIX]
+        quad_nav_age(t, st[QS_ATT:QS_SIZE], out)
         return
     _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, out)
     st[QS_EST + ES_LAST_STEP] = step
@@ -708,101 +350,20 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
 
 @njit
 def _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, out):
-    """``quad_estimate_step`` on a step where a sensor may sample: the sensors, then the filters."""
-    imu.imu_step(prm[QP_IMU:QP_MAG], st[QS_IMU:QS_IMU_OUT], streams[RNG_IMU], step, t, omega, f_body,
-                 st[QS_IMU_OUT:QS_MAG])
-    mag.mag_step(prm[QP_MAG:QP_GNSS], st[QS_MAG:QS_MAG_OUT], streams[RNG_MAG], step, t, q, p,
-                 st[QS_MAG_OUT:QS_GNSS])
-    gnss.gnss_step(prm[QP_GNSS:QP_BARO], st[QS_GNSS:QS_GNSS_OUT], streams[RNG_GNSS], step, t, p, v,
-                   st[QS_GNSS_OUT:QS_BARO])
-    baro.baro_step(prm[QP_BARO:QP_ATT], st[QS_BARO:QS_BARO_OUT], streams[RNG_BARO], step, t, p[2],
-                   st[QS_BARO_OUT:QS_ATT])
-    es = st[QS_EST:QS_SIZE]
-    if st[QS_MAG_OUT + mag.OUT_NEW] > 0.0:
-        es[ES_MAG_PENDING] = 1.0
-    new_imu = st[QS_IMU_OUT + imu.OUT_NEW] > 0.0
-    new_gnss = st[QS_GNSS_OUT + gnss.OUT_NEW] > 0.0
-    new_baro = st[QS_BARO_OUT + baro.OUT_NEW] > 0.0
-    if not (new_imu or new_gnss or new_baro) and out[E_VALID] > 0.0:
-        # no sample reached the filters (say a fix taken, not yet delivered): the estimate written on
-        # the last step is still exact, only the time since the fix moves. Before ``valid`` (``out``
-        # may not have been written yet) the whole estimate is written every step.
-        out[E_T_SINCE_FIX] = t - es[ES_T_FIX]
-        return
-    if new_imu:
-        out[E_TILT_AIDED] = _imu_tick(step, t, prm, st, hist)
-    if new_gnss:
-        _gnss_tick(t, prm, st, hist)
-    p_st = st[QS_POS:QS_EST]
-    a_st = st[QS_ATT:QS_POS]
-    if new_baro and es[ES_POS_READY] > 0.0:
-        if es[ES_LANDED] > 0.0:
-            # resting on the ground: the height is the ground's (a vehicle that started in the air takes the
-            # height it touched down at as the ground)
-            if math.isnan(es[ES_GROUND_Z]):
-                es[ES_GROUND_Z] = p_st[pos.S_P + 2]
-            k_ref = min(1.0, prm[QP_POS + pos.P_T_BARO] / GROUND_BARO_TAU)
-            pos.position_ground(p_st, prm[QP_POS:QP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4],
-                                st[QS_BARO_OUT + baro.OUT_ALT], es[ES_GROUND_Z], k_ref, hist)
-        else:
-            p_st[pos.S_GROUNDED] = 0.0
-            pos.position_baro(p_st, prm[QP_POS:QP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4],
-                              st[QS_BARO_OUT + baro.OUT_ALT])
-        if not math.isnan(p_st[pos.S_INNOV_H]):
-            rdy.readiness_innovation(prm[QP_READY:QP_SIZE], st[QS_READY:QS_SIZE], t, rdy.K_HGT,
-                                     p_st[pos.S_INNOV_H])
-    _write_quad_out(t, st, out)
-
-
-@njit
-def _prior_quat(yaw):
-    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
-
-
-@njit
-def _write_quad_prior(st, out):
-    """Before the filters are seeded the estimate is the pose the vehicle was placed at, at rest."""
-    es = st[QS_EST:QS_SIZE]
-    a_st = st[QS_ATT:QS_POS]
-    if es[ES_POS_READY] == 0.0:
-        for i in range(3):
-            out[E_P + i] = es[ES_PRIOR + i]
-            out[E_V + i] = 0.0
-    if a_st[att.S_INIT] == 0.0:
-        qp = _prior_quat(es[ES_PRIOR + 3])
-        for i in range(4):
-            out[E_Q + i] = qp[i]
-        out[E_PSI] = es[ES_PRIOR + 3]
-    out[E_SPEED] = math.sqrt(out[E_V] ** 2 + out[E_V + 1] ** 2)
-
-
-@njit
-def _write_quad_out(t, st, out):
-    es = st[QS_EST:QS_SIZE]
-    a_st = st[QS_ATT:QS_POS]
-    p_st = st[QS_POS:QS_EST]
-    r_st = st[QS_READY:QS_SIZE]
-    for i in range(4):
-        out[E_Q + i] = a_st[att.S_Q + i]
-    for i in range(3):
-        out[E_P + i] = p_st[pos.S_P + i]
-        out[E_V + i] = p_st[pos.S_V + i]
-        out[E_W + i] = es[ES_GYRO + i]
-        out[E_GYRO_BIAS + i] = a_st[att.S_BIAS + i]
-        out[E_ACC_BIAS + i] = p_st[pos.S_BA + i]
-        out[E_RESET_DP + i] = p_st[pos.S_RESET_DP + i]
-    ready = a_st[att.S_INIT] > 0.0 and es[ES_POS_READY] > 0.0
-    out[E_VALID] = 1.0 if ready else 0.0
-    out[E_DEGRADED] = p_st[pos.S_DEGRADED] if ready else 1.0
-    out[E_T_SINCE_FIX] = t - es[ES_T_FIX]
-    out[E_RESET_COUNT] = p_st[pos.S_RESET_COUNT]
-    out[E_PSI] = att.yaw_of_quat(a_st[att.S_Q:att.S_Q + 4])
-    out[E_SPEED] = math.sqrt(out[E_V] ** 2 + out[E_V + 1] ** 2)
-    if not ready:
-        _write_quad_prior(st, out)
-    nav_ready = ready and r_st[rdy.S_READY] > 0.0
-    out[E_NAV_READY] = 1.0 if nav_ready else 0.0
-    out[E_NAV_READY_T] = r_st[rdy.S_T_READY] if nav_ready else np.nan
+    """``quad_estimate_step`` on a step where a sensor may sample: the sensors, then the navigation."""
+    imu_s = st[QS_IMU_OUT:QS_MAG]
+    mag_s = st[QS_MAG_OUT:QS_GNSS]
+    gnss_s = st[QS_GNSS_OUT:QS_BARO]
+    baro_s = st[QS_BARO_OUT:QS_ATT]
+    imu.imu_step(prm[QP_IMU:QP_MAG], st[QS_IMU:QS_IMU_OUT], streams[RNG_IMU], step, t, omega, f_body, imu_s)
+    mag.mag_step(prm[QP_MAG:QP_GNSS], st[QS_MAG:QS_MAG_OUT], streams[RNG_MAG], step, t, q, p, mag_s)
+    gnss.gnss_step(prm[QP_GNSS:QP_BARO], st[QS_GNSS:QS_GNSS_OUT], streams[RNG_GNSS], step, t, p, v, gnss_s)
+    baro.baro_step(prm[QP_BARO:QP_ATT], st[QS_BARO:QS_BARO_OUT], streams[RNG_BARO], step, t, p[2], baro_s)
+    ep = prm[QP_EST:QP_SIZE]
+    # the receiver takes a fix on this IMU sample's physics steps (the tilt reference stores its integral)
+    gnss_instant = step % int(ep[EP_GNSS_DECIM]) < int(ep[EP_IMU_DECIM])
+    quad_nav_update(t, gnss_instant, ep[EP_IMU_DT], imu_s, mag_s, gnss_s, baro_s, prm[QP_ATT:QP_SIZE],
+                    st[QS_ATT:QS_SIZE], hist, out)
 
 
 @njit

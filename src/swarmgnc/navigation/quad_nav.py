@@ -1,0 +1,567 @@
+"""Quadrotor navigation: the attitude filter, the position/velocity filter with GNSS and barometer, the
+GNSS-aided tilt reference and navigation readiness, fed with sensor samples.
+
+``quad_nav_update`` takes one instant's samples (the sensors' sample records, ``sensors.*.OUT_*``) and writes
+the estimate; it never sees the plant. The simulator's ``navigation: estimated`` source
+(``sim.estimated_state``) samples the simulated sensors from the plant and calls it every physics step;
+``swarmgnc replay ulog`` calls it on a PX4 log's recorded samples (``quad_nav_run``). Both run this code.
+
+  * every IMU sample: attitude filter (MATH_SPEC §7, ``navigation.attitude``), then the strapdown
+    prediction of the position/velocity filter (§8.2, ``navigation.position``);
+  * every GNSS fix: latency-compensated correction (§8.3), every barometer sample: z correction;
+  * ω̂ = gyro − b̂ (the attitude filter's bias), at the IMU rate.
+  * Initialisation (SAFETY_SPEC §7 seeding): the attitude filter averages its first samples: roll/pitch
+    from the accelerometer, yaw from the tilt-compensated magnetometer and, if the window was at rest,
+    the gyro bias from the mean gyro. The position filter starts at the first GNSS fix that passes the
+    readiness gate and that the ``seed_confirm_fixes`` (1) good fixes before it confirm (within 3σ of their
+    difference; ``readiness.readiness_seed``: a lone outlier never seeds), with p̂ = fix + v_fix·latency and
+    v̂ = v_fix, p̂ from the agreeing fixes' mean (the receiver has no lever arm); the
+    barometer is referenced to that altitude. ``valid`` is 0 until both are done; until then the
+    estimate is the pose the vehicle was placed at (the prior, ``set_quad_prior``), at rest — never the origin.
+  * Height anchoring on the ground (PX4-like; ``ES_LANDED`` is the vehicle's land detector, which the caller
+    writes): a vehicle seeded while it rests where it was placed takes the placement's height (the ground) as
+    its height, not the first fix's (the receiver's vertical error is ~0.9 m), and the barometer is referenced
+    to it. While landed, every barometer sample is ``navigation.position.position_ground``: the height is reset
+    to the ground at touchdown, the ground is a height measurement and the barometer is re-referenced to it
+    (``GROUND_BARO_TAU``). In flight the GNSS altitude only slowly calibrates the barometer offset
+    (``BARO_OFFSET_RATE``). A vehicle that started in the air takes the height it first touches down at as
+    the ground.
+  * Readiness (``navigation.readiness``): the GNSS gate on every message, the innovation test ratios on
+    every correction, ``E_NAV_READY``/``E_NAV_READY_T`` in the estimate.
+  * ``degraded`` is the position filter's dropout flag: no accepted fix for more than 2 T_gnss.
+  * Rest: while the vehicle moves (|v̂| > ``EP_MOVING_SPEED``) or turns (low-passed bias-corrected rate
+    > 2 °/s) the attitude filter runs with its rest bias learning off, so a steady slow turn, which its rest
+    detector cannot tell from rest, does not become gyro bias.
+
+  GNSS-aided tilt reference (our addition: neither the cited paper's law nor written out in MATH_SPEC;
+  it implements §7.2's advice to "subtract the GNSS-derived acceleration"): in sustained accelerated flight the
+  accelerometer does not point along gravity, and §7.2's gate then removes the tilt correction
+  altogether. Instead, over a baseline of ~1 s between two fixes j, k (at their measurement times,
+  so the latency cancels) the velocity change seen by the GNSS, F_G = v_k − v_j − g u3 Δt, is compared
+  with the integral of the specific force rotated by the estimated attitude, F_I = ∫ R̂ a_m dt.
+  A small world-frame attitude error δ (R̂ = exp(δ×) R) makes F_I = F_G + δ × F_G, so
+  δ ≈ (F_G × F_I)/(|F_G||F_I|). Until the next fix the attitude filter is fed the accelerometer vector
+  that carries exactly that error, ``g R̂ᵀ normalise(−u3 − δ × u3)``, so its own §7.3 correction
+  k_a (v_a × v̂_a) = −R̂ᵀ δ⊥ removes it. δ is the error averaged over the baseline; the corrections
+  fed since the baseline's middle are booked (D) and subtracted, so the delay does not make the loop
+  ring. Because F_I uses the raw accelerometer, the attitude absorbs the horizontal part of an
+  accelerometer bias; the position filter's b̂_a keeps only its vertical part (two integrators on one
+  error would random-walk against each other).
+  GNSS outage: while the vehicle accelerates (horizontal specific force > ``EP_LEVEL_ACC``) the
+  tilt is held on the gyro (the accelerometer term is fed zero error) for up to ``EP_TILT_FREEZE_MAX``;
+  near-level flight uses the raw accelerometer with its norm gate, as without GNSS (indoors).
+
+Arrays: parameters ``prm`` (``NP_SIZE``) and state ``st`` (``NS_SIZE``) pack the filters' own arrays at the
+offsets ``NP_*`` / ``NS_*``; ``hist`` is the position filter's ring buffer; ``out`` (``N_EST``) holds the
+estimate, indices ``E_*`` (also the ground robot's, ``sim.estimated_state``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.core.jit import njit
+from swarmgnc.navigation import attitude as att
+from swarmgnc.navigation import position as pos
+from swarmgnc.navigation import readiness as rdy
+from swarmgnc.sensors import barometer as baro
+from swarmgnc.sensors import gnss
+from swarmgnc.sensors import imu
+from swarmgnc.sensors import magnetometer as mag
+from swarmgnc.sensors.imu import GRAVITY
+
+# ---- estimate (out) layout -----------------------------------------------------------------------
+E_P = 0  # p̂ (3), NED m
+E_V = 3  # v̂ (3), NED m/s
+E_Q = 6  # q̂ (4), body→NED
+E_W = 10  # ω̂ (3), body rad/s, bias-corrected gyro
+E_VALID = 13  # 1 once attitude and position are initialised
+E_DEGRADED = 14  # 1 during a GNSS dropout (dead reckoning)
+E_T_SINCE_FIX = 15  # s since the last accepted fix
+E_GYRO_BIAS = 16  # b̂_g (3)
+E_ACC_BIAS = 19  # b̂_a (3), body
+E_RESET_COUNT = 22  # re-acquisition resets so far (a controller may shift its reference)
+E_RESET_DP = 23  # the last reset's position offset (3)
+E_TILT_AIDED = 26  # 1 while the GNSS-aided tilt reference feeds the attitude filter
+E_PSI = 27  # heading ψ̂ (rad, from north towards east): quad: yaw of q̂; ground: the fused heading
+E_SPEED = 28  # horizontal speed (m/s); ground: signed forward speed from the encoders
+E_NAV_READY = 29  # 1 while navigation is ready (navigation.readiness: GNSS gate held, innovations small)
+E_NAV_READY_T = 30  # s: when it last became ready (NaN while not ready)
+N_EST = 31
+
+# ---- parameter packing ------------------------------------------------------------------------------
+NP_ATT = 0
+NP_POS = NP_ATT + att.N_PARAMS
+NP_ATT_MOVING = NP_POS + pos.N_PARAMS  # the attitude parameters without rest bias learning
+NP_EST = NP_ATT_MOVING + att.N_PARAMS
+# the navigation's own parameters, relative to NP_EST
+EP_IMU_DT = 0  # s: the nominal IMU period (the tolerance when a fix is matched to its sampling instant)
+EP_IMU_DECIM = 1  # (the simulator's: physics steps per IMU sample)
+EP_GNSS_DECIM = 2  # (the simulator's: physics steps per GNSS fix)
+EP_LATENCY = 3  # s (whole physics steps)
+EP_TILT_AIDING = 4  # 0/1
+EP_TILT_BASELINE = 5  # s
+EP_TILT_HOLD = 6  # s: the tilt reference expires this long after its fix
+EP_USE_GNSS_VEL = 7
+EP_TILT_FREEZE_MAX = 8  # s: longest gyro-only tilt through a GNSS outage before the raw accelerometer
+EP_LEVEL_ACC = 9  # m/s²: below this horizontal specific force the raw accelerometer is trusted in an outage
+EP_MOVING_SPEED = 10  # m/s: above this estimated speed the vehicle is not at rest
+N_EP = 11
+NP_READY = NP_EST + N_EP  # navigation.readiness parameters
+NP_SIZE = NP_READY + rdy.N_PARAMS
+
+# ---- state packing ----------------------------------------------------------------------------------
+NS_ATT = 0
+NS_POS = NS_ATT + att.N_STATE
+NS_EST = NS_POS + pos.N_STATE
+# the navigation's own state, relative to NS_EST
+ES_POS_READY = 0
+ES_MAG_PENDING = 1  # 1 once a magnetometer sample exists
+ES_T_FIX = 2  # arrival time of the last accepted fix
+ES_C = 3  # 3: ∫ R̂ (a_m − b̂_a) dt since start (m/s, NED)
+ES_DELTA = 6  # 3: the latest GNSS-derived attitude error δ (rad, NED)
+ES_DELTA_T = 9  # arrival time of the fix that gave δ (−inf: none)
+ES_GYRO = 10  # 3: last bias-corrected gyro
+ES_C_HEAD = 13
+ES_FIX_HEAD = 14
+ES_FIX_N = 15
+ES_D = 16  # 3: tilt correction applied so far through the aided accelerometer (rad, NED)
+ES_D_REF = 19  # 3: ES_D at the middle of the baseline that gave ES_DELTA
+ES_FH = 22  # 2: horizontal specific force in the estimated world frame, low-passed (m/s²)
+ES_C_RING = 24  # C_SLOTS x (t, C(3), D(3)) at the GNSS sampling instants
+C_SLOTS = 32
+C_SLOT = 7
+ES_FIX_RING = ES_C_RING + C_SLOTS * C_SLOT  # FIX_SLOTS x (t_meas, v(3), C(3), D(3))
+FIX_SLOTS = 16
+FIX_SLOT = 10
+ES_LAST_STEP = ES_FIX_RING + FIX_SLOTS * FIX_SLOT  # (the simulator's: the last physics step seen)
+ES_NEXT_EVENT = ES_LAST_STEP + 1  # (the simulator's: the next step at which a sensor samples or delivers)
+ES_PRIOR = ES_NEXT_EVENT + 1  # 4: the pose the vehicle was placed at (x, y, z NED m, yaw rad): the prior
+ES_PRIOR_SET = ES_PRIOR + 4  # 1 once ES_PRIOR holds it
+ES_LANDED = ES_PRIOR_SET + 1  # 1 while the vehicle rests on the ground (its land detector: set by the caller)
+ES_GROUND_Z = ES_LANDED + 1  # NED height of the ground it rests on (m; NaN: not known yet)
+N_ES = ES_GROUND_Z + 1
+NS_READY = NS_EST + N_ES  # navigation.readiness state
+NS_SIZE = NS_READY + rdy.N_STATE
+
+BARO_OFFSET_RATE = 0.001
+"""s⁻¹: in flight the GNSS altitude calibrates the barometer's offset this slowly (τ = 1000 s). The receiver's
+vertical error is slow (Gauss–Markov 0.8 m, τ 120 s: PSD 2σ²τ ≈ 150 m²s below 1/τ) and the barometer's drift
+small (random walk 0.01 m/√s, q = 1e-4 m²/s): the steady Kalman gain of that offset, √(q/R), is ≈ 8e-4 s⁻¹.
+Over a minute's flight the GNSS error then leaks in by ~6 % (the position filter's default 0.01 s⁻¹: 45 %).
+A weather drift (``barometer.drift_rate``, ~0.8 mm/s for 1 hPa in 3 h; 0 by default) would lag by rate/k ≈ 0.8 m:
+for long missions in changing weather raise ``navigation.position.k_bb``."""
+GROUND_BARO_TAU = 1.0
+"""s: on the ground the barometer is re-referenced to the ground with this time constant (averages its 0.1 m
+noise to ≈ 1.5 cm and follows its drift)."""
+
+
+def _without_rest_learning(params: att.AttitudeFilterParams) -> np.ndarray:
+    a = params.to_array()
+    a[att.P_REST_BIAS_TAU] = 0.0  # 0 disables the rest bias pull (the integral term runs instead)
+    return a
+
+
+def quad_nav_params(attitude: att.AttitudeFilterParams, position: pos.PositionFilterParams,
+                    readiness: rdy.ReadinessParams, *, imu_dt: float, latency: float, tilt_aiding: bool = True,
+                    tilt_baseline: float = 1.0, tilt_hold: float = 1.0, use_gnss_velocity: bool = True,
+                    tilt_freeze_max: float = 30.0, level_accel: float = 0.3, moving_speed: float = 0.3,
+                    imu_decim: float = 0.0, gnss_decim: float = 0.0) -> np.ndarray:
+    """The packed parameters (``NP_SIZE``). ``imu_dt`` s: the nominal IMU period; ``latency`` s: the GNSS
+    latency; ``tilt_hold`` s: how long a tilt reference is used after its fix (2.5 fix periods in the
+    simulator); ``imu_decim``/``gnss_decim``: the simulator's decimations, kept with the parameters."""
+    if not (imu_dt > 0.0 and math.isfinite(imu_dt)):
+        raise UserError(f"navigation: the IMU period must be positive, got {imu_dt}")
+    prm = np.zeros(NP_SIZE)
+    prm[NP_ATT:NP_POS] = attitude.to_array()
+    prm[NP_POS:NP_ATT_MOVING] = position.to_array()
+    prm[NP_ATT_MOVING:NP_EST] = _without_rest_learning(attitude)
+    e = prm[NP_EST:NP_READY]
+    e[EP_IMU_DT] = imu_dt
+    e[EP_IMU_DECIM] = imu_decim
+    e[EP_GNSS_DECIM] = gnss_decim
+    e[EP_LATENCY] = latency
+    e[EP_TILT_AIDING] = 1.0 if tilt_aiding else 0.0
+    e[EP_TILT_BASELINE] = tilt_baseline
+    e[EP_TILT_HOLD] = tilt_hold
+    e[EP_USE_GNSS_VEL] = 1.0 if use_gnss_velocity else 0.0
+    e[EP_TILT_FREEZE_MAX] = tilt_freeze_max
+    e[EP_LEVEL_ACC] = level_accel
+    e[EP_MOVING_SPEED] = moving_speed
+    prm[NP_READY:NP_SIZE] = readiness.to_array()
+    return prm
+
+
+def quad_nav_state() -> np.ndarray:
+    """A fresh navigation state (``NS_SIZE``): nothing seeded, no prior."""
+    st = np.zeros(NS_SIZE)
+    st[NS_ATT:NS_POS] = att.new_state()
+    st[NS_POS:NS_EST] = pos.new_state()
+    st[NS_EST + ES_T_FIX] = -np.inf
+    st[NS_EST + ES_DELTA_T] = -np.inf
+    st[NS_EST + ES_GROUND_Z] = np.nan
+    for k in range(C_SLOTS):  # no stored C sample yet
+        st[NS_EST + ES_C_RING + k * C_SLOT] = -np.inf
+    st[NS_READY:NS_SIZE] = rdy.new_state()
+    return st
+
+
+def new_estimate() -> np.ndarray:
+    """An estimate row (``N_EST``) before anything is known: identity attitude, never ready."""
+    out = np.zeros(N_EST)
+    out[E_Q] = 1.0
+    out[E_NAV_READY_T] = np.nan
+    return out
+
+
+def set_quad_prior(st, out, position, yaw: float = 0.0) -> None:
+    """The pose the vehicle was placed at (NED m, yaw rad): its estimate until the filters are seeded."""
+    p = np.asarray(position, dtype=float).reshape(-1)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise UserError(f"navigation: initial_position: must be 3 finite numbers, got {position!r}")
+    if not math.isfinite(float(yaw)):
+        raise UserError(f"navigation: initial_yaw must be finite, got {yaw!r}")
+    b = NS_EST + ES_PRIOR
+    st[b:b + 3] = p
+    st[b + 3] = float(yaw)
+    st[NS_EST + ES_PRIOR_SET] = 1.0
+    write_quad_prior(st, out)
+
+
+# ---- kernels ----------------------------------------------------------------------------------------
+@njit
+def _norm3(v):
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+TURNING_RATE = math.radians(2.0)
+"""rad/s: a low-passed bias-corrected rate above this is a turn, not rest (3σ of the turn-on bias
+is 1.5 °/s, so a real bias is still learned at rest)."""
+
+
+@njit
+def _turning(a_st):
+    """True if the attitude filter's low-passed gyro, less its bias estimate, shows a rotation."""
+    w = (a_st[att.S_GYR_LP] - a_st[att.S_BIAS], a_st[att.S_GYR_LP + 1] - a_st[att.S_BIAS + 1],
+         a_st[att.S_GYR_LP + 2] - a_st[att.S_BIAS + 2])
+    return a_st[att.S_INIT] > 0.0 and _norm3(w) > TURNING_RATE
+
+
+@njit
+def _find_c(es, t_meas, tol):
+    """Index (into es) of the stored C sample at ``t_meas`` (within ``tol`` s), or −1."""
+    for k in range(C_SLOTS):
+        base = ES_C_RING + k * C_SLOT
+        if abs(es[base] - t_meas) <= tol:
+            return base
+    return -1
+
+
+@njit
+def _tilt_from_fix(ep, es, t, t_meas, v_meas):
+    """Store a fix for the tilt reference; with a fix one baseline older, form δ (module docstring)."""
+    cb = _find_c(es, t_meas, ep[EP_IMU_DT])
+    if cb < 0:
+        return
+    head = int(es[ES_FIX_HEAD])
+    base = ES_FIX_RING + head * FIX_SLOT
+    es[base] = t_meas
+    for i in range(3):
+        es[base + 1 + i] = v_meas[i]
+        es[base + 4 + i] = es[cb + 1 + i]
+        es[base + 7 + i] = es[cb + 4 + i]
+    es[ES_FIX_HEAD] = (head + 1) % FIX_SLOTS
+    es[ES_FIX_N] = min(FIX_SLOTS, es[ES_FIX_N] + 1.0)
+    # the stored fix closest to one baseline earlier
+    baseline = ep[EP_TILT_BASELINE]
+    best = -1
+    best_err = 0.5 * baseline
+    for k in range(int(es[ES_FIX_N])):
+        b = ES_FIX_RING + k * FIX_SLOT
+        err = abs(t_meas - es[b] - baseline)
+        if err < best_err:
+            best = b
+            best_err = err
+    if best < 0:
+        return
+    dt = t_meas - es[best]
+    fg = (v_meas[0] - es[best + 1], v_meas[1] - es[best + 2], v_meas[2] - es[best + 3] - GRAVITY * dt)
+    fi = (es[base + 4] - es[best + 4], es[base + 5] - es[best + 5], es[base + 6] - es[best + 6])
+    ng = _norm3(fg)
+    ni = _norm3(fi)
+    if ng < 1e-6 or ni < 1e-6:
+        return
+    d = att.cross_tuple(fg, fi)
+    for i in range(3):
+        es[ES_DELTA + i] = d[i] / (ng * ni)
+        # δ is the mean error over the baseline; what was corrected since its middle is not left
+        es[ES_D_REF + i] = 0.5 * (es[base + 7 + i] + es[best + 7 + i])
+    es[ES_DELTA_T] = t
+
+
+@njit
+def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
+    """An IMU sample: the tilt reference, the attitude filter, the specific-force integral, the strapdown."""
+    ep = prm[NP_EST:NP_SIZE]
+    es = st[NS_EST:NS_SIZE]
+    io = imu_s
+    a_st = st[NS_ATT:NS_POS]
+    p_st = st[NS_POS:NS_EST]
+    p_prm = prm[NP_POS:NP_ATT_MOVING]
+    # a vehicle known to move or turn is not at rest, whatever the attitude filter's rest detector
+    # says (a steady slow turn looks like rest to it, and would teach it the turn rate as gyro bias)
+    moving = ((es[ES_POS_READY] > 0.0 and _norm3(p_st[pos.S_V:pos.S_V + 3]) > ep[EP_MOVING_SPEED])
+              or _turning(a_st))
+    a_prm = prm[NP_ATT_MOVING:NP_EST] if moving else prm[NP_ATT:NP_POS]
+    gyro = (io[imu.OUT_GYRO], io[imu.OUT_GYRO + 1], io[imu.OUT_GYRO + 2])
+    acc = (io[imu.OUT_ACCEL], io[imu.OUT_ACCEL + 1], io[imu.OUT_ACCEL + 2])
+    acc_att = acc  # replaced when the tilt reference applies
+    aided = False
+    since = t - es[ES_DELTA_T]
+    # not during the attitude filter's fast-gain start: k_P T_gnss > 1 would over-correct a held δ
+    usable = ep[EP_TILT_AIDING] > 0.0 and a_st[att.S_INIT] > 0.0 and a_st[att.S_TIME] >= a_prm[att.P_FAST_TIME]
+    accelerating = math.sqrt(es[ES_FH] ** 2 + es[ES_FH + 1] ** 2) > ep[EP_LEVEL_ACC]
+    if usable and ep[EP_TILT_HOLD] < since <= ep[EP_TILT_FREEZE_MAX] and accelerating:
+        # GNSS outage after aided flight: the raw accelerometer would pull the tilt towards the
+        # apparent vertical of an accelerating vehicle, so hold the tilt on the gyro instead (a vector
+        # equal to the estimate's own vertical makes the accelerometer term zero)
+        R = att.rot_tuple(a_st[att.S_Q:att.S_Q + 4])
+        acc_att = (-GRAVITY * R[6], -GRAVITY * R[7], -GRAVITY * R[8])
+    elif usable and since <= ep[EP_TILT_HOLD]:
+        # feed the accelerometer vector that carries the remaining GNSS-derived error δ − (D − D_ref)
+        dx = es[ES_DELTA] - (es[ES_D] - es[ES_D_REF])
+        dy = es[ES_DELTA + 1] - (es[ES_D + 1] - es[ES_D_REF + 1])
+        R = att.rot_tuple(a_st[att.S_Q:att.S_Q + 4])
+        n_up = _norm3((-dy, dx, -1.0))  # −u3 − δ × u3 = [−δ_y, δ_x, −1]
+        a = att.mat_t_vec(R, (-dy / n_up, dx / n_up, -1.0 / n_up))
+        acc_att = (GRAVITY * a[0], GRAVITY * a[1], GRAVITY * a[2])
+        aided = True
+        # the filter will rotate the estimate by −k_a k_P δ dt (world frame): book it
+        gain = a_prm[att.P_KA] * a_prm[att.P_KP] * dt
+        es[ES_D] += gain * dx
+        es[ES_D + 1] += gain * dy
+    es_aided = 1.0 if aided else 0.0
+    mo = mag_s
+    # the latest magnetometer sample is used at every IMU tick (held ≤ one magnetometer period):
+    # passing it only on the tick after it arrived would cut the heading gain by the rate ratio
+    has_mag = es[ES_MAG_PENDING] > 0.0
+    att.attitude_update(a_st, a_prm, gyro, acc_att, mo[mag.OUT_FIELD:mag.OUT_FIELD + 3], has_mag, dt)
+    for i in range(3):
+        es[ES_GYRO + i] = gyro[i] - a_st[att.S_BIAS + i]
+    if a_st[att.S_INIT] == 0.0:
+        return es_aided
+    q = (a_st[att.S_Q], a_st[att.S_Q + 1], a_st[att.S_Q + 2], a_st[att.S_Q + 3])
+    # world-frame specific-force integral for the tilt reference. The raw accelerometer, not
+    # a_m − b̂_a: with b̂_a inside, a tilt error and a matching b̂_a error would hide each other
+    fw = att.mat_vec(att.rot_tuple(q), acc)
+    for i in range(3):
+        es[ES_C + i] += fw[i] * dt
+    lp = min(1.0, dt / 0.5)
+    for i in range(2):
+        es[ES_FH + i] += lp * (fw[i] - es[ES_FH + i])
+    if gnss_instant:
+        # a GNSS sampling instant: remember C for the fix taken now (it arrives after the latency)
+        head = int(es[ES_C_HEAD])
+        base = ES_C_RING + head * C_SLOT
+        es[base] = t
+        for i in range(3):
+            es[base + 1 + i] = es[ES_C + i]
+            es[base + 4 + i] = es[ES_D + i]
+        es[ES_C_HEAD] = (head + 1) % C_SLOTS
+    if es[ES_POS_READY] > 0.0:
+        pos.position_predict(p_st, p_prm, q, acc, dt, hist)
+    return es_aided
+
+
+@njit
+def _gnss_tick(t, gnss_s, prm, st, hist):
+    """A GNSS message: the readiness gate, the filter's correction (or its seeding), the readiness checks."""
+    go = gnss_s
+    a_st = st[NS_ATT:NS_POS]
+    p_st = st[NS_POS:NS_EST]
+    r_prm = prm[NP_READY:NP_SIZE]
+    r_st = st[NS_READY:NS_SIZE]
+    # the drift limits apply at rest before the first readiness (pre-flight, as PX4 checks them when landed)
+    at_rest = a_st[att.S_REST] > 0.0 and math.isnan(r_st[rdy.S_T_FIRST_READY])
+    good = rdy.readiness_gnss(r_prm, r_st, t, go[gnss.OUT_FIX], go[gnss.OUT_N_SAT], go[gnss.OUT_HDOP],
+                              go[gnss.OUT_VEL:gnss.OUT_VEL + 3], at_rest)
+    if _gnss_fuse(t, gnss_s, prm, st, hist, good):
+        rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(p_st[pos.S_INNOV_P], p_st[pos.S_INNOV_P + 1]))
+        nv = math.hypot(p_st[pos.S_INNOV_V], p_st[pos.S_INNOV_V + 1])
+        if math.isfinite(nv):
+            rdy.readiness_innovation(r_prm, r_st, t, rdy.K_VEL, nv)
+    rdy.readiness_update(r_prm, r_st, t)
+
+
+@njit
+def _gnss_fuse(t, gnss_s, prm, st, hist, good):
+    """The position filter's part of a GNSS message; True if it formed an innovation (a correction).
+    The filter is seeded by a fix that passes the readiness gate (``good``) and that the good fixes before it
+    confirm (``readiness.readiness_seed``)."""
+    ep = prm[NP_EST:NP_SIZE]
+    es = st[NS_EST:NS_SIZE]
+    go = gnss_s
+    a_st = st[NS_ATT:NS_POS]
+    p_st = st[NS_POS:NS_EST]
+    p_prm = prm[NP_POS:NP_ATT_MOVING]
+    if go[gnss.OUT_FIX] < 2.5 or a_st[att.S_INIT] == 0.0 or (es[ES_POS_READY] == 0.0 and not good):
+        return False
+    p_meas = go[gnss.OUT_POS:gnss.OUT_POS + 3]  # views: only read
+    v_meas = go[gnss.OUT_VEL:gnss.OUT_VEL + 3]
+    q = a_st[att.S_Q:att.S_Q + 4]
+    if es[ES_POS_READY] == 0.0:
+        # the seed: a good fix confirmed by the good fixes before it (one outlier must not place the filter)
+        if not rdy.readiness_seed(prm[NP_READY:NP_SIZE], st[NS_READY:NS_SIZE], t, p_meas, v_meas):
+            return False
+        # start the position filter at the agreeing fixes' mean, moved forward by the latency
+        lat = ep[EP_LATENCY]
+        seed_p = st[NS_READY + rdy.S_SEED_MEAN:NS_READY + rdy.S_SEED_MEAN + 3]
+        for i in range(3):
+            p_st[pos.S_P + i] = seed_p[i] + v_meas[i] * lat
+            p_st[pos.S_V + i] = v_meas[i]
+        if es[ES_LANDED] > 0.0:
+            # on the ground where it was placed: the height origin is the ground (PX4 at arming), not the
+            # receiver's height, which is ~1 m off; the barometer is referenced to it at its first sample
+            if math.isnan(es[ES_GROUND_Z]):
+                es[ES_GROUND_Z] = es[ES_PRIOR + 2]
+            p_st[pos.S_P + 2] = es[ES_GROUND_Z]
+            p_st[pos.S_V + 2] = 0.0
+        p_st[pos.S_GNSS_EVER] = 1.0
+        p_st[pos.S_T_GNSS] = p_st[pos.S_T]
+        es[ES_POS_READY] = 1.0
+        es[ES_T_FIX] = t
+        formed = False
+    else:
+        code = pos.position_gnss(p_st, p_prm, q, p_meas, v_meas, ep[EP_USE_GNSS_VEL] > 0.0, True, hist)
+        formed = True
+        if code == 1:
+            return formed  # rejected: neither its position nor its velocity is trusted
+        es[ES_T_FIX] = t
+        if ep[EP_TILT_AIDING] > 0.0:
+            # the tilt reference already matches R̂ a_m to the GNSS: the horizontal (world) part of an
+            # accelerometer bias is absorbed by the attitude. A second integrator on the same error
+            # (the position filter's b̂_a) would random-walk against it, so keep only its vertical part.
+            R = att.rot_tuple(q)
+            bw = att.mat_vec(R, p_st[pos.S_BA:pos.S_BA + 3])
+            bb = att.mat_t_vec(R, (0.0, 0.0, bw[2]))
+            for i in range(3):
+                p_st[pos.S_BA + i] = bb[i]
+    if ep[EP_TILT_AIDING] > 0.0:
+        _tilt_from_fix(ep, es, t, go[gnss.OUT_T], v_meas)
+    return formed
+
+
+@njit
+def quad_nav_update(t, gnss_instant, imu_dt, imu_s, mag_s, gnss_s, baro_s, prm, st, hist, out):
+    """Feed one instant's sensor samples to the quadrotor navigation; write the estimate ``out`` (``N_EST``).
+
+    ``imu_s``/``mag_s``/``gnss_s``/``baro_s``: the sensors' sample records (``sensors.imu.OUT_*``, …), each
+    used only if its ``OUT_NEW`` flag is set; ``imu_dt`` s: the IMU sample period; ``gnss_instant``: the
+    receiver takes a fix at this IMU sample (the tilt reference stores its specific-force integral for it).
+    ``prm``/``st``/``hist``: ``quad_nav_params``/``quad_nav_state``/``position.new_history``."""
+    es = st[NS_EST:NS_SIZE]
+    if mag_s[mag.OUT_NEW] > 0.0:
+        es[ES_MAG_PENDING] = 1.0
+    new_imu = imu_s[imu.OUT_NEW] > 0.0
+    new_gnss = gnss_s[gnss.OUT_NEW] > 0.0
+    new_baro = baro_s[baro.OUT_NEW] > 0.0
+    if not (new_imu or new_gnss or new_baro) and out[E_VALID] > 0.0:
+        # no sample reached the filters (say a fix taken, not yet delivered): the estimate written on
+        # the last step is still exact, only the time since the fix moves. Before ``valid`` (``out``
+        # may not have been written yet) the whole estimate is written every step.
+        out[E_T_SINCE_FIX] = t - es[ES_T_FIX]
+        return
+    if new_imu:
+        out[E_TILT_AIDED] = _imu_tick(t, gnss_instant, imu_dt, imu_s, mag_s, prm, st, hist)
+    if new_gnss:
+        _gnss_tick(t, gnss_s, prm, st, hist)
+    p_st = st[NS_POS:NS_EST]
+    a_st = st[NS_ATT:NS_POS]
+    if new_baro and es[ES_POS_READY] > 0.0:
+        if es[ES_LANDED] > 0.0:
+            # resting on the ground: the height is the ground's (a vehicle that started in the air takes the
+            # height it touched down at as the ground)
+            if math.isnan(es[ES_GROUND_Z]):
+                es[ES_GROUND_Z] = p_st[pos.S_P + 2]
+            k_ref = min(1.0, prm[NP_POS + pos.P_T_BARO] / GROUND_BARO_TAU)
+            pos.position_ground(p_st, prm[NP_POS:NP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4],
+                                baro_s[baro.OUT_ALT], es[ES_GROUND_Z], k_ref, hist)
+        else:
+            p_st[pos.S_GROUNDED] = 0.0
+            pos.position_baro(p_st, prm[NP_POS:NP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4],
+                              baro_s[baro.OUT_ALT])
+        if not math.isnan(p_st[pos.S_INNOV_H]):
+            rdy.readiness_innovation(prm[NP_READY:NP_SIZE], st[NS_READY:NS_SIZE], t, rdy.K_HGT,
+                                     p_st[pos.S_INNOV_H])
+    _write_quad_out(t, st, out)
+
+
+@njit
+def _prior_quat(yaw):
+    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+
+
+@njit
+def write_quad_prior(st, out):
+    """Before the filters are seeded the estimate is the pose the vehicle was placed at, at rest."""
+    es = st[NS_EST:NS_SIZE]
+    a_st = st[NS_ATT:NS_POS]
+    if es[ES_POS_READY] == 0.0:
+        for i in range(3):
+            out[E_P + i] = es[ES_PRIOR + i]
+            out[E_V + i] = 0.0
+    if a_st[att.S_INIT] == 0.0:
+        qp = _prior_quat(es[ES_PRIOR + 3])
+        for i in range(4):
+            out[E_Q + i] = qp[i]
+        out[E_PSI] = es[ES_PRIOR + 3]
+    out[E_SPEED] = math.sqrt(out[E_V] ** 2 + out[E_V + 1] ** 2)
+
+
+@njit
+def _write_quad_out(t, st, out):
+    es = st[NS_EST:NS_SIZE]
+    a_st = st[NS_ATT:NS_POS]
+    p_st = st[NS_POS:NS_EST]
+    r_st = st[NS_READY:NS_SIZE]
+    for i in range(4):
+        out[E_Q + i] = a_st[att.S_Q + i]
+    for i in range(3):
+        out[E_P + i] = p_st[pos.S_P + i]
+        out[E_V + i] = p_st[pos.S_V + i]
+        out[E_W + i] = es[ES_GYRO + i]
+        out[E_GYRO_BIAS + i] = a_st[att.S_BIAS + i]
+        out[E_ACC_BIAS + i] = p_st[pos.S_BA + i]
+        out[E_RESET_DP + i] = p_st[pos.S_RESET_DP + i]
+    ready = a_st[att.S_INIT] > 0.0 and es[ES_POS_READY] > 0.0
+    out[E_VALID] = 1.0 if ready else 0.0
+    out[E_DEGRADED] = p_st[pos.S_DEGRADED] if ready else 1.0
+    out[E_T_SINCE_FIX] = t - es[ES_T_FIX]
+    out[E_RESET_COUNT] = p_st[pos.S_RESET_COUNT]
+    out[E_PSI] = att.yaw_of_quat(a_st[att.S_Q:att.S_Q + 4])
+    out[E_SPEED] = math.sqrt(out[E_V] ** 2 + out[E_V + 1] ** 2)
+    if not ready:
+        write_quad_prior(st, out)
+    nav_ready = ready and r_st[rdy.S_READY] > 0.0
+    out[E_NAV_READY] = 1.0 if nav_ready else 0.0
+    out[E_NAV_READY_T] = r_st[rdy.S_T_READY] if nav_ready else np.nan
+
+
+@njit
+def quad_nav_age(t, st, out):
+    """No sample at ``t``: the estimate stands, only the time since the last accepted fix moves."""
+    out[E_T_SINCE_FIX] = t - st[NS_EST + ES_T_FIX]
+
+
+@njit
+def quad_nav_run(T, DT, GNSS_INSTANT, IMU, MAG, GNSS, BARO, prm, st, hist, out, log):
+    """``quad_nav_update`` over N instants of recorded samples: row k of ``IMU``/``MAG``/``GNSS``/``BARO`` (each
+    (N, the sensor's ``N_OUT``)) is what arrived at ``T[k]`` (flagged by its ``OUT_NEW``), ``DT[k]`` the IMU
+    period; row k of ``log`` (N, ``N_EST``) = the estimate after it."""
+    for k in range(T.shape[0]):
+        quad_nav_update(T[k], GNSS_INSTANT[k], DT[k], IMU[k], MAG[k], GNSS[k], BARO[k], prm, st, hist, out)
+        for j in range(N_EST):
+            log[k, j] = out[j]
