@@ -215,4 +215,4 @@ def test_replay_ulog_table_names_its_figure(tmp_path, capsys):
     assert main(["replay", "ulog", str(ULOG), "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     figure = Path(out.strip().splitlines()[-1].removeprefix("  figure: "))
-    assert figure == tmp_path / "ulog_attitude.png" and figure.stat().st_size > 10_000
+    assert figure == tmp_path / "ulog_navigation.png" and figure.stat().st_size > 10_000

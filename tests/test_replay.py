@@ -1,6 +1,6 @@
 """The replay commands on real recorded data (../shared/data): the BROAD must-show (one parameter set
 for all four trials: our total RMSE below ahrs' Madgwick and Mahony on every trial, mean within 0.5°
-of vqf's), the PX4 log against EKF2, and the ground-robot fusion on test1.bag.
+of vqf's), the PX4 log against PX4's own estimate, and the ground-robot fusion on test1.bag.
 
 The ahrs peers are pure Python (~10 s per trial each), so by default they run on one trial; set
 SWARMGNC_FULL_REPLAY=1 to compare on all four (about 80 s more).
@@ -63,15 +63,24 @@ def test_broad_beats_madgwick_and_mahony_json(capsys):
         assert by["swarmgnc"] < by["madgwick"] and by["swarmgnc"] < by["mahony"]
 
 
-def test_ulog_against_ekf2(tmp_path, capsys):
+def test_ulog_full_navigation_against_px4(tmp_path, capsys):
     _need(ULOG.exists(), ULOG)
     res = replay_ulog(datasets.read_ulog(ULOG))
+    assert res["reference"] == "PX4 LPE + attitude_estimator_q"  # SYS_MC_EST_GROUP 1 in this log, not EKF2
     assert res["roll"]["rmse_deg"] < 0.5 and res["pitch"]["rmse_deg"] < 0.5
-    assert res["yaw"]["rmse_deg"] < 3.0  # heading from the raw magnetometer vs EKF2's fused one
+    assert res["yaw"]["rmse_deg"] < 3.0  # heading from the raw magnetometer vs PX4's fused one
+    # the bench log has IMU and magnetometer samples only: the position filter is never seeded and the
+    # estimate stays at the prior, the local origin, at rest; PX4 flags only its height and vertical speed
+    assert res["streams"]["gnss"] == 0 and res["streams"]["barometer"] == 0 and res["streams"]["magnetometer"] > 5000
+    assert res["position_valid_fraction"] == 0.0
+    assert res["position"]["horizontal_rmse_m"] is None and res["velocity"]["horizontal_rmse_m_s"] is None
+    assert 0.05 < res["position"]["vertical_rmse_m"] < 0.15  # PX4's z is ≈ 0.1 m throughout
+    assert 0.03 < res["velocity"]["vertical_rmse_m_s"] < 0.15
     assert main(["replay", "ulog", str(ULOG), "--json", "--out", str(tmp_path)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["total"]["rmse_deg"] == pytest.approx(res["total"]["rmse_deg"])
-    assert (tmp_path / "ulog_attitude.png").stat().st_size > 10000
+    assert out["position"]["vertical_rmse_m"] == pytest.approx(res["position"]["vertical_rmse_m"])
+    assert (tmp_path / "ulog_navigation.png").stat().st_size > 10000
 
 
 def test_rosbag_fusion_beats_dead_reckoning(tmp_path, capsys):

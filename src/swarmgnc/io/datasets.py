@@ -3,7 +3,9 @@
 * ``read_broad(path)``: a BROAD trial (HDF5; Laidig et al., Data 6(7), 2021, CC BY 4.0). Sensor axes
   as recorded (a z-up body), reference ``opt_quat`` body→ENU.
 * ``read_ulog(path)``: a PX4 ULog (pyulog): ``sensor_combined`` (gyro, accelerometer, magnetometer,
-  baro) and ``vehicle_attitude`` (PX4 EKF2, body FRD→NED) as the reference.
+  baro), ``vehicle_gps_position`` (GNSS, to local NED about the first 3-D fix) and PX4's own estimate
+  ``vehicle_attitude`` (body FRD→NED) and ``vehicle_local_position`` as the reference; the estimator that
+  wrote it is named from ``SYS_MC_EST_GROUP`` (the sample log's is LPE + attitude_estimator_q, not EKF2).
 * ``read_rosbag(path)``: a ROS 1 bag (rosbags) with ``/imu/data`` (sensor_msgs/Imu), a wheel odometry
   topic (nav_msgs/Odometry) and ``/fix`` (sensor_msgs/NavSatFix). GPS fixes are converted once, here,
   to local NED about the first valid fix (pymap3d).
@@ -46,10 +48,17 @@ class BroadTrial:
 
 @dataclass(frozen=True)
 class UlogFlight:
-    """IMU streams and PX4's attitude from a ULog. ``t`` s; ``gyr`` rad/s, ``acc`` m/s², ``mag`` gauss
-    (N, 3) in the autopilot's body frame (FRD); ``mag_fresh`` (N,) bool marks rows with a new
-    magnetometer sample; ``baro_alt`` m (N,) or None; ``ref_t`` (M,) s and ``ref_q`` (M, 4): PX4's
-    ``vehicle_attitude`` body→NED, scalar first."""
+    """Sensor samples and PX4's own estimate from a ULog; every ``*_t`` in s from the first IMU sample.
+
+    IMU (``sensor_combined``, autopilot body frame FRD): ``t`` (N,), ``gyr`` rad/s, ``acc`` m/s², ``mag`` gauss
+    (N, 3); ``mag_fresh`` (N,) bool marks rows with a new magnetometer sample. Barometer: ``baro_alt`` m (up)
+    (N,) and ``baro_fresh`` (N,) bool, or None where the log has no barometer samples. GNSS
+    (``vehicle_gps_position``), or None: ``gnss_t`` (K,), ``gnss_ned`` (K, 3) m about the first 3-D fix,
+    ``gnss_vel`` (K, 3) NED m/s (NaN if not reported), ``gnss_fix`` (K,) fix type, ``gnss_nsat``, ``gnss_hdop``.
+    Reference: ``ref_t`` (M,) s, ``ref_q`` (M, 4) ``vehicle_attitude`` body→NED, scalar first;
+    ``lpos_t`` (L,), ``lpos`` (L, 6) ``vehicle_local_position`` x, y, z, vx, vy, vz (NED), ``lpos_valid``
+    (L, 4) bool its xy, z, vxy, vz validity flags (None without the topic). ``estimator``: which PX4 estimator
+    wrote the reference (from ``SYS_MC_EST_GROUP``)."""
 
     name: str
     t: np.ndarray
@@ -60,6 +69,17 @@ class UlogFlight:
     baro_alt: np.ndarray | None
     ref_t: np.ndarray
     ref_q: np.ndarray
+    baro_fresh: np.ndarray | None = None
+    gnss_t: np.ndarray | None = None
+    gnss_ned: np.ndarray | None = None
+    gnss_vel: np.ndarray | None = None
+    gnss_fix: np.ndarray | None = None
+    gnss_nsat: np.ndarray | None = None
+    gnss_hdop: np.ndarray | None = None
+    lpos_t: np.ndarray | None = None
+    lpos: np.ndarray | None = None
+    lpos_valid: np.ndarray | None = None
+    estimator: str = "PX4"
 
 
 @dataclass(frozen=True)
@@ -218,10 +238,12 @@ def broad_rmse(q_est, q_ref, movement) -> dict:
 # ----------------------------------------------------------------------------------------------- ULog
 
 
-def _ulog_topic(ulog, p, name):
+def _ulog_topic(ulog, p, name, required=True):
     for d in ulog.data_list:
         if d.name == name and d.multi_id == 0:
             return d.data
+    if not required:
+        return None
     raise UserError(f"{p}: ULog has no topic {name}")
 
 
@@ -242,9 +264,57 @@ def _ulog_ends_cleanly(p: Path) -> bool:
     return pos == n
 
 
+# PX4 marks a sensor_combined stream that has no sample with this relative timestamp (RELATIVE_TIMESTAMP_INVALID)
+_ULOG_NO_SAMPLE = 2147483647
+# SYS_MC_EST_GROUP of the PX4 releases that had it
+_PX4_ESTIMATORS = {0: "PX4 INAV + attitude_estimator_q", 1: "PX4 LPE + attitude_estimator_q", 2: "PX4 EKF2"}
+_ULOG_TOPICS = ["sensor_combined", "vehicle_attitude", "vehicle_local_position", "vehicle_gps_position"]
+
+
+def _ulog_baro(sc, n):
+    """Barometer altitude and new-sample flags from ``sensor_combined``, or (None, None) without samples."""
+    if "baro_alt_meter" not in sc:
+        return None, None
+    alt = np.asarray(sc["baro_alt_meter"], float)
+    rel = np.asarray(sc["baro_timestamp_relative"]) if "baro_timestamp_relative" in sc else np.zeros(n)
+    has = rel != _ULOG_NO_SAMPLE
+    if not has.any():
+        return None, None
+    fresh = has.copy()
+    fresh[1:] &= alt[1:] != alt[:-1]
+    return alt, fresh
+
+
+def _ulog_gnss(gp, p, t0):
+    """``vehicle_gps_position`` as NED about its first 3-D fix (None if the topic is absent or has no fix)."""
+    if gp is None:
+        return None
+    fix = _ulog_field(gp, p, "vehicle_gps_position", "fix_type")
+    ok = fix >= 3
+    if not ok.any():
+        return None
+    import pymap3d
+
+    lat = _ulog_field(gp, p, "vehicle_gps_position", "lat") * 1e-7
+    lon = _ulog_field(gp, p, "vehicle_gps_position", "lon") * 1e-7
+    alt = _ulog_field(gp, p, "vehicle_gps_position", "alt") * 1e-3
+    k0 = int(np.argmax(ok))
+    ned = np.column_stack(pymap3d.geodetic2ned(lat, lon, alt, lat[k0], lon[k0], alt[k0]))
+    vel = np.full((fix.size, 3), np.nan)
+    if gp.get("vel_ned_valid") is not None and "vel_n_m_s" in gp:
+        good = np.asarray(gp["vel_ned_valid"]) > 0
+        for i, f in enumerate(("vel_n_m_s", "vel_e_m_s", "vel_d_m_s")):
+            vel[good, i] = np.asarray(gp[f], float)[good]
+    hdop = np.asarray(gp["hdop"], float) if "hdop" in gp else np.full(fix.size, np.nan)
+    nsat = np.asarray(gp["satellites_used"], float) if "satellites_used" in gp else np.full(fix.size, np.nan)
+    t = _ulog_field(gp, p, "vehicle_gps_position", "timestamp") * 1e-6 - t0
+    return t, ned, vel, fix, nsat, hdop
+
+
 def read_ulog(path) -> UlogFlight:
-    """Read a PX4 ULog: ``sensor_combined`` (gyro_rad, accelerometer_m_s2, magnetometer_ga,
-    optional baro_alt_meter) and ``vehicle_attitude`` (q) as the reference."""
+    """Read a PX4 ULog: ``sensor_combined`` (gyro_rad, accelerometer_m_s2, magnetometer_ga, baro_alt_meter
+    where its samples exist), ``vehicle_gps_position`` if present, and PX4's own estimate
+    ``vehicle_attitude`` (q) and, if present, ``vehicle_local_position`` as the reference."""
     from pyulog import ULog
 
     p = _existing(path)
@@ -255,7 +325,7 @@ def read_ulog(path) -> UlogFlight:
     if not _ulog_ends_cleanly(p):
         raise UserError(f"{p}: truncated ULog (the last message is cut off)")
     try:
-        ulog = ULog(str(p), ["sensor_combined", "vehicle_attitude"])
+        ulog = ULog(str(p), _ULOG_TOPICS)
     except Exception as exc:  # pyulog raises many kinds on corrupt input
         raise UserError(f"{p}: corrupt ULog ({exc.__class__.__name__}: {exc})") from None
     sc = _ulog_topic(ulog, p, "sensor_combined")
@@ -264,7 +334,6 @@ def read_ulog(path) -> UlogFlight:
     gyr = np.column_stack([_ulog_field(sc, p, "sensor_combined", f"gyro_rad[{i}]") for i in range(3)])
     acc = np.column_stack([_ulog_field(sc, p, "sensor_combined", f"accelerometer_m_s2[{i}]") for i in range(3)])
     mag = np.column_stack([_ulog_field(sc, p, "sensor_combined", f"magnetometer_ga[{i}]") for i in range(3)])
-    baro = np.asarray(sc["baro_alt_meter"], float) if "baro_alt_meter" in sc else None
     rt = _ulog_field(va, p, "vehicle_attitude", "timestamp") * 1e-6
     rq = np.column_stack([_ulog_field(va, p, "vehicle_attitude", f"q[{i}]") for i in range(4)])
     if ts.size < 10 or rt.size < 2:
@@ -272,7 +341,18 @@ def read_ulog(path) -> UlogFlight:
     # the magnetometer is logged at the IMU rate but only changes at its own rate: flag new samples
     fresh = np.ones(ts.size, dtype=bool)
     fresh[1:] = np.any(np.diff(mag, axis=0) != 0.0, axis=1)
+    baro, baro_fresh = _ulog_baro(sc, ts.size)
     t0 = ts[0]
+    gn = _ulog_gnss(_ulog_topic(ulog, p, "vehicle_gps_position", required=False), p, t0)
+    lp = _ulog_topic(ulog, p, "vehicle_local_position", required=False)
+    lpos_t = lpos = lpos_valid = None
+    if lp is not None:
+        lpos_t = _ulog_field(lp, p, "vehicle_local_position", "timestamp") * 1e-6 - t0
+        lpos = np.column_stack([_ulog_field(lp, p, "vehicle_local_position", f)
+                                for f in ("x", "y", "z", "vx", "vy", "vz")])
+        lpos_valid = np.column_stack([_ulog_field(lp, p, "vehicle_local_position", f) > 0
+                                      for f in ("xy_valid", "z_valid", "v_xy_valid", "v_z_valid")])
+    group = ulog.initial_parameters.get("SYS_MC_EST_GROUP")
     return UlogFlight(
         name=p.stem,
         t=ts - t0,
@@ -283,6 +363,17 @@ def read_ulog(path) -> UlogFlight:
         baro_alt=baro,
         ref_t=rt - t0,
         ref_q=np.ascontiguousarray(rq),
+        baro_fresh=baro_fresh,
+        gnss_t=None if gn is None else gn[0],
+        gnss_ned=None if gn is None else gn[1],
+        gnss_vel=None if gn is None else gn[2],
+        gnss_fix=None if gn is None else gn[3],
+        gnss_nsat=None if gn is None else gn[4],
+        gnss_hdop=None if gn is None else gn[5],
+        lpos_t=lpos_t,
+        lpos=lpos,
+        lpos_valid=lpos_valid,
+        estimator=_PX4_ESTIMATORS.get(int(group), "PX4") if group is not None else "PX4",
     )
 
 

@@ -4,8 +4,10 @@
   ``AttitudeFilterParams.robust()``) on BROAD trials, scored with the benchmark's own metric beside
   vqf (9-axis offline VQF, PyPI) and the ``ahrs`` package's Madgwick (β 0.12) and Mahony
   (k_P 0.74, k_I 0.0012). The peers are test/benchmark dependencies, imported lazily.
-* ``replay ulog FILE [--json] [--out DIR]``: the attitude filter on a PX4 log against PX4's EKF2
-  attitude in the same log, with a figure.
+* ``replay ulog FILE [--json] [--out DIR]``: the full quadrotor navigation (``navigation.quad_nav``, the
+  same compiled code the simulated drone runs on ``state_source: estimated``) on a PX4 log's recorded IMU,
+  magnetometer, barometer and GNSS samples, against PX4's own attitude and local position / velocity in the
+  same log, with a figure.
 * ``replay rosbag FILE [--json] [--out DIR]``: ground-robot fusion (wheel odometry + IMU heading +
   GPS, MATH_SPEC §9) on a ROS 1 bag; distance to the GPS fixes of the fused track and of
   odometry-only dead reckoning, with a map figure.
@@ -26,7 +28,13 @@ from swarmgnc.core.paths import prepare_out_dir
 from swarmgnc.core.rotations import quat_mul, quat_to_rot, quats_to_euler_zyx
 from swarmgnc.io import datasets
 from swarmgnc.navigation.attitude import AttitudeFilter, AttitudeFilterParams, attitude_from_acc_mag
+from swarmgnc.navigation import quad_nav as qnav
 from swarmgnc.navigation.odometry import OdometryFusion, OdometryFusionParams
+from swarmgnc.navigation.position import PositionFilterParams, new_history
+from swarmgnc.navigation.readiness import ReadinessParams
+from swarmgnc.sensors import barometer as baro
+from swarmgnc.sensors import gnss, imu
+from swarmgnc.sensors import magnetometer as mag
 
 # ahrs' Madgwick works in a north-west-up earth frame (as BROAD's example C code, which turns it by
 # +90° about z to get ENU; we do the same). ahrs' Mahony already outputs body→ENU (checked on BROAD:
@@ -119,10 +127,93 @@ def _cmd_broad(args) -> int:
 # -------------------------------------------------------------------------------------------- ULog
 
 
-def replay_ulog(flight: datasets.UlogFlight, params: AttitudeFilterParams | None = None) -> dict:
-    """Run the attitude filter on a PX4 log; errors against EKF2 at its timestamps (degrees)."""
-    f = AttitudeFilter(params if params is not None else AttitudeFilterParams.robust())
-    q, bias = f.run(flight.t, flight.gyr, flight.acc, flight.mag, flight.mag_fresh)
+ULOG_ATTITUDE = AttitudeFilterParams.robust(init_bias_from_rest=True)
+"""The replay's attitude parameters: the set chosen once for recorded data, with the simulated drone's bias
+seeding from the start-up rest window."""
+
+
+def ulog_samples(flight: datasets.UlogFlight, latency: float = 0.0):
+    """The log's recorded samples as the sensors' sample records, one row per IMU sample:
+    ``(T, DT, GNSS_INSTANT, IMU, MAG, GNSS, BARO)`` for ``navigation.quad_nav.quad_nav_run``. A GNSS fix
+    arrives on the first IMU row at or after its log time and refers to ``latency`` s before it."""
+    t = np.ascontiguousarray(flight.t, float)
+    n = t.size
+    dt = np.diff(t, prepend=t[0])
+    dt[0] = float(np.median(np.diff(t)))
+    dt = np.clip(dt, 0.0, None)
+    imu_s = np.zeros((n, imu.N_OUT))
+    imu_s[:, imu.OUT_NEW] = 1.0
+    imu_s[:, imu.OUT_T] = t
+    imu_s[:, imu.OUT_GYRO:imu.OUT_GYRO + 3] = flight.gyr
+    imu_s[:, imu.OUT_ACCEL:imu.OUT_ACCEL + 3] = flight.acc
+    mag_s = np.zeros((n, mag.N_OUT))
+    mag_s[:, mag.OUT_NEW] = flight.mag_fresh
+    mag_s[:, mag.OUT_T] = t
+    mag_s[:, mag.OUT_FIELD:mag.OUT_FIELD + 3] = flight.mag
+    baro_s = np.zeros((n, baro.N_OUT))
+    if flight.baro_alt is not None:
+        baro_s[:, baro.OUT_NEW] = flight.baro_fresh
+        baro_s[:, baro.OUT_T] = t
+        baro_s[:, baro.OUT_ALT] = flight.baro_alt
+    gnss_s = np.zeros((n, gnss.N_OUT))
+    instant = np.zeros(n, dtype=np.bool_)
+    if flight.gnss_t is not None:
+        arrive = np.searchsorted(t, flight.gnss_t, side="left")
+        keep = arrive < n
+        t_meas = flight.gnss_t - latency
+        taken = np.clip(np.searchsorted(t, t_meas), 0, n - 1)  # the IMU row nearest the measurement
+        prev = np.clip(taken - 1, 0, n - 1)
+        taken = np.where(np.abs(t[prev] - t_meas) < np.abs(t[taken] - t_meas), prev, taken)
+        instant[taken[keep]] = True
+        rows = arrive[keep]
+        gnss_s[rows, gnss.OUT_NEW] = 1.0
+        gnss_s[rows, gnss.OUT_T] = t_meas[keep]
+        gnss_s[rows, gnss.OUT_FIX] = flight.gnss_fix[keep]
+        gnss_s[rows, gnss.OUT_POS:gnss.OUT_POS + 3] = flight.gnss_ned[keep]
+        gnss_s[rows, gnss.OUT_VEL:gnss.OUT_VEL + 3] = flight.gnss_vel[keep]
+        gnss_s[rows, gnss.OUT_N_SAT] = flight.gnss_nsat[keep]
+        gnss_s[rows, gnss.OUT_HDOP] = flight.gnss_hdop[keep]
+    return t, dt, instant, imu_s, mag_s, gnss_s, baro_s
+
+
+def _median_period(times, default):
+    return float(np.median(np.diff(times))) if times is not None and len(times) > 2 else default
+
+
+def ulog_navigation(flight: datasets.UlogFlight, attitude: AttitudeFilterParams | None = None,
+                    latency: float = 0.0) -> np.ndarray:
+    """The full quadrotor navigation (``navigation.quad_nav``, what the simulated drone runs on
+    ``state_source: estimated``) on the log's samples; the estimates (N, ``N_EST``), one row per IMU sample.
+    The prior is the origin of the local frame (where PX4 starts its own)."""
+    t, dt, instant, imu_s, mag_s, gnss_s, baro_s = ulog_samples(flight, latency)
+    has_vel = flight.gnss_vel is not None and bool(np.isfinite(flight.gnss_vel).all())
+    baro_t = flight.t[flight.baro_fresh] if flight.baro_alt is not None else None
+    position = PositionFilterParams(t_gnss=_median_period(flight.gnss_t, 0.2), t_baro=_median_period(baro_t, 0.02),
+                                    latency=latency, use_gnss_velocity=has_vel, k_bb=qnav.BARO_OFFSET_RATE,
+                                    use_baro=flight.baro_alt is not None)
+    t_gnss = position.t_gnss
+    prm = qnav.quad_nav_params(attitude if attitude is not None else ULOG_ATTITUDE, position, ReadinessParams(),
+                               imu_dt=float(np.median(dt)), latency=latency, tilt_hold=2.5 * t_gnss,
+                               use_gnss_velocity=has_vel)
+    st = qnav.quad_nav_state()
+    out = qnav.new_estimate()
+    qnav.set_quad_prior(st, out, (0.0, 0.0, 0.0), 0.0)
+    log = np.zeros((t.size, qnav.N_EST))
+    qnav.quad_nav_run(t, dt, instant, imu_s, mag_s, gnss_s, baro_s, prm, st, new_history(position), out, log)
+    return log
+
+
+def _rmse(x):
+    return float(np.sqrt(np.mean(x ** 2))) if x.size else None
+
+
+def replay_ulog(flight: datasets.UlogFlight, attitude: AttitudeFilterParams | None = None,
+                latency: float = 0.0) -> dict:
+    """Run the quadrotor navigation on a PX4 log; attitude errors (degrees) at PX4's attitude timestamps and
+    local position / velocity errors (m, m/s) at its ``vehicle_local_position`` timestamps, where PX4 flags
+    the quantity valid. ``latency`` s: how long before its log time a GNSS fix was measured."""
+    est = ulog_navigation(flight, attitude, latency)
+    q = np.ascontiguousarray(est[:, qnav.E_Q:qnav.E_Q + 4])
     # our estimate at each reference time: the last IMU sample at or before it
     idx = np.clip(np.searchsorted(flight.t, flight.ref_t, side="right") - 1, 0, len(flight.t) - 1)
     valid = (flight.ref_t >= flight.t[0] + 2.0) & np.all(np.isfinite(flight.ref_q), axis=1)
@@ -134,13 +225,33 @@ def replay_ulog(flight: datasets.UlogFlight, params: AttitudeFilterParams | None
     def stats(x):
         return {"rmse_deg": float(np.sqrt(np.mean(x ** 2))), "max_deg": float(np.max(np.abs(x)))}
 
-    out = {"file": flight.name, "samples": int(len(flight.t)), "reference_samples": int(valid.sum()),
-           "duration_s": float(flight.t[-1] - flight.t[0])}
+    streams = {"imu": int(flight.t.size), "magnetometer": int(flight.mag_fresh.sum()),
+               "barometer": 0 if flight.baro_alt is None else int(flight.baro_fresh.sum()),
+               "gnss": 0 if flight.gnss_t is None else int(flight.gnss_t.size)}
+    out = {"file": flight.name, "reference": flight.estimator, "samples": int(len(flight.t)),
+           "reference_samples": int(valid.sum()), "duration_s": float(flight.t[-1] - flight.t[0]),
+           "streams": streams}
     for i, name in enumerate(("roll", "pitch", "yaw")):
         out[name] = stats(err[:, i])
     out["total"] = stats(total)
-    out["gyro_bias_rad_s"] = [float(b) for b in bias[-1]]
-    out["_series"] = (flight.ref_t[valid], np.degrees(ours[valid]), np.degrees(ref[valid]))
+    out["gyro_bias_rad_s"] = [float(b) for b in est[-1, qnav.E_GYRO_BIAS:qnav.E_GYRO_BIAS + 3]]
+    out["position_valid_fraction"] = float(np.mean(est[:, qnav.E_VALID] > 0.0))
+    series = {"att_t": flight.ref_t[valid], "att_ours": np.degrees(ours[valid]), "att_ref": np.degrees(ref[valid])}
+    if flight.lpos_t is not None:
+        li = np.clip(np.searchsorted(flight.t, flight.lpos_t, side="right") - 1, 0, len(flight.t) - 1)
+        mine = np.column_stack([est[li, qnav.E_P:qnav.E_P + 3], est[li, qnav.E_V:qnav.E_V + 3]])
+        d = mine - flight.lpos
+        ok = flight.lpos_valid & (flight.lpos_t >= 2.0)[:, None]
+        h_p, v_p, h_v, v_v = (ok[:, k] for k in range(4))
+        out["position"] = {"horizontal_rmse_m": _rmse(np.hypot(d[h_p, 0], d[h_p, 1])),
+                           "vertical_rmse_m": _rmse(d[v_p, 2]),
+                           "reference_samples": [int(h_p.sum()), int(v_p.sum())]}
+        out["velocity"] = {"horizontal_rmse_m_s": _rmse(np.hypot(d[h_v, 3], d[h_v, 4])),
+                           "vertical_rmse_m_s": _rmse(d[v_v, 5]),
+                           "reference_samples": [int(h_v.sum()), int(v_v.sum())]}
+        series.update(lpos_t=flight.lpos_t, lpos_ours=mine, lpos_ref=np.where(flight.lpos_valid.repeat(
+            [2, 1, 2, 1], axis=1), flight.lpos, np.nan))
+    out["_series"] = series
     return out
 
 
@@ -152,18 +263,28 @@ def _angle(a, b):
 def _ulog_figure(res, out_dir: Path) -> Path:
     from swarmgnc.io.figures import new_figure, save
 
-    t, ours, ref = res["_series"]
-    fig, axes = new_figure(1, 3, size=(9.0, 2.6))
+    sr = res["_series"]
+    rows = 3 if "lpos_t" in sr else 1
+    fig, axes = new_figure(3, rows, size=(4.2, 2.6))
     for i, name in enumerate(("roll", "pitch", "yaw")):
-        ax = axes[i, 0]
-        ax.plot(t, ref[:, i], color="k", lw=1.0, label="PX4 EKF2")
-        ax.plot(t, ours[:, i], color="tab:blue", lw=1.0, ls="--", label="swarmgnc attitude CF")
+        ax = axes[0, i]
+        ax.plot(sr["att_t"], sr["att_ref"][:, i], color="k", lw=1.0, label=res["reference"])
+        ax.plot(sr["att_t"], sr["att_ours"][:, i], color="tab:blue", lw=1.0, ls="--", label="swarmgnc navigation")
         ax.set_ylabel(f"{name} (deg)")
+    if rows == 3:
+        labels = ("x (m)", "y (m)", "z (m)", "vx (m/s)", "vy (m/s)", "vz (m/s)")
+        for k in range(6):
+            ax = axes[1 + k // 3, k % 3]
+            ax.plot(sr["lpos_t"], sr["lpos_ref"][:, k], color="k", lw=1.0)
+            ax.plot(sr["lpos_t"], sr["lpos_ours"][:, k], color="tab:blue", lw=1.0, ls="--")
+            ax.set_ylabel(labels[k])
+    for ax in axes.ravel():
         ax.grid(True, alpha=0.3)
-    axes[0, 0].legend(loc="best")
-    axes[2, 0].set_xlabel("time (s)")
-    axes[0, 0].set_title(f"{res['file']}: attitude vs PX4 EKF2 (sample log from PX4/pyulog, BSD-3)")
-    return save(fig, out_dir / "ulog_attitude.png")
+    for i in range(3):
+        axes[rows - 1, i].set_xlabel("time (s)")
+    axes[0, 0].legend(loc="best", fontsize=8)
+    axes[0, 1].set_title(f"{res['file']}: navigation vs {res['reference']} (PX4/pyulog sample log, BSD-3)")
+    return save(fig, out_dir / "ulog_navigation.png")
 
 
 def _public(res: dict) -> dict:
@@ -187,9 +308,22 @@ def _cmd_ulog(args) -> int:
     if args.json:
         print(json.dumps(pub))
         return 0
-    print(f"{flight.name}: {pub['duration_s']:.1f} s, {pub['reference_samples']} EKF2 samples")
+    st = pub["streams"]
+    print(f"{flight.name}: {pub['duration_s']:.1f} s; samples: IMU {st['imu']}, magnetometer {st['magnetometer']}, "
+          f"barometer {st['barometer']}, GNSS {st['gnss']}; reference {pub['reference']} "
+          f"({pub['reference_samples']} attitude samples)")
     for name in ("roll", "pitch", "yaw", "total"):
         print(f"  {name:5s} RMSE {pub[name]['rmse_deg']:6.2f}°  max {pub[name]['max_deg']:6.2f}°")
+    if "position" in pub:
+        def fmt(x, unit):
+            return "n/a (reference not valid)" if x is None else f"{x:.3f} {unit}"
+
+        p, v = pub["position"], pub["velocity"]
+        print(f"  position RMSE: horizontal {fmt(p['horizontal_rmse_m'], 'm')}, vertical {fmt(p['vertical_rmse_m'], 'm')}")
+        print(f"  velocity RMSE: horizontal {fmt(v['horizontal_rmse_m_s'], 'm/s')}, "
+              f"vertical {fmt(v['vertical_rmse_m_s'], 'm/s')}")
+        print(f"  position filter seeded for {100 * pub['position_valid_fraction']:.0f} % of the log"
+              + ("" if st["gnss"] else " (no GNSS fix in the log: the estimate stays at the prior, the origin)"))
     print(f"  figure: {pub['figure']}")
     return 0
 
@@ -308,7 +442,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--only-swarmgnc", action="store_true", help="skip the peer filters")
     p.set_defaults(handler=_cmd_broad)
 
-    p = sub.add_parser("ulog", help="attitude filter on a PX4 ULog vs PX4's EKF2")
+    p = sub.add_parser("ulog", help="quadrotor navigation on a PX4 ULog vs PX4's own estimate")
     p.add_argument("file", metavar="FILE")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--out", default="runs/replay-ulog", help="figure folder (default: %(default)s)")

@@ -1,0 +1,129 @@
+"""The quadrotor navigation the simulator runs (sim.estimated_state → navigation.quad_nav) is the one the ULog
+replay runs: fed the simulated sensors' sample records through ``quad_nav_run`` it gives the simulator's
+estimates exactly, and ``replay_ulog`` on a flight built from those samples tracks the truth."""
+
+import numpy as np
+import pytest
+
+from swarmgnc.io import datasets
+from swarmgnc.io.replay_cli import replay_ulog
+from swarmgnc.navigation import quad_nav as qnav
+from swarmgnc.navigation.position import new_history
+from swarmgnc.sensors import barometer as baro
+from swarmgnc.sensors import gnss, imu
+from swarmgnc.sensors import magnetometer as mag
+from swarmgnc.sim import estimated_state as es
+
+G = 9.80665
+PHYSICS = 500.0
+
+
+def climb_and_cruise(n):
+    """Rest 3 s, then a climb with a northward acceleration to 3 m/s, at a constant yaw of 40°."""
+    t = np.arange(n) / PHYSICS
+    a = np.where((t > 3.0) & (t < 6.0), 1.0, 0.0)
+    vn = np.cumsum(a) / PHYSICS
+    vd = np.where((t > 3.0) & (t < 8.0), -0.5, 0.0)
+    P = np.column_stack([np.cumsum(vn) / PHYSICS, np.zeros(n), np.cumsum(vd) / PHYSICS])
+    V = np.column_stack([vn, np.zeros(n), vd])
+    yaw = np.radians(40.0)
+    Q = np.tile([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)], (n, 1))
+    W = np.zeros((n, 3))
+    c, s = np.cos(yaw), np.sin(yaw)
+    # body specific force R^T (a − g u3), R a yaw rotation
+    F = np.column_stack([c * a, -s * a, np.full(n, -G)])
+    return t, P, V, Q, W, F
+
+
+def _simulate(n=10000):
+    """Step the simulator's estimated source over a flight; keep each step's sample records and estimate."""
+    t, P, V, Q, W, F = climb_and_cruise(n)
+    est = es.QuadEstimator(es.QuadEstimatorConfig(), PHYSICS, seed=11, initial_position=P[0], initial_yaw=0.7)
+    rec = {k: np.zeros((n, w)) for k, w in (("imu", imu.N_OUT), ("mag", mag.N_OUT), ("gnss", gnss.N_OUT),
+                                            ("baro", baro.N_OUT), ("out", es.N_EST))}
+    for k in range(n):
+        est.step(k, t[k], P[k], V[k], Q[k], W[k], F[k])
+        rec["imu"][k] = est.st[es.QS_IMU_OUT:es.QS_MAG]
+        rec["mag"][k] = est.st[es.QS_MAG_OUT:es.QS_GNSS]
+        rec["gnss"][k] = est.st[es.QS_GNSS_OUT:es.QS_BARO]
+        rec["baro"][k] = est.st[es.QS_BARO_OUT:es.QS_ATT]
+        rec["out"][k] = est.out
+    return est, t, P, V, rec
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return _simulate()
+
+
+def test_replay_kernel_gives_the_simulators_estimates(sim):
+    est, t, P, V, rec = sim
+    ep = est.prm[es.QP_EST:es.QP_SIZE]
+    steps = np.arange(t.size)
+    imu_dec, gnss_dec = int(ep[qnav.EP_IMU_DECIM]), int(ep[qnav.EP_GNSS_DECIM])
+    new = (rec["imu"][:, imu.OUT_NEW] + rec["mag"][:, mag.OUT_NEW] + rec["gnss"][:, gnss.OUT_NEW]
+           + rec["baro"][:, baro.OUT_NEW]) > 0
+    rows = np.flatnonzero(new)
+    st = qnav.quad_nav_state()
+    out = qnav.new_estimate()
+    qnav.set_quad_prior(st, out, P[0], 0.7)
+    log = np.zeros((rows.size, qnav.N_EST))
+    qnav.quad_nav_run(t[rows], np.full(rows.size, ep[qnav.EP_IMU_DT]), steps[rows] % gnss_dec < imu_dec,
+                      *(np.ascontiguousarray(rec[k][rows]) for k in ("imu", "mag", "gnss", "baro")),
+                      np.ascontiguousarray(est.prm[es.QP_ATT:es.QP_SIZE]), st, new_history(est.position_params),
+                      out, log)
+    sim_out = rec["out"][rows]
+    age = qnav.E_T_SINCE_FIX  # the simulator ages it on every step; compare the rest bit for bit
+    keep = [j for j in range(qnav.N_EST) if j != age]
+    np.testing.assert_array_equal(log[:, keep], sim_out[:, keep])
+    # and the same navigation state, but for the simulator's own event-window slots
+    sim_only = [qnav.NS_EST + qnav.ES_LAST_STEP, qnav.NS_EST + qnav.ES_NEXT_EVENT]
+    np.testing.assert_array_equal(np.delete(st, sim_only), np.delete(est.st[es.QS_ATT:es.QS_SIZE], sim_only))
+    assert out[qnav.E_VALID] == 1.0 and np.abs(out[qnav.E_P:qnav.E_P + 3] - P[-1]).max() < 2.0
+
+
+def test_replay_ulog_on_simulated_samples_tracks_the_truth(sim):
+    est, t, P, V, rec = sim
+    at_imu = rec["imu"][:, imu.OUT_NEW] > 0
+    fixes = rec["gnss"][:, gnss.OUT_NEW] > 0
+    ok = fixes & (rec["gnss"][:, gnss.OUT_FIX] > 2.5)
+    g = rec["gnss"][ok]
+    lp_rows = np.arange(0, t.size, 25)
+    flight = datasets.UlogFlight(
+        name="simulated", t=t[at_imu], gyr=rec["imu"][at_imu, imu.OUT_GYRO:imu.OUT_GYRO + 3],
+        acc=rec["imu"][at_imu, imu.OUT_ACCEL:imu.OUT_ACCEL + 3],
+        mag=_held(rec["mag"], mag.OUT_NEW, mag.OUT_FIELD)[at_imu],
+        mag_fresh=_new_since_last(rec["mag"][:, mag.OUT_NEW] > 0, at_imu),
+        baro_alt=_held(rec["baro"], baro.OUT_NEW, baro.OUT_ALT, 1)[at_imu, 0],
+        baro_fresh=_new_since_last(rec["baro"][:, baro.OUT_NEW] > 0, at_imu),
+        ref_t=t[lp_rows], ref_q=np.tile([np.cos(0.35), 0.0, 0.0, np.sin(0.35)], (lp_rows.size, 1)),
+        gnss_t=t[ok], gnss_ned=g[:, gnss.OUT_POS:gnss.OUT_POS + 3], gnss_vel=g[:, gnss.OUT_VEL:gnss.OUT_VEL + 3],
+        gnss_fix=g[:, gnss.OUT_FIX], gnss_nsat=g[:, gnss.OUT_N_SAT], gnss_hdop=g[:, gnss.OUT_HDOP],
+        lpos_t=t[lp_rows], lpos=np.column_stack([P[lp_rows], V[lp_rows]]),
+        lpos_valid=np.ones((lp_rows.size, 4), dtype=bool))
+    lat = float(est.prm[es.QP_EST + qnav.EP_LATENCY])
+    res = replay_ulog(flight, attitude=est.attitude_params, latency=lat)  # the site's declination
+    assert res["streams"]["gnss"] == int(ok.sum()) and res["streams"]["barometer"] > 100
+    assert res["position_valid_fraction"] > 0.5
+    assert res["total"]["rmse_deg"] < 2.0
+    # the receiver's error is ~1 m horizontally and more vertically (white + Gauss–Markov): the replay's errors
+    # are the simulator's own on the same samples (rows re-timed to the IMU, so not bit for bit)
+    o, rows = rec["out"], lp_rows[t[lp_rows] >= 2.0]
+    d = o[rows, :6] - np.column_stack([P[rows], V[rows]])
+    sim_err = (np.sqrt(np.mean(np.sum(d[:, :2] ** 2, axis=1))), np.sqrt(np.mean(d[:, 2] ** 2)),
+               np.sqrt(np.mean(np.sum(d[:, 3:5] ** 2, axis=1))), np.sqrt(np.mean(d[:, 5] ** 2)))
+    ours = (res["position"]["horizontal_rmse_m"], res["position"]["vertical_rmse_m"],
+            res["velocity"]["horizontal_rmse_m_s"], res["velocity"]["vertical_rmse_m_s"])
+    assert ours[0] < 1.5 and ours[1] < 2.5 and ours[2] < 0.3 and ours[3] < 0.3
+    np.testing.assert_allclose(ours, sim_err, rtol=0.1, atol=0.02)
+
+def _held(r, new_col, col, width=3):
+    """The last sample of a sensor's records at each step (a held value, as a log writes it)."""
+    idx = np.maximum.accumulate(np.where(r[:, new_col] > 0, np.arange(r.shape[0]), 0))
+    return r[idx, col:col + width]
+
+
+def _new_since_last(new, at):
+    """Whether a new sample arrived since the previous ``at`` row (a log row flags it once)."""
+    c = np.cumsum(new)[at]
+    return np.diff(c, prepend=0) > 0
