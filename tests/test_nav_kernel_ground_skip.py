@@ -38,7 +38,7 @@ def test_skipped_steps_hold_the_full_ground_estimate():
         t = k / PHYSICS
         est.step(k, t, *X[k])
         full[:] = est.out
-        es._write_ground_out(t, est.st, full)
+        es.write_ground_out(t, est.st[es.GS_ATT:es.GS_SIZE], full)
         np.testing.assert_array_equal(est.out, full, err_msg=f"step {k}")
         new = [est.st[off + 0] for off in (es.GS_IMU_OUT, es.GS_ENC_OUT, es.GS_GNSS_OUT)]
         if max(new) == 0.0 and est.out[es.E_VALID] > 0.0:
