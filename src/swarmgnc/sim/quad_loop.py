@@ -7,14 +7,14 @@ physics rate, a log row at the log rate. No Python runs per physics step.
 State sources (what the onboard controller sees; it never reads the plant state otherwise):
 * ``truth``: the plant state itself (controller-only studies).
 * ``mocap``: motion-capture pose (``sensors.mocap``: rate, noise, latency) fused with an accelerometer at the
-  physics rate in a small position/velocity complementary filter (the position-only variant of MATH_SPEC §8.2,
-  triple pole at −ω_c, the latency compensated by back-propagating the estimate), attitude from the mocap
+  physics rate in a small position/velocity complementary filter (``navigation.mocap_fusion``: the position-only
+  variant of MATH_SPEC §8.2, triple pole at −ω_c, the latency compensated by back-propagating the estimate), attitude from the mocap
   sample, body rates from a noisy gyro — what an indoor quadrotor flying on mocap runs. The gyro is sampled
   at the control steps only, the only ones that read it (the accelerometer feeds the filter every step); a
   gyro sample between them would be drawn and thrown away. The model is the same as with a gyro sampled
   every step; the random numbers are not (the stream is consumed in a different order).
 * ``estimated``: IMU, magnetometer, GNSS and barometer through the attitude and position complementary
-  filters (``sim.estimated_state``), every physics step. For ``navigation_align_s`` (3 s) the rotor commands
+  filters (``navigation.quad_nav``, fed by ``sim.estimated_state``'s sensors), every physics step. For ``navigation_align_s`` (3 s) the rotor commands
   are held at their initial (hover) values while navigation aligns, as a real vehicle does on the pad, and
   the path's speed ramp starts after it.
 
@@ -59,8 +59,10 @@ from swarmgnc.control.mixer import N_SAT_FLAGS, allocate
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_into, rot_apply_t_into
+from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_t_into
 from swarmgnc.guidance.reference_model import reference_model_jet, reference_model_step
+from swarmgnc.navigation.mocap_fusion import (  # the mocap source's filter (its state layout is used here too)
+    S_F, S_P, S_Q, S_SEEN, S_V, S_VALID, S_W, SRC_SIZE, mocap_fuse, mocap_predict)
 from swarmgnc.sensors.mocap import (
     MocapParams, mocap_row, mocap_sample_due, mocap_update_state, mocap_visible_count, new_buffer)
 from swarmgnc.sim import estimated_state as es
@@ -102,16 +104,7 @@ L_QEST = 40  # attitude the controller flew on (4)
 L_DEGRADED = 44  # 1 while navigation dead-reckons (GNSS dropout)
 LOG_COLS = 45
 
-# mocap-source filter state ("src" array)
-S_P = 0  # p̂ (3)
-S_V = 3  # v̂ (3)
-S_Q = 6  # attitude from the last mocap sample (4)
-S_W = 10  # measured body rates (3), sampled at the control steps
-S_LAST = 13  # time stamp of the last mocap sample fused
-S_VALID = 14  # 1 once a sample has been fused
-S_F = 15  # measured specific force, body (3)
-S_SEEN = 18  # how many mocap samples were visible (old enough) at the last step (sensors.mocap_visible_count)
-SRC_SIZE = 19
+# mocap-source filter state ("src" array): navigation.mocap_fusion's S_* layout (imported above)
 
 # source parameters ("src_par" array)
 SP_OMEGA_C = 0  # complementary-filter bandwidth (rad/s)
@@ -190,38 +183,6 @@ def _cached_gust_coefficients(W, dt, work):
     for i in range(3):
         key[1 + i] = W[W_SIGMA + i]
         key[4 + i] = W[W_SCALE + i]
-
-
-@njit
-def _mocap_fuse(t, mocap_buf, row, src, src_par, R):
-    """Fuse the mocap sample in buffer row ``row``, which has just become visible, into the mocap source: the
-    first one initialises p̂ (v̂ = 0), later ones correct p̂, v̂ against the estimate back-propagated to the
-    sample's time stamp; the attitude is the sample's, and ``R`` (3, 3) its rotation matrix.
-
-    The rest of the source (the IMU draws and the prediction, every physics step) is written out in
-    ``quad_advance``: as a call of its own it cost ~40 ns a step in the handling of its array arguments."""
-    stamp = mocap_buf[row, 0]
-    if src[S_VALID] == 0.0:
-        for i in range(3):
-            src[S_P + i] = mocap_buf[row, 1 + i]
-            src[S_V + i] = 0.0
-        src[S_VALID] = 1.0
-    elif stamp > src[S_LAST]:
-        tm = stamp - src[S_LAST]
-        lag = t - stamp
-        wc = src_par[SP_OMEGA_C]
-        kp = min(3.0 * wc * tm, 1.0)
-        kv = 3.0 * wc * wc * tm
-        for i in range(3):
-            innov = mocap_buf[row, 1 + i] - (src[S_P + i] - lag * src[S_V + i])
-            src[S_P + i] += kp * innov
-            src[S_V + i] += kv * innov
-    else:
-        return
-    for i in range(4):
-        src[S_Q + i] = mocap_buf[row, 4 + i]
-    src[S_LAST] = stamp
-    quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R)
 
 
 # ground, arming and loss-of-control state of a quadrotor ("gnd" array, GND_SIZE), SAFETY_SPEC §6
@@ -618,16 +579,10 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             # the newest sample old enough to be seen (latency); the ring is read only when a new one shows
             seen = int(src[S_SEEN])
             visible = mocap_visible_count(t, mocap_par, mocap_buf, seen)
-            if src[S_VALID] != 0.0:
-                # predict p̂, v̂ with the accelerometer rotated by the attitude of the last sample fused
-                rot_apply_into(R_src, (src[S_F], src[S_F + 1], src[S_F + 2]), vec)
-                vec[2] += GRAVITY
-                for i in range(3):
-                    src[S_P + i] += dt * src[S_V + i] + 0.5 * dt * dt * vec[i]
-                    src[S_V + i] += dt * vec[i]
+            mocap_predict(src, R_src, dt, vec)
             if visible > seen:
                 src[S_SEEN] = visible
-                _mocap_fuse(t, mocap_buf, mocap_row(visible - 1), src, src_par, R_src)
+                mocap_fuse(t, mocap_buf[mocap_row(visible - 1)], src, src_par[SP_OMEGA_C], R_src)
         elif src_kind == SRC_ESTIMATED:
             est_st[es.QS_EST + es.ES_LANDED] = gnd[G_LANDED]  # the land detector: the latch
             es.quad_estimate_step(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, est_prm, est_st,
