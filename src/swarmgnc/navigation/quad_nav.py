@@ -307,7 +307,6 @@ def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
     """An IMU sample: the tilt reference, the attitude filter, the specific-force integral, the strapdown."""
     ep = prm[NP_EST:NP_SIZE]
     es = st[NS_EST:NS_SIZE]
-    io = imu_s
     a_st = st[NS_ATT:NS_POS]
     p_st = st[NS_POS:NS_EST]
     p_prm = prm[NP_POS:NP_ATT_MOVING]
@@ -316,8 +315,8 @@ def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
     moving = ((es[ES_POS_READY] > 0.0 and _norm3(p_st[pos.S_V:pos.S_V + 3]) > ep[EP_MOVING_SPEED])
               or _turning(a_st))
     a_prm = prm[NP_ATT_MOVING:NP_EST] if moving else prm[NP_ATT:NP_POS]
-    gyro = (io[imu.OUT_GYRO], io[imu.OUT_GYRO + 1], io[imu.OUT_GYRO + 2])
-    acc = (io[imu.OUT_ACCEL], io[imu.OUT_ACCEL + 1], io[imu.OUT_ACCEL + 2])
+    gyro = (imu_s[imu.OUT_GYRO], imu_s[imu.OUT_GYRO + 1], imu_s[imu.OUT_GYRO + 2])
+    acc = (imu_s[imu.OUT_ACCEL], imu_s[imu.OUT_ACCEL + 1], imu_s[imu.OUT_ACCEL + 2])
     acc_att = acc  # replaced when the tilt reference applies
     aided = False
     since = t - es[ES_DELTA_T]
@@ -344,11 +343,10 @@ def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
         es[ES_D] += gain * dx
         es[ES_D + 1] += gain * dy
     es_aided = 1.0 if aided else 0.0
-    mo = mag_s
     # the latest magnetometer sample is used at every IMU tick (held ≤ one magnetometer period):
     # passing it only on the tick after it arrived would cut the heading gain by the rate ratio
     has_mag = es[ES_MAG_PENDING] > 0.0
-    att.attitude_update(a_st, a_prm, gyro, acc_att, mo[mag.OUT_FIELD:mag.OUT_FIELD + 3], has_mag, dt)
+    att.attitude_update(a_st, a_prm, gyro, acc_att, mag_s[mag.OUT_FIELD:mag.OUT_FIELD + 3], has_mag, dt)
     for i in range(3):
         es[ES_GYRO + i] = gyro[i] - a_st[att.S_BIAS + i]
     if a_st[att.S_INIT] == 0.0:
@@ -379,15 +377,14 @@ def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
 @njit
 def _gnss_tick(t, gnss_s, prm, st, hist):
     """A GNSS message: the readiness gate, the filter's correction (or its seeding), the readiness checks."""
-    go = gnss_s
     a_st = st[NS_ATT:NS_POS]
     p_st = st[NS_POS:NS_EST]
     r_prm = prm[NP_READY:NP_SIZE]
     r_st = st[NS_READY:NS_SIZE]
     # the drift limits apply at rest before the first readiness (pre-flight, as PX4 checks them when landed)
     at_rest = a_st[att.S_REST] > 0.0 and math.isnan(r_st[rdy.S_T_FIRST_READY])
-    good = rdy.readiness_gnss(r_prm, r_st, t, go[gnss.OUT_FIX], go[gnss.OUT_N_SAT], go[gnss.OUT_HDOP],
-                              go[gnss.OUT_VEL:gnss.OUT_VEL + 3], at_rest)
+    good = rdy.readiness_gnss(r_prm, r_st, t, gnss_s[gnss.OUT_FIX], gnss_s[gnss.OUT_N_SAT], gnss_s[gnss.OUT_HDOP],
+                              gnss_s[gnss.OUT_VEL:gnss.OUT_VEL + 3], at_rest)
     if _gnss_fuse(t, gnss_s, prm, st, hist, good):
         rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(p_st[pos.S_INNOV_P], p_st[pos.S_INNOV_P + 1]))
         nv = math.hypot(p_st[pos.S_INNOV_V], p_st[pos.S_INNOV_V + 1])
@@ -403,14 +400,13 @@ def _gnss_fuse(t, gnss_s, prm, st, hist, good):
     confirm (``readiness.readiness_seed``)."""
     ep = prm[NP_EST:NP_SIZE]
     es = st[NS_EST:NS_SIZE]
-    go = gnss_s
     a_st = st[NS_ATT:NS_POS]
     p_st = st[NS_POS:NS_EST]
     p_prm = prm[NP_POS:NP_ATT_MOVING]
-    if go[gnss.OUT_FIX] < 2.5 or a_st[att.S_INIT] == 0.0 or (es[ES_POS_READY] == 0.0 and not good):
+    if gnss_s[gnss.OUT_FIX] < 2.5 or a_st[att.S_INIT] == 0.0 or (es[ES_POS_READY] == 0.0 and not good):
         return False
-    p_meas = go[gnss.OUT_POS:gnss.OUT_POS + 3]  # views: only read
-    v_meas = go[gnss.OUT_VEL:gnss.OUT_VEL + 3]
+    p_meas = gnss_s[gnss.OUT_POS:gnss.OUT_POS + 3]  # views: only read
+    v_meas = gnss_s[gnss.OUT_VEL:gnss.OUT_VEL + 3]
     q = a_st[att.S_Q:att.S_Q + 4]
     if es[ES_POS_READY] == 0.0:
         # the seed: a good fix confirmed by the good fixes before it (one outlier must not place the filter)
@@ -450,7 +446,7 @@ def _gnss_fuse(t, gnss_s, prm, st, hist, good):
             for i in range(3):
                 p_st[pos.S_BA + i] = bb[i]
     if ep[EP_TILT_AIDING] > 0.0:
-        _tilt_from_fix(ep, es, t, go[gnss.OUT_T], v_meas)
+        _tilt_from_fix(ep, es, t, gnss_s[gnss.OUT_T], v_meas)
     return formed
 
 
