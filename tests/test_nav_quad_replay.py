@@ -82,14 +82,17 @@ def test_replay_kernel_gives_the_simulators_estimates(sim):
     assert out[qnav.E_VALID] == 1.0 and np.abs(out[qnav.E_P:qnav.E_P + 3] - P[-1]).max() < 2.0
 
 
-def test_replay_ulog_on_simulated_samples_tracks_the_truth(sim):
+def _simulated_flight(sim, with_velocity=True):
+    """A ``UlogFlight`` as a log would hold the simulator's samples: IMU rows, held magnetometer and barometer
+    values flagged when new, the GNSS fixes at their arrival times; the truth as the reference."""
     est, t, P, V, rec = sim
     at_imu = rec["imu"][:, imu.OUT_NEW] > 0
     fixes = rec["gnss"][:, gnss.OUT_NEW] > 0
     ok = fixes & (rec["gnss"][:, gnss.OUT_FIX] > 2.5)
     g = rec["gnss"][ok]
+    vel = g[:, gnss.OUT_VEL:gnss.OUT_VEL + 3] if with_velocity else np.full((len(g), 3), np.nan)
     lp_rows = np.arange(0, t.size, 25)
-    flight = datasets.UlogFlight(
+    return ok, lp_rows, datasets.UlogFlight(
         name="simulated", t=t[at_imu], gyr=rec["imu"][at_imu, imu.OUT_GYRO:imu.OUT_GYRO + 3],
         acc=rec["imu"][at_imu, imu.OUT_ACCEL:imu.OUT_ACCEL + 3],
         mag=_held(rec["mag"], mag.OUT_NEW, mag.OUT_FIELD)[at_imu],
@@ -97,10 +100,15 @@ def test_replay_ulog_on_simulated_samples_tracks_the_truth(sim):
         baro_alt=_held(rec["baro"], baro.OUT_NEW, baro.OUT_ALT, 1)[at_imu, 0],
         baro_fresh=_new_since_last(rec["baro"][:, baro.OUT_NEW] > 0, at_imu),
         ref_t=t[lp_rows], ref_q=np.tile([np.cos(0.35), 0.0, 0.0, np.sin(0.35)], (lp_rows.size, 1)),
-        gnss_t=t[ok], gnss_ned=g[:, gnss.OUT_POS:gnss.OUT_POS + 3], gnss_vel=g[:, gnss.OUT_VEL:gnss.OUT_VEL + 3],
+        gnss_t=t[ok], gnss_ned=g[:, gnss.OUT_POS:gnss.OUT_POS + 3], gnss_vel=vel,
         gnss_fix=g[:, gnss.OUT_FIX], gnss_nsat=g[:, gnss.OUT_N_SAT], gnss_hdop=g[:, gnss.OUT_HDOP],
         lpos_t=t[lp_rows], lpos=np.column_stack([P[lp_rows], V[lp_rows]]),
         lpos_valid=np.ones((lp_rows.size, 4), dtype=bool))
+
+
+def test_replay_ulog_on_simulated_samples_tracks_the_truth(sim):
+    est, t, P, V, rec = sim
+    ok, lp_rows, flight = _simulated_flight(sim)
     lat = float(est.prm[es.QP_EST + qnav.EP_LATENCY])
     res = replay_ulog(flight, attitude=est.attitude_params, latency=lat)  # the site's declination
     assert res["streams"]["gnss"] == int(ok.sum()) and res["streams"]["barometer"] > 100
@@ -116,6 +124,18 @@ def test_replay_ulog_on_simulated_samples_tracks_the_truth(sim):
             res["velocity"]["horizontal_rmse_m_s"], res["velocity"]["vertical_rmse_m_s"])
     assert ours[0] < 1.5 and ours[1] < 2.5 and ours[2] < 0.3 and ours[3] < 0.3
     np.testing.assert_allclose(ours, sim_err, rtol=0.1, atol=0.02)
+
+
+def test_replay_ulog_without_gnss_velocity(sim):
+    """A receiver that reports no velocity: the filter seeds at rest (v̂ = 0), runs Variant A, no tilt reference."""
+    est, t, P, V, rec = sim
+    _, _, flight = _simulated_flight(sim, with_velocity=False)
+    res = replay_ulog(flight, attitude=est.attitude_params, latency=float(est.prm[es.QP_EST + qnav.EP_LATENCY]))
+    assert res["position_valid_fraction"] > 0.5
+    # without the tilt reference the 1 m/s² acceleration leans the accelerometer's vertical by atan(1/g) = 5.8°;
+    # the attitude filter's gate must keep the error well inside that
+    assert res["total"]["rmse_deg"] < np.degrees(np.arctan(1.0 / G))
+    assert res["position"]["horizontal_rmse_m"] < 1.5 and res["velocity"]["horizontal_rmse_m_s"] < 0.5
 
 def _held(r, new_col, col, width=3):
     """The last sample of a sensor's records at each step (a held value, as a log writes it)."""

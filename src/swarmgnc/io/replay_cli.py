@@ -194,7 +194,7 @@ def ulog_navigation(flight: datasets.UlogFlight, attitude: AttitudeFilterParams 
     t_gnss = position.t_gnss
     prm = qnav.quad_nav_params(attitude if attitude is not None else ULOG_ATTITUDE, position, ReadinessParams(),
                                imu_dt=float(np.median(dt)), latency=latency, tilt_hold=2.5 * t_gnss,
-                               use_gnss_velocity=has_vel)
+                               use_gnss_velocity=has_vel, tilt_aiding=has_vel)  # the tilt reference needs v_GNSS
     st = qnav.quad_nav_state()
     out = qnav.new_estimate()
     qnav.set_quad_prior(st, out, (0.0, 0.0, 0.0), 0.0)

@@ -416,8 +416,9 @@ def _gnss_fuse(t, gnss_s, prm, st, hist, good):
         lat = ep[EP_LATENCY]
         seed_p = st[NS_READY + rdy.S_SEED_MEAN:NS_READY + rdy.S_SEED_MEAN + 3]
         for i in range(3):
-            p_st[pos.S_P + i] = seed_p[i] + v_meas[i] * lat
-            p_st[pos.S_V + i] = v_meas[i]
+            v0 = v_meas[i] if math.isfinite(v_meas[i]) else 0.0  # a receiver (a log) may not report velocity
+            p_st[pos.S_P + i] = seed_p[i] + v0 * lat
+            p_st[pos.S_V + i] = v0
         if es[ES_LANDED] > 0.0:
             # on the ground where it was placed: the height origin is the ground (PX4 at arming), not the
             # receiver's height, which is ~1 m off; the barometer is referenced to it at its first sample
