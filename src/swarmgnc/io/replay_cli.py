@@ -319,7 +319,8 @@ def _cmd_ulog(args) -> int:
             return "n/a (reference not valid)" if x is None else f"{x:.3f} {unit}"
 
         p, v = pub["position"], pub["velocity"]
-        print(f"  position RMSE: horizontal {fmt(p['horizontal_rmse_m'], 'm')}, vertical {fmt(p['vertical_rmse_m'], 'm')}")
+        print(f"  position RMSE: horizontal {fmt(p['horizontal_rmse_m'], 'm')}, "
+              f"vertical {fmt(p['vertical_rmse_m'], 'm')}")
         print(f"  velocity RMSE: horizontal {fmt(v['horizontal_rmse_m_s'], 'm/s')}, "
               f"vertical {fmt(v['vertical_rmse_m_s'], 'm/s')}")
         print(f"  position filter seeded for {100 * pub['position_valid_fraction']:.0f} % of the log"

@@ -7,16 +7,16 @@ physics rate, a log row at the log rate. No Python runs per physics step.
 State sources (what the onboard controller sees; it never reads the plant state otherwise):
 * ``truth``: the plant state itself (controller-only studies).
 * ``mocap``: motion-capture pose (``sensors.mocap``: rate, noise, latency) fused with an accelerometer at the
-  physics rate in a small position/velocity complementary filter (``navigation.mocap_fusion``: the position-only
-  variant of MATH_SPEC §8.2, triple pole at −ω_c, the latency compensated by back-propagating the estimate), attitude from the mocap
-  sample, body rates from a noisy gyro — what an indoor quadrotor flying on mocap runs. The gyro is sampled
-  at the control steps only, the only ones that read it (the accelerometer feeds the filter every step); a
-  gyro sample between them would be drawn and thrown away. The model is the same as with a gyro sampled
+  physics rate in a small position/velocity complementary filter (``navigation.mocap_fusion``: the
+  position-only variant of MATH_SPEC §8.2, triple pole at −ω_c, the latency compensated by back-propagating
+  the estimate), attitude from the mocap sample, body rates from a noisy gyro — what an indoor quadrotor
+  flying on mocap runs. The gyro is sampled at the control steps only, the only ones that read it (the
+  accelerometer feeds the filter every step); a gyro sample between them would be drawn and thrown away. The model is the same as with a gyro sampled
   every step; the random numbers are not (the stream is consumed in a different order).
 * ``estimated``: IMU, magnetometer, GNSS and barometer through the attitude and position complementary
-  filters (``navigation.quad_nav``, fed by ``sim.estimated_state``'s sensors), every physics step. For ``navigation_align_s`` (3 s) the rotor commands
-  are held at their initial (hover) values while navigation aligns, as a real vehicle does on the pad, and
-  the path's speed ramp starts after it.
+  filters (``navigation.quad_nav``, fed by ``sim.estimated_state``'s sensors), every physics step. For
+  ``navigation_align_s`` (3 s) the rotor commands are held at their initial (hover) values while navigation
+  aligns, as a real vehicle does on the pad, and the path's speed ramp starts after it.
 
 References:
 * ``REF_PATH``: path following. The path parameter γ follows the timing law of MATH_SPEC §3.6 (its
