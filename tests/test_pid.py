@@ -13,12 +13,11 @@ import pytest
 
 from swarmgnc.control.pid import (
     GRAVITY,
-    PID_OUT_SIZE,
-    S_RATE_INT,
-    S_VEL_INT,
+    OUT,
     SAT_FLAGS_SIZE,
     SAT_TX_NEG,
     SAT_TX_POS,
+    STATE,
     PidController,
     PidGains,
     attitude_control,
@@ -85,14 +84,14 @@ def _rk4(x, u, mass, Jd, dt):
 def _simulate(x0, refs, yaws, gains, mass, Jd, t_min, t_max, dt, log_state, plant_mass):
     """Closed loop for refs.shape[0] steps (the plant may be heavier than the controller's nominal
     ``mass``); returns the plant states (N+1, 13), the controller outputs
-    (N, PID_OUT_SIZE) and, per step, the velocity and rate integrators (N, 6)."""
+    (N, OUT.size) and, per step, the velocity and rate integrators (N, 6)."""
     n = refs.shape[0]
     xs = np.empty((n + 1, 13))
-    outs = np.empty((n, PID_OUT_SIZE))
+    outs = np.empty((n, OUT.size))
     ints = np.empty((n, 6))
     xs[0] = x0
     state = np.zeros(log_state)
-    out = np.zeros(PID_OUT_SIZE)
+    out = np.zeros(OUT.size)
     sat = np.zeros(SAT_FLAGS_SIZE)
     no_acc = np.full(3, np.nan)
     x = x0.copy()
@@ -100,8 +99,8 @@ def _simulate(x0, refs, yaws, gains, mass, Jd, t_min, t_max, dt, log_state, plan
         pid_control(x[0:3], x[3:6], x[6:10], x[10:13], no_acc, refs[k], yaws[k], gains, mass, Jd,
                     t_min, t_max, sat, False, state, dt, out)
         outs[k] = out
-        ints[k, 0:3] = state[S_VEL_INT:S_VEL_INT + 3]
-        ints[k, 3:6] = state[S_RATE_INT:S_RATE_INT + 3]
+        ints[k, 0:3] = state[STATE.vel_int:STATE.vel_int + 3]
+        ints[k, 3:6] = state[STATE.rate_int:STATE.rate_int + 3]
         x = _rk4(x, out[0:4], plant_mass, Jd, dt)
         xs[k + 1] = x
     return xs, outs, ints
@@ -388,7 +387,7 @@ def test_rate_integrator_respects_allocator_saturation():
     state = pid_state_init()
     for k in range(100):
         rate_control(omega, rate_sp, gains, J, sat, False, state, DT, k == 0, torque)
-    i_w = state[S_RATE_INT:S_RATE_INT + 3]
+    i_w = state[STATE.rate_int:STATE.rate_int + 3]
     assert i_w[0] == 0.0 and i_w[1] == 0.0
     # the yaw axis is free: 100 steps of K_i e dt with the fade factor for 0.5 rad/s
     i_f = 1.0 - (0.5 / math.radians(400.0)) ** 2
@@ -396,7 +395,7 @@ def test_rate_integrator_respects_allocator_saturation():
     # landed: nothing integrates
     state2 = pid_state_init()
     rate_control(omega, rate_sp, gains, J, np.zeros(SAT_FLAGS_SIZE), True, state2, DT, True, torque)
-    assert np.all(state2[S_RATE_INT:S_RATE_INT + 3] == 0.0)
+    assert np.all(state2[STATE.rate_int:STATE.rate_int + 3] == 0.0)
     # the torque is J·K_p·e (no integral yet, D = 0, ω = 0)
     np.testing.assert_allclose(torque, J * np.array([20.0, 20.0, 10.0]) * rate_sp, rtol=1e-12)
 

@@ -28,9 +28,9 @@ state, dt, out)`` advances the controller by one call of period ``dt`` (s) and w
 * ``sat_flags`` (8): the allocator's saturation flags of the previous step, 1.0 = saturated
   (see ``SAT_*`` below). Pass zeros when there is no allocator feedback.
 * ``landed`` (bool): no integration while landed.
-* ``state`` (``PID_STATE_SIZE``): integrators and filter memories, layout ``S_*`` below; start from
+* ``state`` (``STATE.size``): integrators and filter memories, layout ``S_*`` below; start from
   ``pid_state_init()`` (all zero means "first call": the filters seed themselves from the inputs).
-* ``out`` (4 or ``PID_OUT_SIZE``): ``out[0:4]`` = wrench ``[T, τx, τy, τz]``; when long enough also the
+* ``out`` (4 or ``OUT.size``): ``out[0:4]`` = wrench ``[T, τx, τy, τz]``; when long enough also the
   attitude setpoint ``q_d``, rate setpoint, acceleration and velocity setpoints (layout ``OUT_*``).
 
 All loops run at the call rate unless ``posvel_divider`` = N > 1: then the position/velocity loop runs every
@@ -74,64 +74,71 @@ from swarmgnc.control.mixer import (  # noqa: F401 - re-exported: the flags the 
     N_SAT_FLAGS, SAT_T_HIGH, SAT_T_LOW, SAT_TX_NEG, SAT_TX_POS, SAT_TY_NEG, SAT_TY_POS, SAT_TZ_NEG, SAT_TZ_POS)
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import cross, quat_conj, quat_mul, quat_to_rot, rot_to_quat
 
 GRAVITY = 9.80665
 
 # ---- packed gains: index constants (each vector takes three slots) ----
-G_K_POS = 0  # position P (s⁻¹)
-G_K_VEL_P = 3  # velocity P (s⁻¹)
-G_K_VEL_I = 6  # velocity I (s⁻²)
-G_K_VEL_D = 9  # velocity D on the measured acceleration (s)
-G_K_ATT = 12  # attitude P (s⁻¹)
-G_YAW_WEIGHT = 15  # w_yaw ∈ [0, 1]
-G_K_RATE_P = 16  # rate P (s⁻¹)
-G_K_RATE_I = 19  # rate I (s⁻²)
-G_K_RATE_D = 22  # rate D on the measured angular acceleration (dimensionless)
-G_K_RATE_FF = 25  # rate feed-forward (s⁻¹)
-G_RATE_INT_LIM = 28  # |I_ω| clamp (rad/s²)
-G_RATE_MAX = 31  # rate setpoint limits (rad/s)
-G_V_XY_MAX = 34  # horizontal speed setpoint limit (m/s)
-G_V_UP = 35  # climb speed limit (m/s)
-G_V_DOWN = 36  # descent speed limit (m/s)
-G_TILT_MAX = 37  # tilt limit (rad)
-G_VEL_INT_Z_LIM = 38  # |I_v,z| clamp (m/s²)
-G_ACC_LPF_HZ = 39  # cut-off of the acceleration filter for the velocity D term (Hz)
-G_DTERM_LPF_HZ = 40  # cut-off of the angular-acceleration filter for the rate D term (Hz)
-G_RATE_I_ERR_SCALE = 41  # rate error at which the rate integration fades to zero (rad/s)
-G_USE_VFF = 42  # 1.0 = velocity feed-forward on
-G_USE_AFF = 43  # 1.0 = acceleration feed-forward on
-G_USE_YAWRATE_FF = 44  # 1.0 = yaw-rate feed-forward on
-G_ANTI_WINDUP = 45  # 1.0 = anti-windup on
-G_POSVEL_DIVIDER = 46  # the position/velocity loop runs every N-th call
-PID_GAINS_SIZE = 47
+GAINS = Layout(
+    "pid_gains",
+    k_pos=3,  # position P (s⁻¹)
+    k_vel_p=3,  # velocity P (s⁻¹)
+    k_vel_i=3,  # velocity I (s⁻²)
+    k_vel_d=3,  # velocity D on the measured acceleration (s)
+    k_att=3,  # attitude P (s⁻¹)
+    yaw_weight=1,  # w_yaw ∈ [0, 1]
+    k_rate_p=3,  # rate P (s⁻¹)
+    k_rate_i=3,  # rate I (s⁻²)
+    k_rate_d=3,  # rate D on the measured angular acceleration (dimensionless)
+    k_rate_ff=3,  # rate feed-forward (s⁻¹)
+    rate_int_lim=3,  # |I_ω| clamp (rad/s²)
+    rate_max=3,  # rate setpoint limits (rad/s)
+    v_xy_max=1,  # horizontal speed setpoint limit (m/s)
+    v_up=1,  # climb speed limit (m/s)
+    v_down=1,  # descent speed limit (m/s)
+    tilt_max=1,  # tilt limit (rad)
+    vel_int_z_lim=1,  # |I_v,z| clamp (m/s²)
+    acc_lpf_hz=1,  # cut-off of the acceleration filter for the velocity D term (Hz)
+    dterm_lpf_hz=1,  # cut-off of the angular-acceleration filter for the rate D term (Hz)
+    rate_i_err_scale=1,  # rate error at which the rate integration fades to zero (rad/s)
+    use_vff=1,  # 1.0 = velocity feed-forward on
+    use_aff=1,  # 1.0 = acceleration feed-forward on
+    use_yawrate_ff=1,  # 1.0 = yaw-rate feed-forward on
+    anti_windup=1,  # 1.0 = anti-windup on
+    posvel_divider=1,  # the position/velocity loop runs every N-th call
+)
 
 # ---- controller state: index constants ----
-S_VEL_INT = 0  # I_v (3), m/s²
-S_RATE_INT = 3  # I_ω (3), rad/s²
-S_ACC_F = 6  # filtered v̇ (3), m/s²
-S_VEL_PREV = 9  # v at the previous position/velocity step (3), m/s
-S_RATE_PREV = 12  # ω at the previous call (3), rad/s
-S_RATE_DOT_F = 15  # filtered ω̇ (3), rad/s²
-S_FORCE = 18  # held limited force setpoint F (3), N, NED
-S_QD = 21  # held attitude setpoint q_d (4)
-S_ACC_SP = 25  # held acceleration setpoint (3), m/s²
-S_VEL_SP = 28  # held velocity setpoint (3), m/s
-S_TICK = 31  # call counter modulo posvel_divider
-S_INIT = 32  # 0 before the first call, 1 after
-PID_STATE_SIZE = 33
+STATE = Layout(
+    "pid_state",
+    vel_int=3,  # I_v (3), m/s²
+    rate_int=3,  # I_ω (3), rad/s²
+    acc_f=3,  # filtered v̇ (3), m/s²
+    vel_prev=3,  # v at the previous position/velocity step (3), m/s
+    rate_prev=3,  # ω at the previous call (3), rad/s
+    rate_dot_f=3,  # filtered ω̇ (3), rad/s²
+    force=3,  # held limited force setpoint F (3), N, NED
+    qd=4,  # held attitude setpoint q_d (4)
+    acc_sp=3,  # held acceleration setpoint (3), m/s²
+    vel_sp=3,  # held velocity setpoint (3), m/s
+    tick=1,  # call counter modulo posvel_divider
+    init=1,  # 0 before the first call, 1 after
+)
 
 # ---- allocator saturation flags: the allocator's (control/mixer.py) ----
 SAT_FLAGS_SIZE = N_SAT_FLAGS
 
 # ---- outputs ----
-OUT_THRUST = 0  # T (N)
-OUT_TORQUE = 1  # τ (3), N·m, body FRD
-OUT_QD = 4  # attitude setpoint q_d (4)
-OUT_RATE_SP = 8  # rate setpoint ω_sp (3), rad/s
-OUT_ACC_SP = 11  # acceleration setpoint a_sp (3), m/s², NED
-OUT_VEL_SP = 14  # velocity setpoint v_sp (3), m/s, NED
-PID_OUT_SIZE = 17
+OUT = Layout(
+    "pid_out",
+    thrust=1,  # T (N)
+    torque=3,  # τ (3), N·m, body FRD
+    qd=4,  # attitude setpoint q_d (4)
+    rate_sp=3,  # rate setpoint ω_sp (3), rad/s
+    acc_sp=3,  # acceleration setpoint a_sp (3), m/s², NED
+    vel_sp=3,  # velocity setpoint v_sp (3), m/s, NED
+)
 
 
 def _vec3(name: str, value, *, positive: bool = False) -> tuple:
@@ -209,32 +216,32 @@ class PidGains:
                 raise UserError(f"pid.{name}: must be true or false, got {getattr(self, name)!r}")
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(PID_GAINS_SIZE)
-        a[G_K_POS:G_K_POS + 3] = self.k_pos
-        a[G_K_VEL_P:G_K_VEL_P + 3] = self.k_vel_p
-        a[G_K_VEL_I:G_K_VEL_I + 3] = self.k_vel_i
-        a[G_K_VEL_D:G_K_VEL_D + 3] = self.k_vel_d
-        a[G_K_ATT:G_K_ATT + 3] = self.k_att
-        a[G_YAW_WEIGHT] = self.yaw_weight
-        a[G_K_RATE_P:G_K_RATE_P + 3] = self.k_rate_p
-        a[G_K_RATE_I:G_K_RATE_I + 3] = self.k_rate_i
-        a[G_K_RATE_D:G_K_RATE_D + 3] = self.k_rate_d
-        a[G_K_RATE_FF:G_K_RATE_FF + 3] = self.k_rate_ff
-        a[G_RATE_INT_LIM:G_RATE_INT_LIM + 3] = self.rate_int_limit
-        a[G_RATE_MAX:G_RATE_MAX + 3] = np.radians(self.rate_max_deg_s)
-        a[G_V_XY_MAX] = self.v_xy_max
-        a[G_V_UP] = self.v_up
-        a[G_V_DOWN] = self.v_down
-        a[G_TILT_MAX] = math.radians(self.tilt_max_deg)
-        a[G_VEL_INT_Z_LIM] = self.vel_int_z_limit
-        a[G_ACC_LPF_HZ] = self.accel_lpf_hz
-        a[G_DTERM_LPF_HZ] = self.dterm_lpf_hz
-        a[G_RATE_I_ERR_SCALE] = math.radians(self.rate_int_err_scale_deg_s)
-        a[G_USE_VFF] = 1.0 if self.use_velocity_ff else 0.0
-        a[G_USE_AFF] = 1.0 if self.use_acceleration_ff else 0.0
-        a[G_USE_YAWRATE_FF] = 1.0 if self.use_yaw_rate_ff else 0.0
-        a[G_ANTI_WINDUP] = 1.0 if self.anti_windup else 0.0
-        a[G_POSVEL_DIVIDER] = float(self.posvel_divider)
+        a = np.zeros(GAINS.size)
+        a[GAINS.k_pos:GAINS.k_pos + 3] = self.k_pos
+        a[GAINS.k_vel_p:GAINS.k_vel_p + 3] = self.k_vel_p
+        a[GAINS.k_vel_i:GAINS.k_vel_i + 3] = self.k_vel_i
+        a[GAINS.k_vel_d:GAINS.k_vel_d + 3] = self.k_vel_d
+        a[GAINS.k_att:GAINS.k_att + 3] = self.k_att
+        a[GAINS.yaw_weight] = self.yaw_weight
+        a[GAINS.k_rate_p:GAINS.k_rate_p + 3] = self.k_rate_p
+        a[GAINS.k_rate_i:GAINS.k_rate_i + 3] = self.k_rate_i
+        a[GAINS.k_rate_d:GAINS.k_rate_d + 3] = self.k_rate_d
+        a[GAINS.k_rate_ff:GAINS.k_rate_ff + 3] = self.k_rate_ff
+        a[GAINS.rate_int_lim:GAINS.rate_int_lim + 3] = self.rate_int_limit
+        a[GAINS.rate_max:GAINS.rate_max + 3] = np.radians(self.rate_max_deg_s)
+        a[GAINS.v_xy_max] = self.v_xy_max
+        a[GAINS.v_up] = self.v_up
+        a[GAINS.v_down] = self.v_down
+        a[GAINS.tilt_max] = math.radians(self.tilt_max_deg)
+        a[GAINS.vel_int_z_lim] = self.vel_int_z_limit
+        a[GAINS.acc_lpf_hz] = self.accel_lpf_hz
+        a[GAINS.dterm_lpf_hz] = self.dterm_lpf_hz
+        a[GAINS.rate_i_err_scale] = math.radians(self.rate_int_err_scale_deg_s)
+        a[GAINS.use_vff] = 1.0 if self.use_velocity_ff else 0.0
+        a[GAINS.use_aff] = 1.0 if self.use_acceleration_ff else 0.0
+        a[GAINS.use_yawrate_ff] = 1.0 if self.use_yaw_rate_ff else 0.0
+        a[GAINS.anti_windup] = 1.0 if self.anti_windup else 0.0
+        a[GAINS.posvel_divider] = float(self.posvel_divider)
         return a
 
     def as_dict(self) -> dict:
@@ -242,12 +249,12 @@ class PidGains:
 
 
 def pid_state_size() -> int:
-    return PID_STATE_SIZE
+    return STATE.size
 
 
 def pid_state_init() -> np.ndarray:
     """A fresh controller state: zero integrators; the filters seed themselves on the first call."""
-    return np.zeros(PID_STATE_SIZE)
+    return np.zeros(STATE.size)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -360,7 +367,7 @@ def attitude_control(q, q_d, yaw_rate_ff, gains, rate_sp):
     q_mix = quat_mul(quat_conj(qd_red), q_d)
     if q_mix[0] < 0.0:
         q_mix = -q_mix
-    w = gains[G_YAW_WEIGHT]
+    w = gains[GAINS.yaw_weight]
     m0 = min(1.0, max(-1.0, q_mix[0]))
     m3 = min(1.0, max(-1.0, q_mix[3]))
     yaw_part = np.array([math.cos(w * math.acos(m0)), 0.0, 0.0, math.sin(w * math.asin(m3))])
@@ -368,13 +375,13 @@ def attitude_control(q, q_d, yaw_rate_ff, gains, rate_sp):
     q_e = quat_mul(quat_conj(q), q_target)
     sgn = 1.0 if q_e[0] >= 0.0 else -1.0
     for i in range(3):
-        rate_sp[i] = gains[G_K_ATT + i] * 2.0 * sgn * q_e[i + 1]
-    if gains[G_USE_YAWRATE_FF] > 0.5:
+        rate_sp[i] = gains[GAINS.k_att + i] * 2.0 * sgn * q_e[i + 1]
+    if gains[GAINS.use_yawrate_ff] > 0.5:
         # world-z yaw rate expressed in the body frame: R^T u3 = third row of R
         for i in range(3):
             rate_sp[i] += R[2, i] * yaw_rate_ff
     for i in range(3):
-        lim = gains[G_RATE_MAX + i]
+        lim = gains[GAINS.rate_max + i]
         rate_sp[i] = min(lim, max(-lim, rate_sp[i]))
 
 
@@ -384,42 +391,42 @@ def _position_velocity_loop(p, v, accel_meas, ref, gains, mass, T_min, T_max, sa
     """Position P → velocity PID → limited force; updates the held force, acceleration and velocity
     setpoints in ``state`` and the velocity integrator. Returns the thrust axis r3d (3)."""
     g = GRAVITY
-    use_vff = gains[G_USE_VFF] > 0.5
-    use_aff = gains[G_USE_AFF] > 0.5
-    aw = gains[G_ANTI_WINDUP] > 0.5
+    use_vff = gains[GAINS.use_vff] > 0.5
+    use_aff = gains[GAINS.use_aff] > 0.5
+    aw = gains[GAINS.anti_windup] > 0.5
 
     # position P, with the horizontal limit favouring the position-error part over the feed-forward
     v_fb = np.empty(3)
     v_ff = np.zeros(3)
     for i in range(3):
-        v_fb[i] = gains[G_K_POS + i] * (ref[0, i] - p[i])
+        v_fb[i] = gains[GAINS.k_pos + i] * (ref[0, i] - p[i])
         if use_vff:
             v_ff[i] = ref[1, i]
     v_sp = np.empty(3)
-    vx, vy = constrain_xy(v_fb[0], v_fb[1], v_ff[0], v_ff[1], gains[G_V_XY_MAX])
+    vx, vy = constrain_xy(v_fb[0], v_fb[1], v_ff[0], v_ff[1], gains[GAINS.v_xy_max])
     v_sp[0] = vx
     v_sp[1] = vy
-    v_sp[2] = min(gains[G_V_DOWN], max(-gains[G_V_UP], v_fb[2] + v_ff[2]))
+    v_sp[2] = min(gains[GAINS.v_down], max(-gains[GAINS.v_up], v_fb[2] + v_ff[2]))
 
     # D on measurement: low-passed acceleration (measured, or differenced velocity)
     have_acc = np.isfinite(accel_meas[0])
     if first:
         for i in range(3):
-            state[S_VEL_PREV + i] = v[i]
-            state[S_ACC_F + i] = accel_meas[i] if have_acc else 0.0
-    alpha = _lpf_alpha(gains[G_ACC_LPF_HZ], dt)
+            state[STATE.vel_prev + i] = v[i]
+            state[STATE.acc_f + i] = accel_meas[i] if have_acc else 0.0
+    alpha = _lpf_alpha(gains[GAINS.acc_lpf_hz], dt)
     for i in range(3):
-        raw = accel_meas[i] if have_acc else (v[i] - state[S_VEL_PREV + i]) / dt
-        state[S_ACC_F + i] += alpha * (raw - state[S_ACC_F + i])
-        state[S_VEL_PREV + i] = v[i]
+        raw = accel_meas[i] if have_acc else (v[i] - state[STATE.vel_prev + i]) / dt
+        state[STATE.acc_f + i] += alpha * (raw - state[STATE.acc_f + i])
+        state[STATE.vel_prev + i] = v[i]
 
     e_v = np.empty(3)
     a_sp = np.empty(3)
     for i in range(3):
         e_v[i] = v_sp[i] - v[i]
         a_ff = ref[2, i] if use_aff else 0.0
-        a_sp[i] = (a_ff + gains[G_K_VEL_P + i] * e_v[i] + state[S_VEL_INT + i]
-                   - gains[G_K_VEL_D + i] * state[S_ACC_F + i])
+        a_sp[i] = (a_ff + gains[GAINS.k_vel_p + i] * e_v[i] + state[STATE.vel_int + i]
+                   - gains[GAINS.k_vel_d + i] * state[STATE.acc_f + i])
 
     # acceleration → force: m v̇ = −T r3 + m g u3  ⇒  −T r3 = F = m (a_sp − g u3)
     F = np.empty(3)
@@ -432,7 +439,7 @@ def _position_velocity_loop(p, v, accel_meas, ref, gains, mass, T_min, T_max, sa
         r3d = -F / nF
 
     # tilt limit: tilt the axis back in the same azimuth, keep the demanded vertical force
-    tilt_max = gains[G_TILT_MAX]
+    tilt_max = gains[GAINS.tilt_max]
     if r3d[2] < math.cos(tilt_max):
         nh = math.sqrt(r3d[0] * r3d[0] + r3d[1] * r3d[1])
         hx, hy = 1.0, 0.0
@@ -472,9 +479,9 @@ def _position_velocity_loop(p, v, accel_meas, ref, gains, mass, T_min, T_max, sa
         sat_lo = True
 
     for i in range(3):
-        state[S_FORCE + i] = F[i]
-        state[S_ACC_SP + i] = a_sp[i]
-        state[S_VEL_SP + i] = v_sp[i]
+        state[STATE.force + i] = F[i]
+        state[STATE.acc_sp + i] = a_sp[i]
+        state[STATE.vel_sp + i] = v_sp[i]
 
     # integrator with anti-windup (the integral used above is the previous one)
     if not landed:
@@ -487,13 +494,13 @@ def _position_velocity_loop(p, v, accel_meas, ref, gains, mass, T_min, T_max, sa
             ax_prod = F[0] / mass
             ay_prod = F[1] / mass
             if a_sp[0] * a_sp[0] + a_sp[1] * a_sp[1] > ax_prod * ax_prod + ay_prod * ay_prod:
-                e_int[0] -= 2.0 / gains[G_K_VEL_P + 0] * (a_sp[0] - ax_prod)
-                e_int[1] -= 2.0 / gains[G_K_VEL_P + 1] * (a_sp[1] - ay_prod)
+                e_int[0] -= 2.0 / gains[GAINS.k_vel_p + 0] * (a_sp[0] - ax_prod)
+                e_int[1] -= 2.0 / gains[GAINS.k_vel_p + 1] * (a_sp[1] - ay_prod)
         for i in range(3):
-            state[S_VEL_INT + i] += gains[G_K_VEL_I + i] * e_int[i] * dt
+            state[STATE.vel_int + i] += gains[GAINS.k_vel_i + i] * e_int[i] * dt
         if aw:
-            lim = gains[G_VEL_INT_Z_LIM]
-            state[S_VEL_INT + 2] = min(lim, max(-lim, state[S_VEL_INT + 2]))
+            lim = gains[GAINS.vel_int_z_lim]
+            state[STATE.vel_int + 2] = min(lim, max(-lim, state[STATE.vel_int + 2]))
     return r3d
 
 
@@ -503,23 +510,23 @@ def rate_control(omega, rate_sp, gains, J, sat_flags, landed, state, dt, first, 
 
     Updates I_ω and the gyro-derivative filter in ``state`` (``S_RATE_*``); ``first`` seeds the filter.
     """
-    aw = gains[G_ANTI_WINDUP] > 0.5
+    aw = gains[GAINS.anti_windup] > 0.5
     if first:
         for i in range(3):
-            state[S_RATE_PREV + i] = omega[i]
-            state[S_RATE_DOT_F + i] = 0.0
-    alpha = _lpf_alpha(gains[G_DTERM_LPF_HZ], dt)
+            state[STATE.rate_prev + i] = omega[i]
+            state[STATE.rate_dot_f + i] = 0.0
+    alpha = _lpf_alpha(gains[GAINS.dterm_lpf_hz], dt)
     for i in range(3):
-        raw = (omega[i] - state[S_RATE_PREV + i]) / dt
-        state[S_RATE_DOT_F + i] += alpha * (raw - state[S_RATE_DOT_F + i])
-        state[S_RATE_PREV + i] = omega[i]
+        raw = (omega[i] - state[STATE.rate_prev + i]) / dt
+        state[STATE.rate_dot_f + i] += alpha * (raw - state[STATE.rate_dot_f + i])
+        state[STATE.rate_prev + i] = omega[i]
 
     ang_acc = np.empty(3)
     e_w = np.empty(3)
     for i in range(3):
         e_w[i] = rate_sp[i] - omega[i]
-        ang_acc[i] = (gains[G_K_RATE_P + i] * e_w[i] + state[S_RATE_INT + i]
-                      - gains[G_K_RATE_D + i] * state[S_RATE_DOT_F + i] + gains[G_K_RATE_FF + i] * rate_sp[i])
+        ang_acc[i] = (gains[GAINS.k_rate_p + i] * e_w[i] + state[STATE.rate_int + i]
+                      - gains[GAINS.k_rate_d + i] * state[STATE.rate_dot_f + i] + gains[GAINS.k_rate_ff + i] * rate_sp[i])
     Jw0 = J[0] * omega[0]
     Jw1 = J[1] * omega[1]
     Jw2 = J[2] * omega[2]
@@ -529,7 +536,7 @@ def rate_control(omega, rate_sp, gains, J, sat_flags, landed, state, dt, first, 
 
     if landed:
         return
-    scale = gains[G_RATE_I_ERR_SCALE]
+    scale = gains[GAINS.rate_i_err_scale]
     for i in range(3):
         e = e_w[i]
         if aw:
@@ -539,10 +546,10 @@ def rate_control(omega, rate_sp, gains, J, sat_flags, landed, state, dt, first, 
             if sat_flags[SAT_TX_NEG + 2 * i] > 0.5:
                 e = max(e, 0.0)
         i_f = max(0.0, 1.0 - (e_w[i] / scale) ** 2)  # fade integration out at large (e.g. flip) errors
-        state[S_RATE_INT + i] += i_f * gains[G_K_RATE_I + i] * e * dt
+        state[STATE.rate_int + i] += i_f * gains[GAINS.k_rate_i + i] * e * dt
         if aw:
-            lim = gains[G_RATE_INT_LIM + i]
-            state[S_RATE_INT + i] = min(lim, max(-lim, state[S_RATE_INT + i]))
+            lim = gains[GAINS.rate_int_lim + i]
+            state[STATE.rate_int + i] = min(lim, max(-lim, state[STATE.rate_int + i]))
 
 
 @njit
@@ -552,22 +559,22 @@ def pid_control(p, v, q, omega, accel_meas, ref, yaw, gains, mass, J, T_min, T_m
 
     Writes the wrench ``[T, τx, τy, τz]`` (N, N·m, body FRD) into ``out[0:4]``.
     """
-    first = state[S_INIT] < 0.5
-    divider = int(gains[G_POSVEL_DIVIDER] + 0.5)
-    tick = int(state[S_TICK] + 0.5)
+    first = state[STATE.init] < 0.5
+    divider = int(gains[GAINS.posvel_divider] + 0.5)
+    tick = int(state[STATE.tick] + 0.5)
     if first or tick % divider == 0:
         r3d = _position_velocity_loop(p, v, accel_meas, ref, gains, mass, T_min, T_max, sat_flags, landed,
                                       state, dt * divider, first)
         q_d = rot_to_quat(desired_frame(r3d, yaw[0]))
         for i in range(4):
-            state[S_QD + i] = q_d[i]
+            state[STATE.qd + i] = q_d[i]
         tick = 0
-    state[S_TICK] = float((tick + 1) % divider)
-    q_d = state[S_QD:S_QD + 4].copy()
+    state[STATE.tick] = float((tick + 1) % divider)
+    q_d = state[STATE.qd:STATE.qd + 4].copy()
 
     # collective thrust: the held force projected on the current body z axis
     R = quat_to_rot(q)
-    F0, F1, F2 = state[S_FORCE], state[S_FORCE + 1], state[S_FORCE + 2]
+    F0, F1, F2 = state[STATE.force], state[STATE.force + 1], state[STATE.force + 2]
     T = -(F0 * R[0, 2] + F1 * R[1, 2] + F2 * R[2, 2])
     Rd = quat_to_rot(q_d)
     if R[0, 2] * Rd[0, 2] + R[1, 2] * Rd[1, 2] + R[2, 2] * Rd[2, 2] <= 0.0:
@@ -578,19 +585,19 @@ def pid_control(p, v, q, omega, accel_meas, ref, yaw, gains, mass, J, T_min, T_m
     attitude_control(q, q_d, yaw[1], gains, rate_sp)
     torque = np.empty(3)
     rate_control(omega, rate_sp, gains, J, sat_flags, landed, state, dt, first, torque)
-    state[S_INIT] = 1.0
+    state[STATE.init] = 1.0
 
-    out[OUT_THRUST] = T
-    out[OUT_TORQUE] = torque[0]
-    out[OUT_TORQUE + 1] = torque[1]
-    out[OUT_TORQUE + 2] = torque[2]
-    if out.shape[0] >= PID_OUT_SIZE:
+    out[OUT.thrust] = T
+    out[OUT.torque] = torque[0]
+    out[OUT.torque + 1] = torque[1]
+    out[OUT.torque + 2] = torque[2]
+    if out.shape[0] >= OUT.size:
         for i in range(4):
-            out[OUT_QD + i] = q_d[i]
+            out[OUT.qd + i] = q_d[i]
         for i in range(3):
-            out[OUT_RATE_SP + i] = rate_sp[i]
-            out[OUT_ACC_SP + i] = state[S_ACC_SP + i]
-            out[OUT_VEL_SP + i] = state[S_VEL_SP + i]
+            out[OUT.rate_sp + i] = rate_sp[i]
+            out[OUT.acc_sp + i] = state[STATE.acc_sp + i]
+            out[OUT.vel_sp + i] = state[STATE.vel_sp + i]
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -620,7 +627,7 @@ class PidController:
         self.thrust_max = float(thrust_max)
         self._gains_arr = self.gains.to_array()
         self.state = pid_state_init()
-        self.out = np.zeros(PID_OUT_SIZE)
+        self.out = np.zeros(OUT.size)
         self._no_accel = np.full(3, np.nan)
         self._no_sat = np.zeros(SAT_FLAGS_SIZE)
         self._yaw = np.zeros(3)
@@ -653,24 +660,24 @@ class PidController:
 
     @property
     def attitude_setpoint(self) -> np.ndarray:
-        return self.out[OUT_QD:OUT_QD + 4].copy()
+        return self.out[OUT.qd:OUT.qd + 4].copy()
 
     @property
     def rate_setpoint(self) -> np.ndarray:
-        return self.out[OUT_RATE_SP:OUT_RATE_SP + 3].copy()
+        return self.out[OUT.rate_sp:OUT.rate_sp + 3].copy()
 
     @property
     def acceleration_setpoint(self) -> np.ndarray:
-        return self.out[OUT_ACC_SP:OUT_ACC_SP + 3].copy()
+        return self.out[OUT.acc_sp:OUT.acc_sp + 3].copy()
 
     @property
     def velocity_setpoint(self) -> np.ndarray:
-        return self.out[OUT_VEL_SP:OUT_VEL_SP + 3].copy()
+        return self.out[OUT.vel_sp:OUT.vel_sp + 3].copy()
 
     @property
     def velocity_integrator(self) -> np.ndarray:
-        return self.state[S_VEL_INT:S_VEL_INT + 3].copy()
+        return self.state[STATE.vel_int:STATE.vel_int + 3].copy()
 
     @property
     def rate_integrator(self) -> np.ndarray:
-        return self.state[S_RATE_INT:S_RATE_INT + 3].copy()
+        return self.state[STATE.rate_int:STATE.rate_int + 3].copy()

@@ -35,12 +35,8 @@ from swarmgnc.control.ugv_kanayama import (
     MODE_KANAYAMA,
     MODE_POSTURE,
     MODE_TURN_IN_PLACE,
-    OUT_LYAP,
-    OUT_MODE,
-    OUT_V,
-    OUT_W,
-    REF_V,
-    REF_W,
+    OUT,
+    REF,
     check_positive_fields,
     kanayama_law,
     saturate_output,
@@ -48,25 +44,28 @@ from swarmgnc.control.ugv_kanayama import (
 )
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 
 NAME = "bs"
 
 # packed gains
-B_KX = 0
-B_A = 1
-B_K = 2
-B_KZ = 3
-B_D_MIN = 4
-B_D_HYST = 5
-B_V_MIN = 6
-B_KPSI0 = 7
-B_TURN_IN_PLACE = 8
-B_TURN_EXIT = 9
-B_KY = 10
-B_KTHETA = 11
-B_V_MAX = 12
-B_W_MAX = 13
-B_NPARAM = 14
+GAINS = Layout(
+    "ugv_backstepping_gains",
+    kx=1,
+    a=1,
+    k=1,
+    kz=1,
+    d_min=1,
+    d_hyst=1,
+    v_min=1,
+    kpsi0=1,
+    turn_in_place=1,
+    turn_exit=1,
+    ky=1,
+    ktheta=1,
+    v_max=1,
+    w_max=1,
+)
 
 # controller memory
 BM_STARTED = 0
@@ -107,21 +106,21 @@ class BacksteppingUGVParams:
             raise UserError(f"controller.bs.turn_exit_deg: must be below 90, got {self.turn_exit_deg}")
 
     def to_array(self) -> np.ndarray:
-        out = np.zeros(B_NPARAM)
-        out[B_KX] = self.k_x
-        out[B_A] = self.a
-        out[B_K] = self.k
-        out[B_KZ] = self.k_z
-        out[B_D_MIN] = self.d_min
-        out[B_D_HYST] = self.d_hysteresis
-        out[B_V_MIN] = self.v_min_mps
-        out[B_KPSI0] = self.k_psi0
-        out[B_TURN_IN_PLACE] = 1.0 if self.turn_in_place else 0.0
-        out[B_TURN_EXIT] = math.radians(self.turn_exit_deg)
-        out[B_KY] = self.k_y
-        out[B_KTHETA] = self.k_theta
-        out[B_V_MAX] = self.v_max_mps
-        out[B_W_MAX] = self.omega_max_radps
+        out = np.zeros(GAINS.size)
+        out[GAINS.kx] = self.k_x
+        out[GAINS.a] = self.a
+        out[GAINS.k] = self.k
+        out[GAINS.kz] = self.k_z
+        out[GAINS.d_min] = self.d_min
+        out[GAINS.d_hyst] = self.d_hysteresis
+        out[GAINS.v_min] = self.v_min_mps
+        out[GAINS.kpsi0] = self.k_psi0
+        out[GAINS.turn_in_place] = 1.0 if self.turn_in_place else 0.0
+        out[GAINS.turn_exit] = math.radians(self.turn_exit_deg)
+        out[GAINS.ky] = self.k_y
+        out[GAINS.ktheta] = self.k_theta
+        out[GAINS.v_max] = self.v_max_mps
+        out[GAINS.w_max] = self.omega_max_radps
         return out
 
     def as_dict(self) -> dict:
@@ -151,11 +150,11 @@ def bs_lyapunov(e1, e2, e3, v_d, a, k):
 def backstepping_control(meas, ref, gains, mem, dt, out):
     """Backstepping law with its singularity rules (interface: see ``ugv_kanayama``)."""
     e1, e2, e3 = tracking_error_tuple(meas, ref)
-    v_d = ref[REF_V]
-    w_d = ref[REF_W]
-    k_x = gains[B_KX]
-    a = gains[B_A]
-    k = gains[B_K]
+    v_d = ref[REF.v]
+    w_d = ref[REF.w]
+    k_x = gains[GAINS.kx]
+    a = gains[GAINS.a]
+    k = gains[GAINS.k]
     sgn = 1.0 if v_d >= 0.0 else -1.0
     q = 1.0 + k * k * e2 * e2
     rho = a * k * e2 / math.sqrt(q)
@@ -166,37 +165,37 @@ def backstepping_control(meas, ref, gains, mem, dt, out):
     D = cos3 + sgn * drho * e1
 
     # rule 1 bookkeeping every call, so the hysteresis state is right whichever mode runs
-    if mem[BM_FALLBACK] == 0.0 and D < gains[B_D_MIN]:
+    if mem[BM_FALLBACK] == 0.0 and D < gains[GAINS.d_min]:
         mem[BM_FALLBACK] = 1.0
         mem[BM_EVENTS] += 1.0
-    elif mem[BM_FALLBACK] != 0.0 and D > gains[B_D_MIN] + gains[B_D_HYST]:
+    elif mem[BM_FALLBACK] != 0.0 and D > gains[GAINS.d_min] + gains[GAINS.d_hyst]:
         mem[BM_FALLBACK] = 0.0
 
     # rule 3: a large initial heading error starts a turn in place
     if mem[BM_STARTED] == 0.0:
         mem[BM_STARTED] = 1.0
-        if gains[B_TURN_IN_PLACE] != 0.0 and abs(e3) > 0.5 * math.pi:
+        if gains[GAINS.turn_in_place] != 0.0 and abs(e3) > 0.5 * math.pi:
             mem[BM_TURNING] = 1.0
-    if mem[BM_TURNING] != 0.0 and abs(e3) < gains[B_TURN_EXIT]:
+    if mem[BM_TURNING] != 0.0 and abs(e3) < gains[GAINS.turn_exit]:
         mem[BM_TURNING] = 0.0
 
     if mem[BM_TURNING] != 0.0:
-        out[OUT_V] = 0.0
-        out[OUT_W] = w_d + gains[B_KPSI0] * _sin_full(e3)
-        out[OUT_MODE] = MODE_TURN_IN_PLACE
-        out[OUT_LYAP] = np.nan
-    elif abs(v_d) < gains[B_V_MIN]:
+        out[OUT.v] = 0.0
+        out[OUT.w] = w_d + gains[GAINS.kpsi0] * _sin_full(e3)
+        out[OUT.mode] = MODE_TURN_IN_PLACE
+        out[OUT.lyap] = np.nan
+    elif abs(v_d) < gains[GAINS.v_min]:
         # rule 2: lateral error is not controllable without forward motion
-        out[OUT_V] = k_x * e1
-        out[OUT_W] = w_d + gains[B_KPSI0] * _sin_full(e3)
-        out[OUT_MODE] = MODE_POSTURE
-        out[OUT_LYAP] = np.nan
+        out[OUT.v] = k_x * e1
+        out[OUT.w] = w_d + gains[GAINS.kpsi0] * _sin_full(e3)
+        out[OUT.mode] = MODE_POSTURE
+        out[OUT.lyap] = np.nan
     elif mem[BM_FALLBACK] != 0.0:
-        kanayama_law(e1, e2, e3, v_d, w_d, k_x, gains[B_KY], gains[B_KTHETA], out)
-        out[OUT_MODE] = MODE_KANAYAMA
+        kanayama_law(e1, e2, e3, v_d, w_d, k_x, gains[GAINS.ky], gains[GAINS.ktheta], out)
+        out[OUT.mode] = MODE_KANAYAMA
     else:
-        out[OUT_V] = v_d * cos3 + k_x * e1
-        out[OUT_W] = (cos3 * w_d + sgn * drho * v_d * sin3 + gains[B_KZ] * z + v_d * e2) / D
-        out[OUT_MODE] = MODE_BS
-        out[OUT_LYAP] = 0.5 * (e1 * e1 + e2 * e2 + z * z)
-    saturate_output(out, gains[B_V_MAX], gains[B_W_MAX])
+        out[OUT.v] = v_d * cos3 + k_x * e1
+        out[OUT.w] = (cos3 * w_d + sgn * drho * v_d * sin3 + gains[GAINS.kz] * z + v_d * e2) / D
+        out[OUT.mode] = MODE_BS
+        out[OUT.lyap] = 0.5 * (e1 * e1 + e2 * e2 + z * z)
+    saturate_output(out, gains[GAINS.v_max], gains[GAINS.w_max])

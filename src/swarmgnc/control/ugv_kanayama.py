@@ -2,13 +2,13 @@
 shared by every ground-robot controller.
 
 Common interface of the ground-robot controllers (``ugv_backstepping``, ``ugv_kanayama``, ``ugv_pid``):
-- measurement ``meas`` (MEAS_SIZE,): ``[x, y, ψ, ω]`` — NED position (m), heading (rad, from North toward
+- measurement ``meas`` (MEAS.size,): ``[x, y, ψ, ω]`` — NED position (m), heading (rad, from North toward
   East) and measured yaw rate (rad/s, about +z down);
-- reference ``ref`` (REF_SIZE,): ``[x_d, y_d, ψ_d, v_d, ω_d]`` (m, m, rad, m/s, rad/s), which must satisfy
+- reference ``ref`` (REF.size,): ``[x_d, y_d, ψ_d, v_d, ω_d]`` (m, m, rad, m/s, rad/s), which must satisfy
   the unicycle kinematics;
 - ``gains`` from the controller's ``*Params.to_array()``, ``mem`` (MEM_SIZE,) the controller's own memory
   (integrators, mode flags; zeros at start), ``dt`` the controller period (s);
-- output ``out`` (OUT_SIZE,): ``[v_c, ω_c, mode, V]`` — commanded speed (m/s) and yaw rate (rad/s), the
+- output ``out`` (OUT.size,): ``[v_c, ω_c, mode, V]`` — commanded speed (m/s) and yaw rate (rad/s), the
   active mode (``MODE_*``) and the Lyapunov value of the active law (NaN where none applies).
 
 Errors (robot frame):
@@ -29,35 +29,42 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import wrap_angle
 
 NAME = "kanayama"
 
 # measurement layout
-MEAS_X = 0
-MEAS_Y = 1
-MEAS_PSI = 2
-MEAS_W = 3
-MEAS_SIZE = 4
+MEAS = Layout(
+    "ugv_kanayama_meas",
+    x=1,
+    y=1,
+    psi=1,
+    w=1,
+)
 
 # reference layout (guidance.ground_reference writes the same columns)
-REF_X = 0
-REF_Y = 1
-REF_PSI = 2
-REF_V = 3
-REF_W = 4
-REF_SIZE = 5
+REF = Layout(
+    "ugv_kanayama_ref",
+    x=1,
+    y=1,
+    psi=1,
+    v=1,
+    w=1,
+)
 
 # output layout
-OUT_V = 0
-OUT_W = 1
-OUT_MODE = 2
-OUT_LYAP = 3
-OUT_SIZE = 4
+OUT = Layout(
+    "ugv_kanayama_out",
+    v=1,
+    w=1,
+    mode=1,
+    lyap=1,
+)
 
 MEM_SIZE = 4
 
-# modes reported in out[OUT_MODE]
+# modes reported in out[OUT.mode]
 MODE_BS = 0
 MODE_KANAYAMA = 1
 MODE_POSTURE = 2
@@ -67,12 +74,14 @@ MODE_NAMES = {MODE_BS: "bs", MODE_KANAYAMA: "kanayama", MODE_POSTURE: "posture",
               MODE_TURN_IN_PLACE: "turn_in_place", MODE_PID: "pid"}
 
 # packed gains
-K_KX = 0
-K_KY = 1
-K_KTHETA = 2
-K_V_MAX = 3
-K_W_MAX = 4
-K_NPARAM = 5
+GAINS = Layout(
+    "ugv_kanayama_gains",
+    kx=1,
+    ky=1,
+    ktheta=1,
+    v_max=1,
+    w_max=1,
+)
 
 
 def check_positive_fields(prefix: str, obj, names) -> None:
@@ -96,12 +105,12 @@ class KanayamaParams:
         check_positive_fields("controller.kanayama", self, ("k_x", "k_y", "k_theta", "v_max_mps", "omega_max_radps"))
 
     def to_array(self) -> np.ndarray:
-        out = np.zeros(K_NPARAM)
-        out[K_KX] = self.k_x
-        out[K_KY] = self.k_y
-        out[K_KTHETA] = self.k_theta
-        out[K_V_MAX] = self.v_max_mps
-        out[K_W_MAX] = self.omega_max_radps
+        out = np.zeros(GAINS.size)
+        out[GAINS.kx] = self.k_x
+        out[GAINS.ky] = self.k_y
+        out[GAINS.ktheta] = self.k_theta
+        out[GAINS.v_max] = self.v_max_mps
+        out[GAINS.w_max] = self.omega_max_radps
         return out
 
     def as_dict(self) -> dict:
@@ -111,11 +120,11 @@ class KanayamaParams:
 @njit
 def tracking_error_tuple(meas, ref):
     """(ε1, ε2, ε3) of MATH_SPEC §4.1 (a tuple: the controllers run without temporary arrays)."""
-    dx = ref[REF_X] - meas[MEAS_X]
-    dy = ref[REF_Y] - meas[MEAS_Y]
-    c = math.cos(meas[MEAS_PSI])
-    s = math.sin(meas[MEAS_PSI])
-    return dx * c + dy * s, -dx * s + dy * c, wrap_angle(ref[REF_PSI] - meas[MEAS_PSI])
+    dx = ref[REF.x] - meas[MEAS.x]
+    dy = ref[REF.y] - meas[MEAS.y]
+    c = math.cos(meas[MEAS.psi])
+    s = math.sin(meas[MEAS.psi])
+    return dx * c + dy * s, -dx * s + dy * c, wrap_angle(ref[REF.psi] - meas[MEAS.psi])
 
 
 @njit
@@ -131,27 +140,27 @@ def tracking_errors(meas, ref, out):
 def saturate_output(out, v_max, w_max):
     """Scale out[0:2] = (v_c, ω_c) by one factor so |v_c| ≤ v_max and |ω_c| ≤ ω_max; returns the factor."""
     scale = 1.0
-    if abs(out[OUT_V]) > v_max:
-        scale = v_max / abs(out[OUT_V])
-    if abs(out[OUT_W]) * scale > w_max:
-        scale = w_max / abs(out[OUT_W])
-    out[OUT_V] *= scale
-    out[OUT_W] *= scale
+    if abs(out[OUT.v]) > v_max:
+        scale = v_max / abs(out[OUT.v])
+    if abs(out[OUT.w]) * scale > w_max:
+        scale = w_max / abs(out[OUT.w])
+    out[OUT.v] *= scale
+    out[OUT.w] *= scale
     return scale
 
 
 @njit
 def kanayama_law(e1, e2, e3, v_d, w_d, k_x, k_y, k_theta, out):
     """The unsaturated Kanayama law; writes v_c, ω_c, V into out."""
-    out[OUT_V] = v_d * math.cos(e3) + k_x * e1
-    out[OUT_W] = w_d + v_d * k_y * e2 + abs(v_d) * k_theta * math.sin(e3)
-    out[OUT_LYAP] = 0.5 * (e1 * e1 + e2 * e2) + (1.0 - math.cos(e3)) / k_y
+    out[OUT.v] = v_d * math.cos(e3) + k_x * e1
+    out[OUT.w] = w_d + v_d * k_y * e2 + abs(v_d) * k_theta * math.sin(e3)
+    out[OUT.lyap] = 0.5 * (e1 * e1 + e2 * e2) + (1.0 - math.cos(e3)) / k_y
 
 
 @njit
 def kanayama_control(meas, ref, gains, mem, dt, out):
     """Kanayama tracking law (see the module docstring for the interface). ``mem`` is unused."""
     e1, e2, e3 = tracking_error_tuple(meas, ref)
-    kanayama_law(e1, e2, e3, ref[REF_V], ref[REF_W], gains[K_KX], gains[K_KY], gains[K_KTHETA], out)
-    out[OUT_MODE] = MODE_KANAYAMA
-    saturate_output(out, gains[K_V_MAX], gains[K_W_MAX])
+    kanayama_law(e1, e2, e3, ref[REF.v], ref[REF.w], gains[GAINS.kx], gains[GAINS.ky], gains[GAINS.ktheta], out)
+    out[OUT.mode] = MODE_KANAYAMA
+    saturate_output(out, gains[GAINS.v_max], gains[GAINS.w_max])

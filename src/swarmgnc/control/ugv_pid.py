@@ -19,34 +19,33 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from swarmgnc.control.ugv_kanayama import (
-    MEAS_W,
+    MEAS,
     MODE_PID,
-    OUT_LYAP,
-    OUT_MODE,
-    OUT_V,
-    OUT_W,
-    REF_V,
-    REF_W,
+    OUT,
+    REF,
     check_positive_fields,
     saturate_output,
     tracking_error_tuple,
 )
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import wrap_angle
 
 NAME = "pid"
 
-P_KPV = 0
-P_KIV = 1
-P_KPPSI = 2
-P_KIPSI = 3
-P_KDPSI = 4
-P_KCT = 5
-P_ILIM = 6
-P_V_MAX = 7
-P_W_MAX = 8
-P_NPARAM = 9
+GAINS = Layout(
+    "ugv_pid_gains",
+    kpv=1,
+    kiv=1,
+    kppsi=1,
+    kipsi=1,
+    kdpsi=1,
+    kct=1,
+    ilim=1,
+    v_max=1,
+    w_max=1,
+)
 
 # controller memory
 PM_IV = 0  # speed integrator (m/s)
@@ -75,16 +74,16 @@ class PIDUGVParams:
                 raise UserError(f"controller.pid.{key}: must be zero or positive, got {value}")
 
     def to_array(self) -> np.ndarray:
-        out = np.zeros(P_NPARAM)
-        out[P_KPV] = self.k_pv
-        out[P_KIV] = self.k_iv
-        out[P_KPPSI] = self.k_ppsi
-        out[P_KIPSI] = self.k_ipsi
-        out[P_KDPSI] = self.k_dpsi
-        out[P_KCT] = self.k_ct
-        out[P_ILIM] = self.i_lim
-        out[P_V_MAX] = self.v_max_mps
-        out[P_W_MAX] = self.omega_max_radps
+        out = np.zeros(GAINS.size)
+        out[GAINS.kpv] = self.k_pv
+        out[GAINS.kiv] = self.k_iv
+        out[GAINS.kppsi] = self.k_ppsi
+        out[GAINS.kipsi] = self.k_ipsi
+        out[GAINS.kdpsi] = self.k_dpsi
+        out[GAINS.kct] = self.k_ct
+        out[GAINS.ilim] = self.i_lim
+        out[GAINS.v_max] = self.v_max_mps
+        out[GAINS.w_max] = self.omega_max_radps
         return out
 
     def as_dict(self) -> dict:
@@ -104,16 +103,16 @@ def _integrate(integ, rate, dt, raw_output, limit, clamp):
 def pid_control(meas, ref, gains, mem, dt, out):
     """Heading-plus-speed PID (interface: see ``ugv_kanayama``)."""
     e1, e2, e3 = tracking_error_tuple(meas, ref)
-    v_d = ref[REF_V]
-    w_d = ref[REF_W]
-    e_psi = wrap_angle(e3 + math.atan(gains[P_KCT] * e2))
-    v_raw = v_d + gains[P_KPV] * e1 + mem[PM_IV]
-    w_raw = w_d + gains[P_KPPSI] * e_psi + mem[PM_IPSI] - gains[P_KDPSI] * (meas[MEAS_W] - w_d)
-    out[OUT_V] = v_raw
-    out[OUT_W] = w_raw
-    out[OUT_MODE] = MODE_PID
-    out[OUT_LYAP] = np.nan
-    saturate_output(out, gains[P_V_MAX], gains[P_W_MAX])
-    lim = gains[P_ILIM]
-    mem[PM_IV] = _integrate(mem[PM_IV], gains[P_KIV] * e1, dt, v_raw, gains[P_V_MAX], lim)
-    mem[PM_IPSI] = _integrate(mem[PM_IPSI], gains[P_KIPSI] * e_psi, dt, w_raw, gains[P_W_MAX], lim)
+    v_d = ref[REF.v]
+    w_d = ref[REF.w]
+    e_psi = wrap_angle(e3 + math.atan(gains[GAINS.kct] * e2))
+    v_raw = v_d + gains[GAINS.kpv] * e1 + mem[PM_IV]
+    w_raw = w_d + gains[GAINS.kppsi] * e_psi + mem[PM_IPSI] - gains[GAINS.kdpsi] * (meas[MEAS.w] - w_d)
+    out[OUT.v] = v_raw
+    out[OUT.w] = w_raw
+    out[OUT.mode] = MODE_PID
+    out[OUT.lyap] = np.nan
+    saturate_output(out, gains[GAINS.v_max], gains[GAINS.w_max])
+    lim = gains[GAINS.ilim]
+    mem[PM_IV] = _integrate(mem[PM_IV], gains[GAINS.kiv] * e1, dt, v_raw, gains[GAINS.v_max], lim)
+    mem[PM_IPSI] = _integrate(mem[PM_IPSI], gains[GAINS.kipsi] * e_psi, dt, w_raw, gains[GAINS.w_max], lim)

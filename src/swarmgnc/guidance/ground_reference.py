@@ -13,7 +13,8 @@ Paths:
 - any ``swarmgnc.guidance.paths.Path`` (Circle, Polyline, SmoothSquare, SplinePath): only x, y are used;
   its parameter γ is mapped to arc length numerically.
 
-Reference rows use the columns ``REF_*`` of ``swarmgnc.control.ugv_kanayama`` (x, y, ψ, v, ω).
+Reference rows are laid out by ``swarmgnc.control.ugv_kanayama.REF`` (x, y, ψ, v, ω), which the ground
+controllers read.
 """
 
 from __future__ import annotations
@@ -23,15 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarmgnc.control.ugv_kanayama import REF
 from swarmgnc.core.errors import UserError
 
-# columns of a reference row (same order as swarmgnc.control.ugv_kanayama.REF_*)
-REF_X = 0
-REF_Y = 1
-REF_PSI = 2
-REF_V = 3
-REF_W = 4
-REF_SIZE = 5
 
 _LINE = 0
 _ARC = 1
@@ -321,12 +316,12 @@ class GroundReference:
         s = np.interp(t, self._t, self._s)
         v = np.interp(t, self._t, self._v)
         x, y, psi, kappa = self.path.sample(s)
-        out = np.empty((t.size, REF_SIZE))
-        out[:, REF_X] = x
-        out[:, REF_Y] = y
-        out[:, REF_PSI] = psi
-        out[:, REF_V] = v
-        out[:, REF_W] = v * kappa
+        out = np.empty((t.size, REF.size))
+        out[:, REF.x] = x
+        out[:, REF.y] = y
+        out[:, REF.psi] = psi
+        out[:, REF.v] = v
+        out[:, REF.w] = v * kappa
         return out
 
     def arc_length(self, t) -> np.ndarray:
@@ -338,4 +333,4 @@ class GroundReference:
 
 def reference_velocity(ref: np.ndarray) -> np.ndarray:
     """(N, 2) NED velocity (m/s) of reference rows: v_d [cos ψ_d, sin ψ_d]."""
-    return np.column_stack([ref[:, REF_V] * np.cos(ref[:, REF_PSI]), ref[:, REF_V] * np.sin(ref[:, REF_PSI])])
+    return np.column_stack([ref[:, REF.v] * np.cos(ref[:, REF.psi]), ref[:, REF.v] * np.sin(ref[:, REF.psi])])

@@ -25,7 +25,7 @@ import numpy as np
 
 from numba import prange
 
-from swarmgnc.control.ugv_kanayama import OUT_V
+from swarmgnc.control.ugv_kanayama import OUT
 from swarmgnc.core.jit import njit, njit_parallel
 from swarmgnc.sim.estimated_state import E_P, E_Q, E_V, E_W
 from swarmgnc.sim.ground_loop import L_NCOL, L_PSIE, L_WE, L_XE, L_YE, ground_run_period
@@ -285,7 +285,7 @@ def ground_fleet_estimates(est, cmd, z, rows, p, v, q, w):
     for j in range(est.shape[0]):
         r = rows[j]
         psi = est[j, 2]
-        speed = cmd[j, OUT_V]
+        speed = cmd[j, OUT.v]
         p[r, 0], p[r, 1], p[r, 2] = est[j, 0], est[j, 1], z[j]
         v[r, 0], v[r, 1], v[r, 2] = speed * math.cos(psi), speed * math.sin(psi), 0.0
         q[r, 0], q[r, 1], q[r, 2], q[r, 3] = math.cos(0.5 * psi), 0.0, 0.0, math.sin(0.5 * psi)

@@ -23,21 +23,7 @@ import numpy as np
 from swarmgnc.control import ugv_backstepping, ugv_kanayama, ugv_pid
 from swarmgnc.control.ugv_backstepping import backstepping_control
 from swarmgnc.control.ugv_controllers import UGV_PARAMS
-from swarmgnc.control.ugv_kanayama import (
-    MEAS_PSI,
-    MEAS_SIZE,
-    MEAS_W,
-    MEAS_X,
-    MEAS_Y,
-    MEM_SIZE,
-    OUT_LYAP,
-    OUT_MODE,
-    OUT_SIZE,
-    OUT_V,
-    OUT_W,
-    REF_SIZE,
-    kanayama_control,
-)
+from swarmgnc.control.ugv_kanayama import MEAS, MEM_SIZE, OUT, REF, kanayama_control
 from swarmgnc.control.ugv_pid import pid_control
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
@@ -55,8 +41,6 @@ from swarmgnc.vehicles.ground_robot import (
     initial_state,
     level_quat,
 )
-
-assert ground_reference.REF_SIZE == REF_SIZE  # the guidance and control layers agree on the columns
 
 CTRL_BS = 0
 CTRL_KANAYAMA = 1
@@ -139,10 +123,10 @@ def _mocap_estimate(t, mocap_params, mocap_buf, est, meas, p3, q4):
         est[E_T] = t
         for i in range(4):
             est[E_QW + i] = q4[i]
-    meas[MEAS_X] = p3[0]
-    meas[MEAS_Y] = p3[1]
-    meas[MEAS_PSI] = est[E_PSI]
-    meas[MEAS_W] = est[E_W]
+    meas[MEAS.x] = p3[0]
+    meas[MEAS.y] = p3[1]
+    meas[MEAS.psi] = est[E_PSI]
+    meas[MEAS.w] = est[E_W]
     return True
 
 
@@ -153,10 +137,10 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
     """Advance one robot by n_steps physics steps of dt (s) from step index k0.
 
     ``refs`` holds one reference row per controller tick in [k0, k0 + n_steps) (ticks at k % ctrl_div
-    == 0, in order); ``cmd`` (OUT_SIZE,) carries the held command across calls; log rows are written
+    == 0, in order); ``cmd`` (OUT.size,) carries the held command across calls; log rows are written
     from ``n_log`` at the log ticks (log_div a multiple of ctrl_div). Returns the new log count.
     """
-    meas = np.zeros(MEAS_SIZE)
+    meas = np.zeros(MEAS.size)
     p3 = np.zeros(3)
     q4 = np.zeros(4)
     q_true = np.zeros(4)  # the true attitude for the mocap sensor
@@ -195,22 +179,22 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
                 if nav_prm[es.GP_EST + es.GEP_HOLD_UNTIL_READY] != 0.0:
                     # in a mission: still until navigation is ready (creeping on a fresh, noisy fix drove loops)
                     have = nav_out[es.E_NAV_READY] != 0.0
-                meas[MEAS_X] = nav_out[es.E_P]
-                meas[MEAS_Y] = nav_out[es.E_P + 1]
-                meas[MEAS_PSI] = nav_out[es.E_PSI]
-                meas[MEAS_W] = nav_out[es.E_W + 2]
+                meas[MEAS.x] = nav_out[es.E_P]
+                meas[MEAS.y] = nav_out[es.E_P + 1]
+                meas[MEAS.psi] = nav_out[es.E_PSI]
+                meas[MEAS.w] = nav_out[es.E_W + 2]
             else:
-                meas[MEAS_X] = state[gr.STATE.x]
-                meas[MEAS_Y] = state[gr.STATE.y]
-                meas[MEAS_PSI] = state[gr.STATE.psi]
-                meas[MEAS_W] = state[gr.STATE.w]
+                meas[MEAS.x] = state[gr.STATE.x]
+                meas[MEAS.y] = state[gr.STATE.y]
+                meas[MEAS.psi] = state[gr.STATE.psi]
+                meas[MEAS.w] = state[gr.STATE.w]
             if have:
                 _run_controller(ctrl_kind, meas, ref, gains, mem, dt_ctrl, cmd)
             else:  # no pose yet: stand still
-                cmd[OUT_V] = 0.0
-                cmd[OUT_W] = 0.0
-                cmd[OUT_MODE] = -1.0
-                cmd[OUT_LYAP] = np.nan
+                cmd[OUT.v] = 0.0
+                cmd[OUT.w] = 0.0
+                cmd[OUT.mode] = -1.0
+                cmd[OUT.lyap] = np.nan
             if k % log_div == 0 and n_log < log.shape[0]:
                 row = log[n_log]
                 row[L_T] = t
@@ -221,20 +205,20 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
                 row[L_VY] = state[gr.STATE.v] * math.sin(state[gr.STATE.psi])
                 row[L_V] = state[gr.STATE.v]
                 row[L_W] = state[gr.STATE.w]
-                for c in range(REF_SIZE):
+                for c in range(REF.size):
                     row[L_XD + c] = ref[c]
-                row[L_VC] = cmd[OUT_V]
-                row[L_WC] = cmd[OUT_W]
-                row[L_MODE] = cmd[OUT_MODE]
-                row[L_LYAP] = cmd[OUT_LYAP]
-                row[L_XE] = meas[MEAS_X]
-                row[L_YE] = meas[MEAS_Y]
-                row[L_PSIE] = meas[MEAS_PSI]
-                row[L_WE] = meas[MEAS_W]
+                row[L_VC] = cmd[OUT.v]
+                row[L_WC] = cmd[OUT.w]
+                row[L_MODE] = cmd[OUT.mode]
+                row[L_LYAP] = cmd[OUT.lyap]
+                row[L_XE] = meas[MEAS.x]
+                row[L_YE] = meas[MEAS.y]
+                row[L_PSIE] = meas[MEAS.psi]
+                row[L_WE] = meas[MEAS.w]
                 row[L_VE] = nav_out[es.E_SPEED] if source == SOURCE_ESTIMATED else np.nan
                 row[L_DEG] = nav_out[es.E_DEGRADED] if source == SOURCE_ESTIMATED else 0.0
                 n_log += 1
-        ground_robot_step(state, cmd[OUT_V], cmd[OUT_W], plant, dt, slip_stream, sat)
+        ground_robot_step(state, cmd[OUT.v], cmd[OUT.w], plant, dt, slip_stream, sat)
     return n_log
 
 
@@ -321,7 +305,7 @@ class GroundRobotSim:
         self.plant = self.robot.to_array()
         self.gains = self.controller_params.to_array()
         self.mem = np.zeros(MEM_SIZE)
-        self.cmd = np.zeros(OUT_SIZE)
+        self.cmd = np.zeros(OUT.size)
         self.est = np.zeros(E_SIZE)
         self.mocap_params = self.mocap.to_array()
         self.mocap_buf = new_buffer(self.mocap)
@@ -350,7 +334,7 @@ class GroundRobotSim:
         ticks = np.arange(k0, k0 + n_total)
         ctrl_ticks = ticks[ticks % self.ctrl_div == 0]
         refs = np.ascontiguousarray(self.reference.sample(ctrl_ticks * self.dt), dtype=float)
-        if refs.shape != (ctrl_ticks.size, REF_SIZE) or not np.all(np.isfinite(refs)):
+        if refs.shape != (ctrl_ticks.size, REF.size) or not np.all(np.isfinite(refs)):
             raise UserError("reference: sample(t) must return finite (N, 5) rows")
         log = np.full((int(np.count_nonzero(ticks % self.log_div == 0)), L_NCOL), np.nan)
         n_log = 0
