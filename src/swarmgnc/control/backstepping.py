@@ -47,19 +47,18 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-import numba
 import numpy as np
 
 from swarmgnc.core.errors import UserError
-from swarmgnc.core.jit import njit
+from swarmgnc.core.jit import njit, njit_inline
 from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_normalize, quat_to_rot, rot_to_euler_zyx,
                                      rot_to_quat)
 from swarmgnc.core.curves import PT_CLOSED, PT_G0, PT_G1, path_closest_gamma, path_jet
 
-# The big per-call pieces of the step kernels (the law, the desired frame, the yaw reference), inlined into
-# their callers at numba's level: as separate functions each call passed a dozen arrays (a reference count
-# taken and dropped on each) and spilled the tuples; inlined, the step costs ~15 % less, same arithmetic.
-njit_inline = numba.njit(cache=True, nogil=True, inline="always")
+# The big per-call pieces of the step kernels (the law, the desired frame, the yaw reference) are @njit_inline,
+# inlined into their callers at numba's level: as separate functions each call passed a dozen arrays (a
+# reference count taken and dropped on each) and spilled the tuples; inlined, the step costs ~15 % less, same
+# arithmetic.
 
 GRAVITY = 9.80665
 

@@ -1,22 +1,147 @@
-"""The one place that decides how kernels are compiled.
+"""The one place that decides how kernels are compiled, and where their machine code is cached.
 
 Every fast-loop kernel is ``@njit`` from here: numba nopython mode with an on-disk cache, so a
 second run starts warm. ``NUMBA_DISABLE_JIT=1`` turns every kernel into plain Python for debugging.
+
+The cache is keyed by the whole package: numba's own cache checks only the decorated function's file, so a
+changed callee in another file could leave old machine code in use. Here every kernel's cache lives in a
+folder named by a hash of all of swarmgnc's ``.py`` files and the numba, llvmlite and Python versions
+(``CACHE_KEY``), chosen before any kernel is decorated; any change of the source or of the compiler is a new,
+empty folder. The folder is ``$NUMBA_CACHE_DIR/swarmgnc-KEY`` when the user sets NUMBA_CACHE_DIR, else
+``$XDG_CACHE_HOME/swarmgnc/numba/KEY`` (``~/.cache/...``), so a read-only install still caches; the oldest
+keyed folders beyond the newest ``KEEP_KEYS`` are removed when a new one is made (docs/dev/kernels.md).
 """
 
 import contextlib
+import hashlib
+import os
+import shutil
 import sys
+import tempfile
 import threading
+import time
+from pathlib import Path
 
+import llvmlite
 import numba
+from numba.core import caching
 
-njit = numba.njit(cache=True, nogil=True)
-"""Decorator for kernels: ``@njit`` above a function of float64 arrays and scalars."""
+PACKAGE_DIR = Path(__file__).resolve().parent.parent
+KEEP_KEYS = 3
+# a keyed folder used this recently may belong to a process still running: never pruned
+_IN_USE_S = 3600.0
+_STAMP = "last-used"
+
+
+def source_key(package_dir: Path = PACKAGE_DIR) -> str:
+    """Hash of every ``.py`` file under ``package_dir`` (paths and contents) and of the compiler's versions."""
+    h = hashlib.sha256(f"{numba.__version__} {llvmlite.__version__} {sys.version}".encode())
+    for path in sorted(package_dir.rglob("*.py")):
+        h.update(path.relative_to(package_dir).as_posix().encode() + b"\0")
+        h.update(path.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def _cache_root() -> tuple[Path, str]:
+    """The folder holding the keyed folders, and the prefix of their names."""
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user:
+        return Path(user), "swarmgnc-"
+    xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(xdg) / "swarmgnc" / "numba", ""
+
+
+def prune(root: Path, prefix: str, keep_name: str, keep: int = KEEP_KEYS, now: float | None = None) -> list[Path]:
+    """Remove the keyed folders under ``root`` beyond the ``keep`` most recently used (never ``keep_name``, never
+    one used within the last hour); returns those removed."""
+    now = time.time() if now is None else now
+
+    def last_used(d: Path) -> float:
+        try:
+            return (d / _STAMP).stat().st_mtime
+        except OSError:
+            return d.stat().st_mtime
+
+    folders = [d for d in root.iterdir() if d.is_dir() and d.name.startswith(prefix) and d.name != keep_name]
+    folders.sort(key=last_used, reverse=True)
+    removed = []
+    for d in folders[max(keep - 1, 0):]:
+        if now - last_used(d) > _IN_USE_S:
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+    return removed
+
+
+def _open_cache_dir(key: str) -> Path | None:
+    """Make (or reuse) this key's folder, stamp its use, and prune old keys when it is new."""
+    root, prefix = _cache_root()
+    fallback = Path(tempfile.gettempdir()) / f"swarmgnc-numba-{os.getuid() if hasattr(os, 'getuid') else 0}"
+    for base, pre in ((root, prefix), (fallback, "")):
+        folder = base / f"{pre}{key}"
+        try:
+            new = not folder.is_dir()
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / _STAMP).touch()
+            if new:
+                prune(base, pre, folder.name)
+            return folder
+        except OSError:
+            continue
+    return None  # nowhere writable: numba's own locators decide (or no cache)
+
+
+class _KeyedLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
+    """Puts the cache of a function in ``CACHE_DIR``, mirroring the package's folders."""
+
+    def __init__(self, py_func, py_file):
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        rel = Path(py_file).resolve().parent.relative_to(PACKAGE_DIR)
+        self._cache_path = str(CACHE_DIR.joinpath(rel))
+
+    def get_cache_path(self):
+        return self._cache_path
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if CACHE_DIR is None or not Path(py_file).resolve().is_relative_to(PACKAGE_DIR):
+            return None
+        return super().from_function(py_func, py_file)
+
+
+class _KeyedCacheImpl(caching.CompileResultCacheImpl):
+    _locator_classes = [_KeyedLocator] + caching.CompileResultCacheImpl._locator_classes
+
+
+class _KeyedFunctionCache(caching.FunctionCache):
+    _impl_class = _KeyedCacheImpl
+
+
+_DISABLED = numba.config.DISABLE_JIT
+CACHE_KEY = None if _DISABLED else source_key()
+CACHE_DIR = None if _DISABLED else _open_cache_dir(CACHE_KEY)
+
+
+def _cached(dispatcher):
+    """Give a dispatcher the keyed on-disk cache (numba's ``cache=True`` would pick the file-keyed one)."""
+    if isinstance(dispatcher, numba.core.dispatcher.Dispatcher):
+        dispatcher._cache = _KeyedFunctionCache(dispatcher.py_func)
+    return dispatcher
+
+
+def njit(fn):
+    """Decorator for kernels: ``@njit`` above a function of float64 arrays and scalars."""
+    return _cached(numba.njit(nogil=True)(fn))
 
 
 def njit_parallel(fn):
     """Decorator for batched kernels that loop over robots with ``numba.prange``."""
-    return numba.njit(cache=True, nogil=True, parallel=True)(fn)
+    return _cached(numba.njit(nogil=True, parallel=True)(fn))
+
+
+def njit_inline(fn):
+    """Decorator for a helper numba inlines into its callers' IR (typed again at each call site)."""
+    return _cached(numba.njit(nogil=True, inline="always")(fn))
 
 
 _COMPILE_NOTICE = ("compiling swarmgnc's kernels: the first run after installing or upgrading takes about a minute "

@@ -18,11 +18,10 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
-import numba
 import numpy as np
 
 from swarmgnc.core.errors import UserError
-from swarmgnc.core.jit import njit
+from swarmgnc.core.jit import njit, njit_inline
 
 GRAVITY = 9.80665
 STATE_SIZE = 17
@@ -216,7 +215,7 @@ def rotor_wrench(omega, P, out):
 # inlined into quad_rk4_step at numba's level: as a call, each of the four stages passed the 17-tuple and four
 # arrays on the stack and read its 17 results back from memory; inlined, the step is ~20 % cheaper (same
 # arithmetic, so the same bits)
-@numba.njit(cache=True, nogil=True, inline="always")
+@njit_inline
 def _derivative(s, omega_cmd, wind, f_ext, P):
     """``quad_derivative`` of the state as a 17-tuple, returned as a 17-tuple (kept in registers)."""
     qw, qx, qy, qz = s[6], s[7], s[8], s[9]
