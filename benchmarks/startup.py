@@ -83,7 +83,7 @@ def profile(scenario: str, top: int) -> int:
     per = collections.defaultdict(lambda: [0.0, 0.0, [], False])
     for name, args, own, total, entry in compiles:
         per[name][0] += own
-        per[name][1] = max(per[name][1], total)
+        per[name][1] += total
         per[name][2].append(args)
         per[name][3] |= entry
     print(f"{scenario}: {wall:.1f} s wall, {cpu:.1f} s CPU, exit {rc}; {len(compiles)} compiles of {len(per)} "

@@ -144,8 +144,8 @@ def njit_inline(fn):
     return _cached(numba.njit(nogil=True, inline="always")(fn))
 
 
-_COMPILE_NOTICE = ("compiling swarmgnc's kernels: the first run after installing or upgrading takes about a minute "
-                   "for this, once; numba caches them on disk for later runs")
+_COMPILE_NOTICE = ("compiling swarmgnc's kernels: the first run after installing, upgrading or editing swarmgnc takes a "
+                   "minute or two for this, once; numba caches them on disk for later runs")
 _compile_notice_said = threading.Event()
 
 
