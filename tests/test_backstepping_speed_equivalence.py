@@ -70,8 +70,8 @@ def su3_sq(x):
 
 def reference_out(p, v, R, w, ref, yaw, dhat, g, m, J):
     """bs_control's ``out`` array (the O_* entries it fills) computed in vector form."""
-    k1, k2, p_max, ell = g[bs.GAINS.k1], g[bs.GAINS.k2], g[bs.GAINS.pmax], g[bs.GAINS.lsig]
-    k3, k4, l1, l2, k_d = g[bs.GAINS.k3], g[bs.GAINS.k4], g[bs.GAINS.l1], g[bs.GAINS.l2], g[bs.GAINS.kd]
+    k1, k2, p_max, ell = g[bs.GAINS.k1], g[bs.GAINS.k2], g[bs.GAINS.p_max], g[bs.GAINS.l_sigma]
+    k3, k4, l1, l2, k_d = g[bs.GAINS.k3], g[bs.GAINS.k4], g[bs.GAINS.l1], g[bs.GAINS.l2], g[bs.GAINS.k_d]
     d_max = g[bs.GAINS.dmax] if g[bs.GAINS.dmax] > 0 else 0.5 * m * bs.GRAVITY
     gu3 = bs.GRAVITY * U3
     z = np.zeros(3)
@@ -84,10 +84,10 @@ def reference_out(p, v, R, w, ref, yaw, dhat, g, m, J):
         dhat_dot = dhat_dot - dhat * (dhat @ dhat_dot) / (dhat @ dhat)
     td = k1 ** 2 * k2 * e2 + k1 * sigd + gu3 + dhat / m - ref[2]           # 4
     n_raw = np.linalg.norm(td)
-    if n_raw < g[bs.GAINS.nmin]:
+    if n_raw < g[bs.GAINS.n_min]:
         flags |= bs.FLAG_NMIN
-    T_d = m * max(n_raw, g[bs.GAINS.nmin])
-    r3d, n_dir = (td / n_raw, n_raw) if n_raw > 1e-9 else (U3, g[bs.GAINS.nmin])
+    T_d = m * max(n_raw, g[bs.GAINS.n_min])
+    r3d, n_dir = (td / n_raw, n_raw) if n_raw > 1e-9 else (U3, g[bs.GAINS.n_min])
     r3 = R[:, 2]
     T = T_d * (r3 @ r3d)                                                   # 5
     e1dd = -T * r3 / m + gu3 + dhat / m - ref[2]                           # 6
@@ -123,9 +123,9 @@ def reference_out(p, v, R, w, ref, yaw, dhat, g, m, J):
     tau = J * omega_dot_c + np.cross(w, J * w)                             # 21
     T_out = T
     if r3 @ r3d <= 0.0:
-        T_out, flags = g[bs.GAINS.tmin], flags | bs.FLAG_TILT
-    elif not g[bs.GAINS.tmin] <= T <= g[bs.GAINS.tmax]:
-        T_out, flags = min(max(T, g[bs.GAINS.tmin]), g[bs.GAINS.tmax]), flags | bs.FLAG_TCLIP
+        T_out, flags = g[bs.GAINS.t_min], flags | bs.FLAG_TILT
+    elif not g[bs.GAINS.t_min] <= T <= g[bs.GAINS.t_max]:
+        T_out, flags = min(max(T, g[bs.GAINS.t_min]), g[bs.GAINS.t_max]), flags | bs.FLAG_TCLIP
     out = np.zeros(bs.OUT.size)
     out[bs.OUT.t] = T_out
     for k, vec in ((bs.OUT.tau, tau), (bs.OUT.e1, e1), (bs.OUT.e2, e2), (bs.OUT.sig, sig), (bs.OUT.sigdot, sigd),
@@ -202,7 +202,7 @@ def expected_path_step(x, t, dt, table, settings, yaw_in, g, state):
     dhat = state[bs.STATE.dhat:bs.STATE.dhat + 3]
     bs.bs_control(x[0:3].copy(), x[3:6].copy(), R, x[10:13].copy(), ref, yaw, dhat, g, MASS, J_DIAG, out)
     out[bs.OUT.gamma], out[bs.OUT.gamma_dot], out[bs.OUT.u_gamma] = chain[0], chain[1], u_gamma
-    bs.gamma_chain_advance(chain, u_gamma, g[bs.GAINS.wgam], g[bs.GAINS.zgam], dt)
+    bs.gamma_chain_advance(chain, u_gamma, g[bs.GAINS.omega_gamma], g[bs.GAINS.zeta_gamma], dt)
     d_max = g[bs.GAINS.dmax] if g[bs.GAINS.dmax] > 0 else 0.5 * MASS * bs.GRAVITY
     bs.disturbance_update(dhat, out[bs.OUT.dhatdot:bs.OUT.dhatdot + 3].copy(), d_max, dt)
     return out, ref, state

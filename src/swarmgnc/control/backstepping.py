@@ -51,7 +51,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit, njit_inline
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_normalize, quat_to_rot, rot_to_euler_zyx,
                                      rot_to_quat)
 from swarmgnc.core.curves import PATH, path_closest_gamma, path_jet
@@ -67,22 +67,22 @@ GAINS = Layout(
     "backstepping_gains",
     k1=1,
     k2=1,
-    pmax=1,
-    lsig=1,
+    p_max=1,
+    l_sigma=1,
     k3=1,
     k4=1,
     l1=1,
     l2=1,
-    kd=1,
+    k_d=1,
     dmax=1,  # N; a negative value means 0.5 m g (resolved in the kernel, which knows the mass)
-    wgam=1,
-    zgam=1,
-    kgam=1,
-    sgam=1,
-    wat=1,
-    nmin=1,
-    tmin=1,
-    tmax=1,
+    omega_gamma=1,
+    zeta_gamma=1,
+    k_gamma=1,
+    s_gamma=1,
+    w_at=1,
+    n_min=1,
+    t_min=1,
+    t_max=1,
     drag=3,  # nominal linear drag (3,) in kg/s for the drag feed-forward; 0 = none
 )
 
@@ -207,27 +207,7 @@ class BacksteppingGains:
             raise UserError("t_max: must be greater than t_min")
 
     def to_array(self) -> np.ndarray:
-        a = np.empty(GAINS.size)
-        a[GAINS.k1] = self.k1
-        a[GAINS.k2] = self.k2
-        a[GAINS.pmax] = self.p_max
-        a[GAINS.lsig] = self.l_sigma
-        a[GAINS.k3] = self.k3
-        a[GAINS.k4] = self.k4
-        a[GAINS.l1] = self.l1
-        a[GAINS.l2] = self.l2
-        a[GAINS.kd] = self.k_d
-        a[GAINS.dmax] = -1.0 if self.d_max is None else self.d_max
-        a[GAINS.wgam] = self.omega_gamma
-        a[GAINS.zgam] = self.zeta_gamma
-        a[GAINS.kgam] = self.k_gamma
-        a[GAINS.sgam] = self.s_gamma
-        a[GAINS.wat] = self.w_at
-        a[GAINS.nmin] = self.n_min
-        a[GAINS.tmin] = self.t_min
-        a[GAINS.tmax] = self.t_max
-        a[GAINS.drag:GAINS.drag + 3] = self.drag
-        return a
+        return pack(GAINS, self, dmax=-1.0 if self.d_max is None else self.d_max)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -577,13 +557,13 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     """``bs_control`` with p, v, ω, the yaw jet and d̂ as tuples (R (3, 3), ref (5, 3) arrays)."""
     k1 = gains[GAINS.k1]
     k2 = gains[GAINS.k2]
-    p_max = gains[GAINS.pmax]
-    ell = gains[GAINS.lsig]
+    p_max = gains[GAINS.p_max]
+    ell = gains[GAINS.l_sigma]
     k3 = gains[GAINS.k3]
     k4 = gains[GAINS.k4]
     l1 = gains[GAINS.l1]
     l2 = gains[GAINS.l2]
-    k_d = gains[GAINS.kd]
+    k_d = gains[GAINS.k_d]
     m = mass
     kk2 = k1 * k1 * k2
     u3 = (0.0, 0.0, 1.0)
@@ -615,7 +595,7 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
           kk2 * e2[1] + k1 * sigd[1] + g_u3[1] + dhat_m[1] - ref2[1],
           kk2 * e2[2] + k1 * sigd[2] + g_u3[2] + dhat_m[2] - ref2[2])
     n_raw = np.sqrt(_dot3(td, td))
-    n_min = gains[GAINS.nmin]
+    n_min = gains[GAINS.n_min]
     if n_raw < n_min:
         flags |= FLAG_NMIN
     n = max(n_raw, n_min)
@@ -713,10 +693,10 @@ def _bs_law(p, v, R, omega, ref, yaw, dhat, gains, mass, J_diag, out):
     # guards on the thrust (§3.8); they act after the law, so the jets above stay exact
     T_out = T
     if r3_r3d <= 0.0:
-        T_out = gains[GAINS.tmin]
+        T_out = gains[GAINS.t_min]
         flags |= FLAG_TILT
-    elif T < gains[GAINS.tmin] or T > gains[GAINS.tmax]:
-        T_out = min(max(T, gains[GAINS.tmin]), gains[GAINS.tmax])
+    elif T < gains[GAINS.t_min] or T > gains[GAINS.t_max]:
+        T_out = min(max(T, gains[GAINS.t_min]), gains[GAINS.t_max])
         flags |= FLAG_TCLIP
 
     out[OUT.t] = T_out
@@ -793,9 +773,9 @@ def _path_reference(table, chain, t, settings, gains, p, v, ref, pj):
     """``path_reference`` with p, v as tuples; leaves the path's γ-jet at γ in ``pj`` (5, 3)."""
     k1 = gains[GAINS.k1]
     k2 = gains[GAINS.k2]
-    wg = gains[GAINS.wgam]
-    zg = gains[GAINS.zgam]
-    sg = gains[GAINS.sgam]
+    wg = gains[GAINS.omega_gamma]
+    zg = gains[GAINS.zeta_gamma]
+    sg = gains[GAINS.s_gamma]
     gamma = chain[0]
     g1 = chain[1]
     g2 = chain[2]
@@ -815,20 +795,20 @@ def _path_reference(table, chain, t, settings, gains, p, v, ref, pj):
         dgd = -vref * _dot3(d1, _row3(pj, 2)) / (speed * speed * speed)  # dγ̇_d/dγ
         gd_t = vref_dot / speed  # ∂γ̇_d/∂t from the ramp
     xi = g1 - gd
-    u_gamma = dgd * g1 + gd_t - gains[GAINS.kgam] * sg * xi / np.sqrt(sg * sg + xi * xi)
-    if gains[GAINS.wat] != 0.0 and speed >= 1e-9:
+    u_gamma = dgd * g1 + gd_t - gains[GAINS.k_gamma] * sg * xi / np.sqrt(sg * sg + xi * xi)
+    if gains[GAINS.w_at] != 0.0 and speed >= 1e-9:
         # along-track term (the paper's Eq. 8, fixed): needs e2 and σ̇ at the current reference point
         e1 = _sub3(p, _row3(pj, 0))
         e1d = _sub3(v, _scale3(g1, d1))
         zero = (0.0, 0.0, 0.0)
-        sig, sigd, _, _ = _sigma_jet3(e1, e1d, zero, zero, gains[GAINS.pmax], gains[GAINS.lsig])
+        sig, sigd, _, _ = _sigma_jet3(e1, e1d, zero, zero, gains[GAINS.p_max], gains[GAINS.l_sigma])
         e2 = _add3(sig, _div3(e1d, k1))
         # w = k1²k2 e2 + k1 σ̇ − p''_d γ̇²
         kk2 = k1 * k1 * k2
         w = (kk2 * e2[0] + k1 * sigd[0] - pj[2, 0] * g1 * g1,
              kk2 * e2[1] + k1 * sigd[1] - pj[2, 1] * g1 * g1,
              kk2 * e2[2] + k1 * sigd[2] - pj[2, 2] * g1 * g1)
-        u_gamma += gains[GAINS.wat] * _dot3(d1, w) / (speed * speed)
+        u_gamma += gains[GAINS.w_at] * _dot3(d1, w) / (speed * speed)
     g4 = wg * wg * (u_gamma - g2) - 2.0 * zg * wg * g3
     faa_di_bruno(pj, g1, g2, g3, g4, ref)
     return u_gamma
@@ -952,7 +932,7 @@ def bs_step_path_into(x, t, dt, table, settings, yaw_in, gains, mass, J_diag, st
     out[OUT.gamma] = chain[0]
     out[OUT.gamma_dot] = chain[1]
     out[OUT.u_gamma] = u_gamma
-    gamma_chain_advance(chain, u_gamma, gains[GAINS.wgam], gains[GAINS.zgam], dt)
+    gamma_chain_advance(chain, u_gamma, gains[GAINS.omega_gamma], gains[GAINS.zeta_gamma], dt)
     _disturbance_update_state(state, out, _d_max(gains, mass), dt)
 
 

@@ -74,7 +74,7 @@ from swarmgnc.control.mixer import (  # noqa: F401 - re-exported: the flags the 
     N_SAT_FLAGS, SAT_T_HIGH, SAT_T_LOW, SAT_TX_NEG, SAT_TX_POS, SAT_TY_NEG, SAT_TY_POS, SAT_TZ_NEG, SAT_TZ_POS)
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import cross, quat_conj, quat_mul, quat_to_rot, rot_to_quat
 
 GRAVITY = 9.80665
@@ -92,19 +92,19 @@ GAINS = Layout(
     k_rate_i=3,  # rate I (s⁻²)
     k_rate_d=3,  # rate D on the measured angular acceleration (dimensionless)
     k_rate_ff=3,  # rate feed-forward (s⁻¹)
-    rate_int_lim=3,  # |I_ω| clamp (rad/s²)
+    rate_int_limit=3,  # |I_ω| clamp (rad/s²)
     rate_max=3,  # rate setpoint limits (rad/s)
     v_xy_max=1,  # horizontal speed setpoint limit (m/s)
     v_up=1,  # climb speed limit (m/s)
     v_down=1,  # descent speed limit (m/s)
     tilt_max=1,  # tilt limit (rad)
-    vel_int_z_lim=1,  # |I_v,z| clamp (m/s²)
-    acc_lpf_hz=1,  # cut-off of the acceleration filter for the velocity D term (Hz)
+    vel_int_z_limit=1,  # |I_v,z| clamp (m/s²)
+    accel_lpf_hz=1,  # cut-off of the acceleration filter for the velocity D term (Hz)
     dterm_lpf_hz=1,  # cut-off of the angular-acceleration filter for the rate D term (Hz)
     rate_i_err_scale=1,  # rate error at which the rate integration fades to zero (rad/s)
-    use_vff=1,  # 1.0 = velocity feed-forward on
-    use_aff=1,  # 1.0 = acceleration feed-forward on
-    use_yawrate_ff=1,  # 1.0 = yaw-rate feed-forward on
+    use_velocity_ff=1,  # 1.0 = velocity feed-forward on
+    use_acceleration_ff=1,  # 1.0 = acceleration feed-forward on
+    use_yaw_rate_ff=1,  # 1.0 = yaw-rate feed-forward on
     anti_windup=1,  # 1.0 = anti-windup on
     posvel_divider=1,  # the position/velocity loop runs every N-th call
 )
@@ -216,33 +216,7 @@ class PidGains:
                 raise UserError(f"pid.{name}: must be true or false, got {getattr(self, name)!r}")
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(GAINS.size)
-        a[GAINS.k_pos:GAINS.k_pos + 3] = self.k_pos
-        a[GAINS.k_vel_p:GAINS.k_vel_p + 3] = self.k_vel_p
-        a[GAINS.k_vel_i:GAINS.k_vel_i + 3] = self.k_vel_i
-        a[GAINS.k_vel_d:GAINS.k_vel_d + 3] = self.k_vel_d
-        a[GAINS.k_att:GAINS.k_att + 3] = self.k_att
-        a[GAINS.yaw_weight] = self.yaw_weight
-        a[GAINS.k_rate_p:GAINS.k_rate_p + 3] = self.k_rate_p
-        a[GAINS.k_rate_i:GAINS.k_rate_i + 3] = self.k_rate_i
-        a[GAINS.k_rate_d:GAINS.k_rate_d + 3] = self.k_rate_d
-        a[GAINS.k_rate_ff:GAINS.k_rate_ff + 3] = self.k_rate_ff
-        a[GAINS.rate_int_lim:GAINS.rate_int_lim + 3] = self.rate_int_limit
-        a[GAINS.rate_max:GAINS.rate_max + 3] = np.radians(self.rate_max_deg_s)
-        a[GAINS.v_xy_max] = self.v_xy_max
-        a[GAINS.v_up] = self.v_up
-        a[GAINS.v_down] = self.v_down
-        a[GAINS.tilt_max] = math.radians(self.tilt_max_deg)
-        a[GAINS.vel_int_z_lim] = self.vel_int_z_limit
-        a[GAINS.acc_lpf_hz] = self.accel_lpf_hz
-        a[GAINS.dterm_lpf_hz] = self.dterm_lpf_hz
-        a[GAINS.rate_i_err_scale] = math.radians(self.rate_int_err_scale_deg_s)
-        a[GAINS.use_vff] = 1.0 if self.use_velocity_ff else 0.0
-        a[GAINS.use_aff] = 1.0 if self.use_acceleration_ff else 0.0
-        a[GAINS.use_yawrate_ff] = 1.0 if self.use_yaw_rate_ff else 0.0
-        a[GAINS.anti_windup] = 1.0 if self.anti_windup else 0.0
-        a[GAINS.posvel_divider] = float(self.posvel_divider)
-        return a
+        return pack(GAINS, self, rate_max=np.radians(self.rate_max_deg_s), tilt_max=math.radians(self.tilt_max_deg), rate_i_err_scale=math.radians(self.rate_int_err_scale_deg_s))
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -376,7 +350,7 @@ def attitude_control(q, q_d, yaw_rate_ff, gains, rate_sp):
     sgn = 1.0 if q_e[0] >= 0.0 else -1.0
     for i in range(3):
         rate_sp[i] = gains[GAINS.k_att + i] * 2.0 * sgn * q_e[i + 1]
-    if gains[GAINS.use_yawrate_ff] > 0.5:
+    if gains[GAINS.use_yaw_rate_ff] > 0.5:
         # world-z yaw rate expressed in the body frame: R^T u3 = third row of R
         for i in range(3):
             rate_sp[i] += R[2, i] * yaw_rate_ff
@@ -391,8 +365,8 @@ def _position_velocity_loop(p, v, accel_meas, ref, gains, mass, T_min, T_max, sa
     """Position P → velocity PID → limited force; updates the held force, acceleration and velocity
     setpoints in ``state`` and the velocity integrator. Returns the thrust axis r3d (3)."""
     g = GRAVITY
-    use_vff = gains[GAINS.use_vff] > 0.5
-    use_aff = gains[GAINS.use_aff] > 0.5
+    use_vff = gains[GAINS.use_velocity_ff] > 0.5
+    use_aff = gains[GAINS.use_acceleration_ff] > 0.5
     aw = gains[GAINS.anti_windup] > 0.5
 
     # position P, with the horizontal limit favouring the position-error part over the feed-forward
@@ -414,7 +388,7 @@ def _position_velocity_loop(p, v, accel_meas, ref, gains, mass, T_min, T_max, sa
         for i in range(3):
             state[STATE.vel_prev + i] = v[i]
             state[STATE.acc_f + i] = accel_meas[i] if have_acc else 0.0
-    alpha = _lpf_alpha(gains[GAINS.acc_lpf_hz], dt)
+    alpha = _lpf_alpha(gains[GAINS.accel_lpf_hz], dt)
     for i in range(3):
         raw = accel_meas[i] if have_acc else (v[i] - state[STATE.vel_prev + i]) / dt
         state[STATE.acc_f + i] += alpha * (raw - state[STATE.acc_f + i])
@@ -499,7 +473,7 @@ def _position_velocity_loop(p, v, accel_meas, ref, gains, mass, T_min, T_max, sa
         for i in range(3):
             state[STATE.vel_int + i] += gains[GAINS.k_vel_i + i] * e_int[i] * dt
         if aw:
-            lim = gains[GAINS.vel_int_z_lim]
+            lim = gains[GAINS.vel_int_z_limit]
             state[STATE.vel_int + 2] = min(lim, max(-lim, state[STATE.vel_int + 2]))
     return r3d
 
@@ -548,7 +522,7 @@ def rate_control(omega, rate_sp, gains, J, sat_flags, landed, state, dt, first, 
         i_f = max(0.0, 1.0 - (e_w[i] / scale) ** 2)  # fade integration out at large (e.g. flip) errors
         state[STATE.rate_int + i] += i_f * gains[GAINS.k_rate_i + i] * e * dt
         if aw:
-            lim = gains[GAINS.rate_int_lim + i]
+            lim = gains[GAINS.rate_int_limit + i]
             state[STATE.rate_int + i] = min(lim, max(-lim, state[STATE.rate_int + i]))
 
 

@@ -44,27 +44,27 @@ from swarmgnc.control.ugv_kanayama import (
 )
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 
 NAME = "bs"
 
 # packed gains
 GAINS = Layout(
     "ugv_backstepping_gains",
-    kx=1,
+    k_x=1,
     a=1,
     k=1,
-    kz=1,
+    k_z=1,
     d_min=1,
-    d_hyst=1,
-    v_min=1,
-    kpsi0=1,
+    d_hysteresis=1,
+    v_min_mps=1,
+    k_psi0=1,
     turn_in_place=1,
     turn_exit=1,
-    ky=1,
-    ktheta=1,
-    v_max=1,
-    w_max=1,
+    k_y=1,
+    k_theta=1,
+    v_max_mps=1,
+    omega_max_radps=1,
 )
 
 # controller memory
@@ -106,22 +106,7 @@ class BacksteppingUGVParams:
             raise UserError(f"controller.bs.turn_exit_deg: must be below 90, got {self.turn_exit_deg}")
 
     def to_array(self) -> np.ndarray:
-        out = np.zeros(GAINS.size)
-        out[GAINS.kx] = self.k_x
-        out[GAINS.a] = self.a
-        out[GAINS.k] = self.k
-        out[GAINS.kz] = self.k_z
-        out[GAINS.d_min] = self.d_min
-        out[GAINS.d_hyst] = self.d_hysteresis
-        out[GAINS.v_min] = self.v_min_mps
-        out[GAINS.kpsi0] = self.k_psi0
-        out[GAINS.turn_in_place] = 1.0 if self.turn_in_place else 0.0
-        out[GAINS.turn_exit] = math.radians(self.turn_exit_deg)
-        out[GAINS.ky] = self.k_y
-        out[GAINS.ktheta] = self.k_theta
-        out[GAINS.v_max] = self.v_max_mps
-        out[GAINS.w_max] = self.omega_max_radps
-        return out
+        return pack(GAINS, self, turn_exit=math.radians(self.turn_exit_deg))
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -152,7 +137,7 @@ def backstepping_control(meas, ref, gains, mem, dt, out):
     e1, e2, e3 = tracking_error_tuple(meas, ref)
     v_d = ref[REF.v]
     w_d = ref[REF.w]
-    k_x = gains[GAINS.kx]
+    k_x = gains[GAINS.k_x]
     a = gains[GAINS.a]
     k = gains[GAINS.k]
     sgn = 1.0 if v_d >= 0.0 else -1.0
@@ -168,7 +153,7 @@ def backstepping_control(meas, ref, gains, mem, dt, out):
     if mem[BM_FALLBACK] == 0.0 and D < gains[GAINS.d_min]:
         mem[BM_FALLBACK] = 1.0
         mem[BM_EVENTS] += 1.0
-    elif mem[BM_FALLBACK] != 0.0 and D > gains[GAINS.d_min] + gains[GAINS.d_hyst]:
+    elif mem[BM_FALLBACK] != 0.0 and D > gains[GAINS.d_min] + gains[GAINS.d_hysteresis]:
         mem[BM_FALLBACK] = 0.0
 
     # rule 3: a large initial heading error starts a turn in place
@@ -181,21 +166,21 @@ def backstepping_control(meas, ref, gains, mem, dt, out):
 
     if mem[BM_TURNING] != 0.0:
         out[OUT.v] = 0.0
-        out[OUT.w] = w_d + gains[GAINS.kpsi0] * _sin_full(e3)
+        out[OUT.w] = w_d + gains[GAINS.k_psi0] * _sin_full(e3)
         out[OUT.mode] = MODE_TURN_IN_PLACE
         out[OUT.lyap] = np.nan
-    elif abs(v_d) < gains[GAINS.v_min]:
+    elif abs(v_d) < gains[GAINS.v_min_mps]:
         # rule 2: lateral error is not controllable without forward motion
         out[OUT.v] = k_x * e1
-        out[OUT.w] = w_d + gains[GAINS.kpsi0] * _sin_full(e3)
+        out[OUT.w] = w_d + gains[GAINS.k_psi0] * _sin_full(e3)
         out[OUT.mode] = MODE_POSTURE
         out[OUT.lyap] = np.nan
     elif mem[BM_FALLBACK] != 0.0:
-        kanayama_law(e1, e2, e3, v_d, w_d, k_x, gains[GAINS.ky], gains[GAINS.ktheta], out)
+        kanayama_law(e1, e2, e3, v_d, w_d, k_x, gains[GAINS.k_y], gains[GAINS.k_theta], out)
         out[OUT.mode] = MODE_KANAYAMA
     else:
         out[OUT.v] = v_d * cos3 + k_x * e1
-        out[OUT.w] = (cos3 * w_d + sgn * drho * v_d * sin3 + gains[GAINS.kz] * z + v_d * e2) / D
+        out[OUT.w] = (cos3 * w_d + sgn * drho * v_d * sin3 + gains[GAINS.k_z] * z + v_d * e2) / D
         out[OUT.mode] = MODE_BS
         out[OUT.lyap] = 0.5 * (e1 * e1 + e2 * e2 + z * z)
-    saturate_output(out, gains[GAINS.v_max], gains[GAINS.w_max])
+    saturate_output(out, gains[GAINS.v_max_mps], gains[GAINS.omega_max_radps])

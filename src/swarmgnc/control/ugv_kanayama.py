@@ -29,7 +29,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import wrap_angle
 
 NAME = "kanayama"
@@ -76,11 +76,11 @@ MODE_NAMES = {MODE_BS: "bs", MODE_KANAYAMA: "kanayama", MODE_POSTURE: "posture",
 # packed gains
 GAINS = Layout(
     "ugv_kanayama_gains",
-    kx=1,
-    ky=1,
-    ktheta=1,
-    v_max=1,
-    w_max=1,
+    k_x=1,
+    k_y=1,
+    k_theta=1,
+    v_max_mps=1,
+    omega_max_radps=1,
 )
 
 
@@ -105,13 +105,7 @@ class KanayamaParams:
         check_positive_fields("controller.kanayama", self, ("k_x", "k_y", "k_theta", "v_max_mps", "omega_max_radps"))
 
     def to_array(self) -> np.ndarray:
-        out = np.zeros(GAINS.size)
-        out[GAINS.kx] = self.k_x
-        out[GAINS.ky] = self.k_y
-        out[GAINS.ktheta] = self.k_theta
-        out[GAINS.v_max] = self.v_max_mps
-        out[GAINS.w_max] = self.omega_max_radps
-        return out
+        return pack(GAINS, self)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -161,6 +155,6 @@ def kanayama_law(e1, e2, e3, v_d, w_d, k_x, k_y, k_theta, out):
 def kanayama_control(meas, ref, gains, mem, dt, out):
     """Kanayama tracking law (see the module docstring for the interface). ``mem`` is unused."""
     e1, e2, e3 = tracking_error_tuple(meas, ref)
-    kanayama_law(e1, e2, e3, ref[REF.v], ref[REF.w], gains[GAINS.kx], gains[GAINS.ky], gains[GAINS.ktheta], out)
+    kanayama_law(e1, e2, e3, ref[REF.v], ref[REF.w], gains[GAINS.k_x], gains[GAINS.k_y], gains[GAINS.k_theta], out)
     out[OUT.mode] = MODE_KANAYAMA
-    saturate_output(out, gains[GAINS.v_max], gains[GAINS.w_max])
+    saturate_output(out, gains[GAINS.v_max_mps], gains[GAINS.omega_max_radps])

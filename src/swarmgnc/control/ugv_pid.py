@@ -29,22 +29,22 @@ from swarmgnc.control.ugv_kanayama import (
 )
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import wrap_angle
 
 NAME = "pid"
 
 GAINS = Layout(
     "ugv_pid_gains",
-    kpv=1,
-    kiv=1,
-    kppsi=1,
-    kipsi=1,
-    kdpsi=1,
-    kct=1,
-    ilim=1,
-    v_max=1,
-    w_max=1,
+    k_pv=1,
+    k_iv=1,
+    k_ppsi=1,
+    k_ipsi=1,
+    k_dpsi=1,
+    k_ct=1,
+    i_lim=1,
+    v_max_mps=1,
+    omega_max_radps=1,
 )
 
 # controller memory
@@ -74,17 +74,7 @@ class PIDUGVParams:
                 raise UserError(f"controller.pid.{key}: must be zero or positive, got {value}")
 
     def to_array(self) -> np.ndarray:
-        out = np.zeros(GAINS.size)
-        out[GAINS.kpv] = self.k_pv
-        out[GAINS.kiv] = self.k_iv
-        out[GAINS.kppsi] = self.k_ppsi
-        out[GAINS.kipsi] = self.k_ipsi
-        out[GAINS.kdpsi] = self.k_dpsi
-        out[GAINS.kct] = self.k_ct
-        out[GAINS.ilim] = self.i_lim
-        out[GAINS.v_max] = self.v_max_mps
-        out[GAINS.w_max] = self.omega_max_radps
-        return out
+        return pack(GAINS, self)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -105,14 +95,14 @@ def pid_control(meas, ref, gains, mem, dt, out):
     e1, e2, e3 = tracking_error_tuple(meas, ref)
     v_d = ref[REF.v]
     w_d = ref[REF.w]
-    e_psi = wrap_angle(e3 + math.atan(gains[GAINS.kct] * e2))
-    v_raw = v_d + gains[GAINS.kpv] * e1 + mem[PM_IV]
-    w_raw = w_d + gains[GAINS.kppsi] * e_psi + mem[PM_IPSI] - gains[GAINS.kdpsi] * (meas[MEAS.w] - w_d)
+    e_psi = wrap_angle(e3 + math.atan(gains[GAINS.k_ct] * e2))
+    v_raw = v_d + gains[GAINS.k_pv] * e1 + mem[PM_IV]
+    w_raw = w_d + gains[GAINS.k_ppsi] * e_psi + mem[PM_IPSI] - gains[GAINS.k_dpsi] * (meas[MEAS.w] - w_d)
     out[OUT.v] = v_raw
     out[OUT.w] = w_raw
     out[OUT.mode] = MODE_PID
     out[OUT.lyap] = np.nan
-    saturate_output(out, gains[GAINS.v_max], gains[GAINS.w_max])
-    lim = gains[GAINS.ilim]
-    mem[PM_IV] = _integrate(mem[PM_IV], gains[GAINS.kiv] * e1, dt, v_raw, gains[GAINS.v_max], lim)
-    mem[PM_IPSI] = _integrate(mem[PM_IPSI], gains[GAINS.kipsi] * e_psi, dt, w_raw, gains[GAINS.w_max], lim)
+    saturate_output(out, gains[GAINS.v_max_mps], gains[GAINS.omega_max_radps])
+    lim = gains[GAINS.i_lim]
+    mem[PM_IV] = _integrate(mem[PM_IV], gains[GAINS.k_iv] * e1, dt, v_raw, gains[GAINS.v_max_mps], lim)
+    mem[PM_IPSI] = _integrate(mem[PM_IPSI], gains[GAINS.k_ipsi] * e_psi, dt, w_raw, gains[GAINS.omega_max_radps], lim)

@@ -142,19 +142,23 @@ def params_layout(cls, name: str | None = None, labels: dict | None = None) -> t
     return Layout(name or cls.__name__, **spec)
 
 
-def pack(layout, obj, out: np.ndarray | None = None) -> np.ndarray:
-    """``obj``'s fields named in ``layout`` into a float64 array (``out`` if given): flags as 1.0/0.0."""
+def pack(layout, obj, out: np.ndarray | None = None, **values) -> np.ndarray:
+    """``obj``'s attributes named as ``layout``'s fields into a float64 array (``out`` if given), flags as
+    1.0/0.0; a field given in ``values`` (a converted unit, a code for a name) takes that value instead."""
+    unknown = set(values) - set(layout._widths)
+    if unknown:
+        raise ValueError(f"{layout._name}: no field {sorted(unknown)[0]!r}")
     a = np.zeros(layout.size) if out is None else out
     for f, w in layout._widths.items():
-        value = getattr(obj, f)
+        value = values[f] if f in values else getattr(obj, f)
         start = getattr(layout, f)
         if w == 1:
             a[start] = float(value)
         else:
-            values = np.asarray(value, dtype=float).ravel()
-            if values.size != w:
-                raise ValueError(f"{layout._name}.{f}: expected {w} values, got {values.size}")
-            a[start:start + w] = values
+            flat = np.asarray(value, dtype=float).ravel()
+            if flat.size != w:
+                raise ValueError(f"{layout._name}.{f}: expected {w} values, got {flat.size}")
+            a[start:start + w] = flat
     return a
 
 

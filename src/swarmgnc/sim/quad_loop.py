@@ -638,7 +638,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                     chain = bs_state[bs.STATE.gamma:bs.STATE.gamma + 4]
                     u_gamma = bs.path_reference_into(path_table, chain, t, settings, bs_gains, meas_p, meas_v,
                                                      ref_jet, pj)
-                    bs.gamma_chain_advance(chain, u_gamma, bs_gains[bs.GAINS.wgam], bs_gains[bs.GAINS.zgam], dt_c)
+                    bs.gamma_chain_advance(chain, u_gamma, bs_gains[bs.GAINS.omega_gamma], bs_gains[bs.GAINS.zeta_gamma], dt_c)
                 if ctrl_kind == CTRL_PID:
                     # no integration while the LANDED latch holds it (the ground carries what the integrators would)
                     pid.pid_control(meas_p, meas_v, meas_q, meas_w, acc_nan, ref_jet, yaw_ref, pid_gains, mass, J,
