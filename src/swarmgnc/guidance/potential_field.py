@@ -972,7 +972,7 @@ def _field_back(p, v, prm, planar, p_ref, v_ref, psi_hold, dt, bs_index, bs_stat
 
 def _new_output(fields: dict) -> GuidanceOutput:
     """A GuidanceOutput of ``fields`` without the frozen dataclass's one object.__setattr__ per field
-    (a third of the cost of a small team's step)."""
+    (a large part of a small team's step: docs/dev/kernels.md)."""
     out = object.__new__(GuidanceOutput)
     out.__dict__.update(fields)
     return out

@@ -484,8 +484,8 @@ class McapSink(RunSink):
                     add(chans[3], t_ns, (_VEL_FMT % ((sec, nsec) + v + vr + (speed, rep))).encode())
 
     def _write_team_states(self, t_ns: int, states: dict[str, dict]) -> None:
-        """Large teams: one foxglove.PosesInFrame per quantity for all robots (the per-message cost of the
-        MCAP writer, ~10 µs, dominates otherwise). Robot i of the arrays is the i-th id of ``/team/ids``."""
+        """Large teams: one foxglove.PosesInFrame per quantity for all robots (the MCAP writer's per-message
+        cost dominates otherwise). Robot i of the arrays is the i-th id of ``/team/ids``."""
         ids = list(states)
         if ids != self._team_ids:
             self._team_ids = ids

@@ -84,10 +84,10 @@ QUAD_TUPLES = ("est_arrays",)
 
 
 # The tuple of arrays is unpacked once per call, not per robot, and quad_advance is called right here: a tuple or
-# an array handed to a compiled function costs a reference count up and down per array, and a helper taking the
-# tuple per robot cost ~0.3 µs per robot and call (15 ns per drone-step at 20 steps per call). Hence the two
-# loops below repeat the same call. The arrays are borrowed (quad_loop.borrowed): the row views and quad_advance
-# inside then count no references, as in prange's body (serial 465 -> 345 ns per drone-step at 20 steps per call).
+# an array handed to a compiled function costs a reference count up and down per array, so a helper taking the
+# tuple per robot cost more than the call (docs/dev/kernels.md has the figures). Hence the two loops below
+# repeat the same call. The arrays are borrowed (quad_loop.borrowed): the row views and quad_advance inside then
+# count no references, as in prange's body.
 @njit
 def quad_fleet_advance(n_steps, step0, dt, arrays):
     """Advance every quadrotor of a fleet by ``n_steps`` physics steps from step ``step0``."""
