@@ -1,0 +1,292 @@
+"""The PX4-like MAVLink vehicle endpoint against a pymavlink client on 127.0.0.1 (issue 13, item 1)."""
+from __future__ import annotations
+
+import math
+import socket
+import struct
+import time
+
+import numpy as np
+import pytest
+
+mavutil = pytest.importorskip("pymavlink.mavutil")
+
+from swarmgnc.mavlink.endpoint import VehicleEndpoint  # noqa: E402
+from swarmgnc.mavlink.fake import FakeVehicle  # noqa: E402
+from swarmgnc.mavlink.modes import Mode  # noqa: E402
+from swarmgnc.mavlink.runner import RealTimeLoop  # noqa: E402
+from swarmgnc.mavlink.signing import key_from_passphrase  # noqa: E402
+
+NAN = math.nan
+
+
+def free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class Served:
+    """A FakeVehicle behind an endpoint in a thread, and a pymavlink GCS (255/190) it speaks to first."""
+
+    def __init__(self, link="gcs", key=None, client_key=None, **vehicle_kw):
+        cport = free_port()
+        self.vehicle = FakeVehicle(**vehicle_kw)
+        self.ep = VehicleEndpoint(self.vehicle, 0, link, local_port=0, remote=("127.0.0.1", cport), signing_key=key)
+        self.c = mavutil.mavlink_connection(f"udpin:127.0.0.1:{cport}", source_system=255, source_component=190)
+        if client_key is not None:
+            self.c.setup_signing(client_key, sign_outgoing=True)
+        self.loop = RealTimeLoop(self.ep, self.vehicle).start()
+        assert self.recv("HEARTBEAT", timeout=3) is not None
+        self.c.mav.heartbeat_send(6, 8, 0, 0, 4)   # a GCS heartbeat: the endpoint latches onto us
+
+    def recv(self, kind, timeout=2.0, cond=lambda m: True):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m = self.c.recv_match(type=kind, blocking=True, timeout=max(0.0, end - time.monotonic()))
+            if m is not None and cond(m):
+                return m
+        return None
+
+    def command(self, cmd, *params, timeout=2.0):
+        p = list(params) + [0.0] * (7 - len(params))
+        self.c.mav.command_long_send(1, 1, cmd, 0, *p)
+        ack = self.recv("COMMAND_ACK", timeout, lambda m: m.command == cmd)
+        return None if ack is None else ack.result
+
+    def mode(self, timeout=2.5):
+        hb = self.recv("HEARTBEAT", timeout, lambda m: m.get_srcSystem() == 1)
+        return Mode.from_custom_mode(hb.custom_mode), bool(hb.base_mode & 128)
+
+    def set_param(self, name, value, mav_type):
+        wire = struct.unpack("<f", struct.pack("<i", int(value)))[0] if mav_type == 6 else value
+        self.c.mav.param_set_send(1, 1, name.encode(), wire, mav_type)
+        return self.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == name)
+
+    def close(self):
+        self.loop.stop()
+        self.ep.close()
+        self.c.close()
+
+
+@pytest.fixture
+def served(request):
+    s = Served(**getattr(request, "param", {}))
+    yield s
+    s.close()
+
+
+def bytewise_int(value: float) -> int:
+    return struct.unpack("<i", struct.pack("<f", value))[0]
+
+
+def test_heartbeat_and_default_gcs_rates(served):
+    hb = served.recv("HEARTBEAT")
+    assert (hb.type, hb.autopilot, hb.system_status, hb.mavlink_version) == (2, 12, 3, 3)
+    assert hb.base_mode & 1 and not hb.base_mode & 128
+    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+    assert Mode.from_custom_mode(hb.custom_mode) is Mode.HOLD
+    window, t0, seen = 3.0, time.monotonic(), {}
+    while time.monotonic() - t0 < window:
+        m = served.c.recv_match(blocking=True, timeout=0.2)
+        if m is not None:
+            seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
+    for name, hz in {"HEARTBEAT": 1, "SYS_STATUS": 1, "ATTITUDE": 15, "ATTITUDE_QUATERNION": 10,
+                     "GLOBAL_POSITION_INT": 5, "VFR_HUD": 4, "EXTENDED_SYS_STATE": 1, "GPS_RAW_INT": 1,
+                     "LOCAL_POSITION_NED": 1, "MISSION_CURRENT": 1}.items():
+        assert abs(seen.get(name, 0) - hz * window) <= 0.2 * hz * window + 1, (name, seen.get(name))
+    assert 1 <= seen.get("BATTERY_STATUS", 0) <= 2 and 1 <= seen.get("HOME_POSITION", 0) <= 2
+    served.command(511, 30, 1e6 / 50)              # ATTITUDE at 50 Hz
+    t0, n = time.monotonic(), 0
+    while time.monotonic() - t0 < 1.0:
+        n += served.c.recv_match(type="ATTITUDE", blocking=True, timeout=0.2) is not None
+    assert 35 <= n <= 60
+
+
+def test_capabilities_and_requests(served):
+    assert served.command(512, 148) == 0
+    av = served.recv("AUTOPILOT_VERSION")
+    assert av.capabilities & 4 and av.capabilities & 8192 and not av.capabilities & 32   # MISSION_INT, v2, no FTP
+    assert served.command(512, 242) == 0 and served.recv("HOME_POSITION").altitude == 488000
+    assert served.command(512, 9999) == 2           # unknown message: DENIED
+    assert served.command(31337) == 3               # unknown command: UNSUPPORTED
+
+
+def upload(c, items):
+    """Client side of a mission upload; returns the MISSION_ACK type."""
+    c.mav.mission_count_send(1, 1, len(items), 0)
+    while True:
+        m = c.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=2)
+        assert m is not None and m.get_type() != "MISSION_REQUEST", m
+        if m.get_type() == "MISSION_ACK":
+            return m.type
+        c.mav.mission_item_int_send(1, 1, *items[m.seq])
+
+
+def download(c):
+    c.mav.mission_request_list_send(1, 1, 0)
+    count = c.recv_match(type="MISSION_COUNT", blocking=True, timeout=2).count
+    out = []
+    for seq in range(count):
+        c.mav.mission_request_int_send(1, 1, seq, 0)
+        m = c.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=2)
+        assert m.seq == seq
+        out.append((m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1, m.param2, m.param3,
+                    m.param4, m.x, m.y, m.z, m.mission_type))
+    c.mav.mission_ack_send(1, 1, 0, 0)
+    return out
+
+
+def item(seq, frame, cmd, p=(0, 0, 0, 0), lat=0.0, lon=0.0, z=0.0):
+    return (seq, frame, cmd, int(seq == 0), 1, *p, int(round(lat * 1e7)), int(round(lon * 1e7)), z, 0)
+
+
+@pytest.mark.parametrize("served", [dict(cruise=8.0, climb=5.0, land_speed=3.0)], indirect=True)
+def test_arm_takeoff_mission_items_reached_then_landed(served):
+    lat0, lon0 = 47.397742, 8.545594
+    dlat = 20.0 / 111_200.0
+    dlon = 20.0 / (111_200.0 * math.cos(math.radians(lat0)))
+    items = [item(0, 6, 22, (NAN, NAN, NAN, NAN), z=5.0),
+             item(1, 2, 178, (1, 10.0, -1, 0)),
+             item(2, 2, 206, (5.0, 0, 1, 0)),                       # a photo every 5 m
+             item(3, 6, 16, (0, 1, 0, NAN), lat0 + dlat, lon0, 5.0),
+             item(4, 3, 16, (0, 1, 0, NAN), lat0 + dlat, lon0 + dlon, 5.0),
+             item(5, 2, 206, (0.0, 0, 1, 0)),
+             item(6, 6, 21, (0, 0, 0, NAN), lat0 + dlat, lon0 + dlon, 0.0)]
+    assert served.command(400, 1) == 0
+    assert served.command(22, NAN, 0, 0, NAN, NAN, NAN, 488.0 + 3.0) == 0
+    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 2) is not None
+    assert upload(served.c, items) == 0
+    got = download(served.c)
+    assert len(got) == len(items)
+    for a, b in zip(got, items):
+        assert a[:5] == b[:5] and a[9:11] == b[9:11] and a[11] == pytest.approx(b[11])
+        assert all((math.isnan(x) and math.isnan(y)) or x == pytest.approx(y) for x, y in zip(a[5:9], b[5:9]))
+    assert served.command(176, 1 | 4 | 8 | 16, 4, 4) == 0          # AUTO.MISSION, as MAVSDK starts a mission
+    reached, t0 = [], time.monotonic()
+    while len(reached) < len(items) and time.monotonic() - t0 < 15:
+        m = served.recv("MISSION_ITEM_REACHED", 1.0)
+        if m is not None:
+            reached.append(m.seq)
+    assert reached == list(range(len(items)))
+    assert served.recv("MISSION_CURRENT", 2, lambda m: m.mission_state == 5) is not None
+    assert served.recv("EXTENDED_SYS_STATE", 2, lambda m: m.landed_state == 1) is not None
+    assert served.recv("HEARTBEAT", 4, lambda m: not m.base_mode & 128) is not None   # auto-disarmed
+    with served.loop.lock:
+        pos, photos = served.vehicle.pos.copy(), len(served.vehicle.photos)
+    assert np.allclose(pos, [20.0, 20.0, 0.0], atol=0.5)
+    assert 7 <= photos <= 9            # 40 m of legs, one photo per 5 m
+    assert served.ep.counts["malformed"] == 0
+
+
+def test_parameters_round_trip_with_types(served):
+    served.c.mav.param_request_list_send(1, 1)
+    values = {}
+    while (m := served.recv("PARAM_VALUE", 0.5)) is not None:
+        values[m.param_id] = m
+    count = next(iter(values.values())).param_count
+    assert len(values) == count and sorted(m.param_index for m in values.values()) == list(range(count))
+    assert values["MAV_SYS_ID"].param_type == 6 and bytewise_int(values["MAV_SYS_ID"].param_value) == 1
+    echo = served.set_param("MPC_XY_CRUISE", 7.25, 9)
+    assert echo.param_type == 9 and echo.param_value == pytest.approx(7.25)
+    echo = served.set_param("COM_OBL_RC_ACT", 4, 6)
+    assert echo.param_type == 6 and bytewise_int(echo.param_value) == 4
+    served.c.mav.param_request_read_send(1, 1, b"MPC_XY_CRUISE", -1)
+    assert served.recv("PARAM_VALUE", 2, lambda m: m.param_id == "MPC_XY_CRUISE").param_value == pytest.approx(7.25)
+    served.c.mav.param_request_read_send(1, 1, b"", values["COM_OBL_RC_ACT"].param_index)
+    assert bytewise_int(served.recv("PARAM_VALUE").param_value) == 4
+    assert served.set_param("NO_SUCH_PARAM", 1.0, 9) is None
+    with served.loop.lock:
+        assert served.vehicle.table.get("MPC_XY_CRUISE") == pytest.approx(7.25)
+        assert served.ep.params.value("COM_OBL_RC_ACT") == 4
+
+
+@pytest.mark.parametrize("served", [dict(climb=6.0)], indirect=True)
+def test_offboard_velocity_then_loss_failsafe(served):
+    served.set_param("COM_FAIL_ACT_T", 0.5, 9)
+    served.set_param("COM_OBL_RC_ACT", 4, 6)                      # land after the hold
+    assert served.command(176, 1, 6, 0) == 2                      # no setpoint stream yet: DENIED
+    assert served.command(400, 1) == 0
+    assert served.command(22, NAN, 0, 0, NAN, NAN, NAN, 488.0 + 3.0) == 0
+    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 2) is not None
+
+    def velocity_north(seconds, check_mode=False):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            served.c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2503, 0, 0, 0, 2.0, 0, 0, 0, 0, 0, 0, 0)
+            time.sleep(0.05)
+
+    velocity_north(0.5)
+    with served.loop.lock:
+        n0 = served.vehicle.pos[0]
+    assert served.command(176, 1, 6, 0) == 0
+    velocity_north(2.0)
+    with served.loop.lock:
+        n1, mode = served.vehicle.pos[0], served.vehicle.mode
+    assert mode is Mode.OFFBOARD
+    assert n1 - n0 == pytest.approx(4.0, abs=0.8)
+    t_lost = time.monotonic()
+    t_hold = t_land = None
+    while time.monotonic() - t_lost < 3.0 and t_land is None:
+        with served.loop.lock:
+            mode = served.vehicle.mode
+        if mode is Mode.HOLD and t_hold is None:
+            t_hold = time.monotonic() - t_lost
+        if mode is Mode.LAND:
+            t_land = time.monotonic() - t_lost
+        time.sleep(0.01)
+    assert t_hold == pytest.approx(1.0, abs=0.3)                 # COM_OF_LOSS_T
+    assert t_land == pytest.approx(1.5, abs=0.3)                 # + COM_FAIL_ACT_T
+    assert served.recv("STATUSTEXT", 1, lambda m: "offboard lost" in m.text) is not None
+    assert served.ep.counts["setpoints"] >= 45
+
+
+KEY = key_from_passphrase("swarmgnc test key")
+
+
+@pytest.mark.parametrize("served", [dict(key=KEY, client_key=KEY)], indirect=True)
+def test_signing_accepts_signed_ignores_unsigned_and_wrong(served):
+    signer = served.ep.signer
+    hb = served.recv("HEARTBEAT")
+    assert hb._signed                                        # telemetry is signed
+    assert served.command(400, 1) == 0 and signer.accepted == 1
+    served.c.mav.signing.sign_outgoing = False
+    assert served.command(400, 0, timeout=0.6) is None and signer.ignored_unsigned == 1
+    served.c.mav.param_request_read_send(1, 1, b"MAV_SYS_ID", -1)   # reads need no signature
+    assert served.recv("PARAM_VALUE") is not None
+    served.c.mav.signing.sign_outgoing = True
+    served.c.mav.signing.secret_key = key_from_passphrase("another key")
+    assert served.command(400, 0, timeout=0.6) is None and signer.ignored_bad == 1
+    served.c.mav.signing.secret_key = KEY
+    frame = served.c.mav.command_long_encode(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0).pack(served.c.mav)
+    served.c.write(frame)
+    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 400).result == 0
+    served.c.write(frame)                                    # a replay of an accepted frame
+    assert served.recv("COMMAND_ACK", 0.6, lambda m: m.command == 400) is None
+    assert (signer.accepted, signer.ignored_unsigned, signer.ignored_bad) == (2, 1, 2)
+    with served.loop.lock:
+        assert not served.vehicle.armed
+
+
+def test_malformed_packets_are_counted_not_fatal(served):
+    c, ep = served.c, served.ep
+    good = c.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(c.mav)
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0xFF
+    unknown = bytearray(good)
+    unknown[7:10] = (0x39, 0x30, 0x00)                        # message id 12345, which no dialect has
+    for junk in (b"\x00\x01garbage", good[:9], bytes(bad_crc), bytes(unknown), b"\xfd\xff\x04"):
+        c.write(junk)
+    c.mav.command_long_send(1, 1, 400, 0, NAN, 0, 0, 0, 0, 0, 0)    # NaN arm flag: DENIED, not a crash
+    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 400).result == 2
+    c.mav.command_int_send(1, 1, 6, 192, 0, 0, NAN, 0, 0, NAN, 2**31 - 1, -2**31, NAN)
+    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 192) is not None
+    c.mav.mission_item_int_send(1, 1, 3, 6, 16, 0, 1, 0, 0, 0, 0, 0, 0, 5.0)   # no upload running: ignored
+    assert served.command(224, math.inf) == 2
+    c.write(good)
+    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 400).result == 0
+    time.sleep(0.1)
+    assert ep.counts["malformed"] >= 4 and ep.counts["unknown"] == 1
+    assert served.loop._thread.is_alive()
