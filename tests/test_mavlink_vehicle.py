@@ -290,3 +290,36 @@ def test_malformed_packets_are_counted_not_fatal(served):
     time.sleep(0.1)
     assert ep.counts["malformed"] >= 4 and ep.counts["unknown"] == 1
     assert served.loop._thread.is_alive()
+
+
+def test_mavsdk_client_flies_a_mission_and_returns():
+    """MAVSDK-Python 4 in a subprocess: telemetry, parameters, upload, arm, takeoff, mission, RTL."""
+    pytest.importorskip("mavsdk")
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+    cport = free_port()
+    v = FakeVehicle(cruise=10.0, climb=5.0, land_speed=3.0, rtl_alt=5.0)
+    ep = VehicleEndpoint(v, 0, "api", local_port=0, remote=("127.0.0.1", cport))
+    loop = RealTimeLoop(ep, v).start()
+    try:
+        p = subprocess.run([sys.executable, str(Path(__file__).with_name("mavsdk_client.py")), str(cport)],
+                           capture_output=True, text=True, timeout=60)
+    finally:
+        loop.stop()
+        ep.close()
+    assert p.returncode == 0, p.stderr[-2000:]
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert out["connected"] and out["landed_state"] == "ON_GROUND" and out["flight_mode"] == "HOLD"
+    assert out["position"] == pytest.approx([47.397742, 8.545594, 0.0], abs=1e-6)
+    assert out["battery_percent"] == pytest.approx(100.0, abs=1.0)
+    assert 35 <= out["position_hz"] <= 60               # GLOBAL_POSITION_INT on the API link: 50 Hz
+    assert out["cruise"] == pytest.approx(9.0) and out["obl_act"] == 3
+    assert out["downloaded"] == 3
+    assert out["progress"][-1] == [3, 3] and out["finished"]
+    assert [c for c, _ in out["progress"]] == sorted(c for c, _ in out["progress"])
+    assert out["rtl_mode"] == "RETURN_TO_LAUNCH"
+    assert out["landed_at"] == pytest.approx([0.0, 0.0], abs=0.5)
+    assert len(v.photos) == 2 and v.pos[2] == 0.0 and v.mode is Mode.RTL
+    assert ep.counts["malformed"] == 0

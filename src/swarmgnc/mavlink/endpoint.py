@@ -90,6 +90,7 @@ class VehicleEndpoint:
         self.counts: Counter = Counter()
         self.failsafe = False
         self._last_mission_current = None
+        self._text_id = 0
 
     @property
     def port(self) -> int:
@@ -221,8 +222,10 @@ class VehicleEndpoint:
         """STATUSTEXT, in 50-character chunks sharing an id when longer."""
         raw = text.encode("utf-8", errors="replace")
         chunks = [raw[i:i + 50] for i in range(0, max(len(raw), 1), 50)]
-        msg_id = 0 if len(chunks) == 1 else (self.counts["statustext_ids"] % 65535) + 1
-        self.counts["statustext_ids"] += len(chunks) > 1
+        msg_id = 0
+        if len(chunks) > 1:
+            self._text_id = self._text_id % 65535 + 1
+            msg_id = self._text_id
         for k, chunk in enumerate(chunks):
             self.mav.statustext_send(severity, chunk, msg_id, k)
 
