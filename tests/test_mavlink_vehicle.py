@@ -323,3 +323,107 @@ def test_mavsdk_client_flies_a_mission_and_returns():
     assert out["landed_at"] == pytest.approx([0.0, 0.0], abs=0.5)
     assert len(v.photos) == 2 and v.pos[2] == 0.0 and v.mode is Mode.RTL
     assert ep.counts["malformed"] == 0
+
+
+@pytest.mark.parametrize("served", [dict(cruise=10.0, climb=6.0, land_speed=3.0)], indirect=True)
+def test_commands_reposition_set_mode_speed_and_land(served):
+    c = served.c
+    assert served.command(400, 0) == 0                          # disarm on the ground: accepted
+    assert served.command(22, NAN, 0, 0, NAN, NAN, NAN, 488.0 + 3.0) == 0   # takeoff before arming, as QGC does
+    assert served.mode()[0] is Mode.TAKEOFF
+    assert served.command(400, 1) == 0
+    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 2) is not None
+    assert served.command(400, 0) == 2                          # disarm in the air without force: DENIED
+    lat, lon = 47.397742 + 10.0 / 111_200.0, 8.545594           # 10 m north, 4 m up (relative frame 6)
+    c.mav.command_int_send(1, 1, 6, 192, 0, 0, -1, 1, 0, NAN, int(lat * 1e7), int(lon * 1e7), 4.0)
+    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 192).result == 0
+    time.sleep(2.0)
+    with served.loop.lock:
+        pos, mode = served.vehicle.pos.copy(), served.vehicle.mode
+    assert mode is Mode.HOLD and np.allclose(pos, [10.0, 0.0, -4.0], atol=0.2)
+    assert served.command(178, 1, 2.5, -1, 0) == 0
+    with served.loop.lock:
+        assert served.vehicle.speed == 2.5
+    c.mav.set_mode_send(1, 1, Mode.LAND.custom_mode)            # SET_MODE #11 with the packed custom mode
+    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 11).result == 0
+    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 4) is not None
+    assert served.recv("EXTENDED_SYS_STATE", 4, lambda m: m.landed_state == 1) is not None
+    assert served.mode() == (Mode.LAND, True)
+    assert served.command(176, 0, 4, 3) == 3                    # no custom-mode bit: UNSUPPORTED
+    assert served.command(176, 1, 1, 0) == 3                    # MANUAL has no meaning here
+
+
+def test_mission_protocol_details(served):
+    c = served.c
+    items = [item(0, 6, 22, (NAN, NAN, NAN, NAN), z=5.0), item(1, 6, 16, (0, 1, 0, NAN), 47.3978, 8.5456, 5.0),
+             item(2, 2, 20)]
+    c.mav.mission_count_send(1, 1, len(items), 0)
+    first = served.recv("MISSION_REQUEST_INT")
+    again = served.recv("MISSION_REQUEST_INT", 1.0)             # unanswered: re-requested after 0.25 s
+    assert first.seq == again.seq == 0
+    for seq in range(len(items)):
+        if seq:
+            assert served.recv("MISSION_REQUEST_INT", 1.0, lambda m: m.seq == seq) is not None
+        c.mav.mission_item_int_send(1, 1, *items[seq])
+    assert served.recv("MISSION_ACK").type == 0
+    c.mav.mission_set_current_send(1, 1, 2)
+    cur = served.recv("MISSION_CURRENT", 1.0, lambda m: m.seq == 2)
+    assert cur is not None and cur.total == 3 and cur.mission_state == 2      # NOT_STARTED
+    assert served.command(224, 1) == 0 and served.recv("MISSION_CURRENT", 1.0, lambda m: m.seq == 1)
+    c.mav.mission_request_int_send(1, 1, 7, 0)
+    assert served.recv("MISSION_ACK").type == 13                # INVALID_SEQUENCE
+    bad = [item(0, 6, 31000)]                                   # a command the vehicle does not fly
+    c.mav.mission_count_send(1, 1, 1, 0)
+    served.recv("MISSION_REQUEST_INT")
+    c.mav.mission_item_int_send(1, 1, *bad[0])
+    assert served.recv("MISSION_ACK").type == 3                 # UNSUPPORTED, and the old mission stays
+    assert len(served.ep.missions.mission) == 3
+    wrong_frame = item(0, 1, 16)                                # a waypoint in a local frame
+    c.mav.mission_count_send(1, 1, 1, 0)
+    served.recv("MISSION_REQUEST_INT")
+    c.mav.mission_item_int_send(1, 1, *wrong_frame)
+    assert served.recv("MISSION_ACK").type == 2                 # UNSUPPORTED_FRAME
+    c.mav.mission_clear_all_send(1, 1, 0)
+    assert served.recv("MISSION_ACK").type == 0
+    c.mav.mission_request_list_send(1, 1, 0)
+    assert served.recv("MISSION_COUNT").count == 0
+    assert served.recv("MISSION_CURRENT", 1.5, lambda m: m.mission_state == 1) is not None   # NO_MISSION
+    assert served.command(300, 0, 0) == 2                       # nothing to start: DENIED
+
+
+class _Msg:
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+
+def test_setpoint_masks_and_frames():
+    from swarmgnc.mavlink import offboard as ob
+    base = dict(x=1.0, y=2.0, z=-3.0, vx=0.5, vy=0.0, vz=0.0, afx=0.0, afy=0.0, afz=0.0, yaw=0.3, yaw_rate=0.1)
+    sp = ob.from_local(_Msg(coordinate_frame=1, type_mask=2552, **base), 0.0)     # MAVSDK position NED
+    assert np.allclose(sp.position, [1, 2, -3]) and sp.velocity is None and sp.yaw == 0.3 and sp.yaw_rate is None
+    sp = ob.from_local(_Msg(coordinate_frame=1, type_mask=2503, **base), 0.0)     # MAVSDK velocity NED
+    assert sp.position is None and np.allclose(sp.velocity, [0.5, 0, 0]) and sp.yaw == 0.3
+    sp = ob.from_local(_Msg(coordinate_frame=8, type_mask=1479, **base), math.pi / 2)   # body velocity, yaw 90°
+    assert sp.position is None and np.allclose(sp.velocity, [0, 0.5, 0]) and sp.yaw_rate == 0.1
+    sp = ob.from_local(_Msg(coordinate_frame=1, type_mask=0b110111111110, **base), 0.0)  # x only
+    assert sp.position[0] == 1.0 and np.isnan(sp.position[1:]).all()
+    assert ob.from_local(_Msg(coordinate_frame=7, type_mask=2552, **base), 0.0) is None     # a frame PX4 refuses
+    assert ob.from_local(_Msg(coordinate_frame=1, type_mask=512 | 7 | 56, **base), 0.0) is None   # force
+    g = dict(base, lat_int=int(47.3978 * 1e7), lon_int=int(8.5456 * 1e7), alt=10.0)
+    g.pop("x"), g.pop("y"), g.pop("z")
+    sp = ob.from_global(_Msg(coordinate_frame=6, type_mask=2552, **g), lambda la, lo, a: (la, lo, a), 488.0)
+    assert np.allclose(sp.position, [47.3978, 8.5456, 498.0])
+    assert ob.from_global(_Msg(coordinate_frame=1, type_mask=2552, **g), lambda *a: a, 488.0) is None
+
+
+def test_sitl_ports_and_bad_ids():
+    from swarmgnc.mavlink.ports import sitl_ports
+    assert (sitl_ports(0, "api").local, sitl_ports(0, "api").remote, sitl_ports(0).sysid) == (14580, 14540, 1)
+    assert (sitl_ports(3, "gcs").local, sitl_ports(3, "gcs").remote, sitl_ports(3).sysid) == (18573, 14550, 4)
+    assert sitl_ports(12, "api").remote == 14549
+    with pytest.raises(ValueError, match="instance"):
+        sitl_ports(-1)
+    with pytest.raises(ValueError, match="link"):
+        sitl_ports(0, "radio")
+    with pytest.raises(ValueError, match="ids"):
+        VehicleEndpoint(FakeVehicle(), local_port=0, sysid=0)
