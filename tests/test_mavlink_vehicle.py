@@ -240,6 +240,7 @@ def test_offboard_velocity_then_loss_failsafe(served):
     assert t_hold == pytest.approx(1.0, abs=0.3)                 # COM_OF_LOSS_T
     assert t_land == pytest.approx(1.5, abs=0.3)                 # + COM_FAIL_ACT_T
     assert served.recv("STATUSTEXT", 1, lambda m: "offboard lost" in m.text) is not None
+    assert served.recv("HEARTBEAT", 1.5, lambda m: m.system_status == 5) is not None   # CRITICAL: in failsafe
     assert served.ep.counts["setpoints"] >= 45
 
 
@@ -266,6 +267,12 @@ def test_signing_accepts_signed_ignores_unsigned_and_wrong(served):
     served.c.write(frame)                                    # a replay of an accepted frame
     assert served.recv("COMMAND_ACK", 0.6, lambda m: m.command == 400) is None
     assert (signer.accepted, signer.ignored_unsigned, signer.ignored_bad) == (2, 1, 2)
+    peer = served.ep.peer
+    intruder = mavutil.mavlink_connection(f"udpout:127.0.0.1:{served.ep.port}", source_system=200)
+    intruder.mav.heartbeat_send(6, 8, 0, 0, 4)                # unsigned: must not take the telemetry
+    time.sleep(0.2)
+    intruder.close()
+    assert served.ep.peer == peer and served.ep.counts["messages"] > 0
     with served.loop.lock:
         assert not served.vehicle.armed
 

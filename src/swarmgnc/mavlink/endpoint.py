@@ -5,16 +5,16 @@ datagram, acts on it, runs the offboard failsafe and sends the telemetry that is
 """
 from __future__ import annotations
 
-import math
 import socket
 import struct
 from collections import Counter
 
+import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
 from swarmgnc.mavlink import offboard as ob
 from swarmgnc.mavlink import telemetry
-from swarmgnc.mavlink.commands import DENIED, AUTOPILOT_VERSION, CommandHandler, from_int, from_long
+from swarmgnc.mavlink.commands import ACCEPTED, DENIED, AUTOPILOT_VERSION, MODE_COMMANDS, CommandHandler, from_int, from_long
 from swarmgnc.mavlink.mission import MissionServer
 from swarmgnc.mavlink.modes import MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR, CUSTOM_MODE_ENABLED, Mode, base_mode
 from swarmgnc.mavlink.params import INT32, REAL32, ParamServer
@@ -142,13 +142,16 @@ class VehicleEndpoint:
         if m.get_srcSystem() == self.sysid and m.get_srcComponent() == self.compid:
             self.counts["own_echo"] += 1
             return
-        if self.signer is not None and not self.signer.admit(m.get_msgId(), m._msgbuf, m.get_srcSystem(),
-                                                              m.get_srcComponent()):
-            return
+        authentic = True
+        if self.signer is not None:
+            act, authentic = self.signer.admit(m.get_msgId(), m._msgbuf, m.get_srcSystem(), m.get_srcComponent())
+            if not act:
+                return
         if getattr(m, "target_system", 0) not in (0, self.sysid):
             self.counts["other_target"] += 1
             return
-        self.peer = addr
+        if authentic:   # with a key, only a signed sender can redirect the telemetry
+            self.peer = addr
         self.counts["messages"] += 1
         try:
             self._dispatch(m, t)
@@ -165,11 +168,14 @@ class VehicleEndpoint:
             cmd = from_long(m) if kind == "COMMAND_LONG" else from_int(m, self.vehicle.state().home_lla[2])
             result = self.commands.handle(cmd, t)
             self.counts[f"cmd_{cmd.command}_{result}"] += 1
+            if result == ACCEPTED and cmd.command in MODE_COMMANDS:
+                self.failsafe = False
             self.mav.command_ack_send(cmd.command, result, 0, 0, *src)
             self._send_pending_request()
         elif kind == "SET_MODE":
             ok = m.base_mode & CUSTOM_MODE_ENABLED
             result = self.commands.set_mode(Mode.from_custom_mode(m.custom_mode), t) if ok else DENIED
+            self.failsafe = self.failsafe and result != ACCEPTED
             self.mav.command_ack_send(11, result, 0, 0, *src)
         elif kind.startswith("PARAM_"):
             self.params.handle(self.mav, m)
@@ -194,7 +200,6 @@ class VehicleEndpoint:
         self.vehicle.offboard_setpoint(sp)
 
     def _to_ned(self, lat: float, lon: float, alt: float):
-        import pymap3d
         h = self.vehicle.state().home_lla
         return pymap3d.geodetic2ned(lat, lon, alt, *h)
 
@@ -248,6 +253,7 @@ class VehicleEndpoint:
 
     def _heartbeat(self, s):
         if not s.armed:
+            self.failsafe = False
             status = 3
         else:
             status = 5 if self.failsafe else 4

@@ -10,6 +10,7 @@ import math
 from typing import Sequence
 
 import numpy as np
+import pymap3d
 
 from swarmgnc.mavlink import mission as mi
 from swarmgnc.mavlink.modes import Mode
@@ -55,7 +56,6 @@ class FakeVehicle:
 
     # ---- Vehicle interface ----------------------------------------------------------------------------------
     def state(self) -> VehicleState:
-        import pymap3d
         lla = pymap3d.ned2geodetic(*self.pos, *self.home)
         q = np.array([math.cos(self.yaw / 2), 0.0, 0.0, math.sin(self.yaw / 2)])
         remaining = max(0.0, 1.0 - self.consumed_mah / self.table.get("BAT1_CAPACITY"))
@@ -258,7 +258,6 @@ class FakeVehicle:
         self.pos = self.pos + vel * dt
 
     def _ned(self, lat: float, lon: float, alt_amsl: float) -> np.ndarray:
-        import pymap3d
         return np.array(pymap3d.geodetic2ned(lat, lon, alt_amsl, *self.home), dtype=float)
 
     def _item_target(self, it: MissionItem) -> np.ndarray:

@@ -62,16 +62,16 @@ class SignatureChecker:
         self.timestamp = max(self.timestamp, ts)
         return True
 
-    def admit(self, msg_id: int, frame: bytes, sysid: int, compid: int) -> bool:
-        """Whether to act on a message; protected ones need a good signature, and refusals are counted."""
+    def admit(self, msg_id: int, frame: bytes, sysid: int, compid: int) -> tuple[bool, bool]:
+        """(act on it, authentic): protected messages need a good signature, and refusals are counted."""
         signed = len(frame) > 2 and frame[0] == 0xFD and frame[2] & SIGNED_FLAG
         if msg_id not in PROTECTED:
-            return True
+            return True, bool(signed) and self.verify(frame, sysid, compid)
         if not signed:
             self.ignored_unsigned += 1
-            return False
+            return False, False
         if not self.verify(frame, sysid, compid):
             self.ignored_bad += 1
-            return False
+            return False, False
         self.accepted += 1
-        return True
+        return True, True
