@@ -1,6 +1,7 @@
 """A MAVSDK-Python 4 ground station flying one vehicle; run as a subprocess by test_mavlink_vehicle.py.
 
-Usage: python tests/mavsdk_client.py PORT — listens on udpin://127.0.0.1:PORT and prints one JSON line.
+Usage: python tests/mavsdk_client.py PORT [mission|offboard] — listens on udpin://127.0.0.1:PORT, flies the
+mission run (default) or the offboard run, and prints one JSON line.
 """
 import asyncio
 import json
@@ -11,6 +12,7 @@ import time
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode, LandedState
@@ -109,5 +111,31 @@ async def main(port: int) -> dict:
     return out
 
 
+async def offboard(port: int) -> dict:
+    """Take off, fly 2 m/s north in offboard for 3 s, stop (MAVSDK then switches to Hold)."""
+    out = {}
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(cfg) as mavsdk:
+        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await mavsdk.first_autopilot(10.0)
+        tel, action, off = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
+        await action.arm()
+        await action.set_takeoff_altitude(3.0)
+        await action.takeoff()
+        p0 = await until(tel.position_velocity_ned, lambda p: p.position.down_m < -2.9, 5.0)
+        await off.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
+        await asyncio.sleep(1.0)   # PX4 (and the endpoint) want a live stream before switching to OFFBOARD
+        out["start_s"] = await timed(off.start())
+        await asyncio.sleep(3.0)
+        out["mode_during"] = FlightMode(await tel.flight_mode()).name
+        out["active"] = await off.is_active()
+        p1 = await tel.position_velocity_ned()
+        await off.stop()
+        out["mode_after"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.HOLD, 3.0)).name
+        out["north_m"] = p1.position.north_m - p0.position.north_m
+    return out
+
+
 if __name__ == "__main__":
-    print(json.dumps(asyncio.run(main(int(sys.argv[1])))), flush=True)
+    run = offboard if sys.argv[2:3] == ["offboard"] else main
+    print(json.dumps(asyncio.run(run(int(sys.argv[1])))), flush=True)

@@ -299,8 +299,8 @@ def test_malformed_packets_are_counted_not_fatal(served):
     assert served.loop._thread.is_alive()
 
 
-def test_mavsdk_client_flies_a_mission_and_returns():
-    """MAVSDK-Python 4 in a subprocess: telemetry, parameters, upload, arm, takeoff, mission, RTL."""
+def run_mavsdk_client(run: str):
+    """The FakeVehicle on the API link here, tests/mavsdk_client.py `run` in a subprocess; its JSON, the vehicle."""
     pytest.importorskip("mavsdk")
     import json
     import subprocess
@@ -311,13 +311,18 @@ def test_mavsdk_client_flies_a_mission_and_returns():
     ep = VehicleEndpoint(v, 0, "api", local_port=0, remote=("127.0.0.1", cport))
     loop = RealTimeLoop(ep, v).start()
     try:
-        p = subprocess.run([sys.executable, str(Path(__file__).with_name("mavsdk_client.py")), str(cport)],
+        p = subprocess.run([sys.executable, str(Path(__file__).with_name("mavsdk_client.py")), str(cport), run],
                            capture_output=True, text=True, timeout=60)
     finally:
         loop.stop()
         ep.close()
     assert p.returncode == 0, p.stderr[-2000:]
-    out = json.loads(p.stdout.strip().splitlines()[-1])
+    return json.loads(p.stdout.strip().splitlines()[-1]), v, ep
+
+
+def test_mavsdk_client_flies_a_mission_and_returns():
+    """MAVSDK-Python 4 in a subprocess: telemetry, parameters, upload, arm, takeoff, mission, RTL."""
+    out, v, ep = run_mavsdk_client("mission")
     assert out["connected"] and out["landed_state"] == "ON_GROUND" and out["flight_mode"] == "HOLD"
     assert out["position"] == pytest.approx([47.397742, 8.545594, 0.0], abs=1e-6)
     assert out["battery_percent"] == pytest.approx(100.0, abs=1.0)
@@ -434,3 +439,11 @@ def test_sitl_ports_and_bad_ids():
         sitl_ports(0, "radio")
     with pytest.raises(ValueError, match="ids"):
         VehicleEndpoint(FakeVehicle(), local_port=0, sysid=0)
+
+
+def test_mavsdk_offboard_velocity():
+    """MAVSDK Offboard: 2 m/s north for 3 s at its 20 Hz setpoint stream, then stop → Hold."""
+    out, v, ep = run_mavsdk_client("offboard")
+    assert out["mode_during"] == "OFFBOARD" and out["active"] and out["mode_after"] == "HOLD"
+    assert out["north_m"] == pytest.approx(6.0, abs=1.0)
+    assert 70 <= ep.counts["setpoints"] <= 95                  # 20 Hz for 1 s before the switch and 3 s in it
