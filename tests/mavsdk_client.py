@@ -4,6 +4,7 @@ Usage: python tests/mavsdk_client.py PORT [mission|offboard] — listens on udpi
 mission run (default) or the offboard run, and prints one JSON line.
 """
 import asyncio
+import contextlib
 import json
 import math
 import sys
@@ -53,12 +54,18 @@ def item(lat, lon, alt, **kw):
     return MissionItem(**args)
 
 
-async def main(port: int) -> dict:
-    out = {}
+@contextlib.asynccontextmanager
+async def autopilot(port: int):
+    """MAVSDK as a ground station listening on `port`; yields the first autopilot (None if none came)."""
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(cfg) as mavsdk:
         await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        system = await mavsdk.first_autopilot(10.0)
+        yield await mavsdk.first_autopilot(10.0)
+
+
+async def main(port: int) -> dict:
+    out = {}
+    async with autopilot(port) as system:
         out["connected"] = system is not None
         tel, action, mission, param = TelemetryAsync(system), ActionAsync(system), MissionAsync(system), ParamAsync(system)
         pos = await first(tel.subscribe_position())
@@ -114,10 +121,7 @@ async def main(port: int) -> dict:
 async def offboard(port: int) -> dict:
     """Take off, fly 2 m/s north in offboard for 3 s, stop (MAVSDK then switches to Hold)."""
     out = {}
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as mavsdk:
-        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        system = await mavsdk.first_autopilot(10.0)
+    async with autopilot(port) as system:
         tel, action, off = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
         await action.arm()
         await action.set_takeoff_altitude(3.0)
