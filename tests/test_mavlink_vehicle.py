@@ -198,6 +198,7 @@ def test_parameters_round_trip_with_types(served):
     served.c.mav.param_request_read_send(1, 1, b"", values["COM_OBL_RC_ACT"].param_index)
     assert bytewise_int(served.recv("PARAM_VALUE").param_value) == 4
     assert served.set_param("NO_SUCH_PARAM", 1.0, 9) is None
+    assert served.set_param("BAT1_CAPACITY", 0.0, 9).param_value == pytest.approx(5000.0)   # refused, echoed
     with served.loop.lock:
         assert served.vehicle.table.get("MPC_XY_CRUISE") == pytest.approx(7.25)
         assert served.ep.params.value("COM_OBL_RC_ACT") == 4

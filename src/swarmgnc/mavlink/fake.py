@@ -151,7 +151,8 @@ class FakeVehicle:
         return list(self.table.params.values())
 
     def set_parameter(self, name: str, value: float) -> bool:
-        return self.table.set(name, value)
+        # every parameter here is a speed, a time, a height or a capacity: zero or less would stall or divide
+        return value > 0 and self.table.set(name, value)
 
     # ---- flying ---------------------------------------------------------------------------------------------
     def step(self, t: float) -> None:
