@@ -448,3 +448,66 @@ def test_mavsdk_offboard_velocity():
     assert out["mode_during"] == "OFFBOARD" and out["active"] and out["mode_after"] == "HOLD"
     assert out["north_m"] == pytest.approx(6.0, abs=1.0)
     assert 70 <= ep.counts["setpoints"] <= 95                  # 20 Hz for 1 s before the switch and 3 s in it
+
+
+WPL = """QGC WPL 110
+0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488.0\t1
+1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t5.0\t1
+2\t0\t3\t16\t0\t1\t0\t0\t47.3978769\t8.545594\t5.0\t1
+3\t0\t3\t21\t0\t0\t0\t0\t47.3978769\t8.545594\t0.0\t1
+"""
+
+
+def test_mavproxy_loads_a_waypoint_file_and_the_vehicle_completes_it(tmp_path):
+    """MAVProxy (its own process, fed on stdin): wp load, arm, AUTO.MISSION, the mission completes."""
+    import os
+    import subprocess
+    import sys
+    import threading
+    exe = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
+    if not os.path.exists(exe):
+        pytest.skip("MAVProxy is not installed next to this Python")
+    (tmp_path / "wp.txt").write_text(WPL)
+    cport = free_port()
+    v = FakeVehicle(cruise=10.0, climb=5.0, land_speed=3.0)
+    ep = VehicleEndpoint(v, 0, "gcs", local_port=0, remote=("127.0.0.1", cport))
+    loop = RealTimeLoop(ep, v).start()
+    p = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{cport}", "--mav20"], stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    lines = []
+    threading.Thread(target=lambda: lines.extend(iter(p.stdout.readline, "")), daemon=True).start()
+
+    def expect(text, timeout=10.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if any(text in ln for ln in lines):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def send(command):
+        p.stdin.write(command + "\n")
+        p.stdin.flush()
+
+    try:
+        assert expect("online system 1", 15.0)
+        send(f"wp load {tmp_path / 'wp.txt'}")
+        assert expect("MISSION_ACK: TYPE_MISSION: ACCEPTED")
+        send("arm throttle")
+        assert expect("ARMED")
+        # `mode MISSION` fails in MAVProxy 1.8 for PX4 (it passes pymavlink's mode tuple as a float),
+        # so the mode is set the way pymavlink's set_mode_px4 means to: DO_SET_MODE base, main 4, sub 4
+        send("long DO_SET_MODE 29 4 4")
+        assert expect("Mission finished", 15.0)
+        assert expect("waypoint 3", 2.0)
+    finally:
+        p.terminate()
+        try:
+            p.wait(timeout=3)
+        except subprocess.TimeoutExpired:   # MAVProxy can linger unloading its modules
+            p.kill()
+            p.wait(timeout=3)
+        loop.stop()
+        ep.close()
+    assert [it.command for it in ep.missions.mission] == [16, 22, 16, 21]
+    assert v.mission_state.name == "COMPLETE" and np.allclose(v.pos[:2], [15.0, 0.0], atol=0.3)
