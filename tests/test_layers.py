@@ -4,8 +4,8 @@ import ast
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "swarmgnc"
-ORDER = ["core", "vehicles", "sensors", "navigation", "control", "guidance", "mission", "sim", "io", "experiments",
-         "cli"]
+ORDER = ["core", "vehicles", "sensors", "navigation", "control", "guidance", "mission", "sim", "net", "mavlink", "io",
+         "experiments", "cli"]
 # the message types and the bus cross the guidance ↔ robot boundary: the mission layer and below use them
 COMMS_USERS_FROM = ORDER.index("mission")
 
