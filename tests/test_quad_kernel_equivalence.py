@@ -12,7 +12,7 @@ from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_exp, quat
                                      quat_to_rot_into, rot_apply_into, rot_apply_t_into)
 from swarmgnc.guidance.paths import Circle
 from swarmgnc.sensors.mocap import _perturb_attitude
-from swarmgnc.sim.quad_loop import L_LYAP, LOG_COLS, QuadSim, QuadSimConfig
+from swarmgnc.sim.quad_loop import LOG, QuadSim, QuadSimConfig
 from swarmgnc.vehicles.quadrotor import GRAVITY, QuadrotorParams, hover_state, quad_derivative, quad_rk4_step
 from swarmgnc.vehicles.wind import WindParams, gust_coefficients, gust_state_new, gust_step, gust_step_cached
 
@@ -214,7 +214,7 @@ def test_uneven_advance_pieces_equal_one_run(source):
     np.testing.assert_array_equal(a.x, b.x)
     # every column but the Lyapunov value: quad_advance starts each call with V = 0 until its first
     # control step (a quirk of the loop that predates the counters), so it depends on the call pattern
-    keep = np.arange(LOG_COLS) != L_LYAP
+    keep = np.arange(LOG.size) != LOG.lyap
     np.testing.assert_array_equal(a._rows[:a._log_row, keep], b._rows[:b._log_row, keep])
     assert a._log_row == 60
 

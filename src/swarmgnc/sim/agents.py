@@ -119,15 +119,15 @@ class Team:
 
     def _flags(self):
         """(armed, landed, crashed) (n,) bool arrays, numpy over each fleet (no Python per robot)."""
-        from swarmgnc.sim.quad_loop import G_ARMED, G_CRASHED, G_LANDED
+        from swarmgnc.sim.quad_loop import GROUND
 
         armed, landed, crashed = np.ones(self.n, bool), np.zeros(self.n, bool), np.zeros(self.n, bool)
         for fleet, kind, rows in self.fleets:
             if kind == "quadrotor":
                 g = fleet.block["gnd"]
-                armed[rows] = g[:, G_ARMED] != 0.0
-                landed[rows] = g[:, G_LANDED] != 0.0
-                crashed[rows] = g[:, G_CRASHED] != 0.0
+                armed[rows] = g[:, GROUND.armed] != 0.0
+                landed[rows] = g[:, GROUND.landed] != 0.0
+                crashed[rows] = g[:, GROUND.crashed] != 0.0
         return armed, landed, crashed
 
     def nav_ready(self, t: float):
@@ -137,7 +137,7 @@ class Team:
         t = 0."""
         from swarmgnc.sim import estimated_state as es
         from swarmgnc.sim.ground_loop import SOURCES as GROUND_SOURCES
-        from swarmgnc.sim.quad_loop import SP_ALIGN, SRC_ESTIMATED
+        from swarmgnc.sim.quad_loop import SOURCE_PARAMS, SRC_ESTIMATED
 
         ready, when = np.zeros(self.n, bool), np.full(self.n, np.nan)
         for fleet, kind, rows in self.fleets:
@@ -145,7 +145,7 @@ class Team:
             if kind == "quadrotor":
                 estimated = b["src_kind"] == SRC_ESTIMATED
                 es.nav_ready_into(estimated, b["est_arrays"][4], float(t), rows, ready, when)
-                held = estimated & (float(t) < b["src_par"][:, SP_ALIGN])
+                held = estimated & (float(t) < b["src_par"][:, SOURCE_PARAMS.align])
                 ready[rows[held]] = False
                 when[rows[held]] = np.nan
             else:

@@ -216,15 +216,13 @@ class QuadFleet:
     def status(self) -> dict:
         """(n,) arrays over the fleet's robots: armed, landed, crashed, crash_time (NaN if none),
         below_ground_clamps, recovering, recoveries, loss_of_control; ``crash_info``: a list (None where none)."""
-        from swarmgnc.sim.quad_loop import (
-            G_ARMED, G_CLAMPS, G_CRASH_T, G_CRASHED, G_LANDED, G_LOC_COUNT, G_RECOVER, G_RECOVERIES,
-            ground_crash_info)
+        from swarmgnc.sim.quad_loop import GROUND, ground_crash_info
 
         g = self.block["gnd"]
-        return {"armed": g[:, G_ARMED] != 0.0, "landed": g[:, G_LANDED] != 0.0, "crashed": g[:, G_CRASHED] != 0.0,
-                "crash_time": g[:, G_CRASH_T].copy(), "below_ground_clamps": g[:, G_CLAMPS].astype(np.int64),
-                "recovering": g[:, G_RECOVER] != 0.0, "recoveries": g[:, G_RECOVERIES].astype(np.int64),
-                "loss_of_control": g[:, G_LOC_COUNT].astype(np.int64),
+        return {"armed": g[:, GROUND.armed] != 0.0, "landed": g[:, GROUND.landed] != 0.0, "crashed": g[:, GROUND.crashed] != 0.0,
+                "crash_time": g[:, GROUND.crash_t].copy(), "below_ground_clamps": g[:, GROUND.clamps].astype(np.int64),
+                "recovering": g[:, GROUND.recover] != 0.0, "recoveries": g[:, GROUND.recoveries].astype(np.int64),
+                "loss_of_control": g[:, GROUND.loc_count].astype(np.int64),
                 "crash_info": [ground_crash_info(row) for row in g]}
 
     def write_estimates(self, rows, p, v, q, w) -> None:

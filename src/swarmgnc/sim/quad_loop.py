@@ -34,7 +34,7 @@ comparison otherwise; a run that never comes near the ground is bit-identical to
   resting where it touched for good, with the time, impact speeds, tilt and cause in ``gnd``;
 * the LANDED latch: at rest on the ground with less thrust than weight, the pose is held (level, heading
   kept) until the thrust exceeds the weight; a drone built on the ground starts latched and disarmed;
-* a foot more than 5 cm deep is put back (counted in ``gnd[G_CLAMPS]``; it should stay 0).
+* a foot more than 5 cm deep is put back (counted in ``gnd[GROUND.clamps]``; it should stay 0).
 Disarmed, the rotor commands are 0. At the control steps, a tilt past 45° (and 15° past what the reference's
 acceleration asks for) or rates past 300°/s hand the rotors to a level-attitude controller until below 15°
 and 50°/s (``_attitude_recovery``).
@@ -60,6 +60,7 @@ from swarmgnc.control.mixer import N_SAT_FLAGS, allocate
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_t_into
 from swarmgnc.guidance.reference_model import reference_model_jet, reference_model_step
 from swarmgnc.navigation.mocap_fusion import (  # the mocap source's filter (its state layout is used here too)
@@ -87,33 +88,37 @@ REF_PATH = 0
 REF_TRAJECTORY = 1
 
 # log columns
-L_T = 0
-L_P = 1
-L_V = 4
-L_Q = 7
-L_W = 11
-L_ROTOR = 14
-L_PREF = 18
-L_VREF = 21
-L_PEST = 24
-L_VEST = 27
-L_U = 30
-L_SAT = 34
-L_GAMMA = 35
-L_WIND = 36
-L_LYAP = 39
-L_QEST = 40  # attitude the controller flew on (4)
-L_DEGRADED = 44  # 1 while navigation dead-reckons (GNSS dropout)
-LOG_COLS = 45
+LOG = Layout(
+    "quad_loop_log",
+    t=1,
+    p=3,
+    v=3,
+    q=4,
+    w=3,
+    rotor=4,
+    pref=3,
+    vref=3,
+    pest=3,
+    vest=3,
+    u=4,
+    sat=1,
+    gamma=1,
+    wind=3,
+    lyap=1,
+    qest=4,  # attitude the controller flew on (4)
+    degraded=1,  # 1 while navigation dead-reckons (GNSS dropout)
+)
 
 # mocap-source filter state ("src" array): navigation.mocap_fusion's S_* layout (imported above)
 
 # source parameters ("src_par" array)
-SP_OMEGA_C = 0  # complementary-filter bandwidth (rad/s)
-SP_GYRO_SIGMA = 1  # gyro white noise per sample (rad/s)
-SP_ACC_SIGMA = 2  # accelerometer white noise per sample (m/s²)
-SP_ALIGN = 3  # estimated source: hold the rotor commands until this time (s), while navigation aligns
-SRC_PAR_SIZE = 4
+SOURCE_PARAMS = Layout(
+    "quad_loop_source_params",
+    omega_c=1,  # complementary-filter bandwidth (rad/s)
+    gyro_sigma=1,  # gyro white noise per sample (rad/s)
+    acc_sigma=1,  # accelerometer white noise per sample (m/s²)
+    align=1,  # estimated source: hold the rotor commands until this time (s), while navigation aligns
+)
 
 
 # work array of quad_advance ("work", held by QuadSim so that a call allocates nothing): scratch values that
@@ -187,27 +192,29 @@ def _cached_gust_coefficients(W, dt, work):
         key[4 + i] = W[WIND.scale + i]
 
 
-# ground, arming and loss-of-control state of a quadrotor ("gnd" array, GND_SIZE), SAFETY_SPEC §6
-G_Z = 0  # NED height of the flat ground (m)
-G_ARMED = 1  # 1 = armed (rotors follow the controller), 0 = rotor commands 0
-G_LANDED = 2  # 1 while the LANDED latch holds the pose
-G_CRASHED = 3  # 1 once crashed: disarmed, resting where it fell, never moves again
-G_CRASH_T = 4  # time of the crash (s; NaN = none)
-G_CRASH_VZ = 5  # vertical speed at the impact (m/s, down positive)
-G_CRASH_VH = 6  # horizontal speed at the impact (m/s)
-G_CRASH_TILT = 7  # tilt at the impact (rad)
-G_CAUSE = 8  # CAUSE_* code
-G_CLAMPS = 9  # how many steps the last-resort clamp put the body back on the ground
-G_CONTACT = 10  # 1 while a foot touched the ground at the last step
-G_RECOVER = 11  # 1 while attitude recovery replaces the controller's output
-G_RECOVERIES = 12  # how many times attitude recovery started
-G_TILT_SINCE = 13  # time the true tilt passed 60° in the air (NaN = it is below)
-G_LOC = 14  # 1 = loss of control (tilt > 60° for 0.3 s in the air), cleared when recovery ends
-G_LOC_COUNT = 15  # how many loss-of-control episodes
-G_REST_P = 16  # pose it rests in, crashed or latched landed: position (3) ...
-G_REST_Q = 19  # ... and attitude (4)
-G_NEAR = 23  # lowest centre z at which no foot can touch: G_Z − arm length (the one test per step)
-GND_SIZE = 24
+# ground, arming and loss-of-control state of a quadrotor ("gnd" array, GROUND.size), SAFETY_SPEC §6
+GROUND = Layout(
+    "quad_loop_ground",
+    z=1,  # NED height of the flat ground (m)
+    armed=1,  # 1 = armed (rotors follow the controller), 0 = rotor commands 0
+    landed=1,  # 1 while the LANDED latch holds the pose
+    crashed=1,  # 1 once crashed: disarmed, resting where it fell, never moves again
+    crash_t=1,  # time of the crash (s; NaN = none)
+    crash_vz=1,  # vertical speed at the impact (m/s, down positive)
+    crash_vh=1,  # horizontal speed at the impact (m/s)
+    crash_tilt=1,  # tilt at the impact (rad)
+    cause=1,  # CAUSE_* code
+    clamps=1,  # how many steps the last-resort clamp put the body back on the ground
+    contact=1,  # 1 while a foot touched the ground at the last step
+    recover=1,  # 1 while attitude recovery replaces the controller's output
+    recoveries=1,  # how many times attitude recovery started
+    tilt_since=1,  # time the true tilt passed 60° in the air (NaN = it is below)
+    loc=1,  # 1 = loss of control (tilt > 60° for 0.3 s in the air), cleared when recovery ends
+    loc_count=1,  # how many loss-of-control episodes
+    rest_p=3,  # pose it rests in, crashed or latched landed: position (3) ...
+    rest_q=4,  # ... and attitude (4)
+    near=1,  # lowest centre z at which no foot can touch: GROUND.z − arm length (the one test per step)
+)
 CAUSE_NONE = 0
 CAUSE_VZ = 1
 CAUSE_VH = 2
@@ -243,14 +250,14 @@ REC_KD_YAW = 5.0  # 1/s: yaw rate damped only, no yaw angle (yaw weight 0)
 
 def new_ground_state(ground_z: float = 0.0, armed: bool = True, landed: bool = False,
                      arm_length: float = 0.0) -> np.ndarray:
-    g = np.zeros(GND_SIZE)
-    g[G_Z] = ground_z
-    g[G_ARMED] = 1.0 if armed else 0.0
-    g[G_LANDED] = 1.0 if landed else 0.0
-    g[G_CONTACT] = 1.0 if landed else 0.0
-    g[G_CRASH_T] = np.nan
-    g[G_TILT_SINCE] = np.nan
-    g[G_NEAR] = ground_z - arm_length - 0.01  # (1 cm so that a foot exactly at arm's length is still tested)
+    g = np.zeros(GROUND.size)
+    g[GROUND.z] = ground_z
+    g[GROUND.armed] = 1.0 if armed else 0.0
+    g[GROUND.landed] = 1.0 if landed else 0.0
+    g[GROUND.contact] = 1.0 if landed else 0.0
+    g[GROUND.crash_t] = np.nan
+    g[GROUND.tilt_since] = np.nan
+    g[GROUND.near] = ground_z - arm_length - 0.01  # (1 cm so that a foot exactly at arm's length is still tested)
     return g
 
 
@@ -261,19 +268,19 @@ def _freeze_level(x, gnd, spec_force, entering):
     if entering:
         qw, qx, qy, qz = x[6], x[7], x[8], x[9]
         yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        gnd[G_REST_P] = x[0]
-        gnd[G_REST_P + 1] = x[1]
-        gnd[G_REST_P + 2] = gnd[G_Z]
-        gnd[G_REST_Q] = math.cos(0.5 * yaw)
-        gnd[G_REST_Q + 1] = 0.0
-        gnd[G_REST_Q + 2] = 0.0
-        gnd[G_REST_Q + 3] = math.sin(0.5 * yaw)
+        gnd[GROUND.rest_p] = x[0]
+        gnd[GROUND.rest_p + 1] = x[1]
+        gnd[GROUND.rest_p + 2] = gnd[GROUND.z]
+        gnd[GROUND.rest_q] = math.cos(0.5 * yaw)
+        gnd[GROUND.rest_q + 1] = 0.0
+        gnd[GROUND.rest_q + 2] = 0.0
+        gnd[GROUND.rest_q + 3] = math.sin(0.5 * yaw)
     for i in range(3):
-        x[i] = gnd[G_REST_P + i]
+        x[i] = gnd[GROUND.rest_p + i]
         x[3 + i] = 0.0
         x[10 + i] = 0.0
     for i in range(4):
-        x[6 + i] = gnd[G_REST_Q + i]
+        x[6 + i] = gnd[GROUND.rest_q + i]
     spec_force[0] = 0.0
     spec_force[1] = 0.0
     spec_force[2] = -GRAVITY
@@ -285,24 +292,24 @@ def _ground_step(t, dt, x, P, gnd, spec_force):
     latch, else penalty forces on the four feet (the rotor hubs, body (±d, ±d, 0)): F_n = max(0, kδ + cδ̇),
     k = mω_n²/4, c = 2mω_n/4 (ζ = 1), ω_n = 0.2/dt; tanh Coulomb friction; applied as one explicit update of
     v, ω and p (the levelling torque comes from the feet's lever arms). Only called near the ground."""
-    gz = gnd[G_Z]
-    if gnd[G_CRASHED] != 0.0:
+    gz = gnd[GROUND.z]
+    if gnd[GROUND.crashed] != 0.0:
         for i in range(3):
-            x[i] = gnd[G_REST_P + i]
+            x[i] = gnd[GROUND.rest_p + i]
             x[3 + i] = 0.0
             x[10 + i] = 0.0
         for i in range(4):
-            x[6 + i] = gnd[G_REST_Q + i]
+            x[6 + i] = gnd[GROUND.rest_q + i]
         _rest_force(x, spec_force)
         return
     m = P[Q_MASS]
     d = P[Q_ARM]
     thrust = P[Q_CT] * (x[13] * x[13] + x[14] * x[14] + x[15] * x[15] + x[16] * x[16])
-    if gnd[G_LANDED] != 0.0:
+    if gnd[GROUND.landed] != 0.0:
         if thrust <= m * GRAVITY:
             _freeze_level(x, gnd, spec_force, False)
             return
-        gnd[G_LANDED] = 0.0  # thrust exceeds weight: the plant takes over (the springs still carry it)
+        gnd[GROUND.landed] = 0.0  # thrust exceeds weight: the plant takes over (the springs still carry it)
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
     r01 = 2.0 * (qx * qy - qw * qz)
@@ -319,14 +326,14 @@ def _ground_step(t, dt, x, P, gnd, spec_force):
         sy = 1.0 if f == 0 or f == 1 else -1.0
         deepest = max(deepest, x[2] + d * (sx * r20 + sy * r21) - gz)
     if deepest <= 0.0:
-        gnd[G_CONTACT] = 0.0
+        gnd[GROUND.contact] = 0.0
         return
     vz = x[5]
     vh = math.sqrt(x[3] * x[3] + x[4] * x[4])
-    if gnd[G_CONTACT] == 0.0:
+    if gnd[GROUND.contact] == 0.0:
         # first contact: a crash if too fast, too tilted, or after a loss of control
         cause = CAUSE_NONE
-        if gnd[G_LOC] != 0.0:
+        if gnd[GROUND.loc] != 0.0:
             cause = CAUSE_LOC
         elif vz > CRASH_VZ:
             cause = CAUSE_VZ
@@ -340,7 +347,7 @@ def _ground_step(t, dt, x, P, gnd, spec_force):
     elif r22 < COS_CRASH_TILT:
         _crash(t, x, gnd, CAUSE_TILT, deepest, r22, spec_force)  # tipped over on the ground
         return
-    gnd[G_CONTACT] = 1.0
+    gnd[GROUND.contact] = 1.0
     wn = CONTACT_OMEGA_DT / dt
     k = 0.25 * m * wn * wn
     c = 0.5 * m * wn
@@ -405,33 +412,33 @@ def _ground_step(t, dt, x, P, gnd, spec_force):
         x[2] -= deepest + az * dt * dt - PEN_MAX
         if x[5] > 0.0:
             x[5] = 0.0
-        gnd[G_CLAMPS] += 1.0
+        gnd[GROUND.clamps] += 1.0
     # the LANDED latch: at rest on the ground with less thrust than weight
     w2 = x[10] * x[10] + x[11] * x[11] + x[12] * x[12]
     if (thrust < m * GRAVITY and abs(x[5]) < LAND_VZ and x[3] * x[3] + x[4] * x[4] < LAND_VXY * LAND_VXY
             and w2 < LAND_W * LAND_W and r22 > COS_LAND_TILT):
-        gnd[G_LANDED] = 1.0
+        gnd[GROUND.landed] = 1.0
         _freeze_level(x, gnd, spec_force, True)
 
 
 @njit
 def _crash(t, x, gnd, cause, deepest, cos_tilt, spec_force):
     """Crashed: disarmed, rotors cut, at rest where it touched (lifted so that no foot is below the ground)."""
-    gnd[G_CRASHED] = 1.0
-    gnd[G_ARMED] = 0.0
-    gnd[G_LANDED] = 0.0
-    gnd[G_CONTACT] = 1.0
-    gnd[G_RECOVER] = 0.0
-    gnd[G_CRASH_T] = t
-    gnd[G_CRASH_VZ] = x[5]
-    gnd[G_CRASH_VH] = math.sqrt(x[3] * x[3] + x[4] * x[4])
-    gnd[G_CRASH_TILT] = math.acos(min(1.0, max(-1.0, cos_tilt)))
-    gnd[G_CAUSE] = cause
+    gnd[GROUND.crashed] = 1.0
+    gnd[GROUND.armed] = 0.0
+    gnd[GROUND.landed] = 0.0
+    gnd[GROUND.contact] = 1.0
+    gnd[GROUND.recover] = 0.0
+    gnd[GROUND.crash_t] = t
+    gnd[GROUND.crash_vz] = x[5]
+    gnd[GROUND.crash_vh] = math.sqrt(x[3] * x[3] + x[4] * x[4])
+    gnd[GROUND.crash_tilt] = math.acos(min(1.0, max(-1.0, cos_tilt)))
+    gnd[GROUND.cause] = cause
     x[2] -= deepest
     for i in range(3):
-        gnd[G_REST_P + i] = x[i]
+        gnd[GROUND.rest_p + i] = x[i]
     for i in range(4):
-        gnd[G_REST_Q + i] = x[6 + i]
+        gnd[GROUND.rest_q + i] = x[6 + i]
     for i in range(3):
         x[3 + i] = 0.0
         x[10 + i] = 0.0
@@ -463,7 +470,7 @@ def _attitude_recovery(t, q, w, x, ref_jet, mass, J, T_min, T_max, gnd, wrench):
     r21 = 2.0 * (qy * qz + qw * qx) / n2
     r22 = (qw * qw - qx * qx - qy * qy + qz * qz) / n2
     w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
-    if gnd[G_RECOVER] == 0.0:
+    if gnd[GROUND.recover] == 0.0:
         if w2 <= W2_REC_IN:
             if r22 >= COS_REC_IN:
                 return
@@ -471,23 +478,23 @@ def _attitude_recovery(t, q, w, x, ref_jet, mass, J, T_min, T_max, gnd, wrench):
             tilt_ref = math.atan2(math.sqrt(ax * ax + ay * ay), max(GRAVITY - az, 1e-6))
             if math.acos(min(1.0, max(-1.0, r22))) <= tilt_ref + REC_MARGIN:
                 return
-        gnd[G_RECOVER] = 1.0
-        gnd[G_RECOVERIES] += 1.0
+        gnd[GROUND.recover] = 1.0
+        gnd[GROUND.recoveries] += 1.0
     elif r22 > COS_REC_OUT and w2 < W2_REC_OUT:
-        gnd[G_RECOVER] = 0.0
-        gnd[G_LOC] = 0.0
-        gnd[G_TILT_SINCE] = np.nan
+        gnd[GROUND.recover] = 0.0
+        gnd[GROUND.loc] = 0.0
+        gnd[GROUND.tilt_since] = np.nan
         return
     # loss of control on the true attitude, in the air only
     ct = 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8])
-    if ct < COS_CRASH_TILT and gnd[G_CONTACT] == 0.0:
-        if math.isnan(gnd[G_TILT_SINCE]):
-            gnd[G_TILT_SINCE] = t
-        elif t - gnd[G_TILT_SINCE] >= LOC_TIME and gnd[G_LOC] == 0.0:
-            gnd[G_LOC] = 1.0
-            gnd[G_LOC_COUNT] += 1.0
+    if ct < COS_CRASH_TILT and gnd[GROUND.contact] == 0.0:
+        if math.isnan(gnd[GROUND.tilt_since]):
+            gnd[GROUND.tilt_since] = t
+        elif t - gnd[GROUND.tilt_since] >= LOC_TIME and gnd[GROUND.loc] == 0.0:
+            gnd[GROUND.loc] = 1.0
+            gnd[GROUND.loc_count] += 1.0
     else:
-        gnd[G_TILT_SINCE] = np.nan
+        gnd[GROUND.tilt_since] = np.nan
     # rotate the body z axis onto the world's down: axis e3 × (Rᵀ e3) in the body frame, angle θ
     s = math.sqrt(r20 * r20 + r21 * r21)
     theta = math.atan2(s, r22)
@@ -512,7 +519,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                  ref_kind, path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet,
                  work, rot, pj, gnd, log, log_row):
     """Advance by ``n_steps`` physics steps; return the next free log row. See the module docstring.
-    ``work`` (WK_SIZE), ``rot`` (3, 3, 3) and ``pj`` (5, 3) are the robot's work arrays; ``gnd`` (GND_SIZE) its
+    ``work`` (WK_SIZE), ``rot`` (3, 3, 3) and ``pj`` (5, 3) are the robot's work arrays; ``gnd`` (GROUND.size) its
     ground, arming and recovery state."""
     # borrowed: the views and calls below count no references (a fleet's arrays come borrowed already)
     (x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, mocap_par, mocap_buf,
@@ -538,7 +545,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     acc_nan[:] = np.nan
     vec = work[WK_VEC:WK_VEC + 3]
     # no foot can touch the ground while the centre is above this (the only ground test of a step in the air)
-    z_near = gnd[G_NEAR]
+    z_near = gnd[GROUND.near]
     _cached_gust_coefficients(W, dt, work)
     # without gusts the gust step does nothing (no draws): skip its call, which costs ~30 ns a step; without
     # fans either, the wind is the same all along the call
@@ -554,8 +561,8 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     if src_kind == SRC_MOCAP:
         # the mocap source's rotation of its attitude, rebuilt when a sample is fused
         quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R_src)
-    acc_sigma = src_par[SP_ACC_SIGMA]
-    gyro_sigma = src_par[SP_GYRO_SIGMA]
+    acc_sigma = src_par[SOURCE_PARAMS.acc_sigma]
+    gyro_sigma = src_par[SOURCE_PARAMS.gyro_sigma]
     # step counters instead of two integer divisions per step
     ctrl_phase = step0 % ctrl_every
     log_phase = (step0 + 1) % log_every
@@ -584,19 +591,19 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             mocap_predict(src, R_src, dt, vec)
             if visible > seen:
                 src[S_SEEN] = visible
-                mocap_fuse(t, mocap_buf[mocap_row(visible - 1)], src, src_par[SP_OMEGA_C], R_src)
+                mocap_fuse(t, mocap_buf[mocap_row(visible - 1)], src, src_par[SOURCE_PARAMS.omega_c], R_src)
         elif src_kind == SRC_ESTIMATED:
-            est_st[es.QS_EST + es.ES_LANDED] = gnd[G_LANDED]  # the land detector: the latch
+            est_st[es.QS_EST + es.ES_LANDED] = gnd[GROUND.landed]  # the land detector: the latch
             es.quad_estimate_step(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, est_prm, est_st,
                                   est_hist, est_streams, est_out)
         # --- control step ---
-        if control_now and gnd[G_ARMED] == 0.0:
+        if control_now and gnd[GROUND.armed] == 0.0:
             for i in range(4):
                 omega_cmd[i] = 0.0  # disarmed (or crashed): motors off
                 wrench[i] = 0.0
                 if abs(x[13 + i]) < 1e-3:
                     x[13 + i] = 0.0  # stopped (an exponential spin-down would reach subnormal numbers, ~100× slower)
-        elif control_now and src_kind == SRC_ESTIMATED and (est_out[es.E_VALID] == 0.0 or t < src_par[SP_ALIGN]):
+        elif control_now and src_kind == SRC_ESTIMATED and (est_out[es.E_VALID] == 0.0 or t < src_par[SOURCE_PARAMS.align]):
             pass  # navigation aligning (pre-flight, as a real vehicle on the pad): hold the rotor commands
         elif control_now:
             # meas_p, meas_v, meas_q, meas_w are views into meas_x
@@ -629,7 +636,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                 for i in range(4):
                     wrench[i] = ctrl_out[i]
                 lyap = ctrl_out[bs.OUT.v]
-                if gnd[G_LANDED] != 0.0:
+                if gnd[GROUND.landed] != 0.0:
                     for i in range(3):
                         bs_state[bs.STATE.dhat + i] = 0.0  # the ground's reaction is not a disturbance to learn
             else:
@@ -642,7 +649,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                 if ctrl_kind == CTRL_PID:
                     # no integration while the LANDED latch holds it (the ground carries what the integrators would)
                     pid.pid_control(meas_p, meas_v, meas_q, meas_w, acc_nan, ref_jet, yaw_ref, pid_gains, mass, J,
-                                    T_min, T_max, sat_flags, gnd[G_LANDED] != 0.0, pid_state, dt_c, wrench)
+                                    T_min, T_max, sat_flags, gnd[GROUND.landed] != 0.0, pid_state, dt_c, wrench)
                 else:
                     # SE(3): the PID's slots carry its gains and state (QuadSim fills them by controller)
                     geo.se3_step(meas_x, ref_jet, yaw_ref, settings, pid_gains, mass, J, T_min, T_max, pid_state,
@@ -653,7 +660,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                 reference_model_step(refm_state, a_cmd, refm_par[0], refm_par[1], dt_c)
             # attitude recovery: tested inline on the controller's attitude and rates (a call only when needed)
             qn2 = meas_q[0] * meas_q[0] + meas_q[1] * meas_q[1] + meas_q[2] * meas_q[2] + meas_q[3] * meas_q[3]
-            if (gnd[G_RECOVER] != 0.0 or meas_w[0] * meas_w[0] + meas_w[1] * meas_w[1] + meas_w[2] * meas_w[2]
+            if (gnd[GROUND.recover] != 0.0 or meas_w[0] * meas_w[0] + meas_w[1] * meas_w[1] + meas_w[2] * meas_w[2]
                     > W2_REC_IN or 2.0 * (meas_q[1] * meas_q[1] + meas_q[2] * meas_q[2]) > (1.0 - COS_REC_IN) * qn2):
                 _attitude_recovery(t, meas_q, meas_w, x, ref_jet, mass, J, T_min, T_max, gnd, wrench)
             allocate(wrench, A, omega_cmd, sat_flags)
@@ -675,50 +682,50 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             log_phase = 0
         if log_now and log_row < log.shape[0]:
             row = log[log_row]
-            row[L_T] = t + dt
+            row[LOG.t] = t + dt
             for i in range(17):
-                row[L_P + i] = x[i]
+                row[LOG.p + i] = x[i]
             for i in range(3):
-                row[L_PREF + i] = ref_jet[0, i]
-                row[L_VREF + i] = ref_jet[1, i]
-                row[L_WIND + i] = wind_now[i]
+                row[LOG.pref + i] = ref_jet[0, i]
+                row[LOG.vref + i] = ref_jet[1, i]
+                row[LOG.wind + i] = wind_now[i]
                 if src_kind == SRC_TRUTH:
-                    row[L_PEST + i] = x[i]
-                    row[L_VEST + i] = x[3 + i]
+                    row[LOG.pest + i] = x[i]
+                    row[LOG.vest + i] = x[3 + i]
                 elif src_kind == SRC_ESTIMATED:
-                    row[L_PEST + i] = est_out[es.E_P + i]
-                    row[L_VEST + i] = est_out[es.E_V + i]
+                    row[LOG.pest + i] = est_out[es.E_P + i]
+                    row[LOG.vest + i] = est_out[es.E_V + i]
                 else:
-                    row[L_PEST + i] = src[S_P + i]
-                    row[L_VEST + i] = src[S_V + i]
+                    row[LOG.pest + i] = src[S_P + i]
+                    row[LOG.vest + i] = src[S_V + i]
             for i in range(4):
                 if src_kind == SRC_TRUTH:
-                    row[L_QEST + i] = x[6 + i]
+                    row[LOG.qest + i] = x[6 + i]
                 elif src_kind == SRC_ESTIMATED:
-                    row[L_QEST + i] = est_out[es.E_Q + i]
+                    row[LOG.qest + i] = est_out[es.E_Q + i]
                 else:
-                    row[L_QEST + i] = src[S_Q + i]
-            row[L_DEGRADED] = est_out[es.E_DEGRADED] if src_kind == SRC_ESTIMATED else 0.0
+                    row[LOG.qest + i] = src[S_Q + i]
+            row[LOG.degraded] = est_out[es.E_DEGRADED] if src_kind == SRC_ESTIMATED else 0.0
             for i in range(4):
-                row[L_U + i] = wrench[i]
+                row[LOG.u + i] = wrench[i]
             s = 0.0
             for i in range(sat_flags.shape[0]):
                 s = max(s, sat_flags[i])
-            row[L_SAT] = s
-            row[L_GAMMA] = bs_state[bs.STATE.gamma]
-            row[L_LYAP] = lyap
+            row[LOG.sat] = s
+            row[LOG.gamma] = bs_state[bs.STATE.gamma]
+            row[LOG.lyap] = lyap
             log_row += 1
     return log_row
 
 
 def ground_crash_info(g) -> "dict | None":
     """The crash record of one robot's ground state row ``g`` (None if it has not crashed)."""
-    if g[G_CRASHED] == 0.0:
+    if g[GROUND.crashed] == 0.0:
         return None
-    return {"time": float(g[G_CRASH_T]), "cause": CAUSES.get(int(g[G_CAUSE]), "unknown"),
-            "impact_vz": float(g[G_CRASH_VZ]), "impact_vh": float(g[G_CRASH_VH]),
-            "tilt_deg": math.degrees(float(g[G_CRASH_TILT])),
-            "position": [float(v) for v in g[G_REST_P:G_REST_P + 3]]}
+    return {"time": float(g[GROUND.crash_t]), "cause": CAUSES.get(int(g[GROUND.cause]), "unknown"),
+            "impact_vz": float(g[GROUND.crash_vz]), "impact_vh": float(g[GROUND.crash_vh]),
+            "tilt_deg": math.degrees(float(g[GROUND.crash_tilt])),
+            "position": [float(v) for v in g[GROUND.rest_p:GROUND.rest_p + 3]]}
 
 
 @dataclass
@@ -803,12 +810,12 @@ class QuadLog:
 
     @classmethod
     def from_rows(cls, rows: np.ndarray) -> "QuadLog":
-        return cls(t=rows[:, L_T], p=rows[:, L_P:L_P + 3], v=rows[:, L_V:L_V + 3], q=rows[:, L_Q:L_Q + 4],
-                   omega=rows[:, L_W:L_W + 3], rotors=rows[:, L_ROTOR:L_ROTOR + 4],
-                   p_ref=rows[:, L_PREF:L_PREF + 3], v_ref=rows[:, L_VREF:L_VREF + 3],
-                   p_est=rows[:, L_PEST:L_PEST + 3], v_est=rows[:, L_VEST:L_VEST + 3], wrench=rows[:, L_U:L_U + 4],
-                   saturated=rows[:, L_SAT] > 0, gamma=rows[:, L_GAMMA], wind=rows[:, L_WIND:L_WIND + 3],
-                   lyapunov=rows[:, L_LYAP], q_est=rows[:, L_QEST:L_QEST + 4], degraded=rows[:, L_DEGRADED] > 0)
+        return cls(t=rows[:, LOG.t], p=rows[:, LOG.p:LOG.p + 3], v=rows[:, LOG.v:LOG.v + 3], q=rows[:, LOG.q:LOG.q + 4],
+                   omega=rows[:, LOG.w:LOG.w + 3], rotors=rows[:, LOG.rotor:LOG.rotor + 4],
+                   p_ref=rows[:, LOG.pref:LOG.pref + 3], v_ref=rows[:, LOG.vref:LOG.vref + 3],
+                   p_est=rows[:, LOG.pest:LOG.pest + 3], v_est=rows[:, LOG.vest:LOG.vest + 3], wrench=rows[:, LOG.u:LOG.u + 4],
+                   saturated=rows[:, LOG.sat] > 0, gamma=rows[:, LOG.gamma], wind=rows[:, LOG.wind:LOG.wind + 3],
+                   lyapunov=rows[:, LOG.lyap], q_est=rows[:, LOG.qest:LOG.qest + 4], degraded=rows[:, LOG.degraded] > 0)
 
     @property
     def tilt(self) -> np.ndarray:
@@ -912,7 +919,7 @@ class QuadSim:
             # the estimate is the placement before the first step; resting on the ground, its height is the ground's
             est = es.QuadEstimator(c.navigation or es.QuadEstimatorConfig(), c.physics_hz, seed=c.seed, name=c.name,
                                    initial_position=self.x[0:3], initial_yaw=es.att.yaw_of_quat(self.x[6:10]))
-            est.landed = bool(self.gnd[G_LANDED])
+            est.landed = bool(self.gnd[GROUND.landed])
             self.est_arrays = (est.prm, est.st, est.hist, est.streams, est.out)
             self.estimator = est
         else:
@@ -922,7 +929,7 @@ class QuadSim:
         self.work = new_work()
         self.rot = np.zeros((3, 3, 3))
         self.path_jet = np.zeros((5, 3))
-        self._rows = np.zeros((0, LOG_COLS))
+        self._rows = np.zeros((0, LOG.size))
         self._log_row = 0
 
     @property
@@ -960,7 +967,7 @@ class QuadSim:
     def _ensure_log(self, n_steps: int) -> None:
         need = self._log_row + n_steps // self.log_every + 1
         if need > self._rows.shape[0]:
-            grown = np.zeros((max(need, 2 * self._rows.shape[0]), LOG_COLS))
+            grown = np.zeros((max(need, 2 * self._rows.shape[0]), LOG.size))
             grown[: self._log_row] = self._rows[: self._log_row]
             self._rows = grown
 
@@ -983,21 +990,21 @@ class QuadSim:
     def set_armed(self, armed: bool) -> None:
         """Arm (the rotors follow the controller) or disarm (rotor commands 0: on the ground it stays, in flight
         it falls — a kill switch). A crashed drone cannot be armed again."""
-        if armed and self.gnd[G_CRASHED] != 0.0:
-            raise UserError(f"{self.config.name}: crashed at t = {self.gnd[G_CRASH_T]:.2f} s, it cannot be armed")
-        self.gnd[G_ARMED] = 1.0 if armed else 0.0
+        if armed and self.gnd[GROUND.crashed] != 0.0:
+            raise UserError(f"{self.config.name}: crashed at t = {self.gnd[GROUND.crash_t]:.2f} s, it cannot be armed")
+        self.gnd[GROUND.armed] = 1.0 if armed else 0.0
 
     @property
     def armed(self) -> bool:
-        return bool(self.gnd[G_ARMED])
+        return bool(self.gnd[GROUND.armed])
 
     @property
     def landed(self) -> bool:
-        return bool(self.gnd[G_LANDED])
+        return bool(self.gnd[GROUND.landed])
 
     @property
     def crashed(self) -> bool:
-        return bool(self.gnd[G_CRASHED])
+        return bool(self.gnd[GROUND.crashed])
 
     def crash_info(self) -> "dict | None":
         """When, where and how it crashed (None if it has not)."""
@@ -1006,10 +1013,10 @@ class QuadSim:
     def status(self) -> dict:
         """Arming, landed latch, crash, recovery and clamp counts (one robot; ``QuadFleet.status`` for many)."""
         g = self.gnd
-        return {"armed": bool(g[G_ARMED]), "landed": bool(g[G_LANDED]), "crashed": bool(g[G_CRASHED]),
-                "crash_time": float(g[G_CRASH_T]), "below_ground_clamps": int(g[G_CLAMPS]),
-                "recovering": bool(g[G_RECOVER]), "recoveries": int(g[G_RECOVERIES]),
-                "loss_of_control": int(g[G_LOC_COUNT]), "crash_info": self.crash_info()}
+        return {"armed": bool(g[GROUND.armed]), "landed": bool(g[GROUND.landed]), "crashed": bool(g[GROUND.crashed]),
+                "crash_time": float(g[GROUND.crash_t]), "below_ground_clamps": int(g[GROUND.clamps]),
+                "recovering": bool(g[GROUND.recover]), "recoveries": int(g[GROUND.recoveries]),
+                "loss_of_control": int(g[GROUND.loc_count]), "crash_info": self.crash_info()}
 
     def run(self, duration: float, progress: bool = False) -> QuadLog:
         """Advance for ``duration`` seconds (in guidance periods) and return the whole log so far."""
