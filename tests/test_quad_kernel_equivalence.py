@@ -233,27 +233,36 @@ def _random_states(n, seed):
 
 
 def test_quad_derivative_is_the_rigid_body_model():
-    # an independent numpy statement of MATH_SPEC Eq. 1 (rotor wrench, drag, gyroscopic torque, motor lag)
-    for p, x, omega_cmd, wind, f_ext in _random_states(200, 6):
+    # an independent numpy statement of MATH_SPEC Eq. 1 with the forces per rotor: thrust, translational lift
+    # and rotor drag at each hub r_i (airspeed v_rel,B + ω × r_i), their moments r_i × F_i, body drag,
+    # the gyroscopic torque and motor lag
+    hb = QuadrotorParams.preset("hummingbird")
+    for k, (p, x, omega_cmd, wind, f_ext) in enumerate(_random_states(200, 6)):
+        p = hb if k % 2 else p
         P = p.to_array()
         dx = np.empty(17)
         quad_derivative(x, omega_cmd, wind, f_ext, P, dx)
         R = quat_to_rot(x[6:10])
         w = x[10:13]
-        sq = x[13:17] ** 2
-        T = p.thrust_coeff * sq.sum()
-        d = p.moment_arm * p.thrust_coeff
-        tau = np.array([d * (-sq[0] + sq[1] + sq[2] - sq[3]), d * (sq[0] + sq[1] - sq[2] - sq[3]),
-                        p.torque_coeff * (sq[0] - sq[1] + sq[2] - sq[3])])
+        om = x[13:17]
+        d = p.moment_arm
+        hubs = d * np.array([[1.0, 1.0, 0.0], [1.0, -1.0, 0.0], [-1.0, -1.0, 0.0], [-1.0, 1.0, 0.0]])
         v_rel_b = R.T @ (x[3:6] - wind)
-        f_b = -np.array(p.rotor_drag) * v_rel_b - np.array(p.body_drag) * np.linalg.norm(v_rel_b) * v_rel_b
-        acc = (-T * R[:, 2] + R @ f_b + f_ext) / p.mass + np.array([0.0, 0.0, GRAVITY])
+        k_drag = np.array(p.rotor_drag) / (4.0 * p.hover_rotor_speed)
+        f_b = -np.array(p.body_drag) * np.linalg.norm(v_rel_b) * v_rel_b
+        tau = np.array([0.0, 0.0, p.torque_coeff * (om[0] ** 2 - om[1] ** 2 + om[2] ** 2 - om[3] ** 2)])
+        for r, o in zip(hubs, om):
+            a = v_rel_b + np.cross(w, r)
+            f = -o * k_drag * a - np.array([0.0, 0.0, p.thrust_coeff * o * o + p.translational_lift * (a[0] ** 2 + a[1] ** 2)])
+            f_b = f_b + f
+            tau = tau + np.cross(r, f)
+        acc = (R @ f_b + f_ext) / p.mass + np.array([0.0, 0.0, p.gravity])
         J = np.array(p.inertia)
         h = p.rotor_inertia * (-x[13] + x[14] - x[15] + x[16])
         w_dot = (tau - np.cross(w, J * w) - np.cross(w, np.array([0.0, 0.0, h]))) / J
         q_dot = 0.5 * quat_mul(x[6:10], np.array([0.0, *w]))
         expected = np.concatenate([x[3:6], acc, q_dot, w_dot, (omega_cmd - x[13:17]) / p.motor_time_constant])
-        np.testing.assert_allclose(dx, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
+        np.testing.assert_allclose(dx, expected, rtol=1e-11, atol=1e-12 * np.abs(expected).max())
 
 
 def test_rk4_step_equals_the_array_form_of_rk4():

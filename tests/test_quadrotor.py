@@ -27,7 +27,7 @@ def test_hover_is_an_equilibrium(params):
     quad_derivative(x, x[13:17].copy(), ZERO3, ZERO3, P, dx)
     np.testing.assert_allclose(dx, 0.0, atol=1e-12)  # ṗ = 0, v̇ = 0, ω̇ = 0 with T = m g and R = I
     f = specific_force_body(x, x[13:17].copy(), ZERO3, ZERO3, P, dx)
-    np.testing.assert_allclose(f, [0, 0, -GRAVITY], atol=1e-12)  # level accelerometer reads [0, 0, −g]
+    np.testing.assert_allclose(f, [0, 0, -params.gravity], atol=1e-12)  # level accelerometer reads [0, 0, −g]
 
 
 def test_mixer_inverse_is_exact(params):
@@ -115,6 +115,61 @@ def test_gyroscopic_torque_sign():
     quad_derivative(x, cmd, ZERO3, ZERO3, P, dx)
     h = p.rotor_inertia * 400.0
     assert dx[11] == pytest.approx(h * 1.0 / p.inertia[1], rel=1e-9)
+
+
+def _rates_only(p, w):
+    x = hover_state(params=p)
+    x[10:13] = w
+    dx = np.zeros(17)
+    quad_derivative(x, x[13:17].copy(), ZERO3, ZERO3, p.to_array(), dx)
+    return dx
+
+
+def test_rotor_drag_at_the_hubs_damps_the_body_rates():
+    # at hover speed Ω_h with k = D_r / 4Ω_h: a roll rate p moves the hubs at ±p d along z_B, so
+    # τx = −D_rz d² p; a yaw rate r moves them tangentially at r √2 d, so τz = −2 D_rx d² r (our derivation,
+    # the time constants RotorPy's Hummingbird shows: J_x / (D_rz d²) ≈ 0.58 s, J_z / (2 D_rx d²) ≈ 1.09 s)
+    p = QuadrotorParams.preset("hummingbird", rotor_inertia=0.0)
+    d = p.moment_arm
+    dx = _rates_only(p, (0.5, 0.0, 0.0))
+    assert dx[10] == pytest.approx(-p.rotor_drag[2] * d * d * 0.5 / p.inertia[0], rel=1e-12)
+    assert p.inertia[0] / (p.rotor_drag[2] * d * d) == pytest.approx(0.58, abs=0.01)
+    assert dx[11] == pytest.approx(0.0, abs=1e-12) and dx[12] == pytest.approx(0.0, abs=1e-12)
+    dx = _rates_only(p, (0.0, 0.0, 0.5))
+    assert dx[12] == pytest.approx(-2.0 * p.rotor_drag[0] * d * d * 0.5 / p.inertia[2], rel=1e-12)
+    assert p.inertia[2] / (2.0 * p.rotor_drag[0] * d * d) == pytest.approx(1.09, abs=0.01)
+    # no rotor drag, no damping: only the rigid body's ω × Jω (zero about a principal axis)
+    bare = QuadrotorParams.preset("hummingbird", rotor_inertia=0.0, rotor_drag=(0, 0, 0))
+    assert np.all(_rates_only(bare, (0.5, 0.0, 0.0))[10:13] == 0.0)
+
+
+def test_rotor_drag_scales_with_each_rotors_speed():
+    # a yaw rate at unequal rotor speeds: the fast pair's hub drag dominates and leaves a net side force
+    p = QuadrotorParams.preset("aero", body_drag=(0, 0, 0))
+    x = hover_state(params=p)
+    x[12] = 1.0
+    x[13:17] = [600.0, 400.0, 400.0, 600.0]  # front-right and rear-right fast
+    dx = np.zeros(17)
+    quad_derivative(x, x[13:17].copy(), ZERO3, ZERO3, p.to_array(), dx)
+    kx = p.rotor_drag_coeff[0]
+    d = p.moment_arm
+    # the hubs' x airspeed is −r y_i with y = (+d, −d, −d, +d): Σ −k_x Ω_i (−r y_i) = k_x r d (Ω1 − Ω2 − Ω3 + Ω4)
+    assert dx[3] * p.mass == pytest.approx(kx * 1.0 * d * (600 - 400 - 400 + 600), rel=1e-9)
+
+
+def test_translational_lift_adds_thrust_with_airspeed():
+    p = QuadrotorParams.preset("hummingbird")
+    assert p.translational_lift == 3.39e-3 and p.gravity == 9.81
+    x = hover_state(params=p)
+    x[3] = 2.0  # flying north level at 2 m/s in still air: each rotor's thrust gains k_h u²
+    dx = np.zeros(17)
+    quad_derivative(x, x[13:17].copy(), ZERO3, ZERO3, p.to_array(), dx)
+    assert dx[5] == pytest.approx(-4.0 * p.translational_lift * 4.0 / p.mass, rel=1e-9)
+    assert dx[3] == pytest.approx(-(p.rotor_drag[0] * 2.0 + p.body_drag[0] * 4.0) / p.mass, rel=1e-9)
+    with pytest.raises(UserError, match="translational_lift"):
+        QuadrotorParams.preset("aero", translational_lift=-1.0)
+    with pytest.raises(UserError, match="gravity"):
+        QuadrotorParams.preset("aero", gravity=0.0)
 
 
 def test_motor_lag_time_constant():

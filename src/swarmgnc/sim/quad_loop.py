@@ -65,7 +65,8 @@ from swarmgnc.sensors.mocap import (
     MocapParams, mocap_row, mocap_sample_due, mocap_update_state, mocap_visible_count, new_buffer)
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.quadrotor import (
-    GRAVITY, Q_ARM, Q_CT, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state, quad_rk4_step)
+    GRAVITY, Q_ARM, Q_CT, Q_GRAV, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state,
+    quad_rk4_step)
 from swarmgnc.vehicles.wind import (
     GUST_NONE, W_GUST_MODEL, W_NFAN, W_SCALE, W_SIGMA, WindParams, gust_coefficients, gust_state_new,
     gust_step_cached, wind_at)
@@ -701,7 +702,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
         quad_rk4_step(x, omega_cmd, wind_now, f_ext, P, dt, scratch)
         # the accelerometer reads the specific force of the step just taken (its first RK4 stage)
         quat_to_rot_into((x[6], x[7], x[8], x[9]), R_true)
-        rot_apply_t_into(R_true, (scratch[0, 3], scratch[0, 4], scratch[0, 5] - GRAVITY), spec_force)
+        rot_apply_t_into(R_true, (scratch[0, 3], scratch[0, 4], scratch[0, 5] - P[Q_GRAV]), spec_force)
         if x[2] > z_near:
             _ground_step(t + dt, dt, x, P, gnd, spec_force)
         # --- log ---

@@ -45,7 +45,13 @@ Q_DRZ = 13
 Q_CDX = 14
 Q_CDY = 15
 Q_CDZ = 16
-Q_NPARAM = 17
+Q_KDX = 17  # per-rotor drag coefficients k = D_r / (4 Ω_h) (kg/rad), x, y, z
+Q_KDY = 18
+Q_KDZ = 19
+Q_KH = 20  # translational lift k_h (kg/m)
+Q_GRAV = 21  # gravity g (m/s²)
+Q_AERO = 22  # 1.0 when any per-rotor term (k_d, k_z, k_h) is non-zero, else 0.0: the hub terms are skipped
+Q_NPARAM = 23
 
 # spin direction of each rotor about +z_B (down): CCW seen from above = −1
 SPIN = np.array([-1.0, 1.0, -1.0, 1.0])
@@ -69,8 +75,12 @@ class QuadrotorParams:
     rotor_speed_min: float = 0.0  # (rad/s)
     rotor_speed_max: float = 1100.0  # (rad/s)
     rotor_inertia: float = 3e-5  # J_m (kg m²), for the gyroscopic torque
-    rotor_drag: tuple = (0.2, 0.2, 0.1)  # D_r, linear drag in the body frame (kg/s)
+    # D_r: the four rotors' drag at hover speed, in the body frame (kg/s); applied per rotor at its hub,
+    # scaled with that rotor's speed: H_i = −Ω_i (D_r / 4Ω_h) ∘ (v_rel,B + ω × r_i)
+    rotor_drag: tuple = (0.2, 0.2, 0.1)
     body_drag: tuple = (0.0, 0.0, 0.0)  # c_D per body axis, quadratic (N per (m/s)²)
+    translational_lift: float = 0.0  # k_h (kg/m): each rotor's thrust gains k_h (a_x² + a_y²) at hub airspeed a
+    gravity: float = GRAVITY  # g (m/s²) of the plant; RotorPy's presets use 9.81
     radius: float = 0.25  # bounding radius for collisions (m)
     name: str = "custom"
 
@@ -87,7 +97,7 @@ class QuadrotorParams:
             elif not _all_numbers([value]):
                 raise UserError(f"quadrotor.{f.name}: must be a finite number, got {value!r}")
         positive = ("mass", "arm_length", "thrust_coeff", "torque_coeff", "motor_time_constant",
-                    "rotor_speed_max", "radius")
+                    "rotor_speed_max", "radius", "gravity")
         for key in positive:
             value = getattr(self, key)
             if not (value > 0 and math.isfinite(value)):
@@ -101,9 +111,10 @@ class QuadrotorParams:
         if not 0 <= self.rotor_speed_min < self.rotor_speed_max:
             raise UserError(
                 f"quadrotor.rotor_speed_min: must be in [0, rotor_speed_max), got {self.rotor_speed_min}")
-        if self.rotor_inertia < 0:
-            raise UserError(f"quadrotor.rotor_inertia: must be >= 0, got {self.rotor_inertia}")
-        if self.max_thrust <= self.mass * GRAVITY:
+        for key in ("rotor_inertia", "translational_lift"):
+            if getattr(self, key) < 0:
+                raise UserError(f"quadrotor.{key}: must be >= 0, got {getattr(self, key)}")
+        if self.max_thrust <= self.mass * self.gravity:
             raise UserError(
                 f"quadrotor.rotor_speed_max: {self.rotor_speed_max} rad/s gives {self.max_thrust:.2f} N, "
                 f"not enough to lift {self.mass} kg")
@@ -133,7 +144,12 @@ class QuadrotorParams:
 
     @property
     def hover_rotor_speed(self) -> float:
-        return math.sqrt(self.mass * GRAVITY / (4.0 * self.thrust_coeff))
+        return math.sqrt(self.mass * self.gravity / (4.0 * self.thrust_coeff))
+
+    @property
+    def rotor_drag_coeff(self) -> tuple:
+        """Per-rotor drag coefficients (k_d, k_d, k_z) in kg/rad: ``rotor_drag`` / (4 Ω_h)."""
+        return tuple(d / (4.0 * self.hover_rotor_speed) for d in self.rotor_drag)
 
     def to_array(self) -> np.ndarray:
         a = np.zeros(Q_NPARAM)
@@ -148,6 +164,10 @@ class QuadrotorParams:
         a[Q_JM] = self.rotor_inertia
         a[Q_DRX:Q_DRZ + 1] = self.rotor_drag
         a[Q_CDX:Q_CDZ + 1] = self.body_drag
+        a[Q_KDX:Q_KDZ + 1] = self.rotor_drag_coeff
+        a[Q_KH] = self.translational_lift
+        a[Q_GRAV] = self.gravity
+        a[Q_AERO] = 1.0 if any(self.rotor_drag) or self.translational_lift > 0 else 0.0
         return a
 
     def allocator_array(self) -> np.ndarray:
@@ -161,17 +181,18 @@ class QuadrotorParams:
 
 
 def _hummingbird() -> QuadrotorParams:
-    # RotorPy's Hummingbird (AscTec): mass, inertia, arm, k_eta, k_m, motor constant, max speed and
-    # parasitic drag as RotorPy ships them. RotorPy models rotor drag per rotor as k_d Ω_i v (k_d = 1.19e-4,
-    # k_z = 2.32e-4); here it is linearised at the hover rotor speed (469 rad/s): D_r = 4 Ω_h (k_d, k_d, k_z).
-    # RotorPy gives no rotor inertia; 2.5e-6 kg m² (a 5" prop and bell) is our estimate.
-    omega_h = math.sqrt(0.5 * GRAVITY / (4 * 5.57e-6))
+    # RotorPy's Hummingbird (AscTec) as RotorPy 3 ships it: mass, inertia, arm, k_eta, k_m, motor constant,
+    # max speed, parasitic drag, rotor drag k_d = 1.19e-4 and k_z = 2.32e-4 per rotor (stored as the hover-speed
+    # total D_r = 4 Ω_h k), translational lift k_h = 3.39e-3 and g = 9.81. RotorPy gives no rotor inertia (and
+    # no gyroscopic torque); 2.5e-6 kg m² (a 5" prop and bell) is our estimate.
+    g = 9.81
+    omega_h = math.sqrt(0.5 * g / (4 * 5.57e-6))
     return QuadrotorParams(
         name="hummingbird", mass=0.5, inertia=(3.65e-3, 3.68e-3, 7.03e-3), arm_length=0.17,
         thrust_coeff=5.57e-6, torque_coeff=1.36e-7, motor_time_constant=0.005,
         rotor_speed_min=0.0, rotor_speed_max=1500.0, rotor_inertia=2.5e-6,
         rotor_drag=(4 * omega_h * 1.19e-4, 4 * omega_h * 1.19e-4, 4 * omega_h * 2.32e-4),
-        body_drag=(5e-3, 5e-3, 1e-2), radius=0.2)
+        body_drag=(5e-3, 5e-3, 1e-2), translational_lift=3.39e-3, gravity=g, radius=0.2)
 
 
 def _aero() -> QuadrotorParams:
@@ -227,10 +248,6 @@ def _derivative(s, omega_cmd, wind, f_ext, P):
     d = P[Q_ARM]
     cq = P[Q_CQ]
     s1, s2, s3, s4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4
-    T = ct * (s1 + s2 + s3 + s4)
-    tx = d * ct * (-s1 + s2 + s3 - s4)
-    ty = d * ct * (s1 + s2 - s3 - s4)
-    tz = cq * (s1 - s2 + s3 - s4)
 
     # rotation matrix (body→world)
     r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
@@ -243,7 +260,7 @@ def _derivative(s, omega_cmd, wind, f_ext, P):
     r21 = 2.0 * (qy * qz + qw * qx)
     r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
 
-    # drag against the air-relative velocity, in the body frame
+    # air-relative velocity in the body frame; body (parasitic) drag at the centre of mass
     ax_ = s[3] - wind[0]
     ay_ = s[4] - wind[1]
     az_ = s[5] - wind[2]
@@ -251,17 +268,44 @@ def _derivative(s, omega_cmd, wind, f_ext, P):
     vb = r01 * ax_ + r11 * ay_ + r21 * az_
     wb = r02 * ax_ + r12 * ay_ + r22 * az_
     speed = math.sqrt(ub * ub + vb * vb + wb * wb)
-    fbx = -P[Q_DRX] * ub - P[Q_CDX] * speed * ub
-    fby = -P[Q_DRY] * vb - P[Q_CDY] * speed * vb
-    fbz = -P[Q_DRZ] * wb - P[Q_CDZ] * speed * wb
-    fx = -T * r02 + r00 * fbx + r01 * fby + r02 * fbz + f_ext[0]
-    fy = -T * r12 + r10 * fbx + r11 * fby + r12 * fbz + f_ext[1]
-    fz = -T * r22 + r20 * fbx + r21 * fby + r22 * fbz + f_ext[2]
+    fbx = -P[Q_CDX] * speed * ub
+    fby = -P[Q_CDY] * speed * vb
+    fbz = -P[Q_CDZ] * speed * wb
+    # each rotor's body-z force F_i = −c_t Ω_i² (+ lift and drag below); τx = d Σ sy_i F_i, τy = −d Σ sx_i F_i
+    # for the hubs r_i = d (sx_i, sy_i, 0): 1 (+,+), 2 (+,−), 3 (−,−), 4 (−,+)
+    f1, f2, f3, f4 = -ct * s1, -ct * s2, -ct * s3, -ct * s4
+    tz = cq * (s1 - s2 + s3 - s4)
+    if P[Q_AERO] != 0.0:
+        # hub airspeeds a_i = v_rel,B + ω × r_i = (ub − wz y_i, vb + wz x_i, wb + wx y_i − wy x_i)
+        p_ = wz * d
+        qa = (wx - wy) * d
+        qb = (wx + wy) * d
+        a1x, a1y, a1z = ub - p_, vb + p_, wb + qa
+        a2x, a2y, a2z = ub + p_, vb + p_, wb - qb
+        a3x, a3y, a3z = ub + p_, vb - p_, wb - qa
+        a4x, a4y, a4z = ub - p_, vb - p_, wb + qb
+        # rotor drag H_i = −Ω_i k ∘ a_i at each hub; its moment r_i × H_i; translational lift k_h (a_x² + a_y²)
+        kx, ky, kz, kh = P[Q_KDX], P[Q_KDY], P[Q_KDZ], P[Q_KH]
+        h1x, h2x, h3x, h4x = -kx * o1 * a1x, -kx * o2 * a2x, -kx * o3 * a3x, -kx * o4 * a4x
+        h1y, h2y, h3y, h4y = -ky * o1 * a1y, -ky * o2 * a2y, -ky * o3 * a3y, -ky * o4 * a4y
+        f1 += -kz * o1 * a1z - kh * (a1x * a1x + a1y * a1y)
+        f2 += -kz * o2 * a2z - kh * (a2x * a2x + a2y * a2y)
+        f3 += -kz * o3 * a3z - kh * (a3x * a3x + a3y * a3y)
+        f4 += -kz * o4 * a4z - kh * (a4x * a4x + a4y * a4y)
+        fbx += h1x + h2x + h3x + h4x
+        fby += h1y + h2y + h3y + h4y
+        tz += d * ((h1y - h1x) + (h2y + h2x) + (h3x - h3y) - (h4x + h4y))
+    fbz += f1 + f2 + f3 + f4
+    tx = d * (f1 - f2 - f3 + f4)
+    ty = d * (f3 + f4 - f1 - f2)
+    fx = r00 * fbx + r01 * fby + r02 * fbz + f_ext[0]
+    fy = r10 * fbx + r11 * fby + r12 * fbz + f_ext[1]
+    fz = r20 * fbx + r21 * fby + r22 * fbz + f_ext[2]
     jx, jy, jz = P[Q_JXX], P[Q_JYY], P[Q_JZZ]
     hs = P[Q_JM] * (-o1 + o2 - o3 + o4)  # rotor angular momentum about +z_B
     inv_tau = 1.0 / P[Q_TAU_M]
     # ṗ = v, v̇, q̇ = ½ q ⊗ [0, ω], J ω̇ = τ − ω × Jω + τ_gyro with τ_gyro = −ω × (h u3) = h [−q, p, 0], Ω̇
-    return (s[3], s[4], s[5], fx / m, fy / m, fz / m + GRAVITY,
+    return (s[3], s[4], s[5], fx / m, fy / m, fz / m + P[Q_GRAV],
             0.5 * (-qx * wx - qy * wy - qz * wz),
             0.5 * (qw * wx + qy * wz - qz * wy),
             0.5 * (qw * wy - qx * wz + qz * wx),
@@ -339,7 +383,7 @@ def specific_force_body(x, omega_cmd, wind, f_ext, P, dx):
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     ax_ = dx[3]
     ay_ = dx[4]
-    az_ = dx[5] - GRAVITY
+    az_ = dx[5] - P[Q_GRAV]
     out = np.empty(3)
     out[0] = (1.0 - 2.0 * (qy * qy + qz * qz)) * ax_ + 2.0 * (qx * qy + qw * qz) * ay_ + 2.0 * (qx * qz - qw * qy) * az_
     out[1] = 2.0 * (qx * qy - qw * qz) * ax_ + (1.0 - 2.0 * (qx * qx + qz * qz)) * ay_ + 2.0 * (qy * qz + qw * qx) * az_
