@@ -1,15 +1,20 @@
 """Quadrotor 6-DOF plant: rigid body in NED/FRD, four rotors in an X frame, motor lag, gyroscopic
-torque, rotor and body drag against the air-relative velocity (MATH_SPEC §1).
+torque, rotor drag and translational lift per rotor at its hub, body drag (MATH_SPEC §1; the per-rotor
+aerodynamics as RotorPy models them, docs/plant.md).
 
 State ``x`` (17, float64): ``p[0:3]`` NED position, ``v[3:6]`` inertial velocity, ``q[6:10]`` attitude
 (Hamilton, scalar first, body→world), ``ω[10:13]`` body rates (FRD), ``Ω[13:17]`` rotor speeds (rad/s).
-Rotors: 1 front-right, 2 front-left, 3 rear-left, 4 rear-right; 1 and 3 spin CCW seen from above.
+Rotors: 1 front-right, 2 front-left, 3 rear-left, 4 rear-right, hubs at r_i = d (±1, ±1, 0); 1 and 3 spin
+CCW seen from above.
 
 Equations (inertial form, MATH_SPEC Eq. 1e, 1c, 1d):
-    ṗ = v,  m v̇ = −T r3 + m g u3 + R f_B + f_ext,  J ω̇ = τ − ω × Jω + τ_gyro,  q̇ = ½ q ⊗ [0, ω],
-    Ω̇ = (Ω_cmd − Ω)/τ_m,
-with f_B = −D_r v_rel,B − c_D ∘ ‖v_rel,B‖ v_rel,B (rotor drag, linear; body drag, quadratic) and
-v_rel = v − w the velocity relative to the air. τ_gyro = −ω × (J_m Σ s_i Ω_i u3) (MATH_SPEC §1.2).
+    ṗ = v,  m v̇ = R Σ_i F_i + R f_D + m g u3 + f_ext,  J ω̇ = Σ_i r_i × F_i + τ_yaw − ω × Jω + τ_gyro,
+    q̇ = ½ q ⊗ [0, ω],  Ω̇ = (Ω_cmd − Ω)/τ_m,
+with each rotor's force F_i = −Ω_i k ∘ a_i − (c_t Ω_i² + k_h (a_ix² + a_iy²)) u3 at its hub airspeed
+a_i = v_rel,B + ω × r_i (rotor drag k = (k_d, k_d, k_z) = D_r / 4Ω_h, translational lift k_h), body drag
+f_D = −c_D ∘ ‖v_rel,B‖ v_rel,B at the centre of mass, v_rel = v − w the velocity relative to the air,
+τ_yaw = −c_q Σ s_i Ω_i² u3 (the rotors' reaction, s_i the spin about +z_B) and
+τ_gyro = −ω × (J_m Σ s_i Ω_i u3) (MATH_SPEC §1.2). g is the preset's.
 The wind is sampled once per physics step (held over the step's RK4 stages).
 """
 
@@ -271,33 +276,28 @@ def _derivative(s, omega_cmd, wind, f_ext, P):
     fbx = -P[Q_CDX] * speed * ub
     fby = -P[Q_CDY] * speed * vb
     fbz = -P[Q_CDZ] * speed * wb
-    # each rotor's body-z force F_i = −c_t Ω_i² (+ lift and drag below); τx = d Σ sy_i F_i, τy = −d Σ sx_i F_i
-    # for the hubs r_i = d (sx_i, sy_i, 0): 1 (+,+), 2 (+,−), 3 (−,−), 4 (−,+)
-    f1, f2, f3, f4 = -ct * s1, -ct * s2, -ct * s3, -ct * s4
+    T = ct * (s1 + s2 + s3 + s4)
+    tx = d * ct * (-s1 + s2 + s3 - s4)
+    ty = d * ct * (s1 + s2 - s3 - s4)
     tz = cq * (s1 - s2 + s3 - s4)
     if P[Q_AERO] != 0.0:
-        # hub airspeeds a_i = v_rel,B + ω × r_i = (ub − wz y_i, vb + wz x_i, wb + wx y_i − wy x_i)
-        p_ = wz * d
-        qa = (wx - wy) * d
-        qb = (wx + wy) * d
-        a1x, a1y, a1z = ub - p_, vb + p_, wb + qa
-        a2x, a2y, a2z = ub + p_, vb + p_, wb - qb
-        a3x, a3y, a3z = ub + p_, vb - p_, wb - qa
-        a4x, a4y, a4z = ub - p_, vb - p_, wb + qb
-        # rotor drag H_i = −Ω_i k ∘ a_i at each hub; its moment r_i × H_i; translational lift k_h (a_x² + a_y²)
+        # rotor drag H_i = −Ω_i k ∘ a_i and lift k_h (a_ix² + a_iy²) at each hub r_i = d (sx_i, sy_i, 0), with
+        # a_i = (ub − r d sy_i, vb + r d sx_i, wb + (p sy_i − q sx_i) d), summed over the rotors in closed form
+        # (docs/plant.md): S, A, B, C are Σ Ω_i weighted by 1, sy_i, sx_i, sx_i sy_i
+        S = o1 + o2 + o3 + o4
+        A = o1 - o2 - o3 + o4
+        B = o1 + o2 - o3 - o4
+        C = o1 - o2 + o3 - o4
+        rd, pd, qd = wz * d, wx * d, wy * d
         kx, ky, kz, kh = P[Q_KDX], P[Q_KDY], P[Q_KDZ], P[Q_KH]
-        h1x, h2x, h3x, h4x = -kx * o1 * a1x, -kx * o2 * a2x, -kx * o3 * a3x, -kx * o4 * a4x
-        h1y, h2y, h3y, h4y = -ky * o1 * a1y, -ky * o2 * a2y, -ky * o3 * a3y, -ky * o4 * a4y
-        f1 += -kz * o1 * a1z - kh * (a1x * a1x + a1y * a1y)
-        f2 += -kz * o2 * a2z - kh * (a2x * a2x + a2y * a2y)
-        f3 += -kz * o3 * a3z - kh * (a3x * a3x + a3y * a3y)
-        f4 += -kz * o4 * a4z - kh * (a4x * a4x + a4y * a4y)
-        fbx += h1x + h2x + h3x + h4x
-        fby += h1y + h2y + h3y + h4y
-        tz += d * ((h1y - h1x) + (h2y + h2x) + (h3x - h3y) - (h4x + h4y))
-    fbz += f1 + f2 + f3 + f4
-    tx = d * (f1 - f2 - f3 + f4)
-    ty = d * (f3 + f4 - f1 - f2)
+        fbx -= kx * (ub * S - rd * A)
+        fby -= ky * (vb * S + rd * B)
+        fbz -= kz * (wb * S + pd * A - qd * B)
+        T += 4.0 * kh * (ub * ub + vb * vb + 2.0 * rd * rd)
+        tx -= d * (kz * (wb * A + pd * S - qd * C) - 8.0 * kh * rd * ub)
+        ty += d * (kz * (wb * B + pd * C - qd * S) + 8.0 * kh * rd * vb)
+        tz += d * (kx * (ub * A - rd * S) - ky * (vb * B + rd * S))
+    fbz -= T
     fx = r00 * fbx + r01 * fby + r02 * fbz + f_ext[0]
     fy = r10 * fbx + r11 * fby + r12 * fbz + f_ext[1]
     fz = r20 * fbx + r21 * fby + r22 * fbz + f_ext[2]
