@@ -293,10 +293,13 @@ def _derivative(s, omega_cmd, wind, f_ext, P):
         fbx -= kx * (ub * S - rd * A)
         fby -= ky * (vb * S + rd * B)
         fbz -= kz * (wb * S + pd * A - qd * B)
-        T += 4.0 * kh * (ub * ub + vb * vb + 2.0 * rd * rd)
-        tx -= d * (kz * (wb * A + pd * S - qd * C) - 8.0 * kh * rd * ub)
-        ty += d * (kz * (wb * B + pd * C - qd * S) + 8.0 * kh * rd * vb)
+        tx -= d * kz * (wb * A + pd * S - qd * C)
+        ty += d * kz * (wb * B + pd * C - qd * S)
         tz += d * (kx * (ub * A - rd * S) - ky * (vb * B + rd * S))
+        if kh != 0.0:
+            T += 4.0 * kh * (ub * ub + vb * vb + 2.0 * rd * rd)
+            tx += 8.0 * d * kh * rd * ub
+            ty += 8.0 * d * kh * rd * vb
     fbz -= T
     fx = r00 * fbx + r01 * fby + r02 * fbz + f_ext[0]
     fy = r10 * fbx + r11 * fby + r12 * fbz + f_ext[1]
