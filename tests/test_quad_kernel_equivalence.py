@@ -253,7 +253,8 @@ def test_quad_derivative_is_the_rigid_body_model():
         tau = np.array([0.0, 0.0, p.torque_coeff * (om[0] ** 2 - om[1] ** 2 + om[2] ** 2 - om[3] ** 2)])
         for r, o in zip(hubs, om):
             a = v_rel_b + np.cross(w, r)
-            f = -o * k_drag * a - np.array([0.0, 0.0, p.thrust_coeff * o * o + p.translational_lift * (a[0] ** 2 + a[1] ** 2)])
+            thrust = p.thrust_coeff * o * o + p.translational_lift * (a[0] ** 2 + a[1] ** 2)
+            f = -o * k_drag * a - np.array([0.0, 0.0, thrust])
             f_b = f_b + f
             tau = tau + np.cross(r, f)
         acc = (R @ f_b + f_ext) / p.mass + np.array([0.0, 0.0, p.gravity])

@@ -153,7 +153,8 @@ def test_rotor_drag_scales_with_each_rotors_speed():
     quad_derivative(x, x[13:17].copy(), ZERO3, ZERO3, p.to_array(), dx)
     kx = p.rotor_drag_coeff[0]
     d = p.moment_arm
-    # the hubs' x airspeed is −r y_i with y = (+d, −d, −d, +d): Σ −k_x Ω_i (−r y_i) = k_x r d (Ω1 − Ω2 − Ω3 + Ω4)
+    # the hubs' x airspeed is −r y_i with y = (+d, −d, −d, +d):
+    # Σ −k_x Ω_i (−r y_i) = k_x r d (Ω1 − Ω2 − Ω3 + Ω4)
     assert dx[3] * p.mass == pytest.approx(kx * 1.0 * d * (600 - 400 - 400 + 600), rel=1e-9)
 
 
