@@ -1,15 +1,20 @@
 """Quadrotor 6-DOF plant: rigid body in NED/FRD, four rotors in an X frame, motor lag, gyroscopic
-torque, rotor and body drag against the air-relative velocity (MATH_SPEC §1).
+torque, rotor drag and translational lift per rotor at its hub, body drag (MATH_SPEC §1; the per-rotor
+aerodynamics as RotorPy models them, docs/plant.md).
 
 State ``x`` (17, float64): ``p[0:3]`` NED position, ``v[3:6]`` inertial velocity, ``q[6:10]`` attitude
 (Hamilton, scalar first, body→world), ``ω[10:13]`` body rates (FRD), ``Ω[13:17]`` rotor speeds (rad/s).
-Rotors: 1 front-right, 2 front-left, 3 rear-left, 4 rear-right; 1 and 3 spin CCW seen from above.
+Rotors: 1 front-right, 2 front-left, 3 rear-left, 4 rear-right, hubs at r_i = d (±1, ±1, 0); 1 and 3 spin
+CCW seen from above.
 
 Equations (inertial form, MATH_SPEC Eq. 1e, 1c, 1d):
-    ṗ = v,  m v̇ = −T r3 + m g u3 + R f_B + f_ext,  J ω̇ = τ − ω × Jω + τ_gyro,  q̇ = ½ q ⊗ [0, ω],
-    Ω̇ = (Ω_cmd − Ω)/τ_m,
-with f_B = −D_r v_rel,B − c_D ∘ ‖v_rel,B‖ v_rel,B (rotor drag, linear; body drag, quadratic) and
-v_rel = v − w the velocity relative to the air. τ_gyro = −ω × (J_m Σ s_i Ω_i u3) (MATH_SPEC §1.2).
+    ṗ = v,  m v̇ = R Σ_i F_i + R f_D + m g u3 + f_ext,  J ω̇ = Σ_i r_i × F_i + τ_yaw − ω × Jω + τ_gyro,
+    q̇ = ½ q ⊗ [0, ω],  Ω̇ = (Ω_cmd − Ω)/τ_m,
+with each rotor's force F_i = −Ω_i k ∘ a_i − (c_t Ω_i² + k_h (a_ix² + a_iy²)) u3 at its hub airspeed
+a_i = v_rel,B + ω × r_i (rotor drag k = (k_d, k_d, k_z) = D_r / 4Ω_h, translational lift k_h), body drag
+f_D = −c_D ∘ ‖v_rel,B‖ v_rel,B at the centre of mass, v_rel = v − w the velocity relative to the air,
+τ_yaw = −c_q Σ s_i Ω_i² u3 (the rotors' reaction, s_i the spin about +z_B) and
+τ_gyro = −ω × (J_m Σ s_i Ω_i u3) (MATH_SPEC §1.2). g is the preset's.
 The wind is sampled once per physics step (held over the step's RK4 stages).
 """
 
@@ -44,7 +49,13 @@ Q_DRZ = 13
 Q_CDX = 14
 Q_CDY = 15
 Q_CDZ = 16
-Q_NPARAM = 17
+Q_KDX = 17  # per-rotor drag coefficients k = D_r / (4 Ω_h) (kg/rad), x, y, z
+Q_KDY = 18
+Q_KDZ = 19
+Q_KH = 20  # translational lift k_h (kg/m)
+Q_GRAV = 21  # gravity g (m/s²)
+Q_AERO = 22  # 1.0 when any per-rotor term (k_d, k_z, k_h) is non-zero, else 0.0: the hub terms are skipped
+Q_NPARAM = 23
 
 # spin direction of each rotor about +z_B (down): CCW seen from above = −1
 SPIN = np.array([-1.0, 1.0, -1.0, 1.0])
@@ -68,8 +79,12 @@ class QuadrotorParams:
     rotor_speed_min: float = 0.0  # (rad/s)
     rotor_speed_max: float = 1100.0  # (rad/s)
     rotor_inertia: float = 3e-5  # J_m (kg m²), for the gyroscopic torque
-    rotor_drag: tuple = (0.2, 0.2, 0.1)  # D_r, linear drag in the body frame (kg/s)
+    # D_r: the four rotors' drag at hover speed, in the body frame (kg/s); applied per rotor at its hub,
+    # scaled with that rotor's speed: H_i = −Ω_i (D_r / 4Ω_h) ∘ (v_rel,B + ω × r_i)
+    rotor_drag: tuple = (0.2, 0.2, 0.1)
     body_drag: tuple = (0.0, 0.0, 0.0)  # c_D per body axis, quadratic (N per (m/s)²)
+    translational_lift: float = 0.0  # k_h (kg/m): each rotor's thrust gains k_h (a_x² + a_y²) at hub airspeed a
+    gravity: float = GRAVITY  # g (m/s²) of the plant; RotorPy's presets use 9.81
     radius: float = 0.25  # bounding radius for collisions (m)
     name: str = "custom"
 
@@ -86,7 +101,7 @@ class QuadrotorParams:
             elif not _all_numbers([value]):
                 raise UserError(f"quadrotor.{f.name}: must be a finite number, got {value!r}")
         positive = ("mass", "arm_length", "thrust_coeff", "torque_coeff", "motor_time_constant",
-                    "rotor_speed_max", "radius")
+                    "rotor_speed_max", "radius", "gravity")
         for key in positive:
             value = getattr(self, key)
             if not (value > 0 and math.isfinite(value)):
@@ -100,9 +115,10 @@ class QuadrotorParams:
         if not 0 <= self.rotor_speed_min < self.rotor_speed_max:
             raise UserError(
                 f"quadrotor.rotor_speed_min: must be in [0, rotor_speed_max), got {self.rotor_speed_min}")
-        if self.rotor_inertia < 0:
-            raise UserError(f"quadrotor.rotor_inertia: must be >= 0, got {self.rotor_inertia}")
-        if self.max_thrust <= self.mass * GRAVITY:
+        for key in ("rotor_inertia", "translational_lift"):
+            if getattr(self, key) < 0:
+                raise UserError(f"quadrotor.{key}: must be >= 0, got {getattr(self, key)}")
+        if self.max_thrust <= self.mass * self.gravity:
             raise UserError(
                 f"quadrotor.rotor_speed_max: {self.rotor_speed_max} rad/s gives {self.max_thrust:.2f} N, "
                 f"not enough to lift {self.mass} kg")
@@ -132,7 +148,12 @@ class QuadrotorParams:
 
     @property
     def hover_rotor_speed(self) -> float:
-        return math.sqrt(self.mass * GRAVITY / (4.0 * self.thrust_coeff))
+        return math.sqrt(self.mass * self.gravity / (4.0 * self.thrust_coeff))
+
+    @property
+    def rotor_drag_coeff(self) -> tuple:
+        """Per-rotor drag coefficients (k_d, k_d, k_z) in kg/rad: ``rotor_drag`` / (4 Ω_h)."""
+        return tuple(d / (4.0 * self.hover_rotor_speed) for d in self.rotor_drag)
 
     def to_array(self) -> np.ndarray:
         a = np.zeros(Q_NPARAM)
@@ -147,6 +168,10 @@ class QuadrotorParams:
         a[Q_JM] = self.rotor_inertia
         a[Q_DRX:Q_DRZ + 1] = self.rotor_drag
         a[Q_CDX:Q_CDZ + 1] = self.body_drag
+        a[Q_KDX:Q_KDZ + 1] = self.rotor_drag_coeff
+        a[Q_KH] = self.translational_lift
+        a[Q_GRAV] = self.gravity
+        a[Q_AERO] = 1.0 if any(self.rotor_drag) or self.translational_lift > 0 else 0.0
         return a
 
     def allocator_array(self) -> np.ndarray:
@@ -160,17 +185,18 @@ class QuadrotorParams:
 
 
 def _hummingbird() -> QuadrotorParams:
-    # RotorPy's Hummingbird (AscTec): mass, inertia, arm, k_eta, k_m, motor constant, max speed and
-    # parasitic drag as RotorPy ships them. RotorPy models rotor drag per rotor as k_d Ω_i v (k_d = 1.19e-4,
-    # k_z = 2.32e-4); here it is linearised at the hover rotor speed (469 rad/s): D_r = 4 Ω_h (k_d, k_d, k_z).
-    # RotorPy gives no rotor inertia; 2.5e-6 kg m² (a 5" prop and bell) is our estimate.
-    omega_h = math.sqrt(0.5 * GRAVITY / (4 * 5.57e-6))
+    # RotorPy's Hummingbird (AscTec) as RotorPy 3 ships it: mass, inertia, arm, k_eta, k_m, motor constant,
+    # max speed, parasitic drag, rotor drag k_d = 1.19e-4 and k_z = 2.32e-4 per rotor (stored as the hover-speed
+    # total D_r = 4 Ω_h k), translational lift k_h = 3.39e-3 and g = 9.81. RotorPy gives no rotor inertia (and
+    # no gyroscopic torque); 2.5e-6 kg m² (a 5" prop and bell) is our estimate.
+    g = 9.81
+    omega_h = math.sqrt(0.5 * g / (4 * 5.57e-6))
     return QuadrotorParams(
         name="hummingbird", mass=0.5, inertia=(3.65e-3, 3.68e-3, 7.03e-3), arm_length=0.17,
         thrust_coeff=5.57e-6, torque_coeff=1.36e-7, motor_time_constant=0.005,
         rotor_speed_min=0.0, rotor_speed_max=1500.0, rotor_inertia=2.5e-6,
         rotor_drag=(4 * omega_h * 1.19e-4, 4 * omega_h * 1.19e-4, 4 * omega_h * 2.32e-4),
-        body_drag=(5e-3, 5e-3, 1e-2), radius=0.2)
+        body_drag=(5e-3, 5e-3, 1e-2), translational_lift=3.39e-3, gravity=g, radius=0.2)
 
 
 def _aero() -> QuadrotorParams:
@@ -226,10 +252,6 @@ def _derivative(s, omega_cmd, wind, f_ext, P):
     d = P[Q_ARM]
     cq = P[Q_CQ]
     s1, s2, s3, s4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4
-    T = ct * (s1 + s2 + s3 + s4)
-    tx = d * ct * (-s1 + s2 + s3 - s4)
-    ty = d * ct * (s1 + s2 - s3 - s4)
-    tz = cq * (s1 - s2 + s3 - s4)
 
     # rotation matrix (body→world)
     r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
@@ -242,7 +264,7 @@ def _derivative(s, omega_cmd, wind, f_ext, P):
     r21 = 2.0 * (qy * qz + qw * qx)
     r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
 
-    # drag against the air-relative velocity, in the body frame
+    # air-relative velocity in the body frame; body (parasitic) drag at the centre of mass
     ax_ = s[3] - wind[0]
     ay_ = s[4] - wind[1]
     az_ = s[5] - wind[2]
@@ -250,17 +272,42 @@ def _derivative(s, omega_cmd, wind, f_ext, P):
     vb = r01 * ax_ + r11 * ay_ + r21 * az_
     wb = r02 * ax_ + r12 * ay_ + r22 * az_
     speed = math.sqrt(ub * ub + vb * vb + wb * wb)
-    fbx = -P[Q_DRX] * ub - P[Q_CDX] * speed * ub
-    fby = -P[Q_DRY] * vb - P[Q_CDY] * speed * vb
-    fbz = -P[Q_DRZ] * wb - P[Q_CDZ] * speed * wb
-    fx = -T * r02 + r00 * fbx + r01 * fby + r02 * fbz + f_ext[0]
-    fy = -T * r12 + r10 * fbx + r11 * fby + r12 * fbz + f_ext[1]
-    fz = -T * r22 + r20 * fbx + r21 * fby + r22 * fbz + f_ext[2]
+    fbx = -P[Q_CDX] * speed * ub
+    fby = -P[Q_CDY] * speed * vb
+    fbz = -P[Q_CDZ] * speed * wb
+    T = ct * (s1 + s2 + s3 + s4)
+    tx = d * ct * (-s1 + s2 + s3 - s4)
+    ty = d * ct * (s1 + s2 - s3 - s4)
+    tz = cq * (s1 - s2 + s3 - s4)
+    if P[Q_AERO] != 0.0:
+        # rotor drag H_i = −Ω_i k ∘ a_i and lift k_h (a_ix² + a_iy²) at each hub r_i = d (sx_i, sy_i, 0), with
+        # a_i = (ub − r d sy_i, vb + r d sx_i, wb + (p sy_i − q sx_i) d), summed over the rotors in closed form
+        # (docs/plant.md): S, A, B, C are Σ Ω_i weighted by 1, sy_i, sx_i, sx_i sy_i
+        S = o1 + o2 + o3 + o4
+        A = o1 - o2 - o3 + o4
+        B = o1 + o2 - o3 - o4
+        C = o1 - o2 + o3 - o4
+        rd, pd, qd = wz * d, wx * d, wy * d
+        kx, ky, kz, kh = P[Q_KDX], P[Q_KDY], P[Q_KDZ], P[Q_KH]
+        fbx -= kx * (ub * S - rd * A)
+        fby -= ky * (vb * S + rd * B)
+        fbz -= kz * (wb * S + pd * A - qd * B)
+        tx -= d * kz * (wb * A + pd * S - qd * C)
+        ty += d * kz * (wb * B + pd * C - qd * S)
+        tz += d * (kx * (ub * A - rd * S) - ky * (vb * B + rd * S))
+        if kh != 0.0:
+            T += 4.0 * kh * (ub * ub + vb * vb + 2.0 * rd * rd)
+            tx += 8.0 * d * kh * rd * ub
+            ty += 8.0 * d * kh * rd * vb
+    fbz -= T
+    fx = r00 * fbx + r01 * fby + r02 * fbz + f_ext[0]
+    fy = r10 * fbx + r11 * fby + r12 * fbz + f_ext[1]
+    fz = r20 * fbx + r21 * fby + r22 * fbz + f_ext[2]
     jx, jy, jz = P[Q_JXX], P[Q_JYY], P[Q_JZZ]
     hs = P[Q_JM] * (-o1 + o2 - o3 + o4)  # rotor angular momentum about +z_B
     inv_tau = 1.0 / P[Q_TAU_M]
     # ṗ = v, v̇, q̇ = ½ q ⊗ [0, ω], J ω̇ = τ − ω × Jω + τ_gyro with τ_gyro = −ω × (h u3) = h [−q, p, 0], Ω̇
-    return (s[3], s[4], s[5], fx / m, fy / m, fz / m + GRAVITY,
+    return (s[3], s[4], s[5], fx / m, fy / m, fz / m + P[Q_GRAV],
             0.5 * (-qx * wx - qy * wy - qz * wz),
             0.5 * (qw * wx + qy * wz - qz * wy),
             0.5 * (qw * wy - qx * wz + qz * wx),
@@ -338,7 +385,7 @@ def specific_force_body(x, omega_cmd, wind, f_ext, P, dx):
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     ax_ = dx[3]
     ay_ = dx[4]
-    az_ = dx[5] - GRAVITY
+    az_ = dx[5] - P[Q_GRAV]
     out = np.empty(3)
     out[0] = (1.0 - 2.0 * (qy * qy + qz * qz)) * ax_ + 2.0 * (qx * qy + qw * qz) * ay_ + 2.0 * (qx * qz - qw * qy) * az_
     out[1] = 2.0 * (qx * qy - qw * qz) * ax_ + (1.0 - 2.0 * (qx * qx + qz * qz)) * ay_ + 2.0 * (qy * qz + qw * qx) * az_
