@@ -60,7 +60,7 @@ def run_quad(cfg, duration, seed=1, chunk=500, **traj):
         gm.append(np.repeat(est.gnss_error[None], min(chunk, len(t) - k), axis=0))
         logs.append(est.run(k, P[k:k + chunk], V[k:k + chunk], Q[k:k + chunk], W[k:k + chunk], F[k:k + chunk]))
     log = np.concatenate(logs)
-    att_err = np.degrees([quat_angle_between(a, b) for a, b in zip(log[:, es.E_Q:es.E_Q + 4], Q)])
+    att_err = np.degrees([quat_angle_between(a, b) for a, b in zip(log[:, es.EST.q:es.EST.q + 4], Q)])
     return dict(t=t, P=P, V=V, W=W, log=log, gm=np.concatenate(gm), att=att_err, est=est)
 
 
@@ -80,37 +80,37 @@ def test_quadrotor_circle_attitude_position_velocity(circle):
     assert rms(circle["att"][settled]) < 1.0
     assert circle["att"][settled].max() < 2.0
     # position: the filter follows the GNSS, whose slowly varying error it cannot know, closely
-    e_h = log[:, es.E_P:es.E_P + 2] - P[:, :2]
+    e_h = log[:, es.EST.p:es.EST.p + 2] - P[:, :2]
     assert rms(np.linalg.norm(e_h - gm[:, :2], axis=1)[settled]) < 0.3
     assert rms(np.linalg.norm(e_h, axis=1)[settled]) < 0.3 + rms(np.linalg.norm(gm[:, :2], axis=1))
     # height: the barometer, referenced at the seeding fixes, holds z within 0.3 m of their error
-    e_z = log[:, es.E_P + 2] - P[:, 2]
-    z0 = e_z[np.argmax(log[:, es.E_VALID] > 0)]  # the seed's height error: the GNSS's at the seeding fixes
+    e_z = log[:, es.EST.p + 2] - P[:, 2]
+    z0 = e_z[np.argmax(log[:, es.EST.valid] > 0)]  # the seed's height error: the GNSS's at the seeding fixes
     assert rms((e_z - z0)[settled]) < 0.3
-    assert rms(np.linalg.norm(log[:, es.E_V:es.E_V + 3] - V, axis=1)[settled]) < 0.15
+    assert rms(np.linalg.norm(log[:, es.EST.v:es.EST.v + 3] - V, axis=1)[settled]) < 0.15
     # body rates: bias-corrected gyro, so within a few noise sigmas of the truth
-    e_w = log[:, es.E_W:es.E_W + 3] - circle["W"]
+    e_w = log[:, es.EST.w:es.EST.w + 3] - circle["W"]
     assert rms(e_w[settled]) < 0.01
-    assert np.all(log[settled, es.E_VALID] == 1.0) and not log[settled, es.E_DEGRADED].any()
+    assert np.all(log[settled, es.EST.valid] == 1.0) and not log[settled, es.EST.degraded].any()
 
 
 def test_initialisation_at_rest_and_first_fix(circle):
     t, P, log, est = circle["t"], circle["P"], circle["log"], circle["est"]
-    first = np.argmax(log[:, es.E_VALID] > 0)
+    first = np.argmax(log[:, es.EST.valid] > 0)
     # valid after the attitude filter's averaging (0.1 s) and the first fix's latency (0.11 s)
     assert 0.1 <= t[first] <= 0.35
-    assert not log[:first, es.E_VALID].any()
-    assert np.linalg.norm(log[first, es.E_P:es.E_P + 3] - P[first]) < 3.0
+    assert not log[:first, es.EST.valid].any()
+    assert np.linalg.norm(log[first, es.EST.p:es.EST.p + 3] - P[first]) < 3.0
     # the gyro bias (turn-on 0.5 °/s) is being learned at rest (the filter's rest detection needs
     # 1.5 s, then pulls with a 2 s time constant) and is learned by the end of the flight
     at_rest_end = np.searchsorted(t, 3.0)
     b_true = est.true_gyro_bias
-    b_err = np.linalg.norm(log[:, es.E_GYRO_BIAS:es.E_GYRO_BIAS + 3] - b_true, axis=1)
+    b_err = np.linalg.norm(log[:, es.EST.gyro_bias:es.EST.gyro_bias + 3] - b_true, axis=1)
     assert b_err[at_rest_end] < 0.6 * np.linalg.norm(b_true)
     # in the turn the gyro's 0.5 % scale error adds ≈ 2.5e-3 rad/s at 0.5 rad/s, which the filter
     # absorbs only partly: the corrected rate keeps an offset well below the raw turn-on bias
     last = t > t[-1] - 5.0
-    offset = np.mean(log[last, es.E_W:es.E_W + 3] - circle["W"][last], axis=0)
+    offset = np.mean(log[last, es.EST.w:es.EST.w + 3] - circle["W"][last], axis=0)
     assert np.linalg.norm(offset) < 4e-3 < np.linalg.norm(b_true)
 
 
@@ -125,18 +125,18 @@ def test_gnss_dropout_degraded_flag_and_bounded_drift():
     for speed, drift_bound in ((0.0, 1.0), (3.0, 8.0)):
         res = run_quad(cfg, 26.0, speed=speed)
         t, P, log, gm = res["t"], res["P"], res["log"], res["gm"]
-        deg = log[:, es.E_DEGRADED] > 0
+        deg = log[:, es.EST.degraded] > 0
         # raised after 2 GNSS periods without a fix (plus the latency), cleared by the first new fix
         assert not deg[(t > 1.0) & (t < 12.0)].any()
         assert deg[(t > 12.6) & (t < 22.0)].all()
         assert not deg[t > 22.5].any()
-        e_h = np.linalg.norm(log[:, es.E_P:es.E_P + 2] - P[:, :2] - gm[:, :2], axis=1)
+        e_h = np.linalg.norm(log[:, es.EST.p:es.EST.p + 2] - P[:, :2] - gm[:, :2], axis=1)
         inside = (t >= 12.0) & (t < 22.2)
         assert e_h[inside].max() < drift_bound
         assert e_h[t > 24.0].max() < 0.6  # re-converged
         # the barometer keeps z; the gyro holds the tilt through the outage
-        e_z = log[:, es.E_P + 2] - P[:, 2]
-        e_z -= e_z[np.argmax(log[:, es.E_VALID] > 0)]  # the seed's height error (the seeding fixes')
+        e_z = log[:, es.EST.p + 2] - P[:, 2]
+        e_z -= e_z[np.argmax(log[:, es.EST.valid] > 0)]  # the seed's height error (the seeding fixes')
         assert np.abs(e_z[inside]).max() < 0.3
         assert res["att"][inside].max() < 2.5
 
@@ -177,16 +177,16 @@ def test_ground_robot_heading_position_and_dropout():
         logs.append(est.run(k, X[k:k + 1000]))
     log, gm = np.concatenate(logs), np.concatenate(gm)
     moving = (t > 6.0) & (t < 30.0)
-    e_psi = np.degrees((log[:, es.E_PSI] - X[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+    e_psi = np.degrees((log[:, es.EST.psi] - X[:, 2] + np.pi) % (2 * np.pi) - np.pi)
     assert rms(e_psi[moving]) < 2.0
-    e_h = np.linalg.norm(log[:, es.E_P:es.E_P + 2] - X[:, :2] - gm, axis=1)
+    e_h = np.linalg.norm(log[:, es.EST.p:es.EST.p + 2] - X[:, :2] - gm, axis=1)
     assert rms(e_h[moving]) < 0.4
-    assert rms(log[moving, es.E_SPEED] - X[moving, 3]) < 0.1
+    assert rms(log[moving, es.EST.speed] - X[moving, 3]) < 0.1
     # 10 s of odometry-only dead reckoning at 2 m/s (20 m): drift stays well under a metre
     inside = (t >= 30.0) & (t < 40.2)
-    assert log[(t > 30.7) & (t < 40.0), es.E_DEGRADED].all()
+    assert log[(t > 30.7) & (t < 40.0), es.EST.degraded].all()
     assert e_h[inside].max() < 1.0
-    assert not log[t > 41.0, es.E_DEGRADED].any()
+    assert not log[t > 41.0, es.EST.degraded].any()
 
 
 def test_gnss_outliers_are_rejected():
@@ -194,7 +194,7 @@ def test_gnss_outliers_are_rejected():
     res = run_quad(cfg, 20.0, chunk=2000)
     assert res["est"].st[es.QS_GNSS + 7] >= 3  # some outliers were produced (S_N_OUTLIERS)
     t, P, log, gm = res["t"], res["P"], res["log"], res["gm"]
-    e_h = np.linalg.norm(log[:, es.E_P:es.E_P + 2] - P[:, :2] - gm[:, :2], axis=1)
+    e_h = np.linalg.norm(log[:, es.EST.p:es.EST.p + 2] - P[:, :2] - gm[:, :2], axis=1)
     assert e_h[t > 6.0].max() < 0.6
 
 
@@ -234,8 +234,8 @@ def test_steady_slow_turns_are_not_taken_for_rest():
     F = np.tile([0.0, 0.0, -G], (n, 1))
     quad = es.QuadEstimator(es.QuadEstimatorConfig(), PHYSICS, seed=1)
     log = quad.run(0, P, np.zeros((n, 3)), Q, W, F)
-    assert abs(log[-1, es.E_GYRO_BIAS + 2] - quad.true_gyro_bias[2]) < 0.01
-    err = np.degrees([quat_angle_between(a, b) for a, b in zip(log[t > 5, es.E_Q:es.E_Q + 4], Q[t > 5])])
+    assert abs(log[-1, es.EST.gyro_bias + 2] - quad.true_gyro_bias[2]) < 0.01
+    err = np.degrees([quat_angle_between(a, b) for a, b in zip(log[t > 5, es.EST.q:es.EST.q + 4], Q[t > 5])])
     assert err.max() < 3.0
     # a ground robot in a steady 1 m/s, 0.1 rad/s turn
     v = np.where(t > 3.0, 1.0, 0.0)
@@ -244,6 +244,6 @@ def test_steady_slow_turns_are_not_taken_for_rest():
     rows = np.stack([X, Y, yaw, v, rate, (v - rate * 0.15) / 0.05, (v + rate * 0.15) / 0.05], 1)
     ugv = es.GroundEstimator(es.GroundEstimatorConfig(), PHYSICS, seed=1)
     log = ugv.run(0, rows)
-    assert abs(log[-1, es.E_GYRO_BIAS + 2] - ugv.st[es.GS_IMU + 4]) < 0.01
-    e_psi = np.degrees((log[:, es.E_PSI] - yaw + np.pi) % (2 * np.pi) - np.pi)
+    assert abs(log[-1, es.EST.gyro_bias + 2] - ugv.st[es.GS_IMU + 4]) < 0.01
+    e_psi = np.degrees((log[:, es.EST.psi] - yaw + np.pi) % (2 * np.pi) - np.pi)
     assert np.abs(e_psi[t > 5]).max() < 3.0

@@ -25,8 +25,8 @@ def _fly(seed):
     r = {"ground_err": [], "flight_err": []}
     while not est.nav_ready:
         sim.advance()
-        if est.out[es.E_VALID] > 0:
-            r["ground_err"].append(est.out[es.E_P + 2] - sim.x[2])
+        if est.out[es.EST.valid] > 0:
+            r["ground_err"].append(est.out[es.EST.p + 2] - sim.x[2])
     r["gnss_z_err"] = est.gnss_error[2]
     p0 = sim.x[0:3].copy()
     sim.set_armed(True)
@@ -44,14 +44,14 @@ def _fly(seed):
         rad = 8.0 * min(1.0, s / 5.0)
         sim.set_reference(c + (rad * math.cos(w * s) - rad, rad * math.sin(w * s), 0.0), (0, 0, 0), (0, 0, 0))
         sim.advance()
-        r["flight_err"].append(est.out[es.E_P + 2] - sim.x[2])
+        r["flight_err"].append(est.out[es.EST.p + 2] - sim.x[2])
     t2 = sim.time
-    pc = est.out[es.E_P:es.E_P + 3].copy()
+    pc = est.out[es.EST.p:es.EST.p + 3].copy()
     while sim.time < t2 + 10.0:
         sim.set_reference(pc + min(1.0, (sim.time - t2) / 8.0) * (c - pc), (0, 0, 0), (0, 0, 0))
         sim.advance()
     t3 = sim.time
-    zc = est.out[es.E_P + 2]
+    zc = est.out[es.EST.p + 2]
     landed_at = None
     while sim.time < t3 + 40.0 and (landed_at is None or sim.time < landed_at + 1.0):
         sim.set_reference((c[0], c[1], zc + 0.5 * (sim.time - t3)), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0))
@@ -89,7 +89,7 @@ def test_landing_by_the_estimate_completes_and_the_height_returns_to_the_ground(
         assert r["landed_at"] is not None and sim.landed and not sim.crashed
         assert sim.x[2] == pytest.approx(0.0, abs=1e-9)
         # landed: the height estimate is reset to the ground
-        assert abs(sim.estimator.out[es.E_P + 2] - sim.x[2]) < 0.02
+        assert abs(sim.estimator.out[es.EST.p + 2] - sim.x[2]) < 0.02
         assert sim.estimator.ground_z == pytest.approx(0.0, abs=1e-12)
 
 
@@ -102,5 +102,5 @@ def test_a_drone_started_in_the_air_seeds_its_height_from_gnss():
     sim.run(2.0)
     assert math.isnan(sim.estimator.ground_z)
     # its height comes from the first fix (and the barometer referenced to it): the receiver's vertical error
-    err = sim.estimator.out[es.E_P + 2] - sim.x[2]
+    err = sim.estimator.out[es.EST.p + 2] - sim.x[2]
     assert abs(err - sim.estimator.gnss_error[2]) < 0.6

@@ -32,7 +32,7 @@ def test_skipped_steps_hold_the_full_estimate():
     est = es.QuadEstimator(cfg, PHYSICS, seed=5)
     n = 6000
     P, V, Q, W, F = level_flight(n)
-    full = np.empty(es.N_EST)
+    full = np.empty(es.EST.size)
     skipped = 0
     for k in range(n):
         t = k / PHYSICS
@@ -40,17 +40,17 @@ def test_skipped_steps_hold_the_full_estimate():
         full[:] = est.out
         es.qnav._write_quad_out(t, est.st[es.QS_ATT:es.QS_SIZE], full)
         np.testing.assert_array_equal(est.out, full, err_msg=f"step {k}")
-        if est.st[es.QS_IMU_OUT + es.imu.OUT_NEW] == 0.0 and est.out[es.E_VALID] > 0.0:
+        if est.st[es.QS_IMU_OUT + es.imu.OUT.new] == 0.0 and est.out[es.EST.valid] > 0.0:
             skipped += 1
-    assert est.out[es.E_VALID] == 1.0
+    assert est.out[es.EST.valid] == 1.0
     assert skipped > 0.6 * n  # most steps took the short path
-    assert abs(est.out[es.E_V] - 2.0) < 0.3  # and the estimate is a real one
-    assert 0.0 <= est.out[es.E_T_SINCE_FIX] < 0.5
+    assert abs(est.out[es.EST.v] - 2.0) < 0.3  # and the estimate is a real one
+    assert 0.0 <= est.out[es.EST.t_since_fix] < 0.5
 
 
 def test_first_call_off_a_sample_step_writes_the_estimate():
     est = es.QuadEstimator(es.QuadEstimatorConfig(), PHYSICS)
     est.step(1, 0.001, [0.0, 0.0, -1.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -G])
-    assert est.out[es.E_VALID] == 0.0
-    assert est.out[es.E_DEGRADED] == 1.0  # written (the initial array has 0)
-    assert math.isinf(est.out[es.E_T_SINCE_FIX])
+    assert est.out[es.EST.valid] == 0.0
+    assert est.out[es.EST.degraded] == 1.0  # written (the initial array has 0)
+    assert math.isinf(est.out[es.EST.t_since_fix])

@@ -54,8 +54,8 @@ def test_quad_estimator_allocates_nothing_per_step(allocation_counter, tilt_aidi
     n0, n = 4000, 4000
     P, V, Q, W, F = turning_flight(n0 + n + 1)
     est.run(0, P[:n0], V[:n0], Q[:n0], W[:n0], F[:n0])  # aligned and flying on GNSS
-    assert est.out[es.E_VALID] == 1.0
-    log = np.zeros((n, es.N_EST))
+    assert est.out[es.EST.valid] == 1.0
+    log = np.zeros((n, es.EST.size))
 
     def call(k0, m):
         before = allocation_counter()
@@ -67,9 +67,9 @@ def test_quad_estimator_allocates_nothing_per_step(allocation_counter, tilt_aidi
     many = call(n0 + 1, n - 1)  # IMU, magnetometer, barometer samples, fixes, the dropout and its end
     assert many == one
     ran = log[:n - 1]
-    assert np.all(ran[:, es.E_VALID] == 1.0) and np.all(np.isfinite(ran[:, es.E_P:es.E_P + 3]))
-    assert ran[:, es.E_DEGRADED].max() == 1.0 and ran[-1, es.E_DEGRADED] == 0.0  # the dropout was flown through
-    assert np.abs(ran[-1, es.E_P:es.E_P + 2] - P[n0 + n - 1, :2]).max() < 2.0
+    assert np.all(ran[:, es.EST.valid] == 1.0) and np.all(np.isfinite(ran[:, es.EST.p:es.EST.p + 3]))
+    assert ran[:, es.EST.degraded].max() == 1.0 and ran[-1, es.EST.degraded] == 0.0  # the dropout was flown through
+    assert np.abs(ran[-1, es.EST.p:es.EST.p + 2] - P[n0 + n - 1, :2]).max() < 2.0
 
 
 def test_ground_estimator_allocates_nothing_per_step(allocation_counter):
@@ -82,7 +82,7 @@ def test_ground_estimator_allocates_nothing_per_step(allocation_counter):
                          (v - 0.15 * omega) / 0.05, (v + 0.15 * omega) / 0.05])
     est = es.GroundEstimator(es.GroundEstimatorConfig(), PHYSICS, seed=2)
     est.run(0, X[:n0])
-    log = np.zeros((n, es.N_EST))
+    log = np.zeros((n, es.EST.size))
 
     def call(k0, m):
         before = allocation_counter()
@@ -92,7 +92,7 @@ def test_ground_estimator_allocates_nothing_per_step(allocation_counter):
     one = call(n0, 1)
     many = call(n0 + 1, n - 1)
     assert many == one
-    assert log[n - 2, es.E_VALID] == 1.0 and abs(log[n - 2, es.E_SPEED] - 1.0) < 0.2
+    assert log[n - 2, es.EST.valid] == 1.0 and abs(log[n - 2, es.EST.speed] - 1.0) < 0.2
 
 
 @pytest.mark.parametrize("robot", [indoor_diffdrive(slip_fraction=0.03, slip_sigma=0.02), outdoor_car()],

@@ -62,7 +62,7 @@ def test_quad_event_window_is_exact(steps):
     np.testing.assert_array_equal(fast.st[:n_est], full.st[:n_est])
     np.testing.assert_array_equal(fast.hist, full.hist)
     np.testing.assert_array_equal(fast.streams, full.streams)
-    assert fast.out[es.E_VALID] == 1.0
+    assert fast.out[es.EST.valid] == 1.0
     assert window_skips > (0.5 if steps == "every" else 0.1) * len(ks)
 
 
@@ -85,5 +85,5 @@ def test_ground_event_window_is_exact(steps):
     n_est = es.GS_EST + es.GE_LAST_STEP
     np.testing.assert_array_equal(fast.st[:n_est], full.st[:n_est])
     np.testing.assert_array_equal(fast.streams, full.streams)
-    assert fast.out[es.E_VALID] == 1.0
+    assert fast.out[es.EST.valid] == 1.0
     assert window_skips > (0.5 if steps == "every" else 0.1) * len(ks)

@@ -31,7 +31,7 @@ def test_skipped_steps_hold_the_full_ground_estimate():
     est = es.GroundEstimator(cfg, PHYSICS, seed=5)
     n = 7000
     X = drive(n)
-    full = np.empty(es.N_EST)
+    full = np.empty(es.EST.size)
     skipped = 0
     degraded = 0
     for k in range(n):
@@ -41,11 +41,11 @@ def test_skipped_steps_hold_the_full_ground_estimate():
         es.write_ground_out(t, est.st[es.GS_ATT:es.GS_SIZE], full)
         np.testing.assert_array_equal(est.out, full, err_msg=f"step {k}")
         new = [est.st[off + 0] for off in (es.GS_IMU_OUT, es.GS_ENC_OUT, es.GS_GNSS_OUT)]
-        if max(new) == 0.0 and est.out[es.E_VALID] > 0.0:
+        if max(new) == 0.0 and est.out[es.EST.valid] > 0.0:
             skipped += 1
-        degraded += est.out[es.E_DEGRADED] > 0.0
-    assert est.out[es.E_VALID] == 1.0
+        degraded += est.out[es.EST.degraded] > 0.0
+    assert est.out[es.EST.valid] == 1.0
     assert skipped > 0.6 * n  # most steps took the short path
     assert 0 < degraded < n  # through the dropout and out of it
-    assert abs(est.out[es.E_SPEED] - 1.0) < 0.2  # and the estimate is a real one
-    assert math.hypot(est.out[es.E_P] - X[-1, 0], est.out[es.E_P + 1] - X[-1, 1]) < 3.0
+    assert abs(est.out[es.EST.speed] - 1.0) < 0.2  # and the estimate is a real one
+    assert math.hypot(est.out[es.EST.p] - X[-1, 0], est.out[es.EST.p + 1] - X[-1, 1]) < 3.0

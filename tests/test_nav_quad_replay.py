@@ -39,8 +39,8 @@ def _simulate(n=10000):
     """Step the simulator's estimated source over a flight; keep each step's sample records and estimate."""
     t, P, V, Q, W, F = climb_and_cruise(n)
     est = es.QuadEstimator(es.QuadEstimatorConfig(), PHYSICS, seed=11, initial_position=P[0], initial_yaw=0.7)
-    rec = {k: np.zeros((n, w)) for k, w in (("imu", imu.N_OUT), ("mag", mag.N_OUT), ("gnss", gnss.N_OUT),
-                                            ("baro", baro.N_OUT), ("out", es.N_EST))}
+    rec = {k: np.zeros((n, w)) for k, w in (("imu", imu.OUT.size), ("mag", mag.OUT.size), ("gnss", gnss.N_OUT),
+                                            ("baro", baro.OUT.size), ("out", es.EST.size))}
     for k in range(n):
         est.step(k, t[k], P[k], V[k], Q[k], W[k], F[k])
         rec["imu"][k] = est.st[es.QS_IMU_OUT:es.QS_MAG]
@@ -60,45 +60,45 @@ def test_replay_kernel_gives_the_simulators_estimates(sim):
     est, t, P, V, rec = sim
     ep = est.prm[es.QP_EST:es.QP_SIZE]
     steps = np.arange(t.size)
-    imu_dec, gnss_dec = int(ep[qnav.EP_IMU_DECIM]), int(ep[qnav.EP_GNSS_DECIM])
-    new = (rec["imu"][:, imu.OUT_NEW] + rec["mag"][:, mag.OUT_NEW] + rec["gnss"][:, gnss.OUT_NEW]
-           + rec["baro"][:, baro.OUT_NEW]) > 0
+    imu_dec, gnss_dec = int(ep[qnav.EST_PARAMS.imu_decim]), int(ep[qnav.EST_PARAMS.gnss_decim])
+    new = (rec["imu"][:, imu.OUT.new] + rec["mag"][:, mag.OUT.new] + rec["gnss"][:, gnss.OUT_NEW]
+           + rec["baro"][:, baro.OUT.new]) > 0
     rows = np.flatnonzero(new)
     st = qnav.quad_nav_state()
     out = qnav.new_estimate()
     qnav.set_quad_prior(st, out, P[0], 0.7)
-    log = np.zeros((rows.size, qnav.N_EST))
-    qnav.quad_nav_run(t[rows], np.full(rows.size, ep[qnav.EP_IMU_DT]), steps[rows] % gnss_dec < imu_dec,
+    log = np.zeros((rows.size, qnav.EST.size))
+    qnav.quad_nav_run(t[rows], np.full(rows.size, ep[qnav.EST_PARAMS.imu_dt]), steps[rows] % gnss_dec < imu_dec,
                       *(np.ascontiguousarray(rec[k][rows]) for k in ("imu", "mag", "gnss", "baro")),
                       np.ascontiguousarray(est.prm[es.QP_ATT:es.QP_SIZE]), st, new_history(est.position_params),
                       out, log)
     sim_out = rec["out"][rows]
-    age = qnav.E_T_SINCE_FIX  # the simulator ages it on every step; compare the rest bit for bit
-    keep = [j for j in range(qnav.N_EST) if j != age]
+    age = qnav.EST.t_since_fix  # the simulator ages it on every step; compare the rest bit for bit
+    keep = [j for j in range(qnav.EST.size) if j != age]
     np.testing.assert_array_equal(log[:, keep], sim_out[:, keep])
     # and the same navigation state, but for the simulator's own event-window slots
     sim_only = [qnav.NS_EST + qnav.ES_LAST_STEP, qnav.NS_EST + qnav.ES_NEXT_EVENT]
     np.testing.assert_array_equal(np.delete(st, sim_only), np.delete(est.st[es.QS_ATT:es.QS_SIZE], sim_only))
-    assert out[qnav.E_VALID] == 1.0 and np.abs(out[qnav.E_P:qnav.E_P + 3] - P[-1]).max() < 2.0
+    assert out[qnav.EST.valid] == 1.0 and np.abs(out[qnav.EST.p:qnav.EST.p + 3] - P[-1]).max() < 2.0
 
 
 def _simulated_flight(sim, with_velocity=True):
     """A ``UlogFlight`` as a log would hold the simulator's samples: IMU rows, held magnetometer and barometer
     values flagged when new, the GNSS fixes at their arrival times; the truth as the reference."""
     est, t, P, V, rec = sim
-    at_imu = rec["imu"][:, imu.OUT_NEW] > 0
+    at_imu = rec["imu"][:, imu.OUT.new] > 0
     fixes = rec["gnss"][:, gnss.OUT_NEW] > 0
     ok = fixes & (rec["gnss"][:, gnss.OUT_FIX] > 2.5)
     g = rec["gnss"][ok]
     vel = g[:, gnss.OUT_VEL:gnss.OUT_VEL + 3] if with_velocity else np.full((len(g), 3), np.nan)
     lp_rows = np.arange(0, t.size, 25)
     return ok, lp_rows, datasets.UlogFlight(
-        name="simulated", t=t[at_imu], gyr=rec["imu"][at_imu, imu.OUT_GYRO:imu.OUT_GYRO + 3],
-        acc=rec["imu"][at_imu, imu.OUT_ACCEL:imu.OUT_ACCEL + 3],
-        mag=_held(rec["mag"], mag.OUT_NEW, mag.OUT_FIELD)[at_imu],
-        mag_fresh=_new_since_last(rec["mag"][:, mag.OUT_NEW] > 0, at_imu),
-        baro_alt=_held(rec["baro"], baro.OUT_NEW, baro.OUT_ALT, 1)[at_imu, 0],
-        baro_fresh=_new_since_last(rec["baro"][:, baro.OUT_NEW] > 0, at_imu),
+        name="simulated", t=t[at_imu], gyr=rec["imu"][at_imu, imu.OUT.gyro:imu.OUT.gyro + 3],
+        acc=rec["imu"][at_imu, imu.OUT.accel:imu.OUT.accel + 3],
+        mag=_held(rec["mag"], mag.OUT.new, mag.OUT.field)[at_imu],
+        mag_fresh=_new_since_last(rec["mag"][:, mag.OUT.new] > 0, at_imu),
+        baro_alt=_held(rec["baro"], baro.OUT.new, baro.OUT.alt, 1)[at_imu, 0],
+        baro_fresh=_new_since_last(rec["baro"][:, baro.OUT.new] > 0, at_imu),
         ref_t=t[lp_rows], ref_q=np.tile([np.cos(0.35), 0.0, 0.0, np.sin(0.35)], (lp_rows.size, 1)),
         gnss_t=t[ok], gnss_ned=g[:, gnss.OUT_POS:gnss.OUT_POS + 3], gnss_vel=vel,
         gnss_fix=g[:, gnss.OUT_FIX], gnss_nsat=g[:, gnss.OUT_N_SAT], gnss_hdop=g[:, gnss.OUT_HDOP],
@@ -109,7 +109,7 @@ def _simulated_flight(sim, with_velocity=True):
 def test_replay_ulog_on_simulated_samples_tracks_the_truth(sim):
     est, t, P, V, rec = sim
     ok, lp_rows, flight = _simulated_flight(sim)
-    lat = float(est.prm[es.QP_EST + qnav.EP_LATENCY])
+    lat = float(est.prm[es.QP_EST + qnav.EST_PARAMS.latency])
     res = replay_ulog(flight, attitude=est.attitude_params, latency=lat)  # the site's declination
     assert res["streams"]["gnss"] == int(ok.sum()) and res["streams"]["barometer"] > 100
     assert res["position_valid_fraction"] > 0.5
@@ -130,7 +130,7 @@ def test_replay_ulog_without_gnss_velocity(sim):
     """A receiver that reports no velocity: the filter seeds at rest (v̂ = 0), runs Variant A, no tilt reference."""
     est, t, P, V, rec = sim
     _, _, flight = _simulated_flight(sim, with_velocity=False)
-    res = replay_ulog(flight, attitude=est.attitude_params, latency=float(est.prm[es.QP_EST + qnav.EP_LATENCY]))
+    res = replay_ulog(flight, attitude=est.attitude_params, latency=float(est.prm[es.QP_EST + qnav.EST_PARAMS.latency]))
     assert res["position_valid_fraction"] > 0.5
     # without the tilt reference the 1 m/s² acceleration leans the accelerometer's vertical by atan(1/g) = 5.8°;
     # the attitude filter's gate must keep the error well inside that

@@ -37,28 +37,28 @@ def _first(mask, t):
 def test_quad_estimate_is_the_placement_until_seeded_then_ready_after_the_hold(p0):
     p0 = np.array(p0)
     est, log, t = _quad_at_rest(p0, 16.0)
-    valid = log[:, es.E_VALID] > 0
+    valid = log[:, es.EST.valid] > 0
     before = ~valid
     assert before[0] and before.sum() >= 0.1 * FS  # the filters need ~0.1 s
     # before the first fix: exactly the pose the vehicle was placed at, at rest (the issue's drones had (0, 0, 0))
-    assert np.array_equal(log[before][:, es.E_P:es.E_P + 3], np.tile(p0, (before.sum(), 1)))
-    assert np.all(log[before][:, es.E_V:es.E_V + 3] == 0.0)
-    assert np.allclose(log[before][:, es.E_PSI], 0.3, atol=0.05)  # the placement's, then the magnetometer's
+    assert np.array_equal(log[before][:, es.EST.p:es.EST.p + 3], np.tile(p0, (before.sum(), 1)))
+    assert np.all(log[before][:, es.EST.v:es.EST.v + 3] == 0.0)
+    assert np.allclose(log[before][:, es.EST.psi], 0.3, atol=0.05)  # the placement's, then the magnetometer's
     # seeded by the first fix, then nav_ready after the GNSS hold (10 s) and 1 s of small innovations
-    ready = log[:, es.E_NAV_READY] > 0
+    ready = log[:, es.EST.nav_ready] > 0
     t_ready = _first(ready, t)
     assert FIRST_FIX + 10.0 + 1.0 - 0.01 <= t_ready <= FIRST_FIX + 10.0 + 1.0 + 0.5
     assert np.all(ready[t >= t_ready])  # and it stays
-    assert np.all(np.isnan(log[~ready, es.E_NAV_READY_T]))
-    assert np.allclose(log[ready, es.E_NAV_READY_T], t_ready, atol=1e-9)
+    assert np.all(np.isnan(log[~ready, es.EST.nav_ready_t]))
+    assert np.allclose(log[ready, es.EST.nav_ready_t], t_ready, atol=1e-9)
     assert est.nav_ready and est.nav_ready_time == pytest.approx(t_ready, abs=1e-9)
     # after nav_ready the estimate is within 1 m of the truth horizontally, wherever the vehicle is; the height
     # is referenced to the GNSS height at seeding, so it is as good as the receiver's vertical (0.9 m 1σ)
-    err = log[ready][:, es.E_P:es.E_P + 3] - p0
+    err = log[ready][:, es.EST.p:es.EST.p + 3] - p0
     assert np.hypot(err[:, 0], err[:, 1]).max() < 1.0
     assert np.abs(err[:, 2]).max() < 2.5
     # the attitude was seeded from the accelerometer and magnetometer: heading within a few degrees
-    assert abs(log[-1, es.E_PSI] - 0.3) < math.radians(5.0)
+    assert abs(log[-1, es.EST.psi] - 0.3) < math.radians(5.0)
 
 
 def test_far_from_the_origin_matches_the_origin_run():
@@ -67,15 +67,15 @@ def test_far_from_the_origin_matches_the_origin_run():
     p_far = np.array([3000.0, -4000.0, -5.0])
     _, near, _ = _quad_at_rest((0.0, 0.0, -5.0), 14.0)
     _, far, _ = _quad_at_rest(p_far, 14.0)
-    d = far[:, es.E_P:es.E_P + 3] - near[:, es.E_P:es.E_P + 3] - (p_far - (0.0, 0.0, -5.0))
+    d = far[:, es.EST.p:es.EST.p + 3] - near[:, es.EST.p:es.EST.p + 3] - (p_far - (0.0, 0.0, -5.0))
     assert np.abs(d).max() < 1e-6
-    assert np.array_equal(far[:, es.E_NAV_READY], near[:, es.E_NAV_READY])
+    assert np.array_equal(far[:, es.EST.nav_ready], near[:, es.EST.nav_ready])
 
 
 def test_given_initial_pose_is_the_prior():
     est = es.QuadEstimator(es.QuadEstimatorConfig(), FS, initial_position=(12.0, 34.0, -2.0), initial_yaw=-1.0)
-    assert np.array_equal(est.out[es.E_P:es.E_P + 3], (12.0, 34.0, -2.0))
-    assert est.out[es.E_PSI] == pytest.approx(-1.0)
+    assert np.array_equal(est.out[es.EST.p:es.EST.p + 3], (12.0, 34.0, -2.0))
+    assert est.out[es.EST.psi] == pytest.approx(-1.0)
     assert not est.nav_ready and math.isnan(est.nav_ready_time)
     with pytest.raises(UserError):
         es.QuadEstimator(es.QuadEstimatorConfig(), FS, initial_position=(1.0, float("nan"), 0.0))
@@ -85,7 +85,7 @@ def test_gnss_hold_is_a_parameter():
     cfg = es.QuadEstimatorConfig()
     cfg.readiness = rdy.ReadinessParams.for_receiver(cfg.gnss, gnss_hold_s=3.0)
     _, log, t = _quad_at_rest((40.0, -40.3, -5.0), 8.0, config=cfg)
-    t_ready = _first(log[:, es.E_NAV_READY] > 0, t)
+    t_ready = _first(log[:, es.EST.nav_ready] > 0, t)
     assert FIRST_FIX + 3.0 + 1.0 - 0.01 <= t_ready <= FIRST_FIX + 3.0 + 1.0 + 0.5
 
 
@@ -94,14 +94,14 @@ def test_a_receiver_failing_the_gate_never_seeds_nor_readies():
     cfg = es.QuadEstimatorConfig(gnss=GnssParams(n_sat=4.0))
     p0 = np.array([40.0, -40.3, -5.0])
     _, log, _ = _quad_at_rest(p0, 13.0, config=cfg)
-    assert not np.any(log[:, es.E_NAV_READY] > 0) and not np.any(log[:, es.E_VALID] > 0)
-    assert np.array_equal(log[-1, es.E_P:es.E_P + 3], p0)
+    assert not np.any(log[:, es.EST.nav_ready] > 0) and not np.any(log[:, es.EST.valid] > 0)
+    assert np.array_equal(log[-1, es.EST.p:es.EST.p + 3], p0)
 
 
 def test_dropout_longer_than_the_limit_clears_nav_ready_and_a_short_one_does_not():
     cfg = es.QuadEstimatorConfig(gnss=GnssParams(dropout_windows=[(15.0, 17.0), (20.0, 30.0)]))
     est, log, t = _quad_at_rest((3000.0, -4000.0, -5.0), 45.0, config=cfg)
-    ready = log[:, es.E_NAV_READY] > 0
+    ready = log[:, es.EST.nav_ready] > 0
     t_ready = _first(ready, t)
     assert t_ready < 12.0
     assert np.all(ready[(t >= t_ready) & (t < 24.5)])  # the 2 s outage at 15 s is bridged (limit 5 s)
@@ -111,8 +111,8 @@ def test_dropout_longer_than_the_limit_clears_nav_ready_and_a_short_one_does_not
     # regained only after the whole gate hold again: first fix at 30.11 s + 10 s + 1 s
     t_back = _first(ready & (t > t_lost), t)
     assert 30.0 + FIRST_FIX + 11.0 - 0.01 <= t_back <= 30.0 + FIRST_FIX + 11.5
-    assert est.readiness_state[rdy.S_N_LOST] == 1.0
-    assert est.readiness_state[rdy.S_T_FIRST_READY] == pytest.approx(t_ready)
+    assert est.readiness_state[rdy.STATE.n_lost] == 1.0
+    assert est.readiness_state[rdy.STATE.t_first_ready] == pytest.approx(t_ready)
     assert est.nav_ready_time == pytest.approx(t_back, abs=1e-9)
 
 
@@ -134,20 +134,20 @@ def _ground_run(pose0, seconds_rest, seconds_drive, speed=1.0, gnss=None, seed=2
 @pytest.mark.parametrize("pose0", [(-45.0, 35.0, 0.5), (4000.0, 3000.0, 0.5), (50.0, 20.0, math.pi / 2)])
 def test_ground_robot_prior_readiness_and_accuracy(pose0):
     est, log, t, X = _ground_run(pose0, 13.0, 10.0)
-    before = log[:, es.E_VALID] == 0
+    before = log[:, es.EST.valid] == 0
     assert before[0]
-    assert np.array_equal(log[before][:, es.E_P:es.E_P + 2], np.tile(pose0[:2], (before.sum(), 1)))
-    ready = log[:, es.E_NAV_READY] > 0
+    assert np.array_equal(log[before][:, es.EST.p:es.EST.p + 2], np.tile(pose0[:2], (before.sum(), 1)))
+    ready = log[:, es.EST.nav_ready] > 0
     t_ready = _first(ready, t)
     assert FIRST_FIX + 11.0 - 0.01 <= t_ready <= FIRST_FIX + 11.5
     assert np.all(ready[t >= t_ready])  # also while driving
-    err = np.hypot(log[ready, es.E_P] - X[ready, 0], log[ready, es.E_P + 1] - X[ready, 1])
+    err = np.hypot(log[ready, es.EST.p] - X[ready, 0], log[ready, es.EST.p + 1] - X[ready, 1])
     assert err.max() < 1.0
 
 
 def test_ground_robot_dropout_clears_nav_ready():
     est, log, t, _ = _ground_run((-45.0, 35.0, 0.5), 20.0, 10.0, gnss=GnssParams(dropout_windows=[(14.0, 30.0)]))
-    ready = log[:, es.E_NAV_READY] > 0
+    ready = log[:, es.EST.nav_ready] > 0
     t_lost = _first(~ready & (t > 12.0), t)
     assert 18.9 <= t_lost <= 19.4
     assert not ready[-1]
@@ -157,7 +157,7 @@ def test_nav_ready_flags_from_fleet_arrays():
     """Estimated robots report their estimator's flag; motion capture and truth are ready from t = 0."""
     est_ready, log, _ = _quad_at_rest((40.0, -40.3, -5.0), 12.0)
     est_not, _, _ = _quad_at_rest((40.0, -40.3, -5.0), 5.0)
-    rows = np.vstack([est_ready.out, est_not.out, np.zeros(es.N_EST)])
+    rows = np.vstack([est_ready.out, est_not.out, np.zeros(es.EST.size)])
     ready, when = es.nav_ready_flags([True, True, False], rows, t=12.0)
     assert ready.tolist() == [True, False, True]
     assert when[0] == pytest.approx(est_ready.nav_ready_time) and math.isnan(when[1]) and when[2] == 0.0
@@ -213,8 +213,8 @@ def test_gyro_bias_seeded_from_the_rest_window():
     bias = np.array([0.02, -0.015, 0.01])  # rad/s, ~1.5 °/s
     cfg = es.QuadEstimatorConfig(imu=ImuParams(gyro_bias=tuple(bias), gyro_turn_on_bias_sigma=0.0))
     est, log, t = _quad_at_rest((40.0, -40.3, -5.0), 0.6, config=cfg)  # seeded after a confirming fix (~0.31 s)
-    k = np.argmax(log[:, es.E_VALID] > 0)
-    b_hat = log[k, es.E_GYRO_BIAS:es.E_GYRO_BIAS + 3]
+    k = np.argmax(log[:, es.EST.valid] > 0)
+    b_hat = log[k, es.EST.gyro_bias:es.EST.gyro_bias + 3]
     assert np.abs(b_hat - est.true_gyro_bias).max() < 0.003
     assert np.abs(est.true_gyro_bias - bias).max() < 1e-3  # the fixed bias plus a small random walk
 
@@ -236,9 +236,9 @@ def test_ground_robot_in_a_mission_stands_still_until_nav_ready(hold):
 
     sim = GroundRobotSim(robot, "bs", reference=Ahead(), pose0=(5.0, 7.0, math.pi / 2), state_source="estimated",
                          seed=3, hold_until_nav_ready=hold)
-    assert np.array_equal(sim.nav_arrays[3][es.E_P:es.E_P + 2], (5.0, 7.0))  # the prior is the placement
+    assert np.array_equal(sim.nav_arrays[3][es.EST.p:es.EST.p + 2], (5.0, 7.0))  # the prior is the placement
     log = sim.run(14.0)
-    t_ready = sim.nav_arrays[3][es.E_NAV_READY_T]
+    t_ready = sim.nav_arrays[3][es.EST.nav_ready_t]
     assert 11.0 < t_ready < 11.7
     moved = np.hypot(log["x"] - 5.0, log["y"] - 7.0)
     before = log["t"] < t_ready - 0.05

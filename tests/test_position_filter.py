@@ -7,12 +7,7 @@ from scipy.linalg import expm
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.rotations import euler_zyx_to_quat
-from swarmgnc.navigation.position import (
-    PositionFilter,
-    PositionFilterParams,
-    S_BA,
-    triple_pole_gains,
-)
+from swarmgnc.navigation.position import STATE, PositionFilter, PositionFilterParams, triple_pole_gains
 
 G = 9.80665
 Q_LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
@@ -154,7 +149,7 @@ def test_tilted_bias_update_is_body_frame():
     f = PositionFilter(PositionFilterParams(), p0=[0.0, 0.0, 0.0])
     f.gnss(q, [0.0, 0.0, 0.0])
     f.gnss(q, [0.1, 0.0, 0.0])
-    db = f.state[S_BA:S_BA + 3]
+    db = f.state[STATE.ba:STATE.ba + 3]
     # world north = body -y for a 90° yaw; estimate too far south => specific force bias along body -y... sign:
     # b -= T k_b R^T p~ with p~ north > 0 => R^T p~ = [0, -0.1, 0] => b_y increases
     assert db[1] > 0 and abs(db[0]) < 1e-12

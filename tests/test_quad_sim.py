@@ -137,19 +137,19 @@ def test_drag_feedforward_lowers_the_tracking_error():
 
 
 def test_mocap_source_gyro_is_sampled_at_the_control_steps_with_its_noise():
-    from swarmgnc.sim.quad_loop import S_W
+    from swarmgnc.navigation.mocap_fusion import SOURCE
     sigma = 0.01
     sim = QuadSim(QuadSimConfig(state_source="mocap", gyro_noise=sigma, control_hz=250, seed=4))  # every 4th step
     sim.set_acceleration_command((0.4, -0.3, 0.0))
     errors, unchanged = [], []
     for k in range(4000):
         omega_before = sim.x[10:13].copy()  # the gyro reads the body rates at the start of the step
-        gyro_before = sim.src[S_W:S_W + 3].copy()
+        gyro_before = sim.src[SOURCE.w:SOURCE.w + 3].copy()
         sim.advance(1)
         if k % 4 == 0:
-            errors.append(sim.src[S_W:S_W + 3] - omega_before)
+            errors.append(sim.src[SOURCE.w:SOURCE.w + 3] - omega_before)
         else:
-            unchanged.append(np.array_equal(sim.src[S_W:S_W + 3], gyro_before))
+            unchanged.append(np.array_equal(sim.src[SOURCE.w:SOURCE.w + 3], gyro_before))
     errors = np.array(errors)
     assert all(unchanged)  # no gyro sample between the control steps
     assert np.std(errors) == pytest.approx(sigma, rel=0.05)  # 3000 draws: the estimate's spread is ~1.3 %
@@ -173,7 +173,7 @@ def test_a_lone_gnss_outlier_never_seeds_the_navigation():
     v = np.array([5.0, 0.0, 0.0])
     assert [rdy.readiness_seed(prm, st, 0.2 * k, np.array([1.0 * k, 0.0, 0.0]), v) for k in range(3)] == \
         [False, False, True]
-    np.testing.assert_allclose(st[rdy.S_SEED_MEAN:rdy.S_SEED_MEAN + 3], [2.0, 0.0, 0.0], atol=1e-12)  # moved on
+    np.testing.assert_allclose(st[rdy.STATE.seed_mean:rdy.STATE.seed_mean + 3], [2.0, 0.0, 0.0], atol=1e-12)  # moved on
     # just outside the vertical gate: no seed; a failing gate message breaks the run
     st = rdy.new_state()
     assert not any(rdy.readiness_seed(prm, st, 0.2 * k, np.array([0.0, 0.0, 3.9 * (k % 2)]), v0) for k in range(4))
@@ -188,7 +188,7 @@ def test_a_lone_gnss_outlier_never_seeds_the_navigation():
     assert [rdy.readiness_seed(prm1, st, 0.2 * k, np.array(f), v0) for k, f in enumerate(fixes)] == \
         [False, False, True, True]
     # the seed is the run's mean: the last three agreeing fixes (the outlier started the run over)
-    np.testing.assert_allclose(st[rdy.S_SEED_MEAN:rdy.S_SEED_MEAN + 3], np.mean(fixes[1:], axis=0), atol=1e-12)
+    np.testing.assert_allclose(st[rdy.STATE.seed_mean:rdy.STATE.seed_mean + 3], np.mean(fixes[1:], axis=0), atol=1e-12)
     with pytest.raises(UserError, match="seed_confirm_fixes"):
         rdy.ReadinessParams(seed_confirm_fixes=1.5)
 

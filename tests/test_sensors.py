@@ -41,7 +41,7 @@ def test_level_accelerometer_at_rest_reads_minus_g():
     np.testing.assert_allclose(acc, np.tile([0.0, 0.0, -GRAVITY], (50, 1)), atol=1e-12)
     # with default noise, turn-on bias and scale error: the mean is (1 + s)(−g) plus the drawn bias
     sensor, _, acc, _ = run_imu(ImuParams(accel_bias_random_walk=0.0), 2500)
-    scale = sensor.state[imu.S_ACC_SCALE:imu.S_ACC_SCALE + 3]
+    scale = sensor.state[imu.STATE.acc_scale:imu.STATE.acc_scale + 3]
     expect = scale * [0.0, 0.0, -GRAVITY] + sensor.accel_bias
     np.testing.assert_allclose(acc.mean(axis=0), expect, atol=5e-3)
     assert np.linalg.norm(acc.mean(axis=0)) == pytest.approx(GRAVITY, rel=0.03)
@@ -96,7 +96,7 @@ def test_imu_scale_bias_and_saturation():
     np.testing.assert_allclose(gyro[0], [math.radians(2000), -math.radians(2000), 1.0])
     assert acc[0, 2] == pytest.approx(-16 * GRAVITY)
     # turn-on scale errors are drawn with the configured sigma (over many seeds)
-    scales = [Imu(ImuParams(gyro_scale_sigma=0.01), 250, seed=s).state[imu.S_GYRO_SCALE] for s in range(400)]
+    scales = [Imu(ImuParams(gyro_scale_sigma=0.01), 250, seed=s).state[imu.STATE.gyro_scale] for s in range(400)]
     assert np.std(scales) == pytest.approx(0.01, rel=0.15)
     assert np.mean(scales) == pytest.approx(1.0, abs=0.002)
 
@@ -269,7 +269,7 @@ def test_barometer_noise_drift_and_pressure():
     h = np.array(h)
     assert h.mean() == pytest.approx(12.0, abs=0.01)
     assert h.std() == pytest.approx(0.1, rel=0.05)
-    alt = barometer.altitude_from_pressure(baro.out[barometer.OUT_PRESSURE])
+    alt = barometer.altitude_from_pressure(baro.out[barometer.OUT.pressure])
     assert alt == pytest.approx(600.0 + baro.altitude, abs=1e-6)
     # drift: the variance of the random-walk bias grows as σ² t (over many seeds)
     params = barometer.BarometerParams(drift_random_walk=0.05, noise_m=0.0)
@@ -299,9 +299,9 @@ def test_encoder_quantisation_and_counts():
         ar = 2 * math.pi * k / 100.0
         al = -0.3 * 2 * math.pi * k / 100.0
         enc.step(k, k / 50.0, ar, al)
-        dphi_r += enc.out[encoders.OUT_DPHI_R]
+        dphi_r += enc.out[encoders.OUT.dphi_r]
         # counts are the floor of the angle in ticks: within one tick of the exact value
-        assert -1e-6 <= ar * per_rev / (2 * math.pi) - enc.out[encoders.OUT_TICKS_R] < 1.0 + 1e-6
+        assert -1e-6 <= ar * per_rev / (2 * math.pi) - enc.out[encoders.OUT.ticks_r] < 1.0 + 1e-6
     assert enc.ticks == (1920, math.floor(-0.3 * 1920))
     assert dphi_r == pytest.approx(2 * math.pi, abs=1e-9)
     # a slow wheel moves less than a tick per sample: increments are 0 or 1, never fractions
@@ -309,7 +309,7 @@ def test_encoder_quantisation_and_counts():
     d = []
     for k in range(200):
         enc.step(k, k / 50.0, 0.4 * 2 * math.pi / per_rev * k, 0.0)
-        d.append(enc.out[encoders.OUT_DTICKS_R])
+        d.append(enc.out[encoders.OUT.dticks_r])
     assert set(d) <= {0.0, 1.0} and sum(d) == math.floor(0.4 * 199 + 1e-9)
 
 
@@ -322,7 +322,7 @@ def test_encoder_scale_and_slip():
         a = 0.5 * k  # 0.5 rad per sample
         enc.step(k, k / 50.0, a, a)
         if k:
-            incs.append(enc.out[encoders.OUT_DPHI_R])
+            incs.append(enc.out[encoders.OUT.dphi_r])
     total_r, total_l = enc.ticks
     true_ticks = 0.5 * 2000 * per_rev / (2 * math.pi)
     assert total_r / true_ticks == pytest.approx(1.01, abs=0.004)

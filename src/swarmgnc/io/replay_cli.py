@@ -141,20 +141,20 @@ def ulog_samples(flight: datasets.UlogFlight, latency: float = 0.0):
     dt = np.diff(t, prepend=t[0])
     dt[0] = float(np.median(np.diff(t)))
     dt = np.clip(dt, 0.0, None)
-    imu_s = np.zeros((n, imu.N_OUT))
-    imu_s[:, imu.OUT_NEW] = 1.0
-    imu_s[:, imu.OUT_T] = t
-    imu_s[:, imu.OUT_GYRO:imu.OUT_GYRO + 3] = flight.gyr
-    imu_s[:, imu.OUT_ACCEL:imu.OUT_ACCEL + 3] = flight.acc
-    mag_s = np.zeros((n, mag.N_OUT))
-    mag_s[:, mag.OUT_NEW] = flight.mag_fresh
-    mag_s[:, mag.OUT_T] = t
-    mag_s[:, mag.OUT_FIELD:mag.OUT_FIELD + 3] = flight.mag
-    baro_s = np.zeros((n, baro.N_OUT))
+    imu_s = np.zeros((n, imu.OUT.size))
+    imu_s[:, imu.OUT.new] = 1.0
+    imu_s[:, imu.OUT.t] = t
+    imu_s[:, imu.OUT.gyro:imu.OUT.gyro + 3] = flight.gyr
+    imu_s[:, imu.OUT.accel:imu.OUT.accel + 3] = flight.acc
+    mag_s = np.zeros((n, mag.OUT.size))
+    mag_s[:, mag.OUT.new] = flight.mag_fresh
+    mag_s[:, mag.OUT.t] = t
+    mag_s[:, mag.OUT.field:mag.OUT.field + 3] = flight.mag
+    baro_s = np.zeros((n, baro.OUT.size))
     if flight.baro_alt is not None:
-        baro_s[:, baro.OUT_NEW] = flight.baro_fresh
-        baro_s[:, baro.OUT_T] = t
-        baro_s[:, baro.OUT_ALT] = flight.baro_alt
+        baro_s[:, baro.OUT.new] = flight.baro_fresh
+        baro_s[:, baro.OUT.t] = t
+        baro_s[:, baro.OUT.alt] = flight.baro_alt
     gnss_s = np.zeros((n, gnss.N_OUT))
     instant = np.zeros(n, dtype=np.bool_)
     if flight.gnss_t is not None:
@@ -198,7 +198,7 @@ def ulog_navigation(flight: datasets.UlogFlight, attitude: AttitudeFilterParams 
     st = qnav.quad_nav_state()
     out = qnav.new_estimate()
     qnav.set_quad_prior(st, out, (0.0, 0.0, 0.0), 0.0)
-    log = np.zeros((t.size, qnav.N_EST))
+    log = np.zeros((t.size, qnav.EST.size))
     qnav.quad_nav_run(t, dt, instant, imu_s, mag_s, gnss_s, baro_s, prm, st, new_history(position), out, log)
     return log
 
@@ -213,7 +213,7 @@ def replay_ulog(flight: datasets.UlogFlight, attitude: AttitudeFilterParams | No
     local position / velocity errors (m, m/s) at its ``vehicle_local_position`` timestamps, where PX4 flags
     the quantity valid. ``latency`` s: how long before its log time a GNSS fix was measured."""
     est = ulog_navigation(flight, attitude, latency)
-    q = np.ascontiguousarray(est[:, qnav.E_Q:qnav.E_Q + 4])
+    q = np.ascontiguousarray(est[:, qnav.EST.q:qnav.EST.q + 4])
     # our estimate at each reference time: the last IMU sample at or before it
     idx = np.clip(np.searchsorted(flight.t, flight.ref_t, side="right") - 1, 0, len(flight.t) - 1)
     valid = (flight.ref_t >= flight.t[0] + 2.0) & np.all(np.isfinite(flight.ref_q), axis=1)
@@ -234,12 +234,12 @@ def replay_ulog(flight: datasets.UlogFlight, attitude: AttitudeFilterParams | No
     for i, name in enumerate(("roll", "pitch", "yaw")):
         out[name] = stats(err[:, i])
     out["total"] = stats(total)
-    out["gyro_bias_rad_s"] = [float(b) for b in est[-1, qnav.E_GYRO_BIAS:qnav.E_GYRO_BIAS + 3]]
-    out["position_valid_fraction"] = float(np.mean(est[:, qnav.E_VALID] > 0.0))
+    out["gyro_bias_rad_s"] = [float(b) for b in est[-1, qnav.EST.gyro_bias:qnav.EST.gyro_bias + 3]]
+    out["position_valid_fraction"] = float(np.mean(est[:, qnav.EST.valid] > 0.0))
     series = {"att_t": flight.ref_t[valid], "att_ours": np.degrees(ours[valid]), "att_ref": np.degrees(ref[valid])}
     if flight.lpos_t is not None:
         li = np.clip(np.searchsorted(flight.t, flight.lpos_t, side="right") - 1, 0, len(flight.t) - 1)
-        mine = np.column_stack([est[li, qnav.E_P:qnav.E_P + 3], est[li, qnav.E_V:qnav.E_V + 3]])
+        mine = np.column_stack([est[li, qnav.EST.p:qnav.EST.p + 3], est[li, qnav.EST.v:qnav.EST.v + 3]])
         d = mine - flight.lpos
         ok = flight.lpos_valid & (flight.lpos_t >= 2.0)[:, None]
         h_p, v_p, h_v, v_v = (ok[:, k] for k in range(4))

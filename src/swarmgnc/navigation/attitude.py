@@ -45,15 +45,15 @@ Kernels (compiled; float64 arrays; also run with ``NUMBA_DISABLE_JIT=1``)::
     attitude_set(state, q, bias) -> None
         skip initialisation: start from a known attitude (mocap, truth) and bias.
 
-State array ``state`` (length ``N_STATE``), indices are the module constants ``S_*``:
-``S_Q`` 0:4 quaternion body→NED; ``S_BIAS`` 4:7 gyro bias rad/s; ``S_INIT`` 7 (1 once initialised);
-``S_TIME`` 8 time since start s; ``S_REST_T`` 9 rest duration s; ``S_REST`` 10 rest flag;
-``S_GYR_LP`` 11:14, ``S_ACC_LP`` 14:17 low-passed gyro / accel; ``S_W_ACC`` 17, ``S_W_MAG`` 18 the
-last gate weights; ``S_MAG_NORM`` 19, ``S_MAG_DIP`` 20 magnetometer references (norm in the sensor's
-unit, dip rad positive down); ``S_N_INIT`` 21 samples averaged; ``S_ACC_SUM`` 22:25,
-``S_MAG_SUM`` 25:28 sums for the initialisation; ``S_N_MAG_INIT`` 28; ``S_ACC_E`` 29:32 and
-``S_MAG_E`` 32:35 the world-frame low-passed accelerometer / magnetometer directions (``acc_tau``,
-``mag_tau`` > 0), ``S_MAG_E_OK`` 35, ``S_T_MAG`` 36 time of the last magnetometer sample.
+State array ``state`` (length ``STATE.size``), indices are the module constants ``S_*``:
+``STATE.q`` 0:4 quaternion body→NED; ``STATE.bias`` 4:7 gyro bias rad/s; ``STATE.init`` 7 (1 once initialised);
+``STATE.time`` 8 time since start s; ``STATE.rest_t`` 9 rest duration s; ``STATE.rest`` 10 rest flag;
+``STATE.gyr_lp`` 11:14, ``STATE.acc_lp`` 14:17 low-passed gyro / accel; ``STATE.w_acc`` 17, ``STATE.w_mag`` 18 the
+last gate weights; ``STATE.mag_norm`` 19, ``STATE.mag_dip`` 20 magnetometer references (norm in the sensor's
+unit, dip rad positive down); ``STATE.n_init`` 21 samples averaged; ``STATE.acc_sum`` 22:25,
+``STATE.mag_sum`` 25:28 sums for the initialisation; ``STATE.n_mag_init`` 28; ``STATE.acc_e`` 29:32 and
+``STATE.mag_e`` 32:35 the world-frame low-passed accelerometer / magnetometer directions (``acc_tau``,
+``mag_tau`` > 0), ``STATE.mag_e_ok`` 35, ``STATE.t_mag`` 36 time of the last magnetometer sample.
 
 Parameter array (``AttitudeFilterParams.to_array()``), indices ``P_*`` below.
 """
@@ -67,6 +67,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import (  # noqa: F401 - the tuple helpers are used here and re-exported
     cross, cross_tuple, euler_zyx_to_quat, mat_t_vec, mat_vec, quat_exp_tuple, quat_mul, quat_mul_tuple,
     quat_to_rot, rot_to_quat, rot_tuple)
@@ -74,58 +75,62 @@ from swarmgnc.core.rotations import (  # noqa: F401 - the tuple helpers are used
 G = 9.80665
 
 # parameter indices
-P_KP = 0
-P_KI = 1
-P_KA = 2
-P_KM = 3
-P_BMAX = 4
-P_ACC_GATE = 5
-P_G = 6
-P_MAG_MODE = 7
-P_INCL = 8
-P_DECL = 9
-P_MAG_NORM_TOL = 10
-P_MAG_DIP_TOL = 11
-P_MAG_NORM_REF = 12
-P_MAG_DIP_REF = 13
-P_REST_TAU = 14
-P_REST_GYR_TH = 15
-P_REST_ACC_TH = 16
-P_REST_TIME = 17
-P_REST_BIAS_TAU = 18
-P_INIT_TIME = 19
-P_KP_FAST = 20
-P_FAST_TIME = 21
-P_ACC_REF_Z = 22
-P_ACC_TAU = 23
-P_MAG_TAU = 24
-P_INIT_BIAS = 25  # 1: the initialisation also takes the mean gyro as the bias, if the window was at rest
-N_PARAMS = 26
+PARAMS = Layout(
+    "attitude_params",
+    kp=1,
+    ki=1,
+    ka=1,
+    km=1,
+    bmax=1,
+    acc_gate=1,
+    g=1,
+    mag_mode=1,
+    incl=1,
+    decl=1,
+    mag_norm_tol=1,
+    mag_dip_tol=1,
+    mag_norm_ref=1,
+    mag_dip_ref=1,
+    rest_tau=1,
+    rest_gyr_th=1,
+    rest_acc_th=1,
+    rest_time=1,
+    rest_bias_tau=1,
+    init_time=1,
+    kp_fast=1,
+    fast_time=1,
+    acc_ref_z=1,
+    acc_tau=1,
+    mag_tau=1,
+    init_bias=1,  # 1: the initialisation also takes the mean gyro as the bias, if the window was at rest
+)
 
 # state indices
-S_Q = 0
-S_BIAS = 4
-S_INIT = 7
-S_TIME = 8
-S_REST_T = 9
-S_REST = 10
-S_GYR_LP = 11
-S_ACC_LP = 14
-S_W_ACC = 17
-S_W_MAG = 18
-S_MAG_NORM = 19
-S_MAG_DIP = 20
-S_N_INIT = 21
-S_ACC_SUM = 22
-S_MAG_SUM = 25
-S_N_MAG_INIT = 28
-S_ACC_E = 29
-S_MAG_E = 32
-S_MAG_E_OK = 35
-S_T_MAG = 36
-S_GYR_SUM = 37  # 3: gyro sum over the initialisation window
-S_N_QUIET_INIT = 40  # samples of that window that the rest detector found quiet
-N_STATE = 41
+STATE = Layout(
+    "attitude_state",
+    q=4,
+    bias=3,
+    init=1,
+    time=1,
+    rest_t=1,
+    rest=1,
+    gyr_lp=3,
+    acc_lp=3,
+    w_acc=1,
+    w_mag=1,
+    mag_norm=1,
+    mag_dip=1,
+    n_init=1,
+    acc_sum=3,
+    mag_sum=3,
+    n_mag_init=1,
+    acc_e=3,
+    mag_e=3,
+    mag_e_ok=1,
+    t_mag=1,
+    gyr_sum=3,  # 3: gyro sum over the initialisation window
+    n_quiet_init=1,  # samples of that window that the rest detector found quiet
+)
 
 
 @dataclass
@@ -205,42 +210,42 @@ class AttitudeFilterParams:
         return cls(**base)
 
     def to_array(self) -> np.ndarray:
-        p = np.zeros(N_PARAMS)
-        p[P_KP] = self.k_p
-        p[P_KI] = self.k_i
-        p[P_KA] = self.k_a
-        p[P_KM] = self.k_m
-        p[P_BMAX] = self.b_max
-        p[P_ACC_GATE] = self.acc_gate
-        p[P_G] = self.g
-        p[P_MAG_MODE] = self.mag_mode
-        p[P_INCL] = self.inclination
-        p[P_DECL] = self.declination
-        p[P_MAG_NORM_TOL] = self.mag_norm_tol
-        p[P_MAG_DIP_TOL] = self.mag_dip_tol
-        p[P_MAG_NORM_REF] = self.mag_norm_ref
-        p[P_MAG_DIP_REF] = self.mag_dip_ref
-        p[P_REST_TAU] = self.rest_tau
-        p[P_REST_GYR_TH] = self.rest_gyr_th
-        p[P_REST_ACC_TH] = self.rest_acc_th
-        p[P_REST_TIME] = self.rest_time
-        p[P_REST_BIAS_TAU] = self.rest_bias_tau
-        p[P_INIT_TIME] = self.init_time
-        p[P_KP_FAST] = self.k_p_fast
-        p[P_FAST_TIME] = self.fast_time
-        p[P_ACC_REF_Z] = self.acc_ref_z
-        p[P_ACC_TAU] = self.acc_tau
-        p[P_MAG_TAU] = self.mag_tau
-        p[P_INIT_BIAS] = 1.0 if self.init_bias_from_rest else 0.0
+        p = np.zeros(PARAMS.size)
+        p[PARAMS.kp] = self.k_p
+        p[PARAMS.ki] = self.k_i
+        p[PARAMS.ka] = self.k_a
+        p[PARAMS.km] = self.k_m
+        p[PARAMS.bmax] = self.b_max
+        p[PARAMS.acc_gate] = self.acc_gate
+        p[PARAMS.g] = self.g
+        p[PARAMS.mag_mode] = self.mag_mode
+        p[PARAMS.incl] = self.inclination
+        p[PARAMS.decl] = self.declination
+        p[PARAMS.mag_norm_tol] = self.mag_norm_tol
+        p[PARAMS.mag_dip_tol] = self.mag_dip_tol
+        p[PARAMS.mag_norm_ref] = self.mag_norm_ref
+        p[PARAMS.mag_dip_ref] = self.mag_dip_ref
+        p[PARAMS.rest_tau] = self.rest_tau
+        p[PARAMS.rest_gyr_th] = self.rest_gyr_th
+        p[PARAMS.rest_acc_th] = self.rest_acc_th
+        p[PARAMS.rest_time] = self.rest_time
+        p[PARAMS.rest_bias_tau] = self.rest_bias_tau
+        p[PARAMS.init_time] = self.init_time
+        p[PARAMS.kp_fast] = self.k_p_fast
+        p[PARAMS.fast_time] = self.fast_time
+        p[PARAMS.acc_ref_z] = self.acc_ref_z
+        p[PARAMS.acc_tau] = self.acc_tau
+        p[PARAMS.mag_tau] = self.mag_tau
+        p[PARAMS.init_bias] = 1.0 if self.init_bias_from_rest else 0.0
         return p
 
 
 def new_state() -> np.ndarray:
     """A fresh, uninitialised filter state."""
-    s = np.zeros(N_STATE)
-    s[S_Q] = 1.0
-    s[S_MAG_NORM] = np.nan
-    s[S_MAG_DIP] = np.nan
+    s = np.zeros(STATE.size)
+    s[STATE.q] = 1.0
+    s[STATE.mag_norm] = np.nan
+    s[STATE.mag_dip] = np.nan
     return s
 
 
@@ -294,53 +299,53 @@ def attitude_from_acc_mag(acc, mag, has_mag, declination):
 def attitude_set(state, q, bias):
     """Start from a known attitude ``q`` (body→NED) and gyro bias (rad/s): no averaging phase."""
     for i in range(4):
-        state[S_Q + i] = q[i]
+        state[STATE.q + i] = q[i]
     for i in range(3):
-        state[S_BIAS + i] = bias[i]
-    state[S_ACC_E] = 0.0
-    state[S_ACC_E + 1] = 0.0
-    state[S_ACC_E + 2] = -1.0
-    state[S_INIT] = 1.0
+        state[STATE.bias + i] = bias[i]
+    state[STATE.acc_e] = 0.0
+    state[STATE.acc_e + 1] = 0.0
+    state[STATE.acc_e + 2] = -1.0
+    state[STATE.init] = 1.0
 
 
 @njit
 def _initialise(state, params):
-    n = state[S_N_INIT]
+    n = state[STATE.n_init]
     acc = np.empty(3)
     mag = np.empty(3)
     for i in range(3):
-        acc[i] = state[S_ACC_SUM + i] / n
-    nm = state[S_N_MAG_INIT]
+        acc[i] = state[STATE.acc_sum + i] / n
+    nm = state[STATE.n_mag_init]
     if nm > 0:
         for i in range(3):
-            mag[i] = state[S_MAG_SUM + i] / nm
+            mag[i] = state[STATE.mag_sum + i] / nm
     else:
         mag[:] = 0.0
-    q = attitude_from_acc_mag(acc, mag, nm > 0, params[P_DECL])
+    q = attitude_from_acc_mag(acc, mag, nm > 0, params[PARAMS.decl])
     for i in range(4):
-        state[S_Q + i] = q[i]
-    if params[P_INIT_BIAS] > 0.0 and state[S_N_QUIET_INIT] >= n:
+        state[STATE.q + i] = q[i]
+    if params[PARAMS.init_bias] > 0.0 and state[STATE.n_quiet_init] >= n:
         # at rest the whole window: the mean gyro is the bias (plus noise / sqrt(n))
         for i in range(3):
-            b = state[S_GYR_SUM + i] / n
-            state[S_BIAS + i] = min(params[P_BMAX], max(-params[P_BMAX], b))
+            b = state[STATE.gyr_sum + i] / n
+            state[STATE.bias + i] = min(params[PARAMS.bmax], max(-params[PARAMS.bmax], b))
     accw = quat_to_rot(q) @ acc
     for i in range(3):
-        state[S_ACC_E + i] = accw[i]
+        state[STATE.acc_e + i] = accw[i]
     if nm > 0:
         # learn the expected field: its norm and its dip angle (positive down)
         R = quat_to_rot(q)
         h = R @ mag
         mn = _norm3(mag)
-        if math.isnan(params[P_MAG_NORM_REF]):
-            state[S_MAG_NORM] = mn
+        if math.isnan(params[PARAMS.mag_norm_ref]):
+            state[STATE.mag_norm] = mn
         else:
-            state[S_MAG_NORM] = params[P_MAG_NORM_REF]
-        if math.isnan(params[P_MAG_DIP_REF]):
-            state[S_MAG_DIP] = math.asin(min(1.0, max(-1.0, h[2] / mn)))
+            state[STATE.mag_norm] = params[PARAMS.mag_norm_ref]
+        if math.isnan(params[PARAMS.mag_dip_ref]):
+            state[STATE.mag_dip] = math.asin(min(1.0, max(-1.0, h[2] / mn)))
         else:
-            state[S_MAG_DIP] = params[P_MAG_DIP_REF]
-    state[S_INIT] = 1.0
+            state[STATE.mag_dip] = params[PARAMS.mag_dip_ref]
+    state[STATE.init] = 1.0
 
 
 @njit
@@ -349,19 +354,19 @@ def _mag_gate(state, params, mag, R):
     mn = _norm3(mag)
     if mn <= 0.0:
         return 0.0
-    ref_n = state[S_MAG_NORM]
+    ref_n = state[STATE.mag_norm]
     if math.isnan(ref_n):
-        ref_n = params[P_MAG_NORM_REF]
+        ref_n = params[PARAMS.mag_norm_ref]
     if not math.isnan(ref_n):
-        if abs(mn - ref_n) > params[P_MAG_NORM_TOL] * ref_n:
+        if abs(mn - ref_n) > params[PARAMS.mag_norm_tol] * ref_n:
             return 0.0
-    ref_dip = state[S_MAG_DIP]
+    ref_dip = state[STATE.mag_dip]
     if math.isnan(ref_dip):
-        ref_dip = params[P_MAG_DIP_REF]
+        ref_dip = params[PARAMS.mag_dip_ref]
     if not math.isnan(ref_dip):
         h2 = mat_vec(R, mag)[2]
         dip = math.asin(min(1.0, max(-1.0, h2 / mn)))
-        if abs(dip - ref_dip) > params[P_MAG_DIP_TOL]:
+        if abs(dip - ref_dip) > params[PARAMS.mag_dip_tol]:
             return 0.0
     return 1.0
 
@@ -380,50 +385,50 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
 
     ``gyr``, ``acc``, ``mag``: 3-vectors (arrays or tuples), only read. No heap allocation after the
     initialisation."""
-    state[S_TIME] += dt
+    state[STATE.time] += dt
 
     # rest detection on low-passed signals (first-order, time constant rest_tau)
-    alpha = min(1.0, dt / params[P_REST_TAU])
-    if state[S_TIME] <= dt * 1.5:
+    alpha = min(1.0, dt / params[PARAMS.rest_tau])
+    if state[STATE.time] <= dt * 1.5:
         for i in range(3):
-            state[S_GYR_LP + i] = gyr[i]
-            state[S_ACC_LP + i] = acc[i]
+            state[STATE.gyr_lp + i] = gyr[i]
+            state[STATE.acc_lp + i] = acc[i]
     dg = 0.0
     da = 0.0
     glp = 0.0
     for i in range(3):
-        state[S_GYR_LP + i] += alpha * (gyr[i] - state[S_GYR_LP + i])
-        state[S_ACC_LP + i] += alpha * (acc[i] - state[S_ACC_LP + i])
-        dg += (gyr[i] - state[S_GYR_LP + i]) ** 2
-        da += (acc[i] - state[S_ACC_LP + i]) ** 2
-        glp += state[S_GYR_LP + i] ** 2
-    quiet = (math.sqrt(dg) < params[P_REST_GYR_TH] and math.sqrt(da) < params[P_REST_ACC_TH]
-             and math.sqrt(glp) < params[P_BMAX])
+        state[STATE.gyr_lp + i] += alpha * (gyr[i] - state[STATE.gyr_lp + i])
+        state[STATE.acc_lp + i] += alpha * (acc[i] - state[STATE.acc_lp + i])
+        dg += (gyr[i] - state[STATE.gyr_lp + i]) ** 2
+        da += (acc[i] - state[STATE.acc_lp + i]) ** 2
+        glp += state[STATE.gyr_lp + i] ** 2
+    quiet = (math.sqrt(dg) < params[PARAMS.rest_gyr_th] and math.sqrt(da) < params[PARAMS.rest_acc_th]
+             and math.sqrt(glp) < params[PARAMS.bmax])
     if quiet:
-        state[S_REST_T] += dt
+        state[STATE.rest_t] += dt
     else:
-        state[S_REST_T] = 0.0
-    at_rest = state[S_REST_T] >= params[P_REST_TIME]
-    state[S_REST] = 1.0 if at_rest else 0.0
+        state[STATE.rest_t] = 0.0
+    at_rest = state[STATE.rest_t] >= params[PARAMS.rest_time]
+    state[STATE.rest] = 1.0 if at_rest else 0.0
 
     # initialisation: average the first init_time seconds, then set roll/pitch/yaw from them
-    if state[S_INIT] == 0.0:
-        state[S_N_INIT] += 1.0
+    if state[STATE.init] == 0.0:
+        state[STATE.n_init] += 1.0
         if quiet:
-            state[S_N_QUIET_INIT] += 1.0
+            state[STATE.n_quiet_init] += 1.0
         for i in range(3):
-            state[S_ACC_SUM + i] += acc[i]
-            state[S_GYR_SUM + i] += gyr[i]
+            state[STATE.acc_sum + i] += acc[i]
+            state[STATE.gyr_sum + i] += gyr[i]
         if has_mag:
-            state[S_N_MAG_INIT] += 1.0
+            state[STATE.n_mag_init] += 1.0
             for i in range(3):
-                state[S_MAG_SUM + i] += mag[i]
-        if state[S_TIME] >= params[P_INIT_TIME]:
+                state[STATE.mag_sum + i] += mag[i]
+        if state[STATE.time] >= params[PARAMS.init_time]:
             _initialise(state, params)
-            state[S_TIME] = 0.0  # fast-gain phase counts from here
+            state[STATE.time] = 0.0  # fast-gain phase counts from here
         return
 
-    q = (state[S_Q], state[S_Q + 1], state[S_Q + 2], state[S_Q + 3])
+    q = (state[STATE.q], state[STATE.q + 1], state[STATE.q + 2], state[STATE.q + 3])
     R = rot_tuple(q)
 
     om0 = 0.0  # ω_mes
@@ -432,90 +437,90 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
     # accelerometer: v_a x (R^T v_0a), gated on | |a| - g | < acc_gate g
     an = _norm3(acc)
     w_a = 0.0
-    use_lp = params[P_ACC_TAU] > 0.0
+    use_lp = params[PARAMS.acc_tau] > 0.0
     an_lp = 1.0
     if use_lp:
         # low-pass the specific force in the (estimated) world frame: translational accelerations
         # average out, the vertical stays. The vector is rotated with every correction below, so the
         # correction sees the present error, not a delayed one.
-        beta_a = min(1.0, dt / params[P_ACC_TAU])
+        beta_a = min(1.0, dt / params[PARAMS.acc_tau])
         aw = mat_vec(R, acc)
         for i in range(3):
-            state[S_ACC_E + i] += beta_a * (aw[i] - state[S_ACC_E + i])
-        an_lp = _norm3(state[S_ACC_E:S_ACC_E + 3])
-    if an > 0.0 and abs(an - params[P_G]) < params[P_ACC_GATE] * params[P_G]:
+            state[STATE.acc_e + i] += beta_a * (aw[i] - state[STATE.acc_e + i])
+        an_lp = _norm3(state[STATE.acc_e:STATE.acc_e + 3])
+    if an > 0.0 and abs(an - params[PARAMS.g]) < params[PARAMS.acc_gate] * params[PARAMS.g]:
         w_a = 1.0
         if use_lp:
-            va = mat_t_vec(R, (state[S_ACC_E], state[S_ACC_E + 1], state[S_ACC_E + 2]))
+            va = mat_t_vec(R, (state[STATE.acc_e], state[STATE.acc_e + 1], state[STATE.acc_e + 2]))
             va = (va[0] / an_lp, va[1] / an_lp, va[2] / an_lp)
         else:
             va = (acc[0] / an, acc[1] / an, acc[2] / an)
-        z = params[P_ACC_REF_Z]
+        z = params[PARAMS.acc_ref_z]
         e = cross_tuple(va, (R[6] * z, R[7] * z, R[8] * z))  # va × Rᵀ [0, 0, acc_ref_z]
-        om0 += params[P_KA] * e[0]
-        om1 += params[P_KA] * e[1]
-        om2 += params[P_KA] * e[2]
-    state[S_W_ACC] = w_a
+        om0 += params[PARAMS.ka] * e[0]
+        om1 += params[PARAMS.ka] * e[1]
+        om2 += params[PARAMS.ka] * e[2]
+    state[STATE.w_acc] = w_a
 
     w_m = 0.0
-    if has_mag and math.isnan(state[S_MAG_NORM]) and _norm3(mag) > 0.0:
+    if has_mag and math.isnan(state[STATE.mag_norm]) and _norm3(mag) > 0.0:
         # started from a given attitude (attitude_set): the norm reference comes from the first
         # sample (it does not depend on the attitude, which may be a poor guess); the dip is then
         # only checked if mag_dip_ref is given
         mn = _norm3(mag)
-        state[S_MAG_NORM] = mn if math.isnan(params[P_MAG_NORM_REF]) else params[P_MAG_NORM_REF]
-        state[S_MAG_DIP] = params[P_MAG_DIP_REF]
+        state[STATE.mag_norm] = mn if math.isnan(params[PARAMS.mag_norm_ref]) else params[PARAMS.mag_norm_ref]
+        state[STATE.mag_dip] = params[PARAMS.mag_dip_ref]
     mag_gap = dt
     if has_mag:
-        mag_gap = max(dt, min(1.0, state[S_TIME] - state[S_T_MAG]))
-        state[S_T_MAG] = state[S_TIME]
+        mag_gap = max(dt, min(1.0, state[STATE.time] - state[STATE.t_mag]))
+        state[STATE.t_mag] = state[STATE.time]
         w_m = _mag_gate(state, params, mag, R)
-        if w_m > 0.0 and params[P_MAG_TAU] > 0.0:
+        if w_m > 0.0 and params[PARAMS.mag_tau] > 0.0:
             # low-pass the field in the estimated world frame (rotated with the corrections, as the
             # accelerometer's): heading noise averages out
             mnorm = _norm3(mag)
             mw = mat_vec(R, (mag[0] / mnorm, mag[1] / mnorm, mag[2] / mnorm))
-            if state[S_MAG_E_OK] == 0.0:
+            if state[STATE.mag_e_ok] == 0.0:
                 for i in range(3):
-                    state[S_MAG_E + i] = mw[i]
-                state[S_MAG_E_OK] = 1.0
+                    state[STATE.mag_e + i] = mw[i]
+                state[STATE.mag_e_ok] = 1.0
             # the magnetometer may run slower than the IMU: weight by the time since its last sample
-            beta_m = min(1.0, mag_gap / params[P_MAG_TAU])
+            beta_m = min(1.0, mag_gap / params[PARAMS.mag_tau])
             for i in range(3):
-                state[S_MAG_E + i] += beta_m * (mw[i] - state[S_MAG_E + i])
+                state[STATE.mag_e + i] += beta_m * (mw[i] - state[STATE.mag_e + i])
     if has_mag and w_m > 0.0:
-        if params[P_MAG_TAU] > 0.0 and state[S_MAG_E_OK] == 1.0:
-            mag_used = mat_t_vec(R, (state[S_MAG_E], state[S_MAG_E + 1], state[S_MAG_E + 2]))
+        if params[PARAMS.mag_tau] > 0.0 and state[STATE.mag_e_ok] == 1.0:
+            mag_used = mat_t_vec(R, (state[STATE.mag_e], state[STATE.mag_e + 1], state[STATE.mag_e + 2]))
         else:
             mag_used = (mag[0], mag[1], mag[2])
         nu = _norm3(mag_used)
         vm = (mag_used[0] / nu, mag_used[1] / nu, mag_used[2] / nu)
-        cd = math.cos(params[P_DECL])
-        sd = math.sin(params[P_DECL])
-        if params[P_MAG_MODE] == 0.0:
+        cd = math.cos(params[PARAMS.decl])
+        sd = math.sin(params[PARAMS.decl])
+        if params[PARAMS.mag_mode] == 0.0:
             # heading-only: inclination-free reference, correction about body "down" only
             h = mat_vec(R, vm)
             hxy = math.sqrt(h[0] * h[0] + h[1] * h[1])
             e = cross_tuple(vm, mat_t_vec(R, (hxy * cd, hxy * sd, h[2])))
             # about zb = Rᵀ u3 = R[2, :]
             s = e[0] * R[6] + e[1] * R[7] + e[2] * R[8]
-            om0 += params[P_KM] * s * R[6]
-            om1 += params[P_KM] * s * R[7]
-            om2 += params[P_KM] * s * R[8]
+            om0 += params[PARAMS.km] * s * R[6]
+            om1 += params[PARAMS.km] * s * R[7]
+            om2 += params[PARAMS.km] * s * R[8]
         else:
-            ci = math.cos(params[P_INCL])
-            e = cross_tuple(vm, mat_t_vec(R, (ci * cd, ci * sd, math.sin(params[P_INCL]))))
-            om0 += params[P_KM] * e[0]
-            om1 += params[P_KM] * e[1]
-            om2 += params[P_KM] * e[2]
-    state[S_W_MAG] = w_m
+            ci = math.cos(params[PARAMS.incl])
+            e = cross_tuple(vm, mat_t_vec(R, (ci * cd, ci * sd, math.sin(params[PARAMS.incl]))))
+            om0 += params[PARAMS.km] * e[0]
+            om1 += params[PARAMS.km] * e[1]
+            om2 += params[PARAMS.km] * e[2]
+    state[STATE.w_mag] = w_m
 
-    kp = params[P_KP]
-    if state[S_TIME] < params[P_FAST_TIME]:
-        kp = params[P_KP_FAST]
-    b0 = state[S_BIAS]
-    b1 = state[S_BIAS + 1]
-    b2 = state[S_BIAS + 2]
+    kp = params[PARAMS.kp]
+    if state[STATE.time] < params[PARAMS.fast_time]:
+        kp = params[PARAMS.kp_fast]
+    b0 = state[STATE.bias]
+    b1 = state[STATE.bias + 1]
+    b2 = state[STATE.bias + 2]
     # ω_c = ω_y − b̂ + k_P ω_mes;  q̂ ← q̂ ⊗ exp_q(ω_c T), normalise, canonical sign
     qn = quat_mul_tuple(q, quat_exp_tuple((gyr[0] - b0 + kp * om0) * dt, (gyr[1] - b1 + kp * om1) * dt,
                                           (gyr[2] - b2 + kp * om2) * dt))
@@ -523,30 +528,30 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
     qn = (qn[0] / n, qn[1] / n, qn[2] / n, qn[3] / n)
     if qn[0] < 0.0:
         qn = (-qn[0], -qn[1], -qn[2], -qn[3])
-    if use_lp or (params[P_MAG_TAU] > 0.0 and state[S_MAG_E_OK] == 1.0):
+    if use_lp or (params[PARAMS.mag_tau] > 0.0 and state[STATE.mag_e_ok] == 1.0):
         # the correction k_P ω_mes T (body) is the world rotation R̂ k_P ω_mes T: apply it to the
         # low-passed vector too, so it stays expressed in the corrected world frame
         c = mat_vec(rot_tuple(qn), (kp * om0 * dt, kp * om1 * dt, kp * om2 * dt))
         Rd = rot_tuple(quat_exp_tuple(c[0], c[1], c[2]))
-        _rotate_state_vector(state, S_ACC_E, Rd)
-        _rotate_state_vector(state, S_MAG_E, Rd)
+        _rotate_state_vector(state, STATE.acc_e, Rd)
+        _rotate_state_vector(state, STATE.mag_e, Rd)
     for i in range(4):
-        state[S_Q + i] = qn[i]
+        state[STATE.q + i] = qn[i]
 
-    bmax = params[P_BMAX]
-    if at_rest and params[P_REST_BIAS_TAU] > 0.0:
+    bmax = params[PARAMS.bmax]
+    if at_rest and params[PARAMS.rest_bias_tau] > 0.0:
         # at rest the gyro reads its bias: pull the estimate there, freeze the integral term
-        beta = min(1.0, dt / params[P_REST_BIAS_TAU])
-        b0 += beta * (state[S_GYR_LP] - b0)
-        b1 += beta * (state[S_GYR_LP + 1] - b1)
-        b2 += beta * (state[S_GYR_LP + 2] - b2)
+        beta = min(1.0, dt / params[PARAMS.rest_bias_tau])
+        b0 += beta * (state[STATE.gyr_lp] - b0)
+        b1 += beta * (state[STATE.gyr_lp + 1] - b1)
+        b2 += beta * (state[STATE.gyr_lp + 2] - b2)
     else:
-        b0 -= dt * params[P_KI] * om0
-        b1 -= dt * params[P_KI] * om1
-        b2 -= dt * params[P_KI] * om2
-    state[S_BIAS] = min(bmax, max(-bmax, b0))
-    state[S_BIAS + 1] = min(bmax, max(-bmax, b1))
-    state[S_BIAS + 2] = min(bmax, max(-bmax, b2))
+        b0 -= dt * params[PARAMS.ki] * om0
+        b1 -= dt * params[PARAMS.ki] * om1
+        b2 -= dt * params[PARAMS.ki] * om2
+    state[STATE.bias] = min(bmax, max(-bmax, b0))
+    state[STATE.bias + 1] = min(bmax, max(-bmax, b1))
+    state[STATE.bias + 2] = min(bmax, max(-bmax, b2))
 
 
 @njit
@@ -555,9 +560,9 @@ def attitude_run(state, params, dt, gyr, acc, mag, has_mag, out_q, out_bias):
     for k in range(gyr.shape[0]):
         attitude_update(state, params, gyr[k], acc[k], mag[k], has_mag[k], dt[k])
         for i in range(4):
-            out_q[k, i] = state[S_Q + i]
+            out_q[k, i] = state[STATE.q + i]
         for i in range(3):
-            out_bias[k, i] = state[S_BIAS + i]
+            out_bias[k, i] = state[STATE.bias + i]
 
 
 class AttitudeFilter:
@@ -581,19 +586,19 @@ class AttitudeFilter:
 
     @property
     def q(self) -> np.ndarray:
-        return self.state[S_Q:S_Q + 4].copy()
+        return self.state[STATE.q:STATE.q + 4].copy()
 
     @property
     def bias(self) -> np.ndarray:
-        return self.state[S_BIAS:S_BIAS + 3].copy()
+        return self.state[STATE.bias:STATE.bias + 3].copy()
 
     @property
     def initialised(self) -> bool:
-        return bool(self.state[S_INIT])
+        return bool(self.state[STATE.init])
 
     @property
     def at_rest(self) -> bool:
-        return bool(self.state[S_REST])
+        return bool(self.state[STATE.rest])
 
     def update(self, gyr, acc, mag=None, dt: float = 0.005) -> np.ndarray:
         has_mag = mag is not None

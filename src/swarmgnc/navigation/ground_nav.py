@@ -25,39 +25,40 @@ import math
 import numpy as np
 
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import wrap_angle
 from swarmgnc.navigation import attitude as att
 from swarmgnc.navigation import odometry as odo
 from swarmgnc.navigation import readiness as rdy
-from swarmgnc.navigation.quad_nav import (
-    E_ACC_BIAS, E_DEGRADED, E_GYRO_BIAS, E_NAV_READY, E_NAV_READY_T, E_P, E_PSI, E_Q, E_RESET_COUNT, E_RESET_DP,
-    E_SPEED, E_T_SINCE_FIX, E_TILT_AIDED, E_V, E_VALID, E_W, _turning)
+from swarmgnc.navigation.quad_nav import EST, _turning
 from swarmgnc.sensors import encoders as enc
 from swarmgnc.sensors import gnss
 from swarmgnc.sensors import imu
 from swarmgnc.sensors import magnetometer as mag
 
 NP_ATT = 0
-NP_WHEEL = NP_ATT + att.N_PARAMS
-NP_ODO = NP_WHEEL + odo.N_WHEEL_PARAMS
-NP_ATT_MOVING = NP_ODO + odo.N_PARAMS  # the attitude parameters without rest bias learning
-NP_EST = NP_ATT_MOVING + att.N_PARAMS
+NP_WHEEL = NP_ATT + att.PARAMS.size
+NP_ODO = NP_WHEEL + odo.WHEEL.size
+NP_ATT_MOVING = NP_ODO + odo.PARAMS.size  # the attitude parameters without rest bias learning
+NP_EST = NP_ATT_MOVING + att.PARAMS.size
 # the navigation's own parameters, relative to NP_EST
-GEP_DT = 0  # physics step (s; the simulator's)
-GEP_ENC_DT = 1  # encoder sample period (s)
-GEP_USE_MAG = 2
-GEP_LATENCY = 3  # s
-GEP_IMU_DT = 4
-GEP_ACC_COMP = 5  # 0/1: subtract the odometry's kinematic acceleration from the accelerometer
-GEP_VDOT_TAU = 6  # s
-GEP_HOLD_UNTIL_READY = 7  # 0/1: the robot's loop (sim.ground_loop) keeps it still until nav_ready, not only valid
-N_GEP = 8
-NP_READY = NP_EST + N_GEP  # navigation.readiness parameters
-NP_SIZE = NP_READY + rdy.N_PARAMS
+GROUND_EST_PARAMS = Layout(
+    "ground_nav_ground_est_params",
+    dt=1,  # physics step (s; the simulator's)
+    enc_dt=1,  # encoder sample period (s)
+    use_mag=1,
+    latency=1,  # s
+    imu_dt=1,
+    acc_comp=1,  # 0/1: subtract the odometry's kinematic acceleration from the accelerometer
+    vdot_tau=1,  # s
+    hold_until_ready=1,  # 0/1: the robot's loop (sim.ground_loop) keeps it still until nav_ready, not only valid
+)
+NP_READY = NP_EST + GROUND_EST_PARAMS.size  # navigation.readiness parameters
+NP_SIZE = NP_READY + rdy.PARAMS.size
 
 NS_ATT = 0
-NS_ODO = NS_ATT + att.N_STATE
-NS_EST = NS_ODO + odo.N_STATE
+NS_ODO = NS_ATT + att.STATE.size
+NS_EST = NS_ODO + odo.STATE.size
 # the navigation's own state, relative to NS_EST (the first slots and the event window are the simulator's)
 GE_ANGLE = 0  # 2: integrated wheel angles R, L (rad; the simulator's plant → encoder input)
 GE_V_PREV = 2  # plant speed at the previous step (the simulator's, for v̇)
@@ -80,7 +81,7 @@ GE_PRIOR = GE_NEXT_EVENT + 1  # 3: the pose the robot was placed at (x, y NED m,
 GE_PRIOR_SET = GE_PRIOR + 3
 N_GE = GE_PRIOR_SET + 1
 NS_READY = NS_EST + N_GE  # navigation.readiness state
-NS_SIZE = NS_READY + rdy.N_STATE
+NS_SIZE = NS_READY + rdy.STATE.size
 
 
 
@@ -103,51 +104,51 @@ def ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm, st, out):
     a_st = st[NS_ATT:NS_ODO]
     o_st = st[NS_ODO:NS_EST]
     o_prm = prm[NP_ODO:NP_ATT_MOVING]
-    if mag_s[mag.OUT_NEW] > 0.0 and ep[GEP_USE_MAG] > 0.0:
+    if mag_s[mag.OUT.new] > 0.0 and ep[GROUND_EST_PARAMS.use_mag] > 0.0:
         ge[GE_HAVE_MAG] = 1.0
     io = imu_s
     eo = enc_s
     go = gnss_s
-    if not (io[imu.OUT_NEW] > 0.0 or eo[enc.OUT_NEW] > 0.0 or go[gnss.OUT_NEW] > 0.0) and out[E_VALID] > 0.0:
+    if not (io[imu.OUT.new] > 0.0 or eo[enc.OUT.new] > 0.0 or go[gnss.OUT_NEW] > 0.0) and out[EST.valid] > 0.0:
         # no sample reached the filters (most physics steps): the estimate written on the last step is
         # still exact, only the time since the fix moves (as in quad_estimate_step)
-        out[E_T_SINCE_FIX] = t - ge[GE_T_FIX]
+        out[EST.t_since_fix] = t - ge[GE_T_FIX]
         return
-    if io[imu.OUT_NEW] > 0.0:
+    if io[imu.OUT.new] > 0.0:
         # turning wheels or a turning body mean no rest, whatever the attitude filter's rest detector
         # says (a steady slow turn looks like rest to it, and would teach it the turn rate as gyro bias)
         moving = ge[GE_MOVING] > 0.0 or _turning(a_st)
         a_prm = prm[NP_ATT_MOVING:NP_EST] if moving else prm[NP_ATT:NP_WHEEL]
-        gyro = (io[imu.OUT_GYRO], io[imu.OUT_GYRO + 1], io[imu.OUT_GYRO + 2])
-        acc_att = (io[imu.OUT_ACCEL], io[imu.OUT_ACCEL + 1], io[imu.OUT_ACCEL + 2])
-        if ep[GEP_ACC_COMP] > 0.0 and ge[GE_READY] > 0.0:
-            acc_att = (acc_att[0] - ge[GE_VDOT], acc_att[1] - ge[GE_SPEED] * (gyro[2] - a_st[att.S_BIAS + 2]),
+        gyro = (io[imu.OUT.gyro], io[imu.OUT.gyro + 1], io[imu.OUT.gyro + 2])
+        acc_att = (io[imu.OUT.accel], io[imu.OUT.accel + 1], io[imu.OUT.accel + 2])
+        if ep[GROUND_EST_PARAMS.acc_comp] > 0.0 and ge[GE_READY] > 0.0:
+            acc_att = (acc_att[0] - ge[GE_VDOT], acc_att[1] - ge[GE_SPEED] * (gyro[2] - a_st[att.STATE.bias + 2]),
                        acc_att[2])
-        att.attitude_update(a_st, a_prm, gyro, acc_att, mag_s[mag.OUT_FIELD:mag.OUT_FIELD + 3],
-                            ge[GE_HAVE_MAG] > 0.0, ep[GEP_IMU_DT])
+        att.attitude_update(a_st, a_prm, gyro, acc_att, mag_s[mag.OUT.field:mag.OUT.field + 3],
+                            ge[GE_HAVE_MAG] > 0.0, ep[GROUND_EST_PARAMS.imu_dt])
         for i in range(3):
-            ge[GE_GYRO + i] = gyro[i] - a_st[att.S_BIAS + i]
+            ge[GE_GYRO + i] = gyro[i] - a_st[att.STATE.bias + i]
 
-    if eo[enc.OUT_NEW] > 0.0 and a_st[att.S_INIT] > 0.0:
-        yaw = att.yaw_of_quat(a_st[att.S_Q:att.S_Q + 4])
+    if eo[enc.OUT.new] > 0.0 and a_st[att.STATE.init] > 0.0:
+        yaw = att.yaw_of_quat(a_st[att.STATE.q:att.STATE.q + 4])
         dpsi = 0.0
         if ge[GE_HAVE_YAW] > 0.0:
             dpsi = wrap_angle(yaw - ge[GE_YAW_PREV])
         ge[GE_YAW_PREV] = yaw
         ge[GE_HAVE_YAW] = 1.0
-        ds, _ = odo.wheel_increments(eo[enc.OUT_DTICKS_R], eo[enc.OUT_DTICKS_L], prm[NP_WHEEL:NP_ODO])
-        ge[GE_MOVING] = 1.0 if (eo[enc.OUT_DTICKS_R] != 0.0 or eo[enc.OUT_DTICKS_L] != 0.0) else 0.0
+        ds, _ = odo.wheel_increments(eo[enc.OUT.dticks_r], eo[enc.OUT.dticks_l], prm[NP_WHEEL:NP_ODO])
+        ge[GE_MOVING] = 1.0 if (eo[enc.OUT.dticks_r] != 0.0 or eo[enc.OUT.dticks_l] != 0.0) else 0.0
         if ge[GE_READY] > 0.0:
-            odo.odometry_fusion_predict(o_st, o_prm, ds, dpsi, ep[GEP_ENC_DT])
-            speed = o_st[odo.S_SCALE] * ds / ep[GEP_ENC_DT]
-            alpha = 1.0 - math.exp(-ep[GEP_ENC_DT] / ep[GEP_VDOT_TAU])
-            ge[GE_VDOT] += alpha * ((speed - ge[GE_SPEED]) / ep[GEP_ENC_DT] - ge[GE_VDOT])
+            odo.odometry_fusion_predict(o_st, o_prm, ds, dpsi, ep[GROUND_EST_PARAMS.enc_dt])
+            speed = o_st[odo.STATE.scale] * ds / ep[GROUND_EST_PARAMS.enc_dt]
+            alpha = 1.0 - math.exp(-ep[GROUND_EST_PARAMS.enc_dt] / ep[GROUND_EST_PARAMS.vdot_tau])
+            ge[GE_VDOT] += alpha * ((speed - ge[GE_SPEED]) / ep[GROUND_EST_PARAMS.enc_dt] - ge[GE_VDOT])
             ge[GE_SPEED] = speed
         head = int(ge[GE_RING_HEAD])
         b = GE_RING + 3 * head
         ge[b] = t
-        ge[b + 1] = o_st[odo.S_ODO_X]
-        ge[b + 2] = o_st[odo.S_ODO_Y]
+        ge[b + 1] = o_st[odo.STATE.odo_x]
+        ge[b + 2] = o_st[odo.STATE.odo_y]
         ge[GE_RING_HEAD] = (head + 1) % GE_RING_SLOTS
 
     if go[gnss.OUT_NEW] > 0.0:
@@ -168,10 +169,10 @@ def _ground_gnss(t, gnss_s, prm, st):
     r_prm = prm[NP_READY:NP_SIZE]
     r_st = st[NS_READY:NS_SIZE]
     # still wheels: at rest, so the drift limits apply (before the first readiness, as PX4 checks them landed)
-    at_rest = ge[GE_MOVING] == 0.0 and math.isnan(r_st[rdy.S_T_FIRST_READY])
+    at_rest = ge[GE_MOVING] == 0.0 and math.isnan(r_st[rdy.STATE.t_first_ready])
     good = rdy.readiness_gnss(r_prm, r_st, t, go[gnss.OUT_FIX], go[gnss.OUT_N_SAT], go[gnss.OUT_HDOP],
                               go[gnss.OUT_VEL:gnss.OUT_VEL + 3], at_rest)
-    if (go[gnss.OUT_FIX] > 2.5 and a_st[att.S_INIT] > 0.0 and ge[GE_HAVE_YAW] > 0.0
+    if (go[gnss.OUT_FIX] > 2.5 and a_st[att.STATE.init] > 0.0 and ge[GE_HAVE_YAW] > 0.0
             and (ge[GE_READY] > 0.0 or good)):
         pm_x = go[gnss.OUT_POS]
         pm_y = go[gnss.OUT_POS + 1]
@@ -181,23 +182,23 @@ def _ground_gnss(t, gnss_s, prm, st):
         elif ge[GE_READY] == 0.0:
             # the confirmed seed: start the fusion there, heading from the attitude filter (magnetometer)
             o_st[:] = 0.0
-            o_st[odo.S_PSI] = ge[GE_YAW_PREV]
-            o_st[odo.S_SCALE] = 1.0
-            o_st[odo.S_T_GNSS] = -1e9
-            o_st[odo.S_HEADING_OK] = 1.0
-            o_st[odo.S_T_REJECT] = np.nan
-            odo.odometry_fusion_gnss(o_st, o_prm, (r_st[rdy.S_SEED_MEAN], r_st[rdy.S_SEED_MEAN + 1]))
+            o_st[odo.STATE.psi] = ge[GE_YAW_PREV]
+            o_st[odo.STATE.scale] = 1.0
+            o_st[odo.STATE.t_gnss] = -1e9
+            o_st[odo.STATE.heading_ok] = 1.0
+            o_st[odo.STATE.t_reject] = np.nan
+            odo.odometry_fusion_gnss(o_st, o_prm, (r_st[rdy.STATE.seed_mean], r_st[rdy.STATE.seed_mean + 1]))
             ge[GE_READY] = 1.0
             ge[GE_T_FIX] = t
         else:
             # latency: move the fix forward by the odometry displacement since it was measured
-            found, ox, oy = _odo_displacement_at(ge, go[gnss.OUT_T], 0.5 * ep[GEP_ENC_DT] + 1e-9)
+            found, ox, oy = _odo_displacement_at(ge, go[gnss.OUT_T], 0.5 * ep[GROUND_EST_PARAMS.enc_dt] + 1e-9)
             if found:
-                pm_x += o_st[odo.S_ODO_X] - ox
-                pm_y += o_st[odo.S_ODO_Y] - oy
-            rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(pm_x - o_st[odo.S_X], pm_y - o_st[odo.S_Y]))
-            c = math.cos(o_st[odo.S_PSI])
-            s = math.sin(o_st[odo.S_PSI])
+                pm_x += o_st[odo.STATE.odo_x] - ox
+                pm_y += o_st[odo.STATE.odo_y] - oy
+            rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(pm_x - o_st[odo.STATE.x], pm_y - o_st[odo.STATE.y]))
+            c = math.cos(o_st[odo.STATE.psi])
+            s = math.sin(o_st[odo.STATE.psi])
             nv = math.hypot(go[gnss.OUT_VEL] - ge[GE_SPEED] * c, go[gnss.OUT_VEL + 1] - ge[GE_SPEED] * s)
             rdy.readiness_innovation(r_prm, r_st, t, rdy.K_VEL, nv)
             if odo.odometry_fusion_gnss(o_st, o_prm, (pm_x, pm_y)) != 1:
@@ -212,29 +213,29 @@ def write_ground_out(t, st, out):
     a_st = st[NS_ATT:NS_ODO]
     o_st = st[NS_ODO:NS_EST]
     for i in range(4):
-        out[E_Q + i] = a_st[att.S_Q + i]
+        out[EST.q + i] = a_st[att.STATE.q + i]
     ready = ge[GE_READY] > 0.0
-    psi_hat = o_st[odo.S_PSI] if ready else (ge[GE_YAW_PREV] if ge[GE_HAVE_YAW] > 0.0 else ge[GE_PRIOR + 2])
+    psi_hat = o_st[odo.STATE.psi] if ready else (ge[GE_YAW_PREV] if ge[GE_HAVE_YAW] > 0.0 else ge[GE_PRIOR + 2])
     # before the fusion is seeded: the pose the robot was placed at
-    out[E_P] = o_st[odo.S_X] if ready else ge[GE_PRIOR]
-    out[E_P + 1] = o_st[odo.S_Y] if ready else ge[GE_PRIOR + 1]
-    out[E_P + 2] = 0.0
-    out[E_V] = ge[GE_SPEED] * math.cos(psi_hat)
-    out[E_V + 1] = ge[GE_SPEED] * math.sin(psi_hat)
-    out[E_V + 2] = 0.0
+    out[EST.p] = o_st[odo.STATE.x] if ready else ge[GE_PRIOR]
+    out[EST.p + 1] = o_st[odo.STATE.y] if ready else ge[GE_PRIOR + 1]
+    out[EST.p + 2] = 0.0
+    out[EST.v] = ge[GE_SPEED] * math.cos(psi_hat)
+    out[EST.v + 1] = ge[GE_SPEED] * math.sin(psi_hat)
+    out[EST.v + 2] = 0.0
     for i in range(3):
-        out[E_W + i] = ge[GE_GYRO + i]
-        out[E_GYRO_BIAS + i] = a_st[att.S_BIAS + i]
-        out[E_ACC_BIAS + i] = 0.0
-        out[E_RESET_DP + i] = 0.0
-    out[E_VALID] = 1.0 if ready else 0.0
-    out[E_DEGRADED] = o_st[odo.S_DEGRADED] if ready else 1.0
-    out[E_T_SINCE_FIX] = t - ge[GE_T_FIX]
-    out[E_RESET_COUNT] = o_st[odo.S_N_RESET]
-    out[E_TILT_AIDED] = 0.0
-    out[E_PSI] = psi_hat
-    out[E_SPEED] = ge[GE_SPEED]
+        out[EST.w + i] = ge[GE_GYRO + i]
+        out[EST.gyro_bias + i] = a_st[att.STATE.bias + i]
+        out[EST.acc_bias + i] = 0.0
+        out[EST.reset_dp + i] = 0.0
+    out[EST.valid] = 1.0 if ready else 0.0
+    out[EST.degraded] = o_st[odo.STATE.degraded] if ready else 1.0
+    out[EST.t_since_fix] = t - ge[GE_T_FIX]
+    out[EST.reset_count] = o_st[odo.STATE.n_reset]
+    out[EST.tilt_aided] = 0.0
+    out[EST.psi] = psi_hat
+    out[EST.speed] = ge[GE_SPEED]
     r_st = st[NS_READY:NS_SIZE]
-    nav_ready = ready and r_st[rdy.S_READY] > 0.0
-    out[E_NAV_READY] = 1.0 if nav_ready else 0.0
-    out[E_NAV_READY_T] = r_st[rdy.S_T_READY] if nav_ready else np.nan
+    nav_ready = ready and r_st[rdy.STATE.ready] > 0.0
+    out[EST.nav_ready] = 1.0 if nav_ready else 0.0
+    out[EST.nav_ready_t] = r_st[rdy.STATE.t_ready] if nav_ready else np.nan

@@ -35,10 +35,10 @@ Kernels::
         merged time-sorted events: kind 0 = odometry (data = [ds, dpsi, _]), 1 = GNSS (data = [N, E, ok]);
         ``out`` (N, 4) = x, y, ψ, ŝ after each event
 
-State (``N_STATE``): ``S_X`` 0, ``S_Y`` 1, ``S_PSI`` 2, ``S_SCALE`` 3, ``S_V`` 4 (signed speed m/s, low-passed),
-``S_T`` 5, ``S_T_GNSS`` 6, ``S_DEGRADED`` 7, ``S_GNSS_EVER`` 8, ``S_HEADING_OK`` 9,
-``S_ODO_X`` 10, ``S_ODO_Y`` 11 (odometry-only displacement accumulator), ``S_ANCHOR_GX`` 12,
-``S_ANCHOR_GY`` 13, ``S_ANCHOR_OX`` 14, ``S_ANCHOR_OY`` 15, ``S_T_REJECT`` 16, ``S_N_RESET`` 17.
+State (``STATE.size``): ``STATE.x`` 0, ``STATE.y`` 1, ``STATE.psi`` 2, ``STATE.scale`` 3, ``STATE.v`` 4 (signed speed m/s, low-passed),
+``STATE.t`` 5, ``STATE.t_gnss`` 6, ``STATE.degraded`` 7, ``STATE.gnss_ever`` 8, ``STATE.heading_ok`` 9,
+``STATE.odo_x`` 10, ``STATE.odo_y`` 11 (odometry-only displacement accumulator), ``STATE.anchor_gx`` 12,
+``STATE.anchor_gy`` 13, ``STATE.anchor_ox`` 14, ``STATE.anchor_oy`` 15, ``STATE.t_reject`` 16, ``STATE.n_reset`` 17.
 """
 
 from __future__ import annotations
@@ -50,48 +50,55 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import wrap_angle
 
 # wheel parameters
-W_RADIUS = 0
-W_TRACK = 1
-W_TICKS = 2
-W_GEAR = 3
-N_WHEEL_PARAMS = 4
+WHEEL = Layout(
+    "odometry_wheel",
+    radius=1,
+    track=1,
+    ticks=1,
+    gear=1,
+)
 
 # fusion parameters
-P_KP = 0
-P_KS = 1
-P_KH = 2
-P_T_GNSS = 3
-P_V_MIN = 4
-P_TRACK_LEN = 5
-P_GATE = 6
-P_REJECT_RESET_TIME = 7
-P_SCALE_MIN = 8
-P_SCALE_MAX = 9
-P_V_TAU = 10
-N_PARAMS = 11
+PARAMS = Layout(
+    "odometry_params",
+    kp=1,
+    ks=1,
+    kh=1,
+    t_gnss=1,
+    v_min=1,
+    track_len=1,
+    gate=1,
+    reject_reset_time=1,
+    scale_min=1,
+    scale_max=1,
+    v_tau=1,
+)
 
-S_X = 0
-S_Y = 1
-S_PSI = 2
-S_SCALE = 3
-S_V = 4
-S_T = 5
-S_T_GNSS = 6
-S_DEGRADED = 7
-S_GNSS_EVER = 8
-S_HEADING_OK = 9
-S_ODO_X = 10
-S_ODO_Y = 11
-S_ANCHOR_GX = 12
-S_ANCHOR_GY = 13
-S_ANCHOR_OX = 14
-S_ANCHOR_OY = 15
-S_T_REJECT = 16
-S_N_RESET = 17
-N_STATE = 18
+STATE = Layout(
+    "odometry_state",
+    x=1,
+    y=1,
+    psi=1,
+    scale=1,
+    v=1,
+    t=1,
+    t_gnss=1,
+    degraded=1,
+    gnss_ever=1,
+    heading_ok=1,
+    odo_x=1,
+    odo_y=1,
+    anchor_gx=1,
+    anchor_gy=1,
+    anchor_ox=1,
+    anchor_oy=1,
+    t_reject=1,
+    n_reset=1,
+)
 
 
 @dataclass
@@ -111,11 +118,11 @@ class WheelParams:
                 raise UserError(f"{name}: must be a positive finite number, got {v!r}")
 
     def to_array(self) -> np.ndarray:
-        p = np.zeros(N_WHEEL_PARAMS)
-        p[W_RADIUS] = self.radius
-        p[W_TRACK] = self.track
-        p[W_TICKS] = self.ticks_per_rev
-        p[W_GEAR] = self.gear
+        p = np.zeros(WHEEL.size)
+        p[WHEEL.radius] = self.radius
+        p[WHEEL.track] = self.track
+        p[WHEEL.ticks] = self.ticks_per_rev
+        p[WHEEL.gear] = self.gear
         return p
 
 
@@ -153,29 +160,29 @@ class OdometryFusionParams:
             raise UserError("scale_min, scale_max: must bracket 1")
 
     def to_array(self) -> np.ndarray:
-        p = np.zeros(N_PARAMS)
-        p[P_KP] = self.k_p
-        p[P_KS] = self.k_s
-        p[P_KH] = self.k_h
-        p[P_T_GNSS] = self.t_gnss
-        p[P_V_MIN] = self.v_min
-        p[P_TRACK_LEN] = self.track_len
-        p[P_GATE] = self.gate
-        p[P_REJECT_RESET_TIME] = self.reject_reset_time
-        p[P_SCALE_MIN] = self.scale_min
-        p[P_SCALE_MAX] = self.scale_max
-        p[P_V_TAU] = self.v_tau
+        p = np.zeros(PARAMS.size)
+        p[PARAMS.kp] = self.k_p
+        p[PARAMS.ks] = self.k_s
+        p[PARAMS.kh] = self.k_h
+        p[PARAMS.t_gnss] = self.t_gnss
+        p[PARAMS.v_min] = self.v_min
+        p[PARAMS.track_len] = self.track_len
+        p[PARAMS.gate] = self.gate
+        p[PARAMS.reject_reset_time] = self.reject_reset_time
+        p[PARAMS.scale_min] = self.scale_min
+        p[PARAMS.scale_max] = self.scale_max
+        p[PARAMS.v_tau] = self.v_tau
         return p
 
 
 @njit
 def wheel_increments(dticks_r, dticks_l, params):
     """Travelled distance (m) and NED heading increment (rad) from encoder tick increments."""
-    k = 2.0 * math.pi / (params[W_TICKS] * params[W_GEAR])
+    k = 2.0 * math.pi / (params[WHEEL.ticks] * params[WHEEL.gear])
     dphi_r = k * dticks_r
     dphi_l = k * dticks_l
-    ds = params[W_RADIUS] * 0.5 * (dphi_r + dphi_l)
-    dpsi = params[W_RADIUS] * (dphi_l - dphi_r) / params[W_TRACK]
+    ds = params[WHEEL.radius] * 0.5 * (dphi_r + dphi_l)
+    dpsi = params[WHEEL.radius] * (dphi_l - dphi_r) / params[WHEEL.track]
     return ds, dpsi
 
 
@@ -204,44 +211,44 @@ def odometry_step_3d(pose, ds, dpsi, pitch):
 
 
 def new_state(x0=0.0, y0=0.0, psi0=0.0, heading_known: bool = False) -> np.ndarray:
-    s = np.zeros(N_STATE)
-    s[S_X] = x0
-    s[S_Y] = y0
-    s[S_PSI] = psi0
-    s[S_SCALE] = 1.0
-    s[S_T_GNSS] = -1e9
-    s[S_HEADING_OK] = 1.0 if heading_known else 0.0
-    s[S_T_REJECT] = np.nan
+    s = np.zeros(STATE.size)
+    s[STATE.x] = x0
+    s[STATE.y] = y0
+    s[STATE.psi] = psi0
+    s[STATE.scale] = 1.0
+    s[STATE.t_gnss] = -1e9
+    s[STATE.heading_ok] = 1.0 if heading_known else 0.0
+    s[STATE.t_reject] = np.nan
     return s
 
 
 @njit
 def odometry_fusion_predict(state, params, ds, dpsi, dt):
     """Odometry step: distance ``ds`` m (wheels), heading increment ``dpsi`` rad (IMU filter), ``dt`` s."""
-    psi_mid = state[S_PSI] + 0.5 * dpsi
-    step = state[S_SCALE] * ds
+    psi_mid = state[STATE.psi] + 0.5 * dpsi
+    step = state[STATE.scale] * ds
     dx = step * math.cos(psi_mid)
     dy = step * math.sin(psi_mid)
-    state[S_X] += dx
-    state[S_Y] += dy
-    state[S_ODO_X] += dx
-    state[S_ODO_Y] += dy
-    state[S_PSI] = wrap_angle(state[S_PSI] + dpsi)
+    state[STATE.x] += dx
+    state[STATE.y] += dy
+    state[STATE.odo_x] += dx
+    state[STATE.odo_y] += dy
+    state[STATE.psi] = wrap_angle(state[STATE.psi] + dpsi)
     if dt > 0.0:
         # signed speed: reversing flips the direction in which a too-short odometry lags the fixes
-        a = min(1.0, dt / params[P_V_TAU])
-        state[S_V] += a * (ds / dt - state[S_V])
-    state[S_T] += dt
-    if state[S_GNSS_EVER] > 0.0 and state[S_T] - state[S_T_GNSS] > 2.0 * params[P_T_GNSS]:
-        state[S_DEGRADED] = 1.0
+        a = min(1.0, dt / params[PARAMS.v_tau])
+        state[STATE.v] += a * (ds / dt - state[STATE.v])
+    state[STATE.t] += dt
+    if state[STATE.gnss_ever] > 0.0 and state[STATE.t] - state[STATE.t_gnss] > 2.0 * params[PARAMS.t_gnss]:
+        state[STATE.degraded] = 1.0
 
 
 @njit
 def _set_anchor(state, gx, gy):
-    state[S_ANCHOR_GX] = gx
-    state[S_ANCHOR_GY] = gy
-    state[S_ANCHOR_OX] = state[S_ODO_X]
-    state[S_ANCHOR_OY] = state[S_ODO_Y]
+    state[STATE.anchor_gx] = gx
+    state[STATE.anchor_gy] = gy
+    state[STATE.anchor_ox] = state[STATE.odo_x]
+    state[STATE.anchor_oy] = state[STATE.odo_y]
 
 
 @njit
@@ -249,53 +256,53 @@ def odometry_fusion_gnss(state, params, p_meas):
     """GNSS fix (north, east) m: position correction, scale and track-matched heading corrections."""
     gx = p_meas[0]
     gy = p_meas[1]
-    if state[S_GNSS_EVER] == 0.0:
-        state[S_X] = gx
-        state[S_Y] = gy
-        state[S_GNSS_EVER] = 1.0
-        state[S_T_GNSS] = state[S_T]
+    if state[STATE.gnss_ever] == 0.0:
+        state[STATE.x] = gx
+        state[STATE.y] = gy
+        state[STATE.gnss_ever] = 1.0
+        state[STATE.t_gnss] = state[STATE.t]
         _set_anchor(state, gx, gy)
         return 2
-    ex = gx - state[S_X]
-    ey = gy - state[S_Y]
-    if math.sqrt(ex * ex + ey * ey) > params[P_GATE]:
-        if math.isnan(state[S_T_REJECT]):
-            state[S_T_REJECT] = state[S_T]
-        if state[S_T] - state[S_T_REJECT] < params[P_REJECT_RESET_TIME]:
+    ex = gx - state[STATE.x]
+    ey = gy - state[STATE.y]
+    if math.sqrt(ex * ex + ey * ey) > params[PARAMS.gate]:
+        if math.isnan(state[STATE.t_reject]):
+            state[STATE.t_reject] = state[STATE.t]
+        if state[STATE.t] - state[STATE.t_reject] < params[PARAMS.reject_reset_time]:
             return 1
-        state[S_X] = gx
-        state[S_Y] = gy
-        state[S_N_RESET] += 1.0
-        state[S_T_REJECT] = np.nan
-        state[S_T_GNSS] = state[S_T]
-        state[S_DEGRADED] = 0.0
+        state[STATE.x] = gx
+        state[STATE.y] = gy
+        state[STATE.n_reset] += 1.0
+        state[STATE.t_reject] = np.nan
+        state[STATE.t_gnss] = state[STATE.t]
+        state[STATE.degraded] = 0.0
         _set_anchor(state, gx, gy)
         return 2
-    state[S_T_REJECT] = np.nan
-    Tm = params[P_T_GNSS]
-    state[S_X] += Tm * params[P_KP] * ex
-    state[S_Y] += Tm * params[P_KP] * ey
-    v = state[S_V]
-    if abs(v) > params[P_V_MIN] and state[S_HEADING_OK] > 0.0:
-        along = ex * math.cos(state[S_PSI]) + ey * math.sin(state[S_PSI])
-        s = state[S_SCALE] + Tm * params[P_KS] * along / v
-        state[S_SCALE] = min(params[P_SCALE_MAX], max(params[P_SCALE_MIN], s))
+    state[STATE.t_reject] = np.nan
+    Tm = params[PARAMS.t_gnss]
+    state[STATE.x] += Tm * params[PARAMS.kp] * ex
+    state[STATE.y] += Tm * params[PARAMS.kp] * ey
+    v = state[STATE.v]
+    if abs(v) > params[PARAMS.v_min] and state[STATE.heading_ok] > 0.0:
+        along = ex * math.cos(state[STATE.psi]) + ey * math.sin(state[STATE.psi])
+        s = state[STATE.scale] + Tm * params[PARAMS.ks] * along / v
+        state[STATE.scale] = min(params[PARAMS.scale_max], max(params[PARAMS.scale_min], s))
     # heading from the track: GNSS displacement vs odometry displacement over >= track_len metres
-    dgx = gx - state[S_ANCHOR_GX]
-    dgy = gy - state[S_ANCHOR_GY]
-    dox = state[S_ODO_X] - state[S_ANCHOR_OX]
-    doy = state[S_ODO_Y] - state[S_ANCHOR_OY]
+    dgx = gx - state[STATE.anchor_gx]
+    dgy = gy - state[STATE.anchor_gy]
+    dox = state[STATE.odo_x] - state[STATE.anchor_ox]
+    doy = state[STATE.odo_y] - state[STATE.anchor_oy]
     lg = math.sqrt(dgx * dgx + dgy * dgy)
     lo = math.sqrt(dox * dox + doy * doy)
-    if lg >= params[P_TRACK_LEN]:
+    if lg >= params[PARAMS.track_len]:
         if lo > 0.5 * lg and lo < 2.0 * lg:
             err = math.atan2(dox * dgy - doy * dgx, dox * dgx + doy * dgy)
-            k = params[P_KH] if state[S_HEADING_OK] > 0.0 else 1.0
-            state[S_PSI] = wrap_angle(state[S_PSI] + k * err)
-            state[S_HEADING_OK] = 1.0
+            k = params[PARAMS.kh] if state[STATE.heading_ok] > 0.0 else 1.0
+            state[STATE.psi] = wrap_angle(state[STATE.psi] + k * err)
+            state[STATE.heading_ok] = 1.0
         _set_anchor(state, gx, gy)
-    state[S_T_GNSS] = state[S_T]
-    state[S_DEGRADED] = 0.0
+    state[STATE.t_gnss] = state[STATE.t]
+    state[STATE.degraded] = 0.0
     return 0
 
 
@@ -309,10 +316,10 @@ def odometry_fusion_run(state, params, kind, t, data, out):
             t_prev = t[k]
         elif data[k, 2] > 0.5:
             odometry_fusion_gnss(state, params, data[k, 0:2])
-        out[k, 0] = state[S_X]
-        out[k, 1] = state[S_Y]
-        out[k, 2] = state[S_PSI]
-        out[k, 3] = state[S_SCALE]
+        out[k, 0] = state[STATE.x]
+        out[k, 1] = state[STATE.y]
+        out[k, 2] = state[STATE.psi]
+        out[k, 3] = state[STATE.scale]
 
 
 class OdometryFusion:
@@ -363,12 +370,12 @@ class OdometryFusion:
 
     @property
     def pose(self) -> np.ndarray:
-        return self.state[S_X:S_PSI + 1].copy()
+        return self.state[STATE.x:STATE.psi + 1].copy()
 
     @property
     def scale(self) -> float:
-        return float(self.state[S_SCALE])
+        return float(self.state[STATE.scale])
 
     @property
     def degraded(self) -> bool:
-        return bool(self.state[S_DEGRADED])
+        return bool(self.state[STATE.degraded])

@@ -23,26 +23,26 @@ GNSS altitude slowly estimates ``b_baro`` (``k_bb``). Gate: a fix whose horizont
 re-acquires. Dropout: no accepted fix for ``> 2 T_gnss`` sets ``degraded``; horizontal corrections
 stop, the barometer's bias update keeps only its body-z component. Re-acquisition: if ``|p̃| < reacq_dist``
 normal gains resume, else p̂ (and v̂ with GNSS velocity) is reset to the fix; the applied offset is in
-``S_RESET_DP`` and ``S_RESET_COUNT`` increments, so a controller can shift its reference.
+``STATE.reset_dp`` and ``STATE.reset_count`` increments, so a controller can shift its reference.
 
 Kernels::
 
     position_predict(state, params, q, acc, dt, hist) -> None
     position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok) -> int
-        0 accepted, 1 rejected (gate or quality), 2 re-acquired (reset); the latency is params[P_LATENCY]
+        0 accepted, 1 rejected (gate or quality), 2 re-acquired (reset); the latency is params[PARAMS.latency]
     position_baro(state, params, q, h_baro) -> None
     position_run(state, params, hist, kind, t, data, q, out) -> None
         a merged, time-sorted event list: kind 0 = IMU (data[0:3] = accel, dt = t − previous IMU
         time), 1 = GNSS (data[0:3] position, data[3:6] velocity or NaN, data[6] fix ok),
         2 = barometer (data[0] altitude); ``q`` (N, 4) attitude per row; ``out`` (N, 6) p, v.
 
-State ``state`` (``N_STATE``): ``S_P`` 0:3, ``S_V`` 3:6, ``S_BA`` 6:9, ``S_BBARO`` 9, ``S_T`` 10 time s,
-``S_T_GNSS`` 11 time of the last accepted fix, ``S_DEGRADED`` 12, ``S_RESET_COUNT`` 13,
-``S_RESET_DP`` 14:17, ``S_T_REJECT`` 17 time of the first of the current run of rejections (NaN none),
-``S_H0`` 18 barometer reference altitude (NaN = take the first sample), ``S_Z_BARO`` 19 last corrected
-baro z, ``S_HAVE_BARO`` 20, ``S_HIST_HEAD`` 21, ``S_HIST_N`` 22, ``S_GNSS_EVER`` 23; the last innovations (for the readiness checks):
-``S_INNOV_P`` 24:27 GNSS position, ``S_INNOV_V`` 27:30 GNSS velocity, ``S_INNOV_H`` 30 barometer;
-``S_GROUNDED`` 31: 1 while the vehicle rests on the ground (``position_ground``).
+State ``state`` (``STATE.size``): ``STATE.p`` 0:3, ``STATE.v`` 3:6, ``STATE.ba`` 6:9, ``STATE.bbaro`` 9, ``STATE.t`` 10 time s,
+``STATE.t_gnss`` 11 time of the last accepted fix, ``STATE.degraded`` 12, ``STATE.reset_count`` 13,
+``STATE.reset_dp`` 14:17, ``STATE.t_reject`` 17 time of the first of the current run of rejections (NaN none),
+``STATE.h0`` 18 barometer reference altitude (NaN = take the first sample), ``STATE.z_baro`` 19 last corrected
+baro z, ``STATE.have_baro`` 20, ``STATE.hist_head`` 21, ``STATE.hist_n`` 22, ``STATE.gnss_ever`` 23; the last innovations (for the readiness checks):
+``STATE.innov_p`` 24:27 GNSS position, ``STATE.innov_v`` 27:30 GNSS velocity, ``STATE.innov_h`` 30 barometer;
+``STATE.grounded`` 31: 1 while the vehicle rests on the ground (``position_ground``).
 
 On the ground (``position_ground``, at the barometer's rate while the vehicle is known to be landed, PX4-like):
 the height is the ground's. Entering, p̂_z is reset to the ground height and v̂_z to 0; then the barometer
@@ -63,51 +63,56 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.navigation.attitude import mat_t_vec, mat_vec, rot_tuple
 
 G = 9.80665
 
-P_KP = 0  # 0:3 Variant A gains per axis (x, y from GNSS; z from the barometer, or GNSS without one)
-P_KV = 3
-P_KB = 6
-P_KP_B = 9  # 9:12 Variant B gains
-P_KV_B = 12
-P_KB_B = 15
-P_T_GNSS = 18
-P_T_BARO = 19
-P_LATENCY = 20
-P_SIGMA_H = 21
-P_GATE_SIGMA = 22
-P_REACQ_DIST = 23
-P_REJECT_RESET_TIME = 24
-P_K_BB = 25
-P_USE_BARO = 26
-P_USE_GNSS_VEL = 27
-P_G = 28
-P_HIST_LEN = 29
-N_PARAMS = 30
+PARAMS = Layout(
+    "position_params",
+    kp=3,  # 0:3 Variant A gains per axis (x, y from GNSS; z from the barometer, or GNSS without one)
+    kv=3,
+    kb=3,
+    kp_b=3,  # 9:12 Variant B gains
+    kv_b=3,
+    kb_b=3,
+    t_gnss=1,
+    t_baro=1,
+    latency=1,
+    sigma_h=1,
+    gate_sigma=1,
+    reacq_dist=1,
+    reject_reset_time=1,
+    k_bb=1,
+    use_baro=1,
+    use_gnss_vel=1,
+    g=1,
+    hist_len=1,
+)
 
-S_P = 0
-S_V = 3
-S_BA = 6
-S_BBARO = 9
-S_T = 10
-S_T_GNSS = 11
-S_DEGRADED = 12
-S_RESET_COUNT = 13
-S_RESET_DP = 14
-S_T_REJECT = 17
-S_H0 = 18
-S_Z_BARO = 19
-S_HAVE_BARO = 20
-S_HIST_HEAD = 21
-S_HIST_N = 22
-S_GNSS_EVER = 23
-S_INNOV_P = 24  # 3: the last GNSS position innovation p_meas − p̂(t_meas) (m, NED; NaN: none)
-S_INNOV_V = 27  # 3: the last GNSS velocity innovation (m/s; NaN without a velocity)
-S_INNOV_H = 30  # the last barometer innovation z_meas − ẑ (m)
-S_GROUNDED = 31  # 1 while the vehicle rests on the ground: the ground, not GNSS, references the height
-N_STATE = 32
+STATE = Layout(
+    "position_state",
+    p=3,
+    v=3,
+    ba=3,
+    bbaro=1,
+    t=1,
+    t_gnss=1,
+    degraded=1,
+    reset_count=1,
+    reset_dp=3,
+    t_reject=1,
+    h0=1,
+    z_baro=1,
+    have_baro=1,
+    hist_head=1,
+    hist_n=1,
+    gnss_ever=1,
+    innov_p=3,  # 3: the last GNSS position innovation p_meas − p̂(t_meas) (m, NED; NaN: none)
+    innov_v=3,  # 3: the last GNSS velocity innovation (m/s; NaN without a velocity)
+    innov_h=1,  # the last barometer innovation z_meas − ẑ (m)
+    grounded=1,  # 1 while the vehicle rests on the ground: the ground, not GNSS, references the height
+)
 
 
 def triple_pole_gains(omega_c: float) -> tuple[float, float, float]:
@@ -168,43 +173,43 @@ class PositionFilterParams:
             raise UserError(f"omega_v: k_p·T_baro = {kpv * self.t_baro:.2f} must be < 1 (MATH_SPEC §8.2)")
 
     def to_array(self) -> np.ndarray:
-        p = np.zeros(N_PARAMS)
+        p = np.zeros(PARAMS.size)
         kph, kvh, kbh = triple_pole_gains(self.omega_h)
         kpv, kvv, kbv = triple_pole_gains(self.omega_v)
         if not self.use_baro:
             kpv, kvv, kbv = triple_pole_gains(self.omega_h)
-        p[P_KP:P_KP + 3] = (kph, kph, kpv)
-        p[P_KV:P_KV + 3] = (kvh, kvh, kvv)
-        p[P_KB:P_KB + 3] = (kbh, kbh, kbv)
+        p[PARAMS.kp:PARAMS.kp + 3] = (kph, kph, kpv)
+        p[PARAMS.kv:PARAMS.kv + 3] = (kvh, kvh, kvv)
+        p[PARAMS.kb:PARAMS.kb + 3] = (kbh, kbh, kbv)
         w = self.omega_h
-        p[P_KP_B:P_KP_B + 3] = w
-        p[P_KV_B:P_KV_B + 3] = 2.0 * w
-        p[P_KB_B:P_KB_B + 3] = w * w
-        p[P_T_GNSS] = self.t_gnss
-        p[P_T_BARO] = self.t_baro
-        p[P_LATENCY] = self.latency
-        p[P_SIGMA_H] = self.sigma_h
-        p[P_GATE_SIGMA] = self.gate_sigma
-        p[P_REACQ_DIST] = self.reacq_dist
-        p[P_REJECT_RESET_TIME] = self.reject_reset_time
-        p[P_K_BB] = self.k_bb
-        p[P_USE_BARO] = 1.0 if self.use_baro else 0.0
-        p[P_USE_GNSS_VEL] = 1.0 if self.use_gnss_velocity else 0.0
-        p[P_G] = self.g
-        p[P_HIST_LEN] = int(self.hist_len)
+        p[PARAMS.kp_b:PARAMS.kp_b + 3] = w
+        p[PARAMS.kv_b:PARAMS.kv_b + 3] = 2.0 * w
+        p[PARAMS.kb_b:PARAMS.kb_b + 3] = w * w
+        p[PARAMS.t_gnss] = self.t_gnss
+        p[PARAMS.t_baro] = self.t_baro
+        p[PARAMS.latency] = self.latency
+        p[PARAMS.sigma_h] = self.sigma_h
+        p[PARAMS.gate_sigma] = self.gate_sigma
+        p[PARAMS.reacq_dist] = self.reacq_dist
+        p[PARAMS.reject_reset_time] = self.reject_reset_time
+        p[PARAMS.k_bb] = self.k_bb
+        p[PARAMS.use_baro] = 1.0 if self.use_baro else 0.0
+        p[PARAMS.use_gnss_vel] = 1.0 if self.use_gnss_velocity else 0.0
+        p[PARAMS.g] = self.g
+        p[PARAMS.hist_len] = int(self.hist_len)
         return p
 
 
 def new_state(p0=None, v0=None) -> np.ndarray:
-    s = np.zeros(N_STATE)
+    s = np.zeros(STATE.size)
     if p0 is not None:
-        s[S_P:S_P + 3] = p0
+        s[STATE.p:STATE.p + 3] = p0
     if v0 is not None:
-        s[S_V:S_V + 3] = v0
-    s[S_T_GNSS] = -1e9
-    s[S_T_REJECT] = np.nan
-    s[S_H0] = np.nan
-    s[S_INNOV_P:S_INNOV_H + 1] = np.nan
+        s[STATE.v:STATE.v + 3] = v0
+    s[STATE.t_gnss] = -1e9
+    s[STATE.t_reject] = np.nan
+    s[STATE.h0] = np.nan
+    s[STATE.innov_p:STATE.innov_h + 1] = np.nan
     return s
 
 
@@ -216,24 +221,24 @@ def new_history(params: PositionFilterParams) -> np.ndarray:
 def position_predict(state, params, q, acc, dt, hist):
     """IMU step: strapdown prediction with the attitude ``q`` (body→NED) and specific force ``acc``
     (3-vectors, arrays or tuples). No heap allocation."""
-    a = mat_vec(rot_tuple(q), (acc[0] - state[S_BA], acc[1] - state[S_BA + 1], acc[2] - state[S_BA + 2]))
-    aI = (a[0], a[1], a[2] + params[P_G])
+    a = mat_vec(rot_tuple(q), (acc[0] - state[STATE.ba], acc[1] - state[STATE.ba + 1], acc[2] - state[STATE.ba + 2]))
+    aI = (a[0], a[1], a[2] + params[PARAMS.g])
     for i in range(3):
-        state[S_P + i] += dt * state[S_V + i] + 0.5 * dt * dt * aI[i]
-        state[S_V + i] += dt * aI[i]
-    state[S_T] += dt
+        state[STATE.p + i] += dt * state[STATE.v + i] + 0.5 * dt * dt * aI[i]
+        state[STATE.v + i] += dt * aI[i]
+    state[STATE.t] += dt
     # dropout: no accepted fix for more than two GNSS periods
-    if state[S_GNSS_EVER] > 0.0 and state[S_T] - state[S_T_GNSS] > 2.0 * params[P_T_GNSS]:
-        state[S_DEGRADED] = 1.0
+    if state[STATE.gnss_ever] > 0.0 and state[STATE.t] - state[STATE.t_gnss] > 2.0 * params[PARAMS.t_gnss]:
+        state[STATE.degraded] = 1.0
     # ring buffer of (t, p, v) for latency compensation
     L = hist.shape[0]
-    h = int(state[S_HIST_HEAD])
-    hist[h, 0] = state[S_T]
+    h = int(state[STATE.hist_head])
+    hist[h, 0] = state[STATE.t]
     for i in range(3):
-        hist[h, 1 + i] = state[S_P + i]
-        hist[h, 4 + i] = state[S_V + i]
-    state[S_HIST_HEAD] = (h + 1) % L
-    state[S_HIST_N] = min(L, state[S_HIST_N] + 1)
+        hist[h, 1 + i] = state[STATE.p + i]
+        hist[h, 4 + i] = state[STATE.v + i]
+    state[STATE.hist_head] = (h + 1) % L
+    state[STATE.hist_n] = min(L, state[STATE.hist_n] + 1)
 
 
 @njit
@@ -241,11 +246,11 @@ def _buffered(state, hist, t_meas):
     """(t, row) of the buffered state at or just before t_meas: ``hist[row]``, or row −1 for the current
     state (when none is older than it, the oldest buffered row)."""
     L = hist.shape[0]
-    n = int(state[S_HIST_N])
-    h = int(state[S_HIST_HEAD])
-    if t_meas >= state[S_T] or n == 0:
-        return state[S_T], -1
-    t_found = state[S_T]
+    n = int(state[STATE.hist_n])
+    h = int(state[STATE.hist_head])
+    if t_meas >= state[STATE.t] or n == 0:
+        return state[STATE.t], -1
+    t_found = state[STATE.t]
     row = -1
     for k in range(1, n + 1):
         j = (h - k) % L
@@ -259,8 +264,8 @@ def _buffered(state, hist, t_meas):
 @njit
 def _shift_history(state, hist, t_from, dp, dv):
     """Apply a correction made at t_from to the buffered states after it (keeps later innovations honest)."""
-    n = int(state[S_HIST_N])
-    h = int(state[S_HIST_HEAD])
+    n = int(state[STATE.hist_n])
+    h = int(state[STATE.hist_head])
     L = hist.shape[0]
     for k in range(1, n + 1):
         j = (h - k) % L
@@ -278,8 +283,8 @@ def _axis_correction(params, i, n_axes, variant_b, Tm, pt, vt):
     if i >= n_axes:
         return 0.0, 0.0, 0.0
     if variant_b:
-        return Tm * params[P_KP_B + i] * pt, Tm * params[P_KV_B + i] * vt, Tm * params[P_KB_B + i] * vt
-    return Tm * params[P_KP + i] * pt, Tm * params[P_KV + i] * pt, Tm * params[P_KB + i] * pt
+        return Tm * params[PARAMS.kp_b + i] * pt, Tm * params[PARAMS.kv_b + i] * vt, Tm * params[PARAMS.kb_b + i] * vt
+    return Tm * params[PARAMS.kp + i] * pt, Tm * params[PARAMS.kv + i] * pt, Tm * params[PARAMS.kb + i] * pt
 
 
 @njit
@@ -287,56 +292,56 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
     """GNSS epoch: gate, latency-compensated correction, dropout and re-acquisition (§8.3)."""
     if not fix_ok:
         return 1
-    tau = params[P_LATENCY]
-    t_meas = state[S_T] - tau
+    tau = params[PARAMS.latency]
+    t_meas = state[STATE.t] - tau
     t_b, row = _buffered(state, hist, t_meas)
     if row < 0:
-        pb = (state[S_P], state[S_P + 1], state[S_P + 2])
-        vb = (state[S_V], state[S_V + 1], state[S_V + 2])
+        pb = (state[STATE.p], state[STATE.p + 1], state[STATE.p + 2])
+        vb = (state[STATE.v], state[STATE.v + 1], state[STATE.v + 2])
     else:
         pb = (hist[row, 1], hist[row, 2], hist[row, 3])
         vb = (hist[row, 4], hist[row, 5], hist[row, 6])
-    tau_eff = state[S_T] - t_b
-    grounded = state[S_GROUNDED] > 0.0
-    use_z = params[P_USE_BARO] == 0.0 and not grounded
+    tau_eff = state[STATE.t] - t_b
+    grounded = state[STATE.grounded] > 0.0
+    use_z = params[PARAMS.use_baro] == 0.0 and not grounded
     pt = (p_meas[0] - pb[0], p_meas[1] - pb[1], p_meas[2] - pb[2])
     dh = math.sqrt(pt[0] * pt[0] + pt[1] * pt[1])
     for i in range(3):
-        state[S_INNOV_P + i] = pt[i]
-        state[S_INNOV_V + i] = v_meas[i] - vb[i] if has_vel else np.nan
-    first = state[S_GNSS_EVER] == 0.0
-    degraded = state[S_DEGRADED] > 0.0
+        state[STATE.innov_p + i] = pt[i]
+        state[STATE.innov_v + i] = v_meas[i] - vb[i] if has_vel else np.nan
+    first = state[STATE.gnss_ever] == 0.0
+    degraded = state[STATE.degraded] > 0.0
     reset = first
-    if not first and not degraded and dh > params[P_GATE_SIGMA] * params[P_SIGMA_H]:
+    if not first and not degraded and dh > params[PARAMS.gate_sigma] * params[PARAMS.sigma_h]:
         # outlier? reject, unless the rejections persist (then the estimate is what is wrong)
-        if math.isnan(state[S_T_REJECT]):
-            state[S_T_REJECT] = state[S_T]
-        if state[S_T] - state[S_T_REJECT] < params[P_REJECT_RESET_TIME]:
+        if math.isnan(state[STATE.t_reject]):
+            state[STATE.t_reject] = state[STATE.t]
+        if state[STATE.t] - state[STATE.t_reject] < params[PARAMS.reject_reset_time]:
             return 1
         reset = True
-    if degraded and dh >= params[P_REACQ_DIST]:
+    if degraded and dh >= params[PARAMS.reacq_dist]:
         reset = True
-    state[S_T_REJECT] = np.nan
-    if not use_z and state[S_HAVE_BARO] > 0.0 and not grounded:
+    state[STATE.t_reject] = np.nan
+    if not use_z and state[STATE.have_baro] > 0.0 and not grounded:
         # GNSS altitude slowly calibrates the barometer offset (on the ground the ground references it)
-        state[S_BBARO] += params[P_T_GNSS] * params[P_K_BB] * (p_meas[2] - state[S_Z_BARO])
+        state[STATE.bbaro] += params[PARAMS.t_gnss] * params[PARAMS.k_bb] * (p_meas[2] - state[STATE.z_baro])
     n_axes = 3 if use_z else 2
-    variant_b = has_vel and params[P_USE_GNSS_VEL] > 0.0
+    variant_b = has_vel and params[PARAMS.use_gnss_vel] > 0.0
     if reset:
         for i in range(n_axes):
-            dp = p_meas[i] + (state[S_V + i] * tau_eff) - state[S_P + i]
-            state[S_P + i] += dp
-            state[S_RESET_DP + i] = dp
+            dp = p_meas[i] + (state[STATE.v + i] * tau_eff) - state[STATE.p + i]
+            state[STATE.p + i] += dp
+            state[STATE.reset_dp + i] = dp
             if variant_b:
-                state[S_V + i] = v_meas[i]
+                state[STATE.v + i] = v_meas[i]
         if not first:
-            state[S_RESET_COUNT] += 1.0
-        state[S_HIST_N] = 0.0  # the buffered states are from before the jump: forget them
-        state[S_GNSS_EVER] = 1.0
-        state[S_T_GNSS] = state[S_T]
-        state[S_DEGRADED] = 0.0
+            state[STATE.reset_count] += 1.0
+        state[STATE.hist_n] = 0.0  # the buffered states are from before the jump: forget them
+        state[STATE.gnss_ever] = 1.0
+        state[STATE.t_gnss] = state[STATE.t]
+        state[STATE.degraded] = 0.0
         return 2
-    Tm = params[P_T_GNSS]
+    Tm = params[PARAMS.t_gnss]
     cx = _axis_correction(params, 0, n_axes, variant_b, Tm, pt[0], v_meas[0] - vb[0])
     cy = _axis_correction(params, 1, n_axes, variant_b, Tm, pt[1], v_meas[1] - vb[1])
     cz = _axis_correction(params, 2, n_axes, variant_b, Tm, pt[2], v_meas[2] - vb[2])
@@ -344,74 +349,74 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
     dv = (cx[1], cy[1], cz[1])
     db = mat_t_vec(rot_tuple(q), (cx[2], cy[2], cz[2]))
     for i in range(3):
-        state[S_P + i] += dp[i] + dv[i] * tau_eff
-        state[S_V + i] += dv[i]
-        state[S_BA + i] -= db[i]
+        state[STATE.p + i] += dp[i] + dv[i] * tau_eff
+        state[STATE.v + i] += dv[i]
+        state[STATE.ba + i] -= db[i]
     _shift_history(state, hist, t_b, dp, dv)
-    state[S_GNSS_EVER] = 1.0
-    state[S_T_GNSS] = state[S_T]
-    state[S_DEGRADED] = 0.0
+    state[STATE.gnss_ever] = 1.0
+    state[STATE.t_gnss] = state[STATE.t]
+    state[STATE.degraded] = 0.0
     return 0
 
 
 @njit
 def position_baro(state, params, q, h_baro):
     """Barometer epoch: altitude ``h_baro`` m (up) corrects the z channel (Variant A, vertical gains)."""
-    if math.isnan(state[S_H0]):
-        state[S_H0] = h_baro + state[S_P + 2]  # so the first reading agrees with the estimate
-    z_meas = -(h_baro - state[S_H0]) + state[S_BBARO]
-    state[S_Z_BARO] = z_meas
-    state[S_HAVE_BARO] = 1.0
-    if params[P_USE_BARO] == 0.0:
+    if math.isnan(state[STATE.h0]):
+        state[STATE.h0] = h_baro + state[STATE.p + 2]  # so the first reading agrees with the estimate
+    z_meas = -(h_baro - state[STATE.h0]) + state[STATE.bbaro]
+    state[STATE.z_baro] = z_meas
+    state[STATE.have_baro] = 1.0
+    if params[PARAMS.use_baro] == 0.0:
         return
-    Tm = params[P_T_BARO]
-    pt = z_meas - state[S_P + 2]
-    state[S_INNOV_H] = pt
-    state[S_P + 2] += Tm * params[P_KP + 2] * pt
-    state[S_V + 2] += Tm * params[P_KV + 2] * pt
-    db = mat_t_vec(rot_tuple(q), (0.0, 0.0, Tm * params[P_KB + 2] * pt))
-    if state[S_DEGRADED] > 0.0:
+    Tm = params[PARAMS.t_baro]
+    pt = z_meas - state[STATE.p + 2]
+    state[STATE.innov_h] = pt
+    state[STATE.p + 2] += Tm * params[PARAMS.kp + 2] * pt
+    state[STATE.v + 2] += Tm * params[PARAMS.kv + 2] * pt
+    db = mat_t_vec(rot_tuple(q), (0.0, 0.0, Tm * params[PARAMS.kb + 2] * pt))
+    if state[STATE.degraded] > 0.0:
         # dropout: freeze the horizontal (body x, y) bias components
         db = (0.0, 0.0, db[2])
     for i in range(3):
-        state[S_BA + i] -= db[i]
+        state[STATE.ba + i] -= db[i]
 
 
 @njit
 def position_ground(state, params, q, h_baro, z_ground, k_ref, hist):
     """Barometer epoch while the vehicle rests on the ground at height ``z_ground`` (NED m): the ground is the
     height (module docstring). ``k_ref`` (0..1] is the barometer re-referencing gain per sample (T_baro / τ)."""
-    if state[S_GROUNDED] == 0.0:
+    if state[STATE.grounded] == 0.0:
         # touched down (or seeded on the ground): the height is the ground's, the vehicle is still vertically
-        dz = z_ground - state[S_P + 2]
-        dvz = -state[S_V + 2]
-        state[S_P + 2] = z_ground
-        state[S_V + 2] = 0.0
-        n = int(state[S_HIST_N])
-        h = int(state[S_HIST_HEAD])
+        dz = z_ground - state[STATE.p + 2]
+        dvz = -state[STATE.v + 2]
+        state[STATE.p + 2] = z_ground
+        state[STATE.v + 2] = 0.0
+        n = int(state[STATE.hist_n])
+        h = int(state[STATE.hist_head])
         L = hist.shape[0]
         for k in range(1, n + 1):
             j = (h - k) % L
             hist[j, 3] += dz
             hist[j, 6] += dvz
-        state[S_GROUNDED] = 1.0
-    if math.isnan(state[S_H0]):
-        state[S_H0] = h_baro + z_ground
+        state[STATE.grounded] = 1.0
+    if math.isnan(state[STATE.h0]):
+        state[STATE.h0] = h_baro + z_ground
     # re-reference the barometer to the ground: its offset low-passed towards what makes it read the ground
-    z_raw = -(h_baro - state[S_H0]) + state[S_BBARO]
-    state[S_BBARO] += k_ref * (z_ground - z_raw)
+    z_raw = -(h_baro - state[STATE.h0]) + state[STATE.bbaro]
+    state[STATE.bbaro] += k_ref * (z_ground - z_raw)
     z_meas = z_raw + k_ref * (z_ground - z_raw)
-    state[S_Z_BARO] = z_meas
-    state[S_HAVE_BARO] = 1.0
-    state[S_INNOV_H] = z_meas - state[S_P + 2]
+    state[STATE.z_baro] = z_meas
+    state[STATE.have_baro] = 1.0
+    state[STATE.innov_h] = z_meas - state[STATE.p + 2]
     # the ground as the height measurement (vertical gains; corrects v̂_z and the vertical b̂_a too)
-    Tm = params[P_T_BARO]
-    pt = z_ground - state[S_P + 2]
-    state[S_P + 2] += Tm * params[P_KP + 2] * pt
-    state[S_V + 2] += Tm * params[P_KV + 2] * pt
-    db = mat_t_vec(rot_tuple(q), (0.0, 0.0, Tm * params[P_KB + 2] * pt))
+    Tm = params[PARAMS.t_baro]
+    pt = z_ground - state[STATE.p + 2]
+    state[STATE.p + 2] += Tm * params[PARAMS.kp + 2] * pt
+    state[STATE.v + 2] += Tm * params[PARAMS.kv + 2] * pt
+    db = mat_t_vec(rot_tuple(q), (0.0, 0.0, Tm * params[PARAMS.kb + 2] * pt))
     for i in range(3):
-        state[S_BA + i] -= db[i]
+        state[STATE.ba + i] -= db[i]
 
 
 @njit
@@ -461,20 +466,20 @@ class PositionFilter:
 
     @property
     def p(self):
-        return self.state[S_P:S_P + 3].copy()
+        return self.state[STATE.p:STATE.p + 3].copy()
 
     @property
     def v(self):
-        return self.state[S_V:S_V + 3].copy()
+        return self.state[STATE.v:STATE.v + 3].copy()
 
     @property
     def accel_bias(self):
-        return self.state[S_BA:S_BA + 3].copy()
+        return self.state[STATE.ba:STATE.ba + 3].copy()
 
     @property
     def degraded(self) -> bool:
-        return bool(self.state[S_DEGRADED])
+        return bool(self.state[STATE.degraded])
 
     @property
     def reset_count(self) -> int:
-        return int(self.state[S_RESET_COUNT])
+        return int(self.state[STATE.reset_count])

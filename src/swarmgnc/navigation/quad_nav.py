@@ -27,9 +27,9 @@ the estimate; it never sees the plant. The simulator's ``navigation: estimated``
     (``BARO_OFFSET_RATE``). A vehicle that started in the air takes the height it first touches down at as
     the ground.
   * Readiness (``navigation.readiness``): the GNSS gate on every message, the innovation test ratios on
-    every correction, ``E_NAV_READY``/``E_NAV_READY_T`` in the estimate.
+    every correction, ``EST.nav_ready``/``EST.nav_ready_t`` in the estimate.
   * ``degraded`` is the position filter's dropout flag: no accepted fix for more than 2 T_gnss.
-  * Rest: while the vehicle moves (|v̂| > ``EP_MOVING_SPEED``) or turns (low-passed bias-corrected rate
+  * Rest: while the vehicle moves (|v̂| > ``EST_PARAMS.moving_speed``) or turns (low-passed bias-corrected rate
     > 2 °/s) the attitude filter runs with its rest bias learning off, so a steady slow turn, which its rest
     detector cannot tell from rest, does not become gyro bias.
 
@@ -47,12 +47,12 @@ the estimate; it never sees the plant. The simulator's ``navigation: estimated``
   ring. Because F_I uses the raw accelerometer, the attitude absorbs the horizontal part of an
   accelerometer bias; the position filter's b̂_a keeps only its vertical part (two integrators on one
   error would random-walk against each other).
-  GNSS outage: while the vehicle accelerates (horizontal specific force > ``EP_LEVEL_ACC``) the
-  tilt is held on the gyro (the accelerometer term is fed zero error) for up to ``EP_TILT_FREEZE_MAX``;
+  GNSS outage: while the vehicle accelerates (horizontal specific force > ``EST_PARAMS.level_acc``) the
+  tilt is held on the gyro (the accelerometer term is fed zero error) for up to ``EST_PARAMS.tilt_freeze_max``;
   near-level flight uses the raw accelerometer with its norm gate, as without GNSS (indoors).
 
 Arrays: parameters ``prm`` (``NP_SIZE``) and state ``st`` (``NS_SIZE``) pack the filters' own arrays at the
-offsets ``NP_*`` / ``NS_*``; ``hist`` is the position filter's ring buffer; ``out`` (``N_EST``) holds the
+offsets ``NP_*`` / ``NS_*``; ``hist`` is the position filter's ring buffer; ``out`` (``EST.size``) holds the
 estimate, indices ``E_*`` (also the ground robot's, ``sim.estimated_state``).
 """
 
@@ -64,6 +64,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.navigation import attitude as att
 from swarmgnc.navigation import position as pos
 from swarmgnc.navigation import readiness as rdy
@@ -74,49 +75,53 @@ from swarmgnc.sensors import magnetometer as mag
 from swarmgnc.sensors.imu import GRAVITY
 
 # ---- estimate (out) layout -----------------------------------------------------------------------
-E_P = 0  # p̂ (3), NED m
-E_V = 3  # v̂ (3), NED m/s
-E_Q = 6  # q̂ (4), body→NED
-E_W = 10  # ω̂ (3), body rad/s, bias-corrected gyro
-E_VALID = 13  # 1 once attitude and position are initialised
-E_DEGRADED = 14  # 1 during a GNSS dropout (dead reckoning)
-E_T_SINCE_FIX = 15  # s since the last accepted fix
-E_GYRO_BIAS = 16  # b̂_g (3)
-E_ACC_BIAS = 19  # b̂_a (3), body
-E_RESET_COUNT = 22  # re-acquisition resets so far (a controller may shift its reference)
-E_RESET_DP = 23  # the last reset's position offset (3)
-E_TILT_AIDED = 26  # 1 while the GNSS-aided tilt reference feeds the attitude filter
-E_PSI = 27  # heading ψ̂ (rad, from north towards east): quad: yaw of q̂; ground: the fused heading
-E_SPEED = 28  # horizontal speed (m/s); ground: signed forward speed from the encoders
-E_NAV_READY = 29  # 1 while navigation is ready (navigation.readiness: GNSS gate held, innovations small)
-E_NAV_READY_T = 30  # s: when it last became ready (NaN while not ready)
-N_EST = 31
+EST = Layout(
+    "quad_nav_est",
+    p=3,  # p̂ (3), NED m
+    v=3,  # v̂ (3), NED m/s
+    q=4,  # q̂ (4), body→NED
+    w=3,  # ω̂ (3), body rad/s, bias-corrected gyro
+    valid=1,  # 1 once attitude and position are initialised
+    degraded=1,  # 1 during a GNSS dropout (dead reckoning)
+    t_since_fix=1,  # s since the last accepted fix
+    gyro_bias=3,  # b̂_g (3)
+    acc_bias=3,  # b̂_a (3), body
+    reset_count=1,  # re-acquisition resets so far (a controller may shift its reference)
+    reset_dp=3,  # the last reset's position offset (3)
+    tilt_aided=1,  # 1 while the GNSS-aided tilt reference feeds the attitude filter
+    psi=1,  # heading ψ̂ (rad, from north towards east): quad: yaw of q̂; ground: the fused heading
+    speed=1,  # horizontal speed (m/s); ground: signed forward speed from the encoders
+    nav_ready=1,  # 1 while navigation is ready (navigation.readiness: GNSS gate held, innovations small)
+    nav_ready_t=1,  # s: when it last became ready (NaN while not ready)
+)
 
 # ---- parameter packing ------------------------------------------------------------------------------
 NP_ATT = 0
-NP_POS = NP_ATT + att.N_PARAMS
-NP_ATT_MOVING = NP_POS + pos.N_PARAMS  # the attitude parameters without rest bias learning
-NP_EST = NP_ATT_MOVING + att.N_PARAMS
+NP_POS = NP_ATT + att.PARAMS.size
+NP_ATT_MOVING = NP_POS + pos.PARAMS.size  # the attitude parameters without rest bias learning
+NP_EST = NP_ATT_MOVING + att.PARAMS.size
 # the navigation's own parameters, relative to NP_EST
-EP_IMU_DT = 0  # s: the nominal IMU period (the tolerance when a fix is matched to its sampling instant)
-EP_IMU_DECIM = 1  # (the simulator's: physics steps per IMU sample)
-EP_GNSS_DECIM = 2  # (the simulator's: physics steps per GNSS fix)
-EP_LATENCY = 3  # s (whole physics steps)
-EP_TILT_AIDING = 4  # 0/1
-EP_TILT_BASELINE = 5  # s
-EP_TILT_HOLD = 6  # s: the tilt reference expires this long after its fix
-EP_USE_GNSS_VEL = 7
-EP_TILT_FREEZE_MAX = 8  # s: longest gyro-only tilt through a GNSS outage before the raw accelerometer
-EP_LEVEL_ACC = 9  # m/s²: below this horizontal specific force the raw accelerometer is trusted in an outage
-EP_MOVING_SPEED = 10  # m/s: above this estimated speed the vehicle is not at rest
-N_EP = 11
-NP_READY = NP_EST + N_EP  # navigation.readiness parameters
-NP_SIZE = NP_READY + rdy.N_PARAMS
+EST_PARAMS = Layout(
+    "quad_nav_est_params",
+    imu_dt=1,  # s: the nominal IMU period (the tolerance when a fix is matched to its sampling instant)
+    imu_decim=1,  # (the simulator's: physics steps per IMU sample)
+    gnss_decim=1,  # (the simulator's: physics steps per GNSS fix)
+    latency=1,  # s (whole physics steps)
+    tilt_aiding=1,  # 0/1
+    tilt_baseline=1,  # s
+    tilt_hold=1,  # s: the tilt reference expires this long after its fix
+    use_gnss_vel=1,
+    tilt_freeze_max=1,  # s: longest gyro-only tilt through a GNSS outage before the raw accelerometer
+    level_acc=1,  # m/s²: below this horizontal specific force the raw accelerometer is trusted in an outage
+    moving_speed=1,  # m/s: above this estimated speed the vehicle is not at rest
+)
+NP_READY = NP_EST + EST_PARAMS.size  # navigation.readiness parameters
+NP_SIZE = NP_READY + rdy.PARAMS.size
 
 # ---- state packing ----------------------------------------------------------------------------------
 NS_ATT = 0
-NS_POS = NS_ATT + att.N_STATE
-NS_EST = NS_POS + pos.N_STATE
+NS_POS = NS_ATT + att.STATE.size
+NS_EST = NS_POS + pos.STATE.size
 # the navigation's own state, relative to NS_EST
 ES_POS_READY = 0
 ES_MAG_PENDING = 1  # 1 once a magnetometer sample exists
@@ -145,7 +150,7 @@ ES_LANDED = ES_PRIOR_SET + 1  # 1 while the vehicle rests on the ground (its lan
 ES_GROUND_Z = ES_LANDED + 1  # NED height of the ground it rests on (m; NaN: not known yet)
 N_ES = ES_GROUND_Z + 1
 NS_READY = NS_EST + N_ES  # navigation.readiness state
-NS_SIZE = NS_READY + rdy.N_STATE
+NS_SIZE = NS_READY + rdy.STATE.size
 
 BARO_OFFSET_RATE = 0.001
 """s⁻¹: in flight the GNSS altitude calibrates the barometer's offset this slowly (τ = 1000 s). The receiver's
@@ -161,7 +166,7 @@ noise to ≈ 1.5 cm and follows its drift)."""
 
 def _without_rest_learning(params: att.AttitudeFilterParams) -> np.ndarray:
     a = params.to_array()
-    a[att.P_REST_BIAS_TAU] = 0.0  # 0 disables the rest bias pull (the integral term runs instead)
+    a[att.PARAMS.rest_bias_tau] = 0.0  # 0 disables the rest bias pull (the integral term runs instead)
     return a
 
 
@@ -180,17 +185,17 @@ def quad_nav_params(attitude: att.AttitudeFilterParams, position: pos.PositionFi
     prm[NP_POS:NP_ATT_MOVING] = position.to_array()
     prm[NP_ATT_MOVING:NP_EST] = _without_rest_learning(attitude)
     e = prm[NP_EST:NP_READY]
-    e[EP_IMU_DT] = imu_dt
-    e[EP_IMU_DECIM] = imu_decim
-    e[EP_GNSS_DECIM] = gnss_decim
-    e[EP_LATENCY] = latency
-    e[EP_TILT_AIDING] = 1.0 if tilt_aiding else 0.0
-    e[EP_TILT_BASELINE] = tilt_baseline
-    e[EP_TILT_HOLD] = tilt_hold
-    e[EP_USE_GNSS_VEL] = 1.0 if use_gnss_velocity else 0.0
-    e[EP_TILT_FREEZE_MAX] = tilt_freeze_max
-    e[EP_LEVEL_ACC] = level_accel
-    e[EP_MOVING_SPEED] = moving_speed
+    e[EST_PARAMS.imu_dt] = imu_dt
+    e[EST_PARAMS.imu_decim] = imu_decim
+    e[EST_PARAMS.gnss_decim] = gnss_decim
+    e[EST_PARAMS.latency] = latency
+    e[EST_PARAMS.tilt_aiding] = 1.0 if tilt_aiding else 0.0
+    e[EST_PARAMS.tilt_baseline] = tilt_baseline
+    e[EST_PARAMS.tilt_hold] = tilt_hold
+    e[EST_PARAMS.use_gnss_vel] = 1.0 if use_gnss_velocity else 0.0
+    e[EST_PARAMS.tilt_freeze_max] = tilt_freeze_max
+    e[EST_PARAMS.level_acc] = level_accel
+    e[EST_PARAMS.moving_speed] = moving_speed
     prm[NP_READY:NP_SIZE] = readiness.to_array()
     return prm
 
@@ -210,10 +215,10 @@ def quad_nav_state() -> np.ndarray:
 
 
 def new_estimate() -> np.ndarray:
-    """An estimate row (``N_EST``) before anything is known: identity attitude, never ready."""
-    out = np.zeros(N_EST)
-    out[E_Q] = 1.0
-    out[E_NAV_READY_T] = np.nan
+    """An estimate row (``EST.size``) before anything is known: identity attitude, never ready."""
+    out = np.zeros(EST.size)
+    out[EST.q] = 1.0
+    out[EST.nav_ready_t] = np.nan
     return out
 
 
@@ -245,9 +250,9 @@ is 1.5 °/s, so a real bias is still learned at rest)."""
 @njit
 def _turning(a_st):
     """True if the attitude filter's low-passed gyro, less its bias estimate, shows a rotation."""
-    w = (a_st[att.S_GYR_LP] - a_st[att.S_BIAS], a_st[att.S_GYR_LP + 1] - a_st[att.S_BIAS + 1],
-         a_st[att.S_GYR_LP + 2] - a_st[att.S_BIAS + 2])
-    return a_st[att.S_INIT] > 0.0 and _norm3(w) > TURNING_RATE
+    w = (a_st[att.STATE.gyr_lp] - a_st[att.STATE.bias], a_st[att.STATE.gyr_lp + 1] - a_st[att.STATE.bias + 1],
+         a_st[att.STATE.gyr_lp + 2] - a_st[att.STATE.bias + 2])
+    return a_st[att.STATE.init] > 0.0 and _norm3(w) > TURNING_RATE
 
 
 @njit
@@ -263,7 +268,7 @@ def _find_c(es, t_meas, tol):
 @njit
 def _tilt_from_fix(ep, es, t, t_meas, v_meas):
     """Store a fix for the tilt reference; with a fix one baseline older, form δ (module docstring)."""
-    cb = _find_c(es, t_meas, ep[EP_IMU_DT])
+    cb = _find_c(es, t_meas, ep[EST_PARAMS.imu_dt])
     if cb < 0:
         return
     head = int(es[ES_FIX_HEAD])
@@ -276,7 +281,7 @@ def _tilt_from_fix(ep, es, t, t_meas, v_meas):
     es[ES_FIX_HEAD] = (head + 1) % FIX_SLOTS
     es[ES_FIX_N] = min(FIX_SLOTS, es[ES_FIX_N] + 1.0)
     # the stored fix closest to one baseline earlier
-    baseline = ep[EP_TILT_BASELINE]
+    baseline = ep[EST_PARAMS.tilt_baseline]
     best = -1
     best_err = 0.5 * baseline
     for k in range(int(es[ES_FIX_N])):
@@ -312,46 +317,46 @@ def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
     p_prm = prm[NP_POS:NP_ATT_MOVING]
     # a vehicle known to move or turn is not at rest, whatever the attitude filter's rest detector
     # says (a steady slow turn looks like rest to it, and would teach it the turn rate as gyro bias)
-    moving = ((es[ES_POS_READY] > 0.0 and _norm3(p_st[pos.S_V:pos.S_V + 3]) > ep[EP_MOVING_SPEED])
+    moving = ((es[ES_POS_READY] > 0.0 and _norm3(p_st[pos.STATE.v:pos.STATE.v + 3]) > ep[EST_PARAMS.moving_speed])
               or _turning(a_st))
     a_prm = prm[NP_ATT_MOVING:NP_EST] if moving else prm[NP_ATT:NP_POS]
-    gyro = (imu_s[imu.OUT_GYRO], imu_s[imu.OUT_GYRO + 1], imu_s[imu.OUT_GYRO + 2])
-    acc = (imu_s[imu.OUT_ACCEL], imu_s[imu.OUT_ACCEL + 1], imu_s[imu.OUT_ACCEL + 2])
+    gyro = (imu_s[imu.OUT.gyro], imu_s[imu.OUT.gyro + 1], imu_s[imu.OUT.gyro + 2])
+    acc = (imu_s[imu.OUT.accel], imu_s[imu.OUT.accel + 1], imu_s[imu.OUT.accel + 2])
     acc_att = acc  # replaced when the tilt reference applies
     aided = False
     since = t - es[ES_DELTA_T]
     # not during the attitude filter's fast-gain start: k_P T_gnss > 1 would over-correct a held δ
-    usable = ep[EP_TILT_AIDING] > 0.0 and a_st[att.S_INIT] > 0.0 and a_st[att.S_TIME] >= a_prm[att.P_FAST_TIME]
-    accelerating = math.sqrt(es[ES_FH] ** 2 + es[ES_FH + 1] ** 2) > ep[EP_LEVEL_ACC]
-    if usable and ep[EP_TILT_HOLD] < since <= ep[EP_TILT_FREEZE_MAX] and accelerating:
+    usable = ep[EST_PARAMS.tilt_aiding] > 0.0 and a_st[att.STATE.init] > 0.0 and a_st[att.STATE.time] >= a_prm[att.PARAMS.fast_time]
+    accelerating = math.sqrt(es[ES_FH] ** 2 + es[ES_FH + 1] ** 2) > ep[EST_PARAMS.level_acc]
+    if usable and ep[EST_PARAMS.tilt_hold] < since <= ep[EST_PARAMS.tilt_freeze_max] and accelerating:
         # GNSS outage after aided flight: the raw accelerometer would pull the tilt towards the
         # apparent vertical of an accelerating vehicle, so hold the tilt on the gyro instead (a vector
         # equal to the estimate's own vertical makes the accelerometer term zero)
-        R = att.rot_tuple(a_st[att.S_Q:att.S_Q + 4])
+        R = att.rot_tuple(a_st[att.STATE.q:att.STATE.q + 4])
         acc_att = (-GRAVITY * R[6], -GRAVITY * R[7], -GRAVITY * R[8])
-    elif usable and since <= ep[EP_TILT_HOLD]:
+    elif usable and since <= ep[EST_PARAMS.tilt_hold]:
         # feed the accelerometer vector that carries the remaining GNSS-derived error δ − (D − D_ref)
         dx = es[ES_DELTA] - (es[ES_D] - es[ES_D_REF])
         dy = es[ES_DELTA + 1] - (es[ES_D + 1] - es[ES_D_REF + 1])
-        R = att.rot_tuple(a_st[att.S_Q:att.S_Q + 4])
+        R = att.rot_tuple(a_st[att.STATE.q:att.STATE.q + 4])
         n_up = _norm3((-dy, dx, -1.0))  # −u3 − δ × u3 = [−δ_y, δ_x, −1]
         a = att.mat_t_vec(R, (-dy / n_up, dx / n_up, -1.0 / n_up))
         acc_att = (GRAVITY * a[0], GRAVITY * a[1], GRAVITY * a[2])
         aided = True
         # the filter will rotate the estimate by −k_a k_P δ dt (world frame): book it
-        gain = a_prm[att.P_KA] * a_prm[att.P_KP] * dt
+        gain = a_prm[att.PARAMS.ka] * a_prm[att.PARAMS.kp] * dt
         es[ES_D] += gain * dx
         es[ES_D + 1] += gain * dy
     es_aided = 1.0 if aided else 0.0
     # the latest magnetometer sample is used at every IMU tick (held ≤ one magnetometer period):
     # passing it only on the tick after it arrived would cut the heading gain by the rate ratio
     has_mag = es[ES_MAG_PENDING] > 0.0
-    att.attitude_update(a_st, a_prm, gyro, acc_att, mag_s[mag.OUT_FIELD:mag.OUT_FIELD + 3], has_mag, dt)
+    att.attitude_update(a_st, a_prm, gyro, acc_att, mag_s[mag.OUT.field:mag.OUT.field + 3], has_mag, dt)
     for i in range(3):
-        es[ES_GYRO + i] = gyro[i] - a_st[att.S_BIAS + i]
-    if a_st[att.S_INIT] == 0.0:
+        es[ES_GYRO + i] = gyro[i] - a_st[att.STATE.bias + i]
+    if a_st[att.STATE.init] == 0.0:
         return es_aided
-    q = (a_st[att.S_Q], a_st[att.S_Q + 1], a_st[att.S_Q + 2], a_st[att.S_Q + 3])
+    q = (a_st[att.STATE.q], a_st[att.STATE.q + 1], a_st[att.STATE.q + 2], a_st[att.STATE.q + 3])
     # world-frame specific-force integral for the tilt reference. The raw accelerometer, not
     # a_m − b̂_a: with b̂_a inside, a tilt error and a matching b̂_a error would hide each other
     fw = att.mat_vec(att.rot_tuple(q), acc)
@@ -382,12 +387,12 @@ def _gnss_tick(t, gnss_s, prm, st, hist):
     r_prm = prm[NP_READY:NP_SIZE]
     r_st = st[NS_READY:NS_SIZE]
     # the drift limits apply at rest before the first readiness (pre-flight, as PX4 checks them when landed)
-    at_rest = a_st[att.S_REST] > 0.0 and math.isnan(r_st[rdy.S_T_FIRST_READY])
+    at_rest = a_st[att.STATE.rest] > 0.0 and math.isnan(r_st[rdy.STATE.t_first_ready])
     good = rdy.readiness_gnss(r_prm, r_st, t, gnss_s[gnss.OUT_FIX], gnss_s[gnss.OUT_N_SAT], gnss_s[gnss.OUT_HDOP],
                               gnss_s[gnss.OUT_VEL:gnss.OUT_VEL + 3], at_rest)
     if _gnss_fuse(t, gnss_s, prm, st, hist, good):
-        rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(p_st[pos.S_INNOV_P], p_st[pos.S_INNOV_P + 1]))
-        nv = math.hypot(p_st[pos.S_INNOV_V], p_st[pos.S_INNOV_V + 1])
+        rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(p_st[pos.STATE.innov_p], p_st[pos.STATE.innov_p + 1]))
+        nv = math.hypot(p_st[pos.STATE.innov_v], p_st[pos.STATE.innov_v + 1])
         if math.isfinite(nv):
             rdy.readiness_innovation(r_prm, r_st, t, rdy.K_VEL, nv)
     rdy.readiness_update(r_prm, r_st, t)
@@ -403,76 +408,76 @@ def _gnss_fuse(t, gnss_s, prm, st, hist, good):
     a_st = st[NS_ATT:NS_POS]
     p_st = st[NS_POS:NS_EST]
     p_prm = prm[NP_POS:NP_ATT_MOVING]
-    if gnss_s[gnss.OUT_FIX] < 2.5 or a_st[att.S_INIT] == 0.0 or (es[ES_POS_READY] == 0.0 and not good):
+    if gnss_s[gnss.OUT_FIX] < 2.5 or a_st[att.STATE.init] == 0.0 or (es[ES_POS_READY] == 0.0 and not good):
         return False
     p_meas = gnss_s[gnss.OUT_POS:gnss.OUT_POS + 3]  # views: only read
     v_meas = gnss_s[gnss.OUT_VEL:gnss.OUT_VEL + 3]
-    q = a_st[att.S_Q:att.S_Q + 4]
+    q = a_st[att.STATE.q:att.STATE.q + 4]
     if es[ES_POS_READY] == 0.0:
         # the seed: a good fix confirmed by the good fixes before it (one outlier must not place the filter)
         if not rdy.readiness_seed(prm[NP_READY:NP_SIZE], st[NS_READY:NS_SIZE], t, p_meas, v_meas):
             return False
         # start the position filter at the agreeing fixes' mean, moved forward by the latency
-        lat = ep[EP_LATENCY]
-        seed_p = st[NS_READY + rdy.S_SEED_MEAN:NS_READY + rdy.S_SEED_MEAN + 3]
+        lat = ep[EST_PARAMS.latency]
+        seed_p = st[NS_READY + rdy.STATE.seed_mean:NS_READY + rdy.STATE.seed_mean + 3]
         for i in range(3):
             v0 = v_meas[i] if math.isfinite(v_meas[i]) else 0.0  # a receiver (a log) may not report velocity
-            p_st[pos.S_P + i] = seed_p[i] + v0 * lat
-            p_st[pos.S_V + i] = v0
+            p_st[pos.STATE.p + i] = seed_p[i] + v0 * lat
+            p_st[pos.STATE.v + i] = v0
         if es[ES_LANDED] > 0.0:
             # on the ground where it was placed: the height origin is the ground (PX4 at arming), not the
             # receiver's height, which is ~1 m off; the barometer is referenced to it at its first sample
             if math.isnan(es[ES_GROUND_Z]):
                 es[ES_GROUND_Z] = es[ES_PRIOR + 2]
-            p_st[pos.S_P + 2] = es[ES_GROUND_Z]
-            p_st[pos.S_V + 2] = 0.0
-        p_st[pos.S_GNSS_EVER] = 1.0
-        p_st[pos.S_T_GNSS] = p_st[pos.S_T]
+            p_st[pos.STATE.p + 2] = es[ES_GROUND_Z]
+            p_st[pos.STATE.v + 2] = 0.0
+        p_st[pos.STATE.gnss_ever] = 1.0
+        p_st[pos.STATE.t_gnss] = p_st[pos.STATE.t]
         es[ES_POS_READY] = 1.0
         es[ES_T_FIX] = t
         formed = False
     else:
-        code = pos.position_gnss(p_st, p_prm, q, p_meas, v_meas, ep[EP_USE_GNSS_VEL] > 0.0, True, hist)
+        code = pos.position_gnss(p_st, p_prm, q, p_meas, v_meas, ep[EST_PARAMS.use_gnss_vel] > 0.0, True, hist)
         formed = True
         if code == 1:
             return formed  # rejected: neither its position nor its velocity is trusted
         es[ES_T_FIX] = t
-        if ep[EP_TILT_AIDING] > 0.0:
+        if ep[EST_PARAMS.tilt_aiding] > 0.0:
             # the tilt reference already matches R̂ a_m to the GNSS: the horizontal (world) part of an
             # accelerometer bias is absorbed by the attitude. A second integrator on the same error
             # (the position filter's b̂_a) would random-walk against it, so keep only its vertical part.
             R = att.rot_tuple(q)
-            bw = att.mat_vec(R, p_st[pos.S_BA:pos.S_BA + 3])
+            bw = att.mat_vec(R, p_st[pos.STATE.ba:pos.STATE.ba + 3])
             bb = att.mat_t_vec(R, (0.0, 0.0, bw[2]))
             for i in range(3):
-                p_st[pos.S_BA + i] = bb[i]
-    if ep[EP_TILT_AIDING] > 0.0:
+                p_st[pos.STATE.ba + i] = bb[i]
+    if ep[EST_PARAMS.tilt_aiding] > 0.0:
         _tilt_from_fix(ep, es, t, gnss_s[gnss.OUT_T], v_meas)
     return formed
 
 
 @njit
 def quad_nav_update(t, gnss_instant, imu_dt, imu_s, mag_s, gnss_s, baro_s, prm, st, hist, out):
-    """Feed one instant's sensor samples to the quadrotor navigation; write the estimate ``out`` (``N_EST``).
+    """Feed one instant's sensor samples to the quadrotor navigation; write the estimate ``out`` (``EST.size``).
 
     ``imu_s``/``mag_s``/``gnss_s``/``baro_s``: the sensors' sample records (``sensors.imu.OUT_*``, …), each
     used only if its ``OUT_NEW`` flag is set; ``imu_dt`` s: the IMU sample period; ``gnss_instant``: the
     receiver takes a fix at this IMU sample (the tilt reference stores its specific-force integral for it).
     ``prm``/``st``/``hist``: ``quad_nav_params``/``quad_nav_state``/``position.new_history``."""
     es = st[NS_EST:NS_SIZE]
-    if mag_s[mag.OUT_NEW] > 0.0:
+    if mag_s[mag.OUT.new] > 0.0:
         es[ES_MAG_PENDING] = 1.0
-    new_imu = imu_s[imu.OUT_NEW] > 0.0
+    new_imu = imu_s[imu.OUT.new] > 0.0
     new_gnss = gnss_s[gnss.OUT_NEW] > 0.0
-    new_baro = baro_s[baro.OUT_NEW] > 0.0
-    if not (new_imu or new_gnss or new_baro) and out[E_VALID] > 0.0:
+    new_baro = baro_s[baro.OUT.new] > 0.0
+    if not (new_imu or new_gnss or new_baro) and out[EST.valid] > 0.0:
         # no sample reached the filters (say a fix taken, not yet delivered): the estimate written on
         # the last step is still exact, only the time since the fix moves. Before ``valid`` (``out``
         # may not have been written yet) the whole estimate is written every step.
-        out[E_T_SINCE_FIX] = t - es[ES_T_FIX]
+        out[EST.t_since_fix] = t - es[ES_T_FIX]
         return
     if new_imu:
-        out[E_TILT_AIDED] = _imu_tick(t, gnss_instant, imu_dt, imu_s, mag_s, prm, st, hist)
+        out[EST.tilt_aided] = _imu_tick(t, gnss_instant, imu_dt, imu_s, mag_s, prm, st, hist)
     if new_gnss:
         _gnss_tick(t, gnss_s, prm, st, hist)
     p_st = st[NS_POS:NS_EST]
@@ -482,17 +487,17 @@ def quad_nav_update(t, gnss_instant, imu_dt, imu_s, mag_s, gnss_s, baro_s, prm, 
             # resting on the ground: the height is the ground's (a vehicle that started in the air takes the
             # height it touched down at as the ground)
             if math.isnan(es[ES_GROUND_Z]):
-                es[ES_GROUND_Z] = p_st[pos.S_P + 2]
-            k_ref = min(1.0, prm[NP_POS + pos.P_T_BARO] / GROUND_BARO_TAU)
-            pos.position_ground(p_st, prm[NP_POS:NP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4],
-                                baro_s[baro.OUT_ALT], es[ES_GROUND_Z], k_ref, hist)
+                es[ES_GROUND_Z] = p_st[pos.STATE.p + 2]
+            k_ref = min(1.0, prm[NP_POS + pos.PARAMS.t_baro] / GROUND_BARO_TAU)
+            pos.position_ground(p_st, prm[NP_POS:NP_ATT_MOVING], a_st[att.STATE.q:att.STATE.q + 4],
+                                baro_s[baro.OUT.alt], es[ES_GROUND_Z], k_ref, hist)
         else:
-            p_st[pos.S_GROUNDED] = 0.0
-            pos.position_baro(p_st, prm[NP_POS:NP_ATT_MOVING], a_st[att.S_Q:att.S_Q + 4],
-                              baro_s[baro.OUT_ALT])
-        if not math.isnan(p_st[pos.S_INNOV_H]):
+            p_st[pos.STATE.grounded] = 0.0
+            pos.position_baro(p_st, prm[NP_POS:NP_ATT_MOVING], a_st[att.STATE.q:att.STATE.q + 4],
+                              baro_s[baro.OUT.alt])
+        if not math.isnan(p_st[pos.STATE.innov_h]):
             rdy.readiness_innovation(prm[NP_READY:NP_SIZE], st[NS_READY:NS_SIZE], t, rdy.K_HGT,
-                                     p_st[pos.S_INNOV_H])
+                                     p_st[pos.STATE.innov_h])
     _write_quad_out(t, st, out)
 
 
@@ -508,14 +513,14 @@ def write_quad_prior(st, out):
     a_st = st[NS_ATT:NS_POS]
     if es[ES_POS_READY] == 0.0:
         for i in range(3):
-            out[E_P + i] = es[ES_PRIOR + i]
-            out[E_V + i] = 0.0
-    if a_st[att.S_INIT] == 0.0:
+            out[EST.p + i] = es[ES_PRIOR + i]
+            out[EST.v + i] = 0.0
+    if a_st[att.STATE.init] == 0.0:
         qp = _prior_quat(es[ES_PRIOR + 3])
         for i in range(4):
-            out[E_Q + i] = qp[i]
-        out[E_PSI] = es[ES_PRIOR + 3]
-    out[E_SPEED] = math.sqrt(out[E_V] ** 2 + out[E_V + 1] ** 2)
+            out[EST.q + i] = qp[i]
+        out[EST.psi] = es[ES_PRIOR + 3]
+    out[EST.speed] = math.sqrt(out[EST.v] ** 2 + out[EST.v + 1] ** 2)
 
 
 @njit
@@ -525,40 +530,40 @@ def _write_quad_out(t, st, out):
     p_st = st[NS_POS:NS_EST]
     r_st = st[NS_READY:NS_SIZE]
     for i in range(4):
-        out[E_Q + i] = a_st[att.S_Q + i]
+        out[EST.q + i] = a_st[att.STATE.q + i]
     for i in range(3):
-        out[E_P + i] = p_st[pos.S_P + i]
-        out[E_V + i] = p_st[pos.S_V + i]
-        out[E_W + i] = es[ES_GYRO + i]
-        out[E_GYRO_BIAS + i] = a_st[att.S_BIAS + i]
-        out[E_ACC_BIAS + i] = p_st[pos.S_BA + i]
-        out[E_RESET_DP + i] = p_st[pos.S_RESET_DP + i]
-    ready = a_st[att.S_INIT] > 0.0 and es[ES_POS_READY] > 0.0
-    out[E_VALID] = 1.0 if ready else 0.0
-    out[E_DEGRADED] = p_st[pos.S_DEGRADED] if ready else 1.0
-    out[E_T_SINCE_FIX] = t - es[ES_T_FIX]
-    out[E_RESET_COUNT] = p_st[pos.S_RESET_COUNT]
-    out[E_PSI] = att.yaw_of_quat(a_st[att.S_Q:att.S_Q + 4])
-    out[E_SPEED] = math.sqrt(out[E_V] ** 2 + out[E_V + 1] ** 2)
+        out[EST.p + i] = p_st[pos.STATE.p + i]
+        out[EST.v + i] = p_st[pos.STATE.v + i]
+        out[EST.w + i] = es[ES_GYRO + i]
+        out[EST.gyro_bias + i] = a_st[att.STATE.bias + i]
+        out[EST.acc_bias + i] = p_st[pos.STATE.ba + i]
+        out[EST.reset_dp + i] = p_st[pos.STATE.reset_dp + i]
+    ready = a_st[att.STATE.init] > 0.0 and es[ES_POS_READY] > 0.0
+    out[EST.valid] = 1.0 if ready else 0.0
+    out[EST.degraded] = p_st[pos.STATE.degraded] if ready else 1.0
+    out[EST.t_since_fix] = t - es[ES_T_FIX]
+    out[EST.reset_count] = p_st[pos.STATE.reset_count]
+    out[EST.psi] = att.yaw_of_quat(a_st[att.STATE.q:att.STATE.q + 4])
+    out[EST.speed] = math.sqrt(out[EST.v] ** 2 + out[EST.v + 1] ** 2)
     if not ready:
         write_quad_prior(st, out)
-    nav_ready = ready and r_st[rdy.S_READY] > 0.0
-    out[E_NAV_READY] = 1.0 if nav_ready else 0.0
-    out[E_NAV_READY_T] = r_st[rdy.S_T_READY] if nav_ready else np.nan
+    nav_ready = ready and r_st[rdy.STATE.ready] > 0.0
+    out[EST.nav_ready] = 1.0 if nav_ready else 0.0
+    out[EST.nav_ready_t] = r_st[rdy.STATE.t_ready] if nav_ready else np.nan
 
 
 @njit
 def quad_nav_age(t, st, out):
     """No sample at ``t``: the estimate stands, only the time since the last accepted fix moves."""
-    out[E_T_SINCE_FIX] = t - st[NS_EST + ES_T_FIX]
+    out[EST.t_since_fix] = t - st[NS_EST + ES_T_FIX]
 
 
 @njit
 def quad_nav_run(T, DT, GNSS_INSTANT, IMU, MAG, GNSS, BARO, prm, st, hist, out, log):
     """``quad_nav_update`` over N instants of recorded samples: row k of ``IMU``/``MAG``/``GNSS``/``BARO`` (each
     (N, the sensor's ``N_OUT``)) is what arrived at ``T[k]`` (flagged by its ``OUT_NEW``), ``DT[k]`` the IMU
-    period; row k of ``log`` (N, ``N_EST``) = the estimate after it."""
+    period; row k of ``log`` (N, ``EST.size``) = the estimate after it."""
     for k in range(T.shape[0]):
         quad_nav_update(T[k], GNSS_INSTANT[k], DT[k], IMU[k], MAG[k], GNSS[k], BARO[k], prm, st, hist, out)
-        for j in range(N_EST):
+        for j in range(EST.size):
             log[k, j] = out[j]

@@ -41,7 +41,7 @@ Kernels::
     readiness_innovation(prm, st, t, kind, nu) -> None                   kind K_POS, K_VEL (|ν| m, m/s), K_HGT
     readiness_update(prm, st, t) -> None                                 after the above; the state machine
     readiness_seed(prm, st, t, pos, vel) -> bool                          a good fix offered as the seed; True: seed
-                                                                         at st[S_SEED_MEAN:S_SEED_MEAN + 3]
+                                                                         at st[STATE.seed_mean:STATE.seed_mean + 3]
 """
 
 from __future__ import annotations
@@ -53,53 +53,58 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 
 # ---- parameters ------------------------------------------------------------------------------------
-P_HOLD = 0  # s: GNSS gate held this long
-P_MIN_SATS = 1
-P_MAX_PDOP = 2
-P_MAX_EPH = 3  # m
-P_MAX_EPV = 4  # m
-P_MAX_SACC = 5  # m/s
-P_MAX_DRIFT_H = 6  # m/s, at rest
-P_MAX_DRIFT_V = 7
-P_EPH = 8  # the receiver's horizontal accuracy (m, 1σ), standing for its reported EPH
-P_EPV = 9
-P_SACC = 10  # m/s
-P_GATE = 11  # innovation gate in σ (EKF2_GPS_P_GATE, _V_GATE, _BARO_GATE = 5)
-P_SIGMA = 12  # 3: σ_ν of position (m), velocity (m/s), height (m)
-P_RATIO_MAX = 15  # 3: test-ratio limits, position, velocity, height
-P_RATIO_TAU = 18  # s: low-pass of the test ratios
-P_EST_HOLD = 19  # s
-P_DROPOUT_LIMIT = 20  # s
-P_DRIFT_TAU = 21  # s: low-pass of the GNSS velocity for the drift check
-P_SEED_CONFIRM = 22  # earlier good fixes that must agree with the seeding fix
-P_SEED_GATE = 23  # their agreement gate, in σ of the difference of two fixes
-N_PARAMS = 24
+PARAMS = Layout(
+    "readiness_params",
+    hold=1,  # s: GNSS gate held this long
+    min_sats=1,
+    max_pdop=1,
+    max_eph=1,  # m
+    max_epv=1,  # m
+    max_sacc=1,  # m/s
+    max_drift_h=1,  # m/s, at rest
+    max_drift_v=1,
+    eph=1,  # the receiver's horizontal accuracy (m, 1σ), standing for its reported EPH
+    epv=1,
+    sacc=1,  # m/s
+    gate=1,  # innovation gate in σ (EKF2_GPS_P_GATE, _V_GATE, _BARO_GATE = 5)
+    sigma=3,  # 3: σ_ν of position (m), velocity (m/s), height (m)
+    ratio_max=3,  # 3: test-ratio limits, position, velocity, height
+    ratio_tau=1,  # s: low-pass of the test ratios
+    est_hold=1,  # s
+    dropout_limit=1,  # s
+    drift_tau=1,  # s: low-pass of the GNSS velocity for the drift check
+    seed_confirm=1,  # earlier good fixes that must agree with the seeding fix
+    seed_gate=1,  # their agreement gate, in σ of the difference of two fixes
+)
 
 K_POS = 0
 K_VEL = 1
 K_HGT = 2
 
 # ---- state ----------------------------------------------------------------------------------------------
-S_READY = 0  # 1 while navigation is ready
-S_T_READY = 1  # time of the latest rise of S_READY (NaN: never)
-S_T_FIRST_READY = 2  # time of the first rise (NaN: never)
-S_N_LOST = 3  # times readiness was lost
-S_GATE_T0 = 4  # start of the current run of good GNSS messages (NaN: none)
-S_T_GOOD = 5  # time of the last good GNSS message (−inf: none)
-S_EST_T0 = 6  # start of the current run of small test ratios after the hold (NaN: none)
-S_LP = 7  # 3: low-passed test ratios, position, velocity, height
-S_LP_T = 10  # 3: time of each ratio's last sample (NaN: no sample yet)
-S_DRIFT = 13  # 3: low-passed GNSS velocity (m/s, NED)
-S_DRIFT_T = 16  # time of its last sample (NaN: none)
-S_GATE_OK = 17  # the last GNSS message passed the gate
-S_SEED_N = 18  # consecutive mutually consistent good fixes offered for seeding so far
-S_SEED_T = 19  # time of the last of them
-S_SEED_P = 20  # 3: its position (NED m)
-S_SEED_V = 23  # 3: its velocity (NED m/s; NaN: none)
-S_SEED_MEAN = 26  # 3: the mean of the run's fixes, each moved on to S_SEED_T by its velocity: the seed (NED m)
-N_STATE = 29
+STATE = Layout(
+    "readiness_state",
+    ready=1,  # 1 while navigation is ready
+    t_ready=1,  # time of the latest rise of STATE.ready (NaN: never)
+    t_first_ready=1,  # time of the first rise (NaN: never)
+    n_lost=1,  # times readiness was lost
+    gate_t0=1,  # start of the current run of good GNSS messages (NaN: none)
+    t_good=1,  # time of the last good GNSS message (−inf: none)
+    est_t0=1,  # start of the current run of small test ratios after the hold (NaN: none)
+    lp=3,  # 3: low-passed test ratios, position, velocity, height
+    lp_t=3,  # 3: time of each ratio's last sample (NaN: no sample yet)
+    drift=3,  # 3: low-passed GNSS velocity (m/s, NED)
+    drift_t=1,  # time of its last sample (NaN: none)
+    gate_ok=1,  # the last GNSS message passed the gate
+    seed_n=1,  # consecutive mutually consistent good fixes offered for seeding so far
+    seed_t=1,  # time of the last of them
+    seed_p=3,  # 3: its position (NED m)
+    seed_v=3,  # 3: its velocity (NED m/s; NaN: none)
+    seed_mean=3,  # 3: the mean of the run's fixes, each moved on to STATE.seed_t by its velocity: the seed (NED m)
+)
 
 
 @dataclass
@@ -157,41 +162,41 @@ class ReadinessParams:
         return cls(**vals)
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(N_PARAMS)
-        a[P_HOLD] = self.gnss_hold_s
-        a[P_MIN_SATS] = self.min_sats
-        a[P_MAX_PDOP] = self.max_pdop
-        a[P_MAX_EPH] = self.max_eph_m
-        a[P_MAX_EPV] = self.max_epv_m
-        a[P_MAX_SACC] = self.max_sacc_mps
-        a[P_MAX_DRIFT_H] = self.max_drift_h_mps
-        a[P_MAX_DRIFT_V] = self.max_drift_v_mps
-        a[P_EPH] = self.eph_m
-        a[P_EPV] = self.epv_m
-        a[P_SACC] = self.sacc_mps
-        a[P_GATE] = self.gate_sigma
-        a[P_SIGMA:P_SIGMA + 3] = (self.sigma_pos_m, self.sigma_vel_mps, self.sigma_hgt_m)
-        a[P_RATIO_MAX:P_RATIO_MAX + 3] = (self.max_ratio_pos, self.max_ratio_vel, self.max_ratio_hgt)
-        a[P_RATIO_TAU] = self.ratio_tau_s
-        a[P_EST_HOLD] = self.estimator_hold_s
-        a[P_DROPOUT_LIMIT] = self.dropout_limit_s
-        a[P_DRIFT_TAU] = self.drift_tau_s
-        a[P_SEED_CONFIRM] = self.seed_confirm_fixes
-        a[P_SEED_GATE] = self.seed_gate_sigma
+        a = np.zeros(PARAMS.size)
+        a[PARAMS.hold] = self.gnss_hold_s
+        a[PARAMS.min_sats] = self.min_sats
+        a[PARAMS.max_pdop] = self.max_pdop
+        a[PARAMS.max_eph] = self.max_eph_m
+        a[PARAMS.max_epv] = self.max_epv_m
+        a[PARAMS.max_sacc] = self.max_sacc_mps
+        a[PARAMS.max_drift_h] = self.max_drift_h_mps
+        a[PARAMS.max_drift_v] = self.max_drift_v_mps
+        a[PARAMS.eph] = self.eph_m
+        a[PARAMS.epv] = self.epv_m
+        a[PARAMS.sacc] = self.sacc_mps
+        a[PARAMS.gate] = self.gate_sigma
+        a[PARAMS.sigma:PARAMS.sigma + 3] = (self.sigma_pos_m, self.sigma_vel_mps, self.sigma_hgt_m)
+        a[PARAMS.ratio_max:PARAMS.ratio_max + 3] = (self.max_ratio_pos, self.max_ratio_vel, self.max_ratio_hgt)
+        a[PARAMS.ratio_tau] = self.ratio_tau_s
+        a[PARAMS.est_hold] = self.estimator_hold_s
+        a[PARAMS.dropout_limit] = self.dropout_limit_s
+        a[PARAMS.drift_tau] = self.drift_tau_s
+        a[PARAMS.seed_confirm] = self.seed_confirm_fixes
+        a[PARAMS.seed_gate] = self.seed_gate_sigma
         return a
 
 
 def new_state() -> np.ndarray:
-    s = np.zeros(N_STATE)
-    s[S_T_READY] = np.nan
-    s[S_T_FIRST_READY] = np.nan
-    s[S_GATE_T0] = np.nan
-    s[S_T_GOOD] = -np.inf
-    s[S_EST_T0] = np.nan
-    s[S_LP_T:S_LP_T + 3] = np.nan
-    s[S_DRIFT_T] = np.nan
-    s[S_SEED_T] = np.nan
-    s[S_SEED_P:S_SEED_MEAN + 3] = np.nan
+    s = np.zeros(STATE.size)
+    s[STATE.t_ready] = np.nan
+    s[STATE.t_first_ready] = np.nan
+    s[STATE.gate_t0] = np.nan
+    s[STATE.t_good] = -np.inf
+    s[STATE.est_t0] = np.nan
+    s[STATE.lp_t:STATE.lp_t + 3] = np.nan
+    s[STATE.drift_t] = np.nan
+    s[STATE.seed_t] = np.nan
+    s[STATE.seed_p:STATE.seed_mean + 3] = np.nan
     return s
 
 
@@ -204,89 +209,89 @@ def _lowpass(old, new, dt, tau):
 def readiness_gnss(prm, st, t, fix, n_sat, hdop, vel, at_rest):
     """One GNSS message at time ``t`` (fix type, satellites, HDOP, NED velocity ``vel``): the gate. ``at_rest``:
     the robot is known not to move (then the drift limits apply). Returns True for a good fix."""
-    good = fix > 2.5 and n_sat >= prm[P_MIN_SATS] and hdop <= prm[P_MAX_PDOP] \
-        and prm[P_EPH] <= prm[P_MAX_EPH] and prm[P_EPV] <= prm[P_MAX_EPV] and prm[P_SACC] <= prm[P_MAX_SACC]
+    good = fix > 2.5 and n_sat >= prm[PARAMS.min_sats] and hdop <= prm[PARAMS.max_pdop] \
+        and prm[PARAMS.eph] <= prm[PARAMS.max_eph] and prm[PARAMS.epv] <= prm[PARAMS.max_epv] and prm[PARAMS.sacc] <= prm[PARAMS.max_sacc]
     if good and math.isfinite(vel[0]) and math.isfinite(vel[1]) and math.isfinite(vel[2]):
-        if math.isnan(st[S_DRIFT_T]):
+        if math.isnan(st[STATE.drift_t]):
             for i in range(3):
-                st[S_DRIFT + i] = vel[i]
+                st[STATE.drift + i] = vel[i]
         else:
             for i in range(3):
-                st[S_DRIFT + i] = _lowpass(st[S_DRIFT + i], vel[i], t - st[S_DRIFT_T], prm[P_DRIFT_TAU])
-        st[S_DRIFT_T] = t
-        if at_rest and (math.hypot(st[S_DRIFT], st[S_DRIFT + 1]) > prm[P_MAX_DRIFT_H]
-                        or abs(st[S_DRIFT + 2]) > prm[P_MAX_DRIFT_V]):
+                st[STATE.drift + i] = _lowpass(st[STATE.drift + i], vel[i], t - st[STATE.drift_t], prm[PARAMS.drift_tau])
+        st[STATE.drift_t] = t
+        if at_rest and (math.hypot(st[STATE.drift], st[STATE.drift + 1]) > prm[PARAMS.max_drift_h]
+                        or abs(st[STATE.drift + 2]) > prm[PARAMS.max_drift_v]):
             good = False
     elif not good:
-        st[S_DRIFT_T] = np.nan  # the drift filter restarts with the next good fix
+        st[STATE.drift_t] = np.nan  # the drift filter restarts with the next good fix
     if good:
-        if math.isnan(st[S_GATE_T0]):
-            st[S_GATE_T0] = t
-        st[S_T_GOOD] = t
-        st[S_GATE_OK] = 1.0
+        if math.isnan(st[STATE.gate_t0]):
+            st[STATE.gate_t0] = t
+        st[STATE.t_good] = t
+        st[STATE.gate_ok] = 1.0
     else:
-        st[S_GATE_T0] = np.nan
-        st[S_GATE_OK] = 0.0
-        st[S_SEED_N] = 0.0  # a failing message breaks the run of consistent seeding fixes
+        st[STATE.gate_t0] = np.nan
+        st[STATE.gate_ok] = 0.0
+        st[STATE.seed_n] = 0.0  # a failing message breaks the run of consistent seeding fixes
     return good
 
 
 @njit
 def _seed_gap(st, i, p, dt):
     """Axis ``i``: the new fix minus the previous one moved on by its velocity (if it had one)."""
-    v = st[S_SEED_V + i]
-    return p - st[S_SEED_P + i] - (v * dt if math.isfinite(v) else 0.0)
+    v = st[STATE.seed_v + i]
+    return p - st[STATE.seed_p + i] - (v * dt if math.isfinite(v) else 0.0)
 
 
 @njit
 def readiness_seed(prm, st, t, pos, vel):
     """A good fix (NED position ``pos``, velocity ``vel`` or NaN) offered at time ``t`` to seed a filter: True when
-    it and the ``P_SEED_CONFIRM`` good fixes before it agree pairwise (module docstring, item 3). A fix that
+    it and the ``PARAMS.seed_confirm`` good fixes before it agree pairwise (module docstring, item 3). A fix that
     disagrees with the one before starts a new run, so a lone outlier costs a few fixes, never the seed."""
     agree = False
-    if st[S_SEED_N] > 0.0:
-        dt = t - st[S_SEED_T]
+    if st[STATE.seed_n] > 0.0:
+        dt = t - st[STATE.seed_t]
         dx = _seed_gap(st, 0, pos[0], dt)
         dy = _seed_gap(st, 1, pos[1], dt)
         dz = _seed_gap(st, 2, pos[2], dt)
-        k = prm[P_SEED_GATE] * math.sqrt(2.0)
-        agree = math.hypot(dx, dy) <= k * prm[P_EPH] and abs(dz) <= k * prm[P_EPV]
-    n = st[S_SEED_N] if agree else 0.0  # fixes in the run before this one
+        k = prm[PARAMS.seed_gate] * math.sqrt(2.0)
+        agree = math.hypot(dx, dy) <= k * prm[PARAMS.eph] and abs(dz) <= k * prm[PARAMS.epv]
+    n = st[STATE.seed_n] if agree else 0.0  # fixes in the run before this one
     for i in range(3):
         if n > 0.0:
-            v = st[S_SEED_V + i]
-            moved = st[S_SEED_MEAN + i] + (v * (t - st[S_SEED_T]) if math.isfinite(v) else 0.0)
-            st[S_SEED_MEAN + i] = (n * moved + pos[i]) / (n + 1.0)
+            v = st[STATE.seed_v + i]
+            moved = st[STATE.seed_mean + i] + (v * (t - st[STATE.seed_t]) if math.isfinite(v) else 0.0)
+            st[STATE.seed_mean + i] = (n * moved + pos[i]) / (n + 1.0)
         else:
-            st[S_SEED_MEAN + i] = pos[i]
-    st[S_SEED_N] = n + 1.0
-    st[S_SEED_T] = t
+            st[STATE.seed_mean + i] = pos[i]
+    st[STATE.seed_n] = n + 1.0
+    st[STATE.seed_t] = t
     for i in range(3):
-        st[S_SEED_P + i] = pos[i]
-        st[S_SEED_V + i] = vel[i]
-    return st[S_SEED_N] >= prm[P_SEED_CONFIRM] + 1.0 - 1e-9
+        st[STATE.seed_p + i] = pos[i]
+        st[STATE.seed_v + i] = vel[i]
+    return st[STATE.seed_n] >= prm[PARAMS.seed_confirm] + 1.0 - 1e-9
 
 
 @njit
 def readiness_innovation(prm, st, t, kind, nu):
     """An innovation magnitude ``nu`` of ``kind`` (K_POS m, K_VEL m/s, K_HGT m) at time ``t``: its low-passed
     test ratio |ν| / (gate σ_ν)."""
-    ratio = abs(nu) / (prm[P_GATE] * prm[P_SIGMA + kind])
+    ratio = abs(nu) / (prm[PARAMS.gate] * prm[PARAMS.sigma + kind])
     if not math.isfinite(ratio):
         return
-    if math.isnan(st[S_LP_T + kind]):
-        st[S_LP + kind] = ratio
+    if math.isnan(st[STATE.lp_t + kind]):
+        st[STATE.lp + kind] = ratio
     else:
-        st[S_LP + kind] = _lowpass(st[S_LP + kind], ratio, t - st[S_LP_T + kind], prm[P_RATIO_TAU])
-    st[S_LP_T + kind] = t
+        st[STATE.lp + kind] = _lowpass(st[STATE.lp + kind], ratio, t - st[STATE.lp_t + kind], prm[PARAMS.ratio_tau])
+    st[STATE.lp_t + kind] = t
 
 
 @njit
 def _ratios_small(prm, st):
-    if math.isnan(st[S_LP_T + K_POS]):
+    if math.isnan(st[STATE.lp_t + K_POS]):
         return False  # no position innovation yet: the filter has not been seeded
     for k in range(3):
-        if not math.isnan(st[S_LP_T + k]) and st[S_LP + k] > prm[P_RATIO_MAX + k]:
+        if not math.isnan(st[STATE.lp_t + k]) and st[STATE.lp + k] > prm[PARAMS.ratio_max + k]:
             return False
     return True
 
@@ -294,28 +299,28 @@ def _ratios_small(prm, st):
 @njit
 def readiness_update(prm, st, t):
     """The state machine at time ``t`` (after this step's ``readiness_gnss`` / ``readiness_innovation``)."""
-    if st[S_READY] > 0.0:
-        if t - st[S_T_GOOD] > prm[P_DROPOUT_LIMIT]:
-            st[S_READY] = 0.0
-            st[S_N_LOST] += 1.0
-            st[S_EST_T0] = np.nan
+    if st[STATE.ready] > 0.0:
+        if t - st[STATE.t_good] > prm[PARAMS.dropout_limit]:
+            st[STATE.ready] = 0.0
+            st[STATE.n_lost] += 1.0
+            st[STATE.est_t0] = np.nan
         return
-    held = not math.isnan(st[S_GATE_T0]) and t - st[S_GATE_T0] >= prm[P_HOLD] - 1e-9
+    held = not math.isnan(st[STATE.gate_t0]) and t - st[STATE.gate_t0] >= prm[PARAMS.hold] - 1e-9
     if held and _ratios_small(prm, st):
-        if math.isnan(st[S_EST_T0]):
-            st[S_EST_T0] = t
-        if t - st[S_EST_T0] >= prm[P_EST_HOLD] - 1e-9:
-            st[S_READY] = 1.0
-            st[S_T_READY] = t
-            if math.isnan(st[S_T_FIRST_READY]):
-                st[S_T_FIRST_READY] = t
+        if math.isnan(st[STATE.est_t0]):
+            st[STATE.est_t0] = t
+        if t - st[STATE.est_t0] >= prm[PARAMS.est_hold] - 1e-9:
+            st[STATE.ready] = 1.0
+            st[STATE.t_ready] = t
+            if math.isnan(st[STATE.t_first_ready]):
+                st[STATE.t_first_ready] = t
     else:
-        st[S_EST_T0] = np.nan
+        st[STATE.est_t0] = np.nan
 
 
 @njit
 def readiness_set_ready(st, t):
     """Ready at once (motion capture, truth, or a test)."""
-    st[S_READY] = 1.0
-    st[S_T_READY] = t
-    st[S_T_FIRST_READY] = t
+    st[STATE.ready] = 1.0
+    st[STATE.t_ready] = t
+    st[STATE.t_first_ready] = t

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rng import make_stream, normal
 from swarmgnc.sensors.imu import sample_decimation, validate_fields
 
@@ -27,25 +28,31 @@ ISA_H_SCALE = 44330.77  # m
 ISA_EXPONENT = 0.190263
 
 # ---- parameter array layout ----------------------------------------------------------------
-P_RATE = 0
-P_NOISE = 1  # m
-P_OFFSET = 2  # m
-P_DRIFT_RATE = 3  # m/s
-P_DRIFT_RW = 4  # m/√s
-P_ORIGIN_ALT = 5  # m
-N_PARAMS = 6
+PARAMS = Layout(
+    "barometer_params",
+    rate=1,
+    noise=1,  # m
+    offset=1,  # m
+    drift_rate=1,  # m/s
+    drift_rw=1,  # m/√s
+    origin_alt=1,  # m
+)
 
 # ---- state --------------------------------------------------------------------------------------
-S_DECIM = 0
-S_DRIFT = 1  # random-walk part of the bias (m)
-N_STATE = 2
+STATE = Layout(
+    "barometer_state",
+    decim=1,
+    drift=1,  # random-walk part of the bias (m)
+)
 
 # ---- output -------------------------------------------------------------------------------------
-OUT_NEW = 0
-OUT_T = 1
-OUT_ALT = 2  # h_b (m, up, relative to the origin)
-OUT_PRESSURE = 3  # Pa
-N_OUT = 4
+OUT = Layout(
+    "barometer_out",
+    new=1,
+    t=1,
+    alt=1,  # h_b (m, up, relative to the origin)
+    pressure=1,  # Pa
+)
 
 
 @dataclass
@@ -68,13 +75,13 @@ class BarometerParams:
         )
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(N_PARAMS)
-        a[P_RATE] = self.rate_hz
-        a[P_NOISE] = self.noise_m
-        a[P_OFFSET] = self.offset_m
-        a[P_DRIFT_RATE] = self.drift_rate
-        a[P_DRIFT_RW] = self.drift_random_walk
-        a[P_ORIGIN_ALT] = self.origin_alt_m
+        a = np.zeros(PARAMS.size)
+        a[PARAMS.rate] = self.rate_hz
+        a[PARAMS.noise] = self.noise_m
+        a[PARAMS.offset] = self.offset_m
+        a[PARAMS.drift_rate] = self.drift_rate
+        a[PARAMS.drift_rw] = self.drift_random_walk
+        a[PARAMS.origin_alt] = self.origin_alt_m
         return a
 
 
@@ -92,24 +99,24 @@ def altitude_from_pressure(p):
 
 @njit
 def baro_init(prm, state, decimation):
-    state[S_DECIM] = decimation
-    state[S_DRIFT] = 0.0
+    state[STATE.decim] = decimation
+    state[STATE.drift] = 0.0
 
 
 @njit
 def baro_step(prm, state, rng, step, t, z, out):
     """Called every physics step with the true NED ``z`` (m, down). On a sample step writes the
-    altitude h_b (m, up) and pressure, with out[OUT_NEW] = 1; else out[OUT_NEW] = 0."""
-    if step % int(state[S_DECIM]) != 0:
-        out[OUT_NEW] = 0.0
+    altitude h_b (m, up) and pressure, with out[OUT.new] = 1; else out[OUT.new] = 0."""
+    if step % int(state[STATE.decim]) != 0:
+        out[OUT.new] = 0.0
         return
-    dt = 1.0 / prm[P_RATE]  # sample period
-    state[S_DRIFT] += prm[P_DRIFT_RW] * np.sqrt(dt) * normal(rng)
-    h = -z + prm[P_OFFSET] + prm[P_DRIFT_RATE] * t + state[S_DRIFT] + prm[P_NOISE] * normal(rng)
-    out[OUT_ALT] = h
-    out[OUT_PRESSURE] = pressure_from_altitude(prm[P_ORIGIN_ALT] + h)
-    out[OUT_T] = t
-    out[OUT_NEW] = 1.0
+    dt = 1.0 / prm[PARAMS.rate]  # sample period
+    state[STATE.drift] += prm[PARAMS.drift_rw] * np.sqrt(dt) * normal(rng)
+    h = -z + prm[PARAMS.offset] + prm[PARAMS.drift_rate] * t + state[STATE.drift] + prm[PARAMS.noise] * normal(rng)
+    out[OUT.alt] = h
+    out[OUT.pressure] = pressure_from_altitude(prm[PARAMS.origin_alt] + h)
+    out[OUT.t] = t
+    out[OUT.new] = 1.0
 
 
 class Barometer:
@@ -119,20 +126,20 @@ class Barometer:
         self.params = params
         self.decimation = sample_decimation(params.rate_hz, physics_rate_hz, "barometer.rate_hz")
         self.prm = params.to_array()
-        self.state = np.zeros(N_STATE)
+        self.state = np.zeros(STATE.size)
         self.rng = make_stream(seed, name)
-        self.out = np.zeros(N_OUT)
+        self.out = np.zeros(OUT.size)
         baro_init(self.prm, self.state, float(self.decimation))
 
     def step(self, step: int, t: float, z: float) -> bool:
         baro_step(self.prm, self.state, self.rng, step, t, float(z), self.out)
-        return self.out[OUT_NEW] > 0.5
+        return self.out[OUT.new] > 0.5
 
     @property
     def altitude(self) -> float:
-        return float(self.out[OUT_ALT])
+        return float(self.out[OUT.alt])
 
     @property
     def drift(self) -> float:
         """The true random-walk part of the bias (m) — simulator truth, for tests only."""
-        return float(self.state[S_DRIFT])
+        return float(self.state[STATE.drift])

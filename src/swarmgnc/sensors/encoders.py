@@ -24,37 +24,44 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rng import make_stream, normal
 from swarmgnc.sensors.imu import sample_decimation, validate_fields
 
 # ---- parameter array layout ----------------------------------------------------------------
-P_RATE = 0
-P_TICKS_PER_RAD = 1  # N_ticks · gear / 2π
-P_SCALE_RIGHT = 2
-P_SCALE_LEFT = 3
-P_SLIP_SIGMA = 4
-N_PARAMS = 5
+PARAMS = Layout(
+    "encoders_params",
+    rate=1,
+    ticks_per_rad=1,  # N_ticks · gear / 2π
+    scale_right=1,
+    scale_left=1,
+    slip_sigma=1,
+)
 
 # ---- state --------------------------------------------------------------------------------------
-S_DECIM = 0
-S_STARTED = 1  # 0 until the first sample has stored the wheel angles
-S_TRUE_ANGLE = 2  # 2: true wheel angles (R, L) at the previous sample (rad)
-S_MEAS_ANGLE = 4  # 2: accumulated measured angles (R, L) (rad)
-S_TICKS = 6  # 2: tick counts at the previous sample
-S_LAST_T = 8
-N_STATE = 9
+STATE = Layout(
+    "encoders_state",
+    decim=1,
+    started=1,  # 0 until the first sample has stored the wheel angles
+    true_angle=2,  # 2: true wheel angles (R, L) at the previous sample (rad)
+    meas_angle=2,  # 2: accumulated measured angles (R, L) (rad)
+    ticks=2,  # 2: tick counts at the previous sample
+    last_t=1,
+)
 
 # ---- output -------------------------------------------------------------------------------------
-OUT_NEW = 0
-OUT_T = 1
-OUT_TICKS_R = 2  # cumulative tick counts
-OUT_TICKS_L = 3
-OUT_DTICKS_R = 4  # ticks since the previous sample
-OUT_DTICKS_L = 5
-OUT_DPHI_R = 6  # the same as wheel angles, 2π Δticks / (N·gear) (rad)
-OUT_DPHI_L = 7
-OUT_DT = 8  # time since the previous sample (s)
-N_OUT = 9
+OUT = Layout(
+    "encoders_out",
+    new=1,
+    t=1,
+    ticks_r=1,  # cumulative tick counts
+    ticks_l=1,
+    dticks_r=1,  # ticks since the previous sample
+    dticks_l=1,
+    dphi_r=1,  # the same as wheel angles, 2π Δticks / (N·gear) (rad)
+    dphi_l=1,
+    dt=1,  # time since the previous sample (s)
+)
 
 
 @dataclass
@@ -82,50 +89,50 @@ class EncoderParams:
                    scale_right=1.0, scale_left=1.0, slip_sigma=0.0)
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(N_PARAMS)
-        a[P_RATE] = self.rate_hz
-        a[P_TICKS_PER_RAD] = self.ticks_per_rev * self.gear_ratio / (2.0 * math.pi)
-        a[P_SCALE_RIGHT] = self.scale_right
-        a[P_SCALE_LEFT] = self.scale_left
-        a[P_SLIP_SIGMA] = self.slip_sigma
+        a = np.zeros(PARAMS.size)
+        a[PARAMS.rate] = self.rate_hz
+        a[PARAMS.ticks_per_rad] = self.ticks_per_rev * self.gear_ratio / (2.0 * math.pi)
+        a[PARAMS.scale_right] = self.scale_right
+        a[PARAMS.scale_left] = self.scale_left
+        a[PARAMS.slip_sigma] = self.slip_sigma
         return a
 
 
 @njit
 def encoders_init(prm, state, decimation):
     state[:] = 0.0
-    state[S_DECIM] = decimation
+    state[STATE.decim] = decimation
 
 
 @njit
 def encoders_step(prm, state, rng, step, t, angle_right, angle_left, out):
     """Called every physics step with the true wheel angles (rad; positive = rolling forward).
-    On a sample step writes tick counts and increments, with out[OUT_NEW] = 1; else 0.
+    On a sample step writes tick counts and increments, with out[OUT.new] = 1; else 0.
     The first sample only stores the angles (all increments zero)."""
-    if step % int(state[S_DECIM]) != 0:
-        out[OUT_NEW] = 0.0
+    if step % int(state[STATE.decim]) != 0:
+        out[OUT.new] = 0.0
         return
-    if state[S_STARTED] < 0.5:
-        state[S_STARTED] = 1.0
-        state[S_TRUE_ANGLE] = angle_right
-        state[S_TRUE_ANGLE + 1] = angle_left
-        state[S_LAST_T] = t
+    if state[STATE.started] < 0.5:
+        state[STATE.started] = 1.0
+        state[STATE.true_angle] = angle_right
+        state[STATE.true_angle + 1] = angle_left
+        state[STATE.last_t] = t
     for w in range(2):
         true_angle = angle_right if w == 0 else angle_left
-        scale = prm[P_SCALE_RIGHT] if w == 0 else prm[P_SCALE_LEFT]
-        d_true = true_angle - state[S_TRUE_ANGLE + w]
-        state[S_TRUE_ANGLE + w] = true_angle
-        state[S_MEAS_ANGLE + w] += scale * d_true * (1.0 + prm[P_SLIP_SIGMA] * normal(rng))
-        ticks = np.floor(state[S_MEAS_ANGLE + w] * prm[P_TICKS_PER_RAD])
-        dticks = ticks - state[S_TICKS + w]
-        state[S_TICKS + w] = ticks
-        out[OUT_TICKS_R + w] = ticks
-        out[OUT_DTICKS_R + w] = dticks
-        out[OUT_DPHI_R + w] = dticks / prm[P_TICKS_PER_RAD]
-    out[OUT_DT] = t - state[S_LAST_T]
-    state[S_LAST_T] = t
-    out[OUT_T] = t
-    out[OUT_NEW] = 1.0
+        scale = prm[PARAMS.scale_right] if w == 0 else prm[PARAMS.scale_left]
+        d_true = true_angle - state[STATE.true_angle + w]
+        state[STATE.true_angle + w] = true_angle
+        state[STATE.meas_angle + w] += scale * d_true * (1.0 + prm[PARAMS.slip_sigma] * normal(rng))
+        ticks = np.floor(state[STATE.meas_angle + w] * prm[PARAMS.ticks_per_rad])
+        dticks = ticks - state[STATE.ticks + w]
+        state[STATE.ticks + w] = ticks
+        out[OUT.ticks_r + w] = ticks
+        out[OUT.dticks_r + w] = dticks
+        out[OUT.dphi_r + w] = dticks / prm[PARAMS.ticks_per_rad]
+    out[OUT.dt] = t - state[STATE.last_t]
+    state[STATE.last_t] = t
+    out[OUT.t] = t
+    out[OUT.new] = 1.0
 
 
 class WheelEncoders:
@@ -135,15 +142,15 @@ class WheelEncoders:
         self.params = params
         self.decimation = sample_decimation(params.rate_hz, physics_rate_hz, "encoders.rate_hz")
         self.prm = params.to_array()
-        self.state = np.zeros(N_STATE)
+        self.state = np.zeros(STATE.size)
         self.rng = make_stream(seed, name)
-        self.out = np.zeros(N_OUT)
+        self.out = np.zeros(OUT.size)
         encoders_init(self.prm, self.state, float(self.decimation))
 
     def step(self, step: int, t: float, angle_right: float, angle_left: float) -> bool:
         encoders_step(self.prm, self.state, self.rng, step, t, float(angle_right), float(angle_left), self.out)
-        return self.out[OUT_NEW] > 0.5
+        return self.out[OUT.new] > 0.5
 
     @property
     def ticks(self) -> tuple[int, int]:
-        return int(self.out[OUT_TICKS_R]), int(self.out[OUT_TICKS_L])
+        return int(self.out[OUT.ticks_r]), int(self.out[OUT.ticks_l])

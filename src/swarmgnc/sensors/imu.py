@@ -35,6 +35,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rng import make_stream, normal
 from swarmgnc.core.rotations import mat_t_vec, quat_to_rot, rot_tuple
 
@@ -42,36 +43,42 @@ GRAVITY = 9.80665
 """Standard gravity (m/s²), MATH_SPEC §0.1."""
 
 # ---- parameter array layout (ImuParams.to_array) -------------------------------------------
-P_RATE = 0
-P_GYRO_NOISE = 1  # rad/s/√Hz
-P_GYRO_BIAS_RW = 2  # rad/s²/√Hz
-P_GYRO_BIAS = 3  # 3 values, rad/s (fixed part)
-P_GYRO_BIAS_SIGMA = 6  # rad/s (turn-on, 1σ)
-P_GYRO_SCALE_SIGMA = 7  # -
-P_GYRO_RANGE = 8  # rad/s
-P_ACC_NOISE = 9  # m/s²/√Hz
-P_ACC_BIAS_RW = 10  # m/s³/√Hz
-P_ACC_BIAS = 11  # 3 values, m/s²
-P_ACC_BIAS_SIGMA = 14  # m/s²
-P_ACC_SCALE_SIGMA = 15
-P_ACC_RANGE = 16  # m/s²
-N_PARAMS = 17
+PARAMS = Layout(
+    "imu_params",
+    rate=1,
+    gyro_noise=1,  # rad/s/√Hz
+    gyro_bias_rw=1,  # rad/s²/√Hz
+    gyro_bias=3,  # 3 values, rad/s (fixed part)
+    gyro_bias_sigma=1,  # rad/s (turn-on, 1σ)
+    gyro_scale_sigma=1,  # -
+    gyro_range=1,  # rad/s
+    acc_noise=1,  # m/s²/√Hz
+    acc_bias_rw=1,  # m/s³/√Hz
+    acc_bias=3,  # 3 values, m/s²
+    acc_bias_sigma=1,  # m/s²
+    acc_scale_sigma=1,
+    acc_range=1,  # m/s²
+)
 
 # ---- state array layout -----------------------------------------------------------------------
-S_DECIM = 0  # physics steps per sample
-S_DT = 1  # sample period (s)
-S_GYRO_BIAS = 2  # 3: current total gyro bias (rad/s)
-S_GYRO_SCALE = 5  # 3: 1 + scale error
-S_ACC_BIAS = 8  # 3: current total accelerometer bias (m/s²)
-S_ACC_SCALE = 11  # 3
-N_STATE = 14
+STATE = Layout(
+    "imu_state",
+    decim=1,  # physics steps per sample
+    dt=1,  # sample period (s)
+    gyro_bias=3,  # 3: current total gyro bias (rad/s)
+    gyro_scale=3,  # 3: 1 + scale error
+    acc_bias=3,  # 3: current total accelerometer bias (m/s²)
+    acc_scale=3,  # 3
+)
 
 # ---- output array layout ------------------------------------------------------------------------
-OUT_NEW = 0  # 1.0 on a step where a sample was taken, else 0.0
-OUT_T = 1  # sample time (s)
-OUT_GYRO = 2  # 3: ω_m (rad/s, body)
-OUT_ACCEL = 5  # 3: a_m (m/s², body)
-N_OUT = 8
+OUT = Layout(
+    "imu_out",
+    new=1,  # 1.0 on a step where a sample was taken, else 0.0
+    t=1,  # sample time (s)
+    gyro=3,  # 3: ω_m (rad/s, body)
+    accel=3,  # 3: a_m (m/s², body)
+)
 
 
 # ---- helpers shared by all sensors ------------------------------------------------------------
@@ -183,20 +190,20 @@ class ImuParams:
         )
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(N_PARAMS)
-        a[P_RATE] = self.rate_hz
-        a[P_GYRO_NOISE] = self.gyro_noise_density
-        a[P_GYRO_BIAS_RW] = self.gyro_bias_random_walk
-        a[P_GYRO_BIAS : P_GYRO_BIAS + 3] = self.gyro_bias
-        a[P_GYRO_BIAS_SIGMA] = self.gyro_turn_on_bias_sigma
-        a[P_GYRO_SCALE_SIGMA] = self.gyro_scale_sigma
-        a[P_GYRO_RANGE] = self.gyro_range
-        a[P_ACC_NOISE] = self.accel_noise_density
-        a[P_ACC_BIAS_RW] = self.accel_bias_random_walk
-        a[P_ACC_BIAS : P_ACC_BIAS + 3] = self.accel_bias
-        a[P_ACC_BIAS_SIGMA] = self.accel_turn_on_bias_sigma
-        a[P_ACC_SCALE_SIGMA] = self.accel_scale_sigma
-        a[P_ACC_RANGE] = self.accel_range
+        a = np.zeros(PARAMS.size)
+        a[PARAMS.rate] = self.rate_hz
+        a[PARAMS.gyro_noise] = self.gyro_noise_density
+        a[PARAMS.gyro_bias_rw] = self.gyro_bias_random_walk
+        a[PARAMS.gyro_bias : PARAMS.gyro_bias + 3] = self.gyro_bias
+        a[PARAMS.gyro_bias_sigma] = self.gyro_turn_on_bias_sigma
+        a[PARAMS.gyro_scale_sigma] = self.gyro_scale_sigma
+        a[PARAMS.gyro_range] = self.gyro_range
+        a[PARAMS.acc_noise] = self.accel_noise_density
+        a[PARAMS.acc_bias_rw] = self.accel_bias_random_walk
+        a[PARAMS.acc_bias : PARAMS.acc_bias + 3] = self.accel_bias
+        a[PARAMS.acc_bias_sigma] = self.accel_turn_on_bias_sigma
+        a[PARAMS.acc_scale_sigma] = self.accel_scale_sigma
+        a[PARAMS.acc_range] = self.accel_range
         return a
 
 
@@ -204,13 +211,13 @@ class ImuParams:
 @njit
 def imu_init(prm, state, rng, decimation):
     """Fill ``state``: draw the turn-on biases and scale errors from ``rng``."""
-    state[S_DECIM] = decimation
-    state[S_DT] = 1.0 / prm[P_RATE]
+    state[STATE.decim] = decimation
+    state[STATE.dt] = 1.0 / prm[PARAMS.rate]
     for i in range(3):
-        state[S_GYRO_BIAS + i] = prm[P_GYRO_BIAS + i] + prm[P_GYRO_BIAS_SIGMA] * normal(rng)
-        state[S_GYRO_SCALE + i] = 1.0 + prm[P_GYRO_SCALE_SIGMA] * normal(rng)
-        state[S_ACC_BIAS + i] = prm[P_ACC_BIAS + i] + prm[P_ACC_BIAS_SIGMA] * normal(rng)
-        state[S_ACC_SCALE + i] = 1.0 + prm[P_ACC_SCALE_SIGMA] * normal(rng)
+        state[STATE.gyro_bias + i] = prm[PARAMS.gyro_bias + i] + prm[PARAMS.gyro_bias_sigma] * normal(rng)
+        state[STATE.gyro_scale + i] = 1.0 + prm[PARAMS.gyro_scale_sigma] * normal(rng)
+        state[STATE.acc_bias + i] = prm[PARAMS.acc_bias + i] + prm[PARAMS.acc_bias_sigma] * normal(rng)
+        state[STATE.acc_scale + i] = 1.0 + prm[PARAMS.acc_scale_sigma] * normal(rng)
 
 
 @njit
@@ -222,29 +229,29 @@ def _clip(x, limit):
 def imu_step(prm, state, rng, step, t, omega_body, specific_force_body, out):
     """Called every physics step ``step`` (time ``t``, s) with the true body rate (rad/s, FRD) and
     the true specific force R^T(v̇ − g u3) (m/s², FRD). On a sample step writes ω_m, a_m into ``out``
-    and sets out[OUT_NEW] = 1; otherwise sets out[OUT_NEW] = 0 and leaves the last sample."""
-    decim = int(state[S_DECIM])
+    and sets out[OUT.new] = 1; otherwise sets out[OUT.new] = 0 and leaves the last sample."""
+    decim = int(state[STATE.decim])
     if step % decim != 0:
-        out[OUT_NEW] = 0.0
+        out[OUT.new] = 0.0
         return
-    dt = state[S_DT]
+    dt = state[STATE.dt]
     sq = np.sqrt(dt)
-    gyro_white = prm[P_GYRO_NOISE] / sq
-    acc_white = prm[P_ACC_NOISE] / sq
+    gyro_white = prm[PARAMS.gyro_noise] / sq
+    acc_white = prm[PARAMS.acc_noise] / sq
     for i in range(3):
         # bias random walk advances once per sample
-        state[S_GYRO_BIAS + i] += prm[P_GYRO_BIAS_RW] * sq * normal(rng)
-        state[S_ACC_BIAS + i] += prm[P_ACC_BIAS_RW] * sq * normal(rng)
-        g = state[S_GYRO_SCALE + i] * omega_body[i] + state[S_GYRO_BIAS + i] + gyro_white * normal(rng)
+        state[STATE.gyro_bias + i] += prm[PARAMS.gyro_bias_rw] * sq * normal(rng)
+        state[STATE.acc_bias + i] += prm[PARAMS.acc_bias_rw] * sq * normal(rng)
+        g = state[STATE.gyro_scale + i] * omega_body[i] + state[STATE.gyro_bias + i] + gyro_white * normal(rng)
         a = (
-            state[S_ACC_SCALE + i] * specific_force_body[i]
-            + state[S_ACC_BIAS + i]
+            state[STATE.acc_scale + i] * specific_force_body[i]
+            + state[STATE.acc_bias + i]
             + acc_white * normal(rng)
         )
-        out[OUT_GYRO + i] = _clip(g, prm[P_GYRO_RANGE])
-        out[OUT_ACCEL + i] = _clip(a, prm[P_ACC_RANGE])
-    out[OUT_T] = t
-    out[OUT_NEW] = 1.0
+        out[OUT.gyro + i] = _clip(g, prm[PARAMS.gyro_range])
+        out[OUT.accel + i] = _clip(a, prm[PARAMS.acc_range])
+    out[OUT.t] = t
+    out[OUT.new] = 1.0
 
 
 @njit
@@ -267,9 +274,9 @@ class Imu:
         self.params = params
         self.decimation = sample_decimation(params.rate_hz, physics_rate_hz, "imu.rate_hz")
         self.prm = params.to_array()
-        self.state = np.zeros(N_STATE)
+        self.state = np.zeros(STATE.size)
         self.rng = make_stream(seed, name)
-        self.out = np.zeros(N_OUT)
+        self.out = np.zeros(OUT.size)
         imu_init(self.prm, self.state, self.rng, float(self.decimation))
 
     def step(self, step: int, t: float, omega_body, specific_force) -> bool:
@@ -283,21 +290,21 @@ class Imu:
             np.asarray(specific_force, dtype=float),
             self.out,
         )
-        return self.out[OUT_NEW] > 0.5
+        return self.out[OUT.new] > 0.5
 
     @property
     def gyro(self) -> np.ndarray:
-        return self.out[OUT_GYRO : OUT_GYRO + 3].copy()
+        return self.out[OUT.gyro : OUT.gyro + 3].copy()
 
     @property
     def accel(self) -> np.ndarray:
-        return self.out[OUT_ACCEL : OUT_ACCEL + 3].copy()
+        return self.out[OUT.accel : OUT.accel + 3].copy()
 
     @property
     def gyro_bias(self) -> np.ndarray:
         """The true current gyro bias (rad/s) — simulator truth, for tests and plots only."""
-        return self.state[S_GYRO_BIAS : S_GYRO_BIAS + 3].copy()
+        return self.state[STATE.gyro_bias : STATE.gyro_bias + 3].copy()
 
     @property
     def accel_bias(self) -> np.ndarray:
-        return self.state[S_ACC_BIAS : S_ACC_BIAS + 3].copy()
+        return self.state[STATE.acc_bias : STATE.acc_bias + 3].copy()

@@ -25,6 +25,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rng import make_stream, normal
 from swarmgnc.sensors.imu import check_vector, rot_t_vec, sample_decimation, validate_fields
 
@@ -44,14 +45,18 @@ REGION_SIZE = 9
 N_PARAMS = P_REGIONS + MAX_REGIONS * REGION_SIZE
 
 # ---- state --------------------------------------------------------------------------------------
-S_DECIM = 0
-N_STATE = 1
+STATE = Layout(
+    "magnetometer_state",
+    decim=1,
+)
 
 # ---- output -------------------------------------------------------------------------------------
-OUT_NEW = 0
-OUT_T = 1
-OUT_FIELD = 2  # 3: m_m (T, body)
-N_OUT = 5
+OUT = Layout(
+    "magnetometer_out",
+    new=1,
+    t=1,
+    field=3,  # 3: m_m (T, body)
+)
 
 
 def field_ned(strength_ut: float, inclination_deg: float, declination_deg: float) -> np.ndarray:
@@ -128,7 +133,7 @@ class MagnetometerParams:
 
 @njit
 def mag_init(prm, state, decimation):
-    state[S_DECIM] = decimation
+    state[STATE.decim] = decimation
 
 
 @njit
@@ -153,15 +158,15 @@ def mag_world_field(prm, p):
 @njit
 def mag_step(prm, state, rng, step, t, q, p, out):
     """Called every physics step with the true attitude ``q`` (body-to-world) and NED position
-    ``p`` (m). On a sample step writes m_m (T, body) and out[OUT_NEW] = 1, else out[OUT_NEW] = 0."""
-    if step % int(state[S_DECIM]) != 0:
-        out[OUT_NEW] = 0.0
+    ``p`` (m). On a sample step writes m_m (T, body) and out[OUT.new] = 1, else out[OUT.new] = 0."""
+    if step % int(state[STATE.decim]) != 0:
+        out[OUT.new] = 0.0
         return
     m_body = rot_t_vec(q, mag_world_field(prm, p))
     for i in range(3):
-        out[OUT_FIELD + i] = m_body[i] + prm[P_HARD_IRON + i] + prm[P_NOISE] * normal(rng)
-    out[OUT_T] = t
-    out[OUT_NEW] = 1.0
+        out[OUT.field + i] = m_body[i] + prm[P_HARD_IRON + i] + prm[P_NOISE] * normal(rng)
+    out[OUT.t] = t
+    out[OUT.new] = 1.0
 
 
 class Magnetometer:
@@ -171,15 +176,15 @@ class Magnetometer:
         self.params = params
         self.decimation = sample_decimation(params.rate_hz, physics_rate_hz, "magnetometer.rate_hz")
         self.prm = params.to_array()
-        self.state = np.zeros(N_STATE)
+        self.state = np.zeros(STATE.size)
         self.rng = make_stream(seed, name)
-        self.out = np.zeros(N_OUT)
+        self.out = np.zeros(OUT.size)
         mag_init(self.prm, self.state, float(self.decimation))
 
     def step(self, step: int, t: float, q, p) -> bool:
         mag_step(self.prm, self.state, self.rng, step, t, np.asarray(q, float), np.asarray(p, float), self.out)
-        return self.out[OUT_NEW] > 0.5
+        return self.out[OUT.new] > 0.5
 
     @property
     def field(self) -> np.ndarray:
-        return self.out[OUT_FIELD : OUT_FIELD + 3].copy()
+        return self.out[OUT.field : OUT.field + 3].copy()

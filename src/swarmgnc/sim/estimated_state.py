@@ -31,11 +31,11 @@ Array conventions: parameters ``prm`` and state ``st`` are flat float64 arrays p
 filters' own arrays at the offsets ``QP_*`` / ``QS_*`` (the quadrotor's navigation part, from ``QP_ATT`` /
 ``QS_ATT`` on, is ``navigation.quad_nav``'s ``NP_*`` / ``NS_*`` layout); ``hist`` is the position filter's ring buffer;
 ``streams`` is a (4, 4) uint64 array with one random stream per sensor (rows ``RNG_IMU``, …);
-``out`` (``N_EST``) holds the estimate, indices ``E_*``.
+``out`` (``EST.size``) holds the estimate, indices ``E_*``.
 
 Speed (no heap allocation per step; DESIGN): a step before the next sensor event (``ES_NEXT_EVENT`` /
 ``GE_NEXT_EVENT``: the next sample of any sensor or the next GNSS delivery, set after each full step)
-only flags "no new sample" as the sensor kernels would and ages ``E_T_SINCE_FIX``; a step with samples
+only flags "no new sample" as the sensor kernels would and ages ``EST.t_since_fix``; a step with samples
 but none reaching the filters keeps the last estimate. Both give exactly what the full path gives
 (tests/test_nav_kernel_event_window.py, test_estimated_state_speed_equivalence.py).
 """
@@ -58,13 +58,10 @@ from swarmgnc.navigation import quad_nav as qnav
 from swarmgnc.navigation import readiness as rdy
 from swarmgnc.navigation.ground_nav import (  # the ground navigation's own parameters and state (re-exported)
     GE_ANGLE, GE_LAST_STEP, GE_NEXT_EVENT, GE_PRIOR, GE_PRIOR_SET, GE_RING, GE_RING_SLOTS, GE_STARTED, GE_T_FIX,
-    GE_V_PREV, GEP_ACC_COMP, GEP_DT, GEP_ENC_DT, GEP_HOLD_UNTIL_READY, GEP_IMU_DT, GEP_LATENCY, GEP_USE_MAG,
-    GEP_VDOT_TAU, ground_nav_update, write_ground_out)
+    GE_V_PREV, GROUND_EST_PARAMS, ground_nav_update, write_ground_out)
 from swarmgnc.navigation.quad_nav import (  # the estimate layout (shared with the ground robot) and the parts used here
-    BARO_OFFSET_RATE, C_SLOTS, E_ACC_BIAS, E_DEGRADED, E_GYRO_BIAS, E_NAV_READY, E_NAV_READY_T, E_P, E_PSI, E_Q,
-    E_RESET_COUNT, E_RESET_DP, E_SPEED, E_T_SINCE_FIX, E_TILT_AIDED, E_V, E_VALID, E_W, EP_GNSS_DECIM, EP_IMU_DECIM,
-    EP_IMU_DT, ES_GROUND_Z, ES_LANDED, ES_LAST_STEP, ES_NEXT_EVENT, ES_PRIOR, ES_PRIOR_SET, FIX_SLOTS, N_EST,
-    NP_ATT_MOVING, NP_EST, NP_POS, NP_READY, NP_SIZE, NS_EST, NS_POS, NS_READY, NS_SIZE, _without_rest_learning,
+    BARO_OFFSET_RATE, C_SLOTS, EST, EST_PARAMS, ES_GROUND_Z, ES_LANDED, ES_LAST_STEP, ES_NEXT_EVENT, ES_PRIOR,
+    ES_PRIOR_SET, FIX_SLOTS, NP_ATT_MOVING, NP_EST, NP_POS, NP_READY, NP_SIZE, NS_EST, NS_POS, NS_READY, NS_SIZE, _without_rest_learning,
     quad_nav_age, quad_nav_update)
 from swarmgnc.sensors import barometer as baro
 from swarmgnc.sensors import encoders as enc
@@ -84,10 +81,10 @@ N_STREAMS = 4
 
 # ---- quadrotor parameter packing: the sensors', then the navigation's (navigation.quad_nav.NP_*) ----------
 QP_IMU = 0
-QP_MAG = QP_IMU + imu.N_PARAMS
+QP_MAG = QP_IMU + imu.PARAMS.size
 QP_GNSS = QP_MAG + mag.N_PARAMS
 QP_BARO = QP_GNSS + gnss.N_PARAMS
-QP_ATT = QP_BARO + baro.N_PARAMS  # the navigation's parameters start here
+QP_ATT = QP_BARO + baro.PARAMS.size  # the navigation's parameters start here
 QP_POS = QP_ATT + NP_POS
 QP_ATT_MOVING = QP_ATT + NP_ATT_MOVING
 QP_EST = QP_ATT + NP_EST
@@ -96,14 +93,14 @@ QP_SIZE = QP_ATT + NP_SIZE
 
 # ---- quadrotor state packing: the sensors' states and sample records, then the navigation's -------------
 QS_IMU = 0
-QS_IMU_OUT = QS_IMU + imu.N_STATE
-QS_MAG = QS_IMU_OUT + imu.N_OUT
-QS_MAG_OUT = QS_MAG + mag.N_STATE
-QS_GNSS = QS_MAG_OUT + mag.N_OUT
+QS_IMU_OUT = QS_IMU + imu.STATE.size
+QS_MAG = QS_IMU_OUT + imu.OUT.size
+QS_MAG_OUT = QS_MAG + mag.STATE.size
+QS_GNSS = QS_MAG_OUT + mag.OUT.size
 QS_GNSS_OUT = QS_GNSS + gnss.N_STATE
 QS_BARO = QS_GNSS_OUT + gnss.N_OUT
-QS_BARO_OUT = QS_BARO + baro.N_STATE
-QS_ATT = QS_BARO_OUT + baro.N_OUT  # the navigation's state starts here
+QS_BARO_OUT = QS_BARO + baro.STATE.size
+QS_ATT = QS_BARO_OUT + baro.OUT.size  # the navigation's state starts here
 QS_POS = QS_ATT + NS_POS
 QS_EST = QS_ATT + NS_EST
 QS_READY = QS_ATT + NS_READY
@@ -198,12 +195,12 @@ class _Readiness:
 
     @property
     def nav_ready(self) -> bool:
-        return bool(self.out[E_NAV_READY] > 0.0)
+        return bool(self.out[EST.nav_ready] > 0.0)
 
     @property
     def nav_ready_time(self) -> float:
         """When navigation last became ready (s; NaN while not ready)."""
-        return float(self.out[E_NAV_READY_T])
+        return float(self.out[EST.nav_ready_t])
 
     @property
     def readiness_state(self) -> np.ndarray:
@@ -294,8 +291,8 @@ class QuadEstimator(_Readiness):
                            self.streams, self.out)
 
     def run(self, step0: int, P, V, Q, W, F) -> np.ndarray:
-        """Feed N physics steps of truth (arrays (N, 3) / (N, 4)); returns the estimates (N, N_EST)."""
-        log = np.zeros((len(P), N_EST))
+        """Feed N physics steps of truth (arrays (N, 3) / (N, 4)); returns the estimates (N, EST.size)."""
+        log = np.zeros((len(P), EST.size))
         quad_estimate_run(int(step0), 1.0 / self.physics_rate_hz, np.ascontiguousarray(P, float),
                           np.ascontiguousarray(V, float), np.ascontiguousarray(Q, float),
                           np.ascontiguousarray(W, float), np.ascontiguousarray(F, float), self.prm, self.st,
@@ -305,7 +302,7 @@ class QuadEstimator(_Readiness):
     @property
     def true_gyro_bias(self) -> np.ndarray:
         """Simulator truth of the IMU's gyro bias (rad/s), for tests and plots."""
-        return self.st[QS_IMU + imu.S_GYRO_BIAS:QS_IMU + imu.S_GYRO_BIAS + 3].copy()
+        return self.st[QS_IMU + imu.STATE.gyro_bias:QS_IMU + imu.STATE.gyro_bias + 3].copy()
 
     @property
     def gnss_error(self) -> np.ndarray:
@@ -326,7 +323,7 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
     """One physics step (index ``step``, time ``t`` s) of the quadrotor's estimated-state source.
 
     Truth in: ``p``, ``v`` (NED m, m/s), ``q`` (body→NED), ``omega`` (body rad/s), ``f_body`` the
-    specific force R^T(v̇ − g u3) (m/s², body). Estimate out: ``out`` (N_EST), indices E_*."""
+    specific force R^T(v̇ − g u3) (m/s², body). Estimate out: ``out`` (EST.size), indices E_*."""
     if st[QS_EST + ES_PRIOR_SET] == 0.0:
         # no pose given: the vehicle was placed where the plant starts (the scenario's initial pose)
         b = QS_EST + ES_PRIOR
@@ -334,21 +331,21 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
             st[b + i] = p[i]
         st[b + 3] = att.yaw_of_quat(q)
         st[QS_EST + ES_PRIOR_SET] = 1.0
-    if st[QS_EST + ES_LAST_STEP] < step < st[QS_EST + ES_NEXT_EVENT] and out[E_VALID] > 0.0:
+    if st[QS_EST + ES_LAST_STEP] < step < st[QS_EST + ES_NEXT_EVENT] and out[EST.valid] > 0.0:
         # no sensor samples or delivers on this step (most physics steps): do what their step kernels
         # would do (flag "no new sample") without calling them; the estimate only ages
-        st[QS_IMU_OUT + imu.OUT_NEW] = 0.0
-        st[QS_MAG_OUT + mag.OUT_NEW] = 0.0
+        st[QS_IMU_OUT + imu.OUT.new] = 0.0
+        st[QS_MAG_OUT + mag.OUT.new] = 0.0
         st[QS_GNSS_OUT + gnss.OUT_NEW] = 0.0
-        st[QS_BARO_OUT + baro.OUT_NEW] = 0.0
+        st[QS_BARO_OUT + baro.OUT.new] = 0.0
         st[QS_EST + ES_LAST_STEP] = step
         quad_nav_age(t, st[QS_ATT:QS_SIZE], out)
         return
     _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, out)
     st[QS_EST + ES_LAST_STEP] = step
-    st[QS_EST + ES_NEXT_EVENT] = min(_next_sample(step, st[QS_IMU + imu.S_DECIM]),
-                                     _next_sample(step, st[QS_MAG + mag.S_DECIM]),
-                                     _next_sample(step, st[QS_BARO + baro.S_DECIM]),
+    st[QS_EST + ES_NEXT_EVENT] = min(_next_sample(step, st[QS_IMU + imu.STATE.decim]),
+                                     _next_sample(step, st[QS_MAG + mag.STATE.decim]),
+                                     _next_sample(step, st[QS_BARO + baro.STATE.decim]),
                                      gnss.gnss_next_event(st[QS_GNSS:QS_GNSS_OUT], step))
 
 
@@ -365,8 +362,8 @@ def _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, o
     baro.baro_step(prm[QP_BARO:QP_ATT], st[QS_BARO:QS_BARO_OUT], streams[RNG_BARO], step, t, p[2], baro_s)
     ep = prm[QP_EST:QP_SIZE]
     # the receiver takes a fix on this IMU sample's physics steps (the tilt reference stores its integral)
-    gnss_instant = step % int(ep[EP_GNSS_DECIM]) < int(ep[EP_IMU_DECIM])
-    quad_nav_update(t, gnss_instant, ep[EP_IMU_DT], imu_s, mag_s, gnss_s, baro_s, prm[QP_ATT:QP_SIZE],
+    gnss_instant = step % int(ep[EST_PARAMS.gnss_decim]) < int(ep[EST_PARAMS.imu_decim])
+    quad_nav_update(t, gnss_instant, ep[EST_PARAMS.imu_dt], imu_s, mag_s, gnss_s, baro_s, prm[QP_ATT:QP_SIZE],
                     st[QS_ATT:QS_SIZE], hist, out)
 
 
@@ -376,7 +373,7 @@ def quad_estimate_run(step0, dt, P, V, Q, W, F, prm, st, hist, streams, out, log
     for k in range(P.shape[0]):
         step = step0 + k
         quad_estimate_step(step, step * dt, P[k], V[k], Q[k], W[k], F[k], prm, st, hist, streams, out)
-        for j in range(N_EST):
+        for j in range(EST.size):
             log[k, j] = out[j]
 
 
@@ -384,10 +381,10 @@ def quad_estimate_run(step0, dt, P, V, Q, W, F, prm, st, hist, streams, out, log
 # ground robot
 # =====================================================================================================
 GP_IMU = 0
-GP_MAG = GP_IMU + imu.N_PARAMS
+GP_MAG = GP_IMU + imu.PARAMS.size
 GP_GNSS = GP_MAG + mag.N_PARAMS
 GP_ENC = GP_GNSS + gnss.N_PARAMS
-GP_ATT = GP_ENC + enc.N_PARAMS
+GP_ATT = GP_ENC + enc.PARAMS.size
 GP_WHEEL = GP_ATT + gnav.NP_WHEEL  # the navigation's parameters (navigation.ground_nav.NP_*) from GP_ATT on
 GP_ODO = GP_ATT + gnav.NP_ODO
 GP_ATT_MOVING = GP_ATT + gnav.NP_ATT_MOVING
@@ -396,14 +393,14 @@ GP_READY = GP_ATT + gnav.NP_READY
 GP_SIZE = GP_ATT + gnav.NP_SIZE
 
 GS_IMU = 0
-GS_IMU_OUT = GS_IMU + imu.N_STATE
-GS_MAG = GS_IMU_OUT + imu.N_OUT
-GS_MAG_OUT = GS_MAG + mag.N_STATE
-GS_GNSS = GS_MAG_OUT + mag.N_OUT
+GS_IMU_OUT = GS_IMU + imu.STATE.size
+GS_MAG = GS_IMU_OUT + imu.OUT.size
+GS_MAG_OUT = GS_MAG + mag.STATE.size
+GS_GNSS = GS_MAG_OUT + mag.OUT.size
 GS_GNSS_OUT = GS_GNSS + gnss.N_STATE
 GS_ENC = GS_GNSS_OUT + gnss.N_OUT
-GS_ENC_OUT = GS_ENC + enc.N_STATE
-GS_ATT = GS_ENC_OUT + enc.N_OUT
+GS_ENC_OUT = GS_ENC + enc.STATE.size
+GS_ATT = GS_ENC_OUT + enc.OUT.size
 GS_ODO = GS_ATT + gnav.NS_ODO  # the navigation's state (navigation.ground_nav.NS_*) from GS_ATT on
 GS_EST = GS_ATT + gnav.NS_EST
 GS_READY = GS_ATT + gnav.NS_READY
@@ -500,13 +497,13 @@ class GroundEstimator(_Readiness):
         self.prm[GP_ODO:GP_ATT_MOVING] = self.odometry_params.to_array()
         self.prm[GP_ATT_MOVING:GP_EST] = _without_rest_learning(self.attitude_params)
         e = self.prm[GP_EST:GP_SIZE]
-        e[GEP_DT] = 1.0 / physics_rate_hz
-        e[GEP_ENC_DT] = 1.0 / c.encoders.rate_hz
-        e[GEP_USE_MAG] = 1.0 if c.use_magnetometer else 0.0
-        e[GEP_LATENCY] = lat_steps / physics_rate_hz
-        e[GEP_IMU_DT] = 1.0 / c.imu.rate_hz
-        e[GEP_ACC_COMP] = 1.0 if c.accel_compensation else 0.0
-        e[GEP_VDOT_TAU] = 0.2
+        e[GROUND_EST_PARAMS.dt] = 1.0 / physics_rate_hz
+        e[GROUND_EST_PARAMS.enc_dt] = 1.0 / c.encoders.rate_hz
+        e[GROUND_EST_PARAMS.use_mag] = 1.0 if c.use_magnetometer else 0.0
+        e[GROUND_EST_PARAMS.latency] = lat_steps / physics_rate_hz
+        e[GROUND_EST_PARAMS.imu_dt] = 1.0 / c.imu.rate_hz
+        e[GROUND_EST_PARAMS.acc_comp] = 1.0 if c.accel_compensation else 0.0
+        e[GROUND_EST_PARAMS.vdot_tau] = 0.2
         self.readiness_params = c.readiness_params()
         self.prm[GP_READY:GP_SIZE] = self.readiness_params.to_array()
 
@@ -524,9 +521,9 @@ class GroundEstimator(_Readiness):
         for k in range(GE_RING_SLOTS):
             self.st[GS_EST + GE_RING + 3 * k] = -np.inf
         self.st[GS_READY:GS_SIZE] = rdy.new_state()
-        self.out = np.zeros(N_EST)
-        self.out[E_Q] = 1.0
-        self.out[E_NAV_READY_T] = np.nan
+        self.out = np.zeros(EST.size)
+        self.out[EST.q] = 1.0
+        self.out[EST.nav_ready_t] = np.nan
         if initial_pose is not None:
             self.set_prior(initial_pose)
 
@@ -544,8 +541,8 @@ class GroundEstimator(_Readiness):
 
     def run(self, step0: int, X) -> np.ndarray:
         """Feed N physics steps of truth rows ``X`` (N, 7) = x, y, ψ, v, ω, wheel rate R, L;
-        returns the estimates (N, N_EST)."""
-        log = np.zeros((len(X), N_EST))
+        returns the estimates (N, EST.size)."""
+        log = np.zeros((len(X), EST.size))
         ground_estimate_run(int(step0), np.ascontiguousarray(X, float), self.prm, self.st, self.streams,
                             self.out, log)
         return log
@@ -559,7 +556,7 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
     rate ``omega`` (rad/s, about z down), wheel speeds (rad/s, positive rolling forward). The robot is
     level: the IMU sees ω_b = [0, 0, ω] and f_b = R^T(a − g u3) with a from v̇ and v ω."""
     g = GS_EST
-    dt = prm[GP_EST + GEP_DT]
+    dt = prm[GP_EST + GROUND_EST_PARAMS.dt]
     # truth -> sensor inputs: the wheel angles and the previous speed, every step
     if st[g + GE_STARTED] == 0.0:
         st[g + GE_STARTED] = 1.0
@@ -575,21 +572,21 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
         st[g + GE_ANGLE + 1] += wheel_rate_l * dt
     v_prev = st[g + GE_V_PREV]
     st[g + GE_V_PREV] = v
-    if st[g + GE_LAST_STEP] < step < st[g + GE_NEXT_EVENT] and out[E_VALID] > 0.0:
+    if st[g + GE_LAST_STEP] < step < st[g + GE_NEXT_EVENT] and out[EST.valid] > 0.0:
         # no sensor samples or delivers on this step (most physics steps): do what their step kernels
         # would do (flag "no new sample") without calling them; the estimate only ages
-        st[GS_IMU_OUT + imu.OUT_NEW] = 0.0
-        st[GS_MAG_OUT + mag.OUT_NEW] = 0.0
+        st[GS_IMU_OUT + imu.OUT.new] = 0.0
+        st[GS_MAG_OUT + mag.OUT.new] = 0.0
         st[GS_GNSS_OUT + gnss.OUT_NEW] = 0.0
-        st[GS_ENC_OUT + enc.OUT_NEW] = 0.0
+        st[GS_ENC_OUT + enc.OUT.new] = 0.0
         st[g + GE_LAST_STEP] = step
-        out[E_T_SINCE_FIX] = t - st[g + GE_T_FIX]
+        out[EST.t_since_fix] = t - st[g + GE_T_FIX]
         return
     _ground_sensor_step(step, t, x, y, psi, v, omega, (v - v_prev) / dt, prm, st, streams, out)
     st[g + GE_LAST_STEP] = step
-    st[g + GE_NEXT_EVENT] = min(_next_sample(step, st[GS_IMU + imu.S_DECIM]),
-                                _next_sample(step, st[GS_MAG + mag.S_DECIM]),
-                                _next_sample(step, st[GS_ENC + enc.S_DECIM]),
+    st[g + GE_NEXT_EVENT] = min(_next_sample(step, st[GS_IMU + imu.STATE.decim]),
+                                _next_sample(step, st[GS_MAG + mag.STATE.decim]),
+                                _next_sample(step, st[GS_ENC + enc.STATE.decim]),
                                 gnss.gnss_next_event(st[GS_GNSS:GS_GNSS_OUT], step))
 
 
@@ -599,7 +596,7 @@ def _ground_sensor_step(step, t, x, y, psi, v, omega, vdot, prm, st, streams, ou
     the navigation."""
     ge = st[GS_EST:GS_SIZE]
     # the sensors read the truth only at their sampling steps: on the others it is not formed
-    attitude_due = step % int(st[GS_IMU + imu.S_DECIM]) == 0 or step % int(st[GS_MAG + mag.S_DECIM]) == 0
+    attitude_due = step % int(st[GS_IMU + imu.STATE.decim]) == 0 or step % int(st[GS_MAG + mag.STATE.decim]) == 0
     c = 1.0
     s = 0.0
     if attitude_due or step % int(st[GS_GNSS + gnss.S_DECIM]) == 0:
@@ -632,12 +629,12 @@ def _ground_sensor_step(step, t, x, y, psi, v, omega, vdot, prm, st, streams, ou
 @njit
 def ground_estimate_run(step0, X, prm, st, streams, out, log):
     """``ground_estimate_step`` over N rows of truth ``X`` (x, y, ψ, v, ω, wheel rate R, L)."""
-    dt = prm[GP_EST + GEP_DT]
+    dt = prm[GP_EST + GROUND_EST_PARAMS.dt]
     for k in range(X.shape[0]):
         step = step0 + k
         r = X[k]
         ground_estimate_step(step, step * dt, r[0], r[1], r[2], r[3], r[4], r[5], r[6], prm, st, streams, out)
-        for j in range(N_EST):
+        for j in range(EST.size):
             log[k, j] = out[j]
 
 
@@ -646,23 +643,23 @@ def ground_estimate_run(step0, X, prm, st, streams, out, log):
 # =====================================================================================================
 @njit
 def nav_ready_into(estimated, est_out, t, rows, ready, ready_time):
-    """Row ``rows[j]`` of ``ready`` / ``ready_time`` for robot j of a fleet: its ``E_NAV_READY`` / ``E_NAV_READY_T``
+    """Row ``rows[j]`` of ``ready`` / ``ready_time`` for robot j of a fleet: its ``EST.nav_ready`` / ``EST.nav_ready_t``
     if it is on ``estimated`` state (``estimated[j]`` True; ``est_out[j]`` its estimator's ``out``), else (motion
     capture, truth) ready from t = 0. ``ready_time`` is NaN while not ready."""
     for j in range(est_out.shape[0]):
         r = rows[j]
         if estimated[j]:
-            ready[r] = est_out[j, E_NAV_READY] > 0.0
-            ready_time[r] = est_out[j, E_NAV_READY_T]
+            ready[r] = est_out[j, EST.nav_ready] > 0.0
+            ready_time[r] = est_out[j, EST.nav_ready_t]
         else:
             ready[r] = t >= 0.0
             ready_time[r] = 0.0 if t >= 0.0 else np.nan
 
 
 def nav_ready_flags(estimated, est_out, t: float = 0.0):
-    """(ready (N,) bool, ready_time (N,) s) of N robots from their estimators' ``out`` rows ``est_out`` (N, N_EST)
+    """(ready (N,) bool, ready_time (N,) s) of N robots from their estimators' ``out`` rows ``est_out`` (N, EST.size)
     and ``estimated`` (N,) bool (False: motion capture or truth, ready from t = 0; their rows are not read)."""
-    est_out = np.asarray(est_out, dtype=float).reshape(-1, N_EST)
+    est_out = np.asarray(est_out, dtype=float).reshape(-1, EST.size)
     estimated = np.asarray(estimated, dtype=np.bool_).reshape(-1)
     if estimated.shape[0] != est_out.shape[0]:
         raise ValueError("nav_ready_flags: estimated and est_out differ in length")

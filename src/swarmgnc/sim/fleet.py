@@ -27,9 +27,10 @@ from numba import prange
 
 from swarmgnc.control.ugv_kanayama import OUT
 from swarmgnc.core.jit import njit, njit_parallel
-from swarmgnc.sim.estimated_state import E_P, E_Q, E_V, E_W
+from swarmgnc.navigation.mocap_fusion import SOURCE
+from swarmgnc.sim.estimated_state import EST
 from swarmgnc.sim.ground_loop import L_NCOL, L_PSIE, L_WE, L_XE, L_YE, ground_run_period
-from swarmgnc.sim.quad_loop import S_P, S_Q, S_V, S_VALID, S_W, SRC_ESTIMATED, SRC_TRUTH, borrowed, quad_advance
+from swarmgnc.sim.quad_loop import SRC_ESTIMATED, SRC_TRUTH, borrowed, quad_advance
 from swarmgnc.vehicles import ground_robot as gr
 
 
@@ -130,11 +131,11 @@ def quad_fleet_estimates(src_kind, x, src, est_out, rows, p, v, q, w):
     for j in range(x.shape[0]):
         r = rows[j]
         if src_kind[j] == SRC_ESTIMATED:
-            a, o_p, o_v, o_q, o_w = est_out[j], E_P, E_V, E_Q, E_W
-        elif src_kind[j] == SRC_TRUTH or src[j, S_VALID] == 0.0:
+            a, o_p, o_v, o_q, o_w = est_out[j], EST.p, EST.v, EST.q, EST.w
+        elif src_kind[j] == SRC_TRUTH or src[j, SOURCE.valid] == 0.0:
             a, o_p, o_v, o_q, o_w = x[j], 0, 3, 6, 10
         else:
-            a, o_p, o_v, o_q, o_w = src[j], S_P, S_V, S_Q, S_W
+            a, o_p, o_v, o_q, o_w = src[j], SOURCE.p, SOURCE.v, SOURCE.q, SOURCE.w
         for i in range(3):
             p[r, i] = a[o_p + i]
             v[r, i] = a[o_v + i]

@@ -175,14 +175,14 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
             if source == SOURCE_MOCAP:
                 have = _mocap_estimate(t, mocap_params, mocap_buf, est, meas, p3, q4)
             elif source == SOURCE_ESTIMATED:
-                have = nav_out[es.E_VALID] != 0.0
-                if nav_prm[es.GP_EST + es.GEP_HOLD_UNTIL_READY] != 0.0:
+                have = nav_out[es.EST.valid] != 0.0
+                if nav_prm[es.GP_EST + es.GROUND_EST_PARAMS.hold_until_ready] != 0.0:
                     # in a mission: still until navigation is ready (creeping on a fresh, noisy fix drove loops)
-                    have = nav_out[es.E_NAV_READY] != 0.0
-                meas[MEAS.x] = nav_out[es.E_P]
-                meas[MEAS.y] = nav_out[es.E_P + 1]
-                meas[MEAS.psi] = nav_out[es.E_PSI]
-                meas[MEAS.w] = nav_out[es.E_W + 2]
+                    have = nav_out[es.EST.nav_ready] != 0.0
+                meas[MEAS.x] = nav_out[es.EST.p]
+                meas[MEAS.y] = nav_out[es.EST.p + 1]
+                meas[MEAS.psi] = nav_out[es.EST.psi]
+                meas[MEAS.w] = nav_out[es.EST.w + 2]
             else:
                 meas[MEAS.x] = state[gr.STATE.x]
                 meas[MEAS.y] = state[gr.STATE.y]
@@ -215,8 +215,8 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
                 row[L_YE] = meas[MEAS.y]
                 row[L_PSIE] = meas[MEAS.psi]
                 row[L_WE] = meas[MEAS.w]
-                row[L_VE] = nav_out[es.E_SPEED] if source == SOURCE_ESTIMATED else np.nan
-                row[L_DEG] = nav_out[es.E_DEGRADED] if source == SOURCE_ESTIMATED else 0.0
+                row[L_VE] = nav_out[es.EST.speed] if source == SOURCE_ESTIMATED else np.nan
+                row[L_DEG] = nav_out[es.EST.degraded] if source == SOURCE_ESTIMATED else 0.0
                 n_log += 1
         ground_robot_step(state, cmd[OUT.v], cmd[OUT.w], plant, dt, slip_stream, sat)
     return n_log
@@ -315,10 +315,10 @@ class GroundRobotSim:
             cfg = self.navigation or es.GroundEstimatorConfig(wheel_radius_m=self.robot.wheel_radius_m,
                                                               track_m=self.robot.track_m)
             nav = es.GroundEstimator(cfg, self.physics_hz, seed=self.seed, name=self.name, initial_pose=self.pose0)
-            nav.prm[es.GP_EST + es.GEP_HOLD_UNTIL_READY] = 1.0 if self.hold_until_nav_ready else 0.0
+            nav.prm[es.GP_EST + es.GROUND_EST_PARAMS.hold_until_ready] = 1.0 if self.hold_until_nav_ready else 0.0
             self.nav_arrays = (nav.prm, nav.st, nav.streams, nav.out)
         else:
-            self.nav_arrays = (np.zeros(1), np.zeros(1), np.zeros((es.N_STREAMS, 4), np.uint64), np.zeros(es.N_EST))
+            self.nav_arrays = (np.zeros(1), np.zeros(1), np.zeros((es.N_STREAMS, 4), np.uint64), np.zeros(es.EST.size))
         self.step_index = 0
 
     @property

@@ -64,7 +64,7 @@ from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_t_into
 from swarmgnc.guidance.reference_model import reference_model_jet, reference_model_step
 from swarmgnc.navigation.mocap_fusion import (  # the mocap source's filter (its state layout is used here too)
-    S_F, S_P, S_Q, S_SEEN, S_V, S_VALID, S_W, SRC_SIZE, mocap_fuse, mocap_predict)
+    SOURCE, mocap_fuse, mocap_predict)
 from swarmgnc.sensors.mocap import (
     MocapParams, mocap_row, mocap_sample_due, mocap_update_state, mocap_visible_count, new_buffer)
 from swarmgnc.sim import estimated_state as es
@@ -561,7 +561,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     R_ctrl = rot[ROT_CTRL]
     if src_kind == SRC_MOCAP:
         # the mocap source's rotation of its attitude, rebuilt when a sample is fused
-        quat_to_rot_into((src[S_Q], src[S_Q + 1], src[S_Q + 2], src[S_Q + 3]), R_src)
+        quat_to_rot_into((src[SOURCE.q], src[SOURCE.q + 1], src[SOURCE.q + 2], src[SOURCE.q + 3]), R_src)
     acc_sigma = src_par[SOURCE_PARAMS.acc_sigma]
     gyro_sigma = src_par[SOURCE_PARAMS.gyro_sigma]
     # step counters instead of two integer divisions per step
@@ -582,16 +582,16 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             if mocap_sample_due(t, mocap_buf):  # (checked here: a call that finds nothing due costs more)
                 mocap_update_state(t, x, mocap_par, mocap_buf, stream)
             for i in range(3):
-                src[S_F + i] = spec_force[i] + acc_sigma * rng.normal(stream)
+                src[SOURCE.f + i] = spec_force[i] + acc_sigma * rng.normal(stream)
             if control_now:
                 for i in range(3):
-                    src[S_W + i] = x[10 + i] + gyro_sigma * rng.normal(stream)
+                    src[SOURCE.w + i] = x[10 + i] + gyro_sigma * rng.normal(stream)
             # the newest sample old enough to be seen (latency); the ring is read only when a new one shows
-            seen = int(src[S_SEEN])
+            seen = int(src[SOURCE.seen])
             visible = mocap_visible_count(t, mocap_par, mocap_buf, seen)
             mocap_predict(src, R_src, dt, vec)
             if visible > seen:
-                src[S_SEEN] = visible
+                src[SOURCE.seen] = visible
                 mocap_fuse(t, mocap_buf[mocap_row(visible - 1)], src, src_par[SOURCE_PARAMS.omega_c], R_src)
         elif src_kind == SRC_ESTIMATED:
             est_st[es.QS_EST + es.ES_LANDED] = gnd[GROUND.landed]  # the land detector: the latch
@@ -604,27 +604,27 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                 wrench[i] = 0.0
                 if abs(x[13 + i]) < 1e-3:
                     x[13 + i] = 0.0  # stopped (an exponential spin-down would reach subnormal numbers, ~100× slower)
-        elif control_now and src_kind == SRC_ESTIMATED and (est_out[es.E_VALID] == 0.0 or t < src_par[SOURCE_PARAMS.align]):
+        elif control_now and src_kind == SRC_ESTIMATED and (est_out[es.EST.valid] == 0.0 or t < src_par[SOURCE_PARAMS.align]):
             pass  # navigation aligning (pre-flight, as a real vehicle on the pad): hold the rotor commands
         elif control_now:
             # meas_p, meas_v, meas_q, meas_w are views into meas_x
             if src_kind == SRC_ESTIMATED:
                 for i in range(3):
-                    meas_p[i] = est_out[es.E_P + i]
-                    meas_v[i] = est_out[es.E_V + i]
-                    meas_w[i] = est_out[es.E_W + i]
+                    meas_p[i] = est_out[es.EST.p + i]
+                    meas_v[i] = est_out[es.EST.v + i]
+                    meas_w[i] = est_out[es.EST.w + i]
                 for i in range(4):
-                    meas_q[i] = est_out[es.E_Q + i]
-            elif src_kind == SRC_TRUTH or src[S_VALID] == 0.0:
+                    meas_q[i] = est_out[es.EST.q + i]
+            elif src_kind == SRC_TRUTH or src[SOURCE.valid] == 0.0:
                 for i in range(13):
                     meas_x[i] = x[i]
             else:
                 for i in range(3):
-                    meas_p[i] = src[S_P + i]
-                    meas_v[i] = src[S_V + i]
-                    meas_w[i] = src[S_W + i]
+                    meas_p[i] = src[SOURCE.p + i]
+                    meas_v[i] = src[SOURCE.v + i]
+                    meas_w[i] = src[SOURCE.w + i]
                 for i in range(4):
-                    meas_q[i] = src[S_Q + i]
+                    meas_q[i] = src[SOURCE.q + i]
             if ref_kind == REF_TRAJECTORY:
                 reference_model_jet(refm_state, a_cmd, refm_par[0], refm_par[1], ref_jet)
             if ctrl_kind == CTRL_BS:
@@ -694,19 +694,19 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
                     row[LOG.pest + i] = x[i]
                     row[LOG.vest + i] = x[3 + i]
                 elif src_kind == SRC_ESTIMATED:
-                    row[LOG.pest + i] = est_out[es.E_P + i]
-                    row[LOG.vest + i] = est_out[es.E_V + i]
+                    row[LOG.pest + i] = est_out[es.EST.p + i]
+                    row[LOG.vest + i] = est_out[es.EST.v + i]
                 else:
-                    row[LOG.pest + i] = src[S_P + i]
-                    row[LOG.vest + i] = src[S_V + i]
+                    row[LOG.pest + i] = src[SOURCE.p + i]
+                    row[LOG.vest + i] = src[SOURCE.v + i]
             for i in range(4):
                 if src_kind == SRC_TRUTH:
                     row[LOG.qest + i] = x[6 + i]
                 elif src_kind == SRC_ESTIMATED:
-                    row[LOG.qest + i] = est_out[es.E_Q + i]
+                    row[LOG.qest + i] = est_out[es.EST.q + i]
                 else:
-                    row[LOG.qest + i] = src[S_Q + i]
-            row[LOG.degraded] = est_out[es.E_DEGRADED] if src_kind == SRC_ESTIMATED else 0.0
+                    row[LOG.qest + i] = src[SOURCE.q + i]
+            row[LOG.degraded] = est_out[es.EST.degraded] if src_kind == SRC_ESTIMATED else 0.0
             for i in range(4):
                 row[LOG.u + i] = wrench[i]
             s = 0.0
@@ -913,7 +913,7 @@ class QuadSim:
         self.src_kind = SOURCES[c.state_source]
         self.mocap_par = c.mocap.to_array()
         self.mocap_buf = new_buffer(c.mocap)
-        self.src = np.zeros(SRC_SIZE)
+        self.src = np.zeros(SOURCE.size)
         align = c.navigation_align_s if self.src_kind == SRC_ESTIMATED else 0.0
         self.src_par = np.array([c.mocap_filter_bandwidth, c.gyro_noise, c.accel_noise, align])
         if self.src_kind == SRC_ESTIMATED:
@@ -925,7 +925,7 @@ class QuadSim:
             self.estimator = est
         else:
             self.est_arrays = (np.zeros(1), np.zeros(1), np.zeros((1, 1)), np.zeros((es.N_STREAMS, 4), np.uint64),
-                               np.zeros(es.N_EST))
+                               np.zeros(es.EST.size))
             self.estimator = None
         self.work = new_work()
         self.rot = np.zeros((3, 3, 3))
@@ -957,13 +957,13 @@ class QuadSim:
         mocap sample)."""
         if self.src_kind == SRC_ESTIMATED:
             o = self.est_arrays[4]
-            return o[es.E_P:es.E_P + 3].copy(), o[es.E_V:es.E_V + 3].copy(), o[es.E_Q:es.E_Q + 4].copy(), \
-                o[es.E_W:es.E_W + 3].copy()
-        if self.src_kind == SRC_TRUTH or self.src[S_VALID] == 0.0:
+            return o[es.EST.p:es.EST.p + 3].copy(), o[es.EST.v:es.EST.v + 3].copy(), o[es.EST.q:es.EST.q + 4].copy(), \
+                o[es.EST.w:es.EST.w + 3].copy()
+        if self.src_kind == SRC_TRUTH or self.src[SOURCE.valid] == 0.0:
             return self.x[0:3].copy(), self.x[3:6].copy(), self.x[6:10].copy(), self.x[10:13].copy()
         src = self.src
-        return (src[S_P:S_P + 3].copy(), src[S_V:S_V + 3].copy(), src[S_Q:S_Q + 4].copy(),
-                src[S_W:S_W + 3].copy())
+        return (src[SOURCE.p:SOURCE.p + 3].copy(), src[SOURCE.v:SOURCE.v + 3].copy(), src[SOURCE.q:SOURCE.q + 4].copy(),
+                src[SOURCE.w:SOURCE.w + 3].copy())
 
     def _ensure_log(self, n_steps: int) -> None:
         need = self._log_row + n_steps // self.log_every + 1
