@@ -67,7 +67,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import (  # noqa: F401 - the tuple helpers are used here and re-exported
     cross, cross_tuple, euler_zyx_to_quat, mat_t_vec, mat_vec, quat_exp_tuple, quat_mul, quat_mul_tuple,
     quat_to_rot, rot_to_quat, rot_tuple)
@@ -77,16 +77,16 @@ G = 9.80665
 # parameter indices
 PARAMS = Layout(
     "attitude_params",
-    kp=1,
-    ki=1,
-    ka=1,
-    km=1,
-    bmax=1,
+    k_p=1,
+    k_i=1,
+    k_a=1,
+    k_m=1,
+    b_max=1,
     acc_gate=1,
     g=1,
     mag_mode=1,
-    incl=1,
-    decl=1,
+    inclination=1,
+    declination=1,
     mag_norm_tol=1,
     mag_dip_tol=1,
     mag_norm_ref=1,
@@ -97,12 +97,12 @@ PARAMS = Layout(
     rest_time=1,
     rest_bias_tau=1,
     init_time=1,
-    kp_fast=1,
+    k_p_fast=1,
     fast_time=1,
     acc_ref_z=1,
     acc_tau=1,
     mag_tau=1,
-    init_bias=1,  # 1: the initialisation also takes the mean gyro as the bias, if the window was at rest
+    init_bias_from_rest=1,  # 1: the initialisation also takes the mean gyro as the bias, if the window was at rest
 )
 
 # state indices
@@ -210,34 +210,7 @@ class AttitudeFilterParams:
         return cls(**base)
 
     def to_array(self) -> np.ndarray:
-        p = np.zeros(PARAMS.size)
-        p[PARAMS.kp] = self.k_p
-        p[PARAMS.ki] = self.k_i
-        p[PARAMS.ka] = self.k_a
-        p[PARAMS.km] = self.k_m
-        p[PARAMS.bmax] = self.b_max
-        p[PARAMS.acc_gate] = self.acc_gate
-        p[PARAMS.g] = self.g
-        p[PARAMS.mag_mode] = self.mag_mode
-        p[PARAMS.incl] = self.inclination
-        p[PARAMS.decl] = self.declination
-        p[PARAMS.mag_norm_tol] = self.mag_norm_tol
-        p[PARAMS.mag_dip_tol] = self.mag_dip_tol
-        p[PARAMS.mag_norm_ref] = self.mag_norm_ref
-        p[PARAMS.mag_dip_ref] = self.mag_dip_ref
-        p[PARAMS.rest_tau] = self.rest_tau
-        p[PARAMS.rest_gyr_th] = self.rest_gyr_th
-        p[PARAMS.rest_acc_th] = self.rest_acc_th
-        p[PARAMS.rest_time] = self.rest_time
-        p[PARAMS.rest_bias_tau] = self.rest_bias_tau
-        p[PARAMS.init_time] = self.init_time
-        p[PARAMS.kp_fast] = self.k_p_fast
-        p[PARAMS.fast_time] = self.fast_time
-        p[PARAMS.acc_ref_z] = self.acc_ref_z
-        p[PARAMS.acc_tau] = self.acc_tau
-        p[PARAMS.mag_tau] = self.mag_tau
-        p[PARAMS.init_bias] = 1.0 if self.init_bias_from_rest else 0.0
-        return p
+        return pack(PARAMS, self)
 
 
 def new_state() -> np.ndarray:
@@ -321,14 +294,14 @@ def _initialise(state, params):
             mag[i] = state[STATE.mag_sum + i] / nm
     else:
         mag[:] = 0.0
-    q = attitude_from_acc_mag(acc, mag, nm > 0, params[PARAMS.decl])
+    q = attitude_from_acc_mag(acc, mag, nm > 0, params[PARAMS.declination])
     for i in range(4):
         state[STATE.q + i] = q[i]
-    if params[PARAMS.init_bias] > 0.0 and state[STATE.n_quiet_init] >= n:
+    if params[PARAMS.init_bias_from_rest] > 0.0 and state[STATE.n_quiet_init] >= n:
         # at rest the whole window: the mean gyro is the bias (plus noise / sqrt(n))
         for i in range(3):
             b = state[STATE.gyr_sum + i] / n
-            state[STATE.bias + i] = min(params[PARAMS.bmax], max(-params[PARAMS.bmax], b))
+            state[STATE.bias + i] = min(params[PARAMS.b_max], max(-params[PARAMS.b_max], b))
     accw = quat_to_rot(q) @ acc
     for i in range(3):
         state[STATE.acc_e + i] = accw[i]
@@ -403,7 +376,7 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
         da += (acc[i] - state[STATE.acc_lp + i]) ** 2
         glp += state[STATE.gyr_lp + i] ** 2
     quiet = (math.sqrt(dg) < params[PARAMS.rest_gyr_th] and math.sqrt(da) < params[PARAMS.rest_acc_th]
-             and math.sqrt(glp) < params[PARAMS.bmax])
+             and math.sqrt(glp) < params[PARAMS.b_max])
     if quiet:
         state[STATE.rest_t] += dt
     else:
@@ -457,9 +430,9 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
             va = (acc[0] / an, acc[1] / an, acc[2] / an)
         z = params[PARAMS.acc_ref_z]
         e = cross_tuple(va, (R[6] * z, R[7] * z, R[8] * z))  # va × Rᵀ [0, 0, acc_ref_z]
-        om0 += params[PARAMS.ka] * e[0]
-        om1 += params[PARAMS.ka] * e[1]
-        om2 += params[PARAMS.ka] * e[2]
+        om0 += params[PARAMS.k_a] * e[0]
+        om1 += params[PARAMS.k_a] * e[1]
+        om2 += params[PARAMS.k_a] * e[2]
     state[STATE.w_acc] = w_a
 
     w_m = 0.0
@@ -495,8 +468,8 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
             mag_used = (mag[0], mag[1], mag[2])
         nu = _norm3(mag_used)
         vm = (mag_used[0] / nu, mag_used[1] / nu, mag_used[2] / nu)
-        cd = math.cos(params[PARAMS.decl])
-        sd = math.sin(params[PARAMS.decl])
+        cd = math.cos(params[PARAMS.declination])
+        sd = math.sin(params[PARAMS.declination])
         if params[PARAMS.mag_mode] == 0.0:
             # heading-only: inclination-free reference, correction about body "down" only
             h = mat_vec(R, vm)
@@ -504,20 +477,20 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
             e = cross_tuple(vm, mat_t_vec(R, (hxy * cd, hxy * sd, h[2])))
             # about zb = Rᵀ u3 = R[2, :]
             s = e[0] * R[6] + e[1] * R[7] + e[2] * R[8]
-            om0 += params[PARAMS.km] * s * R[6]
-            om1 += params[PARAMS.km] * s * R[7]
-            om2 += params[PARAMS.km] * s * R[8]
+            om0 += params[PARAMS.k_m] * s * R[6]
+            om1 += params[PARAMS.k_m] * s * R[7]
+            om2 += params[PARAMS.k_m] * s * R[8]
         else:
-            ci = math.cos(params[PARAMS.incl])
-            e = cross_tuple(vm, mat_t_vec(R, (ci * cd, ci * sd, math.sin(params[PARAMS.incl]))))
-            om0 += params[PARAMS.km] * e[0]
-            om1 += params[PARAMS.km] * e[1]
-            om2 += params[PARAMS.km] * e[2]
+            ci = math.cos(params[PARAMS.inclination])
+            e = cross_tuple(vm, mat_t_vec(R, (ci * cd, ci * sd, math.sin(params[PARAMS.inclination]))))
+            om0 += params[PARAMS.k_m] * e[0]
+            om1 += params[PARAMS.k_m] * e[1]
+            om2 += params[PARAMS.k_m] * e[2]
     state[STATE.w_mag] = w_m
 
-    kp = params[PARAMS.kp]
+    kp = params[PARAMS.k_p]
     if state[STATE.time] < params[PARAMS.fast_time]:
-        kp = params[PARAMS.kp_fast]
+        kp = params[PARAMS.k_p_fast]
     b0 = state[STATE.bias]
     b1 = state[STATE.bias + 1]
     b2 = state[STATE.bias + 2]
@@ -538,7 +511,7 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
     for i in range(4):
         state[STATE.q + i] = qn[i]
 
-    bmax = params[PARAMS.bmax]
+    bmax = params[PARAMS.b_max]
     if at_rest and params[PARAMS.rest_bias_tau] > 0.0:
         # at rest the gyro reads its bias: pull the estimate there, freeze the integral term
         beta = min(1.0, dt / params[PARAMS.rest_bias_tau])
@@ -546,9 +519,9 @@ def attitude_update(state, params, gyr, acc, mag, has_mag, dt):
         b1 += beta * (state[STATE.gyr_lp + 1] - b1)
         b2 += beta * (state[STATE.gyr_lp + 2] - b2)
     else:
-        b0 -= dt * params[PARAMS.ki] * om0
-        b1 -= dt * params[PARAMS.ki] * om1
-        b2 -= dt * params[PARAMS.ki] * om2
+        b0 -= dt * params[PARAMS.k_i] * om0
+        b1 -= dt * params[PARAMS.k_i] * om1
+        b2 -= dt * params[PARAMS.k_i] * om2
     state[STATE.bias] = min(bmax, max(-bmax, b0))
     state[STATE.bias + 1] = min(bmax, max(-bmax, b1))
     state[STATE.bias + 2] = min(bmax, max(-bmax, b2))

@@ -50,7 +50,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import wrap_angle
 
 # wheel parameters
@@ -58,16 +58,16 @@ WHEEL = Layout(
     "odometry_wheel",
     radius=1,
     track=1,
-    ticks=1,
+    ticks_per_rev=1,
     gear=1,
 )
 
 # fusion parameters
 PARAMS = Layout(
     "odometry_params",
-    kp=1,
-    ks=1,
-    kh=1,
+    k_p=1,
+    k_s=1,
+    k_h=1,
     t_gnss=1,
     v_min=1,
     track_len=1,
@@ -118,12 +118,7 @@ class WheelParams:
                 raise UserError(f"{name}: must be a positive finite number, got {v!r}")
 
     def to_array(self) -> np.ndarray:
-        p = np.zeros(WHEEL.size)
-        p[WHEEL.radius] = self.radius
-        p[WHEEL.track] = self.track
-        p[WHEEL.ticks] = self.ticks_per_rev
-        p[WHEEL.gear] = self.gear
-        return p
+        return pack(WHEEL, self)
 
 
 @dataclass
@@ -160,25 +155,13 @@ class OdometryFusionParams:
             raise UserError("scale_min, scale_max: must bracket 1")
 
     def to_array(self) -> np.ndarray:
-        p = np.zeros(PARAMS.size)
-        p[PARAMS.kp] = self.k_p
-        p[PARAMS.ks] = self.k_s
-        p[PARAMS.kh] = self.k_h
-        p[PARAMS.t_gnss] = self.t_gnss
-        p[PARAMS.v_min] = self.v_min
-        p[PARAMS.track_len] = self.track_len
-        p[PARAMS.gate] = self.gate
-        p[PARAMS.reject_reset_time] = self.reject_reset_time
-        p[PARAMS.scale_min] = self.scale_min
-        p[PARAMS.scale_max] = self.scale_max
-        p[PARAMS.v_tau] = self.v_tau
-        return p
+        return pack(PARAMS, self)
 
 
 @njit
 def wheel_increments(dticks_r, dticks_l, params):
     """Travelled distance (m) and NED heading increment (rad) from encoder tick increments."""
-    k = 2.0 * math.pi / (params[WHEEL.ticks] * params[WHEEL.gear])
+    k = 2.0 * math.pi / (params[WHEEL.ticks_per_rev] * params[WHEEL.gear])
     dphi_r = k * dticks_r
     dphi_l = k * dticks_l
     ds = params[WHEEL.radius] * 0.5 * (dphi_r + dphi_l)
@@ -280,12 +263,12 @@ def odometry_fusion_gnss(state, params, p_meas):
         return 2
     state[STATE.t_reject] = np.nan
     Tm = params[PARAMS.t_gnss]
-    state[STATE.x] += Tm * params[PARAMS.kp] * ex
-    state[STATE.y] += Tm * params[PARAMS.kp] * ey
+    state[STATE.x] += Tm * params[PARAMS.k_p] * ex
+    state[STATE.y] += Tm * params[PARAMS.k_p] * ey
     v = state[STATE.v]
     if abs(v) > params[PARAMS.v_min] and state[STATE.heading_ok] > 0.0:
         along = ex * math.cos(state[STATE.psi]) + ey * math.sin(state[STATE.psi])
-        s = state[STATE.scale] + Tm * params[PARAMS.ks] * along / v
+        s = state[STATE.scale] + Tm * params[PARAMS.k_s] * along / v
         state[STATE.scale] = min(params[PARAMS.scale_max], max(params[PARAMS.scale_min], s))
     # heading from the track: GNSS displacement vs odometry displacement over >= track_len metres
     dgx = gx - state[STATE.anchor_gx]
@@ -297,7 +280,7 @@ def odometry_fusion_gnss(state, params, p_meas):
     if lg >= params[PARAMS.track_len]:
         if lo > 0.5 * lg and lo < 2.0 * lg:
             err = math.atan2(dox * dgy - doy * dgx, dox * dgx + doy * dgy)
-            k = params[PARAMS.kh] if state[STATE.heading_ok] > 0.0 else 1.0
+            k = params[PARAMS.k_h] if state[STATE.heading_ok] > 0.0 else 1.0
             state[STATE.psi] = wrap_angle(state[STATE.psi] + k * err)
             state[STATE.heading_ok] = 1.0
         _set_anchor(state, gx, gy)

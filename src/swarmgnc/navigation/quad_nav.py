@@ -344,7 +344,7 @@ def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
         acc_att = (GRAVITY * a[0], GRAVITY * a[1], GRAVITY * a[2])
         aided = True
         # the filter will rotate the estimate by −k_a k_P δ dt (world frame): book it
-        gain = a_prm[att.PARAMS.ka] * a_prm[att.PARAMS.kp] * dt
+        gain = a_prm[att.PARAMS.k_a] * a_prm[att.PARAMS.k_p] * dt
         es[ES_D] += gain * dx
         es[ES_D + 1] += gain * dy
     es_aided = 1.0 if aided else 0.0

@@ -53,31 +53,31 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 
 # ---- parameters ------------------------------------------------------------------------------------
 PARAMS = Layout(
     "readiness_params",
-    hold=1,  # s: GNSS gate held this long
+    gnss_hold_s=1,  # s: GNSS gate held this long
     min_sats=1,
     max_pdop=1,
-    max_eph=1,  # m
-    max_epv=1,  # m
-    max_sacc=1,  # m/s
-    max_drift_h=1,  # m/s, at rest
-    max_drift_v=1,
-    eph=1,  # the receiver's horizontal accuracy (m, 1σ), standing for its reported EPH
-    epv=1,
-    sacc=1,  # m/s
-    gate=1,  # innovation gate in σ (EKF2_GPS_P_GATE, _V_GATE, _BARO_GATE = 5)
+    max_eph_m=1,  # m
+    max_epv_m=1,  # m
+    max_sacc_mps=1,  # m/s
+    max_drift_h_mps=1,  # m/s, at rest
+    max_drift_v_mps=1,
+    eph_m=1,  # the receiver's horizontal accuracy (m, 1σ), standing for its reported EPH
+    epv_m=1,
+    sacc_mps=1,  # m/s
+    gate_sigma=1,  # innovation gate in σ (EKF2_GPS_P_GATE, _V_GATE, _BARO_GATE = 5)
     sigma=3,  # 3: σ_ν of position (m), velocity (m/s), height (m)
     ratio_max=3,  # 3: test-ratio limits, position, velocity, height
-    ratio_tau=1,  # s: low-pass of the test ratios
-    est_hold=1,  # s
-    dropout_limit=1,  # s
-    drift_tau=1,  # s: low-pass of the GNSS velocity for the drift check
-    seed_confirm=1,  # earlier good fixes that must agree with the seeding fix
-    seed_gate=1,  # their agreement gate, in σ of the difference of two fixes
+    ratio_tau_s=1,  # s: low-pass of the test ratios
+    estimator_hold_s=1,  # s
+    dropout_limit_s=1,  # s
+    drift_tau_s=1,  # s: low-pass of the GNSS velocity for the drift check
+    seed_confirm_fixes=1,  # earlier good fixes that must agree with the seeding fix
+    seed_gate_sigma=1,  # their agreement gate, in σ of the difference of two fixes
 )
 
 K_POS = 0
@@ -162,28 +162,7 @@ class ReadinessParams:
         return cls(**vals)
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(PARAMS.size)
-        a[PARAMS.hold] = self.gnss_hold_s
-        a[PARAMS.min_sats] = self.min_sats
-        a[PARAMS.max_pdop] = self.max_pdop
-        a[PARAMS.max_eph] = self.max_eph_m
-        a[PARAMS.max_epv] = self.max_epv_m
-        a[PARAMS.max_sacc] = self.max_sacc_mps
-        a[PARAMS.max_drift_h] = self.max_drift_h_mps
-        a[PARAMS.max_drift_v] = self.max_drift_v_mps
-        a[PARAMS.eph] = self.eph_m
-        a[PARAMS.epv] = self.epv_m
-        a[PARAMS.sacc] = self.sacc_mps
-        a[PARAMS.gate] = self.gate_sigma
-        a[PARAMS.sigma:PARAMS.sigma + 3] = (self.sigma_pos_m, self.sigma_vel_mps, self.sigma_hgt_m)
-        a[PARAMS.ratio_max:PARAMS.ratio_max + 3] = (self.max_ratio_pos, self.max_ratio_vel, self.max_ratio_hgt)
-        a[PARAMS.ratio_tau] = self.ratio_tau_s
-        a[PARAMS.est_hold] = self.estimator_hold_s
-        a[PARAMS.dropout_limit] = self.dropout_limit_s
-        a[PARAMS.drift_tau] = self.drift_tau_s
-        a[PARAMS.seed_confirm] = self.seed_confirm_fixes
-        a[PARAMS.seed_gate] = self.seed_gate_sigma
-        return a
+        return pack(PARAMS, self, sigma=(self.sigma_pos_m, self.sigma_vel_mps, self.sigma_hgt_m), ratio_max=(self.max_ratio_pos, self.max_ratio_vel, self.max_ratio_hgt))
 
 
 def new_state() -> np.ndarray:
@@ -210,17 +189,17 @@ def readiness_gnss(prm, st, t, fix, n_sat, hdop, vel, at_rest):
     """One GNSS message at time ``t`` (fix type, satellites, HDOP, NED velocity ``vel``): the gate. ``at_rest``:
     the robot is known not to move (then the drift limits apply). Returns True for a good fix."""
     good = fix > 2.5 and n_sat >= prm[PARAMS.min_sats] and hdop <= prm[PARAMS.max_pdop] \
-        and prm[PARAMS.eph] <= prm[PARAMS.max_eph] and prm[PARAMS.epv] <= prm[PARAMS.max_epv] and prm[PARAMS.sacc] <= prm[PARAMS.max_sacc]
+        and prm[PARAMS.eph_m] <= prm[PARAMS.max_eph_m] and prm[PARAMS.epv_m] <= prm[PARAMS.max_epv_m] and prm[PARAMS.sacc_mps] <= prm[PARAMS.max_sacc_mps]
     if good and math.isfinite(vel[0]) and math.isfinite(vel[1]) and math.isfinite(vel[2]):
         if math.isnan(st[STATE.drift_t]):
             for i in range(3):
                 st[STATE.drift + i] = vel[i]
         else:
             for i in range(3):
-                st[STATE.drift + i] = _lowpass(st[STATE.drift + i], vel[i], t - st[STATE.drift_t], prm[PARAMS.drift_tau])
+                st[STATE.drift + i] = _lowpass(st[STATE.drift + i], vel[i], t - st[STATE.drift_t], prm[PARAMS.drift_tau_s])
         st[STATE.drift_t] = t
-        if at_rest and (math.hypot(st[STATE.drift], st[STATE.drift + 1]) > prm[PARAMS.max_drift_h]
-                        or abs(st[STATE.drift + 2]) > prm[PARAMS.max_drift_v]):
+        if at_rest and (math.hypot(st[STATE.drift], st[STATE.drift + 1]) > prm[PARAMS.max_drift_h_mps]
+                        or abs(st[STATE.drift + 2]) > prm[PARAMS.max_drift_v_mps]):
             good = False
     elif not good:
         st[STATE.drift_t] = np.nan  # the drift filter restarts with the next good fix
@@ -246,7 +225,7 @@ def _seed_gap(st, i, p, dt):
 @njit
 def readiness_seed(prm, st, t, pos, vel):
     """A good fix (NED position ``pos``, velocity ``vel`` or NaN) offered at time ``t`` to seed a filter: True when
-    it and the ``PARAMS.seed_confirm`` good fixes before it agree pairwise (module docstring, item 3). A fix that
+    it and the ``PARAMS.seed_confirm_fixes`` good fixes before it agree pairwise (module docstring, item 3). A fix that
     disagrees with the one before starts a new run, so a lone outlier costs a few fixes, never the seed."""
     agree = False
     if st[STATE.seed_n] > 0.0:
@@ -254,8 +233,8 @@ def readiness_seed(prm, st, t, pos, vel):
         dx = _seed_gap(st, 0, pos[0], dt)
         dy = _seed_gap(st, 1, pos[1], dt)
         dz = _seed_gap(st, 2, pos[2], dt)
-        k = prm[PARAMS.seed_gate] * math.sqrt(2.0)
-        agree = math.hypot(dx, dy) <= k * prm[PARAMS.eph] and abs(dz) <= k * prm[PARAMS.epv]
+        k = prm[PARAMS.seed_gate_sigma] * math.sqrt(2.0)
+        agree = math.hypot(dx, dy) <= k * prm[PARAMS.eph_m] and abs(dz) <= k * prm[PARAMS.epv_m]
     n = st[STATE.seed_n] if agree else 0.0  # fixes in the run before this one
     for i in range(3):
         if n > 0.0:
@@ -269,20 +248,20 @@ def readiness_seed(prm, st, t, pos, vel):
     for i in range(3):
         st[STATE.seed_p + i] = pos[i]
         st[STATE.seed_v + i] = vel[i]
-    return st[STATE.seed_n] >= prm[PARAMS.seed_confirm] + 1.0 - 1e-9
+    return st[STATE.seed_n] >= prm[PARAMS.seed_confirm_fixes] + 1.0 - 1e-9
 
 
 @njit
 def readiness_innovation(prm, st, t, kind, nu):
     """An innovation magnitude ``nu`` of ``kind`` (K_POS m, K_VEL m/s, K_HGT m) at time ``t``: its low-passed
     test ratio |ν| / (gate σ_ν)."""
-    ratio = abs(nu) / (prm[PARAMS.gate] * prm[PARAMS.sigma + kind])
+    ratio = abs(nu) / (prm[PARAMS.gate_sigma] * prm[PARAMS.sigma + kind])
     if not math.isfinite(ratio):
         return
     if math.isnan(st[STATE.lp_t + kind]):
         st[STATE.lp + kind] = ratio
     else:
-        st[STATE.lp + kind] = _lowpass(st[STATE.lp + kind], ratio, t - st[STATE.lp_t + kind], prm[PARAMS.ratio_tau])
+        st[STATE.lp + kind] = _lowpass(st[STATE.lp + kind], ratio, t - st[STATE.lp_t + kind], prm[PARAMS.ratio_tau_s])
     st[STATE.lp_t + kind] = t
 
 
@@ -300,16 +279,16 @@ def _ratios_small(prm, st):
 def readiness_update(prm, st, t):
     """The state machine at time ``t`` (after this step's ``readiness_gnss`` / ``readiness_innovation``)."""
     if st[STATE.ready] > 0.0:
-        if t - st[STATE.t_good] > prm[PARAMS.dropout_limit]:
+        if t - st[STATE.t_good] > prm[PARAMS.dropout_limit_s]:
             st[STATE.ready] = 0.0
             st[STATE.n_lost] += 1.0
             st[STATE.est_t0] = np.nan
         return
-    held = not math.isnan(st[STATE.gate_t0]) and t - st[STATE.gate_t0] >= prm[PARAMS.hold] - 1e-9
+    held = not math.isnan(st[STATE.gate_t0]) and t - st[STATE.gate_t0] >= prm[PARAMS.gnss_hold_s] - 1e-9
     if held and _ratios_small(prm, st):
         if math.isnan(st[STATE.est_t0]):
             st[STATE.est_t0] = t
-        if t - st[STATE.est_t0] >= prm[PARAMS.est_hold] - 1e-9:
+        if t - st[STATE.est_t0] >= prm[PARAMS.estimator_hold_s] - 1e-9:
             st[STATE.ready] = 1.0
             st[STATE.t_ready] = t
             if math.isnan(st[STATE.t_first_ready]):

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rng import make_stream, normal
 from swarmgnc.sensors.imu import sample_decimation, validate_fields
 
@@ -30,12 +30,12 @@ ISA_EXPONENT = 0.190263
 # ---- parameter array layout ----------------------------------------------------------------
 PARAMS = Layout(
     "barometer_params",
-    rate=1,
-    noise=1,  # m
-    offset=1,  # m
+    rate_hz=1,
+    noise_m=1,  # m
+    offset_m=1,  # m
     drift_rate=1,  # m/s
-    drift_rw=1,  # m/√s
-    origin_alt=1,  # m
+    drift_random_walk=1,  # m/√s
+    origin_alt_m=1,  # m
 )
 
 # ---- state --------------------------------------------------------------------------------------
@@ -75,14 +75,7 @@ class BarometerParams:
         )
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(PARAMS.size)
-        a[PARAMS.rate] = self.rate_hz
-        a[PARAMS.noise] = self.noise_m
-        a[PARAMS.offset] = self.offset_m
-        a[PARAMS.drift_rate] = self.drift_rate
-        a[PARAMS.drift_rw] = self.drift_random_walk
-        a[PARAMS.origin_alt] = self.origin_alt_m
-        return a
+        return pack(PARAMS, self)
 
 
 @njit
@@ -110,11 +103,11 @@ def baro_step(prm, state, rng, step, t, z, out):
     if step % int(state[STATE.decim]) != 0:
         out[OUT.new] = 0.0
         return
-    dt = 1.0 / prm[PARAMS.rate]  # sample period
-    state[STATE.drift] += prm[PARAMS.drift_rw] * np.sqrt(dt) * normal(rng)
-    h = -z + prm[PARAMS.offset] + prm[PARAMS.drift_rate] * t + state[STATE.drift] + prm[PARAMS.noise] * normal(rng)
+    dt = 1.0 / prm[PARAMS.rate_hz]  # sample period
+    state[STATE.drift] += prm[PARAMS.drift_random_walk] * np.sqrt(dt) * normal(rng)
+    h = -z + prm[PARAMS.offset_m] + prm[PARAMS.drift_rate] * t + state[STATE.drift] + prm[PARAMS.noise_m] * normal(rng)
     out[OUT.alt] = h
-    out[OUT.pressure] = pressure_from_altitude(prm[PARAMS.origin_alt] + h)
+    out[OUT.pressure] = pressure_from_altitude(prm[PARAMS.origin_alt_m] + h)
     out[OUT.t] = t
     out[OUT.new] = 1.0
 

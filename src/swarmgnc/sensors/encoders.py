@@ -24,14 +24,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rng import make_stream, normal
 from swarmgnc.sensors.imu import sample_decimation, validate_fields
 
 # ---- parameter array layout ----------------------------------------------------------------
 PARAMS = Layout(
     "encoders_params",
-    rate=1,
+    rate_hz=1,
     ticks_per_rad=1,  # N_ticks · gear / 2π
     scale_right=1,
     scale_left=1,
@@ -89,13 +89,7 @@ class EncoderParams:
                    scale_right=1.0, scale_left=1.0, slip_sigma=0.0)
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(PARAMS.size)
-        a[PARAMS.rate] = self.rate_hz
-        a[PARAMS.ticks_per_rad] = self.ticks_per_rev * self.gear_ratio / (2.0 * math.pi)
-        a[PARAMS.scale_right] = self.scale_right
-        a[PARAMS.scale_left] = self.scale_left
-        a[PARAMS.slip_sigma] = self.slip_sigma
-        return a
+        return pack(PARAMS, self, ticks_per_rad=self.ticks_per_rev * self.gear_ratio / (2.0 * math.pi))
 
 
 @njit

@@ -35,7 +35,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rng import make_stream, normal
 from swarmgnc.core.rotations import mat_t_vec, quat_to_rot, rot_tuple
 
@@ -45,19 +45,19 @@ GRAVITY = 9.80665
 # ---- parameter array layout (ImuParams.to_array) -------------------------------------------
 PARAMS = Layout(
     "imu_params",
-    rate=1,
-    gyro_noise=1,  # rad/s/√Hz
-    gyro_bias_rw=1,  # rad/s²/√Hz
+    rate_hz=1,
+    gyro_noise_density=1,  # rad/s/√Hz
+    gyro_bias_random_walk=1,  # rad/s²/√Hz
     gyro_bias=3,  # 3 values, rad/s (fixed part)
-    gyro_bias_sigma=1,  # rad/s (turn-on, 1σ)
+    gyro_turn_on_bias_sigma=1,  # rad/s (turn-on, 1σ)
     gyro_scale_sigma=1,  # -
     gyro_range=1,  # rad/s
-    acc_noise=1,  # m/s²/√Hz
-    acc_bias_rw=1,  # m/s³/√Hz
-    acc_bias=3,  # 3 values, m/s²
-    acc_bias_sigma=1,  # m/s²
-    acc_scale_sigma=1,
-    acc_range=1,  # m/s²
+    accel_noise_density=1,  # m/s²/√Hz
+    accel_bias_random_walk=1,  # m/s³/√Hz
+    accel_bias=3,  # 3 values, m/s²
+    accel_turn_on_bias_sigma=1,  # m/s²
+    accel_scale_sigma=1,
+    accel_range=1,  # m/s²
 )
 
 # ---- state array layout -----------------------------------------------------------------------
@@ -190,21 +190,7 @@ class ImuParams:
         )
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(PARAMS.size)
-        a[PARAMS.rate] = self.rate_hz
-        a[PARAMS.gyro_noise] = self.gyro_noise_density
-        a[PARAMS.gyro_bias_rw] = self.gyro_bias_random_walk
-        a[PARAMS.gyro_bias : PARAMS.gyro_bias + 3] = self.gyro_bias
-        a[PARAMS.gyro_bias_sigma] = self.gyro_turn_on_bias_sigma
-        a[PARAMS.gyro_scale_sigma] = self.gyro_scale_sigma
-        a[PARAMS.gyro_range] = self.gyro_range
-        a[PARAMS.acc_noise] = self.accel_noise_density
-        a[PARAMS.acc_bias_rw] = self.accel_bias_random_walk
-        a[PARAMS.acc_bias : PARAMS.acc_bias + 3] = self.accel_bias
-        a[PARAMS.acc_bias_sigma] = self.accel_turn_on_bias_sigma
-        a[PARAMS.acc_scale_sigma] = self.accel_scale_sigma
-        a[PARAMS.acc_range] = self.accel_range
-        return a
+        return pack(PARAMS, self)
 
 
 # ---- kernels --------------------------------------------------------------------------------------
@@ -212,12 +198,12 @@ class ImuParams:
 def imu_init(prm, state, rng, decimation):
     """Fill ``state``: draw the turn-on biases and scale errors from ``rng``."""
     state[STATE.decim] = decimation
-    state[STATE.dt] = 1.0 / prm[PARAMS.rate]
+    state[STATE.dt] = 1.0 / prm[PARAMS.rate_hz]
     for i in range(3):
-        state[STATE.gyro_bias + i] = prm[PARAMS.gyro_bias + i] + prm[PARAMS.gyro_bias_sigma] * normal(rng)
+        state[STATE.gyro_bias + i] = prm[PARAMS.gyro_bias + i] + prm[PARAMS.gyro_turn_on_bias_sigma] * normal(rng)
         state[STATE.gyro_scale + i] = 1.0 + prm[PARAMS.gyro_scale_sigma] * normal(rng)
-        state[STATE.acc_bias + i] = prm[PARAMS.acc_bias + i] + prm[PARAMS.acc_bias_sigma] * normal(rng)
-        state[STATE.acc_scale + i] = 1.0 + prm[PARAMS.acc_scale_sigma] * normal(rng)
+        state[STATE.acc_bias + i] = prm[PARAMS.accel_bias + i] + prm[PARAMS.accel_turn_on_bias_sigma] * normal(rng)
+        state[STATE.acc_scale + i] = 1.0 + prm[PARAMS.accel_scale_sigma] * normal(rng)
 
 
 @njit
@@ -236,12 +222,12 @@ def imu_step(prm, state, rng, step, t, omega_body, specific_force_body, out):
         return
     dt = state[STATE.dt]
     sq = np.sqrt(dt)
-    gyro_white = prm[PARAMS.gyro_noise] / sq
-    acc_white = prm[PARAMS.acc_noise] / sq
+    gyro_white = prm[PARAMS.gyro_noise_density] / sq
+    acc_white = prm[PARAMS.accel_noise_density] / sq
     for i in range(3):
         # bias random walk advances once per sample
-        state[STATE.gyro_bias + i] += prm[PARAMS.gyro_bias_rw] * sq * normal(rng)
-        state[STATE.acc_bias + i] += prm[PARAMS.acc_bias_rw] * sq * normal(rng)
+        state[STATE.gyro_bias + i] += prm[PARAMS.gyro_bias_random_walk] * sq * normal(rng)
+        state[STATE.acc_bias + i] += prm[PARAMS.accel_bias_random_walk] * sq * normal(rng)
         g = state[STATE.gyro_scale + i] * omega_body[i] + state[STATE.gyro_bias + i] + gyro_white * normal(rng)
         a = (
             state[STATE.acc_scale + i] * specific_force_body[i]
@@ -249,7 +235,7 @@ def imu_step(prm, state, rng, step, t, omega_body, specific_force_body, out):
             + acc_white * normal(rng)
         )
         out[OUT.gyro + i] = _clip(g, prm[PARAMS.gyro_range])
-        out[OUT.accel + i] = _clip(a, prm[PARAMS.acc_range])
+        out[OUT.accel + i] = _clip(a, prm[PARAMS.accel_range])
     out[OUT.t] = t
     out[OUT.new] = 1.0
 
