@@ -68,7 +68,7 @@ def test_quad_fleet_matches_robots_advanced_one_by_one(source, threads):
 
 def test_ground_fleet_matches_per_robot_kernel_calls():
     from swarmgnc.sim.agents import _Hold
-    from swarmgnc.sim.ground_loop import L_NCOL, L_XE, L_YE, SOURCES, ground_run_period
+    from swarmgnc.sim.ground_loop import LOG, SOURCES, ground_run_period
 
     robot = ground_preset("indoor_diffdrive")
 
@@ -89,7 +89,7 @@ def test_ground_fleet_matches_per_robot_kernel_calls():
             refs = fleet.refs.copy()
             fleet.advance()
             for i, s in enumerate(alone):
-                log = np.full((fleet.ticks + 1, L_NCOL), np.nan)
+                log = np.full((fleet.ticks + 1, LOG.size), np.nan)
                 ground_run_period(s.step_index, s.guidance_div, s.dt, s.state, s.plant, s.slip_stream, s.ctrl_kind,
                                   s.gains, s.mem, s.ctrl_div, refs[i], SOURCES[source], s.mocap_params, s.mocap_buf,
                                   s.mocap_stream, s.est, s.cmd, s.log_div, log, 0, *s.nav_arrays)
@@ -99,7 +99,7 @@ def test_ground_fleet_matches_per_robot_kernel_calls():
         est = _estimates(fleet)
         # what the robots report is their navigation output of the last controller tick (10 ms ago)
         last = fleet.log[np.arange(3), fleet.n_log - 1]
-        assert np.array_equal(est[0][:, :2], last[:, [L_XE, L_YE]])
+        assert np.array_equal(est[0][:, :2], last[:, [LOG.x_est, LOG.y_est]])
         if source == "truth":
             assert np.allclose(est[0][:, :2], fleet.block["state"][:, [STATE.x, STATE.y]], atol=0.03)
         assert np.all(np.abs(fleet.block["state"][:, STATE.y]) > 0.5)  # they drove

@@ -41,7 +41,7 @@ def _law(p, v, R, w, ref, yaw, preset="aero", gains=None):
     P = PRESETS[preset]
     J = np.array(P.inertia)
     g = (gains or geo.Se3Gains()).to_array(P.mass, J)
-    out = np.zeros(geo.O_SIZE)
+    out = np.zeros(geo.OUT.size)
     geo.se3_control(np.asarray(p, float), np.asarray(v, float), np.ascontiguousarray(R), np.asarray(w, float), ref,
                     np.asarray(yaw, float), g, P.mass, J, 0.0, 1e3, out)
     return out, g, P.mass, J
@@ -55,27 +55,27 @@ def test_attitude_error_function_and_vectors_match_the_paper():
         ref = rng.normal(size=(5, 3))
         yaw = rng.normal(size=3)
         out, g, m, J = _law(rng.normal(size=3), rng.normal(size=3), R, w, ref, yaw)
-        Rd = out[geo.O_RD:geo.O_RD + 9].reshape(3, 3)
-        wd, wd_dot = out[geo.O_WD:geo.O_WD + 3], out[geo.O_WD_DOT:geo.O_WD_DOT + 3]
+        Rd = out[geo.OUT.rd:geo.OUT.rd + 9].reshape(3, 3)
+        wd, wd_dot = out[geo.OUT.wd:geo.OUT.wd + 3], out[geo.OUT.wd_dot:geo.OUT.wd_dot + 3]
         assert np.allclose(Rd.T @ Rd, np.eye(3), atol=1e-12) and np.linalg.det(Rd) > 0
         # the paper's definitions, written here independently
         psi = 0.5 * np.trace(np.eye(3) - Rd.T @ R)
         e_R = 0.5 * _vee(Rd.T @ R - R.T @ Rd)
         e_W = w - R.T @ Rd @ wd
-        M = -g[geo.G_KR] * e_R - g[geo.G_KW] * e_W + np.cross(w, J * w) \
+        M = -g[geo.GAINS.kr] * e_R - g[geo.GAINS.kw] * e_W + np.cross(w, J * w) \
             - J * (_hat(w) @ R.T @ Rd @ wd - R.T @ Rd @ wd_dot)
-        assert 0.0 <= out[geo.O_PSI] < 2.0
-        assert out[geo.O_PSI] == pytest.approx(psi, abs=1e-12)
-        assert np.allclose(out[geo.O_ER:geo.O_ER + 3], e_R, atol=1e-12)
-        assert np.allclose(out[geo.O_EW:geo.O_EW + 3], e_W, atol=1e-12)
+        assert 0.0 <= out[geo.OUT.psi] < 2.0
+        assert out[geo.OUT.psi] == pytest.approx(psi, abs=1e-12)
+        assert np.allclose(out[geo.OUT.er:geo.OUT.er + 3], e_R, atol=1e-12)
+        assert np.allclose(out[geo.OUT.ew:geo.OUT.ew + 3], e_W, atol=1e-12)
         assert np.allclose(out[1:4], M, atol=1e-10)
         # Ψ = 1 − cos θ of the rotation R_dᵀR, and ‖e_R‖² = Ψ (2 − Ψ) (the paper's Prop. 1 bounds rest on it)
         theta = math.acos(np.clip((np.trace(Rd.T @ R) - 1.0) / 2.0, -1.0, 1.0))
         assert psi == pytest.approx(1.0 - math.cos(theta), abs=1e-9)
         assert e_R @ e_R == pytest.approx(psi * (2.0 - psi), abs=1e-9)
         # the thrust axis: b3d along t = k_x e_x + k_v e_v + m g e3 − m ẍ_d, f its projection on b3
-        e_x, e_v = out[geo.O_EX:geo.O_EX + 3], out[geo.O_EV:geo.O_EV + 3]
-        t = g[geo.G_KX] * e_x + g[geo.G_KV] * e_v + m * (np.array([0, 0, G]) - ref[2])
+        e_x, e_v = out[geo.OUT.ex:geo.OUT.ex + 3], out[geo.OUT.ev:geo.OUT.ev + 3]
+        t = g[geo.GAINS.kx] * e_x + g[geo.GAINS.kv] * e_v + m * (np.array([0, 0, G]) - ref[2])
         assert np.allclose(Rd[:, 2], t / np.linalg.norm(t), atol=1e-12)
         assert out[0] == pytest.approx(np.clip(t @ R[:, 2], 0.0, 1e3), abs=1e-9)
         # heading: b1d lies in the vertical plane of (cos ψ, sin ψ, 0)
@@ -85,10 +85,10 @@ def test_attitude_error_function_and_vectors_match_the_paper():
 def test_zero_error_hover_and_at_180_degrees_psi_is_two():
     ref = np.zeros((5, 3))
     out, _, m, _ = _law((0, 0, 0), (0, 0, 0), np.eye(3), (0, 0, 0), ref, (0, 0, 0))
-    assert out[0] == pytest.approx(m * G) and np.allclose(out[1:4], 0.0, atol=1e-15) and out[geo.O_PSI] == 0.0
+    assert out[0] == pytest.approx(m * G) and np.allclose(out[1:4], 0.0, atol=1e-15) and out[geo.OUT.psi] == 0.0
     upside_down = np.diag([1.0, -1.0, -1.0])  # 180° of roll
     out, *_ = _law((0, 0, 0), (0, 0, 0), upside_down, (0, 0, 0), ref, (0, 0, 0))
-    assert out[geo.O_PSI] == pytest.approx(2.0) and np.allclose(out[geo.O_ER:geo.O_ER + 3], 0.0, atol=1e-15)
+    assert out[geo.OUT.psi] == pytest.approx(2.0) and np.allclose(out[geo.OUT.er:geo.OUT.er + 3], 0.0, atol=1e-15)
     assert out[0] == 0.0  # no thrust pointing up-side down: clipped at T_min
 
 
@@ -109,7 +109,7 @@ def test_desired_rates_are_the_derivatives_of_the_desired_attitude(preset):
     P = PRESETS[preset]
     J = np.array(P.inertia)
     g = geo.Se3Gains().to_array(P.mass, J)
-    out = np.zeros(geo.O_SIZE)
+    out = np.zeros(geo.OUT.size)
 
     def control(t, x):
         R = _rot(x[6:10])
@@ -125,9 +125,9 @@ def test_desired_rates_are_the_derivatives_of_the_desired_attitude(preset):
         rows.append(control(t, x))
         x = _rk4(x, t, dt, control, P.mass, J)
     rows = np.array(rows)
-    Rd = rows[:, geo.O_RD:geo.O_RD + 9].reshape(-1, 3, 3)
-    wd = rows[:, geo.O_WD:geo.O_WD + 3]
-    wd_dot = rows[:, geo.O_WD_DOT:geo.O_WD_DOT + 3]
+    Rd = rows[:, geo.OUT.rd:geo.OUT.rd + 9].reshape(-1, 3, 3)
+    wd = rows[:, geo.OUT.wd:geo.OUT.wd + 3]
+    wd_dot = rows[:, geo.OUT.wd_dot:geo.OUT.wd_dot + 3]
     worst_w, worst_wdot = 0.0, 0.0
     for k in range(1, len(rows) - 1):
         fd = _vee(Rd[k].T @ (Rd[k + 1] - Rd[k - 1]) / (2 * dt))
@@ -159,7 +159,7 @@ def test_recovers_from_150_degrees_of_roll(preset):
     P = PRESETS[preset]
     J = np.array(P.inertia)
     g = geo.Se3Gains().to_array(P.mass, J)
-    out = np.zeros(geo.O_SIZE)
+    out = np.zeros(geo.OUT.size)
     ref = np.zeros((5, 3))
     ref[0] = (0.0, 0.0, -2.0)
     a = math.radians(150.0)
@@ -168,7 +168,7 @@ def test_recovers_from_150_degrees_of_roll(preset):
     dt, psi = 0.002, []
     for k in range(int(6.0 / dt)):
         geo.se3_control(x[0:3], x[3:6], _rot(x[6:10]), x[10:13], ref, np.zeros(3), g, P.mass, J, 0.0, t_max, out)
-        psi.append(out[geo.O_PSI])
+        psi.append(out[geo.OUT.psi])
         wrench = out[0:4].copy()
         x = _rk4(x, k * dt, dt, lambda tt, xx: wrench, P.mass, J)
     tilt = math.degrees(math.acos(np.clip(_rot(x[6:10])[2, 2], -1, 1)))
@@ -228,10 +228,10 @@ def test_circle_tracking_error_is_bounded(preset):
 def test_gains_derive_from_bandwidths_and_bad_gains_are_refused():
     P = PRESETS["hummingbird"]
     a = geo.Se3Gains(omega_x=3.0, zeta_x=0.5, omega_R=10.0, zeta_R=0.8).to_array(P.mass, P.inertia)
-    assert a[geo.G_KX] == pytest.approx(P.mass * 9.0) and a[geo.G_KV] == pytest.approx(P.mass * 3.0)
-    assert a[geo.G_KR] == pytest.approx(P.inertia[0] * 100.0) and a[geo.G_KW] == pytest.approx(P.inertia[0] * 16.0)
+    assert a[geo.GAINS.kx] == pytest.approx(P.mass * 9.0) and a[geo.GAINS.kv] == pytest.approx(P.mass * 3.0)
+    assert a[geo.GAINS.kr] == pytest.approx(P.inertia[0] * 100.0) and a[geo.GAINS.kw] == pytest.approx(P.inertia[0] * 16.0)
     b = geo.Se3Gains(k_x=5.0, k_Omega=0.1).to_array(P.mass, P.inertia)
-    assert b[geo.G_KX] == 5.0 and b[geo.G_KW] == 0.1
+    assert b[geo.GAINS.kx] == 5.0 and b[geo.GAINS.kw] == 0.1
     for bad in (dict(k_x=-1.0), dict(omega_R=0.0), dict(zeta_x=math.nan), dict(drag=(1.0, 2.0))):
         with pytest.raises(UserError):
             geo.Se3Gains(**bad)

@@ -32,7 +32,7 @@ Kernels (numba, float64 arrays)::
 
     se3_control(p, v, R, omega, ref, yaw, gains, mass, J_diag, T_min, T_max, out)
         The law for p, v (3,), R (3, 3), Ω (3,), the reference jet ref (5, 3) = x_d … x⁗_d, the yaw jet yaw (3,)
-        = ψ_d, ψ̇_d, ψ̈_d; writes ``out`` (O_SIZE,): wrench [f, Mx, My, Mz] in out[O_T:O_T+4] and the
+        = ψ_d, ψ̇_d, ψ̈_d; writes ``out`` (OUT.size,): wrench [f, Mx, My, Mz] in out[OUT.t:OUT.t+4] and the
         errors, Ψ, R_d, Ω_d, Ω̇_d (see the O_* indices).
     se3_step(x, ref, yaw_in, settings, gains, mass, J_diag, T_min, T_max, state, out, R)
         One control step on the state x (≥ 13: p, v, q, Ω) with the yaw by backstepping's ``settings`` mode
@@ -68,33 +68,40 @@ from swarmgnc.control.backstepping import (
 )
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import normalized_quat_to_rot_into
 
 GRAVITY = 9.80665
 
 # ---- gains array (Se3Gains.to_array) ----
-G_KX = 0  # k_x (N/m)
-G_KV = 1  # k_v (N·s/m)
-G_KR = 2  # k_R (N·m/rad)
-G_KW = 3  # k_Ω (N·m·s/rad)
-G_DRAG = 4  # nominal linear drag D (3,), kg/s, for the drag feed-forward; 0 = none
-G_SIZE = 7
+GAINS = Layout(
+    "geometric_gains",
+    kx=1,  # k_x (N/m)
+    kv=1,  # k_v (N·s/m)
+    kr=1,  # k_R (N·m/rad)
+    kw=1,  # k_Ω (N·m·s/rad)
+    drag=3,  # nominal linear drag D (3,), kg/s, for the drag feed-forward; 0 = none
+)
 
 # ---- controller state: the heading held while the reference velocity is too slow to define one ----
-SS_PSI_HOLD = 0
-SS_SIZE = 1
+STATE = Layout(
+    "geometric_state",
+    psi_hold=1,
+)
 
 # ---- out array ----
-O_T = 0  # thrust f (N); O_T:O_T+4 is the wrench [f, Mx, My, Mz] (N, N·m, body FRD)
-O_EX = 4  # e_x (3), m
-O_EV = 7  # e_v (3), m/s
-O_ER = 10  # e_R (3)
-O_EW = 13  # e_Ω (3), rad/s
-O_PSI = 16  # Ψ(R, R_d) ∈ [0, 2]
-O_RD = 17  # R_d (9), row-major
-O_WD = 26  # Ω_d (3), rad/s
-O_WD_DOT = 29  # Ω̇_d (3), rad/s²
-O_SIZE = 32
+OUT = Layout(
+    "geometric_out",
+    t=4,  # thrust f (N); OUT.t:OUT.t+4 is the wrench [f, Mx, My, Mz] (N, N·m, body FRD)
+    ex=3,  # e_x (3), m
+    ev=3,  # e_v (3), m/s
+    er=3,  # e_R (3)
+    ew=3,  # e_Ω (3), rad/s
+    psi=1,  # Ψ(R, R_d) ∈ [0, 2]
+    rd=9,  # R_d (9), row-major
+    wd=3,  # Ω_d (3), rad/s
+    wd_dot=3,  # Ω̇_d (3), rad/s²
+)
 
 
 @dataclass(frozen=True)
@@ -139,12 +146,12 @@ class Se3Gains:
     def to_array(self, mass: float, J_diag) -> np.ndarray:
         """The gains array for a vehicle of ``mass`` (kg) and principal inertia ``J_diag`` (kg m²)."""
         jxx = float(J_diag[0])
-        a = np.empty(G_SIZE)
-        a[G_KX] = self.k_x if self.k_x is not None else mass * self.omega_x ** 2
-        a[G_KV] = self.k_v if self.k_v is not None else 2.0 * self.zeta_x * self.omega_x * mass
-        a[G_KR] = self.k_R if self.k_R is not None else jxx * self.omega_R ** 2
-        a[G_KW] = self.k_Omega if self.k_Omega is not None else 2.0 * self.zeta_R * self.omega_R * jxx
-        a[G_DRAG:G_DRAG + 3] = self.drag
+        a = np.empty(GAINS.size)
+        a[GAINS.kx] = self.k_x if self.k_x is not None else mass * self.omega_x ** 2
+        a[GAINS.kv] = self.k_v if self.k_v is not None else 2.0 * self.zeta_x * self.omega_x * mass
+        a[GAINS.kr] = self.k_R if self.k_R is not None else jxx * self.omega_R ** 2
+        a[GAINS.kw] = self.k_Omega if self.k_Omega is not None else 2.0 * self.zeta_R * self.omega_R * jxx
+        a[GAINS.drag:GAINS.drag + 3] = self.drag
         return a
 
     def as_dict(self) -> dict:
@@ -153,18 +160,18 @@ class Se3Gains:
 
 def se3_state_init(yaw: float = 0.0) -> np.ndarray:
     """A fresh controller state: the held heading (rad)."""
-    s = np.zeros(SS_SIZE)
-    s[SS_PSI_HOLD] = yaw
+    s = np.zeros(STATE.size)
+    s[STATE.psi_hold] = yaw
     return s
 
 
 @njit
 def _se3_law(p, v, R, omega, ref, yaw, gains, mass, J, T_min, T_max, out):
     """``se3_control`` with p, v, Ω and the yaw jet as tuples."""
-    kx = gains[G_KX]
-    kv = gains[G_KV]
-    kR = gains[G_KR]
-    kW = gains[G_KW]
+    kx = gains[GAINS.kx]
+    kv = gains[GAINS.kv]
+    kR = gains[GAINS.kr]
+    kW = gains[GAINS.kw]
     m = mass
     r1 = _col3(R, 0)
     r2 = _col3(R, 1)
@@ -173,7 +180,7 @@ def _se3_law(p, v, R, omega, ref, yaw, gains, mass, J, T_min, T_max, out):
     jerk_d = _row3(ref, 3)
     snap_d = _row3(ref, 4)
     # the known drag force at the reference velocity, −D ẋ_d, joins the feed-forward with its derivatives
-    dx, dy, dz = gains[G_DRAG], gains[G_DRAG + 1], gains[G_DRAG + 2]
+    dx, dy, dz = gains[GAINS.drag], gains[GAINS.drag + 1], gains[GAINS.drag + 2]
     vel_d = _row3(ref, 1)
     drag_a = (dx * vel_d[0] / m, dy * vel_d[1] / m, dz * vel_d[2] / m)
     drag_a1 = (dx * acc_d[0] / m, dy * acc_d[1] / m, dz * acc_d[2] / m)
@@ -212,19 +219,19 @@ def _se3_law(p, v, R, omega, ref, yaw, gains, mass, J, T_min, T_max, out):
     inner = _sub3(_cross3(omega, wd_body), wd_dot_body)
     M = _sub3(_add3(_scale3(-kR, eR), _scale3(-kW, eW)), _sub3((J[0] * inner[0], J[1] * inner[1], J[2] * inner[2]),
                                                                 _cross3(omega, Jw)))
-    out[O_T] = f
-    _put3(out, O_T + 1, M)
-    _put3(out, O_EX, ex)
-    _put3(out, O_EV, ev)
-    _put3(out, O_ER, eR)
-    _put3(out, O_EW, eW)
-    out[O_PSI] = 0.5 * (3.0 - _dot3(b1d, r1) - _dot3(b2d, r2) - _dot3(b3d, r3))
+    out[OUT.t] = f
+    _put3(out, OUT.t + 1, M)
+    _put3(out, OUT.ex, ex)
+    _put3(out, OUT.ev, ev)
+    _put3(out, OUT.er, eR)
+    _put3(out, OUT.ew, eW)
+    out[OUT.psi] = 0.5 * (3.0 - _dot3(b1d, r1) - _dot3(b2d, r2) - _dot3(b3d, r3))
     for i in range(3):
-        out[O_RD + 3 * i] = b1d[i]
-        out[O_RD + 3 * i + 1] = b2d[i]
-        out[O_RD + 3 * i + 2] = b3d[i]
-    _put3(out, O_WD, wd)
-    _put3(out, O_WD_DOT, wd_dot)
+        out[OUT.rd + 3 * i] = b1d[i]
+        out[OUT.rd + 3 * i + 1] = b2d[i]
+        out[OUT.rd + 3 * i + 2] = b3d[i]
+    _put3(out, OUT.wd, wd)
+    _put3(out, OUT.wd_dot, wd_dot)
 
 
 @njit
@@ -244,10 +251,10 @@ def se3_step(x, ref, yaw_in, settings, gains, mass, J_diag, T_min, T_max, state,
     elif mode == YAW_HEADING:
         ok, h0, h1, h2 = _heading_jet3(ref, 1)  # heading of the reference velocity
         if ok:
-            state[SS_PSI_HOLD] = h0
+            state[STATE.psi_hold] = h0
             yaw = (h0, h1, h2)
         else:
-            yaw = (state[SS_PSI_HOLD], 0.0, 0.0)
+            yaw = (state[STATE.psi_hold], 0.0, 0.0)
     else:
         yaw = (settings[SETTINGS.yaw], 0.0, 0.0)
     _se3_law((x[0], x[1], x[2]), (x[3], x[4], x[5]), R, (x[10], x[11], x[12]), ref, yaw, gains, mass, J_diag,

@@ -29,7 +29,7 @@ from swarmgnc.control.ugv_kanayama import OUT
 from swarmgnc.core.jit import njit, njit_parallel
 from swarmgnc.navigation.mocap_fusion import SOURCE
 from swarmgnc.sim.estimated_state import EST
-from swarmgnc.sim.ground_loop import L_NCOL, L_PSIE, L_WE, L_XE, L_YE, ground_run_period
+from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_run_period
 from swarmgnc.sim.quad_loop import SRC_ESTIMATED, SRC_TRUTH, borrowed, quad_advance
 from swarmgnc.vehicles import ground_robot as gr
 
@@ -258,8 +258,8 @@ def _ground_one(i, k0, n_steps, dt, arrays, n_log, est4):
     # the robot's pose estimate: from the log row of its last controller tick (if navigation gave one)
     if n_log[i] > 0:
         row = log[i, n_log[i] - 1]
-        if math.isfinite(row[L_XE]):
-            est4[i, 0], est4[i, 1], est4[i, 2], est4[i, 3] = row[L_XE], row[L_YE], row[L_PSIE], row[L_WE]
+        if math.isfinite(row[GROUND_LOG.x_est]):
+            est4[i, 0], est4[i, 1], est4[i, 2], est4[i, 3] = row[GROUND_LOG.x_est], row[GROUND_LOG.y_est], row[GROUND_LOG.psi_est], row[GROUND_LOG.omega_est]
 
 
 @njit
@@ -378,7 +378,7 @@ class GroundFleet:
         # before the first guidance reference: hold the initial pose
         self.refs = np.zeros((self.n, self.ticks, 5))
         self.refs[:, :, 0:3] = poses[:, None, :]
-        self.log = np.full((self.n, self.ticks + 1, L_NCOL), np.nan)
+        self.log = np.full((self.n, self.ticks + 1, GROUND_LOG.size), np.nan)
         self.n_log = np.zeros(self.n, dtype=np.int64)
         ints = lambda name: np.array([getattr(s, name) for s in self.sims], dtype=np.int64)  # noqa: E731
         self._arrays = (b["state"], b["plant"], b["slip_stream"], ints("ctrl_kind"), b["gains"], b["mem"],

@@ -28,6 +28,7 @@ from swarmgnc.control.ugv_pid import pid_control
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import wrap_angle
 from swarmgnc.guidance import ground_reference
 from swarmgnc.navigation.attitude import yaw_of_quat
@@ -53,42 +54,21 @@ SOURCE_MOCAP = 1
 SOURCE_ESTIMATED = 2
 SOURCES = {"truth": SOURCE_TRUTH, "mocap": SOURCE_MOCAP, "estimated": SOURCE_ESTIMATED}
 
-# log columns
-L_T = 0
-L_X = 1
-L_Y = 2
-L_PSI = 3
-L_VX = 4
-L_VY = 5
-L_V = 6
-L_W = 7
-L_XD = 8
-L_YD = 9
-L_PSID = 10
-L_VD = 11
-L_WD = 12
-L_VC = 13
-L_WC = 14
-L_MODE = 15
-L_LYAP = 16
-L_XE = 17
-L_YE = 18
-L_PSIE = 19
-L_WE = 20
-L_VE = 21  # estimated forward speed (estimated source; NaN otherwise)
-L_DEG = 22  # 1 while navigation dead-reckons (estimated source)
-L_NCOL = 23
-LOG_NAMES = ("t", "x", "y", "psi", "vx", "vy", "v", "omega", "x_d", "y_d", "psi_d", "v_d", "omega_d",
-             "v_cmd", "omega_cmd", "mode", "lyapunov", "x_est", "y_est", "psi_est", "omega_est", "v_est",
-             "degraded")
+# log columns: one row per controller tick (GroundRobotSim.log() names them by these fields)
+LOG = Layout("ground_loop_log", t=1, x=1, y=1, psi=1, vx=1, vy=1, v=1, omega=1, x_d=1, y_d=1, psi_d=1, v_d=1,
+               omega_d=1, v_cmd=1, omega_cmd=1, mode=1, lyapunov=1, x_est=1, y_est=1, psi_est=1, omega_est=1, v_est=1,
+               degraded=1)
+LOG_NAMES = LOG.field_names()
 
 # estimator memory (mocap source)
-E_HAVE = 0
-E_PSI = 1
-E_T = 2
-E_W = 3
-E_QW = 4  # last quaternion seen (to detect a new sample), 4 values
-E_SIZE = 8
+MOCAP_EST = Layout(
+    "ground_loop_mocap_est",
+    have=1,
+    psi=1,
+    t=1,
+    w=1,
+    qw=4,  # last quaternion seen (to detect a new sample), 4 values
+)
 
 _YAW_RATE_CUTOFF_HZ = 15.0  # low-pass on the differenced mocap heading
 
@@ -108,25 +88,25 @@ def _mocap_estimate(t, mocap_params, mocap_buf, est, meas, p3, q4):
     """Pose from the latest delayed mocap sample; yaw rate from successive samples. False before any."""
     if not mocap_read(t, mocap_params, mocap_buf, p3, q4):
         return False
-    new = est[E_HAVE] == 0.0
+    new = est[MOCAP_EST.have] == 0.0
     for i in range(4):
-        if q4[i] != est[E_QW + i]:
+        if q4[i] != est[MOCAP_EST.qw + i]:
             new = True
     if new:
         psi = yaw_of_quat(q4)
-        if est[E_HAVE] != 0.0 and t > est[E_T]:
-            rate = wrap_angle(psi - est[E_PSI]) / (t - est[E_T])
-            alpha = 1.0 - math.exp(-2.0 * math.pi * _YAW_RATE_CUTOFF_HZ * (t - est[E_T]))
-            est[E_W] += alpha * (rate - est[E_W])
-        est[E_HAVE] = 1.0
-        est[E_PSI] = psi
-        est[E_T] = t
+        if est[MOCAP_EST.have] != 0.0 and t > est[MOCAP_EST.t]:
+            rate = wrap_angle(psi - est[MOCAP_EST.psi]) / (t - est[MOCAP_EST.t])
+            alpha = 1.0 - math.exp(-2.0 * math.pi * _YAW_RATE_CUTOFF_HZ * (t - est[MOCAP_EST.t]))
+            est[MOCAP_EST.w] += alpha * (rate - est[MOCAP_EST.w])
+        est[MOCAP_EST.have] = 1.0
+        est[MOCAP_EST.psi] = psi
+        est[MOCAP_EST.t] = t
         for i in range(4):
-            est[E_QW + i] = q4[i]
+            est[MOCAP_EST.qw + i] = q4[i]
     meas[MEAS.x] = p3[0]
     meas[MEAS.y] = p3[1]
-    meas[MEAS.psi] = est[E_PSI]
-    meas[MEAS.w] = est[E_W]
+    meas[MEAS.psi] = est[MOCAP_EST.psi]
+    meas[MEAS.w] = est[MOCAP_EST.w]
     return True
 
 
@@ -197,26 +177,26 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
                 cmd[OUT.lyap] = np.nan
             if k % log_div == 0 and n_log < log.shape[0]:
                 row = log[n_log]
-                row[L_T] = t
-                row[L_X] = state[gr.STATE.x]
-                row[L_Y] = state[gr.STATE.y]
-                row[L_PSI] = state[gr.STATE.psi]
-                row[L_VX] = state[gr.STATE.v] * math.cos(state[gr.STATE.psi])
-                row[L_VY] = state[gr.STATE.v] * math.sin(state[gr.STATE.psi])
-                row[L_V] = state[gr.STATE.v]
-                row[L_W] = state[gr.STATE.w]
+                row[LOG.t] = t
+                row[LOG.x] = state[gr.STATE.x]
+                row[LOG.y] = state[gr.STATE.y]
+                row[LOG.psi] = state[gr.STATE.psi]
+                row[LOG.vx] = state[gr.STATE.v] * math.cos(state[gr.STATE.psi])
+                row[LOG.vy] = state[gr.STATE.v] * math.sin(state[gr.STATE.psi])
+                row[LOG.v] = state[gr.STATE.v]
+                row[LOG.omega] = state[gr.STATE.w]
                 for c in range(REF.size):
-                    row[L_XD + c] = ref[c]
-                row[L_VC] = cmd[OUT.v]
-                row[L_WC] = cmd[OUT.w]
-                row[L_MODE] = cmd[OUT.mode]
-                row[L_LYAP] = cmd[OUT.lyap]
-                row[L_XE] = meas[MEAS.x]
-                row[L_YE] = meas[MEAS.y]
-                row[L_PSIE] = meas[MEAS.psi]
-                row[L_WE] = meas[MEAS.w]
-                row[L_VE] = nav_out[es.EST.speed] if source == SOURCE_ESTIMATED else np.nan
-                row[L_DEG] = nav_out[es.EST.degraded] if source == SOURCE_ESTIMATED else 0.0
+                    row[LOG.x_d + c] = ref[c]
+                row[LOG.v_cmd] = cmd[OUT.v]
+                row[LOG.omega_cmd] = cmd[OUT.w]
+                row[LOG.mode] = cmd[OUT.mode]
+                row[LOG.lyapunov] = cmd[OUT.lyap]
+                row[LOG.x_est] = meas[MEAS.x]
+                row[LOG.y_est] = meas[MEAS.y]
+                row[LOG.psi_est] = meas[MEAS.psi]
+                row[LOG.omega_est] = meas[MEAS.w]
+                row[LOG.v_est] = nav_out[es.EST.speed] if source == SOURCE_ESTIMATED else np.nan
+                row[LOG.degraded] = nav_out[es.EST.degraded] if source == SOURCE_ESTIMATED else 0.0
                 n_log += 1
         ground_robot_step(state, cmd[OUT.v], cmd[OUT.w], plant, dt, slip_stream, sat)
     return n_log
@@ -306,7 +286,7 @@ class GroundRobotSim:
         self.gains = self.controller_params.to_array()
         self.mem = np.zeros(MEM_SIZE)
         self.cmd = np.zeros(OUT.size)
-        self.est = np.zeros(E_SIZE)
+        self.est = np.zeros(MOCAP_EST.size)
         self.mocap_params = self.mocap.to_array()
         self.mocap_buf = new_buffer(self.mocap)
         self.slip_stream = rng.make_stream(self.seed, f"{self.name}/slip")
@@ -336,7 +316,7 @@ class GroundRobotSim:
         refs = np.ascontiguousarray(self.reference.sample(ctrl_ticks * self.dt), dtype=float)
         if refs.shape != (ctrl_ticks.size, REF.size) or not np.all(np.isfinite(refs)):
             raise UserError("reference: sample(t) must return finite (N, 5) rows")
-        log = np.full((int(np.count_nonzero(ticks % self.log_div == 0)), L_NCOL), np.nan)
+        log = np.full((int(np.count_nonzero(ticks % self.log_div == 0)), LOG.size), np.nan)
         n_log = 0
         j = 0
         k = k0
