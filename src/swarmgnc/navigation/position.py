@@ -63,7 +63,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 from swarmgnc.navigation.attitude import mat_t_vec, mat_vec, rot_tuple
 
 G = 9.80665
@@ -85,7 +85,7 @@ PARAMS = Layout(
     reject_reset_time=1,
     k_bb=1,
     use_baro=1,
-    use_gnss_vel=1,
+    use_gnss_velocity=1,
     g=1,
     hist_len=1,
 )
@@ -173,31 +173,11 @@ class PositionFilterParams:
             raise UserError(f"omega_v: k_p·T_baro = {kpv * self.t_baro:.2f} must be < 1 (MATH_SPEC §8.2)")
 
     def to_array(self) -> np.ndarray:
-        p = np.zeros(PARAMS.size)
         kph, kvh, kbh = triple_pole_gains(self.omega_h)
-        kpv, kvv, kbv = triple_pole_gains(self.omega_v)
-        if not self.use_baro:
-            kpv, kvv, kbv = triple_pole_gains(self.omega_h)
-        p[PARAMS.kp:PARAMS.kp + 3] = (kph, kph, kpv)
-        p[PARAMS.kv:PARAMS.kv + 3] = (kvh, kvh, kvv)
-        p[PARAMS.kb:PARAMS.kb + 3] = (kbh, kbh, kbv)
+        kpv, kvv, kbv = triple_pole_gains(self.omega_v if self.use_baro else self.omega_h)
         w = self.omega_h
-        p[PARAMS.kp_b:PARAMS.kp_b + 3] = w
-        p[PARAMS.kv_b:PARAMS.kv_b + 3] = 2.0 * w
-        p[PARAMS.kb_b:PARAMS.kb_b + 3] = w * w
-        p[PARAMS.t_gnss] = self.t_gnss
-        p[PARAMS.t_baro] = self.t_baro
-        p[PARAMS.latency] = self.latency
-        p[PARAMS.sigma_h] = self.sigma_h
-        p[PARAMS.gate_sigma] = self.gate_sigma
-        p[PARAMS.reacq_dist] = self.reacq_dist
-        p[PARAMS.reject_reset_time] = self.reject_reset_time
-        p[PARAMS.k_bb] = self.k_bb
-        p[PARAMS.use_baro] = 1.0 if self.use_baro else 0.0
-        p[PARAMS.use_gnss_vel] = 1.0 if self.use_gnss_velocity else 0.0
-        p[PARAMS.g] = self.g
-        p[PARAMS.hist_len] = int(self.hist_len)
-        return p
+        return pack(PARAMS, self, kp=(kph, kph, kpv), kv=(kvh, kvh, kvv), kb=(kbh, kbh, kbv), kp_b=(w, w, w),
+                    kv_b=(2.0 * w,) * 3, kb_b=(w * w,) * 3)
 
 
 def new_state(p0=None, v0=None) -> np.ndarray:
@@ -326,7 +306,7 @@ def position_gnss(state, params, q, p_meas, v_meas, has_vel, fix_ok, hist):
         # GNSS altitude slowly calibrates the barometer offset (on the ground the ground references it)
         state[STATE.bbaro] += params[PARAMS.t_gnss] * params[PARAMS.k_bb] * (p_meas[2] - state[STATE.z_baro])
     n_axes = 3 if use_z else 2
-    variant_b = has_vel and params[PARAMS.use_gnss_vel] > 0.0
+    variant_b = has_vel and params[PARAMS.use_gnss_velocity] > 0.0
     if reset:
         for i in range(n_axes):
             dp = p_meas[i] + (state[STATE.v + i] * tau_eff) - state[STATE.p + i]

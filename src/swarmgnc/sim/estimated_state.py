@@ -107,6 +107,18 @@ QS_READY = QS_ATT + NS_READY
 QS_SIZE = QS_ATT + NS_SIZE
 
 
+def _common_decimations(c, physics_rate_hz: float):
+    """The IMU's, magnetometer's and GNSS receiver's physics steps per sample and the GNSS latency in steps, for
+    either kind's estimator configuration ``c`` (checked: the latency FIFO must hold the fixes in flight)."""
+    imu_dec = sample_decimation(c.imu.rate_hz, physics_rate_hz, "imu.rate_hz")
+    mag_dec = sample_decimation(c.magnetometer.rate_hz, physics_rate_hz, "magnetometer.rate_hz")
+    gnss_dec = sample_decimation(c.gnss.rate_hz, physics_rate_hz, "gnss.rate_hz")
+    lat_steps = gnss.latency_steps(c.gnss.latency_s, physics_rate_hz)
+    if lat_steps // gnss_dec + 2 > gnss.QUEUE_SLOTS:
+        raise UserError(f"gnss.latency_s: {c.gnss.latency_s:g} s is more than {gnss.QUEUE_SLOTS - 2} fix periods")
+    return imu_dec, mag_dec, gnss_dec, lat_steps
+
+
 @dataclass
 class QuadEstimatorConfig:
     """Sensors and filters of a quadrotor flying on estimated state (outdoor: IMU + mag + GNSS + baro).
@@ -224,13 +236,8 @@ class QuadEstimator(_Readiness):
                  initial_position=None, initial_yaw: float | None = None):
         self.config = c = config
         self.physics_rate_hz = float(physics_rate_hz)
-        imu_dec = sample_decimation(c.imu.rate_hz, physics_rate_hz, "imu.rate_hz")
-        mag_dec = sample_decimation(c.magnetometer.rate_hz, physics_rate_hz, "magnetometer.rate_hz")
-        gnss_dec = sample_decimation(c.gnss.rate_hz, physics_rate_hz, "gnss.rate_hz")
+        imu_dec, mag_dec, gnss_dec, lat_steps = _common_decimations(c, physics_rate_hz)
         baro_dec = sample_decimation(c.barometer.rate_hz, physics_rate_hz, "barometer.rate_hz")
-        lat_steps = gnss.latency_steps(c.gnss.latency_s, physics_rate_hz)
-        if lat_steps // gnss_dec + 2 > gnss.QUEUE_SLOTS:
-            raise UserError(f"gnss.latency_s: {c.gnss.latency_s:g} s is more than {gnss.QUEUE_SLOTS - 2} fix periods")
         if (c.tilt_baseline_s + c.gnss.latency_s) * c.gnss.rate_hz > C_SLOTS - 4:
             raise UserError("navigation.tilt_baseline_s: baseline plus latency too long for the buffer")
         self.attitude_params = c.attitude_params()
@@ -474,13 +481,8 @@ class GroundEstimator(_Readiness):
                  initial_pose=None):
         self.config = c = config
         self.physics_rate_hz = float(physics_rate_hz)
-        imu_dec = sample_decimation(c.imu.rate_hz, physics_rate_hz, "imu.rate_hz")
-        mag_dec = sample_decimation(c.magnetometer.rate_hz, physics_rate_hz, "magnetometer.rate_hz")
-        gnss_dec = sample_decimation(c.gnss.rate_hz, physics_rate_hz, "gnss.rate_hz")
+        imu_dec, mag_dec, gnss_dec, lat_steps = _common_decimations(c, physics_rate_hz)
         enc_dec = sample_decimation(c.encoders.rate_hz, physics_rate_hz, "encoders.rate_hz")
-        lat_steps = gnss.latency_steps(c.gnss.latency_s, physics_rate_hz)
-        if lat_steps // gnss_dec + 2 > gnss.QUEUE_SLOTS:
-            raise UserError(f"gnss.latency_s: {c.gnss.latency_s:g} s is more than {gnss.QUEUE_SLOTS - 2} fix periods")
         if c.gnss.latency_s * c.encoders.rate_hz > GE_RING_SLOTS - 2:
             raise UserError("gnss.latency_s: longer than the odometry history kept for latency compensation")
         self.attitude_params = c.attitude_params()

@@ -140,7 +140,7 @@ def ground_run_period(k0, n_steps, dt, state, plant, slip_stream, ctrl_kind, gai
             mocap_update(t, p3, q_true, mocap_params, mocap_buf, mocap_stream)
         elif source == SOURCE_ESTIMATED:
             if plant[gr.PLANT.kind] == KIND_CAR:  # one drive speed: both "wheels" turn at v / r
-                w_r = state[gr.STATE.act1] / plant[gr.PLANT.wheel_radius]
+                w_r = state[gr.STATE.act1] / plant[gr.PLANT.wheel_radius_m]
                 w_l = w_r
             else:
                 w_r = state[gr.STATE.act1]

@@ -30,7 +30,7 @@ import numpy as np
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import wrap_angle
 
 KIND_DIFFDRIVE = 0
@@ -51,9 +51,9 @@ STATE = Layout(
 )
 
 # the packed parameters (GroundRobotParams.to_array): the kind as its id, angles in radians
-PLANT = Layout("ground_robot_params", kind=1, wheel_radius=1, track=1, wheelbase=1, v_max=1, omega_max=1,
-               wheel_speed_max=1, accel_max=1, wheel_lag=1, steer_max=1, steer_rate_max=1, steer_lag=1,
-               slip_fraction=1, slip_sigma=1, slip_tau=1)
+PLANT = Layout("ground_robot_params", kind=1, wheel_radius_m=1, track_m=1, wheelbase_m=1, v_max_mps=1, omega_max_radps=1,
+               wheel_speed_max_radps=1, accel_max_mps2=1, wheel_lag_s=1, steer_max=1, steer_rate_max=1, steer_lag_s=1,
+               slip_fraction=1, slip_sigma=1, slip_tau_s=1)
 
 _MAX_SLIP = 0.9  # never lose more than 90 % of a wheel's speed (keeps the model meaningful)
 
@@ -114,23 +114,8 @@ class GroundRobotParams:
         return 0.0
 
     def to_array(self) -> np.ndarray:
-        out = np.zeros(PLANT.size)
-        out[PLANT.kind] = self.kind_id
-        out[PLANT.wheel_radius] = self.wheel_radius_m
-        out[PLANT.track] = self.track_m
-        out[PLANT.wheelbase] = self.wheelbase_m
-        out[PLANT.v_max] = self.v_max_mps
-        out[PLANT.omega_max] = self.omega_max_radps
-        out[PLANT.wheel_speed_max] = self.wheel_speed_max_radps
-        out[PLANT.accel_max] = self.accel_max_mps2
-        out[PLANT.wheel_lag] = self.wheel_lag_s
-        out[PLANT.steer_max] = math.radians(self.steer_max_deg)
-        out[PLANT.steer_rate_max] = math.radians(self.steer_rate_max_degps)
-        out[PLANT.steer_lag] = self.steer_lag_s
-        out[PLANT.slip_fraction] = self.slip_fraction
-        out[PLANT.slip_sigma] = self.slip_sigma
-        out[PLANT.slip_tau] = self.slip_tau_s
-        return out
+        return pack(PLANT, self, kind=self.kind_id, steer_max=math.radians(self.steer_max_deg),
+                    steer_rate_max=math.radians(self.steer_rate_max_degps))
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -225,16 +210,16 @@ def level_quat(psi):
 def saturate_command(v, w, params, out):
     """Scale (v, ω) by one factor ≤ 1 so every limit holds; the curvature ω/v is kept. Writes out[0:2]."""
     scale = 1.0
-    vmax = params[PLANT.v_max]
-    wmax = params[PLANT.omega_max]
+    vmax = params[PLANT.v_max_mps]
+    wmax = params[PLANT.omega_max_radps]
     if abs(v) > vmax:
         scale = min(scale, vmax / abs(v))
     if abs(w) > wmax:
         scale = min(scale, wmax / abs(w))
     if params[PLANT.kind] == KIND_DIFFDRIVE:
-        r = params[PLANT.wheel_radius]
-        half = 0.5 * params[PLANT.track]
-        wheel_max = params[PLANT.wheel_speed_max]
+        r = params[PLANT.wheel_radius_m]
+        half = 0.5 * params[PLANT.track_m]
+        wheel_max = params[PLANT.wheel_speed_max_radps]
         wr = abs((v - w * half) / r)
         wl = abs((v + w * half) / r)
         biggest = max(wr, wl)
@@ -260,7 +245,7 @@ def _lag_toward(current, target, alpha, rate_max, dt):
 @njit
 def _slip_noise_step(n, params, dt, stream):
     """Exact discretisation of a Gauss–Markov process with std σ and correlation time τ."""
-    decay = math.exp(-dt / params[PLANT.slip_tau])
+    decay = math.exp(-dt / params[PLANT.slip_tau_s])
     return n * decay + params[PLANT.slip_sigma] * math.sqrt(1.0 - decay * decay) * rng.normal(stream)
 
 
@@ -283,16 +268,16 @@ def ground_robot_step(state, cmd_v, cmd_w, params, dt, stream, sat):
     scale = saturate_command(cmd_v, cmd_w, params, sat)
     v_c = sat[0]
     w_c = sat[1]
-    lag = params[PLANT.wheel_lag]
+    lag = params[PLANT.wheel_lag_s]
     alpha = 1.0 if lag <= 0.0 else 1.0 - math.exp(-dt / lag)
     with_slip = params[PLANT.slip_fraction] > 0.0 or params[PLANT.slip_sigma] > 0.0
     if with_slip and params[PLANT.slip_sigma] > 0.0:
         state[STATE.slip1] = _slip_noise_step(state[STATE.slip1], params, dt, stream)
         state[STATE.slip2] = _slip_noise_step(state[STATE.slip2], params, dt, stream)
     if params[PLANT.kind] == KIND_DIFFDRIVE:
-        r = params[PLANT.wheel_radius]
-        d = params[PLANT.track]
-        wheel_accel = params[PLANT.accel_max] / r
+        r = params[PLANT.wheel_radius_m]
+        d = params[PLANT.track_m]
+        wheel_accel = params[PLANT.accel_max_mps2] / r
         target_r = (v_c - 0.5 * w_c * d) / r
         target_l = (v_c + 0.5 * w_c * d) / r
         state[STATE.act1] = _lag_toward(state[STATE.act1], target_r, alpha, wheel_accel, dt)
@@ -305,7 +290,7 @@ def ground_robot_step(state, cmd_v, cmd_w, params, dt, stream, sat):
         v = 0.5 * (ground_r + ground_l)
         w = (ground_l - ground_r) / d  # NED: left wheel faster turns clockwise (toward East)
     else:
-        L = params[PLANT.wheelbase]
+        L = params[PLANT.wheelbase_m]
         steer_max = params[PLANT.steer_max]
         # steering = atan(ω L / v); at a standstill the car cannot turn, so hold the wheel angle
         if abs(v_c) > 1e-6:
@@ -313,9 +298,9 @@ def ground_robot_step(state, cmd_v, cmd_w, params, dt, stream, sat):
         else:
             steer_c = state[STATE.act2]
         steer_c = min(steer_max, max(-steer_max, steer_c))
-        slag = params[PLANT.steer_lag]
+        slag = params[PLANT.steer_lag_s]
         salpha = 1.0 if slag <= 0.0 else 1.0 - math.exp(-dt / slag)
-        state[STATE.act1] = _lag_toward(state[STATE.act1], v_c, alpha, params[PLANT.accel_max], dt)
+        state[STATE.act1] = _lag_toward(state[STATE.act1], v_c, alpha, params[PLANT.accel_max_mps2], dt)
         state[STATE.act2] = _lag_toward(state[STATE.act2], steer_c, salpha, params[PLANT.steer_rate_max], dt)
         v = state[STATE.act1]
         if with_slip:
