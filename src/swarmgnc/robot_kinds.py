@@ -120,7 +120,7 @@ def _ground_motion(params) -> Motion:
 
 register(RobotKind(
     name="quadrotor",
-    summary="6-DOF quadrotor (X frame, motor lag, rotor and body drag, the ground)",
+    summary="6-DOF multirotor (X quadrotor, or N rotors as data; motor lag, rotor and body drag, the ground)",
     planar=False,
     flies=True,
     presets="swarmgnc.vehicles.quadrotor:PRESETS",

@@ -1,6 +1,12 @@
-"""Control allocation for the X-frame quadrotor: wrench [T, τx, τy, τz] → rotor speeds (MATH_SPEC §1.2).
+"""Control allocation: wrench [T, τx, τy, τz] → rotor speeds (MATH_SPEC §1.2), for the X-frame quadrotor
+and for any balanced frame of N rotors (4 ≤ N ≤ 8) given as data.
 
-The exact inverse of the mixer gives Ω_i² = ¼ [T/c_t + s_x,i τx/(d c_t) + s_y,i τy/(d c_t) + s_z,i τz/c_q].
+X quadrotor: the exact inverse of the mixer gives
+Ω_i² = ¼ [T/c_t + s_x,i τx/(d c_t) + s_y,i τy/(d c_t) + s_z,i τz/c_q].
+N rotors: Ω² = B⁺ u with B (4, N) the control-effectiveness matrix of the hubs and spins
+(``QuadrotorParams.effectiveness``) and B⁺ = Bᵀ(BBᵀ)⁻¹ its pseudo-inverse, the least-squares (smallest
+Σ Ω⁴) split. In a balanced frame B⁺'s thrust column is 1/(N c_t) on every rotor, so the collective is one
+number as on the quadrotor and the desaturation below is the same, rotor by rotor.
 When that leaves [Ω_min², Ω_max²] the allocator gives up authority in the order yaw, then thrust, then
 roll/pitch (roll/pitch has the highest priority, as in PX4), and raises a flag per axis so that the
 controllers' anti-windup stops integrating into the saturation.
@@ -16,14 +22,22 @@ import math
 import numpy as np
 
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 
-# the allocator's parameter array (``QuadrotorParams.allocator_array()`` packs it in this order)
-A_CT = 0  # c_t (N s²)
-A_ARM = 1  # moment arm d = ℓ_arm/√2 (m)
-A_CQ = 2  # c_q (N m s²)
-A_OMEGA_MIN = 3  # rad/s
-A_OMEGA_MAX = 4  # rad/s
-A_SIZE = 5
+MAX_ROTORS = 8  # as vehicles.quadrotor.MAX_ROTORS
+
+# the allocator's parameter array (``allocator_array``; ``QuadrotorParams.allocator_array()`` fills it)
+ALLOC = Layout(
+    "allocator_params",
+    ct=1,  # c_t (N s²)
+    arm=1,  # moment arm d = ℓ_arm/√2 (m)
+    cq=1,  # c_q (N m s²)
+    omega_min=1,  # rad/s
+    omega_max=1,  # rad/s
+    n_rotors=1,
+    general=1,  # 0.0: the X quadrotor's closed form; 1.0: B⁺ below
+    pinv=4 * MAX_ROTORS,  # B⁺ (N, 4), row by row (rotor i's row at pinv + 4 i)
+)
 
 SAT_T_HIGH = 0
 SAT_T_LOW = 1
@@ -41,15 +55,33 @@ S_Y = np.array([1.0, 1.0, -1.0, -1.0])
 S_Z = np.array([1.0, -1.0, 1.0, -1.0])
 
 
+def allocator_array(ct, d, cq, omega_min, omega_max, effectiveness=None) -> np.ndarray:
+    """The allocator's array (``ALLOC``): the X quadrotor's constants, or with ``effectiveness`` (B, (4, N))
+    the pseudo-inverse of a general frame."""
+    a = np.zeros(ALLOC.size)
+    a[ALLOC.ct], a[ALLOC.arm], a[ALLOC.cq] = ct, d, cq
+    a[ALLOC.omega_min], a[ALLOC.omega_max] = omega_min, omega_max
+    a[ALLOC.n_rotors] = 4
+    if effectiveness is not None:
+        B = np.asarray(effectiveness, dtype=float)
+        if B.shape[0] != 4 or not 4 <= B.shape[1] <= MAX_ROTORS:
+            raise ValueError(f"allocator: effectiveness must be (4, N) with 4 <= N <= {MAX_ROTORS}, got {B.shape}")
+        n = B.shape[1]
+        a[ALLOC.n_rotors] = n
+        a[ALLOC.general] = 1.0
+        a[ALLOC.pinv:ALLOC.pinv + 4 * n] = (B.T @ np.linalg.inv(B @ B.T)).ravel()
+    return a
+
+
 def mixer_matrix(P) -> np.ndarray:
-    """M with [T, τx, τy, τz] = M [Ω1², Ω2², Ω3², Ω4²]; ``P`` is the allocator array (A_*)."""
-    ct, d, cq = P[A_CT], P[A_ARM], P[A_CQ]
+    """M with [T, τx, τy, τz] = M [Ω1², Ω2², Ω3², Ω4²]; ``P`` is an X quadrotor's allocator array."""
+    ct, d, cq = P[ALLOC.ct], P[ALLOC.arm], P[ALLOC.cq]
     return np.array([np.full(4, ct), d * ct * S_X, d * ct * S_Y, cq * S_Z])
 
 
 def mixer_inverse(P) -> np.ndarray:
     """The exact inverse of ``mixer_matrix`` (its rows' sign patterns are orthogonal)."""
-    ct, d, cq = P[A_CT], P[A_ARM], P[A_CQ]
+    ct, d, cq = P[ALLOC.ct], P[ALLOC.arm], P[ALLOC.cq]
     return 0.25 * np.column_stack([np.full(4, 1.0 / ct), S_X / (d * ct), S_Y / (d * ct), S_Z / cq])
 
 
@@ -82,12 +114,15 @@ def _max4(a, b, c, d):
 def allocate(u, P, omega_cmd, flags):
     """Rotor-speed commands for the wrench ``u``, saturated with priority roll/pitch > thrust > yaw.
 
-    ``P``: the allocator array (``A_*``, from ``QuadrotorParams.allocator_array()``)."""
-    ct = P[A_CT]
-    d = P[A_ARM]
-    cq = P[A_CQ]
-    lo = P[A_OMEGA_MIN] * P[A_OMEGA_MIN]
-    hi = P[A_OMEGA_MAX] * P[A_OMEGA_MAX]
+    ``P``: the allocator array (``ALLOC``, from ``QuadrotorParams.allocator_array()``)."""
+    if P[ALLOC.general] != 0.0:
+        _allocate_n(u, P, omega_cmd, flags)
+        return
+    ct = P[ALLOC.ct]
+    d = P[ALLOC.arm]
+    cq = P[ALLOC.cq]
+    lo = P[ALLOC.omega_min] * P[ALLOC.omega_min]
+    hi = P[ALLOC.omega_max] * P[ALLOC.omega_max]
     for i in range(N_SAT_FLAGS):
         flags[i] = 0.0
 
@@ -112,14 +147,7 @@ def allocate(u, P, omega_cmd, flags):
         rp3 *= scale
         rp_min *= scale
         rp_max *= scale
-        if u[1] > 0.0:
-            flags[SAT_TX_POS] = 1.0
-        elif u[1] < 0.0:
-            flags[SAT_TX_NEG] = 1.0
-        if u[2] > 0.0:
-            flags[SAT_TY_POS] = 1.0
-        elif u[2] < 0.0:
-            flags[SAT_TY_NEG] = 1.0
+        _flag_roll_pitch(u, flags)
     rp = (rp0, rp1, rp2, rp3)
 
     # 2. shift the collective so that every rotor fits
@@ -148,3 +176,66 @@ def allocate(u, P, omega_cmd, flags):
         w2 = base_t + rp[i] + k * yw[i]
         w2 = min(max(w2, lo), hi)
         omega_cmd[i] = math.sqrt(w2)
+
+
+@njit
+def _flag_roll_pitch(u, flags):
+    if u[1] > 0.0:
+        flags[SAT_TX_POS] = 1.0
+    elif u[1] < 0.0:
+        flags[SAT_TX_NEG] = 1.0
+    if u[2] > 0.0:
+        flags[SAT_TY_POS] = 1.0
+    elif u[2] < 0.0:
+        flags[SAT_TY_NEG] = 1.0
+
+
+@njit
+def _allocate_n(u, P, omega_cmd, flags):
+    """``allocate`` for N rotors: Ω² = B⁺ u split into the collective (one number in a balanced frame), the
+    roll/pitch and the yaw parts, desaturated in the same order as the X quadrotor's."""
+    n = int(P[ALLOC.n_rotors])
+    lo = P[ALLOC.omega_min] * P[ALLOC.omega_min]
+    hi = P[ALLOC.omega_max] * P[ALLOC.omega_max]
+    for i in range(N_SAT_FLAGS):
+        flags[i] = 0.0
+    base_t = u[0] / (n * P[ALLOC.ct])
+    rp = omega_cmd  # holds the roll/pitch parts until the commands overwrite them, rotor by rotor
+    rp_min = np.inf
+    rp_max = -np.inf
+    for i in range(n):
+        row = ALLOC.pinv + 4 * i
+        rp[i] = P[row + 1] * u[1] + P[row + 2] * u[2]
+        rp_min = min(rp_min, rp[i])
+        rp_max = max(rp_max, rp[i])
+    # 1. roll/pitch must fit inside the rotor range on its own
+    spread = rp_max - rp_min
+    if spread > hi - lo:
+        scale = (hi - lo) / spread
+        for i in range(n):
+            rp[i] *= scale
+        rp_min *= scale
+        rp_max *= scale
+        _flag_roll_pitch(u, flags)
+    # 2. shift the collective so that every rotor fits
+    if base_t > hi - rp_max:
+        base_t = hi - rp_max
+        flags[SAT_T_HIGH] = 1.0
+    elif base_t < lo - rp_min:
+        base_t = lo - rp_min
+        flags[SAT_T_LOW] = 1.0
+    # 3. as much yaw as the remaining headroom allows
+    k = 1.0
+    for i in range(n):
+        b = base_t + rp[i]
+        yw = P[ALLOC.pinv + 4 * i + 3] * u[3]
+        if yw > 0.0:
+            k = min(k, (hi - b) / yw)
+        elif yw < 0.0:
+            k = min(k, (lo - b) / yw)
+    if k < 1.0:
+        k = max(k, 0.0)
+        flags[SAT_TZ_POS if u[3] > 0.0 else SAT_TZ_NEG] = 1.0
+    for i in range(n):
+        w2 = base_t + rp[i] + k * P[ALLOC.pinv + 4 * i + 3] * u[3]
+        omega_cmd[i] = math.sqrt(min(max(w2, lo), hi))

@@ -69,8 +69,7 @@ from swarmgnc.sensors.mocap import (
     MocapParams, mocap_row, mocap_sample_due, mocap_update_state, mocap_visible_count, new_buffer)
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.quadrotor import (
-    GRAVITY, Q_ARM, Q_CT, Q_GRAV, Q_JXX, Q_JYY, Q_JZZ, Q_MASS, STATE_SIZE, QuadrotorParams, hover_state,
-    quad_rk4_step)
+    GRAVITY, QP, QuadrotorParams, hover_state, quad_rk4_step)
 from swarmgnc.vehicles.wind import (
     GUST_NONE, WIND, WindParams, gust_coefficients, gust_state_new,
     gust_step_cached, wind_at)
@@ -96,7 +95,7 @@ LOG = Layout(
     v=3,
     q=4,
     w=3,
-    rotor=4,
+    rotor=4,  # the first four rotors' speeds (LOG_ROTORS; a hexarotor's others are not logged)
     pref=3,
     vref=3,
     pest=3,
@@ -109,6 +108,8 @@ LOG = Layout(
     qest=4,  # attitude the controller flew on (4)
     degraded=1,  # 1 while navigation dead-reckons (GNSS dropout)
 )
+
+LOG_ROTORS = 4
 
 # mocap-source filter state ("src" array): navigation.mocap_fusion's S_* layout (imported above)
 
@@ -303,9 +304,12 @@ def _ground_step(t, dt, x, P, gnd, spec_force):
             x[6 + i] = gnd[GROUND.rest_q + i]
         _rest_force(x, spec_force)
         return
-    m = P[Q_MASS]
-    d = P[Q_ARM]
-    thrust = P[Q_CT] * (x[13] * x[13] + x[14] * x[14] + x[15] * x[15] + x[16] * x[16])
+    m = P[QP.mass]
+    d = P[QP.arm]
+    w2sum = 0.0
+    for i in range(13, x.shape[0]):
+        w2sum += x[i] * x[i]
+    thrust = P[QP.ct] * w2sum
     if gnd[GROUND.landed] != 0.0:
         if thrust <= m * GRAVITY:
             _freeze_level(x, gnd, spec_force, False)
@@ -402,9 +406,9 @@ def _ground_step(t, dt, x, P, gnd, spec_force):
     x[0] += ax * dt * dt
     x[1] += ay * dt * dt
     x[2] += az * dt * dt
-    x[10] += tx / P[Q_JXX] * dt
-    x[11] += ty / P[Q_JYY] * dt
-    x[12] += tz / P[Q_JZZ] * dt
+    x[10] += tx / P[QP.inertia] * dt
+    x[11] += ty / P[QP.inertia + 1] * dt
+    x[12] += tz / P[QP.inertia + 2] * dt
     # the accelerometer also feels the ground
     spec_force[0] += r00 * ax + r10 * ay + r20 * az
     spec_force[1] += r01 * ax + r11 * ay + r21 * az
@@ -443,7 +447,7 @@ def _crash(t, x, gnd, cause, deepest, cos_tilt, spec_force):
     for i in range(3):
         x[3 + i] = 0.0
         x[10 + i] = 0.0
-    for i in range(13, 17):
+    for i in range(13, x.shape[0]):
         x[i] = 0.0
     _rest_force(x, spec_force)
 
@@ -530,13 +534,13 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
          stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, bs_gains, bs_state, pid_gains,
          pid_state, path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet, work, rot, pj, gnd, log))
     dt_c = dt * ctrl_every
-    mass = P[Q_MASS]
-    T_min = 4.0 * P[5] * P[8] * P[8]
-    T_max = 4.0 * P[5] * P[9] * P[9]
+    mass = P[QP.mass]
+    T_min = P[QP.n_rotors] * P[QP.ct] * P[QP.omega_min] * P[QP.omega_min]
+    T_max = P[QP.n_rotors] * P[QP.ct] * P[QP.omega_max] * P[QP.omega_max]
     J = work[WK_J:WK_J + 3]
-    J[0] = P[Q_JXX]
-    J[1] = P[Q_JYY]
-    J[2] = P[Q_JZZ]
+    J[0] = P[QP.inertia]
+    J[1] = P[QP.inertia + 1]
+    J[2] = P[QP.inertia + 2]
     meas_x = work[WK_MEAS:WK_MEAS + 13]
     meas_p = meas_x[0:3]
     meas_v = meas_x[3:6]
@@ -600,8 +604,9 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
         # --- control step ---
         if control_now and gnd[GROUND.armed] == 0.0:
             for i in range(4):
-                omega_cmd[i] = 0.0  # disarmed (or crashed): motors off
                 wrench[i] = 0.0
+            for i in range(omega_cmd.shape[0]):
+                omega_cmd[i] = 0.0  # disarmed (or crashed): motors off
                 if abs(x[13 + i]) < 1e-3:
                     x[13 + i] = 0.0  # stopped (an exponential spin-down would reach subnormal numbers, ~100× slower)
         elif control_now and src_kind == SRC_ESTIMATED and (est_out[es.E_VALID] == 0.0 or t < src_par[SOURCE_PARAMS.align]):
@@ -673,7 +678,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
         quad_rk4_step(x, omega_cmd, wind_now, f_ext, P, dt, scratch)
         # the accelerometer reads the specific force of the step just taken (its first RK4 stage)
         quat_to_rot_into((x[6], x[7], x[8], x[9]), R_true)
-        rot_apply_t_into(R_true, (scratch[0, 3], scratch[0, 4], scratch[0, 5] - P[Q_GRAV]), spec_force)
+        rot_apply_t_into(R_true, (scratch[0, 3], scratch[0, 4], scratch[0, 5] - P[QP.gravity]), spec_force)
         if x[2] > z_near:
             _ground_step(t + dt, dt, x, P, gnd, spec_force)
         # --- log ---
@@ -684,7 +689,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
         if log_now and log_row < log.shape[0]:
             row = log[log_row]
             row[LOG.t] = t + dt
-            for i in range(17):
+            for i in range(13 + LOG_ROTORS):
                 row[LOG.p + i] = x[i]
             for i in range(3):
                 row[LOG.pref + i] = ref_jet[0, i]
@@ -747,7 +752,7 @@ class QuadSimConfig:
     speed_ramp_s: float = 2.0  # v_ref ramps from 0 over this time
     yaw: float = 0.0  # constant heading reference (rad)
     yaw_mode: str = "constant"  # "constant" | "heading" (of the path / reference velocity)
-    initial_state: object = None  # 17-state; default: hovering at the path's start (or the origin, 1 m up)
+    initial_state: object = None  # (13 + N)-state; default: hovering at the path's start (or the origin, 1 m up)
     state_source: str = "mocap"
     mocap: MocapParams = field(default_factory=MocapParams)
     mocap_filter_bandwidth: float = 4.0  # ω_c of the mocap source's complementary filter (rad/s)
@@ -848,10 +853,11 @@ class QuadSim:
         self.step = 0
         self.stream = rng.make_stream(c.seed, f"{c.name}/sim")
         self.f_ext = np.zeros(3)
-        self.omega_cmd = np.zeros(4)
+        self.omega_cmd = np.zeros(self.params.n_rotors)
         self.wrench = np.zeros(4)
         self.sat_flags = np.zeros(N_SAT_FLAGS)
-        self.scratch = np.zeros((5, STATE_SIZE))
+        n_state = 13 + self.params.n_rotors
+        self.scratch = np.zeros((5, n_state))
         self.wind_now = np.zeros(3)
         self.spec_force = np.array([0.0, 0.0, -GRAVITY])
         self.ref_jet = np.zeros((5, 3))
@@ -866,8 +872,8 @@ class QuadSim:
         # initial state
         if c.initial_state is not None:
             self.x = np.array(c.initial_state, dtype=float)
-            if self.x.shape != (STATE_SIZE,):
-                raise UserError(f"initial_state: needs {STATE_SIZE} numbers, got shape {self.x.shape}")
+            if self.x.shape != (n_state,):
+                raise UserError(f"initial_state: needs {n_state} numbers, got shape {self.x.shape}")
         elif c.path is not None:
             g0 = c.path.gamma_range[0]
             self.x = hover_state(c.path.jet(g0)[0], c.yaw, self.params)
@@ -883,8 +889,8 @@ class QuadSim:
             self.x[10:13] = 0.0
             _freeze_level(self.x, self.gnd, self.spec_force, True)
             if not armed:
-                self.x[13:17] = 0.0
-        self.omega_cmd[:] = self.x[13:17]
+                self.x[13:] = 0.0
+        self.omega_cmd[:] = self.x[13:]
         self.refm_state = np.zeros((4, 3))
         self.refm_state[0] = self.x[0:3]
         self.refm_state[1] = self.x[3:6]

@@ -1,11 +1,13 @@
-"""Quadrotor 6-DOF plant: rigid body in NED/FRD, four rotors in an X frame, motor lag, gyroscopic
+"""Multirotor 6-DOF plant: rigid body in NED/FRD, four rotors in an X frame (or N as data), motor lag, gyroscopic
 torque, rotor drag and translational lift per rotor at its hub, body drag (MATH_SPEC §1; the per-rotor
 aerodynamics as RotorPy models them, docs/plant.md).
 
 State ``x`` (17, float64): ``p[0:3]`` NED position, ``v[3:6]`` inertial velocity, ``q[6:10]`` attitude
 (Hamilton, scalar first, body→world), ``ω[10:13]`` body rates (FRD), ``Ω[13:17]`` rotor speeds (rad/s).
 Rotors: 1 front-right, 2 front-left, 3 rear-left, 4 rear-right, hubs at r_i = d (±1, ±1, 0); 1 and 3 spin
-CCW seen from above.
+CCW seen from above. Other frames (``hexarotor``) give their N hubs and spins as data
+(``rotor_positions``, ``rotor_spins``): the state has 13 + N values and the kernels sum the rotors in a loop;
+the X quadrotor keeps its closed form.
 
 Equations (inertial form, MATH_SPEC Eq. 1e, 1c, 1d):
     ṗ = v,  m v̇ = R Σ_i F_i + R f_D + m g u3 + f_ext,  J ω̇ = Σ_i r_i × F_i + τ_yaw − ω × Jω + τ_gyro,
@@ -21,44 +23,40 @@ The wind is sampled once per physics step (held over the step's RK4 stages).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit, njit_inline
+from swarmgnc.core.layout import XYZ, Layout, pack
 
 GRAVITY = 9.80665
-STATE_SIZE = 17
+STATE_SIZE = 17  # the quadrotor's: 13 rigid-body states and 4 rotor speeds (13 + N for N rotors)
+MAX_ROTORS = 8
 
-# indices into the packed parameter array
-Q_MASS = 0
-Q_JXX = 1
-Q_JYY = 2
-Q_JZZ = 3
-Q_ARM = 4  # moment arm d = ℓ_arm/√2 (X frame)
-Q_CT = 5
-Q_CQ = 6
-Q_TAU_M = 7
-Q_OMEGA_MIN = 8
-Q_OMEGA_MAX = 9
-Q_JM = 10
-Q_DRX = 11
-Q_DRY = 12
-Q_DRZ = 13
-Q_CDX = 14
-Q_CDY = 15
-Q_CDZ = 16
-Q_KDX = 17  # per-rotor drag coefficients k = D_r / (4 Ω_h) (kg/rad), x, y, z
-Q_KDY = 18
-Q_KDZ = 19
-Q_KH = 20  # translational lift k_h (kg/m)
-Q_GRAV = 21  # gravity g (m/s²)
-Q_AERO = 22  # 1.0 when any per-rotor term (k_d, k_z, k_h) is non-zero, else 0.0: the hub terms are skipped
-Q_NPARAM = 23
+# the packed parameter array (``QuadrotorParams.to_array``); ``hub`` holds the N hub positions (body FRD, m)
+# row by row and ``spin`` each rotor's spin about +z_B, both padded with zeros to MAX_ROTORS
+QP = Layout(
+    "quadrotor_params",
+    mass=1, inertia=XYZ,
+    arm=1,  # moment arm d = ℓ_arm/√2 (X frame)
+    ct=1, cq=1, tau_m=1, omega_min=1, omega_max=1, jm=1,
+    rotor_drag=XYZ, body_drag=XYZ,
+    k_rotor=XYZ,  # per-rotor drag coefficients k = D_r / (N Ω_h) (kg/rad), x, y, z
+    k_h=1,  # translational lift k_h (kg/m)
+    gravity=1,  # g (m/s²)
+    aero=1,  # 1.0 when any per-rotor term (k_d, k_z, k_h) is non-zero, else 0.0: the hub terms are skipped
+    n_rotors=1,  # N
+    general=1,  # 0.0: the four-rotor X frame, summed in closed form; 1.0: the general loop over N hubs
+    hub=3 * MAX_ROTORS,
+    spin=MAX_ROTORS,
+)
 
-# spin direction of each rotor about +z_B (down): CCW seen from above = −1
+# spin direction of each rotor about +z_B (down) in the X frame: CCW seen from above = −1
 SPIN = np.array([-1.0, 1.0, -1.0, 1.0])
+# the X frame's hubs in units of d: 1 front-right, 2 front-left, 3 rear-left, 4 rear-right (FRD: +y is right)
+X_HUBS = np.array([[1.0, 1.0, 0.0], [1.0, -1.0, 0.0], [-1.0, -1.0, 0.0], [-1.0, 1.0, 0.0]])
 
 
 def _all_numbers(values) -> bool:
@@ -86,13 +84,17 @@ class QuadrotorParams:
     translational_lift: float = 0.0  # k_h (kg/m): each rotor's thrust gains k_h (a_x² + a_y²) at hub airspeed a
     gravity: float = GRAVITY  # g (m/s²) of the plant; RotorPy's presets use 9.81
     radius: float = 0.25  # bounding radius for collisions (m)
+    # the rotor geometry as data: hub positions (body FRD, m) and spins about +z_B (+1 CW seen from above,
+    # −1 CCW), one per rotor; both empty = the four-rotor X frame of arm_length (X_HUBS, SPIN)
+    rotor_positions: tuple = field(default=(), metadata={"width": 3 * MAX_ROTORS})
+    rotor_spins: tuple = field(default=(), metadata={"width": MAX_ROTORS})
     name: str = "custom"
 
     def __post_init__(self):
         # overrides come from scenario files: a value of the wrong type is named here, not met as a TypeError
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == "name":
+            if f.name in ("name", "rotor_positions", "rotor_spins"):
                 continue
             if f.name in ("inertia", "rotor_drag", "body_drag"):
                 if isinstance(value, (str, bytes)) or not _all_numbers(value if np.iterable(value) else [value]):
@@ -118,10 +120,59 @@ class QuadrotorParams:
         for key in ("rotor_inertia", "translational_lift"):
             if getattr(self, key) < 0:
                 raise UserError(f"quadrotor.{key}: must be >= 0, got {getattr(self, key)}")
+        self._check_geometry()
         if self.max_thrust <= self.mass * self.gravity:
             raise UserError(
                 f"quadrotor.rotor_speed_max: {self.rotor_speed_max} rad/s gives {self.max_thrust:.2f} N, "
                 f"not enough to lift {self.mass} kg")
+
+    def _check_geometry(self):
+        if not self.rotor_positions and not self.rotor_spins:
+            return
+        hubs, spins = self.rotor_positions, self.rotor_spins
+        if not (4 <= len(hubs) <= MAX_ROTORS) or len(spins) != len(hubs):
+            raise UserError(f"quadrotor.rotor_positions: needs 4 to {MAX_ROTORS} hubs and as many rotor_spins, "
+                            f"got {len(hubs)} and {len(spins)}")
+        for h in hubs:
+            if isinstance(h, (str, bytes)) or not np.iterable(h) or len(h) != 3 or not _all_numbers(h):
+                raise UserError(f"quadrotor.rotor_positions: each hub needs three finite numbers, got {h!r}")
+        if any(sp not in (-1, 1) for sp in spins):
+            raise UserError(f"quadrotor.rotor_spins: each spin must be +1 or -1, got {spins!r}")
+        self.rotor_positions = tuple(tuple(float(v) for v in h) for h in hubs)
+        self.rotor_spins = tuple(float(sp) for sp in spins)
+        r = np.array(self.rotor_positions)
+        # a balanced frame (hubs centred on the centre of mass, as many rotors each way) hovers with equal
+        # rotor speeds: the allocator's collective is then the same on every rotor
+        if abs(r[:, 0].sum()) > 1e-9 or abs(r[:, 1].sum()) > 1e-9 or sum(self.rotor_spins) != 0:
+            raise UserError("quadrotor.rotor_positions: the frame must be balanced (hubs summing to 0 in x and y, "
+                            "as many rotors spinning each way)")
+        if np.linalg.matrix_rank(self.effectiveness()) < 4:
+            raise UserError("quadrotor.rotor_positions: these hubs and spins cannot produce every thrust and torque")
+
+    @property
+    def n_rotors(self) -> int:
+        return len(self.rotor_spins) if self.rotor_spins else 4
+
+    @property
+    def general_frame(self) -> bool:
+        """True unless the four-rotor X frame of ``arm_length`` (which the kernels sum in closed form)."""
+        return bool(self.rotor_spins)
+
+    @property
+    def hubs(self) -> np.ndarray:
+        """(N, 3) hub positions, body FRD (m)."""
+        return np.array(self.rotor_positions) if self.general_frame else self.moment_arm * X_HUBS
+
+    @property
+    def spins(self) -> np.ndarray:
+        return np.array(self.rotor_spins) if self.general_frame else SPIN.copy()
+
+    def effectiveness(self) -> np.ndarray:
+        """B (4, N) with [T, τx, τy, τz] = B [Ω_1², …, Ω_N²]: thrust −c_t Ω² u3 at hub r gives τ = c_t (−r_y, r_x)
+        about x, y, the reaction −s c_q Ω² about z (MATH_SPEC §1.2)."""
+        r = self.hubs
+        ct, cq = self.thrust_coeff, self.torque_coeff
+        return np.array([np.full(len(r), ct), -ct * r[:, 1], ct * r[:, 0], -cq * self.spins])
 
     @classmethod
     def preset(cls, name: str, **overrides) -> "QuadrotorParams":
@@ -140,45 +191,37 @@ class QuadrotorParams:
 
     @property
     def max_thrust(self) -> float:
-        return 4.0 * self.thrust_coeff * self.rotor_speed_max**2
+        return self.n_rotors * self.thrust_coeff * self.rotor_speed_max**2
 
     @property
     def min_thrust(self) -> float:
-        return 4.0 * self.thrust_coeff * self.rotor_speed_min**2
+        return self.n_rotors * self.thrust_coeff * self.rotor_speed_min**2
 
     @property
     def hover_rotor_speed(self) -> float:
-        return math.sqrt(self.mass * self.gravity / (4.0 * self.thrust_coeff))
+        return math.sqrt(self.mass * self.gravity / (self.n_rotors * self.thrust_coeff))
 
     @property
     def rotor_drag_coeff(self) -> tuple:
-        """Per-rotor drag coefficients (k_d, k_d, k_z) in kg/rad: ``rotor_drag`` / (4 Ω_h)."""
-        return tuple(d / (4.0 * self.hover_rotor_speed) for d in self.rotor_drag)
+        """Per-rotor drag coefficients (k_d, k_d, k_z) in kg/rad: ``rotor_drag`` / (N Ω_h)."""
+        return tuple(d / (self.n_rotors * self.hover_rotor_speed) for d in self.rotor_drag)
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(Q_NPARAM)
-        a[Q_MASS] = self.mass
-        a[Q_JXX:Q_JZZ + 1] = self.inertia
-        a[Q_ARM] = self.moment_arm
-        a[Q_CT] = self.thrust_coeff
-        a[Q_CQ] = self.torque_coeff
-        a[Q_TAU_M] = self.motor_time_constant
-        a[Q_OMEGA_MIN] = self.rotor_speed_min
-        a[Q_OMEGA_MAX] = self.rotor_speed_max
-        a[Q_JM] = self.rotor_inertia
-        a[Q_DRX:Q_DRZ + 1] = self.rotor_drag
-        a[Q_CDX:Q_CDZ + 1] = self.body_drag
-        a[Q_KDX:Q_KDZ + 1] = self.rotor_drag_coeff
-        a[Q_KH] = self.translational_lift
-        a[Q_GRAV] = self.gravity
-        a[Q_AERO] = 1.0 if any(self.rotor_drag) or self.translational_lift > 0 else 0.0
-        return a
+        hub = np.zeros((MAX_ROTORS, 3))
+        hub[:self.n_rotors] = self.hubs
+        spin = np.zeros(MAX_ROTORS)
+        spin[:self.n_rotors] = self.spins
+        return pack(QP, self, mass=self.mass, arm=self.moment_arm, ct=self.thrust_coeff, cq=self.torque_coeff,
+                    tau_m=self.motor_time_constant, omega_min=self.rotor_speed_min, omega_max=self.rotor_speed_max,
+                    jm=self.rotor_inertia, k_rotor=self.rotor_drag_coeff, k_h=self.translational_lift,
+                    aero=1.0 if any(self.rotor_drag) or self.translational_lift > 0 else 0.0,
+                    n_rotors=self.n_rotors, general=float(self.general_frame), hub=hub, spin=spin)
 
     def allocator_array(self) -> np.ndarray:
-        """What the control allocator needs, in its order: [c_t, d, c_q, Ω_min, Ω_max]
-        (``swarmgnc.control.mixer.A_*``)."""
-        return np.array([self.thrust_coeff, self.moment_arm, self.torque_coeff, self.rotor_speed_min,
-                         self.rotor_speed_max])
+        """What the control allocator needs (``swarmgnc.control.mixer.ALLOC``)."""
+        from swarmgnc.control.mixer import allocator_array
+        return allocator_array(self.thrust_coeff, self.moment_arm, self.torque_coeff, self.rotor_speed_min,
+                               self.rotor_speed_max, None if not self.general_frame else self.effectiveness())
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -208,26 +251,51 @@ def _aero() -> QuadrotorParams:
         rotor_inertia=3e-5, rotor_drag=(0.2, 0.2, 0.1), body_drag=(0.012, 0.012, 0.02), radius=0.3)
 
 
-PRESETS = {"hummingbird": _hummingbird(), "aero": _aero()}
+def _hexarotor() -> QuadrotorParams:
+    # A ~2 kg inspection hexacopter in the hex-X frame of a 550 mm class airframe (DJI F550-like: 0.275 m
+    # hubs at ±30°, ±90°, ±150° from the nose, neighbours spinning opposite ways). Every number is a
+    # placeholder scaled from the aero preset, not identified on hardware: c_t gives hover at ~570 rad/s and a
+    # thrust-to-weight of ~2.8, c_q/c_t = 0.016 m, J from a 2 kg frame of this span.
+    arm = 0.275
+    angles = np.radians([30.0, 90.0, 150.0, 210.0, 270.0, 330.0])
+    hubs = tuple((float(arm * math.cos(a)), float(arm * math.sin(a)), 0.0) for a in angles)
+    return QuadrotorParams(
+        name="hexarotor", mass=2.0, inertia=(0.035, 0.035, 0.06), arm_length=arm, thrust_coeff=1.0e-5,
+        torque_coeff=1.6e-7, motor_time_constant=0.04, rotor_speed_min=100.0, rotor_speed_max=950.0,
+        rotor_inertia=4e-5, rotor_drag=(0.3, 0.3, 0.15), body_drag=(0.02, 0.02, 0.03), radius=0.45,
+        rotor_positions=hubs, rotor_spins=(-1, 1, -1, 1, -1, 1))
+
+
+PRESETS = {"hummingbird": _hummingbird(), "aero": _aero(), "hexarotor": _hexarotor()}
 
 
 def hover_state(position=(0.0, 0.0, -1.0), yaw: float = 0.0, params: QuadrotorParams | None = None) -> np.ndarray:
-    """A state at rest at ``position`` (NED) with heading ``yaw`` and rotors at hover speed."""
-    x = np.zeros(STATE_SIZE)
+    """A state at rest at ``position`` (NED) with heading ``yaw`` and rotors at hover speed (13 + N values)."""
+    x = np.zeros(13 + (4 if params is None else params.n_rotors))
     x[0:3] = position
     x[6] = math.cos(yaw / 2)
     x[9] = math.sin(yaw / 2)
     if params is not None:
-        x[13:17] = params.hover_rotor_speed
+        x[13:] = params.hover_rotor_speed
     return x
 
 
 @njit
 def rotor_wrench(omega, P, out):
     """Total thrust and body torques [T, τx, τy, τz] of rotor speeds ``omega`` (MATH_SPEC §1.2)."""
-    ct = P[Q_CT]
-    d = P[Q_ARM]
-    cq = P[Q_CQ]
+    if P[QP.general] != 0.0:
+        for j in range(4):
+            out[j] = 0.0
+        for i in range(int(P[QP.n_rotors])):
+            w2 = omega[i] * omega[i]
+            out[0] += P[QP.ct] * w2
+            out[1] -= P[QP.ct] * P[QP.hub + 3 * i + 1] * w2
+            out[2] += P[QP.ct] * P[QP.hub + 3 * i] * w2
+            out[3] -= P[QP.cq] * P[QP.spin + i] * w2
+        return
+    ct = P[QP.ct]
+    d = P[QP.arm]
+    cq = P[QP.cq]
     w1 = omega[0] * omega[0]
     w2 = omega[1] * omega[1]
     w3 = omega[2] * omega[2]
@@ -236,6 +304,30 @@ def rotor_wrench(omega, P, out):
     out[1] = d * ct * (-w1 + w2 + w3 - w4)
     out[2] = d * ct * (w1 + w2 - w3 - w4)
     out[3] = cq * (w1 - w2 + w3 - w4)
+
+
+@njit_inline
+def _frame_and_body_drag(qw, qx, qy, qz, vx, vy, vz, wind, P):
+    """The rotation matrix (body→world, row by row), the air-relative velocity in the body frame and the body
+    (parasitic) drag at the centre of mass, as one tuple."""
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r01 = 2.0 * (qx * qy - qw * qz)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r20 = 2.0 * (qx * qz - qw * qy)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    ax_ = vx - wind[0]
+    ay_ = vy - wind[1]
+    az_ = vz - wind[2]
+    ub = r00 * ax_ + r10 * ay_ + r20 * az_
+    vb = r01 * ax_ + r11 * ay_ + r21 * az_
+    wb = r02 * ax_ + r12 * ay_ + r22 * az_
+    speed = math.sqrt(ub * ub + vb * vb + wb * wb)
+    return (r00, r01, r02, r10, r11, r12, r20, r21, r22, ub, vb, wb,
+            -P[QP.body_drag] * speed * ub, -P[QP.body_drag + 1] * speed * vb, -P[QP.body_drag + 2] * speed * wb)
 
 
 # inlined into quad_rk4_step at numba's level: as a call, each of the four stages passed the 17-tuple and four
@@ -247,39 +339,19 @@ def _derivative(s, omega_cmd, wind, f_ext, P):
     qw, qx, qy, qz = s[6], s[7], s[8], s[9]
     wx, wy, wz = s[10], s[11], s[12]
     o1, o2, o3, o4 = s[13], s[14], s[15], s[16]
-    m = P[Q_MASS]
-    ct = P[Q_CT]
-    d = P[Q_ARM]
-    cq = P[Q_CQ]
+    m = P[QP.mass]
+    ct = P[QP.ct]
+    d = P[QP.arm]
+    cq = P[QP.cq]
     s1, s2, s3, s4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4
 
-    # rotation matrix (body→world)
-    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    r01 = 2.0 * (qx * qy - qw * qz)
-    r02 = 2.0 * (qx * qz + qw * qy)
-    r10 = 2.0 * (qx * qy + qw * qz)
-    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    r12 = 2.0 * (qy * qz - qw * qx)
-    r20 = 2.0 * (qx * qz - qw * qy)
-    r21 = 2.0 * (qy * qz + qw * qx)
-    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-
-    # air-relative velocity in the body frame; body (parasitic) drag at the centre of mass
-    ax_ = s[3] - wind[0]
-    ay_ = s[4] - wind[1]
-    az_ = s[5] - wind[2]
-    ub = r00 * ax_ + r10 * ay_ + r20 * az_
-    vb = r01 * ax_ + r11 * ay_ + r21 * az_
-    wb = r02 * ax_ + r12 * ay_ + r22 * az_
-    speed = math.sqrt(ub * ub + vb * vb + wb * wb)
-    fbx = -P[Q_CDX] * speed * ub
-    fby = -P[Q_CDY] * speed * vb
-    fbz = -P[Q_CDZ] * speed * wb
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, ub, vb, wb, fbx, fby, fbz = _frame_and_body_drag(
+        qw, qx, qy, qz, s[3], s[4], s[5], wind, P)
     T = ct * (s1 + s2 + s3 + s4)
     tx = d * ct * (-s1 + s2 + s3 - s4)
     ty = d * ct * (s1 + s2 - s3 - s4)
     tz = cq * (s1 - s2 + s3 - s4)
-    if P[Q_AERO] != 0.0:
+    if P[QP.aero] != 0.0:
         # rotor drag H_i = −Ω_i k ∘ a_i and lift k_h (a_ix² + a_iy²) at each hub r_i = d (sx_i, sy_i, 0), with
         # a_i = (ub − r d sy_i, vb + r d sx_i, wb + (p sy_i − q sx_i) d), summed over the rotors in closed form
         # (docs/plant.md): S, A, B, C are Σ Ω_i weighted by 1, sy_i, sx_i, sx_i sy_i
@@ -288,7 +360,7 @@ def _derivative(s, omega_cmd, wind, f_ext, P):
         B = o1 + o2 - o3 - o4
         C = o1 - o2 + o3 - o4
         rd, pd, qd = wz * d, wx * d, wy * d
-        kx, ky, kz, kh = P[Q_KDX], P[Q_KDY], P[Q_KDZ], P[Q_KH]
+        kx, ky, kz, kh = P[QP.k_rotor], P[QP.k_rotor + 1], P[QP.k_rotor + 2], P[QP.k_h]
         fbx -= kx * (ub * S - rd * A)
         fby -= ky * (vb * S + rd * B)
         fbz -= kz * (wb * S + pd * A - qd * B)
@@ -303,11 +375,11 @@ def _derivative(s, omega_cmd, wind, f_ext, P):
     fx = r00 * fbx + r01 * fby + r02 * fbz + f_ext[0]
     fy = r10 * fbx + r11 * fby + r12 * fbz + f_ext[1]
     fz = r20 * fbx + r21 * fby + r22 * fbz + f_ext[2]
-    jx, jy, jz = P[Q_JXX], P[Q_JYY], P[Q_JZZ]
-    hs = P[Q_JM] * (-o1 + o2 - o3 + o4)  # rotor angular momentum about +z_B
-    inv_tau = 1.0 / P[Q_TAU_M]
+    jx, jy, jz = P[QP.inertia], P[QP.inertia + 1], P[QP.inertia + 2]
+    hs = P[QP.jm] * (-o1 + o2 - o3 + o4)  # rotor angular momentum about +z_B
+    inv_tau = 1.0 / P[QP.tau_m]
     # ṗ = v, v̇, q̇ = ½ q ⊗ [0, ω], J ω̇ = τ − ω × Jω + τ_gyro with τ_gyro = −ω × (h u3) = h [−q, p, 0], Ω̇
-    return (s[3], s[4], s[5], fx / m, fy / m, fz / m + P[Q_GRAV],
+    return (s[3], s[4], s[5], fx / m, fy / m, fz / m + P[QP.gravity],
             0.5 * (-qx * wx - qy * wy - qz * wz),
             0.5 * (qw * wx + qy * wz - qz * wy),
             0.5 * (qw * wy - qx * wz + qz * wx),
@@ -334,8 +406,83 @@ def _as_tuple17(x):
 
 
 @njit
+def _derivative_n(x, omega_cmd, wind, f_ext, P, dx):
+    """The derivative of a (13 + N)-state, the rotors summed one by one over their hubs and spins in ``P``:
+    the same model as ``_derivative`` for any balanced frame (the module docstring's sums, term by term)."""
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    wx, wy, wz = x[10], x[11], x[12]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, ub, vb, wb, fbx, fby, fbz = _frame_and_body_drag(
+        qw, qx, qy, qz, x[3], x[4], x[5], wind, P)
+    kx, ky, kz, kh = P[QP.k_rotor], P[QP.k_rotor + 1], P[QP.k_rotor + 2], P[QP.k_h]
+    ct, cq = P[QP.ct], P[QP.cq]
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    hs = 0.0  # rotor angular momentum about +z_B over J_m
+    inv_tau = 1.0 / P[QP.tau_m]
+    for i in range(int(P[QP.n_rotors])):
+        rx, ry, rz = P[QP.hub + 3 * i], P[QP.hub + 3 * i + 1], P[QP.hub + 3 * i + 2]
+        sp = P[QP.spin + i]
+        o = x[13 + i]
+        # hub airspeed a = v_rel,B + ω × r; force F = −Ω k ∘ a − (c_t Ω² + k_h (a_x² + a_y²)) u3 at r
+        hx = ub + wy * rz - wz * ry
+        hy = vb + wz * rx - wx * rz
+        hz = wb + wx * ry - wy * rx
+        gx = -o * kx * hx
+        gy = -o * ky * hy
+        gz = -o * kz * hz - (ct * o * o + kh * (hx * hx + hy * hy))
+        fbx += gx
+        fby += gy
+        fbz += gz
+        tx += ry * gz - rz * gy
+        ty += rz * gx - rx * gz
+        tz += rx * gy - ry * gx - cq * sp * o * o
+        hs += sp * o
+        dx[13 + i] = (omega_cmd[i] - o) * inv_tau
+    hs *= P[QP.jm]
+    m = P[QP.mass]
+    dx[0] = x[3]
+    dx[1] = x[4]
+    dx[2] = x[5]
+    dx[3] = (r00 * fbx + r01 * fby + r02 * fbz + f_ext[0]) / m
+    dx[4] = (r10 * fbx + r11 * fby + r12 * fbz + f_ext[1]) / m
+    dx[5] = (r20 * fbx + r21 * fby + r22 * fbz + f_ext[2]) / m + P[QP.gravity]
+    dx[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    dx[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dx[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    dx[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    jx, jy, jz = P[QP.inertia], P[QP.inertia + 1], P[QP.inertia + 2]
+    dx[10] = (tx - (wy * jz * wz - wz * jy * wy) - hs * wy) / jx
+    dx[11] = (ty - (wz * jx * wx - wx * jz * wz) + hs * wx) / jy
+    dx[12] = (tz - (wx * jy * wy - wy * jx * wx)) / jz
+
+
+@njit
+def _rk4_step_n(x, omega_cmd, wind, f_ext, P, dt, scratch):
+    """``quad_rk4_step`` for the general frame: stages in rows 0–3 of ``scratch`` (5, 13 + N), row 4 the
+    stage state."""
+    n = x.shape[0]
+    y = scratch[4]
+    _derivative_n(x, omega_cmd, wind, f_ext, P, scratch[0])
+    for k, h in ((1, 0.5 * dt), (2, 0.5 * dt), (3, dt)):
+        for i in range(n):
+            y[i] = x[i] + h * scratch[k - 1, i]
+        _derivative_n(y, omega_cmd, wind, f_ext, P, scratch[k])
+    h = dt / 6.0
+    for i in range(n):
+        x[i] += h * (scratch[0, i] + 2.0 * scratch[1, i] + 2.0 * scratch[2, i] + scratch[3, i])
+    qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for i in range(6, 10):
+        x[i] /= qn
+
+
+@njit
 def quad_derivative(x, omega_cmd, wind, f_ext, P, dx):
-    """dx = f(x): the time derivative of the 17-state for rotor commands, air velocity and external force."""
+    """dx = f(x): the time derivative of the (13 + N)-state for rotor commands, air velocity and external
+    force."""
+    if P[QP.general] != 0.0:
+        _derivative_n(x, omega_cmd, wind, f_ext, P, dx)
+        return
     d = _derivative(_as_tuple17(x), omega_cmd, wind, f_ext, P)
     for i in range(STATE_SIZE):
         dx[i] = d[i]
@@ -343,11 +490,15 @@ def quad_derivative(x, omega_cmd, wind, f_ext, P, dx):
 
 @njit
 def quad_rk4_step(x, omega_cmd, wind, f_ext, P, dt, scratch):
-    """Advance ``x`` in place by one RK4 step of ``dt``; ``scratch`` is a (5, 17) work array (row 0 is left
-    holding the first stage, the derivative at the start of the step).
+    """Advance ``x`` in place by one RK4 step of ``dt``; ``scratch`` is a (5, 13 + N) work array (row 0 is
+    left holding the first stage, the derivative at the start of the step).
 
-    The stages are 17-tuples rather than rows of ``scratch``: the same operations in the same order as
-    the array form, without storing and reloading every stage."""
+    For the X quadrotor the stages are 17-tuples rather than rows of ``scratch``: the same operations in the
+    same order as the array form, without storing and reloading every stage. Other frames take the loop
+    over their rotors (``_rk4_step_n``)."""
+    if P[QP.general] != 0.0:
+        _rk4_step_n(x, omega_cmd, wind, f_ext, P, dt, scratch)
+        return
     s = _as_tuple17(x)
     k1 = _derivative(s, omega_cmd, wind, f_ext, P)
     k2 = _derivative(_axpy17(s, 0.5 * dt, k1), omega_cmd, wind, f_ext, P)
@@ -385,7 +536,7 @@ def specific_force_body(x, omega_cmd, wind, f_ext, P, dx):
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     ax_ = dx[3]
     ay_ = dx[4]
-    az_ = dx[5] - P[Q_GRAV]
+    az_ = dx[5] - P[QP.gravity]
     out = np.empty(3)
     out[0] = (1.0 - 2.0 * (qy * qy + qz * qz)) * ax_ + 2.0 * (qx * qy + qw * qz) * ay_ + 2.0 * (qx * qz - qw * qy) * az_
     out[1] = 2.0 * (qx * qy - qw * qz) * ax_ + (1.0 - 2.0 * (qx * qx + qz * qz)) * ay_ + 2.0 * (qy * qz + qw * qx) * az_
