@@ -150,3 +150,17 @@ def test_hexarotor_flies_the_indoor_mission_in_a_mixed_team(tmp_path):
     hexa = payload["robots"]["traveller"]
     assert hexa["completed"] and 0 < hexa["mse_xy"] < 0.2  # as the quadrotor flying it (0.06 m²)
     assert payload["mission"]["min_separation_m"] > 0.0
+
+
+def test_hexarotor_tracks_a_circle_and_logs_six_rotors():
+    from swarmgnc.guidance.paths import Circle
+    from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
+
+    sim = QuadSim(QuadSimConfig(preset="hexarotor", path=Circle(center=(0, 0, -1.2), radius=1.5), speed=1.0,
+                                state_source="mocap"))
+    assert sim.x.shape == (19,)
+    log = sim.run(8.0)
+    assert log.rotors.shape[1] == 6 and np.all(log.rotors[-1] > HEX.rotor_speed_min)
+    late = log.t > 4.0
+    err = np.linalg.norm(log.p[late] - log.p_ref[late], axis=1)
+    assert err.max() < 0.02  # measured 5.4 mm (aero: 5.2 mm), docs/plant.md

@@ -69,7 +69,7 @@ from swarmgnc.sensors.mocap import (
     MocapParams, mocap_row, mocap_sample_due, mocap_update_state, mocap_visible_count, new_buffer)
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.vehicles.quadrotor import (
-    GRAVITY, QP, QuadrotorParams, hover_state, quad_rk4_step)
+    GRAVITY, MAX_ROTORS, QP, QuadrotorParams, hover_state, quad_rk4_step)
 from swarmgnc.vehicles.wind import (
     GUST_NONE, WIND, WindParams, gust_coefficients, gust_state_new,
     gust_step_cached, wind_at)
@@ -95,7 +95,7 @@ LOG = Layout(
     v=3,
     q=4,
     w=3,
-    rotor=4,  # the first four rotors' speeds (LOG_ROTORS; a hexarotor's others are not logged)
+    rotor=MAX_ROTORS,  # the N rotors' speeds, then zeros
     pref=3,
     vref=3,
     pest=3,
@@ -108,8 +108,6 @@ LOG = Layout(
     qest=4,  # attitude the controller flew on (4)
     degraded=1,  # 1 while navigation dead-reckons (GNSS dropout)
 )
-
-LOG_ROTORS = 4
 
 # mocap-source filter state ("src" array): navigation.mocap_fusion's S_* layout (imported above)
 
@@ -689,7 +687,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
         if log_now and log_row < log.shape[0]:
             row = log[log_row]
             row[LOG.t] = t + dt
-            for i in range(13 + LOG_ROTORS):
+            for i in range(x.shape[0]):  # p, v, q, ω and the rotor speeds, laid out as the state
                 row[LOG.p + i] = x[i]
             for i in range(3):
                 row[LOG.pref + i] = ref_jet[0, i]
@@ -815,9 +813,9 @@ class QuadLog:
     degraded: np.ndarray
 
     @classmethod
-    def from_rows(cls, rows: np.ndarray) -> "QuadLog":
+    def from_rows(cls, rows: np.ndarray, n_rotors: int = 4) -> "QuadLog":
         return cls(t=rows[:, LOG.t], p=rows[:, LOG.p:LOG.p + 3], v=rows[:, LOG.v:LOG.v + 3], q=rows[:, LOG.q:LOG.q + 4],
-                   omega=rows[:, LOG.w:LOG.w + 3], rotors=rows[:, LOG.rotor:LOG.rotor + 4],
+                   omega=rows[:, LOG.w:LOG.w + 3], rotors=rows[:, LOG.rotor:LOG.rotor + n_rotors],
                    p_ref=rows[:, LOG.pref:LOG.pref + 3], v_ref=rows[:, LOG.vref:LOG.vref + 3],
                    p_est=rows[:, LOG.pest:LOG.pest + 3], v_est=rows[:, LOG.vest:LOG.vest + 3], wrench=rows[:, LOG.u:LOG.u + 4],
                    saturated=rows[:, LOG.sat] > 0, gamma=rows[:, LOG.gamma], wind=rows[:, LOG.wind:LOG.wind + 3],
@@ -1040,4 +1038,4 @@ class QuadSim:
 
     @property
     def log(self) -> QuadLog:
-        return QuadLog.from_rows(self._rows[: self._log_row].copy())
+        return QuadLog.from_rows(self._rows[: self._log_row].copy(), self.params.n_rotors)
