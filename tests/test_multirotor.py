@@ -164,3 +164,18 @@ def test_hexarotor_tracks_a_circle_and_logs_six_rotors():
     late = log.t > 4.0
     err = np.linalg.norm(log.p[late] - log.p_ref[late], axis=1)
     assert err.max() < 0.02  # measured 5.4 mm (aero: 5.2 mm), docs/plant.md
+
+
+def test_hexarotor_takes_off_surveys_and_lands_on_estimated_state(tmp_path):
+    import yaml
+
+    from swarmgnc.experiments.mission_run import run_scenario
+    from swarmgnc.mission.schema import parse_scenario, shipped_scenarios
+
+    data = yaml.safe_load(shipped_scenarios()["paper-survey-3"].read_text())
+    (d2,) = [r for r in data["robots"] if r["id"] == "d2"]
+    d2["preset"] = "hexarotor"  # from the ground, on IMU + GNSS + baro navigation, back to the ground
+    _, payload, _ = run_scenario(parse_scenario(data), tmp_path)
+    assert payload["outcome"]["success"] and payload["outcome"]["crashes"] == 0
+    hexa = payload["robots"]["d2"]
+    assert hexa["completed"] and hexa["photos"] == 6  # as many as the quadrotor takes on this lane
