@@ -22,22 +22,7 @@ import math
 import numpy as np
 
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
-
-MAX_ROTORS = 8  # as vehicles.quadrotor.MAX_ROTORS
-
-# the allocator's parameter array (``allocator_array``; ``QuadrotorParams.allocator_array()`` fills it)
-ALLOC = Layout(
-    "allocator_params",
-    ct=1,  # c_t (N s²)
-    arm=1,  # moment arm d = ℓ_arm/√2 (m)
-    cq=1,  # c_q (N m s²)
-    omega_min=1,  # rad/s
-    omega_max=1,  # rad/s
-    n_rotors=1,
-    general=1,  # 0.0: the X quadrotor's closed form; 1.0: B⁺ below
-    pinv=4 * MAX_ROTORS,  # B⁺ (N, 4), row by row (rotor i's row at pinv + 4 i)
-)
+from swarmgnc.vehicles.quadrotor import ALLOC  # the allocator's array, packed from the plant's parameters
 
 SAT_T_HIGH = 0
 SAT_T_LOW = 1
@@ -53,24 +38,6 @@ N_SAT_FLAGS = 8
 S_X = np.array([-1.0, 1.0, 1.0, -1.0])
 S_Y = np.array([1.0, 1.0, -1.0, -1.0])
 S_Z = np.array([1.0, -1.0, 1.0, -1.0])
-
-
-def allocator_array(ct, d, cq, omega_min, omega_max, effectiveness=None) -> np.ndarray:
-    """The allocator's array (``ALLOC``): the X quadrotor's constants, or with ``effectiveness`` (B, (4, N))
-    the pseudo-inverse of a general frame."""
-    a = np.zeros(ALLOC.size)
-    a[ALLOC.ct], a[ALLOC.arm], a[ALLOC.cq] = ct, d, cq
-    a[ALLOC.omega_min], a[ALLOC.omega_max] = omega_min, omega_max
-    a[ALLOC.n_rotors] = 4
-    if effectiveness is not None:
-        B = np.asarray(effectiveness, dtype=float)
-        if B.shape[0] != 4 or not 4 <= B.shape[1] <= MAX_ROTORS:
-            raise ValueError(f"allocator: effectiveness must be (4, N) with 4 <= N <= {MAX_ROTORS}, got {B.shape}")
-        n = B.shape[1]
-        a[ALLOC.n_rotors] = n
-        a[ALLOC.general] = 1.0
-        a[ALLOC.pinv:ALLOC.pinv + 4 * n] = (B.T @ np.linalg.inv(B @ B.T)).ravel()
-    return a
 
 
 def mixer_matrix(P) -> np.ndarray:
@@ -114,7 +81,7 @@ def _max4(a, b, c, d):
 def allocate(u, P, omega_cmd, flags):
     """Rotor-speed commands for the wrench ``u``, saturated with priority roll/pitch > thrust > yaw.
 
-    ``P``: the allocator array (``ALLOC``, from ``QuadrotorParams.allocator_array()``)."""
+    ``P``: the allocator array (``ALLOC``, from ``QuadrotorParams.allocator_array()``, layout ``ALLOC``)."""
     if P[ALLOC.general] != 0.0:
         _allocate_n(u, P, omega_cmd, flags)
         return

@@ -53,6 +53,19 @@ QP = Layout(
     spin=MAX_ROTORS,
 )
 
+# the control allocator's array (``QuadrotorParams.allocator_array``, read by ``control.mixer.allocate``)
+ALLOC = Layout(
+    "allocator_params",
+    ct=1,  # c_t (N s²)
+    arm=1,  # moment arm d = ℓ_arm/√2 (m)
+    cq=1,  # c_q (N m s²)
+    omega_min=1,  # rad/s
+    omega_max=1,  # rad/s
+    n_rotors=1,
+    general=1,  # 0.0: the X quadrotor's closed form; 1.0: the pseudo-inverse below
+    pinv=4 * MAX_ROTORS,  # B⁺ (N, 4) of the effectiveness matrix B, row by row (rotor i's row at pinv + 4 i)
+)
+
 # spin direction of each rotor about +z_B (down) in the X frame: CCW seen from above = −1
 SPIN = np.array([-1.0, 1.0, -1.0, 1.0])
 # the X frame's hubs in units of d: 1 front-right, 2 front-left, 3 rear-left, 4 rear-right (FRD: +y is right)
@@ -218,10 +231,15 @@ class QuadrotorParams:
                     n_rotors=self.n_rotors, general=float(self.general_frame), hub=hub, spin=spin)
 
     def allocator_array(self) -> np.ndarray:
-        """What the control allocator needs (``swarmgnc.control.mixer.ALLOC``)."""
-        from swarmgnc.control.mixer import allocator_array
-        return allocator_array(self.thrust_coeff, self.moment_arm, self.torque_coeff, self.rotor_speed_min,
-                               self.rotor_speed_max, None if not self.general_frame else self.effectiveness())
+        """What the control allocator needs (``ALLOC``): the X quadrotor's constants, and for a frame given as
+        data the pseudo-inverse B⁺ = Bᵀ(BBᵀ)⁻¹ of its effectiveness matrix."""
+        a = pack(ALLOC, self, ct=self.thrust_coeff, arm=self.moment_arm, cq=self.torque_coeff,
+                 omega_min=self.rotor_speed_min, omega_max=self.rotor_speed_max, n_rotors=self.n_rotors,
+                 general=float(self.general_frame), pinv=np.zeros(4 * MAX_ROTORS))
+        if self.general_frame:
+            B = self.effectiveness()
+            a[ALLOC.pinv:ALLOC.pinv + 4 * self.n_rotors] = (B.T @ np.linalg.inv(B @ B.T)).ravel()
+        return a
 
     def as_dict(self) -> dict:
         return asdict(self)
