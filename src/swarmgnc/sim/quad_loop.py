@@ -146,7 +146,7 @@ def borrowed(typingctx, arrays):
     find no owner and do nothing. Only for arrays that do not outlive the call.
 
     numba's ``prange`` loops run their bodies on such arrays already: that was why the 2-thread fleet cost less
-    CPU in total than the serial one (~330 against ~420 ns per drone-step, in the same machine code)."""
+    CPU in total than the serial one, in the same machine code (docs/dev/kernels.md has the figures)."""
     if not isinstance(arrays, _types.BaseTuple) or not all(isinstance(a, _types.Array) for a in arrays):
         return None
 
@@ -550,7 +550,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     # no foot can touch the ground while the centre is above this (the only ground test of a step in the air)
     z_near = gnd[GROUND.near]
     _cached_gust_coefficients(W, dt, work)
-    # without gusts the gust step does nothing (no draws): skip its call, which costs ~30 ns a step; without
+    # without gusts the gust step does nothing (no draws): skip its call (docs/dev/kernels.md); without
     # fans either, the wind is the same all along the call
     gusty = W[WIND.gust_model] != GUST_NONE
     steady_wind = not gusty and W[WIND.nfan] == 0.0
@@ -606,7 +606,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             for i in range(omega_cmd.shape[0]):
                 omega_cmd[i] = 0.0  # disarmed (or crashed): motors off
                 if abs(x[13 + i]) < 1e-3:
-                    x[13 + i] = 0.0  # stopped (an exponential spin-down would reach subnormal numbers, ~100× slower)
+                    x[13 + i] = 0.0  # stopped (an exponential spin-down would reach slow subnormal numbers)
         elif control_now and src_kind == SRC_ESTIMATED and (est_out[es.EST.valid] == 0.0 or t < src_par[SOURCE_PARAMS.align]):
             pass  # navigation aligning (pre-flight, as a real vehicle on the pad): hold the rotor commands
         elif control_now:

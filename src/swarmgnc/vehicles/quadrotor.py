@@ -349,8 +349,8 @@ def _frame_and_body_drag(qw, qx, qy, qz, vx, vy, vz, wind, P):
 
 
 # inlined into quad_rk4_step at numba's level: as a call, each of the four stages passed the 17-tuple and four
-# arrays on the stack and read its 17 results back from memory; inlined, the step is ~20 % cheaper (same
-# arithmetic, so the same bits)
+# arrays on the stack and read its 17 results back from memory; inlined, the step is cheaper (same arithmetic,
+# so the same bits; docs/dev/kernels.md has the figure)
 @njit_inline
 def _derivative(s, omega_cmd, wind, f_ext, P):
     """``quad_derivative`` of the state as a 17-tuple, returned as a 17-tuple (kept in registers)."""
