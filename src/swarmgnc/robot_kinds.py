@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 from swarmgnc.core.errors import UserError
@@ -59,7 +59,6 @@ class RobotKind:
     state_sources: tuple[str, ...]
     default_control_hz: int
     motion: Callable[[object], Motion]  # of the robot's parameters
-    guidance_controller: Callable[[str], str] = field(default=lambda controller: controller)
     takes_photos: bool = False  # can fly a survey's photo lanes
 
     def preset_names(self) -> list[str]:
@@ -151,5 +150,4 @@ register(RobotKind(
     state_sources=("truth", "mocap", "estimated"),
     default_control_hz=100,
     motion=_ground_motion,
-    guidance_controller=lambda controller: "ugv",
 ))
