@@ -64,9 +64,11 @@ def test_a_car_reverses_away_from_a_vehicle_driving_at_it():
     engine, record = _head_on(True)
     assert engine.obstacle_collisions == 0 and float(np.min(engine.min_clear_obstacle)) > 0.0
     track = record.robots["c"]
-    assert track.p[-1, 0] < -4.0  # it gave way backwards, past where the vehicle stopped
-    q = track.q[-1]
-    yaw = 2.0 * math.atan2(q[3], q[0])
-    assert abs(math.remainder(yaw, 2 * math.pi)) < math.radians(30)  # still facing north: it reversed
+    # while the vehicle drives at it (it stops at x = -4 after 11.7 s), the car gives way backwards past where the
+    # vehicle stops, still facing north: it reversed (afterwards it may turn to drive round the parked vehicle)
+    driving = track.t < 11.5
+    assert np.min(track.p[driving, 0]) < -4.0
+    yaw = 2.0 * np.arctan2(track.q[driving, 3], track.q[driving, 0])
+    assert np.max(np.abs(np.remainder(yaw + np.pi, 2 * np.pi) - np.pi)) < math.radians(30)
     alone, _ = _head_on(False)
     assert alone.obstacle_collisions > 0  # the field alone is run over

@@ -163,9 +163,6 @@ def test_paper_indoor_gnc(tmp_path):
     assert {"/robots/tracker/pose", "/events", "/scene", "/metrics", "/tf"} <= topics and n > 1000
 
 
-@pytest.mark.xfail(strict=True, reason="issue 10, open: the layer keeps the tracker and the crossing drone 0.43 m "
-                   "apart where the field alone passed at 0.26 m; the tracker leaves its target by the difference, "
-                   "MSE_xy ~20 % and MSE_vxy ~60 % over the field alone (9633a8b)")
 def test_paper_indoor_gnc_tracking_within_10_percent_of_the_field_alone(tmp_path):
     _, payload, _ = run_scenario(load_scenario("paper-indoor-gnc"), tmp_path)
     tracker = payload["robots"]["tracker"]

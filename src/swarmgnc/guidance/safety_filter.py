@@ -15,9 +15,11 @@ Each robot's desired acceleration ``u_nom`` (gravity excluded) is changed as lit
   rows, then a braking fallback.
 
 Deterministic deadlock and squeeze breakers (SAFETY_SPEC §5) shift the nominal command before the QP:
-- right-hand rule: a robot with another ahead (in a corridor along its direction of travel) that blocks
-  u_nom or closes fast gets a bias to its right, ``sin(right_hand_deg) × 2α``; a bias, not a rotation of
-  u_nom, because a tracking command rotated toward its goal leaves the steady-state course unchanged;
+- right-hand rule: a robot with another ahead (in a corridor along its direction of travel) that comes at
+  it fast or blocks u_nom gets a bias to its right, ``sin(right_hand_deg) × 2α``; a bias, not a rotation of
+  u_nom, because a tracking command rotated toward its goal leaves the steady-state course unchanged. Past
+  a robot that is not coming at it (hovering, crossing), only once that one blocks u_nom, and to the side
+  u_nom leans to if it leans left (our choice: one robot moving needs no shared convention);
 - vertical yield (drones): of the drones ahead, the robot climbs if most have a higher index, descends
   otherwise, ``vertical_yield × α``;
 - squeeze: a robot with engaged neighbours on opposite sides (a ring of robots contracting, where no pair
@@ -78,6 +80,9 @@ _CORRIDOR_T = 4.0
 _AXIS_MIN_SPEED = 0.2
 _AXIS_MIN_ACC = 0.5
 _BIAS_GAIN = 2.0
+# a command leaning left of the direction of travel by more than this × α [m/s²] passes a robot that is not
+# coming at it on the left
+_LEAN_MIN = 0.1
 _BRUTE_FORCE_UP_TO = 48
 # barrier value [m/s] a pair or obstacle still has when it enters the search radius
 _H_ENTRY = 1.0
@@ -130,7 +135,7 @@ class SafetyParams:
     """
 
     enabled: bool = True
-    gamma: float = 1.0
+    gamma: float = 2.0
     gamma_v: float = 2.0
     eta_alpha: float = 0.5
     delta_m: float = 0.05
@@ -530,6 +535,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
                             nb_list[n_nb] = j
                             n_nb += 1
         ahead = False
+        reciprocal = False
         vote = 0
         ux = u_nom[i, 0] if un_ok else 0.0
         uy = u_nom[i, 1] if un_ok else 0.0
@@ -577,15 +583,21 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
                     margins[j]:
                 blocks = False
                 closing = 0.0
-            if rh > 0.0 and axis_n > 0.0 and active[j] and (blocks or (h < _H_TRIGGER and closing > _CLOSING)):
+            # a robot coming at this one is a reciprocal encounter (both must pick the same rule); one that is
+            # not (hovering, crossing, going away) needs a breaker only once it blocks u_nom
+            toward = -(dx * v[j, 0] + dy * v[j, 1]) / math.sqrt(dx * dx + dy * dy + 1e-18)
+            coming = toward > _CLOSING
+            if rh > 0.0 and axis_n > 0.0 and active[j] and (blocks or (coming and h < _H_TRIGGER and
+                                                                       closing > _CLOSING)):
                 along = dx * ex + dy * ey
                 lat = -dx * ey + dy * ex
                 if 0.0 < along <= corridor and abs(lat) <= _CORRIDOR_HALF and abs(dz) <= _CORRIDOR_HALF:
                     ahead = True
+                    if coming:
+                        reciprocal = True
                     # the vertical yield only between drones that both come at each other (a swap's deadlock);
                     # past a hovering or crossing drone the sideways bias is enough
-                    toward = -(dx * v[j, 0] + dy * v[j, 1]) / math.sqrt(dx * dx + dy * dy + 1e-18)
-                    if not pl and not planar[j] and toward > _CLOSING:
+                    if not pl and not planar[j] and coming:
                         vote += 1 if j > i else -1
             if vyield > 0.0 and not sandwiched and h < _H_SQUEEZE and (blocks or closing > _SQUEEZE_CLOSING):
                 # engaged neighbours on opposite sides: no pair row can be met by pushing along its normal
@@ -713,6 +725,11 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             # a bias to the right of the direction of travel (not a rotation of u_nom: a tracking command
             # rotated back to its goal would leave the course unchanged in the steady state)
             bias = math.sin(rh) * _BIAS_GAIN * alpha[i]
+            # past robots that are not coming at it, the robot keeps the side its own command leans to (a
+            # tracker whose target turns left goes round on the left); reciprocal encounters keep to the right
+            lean = -ey * ux + ex * uy
+            if not reciprocal and lean < -_LEAN_MIN * alpha[i]:
+                bias = -bias
             u03[0] = ux - bias * ey
             u03[1] = uy + bias * ex
         else:
