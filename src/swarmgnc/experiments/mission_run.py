@@ -21,7 +21,7 @@ EXIT_HELP = """exit status:
 
 
 def add_commands(sub) -> None:
-    from swarmgnc.core.argtypes import nonnegative_int, positive_int
+    from swarmgnc.core.argtypes import nonnegative_int, positive_float, positive_int
 
     import argparse
 
@@ -35,6 +35,18 @@ def add_commands(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary on the terminal")
     p.add_argument("--threads", type=positive_int, default=1,
                    help="threads for the robots' fast loops (default 1; results are the same for any count)")
+    p.add_argument("--duration", type=positive_float, default=None,
+                   help="simulated seconds to run (default: the scenario's; with --mavlink, an hour at least)")
+    m = p.add_argument_group("MAVLink (docs/mavlink.md)")
+    m.add_argument("--mavlink", action="store_true",
+                   help="run paced to the wall clock, every drone a PX4-like MAVLink 2 vehicle (SITL ports)")
+    m.add_argument("--mavlink-link", choices=["api", "gcs"], default="api",
+                   help="api: MAVSDK / offboard ports (14580+i -> 14540+i); gcs: QGroundControl (18570+i -> 14550)")
+    m.add_argument("--speed", type=positive_float, default=None, help="real-time factor of a --mavlink run (default 1)")
+    m.add_argument("--mavlink-port-base", type=nonnegative_int, default=None,
+                   help="drone i binds UDP port BASE+i (0: any free port) instead of the SITL layout")
+    m.add_argument("--mavlink-remote-base", type=positive_int, default=None,
+                   help="drone i sends to 127.0.0.1:BASE+i until a ground station speaks (instead of the SITL layout)")
     p.set_defaults(handler=run_cli)
 
     v = sub.add_parser("validate", help="check a scenario file without running it",
@@ -50,8 +62,10 @@ def add_commands(sub) -> None:
     k.set_defaults(handler=kinds_cli)
 
 
-def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: bool = False, threads: int = 1):
-    """Run a validated scenario and write every output; returns (record, metrics, files)."""
+def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: bool = False, threads: int = 1,
+                 attach=None):
+    """Run a validated scenario and write every output; returns (record, metrics, files). ``attach(engine)``,
+    if given, is called before the run and returns its ``tick_hook`` (an object with ``close()``)."""
     from swarmgnc.core.jit import compile_notice
     from swarmgnc.core.paths import prepare_out_dir
     from swarmgnc.io.mcap_log import McapSink
@@ -66,7 +80,10 @@ def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: boo
     # states at 25 Hz are smooth in Foxglove and cost half of the guidance rate's messages
     sink = McapSink(out_dir / "log.mcap", rate_hz=min(25.0, scenario.run.log_hz))
     engine.sink = sink
+    hook = None
     try:
+        if attach is not None:
+            hook = engine.tick_hook = attach(engine)
         record = engine.run(progress=progress)
         payload = mission_metrics.compute(engine, record)
         record.metrics = payload
@@ -74,6 +91,8 @@ def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: boo
         sink.finish(metrics=json_safe(payload), interrupted=record.interrupted)
     finally:
         sink.finish()
+        if hook is not None:
+            hook.close()
     figures = write_figures(record, out_dir)
     files = [out_dir / "metrics.json", write_summary(record, out_dir), write_report(record, out_dir, figures),
              out_dir / "log.mcap", *figures]
@@ -85,11 +104,19 @@ def run_cli(args) -> int:
     from swarmgnc.mission.schema import load_scenario
 
     scenario = load_scenario(args.scenario)
+    attach = _mavlink_attach(args)
+    if attach is not None:
+        from swarmgnc.mavlink.sim_run import prepare_scenario
+
+        scenario = prepare_scenario(scenario, args.duration)
+    elif args.duration is not None:
+        scenario = scenario.model_copy(update={"run": scenario.run.model_copy(update={"duration_s": args.duration})})
     out_dir = prepare_out_dir(args.out if args.out is not None else Path("runs") / scenario.name)
     t0 = time.perf_counter()
-    with _naming(args.scenario):
-        record, payload, files = run_scenario(scenario, out_dir, seed=args.seed, progress=not args.quiet,
-                                               threads=args.threads)
+    with _naming(args.scenario), _terminate_as_interrupt(attach is not None):
+        record, payload, files = run_scenario(scenario, out_dir, seed=args.seed,
+                                               progress=not args.quiet and attach is None, threads=args.threads,
+                                               attach=attach)
     wall = time.perf_counter() - t0
     verdict = payload["outcome"]
     if args.quiet and not verdict["success"] and not record.interrupted:
@@ -122,6 +149,42 @@ def run_cli(args) -> int:
                          f"{out_dir / 'log.mcap'} holds what ran\n")
         return 130
     return int(verdict["exit_status"])
+
+
+def _mavlink_attach(args):
+    """The engine → tick hook factory of a --mavlink run (None without --mavlink; its options alone: an error)."""
+    if not args.mavlink:
+        given = [name for name, v in (("--speed", args.speed), ("--mavlink-port-base", args.mavlink_port_base),
+                                      ("--mavlink-remote-base", args.mavlink_remote_base)) if v is not None]
+        if given or args.mavlink_link != "api":
+            raise UserError(f"{(given or ['--mavlink-link'])[0]} needs --mavlink")
+        return None
+    try:
+        import pymavlink  # noqa: F401
+    except ModuleNotFoundError:
+        raise UserError("--mavlink needs pymavlink: pip install 'swarmgnc[mavlink]'") from None
+    from swarmgnc.mavlink.sim_run import MavlinkBridge
+
+    return lambda engine: MavlinkBridge(engine, link=args.mavlink_link, speed=args.speed or 1.0,
+                                        port_base=args.mavlink_port_base, remote_base=args.mavlink_remote_base)
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt(on: bool):
+    """A live run is ended by its operator: SIGTERM then stops it as Ctrl-C does (outputs written, status 130)."""
+    if not on:
+        yield
+        return
+    import signal
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 @contextlib.contextmanager

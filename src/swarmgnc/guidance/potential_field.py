@@ -29,7 +29,7 @@ Typical use::
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -1040,17 +1040,10 @@ class PotentialFieldGuidance:
             self._bs_states[b] = model.state
             model.state = self._bs_states[b]
         # what does not change between steps
-        self._prm = np.ascontiguousarray(self.prm)
         self._radii = np.ascontiguousarray(radii)
         self._planar = np.ascontiguousarray(self.planar)
-        # robots whose parameter rows are equal bit for bit share a group (their pair forces mirror)
-        self._param_group = (np.unique(self._prm.view(np.int64), axis=0, return_inverse=True)[1].reshape(-1)
-                             .astype(np.int64) if n else np.zeros(0, dtype=np.int64))
         self._radius_max = float(radii.max()) if n else 0.0
-        self._reach_base = float(np.max(np.maximum(self.prm[:, PARAMS.rho_0], self.prm[:, PARAMS.rho_static]))) if n else 0.0
-        self._reach_a_max = float(self.prm[:, PARAMS.a_max].min()) if n else 1.0
-        self._s_min = float(self.prm[~self.planar, PARAMS.z_scale].min()) if np.any(~self.planar) else 1.0
-        self._tree_scale = np.array([1.0, 1.0, self._s_min])
+        self._derive_from_params()
         self._brute_pairs = None
         if neighbour_search == "brute":
             self._brute_pairs = self._without_excluded(np.column_stack(np.triu_indices(n, 1)).astype(np.int64))
@@ -1060,6 +1053,25 @@ class PotentialFieldGuidance:
         self._no_vectors = np.zeros((0, 3))
         self._no_scalars = np.zeros(0)
         self.reset()
+
+    def _derive_from_params(self) -> None:
+        """What the step reads from the parameter rows: refreshed whenever a row changes."""
+        n = self.n
+        self._prm = np.ascontiguousarray(self.prm)
+        # robots whose parameter rows are equal bit for bit share a group (their pair forces mirror)
+        self._param_group = (np.unique(self._prm.view(np.int64), axis=0, return_inverse=True)[1].reshape(-1)
+                             .astype(np.int64) if n else np.zeros(0, dtype=np.int64))
+        self._reach_base = float(np.max(np.maximum(self.prm[:, PARAMS.rho_0], self.prm[:, PARAMS.rho_static]))) if n else 0.0
+        self._reach_a_max = float(self.prm[:, PARAMS.a_max].min()) if n else 1.0
+        self._s_min = float(self.prm[~self.planar, PARAMS.z_scale].min()) if np.any(~self.planar) else 1.0
+        self._tree_scale = np.array([1.0, 1.0, self._s_min])
+
+    def set_params(self, i: int, **values) -> None:
+        """Change robot i's parameters between steps (a gain tuned in flight); validated as at construction
+        (UserError). The limits a safety layer copied at its start (a_lim, v_lim) are not for changing here."""
+        self.params[i] = replace(self.params[i], **values)
+        self.prm[i] = self.params[i].to_array()
+        self._derive_from_params()
 
     def reset(self) -> None:
         """Forget the virtual references; the next step starts them at the robots' states."""

@@ -78,6 +78,9 @@ class MissionEngine:
         self._build_planner()
         self.events: list[Event] = []
         self.bus.on_event(self._on_event)
+        # called as tick_hook(engine, t, states) at the start of every guidance tick, before the tasks are
+        # refreshed (swarmgnc.mavlink.sim_run: a ground station's commands, and pacing to the wall clock)
+        self.tick_hook = None
 
     # ------------------------------------------------------------------------------------ set-up
     def _build_tasks(self):
@@ -236,14 +239,36 @@ class MissionEngine:
         self.planner = RoutePlanner.from_world(self.world)
         if not len(self.planner):
             return
-        clearance = ROUTE_CLEARANCE_M
         for i, rid in enumerate(self.ids):
             for tk in self.queues[rid]:
-                if isinstance(tk, T.RouteTask):
-                    tk.planner, tk.radius, tk.clearance = self.planner, float(self.radii[i]), clearance
-                    tk.planar = bool(self.planar[i])
+                self._plan_with(i, tk)
         for r in sorted(set(self.radii.tolist())):  # the graphs now, not during the run
-            self.planner.graph(r + clearance)
+            self.planner.graph(r + ROUTE_CLEARANCE_M)
+
+    def _plan_with(self, i, tk):
+        """Give robot i's route task the world's route planner (a no-op without static obstacles)."""
+        if isinstance(tk, T.RouteTask) and len(self.planner):
+            tk.planner, tk.radius, tk.clearance = self.planner, float(self.radii[i]), ROUTE_CLEARANCE_M
+            tk.planar = bool(self.planar[i])
+
+    # ------------------------------------------------------------------------------------ live commands
+    def current_task(self, rid):
+        """The task robot ``rid`` runs at this tick (None: none, it holds or stays on the ground)."""
+        return self._current[self.index[rid]]
+
+    def replace_tasks(self, rid, tasks, t):
+        """End robot ``rid``'s current and queued tasks (``task_done``, reason "replaced") and run ``tasks``
+        instead, from this tick on: how a live command (a ground station's) acts, through the same tasks,
+        guidance and safety layer as a scenario's own. Call it from ``tick_hook``."""
+        i = self.index[rid]
+        for tk in self.queues[rid]:
+            tk.finish(t, self.bus.publish_event, reason="replaced")
+        self._finished.setdefault(rid, []).extend(self.queues[rid])
+        self.queues[rid] = list(tasks)
+        for tk in tasks:
+            self._plan_with(i, tk)
+        self._due.add(i)
+        self._tasks_changed = True
 
     def _watch_progress(self, t, states):
         """Each route task's progress watchdog (deadlock → back off and replan → blocked)."""
@@ -413,6 +438,8 @@ class MissionEngine:
                 self._t = t
                 self.bus.publish_states(self.team.estimates(t))
                 states = self.bus.state_batch()
+                if self.tick_hook is not None:
+                    self.tick_hook(self, t, states)
                 self._refresh_tasks(t, states)
                 p_tar, v_tar = self._targets(t, states)
                 if self.safety is not None:

@@ -1,0 +1,138 @@
+"""A MAVSDK-Python 4 ground station flying one simulated swarmgnc drone; run as a subprocess by test_mavlink_sim.py.
+
+Usage: python tests/mavsdk_sim_client.py PORT SPEED (survey | cross NORTH EAST) — listens on udpin://127.0.0.1:PORT.
+`survey`: telemetry, parameters, a lawn-mower mission flown to completion, 5 s of offboard velocity, return to
+launch. `cross`: takes off and flies straight to the point NORTH, EAST m from its launch, then lands there.
+SPEED is the run's real-time factor: simulated waits are divided by it. Prints one JSON line.
+"""
+import asyncio
+import math
+import sys
+import time
+
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.telemetry import FlightMode, LandedState
+
+from mavsdk_client import autopilot, first, item, timed, until
+
+M_PER_DEG = 111_200.0
+
+
+def offset(lat0, lon0, north, east):
+    return lat0 + north / M_PER_DEG, lon0 + east / (M_PER_DEG * math.cos(math.radians(lat0)))
+
+
+async def ready(tel, action, speed):
+    """Wait for the drone's navigation (arming is refused before it) and arm."""
+    end = time.monotonic() + 60.0
+    while True:
+        try:
+            return await timed(action.arm())
+        except Exception:
+            if time.monotonic() > end:
+                raise
+            await asyncio.sleep(0.5 / speed)
+
+
+async def survey(port: int, speed: float) -> dict:
+    out = {}
+    async with autopilot(port) as system:
+        out["connected"] = system is not None
+        tel, action, mission, param = TelemetryAsync(system), ActionAsync(system), MissionAsync(system), ParamAsync(system)
+        off = OffboardAsync(system)
+        pos = await first(tel.subscribe_position())
+        out["position"] = [pos.latitude_deg, pos.longitude_deg, pos.relative_altitude_m, pos.absolute_altitude_m]
+        att = await first(tel.subscribe_attitude_quaternion())
+        out["attitude_norm"] = math.sqrt(att.w ** 2 + att.x ** 2 + att.y ** 2 + att.z ** 2)
+        out["battery_percent"] = (await first(tel.subscribe_battery())).remaining_percent
+        out["landed_state"] = LandedState(await first(tel.subscribe_landed_state())).name
+        out["flight_mode"] = FlightMode(await first(tel.subscribe_flight_mode())).name
+        out["kp_default"] = await param.get_param_float("SG_KP_XY")
+        await param.set_param_float("SG_KP_XY", 1.5)
+        out["kp_set"] = await param.get_param_float("SG_KP_XY")
+        await param.set_param_float("RTL_RETURN_ALT", 5.0)
+        out["rtl_alt"] = await param.get_param_float("RTL_RETURN_ALT")
+
+        lat0, lon0 = pos.latitude_deg, pos.longitude_deg
+        photo = MissionItem.CameraAction.TAKE_PHOTO
+        lanes = [(20.0, 0.0, photo), (20.0, 8.0, MissionItem.CameraAction.NONE), (0.0, 8.0, photo)]
+        items = [item(*offset(lat0, lon0, n, e), 5.0, speed_m_s=4.0, camera_action=cam, acceptance_radius_m=1.0)
+                 for n, e, cam in lanes]
+        await mission.set_return_to_launch_after_mission(False)
+        await mission.upload_mission(MissionPlan(items))
+        out["downloaded"] = len((await mission.download_mission()).mission_items)
+        out["arm_s"] = await ready(tel, action, speed)
+        out["armed"] = await tel.armed()
+        await action.set_takeoff_altitude(3.0)
+        out["takeoff_s"] = await timed(action.takeoff())
+        out["takeoff_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.TAKEOFF, 3.0)).name
+        await until(tel.in_air, lambda x: x, 10.0)
+        climbed = await until(tel.position, lambda p: p.relative_altitude_m > 2.6, 20.0 / speed + 5.0)
+        out["takeoff_alt"] = climbed.relative_altitude_m
+        await asyncio.sleep(1.0 / speed)
+        await mission.start_mission()
+        progress = []
+
+        async def follow():
+            async for p in mission.subscribe_mission_progress():
+                progress.append([p.current, p.total])
+                if p.current == p.total:
+                    return
+        await asyncio.wait_for(follow(), 90.0 / speed + 10.0)
+        out["progress"] = progress
+        out["finished"] = await mission.is_mission_finished()
+        end = await tel.position()
+        out["mission_end"] = [(end.latitude_deg - lat0) * M_PER_DEG, end.relative_altitude_m]
+
+        p0 = await tel.position_velocity_ned()
+        await off.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 90.0))
+        await asyncio.sleep(1.0 / speed)   # a live stream first, as PX4 wants
+        await off.start()
+        out["offboard_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 3.0)).name
+        await asyncio.sleep(5.0 / speed)
+        p1 = await tel.position_velocity_ned()
+        await off.stop()
+        out["offboard_east_m"] = p1.position.east_m - p0.position.east_m
+        out["offboard_north_m"] = p1.position.north_m - p0.position.north_m
+
+        out["rtl_s"] = await timed(action.return_to_launch())
+        out["rtl_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.RETURN_TO_LAUNCH, 3.0)).name
+        await until(tel.in_air, lambda x: not x, 90.0 / speed + 10.0)
+        await until(tel.armed, lambda x: not x, 20.0 / speed + 5.0)
+        home = await tel.position()
+        out["landed_at"] = [(home.latitude_deg - lat0) * M_PER_DEG,
+                            (home.longitude_deg - lon0) * M_PER_DEG * math.cos(math.radians(lat0)),
+                            home.relative_altitude_m]
+    return out
+
+
+async def cross(port: int, speed: float, north: float, east: float) -> dict:
+    out = {}
+    async with autopilot(port) as system:
+        tel, action, mission = TelemetryAsync(system), ActionAsync(system), MissionAsync(system)
+        pos = await first(tel.subscribe_position())
+        lat0, lon0 = pos.latitude_deg, pos.longitude_deg
+        goal = offset(lat0, lon0, north, east)
+        plan = [item(*offset(lat0, lon0, 0.0, 0.0), 4.0), item(*goal, 4.0, speed_m_s=3.0)]
+        await mission.set_return_to_launch_after_mission(False)
+        await mission.upload_mission(MissionPlan(plan))
+        await ready(tel, action, speed)
+        await mission.start_mission()   # on the ground: the vehicle takes off first (PX4's rule)
+        await until(mission.is_mission_finished, lambda x: x, 120.0 / speed + 10.0)
+        await action.land()
+        await until(tel.in_air, lambda x: not x, 60.0 / speed + 10.0)
+        end = await tel.position()
+        out["arrived"] = [(end.latitude_deg - lat0) * M_PER_DEG - north,
+                          (end.longitude_deg - lon0) * M_PER_DEG * math.cos(math.radians(lat0)) - east]
+    return out
+
+
+if __name__ == "__main__":
+    import json
+    port, speed, run = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
+    coro = survey(port, speed) if run == "survey" else cross(port, speed, float(sys.argv[4]), float(sys.argv[5]))
+    print(json.dumps(asyncio.run(coro)), flush=True)

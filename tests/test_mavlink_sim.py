@@ -1,0 +1,203 @@
+"""`swarmgnc run SCENARIO --mavlink` in a subprocess, flown by real clients (issue 13, item 1).
+
+Each test starts the run on 127.0.0.1 (any free local port, the drones sending to free ports the clients listen
+on), flies it with MAVSDK-Python in subprocesses (tests/mavsdk_sim_client.py) or pymavlink, stops it with
+SIGTERM and reads its metrics.json. The runs go faster than real time (``--speed``); the protocol's times are
+simulated seconds, so they scale with it.
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+mavutil = pytest.importorskip("pymavlink.mavutil")
+
+HERE = Path(__file__).parent
+SRC = HERE.parent / "src"
+ORIGIN = "{lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0}"
+# a cold kernel cache compiles for minutes before the first tick (jit.py); a warm one starts in seconds
+READY_TIMEOUT_S = 900.0
+
+
+def scenario(tmp_path: Path, positions, tasks: str = "[]") -> Path:
+    robots = "\n".join(f"  - {{id: d{k + 1}, kind: quadrotor, preset: aero, initial: {{position: [{n}, {e}, 0.0]}}, "
+                       f"state_source: estimated}}" for k, (n, e) in enumerate(positions))
+    path = tmp_path / "live.yaml"
+    path.write_text(f"name: live\ndescription: drones waiting for ground stations\nworld:\n  origin: {ORIGIN}\n"
+                    f"robots:\n{robots}\ntasks: {tasks}\n"
+                    "run: {duration_s: 60, physics_hz: 500, guidance_hz: 50, log_hz: 10}\n")
+    return path
+
+
+def free_ports(n: int) -> int:
+    """A base port with n consecutive free UDP ports on 127.0.0.1."""
+    for _ in range(200):
+        base = random.randint(20000, 60000 - n)
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free UDP ports")
+
+
+def env():
+    e = dict(os.environ, NUMBA_NUM_THREADS="1")
+    e["PYTHONPATH"] = os.pathsep.join([str(SRC)] + ([e["PYTHONPATH"]] if e.get("PYTHONPATH") else []))
+    return e
+
+
+class LiveRun:
+    """`swarmgnc run FILE --mavlink` in a subprocess; `stop()` ends it (SIGTERM) and returns its metrics."""
+
+    def __init__(self, tmp_path: Path, yaml: Path, n: int, speed: float, duration: float = 600.0, extra=()):
+        self.out_dir, self.remote = tmp_path / "run", free_ports(n)
+        self.p = subprocess.Popen([sys.executable, "-m", "swarmgnc.cli", "run", str(yaml), "--mavlink", "--quiet",
+                                   "--speed", str(speed), "--duration", str(duration), "--mavlink-port-base", "0",
+                                   "--mavlink-remote-base", str(self.remote), "--out", str(self.out_dir), *extra],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env())
+        self.lines, self.err = [], []
+        threading.Thread(target=lambda: self.lines.extend(iter(self.p.stdout.readline, "")), daemon=True).start()
+        threading.Thread(target=lambda: self.err.extend(iter(self.p.stderr.readline, "")), daemon=True).start()
+        end = time.monotonic() + READY_TIMEOUT_S
+        while not any("mavlink: ready" in ln for ln in self.lines):
+            if self.p.poll() is not None or time.monotonic() > end:
+                self.p.kill()
+                raise AssertionError("the run never became ready: " + "".join(self.err)[-2000:])
+            time.sleep(0.1)
+
+    def stop(self) -> dict:
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGTERM)
+        try:
+            rc = self.p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.p.kill()
+            raise
+        assert rc in (0, 4, 130), "".join(self.err)[-2000:]
+        return json.loads((self.out_dir / "metrics.json").read_text())
+
+
+def mavsdk_client(port: int, speed: float, *args):
+    return subprocess.Popen([sys.executable, str(HERE / "mavsdk_sim_client.py"), str(port), str(speed), *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env())
+
+
+def result(p, timeout=120.0) -> dict:
+    out, err = p.communicate(timeout=timeout)
+    assert p.returncode == 0, err[-3000:]
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_mavsdk_flies_a_survey_offboard_and_returns(tmp_path):
+    """One drone: telemetry, parameters, a lawn-mower mission to completion, 5 s offboard, RTL and land."""
+    pytest.importorskip("mavsdk")
+    speed = 3.0
+    run = LiveRun(tmp_path, scenario(tmp_path, [(0.0, 0.0)]), 1, speed)
+    try:
+        out = result(mavsdk_client(run.remote, speed, "survey"))
+    finally:
+        metrics = run.stop()
+    assert out["connected"] and out["landed_state"] == "ON_GROUND" and out["flight_mode"] == "HOLD"
+    # the estimate at the launch point: within the navigation's error of the origin, on the ground
+    assert out["position"][:2] == pytest.approx([47.397742, 8.545594], abs=2e-5)
+    assert abs(out["position"][2]) < 0.5 and out["position"][3] == pytest.approx(488.0, abs=0.5)
+    assert out["attitude_norm"] == pytest.approx(1.0, abs=1e-3) and out["battery_percent"] == pytest.approx(100, abs=1)
+    assert out["kp_default"] == pytest.approx(1.0) and out["kp_set"] == pytest.approx(1.5)
+    assert out["rtl_alt"] == pytest.approx(5.0) and out["downloaded"] == 3 and out["armed"]
+    assert out["takeoff_mode"] == "TAKEOFF" and out["takeoff_alt"] > 2.6
+    assert out["progress"][-1] == [3, 3] and out["finished"]
+    assert [c for c, _ in out["progress"]] == sorted(c for c, _ in out["progress"])
+    # the last waypoint is 0 m north, 8 m east, 5 m up (acceptance radius 1 m)
+    assert abs(out["mission_end"][0]) < 1.5 and out["mission_end"][1] == pytest.approx(5.0, abs=1.0)
+    # 2 m/s east for 5 simulated s, less the field's acceleration ramp
+    assert 6.0 < out["offboard_east_m"] < 11.0 and abs(out["offboard_north_m"]) < 1.5
+    assert out["offboard_mode"] == "OFFBOARD" and out["rtl_mode"] == "RETURN_TO_LAUNCH"
+    assert out["landed_at"][:2] == pytest.approx([0.0, 0.0], abs=2.5) and abs(out["landed_at"][2]) < 0.5
+    m = metrics["mission"]
+    assert m["collisions"] == 0 and metrics["robots"]["d1"]["distance_m"] > 60.0
+
+
+def test_three_drones_cross_and_the_safety_layer_keeps_them_apart(tmp_path):
+    """Three drones 24 m apart, one MAVSDK client each, missions through the same point at the same height."""
+    pytest.importorskip("mavsdk")
+    speed = 2.0
+    r = 12.0
+    launch = [(r, 0.0), (-r / 2, r * 0.866), (-r / 2, -r * 0.866)]
+    run = LiveRun(tmp_path, scenario(tmp_path, launch), 3, speed)
+    try:
+        clients = [mavsdk_client(run.remote + k, speed, "cross", str(-2 * n), str(-2 * e))
+                   for k, (n, e) in enumerate(launch)]
+        outs = [result(c, timeout=150.0) for c in clients]
+    finally:
+        metrics = run.stop()
+    for out in outs:   # each got across, to within its landing's and its navigation's error
+        assert abs(out["arrived"][0]) < 3.0 and abs(out["arrived"][1]) < 3.0
+    m = metrics["mission"]
+    assert m["collisions"] == 0
+    # they met: the smallest clearance is far below their 24 m launch spacing, and still positive
+    assert 0.0 < m["min_separation_m"] < 3.0
+
+
+def test_pymavlink_commands_and_bad_input(tmp_path):
+    """pymavlink on the GCS link: heartbeat ids, takeoff/land by COMMAND_LONG, a refused disarm in the air,
+    unsupported commands and garbage counted, never fatal."""
+    run = LiveRun(tmp_path, scenario(tmp_path, [(0.0, 0.0), (0.0, 6.0)]), 2, 4.0, extra=("--mavlink-link", "gcs"))
+    c = mavutil.mavlink_connection(f"udpin:127.0.0.1:{run.remote + 1}", source_system=255, source_component=190)
+    try:
+        hb = c.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
+        assert hb is not None and hb.get_srcSystem() == 2 and hb.autopilot == 12 and hb.type == 2
+        c.mav.heartbeat_send(6, 8, 0, 0, 4)
+
+        def command(cmd, *p, timeout=5.0):
+            c.mav.command_long_send(2, 1, cmd, 0, *(list(p) + [0.0] * (7 - len(p))))
+            ack = c.recv_match(type="COMMAND_ACK", blocking=True, timeout=timeout, condition=f"COMMAND_ACK.command=={cmd}")
+            return None if ack is None else ack.result
+
+        end = time.monotonic() + 30
+        while command(400, 1) != 0:   # refused until the navigation is ready
+            assert time.monotonic() < end
+            time.sleep(0.2)
+        assert command(22, 0, 0, 0, float("nan"), float("nan"), float("nan"), 488.0 + 4.0) == 0
+        end = time.monotonic() + 20
+        alt = 0.0
+        while alt < 3.7 and time.monotonic() < end:
+            m = c.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=2)
+            alt = m.relative_alt / 1000.0 if m is not None else alt
+        assert alt >= 3.7
+        assert command(400, 0) == 2          # disarm in the air: denied
+        assert command(31000) == 3           # unknown: unsupported
+        c.write(b"\xfd\x09garbage-that-is-no-frame")
+        c.write(bytes(range(256)))
+        assert command(21) == 0              # land
+        ext = None
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            ext = c.recv_match(type="EXTENDED_SYS_STATE", blocking=True, timeout=2)
+            if ext is not None and ext.landed_state == 1:
+                break
+        assert ext is not None and ext.landed_state == 1
+    finally:
+        c.close()
+        metrics = run.stop()
+    counts = json.loads(next(ln for ln in run.lines if ln.startswith("mavlink: counts "))[16:])
+    assert counts["d2"]["malformed"] >= 2 and counts["d2"]["cmd_31000_3"] == 1 and counts["d1"].get("messages", 0) == 0
+    assert metrics["mission"]["collisions"] == 0 and metrics["robots"]["d2"]["distance_m"] > 7.0
+    assert metrics["robots"]["d1"]["distance_m"] < 0.5   # the other drone never left the ground
