@@ -66,13 +66,15 @@ async def survey(port: int, speed: float) -> dict:
         await mission.upload_mission(MissionPlan(items))
         out["downloaded"] = len((await mission.download_mission()).mission_items)
         out["arm_s"] = await ready(tel, action, speed)
-        out["armed"] = await tel.armed()
+        out["armed"] = await until(tel.armed, lambda x: x, 3.0)
         await action.set_takeoff_altitude(3.0)
         out["takeoff_s"] = await timed(action.takeoff())
         out["takeoff_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.TAKEOFF, 3.0)).name
         await until(tel.in_air, lambda x: x, 10.0)
-        climbed = await until(tel.position, lambda p: p.relative_altitude_m > 2.6, 20.0 / speed + 5.0)
-        out["takeoff_alt"] = climbed.relative_altitude_m
+        out["after_takeoff"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.HOLD,
+                                                      20.0 / speed + 5.0)).name
+        await asyncio.sleep(1.0 / speed)
+        out["takeoff_alt"] = (await tel.position()).relative_altitude_m
         await asyncio.sleep(1.0 / speed)
         await mission.start_mission()
         progress = []
@@ -88,9 +90,10 @@ async def survey(port: int, speed: float) -> dict:
         end = await tel.position()
         out["mission_end"] = [(end.latitude_deg - lat0) * M_PER_DEG, end.relative_altitude_m]
 
-        p0 = await tel.position_velocity_ned()
+        await asyncio.sleep(3.0 / speed)   # settle where the mission ended
         await off.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 90.0))
         await asyncio.sleep(1.0 / speed)   # a live stream first, as PX4 wants
+        p0 = await tel.position_velocity_ned()
         await off.start()
         out["offboard_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 3.0)).name
         await asyncio.sleep(5.0 / speed)

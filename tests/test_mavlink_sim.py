@@ -122,13 +122,14 @@ def test_mavsdk_flies_a_survey_offboard_and_returns(tmp_path):
     assert out["attitude_norm"] == pytest.approx(1.0, abs=1e-3) and out["battery_percent"] == pytest.approx(100, abs=1)
     assert out["kp_default"] == pytest.approx(1.0) and out["kp_set"] == pytest.approx(1.5)
     assert out["rtl_alt"] == pytest.approx(5.0) and out["downloaded"] == 3 and out["armed"]
-    assert out["takeoff_mode"] == "TAKEOFF" and out["takeoff_alt"] > 2.6
+    assert out["takeoff_mode"] == "TAKEOFF" and out["after_takeoff"] == "HOLD"
+    assert out["takeoff_alt"] == pytest.approx(3.0, abs=0.35)
     assert out["progress"][-1] == [3, 3] and out["finished"]
     assert [c for c, _ in out["progress"]] == sorted(c for c, _ in out["progress"])
     # the last waypoint is 0 m north, 8 m east, 5 m up (acceptance radius 1 m)
     assert abs(out["mission_end"][0]) < 1.5 and out["mission_end"][1] == pytest.approx(5.0, abs=1.0)
     # 2 m/s east for 5 simulated s, less the field's acceleration ramp
-    assert 6.0 < out["offboard_east_m"] < 11.0 and abs(out["offboard_north_m"]) < 1.5
+    assert 7.5 < out["offboard_east_m"] < 12.5 and abs(out["offboard_north_m"]) < 1.5
     assert out["offboard_mode"] == "OFFBOARD" and out["rtl_mode"] == "RETURN_TO_LAUNCH"
     assert out["landed_at"][:2] == pytest.approx([0.0, 0.0], abs=2.5) and abs(out["landed_at"][2]) < 0.5
     m = metrics["mission"]
@@ -153,7 +154,7 @@ def test_three_drones_cross_and_the_safety_layer_keeps_them_apart(tmp_path):
     m = metrics["mission"]
     assert m["collisions"] == 0
     # they met: the smallest clearance is far below their 24 m launch spacing, and still positive
-    assert 0.0 < m["min_separation_m"] < 3.0
+    assert 0.0 < m["min_separation_m"] < 3.0 and m["repulsion_active_s"] > 0.0
 
 
 def test_pymavlink_commands_and_bad_input(tmp_path):

@@ -157,6 +157,11 @@ class SimVehicle:
     def _me(self):
         return self.states.message(self.i)
 
+    def _on_ground(self, me) -> bool:
+        """Landed, disarmed, or not yet clear of the ground (an armed drone's land detector may let go of it
+        while it idles there)."""
+        return bool(me.landed or not me.armed or self.ground_z - me.position[2] < F.FLIGHT_ABOVE_M)
+
     # ---- Vehicle interface --------------------------------------------------------------------------------
     def state(self) -> VehicleState:
         me = self._me()
@@ -192,7 +197,7 @@ class SimVehicle:
 
     def arm(self, force: bool = False) -> bool:
         me = self._me()
-        if me.crashed or not me.nav_ready or not me.landed:
+        if me.crashed or not me.nav_ready or not self._on_ground(me):
             return False   # PX4's pre-arm checks: navigation ready, on the ground
         task = self.engine.current_task(self.rid)
         if isinstance(task, OffboardTask):
@@ -205,7 +210,7 @@ class SimVehicle:
 
     def disarm(self, force: bool = False) -> bool:
         me = self._me()
-        if not me.landed:
+        if not self._on_ground(me):
             return False   # no flight termination: a drone falling out of the sky is nobody's safety layer
         self._run([], self.mode)
         return True
@@ -215,17 +220,13 @@ class SimVehicle:
         if me.crashed or not me.nav_ready:
             return False
         z = self._world(self.home_lla[0], self.home_lla[1], alt_amsl)[2]
-        if me.landed:
-            task = F.TakeoffTask(self.rid, max(self.ground_z - z, 0.5), self.params.get("MPC_TKO_SPEED"),
-                                 ground_z=self.ground_z)
-        else:
-            p = np.asarray(me.position, dtype=float)
-            task = T.GotoTask(self.rid, [p[0], p[1], min(z, p[2])], self.params.get("MPC_TKO_SPEED"))
-        self._run([task], Mode.TAKEOFF)
+        # a climb from where it is, on the ground or in the air (never down: the climb is then done at once)
+        self._run([F.TakeoffTask(self.rid, max(self.ground_z - z, 0.5), self.params.get("MPC_TKO_SPEED"),
+                                 ground_z=self.ground_z)], Mode.TAKEOFF)
         return True
 
     def land(self) -> bool:
-        if self._me().landed:
+        if self._me().landed and not self._me().armed:
             self.mode = Mode.LAND
             return True
         s = self.params
@@ -235,7 +236,7 @@ class SimVehicle:
 
     def return_to_launch(self) -> bool:
         me = self._me()
-        if me.landed and not me.armed:
+        if not me.armed:
             return False   # PX4 does not take off to return
         s = self.params
         self._run([F.ReturnToLaunchTask(self.rid, self.home_world, s.get("RTL_RETURN_ALT"), self._cruise(),
@@ -245,14 +246,14 @@ class SimVehicle:
     def hold(self) -> bool:
         me = self._me()
         keep = self.engine.current_task(self.rid)
-        if me.landed and isinstance(keep, ArmedOnGround):
+        if self._on_ground(me) and isinstance(keep, ArmedOnGround):
             self.mode = Mode.HOLD   # armed on the ground stays armed
             return True
         self._run([], Mode.HOLD)
         return True
 
     def reposition(self, lat: float, lon: float, alt_amsl: float, speed: float | None) -> bool:
-        if self._me().landed:
+        if self._on_ground(self._me()):
             return False
         if speed is not None:
             self.speed = float(speed)
@@ -286,7 +287,7 @@ class SimVehicle:
         if self.speed:
             settings = replace(settings, cruise=self.speed)
         steps = build_steps(self.items, self.seq, self.rid, self._item_world, np.asarray(me.position, dtype=float),
-                            bool(me.landed), self.home_world, self.ground_z, settings)
+                            self._on_ground(me), self.home_world, self.ground_z, settings)
         self._run([tk for st in steps for tk in st.tasks], Mode.MISSION)
         self.steps, self.step_k = steps, 0
         self.mission_state = MissionState.ACTIVE
