@@ -51,6 +51,13 @@ async def survey(port: int, speed: float) -> dict:
         out["battery_percent"] = (await first(tel.subscribe_battery())).remaining_percent
         out["landed_state"] = LandedState(await first(tel.subscribe_landed_state())).name
         out["flight_mode"] = FlightMode(await first(tel.subscribe_flight_mode())).name
+        for name, gen in (("position_hz", tel.subscribe_position()), ("attitude_hz", tel.subscribe_attitude_euler())):
+            t0, n = time.monotonic(), 0
+            async for _ in gen:
+                n += 1
+                if time.monotonic() - t0 > 2.0:
+                    break
+            out[name] = n / (time.monotonic() - t0) / speed   # per simulated second
         out["kp_default"] = await param.get_param_float("SG_KP_XY")
         await param.set_param_float("SG_KP_XY", 1.5)
         out["kp_set"] = await param.get_param_float("SG_KP_XY")

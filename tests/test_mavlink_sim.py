@@ -134,6 +134,8 @@ def test_mavsdk_flies_a_survey_offboard_and_returns(tmp_path):
     assert out["landed_at"][:2] == pytest.approx([0.0, 0.0], abs=2.5) and abs(out["landed_at"][2]) < 0.5
     m = metrics["mission"]
     assert m["collisions"] == 0 and metrics["robots"]["d1"]["distance_m"] > 60.0
+    assert m["events"]["photo"] == 2   # the two TAKE_PHOTO items (IMAGE_START_CAPTURE), as swarmgnc events
+    assert 40.0 <= out["position_hz"] <= 55.0 and 40.0 <= out["attitude_hz"] <= 55.0   # 50 Hz ticks cap them
 
 
 def test_three_drones_cross_and_the_safety_layer_keeps_them_apart(tmp_path):
@@ -157,21 +159,31 @@ def test_three_drones_cross_and_the_safety_layer_keeps_them_apart(tmp_path):
     assert 0.0 < m["min_separation_m"] < 3.0 and m["repulsion_active_s"] > 0.0
 
 
-def test_pymavlink_commands_and_bad_input(tmp_path):
-    """pymavlink on the GCS link: heartbeat ids, takeoff/land by COMMAND_LONG, a refused disarm in the air,
-    unsupported commands and garbage counted, never fatal."""
-    run = LiveRun(tmp_path, scenario(tmp_path, [(0.0, 0.0), (0.0, 6.0)]), 2, 4.0, extra=("--mavlink-link", "gcs"))
+def test_pymavlink_commands_signing_and_bad_input(tmp_path):
+    """pymavlink on the GCS link of a signed run: heartbeat ids, an unsigned command ignored, takeoff/land by
+    COMMAND_LONG, a refused disarm in the air, unsupported commands and garbage counted, never fatal."""
+    from swarmgnc.mavlink.signing import key_from_passphrase
+
+    run = LiveRun(tmp_path, scenario(tmp_path, [(0.0, 0.0), (0.0, 6.0)]), 2, 4.0,
+                  extra=("--mavlink-link", "gcs", "--mavlink-passphrase", "swarm"))
     c = mavutil.mavlink_connection(f"udpin:127.0.0.1:{run.remote + 1}", source_system=255, source_component=190)
+    key = key_from_passphrase("swarm")
     try:
         hb = c.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
         assert hb is not None and hb.get_srcSystem() == 2 and hb.autopilot == 12 and hb.type == 2
-        c.mav.heartbeat_send(6, 8, 0, 0, 4)
+        # after the first MAVLink 2 frame (pymavlink then rebuilds its parser): check signatures, sign nothing yet
+        c.setup_signing(key, sign_outgoing=False)
+        hb = c.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+        assert hb._signed and c.mav.signing.goodsig_count > 0   # telemetry is signed with the key
 
         def command(cmd, *p, timeout=5.0):
             c.mav.command_long_send(2, 1, cmd, 0, *(list(p) + [0.0] * (7 - len(p))))
             ack = c.recv_match(type="COMMAND_ACK", blocking=True, timeout=timeout, condition=f"COMMAND_ACK.command=={cmd}")
             return None if ack is None else ack.result
 
+        assert command(22, timeout=1.0) is None   # unsigned: ignored, not answered
+        c.setup_signing(key, sign_outgoing=True)
+        c.mav.heartbeat_send(6, 8, 0, 0, 4)
         end = time.monotonic() + 30
         while command(400, 1) != 0:   # refused until the navigation is ready
             assert time.monotonic() < end
@@ -200,5 +212,77 @@ def test_pymavlink_commands_and_bad_input(tmp_path):
         metrics = run.stop()
     counts = json.loads(next(ln for ln in run.lines if ln.startswith("mavlink: counts "))[16:])
     assert counts["d2"]["malformed"] >= 2 and counts["d2"]["cmd_31000_3"] == 1 and counts["d1"].get("messages", 0) == 0
+    assert counts["d2"]["ignored_unsigned"] == 1 and counts["d2"]["signed_accepted"] >= 5
     assert metrics["mission"]["collisions"] == 0 and metrics["robots"]["d2"]["distance_m"] > 7.0
     assert metrics["robots"]["d1"]["distance_m"] < 0.5   # the other drone never left the ground
+
+
+SIM_WPL = """QGC WPL 110
+0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488.0\t1
+1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t4.0\t1
+2\t0\t3\t16\t0\t1\t0\t0\t47.3978499\t8.545594\t4.0\t1
+3\t0\t3\t21\t0\t0\t0\t0\t47.3978499\t8.545594\t0.0\t1
+"""
+
+
+def test_mavproxy_loads_a_waypoint_file_and_the_drone_completes_it(tmp_path):
+    """MAVProxy (its own process, fed on stdin) on the GCS link: wp load, arm, AUTO.MISSION, mission finished,
+    landed and disarmed."""
+    from mavproxy_driver import MavProxy
+    (tmp_path / "wp.txt").write_text(SIM_WPL)
+    speed = 3.0
+    run = LiveRun(tmp_path, scenario(tmp_path, [(0.0, 0.0)]), 1, speed, extra=("--mavlink-link", "gcs"))
+    mp = None
+    try:
+        mp = MavProxy(run.remote, tmp_path)
+        assert mp.expect("online system 1", 30.0), mp.tail()
+        mp.send(f"wp load {tmp_path / 'wp.txt'}")
+        assert mp.expect("MISSION_ACK: TYPE_MISSION: ACCEPTED"), mp.tail()
+        end = time.monotonic() + 30.0
+        while not mp.expect("ARMED", 1.0, exact=True):   # refused until the drone's navigation is ready
+            assert time.monotonic() < end, mp.tail()
+            mp.send("arm throttle")
+        # MAVProxy 1.8's `mode MISSION` fails on a PX4 (docs/mavlink.md): DO_SET_MODE base 29, main 4, sub 4
+        mp.send("long DO_SET_MODE 29 4 4")
+        assert mp.expect("Mission finished", 90.0 / speed), mp.tail()
+        assert mp.expect("DISARMED", 20.0, exact=True), mp.tail()
+    finally:
+        if mp is not None:
+            mp.close()
+        metrics = run.stop()
+    d1 = metrics["robots"]["d1"]
+    assert metrics["mission"]["collisions"] == 0 and d1["distance_m"] > 12.0 + 2 * 4.0 - 1.0
+
+
+def test_mission_items_become_swarmgnc_tasks():
+    """The item → task mapping alone (no run): kinds, speeds from DO_CHANGE_SPEED, positionless items, and the
+    takeoff PX4 inserts before a mission started on the ground."""
+    import math
+
+    import numpy as np
+
+    from swarmgnc.mavlink.sim_mission import FlightSettings, build_steps
+    from swarmgnc.mavlink.vehicle import MissionItem
+
+    def world(it):   # x, y: metres north / east ×1e7 here, 0 = no position; z: height above the ground
+        x = math.nan if it.x == 0 and it.y == 0 else it.x / 1e7
+        y = math.nan if it.x == 0 and it.y == 0 else it.y / 1e7
+        return np.array([x, y, -it.z])
+
+    s = FlightSettings(cruise=5.0, takeoff_alt=2.5, takeoff_speed=1.5, descent_speed=1.5, land_speed=0.7, rtl_alt=10.0,
+                       acceptance=1.0)
+    items = [MissionItem(0, 3, 22, z=6.0), MissionItem(1, 3, 178, param2=3.0),
+             MissionItem(2, 3, 16, param1=2.0, x=int(20e7), y=int(4e7), z=6.0), MissionItem(3, 3, 206, param1=5.0),
+             MissionItem(4, 3, 16, z=8.0), MissionItem(5, 3, 21, x=int(20e7), y=int(4e7)), MissionItem(6, 3, 20)]
+    steps = build_steps(items, 0, "d1", world, np.zeros(3), True, np.zeros(3), 0.0, s)
+    assert [[tk.kind for tk in st.tasks] for st in steps] == [["takeoff"], [], ["goto", "delay"], [], ["goto"],
+                                                               ["land"], ["return_to_launch"]]
+    assert steps[0].tasks[0].altitude_m == pytest.approx(6.0)
+    goto, delay = steps[2].tasks
+    assert goto.speed == 3.0 and goto.raw_waypoints[-1].tolist() == [20.0, 4.0, -6.0] and delay.seconds == 2.0
+    assert steps[4].tasks[0].raw_waypoints[-1].tolist() == [20.0, 4.0, -8.0]   # no position: where it was
+    assert steps[1].done and not steps[2].done   # a DO item has no task: reached as soon as it is current
+    # from the ground with a waypoint first: a takeoff to MIS_TAKEOFF_ALT, then the waypoint
+    later = build_steps(items, 2, "d1", world, np.zeros(3), True, np.zeros(3), 0.0, s)
+    assert [tk.kind for tk in later[0].tasks] == ["takeoff", "goto", "delay"] and later[0].tasks[1].speed == 5.0
+    assert later[0].tasks[0].altitude_m == pytest.approx(2.5)

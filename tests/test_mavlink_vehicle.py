@@ -460,53 +460,28 @@ WPL = """QGC WPL 110
 
 def test_mavproxy_loads_a_waypoint_file_and_the_vehicle_completes_it(tmp_path):
     """MAVProxy (its own process, fed on stdin): wp load, arm, AUTO.MISSION, the mission completes."""
-    import os
-    import subprocess
-    import sys
-    import threading
-    exe = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
-    if not os.path.exists(exe):
-        pytest.skip("MAVProxy is not installed next to this Python")
+    from mavproxy_driver import MavProxy
     (tmp_path / "wp.txt").write_text(WPL)
     cport = free_port()
     v = FakeVehicle(cruise=10.0, climb=5.0, land_speed=3.0)
     ep = VehicleEndpoint(v, 0, "gcs", local_port=0, remote=("127.0.0.1", cport))
     loop = RealTimeLoop(ep, v).start()
-    p = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{cport}", "--mav20"], stdin=subprocess.PIPE,
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
-    lines = []
-    threading.Thread(target=lambda: lines.extend(iter(p.stdout.readline, "")), daemon=True).start()
-
-    def expect(text, timeout=10.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if any(text in ln for ln in lines):
-                return True
-            time.sleep(0.05)
-        return False
-
-    def send(command):
-        p.stdin.write(command + "\n")
-        p.stdin.flush()
-
+    mp = None
     try:
-        assert expect("online system 1", 15.0)
-        send(f"wp load {tmp_path / 'wp.txt'}")
-        assert expect("MISSION_ACK: TYPE_MISSION: ACCEPTED")
-        send("arm throttle")
-        assert expect("ARMED")
+        mp = MavProxy(cport, tmp_path)
+        assert mp.expect("online system 1", 15.0)
+        mp.send(f"wp load {tmp_path / 'wp.txt'}")
+        assert mp.expect("MISSION_ACK: TYPE_MISSION: ACCEPTED")
+        mp.send("arm throttle")
+        assert mp.expect("ARMED")
         # `mode MISSION` fails in MAVProxy 1.8 for PX4 (it passes pymavlink's mode tuple as a float),
         # so the mode is set the way pymavlink's set_mode_px4 means to: DO_SET_MODE base, main 4, sub 4
-        send("long DO_SET_MODE 29 4 4")
-        assert expect("Mission finished", 15.0)
-        assert expect("waypoint 3", 2.0)
+        mp.send("long DO_SET_MODE 29 4 4")
+        assert mp.expect("Mission finished", 15.0)
+        assert mp.expect("waypoint 3", 2.0)
     finally:
-        p.terminate()
-        try:
-            p.wait(timeout=3)
-        except subprocess.TimeoutExpired:   # MAVProxy can linger unloading its modules
-            p.kill()
-            p.wait(timeout=3)
+        if mp is not None:
+            mp.close()
         loop.stop()
         ep.close()
     assert [it.command for it in ep.missions.mission] == [16, 22, 16, 21]

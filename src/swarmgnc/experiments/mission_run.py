@@ -47,6 +47,8 @@ def add_commands(sub) -> None:
                    help="drone i binds UDP port BASE+i (0: any free port) instead of the SITL layout")
     m.add_argument("--mavlink-remote-base", type=positive_int, default=None,
                    help="drone i sends to 127.0.0.1:BASE+i until a ground station speaks (instead of the SITL layout)")
+    m.add_argument("--mavlink-passphrase", default=None,
+                   help="MAVLink 2 signing with key SHA-256(passphrase): unsigned commands are ignored, telemetry is signed")
     p.set_defaults(handler=run_cli)
 
     v = sub.add_parser("validate", help="check a scenario file without running it",
@@ -155,7 +157,8 @@ def _mavlink_attach(args):
     """The engine → tick hook factory of a --mavlink run (None without --mavlink; its options alone: an error)."""
     if not args.mavlink:
         given = [name for name, v in (("--speed", args.speed), ("--mavlink-port-base", args.mavlink_port_base),
-                                      ("--mavlink-remote-base", args.mavlink_remote_base)) if v is not None]
+                                      ("--mavlink-remote-base", args.mavlink_remote_base),
+                                      ("--mavlink-passphrase", args.mavlink_passphrase)) if v is not None]
         if given or args.mavlink_link != "api":
             raise UserError(f"{(given or ['--mavlink-link'])[0]} needs --mavlink")
         return None
@@ -163,10 +166,13 @@ def _mavlink_attach(args):
         import pymavlink  # noqa: F401
     except ModuleNotFoundError:
         raise UserError("--mavlink needs pymavlink: pip install 'swarmgnc[mavlink]'") from None
+    from swarmgnc.mavlink.signing import key_from_passphrase
     from swarmgnc.mavlink.sim_run import MavlinkBridge
 
+    key = None if args.mavlink_passphrase is None else key_from_passphrase(args.mavlink_passphrase)
     return lambda engine: MavlinkBridge(engine, link=args.mavlink_link, speed=args.speed or 1.0,
-                                        port_base=args.mavlink_port_base, remote_base=args.mavlink_remote_base)
+                                        port_base=args.mavlink_port_base, remote_base=args.mavlink_remote_base,
+                                        signing_key=key)
 
 
 @contextlib.contextmanager

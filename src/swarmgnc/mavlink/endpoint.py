@@ -19,7 +19,7 @@ from swarmgnc.mavlink.mission import MissionServer
 from swarmgnc.mavlink.modes import MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR, CUSTOM_MODE_ENABLED, Mode, base_mode
 from swarmgnc.mavlink.params import INT32, REAL32, ParamServer
 from swarmgnc.mavlink.ports import sitl_ports
-from swarmgnc.mavlink.signing import SignatureChecker
+from swarmgnc.mavlink.signing import SignatureChecker, now_timestamp
 from swarmgnc.mavlink.vehicle import Param, Vehicle
 
 # MAV_PROTOCOL_CAPABILITY: MISSION_FLOAT, PARAM_FLOAT, MISSION_INT, COMMAND_INT, SET_POSITION_TARGET_LOCAL_NED,
@@ -76,6 +76,9 @@ class VehicleEndpoint:
             self.mav.signing.secret_key = bytes(signing_key)
             self.mav.signing.sign_outgoing = True
             self.mav.signing.link_id = link_id
+            # the signing clock starts at the wall clock (10 µs since 2015, the MAVLink spec), as PX4's does: a
+            # receiver rejects a new stream more than a minute behind its own clock
+            self.mav.signing.timestamp = now_timestamp()
         self.streams = telemetry.Streams(telemetry.API_RATES_HZ if link == "api" else telemetry.GCS_RATES_HZ)
         self.params = ParamServer({
             "COM_OF_LOSS_T": Param("COM_OF_LOSS_T", 1.0, REAL32),

@@ -39,7 +39,11 @@ class ParamServer:
         return list(self.own.values()) + list(self.vehicle.parameters())
 
     def value(self, name: str) -> float:
-        return self.own[name].value
+        """An endpoint parameter, else the vehicle's (KeyError if neither has it)."""
+        p = self.own.get(name) or next((q for q in self.vehicle.parameters() if q.name == name), None)
+        if p is None:
+            raise KeyError(name)
+        return p.value
 
     def send(self, mav, index: int, params: list[Param] | None = None) -> None:
         params = self.all() if params is None else params

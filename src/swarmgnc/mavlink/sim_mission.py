@@ -54,8 +54,9 @@ def build_steps(items, start: int, rid: str, to_world, here: np.ndarray, landed:
         if c in (mi.NAV_WAYPOINT, mi.NAV_LAND, mi.NAV_TAKEOFF):
             p = to_world(it)
             p[:2] = np.where(np.isnan(p[:2]), last[:2], p[:2])
-        if needs_takeoff and c in (mi.NAV_WAYPOINT, mi.NAV_LAND, mi.NAV_DELAY, mi.NAV_RTL):
-            # PX4 takes off first when a mission starts on the ground with something else than a takeoff
+        if needs_takeoff and c == mi.NAV_WAYPOINT:
+            # PX4 takes off before a waypoint the drone would fly to from the ground (a return or a landing
+            # from the ground stays there; a return from elsewhere takes off by itself)
             tasks.append(F.TakeoffTask(rid, s.takeoff_alt, s.takeoff_speed, ground_z=ground_z))
             last = np.array([last[0], last[1], ground_z - s.takeoff_alt])
             needs_takeoff = False

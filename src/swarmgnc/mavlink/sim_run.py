@@ -57,7 +57,8 @@ class MavlinkBridge:
     """The engine's tick hook: one endpoint per drone, pacing at ``speed`` × real time."""
 
     def __init__(self, engine, link: str = "api", speed: float = 1.0, port_base: int | None = None,
-                 remote_base: int | None = None, host: str = "127.0.0.1", out=sys.stdout):
+                 remote_base: int | None = None, host: str = "127.0.0.1", signing_key: bytes | None = None,
+                 out=sys.stdout):
         if link not in LINKS:
             raise UserError(f"--mavlink-link must be one of {', '.join(LINKS)}, got {link!r}")
         if not speed > 0:
@@ -75,7 +76,8 @@ class MavlinkBridge:
                 ports = sitl_ports(k, link)
                 local = ports.local if port_base is None else (0 if port_base == 0 else port_base + k)
                 remote = None if remote_base is None else (host, remote_base + k)
-                ep = VehicleEndpoint(v, k, link, local_port=local, remote=remote, host=host)
+                ep = VehicleEndpoint(v, k, link, local_port=local, remote=remote, host=host, signing_key=signing_key,
+                                     link_id=k)
                 v.endpoint = ep
                 self.vehicles.append(v)
                 self.endpoints.append(ep)
@@ -131,8 +133,14 @@ class MavlinkBridge:
         return wall0 + (t - t0) / self.speed
 
     def counts(self) -> dict:
-        """Per drone: the endpoint's counts (datagrams, commands, malformed, …) and signing refusals."""
-        return {v.rid: dict(ep.counts) for v, ep in zip(self.vehicles, self.endpoints)}
+        """Per drone: the endpoint's counts (datagrams, commands, malformed, …) and, when signing, its refusals."""
+        out = {}
+        for v, ep in zip(self.vehicles, self.endpoints):
+            out[v.rid] = dict(ep.counts)
+            if ep.signer is not None:
+                out[v.rid].update(signed_accepted=ep.signer.accepted, ignored_unsigned=ep.signer.ignored_unsigned,
+                                  ignored_bad=ep.signer.ignored_bad)
+        return out
 
     def close(self) -> None:
         """Close the sockets; says each drone's counts (one JSON line) and the pacing overruns."""
