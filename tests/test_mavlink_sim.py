@@ -7,6 +7,7 @@ simulated seconds, so they scale with it.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
@@ -286,3 +287,18 @@ def test_mission_items_become_swarmgnc_tasks():
     later = build_steps(items, 2, "d1", world, np.zeros(3), True, np.zeros(3), 0.0, s)
     assert [tk.kind for tk in later[0].tasks] == ["takeoff", "goto", "delay"] and later[0].tasks[1].speed == 5.0
     assert later[0].tasks[0].altitude_m == pytest.approx(2.5)
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["--speed", "2"], "--speed needs --mavlink"),
+    (["--mavlink-link", "gcs"], "--mavlink-link needs --mavlink"),
+    (["--mavlink", "--speed", "0"], "--speed"),
+    (["--mavlink", "--mavlink-link", "radio"], "--mavlink-link"),
+])
+def test_mavlink_options_refused_in_one_line(tmp_path, capsys, argv, said):
+    from swarmgnc.cli import main
+
+    with contextlib.suppress(SystemExit):
+        assert main(["run", str(scenario(tmp_path, [(0.0, 0.0)])), "--out", str(tmp_path / "o"), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and said in err[0]
