@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import random
 import signal
@@ -200,6 +201,13 @@ def test_pymavlink_commands_signing_and_bad_input(tmp_path):
         assert command(31000) == 3           # unknown: unsupported
         c.write(b"\xfd\x09garbage-that-is-no-frame")
         c.write(bytes(range(256)))
+        # a ground station aims drone 2 at drone 1, idle on the ground 6 m west: the safety layer keeps them apart
+        nan = float("nan")
+        assert command(192, -1, 0, 0, nan, 47.397742, 8.545594, 488.3) == 0
+        time.sleep(12.0 / 4.0)
+        east = 6.0 / (111_200.0 * math.cos(math.radians(47.397742)))
+        assert command(192, -1, 0, 0, nan, 47.397742, 8.545594 + east, 492.0) == 0   # back over its home
+        time.sleep(8.0 / 4.0)
         assert command(21) == 0              # land
         ext = None
         end = time.monotonic() + 30
@@ -214,7 +222,9 @@ def test_pymavlink_commands_signing_and_bad_input(tmp_path):
     counts = json.loads(next(ln for ln in run.lines if ln.startswith("mavlink: counts "))[16:])
     assert counts["d2"]["malformed"] >= 2 and counts["d2"]["cmd_31000_3"] == 1 and counts["d1"].get("messages", 0) == 0
     assert counts["d2"]["ignored_unsigned"] == 1 and counts["d2"]["signed_accepted"] >= 5
-    assert metrics["mission"]["collisions"] == 0 and metrics["robots"]["d2"]["distance_m"] > 7.0
+    d2 = metrics["robots"]["d2"]
+    assert metrics["mission"]["collisions"] == 0 and d2["distance_m"] > 7.0 + 2 * 4.0
+    assert 0.0 < d2["min_separation_m"] < 1.5   # it came close, and no closer than the layer allows
     assert metrics["robots"]["d1"]["distance_m"] < 0.5   # the other drone never left the ground
 
 
