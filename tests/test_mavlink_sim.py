@@ -183,6 +183,11 @@ def test_pymavlink_commands_signing_and_bad_input(tmp_path):
             ack = c.recv_match(type="COMMAND_ACK", blocking=True, timeout=timeout, condition=f"COMMAND_ACK.command=={cmd}")
             return None if ack is None else ack.result
 
+        def pump(seconds):   # read on while waiting, as a ground station does: a full socket buffer drops an ACK
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                c.recv_match(blocking=True, timeout=0.1)
+
         assert command(22, timeout=1.0) is None   # unsigned: ignored, not answered
         c.setup_signing(key, sign_outgoing=True)
         c.mav.heartbeat_send(6, 8, 0, 0, 4)
@@ -204,10 +209,10 @@ def test_pymavlink_commands_signing_and_bad_input(tmp_path):
         # a ground station aims drone 2 at drone 1, idle on the ground 6 m west: the safety layer keeps them apart
         nan = float("nan")
         assert command(192, -1, 0, 0, nan, 47.397742, 8.545594, 488.3) == 0
-        time.sleep(12.0 / 4.0)
+        pump(12.0 / 4.0)
         east = 6.0 / (111_200.0 * math.cos(math.radians(47.397742)))
         assert command(192, -1, 0, 0, nan, 47.397742, 8.545594 + east, 492.0) == 0   # back over its home
-        time.sleep(8.0 / 4.0)
+        pump(8.0 / 4.0)
         assert command(21) == 0              # land
         ext = None
         end = time.monotonic() + 30

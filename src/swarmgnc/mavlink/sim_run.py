@@ -35,7 +35,8 @@ V_LIM_MARGIN = 1.25
 
 def prepare_scenario(scenario, duration_s: float | None = None):
     """The scenario as a live run: its duration, no stop when done, an origin (PX4 SITL's home if it has
-    none), and each drone's guidance speed limit large enough for the cruise speed a ground station uses."""
+    none), and for each drone with no task of its own a guidance speed limit large enough for the cruise speed
+    a ground station uses (a drone with tasks keeps the limit its scenario gives it: its flight stays the same)."""
     run = scenario.run.model_copy(update={
         "duration_s": float(duration_s) if duration_s is not None else max(scenario.run.duration_s, DEFAULT_DURATION_S),
         "stop_when_done": False, "record_mb": min(scenario.run.record_mb, LIVE_RECORD_MB)})
@@ -44,10 +45,10 @@ def prepare_scenario(scenario, duration_s: float | None = None):
         lat, lon, alt = ZURICH_HOME
         world = world.model_copy(update={"origin": Origin(lat_deg=lat, lon_deg=lon, alt_m=alt)})
     robots = []
+    busy = {rid for tk in scenario.tasks for rid in tk.robots}
     for spec in scenario.robots:
-        if spec.kind_info.flies and "v_lim_xy" not in spec.guidance:
-            speeds = [getattr(tk, "speed", 0.0) or 0.0 for tk in scenario.tasks if spec.id in tk.robots]
-            v_lim = V_LIM_MARGIN * max([FLIGHT["MPC_XY_CRUISE"][0]] + speeds)
+        if spec.kind_info.flies and spec.id not in busy and "v_lim_xy" not in spec.guidance:
+            v_lim = V_LIM_MARGIN * FLIGHT["MPC_XY_CRUISE"][0]
             spec = spec.model_copy(update={"guidance": {**spec.guidance, "v_lim_xy": v_lim}})
         robots.append(spec)
     return scenario.model_copy(update={"run": run, "world": world, "robots": robots})
