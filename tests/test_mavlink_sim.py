@@ -317,3 +317,27 @@ def test_mavlink_options_refused_in_one_line(tmp_path, capsys, argv, said):
         assert main(["run", str(scenario(tmp_path, [(0.0, 0.0)])), "--out", str(tmp_path / "o"), *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and said in err[0]
+
+
+def test_parameters_reach_the_guidance_or_are_refused():
+    """SG_* gains change the drone's row of the potential field in flight; out-of-range values, unknown names and
+    non-positive flight settings are refused and leave everything as it was."""
+    import numpy as np
+
+    from swarmgnc.guidance import potential_field as pf
+    from swarmgnc.mavlink.sim_params import SimParams
+
+    g = pf.PotentialFieldGuidance([pf.PotentialFieldParams(), pf.PotentialFieldParams()], np.zeros(2, dtype=bool),
+                                  np.full(2, 0.25), neighbour_search="brute")
+    p = SimParams(g, 1)
+    assert p.set("SG_KP_XY", 2.5) and g.prm[1, pf.PARAMS.k_p_xy] == 2.5 and g.prm[0, pf.PARAMS.k_p_xy] == 1.0
+    assert g._prm[1, pf.PARAMS.k_p_xy] == 2.5 and g._param_group[0] != g._param_group[1]   # what the step reads
+    assert p.set("SG_RHO0", 3.0) and g._reach_base == 3.0
+    assert not p.set("SG_RHO0", 0.1)   # below rho_static (0.3 m): the field's own check
+    assert p.get("SG_RHO0") == 3.0 and g.params[1].rho_0 == 3.0
+    assert not p.set("SG_KP_XY", -1.0) and g.params[1].k_p_xy == 2.5
+    assert not p.set("MPC_XY_CRUISE", 0.0) and p.get("MPC_XY_CRUISE") == 5.0
+    assert not p.set("NO_SUCH_PARAM", 1.0)
+    out = g.step(pf.RobotStates(np.array([[0.0, 0.0, -2.0], [10.0, 0.0, -2.0]]), np.zeros((2, 3))),
+                 pf.Targets(np.array([[1.0, 0.0, -2.0], [11.0, 0.0, -2.0]]), np.zeros((2, 3))), None, 0.02)
+    assert out.a_cmd[1, 0] > out.a_cmd[0, 0] > 0.0   # the stiffer attraction pulls harder toward the same offset
