@@ -25,7 +25,6 @@ import pytest
 mavutil = pytest.importorskip("pymavlink.mavutil")
 
 HERE = Path(__file__).parent
-SRC = HERE.parent / "src"
 ORIGIN = "{lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0}"
 # a cold kernel cache compiles for minutes before the first tick (jit.py); a warm one starts in seconds
 READY_TIMEOUT_S = 900.0
@@ -61,8 +60,13 @@ def free_ports(n: int) -> int:
 
 
 def env():
+    """The subprocesses import the swarmgnc this test imports (a checkout's src/ or the installed one): the same
+    files, so the compiled kernels cached for one serve the other."""
+    import swarmgnc
+
+    root = str(Path(swarmgnc.__file__).resolve().parents[1])
     e = dict(os.environ, NUMBA_NUM_THREADS="1")
-    e["PYTHONPATH"] = os.pathsep.join([str(SRC)] + ([e["PYTHONPATH"]] if e.get("PYTHONPATH") else []))
+    e["PYTHONPATH"] = os.pathsep.join([root] + ([e["PYTHONPATH"]] if e.get("PYTHONPATH") else []))
     return e
 
 
