@@ -306,6 +306,10 @@ def test_mission_items_become_swarmgnc_tasks():
     later = build_steps(items, 2, "d1", world, np.zeros(3), True, np.zeros(3), 0.0, s)
     assert [tk.kind for tk in later[0].tasks] == ["takeoff", "goto", "delay"] and later[0].tasks[1].speed == 5.0
     assert later[0].tasks[0].altitude_m == pytest.approx(2.5)
+    # a NaN altitude (a client's bad item) keeps the height it flies at, never a NaN target
+    odd = build_steps([MissionItem(0, 3, 16, x=int(5e7), y=1, z=math.nan)], 0, "d1", world, np.array([0.0, 0.0, -3.0]),
+                      False, np.zeros(3), 0.0, s)
+    assert odd[0].tasks[0].raw_waypoints[-1].tolist() == pytest.approx([5.0, 1e-7, -3.0])
 
 
 @pytest.mark.parametrize("argv, said", [

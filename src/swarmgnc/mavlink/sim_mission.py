@@ -45,15 +45,15 @@ class FlightSettings:
 
 def build_steps(items, start: int, rid: str, to_world, here: np.ndarray, landed: bool, launch: np.ndarray,
                 ground_z: float, s: FlightSettings) -> list[Step]:
-    """Steps for items[start:]. ``to_world(item)`` → the item's world NED point, x or y NaN where the item gives
-    no position; ``here`` is where the drone is, ``launch`` where it returns to."""
+    """Steps for items[start:]. ``to_world(item)`` → the item's world NED point, NaN where the item gives no
+    position (or altitude); ``here`` is where the drone is, ``launch`` where it returns to."""
     steps, speed, last = [], s.cruise, np.array(here, dtype=float)
     needs_takeoff = landed
     for it in items[start:]:
         c, tasks = it.command, []
         if c in (mi.NAV_WAYPOINT, mi.NAV_LAND, mi.NAV_TAKEOFF):
             p = to_world(it)
-            p[:2] = np.where(np.isnan(p[:2]), last[:2], p[:2])
+            p = np.where(np.isfinite(p), p, last)   # no position (or no altitude): where it was
         if needs_takeoff and c == mi.NAV_WAYPOINT:
             # PX4 takes off before a waypoint the drone would fly to from the ground (a return or a landing
             # from the ground stays there; a return from elsewhere takes off by itself)

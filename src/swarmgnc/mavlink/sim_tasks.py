@@ -67,7 +67,7 @@ class OffboardTask(T.TaskRuntime):
 
     A position setpoint is the target (its velocity, if any, the feed-forward); a velocity alone moves a
     carrot at that velocity, kept within OFFBOARD_LEASH_M of the drone. NaN components are left to the
-    carrot. Yaw and acceleration are not flown: the field sets the heading, the controller the acceleration.
+    carrot (non-finite ones too). Yaw and acceleration are not flown: the field sets the heading, the controller the acceleration.
     On the ground the drone stays on it (ground mode "none") until a setpoint lifts it."""
 
     kind = "offboard"
@@ -89,13 +89,13 @@ class OffboardTask(T.TaskRuntime):
         sp = self.source()
         vel = np.zeros(3)
         if sp is not None and sp.velocity is not None:
-            vel = np.where(np.isnan(sp.velocity), 0.0, sp.velocity)
+            vel = np.where(np.isfinite(sp.velocity), sp.velocity, 0.0)
         self.carrot = self.carrot + vel * dt
         gap = self.carrot - p
         dist = float(np.linalg.norm(gap))
         if dist > OFFBOARD_LEASH_M:
             self.carrot = p + gap * (OFFBOARD_LEASH_M / dist)
         if sp is not None and sp.position is not None:
-            given = ~np.isnan(sp.position)
+            given = np.isfinite(sp.position)
             self.carrot[given] = sp.position[given]
         return self.carrot.copy(), vel
