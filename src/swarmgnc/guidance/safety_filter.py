@@ -49,6 +49,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import pack, params_layout
 from swarmgnc.guidance.potential_field import Obstacles, _cell_bucket, hash_cells
 from swarmgnc.guidance.small_qp import DEFAULT_MAX_ITER, DEFAULT_TOL, MAXITER, OPTIMAL, qp_project
 
@@ -62,10 +63,6 @@ GROUND_FLIGHT = 0
 GROUND_LANDING = 1
 GROUND_NONE = 2
 
-# parameter columns of the per-robot array
-_P_ENABLED, _P_GAMMA, _P_GAMMA_V, _P_ETA, _P_DELTA, _P_TAU_LAG, _P_KZ, _P_CLEAR, _P_VTD, _P_K, _P_KO, _P_RHO, \
-    _P_C_ROBOT, _P_C_SPEED, _P_RIGHT, _P_ID_SHARE, _P_VYIELD = range(17)
-_N_P = 17
 
 # counters returned by the kernel
 _C_NAMES = ("modified", "slack", "relaxed", "fallback", "inside_obstacle", "overlapping_pairs", "stage1_infeasible",
@@ -124,8 +121,8 @@ class SafetyParams:
     slack_weight: ρ, cost of the slack s on the soft rows (ρ s²).
     slack_c_robot: how much a unit of slack relaxes a robot row (and a moving obstacle's).
     slack_c_speed: how much a unit of slack relaxes a speed row.
-    right_hand_deg: rotate u_nom to the right by this angle when another robot is ahead in a
-        3 m × ±1 m corridor (deadlock prevention); 0 = off.
+    right_hand_deg: bias u_nom sideways by sin(this angle) × 2α when another robot is ahead in a
+        3 m × ±1 m corridor (deadlock prevention; the module's docstring says when and to which side); 0 = off.
     id_share: if > 0.5, of each pair of robots the lower index takes this share of the pair's
         constraint (deterministic symmetry breaking, SAFETY_SPEC §5); 0 = off (shares by braking rate,
         or the ``share`` weights given to ``filter``).
@@ -184,11 +181,11 @@ class SafetyParams:
                 raise UserError(f"safety.{name}: must be an integer from 0 to {top}, got {x!r}")
 
     def to_array(self) -> np.ndarray:
-        return np.array([float(self.enabled), self.gamma, self.gamma_v, self.eta_alpha, self.delta_m,
-                         self.tau_lag_s, self.downwash_kz, self.ground_clearance_m, self.touchdown_speed,
-                         self.max_neighbours, self.max_obstacle_rows, self.slack_weight, self.slack_c_robot,
-                         self.slack_c_speed, math.radians(self.right_hand_deg), self.id_share,
-                         self.vertical_yield])
+        return pack(SF, self, right_hand_deg=math.radians(self.right_hand_deg))
+
+
+# the per-robot parameter array (the bias angle in radians)
+SF = params_layout(SafetyParams, "safety_params")
 
 
 @dataclass
@@ -267,7 +264,7 @@ def _alpha_of(i, prm, planar, a_xy, a_up, a_dn):
     ball = a_xy[i] * _COS8
     if not planar[i]:
         ball = min(ball, a_up[i], a_dn[i])
-    return prm[i, _P_ETA] * ball
+    return prm[i, SF.eta_alpha] * ball
 
 
 @njit
@@ -275,7 +272,7 @@ def _pair_terms(i, j, p, v, prm, radii, planar, margins, alpha, active, share, u
     """Barrier value, row (a·u_i ≤ bb) and the contact flag of robot i against robot j."""
     both_planar = planar[i] and planar[j]
     both_drones = (not planar[i]) and (not planar[j])
-    kz = max(prm[i, _P_KZ], prm[j, _P_KZ]) if both_drones else 1.0
+    kz = max(prm[i, SF.downwash_kz], prm[j, SF.downwash_kz]) if both_drones else 1.0
     inv_kz = 1.0 / kz
     d0 = p[i, 0] - p[j, 0]
     d1 = p[i, 1] - p[j, 1]
@@ -299,7 +296,7 @@ def _pair_terms(i, j, p, v, prm, radii, planar, margins, alpha, active, share, u
         w = 1.0
         a_ij = alpha[i]
     else:
-        idsh = max(prm[i, _P_ID_SHARE], prm[j, _P_ID_SHARE])
+        idsh = max(prm[i, SF.id_share], prm[j, SF.id_share])
         if use_share:
             si = share[i]
             sj = share[j]
@@ -323,10 +320,10 @@ def _pair_terms(i, j, p, v, prm, radii, planar, margins, alpha, active, share, u
                 a_ij = min(alpha[i], alpha[j] / wj0)
                 w = 1.0 - nxy * wj0
     a_s = a_ij * inv_kz
-    tau = dt + max(prm[i, _P_TAU_LAG], prm[j, _P_TAU_LAG])
-    gamma = min(prm[i, _P_GAMMA], prm[j, _P_GAMMA])
+    tau = dt + max(prm[i, SF.tau_lag_s], prm[j, SF.tau_lag_s])
+    gamma = min(prm[i, SF.gamma], prm[j, SF.gamma])
     contact = radii[i] + radii[j]
-    d_s = contact + max(prm[i, _P_DELTA], prm[j, _P_DELTA]) + margins[i] + margins[j]
+    d_s = contact + max(prm[i, SF.delta_m], prm[j, SF.delta_m]) + margins[i] + margins[j]
     ndot = n0 * e0 + n1 * e1 + n2 * e2
     phi, dphi = _phi(d - d_s, a_s, tau)
     h = phi + ndot
@@ -395,7 +392,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
                 ok = False
         finite[i] = ok
         alpha[i] = _alpha_of(i, prm, planar, a_xy, a_up, a_dn)
-        active[i] = ok and responsive[i] and prm[i, _P_ENABLED] > 0.5
+        active[i] = ok and responsive[i] and prm[i, SF.enabled] > 0.5
         speed[i] = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2) if ok else 0.0
 
     # neighbour reach: rows enter while their barrier value is still above _H_ENTRY at any closing speed the
@@ -409,16 +406,16 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
     n_planar = 0
     unequal = use_share
     for i in range(n):
-        kz_max = max(kz_max, prm[i, _P_KZ])
-        tau_max = max(tau_max, dt + prm[i, _P_TAU_LAG])
+        kz_max = max(kz_max, prm[i, SF.downwash_kz])
+        tau_max = max(tau_max, dt + prm[i, SF.tau_lag_s])
         alpha_min = min(alpha_min, alpha[i])
         d_base = max(d_base, radii[i] + margins[i])
-        delta_max = max(delta_max, prm[i, _P_DELTA])
-        if prm[i, _P_RIGHT] > 0.0:
+        delta_max = max(delta_max, prm[i, SF.delta_m])
+        if prm[i, SF.right_hand_deg] > 0.0:
             right = True
         if planar[i]:
             n_planar += 1
-        if prm[i, _P_ID_SHARE] > 0.5:
+        if prm[i, SF.id_share] > 0.5:
             unequal = True
     # the smallest α_ij of any pair: α_i + α_j for equal kinds and default shares, else at least min α
     if unequal or (0 < n_planar < n):
@@ -507,10 +504,10 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
         axy = a_xy[i]
         aup = 0.0 if pl else a_up[i]
         adn = 0.0 if pl else a_dn[i]
-        tau_i = dt + prm[i, _P_TAU_LAG]
-        gamma_i = prm[i, _P_GAMMA]
-        K = int(prm[i, _P_K])
-        KO = int(prm[i, _P_KO])
+        tau_i = dt + prm[i, SF.tau_lag_s]
+        gamma_i = prm[i, SF.gamma]
+        K = int(prm[i, SF.max_neighbours])
+        KO = int(prm[i, SF.max_obstacle_rows])
         # ---- neighbours
         n_nb = 0
         if brute:
@@ -541,7 +538,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
         uy = u_nom[i, 1] if un_ok else 0.0
         uz = 0.0 if (pl or not un_ok) else u_nom[i, 2]
         uxy = math.sqrt(ux * ux + uy * uy)
-        rh = prm[i, _P_RIGHT]
+        rh = prm[i, SF.right_hand_deg]
         corridor = min(_CORRIDOR_LEN + _CORRIDOR_T * speed[i], reach[i])
         # corridor axis: the direction of travel, or of the command when (nearly) at rest
         vxy_n = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2)
@@ -557,7 +554,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             ey = uy / uxy
             axis_n = 1.0
         n_pair = 0
-        vyield = prm[i, _P_VYIELD]
+        vyield = prm[i, SF.vertical_yield]
         sandwiched = False
         n_eng = 0
         eng_dz = 0.0
@@ -579,7 +576,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             # ground robot a separation apart vertically (a drone tracking the robot below it): they cannot meet
             closing = (dx * (v[i, 0] - v[j, 0]) + dy * (v[i, 1] - v[j, 1])) / math.sqrt(dx * dx + dy * dy + 1e-18)
             blocks = a0 * ux + a1 * uy + a2 * uz > bb
-            if pl != planar[j] and abs(p[j, 2] - p[i, 2]) > radii[i] + radii[j] + prm[i, _P_DELTA] + margins[i] + \
+            if pl != planar[j] and abs(p[j, 2] - p[i, 2]) > radii[i] + radii[j] + prm[i, SF.delta_m] + margins[i] + \
                     margins[j]:
                 blocks = False
                 closing = 0.0
@@ -621,7 +618,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             lo = cyl_p[o, 2] - cyl_hh[o]
             hi = cyl_p[o, 2] + cyl_hh[o]
             pz = p[i, 2]
-            d_s = radii[i] + cyl_r[o] + prm[i, _P_DELTA] + margins[i]
+            d_s = radii[i] + cyl_r[o] + prm[i, SF.delta_m] + margins[i]
             dp0 = p[i, 0] - cyl_p[o, 0]
             dp1 = p[i, 1] - cyl_p[o, 1]
             if pl:
@@ -654,7 +651,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             zt = poly_z[q, 0]
             zb = poly_z[q, 1]
             pz = p[i, 2]
-            d_s = radii[i] + prm[i, _P_DELTA] + margins[i]
+            d_s = radii[i] + prm[i, SF.delta_m] + margins[i]
             vr = si + math.sqrt(poly_v[q, 0] ** 2 + poly_v[q, 1] ** 2 + poly_v[q, 2] ** 2)
             reach_o = d_s + _entry_gap(vr, alpha[i], tau_i)
             # bounding-box distance first
@@ -787,9 +784,9 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
                 bvec[m] = a_lat
                 kind[m] = 0
                 m += 1
-        gv = prm[i, _P_GAMMA_V]
-        c_speed = prm[i, _P_C_SPEED]
-        c_robot = prm[i, _P_C_ROBOT]
+        gv = prm[i, SF.gamma_v]
+        c_speed = prm[i, SF.slack_c_speed]
+        c_robot = prm[i, SF.slack_c_robot]
         vxy2 = v[i, 0] ** 2 + v[i, 1] ** 2
         if vxy2 > 1e-12:
             A[m, 0] = v[i, 0]
@@ -817,12 +814,12 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             gm = ground_mode[i]
             if gm != GROUND_NONE:
                 height = ground_z[i] - p[i, 2]
-                a_g = prm[i, _P_ETA] * aup
+                a_g = prm[i, SF.eta_alpha] * aup
                 if gm == GROUND_LANDING:
                     phi, dphi = _phi(height, a_g, tau_i)
-                    phi += prm[i, _P_VTD]
+                    phi += prm[i, SF.touchdown_speed]
                 else:
-                    phi, dphi = _phi(height - prm[i, _P_CLEAR], a_g, tau_i)
+                    phi, dphi = _phi(height - prm[i, SF.ground_clearance_m], a_g, tau_i)
                 hg = phi - v[i, 2]
                 if hg < min_h[i]:
                     min_h[i] = hg
@@ -868,7 +865,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             if st == MAXITER:
                 counts[7] += 1
             # ---- stage 2, then 3: one slack σ = √ρ s on the soft rows (stage 3: on all but the input rows)
-            sq = math.sqrt(prm[i, _P_RHO])
+            sq = math.sqrt(prm[i, SF.slack_weight])
             for stage in range(2, 4):
                 for t in range(m):
                     if kind[t] == 2 or (stage == 3 and kind[t] == 1):
@@ -899,7 +896,7 @@ def _filter_kernel(p, v, u_nom, prm, radii, planar, a_xy, a_up, a_dn, v_xy, v_up
             for k in range(3):
                 u_out[i, k] = -alpha[i] * v[i, k] / sp if sp > 1e-9 else 0.0
             if not pl and ground_mode[i] != GROUND_NONE and ground_z[i] - p[i, 2] < _FALLBACK_CLIMB_BELOW:
-                u_out[i, 2] = -prm[i, _P_ETA] * aup
+                u_out[i, 2] = -prm[i, SF.eta_alpha] * aup
         if pl:
             u_out[i, 2] = 0.0
         if res == STATUS_MODIFIED and not ahead and not sandwiched and un_ok and u_out[i, 0] == u_nom[i, 0] and \
