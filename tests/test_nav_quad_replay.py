@@ -39,7 +39,7 @@ def _simulate(n=10000):
     """Step the simulator's estimated source over a flight; keep each step's sample records and estimate."""
     t, P, V, Q, W, F = climb_and_cruise(n)
     est = es.QuadEstimator(es.QuadEstimatorConfig(), PHYSICS, seed=11, initial_position=P[0], initial_yaw=0.7)
-    rec = {k: np.zeros((n, w)) for k, w in (("imu", imu.OUT.size), ("mag", mag.OUT.size), ("gnss", gnss.N_OUT),
+    rec = {k: np.zeros((n, w)) for k, w in (("imu", imu.OUT.size), ("mag", mag.OUT.size), ("gnss", gnss.OUT.size),
                                             ("baro", baro.OUT.size), ("out", es.EST.size))}
     for k in range(n):
         est.step(k, t[k], P[k], V[k], Q[k], W[k], F[k])
@@ -61,7 +61,7 @@ def test_replay_kernel_gives_the_simulators_estimates(sim):
     ep = est.prm[es.QP_EST:es.QP_SIZE]
     steps = np.arange(t.size)
     imu_dec, gnss_dec = int(ep[qnav.EST_PARAMS.imu_decim]), int(ep[qnav.EST_PARAMS.gnss_decim])
-    new = (rec["imu"][:, imu.OUT.new] + rec["mag"][:, mag.OUT.new] + rec["gnss"][:, gnss.OUT_NEW]
+    new = (rec["imu"][:, imu.OUT.new] + rec["mag"][:, mag.OUT.new] + rec["gnss"][:, gnss.OUT.new]
            + rec["baro"][:, baro.OUT.new]) > 0
     rows = np.flatnonzero(new)
     st = qnav.quad_nav_state()
@@ -87,10 +87,10 @@ def _simulated_flight(sim, with_velocity=True):
     values flagged when new, the GNSS fixes at their arrival times; the truth as the reference."""
     est, t, P, V, rec = sim
     at_imu = rec["imu"][:, imu.OUT.new] > 0
-    fixes = rec["gnss"][:, gnss.OUT_NEW] > 0
-    ok = fixes & (rec["gnss"][:, gnss.OUT_FIX] > 2.5)
+    fixes = rec["gnss"][:, gnss.OUT.new] > 0
+    ok = fixes & (rec["gnss"][:, gnss.OUT.fix] > 2.5)
     g = rec["gnss"][ok]
-    vel = g[:, gnss.OUT_VEL:gnss.OUT_VEL + 3] if with_velocity else np.full((len(g), 3), np.nan)
+    vel = g[:, gnss.OUT.vel:gnss.OUT.vel + 3] if with_velocity else np.full((len(g), 3), np.nan)
     lp_rows = np.arange(0, t.size, 25)
     return ok, lp_rows, datasets.UlogFlight(
         name="simulated", t=t[at_imu], gyr=rec["imu"][at_imu, imu.OUT.gyro:imu.OUT.gyro + 3],
@@ -100,8 +100,8 @@ def _simulated_flight(sim, with_velocity=True):
         baro_alt=_held(rec["baro"], baro.OUT.new, baro.OUT.alt, 1)[at_imu, 0],
         baro_fresh=_new_since_last(rec["baro"][:, baro.OUT.new] > 0, at_imu),
         ref_t=t[lp_rows], ref_q=np.tile([np.cos(0.35), 0.0, 0.0, np.sin(0.35)], (lp_rows.size, 1)),
-        gnss_t=t[ok], gnss_ned=g[:, gnss.OUT_POS:gnss.OUT_POS + 3], gnss_vel=vel,
-        gnss_fix=g[:, gnss.OUT_FIX], gnss_nsat=g[:, gnss.OUT_N_SAT], gnss_hdop=g[:, gnss.OUT_HDOP],
+        gnss_t=t[ok], gnss_ned=g[:, gnss.OUT.pos:gnss.OUT.pos + 3], gnss_vel=vel,
+        gnss_fix=g[:, gnss.OUT.fix], gnss_nsat=g[:, gnss.OUT.n_sat], gnss_hdop=g[:, gnss.OUT.hdop],
         lpos_t=t[lp_rows], lpos=np.column_stack([P[lp_rows], V[lp_rows]]),
         lpos_valid=np.ones((lp_rows.size, 4), dtype=bool))
 

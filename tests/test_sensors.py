@@ -180,10 +180,10 @@ def test_gnss_latency_delivers_old_fixes():
     _, msgs = run_gnss(quiet_gnss(latency_s=0.15, rate_hz=10.0), physics, 3.0)
     assert len(msgs) == 29  # fixes at 0.0 … 2.8 s arrive by 2.95 s
     for t_arrive, out in msgs:
-        assert t_arrive - out[gnss.OUT_T] == pytest.approx(0.15, abs=1e-9)
-        p_then, v_then = truth(out[gnss.OUT_T])
-        np.testing.assert_allclose(out[gnss.OUT_POS:gnss.OUT_POS + 3], p_then, atol=1e-12)
-        np.testing.assert_allclose(out[gnss.OUT_VEL:gnss.OUT_VEL + 3], v_then, atol=1e-12)
+        assert t_arrive - out[gnss.OUT.t] == pytest.approx(0.15, abs=1e-9)
+        p_then, v_then = truth(out[gnss.OUT.t])
+        np.testing.assert_allclose(out[gnss.OUT.pos:gnss.OUT.pos + 3], p_then, atol=1e-12)
+        np.testing.assert_allclose(out[gnss.OUT.vel:gnss.OUT.vel + 3], v_then, atol=1e-12)
 
 
 def test_gnss_dropouts_on_schedule_and_by_region():
@@ -191,15 +191,15 @@ def test_gnss_dropouts_on_schedule_and_by_region():
     box = (10.0, 12.0, -100.0, 100.0, -50.0, 0.0)
     _, msgs = run_gnss(quiet_gnss(latency_s=0.1, dropout_windows=[(2.0, 4.0)], dropout_regions=[box]), 100.0, 8.0)
     for _, out in msgs:
-        tm = out[gnss.OUT_T]
+        tm = out[gnss.OUT.t]
         lost = (2.0 <= tm < 4.0) or (5.0 <= tm <= 6.0 + 1e-9)
         if lost:
-            assert out[gnss.OUT_FIX] == gnss.FIX_NONE and out[gnss.OUT_N_SAT] == 0
-            assert np.isnan(out[gnss.OUT_POS:gnss.OUT_POS + 3]).all()
+            assert out[gnss.OUT.fix] == gnss.FIX_NONE and out[gnss.OUT.n_sat] == 0
+            assert np.isnan(out[gnss.OUT.pos:gnss.OUT.pos + 3]).all()
         else:
-            assert out[gnss.OUT_FIX] == gnss.FIX_3D and out[gnss.OUT_N_SAT] >= 6
-            assert np.isfinite(out[gnss.OUT_POS:gnss.OUT_POS + 6]).all()
-    n_lost = sum(out[gnss.OUT_FIX] == 0 for _, out in msgs)
+            assert out[gnss.OUT.fix] == gnss.FIX_3D and out[gnss.OUT.n_sat] >= 6
+            assert np.isfinite(out[gnss.OUT.pos:gnss.OUT.pos + 6]).all()
+    n_lost = sum(out[gnss.OUT.fix] == 0 for _, out in msgs)
     assert n_lost == 10 + 6  # 2 s at 5 Hz, plus fixes at 5.0, 5.2, …, 6.0
 
 
@@ -208,10 +208,10 @@ def test_gnss_noise_gauss_markov_and_outliers():
     params = gnss.GnssParams(latency_s=0.0, pos_noise_h=0.3, pos_noise_v=0.5, gm_sigma_h=0.6, gm_sigma_v=1.0,
                              gm_tau_s=2.0, vel_noise_h=0.05, vel_noise_v=0.08, outlier_probability=0.0)
     rx, msgs = run_gnss(params, 5.0, 4000.0)
-    t = np.array([o[gnss.OUT_T] for _, o in msgs])
+    t = np.array([o[gnss.OUT.t] for _, o in msgs])
     p_true = np.array([truth(x)[0] for x in t])
-    err = np.array([o[gnss.OUT_POS:gnss.OUT_POS + 3] for _, o in msgs]) - p_true
-    verr = np.array([o[gnss.OUT_VEL:gnss.OUT_VEL + 3] for _, o in msgs]) - [2.0, 1.0, 0.0]
+    err = np.array([o[gnss.OUT.pos:gnss.OUT.pos + 3] for _, o in msgs]) - p_true
+    verr = np.array([o[gnss.OUT.vel:gnss.OUT.vel + 3] for _, o in msgs]) - [2.0, 1.0, 0.0]
     np.testing.assert_allclose(err.std(axis=0), [math.hypot(0.3, 0.6)] * 2 + [math.hypot(0.5, 1.0)], rtol=0.06)
     np.testing.assert_allclose(verr.std(axis=0), [0.05, 0.05, 0.08], rtol=0.05)
     # the slow part is correlated: lag-τ autocorrelation of the error ≈ σ_gm² e^-1 / σ_total²
@@ -222,8 +222,8 @@ def test_gnss_noise_gauss_markov_and_outliers():
     # outliers: the configured fraction of fixes jumps far beyond the noise
     params = gnss.GnssParams(latency_s=0.0, outlier_probability=0.05)
     rx, msgs = run_gnss(params, 5.0, 800.0)
-    t = np.array([o[gnss.OUT_T] for _, o in msgs])
-    err = np.array([o[gnss.OUT_POS:gnss.OUT_POS + 3] for _, o in msgs]) - np.array([truth(x)[0] for x in t])
+    t = np.array([o[gnss.OUT.t] for _, o in msgs])
+    err = np.array([o[gnss.OUT.pos:gnss.OUT.pos + 3] for _, o in msgs]) - np.array([truth(x)[0] for x in t])
     big = np.linalg.norm(err - np.median(err, axis=0), axis=1) > 6.0
     assert rx.n_outliers / len(msgs) == pytest.approx(0.05, abs=0.012)
     # every large error is an outlier; ~5 % of 10 m-σ jumps are shorter than 6 m and hide

@@ -155,7 +155,7 @@ def ulog_samples(flight: datasets.UlogFlight, latency: float = 0.0):
         baro_s[:, baro.OUT.new] = flight.baro_fresh
         baro_s[:, baro.OUT.t] = t
         baro_s[:, baro.OUT.alt] = flight.baro_alt
-    gnss_s = np.zeros((n, gnss.N_OUT))
+    gnss_s = np.zeros((n, gnss.OUT.size))
     instant = np.zeros(n, dtype=np.bool_)
     if flight.gnss_t is not None:
         arrive = np.searchsorted(t, flight.gnss_t, side="left")
@@ -166,13 +166,13 @@ def ulog_samples(flight: datasets.UlogFlight, latency: float = 0.0):
         taken = np.where(np.abs(t[prev] - t_meas) < np.abs(t[taken] - t_meas), prev, taken)
         instant[taken[keep]] = True
         rows = arrive[keep]
-        gnss_s[rows, gnss.OUT_NEW] = 1.0
-        gnss_s[rows, gnss.OUT_T] = t_meas[keep]
-        gnss_s[rows, gnss.OUT_FIX] = flight.gnss_fix[keep]
-        gnss_s[rows, gnss.OUT_POS:gnss.OUT_POS + 3] = flight.gnss_ned[keep]
-        gnss_s[rows, gnss.OUT_VEL:gnss.OUT_VEL + 3] = flight.gnss_vel[keep]
-        gnss_s[rows, gnss.OUT_N_SAT] = flight.gnss_nsat[keep]
-        gnss_s[rows, gnss.OUT_HDOP] = flight.gnss_hdop[keep]
+        gnss_s[rows, gnss.OUT.new] = 1.0
+        gnss_s[rows, gnss.OUT.t] = t_meas[keep]
+        gnss_s[rows, gnss.OUT.fix] = flight.gnss_fix[keep]
+        gnss_s[rows, gnss.OUT.pos:gnss.OUT.pos + 3] = flight.gnss_ned[keep]
+        gnss_s[rows, gnss.OUT.vel:gnss.OUT.vel + 3] = flight.gnss_vel[keep]
+        gnss_s[rows, gnss.OUT.n_sat] = flight.gnss_nsat[keep]
+        gnss_s[rows, gnss.OUT.hdop] = flight.gnss_hdop[keep]
     return t, dt, instant, imu_s, mag_s, gnss_s, baro_s
 
 

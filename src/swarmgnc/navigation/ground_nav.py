@@ -97,7 +97,7 @@ def _odo_displacement_at(ge, t_meas, tol):
 
 @njit
 def ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm, st, out):
-    """Feed one instant's sensor samples (``sensors.*`` sample records, each used if its ``OUT_NEW`` is set) to
+    """Feed one instant's sensor samples (``sensors.*`` sample records, each used if its ``OUT.new`` is set) to
     the ground robot's navigation; write the estimate ``out`` (``N_EST``)."""
     ep = prm[NP_EST:NP_SIZE]
     ge = st[NS_EST:NS_SIZE]
@@ -109,7 +109,7 @@ def ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm, st, out):
     io = imu_s
     eo = enc_s
     go = gnss_s
-    if not (io[imu.OUT.new] > 0.0 or eo[enc.OUT.new] > 0.0 or go[gnss.OUT_NEW] > 0.0) and out[EST.valid] > 0.0:
+    if not (io[imu.OUT.new] > 0.0 or eo[enc.OUT.new] > 0.0 or go[gnss.OUT.new] > 0.0) and out[EST.valid] > 0.0:
         # no sample reached the filters (most physics steps): the estimate written on the last step is
         # still exact, only the time since the fix moves (as in quad_estimate_step)
         out[EST.t_since_fix] = t - ge[GE_T_FIX]
@@ -151,7 +151,7 @@ def ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm, st, out):
         ge[b + 2] = o_st[odo.STATE.odo_y]
         ge[GE_RING_HEAD] = (head + 1) % GE_RING_SLOTS
 
-    if go[gnss.OUT_NEW] > 0.0:
+    if go[gnss.OUT.new] > 0.0:
         _ground_gnss(t, gnss_s, prm, st)
     write_ground_out(t, st, out)
 
@@ -170,14 +170,14 @@ def _ground_gnss(t, gnss_s, prm, st):
     r_st = st[NS_READY:NS_SIZE]
     # still wheels: at rest, so the drift limits apply (before the first readiness, as PX4 checks them landed)
     at_rest = ge[GE_MOVING] == 0.0 and math.isnan(r_st[rdy.STATE.t_first_ready])
-    good = rdy.readiness_gnss(r_prm, r_st, t, go[gnss.OUT_FIX], go[gnss.OUT_N_SAT], go[gnss.OUT_HDOP],
-                              go[gnss.OUT_VEL:gnss.OUT_VEL + 3], at_rest)
-    if (go[gnss.OUT_FIX] > 2.5 and a_st[att.STATE.init] > 0.0 and ge[GE_HAVE_YAW] > 0.0
+    good = rdy.readiness_gnss(r_prm, r_st, t, go[gnss.OUT.fix], go[gnss.OUT.n_sat], go[gnss.OUT.hdop],
+                              go[gnss.OUT.vel:gnss.OUT.vel + 3], at_rest)
+    if (go[gnss.OUT.fix] > 2.5 and a_st[att.STATE.init] > 0.0 and ge[GE_HAVE_YAW] > 0.0
             and (ge[GE_READY] > 0.0 or good)):
-        pm_x = go[gnss.OUT_POS]
-        pm_y = go[gnss.OUT_POS + 1]
-        if ge[GE_READY] == 0.0 and not rdy.readiness_seed(r_prm, r_st, t, go[gnss.OUT_POS:gnss.OUT_POS + 3],
-                                                          go[gnss.OUT_VEL:gnss.OUT_VEL + 3]):
+        pm_x = go[gnss.OUT.pos]
+        pm_y = go[gnss.OUT.pos + 1]
+        if ge[GE_READY] == 0.0 and not rdy.readiness_seed(r_prm, r_st, t, go[gnss.OUT.pos:gnss.OUT.pos + 3],
+                                                          go[gnss.OUT.vel:gnss.OUT.vel + 3]):
             pass  # not confirmed yet by the fixes before it: no seed from a lone fix
         elif ge[GE_READY] == 0.0:
             # the confirmed seed: start the fusion there, heading from the attitude filter (magnetometer)
@@ -192,14 +192,14 @@ def _ground_gnss(t, gnss_s, prm, st):
             ge[GE_T_FIX] = t
         else:
             # latency: move the fix forward by the odometry displacement since it was measured
-            found, ox, oy = _odo_displacement_at(ge, go[gnss.OUT_T], 0.5 * ep[GROUND_EST_PARAMS.enc_dt] + 1e-9)
+            found, ox, oy = _odo_displacement_at(ge, go[gnss.OUT.t], 0.5 * ep[GROUND_EST_PARAMS.enc_dt] + 1e-9)
             if found:
                 pm_x += o_st[odo.STATE.odo_x] - ox
                 pm_y += o_st[odo.STATE.odo_y] - oy
             rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(pm_x - o_st[odo.STATE.x], pm_y - o_st[odo.STATE.y]))
             c = math.cos(o_st[odo.STATE.psi])
             s = math.sin(o_st[odo.STATE.psi])
-            nv = math.hypot(go[gnss.OUT_VEL] - ge[GE_SPEED] * c, go[gnss.OUT_VEL + 1] - ge[GE_SPEED] * s)
+            nv = math.hypot(go[gnss.OUT.vel] - ge[GE_SPEED] * c, go[gnss.OUT.vel + 1] - ge[GE_SPEED] * s)
             rdy.readiness_innovation(r_prm, r_st, t, rdy.K_VEL, nv)
             if odo.odometry_fusion_gnss(o_st, o_prm, (pm_x, pm_y)) != 1:
                 ge[GE_T_FIX] = t

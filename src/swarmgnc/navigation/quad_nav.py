@@ -388,8 +388,8 @@ def _gnss_tick(t, gnss_s, prm, st, hist):
     r_st = st[NS_READY:NS_SIZE]
     # the drift limits apply at rest before the first readiness (pre-flight, as PX4 checks them when landed)
     at_rest = a_st[att.STATE.rest] > 0.0 and math.isnan(r_st[rdy.STATE.t_first_ready])
-    good = rdy.readiness_gnss(r_prm, r_st, t, gnss_s[gnss.OUT_FIX], gnss_s[gnss.OUT_N_SAT], gnss_s[gnss.OUT_HDOP],
-                              gnss_s[gnss.OUT_VEL:gnss.OUT_VEL + 3], at_rest)
+    good = rdy.readiness_gnss(r_prm, r_st, t, gnss_s[gnss.OUT.fix], gnss_s[gnss.OUT.n_sat], gnss_s[gnss.OUT.hdop],
+                              gnss_s[gnss.OUT.vel:gnss.OUT.vel + 3], at_rest)
     if _gnss_fuse(t, gnss_s, prm, st, hist, good):
         rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(p_st[pos.STATE.innov_p], p_st[pos.STATE.innov_p + 1]))
         nv = math.hypot(p_st[pos.STATE.innov_v], p_st[pos.STATE.innov_v + 1])
@@ -408,10 +408,10 @@ def _gnss_fuse(t, gnss_s, prm, st, hist, good):
     a_st = st[NS_ATT:NS_POS]
     p_st = st[NS_POS:NS_EST]
     p_prm = prm[NP_POS:NP_ATT_MOVING]
-    if gnss_s[gnss.OUT_FIX] < 2.5 or a_st[att.STATE.init] == 0.0 or (es[ES_POS_READY] == 0.0 and not good):
+    if gnss_s[gnss.OUT.fix] < 2.5 or a_st[att.STATE.init] == 0.0 or (es[ES_POS_READY] == 0.0 and not good):
         return False
-    p_meas = gnss_s[gnss.OUT_POS:gnss.OUT_POS + 3]  # views: only read
-    v_meas = gnss_s[gnss.OUT_VEL:gnss.OUT_VEL + 3]
+    p_meas = gnss_s[gnss.OUT.pos:gnss.OUT.pos + 3]  # views: only read
+    v_meas = gnss_s[gnss.OUT.vel:gnss.OUT.vel + 3]
     q = a_st[att.STATE.q:att.STATE.q + 4]
     if es[ES_POS_READY] == 0.0:
         # the seed: a good fix confirmed by the good fixes before it (one outlier must not place the filter)
@@ -452,7 +452,7 @@ def _gnss_fuse(t, gnss_s, prm, st, hist, good):
             for i in range(3):
                 p_st[pos.STATE.ba + i] = bb[i]
     if ep[EST_PARAMS.tilt_aiding] > 0.0:
-        _tilt_from_fix(ep, es, t, gnss_s[gnss.OUT_T], v_meas)
+        _tilt_from_fix(ep, es, t, gnss_s[gnss.OUT.t], v_meas)
     return formed
 
 
@@ -461,14 +461,14 @@ def quad_nav_update(t, gnss_instant, imu_dt, imu_s, mag_s, gnss_s, baro_s, prm, 
     """Feed one instant's sensor samples to the quadrotor navigation; write the estimate ``out`` (``EST.size``).
 
     ``imu_s``/``mag_s``/``gnss_s``/``baro_s``: the sensors' sample records (``sensors.imu.OUT_*``, …), each
-    used only if its ``OUT_NEW`` flag is set; ``imu_dt`` s: the IMU sample period; ``gnss_instant``: the
+    used only if its ``OUT.new`` flag is set; ``imu_dt`` s: the IMU sample period; ``gnss_instant``: the
     receiver takes a fix at this IMU sample (the tilt reference stores its specific-force integral for it).
     ``prm``/``st``/``hist``: ``quad_nav_params``/``quad_nav_state``/``position.new_history``."""
     es = st[NS_EST:NS_SIZE]
     if mag_s[mag.OUT.new] > 0.0:
         es[ES_MAG_PENDING] = 1.0
     new_imu = imu_s[imu.OUT.new] > 0.0
-    new_gnss = gnss_s[gnss.OUT_NEW] > 0.0
+    new_gnss = gnss_s[gnss.OUT.new] > 0.0
     new_baro = baro_s[baro.OUT.new] > 0.0
     if not (new_imu or new_gnss or new_baro) and out[EST.valid] > 0.0:
         # no sample reached the filters (say a fix taken, not yet delivered): the estimate written on
@@ -561,7 +561,7 @@ def quad_nav_age(t, st, out):
 @njit
 def quad_nav_run(T, DT, GNSS_INSTANT, IMU, MAG, GNSS, BARO, prm, st, hist, out, log):
     """``quad_nav_update`` over N instants of recorded samples: row k of ``IMU``/``MAG``/``GNSS``/``BARO`` (each
-    (N, the sensor's ``N_OUT``)) is what arrived at ``T[k]`` (flagged by its ``OUT_NEW``), ``DT[k]`` the IMU
+    (N, the sensor's ``OUT.size``)) is what arrived at ``T[k]`` (flagged by its ``OUT.new``), ``DT[k]`` the IMU
     period; row k of ``log`` (N, ``EST.size``) = the estimate after it."""
     for k in range(T.shape[0]):
         quad_nav_update(T[k], GNSS_INSTANT[k], DT[k], IMU[k], MAG[k], GNSS[k], BARO[k], prm, st, hist, out)

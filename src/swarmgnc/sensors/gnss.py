@@ -31,6 +31,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import XYZ, Layout, pack
 from swarmgnc.core.rng import make_stream, normal, uniform
 from swarmgnc.sensors.imu import check_vector, sample_decimation, validate_fields
 
@@ -41,46 +42,51 @@ QUEUE_SLOTS = 16  # pending fixes in the latency FIFO
 FIX_NONE = 0.0
 FIX_3D = 3.0
 
-# ---- parameter array layout ---------------------------------------------------------------------
-P_RATE = 0
-P_LATENCY = 1  # s
-P_POS_NOISE_H = 2  # m
-P_POS_NOISE_V = 3
-P_GM_SIGMA_H = 4  # m
-P_GM_SIGMA_V = 5
-P_GM_TAU = 6  # s
-P_VEL_NOISE_H = 7  # m/s
-P_VEL_NOISE_V = 8
-P_OUTLIER_PROB = 9
-P_OUTLIER_SIGMA = 10  # m
-P_N_SAT = 11
-P_HDOP = 12
-P_N_WINDOWS = 13
-P_WINDOWS = 14  # MAX_WINDOWS x (t_start, t_end)
-P_N_REGIONS = P_WINDOWS + 2 * MAX_WINDOWS
-P_REGIONS = P_N_REGIONS + 1  # MAX_REGIONS x (x_min, x_max, y_min, y_max, z_min, z_max)
-N_PARAMS = P_REGIONS + 6 * MAX_REGIONS
+PARAMS = Layout(
+    "gnss_params",
+    rate_hz=1,
+    latency_s=1,  # s
+    pos_noise_h=1,  # m
+    pos_noise_v=1,
+    gm_sigma_h=1,  # m
+    gm_sigma_v=1,
+    gm_tau_s=1,  # s
+    vel_noise_h=1,  # m/s
+    vel_noise_v=1,
+    outlier_probability=1,
+    outlier_sigma=1,  # m
+    n_sat=1,
+    hdop=1,
+    n_windows=1,
+    windows=2 * MAX_WINDOWS,  # MAX_WINDOWS x (t_start, t_end)
+    n_regions=1,
+    regions=6 * MAX_REGIONS,  # MAX_REGIONS x (x_min, x_max, y_min, y_max, z_min, z_max)
+)
 
-# ---- state array layout -------------------------------------------------------------------------
-S_DECIM = 0
-S_LATENCY_STEPS = 1
-S_GM = 2  # 3: Gauss–Markov error (m, NED)
-S_HEAD = 5  # index of the oldest pending fix
-S_COUNT = 6  # number of pending fixes
-S_N_OUTLIERS = 7  # outliers produced so far (simulator truth, for tests)
-S_QUEUE = 8
-SLOT_SIZE = 9  # deliver_step, t_meas, fix, p (3), v (3)
-N_STATE = S_QUEUE + QUEUE_SLOTS * SLOT_SIZE
+# one pending fix in the latency FIFO
+SLOT = Layout("gnss_slot", deliver_step=1, t_meas=1, fix=1, p=XYZ, v=XYZ)
 
-# ---- output array layout ------------------------------------------------------------------------
-OUT_NEW = 0  # 1 on the step a fix message arrives (also for a "no fix" message)
-OUT_T = 1  # t_meas: the instant the fix refers to (s); arrival time is t_meas + latency
-OUT_FIX = 2  # 3 = 3-D fix, 0 = no fix
-OUT_POS = 3  # 3: NED position (m), NaN without a fix
-OUT_VEL = 6  # 3: NED velocity (m/s), NaN without a fix
-OUT_N_SAT = 9
-OUT_HDOP = 10
-N_OUT = 11
+STATE = Layout(
+    "gnss_state",
+    decim=1,
+    latency_steps=1,
+    gm=XYZ,  # Gauss–Markov error (m, NED)
+    head=1,  # index of the oldest pending fix
+    pending=1,  # number of pending fixes
+    n_outliers=1,  # outliers produced so far (simulator truth, for tests)
+    queue=QUEUE_SLOTS * SLOT.size,
+)
+
+OUT = Layout(
+    "gnss_out",
+    new=1,  # 1 on the step a fix message arrives (also for a "no fix" message)
+    t=1,  # t_meas: the instant the fix refers to (s); arrival time is t_meas + latency
+    fix=1,  # 3 = 3-D fix, 0 = no fix
+    pos=XYZ,  # NED position (m), NaN without a fix
+    vel=XYZ,  # NED velocity (m/s), NaN without a fix
+    n_sat=1,
+    hdop=1,
+)
 
 
 @dataclass
@@ -140,27 +146,12 @@ class GnssParams:
         self.dropout_regions = regions
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(N_PARAMS)
-        a[P_RATE] = self.rate_hz
-        a[P_LATENCY] = self.latency_s
-        a[P_POS_NOISE_H] = self.pos_noise_h
-        a[P_POS_NOISE_V] = self.pos_noise_v
-        a[P_GM_SIGMA_H] = self.gm_sigma_h
-        a[P_GM_SIGMA_V] = self.gm_sigma_v
-        a[P_GM_TAU] = self.gm_tau_s
-        a[P_VEL_NOISE_H] = self.vel_noise_h
-        a[P_VEL_NOISE_V] = self.vel_noise_v
-        a[P_OUTLIER_PROB] = self.outlier_probability
-        a[P_OUTLIER_SIGMA] = self.outlier_sigma
-        a[P_N_SAT] = self.n_sat
-        a[P_HDOP] = self.hdop
-        a[P_N_WINDOWS] = len(self.dropout_windows)
-        for k, w in enumerate(self.dropout_windows):
-            a[P_WINDOWS + 2 * k : P_WINDOWS + 2 * k + 2] = w
-        a[P_N_REGIONS] = len(self.dropout_regions)
-        for k, b in enumerate(self.dropout_regions):
-            a[P_REGIONS + 6 * k : P_REGIONS + 6 * k + 6] = b
-        return a
+        windows = np.zeros((MAX_WINDOWS, 2))
+        windows[: len(self.dropout_windows)] = np.reshape(self.dropout_windows, (-1, 2))
+        regions = np.zeros((MAX_REGIONS, 6))
+        regions[: len(self.dropout_regions)] = np.reshape(self.dropout_regions, (-1, 6))
+        return pack(PARAMS, self, n_windows=len(self.dropout_windows), windows=windows,
+                    n_regions=len(self.dropout_regions), regions=regions)
 
 
 @njit
@@ -171,23 +162,23 @@ def _axis_sigma(prm, axis, horizontal_index, vertical_index):
 @njit
 def gnss_init(prm, state, rng, decimation, latency_steps):
     """Fill ``state``; the Gauss–Markov error starts from its stationary distribution."""
-    state[S_DECIM] = decimation
-    state[S_LATENCY_STEPS] = latency_steps
+    state[STATE.decim] = decimation
+    state[STATE.latency_steps] = latency_steps
     for i in range(3):
-        state[S_GM + i] = _axis_sigma(prm, i, P_GM_SIGMA_H, P_GM_SIGMA_V) * normal(rng)
-    state[S_HEAD] = 0.0
-    state[S_COUNT] = 0.0
-    state[S_N_OUTLIERS] = 0.0
+        state[STATE.gm + i] = _axis_sigma(prm, i, PARAMS.gm_sigma_h, PARAMS.gm_sigma_v) * normal(rng)
+    state[STATE.head] = 0.0
+    state[STATE.pending] = 0.0
+    state[STATE.n_outliers] = 0.0
 
 
 @njit
 def gnss_in_dropout(prm, t, p):
     """True if a fix taken at time ``t`` (s) at NED position ``p`` (m) is lost."""
-    for k in range(int(prm[P_N_WINDOWS])):
-        if prm[P_WINDOWS + 2 * k] <= t < prm[P_WINDOWS + 2 * k + 1]:
+    for k in range(int(prm[PARAMS.n_windows])):
+        if prm[PARAMS.windows + 2 * k] <= t < prm[PARAMS.windows + 2 * k + 1]:
             return True
-    for k in range(int(prm[P_N_REGIONS])):
-        base = P_REGIONS + 6 * k
+    for k in range(int(prm[PARAMS.n_regions])):
+        base = PARAMS.regions + 6 * k
         inside = True
         for axis in range(3):
             if p[axis] < prm[base + 2 * axis] or p[axis] > prm[base + 2 * axis + 1]:
@@ -200,75 +191,75 @@ def gnss_in_dropout(prm, t, p):
 @njit
 def _take_fix(prm, state, rng, step, t, p, v):
     """Form a fix from the truth now and append it to the latency FIFO."""
-    period = 1.0 / prm[P_RATE]
-    phi = np.exp(-period / prm[P_GM_TAU])
+    period = 1.0 / prm[PARAMS.rate_hz]
+    phi = np.exp(-period / prm[PARAMS.gm_tau_s])
     drive = np.sqrt(1.0 - phi * phi)
     for i in range(3):
-        state[S_GM + i] = phi * state[S_GM + i] + drive * _axis_sigma(prm, i, P_GM_SIGMA_H, P_GM_SIGMA_V) * normal(rng)
-    count = int(state[S_COUNT])
-    slot = (int(state[S_HEAD]) + count) % QUEUE_SLOTS
-    base = S_QUEUE + slot * SLOT_SIZE
-    state[base] = step + state[S_LATENCY_STEPS]
-    state[base + 1] = t
+        state[STATE.gm + i] = phi * state[STATE.gm + i] + drive * _axis_sigma(prm, i, PARAMS.gm_sigma_h, PARAMS.gm_sigma_v) * normal(rng)
+    count = int(state[STATE.pending])
+    slot = (int(state[STATE.head]) + count) % QUEUE_SLOTS
+    base = STATE.queue + slot * SLOT.size
+    state[base + SLOT.deliver_step] = step + state[STATE.latency_steps]
+    state[base + SLOT.t_meas] = t
     if gnss_in_dropout(prm, t, p):
-        state[base + 2] = FIX_NONE
+        state[base + SLOT.fix] = FIX_NONE
         for i in range(3):
-            state[base + 3 + i] = np.nan
-            state[base + 6 + i] = np.nan
+            state[base + SLOT.p + i] = np.nan
+            state[base + SLOT.v + i] = np.nan
     else:
-        state[base + 2] = FIX_3D
-        outlier = uniform(rng) < prm[P_OUTLIER_PROB]
+        state[base + SLOT.fix] = FIX_3D
+        outlier = uniform(rng) < prm[PARAMS.outlier_probability]
         if outlier:
-            state[S_N_OUTLIERS] += 1.0
+            state[STATE.n_outliers] += 1.0
         for i in range(3):
-            e = state[S_GM + i] + _axis_sigma(prm, i, P_POS_NOISE_H, P_POS_NOISE_V) * normal(rng)
+            e = state[STATE.gm + i] + _axis_sigma(prm, i, PARAMS.pos_noise_h, PARAMS.pos_noise_v) * normal(rng)
             if outlier:
-                e += prm[P_OUTLIER_SIGMA] * normal(rng)
-            state[base + 3 + i] = p[i] + e
-            state[base + 6 + i] = v[i] + _axis_sigma(prm, i, P_VEL_NOISE_H, P_VEL_NOISE_V) * normal(rng)
+                e += prm[PARAMS.outlier_sigma] * normal(rng)
+            state[base + SLOT.p + i] = p[i] + e
+            state[base + SLOT.v + i] = v[i] + _axis_sigma(prm, i, PARAMS.vel_noise_h, PARAMS.vel_noise_v) * normal(rng)
     if count < QUEUE_SLOTS:
-        state[S_COUNT] = count + 1
+        state[STATE.pending] = count + 1
     else:  # cannot happen with a validated latency; drop the oldest rather than corrupt memory
-        state[S_HEAD] = (int(state[S_HEAD]) + 1) % QUEUE_SLOTS
+        state[STATE.head] = (int(state[STATE.head]) + 1) % QUEUE_SLOTS
 
 
 @njit
 def gnss_step(prm, state, rng, step, t, p, v, out):
     """Called every physics step with the true NED position ``p`` (m) and velocity ``v`` (m/s).
     Takes a fix when due and, when a pending fix's latency has elapsed, writes it to ``out`` with
-    out[OUT_NEW] = 1 (otherwise out[OUT_NEW] = 0 and the last message stays)."""
-    if step % int(state[S_DECIM]) == 0:
+    out[OUT.new] = 1 (otherwise out[OUT.new] = 0 and the last message stays)."""
+    if step % int(state[STATE.decim]) == 0:
         _take_fix(prm, state, rng, step, t, p, v)
-    out[OUT_NEW] = 0.0
-    if state[S_COUNT] > 0.5:
-        head = int(state[S_HEAD])
-        base = S_QUEUE + head * SLOT_SIZE
-        if state[base] <= step:
-            fix = state[base + 2]
-            out[OUT_T] = state[base + 1]
-            out[OUT_FIX] = fix
+    out[OUT.new] = 0.0
+    if state[STATE.pending] > 0.5:
+        head = int(state[STATE.head])
+        base = STATE.queue + head * SLOT.size
+        if state[base + SLOT.deliver_step] <= step:
+            fix = state[base + SLOT.fix]
+            out[OUT.t] = state[base + SLOT.t_meas]
+            out[OUT.fix] = fix
             for i in range(3):
-                out[OUT_POS + i] = state[base + 3 + i]
-                out[OUT_VEL + i] = state[base + 6 + i]
+                out[OUT.pos + i] = state[base + SLOT.p + i]
+                out[OUT.vel + i] = state[base + SLOT.v + i]
             if fix > 0.5:
-                out[OUT_N_SAT] = prm[P_N_SAT]
-                out[OUT_HDOP] = prm[P_HDOP]
+                out[OUT.n_sat] = prm[PARAMS.n_sat]
+                out[OUT.hdop] = prm[PARAMS.hdop]
             else:
-                out[OUT_N_SAT] = 0.0
-                out[OUT_HDOP] = np.nan
-            out[OUT_NEW] = 1.0
-            state[S_HEAD] = (head + 1) % QUEUE_SLOTS
-            state[S_COUNT] -= 1.0
+                out[OUT.n_sat] = 0.0
+                out[OUT.hdop] = np.nan
+            out[OUT.new] = 1.0
+            state[STATE.head] = (head + 1) % QUEUE_SLOTS
+            state[STATE.pending] -= 1.0
 
 
 @njit
 def gnss_next_event(state, step):
     """The first step after ``step`` at which ``gnss_step`` takes a fix or delivers one (a caller may
-    skip the calls before it, setting out[OUT_NEW] = 0 itself)."""
-    decim = int(state[S_DECIM])
+    skip the calls before it, setting out[OUT.new] = 0 itself)."""
+    decim = int(state[STATE.decim])
     nxt = float(step - step % decim + decim)
-    if state[S_COUNT] > 0.5:
-        nxt = min(nxt, state[S_QUEUE + int(state[S_HEAD]) * SLOT_SIZE])
+    if state[STATE.pending] > 0.5:
+        nxt = min(nxt, state[STATE.queue + int(state[STATE.head]) * SLOT.size])
     return nxt
 
 
@@ -289,33 +280,33 @@ class Gnss:
                 f"gnss.latency_s: {params.latency_s:g} s is more than {QUEUE_SLOTS - 2} fix periods"
             )
         self.prm = params.to_array()
-        self.state = np.zeros(N_STATE)
+        self.state = np.zeros(STATE.size)
         self.rng = make_stream(seed, name)
-        self.out = np.zeros(N_OUT)
+        self.out = np.zeros(OUT.size)
         gnss_init(self.prm, self.state, self.rng, float(self.decimation), float(self.latency_steps))
 
     def step(self, step: int, t: float, p, v) -> bool:
         gnss_step(self.prm, self.state, self.rng, step, t, np.asarray(p, float), np.asarray(v, float), self.out)
-        return self.out[OUT_NEW] > 0.5
+        return self.out[OUT.new] > 0.5
 
     @property
     def fix_ok(self) -> bool:
-        return self.out[OUT_FIX] > 2.5
+        return self.out[OUT.fix] > 2.5
 
     @property
     def position(self) -> np.ndarray:
-        return self.out[OUT_POS : OUT_POS + 3].copy()
+        return self.out[OUT.pos : OUT.pos + 3].copy()
 
     @property
     def velocity(self) -> np.ndarray:
-        return self.out[OUT_VEL : OUT_VEL + 3].copy()
+        return self.out[OUT.vel : OUT.vel + 3].copy()
 
     @property
     def gauss_markov_error(self) -> np.ndarray:
         """The current slowly varying error (m, NED) — simulator truth, for tests and plots only."""
-        return self.state[S_GM : S_GM + 3].copy()
+        return self.state[STATE.gm : STATE.gm + 3].copy()
 
     @property
     def n_outliers(self) -> int:
-        return int(self.state[S_N_OUTLIERS])
+        return int(self.state[STATE.n_outliers])
 

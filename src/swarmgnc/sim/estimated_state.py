@@ -83,7 +83,7 @@ N_STREAMS = 4
 QP_IMU = 0
 QP_MAG = QP_IMU + imu.PARAMS.size
 QP_GNSS = QP_MAG + mag.N_PARAMS
-QP_BARO = QP_GNSS + gnss.N_PARAMS
+QP_BARO = QP_GNSS + gnss.PARAMS.size
 QP_ATT = QP_BARO + baro.PARAMS.size  # the navigation's parameters start here
 QP_POS = QP_ATT + NP_POS
 QP_ATT_MOVING = QP_ATT + NP_ATT_MOVING
@@ -97,8 +97,8 @@ QS_IMU_OUT = QS_IMU + imu.STATE.size
 QS_MAG = QS_IMU_OUT + imu.OUT.size
 QS_MAG_OUT = QS_MAG + mag.STATE.size
 QS_GNSS = QS_MAG_OUT + mag.OUT.size
-QS_GNSS_OUT = QS_GNSS + gnss.N_STATE
-QS_BARO = QS_GNSS_OUT + gnss.N_OUT
+QS_GNSS_OUT = QS_GNSS + gnss.STATE.size
+QS_BARO = QS_GNSS_OUT + gnss.OUT.size
 QS_BARO_OUT = QS_BARO + baro.STATE.size
 QS_ATT = QS_BARO_OUT + baro.OUT.size  # the navigation's state starts here
 QS_POS = QS_ATT + NS_POS
@@ -314,7 +314,7 @@ class QuadEstimator(_Readiness):
     @property
     def gnss_error(self) -> np.ndarray:
         """Simulator truth of the GNSS slowly varying error (m, NED), for tests and plots."""
-        return self.st[QS_GNSS + gnss.S_GM:QS_GNSS + gnss.S_GM + 3].copy()
+        return self.st[QS_GNSS + gnss.STATE.gm:QS_GNSS + gnss.STATE.gm + 3].copy()
 
 
 # ---- quadrotor kernels: sample the sensors, then navigation.quad_nav ----------------------------------
@@ -343,7 +343,7 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
         # would do (flag "no new sample") without calling them; the estimate only ages
         st[QS_IMU_OUT + imu.OUT.new] = 0.0
         st[QS_MAG_OUT + mag.OUT.new] = 0.0
-        st[QS_GNSS_OUT + gnss.OUT_NEW] = 0.0
+        st[QS_GNSS_OUT + gnss.OUT.new] = 0.0
         st[QS_BARO_OUT + baro.OUT.new] = 0.0
         st[QS_EST + ES_LAST_STEP] = step
         quad_nav_age(t, st[QS_ATT:QS_SIZE], out)
@@ -390,7 +390,7 @@ def quad_estimate_run(step0, dt, P, V, Q, W, F, prm, st, hist, streams, out, log
 GP_IMU = 0
 GP_MAG = GP_IMU + imu.PARAMS.size
 GP_GNSS = GP_MAG + mag.N_PARAMS
-GP_ENC = GP_GNSS + gnss.N_PARAMS
+GP_ENC = GP_GNSS + gnss.PARAMS.size
 GP_ATT = GP_ENC + enc.PARAMS.size
 GP_WHEEL = GP_ATT + gnav.NP_WHEEL  # the navigation's parameters (navigation.ground_nav.NP_*) from GP_ATT on
 GP_ODO = GP_ATT + gnav.NP_ODO
@@ -404,8 +404,8 @@ GS_IMU_OUT = GS_IMU + imu.STATE.size
 GS_MAG = GS_IMU_OUT + imu.OUT.size
 GS_MAG_OUT = GS_MAG + mag.STATE.size
 GS_GNSS = GS_MAG_OUT + mag.OUT.size
-GS_GNSS_OUT = GS_GNSS + gnss.N_STATE
-GS_ENC = GS_GNSS_OUT + gnss.N_OUT
+GS_GNSS_OUT = GS_GNSS + gnss.STATE.size
+GS_ENC = GS_GNSS_OUT + gnss.OUT.size
 GS_ENC_OUT = GS_ENC + enc.STATE.size
 GS_ATT = GS_ENC_OUT + enc.OUT.size
 GS_ODO = GS_ATT + gnav.NS_ODO  # the navigation's state (navigation.ground_nav.NS_*) from GS_ATT on
@@ -579,7 +579,7 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
         # would do (flag "no new sample") without calling them; the estimate only ages
         st[GS_IMU_OUT + imu.OUT.new] = 0.0
         st[GS_MAG_OUT + mag.OUT.new] = 0.0
-        st[GS_GNSS_OUT + gnss.OUT_NEW] = 0.0
+        st[GS_GNSS_OUT + gnss.OUT.new] = 0.0
         st[GS_ENC_OUT + enc.OUT.new] = 0.0
         st[g + GE_LAST_STEP] = step
         out[EST.t_since_fix] = t - st[g + GE_T_FIX]
@@ -601,7 +601,7 @@ def _ground_sensor_step(step, t, x, y, psi, v, omega, vdot, prm, st, streams, ou
     attitude_due = step % int(st[GS_IMU + imu.STATE.decim]) == 0 or step % int(st[GS_MAG + mag.STATE.decim]) == 0
     c = 1.0
     s = 0.0
-    if attitude_due or step % int(st[GS_GNSS + gnss.S_DECIM]) == 0:
+    if attitude_due or step % int(st[GS_GNSS + gnss.STATE.decim]) == 0:
         c = math.cos(psi)
         s = math.sin(psi)
     q = (1.0, 0.0, 0.0, 0.0)
