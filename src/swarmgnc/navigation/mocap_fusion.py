@@ -17,6 +17,7 @@ from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout
 from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_into
 from swarmgnc.sensors.imu import GRAVITY
+from swarmgnc.sensors.mocap import SAMPLE
 
 SOURCE = Layout(
     "mocap_fusion_source",
@@ -50,10 +51,10 @@ def mocap_fuse(t, sample, src, omega_c, R):
     """Fuse a mocap ``sample`` (stamp, p (3), q (4)) that has just become visible at ``t``: the first one
     initialises p̂ (v̂ = 0), later ones correct p̂, v̂ against the estimate back-propagated to the sample's
     stamp (gains 3ω_c T, 3ω_c² T over the sample interval T); the attitude is the sample's, ``R`` its rotation."""
-    stamp = sample[0]
+    stamp = sample[SAMPLE.t]
     if src[SOURCE.valid] == 0.0:
         for i in range(3):
-            src[SOURCE.p + i] = sample[1 + i]
+            src[SOURCE.p + i] = sample[SAMPLE.p + i]
             src[SOURCE.v + i] = 0.0
         src[SOURCE.valid] = 1.0
     elif stamp > src[SOURCE.last]:
@@ -62,12 +63,12 @@ def mocap_fuse(t, sample, src, omega_c, R):
         kp = min(3.0 * omega_c * tm, 1.0)
         kv = 3.0 * omega_c * omega_c * tm
         for i in range(3):
-            innov = sample[1 + i] - (src[SOURCE.p + i] - lag * src[SOURCE.v + i])
+            innov = sample[SAMPLE.p + i] - (src[SOURCE.p + i] - lag * src[SOURCE.v + i])
             src[SOURCE.p + i] += kp * innov
             src[SOURCE.v + i] += kv * innov
     else:
         return
     for i in range(4):
-        src[SOURCE.q + i] = sample[4 + i]
+        src[SOURCE.q + i] = sample[SAMPLE.q + i]
     src[SOURCE.last] = stamp
     quat_to_rot_into((src[SOURCE.q], src[SOURCE.q + 1], src[SOURCE.q + 2], src[SOURCE.q + 3]), R)

@@ -5,8 +5,8 @@ Indoor systems (Vicon/OptiTrack class, as in the paper's indoor tests) deliver p
 so that a reader at time t gets the newest sample taken at or before ``t - latency``.
 
 Kernel API (all arrays float64):
-- ``new_buffer(params) -> buf``: an (MOCAP_SLOTS + 1, 8) array; row 0 is a header
-  ``[n_taken, next_sample_time, ...]``, rows 1.. a ring of ``[t, px, py, pz, qw, qx, qy, qz]``.
+- ``new_buffer(params) -> buf``: an (MOCAP_SLOTS + 1, SAMPLE.size) array; row 0 is the ``HEADER``
+  (samples taken, next sample time), rows 1.. a ring of ``SAMPLE``s (t, p, q).
 - ``mocap_update(t, p, q, params_arr, buf, stream)``: takes a noisy sample when one is due
   (``mocap_update_state(t, x, ...)``: the same for the plant state x; ``mocap_sample_due(t, buf)``: whether
   one is due).
@@ -26,17 +26,15 @@ import numpy as np
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import WXYZ, XYZ, Layout, pack
 from swarmgnc.core.rotations import quat_exp_tuple, quat_mul_tuple
 
-M_RATE = 0
-M_POS_SIGMA = 1
-M_ATT_SIGMA = 2
-M_LATENCY = 3
-MOCAP_NPARAM = 4
+PARAMS = Layout("mocap_params", rate_hz=1, position_sigma_m=1, attitude_sigma=1, latency_s=1)  # σ_att in rad
 
 MOCAP_SLOTS = 64
-_HDR_COUNT = 0
-_HDR_NEXT = 1
+# the buffer: a header row, then a ring of samples (both rows SAMPLE.size wide)
+SAMPLE = Layout("mocap_sample", t=1, p=XYZ, q=WXYZ)
+HEADER = Layout("mocap_header", n_taken=1, next_t=1, unused=SAMPLE.size - 2)
 
 
 @dataclass
@@ -58,20 +56,15 @@ class MocapParams:
             raise UserError(f"mocap.latency_s: {self.latency_s} s is too long for the {MOCAP_SLOTS}-sample buffer")
 
     def to_array(self) -> np.ndarray:
-        out = np.zeros(MOCAP_NPARAM)
-        out[M_RATE] = self.rate_hz
-        out[M_POS_SIGMA] = self.position_sigma_m
-        out[M_ATT_SIGMA] = np.deg2rad(self.attitude_sigma_deg)
-        out[M_LATENCY] = self.latency_s
-        return out
+        return pack(PARAMS, self, attitude_sigma=np.deg2rad(self.attitude_sigma_deg))
 
     def as_dict(self) -> dict:
         return asdict(self)
 
 
 def new_buffer(params: MocapParams | None = None) -> np.ndarray:
-    buf = np.zeros((MOCAP_SLOTS + 1, 8))
-    buf[0, _HDR_NEXT] = 0.0
+    buf = np.zeros((MOCAP_SLOTS + 1, SAMPLE.size))
+    buf[0, HEADER.next_t] = 0.0
     return buf
 
 
@@ -95,36 +88,36 @@ def _perturb_attitude(q, sigma, stream, out):
 @njit
 def mocap_update(t, p, q, params, buf, stream):
     """Take a sample of the true pose (p, q) if one is due at time t."""
-    if t + 1e-12 < buf[0, _HDR_NEXT]:
+    if t + 1e-12 < buf[0, HEADER.next_t]:
         return
-    n = int(buf[0, _HDR_COUNT])
+    n = int(buf[0, HEADER.n_taken])
     row = 1 + n % MOCAP_SLOTS
-    buf[row, 0] = t
-    sp = params[M_POS_SIGMA]
+    buf[row, SAMPLE.t] = t
+    sp = params[PARAMS.position_sigma_m]
     for i in range(3):
-        buf[row, 1 + i] = p[i] + sp * rng.normal(stream)
-    _perturb_attitude(q, params[M_ATT_SIGMA], stream, buf[row, 4:8])
-    buf[0, _HDR_COUNT] = n + 1
+        buf[row, SAMPLE.p + i] = p[i] + sp * rng.normal(stream)
+    _perturb_attitude(q, params[PARAMS.attitude_sigma], stream, buf[row, SAMPLE.q:SAMPLE.q + 4])
+    buf[0, HEADER.n_taken] = n + 1
     # next epoch on the fixed frame grid, robust to callers stepping in uneven increments
-    period = 1.0 / params[M_RATE]
-    nxt = buf[0, _HDR_NEXT] + period
+    period = 1.0 / params[PARAMS.rate_hz]
+    nxt = buf[0, HEADER.next_t] + period
     while nxt <= t + 1e-12:
         nxt += period
-    buf[0, _HDR_NEXT] = nxt
+    buf[0, HEADER.next_t] = nxt
 
 
 @njit
 def mocap_sample_due(t, buf):
     """Whether ``mocap_update`` at time t would take a sample (a check small enough for the compiler to inline,
     where a call of ``mocap_update_state`` that finds nothing due costs more than the check)."""
-    return not t + 1e-12 < buf[0, _HDR_NEXT]
+    return not t + 1e-12 < buf[0, HEADER.next_t]
 
 
 @njit
 def mocap_update_state(t, x, params, buf, stream):
     """``mocap_update`` of the plant state x (p = x[0:3], q = x[6:10]), read in place: the fast loop calls
     it every physics step, mostly to find that no sample is due."""
-    if t + 1e-12 < buf[0, _HDR_NEXT]:
+    if t + 1e-12 < buf[0, HEADER.next_t]:
         return
     mocap_update(t, (x[0], x[1], x[2]), (x[6], x[7], x[8], x[9]), params, buf, stream)
 
@@ -138,18 +131,18 @@ def mocap_read(t, params, buf, out_p, out_q):
 @njit
 def mocap_read_stamped(t, params, buf, out_p, out_q):
     """Like ``mocap_read``, returning the time stamp of the sample written (−1.0 if none yet)."""
-    n = int(buf[0, _HDR_COUNT])
-    limit = t - params[M_LATENCY] + 1e-12
+    n = int(buf[0, HEADER.n_taken])
+    limit = t - params[PARAMS.latency_s] + 1e-12
     k = n - 1
     lowest = max(0, n - MOCAP_SLOTS)
     while k >= lowest:
         row = 1 + k % MOCAP_SLOTS
-        if buf[row, 0] <= limit:
+        if buf[row, SAMPLE.t] <= limit:
             for i in range(3):
-                out_p[i] = buf[row, 1 + i]
+                out_p[i] = buf[row, SAMPLE.p + i]
             for i in range(4):
-                out_q[i] = buf[row, 4 + i]
-            return buf[row, 0]
+                out_q[i] = buf[row, SAMPLE.q + i]
+            return buf[row, SAMPLE.t]
         k -= 1
     return -1.0
 
@@ -168,9 +161,9 @@ def mocap_visible_count(t, params, buf, count):
     ``count`` need a look (usually one, still too recent). Sample ``count - 1`` is then the one
     ``mocap_read_stamped`` returns, as long as the reader calls at least once per ``MOCAP_SLOTS`` samples
     (``MocapParams`` keeps the latency below the ring's length, so a reader called every physics step does)."""
-    n = int(buf[0, _HDR_COUNT])
-    limit = t - params[M_LATENCY] + 1e-12
+    n = int(buf[0, HEADER.n_taken])
+    limit = t - params[PARAMS.latency_s] + 1e-12
     k = max(count, n - MOCAP_SLOTS)
-    while k < n and buf[1 + k % MOCAP_SLOTS, 0] <= limit:
+    while k < n and buf[1 + k % MOCAP_SLOTS, SAMPLE.t] <= limit:
         k += 1
     return k
