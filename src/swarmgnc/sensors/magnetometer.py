@@ -25,7 +25,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import XYZ, Layout, pack
 from swarmgnc.core.rng import make_stream, normal
 from swarmgnc.sensors.imu import check_vector, rot_t_vec, sample_decimation, validate_fields
 
@@ -35,14 +35,17 @@ MAX_REGIONS = 8
 UT = 1e-6  # tesla per microtesla
 
 # ---- parameter array layout ------------------------------------------------------------------
-P_RATE = 0
-P_FIELD_NED = 1  # 3: m_0 (T)
-P_NOISE = 4  # T, 1σ per axis per sample
-P_HARD_IRON = 5  # 3: body-frame offset (T)
-P_N_REGIONS = 8
-P_REGIONS = 9  # MAX_REGIONS x 9: box (x_min, x_max, y_min, y_max, z_min, z_max) + field NED (T)
-REGION_SIZE = 9
-N_PARAMS = P_REGIONS + MAX_REGIONS * REGION_SIZE
+# one disturbance box: the box, then the field added inside it
+REGION = Layout("magnetometer_region", box=("x_min", "x_max", "y_min", "y_max", "z_min", "z_max"), field=XYZ)  # T
+PARAMS = Layout(
+    "magnetometer_params",
+    rate_hz=1,
+    field_ned=XYZ,  # m_0 (T)
+    noise=1,  # T, 1σ per axis per sample
+    hard_iron=XYZ,  # body-frame offset (T)
+    n_regions=1,
+    regions=MAX_REGIONS * REGION.size,
+)
 
 # ---- state --------------------------------------------------------------------------------------
 STATE = Layout(
@@ -118,17 +121,12 @@ class MagnetometerParams:
         return field_ned(self.strength_ut, self.inclination_deg, self.declination_deg)
 
     def to_array(self) -> np.ndarray:
-        a = np.zeros(N_PARAMS)
-        a[P_RATE] = self.rate_hz
-        a[P_FIELD_NED : P_FIELD_NED + 3] = self.field_ned
-        a[P_NOISE] = self.noise_ut * UT
-        a[P_HARD_IRON : P_HARD_IRON + 3] = np.array(self.hard_iron_ut) * UT
-        a[P_N_REGIONS] = len(self.disturbances)
+        regions = np.zeros((MAX_REGIONS, REGION.size))
         for k, d in enumerate(self.disturbances):
-            base = P_REGIONS + k * REGION_SIZE
-            a[base : base + 6] = d.box
-            a[base + 6 : base + 9] = np.array(d.field_ut) * UT
-        return a
+            regions[k, REGION.box:REGION.box + 6] = d.box
+            regions[k, REGION.field:REGION.field + 3] = np.array(d.field_ut) * UT
+        return pack(PARAMS, self, noise=self.noise_ut * UT, hard_iron=np.array(self.hard_iron_ut) * UT,
+                    n_regions=len(self.disturbances), regions=regions)
 
 
 @njit
@@ -139,19 +137,19 @@ def mag_init(prm, state, decimation):
 @njit
 def mag_world_field(prm, p):
     """Field in NED (T) at NED position ``p`` (m): the Earth field plus any disturbance box (a 3-tuple)."""
-    m0 = prm[P_FIELD_NED]
-    m1 = prm[P_FIELD_NED + 1]
-    m2 = prm[P_FIELD_NED + 2]
-    for k in range(int(prm[P_N_REGIONS])):
-        base = P_REGIONS + k * REGION_SIZE
+    m0 = prm[PARAMS.field_ned]
+    m1 = prm[PARAMS.field_ned + 1]
+    m2 = prm[PARAMS.field_ned + 2]
+    for k in range(int(prm[PARAMS.n_regions])):
+        base = PARAMS.regions + k * REGION.size
         inside = True
         for axis in range(3):
-            if p[axis] < prm[base + 2 * axis] or p[axis] > prm[base + 2 * axis + 1]:
+            if p[axis] < prm[base + REGION.box + 2 * axis] or p[axis] > prm[base + REGION.box + 2 * axis + 1]:
                 inside = False
         if inside:
-            m0 += prm[base + 6]
-            m1 += prm[base + 7]
-            m2 += prm[base + 8]
+            m0 += prm[base + REGION.field]
+            m1 += prm[base + REGION.field + 1]
+            m2 += prm[base + REGION.field + 2]
     return (m0, m1, m2)
 
 
@@ -164,7 +162,7 @@ def mag_step(prm, state, rng, step, t, q, p, out):
         return
     m_body = rot_t_vec(q, mag_world_field(prm, p))
     for i in range(3):
-        out[OUT.field + i] = m_body[i] + prm[P_HARD_IRON + i] + prm[P_NOISE] * normal(rng)
+        out[OUT.field + i] = m_body[i] + prm[PARAMS.hard_iron + i] + prm[PARAMS.noise] * normal(rng)
     out[OUT.t] = t
     out[OUT.new] = 1.0
 

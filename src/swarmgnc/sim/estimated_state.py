@@ -82,7 +82,7 @@ N_STREAMS = 4
 # ---- quadrotor parameter packing: the sensors', then the navigation's (navigation.quad_nav.NP_*) ----------
 QP_IMU = 0
 QP_MAG = QP_IMU + imu.PARAMS.size
-QP_GNSS = QP_MAG + mag.N_PARAMS
+QP_GNSS = QP_MAG + mag.PARAMS.size
 QP_BARO = QP_GNSS + gnss.PARAMS.size
 QP_ATT = QP_BARO + baro.PARAMS.size  # the navigation's parameters start here
 QP_POS = QP_ATT + NP_POS
@@ -389,7 +389,7 @@ def quad_estimate_run(step0, dt, P, V, Q, W, F, prm, st, hist, streams, out, log
 # =====================================================================================================
 GP_IMU = 0
 GP_MAG = GP_IMU + imu.PARAMS.size
-GP_GNSS = GP_MAG + mag.N_PARAMS
+GP_GNSS = GP_MAG + mag.PARAMS.size
 GP_ENC = GP_GNSS + gnss.PARAMS.size
 GP_ATT = GP_ENC + enc.PARAMS.size
 GP_WHEEL = GP_ATT + gnav.NP_WHEEL  # the navigation's parameters (navigation.ground_nav.NP_*) from GP_ATT on
