@@ -79,3 +79,32 @@ def test_shaft_power_is_the_sum_of_cq_omega_cubed():
 def test_bad_parameters_are_refused_with_their_name(kw, word):
     with pytest.raises(UserError, match=word):
         BatteryParams(**kw)
+
+
+def test_a_drone_whose_pack_runs_low_returns_then_lands_as_px4_does():
+    """A small pack at 20 %: the mission's long leg is given up at the critical level for a return to launch, and
+    the drone lands where it is at the emergency level; the events say so, and it ends landed, not crashed."""
+    from swarmgnc.mission.schema import parse_scenario
+    from swarmgnc.sim.engine import MissionEngine
+
+    doc = {"name": "low-battery", "seed": 1,
+           "robots": [{"id": "d", "kind": "quadrotor", "preset": "aero", "controller": "bs", "state_source": "mocap",
+                       "initial": {"position": [0.0, 0.0, 0.0]}}],
+           "tasks": [{"type": "takeoff", "robots": ["d"], "altitude_m": 3.0},
+                     {"type": "goto", "robot": "d", "position": [200.0, 0.0, -3.0], "speed": 2.0},
+                     {"type": "land", "robots": ["d"]}],
+           "run": {"duration_s": 60, "physics_hz": 1000, "guidance_hz": 50, "log_hz": 10, "stop_when_done": False}}
+    engine = MissionEngine(parse_scenario(doc))
+    engine.battery = Battery([BatteryParams(capacity_ah=0.3, initial_soc=0.2)])
+    record = engine.run()
+    levels = [(e.t, e.data["level"]) for e in record.events if e.kind == "battery"]
+    assert [lv for _, lv in levels] == ["low", "critical", "emergency"], levels
+    replaced = [e for e in record.events if e.kind == "task_done" and e.data.get("reason") == "replaced"]
+    assert replaced and replaced[0].t == pytest.approx(levels[1][0])  # the goto given up at the critical level
+    starts = [(e.t, e.data.get("task")) for e in record.events if e.kind == "task_start"]
+    assert any(k == "return_to_launch" and t >= levels[1][0] for t, k in starts), starts
+    assert any(k == "land" and t >= levels[2][0] for t, k in starts), starts
+    assert engine.crashes == 0
+    track = record.robots["d"]
+    assert track.p[-1, 2] > -0.2  # on the ground
+    assert abs(track.p[-1, 0]) < 200.0 - 10.0  # it did not fly the leg

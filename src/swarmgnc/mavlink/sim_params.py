@@ -26,7 +26,6 @@ FLIGHT = {
     "RTL_RETURN_ALT": (10.0, "m above the ground, return height"),
     "NAV_ACC_RAD": (1.0, "m, waypoint acceptance radius"),
     "COM_DISARM_PRFLT": (DISARM_PREFLIGHT_S, "s, armed on the ground before it disarms"),
-    "BAT1_CAPACITY": (5000.0, "mAh"),
 }
 # MAVLink name → potential-field parameter (guidance.potential_field.PotentialFieldParams)
 GAINS = {

@@ -38,8 +38,6 @@ from swarmgnc.mavlink.vehicle import LandedState, MissionItem, MissionState, Set
 from swarmgnc.mission import flight_tasks as F
 from swarmgnc.mission import tasks as T
 
-# a placeholder battery until the rotor-power model (issue 13, item 2): 4S pack, constant draw while armed
-BATTERY_FULL_V, BATTERY_EMPTY_V, ARMED_CURRENT_A, IDLE_CURRENT_A = 16.8, 14.0, 15.0, 0.5
 # swarmgnc event kinds and their MAV_SEVERITY (others: 6 INFO)
 SEVERITY = {"collision": 2, "crash": 2, "below_ground": 2, "emergency": 4, "blocked": 4, "deadlock": 4,
             "repulsion_start": 7, "repulsion_end": 7, "flight_phase": 7, "task_start": 7}
@@ -79,18 +77,15 @@ class SimVehicle:
         self.mission_state = MissionState.NO_MISSION
         self.setpoint: Setpoint | None = None
         self.speed: float | None = None
-        self.consumed_mah = 0.0
+        self.battery_row = int(np.flatnonzero(engine.battery_rows == i)[0])  # its pack in engine.battery
         self.trigger_dist, self._since_photo, self.photos = 0.0, 0.0, 0
         self._last_xy = None
         self._events: list[VehicleEvent] = []
 
     # ---- per tick ---------------------------------------------------------------------------------------
     def tick(self, t: float, states, events) -> None:
-        dt = max(0.0, t - self.t)
         self.t, self.states = t, states
         me = states.message(self.i)
-        if me.armed:
-            self.consumed_mah += ARMED_CURRENT_A * dt / 3.6
         for ev in events:
             self._text(event_text(ev), SEVERITY.get(ev.kind, 6))
         if self.mode is Mode.TAKEOFF and self._queue_empty():
@@ -166,13 +161,11 @@ class SimVehicle:
     def state(self) -> VehicleState:
         me = self._me()
         p = np.asarray(me.position, dtype=float)
-        cap = self.params.get("BAT1_CAPACITY")
-        remaining = max(0.0, 1.0 - self.consumed_mah / cap)
+        b, j = self.engine.battery, self.battery_row  # the engine's pack model (vehicles/battery.py)
         return VehicleState(p - self.home_world, np.asarray(me.velocity, dtype=float), self._lla(p), self.home_lla,
                             np.asarray(me.attitude, dtype=float), np.asarray(me.rates, dtype=float), bool(me.armed),
-                            self._landed_state(me), self.mode,
-                            BATTERY_EMPTY_V + (BATTERY_FULL_V - BATTERY_EMPTY_V) * remaining,
-                            ARMED_CURRENT_A if me.armed else IDLE_CURRENT_A, remaining, self.consumed_mah, self.seq,
+                            self._landed_state(me), self.mode, float(b.voltage[j]), float(b.current[j]),
+                            float(b.soc[j]), 1000.0 * float(b.consumed_ah[j]), self.seq,
                             self.mission_state)
 
     def _landed_state(self, me) -> LandedState:

@@ -193,6 +193,21 @@ class Team:
         out["nav_ready"], out["nav_ready_time"] = self.nav_ready(t)
         return out
 
+    def rotor_shaft_power(self) -> np.ndarray:
+        """(n,) the rotors' shaft power Σ c_q Ω³ of each drone now (W; 0 for ground robots), from the plants'
+        rotor speeds (the battery model's load)."""
+        from swarmgnc.vehicles.battery import shaft_power
+
+        if not hasattr(self, "_torque_coeffs"):  # per quadrotor fleet: its rotor count and each drone's c_q
+            self._torque_coeffs = {id(f): (f.sims[0].params.n_rotors, np.array([s.params.torque_coeff for s in f.sims]))
+                                   for f, kind, _ in self.fleets if kind == "quadrotor"}
+        out = np.zeros(self.n)
+        for fleet, kind, rows in self.fleets:
+            if kind == "quadrotor":
+                n_rot, c_q = self._torque_coeffs[id(fleet)]
+                out[rows] = shaft_power(fleet.block["x"][:, 13:13 + n_rot], 1.0) * c_q
+        return out
+
     def truth(self):
         """True (p, v, q) arrays (n, 3/3/4) — for the record and the safety metrics only."""
         for fleet, _, rows in self.fleets:

@@ -81,6 +81,7 @@ class MissionEngine:
         # called as tick_hook(engine, t, states) at the start of every guidance tick, before the tasks are
         # refreshed (swarmgnc.mavlink.sim_run: a ground station's commands, and pacing to the wall clock)
         self.tick_hook = None
+        self._build_batteries()
 
     # ------------------------------------------------------------------------------------ set-up
     def _build_tasks(self):
@@ -250,6 +251,42 @@ class MissionEngine:
         if isinstance(tk, T.RouteTask) and len(self.planner):
             tk.planner, tk.radius, tk.clearance = self.planner, float(self.radii[i]), ROUTE_CLEARANCE_M
             tk.planar = bool(self.planar[i])
+
+    def _build_batteries(self):
+        """Each drone's pack from its preset (``vehicles.battery.PRESET_BATTERIES``; a default pack otherwise)."""
+        from swarmgnc.vehicles.battery import PRESET_BATTERIES, Battery, BatteryParams
+
+        self.battery_rows = np.flatnonzero(self.flies)
+        presets = [self.scenario.robots[i].preset for i in self.battery_rows]
+        self.battery = Battery([PRESET_BATTERIES.get(p, BatteryParams()) for p in presets])
+        self._battery_level = np.zeros(len(self.battery_rows), dtype=np.int64)
+
+    def _step_batteries(self, t, states):
+        """Drain each drone's pack by its rotors' power over the tick; on a new warning level an event, and
+        PX4's failsafe (COM_LOW_BAT_ACT = 3): critical → return to launch, emergency → land where it is."""
+        from swarmgnc.vehicles.battery import LEVEL_CRITICAL, LEVEL_EMERGENCY, LEVEL_NAMES
+
+        rows = self.battery_rows
+        if not len(rows):
+            return
+        armed = states.armed[rows]
+        level = self.battery.step(self.dt, self.team.rotor_shaft_power()[rows], armed)
+        for j in np.flatnonzero(level > self._battery_level):
+            i = int(rows[j])
+            rid = self.ids[i]
+            self.bus.publish_event(Event(t, rid, "battery", {
+                "level": LEVEL_NAMES[level[j]], "remaining": float(self.battery.soc[j]),
+                "voltage_v": float(self.battery.voltage[j])}))
+            airborne = armed[j] and not states.landed[i] and not states.crashed[i]
+            if not airborne:
+                continue
+            current = self._current[i]
+            if level[j] == LEVEL_EMERGENCY and not isinstance(current, F.LandTask):
+                self.replace_tasks(rid, [F.LandTask(rid, None, ground_z=self.ground_z)], t)
+            elif level[j] == LEVEL_CRITICAL and not isinstance(current, (F.LandTask, F.ReturnToLaunchTask)):
+                launch = self.world.initial_pose(self.scenario.robots[i])[0]
+                self.replace_tasks(rid, [F.ReturnToLaunchTask(rid, launch, ground_z=self.ground_z)], t)
+        self._battery_level = np.maximum(self._battery_level, level)
 
     # ------------------------------------------------------------------------------------ live commands
     def current_task(self, rid):
@@ -504,6 +541,7 @@ class MissionEngine:
                 if k == self.n_ticks:
                     break
                 self.team.advance()
+                self._step_batteries(t, states)
                 if k == 0:
                     first_tick.close()
                     if progress:  # from here, so that its rate and time left do not count the compiling
