@@ -44,6 +44,19 @@ async def timed(coro):
     return time.monotonic() - t0
 
 
+async def follow_progress(mission, timeout):
+    """The mission's progress reports [current, total] until it reaches its end, within ``timeout`` s."""
+    progress = []
+
+    async def follow():
+        async for p in mission.subscribe_mission_progress():
+            progress.append([p.current, p.total])
+            if p.current == p.total:
+                return
+    await asyncio.wait_for(follow(), timeout)
+    return progress
+
+
 def item(lat, lon, alt, **kw):
     nan = math.nan
     args = dict(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=alt, speed_m_s=nan, is_fly_through=True,
@@ -100,15 +113,7 @@ async def main(port: int) -> dict:
         await until(tel.in_air, lambda x: x, 5.0)
         await asyncio.sleep(1.0)
         await mission.start_mission()
-        progress = []
-
-        async def follow():
-            async for p in mission.subscribe_mission_progress():
-                progress.append([p.current, p.total])
-                if p.current == p.total:
-                    return
-        await asyncio.wait_for(follow(), 15.0)
-        out["progress"] = progress
+        out["progress"] = await follow_progress(mission, 15.0)
         out["finished"] = await mission.is_mission_finished()
         out["rtl_s"] = await timed(action.return_to_launch())
         out["rtl_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.RETURN_TO_LAUNCH, 3.0)).name

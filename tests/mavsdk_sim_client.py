@@ -17,7 +17,7 @@ from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
-from mavsdk_client import autopilot, first, item, timed, until
+from mavsdk_client import autopilot, first, follow_progress, item, timed, until
 
 M_PER_DEG = 111_200.0
 
@@ -84,15 +84,7 @@ async def survey(port: int, speed: float) -> dict:
         out["takeoff_alt"] = (await tel.position()).relative_altitude_m
         await asyncio.sleep(1.0 / speed)
         await mission.start_mission()
-        progress = []
-
-        async def follow():
-            async for p in mission.subscribe_mission_progress():
-                progress.append([p.current, p.total])
-                if p.current == p.total:
-                    return
-        await asyncio.wait_for(follow(), 90.0 / speed + 10.0)
-        out["progress"] = progress
+        out["progress"] = await follow_progress(mission, 90.0 / speed + 10.0)
         out["finished"] = await mission.is_mission_finished()
         end = await tel.position()
         out["mission_end"] = [(end.latitude_deg - lat0) * M_PER_DEG, end.relative_altitude_m]

@@ -103,6 +103,9 @@ class Team:
         # the team's arrays, filled row by row by each fleet's kernels
         self._est = tuple(np.zeros((self.n, w)) for w in (3, 3, 4, 3))
         self._truth = tuple(np.zeros((self.n, w)) for w in (3, 3, 4))
+        # per quadrotor fleet: its rotor count and each drone's c_q (the battery's load, rotor_shaft_power)
+        self._torque_coeffs = {id(f): (f.sims[0].params.n_rotors, np.array([s.params.torque_coeff for s in f.sims]))
+                               for f, kind, _ in self.fleets if kind == "quadrotor"}
         self._where = {}  # robot index → (fleet, row in the fleet)
         for fleet, _, rows in self.fleets:
             for j, i in enumerate(rows):
@@ -198,9 +201,6 @@ class Team:
         rotor speeds (the battery model's load)."""
         from swarmgnc.vehicles.battery import shaft_power
 
-        if not hasattr(self, "_torque_coeffs"):  # per quadrotor fleet: its rotor count and each drone's c_q
-            self._torque_coeffs = {id(f): (f.sims[0].params.n_rotors, np.array([s.params.torque_coeff for s in f.sims]))
-                                   for f, kind, _ in self.fleets if kind == "quadrotor"}
         out = np.zeros(self.n)
         for fleet, kind, rows in self.fleets:
             if kind == "quadrotor":

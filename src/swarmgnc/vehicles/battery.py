@@ -105,7 +105,7 @@ class Battery:
         self.thresholds = np.array([[p.low_thr, p.critical_thr, p.emergency_thr] for p in params])
         self.soc = np.array([p.initial_soc for p in params])
         n = len(params)
-        self.voltage = self.cells * np.interp(self.soc, _SOC, _CELL_V)
+        self.voltage = open_circuit_voltage(self.soc, self.cells)
         self.current = np.zeros(n)
         self.power = np.zeros(n)
         self.consumed_ah = np.zeros(n)
@@ -115,7 +115,7 @@ class Battery:
         """Draw ``shaft_w`` (W, per drone) for ``dt`` s; a drone not ``powered`` (disarmed) draws only its
         avionics. Returns the warning level of each drone (``LEVEL_*``)."""
         p = np.where(powered, np.asarray(shaft_w, dtype=float) / self.eta, 0.0) + self.avionics
-        e = self.cells * np.interp(np.clip(self.soc, 0.0, 1.0), _SOC, _CELL_V)
+        e = open_circuit_voltage(self.soc, self.cells)
         disc = np.maximum(e * e - 4.0 * self.r * p, 0.0)
         i = (e - np.sqrt(disc)) / (2.0 * self.r)
         self.current = i
