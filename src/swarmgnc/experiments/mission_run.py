@@ -42,7 +42,8 @@ def add_commands(sub) -> None:
                    help="run paced to the wall clock, every drone a PX4-like MAVLink 2 vehicle (SITL ports)")
     m.add_argument("--mavlink-link", choices=["api", "gcs"], default="api",
                    help="api: MAVSDK / offboard ports (14580+i -> 14540+i); gcs: QGroundControl (18570+i -> 14550)")
-    m.add_argument("--speed", type=positive_float, default=None, help="real-time factor of a --mavlink run (default 1)")
+    m.add_argument("--speed", type=positive_float, default=None,
+                   help="real-time factor of a --mavlink run or of a run with a bound robot (default 1)")
     m.add_argument("--mavlink-port-base", type=nonnegative_int, default=None,
                    help="drone i binds UDP port BASE+i (0: any free port) instead of the SITL layout")
     m.add_argument("--mavlink-remote-base", type=positive_int, default=None,
@@ -106,8 +107,8 @@ def run_cli(args) -> int:
     from swarmgnc.mission.schema import load_scenario
 
     scenario = load_scenario(args.scenario)
-    attach = _mavlink_attach(args)
-    if attach is not None:
+    attach = _companion_attach(args, scenario) or _mavlink_attach(args)
+    if attach is not None and args.mavlink:
         from swarmgnc.mavlink.sim_run import prepare_scenario
 
         scenario = prepare_scenario(scenario, args.duration)
@@ -151,6 +152,21 @@ def run_cli(args) -> int:
                          f"{out_dir / 'log.mcap'} holds what ran\n")
         return 130
     return int(verdict["exit_status"])
+
+
+def _companion_attach(args, scenario):
+    """The tick hook factory of a run with robots bound to external vehicles (None when it has none): always
+    paced to the wall clock, at ``--speed`` (default 1)."""
+    bound = [spec.id for spec in scenario.robots if spec.link is not None]
+    if not bound:
+        return None
+    if args.mavlink:
+        raise UserError(f"robots.{bound[0]}.link: a run with a bound robot cannot also be a --mavlink run")
+    try:
+        from swarmgnc.mavlink.companion import CompanionRun
+    except ModuleNotFoundError:
+        raise UserError(f"robots.{bound[0]}.link needs pymavlink: pip install 'swarmgnc[mavlink]'") from None
+    return lambda engine: CompanionRun(engine, speed=args.speed or 1.0)
 
 
 def _mavlink_attach(args):

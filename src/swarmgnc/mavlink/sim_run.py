@@ -12,13 +12,12 @@ PX4 SITL with a speed factor.
 from __future__ import annotations
 
 import json
-import select
 import sys
-import time
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.mavlink.endpoint import VehicleEndpoint
 from swarmgnc.mavlink.fake import ZURICH_HOME
+from swarmgnc.mavlink.pacing import MAX_LAG_S, WallPacer
 from swarmgnc.mavlink.ports import LINKS, sitl_ports
 from swarmgnc.mavlink.sim_params import FLIGHT
 from swarmgnc.mavlink.sim_vehicle import SimVehicle
@@ -27,8 +26,6 @@ from swarmgnc.mission.schema import Origin
 DEFAULT_DURATION_S = 3600.0
 # a live run keeps less in memory than a batch run may (the record is preallocated for the whole duration)
 LIVE_RECORD_MB = 256.0
-# behind the wall clock by more than this, the run stops trying to catch up and counts an overrun
-MAX_LAG_S = 0.5
 # the guidance's horizontal speed limit of a drone is at least this times the default cruise speed
 V_LIM_MARGIN = 1.25
 
@@ -87,9 +84,8 @@ class MavlinkBridge:
             raise UserError(f"--mavlink: cannot bind a UDP port ({exc})") from None
         self._by_sock = {ep.sock: ep for ep in self.endpoints}
         self._ev_k = 0
-        self._anchor = None   # (wall time, simulated time) the pacing counts from
+        self.pacer = WallPacer(self.speed)
         self.ticks = 0
-        self.overruns = 0
         for v, ep in zip(self.vehicles, self.endpoints):
             self._say(f"mavlink: {v.rid} sysid {ep.sysid} udp {host}:{ep.port} -> {ep.peer[0]}:{ep.peer[1]}")
 
@@ -114,24 +110,11 @@ class MavlinkBridge:
 
     def _pace(self, t: float) -> None:
         """Wait until the wall clock reaches simulated time t / speed, answering the sockets meanwhile."""
-        now = time.monotonic()
-        if self._anchor is None or now - self._due(t) > MAX_LAG_S:
-            if self._anchor is not None:
-                self.overruns += 1
-            self._anchor = (now, t)
-            return
-        socks = list(self._by_sock)
-        while True:
-            left = self._due(t) - time.monotonic()
-            if left <= 0:
-                return
-            ready, _, _ = select.select(socks, [], [], left)
-            for s in ready:
-                self._by_sock[s].poll(t)
+        self.pacer.wait(t, list(self._by_sock), lambda s: self._by_sock[s].poll(t))
 
-    def _due(self, t: float) -> float:
-        wall0, t0 = self._anchor
-        return wall0 + (t - t0) / self.speed
+    @property
+    def overruns(self) -> int:
+        return self.pacer.overruns
 
     def counts(self) -> dict:
         """Per drone: the endpoint's counts (datagrams, commands, malformed, …) and, when signing, its refusals."""

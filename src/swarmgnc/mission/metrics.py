@@ -39,6 +39,7 @@ def _mse(a, b):
 
 def robot_metrics(engine, record) -> dict:
     out = {}
+    lost = {e.robot_id for e in record.events if e.kind == "link_lost"}
     for i, rid in enumerate(engine.ids):
         tr = record.robots[rid]
         tasks = engine._all_tasks(rid)
@@ -47,6 +48,8 @@ def robot_metrics(engine, record) -> dict:
         m = {"kind": tr.kind, "tasks": kinds, "distance_m": float(np.sum(steps[np.isfinite(steps)]))}
         finite = [tk for tk in tasks if tk.finite]
         m["completed"] = bool(all(tk.done for tk in finite)) if finite else None
+        if rid in lost:   # its tasks were ended, not done (only then: other runs' metrics stay as they were)
+            m["completed"], m["lost"] = False, True
         # the mission proper: from its first task's start to its last one's end, takeoff and landing left out
         start, end = F.mission_window(tasks)
         m["mission_time_s"] = float(end - start) if start is not None and end is not None else None
@@ -189,6 +192,7 @@ def outcome(engine, record) -> dict:
     crashes = [e for e in events if e.kind == "crash"]
     blocked = [e for e in events if e.kind == "blocked"]
     deadlocks = [e for e in events if e.kind == "deadlock"]
+    lost = [e for e in events if e.kind == "link_lost"]   # companion mode: an external vehicle went silent
     n_coll = max(int(getattr(engine, "collisions", 0) or 0), len(robot_hits))
     n_obst = max(int(getattr(engine, "obstacle_collisions", 0) or 0), len(obstacle_hits))
     n_crash = max(_count(getattr(engine, "crashes", None)), len(crashes))
@@ -197,11 +201,14 @@ def outcome(engine, record) -> dict:
     has_finite = bool(getattr(engine, "_has_finite", True))
     completed = bool(getattr(engine, "completed", record.completed)) if has_finite else None
     unsafe = n_coll + n_obst + n_crash + below > 0
-    failed = completed is False or bool(blocked_ids)
+    failed = completed is False or bool(blocked_ids) or bool(lost)
     interrupted = bool(getattr(engine, "interrupted", record.interrupted))
     status = "interrupted" if interrupted else ("unsafe" if unsafe else ("failed" if failed else "ok"))
 
     bits = []
+    if lost:
+        bits.append(_plural(len(lost), "robot") + " lost (" + _listed(
+            [f"{e.robot_id} at {e.t:.1f} s: no HEARTBEAT for {e.data.get('silent_s', 0):.1f} s" for e in lost]) + ")")
     if n_coll:
         bits.append(_plural(n_coll, "collision") + " (" + _listed(
             [f"{e.robot_id}–{e.data.get('with', '?')} at {e.t:.1f} s" for e in robot_hits]) + ")")
@@ -236,10 +243,13 @@ def outcome(engine, record) -> dict:
         head = "INTERRUPTED" + (": " + ", ".join(bits) if bits else "")
     else:
         head = ("UNSAFE: " if status == "unsafe" else "FAILED: ") + ", ".join(bits)
-    return {"success": status == "ok", "status": status, "exit_status": EXIT_STATUS[status],
-            "collisions": n_coll, "obstacle_collisions": n_obst, "crashes": n_crash, "below_ground": below,
-            "blocked": len(blocked_ids), "deadlocks": len(deadlocks), "completed": completed,
-            "interrupted": interrupted, "headline": head}
+    out = {"success": status == "ok", "status": status, "exit_status": EXIT_STATUS[status],
+           "collisions": n_coll, "obstacle_collisions": n_obst, "crashes": n_crash, "below_ground": below,
+           "blocked": len(blocked_ids), "deadlocks": len(deadlocks), "completed": completed,
+           "interrupted": interrupted, "headline": head}
+    if lost:   # only then: the metrics of a run without bound robots stay as they were
+        out["lost"] = sorted({e.robot_id for e in lost})
+    return out
 
 
 def compute(engine, record) -> dict:

@@ -149,6 +149,22 @@ class MocapSpec(Strict):
     latency_s: float = Field(default=0.01, ge=0)
 
 
+class RobotLink(Strict):
+    """An external MAVLink vehicle the robot is bound to (companion mode, docs/mavlink.md): ``mavlink`` is its
+    URL (``mavlink.companion_url``); no HEARTBEAT for ``heartbeat_timeout_s`` wall seconds loses the link."""
+
+    mavlink: str
+    heartbeat_timeout_s: float = Field(default=3.0, gt=0)
+
+    @field_validator("mavlink")
+    @classmethod
+    def _url(cls, v):
+        from swarmgnc.mavlink.companion_url import parse
+
+        parse(v)
+        return v
+
+
 class Robot(Strict):
     id: str
     kind: str  # a registered robot kind (swarmgnc.robot_kinds): quadrotor | ground
@@ -161,6 +177,7 @@ class Robot(Strict):
     mocap: MocapSpec = MocapSpec()
     control_hz: int = Field(default=0, ge=0)  # 0 = the kind's default (robot_kinds: quadrotor 500, ground 100)
     guidance: dict[str, object] = {}  # potential-field parameter overrides (guidance.potential_field)
+    link: RobotLink | None = None  # bound to an external MAVLink vehicle (companion mode)
 
     @field_validator("id")
     @classmethod
@@ -192,6 +209,8 @@ class Robot(Strict):
         if self.state_source not in info.state_sources:
             raise ValueError(f"state_source {self.state_source!r} is not available on a {self.kind} "
                              f"(known: {', '.join(info.state_sources)})")
+        if self.link is not None and not info.flies:
+            raise ValueError(f"link: only a drone can be bound to a MAVLink vehicle, not a {self.kind}")
         try:
             self.vehicle_params()
         except UserError as exc:

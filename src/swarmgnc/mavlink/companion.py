@@ -1,0 +1,147 @@
+"""Companion mode (issue 13, item 4): scenario robots bound to external MAVLink vehicles (``link: {mavlink: URL}``).
+
+swarmgnc flies a bound robot as a companion computer flies a PX4 drone: its mission, guidance and safety layer
+run as for any robot, and the reference they give it each guidance tick goes out as an offboard setpoint
+(``companion_link.CompanionLink``); its telemetry is its estimate — what the other robots, the safety layer and
+the run's record see of it. Two pieces, so that the engine is unchanged:
+
+- ``CompanionTeam`` wraps the engine's ``Team``: the bound rows of the estimates and of the "truth" (the
+  telemetry is the only truth there is of a real drone) come from the links; references, arming and the
+  battery's load of those rows go to (or come from) the links; the rest is the team's. The team still
+  simulates a bound robot's row (its plant follows the same references), but nothing reads it;
+- ``CompanionRun`` is the engine's ``tick_hook``: it reads the links, declares a link lost when its vehicle has
+  sent no HEARTBEAT for ``heartbeat_timeout_s`` wall seconds (a ``link_lost`` event; the robot's tasks end, it
+  is no longer flown, the others carry on and keep clear of where it was last seen), and paces the run to the
+  wall clock at ``speed`` × real time (a companion run is always paced: setpoints and telemetry are wall-clock
+  traffic). The external vehicle's own clock must run at the same speed (PX4 SITL's or a ``swarmgnc run
+  --mavlink`` vehicle's ``--speed``; a real drone: 1), or velocities and positions would disagree.
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+
+from swarmgnc.comms.messages import Event
+from swarmgnc.mission import flight_tasks as F
+from swarmgnc.mavlink.companion_link import CompanionLink
+from swarmgnc.mavlink.pacing import WallPacer
+
+# wall seconds a bound vehicle has to say HEARTBEAT and send a position before the run starts
+READY_TIMEOUT_S = 30.0
+LANDING_PHASES = ("descend", "landed")
+
+
+def bound_robots(scenario) -> list:
+    """The scenario's robots that have a ``link``."""
+    return [spec for spec in scenario.robots if spec.link is not None]
+
+
+class CompanionTeam:
+    """``engine.team`` with rows ``links`` (robot index → ``CompanionLink``) bound to external vehicles."""
+
+    def __init__(self, engine, team, links: dict[int, CompanionLink]):
+        self.engine, self.team, self.links = engine, team, links
+        self.want_armed = {i: ln.armed for i, ln in links.items()}
+
+    def __getattr__(self, name):   # everything not bound-specific is the team's
+        return getattr(self.team, name)
+
+    def estimates(self, t: float):
+        est = self.team.estimates(t)
+        for i, ln in self.links.items():
+            est.position[i] = ln.position()
+            est.velocity[i] = 0.0 if ln.lost else ln.velocity
+            est.attitude[i] = ln.attitude
+            est.rates[i] = 0.0 if ln.lost else ln.rates
+            # a lost vehicle is not responsive: the others treat it as one that cannot get out of their way
+            est.armed[i] = ln.armed_reported() and not ln.lost
+            est.landed[i] = ln.landed and not ln.lost
+            est.crashed[i] = False
+            est.nav_ready[i] = ln.ready
+        return est
+
+    def truth(self):
+        p, v, q = self.team.truth()
+        for i, ln in self.links.items():
+            p[i], v[i], q[i] = ln.position(), (0.0 if ln.lost else ln.velocity), ln.attitude
+        return p, v, q
+
+    def apply(self, refs) -> None:
+        self.team.apply(refs)
+        for i, ln in self.links.items():
+            task = self.engine.current_task(self.engine.ids[i])
+            landing = isinstance(task, (F.LandTask, F.ReturnToLaunchTask)) and task.phase in LANDING_PHASES
+            ln.drive(self.want_armed[i], landing, refs.position[i], refs.velocity[i])
+
+    def set_armed(self, i: int, armed: bool) -> None:
+        if int(i) not in self.links:
+            self.team.set_armed(i, armed)
+            return
+        self.want_armed[int(i)] = bool(armed)
+
+    def rotor_shaft_power(self) -> np.ndarray:
+        """The simulated drones' rotor power; 0 for a bound one (its pack is its autopilot's, and so is the
+        low-battery failsafe)."""
+        out = self.team.rotor_shaft_power()
+        out[list(self.links)] = 0.0
+        return out
+
+
+class CompanionRun:
+    """The engine's tick hook of a run with bound robots: opens their links (waits until each is up), wraps
+    ``engine.team``, then at every tick reads the links, watches their heartbeats and paces the run."""
+
+    def __init__(self, engine, speed: float = 1.0, ready_timeout_s: float = READY_TIMEOUT_S, out=sys.stdout):
+        self.engine, self.out = engine, out
+        self.links: dict[int, CompanionLink] = {}
+        try:
+            for i, spec in enumerate(engine.scenario.robots):
+                if spec.link is None:
+                    continue
+                home = engine.world.initial_pose(spec)[0]
+                self.links[i] = CompanionLink(spec.id, spec.link.mavlink, home, spec.link.heartbeat_timeout_s)
+            for ln in self.links.values():
+                self._say(f"companion: {ln.rid} <- {ln.url}, waiting for its HEARTBEAT and position")
+                ln.wait_ready(ready_timeout_s)
+                self._say(f"companion: {ln.rid} is system {ln.target[0]} component {ln.target[1]}, "
+                          f"mode {ln.mode.name if ln.mode else '?'}, {'armed' if ln.armed else 'disarmed'}")
+        except BaseException:
+            self.close()
+            raise
+        engine.team = CompanionTeam(engine, engine.team, self.links)
+        self.pacer = WallPacer(speed)
+        self._by_fd = {ln.fd: ln for ln in self.links.values()}
+
+    def _say(self, line: str) -> None:
+        if self.out is not None:
+            print(line, file=self.out, flush=True)
+
+    def __call__(self, engine, t: float, states) -> None:
+        for i, ln in self.links.items():
+            if ln.lost:
+                continue
+            ln.poll()
+            if ln.silent_s() > ln.timeout_s:
+                self._lose(engine, i, ln, t)
+        live = [fd for fd, ln in self._by_fd.items() if not ln.lost]
+        self.pacer.wait(t, live, lambda fd: self._by_fd[fd].poll())
+
+    def _lose(self, engine, i: int, ln: CompanionLink, t: float) -> None:
+        ln.lost = True
+        rid = engine.ids[i]
+        engine.bus.publish_event(Event(t, rid, "link_lost", {"url": ln.url, "silent_s": round(ln.silent_s(), 2)}))
+        for tk in engine.queues[rid]:
+            tk.finish(t, engine.bus.publish_event, reason="link_lost")
+        engine.replace_tasks(rid, [], t)
+        self._say(f"companion: {rid}: no HEARTBEAT from {ln.url} for {ln.silent_s():.1f} s: link lost")
+
+    def close(self) -> None:
+        if self.links:
+            self._say("companion: counts " + json.dumps({ln.rid: ln.counts for ln in self.links.values()}))
+            if hasattr(self, "pacer"):
+                self._say(f"companion: {self.pacer.overruns} times behind the wall clock by > {self.pacer.max_lag_s} s")
+        for ln in self.links.values():
+            ln.close()
+        self.links = {}

@@ -1,0 +1,222 @@
+"""One external MAVLink vehicle flown as a companion computer flies a PX4 drone (PX4 user guide, "Offboard
+Mode" and "Companion Computers"): its telemetry is read, its motion is commanded by offboard setpoints.
+
+``CompanionLink`` holds a pymavlink connection and what the vehicle last said: HEARTBEAT (armed, mode),
+LOCAL_POSITION_NED, ATTITUDE_QUATERNION, EXTENDED_SYS_STATE (landed). ``drive`` is called once per guidance tick
+with what swarmgnc wants (armed or not, a landing hand-off, the reference): it streams
+SET_POSITION_TARGET_LOCAL_NED (position + velocity) at every tick and, as PX4's offboard rules ask, switches
+to OFFBOARD only once the stream has run for ``STREAM_BEFORE_S``; commands (arm, disarm, offboard, land) are
+re-sent every ``RETRY_S`` until the telemetry shows them done. Positions are turned from the vehicle's local
+NED (its EKF origin) to the scenario's world NED by the offset that puts its first fix at the robot's initial
+position. Times here are wall seconds.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.mavlink import companion_url
+from swarmgnc.mavlink.modes import CUSTOM_MODE_ENABLED, Mode
+
+os.environ.setdefault("MAVLINK20", "1")   # MAVLink 2 frames from the first one (pymavlink reads it at import)
+from pymavlink import mavutil  # noqa: E402
+
+# MAVLink ids of the companion side (MAV_COMP_ID_ONBOARD_COMPUTER; a system id no ground station uses by default)
+SOURCE_SYSTEM, SOURCE_COMPONENT = 199, 191
+MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID = 6, 18, 8
+ARMED_FLAG = 128
+LANDED_ON_GROUND = 1   # MAV_LANDED_STATE_ON_GROUND
+# commands
+ARM_DISARM, DO_SET_MODE, NAV_LAND, SET_MESSAGE_INTERVAL = 400, 176, 21, 511
+# position + velocity; acceleration, force, yaw and yaw rate ignored (POSITION_TARGET_TYPEMASK)
+TYPE_MASK_POS_VEL = 0b1101_1100_0000
+FRAME_LOCAL_NED = 1
+# PX4 wants the setpoint stream live before OFFBOARD (≥ 2 Hz; PX4 1.14+ waits about 1 s of it)
+STREAM_BEFORE_S = 1.0
+RETRY_S = 1.0
+# how long a sent arm / disarm is reported as done before the telemetry must show it
+ARM_PENDING_S = 2.0
+# message id → rate (Hz) asked with SET_MESSAGE_INTERVAL: the estimate at the guidance rate
+RATES_HZ = {32: 50.0, 31: 50.0, 245: 5.0, 0: 1.0}
+
+
+class CompanionLink:
+    """The external vehicle of robot ``rid`` at ``url``; ``home_world`` is where the scenario puts the robot."""
+
+    def __init__(self, rid: str, url: str, home_world, heartbeat_timeout_s: float, clock=time.monotonic):
+        try:
+            addr = companion_url.parse(url)
+        except ValueError as exc:
+            raise UserError(f"robots.{rid}.link.mavlink: {exc}") from None
+        self.rid, self.url, self.timeout_s, self.clock = rid, url, float(heartbeat_timeout_s), clock
+        self.home_world = np.asarray(home_world, dtype=float)
+        try:
+            self.conn = mavutil.mavlink_connection(addr.device, baud=addr.baud or 115200, source_system=SOURCE_SYSTEM,
+                                                   source_component=SOURCE_COMPONENT, autoreconnect=True)
+        except OSError as exc:
+            raise UserError(f"robots.{rid}.link.mavlink: cannot open {url} ({exc})") from None
+        self.target = None          # (system, component) of the autopilot, from its first HEARTBEAT
+        self.offset = None          # world − local, fixed at the first LOCAL_POSITION_NED
+        self.local = np.zeros(3)
+        self.velocity = np.zeros(3)
+        self.attitude = np.array([1.0, 0.0, 0.0, 0.0])
+        self.rates = np.zeros(3)
+        self.armed = False
+        self.landed = True
+        self.mode: Mode | None = None
+        self.last_heartbeat = None  # wall time of the last HEARTBEAT from the autopilot
+        self.lost = False
+        self.started = clock()
+        self.stream_since = None    # wall time the setpoint stream began
+        self._sent = {}             # what → wall time it was last sent
+        self._arm_request = None    # (wanted, wall time) of the last arm / disarm sent
+        self.counts = {"setpoints": 0, "arm": 0, "disarm": 0, "offboard": 0, "land": 0, "messages": 0}
+
+    # ---- telemetry ------------------------------------------------------------------------------------------
+    @property
+    def fd(self):
+        return self.conn.fd
+
+    def poll(self) -> None:
+        """Read every message waiting; the autopilot's (its system, component) only, once it is known."""
+        while True:
+            msg = self.conn.recv_match(blocking=False)
+            if msg is None:
+                return
+            self._take(msg)
+
+    def _take(self, msg) -> None:
+        kind = msg.get_type()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "HEARTBEAT":
+            if msg.type in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER) or msg.autopilot == MAV_AUTOPILOT_INVALID:
+                return   # a ground station or another companion on a routed link
+            if self.target is None:
+                self.target = src
+                self._ask_rates()
+            if src != self.target:
+                return
+            self.last_heartbeat = self.clock()
+            self.armed = bool(msg.base_mode & ARMED_FLAG)
+            self.mode = Mode.from_custom_mode(int(msg.custom_mode))
+        if src != self.target:
+            return
+        self.counts["messages"] += 1
+        if kind == "LOCAL_POSITION_NED":
+            self.local = np.array([msg.x, msg.y, msg.z])
+            self.velocity = np.array([msg.vx, msg.vy, msg.vz])
+            if self.offset is None:
+                self.offset = self.home_world - self.local
+        elif kind == "ATTITUDE_QUATERNION":
+            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4])
+            n = float(np.linalg.norm(q))
+            if n > 0.5:
+                self.attitude = q / n
+            self.rates = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed])
+        elif kind == "EXTENDED_SYS_STATE":
+            self.landed = msg.landed_state == LANDED_ON_GROUND
+
+    def _ask_rates(self) -> None:
+        for msg_id, hz in RATES_HZ.items():
+            self._command(SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
+
+    @property
+    def ready(self) -> bool:
+        """Heard from, with a position and an attitude (what swarmgnc calls its navigation ready)."""
+        return self.last_heartbeat is not None and self.offset is not None and not self.lost
+
+    def position(self) -> np.ndarray:
+        """World NED position (the local one before the first fix)."""
+        return self.local + (self.offset if self.offset is not None else 0.0)
+
+    def silent_s(self) -> float:
+        """Wall seconds since the last HEARTBEAT (since the link opened, before the first)."""
+        return self.clock() - (self.last_heartbeat if self.last_heartbeat is not None else self.started)
+
+    def armed_reported(self) -> bool:
+        """Armed as the telemetry says, except that an arm or disarm sent less than ARM_PENDING_S ago counts as
+        done (the engine would otherwise ask, and log, it again at every tick until the HEARTBEAT shows it)."""
+        req = self._arm_request
+        if req is not None and req[0] != self.armed and self.clock() - req[1] < ARM_PENDING_S:
+            return req[0]
+        return self.armed
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Block until ``ready`` (heartbeats every second meanwhile); UserError after ``timeout_s``."""
+        end = self.clock() + timeout_s
+        while not self.ready:
+            if self.clock() > end:
+                what = "no HEARTBEAT" if self.last_heartbeat is None else "no LOCAL_POSITION_NED"
+                raise UserError(f"robots.{self.rid}.link: {what} from {self.url} in {timeout_s:g} s")
+            self.heartbeat()
+            msg = self.conn.recv_match(blocking=True, timeout=0.2)
+            if msg is not None:
+                self._take(msg)
+                self.poll()
+
+    # ---- commanding ------------------------------------------------------------------------------------------
+    def heartbeat(self) -> None:
+        if self._due("heartbeat"):
+            self.conn.mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 4)
+
+    def _due(self, what: str, every: float = RETRY_S) -> bool:
+        now = self.clock()
+        if now - self._sent.get(what, -math.inf) < every:
+            return False
+        self._sent[what] = now
+        return True
+
+    def _command(self, cmd: int, *params: float) -> None:
+        if self.target is None:
+            return
+        p = list(params) + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(self.target[0], self.target[1], cmd, 0, *p)
+
+    def setpoint(self, p_world, v_world) -> None:
+        """Offboard position + velocity setpoint (world NED in; the vehicle's local NED out)."""
+        if self.target is None or self.offset is None:
+            return
+        p = np.asarray(p_world, dtype=float) - self.offset
+        v = np.asarray(v_world, dtype=float)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+            return
+        ms = int(1000 * (self.clock() - self.started)) & 0xFFFFFFFF
+        self.conn.mav.set_position_target_local_ned_send(ms, self.target[0], self.target[1], FRAME_LOCAL_NED,
+                                                         TYPE_MASK_POS_VEL, *p, *v, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self.counts["setpoints"] += 1
+        if self.stream_since is None:
+            self.stream_since = self.clock()
+
+    def drive(self, want_armed: bool, landing: bool, p_ref, v_ref) -> None:
+        """One tick: the setpoint, then whichever command brings the vehicle to what swarmgnc wants —
+        armed (ARM_DISARM), flown by swarmgnc (OFFBOARD once the stream is live), or handed to the vehicle's own
+        landing (NAV_LAND: PX4 lands better in AUTO.LAND than on setpoints), disarmed once landed."""
+        self.heartbeat()
+        if self.lost or self.target is None:
+            return
+        self.setpoint(p_ref, v_ref)
+        if want_armed and not self.armed and self._due("arm"):
+            self._arm(True)
+        elif not want_armed and self.armed and self.landed and self._due("disarm"):
+            self._arm(False)
+        streamed = self.stream_since is not None and self.clock() - self.stream_since >= STREAM_BEFORE_S
+        if landing:
+            if self.mode is not Mode.LAND and not self.landed and self._due("land"):
+                self._command(NAV_LAND, 0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan)
+                self.counts["land"] += 1
+        elif want_armed and self.armed and streamed and self.mode is not Mode.OFFBOARD and self._due("offboard"):
+            main, sub = Mode.OFFBOARD.value
+            self._command(DO_SET_MODE, float(CUSTOM_MODE_ENABLED), float(main), float(sub))
+            self.counts["offboard"] += 1
+
+    def _arm(self, on: bool) -> None:
+        self._command(ARM_DISARM, 1.0 if on else 0.0)
+        self._arm_request = (on, self.clock())
+        self.counts["arm" if on else "disarm"] += 1
+
+    def close(self) -> None:
+        self.conn.close()

@@ -1,0 +1,210 @@
+"""Companion mode (issue 13, item 4): a scenario robot bound to an external MAVLink vehicle.
+
+The external vehicle is `swarmgnc run ONE_DRONE --mavlink` in its own process (standing in for PX4 SITL: the
+same PX4-like MAVLink 2 vehicle the MAVSDK tests fly); the mission is `swarmgnc run MISSION` in another, with
+one of its three drones bound to that vehicle by `link: {mavlink: ...}`. Both run at the same `--speed`
+(docs/mavlink.md: the two clocks must agree), faster than real time to keep the tests short.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.mavlink.companion_url import parse
+from swarmgnc.mission.schema import parse_scenario
+
+HERE = Path(__file__).parent
+sys.path.insert(0, str(HERE))
+from test_mavlink_sim import LiveRun, env, free_ports  # noqa: E402
+
+SPEED = 2.0
+# d1 and d3 fly head-on along east, the bound d2 crosses them along north: all three through the centre
+LAUNCH = {"d1": (0.0, -8.0), "d2": (-8.0, 0.0), "d3": (0.0, 8.0)}
+
+
+def test_url_forms_become_pymavlink_devices():
+    assert parse("udp://:14540").device == "udpin:0.0.0.0:14540"
+    assert parse("udpin://127.0.0.1:14541").device == "udpin:127.0.0.1:14541"
+    assert parse("udpout://10.0.0.2:14550").device == "udpout:10.0.0.2:14550"
+    assert parse("tcp://localhost:5760").device == "tcp:localhost:5760"
+    assert parse("serial:///dev/ttyACM0:921600") == ("/dev/ttyACM0", 921600)
+    assert parse("serial:///dev/ttyUSB0").baud == 57600
+    for bad, why in (("14540", "SCHEME://"), ("http://x:1", "unknown scheme"), ("udp://:0", "port"),
+                     ("udpout://:14550", "needs a host"), ("udp://host", "HOST:PORT")):
+        with pytest.raises(ValueError, match=why):
+            parse(bad)
+
+
+def _scenario(robots: str, tasks: str = "[]") -> dict:
+    import yaml
+
+    return yaml.safe_load(f"name: c\nrobots:\n{robots}\ntasks: {tasks}\nrun: {{duration_s: 10}}\n")
+
+
+def test_schema_validates_the_link():
+    ok = parse_scenario(_scenario("  - {id: d1, kind: quadrotor, preset: aero, initial: {position: [0, 0, 0]}, "
+                                  "link: {mavlink: 'udp://:14540', heartbeat_timeout_s: 2}}"), "c.yaml")
+    assert ok.robots[0].link.mavlink == "udp://:14540" and ok.robots[0].link.heartbeat_timeout_s == 2.0
+    cases = [("link: {mavlink: 'udp:14540'}", "expected SCHEME://ADDRESS"),
+             ("link: {mavlink: 'udp://:1', timeout: 3}", "timeout"),
+             ("link: {mavlink: 'udp://:1', heartbeat_timeout_s: 0}", "greater than 0")]
+    for link, why in cases:
+        with pytest.raises(UserError, match=why):
+            parse_scenario(_scenario(f"  - {{id: d1, kind: quadrotor, preset: aero, initial: {{position: [0, 0, 0]}}, "
+                                     f"{link}}}"), "c.yaml")
+    with pytest.raises(UserError, match="only a drone can be bound"):
+        parse_scenario(_scenario("  - {id: g1, kind: ground, preset: indoor_diffdrive, initial: {position: [0, 0, 0]}, "
+                                 "link: {mavlink: 'udp://:14540'}}"), "c.yaml")
+
+
+def _mission(tmp_path: Path, url: str, timeout_s: float = 3.0) -> Path:
+    robots = []
+    for rid, (n, e) in LAUNCH.items():
+        link = f", link: {{mavlink: '{url}', heartbeat_timeout_s: {timeout_s}}}" if rid == "d2" else ""
+        robots.append(f"  - {{id: {rid}, kind: quadrotor, preset: aero, initial: {{position: [{n}, {e}, 0.0]}}{link}}}")
+    legs = "\n".join(f"  - {{type: waypoints, robots: [{rid}], speed: 2.0, waypoints: [[{-n}, {-e}, -3.0]]}}"
+                     for rid, (n, e) in LAUNCH.items())
+    path = tmp_path / "mission.yaml"
+    path.write_text("name: companion-cross\ndescription: three drones cross, d2 an external vehicle\n"
+                    "robots:\n" + "\n".join(robots) + "\ntasks:\n"
+                    "  - {type: takeoff, robots: [d1, d2, d3], altitude_m: 3.0}\n" + legs + "\n"
+                    "  - {type: land, robots: [d1, d2, d3]}\n"
+                    "run: {duration_s: 120, physics_hz: 500, guidance_hz: 50, log_hz: 10}\n")
+    return path
+
+
+def _vehicle(tmp_path: Path) -> LiveRun:
+    """The external vehicle: one drone waiting on the ground (mocap: its navigation is ready at once)."""
+    path = tmp_path / "vehicle.yaml"
+    path.write_text("name: vehicle\ndescription: the external vehicle\nrobots:\n"
+                    "  - {id: v1, kind: quadrotor, preset: aero, initial: {position: [0.0, 0.0, 0.0]}}\ntasks: []\n"
+                    "run: {duration_s: 600, physics_hz: 500, guidance_hz: 50, log_hz: 10}\n")
+    (tmp_path / "vehicle").mkdir()
+    return LiveRun(tmp_path / "vehicle", path, 1, SPEED)
+
+
+class Mission:
+    """`swarmgnc run MISSION --speed SPEED` in a subprocess, its output collected."""
+
+    def __init__(self, tmp_path: Path, yaml: Path):
+        self.out_dir = tmp_path / "mission-run"
+        self.t0 = time.monotonic()
+        self.p = subprocess.Popen([sys.executable, "-m", "swarmgnc.cli", "run", str(yaml), "--speed", str(SPEED),
+                                   "--out", str(self.out_dir)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True, env=env())
+        self.lines: list[str] = []
+        threading.Thread(target=lambda: self.lines.extend(iter(self.p.stdout.readline, "")), daemon=True).start()
+
+    def wait_for(self, text: str, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while not any(text in ln for ln in self.lines):
+            assert self.p.poll() is None and time.monotonic() < end, "".join(self.lines)[-3000:]
+            time.sleep(0.05)
+
+    def result(self, timeout: float = 240.0):
+        rc = self.p.wait(timeout=timeout)
+        wall = time.monotonic() - self.t0
+        time.sleep(0.2)   # the reader thread's last lines
+        return rc, json.loads((self.out_dir / "metrics.json").read_text()), wall
+
+    def kill(self):
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait(timeout=10)
+
+
+def _check_flown(rc, metrics, out: str, vehicle_metrics) -> None:
+    assert rc == 0, out[-3000:]
+    assert metrics["outcome"]["status"] == "ok" and metrics["mission"]["collisions"] == 0
+    d2 = metrics["robots"]["d2"]
+    assert d2["completed"] and d2["tasks"] == ["takeoff", "waypoints", "land"]
+    # the bound drone crossed: 16 m along north and 3 m up and down, as the external vehicle's own record says
+    assert 20.0 < d2["distance_m"] < 32.0
+    assert vehicle_metrics["robots"]["v1"]["distance_m"] == pytest.approx(d2["distance_m"], rel=0.25)
+    # they met at the centre, and the safety layer kept them apart
+    assert 0.0 < metrics["mission"]["min_separation_m"] < 4.0
+    print("".join(ln for ln in out.splitlines(keepends=True) if ln.startswith("companion: ")))
+    counts = json.loads(next(ln for ln in out.splitlines() if ln.startswith("companion: counts "))[18:])["d2"]
+    assert counts["arm"] >= 1 and counts["offboard"] >= 1 and counts["land"] >= 1 and counts["setpoints"] > 500
+
+
+@contextlib.contextmanager
+def _mavproxy(tmp_path: Path, exe: Path, master_port: int):
+    """MAVProxy as a router, non-interactive: from the vehicle (--master) to a free port (--out); yields it."""
+    out_port = free_ports(1)
+    router = subprocess.Popen([str(exe), f"--master=udpin:127.0.0.1:{master_port}",
+                               f"--out=udpout:127.0.0.1:{out_port}", "--mav20", "--non-interactive",
+                               f"--state-basedir={tmp_path}"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, cwd=tmp_path)
+    try:
+        yield out_port
+    finally:
+        router.terminate()
+        try:
+            router.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            router.kill()
+
+
+def _fly_crossing(tmp_path: Path, label: str, mavproxy: Path | None = None) -> None:
+    vehicle = _vehicle(tmp_path)
+    mission = None
+    try:
+        route = contextlib.nullcontext(vehicle.remote) if mavproxy is None else \
+            _mavproxy(tmp_path, mavproxy, vehicle.remote)
+        with route as port:
+            mission = Mission(tmp_path, _mission(tmp_path, f"udp://127.0.0.1:{port}"))
+            rc, metrics, wall = mission.result()
+    finally:
+        if mission is not None:
+            mission.kill()
+        vm = vehicle.stop()
+    print(f"companion {label}: mission {wall:.1f} s wall")
+    _check_flown(rc, metrics, "".join(mission.lines), vm)
+
+
+def test_a_mission_flies_one_drone_through_an_external_vehicle(tmp_path):
+    """Three drones cross, d2 the external swarmgnc vehicle over UDP: the mission completes, 0 collisions."""
+    _fly_crossing(tmp_path, "over UDP")
+
+
+def test_the_same_through_mavproxy_as_a_router(tmp_path):
+    """The same mission with MAVProxy between the mission and the vehicle."""
+    exe = Path(sys.executable).with_name("mavproxy.py")
+    if not exe.exists():
+        pytest.skip("MAVProxy is not installed next to this Python (pip install MAVProxy)")
+    _fly_crossing(tmp_path, "through MAVProxy", mavproxy=exe)
+
+
+def test_link_loss_is_reported_first_and_the_others_carry_on(tmp_path):
+    """The external vehicle dies in flight: `link_lost` leads the headline, d2 is counted lost, d1 and d3
+    complete their legs and land."""
+    vehicle = _vehicle(tmp_path)
+    mission = None
+    try:
+        mission = Mission(tmp_path, _mission(tmp_path, f"udp://127.0.0.1:{vehicle.remote}", timeout_s=1.0))
+        mission.wait_for("companion: d2 is system", 60.0)
+        time.sleep(4.0)   # in the air, on its way
+        vehicle.p.kill()
+        rc, metrics, _ = mission.result()
+    finally:
+        if mission is not None:
+            mission.kill()
+        if vehicle.p.poll() is None:
+            vehicle.p.kill()
+    o = metrics["outcome"]
+    assert rc == 4 and o["status"] == "failed" and o["lost"] == ["d2"] and o["collisions"] == 0
+    assert o["headline"].startswith("FAILED: 1 robot lost (d2 at ")
+    assert metrics["mission"]["events"]["link_lost"] == 1
+    for rid in ("d1", "d3"):
+        r = metrics["robots"][rid]
+        assert r["completed"] and r["distance_m"] > 14.0
+    assert metrics["robots"]["d2"]["lost"] and metrics["robots"]["d2"]["completed"] is False
