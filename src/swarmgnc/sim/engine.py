@@ -133,6 +133,7 @@ class MissionEngine:
 
     def _plan_survey(self, k, task, common):
         from swarmgnc.guidance.coverage import CameraSpec, SurveySpec, plan_survey, survey_polygon
+        from swarmgnc.mission.endurance import check_shares
 
         verts = self.world.polygon(task.polygon, task.polygon_ll)
         area = survey_polygon(verts, f"tasks[{k}].polygon")
@@ -158,6 +159,7 @@ class MissionEngine:
                     plan = plan_survey(verts, launch, spec, weights)
         except UserError as exc:
             raise UserError(f"tasks[{k}]: {exc}") from None
+        check_shares(k, task, [self.scenario.robots[self.index[r]] for r in task.robots], plan)
         for rid, share in zip(task.robots, plan.drones):
             rt = T.SurveyTask(rid, share.waypoints, share.photo_points, task.speed, plan.footprint, plan.heading,
                               photo_tolerance=task.photo_tolerance_m, **common)
