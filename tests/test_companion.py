@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import re
 import subprocess
 import sys
 import threading
@@ -23,9 +24,9 @@ from swarmgnc.mission.schema import parse_scenario
 
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
-from test_mavlink_sim import LiveRun, env, free_ports  # noqa: E402
+from test_mavlink_sim import LiveRun, env, free_ports, mavutil  # noqa: E402
 
-SPEED = 2.0
+SPEED = 3.0
 # d1 and d3 fly head-on along east, the bound d2 crosses them along north: all three through the centre
 LAUNCH = {"d1": (0.0, -8.0), "d2": (-8.0, 0.0), "d3": (0.0, 8.0)}
 
@@ -136,16 +137,24 @@ def _check_flown(rc, metrics, out: str, vehicle_metrics) -> None:
     assert counts["arm"] >= 1 and counts["offboard"] >= 1 and counts["land"] >= 1 and counts["setpoints"] > 500
 
 
+def _mavproxy_exe() -> Path:
+    exe = Path(sys.executable).with_name("mavproxy.py")
+    if not exe.exists():
+        pytest.skip("MAVProxy is not installed next to this Python (pip install MAVProxy)")
+    return exe
+
+
 @contextlib.contextmanager
-def _mavproxy(tmp_path: Path, exe: Path, master_port: int):
-    """MAVProxy as a router, non-interactive: from the vehicle (--master) to a free port (--out); yields it."""
-    out_port = free_ports(1)
+def _mavproxy(tmp_path: Path, exe: Path, master_port: int, outs: int = 1):
+    """MAVProxy as a router, non-interactive: from the vehicle (--master) to ``outs`` free ports (--out);
+    yields the first (or all of them, with outs > 1)."""
+    base = free_ports(outs)
     router = subprocess.Popen([str(exe), f"--master=udpin:127.0.0.1:{master_port}",
-                               f"--out=udpout:127.0.0.1:{out_port}", "--mav20", "--non-interactive",
-                               f"--state-basedir={tmp_path}"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, cwd=tmp_path)
+                               *(f"--out=udpout:127.0.0.1:{base + k}" for k in range(outs)), "--mav20",
+                               "--non-interactive", f"--state-basedir={tmp_path}"], stdin=subprocess.DEVNULL,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
     try:
-        yield out_port
+        yield base if outs == 1 else [base + k for k in range(outs)]
     finally:
         router.terminate()
         try:
@@ -178,10 +187,19 @@ def test_a_mission_flies_one_drone_through_an_external_vehicle(tmp_path):
 
 def test_the_same_through_mavproxy_as_a_router(tmp_path):
     """The same mission with MAVProxy between the mission and the vehicle."""
-    exe = Path(sys.executable).with_name("mavproxy.py")
-    if not exe.exists():
-        pytest.skip("MAVProxy is not installed next to this Python (pip install MAVProxy)")
-    _fly_crossing(tmp_path, "through MAVProxy", mavproxy=exe)
+    _fly_crossing(tmp_path, "through MAVProxy", mavproxy=_mavproxy_exe())
+
+
+def _check_let_go(rc, metrics, kind: str, why: str) -> None:
+    """d2 let go of (``kind``), named first in the headline; d1 and d3 completed; no collision."""
+    o = metrics["outcome"]
+    assert rc == 4 and o["status"] == "failed" and o["lost"] == ["d2"] and o["collisions"] == 0
+    assert re.match(rf"FAILED: 1 robot lost \(d2 at [0-9.]+ s: {why}\)", o["headline"]), o["headline"]
+    assert metrics["mission"]["events"][kind] == 1
+    for rid in ("d1", "d3"):
+        r = metrics["robots"][rid]
+        assert r["completed"] and r["distance_m"] > 20.0
+    assert metrics["robots"]["d2"]["lost"] and metrics["robots"]["d2"]["completed"] is False
 
 
 def test_link_loss_is_reported_first_and_the_others_carry_on(tmp_path):
@@ -200,11 +218,32 @@ def test_link_loss_is_reported_first_and_the_others_carry_on(tmp_path):
             mission.kill()
         if vehicle.p.poll() is None:
             vehicle.p.kill()
-    o = metrics["outcome"]
-    assert rc == 4 and o["status"] == "failed" and o["lost"] == ["d2"] and o["collisions"] == 0
-    assert o["headline"].startswith("FAILED: 1 robot lost (d2 at ")
-    assert metrics["mission"]["events"]["link_lost"] == 1
-    for rid in ("d1", "d3"):
-        r = metrics["robots"][rid]
-        assert r["completed"] and r["distance_m"] > 14.0
-    assert metrics["robots"]["d2"]["lost"] and metrics["robots"]["d2"]["completed"] is False
+    _check_let_go(rc, metrics, "link_lost", r"no HEARTBEAT for 1\.\d s")
+
+
+def test_a_pilot_switching_modes_takes_the_drone_over(tmp_path):
+    """A ground station on a second MAVProxy output switches d2 to HOLD in flight: swarmgnc lets go of it
+    (`taken_over`, not fought back into OFFBOARD), it keeps holding there, the others fly round it."""
+    exe = _mavproxy_exe()
+    vehicle = _vehicle(tmp_path)
+    mission = None
+    try:
+        with _mavproxy(tmp_path, exe, vehicle.remote, outs=2) as (port, gcs_port):
+            gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
+            mission = Mission(tmp_path, _mission(tmp_path, f"udp://127.0.0.1:{port}"))
+            mission.wait_for("companion: d2 is system", 60.0)
+            assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None   # MAVProxy's address
+            time.sleep(4.0)
+            for _ in range(3):   # DO_SET_MODE: custom, AUTO (4), LOITER (3)
+                gcs.mav.command_long_send(1, 1, 176, 0, 1, 4, 3, 0, 0, 0, 0)
+                time.sleep(0.2)
+            rc, metrics, _ = mission.result()
+            gcs.close()
+    finally:
+        if mission is not None:
+            mission.kill()
+        vm = vehicle.stop()
+    _check_let_go(rc, metrics, "taken_over", "switched to HOLD by someone else")
+    assert "link_lost" not in metrics["mission"]["events"]
+    # it held where it was taken over: the vehicle's record ends far short of the 16 m leg's end
+    assert vm["robots"]["v1"]["distance_m"] < 18.0

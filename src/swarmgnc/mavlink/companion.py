@@ -9,9 +9,11 @@ the run's record see of it. Two pieces, so that the engine is unchanged:
   telemetry is the only truth there is of a real drone) come from the links; references, arming and the
   battery's load of those rows go to (or come from) the links; the rest is the team's. The team still
   simulates a bound robot's row (its plant follows the same references), but nothing reads it;
-- ``CompanionRun`` is the engine's ``tick_hook``: it reads the links, declares a link lost when its vehicle has
-  sent no HEARTBEAT for ``heartbeat_timeout_s`` wall seconds (a ``link_lost`` event; the robot's tasks end, it
-  is no longer flown, the others carry on and keep clear of where it was last seen), and paces the run to the
+- ``CompanionRun`` is the engine's ``tick_hook``: it reads the links and lets go of a robot whose vehicle has
+  sent no HEARTBEAT for ``heartbeat_timeout_s`` wall seconds (a ``link_lost`` event: it stands where it was last
+  seen) or was switched out of OFFBOARD by someone else (``taken_over``: a pilot, a ground station, PX4's own
+  failsafe; its telemetry is still followed) — its tasks end, it is no longer flown, the others carry on and
+  keep clear of it as of a robot that does not respond — and it paces the run to the
   wall clock at ``speed`` × real time (a companion run is always paced: setpoints and telemetry are wall-clock
   traffic). The external vehicle's own clock must run at the same speed (PX4 SITL's or a ``swarmgnc run
   --mavlink`` vehicle's ``--speed``; a real drone: 1), or velocities and positions would disagree.
@@ -52,12 +54,12 @@ class CompanionTeam:
         est = self.team.estimates(t)
         for i, ln in self.links.items():
             est.position[i] = ln.position()
-            est.velocity[i] = 0.0 if ln.lost else ln.velocity
+            est.velocity[i] = 0.0 if ln.silent else ln.velocity
             est.attitude[i] = ln.attitude
-            est.rates[i] = 0.0 if ln.lost else ln.rates
-            # a lost vehicle is not responsive: the others treat it as one that cannot get out of their way
-            est.armed[i] = ln.armed_reported() and not ln.lost
-            est.landed[i] = ln.landed and not ln.lost
+            est.rates[i] = 0.0 if ln.silent else ln.rates
+            # a vehicle let go of does not respond: the others treat it as one that cannot get out of their way
+            est.armed[i] = ln.armed_reported() and ln.gone is None
+            est.landed[i] = ln.landed and not ln.silent
             est.crashed[i] = False
             est.nav_ready[i] = ln.ready
         return est
@@ -65,7 +67,7 @@ class CompanionTeam:
     def truth(self):
         p, v, q = self.team.truth()
         for i, ln in self.links.items():
-            p[i], v[i], q[i] = ln.position(), (0.0 if ln.lost else ln.velocity), ln.attitude
+            p[i], v[i], q[i] = ln.position(), (0.0 if ln.silent else ln.velocity), ln.attitude
         return p, v, q
 
     def apply(self, refs) -> None:
@@ -120,22 +122,29 @@ class CompanionRun:
 
     def __call__(self, engine, t: float, states) -> None:
         for i, ln in self.links.items():
-            if ln.lost:
+            if ln.silent:
                 continue
             ln.poll()
+            if ln.gone is not None:
+                continue
             if ln.silent_s() > ln.timeout_s:
-                self._lose(engine, i, ln, t)
-        live = [fd for fd, ln in self._by_fd.items() if not ln.lost]
+                ln.silent = True
+                self._let_go(engine, i, ln, t, "link_lost", f"no HEARTBEAT for {ln.silent_s():.1f} s")
+            elif (mode := ln.taken_over()) is not None:
+                self._let_go(engine, i, ln, t, "taken_over", f"switched to {mode.name} by someone else")
+        live = [fd for fd, ln in self._by_fd.items() if not ln.silent]
         self.pacer.wait(t, live, lambda fd: self._by_fd[fd].poll())
 
-    def _lose(self, engine, i: int, ln: CompanionLink, t: float) -> None:
-        ln.lost = True
+    def _let_go(self, engine, i: int, ln: CompanionLink, t: float, kind: str, why: str) -> None:
+        """Stop flying robot i: an event (``link_lost`` / ``taken_over``) that the run's verdict leads with, its
+        tasks ended (reason ``kind``), no more setpoints or commands."""
+        ln.gone = why
         rid = engine.ids[i]
-        engine.bus.publish_event(Event(t, rid, "link_lost", {"url": ln.url, "silent_s": round(ln.silent_s(), 2)}))
+        engine.bus.publish_event(Event(t, rid, kind, {"url": ln.url, "why": why}))
         for tk in engine.queues[rid]:
-            tk.finish(t, engine.bus.publish_event, reason="link_lost")
+            tk.finish(t, engine.bus.publish_event, reason=kind)
         engine.replace_tasks(rid, [], t)
-        self._say(f"companion: {rid}: no HEARTBEAT from {ln.url} for {ln.silent_s():.1f} s: link lost")
+        self._say(f"companion: {rid} ({ln.url}): {why}: no longer flown")
 
     def close(self) -> None:
         if self.links:

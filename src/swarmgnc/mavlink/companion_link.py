@@ -40,6 +40,9 @@ STREAM_BEFORE_S = 1.0
 RETRY_S = 1.0
 # how long a sent arm / disarm is reported as done before the telemetry must show it
 ARM_PENDING_S = 2.0
+# a gap this long in swarmgnc's own setpoint stream (a stalled process) may trip PX4's offboard-loss failsafe
+# (COM_OF_LOSS_T); a vehicle that leaves OFFBOARD within RECOVER_S after such a gap is taken back, not let go
+STALL_S, RECOVER_S = 0.2, 3.0
 # message id → rate (Hz) asked with SET_MESSAGE_INTERVAL: the estimate at the guidance rate
 RATES_HZ = {32: 50.0, 31: 50.0, 245: 5.0, 0: 1.0}
 
@@ -69,12 +72,17 @@ class CompanionLink:
         self.landed = True
         self.mode: Mode | None = None
         self.last_heartbeat = None  # wall time of the last HEARTBEAT from the autopilot
-        self.lost = False
+        self.gone: str | None = None  # why swarmgnc no longer flies it (None: it does)
+        self.silent = False         # gone because it fell silent: its last telemetry stands
+        self._flown = False         # OFFBOARD reached in this flight (cleared once landed and disarmed)
+        self._land_sent = False
         self.started = clock()
         self.stream_since = None    # wall time the setpoint stream began
+        self._last_setpoint = None  # wall time of the last setpoint sent
+        self._stall_t = None        # wall time the stream resumed after its last gap over STALL_S
         self._sent = {}             # what → wall time it was last sent
         self._arm_request = None    # (wanted, wall time) of the last arm / disarm sent
-        self.counts = {"setpoints": 0, "arm": 0, "disarm": 0, "offboard": 0, "land": 0, "messages": 0}
+        self.counts = {"setpoints": 0, "arm": 0, "disarm": 0, "offboard": 0, "land": 0, "messages": 0, "stalls": 0}
 
     # ---- telemetry ------------------------------------------------------------------------------------------
     @property
@@ -103,6 +111,10 @@ class CompanionLink:
             self.last_heartbeat = self.clock()
             self.armed = bool(msg.base_mode & ARMED_FLAG)
             self.mode = Mode.from_custom_mode(int(msg.custom_mode))
+            if self.mode is Mode.OFFBOARD:
+                self._flown = True
+            elif self.landed and not self.armed:
+                self._flown = self._land_sent = False
         if src != self.target:
             return
         self.counts["messages"] += 1
@@ -127,7 +139,7 @@ class CompanionLink:
     @property
     def ready(self) -> bool:
         """Heard from, with a position and an attitude (what swarmgnc calls its navigation ready)."""
-        return self.last_heartbeat is not None and self.offset is not None and not self.lost
+        return self.last_heartbeat is not None and self.offset is not None and self.gone is None
 
     def position(self) -> np.ndarray:
         """World NED position (the local one before the first fix)."""
@@ -136,6 +148,22 @@ class CompanionLink:
     def silent_s(self) -> float:
         """Wall seconds since the last HEARTBEAT (since the link opened, before the first)."""
         return self.clock() - (self.last_heartbeat if self.last_heartbeat is not None else self.started)
+
+    def taken_over(self) -> Mode | None:
+        """The mode someone else put the vehicle in after swarmgnc had it in OFFBOARD — a pilot's switch, a
+        ground station's command, PX4's own failsafe (offboard loss, low battery) — or None. swarmgnc then
+        lets go of it rather than fight for it."""
+        if not self._flown or self.mode in (None, Mode.OFFBOARD) or self._own_stall():
+            return None
+        return None if (self.mode is Mode.LAND and self._land_sent) else self.mode
+
+    def _own_stall(self) -> bool:
+        """swarmgnc's own stream has a gap now, or had one lately: a mode change now is PX4's offboard-loss
+        failsafe."""
+        now = self.clock()
+        if self._last_setpoint is not None and now - self._last_setpoint > STALL_S:
+            self._stall_t = now
+        return self._stall_t is not None and now - self._stall_t < RECOVER_S
 
     def armed_reported(self) -> bool:
         """Armed as the telemetry says, except that an arm or disarm sent less than ARM_PENDING_S ago counts as
@@ -188,15 +216,21 @@ class CompanionLink:
         self.conn.mav.set_position_target_local_ned_send(ms, self.target[0], self.target[1], FRAME_LOCAL_NED,
                                                          TYPE_MASK_POS_VEL, *p, *v, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.counts["setpoints"] += 1
+        now = self.clock()
         if self.stream_since is None:
-            self.stream_since = self.clock()
+            self.stream_since = now
+        elif now - self._last_setpoint > STALL_S:
+            self._stall_t = now
+            self.counts["stalls"] += 1
+        self._last_setpoint = now
 
     def drive(self, want_armed: bool, landing: bool, p_ref, v_ref) -> None:
         """One tick: the setpoint, then whichever command brings the vehicle to what swarmgnc wants —
-        armed (ARM_DISARM), flown by swarmgnc (OFFBOARD once the stream is live), or handed to the vehicle's own
-        landing (NAV_LAND: PX4 lands better in AUTO.LAND than on setpoints), disarmed once landed."""
+        armed (ARM_DISARM), flown by swarmgnc (OFFBOARD once the stream is live; asked for once a flight, and
+        again only after a failsafe its own stalled stream caused), or handed to the vehicle's own landing (NAV_LAND:
+        PX4 lands better in AUTO.LAND than on setpoints), disarmed once landed."""
         self.heartbeat()
-        if self.lost or self.target is None:
+        if self.gone is not None or self.target is None:
             return
         self.setpoint(p_ref, v_ref)
         if want_armed and not self.armed and self._due("arm"):
@@ -207,8 +241,10 @@ class CompanionLink:
         if landing:
             if self.mode is not Mode.LAND and not self.landed and self._due("land"):
                 self._command(NAV_LAND, 0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan)
+                self._land_sent = True
                 self.counts["land"] += 1
-        elif want_armed and self.armed and streamed and self.mode is not Mode.OFFBOARD and self._due("offboard"):
+        elif (want_armed and self.armed and streamed and self.mode is not Mode.OFFBOARD
+              and (not self._flown or self._own_stall()) and self._due("offboard")):
             main, sub = Mode.OFFBOARD.value
             self._command(DO_SET_MODE, float(CUSTOM_MODE_ENABLED), float(main), float(sub))
             self.counts["offboard"] += 1

@@ -26,6 +26,8 @@ TRACKING_TASKS = ("track", "follow_leader")
 EXIT_OK, EXIT_UNSAFE, EXIT_FAILED = 0, 3, 4
 EXIT_STATUS = {"ok": EXIT_OK, "unsafe": EXIT_UNSAFE, "failed": EXIT_FAILED, "interrupted": 130}
 HEADLINE_ITEMS = 3  # events named in the headline per kind; the rest are counted
+# companion mode (mavlink/companion.py): an external vehicle fell silent, or someone else took it over
+LET_GO = ("link_lost", "taken_over")
 
 
 def _mse(a, b):
@@ -39,7 +41,7 @@ def _mse(a, b):
 
 def robot_metrics(engine, record) -> dict:
     out = {}
-    lost = {e.robot_id for e in record.events if e.kind == "link_lost"}
+    lost = {e.robot_id for e in record.events if e.kind in LET_GO}
     for i, rid in enumerate(engine.ids):
         tr = record.robots[rid]
         tasks = engine._all_tasks(rid)
@@ -192,7 +194,7 @@ def outcome(engine, record) -> dict:
     crashes = [e for e in events if e.kind == "crash"]
     blocked = [e for e in events if e.kind == "blocked"]
     deadlocks = [e for e in events if e.kind == "deadlock"]
-    lost = [e for e in events if e.kind == "link_lost"]   # companion mode: an external vehicle went silent
+    lost = [e for e in events if e.kind in LET_GO]
     n_coll = max(int(getattr(engine, "collisions", 0) or 0), len(robot_hits))
     n_obst = max(int(getattr(engine, "obstacle_collisions", 0) or 0), len(obstacle_hits))
     n_crash = max(_count(getattr(engine, "crashes", None)), len(crashes))
@@ -208,7 +210,7 @@ def outcome(engine, record) -> dict:
     bits = []
     if lost:
         bits.append(_plural(len(lost), "robot") + " lost (" + _listed(
-            [f"{e.robot_id} at {e.t:.1f} s: no HEARTBEAT for {e.data.get('silent_s', 0):.1f} s" for e in lost]) + ")")
+            [f"{e.robot_id} at {e.t:.1f} s: {e.data.get('why', e.kind)}" for e in lost]) + ")")
     if n_coll:
         bits.append(_plural(n_coll, "collision") + " (" + _listed(
             [f"{e.robot_id}–{e.data.get('with', '?')} at {e.t:.1f} s" for e in robot_hits]) + ")")
