@@ -66,6 +66,24 @@ def test_schema_validates_the_link():
                                  "link: {mavlink: 'udp://:14540'}}"), "c.yaml")
 
 
+def test_a_bound_robot_is_refused_in_a_mavlink_run_and_a_silent_vehicle_in_one_line(tmp_path, capsys):
+    from swarmgnc.cli import main
+    from swarmgnc.mavlink.companion_link import CompanionLink
+
+    path = tmp_path / "bound.yaml"
+    path.write_text("name: bound\nrobots:\n  - {id: d1, kind: quadrotor, preset: aero, initial: {position: [0, 0, 0]},"
+                    " link: {mavlink: 'udp://127.0.0.1:9'}}\ntasks: []\nrun: {duration_s: 10}\n")
+    assert main(["run", str(path), "--mavlink", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "robots.d1.link: a run with a bound robot cannot also be a --mavlink run" in err and "\n" not in err
+    link = CompanionLink("d1", f"udp://127.0.0.1:{free_ports(1)}", [0.0, 0.0, 0.0], 3.0)
+    try:
+        with pytest.raises(UserError, match=r"^robots\.d1\.link: no HEARTBEAT from udp://127\.0\.0\.1:\d+ in 0\.5 s$"):
+            link.wait_ready(0.5)
+    finally:
+        link.close()
+
+
 def _mission(tmp_path: Path, url: str, timeout_s: float = 3.0) -> Path:
     robots = []
     for rid, (n, e) in LAUNCH.items():
