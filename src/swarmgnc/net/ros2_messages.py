@@ -9,12 +9,13 @@ Types and RIHS01 hashes come from rosbags' ROS 2 Jazzy store, the distro whose p
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 
 from swarmgnc.core.errors import UserError
-from swarmgnc.core.rotations import quat_to_rot
 from swarmgnc.net import frames
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -33,6 +34,7 @@ STRING = "std_msgs/msg/String"
 TYPES = (IMU, MAGNETIC_FIELD, NAV_SAT_FIX, FLUID_PRESSURE, POSE_STAMPED, TWIST_STAMPED, WRENCH_STAMPED,
          ODOMETRY, CLOCK, STRING)
 
+_S = math.sqrt(0.5)
 CDR_LE_HEADER = b"\x00\x01\x00\x00"  # encapsulation: plain CDR, little-endian
 
 
@@ -124,17 +126,6 @@ def _flat(c) -> np.ndarray:
 
 def _c3(flat) -> np.ndarray:
     return np.asarray(flat, dtype=float).reshape(3, 3)
-
-
-def _block6(c, transform, what: str) -> np.ndarray:
-    """A 6×6 (position/linear, rotation/angular) covariance through one 3×3 frame change on both blocks."""
-    a = np.asarray(c, dtype=float)
-    if a.shape == (36,):
-        a = a.reshape(6, 6)
-    if a.shape != (6, 6) or not np.isfinite(a).all():
-        raise UserError(f"{what} must be a finite 6×6 matrix (or 36 numbers, row-major), got shape {a.shape}")
-    T = np.kron(np.eye(2), transform)
-    return (T @ a @ T.T).reshape(36)
 
 
 # ---- sensor_msgs ------------------------------------------------------------------------------------
@@ -269,6 +260,65 @@ def wrench_stamped_fields(msg) -> dict:
 
 
 # ---- nav_msgs ---------------------------------------------------------------------------------------------
+# Odometry is the neighbour state every robot sends at the guidance rate and receives from every other one, so
+# its path works on Python floats: no numpy temporaries and no jitted rotation (a dispatch per call).
+def _floats3(v, what: str) -> tuple[float, float, float]:
+    try:
+        x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
+        x, y, z = float(x), float(y), float(z)
+    except (TypeError, ValueError):
+        raise UserError(f"{what} must be 3 finite numbers, got {v!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise UserError(f"{what} must be 3 finite numbers, got {v!r}")
+    return x, y, z
+
+
+def _unit_quat(q, what: str) -> tuple[float, float, float, float]:
+    try:
+        w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
+        w, x, y, z = float(w), float(x), float(y), float(z)
+    except (TypeError, ValueError):
+        raise UserError(f"{what} must be a unit quaternion of 4 finite numbers, got {q!r}") from None
+    n2 = w * w + x * x + y * y + z * z
+    if not math.isfinite(n2) or abs(n2 - 1.0) > 1e-6:  # the tolerance of frames.check_quat
+        raise UserError(f"{what} must be a unit quaternion of 4 finite numbers, got {q!r}")
+    return w, x, y, z
+
+
+def _rotate(q, v, inverse: bool) -> tuple[float, float, float]:
+    """R v (or Rᵀ v) for the body→world rotation R of the unit quaternion q (core.rotations.quat_to_rot's R)."""
+    w, x, y, z = q
+    r00, r01, r02 = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)
+    r10, r11, r12 = 2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)
+    r20, r21, r22 = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)
+    a, b, c = v
+    if inverse:
+        return r00 * a + r10 * b + r20 * c, r01 * a + r11 * b + r21 * c, r02 * a + r12 * b + r22 * c
+    return r00 * a + r01 * b + r02 * c, r10 * a + r11 * b + r12 * c, r20 * a + r21 * b + r22 * c
+
+
+# a 6×6 covariance through kron(I2, T) for a signed permutation T (both of frames' changes are one):
+# C'[i, j] = s_i s_j C[p_i, p_j]
+def _signed_perm6(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    T6 = np.kron(np.eye(2), T)
+    perm = np.abs(T6).argmax(axis=1)
+    sign = T6[np.arange(6), perm]
+    return perm, np.outer(sign, sign)
+
+
+_POSE6, _TWIST6 = _signed_perm6(frames.NED_TO_ENU), _signed_perm6(frames.FRD_TO_FLU)
+
+
+def _cov6(c, change, what: str) -> np.ndarray:
+    a = np.asarray(c, dtype=float)
+    if a.shape == (36,):
+        a = a.reshape(6, 6)
+    if a.shape != (6, 6) or not np.isfinite(a).all():
+        raise UserError(f"{what} must be a finite 6×6 matrix (or 36 numbers, row-major), got shape {a.shape}")
+    perm, signs = change
+    return (a[perm][:, perm] * signs).reshape(36)
+
+
 def odometry_msg(t_ns: int, frame_id: str, child_frame_id: str, position, velocity, attitude, rates,
                  pose_cov=None, twist_cov=None):
     """Odometry as REP 105 has it: the pose in ``frame_id`` (world, ENU) and the twist in ``child_frame_id``
@@ -276,25 +326,48 @@ def odometry_msg(t_ns: int, frame_id: str, child_frame_id: str, position, veloci
     ``pose_cov`` (6×6: position NED, rotation about NED axes) and ``twist_cov`` (6×6, body FRD)."""
     if not isinstance(child_frame_id, str) or not child_frame_id:
         raise UserError(f"child_frame_id must be a non-empty string, got {child_frame_id!r}")
-    R = quat_to_rot(frames.check_quat(attitude, "an attitude (w, x, y, z)"))
-    v_body = R.T @ frames.check_vec3(velocity, "a velocity")
-    pose_c = np.zeros(36) if pose_cov is None else _block6(pose_cov, frames.NED_TO_ENU, "pose_cov")
-    twist_c = np.zeros(36) if twist_cov is None else _block6(twist_cov, frames.FRD_TO_FLU, "twist_cov")
+    q = _unit_quat(attitude, "an attitude (w, x, y, z)")
+    n, e, d = _floats3(position, "a position")
+    vx, vy, vz = _rotate(q, _floats3(velocity, "a velocity"), inverse=True)
+    p, qq, r = _floats3(rates, "body rates")
+    w, x, y, z = q  # frames' closed form of the attitude change, (w+z, x+y, x−y, w−z)/√2
+    pose = _T["geometry_msgs/msg/Pose"](
+        position=_T["geometry_msgs/msg/Point"](x=e, y=n, z=-d),
+        orientation=_T["geometry_msgs/msg/Quaternion"](x=_S * (x + y), y=_S * (x - y), z=_S * (w - z), w=_S * (w + z)))
+    twist = _T["geometry_msgs/msg/Twist"](linear=_T["geometry_msgs/msg/Vector3"](x=vx, y=-vy, z=-vz),
+                                          angular=_T["geometry_msgs/msg/Vector3"](x=p, y=-qq, z=-r))
+    pose_c = np.zeros(36) if pose_cov is None else _cov6(pose_cov, _POSE6, "pose_cov")
+    twist_c = np.zeros(36) if twist_cov is None else _cov6(twist_cov, _TWIST6, "twist_cov")
     return _T[ODOMETRY](
         header=_header(t_ns, frame_id), child_frame_id=child_frame_id,
-        pose=_T["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(position, attitude), covariance=pose_c),
-        twist=_T["geometry_msgs/msg/TwistWithCovariance"](twist=_twist(v_body, rates), covariance=twist_c))
+        pose=_T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=pose_c),
+        twist=_T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=twist_c))
+
+
+def odometry_state(msg) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(t_ns, position, velocity, attitude, rates)`` in NED/FRD of a received Odometry; MessageError if a
+    value is not finite or the orientation not a unit quaternion (input from the network is not trusted)."""
+    pos, o = msg.pose.pose.position, msg.pose.pose.orientation
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    try:
+        position = _floats3((pos.y, pos.x, -pos.z), "position")
+        # the attitude change is its own inverse: (w, x, y, z) ↦ (w+z, x+y, x−y, w−z)/√2
+        q = _unit_quat((o.w, o.x, o.y, o.z), "orientation")
+        q = (_S * (q[0] + q[3]), _S * (q[1] + q[2]), _S * (q[1] - q[2]), _S * (q[0] - q[3]))
+        v_body = _floats3((lin.x, -lin.y, -lin.z), "linear velocity")
+        rates = _floats3((ang.x, -ang.y, -ang.z), "angular velocity")
+    except UserError as exc:
+        raise MessageError(f"{ODOMETRY}: {exc}") from None
+    return (_ns(msg.header.stamp), np.array(position), np.array(_rotate(q, v_body, inverse=False)), np.array(q),
+            np.array(rates))
 
 
 def odometry_fields(msg) -> dict:
-    attitude = _quat_back(msg.pose.pose.orientation)
-    v_body = frames.flu_to_frd(_arr(msg.twist.twist.linear))
-    return dict(t_ns=_ns(msg.header.stamp), frame_id=msg.header.frame_id, child_frame_id=msg.child_frame_id,
-                position=frames.enu_to_ned(_arr(msg.pose.pose.position)),
-                velocity=quat_to_rot(attitude) @ v_body, attitude=attitude,
-                rates=frames.flu_to_frd(_arr(msg.twist.twist.angular)),
-                pose_cov=_block6(msg.pose.covariance, frames.NED_TO_ENU, "pose_cov").reshape(6, 6),
-                twist_cov=_block6(msg.twist.covariance, frames.FRD_TO_FLU, "twist_cov").reshape(6, 6))
+    t_ns, position, velocity, attitude, rates = odometry_state(msg)
+    return dict(t_ns=t_ns, frame_id=msg.header.frame_id, child_frame_id=msg.child_frame_id,
+                position=position, velocity=velocity, attitude=attitude, rates=rates,
+                pose_cov=_cov6(msg.pose.covariance, _POSE6, "pose_cov").reshape(6, 6),
+                twist_cov=_cov6(msg.twist.covariance, _TWIST6, "twist_cov").reshape(6, 6))
 
 
 def odometry_from_estimate(est, t_ns: int, frame_id: str = "odom", child_frame_id: str | None = None):
