@@ -301,3 +301,20 @@ def test_token_parsing_takes_only_odometry_publishers():
     assert _robot_of_token(tok.replace("/MP/", "/MS/")) is None
     assert _robot_of_token(tok.replace("%d3%odometry", "%d3%a%odometry")) is None
     assert _robot_of_token(tok.replace("%d3%odometry", "%d3%imu")) is None
+
+
+def test_network_benchmark_delivers_every_state_of_a_small_team():
+    """benchmarks/network.py with 3 robot processes for 1 s: its JSON, and each robot got the others' states."""
+    import json
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks" / "network.py"
+    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, str(bench), "--robots", "3", "--seconds", "1", "--json"],
+                          capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    payload = json.loads(proc.stdout)
+    (row,) = payload["results"]
+    assert payload["machine"]["usable_cores"] >= 1
+    assert row["n_robots"] == 3 and row["all_seen"] and row["malformed"] == 0
+    assert row["offered_per_s"] == 300 and 0.9 < row["delivery_ratio"] < 1.1
+    assert 0 < row["p50_ms"] <= row["p99_ms"] < 1000
