@@ -13,7 +13,8 @@ after a one-second warm-up each counts, over ``--seconds``, the states it receiv
 wall clock at delivery minus the attachment's source time: one machine, one clock) and its process CPU
 time (all its threads, Zenoh's included); this script's own CPU over the window is the hub session's
 (the router's forwarding, or the rendezvous peer). Offered load: N·(N−1)·rate states/s to deliver. CPU is
-in % of one core; "µs CPU/msg" is the robots' CPU (publishing included) per state received.
+in % of one core; "µs CPU/msg" is the robots' CPU (publishing included) per state received; "sent/s" the
+states the robots published (less than N·rate when they are starved); "ratio" received / offered.
 """
 
 from __future__ import annotations
@@ -79,6 +80,8 @@ def robot(args) -> int:
             late += 1
             t_next = time.time_ns()
         time.sleep(max(0.0, (t_next - time.time_ns()) * 1e-9))
+    while len(snaps) < 2:  # a process starved past the window's end
+        snaps.append((time.time_ns(), time.process_time(), link.received, published))
     wall, cpu, received, published_in = (b - a for a, b in zip(*snaps))
     out = {"robot": args.robot, "window_s": wall * 1e-9, "received": received, "published": published_in,
            "cpu_s": cpu, "late": late, "malformed": link.malformed, "seen": len(link.present),
@@ -123,9 +126,16 @@ def run_team(n: int, seconds: float, rate: float, topology: str) -> dict:
             c0, t0 = time.process_time(), time.perf_counter()
             time.sleep(seconds)
             hub_cpu = (time.process_time() - c0) / (time.perf_counter() - t0)
+            deadline = time.monotonic() + WARMUP_S + TAIL_S + 60.0
             for p in procs:
-                p.wait(timeout=seconds + 120)
-            rows = [json.loads(Path(f"{tmp}/r{i}.json").read_text()) for i in range(n)]
+                try:
+                    p.wait(timeout=max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:  # hung, e.g. in closing its session: its figures are written
+                    p.kill()
+            files = [Path(f"{tmp}/r{i}.json") for i in range(n)]
+            rows = [json.loads(f.read_text()) for f in files if f.exists()]
+            if not rows:
+                raise RuntimeError(f"no robot process of the {n} reported")
         finally:
             for p in procs:
                 if p.poll() is None:
@@ -142,7 +152,8 @@ def run_team(n: int, seconds: float, rate: float, topology: str) -> dict:
             "p99_ms": None if not lat else _percentile(lat, 99) / 1e3,
             "cpu_per_robot_median": statistics.median(cpu), "cpu_per_robot_max": max(cpu), "cpu_hub": hub_cpu,
             "cpu_us_per_received": (sum(cpu) / received * 1e6) if received else None,
-            "late_publishes": sum(r["late"] for r in rows), "malformed": sum(r["malformed"] for r in rows)}
+            "late_publishes": sum(r["late"] for r in rows), "malformed": sum(r["malformed"] for r in rows),
+            "reported": len(rows)}
 
 
 def main(argv=None) -> int:
@@ -173,21 +184,26 @@ def main(argv=None) -> int:
     if not args.json:
         print(f"{args.topology} topology, Odometry at {args.rate:g} Hz per robot, {args.seconds:g} s window, "
               f"all processes on {cores} cores (load {machine['load_average_1_5_15min']})")
-        print(f"{'robots':>6} {'offered/s':>10} {'received/s':>10} {'ratio':>6} {'p50 ms':>7} {'p99 ms':>8} "
+        print(f"{'robots':>6} {'offered/s':>10} {'sent/s':>7} {'received/s':>10} {'ratio':>6} {'p50 ms':>7} {'p99 ms':>8} "
               f"{'CPU/robot':>9} {'max':>6} {'hub':>6} {'µs CPU/msg':>10} {'start s':>7}")
     for n in sizes:
         r = run_team(n, args.seconds, args.rate, args.topology)
         ratio = r["received_per_s"] / r["offered_per_s"] if r["offered_per_s"] else None
+        # of what was actually sent: a starved robot publishes less than its rate
+        sent = r["published_per_s"] * (n - 1)
+        r["delivered_of_sent"] = r["received_per_s"] / sent if sent else None
         setup = (f"{n} robot processes, {args.topology}, Odometry {args.rate:g} Hz each, window {args.seconds:g} s, "
                  f"loopback, {cores} cores shared by all")
         rows.append(result(f"network_states_{n}", r["received_per_s"], "states received/s", n, setup,
                            delivery_ratio=ratio, **r))
         if not args.json:
             fmt = lambda x, f: "—" if x is None else format(x, f)  # noqa: E731
-            print(f"{n:>6} {r['offered_per_s']:>10,.0f} {r['received_per_s']:>10,.0f} {fmt(ratio, '.3f'):>6} "
+            print(f"{n:>6} {r['offered_per_s']:>10,.0f} {r['published_per_s']:>7,.0f} {r['received_per_s']:>10,.0f} "
+                  f"{fmt(ratio, '.3f'):>6} "
                   f"{fmt(r['p50_ms'], '.2f'):>7} {fmt(r['p99_ms'], '.2f'):>8} {r['cpu_per_robot_median']:>8.1%} "
                   f"{r['cpu_per_robot_max']:>6.1%} {r['cpu_hub']:>6.1%} {fmt(r['cpu_us_per_received'], '.0f'):>10} {r['setup_s']:>7.1f}"
-                  + ("" if r["all_seen"] else "  (not every robot saw all the others before the start)"),
+                  + ("" if r["all_seen"] else "  (not every robot saw all the others before the start)")
+                  + ("" if r["reported"] == n else f"  (only {r['reported']} robots reported)"),
                   flush=True)
     if args.json:
         print(dumps({"machine": machine, "results": rows}))
