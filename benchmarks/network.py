@@ -83,7 +83,7 @@ def robot(args) -> int:
     while len(snaps) < 2:  # a process starved past the window's end
         snaps.append((time.time_ns(), time.process_time(), link.received, published))
     wall, cpu, received, published_in = (b - a for a, b in zip(*snaps))
-    out = {"robot": args.robot, "window_s": wall * 1e-9, "received": received, "published": published_in,
+    out = {"robot": args.robot, "window_s": max(wall * 1e-9, 1e-3), "received": received, "published": published_in,
            "cpu_s": cpu, "late": late, "malformed": link.malformed, "seen": len(link.present),
            "latencies_us": latencies_us}
     Path(args.out).write_text(json.dumps(out))

@@ -294,6 +294,11 @@ def test_live_drops_are_the_seeds_and_differ_with_another_seed():
     assert dropped(6) != first
 
 
+def test_a_bad_robot_id_is_refused_before_anything_is_declared(two_peers):
+    with pytest.raises(UserError, match="one ROS name chunk"):
+        NeighbourLink(two_peers[0], "d 1")
+
+
 def test_token_parsing_takes_only_odometry_publishers():
     tok = ("@ros2_lv/0/1f2e/0/1/MP/%/%d3/onboard/%d3%odometry/nav_msgs::msg::dds_::Odometry_/RIHS01_"
            + "0" * 64 + "/::,10:,:,:,,")

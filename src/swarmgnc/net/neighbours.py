@@ -26,7 +26,8 @@ import numpy as np
 
 from swarmgnc.net import ros2_messages as rm
 from swarmgnc.net.impairments import NetworkConfig
-from swarmgnc.net.ros2_names import LIVELINESS_PREFIX, PUBLISHER, RELIABLE_10, _NAME_CHUNK, dds_type_name
+from swarmgnc.core.errors import UserError
+from swarmgnc.net.ros2_names import LIVELINESS_PREFIX, PUBLISHER, RELIABLE_10, dds_type_name, is_name_chunk
 from swarmgnc.net.ros2_node import Ros2Context, SampleReader
 
 TOPIC = "odometry"
@@ -58,7 +59,7 @@ def _robot_of_token(key: str) -> str | None:
     if len(parts) < 13 or parts[5] != PUBLISHER:
         return None
     chunks = parts[9].split("%")
-    if len(chunks) != 3 or chunks[0] or chunks[2] != TOPIC or not _NAME_CHUNK.fullmatch(chunks[1]):
+    if len(chunks) != 3 or chunks[0] or chunks[2] != TOPIC or not is_name_chunk(chunks[1]):
         return None
     return chunks[1]
 
@@ -75,6 +76,8 @@ class NeighbourLink:
                  frame_id: str = "map", clock: Callable[[], float] = time.monotonic,
                  on_delivery: Callable[[NeighbourState], None] | None = None,
                  on_presence: Callable[[str, bool], None] | None = None):
+        if not is_name_chunk(robot_id):
+            raise UserError(f"a robot id must be one ROS name chunk ([A-Za-z_][A-Za-z0-9_]*), got {robot_id!r}")
         self.robot_id = robot_id
         self.frame_id = frame_id
         self.child_frame_id = f"{robot_id}/base_link"

@@ -47,6 +47,11 @@ def _check_name(name: str, what: str, absolute: bool) -> None:
         raise UserError(f"{what} {name!r} is not a valid ROS 2 name (chunks of letters, digits and '_' joined by '/')")
 
 
+def is_name_chunk(text) -> bool:
+    """Whether ``text`` is one ROS name chunk (a robot id, a node name): ``[A-Za-z_][A-Za-z0-9_]*``."""
+    return isinstance(text, str) and _NAME_CHUNK.fullmatch(text) is not None
+
+
 def mangle(name: str) -> str:
     """A ROS name as one key chunk: '/' → '%'; the empty name (root namespace, no enclave) is '%'."""
     return name.replace("/", "%") if name not in ("", "/") else "%"
