@@ -82,6 +82,29 @@ def test_states_cross_in_ned_with_presence_ages_and_counts(two_peers):
     lb.close()
 
 
+def test_a_restarted_robot_rejoins_with_its_sequence_starting_again(two_peers):
+    a, b = two_peers
+    la, lb = _linked(a, b)
+    for k in range(5):
+        la.publish(k, [1, 0, 0], [0, 0, 0], LEVEL, [0, 0, 0])
+    assert _wait(lambda: lb.received == 5, 5.0)
+    la.close()
+    assert _wait(lambda: "d1" not in lb.present, 2.0) and lb.states() == {}
+    c = open_peer([locator(a)])  # the restarted process: a new session, a new GID
+    try:
+        again = NeighbourLink(c, "d1")
+        assert _wait(lambda: "d1" in lb.present, 5.0)
+        again.publish(99, [2, 0, 0], [0, 0, 0], LEVEL, [0, 0, 0])
+        assert _wait(lambda: "d1" in lb.states(), 5.0)
+        s = lb.states()["d1"]
+        assert (s.sequence_number, s.t_ns, lb.stale) == (1, 99, 0)
+        np.testing.assert_allclose(s.position, [2, 0, 0])
+        again.close()
+    finally:
+        c.close()
+    lb.close()
+
+
 def test_malformed_samples_are_counted_and_never_reach_the_table(two_peers):
     a, b = two_peers
     la, lb = _linked(a, b)
