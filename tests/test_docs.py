@@ -25,3 +25,17 @@ def test_readme_python_examples_run_and_track_the_circle():
         if "QuadSim" in code:
             worst = float(out.getvalue().split()[-1])
             assert 0.0 < worst < 0.3
+
+
+def test_onboard_ground_example_runs_and_follows_the_line():
+    path = README.parent / "docs" / "onboard_ground.md"
+    blocks = _python_blocks(path.read_text())
+    assert blocks, "docs/onboard_ground.md has no Python example"
+    for code in blocks:
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            exec(compile(code, str(path), "exec"), {})
+        # the robot starts 0.3 m off the line, at rest: after 4 s it is on it within centimetres
+        words = out.getvalue().split()
+        cross, along = float(words[-5]), float(words[-2])
+        assert cross < 0.02 and abs(along) < 0.05

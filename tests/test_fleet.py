@@ -68,7 +68,7 @@ def test_quad_fleet_matches_robots_advanced_one_by_one(source, threads):
 
 def test_ground_fleet_matches_per_robot_kernel_calls():
     from swarmgnc.sim.agents import _Hold
-    from swarmgnc.sim.ground_loop import LOG, SOURCES, ground_run_period
+    from swarmgnc.sim.ground_loop import LOG, GroundLog, ground_advance
 
     robot = ground_preset("indoor_diffdrive")
 
@@ -90,12 +90,13 @@ def test_ground_fleet_matches_per_robot_kernel_calls():
             fleet.advance()
             for i, s in enumerate(alone):
                 log = np.full((fleet.ticks + 1, LOG.size), np.nan)
-                ground_run_period(s.step_index, s.guidance_div, s.dt, s.state, s.plant, s.slip_stream, s.ctrl_kind,
-                                  s.gains, s.mem, s.ctrl_div, refs[i], SOURCES[source], s.mocap_params, s.mocap_buf,
-                                  s.mocap_stream, s.est, s.cmd, s.log_div, log, 0, *s.nav_arrays)
+                parts = s.parts._replace(log=GroundLog(log, s.parts.log.samples))
+                ground_advance(parts, s.step_index, s.guidance_div, s.dt, s.ctrl_div, s.log_div, refs[i], 0, 0)
                 s.step_index += s.guidance_div
         for i, s in enumerate(alone):
             assert np.array_equal(s.state, fleet.block["state"][i])
+            assert np.array_equal(s.state, sims[i].state)  # the robot objects see the fleet's state
+            assert np.array_equal(s.nav_arrays[3], sims[i].nav_arrays[3], equal_nan=True)
         est = _estimates(fleet)
         # what the robots report is their navigation output of the last controller tick (10 ms ago)
         last = fleet.log[np.arange(3), fleet.n_log - 1]
@@ -103,6 +104,18 @@ def test_ground_fleet_matches_per_robot_kernel_calls():
         if source == "truth":
             assert np.allclose(est[0][:, :2], fleet.block["state"][:, [STATE.x, STATE.y]], atol=0.03)
         assert np.all(np.abs(fleet.block["state"][:, STATE.y]) > 0.5)  # they drove
+
+
+def test_ground_fleet_groups_by_part_class():
+    from swarmgnc.sim.agents import _Hold
+    from swarmgnc.sim.fleet import GROUND_ARRAYS, GROUND_TUPLES
+
+    robot = ground_preset("indoor_diffdrive")
+    sims = [GroundRobotSim(robot, c, reference=_Hold(0.0, 0.0, 0.0), state_source=src)
+            for c, src in (("bs", "mocap"), ("kanayama", "mocap"), ("bs", "mocap"), ("bs", "truth"))]
+    assert group_by_shape(sims, GROUND_ARRAYS, GROUND_TUPLES) == [[0, 2], [1], [3]]
+    with pytest.raises(ValueError, match="differ"):
+        GroundFleet(sims[:2], heights=[0.0] * 2, poses=[(0.0, 0.0, 0.0)] * 2)
 
 
 def test_fleet_groups_by_array_shapes():

@@ -43,7 +43,9 @@ from swarmgnc.control.ugv_kanayama import (
     tracking_error_tuple,
 )
 from swarmgnc.core.errors import UserError
+from swarmgnc.control.ugv_part import controller_part, new_part, ugv_control
 from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import implements
 from swarmgnc.core.layout import Layout, pack
 
 NAME = "bs"
@@ -66,6 +68,8 @@ GAINS = Layout(
     v_max_mps=1,
     omega_max_radps=1,
 )
+
+BsController = controller_part("BsController")
 
 # controller memory
 BM_STARTED = 0
@@ -107,6 +111,9 @@ class BacksteppingUGVParams:
 
     def to_array(self) -> np.ndarray:
         return pack(GAINS, self, turn_exit=math.radians(self.turn_exit_deg))
+
+    def part(self):
+        return new_part(BsController, self)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -184,3 +191,8 @@ def backstepping_control(meas, ref, gains, mem, dt, out):
         out[OUT.mode] = MODE_BS
         out[OUT.lyap] = 0.5 * (e1 * e1 + e2 * e2 + z * z)
     saturate_output(out, gains[GAINS.v_max_mps], gains[GAINS.omega_max_radps])
+
+
+@implements(ugv_control, BsController)
+def _bs_control(ctrl, meas, ref, dt):
+    backstepping_control(meas, ref, ctrl.gains, ctrl.mem, dt, ctrl.out)

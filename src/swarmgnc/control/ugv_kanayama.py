@@ -28,7 +28,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from swarmgnc.core.errors import UserError
+from swarmgnc.control.ugv_part import controller_part, new_part, ugv_control
 from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import implements
 from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import wrap_angle
 
@@ -73,6 +75,8 @@ MODE_PID = 4
 MODE_NAMES = {MODE_BS: "bs", MODE_KANAYAMA: "kanayama", MODE_POSTURE: "posture",
               MODE_TURN_IN_PLACE: "turn_in_place", MODE_PID: "pid"}
 
+KanayamaController = controller_part("KanayamaController")
+
 # packed gains
 GAINS = Layout(
     "ugv_kanayama_gains",
@@ -106,6 +110,9 @@ class KanayamaParams:
 
     def to_array(self) -> np.ndarray:
         return pack(GAINS, self)
+
+    def part(self):
+        return new_part(KanayamaController, self)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -158,3 +165,8 @@ def kanayama_control(meas, ref, gains, mem, dt, out):
     kanayama_law(e1, e2, e3, ref[REF.v], ref[REF.w], gains[GAINS.k_x], gains[GAINS.k_y], gains[GAINS.k_theta], out)
     out[OUT.mode] = MODE_KANAYAMA
     saturate_output(out, gains[GAINS.v_max_mps], gains[GAINS.omega_max_radps])
+
+
+@implements(ugv_control, KanayamaController)
+def _kanayama_control(ctrl, meas, ref, dt):
+    kanayama_control(meas, ref, ctrl.gains, ctrl.mem, dt, ctrl.out)

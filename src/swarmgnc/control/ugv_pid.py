@@ -28,7 +28,9 @@ from swarmgnc.control.ugv_kanayama import (
     tracking_error_tuple,
 )
 from swarmgnc.core.errors import UserError
+from swarmgnc.control.ugv_part import controller_part, new_part, ugv_control
 from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import implements
 from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import wrap_angle
 
@@ -46,6 +48,8 @@ GAINS = Layout(
     v_max_mps=1,
     omega_max_radps=1,
 )
+
+PidController = controller_part("PidController")
 
 # controller memory
 PM_IV = 0  # speed integrator (m/s)
@@ -75,6 +79,9 @@ class PIDUGVParams:
 
     def to_array(self) -> np.ndarray:
         return pack(GAINS, self)
+
+    def part(self):
+        return new_part(PidController, self)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -106,3 +113,8 @@ def pid_control(meas, ref, gains, mem, dt, out):
     lim = gains[GAINS.i_lim]
     mem[PM_IV] = _integrate(mem[PM_IV], gains[GAINS.k_iv] * e1, dt, v_raw, gains[GAINS.v_max_mps], lim)
     mem[PM_IPSI] = _integrate(mem[PM_IPSI], gains[GAINS.k_ipsi] * e_psi, dt, w_raw, gains[GAINS.omega_max_radps], lim)
+
+
+@implements(ugv_control, PidController)
+def _pid_control(ctrl, meas, ref, dt):
+    pid_control(meas, ref, ctrl.gains, ctrl.mem, dt, ctrl.out)

@@ -96,6 +96,18 @@ def _odo_displacement_at(ge, t_meas, tol):
 
 
 @njit
+def _no_filter_sample(imu_s, gnss_s, enc_s):
+    return not (imu_s[imu.OUT.new] > 0.0 or enc_s[enc.OUT.new] > 0.0 or gnss_s[gnss.OUT_NEW] > 0.0)
+
+
+@njit
+def nav_idle(imu_s, mag_s, gnss_s, enc_s, out):
+    """Whether ``ground_nav_update`` would only age the estimate (no new sample, a valid estimate): most
+    physics steps, which a caller can then serve without the call and the views it makes."""
+    return mag_s[mag.OUT.new] == 0.0 and _no_filter_sample(imu_s, gnss_s, enc_s) and out[EST.valid] > 0.0
+
+
+@njit
 def ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm, st, out):
     """Feed one instant's sensor samples (``sensors.*`` sample records, each used if its ``OUT_NEW`` is set) to
     the ground robot's navigation; write the estimate ``out`` (``N_EST``)."""
@@ -109,7 +121,7 @@ def ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm, st, out):
     io = imu_s
     eo = enc_s
     go = gnss_s
-    if not (io[imu.OUT.new] > 0.0 or eo[enc.OUT.new] > 0.0 or go[gnss.OUT_NEW] > 0.0) and out[EST.valid] > 0.0:
+    if _no_filter_sample(imu_s, gnss_s, enc_s) and out[EST.valid] > 0.0:
         # no sample reached the filters (most physics steps): the estimate written on the last step is
         # still exact, only the time since the fix moves (as in quad_estimate_step)
         out[EST.t_since_fix] = t - ge[GE_T_FIX]

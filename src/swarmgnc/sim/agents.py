@@ -136,7 +136,6 @@ class Team:
         commands are no longer held for the alignment (``navigation_align_s``); motion capture and truth: from
         t = 0."""
         from swarmgnc.sim import estimated_state as es
-        from swarmgnc.sim.ground_loop import SOURCES as GROUND_SOURCES
         from swarmgnc.sim.quad_loop import SOURCE_PARAMS, SRC_ESTIMATED
 
         ready, when = np.zeros(self.n, bool), np.full(self.n, np.nan)
@@ -149,9 +148,7 @@ class Team:
                 ready[rows[held]] = False
                 when[rows[held]] = np.nan
             else:
-                source = fleet._arrays[8]
-                es.nav_ready_into(source == GROUND_SOURCES["estimated"], b["nav_arrays"][3], float(t), rows, ready,
-                                  when)
+                es.nav_ready_into(fleet.estimated, fleet.nav_out, float(t), rows, ready, when)
         return ready, when
 
     def set_armed(self, i: int, armed: bool) -> None:

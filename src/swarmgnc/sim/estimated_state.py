@@ -11,7 +11,8 @@ filter, the position/velocity filter, the GNSS-aided tilt reference and readines
 is written by ``QuadSim`` from its LANDED latch every physics step; the prior is the pose the vehicle was
 placed at (``initial_position``/``initial_yaw``, else the plant's pose at the first step).
 
-Ground robot (``ground_estimate_step``): IMU, magnetometer, GNSS and wheel encoders (MATH_SPEC §9).
+Ground robot (``ground_estimate_step``): IMU, magnetometer, GNSS and wheel encoders (MATH_SPEC §9); the
+sensors alone are ``ground_sense_step`` (what the simulated ground robot samples before its onboard step).
   * every IMU sample: attitude filter, fed the accelerometer minus the kinematic acceleration of a
     level robot [v̇, v ω, 0] (encoder speed, gyro), so that turns do not tilt the estimate;
   * every encoder sample: the odometry fusion (``navigation.odometry``) predicts with the wheel
@@ -49,6 +50,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import borrow
 from swarmgnc.core.rng import make_stream
 from swarmgnc.navigation import attitude as att
 from swarmgnc.navigation import ground_nav as gnav
@@ -58,7 +60,7 @@ from swarmgnc.navigation import quad_nav as qnav
 from swarmgnc.navigation import readiness as rdy
 from swarmgnc.navigation.ground_nav import (  # the ground navigation's own parameters and state (re-exported)
     GE_ANGLE, GE_LAST_STEP, GE_NEXT_EVENT, GE_PRIOR, GE_PRIOR_SET, GE_RING, GE_RING_SLOTS, GE_STARTED, GE_T_FIX,
-    GE_V_PREV, GROUND_EST_PARAMS, ground_nav_update, write_ground_out)
+    GE_V_PREV, GROUND_EST_PARAMS, ground_nav_update, nav_idle, write_ground_out)
 from swarmgnc.navigation.quad_nav import (  # the estimate layout (shared with the ground robot) and the parts used here
     BARO_OFFSET_RATE, C_SLOTS, EST, EST_PARAMS, ES_GROUND_Z, ES_LANDED, ES_LAST_STEP, ES_NEXT_EVENT, ES_PRIOR,
     ES_PRIOR_SET, FIX_SLOTS, NP_ATT_MOVING, NP_EST, NP_POS, NP_READY, NP_SIZE, NS_EST, NS_POS, NS_READY, NS_SIZE, _without_rest_learning,
@@ -552,11 +554,32 @@ class GroundEstimator(_Readiness):
 
 @njit
 def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_l, prm, st, streams, out):
-    """One physics step of the ground robot's estimated-state source.
+    """One physics step of the ground robot's estimated-state source: the simulated sensors
+    (``ground_sense_step``), then the navigation on their sample records (``navigation.ground_nav``).
 
     Truth in: planar pose ``x``, ``y`` (NED m), heading ``psi`` (rad), forward speed ``v`` (m/s), yaw
-    rate ``omega`` (rad/s, about z down), wheel speeds (rad/s, positive rolling forward). The robot is
-    level: the IMU sees ω_b = [0, 0, ω] and f_b = R^T(a − g u3) with a from v̇ and v ω."""
+    rate ``omega`` (rad/s, about z down), wheel speeds (rad/s, positive rolling forward)."""
+    ground_sense_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_l, prm, st, streams, out)
+    imu_s, mag_s, gnss_s, enc_s = ground_sample_records(st)
+    if nav_idle(imu_s, mag_s, gnss_s, enc_s, out):  # most steps: the estimate only ages
+        out[EST.t_since_fix] = t - st[GS_EST + GE_T_FIX]
+    else:
+        ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm[GP_ATT:GP_SIZE], st[GS_ATT:GS_SIZE], out)
+
+
+@njit
+def ground_sample_records(st):
+    """The sensors' sample records in the state (views): IMU, magnetometer, GNSS, encoders."""
+    return st[GS_IMU_OUT:GS_MAG], st[GS_MAG_OUT:GS_GNSS], st[GS_GNSS_OUT:GS_ENC], st[GS_ENC_OUT:GS_ATT]
+
+
+@njit
+def ground_sense_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_l, prm, st, streams, out):
+    """The simulated sensors of one physics step: each due sensor samples the truth into its record
+    (``ground_sample_records``). The robot is level: the IMU sees ω_b = [0, 0, ω] and f_b = R^T(a − g u3)
+    with a from v̇ and v ω. ``out`` is only read: before the next sensor event, with a valid estimate, the
+    records are flagged "no new sample" without calling the sensors (the navigation then only ages the
+    estimate, as the sensors' own steps would leave it)."""
     g = GS_EST
     dt = prm[GP_EST + GROUND_EST_PARAMS.dt]
     # truth -> sensor inputs: the wheel angles and the previous speed, every step
@@ -576,15 +599,14 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
     st[g + GE_V_PREV] = v
     if st[g + GE_LAST_STEP] < step < st[g + GE_NEXT_EVENT] and out[EST.valid] > 0.0:
         # no sensor samples or delivers on this step (most physics steps): do what their step kernels
-        # would do (flag "no new sample") without calling them; the estimate only ages
+        # would do (flag "no new sample") without calling them
         st[GS_IMU_OUT + imu.OUT.new] = 0.0
         st[GS_MAG_OUT + mag.OUT.new] = 0.0
         st[GS_GNSS_OUT + gnss.OUT_NEW] = 0.0
         st[GS_ENC_OUT + enc.OUT.new] = 0.0
         st[g + GE_LAST_STEP] = step
-        out[EST.t_since_fix] = t - st[g + GE_T_FIX]
         return
-    _ground_sensor_step(step, t, x, y, psi, v, omega, (v - v_prev) / dt, prm, st, streams, out)
+    _ground_sensors(step, t, x, y, psi, v, omega, (v - v_prev) / dt, prm, st, streams)
     st[g + GE_LAST_STEP] = step
     st[g + GE_NEXT_EVENT] = min(_next_sample(step, st[GS_IMU + imu.STATE.decim]),
                                 _next_sample(step, st[GS_MAG + mag.STATE.decim]),
@@ -593,9 +615,8 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
 
 
 @njit
-def _ground_sensor_step(step, t, x, y, psi, v, omega, vdot, prm, st, streams, out):
-    """``ground_estimate_step`` on a step where a sensor may sample (``vdot``: the plant's v̇): the sensors, then
-    the navigation."""
+def _ground_sensors(step, t, x, y, psi, v, omega, vdot, prm, st, streams):
+    """The sensors of ``ground_sense_step`` on a step where one may sample (``vdot``: the plant's v̇)."""
     ge = st[GS_EST:GS_SIZE]
     # the sensors read the truth only at their sampling steps: on the others it is not formed
     attitude_due = step % int(st[GS_IMU + imu.STATE.decim]) == 0 or step % int(st[GS_MAG + mag.STATE.decim]) == 0
@@ -615,22 +636,22 @@ def _ground_sensor_step(step, t, x, y, psi, v, omega, vdot, prm, st, streams, ou
     p = (x, y, 0.0)
     vw = (v * c, v * s, 0.0)
 
-    imu_s = st[GS_IMU_OUT:GS_MAG]
-    mag_s = st[GS_MAG_OUT:GS_GNSS]
-    gnss_s = st[GS_GNSS_OUT:GS_ENC]
-    enc_s = st[GS_ENC_OUT:GS_ATT]
+    imu_s, mag_s, gnss_s, enc_s = ground_sample_records(st)
     imu.imu_step(prm[GP_IMU:GP_MAG], st[GS_IMU:GS_IMU_OUT], streams[RNG_IMU], step, t, w_b, f_b, imu_s)
     mag.mag_step(prm[GP_MAG:GP_GNSS], st[GS_MAG:GS_MAG_OUT], streams[RNG_MAG], step, t, q, p, mag_s)
     gnss.gnss_step(prm[GP_GNSS:GP_ENC], st[GS_GNSS:GS_GNSS_OUT], streams[RNG_GNSS], step, t, p, vw, gnss_s)
     enc.encoders_step(prm[GP_ENC:GP_ATT], st[GS_ENC:GS_ENC_OUT], streams[RNG_ENC], step, t,
                       ge[GE_ANGLE], ge[GE_ANGLE + 1], enc_s)
-    ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm[GP_ATT:GP_SIZE], st[GS_ATT:GS_SIZE], out)
-
 
 
 @njit
 def ground_estimate_run(step0, X, prm, st, streams, out, log):
     """``ground_estimate_step`` over N rows of truth ``X`` (x, y, ψ, v, ω, wheel rate R, L)."""
+    arrays = borrow((prm, st, streams, out))  # no reference counts on the steps' views (core.parts)
+    prm = arrays[0]
+    st = arrays[1]
+    streams = arrays[2]
+    out = arrays[3]
     dt = prm[GP_EST + GROUND_EST_PARAMS.dt]
     for k in range(X.shape[0]):
         step = step0 + k

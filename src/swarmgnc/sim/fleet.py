@@ -4,7 +4,7 @@ A fleet takes robots already built one by one (``QuadSim`` or ``GroundRobotSim``
 parameters), stacks every state and parameter array of theirs into one struct-of-arrays block (robot index
 first), and rebinds each robot's attributes to its row of that block, so the robot objects stay usable and
 always show the fleet's current state. ``advance`` then calls the robots' own per-robot kernel
-(``quad_advance`` / ``ground_run_period``) for every robot inside one compiled loop — the same arithmetic, so
+(``quad_advance`` / ``ground_loop.ground_advance``) for every robot inside one compiled loop — the same arithmetic, so
 a fleet gives bit-identical results to advancing the robots one at a time, with no Python per robot. With
 ``threads > 1`` the loop over robots is a ``numba.prange``; robots share nothing and each draws from its own
 random streams, so the result does not depend on the thread count either.
@@ -19,7 +19,7 @@ numpy over the fleet.
 from __future__ import annotations
 
 import math
-
+import types
 
 import numpy as np
 
@@ -27,9 +27,10 @@ from numba import prange
 
 from swarmgnc.control.ugv_kanayama import OUT
 from swarmgnc.core.jit import njit, njit_parallel
+from swarmgnc.core.parts import entry_point, row_views, rows, signature, stack
 from swarmgnc.navigation.mocap_fusion import SOURCE
 from swarmgnc.sim.estimated_state import EST
-from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_run_period
+from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_advance
 from swarmgnc.sim.quad_loop import SRC_ESTIMATED, SRC_TRUTH, borrowed, quad_advance
 from swarmgnc.vehicles import ground_robot as gr
 
@@ -56,7 +57,8 @@ def _tuple_item(name, k):
 
 
 def _signature(obj, names, tuples) -> tuple:
-    sig = [(np.shape(getattr(obj, n)), np.asarray(getattr(obj, n)).dtype.str) for n in names]
+    # an attribute that is a tree of parts (a named tuple) signs with its classes too (core.parts.signature)
+    sig = [signature(getattr(obj, n)) for n in names]
     for name in tuples:
         sig += [(np.shape(a), np.asarray(a).dtype.str) for a in getattr(obj, name)]
     return tuple(sig)
@@ -242,41 +244,37 @@ class QuadFleet:
 
 
 # ============================================================================================== ground robots
-GROUND_ARRAYS = ("state", "plant", "slip_stream", "gains", "mem", "mocap_params", "mocap_buf", "mocap_stream", "est",
-                 "cmd")
-GROUND_TUPLES = ("nav_arrays",)
+GROUND_ARRAYS = ("parts",)  # a GroundRobotSim's parts (sim.ground_loop.GroundRobot): grouped by class and shape
+GROUND_TUPLES = ()
 
 
-@njit
-def _ground_one(i, k0, n_steps, dt, arrays, n_log, est4):
-    (state, plant, slip_stream, ctrl_kind, gains, mem, ctrl_div, refs, source, mocap_params, mocap_buf,
-     mocap_stream, est, cmd, log_div, log, nav_prm, nav_st, nav_streams, nav_out) = arrays
-    n_log[i] = ground_run_period(k0, n_steps, dt, state[i], plant[i], slip_stream[i], ctrl_kind[i], gains[i],
-                                 mem[i], ctrl_div[i], refs[i], source[i], mocap_params[i], mocap_buf[i],
-                                 mocap_stream[i], est[i], cmd[i], log_div[i], log[i], 0, nav_prm[i], nav_st[i],
-                                 nav_streams[i], nav_out[i])
-    # the robot's pose estimate: from the log row of its last controller tick (if navigation gave one)
-    if n_log[i] > 0:
-        row = log[i, n_log[i] - 1]
-        if math.isfinite(row[GROUND_LOG.x_est]):
-            est4[i, 0], est4[i, 1], est4[i, 2], est4[i, 3] = row[GROUND_LOG.x_est], row[GROUND_LOG.y_est], row[GROUND_LOG.psi_est], row[GROUND_LOG.omega_est]
-
-
-@njit
-def ground_fleet_advance(k0, n_steps, dt, arrays, n_log, est4):
-    """Advance every ground robot of a fleet by ``n_steps`` physics steps from step ``k0``; ``est4`` (n, 4)
-    receives each robot's navigation output (x, y, ψ, ω)."""
-    arrays, (n_log, est4) = borrowed(arrays), borrowed((n_log, est4))  # no reference counts (see quad_fleet_advance)
-    for i in range(n_log.shape[0]):
-        _ground_one(i, k0, n_steps, dt, arrays, n_log, est4)
-
-
-@njit_parallel
-def ground_fleet_advance_parallel(k0, n_steps, dt, arrays, n_log, est4):
-    """The same, robots spread over numba's threads."""
-    arrays, (n_log, est4) = borrowed(arrays), borrowed((n_log, est4))
+def _ground_fleet_body(fleet, refs, k0, n_steps, dt, ctrl_div, log_div, n_log, est4):
+    # robot i's parts are row i of each of the fleet's arrays, borrowed (core.parts.rows: no reference counts)
     for i in prange(n_log.shape[0]):
-        _ground_one(i, k0, n_steps, dt, arrays, n_log, est4)
+        robot = rows(fleet, i)
+        n = ground_advance(robot, k0, n_steps, dt, ctrl_div, log_div, rows(refs, i), 0, 0)
+        n_log[i] = n
+        # the robot's pose estimate: from the log row of its last controller tick (if navigation gave one)
+        if n > 0:
+            row = robot.log.rows[n - 1]
+            if math.isfinite(row[GROUND_LOG.x_est]):
+                est4[i, 0], est4[i, 1], est4[i, 2], est4[i, 3] = row[GROUND_LOG.x_est], row[GROUND_LOG.y_est], row[GROUND_LOG.psi_est], row[GROUND_LOG.omega_est]
+
+
+def _kernel_named(fn, name, doc):
+    """``fn`` under its own name (and so its own entry in the kernel cache)."""
+    g = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    g.__qualname__ = name
+    g.__doc__ = doc
+    return g
+
+
+# one body: the serial kernel runs its prange as a range, the parallel one spreads the robots over the threads
+ground_fleet_advance = njit(_kernel_named(_ground_fleet_body, "ground_fleet_advance", """Advance every ground
+robot of a fleet (a GroundRobot of stacked arrays) by ``n_steps`` physics steps from step ``k0``; ``refs``
+(n, ticks, 5); ``est4`` (n, 4) receives each robot's navigation output (x, y, ψ, ω)."""))
+ground_fleet_advance_parallel = njit_parallel(_kernel_named(_ground_fleet_body, "ground_fleet_advance_parallel",
+                                                            "The same, robots spread over numba's threads."))
 
 
 @njit
@@ -355,7 +353,7 @@ class GroundFleet:
     of its last controller tick (the log runs at the controller rate)."""
 
     def __init__(self, sims, heights, poses, threads: int = 1):
-        from swarmgnc.sim.ground_loop import SOURCES
+        from swarmgnc.sim.ground_loop import GroundLog
 
         self.sims = list(sims)
         if not self.sims:
@@ -372,24 +370,30 @@ class GroundFleet:
         self.ticks = self.n_steps // self.ctrl_div + 1
         self.threads = int(threads)
         self.k = first.step_index
-        b = {name: _stack(self.sims, *_attr(name)) for name in GROUND_ARRAYS}
-        b["nav_arrays"] = tuple(_stack(self.sims, *_tuple_item("nav_arrays", k)) for k in range(4))
         poses = np.asarray(poses, dtype=float).reshape(self.n, 3)
         # before the first guidance reference: hold the initial pose
         self.refs = np.zeros((self.n, self.ticks, 5))
         self.refs[:, :, 0:3] = poses[:, None, :]
         self.log = np.full((self.n, self.ticks + 1, GROUND_LOG.size), np.nan)
         self.n_log = np.zeros(self.n, dtype=np.int64)
-        ints = lambda name: np.array([getattr(s, name) for s in self.sims], dtype=np.int64)  # noqa: E731
-        self._arrays = (b["state"], b["plant"], b["slip_stream"], ints("ctrl_kind"), b["gains"], b["mem"],
-                        ints("ctrl_div"), self.refs, np.array([SOURCES[s.state_source] for s in self.sims]),
-                        b["mocap_params"], b["mocap_buf"], b["mocap_stream"], b["est"], b["cmd"], ints("log_div"),
-                        self.log, *b["nav_arrays"])
-        self.block = b
+        width = first.parts.log.samples.shape[1]
+        parts = stack([s.parts for s in self.sims])
+        self.parts = parts._replace(log=GroundLog(self.log, np.zeros((self.n, 0, width))))
+        for i, s in enumerate(self.sims):  # the robot objects see (and keep) the fleet's rows
+            s.parts = row_views(self.parts, i)._replace(log=s.parts.log)
+            if s.estimator is not None:
+                src = s.parts.source
+                s.estimator.prm, s.estimator.st, s.estimator.streams, s.estimator.out = (
+                    src.prm, src.st, s.parts.sensors.streams, src.out)
+        self.estimated = np.array([s.state_source == "estimated" for s in self.sims])
+        self.block = {"state": self.parts.plant.state, "cmd": self.parts.controller.out}
+        self.nav_out = (self.parts.source.out if first.state_source == "estimated"
+                        else np.zeros((self.n, EST.size)))  # each robot's navigation estimate (EST layout)
         self.est = np.column_stack([poses, np.zeros(self.n)])  # x, y, ψ, ω as the robot believes them
         self.reverse = np.zeros(self.n, dtype=np.bool_)  # driving its reference backwards (allow_reverse)
         self.allow_reverse = False
         self.z = np.asarray(heights, dtype=float)
+        self._kernel = None  # the fleet kernel's compiled code for these parts (core.parts.entry_point)
 
     def write_estimates(self, rows, p, v, q, w) -> None:
         """Rows ``rows`` of the team's (p, v, q, ω): the robot's own pose estimate; the velocity from the
@@ -406,8 +410,10 @@ class GroundFleet:
                                 self.refs, self.est[:, 2], self.reverse, self.allow_reverse)
 
     def advance(self) -> None:
-        kernel = ground_fleet_advance_parallel if self.threads > 1 else ground_fleet_advance
-        kernel(self.k, self.n_steps, self.dt, self._arrays, self.n_log, self.est)
+        args = (self.parts, self.refs, self.k, self.n_steps, self.dt, self.ctrl_div, self.ctrl_div, self.n_log, self.est)
+        if self._kernel is None:
+            self._kernel = entry_point(ground_fleet_advance_parallel if self.threads > 1 else ground_fleet_advance, *args)
+        self._kernel(*args)
         self.k += self.n_steps
         for s in self.sims:
             s.step_index = self.k

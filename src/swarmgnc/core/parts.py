@@ -1,0 +1,212 @@
+"""Robots built from parts (issue 11, item 2): a part is a named tuple of its own class holding its arrays
+(``BsController(gains, mem, out)``); a robot is a named tuple of parts; compiled code picks a part's code by its
+class when it is typed, so a part a robot does not have is never compiled.
+
+- ``part_function``: decorates a stub ``f(part, ...)``; ``implements(f, Cls)`` decorates ``f``'s code for parts
+  of class ``Cls``. Compiled callers see one ``numba.extending.overload`` per class (numba chooses when it
+  types the caller; the caller's machine code is cached across processes, which a function passed as a
+  first-class argument is not); plain Python (``NUMBA_DISABLE_JIT=1``) dispatches on ``type(part)``.
+- ``stack(trees)``: a fleet's block, each array of the robots' trees stacked (robot index first);
+  ``tree_map``, ``signature`` (the classes, shapes and dtypes a block needs equal).
+- ``entry_point(kernel, *args)``: a kernel's compiled code for fixed argument types, without the dispatcher.
+- ``borrow(tree)`` (compiled): the same arrays without owners (no reference counts on their views).
+- ``rows(tree, i)`` (compiled): robot ``i``'s row of every array of a block, as borrowed views (no owner: no
+  reference counts, as ``quad_loop.borrowed``); only for views that do not outlive the call.
+
+Callers borrow their parts (``borrow``): a part's code makes views of its arrays on every step, and on owned
+arrays each view costs an atomic reference count up and down (measured: most of a step's time).
+Not inlined at numba's level (``overload(..., inline="always")``): with numba 0.68.1 the inlined code bound its
+arguments wrongly when the caller's variables came from unpacking a tuple or from an intrinsic's result (it
+wrote into other arrays than those passed), and the LLVM-level calls cost little once the arrays are borrowed.
+"""
+
+from __future__ import annotations
+
+import inspect
+
+import numpy as np
+from numba import types
+from numba.core import cgutils
+from numba.core import config as _numba_config
+from numba.extending import intrinsic, overload
+from numba.np.arrayobj import make_array
+
+_JIT_OPTIONS = {"nogil": True}
+
+
+def part_function(stub):
+    """Decorator: ``stub(part, ...)`` runs the code registered for ``type(part)`` with ``implements``."""
+    impls = {}
+
+    def dispatch(part, *args):
+        try:
+            impl = impls[type(part)]
+        except KeyError:
+            raise TypeError(f"{stub.__name__}: no code for a part of class {type(part).__name__}") from None
+        return impl(part, *args)
+
+    dispatch.__name__ = dispatch.__qualname__ = stub.__name__
+    dispatch.__module__ = stub.__module__
+    dispatch.__doc__ = stub.__doc__
+    dispatch.__signature__ = inspect.signature(stub)
+    dispatch.impls = impls
+    return dispatch
+
+
+def implements(stub, cls):
+    """Decorator: the function below is ``stub``'s code for parts of class ``cls`` (same argument names)."""
+
+    def register(impl):
+        if list(inspect.signature(impl).parameters) != list(stub.__signature__.parameters):
+            raise TypeError(f"{impl.__name__}: arguments must be those of {stub.__name__}{stub.__signature__}")
+        stub.impls[cls] = impl
+        if not _numba_config.DISABLE_JIT:
+            def typer(*args):
+                return impl if getattr(args[0], "instance_class", None) is cls else None
+
+            typer.__signature__ = stub.__signature__  # numba checks the code's arguments against it
+            # inlined at numba's level: a part's code is glue around its kernels (compiled once each), and a call
+            # would pass the part's arrays field by field on every step
+            overload(stub, jit_options=_JIT_OPTIONS, inline="always")(typer)
+        return impl
+
+    return register
+
+
+def is_tree(obj) -> bool:
+    return isinstance(obj, tuple)
+
+
+def tree_map(fn, tree):
+    """The same (named) tuple structure with ``fn(array)`` at each leaf."""
+    if not is_tree(tree):
+        return fn(tree)
+    items = [tree_map(fn, x) for x in tree]
+    return type(tree)(*items) if hasattr(tree, "_fields") else tuple(items)
+
+
+def leaves(tree) -> list:
+    if not is_tree(tree):
+        return [tree]
+    return [a for x in tree for a in leaves(x)]
+
+
+def signature(tree) -> tuple:
+    """What robots of one block must share: the part classes, every array's shape and dtype."""
+    if not is_tree(tree):
+        a = np.asarray(tree)
+        return (a.shape, a.dtype.str)
+    return (type(tree).__name__, tuple(signature(x) for x in tree))
+
+
+def stack(trees):
+    """One block from equal-signature trees: each leaf the C-contiguous stack of the robots' arrays."""
+    first = trees[0]
+    if any(signature(t) != signature(first) for t in trees):
+        raise ValueError("stack: the robots' parts differ in class or array shapes")
+    if not is_tree(first):
+        return np.ascontiguousarray(np.stack([np.asarray(t) for t in trees]))
+    items = [stack([t[k] for t in trees]) for k in range(len(first))]
+    return type(first)(*items) if hasattr(first, "_fields") else tuple(items)
+
+
+def row_views(block, i: int):
+    """Robot ``i``'s tree: a numpy view of row ``i`` of every array of ``block``."""
+    return tree_map(lambda a: a[i], block)
+
+
+def entry_point(kernel, *args):
+    """``kernel``'s compiled code for the types of ``args`` (compiled or loaded from the cache now), callable
+    with arguments of those types: it skips the dispatcher's type resolution, which numba does in Python for a
+    named tuple on every call (a fleet's parts: microseconds per call)."""
+    if _numba_config.DISABLE_JIT:
+        return kernel
+    from numba import typeof
+
+    sig = tuple(typeof(a) for a in args)
+    kernel.compile(sig)
+    return kernel.overloads[sig].entry_point
+
+
+def _row_type(ty):
+    if isinstance(ty, types.Array):
+        if ty.ndim < 2 or ty.layout != "C":
+            return None
+        return ty.copy(ndim=ty.ndim - 1, layout="C")
+    if isinstance(ty, types.BaseTuple):
+        items = [_row_type(t) for t in ty.types]
+        if any(t is None for t in items):
+            return None
+        return types.BaseTuple.from_types(items, getattr(ty, "instance_class", tuple))
+    return None
+
+
+def _row_value(context, builder, ty, rowty, value, i):
+    if isinstance(ty, types.Array):
+        src = make_array(ty)(context, builder, value=value)
+        shape = cgutils.unpack_tuple(builder, src.shape)
+        strides = cgutils.unpack_tuple(builder, src.strides)
+        data = cgutils.pointer_add(builder, src.data, builder.mul(i, strides[0]))
+        dst = make_array(rowty)(context, builder)
+        context.populate_array(dst, data=data, shape=cgutils.pack_array(builder, shape[1:]),
+                               strides=cgutils.pack_array(builder, strides[1:]), itemsize=src.itemsize, meminfo=None)
+        return dst._getvalue()
+    out = context.get_constant_undef(rowty)
+    for k, (t, rt) in enumerate(zip(ty.types, rowty.types)):
+        item = _row_value(context, builder, t, rt, builder.extract_value(value, k), i)
+        out = builder.insert_value(out, item, k)
+    return out
+
+
+@intrinsic
+def rows(typingctx, tree, i):
+    """Row ``i`` of every C-contiguous array (ndim ≥ 2) of a (named) tuple tree, borrowed; no bounds check."""
+    rowty = _row_type(tree)
+    if rowty is None or not isinstance(i, types.Integer):
+        return None
+
+    def codegen(context, builder, sig, args):
+        index = context.cast(builder, args[1], sig.args[1], types.intp)
+        return _row_value(context, builder, sig.args[0], sig.return_type, args[0], index)
+
+    return rowty(tree, i), codegen
+
+
+def _borrowed_value(context, builder, ty, value):
+    if isinstance(ty, types.Array):
+        src = make_array(ty)(context, builder, value=value)
+        dst = make_array(ty)(context, builder)
+        context.populate_array(dst, data=src.data, shape=src.shape, strides=src.strides, itemsize=src.itemsize,
+                               meminfo=None)
+        return dst._getvalue()
+    out = context.get_constant_undef(ty)
+    for k, t in enumerate(ty.types):
+        out = builder.insert_value(out, _borrowed_value(context, builder, t, builder.extract_value(value, k)), k)
+    return out
+
+
+def _all_arrays(ty) -> bool:
+    if isinstance(ty, types.Array):
+        return True
+    return isinstance(ty, types.BaseTuple) and all(_all_arrays(t) for t in ty.types)
+
+
+@intrinsic
+def borrow(typingctx, tree):
+    """The same tree of arrays without owners: views and calls on them count no references (the caller keeps
+    the arrays alive for the call)."""
+    if not _all_arrays(tree):
+        return None
+
+    def codegen(context, builder, sig, args):
+        return _borrowed_value(context, builder, sig.args[0], args[0])
+
+    return tree(tree), codegen
+
+
+if _numba_config.DISABLE_JIT:
+    def rows(tree, i):  # noqa: F811 (plain Python: numpy views)
+        return row_views(tree, i)
+
+    def borrow(tree):  # noqa: F811
+        return tree

@@ -1,0 +1,90 @@
+"""core.parts: code chosen by a part's class when the caller is typed, fleets stacked and read row by row."""
+
+from collections import namedtuple
+
+import numpy as np
+import pytest
+
+from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import entry_point, implements, part_function, row_views, rows, signature, stack
+
+Doubler = namedtuple("Doubler", "x out")
+Adder = namedtuple("Adder", "x y out")
+Robot = namedtuple("Robot", "part state")
+
+
+@part_function
+def apply(part, gain):
+    """out = f(x) by the part's class."""
+
+
+@implements(apply, Doubler)
+def _apply_doubler(part, gain):
+    for i in range(part.x.shape[0]):
+        part.out[i] = 2.0 * gain * part.x[i]
+
+
+@implements(apply, Adder)
+def _apply_adder(part, gain):
+    for i in range(part.x.shape[0]):
+        part.out[i] = gain * (part.x[i] + part.y[i])
+
+
+@njit
+def _run(robot, gain):
+    part = robot.part  # by attribute: never unpacked from a tuple (core.parts)
+    apply(part, gain)
+    robot.state[0] += part.out[0]
+
+
+@njit
+def _fleet(block, gain):
+    for i in range(block.state.shape[0]):
+        _run(rows(block, i), gain)
+
+
+def _doubler(x):
+    return Robot(Doubler(np.array([x, 1.0]), np.zeros(2)), np.zeros(1))
+
+
+def test_each_class_runs_its_own_code_compiled_and_in_python():
+    d, a = _doubler(3.0), Robot(Adder(np.array([3.0, 1.0]), np.array([0.5, 0.0]), np.zeros(2)), np.zeros(1))
+    _run(d, 2.0)
+    _run(a, 2.0)
+    assert d.part.out.tolist() == [12.0, 4.0] and a.part.out.tolist() == [7.0, 2.0]
+    assert d.state[0] == 12.0 and a.state[0] == 7.0
+    assert len(_run.signatures) == 2  # one specialisation per part class
+    py = _doubler(5.0)  # called from Python, the stub dispatches on the class itself
+    apply(py.part, 1.0)
+    assert py.part.out.tolist() == [10.0, 2.0]
+    with pytest.raises(TypeError, match="no code for a part of class Robot"):
+        apply(py, 1.0)
+
+
+def test_code_must_take_the_stubs_arguments():
+    with pytest.raises(TypeError, match="arguments must be those of apply"):
+        implements(apply, Robot)(lambda part, k: None)
+
+
+def test_a_fleet_block_is_stacked_and_its_rows_are_the_robots():
+    robots = [_doubler(float(i)) for i in range(4)]
+    block = stack(robots)
+    assert block.part.x.shape == (4, 2) and isinstance(block.part, Doubler)
+    _fleet(block, 1.0)
+    assert block.state[:, 0].tolist() == [0.0, 2.0, 4.0, 6.0]  # each robot's row, written in place
+    views = [row_views(block, i) for i in range(4)]
+    views[2].state[0] = -1.0
+    assert block.state[2, 0] == -1.0  # numpy row views share the block
+    call = entry_point(_fleet, block, 1.0)
+    call(block, 1.0)
+    assert block.state[:, 0].tolist() == [0.0, 4.0, 3.0, 12.0]
+
+
+def test_robots_of_other_classes_or_shapes_do_not_stack():
+    other = Robot(Adder(np.zeros(2), np.zeros(2), np.zeros(2)), np.zeros(1))
+    assert signature(_doubler(1.0)) != signature(other)
+    with pytest.raises(ValueError, match="differ"):
+        stack([_doubler(1.0), other])
+    longer = Robot(Doubler(np.zeros(3), np.zeros(3)), np.zeros(1))
+    with pytest.raises(ValueError, match="differ"):
+        stack([_doubler(1.0), longer])
