@@ -19,7 +19,6 @@ numpy over the fleet.
 from __future__ import annotations
 
 import math
-import types
 
 import numpy as np
 
@@ -27,10 +26,10 @@ from numba import prange
 
 from swarmgnc.control.ugv_kanayama import OUT
 from swarmgnc.core.jit import njit, njit_parallel
-from swarmgnc.core.parts import entry_point, row_views, rows, signature, stack
+from swarmgnc.core.parts import entry_point, row_views, signature, stack
 from swarmgnc.navigation.mocap_fusion import SOURCE
 from swarmgnc.sim.estimated_state import EST
-from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_advance
+from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_fleet_advance, ground_fleet_advance_parallel
 from swarmgnc.sim.quad_loop import SRC_ESTIMATED, SRC_TRUTH, borrowed, quad_advance
 from swarmgnc.vehicles import ground_robot as gr
 
@@ -246,35 +245,6 @@ class QuadFleet:
 # ============================================================================================== ground robots
 GROUND_ARRAYS = ("parts",)  # a GroundRobotSim's parts (sim.ground_loop.GroundRobot): grouped by class and shape
 GROUND_TUPLES = ()
-
-
-def _ground_fleet_body(fleet, refs, k0, n_steps, dt, ctrl_div, log_div, n_log, est4):
-    # robot i's parts are row i of each of the fleet's arrays, borrowed (core.parts.rows: no reference counts)
-    for i in prange(n_log.shape[0]):
-        robot = rows(fleet, i)
-        n = ground_advance(robot, k0, n_steps, dt, ctrl_div, log_div, rows(refs, i), 0, 0)
-        n_log[i] = n
-        # the robot's pose estimate: from the log row of its last controller tick (if navigation gave one)
-        if n > 0:
-            row = robot.log.rows[n - 1]
-            if math.isfinite(row[GROUND_LOG.x_est]):
-                est4[i, 0], est4[i, 1], est4[i, 2], est4[i, 3] = row[GROUND_LOG.x_est], row[GROUND_LOG.y_est], row[GROUND_LOG.psi_est], row[GROUND_LOG.omega_est]
-
-
-def _kernel_named(fn, name, doc):
-    """``fn`` under its own name (and so its own entry in the kernel cache)."""
-    g = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
-    g.__qualname__ = name
-    g.__doc__ = doc
-    return g
-
-
-# one body: the serial kernel runs its prange as a range, the parallel one spreads the robots over the threads
-ground_fleet_advance = njit(_kernel_named(_ground_fleet_body, "ground_fleet_advance", """Advance every ground
-robot of a fleet (a GroundRobot of stacked arrays) by ``n_steps`` physics steps from step ``k0``; ``refs``
-(n, ticks, 5); ``est4`` (n, 4) receives each robot's navigation output (x, y, ψ, ω)."""))
-ground_fleet_advance_parallel = njit_parallel(_kernel_named(_ground_fleet_body, "ground_fleet_advance_parallel",
-                                                            "The same, robots spread over numba's threads."))
 
 
 @njit

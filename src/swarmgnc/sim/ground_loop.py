@@ -20,15 +20,18 @@ command. ``GroundRobotSim`` wraps it: ``.run(duration) -> dict of arrays``. Same
 from __future__ import annotations
 
 import math
+import types
 from collections import namedtuple
 
 import numpy as np
+from numba import prange
 
 from swarmgnc.control.ugv_kanayama import OUT, REF
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
-from swarmgnc.core.jit import njit
+from swarmgnc.core.jit import njit, njit_parallel
 from swarmgnc.core.layout import Layout
+from swarmgnc.core.parts import rows, tree_map
 from swarmgnc.onboard.ground import controller_name, ground_onboard_step, make_controller_params, rate_divisor
 from swarmgnc.onboard.ground_sources import POSE, SAMPLES, make_source
 from swarmgnc.sensors.mocap import MocapParams
@@ -37,7 +40,8 @@ from swarmgnc.sim.ground_sensing import make_sensors, sense, sensor_samples
 from swarmgnc.vehicles import ground_robot as gr
 from swarmgnc.vehicles.ground_robot import GroundRobotParams, ground_robot_step, initial_state
 
-__all__ = ["GroundRobotSim", "ground_advance", "make_controller_params", "LOG", "LOG_NAMES", "SOURCES"]
+__all__ = ["GroundRobotSim", "ground_advance", "ground_fleet_advance", "ground_fleet_advance_parallel",
+           "make_controller_params", "LOG", "LOG_NAMES", "SOURCES"]
 
 SOURCES = tuple(SAMPLES)  # the state sources: truth, mocap, estimated
 
@@ -121,6 +125,36 @@ def ground_advance(robot, k0, n_steps, dt, ctrl_div, log_div, refs, n_log, rec0)
         ground_robot_step(plant.state, controller.out[OUT.v], controller.out[OUT.w], plant.params, dt,
                           plant.slip_stream, plant.sat)
     return n_log
+
+
+def _fleet_body(fleet, refs, k0, n_steps, dt, ctrl_div, log_div, n_log, est4):
+    # robot i's parts are row i of each of the block's arrays, borrowed (core.parts.rows: no reference counts)
+    for i in prange(n_log.shape[0]):
+        robot = rows(fleet, i)
+        n = ground_advance(robot, k0, n_steps, dt, ctrl_div, log_div, rows(refs, i), 0, 0)
+        n_log[i] = n
+        # the robot's pose estimate: from the log row of its last controller tick (if navigation gave one)
+        if n > 0:
+            row = robot.log.rows[n - 1]
+            if math.isfinite(row[LOG.x_est]):
+                est4[i, 0], est4[i, 1], est4[i, 2], est4[i, 3] = row[LOG.x_est], row[LOG.y_est], row[LOG.psi_est], row[LOG.omega_est]
+
+
+def _kernel_named(fn, name, doc):
+    """``fn`` under its own name (and so its own entry in the kernel cache)."""
+    g = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    g.__qualname__ = name
+    g.__doc__ = doc
+    return g
+
+
+# one body: the serial kernel runs its prange as a range, the parallel one spreads the robots over the threads
+ground_fleet_advance = njit(_kernel_named(_fleet_body, "ground_fleet_advance", """Advance every robot of a
+block (a GroundRobot of arrays stacked robot first: a fleet, or one robot) by ``n_steps`` physics steps from
+step ``k0``; ``refs`` (n, ticks, 5); log rows from 0, the count into ``n_log`` (n,); ``est4`` (n, 4) receives
+each robot's navigation output (x, y, ψ, ω) of its last logged tick."""))
+ground_fleet_advance_parallel = njit_parallel(_kernel_named(_fleet_body, "ground_fleet_advance_parallel",
+                                                            "The same, robots spread over numba's threads."))
 
 
 class GroundRobotSim:
@@ -219,9 +253,13 @@ class GroundRobotSim:
         log = np.full((int(np.count_nonzero(ticks % self.log_div == 0)), LOG.size), np.nan)
         width = self.parts.log.samples.shape[1]
         rec = np.zeros((n_total if record_samples else 0, width))
-        robot = self.parts._replace(log=GroundLog(log, rec))
-        # one compiled call for the whole run: every array the loop keeps across calls is in the parts
-        n_log = ground_advance(robot, k0, n_total, self.dt, self.ctrl_div, self.log_div, refs, 0, 0)
+        # one compiled call for the whole run (every array the loop keeps across calls is in the parts), through
+        # the fleet kernel on a block of one robot: the same code as in a fleet, on borrowed rows
+        block = tree_map(lambda a: a[None], self.parts._replace(log=GroundLog(log, rec)))
+        counts = np.zeros(1, dtype=np.int64)
+        ground_fleet_advance(block, refs[None], k0, n_total, self.dt, self.ctrl_div, self.log_div, counts,
+                             np.zeros((1, 4)))
+        n_log = int(counts[0])
         end = k0 + n_total
         self.step_index = end
         out = {name: log[:n_log, i].copy() for i, name in enumerate(LOG_NAMES)}
