@@ -88,3 +88,11 @@ def test_robots_of_other_classes_or_shapes_do_not_stack():
     longer = Robot(Doubler(np.zeros(3), np.zeros(3)), np.zeros(1))
     with pytest.raises(ValueError, match="differ"):
         stack([_doubler(1.0), longer])
+
+
+def test_part_classes_must_be_importable_where_they_say():
+    from collections import namedtuple as nt
+
+    stray = nt("Stray", "x out", module="swarmgnc.core.parts")  # not an attribute there
+    with pytest.raises(TypeError, match="importable as swarmgnc.core.parts.Stray"):
+        implements(apply, stray)(_apply_doubler)

@@ -69,7 +69,7 @@ GAINS = Layout(
     omega_max_radps=1,
 )
 
-BsController = controller_part("BsController")
+BsController = controller_part("BsController", __name__)
 
 # controller memory
 BM_STARTED = 0

@@ -75,7 +75,7 @@ MODE_PID = 4
 MODE_NAMES = {MODE_BS: "bs", MODE_KANAYAMA: "kanayama", MODE_POSTURE: "posture",
               MODE_TURN_IN_PLACE: "turn_in_place", MODE_PID: "pid"}
 
-KanayamaController = controller_part("KanayamaController")
+KanayamaController = controller_part("KanayamaController", __name__)
 
 # packed gains
 GAINS = Layout(

@@ -16,9 +16,11 @@ from swarmgnc.core.parts import part_function
 FIELDS = ("gains", "mem", "out")  # gains: params.to_array(); mem (ugv_kanayama.MEM_SIZE,): zeros at start; out (OUT.size,)
 
 
-def controller_part(name: str):
-    """The named-tuple class of a ground controller's part (``gains``, ``mem``, ``out``)."""
-    return namedtuple(name, FIELDS)
+def controller_part(name: str, module: str):
+    """The named-tuple class ``name`` of a ground controller's part (``gains``, ``mem``, ``out``), defined in
+    ``module`` (the caller's ``__name__``: the class must be importable from there, or the kernel cache, which
+    pickles it by reference, would take it for a new class in every process and compile again)."""
+    return namedtuple(name, FIELDS, module=module)
 
 
 def new_part(cls, params):

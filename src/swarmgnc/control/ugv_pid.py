@@ -49,7 +49,7 @@ GAINS = Layout(
     omega_max_radps=1,
 )
 
-PidController = controller_part("PidController")
+PidController = controller_part("PidController", __name__)
 
 # controller memory
 PM_IV = 0  # speed integrator (m/s)

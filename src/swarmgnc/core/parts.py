@@ -23,6 +23,7 @@ wrote into other arrays than those passed), and the LLVM-level calls cost little
 from __future__ import annotations
 
 import inspect
+import sys
 
 import numpy as np
 from numba import types
@@ -57,6 +58,9 @@ def implements(stub, cls):
     """Decorator: the function below is ``stub``'s code for parts of class ``cls`` (same argument names)."""
 
     def register(impl):
+        if getattr(sys.modules.get(cls.__module__), cls.__name__, None) is not cls:
+            # the kernel cache pickles a part's class by reference: elsewhere it is a new class in every process
+            raise TypeError(f"{cls.__name__}: a part class must be importable as {cls.__module__}.{cls.__name__}")
         if list(inspect.signature(impl).parameters) != list(stub.__signature__.parameters):
             raise TypeError(f"{impl.__name__}: arguments must be those of {stub.__name__}{stub.__signature__}")
         stub.impls[cls] = impl
