@@ -14,7 +14,7 @@ Samples per source (one tuple per instant, the arrays in this order; ``SAMPLES``
   the yaw rate successive headings differenced and low-passed at 15 Hz.
 - ``estimated``: the sensor records of ``swarmgnc.sensors`` (field ``new`` = 1.0 on the instant a sample is
   taken, else 0.0; ``t`` its time stamp s): ``imu.OUT`` [new, t, gyro FRD rad/s (3), accel FRD m/s² (3)],
-  ``magnetometer.OUT`` [new, t, field FRD T (3)], GNSS (``gnss.OUT_*``, 11: new, t_meas, fix type,
+  ``magnetometer.OUT`` [new, t, field FRD T (3)], GNSS (``gnss.OUT``, 11: new, t_meas, fix type,
   NED position m (3), NED velocity m/s (3), satellites, HDOP), ``encoders.OUT`` [new, t, cumulative ticks R, L,
   Δticks R, L, Δwheel angle R, L rad, Δt s]. Fed every instant to the navigation of
   ``navigation.ground_nav`` (attitude filter, odometry fusion with GNSS, readiness).
@@ -54,7 +54,7 @@ MOCAP_SAMPLE = Layout("ground_mocap_sample", t=1, p=XYZ, q=WXYZ)
 SAMPLES = {  # source -> ((sample name, length), ...) in the order of the samples tuple
     "truth": (("truth", TRUTH_SAMPLE.size),),
     "mocap": (("mocap", MOCAP_SAMPLE.size),),
-    "estimated": (("imu", imu.OUT.size), ("magnetometer", mag.OUT.size), ("gnss", gnss.N_OUT),
+    "estimated": (("imu", imu.OUT.size), ("magnetometer", mag.OUT.size), ("gnss", gnss.OUT.size),
                   ("encoders", enc.OUT.size)),
 }
 
