@@ -122,6 +122,14 @@ CACHE_KEY = None if _DISABLED else source_key()
 CACHE_DIR = None if _DISABLED else _open_cache_dir(CACHE_KEY)
 
 
+def cache_is_cold() -> bool:
+    """Whether this source's keyed cache folder holds no compiled kernel yet (a first run after installing,
+    upgrading or editing swarmgnc)."""
+    if CACHE_DIR is None:
+        return False
+    return next(CACHE_DIR.rglob("*.nbi"), None) is None
+
+
 def _cached(dispatcher):
     """Give a dispatcher the keyed on-disk cache (numba's ``cache=True`` would pick the file-keyed one)."""
     if isinstance(dispatcher, numba.core.dispatcher.Dispatcher):

@@ -74,11 +74,13 @@ def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: boo
     from swarmgnc.io.mission_figures import write_figures
     from swarmgnc.io.report import write_report, write_summary
     from swarmgnc.mission import metrics as mission_metrics
+    from swarmgnc.sim import warmup
     from swarmgnc.sim.engine import MissionEngine
 
     prepare_out_dir(out_dir)
     with compile_notice(progress):
         engine = MissionEngine(scenario, seed=seed, threads=threads)
+        warmup.precompile(engine)  # a cold cache: compiled on two cores
     # states at 25 Hz are smooth in Foxglove and cost half of the guidance rate's messages
     sink = McapSink(out_dir / "log.mcap", rate_hz=min(25.0, scenario.run.log_hz))
     engine.sink = sink

@@ -225,3 +225,9 @@ class Team:
     def advance(self) -> None:
         for fleet, _, _ in self.fleets:
             fleet.advance()
+
+    def compile(self, kinds) -> None:
+        """Compile (or load from the cache) the fleet kernels of the robot kinds ``kinds`` without running them."""
+        for fleet, kind, _ in self.fleets:
+            if kind in kinds:
+                fleet.compile()

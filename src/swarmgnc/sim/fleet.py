@@ -203,10 +203,19 @@ class QuadFleet:
         packed.append(np.zeros((0, 1)))  # no per-robot fast log: the engine records at the guidance rate
         self._arrays = tuple(packed)
 
+    def _kernel_args(self):
+        kernel = quad_fleet_advance_parallel if self.threads > 1 else quad_fleet_advance
+        return kernel, (self.steps_per_period, self.step, self.dt, self._arrays)
+
+    def compile(self) -> None:
+        """Compile (or load) the fleet's kernel for its arrays, without running it."""
+        kernel, args = self._kernel_args()
+        entry_point(kernel, *args)
+
     def advance(self) -> None:
         """One guidance period for every robot."""
-        kernel = quad_fleet_advance_parallel if self.threads > 1 else quad_fleet_advance
-        kernel(self.steps_per_period, self.step, self.dt, self._arrays)
+        kernel, args = self._kernel_args()
+        kernel(*args)
         self.step += self.steps_per_period
         for s in self.sims:
             s.step = self.step
@@ -379,11 +388,18 @@ class GroundFleet:
         ground_fleet_references(rows, refs.position, refs.velocity, refs.yaw, refs.yaw_rate, self.dt * self.ctrl_div,
                                 self.refs, self.est[:, 2], self.reverse, self.allow_reverse)
 
-    def advance(self) -> None:
-        args = (self.parts, self.refs, self.k, self.n_steps, self.dt, self.ctrl_div, self.ctrl_div, self.n_log, self.est)
+    def _args(self):
+        return (self.parts, self.refs, self.k, self.n_steps, self.dt, self.ctrl_div, self.ctrl_div, self.n_log, self.est)
+
+    def compile(self) -> None:
+        """Compile (or load) the fleet's kernel for its parts, without running it."""
         if self._kernel is None:
-            self._kernel = entry_point(ground_fleet_advance_parallel if self.threads > 1 else ground_fleet_advance, *args)
-        self._kernel(*args)
+            self._kernel = entry_point(ground_fleet_advance_parallel if self.threads > 1 else ground_fleet_advance,
+                                       *self._args())
+
+    def advance(self) -> None:
+        self.compile()
+        self._kernel(*self._args())
         self.k += self.n_steps
         for s in self.sims:
             s.step_index = self.k
