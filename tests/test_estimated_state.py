@@ -173,7 +173,7 @@ def test_ground_robot_heading_position_and_dropout():
     est = es.GroundEstimator(cfg, PHYSICS, seed=1)
     logs, gm = [], []
     for k in range(0, len(t), 1000):
-        gm.append(np.repeat(est.st[es.GS_GNSS + 2:es.GS_GNSS + 4][None], 1000, axis=0))
+        gm.append(np.repeat(est.st[es.GS.gnss + 2:es.GS.gnss + 4][None], 1000, axis=0))
         logs.append(est.run(k, X[k:k + 1000]))
     log, gm = np.concatenate(logs), np.concatenate(gm)
     moving = (t > 6.0) & (t < 30.0)
@@ -244,6 +244,6 @@ def test_steady_slow_turns_are_not_taken_for_rest():
     rows = np.stack([X, Y, yaw, v, rate, (v - rate * 0.15) / 0.05, (v + rate * 0.15) / 0.05], 1)
     ugv = es.GroundEstimator(es.GroundEstimatorConfig(), PHYSICS, seed=1)
     log = ugv.run(0, rows)
-    assert abs(log[-1, es.EST.gyro_bias + 2] - ugv.st[es.GS_IMU + 4]) < 0.01
+    assert abs(log[-1, es.EST.gyro_bias + 2] - ugv.st[es.GS.imu + 4]) < 0.01
     e_psi = np.degrees((log[:, es.EST.psi] - yaw + np.pi) % (2 * np.pi) - np.pi)
     assert np.abs(e_psi[t > 5]).max() < 3.0

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from swarmgnc.control.ugv_backstepping import BM_EVENTS, BacksteppingUGVParams, backstepping_control
+from swarmgnc.control.ugv_backstepping import MEMORY as BS_MEMORY
+from swarmgnc.control.ugv_backstepping import BacksteppingUGVParams, backstepping_control
 from swarmgnc.control.ugv_kanayama import (
     MODE_BS,
     MODE_KANAYAMA,
@@ -16,7 +17,8 @@ from swarmgnc.control.ugv_kanayama import (
     KanayamaParams,
     kanayama_control,
 )
-from swarmgnc.control.ugv_pid import PM_IPSI, PM_IV, PIDUGVParams, pid_control
+from swarmgnc.control.ugv_pid import MEMORY as PID_MEMORY
+from swarmgnc.control.ugv_pid import PIDUGVParams, pid_control
 from swarmgnc.core.errors import UserError
 from swarmgnc.guidance.ground_reference import GroundReference, SpeedProfile, rounded_square
 from swarmgnc.guidance.paths import Circle
@@ -87,7 +89,7 @@ def test_120_degree_heading_error_triggers_the_singular_region_switch_and_conver
         # rule 2 first (the reference starts at rest), then rule 1: D ≈ cos ε3 < D_min
         assert modes[0] == MODE_POSTURE
         assert np.any(modes[:50] == MODE_KANAYAMA)
-        assert sim.mem[BM_EVENTS] >= 1
+        assert sim.mem[BS_MEMORY.events] >= 1
     assert np.count_nonzero(modes == MODE_BS) > 0.8 * modes.size  # back to BS after the switch
     err = np.hypot(log["x"] - log["x_d"], log["y"] - log["y_d"])
     late = log["t"] > 12.0
@@ -178,16 +180,16 @@ def test_pid_law_and_conditional_integration():
     e_psi = 0.1 + math.atan(1.5 * 0.1)
     assert out[0] == pytest.approx(1.0 + 1.5 * 0.2)
     assert out[1] == pytest.approx(0.2 + 4.0 * e_psi - 0.1 * (0.3 - 0.2))
-    assert mem[PM_IV] == pytest.approx(0.3 * 0.2 * 0.01) and mem[PM_IPSI] == pytest.approx(0.2 * e_psi * 0.01)
+    assert mem[PID_MEMORY.i_v] == pytest.approx(0.3 * 0.2 * 0.01) and mem[PID_MEMORY.i_psi] == pytest.approx(0.2 * e_psi * 0.01)
     # saturated output pushing further: integrators frozen
     mem2 = np.zeros(4)
     _call(pid_control, PIDUGVParams(v_max_mps=0.5).to_array(), [0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 1.0, 0.0], mem2)
-    assert mem2[PM_IV] == 0.0
+    assert mem2[PID_MEMORY.i_v] == 0.0
     # clamp
     mem3 = np.array([0.99, 0.0, 0.0, 0.0])
     for _ in range(100):
         _call(pid_control, g, [0.0, 0.0, 0.0, 0.0], [0.5, 0.0, 0.0, 0.0, 0.0], mem3, dt=1.0)
-    assert mem3[PM_IV] == pytest.approx(p.i_lim)
+    assert mem3[PID_MEMORY.i_v] == pytest.approx(p.i_lim)
 
 
 def test_gain_validation():

@@ -59,3 +59,15 @@ def test_concat_addresses_parts():
 def test_bad_declarations_are_refused(bad):
     with pytest.raises(ValueError):
         Layout("bad", **bad)
+
+
+def test_concat_gives_the_offsets_of_nested_parts():
+    inner = Layout("inner", a=2, b=3)
+    mid = concat("mid", x=inner, y=4)
+    outer = concat("outer", head=1, m=mid)
+    assert (mid.x, mid.y, mid.size) == (0, 5, 9)
+    assert (outer.m, outer.m_x, outer.m_y, outer.size) == (1, 1, 6, 10)
+    assert outer.field_names() == ("head", "m")  # the aliases name no columns of their own
+    assert len(outer.columns()) == outer.size
+    with pytest.raises(ValueError, match="names both"):
+        concat("clash", m=mid, m_y=1)

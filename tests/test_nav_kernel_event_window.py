@@ -76,13 +76,13 @@ def test_ground_event_window_is_exact(steps):
     full = es.GroundEstimator(cfg, PHYSICS, seed=4)
     window_skips = 0
     for k in ks:
-        if fast.st[es.GS_EST + es.GE_LAST_STEP] < k < fast.st[es.GS_EST + es.GE_NEXT_EVENT]:
+        if fast.st[es.GS.nav_est + es.GE.last_step] < k < fast.st[es.GS.nav_est + es.GE.next_event]:
             window_skips += 1
         fast.step(int(k), k / PHYSICS, *X[k])
-        full.st[es.GS_EST + es.GE_NEXT_EVENT] = 0.0
+        full.st[es.GS.nav_est + es.GE.next_event] = 0.0
         full.step(int(k), k / PHYSICS, *X[k])
         np.testing.assert_array_equal(fast.out, full.out, err_msg=f"step {k}")
-    n_est = es.GS_EST + es.GE_LAST_STEP
+    n_est = es.GS.nav_est + es.GE.last_step
     np.testing.assert_array_equal(fast.st[:n_est], full.st[:n_est])
     np.testing.assert_array_equal(fast.streams, full.streams)
     assert fast.out[es.EST.valid] == 1.0

@@ -38,9 +38,9 @@ def test_skipped_steps_hold_the_full_ground_estimate():
         t = k / PHYSICS
         est.step(k, t, *X[k])
         full[:] = est.out
-        es.write_ground_out(t, est.st[es.GS_ATT:es.GS_SIZE], full)
+        es.write_ground_out(t, est.st[es.GS.nav:es.GS.size], full)
         np.testing.assert_array_equal(est.out, full, err_msg=f"step {k}")
-        new = [est.st[off + 0] for off in (es.GS_IMU_OUT, es.GS_ENC_OUT, es.GS_GNSS_OUT)]
+        new = [est.st[off + 0] for off in (es.GS.imu_out, es.GS.enc_out, es.GS.gnss_out)]
         if max(new) == 0.0 and est.out[es.EST.valid] > 0.0:
             skipped += 1
         degraded += est.out[es.EST.degraded] > 0.0

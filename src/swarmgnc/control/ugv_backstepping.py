@@ -71,11 +71,8 @@ GAINS = Layout(
 
 BsController = controller_part("BsController", __name__)
 
-# controller memory
-BM_STARTED = 0
-BM_TURNING = 1
-BM_FALLBACK = 2
-BM_EVENTS = 3  # how many times the D < D_min fallback was entered
+# controller memory; events: how many times the D < D_min fallback was entered
+MEMORY = Layout("ugv_backstepping_memory", started=1, turning=1, fallback=1, events=1)
 
 
 @dataclass
@@ -113,7 +110,7 @@ class BacksteppingUGVParams:
         return pack(GAINS, self, turn_exit=math.radians(self.turn_exit_deg))
 
     def part(self):
-        return new_part(BsController, self)
+        return new_part(BsController, self, MEMORY)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -157,21 +154,21 @@ def backstepping_control(meas, ref, gains, mem, dt, out):
     D = cos3 + sgn * drho * e1
 
     # rule 1 bookkeeping every call, so the hysteresis state is right whichever mode runs
-    if mem[BM_FALLBACK] == 0.0 and D < gains[GAINS.d_min]:
-        mem[BM_FALLBACK] = 1.0
-        mem[BM_EVENTS] += 1.0
-    elif mem[BM_FALLBACK] != 0.0 and D > gains[GAINS.d_min] + gains[GAINS.d_hysteresis]:
-        mem[BM_FALLBACK] = 0.0
+    if mem[MEMORY.fallback] == 0.0 and D < gains[GAINS.d_min]:
+        mem[MEMORY.fallback] = 1.0
+        mem[MEMORY.events] += 1.0
+    elif mem[MEMORY.fallback] != 0.0 and D > gains[GAINS.d_min] + gains[GAINS.d_hysteresis]:
+        mem[MEMORY.fallback] = 0.0
 
     # rule 3: a large initial heading error starts a turn in place
-    if mem[BM_STARTED] == 0.0:
-        mem[BM_STARTED] = 1.0
+    if mem[MEMORY.started] == 0.0:
+        mem[MEMORY.started] = 1.0
         if gains[GAINS.turn_in_place] != 0.0 and abs(e3) > 0.5 * math.pi:
-            mem[BM_TURNING] = 1.0
-    if mem[BM_TURNING] != 0.0 and abs(e3) < gains[GAINS.turn_exit]:
-        mem[BM_TURNING] = 0.0
+            mem[MEMORY.turning] = 1.0
+    if mem[MEMORY.turning] != 0.0 and abs(e3) < gains[GAINS.turn_exit]:
+        mem[MEMORY.turning] = 0.0
 
-    if mem[BM_TURNING] != 0.0:
+    if mem[MEMORY.turning] != 0.0:
         out[OUT.v] = 0.0
         out[OUT.w] = w_d + gains[GAINS.k_psi0] * _sin_full(e3)
         out[OUT.mode] = MODE_TURN_IN_PLACE
@@ -182,7 +179,7 @@ def backstepping_control(meas, ref, gains, mem, dt, out):
         out[OUT.w] = w_d + gains[GAINS.k_psi0] * _sin_full(e3)
         out[OUT.mode] = MODE_POSTURE
         out[OUT.lyap] = np.nan
-    elif mem[BM_FALLBACK] != 0.0:
+    elif mem[MEMORY.fallback] != 0.0:
         kanayama_law(e1, e2, e3, v_d, w_d, k_x, gains[GAINS.k_y], gains[GAINS.k_theta], out)
         out[OUT.mode] = MODE_KANAYAMA
     else:

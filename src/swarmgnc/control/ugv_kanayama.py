@@ -6,7 +6,7 @@ Common interface of the ground-robot controllers (``ugv_backstepping``, ``ugv_ka
   East) and measured yaw rate (rad/s, about +z down);
 - reference ``ref`` (REF.size,): ``[x_d, y_d, ψ_d, v_d, ω_d]`` (m, m, rad, m/s, rad/s), which must satisfy
   the unicycle kinematics;
-- ``gains`` from the controller's ``*Params.to_array()``, ``mem`` (MEM_SIZE,) the controller's own memory
+- ``gains`` from the controller's ``*Params.to_array()``, ``mem`` the controller's own memory (its ``MEMORY`` layout)
   (integrators, mode flags; zeros at start), ``dt`` the controller period (s);
 - output ``out`` (OUT.size,): ``[v_c, ω_c, mode, V]`` — commanded speed (m/s) and yaw rate (rad/s), the
   active mode (``MODE_*``) and the Lyapunov value of the active law (NaN where none applies).
@@ -64,7 +64,6 @@ OUT = Layout(
     lyap=1,
 )
 
-MEM_SIZE = 4
 
 # modes reported in out[OUT.mode]
 MODE_BS = 0

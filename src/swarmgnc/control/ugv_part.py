@@ -13,7 +13,7 @@ import numpy as np
 
 from swarmgnc.core.parts import part_function
 
-FIELDS = ("gains", "mem", "out")  # gains: params.to_array(); mem (ugv_kanayama.MEM_SIZE,): zeros at start; out (OUT.size,)
+FIELDS = ("gains", "mem", "out")  # gains: params.to_array(); mem (the law's MEMORY layout): zeros at start; out (OUT.size,)
 
 
 def controller_part(name: str, module: str):
@@ -23,11 +23,13 @@ def controller_part(name: str, module: str):
     return namedtuple(name, FIELDS, module=module)
 
 
-def new_part(cls, params):
-    """A fresh part of class ``cls`` for the parameters ``params`` (zero memory, zero held command)."""
-    from swarmgnc.control.ugv_kanayama import MEM_SIZE, OUT  # the controllers' interface (imports this module)
+def new_part(cls, params, memory=None):
+    """A fresh part of class ``cls`` for the parameters ``params`` (zero memory laid out by ``memory``, none
+    without; zero held command)."""
+    from swarmgnc.control.ugv_kanayama import OUT  # the controllers' interface (imports this module)
 
-    return cls(np.ascontiguousarray(params.to_array(), dtype=float), np.zeros(MEM_SIZE), np.zeros(OUT.size))
+    return cls(np.ascontiguousarray(params.to_array(), dtype=float), np.zeros(0 if memory is None else memory.size),
+               np.zeros(OUT.size))
 
 
 @part_function

@@ -51,9 +51,8 @@ GAINS = Layout(
 
 PidController = controller_part("PidController", __name__)
 
-# controller memory
-PM_IV = 0  # speed integrator (m/s)
-PM_IPSI = 1  # heading integrator (rad/s)
+# controller memory: the speed integrator (m/s), the heading integrator (rad/s)
+MEMORY = Layout("ugv_pid_memory", i_v=1, i_psi=1)
 
 
 @dataclass
@@ -81,7 +80,7 @@ class PIDUGVParams:
         return pack(GAINS, self)
 
     def part(self):
-        return new_part(PidController, self)
+        return new_part(PidController, self, MEMORY)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -103,16 +102,16 @@ def pid_control(meas, ref, gains, mem, dt, out):
     v_d = ref[REF.v]
     w_d = ref[REF.w]
     e_psi = wrap_angle(e3 + math.atan(gains[GAINS.k_ct] * e2))
-    v_raw = v_d + gains[GAINS.k_pv] * e1 + mem[PM_IV]
-    w_raw = w_d + gains[GAINS.k_ppsi] * e_psi + mem[PM_IPSI] - gains[GAINS.k_dpsi] * (meas[MEAS.w] - w_d)
+    v_raw = v_d + gains[GAINS.k_pv] * e1 + mem[MEMORY.i_v]
+    w_raw = w_d + gains[GAINS.k_ppsi] * e_psi + mem[MEMORY.i_psi] - gains[GAINS.k_dpsi] * (meas[MEAS.w] - w_d)
     out[OUT.v] = v_raw
     out[OUT.w] = w_raw
     out[OUT.mode] = MODE_PID
     out[OUT.lyap] = np.nan
     saturate_output(out, gains[GAINS.v_max_mps], gains[GAINS.omega_max_radps])
     lim = gains[GAINS.i_lim]
-    mem[PM_IV] = _integrate(mem[PM_IV], gains[GAINS.k_iv] * e1, dt, v_raw, gains[GAINS.v_max_mps], lim)
-    mem[PM_IPSI] = _integrate(mem[PM_IPSI], gains[GAINS.k_ipsi] * e_psi, dt, w_raw, gains[GAINS.omega_max_radps], lim)
+    mem[MEMORY.i_v] = _integrate(mem[MEMORY.i_v], gains[GAINS.k_iv] * e1, dt, v_raw, gains[GAINS.v_max_mps], lim)
+    mem[MEMORY.i_psi] = _integrate(mem[MEMORY.i_psi], gains[GAINS.k_ipsi] * e_psi, dt, w_raw, gains[GAINS.omega_max_radps], lim)
 
 
 @implements(ugv_control, PidController)

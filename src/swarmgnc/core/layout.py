@@ -108,8 +108,22 @@ def Layout(name: str, **fields) -> tuple:  # noqa: N802 - it reads as a type at 
 
 def concat(name: str, **parts) -> tuple:
     """A layout made of other layouts (or widths) one after another: each part's field holds its offset.
-    ``L.part + SUB.field`` then addresses a field of a part."""
-    return Layout(name, **{k: (v.size if hasattr(v, "_widths") else v) for k, v in parts.items()})
+    ``L.part + SUB.field`` then addresses a field of a part; a part that is itself a ``concat`` also gives its
+    own parts' offsets as ``part_sub`` (``GS.nav_est``), so nested packings need no derived constants."""
+    base = Layout(name, **{k: (v.size if hasattr(v, "_widths") else v) for k, v in parts.items()})
+    aliases = {}
+    for k, v in parts.items():
+        for sub, offset in getattr(v, "_parts", {}).items():
+            alias = f"{k}_{sub}"
+            if alias in parts or alias in aliases:
+                raise ValueError(f"layout {name!r}: {alias!r} names both a part and a part of {k!r}")
+            aliases[alias] = getattr(base, k) + offset
+    own = {k: getattr(base, k) for k in parts}
+    fields = [*parts, *aliases, "size"]
+    tuple_cls = namedtuple(f"{name}_offsets", fields)
+    cls = type(f"{name}_layout", (_LayoutMethods, tuple_cls), {"__slots__": (), "_name": name, "_widths": base._widths,
+                                                               "_labels": base._labels, "_parts": {**own, **aliases}})
+    return cls(*own.values(), *aliases.values(), base.size)
 
 
 # ---------------------------------------------------------------------------------------------- parameters

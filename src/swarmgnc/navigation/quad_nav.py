@@ -391,10 +391,10 @@ def _gnss_tick(t, gnss_s, prm, st, hist):
     good = rdy.readiness_gnss(r_prm, r_st, t, gnss_s[gnss.OUT.fix], gnss_s[gnss.OUT.n_sat], gnss_s[gnss.OUT.hdop],
                               gnss_s[gnss.OUT.vel:gnss.OUT.vel + 3], at_rest)
     if _gnss_fuse(t, gnss_s, prm, st, hist, good):
-        rdy.readiness_innovation(r_prm, r_st, t, rdy.K_POS, math.hypot(p_st[pos.STATE.innov_p], p_st[pos.STATE.innov_p + 1]))
+        rdy.readiness_innovation(r_prm, r_st, t, rdy.CHECK.pos, math.hypot(p_st[pos.STATE.innov_p], p_st[pos.STATE.innov_p + 1]))
         nv = math.hypot(p_st[pos.STATE.innov_v], p_st[pos.STATE.innov_v + 1])
         if math.isfinite(nv):
-            rdy.readiness_innovation(r_prm, r_st, t, rdy.K_VEL, nv)
+            rdy.readiness_innovation(r_prm, r_st, t, rdy.CHECK.vel, nv)
     rdy.readiness_update(r_prm, r_st, t)
 
 
@@ -496,7 +496,7 @@ def quad_nav_update(t, gnss_instant, imu_dt, imu_s, mag_s, gnss_s, baro_s, prm, 
             pos.position_baro(p_st, prm[NP_POS:NP_ATT_MOVING], a_st[att.STATE.q:att.STATE.q + 4],
                               baro_s[baro.OUT.alt])
         if not math.isnan(p_st[pos.STATE.innov_h]):
-            rdy.readiness_innovation(prm[NP_READY:NP_SIZE], st[NS_READY:NS_SIZE], t, rdy.K_HGT,
+            rdy.readiness_innovation(prm[NP_READY:NP_SIZE], st[NS_READY:NS_SIZE], t, rdy.CHECK.hgt,
                                      p_st[pos.STATE.innov_h])
     _write_quad_out(t, st, out)
 

@@ -1,7 +1,7 @@
 """Navigation readiness: is a robot's own navigation initialised and converged? (SAFETY_SPEC §7)
 
 A small state machine per robot, packed in float64 arrays so that it lives inside an estimator's state
-(``sim.estimated_state`` keeps it at ``QS_READY`` / ``GS_READY``) and is updated by the compiled estimator
+(``sim.estimated_state`` keeps it at ``QS_READY`` / ``GS.nav_ready``) and is updated by the compiled estimator
 step at its sensor events:
 
 1. **GNSS gate** (PX4 EKF2 ``EKF2_REQ_*`` defaults), checked on every GNSS message: 3-D fix, at least
@@ -38,7 +38,7 @@ Robots on motion capture or the truth do not run this: they are ready at t ≥ 0
 Kernels::
 
     readiness_gnss(prm, st, t, fix, n_sat, hdop, vel, at_rest) -> bool   every GNSS message; True: good fix
-    readiness_innovation(prm, st, t, kind, nu) -> None                   kind K_POS, K_VEL (|ν| m, m/s), K_HGT
+    readiness_innovation(prm, st, t, kind, nu) -> None                   kind CHECK.pos, CHECK.vel (|ν| m, m/s), CHECK.hgt
     readiness_update(prm, st, t) -> None                                 after the above; the state machine
     readiness_seed(prm, st, t, pos, vel) -> bool                          a good fix offered as the seed; True: seed
                                                                          at st[STATE.seed_mean:STATE.seed_mean + 3]
@@ -80,9 +80,8 @@ PARAMS = Layout(
     seed_gate_sigma=1,  # their agreement gate, in σ of the difference of two fixes
 )
 
-K_POS = 0
-K_VEL = 1
-K_HGT = 2
+# the three checks (the components of STATE.lp, lp_t): position, velocity, height innovations
+CHECK = Layout("readiness_checks", pos=1, vel=1, hgt=1)
 
 # ---- state ----------------------------------------------------------------------------------------------
 STATE = Layout(
@@ -253,7 +252,7 @@ def readiness_seed(prm, st, t, pos, vel):
 
 @njit
 def readiness_innovation(prm, st, t, kind, nu):
-    """An innovation magnitude ``nu`` of ``kind`` (K_POS m, K_VEL m/s, K_HGT m) at time ``t``: its low-passed
+    """An innovation magnitude ``nu`` of ``kind`` (CHECK.pos m, CHECK.vel m/s, CHECK.hgt m) at time ``t``: its low-passed
     test ratio |ν| / (gate σ_ν)."""
     ratio = abs(nu) / (prm[PARAMS.gate_sigma] * prm[PARAMS.sigma + kind])
     if not math.isfinite(ratio):
@@ -267,7 +266,7 @@ def readiness_innovation(prm, st, t, kind, nu):
 
 @njit
 def _ratios_small(prm, st):
-    if math.isnan(st[STATE.lp_t + K_POS]):
+    if math.isnan(st[STATE.lp_t + CHECK.pos]):
         return False  # no position innovation yet: the filter has not been seeded
     for k in range(3):
         if not math.isnan(st[STATE.lp_t + k]) and st[STATE.lp + k] > prm[PARAMS.ratio_max + k]:

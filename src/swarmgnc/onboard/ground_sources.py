@@ -37,7 +37,7 @@ from swarmgnc.core.layout import WXYZ, XYZ, Layout
 from swarmgnc.core.parts import implements, part_function
 from swarmgnc.core.rotations import wrap_angle
 from swarmgnc.navigation.attitude import yaw_of_quat
-from swarmgnc.navigation.ground_nav import GE_T_FIX, GROUND_EST_PARAMS, ground_nav_update, nav_idle
+from swarmgnc.navigation.ground_nav import GE, GROUND_EST_PARAMS, ground_nav_update, nav_idle
 from swarmgnc.navigation.quad_nav import EST
 from swarmgnc.sensors import encoders as enc
 from swarmgnc.sensors import gnss
@@ -65,7 +65,7 @@ _YAW_RATE_CUTOFF_HZ = 15.0  # low-pass on the differenced mocap heading
 TruthSource = namedtuple("TruthSource", "pose")
 MocapSource = namedtuple("MocapSource", "filt pose")
 # prm, st: the ground estimator's arrays (``sim.estimated_state.GroundEstimator``: the simulated sensors' part
-# first, the navigation's from GP_ATT / GS_ATT on; onboard only the navigation's is used); out (EST.size,)
+# first, the navigation's from GP.nav / GS.nav on; onboard only the navigation's is used); out (EST.size,)
 EstimatedSource = namedtuple("EstimatedSource", "prm st out pose")
 
 
@@ -87,7 +87,7 @@ def make_source(state_source: str, robot, physics_hz: float, navigation=None, po
         raise UserError(f"state_source: must be one of {sorted(SAMPLES)}, got {state_source!r}")
     cfg = navigation or es.GroundEstimatorConfig(wheel_radius_m=robot.wheel_radius_m, track_m=robot.track_m)
     nav = es.GroundEstimator(cfg, physics_hz, seed=seed, name=name, initial_pose=pose0)
-    nav.prm[es.GP_EST + GROUND_EST_PARAMS.hold_until_ready] = 1.0 if hold_until_nav_ready else 0.0
+    nav.prm[es.GP.nav_est + GROUND_EST_PARAMS.hold_until_ready] = 1.0 if hold_until_nav_ready else 0.0
     return EstimatedSource(nav.prm, nav.st, nav.out, new_pose()), nav
 
 
@@ -147,17 +147,17 @@ def _mocap_update(src, t, tick, samples):
     return have
 
 
-_GP_HOLD = es.GP_EST + GROUND_EST_PARAMS.hold_until_ready
+_GP_HOLD = es.GP.nav_est + GROUND_EST_PARAMS.hold_until_ready
 
 
 @implements(source_update, EstimatedSource)
 def _estimated_update(src, t, tick, samples):
     out = src.out
     if not nav_idle(samples[0], samples[1], samples[2], samples[3], out):
-        ground_nav_update(t, samples[0], samples[1], samples[2], samples[3], src.prm[es.GP_ATT:es.GP_SIZE],
-                          src.st[es.GS_ATT:es.GS_SIZE], out)
+        ground_nav_update(t, samples[0], samples[1], samples[2], samples[3], src.prm[es.GP.nav:es.GP.size],
+                          src.st[es.GS.nav:es.GS.size], out)
     else:  # most physics steps: no sample is new, the estimate only ages (ground_nav_update's own short path)
-        out[EST.t_since_fix] = t - src.st[es.GS_EST + GE_T_FIX]
+        out[EST.t_since_fix] = t - src.st[es.GS.nav_est + GE.t_fix]
     if not tick:
         return False
     have = out[EST.valid] != 0.0

@@ -35,7 +35,7 @@ filters' own arrays at the offsets ``QP_*`` / ``QS_*`` (the quadrotor's navigati
 ``out`` (``EST.size``) holds the estimate, indices ``E_*``.
 
 Speed (no heap allocation per step; DESIGN): a step before the next sensor event (``ES_NEXT_EVENT`` /
-``GE_NEXT_EVENT``: the next sample of any sensor or the next GNSS delivery, set after each full step)
+``GE.next_event``: the next sample of any sensor or the next GNSS delivery, set after each full step)
 only flags "no new sample" as the sensor kernels would and ages ``EST.t_since_fix``; a step with samples
 but none reaching the filters keeps the last estimate. Both give exactly what the full path gives
 (tests/test_nav_kernel_event_window.py, test_estimated_state_speed_equivalence.py).
@@ -50,6 +50,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import concat
 from swarmgnc.core.parts import borrow
 from swarmgnc.core.rng import make_stream
 from swarmgnc.navigation import attitude as att
@@ -59,8 +60,7 @@ from swarmgnc.navigation import position as pos
 from swarmgnc.navigation import quad_nav as qnav
 from swarmgnc.navigation import readiness as rdy
 from swarmgnc.navigation.ground_nav import (  # the ground navigation's own parameters and state (re-exported)
-    GE_ANGLE, GE_LAST_STEP, GE_NEXT_EVENT, GE_PRIOR, GE_PRIOR_SET, GE_RING, GE_RING_SLOTS, GE_STARTED, GE_T_FIX,
-    GE_V_PREV, GROUND_EST_PARAMS, ground_nav_update, nav_idle, write_ground_out)
+    GE, GROUND_EST_PARAMS, RING_SLOTS, ground_nav_update, nav_idle, write_ground_out)
 from swarmgnc.navigation.quad_nav import (  # the estimate layout (shared with the ground robot) and the parts used here
     BARO_OFFSET_RATE, C_SLOTS, EST, EST_PARAMS, ES_GROUND_Z, ES_LANDED, ES_LAST_STEP, ES_NEXT_EVENT, ES_PRIOR,
     ES_PRIOR_SET, FIX_SLOTS, NP_ATT_MOVING, NP_EST, NP_POS, NP_READY, NP_SIZE, NS_EST, NS_POS, NS_READY, NS_SIZE, _without_rest_learning,
@@ -389,31 +389,12 @@ def quad_estimate_run(step0, dt, P, V, Q, W, F, prm, st, hist, streams, out, log
 # =====================================================================================================
 # ground robot
 # =====================================================================================================
-GP_IMU = 0
-GP_MAG = GP_IMU + imu.PARAMS.size
-GP_GNSS = GP_MAG + mag.PARAMS.size
-GP_ENC = GP_GNSS + gnss.PARAMS.size
-GP_ATT = GP_ENC + enc.PARAMS.size
-GP_WHEEL = GP_ATT + gnav.NP_WHEEL  # the navigation's parameters (navigation.ground_nav.NP_*) from GP_ATT on
-GP_ODO = GP_ATT + gnav.NP_ODO
-GP_ATT_MOVING = GP_ATT + gnav.NP_ATT_MOVING
-GP_EST = GP_ATT + gnav.NP_EST
-GP_READY = GP_ATT + gnav.NP_READY
-GP_SIZE = GP_ATT + gnav.NP_SIZE
-
-GS_IMU = 0
-GS_IMU_OUT = GS_IMU + imu.STATE.size
-GS_MAG = GS_IMU_OUT + imu.OUT.size
-GS_MAG_OUT = GS_MAG + mag.STATE.size
-GS_GNSS = GS_MAG_OUT + mag.OUT.size
-GS_GNSS_OUT = GS_GNSS + gnss.STATE.size
-GS_ENC = GS_GNSS_OUT + gnss.OUT.size
-GS_ENC_OUT = GS_ENC + enc.STATE.size
-GS_ATT = GS_ENC_OUT + enc.OUT.size
-GS_ODO = GS_ATT + gnav.NS_ODO  # the navigation's state (navigation.ground_nav.NS_*) from GS_ATT on
-GS_EST = GS_ATT + gnav.NS_EST
-GS_READY = GS_ATT + gnav.NS_READY
-GS_SIZE = GS_ATT + gnav.NS_SIZE
+# parameters: the simulated sensors', then the navigation's (navigation.ground_nav.PARAMS, from GP.nav on)
+GP = concat("ground_estimator_params", imu=imu.PARAMS, mag=mag.PARAMS, gnss=gnss.PARAMS, enc=enc.PARAMS,
+            nav=gnav.PARAMS)
+# state: each sensor's state and sample record, then the navigation's (navigation.ground_nav.STATE, from GS.nav on)
+GS = concat("ground_estimator_state", imu=imu.STATE, imu_out=imu.OUT, mag=mag.STATE, mag_out=mag.OUT,
+            gnss=gnss.STATE, gnss_out=gnss.OUT, enc=enc.STATE, enc_out=enc.OUT, nav=gnav.STATE)
 
 
 @dataclass
@@ -477,7 +458,7 @@ class GroundEstimator(_Readiness):
     ``initial_pose`` (x, y NED m, ψ rad): where the robot was placed, its estimate until the fusion is seeded;
     None: the plant's pose at the first step (the same placement)."""
 
-    _READY = slice(GS_READY, GS_SIZE)
+    _READY = slice(GS.nav_ready, GS.size)
 
     def __init__(self, config: GroundEstimatorConfig, physics_rate_hz: float, seed: int = 0, name: str = "ugv",
                  initial_pose=None):
@@ -485,22 +466,22 @@ class GroundEstimator(_Readiness):
         self.physics_rate_hz = float(physics_rate_hz)
         imu_dec, mag_dec, gnss_dec, lat_steps = _common_decimations(c, physics_rate_hz)
         enc_dec = sample_decimation(c.encoders.rate_hz, physics_rate_hz, "encoders.rate_hz")
-        if c.gnss.latency_s * c.encoders.rate_hz > GE_RING_SLOTS - 2:
+        if c.gnss.latency_s * c.encoders.rate_hz > RING_SLOTS - 2:
             raise UserError("gnss.latency_s: longer than the odometry history kept for latency compensation")
         self.attitude_params = c.attitude_params()
         self.odometry_params = c.odometry_params()
         self.wheel_params = c.wheel_params()
 
-        self.prm = np.zeros(GP_SIZE)
-        self.prm[GP_IMU:GP_MAG] = c.imu.to_array()
-        self.prm[GP_MAG:GP_GNSS] = c.magnetometer.to_array()
-        self.prm[GP_GNSS:GP_ENC] = c.gnss.to_array()
-        self.prm[GP_ENC:GP_ATT] = c.encoders.to_array()
-        self.prm[GP_ATT:GP_WHEEL] = self.attitude_params.to_array()
-        self.prm[GP_WHEEL:GP_ODO] = self.wheel_params.to_array()
-        self.prm[GP_ODO:GP_ATT_MOVING] = self.odometry_params.to_array()
-        self.prm[GP_ATT_MOVING:GP_EST] = _without_rest_learning(self.attitude_params)
-        e = self.prm[GP_EST:GP_SIZE]
+        self.prm = np.zeros(GP.size)
+        self.prm[GP.imu:GP.mag] = c.imu.to_array()
+        self.prm[GP.mag:GP.gnss] = c.magnetometer.to_array()
+        self.prm[GP.gnss:GP.enc] = c.gnss.to_array()
+        self.prm[GP.enc:GP.nav] = c.encoders.to_array()
+        self.prm[GP.nav:GP.nav_wheel] = self.attitude_params.to_array()
+        self.prm[GP.nav_wheel:GP.nav_odo] = self.wheel_params.to_array()
+        self.prm[GP.nav_odo:GP.nav_att_moving] = self.odometry_params.to_array()
+        self.prm[GP.nav_att_moving:GP.nav_est] = _without_rest_learning(self.attitude_params)
+        e = self.prm[GP.nav_est:GP.size]
         e[GROUND_EST_PARAMS.dt] = 1.0 / physics_rate_hz
         e[GROUND_EST_PARAMS.enc_dt] = 1.0 / c.encoders.rate_hz
         e[GROUND_EST_PARAMS.use_mag] = 1.0 if c.use_magnetometer else 0.0
@@ -509,22 +490,22 @@ class GroundEstimator(_Readiness):
         e[GROUND_EST_PARAMS.acc_comp] = 1.0 if c.accel_compensation else 0.0
         e[GROUND_EST_PARAMS.vdot_tau] = 0.2
         self.readiness_params = c.readiness_params()
-        self.prm[GP_READY:GP_SIZE] = self.readiness_params.to_array()
+        self.prm[GP.nav_ready:GP.size] = self.readiness_params.to_array()
 
         self.streams = _sensor_streams(seed, name, "encoders")
 
-        self.st = np.zeros(GS_SIZE)
-        imu.imu_init(self.prm[GP_IMU:GP_MAG], self.st[GS_IMU:GS_IMU_OUT], self.streams[RNG_IMU], float(imu_dec))
-        mag.mag_init(self.prm[GP_MAG:GP_GNSS], self.st[GS_MAG:GS_MAG_OUT], float(mag_dec))
-        gnss.gnss_init(self.prm[GP_GNSS:GP_ENC], self.st[GS_GNSS:GS_GNSS_OUT], self.streams[RNG_GNSS],
+        self.st = np.zeros(GS.size)
+        imu.imu_init(self.prm[GP.imu:GP.mag], self.st[GS.imu:GS.imu_out], self.streams[RNG_IMU], float(imu_dec))
+        mag.mag_init(self.prm[GP.mag:GP.gnss], self.st[GS.mag:GS.mag_out], float(mag_dec))
+        gnss.gnss_init(self.prm[GP.gnss:GP.enc], self.st[GS.gnss:GS.gnss_out], self.streams[RNG_GNSS],
                        float(gnss_dec), float(lat_steps))
-        enc.encoders_init(self.prm[GP_ENC:GP_ATT], self.st[GS_ENC:GS_ENC_OUT], float(enc_dec))
-        self.st[GS_ATT:GS_ODO] = att.new_state()
-        self.st[GS_ODO:GS_EST] = odo.new_state()
-        self.st[GS_EST + GE_T_FIX] = -np.inf
-        for k in range(GE_RING_SLOTS):
-            self.st[GS_EST + GE_RING + 3 * k] = -np.inf
-        self.st[GS_READY:GS_SIZE] = rdy.new_state()
+        enc.encoders_init(self.prm[GP.enc:GP.nav], self.st[GS.enc:GS.enc_out], float(enc_dec))
+        self.st[GS.nav:GS.nav_odo] = att.new_state()
+        self.st[GS.nav_odo:GS.nav_est] = odo.new_state()
+        self.st[GS.nav_est + GE.t_fix] = -np.inf
+        for k in range(RING_SLOTS):
+            self.st[GS.nav_est + GE.ring + 3 * k] = -np.inf
+        self.st[GS.nav_ready:GS.size] = rdy.new_state()
         self.out = np.zeros(EST.size)
         self.out[EST.q] = 1.0
         self.out[EST.nav_ready_t] = np.nan
@@ -534,9 +515,9 @@ class GroundEstimator(_Readiness):
     def set_prior(self, pose) -> None:
         """The pose the robot was placed at (x, y NED m, ψ rad): its estimate until the fusion is seeded."""
         a = _finite_vector("navigation: initial_pose", pose, 3)
-        self.st[GS_EST + GE_PRIOR:GS_EST + GE_PRIOR + 3] = a
-        self.st[GS_EST + GE_PRIOR_SET] = 1.0
-        write_ground_out(0.0, self.st[GS_ATT:GS_SIZE], self.out)
+        self.st[GS.nav_est + GE.prior:GS.nav_est + GE.prior + 3] = a
+        self.st[GS.nav_est + GE.prior_set] = 1.0
+        write_ground_out(0.0, self.st[GS.nav:GS.size], self.out)
 
     def step(self, step: int, t: float, x: float, y: float, psi: float, v: float, omega: float,
              wheel_rate_r: float, wheel_rate_l: float) -> None:
@@ -562,15 +543,15 @@ def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_
     ground_sense_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_l, prm, st, streams, out)
     imu_s, mag_s, gnss_s, enc_s = ground_sample_records(st)
     if nav_idle(imu_s, mag_s, gnss_s, enc_s, out):  # most steps: the estimate only ages
-        out[EST.t_since_fix] = t - st[GS_EST + GE_T_FIX]
+        out[EST.t_since_fix] = t - st[GS.nav_est + GE.t_fix]
     else:
-        ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm[GP_ATT:GP_SIZE], st[GS_ATT:GS_SIZE], out)
+        ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm[GP.nav:GP.size], st[GS.nav:GS.size], out)
 
 
 @njit
 def ground_sample_records(st):
     """The sensors' sample records in the state (views): IMU, magnetometer, GNSS, encoders."""
-    return st[GS_IMU_OUT:GS_MAG], st[GS_MAG_OUT:GS_GNSS], st[GS_GNSS_OUT:GS_ENC], st[GS_ENC_OUT:GS_ATT]
+    return st[GS.imu_out:GS.mag], st[GS.mag_out:GS.gnss], st[GS.gnss_out:GS.enc], st[GS.enc_out:GS.nav]
 
 
 @njit
@@ -580,49 +561,49 @@ def ground_sense_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_l, 
     with a from v̇ and v ω. ``out`` is only read: before the next sensor event, with a valid estimate, the
     records are flagged "no new sample" without calling the sensors (the navigation then only ages the
     estimate, as the sensors' own steps would leave it)."""
-    g = GS_EST
-    dt = prm[GP_EST + GROUND_EST_PARAMS.dt]
+    g = GS.nav_est
+    dt = prm[GP.nav_est + GROUND_EST_PARAMS.dt]
     # truth -> sensor inputs: the wheel angles and the previous speed, every step
-    if st[g + GE_STARTED] == 0.0:
-        st[g + GE_STARTED] = 1.0
-        st[g + GE_V_PREV] = v
-        if st[g + GE_PRIOR_SET] == 0.0:
+    if st[g + GE.started] == 0.0:
+        st[g + GE.started] = 1.0
+        st[g + GE.v_prev] = v
+        if st[g + GE.prior_set] == 0.0:
             # no pose given: the robot was placed where the plant starts (the scenario's initial pose)
-            st[g + GE_PRIOR] = x
-            st[g + GE_PRIOR + 1] = y
-            st[g + GE_PRIOR + 2] = psi
-            st[g + GE_PRIOR_SET] = 1.0
+            st[g + GE.prior] = x
+            st[g + GE.prior + 1] = y
+            st[g + GE.prior + 2] = psi
+            st[g + GE.prior_set] = 1.0
     else:
-        st[g + GE_ANGLE] += wheel_rate_r * dt
-        st[g + GE_ANGLE + 1] += wheel_rate_l * dt
-    v_prev = st[g + GE_V_PREV]
-    st[g + GE_V_PREV] = v
-    if st[g + GE_LAST_STEP] < step < st[g + GE_NEXT_EVENT] and out[EST.valid] > 0.0:
+        st[g + GE.angle] += wheel_rate_r * dt
+        st[g + GE.angle + 1] += wheel_rate_l * dt
+    v_prev = st[g + GE.v_prev]
+    st[g + GE.v_prev] = v
+    if st[g + GE.last_step] < step < st[g + GE.next_event] and out[EST.valid] > 0.0:
         # no sensor samples or delivers on this step (most physics steps): do what their step kernels
         # would do (flag "no new sample") without calling them
-        st[GS_IMU_OUT + imu.OUT.new] = 0.0
-        st[GS_MAG_OUT + mag.OUT.new] = 0.0
-        st[GS_GNSS_OUT + gnss.OUT.new] = 0.0
-        st[GS_ENC_OUT + enc.OUT.new] = 0.0
-        st[g + GE_LAST_STEP] = step
+        st[GS.imu_out + imu.OUT.new] = 0.0
+        st[GS.mag_out + mag.OUT.new] = 0.0
+        st[GS.gnss_out + gnss.OUT.new] = 0.0
+        st[GS.enc_out + enc.OUT.new] = 0.0
+        st[g + GE.last_step] = step
         return
     _ground_sensors(step, t, x, y, psi, v, omega, (v - v_prev) / dt, prm, st, streams)
-    st[g + GE_LAST_STEP] = step
-    st[g + GE_NEXT_EVENT] = min(_next_sample(step, st[GS_IMU + imu.STATE.decim]),
-                                _next_sample(step, st[GS_MAG + mag.STATE.decim]),
-                                _next_sample(step, st[GS_ENC + enc.STATE.decim]),
-                                gnss.gnss_next_event(st[GS_GNSS:GS_GNSS_OUT], step))
+    st[g + GE.last_step] = step
+    st[g + GE.next_event] = min(_next_sample(step, st[GS.imu + imu.STATE.decim]),
+                                _next_sample(step, st[GS.mag + mag.STATE.decim]),
+                                _next_sample(step, st[GS.enc + enc.STATE.decim]),
+                                gnss.gnss_next_event(st[GS.gnss:GS.gnss_out], step))
 
 
 @njit
 def _ground_sensors(step, t, x, y, psi, v, omega, vdot, prm, st, streams):
     """The sensors of ``ground_sense_step`` on a step where one may sample (``vdot``: the plant's v̇)."""
-    ge = st[GS_EST:GS_SIZE]
+    ge = st[GS.nav_est:GS.size]
     # the sensors read the truth only at their sampling steps: on the others it is not formed
-    attitude_due = step % int(st[GS_IMU + imu.STATE.decim]) == 0 or step % int(st[GS_MAG + mag.STATE.decim]) == 0
+    attitude_due = step % int(st[GS.imu + imu.STATE.decim]) == 0 or step % int(st[GS.mag + mag.STATE.decim]) == 0
     c = 1.0
     s = 0.0
-    if attitude_due or step % int(st[GS_GNSS + gnss.STATE.decim]) == 0:
+    if attitude_due or step % int(st[GS.gnss + gnss.STATE.decim]) == 0:
         c = math.cos(psi)
         s = math.sin(psi)
     q = (1.0, 0.0, 0.0, 0.0)
@@ -637,11 +618,11 @@ def _ground_sensors(step, t, x, y, psi, v, omega, vdot, prm, st, streams):
     vw = (v * c, v * s, 0.0)
 
     imu_s, mag_s, gnss_s, enc_s = ground_sample_records(st)
-    imu.imu_step(prm[GP_IMU:GP_MAG], st[GS_IMU:GS_IMU_OUT], streams[RNG_IMU], step, t, w_b, f_b, imu_s)
-    mag.mag_step(prm[GP_MAG:GP_GNSS], st[GS_MAG:GS_MAG_OUT], streams[RNG_MAG], step, t, q, p, mag_s)
-    gnss.gnss_step(prm[GP_GNSS:GP_ENC], st[GS_GNSS:GS_GNSS_OUT], streams[RNG_GNSS], step, t, p, vw, gnss_s)
-    enc.encoders_step(prm[GP_ENC:GP_ATT], st[GS_ENC:GS_ENC_OUT], streams[RNG_ENC], step, t,
-                      ge[GE_ANGLE], ge[GE_ANGLE + 1], enc_s)
+    imu.imu_step(prm[GP.imu:GP.mag], st[GS.imu:GS.imu_out], streams[RNG_IMU], step, t, w_b, f_b, imu_s)
+    mag.mag_step(prm[GP.mag:GP.gnss], st[GS.mag:GS.mag_out], streams[RNG_MAG], step, t, q, p, mag_s)
+    gnss.gnss_step(prm[GP.gnss:GP.enc], st[GS.gnss:GS.gnss_out], streams[RNG_GNSS], step, t, p, vw, gnss_s)
+    enc.encoders_step(prm[GP.enc:GP.nav], st[GS.enc:GS.enc_out], streams[RNG_ENC], step, t,
+                      ge[GE.angle], ge[GE.angle + 1], enc_s)
 
 
 @njit
@@ -652,7 +633,7 @@ def ground_estimate_run(step0, X, prm, st, streams, out, log):
     st = arrays[1]
     streams = arrays[2]
     out = arrays[3]
-    dt = prm[GP_EST + GROUND_EST_PARAMS.dt]
+    dt = prm[GP.nav_est + GROUND_EST_PARAMS.dt]
     for k in range(X.shape[0]):
         step = step0 + k
         r = X[k]

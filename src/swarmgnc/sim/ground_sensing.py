@@ -97,6 +97,6 @@ def _mocap_samples(sensors, source):
 @implements(sensor_samples, EstimatedSensors)
 def _estimated_samples(sensors, source):
     st = source.st  # es.ground_sample_records's views, made here: a call returning them costs more
-    return (st[es.GS_IMU_OUT:es.GS_MAG], st[es.GS_MAG_OUT:es.GS_GNSS], st[es.GS_GNSS_OUT:es.GS_ENC],
-            st[es.GS_ENC_OUT:es.GS_ATT])
+    return (st[es.GS.imu_out:es.GS.mag], st[es.GS.mag_out:es.GS.gnss], st[es.GS.gnss_out:es.GS.enc],
+            st[es.GS.enc_out:es.GS.nav])
 
