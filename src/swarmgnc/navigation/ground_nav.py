@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from swarmgnc.core.jit import njit
+from swarmgnc.core.jit import njit, njit_inline
 from swarmgnc.core.layout import XYZ, Layout, concat
 from swarmgnc.core.rotations import wrap_angle
 from swarmgnc.navigation import attitude as att
@@ -95,11 +95,13 @@ def _no_filter_sample(imu_s, gnss_s, enc_s):
     return not (imu_s[imu.OUT.new] > 0.0 or enc_s[enc.OUT.new] > 0.0 or gnss_s[gnss.OUT.new] > 0.0)
 
 
-@njit
+@njit_inline
 def nav_idle(imu_s, mag_s, gnss_s, enc_s, out):
     """Whether ``ground_nav_update`` would only age the estimate (no new sample, a valid estimate): most
-    physics steps, which a caller can then serve without the call and the views it makes."""
-    return mag_s[mag.OUT.new] == 0.0 and _no_filter_sample(imu_s, gnss_s, enc_s) and out[EST.valid] > 0.0
+    physics steps, which a caller can then serve without the call and the views it makes. Inlined: on those
+    steps a call, passing five arrays, cost more than the check."""
+    return (imu_s[imu.OUT.new] == 0.0 and mag_s[mag.OUT.new] == 0.0 and gnss_s[gnss.OUT.new] == 0.0
+            and enc_s[enc.OUT.new] == 0.0 and out[EST.valid] > 0.0)
 
 
 @njit
