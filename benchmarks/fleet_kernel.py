@@ -1,13 +1,14 @@
-"""CPU time per drone-step of the quadrotor fleet kernels against the fleet size: ``quad_fleet_advance`` (serial)
-and ``quad_fleet_advance_parallel`` (prange, on however many threads NUMBA_NUM_THREADS gives), on the sky grid's
-drones (aero, BS, mocap source, trajectory mode, no wind) at a fixed number of physics steps per call.
+"""CPU time per drone-step of the quadrotor fleet kernel against the fleet size: ``quad_fleet_advance`` on the
+whole fleet (serial) and ``QuadFleet.advance`` with two threads (the same kernel on half the fleet each), on the
+sky grid's drones (aero, BS, mocap source, trajectory mode, no wind) at a fixed number of physics steps per call.
 
     NUMBA_NUM_THREADS=1 python benchmarks/fleet_kernel.py [--n 10,100,300,1000,3000] [--steps 20] [--repeats 7]
 
 The kernels are timed alternately (process CPU time), ``--repeats`` samples each; prints min and median ns per
 drone-step and the bytes of fleet arrays per drone. This is how the cost of reference counting in the serial
 loop was found (docs/dev/kernels.md, "Borrowed arrays"): the cost was flat in N, and the prange kernel on one
-thread was faster than the serial one until the serial loop borrowed its arrays.
+thread (before the robot was a tuple of parts) was faster than the serial one until the serial loop borrowed its
+arrays.
 """
 
 from __future__ import annotations
@@ -32,6 +33,14 @@ def sky_fleet(n: int):
                       for i in range(n)])
 
 
+def _leaves(part):
+    if isinstance(part, np.ndarray):
+        yield part
+    else:
+        for f in part:
+            yield from _leaves(f)
+
+
 def main(argv=None) -> int:
     from swarmgnc.sim import fleet as F
 
@@ -41,23 +50,34 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--drone-steps", type=float, default=1e6, help="drone-steps per timed sample")
     args = ap.parse_args(argv)
-    kernels = {"serial": F.quad_fleet_advance, "prange": F.quad_fleet_advance_parallel}
     for n in (int(v) for v in args.n.split(",")):
-        fleet = sky_fleet(n)
+        fleet, halves = sky_fleet(n), sky_fleet(n)
+        halves.threads, halves.steps_per_period = 2, args.steps
+        halves._slices = [(halves.ctrl_every[a:b], F._part_slice(halves.robot, a, b)) for a, b in ((0, n // 2), (n // 2, n))]
+
+        def serial(steps, step, dt, f=fleet):
+            F.quad_fleet_advance(steps, step, dt, f.ctrl_every, f.robot, f._no_log)
+
+        def threads(steps, step, dt, f=halves):
+            f.step = step
+            f.advance()
+
+        kernels = {"serial": serial, "2 threads": threads}
         for kernel in kernels.values():  # compile (or load) before timing
-            kernel(args.steps, 0, fleet.dt, fleet._arrays)
+            kernel(args.steps, 0, fleet.dt)
         step = args.steps
         calls = max(2, int(args.drone_steps // (args.steps * n)))
         ns = {name: [] for name in kernels}
         for rep in range(args.repeats):
             for name, kernel in kernels.items():
-                fleet.block["a_cmd"][:] = 0.2 * np.sin(np.arange(n) + rep)[:, None]  # keep the drones moving
+                for f in (fleet, halves):
+                    f.block["a_cmd"][:] = 0.2 * np.sin(np.arange(n) + rep)[:, None]  # keep the drones moving
                 t0 = time.process_time()
                 for _ in range(calls):
-                    kernel(args.steps, step, fleet.dt, fleet._arrays)
+                    kernel(args.steps, step, fleet.dt)
                     step += args.steps
                 ns[name].append((time.process_time() - t0) / (calls * args.steps * n) * 1e9)
-        per_drone = sum(a.nbytes for a in fleet._arrays) / n
+        per_drone = sum(a.nbytes for a in {id(a): a for a in _leaves(fleet.robot)}.values()) / n
         cells = "  ".join(f"{name} min {min(v):6.1f} median {statistics.median(v):6.1f}" for name, v in ns.items())
         print(f"N = {n:5d}  {per_drone:6.0f} B per drone  ns per drone-step: {cells}", flush=True)
     return 0

@@ -25,3 +25,15 @@ def test_readme_python_examples_run_and_track_the_circle():
         if "QuadSim" in code:
             worst = float(out.getvalue().split()[-1])
             assert 0.0 < worst < 0.3
+
+
+def test_onboard_example_flies_the_circle():
+    """docs/onboard.md: a robot's main loop on the onboard API, the plant standing in for the hardware."""
+    doc = README.parent / "docs" / "onboard.md"
+    blocks = _python_blocks(doc.read_text())
+    assert len(blocks) == 1
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(blocks[0], str(doc), "exec"), {})
+    worst = float(out.getvalue().split()[-1])
+    assert 0.0 < worst < 0.1  # centimetres off the 1.5 m circle, as the simulator flies it

@@ -15,12 +15,12 @@ from swarmgnc.vehicles.quadrotor import QuadrotorParams, hover_state
 from swarmgnc.vehicles.wind import WindParams
 
 
-def _quads(source, n=4):
+def _quads(source, n=4, controller="bs"):
     p = QuadrotorParams.preset("aero")
     wind = WindParams(mean=(1.0, 0.5, 0.0), gust_model="gauss_markov", gust_sigma=(0.5, 0.5, 0.2))
     return [QuadSim(QuadSimConfig(path=None, initial_state=hover_state((2.0 * i, 0.0, -5.0), 0.1 * i, p),
                                   state_source=source, wind=wind, seed=7, name=f"d{i}",
-                                  controller="pid" if i == 1 else "bs")) for i in range(n)]
+                                  controller=controller)) for i in range(n)]
 
 
 def _commands(k, n):
@@ -46,7 +46,9 @@ def _estimates(fleet):
 @pytest.mark.parametrize("source", ["truth", "mocap", "estimated"])
 @pytest.mark.parametrize("threads", [1, 2])
 def test_quad_fleet_matches_robots_advanced_one_by_one(source, threads):
-    alone, fleet_sims = _quads(source), _quads(source)
+    # one fleet holds one set of parts (a mixed team is split by group_by_shape): the PID flies the mocap fleet
+    controller = "pid" if source == "mocap" else "bs"
+    alone, fleet_sims = _quads(source, controller=controller), _quads(source, controller=controller)
     fleet = QuadFleet(fleet_sims, threads=threads)
     for k in range(60):  # 1.2 s: past the mocap start-up; the estimated source still aligning is fine
         p, v, a = _commands(k, len(alone))
@@ -109,6 +111,13 @@ def test_fleet_groups_by_array_shapes():
     a = _quads("mocap", 2) + _quads("estimated", 2)
     groups = group_by_shape(a, QUAD_ARRAYS, QUAD_TUPLES)
     assert groups == [[0, 1], [2, 3]]  # the estimated source carries bigger navigation arrays
+
+
+def test_fleet_groups_by_parts():
+    a = _quads("mocap", 2) + _quads("truth", 1) + _quads("mocap", 1, controller="pid") + _quads("mocap", 1)
+    assert group_by_shape(a, QUAD_ARRAYS, QUAD_TUPLES) == [[0, 1, 4], [2], [3]]
+    with pytest.raises(ValueError, match="same parts"):
+        QuadFleet(a[:4])
 
 
 def test_batch_messages_round_trip_and_bus():

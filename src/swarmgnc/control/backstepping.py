@@ -55,6 +55,7 @@ from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_normalize, quat_to_rot, rot_to_euler_zyx,
                                      rot_to_quat)
 from swarmgnc.core.curves import PATH, path_closest_gamma, path_jet
+from swarmgnc.core.parts import controller_step, is_part, part_class, reference_begin, reference_end, reference_sample
 
 # The big per-call pieces of the step kernels (the law, the desired frame, the yaw reference) are @njit_inline,
 # inlined into their callers at numba's level: as separate functions each call passed a dozen arrays (a
@@ -1065,3 +1066,58 @@ class BacksteppingController:
             bs_step_traj(x, float(dt), self.ref, yaw_in, self.settings, self.gains_arr, self.mass,
                          self.J_diag, self.state, self.out)
         return self.out[OUT.t:OUT.t + 4].copy()
+
+
+# ---- as the quadrotor's parts (core.parts) ---------------------------------------------------------------
+# the path reference: p_d(γ(t)) with γ by the timing law of MATH_SPEC §3.6, whose chain lives in ``state``
+# (STATE.gamma, the controller state array) and whose gains in ``gains`` (the BS gains array)
+PathReference = part_class("PathReference", "table settings yaw jet path_jet gains state")
+BsController = part_class("BsController", "gains state")
+
+
+@reference_begin.of(PathReference)
+def _path_begin(ref):
+    pass
+
+
+@reference_end.of(PathReference)
+def _path_end(ref, dt):
+    pass
+
+
+@reference_sample.of(PathReference)
+def _path_sample(ref, t, dt, p, v):
+    chain = ref.state[STATE.gamma:STATE.gamma + 4]
+    u_gamma = path_reference_into(ref.table, chain, t, ref.settings, ref.gains, p, v, ref.jet, ref.path_jet)
+    gamma_chain_advance(chain, u_gamma, ref.gains[GAINS.omega_gamma], ref.gains[GAINS.zeta_gamma], dt)
+
+
+@njit
+def _bs_wrench(ctrl, landed, wrench, out):
+    for i in range(4):
+        wrench[i] = out[i]
+    if landed:
+        for i in range(3):
+            ctrl.state[STATE.dhat + i] = 0.0  # the ground's reaction is not a disturbance to learn
+    return out[OUT.v]
+
+
+@controller_step.implement
+def _bs_controller_step(ctrl, ref, x, t, dt, mass, J, T_min, T_max, landed, sat_flags, wrench, out, R):
+    if not is_part(ctrl, BsController):
+        return None
+    if is_part(ref, PathReference):  # the path's reference is part of the law (its γ chain, its heading)
+        def impl(ctrl, ref, x, t, dt, mass, J, T_min, T_max, landed, sat_flags, wrench, out, R):
+            bs_step_path_into(x, t, dt, ref.table, ref.settings, ref.yaw, ctrl.gains, mass, J, ctrl.state, ref.jet,
+                              out, R, ref.path_jet)
+            return _bs_wrench(ctrl, landed, wrench, out)
+    else:  # any other reference gives its time jet in ref.jet
+        def impl(ctrl, ref, x, t, dt, mass, J, T_min, T_max, landed, sat_flags, wrench, out, R):
+            bs_step_traj_into(x, dt, ref.jet, ref.yaw, ref.settings, ctrl.gains, mass, J, ctrl.state, out, R)
+            return _bs_wrench(ctrl, landed, wrench, out)
+    return impl
+
+
+def quad_controller(config, params, bs_gains, bs_state):
+    """The quadrotor's backstepping part: its gains and state are the loop's (they carry the path's timing)."""
+    return BsController(bs_gains, bs_state)

@@ -69,6 +69,7 @@ from swarmgnc.control.backstepping import (
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout
+from swarmgnc.core.parts import controller_step, part_class, reference_sample
 from swarmgnc.core.rotations import normalized_quat_to_rot_into
 
 GRAVITY = 9.80665
@@ -259,3 +260,27 @@ def se3_step(x, ref, yaw_in, settings, gains, mass, J_diag, T_min, T_max, state,
         yaw = (settings[SETTINGS.yaw], 0.0, 0.0)
     _se3_law((x[0], x[1], x[2]), (x[3], x[4], x[5]), R, (x[10], x[11], x[12]), ref, yaw, gains, mass, J_diag,
              T_min, T_max, out)
+
+
+# ---- as the quadrotor's part (core.parts) ----------------------------------------------------------------
+Se3Controller = part_class("Se3Controller", "gains state")
+
+
+@controller_step.of(Se3Controller)
+def _se3_controller_step(ctrl, ref, x, t, dt, mass, J, T_min, T_max, landed, sat_flags, wrench, out, R):
+    reference_sample(ref, t, dt, x[0:3], x[3:6])
+    se3_step(x, ref.jet, ref.yaw, ref.settings, ctrl.gains, mass, J, T_min, T_max, ctrl.state, out, R)
+    for i in range(4):
+        wrench[i] = out[i]
+    return 0.0
+
+
+def quad_controller(config, params, bs_gains, bs_state):
+    """The quadrotor's SE(3) part from a ``QuadSimConfig`` (its ``se3_gains``; the preset's rotor drag fed
+    forward with ``bs_drag_feedforward``)."""
+    from dataclasses import replace
+
+    sg = config.se3_gains or Se3Gains()
+    if config.bs_drag_feedforward and not any(sg.drag):
+        sg = replace(sg, drag=params.rotor_drag)
+    return Se3Controller(sg.to_array(params.mass, params.inertia), se3_state_init(config.yaw))

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import part_class
 from swarmgnc.vehicles.quadrotor import ALLOC  # the allocator's array, packed from the plant's parameters
 
 SAT_T_HIGH = 0
@@ -206,3 +207,8 @@ def _allocate_n(u, P, omega_cmd, flags):
     for i in range(n):
         w2 = base_t + rp[i] + k * P[ALLOC.pinv + 4 * i + 3] * u[3]
         omega_cmd[i] = math.sqrt(min(max(w2, lo), hi))
+
+
+# the allocator as the quadrotor's part (core.parts): ``matrix`` its ALLOC array, ``wrench`` (4) in,
+# ``omega`` (N) rotor speed commands out, ``sat`` (N_SAT_FLAGS) the saturation flags
+Allocator = part_class("Allocator", "matrix wrench omega sat")

@@ -75,6 +75,7 @@ from swarmgnc.control.mixer import (  # noqa: F401 - re-exported: the flags the 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout, pack
+from swarmgnc.core.parts import controller_step, part_class, reference_sample
 from swarmgnc.core.rotations import cross, quat_conj, quat_mul, quat_to_rot, rot_to_quat
 
 GRAVITY = 9.80665
@@ -655,3 +656,24 @@ class PidController:
     @property
     def rate_integrator(self) -> np.ndarray:
         return self.state[STATE.rate_int:STATE.rate_int + 3].copy()
+
+
+# ---- as the quadrotor's part (core.parts) ----------------------------------------------------------------
+# ``accel``: the accelerometer the position loop may use (NaN: none, the quadrotor loop's case)
+PidController = part_class("PidController", "gains state accel")
+
+
+@controller_step.of(PidController)
+def _pid_controller_step(ctrl, ref, x, t, dt, mass, J, T_min, T_max, landed, sat_flags, wrench, out, R):
+    p, v = x[0:3], x[3:6]
+    reference_sample(ref, t, dt, p, v)
+    # no integration while landed (the ground carries what the integrators would)
+    pid_control(p, v, x[6:10], x[10:13], ctrl.accel, ref.jet, ref.yaw, ctrl.gains, mass, J, T_min, T_max,
+                sat_flags, landed, ctrl.state, dt, wrench)
+    return 0.0
+
+
+def quad_controller(config, params, bs_gains, bs_state):
+    """The quadrotor's PID part from a ``QuadSimConfig`` (its ``pid_gains``, ``pid_acceleration_ff``)."""
+    gains = config.pid_gains or PidGains(use_acceleration_ff=config.pid_acceleration_ff)
+    return PidController(gains.to_array(), pid_state_init(), np.full(3, np.nan))

@@ -20,6 +20,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import part_class, reference_begin, reference_end, reference_sample
 
 
 @njit
@@ -94,3 +95,25 @@ class ReferenceModel:
         out = self.jet(a)
         reference_model_step(self.state, a, self.omega_f, self.zeta_f, float(dt))
         return out
+
+
+# ---- as the quadrotor's reference part (core.parts) ------------------------------------------------------
+# the onboard reference model driven by guidance's acceleration command ``command`` (held over a guidance
+# period); ``params`` = (ω_f, ζ_f); ``jet`` (5, 3) the time jet the controller follows, ``yaw`` (3) the yaw
+# reference, ``settings`` the controllers' settings array (yaw mode)
+TrajectoryReference = part_class("TrajectoryReference", "model command params yaw settings jet")
+
+
+@reference_begin.of(TrajectoryReference)
+def _trajectory_begin(ref):
+    reference_model_jet(ref.model, ref.command, ref.params[0], ref.params[1], ref.jet)
+
+
+@reference_end.of(TrajectoryReference)
+def _trajectory_end(ref, dt):
+    reference_model_step(ref.model, ref.command, ref.params[0], ref.params[1], dt)
+
+
+@reference_sample.of(TrajectoryReference)
+def _trajectory_sample(ref, t, dt, p, v):
+    pass  # the jet is the model's, from reference_begin

@@ -6,7 +6,10 @@ fused; each mocap sample, when it becomes visible (after its latency), corrects 
 back-propagated to the sample's time stamp. The attitude is the newest sample's; the body rates are the gyro
 sample. The simulator (``sim.quad_loop``) draws the samples from the plant and calls these kernels.
 
-State ``src`` (``SOURCE.size``), indices ``S_*``; a mocap sample is a row ``(stamp, p (3), q (4))`` (``sensors.mocap``).
+State ``src`` (``SOURCE.size``); a mocap sample is a row ``(stamp, p (3), q (4))`` (``sensors.mocap``).
+
+As the quadrotor's ``mocap`` state source part (``MocapSource``, core.parts), the filter reads its inputs from a
+sample array laid out by ``MOCAP_SAMPLES`` (what ``onboard.QuadOnboard`` takes as ``samples``).
 """
 
 from __future__ import annotations
@@ -14,7 +17,9 @@ from __future__ import annotations
 import numba
 
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import XYZ, Layout
+from swarmgnc.core.parts import (
+    estimate_into, part_class, source_begin, source_estimate, source_holds, source_log, source_measure, source_update)
 from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_into
 from swarmgnc.sensors.imu import GRAVITY
 
@@ -28,6 +33,28 @@ SOURCE = Layout(
     valid=1,  # 1 once a sample has been fused
     f=3,  # measured specific force, body (3)
     seen=1,  # how many mocap samples were visible (old enough) at the last step (sensors.mocap_visible_count)
+)
+
+
+# a state source's parameters ("src_par" array), the mocap and the estimated sources'
+SOURCE_PARAMS = Layout(
+    "quad_loop_source_params",
+    omega_c=1,  # complementary-filter bandwidth (rad/s)
+    gyro_sigma=1,  # gyro white noise per sample (rad/s)
+    acc_sigma=1,  # accelerometer white noise per sample (m/s²)
+    align=1,  # estimated source: hold the rotor commands until this time (s), while navigation aligns
+)
+
+# the mocap source's sensor samples at one physics step (time t): what the filter reads
+MOCAP_SAMPLES = Layout(
+    "mocap_samples",
+    accel=XYZ,  # accelerometer: specific force (m/s², body FRD), sampled every step
+    gyro=XYZ,  # gyro: body rates (rad/s, body FRD) ...
+    gyro_new=1,  # ... 1 when sampled at this step (the control steps)
+    pose_new=1,  # 1 when a mocap pose became visible (after its latency) at this step ...
+    pose=("t", "n", "e", "d", "qw", "qx", "qy", "qz"),  # ... that pose: its stamp (s), p (m, NED), q (body→NED)
+    visible=1,  # how many poses have become visible so far
+    prior=13,  # until a first pose: the state (p, v, q, ω as the plant's) the controller flies on
 )
 
 
@@ -71,3 +98,58 @@ def mocap_fuse(t, sample, src, omega_c, R):
         src[SOURCE.q + i] = sample[4 + i]
     src[SOURCE.last] = stamp
     quat_to_rot_into((src[SOURCE.q], src[SOURCE.q + 1], src[SOURCE.q + 2], src[SOURCE.q + 3]), R)
+
+
+# ---- as the quadrotor's state source part (core.parts) ---------------------------------------------------
+# ``src`` the filter state (SOURCE), ``params`` SOURCE_PARAMS, ``samples`` MOCAP_SAMPLES, ``rot`` (3, 3) the
+# rotation of the attitude last fused, ``vec`` (3) scratch
+MocapSource = part_class("MocapSource", "src params samples rot vec")
+
+
+@source_begin.of(MocapSource)
+def _mocap_begin(s):
+    src = s.src
+    quat_to_rot_into((src[SOURCE.q], src[SOURCE.q + 1], src[SOURCE.q + 2], src[SOURCE.q + 3]), s.rot)
+
+
+@source_update.of(MocapSource)
+def _mocap_update(s, t, dt, landed):
+    src, smp = s.src, s.samples
+    for i in range(3):
+        src[SOURCE.f + i] = smp[MOCAP_SAMPLES.accel + i]
+    if smp[MOCAP_SAMPLES.gyro_new] != 0.0:
+        for i in range(3):
+            src[SOURCE.w + i] = smp[MOCAP_SAMPLES.gyro + i]
+    mocap_predict(src, s.rot, dt, s.vec)
+    if smp[MOCAP_SAMPLES.pose_new] != 0.0:
+        src[SOURCE.seen] = smp[MOCAP_SAMPLES.visible]
+        mocap_fuse(t, smp[MOCAP_SAMPLES.pose:MOCAP_SAMPLES.pose + 8], src, s.params[SOURCE_PARAMS.omega_c], s.rot)
+
+
+@source_holds.of(MocapSource)
+def _mocap_holds(s, t):
+    return False
+
+
+@source_measure.of(MocapSource)
+def _mocap_measure(s, x):
+    if s.src[SOURCE.valid] == 0.0:  # before a first pose: the prior
+        for i in range(13):
+            x[i] = s.samples[MOCAP_SAMPLES.prior + i]
+    else:
+        estimate_into(s.src, SOURCE.p, SOURCE.v, SOURCE.q, SOURCE.w, x[0:3], x[3:6], x[6:10], x[10:13])
+
+
+@source_log.of(MocapSource)
+def _mocap_log(s):
+    a = s.src
+    return ((a[SOURCE.p], a[SOURCE.p + 1], a[SOURCE.p + 2]), (a[SOURCE.v], a[SOURCE.v + 1], a[SOURCE.v + 2]),
+            (a[SOURCE.q], a[SOURCE.q + 1], a[SOURCE.q + 2], a[SOURCE.q + 3]), 0.0)
+
+
+@source_estimate.of(MocapSource)
+def _mocap_estimate(s, x, p, v, q, w):
+    if s.src[SOURCE.valid] == 0.0:
+        estimate_into(x, 0, 3, 6, 10, p, v, q, w)
+    else:
+        estimate_into(s.src, SOURCE.p, SOURCE.v, SOURCE.q, SOURCE.w, p, v, q, w)

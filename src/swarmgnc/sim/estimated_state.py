@@ -49,6 +49,10 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
+from swarmgnc.core.parts import (
+    estimate_into, part_class, sensors_sample, source_begin, source_estimate, source_holds, source_log, source_measure,
+    source_update)
 from swarmgnc.core.rng import make_stream
 from swarmgnc.navigation import attitude as att
 from swarmgnc.navigation import ground_nav as gnav
@@ -56,6 +60,7 @@ from swarmgnc.navigation import odometry as odo
 from swarmgnc.navigation import position as pos
 from swarmgnc.navigation import quad_nav as qnav
 from swarmgnc.navigation import readiness as rdy
+from swarmgnc.navigation.mocap_fusion import SOURCE_PARAMS
 from swarmgnc.navigation.ground_nav import (  # the ground navigation's own parameters and state (re-exported)
     GE_ANGLE, GE_LAST_STEP, GE_NEXT_EVENT, GE_PRIOR, GE_PRIOR_SET, GE_RING, GE_RING_SLOTS, GE_STARTED, GE_T_FIX,
     GE_V_PREV, GROUND_EST_PARAMS, ground_nav_update, write_ground_out)
@@ -331,24 +336,44 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
 
     Truth in: ``p``, ``v`` (NED m, m/s), ``q`` (body→NED), ``omega`` (body rad/s), ``f_body`` the
     specific force R^T(v̇ − g u3) (m/s², body). Estimate out: ``out`` (EST.size), indices E_*."""
+    _prior_from_truth(st, p, q)
+    if _no_event(st, step, out):
+        # no sensor samples or delivers on this step (most physics steps): the estimate only ages
+        quad_nav_age(t, st[QS_ATT:QS_SIZE], out)
+        return
+    gnss_instant = _quad_sensors(step, t, p, v, q, omega, f_body, prm, st, streams)
+    quad_nav_update(t, gnss_instant, prm[QP_EST + EST_PARAMS.imu_dt], st[QS_IMU_OUT:QS_MAG], st[QS_MAG_OUT:QS_GNSS],
+                    st[QS_GNSS_OUT:QS_BARO], st[QS_BARO_OUT:QS_ATT], prm[QP_ATT:QP_SIZE], st[QS_ATT:QS_SIZE], hist, out)
+    _next_event(st, step)
+
+
+@njit
+def _prior_from_truth(st, p, q):
+    """No pose given: the vehicle was placed where the plant starts (the scenario's initial pose)."""
     if st[QS_EST + ES_PRIOR_SET] == 0.0:
-        # no pose given: the vehicle was placed where the plant starts (the scenario's initial pose)
         b = QS_EST + ES_PRIOR
         for i in range(3):
             st[b + i] = p[i]
         st[b + 3] = att.yaw_of_quat(q)
         st[QS_EST + ES_PRIOR_SET] = 1.0
+
+
+@njit
+def _no_event(st, step, out):
+    """Before the next sensor event (and with a valid estimate): flag "no new sample" as the sensors' step
+    kernels would, without calling them, and return True."""
     if st[QS_EST + ES_LAST_STEP] < step < st[QS_EST + ES_NEXT_EVENT] and out[EST.valid] > 0.0:
-        # no sensor samples or delivers on this step (most physics steps): do what their step kernels
-        # would do (flag "no new sample") without calling them; the estimate only ages
         st[QS_IMU_OUT + imu.OUT.new] = 0.0
         st[QS_MAG_OUT + mag.OUT.new] = 0.0
         st[QS_GNSS_OUT + gnss.OUT_NEW] = 0.0
         st[QS_BARO_OUT + baro.OUT.new] = 0.0
         st[QS_EST + ES_LAST_STEP] = step
-        quad_nav_age(t, st[QS_ATT:QS_SIZE], out)
-        return
-    _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, out)
+        return True
+    return False
+
+
+@njit
+def _next_event(st, step):
     st[QS_EST + ES_LAST_STEP] = step
     st[QS_EST + ES_NEXT_EVENT] = min(_next_sample(step, st[QS_IMU + imu.STATE.decim]),
                                      _next_sample(step, st[QS_MAG + mag.STATE.decim]),
@@ -357,21 +382,18 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
 
 
 @njit
-def _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, out):
-    """``quad_estimate_step`` on a step where a sensor may sample: the sensors, then the navigation."""
-    imu_s = st[QS_IMU_OUT:QS_MAG]
-    mag_s = st[QS_MAG_OUT:QS_GNSS]
-    gnss_s = st[QS_GNSS_OUT:QS_BARO]
-    baro_s = st[QS_BARO_OUT:QS_ATT]
-    imu.imu_step(prm[QP_IMU:QP_MAG], st[QS_IMU:QS_IMU_OUT], streams[RNG_IMU], step, t, omega, f_body, imu_s)
-    mag.mag_step(prm[QP_MAG:QP_GNSS], st[QS_MAG:QS_MAG_OUT], streams[RNG_MAG], step, t, q, p, mag_s)
-    gnss.gnss_step(prm[QP_GNSS:QP_BARO], st[QS_GNSS:QS_GNSS_OUT], streams[RNG_GNSS], step, t, p, v, gnss_s)
-    baro.baro_step(prm[QP_BARO:QP_ATT], st[QS_BARO:QS_BARO_OUT], streams[RNG_BARO], step, t, p[2], baro_s)
+def _quad_sensors(step, t, p, v, q, omega, f_body, prm, st, streams):
+    """The four sensors sampled from the truth into their records in ``st``; returns whether the receiver
+    takes a fix on this IMU sample's physics steps (the tilt reference stores its integral then)."""
+    imu.imu_step(prm[QP_IMU:QP_MAG], st[QS_IMU:QS_IMU_OUT], streams[RNG_IMU], step, t, omega, f_body,
+                 st[QS_IMU_OUT:QS_MAG])
+    mag.mag_step(prm[QP_MAG:QP_GNSS], st[QS_MAG:QS_MAG_OUT], streams[RNG_MAG], step, t, q, p, st[QS_MAG_OUT:QS_GNSS])
+    gnss.gnss_step(prm[QP_GNSS:QP_BARO], st[QS_GNSS:QS_GNSS_OUT], streams[RNG_GNSS], step, t, p, v,
+                   st[QS_GNSS_OUT:QS_BARO])
+    baro.baro_step(prm[QP_BARO:QP_ATT], st[QS_BARO:QS_BARO_OUT], streams[RNG_BARO], step, t, p[2],
+                   st[QS_BARO_OUT:QS_ATT])
     ep = prm[QP_EST:QP_SIZE]
-    # the receiver takes a fix on this IMU sample's physics steps (the tilt reference stores its integral)
-    gnss_instant = step % int(ep[EST_PARAMS.gnss_decim]) < int(ep[EST_PARAMS.imu_decim])
-    quad_nav_update(t, gnss_instant, ep[EST_PARAMS.imu_dt], imu_s, mag_s, gnss_s, baro_s, prm[QP_ATT:QP_SIZE],
-                    st[QS_ATT:QS_SIZE], hist, out)
+    return step % int(ep[EST_PARAMS.gnss_decim]) < int(ep[EST_PARAMS.imu_decim])
 
 
 @njit
@@ -382,6 +404,68 @@ def quad_estimate_run(step0, dt, P, V, Q, W, F, prm, st, hist, streams, out, log
         quad_estimate_step(step, step * dt, P[k], V[k], Q[k], W[k], F[k], prm, st, hist, streams, out)
         for j in range(EST.size):
             log[k, j] = out[j]
+
+
+# ---- as the quadrotor's parts (core.parts): the simulator's sensors, the onboard navigation -------------
+# The sample records (what navigation reads) sit in ``st`` at QS_IMU_OUT, QS_MAG_OUT, QS_GNSS_OUT, QS_BARO_OUT
+# (sensors.imu.OUT, magnetometer.OUT, gnss OUT_*, barometer.OUT), with ``flags`` (EST_FLAGS) beside them.
+EST_FLAGS = Layout("estimated_source_flags",
+                   gnss_instant=1)  # 1: the GNSS receiver takes a fix at this step's IMU sample
+EstimatedSensors = part_class("EstimatedSensors", "prm st streams flags out")
+EstimatedSource = part_class("EstimatedSource", "prm st hist out params flags")
+
+
+@sensors_sample.of(EstimatedSensors)
+def _estimated_sensors_sample(se, x, spec_force, t, step, control_now):
+    st = se.st
+    _prior_from_truth(st, x[0:3], x[6:10])
+    if _no_event(st, step, se.out):
+        se.flags[EST_FLAGS.gnss_instant] = 0.0
+        return
+    gnss_instant = _quad_sensors(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, se.prm, st, se.streams)
+    se.flags[EST_FLAGS.gnss_instant] = 1.0 if gnss_instant else 0.0
+    _next_event(st, step)
+
+
+@source_begin.of(EstimatedSource)
+def _estimated_begin(s):
+    pass
+
+
+@source_update.of(EstimatedSource)
+def _estimated_update(s, t, dt, landed):
+    prm, st, out = s.prm, s.st, s.out
+    st[QS_EST + ES_LANDED] = 1.0 if landed else 0.0  # the land detector
+    if (st[QS_IMU_OUT + imu.OUT.new] == 0.0 and st[QS_MAG_OUT + mag.OUT.new] == 0.0
+            and st[QS_GNSS_OUT + gnss.OUT_NEW] == 0.0 and st[QS_BARO_OUT + baro.OUT.new] == 0.0
+            and out[EST.valid] > 0.0):
+        quad_nav_age(t, st[QS_ATT:QS_SIZE], out)  # no sample: the estimate only ages
+        return
+    quad_nav_update(t, s.flags[EST_FLAGS.gnss_instant] != 0.0, prm[QP_EST + EST_PARAMS.imu_dt],
+                    st[QS_IMU_OUT:QS_MAG], st[QS_MAG_OUT:QS_GNSS], st[QS_GNSS_OUT:QS_BARO], st[QS_BARO_OUT:QS_ATT],
+                    prm[QP_ATT:QP_SIZE], st[QS_ATT:QS_SIZE], s.hist, out)
+
+
+@source_holds.of(EstimatedSource)
+def _estimated_holds(s, t):  # navigation aligning (pre-flight, as a real vehicle on the pad)
+    return s.out[EST.valid] == 0.0 or t < s.params[SOURCE_PARAMS.align]
+
+
+@source_measure.of(EstimatedSource)
+def _estimated_measure(s, x):
+    estimate_into(s.out, EST.p, EST.v, EST.q, EST.w, x[0:3], x[3:6], x[6:10], x[10:13])
+
+
+@source_log.of(EstimatedSource)
+def _estimated_log(s):
+    o = s.out
+    return ((o[EST.p], o[EST.p + 1], o[EST.p + 2]), (o[EST.v], o[EST.v + 1], o[EST.v + 2]),
+            (o[EST.q], o[EST.q + 1], o[EST.q + 2], o[EST.q + 3]), o[EST.degraded])
+
+
+@source_estimate.of(EstimatedSource)
+def _estimated_estimate(s, x, p, v, q, w):
+    estimate_into(s.out, EST.p, EST.v, EST.q, EST.w, p, v, q, w)
 
 
 # =====================================================================================================

@@ -6,8 +6,13 @@ first), and rebinds each robot's attributes to its row of that block, so the rob
 always show the fleet's current state. ``advance`` then calls the robots' own per-robot kernel
 (``quad_advance`` / ``ground_run_period``) for every robot inside one compiled loop — the same arithmetic, so
 a fleet gives bit-identical results to advancing the robots one at a time, with no Python per robot. With
-``threads > 1`` the loop over robots is a ``numba.prange``; robots share nothing and each draws from its own
-random streams, so the result does not depend on the thread count either.
+``threads > 1`` the robots are spread over threads (ground robots: a ``numba.prange``; quadrotors: the same
+kernel on a contiguous slice of the fleet per thread, the kernels releasing the GIL); robots share nothing and
+each draws from its own random streams, so the result does not depend on the thread count either.
+
+Quadrotors: the robot is a named tuple of parts (``quad_loop.QuadRobot``, core.parts); the fleet stacks each
+part's arrays generically (``core.parts.stack_parts``: the same classes holding (n, ...) arrays) and one
+kernel body loops over robots, calling ``quad_advance`` on each robot's row (``core.parts.part_row``).
 
 Robots can only share a block if their arrays have the same shapes; ``group_by_shape`` splits a list of robots
 into such groups (a typical scenario gives one group per kind).
@@ -19,6 +24,7 @@ numpy over the fleet.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 
 import numpy as np
@@ -27,10 +33,9 @@ from numba import prange
 
 from swarmgnc.control.ugv_kanayama import OUT
 from swarmgnc.core.jit import njit, njit_parallel
-from swarmgnc.navigation.mocap_fusion import SOURCE
-from swarmgnc.sim.estimated_state import EST
+from swarmgnc.core.parts import part_row, source_estimate, stack_parts
 from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_run_period
-from swarmgnc.sim.quad_loop import SRC_ESTIMATED, SRC_TRUTH, borrowed, quad_advance
+from swarmgnc.sim.quad_loop import borrowed, quad_advance
 from swarmgnc.vehicles import ground_robot as gr
 
 
@@ -59,6 +64,7 @@ def _signature(obj, names, tuples) -> tuple:
     sig = [(np.shape(getattr(obj, n)), np.asarray(getattr(obj, n)).dtype.str) for n in names]
     for name in tuples:
         sig += [(np.shape(a), np.asarray(a).dtype.str) for a in getattr(obj, name)]
+    sig.append(getattr(obj, "fleet_signature", ()))  # a robot built from parts: their classes and shapes
     return tuple(sig)
 
 
@@ -72,76 +78,57 @@ def group_by_shape(objs, names, tuples=()) -> list[list[int]]:
 
 
 # ================================================================================================ quadrotors
-# QuadSim's arrays in quad_advance's argument order (its scalars ctrl_every, src_kind, ctrl_kind, ref_kind are
-# stacked into per-robot integer arrays; "est_arrays" is a tuple of five arrays)
-QUAD_FIELDS = ("ctrl_every", "x", "P", "A", "W", "gust", "f_ext", "omega_cmd", "wrench", "sat_flags", "scratch",
-               "wind_now", "spec_force", "src_kind", "mocap_par", "mocap_buf", "stream", "src", "src_par",
-               "est_arrays", "ctrl_kind", "bs_gains", "bs_state", "pid_gains", "pid_state", "ref_kind",
-               "path_table", "settings", "refm_state", "a_cmd", "refm_par", "yaw_ref", "ref_jet", "work", "rot",
-               "path_jet", "gnd")
-QUAD_SCALARS = ("ctrl_every", "src_kind", "ctrl_kind", "ref_kind")
-QUAD_ARRAYS = tuple(f for f in QUAD_FIELDS if f not in QUAD_SCALARS and f != "est_arrays")
-QUAD_TUPLES = ("est_arrays",)
-
-
-# The tuple of arrays is unpacked once per call, not per robot, and quad_advance is called right here: a tuple or
-# an array handed to a compiled function costs a reference count up and down per array, so a helper taking the
-# tuple per robot cost more than the call (docs/dev/kernels.md has the figures). Hence the two loops below
-# repeat the same call. The arrays are borrowed (quad_loop.borrowed): the row views and quad_advance inside then
-# count no references, as in prange's body.
-@njit
-def quad_fleet_advance(n_steps, step0, dt, arrays):
-    """Advance every quadrotor of a fleet by ``n_steps`` physics steps from step ``step0``."""
-    (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
-     mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
-     bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
-     yaw_ref, ref_jet, work, rot, path_jet, gnd, no_log) = borrowed(arrays)
-    for i in range(x.shape[0]):
-        quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
-                     x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
-                     wind_now[i], spec_force[i],
-                     src_kind[i], mocap_par[i], mocap_buf[i], stream[i], src[i], src_par[i],
-                     est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
-                     ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
-                     ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
-                     ref_jet[i], work[i], rot[i], path_jet[i], gnd[i], no_log, 0)
-
-
-@njit_parallel
-def quad_fleet_advance_parallel(n_steps, step0, dt, arrays):
-    """The same, robots spread over numba's threads."""
-    (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
-     mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
-     bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
-     yaw_ref, ref_jet, work, rot, path_jet, gnd, no_log) = borrowed(arrays)
-    for i in prange(x.shape[0]):
-        quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
-                     x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
-                     wind_now[i], spec_force[i],
-                     src_kind[i], mocap_par[i], mocap_buf[i], stream[i], src[i], src_par[i],
-                     est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
-                     ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
-                     ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
-                     ref_jet[i], work[i], rot[i], path_jet[i], gnd[i], no_log, 0)
+# grouping (agents.Team, group_by_shape): a QuadSim's parts and their shapes (its ``fleet_signature``)
+QUAD_ARRAYS = ()
+QUAD_TUPLES = ()
+# arrays of a QuadSim the Python side reads over a fleet (``block``), stacked even where no part holds them
+_QUAD_VIEWS = ("x", "gnd", "src", "src_par", "refm_state", "a_cmd", "est_prm", "est_st", "est_hist", "est_streams",
+               "est_out")
 
 
 @njit
-def quad_fleet_estimates(src_kind, x, src, est_out, rows, p, v, q, w):
+def quad_fleet_advance(n_steps, step0, dt, ctrl_every, robots, no_log):
+    """Advance every quadrotor of a fleet (``robots``: a stacked ``QuadRobot``) by ``n_steps`` physics steps from
+    step ``step0``."""
+    robots = borrowed(robots)  # the row views and quad_advance inside then count no references
+    for i in range(ctrl_every.shape[0]):
+        quad_advance(n_steps, step0, dt, ctrl_every[i], 1, part_row(robots, i), no_log, 0)
+
+
+def _part_slice(part, lo: int, hi: int):
+    """Robots lo..hi-1 of a stacked part (views)."""
+    if isinstance(part, np.ndarray):
+        return part[lo:hi]
+    return type(part)(*(_part_slice(f, lo, hi) for f in part))
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """One thread pool per thread count, shared by the fleets (the kernels release the GIL: nogil)."""
+    if threads not in _POOLS:
+        _POOLS[threads] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="swarmgnc-fleet")
+    return _POOLS[threads]
+
+
+@njit
+def quad_fleet_estimates(robots, rows, p, v, q, w):
     """Row ``rows[j]`` of (p, v, q, ω) = what quadrotor j's onboard computer believes (``QuadSim.estimate``)."""
+    robots = borrowed(robots)
+    x = robots.plant.x
     for j in range(x.shape[0]):
         r = rows[j]
-        if src_kind[j] == SRC_ESTIMATED:
-            a, o_p, o_v, o_q, o_w = est_out[j], EST.p, EST.v, EST.q, EST.w
-        elif src_kind[j] == SRC_TRUTH or src[j, SOURCE.valid] == 0.0:
-            a, o_p, o_v, o_q, o_w = x[j], 0, 3, 6, 10
-        else:
-            a, o_p, o_v, o_q, o_w = src[j], SOURCE.p, SOURCE.v, SOURCE.q, SOURCE.w
-        for i in range(3):
-            p[r, i] = a[o_p + i]
-            v[r, i] = a[o_v + i]
-            w[r, i] = a[o_w + i]
-        for i in range(4):
-            q[r, i] = a[o_q + i]
+        source_estimate(part_row(robots.onboard.source, j), x[j], p[r], v[r], q[r], w[r])
+
+
+def _leaf_rows(part, stacked, j, out):
+    """id(array of robot j's part) → its row of the fleet's stacked part."""
+    if isinstance(part, np.ndarray):
+        out[id(part)] = stacked[j]
+        return
+    for a, b in zip(part, stacked):
+        _leaf_rows(a, b, j, out)
 
 
 @njit
@@ -184,28 +171,51 @@ class QuadFleet:
         self.steps_per_period = first.steps_per_period
         self.step = first.step
         self.threads = int(threads)
+        kinds = self.sims[0].fleet_signature
+        if any(s.fleet_signature != kinds for s in self.sims):
+            raise ValueError("QuadFleet: robots must have the same parts (state source, controller) and shapes")
+        robots = [s.robot for s in self.sims]
+        self.robot = stack_parts(robots)
+        self.ctrl_every = np.array([s.ctrl_every for s in self.sims], dtype=np.int64)
+        # every robot's arrays become rows of the fleet's: its parts, and its attributes that are those arrays
         block = {}
-        for name in QUAD_FIELDS:
-            if name in QUAD_SCALARS:
-                block[name] = np.array([getattr(s, name) for s in self.sims], dtype=np.int64)
-            elif name == "est_arrays":
-                block[name] = tuple(_stack(self.sims, *_tuple_item(name, k)) for k in range(5))
-            else:
-                block[name] = _stack(self.sims, *_attr(name))
-        self.block = block
-        for s in self.sims:  # the estimator object reads the same rows as its simulator (its nav_ready, ...)
-            if getattr(s, "estimator", None) is not None:
+        for j, s in enumerate(self.sims):
+            rows = {}
+            _leaf_rows(robots[j], self.robot, j, rows)
+            for name in _QUAD_VIEWS:
+                if id(getattr(s, name)) not in rows:  # an array no part holds: stacked for the Python side
+                    stack = block.get(name)
+                    if stack is None:
+                        stack = block[name] = np.ascontiguousarray(np.stack([getattr(o, name) for o in self.sims]))
+                    rows[id(getattr(s, name))] = stack[j]
+            for name, value in list(vars(s).items()):
+                if isinstance(value, np.ndarray) and id(value) in rows:
+                    setattr(s, name, rows[id(value)])
+            s.robot = part_row(self.robot, j)
+            if getattr(s, "estimator", None) is not None:  # the estimator object reads its simulator's rows
                 s.estimator.prm, s.estimator.st, s.estimator.hist, s.estimator.streams, s.estimator.out = s.est_arrays
-        packed = []
-        for name in QUAD_FIELDS:
-            packed.extend(block[name] if name == "est_arrays" else [block[name]])
-        packed.append(np.zeros((0, 1)))  # no per-robot fast log: the engine records at the guidance rate
-        self._arrays = tuple(packed)
+        for name in _QUAD_VIEWS:
+            if name not in block:
+                first = getattr(self.sims[0], name)
+                block[name] = first.base if first.base is not None and first.base.shape[0] == self.n else first
+        block["src_kind"] = np.array([s.src_kind for s in self.sims], dtype=np.int64)
+        block["est_arrays"] = tuple(block[n] for n in ("est_prm", "est_st", "est_hist", "est_streams", "est_out"))
+        self.block = block
+        self._no_log = np.zeros((0, 1))  # no per-robot fast log: the engine records at the guidance rate
+        # threads > 1: the same kernel on contiguous slices of the fleet, one per thread
+        cuts = np.linspace(0, self.n, min(self.threads, self.n) + 1).astype(int)
+        self._slices = [(self.ctrl_every[lo:hi], _part_slice(self.robot, lo, hi)) for lo, hi in zip(cuts[:-1], cuts[1:])]
 
     def advance(self) -> None:
         """One guidance period for every robot."""
-        kernel = quad_fleet_advance_parallel if self.threads > 1 else quad_fleet_advance
-        kernel(self.steps_per_period, self.step, self.dt, self._arrays)
+        n, step, dt, no_log = self.steps_per_period, self.step, self.dt, self._no_log
+        if len(self._slices) > 1:
+            jobs = [_pool(len(self._slices)).submit(quad_fleet_advance, n, step, dt, ce, part, no_log)
+                    for ce, part in self._slices]
+            for job in jobs:
+                job.result()
+        else:
+            quad_fleet_advance(n, step, dt, self.ctrl_every, self.robot, no_log)
         self.step += self.steps_per_period
         for s in self.sims:
             s.step = self.step
@@ -228,8 +238,7 @@ class QuadFleet:
 
     def write_estimates(self, rows, p, v, q, w) -> None:
         """Rows ``rows`` of the team's (p, v, q, ω) arrays = what each onboard computer believes."""
-        b = self.block
-        quad_fleet_estimates(b["src_kind"], b["x"], b["src"], b["est_arrays"][4], rows, p, v, q, w)
+        quad_fleet_estimates(self.robot, rows, p, v, q, w)
 
     def write_truth(self, rows, p, v, q) -> None:
         """The true (p, v, q) into rows ``rows`` — for the record and collision checks only."""

@@ -1,8 +1,15 @@
 """The quadrotor's compiled fast loop (DESIGN "The two loops").
 
 One call of ``quad_advance`` advances one quadrotor by ``n_steps`` physics steps (normally one guidance
-period): state source → reference → controller → allocator at the control rate, wind and RK4 plant at the
-physics rate, a log row at the log rate. No Python runs per physics step.
+period). Each step: the sensors sampled from the plant (``sensors_sample``) → the onboard GNC step
+(``onboard.quadrotor.onboard_step``: state source every step; reference → controller → allocator at the
+control rate) → wind and RK4 plant and ground → a log row at the log rate. No Python runs per physics step.
+
+The loop takes the robot as one named tuple of parts (``QuadRobot``: the onboard parts, the sensors, the
+plant; core.parts): each part kind is its own class, and numba picks its code when it types the loop, so a
+run compiles only the parts it flies (a mocap-fed backstepping drone never types the estimated navigation,
+the PID or the SE(3) controller). The registries ``CONTROLLERS`` and ``SOURCES`` name the parts a
+``QuadSimConfig`` can choose.
 
 State sources (what the onboard controller sees; it never reads the plant state otherwise):
 * ``truth``: the plant state itself (controller-only studies).
@@ -48,44 +55,64 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numba import config as _numba_config
-from numba.core import types as _types
-from numba.extending import intrinsic as _intrinsic
-from numba.np.arrayobj import make_array as _make_array
-
 from swarmgnc.control import backstepping as bs
 from swarmgnc.control import geometric as geo
 from swarmgnc.control import pid
-from swarmgnc.control.mixer import N_SAT_FLAGS, allocate
+from swarmgnc.control.mixer import N_SAT_FLAGS, Allocator
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout
+from swarmgnc.core.parts import borrowed, part_class, part_kinds, sensors_sample, source_log  # noqa: F401 (borrowed: re-exported)
 from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_t_into
-from swarmgnc.guidance.reference_model import reference_model_jet, reference_model_step
-from swarmgnc.navigation.mocap_fusion import (  # the mocap source's filter (its state layout is used here too)
-    SOURCE, mocap_fuse, mocap_predict)
-from swarmgnc.sensors.mocap import (
-    MocapParams, mocap_row, mocap_sample_due, mocap_update_state, mocap_visible_count, new_buffer)
+from swarmgnc.guidance.reference_model import TrajectoryReference
+from swarmgnc.navigation.mocap_fusion import (  # noqa: F401 (SOURCE_PARAMS: re-exported)
+    MOCAP_SAMPLES, SOURCE, SOURCE_PARAMS, MocapSource)
+from swarmgnc.navigation.truth_source import TruthSource
+from swarmgnc.onboard.quadrotor import (  # noqa: F401 (the work and ground layouts: re-exported)
+    GROUND, ROT_CTRL, ROT_TRUE, WORK, QuadOnboardParts, new_work, onboard_begin, onboard_step)
+from swarmgnc.sensors.mocap import MocapParams, new_buffer
 from swarmgnc.sim import estimated_state as es
+from swarmgnc.sim.quad_sensors import MocapSensors, TruthSensors
 from swarmgnc.vehicles.quadrotor import (
     GRAVITY, MAX_ROTORS, QP, QuadrotorParams, hover_state, quad_rk4_step)
 from swarmgnc.vehicles.wind import (
     GUST_NONE, WIND, WindParams, gust_coefficients, gust_state_new,
     gust_step_cached, wind_at)
 
+# the state source and reference kinds, for the Python side (the loop's parts are chosen by class)
 SRC_TRUTH = 0
 SRC_MOCAP = 1
 SRC_ESTIMATED = 2
-SOURCES = {"truth": SRC_TRUTH, "mocap": SRC_MOCAP, "estimated": SRC_ESTIMATED}
-
-CTRL_BS = 0
-CTRL_PID = 1
-CTRL_SE3 = 2
-CONTROLLERS = {"bs": CTRL_BS, "pid": CTRL_PID, "se3": CTRL_SE3}
-
 REF_PATH = 0
 REF_TRAJECTORY = 1
+
+
+def _truth_parts(sim):
+    return TruthSensors(sim.x), TruthSource(sim.x)
+
+
+def _mocap_parts(sim):
+    return (MocapSensors(sim.mocap_par, sim.mocap_buf, sim.stream, sim.src_par, sim.mocap_samples),
+            MocapSource(sim.src, sim.src_par, sim.mocap_samples, sim.src_rot, sim.src_vec))
+
+
+def _estimated_parts(sim):
+    return (es.EstimatedSensors(sim.est_prm, sim.est_st, sim.est_streams, sim.est_flags, sim.est_out),
+            es.EstimatedSource(sim.est_prm, sim.est_st, sim.est_hist, sim.est_out, sim.src_par, sim.est_flags))
+
+
+# the registries: a name in a scenario → (its code for QuadSim, its part builder)
+SOURCES = {"truth": (SRC_TRUTH, _truth_parts), "mocap": (SRC_MOCAP, _mocap_parts),
+           "estimated": (SRC_ESTIMATED, _estimated_parts)}
+CONTROLLERS = {"bs": bs.quad_controller, "pid": pid.quad_controller, "se3": geo.quad_controller}
+
+# the simulator's robot: its onboard parts, its sensors, the plant; ``chain`` the path parameter's chain the
+# log records (the backstepping state array, bs.STATE.gamma)
+QuadRobot = part_class("QuadRobot", "onboard sensors plant chain")
+# ``stream``: the random stream of the gusts (and of the mocap sensors)
+QuadPlant = part_class("QuadPlant", "x params wind gust f_ext scratch wind_now spec_force ground stream")
+
 
 # log columns
 LOG = Layout(
@@ -109,69 +136,9 @@ LOG = Layout(
     degraded=1,  # 1 while navigation dead-reckons (GNSS dropout)
 )
 
-# mocap-source filter state ("src" array): navigation.mocap_fusion's S_* layout (imported above)
-
-# source parameters ("src_par" array)
-SOURCE_PARAMS = Layout(
-    "quad_loop_source_params",
-    omega_c=1,  # complementary-filter bandwidth (rad/s)
-    gyro_sigma=1,  # gyro white noise per sample (rad/s)
-    acc_sigma=1,  # accelerometer white noise per sample (m/s²)
-    align=1,  # estimated source: hold the rotor commands until this time (s), while navigation aligns
-)
-
-
-# work array of quad_advance ("work", held by QuadSim so that a call allocates nothing): scratch values that
-# are rewritten before they are read, and two caches that each call checks against what they depend on
-WK_J = 0  # the inertia diagonal (3)
-WK_MEAS = 3  # what the controller sees, laid out as the state: p, v, q, ω (13)
-WK_ACC_NAN = 16  # "no accelerometer" for the PID (3)
-WK_VEC = 19  # a 3-vector temporary (3)
-WK_GUST = 22  # Gauss–Markov gust factors (6, vehicles.wind.gust_coefficients) ...
-WK_GUST_KEY = 28  # ... computed for this gust model, σ (3), τ (3) and dt (8; NaN = not computed yet)
-WK_CTRL = 36  # the backstepping controller's out array (bs.OUT.size)
-WK_SIZE = WK_CTRL + bs.OUT.size
-# the (3, 3, 3) "rot" work array: rotation matrices of the mocap attitude (kept between the samples that
-# change it), of the true attitude and of the controller's attitude
-ROT_SRC = 0
-ROT_TRUE = 1
-ROT_CTRL = 2
-
-
-@_intrinsic
-def borrowed(typingctx, arrays):
-    """The tuple of arrays ``arrays`` with each array's owner (numba's meminfo) dropped: the same memory, which
-    the caller keeps alive for the call. Every view of an array (``x[i]``, ``x[0:3]``) and every array handed
-    to a compiled function costs an atomic reference count up and down on its owner; on borrowed arrays these
-    find no owner and do nothing. Only for arrays that do not outlive the call.
-
-    numba's ``prange`` loops run their bodies on such arrays already: that was why the 2-thread fleet cost less
-    CPU in total than the serial one, in the same machine code (docs/dev/kernels.md has the figures)."""
-    if not isinstance(arrays, _types.BaseTuple) or not all(isinstance(a, _types.Array) for a in arrays):
-        return None
-
-    def codegen(context, builder, sig, args):
-        out = args[0]
-        for i, ty in enumerate(sig.args[0]):
-            src = _make_array(ty)(context, builder, value=builder.extract_value(args[0], i))
-            dst = _make_array(ty)(context, builder)
-            context.populate_array(dst, data=src.data, shape=src.shape, strides=src.strides, itemsize=src.itemsize,
-                                   meminfo=None)
-            out = builder.insert_value(out, dst._getvalue(), i)
-        return out
-
-    return arrays(arrays), codegen
-
-
-if _numba_config.DISABLE_JIT:
-    def borrowed(arrays):  # noqa: F811 (plain Python has no reference counts to save)
-        return arrays
-
-
-def new_work() -> np.ndarray:
-    work = np.zeros(WK_SIZE)
-    work[WK_GUST_KEY:WK_GUST_KEY + 8] = np.nan
-    return work
+# the work array's gust-factor cache (onboard.quadrotor.WORK)
+WK_GUST = WORK.gust
+WK_GUST_KEY = WORK.gust_key
 
 
 @njit
@@ -192,29 +159,6 @@ def _cached_gust_coefficients(W, dt, work):
         key[4 + i] = W[WIND.scale + i]
 
 
-# ground, arming and loss-of-control state of a quadrotor ("gnd" array, GROUND.size), SAFETY_SPEC §6
-GROUND = Layout(
-    "quad_loop_ground",
-    z=1,  # NED height of the flat ground (m)
-    armed=1,  # 1 = armed (rotors follow the controller), 0 = rotor commands 0
-    landed=1,  # 1 while the LANDED latch holds the pose
-    crashed=1,  # 1 once crashed: disarmed, resting where it fell, never moves again
-    crash_t=1,  # time of the crash (s; NaN = none)
-    crash_vz=1,  # vertical speed at the impact (m/s, down positive)
-    crash_vh=1,  # horizontal speed at the impact (m/s)
-    crash_tilt=1,  # tilt at the impact (rad)
-    cause=1,  # CAUSE_* code
-    clamps=1,  # how many steps the last-resort clamp put the body back on the ground
-    contact=1,  # 1 while a foot touched the ground at the last step
-    recover=1,  # 1 while attitude recovery replaces the controller's output
-    recoveries=1,  # how many times attitude recovery started
-    tilt_since=1,  # time the true tilt passed 60° in the air (NaN = it is below)
-    loc=1,  # 1 = loss of control (tilt > 60° for 0.3 s in the air), cleared when recovery ends
-    loc_count=1,  # how many loss-of-control episodes
-    rest_p=3,  # pose it rests in, crashed or latched landed: position (3) ...
-    rest_q=4,  # ... and attitude (4)
-    near=1,  # lowest centre z at which no foot can touch: GROUND.z − arm length (the one test per step)
-)
 CAUSE_NONE = 0
 CAUSE_VZ = 1
 CAUSE_VH = 2
@@ -237,16 +181,6 @@ LAND_VZ = 0.25  # m/s, the latch's |v_z| (LNDMC_Z_VEL_MAX)
 LAND_VXY = 0.25  # m/s (stricter than the land detector's 1.5: the latch zeroes the velocity)
 LAND_W = math.radians(20.0)  # rad/s
 COS_LAND_TILT = math.cos(math.radians(10.0))
-# attitude recovery
-COS_REC_IN = math.cos(math.radians(45.0))
-REC_MARGIN = math.radians(15.0)  # ... and this much past the tilt its reference's acceleration asks for
-COS_REC_OUT = math.cos(math.radians(15.0))
-W2_REC_IN = math.radians(300.0) ** 2
-W2_REC_OUT = math.radians(50.0) ** 2
-REC_KP = 100.0  # 1/s², level-attitude loop (10 rad/s, critically damped)
-REC_KD = 20.0  # 1/s
-REC_KD_YAW = 5.0  # 1/s: yaw rate damped only, no yaw angle (yaw weight 0)
-
 
 def new_ground_state(ground_z: float = 0.0, armed: bool = True, landed: bool = False,
                      arm_length: float = 0.0) -> np.ndarray:
@@ -460,35 +394,15 @@ def _rest_force(x, spec_force):
 
 
 @njit
-def _attitude_recovery(t, q, w, x, ref_jet, mass, J, T_min, T_max, gnd, wrench):
-    """SAFETY_SPEC §6: while tilted past 45° or spinning past 300°/s (the controller's own estimate), a
-    level-attitude controller replaces the wrench — tilt first, no yaw angle (rate damped), collective
-    mg/max(cos θ, 0.5), no position loop — until below 15° and 50°/s. A tilt past 45° starts it only when it is
-    also 15° past the tilt the reference asks for (atan of its horizontal acceleration over g − a_z): a drone
-    flying a 47° turn its reference demands is not upset. Also tracks the true tilt: past 60° for 0.3 s in the
-    air is a loss of control (a crash if it then touches the ground)."""
-    n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
-    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
-    r20 = 2.0 * (qx * qz - qw * qy) / n2
-    r21 = 2.0 * (qy * qz + qw * qx) / n2
-    r22 = (qw * qw - qx * qx - qy * qy + qz * qz) / n2
-    w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+def _loss_of_control(t, x, gnd, was_recovering):
+    """After a control step: while attitude recovery holds (onboard), track the TRUE tilt — past 60° for 0.3 s
+    in the air is a loss of control (a crash if it then touches the ground); when recovery has just ended, the
+    episode is over."""
     if gnd[GROUND.recover] == 0.0:
-        if w2 <= W2_REC_IN:
-            if r22 >= COS_REC_IN:
-                return
-            ax, ay, az = ref_jet[2, 0], ref_jet[2, 1], ref_jet[2, 2]
-            tilt_ref = math.atan2(math.sqrt(ax * ax + ay * ay), max(GRAVITY - az, 1e-6))
-            if math.acos(min(1.0, max(-1.0, r22))) <= tilt_ref + REC_MARGIN:
-                return
-        gnd[GROUND.recover] = 1.0
-        gnd[GROUND.recoveries] += 1.0
-    elif r22 > COS_REC_OUT and w2 < W2_REC_OUT:
-        gnd[GROUND.recover] = 0.0
-        gnd[GROUND.loc] = 0.0
-        gnd[GROUND.tilt_since] = np.nan
+        if was_recovering:
+            gnd[GROUND.loc] = 0.0
+            gnd[GROUND.tilt_since] = np.nan
         return
-    # loss of control on the true attitude, in the air only
     ct = 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8])
     if ct < COS_CRASH_TILT and gnd[GROUND.contact] == 0.0:
         if math.isnan(gnd[GROUND.tilt_since]):
@@ -498,55 +412,21 @@ def _attitude_recovery(t, q, w, x, ref_jet, mass, J, T_min, T_max, gnd, wrench):
             gnd[GROUND.loc_count] += 1.0
     else:
         gnd[GROUND.tilt_since] = np.nan
-    # rotate the body z axis onto the world's down: axis e3 × (Rᵀ e3) in the body frame, angle θ
-    s = math.sqrt(r20 * r20 + r21 * r21)
-    theta = math.atan2(s, r22)
-    if s > 1e-9:
-        ex = -r21 / s * theta
-        ey = r20 / s * theta
-    else:
-        ex = theta  # upright (θ = 0) or exactly inverted: roll over
-        ey = 0.0
-    wrench[1] = J[0] * (REC_KP * ex - REC_KD * w[0])
-    wrench[2] = J[1] * (REC_KP * ey - REC_KD * w[1])
-    wrench[3] = -J[2] * REC_KD_YAW * w[2]
-    wrench[0] = min(T_max, max(T_min, mass * GRAVITY / max(r22, 0.5)))
 
 
 @njit
-def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
-                 x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force,
-                 src_kind, mocap_par, mocap_buf, stream, src, src_par,
-                 est_prm, est_st, est_hist, est_streams, est_out,
-                 ctrl_kind, bs_gains, bs_state, pid_gains, pid_state,
-                 ref_kind, path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet,
-                 work, rot, pj, gnd, log, log_row):
-    """Advance by ``n_steps`` physics steps; return the next free log row. See the module docstring.
-    ``work`` (WK_SIZE), ``rot`` (3, 3, 3) and ``pj`` (5, 3) are the robot's work arrays; ``gnd`` (GROUND.size) its
-    ground, arming and recovery state."""
+def quad_advance(n_steps, step0, dt, ctrl_every, log_every, robot, log, log_row):
+    """Advance ``robot`` (a ``QuadRobot``) by ``n_steps`` physics steps from step ``step0``; return the next free
+    log row. See the module docstring."""
     # borrowed: the views and calls below count no references (a fleet's arrays come borrowed already)
-    (x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, mocap_par, mocap_buf,
-     stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, bs_gains, bs_state, pid_gains, pid_state,
-     path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet, work, rot, pj, gnd, log) = borrowed(
-        (x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, mocap_par, mocap_buf,
-         stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, bs_gains, bs_state, pid_gains,
-         pid_state, path_table, settings, refm_state, a_cmd, refm_par, yaw_ref, ref_jet, work, rot, pj, gnd, log))
+    robot, log = borrowed((robot, log))
+    ob, se, pl = robot.onboard, robot.sensors, robot.plant
+    x, P, W, gust, f_ext, scratch = pl.x, pl.params, pl.wind, pl.gust, pl.f_ext, pl.scratch
+    wind_now, spec_force, gnd = pl.wind_now, pl.spec_force, pl.ground
+    omega_cmd, wrench, sat_flags = ob.allocator.omega, ob.allocator.wrench, ob.allocator.sat
+    work, ref_jet = ob.work, ob.reference.jet
     dt_c = dt * ctrl_every
-    mass = P[QP.mass]
-    T_min = P[QP.n_rotors] * P[QP.ct] * P[QP.omega_min] * P[QP.omega_min]
-    T_max = P[QP.n_rotors] * P[QP.ct] * P[QP.omega_max] * P[QP.omega_max]
-    J = work[WK_J:WK_J + 3]
-    J[0] = P[QP.inertia]
-    J[1] = P[QP.inertia + 1]
-    J[2] = P[QP.inertia + 2]
-    meas_x = work[WK_MEAS:WK_MEAS + 13]
-    meas_p = meas_x[0:3]
-    meas_v = meas_x[3:6]
-    meas_q = meas_x[6:10]
-    meas_w = meas_x[10:13]
-    acc_nan = work[WK_ACC_NAN:WK_ACC_NAN + 3]
-    acc_nan[:] = np.nan
-    vec = work[WK_VEC:WK_VEC + 3]
+    onboard_begin(ob)
     # no foot can touch the ground while the centre is above this (the only ground test of a step in the air)
     z_near = gnd[GROUND.near]
     _cached_gust_coefficients(W, dt, work)
@@ -557,15 +437,7 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
     if steady_wind and n_steps > 0:
         wind_at(W, gust, (x[0], x[1], x[2]), wind_now)
     gust_coef = work[WK_GUST:WK_GUST + 6]
-    ctrl_out = work[WK_CTRL:WK_CTRL + bs.OUT.size]
-    R_src = rot[ROT_SRC]
-    R_true = rot[ROT_TRUE]
-    R_ctrl = rot[ROT_CTRL]
-    if src_kind == SRC_MOCAP:
-        # the mocap source's rotation of its attitude, rebuilt when a sample is fused
-        quat_to_rot_into((src[SOURCE.q], src[SOURCE.q + 1], src[SOURCE.q + 2], src[SOURCE.q + 3]), R_src)
-    acc_sigma = src_par[SOURCE_PARAMS.acc_sigma]
-    gyro_sigma = src_par[SOURCE_PARAMS.gyro_sigma]
+    R_true = ob.rot[ROT_TRUE]
     # step counters instead of two integer divisions per step
     ctrl_phase = step0 % ctrl_every
     log_phase = (step0 + 1) % log_every
@@ -577,100 +449,20 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
         ctrl_phase += 1
         if ctrl_phase == ctrl_every:
             ctrl_phase = 0
-        # --- what the onboard computer sees ---
-        if src_kind == SRC_MOCAP:
-            # mocap pose fused with an accelerometer (every step) in the filter; gyro at the control steps (the
-            # controller reads it nowhere else)
-            if mocap_sample_due(t, mocap_buf):  # (checked here: a call that finds nothing due costs more)
-                mocap_update_state(t, x, mocap_par, mocap_buf, stream)
-            for i in range(3):
-                src[SOURCE.f + i] = spec_force[i] + acc_sigma * rng.normal(stream)
-            if control_now:
-                for i in range(3):
-                    src[SOURCE.w + i] = x[10 + i] + gyro_sigma * rng.normal(stream)
-            # the newest sample old enough to be seen (latency); the ring is read only when a new one shows
-            seen = int(src[SOURCE.seen])
-            visible = mocap_visible_count(t, mocap_par, mocap_buf, seen)
-            mocap_predict(src, R_src, dt, vec)
-            if visible > seen:
-                src[SOURCE.seen] = visible
-                mocap_fuse(t, mocap_buf[mocap_row(visible - 1)], src, src_par[SOURCE_PARAMS.omega_c], R_src)
-        elif src_kind == SRC_ESTIMATED:
-            est_st[es.QS_EST + es.ES_LANDED] = gnd[GROUND.landed]  # the land detector: the latch
-            es.quad_estimate_step(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, est_prm, est_st,
-                                  est_hist, est_streams, est_out)
-        # --- control step ---
-        if control_now and gnd[GROUND.armed] == 0.0:
-            for i in range(4):
-                wrench[i] = 0.0
+        # --- the sensors sampled from the plant, then the onboard GNC on their samples ---
+        sensors_sample(se, x, spec_force, t, step, control_now)
+        was_recovering = gnd[GROUND.recover] != 0.0
+        ran, v_lyap = onboard_step(ob, t, dt, dt_c, control_now)
+        if ran:
+            lyap = v_lyap
+            _loss_of_control(t, x, gnd, was_recovering)
+        elif control_now and gnd[GROUND.armed] == 0.0:
             for i in range(omega_cmd.shape[0]):
-                omega_cmd[i] = 0.0  # disarmed (or crashed): motors off
                 if abs(x[13 + i]) < 1e-3:
                     x[13 + i] = 0.0  # stopped (an exponential spin-down would reach slow subnormal numbers)
-        elif control_now and src_kind == SRC_ESTIMATED and (est_out[es.EST.valid] == 0.0 or t < src_par[SOURCE_PARAMS.align]):
-            pass  # navigation aligning (pre-flight, as a real vehicle on the pad): hold the rotor commands
-        elif control_now:
-            # meas_p, meas_v, meas_q, meas_w are views into meas_x
-            if src_kind == SRC_ESTIMATED:
-                for i in range(3):
-                    meas_p[i] = est_out[es.EST.p + i]
-                    meas_v[i] = est_out[es.EST.v + i]
-                    meas_w[i] = est_out[es.EST.w + i]
-                for i in range(4):
-                    meas_q[i] = est_out[es.EST.q + i]
-            elif src_kind == SRC_TRUTH or src[SOURCE.valid] == 0.0:
-                for i in range(13):
-                    meas_x[i] = x[i]
-            else:
-                for i in range(3):
-                    meas_p[i] = src[SOURCE.p + i]
-                    meas_v[i] = src[SOURCE.v + i]
-                    meas_w[i] = src[SOURCE.w + i]
-                for i in range(4):
-                    meas_q[i] = src[SOURCE.q + i]
-            if ref_kind == REF_TRAJECTORY:
-                reference_model_jet(refm_state, a_cmd, refm_par[0], refm_par[1], ref_jet)
-            if ctrl_kind == CTRL_BS:
-                if ref_kind == REF_PATH:
-                    bs.bs_step_path_into(meas_x, t, dt_c, path_table, settings, yaw_ref, bs_gains, mass, J,
-                                         bs_state, ref_jet, ctrl_out, R_ctrl, pj)
-                else:
-                    bs.bs_step_traj_into(meas_x, dt_c, ref_jet, yaw_ref, settings, bs_gains, mass, J, bs_state,
-                                         ctrl_out, R_ctrl)
-                for i in range(4):
-                    wrench[i] = ctrl_out[i]
-                lyap = ctrl_out[bs.OUT.v]
-                if gnd[GROUND.landed] != 0.0:
-                    for i in range(3):
-                        bs_state[bs.STATE.dhat + i] = 0.0  # the ground's reaction is not a disturbance to learn
-            else:
-                if ref_kind == REF_PATH:
-                    # the same time-synchronised reference as the backstepping controller's (w_at = 0)
-                    chain = bs_state[bs.STATE.gamma:bs.STATE.gamma + 4]
-                    u_gamma = bs.path_reference_into(path_table, chain, t, settings, bs_gains, meas_p, meas_v,
-                                                     ref_jet, pj)
-                    bs.gamma_chain_advance(chain, u_gamma, bs_gains[bs.GAINS.omega_gamma], bs_gains[bs.GAINS.zeta_gamma], dt_c)
-                if ctrl_kind == CTRL_PID:
-                    # no integration while the LANDED latch holds it (the ground carries what the integrators would)
-                    pid.pid_control(meas_p, meas_v, meas_q, meas_w, acc_nan, ref_jet, yaw_ref, pid_gains, mass, J,
-                                    T_min, T_max, sat_flags, gnd[GROUND.landed] != 0.0, pid_state, dt_c, wrench)
-                else:
-                    # SE(3): the PID's slots carry its gains and state (QuadSim fills them by controller)
-                    geo.se3_step(meas_x, ref_jet, yaw_ref, settings, pid_gains, mass, J, T_min, T_max, pid_state,
-                                 ctrl_out, R_ctrl)
-                    for i in range(4):
-                        wrench[i] = ctrl_out[i]
-            if ref_kind == REF_TRAJECTORY:
-                reference_model_step(refm_state, a_cmd, refm_par[0], refm_par[1], dt_c)
-            # attitude recovery: tested inline on the controller's attitude and rates (a call only when needed)
-            qn2 = meas_q[0] * meas_q[0] + meas_q[1] * meas_q[1] + meas_q[2] * meas_q[2] + meas_q[3] * meas_q[3]
-            if (gnd[GROUND.recover] != 0.0 or meas_w[0] * meas_w[0] + meas_w[1] * meas_w[1] + meas_w[2] * meas_w[2]
-                    > W2_REC_IN or 2.0 * (meas_q[1] * meas_q[1] + meas_q[2] * meas_q[2]) > (1.0 - COS_REC_IN) * qn2):
-                _attitude_recovery(t, meas_q, meas_w, x, ref_jet, mass, J, T_min, T_max, gnd, wrench)
-            allocate(wrench, A, omega_cmd, sat_flags)
         # --- environment and plant ---
         if gusty:
-            gust_step_cached(W, gust, math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), dt, stream, gust_coef)
+            gust_step_cached(W, gust, math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), dt, pl.stream, gust_coef)
         if not steady_wind:
             wind_at(W, gust, (x[0], x[1], x[2]), wind_now)
         quad_rk4_step(x, omega_cmd, wind_now, f_ext, P, dt, scratch)
@@ -689,34 +481,23 @@ def quad_advance(n_steps, step0, dt, ctrl_every, log_every,
             row[LOG.t] = t + dt
             for i in range(x.shape[0]):  # p, v, q, ω and the rotor speeds, laid out as the state
                 row[LOG.p + i] = x[i]
+            p_est, v_est, q_est, degraded = source_log(ob.source)
             for i in range(3):
                 row[LOG.pref + i] = ref_jet[0, i]
                 row[LOG.vref + i] = ref_jet[1, i]
                 row[LOG.wind + i] = wind_now[i]
-                if src_kind == SRC_TRUTH:
-                    row[LOG.pest + i] = x[i]
-                    row[LOG.vest + i] = x[3 + i]
-                elif src_kind == SRC_ESTIMATED:
-                    row[LOG.pest + i] = est_out[es.EST.p + i]
-                    row[LOG.vest + i] = est_out[es.EST.v + i]
-                else:
-                    row[LOG.pest + i] = src[SOURCE.p + i]
-                    row[LOG.vest + i] = src[SOURCE.v + i]
+                row[LOG.pest + i] = p_est[i]
+                row[LOG.vest + i] = v_est[i]
             for i in range(4):
-                if src_kind == SRC_TRUTH:
-                    row[LOG.qest + i] = x[6 + i]
-                elif src_kind == SRC_ESTIMATED:
-                    row[LOG.qest + i] = est_out[es.EST.q + i]
-                else:
-                    row[LOG.qest + i] = src[SOURCE.q + i]
-            row[LOG.degraded] = est_out[es.EST.degraded] if src_kind == SRC_ESTIMATED else 0.0
+                row[LOG.qest + i] = q_est[i]
+            row[LOG.degraded] = degraded
             for i in range(4):
                 row[LOG.u + i] = wrench[i]
             s = 0.0
             for i in range(sat_flags.shape[0]):
                 s = max(s, sat_flags[i])
             row[LOG.sat] = s
-            row[LOG.gamma] = bs_state[bs.STATE.gamma]
+            row[LOG.gamma] = robot.chain[bs.STATE.gamma]
             row[LOG.lyap] = lyap
             log_row += 1
     return log_row
@@ -902,40 +683,72 @@ class QuadSim:
         self.bs_gains = gains.to_array()
         # the controller state also carries the path parameter's chain, used by either controller
         self.bs_state = bs.init_controller_state(self.path_table if c.path is not None else None, self.x[0:3], c.yaw)
-        if c.controller == "se3":  # the SE(3) controller flies on the PID's slots of the loop
-            sg = c.se3_gains or geo.Se3Gains()
-            if c.bs_drag_feedforward and not any(sg.drag):
-                sg = replace(sg, drag=self.params.rotor_drag)
-            self.pid_gains = sg.to_array(self.params.mass, self.params.inertia)
-            self.pid_state = geo.se3_state_init(c.yaw)
-        else:
-            pg = c.pid_gains or pid.PidGains(use_acceleration_ff=c.pid_acceleration_ff)
-            self.pid_gains = pg.to_array()
-            self.pid_state = pid.pid_state_init()
-        self.ctrl_kind = CONTROLLERS[c.controller]
+        self.ctrl_kind = c.controller
         # state source
-        self.src_kind = SOURCES[c.state_source]
+        self.src_kind = SOURCES[c.state_source][0]
         self.mocap_par = c.mocap.to_array()
         self.mocap_buf = new_buffer(c.mocap)
         self.src = np.zeros(SOURCE.size)
+        self.src_rot = np.zeros((3, 3))
+        self.src_vec = np.zeros(3)
+        self.mocap_samples = np.zeros(MOCAP_SAMPLES.size)
         align = c.navigation_align_s if self.src_kind == SRC_ESTIMATED else 0.0
         self.src_par = np.array([c.mocap_filter_bandwidth, c.gyro_noise, c.accel_noise, align])
+        self.est_flags = np.zeros(es.EST_FLAGS.size)
         if self.src_kind == SRC_ESTIMATED:
             # the estimate is the placement before the first step; resting on the ground, its height is the ground's
             est = es.QuadEstimator(c.navigation or es.QuadEstimatorConfig(), c.physics_hz, seed=c.seed, name=c.name,
                                    initial_position=self.x[0:3], initial_yaw=es.att.yaw_of_quat(self.x[6:10]))
             est.landed = bool(self.gnd[GROUND.landed])
-            self.est_arrays = (est.prm, est.st, est.hist, est.streams, est.out)
+            self.est_prm, self.est_st, self.est_hist, self.est_streams, self.est_out = (
+                est.prm, est.st, est.hist, est.streams, est.out)
             self.estimator = est
         else:
-            self.est_arrays = (np.zeros(1), np.zeros(1), np.zeros((1, 1)), np.zeros((es.N_STREAMS, 4), np.uint64),
-                               np.zeros(es.EST.size))
+            self.est_prm, self.est_st, self.est_hist = np.zeros(1), np.zeros(1), np.zeros((1, 1))
+            self.est_streams, self.est_out = np.zeros((es.N_STREAMS, 4), np.uint64), np.zeros(es.EST.size)
             self.estimator = None
         self.work = new_work()
         self.rot = np.zeros((3, 3, 3))
         self.path_jet = np.zeros((5, 3))
         self._rows = np.zeros((0, LOG.size))
         self._log_row = 0
+        self.robot = self._assemble(CONTROLLERS[c.controller](c, self.params, self.bs_gains, self.bs_state))
+
+    def _assemble(self, controller) -> QuadRobot:
+        """The robot's parts, on this object's arrays."""
+        sensors, source = SOURCES[self.config.state_source][1](self)
+        if self.ref_kind == REF_PATH:
+            reference = bs.PathReference(self.path_table, self.settings, self.yaw_ref, self.ref_jet, self.path_jet,
+                                         self.bs_gains, self.bs_state)
+        else:
+            reference = TrajectoryReference(self.refm_state, self.a_cmd, self.refm_par, self.yaw_ref, self.settings,
+                                            self.ref_jet)
+        onboard = QuadOnboardParts(source, reference, controller,
+                                   Allocator(self.A, self.wrench, self.omega_cmd, self.sat_flags), self.P, self.gnd,
+                                   self.work, self.rot)
+        plant = QuadPlant(self.x, self.P, self.W, self.gust, self.f_ext, self.scratch, self.wind_now, self.spec_force,
+                          self.gnd, self.stream)
+        return QuadRobot(onboard, sensors, plant, self.bs_state)
+
+    @property
+    def est_arrays(self) -> tuple:
+        """The estimated source's arrays (prm, st, hist, streams, out) (placeholders for another source)."""
+        return self.est_prm, self.est_st, self.est_hist, self.est_streams, self.est_out
+
+    @property
+    def fleet_signature(self) -> tuple:
+        """What robots sharing a fleet must have in common: their parts' classes and arrays' shapes."""
+        leaves = []
+
+        def walk(part):
+            if isinstance(part, np.ndarray):
+                leaves.append((part.shape, part.dtype.str))
+            else:
+                for f in part:
+                    walk(f)
+
+        walk(self.robot)
+        return part_kinds(self.robot), tuple(leaves)
 
     @property
     def time(self) -> float:
@@ -980,16 +793,8 @@ class QuadSim:
         """Advance by ``n_steps`` physics steps (default: one guidance period)."""
         n = self.steps_per_period if n_steps is None else int(n_steps)
         self._ensure_log(n)
-        self._log_row = quad_advance(
-            n, self.step, self.dt, self.ctrl_every, self.log_every,
-            self.x, self.P, self.A, self.W, self.gust, self.f_ext, self.omega_cmd, self.wrench, self.sat_flags,
-            self.scratch, self.wind_now, self.spec_force,
-            self.src_kind, self.mocap_par, self.mocap_buf, self.stream, self.src, self.src_par,
-            *self.est_arrays,
-            self.ctrl_kind, self.bs_gains, self.bs_state, self.pid_gains, self.pid_state,
-            self.ref_kind, self.path_table, self.settings, self.refm_state, self.a_cmd,
-            self.refm_par, self.yaw_ref, self.ref_jet, self.work, self.rot, self.path_jet, self.gnd, self._rows,
-            self._log_row)
+        self._log_row = quad_advance(n, self.step, self.dt, self.ctrl_every, self.log_every, self.robot, self._rows,
+                                     self._log_row)
         self.step += n
 
     def set_armed(self, armed: bool) -> None:
