@@ -1,5 +1,5 @@
-"""CPU time per drone-step of the quadrotor fleet kernel against the fleet size: ``quad_fleet_advance`` on the
-whole fleet (serial) and ``QuadFleet.advance`` with two threads (the same kernel on half the fleet each), on the
+"""CPU time per drone-step of the quadrotor fleet kernel against the fleet size: ``QuadFleet.advance`` calling
+``quad_fleet_advance`` on the whole fleet (serial) and with two threads (the same kernel on half the fleet each), on the
 sky grid's drones (aero, BS, mocap source, trajectory mode, no wind) at a fixed number of physics steps per call.
 
     NUMBA_NUM_THREADS=1 python benchmarks/fleet_kernel.py [--n 10,100,300,1000,3000] [--steps 20] [--repeats 7]
@@ -14,6 +14,7 @@ arrays.
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import time
 
@@ -52,15 +53,15 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     for n in (int(v) for v in args.n.split(",")):
         fleet, halves = sky_fleet(n), sky_fleet(n)
+        fleet.steps_per_period = args.steps
         halves.threads, halves.steps_per_period = 2, args.steps
         halves._slices = [(halves.ctrl_every[a:b], F._part_slice(halves.robot, a, b)) for a, b in ((0, n // 2), (n // 2, n))]
 
-        def serial(steps, step, dt, f=fleet):
-            F.quad_fleet_advance(steps, step, dt, f.ctrl_every, f.robot, f._no_log)
-
-        def threads(steps, step, dt, f=halves):
+        def serial(steps, step, dt, f=fleet):  # QuadFleet.advance: the kernel called by its entry point
             f.step = step
             f.advance()
+
+        threads = functools.partial(serial, f=halves)
 
         kernels = {"serial": serial, "2 threads": threads}
         for kernel in kernels.values():  # compile (or load) before timing

@@ -144,6 +144,18 @@ def njit_inline(fn):
     return _cached(numba.njit(nogil=True, inline="always")(fn))
 
 
+def compiled_entry(dispatcher, *args):
+    """The compiled entry point of ``dispatcher`` for the types of ``args`` (compiled, or loaded from the cache,
+    if needed). Calling it skips the dispatcher's type resolution, which for a named tuple of arrays (a robot's
+    parts) runs in Python on every call; the arguments must keep these types."""
+    if not isinstance(dispatcher, numba.core.dispatcher.Dispatcher):
+        return dispatcher  # NUMBA_DISABLE_JIT: the Python function
+    sig = tuple(numba.typeof(a) for a in args)
+    if sig not in dispatcher.overloads:
+        dispatcher.compile(sig)
+    return dispatcher.overloads[sig].entry_point
+
+
 _COMPILE_NOTICE = ("compiling swarmgnc's kernels: the first run after installing, upgrading or editing swarmgnc takes a "
                    "minute or two for this, once; numba caches them on disk for later runs")
 _compile_notice_said = threading.Event()

@@ -32,7 +32,7 @@ import numpy as np
 from numba import prange
 
 from swarmgnc.control.ugv_kanayama import OUT
-from swarmgnc.core.jit import njit, njit_parallel
+from swarmgnc.core.jit import compiled_entry, njit, njit_parallel
 from swarmgnc.core.parts import part_row, source_estimate, stack_parts
 from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_run_period
 from swarmgnc.sim.quad_loop import borrowed, quad_advance
@@ -202,20 +202,23 @@ class QuadFleet:
         block["est_arrays"] = tuple(block[n] for n in ("est_prm", "est_st", "est_hist", "est_streams", "est_out"))
         self.block = block
         self._no_log = np.zeros((0, 1))  # no per-robot fast log: the engine records at the guidance rate
+        self._kernel = None
         # threads > 1: the same kernel on contiguous slices of the fleet, one per thread
         cuts = np.linspace(0, self.n, min(self.threads, self.n) + 1).astype(int)
         self._slices = [(self.ctrl_every[lo:hi], _part_slice(self.robot, lo, hi)) for lo, hi in zip(cuts[:-1], cuts[1:])]
 
     def advance(self) -> None:
         """One guidance period for every robot."""
-        n, step, dt, no_log = self.steps_per_period, self.step, self.dt, self._no_log
+        n, step, dt, no_log = int(self.steps_per_period), int(self.step), float(self.dt), self._no_log
+        if self._kernel is None:  # (called by its entry point: numba's typing of the parts' tuple is Python's)
+            self._kernel = compiled_entry(quad_fleet_advance, n, step, dt, self.ctrl_every, self.robot, no_log)
         if len(self._slices) > 1:
-            jobs = [_pool(len(self._slices)).submit(quad_fleet_advance, n, step, dt, ce, part, no_log)
+            jobs = [_pool(len(self._slices)).submit(self._kernel, n, step, dt, ce, part, no_log)
                     for ce, part in self._slices]
             for job in jobs:
                 job.result()
         else:
-            quad_fleet_advance(n, step, dt, self.ctrl_every, self.robot, no_log)
+            self._kernel(n, step, dt, self.ctrl_every, self.robot, no_log)
         self.step += self.steps_per_period
         for s in self.sims:
             s.step = self.step

@@ -11,15 +11,15 @@ run compiles only the parts it flies (a mocap-fed backstepping drone never types
 the PID or the SE(3) controller). The registries ``CONTROLLERS`` and ``SOURCES`` name the parts a
 ``QuadSimConfig`` can choose.
 
-State sources (what the onboard controller sees; it never reads the plant state otherwise):
+State sources (what the onboard controller sees; the onboard step never reads the plant state, only the
+samples the sensors part writes):
 * ``truth``: the plant state itself (controller-only studies).
 * ``mocap``: motion-capture pose (``sensors.mocap``: rate, noise, latency) fused with an accelerometer at the
   physics rate in a small position/velocity complementary filter (``navigation.mocap_fusion``: the
   position-only variant of MATH_SPEC §8.2, triple pole at −ω_c, the latency compensated by back-propagating
   the estimate), attitude from the mocap sample, body rates from a noisy gyro — what an indoor quadrotor
-  flying on mocap runs. The gyro is sampled at the control steps only, the only ones that read it (the
-  accelerometer feeds the filter every step); a gyro sample between them would be drawn and thrown away. The model is the same as with a gyro sampled
-  every step; the random numbers are not (the stream is consumed in a different order).
+  flying on mocap runs (``sim.quad_sensors``: the gyro is sampled at the control steps only). Until a first
+  pose is fused the controller flies on the true state, handed over as a sample (``MOCAP_SAMPLES.prior``).
 * ``estimated``: IMU, magnetometer, GNSS and barometer through the attitude and position complementary
   filters (``navigation.quad_nav``, fed by ``sim.estimated_state``'s sensors), every physics step. For
   ``navigation_align_s`` (3 s) the rotor commands are held at their initial (hover) values while navigation
@@ -44,7 +44,8 @@ comparison otherwise; a run that never comes near the ground is bit-identical to
 * a foot more than 5 cm deep is put back (counted in ``gnd[GROUND.clamps]``; it should stay 0).
 Disarmed, the rotor commands are 0. At the control steps, a tilt past 45° (and 15° past what the reference's
 acceleration asks for) or rates past 300°/s hand the rotors to a level-attitude controller until below 15°
-and 50°/s (``_attitude_recovery``).
+and 50°/s (onboard: ``onboard.quadrotor._attitude_recovery``); meanwhile ``_loss_of_control`` watches the true
+tilt.
 
 The Python class ``QuadSim`` holds the configuration, the state buffers and the log, and is what users call.
 """
@@ -55,6 +56,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
 from swarmgnc.control import backstepping as bs
 from swarmgnc.control import geometric as geo
 from swarmgnc.control import pid
