@@ -27,15 +27,25 @@ def test_readme_python_examples_run_and_track_the_circle():
             assert 0.0 < worst < 0.3
 
 
-def test_onboard_ground_example_runs_and_follows_the_line():
-    path = README.parent / "docs" / "onboard_ground.md"
+def _run_doc_example(name: str) -> list[str]:
+    """The words a doc's one Python example prints."""
+    path = README.parent / "docs" / name
     blocks = _python_blocks(path.read_text())
-    assert blocks, "docs/onboard_ground.md has no Python example"
-    for code in blocks:
-        out = io.StringIO()
-        with contextlib.redirect_stdout(out):
-            exec(compile(code, str(path), "exec"), {})
-        # the robot starts 0.3 m off the line, at rest: after 4 s it is on it within centimetres
-        words = out.getvalue().split()
-        cross, along = float(words[-5]), float(words[-2])
-        assert cross < 0.02 and abs(along) < 0.05
+    assert len(blocks) == 1, f"docs/{name} should have one Python example"
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(blocks[0], str(path), "exec"), {})
+    return out.getvalue().split()
+
+
+def test_onboard_ground_example_runs_and_follows_the_line():
+    # the robot starts 0.3 m off the line, at rest: after 4 s it is on it within centimetres
+    words = _run_doc_example("onboard_ground.md")
+    cross, along = float(words[-5]), float(words[-2])
+    assert cross < 0.02 and abs(along) < 0.05
+
+
+def test_onboard_example_flies_the_circle():
+    """docs/onboard.md: a robot's main loop on the onboard API, the plant standing in for the hardware."""
+    worst = float(_run_doc_example("onboard.md")[-1])
+    assert 0.0 < worst < 0.1  # centimetres off the 1.5 m circle, as the simulator flies it

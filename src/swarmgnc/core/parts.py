@@ -1,23 +1,28 @@
-"""Robots built from parts (issue 11, item 2): a part is a named tuple of its own class holding its arrays
-(``BsController(gains, mem, out)``); a robot is a named tuple of parts; compiled code picks a part's code by its
-class when it is typed, so a part a robot does not have is never compiled.
+"""Robots built from parts (issue 11, item 2), for every robot kind: a part is a named tuple of its own class
+holding its arrays (``BsController(gains, mem, out)``); a robot is a named tuple of parts; compiled code picks a
+part's code by its class when it is typed, so a part a robot does not have is never compiled.
 
 - ``part_function``: decorates a stub ``f(part, ...)``; ``implements(f, Cls)`` decorates ``f``'s code for parts
-  of class ``Cls``. Compiled callers see one ``numba.extending.overload`` per class (numba chooses when it
-  types the caller; the caller's machine code is cached across processes, which a function passed as a
-  first-class argument is not); plain Python (``NUMBA_DISABLE_JIT=1``) dispatches on ``type(part)``.
-- ``stack(trees)``: a fleet's block, each array of the robots' trees stacked (robot index first);
-  ``tree_map``, ``signature`` (the classes, shapes and dtypes a block needs equal).
+  of class ``Cls`` (``implements(f, A, B)``: for a first argument of class A with a second of class B, as a
+  controller whose law depends on its reference's kind). Compiled callers see one
+  ``numba.extending.overload`` per registration, inlined at numba's level (numba chooses when it types the
+  caller; the caller's machine code is cached across processes, which a function passed as a first-class
+  argument is not); plain Python (``NUMBA_DISABLE_JIT=1``) dispatches on the classes of the arguments.
+- ``stack(trees)``: a fleet's block, each array of the robots' trees stacked (robot index first); an array a
+  robot's parts share (the same object in two places) stays one array in the block. ``tree_map``,
+  ``signature`` (the classes, shapes, dtypes and sharing a block needs equal), ``row_views``.
 - ``entry_point(kernel, *args)``: a kernel's compiled code for fixed argument types, without the dispatcher.
 - ``borrow(tree)`` (compiled): the same arrays without owners (no reference counts on their views).
 - ``rows(tree, i)`` (compiled): robot ``i``'s row of every array of a block, as borrowed views (no owner: no
-  reference counts, as ``quad_loop.borrowed``); only for views that do not outlive the call.
+  reference counts); only for views that do not outlive the call.
 
-Callers borrow their parts (``borrow``): a part's code makes views of its arrays on every step, and on owned
-arrays each view costs an atomic reference count up and down (measured: most of a step's time).
-Not inlined at numba's level (``overload(..., inline="always")``): with numba 0.68.1 the inlined code bound its
-arguments wrongly when the caller's variables came from unpacking a tuple or from an intrinsic's result (it
-wrote into other arrays than those passed), and the LLVM-level calls cost little once the arrays are borrowed.
+Callers borrow their parts (``rows`` in a fleet kernel, ``borrow``): a part's code makes views of its arrays on
+every step, and on owned arrays each view costs an atomic reference count up and down.
+
+A numba pitfall (docs/dev/architecture.md, "Safe code shapes"; benchmarks/inline_misbinding.py reproduces it):
+code that calls a part function takes its parts one attribute per statement from its own argument
+(``plant = robot.plant``), never from unpacking a tuple (``a, b = robot.plant, robot.sensors``) nor from an
+intrinsic's result in the same function (``robot = borrow(robot)``): the borrowing happens one call up.
 """
 
 from __future__ import annotations
@@ -36,15 +41,15 @@ _JIT_OPTIONS = {"nogil": True}
 
 
 def part_function(stub):
-    """Decorator: ``stub(part, ...)`` runs the code registered for ``type(part)`` with ``implements``."""
-    impls = {}
+    """Decorator: ``stub(part, ...)`` runs the code registered for the class of ``part`` (and of the arguments
+    after it, for code registered on several classes) with ``implements``."""
+    impls = {}  # (class of the first argument, ...) -> code
 
-    def dispatch(part, *args):
-        try:
-            impl = impls[type(part)]
-        except KeyError:
-            raise TypeError(f"{stub.__name__}: no code for a part of class {type(part).__name__}") from None
-        return impl(part, *args)
+    def dispatch(*args):
+        for classes, impl in impls.items():
+            if all(type(a) is c for a, c in zip(args, classes)):
+                return impl(*args)
+        raise TypeError(f"{stub.__name__}: no code for a part of class {type(args[0]).__name__}")
 
     dispatch.__name__ = dispatch.__qualname__ = stub.__name__
     dispatch.__module__ = stub.__module__
@@ -54,19 +59,26 @@ def part_function(stub):
     return dispatch
 
 
-def implements(stub, cls):
-    """Decorator: the function below is ``stub``'s code for parts of class ``cls`` (same argument names)."""
+def implements(stub, *classes):
+    """Decorator: the function below is ``stub``'s code for arguments of classes ``classes`` (the first, or the
+    first few, arguments; same argument names as the stub)."""
+    if not classes:
+        raise TypeError(f"implements({stub.__name__}): name the part class(es)")
 
     def register(impl):
-        if getattr(sys.modules.get(cls.__module__), cls.__name__, None) is not cls:
-            # the kernel cache pickles a part's class by reference: elsewhere it is a new class in every process
-            raise TypeError(f"{cls.__name__}: a part class must be importable as {cls.__module__}.{cls.__name__}")
+        for cls in classes:
+            if getattr(sys.modules.get(cls.__module__), cls.__name__, None) is not cls:
+                # the kernel cache pickles a part's class by reference: elsewhere it is a new class in every process
+                raise TypeError(f"{cls.__name__}: a part class must be importable as {cls.__module__}.{cls.__name__}")
         if list(inspect.signature(impl).parameters) != list(stub.__signature__.parameters):
             raise TypeError(f"{impl.__name__}: arguments must be those of {stub.__name__}{stub.__signature__}")
-        stub.impls[cls] = impl
+        if classes in stub.impls:
+            raise TypeError(f"{stub.__name__}: code for {', '.join(c.__name__ for c in classes)} registered twice")
+        stub.impls[classes] = impl
         if not _numba_config.DISABLE_JIT:
             def typer(*args):
-                return impl if getattr(args[0], "instance_class", None) is cls else None
+                ok = all(getattr(a, "instance_class", None) is c for a, c in zip(args, classes))
+                return impl if ok else None
 
             typer.__signature__ = stub.__signature__  # numba checks the code's arguments against it
             # inlined at numba's level: a part's code is glue around its kernels (compiled once each), and a call
@@ -95,23 +107,43 @@ def leaves(tree) -> list:
     return [a for x in tree for a in leaves(x)]
 
 
-def signature(tree) -> tuple:
-    """What robots of one block must share: the part classes, every array's shape and dtype."""
+def _shapes(tree) -> tuple:
     if not is_tree(tree):
         a = np.asarray(tree)
         return (a.shape, a.dtype.str)
-    return (type(tree).__name__, tuple(signature(x) for x in tree))
+    return (type(tree).__name__, tuple(_shapes(x) for x in tree))
+
+
+def _sharing(tree) -> tuple:
+    """For each leaf, the index of the first leaf that is the same array (its own index if none)."""
+    first: dict[int, int] = {}
+    return tuple(first.setdefault(id(a), k) for k, a in enumerate(leaves(tree)))
+
+
+def signature(tree) -> tuple:
+    """What robots of one block must share: the part classes, every array's shape and dtype, which arrays
+    are one."""
+    return (_shapes(tree), _sharing(tree))
 
 
 def stack(trees):
-    """One block from equal-signature trees: each leaf the C-contiguous stack of the robots' arrays."""
+    """One block from equal-signature trees: each leaf the C-contiguous stack of the robots' arrays (an array
+    shared within a robot's tree stacked once, and shared likewise in the block)."""
     first = trees[0]
     if any(signature(t) != signature(first) for t in trees):
-        raise ValueError("stack: the robots' parts differ in class or array shapes")
-    if not is_tree(first):
-        return np.ascontiguousarray(np.stack([np.asarray(t) for t in trees]))
-    items = [stack([t[k] for t in trees]) for k in range(len(first))]
-    return type(first)(*items) if hasattr(first, "_fields") else tuple(items)
+        raise ValueError("stack: the robots' parts differ in class, array shapes or shared arrays")
+    done: dict[int, np.ndarray] = {}
+
+    def build(items):
+        if not is_tree(items[0]):
+            key = id(items[0])
+            if key not in done:
+                done[key] = np.ascontiguousarray(np.stack([np.asarray(a) for a in items]))
+            return done[key]
+        out = [build([t[k] for t in items]) for k in range(len(items[0]))]
+        return type(items[0])(*out) if hasattr(items[0], "_fields") else tuple(out)
+
+    return build(list(trees))
 
 
 def row_views(block, i: int):
