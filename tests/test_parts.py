@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from swarmgnc.core.jit import njit
-from swarmgnc.core.parts import entry_point, implements, part_function, row_views, rows, signature, stack
+from swarmgnc.core.parts import (
+    entry_point, implements, inline_glue, part_function, row_views, rows, signature, stack)
 
 Doubler = namedtuple("Doubler", "x out")
 Adder = namedtuple("Adder", "x y out")
@@ -153,3 +154,35 @@ def test_an_array_two_parts_share_stays_one_array_in_the_block():
     assert signature(unshared) != signature(robot(1.0))  # the same shapes, shared otherwise: another block
     with pytest.raises(ValueError, match="shared arrays"):
         stack([robot(1.0), unshared])
+
+
+Motors = namedtuple("Motors", "omega")
+Vehicle = namedtuple("Vehicle", "part motors")
+
+
+@inline_glue
+def _begin(vehicle):
+    apply(vehicle.part, 1.0)  # part code inlined into glue inlined into the caller
+
+
+@inline_glue
+def _stop(vehicle):
+    motors = vehicle.motors
+    for i in range(motors.omega.shape[0]):
+        motors.omega[i] = 0.0
+
+
+@njit
+def _begin_then_stop(vehicle):
+    _begin(vehicle)
+    _stop(vehicle)
+
+
+def test_glue_inlined_after_glue_that_inlines_part_code_keeps_its_statements():
+    # with both glue functions numba.njit(inline="always") the loop's stores are lost (numba 0.68.1;
+    # benchmarks/numba_inline_pitfall.py): inline_glue inlines them as overloads
+    vehicle = Vehicle(Doubler(np.array([1.0, 2.0]), np.zeros(2)), Motors(np.full(4, 5.0)))
+    _begin_then_stop(vehicle)
+    assert vehicle.part.out.tolist() == [2.0, 4.0] and vehicle.motors.omega.tolist() == [0.0] * 4
+    with pytest.raises(TypeError, match="compiled glue"):
+        _stop(vehicle)

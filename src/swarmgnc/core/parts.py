@@ -89,6 +89,31 @@ def implements(stub, *classes):
     return register
 
 
+def inline_glue(fn):
+    """Decorator for glue code that calls part functions (``onboard_step``): compiled callers inline it as an
+    overload (numba's typed inliner), as they inline the part code it calls. Not ``njit(inline="always")``: with
+    numba 0.68.1 a function inlined that way which itself calls an inlined overload can lose statements of
+    the code inlined after it (docs/dev/architecture.md, "A numba pitfall"). Python callers call it through a
+    compiled function of their own (or, with NUMBA_DISABLE_JIT, as Python)."""
+    if _numba_config.DISABLE_JIT:
+        return fn
+
+    def stub(*args):
+        raise TypeError(f"{fn.__name__}: compiled glue, call it from compiled code")
+
+    stub.__name__ = stub.__qualname__ = fn.__name__
+    stub.__module__ = fn.__module__
+    stub.__doc__ = fn.__doc__
+    stub.__signature__ = inspect.signature(fn)
+
+    def typer(*args):
+        return fn
+
+    typer.__signature__ = stub.__signature__
+    overload(stub, jit_options=_JIT_OPTIONS, inline="always")(typer)
+    return stub
+
+
 def is_tree(obj) -> bool:
     return isinstance(obj, tuple)
 

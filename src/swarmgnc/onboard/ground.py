@@ -23,11 +23,12 @@ from swarmgnc import robot_kinds
 from swarmgnc.control.ugv_kanayama import OUT, REF
 from swarmgnc.control.ugv_part import ugv_control
 from swarmgnc.core.errors import UserError
-from swarmgnc.core.jit import njit_inline
+from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import inline_glue
 from swarmgnc.onboard.ground_sources import SAMPLES, make_source, source_update
 
 
-@njit_inline  # glue: inlined into the simulator's loop, compiled on its own when called from Python
+@inline_glue  # inlined into the simulator's loop (and into ground_onboard_tick) as the part code it calls is
 def ground_onboard_step(source, controller, t, tick, samples, refs, j, dt_ctrl):
     """One instant of the onboard GNC: the source's navigation takes the samples; on a controller tick the
     controller runs on its pose against the reference ``refs[j]`` (read on ticks only; dt_ctrl: the controller
@@ -42,6 +43,12 @@ def ground_onboard_step(source, controller, t, tick, samples, refs, j, dt_ctrl):
             out[OUT.w] = 0.0
             out[OUT.mode] = -1.0
             out[OUT.lyap] = np.nan
+
+
+@njit
+def ground_onboard_tick(source, controller, t, tick, samples, refs, j, dt_ctrl):
+    """``ground_onboard_step`` called from Python (``GroundOnboard.step``)."""
+    ground_onboard_step(source, controller, t, tick, samples, refs, j, dt_ctrl)
 
 
 def controller_classes() -> dict:
@@ -149,7 +156,7 @@ class GroundOnboard:
             if ref.shape != (REF.size,) or not np.all(np.isfinite(ref)):
                 raise UserError(f"reference: expected {REF.size} finite values, got {np.asarray(reference)!r}")
             self._ref[0] = ref
-        ground_onboard_step(self.source, self.controller, float(t), tick, self._samples(samples), self._ref, 0,
+        ground_onboard_tick(self.source, self.controller, float(t), tick, self._samples(samples), self._ref, 0,
                             self.dt_ctrl)
         self.k += 1
         return self.controller.out.copy(), self.source.pose.copy()

@@ -30,8 +30,9 @@ import numpy as np
 from swarmgnc.control import backstepping as bs
 from swarmgnc.control.mixer import allocate
 from swarmgnc.core.errors import UserError
-from swarmgnc.core.jit import njit, njit_inline
+from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout
+from swarmgnc.core.parts import inline_glue
 from swarmgnc.onboard.quad_parts import (
     controller_step, reference_begin, reference_end, source_begin, source_estimate, source_holds, source_measure,
     source_update)
@@ -138,9 +139,9 @@ def _attitude_recovery(q, w, ref_jet, mass, J, T_min, T_max, status, wrench):
     wrench[0] = min(T_max, max(T_min, mass * GRAVITY / max(r22, 0.5)))
 
 
-# onboard_begin and onboard_step are glue, inlined into the simulator's loop (and into quad_onboard_tick); as
-# every caller of part code they read the parts one attribute per statement (core.parts)
-@njit_inline
+# onboard_begin and onboard_step are glue, inlined into the simulator's loop (and into quad_onboard_tick) as the
+# part code they call is (core.parts.inline_glue); they read the parts one attribute per statement
+@inline_glue
 def onboard_begin(ob):
     """Before a run of steps: the inertia diagonal into the work array, the source's caches."""
     P = ob.params
@@ -151,7 +152,7 @@ def onboard_begin(ob):
     source_begin(ob.source)
 
 
-@njit_inline
+@inline_glue
 def onboard_step(ob, t, dt, dt_c, control_now):
     """One tick (time ``t``, tick period ``dt``, control period ``dt_c``) of the onboard GNC on the samples in
     its source's arrays; at a control tick the rotor commands go to ``ob.allocator.omega``. Returns (whether
