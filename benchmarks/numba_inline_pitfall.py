@@ -1,37 +1,50 @@
-"""The numba inlining pitfall core.parts avoids (numba 0.68.1): a function inlined with njit(inline="always")
-that itself calls an inlined overload, followed by another njit(inline="always") function with a loop, loses
-that loop's stores: ``omega`` keeps its 5s. Inlined as overloads (core.parts.inline_glue) or called, it is right.
+"""Two ways numba 0.68.1 deletes stores after inlining an overload (the pitfall core.parts works around).
 
-    python benchmarks/numba_inline_pitfall.py   # njit: WRONG ...; overload: ok; call: ok
+Its dead-code elimination, run after an overload is inlined, keeps ``a.x[i] = v`` only if its alias analysis
+ties the tuple ``a`` to an argument. That analysis is one pass over the blocks in their dict order and knows no
+call's result: (1) a tuple returned by an intrinsic (``borrow``) is tied to nothing; (2) after an inlined
+function that inlines an overload, the statements defining ``a`` move to a block visited after the loop using
+it. Either way ``omega`` keeps its 5s ("WRONG"). core.parts registers its intrinsics' results as aliases of
+their argument and inlines glue as overloads (``inline_glue``); both fixes are shown ("ok").
+
+    python benchmarks/numba_inline_pitfall.py
 """
 
 from collections import namedtuple
 
 import numba
 import numpy as np
-from numba.extending import overload
+from numba.core import ir_utils
+from numba.extending import intrinsic, overload
 
-Src = namedtuple("Src", "a b")
+Ob = namedtuple("Ob", "flag al")
 Al = namedtuple("Al", "omega")
-Ob = namedtuple("Ob", "source al")
 
 
-def src_begin(source):
+def touch(flag):
     pass
 
 
-@overload(src_begin, inline="always")
-def _src_begin(source):
-    def impl(source):
-        source.b[0] = source.a[0]
+@overload(touch, inline="always")
+def _touch(flag):
+    def impl(flag):
+        flag[0] += 1.0
     return impl
 
 
-def _begin(ob):
-    src_begin(ob.source)
+@intrinsic
+def own(typingctx, tup):  # a stand-in for core.parts.borrow: the same tuple back
+    def codegen(context, builder, sig, args):
+        context.nrt.incref(builder, sig.args[0], args[0])
+        return args[0]
+    return tup(tup), codegen
 
 
-def _step(ob):
+def begin(ob):
+    touch(ob.flag)
+
+
+def stop(ob):
     al = ob.al
     for i in range(al.omega.shape[0]):
         al.omega[i] = 0.0
@@ -44,14 +57,26 @@ def as_overload(fn):
     return stub
 
 
-for how, wrap in (("njit", numba.njit(inline="always")), ("overload", as_overload), ("call", numba.njit)):
-    begin, step = wrap(_begin), wrap(_step)
-
-    @numba.njit
-    def tick(ob):
-        begin(ob)
-        step(ob)
-
-    ob = Ob(Src(np.zeros(1), np.zeros(1)), Al(np.full(4, 5.0)))
+def run(how, tick):
+    ob = Ob(np.zeros(1), Al(np.full(4, 5.0)))
     tick(ob)
-    print(f"{how:8s}", "ok" if not ob.al.omega.any() else f"WRONG: omega = {ob.al.omega} (should be zeros)")
+    print(f"{how:42s}", "ok" if not ob.al.omega.any() else f"WRONG: omega = {ob.al.omega}")
+
+
+for how, wrap in (("(2) glue by njit(inline='always')", numba.njit(inline="always")),
+                  ("(2) glue inlined as overloads", as_overload), ("(2) glue called", numba.njit)):
+    b, s = wrap(begin), wrap(stop)
+    run(how, numba.njit(lambda ob: (b(ob), s(ob))))
+
+
+def intrinsic_tick(ob):
+    ob = own(ob)
+    touch(ob.flag)
+    for i in range(4):
+        ob.al.omega[i] = 0.0
+
+
+run("(1) stores through an intrinsic's result", numba.njit(intrinsic_tick))
+ir_utils.alias_func_extensions[("own", __name__)] = (
+    lambda lhs, args, alias_map, arg_aliases: ir_utils._add_alias(lhs, args[0].name, alias_map, arg_aliases))
+run("(1) the same, its result declared an alias", numba.njit(intrinsic_tick))

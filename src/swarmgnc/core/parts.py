@@ -34,6 +34,7 @@ import numpy as np
 from numba import types
 from numba.core import cgutils
 from numba.core import config as _numba_config
+from numba.core.ir_utils import _add_alias, alias_func_extensions
 from numba.extending import intrinsic, overload
 from numba.np.arrayobj import make_array
 
@@ -264,6 +265,16 @@ def borrow(typingctx, tree):
 
     return tree(tree), codegen
 
+
+def _result_aliases_first_argument(lhs, args, alias_map, arg_aliases):
+    _add_alias(lhs, args[0].name, alias_map, arg_aliases)
+
+
+# numba's dead-code elimination (run after it inlines an overload) keeps a store ``a.x[i] = v`` only if its
+# alias analysis ties ``a`` to an argument; a call's result is tied to nothing unless told, and without this
+# stores through borrowed parts were deleted (benchmarks/numba_inline_pitfall.py)
+for _fn in (rows, borrow):
+    alias_func_extensions[(_fn._name, __name__)] = _result_aliases_first_argument
 
 if _numba_config.DISABLE_JIT:
     def rows(tree, i):  # noqa: F811 (plain Python: numpy views)

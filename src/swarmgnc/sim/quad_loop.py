@@ -66,7 +66,7 @@ from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout
-from swarmgnc.core.parts import entry_point, rows, tree_map
+from swarmgnc.core.parts import borrow, entry_point, rows, tree_map
 from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_t_into
 from swarmgnc.guidance.reference_model import TrajectoryReference
 from swarmgnc.navigation.mocap_fusion import (  # noqa: F401 (SOURCE_PARAMS: re-exported)
@@ -424,8 +424,11 @@ def quad_advance(robot, log, log_row, n_steps, step0, dt):
     """Advance ``robot`` (a ``QuadRobot``, its arrays borrowed: ``quad_fleet_advance``) by ``n_steps`` physics steps
     from step ``step0``, log rows into ``log`` from ``log_row`` on; return the next free log row. See the module
     docstring."""
-    # the parts by attribute, one per statement, from the argument: the inlined part code misreads variables
-    # unpacked from a tuple or taken from an intrinsic's result (core.parts)
+    # borrowed here, although a fleet's rows come borrowed: the arrays' owners are then known to be none in
+    # this function, and the compiler drops the reference counts of its views and calls (docs/dev/kernels.md)
+    robot = borrow(robot)
+    log = borrow(log)
+    # the parts by attribute, one per statement (core.parts)
     onboard = robot.onboard
     sensors = robot.sensors
     plant = robot.plant
