@@ -36,6 +36,8 @@ def sky_fleet(n: int):
 
 def main(argv=None) -> int:
     from swarmgnc.core.parts import leaves
+    from swarmgnc.sim.fleet import FleetCall
+    from swarmgnc.sim.quad_loop import quad_fleet_advance
 
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument("--n", default="10,100,300,1000,3000", help="fleet sizes, comma-separated")
@@ -44,31 +46,25 @@ def main(argv=None) -> int:
     ap.add_argument("--drone-steps", type=float, default=1e6, help="drone-steps per timed sample")
     args = ap.parse_args(argv)
     for n in (int(v) for v in args.n.split(",")):
-        fleets = {"serial": sky_fleet(n), "2 threads": sky_fleet(n)}
-        fleets["2 threads"].threads = 2
-        for f in fleets.values():
-            f.steps_per_period = args.steps
-
-        def kernel_of(f):
-            f.advance()  # compiles (or loads) the kernel: QuadFleet.advance calls it by its entry point
-
-            def call(steps, step, dt):
-                f._kernel(steps, step, dt)
-            return call
-
-        kernels = {name: kernel_of(f) for name, f in fleets.items()}
+        fleet = sky_fleet(n)  # one fleet for both (two would evict each other from the cache between samples)
+        fleet.steps_per_period = args.steps
+        fleet.advance()  # compiles (or loads) the kernel
+        per_robot = (fleet.robot, fleet._logs, fleet._log_rows)
+        scalars = (args.steps, 0, fleet.dt)
+        kernels = {"serial": FleetCall(quad_fleet_advance, per_robot, scalars, n, 1),  # as QuadFleet.advance calls it
+                   "2 threads": FleetCall(quad_fleet_advance, per_robot, scalars, n, 2)}
         step = args.steps
         calls = max(2, int(args.drone_steps // (args.steps * n)))
         ns = {name: [] for name in kernels}
         for rep in range(args.repeats):
             for name, kernel in kernels.items():
-                fleets[name].block["a_cmd"][:] = 0.2 * np.sin(np.arange(n) + rep)[:, None]  # keep the drones moving
+                fleet.block["a_cmd"][:] = 0.2 * np.sin(np.arange(n) + rep)[:, None]  # keep the drones moving
                 t0 = time.process_time()
                 for _ in range(calls):
-                    kernel(args.steps, step, fleets["serial"].dt)
+                    kernel(args.steps, step, fleet.dt)
                     step += args.steps
                 ns[name].append((time.process_time() - t0) / (calls * args.steps * n) * 1e9)
-        per_drone = sum(a.nbytes for a in {id(a): a for a in leaves(fleets["serial"].robot)}.values()) / n
+        per_drone = sum(a.nbytes for a in {id(a): a for a in leaves(fleet.robot)}.values()) / n
         cells = "  ".join(f"{name} min {min(v):6.1f} median {statistics.median(v):6.1f}" for name, v in ns.items())
         print(f"N = {n:5d}  {per_drone:6.0f} B per drone  ns per drone-step: {cells}", flush=True)
     return 0

@@ -19,10 +19,10 @@ part's code by its class when it is typed, so a part a robot does not have is ne
 Callers borrow their parts (``rows`` in a fleet kernel, ``borrow``): a part's code makes views of its arrays on
 every step, and on owned arrays each view costs an atomic reference count up and down.
 
-A numba pitfall (docs/dev/architecture.md, "Safe code shapes"; benchmarks/inline_misbinding.py reproduces it):
-code that calls a part function takes its parts one attribute per statement from its own argument
-(``plant = robot.plant``), never from unpacking a tuple (``a, b = robot.plant, robot.sensors``) nor from an
-intrinsic's result in the same function (``robot = borrow(robot)``): the borrowing happens one call up.
+A numba pitfall (docs/dev/architecture.md, "A numba pitfall"; benchmarks/numba_inline_pitfall.py): after it
+inlines an overload, numba deletes a store ``a.x[i] = v`` whose tuple ``a`` its alias analysis cannot tie to an
+argument. Hence the results of ``rows`` and ``borrow`` are declared aliases of their argument (below), and glue
+that calls part functions is inlined as an overload (``inline_glue``), never with ``njit(inline="always")``.
 """
 
 from __future__ import annotations
