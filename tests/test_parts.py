@@ -7,7 +7,7 @@ import pytest
 
 from swarmgnc.core.jit import njit
 from swarmgnc.core.parts import (
-    entry_point, implements, inline_glue, part_function, row_views, rows, signature, stack)
+    borrow, entry_point, implements, inline_glue, part_function, row_views, rows, signature, stack)
 
 Doubler = namedtuple("Doubler", "x out")
 Adder = namedtuple("Adder", "x y out")
@@ -186,3 +186,17 @@ def test_glue_inlined_after_glue_that_inlines_part_code_keeps_its_statements():
     assert vehicle.part.out.tolist() == [2.0, 4.0] and vehicle.motors.omega.tolist() == [0.0] * 4
     with pytest.raises(TypeError, match="compiled glue"):
         _stop(vehicle)
+
+
+@njit
+def _store_through_borrowed(vehicle):
+    vehicle = borrow(vehicle)  # a call's result: numba's dead-code elimination must know it aliases the argument
+    apply(vehicle.part, 1.0)  # an inlined overload: after it numba eliminates stores it cannot tie to an argument
+    for i in range(4):
+        vehicle.motors.omega[i] = 0.0
+
+
+def test_stores_through_a_borrowed_tree_survive_inlined_part_code():
+    vehicle = Vehicle(Doubler(np.array([1.0, 2.0]), np.zeros(2)), Motors(np.full(4, 5.0)))
+    _store_through_borrowed(vehicle)
+    assert vehicle.part.out.tolist() == [2.0, 4.0] and vehicle.motors.omega.tolist() == [0.0] * 4
