@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from swarmgnc.core.jit import njit
-from swarmgnc.core.parts import entry_point, implements, part_function, row_views, rows, signature, stack
+from swarmgnc.core.parts import (
+    borrow, entry_point, implements, inline_glue, part_function, row_views, rows, signature, stack)
 
 Doubler = namedtuple("Doubler", "x out")
 Adder = namedtuple("Adder", "x y out")
@@ -96,3 +97,106 @@ def test_part_classes_must_be_importable_where_they_say():
     stray = nt("Stray", "x out", module="swarmgnc.core.parts")  # not an attribute there
     with pytest.raises(TypeError, match="importable as swarmgnc.core.parts.Stray"):
         implements(apply, stray)(_apply_doubler)
+
+
+Gain = namedtuple("Gain", "k")
+Offset = namedtuple("Offset", "c")
+
+
+@part_function
+def combine(part, by, out):
+    """out = part.x combined with ``by`` by the classes of both."""
+
+
+@implements(combine, Doubler, Gain)
+def _doubler_gain(part, by, out):
+    for i in range(out.shape[0]):
+        out[i] = 2.0 * part.x[i] * by.k[0]
+
+
+@implements(combine, Doubler, Offset)
+def _doubler_offset(part, by, out):
+    for i in range(out.shape[0]):
+        out[i] = 2.0 * part.x[i] + by.c[0]
+
+
+@njit
+def _combine(part, by, out):
+    combine(part, by, out)
+
+
+def test_code_chosen_by_the_classes_of_two_arguments():
+    d = Doubler(np.array([1.0, 3.0]), np.zeros(2))
+    for by, expected in ((Gain(np.array([5.0])), [10.0, 30.0]), (Offset(np.array([5.0])), [7.0, 11.0])):
+        compiled, python = np.zeros(2), np.zeros(2)
+        _combine(d, by, compiled)
+        combine(d, by, python)
+        assert compiled.tolist() == expected and python.tolist() == expected
+    with pytest.raises(TypeError, match="no code for a part of class Doubler"):
+        combine(d, d, np.zeros(2))
+    with pytest.raises(TypeError, match="registered twice"):
+        implements(combine, Doubler, Gain)(_doubler_gain)
+
+
+Pair = namedtuple("Pair", "first second")
+
+
+def test_an_array_two_parts_share_stays_one_array_in_the_block():
+    def robot(v):
+        shared = np.full(2, v)
+        return Pair(Doubler(shared, np.zeros(2)), Adder(np.zeros(2), shared, np.zeros(2)))
+
+    block = stack([robot(1.0), robot(2.0), robot(3.0)])
+    assert block.first.x is block.second.y and block.first.x.shape == (3, 2)
+    block.first.x[1, 0] = -7.0  # written through one part, read through the other
+    assert block.second.y[1, 0] == -7.0
+    unshared = Pair(Doubler(np.zeros(2), np.zeros(2)), Adder(np.zeros(2), np.zeros(2), np.zeros(2)))
+    assert signature(unshared) != signature(robot(1.0))  # the same shapes, shared otherwise: another block
+    with pytest.raises(ValueError, match="shared arrays"):
+        stack([robot(1.0), unshared])
+
+
+Motors = namedtuple("Motors", "omega")
+Vehicle = namedtuple("Vehicle", "part motors")
+
+
+@inline_glue
+def _begin(vehicle):
+    apply(vehicle.part, 1.0)  # part code inlined into glue inlined into the caller
+
+
+@inline_glue
+def _stop(vehicle):
+    motors = vehicle.motors
+    for i in range(motors.omega.shape[0]):
+        motors.omega[i] = 0.0
+
+
+@njit
+def _begin_then_stop(vehicle):
+    _begin(vehicle)
+    _stop(vehicle)
+
+
+def test_glue_inlined_after_glue_that_inlines_part_code_keeps_its_statements():
+    # with both glue functions numba.njit(inline="always") the loop's stores are lost (numba 0.68.1;
+    # benchmarks/numba_inline_pitfall.py): inline_glue inlines them as overloads
+    vehicle = Vehicle(Doubler(np.array([1.0, 2.0]), np.zeros(2)), Motors(np.full(4, 5.0)))
+    _begin_then_stop(vehicle)
+    assert vehicle.part.out.tolist() == [2.0, 4.0] and vehicle.motors.omega.tolist() == [0.0] * 4
+    with pytest.raises(TypeError, match="compiled glue"):
+        _stop(vehicle)
+
+
+@njit
+def _store_through_borrowed(vehicle):
+    vehicle = borrow(vehicle)  # a call's result: numba's dead-code elimination must know it aliases the argument
+    apply(vehicle.part, 1.0)  # an inlined overload: after it numba eliminates stores it cannot tie to an argument
+    for i in range(4):
+        vehicle.motors.omega[i] = 0.0
+
+
+def test_stores_through_a_borrowed_tree_survive_inlined_part_code():
+    vehicle = Vehicle(Doubler(np.array([1.0, 2.0]), np.zeros(2)), Motors(np.full(4, 5.0)))
+    _store_through_borrowed(vehicle)
+    assert vehicle.part.out.tolist() == [2.0, 4.0] and vehicle.motors.omega.tolist() == [0.0] * 4

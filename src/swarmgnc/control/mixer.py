@@ -18,6 +18,7 @@ delivered τx is smaller / larger than requested (roll scaled down); likewise ``
 """
 
 import math
+from collections import namedtuple
 
 import numpy as np
 
@@ -206,3 +207,8 @@ def _allocate_n(u, P, omega_cmd, flags):
     for i in range(n):
         w2 = base_t + rp[i] + k * P[ALLOC.pinv + 4 * i + 3] * u[3]
         omega_cmd[i] = math.sqrt(min(max(w2, lo), hi))
+
+
+# the allocator as the quadrotor's part (core.parts): ``matrix`` its ALLOC array, ``wrench`` (4) in,
+# ``omega`` (N) rotor speed commands out, ``sat`` (N_SAT_FLAGS) the saturation flags
+Allocator = namedtuple("Allocator", "matrix wrench omega sat")

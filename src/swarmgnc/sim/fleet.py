@@ -6,8 +6,13 @@ first), and rebinds each robot's attributes to its row of that block, so the rob
 always show the fleet's current state. ``advance`` then calls the robots' own per-robot kernel
 (``quad_advance`` / ``ground_loop.ground_advance``) for every robot inside one compiled loop — the same arithmetic, so
 a fleet gives bit-identical results to advancing the robots one at a time, with no Python per robot. With
-``threads > 1`` the loop over robots is a ``numba.prange``; robots share nothing and each draws from its own
-random streams, so the result does not depend on the thread count either.
+``threads > 1`` the same kernel runs on contiguous slices of the fleet, one per thread (``FleetCall``: the
+kernels release the GIL; numba's prange cannot hand a gufunc a tuple of arrays); robots share nothing and each
+draws from its own random streams, so the result does not depend on the thread count either.
+
+The robot of either kind is a named tuple of parts (``quad_loop.QuadRobot``, ``ground_loop.GroundRobot``;
+core.parts): the fleet stacks its robots' parts generically (``core.parts.stack``: the same classes holding
+(n, ...) arrays) and its kernel reads robot i as ``core.parts.rows(block, i)``, borrowed row views.
 
 Robots can only share a block if their arrays have the same shapes; ``group_by_shape`` splits a list of robots
 into such groups (a typical scenario gives one group per kind).
@@ -19,40 +24,18 @@ numpy over the fleet.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from numba import prange
-
 from swarmgnc.control.ugv_kanayama import OUT
-from swarmgnc.core.jit import njit, njit_parallel
-from swarmgnc.core.parts import entry_point, row_views, signature, stack
-from swarmgnc.navigation.mocap_fusion import SOURCE
+from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import entry_point, leaves, row_views, rows as block_rows, signature, stack, tree_map
+from swarmgnc.onboard.quad_parts import source_estimate
 from swarmgnc.sim.estimated_state import EST
-from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_fleet_advance, ground_fleet_advance_parallel
-from swarmgnc.sim.quad_loop import SRC_ESTIMATED, SRC_TRUTH, borrowed, quad_advance
+from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_fleet_advance
+from swarmgnc.sim.quad_loop import quad_fleet_advance
 from swarmgnc.vehicles import ground_robot as gr
-
-
-def _stack(objs, get, set_):
-    """Stack ``get(obj)`` of every object into one C-contiguous array and point each object at its row."""
-    block = np.ascontiguousarray(np.stack([np.asarray(get(o)) for o in objs]))
-    for i, o in enumerate(objs):
-        set_(o, block[i])
-    return block
-
-
-def _attr(name):
-    return (lambda o: getattr(o, name)), (lambda o, v: setattr(o, name, v))
-
-
-def _tuple_item(name, k):
-    def set_(o, v):
-        items = list(getattr(o, name))
-        items[k] = v
-        setattr(o, name, tuple(items))
-
-    return (lambda o: getattr(o, name)[k]), set_
 
 
 def _signature(obj, names, tuples) -> tuple:
@@ -72,77 +55,52 @@ def group_by_shape(objs, names, tuples=()) -> list[list[int]]:
     return list(groups.values())
 
 
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+class FleetCall:
+    """A fleet kernel ``kernel(*per_robot, *scalars)`` called by its entry point (core.parts), on ``threads``
+    contiguous slices of the fleet at once: ``per_robot`` the arguments with the robots on their leading axis (a
+    block of parts, arrays), sliced once here (views: the slices write into the fleet's arrays)."""
+
+    def __init__(self, kernel, per_robot: tuple, scalars: tuple, n: int, threads: int):
+        self.per_robot = per_robot
+        self.call = entry_point(kernel, *per_robot, *scalars)
+        cuts = np.linspace(0, n, max(1, min(int(threads), n)) + 1).astype(int)
+        self.slices = [tuple(tree_map(lambda a, lo=lo, hi=hi: a[lo:hi], x) for x in per_robot)
+                       for lo, hi in zip(cuts[:-1], cuts[1:])]
+        if len(self.slices) > 1 and len(self.slices) not in _POOLS:
+            _POOLS[len(self.slices)] = ThreadPoolExecutor(len(self.slices), thread_name_prefix="swarmgnc-fleet")
+
+    def __call__(self, *scalars) -> None:
+        if len(self.slices) == 1:
+            self.call(*self.per_robot, *scalars)
+            return
+        jobs = [_POOLS[len(self.slices)].submit(self.call, *part, *scalars) for part in self.slices]
+        for job in jobs:
+            job.result()
+
+
 # ================================================================================================ quadrotors
-# QuadSim's arrays in quad_advance's argument order (its scalars ctrl_every, src_kind, ctrl_kind, ref_kind are
-# stacked into per-robot integer arrays; "est_arrays" is a tuple of five arrays)
-QUAD_FIELDS = ("ctrl_every", "x", "P", "A", "W", "gust", "f_ext", "omega_cmd", "wrench", "sat_flags", "scratch",
-               "wind_now", "spec_force", "src_kind", "mocap_par", "mocap_buf", "stream", "src", "src_par",
-               "est_arrays", "ctrl_kind", "bs_gains", "bs_state", "pid_gains", "pid_state", "ref_kind",
-               "path_table", "settings", "refm_state", "a_cmd", "refm_par", "yaw_ref", "ref_jet", "work", "rot",
-               "path_jet", "gnd")
-QUAD_SCALARS = ("ctrl_every", "src_kind", "ctrl_kind", "ref_kind")
-QUAD_ARRAYS = tuple(f for f in QUAD_FIELDS if f not in QUAD_SCALARS and f != "est_arrays")
-QUAD_TUPLES = ("est_arrays",)
-
-
-# The tuple of arrays is unpacked once per call, not per robot, and quad_advance is called right here: a tuple or
-# an array handed to a compiled function costs a reference count up and down per array, so a helper taking the
-# tuple per robot cost more than the call (docs/dev/kernels.md has the figures). Hence the two loops below
-# repeat the same call. The arrays are borrowed (quad_loop.borrowed): the row views and quad_advance inside then
-# count no references, as in prange's body.
-@njit
-def quad_fleet_advance(n_steps, step0, dt, arrays):
-    """Advance every quadrotor of a fleet by ``n_steps`` physics steps from step ``step0``."""
-    (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
-     mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
-     bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
-     yaw_ref, ref_jet, work, rot, path_jet, gnd, no_log) = borrowed(arrays)
-    for i in range(x.shape[0]):
-        quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
-                     x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
-                     wind_now[i], spec_force[i],
-                     src_kind[i], mocap_par[i], mocap_buf[i], stream[i], src[i], src_par[i],
-                     est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
-                     ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
-                     ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
-                     ref_jet[i], work[i], rot[i], path_jet[i], gnd[i], no_log, 0)
-
-
-@njit_parallel
-def quad_fleet_advance_parallel(n_steps, step0, dt, arrays):
-    """The same, robots spread over numba's threads."""
-    (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
-     mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
-     bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
-     yaw_ref, ref_jet, work, rot, path_jet, gnd, no_log) = borrowed(arrays)
-    for i in prange(x.shape[0]):
-        quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
-                     x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
-                     wind_now[i], spec_force[i],
-                     src_kind[i], mocap_par[i], mocap_buf[i], stream[i], src[i], src_par[i],
-                     est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
-                     ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
-                     ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
-                     ref_jet[i], work[i], rot[i], path_jet[i], gnd[i], no_log, 0)
+QUAD_ARRAYS = ("robot",)  # a QuadSim's parts (sim.quad_loop.QuadRobot): grouped by class, shape and sharing
+QUAD_TUPLES = ()
+# arrays of a QuadSim the Python side reads over a fleet (``block``), stacked too where no part holds them
+_QUAD_VIEWS = ("x", "gnd", "src", "src_par", "refm_state", "a_cmd", "est_prm", "est_st", "est_hist", "est_streams", "est_out")
 
 
 @njit
-def quad_fleet_estimates(src_kind, x, src, est_out, rows, p, v, q, w):
-    """Row ``rows[j]`` of (p, v, q, ω) = what quadrotor j's onboard computer believes (``QuadSim.estimate``)."""
+def _robot_estimate(source, x, p, v, q, w):
+    # (a call of its own: the part code reads its part from an argument, not from block_rows' result)
+    source_estimate(source, x, p, v, q, w)
+
+
+@njit
+def quad_fleet_estimates(sources, x, rows, p, v, q, w):
+    """Row ``rows[j]`` of (p, v, q, ω) = what quadrotor j's onboard computer believes (``QuadSim.estimate``):
+    ``sources`` the fleet's stacked state source part, ``x`` (n, 13 + N) the plant states."""
     for j in range(x.shape[0]):
         r = rows[j]
-        if src_kind[j] == SRC_ESTIMATED:
-            a, o_p, o_v, o_q, o_w = est_out[j], EST.p, EST.v, EST.q, EST.w
-        elif src_kind[j] == SRC_TRUTH or src[j, SOURCE.valid] == 0.0:
-            a, o_p, o_v, o_q, o_w = x[j], 0, 3, 6, 10
-        else:
-            a, o_p, o_v, o_q, o_w = src[j], SOURCE.p, SOURCE.v, SOURCE.q, SOURCE.w
-        for i in range(3):
-            p[r, i] = a[o_p + i]
-            v[r, i] = a[o_v + i]
-            w[r, i] = a[o_w + i]
-        for i in range(4):
-            q[r, i] = a[o_q + i]
+        _robot_estimate(block_rows(sources, j), x[j], p[r], v[r], q[r], w[r])
 
 
 @njit
@@ -185,37 +143,48 @@ class QuadFleet:
         self.steps_per_period = first.steps_per_period
         self.step = first.step
         self.threads = int(threads)
-        block = {}
-        for name in QUAD_FIELDS:
-            if name in QUAD_SCALARS:
-                block[name] = np.array([getattr(s, name) for s in self.sims], dtype=np.int64)
-            elif name == "est_arrays":
-                block[name] = tuple(_stack(self.sims, *_tuple_item(name, k)) for k in range(5))
-            else:
-                block[name] = _stack(self.sims, *_attr(name))
-        self.block = block
-        for s in self.sims:  # the estimator object reads the same rows as its simulator (its nav_ready, ...)
-            if getattr(s, "estimator", None) is not None:
+        robots = [s.robot for s in self.sims]
+        if any(signature(r) != signature(robots[0]) for r in robots):
+            raise ValueError("QuadFleet: robots must have the same parts (state source, controller) and shapes")
+        self.robot = stack(robots)
+        # every robot's arrays become rows of the fleet's: its parts, and its attributes that are those arrays
+        self.block = {}
+        for j, s in enumerate(self.sims):
+            moved = {id(a): b[j] for a, b in zip(leaves(robots[j]), leaves(self.robot))}
+            for name in _QUAD_VIEWS:
+                if id(getattr(s, name)) not in moved:  # an array no part holds: stacked for the Python side
+                    if name not in self.block:
+                        self.block[name] = np.ascontiguousarray(np.stack([getattr(o, name) for o in self.sims]))
+                    moved[id(getattr(s, name))] = self.block[name][j]
+            for name, value in list(vars(s).items()):
+                if isinstance(value, np.ndarray) and id(value) in moved:
+                    setattr(s, name, moved[id(value)])
+            s.robot = row_views(self.robot, j)
+            if getattr(s, "estimator", None) is not None:  # the estimator object reads its simulator's rows
                 s.estimator.prm, s.estimator.st, s.estimator.hist, s.estimator.streams, s.estimator.out = s.est_arrays
-        packed = []
-        for name in QUAD_FIELDS:
-            packed.extend(block[name] if name == "est_arrays" else [block[name]])
-        packed.append(np.zeros((0, 1)))  # no per-robot fast log: the engine records at the guidance rate
-        self._arrays = tuple(packed)
+        for name in _QUAD_VIEWS:
+            if name not in self.block:
+                self.block[name] = getattr(self.sims[0], name).base  # the row's base: the stacked array
+        self.block["src_kind"] = np.array([s.src_kind for s in self.sims], dtype=np.int64)
+        self.block["est_arrays"] = tuple(self.block[n] for n in ("est_prm", "est_st", "est_hist", "est_streams",
+                                                                 "est_out"))
+        self._logs = np.zeros((self.n, 0, 1))  # no per-robot fast log: the engine records at the guidance rate
+        self._log_rows = np.zeros(self.n, dtype=np.int64)
+        self._kernel = None  # a FleetCall of quad_fleet_advance on these parts
 
-    def _kernel_args(self):
-        kernel = quad_fleet_advance_parallel if self.threads > 1 else quad_fleet_advance
-        return kernel, (self.steps_per_period, self.step, self.dt, self._arrays)
+    def _scalars(self):
+        return int(self.steps_per_period), int(self.step), float(self.dt)
 
     def compile(self) -> None:
-        """Compile (or load) the fleet's kernel for its arrays, without running it."""
-        kernel, args = self._kernel_args()
-        entry_point(kernel, *args)
+        """Compile (or load) the fleet's kernel for its parts, without running it."""
+        if self._kernel is None:
+            self._kernel = FleetCall(quad_fleet_advance, (self.robot, self._logs, self._log_rows), self._scalars(),
+                                     self.n, self.threads)
 
     def advance(self) -> None:
         """One guidance period for every robot."""
-        kernel, args = self._kernel_args()
-        kernel(*args)
+        self.compile()
+        self._kernel(*self._scalars())
         self.step += self.steps_per_period
         for s in self.sims:
             s.step = self.step
@@ -238,8 +207,7 @@ class QuadFleet:
 
     def write_estimates(self, rows, p, v, q, w) -> None:
         """Rows ``rows`` of the team's (p, v, q, ω) arrays = what each onboard computer believes."""
-        b = self.block
-        quad_fleet_estimates(b["src_kind"], b["x"], b["src"], b["est_arrays"][4], rows, p, v, q, w)
+        quad_fleet_estimates(self.robot.onboard.source, self.robot.plant.x, rows, p, v, q, w)
 
     def write_truth(self, rows, p, v, q) -> None:
         """The true (p, v, q) into rows ``rows`` — for the record and collision checks only."""
@@ -372,7 +340,7 @@ class GroundFleet:
         self.reverse = np.zeros(self.n, dtype=np.bool_)  # driving its reference backwards (allow_reverse)
         self.allow_reverse = False
         self.z = np.asarray(heights, dtype=float)
-        self._kernel = None  # the fleet kernel's compiled code for these parts (core.parts.entry_point)
+        self._kernel = None  # a FleetCall of ground_fleet_advance on these parts
 
     def write_estimates(self, rows, p, v, q, w) -> None:
         """Rows ``rows`` of the team's (p, v, q, ω): the robot's own pose estimate; the velocity from the
@@ -388,18 +356,18 @@ class GroundFleet:
         ground_fleet_references(rows, refs.position, refs.velocity, refs.yaw, refs.yaw_rate, self.dt * self.ctrl_div,
                                 self.refs, self.est[:, 2], self.reverse, self.allow_reverse)
 
-    def _args(self):
-        return (self.parts, self.refs, self.k, self.n_steps, self.dt, self.ctrl_div, self.ctrl_div, self.n_log, self.est)
+    def _scalars(self):
+        return int(self.k), int(self.n_steps), float(self.dt), int(self.ctrl_div), int(self.ctrl_div)
 
     def compile(self) -> None:
         """Compile (or load) the fleet's kernel for its parts, without running it."""
         if self._kernel is None:
-            self._kernel = entry_point(ground_fleet_advance_parallel if self.threads > 1 else ground_fleet_advance,
-                                       *self._args())
+            self._kernel = FleetCall(ground_fleet_advance, (self.parts, self.refs, self.n_log, self.est),
+                                     self._scalars(), self.n, self.threads)
 
     def advance(self) -> None:
         self.compile()
-        self._kernel(*self._args())
+        self._kernel(*self._scalars())
         self.k += self.n_steps
         for s in self.sims:
             s.step_index = self.k

@@ -20,18 +20,16 @@ command. ``GroundRobotSim`` wraps it: ``.run(duration) -> dict of arrays``. Same
 from __future__ import annotations
 
 import math
-import types
 from collections import namedtuple
 
 import numpy as np
-from numba import prange
 
 from swarmgnc.control.ugv_kanayama import OUT, REF
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
-from swarmgnc.core.jit import njit, njit_parallel
+from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout
-from swarmgnc.core.parts import rows, tree_map
+from swarmgnc.core.parts import borrow, rows, tree_map
 from swarmgnc.onboard.ground import controller_name, ground_onboard_step, make_controller_params, rate_divisor
 from swarmgnc.onboard.ground_sources import POSE, SAMPLES, make_source
 from swarmgnc.sensors.mocap import MocapParams
@@ -40,7 +38,7 @@ from swarmgnc.sim.ground_sensing import make_sensors, sense, sensor_samples
 from swarmgnc.vehicles import ground_robot as gr
 from swarmgnc.vehicles.ground_robot import GroundRobotParams, ground_robot_step, initial_state
 
-__all__ = ["GroundRobotSim", "ground_advance", "ground_fleet_advance", "ground_fleet_advance_parallel",
+__all__ = ["GroundRobotSim", "ground_advance", "ground_fleet_advance",
            "make_controller_params", "LOG", "LOG_NAMES", "SOURCES"]
 
 SOURCES = tuple(SAMPLES)  # the state sources: truth, mocap, estimated
@@ -98,8 +96,11 @@ def ground_advance(robot, k0, n_steps, dt, ctrl_div, log_div, refs, n_log, rec0)
     in order); the controller part's ``out`` carries the held command across calls; log rows are written from
     ``n_log`` at the log ticks (log_div a multiple of ctrl_div), the samples (if recorded) from row ``rec0``.
     Returns the new log count."""
-    # the parts by attribute, one per statement: not unpacked from a tuple nor taken from an intrinsic's result
-    # (borrow), which the inlined part code then misreads (core.parts)
+    # borrowed here, although a fleet's rows come borrowed: the arrays' owners are then known to be none in
+    # this function, and the compiler drops the reference counts of its views and calls (docs/dev/kernels.md)
+    robot = borrow(robot)
+    refs = borrow(refs)
+    # the parts by attribute, one per statement (core.parts)
     plant = robot.plant
     sensors = robot.sensors
     source = robot.source
@@ -127,9 +128,14 @@ def ground_advance(robot, k0, n_steps, dt, ctrl_div, log_div, refs, n_log, rec0)
     return n_log
 
 
-def _fleet_body(fleet, refs, k0, n_steps, dt, ctrl_div, log_div, n_log, est4):
+@njit
+def ground_fleet_advance(fleet, refs, n_log, est4, k0, n_steps, dt, ctrl_div, log_div):
+    """Advance every robot of a block (a GroundRobot of arrays stacked robot first: a fleet, or one robot) by
+    ``n_steps`` physics steps from step ``k0``; ``refs`` (n, ticks, 5); log rows from 0, the count into ``n_log``
+    (n,); ``est4`` (n, 4) receives each robot's navigation output (x, y, ψ, ω) of its last logged tick. (Threads:
+    ``sim.fleet`` runs it on slices.)"""
     # robot i's parts are row i of each of the block's arrays, borrowed (core.parts.rows: no reference counts)
-    for i in prange(n_log.shape[0]):
+    for i in range(n_log.shape[0]):
         robot = rows(fleet, i)
         n = ground_advance(robot, k0, n_steps, dt, ctrl_div, log_div, rows(refs, i), 0, 0)
         n_log[i] = n
@@ -138,23 +144,6 @@ def _fleet_body(fleet, refs, k0, n_steps, dt, ctrl_div, log_div, n_log, est4):
             row = robot.log.rows[n - 1]
             if math.isfinite(row[LOG.x_est]):
                 est4[i, 0], est4[i, 1], est4[i, 2], est4[i, 3] = row[LOG.x_est], row[LOG.y_est], row[LOG.psi_est], row[LOG.omega_est]
-
-
-def _kernel_named(fn, name, doc):
-    """``fn`` under its own name (and so its own entry in the kernel cache)."""
-    g = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
-    g.__qualname__ = name
-    g.__doc__ = doc
-    return g
-
-
-# one body: the serial kernel runs its prange as a range, the parallel one spreads the robots over the threads
-ground_fleet_advance = njit(_kernel_named(_fleet_body, "ground_fleet_advance", """Advance every robot of a
-block (a GroundRobot of arrays stacked robot first: a fleet, or one robot) by ``n_steps`` physics steps from
-step ``k0``; ``refs`` (n, ticks, 5); log rows from 0, the count into ``n_log`` (n,); ``est4`` (n, 4) receives
-each robot's navigation output (x, y, ψ, ω) of its last logged tick."""))
-ground_fleet_advance_parallel = njit_parallel(_kernel_named(_fleet_body, "ground_fleet_advance_parallel",
-                                                            "The same, robots spread over numba's threads."))
 
 
 class GroundRobotSim:
@@ -257,8 +246,8 @@ class GroundRobotSim:
         # the fleet kernel on a block of one robot: the same code as in a fleet, on borrowed rows
         block = tree_map(lambda a: a[None], self.parts._replace(log=GroundLog(log, rec)))
         counts = np.zeros(1, dtype=np.int64)
-        ground_fleet_advance(block, refs[None], k0, n_total, self.dt, self.ctrl_div, self.log_div, counts,
-                             np.zeros((1, 4)))
+        ground_fleet_advance(block, refs[None], counts, np.zeros((1, 4)), k0, n_total, self.dt, self.ctrl_div,
+                             self.log_div)
         n_log = int(counts[0])
         end = k0 + n_total
         self.step_index = end
