@@ -1,14 +1,14 @@
-"""quad_loop.borrowed: the same memory without numba's owner, for kernels' per-step views and calls."""
+"""core.parts.borrow: the same memory without numba's owner, for kernels' per-step views and calls."""
 
 import numba
 import numpy as np
 
-from swarmgnc.sim.quad_loop import borrowed
+from swarmgnc.core.parts import borrow
 
 
 @numba.njit
 def _scale_rows_borrowed(a, b, k):
-    a, b = borrowed((a, b))
+    a, b = borrow((a, b))
     for i in range(a.shape[0]):
         row = a[i]  # a view of a borrowed array: no owner to count on
         for j in range(row.shape[0]):

@@ -15,12 +15,12 @@ from swarmgnc.vehicles.quadrotor import QuadrotorParams, hover_state
 from swarmgnc.vehicles.wind import WindParams
 
 
-def _quads(source, n=4):
+def _quads(source, n=4, controller="bs"):
     p = QuadrotorParams.preset("aero")
     wind = WindParams(mean=(1.0, 0.5, 0.0), gust_model="gauss_markov", gust_sigma=(0.5, 0.5, 0.2))
     return [QuadSim(QuadSimConfig(path=None, initial_state=hover_state((2.0 * i, 0.0, -5.0), 0.1 * i, p),
                                   state_source=source, wind=wind, seed=7, name=f"d{i}",
-                                  controller="pid" if i == 1 else "bs")) for i in range(n)]
+                                  controller=controller)) for i in range(n)]
 
 
 def _commands(k, n):
@@ -46,7 +46,9 @@ def _estimates(fleet):
 @pytest.mark.parametrize("source", ["truth", "mocap", "estimated"])
 @pytest.mark.parametrize("threads", [1, 2])
 def test_quad_fleet_matches_robots_advanced_one_by_one(source, threads):
-    alone, fleet_sims = _quads(source), _quads(source)
+    # one fleet holds one set of parts (a mixed team is split by group_by_shape): the PID flies the mocap fleet
+    controller = "pid" if source == "mocap" else "bs"
+    alone, fleet_sims = _quads(source, controller=controller), _quads(source, controller=controller)
     fleet = QuadFleet(fleet_sims, threads=threads)
     for k in range(60):  # 1.2 s: past the mocap start-up; the estimated source still aligning is fine
         p, v, a = _commands(k, len(alone))
@@ -68,7 +70,7 @@ def test_quad_fleet_matches_robots_advanced_one_by_one(source, threads):
 
 def test_ground_fleet_matches_per_robot_kernel_calls():
     from swarmgnc.sim.agents import _Hold
-    from swarmgnc.sim.ground_loop import LOG, SOURCES, ground_run_period
+    from swarmgnc.sim.ground_loop import LOG, GroundLog, ground_advance
 
     robot = ground_preset("indoor_diffdrive")
 
@@ -90,12 +92,13 @@ def test_ground_fleet_matches_per_robot_kernel_calls():
             fleet.advance()
             for i, s in enumerate(alone):
                 log = np.full((fleet.ticks + 1, LOG.size), np.nan)
-                ground_run_period(s.step_index, s.guidance_div, s.dt, s.state, s.plant, s.slip_stream, s.ctrl_kind,
-                                  s.gains, s.mem, s.ctrl_div, refs[i], SOURCES[source], s.mocap_params, s.mocap_buf,
-                                  s.mocap_stream, s.est, s.cmd, s.log_div, log, 0, *s.nav_arrays)
+                parts = s.parts._replace(log=GroundLog(log, s.parts.log.samples))
+                ground_advance(parts, s.step_index, s.guidance_div, s.dt, s.ctrl_div, s.log_div, refs[i], 0, 0)
                 s.step_index += s.guidance_div
         for i, s in enumerate(alone):
             assert np.array_equal(s.state, fleet.block["state"][i])
+            assert np.array_equal(s.state, sims[i].state)  # the robot objects see the fleet's state
+            assert np.array_equal(s.nav_arrays[3], sims[i].nav_arrays[3], equal_nan=True)
         est = _estimates(fleet)
         # what the robots report is their navigation output of the last controller tick (10 ms ago)
         last = fleet.log[np.arange(3), fleet.n_log - 1]
@@ -105,10 +108,29 @@ def test_ground_fleet_matches_per_robot_kernel_calls():
         assert np.all(np.abs(fleet.block["state"][:, STATE.y]) > 0.5)  # they drove
 
 
+def test_ground_fleet_groups_by_part_class():
+    from swarmgnc.sim.agents import _Hold
+    from swarmgnc.sim.fleet import GROUND_ARRAYS, GROUND_TUPLES
+
+    robot = ground_preset("indoor_diffdrive")
+    sims = [GroundRobotSim(robot, c, reference=_Hold(0.0, 0.0, 0.0), state_source=src)
+            for c, src in (("bs", "mocap"), ("kanayama", "mocap"), ("bs", "mocap"), ("bs", "truth"))]
+    assert group_by_shape(sims, GROUND_ARRAYS, GROUND_TUPLES) == [[0, 2], [1], [3]]
+    with pytest.raises(ValueError, match="differ"):
+        GroundFleet(sims[:2], heights=[0.0] * 2, poses=[(0.0, 0.0, 0.0)] * 2)
+
+
 def test_fleet_groups_by_array_shapes():
     a = _quads("mocap", 2) + _quads("estimated", 2)
     groups = group_by_shape(a, QUAD_ARRAYS, QUAD_TUPLES)
     assert groups == [[0, 1], [2, 3]]  # the estimated source carries bigger navigation arrays
+
+
+def test_fleet_groups_by_parts():
+    a = _quads("mocap", 2) + _quads("truth", 1) + _quads("mocap", 1, controller="pid") + _quads("mocap", 1)
+    assert group_by_shape(a, QUAD_ARRAYS, QUAD_TUPLES) == [[0, 1, 4], [2], [3]]
+    with pytest.raises(ValueError, match="same parts"):
+        QuadFleet(a[:4])
 
 
 def test_batch_messages_round_trip_and_bus():

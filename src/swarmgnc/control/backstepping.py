@@ -45,6 +45,7 @@ Helpers: ``sigma_jet``, ``normalize_jet``, ``desired_frame_jet`` (§3.4), ``dist
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -55,6 +56,9 @@ from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_normalize, quat_to_rot, rot_to_euler_zyx,
                                      rot_to_quat)
 from swarmgnc.core.curves import PATH, path_closest_gamma, path_jet
+from swarmgnc.core.parts import implements
+from swarmgnc.guidance.reference_model import TrajectoryReference
+from swarmgnc.onboard.quad_parts import controller_step, reference_begin, reference_end, reference_sample
 
 # The big per-call pieces of the step kernels (the law, the desired frame, the yaw reference) are @njit_inline,
 # inlined into their callers at numba's level: as separate functions each call passed a dozen arrays (a
@@ -1065,3 +1069,56 @@ class BacksteppingController:
             bs_step_traj(x, float(dt), self.ref, yaw_in, self.settings, self.gains_arr, self.mass,
                          self.J_diag, self.state, self.out)
         return self.out[OUT.t:OUT.t + 4].copy()
+
+
+# ---- as the quadrotor's parts (core.parts) ---------------------------------------------------------------
+# the path reference: p_d(γ(t)) with γ by the timing law of MATH_SPEC §3.6, whose chain lives in ``state``
+# (STATE.gamma, the controller state array) and whose gains in ``gains`` (the BS gains array)
+PathReference = namedtuple("PathReference", "table settings yaw jet path_jet gains state")
+BsController = namedtuple("BsController", "gains state")
+
+
+@implements(reference_begin, PathReference)
+def _path_begin(ref):
+    pass
+
+
+@implements(reference_end, PathReference)
+def _path_end(ref, dt):
+    pass
+
+
+@implements(reference_sample, PathReference)
+def _path_sample(ref, t, dt, p, v):
+    chain = ref.state[STATE.gamma:STATE.gamma + 4]
+    u_gamma = path_reference_into(ref.table, chain, t, ref.settings, ref.gains, p, v, ref.jet, ref.path_jet)
+    gamma_chain_advance(chain, u_gamma, ref.gains[GAINS.omega_gamma], ref.gains[GAINS.zeta_gamma], dt)
+
+
+@njit
+def _bs_wrench(state, landed, wrench, out):
+    for i in range(4):
+        wrench[i] = out[i]
+    if landed:
+        for i in range(3):
+            state[STATE.dhat + i] = 0.0  # the ground's reaction is not a disturbance to learn
+    return out[OUT.v]
+
+
+@implements(controller_step, BsController, PathReference)
+def _bs_path_step(ctrl, ref, x, t, dt, mass, J, T_min, T_max, landed, sat_flags, wrench, out, R):
+    # the path's reference is part of the law (its γ chain, its heading)
+    bs_step_path_into(x, t, dt, ref.table, ref.settings, ref.yaw, ctrl.gains, mass, J, ctrl.state, ref.jet, out, R,
+                      ref.path_jet)
+    return _bs_wrench(ctrl.state, landed, wrench, out)
+
+
+@implements(controller_step, BsController, TrajectoryReference)
+def _bs_trajectory_step(ctrl, ref, x, t, dt, mass, J, T_min, T_max, landed, sat_flags, wrench, out, R):
+    bs_step_traj_into(x, dt, ref.jet, ref.yaw, ref.settings, ctrl.gains, mass, J, ctrl.state, out, R)
+    return _bs_wrench(ctrl.state, landed, wrench, out)
+
+
+def quad_controller(config, params, bs_gains, bs_state):
+    """The quadrotor's backstepping part: its gains and state are the loop's (they carry the path's timing)."""
+    return BsController(bs_gains, bs_state)

@@ -43,7 +43,9 @@ from swarmgnc.control.ugv_kanayama import (
     tracking_error_tuple,
 )
 from swarmgnc.core.errors import UserError
+from swarmgnc.control.ugv_part import controller_part, new_part, ugv_control
 from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import implements
 from swarmgnc.core.layout import Layout, pack
 
 NAME = "bs"
@@ -67,11 +69,10 @@ GAINS = Layout(
     omega_max_radps=1,
 )
 
-# controller memory
-BM_STARTED = 0
-BM_TURNING = 1
-BM_FALLBACK = 2
-BM_EVENTS = 3  # how many times the D < D_min fallback was entered
+BsController = controller_part("BsController", __name__)
+
+# controller memory; events: how many times the D < D_min fallback was entered
+MEMORY = Layout("ugv_backstepping_memory", started=1, turning=1, fallback=1, events=1)
 
 
 @dataclass
@@ -107,6 +108,9 @@ class BacksteppingUGVParams:
 
     def to_array(self) -> np.ndarray:
         return pack(GAINS, self, turn_exit=math.radians(self.turn_exit_deg))
+
+    def part(self):
+        return new_part(BsController, self, MEMORY)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -150,21 +154,21 @@ def backstepping_control(meas, ref, gains, mem, dt, out):
     D = cos3 + sgn * drho * e1
 
     # rule 1 bookkeeping every call, so the hysteresis state is right whichever mode runs
-    if mem[BM_FALLBACK] == 0.0 and D < gains[GAINS.d_min]:
-        mem[BM_FALLBACK] = 1.0
-        mem[BM_EVENTS] += 1.0
-    elif mem[BM_FALLBACK] != 0.0 and D > gains[GAINS.d_min] + gains[GAINS.d_hysteresis]:
-        mem[BM_FALLBACK] = 0.0
+    if mem[MEMORY.fallback] == 0.0 and D < gains[GAINS.d_min]:
+        mem[MEMORY.fallback] = 1.0
+        mem[MEMORY.events] += 1.0
+    elif mem[MEMORY.fallback] != 0.0 and D > gains[GAINS.d_min] + gains[GAINS.d_hysteresis]:
+        mem[MEMORY.fallback] = 0.0
 
     # rule 3: a large initial heading error starts a turn in place
-    if mem[BM_STARTED] == 0.0:
-        mem[BM_STARTED] = 1.0
+    if mem[MEMORY.started] == 0.0:
+        mem[MEMORY.started] = 1.0
         if gains[GAINS.turn_in_place] != 0.0 and abs(e3) > 0.5 * math.pi:
-            mem[BM_TURNING] = 1.0
-    if mem[BM_TURNING] != 0.0 and abs(e3) < gains[GAINS.turn_exit]:
-        mem[BM_TURNING] = 0.0
+            mem[MEMORY.turning] = 1.0
+    if mem[MEMORY.turning] != 0.0 and abs(e3) < gains[GAINS.turn_exit]:
+        mem[MEMORY.turning] = 0.0
 
-    if mem[BM_TURNING] != 0.0:
+    if mem[MEMORY.turning] != 0.0:
         out[OUT.v] = 0.0
         out[OUT.w] = w_d + gains[GAINS.k_psi0] * _sin_full(e3)
         out[OUT.mode] = MODE_TURN_IN_PLACE
@@ -175,7 +179,7 @@ def backstepping_control(meas, ref, gains, mem, dt, out):
         out[OUT.w] = w_d + gains[GAINS.k_psi0] * _sin_full(e3)
         out[OUT.mode] = MODE_POSTURE
         out[OUT.lyap] = np.nan
-    elif mem[BM_FALLBACK] != 0.0:
+    elif mem[MEMORY.fallback] != 0.0:
         kanayama_law(e1, e2, e3, v_d, w_d, k_x, gains[GAINS.k_y], gains[GAINS.k_theta], out)
         out[OUT.mode] = MODE_KANAYAMA
     else:
@@ -184,3 +188,8 @@ def backstepping_control(meas, ref, gains, mem, dt, out):
         out[OUT.mode] = MODE_BS
         out[OUT.lyap] = 0.5 * (e1 * e1 + e2 * e2 + z * z)
     saturate_output(out, gains[GAINS.v_max_mps], gains[GAINS.omega_max_radps])
+
+
+@implements(ugv_control, BsController)
+def _bs_control(ctrl, meas, ref, dt):
+    backstepping_control(meas, ref, ctrl.gains, ctrl.mem, dt, ctrl.out)

@@ -6,7 +6,7 @@ Common interface of the ground-robot controllers (``ugv_backstepping``, ``ugv_ka
   East) and measured yaw rate (rad/s, about +z down);
 - reference ``ref`` (REF.size,): ``[x_d, y_d, ψ_d, v_d, ω_d]`` (m, m, rad, m/s, rad/s), which must satisfy
   the unicycle kinematics;
-- ``gains`` from the controller's ``*Params.to_array()``, ``mem`` (MEM_SIZE,) the controller's own memory
+- ``gains`` from the controller's ``*Params.to_array()``, ``mem`` the controller's own memory (its ``MEMORY`` layout)
   (integrators, mode flags; zeros at start), ``dt`` the controller period (s);
 - output ``out`` (OUT.size,): ``[v_c, ω_c, mode, V]`` — commanded speed (m/s) and yaw rate (rad/s), the
   active mode (``MODE_*``) and the Lyapunov value of the active law (NaN where none applies).
@@ -28,7 +28,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from swarmgnc.core.errors import UserError
+from swarmgnc.control.ugv_part import controller_part, new_part, ugv_control
 from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import implements
 from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.rotations import wrap_angle
 
@@ -62,7 +64,6 @@ OUT = Layout(
     lyap=1,
 )
 
-MEM_SIZE = 4
 
 # modes reported in out[OUT.mode]
 MODE_BS = 0
@@ -72,6 +73,8 @@ MODE_TURN_IN_PLACE = 3
 MODE_PID = 4
 MODE_NAMES = {MODE_BS: "bs", MODE_KANAYAMA: "kanayama", MODE_POSTURE: "posture",
               MODE_TURN_IN_PLACE: "turn_in_place", MODE_PID: "pid"}
+
+KanayamaController = controller_part("KanayamaController", __name__)
 
 # packed gains
 GAINS = Layout(
@@ -106,6 +109,9 @@ class KanayamaParams:
 
     def to_array(self) -> np.ndarray:
         return pack(GAINS, self)
+
+    def part(self):
+        return new_part(KanayamaController, self)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -158,3 +164,8 @@ def kanayama_control(meas, ref, gains, mem, dt, out):
     kanayama_law(e1, e2, e3, ref[REF.v], ref[REF.w], gains[GAINS.k_x], gains[GAINS.k_y], gains[GAINS.k_theta], out)
     out[OUT.mode] = MODE_KANAYAMA
     saturate_output(out, gains[GAINS.v_max_mps], gains[GAINS.omega_max_radps])
+
+
+@implements(ugv_control, KanayamaController)
+def _kanayama_control(ctrl, meas, ref, dt):
+    kanayama_control(meas, ref, ctrl.gains, ctrl.mem, dt, ctrl.out)

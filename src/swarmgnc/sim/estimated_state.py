@@ -11,7 +11,8 @@ filter, the position/velocity filter, the GNSS-aided tilt reference and readines
 is written by ``QuadSim`` from its LANDED latch every physics step; the prior is the pose the vehicle was
 placed at (``initial_position``/``initial_yaw``, else the plant's pose at the first step).
 
-Ground robot (``ground_estimate_step``): IMU, magnetometer, GNSS and wheel encoders (MATH_SPEC §9).
+Ground robot (``ground_estimate_step``): IMU, magnetometer, GNSS and wheel encoders (MATH_SPEC §9); the
+sensors alone are ``ground_sense_step`` (what the simulated ground robot samples before its onboard step).
   * every IMU sample: attitude filter, fed the accelerometer minus the kinematic acceleration of a
     level robot [v̇, v ω, 0] (encoder speed, gyro), so that turns do not tilt the estimate;
   * every encoder sample: the odometry fusion (``navigation.odometry``) predicts with the wheel
@@ -34,7 +35,7 @@ filters' own arrays at the offsets ``QP_*`` / ``QS_*`` (the quadrotor's navigati
 ``out`` (``EST.size``) holds the estimate, indices ``E_*``.
 
 Speed (no heap allocation per step; DESIGN): a step before the next sensor event (``ES_NEXT_EVENT`` /
-``GE_NEXT_EVENT``: the next sample of any sensor or the next GNSS delivery, set after each full step)
+``GE.next_event``: the next sample of any sensor or the next GNSS delivery, set after each full step)
 only flags "no new sample" as the sensor kernels would and ages ``EST.t_since_fix``; a step with samples
 but none reaching the filters keeps the last estimate. Both give exactly what the full path gives
 (tests/test_nav_kernel_event_window.py, test_estimated_state_speed_equivalence.py).
@@ -43,12 +44,18 @@ but none reaching the filters keeps the last estimate. Both give exactly what th
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout, concat
+from swarmgnc.core.parts import borrow, implements
+from swarmgnc.onboard.quad_parts import (
+    estimate_into, pose_into, sensors_sample, source_begin, source_estimate, source_holds, source_log, source_measure,
+    source_update)
 from swarmgnc.core.rng import make_stream
 from swarmgnc.navigation import attitude as att
 from swarmgnc.navigation import ground_nav as gnav
@@ -56,9 +63,9 @@ from swarmgnc.navigation import odometry as odo
 from swarmgnc.navigation import position as pos
 from swarmgnc.navigation import quad_nav as qnav
 from swarmgnc.navigation import readiness as rdy
+from swarmgnc.navigation.mocap_fusion import SOURCE_PARAMS
 from swarmgnc.navigation.ground_nav import (  # the ground navigation's own parameters and state (re-exported)
-    GE_ANGLE, GE_LAST_STEP, GE_NEXT_EVENT, GE_PRIOR, GE_PRIOR_SET, GE_RING, GE_RING_SLOTS, GE_STARTED, GE_T_FIX,
-    GE_V_PREV, GROUND_EST_PARAMS, ground_nav_update, write_ground_out)
+    GE, GROUND_EST_PARAMS, RING_SLOTS, ground_nav_update, nav_idle, write_ground_out)
 from swarmgnc.navigation.quad_nav import (  # the estimate layout (shared with the ground robot) and the parts used here
     BARO_OFFSET_RATE, C_SLOTS, EST, EST_PARAMS, ES_GROUND_Z, ES_LANDED, ES_LAST_STEP, ES_NEXT_EVENT, ES_PRIOR,
     ES_PRIOR_SET, FIX_SLOTS, NP_ATT_MOVING, NP_EST, NP_POS, NP_READY, NP_SIZE, NS_EST, NS_POS, NS_READY, NS_SIZE, _without_rest_learning,
@@ -331,24 +338,44 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
 
     Truth in: ``p``, ``v`` (NED m, m/s), ``q`` (body→NED), ``omega`` (body rad/s), ``f_body`` the
     specific force R^T(v̇ − g u3) (m/s², body). Estimate out: ``out`` (EST.size), indices E_*."""
+    _prior_from_truth(st, p, q)
+    if _no_event(st, step, out):
+        # no sensor samples or delivers on this step (most physics steps): the estimate only ages
+        quad_nav_age(t, st[QS_ATT:QS_SIZE], out)
+        return
+    gnss_instant = _quad_sensors(step, t, p, v, q, omega, f_body, prm, st, streams)
+    quad_nav_update(t, gnss_instant, prm[QP_EST + EST_PARAMS.imu_dt], st[QS_IMU_OUT:QS_MAG], st[QS_MAG_OUT:QS_GNSS],
+                    st[QS_GNSS_OUT:QS_BARO], st[QS_BARO_OUT:QS_ATT], prm[QP_ATT:QP_SIZE], st[QS_ATT:QS_SIZE], hist, out)
+    _next_event(st, step)
+
+
+@njit
+def _prior_from_truth(st, p, q):
+    """No pose given: the vehicle was placed where the plant starts (the scenario's initial pose)."""
     if st[QS_EST + ES_PRIOR_SET] == 0.0:
-        # no pose given: the vehicle was placed where the plant starts (the scenario's initial pose)
         b = QS_EST + ES_PRIOR
         for i in range(3):
             st[b + i] = p[i]
         st[b + 3] = att.yaw_of_quat(q)
         st[QS_EST + ES_PRIOR_SET] = 1.0
+
+
+@njit
+def _no_event(st, step, out):
+    """Before the next sensor event (and with a valid estimate): flag "no new sample" as the sensors' step
+    kernels would, without calling them, and return True."""
     if st[QS_EST + ES_LAST_STEP] < step < st[QS_EST + ES_NEXT_EVENT] and out[EST.valid] > 0.0:
-        # no sensor samples or delivers on this step (most physics steps): do what their step kernels
-        # would do (flag "no new sample") without calling them; the estimate only ages
         st[QS_IMU_OUT + imu.OUT.new] = 0.0
         st[QS_MAG_OUT + mag.OUT.new] = 0.0
         st[QS_GNSS_OUT + gnss.OUT.new] = 0.0
         st[QS_BARO_OUT + baro.OUT.new] = 0.0
         st[QS_EST + ES_LAST_STEP] = step
-        quad_nav_age(t, st[QS_ATT:QS_SIZE], out)
-        return
-    _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, out)
+        return True
+    return False
+
+
+@njit
+def _next_event(st, step):
     st[QS_EST + ES_LAST_STEP] = step
     st[QS_EST + ES_NEXT_EVENT] = min(_next_sample(step, st[QS_IMU + imu.STATE.decim]),
                                      _next_sample(step, st[QS_MAG + mag.STATE.decim]),
@@ -357,21 +384,18 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
 
 
 @njit
-def _quad_sensor_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, out):
-    """``quad_estimate_step`` on a step where a sensor may sample: the sensors, then the navigation."""
-    imu_s = st[QS_IMU_OUT:QS_MAG]
-    mag_s = st[QS_MAG_OUT:QS_GNSS]
-    gnss_s = st[QS_GNSS_OUT:QS_BARO]
-    baro_s = st[QS_BARO_OUT:QS_ATT]
-    imu.imu_step(prm[QP_IMU:QP_MAG], st[QS_IMU:QS_IMU_OUT], streams[RNG_IMU], step, t, omega, f_body, imu_s)
-    mag.mag_step(prm[QP_MAG:QP_GNSS], st[QS_MAG:QS_MAG_OUT], streams[RNG_MAG], step, t, q, p, mag_s)
-    gnss.gnss_step(prm[QP_GNSS:QP_BARO], st[QS_GNSS:QS_GNSS_OUT], streams[RNG_GNSS], step, t, p, v, gnss_s)
-    baro.baro_step(prm[QP_BARO:QP_ATT], st[QS_BARO:QS_BARO_OUT], streams[RNG_BARO], step, t, p[2], baro_s)
+def _quad_sensors(step, t, p, v, q, omega, f_body, prm, st, streams):
+    """The four sensors sampled from the truth into their records in ``st``; returns whether the receiver
+    takes a fix on this IMU sample's physics steps (the tilt reference stores its integral then)."""
+    imu.imu_step(prm[QP_IMU:QP_MAG], st[QS_IMU:QS_IMU_OUT], streams[RNG_IMU], step, t, omega, f_body,
+                 st[QS_IMU_OUT:QS_MAG])
+    mag.mag_step(prm[QP_MAG:QP_GNSS], st[QS_MAG:QS_MAG_OUT], streams[RNG_MAG], step, t, q, p, st[QS_MAG_OUT:QS_GNSS])
+    gnss.gnss_step(prm[QP_GNSS:QP_BARO], st[QS_GNSS:QS_GNSS_OUT], streams[RNG_GNSS], step, t, p, v,
+                   st[QS_GNSS_OUT:QS_BARO])
+    baro.baro_step(prm[QP_BARO:QP_ATT], st[QS_BARO:QS_BARO_OUT], streams[RNG_BARO], step, t, p[2],
+                   st[QS_BARO_OUT:QS_ATT])
     ep = prm[QP_EST:QP_SIZE]
-    # the receiver takes a fix on this IMU sample's physics steps (the tilt reference stores its integral)
-    gnss_instant = step % int(ep[EST_PARAMS.gnss_decim]) < int(ep[EST_PARAMS.imu_decim])
-    quad_nav_update(t, gnss_instant, ep[EST_PARAMS.imu_dt], imu_s, mag_s, gnss_s, baro_s, prm[QP_ATT:QP_SIZE],
-                    st[QS_ATT:QS_SIZE], hist, out)
+    return step % int(ep[EST_PARAMS.gnss_decim]) < int(ep[EST_PARAMS.imu_decim])
 
 
 @njit
@@ -384,34 +408,78 @@ def quad_estimate_run(step0, dt, P, V, Q, W, F, prm, st, hist, streams, out, log
             log[k, j] = out[j]
 
 
+# ---- as the quadrotor's parts (core.parts): the simulator's sensors, the onboard navigation -------------
+# The sample records (what navigation reads) sit in ``st`` at QS_IMU_OUT, QS_MAG_OUT, QS_GNSS_OUT, QS_BARO_OUT
+# (sensors.imu.OUT, magnetometer.OUT, gnss OUT_*, barometer.OUT), with ``flags`` (EST_FLAGS) beside them.
+EST_FLAGS = Layout("estimated_source_flags",
+                   gnss_instant=1)  # 1: the GNSS receiver takes a fix at this step's IMU sample
+EstimatedSensors = namedtuple("EstimatedSensors", "prm st streams flags out")
+EstimatedSource = namedtuple("EstimatedSource", "prm st hist out params flags")
+
+
+@implements(sensors_sample, EstimatedSensors)
+def _estimated_sensors_sample(sensors, x, spec_force, t, step, control_now):
+    st = sensors.st
+    _prior_from_truth(st, x[0:3], x[6:10])
+    if _no_event(st, step, sensors.out):
+        sensors.flags[EST_FLAGS.gnss_instant] = 0.0
+        return
+    gnss_instant = _quad_sensors(step, t, x[0:3], x[3:6], x[6:10], x[10:13], spec_force, sensors.prm, st, sensors.streams)
+    sensors.flags[EST_FLAGS.gnss_instant] = 1.0 if gnss_instant else 0.0
+    _next_event(st, step)
+
+
+@implements(source_begin, EstimatedSource)
+def _estimated_begin(source):
+    pass
+
+
+@implements(source_update, EstimatedSource)
+def _estimated_update(source, t, dt, landed):
+    prm = source.prm  # (one per statement: core.parts)
+    st = source.st
+    out = source.out
+    st[QS_EST + ES_LANDED] = 1.0 if landed else 0.0  # the land detector
+    if (st[QS_IMU_OUT + imu.OUT.new] == 0.0 and st[QS_MAG_OUT + mag.OUT.new] == 0.0
+            and st[QS_GNSS_OUT + gnss.OUT.new] == 0.0 and st[QS_BARO_OUT + baro.OUT.new] == 0.0
+            and out[EST.valid] > 0.0):
+        quad_nav_age(t, st[QS_ATT:QS_SIZE], out)  # no sample: the estimate only ages
+        return
+    quad_nav_update(t, source.flags[EST_FLAGS.gnss_instant] != 0.0, prm[QP_EST + EST_PARAMS.imu_dt],
+                    st[QS_IMU_OUT:QS_MAG], st[QS_MAG_OUT:QS_GNSS], st[QS_GNSS_OUT:QS_BARO], st[QS_BARO_OUT:QS_ATT],
+                    prm[QP_ATT:QP_SIZE], st[QS_ATT:QS_SIZE], source.hist, out)
+
+
+@implements(source_holds, EstimatedSource)
+def _estimated_holds(source, t):  # navigation aligning (pre-flight, as a real vehicle on the pad)
+    return source.out[EST.valid] == 0.0 or t < source.params[SOURCE_PARAMS.align]
+
+
+@implements(source_measure, EstimatedSource)
+def _estimated_measure(source, x):
+    estimate_into(source.out, EST.p, EST.v, EST.q, EST.w, x[0:3], x[3:6], x[6:10], x[10:13])
+
+
+@implements(source_log, EstimatedSource)
+def _estimated_log(source, p, v, q):
+    pose_into(source.out, EST.p, EST.v, EST.q, p, v, q)
+    return source.out[EST.degraded]
+
+
+@implements(source_estimate, EstimatedSource)
+def _estimated_estimate(source, x, p, v, q, w):
+    estimate_into(source.out, EST.p, EST.v, EST.q, EST.w, p, v, q, w)
+
+
 # =====================================================================================================
 # ground robot
 # =====================================================================================================
-GP_IMU = 0
-GP_MAG = GP_IMU + imu.PARAMS.size
-GP_GNSS = GP_MAG + mag.PARAMS.size
-GP_ENC = GP_GNSS + gnss.PARAMS.size
-GP_ATT = GP_ENC + enc.PARAMS.size
-GP_WHEEL = GP_ATT + gnav.NP_WHEEL  # the navigation's parameters (navigation.ground_nav.NP_*) from GP_ATT on
-GP_ODO = GP_ATT + gnav.NP_ODO
-GP_ATT_MOVING = GP_ATT + gnav.NP_ATT_MOVING
-GP_EST = GP_ATT + gnav.NP_EST
-GP_READY = GP_ATT + gnav.NP_READY
-GP_SIZE = GP_ATT + gnav.NP_SIZE
-
-GS_IMU = 0
-GS_IMU_OUT = GS_IMU + imu.STATE.size
-GS_MAG = GS_IMU_OUT + imu.OUT.size
-GS_MAG_OUT = GS_MAG + mag.STATE.size
-GS_GNSS = GS_MAG_OUT + mag.OUT.size
-GS_GNSS_OUT = GS_GNSS + gnss.STATE.size
-GS_ENC = GS_GNSS_OUT + gnss.OUT.size
-GS_ENC_OUT = GS_ENC + enc.STATE.size
-GS_ATT = GS_ENC_OUT + enc.OUT.size
-GS_ODO = GS_ATT + gnav.NS_ODO  # the navigation's state (navigation.ground_nav.NS_*) from GS_ATT on
-GS_EST = GS_ATT + gnav.NS_EST
-GS_READY = GS_ATT + gnav.NS_READY
-GS_SIZE = GS_ATT + gnav.NS_SIZE
+# parameters: the simulated sensors', then the navigation's (navigation.ground_nav.PARAMS, from GP.nav on)
+GP = concat("ground_estimator_params", imu=imu.PARAMS, mag=mag.PARAMS, gnss=gnss.PARAMS, enc=enc.PARAMS,
+            nav=gnav.PARAMS)
+# state: each sensor's state and sample record, then the navigation's (navigation.ground_nav.STATE, from GS.nav on)
+GS = concat("ground_estimator_state", imu=imu.STATE, imu_out=imu.OUT, mag=mag.STATE, mag_out=mag.OUT,
+            gnss=gnss.STATE, gnss_out=gnss.OUT, enc=enc.STATE, enc_out=enc.OUT, nav=gnav.STATE)
 
 
 @dataclass
@@ -475,7 +543,7 @@ class GroundEstimator(_Readiness):
     ``initial_pose`` (x, y NED m, ψ rad): where the robot was placed, its estimate until the fusion is seeded;
     None: the plant's pose at the first step (the same placement)."""
 
-    _READY = slice(GS_READY, GS_SIZE)
+    _READY = slice(GS.nav_ready, GS.size)
 
     def __init__(self, config: GroundEstimatorConfig, physics_rate_hz: float, seed: int = 0, name: str = "ugv",
                  initial_pose=None):
@@ -483,22 +551,22 @@ class GroundEstimator(_Readiness):
         self.physics_rate_hz = float(physics_rate_hz)
         imu_dec, mag_dec, gnss_dec, lat_steps = _common_decimations(c, physics_rate_hz)
         enc_dec = sample_decimation(c.encoders.rate_hz, physics_rate_hz, "encoders.rate_hz")
-        if c.gnss.latency_s * c.encoders.rate_hz > GE_RING_SLOTS - 2:
+        if c.gnss.latency_s * c.encoders.rate_hz > RING_SLOTS - 2:
             raise UserError("gnss.latency_s: longer than the odometry history kept for latency compensation")
         self.attitude_params = c.attitude_params()
         self.odometry_params = c.odometry_params()
         self.wheel_params = c.wheel_params()
 
-        self.prm = np.zeros(GP_SIZE)
-        self.prm[GP_IMU:GP_MAG] = c.imu.to_array()
-        self.prm[GP_MAG:GP_GNSS] = c.magnetometer.to_array()
-        self.prm[GP_GNSS:GP_ENC] = c.gnss.to_array()
-        self.prm[GP_ENC:GP_ATT] = c.encoders.to_array()
-        self.prm[GP_ATT:GP_WHEEL] = self.attitude_params.to_array()
-        self.prm[GP_WHEEL:GP_ODO] = self.wheel_params.to_array()
-        self.prm[GP_ODO:GP_ATT_MOVING] = self.odometry_params.to_array()
-        self.prm[GP_ATT_MOVING:GP_EST] = _without_rest_learning(self.attitude_params)
-        e = self.prm[GP_EST:GP_SIZE]
+        self.prm = np.zeros(GP.size)
+        self.prm[GP.imu:GP.mag] = c.imu.to_array()
+        self.prm[GP.mag:GP.gnss] = c.magnetometer.to_array()
+        self.prm[GP.gnss:GP.enc] = c.gnss.to_array()
+        self.prm[GP.enc:GP.nav] = c.encoders.to_array()
+        self.prm[GP.nav:GP.nav_wheel] = self.attitude_params.to_array()
+        self.prm[GP.nav_wheel:GP.nav_odo] = self.wheel_params.to_array()
+        self.prm[GP.nav_odo:GP.nav_att_moving] = self.odometry_params.to_array()
+        self.prm[GP.nav_att_moving:GP.nav_est] = _without_rest_learning(self.attitude_params)
+        e = self.prm[GP.nav_est:GP.size]
         e[GROUND_EST_PARAMS.dt] = 1.0 / physics_rate_hz
         e[GROUND_EST_PARAMS.enc_dt] = 1.0 / c.encoders.rate_hz
         e[GROUND_EST_PARAMS.use_mag] = 1.0 if c.use_magnetometer else 0.0
@@ -507,22 +575,22 @@ class GroundEstimator(_Readiness):
         e[GROUND_EST_PARAMS.acc_comp] = 1.0 if c.accel_compensation else 0.0
         e[GROUND_EST_PARAMS.vdot_tau] = 0.2
         self.readiness_params = c.readiness_params()
-        self.prm[GP_READY:GP_SIZE] = self.readiness_params.to_array()
+        self.prm[GP.nav_ready:GP.size] = self.readiness_params.to_array()
 
         self.streams = _sensor_streams(seed, name, "encoders")
 
-        self.st = np.zeros(GS_SIZE)
-        imu.imu_init(self.prm[GP_IMU:GP_MAG], self.st[GS_IMU:GS_IMU_OUT], self.streams[RNG_IMU], float(imu_dec))
-        mag.mag_init(self.prm[GP_MAG:GP_GNSS], self.st[GS_MAG:GS_MAG_OUT], float(mag_dec))
-        gnss.gnss_init(self.prm[GP_GNSS:GP_ENC], self.st[GS_GNSS:GS_GNSS_OUT], self.streams[RNG_GNSS],
+        self.st = np.zeros(GS.size)
+        imu.imu_init(self.prm[GP.imu:GP.mag], self.st[GS.imu:GS.imu_out], self.streams[RNG_IMU], float(imu_dec))
+        mag.mag_init(self.prm[GP.mag:GP.gnss], self.st[GS.mag:GS.mag_out], float(mag_dec))
+        gnss.gnss_init(self.prm[GP.gnss:GP.enc], self.st[GS.gnss:GS.gnss_out], self.streams[RNG_GNSS],
                        float(gnss_dec), float(lat_steps))
-        enc.encoders_init(self.prm[GP_ENC:GP_ATT], self.st[GS_ENC:GS_ENC_OUT], float(enc_dec))
-        self.st[GS_ATT:GS_ODO] = att.new_state()
-        self.st[GS_ODO:GS_EST] = odo.new_state()
-        self.st[GS_EST + GE_T_FIX] = -np.inf
-        for k in range(GE_RING_SLOTS):
-            self.st[GS_EST + GE_RING + 3 * k] = -np.inf
-        self.st[GS_READY:GS_SIZE] = rdy.new_state()
+        enc.encoders_init(self.prm[GP.enc:GP.nav], self.st[GS.enc:GS.enc_out], float(enc_dec))
+        self.st[GS.nav:GS.nav_odo] = att.new_state()
+        self.st[GS.nav_odo:GS.nav_est] = odo.new_state()
+        self.st[GS.nav_est + GE.t_fix] = -np.inf
+        for k in range(RING_SLOTS):
+            self.st[GS.nav_est + GE.ring + 3 * k] = -np.inf
+        self.st[GS.nav_ready:GS.size] = rdy.new_state()
         self.out = np.zeros(EST.size)
         self.out[EST.q] = 1.0
         self.out[EST.nav_ready_t] = np.nan
@@ -532,9 +600,9 @@ class GroundEstimator(_Readiness):
     def set_prior(self, pose) -> None:
         """The pose the robot was placed at (x, y NED m, ψ rad): its estimate until the fusion is seeded."""
         a = _finite_vector("navigation: initial_pose", pose, 3)
-        self.st[GS_EST + GE_PRIOR:GS_EST + GE_PRIOR + 3] = a
-        self.st[GS_EST + GE_PRIOR_SET] = 1.0
-        write_ground_out(0.0, self.st[GS_ATT:GS_SIZE], self.out)
+        self.st[GS.nav_est + GE.prior:GS.nav_est + GE.prior + 3] = a
+        self.st[GS.nav_est + GE.prior_set] = 1.0
+        write_ground_out(0.0, self.st[GS.nav:GS.size], self.out)
 
     def step(self, step: int, t: float, x: float, y: float, psi: float, v: float, omega: float,
              wheel_rate_r: float, wheel_rate_l: float) -> None:
@@ -552,56 +620,75 @@ class GroundEstimator(_Readiness):
 
 @njit
 def ground_estimate_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_l, prm, st, streams, out):
-    """One physics step of the ground robot's estimated-state source.
+    """One physics step of the ground robot's estimated-state source: the simulated sensors
+    (``ground_sense_step``), then the navigation on their sample records (``navigation.ground_nav``).
 
     Truth in: planar pose ``x``, ``y`` (NED m), heading ``psi`` (rad), forward speed ``v`` (m/s), yaw
-    rate ``omega`` (rad/s, about z down), wheel speeds (rad/s, positive rolling forward). The robot is
-    level: the IMU sees ω_b = [0, 0, ω] and f_b = R^T(a − g u3) with a from v̇ and v ω."""
-    g = GS_EST
-    dt = prm[GP_EST + GROUND_EST_PARAMS.dt]
-    # truth -> sensor inputs: the wheel angles and the previous speed, every step
-    if st[g + GE_STARTED] == 0.0:
-        st[g + GE_STARTED] = 1.0
-        st[g + GE_V_PREV] = v
-        if st[g + GE_PRIOR_SET] == 0.0:
-            # no pose given: the robot was placed where the plant starts (the scenario's initial pose)
-            st[g + GE_PRIOR] = x
-            st[g + GE_PRIOR + 1] = y
-            st[g + GE_PRIOR + 2] = psi
-            st[g + GE_PRIOR_SET] = 1.0
+    rate ``omega`` (rad/s, about z down), wheel speeds (rad/s, positive rolling forward)."""
+    ground_sense_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_l, prm, st, streams, out)
+    imu_s, mag_s, gnss_s, enc_s = ground_sample_records(st)
+    if nav_idle(imu_s, mag_s, gnss_s, enc_s, out):  # most steps: the estimate only ages
+        out[EST.t_since_fix] = t - st[GS.nav_est + GE.t_fix]
     else:
-        st[g + GE_ANGLE] += wheel_rate_r * dt
-        st[g + GE_ANGLE + 1] += wheel_rate_l * dt
-    v_prev = st[g + GE_V_PREV]
-    st[g + GE_V_PREV] = v
-    if st[g + GE_LAST_STEP] < step < st[g + GE_NEXT_EVENT] and out[EST.valid] > 0.0:
-        # no sensor samples or delivers on this step (most physics steps): do what their step kernels
-        # would do (flag "no new sample") without calling them; the estimate only ages
-        st[GS_IMU_OUT + imu.OUT.new] = 0.0
-        st[GS_MAG_OUT + mag.OUT.new] = 0.0
-        st[GS_GNSS_OUT + gnss.OUT.new] = 0.0
-        st[GS_ENC_OUT + enc.OUT.new] = 0.0
-        st[g + GE_LAST_STEP] = step
-        out[EST.t_since_fix] = t - st[g + GE_T_FIX]
-        return
-    _ground_sensor_step(step, t, x, y, psi, v, omega, (v - v_prev) / dt, prm, st, streams, out)
-    st[g + GE_LAST_STEP] = step
-    st[g + GE_NEXT_EVENT] = min(_next_sample(step, st[GS_IMU + imu.STATE.decim]),
-                                _next_sample(step, st[GS_MAG + mag.STATE.decim]),
-                                _next_sample(step, st[GS_ENC + enc.STATE.decim]),
-                                gnss.gnss_next_event(st[GS_GNSS:GS_GNSS_OUT], step))
+        ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm[GP.nav:GP.size], st[GS.nav:GS.size], out)
 
 
 @njit
-def _ground_sensor_step(step, t, x, y, psi, v, omega, vdot, prm, st, streams, out):
-    """``ground_estimate_step`` on a step where a sensor may sample (``vdot``: the plant's v̇): the sensors, then
-    the navigation."""
-    ge = st[GS_EST:GS_SIZE]
+def ground_sample_records(st):
+    """The sensors' sample records in the state (views): IMU, magnetometer, GNSS, encoders."""
+    return st[GS.imu_out:GS.mag], st[GS.mag_out:GS.gnss], st[GS.gnss_out:GS.enc], st[GS.enc_out:GS.nav]
+
+
+@njit
+def ground_sense_step(step, t, x, y, psi, v, omega, wheel_rate_r, wheel_rate_l, prm, st, streams, out):
+    """The simulated sensors of one physics step: each due sensor samples the truth into its record
+    (``ground_sample_records``). The robot is level: the IMU sees ω_b = [0, 0, ω] and f_b = R^T(a − g u3)
+    with a from v̇ and v ω. ``out`` is only read: before the next sensor event, with a valid estimate, the
+    records are flagged "no new sample" without calling the sensors (the navigation then only ages the
+    estimate, as the sensors' own steps would leave it)."""
+    g = GS.nav_est
+    dt = prm[GP.nav_est + GROUND_EST_PARAMS.dt]
+    # truth -> sensor inputs: the wheel angles and the previous speed, every step
+    if st[g + GE.started] == 0.0:
+        st[g + GE.started] = 1.0
+        st[g + GE.v_prev] = v
+        if st[g + GE.prior_set] == 0.0:
+            # no pose given: the robot was placed where the plant starts (the scenario's initial pose)
+            st[g + GE.prior] = x
+            st[g + GE.prior + 1] = y
+            st[g + GE.prior + 2] = psi
+            st[g + GE.prior_set] = 1.0
+    else:
+        st[g + GE.angle] += wheel_rate_r * dt
+        st[g + GE.angle + 1] += wheel_rate_l * dt
+    v_prev = st[g + GE.v_prev]
+    st[g + GE.v_prev] = v
+    if st[g + GE.last_step] < step < st[g + GE.next_event] and out[EST.valid] > 0.0:
+        # no sensor samples or delivers on this step (most physics steps): do what their step kernels
+        # would do (flag "no new sample") without calling them
+        st[GS.imu_out + imu.OUT.new] = 0.0
+        st[GS.mag_out + mag.OUT.new] = 0.0
+        st[GS.gnss_out + gnss.OUT.new] = 0.0
+        st[GS.enc_out + enc.OUT.new] = 0.0
+        st[g + GE.last_step] = step
+        return
+    _ground_sensors(step, t, x, y, psi, v, omega, (v - v_prev) / dt, prm, st, streams)
+    st[g + GE.last_step] = step
+    st[g + GE.next_event] = min(_next_sample(step, st[GS.imu + imu.STATE.decim]),
+                                _next_sample(step, st[GS.mag + mag.STATE.decim]),
+                                _next_sample(step, st[GS.enc + enc.STATE.decim]),
+                                gnss.gnss_next_event(st[GS.gnss:GS.gnss_out], step))
+
+
+@njit
+def _ground_sensors(step, t, x, y, psi, v, omega, vdot, prm, st, streams):
+    """The sensors of ``ground_sense_step`` on a step where one may sample (``vdot``: the plant's v̇)."""
+    ge = st[GS.nav_est:GS.size]
     # the sensors read the truth only at their sampling steps: on the others it is not formed
-    attitude_due = step % int(st[GS_IMU + imu.STATE.decim]) == 0 or step % int(st[GS_MAG + mag.STATE.decim]) == 0
+    attitude_due = step % int(st[GS.imu + imu.STATE.decim]) == 0 or step % int(st[GS.mag + mag.STATE.decim]) == 0
     c = 1.0
     s = 0.0
-    if attitude_due or step % int(st[GS_GNSS + gnss.STATE.decim]) == 0:
+    if attitude_due or step % int(st[GS.gnss + gnss.STATE.decim]) == 0:
         c = math.cos(psi)
         s = math.sin(psi)
     q = (1.0, 0.0, 0.0, 0.0)
@@ -615,23 +702,23 @@ def _ground_sensor_step(step, t, x, y, psi, v, omega, vdot, prm, st, streams, ou
     p = (x, y, 0.0)
     vw = (v * c, v * s, 0.0)
 
-    imu_s = st[GS_IMU_OUT:GS_MAG]
-    mag_s = st[GS_MAG_OUT:GS_GNSS]
-    gnss_s = st[GS_GNSS_OUT:GS_ENC]
-    enc_s = st[GS_ENC_OUT:GS_ATT]
-    imu.imu_step(prm[GP_IMU:GP_MAG], st[GS_IMU:GS_IMU_OUT], streams[RNG_IMU], step, t, w_b, f_b, imu_s)
-    mag.mag_step(prm[GP_MAG:GP_GNSS], st[GS_MAG:GS_MAG_OUT], streams[RNG_MAG], step, t, q, p, mag_s)
-    gnss.gnss_step(prm[GP_GNSS:GP_ENC], st[GS_GNSS:GS_GNSS_OUT], streams[RNG_GNSS], step, t, p, vw, gnss_s)
-    enc.encoders_step(prm[GP_ENC:GP_ATT], st[GS_ENC:GS_ENC_OUT], streams[RNG_ENC], step, t,
-                      ge[GE_ANGLE], ge[GE_ANGLE + 1], enc_s)
-    ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm[GP_ATT:GP_SIZE], st[GS_ATT:GS_SIZE], out)
-
+    imu_s, mag_s, gnss_s, enc_s = ground_sample_records(st)
+    imu.imu_step(prm[GP.imu:GP.mag], st[GS.imu:GS.imu_out], streams[RNG_IMU], step, t, w_b, f_b, imu_s)
+    mag.mag_step(prm[GP.mag:GP.gnss], st[GS.mag:GS.mag_out], streams[RNG_MAG], step, t, q, p, mag_s)
+    gnss.gnss_step(prm[GP.gnss:GP.enc], st[GS.gnss:GS.gnss_out], streams[RNG_GNSS], step, t, p, vw, gnss_s)
+    enc.encoders_step(prm[GP.enc:GP.nav], st[GS.enc:GS.enc_out], streams[RNG_ENC], step, t,
+                      ge[GE.angle], ge[GE.angle + 1], enc_s)
 
 
 @njit
 def ground_estimate_run(step0, X, prm, st, streams, out, log):
     """``ground_estimate_step`` over N rows of truth ``X`` (x, y, ψ, v, ω, wheel rate R, L)."""
-    dt = prm[GP_EST + GROUND_EST_PARAMS.dt]
+    arrays = borrow((prm, st, streams, out))  # no reference counts on the steps' views (core.parts)
+    prm = arrays[0]
+    st = arrays[1]
+    streams = arrays[2]
+    out = arrays[3]
+    dt = prm[GP.nav_est + GROUND_EST_PARAMS.dt]
     for k in range(X.shape[0]):
         step = step0 + k
         r = X[k]

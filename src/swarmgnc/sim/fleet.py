@@ -4,10 +4,15 @@ A fleet takes robots already built one by one (``QuadSim`` or ``GroundRobotSim``
 parameters), stacks every state and parameter array of theirs into one struct-of-arrays block (robot index
 first), and rebinds each robot's attributes to its row of that block, so the robot objects stay usable and
 always show the fleet's current state. ``advance`` then calls the robots' own per-robot kernel
-(``quad_advance`` / ``ground_run_period``) for every robot inside one compiled loop — the same arithmetic, so
+(``quad_advance`` / ``ground_loop.ground_advance``) for every robot inside one compiled loop — the same arithmetic, so
 a fleet gives bit-identical results to advancing the robots one at a time, with no Python per robot. With
-``threads > 1`` the loop over robots is a ``numba.prange``; robots share nothing and each draws from its own
-random streams, so the result does not depend on the thread count either.
+``threads > 1`` the same kernel runs on contiguous slices of the fleet, one per thread (``FleetCall``: the
+kernels release the GIL; numba's prange cannot hand a gufunc a tuple of arrays); robots share nothing and each
+draws from its own random streams, so the result does not depend on the thread count either.
+
+The robot of either kind is a named tuple of parts (``quad_loop.QuadRobot``, ``ground_loop.GroundRobot``;
+core.parts): the fleet stacks its robots' parts generically (``core.parts.stack``: the same classes holding
+(n, ...) arrays) and its kernel reads robot i as ``core.parts.rows(block, i)``, borrowed row views.
 
 Robots can only share a block if their arrays have the same shapes; ``group_by_shape`` splits a list of robots
 into such groups (a typical scenario gives one group per kind).
@@ -19,44 +24,23 @@ numpy over the fleet.
 from __future__ import annotations
 
 import math
-
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from numba import prange
-
 from swarmgnc.control.ugv_kanayama import OUT
-from swarmgnc.core.jit import njit, njit_parallel
-from swarmgnc.navigation.mocap_fusion import SOURCE
+from swarmgnc.core.jit import njit
+from swarmgnc.core.parts import entry_point, leaves, row_views, rows as block_rows, signature, stack, tree_map
+from swarmgnc.onboard.quad_parts import source_estimate
 from swarmgnc.sim.estimated_state import EST
-from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_run_period
-from swarmgnc.sim.quad_loop import SRC_ESTIMATED, SRC_TRUTH, borrowed, quad_advance
+from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_fleet_advance
+from swarmgnc.sim.quad_loop import quad_fleet_advance
 from swarmgnc.vehicles import ground_robot as gr
 
 
-def _stack(objs, get, set_):
-    """Stack ``get(obj)`` of every object into one C-contiguous array and point each object at its row."""
-    block = np.ascontiguousarray(np.stack([np.asarray(get(o)) for o in objs]))
-    for i, o in enumerate(objs):
-        set_(o, block[i])
-    return block
-
-
-def _attr(name):
-    return (lambda o: getattr(o, name)), (lambda o, v: setattr(o, name, v))
-
-
-def _tuple_item(name, k):
-    def set_(o, v):
-        items = list(getattr(o, name))
-        items[k] = v
-        setattr(o, name, tuple(items))
-
-    return (lambda o: getattr(o, name)[k]), set_
-
-
 def _signature(obj, names, tuples) -> tuple:
-    sig = [(np.shape(getattr(obj, n)), np.asarray(getattr(obj, n)).dtype.str) for n in names]
+    # an attribute that is a tree of parts (a named tuple) signs with its classes too (core.parts.signature)
+    sig = [signature(getattr(obj, n)) for n in names]
     for name in tuples:
         sig += [(np.shape(a), np.asarray(a).dtype.str) for a in getattr(obj, name)]
     return tuple(sig)
@@ -71,77 +55,52 @@ def group_by_shape(objs, names, tuples=()) -> list[list[int]]:
     return list(groups.values())
 
 
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+class FleetCall:
+    """A fleet kernel ``kernel(*per_robot, *scalars)`` called by its entry point (core.parts), on ``threads``
+    contiguous slices of the fleet at once: ``per_robot`` the arguments with the robots on their leading axis (a
+    block of parts, arrays), sliced once here (views: the slices write into the fleet's arrays)."""
+
+    def __init__(self, kernel, per_robot: tuple, scalars: tuple, n: int, threads: int):
+        self.per_robot = per_robot
+        self.call = entry_point(kernel, *per_robot, *scalars)
+        cuts = np.linspace(0, n, max(1, min(int(threads), n)) + 1).astype(int)
+        self.slices = [tuple(tree_map(lambda a, lo=lo, hi=hi: a[lo:hi], x) for x in per_robot)
+                       for lo, hi in zip(cuts[:-1], cuts[1:])]
+        if len(self.slices) > 1 and len(self.slices) not in _POOLS:
+            _POOLS[len(self.slices)] = ThreadPoolExecutor(len(self.slices), thread_name_prefix="swarmgnc-fleet")
+
+    def __call__(self, *scalars) -> None:
+        if len(self.slices) == 1:
+            self.call(*self.per_robot, *scalars)
+            return
+        jobs = [_POOLS[len(self.slices)].submit(self.call, *part, *scalars) for part in self.slices]
+        for job in jobs:
+            job.result()
+
+
 # ================================================================================================ quadrotors
-# QuadSim's arrays in quad_advance's argument order (its scalars ctrl_every, src_kind, ctrl_kind, ref_kind are
-# stacked into per-robot integer arrays; "est_arrays" is a tuple of five arrays)
-QUAD_FIELDS = ("ctrl_every", "x", "P", "A", "W", "gust", "f_ext", "omega_cmd", "wrench", "sat_flags", "scratch",
-               "wind_now", "spec_force", "src_kind", "mocap_par", "mocap_buf", "stream", "src", "src_par",
-               "est_arrays", "ctrl_kind", "bs_gains", "bs_state", "pid_gains", "pid_state", "ref_kind",
-               "path_table", "settings", "refm_state", "a_cmd", "refm_par", "yaw_ref", "ref_jet", "work", "rot",
-               "path_jet", "gnd")
-QUAD_SCALARS = ("ctrl_every", "src_kind", "ctrl_kind", "ref_kind")
-QUAD_ARRAYS = tuple(f for f in QUAD_FIELDS if f not in QUAD_SCALARS and f != "est_arrays")
-QUAD_TUPLES = ("est_arrays",)
-
-
-# The tuple of arrays is unpacked once per call, not per robot, and quad_advance is called right here: a tuple or
-# an array handed to a compiled function costs a reference count up and down per array, so a helper taking the
-# tuple per robot cost more than the call (docs/dev/kernels.md has the figures). Hence the two loops below
-# repeat the same call. The arrays are borrowed (quad_loop.borrowed): the row views and quad_advance inside then
-# count no references, as in prange's body.
-@njit
-def quad_fleet_advance(n_steps, step0, dt, arrays):
-    """Advance every quadrotor of a fleet by ``n_steps`` physics steps from step ``step0``."""
-    (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
-     mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
-     bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
-     yaw_ref, ref_jet, work, rot, path_jet, gnd, no_log) = borrowed(arrays)
-    for i in range(x.shape[0]):
-        quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
-                     x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
-                     wind_now[i], spec_force[i],
-                     src_kind[i], mocap_par[i], mocap_buf[i], stream[i], src[i], src_par[i],
-                     est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
-                     ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
-                     ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
-                     ref_jet[i], work[i], rot[i], path_jet[i], gnd[i], no_log, 0)
-
-
-@njit_parallel
-def quad_fleet_advance_parallel(n_steps, step0, dt, arrays):
-    """The same, robots spread over numba's threads."""
-    (ctrl_every, x, P, A, W, gust, f_ext, omega_cmd, wrench, sat_flags, scratch, wind_now, spec_force, src_kind,
-     mocap_par, mocap_buf, stream, src, src_par, est_prm, est_st, est_hist, est_streams, est_out, ctrl_kind,
-     bs_gains, bs_state, pid_gains, pid_state, ref_kind, path_table, settings, refm_state, a_cmd, refm_par,
-     yaw_ref, ref_jet, work, rot, path_jet, gnd, no_log) = borrowed(arrays)
-    for i in prange(x.shape[0]):
-        quad_advance(n_steps, step0, dt, ctrl_every[i], 1,
-                     x[i], P[i], A[i], W[i], gust[i], f_ext[i], omega_cmd[i], wrench[i], sat_flags[i], scratch[i],
-                     wind_now[i], spec_force[i],
-                     src_kind[i], mocap_par[i], mocap_buf[i], stream[i], src[i], src_par[i],
-                     est_prm[i], est_st[i], est_hist[i], est_streams[i], est_out[i],
-                     ctrl_kind[i], bs_gains[i], bs_state[i], pid_gains[i], pid_state[i],
-                     ref_kind[i], path_table[i], settings[i], refm_state[i], a_cmd[i], refm_par[i], yaw_ref[i],
-                     ref_jet[i], work[i], rot[i], path_jet[i], gnd[i], no_log, 0)
+QUAD_ARRAYS = ("robot",)  # a QuadSim's parts (sim.quad_loop.QuadRobot): grouped by class, shape and sharing
+QUAD_TUPLES = ()
+# arrays of a QuadSim the Python side reads over a fleet (``block``), stacked too where no part holds them
+_QUAD_VIEWS = ("x", "gnd", "src", "src_par", "refm_state", "a_cmd", "est_prm", "est_st", "est_hist", "est_streams", "est_out")
 
 
 @njit
-def quad_fleet_estimates(src_kind, x, src, est_out, rows, p, v, q, w):
-    """Row ``rows[j]`` of (p, v, q, ω) = what quadrotor j's onboard computer believes (``QuadSim.estimate``)."""
+def _robot_estimate(source, x, p, v, q, w):
+    # (a call of its own: the part code reads its part from an argument, not from block_rows' result)
+    source_estimate(source, x, p, v, q, w)
+
+
+@njit
+def quad_fleet_estimates(sources, x, rows, p, v, q, w):
+    """Row ``rows[j]`` of (p, v, q, ω) = what quadrotor j's onboard computer believes (``QuadSim.estimate``):
+    ``sources`` the fleet's stacked state source part, ``x`` (n, 13 + N) the plant states."""
     for j in range(x.shape[0]):
         r = rows[j]
-        if src_kind[j] == SRC_ESTIMATED:
-            a, o_p, o_v, o_q, o_w = est_out[j], EST.p, EST.v, EST.q, EST.w
-        elif src_kind[j] == SRC_TRUTH or src[j, SOURCE.valid] == 0.0:
-            a, o_p, o_v, o_q, o_w = x[j], 0, 3, 6, 10
-        else:
-            a, o_p, o_v, o_q, o_w = src[j], SOURCE.p, SOURCE.v, SOURCE.q, SOURCE.w
-        for i in range(3):
-            p[r, i] = a[o_p + i]
-            v[r, i] = a[o_v + i]
-            w[r, i] = a[o_w + i]
-        for i in range(4):
-            q[r, i] = a[o_q + i]
+        _robot_estimate(block_rows(sources, j), x[j], p[r], v[r], q[r], w[r])
 
 
 @njit
@@ -184,28 +143,48 @@ class QuadFleet:
         self.steps_per_period = first.steps_per_period
         self.step = first.step
         self.threads = int(threads)
-        block = {}
-        for name in QUAD_FIELDS:
-            if name in QUAD_SCALARS:
-                block[name] = np.array([getattr(s, name) for s in self.sims], dtype=np.int64)
-            elif name == "est_arrays":
-                block[name] = tuple(_stack(self.sims, *_tuple_item(name, k)) for k in range(5))
-            else:
-                block[name] = _stack(self.sims, *_attr(name))
-        self.block = block
-        for s in self.sims:  # the estimator object reads the same rows as its simulator (its nav_ready, ...)
-            if getattr(s, "estimator", None) is not None:
+        robots = [s.robot for s in self.sims]
+        if any(signature(r) != signature(robots[0]) for r in robots):
+            raise ValueError("QuadFleet: robots must have the same parts (state source, controller) and shapes")
+        self.robot = stack(robots)
+        # every robot's arrays become rows of the fleet's: its parts, and its attributes that are those arrays
+        self.block = {}
+        for j, s in enumerate(self.sims):
+            moved = {id(a): b[j] for a, b in zip(leaves(robots[j]), leaves(self.robot))}
+            for name in _QUAD_VIEWS:
+                if id(getattr(s, name)) not in moved:  # an array no part holds: stacked for the Python side
+                    if name not in self.block:
+                        self.block[name] = np.ascontiguousarray(np.stack([getattr(o, name) for o in self.sims]))
+                    moved[id(getattr(s, name))] = self.block[name][j]
+            for name, value in list(vars(s).items()):
+                if isinstance(value, np.ndarray) and id(value) in moved:
+                    setattr(s, name, moved[id(value)])
+            s.robot = row_views(self.robot, j)
+            if getattr(s, "estimator", None) is not None:  # the estimator object reads its simulator's rows
                 s.estimator.prm, s.estimator.st, s.estimator.hist, s.estimator.streams, s.estimator.out = s.est_arrays
-        packed = []
-        for name in QUAD_FIELDS:
-            packed.extend(block[name] if name == "est_arrays" else [block[name]])
-        packed.append(np.zeros((0, 1)))  # no per-robot fast log: the engine records at the guidance rate
-        self._arrays = tuple(packed)
+        for name in _QUAD_VIEWS:
+            if name not in self.block:
+                self.block[name] = getattr(self.sims[0], name).base  # the row's base: the stacked array
+        self.block["src_kind"] = np.array([s.src_kind for s in self.sims], dtype=np.int64)
+        self.block["est_arrays"] = tuple(self.block[n] for n in ("est_prm", "est_st", "est_hist", "est_streams",
+                                                                 "est_out"))
+        self._logs = np.zeros((self.n, 0, 1))  # no per-robot fast log: the engine records at the guidance rate
+        self._log_rows = np.zeros(self.n, dtype=np.int64)
+        self._kernel = None  # a FleetCall of quad_fleet_advance on these parts
+
+    def _scalars(self):
+        return int(self.steps_per_period), int(self.step), float(self.dt)
+
+    def compile(self) -> None:
+        """Compile (or load) the fleet's kernel for its parts, without running it."""
+        if self._kernel is None:
+            self._kernel = FleetCall(quad_fleet_advance, (self.robot, self._logs, self._log_rows), self._scalars(),
+                                     self.n, self.threads)
 
     def advance(self) -> None:
         """One guidance period for every robot."""
-        kernel = quad_fleet_advance_parallel if self.threads > 1 else quad_fleet_advance
-        kernel(self.steps_per_period, self.step, self.dt, self._arrays)
+        self.compile()
+        self._kernel(*self._scalars())
         self.step += self.steps_per_period
         for s in self.sims:
             s.step = self.step
@@ -228,8 +207,7 @@ class QuadFleet:
 
     def write_estimates(self, rows, p, v, q, w) -> None:
         """Rows ``rows`` of the team's (p, v, q, ω) arrays = what each onboard computer believes."""
-        b = self.block
-        quad_fleet_estimates(b["src_kind"], b["x"], b["src"], b["est_arrays"][4], rows, p, v, q, w)
+        quad_fleet_estimates(self.robot.onboard.source, self.robot.plant.x, rows, p, v, q, w)
 
     def write_truth(self, rows, p, v, q) -> None:
         """The true (p, v, q) into rows ``rows`` — for the record and collision checks only."""
@@ -242,41 +220,8 @@ class QuadFleet:
 
 
 # ============================================================================================== ground robots
-GROUND_ARRAYS = ("state", "plant", "slip_stream", "gains", "mem", "mocap_params", "mocap_buf", "mocap_stream", "est",
-                 "cmd")
-GROUND_TUPLES = ("nav_arrays",)
-
-
-@njit
-def _ground_one(i, k0, n_steps, dt, arrays, n_log, est4):
-    (state, plant, slip_stream, ctrl_kind, gains, mem, ctrl_div, refs, source, mocap_params, mocap_buf,
-     mocap_stream, est, cmd, log_div, log, nav_prm, nav_st, nav_streams, nav_out) = arrays
-    n_log[i] = ground_run_period(k0, n_steps, dt, state[i], plant[i], slip_stream[i], ctrl_kind[i], gains[i],
-                                 mem[i], ctrl_div[i], refs[i], source[i], mocap_params[i], mocap_buf[i],
-                                 mocap_stream[i], est[i], cmd[i], log_div[i], log[i], 0, nav_prm[i], nav_st[i],
-                                 nav_streams[i], nav_out[i])
-    # the robot's pose estimate: from the log row of its last controller tick (if navigation gave one)
-    if n_log[i] > 0:
-        row = log[i, n_log[i] - 1]
-        if math.isfinite(row[GROUND_LOG.x_est]):
-            est4[i, 0], est4[i, 1], est4[i, 2], est4[i, 3] = row[GROUND_LOG.x_est], row[GROUND_LOG.y_est], row[GROUND_LOG.psi_est], row[GROUND_LOG.omega_est]
-
-
-@njit
-def ground_fleet_advance(k0, n_steps, dt, arrays, n_log, est4):
-    """Advance every ground robot of a fleet by ``n_steps`` physics steps from step ``k0``; ``est4`` (n, 4)
-    receives each robot's navigation output (x, y, ψ, ω)."""
-    arrays, (n_log, est4) = borrowed(arrays), borrowed((n_log, est4))  # no reference counts (see quad_fleet_advance)
-    for i in range(n_log.shape[0]):
-        _ground_one(i, k0, n_steps, dt, arrays, n_log, est4)
-
-
-@njit_parallel
-def ground_fleet_advance_parallel(k0, n_steps, dt, arrays, n_log, est4):
-    """The same, robots spread over numba's threads."""
-    arrays, (n_log, est4) = borrowed(arrays), borrowed((n_log, est4))
-    for i in prange(n_log.shape[0]):
-        _ground_one(i, k0, n_steps, dt, arrays, n_log, est4)
+GROUND_ARRAYS = ("parts",)  # a GroundRobotSim's parts (sim.ground_loop.GroundRobot): grouped by class and shape
+GROUND_TUPLES = ()
 
 
 @njit
@@ -355,7 +300,7 @@ class GroundFleet:
     of its last controller tick (the log runs at the controller rate)."""
 
     def __init__(self, sims, heights, poses, threads: int = 1):
-        from swarmgnc.sim.ground_loop import SOURCES
+        from swarmgnc.sim.ground_loop import GroundLog
 
         self.sims = list(sims)
         if not self.sims:
@@ -372,24 +317,30 @@ class GroundFleet:
         self.ticks = self.n_steps // self.ctrl_div + 1
         self.threads = int(threads)
         self.k = first.step_index
-        b = {name: _stack(self.sims, *_attr(name)) for name in GROUND_ARRAYS}
-        b["nav_arrays"] = tuple(_stack(self.sims, *_tuple_item("nav_arrays", k)) for k in range(4))
         poses = np.asarray(poses, dtype=float).reshape(self.n, 3)
         # before the first guidance reference: hold the initial pose
         self.refs = np.zeros((self.n, self.ticks, 5))
         self.refs[:, :, 0:3] = poses[:, None, :]
         self.log = np.full((self.n, self.ticks + 1, GROUND_LOG.size), np.nan)
         self.n_log = np.zeros(self.n, dtype=np.int64)
-        ints = lambda name: np.array([getattr(s, name) for s in self.sims], dtype=np.int64)  # noqa: E731
-        self._arrays = (b["state"], b["plant"], b["slip_stream"], ints("ctrl_kind"), b["gains"], b["mem"],
-                        ints("ctrl_div"), self.refs, np.array([SOURCES[s.state_source] for s in self.sims]),
-                        b["mocap_params"], b["mocap_buf"], b["mocap_stream"], b["est"], b["cmd"], ints("log_div"),
-                        self.log, *b["nav_arrays"])
-        self.block = b
+        width = first.parts.log.samples.shape[1]
+        parts = stack([s.parts for s in self.sims])
+        self.parts = parts._replace(log=GroundLog(self.log, np.zeros((self.n, 0, width))))
+        for i, s in enumerate(self.sims):  # the robot objects see (and keep) the fleet's rows
+            s.parts = row_views(self.parts, i)._replace(log=s.parts.log)
+            if s.estimator is not None:
+                src = s.parts.source
+                s.estimator.prm, s.estimator.st, s.estimator.streams, s.estimator.out = (
+                    src.prm, src.st, s.parts.sensors.streams, src.out)
+        self.estimated = np.array([s.state_source == "estimated" for s in self.sims])
+        self.block = {"state": self.parts.plant.state, "cmd": self.parts.controller.out}
+        self.nav_out = (self.parts.source.out if first.state_source == "estimated"
+                        else np.zeros((self.n, EST.size)))  # each robot's navigation estimate (EST layout)
         self.est = np.column_stack([poses, np.zeros(self.n)])  # x, y, ψ, ω as the robot believes them
         self.reverse = np.zeros(self.n, dtype=np.bool_)  # driving its reference backwards (allow_reverse)
         self.allow_reverse = False
         self.z = np.asarray(heights, dtype=float)
+        self._kernel = None  # a FleetCall of ground_fleet_advance on these parts
 
     def write_estimates(self, rows, p, v, q, w) -> None:
         """Rows ``rows`` of the team's (p, v, q, ω): the robot's own pose estimate; the velocity from the
@@ -405,9 +356,18 @@ class GroundFleet:
         ground_fleet_references(rows, refs.position, refs.velocity, refs.yaw, refs.yaw_rate, self.dt * self.ctrl_div,
                                 self.refs, self.est[:, 2], self.reverse, self.allow_reverse)
 
+    def _scalars(self):
+        return int(self.k), int(self.n_steps), float(self.dt), int(self.ctrl_div), int(self.ctrl_div)
+
+    def compile(self) -> None:
+        """Compile (or load) the fleet's kernel for its parts, without running it."""
+        if self._kernel is None:
+            self._kernel = FleetCall(ground_fleet_advance, (self.parts, self.refs, self.n_log, self.est),
+                                     self._scalars(), self.n, self.threads)
+
     def advance(self) -> None:
-        kernel = ground_fleet_advance_parallel if self.threads > 1 else ground_fleet_advance
-        kernel(self.k, self.n_steps, self.dt, self._arrays, self.n_log, self.est)
+        self.compile()
+        self._kernel(*self._scalars())
         self.k += self.n_steps
         for s in self.sims:
             s.step_index = self.k
