@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from swarmgnc.core.errors import UserError
-from swarmgnc.mavlink.companion_url import parse
+from swarmgnc.comms.mavlink_url import parse
 from swarmgnc.mission.schema import parse_scenario
 
 HERE = Path(__file__).parent

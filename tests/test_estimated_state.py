@@ -192,7 +192,7 @@ def test_ground_robot_heading_position_and_dropout():
 def test_gnss_outliers_are_rejected():
     cfg = es.QuadEstimatorConfig(gnss=GnssParams(outlier_probability=0.05))
     res = run_quad(cfg, 20.0, chunk=2000)
-    assert res["est"].st[es.QS_GNSS + es.gnss.STATE.n_outliers] >= 3  # some outliers were produced
+    assert res["est"].st[es.QS.gnss + es.gnss.STATE.n_outliers] >= 3  # some outliers were produced
     t, P, log, gm = res["t"], res["P"], res["log"], res["gm"]
     e_h = np.linalg.norm(log[:, es.EST.p:es.EST.p + 2] - P[:, :2] - gm[:, :2], axis=1)
     assert e_h[t > 6.0].max() < 0.6

@@ -38,9 +38,9 @@ def test_skipped_steps_hold_the_full_estimate():
         t = k / PHYSICS
         est.step(k, t, P[k], V[k], Q[k], W[k], F[k])
         full[:] = est.out
-        es.qnav._write_quad_out(t, est.st[es.QS_ATT:es.QS_SIZE], full)
+        es.qnav._write_quad_out(t, est.st[es.QS.nav:es.QS.size], full)
         np.testing.assert_array_equal(est.out, full, err_msg=f"step {k}")
-        if est.st[es.QS_IMU_OUT + es.imu.OUT.new] == 0.0 and est.out[es.EST.valid] > 0.0:
+        if est.st[es.QS.imu_out + es.imu.OUT.new] == 0.0 and est.out[es.EST.valid] > 0.0:
             skipped += 1
     assert est.out[es.EST.valid] == 1.0
     assert skipped > 0.6 * n  # most steps took the short path

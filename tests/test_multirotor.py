@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from swarmgnc.control.mixer import (
-    N_SAT_FLAGS, SAT_T_HIGH, SAT_TX_NEG, SAT_TX_POS, SAT_TY_NEG, SAT_TY_POS, SAT_TZ_NEG, SAT_TZ_POS, allocate)
+    SAT, allocate)
 from swarmgnc.core.errors import UserError
 from swarmgnc.vehicles.quadrotor import QuadrotorParams, hover_state, quad_derivative, quad_rk4_step, rotor_wrench
 
@@ -67,7 +67,7 @@ def test_hexarotor_wrench_matches_effectiveness():
 
 
 def _alloc(p, u):
-    om, flags = np.zeros(p.n_rotors), np.zeros(N_SAT_FLAGS)
+    om, flags = np.zeros(p.n_rotors), np.zeros(SAT.size)
     allocate(np.asarray(u, dtype=float), p.allocator_array(), om, flags)
     back = np.zeros(4)
     rotor_wrench(om, p.to_array(), back)
@@ -104,20 +104,20 @@ def test_allocator_saturation_order():
     w = HEX.mass * HEX.gravity
     # yaw beyond the headroom: roll, pitch and thrust kept, yaw cut (flagged in its direction)
     om, flags, back = _alloc(HEX, [w, 0.2, -0.1, 3.0])
-    assert flags[SAT_TZ_POS] == 1 and flags[[SAT_T_HIGH, SAT_TX_POS, SAT_TY_NEG]].sum() == 0
+    assert flags[SAT.tz_pos] == 1 and flags[[SAT.t_high, SAT.tx_pos, SAT.ty_neg]].sum() == 0
     np.testing.assert_allclose(back[:3], [w, 0.2, -0.1], rtol=1e-9)
     assert 0 <= back[3] < 3.0
     om, flags, back = _alloc(HEX, [w, 0.0, 0.0, -3.0])
-    assert flags[SAT_TZ_NEG] == 1 and back[3] < 0
+    assert flags[SAT.tz_neg] == 1 and back[3] < 0
     # thrust beyond the maximum: roll and pitch kept exactly, thrust clipped (yaw may go too)
     om, flags, back = _alloc(HEX, [2 * HEX.max_thrust, 0.3, 0.2, 0.0])
-    assert flags[SAT_T_HIGH] == 1 and flags[SAT_TX_POS] == 0
+    assert flags[SAT.t_high] == 1 and flags[SAT.tx_pos] == 0
     np.testing.assert_allclose(back[1:3], [0.3, 0.2], rtol=1e-9)
     assert back[0] < HEX.max_thrust
     assert om.max() == pytest.approx(HEX.rotor_speed_max, rel=1e-12)
     # roll/pitch beyond what the rotors can give: scaled down together (their ratio kept), both flagged
     om, flags, back = _alloc(HEX, [w, -40.0, 20.0, 0.0])
-    assert flags[SAT_TX_NEG] == 1 and flags[SAT_TY_POS] == 1
+    assert flags[SAT.tx_neg] == 1 and flags[SAT.ty_pos] == 1
     assert back[1] / back[2] == pytest.approx(-2.0, rel=1e-9) and abs(back[1]) < 40.0
     assert np.all(om <= HEX.rotor_speed_max * (1 + 1e-12)) and np.all(om >= HEX.rotor_speed_min * (1 - 1e-12))
 

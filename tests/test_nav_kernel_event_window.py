@@ -52,13 +52,13 @@ def test_quad_event_window_is_exact(steps):
     window_skips = 0
     for k in ks:
         args = (int(k), k / PHYSICS, P[k], V[k], Q[k], W[k], F[k])
-        if fast.st[es.QS_EST + es.ES_LAST_STEP] < k < fast.st[es.QS_EST + es.ES_NEXT_EVENT]:
+        if fast.st[es.QS.nav_est + es.ES.last_step] < k < fast.st[es.QS.nav_est + es.ES.next_event]:
             window_skips += 1
         fast.step(*args)
-        full.st[es.QS_EST + es.ES_NEXT_EVENT] = 0.0  # no window: every kernel runs
+        full.st[es.QS.nav_est + es.ES.next_event] = 0.0  # no window: every kernel runs
         full.step(*args)
         np.testing.assert_array_equal(fast.out, full.out, err_msg=f"step {k}")
-    n_est = es.QS_EST + es.ES_LAST_STEP  # the window's own slots differ by construction
+    n_est = es.QS.nav_est + es.ES.last_step  # the window's own slots differ by construction
     np.testing.assert_array_equal(fast.st[:n_est], full.st[:n_est])
     np.testing.assert_array_equal(fast.hist, full.hist)
     np.testing.assert_array_equal(fast.streams, full.streams)

@@ -43,10 +43,10 @@ def _simulate(n=10000):
                                             ("baro", baro.OUT.size), ("out", es.EST.size))}
     for k in range(n):
         est.step(k, t[k], P[k], V[k], Q[k], W[k], F[k])
-        rec["imu"][k] = est.st[es.QS_IMU_OUT:es.QS_MAG]
-        rec["mag"][k] = est.st[es.QS_MAG_OUT:es.QS_GNSS]
-        rec["gnss"][k] = est.st[es.QS_GNSS_OUT:es.QS_BARO]
-        rec["baro"][k] = est.st[es.QS_BARO_OUT:es.QS_ATT]
+        rec["imu"][k] = est.st[es.QS.imu_out:es.QS.mag]
+        rec["mag"][k] = est.st[es.QS.mag_out:es.QS.gnss]
+        rec["gnss"][k] = est.st[es.QS.gnss_out:es.QS.baro]
+        rec["baro"][k] = est.st[es.QS.baro_out:es.QS.nav]
         rec["out"][k] = est.out
     return est, t, P, V, rec
 
@@ -58,7 +58,7 @@ def sim():
 
 def test_replay_kernel_gives_the_simulators_estimates(sim):
     est, t, P, V, rec = sim
-    ep = est.prm[es.QP_EST:es.QP_SIZE]
+    ep = est.prm[es.QP.nav_est:es.QP.size]
     steps = np.arange(t.size)
     imu_dec, gnss_dec = int(ep[qnav.EST_PARAMS.imu_decim]), int(ep[qnav.EST_PARAMS.gnss_decim])
     new = (rec["imu"][:, imu.OUT.new] + rec["mag"][:, mag.OUT.new] + rec["gnss"][:, gnss.OUT.new]
@@ -70,15 +70,15 @@ def test_replay_kernel_gives_the_simulators_estimates(sim):
     log = np.zeros((rows.size, qnav.EST.size))
     qnav.quad_nav_run(t[rows], np.full(rows.size, ep[qnav.EST_PARAMS.imu_dt]), steps[rows] % gnss_dec < imu_dec,
                       *(np.ascontiguousarray(rec[k][rows]) for k in ("imu", "mag", "gnss", "baro")),
-                      np.ascontiguousarray(est.prm[es.QP_ATT:es.QP_SIZE]), st, new_history(est.position_params),
+                      np.ascontiguousarray(est.prm[es.QP.nav:es.QP.size]), st, new_history(est.position_params),
                       out, log)
     sim_out = rec["out"][rows]
     age = qnav.EST.t_since_fix  # the simulator ages it on every step; compare the rest bit for bit
     keep = [j for j in range(qnav.EST.size) if j != age]
     np.testing.assert_array_equal(log[:, keep], sim_out[:, keep])
     # and the same navigation state, but for the simulator's own event-window slots
-    sim_only = [qnav.NS_EST + qnav.ES_LAST_STEP, qnav.NS_EST + qnav.ES_NEXT_EVENT]
-    np.testing.assert_array_equal(np.delete(st, sim_only), np.delete(est.st[es.QS_ATT:es.QS_SIZE], sim_only))
+    sim_only = [qnav.STATE.est + qnav.ES.last_step, qnav.STATE.est + qnav.ES.next_event]
+    np.testing.assert_array_equal(np.delete(st, sim_only), np.delete(est.st[es.QS.nav:es.QS.size], sim_only))
     assert out[qnav.EST.valid] == 1.0 and np.abs(out[qnav.EST.p:qnav.EST.p + 3] - P[-1]).max() < 2.0
 
 
@@ -109,7 +109,7 @@ def _simulated_flight(sim, with_velocity=True):
 def test_replay_ulog_on_simulated_samples_tracks_the_truth(sim):
     est, t, P, V, rec = sim
     ok, lp_rows, flight = _simulated_flight(sim)
-    lat = float(est.prm[es.QP_EST + qnav.EST_PARAMS.latency])
+    lat = float(est.prm[es.QP.nav_est + qnav.EST_PARAMS.latency])
     res = replay_ulog(flight, attitude=est.attitude_params, latency=lat)  # the site's declination
     assert res["streams"]["gnss"] == int(ok.sum()) and res["streams"]["barometer"] > 100
     assert res["position_valid_fraction"] > 0.5
@@ -130,7 +130,7 @@ def test_replay_ulog_without_gnss_velocity(sim):
     """A receiver that reports no velocity: the filter seeds at rest (v̂ = 0), runs Variant A, no tilt reference."""
     est, t, P, V, rec = sim
     _, _, flight = _simulated_flight(sim, with_velocity=False)
-    res = replay_ulog(flight, attitude=est.attitude_params, latency=float(est.prm[es.QP_EST + qnav.EST_PARAMS.latency]))
+    res = replay_ulog(flight, attitude=est.attitude_params, latency=float(est.prm[es.QP.nav_est + qnav.EST_PARAMS.latency]))
     assert res["position_valid_fraction"] > 0.5
     # without the tilt reference the 1 m/s² acceleration leans the accelerometer's vertical by atan(1/g) = 5.8°;
     # the attitude filter's gate must keep the error well inside that

@@ -23,8 +23,8 @@ def _samples(sim):
     if sim.config.state_source == "mocap":
         return sim.robot.onboard.source.samples.copy()
     st = sim.est_st
-    return {"imu": st[es.QS_IMU_OUT:es.QS_MAG].copy(), "mag": st[es.QS_MAG_OUT:es.QS_GNSS].copy(),
-            "gnss": st[es.QS_GNSS_OUT:es.QS_BARO].copy(), "baro": st[es.QS_BARO_OUT:es.QS_ATT].copy(),
+    return {"imu": st[es.QS.imu_out:es.QS.mag].copy(), "mag": st[es.QS.mag_out:es.QS.gnss].copy(),
+            "gnss": st[es.QS.gnss_out:es.QS.baro].copy(), "baro": st[es.QS.baro_out:es.QS.nav].copy(),
             "gnss_instant": bool(sim.est_flags[es.EST_FLAGS.gnss_instant])}
 
 

@@ -12,21 +12,8 @@ import numpy as np
 import pytest
 
 from swarmgnc.control.pid import (
-    GRAVITY,
-    OUT,
-    SAT_FLAGS_SIZE,
-    SAT_TX_NEG,
-    SAT_TX_POS,
-    STATE,
-    PidController,
-    PidGains,
-    attitude_control,
-    constrain_xy,
-    desired_frame,
-    pid_control,
-    pid_state_init,
-    rate_control,
-)
+    GRAVITY, OUT, SAT_FLAGS_SIZE, SAT, STATE, PidController, PidGains, attitude_control, constrain_xy,
+    desired_frame, pid_control, pid_state_init, rate_control)
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.rotations import (
@@ -382,8 +369,8 @@ def test_rate_integrator_respects_allocator_saturation():
     omega = np.zeros(3)
     torque = np.empty(3)
     sat = np.zeros(SAT_FLAGS_SIZE)
-    sat[SAT_TX_POS] = 1.0  # τx cannot grow: a positive roll-rate error must not integrate
-    sat[SAT_TX_NEG + 2] = 1.0  # τy cannot shrink: a negative pitch-rate error must not integrate
+    sat[SAT.tx_pos] = 1.0  # τx cannot grow: a positive roll-rate error must not integrate
+    sat[SAT.tx_neg + 2] = 1.0  # τy cannot shrink: a negative pitch-rate error must not integrate
     state = pid_state_init()
     for k in range(100):
         rate_control(omega, rate_sp, gains, J, sat, False, state, DT, k == 0, torque)

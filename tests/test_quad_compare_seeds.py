@@ -64,7 +64,7 @@ def test_both_controllers_fly_through_the_same_sensor_noise():
     from swarmgnc.sensors import gnss
     from swarmgnc.sim import estimated_state as es
 
-    gm = slice(es.QS_GNSS + gnss.STATE.gm, es.QS_GNSS + gnss.STATE.gm + 3)
+    gm = slice(es.QS.gnss + gnss.STATE.gm, es.QS.gnss + gnss.STATE.gm + 3)
     sims = {c: _estimated_sim(c, seed=4) for c in ("bs", "pid")}
     logs = {c: s.run(8.0) for c, s in sims.items()}
     assert np.max(np.abs(logs["bs"].p - logs["pid"].p)) > 1e-3  # they do fly differently

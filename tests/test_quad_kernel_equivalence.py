@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swarmgnc.control import backstepping as bs
-from swarmgnc.control.mixer import N_SAT_FLAGS, S_X, S_Y, S_Z, allocate
+from swarmgnc.control.mixer import SAT, S_X, S_Y, S_Z, allocate
 from swarmgnc.core import rng
 from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_exp, quat_mul, quat_normalize, quat_to_rot,
                                      quat_to_rot_into, rot_apply_into, rot_apply_t_into)
@@ -109,8 +109,8 @@ def test_allocator_equals_the_array_version_including_saturation():
     P = QuadrotorParams.preset("aero").allocator_array()
     g = np.random.default_rng(5)
     omega = np.empty(4)
-    flags = np.empty(N_SAT_FLAGS)
-    flags_ref = np.empty(N_SAT_FLAGS)
+    flags = np.empty(SAT.size)
+    flags_ref = np.empty(SAT.size)
     saturated = 0
     for _ in range(2000):
         u = np.array([g.uniform(0.0, 70.0), g.normal(0, 1.5), g.normal(0, 1.5), g.normal(0, 0.3)])

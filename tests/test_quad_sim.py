@@ -200,7 +200,7 @@ def test_seed_49_whose_first_fix_is_an_outlier_flies_at_5_m():
     sim = QuadSim(QuadSimConfig(controller="bs", path=Circle(center=(0, 0, -5.0), radius=1.5), speed=1.0,
                                 state_source="estimated", seed=49))
     log = sim.run(sim.config.navigation_align_s + 6.0)
-    assert sim.estimator.st[es.QS_GNSS + es.gnss.STATE.n_outliers] >= 1  # the outlier happened
+    assert sim.estimator.st[es.QS.gnss + es.gnss.STATE.n_outliers] >= 1  # the outlier happened
     assert not sim.crashed
     settled = log.t > sim.config.navigation_align_s
     assert np.max(np.abs(log.p_est[settled, 2] - log.p[settled, 2])) < 2.5  # the receiver's vertical, not 10 m

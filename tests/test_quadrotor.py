@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swarmgnc.control.mixer import (
-    N_SAT_FLAGS, SAT_T_HIGH, SAT_TX_NEG, SAT_TX_POS, SAT_TZ_POS, allocate, mixer_inverse, mixer_matrix)
+    SAT, allocate, mixer_inverse, mixer_matrix)
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.rotations import euler_zyx_to_quat
 from swarmgnc.vehicles.quadrotor import (
@@ -45,7 +45,7 @@ def test_front_right_rotor_signs(params):
 def test_allocate_inverts_feasible_wrench(params):
     P = params.to_array()
     u = np.array([params.mass * GRAVITY, 0.02, -0.01, 0.003])
-    om, flags = np.zeros(4), np.zeros(N_SAT_FLAGS)
+    om, flags = np.zeros(4), np.zeros(SAT.size)
     allocate(u, params.allocator_array(), om, flags)
     back = np.zeros(4)
     rotor_wrench(om, P, back)
@@ -57,19 +57,19 @@ def test_allocate_priority_roll_pitch_over_yaw():
     p = QuadrotorParams.preset("aero")
     P = p.to_array()
     A = p.allocator_array()
-    om, flags = np.zeros(4), np.zeros(N_SAT_FLAGS)
+    om, flags = np.zeros(4), np.zeros(SAT.size)
     u = np.array([p.mass * GRAVITY, 0.5, 0.0, 0.5])  # yaw far beyond the headroom
     allocate(u, A, om, flags)
     back = np.zeros(4)
     rotor_wrench(om, P, back)
-    assert flags[SAT_TZ_POS] == 1 and flags[SAT_TX_POS] == 0 and flags[SAT_TX_NEG] == 0
+    assert flags[SAT.tz_pos] == 1 and flags[SAT.tx_pos] == 0 and flags[SAT.tx_neg] == 0
     assert back[1] == pytest.approx(0.5, rel=1e-9)  # roll kept exactly
     assert back[0] == pytest.approx(u[0], rel=1e-9)  # thrust kept
     assert 0 <= back[3] < 0.5
     assert np.all(om <= p.rotor_speed_max + 1e-9) and np.all(om >= p.rotor_speed_min - 1e-9)
     # thrust beyond the maximum is reduced and flagged
     allocate(np.array([10 * p.max_thrust, 0, 0, 0]), A, om, flags)
-    assert flags[SAT_T_HIGH] == 1
+    assert flags[SAT.t_high] == 1
     np.testing.assert_allclose(om, p.rotor_speed_max)
 
 

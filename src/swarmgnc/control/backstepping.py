@@ -58,7 +58,7 @@ from swarmgnc.core.rotations import (normalized_quat_to_rot_into, quat_normalize
 from swarmgnc.core.curves import PATH, path_closest_gamma, path_jet
 from swarmgnc.core.parts import implements
 from swarmgnc.guidance.reference_model import TrajectoryReference
-from swarmgnc.onboard.quad_parts import controller_step, reference_begin, reference_end, reference_sample
+from swarmgnc.core.quad_steps import controller_step, reference_begin, reference_end, reference_sample
 
 # The big per-call pieces of the step kernels (the law, the desired frame, the yaw reference) are @njit_inline,
 # inlined into their callers at numba's level: as separate functions each call passed a dozen arrays (a

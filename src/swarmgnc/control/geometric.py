@@ -71,7 +71,7 @@ from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout
 from swarmgnc.core.parts import implements
-from swarmgnc.onboard.quad_parts import controller_step, reference_sample
+from swarmgnc.core.quad_steps import controller_step, reference_sample
 from swarmgnc.core.rotations import normalized_quat_to_rot_into
 
 GRAVITY = 9.80665

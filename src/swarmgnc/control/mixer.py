@@ -11,10 +11,10 @@ When that leaves [Ω_min², Ω_max²] the allocator gives up authority in the or
 roll/pitch (roll/pitch has the highest priority, as in PX4), and raises a flag per axis so that the
 controllers' anti-windup stops integrating into the saturation.
 
-Saturation flags (float64 array of ``N_SAT_FLAGS``, 1.0 = saturated), per axis and direction so that an
+Saturation flags (float64 array of ``SAT.size``, 1.0 = saturated), per axis and direction so that an
 integrator is frozen only in the direction it cannot push further:
-``SAT_T_HIGH`` / ``SAT_T_LOW`` collective thrust clipped high / low; ``SAT_TX_POS`` / ``SAT_TX_NEG`` the
-delivered τx is smaller / larger than requested (roll scaled down); likewise ``SAT_TY_*`` and ``SAT_TZ_*``.
+``SAT.t_high`` / ``SAT.t_low`` collective thrust clipped high / low; ``SAT.tx_pos`` / ``SAT.tx_neg`` the
+delivered τx is smaller / larger than requested (roll scaled down); likewise ``SAT.ty_*`` and ``SAT.tz_*``.
 """
 
 import math
@@ -23,17 +23,12 @@ from collections import namedtuple
 import numpy as np
 
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.vehicles.quadrotor import ALLOC  # the allocator's array, packed from the plant's parameters
 
-SAT_T_HIGH = 0
-SAT_T_LOW = 1
-SAT_TX_POS = 2
-SAT_TX_NEG = 3
-SAT_TY_POS = 4
-SAT_TY_NEG = 5
-SAT_TZ_POS = 6
-SAT_TZ_NEG = 7
-N_SAT_FLAGS = 8
+# saturation flags, one per direction the allocator could not deliver (the PID's anti-windup reads them):
+# collective thrust clipped high / low, then each torque that could not be increased (pos) / decreased (neg)
+SAT = Layout("mixer_saturation", t_high=1, t_low=1, tx_pos=1, tx_neg=1, ty_pos=1, ty_neg=1, tz_pos=1, tz_neg=1)
 
 # sign pattern of M (rotors 1 front-right, 2 front-left, 3 rear-left, 4 rear-right)
 S_X = np.array([-1.0, 1.0, 1.0, -1.0])
@@ -91,7 +86,7 @@ def allocate(u, P, omega_cmd, flags):
     cq = P[ALLOC.cq]
     lo = P[ALLOC.omega_min] * P[ALLOC.omega_min]
     hi = P[ALLOC.omega_max] * P[ALLOC.omega_max]
-    for i in range(N_SAT_FLAGS):
+    for i in range(SAT.size):
         flags[i] = 0.0
 
     base_t = 0.25 * u[0] / ct
@@ -123,10 +118,10 @@ def allocate(u, P, omega_cmd, flags):
     t_lo = lo - rp_min
     if base_t > t_hi:
         base_t = t_hi
-        flags[SAT_T_HIGH] = 1.0
+        flags[SAT.t_high] = 1.0
     elif base_t < t_lo:
         base_t = t_lo
-        flags[SAT_T_LOW] = 1.0
+        flags[SAT.t_low] = 1.0
 
     # 3. as much yaw as the remaining headroom allows
     k = 1.0
@@ -138,7 +133,7 @@ def allocate(u, P, omega_cmd, flags):
             k = min(k, (lo - b) / yw[i])
     if k < 1.0:
         k = max(k, 0.0)
-        flags[SAT_TZ_POS if u[3] > 0.0 else SAT_TZ_NEG] = 1.0
+        flags[SAT.tz_pos if u[3] > 0.0 else SAT.tz_neg] = 1.0
 
     for i in range(4):
         w2 = base_t + rp[i] + k * yw[i]
@@ -149,13 +144,13 @@ def allocate(u, P, omega_cmd, flags):
 @njit
 def _flag_roll_pitch(u, flags):
     if u[1] > 0.0:
-        flags[SAT_TX_POS] = 1.0
+        flags[SAT.tx_pos] = 1.0
     elif u[1] < 0.0:
-        flags[SAT_TX_NEG] = 1.0
+        flags[SAT.tx_neg] = 1.0
     if u[2] > 0.0:
-        flags[SAT_TY_POS] = 1.0
+        flags[SAT.ty_pos] = 1.0
     elif u[2] < 0.0:
-        flags[SAT_TY_NEG] = 1.0
+        flags[SAT.ty_neg] = 1.0
 
 
 @njit
@@ -165,7 +160,7 @@ def _allocate_n(u, P, omega_cmd, flags):
     n = int(P[ALLOC.n_rotors])
     lo = P[ALLOC.omega_min] * P[ALLOC.omega_min]
     hi = P[ALLOC.omega_max] * P[ALLOC.omega_max]
-    for i in range(N_SAT_FLAGS):
+    for i in range(SAT.size):
         flags[i] = 0.0
     base_t = u[0] / (n * P[ALLOC.ct])
     rp = omega_cmd  # holds the roll/pitch parts until the commands overwrite them, rotor by rotor
@@ -188,10 +183,10 @@ def _allocate_n(u, P, omega_cmd, flags):
     # 2. shift the collective so that every rotor fits
     if base_t > hi - rp_max:
         base_t = hi - rp_max
-        flags[SAT_T_HIGH] = 1.0
+        flags[SAT.t_high] = 1.0
     elif base_t < lo - rp_min:
         base_t = lo - rp_min
-        flags[SAT_T_LOW] = 1.0
+        flags[SAT.t_low] = 1.0
     # 3. as much yaw as the remaining headroom allows
     k = 1.0
     for i in range(n):
@@ -203,12 +198,12 @@ def _allocate_n(u, P, omega_cmd, flags):
             k = min(k, (lo - b) / yw)
     if k < 1.0:
         k = max(k, 0.0)
-        flags[SAT_TZ_POS if u[3] > 0.0 else SAT_TZ_NEG] = 1.0
+        flags[SAT.tz_pos if u[3] > 0.0 else SAT.tz_neg] = 1.0
     for i in range(n):
         w2 = base_t + rp[i] + k * P[ALLOC.pinv + 4 * i + 3] * u[3]
         omega_cmd[i] = math.sqrt(min(max(w2, lo), hi))
 
 
 # the allocator as the quadrotor's part (core.parts): ``matrix`` its ALLOC array, ``wrench`` (4) in,
-# ``omega`` (N) rotor speed commands out, ``sat`` (N_SAT_FLAGS) the saturation flags
+# ``omega`` (N) rotor speed commands out, ``sat`` (SAT.size) the saturation flags
 Allocator = namedtuple("Allocator", "matrix wrench omega sat")

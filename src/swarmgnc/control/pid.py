@@ -37,13 +37,13 @@ All loops run at the call rate unless ``posvel_divider`` = N > 1: then the posit
 Nth call (with period N·dt) and its force and attitude setpoints are held in between; the thrust is
 re-projected on the current body axis at every call.
 
-Saturation flags (the allocator, ``control/mixer.py``, produces them; index constants ``SAT_*``):
+Saturation flags (the allocator, ``control/mixer.py``, produces them; layout ``SAT``):
 
-    0 SAT_T_HIGH   collective thrust clipped high (more thrust was requested than delivered)
-    1 SAT_T_LOW    collective thrust clipped low
-    2 SAT_TX_POS   τx could not be increased (requested τx above what was delivered)
-    3 SAT_TX_NEG   τx could not be decreased
-    4 SAT_TY_POS   5 SAT_TY_NEG   6 SAT_TZ_POS   7 SAT_TZ_NEG   likewise for τy, τz
+    0 SAT.t_high   collective thrust clipped high (more thrust was requested than delivered)
+    1 SAT.t_low    collective thrust clipped low
+    2 SAT.tx_pos   τx could not be increased (requested τx above what was delivered)
+    3 SAT.tx_neg   τx could not be decreased
+    4 SAT.ty_pos   5 SAT.ty_neg   6 SAT.tz_pos   7 SAT.tz_neg   likewise for τy, τz
 
 Choices where MATH_SPEC §5.1 is silent (documented so they can be reviewed):
 
@@ -55,7 +55,7 @@ Choices where MATH_SPEC §5.1 is silent (documented so they can be reviewed):
   acceleration feeds the horizontal tracking anti-windup.
 * The collective thrust is the projection of the limited force on the *current* body axis,
   ``T = clip(−F·r3, T_min, T_max)``, and ``T_min`` when the axis points away from r3d.
-* Vertical anti-windup uses either our own thrust clip or the allocator's ``SAT_T_*`` flag.
+* Vertical anti-windup uses either our own thrust clip or the allocator's ``SAT.t_high``/``SAT.t_low`` flags.
 * ``anti_windup = False`` disables all three velocity-loop measures (vertical freeze, horizontal tracking,
   |I_v,z| clamp) and the allocator-direction freeze and clamp of the rate integrators; it exists to show
   what they do.
@@ -71,13 +71,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from swarmgnc.control.mixer import (  # noqa: F401 - re-exported: the flags the anti-windup reads
-    N_SAT_FLAGS, SAT_T_HIGH, SAT_T_LOW, SAT_TX_NEG, SAT_TX_POS, SAT_TY_NEG, SAT_TY_POS, SAT_TZ_NEG, SAT_TZ_POS)
+from swarmgnc.control.mixer import SAT  # noqa: F401 - re-exported: the flags the anti-windup reads
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout, pack
 from swarmgnc.core.parts import implements
-from swarmgnc.onboard.quad_parts import controller_step, reference_sample
+from swarmgnc.core.quad_steps import controller_step, reference_sample
 from swarmgnc.core.rotations import cross, quat_conj, quat_mul, quat_to_rot, rot_to_quat
 
 GRAVITY = 9.80665
@@ -130,7 +129,7 @@ STATE = Layout(
 )
 
 # ---- allocator saturation flags: the allocator's (control/mixer.py) ----
-SAT_FLAGS_SIZE = N_SAT_FLAGS
+SAT_FLAGS_SIZE = SAT.size
 
 # ---- outputs ----
 OUT = Layout(
@@ -450,9 +449,9 @@ def _position_velocity_loop(p, v, accel_meas, ref, gains, mass, T_min, T_max, sa
         sat_lo = True
         for i in range(3):
             F[i] = -T_min * r3d[i]
-    if sat_flags[SAT_T_HIGH] > 0.5:
+    if sat_flags[SAT.t_high] > 0.5:
         sat_hi = True
-    if sat_flags[SAT_T_LOW] > 0.5:
+    if sat_flags[SAT.t_low] > 0.5:
         sat_lo = True
 
     for i in range(3):
@@ -518,9 +517,9 @@ def rate_control(omega, rate_sp, gains, J, sat_flags, landed, state, dt, first, 
         e = e_w[i]
         if aw:
             # no integration in the direction the allocator could not deliver
-            if sat_flags[SAT_TX_POS + 2 * i] > 0.5:
+            if sat_flags[SAT.tx_pos + 2 * i] > 0.5:
                 e = min(e, 0.0)
-            if sat_flags[SAT_TX_NEG + 2 * i] > 0.5:
+            if sat_flags[SAT.tx_neg + 2 * i] > 0.5:
                 e = max(e, 0.0)
         i_f = max(0.0, 1.0 - (e_w[i] / scale) ** 2)  # fade integration out at large (e.g. flip) errors
         state[STATE.rate_int + i] += i_f * gains[GAINS.k_rate_i + i] * e * dt
@@ -662,10 +661,10 @@ class PidController:
 
 # ---- as the quadrotor's part (core.parts) ----------------------------------------------------------------
 # ``accel``: the accelerometer the position loop may use (NaN: none, the quadrotor loop's case)
-PidController = namedtuple("PidController", "gains state accel")
+PidPart = namedtuple("PidPart", "gains state accel")
 
 
-@implements(controller_step, PidController)
+@implements(controller_step, PidPart)
 def _pid_controller_step(ctrl, ref, x, t, dt, mass, J, T_min, T_max, landed, sat_flags, wrench, out, R):
     p = x[0:3]  # (one view per statement: core.parts)
     v = x[3:6]
@@ -679,4 +678,4 @@ def _pid_controller_step(ctrl, ref, x, t, dt, mass, J, T_min, T_max, landed, sat
 def quad_controller(config, params, bs_gains, bs_state):
     """The quadrotor's PID part from a ``QuadSimConfig`` (its ``pid_gains``, ``pid_acceleration_ff``)."""
     gains = config.pid_gains or PidGains(use_acceleration_ff=config.pid_acceleration_ff)
-    return PidController(gains.to_array(), pid_state_init(), np.full(3, np.nan))
+    return PidPart(gains.to_array(), pid_state_init(), np.full(3, np.nan))

@@ -22,7 +22,7 @@ import numpy as np
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.parts import implements
-from swarmgnc.onboard.quad_parts import reference_begin, reference_end, reference_sample
+from swarmgnc.core.quad_steps import reference_begin, reference_end, reference_sample
 
 
 @njit

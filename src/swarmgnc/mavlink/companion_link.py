@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from swarmgnc.core.errors import UserError
-from swarmgnc.mavlink import companion_url
+from swarmgnc.comms import mavlink_url as companion_url
 from swarmgnc.mavlink.modes import CUSTOM_MODE_ENABLED, Mode
 
 os.environ.setdefault("MAVLINK20", "1")   # MAVLink 2 frames from the first one (pymavlink reads it at import)

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from swarmgnc.core.errors import UserError
+from swarmgnc.core.layout import Layout
 
 
 class Route:
@@ -132,7 +133,7 @@ def _fillet(a, b, c, radius, n=12):
 
 
 # columns of a carrot store's ``carrot_state`` (see ``Carrot.bind``)
-CARROT_S, CARROT_ELAPSED, CARROT_V_NOW = 0, 1, 2
+CARROT = Layout("carrot_state", s=1, elapsed=1, v_now=1)
 
 
 class Carrot:
@@ -179,36 +180,36 @@ class Carrot:
     # the state: in the object, or in the store's row while bound
     @property
     def s(self) -> float:
-        return self._s if self._store is None else float(self._store.carrot_state[self._row, CARROT_S])
+        return self._s if self._store is None else float(self._store.carrot_state[self._row, CARROT.s])
 
     @s.setter
     def s(self, value):
         if self._store is None:
             self._s = value
         else:
-            self._store.carrot_state[self._row, CARROT_S] = value
+            self._store.carrot_state[self._row, CARROT.s] = value
 
     @property
     def elapsed(self) -> float:
-        return self._elapsed if self._store is None else float(self._store.carrot_state[self._row, CARROT_ELAPSED])
+        return self._elapsed if self._store is None else float(self._store.carrot_state[self._row, CARROT.elapsed])
 
     @elapsed.setter
     def elapsed(self, value):
         if self._store is None:
             self._elapsed = value
         else:
-            self._store.carrot_state[self._row, CARROT_ELAPSED] = value
+            self._store.carrot_state[self._row, CARROT.elapsed] = value
 
     @property
     def v_now(self) -> float:
-        return self._v_now if self._store is None else float(self._store.carrot_state[self._row, CARROT_V_NOW])
+        return self._v_now if self._store is None else float(self._store.carrot_state[self._row, CARROT.v_now])
 
     @v_now.setter
     def v_now(self, value):
         if self._store is None:
             self._v_now = value
         else:
-            self._store.carrot_state[self._row, CARROT_V_NOW] = value
+            self._store.carrot_state[self._row, CARROT.v_now] = value
 
     def _wrap(self, s):
         if self.route.closed and self.route.length > 0:

@@ -151,7 +151,7 @@ class MocapSpec(Strict):
 
 class RobotLink(Strict):
     """An external MAVLink vehicle the robot is bound to (companion mode, docs/mavlink.md): ``mavlink`` is its
-    URL (``mavlink.companion_url``); no HEARTBEAT for ``heartbeat_timeout_s`` wall seconds loses the link."""
+    URL (``comms.mavlink_url``); no HEARTBEAT for ``heartbeat_timeout_s`` wall seconds loses the link."""
 
     mavlink: str
     heartbeat_timeout_s: float = Field(default=3.0, gt=0)
@@ -159,7 +159,7 @@ class RobotLink(Strict):
     @field_validator("mavlink")
     @classmethod
     def _url(cls, v):
-        from swarmgnc.mavlink.companion_url import parse
+        from swarmgnc.comms.mavlink_url import parse
 
         parse(v)
         return v

@@ -18,8 +18,9 @@ import numpy as np
 
 from swarmgnc.comms.messages import Event, StateEstimate
 from swarmgnc.core.jit import njit
+from swarmgnc.core.layout import Layout
 from swarmgnc.guidance.route_planner import NoRoute
-from swarmgnc.mission.route import CARROT_ELAPSED, CARROT_S, CARROT_V_NOW, Carrot, Route, norm3
+from swarmgnc.mission.route import CARROT, Carrot, Route, norm3
 
 
 def _vec(x):
@@ -412,11 +413,10 @@ def batchable(task) -> bool:
     return type(task) is RouteTask or type(task) is GotoTask
 
 
-# columns of RouteBatch._par (floats of each pooled task) and RouteBatch._ipar (integers)
-P_LENGTH, P_TOTAL, P_SPEED, P_SLOW_M, P_STOP_M, P_RAMP_S, P_TOLERANCE = 0, 1, 2, 3, 4, 5, 6
-N_PAR = 7
-I_OFF, I_END, I_N_WP, I_WP_OFF, I_WRAP = 0, 1, 2, 3, 4  # route rows off..end; waypoint rows; closed, length > 0
-N_IPAR = 5
+# columns of RouteBatch._par (floats of each pooled task) and RouteBatch._ipar (integers: the route's rows
+# off..end, its waypoints' count and first row, closed with a length > 0)
+PAR = Layout("route_batch_par", length=1, total=1, speed=1, slow_m=1, stop_m=1, ramp_s=1, tolerance=1)
+IPAR = Layout("route_batch_ipar", off=1, end=1, n_wp=1, wp_off=1, wrap=1)
 _WALK = 4  # forward steps from a segment hint before falling back to a binary search
 REACHED, ARRIVED = 1, 2  # bits of route_tick's flags
 
@@ -458,7 +458,7 @@ class RouteBatch:
         self._points, self._arc, self._used = np.zeros((1024, 3)), np.zeros(1024), 0
         # waypoints and the arc length from which each counts as reached (row 0: a dummy for tasks without any)
         self._wp, self._wp_s_min, self._n_wp_rows = np.zeros((64, 3)), np.zeros(64), 1
-        self._par, self._ipar = np.zeros((64, N_PAR)), np.zeros((64, N_IPAR), dtype=np.int64)
+        self._par, self._ipar = np.zeros((64, PAR.size)), np.zeros((64, IPAR.size), dtype=np.int64)
         self._hint = np.zeros(64, dtype=np.int64)
         self.carrot_state = np.zeros((64, 3))
         self.next_wp_state = np.zeros(64, dtype=np.int64)
@@ -548,36 +548,36 @@ def route_tick(rows, positions, dt, par, ipar, points, arc, wp, wp_s_min, carrot
     n_flagged = 0
     for i in range(len(rows)):
         j = rows[i]
-        length, total, tolerance = par[j, P_LENGTH], par[j, P_TOTAL], par[j, P_TOLERANCE]
-        off, end, wrap = ipar[j, I_OFF], ipar[j, I_END], ipar[j, I_WRAP] != 0
+        length, total, tolerance = par[j, PAR.length], par[j, PAR.total], par[j, PAR.tolerance]
+        off, end, wrap = ipar[j, IPAR.off], ipar[j, IPAR.end], ipar[j, IPAR.wrap] != 0
         x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
-        s = carrot_state[j, CARROT_S]
+        s = carrot_state[j, CARROT.s]
         # Carrot.advance
         s_at = s % length if wrap else s
         cx, cy, cz, tx, ty, tz, k = _route_at(points, arc, off, end, length, s_at, hint[j])
         dx, dy, dz = x - cx, y - cy, z - cz
         lag = math.sqrt(dx * dx + dy * dy + dz * dz)
-        slow_m, stop_m = par[j, P_SLOW_M], par[j, P_STOP_M]
+        slow_m, stop_m = par[j, PAR.slow_m], par[j, PAR.stop_m]
         if lag <= slow_m:
             gain = 1.0
         elif lag >= stop_m:
             gain = 0.0
         else:
             gain = 1.0 - (lag - slow_m) / (stop_m - slow_m)
-        elapsed = carrot_state[j, CARROT_ELAPSED] + dt
-        ramp_s = par[j, P_RAMP_S]
+        elapsed = carrot_state[j, CARROT.elapsed] + dt
+        ramp_s = par[j, PAR.ramp_s]
         ramp = 1.0
         if ramp_s > 0:
             r = elapsed / ramp_s
             ramp = r if r < 1.0 else 1.0  # min(1.0, r)
-        v_now = par[j, P_SPEED] * gain * ramp
+        v_now = par[j, PAR.speed] * gain * ramp
         s_next = s + v_now * dt
         s = s_next if s_next < total else total  # min(total, s_next)
         s_at = s % length if wrap else s
         # the next waypoint reached?
         flag = 0
-        if next_wp[j] < ipar[j, I_N_WP]:
-            w = ipar[j, I_WP_OFF] + next_wp[j]
+        if next_wp[j] < ipar[j, IPAR.n_wp]:
+            w = ipar[j, IPAR.wp_off] + next_wp[j]
             dx, dy, dz = x - wp[w, 0], y - wp[w, 1], z - wp[w, 2]
             if math.sqrt(dx * dx + dy * dy + dz * dz) <= tolerance and s_at >= wp_s_min[w]:
                 flag = REACHED
@@ -592,7 +592,7 @@ def route_tick(rows, positions, dt, par, ipar, points, arc, wp, wp_s_min, carrot
             dx, dy, dz = x - cx, y - cy, z - cz
             if math.sqrt(dx * dx + dy * dy + dz * dz) <= tolerance:
                 flag |= ARRIVED
-        carrot_state[j, CARROT_S], carrot_state[j, CARROT_ELAPSED], carrot_state[j, CARROT_V_NOW] = s, elapsed, v_now
+        carrot_state[j, CARROT.s], carrot_state[j, CARROT.elapsed], carrot_state[j, CARROT.v_now] = s, elapsed, v_now
         flags[i] = flag
         if flag:
             n_flagged += 1

@@ -15,7 +15,7 @@ from the plant and calls ``ground_nav_update``; the recorded-data replay calls `
     encoder speed along the fused heading). ``degraded``: the fusion's dropout flag.
 
 Arrays: parameters ``prm`` (``PARAMS.size``) and state ``st`` (``STATE.size``) laid out by ``PARAMS`` / ``STATE``;
-``out`` (``N_EST``): the estimate, ``navigation.quad_nav``'s ``E_*`` layout.
+``out`` (``EST.size``): the estimate, laid out by ``navigation.quad_nav.EST``.
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ def nav_idle(imu_s, mag_s, gnss_s, enc_s, out):
 @njit
 def ground_nav_update(t, imu_s, mag_s, gnss_s, enc_s, prm, st, out):
     """Feed one instant's sensor samples (``sensors.*`` sample records, each used if its ``OUT.new`` is set) to
-    the ground robot's navigation; write the estimate ``out`` (``N_EST``)."""
+    the ground robot's navigation; write the estimate ``out`` (``EST.size``)."""
     ep = prm[PARAMS.est:PARAMS.size]
     ge = st[STATE.est:STATE.size]
     a_st = st[STATE.att:STATE.odo]

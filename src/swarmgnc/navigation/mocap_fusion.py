@@ -21,7 +21,7 @@ import numba
 from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import XYZ, Layout
 from swarmgnc.core.parts import implements
-from swarmgnc.onboard.quad_parts import (
+from swarmgnc.core.quad_steps import (
     estimate_into, pose_into, source_begin, source_estimate, source_holds, source_log, source_measure, source_update)
 from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_into
 from swarmgnc.sensors.imu import GRAVITY

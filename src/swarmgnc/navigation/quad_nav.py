@@ -18,7 +18,7 @@ the estimate; it never sees the plant. The simulator's ``navigation: estimated``
     v̂ = v_fix, p̂ from the agreeing fixes' mean (the receiver has no lever arm); the
     barometer is referenced to that altitude. ``valid`` is 0 until both are done; until then the
     estimate is the pose the vehicle was placed at (the prior, ``set_quad_prior``), at rest — never the origin.
-  * Height anchoring on the ground (PX4-like; ``ES_LANDED`` is the vehicle's land detector, which the caller
+  * Height anchoring on the ground (PX4-like; ``ES.landed`` is the vehicle's land detector, which the caller
     writes): a vehicle seeded while it rests where it was placed takes the placement's height (the ground) as
     its height, not the first fix's (the receiver's vertical error is ~0.9 m), and the barometer is referenced
     to it. While landed, every barometer sample is ``navigation.position.position_ground``: the height is reset
@@ -51,9 +51,9 @@ the estimate; it never sees the plant. The simulator's ``navigation: estimated``
   tilt is held on the gyro (the accelerometer term is fed zero error) for up to ``EST_PARAMS.tilt_freeze_max``;
   near-level flight uses the raw accelerometer with its norm gate, as without GNSS (indoors).
 
-Arrays: parameters ``prm`` (``NP_SIZE``) and state ``st`` (``NS_SIZE``) pack the filters' own arrays at the
-offsets ``NP_*`` / ``NS_*``; ``hist`` is the position filter's ring buffer; ``out`` (``EST.size``) holds the
-estimate, indices ``E_*`` (also the ground robot's, ``sim.estimated_state``).
+Arrays: parameters ``prm`` (``PARAMS.size``) and state ``st`` (``STATE.size``) pack the filters' own arrays at the
+layouts ``PARAMS`` / ``STATE``; ``hist`` is the position filter's ring buffer; ``out`` (``EST.size``) holds the
+estimate, laid out by ``EST`` (also the ground robot's, ``sim.estimated_state``).
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
-from swarmgnc.core.layout import Layout
+from swarmgnc.core.layout import XYZ, Layout, concat
 from swarmgnc.navigation import attitude as att
 from swarmgnc.navigation import position as pos
 from swarmgnc.navigation import readiness as rdy
@@ -95,12 +95,7 @@ EST = Layout(
     nav_ready_t=1,  # s: when it last became ready (NaN while not ready)
 )
 
-# ---- parameter packing ------------------------------------------------------------------------------
-NP_ATT = 0
-NP_POS = NP_ATT + att.PARAMS.size
-NP_ATT_MOVING = NP_POS + pos.PARAMS.size  # the attitude parameters without rest bias learning
-NP_EST = NP_ATT_MOVING + att.PARAMS.size
-# the navigation's own parameters, relative to NP_EST
+# the navigation's own parameters, relative to PARAMS.est
 EST_PARAMS = Layout(
     "quad_nav_est_params",
     imu_dt=1,  # s: the nominal IMU period (the tolerance when a fix is matched to its sampling instant)
@@ -115,42 +110,41 @@ EST_PARAMS = Layout(
     level_acc=1,  # m/s²: below this horizontal specific force the raw accelerometer is trusted in an outage
     moving_speed=1,  # m/s: above this estimated speed the vehicle is not at rest
 )
-NP_READY = NP_EST + EST_PARAMS.size  # navigation.readiness parameters
-NP_SIZE = NP_READY + rdy.PARAMS.size
+# the navigation's parameters: the attitude filter's, the position filter's, the attitude filter's without rest bias
+# learning (in flight), its own, the readiness check's
+PARAMS = concat("quad_nav_params", att=att.PARAMS, pos=pos.PARAMS, att_moving=att.PARAMS, est=EST_PARAMS,
+                ready=rdy.PARAMS)
 
-# ---- state packing ----------------------------------------------------------------------------------
-NS_ATT = 0
-NS_POS = NS_ATT + att.STATE.size
-NS_EST = NS_POS + pos.STATE.size
-# the navigation's own state, relative to NS_EST
-ES_POS_READY = 0
-ES_MAG_PENDING = 1  # 1 once a magnetometer sample exists
-ES_T_FIX = 2  # arrival time of the last accepted fix
-ES_C = 3  # 3: ∫ R̂ (a_m − b̂_a) dt since start (m/s, NED)
-ES_DELTA = 6  # 3: the latest GNSS-derived attitude error δ (rad, NED)
-ES_DELTA_T = 9  # arrival time of the fix that gave δ (−inf: none)
-ES_GYRO = 10  # 3: last bias-corrected gyro
-ES_C_HEAD = 13
-ES_FIX_HEAD = 14
-ES_FIX_N = 15
-ES_D = 16  # 3: tilt correction applied so far through the aided accelerometer (rad, NED)
-ES_D_REF = 19  # 3: ES_D at the middle of the baseline that gave ES_DELTA
-ES_FH = 22  # 2: horizontal specific force in the estimated world frame, low-passed (m/s²)
-ES_C_RING = 24  # C_SLOTS x (t, C(3), D(3)) at the GNSS sampling instants
-C_SLOTS = 32
-C_SLOT = 7
-ES_FIX_RING = ES_C_RING + C_SLOTS * C_SLOT  # FIX_SLOTS x (t_meas, v(3), C(3), D(3))
-FIX_SLOTS = 16
-FIX_SLOT = 10
-ES_LAST_STEP = ES_FIX_RING + FIX_SLOTS * FIX_SLOT  # (the simulator's: the last physics step seen)
-ES_NEXT_EVENT = ES_LAST_STEP + 1  # (the simulator's: the next step at which a sensor samples or delivers)
-ES_PRIOR = ES_NEXT_EVENT + 1  # 4: the pose the vehicle was placed at (x, y, z NED m, yaw rad): the prior
-ES_PRIOR_SET = ES_PRIOR + 4  # 1 once ES_PRIOR holds it
-ES_LANDED = ES_PRIOR_SET + 1  # 1 while the vehicle rests on the ground (its land detector: set by the caller)
-ES_GROUND_Z = ES_LANDED + 1  # NED height of the ground it rests on (m; NaN: not known yet)
-N_ES = ES_GROUND_Z + 1
-NS_READY = NS_EST + N_ES  # navigation.readiness state
-NS_SIZE = NS_READY + rdy.STATE.size
+C_SLOTS = 32  # GNSS sampling instants the C ring holds
+C_SLOT = 7  # each: t, C (3), D (3)
+FIX_SLOTS = 16  # fixes in flight the fix ring holds
+FIX_SLOT = 10  # each: t_meas, v (3), C (3), D (3)
+# the navigation's own state
+ES = Layout(
+    "quad_nav_est_state",
+    pos_ready=1,
+    mag_pending=1,  # 1 once a magnetometer sample exists
+    t_fix=1,  # arrival time of the last accepted fix
+    c=XYZ,  # ∫ R̂ (a_m − b̂_a) dt since start (m/s, NED)
+    delta=XYZ,  # the latest GNSS-derived attitude error δ (rad, NED)
+    delta_t=1,  # arrival time of the fix that gave δ (−inf: none)
+    gyro=XYZ,  # last bias-corrected gyro
+    c_head=1,
+    fix_head=1,
+    fix_n=1,
+    d=XYZ,  # tilt correction applied so far through the aided accelerometer (rad, NED)
+    d_ref=XYZ,  # d at the middle of the baseline that gave delta
+    fh=2,  # horizontal specific force in the estimated world frame, low-passed (m/s²)
+    c_ring=C_SLOTS * C_SLOT,  # at the GNSS sampling instants
+    fix_ring=FIX_SLOTS * FIX_SLOT,
+    last_step=1,  # (the simulator's: the last physics step seen)
+    next_event=1,  # (the simulator's: the next step at which a sensor samples or delivers)
+    prior=4,  # the pose the vehicle was placed at (x, y, z NED m, yaw rad): the prior
+    prior_set=1,  # 1 once prior holds it
+    landed=1,  # 1 while the vehicle rests on the ground (its land detector: set by the caller)
+    ground_z=1,  # NED height of the ground it rests on (m; NaN: not known yet)
+)
+STATE = concat("quad_nav_state", att=att.STATE, pos=pos.STATE, est=ES, ready=rdy.STATE)
 
 BARO_OFFSET_RATE = 0.001
 """s⁻¹: in flight the GNSS altitude calibrates the barometer's offset this slowly (τ = 1000 s). The receiver's
@@ -175,16 +169,16 @@ def quad_nav_params(attitude: att.AttitudeFilterParams, position: pos.PositionFi
                     tilt_baseline: float = 1.0, tilt_hold: float = 1.0, use_gnss_velocity: bool = True,
                     tilt_freeze_max: float = 30.0, level_accel: float = 0.3, moving_speed: float = 0.3,
                     imu_decim: float = 0.0, gnss_decim: float = 0.0) -> np.ndarray:
-    """The packed parameters (``NP_SIZE``). ``imu_dt`` s: the nominal IMU period; ``latency`` s: the GNSS
+    """The packed parameters (``PARAMS.size``). ``imu_dt`` s: the nominal IMU period; ``latency`` s: the GNSS
     latency; ``tilt_hold`` s: how long a tilt reference is used after its fix (2.5 fix periods in the
     simulator); ``imu_decim``/``gnss_decim``: the simulator's decimations, kept with the parameters."""
     if not (imu_dt > 0.0 and math.isfinite(imu_dt)):
         raise UserError(f"navigation: the IMU period must be positive, got {imu_dt}")
-    prm = np.zeros(NP_SIZE)
-    prm[NP_ATT:NP_POS] = attitude.to_array()
-    prm[NP_POS:NP_ATT_MOVING] = position.to_array()
-    prm[NP_ATT_MOVING:NP_EST] = _without_rest_learning(attitude)
-    e = prm[NP_EST:NP_READY]
+    prm = np.zeros(PARAMS.size)
+    prm[PARAMS.att:PARAMS.pos] = attitude.to_array()
+    prm[PARAMS.pos:PARAMS.att_moving] = position.to_array()
+    prm[PARAMS.att_moving:PARAMS.est] = _without_rest_learning(attitude)
+    e = prm[PARAMS.est:PARAMS.ready]
     e[EST_PARAMS.imu_dt] = imu_dt
     e[EST_PARAMS.imu_decim] = imu_decim
     e[EST_PARAMS.gnss_decim] = gnss_decim
@@ -196,21 +190,21 @@ def quad_nav_params(attitude: att.AttitudeFilterParams, position: pos.PositionFi
     e[EST_PARAMS.tilt_freeze_max] = tilt_freeze_max
     e[EST_PARAMS.level_acc] = level_accel
     e[EST_PARAMS.moving_speed] = moving_speed
-    prm[NP_READY:NP_SIZE] = readiness.to_array()
+    prm[PARAMS.ready:PARAMS.size] = readiness.to_array()
     return prm
 
 
 def quad_nav_state() -> np.ndarray:
-    """A fresh navigation state (``NS_SIZE``): nothing seeded, no prior."""
-    st = np.zeros(NS_SIZE)
-    st[NS_ATT:NS_POS] = att.new_state()
-    st[NS_POS:NS_EST] = pos.new_state()
-    st[NS_EST + ES_T_FIX] = -np.inf
-    st[NS_EST + ES_DELTA_T] = -np.inf
-    st[NS_EST + ES_GROUND_Z] = np.nan
+    """A fresh navigation state (``STATE.size``): nothing seeded, no prior."""
+    st = np.zeros(STATE.size)
+    st[STATE.att:STATE.pos] = att.new_state()
+    st[STATE.pos:STATE.est] = pos.new_state()
+    st[STATE.est + ES.t_fix] = -np.inf
+    st[STATE.est + ES.delta_t] = -np.inf
+    st[STATE.est + ES.ground_z] = np.nan
     for k in range(C_SLOTS):  # no stored C sample yet
-        st[NS_EST + ES_C_RING + k * C_SLOT] = -np.inf
-    st[NS_READY:NS_SIZE] = rdy.new_state()
+        st[STATE.est + ES.c_ring + k * C_SLOT] = -np.inf
+    st[STATE.ready:STATE.size] = rdy.new_state()
     return st
 
 
@@ -229,10 +223,10 @@ def set_quad_prior(st, out, position, yaw: float = 0.0) -> None:
         raise UserError(f"navigation: initial_position: must be 3 finite numbers, got {position!r}")
     if not math.isfinite(float(yaw)):
         raise UserError(f"navigation: initial_yaw must be finite, got {yaw!r}")
-    b = NS_EST + ES_PRIOR
+    b = STATE.est + ES.prior
     st[b:b + 3] = p
     st[b + 3] = float(yaw)
-    st[NS_EST + ES_PRIOR_SET] = 1.0
+    st[STATE.est + ES.prior_set] = 1.0
     write_quad_prior(st, out)
 
 
@@ -259,7 +253,7 @@ def _turning(a_st):
 def _find_c(es, t_meas, tol):
     """Index (into es) of the stored C sample at ``t_meas`` (within ``tol`` s), or −1."""
     for k in range(C_SLOTS):
-        base = ES_C_RING + k * C_SLOT
+        base = ES.c_ring + k * C_SLOT
         if abs(es[base] - t_meas) <= tol:
             return base
     return -1
@@ -271,21 +265,21 @@ def _tilt_from_fix(ep, es, t, t_meas, v_meas):
     cb = _find_c(es, t_meas, ep[EST_PARAMS.imu_dt])
     if cb < 0:
         return
-    head = int(es[ES_FIX_HEAD])
-    base = ES_FIX_RING + head * FIX_SLOT
+    head = int(es[ES.fix_head])
+    base = ES.fix_ring + head * FIX_SLOT
     es[base] = t_meas
     for i in range(3):
         es[base + 1 + i] = v_meas[i]
         es[base + 4 + i] = es[cb + 1 + i]
         es[base + 7 + i] = es[cb + 4 + i]
-    es[ES_FIX_HEAD] = (head + 1) % FIX_SLOTS
-    es[ES_FIX_N] = min(FIX_SLOTS, es[ES_FIX_N] + 1.0)
+    es[ES.fix_head] = (head + 1) % FIX_SLOTS
+    es[ES.fix_n] = min(FIX_SLOTS, es[ES.fix_n] + 1.0)
     # the stored fix closest to one baseline earlier
     baseline = ep[EST_PARAMS.tilt_baseline]
     best = -1
     best_err = 0.5 * baseline
-    for k in range(int(es[ES_FIX_N])):
-        b = ES_FIX_RING + k * FIX_SLOT
+    for k in range(int(es[ES.fix_n])):
+        b = ES.fix_ring + k * FIX_SLOT
         err = abs(t_meas - es[b] - baseline)
         if err < best_err:
             best = b
@@ -301,33 +295,33 @@ def _tilt_from_fix(ep, es, t, t_meas, v_meas):
         return
     d = att.cross_tuple(fg, fi)
     for i in range(3):
-        es[ES_DELTA + i] = d[i] / (ng * ni)
+        es[ES.delta + i] = d[i] / (ng * ni)
         # δ is the mean error over the baseline; what was corrected since its middle is not left
-        es[ES_D_REF + i] = 0.5 * (es[base + 7 + i] + es[best + 7 + i])
-    es[ES_DELTA_T] = t
+        es[ES.d_ref + i] = 0.5 * (es[base + 7 + i] + es[best + 7 + i])
+    es[ES.delta_t] = t
 
 
 @njit
 def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
     """An IMU sample: the tilt reference, the attitude filter, the specific-force integral, the strapdown."""
-    ep = prm[NP_EST:NP_SIZE]
-    es = st[NS_EST:NS_SIZE]
-    a_st = st[NS_ATT:NS_POS]
-    p_st = st[NS_POS:NS_EST]
-    p_prm = prm[NP_POS:NP_ATT_MOVING]
+    ep = prm[PARAMS.est:PARAMS.size]
+    es = st[STATE.est:STATE.size]
+    a_st = st[STATE.att:STATE.pos]
+    p_st = st[STATE.pos:STATE.est]
+    p_prm = prm[PARAMS.pos:PARAMS.att_moving]
     # a vehicle known to move or turn is not at rest, whatever the attitude filter's rest detector
     # says (a steady slow turn looks like rest to it, and would teach it the turn rate as gyro bias)
-    moving = ((es[ES_POS_READY] > 0.0 and _norm3(p_st[pos.STATE.v:pos.STATE.v + 3]) > ep[EST_PARAMS.moving_speed])
+    moving = ((es[ES.pos_ready] > 0.0 and _norm3(p_st[pos.STATE.v:pos.STATE.v + 3]) > ep[EST_PARAMS.moving_speed])
               or _turning(a_st))
-    a_prm = prm[NP_ATT_MOVING:NP_EST] if moving else prm[NP_ATT:NP_POS]
+    a_prm = prm[PARAMS.att_moving:PARAMS.est] if moving else prm[PARAMS.att:PARAMS.pos]
     gyro = (imu_s[imu.OUT.gyro], imu_s[imu.OUT.gyro + 1], imu_s[imu.OUT.gyro + 2])
     acc = (imu_s[imu.OUT.accel], imu_s[imu.OUT.accel + 1], imu_s[imu.OUT.accel + 2])
     acc_att = acc  # replaced when the tilt reference applies
     aided = False
-    since = t - es[ES_DELTA_T]
+    since = t - es[ES.delta_t]
     # not during the attitude filter's fast-gain start: k_P T_gnss > 1 would over-correct a held δ
     usable = ep[EST_PARAMS.tilt_aiding] > 0.0 and a_st[att.STATE.init] > 0.0 and a_st[att.STATE.time] >= a_prm[att.PARAMS.fast_time]
-    accelerating = math.sqrt(es[ES_FH] ** 2 + es[ES_FH + 1] ** 2) > ep[EST_PARAMS.level_acc]
+    accelerating = math.sqrt(es[ES.fh] ** 2 + es[ES.fh + 1] ** 2) > ep[EST_PARAMS.level_acc]
     if usable and ep[EST_PARAMS.tilt_hold] < since <= ep[EST_PARAMS.tilt_freeze_max] and accelerating:
         # GNSS outage after aided flight: the raw accelerometer would pull the tilt towards the
         # apparent vertical of an accelerating vehicle, so hold the tilt on the gyro instead (a vector
@@ -336,8 +330,8 @@ def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
         acc_att = (-GRAVITY * R[6], -GRAVITY * R[7], -GRAVITY * R[8])
     elif usable and since <= ep[EST_PARAMS.tilt_hold]:
         # feed the accelerometer vector that carries the remaining GNSS-derived error δ − (D − D_ref)
-        dx = es[ES_DELTA] - (es[ES_D] - es[ES_D_REF])
-        dy = es[ES_DELTA + 1] - (es[ES_D + 1] - es[ES_D_REF + 1])
+        dx = es[ES.delta] - (es[ES.d] - es[ES.d_ref])
+        dy = es[ES.delta + 1] - (es[ES.d + 1] - es[ES.d_ref + 1])
         R = att.rot_tuple(a_st[att.STATE.q:att.STATE.q + 4])
         n_up = _norm3((-dy, dx, -1.0))  # −u3 − δ × u3 = [−δ_y, δ_x, −1]
         a = att.mat_t_vec(R, (-dy / n_up, dx / n_up, -1.0 / n_up))
@@ -345,15 +339,15 @@ def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
         aided = True
         # the filter will rotate the estimate by −k_a k_P δ dt (world frame): book it
         gain = a_prm[att.PARAMS.k_a] * a_prm[att.PARAMS.k_p] * dt
-        es[ES_D] += gain * dx
-        es[ES_D + 1] += gain * dy
+        es[ES.d] += gain * dx
+        es[ES.d + 1] += gain * dy
     es_aided = 1.0 if aided else 0.0
     # the latest magnetometer sample is used at every IMU tick (held ≤ one magnetometer period):
     # passing it only on the tick after it arrived would cut the heading gain by the rate ratio
-    has_mag = es[ES_MAG_PENDING] > 0.0
+    has_mag = es[ES.mag_pending] > 0.0
     att.attitude_update(a_st, a_prm, gyro, acc_att, mag_s[mag.OUT.field:mag.OUT.field + 3], has_mag, dt)
     for i in range(3):
-        es[ES_GYRO + i] = gyro[i] - a_st[att.STATE.bias + i]
+        es[ES.gyro + i] = gyro[i] - a_st[att.STATE.bias + i]
     if a_st[att.STATE.init] == 0.0:
         return es_aided
     q = (a_st[att.STATE.q], a_st[att.STATE.q + 1], a_st[att.STATE.q + 2], a_st[att.STATE.q + 3])
@@ -361,20 +355,20 @@ def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
     # a_m − b̂_a: with b̂_a inside, a tilt error and a matching b̂_a error would hide each other
     fw = att.mat_vec(att.rot_tuple(q), acc)
     for i in range(3):
-        es[ES_C + i] += fw[i] * dt
+        es[ES.c + i] += fw[i] * dt
     lp = min(1.0, dt / 0.5)
     for i in range(2):
-        es[ES_FH + i] += lp * (fw[i] - es[ES_FH + i])
+        es[ES.fh + i] += lp * (fw[i] - es[ES.fh + i])
     if gnss_instant:
         # a GNSS sampling instant: remember C for the fix taken now (it arrives after the latency)
-        head = int(es[ES_C_HEAD])
-        base = ES_C_RING + head * C_SLOT
+        head = int(es[ES.c_head])
+        base = ES.c_ring + head * C_SLOT
         es[base] = t
         for i in range(3):
-            es[base + 1 + i] = es[ES_C + i]
-            es[base + 4 + i] = es[ES_D + i]
-        es[ES_C_HEAD] = (head + 1) % C_SLOTS
-    if es[ES_POS_READY] > 0.0:
+            es[base + 1 + i] = es[ES.c + i]
+            es[base + 4 + i] = es[ES.d + i]
+        es[ES.c_head] = (head + 1) % C_SLOTS
+    if es[ES.pos_ready] > 0.0:
         pos.position_predict(p_st, p_prm, q, acc, dt, hist)
     return es_aided
 
@@ -382,10 +376,10 @@ def _imu_tick(t, gnss_instant, dt, imu_s, mag_s, prm, st, hist):
 @njit
 def _gnss_tick(t, gnss_s, prm, st, hist):
     """A GNSS message: the readiness gate, the filter's correction (or its seeding), the readiness checks."""
-    a_st = st[NS_ATT:NS_POS]
-    p_st = st[NS_POS:NS_EST]
-    r_prm = prm[NP_READY:NP_SIZE]
-    r_st = st[NS_READY:NS_SIZE]
+    a_st = st[STATE.att:STATE.pos]
+    p_st = st[STATE.pos:STATE.est]
+    r_prm = prm[PARAMS.ready:PARAMS.size]
+    r_st = st[STATE.ready:STATE.size]
     # the drift limits apply at rest before the first readiness (pre-flight, as PX4 checks them when landed)
     at_rest = a_st[att.STATE.rest] > 0.0 and math.isnan(r_st[rdy.STATE.t_first_ready])
     good = rdy.readiness_gnss(r_prm, r_st, t, gnss_s[gnss.OUT.fix], gnss_s[gnss.OUT.n_sat], gnss_s[gnss.OUT.hdop],
@@ -403,45 +397,45 @@ def _gnss_fuse(t, gnss_s, prm, st, hist, good):
     """The position filter's part of a GNSS message; True if it formed an innovation (a correction).
     The filter is seeded by a fix that passes the readiness gate (``good``) and that the good fixes before it
     confirm (``readiness.readiness_seed``)."""
-    ep = prm[NP_EST:NP_SIZE]
-    es = st[NS_EST:NS_SIZE]
-    a_st = st[NS_ATT:NS_POS]
-    p_st = st[NS_POS:NS_EST]
-    p_prm = prm[NP_POS:NP_ATT_MOVING]
-    if gnss_s[gnss.OUT.fix] < 2.5 or a_st[att.STATE.init] == 0.0 or (es[ES_POS_READY] == 0.0 and not good):
+    ep = prm[PARAMS.est:PARAMS.size]
+    es = st[STATE.est:STATE.size]
+    a_st = st[STATE.att:STATE.pos]
+    p_st = st[STATE.pos:STATE.est]
+    p_prm = prm[PARAMS.pos:PARAMS.att_moving]
+    if gnss_s[gnss.OUT.fix] < 2.5 or a_st[att.STATE.init] == 0.0 or (es[ES.pos_ready] == 0.0 and not good):
         return False
     p_meas = gnss_s[gnss.OUT.pos:gnss.OUT.pos + 3]  # views: only read
     v_meas = gnss_s[gnss.OUT.vel:gnss.OUT.vel + 3]
     q = a_st[att.STATE.q:att.STATE.q + 4]
-    if es[ES_POS_READY] == 0.0:
+    if es[ES.pos_ready] == 0.0:
         # the seed: a good fix confirmed by the good fixes before it (one outlier must not place the filter)
-        if not rdy.readiness_seed(prm[NP_READY:NP_SIZE], st[NS_READY:NS_SIZE], t, p_meas, v_meas):
+        if not rdy.readiness_seed(prm[PARAMS.ready:PARAMS.size], st[STATE.ready:STATE.size], t, p_meas, v_meas):
             return False
         # start the position filter at the agreeing fixes' mean, moved forward by the latency
         lat = ep[EST_PARAMS.latency]
-        seed_p = st[NS_READY + rdy.STATE.seed_mean:NS_READY + rdy.STATE.seed_mean + 3]
+        seed_p = st[STATE.ready + rdy.STATE.seed_mean:STATE.ready + rdy.STATE.seed_mean + 3]
         for i in range(3):
             v0 = v_meas[i] if math.isfinite(v_meas[i]) else 0.0  # a receiver (a log) may not report velocity
             p_st[pos.STATE.p + i] = seed_p[i] + v0 * lat
             p_st[pos.STATE.v + i] = v0
-        if es[ES_LANDED] > 0.0:
+        if es[ES.landed] > 0.0:
             # on the ground where it was placed: the height origin is the ground (PX4 at arming), not the
             # receiver's height, which is ~1 m off; the barometer is referenced to it at its first sample
-            if math.isnan(es[ES_GROUND_Z]):
-                es[ES_GROUND_Z] = es[ES_PRIOR + 2]
-            p_st[pos.STATE.p + 2] = es[ES_GROUND_Z]
+            if math.isnan(es[ES.ground_z]):
+                es[ES.ground_z] = es[ES.prior + 2]
+            p_st[pos.STATE.p + 2] = es[ES.ground_z]
             p_st[pos.STATE.v + 2] = 0.0
         p_st[pos.STATE.gnss_ever] = 1.0
         p_st[pos.STATE.t_gnss] = p_st[pos.STATE.t]
-        es[ES_POS_READY] = 1.0
-        es[ES_T_FIX] = t
+        es[ES.pos_ready] = 1.0
+        es[ES.t_fix] = t
         formed = False
     else:
         code = pos.position_gnss(p_st, p_prm, q, p_meas, v_meas, ep[EST_PARAMS.use_gnss_vel] > 0.0, True, hist)
         formed = True
         if code == 1:
             return formed  # rejected: neither its position nor its velocity is trusted
-        es[ES_T_FIX] = t
+        es[ES.t_fix] = t
         if ep[EST_PARAMS.tilt_aiding] > 0.0:
             # the tilt reference already matches R̂ a_m to the GNSS: the horizontal (world) part of an
             # accelerometer bias is absorbed by the attitude. A second integrator on the same error
@@ -464,9 +458,9 @@ def quad_nav_update(t, gnss_instant, imu_dt, imu_s, mag_s, gnss_s, baro_s, prm, 
     used only if its ``OUT.new`` flag is set; ``imu_dt`` s: the IMU sample period; ``gnss_instant``: the
     receiver takes a fix at this IMU sample (the tilt reference stores its specific-force integral for it).
     ``prm``/``st``/``hist``: ``quad_nav_params``/``quad_nav_state``/``position.new_history``."""
-    es = st[NS_EST:NS_SIZE]
+    es = st[STATE.est:STATE.size]
     if mag_s[mag.OUT.new] > 0.0:
-        es[ES_MAG_PENDING] = 1.0
+        es[ES.mag_pending] = 1.0
     new_imu = imu_s[imu.OUT.new] > 0.0
     new_gnss = gnss_s[gnss.OUT.new] > 0.0
     new_baro = baro_s[baro.OUT.new] > 0.0
@@ -474,29 +468,29 @@ def quad_nav_update(t, gnss_instant, imu_dt, imu_s, mag_s, gnss_s, baro_s, prm, 
         # no sample reached the filters (say a fix taken, not yet delivered): the estimate written on
         # the last step is still exact, only the time since the fix moves. Before ``valid`` (``out``
         # may not have been written yet) the whole estimate is written every step.
-        out[EST.t_since_fix] = t - es[ES_T_FIX]
+        out[EST.t_since_fix] = t - es[ES.t_fix]
         return
     if new_imu:
         out[EST.tilt_aided] = _imu_tick(t, gnss_instant, imu_dt, imu_s, mag_s, prm, st, hist)
     if new_gnss:
         _gnss_tick(t, gnss_s, prm, st, hist)
-    p_st = st[NS_POS:NS_EST]
-    a_st = st[NS_ATT:NS_POS]
-    if new_baro and es[ES_POS_READY] > 0.0:
-        if es[ES_LANDED] > 0.0:
+    p_st = st[STATE.pos:STATE.est]
+    a_st = st[STATE.att:STATE.pos]
+    if new_baro and es[ES.pos_ready] > 0.0:
+        if es[ES.landed] > 0.0:
             # resting on the ground: the height is the ground's (a vehicle that started in the air takes the
             # height it touched down at as the ground)
-            if math.isnan(es[ES_GROUND_Z]):
-                es[ES_GROUND_Z] = p_st[pos.STATE.p + 2]
-            k_ref = min(1.0, prm[NP_POS + pos.PARAMS.t_baro] / GROUND_BARO_TAU)
-            pos.position_ground(p_st, prm[NP_POS:NP_ATT_MOVING], a_st[att.STATE.q:att.STATE.q + 4],
-                                baro_s[baro.OUT.alt], es[ES_GROUND_Z], k_ref, hist)
+            if math.isnan(es[ES.ground_z]):
+                es[ES.ground_z] = p_st[pos.STATE.p + 2]
+            k_ref = min(1.0, prm[PARAMS.pos + pos.PARAMS.t_baro] / GROUND_BARO_TAU)
+            pos.position_ground(p_st, prm[PARAMS.pos:PARAMS.att_moving], a_st[att.STATE.q:att.STATE.q + 4],
+                                baro_s[baro.OUT.alt], es[ES.ground_z], k_ref, hist)
         else:
             p_st[pos.STATE.grounded] = 0.0
-            pos.position_baro(p_st, prm[NP_POS:NP_ATT_MOVING], a_st[att.STATE.q:att.STATE.q + 4],
+            pos.position_baro(p_st, prm[PARAMS.pos:PARAMS.att_moving], a_st[att.STATE.q:att.STATE.q + 4],
                               baro_s[baro.OUT.alt])
         if not math.isnan(p_st[pos.STATE.innov_h]):
-            rdy.readiness_innovation(prm[NP_READY:NP_SIZE], st[NS_READY:NS_SIZE], t, rdy.CHECK.hgt,
+            rdy.readiness_innovation(prm[PARAMS.ready:PARAMS.size], st[STATE.ready:STATE.size], t, rdy.CHECK.hgt,
                                      p_st[pos.STATE.innov_h])
     _write_quad_out(t, st, out)
 
@@ -509,39 +503,39 @@ def _prior_quat(yaw):
 @njit
 def write_quad_prior(st, out):
     """Before the filters are seeded the estimate is the pose the vehicle was placed at, at rest."""
-    es = st[NS_EST:NS_SIZE]
-    a_st = st[NS_ATT:NS_POS]
-    if es[ES_POS_READY] == 0.0:
+    es = st[STATE.est:STATE.size]
+    a_st = st[STATE.att:STATE.pos]
+    if es[ES.pos_ready] == 0.0:
         for i in range(3):
-            out[EST.p + i] = es[ES_PRIOR + i]
+            out[EST.p + i] = es[ES.prior + i]
             out[EST.v + i] = 0.0
     if a_st[att.STATE.init] == 0.0:
-        qp = _prior_quat(es[ES_PRIOR + 3])
+        qp = _prior_quat(es[ES.prior + 3])
         for i in range(4):
             out[EST.q + i] = qp[i]
-        out[EST.psi] = es[ES_PRIOR + 3]
+        out[EST.psi] = es[ES.prior + 3]
     out[EST.speed] = math.sqrt(out[EST.v] ** 2 + out[EST.v + 1] ** 2)
 
 
 @njit
 def _write_quad_out(t, st, out):
-    es = st[NS_EST:NS_SIZE]
-    a_st = st[NS_ATT:NS_POS]
-    p_st = st[NS_POS:NS_EST]
-    r_st = st[NS_READY:NS_SIZE]
+    es = st[STATE.est:STATE.size]
+    a_st = st[STATE.att:STATE.pos]
+    p_st = st[STATE.pos:STATE.est]
+    r_st = st[STATE.ready:STATE.size]
     for i in range(4):
         out[EST.q + i] = a_st[att.STATE.q + i]
     for i in range(3):
         out[EST.p + i] = p_st[pos.STATE.p + i]
         out[EST.v + i] = p_st[pos.STATE.v + i]
-        out[EST.w + i] = es[ES_GYRO + i]
+        out[EST.w + i] = es[ES.gyro + i]
         out[EST.gyro_bias + i] = a_st[att.STATE.bias + i]
         out[EST.acc_bias + i] = p_st[pos.STATE.ba + i]
         out[EST.reset_dp + i] = p_st[pos.STATE.reset_dp + i]
-    ready = a_st[att.STATE.init] > 0.0 and es[ES_POS_READY] > 0.0
+    ready = a_st[att.STATE.init] > 0.0 and es[ES.pos_ready] > 0.0
     out[EST.valid] = 1.0 if ready else 0.0
     out[EST.degraded] = p_st[pos.STATE.degraded] if ready else 1.0
-    out[EST.t_since_fix] = t - es[ES_T_FIX]
+    out[EST.t_since_fix] = t - es[ES.t_fix]
     out[EST.reset_count] = p_st[pos.STATE.reset_count]
     out[EST.psi] = att.yaw_of_quat(a_st[att.STATE.q:att.STATE.q + 4])
     out[EST.speed] = math.sqrt(out[EST.v] ** 2 + out[EST.v + 1] ** 2)
@@ -555,7 +549,7 @@ def _write_quad_out(t, st, out):
 @njit
 def quad_nav_age(t, st, out):
     """No sample at ``t``: the estimate stands, only the time since the last accepted fix moves."""
-    out[EST.t_since_fix] = t - st[NS_EST + ES_T_FIX]
+    out[EST.t_since_fix] = t - st[STATE.est + ES.t_fix]
 
 
 @njit

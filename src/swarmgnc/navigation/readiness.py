@@ -1,7 +1,7 @@
 """Navigation readiness: is a robot's own navigation initialised and converged? (SAFETY_SPEC §7)
 
 A small state machine per robot, packed in float64 arrays so that it lives inside an estimator's state
-(``sim.estimated_state`` keeps it at ``QS_READY`` / ``GS.nav_ready``) and is updated by the compiled estimator
+(``sim.estimated_state`` keeps it at ``QS.nav_ready`` / ``GS.nav_ready``) and is updated by the compiled estimator
 step at its sensor events:
 
 1. **GNSS gate** (PX4 EKF2 ``EKF2_REQ_*`` defaults), checked on every GNSS message: 3-D fix, at least

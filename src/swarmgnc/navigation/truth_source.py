@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections import namedtuple
 
 from swarmgnc.core.parts import implements
-from swarmgnc.onboard.quad_parts import (
+from swarmgnc.core.quad_steps import (
     estimate_into, pose_into, source_begin, source_estimate, source_holds, source_log, source_measure, source_update)
 
 TruthSource = namedtuple("TruthSource", "state")

@@ -33,7 +33,7 @@ from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout
 from swarmgnc.core.parts import inline_glue
-from swarmgnc.onboard.quad_parts import (
+from swarmgnc.core.quad_steps import (
     controller_step, reference_begin, reference_end, source_begin, source_estimate, source_holds, source_measure,
     source_update)
 from swarmgnc.vehicles.quadrotor import GRAVITY, QP
@@ -78,8 +78,7 @@ WORK = Layout(
     ctrl=bs.OUT.size,  # the controllers' out array
 )
 # the (3, 3, 3) "rot" work array: rotation matrices of the true attitude (simulator) and the controller's
-ROT_TRUE = 1
-ROT_CTRL = 2
+ROT = Layout("quad_rotation_work", spare=1, true=1, ctrl=1)
 
 # attitude recovery
 COS_REC_IN = math.cos(math.radians(45.0))
@@ -184,7 +183,7 @@ def onboard_step(ob, t, dt, dt_c, control_now):
     landed = status[GROUND.landed] != 0.0
     reference_begin(reference)
     lyap = controller_step(controller, reference, meas, t, dt_c, mass, J, T_min, T_max, landed, al.sat,
-                           al.wrench, work[WORK.ctrl:WORK.ctrl + bs.OUT.size], ob.rot[ROT_CTRL])
+                           al.wrench, work[WORK.ctrl:WORK.ctrl + bs.OUT.size], ob.rot[ROT.ctrl])
     reference_end(reference, dt_c)
     # attitude recovery: tested inline on the controller's attitude and rates (a call only when needed)
     q = meas[6:10]
@@ -291,8 +290,8 @@ class QuadOnboard:
             view["prior"][:] = samples.get("prior", self._x0)
             return view["prior"]
         st = src.st
-        for key, lo, hi in (("imu", es.QS_IMU_OUT, es.QS_MAG), ("mag", es.QS_MAG_OUT, es.QS_GNSS),
-                            ("gnss", es.QS_GNSS_OUT, es.QS_BARO), ("baro", es.QS_BARO_OUT, es.QS_ATT)):
+        for key, lo, hi in (("imu", es.QS.imu_out, es.QS.mag), ("mag", es.QS.mag_out, es.QS.gnss),
+                            ("gnss", es.QS.gnss_out, es.QS.baro), ("baro", es.QS.baro_out, es.QS.nav)):
             record = samples.get(key)
             if record is None:
                 st[lo] = 0.0  # the record's "new" flag (its first field)

@@ -7,7 +7,7 @@ the estimated state that the onboard controller uses. Nothing but sensor samples
 Quadrotor (``quad_estimate_step``): IMU, magnetometer, GNSS and barometer, sampled here from the plant
 (truth) each physics step; their sample records go to ``navigation.quad_nav.quad_nav_update`` (the attitude
 filter, the position/velocity filter, the GNSS-aided tilt reference and readiness: described there), which
-``swarmgnc replay ulog`` also runs on recorded samples. ``ES_LANDED`` (the navigation's land-detector input)
+``swarmgnc replay ulog`` also runs on recorded samples. ``ES.landed`` (the navigation's land-detector input)
 is written by ``QuadSim`` from its LANDED latch every physics step; the prior is the pose the vehicle was
 placed at (``initial_position``/``initial_yaw``, else the plant's pose at the first step).
 
@@ -29,12 +29,12 @@ sensors alone are ``ground_sense_step`` (what the simulated ground robot samples
   If the plant already models wheel slip, set the encoders' ``slip_sigma`` to 0.
 
 Array conventions: parameters ``prm`` and state ``st`` are flat float64 arrays packing the sensors' and
-filters' own arrays at the offsets ``QP_*`` / ``QS_*`` (the quadrotor's navigation part, from ``QP_ATT`` /
-``QS_ATT`` on, is ``navigation.quad_nav``'s ``NP_*`` / ``NS_*`` layout); ``hist`` is the position filter's ring buffer;
-``streams`` is a (4, 4) uint64 array with one random stream per sensor (rows ``RNG_IMU``, …);
+filters' own arrays at the offsets ``QP_*`` / ``QS_*`` (the quadrotor's navigation part, from ``QP.nav`` /
+``QS.nav`` on, is ``navigation.quad_nav``'s ``NP_*`` / ``NS_*`` layout); ``hist`` is the position filter's ring buffer;
+``streams`` is a (4, 4) uint64 array with one random stream per sensor (rows ``STREAM.imu``, …);
 ``out`` (``EST.size``) holds the estimate, indices ``E_*``.
 
-Speed (no heap allocation per step; DESIGN): a step before the next sensor event (``ES_NEXT_EVENT`` /
+Speed (no heap allocation per step; DESIGN): a step before the next sensor event (``ES.next_event`` /
 ``GE.next_event``: the next sample of any sensor or the next GNSS delivery, set after each full step)
 only flags "no new sample" as the sensor kernels would and ages ``EST.t_since_fix``; a step with samples
 but none reaching the filters keeps the last estimate. Both give exactly what the full path gives
@@ -53,7 +53,7 @@ from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout, concat
 from swarmgnc.core.parts import borrow, implements
-from swarmgnc.onboard.quad_parts import (
+from swarmgnc.core.quad_steps import (
     estimate_into, pose_into, sensors_sample, source_begin, source_estimate, source_holds, source_log, source_measure,
     source_update)
 from swarmgnc.core.rng import make_stream
@@ -67,9 +67,7 @@ from swarmgnc.navigation.mocap_fusion import SOURCE_PARAMS
 from swarmgnc.navigation.ground_nav import (  # the ground navigation's own parameters and state (re-exported)
     GE, GROUND_EST_PARAMS, RING_SLOTS, ground_nav_update, nav_idle, write_ground_out)
 from swarmgnc.navigation.quad_nav import (  # the estimate layout (shared with the ground robot) and the parts used here
-    BARO_OFFSET_RATE, C_SLOTS, EST, EST_PARAMS, ES_GROUND_Z, ES_LANDED, ES_LAST_STEP, ES_NEXT_EVENT, ES_PRIOR,
-    ES_PRIOR_SET, FIX_SLOTS, NP_ATT_MOVING, NP_EST, NP_POS, NP_READY, NP_SIZE, NS_EST, NS_POS, NS_READY, NS_SIZE, _without_rest_learning,
-    quad_nav_age, quad_nav_update)
+    BARO_OFFSET_RATE, C_SLOTS, ES, EST, EST_PARAMS, FIX_SLOTS, _without_rest_learning, quad_nav_age, quad_nav_update)
 from swarmgnc.sensors import barometer as baro
 from swarmgnc.sensors import encoders as enc
 from swarmgnc.sensors import gnss
@@ -78,40 +76,15 @@ from swarmgnc.sensors import magnetometer as mag
 from swarmgnc.sensors.imu import GRAVITY, sample_decimation
 from swarmgnc.vehicles.ground_robot import level_quat
 
-# ---- random streams ----------------------------------------------------------------------------
-RNG_IMU = 0
-RNG_MAG = 1
-RNG_GNSS = 2
-RNG_BARO = 3
-RNG_ENC = 3  # the ground robot has encoders where the quadrotor has a barometer
-N_STREAMS = 4
+# ---- random streams: one per sensor (the ground robot has encoders where the quadrotor has a barometer) ---
+STREAM = Layout("estimator_streams", imu=1, mag=1, gnss=1, baro_or_enc=1)
 
-# ---- quadrotor parameter packing: the sensors', then the navigation's (navigation.quad_nav.NP_*) ----------
-QP_IMU = 0
-QP_MAG = QP_IMU + imu.PARAMS.size
-QP_GNSS = QP_MAG + mag.PARAMS.size
-QP_BARO = QP_GNSS + gnss.PARAMS.size
-QP_ATT = QP_BARO + baro.PARAMS.size  # the navigation's parameters start here
-QP_POS = QP_ATT + NP_POS
-QP_ATT_MOVING = QP_ATT + NP_ATT_MOVING
-QP_EST = QP_ATT + NP_EST
-QP_READY = QP_ATT + NP_READY
-QP_SIZE = QP_ATT + NP_SIZE
-
-# ---- quadrotor state packing: the sensors' states and sample records, then the navigation's -------------
-QS_IMU = 0
-QS_IMU_OUT = QS_IMU + imu.STATE.size
-QS_MAG = QS_IMU_OUT + imu.OUT.size
-QS_MAG_OUT = QS_MAG + mag.STATE.size
-QS_GNSS = QS_MAG_OUT + mag.OUT.size
-QS_GNSS_OUT = QS_GNSS + gnss.STATE.size
-QS_BARO = QS_GNSS_OUT + gnss.OUT.size
-QS_BARO_OUT = QS_BARO + baro.STATE.size
-QS_ATT = QS_BARO_OUT + baro.OUT.size  # the navigation's state starts here
-QS_POS = QS_ATT + NS_POS
-QS_EST = QS_ATT + NS_EST
-QS_READY = QS_ATT + NS_READY
-QS_SIZE = QS_ATT + NS_SIZE
+# ---- quadrotor packing: the sensors' parameters, then the navigation's (navigation.quad_nav.PARAMS, from QP.nav
+# on); the sensors' states and sample records, then the navigation's (quad_nav.STATE, from QS.nav on)
+QP = concat("quad_estimator_params", imu=imu.PARAMS, mag=mag.PARAMS, gnss=gnss.PARAMS, baro=baro.PARAMS,
+            nav=qnav.PARAMS)
+QS = concat("quad_estimator_state", imu=imu.STATE, imu_out=imu.OUT, mag=mag.STATE, mag_out=mag.OUT,
+            gnss=gnss.STATE, gnss_out=gnss.OUT, baro=baro.STATE, baro_out=baro.OUT, nav=qnav.STATE)
 
 
 def _common_decimations(c, physics_rate_hz: float):
@@ -200,8 +173,8 @@ def _finite_vector(name, value, n) -> np.ndarray:
 
 def _sensor_streams(seed: int, name: str, fourth: str) -> np.ndarray:
     """One random stream per sensor: IMU, magnetometer, GNSS and the fourth (barometer or encoders)."""
-    streams = np.zeros((N_STREAMS, 4), dtype=np.uint64)
-    for row, sensor in ((RNG_IMU, "imu"), (RNG_MAG, "magnetometer"), (RNG_GNSS, "gnss"), (RNG_BARO, fourth)):
+    streams = np.zeros((STREAM.size, 4), dtype=np.uint64)
+    for row, sensor in ((STREAM.imu, "imu"), (STREAM.mag, "magnetometer"), (STREAM.gnss, "gnss"), (STREAM.baro_or_enc, fourth)):
         streams[row] = make_stream(seed, f"{name}/{sensor}")
     return streams
 
@@ -237,7 +210,7 @@ class QuadEstimator(_Readiness):
     pose), the estimate until the filters are seeded. None: the plant's pose at the first step, which is the
     same placement (the vehicle is put there before it starts)."""
 
-    _READY = slice(QS_READY, QS_SIZE)
+    _READY = slice(QS.nav_ready, QS.size)
 
     def __init__(self, config: QuadEstimatorConfig, physics_rate_hz: float, seed: int = 0, name: str = "quad",
                  initial_position=None, initial_yaw: float | None = None):
@@ -252,13 +225,13 @@ class QuadEstimator(_Readiness):
         if self.position_params.hist_len < (c.gnss.latency_s + 0.1) * c.imu.rate_hz:
             raise UserError("navigation.position.hist_len: the history is shorter than the GNSS latency")
 
-        self.prm = np.zeros(QP_SIZE)
-        self.prm[QP_IMU:QP_MAG] = c.imu.to_array()
-        self.prm[QP_MAG:QP_GNSS] = c.magnetometer.to_array()
-        self.prm[QP_GNSS:QP_BARO] = c.gnss.to_array()
-        self.prm[QP_BARO:QP_ATT] = c.barometer.to_array()
+        self.prm = np.zeros(QP.size)
+        self.prm[QP.imu:QP.mag] = c.imu.to_array()
+        self.prm[QP.mag:QP.gnss] = c.magnetometer.to_array()
+        self.prm[QP.gnss:QP.baro] = c.gnss.to_array()
+        self.prm[QP.baro:QP.nav] = c.barometer.to_array()
         self.readiness_params = c.readiness_params()
-        self.prm[QP_ATT:QP_SIZE] = qnav.quad_nav_params(
+        self.prm[QP.nav:QP.size] = qnav.quad_nav_params(
             self.attitude_params, self.position_params, self.readiness_params, imu_dt=1.0 / c.imu.rate_hz,
             latency=lat_steps / physics_rate_hz, tilt_aiding=c.tilt_aiding, tilt_baseline=c.tilt_baseline_s,
             tilt_hold=2.5 / c.gnss.rate_hz, use_gnss_velocity=c.use_gnss_velocity,
@@ -267,13 +240,13 @@ class QuadEstimator(_Readiness):
 
         self.streams = _sensor_streams(seed, name, "barometer")
 
-        self.st = np.zeros(QS_SIZE)
-        imu.imu_init(self.prm[QP_IMU:QP_MAG], self.st[QS_IMU:QS_IMU_OUT], self.streams[RNG_IMU], float(imu_dec))
-        mag.mag_init(self.prm[QP_MAG:QP_GNSS], self.st[QS_MAG:QS_MAG_OUT], float(mag_dec))
-        gnss.gnss_init(self.prm[QP_GNSS:QP_BARO], self.st[QS_GNSS:QS_GNSS_OUT], self.streams[RNG_GNSS],
+        self.st = np.zeros(QS.size)
+        imu.imu_init(self.prm[QP.imu:QP.mag], self.st[QS.imu:QS.imu_out], self.streams[STREAM.imu], float(imu_dec))
+        mag.mag_init(self.prm[QP.mag:QP.gnss], self.st[QS.mag:QS.mag_out], float(mag_dec))
+        gnss.gnss_init(self.prm[QP.gnss:QP.baro], self.st[QS.gnss:QS.gnss_out], self.streams[STREAM.gnss],
                        float(gnss_dec), float(lat_steps))
-        baro.baro_init(self.prm[QP_BARO:QP_ATT], self.st[QS_BARO:QS_BARO_OUT], float(baro_dec))
-        self.st[QS_ATT:QS_SIZE] = qnav.quad_nav_state()
+        baro.baro_init(self.prm[QP.baro:QP.nav], self.st[QS.baro:QS.baro_out], float(baro_dec))
+        self.st[QS.nav:QS.size] = qnav.quad_nav_state()
         self.hist = pos.new_history(self.position_params)
         self.out = qnav.new_estimate()
         if initial_position is not None or initial_yaw is not None:
@@ -282,22 +255,22 @@ class QuadEstimator(_Readiness):
 
     def set_prior(self, position, yaw: float = 0.0) -> None:
         """The pose the vehicle was placed at (NED m, yaw rad): its estimate until the filters are seeded."""
-        qnav.set_quad_prior(self.st[QS_ATT:QS_SIZE], self.out, position, yaw)
+        qnav.set_quad_prior(self.st[QS.nav:QS.size], self.out, position, yaw)
 
     @property
     def landed(self) -> bool:
         """Whether the vehicle rests on the ground (its land detector; ``QuadSim`` sets it from the LANDED latch
         every physics step). While it does, the height estimate is the ground's (module docstring)."""
-        return bool(self.st[QS_EST + ES_LANDED] > 0.0)
+        return bool(self.st[QS.nav_est + ES.landed] > 0.0)
 
     @landed.setter
     def landed(self, value: bool) -> None:
-        self.st[QS_EST + ES_LANDED] = 1.0 if value else 0.0
+        self.st[QS.nav_est + ES.landed] = 1.0 if value else 0.0
 
     @property
     def ground_z(self) -> float:
         """NED height of the ground the estimator references its height to (NaN until it has rested on it)."""
-        return float(self.st[QS_EST + ES_GROUND_Z])
+        return float(self.st[QS.nav_est + ES.ground_z])
 
     def step(self, step: int, t: float, p, v, q, omega, f_body) -> None:
         quad_estimate_step(int(step), float(t), np.asarray(p, float), np.asarray(v, float), np.asarray(q, float),
@@ -316,12 +289,12 @@ class QuadEstimator(_Readiness):
     @property
     def true_gyro_bias(self) -> np.ndarray:
         """Simulator truth of the IMU's gyro bias (rad/s), for tests and plots."""
-        return self.st[QS_IMU + imu.STATE.gyro_bias:QS_IMU + imu.STATE.gyro_bias + 3].copy()
+        return self.st[QS.imu + imu.STATE.gyro_bias:QS.imu + imu.STATE.gyro_bias + 3].copy()
 
     @property
     def gnss_error(self) -> np.ndarray:
         """Simulator truth of the GNSS slowly varying error (m, NED), for tests and plots."""
-        return self.st[QS_GNSS + gnss.STATE.gm:QS_GNSS + gnss.STATE.gm + 3].copy()
+        return self.st[QS.gnss + gnss.STATE.gm:QS.gnss + gnss.STATE.gm + 3].copy()
 
 
 # ---- quadrotor kernels: sample the sensors, then navigation.quad_nav ----------------------------------
@@ -341,60 +314,60 @@ def quad_estimate_step(step, t, p, v, q, omega, f_body, prm, st, hist, streams, 
     _prior_from_truth(st, p, q)
     if _no_event(st, step, out):
         # no sensor samples or delivers on this step (most physics steps): the estimate only ages
-        quad_nav_age(t, st[QS_ATT:QS_SIZE], out)
+        quad_nav_age(t, st[QS.nav:QS.size], out)
         return
     gnss_instant = _quad_sensors(step, t, p, v, q, omega, f_body, prm, st, streams)
-    quad_nav_update(t, gnss_instant, prm[QP_EST + EST_PARAMS.imu_dt], st[QS_IMU_OUT:QS_MAG], st[QS_MAG_OUT:QS_GNSS],
-                    st[QS_GNSS_OUT:QS_BARO], st[QS_BARO_OUT:QS_ATT], prm[QP_ATT:QP_SIZE], st[QS_ATT:QS_SIZE], hist, out)
+    quad_nav_update(t, gnss_instant, prm[QP.nav_est + EST_PARAMS.imu_dt], st[QS.imu_out:QS.mag], st[QS.mag_out:QS.gnss],
+                    st[QS.gnss_out:QS.baro], st[QS.baro_out:QS.nav], prm[QP.nav:QP.size], st[QS.nav:QS.size], hist, out)
     _next_event(st, step)
 
 
 @njit
 def _prior_from_truth(st, p, q):
     """No pose given: the vehicle was placed where the plant starts (the scenario's initial pose)."""
-    if st[QS_EST + ES_PRIOR_SET] == 0.0:
-        b = QS_EST + ES_PRIOR
+    if st[QS.nav_est + ES.prior_set] == 0.0:
+        b = QS.nav_est + ES.prior
         for i in range(3):
             st[b + i] = p[i]
         st[b + 3] = att.yaw_of_quat(q)
-        st[QS_EST + ES_PRIOR_SET] = 1.0
+        st[QS.nav_est + ES.prior_set] = 1.0
 
 
 @njit
 def _no_event(st, step, out):
     """Before the next sensor event (and with a valid estimate): flag "no new sample" as the sensors' step
     kernels would, without calling them, and return True."""
-    if st[QS_EST + ES_LAST_STEP] < step < st[QS_EST + ES_NEXT_EVENT] and out[EST.valid] > 0.0:
-        st[QS_IMU_OUT + imu.OUT.new] = 0.0
-        st[QS_MAG_OUT + mag.OUT.new] = 0.0
-        st[QS_GNSS_OUT + gnss.OUT.new] = 0.0
-        st[QS_BARO_OUT + baro.OUT.new] = 0.0
-        st[QS_EST + ES_LAST_STEP] = step
+    if st[QS.nav_est + ES.last_step] < step < st[QS.nav_est + ES.next_event] and out[EST.valid] > 0.0:
+        st[QS.imu_out + imu.OUT.new] = 0.0
+        st[QS.mag_out + mag.OUT.new] = 0.0
+        st[QS.gnss_out + gnss.OUT.new] = 0.0
+        st[QS.baro_out + baro.OUT.new] = 0.0
+        st[QS.nav_est + ES.last_step] = step
         return True
     return False
 
 
 @njit
 def _next_event(st, step):
-    st[QS_EST + ES_LAST_STEP] = step
-    st[QS_EST + ES_NEXT_EVENT] = min(_next_sample(step, st[QS_IMU + imu.STATE.decim]),
-                                     _next_sample(step, st[QS_MAG + mag.STATE.decim]),
-                                     _next_sample(step, st[QS_BARO + baro.STATE.decim]),
-                                     gnss.gnss_next_event(st[QS_GNSS:QS_GNSS_OUT], step))
+    st[QS.nav_est + ES.last_step] = step
+    st[QS.nav_est + ES.next_event] = min(_next_sample(step, st[QS.imu + imu.STATE.decim]),
+                                     _next_sample(step, st[QS.mag + mag.STATE.decim]),
+                                     _next_sample(step, st[QS.baro + baro.STATE.decim]),
+                                     gnss.gnss_next_event(st[QS.gnss:QS.gnss_out], step))
 
 
 @njit
 def _quad_sensors(step, t, p, v, q, omega, f_body, prm, st, streams):
     """The four sensors sampled from the truth into their records in ``st``; returns whether the receiver
     takes a fix on this IMU sample's physics steps (the tilt reference stores its integral then)."""
-    imu.imu_step(prm[QP_IMU:QP_MAG], st[QS_IMU:QS_IMU_OUT], streams[RNG_IMU], step, t, omega, f_body,
-                 st[QS_IMU_OUT:QS_MAG])
-    mag.mag_step(prm[QP_MAG:QP_GNSS], st[QS_MAG:QS_MAG_OUT], streams[RNG_MAG], step, t, q, p, st[QS_MAG_OUT:QS_GNSS])
-    gnss.gnss_step(prm[QP_GNSS:QP_BARO], st[QS_GNSS:QS_GNSS_OUT], streams[RNG_GNSS], step, t, p, v,
-                   st[QS_GNSS_OUT:QS_BARO])
-    baro.baro_step(prm[QP_BARO:QP_ATT], st[QS_BARO:QS_BARO_OUT], streams[RNG_BARO], step, t, p[2],
-                   st[QS_BARO_OUT:QS_ATT])
-    ep = prm[QP_EST:QP_SIZE]
+    imu.imu_step(prm[QP.imu:QP.mag], st[QS.imu:QS.imu_out], streams[STREAM.imu], step, t, omega, f_body,
+                 st[QS.imu_out:QS.mag])
+    mag.mag_step(prm[QP.mag:QP.gnss], st[QS.mag:QS.mag_out], streams[STREAM.mag], step, t, q, p, st[QS.mag_out:QS.gnss])
+    gnss.gnss_step(prm[QP.gnss:QP.baro], st[QS.gnss:QS.gnss_out], streams[STREAM.gnss], step, t, p, v,
+                   st[QS.gnss_out:QS.baro])
+    baro.baro_step(prm[QP.baro:QP.nav], st[QS.baro:QS.baro_out], streams[STREAM.baro_or_enc], step, t, p[2],
+                   st[QS.baro_out:QS.nav])
+    ep = prm[QP.nav_est:QP.size]
     return step % int(ep[EST_PARAMS.gnss_decim]) < int(ep[EST_PARAMS.imu_decim])
 
 
@@ -409,7 +382,7 @@ def quad_estimate_run(step0, dt, P, V, Q, W, F, prm, st, hist, streams, out, log
 
 
 # ---- as the quadrotor's parts (core.parts): the simulator's sensors, the onboard navigation -------------
-# The sample records (what navigation reads) sit in ``st`` at QS_IMU_OUT, QS_MAG_OUT, QS_GNSS_OUT, QS_BARO_OUT
+# The sample records (what navigation reads) sit in ``st`` at QS.imu_out, QS.mag_out, QS.gnss_out, QS.baro_out
 # (sensors.imu.OUT, magnetometer.OUT, gnss OUT_*, barometer.OUT), with ``flags`` (EST_FLAGS) beside them.
 EST_FLAGS = Layout("estimated_source_flags",
                    gnss_instant=1)  # 1: the GNSS receiver takes a fix at this step's IMU sample
@@ -439,15 +412,15 @@ def _estimated_update(source, t, dt, landed):
     prm = source.prm  # (one per statement: core.parts)
     st = source.st
     out = source.out
-    st[QS_EST + ES_LANDED] = 1.0 if landed else 0.0  # the land detector
-    if (st[QS_IMU_OUT + imu.OUT.new] == 0.0 and st[QS_MAG_OUT + mag.OUT.new] == 0.0
-            and st[QS_GNSS_OUT + gnss.OUT.new] == 0.0 and st[QS_BARO_OUT + baro.OUT.new] == 0.0
+    st[QS.nav_est + ES.landed] = 1.0 if landed else 0.0  # the land detector
+    if (st[QS.imu_out + imu.OUT.new] == 0.0 and st[QS.mag_out + mag.OUT.new] == 0.0
+            and st[QS.gnss_out + gnss.OUT.new] == 0.0 and st[QS.baro_out + baro.OUT.new] == 0.0
             and out[EST.valid] > 0.0):
-        quad_nav_age(t, st[QS_ATT:QS_SIZE], out)  # no sample: the estimate only ages
+        quad_nav_age(t, st[QS.nav:QS.size], out)  # no sample: the estimate only ages
         return
-    quad_nav_update(t, source.flags[EST_FLAGS.gnss_instant] != 0.0, prm[QP_EST + EST_PARAMS.imu_dt],
-                    st[QS_IMU_OUT:QS_MAG], st[QS_MAG_OUT:QS_GNSS], st[QS_GNSS_OUT:QS_BARO], st[QS_BARO_OUT:QS_ATT],
-                    prm[QP_ATT:QP_SIZE], st[QS_ATT:QS_SIZE], source.hist, out)
+    quad_nav_update(t, source.flags[EST_FLAGS.gnss_instant] != 0.0, prm[QP.nav_est + EST_PARAMS.imu_dt],
+                    st[QS.imu_out:QS.mag], st[QS.mag_out:QS.gnss], st[QS.gnss_out:QS.baro], st[QS.baro_out:QS.nav],
+                    prm[QP.nav:QP.size], st[QS.nav:QS.size], source.hist, out)
 
 
 @implements(source_holds, EstimatedSource)
@@ -580,9 +553,9 @@ class GroundEstimator(_Readiness):
         self.streams = _sensor_streams(seed, name, "encoders")
 
         self.st = np.zeros(GS.size)
-        imu.imu_init(self.prm[GP.imu:GP.mag], self.st[GS.imu:GS.imu_out], self.streams[RNG_IMU], float(imu_dec))
+        imu.imu_init(self.prm[GP.imu:GP.mag], self.st[GS.imu:GS.imu_out], self.streams[STREAM.imu], float(imu_dec))
         mag.mag_init(self.prm[GP.mag:GP.gnss], self.st[GS.mag:GS.mag_out], float(mag_dec))
-        gnss.gnss_init(self.prm[GP.gnss:GP.enc], self.st[GS.gnss:GS.gnss_out], self.streams[RNG_GNSS],
+        gnss.gnss_init(self.prm[GP.gnss:GP.enc], self.st[GS.gnss:GS.gnss_out], self.streams[STREAM.gnss],
                        float(gnss_dec), float(lat_steps))
         enc.encoders_init(self.prm[GP.enc:GP.nav], self.st[GS.enc:GS.enc_out], float(enc_dec))
         self.st[GS.nav:GS.nav_odo] = att.new_state()
@@ -703,10 +676,10 @@ def _ground_sensors(step, t, x, y, psi, v, omega, vdot, prm, st, streams):
     vw = (v * c, v * s, 0.0)
 
     imu_s, mag_s, gnss_s, enc_s = ground_sample_records(st)
-    imu.imu_step(prm[GP.imu:GP.mag], st[GS.imu:GS.imu_out], streams[RNG_IMU], step, t, w_b, f_b, imu_s)
-    mag.mag_step(prm[GP.mag:GP.gnss], st[GS.mag:GS.mag_out], streams[RNG_MAG], step, t, q, p, mag_s)
-    gnss.gnss_step(prm[GP.gnss:GP.enc], st[GS.gnss:GS.gnss_out], streams[RNG_GNSS], step, t, p, vw, gnss_s)
-    enc.encoders_step(prm[GP.enc:GP.nav], st[GS.enc:GS.enc_out], streams[RNG_ENC], step, t,
+    imu.imu_step(prm[GP.imu:GP.mag], st[GS.imu:GS.imu_out], streams[STREAM.imu], step, t, w_b, f_b, imu_s)
+    mag.mag_step(prm[GP.mag:GP.gnss], st[GS.mag:GS.mag_out], streams[STREAM.mag], step, t, q, p, mag_s)
+    gnss.gnss_step(prm[GP.gnss:GP.enc], st[GS.gnss:GS.gnss_out], streams[STREAM.gnss], step, t, p, vw, gnss_s)
+    enc.encoders_step(prm[GP.enc:GP.nav], st[GS.enc:GS.enc_out], streams[STREAM.baro_or_enc], step, t,
                       ge[GE.angle], ge[GE.angle + 1], enc_s)
 
 

@@ -31,7 +31,7 @@ import numpy as np
 from swarmgnc.control.ugv_kanayama import OUT
 from swarmgnc.core.jit import njit
 from swarmgnc.core.parts import entry_point, leaves, row_views, rows as block_rows, signature, stack, tree_map
-from swarmgnc.onboard.quad_parts import source_estimate
+from swarmgnc.core.quad_steps import source_estimate
 from swarmgnc.sim.estimated_state import EST
 from swarmgnc.sim.ground_loop import LOG as GROUND_LOG, ground_fleet_advance
 from swarmgnc.sim.quad_loop import quad_fleet_advance

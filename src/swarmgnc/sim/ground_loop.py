@@ -220,7 +220,7 @@ class GroundRobotSim:
         if self.state_source == "estimated":
             src = self.parts.source
             return src.prm, src.st, self.parts.sensors.streams, src.out
-        return np.zeros(1), np.zeros(1), np.zeros((es.N_STREAMS, 4), np.uint64), np.zeros(es.EST.size)
+        return np.zeros(1), np.zeros(1), np.zeros((es.STREAM.size, 4), np.uint64), np.zeros(es.EST.size)
 
     @property
     def time(self) -> float:

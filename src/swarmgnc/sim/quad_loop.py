@@ -61,7 +61,7 @@ import numpy as np
 from swarmgnc.control import backstepping as bs
 from swarmgnc.control import geometric as geo
 from swarmgnc.control import pid
-from swarmgnc.control.mixer import N_SAT_FLAGS, Allocator
+from swarmgnc.control.mixer import SAT, Allocator
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
@@ -73,8 +73,8 @@ from swarmgnc.navigation.mocap_fusion import (  # noqa: F401 (SOURCE_PARAMS: re-
     MOCAP_SAMPLES, SOURCE, SOURCE_PARAMS, MocapSource)
 from swarmgnc.navigation.truth_source import TruthSource
 from swarmgnc.onboard.quadrotor import (  # noqa: F401 (the work and ground layouts: re-exported)
-    GROUND, ROT_CTRL, ROT_TRUE, WORK, QuadOnboardParts, new_work, onboard_begin, onboard_step)
-from swarmgnc.onboard.quad_parts import sensors_sample, source_log
+    GROUND, ROT, WORK, QuadOnboardParts, new_work, onboard_begin, onboard_step)
+from swarmgnc.core.quad_steps import sensors_sample, source_log
 from swarmgnc.sensors.mocap import MocapParams, new_buffer
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.sim.quad_sensors import MocapSensors, TruthSensors
@@ -465,7 +465,7 @@ def quad_advance(robot, log, log_row, n_steps, step0, dt):
     if steady_wind and n_steps > 0:
         wind_at(W, gust, (x[0], x[1], x[2]), wind_now)
     gust_coef = work[WK_GUST:WK_GUST + 6]
-    R_true = onboard.rot[ROT_TRUE]
+    R_true = onboard.rot[ROT.true]
     # step counters instead of two integer divisions per step
     ctrl_phase = step0 % ctrl_every
     log_phase = (step0 + 1) % log_every
@@ -668,7 +668,7 @@ class QuadSim:
         self.f_ext = np.zeros(3)
         self.omega_cmd = np.zeros(self.params.n_rotors)
         self.wrench = np.zeros(4)
-        self.sat_flags = np.zeros(N_SAT_FLAGS)
+        self.sat_flags = np.zeros(SAT.size)
         n_state = 13 + self.params.n_rotors
         self.scratch = np.zeros((5, n_state))
         self.wind_now = np.zeros(3)
@@ -739,7 +739,7 @@ class QuadSim:
             self.estimator = est
         else:
             self.est_prm, self.est_st, self.est_hist = np.zeros(1), np.zeros(1), np.zeros((1, 1))
-            self.est_streams, self.est_out = np.zeros((es.N_STREAMS, 4), np.uint64), np.zeros(es.EST.size)
+            self.est_streams, self.est_out = np.zeros((es.STREAM.size, 4), np.uint64), np.zeros(es.EST.size)
             self.estimator = None
         self.work = new_work()
         self.rot = np.zeros((3, 3, 3))

@@ -17,7 +17,7 @@ from collections import namedtuple
 
 from swarmgnc.core import rng
 from swarmgnc.core.parts import implements
-from swarmgnc.onboard.quad_parts import sensors_sample
+from swarmgnc.core.quad_steps import sensors_sample
 from swarmgnc.navigation.mocap_fusion import MOCAP_SAMPLES, SOURCE_PARAMS
 from swarmgnc.sensors.mocap import mocap_row, mocap_sample_due, mocap_update_state, mocap_visible_count
 
