@@ -54,7 +54,6 @@ def test_a_run_with_the_second_process_gives_the_same_numbers(tmp_path, monkeypa
 def test_a_failing_second_process_only_costs_time(tmp_path, monkeypatch):
     scenario = _short("paper-indoor-gnc", 2.0)
     monkeypatch.setenv(warmup.ENV_JOBS, "2")
-    monkeypatch.setattr(warmup, "GROUND_IN_CHILD", "--no-such-option")
     monkeypatch.setattr(warmup.CompileAlongside, "__init__", _broken_init)
     _, metrics, _ = run_scenario(scenario, tmp_path / "run")
     assert metrics["mission"]["simulated_s"] > 1.9

@@ -100,10 +100,16 @@ def Layout(name: str, **fields) -> tuple:  # noqa: N802 - it reads as a type at 
         widths[f] = len(labels[f])
         offsets.append(at)
         at += widths[f]
-    base = namedtuple(f"{name}_offsets", [*fields, "size"])
+    return _layout(name, dict(zip(fields, offsets)), at, widths, labels)
+
+
+def _layout(name: str, offsets: dict, size: int, widths: dict, labels: dict, parts: dict | None = None) -> tuple:
+    """The layout object: a named tuple of ``offsets`` (field → offset; aliases beside the columns' fields) and
+    ``size``; ``widths`` and ``labels`` name the columns, ``parts`` the offsets a ``concat`` passes on."""
+    base = namedtuple(f"{name}_offsets", [*offsets, "size"])
     cls = type(f"{name}_layout", (_LayoutMethods, base), {"__slots__": (), "_name": name, "_widths": widths,
-                                                          "_labels": labels})
-    return cls(*offsets, at)
+                                                          "_labels": labels, "_parts": parts or {}})
+    return cls(*offsets.values(), size)
 
 
 def concat(name: str, **parts) -> tuple:
@@ -113,17 +119,13 @@ def concat(name: str, **parts) -> tuple:
     base = Layout(name, **{k: (v.size if hasattr(v, "_widths") else v) for k, v in parts.items()})
     aliases = {}
     for k, v in parts.items():
-        for sub, offset in getattr(v, "_parts", {}).items():
+        for sub, offset in getattr(v, "_parts", {}).items():  # a plain Layout passes none on
             alias = f"{k}_{sub}"
             if alias in parts or alias in aliases:
                 raise ValueError(f"layout {name!r}: {alias!r} names both a part and a part of {k!r}")
             aliases[alias] = getattr(base, k) + offset
-    own = {k: getattr(base, k) for k in parts}
-    fields = [*parts, *aliases, "size"]
-    tuple_cls = namedtuple(f"{name}_offsets", fields)
-    cls = type(f"{name}_layout", (_LayoutMethods, tuple_cls), {"__slots__": (), "_name": name, "_widths": base._widths,
-                                                               "_labels": base._labels, "_parts": {**own, **aliases}})
-    return cls(*own.values(), *aliases.values(), base.size)
+    offsets = {**{k: getattr(base, k) for k in parts}, **aliases}
+    return _layout(name, offsets, base.size, base._widths, base._labels, parts=offsets)
 
 
 # ---------------------------------------------------------------------------------------------- parameters
