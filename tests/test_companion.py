@@ -265,3 +265,50 @@ def test_a_pilot_switching_modes_takes_the_drone_over(tmp_path):
     assert "link_lost" not in metrics["mission"]["events"]
     # it held where it was taken over: the vehicle's record ends far short of the 16 m leg's end
     assert vm["robots"]["v1"]["distance_m"] < 18.0
+
+
+def test_the_vehicles_own_battery_is_read_and_reported_once_per_px4_level():
+    """BATTERY_STATUS from the bound autopilot (its pack, not swarmgnc's model): remaining and voltage read, a
+    ``battery`` event at each PX4 warning level it reaches, once; unknown fields and other senders ignored."""
+    from swarmgnc.mavlink.companion import CompanionRun, vehicle_battery_level
+    from swarmgnc.mavlink.companion_link import CompanionLink
+
+    port = free_ports(1)
+    ln = CompanionLink("d2", f"udp://127.0.0.1:{port}", [0.0, 0.0, 0.0], 3.0)
+    px4 = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    other = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=7, source_component=1)
+    events = []
+    run = object.__new__(CompanionRun)
+    run.out, run.links, run._battery_level = None, {}, {0: 0}
+    engine = type("E", (), {"ids": ["d2"], "bus": type("B", (), {"publish_event": staticmethod(events.append)})()})()
+    cells = [4100, 4100, 4100, 4100] + [65535] * 6
+
+    def say(mav, remaining, volts=cells):
+        mav.mav.battery_status_send(0, 0, 1, 250, volts, -1, -1, -1, remaining)
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end:
+            ln.poll()
+            if ln.counts["battery"] > said[0]:
+                said[0] = ln.counts["battery"]
+                return
+            time.sleep(0.01)
+
+    said = [0]
+    try:
+        px4.mav.heartbeat_send(2, 12, 1, 0, 3)   # a PX4 quadrotor: the target from here on
+        other.mav.battery_status_send(0, 0, 1, 250, cells, -1, -1, -1, 3)   # not the target: ignored
+        said_before = ln.counts["battery"]
+        say(px4, 40)
+        assert said_before == 0 and ln.battery_remaining == 0.40 and ln.battery_voltage == pytest.approx(16.4)
+        for remaining in (40, 14, 12, 6, 6, 4, 20):
+            say(px4, remaining)
+            run._battery(engine, 0, ln, float(remaining))
+        say(px4, -1, [65535] * 10)   # nothing known: the last values stand
+        assert ln.battery_remaining == 0.20 and ln.battery_voltage == pytest.approx(16.4)
+    finally:
+        for c in (px4, other):
+            c.close()
+        ln.close()
+    assert [(e.t, e.data["level"], e.data["from"]) for e in events] == [
+        (14.0, "low", "vehicle"), (6.0, "critical", "vehicle"), (4.0, "emergency", "vehicle")]
+    assert [vehicle_battery_level(r) for r in (0.5, 0.15, 0.07, 0.05, 0.0)] == [0, 1, 2, 3, 3]

@@ -299,9 +299,12 @@ def test_live_drops_are_the_seeds_and_differ_with_another_seed():
         try:
             cfg = NetworkConfig.from_dict({"loss": 0.3, "seed": seed})
             la, lb = _linked(a, b, cfg, on_delivery=lambda s: got.append(s.sequence_number))
+            # in bursts of ten, each waited for: the publisher drops on congestion (rmw_zenoh's default for
+            # keep-last topics), and a burst of 200 on a loaded machine lost some before the impairment saw them
             for k in range(200):
                 la.publish(k, [0, 0, 0], [0, 0, 0], LEVEL, [0, 0, 0])
-            assert _wait(lambda: lb.received == 200, 5.0)
+                if k % 10 == 9:
+                    assert _wait(lambda: lb.received == k + 1, 5.0), f"{lb.received} of {k + 1} arrived"
             lb.poll()
             la.close()
             lb.close()

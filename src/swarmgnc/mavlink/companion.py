@@ -13,7 +13,9 @@ the run's record see of it. Two pieces, so that the engine is unchanged:
   sent no HEARTBEAT for ``heartbeat_timeout_s`` wall seconds (a ``link_lost`` event: it stands where it was last
   seen) or was switched out of OFFBOARD by someone else (``taken_over``: a pilot, a ground station, PX4's own
   failsafe; its telemetry is still followed) — its tasks end, it is no longer flown, the others carry on and
-  keep clear of it as of a robot that does not respond — and it paces the run to the
+  keep clear of it as of a robot that does not respond —, reports the vehicle's own pack (a ``battery`` event
+  at each PX4 warning level its BATTERY_STATUS reaches, ``"from": "vehicle"``; the failsafe on it is the
+  autopilot's, and swarmgnc lets go when that switches it to RTL or LAND), and it paces the run to the
   wall clock at ``speed`` × real time (a companion run is always paced: setpoints and telemetry are wall-clock
   traffic). The external vehicle's own clock must run at the same speed (PX4 SITL's or a ``swarmgnc run
   --mavlink`` vehicle's ``--speed``; a real drone: 1), or velocities and positions would disagree.
@@ -29,6 +31,7 @@ from swarmgnc.comms.messages import Event
 from swarmgnc.mission import flight_tasks as F
 from swarmgnc.mavlink.companion_link import CompanionLink
 from swarmgnc.mavlink.pacing import WallPacer
+from swarmgnc.vehicles.battery import LEVEL_NAMES, BatteryParams
 
 # wall seconds a bound vehicle has to say HEARTBEAT and send a position before the run starts
 READY_TIMEOUT_S = 30.0
@@ -38,6 +41,13 @@ LANDING_PHASES = ("descend", "landed")
 def bound_robots(scenario) -> list:
     """The scenario's robots that have a ``link``."""
     return [spec for spec in scenario.robots if spec.link is not None]
+
+
+def vehicle_battery_level(remaining: float) -> int:
+    """PX4's warning level (``vehicles.battery.LEVEL_*``) of a pack with ``remaining`` (0–1) left, at PX4's
+    default BAT_LOW_THR, BAT_CRIT_THR and BAT_EMERGEN_THR."""
+    p = BatteryParams()
+    return sum(remaining <= thr for thr in (p.low_thr, p.critical_thr, p.emergency_thr))
 
 
 class CompanionTeam:
@@ -113,6 +123,7 @@ class CompanionRun:
             self.close()
             raise
         engine.team = CompanionTeam(engine, engine.team, self.links)
+        self._battery_level = {i: 0 for i in self.links}
         self.pacer = WallPacer(speed)
         self._by_fd = {ln.fd: ln for ln in self.links.values()}
 
@@ -125,6 +136,7 @@ class CompanionRun:
             if ln.silent:
                 continue
             ln.poll()
+            self._battery(engine, i, ln, t)
             if ln.gone is not None:
                 continue
             if ln.silent_s() > ln.timeout_s:
@@ -134,6 +146,20 @@ class CompanionRun:
                 self._let_go(engine, i, ln, t, "taken_over", f"switched to {mode.name} by someone else")
         live = [fd for fd, ln in self._by_fd.items() if not ln.silent]
         self.pacer.wait(t, live, lambda fd: self._by_fd[fd].poll())
+
+    def _battery(self, engine, i: int, ln: CompanionLink, t: float) -> None:
+        """A ``battery`` event when the vehicle's reported pack reaches a new PX4 warning level (PX4's default
+        thresholds: the vehicle's own are not read)."""
+        if ln.battery_remaining is None:
+            return
+        level = vehicle_battery_level(ln.battery_remaining)
+        if level <= self._battery_level[i]:
+            return
+        self._battery_level[i] = level
+        engine.bus.publish_event(Event(t, engine.ids[i], "battery", {
+            "level": LEVEL_NAMES[level], "remaining": ln.battery_remaining, "voltage_v": ln.battery_voltage,
+            "from": "vehicle"}))
+        self._say(f"companion: {ln.rid}: battery {LEVEL_NAMES[level]} ({100 * ln.battery_remaining:.0f} % left)")
 
     def _let_go(self, engine, i: int, ln: CompanionLink, t: float, kind: str, why: str) -> None:
         """Stop flying robot i: an event (``link_lost`` / ``taken_over``) that the run's verdict leads with, its

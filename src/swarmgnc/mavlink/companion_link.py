@@ -2,7 +2,8 @@
 Mode" and "Companion Computers"): its telemetry is read, its motion is commanded by offboard setpoints.
 
 ``CompanionLink`` holds a pymavlink connection and what the vehicle last said: HEARTBEAT (armed, mode),
-LOCAL_POSITION_NED, ATTITUDE_QUATERNION, EXTENDED_SYS_STATE (landed). ``drive`` is called once per guidance tick
+LOCAL_POSITION_NED, ATTITUDE_QUATERNION, EXTENDED_SYS_STATE (landed), BATTERY_STATUS (its pack: remaining
+and voltage; the failsafe on it is the autopilot's own). ``drive`` is called once per guidance tick
 with what swarmgnc wants (armed or not, a landing hand-off, the reference): it streams
 SET_POSITION_TARGET_LOCAL_NED (position + velocity) at every tick and, as PX4's offboard rules ask, switches
 to OFFBOARD only once the stream has run for ``STREAM_BEFORE_S``; commands (arm, disarm, offboard, land) are
@@ -44,7 +45,9 @@ ARM_PENDING_S = 2.0
 # (COM_OF_LOSS_T); a vehicle that leaves OFFBOARD within RECOVER_S after such a gap is taken back, not let go
 STALL_S, RECOVER_S = 0.2, 3.0
 # message id → rate (Hz) asked with SET_MESSAGE_INTERVAL: the estimate at the guidance rate
-RATES_HZ = {32: 50.0, 31: 50.0, 245: 5.0, 0: 1.0}
+RATES_HZ = {32: 50.0, 31: 50.0, 245: 5.0, 0: 1.0, 147: 1.0}
+# BATTERY_STATUS fields that mean "not known"
+UNKNOWN_REMAINING, UNKNOWN_CELL_MV = -1, 65535
 
 
 class CompanionLink:
@@ -71,6 +74,8 @@ class CompanionLink:
         self.armed = False
         self.landed = True
         self.mode: Mode | None = None
+        self.battery_remaining: float | None = None  # fraction of the pack left (BATTERY_STATUS id 0)
+        self.battery_voltage: float | None = None    # V, the sum of the cells it reports
         self.last_heartbeat = None  # wall time of the last HEARTBEAT from the autopilot
         self.gone: str | None = None  # why swarmgnc no longer flies it (None: it does)
         self.silent = False         # gone because it fell silent: its last telemetry stands
@@ -82,7 +87,8 @@ class CompanionLink:
         self._stall_t = None        # wall time the stream resumed after its last gap over STALL_S
         self._sent = {}             # what → wall time it was last sent
         self._arm_request = None    # (wanted, wall time) of the last arm / disarm sent
-        self.counts = {"setpoints": 0, "arm": 0, "disarm": 0, "offboard": 0, "land": 0, "messages": 0, "stalls": 0}
+        self.counts = {"setpoints": 0, "arm": 0, "disarm": 0, "offboard": 0, "land": 0, "messages": 0, "stalls": 0,
+                       "battery": 0}
 
     # ---- telemetry ------------------------------------------------------------------------------------------
     @property
@@ -131,6 +137,14 @@ class CompanionLink:
             self.rates = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed])
         elif kind == "EXTENDED_SYS_STATE":
             self.landed = msg.landed_state == LANDED_ON_GROUND
+        elif kind == "BATTERY_STATUS" and msg.id == 0:
+            self.counts["battery"] += 1
+            if msg.battery_remaining != UNKNOWN_REMAINING:
+                self.battery_remaining = max(0.0, min(1.0, msg.battery_remaining / 100.0))
+            cells = [mv for mv in msg.voltages if mv != UNKNOWN_CELL_MV] + \
+                [mv for mv in getattr(msg, "voltages_ext", ()) if mv not in (0, UNKNOWN_CELL_MV)]
+            if cells:
+                self.battery_voltage = sum(cells) / 1000.0
 
     def _ask_rates(self) -> None:
         for msg_id, hz in RATES_HZ.items():
