@@ -349,3 +349,45 @@ def test_parameters_reach_the_guidance_or_are_refused():
     out = g.step(pf.RobotStates(np.array([[0.0, 0.0, -2.0], [10.0, 0.0, -2.0]]), np.zeros((2, 3))),
                  pf.Targets(np.array([[1.0, 0.0, -2.0], [11.0, 0.0, -2.0]]), np.zeros((2, 3))), None, 0.02)
     assert out.a_cmd[1, 0] > out.a_cmd[0, 0] > 0.0   # the stiffer attraction pulls harder toward the same offset
+
+
+def test_controller_gains_are_served_and_set_the_array_the_loop_flies():
+    """BS_* / SE3_* / PID_* parameters are the drone's controller's gains array: read from it, a set writes
+    it (both x and y for a PID XY gain) and changes the flight from the next control step; bad values are
+    refused by the controller's own checks and leave the array as it was."""
+    import numpy as np
+
+    from swarmgnc.control import backstepping as bs
+    from swarmgnc.control import pid
+    from swarmgnc.guidance import potential_field as pf
+    from swarmgnc.guidance.paths import Circle
+    from swarmgnc.mavlink.sim_params import SimParams
+    from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
+
+    g = pf.PotentialFieldGuidance([pf.PotentialFieldParams()], np.zeros(1, dtype=bool), np.full(1, 0.25),
+                                  neighbour_search="brute")
+    gains = pid.PidGains().to_array()
+    p = SimParams(g, 0, "pid", gains)
+    k = pid.GAINS.k_pos
+    assert p.get("PID_POS_XY") == gains[k] and p.get("PID_POS_Z") == gains[k + 2]
+    assert p.set("PID_POS_XY", 0.5) and gains[k] == gains[k + 1] == 0.5 and gains[k + 2] != 0.5
+    assert not p.set("PID_POS_Z", 0.0) and not p.set("PID_VEL_I_XY", -1.0) and p.set("PID_VEL_I_XY", 0.0)
+    assert "BS_K1" not in {q.name for q in p.all()}   # only its own controller's
+
+    def fly(k1=None):
+        sim = QuadSim(QuadSimConfig(path=Circle(center=(0.0, 0.0, -1.2), radius=1.5), speed=1.5,
+                                    state_source="truth", controller="bs", seed=5))
+        sp = SimParams(g, 0, "bs", sim.robot.onboard.controller.gains)
+        assert sp.get("BS_K1") == bs.BacksteppingGains().k1
+        sim.advance(500)
+        if k1 is not None:
+            assert not sp.set("BS_K2", 0.2)   # k2 > 1/4: the controller's Lyapunov condition
+            assert sp.set("BS_K1", k1) and sim.robot.onboard.controller.gains[bs.GAINS.k1] == k1
+        sim.advance(2)   # the next control step
+        omega = sim.omega_cmd.copy()
+        sim.advance(498)
+        return omega, sim.x[:3].copy()
+
+    (w0, p0), (w1, p1) = fly(), fly(k1=6.0)
+    # the loop flew the new gain: other rotor commands at once (a 1 mm error times 3× the gain), then elsewhere
+    assert np.abs(w1 - w0).max() > 1e-3 and np.abs(p1 - p0).max() > 1e-5
