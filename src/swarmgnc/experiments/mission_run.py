@@ -66,9 +66,10 @@ def add_commands(sub) -> None:
 
 
 def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: bool = False, threads: int = 1,
-                 attach=None):
+                 attach=None, team_class=None):
     """Run a validated scenario and write every output; returns (record, metrics, files). ``attach(engine)``,
-    if given, is called before the run and returns its ``tick_hook`` (an object with ``close()``)."""
+    if given, is called before the run and returns its ``tick_hook`` (an object with ``close()``);
+    ``team_class``: the engine's team (default ``sim.agents.Team``)."""
     from swarmgnc.core.jit import compile_notice
     from swarmgnc.core.paths import prepare_out_dir
     from swarmgnc.io.mcap_log import McapSink
@@ -80,7 +81,8 @@ def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: boo
 
     prepare_out_dir(out_dir)
     with compile_notice(progress):
-        engine = MissionEngine(scenario, seed=seed, threads=threads)
+        extra = {} if team_class is None else {"team_class": team_class}
+        engine = MissionEngine(scenario, seed=seed, threads=threads, **extra)
         warmup.precompile(engine)  # a cold cache: compiled on two cores
     # states at 25 Hz are smooth in Foxglove and cost half of the guidance rate's messages
     sink = McapSink(out_dir / "log.mcap", rate_hz=min(25.0, scenario.run.log_hz))

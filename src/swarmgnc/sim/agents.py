@@ -146,13 +146,17 @@ class Team:
             b = fleet.block
             if kind == "quadrotor":
                 estimated = b["src_kind"] == SRC_ESTIMATED
-                es.nav_ready_into(estimated, b["est_arrays"][4], float(t), rows, ready, when)
+                es.nav_ready_into(estimated, self._nav_out(fleet, kind, rows), float(t), rows, ready, when)
                 held = estimated & (float(t) < b["src_par"][:, SOURCE_PARAMS.align])
                 ready[rows[held]] = False
                 when[rows[held]] = np.nan
             else:
-                es.nav_ready_into(fleet.estimated, fleet.nav_out, float(t), rows, ready, when)
+                es.nav_ready_into(fleet.estimated, self._nav_out(fleet, kind, rows), float(t), rows, ready, when)
         return ready, when
+
+    def _nav_out(self, fleet, kind, rows):
+        """The navigation outputs (EST layout) of a fleet's robots, stacked (where the onboard computers keep them)."""
+        return fleet.block["est_arrays"][4] if kind == "quadrotor" else fleet.nav_out
 
     def set_armed(self, i: int, armed: bool) -> None:
         """Arm or disarm robot ``i`` (scenario order). Ground robots are always armed: disarming one is refused."""

@@ -42,7 +42,8 @@ class MissionEngine:
     caller finishes it (``sink.finish(...)``, from a ``finally:``) once the metrics are known. A Ctrl-C during
     ``run`` stops the run and returns the record of what ran, marked ``interrupted``."""
 
-    def __init__(self, scenario, seed: int | None = None, sink: RunSink | None = None, threads: int = 1):
+    def __init__(self, scenario, seed: int | None = None, sink: RunSink | None = None, threads: int = 1,
+                 team_class=Team):
         self.scenario = sc = scenario
         self.seed = sc.seed if seed is None else int(seed)
         self.sink = sink or RunSink()
@@ -68,7 +69,8 @@ class MissionEngine:
             kinds.append(spec.kind)
             poses.append((np.asarray(pos, dtype=float), float(yaw)))
         self.kinds = kinds
-        self.team = Team(self.ids, kinds, sims, poses, threads=threads)
+        # team_class: how the robots are stepped (sim.split.SplitTeam: plant and onboard sides apart)
+        self.team = team_class(self.ids, kinds, sims, poses, threads=threads)
         self.radii = np.array(radii, dtype=float)
         self._turn_radii = np.array(turn_radii, dtype=float)
         self.queues = {rid: [] for rid in self.ids}
