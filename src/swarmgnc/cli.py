@@ -35,6 +35,7 @@ COMMAND_MODULES = {
     "swarmgnc.experiments.sweep_cli": ("sweep",),
     "swarmgnc.mission.plan_cli": ("plan",),
     "swarmgnc.net.certs_cli": ("certs",),
+    "swarmgnc.net.processes": ("sim", "robot", "coordinator", "launch"),
 }
 
 

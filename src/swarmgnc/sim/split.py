@@ -481,7 +481,7 @@ class SplitTeam(Team):
         self.plants = [QuadPlantSide(s, s.steps_per_period) if k == "quadrotor" else GroundPlantSide(s)
                        for s, k in zip(sims, kinds)]
         for p in self.plants:
-            p.first()
+            p.first()  # tick 0's records (once: sampling draws from the sensors' random streams)
         self._refs = {}  # ground robot index -> (its fleet's reference rows, its row)
         for fleet, kind, rows in self.fleets:
             if kind == "ground":

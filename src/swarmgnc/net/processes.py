@@ -1,0 +1,447 @@
+"""The networked simulator's processes (issue 12, stage 2), in lockstep over Zenoh:
+
+* ``swarmgnc sim serve SCENARIO``: the world — every robot's plant, wind, ground and sensors (``sim.split``'s
+  plant sides); per control period it sends each robot its sensor records and steps its plant on the reply;
+  at each guidance tick it sends the plants' states to the coordinator (for the record) and ROS's /clock;
+* ``swarmgnc robot ID --scenario SCENARIO``: one robot's onboard GNC (``sim.split``'s onboard side: navigation,
+  reference model, controller, allocator) on its own records; at each guidance tick it reports its estimate
+  and takes its guidance reference;
+* ``swarmgnc coordinator SCENARIO --out DIR``: the mission engine — tasks, guidance (potential field and
+  safety layer, for the whole team), events — on the robots' estimates; writes the run folder of
+  ``swarmgnc run``;
+* ``swarmgnc launch SCENARIO --out DIR``: all of them on 127.0.0.1 (Zenoh peers), stopped at the end, on an
+  error or Ctrl-C.
+
+Each process builds the scenario's robots as ``swarmgnc run`` does (same seeds), and the exchange
+(``net.lockstep``) carries the very records and replies the one-process split (``sim.split.SplitTeam``)
+passes, so a launch writes the metrics.json of ``swarmgnc run`` (tests/test_net_processes.py).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.net import lockstep as ls
+from swarmgnc.sim.agents import Team
+
+DEFAULT_TIMEOUT_S = 30.0  # a lockstep message that does not come: its sender is gone
+DEFAULT_START_TIMEOUT_S = 900.0  # the processes build their robots (compile on a cold cache) before they start
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+def _scenario(name: str, duration: float | None):
+    from swarmgnc.mission.schema import load_scenario
+
+    sc = load_scenario(name)
+    if duration is not None:
+        sc = sc.model_copy(update={"run": sc.run.model_copy(update={"duration_s": float(duration)})})
+    return sc
+
+
+def _engine(args, team_class):
+    from swarmgnc.sim.engine import MissionEngine
+
+    return MissionEngine(_scenario(args.scenario, args.duration), seed=args.seed, team_class=team_class)
+
+
+def _period(engine) -> int:
+    run = engine.scenario.run
+    return int(run.physics_hz // run.guidance_hz)
+
+
+def _session(listen: list[str], connect: list[str]):
+    import zenoh
+
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"')
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("listen/endpoints", json.dumps(listen or ["tcp/127.0.0.1:0"]))
+    cfg.insert_json5("connect/endpoints", json.dumps(connect))
+    try:
+        return zenoh.open(cfg)
+    except Exception as exc:  # zenoh.ZError: a bad or busy endpoint
+        raise UserError(f"zenoh: cannot open a session (listen {listen}, connect {connect}): {exc}") from None
+
+
+def _plant_arrays(team, i: int) -> list:
+    """The arrays of robot ``i``'s plant the coordinator mirrors (views: written in place)."""
+    sim = team.sims[i]
+    if team.kinds[i] == "quadrotor":
+        return [sim.x, sim.gnd]
+    return [sim.parts.plant.state, sim.parts.controller.out]
+
+
+def _plant_state(team) -> np.ndarray:
+    return np.concatenate([a.reshape(-1) for i in range(team.n) for a in _plant_arrays(team, i)])
+
+
+def _mirror_plants(team, values) -> None:
+    c = 0
+    for i in range(team.n):
+        for a in _plant_arrays(team, i):
+            a[...] = values[c:c + a.size].reshape(a.shape)
+            c += a.size
+
+
+# ---------------------------------------------------------------------------------------------- the simulator
+def serve(args) -> int:
+    from swarmgnc.net import ros2_messages as rm
+    from swarmgnc.net.ros2_names import RELIABLE_10
+    from swarmgnc.net.ros2_node import Ros2Context
+    from swarmgnc.sim.split import SplitTeam
+
+    engine = _engine(args, SplitTeam)
+    team, period = engine.team, _period(engine)
+    dt = 1.0 / engine.scenario.run.physics_hz
+    session = _session(args.listen, args.connect)
+    inbox = ls.Inbox(session, [ls.reply_key(r) for r in team.ids], stop=ls.stop_key())
+    records = [ls.publisher(session, ls.records_key(r)) for r in team.ids]
+    plant_pub = ls.publisher(session, ls.plant_key())
+    ctx = Ros2Context(session)
+    clock = ctx.node("/sim", "clock").publisher("/clock", rm.CLOCK, RELIABLE_10)
+    token = session.liveliness().declare_token(ls.ready_token("sim"))
+    widths = [side.reply.size for side in team.onboard]
+    try:
+        ls.wait_for_tokens(session, ["coordinator", *team.ids], args.start_timeout)
+        for pub, plant in zip(records, team.plants):
+            e = plant.recs.shape[0]
+            pub.put(ls.encode(plant.step - e + 1, plant.recs))  # tick 0, sampled when the team was built
+        step = 0
+        timeout = args.start_timeout  # the first replies wait for the coordinator's first guidance tick
+        while True:
+            plant_pub.put(ls.encode(step, _plant_state(team)))
+            clock.publish(rm.clock_msg(rm.seconds_to_ns(step * dt)))
+            end = step + period
+            active = list(range(team.n))
+            while active:
+                for i in list(active):
+                    plant = team.plants[i]
+                    rid = team.ids[i]
+                    reply = inbox.get(ls.reply_key(rid), plant.step, timeout, f"robot {rid}", widths[i]).copy()
+                    recs = plant.span(reply)
+                    records[i].put(ls.encode(plant.step - recs.shape[0] + 1, recs))
+                    if plant.step >= end:
+                        active.remove(i)
+            timeout = args.timeout
+            step = end
+    except ls.Stopped:
+        return 0
+    finally:
+        _report_drops("sim", inbox)
+        token.undeclare()
+        inbox.close()
+        ctx.close()
+        session.close()
+
+
+def _report_drops(who: str, inbox) -> None:
+    if inbox.malformed or inbox.out_of_step:
+        sys.stderr.write(f"swarmgnc {who}: dropped {inbox.malformed} malformed and {inbox.out_of_step} "
+                         f"out-of-step messages\n")
+
+
+# ---------------------------------------------------------------------------------------------- a robot
+def robot(args) -> int:
+    from swarmgnc.sim.split import SplitTeam
+
+    engine = _engine(args, SplitTeam)
+    team, period = engine.team, _period(engine)
+    if args.id not in team.ids:
+        raise UserError(f"robot {args.id!r}: not in {args.scenario} (robots: {', '.join(team.ids)})")
+    i = team.ids.index(args.id)
+    onboard, plant = team.onboard[i], team.plants[i]
+    quad = team.kinds[i] == "quadrotor"
+    e, width = plant.recs.shape
+    refs, k_ref = None, 0
+    if not quad:
+        fleet, j = team._refs[i]
+        refs = fleet.refs[j].copy()
+    session = _session(args.listen, args.connect)
+    inbox = ls.Inbox(session, [ls.records_key(args.id), ls.reference_key(args.id)], stop=ls.stop_key())
+    reply_pub = ls.publisher(session, ls.reply_key(args.id))
+    estimate_pub = ls.publisher(session, ls.estimate_key(args.id))
+    token = session.liveliness().declare_token(ls.ready_token(args.id))
+
+    def run(recs, i0, i1, base):
+        if quad:
+            return onboard.run(recs, i0, i1, base)
+        return onboard.run(recs, i0, i1, base, refs, k_ref)
+
+    base = 1 - e  # the first batch holds tick 0 alone, in its last row
+    timeout = args.start_timeout
+    try:
+        while True:
+            recs = inbox.get(ls.records_key(args.id), base, timeout, "the simulator", e * width).reshape(e, width).copy()
+            last = base + e - 1
+            i0 = max(0, -base)
+            if last % period == 0:  # a guidance tick: estimate out, reference in, then its control tick
+                run(recs, i0, e - 1, base)
+                est = np.full(13 + 4, np.nan)
+                if quad:
+                    est[0:13] = onboard.estimate(recs[e - 1])
+                elif last > 0 and onboard.pose4() is not None:
+                    est[13:17] = onboard.pose4()
+                estimate_pub.put(ls.encode(last, np.concatenate([est, onboard.nav_out])))
+                ref = inbox.get(ls.reference_key(args.id), last, timeout, "the coordinator")
+                timeout = args.timeout
+                if quad:
+                    onboard.set_armed(ref[0] != 0.0)
+                    onboard.set_reference(ref[1:4].copy(), ref[4:7].copy(), ref[7:10].copy())
+                else:
+                    refs, k_ref = np.ascontiguousarray(ref[1:].reshape(refs.shape)), last
+                reply = run(recs, e - 1, e, base)
+            else:
+                reply = run(recs, i0, e, base)
+            reply_pub.put(ls.encode(last, reply))
+            base += e
+    except ls.Stopped:
+        return 0
+    finally:
+        _report_drops(f"robot {args.id}", inbox)
+        token.undeclare()
+        inbox.close()
+        session.close()
+
+
+# ---------------------------------------------------------------------------------------------- the coordinator
+class NetTeam(Team):
+    """The coordinator's ``Team``: the robots are elsewhere. Their estimates come from the robot processes,
+    their plants' states (for the record and the safety metrics) from the simulator, mirrored into the local
+    robots' arrays so that every read of ``Team`` works unchanged; references and arming go out to the robots.
+    ``connect`` before the run."""
+
+    def __init__(self, ids, kinds, sims, poses, threads: int = 1):
+        super().__init__(ids, kinds, sims, poses, threads=1)
+        self.sims = list(sims)
+        self._nav = None
+        self._armed_of = {}
+
+    def connect(self, session, period: int, timeout: float, start_timeout: float) -> None:
+        from swarmgnc.sim import estimated_state as es
+
+        self.period, self.timeout, self._wait = period, timeout, start_timeout
+        self.step = 0
+        self._nav = np.zeros((self.n, es.EST.size))
+        self.inbox = ls.Inbox(session, [ls.plant_key(), *(ls.estimate_key(r) for r in self.ids)])
+        self._refs = [ls.publisher(session, ls.reference_key(r)) for r in self.ids]
+        self._stop = ls.publisher(session, ls.stop_key())
+        self.token = session.liveliness().declare_token(ls.ready_token("coordinator"))
+        self._mirror()
+
+    def _mirror(self) -> None:
+        _mirror_plants(self, self.inbox.get(ls.plant_key(), self.step, self._wait, "the simulator"))
+
+    def _nav_out(self, fleet, kind, rows):
+        return self._nav[rows]
+
+    def estimates(self, t: float):
+        from swarmgnc.comms.messages import StateEstimates
+
+        p, v, q, w = self._est
+        for fleet, kind, rows in self.fleets:
+            for j, i in enumerate(rows):
+                rid = self.ids[int(i)]
+                got = self.inbox.get(ls.estimate_key(rid), self.step, self._wait, f"robot {rid}",
+                                     13 + 4 + self._nav.shape[1])
+                self._nav[i] = got[17:]
+                if kind == "quadrotor":
+                    p[i], v[i], q[i], w[i] = got[0:3], got[3:6], got[6:10], got[10:13]
+                elif np.isfinite(got[13]):
+                    fleet.est[j] = got[13:17]
+            if kind == "ground":
+                fleet.write_estimates(rows, *self._est)
+        self._wait = self.timeout
+        armed, landed, crashed = self._flags()
+        ready, _ = self.nav_ready(t)
+        return StateEstimates(self.ids, t, *self._est, armed=armed, landed=landed, crashed=crashed, nav_ready=ready)
+
+    def apply(self, refs) -> None:
+        from swarmgnc.sim.quad_loop import GROUND
+
+        for fleet, kind, rows in self.fleets:
+            if kind == "ground":
+                fleet.apply(rows, refs)  # the reference rows of the period's ticks, from the estimated heading
+                for j, i in enumerate(rows):
+                    self._refs[int(i)].put(ls.encode(self.step, np.r_[1.0, fleet.refs[j].reshape(-1)]))
+                continue
+            for j, i in enumerate(rows):
+                armed = fleet.block["gnd"][j, GROUND.armed]
+                self._refs[int(i)].put(ls.encode(self.step, np.r_[armed, refs.position[i], refs.velocity[i],
+                                                                  refs.acceleration_command[i]]))
+
+    def advance(self) -> None:
+        self.step += self.period
+        self._mirror()
+
+    def compile(self, kinds) -> None:
+        """(Nothing runs here.)"""
+
+    def close(self) -> None:
+        self._stop.put(ls.encode(self.step, []))
+        self.token.undeclare()
+        self.inbox.close()
+
+
+class _Link:
+    """The coordinator's tick hook: connects its team at the start, tells the others to stop at the end."""
+
+    def __init__(self, engine, args):
+        self.session = _session(args.listen, args.connect)
+        self.team = engine.team
+        self.team.connect(self.session, _period(engine), args.timeout, args.start_timeout)
+
+    def __call__(self, engine, t, states) -> None:
+        pass
+
+    def close(self) -> None:
+        try:
+            self.team.close()
+            time.sleep(0.2)  # the stop message on its way before the session goes
+        finally:
+            self.session.close()
+
+
+def coordinator(args) -> int:
+    from swarmgnc.core.paths import prepare_out_dir
+    from swarmgnc.experiments.mission_run import run_scenario
+
+    sc = _scenario(args.scenario, args.duration)
+    out = prepare_out_dir(args.out if args.out is not None else Path("runs") / sc.name)
+    record, payload, files = run_scenario(sc, out, seed=args.seed, team_class=NetTeam,
+                                          attach=lambda engine: _Link(engine, args))
+    if not args.quiet:
+        print(f"{sc.name}: {payload['outcome']['headline']}")
+        print("wrote " + ", ".join(str(f) for f in files))
+    return 130 if record.interrupted else 0
+
+
+# ---------------------------------------------------------------------------------------------- launch
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def launch(args) -> int:
+    sc = _scenario(args.scenario, args.duration)
+    ids = [r.id for r in sc.robots]
+    hub = f"tcp/127.0.0.1:{_free_port()}"
+    common = ["--timeout", str(args.timeout), "--start-timeout", str(args.start_timeout)]
+    if args.seed is not None:
+        common += ["--seed", str(args.seed)]
+    if args.duration is not None:
+        common += ["--duration", str(args.duration)]
+    me = [sys.executable, "-m", "swarmgnc.cli"]
+    out = args.out if args.out is not None else str(Path("runs") / sc.name)
+    plan = [("sim", [*me, "sim", "serve", args.scenario, "--listen", hub, *common])]
+    plan += [(f"robot {rid}", [*me, "robot", rid, "--scenario", args.scenario, "--connect", hub, *common])
+             for rid in ids]
+    plan += [("coordinator", [*me, "coordinator", args.scenario, "--out", out, "--connect", hub, "--quiet", *common])]
+    logs = Path(tempfile.mkdtemp(prefix="swarmgnc-launch-"))
+    procs = []
+    t0 = time.perf_counter()
+    try:
+        for name, cmd in plan:
+            err = open(logs / (name.replace(" ", "-") + ".log"), "w")
+            procs.append((name, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err), err))
+            if name == "sim":
+                time.sleep(0.3)  # its port open before the others dial it
+        coord = procs[-1][1]
+        while coord.poll() is None:
+            for name, p, _ in procs[:-1]:
+                if p.poll() is not None and p.returncode != 0:
+                    raise UserError(f"launch: {name} exited with status {p.returncode}: {_tail(logs, name)}")
+            time.sleep(0.2)
+        if coord.returncode != 0:
+            raise UserError(f"launch: the coordinator exited with status {coord.returncode}: "
+                            f"{_tail(logs, 'coordinator')}")
+        deadline = time.monotonic() + args.timeout
+        for name, p, _ in procs[:-1]:
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                raise UserError(f"launch: {name} did not stop after the run") from None
+            if p.returncode != 0:
+                raise UserError(f"launch: {name} exited with status {p.returncode}: {_tail(logs, name)}")
+    finally:
+        for _, p, err in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for _, p, err in procs:
+            try:
+                p.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+            err.close()
+    if not args.quiet:
+        print(f"{sc.name}: {len(ids)} robot processes, a simulator and a coordinator in lockstep; "
+              f"{time.perf_counter() - t0:.1f} s wall; wrote {out}")
+    return 0
+
+
+def _tail(logs: Path, name: str) -> str:
+    path = logs / (name.replace(" ", "-") + ".log")
+    lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()] if path.exists() else []
+    return lines[-1] if lines else "(no output)"
+
+
+# ---------------------------------------------------------------------------------------------- the commands
+def add_commands(sub) -> None:
+    from swarmgnc.core.argtypes import nonnegative_int, positive_float
+
+    def common(p, zenoh: bool = True):
+        p.add_argument("--seed", type=nonnegative_int, default=None, help="random seed (default: the scenario's)")
+        p.add_argument("--duration", type=positive_float, default=None, help="simulated seconds (default: the scenario's)")
+        p.add_argument("--timeout", type=positive_float, default=DEFAULT_TIMEOUT_S,
+                       help=f"seconds to wait for a lockstep message before giving up (default {DEFAULT_TIMEOUT_S:g})")
+        p.add_argument("--start-timeout", type=positive_float, default=DEFAULT_START_TIMEOUT_S,
+                       help=f"seconds to wait for the other processes to start (default {DEFAULT_START_TIMEOUT_S:g})")
+        if zenoh:
+            p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                           help="a Zenoh endpoint to listen on (default tcp/127.0.0.1:0); repeatable")
+            p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                           help="a Zenoh endpoint to connect to (a peer's or a router's: tcp/HOST:PORT); repeatable")
+
+    s = sub.add_parser("sim", help="the networked simulator (docs/network.md, Processes)")
+    ss = s.add_subparsers(dest="sim_command", metavar="serve", required=True)
+    p = ss.add_parser("serve", help="the world: plants, wind, ground, sensors; lockstep over Zenoh",
+                      description="Serve a scenario's plants and sensors to its robot processes, in lockstep.")
+    p.add_argument("scenario", metavar="NAME|FILE")
+    common(p)
+    p.set_defaults(handler=serve)
+
+    r = sub.add_parser("robot", help="one robot's onboard GNC as its own process (Zenoh, lockstep)",
+                       description="Run robot ID's onboard GNC against a `swarmgnc sim serve` of the same scenario.")
+    r.add_argument("id", metavar="ID")
+    r.add_argument("--scenario", required=True, metavar="NAME|FILE")
+    common(r)
+    r.set_defaults(handler=robot)
+
+    c = sub.add_parser("coordinator", help="the mission: tasks, guidance, events, the run folder (Zenoh, lockstep)",
+                       description="Run a scenario's mission against its simulator and robot processes and write "
+                                   "the run folder of `swarmgnc run`.")
+    c.add_argument("scenario", metavar="NAME|FILE")
+    c.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
+    c.add_argument("--quiet", action="store_true")
+    common(c)
+    c.set_defaults(handler=coordinator)
+
+    la = sub.add_parser("launch", help="start a scenario's simulator, robot and coordinator processes here",
+                        description="Start every process of a scenario on 127.0.0.1 (Zenoh peers), wait for the "
+                                    "run, stop them, and leave the run folder of `swarmgnc run` in --out.")
+    la.add_argument("scenario", metavar="NAME|FILE")
+    la.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
+    la.add_argument("--quiet", action="store_true")
+    common(la, zenoh=False)
+    la.set_defaults(handler=launch)

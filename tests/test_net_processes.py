@@ -1,0 +1,93 @@
+"""The networked simulator's processes (net/processes.py, net/lockstep.py): `swarmgnc launch` in lockstep writes
+the metrics.json of `swarmgnc run`; bad messages are dropped and counted; a missing process is a clear error."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmgnc.core.errors import UserError
+from swarmgnc.net import lockstep as ls
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("NUMBA_NUM_THREADS", "1")
+    return env
+
+
+def _cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "swarmgnc.cli", *args], env=_env(), capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_launch_in_lockstep_writes_the_metrics_of_run(tmp_path):
+    # a mocap ground robot and two mocap quadrotors, 3 s: 1,500 control periods of each drone over Zenoh
+    run = _cli("run", "paper-indoor-gnc", "--duration", "3", "--quiet", "--out", str(tmp_path / "run"))
+    assert (tmp_path / "run" / "metrics.json").exists(), run.stderr  # (a mission cut short: status 4)
+    t0 = time.perf_counter()
+    launch = _cli("launch", "paper-indoor-gnc", "--duration", "3", "--quiet", "--out", str(tmp_path / "launch"))
+    assert launch.returncode == 0, launch.stderr
+    assert time.perf_counter() - t0 < 300
+    a = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "launch" / "metrics.json").read_text())
+    assert a == b
+    assert a["mission"]["simulated_s"] == pytest.approx(3.0)
+    for name in ("summary.md", "report.html", "log.mcap"):
+        assert (tmp_path / "launch" / name).stat().st_size > 0
+
+
+def test_a_missing_process_is_a_one_line_error_not_a_hang():
+    t0 = time.perf_counter()
+    got = _cli("sim", "serve", "paper-indoor-gnc", "--start-timeout", "2", timeout=300)
+    assert got.returncode == 2
+    assert "not started after 2 s: coordinator, ugv, tracker, traveller" in got.stderr
+    assert len(got.stderr.strip().splitlines()) == 1
+    assert time.perf_counter() - t0 < 120
+
+
+class _Sample:
+    def __init__(self, key, payload):
+        self.key_expr, self.payload = key, payload
+
+
+class _Session:
+    """A stand-in for a Zenoh session: keeps the subscriber callbacks."""
+
+    def __init__(self):
+        self.subs = {}
+
+    def declare_subscriber(self, key, cb):
+        self.subs[key] = cb
+
+        class Sub:
+            def undeclare(self):
+                pass
+
+        return Sub()
+
+
+def test_inbox_drops_and_counts_malformed_and_out_of_step_messages():
+    session = _Session()
+    inbox = ls.Inbox(session, ["0/sim/d1/records"], stop="0/coordinator/stop")
+    put = session.subs["0/sim/d1/records"]
+    good = ls.encode(7, [1.0, 2.0, 3.0])
+    for raw in (b"", b"\x00" * 15, good[:-8], good[:20], ls.encode(7, [1.0, 2.0]), ls.encode(6, [1.0, 2.0, 3.0]),
+                b"\xff" * 40, good):
+        put(_Sample("0/sim/d1/records", raw))
+    values = inbox.get("0/sim/d1/records", 7, timeout=1.0, width=3)
+    np.testing.assert_array_equal(values, [1.0, 2.0, 3.0])
+    assert inbox.malformed == 6 and inbox.out_of_step == 1
+    with pytest.raises(UserError, match="no message from the simulator for step 8 in 0.3 s"):
+        inbox.get("0/sim/d1/records", 8, timeout=0.3, who="the simulator")
+    session.subs["0/coordinator/stop"](_Sample("0/coordinator/stop", ls.encode(8, [])))
+    with pytest.raises(ls.Stopped):
+        inbox.get("0/sim/d1/records", 8, timeout=5.0)
