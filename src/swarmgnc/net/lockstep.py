@@ -82,21 +82,34 @@ class Stopped(Exception):
     """The coordinator ended the run."""
 
 
+_GONE = "@gone"  # the inbox's own key for a watched process whose ready token went
+
+
 class Inbox:
     """Messages by key, in arrival order; ``get(key, step)`` blocks until the message of that step is there.
     Malformed messages (``decode``) are dropped and counted in ``malformed``; one of another step than the one
     awaited (a duplicate, a stale one) is dropped and counted in ``out_of_step``."""
 
-    def __init__(self, session, keys, stop: str | None = None):
+    def __init__(self, session, keys, stop: str | None = None, watch=()):
         self._q = queue.Queue()
         self._held = collections.defaultdict(collections.deque)
         self.malformed = 0
         self.out_of_step = 0
         self.stop = stop
         self._subs = [session.declare_subscriber(k, self._on) for k in list(keys) + ([stop] if stop else [])]
+        # the processes ``watch`` names (their ready tokens): one that goes ends every wait at once (Zenoh drops a
+        # killed peer's tokens when its links close, a frozen one's after the link lease)
+        self._watched = {ready_token(w): w for w in watch}
+        if self._watched:
+            self._subs.append(session.liveliness().declare_subscriber(f"{DOMAIN}/*/swarmgnc/ready", self._on_token))
 
     def _on(self, sample) -> None:  # Zenoh's thread: keep it short
         self._q.put((str(sample.key_expr), bytes(sample.payload)))
+
+    def _on_token(self, sample) -> None:
+        who = self._watched.get(str(sample.key_expr))
+        if who is not None and "DELETE" in str(sample.kind):
+            self._q.put((_GONE, who))
 
     def get(self, key: str, step: int, timeout: float, who: str = "", width: int | None = None):
         """The values of the message on ``key`` for ``step``; a ``UserError`` naming ``who`` after ``timeout``
@@ -124,7 +137,22 @@ class Inbox:
                 continue
             if k == self.stop:
                 raise Stopped()
+            if k == _GONE:
+                self._after_gone(raw, f"{who or key} at step {step}")
             self._held[k].append(raw)
+
+    def _after_gone(self, gone: str, waiting: str) -> None:
+        """A watched process went: the end of the run if the stop follows (it may overtake the token), else an error."""
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            try:
+                k, raw = self._q.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if k == self.stop:
+                raise Stopped()
+            self._held[k].append(raw)
+        raise UserError(f"{gone} left the run (its process ended or was killed) while waiting for {waiting}")
 
     def close(self) -> None:
         for s in self._subs:

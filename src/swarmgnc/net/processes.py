@@ -59,18 +59,28 @@ def _period(engine) -> int:
     return int(run.physics_hz // run.guidance_hz)
 
 
-def _session(listen: list[str], connect: list[str]):
+def _session(args):
+    """The process's Zenoh session: ``--config FILE`` (e.g. a TLS client's, from ``swarmgnc certs zenoh-config``)
+    with ``--listen`` / ``--connect`` over it if given; else a peer on 127.0.0.1, multicast scouting off."""
     import zenoh
 
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", '"peer"')
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-    cfg.insert_json5("listen/endpoints", json.dumps(listen or ["tcp/127.0.0.1:0"]))
-    cfg.insert_json5("connect/endpoints", json.dumps(connect))
+    listen, connect = args.listen, args.connect
     try:
+        if args.config:
+            cfg = zenoh.Config.from_file(args.config)
+        else:
+            cfg = zenoh.Config()
+            cfg.insert_json5("mode", '"peer"')
+            cfg.insert_json5("scouting/multicast/enabled", "false")
+            listen = listen or ["tcp/127.0.0.1:0"]
+        if listen:
+            cfg.insert_json5("listen/endpoints", json.dumps(listen))
+        if connect:
+            cfg.insert_json5("connect/endpoints", json.dumps(connect))
         return zenoh.open(cfg)
-    except Exception as exc:  # zenoh.ZError: a bad or busy endpoint
-        raise UserError(f"zenoh: cannot open a session (listen {listen}, connect {connect}): {exc}") from None
+    except Exception as exc:  # zenoh.ZError: a bad file, a bad or busy endpoint
+        raise UserError(f"zenoh: cannot open a session (config {args.config}, listen {listen}, connect "
+                        f"{connect}): {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
 
 
 def _plant_arrays(team, i: int) -> list:
@@ -103,8 +113,9 @@ def serve(args) -> int:
     engine = _engine(args, SplitTeam)
     team, period = engine.team, _period(engine)
     dt = 1.0 / engine.scenario.run.physics_hz
-    session = _session(args.listen, args.connect)
-    inbox = ls.Inbox(session, [ls.reply_key(r) for r in team.ids], stop=ls.stop_key())
+    session = _session(args)
+    inbox = ls.Inbox(session, [ls.reply_key(r) for r in team.ids], stop=ls.stop_key(),
+                     watch=["coordinator", *team.ids])
     records = [ls.publisher(session, ls.records_key(r)) for r in team.ids]
     plant_pub = ls.publisher(session, ls.plant_key())
     ctx = Ros2Context(session)
@@ -166,8 +177,9 @@ def robot(args) -> int:
     if not quad:
         fleet, j = team._refs[i]
         refs = fleet.refs[j].copy()
-    session = _session(args.listen, args.connect)
-    inbox = ls.Inbox(session, [ls.records_key(args.id), ls.reference_key(args.id)], stop=ls.stop_key())
+    session = _session(args)
+    inbox = ls.Inbox(session, [ls.records_key(args.id), ls.reference_key(args.id)], stop=ls.stop_key(),
+                     watch=["sim", "coordinator"])
     reply_pub = ls.publisher(session, ls.reply_key(args.id))
     estimate_pub = ls.publisher(session, ls.estimate_key(args.id))
     token = session.liveliness().declare_token(ls.ready_token(args.id))
@@ -232,7 +244,8 @@ class NetTeam(Team):
         self.period, self.timeout, self._wait = period, timeout, start_timeout
         self.step = 0
         self._nav = np.zeros((self.n, es.EST.size))
-        self.inbox = ls.Inbox(session, [ls.plant_key(), *(ls.estimate_key(r) for r in self.ids)])
+        self.inbox = ls.Inbox(session, [ls.plant_key(), *(ls.estimate_key(r) for r in self.ids)],
+                              watch=["sim", *self.ids])
         self._refs = [ls.publisher(session, ls.reference_key(r)) for r in self.ids]
         self._stop = ls.publisher(session, ls.stop_key())
         self.token = session.liveliness().declare_token(ls.ready_token("coordinator"))
@@ -288,6 +301,7 @@ class NetTeam(Team):
 
     def close(self) -> None:
         self._stop.put(ls.encode(self.step, []))
+        time.sleep(0.3)  # the stop on its way before the token goes (the others watch it)
         self.token.undeclare()
         self.inbox.close()
 
@@ -296,7 +310,7 @@ class _Link:
     """The coordinator's tick hook: connects its team at the start, tells the others to stop at the end."""
 
     def __init__(self, engine, args):
-        self.session = _session(args.listen, args.connect)
+        self.session = _session(args)
         self.team = engine.team
         self.team.connect(self.session, _period(engine), args.timeout, args.start_timeout)
 
@@ -306,7 +320,6 @@ class _Link:
     def close(self) -> None:
         try:
             self.team.close()
-            time.sleep(0.2)  # the stop message on its way before the session goes
         finally:
             self.session.close()
 
@@ -408,6 +421,8 @@ def add_commands(sub) -> None:
         p.add_argument("--start-timeout", type=positive_float, default=DEFAULT_START_TIMEOUT_S,
                        help=f"seconds to wait for the other processes to start (default {DEFAULT_START_TIMEOUT_S:g})")
         if zenoh:
+            p.add_argument("--config", default=None, metavar="FILE",
+                           help="a Zenoh config file (JSON5; e.g. a TLS client's from `swarmgnc certs zenoh-config`)")
             p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                            help="a Zenoh endpoint to listen on (default tcp/127.0.0.1:0); repeatable")
             p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
