@@ -8,8 +8,8 @@ they exchange (docs/network.md, "Processes"):
 |---|---|---|
 | ``<d>/sim/<id>/records`` | sim → robot | the robot's sensor records of one control period (``sim.split``) |
 | ``<d>/<id>/swarmgnc/reply`` | robot → sim | its onboard reply of a control tick (rotor speeds, speed command) |
-| ``<d>/<id>/swarmgnc/estimate`` | robot → coordinator | at a guidance tick: its estimate and navigation output |
-| ``<d>/coordinator/reference/<id>`` | coordinator → robot | at a guidance tick: arming and guidance reference |
+| ``<d>/<id>/swarmgnc/estimate`` | robot → robots, coordinator | at a guidance tick: its estimate, navigation output |
+| ``<d>/coordinator/guidance`` | coordinator → robots | at a guidance tick: the tasks' targets, arming, safety inputs |
 | ``<d>/sim/plant`` | sim → coordinator | at a guidance tick: the plants' states (the record, the safety metrics) |
 | ``<d>/coordinator/stop`` | coordinator → all | the run is over |
 | ``<d>/clock/...`` | sim → all | rosgraph_msgs/Clock (ROS's /clock, rmw_zenoh format) at each guidance tick |
@@ -46,8 +46,8 @@ def estimate_key(rid: str, d: int = DOMAIN) -> str:
     return f"{d}/{rid}/swarmgnc/estimate"
 
 
-def reference_key(rid: str, d: int = DOMAIN) -> str:
-    return f"{d}/coordinator/reference/{rid}"
+def guidance_key(d: int = DOMAIN) -> str:
+    return f"{d}/coordinator/guidance"
 
 
 def plant_key(d: int = DOMAIN) -> str:

@@ -163,6 +163,10 @@ def _report_drops(who: str, inbox) -> None:
 
 # ---------------------------------------------------------------------------------------------- a robot
 def robot(args) -> int:
+    from types import SimpleNamespace
+
+    from swarmgnc.comms.messages import References
+    from swarmgnc.sim.fleet import ground_fleet_estimates
     from swarmgnc.sim.split import SplitTeam
 
     engine = _engine(args, SplitTeam)
@@ -170,24 +174,44 @@ def robot(args) -> int:
     if args.id not in team.ids:
         raise UserError(f"robot {args.id!r}: not in {args.scenario} (robots: {', '.join(team.ids)})")
     i = team.ids.index(args.id)
+    n = team.n
     onboard, plant = team.onboard[i], team.plants[i]
     quad = team.kinds[i] == "quadrotor"
     e, width = plant.recs.shape
     refs, k_ref = None, 0
     if not quad:
         fleet, j = team._refs[i]
-        refs = fleet.refs[j].copy()
+        refs = fleet.refs[j]
     session = _session(args)
-    inbox = ls.Inbox(session, [ls.records_key(args.id), ls.reference_key(args.id)], stop=ls.stop_key(),
-                     watch=["sim", "coordinator"])
+    keys = [ls.records_key(args.id), ls.guidance_key(), *(ls.estimate_key(r) for r in team.ids)]
+    others = [r for r in team.ids if r != args.id]
+    inbox = ls.Inbox(session, keys, stop=ls.stop_key(), watch=["sim", "coordinator", *others])
     reply_pub = ls.publisher(session, ls.reply_key(args.id))
     estimate_pub = ls.publisher(session, ls.estimate_key(args.id))
     token = session.liveliness().declare_token(ls.ready_token(args.id))
+    est_width = 13 + 4 + onboard.nav_out.size
+    team_est = [np.zeros((n, w)) for w in (3, 3, 4, 3)]
 
     def run(recs, i0, i1, base):
         if quad:
             return onboard.run(recs, i0, i1, base)
         return onboard.run(recs, i0, i1, base, refs, k_ref)
+
+    def my_estimate(last) -> np.ndarray:
+        """(13 + 4 + EST.size): what this robot believes at guidance tick ``last``, as the team reports it."""
+        est = np.full(est_width, np.nan)
+        est[17:] = onboard.nav_out
+        if quad:
+            est[0:13] = onboard.estimate(recs[e - 1])
+            return est
+        pose = onboard.pose4() if last > 0 else None
+        if pose is not None:
+            fleet.est[j] = pose
+            est[13:17] = pose
+        rows = np.array([i], dtype=np.int64)
+        ground_fleet_estimates(fleet.est[j:j + 1], onboard.controller.out[None], fleet.z[j:j + 1], rows, *team_est)
+        est[0:13] = np.concatenate([a[i] for a in team_est])
+        return est
 
     base = 1 - e  # the first batch holds tick 0 alone, in its last row
     timeout = args.start_timeout
@@ -196,21 +220,27 @@ def robot(args) -> int:
             recs = inbox.get(ls.records_key(args.id), base, timeout, "the simulator", e * width).reshape(e, width).copy()
             last = base + e - 1
             i0 = max(0, -base)
-            if last % period == 0:  # a guidance tick: estimate out, reference in, then its control tick
+            if last % period == 0:  # a guidance tick: the team's guidance on every robot's estimate, then the tick
                 run(recs, i0, e - 1, base)
-                est = np.full(13 + 4, np.nan)
-                if quad:
-                    est[0:13] = onboard.estimate(recs[e - 1])
-                elif last > 0 and onboard.pose4() is not None:
-                    est[13:17] = onboard.pose4()
-                estimate_pub.put(ls.encode(last, np.concatenate([est, onboard.nav_out])))
-                ref = inbox.get(ls.reference_key(args.id), last, timeout, "the coordinator")
+                estimate_pub.put(ls.encode(last, my_estimate(last)))
+                p, v, q, w = team_est
+                for k, rid in enumerate(team.ids):
+                    got = inbox.get(ls.estimate_key(rid), last, timeout, f"robot {rid}", est_width)
+                    p[k], v[k], q[k], w[k] = got[0:3], got[3:6], got[6:10], got[10:13]
+                g = inbox.get(ls.guidance_key(), last, timeout, "the coordinator", n * 10).reshape(n, 10)
                 timeout = args.timeout
+                t = (last // period) * engine.dt  # as the engine forms its guidance tick's time
+                obstacles, _ = engine.world.obstacles_at(t)
+                states = SimpleNamespace(position=p.copy(), velocity=v.copy(), attitude=q.copy())
+                out = engine.team_guidance(states, g[:, 0:3].copy(), g[:, 3:6].copy(), obstacles, g[:, 6] != 0.0,
+                                           g[:, 7] != 0.0, g[:, 8].astype(np.int8))
+                mine = References(team.ids, t, out.p_ref, out.v_ref, out.a_ref, out.a_cmd, out.psi_d, out.omega_d)
                 if quad:
-                    onboard.set_armed(ref[0] != 0.0)
-                    onboard.set_reference(ref[1:4].copy(), ref[4:7].copy(), ref[7:10].copy())
+                    onboard.set_armed(g[i, 9] != 0.0)
+                    onboard.set_reference(mine.position[i], mine.velocity[i], mine.acceleration_command[i])
                 else:
-                    refs, k_ref = np.ascontiguousarray(ref[1:].reshape(refs.shape)), last
+                    fleet.apply(team._fleet_rows(fleet), mine)  # this robot's row is the one it uses
+                    k_ref = last
                 reply = run(recs, e - 1, e, base)
             else:
                 reply = run(recs, i0, e, base)
@@ -246,7 +276,7 @@ class NetTeam(Team):
         self._nav = np.zeros((self.n, es.EST.size))
         self.inbox = ls.Inbox(session, [ls.plant_key(), *(ls.estimate_key(r) for r in self.ids)],
                               watch=["sim", *self.ids])
-        self._refs = [ls.publisher(session, ls.reference_key(r)) for r in self.ids]
+        self._guidance = ls.publisher(session, ls.guidance_key())
         self._stop = ls.publisher(session, ls.stop_key())
         self.token = session.liveliness().declare_token(ls.ready_token("coordinator"))
         self._mirror()
@@ -261,36 +291,26 @@ class NetTeam(Team):
         from swarmgnc.comms.messages import StateEstimates
 
         p, v, q, w = self._est
-        for fleet, kind, rows in self.fleets:
-            for j, i in enumerate(rows):
-                rid = self.ids[int(i)]
-                got = self.inbox.get(ls.estimate_key(rid), self.step, self._wait, f"robot {rid}",
-                                     13 + 4 + self._nav.shape[1])
-                self._nav[i] = got[17:]
-                if kind == "quadrotor":
-                    p[i], v[i], q[i], w[i] = got[0:3], got[3:6], got[6:10], got[10:13]
-                elif np.isfinite(got[13]):
-                    fleet.est[j] = got[13:17]
-            if kind == "ground":
-                fleet.write_estimates(rows, *self._est)
+        for i, rid in enumerate(self.ids):
+            got = self.inbox.get(ls.estimate_key(rid), self.step, self._wait, f"robot {rid}", 13 + 4 + self._nav.shape[1])
+            p[i], v[i], q[i], w[i] = got[0:3], got[3:6], got[6:10], got[10:13]
+            self._nav[i] = got[17:]
         self._wait = self.timeout
         armed, landed, crashed = self._flags()
         ready, _ = self.nav_ready(t)
         return StateEstimates(self.ids, t, *self._est, armed=armed, landed=landed, crashed=crashed, nav_ready=ready)
 
     def apply(self, refs) -> None:
+        """The robots compute their references themselves (the team's guidance on the same inputs): they get
+        the tasks' targets, the safety inputs and the arming."""
         from swarmgnc.sim.quad_loop import GROUND
 
+        p_tar, v_tar, hold, responsive, ground_mode = self.engine.guidance_inputs
+        armed = np.ones(self.n)
         for fleet, kind, rows in self.fleets:
-            if kind == "ground":
-                fleet.apply(rows, refs)  # the reference rows of the period's ticks, from the estimated heading
-                for j, i in enumerate(rows):
-                    self._refs[int(i)].put(ls.encode(self.step, np.r_[1.0, fleet.refs[j].reshape(-1)]))
-                continue
-            for j, i in enumerate(rows):
-                armed = fleet.block["gnd"][j, GROUND.armed]
-                self._refs[int(i)].put(ls.encode(self.step, np.r_[armed, refs.position[i], refs.velocity[i],
-                                                                  refs.acceleration_command[i]]))
+            if kind == "quadrotor":
+                armed[rows] = fleet.block["gnd"][:, GROUND.armed]
+        self._guidance.put(ls.encode(self.step, np.column_stack([p_tar, v_tar, hold, responsive, ground_mode, armed])))
 
     def advance(self) -> None:
         self.step += self.period
@@ -312,6 +332,7 @@ class _Link:
     def __init__(self, engine, args):
         self.session = _session(args)
         self.team = engine.team
+        self.team.engine = engine
         self.team.connect(self.session, _period(engine), args.timeout, args.start_timeout)
 
     def __call__(self, engine, t, states) -> None:

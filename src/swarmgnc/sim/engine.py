@@ -492,10 +492,11 @@ class MissionEngine:
                 p_est = states.position
                 obstacles, obstacle_pos = self.world.obstacles_at(t)
                 self._flight_status(t, states)
-                self.guidance.hold_references(self.flies & ~states.armed, p_est)  # disarmed: at rest
-                self._prepare_safety(states, obstacles)
-                out = self.guidance.step(pf.RobotStates(p_est, states.velocity), pf.Targets(p_tar, v_tar), obstacles,
-                                         self.dt, safety=self.hook)
+                hold = self.flies & ~states.armed  # disarmed: at rest
+                responsive, ground_mode = self._safety_inputs(states)
+                # what the team's guidance takes besides the estimates (a networked robot gets them: net.processes)
+                self.guidance_inputs = (p_tar.copy(), v_tar.copy(), hold, responsive, ground_mode)
+                out = self.team_guidance(states, p_tar, v_tar, obstacles, hold, responsive, ground_mode)
                 self.bus.publish_references(References(ids, t, out.p_ref, out.v_ref, out.a_ref, out.a_cmd, out.psi_d,
                                                        out.omega_d))
                 self.team.apply(self.bus.references())
@@ -628,16 +629,27 @@ class MissionEngine:
             out[k] = float(np.hypot(p[i, 0] - end[0], p[i, 1] - end[1]))
         return out
 
-    def _prepare_safety(self, states, obstacles):
-        """What the safety layer needs this tick: the obstacles, who responds, each robot's ground mode."""
+    def _safety_inputs(self, states):
+        """Who responds to the safety layer this tick, and each robot's ground mode (from its task)."""
+        responsive = ~states.crashed & states.armed & ~states.landed
+        ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.planar,
+                                                rows=self._flight_rows), dtype=np.int8)
+        return responsive, ground_mode
+
+    def team_guidance(self, states, p_tar, v_tar, obstacles, hold, responsive, ground_mode):
+        """One tick of the team's guidance (potential field and safety layer) on the estimates ``states``
+        (position, velocity, attitude) and the tasks' targets: the robots ``hold`` at rest, the ``responsive``
+        ones, each one's ground mode. Its state changes only here, so processes that call it with the same
+        inputs every tick compute the same references (a robot process keeps its row: net.processes)."""
+        self.guidance.hold_references(hold, states.position)
         layer = self.hook
         layer.obstacles = obstacles
-        layer.responsive = ~states.crashed & states.armed & ~states.landed
+        layer.responsive = responsive
         q = states.attitude  # a ground robot's attitude is its heading: (cos ψ/2, 0, 0, sin ψ/2)
         layer.heading = np.where(self.planar, 2.0 * np.arctan2(q[:, 3], q[:, 0]), np.nan)
-        layer.ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.planar,
-                                                       rows=self._flight_rows),
-                                       dtype=np.int8)
+        layer.ground_mode = ground_mode
+        return self.guidance.step(pf.RobotStates(states.position, states.velocity), pf.Targets(p_tar, v_tar),
+                                  obstacles, self.dt, safety=self.hook)
 
     # bytes per robot per record row: seven 3-vectors and a quaternion (float64) and a flag
     RECORD_ROW_BYTES = (7 * 3 + 4) * 8 + 1

@@ -491,6 +491,10 @@ class SplitTeam(Team):
     def _nav_out(self, fleet, kind, rows):
         return np.stack([self.onboard[int(i)].nav_out for i in rows])
 
+    def _fleet_rows(self, fleet) -> np.ndarray:
+        """The team's robot indices of ``fleet``'s rows."""
+        return next(rows for f, _, rows in self.fleets if f is fleet)
+
     def estimates(self, t: float):
         from swarmgnc.comms.messages import StateEstimates
 
