@@ -35,7 +35,7 @@ def test_launch_in_lockstep_writes_the_metrics_of_run(tmp_path):
     assert (tmp_path / "run" / "metrics.json").exists(), run.stderr  # (a mission cut short: status 4)
     t0 = time.perf_counter()
     launch = _cli("launch", "paper-indoor-gnc", "--duration", "3", "--quiet", "--out", str(tmp_path / "launch"))
-    assert launch.returncode == 0, launch.stderr
+    assert launch.returncode == run.returncode, launch.stderr  # the mission's verdict (4: cut short)
     assert time.perf_counter() - t0 < 300
     a = json.loads((tmp_path / "run" / "metrics.json").read_text())
     b = json.loads((tmp_path / "launch" / "metrics.json").read_text())

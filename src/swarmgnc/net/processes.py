@@ -35,6 +35,8 @@ from swarmgnc.net import lockstep as ls
 from swarmgnc.sim.agents import Team
 
 DEFAULT_TIMEOUT_S = 30.0  # a lockstep message that does not come: its sender is gone
+# the coordinator's exit statuses that are a mission's verdict (`swarmgnc run`'s: success, unsafe, failed)
+MISSION_STATUS = (0, 3, 4)
 DEFAULT_START_TIMEOUT_S = 900.0  # the processes build their robots (compile on a cold cache) before they start
 
 
@@ -356,7 +358,7 @@ def coordinator(args) -> int:
     if not args.quiet:
         print(f"{sc.name}: {payload['outcome']['headline']}")
         print("wrote " + ", ".join(str(f) for f in files))
-    return 130 if record.interrupted else 0
+    return 130 if record.interrupted else int(payload["outcome"]["exit_status"])  # as `swarmgnc run`
 
 
 # ---------------------------------------------------------------------------------------------- launch
@@ -396,7 +398,7 @@ def launch(args) -> int:
                 if p.poll() is not None and p.returncode != 0:
                     raise UserError(f"launch: {name} exited with status {p.returncode}: {_tail(logs, name)}")
             time.sleep(0.2)
-        if coord.returncode != 0:
+        if coord.returncode not in MISSION_STATUS:
             raise UserError(f"launch: the coordinator exited with status {coord.returncode}: "
                             f"{_tail(logs, 'coordinator')}")
         deadline = time.monotonic() + args.timeout
@@ -421,7 +423,7 @@ def launch(args) -> int:
     if not args.quiet:
         print(f"{sc.name}: {len(ids)} robot processes, a simulator and a coordinator in lockstep; "
               f"{time.perf_counter() - t0:.1f} s wall; wrote {out}")
-    return 0
+    return coord.returncode
 
 
 def _tail(logs: Path, name: str) -> str:
@@ -475,7 +477,9 @@ def add_commands(sub) -> None:
 
     la = sub.add_parser("launch", help="start a scenario's simulator, robot and coordinator processes here",
                         description="Start every process of a scenario on 127.0.0.1 (Zenoh peers), wait for the "
-                                    "run, stop them, and leave the run folder of `swarmgnc run` in --out.")
+                                    "run, stop them, and leave the run folder of `swarmgnc run` in --out. Exit "
+                                    "status: the mission's, as `swarmgnc run` gives it (0, 3, 4); 2: a process failed "
+                                    "or bad input.")
     la.add_argument("scenario", metavar="NAME|FILE")
     la.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
     la.add_argument("--quiet", action="store_true")
