@@ -29,6 +29,19 @@ def _cli(*args, timeout=600):
                           text=True, timeout=timeout)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def compiled_split_kernels():
+    """The split's kernels compiled once, here, into the kernel cache the processes read: on a cold cache the
+    five processes of a launch would otherwise each compile the same kernels at once (minutes on two cores)."""
+    from swarmgnc.mission.schema import load_scenario
+    from swarmgnc.sim.engine import MissionEngine
+    from swarmgnc.sim.split import SplitTeam
+
+    sc = load_scenario("paper-indoor-gnc")
+    sc = sc.model_copy(update={"run": sc.run.model_copy(update={"duration_s": 0.1})})
+    MissionEngine(sc, team_class=SplitTeam).run()
+
+
 def test_launch_in_lockstep_writes_the_metrics_of_run(tmp_path):
     # a mocap ground robot and two mocap quadrotors, 3 s: 1,500 control periods of each drone over Zenoh
     run = _cli("run", "paper-indoor-gnc", "--duration", "3", "--quiet", "--out", str(tmp_path / "run"))
