@@ -1,12 +1,13 @@
-"""CPU time per drone-step of the quadrotor fleet kernel against the fleet size: ``quad_fleet_advance`` called as
+"""Time per drone-step of the quadrotor fleet kernel against the fleet size: ``quad_fleet_advance`` called as
 ``QuadFleet.advance`` calls it (its entry point, ``sim.fleet.FleetCall``) on the whole fleet ("serial") and on two
-halves in two threads ("2 threads"), on the sky grid's drones (aero, BS, mocap source, trajectory mode, no wind)
+threads ("2 threads": the caller and a helper taking the fleet's chunks in turn), on the sky grid's drones (aero, BS, mocap source, trajectory mode, no wind)
 at a fixed number of physics steps per call.
 
     NUMBA_NUM_THREADS=1 python benchmarks/fleet_kernel.py [--n 10,100,300,1000,3000] [--steps 20] [--repeats 7]
 
-The kernels are timed alternately (process CPU time), ``--repeats`` samples each; prints min and median ns per
-drone-step and the bytes of fleet arrays per drone. This is how the cost of reference counting in the serial
+The kernels are timed alternately, ``--repeats`` samples each, every sample the same flight from the same state;
+prints the wall time (median and min) and the process CPU time (median; two threads add their CPU) per drone-step,
+and the bytes of fleet arrays per drone. This is how the cost of reference counting in the serial
 loop was found (docs/dev/kernels.md, "Borrowed arrays"): the cost was flat in N, and the prange kernel on one
 thread was faster than the serial one until the serial loop borrowed its arrays (the prange kernel is gone: numba's
 prange cannot hand its gufunc a tuple of parts).
@@ -53,19 +54,29 @@ def main(argv=None) -> int:
         scalars = (args.steps, 0, fleet.dt)
         kernels = {"serial": FleetCall(quad_fleet_advance, per_robot, scalars, n, 1),  # as QuadFleet.advance calls it
                    "2 threads": FleetCall(quad_fleet_advance, per_robot, scalars, n, 2)}
-        step = args.steps
         calls = max(2, int(args.drone_steps // (args.steps * n)))
-        ns = {name: [] for name in kernels}
+        # every sample flies the same flight from the same state: drones left to drift would reach the ground
+        # within tens of seconds, and a crashed drone's step costs a fraction of a flying one's
+        arrays = list({id(a): a for a in leaves(fleet.robot)}.values())
+        start = [a.copy() for a in arrays]
+        cpu = {name: [] for name in kernels}
+        wall = {name: [] for name in kernels}
         for rep in range(args.repeats):
             for name, kernel in kernels.items():
+                for a, a0 in zip(arrays, start):
+                    a[...] = a0
                 fleet.block["a_cmd"][:] = 0.2 * np.sin(np.arange(n) + rep)[:, None]  # keep the drones moving
-                t0 = time.process_time()
+                step = args.steps
+                c0, t0 = time.process_time(), time.perf_counter()
                 for _ in range(calls):
                     kernel(args.steps, step, fleet.dt)
                     step += args.steps
-                ns[name].append((time.process_time() - t0) / (calls * args.steps * n) * 1e9)
+                per = 1e9 / (calls * args.steps * n)
+                wall[name].append((time.perf_counter() - t0) * per)
+                cpu[name].append((time.process_time() - c0) * per)
         per_drone = sum(a.nbytes for a in {id(a): a for a in leaves(fleet.robot)}.values()) / n
-        cells = "  ".join(f"{name} min {min(v):6.1f} median {statistics.median(v):6.1f}" for name, v in ns.items())
+        cells = "  ".join(f"{name}: wall median {statistics.median(wall[name]):6.1f} (min {min(wall[name]):6.1f}), "
+                          f"CPU median {statistics.median(cpu[name]):6.1f}" for name in kernels)
         print(f"N = {n:5d}  {per_drone:6.0f} B per drone  ns per drone-step: {cells}", flush=True)
     return 0
 

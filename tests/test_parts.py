@@ -200,3 +200,25 @@ def test_stores_through_a_borrowed_tree_survive_inlined_part_code():
     vehicle = Vehicle(Doubler(np.array([1.0, 2.0]), np.zeros(2)), Motors(np.full(4, 5.0)))
     _store_through_borrowed(vehicle)
     assert vehicle.part.out.tolist() == [2.0, 4.0] and vehicle.motors.omega.tolist() == [0.0] * 4
+
+
+@njit
+def _corner(a):
+    return a[0, 1]
+
+
+def test_entry_points_are_found_again_by_the_arguments_types():
+    c = np.arange(6.0).reshape(2, 3)
+    f = np.asfortranarray(c)
+    ro = c.copy()
+    ro.flags.writeable = False
+    assert entry_point(_corner, c) is entry_point(_corner, c.copy())  # same types: the cached entry point
+    # another layout or writeability is another compiled function; each reads its own array right
+    assert entry_point(_corner, f) is not entry_point(_corner, c)
+    assert entry_point(_corner, ro) is not entry_point(_corner, c)
+    assert [entry_point(_corner, a)(a) for a in (c, f, ro, c[:, ::2])] == [1.0, 1.0, 1.0, 2.0]
+    robots = [_doubler(float(i)) for i in range(2)]
+    block = stack(robots)
+    assert entry_point(_fleet, block, 1.0) is entry_point(_fleet, stack(robots), 2.0)
+    other = Robot(Adder(np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2))), np.zeros((2, 1)))
+    assert entry_point(_fleet, other, 1.0) is not entry_point(_fleet, block, 1.0)  # the part's class counts

@@ -177,17 +177,39 @@ def row_views(block, i: int):
     return tree_map(lambda a: a[i], block)
 
 
+_ENTRY_POINTS: dict = {}  # (kernel, the arguments' type keys) -> compiled entry point
+
+
+def _type_key(value):
+    """What numba's ``typeof(value)`` depends on, found without building numba types: an array's class, dtype,
+    ndim, C/F contiguity and writeability; a tuple's class and its items' keys; a scalar's numba type."""
+    if isinstance(value, np.ndarray):
+        flags = value.flags
+        return type(value), value.dtype, value.ndim, flags.c_contiguous, flags.f_contiguous, flags.writeable
+    if isinstance(value, tuple):
+        return type(value), tuple([_type_key(x) for x in value])
+    from numba import typeof
+
+    return typeof(value)
+
+
 def entry_point(kernel, *args):
     """``kernel``'s compiled code for the types of ``args`` (compiled or loaded from the cache now), callable
     with arguments of those types: it skips the dispatcher's type resolution, which numba does in Python for a
-    named tuple on every call (a fleet's parts: microseconds per call)."""
+    named tuple on every call (a fleet's parts: microseconds per call). Found again by a key of the arguments'
+    types (``_type_key``): numba's typing of a robot's ~40 arrays was most of a new robot's first call
+    (docs/dev/kernels.md, "Speed against 648d3f2")."""
     if _numba_config.DISABLE_JIT:
         return kernel
-    from numba import typeof
+    key = (kernel, tuple([_type_key(a) for a in args]))
+    call = _ENTRY_POINTS.get(key)
+    if call is None:
+        from numba import typeof
 
-    sig = tuple(typeof(a) for a in args)
-    kernel.compile(sig)
-    return kernel.overloads[sig].entry_point
+        sig = tuple(typeof(a) for a in args)
+        kernel.compile(sig)
+        call = _ENTRY_POINTS[key] = kernel.overloads[sig].entry_point
+    return call
 
 
 def _row_type(ty):

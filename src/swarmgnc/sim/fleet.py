@@ -6,9 +6,10 @@ first), and rebinds each robot's attributes to its row of that block, so the rob
 always show the fleet's current state. ``advance`` then calls the robots' own per-robot kernel
 (``quad_advance`` / ``ground_loop.ground_advance``) for every robot inside one compiled loop — the same arithmetic, so
 a fleet gives bit-identical results to advancing the robots one at a time, with no Python per robot. With
-``threads > 1`` the same kernel runs on contiguous slices of the fleet, one per thread (``FleetCall``: the
-kernels release the GIL; numba's prange cannot hand a gufunc a tuple of arrays); robots share nothing and each
-draws from its own random streams, so the result does not depend on the thread count either.
+``threads > 1`` the same kernel runs on contiguous chunks of the fleet, which the calling thread and helper
+threads take in turn (``FleetCall``: the kernels release the GIL; numba's prange cannot hand a gufunc a tuple of
+arrays); robots share nothing and each draws from its own random streams, so the result does not depend on the
+thread count either.
 
 The robot of either kind is a named tuple of parts (``quad_loop.QuadRobot``, ``ground_loop.GroundRobot``;
 core.parts): the fleet stacks its robots' parts generically (``core.parts.stack``: the same classes holding
@@ -23,6 +24,7 @@ numpy over the fleet.
 
 from __future__ import annotations
 
+import itertools
 import math
 from concurrent.futures import ThreadPoolExecutor
 
@@ -55,30 +57,50 @@ def group_by_shape(objs, names, tuples=()) -> list[list[int]]:
     return list(groups.values())
 
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS: dict[int, ThreadPoolExecutor] = {}  # helper threads, by their number
+CHUNKS_PER_THREAD = 4  # with threads > 1: the fleet is cut in this many chunks per thread, taken in turn
 
 
 class FleetCall:
     """A fleet kernel ``kernel(*per_robot, *scalars)`` called by its entry point (core.parts), on ``threads``
-    contiguous slices of the fleet at once: ``per_robot`` the arguments with the robots on their leading axis (a
-    block of parts, arrays), sliced once here (views: the slices write into the fleet's arrays)."""
+    threads at once: ``per_robot`` the arguments with the robots on their leading axis (a block of parts,
+    arrays), cut once here into contiguous chunks (views: the chunks write into the fleet's arrays).
+
+    With ``threads > 1`` the calling thread and ``threads - 1`` helper threads take the chunks in turn from a
+    shared counter (the kernel releases the GIL), and a helper that has not started when the chunks are done
+    is cancelled: a thread that the machine schedules late does fewer chunks instead of holding the call up.
+    (Two pool threads each running half, the caller waiting, gained nothing on the shared 2-core machine:
+    docs/dev/kernels.md, "Two threads".) Robots share nothing, so which thread runs a chunk changes no number."""
 
     def __init__(self, kernel, per_robot: tuple, scalars: tuple, n: int, threads: int):
         self.per_robot = per_robot
         self.call = entry_point(kernel, *per_robot, *scalars)
-        cuts = np.linspace(0, n, max(1, min(int(threads), n)) + 1).astype(int)
-        self.slices = [tuple(tree_map(lambda a, lo=lo, hi=hi: a[lo:hi], x) for x in per_robot)
+        threads = max(1, min(int(threads), n))
+        cuts = np.linspace(0, n, min(n, threads * CHUNKS_PER_THREAD) + 1).astype(int) if threads > 1 else [0, n]
+        self.chunks = [tuple(tree_map(lambda a, lo=lo, hi=hi: a[lo:hi], x) for x in per_robot)
                        for lo, hi in zip(cuts[:-1], cuts[1:])]
-        if len(self.slices) > 1 and len(self.slices) not in _POOLS:
-            _POOLS[len(self.slices)] = ThreadPoolExecutor(len(self.slices), thread_name_prefix="swarmgnc-fleet")
+        self.helpers = threads - 1
+        if self.helpers and self.helpers not in _POOLS:
+            _POOLS[self.helpers] = ThreadPoolExecutor(self.helpers, thread_name_prefix="swarmgnc-fleet")
+
+    def _take_chunks(self, counter, scalars) -> None:
+        for i in counter:  # (next() of an itertools.count is atomic under the GIL)
+            if i >= len(self.chunks):
+                return
+            self.call(*self.chunks[i], *scalars)
 
     def __call__(self, *scalars) -> None:
-        if len(self.slices) == 1:
+        if not self.helpers:
             self.call(*self.per_robot, *scalars)
             return
-        jobs = [_POOLS[len(self.slices)].submit(self.call, *part, *scalars) for part in self.slices]
-        for job in jobs:
-            job.result()
+        counter = itertools.count()
+        jobs = [_POOLS[self.helpers].submit(self._take_chunks, counter, scalars) for _ in range(self.helpers)]
+        try:
+            self._take_chunks(counter, scalars)
+        finally:
+            for job in jobs:
+                if not job.cancel():  # started: it may be running a chunk
+                    job.result()
 
 
 # ================================================================================================ quadrotors
