@@ -12,12 +12,10 @@ A new sim's first call is in the timing (docs/dev/kernels.md, "Speed against 648
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 
 def main(argv=None) -> int:
-    from swarmgnc.experiments.benchmarks import _fly_swarmgnc, _quad_config, best_quad_source
+    from swarmgnc.experiments.benchmarks import _fly_swarmgnc, _quad_config, best_quad_source, time_repeats
     from swarmgnc.sim.quad_loop import QuadSim
 
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
@@ -25,19 +23,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0)
     args = ap.parse_args(argv)
     source, _ = best_quad_source()
-    _fly_swarmgnc(QuadSim(_quad_config(source)), args.seconds)  # compiles (or loads) the kernels
-    wall, cpu = [], []
-    for _ in range(args.flights):
-        sim = QuadSim(_quad_config(source))
-        c0, t0 = time.process_time(), time.perf_counter()
-        out = _fly_swarmgnc(sim, args.seconds)
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    print(f"{source} source, {args.flights} flights of {args.seconds:g} s: "
-          f"{out['steps'] / statistics.median(wall):,.0f} physics steps/s (median wall), "
-          f"{out['steps'] / statistics.median(cpu):,.0f} (median CPU)")
+    timing = time_repeats(lambda: QuadSim(_quad_config(source)), lambda sim: _fly_swarmgnc(sim, args.seconds),
+                          repeats=args.flights)  # after one untimed flight that compiles (or loads) the kernels
+    steps = timing.outputs[0]["steps"]
+    print(f"{source} source, {args.flights} flights of {args.seconds:g} s: {steps / timing.median_wall:,.0f} physics "
+          f"steps/s (median wall), {steps / timing.median_cpu:,.0f} (median CPU)")
     return 0
-
 
 if __name__ == "__main__":
     raise SystemExit(main())
