@@ -30,12 +30,12 @@ class OneLineParser(argparse.ArgumentParser):
 # SciPy or data-set readers it never uses. A command missing here still works: it gets the full parser.
 COMMAND_MODULES = {
     "swarmgnc.io.replay_cli": ("replay",),
-    "swarmgnc.experiments.mission_run": ("run", "validate", "scenarios", "kinds"),
+    "swarmgnc.experiments.mission_run": ("run", "validate", "scenarios", "kinds", "coordinator"),
     "swarmgnc.experiments.bench_cli": ("bench",),
     "swarmgnc.experiments.sweep_cli": ("sweep",),
     "swarmgnc.mission.plan_cli": ("plan",),
     "swarmgnc.net.certs_cli": ("certs",),
-    "swarmgnc.net.processes": ("sim", "robot", "coordinator", "launch"),
+    "swarmgnc.net.processes": ("sim", "robot", "launch"),
 }
 
 

@@ -64,6 +64,17 @@ def add_commands(sub) -> None:
                        description="List the registered robot kinds (swarmgnc.robot_kinds) as a Markdown table.")
     k.set_defaults(handler=kinds_cli)
 
+    from swarmgnc.net.process_options import add_process_options
+
+    c = sub.add_parser("coordinator", help="the mission: tasks, guidance, events, the run folder (Zenoh, lockstep)",
+                       description="Run a scenario's mission against its simulator and robot processes and write "
+                                   "the run folder of `swarmgnc run` (docs/network.md, Processes).")
+    c.add_argument("scenario", metavar="NAME|FILE")
+    c.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
+    c.add_argument("--quiet", action="store_true")
+    add_process_options(c)
+    c.set_defaults(handler=coordinator_cli)
+
 
 def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: bool = False, threads: int = 1,
                  attach=None, team_class=None):
@@ -104,6 +115,21 @@ def run_scenario(scenario, out_dir: Path, seed: int | None = None, progress: boo
     files = [out_dir / "metrics.json", write_summary(record, out_dir), write_report(record, out_dir, figures),
              out_dir / "log.mcap", *figures]
     return record, payload, files
+
+
+def coordinator_cli(args) -> int:
+    """``swarmgnc coordinator``: the mission of a networked run (net.processes) and its run folder."""
+    from swarmgnc.core.paths import prepare_out_dir
+    from swarmgnc.net.processes import CoordinatorLink, NetTeam, scenario_for
+
+    sc = scenario_for(args.scenario, args.duration)
+    out = prepare_out_dir(args.out if args.out is not None else Path("runs") / sc.name)
+    record, payload, files = run_scenario(sc, out, seed=args.seed, team_class=NetTeam,
+                                          attach=lambda engine: CoordinatorLink(engine, args))
+    if not args.quiet:
+        print(f"{sc.name}: {payload['outcome']['headline']}")
+        print("wrote " + ", ".join(str(f) for f in files))
+    return 130 if record.interrupted else int(payload["outcome"]["exit_status"])  # as `swarmgnc run`
 
 
 def run_cli(args) -> int:

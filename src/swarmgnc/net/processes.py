@@ -32,16 +32,15 @@ import numpy as np
 
 from swarmgnc.core.errors import UserError
 from swarmgnc.net import lockstep as ls
+from swarmgnc.net.process_options import DEFAULT_START_TIMEOUT_S, DEFAULT_TIMEOUT_S, add_process_options
 from swarmgnc.sim.agents import Team
 
-DEFAULT_TIMEOUT_S = 30.0  # a lockstep message that does not come: its sender is gone
 # the coordinator's exit statuses that are a mission's verdict (`swarmgnc run`'s: success, unsafe, failed)
 MISSION_STATUS = (0, 3, 4)
-DEFAULT_START_TIMEOUT_S = 900.0  # the processes build their robots (compile on a cold cache) before they start
 
 
 # ---------------------------------------------------------------------------------------------- helpers
-def _scenario(name: str, duration: float | None):
+def scenario_for(name: str, duration: float | None):
     from swarmgnc.mission.schema import load_scenario
 
     sc = load_scenario(name)
@@ -53,7 +52,7 @@ def _scenario(name: str, duration: float | None):
 def _engine(args, team_class):
     from swarmgnc.sim.engine import MissionEngine
 
-    return MissionEngine(_scenario(args.scenario, args.duration), seed=args.seed, team_class=team_class)
+    return MissionEngine(scenario_for(args.scenario, args.duration), seed=args.seed, team_class=team_class)
 
 
 def _period(engine) -> int:
@@ -328,8 +327,9 @@ class NetTeam(Team):
         self.inbox.close()
 
 
-class _Link:
-    """The coordinator's tick hook: connects its team at the start, tells the others to stop at the end."""
+class CoordinatorLink:
+    """The coordinator's tick hook: connects its team at the start, tells the others to stop at the end
+    (``swarmgnc coordinator`` is in experiments.mission_run: it writes the run folder as ``swarmgnc run``)."""
 
     def __init__(self, engine, args):
         self.session = _session(args)
@@ -347,20 +347,6 @@ class _Link:
             self.session.close()
 
 
-def coordinator(args) -> int:
-    from swarmgnc.core.paths import prepare_out_dir
-    from swarmgnc.experiments.mission_run import run_scenario
-
-    sc = _scenario(args.scenario, args.duration)
-    out = prepare_out_dir(args.out if args.out is not None else Path("runs") / sc.name)
-    record, payload, files = run_scenario(sc, out, seed=args.seed, team_class=NetTeam,
-                                          attach=lambda engine: _Link(engine, args))
-    if not args.quiet:
-        print(f"{sc.name}: {payload['outcome']['headline']}")
-        print("wrote " + ", ".join(str(f) for f in files))
-    return 130 if record.interrupted else int(payload["outcome"]["exit_status"])  # as `swarmgnc run`
-
-
 # ---------------------------------------------------------------------------------------------- launch
 def _free_port() -> int:
     with socket.socket() as s:
@@ -369,7 +355,7 @@ def _free_port() -> int:
 
 
 def launch(args) -> int:
-    sc = _scenario(args.scenario, args.duration)
+    sc = scenario_for(args.scenario, args.duration)
     ids = [r.id for r in sc.robots]
     hub = f"tcp/127.0.0.1:{_free_port()}"
     common = ["--timeout", str(args.timeout), "--start-timeout", str(args.start_timeout)]
@@ -434,23 +420,7 @@ def _tail(logs: Path, name: str) -> str:
 
 # ---------------------------------------------------------------------------------------------- the commands
 def add_commands(sub) -> None:
-    from swarmgnc.core.argtypes import nonnegative_int, positive_float
-
-    def common(p, zenoh: bool = True):
-        p.add_argument("--seed", type=nonnegative_int, default=None, help="random seed (default: the scenario's)")
-        p.add_argument("--duration", type=positive_float, default=None, help="simulated seconds (default: the scenario's)")
-        p.add_argument("--timeout", type=positive_float, default=DEFAULT_TIMEOUT_S,
-                       help=f"seconds to wait for a lockstep message before giving up (default {DEFAULT_TIMEOUT_S:g})")
-        p.add_argument("--start-timeout", type=positive_float, default=DEFAULT_START_TIMEOUT_S,
-                       help=f"seconds to wait for the other processes to start (default {DEFAULT_START_TIMEOUT_S:g})")
-        if zenoh:
-            p.add_argument("--config", default=None, metavar="FILE",
-                           help="a Zenoh config file (JSON5; e.g. a TLS client's from `swarmgnc certs zenoh-config`)")
-            p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                           help="a Zenoh endpoint to listen on (default tcp/127.0.0.1:0); repeatable")
-            p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                           help="a Zenoh endpoint to connect to (a peer's or a router's: tcp/HOST:PORT); repeatable")
-
+    common = add_process_options
     s = sub.add_parser("sim", help="the networked simulator (docs/network.md, Processes)")
     ss = s.add_subparsers(dest="sim_command", metavar="serve", required=True)
     p = ss.add_parser("serve", help="the world: plants, wind, ground, sensors; lockstep over Zenoh",
@@ -465,15 +435,6 @@ def add_commands(sub) -> None:
     r.add_argument("--scenario", required=True, metavar="NAME|FILE")
     common(r)
     r.set_defaults(handler=robot)
-
-    c = sub.add_parser("coordinator", help="the mission: tasks, guidance, events, the run folder (Zenoh, lockstep)",
-                       description="Run a scenario's mission against its simulator and robot processes and write "
-                                   "the run folder of `swarmgnc run`.")
-    c.add_argument("scenario", metavar="NAME|FILE")
-    c.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
-    c.add_argument("--quiet", action="store_true")
-    common(c)
-    c.set_defaults(handler=coordinator)
 
     la = sub.add_parser("launch", help="start a scenario's simulator, robot and coordinator processes here",
                         description="Start every process of a scenario on 127.0.0.1 (Zenoh peers), wait for the "
