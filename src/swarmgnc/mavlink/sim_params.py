@@ -40,8 +40,6 @@ GAINS = {
 }
 
 
-
-
 def _backstepping_check(field):
     """BacksteppingGains' own check of one gain (the others at their defaults)."""
     return lambda value: bs.BacksteppingGains(**{field: value}) is not None

@@ -65,8 +65,9 @@ class SimVehicle:
         self.home_world = np.asarray(engine.world.initial_pose(spec)[0], dtype=float)
         self.ground_z = float(engine.ground_z)
         self.home_lla = self._lla(self.home_world)
-        fleet, row = engine.team._where[i]  # its controller's gains: the fleet's row the compiled loop reads
-        self.params = SimParams(engine.guidance, i, spec.controller, fleet.sims[row].robot.onboard.controller.gains)
+        # its controller's gains: the array the fleet's compiled loop reads
+        gains = engine.team.sim(i).robot.onboard.controller.gains
+        self.params = SimParams(engine.guidance, i, spec.controller, gains)
         self.endpoint = None        # set by the bridge: MIS_TAKEOFF_ALT is the endpoint's parameter
         self.t = 0.0
         self.states = None

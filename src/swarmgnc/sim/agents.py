@@ -169,6 +169,12 @@ class Team:
         fleet, j = self._where[int(i)]
         fleet.set_armed(j, armed)
 
+    def sim(self, i: int):
+        """Robot ``i``'s simulator object (scenario order), bound to its fleet's rows: its parts' arrays are the
+        ones the fleet's compiled loop reads."""
+        fleet, j = self._where[int(i)]
+        return fleet.sims[j]
+
     def status(self) -> dict:
         """(n,) arrays in robot order: ``armed``, ``landed``, ``crashed``, ``crash_time`` (NaN if none),
         ``below_ground_clamps``, ``recovering`` (attitude recovery active), ``recoveries``, ``loss_of_control``
