@@ -1,5 +1,6 @@
 """The kernel cache is keyed by the whole package's source: a changed callee in another file is recompiled."""
 
+import ast
 import os
 import shutil
 import subprocess
@@ -67,3 +68,75 @@ def test_key_follows_source_and_costs_little(tmp_path):
     t0 = time.perf_counter()
     assert jit.source_key() == (jit.CACHE_KEY or jit.source_key())
     assert time.perf_counter() - t0 < 0.5  # the real package: a few ms even on a loaded machine
+
+
+def _package_imports() -> tuple[dict[str, set[str]], set[str]]:
+    """Each package file (posix path relative to the package) with the package files it imports, read statically
+    (imports inside functions too); and the files that compile kernels (they name one of core.jit's njit
+    decorators)."""
+    files = {p.relative_to(jit.PACKAGE_DIR).as_posix(): p for p in jit.PACKAGE_DIR.rglob("*.py")}
+    by_module = {}
+    for rel in files:
+        parts = rel[:-3].split("/")
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        by_module[".".join(["swarmgnc", *parts])] = rel
+
+    def resolve(name: str) -> str | None:
+        while name:
+            if name in by_module:
+                return by_module[name]
+            name = name.rpartition(".")[0]
+        return None
+
+    graph, compiling = {}, {"core/jit.py"}
+    for rel, path in files.items():
+        package = ["swarmgnc", *rel[:-3].split("/")][:-1]
+        names = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Name) and node.id.startswith("njit")) or (
+                    isinstance(node, ast.Attribute) and node.attr.startswith("njit")):
+                compiling.add(rel)
+            if isinstance(node, ast.Import):
+                names.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = package[: len(package) - node.level + 1]
+                    base = ".".join(up + ([node.module] if node.module else []))
+                names.add(base)
+                names.update(f"{base}.{a.name}" for a in node.names)
+        deps = {resolve(n) for n in names} - {None, rel}
+        # importing a module runs its packages' __init__ files
+        for d in list(deps):
+            parts = d.split("/")[:-1]
+            deps.update("/".join(parts[:i] + ["__init__.py"]) for i in range(1, len(parts) + 1))
+        graph[rel] = {d for d in deps if d in files}
+    return graph, compiling
+
+
+def test_sources_left_out_of_the_key_cannot_reach_a_kernel():
+    graph, compiling = _package_imports()
+    assert len(compiling) > 20 and "sim/quad_loop.py" in compiling
+    reachable, stack = set(), list(compiling)
+    while stack:
+        rel = stack.pop()
+        if rel not in reachable:
+            reachable.add(rel)
+            stack.extend(graph[rel])
+    wrongly_skipped = sorted(rel for rel in reachable if not jit.is_kernel_source(rel))
+    assert wrongly_skipped == [], f"kernel code can reach {wrongly_skipped}: take them out of jit.NOT_KERNEL_SOURCES"
+    for entry in jit.NOT_KERNEL_SOURCES:  # every entry names something that exists
+        assert any(rel == entry or rel.startswith(entry) for rel in graph), entry
+    assert not jit.is_kernel_source("net/processes.py") and jit.is_kernel_source("sim/quad_loop.py")
+
+
+def test_editing_a_left_out_file_keeps_the_key(tmp_path):
+    (tmp_path / "net").mkdir()
+    (tmp_path / "kernel.py").write_text("x = 1\n")
+    (tmp_path / "net" / "link.py").write_text("y = 1\n")
+    k1 = jit.source_key(tmp_path, skip=("net/",))
+    (tmp_path / "net" / "link.py").write_text("y = 2\n")
+    assert jit.source_key(tmp_path, skip=("net/",)) == k1
+    (tmp_path / "kernel.py").write_text("x = 2\n")
+    assert jit.source_key(tmp_path, skip=("net/",)) != k1

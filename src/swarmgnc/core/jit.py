@@ -3,11 +3,13 @@
 Every fast-loop kernel is ``@njit`` from here: numba nopython mode with an on-disk cache, so a
 second run starts warm. ``NUMBA_DISABLE_JIT=1`` turns every kernel into plain Python for debugging.
 
-The cache is keyed by the whole package: numba's own cache checks only the decorated function's file, so a
+The cache is keyed by the package's source: numba's own cache checks only the decorated function's file, so a
 changed callee in another file could leave old machine code in use. Here every kernel's cache lives in a
-folder named by a hash of all of swarmgnc's ``.py`` files and the numba, llvmlite and Python versions
-(``CACHE_KEY``), chosen before any kernel is decorated; any change of the source or of the compiler is a new,
-empty folder. The folder is ``$NUMBA_CACHE_DIR/swarmgnc-KEY`` when the user sets NUMBA_CACHE_DIR, else
+folder named by a hash of swarmgnc's ``.py`` files and the numba, llvmlite and Python versions
+(``CACHE_KEY``), chosen before any kernel is decorated; any change of that source or of the compiler is a new,
+empty folder. The files in ``NOT_KERNEL_SOURCES`` are left out of the hash: no module that defines a kernel
+imports them, directly or through others (tests/test_jit_cache.py checks the list against the import graph), so
+they cannot change compiled code, and editing the network, MAVLink or command-line code recompiles nothing. The folder is ``$NUMBA_CACHE_DIR/swarmgnc-KEY`` when the user sets NUMBA_CACHE_DIR, else
 ``$XDG_CACHE_HOME/swarmgnc/numba/KEY`` (``~/.cache/...``), so a read-only install still caches; the oldest
 keyed folders beyond the newest ``KEEP_KEYS`` are removed when a new one is made (docs/dev/kernels.md).
 """
@@ -31,14 +33,45 @@ KEEP_KEYS = 3
 # a keyed folder used this recently may belong to a process still running: never pruned
 _IN_USE_S = 3600.0
 _STAMP = "last-used"
+# paths under the package (a folder ends in "/") that no kernel can reach; see the module's docstring
+NOT_KERNEL_SOURCES = (
+    "cli.py",
+    "experiments/",
+    "mavlink/",
+    "net/",
+    "sim/engine.py",
+    "sim/warmup.py",
+    "mission/endurance.py",
+    "mission/flight_tasks.py",
+    "mission/metrics.py",
+    "mission/plan_cli.py",
+    "mission/plan_files.py",
+    "mission/record.py",
+    "mission/schema.py",
+    "mission/world.py",
+    "io/mcap_log.py",
+    "io/mission_figures.py",
+    "io/report.py",
+    "io/tables.py",
+    "comms/bus.py",
+    "comms/mavlink_url.py",
+)
 
 
-def source_key(package_dir: Path = PACKAGE_DIR) -> str:
-    """Hash of every ``.py`` file under ``package_dir`` (paths and contents) and of the compiler's versions."""
+def is_kernel_source(rel: str, skip: tuple[str, ...] = NOT_KERNEL_SOURCES) -> bool:
+    """Whether the package file at ``rel`` (posix, relative to the package) is part of the cache key."""
+    return not any(rel == s or (s.endswith("/") and rel.startswith(s)) for s in skip)
+
+
+def source_key(package_dir: Path = PACKAGE_DIR, skip: tuple[str, ...] = NOT_KERNEL_SOURCES) -> str:
+    """Hash of the ``.py`` files under ``package_dir`` (paths and contents) but those ``skip`` names, and of the
+    compiler's versions."""
     h = hashlib.sha256(f"{numba.__version__} {llvmlite.__version__} {sys.version}".encode())
     for path in sorted(package_dir.rglob("*.py")):
-        h.update(path.relative_to(package_dir).as_posix().encode() + b"\0")
-        h.update(path.read_bytes() + b"\0")
+        rel = path.relative_to(package_dir).as_posix()
+        if is_kernel_source(rel, skip):
+            h.update(rel.encode() + b"\0")
+            h.update(path.read_bytes() + b"\0")
     return h.hexdigest()[:16]
 
 
