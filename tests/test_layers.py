@@ -8,8 +8,6 @@ ORDER = ["core", "vehicles", "sensors", "navigation", "control", "guidance", "on
          "io", "experiments", "cli"]
 # known debts, each with its reason (a new one fails the test)
 ALLOWED = {
-    ("onboard/ground_sources.py", "swarmgnc.sim"): "the estimators' arrays are still packed in sim (issue 11 item 4)",
-    ("onboard/quadrotor.py", "swarmgnc.sim"): "the same (sim.estimated_state)",
     ("control/backstepping.py", "swarmgnc.guidance.reference_model"): "the law is chosen by its reference's class",
     ("onboard/quadrotor.py", "swarmgnc.sim.quad_loop"): "QuadOnboard builds a QuadSim for its initialised arrays (issue 11)",
     ("onboard/__init__.py", "swarmgnc.sim.quad_loop"): "Onboard() chooses the kind by the config's type (QuadSimConfig)",

@@ -91,9 +91,10 @@ class GroundOnboard:
 
     ``robot``: a ``GroundRobotParams`` or a preset name; ``controller``: a name or a params object;
     ``state_source``: ``truth``, ``mocap`` or ``estimated`` (``navigation``: a
-    ``sim.estimated_state.GroundEstimatorConfig``, default the robot's wheels and typical sensors); ``pose0``:
-    where the robot was placed (x, y NED m, ψ rad: the estimated source's prior);
-    ``hold_until_nav_ready``: the estimated source stands still until its navigation is ready."""
+    ``navigation.estimated_source.GroundEstimatorConfig``, default the robot's wheels and typical sensors);
+    ``pose0``: where the robot was placed (x, y NED m, ψ rad: the estimated source's prior);
+    ``hold_until_nav_ready``: the estimated source stands still until its navigation is ready; ``name``: the
+    robot's name."""
 
     def __init__(self, robot, controller="bs", state_source: str = "mocap", *, physics_hz: float = 1000.0,
                  control_hz: float = 100.0, navigation=None, pose0=(0.0, 0.0, 0.0),
@@ -103,6 +104,7 @@ class GroundOnboard:
 
             robot = preset(robot)
         self.robot = robot
+        self.name = name
         self.ctrl_div = rate_divisor(physics_hz, control_hz, "control_hz")
         self.dt_ctrl = (1.0 / physics_hz) * self.ctrl_div  # as the simulator forms it
         params = make_controller_params(controller, robot) if isinstance(controller, str) else controller
@@ -111,7 +113,7 @@ class GroundOnboard:
         self.state_source = state_source
         pose0 = tuple(float(v) for v in pose0)
         self.source, self.estimator = make_source(state_source, robot, physics_hz, navigation, pose0,
-                                                  hold_until_nav_ready, name=name)
+                                                  hold_until_nav_ready)
         self.sample_names = tuple(n for n, _ in SAMPLES[state_source])
         self._sizes = tuple(m for _, m in SAMPLES[state_source])
         self._ref = np.zeros((1, REF.size))  # the reference of the last tick

@@ -43,7 +43,7 @@ from swarmgnc.sensors import encoders as enc
 from swarmgnc.sensors import gnss
 from swarmgnc.sensors import imu
 from swarmgnc.sensors import magnetometer as mag
-from swarmgnc.sim import estimated_state as es  # the estimator's arrays are still packed there (issue 11 item 4)
+from swarmgnc.navigation import estimated_source as es
 
 # the controller reads a pose as its measurement: the first four fields are MEAS's
 POSE = Layout("ground_pose", x=1, y=1, psi=1, w=1, v=1, degraded=1, valid=1)
@@ -64,7 +64,7 @@ _YAW_RATE_CUTOFF_HZ = 15.0  # low-pass on the differenced mocap heading
 
 TruthSource = namedtuple("TruthSource", "pose")
 MocapSource = namedtuple("MocapSource", "filt pose")
-# prm, st: the ground estimator's arrays (``sim.estimated_state.GroundEstimator``: the simulated sensors' part
+# prm, st: the ground navigation's arrays (``navigation.estimated_source.GroundNavigation``: the sensors' regions
 # first, the navigation's from GP.nav / GS.nav on; onboard only the navigation's is used); out (EST.size,)
 EstimatedSource = namedtuple("EstimatedSource", "prm st out pose")
 
@@ -76,9 +76,10 @@ def new_pose() -> np.ndarray:
 
 
 def make_source(state_source: str, robot, physics_hz: float, navigation=None, pose0=(0.0, 0.0, 0.0),
-                hold_until_nav_ready: bool = False, seed: int = 0, name: str = "ugv0"):
+                hold_until_nav_ready: bool = False):
     """The part of ``state_source`` for a robot (``GroundRobotParams``) stepped at ``physics_hz``; with the
-    ``estimated`` source also its ``GroundEstimator`` (else None). ``pose0``: where the robot was placed."""
+    ``estimated`` source also its ``GroundNavigation`` (else None; the simulator adds its sensors' regions,
+    ``sim.estimated_state.add_ground_sensors``). ``pose0``: where the robot was placed."""
     if state_source == "truth":
         return TruthSource(new_pose()), None
     if state_source == "mocap":
@@ -86,7 +87,7 @@ def make_source(state_source: str, robot, physics_hz: float, navigation=None, po
     if state_source != "estimated":
         raise UserError(f"state_source: must be one of {sorted(SAMPLES)}, got {state_source!r}")
     cfg = navigation or es.GroundEstimatorConfig(wheel_radius_m=robot.wheel_radius_m, track_m=robot.track_m)
-    nav = es.GroundEstimator(cfg, physics_hz, seed=seed, name=name, initial_pose=pose0)
+    nav = es.GroundNavigation(cfg, physics_hz, initial_pose=pose0)
     nav.prm[es.GP.nav_est + GROUND_EST_PARAMS.hold_until_ready] = 1.0 if hold_until_nav_ready else 0.0
     return EstimatedSource(nav.prm, nav.st, nav.out, new_pose()), nav
 

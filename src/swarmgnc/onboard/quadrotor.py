@@ -263,7 +263,7 @@ class QuadOnboard:
 
     def _put_samples(self, samples):
         from swarmgnc.navigation.mocap_fusion import MOCAP_SAMPLES
-        from swarmgnc.sim import estimated_state as es
+        from swarmgnc.navigation import estimated_source as es
 
         src = self.parts.source
         if self.kind == "truth":

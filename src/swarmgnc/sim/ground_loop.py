@@ -199,7 +199,7 @@ class GroundRobotSim:
         plant = GroundPlant(initial_state(*self.pose0), self.robot.to_array(),
                             rng.make_stream(self.seed, f"{self.name}/slip"), np.zeros(2))
         source, self.estimator = make_source(self.state_source, self.robot, self.physics_hz, self.navigation,
-                                             self.pose0, self.hold_until_nav_ready, self.seed, self.name)
+                                             self.pose0, self.hold_until_nav_ready)
         sensors = make_sensors(self.state_source, self.mocap, self.estimator, self.seed, self.name)
         width = sum(m for _, m in SAMPLES[self.state_source])
         self.parts = GroundRobot(plant, sensors, source, self.controller_params.part(),

@@ -25,14 +25,15 @@ EstimatedSensors = namedtuple("EstimatedSensors", "streams")  # the sensors' sta
 
 
 def make_sensors(state_source: str, mocap, estimator, seed: int, name: str):
-    """The sensors part of ``state_source`` (``mocap``: ``MocapParams``; ``estimator``: the ``GroundEstimator``
-    of the estimated source, whose arrays hold its sensors' parameters and state)."""
+    """The sensors part of ``state_source`` (``mocap``: ``MocapParams``; ``estimator``: the estimated source's
+    ``GroundNavigation``, whose arrays' sensors' regions are set up here to hold their parameters and state)."""
     if state_source == "truth":
         return TruthSensors(np.zeros(TRUTH_SAMPLE.size))
     if state_source == "mocap":
         sample = np.zeros(MOCAP_SAMPLE.size)
         sample[MOCAP_SAMPLE.t] = -1.0
         return MocapSensors(mocap.to_array(), new_buffer(mocap), rng.make_stream(seed, f"{name}/mocap"), sample)
+    es.add_ground_sensors(estimator, seed, name)
     return EstimatedSensors(estimator.streams)
 
 
