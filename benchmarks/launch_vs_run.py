@@ -29,34 +29,43 @@ def _cli(*args) -> tuple[int, float, str]:
     return got.returncode, time.perf_counter() - t0, lines[-1] if lines else ""
 
 
+def compare(names, extra, root: Path, progress: bool = True) -> list[dict]:
+    """Run each scenario (a shipped name or a file) with `swarmgnc run` and `swarmgnc launch` into folders under
+    ``root``; a row per scenario: metrics.json equal or not, wall times, launch's status and last error line."""
+    rows = []
+    for name in names:
+        label = Path(name).stem
+        out_r, out_l = root / f"{label}-run", root / f"{label}-launch"
+        rc_r, wall_r, err_r = _cli("run", name, "--quiet", "--out", str(out_r), *extra)
+        rc_l, wall_l, err_l = _cli("launch", name, "--quiet", "--out", str(out_l), *extra)
+        equal = None
+        if (out_r / "metrics.json").exists() and (out_l / "metrics.json").exists():
+            equal = json.loads((out_r / "metrics.json").read_text()) == json.loads((out_l / "metrics.json").read_text())
+        m = json.loads((out_r / "metrics.json").read_text())["mission"] if (out_r / "metrics.json").exists() else {}
+        simulated = m.get("simulated_s")
+        rows.append({"scenario": label, "simulated_s": None if simulated is None else round(simulated, 2), "run_wall_s": round(wall_r, 1),
+                     "launch_wall_s": round(wall_l, 1), "run_status": rc_r, "launch_status": rc_l,
+                     "metrics_equal": equal, "error": err_l if rc_l not in (0, 3, 4) else ""})
+        if progress:
+            r = rows[-1]
+            print(f"{label:24} simulated {r['simulated_s']} s  run {r['run_wall_s']:7.1f} s (exit {rc_r})  launch "
+                  f"{r['launch_wall_s']:7.1f} s (exit {rc_l})  equal {r['metrics_equal']}  {r['error']}", flush=True)
+    return rows
+
+
 def main(argv=None) -> int:
     sys.path.insert(0, SRC)
     from swarmgnc.mission.schema import shipped_scenarios
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("names", nargs="*", help="scenarios (default: every shipped one)")
+    ap.add_argument("names", nargs="*", help="scenarios, names or files (default: every shipped one)")
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     names = args.names or sorted(shipped_scenarios())
     extra = [] if args.duration is None else ["--duration", str(args.duration)]
-    rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for name in names:
-            out_r, out_l = Path(tmp) / f"{name}-run", Path(tmp) / f"{name}-launch"
-            rc_r, wall_r, err_r = _cli("run", name, "--quiet", "--out", str(out_r), *extra)
-            rc_l, wall_l, err_l = _cli("launch", name, "--quiet", "--out", str(out_l), *extra)
-            equal = None
-            if (out_r / "metrics.json").exists() and (out_l / "metrics.json").exists():
-                equal = json.loads((out_r / "metrics.json").read_text()) == json.loads((out_l / "metrics.json").read_text())
-            m = json.loads((out_r / "metrics.json").read_text())["mission"] if (out_r / "metrics.json").exists() else {}
-            rows.append({"scenario": name, "simulated_s": m.get("simulated_s"), "run_wall_s": round(wall_r, 1),
-                         "launch_wall_s": round(wall_l, 1), "launch_status": rc_l, "metrics_equal": equal,
-                         "error": err_l if rc_l else ""})
-            if not args.json:
-                r = rows[-1]
-                print(f"{name:24} simulated {r['simulated_s']} s  run {r['run_wall_s']:7.1f} s  launch "
-                      f"{r['launch_wall_s']:7.1f} s  equal {r['metrics_equal']}  {r['error']}", flush=True)
+        rows = compare(names, extra, Path(tmp), progress=not args.json)
     if args.json:
         print(json.dumps(rows, indent=2))
     return 0 if all(r["metrics_equal"] for r in rows) else 1
