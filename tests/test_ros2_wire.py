@@ -158,6 +158,8 @@ def _cases(rng):
             twist_cov=_spd(rng, 6))),
         rm.CLOCK: (rm.clock_msg, rm.clock_fields, dict(t_ns=123_456_789_012)),
         rm.STRING: (rm.string_msg, rm.string_fields, dict(data=json.dumps({"robot": "robot_a1", "healthy": True}))),
+        rm.FLOAT64_MULTI_ARRAY: (rm.ticked_array_msg, rm.ticked_array_fields,
+                                 dict(tick=2 ** 40 + 7, values=np.r_[rng.normal(size=40), np.nan, -np.inf])),
     }
 
 

@@ -31,8 +31,9 @@ WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
 ODOMETRY = "nav_msgs/msg/Odometry"
 CLOCK = "rosgraph_msgs/msg/Clock"
 STRING = "std_msgs/msg/String"
+FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
 TYPES = (IMU, MAGNETIC_FIELD, NAV_SAT_FIX, FLUID_PRESSURE, POSE_STAMPED, TWIST_STAMPED, WRENCH_STAMPED,
-         ODOMETRY, CLOCK, STRING)
+         ODOMETRY, CLOCK, STRING, FLOAT64_MULTI_ARRAY)
 
 _S = math.sqrt(0.5)
 CDR_LE_HEADER = b"\x00\x01\x00\x00"  # encapsulation: plain CDR, little-endian
@@ -395,3 +396,30 @@ def string_msg(data: str):
 
 def string_fields(msg) -> dict:
     return dict(data=msg.data)
+
+
+TICKED_LABEL = "tick,values"
+
+
+def ticked_array_msg(tick: int, values):
+    """std_msgs/Float64MultiArray of ``[tick, values...]``: a lockstep message (``net.lockstep``), the physics tick
+    it belongs to first (exact in a float64 below 2**53), its one dimension labelled ``tick,values``."""
+    v = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
+    data = np.empty(v.size + 1)
+    data[0] = float(tick)
+    data[1:] = v
+    dim = _T["std_msgs/msg/MultiArrayDimension"](label=TICKED_LABEL, size=data.size, stride=data.size)
+    return _T[FLOAT64_MULTI_ARRAY](layout=_T["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0), data=data)
+
+
+def ticked_array_fields(msg) -> dict | None:
+    """(tick, values) of a ``ticked_array_msg``, or None when it is not one (another layout, a tick that is not
+    a whole non-negative number)."""
+    dims, data = msg.layout.dim, msg.data
+    if len(dims) != 1 or dims[0].label != TICKED_LABEL or dims[0].size != len(data) or msg.layout.data_offset:
+        return None
+    tick = float(data[0]) if len(data) else math.nan
+    if not (tick >= 0.0 and tick == int(tick)):
+        return None
+    return dict(tick=int(tick), values=np.asarray(data[1:], dtype=np.float64))
+

@@ -25,6 +25,22 @@ from swarmgnc.net.ros2_names import PUBLISHER, SENSOR_DATA, NodeName, QoS, data_
 
 
 class Ros2Context:
+    """One rmw context on ``session``. Use ``Ros2Context.of(session)`` where several parts of a process share a
+    session: rmw_zenoh numbers the nodes and entities of a session from one counter, and two counters on one
+    session would give two nodes the same id."""
+
+    _of_session: dict[int, "Ros2Context"] = {}
+
+    @classmethod
+    def of(cls, session, domain: int = 0) -> "Ros2Context":
+        """The one context of ``session`` in ``domain`` (made at the first call)."""
+        ctx = cls._of_session.get(id(session))
+        if ctx is None or ctx.session is not session:
+            ctx = cls._of_session[id(session)] = cls(session, domain)
+        elif ctx.domain != domain:
+            raise UserError(f"session already has a ROS context in domain {ctx.domain}, not {domain}")
+        return ctx
+
     def __init__(self, session, domain: int = 0, zid: str | None = None, clock: Callable[[], int] = time.time_ns):
         self.session = session
         self.domain = domain
@@ -46,6 +62,8 @@ class Ros2Context:
         for n in reversed(self._nodes):
             n.close()
         self._nodes.clear()
+        if Ros2Context._of_session.get(id(self.session)) is self:
+            del Ros2Context._of_session[id(self.session)]
 
 
 class Ros2Node:
@@ -56,8 +74,9 @@ class Ros2Node:
         self._token = context.session.liveliness().declare_token(self.token_key)
         self._publishers: list[Ros2Publisher] = []
 
-    def publisher(self, topic: str, ros_type: str, qos: QoS = SENSOR_DATA) -> Ros2Publisher:
-        p = Ros2Publisher(self, self.context.next_id(), topic, ros_type, qos)
+    def publisher(self, topic: str, ros_type: str, qos: QoS = SENSOR_DATA, **options) -> Ros2Publisher:
+        """``options``: passed to the session's ``declare_publisher`` (e.g. Zenoh's congestion control)."""
+        p = Ros2Publisher(self, self.context.next_id(), topic, ros_type, qos, **options)
         self._publishers.append(p)
         return p
 
@@ -71,7 +90,7 @@ class Ros2Node:
 
 
 class Ros2Publisher:
-    def __init__(self, node: Ros2Node, eid: int, topic: str, ros_type: str, qos: QoS):
+    def __init__(self, node: Ros2Node, eid: int, topic: str, ros_type: str, qos: QoS, **options):
         self.ros_type = ros_type
         self.type_hash = ros2_messages.type_hash(ros_type)
         self.key = data_key(node.name.domain, topic, ros_type, self.type_hash)
@@ -81,7 +100,7 @@ class Ros2Publisher:
         session = node.context.session
         # the publisher exists before its token announces it, so a subscriber that reacts to the token
         # does not miss the first samples for want of a route
-        self._publisher = session.declare_publisher(self.key)
+        self._publisher = session.declare_publisher(self.key, **options)
         self._token = session.liveliness().declare_token(self.token_key)
         self.sequence_number = 0
 
@@ -89,11 +108,15 @@ class Ros2Publisher:
         """Encode and put ``msg``; returns the attachment sent with it."""
         if getattr(msg, "__msgtype__", None) != self.ros_type:
             raise UserError(f"publisher of {self.ros_type} given a {getattr(msg, '__msgtype__', type(msg).__name__)}")
+        return self.put(ros2_messages.encode(msg))
+
+    def put(self, cdr: bytes) -> Attachment:
+        """Put CDR bytes already encoded as this publisher's type, with the attachment; returns it."""
         if self._publisher is None:
             raise UserError(f"publisher on {self.key} is closed")
         self.sequence_number += 1
         att = Attachment(self.sequence_number, int(self._clock()), self.gid)
-        self._publisher.put(ros2_messages.encode(msg), attachment=att.encode())
+        self._publisher.put(cdr, attachment=att.encode())
         return att
 
     def close(self) -> None:
