@@ -372,3 +372,14 @@ def test_imu_sample_and_tokens_cross_two_zenoh_peers():
         if b is not None:
             b.close()
         a.close()
+
+
+def test_ticked_arrays_keep_negative_ticks_and_refuse_other_layouts():
+    back = rm.ticked_array_fields(rm.decode(rm.encode(rm.ticked_array_msg(-9, [1.0, 2.0])), rm.FLOAT64_MULTI_ARRAY))
+    assert back["tick"] == -9 and back["values"].tolist() == [1.0, 2.0]
+    plain = rm.TYPESTORE.types[rm.FLOAT64_MULTI_ARRAY](
+        layout=rm.TYPESTORE.types["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0), data=np.array([3.0, 1.0]))
+    assert rm.ticked_array_fields(plain) is None  # a Float64MultiArray of someone else's
+    half = rm.ticked_array_msg(3, [1.0])
+    half.data[0] = 2.5
+    assert rm.ticked_array_fields(half) is None

@@ -1,61 +1,73 @@
 """The lockstep exchange of the networked simulator (issue 12, stage 2): keys, messages and a blocking inbox.
 
-Every message is one Zenoh put of little-endian float64 values: ``[step, n, values...]`` — the physics tick it
-belongs to and how many values follow (what a receiver checks before it uses a sample). The processes and what
-they exchange (docs/network.md, "Processes"):
+Every message is a ROS 2 std_msgs/Float64MultiArray (``ros2_messages.ticked_array_msg``): ``data = [tick,
+values...]`` — the physics tick it belongs to, then its values — with one dimension labelled ``tick,values``; a
+receiver checks the tick and the number of values before it uses a sample. Each goes on its topic's rmw_zenoh
+data key (``<d>/<topic>/std_msgs::msg::dds_::Float64MultiArray_/RIHS01_...``) with rmw_zenoh's attachment, from a
+publisher with its liveliness tokens (node ``/<owner>/lockstep``), so ROS 2 nodes on rmw_zenoh see and echo them.
+The processes and what they exchange (docs/network.md, "Processes"):
 
-| key | from → to | values |
+| topic | from → to | values |
 |---|---|---|
-| ``<d>/sim/<id>/records`` | sim → robot | the robot's sensor records of one control period (``sim.split``) |
-| ``<d>/<id>/swarmgnc/reply`` | robot → sim | its onboard reply of a control tick (rotor speeds, speed command) |
-| ``<d>/<id>/swarmgnc/estimate`` | robot → robots, coordinator | at a guidance tick: its estimate, navigation output |
-| ``<d>/coordinator/guidance`` | coordinator → robots | at a guidance tick: the tasks' targets, arming, safety inputs |
-| ``<d>/sim/plant`` | sim → coordinator | at a guidance tick: the plants' states (the record, the safety metrics) |
-| ``<d>/coordinator/stop`` | coordinator → all | the run is over |
-| ``<d>/clock/...`` | sim → all | rosgraph_msgs/Clock (ROS's /clock, rmw_zenoh format) at each guidance tick |
+| ``/sim/<id>/records`` | sim → robot | the robot's sensor records of one control period (``sim.split``) |
+| ``/<id>/swarmgnc/reply`` | robot → sim | its onboard reply of a control tick (rotor speeds, speed command) |
+| ``/<id>/swarmgnc/estimate`` | robot → robots, coordinator | at a guidance tick: its estimate, navigation output |
+| ``/coordinator/guidance`` | coordinator → robots | at a guidance tick: the tasks' targets, arming, safety inputs |
+| ``/sim/plant`` | sim → coordinator | at a guidance tick: the plants' states (the record, the safety metrics) |
+| ``/coordinator/stop`` | coordinator → all | the run is over |
+| ``/clock`` | sim → all | rosgraph_msgs/Clock (ROS's /clock) at each guidance tick |
 
-Keys sit under each sender's own prefix (``sim``, ``<id>``, ``coordinator``), the ones the TLS router's access
-control gives it (docs/network.md, Security). Presence: each process declares the liveliness token
+Keys sit under each sender's own prefix (``<d>/sim``, ``<d>/<id>``, ``<d>/coordinator``), the ones the TLS
+router's access control gives it (docs/network.md, Security). Presence: each process declares the liveliness token
 ``<d>/<who>/swarmgnc/ready`` once its subscribers are declared; the simulator starts when it sees all of them.
-Publishers are reliable with congestion control BLOCK (lockstep loses nothing) and express (no batching delay).
+Publishers are reliable with congestion control BLOCK (lockstep loses nothing; rmw_zenoh's KEEP_ALL) and express
+(no batching delay).
 """
 
 from __future__ import annotations
 
 import collections
 import queue
-import struct
 import time
 
-import numpy as np
-
 from swarmgnc.core.errors import UserError
+from swarmgnc.net import ros2_messages as rm
+from swarmgnc.net.ros2_names import KEEP_ALL, QoS, data_key
+from swarmgnc.net.ros2_node import Ros2Context
 
 DOMAIN = 0
+MESSAGE_TYPE = rm.FLOAT64_MULTI_ARRAY
+_TYPE_HASH = rm.type_hash(MESSAGE_TYPE)
+QOS = QoS(history=KEEP_ALL)
+
+
+def topic_key(topic: str, d: int = DOMAIN) -> str:
+    """The rmw_zenoh data key of a lockstep topic."""
+    return data_key(d, topic, MESSAGE_TYPE, _TYPE_HASH)
 
 
 def records_key(rid: str, d: int = DOMAIN) -> str:
-    return f"{d}/sim/{rid}/records"
+    return topic_key(f"/sim/{rid}/records", d)
 
 
 def reply_key(rid: str, d: int = DOMAIN) -> str:
-    return f"{d}/{rid}/swarmgnc/reply"
+    return topic_key(f"/{rid}/swarmgnc/reply", d)
 
 
 def estimate_key(rid: str, d: int = DOMAIN) -> str:
-    return f"{d}/{rid}/swarmgnc/estimate"
+    return topic_key(f"/{rid}/swarmgnc/estimate", d)
 
 
 def guidance_key(d: int = DOMAIN) -> str:
-    return f"{d}/coordinator/guidance"
+    return topic_key("/coordinator/guidance", d)
 
 
 def plant_key(d: int = DOMAIN) -> str:
-    return f"{d}/sim/plant"
+    return topic_key("/sim/plant", d)
 
 
 def stop_key(d: int = DOMAIN) -> str:
-    return f"{d}/coordinator/stop"
+    return topic_key("/coordinator/stop", d)
 
 
 def ready_token(who: str, d: int = DOMAIN) -> str:
@@ -63,19 +75,17 @@ def ready_token(who: str, d: int = DOMAIN) -> str:
 
 
 def encode(step: int, values) -> bytes:
-    v = np.ascontiguousarray(values, dtype="<f8").reshape(-1)
-    return struct.pack("<dd", float(step), float(v.size)) + v.tobytes()
+    return rm.encode(rm.ticked_array_msg(step, values))
 
 
 def decode(raw: bytes):
-    """(step, values) of a message, or None when it is not one (too short, a count that does not match, a
-    step that is not a whole number)."""
-    if len(raw) < 16 or len(raw) % 8:
+    """(step, values) of a message, or None when it is not one (not a Float64MultiArray's CDR, another layout, a
+    tick that is not a whole number)."""
+    try:
+        got = rm.ticked_array_fields(rm.decode(raw, MESSAGE_TYPE))
+    except rm.MessageError:
         return None
-    step, n = struct.unpack_from("<dd", raw)
-    if not (step == step and n == n) or n != (len(raw) - 16) // 8 or step != int(step):
-        return None
-    return int(step), np.frombuffer(raw, dtype="<f8", offset=16)
+    return None if got is None else (got["tick"], got["values"])
 
 
 class Stopped(Exception):
@@ -160,9 +170,19 @@ class Inbox:
 
 
 def publisher(session, key: str):
+    """A reliable, blocking publisher on a lockstep ``key`` (``topic_key``), declared as rmw_zenoh declares one:
+    the node ``/<owner>/lockstep`` of the topic's first name and the publisher's tokens; ``put(encode(...))``
+    adds the attachment."""
     import zenoh
 
-    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+    domain, _, rest = key.partition("/")
+    topic = "/" + rest.rsplit("/", 2)[0]
+    owner = topic.split("/")[1]
+    node = Ros2Context.of(session, int(domain)).node_once(f"/{owner}", "lockstep")
+    pub = node.publisher(topic, MESSAGE_TYPE, QOS, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+    if pub.key != key:
+        raise UserError(f"not a lockstep key: {key}")
+    return pub
 
 
 def wait_for_tokens(session, who, timeout: float) -> None:

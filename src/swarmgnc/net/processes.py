@@ -119,7 +119,7 @@ def serve(args) -> int:
                      watch=["coordinator", *team.ids])
     records = [ls.publisher(session, ls.records_key(r)) for r in team.ids]
     plant_pub = ls.publisher(session, ls.plant_key())
-    ctx = Ros2Context(session)
+    ctx = Ros2Context.of(session)
     clock = ctx.node("/sim", "clock").publisher("/clock", rm.CLOCK, RELIABLE_10)
     token = session.liveliness().declare_token(ls.ready_token("sim"))
     widths = [side.reply.size for side in team.onboard]

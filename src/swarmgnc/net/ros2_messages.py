@@ -414,12 +414,12 @@ def ticked_array_msg(tick: int, values):
 
 def ticked_array_fields(msg) -> dict | None:
     """(tick, values) of a ``ticked_array_msg``, or None when it is not one (another layout, a tick that is not
-    a whole non-negative number)."""
+    a whole number; ticks before the first physics step are negative)."""
     dims, data = msg.layout.dim, msg.data
     if len(dims) != 1 or dims[0].label != TICKED_LABEL or dims[0].size != len(data) or msg.layout.data_offset:
         return None
     tick = float(data[0]) if len(data) else math.nan
-    if not (tick >= 0.0 and tick == int(tick)):
+    if not (math.isfinite(tick) and tick == int(tick)):
         return None
     return dict(tick=int(tick), values=np.asarray(data[1:], dtype=np.float64))
 

@@ -57,6 +57,13 @@ class Ros2Context:
         self._nodes.append(n)
         return n
 
+    def node_once(self, namespace: str, name: str) -> Ros2Node:
+        """The node of that namespace and name declared in this context, declared now if it is not yet."""
+        for n in self._nodes:
+            if n.name.namespace == namespace and n.name.name == name:
+                return n
+        return self.node(namespace, name)
+
     def close(self) -> None:
         """Undeclare everything (peers see the tokens' DELETE)."""
         for n in reversed(self._nodes):
