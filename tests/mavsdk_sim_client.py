@@ -1,18 +1,22 @@
 """A MAVSDK-Python 4 ground station flying one simulated swarmgnc drone; run as a subprocess by test_mavlink_sim.py.
 
-Usage: python tests/mavsdk_sim_client.py PORT SPEED (survey | cross NORTH EAST) — listens on udpin://127.0.0.1:PORT.
-`survey`: telemetry, parameters, a lawn-mower mission flown to completion, 5 s of offboard velocity, return to
-launch. `cross`: takes off and flies straight to the point NORTH, EAST m from its launch, then lands there.
+Usage: python tests/mavsdk_sim_client.py PORT SPEED (survey | cross NORTH EAST | offboard) — listens on
+udpin://127.0.0.1:PORT. `survey`: telemetry, parameters, a lawn-mower mission flown to completion, 5 s of offboard
+velocity, return to launch. `cross`: takes off and flies straight to the point NORTH, EAST m from its launch, then
+lands there. `offboard`: yaw, yaw rate, acceleration and position + velocity setpoints, a landing on a setpoint
+at the ground, then a LAND command in offboard.
 SPEED is the run's real-time factor: simulated waits are divided by it. Prints one JSON line.
 """
 import asyncio
+import contextlib
 import math
 import sys
 import time
 
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.offboard import (AccelerationNed, OffboardAsync, PositionNedYaw, VelocityBodyYawspeed,
+                                             VelocityNedYaw)
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode, LandedState
@@ -133,8 +137,101 @@ async def cross(port: int, speed: float, north: float, east: float) -> dict:
     return out
 
 
+async def _pv(tel):
+    pv = await tel.position_velocity_ned()
+    return [pv.position.north_m, pv.position.east_m, pv.position.down_m], [pv.velocity.north_m_s,
+                                                                            pv.velocity.east_m_s, pv.velocity.down_m_s]
+
+
+async def _yaw(tel):
+    return (await tel.attitude_euler()).yaw_deg
+
+
+async def _clock(tel) -> float:
+    """The vehicle's clock (simulated s): ATTITUDE's time_boot_ms, through MAVSDK."""
+    return (await tel.attitude_euler()).timestamp_us / 1e6
+
+
+async def offboard_flight(port: int, speed: float) -> dict:
+    """Offboard setpoints of every kind MAVSDK sends, each for a few simulated seconds; every time is the
+    vehicle's (simulated, read from its telemetry: a loaded machine makes the run fall behind the wall clock) and
+    every position local NED (m)."""
+    out = {}
+
+    async def wait(s):
+        end = await _clock(tel) + s
+        while await _clock(tel) < end:
+            await asyncio.sleep(0.02)
+
+    async with autopilot(port) as system:
+        tel, action, off = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
+        await ready(tel, action, speed)
+        await action.set_takeoff_altitude(3.0)
+        await action.takeoff()
+        await until(tel.in_air, lambda x: x, 10.0)
+        await until(tel.flight_mode, lambda m: m == FlightMode.HOLD, 20.0 / speed + 5.0)
+        await wait(1.0)
+        p0, _ = await _pv(tel)
+        out["yaw0"] = await _yaw(tel)
+        # position + velocity with a yaw: hold here, turn to east
+        await off.set_position_velocity_ned(PositionNedYaw(p0[0], p0[1], -3.0, 90.0), VelocityNedYaw(0, 0, 0, 90.0))
+        await wait(1.0)
+        await off.start()
+        out["mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 3.0)).name
+        await wait(4.0)
+        out["yaw_set"] = await _yaw(tel)
+        out["held"] = (await _pv(tel))[0]
+        # yaw rate in the body frame: 30 deg/s for 3 s, no motion
+        await off.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 30.0))
+        t0, y0 = await _clock(tel), await _yaw(tel)
+        await wait(3.0)
+        t1, y1 = await _clock(tel), await _yaw(tel)
+        out["yaw_turned"] = ((y1 - y0 + 180.0) % 360.0 - 180.0) / (t1 - t0) * 3.0   # per 3 simulated s
+        # acceleration alone: 1 m/s² north, towards d2 hovering 10 m north of the launch point
+        await off.set_acceleration_ned(AccelerationNed(1.0, 0.0, 0.0))
+        t0, (_, v0) = await _clock(tel), await _pv(tel)
+        await wait(2.0)
+        t1, (_, v1) = await _clock(tel), await _pv(tel)
+        out["acc_dv"] = [(b - a) / (t1 - t0) * 2.0 for a, b in zip(v0, v1)]   # per 2 simulated s
+        await wait(5.0)
+        out["acc_end"] = (await _pv(tel))[0]
+        # position + velocity feed-forward back to 4 m north of the launch, heading north
+        goal = [p0[0] + 4.0, p0[1], -2.0]
+        await off.set_position_velocity_ned(PositionNedYaw(*goal, 0.0), VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        await wait(12.0)
+        out["pv_error"] = [b - a for a, b in zip(goal, (await _pv(tel))[0])]
+        out["yaw_back"] = await _yaw(tel)
+        # land on a setpoint at the ground (local z 0: the launch height); PX4 detects it and disarms
+        await off.set_position_ned(PositionNedYaw(goal[0], goal[1], 0.0, 0.0))
+        await until(tel.landed_state, lambda s: s == LandedState.ON_GROUND, 30.0 / speed + 5.0)
+        t_landed = await _clock(tel)
+        out["landed_mode"] = FlightMode(await tel.flight_mode()).name
+        await until(tel.armed, lambda x: not x, 10.0 / speed + 3.0)
+        out["disarm_after_s"] = await _clock(tel) - t_landed
+        out["landed_at"] = (await _pv(tel))[0]
+        with contextlib.suppress(Exception):
+            await off.stop()
+        # again, and land with the LAND command while in offboard
+        await ready(tel, action, speed)
+        await action.takeoff()
+        await until(tel.flight_mode, lambda m: m == FlightMode.HOLD, 20.0 / speed + 5.0)
+        await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        await wait(1.0)
+        await off.start()
+        await until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 3.0)
+        await wait(1.0)
+        await action.land()
+        out["land_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.LAND, 3.0)).name
+        await until(tel.landed_state, lambda s: s == LandedState.ON_GROUND, 30.0 / speed + 5.0)
+        t_landed = await _clock(tel)
+        await until(tel.armed, lambda x: not x, 10.0 / speed + 3.0)
+        out["land_disarm_after_s"] = await _clock(tel) - t_landed
+    return out
+
+
 if __name__ == "__main__":
     import json
     port, speed, run = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
-    coro = survey(port, speed) if run == "survey" else cross(port, speed, float(sys.argv[4]), float(sys.argv[5]))
+    coro = survey(port, speed) if run == "survey" else offboard_flight(port, speed) if run == "offboard" else \
+        cross(port, speed, float(sys.argv[4]), float(sys.argv[5]))
     print(json.dumps(asyncio.run(coro)), flush=True)

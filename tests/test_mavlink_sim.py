@@ -20,6 +20,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 mavutil = pytest.importorskip("pymavlink.mavutil")
@@ -142,6 +143,50 @@ def test_mavsdk_flies_a_survey_offboard_and_returns(tmp_path):
     assert m["collisions"] == 0 and metrics["robots"]["d1"]["distance_m"] > 60.0
     assert m["events"]["photo"] == 2   # the two TAKE_PHOTO items (IMAGE_START_CAPTURE), as swarmgnc events
     assert 40.0 <= out["position_hz"] <= 55.0 and 40.0 <= out["attitude_hz"] <= 55.0   # 50 Hz ticks cap them
+
+
+def test_mavsdk_offboard_acceleration_yaw_and_landing_on_setpoints(tmp_path):
+    """MAVSDK's offboard setpoints flown through the field and the safety layer: a yaw, a yaw rate, an
+    acceleration through where another drone hovers (kept apart), position + velocity, a landing on a setpoint at
+    the ground (landed, then disarmed after COM_DISARM_LAND), and LAND in offboard."""
+    pytest.importorskip("mavsdk")
+    speed = 3.0
+    path = tmp_path / "offboard.yaml"
+    path.write_text(f"name: offboard\ndescription: one drone for MAVSDK, one hovering in its way\nworld:\n"
+                    f"  origin: {ORIGIN}\nrobots:\n"
+                    "  - {id: d1, kind: quadrotor, preset: aero, initial: {position: [0.0, 0.0, 0.0]}}\n"
+                    "  - {id: d2, kind: quadrotor, preset: aero, initial: {position: [8.0, 0.0, 0.0]}}\n"
+                    "tasks:\n  - {type: takeoff, robots: [d2], altitude_m: 3.0}\n"
+                    "run: {duration_s: 60, physics_hz: 500, guidance_hz: 50, log_hz: 10}\n")
+    run = LiveRun(tmp_path, path, 2, speed)
+    try:
+        out = result(mavsdk_client(run.remote, speed, "offboard"), timeout=240.0)
+    finally:
+        metrics = run.stop()
+    print(json.dumps(out))
+    print(json.dumps({"mission": metrics["mission"], "outcome": metrics["outcome"], "d2": metrics["robots"]["d2"]}))
+    assert out["mode"] == "OFFBOARD"
+    # the yaw setpoint: east, from north, slewed at MC_YAWRATE_MAX and settled in 4 s
+    assert abs(out["yaw0"]) < 5.0 and out["yaw_set"] == pytest.approx(90.0, abs=5.0)
+    assert np.allclose(out["held"][:2], [0.0, 0.0], atol=0.5) and out["held"][2] == pytest.approx(-3.0, abs=0.3)
+    # 30 deg/s for 3 s
+    assert out["yaw_turned"] == pytest.approx(90.0, abs=15.0)
+    # 1 m/s² for 2 s: the field follows the accelerating carrot a little behind
+    assert 1.2 < out["acc_dv"][0] < 2.4 and abs(out["acc_dv"][1]) < 0.5 and abs(out["acc_dv"][2]) < 0.5
+    # on through d2, hovering 8 m north: the field and the safety layer keep them apart (d2, a swarmgnc drone,
+    # gives way too), as for any other command
+    m = metrics["mission"]
+    assert m["collisions"] == 0 and metrics["outcome"]["crashes"] == 0 and metrics["outcome"]["below_ground"] == 0
+    assert m["min_separation_m"] > 0.2 and m["repulsion_active_s"] > 0.0 and out["acc_end"][0] > 8.0
+    # position + velocity: at the goal, heading north again
+    assert np.allclose(out["pv_error"], 0.0, atol=0.5) and abs(out["yaw_back"]) < 5.0
+    # the setpoint at the ground lands it where it is, still in OFFBOARD; COM_DISARM_LAND (2 s) later, disarmed
+    # (armed is read from the 1 Hz HEARTBEAT: up to a second late)
+    assert out["landed_mode"] == "OFFBOARD" and abs(out["landed_at"][2]) < 0.3
+    assert np.allclose(out["landed_at"][:2], [4.0, 0.0], atol=0.7)
+    assert 1.5 < out["disarm_after_s"] < 4.0
+    # LAND in offboard: AUTO.LAND, landed, disarmed the same COM_DISARM_LAND later
+    assert out["land_mode"] == "LAND" and 1.5 < out["land_disarm_after_s"] < 4.0
 
 
 def test_three_drones_cross_and_the_safety_layer_keeps_them_apart(tmp_path):

@@ -409,24 +409,126 @@ class _Msg:
         self.__dict__.update(kw)
 
 
+LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
+EAST = np.array([math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)])   # yaw 90°
+
+
 def test_setpoint_masks_and_frames():
     from swarmgnc.mavlink import offboard as ob
     base = dict(x=1.0, y=2.0, z=-3.0, vx=0.5, vy=0.0, vz=0.0, afx=0.0, afy=0.0, afz=0.0, yaw=0.3, yaw_rate=0.1)
-    sp = ob.from_local(_Msg(coordinate_frame=1, type_mask=2552, **base), 0.0)     # MAVSDK position NED
+    sp = ob.from_local(_Msg(coordinate_frame=1, type_mask=2552, **base), LEVEL)     # MAVSDK position NED
     assert np.allclose(sp.position, [1, 2, -3]) and sp.velocity is None and sp.yaw == 0.3 and sp.yaw_rate is None
-    sp = ob.from_local(_Msg(coordinate_frame=1, type_mask=2503, **base), 0.0)     # MAVSDK velocity NED
+    sp = ob.from_local(_Msg(coordinate_frame=1, type_mask=2503, **base), LEVEL)     # MAVSDK velocity NED
     assert sp.position is None and np.allclose(sp.velocity, [0.5, 0, 0]) and sp.yaw == 0.3
-    sp = ob.from_local(_Msg(coordinate_frame=8, type_mask=1479, **base), math.pi / 2)   # body velocity, yaw 90°
+    sp = ob.from_local(_Msg(coordinate_frame=8, type_mask=1479, **base), EAST)   # body velocity, yaw 90°
     assert sp.position is None and np.allclose(sp.velocity, [0, 0.5, 0]) and sp.yaw_rate == 0.1
-    sp = ob.from_local(_Msg(coordinate_frame=1, type_mask=0b110111111110, **base), 0.0)  # x only
+    sp = ob.from_local(_Msg(coordinate_frame=1, type_mask=0b110111111110, **base), LEVEL)  # x only
     assert sp.position[0] == 1.0 and np.isnan(sp.position[1:]).all()
-    assert ob.from_local(_Msg(coordinate_frame=7, type_mask=2552, **base), 0.0) is None     # a frame PX4 refuses
-    assert ob.from_local(_Msg(coordinate_frame=1, type_mask=512 | 7 | 56, **base), 0.0) is None   # force
+    assert ob.from_local(_Msg(coordinate_frame=7, type_mask=2552, **base), LEVEL) is None     # a frame PX4 refuses
+    assert ob.from_local(_Msg(coordinate_frame=1, type_mask=512 | 7 | 56, **base), LEVEL) is None   # force
     g = dict(base, lat_int=int(47.3978 * 1e7), lon_int=int(8.5456 * 1e7), alt=10.0)
     g.pop("x"), g.pop("y"), g.pop("z")
     sp = ob.from_global(_Msg(coordinate_frame=6, type_mask=2552, **g), lambda la, lo, a: (la, lo, a), 488.0)
     assert np.allclose(sp.position, [47.3978, 8.5456, 498.0])
     assert ob.from_global(_Msg(coordinate_frame=1, type_mask=2552, **g), lambda *a: a, 488.0) is None
+
+
+def test_px4s_accepted_and_flown_type_masks():
+    """PX4's two steps (offboard.py): the receiver refuses FORCE with an acceleration and yaw alone; the
+    position controller flies only setpoints with every axis covered and x, y paired."""
+    from swarmgnc.mavlink import offboard as ob
+    base = dict(x=1.0, y=2.0, z=-3.0, vx=0.5, vy=0.0, vz=0.0, afx=0.2, afy=-0.1, afz=0.0, yaw=0.3, yaw_rate=0.1)
+
+    def local(mask, frame=1, q=LEVEL):
+        return ob.from_local(_Msg(coordinate_frame=frame, type_mask=mask, **base), q)
+    acc_only = local(0b110000111111)                      # MAVSDK set_acceleration_ned: 3135
+    assert acc_only.position is None and acc_only.velocity is None and np.allclose(acc_only.acceleration, [0.2, -0.1, 0])
+    full = local(0)                                       # position, velocity and acceleration: feed-forwards
+    assert all(v is not None for v in (full.position, full.velocity, full.acceleration)) and full.yaw == 0.3
+    assert local(0b001111111111) is None                  # yaw and yaw rate alone: "invalid", no proof of life
+    assert local(0b111111111111) is None
+    assert local(512 | 0b110000111111) is None            # force
+    assert local(512 | 0b110111000111) is not None        # FORCE set but no acceleration given: PX4 takes it
+    body = local(0b110111000000 | 1 << 4, frame=8, q=EAST)   # body frame, vy masked: PX4 drops the whole velocity
+    assert body is None                                   # (position ignored too: nothing left)
+    body = local(0b110000000111, frame=8, q=EAST)         # body velocity and acceleration: rotated by the attitude
+    assert np.allclose(body.velocity, [0, 0.5, 0]) and np.allclose(body.acceleration, [0.1, 0.2, 0])
+    assert local(0x2000 | 2552).position is not None      # old PX4's "land" bit: read by nobody now
+    # flown, or PX4's failsafe setpoint (stop)
+    assert ob.flyable(acc_only) and ob.flyable(full) and ob.flyable(local(2552)) and ob.flyable(local(2503))
+    assert ob.flyable(local(0b110111111000 ^ 0b100100))   # x, y positions and a z velocity: every axis covered
+    assert not ob.flyable(local(0b110111111110))          # x only
+    assert not ob.flyable(local(0b110111111100))          # x and y, nothing for z
+    assert not ob.flyable(local(0b110111110101 ^ 0b10000))   # x position with y velocity: not paired
+    g = dict(base, lat_int=int(47.3978 * 1e7), lon_int=int(8.5456 * 1e7), alt=10.0)
+    g.pop("x"), g.pop("y"), g.pop("z")
+    part = ob.from_global(_Msg(coordinate_frame=6, type_mask=0b110111111100 ^ 0b100000, **g),
+                          lambda la, lo, a: (la, lo, a), 488.0)   # lat/lon without alt: PX4 takes none of it
+    assert part.position is None and np.allclose(part.velocity, [np.nan, np.nan, 0.0], equal_nan=True)
+
+
+def test_acceleration_yaw_rate_and_refused_masks_flown_by_pymavlink(served):
+    """An acceleration-only stream accelerates the vehicle at about that rate with a yaw rate turning it; the
+    masks PX4 refuses are ignored and counted, the ones it would not fly stop it (counted too)."""
+    assert served.command(400, 1) == 0
+    assert served.command(22, NAN, 0, 0, NAN, NAN, NAN, 488.0 + 3.0) == 0
+    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 2) is not None
+    time.sleep(1.0)
+
+    def stream(seconds, mask, *, a=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), yaw_rate=0.0):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            served.c.mav.set_position_target_local_ned_send(0, 1, 1, 1, mask, 0, 0, 0, *v, *a, 0, yaw_rate)
+            time.sleep(0.05)
+
+    acc, hold = 0b010000111111, 0b110111000111          # acceleration and yaw rate; velocity
+    stream(0.5, hold)
+    assert served.command(176, 1, 6, 0) == 0
+    with served.loop.lock:
+        v0, yaw0 = served.vehicle.vel.copy(), served.vehicle.yaw
+    t0 = time.monotonic()
+    stream(1.5, acc, a=(1.0, 0.0, 0.0), yaw_rate=0.5)
+    with served.loop.lock:
+        v1, yaw1, mode = served.vehicle.vel.copy(), served.vehicle.yaw, served.vehicle.mode
+    dt = time.monotonic() - t0
+    assert mode is Mode.OFFBOARD
+    assert (v1 - v0)[0] == pytest.approx(dt, rel=0.15) and abs((v1 - v0)[1]) < 1e-6
+    assert yaw1 - yaw0 == pytest.approx(0.5 * dt, rel=0.15)
+    before = dict(served.ep.counts)
+    stream(0.5, 512 | 0b110000111111, a=(5.0, 0.0, 0.0))   # force: refused, so the vehicle coasts on
+    stream(0.3, 0b110111111100, v=(3.0, 0.0, 0.0))         # x and y, nothing for z: PX4 would stop it
+    with served.loop.lock:
+        v2 = served.vehicle.vel.copy()
+    counts = served.ep.counts
+    assert counts["setpoints_rejected"] - before.get("setpoints_rejected", 0) >= 8
+    assert counts["setpoints_unflyable"] - before.get("setpoints_unflyable", 0) >= 4
+    assert np.allclose(v2, 0.0)
+    # the refused ones kept nothing alive: still OFFBOARD only thanks to the unflyable ones (proof of life)
+    assert served.mode()[0] is Mode.OFFBOARD
+
+
+def test_offboard_landing_on_a_setpoint_then_auto_disarm(served):
+    """A position setpoint at the ground lands the vehicle in OFFBOARD; COM_DISARM_LAND later it disarms."""
+    assert served.command(400, 1) == 0
+    assert served.command(22, NAN, 0, 0, NAN, NAN, NAN, 488.0 + 1.0) == 0
+    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 2) is not None
+    time.sleep(0.5)
+    end = time.monotonic() + 10.0   # a unit-gain position loop: 1 m to within GROUND_TOL_M in about 4 s
+    landed_at = disarmed_at = None
+    while time.monotonic() < end and disarmed_at is None:
+        served.c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, 0, 0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        if served.vehicle.mode is not Mode.OFFBOARD:
+            served.command(176, 1, 6, 0, timeout=0.2)
+        with served.loop.lock:
+            landed, armed = served.vehicle.landed, served.vehicle.armed
+        if landed == 1 and landed_at is None and served.vehicle.mode is Mode.OFFBOARD:
+            landed_at = time.monotonic()
+        if landed_at is not None and not armed:
+            disarmed_at = time.monotonic()
+        time.sleep(0.05)
+    assert landed_at is not None and disarmed_at is not None
+    assert disarmed_at - landed_at == pytest.approx(2.0, abs=0.3)   # COM_DISARM_LAND
+    assert served.vehicle.mode is Mode.OFFBOARD and served.vehicle.pos[2] == 0.0
 
 
 def test_sitl_ports_and_bad_ids():

@@ -124,6 +124,7 @@ class CompanionRun:
             raise
         engine.team = CompanionTeam(engine, engine.team, self.links)
         self._battery_level = {i: 0 for i in self.links}
+        self._resume: dict[int, list] = {}   # robot index → its tasks left when its link was lost
         self.pacer = WallPacer(speed)
         self._by_fd = {ln.fd: ln for ln in self.links.values()}
 
@@ -133,19 +134,41 @@ class CompanionRun:
 
     def __call__(self, engine, t: float, states) -> None:
         for i, ln in self.links.items():
+            ln.poll()   # a silent link too: its HEARTBEATs may come back
             if ln.silent:
+                if ln.silent_s() <= ln.timeout_s:
+                    self._link_back(engine, i, ln, t)
                 continue
-            ln.poll()
             self._battery(engine, i, ln, t)
             if ln.gone is not None:
                 continue
             if ln.silent_s() > ln.timeout_s:
                 ln.silent = True
+                self._resume[i] = [tk for tk in engine.queues[engine.ids[i]] if not tk.done]
                 self._let_go(engine, i, ln, t, "link_lost", f"no HEARTBEAT for {ln.silent_s():.1f} s")
             elif (mode := ln.taken_over()) is not None:
                 self._let_go(engine, i, ln, t, "taken_over", f"switched to {mode.name} by someone else")
-        live = [fd for fd, ln in self._by_fd.items() if not ln.silent]
-        self.pacer.wait(t, live, lambda fd: self._by_fd[fd].poll())
+        self.pacer.wait(t, list(self._by_fd), lambda fd: self._by_fd[fd].poll())
+
+    def _link_back(self, engine, i: int, ln: CompanionLink, t: float) -> None:
+        """HEARTBEATs again after a ``link_lost``: re-take the vehicle (``link_retaken``: the tasks it had left
+        start again, from the first unfinished one) if ``ln.retakeable()``, else follow its telemetry only
+        (``link_back``, the reason; it stays lost)."""
+        rid = engine.ids[i]
+        ln.silent = False
+        why = ln.retakeable()
+        tasks = self._resume.pop(i, [])
+        if why is not None:
+            engine.bus.publish_event(Event(t, rid, "link_back", {"url": ln.url, "retaken": False, "why": why}))
+            self._say(f"companion: {rid} ({ln.url}): HEARTBEAT back, {why}: not taken back")
+            return
+        ln.retake()
+        engine.take_back(rid, tasks, t)
+        mode = ln.mode.name if ln.mode else "?"
+        engine.bus.publish_event(Event(t, rid, "link_retaken", {"url": ln.url, "mode": mode,
+                                                                "tasks": [tk.kind for tk in tasks]}))
+        self._say(f"companion: {rid} ({ln.url}): HEARTBEAT back, {mode}: taken back"
+                  f" ({', '.join(tk.kind for tk in tasks) or 'no tasks'} again)")
 
     def _battery(self, engine, i: int, ln: CompanionLink, t: float) -> None:
         """A ``battery`` event when the vehicle's reported pack reaches a new PX4 warning level (PX4's default

@@ -31,6 +31,7 @@ SOURCE_SYSTEM, SOURCE_COMPONENT = 199, 191
 MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID = 6, 18, 8
 ARMED_FLAG = 128
 LANDED_ON_GROUND = 1   # MAV_LANDED_STATE_ON_GROUND
+MAV_STATE_CRITICAL = 5  # HEARTBEAT.system_status while a failsafe is active
 # commands
 ARM_DISARM, DO_SET_MODE, NAV_LAND, SET_MESSAGE_INTERVAL = 400, 176, 21, 511
 # position + velocity; acceleration, force, yaw and yaw rate ignored (POSITION_TARGET_TYPEMASK)
@@ -77,6 +78,7 @@ class CompanionLink:
         self.battery_remaining: float | None = None  # fraction of the pack left (BATTERY_STATUS id 0)
         self.battery_voltage: float | None = None    # V, the sum of the cells it reports
         self.last_heartbeat = None  # wall time of the last HEARTBEAT from the autopilot
+        self.system_status = 0      # its MAV_STATE (5 CRITICAL: a failsafe holds it)
         self.gone: str | None = None  # why swarmgnc no longer flies it (None: it does)
         self.silent = False         # gone because it fell silent: its last telemetry stands
         self._flown = False         # OFFBOARD reached in this flight (cleared once landed and disarmed)
@@ -115,6 +117,7 @@ class CompanionLink:
             if src != self.target:
                 return
             self.last_heartbeat = self.clock()
+            self.system_status = int(msg.system_status)
             self.armed = bool(msg.base_mode & ARMED_FLAG)
             self.mode = Mode.from_custom_mode(int(msg.custom_mode))
             if self.mode is Mode.OFFBOARD:
@@ -170,6 +173,28 @@ class CompanionLink:
         if not self._flown or self.mode in (None, Mode.OFFBOARD) or self._own_stall():
             return None
         return None if (self.mode is Mode.LAND and self._land_sent) else self.mode
+
+    def retakeable(self) -> str | None:
+        """After a link loss, with HEARTBEATs back: None when swarmgnc may fly the vehicle again, else why not.
+        Only a vehicle nobody else has chosen a mode for: armed and still in OFFBOARD (the gap was shorter than
+        its COM_OF_LOSS_T, or its failsafe is off), or in HOLD with its failsafe still on (MAV_STATE_CRITICAL:
+        what PX4's offboard-loss failsafe left it in, COM_OBL_RC_ACT Hold, or the hold before its action). Never
+        one a pilot or a ground station switched (POSCTL, manual, a HOLD chosen by hand), nor one its failsafe is
+        bringing home or down (RTL, LAND): a PX4 user expects a mode they picked, or the failsafe they set, to
+        stand."""
+        if not self.armed:
+            return "disarmed"
+        if self.mode is Mode.OFFBOARD or (self.mode is Mode.HOLD and self.system_status == MAV_STATE_CRITICAL):
+            return None
+        name = self.mode.name if self.mode is not None else "an unknown mode"
+        return f"in {name}" + (" chosen by someone else" if self.mode is Mode.HOLD else "")
+
+    def retake(self) -> None:
+        """Fly it again: a fresh setpoint stream, then OFFBOARD once it has run STREAM_BEFORE_S (PX4's rule)."""
+        self.gone, self.silent = None, False
+        self._flown = self._land_sent = False
+        self.stream_since = self._last_setpoint = self._stall_t = None
+        self._sent.pop("offboard", None)
 
     def _own_stall(self) -> bool:
         """swarmgnc's own stream has a gap now, or had one lately: a mode change now is PX4's offboard-loss

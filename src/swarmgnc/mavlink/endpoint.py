@@ -189,7 +189,7 @@ class VehicleEndpoint:
                 self.vehicle.set_mission_current(int(m.seq))
             self.send_mission_current()
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            self._setpoint(ob.from_local(m, telemetry.euler(self.vehicle.state().quaternion)[2]), t)
+            self._setpoint(ob.from_local(m, self.vehicle.state().quaternion), t)
         elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
             self._setpoint(ob.from_global(m, self._to_ned, self.vehicle.state().home_lla[2]), t)
 
@@ -199,6 +199,8 @@ class VehicleEndpoint:
             self.counts["setpoints_rejected"] += 1
             return
         self.counts["setpoints"] += 1
+        if not ob.flyable(sp):   # alive, but PX4's position controller flies its failsafe (stop) instead
+            self.counts["setpoints_unflyable"] += 1
         self.offboard.setpoint(t)
         self.vehicle.offboard_setpoint(sp)
 

@@ -13,11 +13,14 @@ import numpy as np
 import pymap3d
 
 from swarmgnc.mavlink import mission as mi
+from swarmgnc.mavlink import offboard as ob
 from swarmgnc.mavlink.modes import Mode
 from swarmgnc.mavlink.vehicle import (LandedState, MissionItem, MissionState, ParamTable, Setpoint, VehicleEvent,
                                       VehicleState)
 
 ZURICH_HOME = (47.397742, 8.545594, 488.0)   # PX4 SITL's default home
+# this close above the ground is on it (an offboard position loop only creeps towards a setpoint at the ground)
+GROUND_TOL_M = 0.02
 
 
 class FakeVehicle:
@@ -50,6 +53,7 @@ class FakeVehicle:
         self._since_photo = 0.0
         self._item_timer = 0.0
         self._landed_for = 0.0
+        self._flew = False
         self._rtl_phase = ""
         self._events: list[VehicleEvent] = []
         self._t: float | None = None
@@ -73,6 +77,7 @@ class FakeVehicle:
             return False
         self.armed = True
         self._landed_for = 0.0
+        self._flew = False   # PX4 auto-disarms after a landing only once it has taken off since arming
         self._events.append(VehicleEvent("text", text="Armed", severity=6))
         return True
 
@@ -210,17 +215,21 @@ class FakeVehicle:
         return self.landed == LandedState.ON_GROUND
 
     def _ground(self, dt: float) -> None:
-        """Landed state, and PX4's auto-disarm COM_DISARM_LAND seconds after touching down."""
-        if self.pos[2] >= 0.0:
+        """Landed state, and PX4's auto-disarm COM_DISARM_LAND seconds after touching down (once it has flown since
+        it was armed; in any mode: an offboard setpoint at the ground lands it too)."""
+        if self.pos[2] >= -GROUND_TOL_M:
             self.pos[2] = 0.0
-            if self.landed != LandedState.ON_GROUND and self.mode not in (Mode.TAKEOFF, Mode.MISSION, Mode.OFFBOARD):
+            settled = self.mode is Mode.OFFBOARD and self.vel[2] >= 0.0   # not asked to climb
+            if self.landed != LandedState.ON_GROUND and (
+                    settled or self.mode not in (Mode.TAKEOFF, Mode.MISSION, Mode.OFFBOARD)):
                 self.landed = LandedState.ON_GROUND
-            if self.landed == LandedState.ON_GROUND and self.armed and self.mode in (Mode.LAND, Mode.RTL, Mode.MISSION):
+            if self.landed == LandedState.ON_GROUND and self.armed and self._flew:
                 self._landed_for += dt
                 if self._landed_for >= self.table.get("COM_DISARM_LAND"):
                     self.disarm()
         else:
             self._landed_for = 0.0
+            self._flew = self._flew or self.armed
             if self.mode is Mode.TAKEOFF:
                 self.landed = LandedState.TAKEOFF
             elif self.mode is Mode.LAND or (self.mode is Mode.RTL and self._rtl_phase == "land"):
@@ -241,22 +250,26 @@ class FakeVehicle:
         return False
 
     def _fly_offboard(self, dt: float) -> None:
+        """Per axis, as PX4's position controller: a position (a unit-gain loop, capped at the cruise speed) plus
+        the velocity as feed-forward, or a velocity, or an acceleration alone (integrated into the velocity; as
+        a feed-forward a point mass has no use for it). A setpoint PX4 would not fly stops it (its failsafe)."""
         sp = self.setpoint
         if sp.yaw is not None:
             self.yaw = sp.yaw
         elif sp.yaw_rate is not None:
             self.yaw += sp.yaw_rate * dt
-        vel = np.zeros(3)
-        if sp.position is not None:
-            err = np.where(np.isnan(sp.position), 0.0, sp.position - self.pos)
-            vel = err  # a unit-gain position loop, capped at the cruise speed
-            n = float(np.linalg.norm(vel))
-            if n > self._cruise():
-                vel *= self._cruise() / n
-        if sp.velocity is not None:
-            vel = vel + np.where(np.isnan(sp.velocity), 0.0, sp.velocity)
-        self.vel = vel
-        self.pos = self.pos + vel * dt
+        nan = np.full(3, np.nan)
+        pos, vel, acc = (nan if x is None else x for x in (sp.position, sp.velocity, sp.acceleration))
+        if not ob.flyable(sp):
+            pos, vel, acc = nan, np.zeros(3), nan
+        err = np.where(np.isfinite(pos), pos - self.pos, 0.0)
+        n = float(np.linalg.norm(err))
+        if n > self._cruise():
+            err *= self._cruise() / n
+        only_acc = np.isfinite(acc) & ~np.isfinite(pos) & ~np.isfinite(vel)
+        self.vel = np.where(only_acc, self.vel + np.where(only_acc, acc, 0.0) * dt,
+                            err + np.where(np.isfinite(vel), vel, 0.0))
+        self.pos = self.pos + self.vel * dt
 
     def _ned(self, lat: float, lon: float, alt_amsl: float) -> np.ndarray:
         return np.array(pymap3d.geodetic2ned(lat, lon, alt_amsl, *self.home), dtype=float)

@@ -1,8 +1,19 @@
-"""Offboard setpoints and PX4's offboard-loss failsafe (PROTOCOLS.md §5; PX4 ``mavlink_receiver.cpp``).
+"""Offboard setpoints and PX4's offboard-loss failsafe (PROTOCOLS.md §5).
 
 type_mask bits set = ignored: 1 X, 2 Y, 4 Z, 8 VX, 16 VY, 32 VZ, 64..256 AX..AZ, 512 FORCE, 1024 YAW,
-2048 YAW_RATE. Local frames: LOCAL_NED (1) and BODY_NED (8, velocity and acceleration rotated by the
-vehicle's yaw, position ignored); GLOBAL_INT takes the global frames 0/5, 3/6, 10/11.
+2048 YAW_RATE. What PX4 does with them, in two steps:
+
+- its MAVLink receiver (``mavlink_receiver.cpp``, ``handle_message_set_position_target_local_ned`` /
+  ``_global_int``) takes frames LOCAL_NED (1) and BODY_NED (8: velocity and acceleration rotated by the
+  vehicle's attitude, position ignored; a vector with any of its bits set is dropped whole there) for LOCAL_NED,
+  the global frames 0/5, 3/6, 10/11 for GLOBAL_INT; every other bit masks its component (NaN). It refuses —
+  no setpoint, no proof of life — another frame, an acceleration with FORCE, and a message with no position,
+  velocity or acceleration component left (yaw alone). Bits above 2048 are read by nobody (PX4 ≤ 1.10 read
+  0x1000 takeoff, 0x2000 land, 0x3000 loiter, 0x4000 idle; the receiver cited here no longer does);
+- its position controller (``PositionControl::_inputValid``) flies a setpoint only if every axis has a
+  position, a velocity or an acceleration, and x and y come in pairs for each of the three; otherwise it flies
+  its failsafe setpoint (``MulticopterPositionControl::failsafe``: stop, velocity 0). Such a setpoint still
+  keeps the stream alive: ``flyable`` tells the two apart.
 """
 from __future__ import annotations
 
@@ -29,26 +40,39 @@ def _yaw(msg, mask: int) -> tuple[float | None, float | None]:
     return (None if mask & YAW else float(msg.yaw)), (None if mask & YAW_RATE else float(msg.yaw_rate))
 
 
-def from_local(msg, yaw_now: float) -> Setpoint | None:
-    """A Setpoint from SET_POSITION_TARGET_LOCAL_NED, or None when PX4 would reject it."""
+def body_to_world(q) -> np.ndarray:
+    """The rotation matrix of a Hamilton scalar-first quaternion body (FRD) → world (NED)."""
+    w, x, y, z = (float(c) for c in q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def _accepted(sp: Setpoint, mask: int) -> Setpoint | None:
+    """PX4's receiver: an acceleration with FORCE, or nothing but yaw, is refused."""
+    if sp.acceleration is not None and mask & FORCE:
+        return None
+    if sp.position is None and sp.velocity is None and sp.acceleration is None:
+        return None
+    return sp
+
+
+def from_local(msg, attitude) -> Setpoint | None:
+    """A Setpoint from SET_POSITION_TARGET_LOCAL_NED (``attitude`` the vehicle's quaternion, for BODY_NED), or
+    None when PX4 would refuse it."""
     mask = int(msg.type_mask)
     if msg.coordinate_frame not in (LOCAL_NED, BODY_NED):
         return None
-    acc = _vec((msg.afx, msg.afy, msg.afz), mask, 6)
-    if mask & FORCE and acc is not None:
-        return None
     pos = _vec((msg.x, msg.y, msg.z), mask, 0)
     vel = _vec((msg.vx, msg.vy, msg.vz), mask, 3)
+    acc = _vec((msg.afx, msg.afy, msg.afz), mask, 6)
     if msg.coordinate_frame == BODY_NED:
-        c, s = math.cos(yaw_now), math.sin(yaw_now)
-        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        rot = body_to_world(attitude)
         pos = None
-        vel = None if vel is None else rot @ vel
-        acc = None if acc is None else rot @ acc
-    yaw, yaw_rate = _yaw(msg, mask)
-    if pos is None and vel is None and acc is None and yaw is None and yaw_rate is None:
-        return None
-    return Setpoint(pos, vel, acc, yaw, yaw_rate)
+        # PX4 drops a body vector with any component masked, and rotates the rest by the whole attitude
+        vel = None if vel is None or np.isnan(vel).any() else rot @ vel
+        acc = None if acc is None or np.isnan(acc).any() else rot @ acc
+    return _accepted(Setpoint(pos, vel, acc, *_yaw(msg, mask)), mask)
 
 
 def from_global(msg, to_ned, home_alt: float) -> Setpoint | None:
@@ -56,17 +80,24 @@ def from_global(msg, to_ned, home_alt: float) -> Setpoint | None:
     mask = int(msg.type_mask)
     if msg.coordinate_frame not in GLOBAL_FRAMES:
         return None
-    acc = _vec((msg.afx, msg.afy, msg.afz), mask, 6)
-    if mask & FORCE and acc is not None:
-        return None
     pos = None
-    if (mask & 7) != 7:
+    if (mask & 7) == 0:   # PX4 takes a global position whole or not at all
         alt = float(msg.alt) if msg.coordinate_frame in AMSL_FRAMES else float(msg.alt) + home_alt
         pos = np.asarray(to_ned(msg.lat_int / 1e7, msg.lon_int / 1e7, alt), dtype=float)
-        pos[[k for k in range(3) if (mask >> k) & 1]] = math.nan
     vel = _vec((msg.vx, msg.vy, msg.vz), mask, 3)
-    yaw, yaw_rate = _yaw(msg, mask)
-    return Setpoint(pos, vel, acc, yaw, yaw_rate)
+    acc = _vec((msg.afx, msg.afy, msg.afz), mask, 6)
+    return _accepted(Setpoint(pos, vel, acc, *_yaw(msg, mask)), mask)
+
+
+def _given(v) -> np.ndarray:
+    return np.zeros(3, dtype=bool) if v is None else np.isfinite(v)
+
+
+def flyable(sp: Setpoint) -> bool:
+    """PX4's position controller flies it: every axis has a position, velocity or acceleration, and x and y
+    come in pairs for each."""
+    p, v, a = _given(sp.position), _given(sp.velocity), _given(sp.acceleration)
+    return bool((p | v | a).all() and p[0] == p[1] and v[0] == v[1] and a[0] == a[1])
 
 
 class OffboardMonitor:

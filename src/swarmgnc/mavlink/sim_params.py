@@ -32,6 +32,7 @@ FLIGHT = {
     "RTL_RETURN_ALT": (10.0, "m above the ground, return height"),
     "NAV_ACC_RAD": (1.0, "m, waypoint acceptance radius"),
     "COM_DISARM_PRFLT": (DISARM_PREFLIGHT_S, "s, armed on the ground before it disarms"),
+    "COM_DISARM_LAND": (2.0, "s, landed before it disarms (LAND, offboard)"),
 }
 # MAVLink name → potential-field parameter (guidance.potential_field.PotentialFieldParams)
 GAINS = {

@@ -33,7 +33,9 @@ from swarmgnc.mavlink import mission as mi
 from swarmgnc.mavlink.modes import Mode
 from swarmgnc.mavlink.sim_mission import build_steps
 from swarmgnc.mavlink.sim_params import SimParams
+from swarmgnc.mavlink.sim_heading import OffboardHeading
 from swarmgnc.mavlink.sim_tasks import ArmedOnGround, OffboardTask
+from swarmgnc.mavlink.telemetry import euler
 from swarmgnc.mavlink.vehicle import LandedState, MissionItem, MissionState, Setpoint, VehicleEvent, VehicleState
 from swarmgnc.mission import flight_tasks as F
 from swarmgnc.mission import tasks as T
@@ -83,6 +85,7 @@ class SimVehicle:
         self.trigger_dist, self._since_photo, self.photos = 0.0, 0.0, 0
         self._last_xy = None
         self._events: list[VehicleEvent] = []
+        self.heading = OffboardHeading(engine.team.sim(i))
 
     # ---- per tick ---------------------------------------------------------------------------------------
     def tick(self, t: float, states, events) -> None:
@@ -94,6 +97,8 @@ class SimVehicle:
             self.mode = Mode.HOLD   # PX4: a takeoff ends in Hold
         self._camera(np.asarray(me.position, dtype=float))
         self._mission_progress()
+        if self.mode is Mode.OFFBOARD and self.setpoint is not None:
+            self.heading.fly(self.setpoint.yaw, self.setpoint.yaw_rate, self.engine.dt)
 
     def _queue_empty(self) -> bool:
         return not any(not tk.done for tk in self.engine.queues[self.rid])
@@ -154,6 +159,9 @@ class SimVehicle:
     def _me(self):
         return self.states.message(self.i)
 
+    def _yaw_now(self) -> float:
+        return euler(self._me().attitude)[2] if self.states is not None else 0.0
+
     def _on_ground(self, me) -> bool:
         """Landed, disarmed, or not yet clear of the ground (an armed drone's land detector may let go of it
         while it idles there)."""
@@ -189,6 +197,7 @@ class SimVehicle:
             self.mission_state = MissionState.PAUSED
         self.engine.replace_tasks(self.rid, tasks, self.t)
         self.mode = mode
+        self.heading.release(self._yaw_now())
 
     def arm(self, force: bool = False) -> bool:
         me = self._me()
@@ -196,7 +205,7 @@ class SimVehicle:
             return False   # PX4's pre-arm checks: navigation ready, on the ground
         task = self.engine.current_task(self.rid)
         if isinstance(task, OffboardTask):
-            task.wants_armed = True
+            task.arm()
             return True
         if getattr(task, "wants_armed", None) is True:
             return True   # a takeoff is already arming it
@@ -226,7 +235,8 @@ class SimVehicle:
             return True
         s = self.params
         self._run([F.LandTask(self.rid, None, speed=self._cruise(), descent_speed=s.get("MPC_Z_V_AUTO_DN"),
-                              land_speed=s.get("MPC_LAND_SPEED"), ground_z=self.ground_z)], Mode.LAND)
+                              land_speed=s.get("MPC_LAND_SPEED"), ground_z=self.ground_z,
+                              landed_hold_s=s.get("COM_DISARM_LAND"))], Mode.LAND)
         return True
 
     def return_to_launch(self) -> bool:
@@ -302,7 +312,11 @@ class SimVehicle:
         me = self._me()
         if me.crashed:
             return False
-        self._run([OffboardTask(self.rid, self._offboard_world, bool(me.armed))], Mode.OFFBOARD)
+        s = self.params
+        gains = lambda: tuple(s.get(n) for n in ("SG_KP_XY", "SG_KP_Z", "SG_KV_XY", "SG_KV_Z"))  # noqa: E731
+        self._run([OffboardTask(self.rid, self._offboard_world, bool(me.armed), gains, self.ground_z,
+                                lambda: s.get("COM_DISARM_LAND"))], Mode.OFFBOARD)
+        self.heading.take(self._yaw_now())
         return True
 
     def offboard_setpoint(self, sp: Setpoint) -> None:

@@ -28,6 +28,19 @@ EXIT_STATUS = {"ok": EXIT_OK, "unsafe": EXIT_UNSAFE, "failed": EXIT_FAILED, "int
 HEADLINE_ITEMS = 3  # events named in the headline per kind; the rest are counted
 # companion mode (mavlink/companion.py): an external vehicle fell silent, or someone else took it over
 LET_GO = ("link_lost", "taken_over")
+RETAKEN = "link_retaken"   # a lost link came back and the vehicle was flown again
+
+
+def let_go(events) -> list:
+    """The let-go events of robots still let go of at the end: each robot's last one, unless a re-take
+    followed it."""
+    last = {}
+    for e in events:
+        if e.kind in LET_GO:
+            last[e.robot_id] = e
+        elif e.kind == RETAKEN:
+            last.pop(e.robot_id, None)
+    return list(last.values())
 
 
 def _mse(a, b):
@@ -41,7 +54,7 @@ def _mse(a, b):
 
 def robot_metrics(engine, record) -> dict:
     out = {}
-    lost = {e.robot_id for e in record.events if e.kind in LET_GO}
+    lost = {e.robot_id for e in let_go(record.events)}
     for i, rid in enumerate(engine.ids):
         tr = record.robots[rid]
         tasks = engine._all_tasks(rid)
@@ -194,7 +207,7 @@ def outcome(engine, record) -> dict:
     crashes = [e for e in events if e.kind == "crash"]
     blocked = [e for e in events if e.kind == "blocked"]
     deadlocks = [e for e in events if e.kind == "deadlock"]
-    lost = [e for e in events if e.kind in LET_GO]
+    lost = let_go(events)
     n_coll = max(int(getattr(engine, "collisions", 0) or 0), len(robot_hits))
     n_obst = max(int(getattr(engine, "obstacle_collisions", 0) or 0), len(obstacle_hits))
     n_crash = max(_count(getattr(engine, "crashes", None)), len(crashes))

@@ -311,6 +311,15 @@ class MissionEngine:
         self._due.add(i)
         self._tasks_changed = True
 
+    def take_back(self, rid, tasks, t):
+        """``replace_tasks`` with tasks robot ``rid`` had and that were ended early (a companion vehicle whose
+        link came back): they leave its finished ones and start afresh, from their beginning."""
+        kept = {id(tk) for tk in tasks}
+        self._finished[rid] = [tk for tk in self._finished.get(rid, []) if id(tk) not in kept]
+        for tk in tasks:
+            tk.done, tk.done_t, tk.started, tk.started_t = False, None, False, None
+        self.replace_tasks(rid, tasks, t)
+
     def _watch_progress(self, t, states):
         """Each route task's progress watchdog (deadlock → back off and replan → blocked)."""
         # held back by something: the field's repulsion or the safety layer, at the last tick
