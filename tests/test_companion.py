@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import json
 import re
+import socket
 import subprocess
 import sys
 import threading
@@ -237,6 +238,119 @@ def test_link_loss_is_reported_first_and_the_others_carry_on(tmp_path):
         if vehicle.p.poll() is None:
             vehicle.p.kill()
     _check_let_go(rc, metrics, "link_lost", r"no HEARTBEAT for 1\.\d s")
+
+
+class Relay:
+    """A UDP relay on 127.0.0.1:``port`` (where the vehicle sends) to ``to_port`` (the mission) and back;
+    ``cut`` drops everything both ways until ``restore``."""
+
+    def __init__(self, port: int, to_port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.05)
+        self.to, self.vehicle, self.open, self.running = ("127.0.0.1", to_port), None, True, True
+        self.dropped = 0
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while self.running:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (socket.timeout, OSError):
+                continue
+            if addr != self.to:
+                self.vehicle = addr
+            dst = self.vehicle if addr == self.to else self.to
+            if not self.open:
+                self.dropped += 1
+            elif dst is not None:
+                with contextlib.suppress(OSError):
+                    self.sock.sendto(data, dst)
+
+    def cut(self):
+        self.open = False
+
+    def restore(self):
+        self.open = True
+
+    def close(self):
+        self.running = False
+        self.thread.join(timeout=2)
+        self.sock.close()
+
+
+def test_a_lost_link_that_comes_back_is_taken_back(tmp_path):
+    """The link through a relay is cut in flight for about 2.6 s (wall): `link_lost`; the vehicle's offboard-loss
+    failsafe holds it (HOLD, CRITICAL); the HEARTBEATs come back and swarmgnc takes it back (`link_retaken`,
+    OFFBOARD again), flies the task it was in (its climb or its leg, as the machine's load has it) and the rest
+    again, and lands it: the mission completes, 0 collisions."""
+    vehicle = _vehicle(tmp_path)
+    mission = relay = None
+    port = free_ports(1)
+    try:
+        relay = Relay(vehicle.remote, port)
+        # 2 s: a loaded machine can stall the vehicle's process for a second, which is not the loss to test
+        mission = Mission(tmp_path, _mission(tmp_path, f"udp://127.0.0.1:{port}", timeout_s=2.0))
+        mission.wait_for("companion: d2 is system", 60.0)
+        time.sleep(4.0)   # in the air, on its way
+        relay.cut()
+        mission.wait_for("no longer flown", 6.0)
+        time.sleep(0.6)
+        relay.restore()
+        rc, metrics, _ = mission.result()
+    finally:
+        if mission is not None:
+            mission.kill()
+        vm = vehicle.stop()
+        if relay is not None:
+            relay.close()
+    out = "".join(mission.lines)
+    print("".join(ln for ln in out.splitlines(keepends=True) if ln.startswith("companion: ")))
+    assert relay.dropped > 20
+    ev = metrics["mission"]["events"]
+    print(json.dumps(ev))
+    assert ev["link_lost"] == 1 and ev["link_retaken"] == 1 and "link_back" not in ev
+    assert re.search(r"companion: d2 \(udp://[0-9.:]+\): HEARTBEAT back, HOLD: taken back \(waypoints, land again\)",
+                     out), out[-3000:]
+    o = metrics["outcome"]
+    assert rc == 0 and o["status"] == "ok" and "lost" not in o and o["collisions"] == 0, o
+    d2 = metrics["robots"]["d2"]
+    assert d2["completed"] and d2["tasks"] == ["takeoff", "waypoints", "land"] and not d2.get("lost")
+    counts = json.loads(next(ln for ln in out.splitlines() if ln.startswith("companion: counts "))[18:])["d2"]
+    assert counts["offboard"] >= 2   # OFFBOARD asked again after the re-take
+    # it got across: the vehicle's own record has the whole 16 m leg, up and down
+    assert 20.0 < vm["robots"]["v1"]["distance_m"] < 34.0
+
+
+def test_a_vehicle_someone_else_chose_a_mode_for_is_not_taken_back():
+    """The re-take rule from the vehicle's HEARTBEAT: armed, and OFFBOARD or its failsafe's HOLD only."""
+    from swarmgnc.mavlink.companion_link import CompanionLink
+    from swarmgnc.mavlink.modes import Mode, base_mode
+
+    port = free_ports(1)
+    ln = CompanionLink("d2", f"udp://127.0.0.1:{port}", [0.0, 0.0, 0.0], 3.0)
+    px4 = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+
+    def after(mode, armed, status):
+        px4.mav.heartbeat_send(2, 12, base_mode(mode, armed), mode.custom_mode, status)
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and (ln.mode, ln.armed, ln.system_status) != (mode, armed, status):
+            ln.poll()
+            time.sleep(0.01)
+        return ln.retakeable()
+
+    try:
+        assert after(Mode.OFFBOARD, True, 4) is None           # the gap was shorter than its COM_OF_LOSS_T
+        assert after(Mode.HOLD, True, 5) is None               # its offboard-loss failsafe holds it
+        assert after(Mode.HOLD, True, 4) == "in HOLD chosen by someone else"
+        assert after(Mode.POSCTL, True, 5) == "in POSCTL"      # a pilot has it
+        assert after(Mode.RTL, True, 5) == "in RTL"            # its failsafe is bringing it home
+        assert after(Mode.LAND, True, 5) == "in LAND"
+        assert after(Mode.HOLD, False, 3) == "disarmed"
+    finally:
+        px4.close()
+        ln.close()
 
 
 def test_a_pilot_switching_modes_takes_the_drone_over(tmp_path):

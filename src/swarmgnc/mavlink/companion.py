@@ -163,6 +163,7 @@ class CompanionRun:
             self._say(f"companion: {rid} ({ln.url}): HEARTBEAT back, {why}: not taken back")
             return
         ln.retake()
+        engine.team.want_armed[i] = True   # it is armed (retakeable): keep it so
         engine.take_back(rid, tasks, t)
         mode = ln.mode.name if ln.mode else "?"
         engine.bus.publish_event(Event(t, rid, "link_retaken", {"url": ln.url, "mode": mode,
