@@ -201,8 +201,9 @@ async def offboard_flight(port: int, speed: float) -> dict:
         await wait(12.0)
         out["pv_error"] = [b - a for a, b in zip(goal, (await _pv(tel))[0])]
         out["yaw_back"] = await _yaw(tel)
-        # land on a setpoint at the ground (local z 0: the launch height); PX4 detects it and disarms
-        await off.set_position_ned(PositionNedYaw(goal[0], goal[1], 0.0, 0.0))
+        # land on a setpoint 1 m below the ground (local z 0 is the launch height): the ground row takes it down at
+        # the touchdown speed, not into the ground; landed, then disarmed
+        await off.set_position_ned(PositionNedYaw(goal[0], goal[1], 1.0, 0.0))
         await until(tel.landed_state, lambda s: s == LandedState.ON_GROUND, 30.0 / speed + 5.0)
         t_landed = await _clock(tel)
         out["landed_mode"] = FlightMode(await tel.flight_mode()).name

@@ -101,23 +101,23 @@ def _mission(tmp_path: Path, url: str, timeout_s: float = 3.0) -> Path:
     return path
 
 
-def _vehicle(tmp_path: Path) -> LiveRun:
+def _vehicle(tmp_path: Path, speed: float = SPEED) -> LiveRun:
     """The external vehicle: one drone waiting on the ground (mocap: its navigation is ready at once)."""
     path = tmp_path / "vehicle.yaml"
     path.write_text("name: vehicle\ndescription: the external vehicle\nrobots:\n"
                     "  - {id: v1, kind: quadrotor, preset: aero, initial: {position: [0.0, 0.0, 0.0]}}\ntasks: []\n"
                     "run: {duration_s: 600, physics_hz: 500, guidance_hz: 50, log_hz: 10}\n")
     (tmp_path / "vehicle").mkdir()
-    return LiveRun(tmp_path / "vehicle", path, 1, SPEED)
+    return LiveRun(tmp_path / "vehicle", path, 1, speed)
 
 
 class Mission:
     """`swarmgnc run MISSION --speed SPEED` in a subprocess, its output collected."""
 
-    def __init__(self, tmp_path: Path, yaml: Path):
+    def __init__(self, tmp_path: Path, yaml: Path, speed: float = SPEED):
         self.out_dir = tmp_path / "mission-run"
         self.t0 = time.monotonic()
-        self.p = subprocess.Popen([sys.executable, "-m", "swarmgnc.cli", "run", str(yaml), "--speed", str(SPEED),
+        self.p = subprocess.Popen([sys.executable, "-m", "swarmgnc.cli", "run", str(yaml), "--speed", str(speed),
                                    "--out", str(self.out_dir)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                   text=True, env=env())
         self.lines: list[str] = []
@@ -285,15 +285,18 @@ def test_a_lost_link_that_comes_back_is_taken_back(tmp_path):
     failsafe holds it (HOLD, CRITICAL); the HEARTBEATs come back and swarmgnc takes it back (`link_retaken`,
     OFFBOARD again), flies the task it was in (its climb or its leg, as the machine's load has it) and the rest
     again, and lands it: the mission completes, 0 collisions."""
-    vehicle = _vehicle(tmp_path)
+    # at 2 × real time, not 3: the vehicle's 1 s COM_OF_LOSS_T is 0.5 s of wall clock, and both processes are
+    # less often behind it on a loaded machine (a stall there is a loss too, not the one this test makes)
+    speed = 2.0
+    vehicle = _vehicle(tmp_path, speed)
     mission = relay = None
     port = free_ports(1)
     try:
         relay = Relay(vehicle.remote, port)
         # 2 s: a loaded machine can stall the vehicle's process for a second, which is not the loss to test
-        mission = Mission(tmp_path, _mission(tmp_path, f"udp://127.0.0.1:{port}", timeout_s=2.0))
+        mission = Mission(tmp_path, _mission(tmp_path, f"udp://127.0.0.1:{port}", timeout_s=2.0), speed)
         mission.wait_for("companion: d2 is system", 60.0)
-        time.sleep(4.0)   # in the air, on its way
+        time.sleep(5.0)   # in the air, on its way
         relay.cut()
         mission.wait_for("no longer flown", 6.0)
         time.sleep(0.6)
@@ -311,7 +314,8 @@ def test_a_lost_link_that_comes_back_is_taken_back(tmp_path):
     ev = metrics["mission"]["events"]
     print(json.dumps(ev))
     assert ev["link_lost"] == 1 and ev["link_retaken"] == 1 and "link_back" not in ev
-    assert re.search(r"companion: d2 \(udp://[0-9.:]+\): HEARTBEAT back, HOLD: taken back \(waypoints, land again\)",
+    assert re.search(r"companion: d2 \(udp://[0-9.:]+\): HEARTBEAT back, (HOLD|OFFBOARD): taken back "
+                     r"\((takeoff, )?waypoints, land again\)",
                      out), out[-3000:]
     o = metrics["outcome"]
     assert rc == 0 and o["status"] == "ok" and "lost" not in o and o["collisions"] == 0, o

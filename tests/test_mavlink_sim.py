@@ -147,8 +147,8 @@ def test_mavsdk_flies_a_survey_offboard_and_returns(tmp_path):
 
 def test_mavsdk_offboard_acceleration_yaw_and_landing_on_setpoints(tmp_path):
     """MAVSDK's offboard setpoints flown through the field and the safety layer: a yaw, a yaw rate, an
-    acceleration through where another drone hovers (kept apart), position + velocity, a landing on a setpoint at
-    the ground (landed, then disarmed after COM_DISARM_LAND), and LAND in offboard."""
+    acceleration through where another drone hovers (kept apart), position + velocity, a landing on a setpoint below
+    the ground (landed softly, then disarmed after COM_DISARM_LAND), and LAND in offboard."""
     pytest.importorskip("mavsdk")
     speed = 3.0
     path = tmp_path / "offboard.yaml"
@@ -180,7 +180,8 @@ def test_mavsdk_offboard_acceleration_yaw_and_landing_on_setpoints(tmp_path):
     assert m["min_separation_m"] > 0.2 and m["repulsion_active_s"] > 0.0 and out["acc_end"][0] > 8.0
     # position + velocity: at the goal, heading north again
     assert np.allclose(out["pv_error"], 0.0, atol=0.5) and abs(out["yaw_back"]) < 5.0
-    # the setpoint at the ground lands it where it is, still in OFFBOARD; COM_DISARM_LAND (2 s) later, disarmed
+    # the setpoint 1 m below the ground lands it where it is (no crash, never below the ground: checked above),
+    # still in OFFBOARD; COM_DISARM_LAND (2 s) later, disarmed
     # (armed is read from the 1 Hz HEARTBEAT: up to a second late)
     assert out["landed_mode"] == "OFFBOARD" and abs(out["landed_at"][2]) < 0.3
     assert np.allclose(out["landed_at"][:2], [4.0, 0.0], atol=0.7)
