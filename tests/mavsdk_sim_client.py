@@ -4,7 +4,7 @@ Usage: python tests/mavsdk_sim_client.py PORT SPEED (survey | cross NORTH EAST |
 udpin://127.0.0.1:PORT. `survey`: telemetry, parameters, a lawn-mower mission flown to completion, 5 s of offboard
 velocity, return to launch. `cross`: takes off and flies straight to the point NORTH, EAST m from its launch, then
 lands there. `offboard`: yaw, yaw rate, acceleration and position + velocity setpoints, a landing on a setpoint
-at the ground, then a LAND command in offboard.
+below the ground, a LAND command in offboard, a landing on a descent velocity.
 SPEED is the run's real-time factor: simulated waits are divided by it. Prints one JSON line.
 """
 import asyncio
@@ -227,6 +227,17 @@ async def offboard_flight(port: int, speed: float) -> dict:
         t_landed = await _clock(tel)
         await until(tel.armed, lambda x: not x, 10.0 / speed + 3.0)
         out["land_disarm_after_s"] = await _clock(tel) - t_landed
+        # and once more down on a velocity setpoint (0.7 m/s): the ground row takes it from its 0.3 m floor to the
+        # ground at the touchdown speed
+        await ready(tel, action, speed)
+        await action.takeoff()
+        await until(tel.flight_mode, lambda m: m == FlightMode.HOLD, 20.0 / speed + 5.0)
+        await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.7, 0.0))
+        await wait(1.0)
+        await off.start()
+        await until(tel.landed_state, lambda s: s == LandedState.ON_GROUND, 30.0 / speed + 5.0)
+        await until(tel.armed, lambda x: not x, 10.0 / speed + 3.0)
+        out["velocity_landed_at"] = (await _pv(tel))[0]
     return out
 
 

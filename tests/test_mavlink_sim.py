@@ -188,6 +188,61 @@ def test_mavsdk_offboard_acceleration_yaw_and_landing_on_setpoints(tmp_path):
     assert 1.5 < out["disarm_after_s"] < 4.0
     # LAND in offboard: AUTO.LAND, landed, disarmed the same COM_DISARM_LAND later
     assert out["land_mode"] == "LAND" and 1.5 < out["land_disarm_after_s"] < 4.0
+    # a descent velocity: through the flight floor (0.3 m) to the ground, landed and disarmed where it was
+    assert np.allclose(out["velocity_landed_at"], [4.0, 0.0, 0.0], atol=0.5)
+
+
+def test_offboard_task_flies_px4s_combinations_per_axis():
+    """The offboard task's targets (no simulator): acceleration alone integrated and leashed to the drone's
+    velocity, acceleration as feed-forward through k_v (or k_p), an unflyable setpoint stopping it, a setpoint at
+    the ground switching the ground row to its touchdown form and, landed for COM_DISARM_LAND, disarming."""
+    from types import SimpleNamespace
+
+    from swarmgnc.guidance.safety_filter import GROUND_FLIGHT, GROUND_LANDING, GROUND_NONE
+    from swarmgnc.mavlink.sim_tasks import OFFBOARD_VEL_LEASH, OffboardTask
+    from swarmgnc.mavlink.vehicle import Setpoint
+
+    nan = math.nan
+    sp = [None]
+    gains = [(1.0, 1.0, 1.0, 1.0)]
+    task = OffboardTask("d1", lambda: sp[0], True, lambda: gains[0], ground_z=0.0, disarm_s=lambda: 2.0)
+    me = SimpleNamespace(position=np.array([0.0, 0.0, -3.0]), velocity=np.zeros(3), landed=False, armed=True)
+    task.start(0.0, me)
+    dt = 0.02
+    sp[0] = Setpoint(acceleration=np.array([1.0, 0.0, 0.0]))
+    for k in range(25):   # 0.5 s: integrated
+        p_tar, v_tar = task.target(k * dt, dt, me, {}, None)
+    assert v_tar[0] == pytest.approx(0.5) and v_tar[1] == v_tar[2] == 0.0
+    for k in range(25, 100):   # 1.5 s more, the drone held back: the carrot's speed stops at the leash
+        p_tar, v_tar = task.target(k * dt, dt, me, {}, None)
+    assert v_tar[0] == pytest.approx(OFFBOARD_VEL_LEASH)
+    me.velocity = np.array([2.0, 0.0, 0.0])   # free again: the carrot accelerates on from its own speed
+    p_tar, v_tar = task.target(2.0, dt, me, {}, None)
+    assert v_tar[0] == pytest.approx(OFFBOARD_VEL_LEASH + 1.0 * dt)
+    sp[0] = Setpoint(position=np.array([5.0, 0.0, -3.0]), velocity=np.array([1.0, 0.0, 0.0]),
+                     acceleration=np.array([0.6, 0.0, 0.4]))
+    p_tar, v_tar = task.target(1.1, dt, me, {}, None)
+    # 2 K_v δv carries a: v shifted by a / (2 k_v)
+    assert np.allclose(p_tar, [5.0, 0.0, -3.0]) and np.allclose(v_tar, [1.3, 0.0, 0.2])
+    gains[0] = (2.0, 1.0, 0.0, 1.0)   # no velocity gain in xy: the position leads by a / (2 k_p)
+    p_tar, v_tar = task.target(1.2, dt, me, {}, None)
+    assert np.allclose(p_tar, [5.15, 0.0, -3.0]) and np.allclose(v_tar, [1.0, 0.0, 0.2])
+    sp[0] = Setpoint(position=np.array([5.0, nan, nan]))   # x alone: PX4 stops
+    p_tar, v_tar = task.target(1.3, dt, me, {}, None)
+    assert np.allclose(v_tar, 0.0) and task.ground_mode == GROUND_FLIGHT
+    # a position setpoint at the ground from 3 m up: the touchdown row; the carrot never above the drone
+    sp[0] = Setpoint(position=np.array([5.0, 0.0, 0.0]))
+    p_tar, v_tar = task.target(1.4, dt, me, {}, None)
+    assert task.ground_mode == GROUND_LANDING and p_tar[2] == 0.0 and v_tar[2] > 0.0
+    me.position = np.array([5.0, 0.0, -0.05])
+    p_tar, _ = task.target(1.5, dt, me, {}, None)
+    assert p_tar[2] == pytest.approx(0.25)
+    me.landed = True
+    t = 1.5
+    while task.wants_armed and t < 10.0:
+        t += dt
+        task.target(t, dt, me, {}, None)
+    assert task.ground_mode == GROUND_NONE and t - 1.5 == pytest.approx(2.0, abs=1.5 * dt)
 
 
 def test_three_drones_cross_and_the_safety_layer_keeps_them_apart(tmp_path):
