@@ -146,7 +146,7 @@ class OffboardTask(T.TaskRuntime):
         """The ground row and the landing on setpoints (class docstring); returns (p_tar, v_tar)."""
         height = self.ground_z - p[2]
         down = (p_tar[2] >= self.ground_z - FLOOR_M) if z_given else (v_tar[2] > 0.0 and height < F.FLIGHT_ABOVE_M)
-        self.landing = bool(down and (self.landing or height < F.FLIGHT_ABOVE_M or z_given))
+        self.landing = bool(down)
         if me.landed:
             self.ground_mode = GROUND_NONE
             self.landed_for += dt

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from functools import partial
 from typing import Sequence
 
 import numpy as np
@@ -312,12 +313,14 @@ class SimVehicle:
         me = self._me()
         if me.crashed:
             return False
-        s = self.params
-        gains = lambda: tuple(s.get(n) for n in ("SG_KP_XY", "SG_KP_Z", "SG_KV_XY", "SG_KV_Z"))  # noqa: E731
-        self._run([OffboardTask(self.rid, self._offboard_world, bool(me.armed), gains, self.ground_z,
-                                lambda: s.get("COM_DISARM_LAND"))], Mode.OFFBOARD)
+        self._run([OffboardTask(self.rid, self._offboard_world, bool(me.armed), self._field_gains, self.ground_z,
+                                partial(self.params.get, "COM_DISARM_LAND"))], Mode.OFFBOARD)
         self.heading.take(self._yaw_now())
         return True
+
+    def _field_gains(self) -> tuple[float, float, float, float]:
+        """The potential field's k_p_xy, k_p_z, k_v_xy, k_v_z now (an acceleration feed-forward goes through them)."""
+        return tuple(self.params.get(n) for n in ("SG_KP_XY", "SG_KP_Z", "SG_KV_XY", "SG_KV_Z"))
 
     def offboard_setpoint(self, sp: Setpoint) -> None:
         self.setpoint = sp
