@@ -328,7 +328,9 @@ def test_a_lost_link_that_comes_back_is_taken_back(tmp_path):
 
 
 def test_a_vehicle_someone_else_chose_a_mode_for_is_not_taken_back():
-    """The re-take rule from the vehicle's HEARTBEAT: armed, and OFFBOARD or its failsafe's HOLD only."""
+    """The re-take rule from the vehicle's HEARTBEAT: armed, and OFFBOARD or its failsafe's HOLD only; a vehicle
+    refused stays let go of, with a ``link_back`` event."""
+    from swarmgnc.mavlink.companion import CompanionRun
     from swarmgnc.mavlink.companion_link import CompanionLink
     from swarmgnc.mavlink.modes import Mode, base_mode
 
@@ -352,6 +354,17 @@ def test_a_vehicle_someone_else_chose_a_mode_for_is_not_taken_back():
         assert after(Mode.RTL, True, 5) == "in RTL"            # its failsafe is bringing it home
         assert after(Mode.LAND, True, 5) == "in LAND"
         assert after(Mode.HOLD, False, 3) == "disarmed"
+        # what the run does with it: not taken back, an event saying why, the tasks left alone
+        events, taken = [], []
+        run = object.__new__(CompanionRun)
+        run.out, run._resume = None, {0: ["the tasks it had left"]}
+        engine = type("E", (), {"ids": ["d2"], "bus": type("B", (), {"publish_event": staticmethod(events.append)})(),
+                                "take_back": lambda self, rid, tasks, t: taken.append(tasks)})()
+        ln.silent, ln.gone = True, "no HEARTBEAT for 2.0 s"
+        after(Mode.POSCTL, True, 4)
+        run._link_back(engine, 0, ln, 12.0)
+        assert [(e.kind, e.data["retaken"], e.data["why"]) for e in events] == [("link_back", False, "in POSCTL")]
+        assert taken == [] and ln.gone is not None and not ln.silent
     finally:
         px4.close()
         ln.close()
