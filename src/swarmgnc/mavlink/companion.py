@@ -13,7 +13,9 @@ the run's record see of it. Two pieces, so that the engine is unchanged:
   sent no HEARTBEAT for ``heartbeat_timeout_s`` wall seconds (a ``link_lost`` event: it stands where it was last
   seen) or was switched out of OFFBOARD by someone else (``taken_over``: a pilot, a ground station, PX4's own
   failsafe; its telemetry is still followed) — its tasks end, it is no longer flown, the others carry on and
-  keep clear of it as of a robot that does not respond —, reports the vehicle's own pack (a ``battery`` event
+  keep clear of it as of a robot that does not respond —, takes a lost one back when its HEARTBEATs return and
+  nobody else has chosen a mode for it meanwhile (``link_retaken``, its tasks left start again; else
+  ``link_back``), reports the vehicle's own pack (a ``battery`` event
   at each PX4 warning level its BATTERY_STATUS reaches, ``"from": "vehicle"``; the failsafe on it is the
   autopilot's, and swarmgnc lets go when that switches it to RTL or LAND), and it paces the run to the
   wall clock at ``speed`` × real time (a companion run is always paced: setpoints and telemetry are wall-clock
