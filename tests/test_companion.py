@@ -328,8 +328,8 @@ def test_a_lost_link_that_comes_back_is_taken_back(tmp_path):
 
 
 def test_a_vehicle_someone_else_chose_a_mode_for_is_not_taken_back():
-    """The re-take rule from the vehicle's HEARTBEAT: armed, and OFFBOARD or its failsafe's HOLD only; a vehicle
-    refused stays let go of, with a ``link_back`` event."""
+    """The re-take rule from the vehicle's HEARTBEAT: unchanged since the loss, or armed and in OFFBOARD or its
+    failsafe's HOLD; a vehicle refused stays let go of, with a ``link_back`` event."""
     from swarmgnc.mavlink.companion import CompanionRun
     from swarmgnc.mavlink.companion_link import CompanionLink
     from swarmgnc.mavlink.modes import Mode, base_mode
@@ -347,6 +347,8 @@ def test_a_vehicle_someone_else_chose_a_mode_for_is_not_taken_back():
         return ln.retakeable()
 
     try:
+        after(Mode.OFFBOARD, True, 4)
+        ln.lost()                                             # the link goes while it flies in OFFBOARD
         assert after(Mode.OFFBOARD, True, 4) is None           # the gap was shorter than its COM_OF_LOSS_T
         assert after(Mode.HOLD, True, 5) is None               # its offboard-loss failsafe holds it
         assert after(Mode.HOLD, True, 4) == "in HOLD chosen by someone else"
@@ -354,6 +356,10 @@ def test_a_vehicle_someone_else_chose_a_mode_for_is_not_taken_back():
         assert after(Mode.RTL, True, 5) == "in RTL"            # its failsafe is bringing it home
         assert after(Mode.LAND, True, 5) == "in LAND"
         assert after(Mode.HOLD, False, 3) == "disarmed"
+        after(Mode.HOLD, True, 4)
+        ln.lost()                                             # the link goes before it ever reached OFFBOARD
+        assert after(Mode.HOLD, True, 4) is None               # and nothing changed meanwhile
+        assert after(Mode.POSCTL, True, 4) == "in POSCTL"
         # what the run does with it: not taken back, an event saying why, the tasks left alone
         events, taken = [], []
         run = object.__new__(CompanionRun)

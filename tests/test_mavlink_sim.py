@@ -195,7 +195,8 @@ def test_mavsdk_offboard_acceleration_yaw_and_landing_on_setpoints(tmp_path):
 def test_offboard_task_flies_px4s_combinations_per_axis():
     """The offboard task's targets (no simulator): acceleration alone integrated and leashed to the drone's
     velocity, acceleration as feed-forward through k_v (or k_p), an unflyable setpoint stopping it, a setpoint at
-    the ground switching the ground row to its touchdown form and, landed for COM_DISARM_LAND, disarming."""
+    the ground switching the ground row to its touchdown form once the drone is slow enough across the ground
+    and, landed for COM_DISARM_LAND, disarming."""
     from types import SimpleNamespace
 
     from swarmgnc.guidance.safety_filter import GROUND_FLIGHT, GROUND_LANDING, GROUND_NONE
@@ -230,8 +231,12 @@ def test_offboard_task_flies_px4s_combinations_per_axis():
     sp[0] = Setpoint(position=np.array([5.0, nan, nan]))   # x alone: PX4 stops
     p_tar, v_tar = task.target(1.3, dt, me, {}, None)
     assert np.allclose(v_tar, 0.0) and task.ground_mode == GROUND_FLIGHT
-    # a position setpoint at the ground from 3 m up: the touchdown row; the carrot never above the drone
+    # a position setpoint at the ground while it crosses at 2 m/s: the flight row still (a touchdown at speed is a
+    # crash); slower than 0.5 m/s: the touchdown row, the carrot never above the drone
     sp[0] = Setpoint(position=np.array([5.0, 0.0, 0.0]))
+    task.target(1.35, dt, me, {}, None)
+    assert task.ground_mode == GROUND_FLIGHT and not task.landing
+    me.velocity = np.array([0.3, 0.2, 0.0])
     p_tar, v_tar = task.target(1.4, dt, me, {}, None)
     assert task.ground_mode == GROUND_LANDING and p_tar[2] == 0.0 and v_tar[2] > 0.0
     me.position = np.array([5.0, 0.0, -0.05])

@@ -145,7 +145,7 @@ class CompanionRun:
             if ln.gone is not None:
                 continue
             if ln.silent_s() > ln.timeout_s:
-                ln.silent = True
+                ln.lost()
                 self._resume[i] = [tk for tk in engine.queues[engine.ids[i]] if not tk.done]
                 self._let_go(engine, i, ln, t, "link_lost", f"no HEARTBEAT for {ln.silent_s():.1f} s")
             elif (mode := ln.taken_over()) is not None:

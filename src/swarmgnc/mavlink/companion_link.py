@@ -81,6 +81,7 @@ class CompanionLink:
         self.system_status = 0      # its MAV_STATE (5 CRITICAL: a failsafe holds it)
         self.gone: str | None = None  # why swarmgnc no longer flies it (None: it does)
         self.silent = False         # gone because it fell silent: its last telemetry stands
+        self.at_loss = None         # (mode, armed) when it fell silent
         self._flown = False         # OFFBOARD reached in this flight (cleared once landed and disarmed)
         self._land_sent = False
         self.started = clock()
@@ -174,14 +175,22 @@ class CompanionLink:
             return None
         return None if (self.mode is Mode.LAND and self._land_sent) else self.mode
 
+    def lost(self) -> None:
+        """Its HEARTBEATs stopped: silent from now on; what it was doing then is kept for ``retakeable``."""
+        self.silent = True
+        self.at_loss = (self.mode, self.armed)
+
     def retakeable(self) -> str | None:
         """After a link loss, with HEARTBEATs back: None when swarmgnc may fly the vehicle again, else why not.
-        Only a vehicle nobody else has chosen a mode for: armed and still in OFFBOARD (the gap was shorter than
-        its COM_OF_LOSS_T, or its failsafe is off), or in HOLD with its failsafe still on (MAV_STATE_CRITICAL:
-        what PX4's offboard-loss failsafe left it in, COM_OBL_RC_ACT Hold, or the hold before its action). Never
-        one a pilot or a ground station switched (POSCTL, manual, a HOLD chosen by hand), nor one its failsafe is
-        bringing home or down (RTL, LAND): a PX4 user expects a mode they picked, or the failsafe they set, to
-        stand."""
+        Only a vehicle nobody else has chosen a mode for meanwhile: one still in the mode and arming state it was
+        in when the link went (nothing happened), or armed and in OFFBOARD (the gap was shorter than its
+        COM_OF_LOSS_T, or its failsafe is off), or armed and in HOLD with its failsafe still on
+        (MAV_STATE_CRITICAL: what PX4's offboard-loss failsafe left it in, COM_OBL_RC_ACT Hold, or the hold
+        before its action). Never one a pilot or a ground station switched (POSCTL, manual, a HOLD chosen by
+        hand), nor one its failsafe is bringing home or down (RTL, LAND): a PX4 user expects a mode they picked,
+        or the failsafe they set, to stand."""
+        if (self.mode, self.armed) == self.at_loss:
+            return None
         if not self.armed:
             return "disarmed"
         if self.mode is Mode.OFFBOARD or (self.mode is Mode.HOLD and self.system_status == MAV_STATE_CRITICAL):

@@ -6,6 +6,8 @@ potential field and the safety layer; the two flight-like ones also tell the eng
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from swarmgnc.guidance.safety_filter import GROUND_FLIGHT, GROUND_LANDING, GROUND_NONE
@@ -26,6 +28,8 @@ OFFBOARD_VEL_LEASH = 1.0
 FLOOR_M = 0.3
 # a landing carrot's lead below the drone (m), as the land task's descent keeps its own below it
 LAND_PUSH_M = 0.3
+# the horizontal speed a landing may touch down at (m/s; SAFETY_SPEC §6: ‖v_xy‖ ≤ 0.5 m/s below 1 m)
+LAND_XY_SPEED = 0.5
 
 
 class ArmedOnGround(T.TaskRuntime):
@@ -86,8 +90,8 @@ class OffboardTask(T.TaskRuntime):
     - a setpoint PX4 would not fly (``offboard.flyable``) stops the drone (PX4's failsafe setpoint).
 
     Landing: a target at or below the ground's flight floor (``FLOOR_M`` above ``ground_z``), or a descent
-    asked for within FLIGHT_ABOVE_M of the ground, switches the ground row to its touchdown form (the impact
-    speed bounded) and keeps the carrot below the drone, so it settles on the ground and the land detector says
+    asked for within FLIGHT_ABOVE_M of the ground, while the drone moves no faster than LAND_XY_SPEED across
+    it, switches the ground row to its touchdown form (the impact speed bounded) and keeps the carrot below the drone, so it settles on the ground and the land detector says
     landed; ``disarm_s()`` (PX4's COM_DISARM_LAND) later it wants the motors off (DISARM_PREFLIGHT_S if it
     never took off). On the ground the drone stays on it (ground mode "none") until a setpoint lifts it."""
 
@@ -146,7 +150,9 @@ class OffboardTask(T.TaskRuntime):
         """The ground row and the landing on setpoints (class docstring); returns (p_tar, v_tar)."""
         height = self.ground_z - p[2]
         down = (p_tar[2] >= self.ground_z - FLOOR_M) if z_given else (v_tar[2] > 0.0 and height < F.FLIGHT_ABOVE_M)
-        self.landing = bool(down)
+        # a drone moving across the ground faster than a landing allows keeps the flight row (its floor) until
+        # it slows: touching down at speed is a crash, whatever the setpoint says
+        self.landing = bool(down and math.hypot(me.velocity[0], me.velocity[1]) <= LAND_XY_SPEED)
         if me.landed:
             self.ground_mode = GROUND_NONE
             self.landed_for += dt
