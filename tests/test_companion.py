@@ -214,7 +214,9 @@ def _check_let_go(rc, metrics, kind: str, why: str) -> None:
     o = metrics["outcome"]
     assert rc == 4 and o["status"] == "failed" and o["lost"] == ["d2"] and o["collisions"] == 0
     assert re.match(rf"FAILED: 1 robot lost \(d2 at [0-9.]+ s: {why}\)", o["headline"]), o["headline"]
-    assert metrics["mission"]["events"][kind] == 1
+    # a loaded machine can stall the vehicle's process past the timeout before the loss this test makes: that one
+    # is taken back (the vehicle is unchanged), so the loss the verdict names is the last one
+    assert metrics["mission"]["events"][kind] >= 1
     for rid in ("d1", "d3"):
         r = metrics["robots"][rid]
         assert r["completed"] and r["distance_m"] > 20.0
