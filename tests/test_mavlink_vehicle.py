@@ -442,7 +442,8 @@ def test_px4s_accepted_and_flown_type_masks():
     def local(mask, frame=1, q=LEVEL):
         return ob.from_local(_Msg(coordinate_frame=frame, type_mask=mask, **base), q)
     acc_only = local(0b110000111111)                      # MAVSDK set_acceleration_ned: 3135
-    assert acc_only.position is None and acc_only.velocity is None and np.allclose(acc_only.acceleration, [0.2, -0.1, 0])
+    assert acc_only.position is None and acc_only.velocity is None
+    assert np.allclose(acc_only.acceleration, [0.2, -0.1, 0])
     full = local(0)                                       # position, velocity and acceleration: feed-forwards
     assert all(v is not None for v in (full.position, full.velocity, full.acceleration)) and full.yaw == 0.3
     assert local(0b001111111111) is None                  # yaw and yaw rate alone: "invalid", no proof of life

@@ -91,8 +91,8 @@ class OffboardTask(T.TaskRuntime):
 
     Landing: a target at or below the ground's flight floor (``FLOOR_M`` above ``ground_z``), or a descent
     asked for within FLIGHT_ABOVE_M of the ground, while the drone moves no faster than LAND_XY_SPEED across
-    it, switches the ground row to its touchdown form (the impact speed bounded) and keeps the carrot below the drone, so it settles on the ground and the land detector says
-    landed; ``disarm_s()`` (PX4's COM_DISARM_LAND) later it wants the motors off (DISARM_PREFLIGHT_S if it
+    it, switches the ground row to its touchdown form (the impact speed bounded) and keeps the carrot below the
+    drone, so it settles on the ground and the land detector says landed; ``disarm_s()`` (PX4's COM_DISARM_LAND) later it wants the motors off (DISARM_PREFLIGHT_S if it
     never took off). On the ground the drone stays on it (ground mode "none") until a setpoint lifts it."""
 
     kind = "offboard"
