@@ -476,33 +476,36 @@ def test_acceleration_yaw_rate_and_refused_masks_flown_by_pymavlink(served):
     assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 2) is not None
     time.sleep(1.0)
 
-    def stream(seconds, mask, *, a=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), yaw_rate=0.0):
-        end = time.monotonic() + seconds
+    def stream(seconds, mask, *, a=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), yaw_rate=0.0) -> int:
+        end, sent = time.monotonic() + seconds, 0
         while time.monotonic() < end:
             served.c.mav.set_position_target_local_ned_send(0, 1, 1, 1, mask, 0, 0, 0, *v, *a, 0, yaw_rate)
+            sent += 1
             time.sleep(0.05)
+        return sent
 
     acc, hold = 0b010000111111, 0b110111000111          # acceleration and yaw rate; velocity
     stream(0.5, hold)
     assert served.command(176, 1, 6, 0) == 0
-    with served.loop.lock:
-        v0, yaw0 = served.vehicle.vel.copy(), served.vehicle.yaw
-    t0 = time.monotonic()
+    with served.loop.lock:   # the vehicle's own clock: a loaded machine steps it late, not less
+        v0, yaw0, t0 = served.vehicle.vel.copy(), served.vehicle.yaw, served.vehicle._t
     stream(1.5, acc, a=(1.0, 0.0, 0.0), yaw_rate=0.5)
     with served.loop.lock:
-        v1, yaw1, mode = served.vehicle.vel.copy(), served.vehicle.yaw, served.vehicle.mode
-    dt = time.monotonic() - t0
+        v1, yaw1, mode, t1 = served.vehicle.vel.copy(), served.vehicle.yaw, served.vehicle.mode, served.vehicle._t
+    dt = t1 - t0
     assert mode is Mode.OFFBOARD
     assert (v1 - v0)[0] == pytest.approx(dt, rel=0.15) and abs((v1 - v0)[1]) < 1e-6
     assert yaw1 - yaw0 == pytest.approx(0.5 * dt, rel=0.15)
     before = dict(served.ep.counts)
-    stream(0.5, 512 | 0b110000111111, a=(5.0, 0.0, 0.0))   # force: refused, so the vehicle coasts on
-    stream(0.3, 0b110111111100, v=(3.0, 0.0, 0.0))         # x and y, nothing for z: PX4 would stop it
+    forced = stream(0.5, 512 | 0b110000111111, a=(5.0, 0.0, 0.0))   # force: refused, so the vehicle coasts on
+    unflyable = stream(0.3, 0b110111111100, v=(3.0, 0.0, 0.0))      # x and y, nothing for z: PX4 would stop it
+    time.sleep(0.1)   # the endpoint's last poll
     with served.loop.lock:
         v2 = served.vehicle.vel.copy()
     counts = served.ep.counts
-    assert counts["setpoints_rejected"] - before.get("setpoints_rejected", 0) >= 8
-    assert counts["setpoints_unflyable"] - before.get("setpoints_unflyable", 0) >= 4
+    # every one of them, and nothing else (localhost UDP at 20 Hz loses none)
+    assert counts["setpoints_rejected"] - before.get("setpoints_rejected", 0) == forced
+    assert counts["setpoints_unflyable"] - before.get("setpoints_unflyable", 0) == unflyable
     assert np.allclose(v2, 0.0)
     # the refused ones kept nothing alive: still OFFBOARD only thanks to the unflyable ones (proof of life)
     assert served.mode()[0] is Mode.OFFBOARD
@@ -520,15 +523,15 @@ def test_offboard_landing_on_a_setpoint_then_auto_disarm(served):
         served.c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, 0, 0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
         if served.vehicle.mode is not Mode.OFFBOARD:
             served.command(176, 1, 6, 0, timeout=0.2)
-        with served.loop.lock:
-            landed, armed = served.vehicle.landed, served.vehicle.armed
+        with served.loop.lock:   # the vehicle's own clock: a loaded machine steps it late, not less
+            landed, armed, now = served.vehicle.landed, served.vehicle.armed, served.vehicle._t
         if landed == 1 and landed_at is None and served.vehicle.mode is Mode.OFFBOARD:
-            landed_at = time.monotonic()
+            landed_at = now
         if landed_at is not None and not armed:
-            disarmed_at = time.monotonic()
+            disarmed_at = now
         time.sleep(0.05)
     assert landed_at is not None and disarmed_at is not None
-    assert disarmed_at - landed_at == pytest.approx(2.0, abs=0.3)   # COM_DISARM_LAND
+    assert disarmed_at - landed_at == pytest.approx(2.0, abs=0.15)   # COM_DISARM_LAND, read every 50 ms
     assert served.vehicle.mode is Mode.OFFBOARD and served.vehicle.pos[2] == 0.0
 
 
