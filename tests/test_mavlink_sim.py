@@ -20,6 +20,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 mavutil = pytest.importorskip("pymavlink.mavutil")
@@ -142,6 +143,111 @@ def test_mavsdk_flies_a_survey_offboard_and_returns(tmp_path):
     assert m["collisions"] == 0 and metrics["robots"]["d1"]["distance_m"] > 60.0
     assert m["events"]["photo"] == 2   # the two TAKE_PHOTO items (IMAGE_START_CAPTURE), as swarmgnc events
     assert 40.0 <= out["position_hz"] <= 55.0 and 40.0 <= out["attitude_hz"] <= 55.0   # 50 Hz ticks cap them
+
+
+def test_mavsdk_offboard_acceleration_yaw_and_landing_on_setpoints(tmp_path):
+    """MAVSDK's offboard setpoints flown through the field and the safety layer: a yaw, a yaw rate, an
+    acceleration through where another drone hovers (kept apart), position + velocity, a landing on a setpoint below
+    the ground (landed softly, then disarmed after COM_DISARM_LAND), and LAND in offboard."""
+    pytest.importorskip("mavsdk")
+    speed = 3.0
+    path = tmp_path / "offboard.yaml"
+    path.write_text(f"name: offboard\ndescription: one drone for MAVSDK, one hovering in its way\nworld:\n"
+                    f"  origin: {ORIGIN}\nrobots:\n"
+                    "  - {id: d1, kind: quadrotor, preset: aero, initial: {position: [0.0, 0.0, 0.0]}}\n"
+                    "  - {id: d2, kind: quadrotor, preset: aero, initial: {position: [8.0, 0.0, 0.0]}}\n"
+                    "tasks:\n  - {type: takeoff, robots: [d2], altitude_m: 3.0}\n"
+                    "run: {duration_s: 60, physics_hz: 500, guidance_hz: 50, log_hz: 10}\n")
+    run = LiveRun(tmp_path, path, 2, speed)
+    try:
+        out = result(mavsdk_client(run.remote, speed, "offboard"), timeout=240.0)
+    finally:
+        metrics = run.stop()
+    print(json.dumps(out))
+    print(json.dumps({"mission": metrics["mission"], "outcome": metrics["outcome"], "d2": metrics["robots"]["d2"]}))
+    assert out["mode"] == "OFFBOARD"
+    # the yaw setpoint: east, from north, slewed at MC_YAWRATE_MAX and settled in 4 s
+    assert abs(out["yaw0"]) < 5.0 and out["yaw_set"] == pytest.approx(90.0, abs=5.0)
+    assert np.allclose(out["held"][:2], [0.0, 0.0], atol=0.5) and out["held"][2] == pytest.approx(-3.0, abs=0.3)
+    # 30 deg/s for 3 s
+    assert out["yaw_turned"] == pytest.approx(90.0, abs=15.0)
+    # 1 m/s² for 2 s: the field follows the accelerating carrot a little behind
+    assert 1.2 < out["acc_dv"][0] < 2.4 and abs(out["acc_dv"][1]) < 0.5 and abs(out["acc_dv"][2]) < 0.5
+    # on through d2, hovering 8 m north: the field and the safety layer keep them apart (d2, a swarmgnc drone,
+    # gives way too), as for any other command
+    m = metrics["mission"]
+    assert m["collisions"] == 0 and metrics["outcome"]["crashes"] == 0 and metrics["outcome"]["below_ground"] == 0
+    assert m["min_separation_m"] > 0.2 and m["repulsion_active_s"] > 0.0 and out["acc_end"][0] > 8.0
+    # position + velocity: at the goal, heading north again
+    assert np.allclose(out["pv_error"], 0.0, atol=0.5) and abs(out["yaw_back"]) < 5.0
+    # the setpoint 1 m below the ground lands it where it is (no crash, never below the ground: checked above),
+    # still in OFFBOARD; COM_DISARM_LAND (2 s) later, disarmed
+    # (armed is read from the 1 Hz HEARTBEAT: up to a second late)
+    assert out["landed_mode"] == "OFFBOARD" and abs(out["landed_at"][2]) < 0.3
+    assert np.allclose(out["landed_at"][:2], [4.0, 0.0], atol=0.7)
+    assert 1.5 < out["disarm_after_s"] < 4.0
+    # LAND in offboard: AUTO.LAND, landed, disarmed the same COM_DISARM_LAND later
+    assert out["land_mode"] == "LAND" and 1.5 < out["land_disarm_after_s"] < 4.0
+    # a descent velocity: through the flight floor (0.3 m) to the ground, landed and disarmed where it was
+    assert np.allclose(out["velocity_landed_at"], [4.0, 0.0, 0.0], atol=0.5)
+
+
+def test_offboard_task_flies_px4s_combinations_per_axis():
+    """The offboard task's targets (no simulator): acceleration alone integrated and leashed to the drone's
+    velocity, acceleration as feed-forward through k_v (or k_p), an unflyable setpoint stopping it, a setpoint at
+    the ground switching the ground row to its touchdown form once the drone is slow enough across the ground
+    and, landed for COM_DISARM_LAND, disarming."""
+    from types import SimpleNamespace
+
+    from swarmgnc.guidance.safety_filter import GROUND_FLIGHT, GROUND_LANDING, GROUND_NONE
+    from swarmgnc.mavlink.sim_tasks import OFFBOARD_VEL_LEASH, OffboardTask
+    from swarmgnc.mavlink.vehicle import Setpoint
+
+    nan = math.nan
+    sp = [None]
+    gains = [(1.0, 1.0, 1.0, 1.0)]
+    task = OffboardTask("d1", lambda: sp[0], True, lambda: gains[0], ground_z=0.0, disarm_s=lambda: 2.0)
+    me = SimpleNamespace(position=np.array([0.0, 0.0, -3.0]), velocity=np.zeros(3), landed=False, armed=True)
+    task.start(0.0, me)
+    dt = 0.02
+    sp[0] = Setpoint(acceleration=np.array([1.0, 0.0, 0.0]))
+    for k in range(25):   # 0.5 s: integrated
+        p_tar, v_tar = task.target(k * dt, dt, me, {}, None)
+    assert v_tar[0] == pytest.approx(0.5) and v_tar[1] == v_tar[2] == 0.0
+    for k in range(25, 100):   # 1.5 s more, the drone held back: the carrot's speed stops at the leash
+        p_tar, v_tar = task.target(k * dt, dt, me, {}, None)
+    assert v_tar[0] == pytest.approx(OFFBOARD_VEL_LEASH)
+    me.velocity = np.array([2.0, 0.0, 0.0])   # free again: the carrot accelerates on from its own speed
+    p_tar, v_tar = task.target(2.0, dt, me, {}, None)
+    assert v_tar[0] == pytest.approx(OFFBOARD_VEL_LEASH + 1.0 * dt)
+    sp[0] = Setpoint(position=np.array([5.0, 0.0, -3.0]), velocity=np.array([1.0, 0.0, 0.0]),
+                     acceleration=np.array([0.6, 0.0, 0.4]))
+    p_tar, v_tar = task.target(1.1, dt, me, {}, None)
+    # 2 K_v δv carries a: v shifted by a / (2 k_v)
+    assert np.allclose(p_tar, [5.0, 0.0, -3.0]) and np.allclose(v_tar, [1.3, 0.0, 0.2])
+    gains[0] = (2.0, 1.0, 0.0, 1.0)   # no velocity gain in xy: the position leads by a / (2 k_p)
+    p_tar, v_tar = task.target(1.2, dt, me, {}, None)
+    assert np.allclose(p_tar, [5.15, 0.0, -3.0]) and np.allclose(v_tar, [1.0, 0.0, 0.2])
+    sp[0] = Setpoint(position=np.array([5.0, nan, nan]))   # x alone: PX4 stops
+    p_tar, v_tar = task.target(1.3, dt, me, {}, None)
+    assert np.allclose(v_tar, 0.0) and task.ground_mode == GROUND_FLIGHT
+    # a position setpoint at the ground while it crosses at 2 m/s: the flight row still (a touchdown at speed is a
+    # crash); slower than 0.5 m/s: the touchdown row, the carrot never above the drone
+    sp[0] = Setpoint(position=np.array([5.0, 0.0, 0.0]))
+    task.target(1.35, dt, me, {}, None)
+    assert task.ground_mode == GROUND_FLIGHT and not task.landing
+    me.velocity = np.array([0.3, 0.2, 0.0])
+    p_tar, v_tar = task.target(1.4, dt, me, {}, None)
+    assert task.ground_mode == GROUND_LANDING and p_tar[2] == 0.0 and v_tar[2] > 0.0
+    me.position = np.array([5.0, 0.0, -0.05])
+    p_tar, _ = task.target(1.5, dt, me, {}, None)
+    assert p_tar[2] == pytest.approx(0.25)
+    me.landed = True
+    t = 1.5
+    while task.wants_armed and t < 10.0:
+        t += dt
+        task.target(t, dt, me, {}, None)
+    assert task.ground_mode == GROUND_NONE and t - 1.5 == pytest.approx(2.0, abs=1.5 * dt)
 
 
 def test_three_drones_cross_and_the_safety_layer_keeps_them_apart(tmp_path):
