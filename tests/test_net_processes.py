@@ -2,31 +2,16 @@
 the metrics.json of `swarmgnc run`; bad messages are dropped and counted; a missing process is a clear error."""
 
 import json
-import os
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from helpers_net import cli, env
 from swarmgnc.core.errors import UserError
 from swarmgnc.net import lockstep as ls
 
-SRC = str(Path(__file__).resolve().parents[1] / "src")
-
-
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("NUMBA_NUM_THREADS", "1")
-    return env
-
-
-def _cli(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "swarmgnc.cli", *args], env=_env(), capture_output=True,
-                          text=True, timeout=timeout)
+_env, _cli = env, cli
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -104,43 +89,3 @@ def test_inbox_drops_and_counts_malformed_and_out_of_step_messages():
     session.subs["0/coordinator/stop"](_Sample("0/coordinator/stop", ls.encode(8, [])))
     with pytest.raises(ls.Stopped):
         inbox.get("0/sim/d1/records", 8, timeout=5.0)
-
-
-def test_a_killed_robot_process_is_noticed_at_once(tmp_path):
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        hub = f"tcp/127.0.0.1:{s.getsockname()[1]}"
-    me = [sys.executable, "-m", "swarmgnc.cli"]
-    common = ["--duration", "60", "--timeout", "60"]
-    cmds = {"sim": [*me, "sim", "serve", "paper-indoor-gnc", "--listen", hub, *common]}
-    for rid in ("ugv", "tracker", "traveller"):
-        cmds[rid] = [*me, "robot", rid, "--scenario", "paper-indoor-gnc", "--connect", hub, *common]
-    cmds["coordinator"] = [*me, "coordinator", "paper-indoor-gnc", "--out", str(tmp_path / "run"), "--connect", hub,
-                           "--quiet", *common]
-    procs = {}
-    try:
-        for name, cmd in cmds.items():
-            procs[name] = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-            if name == "sim":
-                time.sleep(0.3)
-        deadline = time.monotonic() + 240
-        while not (tmp_path / "run" / "log.mcap").exists():  # the coordinator is at its first guidance tick
-            assert time.monotonic() < deadline and procs["coordinator"].poll() is None
-            time.sleep(0.2)
-        time.sleep(3.0)  # the run going (a 60 s mission: far from its end)
-        assert all(p.poll() is None for p in procs.values())
-        procs["tracker"].kill()
-        t0 = time.monotonic()
-        # the 60 s message timeout never comes into it: the robot's ready token went with its process
-        assert procs["sim"].wait(timeout=30) == 2 and procs["coordinator"].wait(timeout=30) == 2
-        assert time.monotonic() - t0 < 5.0
-        for name in ("sim", "coordinator"):
-            err = procs[name].stderr.read()
-            assert "tracker left the run (its process ended or was killed)" in err, err
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-            p.wait()

@@ -262,5 +262,19 @@ def compute(engine, record) -> dict:
         target = mission if key == "mission" else robots.get(key)
         if target is not None:
             target.update({f"paper_{k}": v for k, v in values.items()})
-    return {"outcome": outcome(engine, record), "scenario": record.scenario, "seed": record.seed, "mission": mission,
-            "robots": robots}
+    out = {"outcome": outcome(engine, record), "scenario": record.scenario, "seed": record.seed, "mission": mission,
+           "robots": robots}
+    if getattr(engine, "lost", None):  # robots whose companion computer went (MissionEngine.robot_lost)
+        out["robots_lost"] = {rid: dict(info, **_failsafe_end(engine, record, rid)) for rid, info in engine.lost.items()}
+    return out
+
+
+def _failsafe_end(engine, record, rid) -> dict:
+    """How a lost robot's failsafe ended: its last phase (hold, land, landed, stop), done or not, crashed, and
+    its true height above the ground at the end of the run."""
+    i = engine.index[rid]
+    task = next((tk for tk in engine._all_tasks(rid) if tk.kind == "companion_loss"), None)
+    track = record.robots[rid]
+    height = float(engine.ground_z - track.p[-1, 2]) if len(track.p) else None
+    return {"failsafe_phase": getattr(task, "phase", None), "failsafe_done": bool(task is not None and task.done),
+            "crashed": bool(engine._crashed_seen[i]), "end_height_m": height}

@@ -456,6 +456,24 @@ class RunSpec(Strict):
         return self
 
 
+class RobotLostFault(Strict):
+    """A fault injected at a time: robot ``robot``'s companion computer (its ``swarmgnc robot`` process) is gone
+    from ``at_s`` on (``swarmgnc run``: the mission reacts at that tick; ``swarmgnc launch``: the robot's
+    process kills itself then). docs/network.md, Failover."""
+
+    type: Literal["robot_lost"]
+    robot: str
+    at_s: float = Field(ge=0)
+
+
+class CompanionLossSpec(Strict):
+    """What a body does once its companion is gone (mission.failsafe): hold, then land; a ground robot stops."""
+
+    hold_s: float = Field(default=5.0, ge=0)
+    brake_mps2: float = Field(default=3.0, gt=0)
+    descent_speed: float = Field(default=1.5, gt=0)
+
+
 class Scenario(Strict):
     name: str  # also the default output folder's name: runs/<name>
     description: str = ""
@@ -469,6 +487,9 @@ class Scenario(Strict):
     # the safety layer under the guidance (guidance.safety_filter.SafetyParams): {enabled: false} runs the
     # paper's potential field alone
     safety: dict[str, object] = {}
+    # faults injected during the run, and what a body does once its companion is gone (docs/network.md, Failover)
+    faults: list[RobotLostFault] = []
+    companion_loss: CompanionLossSpec = CompanionLossSpec()
 
     @field_validator("name")
     @classmethod
@@ -507,6 +528,9 @@ class Scenario(Strict):
                 if ground:
                     raise ValueError(f"tasks[{k}].robots: {task.type} is for quadrotors; {ground[0]!r} is a ground "
                                      f"robot")
+        for k, fault in enumerate(self.faults):
+            if fault.robot not in kinds:
+                raise ValueError(f"faults[{k}].robot: unknown robot {fault.robot!r}")
         self._ground_starts()
         for r in self.robots:
             unknown = r.unknown_parameter()

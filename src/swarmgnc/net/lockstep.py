@@ -82,7 +82,16 @@ class Stopped(Exception):
     """The coordinator ended the run."""
 
 
+class Lost(Exception):
+    """A ``tolerate``d process left while its message was awaited (``Inbox.get(..., lost=who)``)."""
+
+    def __init__(self, who: str):
+        super().__init__(who)
+        self.who = who
+
+
 _GONE = "@gone"  # the inbox's own key for a watched process whose ready token went
+_LOST = "@lost"  # ... for a tolerated one (net.failover)
 
 
 class Inbox:
@@ -90,8 +99,16 @@ class Inbox:
     Malformed messages (``decode``) are dropped and counted in ``malformed``; one of another step than the one
     awaited (a duplicate, a stale one) is dropped and counted in ``out_of_step``."""
 
-    def __init__(self, session, keys, stop: str | None = None, watch=()):
+    def __init__(self, session, keys, stop: str | None = None, watch=(), alias=None, tolerate=()):
         self._q = queue.Queue()
+        # alias: messages on key A are filed under key B (a robot's failover estimate stands for its own);
+        # tolerate: processes whose leaving is not the end of the run (``gone_at``: when each went, Unix s)
+        self._alias = dict(alias or {})
+        keys = list(keys) + list(self._alias)
+        self._tolerated = set(tolerate)
+        self.gone_at: dict[str, float] = {}
+        self._lost = []  # tolerated processes gone, not yet raised as Lost
+        watch = list(watch) + sorted(self._tolerated - set(watch))
         self._held = collections.defaultdict(collections.deque)
         self.malformed = 0
         self.out_of_step = 0
@@ -104,17 +121,24 @@ class Inbox:
             self._subs.append(session.liveliness().declare_subscriber(f"{DOMAIN}/*/swarmgnc/ready", self._on_token))
 
     def _on(self, sample) -> None:  # Zenoh's thread: keep it short
-        self._q.put((str(sample.key_expr), bytes(sample.payload)))
+        key = str(sample.key_expr)
+        self._q.put((self._alias.get(key, key), bytes(sample.payload)))
 
     def _on_token(self, sample) -> None:
         who = self._watched.get(str(sample.key_expr))
         if who is not None and "DELETE" in str(sample.kind):
-            self._q.put((_GONE, who))
+            if who in self._tolerated:
+                self.gone_at[who] = time.time()
+                self._q.put((_LOST, who))
+            else:
+                self._q.put((_GONE, who))
 
-    def get(self, key: str, step: int, timeout: float, who: str = "", width: int | None = None):
+    def get(self, key: str, step: int, timeout: float, who: str = "", width: int | None = None,
+            lost: bool = False):
         """The values of the message on ``key`` for ``step``; a ``UserError`` naming ``who`` after ``timeout``
         seconds without it; ``Stopped`` when the stop message arrives first. ``width``: the number of values
-        expected (else any)."""
+        expected (else any). ``lost``: while the message has not come, a tolerated process that left raises
+        ``Lost`` (once each; what it sent before it went arrives before the notice of its leaving)."""
         deadline = time.monotonic() + timeout
         held = self._held[key]
         while True:
@@ -127,6 +151,8 @@ class Inbox:
                     self.out_of_step += 1
                 else:
                     return got[1]
+            if lost and self._lost:
+                raise Lost(self._lost.pop(0))
             left = deadline - time.monotonic()
             if left <= 0:
                 raise UserError(f"no message from {who or key} for step {step} in {timeout:g} s "
@@ -139,6 +165,9 @@ class Inbox:
                 raise Stopped()
             if k == _GONE:
                 self._after_gone(raw, f"{who or key} at step {step}")
+            if k == _LOST:
+                self._lost.append(raw)
+                continue
             self._held[k].append(raw)
 
     def _after_gone(self, gone: str, waiting: str) -> None:
@@ -153,6 +182,13 @@ class Inbox:
                 raise Stopped()
             self._held[k].append(raw)
         raise UserError(f"{gone} left the run (its process ended or was killed) while waiting for {waiting}")
+
+    def take(self, key: str) -> list:
+        """The messages held on ``key`` (decoded, malformed ones dropped), removed; never waits."""
+        held = self._held.pop(key, ())
+        out = [got for got in (decode(raw) for raw in held) if got is not None]
+        self.malformed += len(held) - len(out)
+        return out
 
     def close(self) -> None:
         for s in self._subs:

@@ -107,6 +107,7 @@ def _mirror_plants(team, values) -> None:
 # ---------------------------------------------------------------------------------------------- the simulator
 def serve(args) -> int:
     from swarmgnc.net import ros2_messages as rm
+    from swarmgnc.net.failover import Failover
     from swarmgnc.net.ros2_names import RELIABLE_10
     from swarmgnc.net.ros2_node import Ros2Context
     from swarmgnc.sim.split import SplitTeam
@@ -116,32 +117,49 @@ def serve(args) -> int:
     dt = 1.0 / engine.scenario.run.physics_hz
     session = _session(args)
     inbox = ls.Inbox(session, [ls.reply_key(r) for r in team.ids], stop=ls.stop_key(),
-                     watch=["coordinator", *team.ids])
+                     watch=["coordinator"], tolerate=team.ids)
     records = [ls.publisher(session, ls.records_key(r)) for r in team.ids]
     plant_pub = ls.publisher(session, ls.plant_key())
+    failover = Failover(session, engine, team, period)  # a robot whose process is gone: its autopilot flies it
     ctx = Ros2Context(session)
     clock = ctx.node("/sim", "clock").publisher("/clock", rm.CLOCK, RELIABLE_10)
     token = session.liveliness().declare_token(ls.ready_token("sim"))
     widths = [side.reply.size for side in team.onboard]
     try:
         ls.wait_for_tokens(session, ["coordinator", *team.ids], args.start_timeout)
-        for pub, plant in zip(records, team.plants):
+        for i, (pub, plant) in enumerate(zip(records, team.plants)):
             e = plant.recs.shape[0]
             pub.put(ls.encode(plant.step - e + 1, plant.recs))  # tick 0, sampled when the team was built
+            failover.follow(i, plant.recs, plant.step - e + 1)
         step = 0
         timeout = args.start_timeout  # the first replies wait for the coordinator's first guidance tick
         while True:
+            failover.before_plant()
             plant_pub.put(ls.encode(step, _plant_state(team)))
             clock.publish(rm.clock_msg(rm.seconds_to_ns(step * dt)))
             end = step + period
             active = list(range(team.n))
             while active:
-                for i in list(active):
+                # the robots the simulator flies first: they wait for nobody, and the others wait for their estimates
+                for i in sorted(active, key=lambda k: not failover.flies(k)):
                     plant = team.plants[i]
                     rid = team.ids[i]
-                    reply = inbox.get(ls.reply_key(rid), plant.step, timeout, f"robot {rid}", widths[i]).copy()
+                    base = plant.step - plant.recs.shape[0] + 1
+                    if failover.flies(i):
+                        reply = failover.reply(i, plant.recs, base)
+                    else:
+                        try:
+                            reply = inbox.get(ls.reply_key(rid), plant.step, timeout, f"robot {rid}", widths[i],
+                                              lost=True).copy()
+                        except ls.Lost as gone:  # any robot's process: the others may be waiting for it
+                            at = failover.take_over(team.ids.index(gone.who), inbox.gone_at.get(gone.who))
+                            sys.stderr.write(f"swarmgnc sim: robot {gone.who}'s process is gone; its autopilot "
+                                             f"flies it from step {at} (docs/network.md, Failover)\n")
+                            continue
                     recs = plant.span(reply)
-                    records[i].put(ls.encode(plant.step - recs.shape[0] + 1, recs))
+                    if not failover.flies(i):
+                        records[i].put(ls.encode(plant.step - recs.shape[0] + 1, recs))
+                        failover.follow(i, recs, plant.step - recs.shape[0] + 1)
                     if plant.step >= end:
                         active.remove(i)
             timeout = args.timeout
@@ -156,6 +174,15 @@ def serve(args) -> int:
         session.close()
 
 
+def _die(rid: str, step: int) -> None:
+    """A scenario's ``robot_lost`` fault: this process ends as a killed one does (no goodbye, no stop)."""
+    import os
+
+    sys.stderr.write(f"swarmgnc robot {rid}: killed by the scenario's fault at step {step}\n")
+    sys.stderr.flush()
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
 def _report_drops(who: str, inbox) -> None:
     if inbox.malformed or inbox.out_of_step:
         sys.stderr.write(f"swarmgnc {who}: dropped {inbox.malformed} malformed and {inbox.out_of_step} "
@@ -167,7 +194,7 @@ def robot(args) -> int:
     from types import SimpleNamespace
 
     from swarmgnc.comms.messages import References
-    from swarmgnc.sim.fleet import ground_fleet_estimates
+    from swarmgnc.net import failover as fo
     from swarmgnc.sim.split import SplitTeam
 
     engine = _engine(args, SplitTeam)
@@ -186,33 +213,21 @@ def robot(args) -> int:
     session = _session(args)
     keys = [ls.records_key(args.id), ls.guidance_key(), *(ls.estimate_key(r) for r in team.ids)]
     others = [r for r in team.ids if r != args.id]
-    inbox = ls.Inbox(session, keys, stop=ls.stop_key(), watch=["sim", "coordinator", *others])
+    # a neighbour whose process goes is flown by the simulator, which then sends its estimate (net.failover)
+    inbox = ls.Inbox(session, keys, stop=ls.stop_key(), watch=["sim", "coordinator"], tolerate=others,
+                     alias=fo.estimate_aliases(others))
     reply_pub = ls.publisher(session, ls.reply_key(args.id))
     estimate_pub = ls.publisher(session, ls.estimate_key(args.id))
     token = session.liveliness().declare_token(ls.ready_token(args.id))
-    est_width = 13 + 4 + onboard.nav_out.size
+    est_width = fo.estimate_width(onboard)
     team_est = [np.zeros((n, w)) for w in (3, 3, 4, 3)]
+    # a scenario fault that loses this robot: its process kills itself at that guidance tick
+    dies_at = min((f.at_s for f in engine.scenario.faults if f.robot == args.id), default=None)
 
     def run(recs, i0, i1, base):
         if quad:
             return onboard.run(recs, i0, i1, base)
         return onboard.run(recs, i0, i1, base, refs, k_ref)
-
-    def my_estimate(last) -> np.ndarray:
-        """(13 + 4 + EST.size): what this robot believes at guidance tick ``last``, as the team reports it."""
-        est = np.full(est_width, np.nan)
-        est[17:] = onboard.nav_out
-        if quad:
-            est[0:13] = onboard.estimate(recs[e - 1])
-            return est
-        pose = onboard.pose4() if last > 0 else None
-        if pose is not None:
-            fleet.est[j] = pose
-            est[13:17] = pose
-        rows = np.array([i], dtype=np.int64)
-        ground_fleet_estimates(fleet.est[j:j + 1], onboard.controller.out[None], fleet.z[j:j + 1], rows, *team_est)
-        est[0:13] = np.concatenate([a[i] for a in team_est])
-        return est
 
     base = 1 - e  # the first batch holds tick 0 alone, in its last row
     timeout = args.start_timeout
@@ -223,7 +238,9 @@ def robot(args) -> int:
             i0 = max(0, -base)
             if last % period == 0:  # a guidance tick: the team's guidance on every robot's estimate, then the tick
                 run(recs, i0, e - 1, base)
-                estimate_pub.put(ls.encode(last, my_estimate(last)))
+                if dies_at is not None and (last // period) * engine.dt >= dies_at - 1e-9:
+                    _die(args.id, last)
+                estimate_pub.put(ls.encode(last, fo.estimate_row(team, i, onboard, recs, last, team_est)))
                 p, v, q, w = team_est
                 for k, rid in enumerate(team.ids):
                     got = inbox.get(ls.estimate_key(rid), last, timeout, f"robot {rid}", est_width)
@@ -275,15 +292,22 @@ class NetTeam(Team):
         self.period, self.timeout, self._wait = period, timeout, start_timeout
         self.step = 0
         self._nav = np.zeros((self.n, es.EST.size))
-        self.inbox = ls.Inbox(session, [ls.plant_key(), *(ls.estimate_key(r) for r in self.ids)],
-                              watch=["sim", *self.ids])
+        from swarmgnc.net import failover as fo
+
+        # a robot whose process goes is flown by the simulator, which says so and sends its estimate
+        self.inbox = ls.Inbox(session, [ls.plant_key(), fo.failover_key(), *(ls.estimate_key(r) for r in self.ids)],
+                              watch=["sim"], tolerate=self.ids, alias=fo.estimate_aliases(self.ids))
+        self.notices = []  # the simulator's takeovers not yet given to the mission
         self._guidance = ls.publisher(session, ls.guidance_key())
         self._stop = ls.publisher(session, ls.stop_key())
         self.token = session.liveliness().declare_token(ls.ready_token("coordinator"))
         self._mirror()
 
     def _mirror(self) -> None:
+        from swarmgnc.net import failover as fo
+
         _mirror_plants(self, self.inbox.get(ls.plant_key(), self.step, self._wait, "the simulator"))
+        self.notices += [values for _, values in self.inbox.take(fo.failover_key())]  # sent before the plant
 
     def _nav_out(self, fleet, kind, rows):
         return self._nav[rows]
@@ -336,9 +360,15 @@ class CoordinatorLink:
         self.team = engine.team
         self.team.engine = engine
         self.team.connect(self.session, _period(engine), args.timeout, args.start_timeout)
+        engine.faults_due = []  # a lost robot is the simulator's notice here (its process ends itself)
 
     def __call__(self, engine, t, states) -> None:
-        pass
+        from swarmgnc.net.failover import notice_info
+
+        for values in self.team.notices:  # the simulator flies a robot whose process is gone
+            rid, info = notice_info(values, engine.ids, 1.0 / engine.scenario.run.physics_hz)
+            engine.robot_lost(rid, t, states, **info)
+        self.team.notices = []
 
     def close(self) -> None:
         try:
@@ -379,16 +409,23 @@ def launch(args) -> int:
             if name == "sim":
                 time.sleep(0.3)  # its port open before the others dial it
         coord = procs[-1][1]
+        lost = set()  # robots whose process ended during the run: the simulator flies them (net.failover)
         while coord.poll() is None:
             for name, p, _ in procs[:-1]:
-                if p.poll() is not None and p.returncode != 0:
-                    raise UserError(f"launch: {name} exited with status {p.returncode}: {_tail(logs, name)}")
+                if p.poll() is not None and p.returncode != 0 and name not in lost:
+                    if name == "sim":
+                        raise UserError(f"launch: {name} exited with status {p.returncode}: {_tail(logs, name)}")
+                    lost.add(name)
+                    sys.stderr.write(f"launch: {name} exited with status {p.returncode} ({_tail(logs, name)}); "
+                                     f"the run goes on without it\n")
             time.sleep(0.2)
         if coord.returncode not in MISSION_STATUS:
             raise UserError(f"launch: the coordinator exited with status {coord.returncode}: "
                             f"{_tail(logs, 'coordinator')}")
         deadline = time.monotonic() + args.timeout
         for name, p, _ in procs[:-1]:
+            if name in lost:
+                continue
             try:
                 p.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:

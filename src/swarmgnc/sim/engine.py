@@ -84,6 +84,10 @@ class MissionEngine:
         # refreshed (swarmgnc.mavlink.sim_run: a ground station's commands, and pacing to the wall clock)
         self.tick_hook = None
         self._build_batteries()
+        # robots whose companion computer is gone (robot_lost), and the scenario's faults still to come; a
+        # networked coordinator clears ``faults_due``: it learns of a loss from the simulator (net.failover)
+        self.lost: dict[str, dict] = {}
+        self.faults_due = sorted(((f.at_s, f.robot) for f in sc.faults), key=lambda x: x[0])
 
     # ------------------------------------------------------------------------------------ set-up
     def _build_tasks(self):
@@ -165,6 +169,7 @@ class MissionEngine:
         for rid, share in zip(task.robots, plan.drones):
             rt = T.SurveyTask(rid, share.waypoints, share.photo_points, task.speed, plan.footprint, plan.heading,
                               photo_tolerance=task.photo_tolerance_m, **common)
+            rt.team = tuple(task.robots)  # who may take over its lanes (mission.reassign)
             self.queues[rid].append(rt)
         self.surveys.append((area, plan))
 
@@ -191,6 +196,7 @@ class MissionEngine:
             rt = T.RouteTask(rid, route, task.speed, tolerance=task.tolerance_m, corner_radius=task.corner_radius_m,
                              **common)
             rt.kind = "patrol"
+            rt.team = tuple(task.robots)
             self.queues[rid].append(rt)
 
     def _build_guidance(self):
@@ -310,6 +316,44 @@ class MissionEngine:
             self._plan_with(i, tk)
         self._due.add(i)
         self._tasks_changed = True
+
+    def insert_task(self, rid, task):
+        """Run ``task`` after robot ``rid``'s current one (mission.reassign)."""
+        i = self.index[rid]
+        queue = self.queues[rid]
+        cur = self._current[i]
+        at = queue.index(cur) + 1 if cur is not None and cur in queue else 0
+        queue.insert(at, task)
+        self._plan_with(i, task)
+        self._due.add(i)
+        self._tasks_changed = True
+
+    def robot_lost(self, rid, t, states, **info):
+        """Robot ``rid``'s companion computer is gone: a ``robot_lost`` event (``info``: how it was detected), its
+        remaining survey lanes and patrol route to its teammates (mission.reassign), and its body on the
+        autopilot's failsafe (mission.failsafe: hold, then land; a ground robot stops), out of the safety
+        layer's responders."""
+        from swarmgnc.mission import failsafe, reassign
+
+        if rid in self.lost:
+            return
+        i = self.index[rid]
+        self.lost[rid] = dict(info, t=round(float(t), 6))
+        self.bus.publish_event(Event(t, rid, "robot_lost", dict(info)))
+        self.lost[rid]["reassigned"] = reassign.reassign(self, rid, t, states)
+        for tk in self.queues[rid]:
+            tk.finish(t, self.bus.publish_event, reason="robot_lost")
+        self._finished.setdefault(rid, []).extend(self.queues[rid])
+        self.queues[rid] = [failsafe.CompanionLossTask(rid, failsafe.CompanionLoss.of(self.scenario),
+                                                       flies=bool(self.flies[i]), ground_z=self.ground_z)]
+        self._due.add(i)
+        self._tasks_changed = True
+
+    def _inject_faults(self, t, states):
+        """The scenario's faults whose time has come (``swarmgnc run``)."""
+        while self.faults_due and self.faults_due[0][0] <= t + 1e-9:
+            at_s, rid = self.faults_due.pop(0)
+            self.robot_lost(rid, t, states, at_s=at_s, detected_after_s=round(t - at_s, 6), by="scenario fault")
 
     def _watch_progress(self, t, states):
         """Each route task's progress watchdog (deadlock → back off and replan → blocked)."""
@@ -481,6 +525,8 @@ class MissionEngine:
                 states = self.bus.state_batch()
                 if self.tick_hook is not None:
                     self.tick_hook(self, t, states)
+                if self.faults_due:
+                    self._inject_faults(t, states)
                 self._refresh_tasks(t, states)
                 p_tar, v_tar = self._targets(t, states)
                 if self.safety is not None:
@@ -632,6 +678,8 @@ class MissionEngine:
     def _safety_inputs(self, states):
         """Who responds to the safety layer this tick, and each robot's ground mode (from its task)."""
         responsive = ~states.crashed & states.armed & ~states.landed
+        for rid in self.lost:  # its autopilot flies it alone: the others keep clear of it
+            responsive[self.index[rid]] = False
         ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.planar,
                                                 rows=self._flight_rows), dtype=np.int8)
         return responsive, ground_mode

@@ -1,0 +1,139 @@
+"""A robot's process SIGKILLed mid-mission under lockstep processes (issue 12's Must-show): how long until the
+simulator notices (wall time from the signal to its ready token's DELETE), what its body did, who got its work,
+the coverage. Slow: whole missions.
+
+    NUMBA_NUM_THREADS=1 PYTHONPATH=src python benchmarks/failover_kill.py [SCENARIO] [--robot ID] [--at S] [--json]
+
+Starts the simulator, the robots and the coordinator itself (as `swarmgnc launch` does), follows the simulated
+time on the simulator's plant messages, and SIGKILLs robot ``--robot`` (default: the second) once the simulated
+time reaches ``--at`` (default: half the scenario's duration as `swarmgnc run` ends it, measured first with a
+`swarmgnc run`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+
+def _env() -> dict:
+    return dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def main(argv=None) -> int:
+    sys.path.insert(0, SRC)
+    import zenoh
+
+    from swarmgnc.mission.schema import load_scenario
+    from swarmgnc.net import lockstep as ls
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenario", nargs="?", default="paper-survey-3")
+    ap.add_argument("--robot", default=None)
+    ap.add_argument("--at", type=float, default=None, help="simulated s at which to kill it")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    sc = load_scenario(args.scenario)
+    ids = [r.id for r in sc.robots]
+    victim = args.robot or ids[min(1, len(ids) - 1)]
+    me = [sys.executable, "-m", "swarmgnc.cli"]
+    out = Path(tempfile.mkdtemp(prefix="failover-kill-"))
+    base_s = None
+    if args.at is None:  # half-way through the mission as `swarmgnc run` flies it
+        t0 = time.perf_counter()
+        subprocess.run([*me, "run", args.scenario, "--quiet", "--out", str(out / "run")], env=_env(),
+                       capture_output=True)
+        base = json.loads((out / "run" / "metrics.json").read_text())
+        base_s = base["mission"]["simulated_s"]
+        args.at = round(0.5 * base_s, 1)
+        run_wall = time.perf_counter() - t0
+    hub = f"tcp/127.0.0.1:{_port()}"
+    common = ["--timeout", "120"]
+    cmds = {"sim": [*me, "sim", "serve", args.scenario, "--listen", hub, *common]}
+    for rid in ids:
+        cmds[rid] = [*me, "robot", rid, "--scenario", args.scenario, "--connect", hub, *common]
+    cmds["coordinator"] = [*me, "coordinator", args.scenario, "--out", str(out / "launch"), "--connect", hub,
+                           "--quiet", *common]
+    procs, logs = {}, {}
+    sim_t = [0.0]
+    phys = float(sc.run.physics_hz)
+    t_start = time.perf_counter()
+    try:
+        for name, cmd in cmds.items():
+            logs[name] = open(out / f"{name}.log", "w")
+            procs[name] = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=logs[name])
+            if name == "sim":
+                time.sleep(0.3)
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", '"peer"')
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        cfg.insert_json5("connect/endpoints", json.dumps([hub]))
+        session = zenoh.open(cfg)
+
+        def on_plant(sample):
+            got = ls.decode(bytes(sample.payload))
+            if got is not None:
+                sim_t[0] = got[0] / phys
+
+        sub = session.declare_subscriber(ls.plant_key(), on_plant)
+        while sim_t[0] < args.at:
+            if procs["coordinator"].poll() is not None:
+                raise SystemExit(f"the coordinator ended before {args.at} s: {(out / 'coordinator.log').read_text()}")
+            time.sleep(0.005)
+        t_kill = time.time()
+        procs[victim].send_signal(signal.SIGKILL)
+        killed_at_sim = sim_t[0]
+        status = procs["coordinator"].wait()
+        sub.undeclare()
+        session.close()
+        for name, p in procs.items():
+            if name != victim:
+                p.wait(timeout=60)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+        for f in logs.values():
+            f.close()
+    wall = time.perf_counter() - t_start
+    m = json.loads((out / "launch" / "metrics.json").read_text())
+    lost = m.get("robots_lost", {}).get(victim, {})
+    result = {
+        "scenario": args.scenario, "robot": victim, "killed_at_sim_s": round(killed_at_sim, 3),
+        "detected_after_s": round(lost["detected_unix_s"] - t_kill, 4) if "detected_unix_s" in lost else None,
+        "takeover_t": lost.get("takeover_t"), "mission_reacted_t": lost.get("t"),
+        "reassigned": lost.get("reassigned"), "failsafe_phase": lost.get("failsafe_phase"),
+        "failsafe_done": lost.get("failsafe_done"), "crashed": lost.get("crashed"),
+        "end_height_m": lost.get("end_height_m"), "coverage_fraction": m["mission"].get("coverage_fraction"),
+        "collisions": m["outcome"]["collisions"], "crashes": m["outcome"]["crashes"],
+        "completed": m["mission"]["completed"], "coordinator_status": status, "simulated_s": m["mission"]["simulated_s"],
+        "launch_wall_s": round(wall, 1), "run_simulated_s": base_s,
+        "run_wall_s": round(run_wall, 1) if base_s is not None else None, "out": str(out),
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for k, v in result.items():
+            print(f"{k:20s} {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
