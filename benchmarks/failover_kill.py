@@ -6,8 +6,8 @@ the coverage. Slow: whole missions.
 
 Starts the simulator, the robots and the coordinator itself (as `swarmgnc launch` does), follows the simulated
 time on the simulator's plant messages, and SIGKILLs robot ``--robot`` (default: the second) once the simulated
-time reaches ``--at`` (default: half the scenario's duration as `swarmgnc run` ends it, measured first with a
-`swarmgnc run`).
+time reaches ``--at`` (default: half-way through its share, the time of its middle photo in a run without the
+fault, flown first in this process; for a robot without photos, half the run).
 """
 
 from __future__ import annotations
@@ -55,13 +55,15 @@ def main(argv=None) -> int:
     me = [sys.executable, "-m", "swarmgnc.cli"]
     out = Path(tempfile.mkdtemp(prefix="failover-kill-"))
     base_s = None
-    if args.at is None:  # half-way through the mission as `swarmgnc run` flies it
+    if args.at is None:  # half-way through its share as `swarmgnc run` flies it
+        from swarmgnc.sim.engine import MissionEngine
+
         t0 = time.perf_counter()
-        subprocess.run([*me, "run", args.scenario, "--quiet", "--out", str(out / "run")], env=_env(),
-                       capture_output=True)
-        base = json.loads((out / "run" / "metrics.json").read_text())
-        base_s = base["mission"]["simulated_s"]
-        args.at = round(0.5 * base_s, 1)
+        engine = MissionEngine(sc)
+        record = engine.run()
+        base_s = engine.end_t
+        shots = sorted(p.t for p in record.photos if p.robot_id == victim)
+        args.at = round(shots[len(shots) // 2], 2) if shots else round(0.5 * base_s, 1)
         run_wall = time.perf_counter() - t0
     hub = f"tcp/127.0.0.1:{_port()}"
     common = ["--timeout", "120"]

@@ -92,24 +92,31 @@ def test_launch_with_the_robots_process_lost_flies_on_and_reassigns_as_run(tmp_p
     assert b["robots"]["d2"]["distance_m"] == pytest.approx(a["robots"]["d2"]["distance_m"], abs=0.5)
 
 
-def test_a_killed_robot_process_is_flown_by_the_simulator_and_the_run_goes_on(tmp_path):
+def test_a_killed_robot_process_is_flown_by_the_simulator_then_rejoins(tmp_path):
+    """SIGKILL the tracker drone's process 2 s into paper-indoor-gnc: noticed within 2 s, the simulator flies its
+    body; a new `swarmgnc robot tracker` takes its body back and the run ends normally."""
     import socket
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         hub = f"tcp/127.0.0.1:{s.getsockname()[1]}"
     me = [sys.executable, "-m", "swarmgnc.cli"]
-    common = ["--duration", "8", "--timeout", "60"]
+    common = ["--duration", "20", "--timeout", "60"]
+    robot = [*me, "robot", "tracker", "--scenario", "paper-indoor-gnc", "--connect", hub, *common]
     cmds = {"sim": [*me, "sim", "serve", "paper-indoor-gnc", "--listen", hub, *common]}
     for rid in ("ugv", "tracker", "traveller"):
         cmds[rid] = [*me, "robot", rid, "--scenario", "paper-indoor-gnc", "--connect", hub, *common]
     cmds["coordinator"] = [*me, "coordinator", "paper-indoor-gnc", "--out", str(tmp_path / "run"), "--connect", hub,
                            "--quiet", *common]
     procs = {}
+
+    def start(name, cmd):
+        procs[name] = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL,
+                                       stderr=open(tmp_path / f"{name}.log", "w"))
+
     try:
         for name, cmd in cmds.items():
-            procs[name] = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL,
-                                           stderr=open(tmp_path / f"{name}.log", "w"))
+            start(name, cmd)
             if name == "sim":
                 time.sleep(0.3)
         deadline = time.monotonic() + 240
@@ -120,16 +127,25 @@ def test_a_killed_robot_process_is_flown_by_the_simulator_and_the_run_goes_on(tm
         assert all(p.poll() is None for p in procs.values())
         t_kill = time.time()
         procs["tracker"].send_signal(signal.SIGKILL)
+        while "tracker's process is gone" not in (tmp_path / "sim.log").read_text():
+            assert time.time() - t_kill < 30
+            time.sleep(0.1)
+        start("tracker again", robot)
         assert procs["coordinator"].wait(timeout=240) in (0, 3, 4)
-        assert procs["sim"].wait(timeout=30) == 0
-        assert "robot tracker's process is gone; its autopilot flies it" in (tmp_path / "sim.log").read_text()
+        assert procs["sim"].wait(timeout=30) == 0 and procs["tracker again"].wait(timeout=30) == 0
     finally:
         for p in procs.values():
             if p.poll() is None:
                 p.kill()
             p.wait()
+    sim_log = (tmp_path / "sim.log").read_text()
+    assert "robot tracker's process is gone; its autopilot flies it" in sim_log
+    assert "robot tracker's process is back; it flies its body from step" in sim_log
+    assert sim_log.count("is gone") == 1  # the others ending with the run are not lost robots
+    assert "rejoined the run at step" in (tmp_path / "tracker again.log").read_text()
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     lost = m["robots_lost"]["tracker"]
     assert 0.0 < lost["detected_unix_s"] - t_kill < 2.0
+    assert lost["t"] < lost["rejoined_t"]
     assert m["outcome"]["crashes"] == 0 and m["outcome"]["collisions"] == 0
-    assert m["mission"]["events"]["robot_lost"] == 1
+    assert m["mission"]["events"]["robot_lost"] == 1 and m["mission"]["events"]["robot_rejoined"] == 1

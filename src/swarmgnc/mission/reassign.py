@@ -9,13 +9,14 @@ gave it to). The rule, deterministic:
   waypoints not yet reached (the remaining laps unrolled);
 - the **candidates**: the teammates not lost, not crashed, whose current task is still the mission's (not a
   landing, a return or a failsafe);
-- each candidate's **finish time**: what is left of its current task, then the transit from that task's end to
-  the orphan's start, then the orphan, at the orphan's speed; a drone must also have the **endurance** for
-  it and the descent (its pack's hover endurance, ``mission.endurance``, scaled by the charge it has left
-  above the critical threshold);
+- each candidate's **finish time**: what is left of its route tasks up to its own share of the same task (the
+  current one partly flown, a queued one whole), then the transit from that share's end to the orphan's
+  start, then the orphan, at the orphan's speed; a drone must also have the **endurance** for it and the
+  descent (its pack's hover endurance, ``mission.endurance``, scaled by the charge it has left above the
+  critical threshold);
 - the orphan goes to the candidate that finishes first (ties: the first in the scenario's order), as a new
-  task right after its current one. It flies there from where it is, then back to above its own launch point
-  (a survey share's end) before what followed.
+  task right after its own share (or its current task). It flies there from where it is, then back to its
+  share's end (above its own launch point) before what followed.
 
 If no candidate can take it, nothing is reassigned and a ``reassign_failed`` event says why (the mission then
 ends without that work: coverage below 1).
@@ -90,6 +91,23 @@ def endurance_left_s(engine, i: int) -> float:
     return float(drone_endurance_s(engine.scenario.robots[i]) * max(frac, 0.0))
 
 
+def own_share(engine, rid, team):
+    """Robot ``rid``'s unfinished task of the team ``team`` (its share), or None."""
+    return next((tk for tk in engine.queues[rid] if getattr(tk, "team", None) == team and not tk.done), None)
+
+
+def _left_before(engine, rid, own) -> float:
+    """Metres of route left to robot ``rid`` up to and with its share ``own`` (its current task if none)."""
+    left = 0.0
+    for tk in engine.queues[rid]:
+        if tk.done:
+            continue
+        left += _left_m(tk)
+        if tk is own or own is None:
+            break
+    return left
+
+
 def choose(engine, lost: str, team, orphan_wps, speed: float, states, t: float):
     """(robot id, finish time s) of the teammate the orphan goes to, or (None, the reason)."""
     best, reasons = None, []
@@ -104,9 +122,9 @@ def choose(engine, lost: str, team, orphan_wps, speed: float, states, t: float):
         if cur is None or isinstance(cur, ENDING_TASKS):
             reasons.append(f"{rid} has ended its mission")
             continue
-        here = states.position[i]
-        transit = float(np.linalg.norm(orphan_wps[0] - _end_of(cur, here)))
-        finish = (_left_m(cur) + transit + _path_m(orphan_wps)) / speed
+        own = own_share(engine, rid, team)
+        transit = float(np.linalg.norm(orphan_wps[0] - _end_of(own or cur, states.position[i])))
+        finish = (_left_before(engine, rid, own) + transit + _path_m(orphan_wps)) / speed
         if engine.flies[i]:
             need = finish + (engine.ground_z - float(orphan_wps[-1][2])) / F.DESCENT_SPEED
             have = endurance_left_s(engine, i)
@@ -138,19 +156,19 @@ def reassign(engine, lost: str, t: float, states) -> list[dict]:
             engine.bus.publish_event(Event(t, lost, "reassign_failed", info))
             out.append(info)
             continue
-        new = _handover(engine, task, rid, wps, photos)
-        engine.insert_task(rid, new)
+        own = own_share(engine, rid, task.team)
+        new = _handover(task, rid, wps, photos, own or engine.current_task(rid))
+        engine.insert_task(rid, new, after=own)
         info.update({"to": rid, "predicted_finish_s": round(float(finish), 1)})
         engine.bus.publish_event(Event(t, rid, "work_reassigned", info))
         out.append(info)
     return out
 
 
-def _handover(engine, task, rid, wps, photos):
-    """The new task of teammate ``rid`` for the orphan: from where it is, the orphan, then back to its own
-    current task's end (a survey share: above its launch point)."""
-    cur = engine.current_task(rid)
-    home = _end_of(cur, wps[-1])[None] if isinstance(task, T.SurveyTask) else np.zeros((0, 3))
+def _handover(task, rid, wps, photos, before):
+    """The new task of teammate ``rid`` for the orphan: from where it is (the end of ``before``), the orphan,
+    then back to that end (a survey share's: above its launch point)."""
+    home = _end_of(before, wps[-1])[None] if isinstance(task, T.SurveyTask) else np.zeros((0, 3))
     if isinstance(task, T.SurveyTask):
         new = T.SurveyTask(rid, np.vstack([wps, home]), photos, task.speed, task.footprint_wh, task.heading,
                            photo_tolerance=task.photo_tolerance)

@@ -22,7 +22,12 @@ computer dies; swarmgnc's robot process holds both, so the simulator stands in f
   that has both drops the second (``out_of_step``).
 * **the notice**: ``<d>/sim/failover`` before the next plant state the coordinator reads (the same publisher:
   in order), values ``[robot index, control tick of the takeover, s since its last reply, Unix time the token
-  went]``: the coordinator's mission reacts at that guidance tick (``MissionEngine.robot_lost``).
+  went, 0]``: the coordinator's mission reacts at that guidance tick (``MissionEngine.robot_lost``).
+* **rejoin**: a robot process started again (its ready token back) gets its body back at the next guidance
+  tick G: the simulator sends it, on its records key, the batch of ticks up to G (not yet run) followed by the
+  copy's whole onboard state (``parts_state``: every array of its parts, in field order), and follows it again;
+  the robot loads that state — its estimator, reference model, controller and arming as the autopilot had them —
+  and carries on in lockstep. The notice then ends with 1 (``MissionEngine.robot_rejoined``).
 """
 
 from __future__ import annotations
@@ -76,6 +81,39 @@ def estimate_row(team, i: int, side, recs, last: int, team_est) -> np.ndarray:
     ground_fleet_estimates(fleet.est[j:j + 1], side.controller.out[None], fleet.z[j:j + 1], rows, *team_est)
     est[0:13] = np.concatenate([a[i] for a in team_est])
     return est
+
+
+def part_arrays(parts) -> list:
+    """Every numpy array of a tree of parts (namedtuples), in field order: the same list in every process that
+    built the same scenario."""
+    if isinstance(parts, np.ndarray):
+        return [parts]
+    if isinstance(parts, tuple):
+        return [a for p in parts for a in part_arrays(p)]
+    return []
+
+
+def parts_of(team, i: int):
+    side = team.onboard[i]
+    return side.parts if team.kinds[i] == "quadrotor" else (side.source, side.controller)
+
+
+def parts_state(parts) -> np.ndarray:
+    return np.concatenate([np.asarray(a, dtype=float).reshape(-1) for a in part_arrays(parts)])
+
+
+def load_parts_state(parts, values) -> None:
+    """Write ``parts_state``'s values back into ``parts``' arrays; a one-line error if the sizes differ."""
+    arrays = part_arrays(parts)
+    need = sum(a.size for a in arrays)
+    if need != values.size:
+        from swarmgnc.core.errors import UserError
+
+        raise UserError(f"handover: {values.size} state values for parts of {need} (not the same scenario?)")
+    c = 0
+    for a in arrays:
+        a.reshape(-1)[...] = values[c:c + a.size]
+        c += a.size
 
 
 class _Body:
@@ -168,7 +206,7 @@ class Failover:
         self.bodies[i] = body
         self._est_pubs[i] = ls.publisher(self._session, failover_estimate_key(rid))
         silent = time.monotonic() - self.replied[i]
-        self._notes.append([i, tick, silent, gone_unix if gone_unix is not None else math.nan])
+        self._notes.append([i, tick, silent, gone_unix if gone_unix is not None else math.nan, 0.0])
         self._guide(i, t, est)
         body.first = self.fly(i, recs, base, resume=True).copy()
         return tick
@@ -233,6 +271,25 @@ class Failover:
             self.team.onboard[i].controller.out[OUT.w] = 0.0
         return reply
 
+    def hand_back(self, i: int, records_pub) -> int:
+        """Lost robot ``i``'s process is back: at this guidance tick (its pending batch not yet run) send it the
+        batch and the copy's onboard state on ``records_pub``; follow it again from here. Returns the tick."""
+        plant = self.team.plants[i]
+        recs = plant.recs
+        e = recs.shape[0]
+        base = plant.step - e + 1
+        state = parts_state(parts_of(self.team, i))
+        records_pub.put(ls.encode(base, np.concatenate([recs.reshape(-1), state])))
+        del self.bodies[i]
+        if self.team.kinds[i] == "quadrotor":
+            self.team.onboard[i].set_armed(False)  # a follower again
+        self.pending[i] = None
+        self._run(i, recs, 0, e - 1, base)
+        self.pending[i] = (recs.copy(), base)
+        self.replied[i] = time.monotonic()
+        self._notes.append([i, plant.step, math.nan, time.time(), 1.0])
+        return plant.step
+
     # ------------------------------------------------------------------------------------ the notices
     def before_plant(self) -> None:
         """Publish the takeovers since the last plant state (call just before putting it)."""
@@ -245,10 +302,12 @@ def _drop(event) -> None:
     """The simulator keeps no events: the coordinator's mission reports the failsafe's."""
 
 
-def notice_info(values, ids, period_dt: float) -> tuple[str, dict]:
-    """(robot id, event data) of a ``failover_key`` notice."""
-    i, tick, silent, gone = (float(x) for x in values[:4])
-    info = {"by": "liveliness", "takeover_t": round(tick * period_dt, 6), "silent_s": round(silent, 3)}
-    if math.isfinite(gone):
-        info["detected_unix_s"] = round(gone, 3)
-    return ids[int(i)], info
+def notice_info(values, ids, tick_dt: float) -> tuple[str, bool, dict]:
+    """(robot id, rejoined, event data) of a ``failover_key`` notice."""
+    i, tick, silent, when, back = (float(x) for x in values[:5])
+    if back:
+        return ids[int(i)], True, {"handed_back_t": round(tick * tick_dt, 6), "rejoined_unix_s": round(when, 3)}
+    info = {"by": "liveliness", "takeover_t": round(tick * tick_dt, 6), "silent_s": round(silent, 3)}
+    if math.isfinite(when):
+        info["detected_unix_s"] = round(when, 3)
+    return ids[int(i)], False, info

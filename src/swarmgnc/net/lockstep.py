@@ -92,6 +92,7 @@ class Lost(Exception):
 
 _GONE = "@gone"  # the inbox's own key for a watched process whose ready token went
 _LOST = "@lost"  # ... for a tolerated one (net.failover)
+_BACK = "@back"  # ... a tolerated one's token declared again (a restarted process)
 
 
 class Inbox:
@@ -108,6 +109,7 @@ class Inbox:
         self._tolerated = set(tolerate)
         self.gone_at: dict[str, float] = {}
         self._lost = []  # tolerated processes gone, not yet raised as Lost
+        self.back = []  # tolerated processes whose token came back, in order (the caller takes them)
         watch = list(watch) + sorted(self._tolerated - set(watch))
         self._held = collections.defaultdict(collections.deque)
         self.malformed = 0
@@ -132,13 +134,16 @@ class Inbox:
                 self._q.put((_LOST, who))
             else:
                 self._q.put((_GONE, who))
+        elif who in self._tolerated and who in self.gone_at:
+            self._q.put((_BACK, who))
 
     def get(self, key: str, step: int, timeout: float, who: str = "", width: int | None = None,
             lost: bool = False):
         """The values of the message on ``key`` for ``step``; a ``UserError`` naming ``who`` after ``timeout``
         seconds without it; ``Stopped`` when the stop message arrives first. ``width``: the number of values
         expected (else any). ``lost``: while the message has not come, a tolerated process that left raises
-        ``Lost`` (once each; what it sent before it went arrives before the notice of its leaving)."""
+        ``Lost`` (once each; what it sent before it went arrives before the notice of its leaving). ``step``
+        None: the first message on ``key`` whatever its step, returned as (step, values)."""
         deadline = time.monotonic() + timeout
         held = self._held[key]
         while True:
@@ -147,8 +152,10 @@ class Inbox:
                 got = decode(raw)
                 if got is None or (width is not None and got[1].size != width):
                     self.malformed += 1
-                elif got[0] != step:
+                elif step is not None and got[0] != step:
                     self.out_of_step += 1
+                elif step is None:
+                    return got
                 else:
                     return got[1]
             if lost and self._lost:
@@ -168,20 +175,33 @@ class Inbox:
             if k == _LOST:
                 self._lost.append(raw)
                 continue
+            if k == _BACK:
+                self.back.append(raw)
+                continue
             self._held[k].append(raw)
 
     def _after_gone(self, gone: str, waiting: str) -> None:
         """A watched process went: the end of the run if the stop follows (it may overtake the token), else an error."""
-        deadline = time.monotonic() + 1.0
+        self.settle(1.0)
+        raise UserError(f"{gone} left the run (its process ended or was killed) while waiting for {waiting}")
+
+    def settle(self, seconds: float) -> None:
+        """Take what arrives for ``seconds``: ``Stopped`` if the stop does (a process that leaves at the end of
+        the run may be heard of before the stop)."""
+        deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
             try:
-                k, raw = self._q.get(timeout=0.1)
+                k, raw = self._q.get(timeout=0.05)
             except queue.Empty:
                 continue
             if k == self.stop:
                 raise Stopped()
-            self._held[k].append(raw)
-        raise UserError(f"{gone} left the run (its process ended or was killed) while waiting for {waiting}")
+            if k == _LOST:
+                self._lost.append(raw)
+            elif k == _BACK:
+                self.back.append(raw)
+            else:
+                self._held[k].append(raw)
 
     def take(self, key: str) -> list:
         """The messages held on ``key`` (decoded, malformed ones dropped), removed; never waits."""

@@ -134,6 +134,11 @@ def serve(args) -> int:
         step = 0
         timeout = args.start_timeout  # the first replies wait for the coordinator's first guidance tick
         while True:
+            for rid in inbox.back:  # a robot's process started again: its body back, from this guidance tick
+                if failover.flies(team.ids.index(rid)):
+                    at = failover.hand_back(team.ids.index(rid), records[team.ids.index(rid)])
+                    sys.stderr.write(f"swarmgnc sim: robot {rid}'s process is back; it flies its body from step {at}\n")
+            inbox.back.clear()
             failover.before_plant()
             plant_pub.put(ls.encode(step, _plant_state(team)))
             clock.publish(rm.clock_msg(rm.seconds_to_ns(step * dt)))
@@ -152,6 +157,7 @@ def serve(args) -> int:
                             reply = inbox.get(ls.reply_key(rid), plant.step, timeout, f"robot {rid}", widths[i],
                                               lost=True).copy()
                         except ls.Lost as gone:  # any robot's process: the others may be waiting for it
+                            inbox.settle(0.25)  # one that ends with the run may be heard of before the stop
                             at = failover.take_over(team.ids.index(gone.who), inbox.gone_at.get(gone.who))
                             sys.stderr.write(f"swarmgnc sim: robot {gone.who}'s process is gone; its autopilot "
                                              f"flies it from step {at} (docs/network.md, Failover)\n")
@@ -229,11 +235,23 @@ def robot(args) -> int:
             return onboard.run(recs, i0, i1, base)
         return onboard.run(recs, i0, i1, base, refs, k_ref)
 
-    base = 1 - e  # the first batch holds tick 0 alone, in its last row
     timeout = args.start_timeout
     try:
+        # the first batch: tick 0 alone in its last row (base 1 − e); or, for a process started again while the
+        # run goes on, the batch up to a guidance tick followed by the onboard state its autopilot had (net.failover)
+        base, first = inbox.get(ls.records_key(args.id), None, timeout, "the simulator")
+        if first.size < e * width:
+            raise UserError(f"robot {args.id}: a first batch of {first.size} values, expected {e * width} or more")
+        if first.size > e * width:
+            fo.load_parts_state(fo.parts_of(team, i), first[e * width:])
+            dies_at = None  # it is the restarted process
+            sys.stderr.write(f"swarmgnc robot {args.id}: rejoined the run at step {base + e - 1}\n")
         while True:
-            recs = inbox.get(ls.records_key(args.id), base, timeout, "the simulator", e * width).reshape(e, width).copy()
+            if first is not None:
+                recs, first = first[:e * width].reshape(e, width).copy(), None
+            else:
+                recs = inbox.get(ls.records_key(args.id), base, timeout, "the simulator",
+                                 e * width).reshape(e, width).copy()
             last = base + e - 1
             i0 = max(0, -base)
             if last % period == 0:  # a guidance tick: the team's guidance on every robot's estimate, then the tick
@@ -365,9 +383,12 @@ class CoordinatorLink:
     def __call__(self, engine, t, states) -> None:
         from swarmgnc.net.failover import notice_info
 
-        for values in self.team.notices:  # the simulator flies a robot whose process is gone
-            rid, info = notice_info(values, engine.ids, 1.0 / engine.scenario.run.physics_hz)
-            engine.robot_lost(rid, t, states, **info)
+        for values in self.team.notices:  # the simulator flies a robot whose process is gone, or gave it back
+            rid, back, info = notice_info(values, engine.ids, 1.0 / engine.scenario.run.physics_hz)
+            if back:
+                engine.robot_rejoined(rid, t, **info)
+            else:
+                engine.robot_lost(rid, t, states, **info)
         self.team.notices = []
 
     def close(self) -> None:

@@ -317,12 +317,12 @@ class MissionEngine:
         self._due.add(i)
         self._tasks_changed = True
 
-    def insert_task(self, rid, task):
-        """Run ``task`` after robot ``rid``'s current one (mission.reassign)."""
+    def insert_task(self, rid, task, after=None):
+        """Run ``task`` after robot ``rid``'s task ``after`` (default: its current one) (mission.reassign)."""
         i = self.index[rid]
         queue = self.queues[rid]
-        cur = self._current[i]
-        at = queue.index(cur) + 1 if cur is not None and cur in queue else 0
+        after = self._current[i] if after is None else after
+        at = queue.index(after) + 1 if after is not None and after in queue else 0
         queue.insert(at, task)
         self._plan_with(i, task)
         self._due.add(i)
@@ -348,6 +348,15 @@ class MissionEngine:
                                                        flies=bool(self.flies[i]), ground_z=self.ground_z)]
         self._due.add(i)
         self._tasks_changed = True
+
+    def robot_rejoined(self, rid, t, **info):
+        """Robot ``rid``'s companion is back (a restarted process: net.failover): a ``robot_rejoined`` event; it
+        flies again with its own guidance and safety layer. Its work stays where it went: it finishes its
+        failsafe (a drone holding lands, one landed stays there)."""
+        if rid not in self.lost or "rejoined_t" in self.lost[rid]:
+            return
+        self.lost[rid].update(info, rejoined_t=round(float(t), 6))
+        self.bus.publish_event(Event(t, rid, "robot_rejoined", dict(info)))
 
     def _inject_faults(self, t, states):
         """The scenario's faults whose time has come (``swarmgnc run``)."""
@@ -678,8 +687,9 @@ class MissionEngine:
     def _safety_inputs(self, states):
         """Who responds to the safety layer this tick, and each robot's ground mode (from its task)."""
         responsive = ~states.crashed & states.armed & ~states.landed
-        for rid in self.lost:  # its autopilot flies it alone: the others keep clear of it
-            responsive[self.index[rid]] = False
+        for rid, info in self.lost.items():  # its autopilot flies it alone: the others keep clear of it
+            if "rejoined_t" not in info:
+                responsive[self.index[rid]] = False
         ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.planar,
                                                 rows=self._flight_rows), dtype=np.int8)
         return responsive, ground_mode
