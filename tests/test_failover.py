@@ -149,3 +149,19 @@ def test_a_killed_robot_process_is_flown_by_the_simulator_then_rejoins(tmp_path)
     assert lost["t"] < lost["rejoined_t"]
     assert m["outcome"]["crashes"] == 0 and m["outcome"]["collisions"] == 0
     assert m["mission"]["events"]["robot_lost"] == 1 and m["mission"]["events"]["robot_rejoined"] == 1
+
+
+@pytest.mark.parametrize("case", range(2))
+def test_seeded_losses_of_any_drone_at_any_time_still_cover_the_field(tmp_path, case):
+    """Which drone dies and when (10–90 % of the mission, about 60 s without a loss) drawn from a seeded
+    generator, not chosen."""
+    rng = np.random.default_rng([12, case])
+    rid, at = f"d{int(rng.integers(1, 4))}", round(float(rng.uniform(6.0, 54.0)), 2)
+    path = mini_survey(tmp_path / "s.yaml", lost_at=None)
+    path.write_text(path.read_text().replace("run:", f"faults:\n  - {{type: robot_lost, robot: {rid}, at_s: {at}}}\nrun:"))
+    engine, record, m = _run(path)
+    lost = m["robots_lost"][rid]
+    assert lost["t"] == pytest.approx(at, abs=0.05)
+    assert m["outcome"]["collisions"] == 0 and m["outcome"]["crashes"] == 0 and m["mission"]["completed"]
+    assert m["mission"]["coverage_fraction"] > 0.999, (rid, at, lost)
+    assert lost["failsafe_done"] and not lost["crashed"] and lost["end_height_m"] < 0.2
