@@ -165,3 +165,12 @@ def test_seeded_losses_of_any_drone_at_any_time_still_cover_the_field(tmp_path, 
     assert m["outcome"]["collisions"] == 0 and m["outcome"]["crashes"] == 0 and m["mission"]["completed"]
     assert m["mission"]["coverage_fraction"] > 0.999, (rid, at, lost)
     assert lost["failsafe_done"] and not lost["crashed"] and lost["end_height_m"] < 0.2
+
+
+def test_a_fault_on_an_unknown_robot_is_a_one_line_error(tmp_path):
+    from swarmgnc.core.errors import UserError
+
+    path = mini_survey(tmp_path / "s.yaml", lost_at=3.0)
+    path.write_text(path.read_text().replace("robot: d2, at_s", "robot: d9, at_s"))
+    with pytest.raises(UserError, match=r"faults\[0\]\.robot: unknown robot 'd9'$"):
+        load_scenario(str(path))

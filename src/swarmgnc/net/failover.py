@@ -20,14 +20,15 @@ computer dies; swarmgnc's robot process holds both, so the simulator stands in f
   reply may have reached some receivers and not others (Zenoh sends to each peer apart): the simulator
   sends that tick's estimate too, the same numbers (the copy's estimator is the robot's), and a receiver
   that has both drops the second (``out_of_step``).
-* **the notice**: ``<d>/sim/failover`` before the next plant state the coordinator reads (the same publisher:
-  in order), values ``[robot index, control tick of the takeover, s since its last reply, Unix time the token
-  went, 0]``: the coordinator's mission reacts at that guidance tick (``MissionEngine.robot_lost``).
+* **the notice**: appended to the next plant state the simulator sends the coordinator (``<d>/sim/plant``,
+  after the plants' values; none in a run without a loss), ``NOTICE`` values each ``[robot index, control tick
+  of the takeover, s since its last reply, Unix time the token went, 0]``: the coordinator's mission reacts at
+  that guidance tick (``MissionEngine.robot_lost``), whatever the order Zenoh delivers other keys in.
 * **rejoin**: a robot process started again (its ready token back) gets its body back at the next guidance
   tick G: the simulator sends it, on its records key, the batch of ticks up to G (not yet run) followed by the
   copy's whole onboard state (``parts_state``: every array of its parts, in field order), and follows it again;
   the robot loads that state — its estimator, reference model, controller and arming as the autopilot had them —
-  and carries on in lockstep. The notice then ends with 1 (``MissionEngine.robot_rejoined``).
+  and carries on in lockstep. Its notice ends with 1 (``MissionEngine.robot_rejoined``).
 """
 
 from __future__ import annotations
@@ -42,14 +43,11 @@ from swarmgnc.net import lockstep as ls
 # the failsafe's position loop on its reference model: critically damped at 1 rad/s, velocity fed forward
 K_P, K_V = 1.0, 2.0
 A_MAX_Z = 2.0  # m/s², vertical (PX4's MPC_ACC_DOWN_MAX / MPC_ACC_UP_MAX order)
+NOTICE = 5  # values per notice
 
 
 def failover_estimate_key(rid: str, d: int = ls.DOMAIN) -> str:
     return f"{d}/sim/{rid}/estimate"
-
-
-def failover_key(d: int = ls.DOMAIN) -> str:
-    return f"{d}/sim/failover"
 
 
 def estimate_aliases(ids) -> dict:
@@ -127,7 +125,7 @@ class _Body:
 
 class Failover:
     """The simulator's side: ``follow`` each batch a live robot gets, ``take_over`` when it is lost, then ``fly``
-    its control periods; ``before_plant`` publishes the notices."""
+    its control periods; ``notices`` go out with the next plant state."""
 
     def __init__(self, session, engine, team, period: int):
         from swarmgnc.mission.failsafe import CompanionLoss
@@ -142,7 +140,6 @@ class Failover:
         self._stop_ref = np.zeros((1, 5))
         self._notes = []
         self._est_pubs = {}
-        self._note_pub = ls.publisher(session, failover_key())
         self._session = session
         for k, side in enumerate(team.onboard):
             if team.kinds[k] == "quadrotor":
@@ -291,15 +288,20 @@ class Failover:
         return plant.step
 
     # ------------------------------------------------------------------------------------ the notices
-    def before_plant(self) -> None:
-        """Publish the takeovers since the last plant state (call just before putting it)."""
-        for note in self._notes:
-            self._note_pub.put(ls.encode(int(note[1]), np.array(note, dtype=float)))
+    def notices(self) -> np.ndarray:
+        """The takeovers and hand-backs since the last plant state, flat (``NOTICE`` values each), cleared."""
+        out = np.array(self._notes, dtype=float).reshape(-1)
         self._notes = []
+        return out
 
 
 def _drop(event) -> None:
     """The simulator keeps no events: the coordinator's mission reports the failsafe's."""
+
+
+def split_notices(values, n_state: int) -> list:
+    """The notices after the first ``n_state`` values of a plant message."""
+    return list(np.asarray(values[n_state:]).reshape(-1, NOTICE))
 
 
 def notice_info(values, ids, tick_dt: float) -> tuple[str, bool, dict]:

@@ -203,13 +203,6 @@ class Inbox:
             else:
                 self._held[k].append(raw)
 
-    def take(self, key: str) -> list:
-        """The messages held on ``key`` (decoded, malformed ones dropped), removed; never waits."""
-        held = self._held.pop(key, ())
-        out = [got for got in (decode(raw) for raw in held) if got is not None]
-        self.malformed += len(held) - len(out)
-        return out
-
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()

@@ -139,8 +139,7 @@ def serve(args) -> int:
                     at = failover.hand_back(team.ids.index(rid), records[team.ids.index(rid)])
                     sys.stderr.write(f"swarmgnc sim: robot {rid}'s process is back; it flies its body from step {at}\n")
             inbox.back.clear()
-            failover.before_plant()
-            plant_pub.put(ls.encode(step, _plant_state(team)))
+            plant_pub.put(ls.encode(step, np.concatenate([_plant_state(team), failover.notices()])))
             clock.publish(rm.clock_msg(rm.seconds_to_ns(step * dt)))
             end = step + period
             active = list(range(team.n))
@@ -310,10 +309,11 @@ class NetTeam(Team):
         self.period, self.timeout, self._wait = period, timeout, start_timeout
         self.step = 0
         self._nav = np.zeros((self.n, es.EST.size))
+        self._plant_size = _plant_state(self).size
         from swarmgnc.net import failover as fo
 
         # a robot whose process goes is flown by the simulator, which says so and sends its estimate
-        self.inbox = ls.Inbox(session, [ls.plant_key(), fo.failover_key(), *(ls.estimate_key(r) for r in self.ids)],
+        self.inbox = ls.Inbox(session, [ls.plant_key(), *(ls.estimate_key(r) for r in self.ids)],
                               watch=["sim"], tolerate=self.ids, alias=fo.estimate_aliases(self.ids))
         self.notices = []  # the simulator's takeovers not yet given to the mission
         self._guidance = ls.publisher(session, ls.guidance_key())
@@ -324,8 +324,9 @@ class NetTeam(Team):
     def _mirror(self) -> None:
         from swarmgnc.net import failover as fo
 
-        _mirror_plants(self, self.inbox.get(ls.plant_key(), self.step, self._wait, "the simulator"))
-        self.notices += [values for _, values in self.inbox.take(fo.failover_key())]  # sent before the plant
+        values = self.inbox.get(ls.plant_key(), self.step, self._wait, "the simulator")
+        _mirror_plants(self, values)
+        self.notices += fo.split_notices(values, self._plant_size)  # the simulator's takeovers, after the plants
 
     def _nav_out(self, fleet, kind, rows):
         return self._nav[rows]
