@@ -38,10 +38,8 @@ def _port() -> int:
 
 def main(argv=None) -> int:
     sys.path.insert(0, SRC)
-    import zenoh
-
     from swarmgnc.mission.schema import load_scenario
-    from swarmgnc.net import lockstep as ls
+    from swarmgnc.net.failover import PlantClock
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenario", nargs="?", default="paper-survey-3")
@@ -73,8 +71,6 @@ def main(argv=None) -> int:
     cmds["coordinator"] = [*me, "coordinator", args.scenario, "--out", str(out / "launch"), "--connect", hub,
                            "--quiet", *common]
     procs, logs = {}, {}
-    sim_t = [0.0]
-    phys = float(sc.run.physics_hz)
     t_start = time.perf_counter()
     try:
         for name, cmd in cmds.items():
@@ -82,28 +78,16 @@ def main(argv=None) -> int:
             procs[name] = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=logs[name])
             if name == "sim":
                 time.sleep(0.3)
-        cfg = zenoh.Config()
-        cfg.insert_json5("mode", '"peer"')
-        cfg.insert_json5("scouting/multicast/enabled", "false")
-        cfg.insert_json5("connect/endpoints", json.dumps([hub]))
-        session = zenoh.open(cfg)
-
-        def on_plant(sample):
-            got = ls.decode(bytes(sample.payload))
-            if got is not None:
-                sim_t[0] = got[0] / phys
-
-        sub = session.declare_subscriber(ls.plant_key(), on_plant)
-        while sim_t[0] < args.at:
+        clock = PlantClock(hub, sc.run.physics_hz)
+        while clock.t < args.at:
             if procs["coordinator"].poll() is not None:
                 raise SystemExit(f"the coordinator ended before {args.at} s: {(out / 'coordinator.log').read_text()}")
             time.sleep(0.005)
         t_kill = time.time()
         procs[victim].send_signal(signal.SIGKILL)
-        killed_at_sim = sim_t[0]
+        killed_at_sim = clock.t
         status = procs["coordinator"].wait()
-        sub.undeclare()
-        session.close()
+        clock.close()
         for name, p in procs.items():
             if name != victim:
                 p.wait(timeout=60)

@@ -97,6 +97,8 @@ def test_a_killed_robot_process_is_flown_by_the_simulator_then_rejoins(tmp_path)
     body; a new `swarmgnc robot tracker` takes its body back and the run ends normally."""
     import socket
 
+    from swarmgnc.net.failover import PlantClock
+
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         hub = f"tcp/127.0.0.1:{s.getsockname()[1]}"
@@ -108,7 +110,7 @@ def test_a_killed_robot_process_is_flown_by_the_simulator_then_rejoins(tmp_path)
         cmds[rid] = [*me, "robot", rid, "--scenario", "paper-indoor-gnc", "--connect", hub, *common]
     cmds["coordinator"] = [*me, "coordinator", "paper-indoor-gnc", "--out", str(tmp_path / "run"), "--connect", hub,
                            "--quiet", *common]
-    procs = {}
+    procs, clock = {}, None
 
     def start(name, cmd):
         procs[name] = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL,
@@ -119,11 +121,11 @@ def test_a_killed_robot_process_is_flown_by_the_simulator_then_rejoins(tmp_path)
             start(name, cmd)
             if name == "sim":
                 time.sleep(0.3)
+        clock = PlantClock(hub, 1000.0)
         deadline = time.monotonic() + 240
-        while not (tmp_path / "run" / "log.mcap").exists():  # the coordinator is at its first guidance tick
+        while clock.t < 2.0:  # 2 s simulated: every process in its loop
             assert time.monotonic() < deadline and procs["coordinator"].poll() is None
-            time.sleep(0.2)
-        time.sleep(2.0)
+            time.sleep(0.05)
         assert all(p.poll() is None for p in procs.values())
         t_kill = time.time()
         procs["tracker"].send_signal(signal.SIGKILL)
@@ -134,6 +136,8 @@ def test_a_killed_robot_process_is_flown_by_the_simulator_then_rejoins(tmp_path)
         assert procs["coordinator"].wait(timeout=240) in (0, 3, 4)
         assert procs["sim"].wait(timeout=30) == 0 and procs["tracker again"].wait(timeout=30) == 0
     finally:
+        if clock is not None:
+            clock.close()
         for p in procs.values():
             if p.poll() is None:
                 p.kill()

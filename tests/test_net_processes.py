@@ -57,11 +57,27 @@ class _Sample:
         self.key_expr, self.payload = key, payload
 
 
+class _Token:
+    def __init__(self, key, kind):
+        self.key_expr, self.kind = key, kind
+
+
 class _Session:
     """A stand-in for a Zenoh session: keeps the subscriber callbacks."""
 
     def __init__(self):
         self.subs = {}
+        self.liveliness_subs = {}
+
+    def liveliness(self):
+        session = self
+
+        class Liveliness:
+            def declare_subscriber(self, key, cb):
+                session.liveliness_subs[key] = cb
+                return session.declare_subscriber("@liveliness/" + key, cb)
+
+        return Liveliness()
 
     def declare_subscriber(self, key, cb):
         self.subs[key] = cb
@@ -89,3 +105,24 @@ def test_inbox_drops_and_counts_malformed_and_out_of_step_messages():
     session.subs["0/coordinator/stop"](_Sample("0/coordinator/stop", ls.encode(8, [])))
     with pytest.raises(ls.Stopped):
         inbox.get("0/sim/d1/records", 8, timeout=5.0)
+
+
+def test_a_tolerated_process_leaving_raises_lost_once_and_its_message_still_counts():
+    session = _Session()
+    inbox = ls.Inbox(session, ["0/d1/swarmgnc/reply", "0/d2/swarmgnc/reply"], tolerate=["d1", "d2"],
+                     alias={"0/sim/d2/estimate": "0/d2/swarmgnc/reply"})
+    tokens = session.liveliness_subs["0/*/swarmgnc/ready"]
+    session.subs["0/d1/swarmgnc/reply"](_Sample("0/d1/swarmgnc/reply", ls.encode(4, [1.0])))
+    tokens(_Token("0/d1/swarmgnc/ready", "SampleKind.DELETE"))
+    # what d1 sent before it went is there; then its leaving, once, to whoever waits with lost=True
+    np.testing.assert_array_equal(inbox.get("0/d1/swarmgnc/reply", 4, timeout=1.0, lost=True), [1.0])
+    with pytest.raises(ls.Lost) as err:
+        inbox.get("0/d2/swarmgnc/reply", 4, timeout=1.0, lost=True)
+    assert err.value.who == "d1" and "d1" in inbox.gone_at
+    # a message on an alias is filed under the key it stands for; a token back is noted
+    session.subs["0/sim/d2/estimate"](_Sample("0/sim/d2/estimate", ls.encode(4, [2.0])))
+    np.testing.assert_array_equal(inbox.get("0/d2/swarmgnc/reply", 4, timeout=1.0, lost=True), [2.0])
+    tokens(_Token("0/d1/swarmgnc/ready", "SampleKind.PUT"))
+    with pytest.raises(UserError):
+        inbox.get("0/d2/swarmgnc/reply", 5, timeout=0.2, lost=True)
+    assert inbox.back == ["d1"]

@@ -313,3 +313,25 @@ def notice_info(values, ids, tick_dt: float) -> tuple[str, bool, dict]:
     if math.isfinite(when):
         info["detected_unix_s"] = round(when, 3)
     return ids[int(i)], False, info
+
+
+class PlantClock:
+    """The simulated time of a running simulator, read from its plant messages (what the failover tests and
+    benchmarks kill a robot against): ``t`` in s, -1 before the first; ``close()``."""
+
+    def __init__(self, hub: str, physics_hz: float):
+        from swarmgnc.net.loopback import open_peer
+
+        self.t = -1.0
+        self._session = open_peer(connect=[hub])
+        self._sub = self._session.declare_subscriber(ls.plant_key(), self._on)
+        self._hz = float(physics_hz)
+
+    def _on(self, sample) -> None:  # Zenoh's thread
+        got = ls.decode(bytes(sample.payload))
+        if got is not None:
+            self.t = got[0] / self._hz
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self._session.close()

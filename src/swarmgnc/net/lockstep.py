@@ -83,7 +83,7 @@ class Stopped(Exception):
 
 
 class Lost(Exception):
-    """A ``tolerate``d process left while its message was awaited (``Inbox.get(..., lost=who)``)."""
+    """A ``tolerate``d process left while a message was awaited (``Inbox.get(..., lost=True)``)."""
 
     def __init__(self, who: str):
         super().__init__(who)
@@ -172,12 +172,14 @@ class Inbox:
                 raise Stopped()
             if k == _GONE:
                 self._after_gone(raw, f"{who or key} at step {step}")
-            if k == _LOST:
-                self._lost.append(raw)
-                continue
-            if k == _BACK:
-                self.back.append(raw)
-                continue
+            self._file(k, raw)
+
+    def _file(self, k, raw) -> None:
+        if k == _LOST:
+            self._lost.append(raw)
+        elif k == _BACK:
+            self.back.append(raw)
+        else:
             self._held[k].append(raw)
 
     def _after_gone(self, gone: str, waiting: str) -> None:
@@ -196,12 +198,7 @@ class Inbox:
                 continue
             if k == self.stop:
                 raise Stopped()
-            if k == _LOST:
-                self._lost.append(raw)
-            elif k == _BACK:
-                self.back.append(raw)
-            else:
-                self._held[k].append(raw)
+            self._file(k, raw)
 
     def close(self) -> None:
         for s in self._subs:
