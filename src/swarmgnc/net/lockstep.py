@@ -92,7 +92,17 @@ class Stopped(Exception):
     """The coordinator ended the run."""
 
 
+class Lost(Exception):
+    """A ``tolerate``d process left while a message was awaited (``Inbox.get(..., lost=True)``)."""
+
+    def __init__(self, who: str):
+        super().__init__(who)
+        self.who = who
+
+
 _GONE = "@gone"  # the inbox's own key for a watched process whose ready token went
+_LOST = "@lost"  # ... for a tolerated one (net.failover)
+_BACK = "@back"  # ... a tolerated one's token declared again (a restarted process)
 
 
 class Inbox:
@@ -100,8 +110,17 @@ class Inbox:
     Malformed messages (``decode``) are dropped and counted in ``malformed``; one of another step than the one
     awaited (a duplicate, a stale one) is dropped and counted in ``out_of_step``."""
 
-    def __init__(self, session, keys, stop: str | None = None, watch=()):
+    def __init__(self, session, keys, stop: str | None = None, watch=(), alias=None, tolerate=()):
         self._q = queue.Queue()
+        # alias: messages on key A are filed under key B (a robot's failover estimate stands for its own);
+        # tolerate: processes whose leaving is not the end of the run (``gone_at``: when each went, Unix s)
+        self._alias = dict(alias or {})
+        keys = list(keys) + list(self._alias)
+        self._tolerated = set(tolerate)
+        self.gone_at: dict[str, float] = {}
+        self._lost = []  # tolerated processes gone, not yet raised as Lost
+        self.back = []  # tolerated processes whose token came back, in order (the caller takes them)
+        watch = list(watch) + sorted(self._tolerated - set(watch))
         self._held = collections.defaultdict(collections.deque)
         self.malformed = 0
         self.out_of_step = 0
@@ -114,17 +133,27 @@ class Inbox:
             self._subs.append(session.liveliness().declare_subscriber(f"{DOMAIN}/*/swarmgnc/ready", self._on_token))
 
     def _on(self, sample) -> None:  # Zenoh's thread: keep it short
-        self._q.put((str(sample.key_expr), bytes(sample.payload)))
+        key = str(sample.key_expr)
+        self._q.put((self._alias.get(key, key), bytes(sample.payload)))
 
     def _on_token(self, sample) -> None:
         who = self._watched.get(str(sample.key_expr))
         if who is not None and "DELETE" in str(sample.kind):
-            self._q.put((_GONE, who))
+            if who in self._tolerated:
+                self.gone_at[who] = time.time()
+                self._q.put((_LOST, who))
+            else:
+                self._q.put((_GONE, who))
+        elif who in self._tolerated and who in self.gone_at:
+            self._q.put((_BACK, who))
 
-    def get(self, key: str, step: int, timeout: float, who: str = "", width: int | None = None):
+    def get(self, key: str, step: int, timeout: float, who: str = "", width: int | None = None,
+            lost: bool = False):
         """The values of the message on ``key`` for ``step``; a ``UserError`` naming ``who`` after ``timeout``
         seconds without it; ``Stopped`` when the stop message arrives first. ``width``: the number of values
-        expected (else any)."""
+        expected (else any). ``lost``: while the message has not come, a tolerated process that left raises
+        ``Lost`` (once each; what it sent before it went arrives before the notice of its leaving). ``step``
+        None: the first message on ``key`` whatever its step, returned as (step, values)."""
         deadline = time.monotonic() + timeout
         held = self._held[key]
         while True:
@@ -133,10 +162,14 @@ class Inbox:
                 got = decode(raw)
                 if got is None or (width is not None and got[1].size != width):
                     self.malformed += 1
-                elif got[0] != step:
+                elif step is not None and got[0] != step:
                     self.out_of_step += 1
+                elif step is None:
+                    return got
                 else:
                     return got[1]
+            if lost and self._lost:
+                raise Lost(self._lost.pop(0))
             left = deadline - time.monotonic()
             if left <= 0:
                 raise UserError(f"no message from {who or key} for step {step} in {timeout:g} s "
@@ -149,20 +182,33 @@ class Inbox:
                 raise Stopped()
             if k == _GONE:
                 self._after_gone(raw, f"{who or key} at step {step}")
+            self._file(k, raw)
+
+    def _file(self, k, raw) -> None:
+        if k == _LOST:
+            self._lost.append(raw)
+        elif k == _BACK:
+            self.back.append(raw)
+        else:
             self._held[k].append(raw)
 
     def _after_gone(self, gone: str, waiting: str) -> None:
         """A watched process went: the end of the run if the stop follows (it may overtake the token), else an error."""
-        deadline = time.monotonic() + 1.0
+        self.settle(1.0)
+        raise UserError(f"{gone} left the run (its process ended or was killed) while waiting for {waiting}")
+
+    def settle(self, seconds: float) -> None:
+        """Take what arrives for ``seconds``: ``Stopped`` if the stop does (a process that leaves at the end of
+        the run may be heard of before the stop)."""
+        deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
             try:
-                k, raw = self._q.get(timeout=0.1)
+                k, raw = self._q.get(timeout=0.05)
             except queue.Empty:
                 continue
             if k == self.stop:
                 raise Stopped()
-            self._held[k].append(raw)
-        raise UserError(f"{gone} left the run (its process ended or was killed) while waiting for {waiting}")
+            self._file(k, raw)
 
     def close(self) -> None:
         for s in self._subs:
