@@ -106,6 +106,26 @@ def test_inbox_drops_and_counts_malformed_and_out_of_step_messages():
         inbox.get("0/sim/d1/records", 8, timeout=5.0)
 
 
+def test_latest_takes_the_newest_message_without_waiting_and_sees_the_stop():
+    session = _Session()
+    inbox = ls.Inbox(session, ["0/d1/swarmgnc/reply", "0/sim/d1/records"], stop="0/coordinator/stop")
+    put = session.subs["0/d1/swarmgnc/reply"]
+    assert inbox.latest("0/d1/swarmgnc/reply", 2) is None
+    t0 = time.perf_counter()
+    for step in (2, 4, 6):
+        put(_Sample("0/d1/swarmgnc/reply", ls.encode(step, [step, -step])))
+    put(_Sample("0/d1/swarmgnc/reply", ls.encode(8, [1.0])))  # the wrong width: dropped, counted
+    session.subs["0/sim/d1/records"](_Sample("0/sim/d1/records", ls.encode(6, [0.0])))
+    step, values = inbox.latest("0/d1/swarmgnc/reply", 2)
+    assert step == 6 and list(values) == [6.0, -6.0] and inbox.malformed == 1
+    assert inbox.latest("0/d1/swarmgnc/reply", 2) is None
+    assert time.perf_counter() - t0 < 0.1
+    np.testing.assert_array_equal(inbox.get("0/sim/d1/records", 6, timeout=0.1), [0.0])  # others' are kept
+    session.subs["0/coordinator/stop"](_Sample("0/coordinator/stop", ls.encode(8, [])))
+    with pytest.raises(ls.Stopped):
+        inbox.latest("0/d1/swarmgnc/reply")
+
+
 def test_a_killed_robot_process_is_noticed_at_once(tmp_path):
     import socket
 

@@ -73,6 +73,9 @@ def add_commands(sub) -> None:
     c.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
     c.add_argument("--quiet", action="store_true")
     add_process_options(c)
+    from swarmgnc.net.realtime_options import add_realtime_options
+
+    add_realtime_options(c, impairments=False)
     c.set_defaults(handler=coordinator_cli)
 
 

@@ -469,6 +469,21 @@ class Scenario(Strict):
     # the safety layer under the guidance (guidance.safety_filter.SafetyParams): {enabled: false} runs the
     # paper's potential field alone
     safety: dict[str, object] = {}
+    # the links of the networked processes in real time (net.impairments.NetworkConfig): latency_ms, jitter_ms,
+    # loss, seed, topics; the processes read it, `swarmgnc run` does not
+    network: dict[str, object] = {}
+
+    @field_validator("network")
+    @classmethod
+    def _network(cls, v):
+        from swarmgnc.core.errors import UserError
+        from swarmgnc.net.impairments import NetworkConfig
+
+        try:
+            NetworkConfig.from_dict(v)
+        except UserError as exc:
+            raise ValueError(str(exc)) from None
+        return v
 
     @field_validator("name")
     @classmethod

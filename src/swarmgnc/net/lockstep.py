@@ -141,6 +141,28 @@ class Inbox:
                 self._after_gone(raw, f"{who or key} at step {step}")
             self._held[k].append(raw)
 
+    def latest(self, key: str, width: int | None = None):
+        """(step, values) of the newest well-formed message on ``key`` that has arrived, or None; never waits
+        (real time, ``net.realtime``). Older ones are dropped uncounted: superseded, not out of step."""
+        while True:
+            try:
+                k, raw = self._q.get_nowait()
+            except queue.Empty:
+                break
+            if k == self.stop:
+                raise Stopped()
+            if k == _GONE:
+                self._after_gone(raw, f"{key} (real time)")
+            self._held[k].append(raw)
+        held, got = self._held[key], None
+        while held:
+            msg = decode(held.popleft())
+            if msg is None or (width is not None and msg[1].size != width):
+                self.malformed += 1
+            else:
+                got = msg
+        return got
+
     def _after_gone(self, gone: str, waiting: str) -> None:
         """A watched process went: the end of the run if the stop follows (it may overtake the token), else an error."""
         deadline = time.monotonic() + 1.0

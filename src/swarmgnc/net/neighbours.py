@@ -98,7 +98,8 @@ class NeighbourLink:
         self._tokens = session.liveliness().declare_subscriber(
             f"{LIVELINESS_PREFIX}/{domain}/*/*/*/{PUBLISHER}/*/*/*/*/{dds}/{type_hash}/*", self._on_token, history=True)
         self._ctx = Ros2Context(session, domain)
-        self._pub = self._ctx.node(f"/{robot_id}", NODE).publisher(f"/{robot_id}/{TOPIC}", rm.ODOMETRY, RELIABLE_10)
+        self.node = self._ctx.node(f"/{robot_id}", NODE)  # the robot's other topics go on it too (net.health)
+        self._pub = self.node.publisher(f"/{robot_id}/{TOPIC}", rm.ODOMETRY, RELIABLE_10)
 
     # ---- sending -------------------------------------------------------------------------------------
     def publish(self, t_ns: int, position, velocity, attitude, rates) -> None:

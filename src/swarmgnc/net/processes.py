@@ -33,6 +33,7 @@ import numpy as np
 from swarmgnc.core.errors import UserError
 from swarmgnc.net import lockstep as ls
 from swarmgnc.net.process_options import DEFAULT_START_TIMEOUT_S, DEFAULT_TIMEOUT_S, add_process_options
+from swarmgnc.net.realtime_options import add_realtime_options
 from swarmgnc.sim.agents import Team
 
 # the coordinator's exit statuses that are a mission's verdict (`swarmgnc run`'s: success, unsafe, failed)
@@ -128,6 +129,14 @@ def serve(args) -> int:
         for pub, plant in zip(records, team.plants):
             e = plant.recs.shape[0]
             pub.put(ls.encode(plant.step - e + 1, plant.recs))  # tick 0, sampled when the team was built
+        if args.realtime:
+            from swarmgnc.net import realtime
+
+            def publish_tick(k):
+                plant_pub.put(ls.encode(k, _plant_state(team)))
+                clock.publish(rm.clock_msg(rm.seconds_to_ns(k * dt)))
+
+            realtime.serve(team, period, dt, args.speed, inbox, records, publish_tick, args.start_timeout)
         step = 0
         timeout = args.start_timeout  # the first replies wait for the coordinator's first guidance tick
         while True:
@@ -189,6 +198,9 @@ def robot(args) -> int:
     inbox = ls.Inbox(session, keys, stop=ls.stop_key(), watch=["sim", "coordinator", *others])
     reply_pub = ls.publisher(session, ls.reply_key(args.id))
     estimate_pub = ls.publisher(session, ls.estimate_key(args.id))
+    from swarmgnc.net.realtime import RobotNet
+
+    net = RobotNet(session, args, engine, i, onboard, quad)
     token = session.liveliness().declare_token(ls.ready_token(args.id))
     est_width = 13 + 4 + onboard.nav_out.size
     team_est = [np.zeros((n, w)) for w in (3, 3, 4, 3)]
@@ -223,14 +235,20 @@ def robot(args) -> int:
             i0 = max(0, -base)
             if last % period == 0:  # a guidance tick: the team's guidance on every robot's estimate, then the tick
                 run(recs, i0, e - 1, base)
-                estimate_pub.put(ls.encode(last, my_estimate(last)))
-                p, v, q, w = team_est
-                for k, rid in enumerate(team.ids):
-                    got = inbox.get(ls.estimate_key(rid), last, timeout, f"robot {rid}", est_width)
-                    p[k], v[k], q[k], w[k] = got[0:3], got[3:6], got[6:10], got[10:13]
-                g = inbox.get(ls.guidance_key(), last, timeout, "the coordinator", n * 10).reshape(n, 10)
-                timeout = args.timeout
+                est = my_estimate(last)
+                estimate_pub.put(ls.encode(last, est))
                 t = (last // period) * engine.dt  # as the engine forms its guidance tick's time
+                net.publish(t, est, recs[e - 1])
+                p, v, q, w = team_est
+                if args.realtime and last > 0:  # the neighbours as the link delivers them (net.realtime)
+                    p[i], v[i], q[i], w[i] = est[0:3], est[3:6], est[6:10], est[10:13]
+                    g = net.team_inputs(inbox, t, last, 1.0 / engine.scenario.run.physics_hz, team_est, g)
+                else:
+                    for k, rid in enumerate(team.ids):
+                        got = inbox.get(ls.estimate_key(rid), last, timeout, f"robot {rid}", est_width)
+                        p[k], v[k], q[k], w[k] = got[0:3], got[3:6], got[6:10], got[10:13]
+                    g = inbox.get(ls.guidance_key(), last, timeout, "the coordinator", n * 10).reshape(n, 10)
+                timeout = args.timeout
                 obstacles, _ = engine.world.obstacles_at(t)
                 states = SimpleNamespace(position=p.copy(), velocity=v.copy(), attitude=q.copy())
                 out = engine.team_guidance(states, g[:, 0:3].copy(), g[:, 3:6].copy(), obstacles, g[:, 6] != 0.0,
@@ -251,6 +269,7 @@ def robot(args) -> int:
         return 0
     finally:
         _report_drops(f"robot {args.id}", inbox)
+        net.close()
         token.undeclare()
         inbox.close()
         session.close()
@@ -268,6 +287,7 @@ class NetTeam(Team):
         self.sims = list(sims)
         self._nav = None
         self._armed_of = {}
+        self.realtime = False  # real time (net.realtime): the newest estimates, no wait after tick 0
 
     def connect(self, session, period: int, timeout: float, start_timeout: float) -> None:
         from swarmgnc.sim import estimated_state as es
@@ -293,7 +313,14 @@ class NetTeam(Team):
 
         p, v, q, w = self._est
         for i, rid in enumerate(self.ids):
-            got = self.inbox.get(ls.estimate_key(rid), self.step, self._wait, f"robot {rid}", 13 + 4 + self._nav.shape[1])
+            width = 13 + 4 + self._nav.shape[1]
+            if self.realtime and self.step > 0:
+                got = self.inbox.latest(ls.estimate_key(rid), width)
+                if got is None:
+                    continue  # nothing new from it: its last estimate stands
+                got = got[1]
+            else:
+                got = self.inbox.get(ls.estimate_key(rid), self.step, self._wait, f"robot {rid}", width)
             p[i], v[i], q[i], w[i] = got[0:3], got[3:6], got[6:10], got[10:13]
             self._nav[i] = got[17:]
         self._wait = self.timeout
@@ -335,6 +362,8 @@ class CoordinatorLink:
         self.session = _session(args)
         self.team = engine.team
         self.team.engine = engine
+        self.team.realtime = bool(getattr(args, "realtime", False))
+        self._cpu0, self._wall0 = time.process_time(), time.monotonic()
         self.team.connect(self.session, _period(engine), args.timeout, args.start_timeout)
 
     def __call__(self, engine, t, states) -> None:
@@ -345,6 +374,11 @@ class CoordinatorLink:
             self.team.close()
         finally:
             self.session.close()
+        if self.team.realtime:
+            from swarmgnc.net.realtime import report
+
+            cpu, wall = time.process_time() - self._cpu0, time.monotonic() - self._wall0
+            report("coordinator", {"cpu_s": cpu, "wall_s": wall, "cpu_share": cpu / max(wall, 1e-9)})
 
 
 # ---------------------------------------------------------------------------------------------- launch
@@ -365,10 +399,14 @@ def launch(args) -> int:
         common += ["--duration", str(args.duration)]
     me = [sys.executable, "-m", "swarmgnc.cli"]
     out = args.out if args.out is not None else str(Path("runs") / sc.name)
-    plan = [("sim", [*me, "sim", "serve", args.scenario, "--listen", hub, *common])]
-    plan += [(f"robot {rid}", [*me, "robot", rid, "--scenario", args.scenario, "--connect", hub, *common])
-             for rid in ids]
-    plan += [("coordinator", [*me, "coordinator", args.scenario, "--out", out, "--connect", hub, "--quiet", *common])]
+    from swarmgnc.net.realtime_options import forwarded
+
+    rt, rt_links = forwarded(args, False), forwarded(args, True)
+    plan = [("sim", [*me, "sim", "serve", args.scenario, "--listen", hub, *common, *rt])]
+    plan += [(f"robot {rid}", [*me, "robot", rid, "--scenario", args.scenario, "--connect", hub, *common,
+                               *rt_links]) for rid in ids]
+    plan += [("coordinator", [*me, "coordinator", args.scenario, "--out", out, "--connect", hub, "--quiet", *common,
+                              *rt])]
     logs = Path(tempfile.mkdtemp(prefix="swarmgnc-launch-"))
     procs = []
     t0 = time.perf_counter()
@@ -406,8 +444,13 @@ def launch(args) -> int:
                 p.kill()
                 p.wait()
             err.close()
+    mode = "in lockstep"
+    if args.realtime:
+        from swarmgnc.net.realtime import gather
+
+        mode = gather(logs, [name for name, _ in plan], Path(out), args.speed)
     if not args.quiet:
-        print(f"{sc.name}: {len(ids)} robot processes, a simulator and a coordinator in lockstep; "
+        print(f"{sc.name}: {len(ids)} robot processes, a simulator and a coordinator {mode}; "
               f"{time.perf_counter() - t0:.1f} s wall; wrote {out}")
     return coord.returncode
 
@@ -427,6 +470,7 @@ def add_commands(sub) -> None:
                       description="Serve a scenario's plants and sensors to its robot processes, in lockstep.")
     p.add_argument("scenario", metavar="NAME|FILE")
     common(p)
+    add_realtime_options(p, impairments=False)
     p.set_defaults(handler=serve)
 
     r = sub.add_parser("robot", help="one robot's onboard GNC as its own process (Zenoh, lockstep)",
@@ -434,6 +478,7 @@ def add_commands(sub) -> None:
     r.add_argument("id", metavar="ID")
     r.add_argument("--scenario", required=True, metavar="NAME|FILE")
     common(r)
+    add_realtime_options(r)
     r.set_defaults(handler=robot)
 
     la = sub.add_parser("launch", help="start a scenario's simulator, robot and coordinator processes here",
@@ -445,4 +490,5 @@ def add_commands(sub) -> None:
     la.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
     la.add_argument("--quiet", action="store_true")
     common(la, zenoh=False)
+    add_realtime_options(la)
     la.set_defaults(handler=launch)
