@@ -51,6 +51,7 @@ def row_of(name: str, latency: float, loss: float, rc: int, wall: float, err: st
         robots = {k: v for k, v in procs.items() if k.startswith("robot ")}
         periods = max(sim.get("periods", 0), 1)
         row.update(kept_up=sim.get("kept_up"), late=sim.get("late"), lag_max_s=sim.get("lag_s", {}).get("max"),
+                   slipped_s=sim.get("slipped_s"),
                    achieved_speed=sim.get("achieved_speed"),
                    held_max_frac=max((h / max(h + sim["fresh"][r], 1) for r, h in sim.get("held", {}).items()),
                                      default=None),
@@ -79,14 +80,16 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
     ap.add_argument("--network-seed", type=int, default=0)
     ap.add_argument("--json", default=None, metavar="FILE", help="also write the rows to FILE (after each run)")
+    ap.add_argument("--keep", default=None, metavar="DIR", help="keep each run folder in DIR (default: a temp dir)")
     args = ap.parse_args(argv)
     names = args.names or sorted(shipped_scenarios())
     latencies = [float(x) for x in args.latencies.split(",")]
     rows = []
     print("| scenario | latency ms | loss | completed | collisions | crashes | min separation m | completion s | "
-          "kept up (late, worst lag s) | speed | held max | neighbour age p50 s | CPU sim / robot max / coord | wall s |")
+          "kept up (late, worst lag s, slipped s) | speed | held max | neighbour age p50 s | CPU sim / robot max / coord | wall s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
+        tmp = args.keep or tmp
         for name in names:
             for lat in latencies:
                 out = Path(tmp) / f"{name}-{lat:g}"
@@ -102,7 +105,8 @@ def main(argv=None) -> int:
                 else:
                     print(f"| {name} | {lat:g} | {args.loss:g} | {r['completed']} | {r['collisions']} | {r['crashes']} | "
                           f"{_fmt(r['min_separation_m'], '.2f')} | {_fmt(r['mission_time_s'], '.1f')} | "
-                          f"{r.get('kept_up')} ({r.get('late')}, {_fmt(r.get('lag_max_s'), '.3f')}) | "
+                          f"{r.get('kept_up')} ({r.get('late')}, {_fmt(r.get('lag_max_s'), '.3f')}, "
+                          f"{_fmt(r.get('slipped_s'), '.1f')}) | "
                           f"{_fmt(r.get('achieved_speed'), '.3f')} | {_fmt(r.get('held_max_frac'), '.2f')} | "
                           f"{_fmt(r.get('neighbour_age_p50_s'), '.2f')} | {_fmt(r.get('sim_cpu'), '.2f')} / "
                           f"{_fmt(r.get('robot_cpu_max'), '.2f')} / {_fmt(r.get('coordinator_cpu'), '.2f')} | "

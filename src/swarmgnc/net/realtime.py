@@ -6,8 +6,9 @@ guide on their neighbours' states as the link delivers them, and what each proce
   ``t0 + k·dt/speed`` it steps the plants whose period ends at physics tick k with the newest reply each has
   sent, and sends their records of tick k. It never waits for a robot: a reply that has not come by then leaves
   the last one in force (zero-order hold), counted per robot in ``held``. A step that starts more than one
-  control period after its wall time is ``late``; the simulator does not skip physics to catch up (it runs as
-  fast as it can until it is back on time), so ``lag_s`` says how far behind it was at worst.
+  control period after its wall time is ``late``: the clock then slips by that much (the simulator does not
+  skip physics, nor rush the robots through a backlog to catch up), so the run falls behind the wall clock,
+  ``slipped_s`` in all, and ``achieved_speed`` (simulated s per wall s) drops below ``--speed``.
 * **A robot** (``RobotNet``) publishes its estimate as nav_msgs/Odometry on ``/<id>/odometry`` and its health
   (``net.health``) at every guidance tick, in lockstep too (publishing changes no number). In real time, from
   the second guidance tick on, the team's guidance it runs takes its neighbours' states from its
@@ -69,6 +70,10 @@ class Pacer:
             return 0.0
         return -left
 
+    def slip(self, s: float) -> None:
+        """Move the clock's origin ``s`` later: the ticks after this one keep their full wall time."""
+        self.t0 += s
+
 
 # ---------------------------------------------------------------------------------------------- the simulator
 def serve(team, period: int, dt: float, speed: float, inbox, records, publish_tick, start_timeout: float) -> None:
@@ -82,7 +87,7 @@ def serve(team, period: int, dt: float, speed: float, inbox, records, publish_ti
     replies = [inbox.get(ls.reply_key(r), 0, start_timeout, f"robot {r}", w).copy() for r, w in zip(ids, widths)]
     reply_step = [0] * team.n
     held, fresh = [0] * team.n, [0] * team.n
-    late, periods, lateness = 0, 0, []
+    late, periods, lateness, slipped = 0, 0, [], 0.0
     late_after = min(spans) * dt / speed  # one control period of wall time
     pacer = Pacer(dt, speed)
     pacer.start()
@@ -91,6 +96,9 @@ def serve(team, period: int, dt: float, speed: float, inbox, records, publish_ti
         while True:
             k = min(p.step + s for p, s in zip(plants, spans))
             behind = pacer.wait(k)
+            if behind > late_after:  # fallen behind: slip rather than rush the robots to catch up
+                pacer.slip(behind)
+                slipped += behind
             for i, plant in enumerate(plants):
                 if plant.step + spans[i] != k:
                     continue
@@ -114,6 +122,7 @@ def serve(team, period: int, dt: float, speed: float, inbox, records, publish_ti
         report("sim", {
             "speed": speed, "simulated_s": k * dt, "run_wall_s": run_wall, "achieved_speed": k * dt / max(run_wall, 1e-9),
             "periods": periods, "late": late, "late_threshold_s": late_after, "lag_s": _quantiles(lateness),
+            "slipped_s": slipped,
             "kept_up": late == 0, "held": dict(zip(ids, held)), "fresh": dict(zip(ids, fresh)),
             "cpu_s": time.process_time() - cpu0, "wall_s": wall, "cpu_share": (time.process_time() - cpu0) / wall})
         raise
@@ -225,7 +234,8 @@ def gather(logs, names, out, speed: float) -> str:
     if sim is not None and not sim["kept_up"]:
         sys.stderr.write(f"real time NOT kept up at {speed:g}x: {sim['late']} of {sim['periods']} control periods "
                          f"started more than {sim['late_threshold_s'] * 1e3:.1f} ms late (worst "
-                         f"{sim['lag_s']['max']:.3f} s behind; achieved {sim['achieved_speed']:.2f}x)\n")
+                         f"{sim['lag_s']['max']:.3f} s behind, {sim['slipped_s']:.1f} s slipped in all; achieved "
+                         f"{sim['achieved_speed']:.2f}x)\n")
     if Path(out).is_dir():
         (Path(out) / "realtime.json").write_text(json.dumps({"speed": speed, "processes": procs}, indent=2) + "\n")
     return f"in real time at {speed:g}x" + ("" if sim is None or sim["kept_up"] else " (NOT kept up)")
