@@ -91,6 +91,7 @@ def serve(team, period: int, dt: float, speed: float, inbox, records, publish_ti
     late_after = min(spans) * dt / speed  # one control period of wall time
     pacer = Pacer(dt, speed)
     pacer.start()
+    started = pacer.t0  # (the pacer's origin moves when it slips)
     k = 0
     try:
         while True:
@@ -118,7 +119,7 @@ def serve(team, period: int, dt: float, speed: float, inbox, records, publish_ti
             late += behind > late_after
     except ls.Stopped:
         wall = time.monotonic() - wall0
-        run_wall = time.monotonic() - pacer.t0
+        run_wall = time.monotonic() - started
         report("sim", {
             "speed": speed, "simulated_s": k * dt, "run_wall_s": run_wall, "achieved_speed": k * dt / max(run_wall, 1e-9),
             "periods": periods, "late": late, "late_threshold_s": late_after, "lag_s": _quantiles(lateness),
