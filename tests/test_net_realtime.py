@@ -82,7 +82,11 @@ def test_the_pacer_keeps_to_the_wall_clock_and_says_how_late():
     assert p.wait(40) == 0.0  # 40 ms simulated at 2x: 20 ms of wall time
     assert 0.019 <= time.monotonic() - p.t0 < 0.1
     time.sleep(0.03)
-    assert 0.019 <= p.wait(60) < 0.2  # due at 30 ms of wall time, now past 50 ms
+    behind = p.wait(60)
+    assert 0.019 <= behind < 0.2  # due at 30 ms of wall time, now past 50 ms
+    p.slip(behind)  # what the simulator does when late: the next ticks keep their full wall time
+    t = time.monotonic()
+    assert p.wait(70) == 0.0 and 0.004 <= time.monotonic() - t < 0.05  # 10 ms simulated later: 5 ms of wall
 
 
 # ---- live: the processes of a scenario in real time, watched by a ROS-side observer ------------------------
