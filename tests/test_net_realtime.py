@@ -197,3 +197,25 @@ def test_robots_publish_ros_state_and_the_simulator_keeps_to_the_wall_clock(tmp_
         assert 0.10 < r["lost"] / (r["received"]) < 0.30  # of the ~400 states it heard
         # 150 ms of link, then up to one guidance period (20 ms) until the next tick uses it
         assert 0.15 <= r["neighbour_age_s"]["p50"] <= 0.25, r
+
+
+def test_a_scenario_carries_its_network_and_a_bad_one_is_a_one_line_error(tmp_path):
+    import yaml
+
+    from swarmgnc.core.errors import UserError
+    from swarmgnc.mission.schema import load_scenario
+    from swarmgnc.net.impairments import NetworkConfig
+
+    raw = yaml.safe_load((Path(SRC) / "swarmgnc" / "scenarios" / "paper-indoor-gnc.yaml").read_text())
+    raw["network"] = {"latency_ms": 100, "loss": 0.1, "seed": 4, "topics": {"/tracker/odometry": {"latency_ms": 300}}}
+    good = tmp_path / "good.yaml"
+    good.write_text(yaml.safe_dump(raw))
+    cfg = NetworkConfig.from_dict(load_scenario(str(good)).network)
+    assert cfg.for_topic("/ugv/odometry").latency_ms == 100 and cfg.for_topic("/tracker/odometry").latency_ms == 300
+    assert cfg.for_topic("/tracker/odometry").loss == 0.1 and cfg.seed == 4
+    raw["network"] = {"loss": 1.5}
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(raw))
+    with pytest.raises(UserError, match="network loss is a probability") as err:
+        load_scenario(str(bad))
+    assert len(str(err.value).strip().splitlines()) == 1
