@@ -490,6 +490,21 @@ class Scenario(Strict):
     # faults injected during the run, and what a body does once its companion is gone (docs/network.md, Failover)
     faults: list[RobotLostFault] = []
     companion_loss: CompanionLossSpec = CompanionLossSpec()
+    # the links of the networked processes in real time (net.impairments.NetworkConfig): latency_ms, jitter_ms,
+    # loss, seed, topics; the processes read it, `swarmgnc run` does not
+    network: dict[str, object] = {}
+
+    @field_validator("network")
+    @classmethod
+    def _network(cls, v):
+        from swarmgnc.core.errors import UserError
+        from swarmgnc.net.impairments import NetworkConfig
+
+        try:
+            NetworkConfig.from_dict(v)
+        except UserError as exc:
+            raise ValueError(str(exc)) from None
+        return v
 
     @field_validator("name")
     @classmethod

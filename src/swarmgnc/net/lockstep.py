@@ -74,6 +74,16 @@ def ready_token(who: str, d: int = DOMAIN) -> str:
     return f"{d}/{who}/swarmgnc/ready"
 
 
+def running_token(d: int = DOMAIN) -> str:
+    """Declared by the simulator once every process was there and the run began."""
+    return f"{d}/sim/swarmgnc/running"
+
+
+def run_under_way(session, d: int = DOMAIN) -> bool:
+    """Whether the simulator's run has begun (a robot process started again joins it)."""
+    return any(r.ok is not None for r in session.liveliness().get(running_token(d), timeout=2.0))
+
+
 def encode(step: int, values) -> bytes:
     return rm.encode(rm.ticked_array_msg(step, values))
 
@@ -184,6 +194,26 @@ class Inbox:
                 self._after_gone(raw, f"{who or key} at step {step}")
             self._file(k, raw)
 
+    def wait_heard(self, keys, timeout: float) -> list[str]:
+        """Block until a message has come on each of ``keys`` (kept for ``get``) or ``timeout`` seconds have
+        passed; returns the keys not heard. A process joining a run under way waits so before it says it is ready:
+        a message from a publisher shows that the publisher has the route to this process's subscribers."""
+        deadline = time.monotonic() + timeout
+        while True:
+            missing = [k for k in keys if not self._held[k]]
+            left = deadline - time.monotonic()
+            if not missing or left <= 0:
+                return missing
+            try:
+                k, raw = self._q.get(timeout=min(left, 0.1))
+            except queue.Empty:
+                continue
+            if k == self.stop:
+                raise Stopped()
+            if k == _GONE:
+                self._after_gone(raw, "the run under way")
+            self._file(k, raw)
+
     def _file(self, k, raw) -> None:
         if k == _LOST:
             self._lost.append(raw)
@@ -191,6 +221,28 @@ class Inbox:
             self.back.append(raw)
         else:
             self._held[k].append(raw)
+
+    def latest(self, key: str, width: int | None = None):
+        """(step, values) of the newest well-formed message on ``key`` that has arrived, or None; never waits
+        (real time, ``net.realtime``). Older ones are dropped uncounted: superseded, not out of step."""
+        while True:
+            try:
+                k, raw = self._q.get_nowait()
+            except queue.Empty:
+                break
+            if k == self.stop:
+                raise Stopped()
+            if k == _GONE:
+                self._after_gone(raw, f"{key} (real time)")
+            self._held[k].append(raw)
+        held, got = self._held[key], None
+        while held:
+            msg = decode(held.popleft())
+            if msg is None or (width is not None and msg[1].size != width):
+                self.malformed += 1
+            else:
+                got = msg
+        return got
 
     def _after_gone(self, gone: str, waiting: str) -> None:
         """A watched process went: the end of the run if the stop follows (it may overtake the token), else an error."""

@@ -97,8 +97,9 @@ class NeighbourLink:
         self._sub = session.declare_subscriber(f"{domain}/*/{TOPIC}/{dds}/{type_hash}", self._on_sample)
         self._tokens = session.liveliness().declare_subscriber(
             f"{LIVELINESS_PREFIX}/{domain}/*/*/*/{PUBLISHER}/*/*/*/*/{dds}/{type_hash}/*", self._on_token, history=True)
-        self._ctx = Ros2Context(session, domain)
-        self._pub = self._ctx.node(f"/{robot_id}", NODE).publisher(f"/{robot_id}/{TOPIC}", rm.ODOMETRY, RELIABLE_10)
+        self._ctx = Ros2Context.of(session, domain)
+        self.node = self._ctx.node(f"/{robot_id}", NODE)  # the robot's other topics go on it too (net.health)
+        self._pub = self.node.publisher(f"/{robot_id}/{TOPIC}", rm.ODOMETRY, RELIABLE_10)
 
     # ---- sending -------------------------------------------------------------------------------------
     def publish(self, t_ns: int, position, velocity, attitude, rates) -> None:
@@ -207,6 +208,6 @@ class NeighbourLink:
 
     def close(self) -> None:
         """Undeclare the token, publisher and subscribers (peers see this robot go)."""
-        self._ctx.close()
+        self._ctx.release(self.node)  # (the session's context may serve the process's other nodes)
         self._tokens.undeclare()
         self._sub.undeclare()

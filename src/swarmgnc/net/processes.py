@@ -33,6 +33,7 @@ import numpy as np
 from swarmgnc.core.errors import UserError
 from swarmgnc.net import lockstep as ls
 from swarmgnc.net.process_options import DEFAULT_START_TIMEOUT_S, DEFAULT_TIMEOUT_S, add_process_options
+from swarmgnc.net.realtime_options import add_realtime_options
 from swarmgnc.sim.agents import Team
 
 # the coordinator's exit statuses that are a mission's verdict (`swarmgnc run`'s: success, unsafe, failed)
@@ -127,10 +128,19 @@ def serve(args) -> int:
     widths = [side.reply.size for side in team.onboard]
     try:
         ls.wait_for_tokens(session, ["coordinator", *team.ids], args.start_timeout)
+        running = session.liveliness().declare_token(ls.running_token())  # (a restarted robot process looks)
         for i, (pub, plant) in enumerate(zip(records, team.plants)):
             e = plant.recs.shape[0]
             pub.put(ls.encode(plant.step - e + 1, plant.recs))  # tick 0, sampled when the team was built
             failover.follow(i, plant.recs, plant.step - e + 1)
+        if args.realtime:  # (a lost robot is not flown by the simulator in real time: net.failover is lockstep's)
+            from swarmgnc.net import realtime
+
+            def publish_tick(k):
+                plant_pub.put(ls.encode(k, _plant_state(team)))
+                clock.publish(rm.clock_msg(rm.seconds_to_ns(k * dt)))
+
+            realtime.serve(team, period, dt, args.speed, inbox, records, publish_tick, args.start_timeout)
         step = 0
         timeout = args.start_timeout  # the first replies wait for the coordinator's first guidance tick
         while True:
@@ -223,6 +233,14 @@ def robot(args) -> int:
                      alias=fo.estimate_aliases(others))
     reply_pub = ls.publisher(session, ls.reply_key(args.id))
     estimate_pub = ls.publisher(session, ls.estimate_key(args.id))
+    from swarmgnc.net.realtime import RobotNet
+
+    net = RobotNet(session, args, engine, i, onboard, quad)
+    if ls.run_under_way(session):  # a process started again: ready once every other process can reach it
+        unheard = inbox.wait_heard([ls.guidance_key(), *(ls.estimate_key(r) for r in others)], args.start_timeout)
+        if unheard:
+            raise UserError(f"robot {args.id}: joining the run under way, nothing heard on {', '.join(unheard)} "
+                            f"in {args.start_timeout:g} s")
     token = session.liveliness().declare_token(ls.ready_token(args.id))
     est_width = fo.estimate_width(onboard)
     team_est = [np.zeros((n, w)) for w in (3, 3, 4, 3)]
@@ -257,14 +275,20 @@ def robot(args) -> int:
                 run(recs, i0, e - 1, base)
                 if dies_at is not None and (last // period) * engine.dt >= dies_at - 1e-9:
                     _die(args.id, last)
-                estimate_pub.put(ls.encode(last, fo.estimate_row(team, i, onboard, recs, last, team_est)))
-                p, v, q, w = team_est
-                for k, rid in enumerate(team.ids):
-                    got = inbox.get(ls.estimate_key(rid), last, timeout, f"robot {rid}", est_width)
-                    p[k], v[k], q[k], w[k] = got[0:3], got[3:6], got[6:10], got[10:13]
-                g = inbox.get(ls.guidance_key(), last, timeout, "the coordinator", n * 10).reshape(n, 10)
-                timeout = args.timeout
+                est = fo.estimate_row(team, i, onboard, recs, last, team_est)
+                estimate_pub.put(ls.encode(last, est))
                 t = (last // period) * engine.dt  # as the engine forms its guidance tick's time
+                net.publish(t, est, recs[e - 1])
+                p, v, q, w = team_est
+                if args.realtime and last > 0:  # the neighbours as the link delivers them (net.realtime)
+                    p[i], v[i], q[i], w[i] = est[0:3], est[3:6], est[6:10], est[10:13]
+                    g = net.team_inputs(inbox, t, last, 1.0 / engine.scenario.run.physics_hz, team_est, g)
+                else:
+                    for k, rid in enumerate(team.ids):
+                        got = inbox.get(ls.estimate_key(rid), last, timeout, f"robot {rid}", est_width)
+                        p[k], v[k], q[k], w[k] = got[0:3], got[3:6], got[6:10], got[10:13]
+                    g = inbox.get(ls.guidance_key(), last, timeout, "the coordinator", n * 10).reshape(n, 10)
+                timeout = args.timeout
                 obstacles, _ = engine.world.obstacles_at(t)
                 states = SimpleNamespace(position=p.copy(), velocity=v.copy(), attitude=q.copy())
                 out = engine.team_guidance(states, g[:, 0:3].copy(), g[:, 3:6].copy(), obstacles, g[:, 6] != 0.0,
@@ -285,6 +309,7 @@ def robot(args) -> int:
         return 0
     finally:
         _report_drops(f"robot {args.id}", inbox)
+        net.close()
         token.undeclare()
         inbox.close()
         session.close()
@@ -302,6 +327,7 @@ class NetTeam(Team):
         self.sims = list(sims)
         self._nav = None
         self._armed_of = {}
+        self.realtime = False  # real time (net.realtime): the newest estimates, no wait after tick 0
 
     def connect(self, session, period: int, timeout: float, start_timeout: float) -> None:
         from swarmgnc.sim import estimated_state as es
@@ -336,7 +362,14 @@ class NetTeam(Team):
 
         p, v, q, w = self._est
         for i, rid in enumerate(self.ids):
-            got = self.inbox.get(ls.estimate_key(rid), self.step, self._wait, f"robot {rid}", 13 + 4 + self._nav.shape[1])
+            width = 13 + 4 + self._nav.shape[1]
+            if self.realtime and self.step > 0:
+                got = self.inbox.latest(ls.estimate_key(rid), width)
+                if got is None:
+                    continue  # nothing new from it: its last estimate stands
+                got = got[1]
+            else:
+                got = self.inbox.get(ls.estimate_key(rid), self.step, self._wait, f"robot {rid}", width)
             p[i], v[i], q[i], w[i] = got[0:3], got[3:6], got[6:10], got[10:13]
             self._nav[i] = got[17:]
         self._wait = self.timeout
@@ -378,6 +411,8 @@ class CoordinatorLink:
         self.session = _session(args)
         self.team = engine.team
         self.team.engine = engine
+        self.team.realtime = bool(getattr(args, "realtime", False))
+        self._cpu0, self._wall0 = time.process_time(), time.monotonic()
         self.team.connect(self.session, _period(engine), args.timeout, args.start_timeout)
         engine.faults_due = []  # a lost robot is the simulator's notice here (its process ends itself)
 
@@ -397,6 +432,11 @@ class CoordinatorLink:
             self.team.close()
         finally:
             self.session.close()
+        if self.team.realtime:
+            from swarmgnc.net.realtime import report
+
+            cpu, wall = time.process_time() - self._cpu0, time.monotonic() - self._wall0
+            report("coordinator", {"cpu_s": cpu, "wall_s": wall, "cpu_share": cpu / max(wall, 1e-9)})
 
 
 # ---------------------------------------------------------------------------------------------- launch
@@ -417,10 +457,14 @@ def launch(args) -> int:
         common += ["--duration", str(args.duration)]
     me = [sys.executable, "-m", "swarmgnc.cli"]
     out = args.out if args.out is not None else str(Path("runs") / sc.name)
-    plan = [("sim", [*me, "sim", "serve", args.scenario, "--listen", hub, *common])]
-    plan += [(f"robot {rid}", [*me, "robot", rid, "--scenario", args.scenario, "--connect", hub, *common])
-             for rid in ids]
-    plan += [("coordinator", [*me, "coordinator", args.scenario, "--out", out, "--connect", hub, "--quiet", *common])]
+    from swarmgnc.net.realtime_options import forwarded
+
+    rt, rt_links = forwarded(args, False), forwarded(args, True)
+    plan = [("sim", [*me, "sim", "serve", args.scenario, "--listen", hub, *common, *rt])]
+    plan += [(f"robot {rid}", [*me, "robot", rid, "--scenario", args.scenario, "--connect", hub, *common,
+                               *rt_links]) for rid in ids]
+    plan += [("coordinator", [*me, "coordinator", args.scenario, "--out", out, "--connect", hub, "--quiet", *common,
+                              *rt])]
     logs = Path(tempfile.mkdtemp(prefix="swarmgnc-launch-"))
     procs = []
     t0 = time.perf_counter()
@@ -465,8 +509,13 @@ def launch(args) -> int:
                 p.kill()
                 p.wait()
             err.close()
+    mode = "in lockstep"
+    if args.realtime:
+        from swarmgnc.net.realtime import gather
+
+        mode = gather(logs, [name for name, _ in plan], Path(out), args.speed)
     if not args.quiet:
-        print(f"{sc.name}: {len(ids)} robot processes, a simulator and a coordinator in lockstep; "
+        print(f"{sc.name}: {len(ids)} robot processes, a simulator and a coordinator {mode}; "
               f"{time.perf_counter() - t0:.1f} s wall; wrote {out}")
     return coord.returncode
 
@@ -486,6 +535,7 @@ def add_commands(sub) -> None:
                       description="Serve a scenario's plants and sensors to its robot processes, in lockstep.")
     p.add_argument("scenario", metavar="NAME|FILE")
     common(p)
+    add_realtime_options(p, impairments=False)
     p.set_defaults(handler=serve)
 
     r = sub.add_parser("robot", help="one robot's onboard GNC as its own process (Zenoh, lockstep)",
@@ -493,6 +543,7 @@ def add_commands(sub) -> None:
     r.add_argument("id", metavar="ID")
     r.add_argument("--scenario", required=True, metavar="NAME|FILE")
     common(r)
+    add_realtime_options(r)
     r.set_defaults(handler=robot)
 
     la = sub.add_parser("launch", help="start a scenario's simulator, robot and coordinator processes here",
@@ -504,4 +555,5 @@ def add_commands(sub) -> None:
     la.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
     la.add_argument("--quiet", action="store_true")
     common(la, zenoh=False)
+    add_realtime_options(la)
     la.set_defaults(handler=launch)

@@ -64,6 +64,14 @@ class Ros2Context:
                 return n
         return self.node(namespace, name)
 
+    def release(self, node: Ros2Node) -> None:
+        """Undeclare one node (its user is done with it); the context is dropped with its last node."""
+        node.close()
+        if node in self._nodes:
+            self._nodes.remove(node)
+        if not self._nodes:
+            self.close()
+
     def close(self) -> None:
         """Undeclare everything (peers see the tokens' DELETE)."""
         for n in reversed(self._nodes):
