@@ -1,4 +1,4 @@
-"""The neighbour-state link and the transport's impairments (net/neighbours.py, net/impairments.py), with real
+"""The neighbour-state link and the transport's impairments (net/neighbours.py, comms/impairments.py), with real
 Zenoh peers on 127.0.0.1 (ports picked by the OS, multicast scouting off)."""
 
 import os
@@ -15,7 +15,7 @@ import pytest
 from swarmgnc.core.errors import UserError
 from swarmgnc.net import ros2_messages as rm
 from swarmgnc.net.attachment import Attachment
-from swarmgnc.net.impairments import DelayQueue, Impairment, NetworkConfig, link_rng
+from swarmgnc.comms.impairments import DelayQueue, Impairment, NetworkConfig, link_rng
 from swarmgnc.net.neighbours import NeighbourLink, _robot_of_token
 
 zenoh = pytest.importorskip("zenoh")

@@ -204,7 +204,7 @@ def test_a_scenario_carries_its_network_and_a_bad_one_is_a_one_line_error(tmp_pa
 
     from swarmgnc.core.errors import UserError
     from swarmgnc.mission.schema import load_scenario
-    from swarmgnc.net.impairments import NetworkConfig
+    from swarmgnc.comms.impairments import NetworkConfig
 
     raw = yaml.safe_load((Path(SRC) / "swarmgnc" / "scenarios" / "paper-indoor-gnc.yaml").read_text())
     raw["network"] = {"latency_ms": 100, "loss": 0.1, "seed": 4, "topics": {"/tracker/odometry": {"latency_ms": 300}}}

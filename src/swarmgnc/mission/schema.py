@@ -490,7 +490,7 @@ class Scenario(Strict):
     # faults injected during the run, and what a body does once its companion is gone (docs/network.md, Failover)
     faults: list[RobotLostFault] = []
     companion_loss: CompanionLossSpec = CompanionLossSpec()
-    # the links of the networked processes in real time (net.impairments.NetworkConfig): latency_ms, jitter_ms,
+    # the links of the networked processes in real time (comms.impairments.NetworkConfig): latency_ms, jitter_ms,
     # loss, seed, topics; the processes read it, `swarmgnc run` does not
     network: dict[str, object] = {}
 
@@ -498,7 +498,7 @@ class Scenario(Strict):
     @classmethod
     def _network(cls, v):
         from swarmgnc.core.errors import UserError
-        from swarmgnc.net.impairments import NetworkConfig
+        from swarmgnc.comms.impairments import NetworkConfig
 
         try:
             NetworkConfig.from_dict(v)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmgnc.net import ros2_messages as rm
-from swarmgnc.net.impairments import NetworkConfig
+from swarmgnc.comms.impairments import NetworkConfig
 from swarmgnc.core.errors import UserError
 from swarmgnc.net.ros2_names import LIVELINESS_PREFIX, PUBLISHER, RELIABLE_10, dds_type_name, is_name_chunk
 from swarmgnc.net.ros2_node import Ros2Context, SampleReader

@@ -136,7 +136,7 @@ class RobotNet:
 
     def __init__(self, session, args, engine, i: int, onboard, quad: bool):
         from swarmgnc.net.health import HealthPublisher
-        from swarmgnc.net.impairments import NetworkConfig
+        from swarmgnc.comms.impairments import NetworkConfig
         from swarmgnc.net.neighbours import NeighbourLink
         from swarmgnc.net.realtime_options import network_overrides
 
