@@ -22,7 +22,7 @@ from swarmgnc.net.realtime import STATS_PREFIX, Pacer
 from swarmgnc.net.ros2_names import PUBLISHER, RELIABLE_10, NodeName, data_key, gid
 
 zenoh = pytest.importorskip("zenoh")
-from swarmgnc.net.loopback import open_peer  # noqa: E402
+from swarmgnc.net.loopback import locator, open_peer  # noqa: E402
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 IDS = ("ugv", "tracker", "traveller")  # paper-indoor-gnc
@@ -130,13 +130,16 @@ def test_robots_publish_ros_state_and_the_simulator_keeps_to_the_wall_clock(tmp_
     cmds["coordinator"] = [*me, "coordinator", "paper-indoor-gnc", "--out", str(tmp_path / "run"), "--connect", hub,
                            "--quiet", *common]
     procs, errs = {}, {}
-    time.sleep(0.1)
+    # every process dials the watcher too, so that it hears each publisher from its first sample (peers do not
+    # route for each other: a watcher only known by gossip may miss the samples of tick 0)
+    watcher_session = open_peer()
+    watcher = _Watcher(watcher_session)
+    for cmd in cmds.values():
+        cmd += ["--connect", locator(watcher_session)]
     try:
         procs["sim"] = subprocess.Popen(cmds["sim"], env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                         text=True)
         time.sleep(0.5)
-        watcher_session = open_peer([hub])
-        watcher = _Watcher(watcher_session)
         for name in (*IDS, "coordinator"):
             procs[name] = subprocess.Popen(cmds[name], env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                            text=True)
