@@ -189,7 +189,8 @@ def test_robots_publish_ros_state_and_the_simulator_keeps_to_the_wall_clock(tmp_
 
     # the simulator ran at the wall clock and counted what it held; the links' latency is in the ages
     sim = stats["sim"]
-    assert sim["simulated_s"] == pytest.approx(4.0, abs=0.05)
+    # it runs on, at the wall clock, until the coordinator's stop comes: a few ticks (as the Odometry stamps above)
+    assert 4.0 - 1e-9 <= sim["simulated_s"] <= 4.3
     assert 0.9 <= sim["achieved_speed"] <= 1.05, sim
     for rid in ("tracker", "traveller"):  # the drones' control periods (500 Hz) are every period the simulator ran
         assert sim["held"][rid] + sim["fresh"][rid] == sim["periods"]
