@@ -184,15 +184,21 @@ class Inbox:
             if left <= 0:
                 raise UserError(f"no message from {who or key} for step {step} in {timeout:g} s "
                                 f"(is its process running?)")
-            try:
-                k, raw = self._q.get(timeout=min(left, 0.5))
-            except queue.Empty:
-                continue
-            if k == self.stop:
-                raise Stopped()
-            if k == _GONE:
-                self._after_gone(raw, f"{who or key} at step {step}")
-            self._file(k, raw)
+            self._pump(min(left, 0.5), f"{who or key} at step {step}")
+
+    def _pump(self, timeout: float, waiting: str) -> bool:
+        """File the next arrival (waiting up to ``timeout`` s; 0: not at all); False if none came. The stop raises
+        ``Stopped``; a watched process gone ends the wait for ``waiting`` (``_after_gone``)."""
+        try:
+            k, raw = self._q.get(timeout=timeout)
+        except queue.Empty:
+            return False
+        if k == self.stop:
+            raise Stopped()
+        if k == _GONE:
+            self._after_gone(raw, waiting)
+        self._file(k, raw)
+        return True
 
     def wait_heard(self, keys, timeout: float) -> list[str]:
         """Block until a message has come on each of ``keys`` (kept for ``get``) or ``timeout`` seconds have
@@ -204,15 +210,7 @@ class Inbox:
             left = deadline - time.monotonic()
             if not missing or left <= 0:
                 return missing
-            try:
-                k, raw = self._q.get(timeout=min(left, 0.1))
-            except queue.Empty:
-                continue
-            if k == self.stop:
-                raise Stopped()
-            if k == _GONE:
-                self._after_gone(raw, "the run under way")
-            self._file(k, raw)
+            self._pump(min(left, 0.1), "the run under way")
 
     def _file(self, k, raw) -> None:
         if k == _LOST:
@@ -225,16 +223,8 @@ class Inbox:
     def latest(self, key: str, width: int | None = None):
         """(step, values) of the newest well-formed message on ``key`` that has arrived, or None; never waits
         (real time, ``net.realtime``). Older ones are dropped uncounted: superseded, not out of step."""
-        while True:
-            try:
-                k, raw = self._q.get_nowait()
-            except queue.Empty:
-                break
-            if k == self.stop:
-                raise Stopped()
-            if k == _GONE:
-                self._after_gone(raw, f"{key} (real time)")
-            self._held[k].append(raw)
+        while self._pump(0.0, f"{key} (real time)"):
+            pass
         held, got = self._held[key], None
         while held:
             msg = decode(held.popleft())
