@@ -212,13 +212,17 @@ async def offboard_flight(port: int, speed: float) -> dict:
         out["landed_at"] = (await _pv(tel))[0]
         with contextlib.suppress(Exception):
             await off.stop()
+        async def offboard_from_hover(down_mps):
+            """Arm, take off to hover, then offboard on a velocity setpoint (down, m/s), PX4's way."""
+            await ready(tel, action, speed)
+            await action.takeoff()
+            await until(tel.flight_mode, lambda m: m == FlightMode.HOLD, 20.0 / speed + 5.0)
+            await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, down_mps, 0.0))
+            await wait(1.0)
+            await off.start()
+
         # again, and land with the LAND command while in offboard
-        await ready(tel, action, speed)
-        await action.takeoff()
-        await until(tel.flight_mode, lambda m: m == FlightMode.HOLD, 20.0 / speed + 5.0)
-        await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-        await wait(1.0)
-        await off.start()
+        await offboard_from_hover(0.0)
         await until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 3.0)
         await wait(1.0)
         await action.land()
@@ -229,12 +233,7 @@ async def offboard_flight(port: int, speed: float) -> dict:
         out["land_disarm_after_s"] = await _clock(tel) - t_landed
         # and once more down on a velocity setpoint (0.7 m/s): the ground row takes it from its 0.3 m floor to the
         # ground at the touchdown speed
-        await ready(tel, action, speed)
-        await action.takeoff()
-        await until(tel.flight_mode, lambda m: m == FlightMode.HOLD, 20.0 / speed + 5.0)
-        await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.7, 0.0))
-        await wait(1.0)
-        await off.start()
+        await offboard_from_hover(0.7)
         await until(tel.landed_state, lambda s: s == LandedState.ON_GROUND, 30.0 / speed + 5.0)
         await until(tel.armed, lambda x: not x, 10.0 / speed + 3.0)
         out["velocity_landed_at"] = (await _pv(tel))[0]
