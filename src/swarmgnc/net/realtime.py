@@ -100,10 +100,11 @@ def serve(team, period: int, dt: float, speed: float, inbox, records, publish_ti
             if behind > late_after:  # fallen behind: slip rather than rush the robots to catch up
                 pacer.slip(behind)
                 slipped += behind
-            for i, plant in enumerate(plants):
-                if plant.step + spans[i] != k:
-                    continue
-                got = inbox.latest(ls.reply_key(ids[i]), widths[i])
+            due = [i for i, plant in enumerate(plants) if plant.step + spans[i] == k]
+            # the replies first: the coordinator's stop may come while taking them, before this period is counted
+            arrived = [inbox.latest(ls.reply_key(ids[i]), widths[i]) for i in due]
+            for i, got in zip(due, arrived):
+                plant = plants[i]
                 if got is not None:
                     reply_step[i], replies[i] = got[0], got[1].copy()
                 if reply_step[i] == plant.step:
