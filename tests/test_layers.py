@@ -9,8 +9,6 @@ ORDER = ["core", "vehicles", "sensors", "navigation", "control", "guidance", "on
 # known debts, each with its reason (a new one fails the test)
 ALLOWED = {
     ("control/backstepping.py", "swarmgnc.guidance.reference_model"): "the law is chosen by its reference's class",
-    ("onboard/quadrotor.py", "swarmgnc.sim.quad_loop"): "QuadOnboard builds a QuadSim for its initialised arrays (issue 11)",
-    ("onboard/__init__.py", "swarmgnc.sim.quad_loop"): "Onboard() chooses the kind by the config's type (QuadSimConfig)",
 }
 # the message types and the bus cross the guidance ↔ robot boundary: the mission layer and below use them
 COMMS_USERS_FROM = ORDER.index("mission")

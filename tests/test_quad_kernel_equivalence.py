@@ -314,7 +314,8 @@ def test_mocap_visible_count_finds_the_sample_mocap_read_finds(rate, latency):
 
 
 def test_cached_gust_coefficients_follow_a_change_of_the_wind():
-    from swarmgnc.sim.quad_loop import WK_GUST, _cached_gust_coefficients, new_work
+    from swarmgnc.onboard.quadrotor import new_work
+    from swarmgnc.sim.quad_loop import WK_GUST, _cached_gust_coefficients
     work = new_work()
     W = WindParams(gust_model="gauss_markov", gust_sigma=(0.5, 0.0, 0.2), gust_scale=(2.0, 3.0, 1.5)).to_array()
     expected = np.empty(6)

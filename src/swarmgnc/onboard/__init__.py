@@ -1,9 +1,9 @@
 """The onboard GNC as an API (issue 11, item 5): what a robot's own computer runs, on plain numpy arrays, outside
 the simulator.
 
-``Onboard(robot_spec, ...)`` returns the onboard GNC for a robot description: a ``sim.quad_loop.QuadSimConfig``
-gives a ``QuadOnboard`` (``onboard.quadrotor``, docs/onboard.md); a ground robot's ``GroundRobotParams`` gives a
-``GroundOnboard`` (``onboard.ground``, docs/onboard_ground.md). Each runs the same compiled parts as the
+``Onboard(robot_spec, ...)`` returns the onboard GNC for a robot description: a ``QuadSimConfig``
+(``onboard.quad_setup``) gives a ``QuadOnboard`` (``onboard.quadrotor``, docs/onboard.md); a ground robot's
+``GroundRobotParams`` gives a ``GroundOnboard`` (``onboard.ground``, docs/onboard_ground.md). Each runs the same compiled parts as the
 simulator's loop.
 """
 
@@ -15,7 +15,7 @@ from swarmgnc.core.errors import UserError
 def Onboard(robot_spec, *args, **kwargs):  # noqa: N802 - it reads as a class at the call sites
     """The onboard GNC of the robot ``robot_spec`` describes (a quadrotor's ``QuadSimConfig`` or a ground
     robot's ``GroundRobotParams``), set up as the simulator sets it up."""
-    from swarmgnc.sim.quad_loop import QuadSimConfig
+    from swarmgnc.onboard.quad_setup import QuadSimConfig
     from swarmgnc.vehicles.ground_robot import GroundRobotParams
 
     if isinstance(robot_spec, QuadSimConfig):

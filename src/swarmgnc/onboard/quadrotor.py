@@ -21,7 +21,6 @@ See docs/onboard.md for the samples each source takes and a robot's main loop.
 
 from __future__ import annotations
 
-import copy
 import math
 from collections import namedtuple
 
@@ -36,36 +35,12 @@ from swarmgnc.core.parts import inline_glue
 from swarmgnc.core.quad_steps import (
     controller_step, reference_begin, reference_end, source_begin, source_estimate, source_holds, source_measure,
     source_update)
+from swarmgnc.vehicles.quad_ground import GROUND  # noqa: F401 (re-exported: the onboard step's status)
 from swarmgnc.vehicles.quadrotor import GRAVITY, QP
 
 # the parts of one quadrotor's onboard GNC: ``params`` the vehicle's parameters (QP: the controllers' nominal
 # model), ``status`` its GROUND array (armed, landed in; recovery out), ``work`` WORK, ``rot`` (3, 3, 3)
 QuadOnboardParts = namedtuple("QuadOnboardParts", "source reference controller allocator params status work rot")
-
-# ground, arming and loss-of-control state of a quadrotor ("gnd" array, GROUND.size), SAFETY_SPEC §6: the
-# onboard step reads armed and landed and writes recover and recoveries; the simulator's ground model the rest
-GROUND = Layout(
-    "quad_loop_ground",
-    z=1,  # NED height of the flat ground (m)
-    armed=1,  # 1 = armed (rotors follow the controller), 0 = rotor commands 0
-    landed=1,  # 1 while the LANDED latch holds the pose
-    crashed=1,  # 1 once crashed: disarmed, resting where it fell, never moves again
-    crash_t=1,  # time of the crash (s; NaN = none)
-    crash_vz=1,  # vertical speed at the impact (m/s, down positive)
-    crash_vh=1,  # horizontal speed at the impact (m/s)
-    crash_tilt=1,  # tilt at the impact (rad)
-    cause=1,  # CAUSE_* code
-    clamps=1,  # how many steps the last-resort clamp put the body back on the ground
-    contact=1,  # 1 while a foot touched the ground at the last step
-    recover=1,  # 1 while attitude recovery replaces the controller's output
-    recoveries=1,  # how many times attitude recovery started
-    tilt_since=1,  # time the true tilt passed 60° in the air (NaN = it is below)
-    loc=1,  # 1 = loss of control (tilt > 60° for 0.3 s in the air), cleared when recovery ends
-    loc_count=1,  # how many loss-of-control episodes
-    rest_p=3,  # pose it rests in, crashed or latched landed: position (3) ...
-    rest_q=4,  # ... and attitude (4)
-    near=1,  # lowest centre z at which no foot can touch: GROUND.z − arm length (the one test per step)
-)
 
 # the work array ("work", held by the robot so that a step allocates nothing): scratch values rewritten before
 # they are read, and the simulator's gust-factor cache (checked each call against what it depends on)
@@ -212,9 +187,9 @@ def quad_onboard_estimate(source, fallback, out):
 class QuadOnboard:
     """One quadrotor's onboard GNC outside the simulator, on plain arrays.
 
-    ``QuadOnboard(robot_spec)``: ``robot_spec`` a ``sim.quad_loop.QuadSimConfig`` (the preset, controller, state
-    source, path or trajectory mode, rates, gains: what the simulator would fly), set up exactly as the
-    simulator sets it up (placed at the config's initial state). ``step(t, samples, reference=None)`` once per
+    ``QuadOnboard(robot_spec)``: ``robot_spec`` a ``QuadSimConfig`` (``onboard.quad_setup``: the preset,
+    controller, state source, path or trajectory mode, rates, gains: what the simulator would fly), set up by
+    the ``QuadSetup`` the simulator starts from too (placed where the config places it), with no simulator. ``step(t, samples, reference=None)`` once per
     tick of ``physics_hz`` (t = k / physics_hz) → (rotor speed commands (N,) rad/s, estimate (13,): p (m, NED),
     v (m/s, NED), q (body→NED, Hamilton scalar-first), ω (rad/s, body FRD)). ``samples`` by state source:
 
@@ -234,24 +209,24 @@ class QuadOnboard:
     def __init__(self, robot_spec, physics_hz: int | None = None):
         from dataclasses import replace
 
-        from swarmgnc.sim.quad_loop import QuadSim, QuadSimConfig
+        from swarmgnc.onboard.quad_setup import QuadSetup, QuadSimConfig  # (it builds on this module's parts)
 
         if not isinstance(robot_spec, QuadSimConfig):
             raise UserError(f"QuadOnboard: robot_spec must be a QuadSimConfig, got {type(robot_spec).__name__}")
         spec = robot_spec if physics_hz is None else replace(robot_spec, physics_hz=int(physics_hz))
-        sim = QuadSim(spec)
+        setup = QuadSetup(spec)
         self.config = spec
         self.kind = spec.state_source
-        self.dt = sim.dt
-        self.ctrl_every = sim.ctrl_every
-        self.n_rotors = sim.params.n_rotors
-        self.parts = copy.deepcopy(sim.robot.onboard)  # its own arrays (aliases kept), none the plant's
-        self.initial_state = sim.x.copy()  # where the config places it: p, v, q, ω and the rotor speeds
-        self._x0 = sim.x[0:13].copy()
+        self.dt = setup.dt
+        self.ctrl_every = setup.ctrl_every
+        self.n_rotors = setup.params.n_rotors
+        self.parts = setup.onboard
+        self.initial_state = setup.x.copy()  # where the config places it: p, v, q, ω and the rotor speeds
+        self._x0 = setup.x[0:13].copy()
         self._x0[3:6] = 0.0
         self._x0[10:13] = 0.0
         self._estimate = np.zeros(13)
-        self._trajectory = sim.ref_kind != 0
+        self._trajectory = setup.ref_kind != 0
 
     @property
     def armed(self) -> bool:

@@ -54,62 +54,46 @@ from __future__ import annotations
 
 import math
 from collections import namedtuple
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from swarmgnc.control import backstepping as bs
-from swarmgnc.control import geometric as geo
-from swarmgnc.control import pid
-from swarmgnc.control.mixer import SAT, Allocator
 from swarmgnc.core import rng
 from swarmgnc.core.errors import UserError
 from swarmgnc.core.jit import njit
 from swarmgnc.core.layout import Layout
 from swarmgnc.core.parts import borrow, entry_point, rows, tree_map
-from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_t_into
-from swarmgnc.guidance.reference_model import TrajectoryReference
-from swarmgnc.navigation.mocap_fusion import (  # noqa: F401 (SOURCE_PARAMS: re-exported)
-    MOCAP_SAMPLES, SOURCE, SOURCE_PARAMS, MocapSource)
-from swarmgnc.navigation.truth_source import TruthSource
-from swarmgnc.onboard.quadrotor import (  # noqa: F401 (the work and ground layouts: re-exported)
-    GROUND, ROT, WORK, QuadOnboardParts, new_work, onboard_begin, onboard_step)
 from swarmgnc.core.quad_steps import sensors_sample, source_log
-from swarmgnc.sensors.mocap import MocapParams, new_buffer
+from swarmgnc.core.rotations import quat_to_rot_into, rot_apply_t_into
+from swarmgnc.navigation.mocap_fusion import SOURCE, SOURCE_PARAMS  # noqa: F401 (SOURCE_PARAMS: re-exported)
+from swarmgnc.onboard.quad_setup import (  # noqa: F401 (the config, registries and kinds: re-exported)
+    CONTROLLERS, REF_PATH, REF_TRAJECTORY, SOURCES, SRC_ESTIMATED, SRC_MOCAP, SRC_TRUTH, QuadSetup, QuadSimConfig)
+from swarmgnc.onboard.quadrotor import (  # noqa: F401 (the work and ground layouts: re-exported)
+    GROUND, ROT, WORK, onboard_begin, onboard_step)
+from swarmgnc.sensors.mocap import new_buffer
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.sim.quad_sensors import MocapSensors, TruthSensors
-from swarmgnc.vehicles.quadrotor import (
-    GRAVITY, MAX_ROTORS, QP, QuadrotorParams, hover_state, quad_rk4_step)
-from swarmgnc.vehicles.wind import (
-    GUST_NONE, WIND, WindParams, gust_coefficients, gust_state_new,
-    gust_step_cached, wind_at)
-
-# the state source and reference kinds, for the Python side (the loop's parts are chosen by class)
-SRC_TRUTH = 0
-SRC_MOCAP = 1
-SRC_ESTIMATED = 2
-REF_PATH = 0
-REF_TRAJECTORY = 1
+from swarmgnc.vehicles.quad_ground import (  # noqa: F401 (re-exported)
+    ON_GROUND_TOL, freeze_level, new_ground_state)
+from swarmgnc.vehicles.quadrotor import GRAVITY, MAX_ROTORS, QP, quad_rk4_step
+from swarmgnc.vehicles.wind import GUST_NONE, WIND, gust_coefficients, gust_state_new, gust_step_cached, wind_at
 
 
-def _truth_parts(sim):
-    return TruthSensors(sim.x), TruthSource(sim.x)
+def _truth_sensors(sim):
+    return TruthSensors(sim.x)
 
 
-def _mocap_parts(sim):
-    return (MocapSensors(sim.mocap_par, sim.mocap_buf, sim.stream, sim.src_par, sim.mocap_samples),
-            MocapSource(sim.src, sim.src_par, sim.mocap_samples, sim.src_rot, sim.src_vec))
+def _mocap_sensors(sim):
+    return MocapSensors(sim.mocap_par, sim.mocap_buf, sim.stream, sim.src_par, sim.mocap_samples)
 
 
-def _estimated_parts(sim):
-    return (es.EstimatedSensors(sim.est_prm, sim.est_st, sim.est_streams, sim.est_flags, sim.est_out),
-            es.EstimatedSource(sim.est_prm, sim.est_st, sim.est_hist, sim.est_out, sim.src_par, sim.est_flags))
+def _estimated_sensors(sim):
+    return es.EstimatedSensors(sim.est_prm, sim.est_st, sim.est_streams, sim.est_flags, sim.est_out)
 
 
-# the registries: a name in a scenario → (its code for QuadSim, its part builder)
-SOURCES = {"truth": (SRC_TRUTH, _truth_parts), "mocap": (SRC_MOCAP, _mocap_parts),
-           "estimated": (SRC_ESTIMATED, _estimated_parts)}
-CONTROLLERS = {"bs": bs.quad_controller, "pid": pid.quad_controller, "se3": geo.quad_controller}
+# the sensors part of each state source (onboard.quad_setup.SOURCES: the source's own part)
+SENSORS = {"truth": _truth_sensors, "mocap": _mocap_sensors, "estimated": _estimated_sensors}
 
 # the simulator's robot: its onboard parts, its sensors, the plant; ``chain`` the path parameter's chain the
 # log records (the backstepping state array, bs.STATE.gamma); ``rates`` (2,) int64: physics steps per control
@@ -181,48 +165,10 @@ CONTACT_MU = 0.5
 CONTACT_V_EPS = 0.05  # m/s, the tanh friction's slip scale
 CONTACT_OMEGA_DT = 0.2  # ω_n dt of the normal spring (ζ = 1): stable for the explicit contact update
 PEN_MAX = 0.05  # m: a foot deeper than this is put back on the ground (the last resort, counted)
-ON_GROUND_TOL = 0.05  # m: a drone built with its centre this close to the ground (or below) starts on it
 LAND_VZ = 0.25  # m/s, the latch's |v_z| (LNDMC_Z_VEL_MAX)
 LAND_VXY = 0.25  # m/s (stricter than the land detector's 1.5: the latch zeroes the velocity)
 LAND_W = math.radians(20.0)  # rad/s
 COS_LAND_TILT = math.cos(math.radians(10.0))
-
-def new_ground_state(ground_z: float = 0.0, armed: bool = True, landed: bool = False,
-                     arm_length: float = 0.0) -> np.ndarray:
-    g = np.zeros(GROUND.size)
-    g[GROUND.z] = ground_z
-    g[GROUND.armed] = 1.0 if armed else 0.0
-    g[GROUND.landed] = 1.0 if landed else 0.0
-    g[GROUND.contact] = 1.0 if landed else 0.0
-    g[GROUND.crash_t] = np.nan
-    g[GROUND.tilt_since] = np.nan
-    g[GROUND.near] = ground_z - arm_length - 0.01  # (1 cm so that a foot exactly at arm's length is still tested)
-    return g
-
-
-@njit
-def _freeze_level(x, gnd, spec_force, entering):
-    """The LANDED latch: on the ground, level, heading kept, at rest (rotor speeds untouched). ``entering``: the
-    rest pose is taken from ``x`` (and kept in gnd, so that a long rest does not drift by rounding)."""
-    if entering:
-        qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        gnd[GROUND.rest_p] = x[0]
-        gnd[GROUND.rest_p + 1] = x[1]
-        gnd[GROUND.rest_p + 2] = gnd[GROUND.z]
-        gnd[GROUND.rest_q] = math.cos(0.5 * yaw)
-        gnd[GROUND.rest_q + 1] = 0.0
-        gnd[GROUND.rest_q + 2] = 0.0
-        gnd[GROUND.rest_q + 3] = math.sin(0.5 * yaw)
-    for i in range(3):
-        x[i] = gnd[GROUND.rest_p + i]
-        x[3 + i] = 0.0
-        x[10 + i] = 0.0
-    for i in range(4):
-        x[6 + i] = gnd[GROUND.rest_q + i]
-    spec_force[0] = 0.0
-    spec_force[1] = 0.0
-    spec_force[2] = -GRAVITY
 
 
 @njit
@@ -249,7 +195,7 @@ def _ground_step(t, dt, x, P, gnd, spec_force):
     thrust = P[QP.ct] * w2sum
     if gnd[GROUND.landed] != 0.0:
         if thrust <= m * GRAVITY:
-            _freeze_level(x, gnd, spec_force, False)
+            freeze_level(x, gnd, spec_force, False)
             return
         gnd[GROUND.landed] = 0.0  # thrust exceeds weight: the plant takes over (the springs still carry it)
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
@@ -360,7 +306,7 @@ def _ground_step(t, dt, x, P, gnd, spec_force):
     if (thrust < m * GRAVITY and abs(x[5]) < LAND_VZ and x[3] * x[3] + x[4] * x[4] < LAND_VXY * LAND_VXY
             and w2 < LAND_W * LAND_W and r22 > COS_LAND_TILT):
         gnd[GROUND.landed] = 1.0
-        _freeze_level(x, gnd, spec_force, True)
+        freeze_level(x, gnd, spec_force, True)
 
 
 @njit
@@ -548,64 +494,6 @@ def ground_crash_info(g) -> "dict | None":
 
 
 @dataclass
-class QuadSimConfig:
-    """Everything one simulated quadrotor needs. Rates in Hz must divide ``physics_hz``."""
-
-    preset: str = "aero"
-    overrides: dict = field(default_factory=dict)  # QuadrotorParams fields to change
-    controller: str = "bs"  # "bs" | "pid" | "se3"
-    bs_gains: "bs.BacksteppingGains | None" = None
-    bs_estimator: bool = True  # the disturbance-force estimator (k_d > 0)
-    bs_drag_feedforward: bool = True  # feed the preset's rotor drag at the reference velocity forward (BS, SE(3))
-    pid_gains: "pid.PidGains | None" = None
-    pid_acceleration_ff: bool = True
-    se3_gains: "geo.Se3Gains | None" = None
-    path: object = None  # a guidance.paths.Path; None = trajectory mode driven by set_acceleration_command
-    speed: float = 1.0  # v_ref along the path (m/s)
-    speed_ramp_s: float = 2.0  # v_ref ramps from 0 over this time
-    yaw: float = 0.0  # constant heading reference (rad)
-    yaw_mode: str = "constant"  # "constant" | "heading" (of the path / reference velocity)
-    initial_state: object = None  # (13 + N)-state; default: hovering at the path's start (or the origin, 1 m up)
-    state_source: str = "mocap"
-    mocap: MocapParams = field(default_factory=MocapParams)
-    mocap_filter_bandwidth: float = 4.0  # ω_c of the mocap source's complementary filter (rad/s)
-    gyro_noise: float = 0.003  # per-sample gyro noise of the mocap source (rad/s)
-    accel_noise: float = 0.03  # per-sample accelerometer noise of the mocap source (m/s²)
-    navigation: "es.QuadEstimatorConfig | None" = None  # sensors and filters of the `estimated` source
-    navigation_align_s: float = 3.0  # `estimated`: rotor commands held (hover) this long while navigation aligns
-    wind: WindParams = field(default_factory=WindParams)
-    reference_model_omega: float = 8.0  # ω_f of the trajectory-mode reference model (rad/s)
-    physics_hz: int = 1000
-    control_hz: int = 500
-    guidance_hz: int = 50
-    log_hz: int = 100
-    seed: int = 0
-    name: str = "quad"
-    ground_z: "float | None" = 0.0  # NED height of the flat ground (m); a drone built on it starts landed and
-    # disarmed. None: no ground at all (controller-only studies; nothing stops a fall)
-    armed: "bool | None" = None  # None: armed when built in the air, disarmed when built on the ground
-
-    def validate(self) -> None:
-        if self.controller not in CONTROLLERS:
-            raise UserError(f"controller: unknown controller {self.controller!r} (known: {', '.join(CONTROLLERS)})")
-        if self.state_source not in SOURCES:
-            raise UserError(f"state_source: unknown source {self.state_source!r} (known: {', '.join(SOURCES)})")
-        for key in ("physics_hz", "control_hz", "guidance_hz", "log_hz"):
-            value = getattr(self, key)
-            if not isinstance(value, (int, np.integer)) or value <= 0:
-                raise UserError(f"{key}: must be a positive integer, got {value!r}")
-            if self.physics_hz % value:
-                raise UserError(f"{key}: {value} Hz does not divide the physics rate of {self.physics_hz} Hz")
-        if not self.speed > 0:
-            raise UserError(f"speed: must be positive, got {self.speed}")
-        if self.speed_ramp_s < 0:
-            raise UserError(f"speed_ramp_s: must be >= 0, got {self.speed_ramp_s}")
-        if self.ground_z is not None and (not isinstance(self.ground_z, (int, float, np.integer, np.floating))
-                                          or isinstance(self.ground_z, bool) or not math.isfinite(self.ground_z)):
-            raise UserError(f"ground_z: must be a finite number or None (no ground), got {self.ground_z!r}")
-
-
-@dataclass
 class QuadLog:
     """What a run recorded, one row per log period (arrays over time)."""
 
@@ -643,8 +531,11 @@ class QuadLog:
         return np.arccos(np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0))
 
 
-class QuadSim:
+class QuadSim(QuadSetup):
     """One simulated quadrotor: plant, wind, state source, reference and controller in a compiled loop.
+
+    Its onboard arrays and parts are a ``QuadSetup``'s (``onboard.quad_setup``: what ``QuadOnboard`` flies too);
+    the simulator adds the plant (``x`` the placed state), the wind, the sensors and the log.
 
     >>> from swarmgnc.guidance.paths import Circle
     >>> sim = QuadSim(QuadSimConfig(path=Circle(center=(0, 0, -1.2), radius=1.5), speed=1.0))
@@ -652,120 +543,35 @@ class QuadSim:
     """
 
     def __init__(self, config: QuadSimConfig):
-        config.validate()
-        self.config = c = config
-        self.params = QuadrotorParams.preset(c.preset, **c.overrides)
-        self.P = self.params.to_array()
-        self.A = self.params.allocator_array()
+        super().__init__(config)
+        c = self.config
         self.W = c.wind.to_array()
         self.gust = gust_state_new()
-        self.dt = 1.0 / c.physics_hz
-        self.ctrl_every = c.physics_hz // c.control_hz
         self.log_every = c.physics_hz // c.log_hz
         self.steps_per_period = c.physics_hz // c.guidance_hz
         self.step = 0
         self.stream = rng.make_stream(c.seed, f"{c.name}/sim")
         self.f_ext = np.zeros(3)
-        self.omega_cmd = np.zeros(self.params.n_rotors)
-        self.wrench = np.zeros(4)
-        self.sat_flags = np.zeros(SAT.size)
-        n_state = 13 + self.params.n_rotors
-        self.scratch = np.zeros((5, n_state))
+        self.scratch = np.zeros((5, 13 + self.params.n_rotors))
         self.wind_now = np.zeros(3)
         self.spec_force = np.array([0.0, 0.0, -GRAVITY])
-        self.ref_jet = np.zeros((5, 3))
-        self.yaw_ref = np.array([c.yaw, 0.0, 0.0])
-        # reference
-        self.ref_kind = REF_PATH if c.path is not None else REF_TRAJECTORY
-        self.path_table = c.path.to_array() if c.path is not None else np.zeros(8)
-        t0 = c.navigation_align_s if c.state_source == "estimated" else 0.0
-        self.settings = bs.path_settings(c.speed, c.speed_ramp_s, t0, c.yaw_mode, c.yaw)
-        self.a_cmd = np.zeros(3)
-        self.refm_par = np.array([c.reference_model_omega, 1.0])
-        # initial state
-        if c.initial_state is not None:
-            self.x = np.array(c.initial_state, dtype=float)
-            if self.x.shape != (n_state,):
-                raise UserError(f"initial_state: needs {n_state} numbers, got shape {self.x.shape}")
-        elif c.path is not None:
-            g0 = c.path.gamma_range[0]
-            self.x = hover_state(c.path.jet(g0)[0], c.yaw, self.params)
-        else:
-            self.x = hover_state((0.0, 0.0, -1.0), c.yaw, self.params)
-        gz = math.inf if c.ground_z is None else float(c.ground_z)  # (inf: never near it)
-        on_ground = bool(self.x[2] >= gz - ON_GROUND_TOL)
-        armed = (not on_ground) if c.armed is None else bool(c.armed)
-        self.gnd = new_ground_state(gz, armed=armed, landed=on_ground, arm_length=self.params.arm_length)
-        if on_ground:
-            # built on the ground: resting level on it, rotors still unless armed (then at hover speed)
-            self.x[3:6] = 0.0
-            self.x[10:13] = 0.0
-            _freeze_level(self.x, self.gnd, self.spec_force, True)
-            if not armed:
-                self.x[13:] = 0.0
-        self.omega_cmd[:] = self.x[13:]
-        self.refm_state = np.zeros((4, 3))
-        self.refm_state[0] = self.x[0:3]
-        self.refm_state[1] = self.x[3:6]
-        # controller
-        gains = c.bs_gains or bs.BacksteppingGains()
-        drag = gains.drag
-        if c.bs_drag_feedforward and not any(drag):
-            drag = self.params.rotor_drag  # the controller's nominal model knows the rotor drag
-        gains = replace(gains, t_min=self.params.min_thrust, t_max=self.params.max_thrust,
-                        k_d=gains.k_d if c.bs_estimator else 0.0, drag=drag if c.bs_drag_feedforward else (0.0,) * 3)
-        self.bs_gains = gains.to_array()
-        # the controller state also carries the path parameter's chain, used by either controller
-        self.bs_state = bs.init_controller_state(self.path_table if c.path is not None else None, self.x[0:3], c.yaw)
-        self.ctrl_kind = c.controller
-        # state source
-        self.src_kind = SOURCES[c.state_source][0]
         self.mocap_par = c.mocap.to_array()
         self.mocap_buf = new_buffer(c.mocap)
-        self.src = np.zeros(SOURCE.size)
-        self.src_rot = np.zeros((3, 3))
-        self.src_vec = np.zeros(3)
-        self.mocap_samples = np.zeros(MOCAP_SAMPLES.size)
-        align = c.navigation_align_s if self.src_kind == SRC_ESTIMATED else 0.0
-        self.src_par = np.array([c.mocap_filter_bandwidth, c.gyro_noise, c.accel_noise, align])
-        self.est_flags = np.zeros(es.EST_FLAGS.size)
-        if self.src_kind == SRC_ESTIMATED:
-            # the estimate is the placement before the first step; resting on the ground, its height is the ground's
-            est = es.QuadEstimator(c.navigation or es.QuadEstimatorConfig(), c.physics_hz, seed=c.seed, name=c.name,
-                                   initial_position=self.x[0:3], initial_yaw=es.att.yaw_of_quat(self.x[6:10]))
-            est.landed = bool(self.gnd[GROUND.landed])
-            self.est_prm, self.est_st, self.est_hist, self.est_streams, self.est_out = (
-                est.prm, est.st, est.hist, est.streams, est.out)
-            self.estimator = est
-        else:
-            self.est_prm, self.est_st, self.est_hist = np.zeros(1), np.zeros(1), np.zeros((1, 1))
-            self.est_streams, self.est_out = np.zeros((es.STREAM.size, 4), np.uint64), np.zeros(es.EST.size)
-            self.estimator = None
-        self.work = new_work()
-        self.rot = np.zeros((3, 3, 3))
-        self.path_jet = np.zeros((5, 3))
+        self.est_streams = (self.estimator.streams if self.estimator is not None
+                            else np.zeros((es.STREAM.size, 4), np.uint64))
         self._rows = np.zeros((0, LOG.size))
         self._log_row = 0
         self._counts = np.zeros(1, dtype=np.int64)  # the log row, for the kernel
         self._block = None  # (the robot it was made from, the robot as a block of one, the kernel's entry point)
-        self.robot = self._assemble(CONTROLLERS[c.controller](c, self.params, self.bs_gains, self.bs_state))
-
-    def _assemble(self, controller) -> QuadRobot:
-        """The robot's parts, on this object's arrays."""
-        sensors, source = SOURCES[self.config.state_source][1](self)
-        if self.ref_kind == REF_PATH:
-            reference = bs.PathReference(self.path_table, self.settings, self.yaw_ref, self.ref_jet, self.path_jet,
-                                         self.bs_gains, self.bs_state)
-        else:
-            reference = TrajectoryReference(self.refm_state, self.a_cmd, self.refm_par, self.yaw_ref, self.settings,
-                                            self.ref_jet)
-        onboard = QuadOnboardParts(source, reference, controller,
-                                   Allocator(self.A, self.wrench, self.omega_cmd, self.sat_flags), self.P, self.gnd,
-                                   self.work, self.rot)
         plant = QuadPlant(self.x, self.P, self.W, self.gust, self.f_ext, self.scratch, self.wind_now, self.spec_force,
                           self.gnd, self.stream)
         rates = np.array([self.ctrl_every, self.log_every], dtype=np.int64)
-        return QuadRobot(onboard, sensors, plant, self.bs_state, rates)
+        self.robot = QuadRobot(self.onboard, SENSORS[c.state_source](self), plant, self.bs_state, rates)
+
+    def _navigation(self, config, initial_position, initial_yaw):
+        """The estimated source's arrays with the simulated sensors' regions (``sim.estimated_state``)."""
+        return es.QuadEstimator(config, self.config.physics_hz, seed=self.config.seed, name=self.config.name,
+                                initial_position=initial_position, initial_yaw=initial_yaw)
 
     @property
     def est_arrays(self) -> tuple:
