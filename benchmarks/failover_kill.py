@@ -3,11 +3,13 @@ simulator notices (wall time from the signal to its ready token's DELETE), what 
 the coverage. Slow: whole missions.
 
     NUMBA_NUM_THREADS=1 PYTHONPATH=src python benchmarks/failover_kill.py [SCENARIO] [--robot ID] [--at S] [--json]
+        [--realtime [--latency-ms L] [--loss X]]
 
 Starts the simulator, the robots and the coordinator itself (as `swarmgnc launch` does), follows the simulated
 time on the simulator's plant messages, and SIGKILLs robot ``--robot`` (default: the second) once the simulated
 time reaches ``--at`` (default: half-way through its share, the time of its middle photo in a run without the
-fault, flown first in this process; for a robot without photos, half the run).
+fault, flown first in this process; for a robot without photos, half the run). ``--realtime``: every process paced
+to the wall clock (net.realtime), the neighbour-state links impaired by ``--latency-ms`` / ``--loss``.
 """
 
 from __future__ import annotations
@@ -46,6 +48,9 @@ def main(argv=None) -> int:
     ap.add_argument("--robot", default=None)
     ap.add_argument("--at", type=float, default=None, help="simulated s at which to kill it")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--realtime", action="store_true", help="pace every process to the wall clock")
+    ap.add_argument("--latency-ms", type=float, default=0.0, help="real time: neighbour-state latency")
+    ap.add_argument("--loss", type=float, default=0.0, help="real time: neighbour-state loss")
     args = ap.parse_args(argv)
     sc = load_scenario(args.scenario)
     ids = [r.id for r in sc.robots]
@@ -64,10 +69,11 @@ def main(argv=None) -> int:
         args.at = round(shots[len(shots) // 2], 2) if shots else round(0.5 * base_s, 1)
         run_wall = time.perf_counter() - t0
     hub = f"tcp/127.0.0.1:{_port()}"
-    common = ["--timeout", "120"]
+    common = ["--timeout", "120", *(["--realtime"] if args.realtime else [])]
+    links = ["--latency-ms", str(args.latency_ms), "--loss", str(args.loss)] if args.realtime else []
     cmds = {"sim": [*me, "sim", "serve", args.scenario, "--listen", hub, *common]}
     for rid in ids:
-        cmds[rid] = [*me, "robot", rid, "--scenario", args.scenario, "--connect", hub, *common]
+        cmds[rid] = [*me, "robot", rid, "--scenario", args.scenario, "--connect", hub, *common, *links]
     cmds["coordinator"] = [*me, "coordinator", args.scenario, "--out", str(out / "launch"), "--connect", hub,
                            "--quiet", *common]
     procs, logs = {}, {}
@@ -102,7 +108,8 @@ def main(argv=None) -> int:
     m = json.loads((out / "launch" / "metrics.json").read_text())
     lost = m.get("robots_lost", {}).get(victim, {})
     result = {
-        "scenario": args.scenario, "robot": victim, "killed_at_sim_s": round(killed_at_sim, 3),
+        "scenario": args.scenario, "realtime": args.realtime, "latency_ms": args.latency_ms, "loss": args.loss,
+        "robot": victim, "killed_at_sim_s": round(killed_at_sim, 3),
         "detected_after_s": round(lost["detected_unix_s"] - t_kill, 4) if "detected_unix_s" in lost else None,
         "takeover_t": lost.get("takeover_t"), "mission_reacted_t": lost.get("t"),
         "reassigned": lost.get("reassigned"), "failsafe_phase": lost.get("failsafe_phase"),
@@ -113,6 +120,15 @@ def main(argv=None) -> int:
         "launch_wall_s": round(wall, 1), "run_simulated_s": base_s,
         "run_wall_s": round(run_wall, 1) if base_s is not None else None, "out": str(out),
     }
+    if args.realtime:  # the simulator's real-time counts (net.realtime.report)
+        from swarmgnc.net.realtime import STATS_PREFIX
+
+        for line in (out / "sim.log").read_text().splitlines():
+            if line.startswith(STATS_PREFIX):
+                st = json.loads(line[len(STATS_PREFIX):])
+                result.update(achieved_speed=round(st["achieved_speed"], 3), late_periods=st["late"],
+                              held_max_frac=round(max((h / max(h + st["fresh"][r], 1) for r, h in st["held"].items()
+                                                          if r != victim), default=0.0), 3))
     if args.json:
         print(json.dumps(result, indent=2))
     else:
