@@ -43,6 +43,27 @@ def test_launch_in_lockstep_writes_the_metrics_of_run(tmp_path):
         assert (tmp_path / "launch" / name).stat().st_size > 0
 
 
+def test_launch_through_a_tls_router_writes_the_metrics_of_run(tmp_path):
+    # every process a client of a mutual-TLS router with the scenario's access control: the lockstep exchange,
+    # the readiness tokens and the ROS topics all pass its rules, and nothing changes a number
+    d = tmp_path / "certs"
+    assert _cli("certs", "init", "--dir", str(d)).returncode == 0
+    for name in ("router", "sim", "coordinator", "ugv", "tracker", "traveller"):
+        assert _cli("certs", "issue", name, "--dir", str(d)).returncode == 0
+    run = _cli("run", "paper-indoor-gnc", "--duration", "1", "--quiet", "--out", str(tmp_path / "run"))
+    launch = _cli("launch", "paper-indoor-gnc", "--duration", "1", "--out", str(tmp_path / "launch"),
+                  "--tls", str(d))
+    assert launch.returncode == run.returncode, launch.stderr
+    assert "through a TLS router" in launch.stdout
+    a = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert a == json.loads((tmp_path / "launch" / "metrics.json").read_text())
+    (d / "tracker.pem").unlink()  # a robot without its certificate: refused before anything starts
+    got = _cli("launch", "paper-indoor-gnc", "--duration", "1", "--out", str(tmp_path / "no"), "--tls", str(d))
+    assert got.returncode == 2
+    assert got.stderr.strip().splitlines() == [f"swarmgnc: error: no certificate for 'tracker' in {d} "
+                                               f"(run `swarmgnc certs issue tracker --dir {d}`)"]
+
+
 def test_a_missing_process_is_a_one_line_error_not_a_hang():
     t0 = time.perf_counter()
     got = _cli("sim", "serve", "paper-indoor-gnc", "--start-timeout", "2", timeout=300)

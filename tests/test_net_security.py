@@ -167,7 +167,8 @@ class _Observer:
     def __init__(self, session):
         self.samples, self.tokens, self.changed = [], [], threading.Event()
         self._subs = [session.declare_subscriber("**", self._on_sample),
-                      session.liveliness().declare_subscriber("@ros2_lv/**", self._on_token)]
+                      session.liveliness().declare_subscriber("@ros2_lv/**", self._on_token),
+                      session.liveliness().declare_subscriber("**", self._on_token)]
 
     def _on_sample(self, s):
         self.samples.append((str(s.key_expr), bytes(s.payload)))
@@ -236,10 +237,11 @@ def test_live_mtls_router_enforces_access_control(pki):
         tok = "@ros2_lv/0/{zid}/0/{n}/NN/%/%{ns}/{node}"
         bad = [tok.format(zid=a.zid(), n=1, ns="robot_b", node="onboard"),
                tok.format(zid=a.zid(), n=2, ns="robot_a", node="sim_bridge"),
-               tok.format(zid=a.zid(), n=3, ns="coordinator", node="mission")]
-        good = tok.format(zid=a.zid(), n=0, ns="robot_a", node="onboard")
-        tokens = [a.liveliness().declare_token(t) for t in [*bad, good]]
-        assert seen.wait_for(lambda: good in seen.tokens)
+               tok.format(zid=a.zid(), n=3, ns="coordinator", node="mission"),
+               "0/robot_b/swarmgnc/ready", "0/sim/swarmgnc/running"]  # (the lockstep processes' plain tokens)
+        good = [tok.format(zid=a.zid(), n=0, ns="robot_a", node="onboard"), "0/robot_a/swarmgnc/ready"]
+        tokens = [a.liveliness().declare_token(t) for t in [*bad, *good]]
+        assert seen.wait_for(lambda: set(good) <= set(seen.tokens))
         time.sleep(0.2)  # declared before the good one, but give them a chance anyway
         assert not set(bad) & set(seen.tokens)
         for t in tokens:

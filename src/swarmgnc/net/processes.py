@@ -446,10 +446,43 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _tls_router(ids, cert_dir: str, logs: Path):
+    """``launch --tls``: a TLS router with the scenario's access control, in this process, on a free loopback
+    port, and each process's client config written into ``logs``. Returns (the router session, the
+    ``--config`` arguments by process name)."""
+    import zenoh
+
+    from swarmgnc.net import certs
+    from swarmgnc.net import zenoh_config as zc
+
+    names = [certs.SIM, *ids, certs.COORDINATOR]
+    for name in [certs.ROUTER, *names]:
+        certs.find_identity(cert_dir, name)  # a one-line error naming the command that issues a missing one
+    port = _free_port()
+    try:
+        router = zenoh.open(zenoh.Config.from_json5(zc.dumps(zc.router_config(ids, cert_dir, port=port))))
+    except Exception as exc:  # zenoh.ZError: a certificate it cannot load
+        raise UserError(f"launch --tls: the router did not start: {str(exc).splitlines()[0]}") from None
+    args = {}
+    for name in names:
+        path = logs / f"{name}.json5"
+        path.write_text(zc.dumps(zc.client_config(name, cert_dir, port=port)))
+        args[name] = ["--config", str(path)]
+    return router, args
+
+
 def launch(args) -> int:
     sc = scenario_for(args.scenario, args.duration)
     ids = [r.id for r in sc.robots]
-    hub = f"tcp/127.0.0.1:{_free_port()}"
+    logs = Path(tempfile.mkdtemp(prefix="swarmgnc-launch-"))
+    router = None
+    if args.tls:  # every process a client of a TLS router with the access control (docs/network.md, Security)
+        router, link = _tls_router(ids, args.tls, logs)
+        serve_link, robot_link, coordinator_link = link["sim"], {rid: link[rid] for rid in ids}, link["coordinator"]
+    else:  # peers on loopback, dialling the simulator
+        hub = f"tcp/127.0.0.1:{_free_port()}"
+        serve_link, coordinator_link = ["--listen", hub], ["--connect", hub]
+        robot_link = {rid: ["--connect", hub] for rid in ids}
     common = ["--timeout", str(args.timeout), "--start-timeout", str(args.start_timeout)]
     if args.seed is not None:
         common += ["--seed", str(args.seed)]
@@ -460,12 +493,11 @@ def launch(args) -> int:
     from swarmgnc.net.realtime_options import forwarded
 
     rt, rt_links = forwarded(args, False), forwarded(args, True)
-    plan = [("sim", [*me, "sim", "serve", args.scenario, "--listen", hub, *common, *rt])]
-    plan += [(f"robot {rid}", [*me, "robot", rid, "--scenario", args.scenario, "--connect", hub, *common,
+    plan = [("sim", [*me, "sim", "serve", args.scenario, *serve_link, *common, *rt])]
+    plan += [(f"robot {rid}", [*me, "robot", rid, "--scenario", args.scenario, *robot_link[rid], *common,
                                *rt_links]) for rid in ids]
-    plan += [("coordinator", [*me, "coordinator", args.scenario, "--out", out, "--connect", hub, "--quiet", *common,
+    plan += [("coordinator", [*me, "coordinator", args.scenario, "--out", out, *coordinator_link, "--quiet", *common,
                               *rt])]
-    logs = Path(tempfile.mkdtemp(prefix="swarmgnc-launch-"))
     procs = []
     t0 = time.perf_counter()
     try:
@@ -509,7 +541,9 @@ def launch(args) -> int:
                 p.kill()
                 p.wait()
             err.close()
-    mode = "in lockstep"
+        if router is not None:
+            router.close()
+    mode = "in lockstep" + (" through a TLS router" if args.tls else "")
     if args.realtime:
         from swarmgnc.net.realtime import gather
 
@@ -554,6 +588,10 @@ def add_commands(sub) -> None:
     la.add_argument("scenario", metavar="NAME|FILE")
     la.add_argument("--out", default=None, help="output folder (default: runs/<scenario name>)")
     la.add_argument("--quiet", action="store_true")
+    la.add_argument("--tls", default=None, metavar="CERT_DIR",
+                    help="every process a client of a mutual-TLS router with the access control, started here; "
+                         "CERT_DIR holds the CA and the certificates of router, sim, coordinator and every robot "
+                         "id (swarmgnc certs init|issue)")
     common(la, zenoh=False)
     add_realtime_options(la)
     la.set_defaults(handler=launch)

@@ -10,13 +10,14 @@ are in /work/shared/PROTOCOLS.md §10; the key space in docs/network.md.
 Who may write what (ingress rules at the router; ``deny`` is the default, deny beats allow):
 
 * robot X: put/delete under ``*/X/**`` except the simulator's topics there (sensors, truth), liveliness
-  tokens of nodes in namespace ``/X`` except the simulator's ``/X/sim_bridge``, queryables/replies under
-  ``*/X/**`` (ROS services in its namespace);
-* coordinator: put/delete, tokens and queryables in its own namespace ``/coordinator``; mission commands
+  tokens of nodes in namespace ``/X`` except the simulator's ``/X/sim_bridge`` and plain tokens under
+  ``*/X/**`` (the processes' readiness, ``net.lockstep.ready_token``), queryables/replies under ``*/X/**``
+  (ROS services in its namespace);
+* coordinator: put/delete, tokens (node and plain) and queryables in its own namespace ``/coordinator``; mission commands
   are its topics ``/coordinator/mission/<robot id>``. ``coordinator`` is a reserved id, so no robot's rule
   covers them;
 * sim: each robot's sensor and truth topics and its ``/<id>/sim_bridge`` node tokens, ``/clock``, and its
-  own namespace ``/sim``;
+  own namespace ``/sim`` (data, node and plain tokens);
 * everyone (observers too): declare subscribers, liveliness subscribers, queries and liveliness queries on
   everything, and receive (egress) all data, tokens and replies.
 """
@@ -91,7 +92,7 @@ def access_control(robot_ids, observers=()) -> dict:
 
     for r in ids:
         rules += [_rule(f"{r}_write", _WRITE + _SERVE, _in_ns(r)),
-                  _rule(f"{r}_token", ["liveliness_token"], [_tokens(r)]),
+                  _rule(f"{r}_token", ["liveliness_token"], [_tokens(r), *_in_ns(r)]),
                   # the simulator's topics and node in the robot's namespace stay the simulator's
                   _rule(f"{r}_not_sim", _WRITE + _SERVE, [f"*/{r}/{t}/**" for t in SIM_TOPICS], permission="deny"),
                   _rule(f"{r}_not_sim_token", ["liveliness_token"],
@@ -99,13 +100,13 @@ def access_control(robot_ids, observers=()) -> dict:
         policy(r, [f"{r}_write", f"{r}_token", f"{r}_not_sim", f"{r}_not_sim_token"])
     c = certs.COORDINATOR
     rules += [_rule(f"{c}_write", _WRITE + _SERVE, _in_ns(c)),
-              _rule(f"{c}_token", ["liveliness_token"], [_tokens(c)])]
+              _rule(f"{c}_token", ["liveliness_token"], [_tokens(c), *_in_ns(c)])]
     policy(c, [f"{c}_write", f"{c}_token"])
     s = certs.SIM
     rules += [_rule(f"{s}_write", _WRITE + _SERVE,
                     [*_in_ns(s), "*/clock/**", *(f"*/{r}/{t}/**" for r in ids for t in SIM_TOPICS)]),
               _rule(f"{s}_token", ["liveliness_token"],
-                    [_tokens(s), *(_tokens(r, SIM_NODE) for r in ids)])]
+                    [_tokens(s), *_in_ns(s), *(_tokens(r, SIM_NODE) for r in ids)])]
     policy(s, [f"{s}_write", f"{s}_token"])
     for o in observers:
         policy(o, [])
