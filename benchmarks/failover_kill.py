@@ -3,13 +3,14 @@ simulator notices (wall time from the signal to its ready token's DELETE), what 
 the coverage. Slow: whole missions.
 
     NUMBA_NUM_THREADS=1 PYTHONPATH=src python benchmarks/failover_kill.py [SCENARIO] [--robot ID] [--at S] [--json]
-        [--realtime [--latency-ms L] [--loss X]]
+        [--realtime [--latency-ms L] [--loss X]] [--freeze S]
 
 Starts the simulator, the robots and the coordinator itself (as `swarmgnc launch` does), follows the simulated
 time on the simulator's plant messages, and SIGKILLs robot ``--robot`` (default: the second) once the simulated
 time reaches ``--at`` (default: half-way through its share, the time of its middle photo in a run without the
 fault, flown first in this process; for a robot without photos, half the run). ``--realtime``: every process paced
 to the wall clock (net.realtime), the neighbour-state links impaired by ``--latency-ms`` / ``--loss``.
+``--freeze S``: the process is stopped (SIGSTOP) instead, and continued S wall seconds later.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -38,6 +40,11 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
+def _last_line(path: Path) -> str:
+    lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()] if path.exists() else []
+    return lines[-1][:200] if lines else ""
+
+
 def main(argv=None) -> int:
     sys.path.insert(0, SRC)
     from swarmgnc.mission.schema import load_scenario
@@ -48,6 +55,10 @@ def main(argv=None) -> int:
     ap.add_argument("--robot", default=None)
     ap.add_argument("--at", type=float, default=None, help="simulated s at which to kill it")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--freeze", type=float, default=None, metavar="S",
+                    help="SIGSTOP the robot instead of killing it, and SIGCONT it S wall seconds later")
+    ap.add_argument("--timeout-after", type=float, default=150.0, metavar="S",
+                    help="with --freeze: wall seconds to wait for the woken process to end after the run")
     ap.add_argument("--realtime", action="store_true", help="pace every process to the wall clock")
     ap.add_argument("--latency-ms", type=float, default=0.0, help="real time: neighbour-state latency")
     ap.add_argument("--loss", type=float, default=0.0, help="real time: neighbour-state loss")
@@ -90,13 +101,23 @@ def main(argv=None) -> int:
                 raise SystemExit(f"the coordinator ended before {args.at} s: {(out / 'coordinator.log').read_text()}")
             time.sleep(0.005)
         t_kill = time.time()
-        procs[victim].send_signal(signal.SIGKILL)
+        if args.freeze is None:
+            procs[victim].send_signal(signal.SIGKILL)
+        else:  # frozen, not dead: its sockets stay open until Zenoh's lease runs out, then it is woken
+            procs[victim].send_signal(signal.SIGSTOP)
+            threading.Timer(args.freeze, procs[victim].send_signal, (signal.SIGCONT,)).start()
         killed_at_sim = clock.t
         status = procs["coordinator"].wait()
         clock.close()
         for name, p in procs.items():
             if name != victim:
                 p.wait(timeout=60)
+        if args.freeze is not None:  # woken: does it end by itself?
+            try:
+                procs[victim].wait(timeout=max(args.timeout_after, 0.1))
+            except subprocess.TimeoutExpired:
+                pass
+        victim_exit = procs[victim].poll()  # (None: still running at the end, killed now)
     finally:
         for p in procs.values():
             if p.poll() is None:
@@ -109,7 +130,8 @@ def main(argv=None) -> int:
     lost = m.get("robots_lost", {}).get(victim, {})
     result = {
         "scenario": args.scenario, "realtime": args.realtime, "latency_ms": args.latency_ms, "loss": args.loss,
-        "robot": victim, "killed_at_sim_s": round(killed_at_sim, 3),
+        "robot": victim, "frozen_for_s": args.freeze,
+        "robot_exit": victim_exit, "robot_said": _last_line(out / f"{victim}.log"), "killed_at_sim_s": round(killed_at_sim, 3),
         "detected_after_s": round(lost["detected_unix_s"] - t_kill, 4) if "detected_unix_s" in lost else None,
         "takeover_t": lost.get("takeover_t"), "mission_reacted_t": lost.get("t"),
         "reassigned": lost.get("reassigned"), "failsafe_phase": lost.get("failsafe_phase"),

@@ -349,3 +349,16 @@ def test_network_benchmark_delivers_every_state_of_a_small_team():
     assert row["n_robots"] == 3 and row["all_seen"] and row["malformed"] == 0
     assert row["offered_per_s"] == 300 and 0.9 < row["delivery_ratio"] < 1.1
     assert 0 < row["p50_ms"] <= row["p99_ms"] < 1000
+
+
+def test_a_neighbour_is_carried_forward_at_its_velocity_up_to_the_horizon():
+    import numpy as np
+
+    from swarmgnc.net.neighbours import NeighbourState
+
+    s = NeighbourState("d2", 10_000_000_000, np.array([1.0, 2.0, -3.0]), np.array([2.0, -1.0, 0.5]),
+                       np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), 7, 0, 0.0)
+    assert np.allclose(s.position_at(10.25, 1.0), [1.5, 1.75, -2.875])  # 0.25 s old: 0.25 s at its velocity
+    assert np.allclose(s.position_at(13.0, 1.0), [3.0, 1.0, -2.5])  # 3 s old: carried 1 s, no further
+    assert np.allclose(s.position_at(9.0, 1.0), [1.0, 2.0, -3.0])  # stamped after t (clocks apart): as sent
+    assert np.allclose(s.position, [1.0, 2.0, -3.0])  # the state itself is unchanged

@@ -46,6 +46,12 @@ class NeighbourState:
     source_time_ns: int       # the attachment's: the sender's wall clock at the put
     received_at: float        # the receiver's clock (s) when the state reached the table
 
+    def position_at(self, t: float, horizon: float) -> np.ndarray:
+        """Where the neighbour is at time ``t`` (s, the stamps' clock) if it kept its velocity since its stamp:
+        carried forward by the state's age, at most ``horizon`` s (never backwards)."""
+        ahead = min(max(t - self.t_ns * 1e-9, 0.0), horizon)
+        return self.position + self.velocity * ahead
+
 
 def _robot_of_key(key: str) -> str | None:
     """The robot id of a data key ``<domain>/<id>/odometry/...``."""

@@ -12,9 +12,10 @@ guide on their neighbours' states as the link delivers them, and what each proce
 * **A robot** (``RobotNet``) publishes its estimate as nav_msgs/Odometry on ``/<id>/odometry`` and its health
   (``net.health``) at every guidance tick, in lockstep too (publishing changes no number). In real time, from
   the second guidance tick on, the team's guidance it runs takes its neighbours' states from its
-  ``NeighbourLink`` (delayed, lost or reordered as the link's impairment makes them, held as last received: no
-  extrapolation), its own from its navigation, and the coordinator's newest targets; tick 0 is the lockstep
-  exchange (the start-up: every robot then knows where the others start).
+  ``NeighbourLink`` (delayed, lost or reordered as the link's impairment makes them; the last one received,
+  its position carried forward at its velocity by its age, up to ``PREDICT_MAX_S``), its own from its
+  navigation, and the coordinator's newest targets; tick 0 is the lockstep exchange (the start-up: every robot
+  then knows where the others start).
 * **The coordinator** (``net.processes.NetTeam``) steps on the simulator's plant messages (every guidance tick,
   in order) and takes the newest estimate each robot has sent.
 
@@ -35,6 +36,9 @@ import numpy as np
 from swarmgnc.net import lockstep as ls
 
 STATS_PREFIX = "swarmgnc realtime: "
+# a neighbour's position is carried forward at its velocity by its state's age, for at most this long (s): a
+# robot turns or brakes within a second, so a longer straight line says less than the state itself
+PREDICT_MAX_S = 1.0
 
 
 def report(who: str, stats: dict) -> None:
@@ -193,8 +197,8 @@ class RobotNet:
         for k, rid in enumerate(self.team.ids):
             inbox.latest(ls.estimate_key(rid))  # the lockstep exchange goes on (the coordinator's): drained here
             s = None if k == self.i else states.get(rid)
-            if s is not None:
-                p[k], v[k], q[k], w[k] = s.position, s.velocity, s.attitude, s.rates
+            if s is not None:  # carried forward over the link's delay at its velocity (dead reckoning)
+                p[k], v[k], q[k], w[k] = s.position_at(t, PREDICT_MAX_S), s.velocity, s.attitude, s.rates
                 self.ages.append(t - s.t_ns * 1e-9)
         got = inbox.latest(ls.guidance_key(), g.size)
         if got is not None:
