@@ -3,6 +3,7 @@ the metrics.json of `swarmgnc run`; bad messages are dropped and counted; a miss
 
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -62,6 +63,42 @@ def test_launch_through_a_tls_router_writes_the_metrics_of_run(tmp_path):
     assert got.returncode == 2
     assert got.stderr.strip().splitlines() == [f"swarmgnc: error: no certificate for 'tracker' in {d} "
                                                f"(run `swarmgnc certs issue tracker --dir {d}`)"]
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for status in Path("/proc").glob("[0-9]*/status"):
+        try:
+            fields = dict(line.split(":\t", 1) for line in status.read_text().splitlines() if ":\t" in line)
+        except OSError:  # gone meanwhile
+            continue
+        if fields.get("PPid", "").strip() == str(pid) and not fields.get("State", "").startswith("Z"):
+            kids.append(int(status.parent.name))
+    return kids
+
+
+def test_a_terminated_launch_stops_its_processes(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    launch = subprocess.Popen([sys.executable, "-m", "swarmgnc.cli", "launch", "paper-indoor-gnc", "--duration", "60",
+                               "--quiet", "--out", str(tmp_path / "launch")], env=_env(), stderr=subprocess.PIPE,
+                              text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(_children(launch.pid)) < 5 and time.monotonic() < deadline:  # the sim, 3 robots, the coordinator
+            time.sleep(0.2)
+        kids = _children(launch.pid)
+        assert len(kids) == 5
+        launch.send_signal(signal.SIGTERM)
+        status = launch.wait(timeout=30)
+        assert status == 130 and "interrupted" in launch.stderr.read()
+        assert [k for k in kids if Path(f"/proc/{k}").exists()] == []  # stopped and reaped, none left orphaned
+    finally:
+        if launch.poll() is None:
+            launch.kill()
+            launch.wait()
 
 
 def test_a_missing_process_is_a_one_line_error_not_a_hang():

@@ -446,6 +446,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def _tls_router(ids, cert_dir: str, logs: Path):
     """``launch --tls``: a TLS router with the scenario's access control, in this process, on a free loopback
     port, and each process's client config written into ``logs``. Returns (the router session, the
@@ -500,6 +504,7 @@ def launch(args) -> int:
                               *rt])]
     procs = []
     t0 = time.perf_counter()
+    previous = signal.signal(signal.SIGTERM, _interrupt)  # a `kill` of launch stops its processes as Ctrl-C does
     try:
         for name, cmd in plan:
             err = open(logs / (name.replace(" ", "-") + ".log"), "w")
@@ -543,6 +548,7 @@ def launch(args) -> int:
             err.close()
         if router is not None:
             router.close()
+        signal.signal(signal.SIGTERM, previous)
     mode = "in lockstep" + (" through a TLS router" if args.tls else "")
     if args.realtime:
         from swarmgnc.net.realtime import gather
