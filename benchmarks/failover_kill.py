@@ -143,14 +143,13 @@ def main(argv=None) -> int:
         "run_wall_s": round(run_wall, 1) if base_s is not None else None, "out": str(out),
     }
     if args.realtime:  # the simulator's real-time counts (net.realtime.report)
-        from swarmgnc.net.realtime import STATS_PREFIX
+        from swarmgnc.net.realtime import STATS_PREFIX, worst_held
 
         for line in (out / "sim.log").read_text().splitlines():
             if line.startswith(STATS_PREFIX):
                 st = json.loads(line[len(STATS_PREFIX):])
                 result.update(achieved_speed=round(st["achieved_speed"], 3), late_periods=st["late"],
-                              held_max_frac=round(max((h / max(h + st["fresh"][r], 1) for r, h in st["held"].items()
-                                                          if r != victim), default=0.0), 3))
+                              held_max_frac=round(worst_held(st, skip=(victim,)), 3))
     if args.json:
         print(json.dumps(result, indent=2))
     else:

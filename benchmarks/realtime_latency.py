@@ -46,6 +46,8 @@ def row_of(name: str, latency: float, loss: float, rc: int, wall: float, err: st
                simulated_s=mi["simulated_s"], repulsion_active_s=mi["repulsion_active_s"])
     rt_path = out / "realtime.json"
     if rt_path.exists():
+        from swarmgnc.net.realtime import worst_held
+
         procs = json.loads(rt_path.read_text())["processes"]
         sim = procs.get("sim", {})
         robots = {k: v for k, v in procs.items() if k.startswith("robot ")}
@@ -53,8 +55,7 @@ def row_of(name: str, latency: float, loss: float, rc: int, wall: float, err: st
         row.update(kept_up=sim.get("kept_up"), late=sim.get("late"), lag_max_s=sim.get("lag_s", {}).get("max"),
                    slipped_s=sim.get("slipped_s"),
                    achieved_speed=sim.get("achieved_speed"),
-                   held_max_frac=max((h / max(h + sim["fresh"][r], 1) for r, h in sim.get("held", {}).items()),
-                                     default=None),
+                   held_max_frac=worst_held(sim) if sim.get("held") else None,
                    sim_cpu=sim.get("cpu_share"), coordinator_cpu=procs.get("coordinator", {}).get("cpu_share"),
                    robot_cpu_max=max((r["cpu_share"] for r in robots.values()), default=None),
                    neighbour_age_p50_s=max((r["neighbour_age_s"]["p50"] or 0 for r in robots.values()), default=None),

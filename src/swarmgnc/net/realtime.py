@@ -46,6 +46,12 @@ def report(who: str, stats: dict) -> None:
     sys.stderr.flush()
 
 
+def worst_held(sim: dict, skip=()) -> float:
+    """The largest share of its control periods that any robot (but those in ``skip``) had its reply held, from
+    the simulator's counts (``report("sim", ...)``); 0.0 with no robot."""
+    return max((h / max(h + sim["fresh"][r], 1) for r, h in sim["held"].items() if r not in skip), default=0.0)
+
+
 def _quantiles(values) -> dict:
     if not len(values):
         return {"p50": None, "p99": None, "max": None}
