@@ -74,8 +74,8 @@ from swarmgnc.onboard.quadrotor import (  # noqa: F401 (the work and ground layo
 from swarmgnc.sensors.mocap import new_buffer
 from swarmgnc.sim import estimated_state as es
 from swarmgnc.sim.quad_sensors import MocapSensors, TruthSensors
-from swarmgnc.vehicles.quad_ground import (  # noqa: F401 (re-exported)
-    ON_GROUND_TOL, freeze_level, new_ground_state)
+from swarmgnc.vehicles.quad_ground import (  # noqa: F401 (ON_GROUND_TOL, new_ground_state: re-exported)
+    ON_GROUND_TOL, freeze_level, hold_rest_pose, new_ground_state)
 from swarmgnc.vehicles.quadrotor import GRAVITY, MAX_ROTORS, QP, quad_rk4_step
 from swarmgnc.vehicles.wind import GUST_NONE, WIND, gust_coefficients, gust_state_new, gust_step_cached, wind_at
 
@@ -179,12 +179,7 @@ def _ground_step(t, dt, x, P, gnd, spec_force):
     v, ω and p (the levelling torque comes from the feet's lever arms). Only called near the ground."""
     gz = gnd[GROUND.z]
     if gnd[GROUND.crashed] != 0.0:
-        for i in range(3):
-            x[i] = gnd[GROUND.rest_p + i]
-            x[3 + i] = 0.0
-            x[10 + i] = 0.0
-        for i in range(4):
-            x[6 + i] = gnd[GROUND.rest_q + i]
+        hold_rest_pose(x, gnd)
         _rest_force(x, spec_force)
         return
     m = P[QP.mass]

@@ -71,12 +71,18 @@ def freeze_level(x, gnd, spec_force, entering):
         gnd[GROUND.rest_q + 1] = 0.0
         gnd[GROUND.rest_q + 2] = 0.0
         gnd[GROUND.rest_q + 3] = math.sin(0.5 * yaw)
+    hold_rest_pose(x, gnd)
+    spec_force[0] = 0.0
+    spec_force[1] = 0.0
+    spec_force[2] = -GRAVITY
+
+
+@njit
+def hold_rest_pose(x, gnd):
+    """The body at the rest pose kept in ``gnd`` (latched landed, or crashed), at rest (rotor speeds untouched)."""
     for i in range(3):
         x[i] = gnd[GROUND.rest_p + i]
         x[3 + i] = 0.0
         x[10 + i] = 0.0
     for i in range(4):
         x[6 + i] = gnd[GROUND.rest_q + i]
-    spec_force[0] = 0.0
-    spec_force[1] = 0.0
-    spec_force[2] = -GRAVITY
