@@ -3,14 +3,15 @@ simulator notices (wall time from the signal to its ready token's DELETE), what 
 the coverage. Slow: whole missions.
 
     NUMBA_NUM_THREADS=1 PYTHONPATH=src python benchmarks/failover_kill.py [SCENARIO] [--robot ID] [--at S] [--json]
-        [--realtime [--latency-ms L] [--loss X]] [--freeze S]
+        [--realtime [--latency-ms L] [--loss X]] [--freeze S | --restart S]
 
 Starts the simulator, the robots and the coordinator itself (as `swarmgnc launch` does), follows the simulated
 time on the simulator's plant messages, and SIGKILLs robot ``--robot`` (default: the second) once the simulated
 time reaches ``--at`` (default: half-way through its share, the time of its middle photo in a run without the
 fault, flown first in this process; for a robot without photos, half the run). ``--realtime``: every process paced
 to the wall clock (net.realtime), the neighbour-state links impaired by ``--latency-ms`` / ``--loss``.
-``--freeze S``: the process is stopped (SIGSTOP) instead, and continued S wall seconds later.
+``--freeze S``: the process is stopped (SIGSTOP) instead, and continued S wall seconds later. ``--restart S``:
+a new ``swarmgnc robot`` process for it is started S wall seconds after the kill (it rejoins: net.failover).
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--freeze", type=float, default=None, metavar="S",
                     help="SIGSTOP the robot instead of killing it, and SIGCONT it S wall seconds later")
+    ap.add_argument("--restart", type=float, default=None, metavar="S",
+                    help="start the killed robot's process again S wall seconds after the kill")
     ap.add_argument("--timeout-after", type=float, default=150.0, metavar="S",
                     help="with --freeze: wall seconds to wait for the woken process to end after the run")
     ap.add_argument("--realtime", action="store_true", help="pace every process to the wall clock")
@@ -103,6 +106,11 @@ def main(argv=None) -> int:
         t_kill = time.time()
         if args.freeze is None:
             procs[victim].send_signal(signal.SIGKILL)
+            if args.restart is not None:
+                time.sleep(args.restart)
+                logs["again"] = open(out / f"{victim}-again.log", "w")
+                procs["again"] = subprocess.Popen(cmds[victim], env=_env(), stdout=subprocess.DEVNULL,
+                                                  stderr=logs["again"])
         else:  # frozen, not dead: its sockets stay open until Zenoh's lease runs out, then it is woken
             procs[victim].send_signal(signal.SIGSTOP)
             threading.Timer(args.freeze, procs[victim].send_signal, (signal.SIGCONT,)).start()
@@ -130,7 +138,8 @@ def main(argv=None) -> int:
     lost = m.get("robots_lost", {}).get(victim, {})
     result = {
         "scenario": args.scenario, "realtime": args.realtime, "latency_ms": args.latency_ms, "loss": args.loss,
-        "robot": victim, "frozen_for_s": args.freeze,
+        "robot": victim, "frozen_for_s": args.freeze, "restarted_after_s": args.restart,
+        "rejoined_t": lost.get("rejoined_t"), "again_exit": procs["again"].poll() if "again" in procs else None,
         "robot_exit": victim_exit, "robot_said": _last_line(out / f"{victim}.log"), "killed_at_sim_s": round(killed_at_sim, 3),
         "detected_after_s": round(lost["detected_unix_s"] - t_kill, 4) if "detected_unix_s" in lost else None,
         "takeover_t": lost.get("takeover_t"), "mission_reacted_t": lost.get("t"),

@@ -16,7 +16,7 @@ from swarmgnc.core.errors import UserError
 from swarmgnc.net import ros2_messages as rm
 from swarmgnc.net.attachment import Attachment
 from swarmgnc.comms.impairments import DelayQueue, Impairment, NetworkConfig, link_rng
-from swarmgnc.net.neighbours import NeighbourLink, _robot_of_token
+from swarmgnc.net.neighbours import NeighbourLink, _robot_of_key, _robot_of_token
 
 zenoh = pytest.importorskip("zenoh")
 from swarmgnc.net.loopback import locator, open_peer  # noqa: E402
@@ -332,6 +332,27 @@ def test_token_parsing_takes_only_odometry_publishers():
     assert _robot_of_token(tok.replace("/MP/", "/MS/")) is None
     assert _robot_of_token(tok.replace("%d3%odometry", "%d3%a%odometry")) is None
     assert _robot_of_token(tok.replace("%d3%odometry", "%d3%imu")) is None
+
+
+def test_data_keys_name_the_robot_and_the_simulator_speaks_for_a_lost_one(two_peers):
+    from swarmgnc.net.failover import FailoverOdometry
+
+    h = "nav_msgs::msg::dds_::Odometry_/RIHS01_" + "0" * 64
+    assert _robot_of_key(f"0/d3/odometry/{h}") == "d3" and _robot_of_key(f"0/sim/d3/odometry/{h}") == "d3"
+    assert _robot_of_key(f"0/d3/imu/{h}") is None and _robot_of_key(f"0/sim/d3/imu/{h}") is None
+    a, b = two_peers
+    lb = NeighbourLink(b, "d2")
+    sim = FailoverOdometry(a, "d3")  # what net.failover publishes for d3 once its process is gone
+    time.sleep(0.3)  # (no token of d3's own to wait for: the route is up once b's subscriber is declared)
+    est = np.concatenate([[1.0, 2.0, -3.0], [0.5, 0.0, 0.0], LEVEL, [0.0, 0.0, 0.1]])
+    sim.publish(2.5, est)
+    sim.publish(2.6, np.full(13, np.nan))  # no estimate yet: nothing sent
+    assert _wait(lambda: "d3" in lb.states(), 5.0), "the simulator's odometry for d3 was not heard"
+    s = lb.states()["d3"]
+    assert s.t_ns == 2_500_000_000 and lb.received == 1 and lb.malformed == 0
+    np.testing.assert_allclose(s.position, est[0:3], atol=1e-12)
+    np.testing.assert_allclose(s.velocity, est[3:6], atol=1e-12)
+    lb.close()
 
 
 def test_network_benchmark_delivers_every_state_of_a_small_team():

@@ -16,7 +16,8 @@ computer dies; swarmgnc's robot process holds both, so the simulator stands in f
   layer: the others keep clear of it (``MissionEngine.robot_lost`` makes it non-responsive).
 * **what the others need of it**: at each guidance tick its estimate, on ``<d>/sim/<id>/estimate`` (the
   simulator's own key prefix, which the access control gives it), which every receiver files under the
-  robot's own estimate key (``Inbox``'s ``alias``). A robot killed between sending its estimate and its
+  robot's own estimate key (``Inbox``'s ``alias``), and as nav_msgs/Odometry on ``/sim/<id>/odometry``, which
+  the neighbour links of a real-time team file under the robot (``FailoverOdometry``). A robot killed between sending its estimate and its
   reply may have reached some receivers and not others (Zenoh sends to each peer apart): the simulator
   sends that tick's estimate too, the same numbers (the copy's estimator is the robot's), and a receiver
   that has both drops the second (``out_of_step``).
@@ -24,6 +25,9 @@ computer dies; swarmgnc's robot process holds both, so the simulator stands in f
   after the plants' values; none in a run without a loss), ``NOTICE`` values each ``[robot index, control tick
   of the takeover, s since its last reply, Unix time the token went, 0]``: the coordinator's mission reacts at
   that guidance tick (``MissionEngine.robot_lost``), whatever the order Zenoh delivers other keys in.
+* **in real time** (``net.realtime.serve``) the same: the copy follows every batch sent, the loss is noticed
+  at the next control period of any robot (``Inbox.take_lost``), and a restarted process gets its body back
+  at the next guidance tick its plant reaches.
 * **rejoin**: a robot process started again (its ready token back) gets its body back at the next guidance
   tick G: the simulator sends it, on its records key, the batch of ticks up to G (not yet run) followed by the
   copy's whole onboard state (``parts_state``: every array of its parts, in field order), and follows it again;
@@ -140,6 +144,7 @@ class Failover:
         self._stop_ref = np.zeros((1, 5))
         self._notes = []
         self._est_pubs = {}
+        self._odometry = {}
         self._session = session
         for k, side in enumerate(team.onboard):
             if team.kinds[k] == "quadrotor":
@@ -201,7 +206,9 @@ class Failover:
         body = _Body(CompanionLossTask(rid, self.config, flies=quad, ground_z=self.engine.ground_z), t)
         body.task.start(t, self._me(i, t, est))
         self.bodies[i] = body
-        self._est_pubs[i] = ls.publisher(self._session, failover_estimate_key(rid))
+        if i not in self._est_pubs:
+            self._est_pubs[i] = ls.publisher(self._session, failover_estimate_key(rid))
+            self._odometry[i] = FailoverOdometry(self._session, rid)
         silent = time.monotonic() - self.replied[i]
         self._notes.append([i, tick, silent, gone_unix if gone_unix is not None else math.nan, 0.0])
         self._guide(i, t, est)
@@ -256,7 +263,9 @@ class Failover:
             self._run(i, recs, i0, e - 1, base)
             est = estimate_row(self.team, i, self.team.onboard[i], recs, last, self._team_est)
             self._est_pubs[i].put(ls.encode(last, est))
-            self._guide(i, (last // self.period) * self.engine.dt, est)
+            t = (last // self.period) * self.engine.dt
+            self._odometry[i].publish(t, est)
+            self._guide(i, t, est)
             i0 = e - 1
         reply = self._run(i, recs, i0, e, base)
         if self.team.kinds[i] != "quadrotor":
@@ -293,6 +302,28 @@ class Failover:
         out = np.array(self._notes, dtype=float).reshape(-1)
         self._notes = []
         return out
+
+
+class FailoverOdometry:
+    """What the neighbours' links hear of a lost robot: its autopilot's estimate as nav_msgs/Odometry on
+    ``/sim/<id>/odometry`` (the simulator's namespace, which the access control gives it; ``NeighbourLink``
+    files it under the robot), so that a real-time team keeps seeing the body it must keep clear of."""
+
+    def __init__(self, session, rid: str):
+        from swarmgnc.net import ros2_messages as rm
+        from swarmgnc.net.ros2_names import RELIABLE_10
+        from swarmgnc.net.ros2_node import Ros2Context
+
+        self.child_frame_id = f"{rid}/base_link"
+        node = Ros2Context.of(session).node_once("/sim", "failover")
+        self._pub = node.publisher(f"/sim/{rid}/odometry", rm.ODOMETRY, RELIABLE_10)
+
+    def publish(self, t: float, est) -> None:
+        from swarmgnc.net import ros2_messages as rm
+
+        if np.all(np.isfinite(est[0:13])):
+            self._pub.publish(rm.odometry_msg(rm.seconds_to_ns(t), "map", self.child_frame_id, est[0:3], est[3:6],
+                                              est[6:10], est[10:13]))
 
 
 def _drop(event) -> None:

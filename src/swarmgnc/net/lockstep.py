@@ -234,6 +234,19 @@ class Inbox:
                 got = msg
         return got
 
+    def take_lost(self) -> list[str]:
+        """The tolerated processes that left since the last call (or ``get``'s ``Lost``), in order; never waits
+        (real time, ``net.realtime``)."""
+        while self._pump(0.0, "a process gone (real time)"):
+            pass
+        lost, self._lost = self._lost, []
+        return lost
+
+    def take_back(self) -> list[str]:
+        """The tolerated processes whose token came back since the last call, in order."""
+        back, self.back = self.back, []
+        return back
+
     def _after_gone(self, gone: str, waiting: str) -> None:
         """A watched process went: the end of the run if the stop follows (it may overtake the token), else an error."""
         self.settle(1.0)

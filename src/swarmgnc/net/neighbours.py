@@ -2,7 +2,8 @@
 
 Each robot publishes nav_msgs/Odometry on ``/<id>/odometry`` (node ``/<id>/onboard``, reliable, keep last 10,
 with rmw_zenoh's attachment) and subscribes to every robot's ``<domain>/*/odometry/<type>/<hash>`` key. What
-it hears goes through the link's impairment (``impairments.DelayQueue``, when the network config has one)
+it hears (and the simulator's ``/sim/<id>/odometry`` for a robot whose process is gone: ``net.failover``) goes
+through the link's impairment (``impairments.DelayQueue``, when the network config has one)
 into a table of the latest state per robot, with its age. Who is there is told by the Zenoh liveliness
 tokens of the robots' odometry publishers: a robot appears when its token does and is gone, with its state
 dropped, when the token goes (its process ended, or its session's lease ran out).
@@ -32,6 +33,7 @@ from swarmgnc.net.ros2_node import Ros2Context, SampleReader
 
 TOPIC = "odometry"
 NODE = "onboard"
+SIM = "sim"  # the simulator's namespace: it speaks for a robot whose process is gone (net.failover)
 
 
 @dataclass(frozen=True)
@@ -54,9 +56,14 @@ class NeighbourState:
 
 
 def _robot_of_key(key: str) -> str | None:
-    """The robot id of a data key ``<domain>/<id>/odometry/...``."""
-    parts = key.split("/", 3)
-    return parts[1] if len(parts) == 4 and parts[2] == TOPIC else None
+    """The robot id of a data key ``<domain>/<id>/odometry/...``, or of the simulator's for a lost robot,
+    ``<domain>/sim/<id>/odometry/...`` (``net.failover.FailoverOdometry``)."""
+    parts = key.split("/", 4)
+    if len(parts) >= 4 and parts[2] == TOPIC:
+        return parts[1]
+    if len(parts) == 5 and parts[1] == SIM and parts[3] == TOPIC:
+        return parts[2]
+    return None
 
 
 def _robot_of_token(key: str) -> str | None:
@@ -100,7 +107,8 @@ class NeighbourLink:
         self._gone_at: dict[str, float] = {}
         dds, type_hash = dds_type_name(rm.ODOMETRY), rm.type_hash(rm.ODOMETRY)
         # subscribers first: a peer that sees this robot's token has a route to them already
-        self._sub = session.declare_subscriber(f"{domain}/*/{TOPIC}/{dds}/{type_hash}", self._on_sample)
+        self._subs = [session.declare_subscriber(f"{domain}/{who}/{TOPIC}/{dds}/{type_hash}", self._on_sample)
+                      for who in ("*", f"{SIM}/*")]
         self._tokens = session.liveliness().declare_subscriber(
             f"{LIVELINESS_PREFIX}/{domain}/*/*/*/{PUBLISHER}/*/*/*/*/{dds}/{type_hash}/*", self._on_token, history=True)
         self._ctx = Ros2Context.of(session, domain)
@@ -216,4 +224,5 @@ class NeighbourLink:
         """Undeclare the token, publisher and subscribers (peers see this robot go)."""
         self._ctx.release(self.node)  # (the session's context may serve the process's other nodes)
         self._tokens.undeclare()
-        self._sub.undeclare()
+        for sub in self._subs:
+            sub.undeclare()

@@ -133,22 +133,21 @@ def serve(args) -> int:
             e = plant.recs.shape[0]
             pub.put(ls.encode(plant.step - e + 1, plant.recs))  # tick 0, sampled when the team was built
             failover.follow(i, plant.recs, plant.step - e + 1)
-        if args.realtime:  # (a lost robot is not flown by the simulator in real time: net.failover is lockstep's)
+        if args.realtime:
             from swarmgnc.net import realtime
 
             def publish_tick(k):
-                plant_pub.put(ls.encode(k, _plant_state(team)))
+                plant_pub.put(ls.encode(k, np.concatenate([_plant_state(team), failover.notices()])))
                 clock.publish(rm.clock_msg(rm.seconds_to_ns(k * dt)))
 
-            realtime.serve(team, period, dt, args.speed, inbox, records, publish_tick, args.start_timeout)
+            realtime.serve(team, period, dt, args.speed, inbox, records, publish_tick, args.start_timeout, failover)
         step = 0
         timeout = args.start_timeout  # the first replies wait for the coordinator's first guidance tick
         while True:
-            for rid in inbox.back:  # a robot's process started again: its body back, from this guidance tick
+            for rid in inbox.take_back():  # a robot's process started again: its body back, from this guidance tick
                 if failover.flies(team.ids.index(rid)):
                     at = failover.hand_back(team.ids.index(rid), records[team.ids.index(rid)])
                     sys.stderr.write(f"swarmgnc sim: robot {rid}'s process is back; it flies its body from step {at}\n")
-            inbox.back.clear()
             plant_pub.put(ls.encode(step, np.concatenate([_plant_state(team), failover.notices()])))
             clock.publish(rm.clock_msg(rm.seconds_to_ns(step * dt)))
             end = step + period
@@ -253,6 +252,7 @@ def robot(args) -> int:
         return onboard.run(recs, i0, i1, base, refs, k_ref)
 
     timeout = args.start_timeout
+    g = None  # the coordinator's guidance message in force (tick 0's exchange, or the newest in real time)
     try:
         # the first batch: tick 0 alone in its last row (base 1 − e); or, for a process started again while the
         # run goes on, the batch up to a guidance tick followed by the onboard state its autopilot had (net.failover)
@@ -282,7 +282,7 @@ def robot(args) -> int:
                 p, v, q, w = team_est
                 if args.realtime and last > 0:  # the neighbours as the link delivers them (net.realtime)
                     p[i], v[i], q[i], w[i] = est[0:3], est[3:6], est[6:10], est[10:13]
-                    g = net.team_inputs(inbox, t, last, 1.0 / engine.scenario.run.physics_hz, team_est, g)
+                    g = net.team_inputs(inbox, t, last, 1.0 / engine.scenario.run.physics_hz, team_est, g, timeout)
                 else:
                     for k, rid in enumerate(team.ids):
                         got = inbox.get(ls.estimate_key(rid), last, timeout, f"robot {rid}", est_width)

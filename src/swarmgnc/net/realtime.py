@@ -86,9 +86,13 @@ class Pacer:
 
 
 # ---------------------------------------------------------------------------------------------- the simulator
-def serve(team, period: int, dt: float, speed: float, inbox, records, publish_tick, start_timeout: float) -> None:
+def serve(team, period: int, dt: float, speed: float, inbox, records, publish_tick, start_timeout: float,
+          failover) -> None:
     """The simulator's real-time loop, until ``ls.Stopped``. ``records[i]`` robot i's records publisher;
-    ``publish_tick(k)`` sends the plants' states and /clock at a guidance tick."""
+    ``publish_tick(k)`` sends the plants' states (and ``failover``'s notices) and /clock at a guidance tick.
+    A robot whose process goes (its ready token) is flown by ``failover`` (``net.failover``) from the next
+    moment the loop looks, its body's control periods computed here; one started again gets its body back at
+    the next guidance tick its plant reaches."""
     ids, plants = team.ids, team.plants
     widths = [side.reply.size for side in team.onboard]
     spans = [p.recs.shape[0] for p in plants]
@@ -96,7 +100,8 @@ def serve(team, period: int, dt: float, speed: float, inbox, records, publish_ti
     publish_tick(0)
     replies = [inbox.get(ls.reply_key(r), 0, start_timeout, f"robot {r}", w).copy() for r, w in zip(ids, widths)]
     reply_step = [0] * team.n
-    held, fresh = [0] * team.n, [0] * team.n
+    held, fresh, flown = [0] * team.n, [0] * team.n, [0] * team.n
+    takeovers, back = [], set()
     late, periods, lateness, slipped = 0, 0, [], 0.0
     late_after = min(spans) * dt / speed  # one control period of wall time
     pacer = Pacer(dt, speed)
@@ -113,16 +118,37 @@ def serve(team, period: int, dt: float, speed: float, inbox, records, publish_ti
             due = [i for i, plant in enumerate(plants) if plant.step + spans[i] == k]
             # the replies first: the coordinator's stop may come while taking them, before this period is counted
             arrived = [inbox.latest(ls.reply_key(ids[i]), widths[i]) for i in due]
+            for rid in inbox.take_lost():
+                i = ids.index(rid)
+                if not failover.flies(i):
+                    at = failover.take_over(i, inbox.gone_at.get(rid))
+                    takeovers.append({"robot": rid, "step": at, "wall_s": time.monotonic() - started})
+                    sys.stderr.write(f"swarmgnc sim: robot {rid}'s process is gone; its autopilot flies it from "
+                                     f"step {at} (docs/network.md, Failover)\n")
+            back.update(r for r in inbox.take_back() if failover.flies(ids.index(r)))
             for i, got in zip(due, arrived):
                 plant = plants[i]
-                if got is not None:
-                    reply_step[i], replies[i] = got[0], got[1].copy()
-                if reply_step[i] == plant.step:
-                    fresh[i] += 1
+                base = plant.step - spans[i] + 1
+                if failover.flies(i):
+                    replies[i], reply_step[i] = failover.reply(i, plant.recs, base).copy(), plant.step
+                    flown[i] += 1
                 else:
-                    held[i] += 1  # this control tick's reply has not come: the last one holds
+                    if got is not None:
+                        reply_step[i], replies[i] = got[0], got[1].copy()
+                    if reply_step[i] == plant.step:
+                        fresh[i] += 1
+                    else:
+                        held[i] += 1  # this control tick's reply has not come: the last one holds
                 recs = plant.span(replies[i])
-                records[i].put(ls.encode(plant.step - spans[i] + 1, recs))
+                base = plant.step - spans[i] + 1
+                if not failover.flies(i):
+                    records[i].put(ls.encode(base, recs))
+                    failover.follow(i, recs, base)
+                elif ids[i] in back and plant.step % period == 0:  # its process is back: its body from here
+                    back.discard(ids[i])
+                    at = failover.hand_back(i, records[i])
+                    sys.stderr.write(f"swarmgnc sim: robot {ids[i]}'s process is back; it flies its body from step "
+                                     f"{at}\n")
             if k % period == 0:
                 publish_tick(k)
             periods += 1
@@ -136,6 +162,7 @@ def serve(team, period: int, dt: float, speed: float, inbox, records, publish_ti
             "periods": periods, "late": late, "late_threshold_s": late_after, "lag_s": _quantiles(lateness),
             "slipped_s": slipped,
             "kept_up": late == 0, "held": dict(zip(ids, held)), "fresh": dict(zip(ids, fresh)),
+            "flown": {r: f for r, f in zip(ids, flown) if f}, "takeovers": takeovers,
             "cpu_s": time.process_time() - cpu0, "wall_s": wall, "cpu_share": (time.process_time() - cpu0) / wall})
         raise
 
@@ -193,22 +220,30 @@ class RobotNet:
             counts["neighbour_oldest_s"] = 0.0
         self.health.update(t, flags, counts)
 
-    def team_inputs(self, inbox, t: float, step: int, dt: float, team_est, g):
+    def team_inputs(self, inbox, t: float, step: int, dt: float, team_est, g, timeout: float):
         """Real time, at guidance tick ``step`` (time ``t``): the team's estimate rows of the others from the link
-        (its own row is already there) and the coordinator's newest guidance message (else ``g``, the last)."""
+        (its own row is already there) and the coordinator's newest guidance message (else ``g``, the last).
+        A process that joined the run under way (``g`` None: no tick-0 exchange) starts from the others' newest
+        exchanged estimates where the link has none yet, and waits up to ``timeout`` s for a guidance message."""
         self.ticks += 1
         self.link.poll()
         p, v, q, w = team_est
         states = self.link.states()
+        n = len(self.team.ids)
         for k, rid in enumerate(self.team.ids):
-            inbox.latest(ls.estimate_key(rid))  # the lockstep exchange goes on (the coordinator's): drained here
+            exchanged = inbox.latest(ls.estimate_key(rid))  # the lockstep exchange goes on (the coordinator's)
             s = None if k == self.i else states.get(rid)
             if s is not None:  # carried forward over the link's delay at its velocity (dead reckoning)
                 p[k], v[k], q[k], w[k] = s.position_at(t, PREDICT_MAX_S), s.velocity, s.attitude, s.rates
                 self.ages.append(t - s.t_ns * 1e-9)
-        got = inbox.latest(ls.guidance_key(), g.size)
+            elif g is None and k != self.i and exchanged is not None:
+                e = exchanged[1]
+                p[k], v[k], q[k], w[k] = e[0:3], e[3:6], e[6:10], e[10:13]
+        got = inbox.latest(ls.guidance_key(), n * 10)
+        if got is None and g is None:
+            got = inbox.get(ls.guidance_key(), None, timeout, "the coordinator", n * 10)
         if got is not None:
-            g = got[1].reshape(g.shape).copy()
+            g = got[1].reshape(n, 10).copy()
             self._g = got[0]
         if self._g is not None:
             self.guidance_age.append((step - self._g) * dt)
