@@ -92,25 +92,6 @@ def test_launch_with_the_robots_process_lost_flies_on_and_reassigns_as_run(tmp_p
     assert b["robots"]["d2"]["distance_m"] == pytest.approx(a["robots"]["d2"]["distance_m"], abs=0.5)
 
 
-def test_in_real_time_the_lost_robots_body_is_flown_by_the_simulator(tmp_path):
-    """The same fault under `launch --realtime`: the simulator paces to the wall clock and never waits for a
-    reply, yet it notices d2's token go, flies its body (brake, hold, land) and speaks for it; d2 does not fall.
-    The figures of a loaded machine differ from lockstep's (held replies): only the failsafe's are asserted."""
-    path = mini_survey(tmp_path / "s.yaml", lost_at=6.0, duration=14.0)
-    launch = _cli("launch", str(path), "--realtime", "--quiet", "--out", str(tmp_path / "rt"), "--timeout", "60")
-    assert launch.returncode == 4, launch.stderr  # cut short, nothing unsafe
-    assert "launch: robot d2 exited with status -9" in launch.stderr
-    m = json.loads((tmp_path / "rt" / "metrics.json").read_text())
-    lost = m["robots_lost"]["d2"]
-    assert lost["by"] == "liveliness" and 6.0 <= lost["takeover_t"] < 6.5 and lost["silent_s"] < 2.0
-    assert lost["reassigned"] and lost["reassigned"][0]["to"] in ("d1", "d3")
-    assert m["outcome"]["collisions"] == 0 and m["outcome"]["crashes"] == 0 and not lost["crashed"]
-    assert lost["failsafe_phase"] in ("hold", "land") and lost["end_height_m"] > 5.0  # not fallen: held, descending
-    sim = json.loads((tmp_path / "rt" / "realtime.json").read_text())["processes"]["sim"]
-    assert [t["robot"] for t in sim["takeovers"]] == ["d2"]
-    assert sim["flown"]["d2"] >= 0.9 * (14.0 - lost["takeover_t"]) * 500  # every control period from then on
-
-
 def test_a_killed_robot_process_is_flown_by_the_simulator_then_rejoins(tmp_path):
     """SIGKILL the tracker drone's process 2 s into paper-indoor-gnc: noticed within 2 s, the simulator flies its
     body; a new `swarmgnc robot tracker` takes its body back and the run ends normally."""

@@ -1,4 +1,5 @@
-"""What a robot's body does once its companion computer (its ``swarmgnc robot`` process) is gone.
+"""What a robot's body does once its companion computer (its ``swarmgnc robot`` process) is gone, and what a
+robot does once its radio link to the coordinator is (``LinkLossTask``, at the end).
 
 A drone's autopilot keeps flying without its companion, as PX4 does on the loss of offboard control: it brakes
 and holds where it stopped (``COM_OF_LOSS_T``, then the ``COM_OBL_RC_ACT`` action "hold"), then, after
@@ -44,6 +45,17 @@ def stopping_point(p, v, brake_mps2: float) -> np.ndarray:
     return p + v * np.abs(v) / (2.0 * brake_mps2)
 
 
+def _brake_to_hold(task, me) -> None:
+    """A failsafe's start: a drone in the air holds at its stopping point (motors armed), one on the ground or
+    a ground robot where it is."""
+    airborne = task.flies and bool(me.armed) and not me.landed
+    task.wants_armed = airborne
+    if airborne:
+        task.hold_at = stopping_point(me.position, me.velocity, task.config.brake_mps2)
+    else:
+        task.hold_at = np.asarray(me.position, dtype=float).copy()
+
+
 class CompanionLossTask(F.FlightTask):
     """Hold at the stopping point for ``hold_s``, then land where it is (a drone); a ground robot stops.
     Finite: the mission waits until the body is down and disarmed (the landing's ``landed_hold_s``)."""
@@ -60,12 +72,7 @@ class CompanionLossTask(F.FlightTask):
 
     def start(self, t, me):
         super().start(t, me)
-        airborne = self.flies and bool(me.armed) and not me.landed
-        self.wants_armed = airborne
-        if airborne:
-            self.hold_at = stopping_point(me.position, me.velocity, self.config.brake_mps2)
-        else:  # on the ground (or a ground robot): where it is
-            self.hold_at = np.asarray(me.position, dtype=float).copy()
+        _brake_to_hold(self, me)
 
     def target(self, t, dt, me, states, emit):
         if not self.flies:
@@ -90,4 +97,74 @@ class CompanionLossTask(F.FlightTask):
 
 def is_companion_loss(task) -> bool:
     return isinstance(task, CompanionLossTask)
+
+
+# ---------------------------------------------------------------------------------------------- link loss
+@dataclass(frozen=True)
+class LinkLoss:
+    """The scenario's ``link_loss`` (schema.LinkLossSpec): PX4's data-link loss (``COM_DL_LOSS_T``, then
+    ``NAV_DLL_ACT``), with a hold before the action as ``COM_OBL_RC_ACT``'s hold modes have it."""
+
+    timeout_s: float = 1.0
+    hold_s: float = 5.0
+    action: str = "return"
+    return_altitude_m: float = 10.0
+    brake_mps2: float = 3.0
+
+    @classmethod
+    def of(cls, scenario) -> "LinkLoss":
+        spec = getattr(scenario, "link_loss", None)
+        brake = CompanionLoss.of(scenario).brake_mps2
+        if spec is None:
+            return cls(brake_mps2=brake)
+        return cls(spec.timeout_s, spec.hold_s, spec.action, spec.return_altitude_m, brake)
+
+
+class LinkLossTask(F.FlightTask):
+    """A robot that hears nothing from its coordinator, flying on its own computer (its guidance and safety
+    layer still run): brake and hold at its stopping point for ``hold_s``, then return to ``launch_position``
+    and land there (``action: return``) or land where it is; a ground robot stops. Finite: done once landed
+    and disarmed. It does not give the robot back when the link returns (PX4 stays in its failsafe mode
+    until someone switches it out)."""
+
+    kind = "link_loss"
+
+    def __init__(self, robot_id, launch_position, config: LinkLoss = LinkLoss(), flies: bool = True,
+                 ground_z: float = 0.0, **kw):
+        super().__init__(robot_id, ground_z=ground_z, **kw)
+        self.config = config
+        self.flies = flies
+        self.launch_position = np.asarray(launch_position, dtype=float).copy()
+        self.hold_at = None
+        self.action = None  # the ReturnToLaunchTask or LandTask after the hold
+
+    def start(self, t, me):
+        super().start(t, me)
+        _brake_to_hold(self, me)
+
+    def target(self, t, dt, me, states, emit):
+        if not self.flies or (self.action is None and not me.armed):  # a ground robot, or a drone down already
+            self._phase(t, emit, "stop" if not self.flies else "landed")
+            self.wants_armed = False
+            self.finish(t, emit)
+            return self.hold_at, np.zeros(3)
+        if self.action is None and t < self.started_t + self.config.hold_s - 1e-9 and not me.landed:
+            self._phase(t, emit, "hold")
+            self.ground_mode = F.GROUND_FLIGHT
+            return self.hold_at, np.zeros(3)
+        if self.action is None:
+            if self.config.action == "return":
+                self.action = F.ReturnToLaunchTask(self.robot_id, self.launch_position,
+                                                   altitude_m=self.config.return_altitude_m, ground_z=self.ground_z)
+            else:
+                self.action = F.LandTask(self.robot_id, None, ground_z=self.ground_z)
+            self.action.start(t, me)
+        phase = "return" if self.config.action == "return" else "land"
+        self._phase(t, emit, phase if not me.landed else "landed")
+        p_tar, v_tar = self.action.target(t, dt, me, states, F._Quiet(emit))
+        self.wants_armed, self.ground_mode = self.action.wants_armed, self.action.ground_mode
+        if self.action.done:
+            self.wants_armed = False
+            self.finish(t, emit)
+        return p_tar, v_tar
 

@@ -44,7 +44,7 @@ AHEAD_M = 0.3  # a robot further ahead of its vertical carrot than this takes th
 FLIGHT_ABOVE_M = 0.5  # the ground row comes on above H_min (0.3 m) + 0.2 m
 RTL_ACCEPT_M = 2.0  # the return is home within this horizontally (PX4's NAV_ACC_RAD idea; its default is 10 m)
 
-FLIGHT_PHASE_KINDS = ("takeoff", "land", "return_to_launch", "companion_loss")
+FLIGHT_PHASE_KINDS = ("takeoff", "land", "return_to_launch", "companion_loss", "link_loss")
 
 
 def _vec(x):

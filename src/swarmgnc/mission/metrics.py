@@ -283,11 +283,16 @@ def compute(engine, record) -> dict:
 
 
 def _failsafe_end(engine, record, rid) -> dict:
-    """How a lost robot's failsafe ended: its last phase (hold, land, landed, stop), done or not, crashed, and
-    its true height above the ground at the end of the run."""
+    """How a lost robot's failsafe ended: its last phase (hold, land, return, landed, stop), done or not,
+    crashed, its true height above the ground at the end of the run (and after a link loss its distance from
+    its launch point)."""
     i = engine.index[rid]
-    task = next((tk for tk in engine._all_tasks(rid) if tk.kind == "companion_loss"), None)
+    task = next((tk for tk in engine._all_tasks(rid) if tk.kind in ("companion_loss", "link_loss")), None)
     track = record.robots[rid]
     height = float(engine.ground_z - track.p[-1, 2]) if len(track.p) else None
-    return {"failsafe_phase": getattr(task, "phase", None), "failsafe_done": bool(task is not None and task.done),
-            "crashed": bool(engine._crashed_seen[i]), "end_height_m": height}
+    out = {"failsafe_phase": getattr(task, "phase", None), "failsafe_done": bool(task is not None and task.done),
+           "crashed": bool(engine._crashed_seen[i]), "end_height_m": height}
+    if getattr(task, "kind", None) == "link_loss" and len(track.p):  # where it came down against its launch point
+        home = np.asarray(task.launch_position, dtype=float)
+        out["end_from_launch_m"] = float(np.hypot(*(track.p[-1, :2] - home[:2])))
+    return out

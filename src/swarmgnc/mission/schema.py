@@ -466,6 +466,31 @@ class RobotLostFault(Strict):
     at_s: float = Field(ge=0)
 
 
+class LinkLostFault(Strict):
+    """A fault injected at a time: robot ``robot``'s radio link to the coordinator is cut, both ways, from
+    ``at_s`` for ``for_s`` seconds (to the end of the run if not given). The robot notices once it has heard
+    nothing for ``link_loss.timeout_s`` and flies its link-loss failsafe itself; the coordinator notices as long
+    after its last estimate and gives its work to the others (mission.failsafe, docs/network.md). Real time
+    only among the processes (``swarmgnc launch --realtime``: lockstep waits for every message);
+    ``swarmgnc run`` stands in for both ends at ``at_s + timeout_s``."""
+
+    type: Literal["link_lost"]
+    robot: str
+    at_s: float = Field(ge=0)
+    for_s: float | None = Field(default=None, gt=0)
+
+
+class LinkLossSpec(Strict):
+    """What a robot does once it has heard nothing from the coordinator for ``timeout_s`` (mission.failsafe):
+    brake and hold for ``hold_s``, then ``action``: ``return`` (to its launch point at ``return_altitude_m``
+    or higher, and land there) or ``land`` where it is; a ground robot stops."""
+
+    timeout_s: float = Field(default=1.0, gt=0)
+    hold_s: float = Field(default=5.0, ge=0)
+    action: Literal["return", "land"] = "return"
+    return_altitude_m: float = Field(default=10.0, gt=0)
+
+
 class CompanionLossSpec(Strict):
     """What a body does once its companion is gone (mission.failsafe): hold, then land; a ground robot stops."""
 
@@ -488,8 +513,9 @@ class Scenario(Strict):
     # paper's potential field alone
     safety: dict[str, object] = {}
     # faults injected during the run, and what a body does once its companion is gone (docs/network.md, Failover)
-    faults: list[RobotLostFault] = []
+    faults: list[Annotated[Union[RobotLostFault, LinkLostFault], Field(discriminator="type")]] = []
     companion_loss: CompanionLossSpec = CompanionLossSpec()
+    link_loss: LinkLossSpec = LinkLossSpec()
     # the links of the networked processes in real time (comms.impairments.NetworkConfig): latency_ms, jitter_ms,
     # loss, seed, topics; the processes read it, `swarmgnc run` does not
     network: dict[str, object] = {}

@@ -51,9 +51,13 @@ def scenario_for(name: str, duration: float | None):
 
 
 def _engine(args, team_class):
+    from swarmgnc.net.link_loss import refuse_in_lockstep
     from swarmgnc.sim.engine import MissionEngine
 
-    return MissionEngine(scenario_for(args.scenario, args.duration), seed=args.seed, team_class=team_class)
+    sc = scenario_for(args.scenario, args.duration)
+    if not getattr(args, "realtime", False):
+        refuse_in_lockstep(sc)
+    return MissionEngine(sc, seed=args.seed, team_class=team_class)
 
 
 def _period(engine) -> int:
@@ -244,7 +248,8 @@ def robot(args) -> int:
     est_width = fo.estimate_width(onboard)
     team_est = [np.zeros((n, w)) for w in (3, 3, 4, 3)]
     # a scenario fault that loses this robot: its process kills itself at that guidance tick
-    dies_at = min((f.at_s for f in engine.scenario.faults if f.robot == args.id), default=None)
+    dies_at = min((f.at_s for f in engine.scenario.faults if f.robot == args.id and f.type == "robot_lost"),
+                  default=None)
 
     def run(recs, i0, i1, base):
         if quad:
@@ -276,18 +281,21 @@ def robot(args) -> int:
                 if dies_at is not None and (last // period) * engine.dt >= dies_at - 1e-9:
                     _die(args.id, last)
                 est = fo.estimate_row(team, i, onboard, recs, last, team_est)
-                estimate_pub.put(ls.encode(last, est))
                 t = (last // period) * engine.dt  # as the engine forms its guidance tick's time
-                net.publish(t, est, recs[e - 1])
+                if not net.link.cut(t):  # (a link_lost fault: the coordinator hears nothing of it)
+                    estimate_pub.put(ls.encode(last, est))
+                me = net.publish(t, est, recs[e - 1])
                 p, v, q, w = team_est
                 if args.realtime and last > 0:  # the neighbours as the link delivers them (net.realtime)
                     p[i], v[i], q[i], w[i] = est[0:3], est[3:6], est[6:10], est[10:13]
                     g = net.team_inputs(inbox, t, last, 1.0 / engine.scenario.run.physics_hz, team_est, g, timeout)
+                    net.link.override(t, engine.dt, me, g)  # the link-loss failsafe, once nothing came for long
                 else:
                     for k, rid in enumerate(team.ids):
                         got = inbox.get(ls.estimate_key(rid), last, timeout, f"robot {rid}", est_width)
                         p[k], v[k], q[k], w[k] = got[0:3], got[3:6], got[6:10], got[10:13]
                     g = inbox.get(ls.guidance_key(), last, timeout, "the coordinator", n * 10).reshape(n, 10)
+                    net.link.heard(t)
                 timeout = args.timeout
                 obstacles, _ = engine.world.obstacles_at(t)
                 states = SimpleNamespace(position=p.copy(), velocity=v.copy(), attitude=q.copy())
@@ -342,6 +350,8 @@ class NetTeam(Team):
         self.inbox = ls.Inbox(session, [ls.plant_key(), *(ls.estimate_key(r) for r in self.ids)],
                               watch=["sim"], tolerate=self.ids, alias=fo.estimate_aliases(self.ids))
         self.notices = []  # the simulator's takeovers not yet given to the mission
+        self.silent = []  # (robot, s) not heard for link_loss.timeout_s in real time, not yet given to the mission
+        self._heard_t = np.zeros(self.n)  # simulated time of each robot's last estimate
         self._guidance = ls.publisher(session, ls.guidance_key())
         self._stop = ls.publisher(session, ls.stop_key())
         self.token = session.liveliness().declare_token(ls.ready_token("coordinator"))
@@ -365,11 +375,15 @@ class NetTeam(Team):
             width = 13 + 4 + self._nav.shape[1]
             if self.realtime and self.step > 0:
                 got = self.inbox.latest(ls.estimate_key(rid), width)
-                if got is None:
-                    continue  # nothing new from it: its last estimate stands
+                if got is None:  # nothing new from it: its last estimate stands, unless it has been too long
+                    silent = t - self._heard_t[i]
+                    if silent >= self.engine.link_loss.timeout_s - 1e-9 and rid not in self.engine.lost:
+                        self.silent.append((rid, silent))
+                    continue
                 got = got[1]
             else:
                 got = self.inbox.get(ls.estimate_key(rid), self.step, self._wait, f"robot {rid}", width)
+            self._heard_t[i] = t
             p[i], v[i], q[i], w[i] = got[0:3], got[3:6], got[6:10], got[10:13]
             self._nav[i] = got[17:]
         self._wait = self.timeout
@@ -426,6 +440,9 @@ class CoordinatorLink:
             else:
                 engine.robot_lost(rid, t, states, **info)
         self.team.notices = []
+        for rid, silent in self.team.silent:  # its link in real time: it flies its link-loss failsafe itself
+            engine.link_lost(rid, t, states, by="link_loss", silent_s=round(silent, 6))
+        self.team.silent = []
 
     def close(self) -> None:
         try:

@@ -178,14 +178,17 @@ class RobotNet:
         from swarmgnc.net.neighbours import NeighbourLink
         from swarmgnc.net.realtime_options import network_overrides
 
+        from swarmgnc.net.link_loss import LinkWatch
+
         self.team, self.i, self.onboard, self.quad = engine.team, i, onboard, quad
+        self.link = LinkWatch(engine, i)  # its radio link to the coordinator (net.link_loss)
         self.id = engine.team.ids[i]
         self.realtime = bool(getattr(args, "realtime", False))
         speed = float(getattr(args, "speed", 1.0))
         raw = {**(engine.scenario.network or {}), **network_overrides(args)}
         self.network = NetworkConfig.from_dict(raw)
-        self.link = NeighbourLink(session, self.id, network=self.network, clock=lambda: time.monotonic() * speed)
-        self.health = HealthPublisher(self.link.node, self.id)
+        self.neighbours = NeighbourLink(session, self.id, network=self.network, clock=lambda: time.monotonic() * speed)
+        self.health = HealthPublisher(self.neighbours.node, self.id)
         self.skipped = 0  # estimates not published: not finite (no pose yet)
         self.ages = []  # simulated age of each neighbour state the guidance used (s)
         self.guidance_age = []
@@ -193,8 +196,10 @@ class RobotNet:
         self._g = None
         self._cpu0, self._wall0 = time.process_time(), time.monotonic()
 
-    def publish(self, t: float, est, rec) -> None:
-        """At a guidance tick: the estimate (13: p, v, q, ω) as Odometry, the health."""
+    def publish(self, t: float, est, rec):
+        """At a guidance tick: the estimate (13: p, v, q, ω) as Odometry, the health; returns the robot's
+        ``StateEstimate`` (what its own failsafe reads: ``net.link_loss``)."""
+        from swarmgnc.comms.messages import StateEstimate
         from swarmgnc.net import ros2_messages as rm
         from swarmgnc.sim import estimated_state as es
         from swarmgnc.sim.quad_loop import GROUND
@@ -202,7 +207,7 @@ class RobotNet:
 
         t_ns = rm.seconds_to_ns(t)
         try:
-            self.link.publish(t_ns, est[0:3], est[3:6], est[6:10], est[10:13])
+            self.neighbours.publish(t_ns, est[0:3], est[3:6], est[6:10], est[10:13])
         except Exception:  # UserError of a NaN or non-unit estimate: nothing to tell the neighbours yet
             self.skipped += 1
         nav = self.onboard.nav_out
@@ -211,14 +216,18 @@ class RobotNet:
                  "landed": bool(rec[QUAD_HEADER.landed]) if self.quad else False,
                  "crashed": bool(rec[QUAD_HEADER.crashed]) if self.quad else False,
                  "nav_ready": ob.kind != "estimated" or bool(nav[es.EST.nav_ready])}
-        ages = self.link.ages()
+        ages = self.neighbours.ages()
         others = len(self.team.ids) - 1
         counts = {"neighbours_heard": len(ages), "neighbour_oldest_s": max(ages.values()) if ages else 0.0,
-                  "neighbours_received": self.link.received, "neighbours_lost": self.link.lost,
-                  "neighbours_stale": self.link.stale, "neighbours_malformed": self.link.malformed}
+                  "neighbours_received": self.neighbours.received, "neighbours_lost": self.neighbours.lost,
+                  "neighbours_stale": self.neighbours.stale, "neighbours_malformed": self.neighbours.malformed}
         if not others:
             counts["neighbour_oldest_s"] = 0.0
+        counts["coordinator_silent_s"] = max(t - self.link.heard_t, 0.0)
         self.health.update(t, flags, counts)
+        return StateEstimate(self.id, t, est[0:3].copy(), est[3:6].copy(), est[6:10].copy(), est[10:13].copy(),
+                             armed=flags["armed"], landed=flags["landed"], crashed=flags["crashed"],
+                             nav_ready=flags["nav_ready"])
 
     def team_inputs(self, inbox, t: float, step: int, dt: float, team_est, g, timeout: float):
         """Real time, at guidance tick ``step`` (time ``t``): the team's estimate rows of the others from the link
@@ -226,9 +235,9 @@ class RobotNet:
         A process that joined the run under way (``g`` None: no tick-0 exchange) starts from the others' newest
         exchanged estimates where the link has none yet, and waits up to ``timeout`` s for a guidance message."""
         self.ticks += 1
-        self.link.poll()
+        self.neighbours.poll()
         p, v, q, w = team_est
-        states = self.link.states()
+        states = self.neighbours.states()
         n = len(self.team.ids)
         for k, rid in enumerate(self.team.ids):
             exchanged = inbox.latest(ls.estimate_key(rid))  # the lockstep exchange goes on (the coordinator's)
@@ -242,6 +251,11 @@ class RobotNet:
         got = inbox.latest(ls.guidance_key(), n * 10)
         if got is None and g is None:
             got = inbox.get(ls.guidance_key(), None, timeout, "the coordinator", n * 10)
+        if got is not None and self.link.cut(t):  # a link_lost fault: it never arrived
+            self.link.cut_messages += 1
+            got = None
+        elif got is not None:
+            self.link.heard(t)
         if got is not None:
             g = got[1].reshape(n, 10).copy()
             self._g = got[0]
@@ -255,13 +269,14 @@ class RobotNet:
             cpu = time.process_time() - self._cpu0
             report(f"robot {self.id}", {
                 "ticks": self.ticks, "neighbour_age_s": _quantiles(self.ages),
-                "guidance_age_s": _quantiles(self.guidance_age), "received": self.link.received,
-                "lost": self.link.lost, "stale": self.link.stale, "malformed": self.link.malformed,
-                "health_sent": self.health.sent, "odometry_skipped": self.skipped, "cpu_s": cpu, "wall_s": wall,
+                "guidance_age_s": _quantiles(self.guidance_age), "received": self.neighbours.received,
+                "lost": self.neighbours.lost, "stale": self.neighbours.stale, "malformed": self.neighbours.malformed,
+                "health_sent": self.health.sent, "odometry_skipped": self.skipped, **self.link.stats(),
+                "cpu_s": cpu, "wall_s": wall,
                 "cpu_share": cpu / max(wall, 1e-9),
                 "network": {"latency_ms": self.network.default.latency_ms, "jitter_ms": self.network.default.jitter_ms,
                             "loss": self.network.default.loss, "seed": self.network.seed}})
-        self.link.close()
+        self.neighbours.close()
 
 
 # ---------------------------------------------------------------------------------------------- launch

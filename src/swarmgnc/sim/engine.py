@@ -87,7 +87,12 @@ class MissionEngine:
         # robots whose companion computer is gone (robot_lost), and the scenario's faults still to come; a
         # networked coordinator clears ``faults_due``: it learns of a loss from the simulator (net.failover)
         self.lost: dict[str, dict] = {}
-        self.faults_due = sorted(((f.at_s, f.robot) for f in sc.faults), key=lambda x: x[0])
+        from swarmgnc.mission.failsafe import LinkLoss
+
+        self.link_loss = LinkLoss.of(sc)
+        # (time due, robot, fault): a link loss is noticed by both ends once nothing was heard for its timeout
+        self.faults_due = sorted(((f.at_s + (self.link_loss.timeout_s if f.type == "link_lost" else 0.0), f.robot, f)
+                                  for f in sc.faults), key=lambda x: x[0])
 
     # ------------------------------------------------------------------------------------ set-up
     def _build_tasks(self):
@@ -342,19 +347,37 @@ class MissionEngine:
         remaining survey lanes and patrol route to its teammates (mission.reassign), and its body on the
         autopilot's failsafe (mission.failsafe: hold, then land; a ground robot stops), out of the safety
         layer's responders."""
-        from swarmgnc.mission import failsafe, reassign
+        from swarmgnc.mission import failsafe
+
+        self._lose(rid, t, states, "robot_lost", info, failsafe.CompanionLossTask(
+            rid, failsafe.CompanionLoss.of(self.scenario), flies=bool(self.flies[self.index[rid]]),
+            ground_z=self.ground_z))
+
+    def link_lost(self, rid, t, states, **info):
+        """Robot ``rid`` and the coordinator have heard nothing of each other for ``link_loss.timeout_s``: a
+        ``link_lost`` event, its remaining work to its teammates (mission.reassign), and on its own computer the
+        link-loss failsafe (mission.failsafe.LinkLossTask: hold, then return and land); its guidance and
+        safety layer still run, so it stays a responder."""
+        from swarmgnc.mission import failsafe
+
+        i = self.index[rid]
+        home = self.world.initial_pose(self.scenario.robots[i])[0]
+        self._lose(rid, t, states, "link_lost", dict(info, failsafe="link_loss"), failsafe.LinkLossTask(
+            rid, home, self.link_loss, flies=bool(self.flies[i]), ground_z=self.ground_z))
+
+    def _lose(self, rid, t, states, kind, info, failsafe_task):
+        from swarmgnc.mission import reassign
 
         if rid in self.lost:
             return
         i = self.index[rid]
         self.lost[rid] = dict(info, t=round(float(t), 6))
-        self.bus.publish_event(Event(t, rid, "robot_lost", dict(info)))
+        self.bus.publish_event(Event(t, rid, kind, dict(info)))
         self.lost[rid]["reassigned"] = reassign.reassign(self, rid, t, states)
         for tk in self.queues[rid]:
-            tk.finish(t, self.bus.publish_event, reason="robot_lost")
+            tk.finish(t, self.bus.publish_event, reason=kind)
         self._finished.setdefault(rid, []).extend(self.queues[rid])
-        self.queues[rid] = [failsafe.CompanionLossTask(rid, failsafe.CompanionLoss.of(self.scenario),
-                                                       flies=bool(self.flies[i]), ground_z=self.ground_z)]
+        self.queues[rid] = [failsafe_task]
         self._due.add(i)
         self._tasks_changed = True
 
@@ -370,8 +393,9 @@ class MissionEngine:
     def _inject_faults(self, t, states):
         """The scenario's faults whose time has come (``swarmgnc run``)."""
         while self.faults_due and self.faults_due[0][0] <= t + 1e-9:
-            at_s, rid = self.faults_due.pop(0)
-            self.robot_lost(rid, t, states, at_s=at_s, detected_after_s=round(t - at_s, 6), by="scenario fault")
+            _, rid, fault = self.faults_due.pop(0)
+            lose = self.link_lost if fault.type == "link_lost" else self.robot_lost
+            lose(rid, t, states, at_s=fault.at_s, detected_after_s=round(t - fault.at_s, 6), by="scenario fault")
 
     def _watch_progress(self, t, states):
         """Each route task's progress watchdog (deadlock → back off and replan → blocked)."""
@@ -697,7 +721,7 @@ class MissionEngine:
         """Who responds to the safety layer this tick, and each robot's ground mode (from its task)."""
         responsive = ~states.crashed & states.armed & ~states.landed
         for rid, info in self.lost.items():  # its autopilot flies it alone: the others keep clear of it
-            if "rejoined_t" not in info:
+            if "rejoined_t" not in info and info.get("failsafe") != "link_loss":
                 responsive[self.index[rid]] = False
         ground_mode = np.asarray(F.ground_modes(self._current, states.armed, states.landed, self.planar,
                                                 rows=self._flight_rows), dtype=np.int8)

@@ -1,0 +1,95 @@
+"""A robot's radio link to the coordinator lost mid-mission (issue 12, item 5; mission/failsafe.py LinkLossTask,
+net/link_loss.py): the robot holds, returns to its launch point and lands on its own computer, its remaining
+lanes go to a teammate — in one process (`swarmgnc run`) and among real-time processes (`launch --realtime`)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from helpers_net import cli
+from swarmgnc.core.errors import UserError
+from swarmgnc.mission import metrics as mission_metrics
+from swarmgnc.mission.failsafe import CompanionLoss, stopping_point
+from swarmgnc.mission.schema import load_scenario
+from swarmgnc.sim.engine import MissionEngine
+from test_failover import mini_survey
+
+
+def link_survey(path: Path, at_s: float, duration: float, extra: str = "") -> Path:
+    mini_survey(path, lost_at=None, duration=duration)
+    path.write_text(path.read_text().replace(
+        "run:", f"faults:\n  - {{type: link_lost, robot: d2, at_s: {at_s}}}\n{extra}run:"))
+    return path
+
+
+def test_one_process_holds_then_returns_home_and_lands_and_hands_its_lanes_over(tmp_path):
+    engine = MissionEngine(load_scenario(str(link_survey(tmp_path / "s.yaml", 6.0, 45.0))))
+    record = engine.run()
+    m = mission_metrics.compute(engine, record)
+    lost = m["robots_lost"]["d2"]
+    assert lost["failsafe"] == "link_loss" and lost["t"] == pytest.approx(7.0)  # 1 s of silence (the default)
+    assert lost["reassigned"] and lost["reassigned"][0]["to"] in ("d1", "d3")
+    assert m["outcome"]["collisions"] == 0 and m["outcome"]["crashes"] == 0 and not lost["crashed"]
+    # home: it started at (-5, 0) 15 m up; it lands there, disarmed
+    assert lost["failsafe_done"] and lost["failsafe_phase"] == "landed"
+    assert lost["end_from_launch_m"] < 1.0 and lost["end_height_m"] < 0.1
+    tr = record.robots["d2"]  # braked to its stopping point and held there for hold_s (5 s) before the return
+    k0 = int(np.searchsorted(tr.t, 7.0))
+    hold = stopping_point(tr.p[k0], tr.v[k0], CompanionLoss().brake_mps2)
+    during = (tr.t > 10.5) & (tr.t < 12.0)
+    assert np.max(np.linalg.norm(tr.p[during] - hold, axis=1)) < 1.0
+    phases = [e.data["phase"] for e in record.events if e.robot_id == "d2" and e.kind == "flight_phase"
+              and e.data["task"] == "link_loss"]
+    assert phases[:2] == ["hold", "return"] and phases[-1] == "landed"
+
+
+def test_a_land_action_lands_where_it_is_and_bad_settings_are_refused(tmp_path):
+    path = link_survey(tmp_path / "s.yaml", 6.0, 30.0, "link_loss: {timeout_s: 0.5, hold_s: 2.0, action: land}\n")
+    engine = MissionEngine(load_scenario(str(path)))
+    record = engine.run()
+    lost = mission_metrics.compute(engine, record)["robots_lost"]["d2"]
+    assert lost["t"] == pytest.approx(6.5) and lost["failsafe_phase"] == "landed" and not lost["crashed"]
+    assert lost["end_from_launch_m"] > 10.0  # came down where it held, not at home
+    for bad, word in (("link_loss: {timeout_s: 0}\n", "timeout_s"), ("link_loss: {action: fly_on}\n", "action")):
+        with pytest.raises(UserError, match=word):
+            load_scenario(str(link_survey(tmp_path / "b.yaml", 6.0, 30.0, bad)))
+
+
+def test_lockstep_processes_refuse_a_link_loss_in_one_line(tmp_path):
+    path = link_survey(tmp_path / "s.yaml", 6.0, 10.0)
+    got = cli("launch", str(path), "--quiet", "--out", str(tmp_path / "run"), "--timeout", "30", timeout=120)
+    assert got.returncode == 2, got.stderr
+    assert "link_lost fault needs --realtime" in got.stderr and "Traceback" not in got.stderr
+
+
+def test_in_real_time_a_killed_process_and_a_cut_link_at_once_both_fail_safe(tmp_path):
+    """`launch --realtime`, two faults at 6 s: d2's process killed (the simulator notices its token go, flies its
+    body: brake, hold, land, and speaks for it), d3's link to the coordinator cut (both ends notice after 1 s
+    of silence; d3 holds then returns on its own computer). The coordinator gives both shares to d1. The
+    figures of a loaded machine differ from lockstep's (held replies): only the failsafes' are asserted."""
+    path = link_survey(tmp_path / "s.yaml", 6.0, 16.0)
+    path.write_text(path.read_text().replace("robot: d2, at_s: 6.0}", "robot: d3, at_s: 6.0}\n"
+                                             "  - {type: robot_lost, robot: d2, at_s: 6.0}"))
+    got = cli("launch", str(path), "--realtime", "--quiet", "--out", str(tmp_path / "rt"), "--timeout", "60")
+    assert got.returncode == 4, got.stderr  # cut short, nothing unsafe
+    assert "launch: robot d2 exited with status -9" in got.stderr
+    m = json.loads((tmp_path / "rt" / "metrics.json").read_text())
+    assert m["outcome"]["collisions"] == 0 and m["outcome"]["crashes"] == 0
+    killed, cut = m["robots_lost"]["d2"], m["robots_lost"]["d3"]
+    for lost in (killed, cut):
+        assert lost["reassigned"] and lost["reassigned"][0]["to"] == "d1" and not lost["crashed"]
+    # the killed one: noticed by its token at once, its body held then landing on the simulator's autopilot
+    assert killed["by"] == "liveliness" and 6.0 <= killed["takeover_t"] < 6.5 and killed["silent_s"] < 2.0
+    assert killed["failsafe_phase"] in ("hold", "land") and killed["end_height_m"] > 5.0
+    procs = json.loads((tmp_path / "rt" / "realtime.json").read_text())["processes"]
+    sim = procs["sim"]
+    assert [t["robot"] for t in sim["takeovers"]] == ["d2"]
+    assert sim["flown"]["d2"] >= 0.9 * (16.0 - killed["takeover_t"]) * 500  # every control period from then on
+    # the cut one: 1 s of silence at both ends, then its own failsafe (its guidance and safety layer on)
+    assert cut["by"] == "link_loss" and cut["failsafe"] == "link_loss" and 6.9 <= cut["t"] < 7.6
+    robot = procs["robot d3"]
+    assert 6.9 <= robot["link_lost_t"] < 7.6 and robot["link_cut_messages"] > 100  # 20 Hz from 6 s on
+    assert robot["link_failsafe_phase"] in ("hold", "return")
+    assert procs["robot d1"]["link_lost_t"] is None and procs["robot d1"]["link_cut_messages"] == 0
