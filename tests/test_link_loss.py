@@ -29,16 +29,16 @@ def test_one_process_holds_then_returns_home_and_lands_and_hands_its_lanes_over(
     record = engine.run()
     m = mission_metrics.compute(engine, record)
     lost = m["robots_lost"]["d2"]
-    assert lost["failsafe"] == "link_loss" and lost["t"] == pytest.approx(7.0)  # 1 s of silence (the default)
+    assert lost["failsafe"] == "link_loss" and lost["t"] == pytest.approx(9.0)  # 3 s of silence (the default)
     assert lost["reassigned"] and lost["reassigned"][0]["to"] in ("d1", "d3")
     assert m["outcome"]["collisions"] == 0 and m["outcome"]["crashes"] == 0 and not lost["crashed"]
     # home: it started at (-5, 0) 15 m up; it lands there, disarmed
     assert lost["failsafe_done"] and lost["failsafe_phase"] == "landed"
     assert lost["end_from_launch_m"] < 1.0 and lost["end_height_m"] < 0.1
     tr = record.robots["d2"]  # braked to its stopping point and held there for hold_s (5 s) before the return
-    k0 = int(np.searchsorted(tr.t, 7.0))
+    k0 = int(np.searchsorted(tr.t, 9.0))
     hold = stopping_point(tr.p[k0], tr.v[k0], CompanionLoss().brake_mps2)
-    during = (tr.t > 10.5) & (tr.t < 12.0)
+    during = (tr.t > 12.5) & (tr.t < 14.0)
     assert np.max(np.linalg.norm(tr.p[during] - hold, axis=1)) < 1.0
     phases = [e.data["phase"] for e in record.events if e.robot_id == "d2" and e.kind == "flight_phase"
               and e.data["task"] == "link_loss"]
@@ -66,7 +66,7 @@ def test_lockstep_processes_refuse_a_link_loss_in_one_line(tmp_path):
 
 def test_in_real_time_a_killed_process_and_a_cut_link_at_once_both_fail_safe(tmp_path):
     """`launch --realtime`, two faults at 6 s: d2's process killed (the simulator notices its token go, flies its
-    body: brake, hold, land, and speaks for it), d3's link to the coordinator cut (both ends notice after 1 s
+    body: brake, hold, land, and speaks for it), d3's link to the coordinator cut (both ends notice after 3 s
     of silence; d3 holds then returns on its own computer). The coordinator gives both shares to d1. The
     figures of a loaded machine differ from lockstep's (held replies): only the failsafes' are asserted."""
     path = link_survey(tmp_path / "s.yaml", 6.0, 16.0)
@@ -87,9 +87,9 @@ def test_in_real_time_a_killed_process_and_a_cut_link_at_once_both_fail_safe(tmp
     sim = procs["sim"]
     assert [t["robot"] for t in sim["takeovers"]] == ["d2"]
     assert sim["flown"]["d2"] >= 0.9 * (16.0 - killed["takeover_t"]) * 500  # every control period from then on
-    # the cut one: 1 s of silence at both ends, then its own failsafe (its guidance and safety layer on)
-    assert cut["by"] == "link_loss" and cut["failsafe"] == "link_loss" and 6.9 <= cut["t"] < 7.6
+    # the cut one: 3 s of silence at both ends, then its own failsafe (its guidance and safety layer on)
+    assert cut["by"] == "link_loss" and cut["failsafe"] == "link_loss" and 8.9 <= cut["t"] < 9.6
     robot = procs["robot d3"]
-    assert 6.9 <= robot["link_lost_t"] < 7.6 and robot["link_cut_messages"] > 100  # 20 Hz from 6 s on
+    assert 8.9 <= robot["link_lost_t"] < 9.6 and robot["link_cut_messages"] > 100  # 20 Hz from 6 s on
     assert robot["link_failsafe_phase"] in ("hold", "return")
     assert procs["robot d1"]["link_lost_t"] is None and procs["robot d1"]["link_cut_messages"] == 0

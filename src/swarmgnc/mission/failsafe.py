@@ -105,7 +105,7 @@ class LinkLoss:
     """The scenario's ``link_loss`` (schema.LinkLossSpec): PX4's data-link loss (``COM_DL_LOSS_T``, then
     ``NAV_DLL_ACT``), with a hold before the action as ``COM_OBL_RC_ACT``'s hold modes have it."""
 
-    timeout_s: float = 1.0
+    timeout_s: float = 3.0  # PX4's COM_DL_LOSS_T is 10 s; a team needs to know sooner, a stall is shorter
     hold_s: float = 5.0
     action: str = "return"
     return_altitude_m: float = 10.0

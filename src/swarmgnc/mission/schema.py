@@ -485,7 +485,7 @@ class LinkLossSpec(Strict):
     brake and hold for ``hold_s``, then ``action``: ``return`` (to its launch point at ``return_altitude_m``
     or higher, and land there) or ``land`` where it is; a ground robot stops."""
 
-    timeout_s: float = Field(default=1.0, gt=0)
+    timeout_s: float = Field(default=3.0, gt=0)
     hold_s: float = Field(default=5.0, ge=0)
     action: Literal["return", "land"] = "return"
     return_altitude_m: float = Field(default=10.0, gt=0)
