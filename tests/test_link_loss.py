@@ -78,8 +78,14 @@ def test_in_real_time_a_killed_process_and_a_cut_link_at_once_both_fail_safe(tmp
     m = json.loads((tmp_path / "rt" / "metrics.json").read_text())
     assert m["outcome"]["collisions"] == 0 and m["outcome"]["crashes"] == 0
     killed, cut = m["robots_lost"]["d2"], m["robots_lost"]["d3"]
-    for lost in (killed, cut):
-        assert lost["reassigned"] and lost["reassigned"][0]["to"] == "d1" and not lost["crashed"]
+    # the same hand-overs as in one process: d2's lanes to d3 (whose cut nobody knows of for 3 s), then all of
+    # d3's share, d2's lanes with it, to d1
+    engine = MissionEngine(load_scenario(str(path)))
+    alone = mission_metrics.compute(engine, engine.run())["robots_lost"]
+    for rid, lost in (("d2", killed), ("d3", cut)):
+        assert [r["to"] for r in lost["reassigned"]] == [r["to"] for r in alone[rid]["reassigned"]]
+        assert not lost["crashed"]
+    assert [r["to"] for r in cut["reassigned"]] == ["d1"] * len(cut["reassigned"])
     # the killed one: noticed by its token at once, its body held then landing on the simulator's autopilot
     assert killed["by"] == "liveliness" and 6.0 <= killed["takeover_t"] < 6.5 and killed["silent_s"] < 2.0
     assert killed["failsafe_phase"] in ("hold", "land") and killed["end_height_m"] > 5.0

@@ -59,14 +59,14 @@ class LinkWatch:
     def heard(self, t: float) -> None:
         self.heard_t = t
 
-    def override(self, t: float, dt: float, me, g) -> None:
-        """Once nothing has come for ``timeout_s``: the failsafe task's targets and arming in row ``i`` of the
-        guidance message ``g`` (n, 10: p_tar, v_tar, hold, responsive, ground mode, armed), in place."""
+    def override(self, t: float, dt: float, me, g):
+        """The guidance message ``g`` (n, 10: p_tar, v_tar, hold, responsive, ground mode, armed) in force: as
+        it came, or, once nothing has come for ``timeout_s``, a copy with the failsafe task's row ``i``."""
         from swarmgnc.mission.failsafe import LinkLossTask
 
         if self.task is None:
             if t - self.heard_t < self.config.timeout_s - 1e-9:
-                return
+                return g
             i = self.i
             home = self.engine.world.initial_pose(self.engine.scenario.robots[i])[0]
             self.task = LinkLossTask(self.rid, home, self.config, flies=bool(self.engine.flies[i]),
@@ -74,9 +74,9 @@ class LinkWatch:
             self.task.start(t, me)
             self.lost_t = t
         p_tar, v_tar = self.task.target(t, dt, me, {}, _drop)
-        row = g[self.i]
-        row[0:3], row[3:6] = np.asarray(p_tar, dtype=float), np.asarray(v_tar, dtype=float)
-        row[6], row[7], row[8], row[9] = 0.0, 1.0, float(self.task.ground_mode), float(bool(self.task.wants_armed))
+        g = np.array(g, dtype=float)  # the message as decoded is read-only, and stays as it came
+        g[self.i] = (*p_tar, *v_tar, 0.0, 1.0, float(self.task.ground_mode), float(bool(self.task.wants_armed)))
+        return g
 
     def stats(self) -> dict:
         return {"link_cut_messages": self.cut_messages, "link_lost_t": self.lost_t,

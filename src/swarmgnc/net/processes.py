@@ -289,7 +289,7 @@ def robot(args) -> int:
                 if args.realtime and last > 0:  # the neighbours as the link delivers them (net.realtime)
                     p[i], v[i], q[i], w[i] = est[0:3], est[3:6], est[6:10], est[10:13]
                     g = net.team_inputs(inbox, t, last, 1.0 / engine.scenario.run.physics_hz, team_est, g, timeout)
-                    net.link.override(t, engine.dt, me, g)  # the link-loss failsafe, once nothing came for long
+                    g = net.link.override(t, engine.dt, me, g)  # the link-loss failsafe, once nothing came for long
                 else:
                     for k, rid in enumerate(team.ids):
                         got = inbox.get(ls.estimate_key(rid), last, timeout, f"robot {rid}", est_width)
@@ -426,6 +426,12 @@ class CoordinatorLink:
         self.team = engine.team
         self.team.engine = engine
         self.team.realtime = bool(getattr(args, "realtime", False))
+        if self.team.realtime:
+            # compiled before it says it is ready: a kernel compiled mid-run in real time is seconds of
+            # silence, which the robots would take for a lost link
+            from swarmgnc.sim.warmup import compile_guidance
+
+            compile_guidance(engine.scenario, engine.seed)
         self._cpu0, self._wall0 = time.process_time(), time.monotonic()
         self.team.connect(self.session, _period(engine), args.timeout, args.start_timeout)
         engine.faults_due = []  # a lost robot is the simulator's notice here (its process ends itself)

@@ -95,19 +95,26 @@ def precompile(engine) -> bool:
     return True
 
 
+def compile_guidance(scenario, seed: int | None, ground: bool = False) -> None:
+    """Compile (or load from the cache) what one guidance tick of ``scenario`` calls, by running one on an
+    engine of its own with no robot advanced; ``ground``: the ground robots' fleet kernels too."""
+    from swarmgnc.sim.engine import MissionEngine
+
+    engine = MissionEngine(scenario, seed=seed)
+    if ground:
+        engine.team.compile({"ground"})
+    engine.n_ticks = 0
+    engine.run()
+
+
 def _child(argv: list[str]) -> int:
     from pathlib import Path
 
     from swarmgnc.mission.schema import Scenario
-    from swarmgnc.sim.engine import MissionEngine
 
     scenario = Scenario.model_validate_json(Path(argv[0]).read_text())
     seed = int(argv[1]) if len(argv) > 1 and argv[1] else None
-    engine = MissionEngine(scenario, seed=seed)
-    if GROUND_IN_CHILD in argv:
-        engine.team.compile({"ground"})
-    engine.n_ticks = 0  # one guidance tick, no robot advanced
-    engine.run()
+    compile_guidance(scenario, seed, ground=GROUND_IN_CHILD in argv)
     return 0
 
 
