@@ -99,3 +99,42 @@ def test_in_real_time_a_killed_process_and_a_cut_link_at_once_both_fail_safe(tmp
     assert 8.9 <= robot["link_lost_t"] < 9.6 and robot["link_cut_messages"] > 100  # 20 Hz from 6 s on
     assert robot["link_failsafe_phase"] in ("hold", "return")
     assert procs["robot d1"]["link_lost_t"] is None and procs["robot d1"]["link_cut_messages"] == 0
+
+
+def test_heartbeats_keep_a_stalled_process_linked_and_stop_while_the_link_is_cut(tmp_path):
+    """The link's own pulse (net.link_loss.Heartbeat, from a thread): a coordinator whose main loop sends no
+    guidance for a while (a kernel compiled mid-run) is still heard, so no robot flies its failsafe for it; while
+    a link_lost fault cuts the link, the robot neither hears the coordinator's beats nor sends its own."""
+    zenoh = pytest.importorskip("zenoh")
+    import time
+
+    from swarmgnc.net.link_loss import BEAT_PERIOD_S, BeatListener, Heartbeat, LinkWatch
+
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"')
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(cfg)
+    try:
+        engine = MissionEngine(load_scenario(str(link_survey(tmp_path / "s.yaml", 6.0, 30.0))))
+        watch = LinkWatch(engine, engine.team.ids.index("d2"))
+        watch.connect(session)
+        coordinator = Heartbeat(session, "coordinator")
+        robot_beats = BeatListener(session, "d2")
+        time.sleep(20 * BEAT_PERIOD_S)  # the coordinator's main loop says nothing
+        assert watch.arrived(5.0, None) is None and watch.heard_t == 5.0
+        assert robot_beats.take() and robot_beats.received >= 10
+        assert watch.arrived(5.5, np.zeros(30)) is not None and watch.heard_t == 5.5
+        assert watch.arrived(6.5, np.zeros(30)) is None and watch.cut_messages == 1  # cut from 6 s on
+        time.sleep(4 * BEAT_PERIOD_S)
+        robot_beats.take()  # (one may have been on its way)
+        time.sleep(10 * BEAT_PERIOD_S)
+        assert watch.arrived(7.0, None) is None and watch.heard_t == 5.5  # its beats do not get through the cut
+        assert not robot_beats.take()  # nor do its own go out
+        coordinator.close()
+        sent = coordinator.sent
+        time.sleep(4 * BEAT_PERIOD_S)
+        assert coordinator.sent == sent >= 20
+        robot_beats.close()
+        watch.close()
+    finally:
+        session.close()

@@ -18,10 +18,70 @@ scenario with a ``link_lost`` fault runs among processes only in real time.
 from __future__ import annotations
 
 import math
+import threading
+import time
 
 import numpy as np
 
 from swarmgnc.core.errors import UserError
+from swarmgnc.net import lockstep as ls
+
+# a process's heartbeat, from a thread of its own: 20 a second, so 3 s of silence is 60 beats missed
+BEAT_PERIOD_S = 0.05
+
+
+def heartbeat_key(who: str) -> str:
+    """Where ``who`` (a robot's id, or ``coordinator``) beats: ``<d>/<who>/swarmgnc/heartbeat/...``."""
+    return ls.topic_key(f"/{who}/swarmgnc/heartbeat")
+
+
+class Heartbeat:
+    """``who``'s heartbeat: a thread that puts a message on ``heartbeat_key(who)`` every ``BEAT_PERIOD_S`` of
+    wall time while ``sending()`` says so. Link loss is the link's silence, not the process's: the main loop
+    may stall for seconds (a kernel compiled mid-run, a slow guidance tick) while the radio link is up, as a
+    ground station's heartbeat goes on while its planner thinks (MAVLink's HEARTBEAT, PX4's data-link loss)."""
+
+    def __init__(self, session, who: str, sending=lambda: True):
+        self._pub = ls.publisher(session, heartbeat_key(who))
+        self._sending = sending
+        self._stop = threading.Event()
+        self.sent = 0
+        self._thread = threading.Thread(target=self._beat, name=f"{who} heartbeat", daemon=True)
+        self._thread.start()
+
+    def _beat(self) -> None:
+        while not self._stop.wait(BEAT_PERIOD_S):
+            if self._sending():
+                try:
+                    self._pub.put(ls.encode(self.sent, [time.time()]))
+                except Exception:  # the session is closing under it
+                    return
+                self.sent += 1
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+
+
+class BeatListener:
+    """The heartbeats of ``who`` as they arrive (on Zenoh's thread): ``take()`` — whether any came since the
+    last call."""
+
+    def __init__(self, session, who: str):
+        self._fresh = False
+        self.received = 0
+        self._sub = session.declare_subscriber(heartbeat_key(who), self._arrived)
+
+    def _arrived(self, sample) -> None:
+        self._fresh = True
+        self.received += 1
+
+    def take(self) -> bool:
+        fresh, self._fresh = self._fresh, False
+        return fresh
+
+    def close(self) -> None:
+        self._sub.undeclare()
 
 
 def link_faults(scenario, rid: str) -> list[tuple[float, float]]:
@@ -52,12 +112,36 @@ class LinkWatch:
         self.cut_messages = 0
         self.task = None
         self.lost_t = None
+        self.now = 0.0  # simulated time of the last guidance tick
+        self._beat = self._coordinator = None
+
+    def connect(self, session) -> None:
+        """Real time: its own heartbeat (silent while its link is cut) and the coordinator's, listened to."""
+        self._beat = Heartbeat(session, self.rid, sending=lambda: not self.cut(self.now))
+        self._coordinator = BeatListener(session, "coordinator")
 
     def cut(self, t: float) -> bool:
         return any(a <= t + 1e-9 < b for a, b in self.windows)
 
     def heard(self, t: float) -> None:
         self.heard_t = t
+
+    def arrived(self, t: float, got):
+        """At guidance tick ``t``: the coordinator's newest guidance message ``got`` (or None) as the link lets
+        it through (None while cut); the link is heard if it or a heartbeat of the coordinator's came."""
+        self.now = t
+        beat = self._coordinator.take() if self._coordinator is not None else False
+        if self.cut(t):
+            self.cut_messages += got is not None
+            return None
+        if got is not None or beat:
+            self.heard(t)
+        return got
+
+    def close(self) -> None:
+        for end in (self._beat, self._coordinator):
+            if end is not None:
+                end.close()
 
     def override(self, t: float, dt: float, me, g):
         """The guidance message ``g`` (n, 10: p_tar, v_tar, hold, responsive, ground mode, armed) in force: as
@@ -80,7 +164,9 @@ class LinkWatch:
 
     def stats(self) -> dict:
         return {"link_cut_messages": self.cut_messages, "link_lost_t": self.lost_t,
-                "link_failsafe_phase": None if self.task is None else self.task.phase}
+                "link_failsafe_phase": None if self.task is None else self.task.phase,
+                "heartbeats_sent": None if self._beat is None else self._beat.sent,
+                "coordinator_heartbeats": None if self._coordinator is None else self._coordinator.received}
 
 
 def _drop(event) -> None:

@@ -354,6 +354,12 @@ class NetTeam(Team):
         self._heard_t = np.zeros(self.n)  # simulated time of each robot's last estimate
         self._guidance = ls.publisher(session, ls.guidance_key())
         self._stop = ls.publisher(session, ls.stop_key())
+        self._beats, self._heartbeat = {}, None
+        if self.realtime:  # the link's own pulse, both ways (net.link_loss.Heartbeat)
+            from swarmgnc.net.link_loss import BeatListener, Heartbeat
+
+            self._beats = {rid: BeatListener(session, rid) for rid in self.ids}
+            self._heartbeat = Heartbeat(session, "coordinator")
         self.token = session.liveliness().declare_token(ls.ready_token("coordinator"))
         self._mirror()
 
@@ -375,6 +381,8 @@ class NetTeam(Team):
             width = 13 + 4 + self._nav.shape[1]
             if self.realtime and self.step > 0:
                 got = self.inbox.latest(ls.estimate_key(rid), width)
+                if self._beats[rid].take():  # its link is up, whether its process stalled or not
+                    self._heard_t[i] = t
                 if got is None:  # nothing new from it: its last estimate stands, unless it has been too long
                     silent = t - self._heard_t[i]
                     if silent >= self.engine.link_loss.timeout_s - 1e-9 and rid not in self.engine.lost:
@@ -414,6 +422,9 @@ class NetTeam(Team):
         self._stop.put(ls.encode(self.step, []))
         time.sleep(0.3)  # the stop on its way before the token goes (the others watch it)
         self.token.undeclare()
+        for end in (self._heartbeat, *self._beats.values()):
+            if end is not None:
+                end.close()
         self.inbox.close()
 
 

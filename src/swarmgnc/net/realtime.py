@@ -194,6 +194,8 @@ class RobotNet:
         self.guidance_age = []
         self.ticks = 0
         self._g = None
+        if self.realtime:
+            self.link.connect(session)
         self._cpu0, self._wall0 = time.process_time(), time.monotonic()
 
     def publish(self, t: float, est, rec):
@@ -251,11 +253,7 @@ class RobotNet:
         got = inbox.latest(ls.guidance_key(), n * 10)
         if got is None and g is None:
             got = inbox.get(ls.guidance_key(), None, timeout, "the coordinator", n * 10)
-        if got is not None and self.link.cut(t):  # a link_lost fault: it never arrived
-            self.link.cut_messages += 1
-            got = None
-        elif got is not None:
-            self.link.heard(t)
+        got = self.link.arrived(t, got)  # (a link_lost fault: it never arrived)
         if got is not None:
             g = got[1].reshape(n, 10).copy()
             self._g = got[0]
@@ -276,6 +274,7 @@ class RobotNet:
                 "cpu_share": cpu / max(wall, 1e-9),
                 "network": {"latency_ms": self.network.default.latency_ms, "jitter_ms": self.network.default.jitter_ms,
                             "loss": self.network.default.loss, "seed": self.network.seed}})
+        self.link.close()
         self.neighbours.close()
 
 
