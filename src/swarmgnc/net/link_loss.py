@@ -26,8 +26,9 @@ import numpy as np
 from swarmgnc.core.errors import UserError
 from swarmgnc.net import lockstep as ls
 
-# a process's heartbeat, from a thread of its own: 20 a second, so 3 s of silence is 60 beats missed
-BEAT_PERIOD_S = 0.05
+# a process's heartbeat, from a thread of its own: 5 a second (MAVLink's HEARTBEAT is 1), so the default 3 s of
+# silence is 15 beats missed
+BEAT_PERIOD_S = 0.2
 
 
 def heartbeat_key(who: str) -> str:
