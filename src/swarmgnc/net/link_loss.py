@@ -103,12 +103,10 @@ class LinkWatch:
     """Robot ``rid``'s end of the link: ``cut(t)``, and ``override(t, dt, me, g)`` at each guidance tick."""
 
     def __init__(self, engine, i: int):
-        from swarmgnc.mission.failsafe import LinkLoss
-
         self.engine, self.i = engine, i
         self.rid = engine.team.ids[i]
         self.windows = link_faults(engine.scenario, self.rid)
-        self.config = LinkLoss.of(engine.scenario)
+        self.config = engine.link_loss
         self.heard_t = 0.0  # simulated time of the last guidance message that got through
         self.cut_messages = 0
         self.task = None
@@ -147,15 +145,10 @@ class LinkWatch:
     def override(self, t: float, dt: float, me, g):
         """The guidance message ``g`` (n, 10: p_tar, v_tar, hold, responsive, ground mode, armed) in force: as
         it came, or, once nothing has come for ``timeout_s``, a copy with the failsafe task's row ``i``."""
-        from swarmgnc.mission.failsafe import LinkLossTask
-
         if self.task is None:
             if t - self.heard_t < self.config.timeout_s - 1e-9:
                 return g
-            i = self.i
-            home = self.engine.world.initial_pose(self.engine.scenario.robots[i])[0]
-            self.task = LinkLossTask(self.rid, home, self.config, flies=bool(self.engine.flies[i]),
-                                     ground_z=self.engine.ground_z)
+            self.task = self.engine.link_loss_task(self.rid)
             self.task.start(t, me)
             self.lost_t = t
         p_tar, v_tar = self.task.target(t, dt, me, {}, _drop)

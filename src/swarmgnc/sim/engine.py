@@ -358,12 +358,16 @@ class MissionEngine:
         ``link_lost`` event, its remaining work to its teammates (mission.reassign), and on its own computer the
         link-loss failsafe (mission.failsafe.LinkLossTask: hold, then return and land); its guidance and
         safety layer still run, so it stays a responder."""
+        self._lose(rid, t, states, "link_lost", dict(info, failsafe="link_loss"), self.link_loss_task(rid))
+
+    def link_loss_task(self, rid):
+        """Robot ``rid``'s link-loss failsafe (mission.failsafe.LinkLossTask), home at its launch point; the
+        engine's and a real-time robot process's (net.link_loss.LinkWatch)."""
         from swarmgnc.mission import failsafe
 
         i = self.index[rid]
         home = self.world.initial_pose(self.scenario.robots[i])[0]
-        self._lose(rid, t, states, "link_lost", dict(info, failsafe="link_loss"), failsafe.LinkLossTask(
-            rid, home, self.link_loss, flies=bool(self.flies[i]), ground_z=self.ground_z))
+        return failsafe.LinkLossTask(rid, home, self.link_loss, flies=bool(self.flies[i]), ground_z=self.ground_z)
 
     def _lose(self, rid, t, states, kind, info, failsafe_task):
         from swarmgnc.mission import reassign
