@@ -113,3 +113,30 @@ def test_absent_counts_are_zero_and_a_run_without_finite_tasks_can_succeed():
     engine._has_finite = False  # hover/track only: nothing to complete
     v = metrics.outcome(engine, record)
     assert v["success"] is True and v["completed"] is None and v["crashes"] == 0 and v["below_ground"] == 0
+
+
+def test_a_companion_run_behind_the_wall_clock_says_so_in_its_headline():
+    """A run with bound vehicles whose clock slipped (mavlink.companion): still ok, the slip named after the
+    safety counts and kept in metrics.json."""
+    slips = [Event(8.0, "", "behind_wall_clock", {"behind_s": 0.7, "total_s": 0.7}),
+             Event(9.5, "", "behind_wall_clock", {"behind_s": 1.6, "total_s": 2.3})]
+    engine, record = _fake(slips)
+    v = metrics.outcome(engine, record)
+    assert v["status"] == "ok" and v["behind_wall_clock_s"] == 2.3
+    assert v["headline"] == ("OK: completed in 20.0 s, 0 collisions, 0 crashes; behind the wall clock 2 times "
+                             "(2.3 s slipped: the bound vehicles flew on)")
+    assert "behind_wall_clock_s" not in metrics.outcome(*_fake([]))
+
+
+def test_the_wall_pacer_counts_the_time_it_gave_up():
+    import time
+
+    from swarmgnc.mavlink.pacing import WallPacer
+
+    pacer = WallPacer(speed=2.0, max_lag_s=0.1)
+    pacer.wait(0.0, [], None)            # anchors
+    pacer.wait(0.1, [], None)            # due 0.05 s later: waits for it
+    assert pacer.overruns == 0
+    time.sleep(0.4)                      # a stall: 0.2 (simulated) was due 0.1 s after the anchor
+    pacer.wait(0.2, [], None)
+    assert pacer.overruns == 1 and 0.25 < pacer.slipped_s < 1.0

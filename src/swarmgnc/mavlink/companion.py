@@ -20,7 +20,10 @@ the run's record see of it. Two pieces, so that the engine is unchanged:
   autopilot's, and swarmgnc lets go when that switches it to RTL or LAND), and it paces the run to the
   wall clock at ``speed`` × real time (a companion run is always paced: setpoints and telemetry are wall-clock
   traffic). The external vehicle's own clock must run at the same speed (PX4 SITL's or a ``swarmgnc run
-  --mavlink`` vehicle's ``--speed``; a real drone: 1), or velocities and positions would disagree.
+  --mavlink`` vehicle's ``--speed``; a real drone: 1), or velocities and positions would disagree. A run that
+  falls over half a second behind the wall clock (a stalled or overloaded machine) slips its clock and says so
+  (a ``behind_wall_clock`` event each time, named in the headline): the vehicles flew on meanwhile, so to the
+  guidance they moved faster than they did, and its loop around them is no longer the one it was tuned for.
 """
 from __future__ import annotations
 
@@ -38,6 +41,8 @@ from swarmgnc.vehicles.battery import LEVEL_NAMES, BatteryParams
 # wall seconds a bound vehicle has to say HEARTBEAT and send a position before the run starts
 READY_TIMEOUT_S = 30.0
 LANDING_PHASES = ("descend", "landed")
+# the event of a tick that came over WallPacer.max_lag_s late: this run's clock slipped behind the bound vehicles'
+BEHIND = "behind_wall_clock"
 
 
 def bound_robots(scenario) -> list:
@@ -108,8 +113,11 @@ class CompanionRun:
     ``engine.team``, then at every tick reads the links, watches their heartbeats and paces the run."""
 
     def __init__(self, engine, speed: float = 1.0, ready_timeout_s: float = READY_TIMEOUT_S, out=sys.stdout):
+        from swarmgnc.sim.warmup import compile_route_kernels
+
         self.engine, self.out = engine, out
         self.links: dict[int, CompanionLink] = {}
+        compile_route_kernels(engine)  # before any vehicle is flown: not when its route begins
         try:
             for i, spec in enumerate(engine.scenario.robots):
                 if spec.link is None:
@@ -150,7 +158,12 @@ class CompanionRun:
                 self._let_go(engine, i, ln, t, "link_lost", f"no HEARTBEAT for {ln.silent_s():.1f} s")
             elif (mode := ln.taken_over()) is not None:
                 self._let_go(engine, i, ln, t, "taken_over", f"switched to {mode.name} by someone else")
+        overruns, slipped = self.pacer.overruns, self.pacer.slipped_s
         self.pacer.wait(t, list(self._by_fd), lambda fd: self._by_fd[fd].poll())
+        if self.pacer.overruns > overruns:
+            # the bound vehicles flew on in real time meanwhile: to this run they moved faster than they did
+            engine.bus.publish_event(Event(t, "", BEHIND, {"behind_s": self.pacer.slipped_s - slipped,
+                                                             "total_s": self.pacer.slipped_s}))
 
     def _link_back(self, engine, i: int, ln: CompanionLink, t: float) -> None:
         """HEARTBEATs again after a ``link_lost``: re-take the vehicle (``link_retaken``: the tasks it had left
@@ -202,7 +215,8 @@ class CompanionRun:
         if self.links:
             self._say("companion: counts " + json.dumps({ln.rid: ln.counts for ln in self.links.values()}))
             if hasattr(self, "pacer"):
-                self._say(f"companion: {self.pacer.overruns} times behind the wall clock by > {self.pacer.max_lag_s} s")
+                self._say(f"companion: {self.pacer.overruns} times behind the wall clock by > {self.pacer.max_lag_s} s"
+                          f" ({self.pacer.slipped_s:.1f} s of wall time slipped)")
         for ln in self.links.values():
             ln.close()
         self.links = {}

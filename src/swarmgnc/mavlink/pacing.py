@@ -16,6 +16,7 @@ class WallPacer:
         self.speed, self.max_lag_s = float(speed), float(max_lag_s)
         self.anchor = None   # (wall time, simulated time) the pacing counts from
         self.overruns = 0
+        self.slipped_s = 0.0  # wall seconds given up at the overruns (the run's clock is behind by as much)
 
     def due(self, t: float) -> float:
         wall0, t0 = self.anchor
@@ -26,6 +27,7 @@ class WallPacer:
         if self.anchor is None or now - self.due(t) > self.max_lag_s:
             if self.anchor is not None:
                 self.overruns += 1
+                self.slipped_s += now - self.due(t)
             self.anchor = (now, t)
             return
         while True:

@@ -250,6 +250,7 @@ def outcome(engine, record) -> dict:
         bits.append(f"{len(blocked_ids)} blocked (" + _listed(items) + ")")
     if completed is False and not interrupted:
         bits.append("not completed")
+    behind = [e for e in events if e.kind == "behind_wall_clock"]  # a companion run's clock slipped (mavlink.companion)
     if status == "ok":
         done = getattr(engine, "done_at", None)
         head = "OK: " + (f"completed in {done:.1f} s" if completed and done is not None else "ran to its end") + \
@@ -258,12 +259,17 @@ def outcome(engine, record) -> dict:
         head = "INTERRUPTED" + (": " + ", ".join(bits) if bits else "")
     else:
         head = ("UNSAFE: " if status == "unsafe" else "FAILED: ") + ", ".join(bits)
+    if behind:
+        head += (f"; behind the wall clock {_plural(len(behind), 'time')} ({behind[-1].data['total_s']:.1f} s slipped"
+                 ": the bound vehicles flew on)")
     out = {"success": status == "ok", "status": status, "exit_status": EXIT_STATUS[status],
            "collisions": n_coll, "obstacle_collisions": n_obst, "crashes": n_crash, "below_ground": below,
            "blocked": len(blocked_ids), "deadlocks": len(deadlocks), "completed": completed,
            "interrupted": interrupted, "headline": head}
     if lost:   # only then: the metrics of a run without bound robots stay as they were
         out["lost"] = sorted({e.robot_id for e in lost})
+    if behind:
+        out["behind_wall_clock_s"] = behind[-1].data["total_s"]
     return out
 
 

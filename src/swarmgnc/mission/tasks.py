@@ -529,6 +529,11 @@ class RouteBatch:
         return p_tar, v_tar
 
 
+def compile_route_kernel() -> None:
+    """Compile (or load from the cache) ``route_tick`` before a run's route tasks start (no task at all)."""
+    RouteBatch().targets([], 0.0, 0.02, np.zeros((0, 3)), None)
+
+
 def _grown(a, used, need):
     """``a`` if it has ``need`` rows, else a copy of its first ``used`` rows with room for twice as many."""
     if need <= len(a):

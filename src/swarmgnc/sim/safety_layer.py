@@ -186,6 +186,12 @@ def _crossing_hits(xy, z, unit, r, band, cos_max, hit):
                         hit[b] = True
 
 
+def compile_crossing_kernel() -> None:
+    """Compile (or load from the cache) ``_crossing_hits`` before a run needs it (a lone point: nothing hit)."""
+    _crossing_hits(np.zeros((1, 2)), np.zeros(1), np.ones((1, 2)), LAYER_RANGE_M, LAYER_BAND_M, LAYER_CROSSING_COS,
+                   np.zeros(1, dtype=np.bool_))
+
+
 class AltitudeLayers:
     """Breaks the symmetric deadlocks of crossing drones before they form: a drone on a route with another
     drone nearby whose course opposes its own (cos < 0) moves to a layer half a metre above its route if its

@@ -96,8 +96,9 @@ def precompile(engine) -> bool:
 
 
 def compile_guidance(scenario, seed: int | None, ground: bool = False) -> None:
-    """Compile (or load from the cache) what one guidance tick of ``scenario`` calls, by running one on an
-    engine of its own with no robot advanced; ``ground``: the ground robots' fleet kernels too."""
+    """Compile (or load from the cache) what the guidance ticks of ``scenario`` call: one tick run on an engine
+    of its own with no robot advanced, and ``compile_route_kernels``; ``ground``: the ground robots' fleet kernels
+    too."""
     from swarmgnc.sim.engine import MissionEngine
 
     engine = MissionEngine(scenario, seed=seed)
@@ -105,6 +106,21 @@ def compile_guidance(scenario, seed: int | None, ground: bool = False) -> None:
         engine.team.compile({"ground"})
     engine.n_ticks = 0
     engine.run()
+    compile_route_kernels(engine)
+
+
+def compile_route_kernels(engine) -> None:
+    """Compile (or load) the kernels of ``engine``'s route tasks (waypoints, patrols, go-to) and of the altitude
+    layers of drones on them, if it has any: they start later, after a takeoff, and a compile then stalls the
+    run mid-flight (a real-time or companion run's vehicles fly on meanwhile)."""
+    from swarmgnc.mission.tasks import batchable, compile_route_kernel
+    from swarmgnc.sim.safety_layer import compile_crossing_kernel
+
+    queues = [*engine.queues.values(), *getattr(engine, "_finished", {}).values()]  # (before or after a run)
+    if any(batchable(tk) for queue in queues for tk in queue):
+        compile_route_kernel()
+        if engine.safety is not None:
+            compile_crossing_kernel()
 
 
 def _child(argv: list[str]) -> int:
