@@ -510,8 +510,17 @@ def _tls_router(ids, cert_dir: str, logs: Path):
 
 
 def launch(args) -> int:
+    from swarmgnc.net.link_loss import refuse_in_lockstep
+    from swarmgnc.sim import warmup
+
     sc = scenario_for(args.scenario, args.duration)
+    if not args.realtime:
+        refuse_in_lockstep(sc)  # before anything starts
     ids = [r.id for r in sc.robots]
+    t_compile = time.perf_counter()
+    if warmup.compile_processes(sc, args.seed) and not args.quiet:
+        print(f"{sc.name}: compiled the processes' kernels first (a cold cache), "
+              f"{time.perf_counter() - t_compile:.1f} s", flush=True)
     logs = Path(tempfile.mkdtemp(prefix="swarmgnc-launch-"))
     router = None
     if args.tls:  # every process a client of a TLS router with the access control (docs/network.md, Security)

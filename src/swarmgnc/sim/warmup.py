@@ -123,6 +123,31 @@ def compile_route_kernels(engine) -> None:
             compile_crossing_kernel()
 
 
+def compile_processes(scenario, seed: int | None) -> bool:
+    """``launch`` on a cold cache: compile once what its processes run before any of them starts — the split
+    team's kernels (the simulator's plants and sensors, each robot's onboard GNC: ``sim.split``) in this
+    process, one guidance tick's in a second one (``CompileAlongside``, with two cores) — else every robot
+    process compiles the same kernels at the same time. True if it compiled."""
+    from swarmgnc.sim.engine import MissionEngine
+    from swarmgnc.sim.split import SplitTeam
+
+    if jit.CACHE_DIR is None or not jit.cache_is_cold():
+        return False
+    helper = CompileAlongside(scenario, seed, ground=False) if _free_cores() >= 2 else None
+    try:
+        engine = MissionEngine(scenario, seed=seed, team_class=SplitTeam)  # builds (compiles) the split's kernels
+    except BaseException:
+        if helper is not None:
+            helper.close()
+        raise
+    if helper is not None:
+        helper.wait()
+    engine.n_ticks = 1  # a period of every robot split in two, and the guidance (from the cache if the helper ran)
+    engine.run()
+    compile_route_kernels(engine)
+    return True
+
+
 def _child(argv: list[str]) -> int:
     from pathlib import Path
 
