@@ -243,6 +243,39 @@ def test_land_elsewhere_flies_there_first_then_waits_for_a_clear_pad():
         assert v_tar[2] == 0.0 and p_tar[2] == pytest.approx(-3.0)
 
 
+def test_land_on_a_spot_a_robot_stands_on_moves_aside_after_waiting_or_says_blocked():
+    """A landing whose column stays busy (a robot landed on the spot: it will not move) waits LAND_WAIT_S, then
+    lands at the nearest free spot, away from the occupant (``landing_moved``); with every spot around taken
+    it says ``blocked`` once and goes on waiting."""
+    task = F.LandTask("d1")
+    robot = _Robot((0.0, 0.0, -4.0), armed=True, landed=False, v_max_z=2.0)
+    parked = _me((-0.3, 0.0, 0.0), rid="d2", landed=True)
+
+    class Team(dict):  # the states as the engine gives them: the robot's own, fresh each tick
+        def items(self):
+            return [("d1", robot.me(0.0)), ("d2", parked)]
+
+    ev = _Events()
+    log = _run(task, robot, 60.0, emit=ev, states=Team(d2=parked))
+    moved = [e for e in ev if e.kind == "landing_moved"]
+    assert task.done and len(moved) == 1 and "d2 below" in moved[0].data["why"]
+    assert moved[0].t == pytest.approx(F.LAND_WAIT_S, abs=2 * DT)
+    # it held its height while it waited, then came down 3 clear radii from where it was, away from d2
+    assert all(abs(r[1][2] + 4.0) < 0.05 for r in log if r[0] < moved[0].t)
+    assert robot.p[:2] == pytest.approx([3.0, 0.0], abs=0.3) and robot.landed
+    # a spot ringed by parked robots: no free spot at 3 or 6 radii, so blocked, said once
+    ring = {f"p{r:g}-{k}": _me((r * math.cos(k * math.pi / 4), r * math.sin(k * math.pi / 4), 0.0),
+                               rid=f"p{r:g}-{k}", landed=True) for r in (0.0, 3.0, 6.0) for k in range(8)}
+    task = F.LandTask("d1")
+    me = _me((0.0, 0.0, -4.0), armed=True)
+    task.start(0.0, me)
+    ev = _Events()
+    for k in range(int(3 * F.LAND_WAIT_S / DT)):
+        p_tar, v_tar = task.target(k * DT, DT, me, {"d1": me, **ring}, ev)
+        assert v_tar[2] == 0.0
+    assert [e.kind for e in ev].count("blocked") == 1 and not any(e.kind == "landing_moved" for e in ev)
+
+
 def test_land_on_estimates_that_put_it_underground_still_descends_until_landed():
     # the estimate says 0.3 m below the ground while the robot is still in the air: keep going down
     task = F.LandTask("d1")

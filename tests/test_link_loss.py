@@ -57,6 +57,32 @@ def test_a_land_action_lands_where_it_is_and_bad_settings_are_refused(tmp_path):
             load_scenario(str(link_survey(tmp_path / "b.yaml", 6.0, 30.0, bad)))
 
 
+def test_a_cut_shorter_than_the_timeout_is_no_link_loss(tmp_path):
+    """The link heard again within timeout_s (3 s): nobody notices, d2 flies its own lane to the end."""
+    path = link_survey(tmp_path / "s.yaml", 6.0, 120.0)
+    path.write_text(path.read_text().replace("at_s: 6.0}", "at_s: 6.0, for_s: 2.5}"))
+    engine = MissionEngine(load_scenario(str(path)))
+    m = mission_metrics.compute(engine, engine.run())
+    assert "robots_lost" not in m and m["outcome"]["status"] == "ok" and m["robots"]["d2"]["completed"]
+
+
+def test_a_generated_ring_with_two_links_cut_at_once_fails_safe():
+    """One case of benchmarks/link_loss_random.py (seed 14, case 3): six drones 2.3 km from the origin in a
+    ring, crossing at its centre; d1's and d3's links cut at the same instant in the takeoff. Both return to
+    their launch points, which are two teammates' destinations: those land beside them (``landing_moved``),
+    where they used to hover above them for ever."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import link_loss_random as battery
+
+    case = battery.generate(14, 3)
+    assert case["layout"] == "ring" and len(case["scenario"]["robots"]) == 6 and case["plan"]["together"]
+    got = battery.run_case(case)
+    assert battery.verdict(case, got) == []
+    assert sorted(got["cut_at"]) == ["d1", "d3"] and len(set(got["cut_at"].values())) == 1
+
+
 def test_lockstep_processes_refuse_a_link_loss_in_one_line(tmp_path):
     path = link_survey(tmp_path / "s.yaml", 6.0, 10.0)
     got = cli("launch", str(path), "--quiet", "--out", str(tmp_path / "run"), "--timeout", "30", timeout=120)

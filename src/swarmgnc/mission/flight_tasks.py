@@ -43,6 +43,10 @@ COLUMN_MARGIN_M = 0.5  # a robot this much higher than a drone on the ground is 
 AHEAD_M = 0.3  # a robot further ahead of its vertical carrot than this takes the carrot with it
 FLIGHT_ABOVE_M = 0.5  # the ground row comes on above H_min (0.3 m) + 0.2 m
 RTL_ACCEPT_M = 2.0  # the return is home within this horizontally (PX4's NAV_ACC_RAD idea; its default is 10 m)
+# a landing that has waited this long on a robot in its column (one landed on its spot, one holding below it)
+# moves over to the nearest free spot LAND_ASIDE_RADII × its clear radius away, rather than hover for ever
+LAND_WAIT_S = 5.0
+LAND_ASIDE_RADII = (3.0, 6.0)
 
 FLIGHT_PHASE_KINDS = ("takeoff", "land", "return_to_launch", "companion_loss", "link_loss")
 
@@ -79,9 +83,15 @@ def _column_busy(me: StateEstimate, states, xy, radius: float, below: bool) -> b
     """Another robot (not crashed) within ``radius`` horizontally of ``xy`` and in the column the drone is about
     to fly through: below it (a descent), or above it and in the air (a climb; robots standing beside it on
     the ground do not count, so two drones parked close together do not wait for each other for ever)."""
+    return bool(_in_column(me, states, xy, radius, below))
+
+
+def _in_column(me: StateEstimate, states, xy, radius: float, below: bool) -> list:
+    """The ids of the robots ``_column_busy`` finds (in the order of ``states``)."""
     if radius <= 0 or not states:
-        return False
+        return []
     z = me.position[2]
+    found = []
     for rid, other in states.items():
         if rid == me.robot_id or getattr(other, "crashed", False):
             continue
@@ -89,8 +99,23 @@ def _column_busy(me: StateEstimate, states, xy, radius: float, below: bool) -> b
         if math.hypot(q[0] - xy[0], q[1] - xy[1]) >= radius:
             continue
         if (q[2] > z) if below else (q[2] < z - COLUMN_MARGIN_M and not getattr(other, "landed", False)):
-            return True
-    return False
+            found.append(rid)
+    return found
+
+
+def free_landing_spot(me: StateEstimate, states, xy, radius: float, occupants):
+    """The nearest spot to ``xy`` whose column below ``me`` is free: eight directions at each of
+    ``LAND_ASIDE_RADII`` × ``radius``, the first pointing away from the occupants; None if none is."""
+    xy = _vec(xy)[:2]
+    away = xy - np.mean([_vec(states[rid].position)[:2] for rid in occupants], axis=0) if occupants else np.zeros(2)
+    a0 = math.atan2(away[1], away[0]) if np.hypot(*away) > 1e-6 else 0.0
+    for k_r in LAND_ASIDE_RADII:
+        for k in (0, 1, -1, 2, -2, 3, -3, 4):
+            a = a0 + k * math.pi / 4
+            spot = xy + k_r * radius * np.array([math.cos(a), math.sin(a)])
+            if not _in_column(me, states, spot, radius, below=True):
+                return spot
+    return None
 
 
 class _Quiet:
@@ -174,6 +199,8 @@ class _Descent:
         self.clear_radius_m = clear_radius_m
         self.z_c = None
         self.landed_for = 0.0
+        self.waited = 0.0  # how long the column below has been busy, without a break
+        self.below = []    # who was in it at the last step
         self.done = False
 
     def step(self, dt, me, states):
@@ -194,8 +221,12 @@ class _Descent:
         self.elapsed += dt
         if self.ramp_s > 0:
             v *= min(1.0, self.elapsed / self.ramp_s)
-        if _column_busy(me, states, self.xy, self.clear_radius_m, below=True):
+        self.below = _in_column(me, states, self.xy, self.clear_radius_m, below=True)
+        if self.below:
             v = 0.0  # someone is below in the landing column: wait
+            self.waited += dt
+        else:
+            self.waited = 0.0
         if p[2] > self.z_c + AHEAD_M:  # well below the carrot: it does not pull the robot back up
             self.z_c = float(p[2]) - AHEAD_M
         lag = self.z_c - p[2]
@@ -297,10 +328,35 @@ class LandTask(FlightTask):
                 return p_tar, v_tar
         self._phase(t, emit, "descend" if not me.landed else "landed")
         p_tar, v_tar, self.ground_mode = self.descent.step(dt, me, states)
+        if self.descent.waited >= LAND_WAIT_S and not me.landed:
+            self._move_aside(t, me, states, emit)
         if self.descent.done:
             self.wants_armed = False
             self.finish(t, emit)
         return p_tar, v_tar
+
+
+    def _move_aside(self, t, me, states, emit) -> None:
+        """The column below has been busy for LAND_WAIT_S: land at the nearest free spot instead (a
+        ``landing_moved`` event), or say ``blocked`` once if there is none (and go on waiting)."""
+        below = list(self.descent.below)
+        spot = free_landing_spot(me, states, self.descent.xy, self.clear_radius_m, below)
+        if spot is None:
+            if not getattr(self, "_said_blocked", False):
+                self._said_blocked = True
+                emit(Event(t, self.robot_id, "blocked", {"where": [float(x) for x in self.position], "task": self.kind,
+                                                         "why": f"no free landing spot ({', '.join(below)} below)"}))
+            self.descent.waited = 0.0
+            return
+        old = self.descent.xy.copy()
+        p = _vec(me.position)
+        self.position = np.array([spot[0], spot[1], self.ground_z])
+        self.approach = T.GotoTask(self.robot_id, [spot[0], spot[1], p[2]], self.approach_speed,
+                                   tolerance=self.tolerance_m)
+        self.approach.start(t, me)
+        self.descent = _Descent(spot, self.speeds, self.ground_z, self.landed_hold_s, self.clear_radius_m)
+        emit(Event(t, self.robot_id, "landing_moved", {"from": [float(x) for x in old], "to": [float(x) for x in spot],
+                                                       "why": f"{', '.join(below)} below for {LAND_WAIT_S:g} s"}))
 
 
 class ReturnToLaunchTask(FlightTask):

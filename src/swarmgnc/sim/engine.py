@@ -90,9 +90,13 @@ class MissionEngine:
         from swarmgnc.mission.failsafe import LinkLoss
 
         self.link_loss = LinkLoss.of(sc)
-        # (time due, robot, fault): a link loss is noticed by both ends once nothing was heard for its timeout
-        self.faults_due = sorted(((f.at_s + (self.link_loss.timeout_s if f.type == "link_lost" else 0.0), f.robot, f)
-                                  for f in sc.faults), key=lambda x: x[0])
+        # (time due, robot, fault): a link loss is noticed by both ends once nothing was heard for its timeout; a
+        # cut shorter than that is never noticed (the link is heard again before the timeout)
+        timeout = self.link_loss.timeout_s
+        self.faults_due = sorted(((f.at_s + (timeout if f.type == "link_lost" else 0.0), f.robot, f)
+                                  for f in sc.faults
+                                  if not (f.type == "link_lost" and f.for_s is not None and f.for_s < timeout)),
+                                 key=lambda x: x[0])
 
     # ------------------------------------------------------------------------------------ set-up
     def _build_tasks(self):
