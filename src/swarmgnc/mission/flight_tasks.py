@@ -306,6 +306,7 @@ class LandTask(FlightTask):
         self.clear_radius_m = float(clear_radius_m)
         self.approach = None  # a GotoTask to above the landing point, if it is elsewhere
         self.descent = None
+        self._said_blocked = False  # a landing with no free spot says so once
 
     def start(self, t, me):
         super().start(t, me)
@@ -342,7 +343,7 @@ class LandTask(FlightTask):
         below = list(self.descent.below)
         spot = free_landing_spot(me, states, self.descent.xy, self.clear_radius_m, below)
         if spot is None:
-            if not getattr(self, "_said_blocked", False):
+            if not self._said_blocked:
                 self._said_blocked = True
                 emit(Event(t, self.robot_id, "blocked", {"where": [float(x) for x in self.position], "task": self.kind,
                                                          "why": f"no free landing spot ({', '.join(below)} below)"}))
