@@ -166,8 +166,7 @@ def test_commands_with_out_on_a_file(tmp_path, capsys, argv):
 
 
 def test_quad_compare_too_fast_for_its_circle(tmp_path, capsys):
-    """Was RuntimeError("too few scored samples: increase --laps") with a traceback and status 1; now refused
-    before anything flies (it used to compile and fly every controller first)."""
+    """Was RuntimeError("too few scored samples: increase --laps") with a traceback and status 1."""
     one_line_error(capsys, ["experiment", "quad-compare", "--speeds", "1000", "--radius", "0.3", "--laps", "2",
                             "--quiet", "--out", str(tmp_path / "qc")], "--speeds", "1000 m/s", "scored samples")
 

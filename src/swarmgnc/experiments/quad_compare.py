@@ -87,25 +87,6 @@ def add_arguments(p):
                    help="worker processes for --seeds (results do not depend on it; default: %(default)s)")
 
 
-MIN_SCORED = 10
-
-
-def too_few_scored(speed, radius, n) -> UserError:
-    return UserError(f"--speeds: {speed:g} m/s on a {radius:g} m circle leaves {n} scored samples "
-                     f"(at least {MIN_SCORED}); lower the speed or raise --radius or --laps")
-
-
-def check_scored_samples(speeds, radius, laps):
-    """Refuse, before anything flies, a speed whose scored laps would last fewer than MIN_SCORED log samples."""
-    from swarmgnc.sim.quad_loop import QuadSimConfig
-
-    log_hz = QuadSimConfig().log_hz
-    for speed in speeds:
-        n = int((laps - 1) * 2 * math.pi * radius / speed * log_hz)
-        if n < MIN_SCORED:
-            raise too_few_scored(speed, radius, n)
-
-
 def run_one(controller: str, speed: float, radius: float, height: float, laps: int, preset: str,
             state_source: str, seed: int):
     """Fly one configuration; returns (metrics dict, log)."""
@@ -127,8 +108,9 @@ def run_one(controller: str, speed: float, radius: float, height: float, laps: i
         return crashed_metrics(sim, log), log
     gamma = log.gamma
     scored = (gamma >= lap_len) & (gamma <= laps * lap_len)
-    if scored.sum() < MIN_SCORED:
-        raise too_few_scored(speed, radius, int(scored.sum()))
+    if scored.sum() < 10:
+        raise UserError(f"--speeds: {speed:g} m/s on a {radius:g} m circle leaves {int(scored.sum())} scored samples "
+                        f"(at least 10); lower the speed or raise --radius or --laps")
     m = tracking_metrics(log.p[scored], log.v[scored], log.p_ref[scored], log.v_ref[scored])
     m["max_error_xy_m"] = float(np.max(np.linalg.norm((log.p - log.p_ref)[scored, :2], axis=1)))
     m["saturated_fraction"] = float(np.mean(log.saturated[scored]))
@@ -327,7 +309,6 @@ def run(out, speeds=(1.0, 3.0, 4.0), radius=1.5, height=None, laps=3, preset="ae
     height = flight_height(height, state_source)
     if laps < 2:
         raise UserError("--laps: needs at least 2 (the first lap is not scored)")
-    check_scored_samples(speeds, radius, laps)
     if seeds > 1:
         return run_seeds(out, speeds, radius, height, laps, preset, state_source, seed, seeds, jobs, quiet)
     out_dir = prepare_out_dir(out)
