@@ -42,6 +42,8 @@ def test_launch_in_lockstep_writes_the_metrics_of_run(tmp_path):
     assert a["mission"]["simulated_s"] == pytest.approx(3.0)
     for name in ("summary.md", "report.html", "log.mcap"):
         assert (tmp_path / "launch" / name).stat().st_size > 0
+    logs = sorted(p.name for p in (tmp_path / "launch" / "logs").iterdir())  # each process's stderr, kept with the run
+    assert logs == ["coordinator.log", "robot-tracker.log", "robot-traveller.log", "robot-ugv.log", "sim.log"]
 
 
 def test_launch_through_a_tls_router_writes_the_metrics_of_run(tmp_path):
@@ -78,6 +80,7 @@ def _children(pid: int) -> list[int]:
 
 
 def test_a_terminated_launch_stops_its_processes(tmp_path):
+    import shutil
     import signal
     import subprocess
     import sys
@@ -93,7 +96,11 @@ def test_a_terminated_launch_stops_its_processes(tmp_path):
         assert len(kids) == 5
         launch.send_signal(signal.SIGTERM)
         status = launch.wait(timeout=30)
-        assert status == 130 and "interrupted" in launch.stderr.read()
+        said = launch.stderr.read()
+        assert status == 130 and "interrupted" in said
+        logs = Path(said.split("every process's log is in ", 1)[1].split()[0])  # kept, and said where
+        assert (logs / "sim.log").exists()
+        shutil.rmtree(logs)
         assert [k for k in kids if Path(f"/proc/{k}").exists()] == []  # stopped and reaped, none left orphaned
     finally:
         if launch.poll() is None:

@@ -20,6 +20,7 @@ passes, so a launch writes the metrics.json of ``swarmgnc run`` (tests/test_net_
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import socket
 import subprocess
@@ -524,7 +525,11 @@ def launch(args) -> int:
     logs = Path(tempfile.mkdtemp(prefix="swarmgnc-launch-"))
     router = None
     if args.tls:  # every process a client of a TLS router with the access control (docs/network.md, Security)
-        router, link = _tls_router(ids, args.tls, logs)
+        try:
+            router, link = _tls_router(ids, args.tls, logs)
+        except BaseException:  # nothing started: nothing to keep
+            shutil.rmtree(logs, ignore_errors=True)
+            raise
         serve_link, robot_link, coordinator_link = link["sim"], {rid: link[rid] for rid in ids}, link["coordinator"]
     else:  # peers on loopback, dialling the simulator
         hub = f"tcp/127.0.0.1:{_free_port()}"
@@ -549,46 +554,14 @@ def launch(args) -> int:
     t0 = time.perf_counter()
     previous = signal.signal(signal.SIGTERM, _interrupt)  # a `kill` of launch stops its processes as Ctrl-C does
     try:
-        for name, cmd in plan:
-            err = open(logs / (name.replace(" ", "-") + ".log"), "w")
-            procs.append((name, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err), err))
-            if name == "sim":
-                time.sleep(0.3)  # its port open before the others dial it
-        coord = procs[-1][1]
-        lost = set()  # robots whose process ended during the run: the simulator flies them (net.failover)
-        while coord.poll() is None:
-            for name, p, _ in procs[:-1]:
-                if p.poll() is not None and p.returncode != 0 and name not in lost:
-                    if name == "sim":
-                        raise UserError(f"launch: {name} exited with status {p.returncode}: {_tail(logs, name)}")
-                    lost.add(name)
-                    sys.stderr.write(f"launch: {name} exited with status {p.returncode} ({_tail(logs, name)}); "
-                                     f"the run goes on without it\n")
-            time.sleep(0.2)
-        if coord.returncode not in MISSION_STATUS:
-            raise UserError(f"launch: the coordinator exited with status {coord.returncode}: "
-                            f"{_tail(logs, 'coordinator')}")
-        deadline = time.monotonic() + args.timeout
-        for name, p, _ in procs[:-1]:
-            if name in lost:
-                continue
-            try:
-                p.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                raise UserError(f"launch: {name} did not stop after the run") from None
-            if p.returncode != 0:
-                raise UserError(f"launch: {name} exited with status {p.returncode}: {_tail(logs, name)}")
+        status = _run_processes(plan, logs, args, procs)
+    except UserError as e:  # the logs stay where they are, and the message says where
+        raise UserError(f"{e} (every process's log: {logs})") from None
+    except KeyboardInterrupt:
+        sys.stderr.write(f"launch: interrupted; every process's log is in {logs}\n")
+        raise
     finally:
-        for _, p, err in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for _, p, err in procs:
-            try:
-                p.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-            err.close()
+        _stop(procs)
         if router is not None:
             router.close()
         signal.signal(signal.SIGTERM, previous)
@@ -597,10 +570,72 @@ def launch(args) -> int:
         from swarmgnc.net.realtime import gather
 
         mode = gather(logs, [name for name, _ in plan], Path(out), args.speed)
+    kept = _keep_logs(logs, Path(out))
     if not args.quiet:
         print(f"{sc.name}: {len(ids)} robot processes, a simulator and a coordinator {mode}; "
-              f"{time.perf_counter() - t0:.1f} s wall; wrote {out}")
+              f"{time.perf_counter() - t0:.1f} s wall; wrote {out} (the processes' logs in {kept})")
+    return status
+
+
+def _run_processes(plan, logs: Path, args, procs: list) -> int:
+    """Start ``plan``'s processes (their stderr into ``logs``), wait for the coordinator, then for the others;
+    a robot process that dies is said and the run goes on (the simulator flies it). The coordinator's status."""
+    for name, cmd in plan:
+        err = open(logs / (name.replace(" ", "-") + ".log"), "w")
+        procs.append((name, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err), err))
+        if name == "sim":
+            time.sleep(0.3)  # its port open before the others dial it
+    coord = procs[-1][1]
+    lost = set()  # robots whose process ended during the run: the simulator flies them (net.failover)
+    while coord.poll() is None:
+        for name, p, _ in procs[:-1]:
+            if p.poll() is not None and p.returncode != 0 and name not in lost:
+                if name == "sim":
+                    raise UserError(f"launch: {name} exited with status {p.returncode}: {_tail(logs, name)}")
+                lost.add(name)
+                sys.stderr.write(f"launch: {name} exited with status {p.returncode} ({_tail(logs, name)}); "
+                                 f"the run goes on without it\n")
+        time.sleep(0.2)
+    if coord.returncode not in MISSION_STATUS:
+        raise UserError(f"launch: the coordinator exited with status {coord.returncode}: "
+                        f"{_tail(logs, 'coordinator')}")
+    deadline = time.monotonic() + args.timeout
+    for name, p, _ in procs[:-1]:
+        if name in lost:
+            continue
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            raise UserError(f"launch: {name} did not stop after the run") from None
+        if p.returncode != 0:
+            raise UserError(f"launch: {name} exited with status {p.returncode}: {_tail(logs, name)}")
     return coord.returncode
+
+
+def _stop(procs: list) -> None:
+    """SIGTERM to every process still running, SIGKILL to one that has not stopped 5 s later."""
+    for _, p, err in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for _, p, err in procs:
+        try:
+            p.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+        err.close()
+
+
+def _keep_logs(logs: Path, out: Path) -> Path:
+    """The processes' logs moved from their temporary folder into ``out/logs`` (where the run's files are), or
+    left where they are if the run wrote no folder."""
+    if not out.is_dir():
+        return logs
+    kept = out / "logs"
+    if kept.exists():
+        shutil.rmtree(kept)
+    shutil.move(str(logs), str(kept))
+    return kept
 
 
 def _tail(logs: Path, name: str) -> str:
