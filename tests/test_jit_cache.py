@@ -140,3 +140,33 @@ def test_editing_a_left_out_file_keeps_the_key(tmp_path):
     assert jit.source_key(tmp_path, skip=("net/",)) == k1
     (tmp_path / "kernel.py").write_text("x = 2\n")
     assert jit.source_key(tmp_path, skip=("net/",)) != k1
+
+
+RACER = """import sys, time
+from pathlib import Path
+import numpy as np
+from swarmgnc.core.parts import entry_point
+from swarmgnc.core.rotations import skew
+print("ready", flush=True)
+while not Path(sys.argv[1]).exists():
+    time.sleep(0.005)
+entry_point(skew, np.ones(3))
+print(sum(skew.stats.cache_misses.values()), sum(skew.stats.cache_hits.values()), flush=True)
+"""
+
+
+def test_processes_that_need_one_kernel_at_once_compile_it_once(tmp_path):
+    # two processes on an empty cache reach the same kernel together (a launch's robot processes): one compiles,
+    # the other waits for it and loads the machine code it saved
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), NUMBA_DISABLE_JIT="0")
+    go = tmp_path / "go"
+    racers = [subprocess.Popen([sys.executable, "-c", RACER, str(go)], env=env, stdout=subprocess.PIPE, text=True)
+              for _ in range(2)]
+    try:
+        assert [p.stdout.readline().strip() for p in racers] == ["ready", "ready"]
+        go.touch()
+        got = sorted(tuple(int(x) for x in p.communicate(timeout=300)[0].split()) for p in racers)
+    finally:
+        for p in racers:
+            p.kill()
+    assert got == [(0, 1), (1, 0)]  # (compiled, loaded from the cache) of each process

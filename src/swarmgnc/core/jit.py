@@ -165,6 +165,35 @@ def cache_is_cold() -> bool:
     return next(CACHE_DIR.rglob("*.nbi"), None) is None
 
 
+@contextlib.contextmanager
+def compile_lock(what: str):
+    """Held around compiling ``what`` (a kernel and its signature): other processes of this cache folder wait
+    for it and then load the machine code it saved, instead of compiling the same kernel at the same time
+    (a launch's robot processes, test workers, robots sharing one computer). An advisory ``flock`` on a file
+    in the cache folder, released by the system if the holder dies; no lock where there is no cache folder or
+    no ``fcntl``."""
+    try:
+        import fcntl
+    except ImportError:  # (not POSIX)
+        fcntl = None
+    if CACHE_DIR is None or fcntl is None:
+        yield
+        return
+    try:
+        folder = CACHE_DIR / "locks"
+        folder.mkdir(exist_ok=True)
+        handle = open(folder / (hashlib.sha256(what.encode()).hexdigest()[:24] + ".lock"), "a")
+    except OSError:  # a read-only cache folder: nothing to share either
+        yield
+        return
+    with handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def _cached(dispatcher):
     """Give a dispatcher the keyed on-disk cache (numba's ``cache=True`` would pick the file-keyed one)."""
     if isinstance(dispatcher, numba.core.dispatcher.Dispatcher):

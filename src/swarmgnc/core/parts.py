@@ -38,6 +38,8 @@ from numba.core.ir_utils import _add_alias, alias_func_extensions
 from numba.extending import intrinsic, overload
 from numba.np.arrayobj import make_array
 
+from swarmgnc.core import jit
+
 _JIT_OPTIONS = {"nogil": True}
 
 
@@ -207,7 +209,9 @@ def entry_point(kernel, *args):
         from numba import typeof
 
         sig = tuple(typeof(a) for a in args)
-        kernel.compile(sig)
+        if sig not in kernel.overloads:  # (compile() looks in the disk cache first: what another process saved)
+            with jit.compile_lock(f"{kernel.py_func.__module__}.{kernel.py_func.__qualname__}{sig}"):
+                kernel.compile(sig)
         call = _ENTRY_POINTS[key] = kernel.overloads[sig].entry_point
     return call
 
