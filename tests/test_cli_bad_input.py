@@ -168,7 +168,16 @@ def test_commands_with_out_on_a_file(tmp_path, capsys, argv):
 def test_quad_compare_too_fast_for_its_circle(tmp_path, capsys):
     """Was RuntimeError("too few scored samples: increase --laps") with a traceback and status 1."""
     one_line_error(capsys, ["experiment", "quad-compare", "--speeds", "1000", "--radius", "0.3", "--laps", "2",
-                            "--quiet", "--out", str(tmp_path / "qc")], "--speeds", "1000 m/s", "scored samples")
+                            "--controllers", "bs,pid", "--quiet", "--out", str(tmp_path / "qc")],
+                   "--speeds", "1000 m/s", "scored samples")
+
+
+@pytest.mark.parametrize("controllers, names", [("bs,lqr", ["--controllers", "unknown 'lqr'", "choose from"]),
+                                                 ("bs,se3", ["--controllers", "needs bs and pid", "missing pid"])])
+def test_quad_compare_controllers_it_cannot_fly(tmp_path, capsys, controllers, names):
+    one_line_error(capsys, ["experiment", "quad-compare", "--controllers", controllers, "--quiet",
+                            "--out", str(tmp_path / "qc")], *names)
+    assert not (tmp_path / "qc").exists()  # refused before anything is flown or written
 
 
 # ------------------------------------------------------------------------------------------- replay

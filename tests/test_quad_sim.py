@@ -110,8 +110,10 @@ def test_backstepping_still_ahead_on_estimated_state(tmp_path):
     """Outdoor sensors (IMU + magnetometer + GNSS + barometer through the filters) instead of mocap."""
     from swarmgnc.experiments import quad_compare
 
-    payload = quad_compare.run(tmp_path, speeds=(1.0, 3.0, 4.0), state_source="estimated", seed=1, quiet=True)
+    payload = quad_compare.run(tmp_path, speeds=(1.0, 3.0, 4.0), state_source="estimated", seed=1, quiet=True,
+                               controllers=("pid", "bs"))
     rows = {(r["controller"], r["speed_mps"]): r for r in payload["rows"]}
+    assert sorted(rows) == [(c, s) for c in ("bs", "pid") for s in (1.0, 3.0, 4.0)]  # only those asked for
     for speed in (1.0, 3.0, 4.0):
         b, p = rows[("bs", speed)], rows[("pid", speed)]
         assert b["finite"] and p["finite"] and 0 < b["nav_rmse_m"] < 5

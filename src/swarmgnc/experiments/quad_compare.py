@@ -51,6 +51,22 @@ PAPER = {
 }
 CONTROLLERS = ("bs", "pid", "pid_no_aff", "se3")
 BASELINES = ("pid", "pid_no_aff", "se3")  # compared with "bs", seed by seed
+REQUIRED = ("bs", "pid")  # the paper's comparison: every run flies these two
+
+
+def controllers_flown(names) -> tuple:
+    """``names`` (--controllers) checked and put in CONTROLLERS' order; a one-line error for an unknown name or
+    a list without BS and PID."""
+    names = [n.strip() for n in (names.split(",") if isinstance(names, str) else names)]
+    unknown = [n for n in names if n not in CONTROLLERS]
+    if unknown:
+        raise UserError(f"--controllers: unknown {', '.join(map(repr, unknown))} "
+                        f"(choose from {', '.join(CONTROLLERS)})")
+    missing = [n for n in REQUIRED if n not in names]
+    if missing:
+        raise UserError(f"--controllers: needs {' and '.join(REQUIRED)} (every baseline is compared with BS, and "
+                        f"the claims are BS against PID); missing {', '.join(missing)}")
+    return tuple(c for c in CONTROLLERS if c in names)
 METRICS = ("mse_xy", "mse_vxy", "mse_z", "mse_vz")
 # the paired comparisons: (row key, frame, metric) — against the truth and in the navigation frame
 COMPARED = (("mse_xy", "truth", "MSE_xy"), ("mse_vxy", "truth", "MSE_vxy"),
@@ -77,6 +93,8 @@ def add_arguments(p):
     p.add_argument("--height", type=positive_float, default=None,
                    help=f"flight height in m (default: {INDOOR_HEIGHT_M:g}; {OUTDOOR_HEIGHT_M:g} with "
                         f"--state-source estimated, whose height comes from GNSS)")
+    p.add_argument("--controllers", default=",".join(CONTROLLERS),
+                   help="comma-separated controllers flown, bs and pid always among them (default: %(default)s)")
     p.add_argument("--laps", type=positive_int, default=3,
                    help="laps flown; all but the first are scored (default: %(default)s, minimum 2)")
     add_quadrotor_options(p)
@@ -151,13 +169,14 @@ def is_crashed(run: dict) -> bool:
     return run.get("crashed", 0.0) > 0.0
 
 
-def run_seed(seed: int, speeds, radius, height, laps, preset, state_source, keep_logs=False):
+def run_seed(seed: int, speeds, radius, height, laps, preset, state_source, keep_logs=False,
+             controllers=CONTROLLERS):
     """Every controller at every speed with one seed: (rows, logs keyed by (controller, speed) or None).
 
     A module-level function so that a process pool can run it; a run depends only on its arguments."""
     rows, logs = [], {}
     for speed in speeds:
-        for ctrl in CONTROLLERS:
+        for ctrl in controllers:
             m, log = run_one(ctrl, speed, radius, height, laps, preset, state_source, seed)
             rows.append({"controller": ctrl, "speed_mps": speed, "seed": seed, **m})
             if keep_logs:
@@ -305,16 +324,18 @@ def claims(comparisons: list[dict], means: list[dict], state_source: str) -> lis
 
 
 def run(out, speeds=(1.0, 3.0, 4.0), radius=1.5, height=None, laps=3, preset="aero", state_source="mocap",
-        seed=0, quiet=False, seeds=1, jobs=1):
+        seed=0, quiet=False, seeds=1, jobs=1, controllers=CONTROLLERS):
     height = flight_height(height, state_source)
+    controllers = controllers_flown(controllers)
     if laps < 2:
         raise UserError("--laps: needs at least 2 (the first lap is not scored)")
     if seeds > 1:
-        return run_seeds(out, speeds, radius, height, laps, preset, state_source, seed, seeds, jobs, quiet)
+        return run_seeds(out, speeds, radius, height, laps, preset, state_source, seed, seeds, jobs, quiet,
+                         controllers)
     out_dir = prepare_out_dir(out)
     rows, logs = [], {}
     for speed in speeds:
-        for ctrl in CONTROLLERS:
+        for ctrl in controllers:
             m, log = run_one(ctrl, speed, radius, height, laps, preset, state_source, seed)
             row = {"controller": ctrl, "speed_mps": speed, **m}
             for key, val in PAPER.get((ctrl, speed), {}).items():
@@ -343,14 +364,15 @@ def _pool_init():
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
 
 
-def run_seeds(out, speeds, radius, height, laps, preset, state_source, first_seed, n_seeds, jobs, quiet):
+def run_seeds(out, speeds, radius, height, laps, preset, state_source, first_seed, n_seeds, jobs, quiet,
+              controllers=CONTROLLERS):
     """``run`` over seeds first_seed … first_seed + n_seeds − 1: seed means, paired comparisons, claims."""
     from functools import partial
 
     out_dir = prepare_out_dir(out)
     seed_list = list(range(first_seed, first_seed + n_seeds))
     task = partial(run_seed, speeds=list(speeds), radius=radius, height=height, laps=laps, preset=preset,
-                   state_source=state_source)
+                   state_source=state_source, controllers=controllers)
     # the first seed here, with its logs for the path figure; the others in order (pool.map keeps it)
     runs, logs = task(seed_list[0], keep_logs=True)
     rest = seed_list[1:]
@@ -367,7 +389,7 @@ def run_seeds(out, speeds, radius, height, laps, preset, state_source, first_see
     for seed_rows, _ in results:
         runs.extend(seed_rows)
     if not quiet:
-        print(f"  flew {len(runs)} runs ({n_seeds} seeds × {len(speeds)} speeds × {len(CONTROLLERS)} controllers)")
+        print(f"  flew {len(runs)} runs ({n_seeds} seeds × {len(speeds)} speeds × {len(controllers)} controllers)")
         if crash_line(runs):
             print("  " + crash_line(runs))
 
@@ -476,7 +498,7 @@ def plot_paths(path, logs, speeds):
     for ax, speed in zip(axes[0], speeds):
         ref = logs[("bs", speed)]
         top_view(ax, ref.p_ref[:, 0], ref.p_ref[:, 1], color="k", lw=1, ls="--", label="reference")
-        for ctrl in CONTROLLERS:
+        for ctrl in (c for c in CONTROLLERS if (c, speed) in logs):  # those flown
             log = logs[(ctrl, speed)]
             top_view(ax, log.p[:, 0], log.p[:, 1], lw=1, **CONTROLLER_STYLE[ctrl])
         ax.set_title(f"{speed:g} m/s")
@@ -513,5 +535,5 @@ def plot_paired(path, runs, comparisons, speeds):
 def run_cli(args) -> int:
     run(args.out, speeds=args.speeds, radius=args.radius, height=args.height, laps=args.laps,
         preset=args.preset, state_source=args.state_source, seed=args.seed, quiet=args.quiet,
-        seeds=args.seeds, jobs=args.jobs)
+        seeds=args.seeds, jobs=args.jobs, controllers=args.controllers)
     return 0
