@@ -170,3 +170,37 @@ def test_processes_that_need_one_kernel_at_once_compile_it_once(tmp_path):
         for p in racers:
             p.kill()
     assert got == [(0, 1), (1, 0)]  # (compiled, loaded from the cache) of each process
+
+
+HOLDER = """import sys, time
+from swarmgnc.core import jit
+print("started", flush=True)
+with jit.compile_lock("a kernel (float64,)"):
+    print("held", flush=True)
+    time.sleep(float(sys.argv[1]))
+"""
+
+
+def test_a_compile_lock_waits_for_its_holder_and_is_freed_when_the_holder_dies(tmp_path):
+    import select
+    import signal
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), NUMBA_DISABLE_JIT="0")
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, "600"], env=env, stdout=subprocess.PIPE, text=True)
+    waiter = None
+    try:
+        assert [holder.stdout.readline().strip() for _ in range(2)] == ["started", "held"]
+        waiter = subprocess.Popen([sys.executable, "-c", HOLDER, "0"], env=env, stdout=subprocess.PIPE, text=True)
+        assert waiter.stdout.readline().strip() == "started"
+        assert select.select([waiter.stdout], [], [], 2.0)[0] == []  # still waiting for the holder
+        holder.send_signal(signal.SIGKILL)  # dies holding it: the system lets go
+        t0 = time.monotonic()
+        assert waiter.stdout.readline().strip() == "held"
+        assert time.monotonic() - t0 < 30
+        assert waiter.wait(timeout=30) == 0
+    finally:
+        for p in (holder, waiter):
+            if p is not None and p.poll() is None:
+                p.kill()
+            if p is not None:
+                p.wait()
