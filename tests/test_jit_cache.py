@@ -156,20 +156,20 @@ print(sum(skew.stats.cache_misses.values()), sum(skew.stats.cache_hits.values())
 
 
 def test_processes_that_need_one_kernel_at_once_compile_it_once(tmp_path):
-    # two processes on an empty cache reach the same kernel together (a launch's robot processes): one compiles,
+    # four processes on an empty cache reach the same kernel together (a launch's robot processes): one compiles,
     # the other waits for it and loads the machine code it saved
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), NUMBA_DISABLE_JIT="0")
     go = tmp_path / "go"
     racers = [subprocess.Popen([sys.executable, "-c", RACER, str(go)], env=env, stdout=subprocess.PIPE, text=True)
-              for _ in range(2)]
+              for _ in range(4)]
     try:
-        assert [p.stdout.readline().strip() for p in racers] == ["ready", "ready"]
+        assert [p.stdout.readline().strip() for p in racers] == ["ready"] * 4
         go.touch()
         got = sorted(tuple(int(x) for x in p.communicate(timeout=300)[0].split()) for p in racers)
     finally:
         for p in racers:
             p.kill()
-    assert got == [(0, 1), (1, 0)]  # (compiled, loaded from the cache) of each process
+    assert got == [(0, 1), (0, 1), (0, 1), (1, 0)]  # (compiled, loaded from the cache) of each process
 
 
 HOLDER = """import sys, time
