@@ -157,7 +157,7 @@ print(sum(skew.stats.cache_misses.values()), sum(skew.stats.cache_hits.values())
 
 def test_processes_that_need_one_kernel_at_once_compile_it_once(tmp_path):
     # four processes on an empty cache reach the same kernel together (a launch's robot processes): one compiles,
-    # the other waits for it and loads the machine code it saved
+    # the others wait for it and load the machine code it saved
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), NUMBA_DISABLE_JIT="0")
     go = tmp_path / "go"
     racers = [subprocess.Popen([sys.executable, "-c", RACER, str(go)], env=env, stdout=subprocess.PIPE, text=True)
