@@ -52,6 +52,15 @@ PAPER = {
 CONTROLLERS = ("bs", "pid", "pid_no_aff", "se3")
 BASELINES = ("pid", "pid_no_aff", "se3")  # compared with "bs", seed by seed
 REQUIRED = ("bs", "pid")  # the paper's comparison: every run flies these two
+METRICS = ("mse_xy", "mse_vxy", "mse_z", "mse_vz")
+# the paired comparisons: (row key, frame, metric) — against the truth and in the navigation frame
+COMPARED = (("mse_xy", "truth", "MSE_xy"), ("mse_vxy", "truth", "MSE_vxy"),
+            ("nav_frame_mse_xy", "nav. frame", "MSE_xy"), ("nav_frame_mse_vxy", "nav. frame", "MSE_vxy"))
+CONFIDENCE = 0.95
+# a significant difference smaller than this fraction of the baseline's MSE is called small in the summary
+SMALL_FRACTION = 0.05
+INDOOR_HEIGHT_M = 1.2  # MATH_SPEC §10.1 (motion capture, truth)
+OUTDOOR_HEIGHT_M = 5.0  # the estimated source: several times the navigation's vertical error above the ground
 
 
 def controllers_flown(names) -> tuple:
@@ -67,15 +76,6 @@ def controllers_flown(names) -> tuple:
         raise UserError(f"--controllers: needs {' and '.join(REQUIRED)} (every baseline is compared with BS, and "
                         f"the claims are BS against PID); missing {', '.join(missing)}")
     return tuple(c for c in CONTROLLERS if c in names)
-METRICS = ("mse_xy", "mse_vxy", "mse_z", "mse_vz")
-# the paired comparisons: (row key, frame, metric) — against the truth and in the navigation frame
-COMPARED = (("mse_xy", "truth", "MSE_xy"), ("mse_vxy", "truth", "MSE_vxy"),
-            ("nav_frame_mse_xy", "nav. frame", "MSE_xy"), ("nav_frame_mse_vxy", "nav. frame", "MSE_vxy"))
-CONFIDENCE = 0.95
-# a significant difference smaller than this fraction of the baseline's MSE is called small in the summary
-SMALL_FRACTION = 0.05
-INDOOR_HEIGHT_M = 1.2  # MATH_SPEC §10.1 (motion capture, truth)
-OUTDOOR_HEIGHT_M = 5.0  # the estimated source: several times the navigation's vertical error above the ground
 
 
 def flight_height(height, state_source: str) -> float:
