@@ -554,7 +554,7 @@ def launch(args) -> int:
     t0 = time.perf_counter()
     previous = signal.signal(signal.SIGTERM, _interrupt)  # a `kill` of launch stops its processes as Ctrl-C does
     try:
-        status = _run_processes(plan, logs, args, procs)
+        status = _run_processes(plan, logs, args.timeout, procs)
     except UserError as e:  # the logs stay where they are, and the message says where
         raise UserError(f"{e} (every process's log: {logs})") from None
     except KeyboardInterrupt:
@@ -577,9 +577,10 @@ def launch(args) -> int:
     return status
 
 
-def _run_processes(plan, logs: Path, args, procs: list) -> int:
+def _run_processes(plan, logs: Path, timeout: float, procs: list) -> int:
     """Start ``plan``'s processes (their stderr into ``logs``), wait for the coordinator, then for the others;
-    a robot process that dies is said and the run goes on (the simulator flies it). The coordinator's status."""
+    a robot process that dies is said and the run goes on (the simulator flies it); the others must stop within
+    ``timeout`` s of the coordinator. The coordinator's status."""
     for name, cmd in plan:
         err = open(logs / (name.replace(" ", "-") + ".log"), "w")
         procs.append((name, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err), err))
@@ -599,7 +600,7 @@ def _run_processes(plan, logs: Path, args, procs: list) -> int:
     if coord.returncode not in MISSION_STATUS:
         raise UserError(f"launch: the coordinator exited with status {coord.returncode}: "
                         f"{_tail(logs, 'coordinator')}")
-    deadline = time.monotonic() + args.timeout
+    deadline = time.monotonic() + timeout
     for name, p, _ in procs[:-1]:
         if name in lost:
             continue
