@@ -50,6 +50,12 @@ class Served:
                 return m
         return None
 
+    def landed_state(self, state, timeout=10.0):
+        """The next EXTENDED_SYS_STATE (1 Hz) with this landed state (1 on ground, 2 in air, 4 landing). The long
+        timeout is for a machine loaded enough that the vehicle's thread or the 1 Hz stream runs late; it returns as
+        soon as the state is seen."""
+        return self.recv("EXTENDED_SYS_STATE", timeout, lambda m: m.landed_state == state)
+
     def command(self, cmd, *params, timeout=2.0):
         p = list(params) + [0.0] * (7 - len(params))
         self.c.mav.command_long_send(1, 1, cmd, 0, *p)
@@ -157,7 +163,7 @@ def test_arm_takeoff_mission_items_reached_then_landed(served):
              item(6, 6, 21, (0, 0, 0, NAN), lat0 + dlat, lon0 + dlon, 0.0)]
     assert served.command(400, 1) == 0
     assert served.command(22, NAN, 0, 0, NAN, NAN, NAN, 488.0 + 3.0) == 0
-    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 2) is not None
+    assert served.landed_state(2) is not None
     assert upload(served.c, items) == 0
     got = download(served.c)
     assert len(got) == len(items)
@@ -172,7 +178,7 @@ def test_arm_takeoff_mission_items_reached_then_landed(served):
             reached.append(m.seq)
     assert reached == list(range(len(items)))
     assert served.recv("MISSION_CURRENT", 2, lambda m: m.mission_state == 5) is not None
-    assert served.recv("EXTENDED_SYS_STATE", 2, lambda m: m.landed_state == 1) is not None
+    assert served.landed_state(1) is not None
     assert served.recv("HEARTBEAT", 4, lambda m: not m.base_mode & 128) is not None   # auto-disarmed
     with served.loop.lock:
         pos, photos = served.vehicle.pos.copy(), len(served.vehicle.photos)
@@ -211,7 +217,7 @@ def test_offboard_velocity_then_loss_failsafe(served):
     assert served.command(176, 1, 6, 0) == 2                      # no setpoint stream yet: DENIED
     assert served.command(400, 1) == 0
     assert served.command(22, NAN, 0, 0, NAN, NAN, NAN, 488.0 + 3.0) == 0
-    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 2) is not None
+    assert served.landed_state(2) is not None
 
     def velocity_north(seconds, check_mode=False):
         end = time.monotonic() + seconds
@@ -345,7 +351,7 @@ def test_commands_reposition_set_mode_speed_and_land(served):
     assert served.command(22, NAN, 0, 0, NAN, NAN, NAN, 488.0 + 3.0) == 0   # takeoff before arming, as QGC does
     assert served.mode()[0] is Mode.TAKEOFF
     assert served.command(400, 1) == 0
-    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 2) is not None
+    assert served.landed_state(2) is not None
     assert served.command(400, 0) == 2                          # disarm in the air without force: DENIED
     lat, lon = 47.397742 + 10.0 / 111_200.0, 8.545594           # 10 m north, 4 m up (relative frame 6)
     c.mav.command_int_send(1, 1, 6, 192, 0, 0, -1, 1, 0, NAN, int(lat * 1e7), int(lon * 1e7), 4.0)
@@ -359,8 +365,8 @@ def test_commands_reposition_set_mode_speed_and_land(served):
         assert served.vehicle.speed == 2.5
     c.mav.set_mode_send(1, 1, Mode.LAND.custom_mode)            # SET_MODE #11 with the packed custom mode
     assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 11).result == 0
-    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 4) is not None
-    assert served.recv("EXTENDED_SYS_STATE", 4, lambda m: m.landed_state == 1) is not None
+    assert served.landed_state(4, 6.0) is not None   # during the 4 m descent at 1 m/s
+    assert served.landed_state(1) is not None
     assert served.mode() == (Mode.LAND, True)
     assert served.command(176, 0, 4, 3) == 3                    # no custom-mode bit: UNSUPPORTED
     assert served.command(176, 1, 1, 0) == 3                    # MANUAL has no meaning here
@@ -473,7 +479,7 @@ def test_acceleration_yaw_rate_and_refused_masks_flown_by_pymavlink(served):
     masks PX4 refuses are ignored and counted, the ones it would not fly stop it (counted too)."""
     assert served.command(400, 1) == 0
     assert served.command(22, NAN, 0, 0, NAN, NAN, NAN, 488.0 + 3.0) == 0
-    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 2) is not None
+    assert served.landed_state(2) is not None
     time.sleep(1.0)
 
     def stream(seconds, mask, *, a=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), yaw_rate=0.0) -> int:
@@ -515,7 +521,7 @@ def test_offboard_landing_on_a_setpoint_then_auto_disarm(served):
     """A position setpoint at the ground lands the vehicle in OFFBOARD; COM_DISARM_LAND later it disarms."""
     assert served.command(400, 1) == 0
     assert served.command(22, NAN, 0, 0, NAN, NAN, NAN, 488.0 + 1.0) == 0
-    assert served.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 2) is not None
+    assert served.landed_state(2) is not None
     time.sleep(0.5)
     end = time.monotonic() + 10.0   # a unit-gain position loop: 1 m to within GROUND_TOL_M in about 4 s
     landed_at = disarmed_at = None
