@@ -519,6 +519,7 @@ class MissionEngine:
         self._finished = {}
         self._hold = np.full((n, 3), np.nan)  # where each idle robot holds (NaN: not holding)
         self._current = [None] * n
+        self._route_ends, self._route_ends_of = np.full((n, 2), np.nan), [None] * n  # (_goal_distance)
         self._next_check = np.zeros(n)  # every robot picks its first task at t = 0
         self._due = set()
         self._waiting_nav = set()
@@ -716,14 +717,16 @@ class MissionEngine:
 
     def _goal_distance(self, p, rows):
         """Horizontal distance from robots ``rows`` to the end of each one's current route task (inf without one)."""
-        out = np.full(len(rows), np.inf)
-        for k, i in enumerate(rows.tolist()):
-            route = getattr(self._current[i], "route", None)
-            if route is None or route.closed:
-                continue
-            end = route.points[-1]
-            out[k] = float(np.hypot(p[i, 0] - end[0], p[i, 1] - end[1]))
-        return out
+        ends, seen = self._route_ends, self._route_ends_of
+        for i in rows.tolist():  # the end (x, y) of each robot's route, looked up again when its route changes
+            task = self._current[i]
+            route = None if task is None else getattr(task, "route", None)
+            if route is not seen[i]:
+                seen[i] = route
+                ends[i] = np.nan if route is None or route.closed else route.points[-1, :2]
+        d = np.hypot(p[rows, 0] - ends[rows, 0], p[rows, 1] - ends[rows, 1])
+        d[np.isnan(d)] = np.inf
+        return d
 
     def _safety_inputs(self, states):
         """Who responds to the safety layer this tick, and each robot's ground mode (from its task)."""
