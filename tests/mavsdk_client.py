@@ -19,7 +19,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
 
-async def first(gen, timeout=5.0, cond=lambda x: True):
+async def first(gen, timeout=10.0, cond=lambda x: True):   # BATTERY_STATUS comes at 0.5 Hz
     async def go():
         async for x in gen:
             if cond(x):
@@ -73,7 +73,7 @@ async def autopilot(port: int):
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(cfg) as mavsdk:
         await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        yield await mavsdk.first_autopilot(10.0)
+        yield await mavsdk.first_autopilot(30.0)   # mavsdk_server started: seconds on a loaded machine
 
 
 async def main(port: int) -> dict:
@@ -110,13 +110,13 @@ async def main(port: int) -> dict:
         out["arm_s"] = await timed(action.arm())
         await action.set_takeoff_altitude(3.0)
         out["takeoff_s"] = await timed(action.takeoff())
-        await until(tel.in_air, lambda x: x, 5.0)
+        await until(tel.in_air, lambda x: x, 10.0)
         await asyncio.sleep(1.0)
         await mission.start_mission()
         out["progress"] = await follow_progress(mission, 15.0)
         out["finished"] = await mission.is_mission_finished()
         out["rtl_s"] = await timed(action.return_to_launch())
-        out["rtl_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.RETURN_TO_LAUNCH, 3.0)).name
+        out["rtl_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.RETURN_TO_LAUNCH, 10.0)).name
         await until(tel.in_air, lambda x: not x, 15.0)
         home = await first(tel.subscribe_position())
         out["landed_at"] = [(home.latitude_deg - lat0) * 111_200.0, home.relative_altitude_m]
@@ -131,7 +131,7 @@ async def offboard(port: int) -> dict:
         await action.arm()
         await action.set_takeoff_altitude(3.0)
         await action.takeoff()
-        p0 = await until(tel.position_velocity_ned, lambda p: p.position.down_m < -2.9, 5.0)
+        p0 = await until(tel.position_velocity_ned, lambda p: p.position.down_m < -2.9, 10.0)
         await off.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
         await asyncio.sleep(1.0)   # PX4 (and the endpoint) want a live stream before switching to OFFBOARD
         out["start_s"] = await timed(off.start())
@@ -140,7 +140,7 @@ async def offboard(port: int) -> dict:
         out["active"] = await off.is_active()
         p1 = await tel.position_velocity_ned()
         await off.stop()
-        out["mode_after"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.HOLD, 3.0)).name
+        out["mode_after"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.HOLD, 10.0)).name
         out["north_m"] = p1.position.north_m - p0.position.north_m
     return out
 

@@ -24,6 +24,9 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState
 from mavsdk_client import autopilot, first, follow_progress, item, timed, until
 
 M_PER_DEG = 111_200.0
+# an arm or a mode seen in the 1 Hz (simulated) HEARTBEAT: long for a run behind the wall clock on a loaded machine;
+# the wait ends as soon as it is seen
+MODE_S = 10.0
 
 
 def offset(lat0, lon0, north, east):
@@ -77,10 +80,10 @@ async def survey(port: int, speed: float) -> dict:
         await mission.upload_mission(MissionPlan(items))
         out["downloaded"] = len((await mission.download_mission()).mission_items)
         out["arm_s"] = await ready(tel, action, speed)
-        out["armed"] = await until(tel.armed, lambda x: x, 3.0)
+        out["armed"] = await until(tel.armed, lambda x: x, MODE_S)
         await action.set_takeoff_altitude(3.0)
         out["takeoff_s"] = await timed(action.takeoff())
-        out["takeoff_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.TAKEOFF, 3.0)).name
+        out["takeoff_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.TAKEOFF, MODE_S)).name
         await until(tel.in_air, lambda x: x, 10.0)
         out["after_takeoff"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.HOLD,
                                                       20.0 / speed + 5.0)).name
@@ -98,7 +101,7 @@ async def survey(port: int, speed: float) -> dict:
         await asyncio.sleep(1.0 / speed)   # a live stream first, as PX4 wants
         p0 = await tel.position_velocity_ned()
         await off.start()
-        out["offboard_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 3.0)).name
+        out["offboard_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, MODE_S)).name
         await asyncio.sleep(5.0 / speed)
         p1 = await tel.position_velocity_ned()
         await off.stop()
@@ -106,7 +109,7 @@ async def survey(port: int, speed: float) -> dict:
         out["offboard_north_m"] = p1.position.north_m - p0.position.north_m
 
         out["rtl_s"] = await timed(action.return_to_launch())
-        out["rtl_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.RETURN_TO_LAUNCH, 3.0)).name
+        out["rtl_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.RETURN_TO_LAUNCH, MODE_S)).name
         await until(tel.in_air, lambda x: not x, 90.0 / speed + 10.0)
         await until(tel.armed, lambda x: not x, 20.0 / speed + 5.0)
         home = await tel.position()
@@ -177,7 +180,7 @@ async def offboard_flight(port: int, speed: float) -> dict:
         await off.set_position_velocity_ned(PositionNedYaw(p0[0], p0[1], -3.0, 90.0), VelocityNedYaw(0, 0, 0, 90.0))
         await wait(1.0)
         await off.start()
-        out["mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 3.0)).name
+        out["mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, MODE_S)).name
         await wait(4.0)
         out["yaw_set"] = await _yaw(tel)
         out["held"] = (await _pv(tel))[0]
@@ -223,10 +226,10 @@ async def offboard_flight(port: int, speed: float) -> dict:
 
         # again, and land with the LAND command while in offboard
         await offboard_from_hover(0.0)
-        await until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 3.0)
+        await until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, MODE_S)
         await wait(1.0)
         await action.land()
-        out["land_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.LAND, 3.0)).name
+        out["land_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.LAND, MODE_S)).name
         await until(tel.landed_state, lambda s: s == LandedState.ON_GROUND, 30.0 / speed + 5.0)
         t_landed = await _clock(tel)
         await until(tel.armed, lambda x: not x, 10.0 / speed + 3.0)

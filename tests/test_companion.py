@@ -25,7 +25,7 @@ from swarmgnc.mission.schema import parse_scenario
 
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
-from test_mavlink_sim import LiveRun, env, free_ports, mavutil  # noqa: E402
+from test_mavlink_sim import READY_TIMEOUT_S, LiveRun, env, free_ports, mavutil  # noqa: E402
 
 SPEED = 3.0
 # d1 and d3 fly head-on along east, the bound d2 crosses them along north: all three through the centre
@@ -129,7 +129,7 @@ class Mission:
             assert self.p.poll() is None and time.monotonic() < end, "".join(self.lines)[-3000:]
             time.sleep(0.05)
 
-    def result(self, timeout: float = 240.0):
+    def result(self, timeout: float = READY_TIMEOUT_S):   # from its start: it may compile first, as LiveRun's
         rc = self.p.wait(timeout=timeout)
         wall = time.monotonic() - self.t0
         time.sleep(0.2)   # the reader thread's last lines
@@ -233,7 +233,7 @@ def test_link_loss_is_reported_first_and_the_others_carry_on(tmp_path):
     mission = None
     try:
         mission = Mission(tmp_path, _mission(tmp_path, f"udp://127.0.0.1:{vehicle.remote}", timeout_s=1.0))
-        mission.wait_for("companion: d2 is system", 60.0)
+        mission.wait_for("companion: d2 is system", READY_TIMEOUT_S)
         time.sleep(4.0)   # in the air, on its way
         vehicle.p.kill()
         rc, metrics, _ = mission.result()
@@ -300,10 +300,10 @@ def test_a_lost_link_that_comes_back_is_taken_back(tmp_path):
         relay = Relay(vehicle.remote, port)
         # 2 s: a loaded machine can stall the vehicle's process for a second, which is not the loss to test
         mission = Mission(tmp_path, _mission(tmp_path, f"udp://127.0.0.1:{port}", timeout_s=2.0), speed)
-        mission.wait_for("companion: d2 is system", 60.0)
+        mission.wait_for("companion: d2 is system", READY_TIMEOUT_S)
         time.sleep(5.0)   # in the air, on its way
         relay.cut()
-        mission.wait_for("no longer flown", 6.0)
+        mission.wait_for("no longer flown", 30.0)   # 2 s without a HEARTBEAT, then the mission's next tick
         time.sleep(0.6)
         relay.restore()
         rc, metrics, _ = mission.result()
@@ -391,7 +391,7 @@ def test_a_pilot_switching_modes_takes_the_drone_over(tmp_path):
         with _mavproxy(tmp_path, exe, vehicle.remote, outs=2) as (port, gcs_port):
             gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
             mission = Mission(tmp_path, _mission(tmp_path, f"udp://127.0.0.1:{port}"))
-            mission.wait_for("companion: d2 is system", 60.0)
+            mission.wait_for("companion: d2 is system", READY_TIMEOUT_S)
             assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None   # MAVProxy's address
             time.sleep(4.0)
             for _ in range(3):   # DO_SET_MODE: custom, AUTO (4), LOITER (3)

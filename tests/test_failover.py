@@ -122,7 +122,7 @@ def test_a_killed_robot_process_is_flown_by_the_simulator_then_rejoins(tmp_path)
             if name == "sim":
                 time.sleep(0.3)
         clock = PlantClock(hub, 1000.0)
-        deadline = time.monotonic() + 240
+        deadline = time.monotonic() + 900  # as --start-timeout: the processes may compile their robots first
         while clock.t < 2.0:  # 2 s simulated: every process in its loop
             assert time.monotonic() < deadline and procs["coordinator"].poll() is None
             time.sleep(0.05)

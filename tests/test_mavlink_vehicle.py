@@ -18,6 +18,9 @@ from swarmgnc.mavlink.runner import RealTimeLoop  # noqa: E402
 from swarmgnc.mavlink.signing import key_from_passphrase  # noqa: E402
 
 NAN = math.nan
+# how long to wait for a reply or a 1 Hz message: long for a loaded machine (the vehicle's thread or this one
+# paused for seconds), free when things go well (every wait returns as soon as it has what it waits for)
+REPLY_S = 10.0
 
 
 def free_port() -> int:
@@ -39,10 +42,10 @@ class Served:
         if client_key is not None:
             self.c.setup_signing(client_key, sign_outgoing=True)
         self.loop = RealTimeLoop(self.ep, self.vehicle).start()
-        assert self.recv("HEARTBEAT", timeout=3) is not None
+        assert self.recv("HEARTBEAT") is not None
         self.c.mav.heartbeat_send(6, 8, 0, 0, 4)   # a GCS heartbeat: the endpoint latches onto us
 
-    def recv(self, kind, timeout=2.0, cond=lambda m: True):
+    def recv(self, kind, timeout=REPLY_S, cond=lambda m: True):
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             m = self.c.recv_match(type=kind, blocking=True, timeout=max(0.0, end - time.monotonic()))
@@ -50,26 +53,37 @@ class Served:
                 return m
         return None
 
-    def landed_state(self, state, timeout=10.0):
+    def landed_state(self, state, timeout=REPLY_S):
         """The next EXTENDED_SYS_STATE (1 Hz) with this landed state (1 on ground, 2 in air, 4 landing). The long
         timeout is for a machine loaded enough that the vehicle's thread or the 1 Hz stream runs late; it returns as
         soon as the state is seen."""
         return self.recv("EXTENDED_SYS_STATE", timeout, lambda m: m.landed_state == state)
 
-    def command(self, cmd, *params, timeout=2.0):
+    def command(self, cmd, *params, timeout=REPLY_S):
         p = list(params) + [0.0] * (7 - len(params))
         self.c.mav.command_long_send(1, 1, cmd, 0, *p)
         ack = self.recv("COMMAND_ACK", timeout, lambda m: m.command == cmd)
         return None if ack is None else ack.result
 
-    def mode(self, timeout=2.5):
+    def mode(self, timeout=REPLY_S):
         hb = self.recv("HEARTBEAT", timeout, lambda m: m.get_srcSystem() == 1)
         return Mode.from_custom_mode(hb.custom_mode), bool(hb.base_mode & 128)
 
-    def set_param(self, name, value, mav_type):
+    def set_param(self, name, value, mav_type, timeout=REPLY_S):
         wire = struct.unpack("<f", struct.pack("<i", int(value)))[0] if mav_type == 6 else value
         self.c.mav.param_set_send(1, 1, name.encode(), wire, mav_type)
-        return self.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == name)
+        return self.recv("PARAM_VALUE", timeout, lambda m: m.param_id == name)
+
+    def until(self, cond, timeout=REPLY_S) -> bool:
+        """Whether cond() (read under the loop's lock) holds within timeout s; True as soon as it does."""
+        end = time.monotonic() + timeout
+        while True:
+            with self.loop.lock:
+                if cond():
+                    return True
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.01)
 
     def close(self):
         self.loop.stop()
@@ -124,7 +138,7 @@ def upload(c, items):
     """Client side of a mission upload; returns the MISSION_ACK type."""
     c.mav.mission_count_send(1, 1, len(items), 0)
     while True:
-        m = c.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=2)
+        m = c.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=REPLY_S)
         assert m is not None and m.get_type() != "MISSION_REQUEST", m
         if m.get_type() == "MISSION_ACK":
             return m.type
@@ -133,11 +147,11 @@ def upload(c, items):
 
 def download(c):
     c.mav.mission_request_list_send(1, 1, 0)
-    count = c.recv_match(type="MISSION_COUNT", blocking=True, timeout=2).count
+    count = c.recv_match(type="MISSION_COUNT", blocking=True, timeout=REPLY_S).count
     out = []
     for seq in range(count):
         c.mav.mission_request_int_send(1, 1, seq, 0)
-        m = c.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=2)
+        m = c.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=REPLY_S)
         assert m.seq == seq
         out.append((m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1, m.param2, m.param3,
                     m.param4, m.x, m.y, m.z, m.mission_type))
@@ -172,14 +186,14 @@ def test_arm_takeoff_mission_items_reached_then_landed(served):
         assert all((math.isnan(x) and math.isnan(y)) or x == pytest.approx(y) for x, y in zip(a[5:9], b[5:9]))
     assert served.command(176, 1 | 4 | 8 | 16, 4, 4) == 0          # AUTO.MISSION, as MAVSDK starts a mission
     reached, t0 = [], time.monotonic()
-    while len(reached) < len(items) and time.monotonic() - t0 < 15:
+    while len(reached) < len(items) and time.monotonic() - t0 < 30:   # about 6 s of flight
         m = served.recv("MISSION_ITEM_REACHED", 1.0)
         if m is not None:
             reached.append(m.seq)
     assert reached == list(range(len(items)))
-    assert served.recv("MISSION_CURRENT", 2, lambda m: m.mission_state == 5) is not None
+    assert served.recv("MISSION_CURRENT", cond=lambda m: m.mission_state == 5) is not None
     assert served.landed_state(1) is not None
-    assert served.recv("HEARTBEAT", 4, lambda m: not m.base_mode & 128) is not None   # auto-disarmed
+    assert served.recv("HEARTBEAT", cond=lambda m: not m.base_mode & 128) is not None   # auto-disarmed
     with served.loop.lock:
         pos, photos = served.vehicle.pos.copy(), len(served.vehicle.photos)
     assert np.allclose(pos, [20.0, 20.0, 0.0], atol=0.5)
@@ -190,8 +204,10 @@ def test_arm_takeoff_mission_items_reached_then_landed(served):
 def test_parameters_round_trip_with_types(served):
     served.c.mav.param_request_list_send(1, 1)
     values = {}
-    while (m := served.recv("PARAM_VALUE", 0.5)) is not None:
+    while (m := served.recv("PARAM_VALUE")) is not None:   # the whole list, or what came of it
         values[m.param_id] = m
+        if len(values) == m.param_count:
+            break
     count = next(iter(values.values())).param_count
     assert len(values) == count and sorted(m.param_index for m in values.values()) == list(range(count))
     assert values["MAV_SYS_ID"].param_type == 6 and bytewise_int(values["MAV_SYS_ID"].param_value) == 1
@@ -200,10 +216,10 @@ def test_parameters_round_trip_with_types(served):
     echo = served.set_param("COM_OBL_RC_ACT", 4, 6)
     assert echo.param_type == 6 and bytewise_int(echo.param_value) == 4
     served.c.mav.param_request_read_send(1, 1, b"MPC_XY_CRUISE", -1)
-    assert served.recv("PARAM_VALUE", 2, lambda m: m.param_id == "MPC_XY_CRUISE").param_value == pytest.approx(7.25)
+    assert served.recv("PARAM_VALUE", cond=lambda m: m.param_id == "MPC_XY_CRUISE").param_value == pytest.approx(7.25)
     served.c.mav.param_request_read_send(1, 1, b"", values["COM_OBL_RC_ACT"].param_index)
     assert bytewise_int(served.recv("PARAM_VALUE").param_value) == 4
-    assert served.set_param("NO_SUCH_PARAM", 1.0, 9) is None
+    assert served.set_param("NO_SUCH_PARAM", 1.0, 9, timeout=2.0) is None
     assert served.set_param("BAT1_CAPACITY", 0.0, 9).param_value == pytest.approx(5000.0)   # refused, echoed
     with served.loop.lock:
         assert served.vehicle.table.get("MPC_XY_CRUISE") == pytest.approx(7.25)
@@ -246,8 +262,8 @@ def test_offboard_velocity_then_loss_failsafe(served):
         time.sleep(0.01)
     assert t_hold == pytest.approx(1.0, abs=0.3)                 # COM_OF_LOSS_T
     assert t_land == pytest.approx(1.5, abs=0.3)                 # + COM_FAIL_ACT_T
-    assert served.recv("STATUSTEXT", 1, lambda m: "offboard lost" in m.text) is not None
-    assert served.recv("HEARTBEAT", 1.5, lambda m: m.system_status == 5) is not None   # CRITICAL: in failsafe
+    assert served.recv("STATUSTEXT", cond=lambda m: "offboard lost" in m.text) is not None
+    assert served.recv("HEARTBEAT", cond=lambda m: m.system_status == 5) is not None   # CRITICAL: in failsafe
     assert served.ep.counts["setpoints"] >= 45
 
 
@@ -270,7 +286,7 @@ def test_signing_accepts_signed_ignores_unsigned_and_wrong(served):
     served.c.mav.signing.secret_key = KEY
     frame = served.c.mav.command_long_encode(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0).pack(served.c.mav)
     served.c.write(frame)
-    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 400).result == 0
+    assert served.recv("COMMAND_ACK", cond=lambda m: m.command == 400).result == 0
     served.c.write(frame)                                    # a replay of an accepted frame
     assert served.recv("COMMAND_ACK", 0.6, lambda m: m.command == 400) is None
     assert (signer.accepted, signer.ignored_unsigned, signer.ignored_bad) == (2, 1, 2)
@@ -294,13 +310,13 @@ def test_malformed_packets_are_counted_not_fatal(served):
     for junk in (b"\x00\x01garbage", good[:9], bytes(bad_crc), bytes(unknown), b"\xfd\xff\x04"):
         c.write(junk)
     c.mav.command_long_send(1, 1, 400, 0, NAN, 0, 0, 0, 0, 0, 0)    # NaN arm flag: DENIED, not a crash
-    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 400).result == 2
+    assert served.recv("COMMAND_ACK", cond=lambda m: m.command == 400).result == 2
     c.mav.command_int_send(1, 1, 6, 192, 0, 0, NAN, 0, 0, NAN, 2**31 - 1, -2**31, NAN)
-    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 192) is not None
+    assert served.recv("COMMAND_ACK", cond=lambda m: m.command == 192) is not None
     c.mav.mission_item_int_send(1, 1, 3, 6, 16, 0, 1, 0, 0, 0, 0, 0, 0, 5.0)   # no upload running: ignored
     assert served.command(224, math.inf) == 2
     c.write(good)
-    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 400).result == 0
+    assert served.recv("COMMAND_ACK", cond=lambda m: m.command == 400).result == 0
     time.sleep(0.1)
     assert ep.counts["malformed"] >= 4 and ep.counts["unknown"] == 1
     assert served.loop._thread.is_alive()
@@ -319,7 +335,7 @@ def run_mavsdk_client(run: str):
     loop = RealTimeLoop(ep, v).start()
     try:
         p = subprocess.run([sys.executable, str(Path(__file__).with_name("mavsdk_client.py")), str(cport), run],
-                           capture_output=True, text=True, timeout=60)
+                           capture_output=True, text=True, timeout=180)
     finally:
         loop.stop()
         ep.close()
@@ -344,7 +360,8 @@ def test_mavsdk_client_flies_a_mission_and_returns():
     assert ep.counts["malformed"] == 0
 
 
-@pytest.mark.parametrize("served", [dict(cruise=10.0, climb=6.0, land_speed=3.0)], indirect=True)
+# land at 1 m/s: the 4 m descent lasts 4 s, so the 1 Hz EXTENDED_SYS_STATE shows LANDING however late it comes
+@pytest.mark.parametrize("served", [dict(cruise=10.0, climb=6.0, land_speed=1.0)], indirect=True)
 def test_commands_reposition_set_mode_speed_and_land(served):
     c = served.c
     assert served.command(400, 0) == 0                          # disarm on the ground: accepted
@@ -355,17 +372,15 @@ def test_commands_reposition_set_mode_speed_and_land(served):
     assert served.command(400, 0) == 2                          # disarm in the air without force: DENIED
     lat, lon = 47.397742 + 10.0 / 111_200.0, 8.545594           # 10 m north, 4 m up (relative frame 6)
     c.mav.command_int_send(1, 1, 6, 192, 0, 0, -1, 1, 0, NAN, int(lat * 1e7), int(lon * 1e7), 4.0)
-    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 192).result == 0
-    time.sleep(2.0)
-    with served.loop.lock:
-        pos, mode = served.vehicle.pos.copy(), served.vehicle.mode
-    assert mode is Mode.HOLD and np.allclose(pos, [10.0, 0.0, -4.0], atol=0.2)
+    assert served.recv("COMMAND_ACK", cond=lambda m: m.command == 192).result == 0
+    assert served.until(lambda: served.vehicle.mode is Mode.HOLD   # there after about 1 s at 10 m/s
+                        and np.allclose(served.vehicle.pos, [10.0, 0.0, -4.0], atol=0.2)), served.vehicle.pos
     assert served.command(178, 1, 2.5, -1, 0) == 0
     with served.loop.lock:
         assert served.vehicle.speed == 2.5
     c.mav.set_mode_send(1, 1, Mode.LAND.custom_mode)            # SET_MODE #11 with the packed custom mode
-    assert served.recv("COMMAND_ACK", 2, lambda m: m.command == 11).result == 0
-    assert served.landed_state(4, 6.0) is not None   # during the 4 m descent at 1 m/s
+    assert served.recv("COMMAND_ACK", cond=lambda m: m.command == 11).result == 0
+    assert served.landed_state(4, 3.0) is not None   # during the 4 s descent
     assert served.landed_state(1) is not None
     assert served.mode() == (Mode.LAND, True)
     assert served.command(176, 0, 4, 3) == 3                    # no custom-mode bit: UNSUPPORTED
@@ -382,13 +397,13 @@ def test_mission_protocol_details(served):
     assert first.seq == again.seq == 0
     for seq in range(len(items)):
         if seq:
-            assert served.recv("MISSION_REQUEST_INT", 1.0, lambda m: m.seq == seq) is not None
+            assert served.recv("MISSION_REQUEST_INT", cond=lambda m: m.seq == seq) is not None
         c.mav.mission_item_int_send(1, 1, *items[seq])
     assert served.recv("MISSION_ACK").type == 0
     c.mav.mission_set_current_send(1, 1, 2)
-    cur = served.recv("MISSION_CURRENT", 1.0, lambda m: m.seq == 2)
+    cur = served.recv("MISSION_CURRENT", cond=lambda m: m.seq == 2)
     assert cur is not None and cur.total == 3 and cur.mission_state == 2      # NOT_STARTED
-    assert served.command(224, 1) == 0 and served.recv("MISSION_CURRENT", 1.0, lambda m: m.seq == 1)
+    assert served.command(224, 1) == 0 and served.recv("MISSION_CURRENT", cond=lambda m: m.seq == 1)
     c.mav.mission_request_int_send(1, 1, 7, 0)
     assert served.recv("MISSION_ACK").type == 13                # INVALID_SEQUENCE
     bad = [item(0, 6, 31000)]                                   # a command the vehicle does not fly
@@ -406,7 +421,7 @@ def test_mission_protocol_details(served):
     assert served.recv("MISSION_ACK").type == 0
     c.mav.mission_request_list_send(1, 1, 0)
     assert served.recv("MISSION_COUNT").count == 0
-    assert served.recv("MISSION_CURRENT", 1.5, lambda m: m.mission_state == 1) is not None   # NO_MISSION
+    assert served.recv("MISSION_CURRENT", cond=lambda m: m.mission_state == 1) is not None   # NO_MISSION
     assert served.command(300, 0, 0) == 2                       # nothing to start: DENIED
 
 
@@ -505,8 +520,8 @@ def test_acceleration_yaw_rate_and_refused_masks_flown_by_pymavlink(served):
     before = dict(served.ep.counts)
     forced = stream(0.5, 512 | 0b110000111111, a=(5.0, 0.0, 0.0))   # force: refused, so the vehicle coasts on
     unflyable = stream(0.3, 0b110111111100, v=(3.0, 0.0, 0.0))      # x and y, nothing for z: PX4 would stop it
-    time.sleep(0.1)   # the endpoint's last poll
-    with served.loop.lock:
+    served.until(lambda: served.ep.counts["setpoints_unflyable"] - before.get("setpoints_unflyable", 0) >= unflyable)
+    with served.loop.lock:   # (after the endpoint's last poll)
         v2 = served.vehicle.vel.copy()
     counts = served.ep.counts
     # every one of them, and nothing else (localhost UDP at 20 Hz loses none)
@@ -539,6 +554,23 @@ def test_offboard_landing_on_a_setpoint_then_auto_disarm(served):
     assert landed_at is not None and disarmed_at is not None
     assert disarmed_at - landed_at == pytest.approx(2.0, abs=0.15)   # COM_DISARM_LAND, read every 50 ms
     assert served.vehicle.mode is Mode.OFFBOARD and served.vehicle.pos[2] == 0.0
+
+
+def test_takeoff_at_the_default_climb_leaves_the_ground_at_the_runners_rate():
+    """Stepped every 5 ms (RealTimeLoop's 200 Hz) a takeoff at the default 3 m/s rises 1.5 cm a step, under the
+    2 cm within which a vehicle at rest is put on the ground: it climbs (it used to be snapped back every step and
+    stay on the ground until a step came late) and lands again on a LAND."""
+    from swarmgnc.mavlink.fake import LandedState
+    v = FakeVehicle()
+    assert v.arm() and v.takeoff(v.home[2] + 3.0)
+    k = 0
+    for k in range(1, 401):   # 2 s
+        v.step(k * 0.005)
+    assert v.pos[2] == pytest.approx(-3.0, abs=0.06) and v.landed == LandedState.IN_AIR and v.mode is Mode.HOLD
+    assert v.land()
+    for j in range(1, 1001):  # 3 m at 1 m/s, then on the ground
+        v.step((k + j) * 0.005)
+    assert v.pos[2] == 0.0 and v.landed == LandedState.ON_GROUND
 
 
 def test_sitl_ports_and_bad_ids():
@@ -581,7 +613,7 @@ def test_mavproxy_loads_a_waypoint_file_and_the_vehicle_completes_it(tmp_path):
     mp = None
     try:
         mp = MavProxy(cport, tmp_path)
-        assert mp.expect("online system 1", 15.0)
+        assert mp.expect("online system 1", 60.0)   # MAVProxy's start: seconds on a loaded machine
         mp.send(f"wp load {tmp_path / 'wp.txt'}")
         assert mp.expect("MISSION_ACK: TYPE_MISSION: ACCEPTED")
         mp.send("arm throttle")
@@ -590,7 +622,7 @@ def test_mavproxy_loads_a_waypoint_file_and_the_vehicle_completes_it(tmp_path):
         # so the mode is set the way pymavlink's set_mode_px4 means to: DO_SET_MODE base, main 4, sub 4
         mp.send("long DO_SET_MODE 29 4 4")
         assert mp.expect("Mission finished", 15.0)
-        assert mp.expect("waypoint 3", 2.0)
+        assert mp.expect("waypoint 3")
     finally:
         if mp is not None:
             mp.close()

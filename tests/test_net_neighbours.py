@@ -77,7 +77,7 @@ def test_states_cross_in_ned_with_presence_ages_and_counts(two_peers):
     assert lb.states(max_age=0.02) == {} and set(lb.states(max_age=10.0)) == {"d1"}
     assert (lb.malformed, lb.stale, lb.lost) == (0, 0, 0)
     la.close()
-    assert _wait(lambda: "d1" not in lb.present, 2.0), "d1's token going was not seen"
+    assert _wait(lambda: "d1" not in lb.present, 10.0), "d1's token going was not seen"
     assert lb.states() == {} and lb.gone_at("d1") is not None
     lb.close()
 
@@ -89,7 +89,7 @@ def test_a_restarted_robot_rejoins_with_its_sequence_starting_again(two_peers):
         la.publish(k, [1, 0, 0], [0, 0, 0], LEVEL, [0, 0, 0])
     assert _wait(lambda: lb.received == 5, 5.0)
     la.close()
-    assert _wait(lambda: "d1" not in lb.present, 2.0) and lb.states() == {}
+    assert _wait(lambda: "d1" not in lb.present, 10.0) and lb.states() == {}
     c = open_peer([locator(a)])  # the restarted process: a new session, a new GID
     try:
         again = NeighbourLink(c, "d1")
@@ -274,7 +274,7 @@ def test_live_latency_and_loss_match_the_configuration(two_peers):
         for k in range(n):
             la.publish(k * 2_000_000, [k, 0, 0], [0, 0, 0], LEVEL, [0, 0, 0])
             time.sleep(0.002)
-        assert _wait(lambda: lb.received == n and len(latencies) == n - lb.lost, 3.0)
+        assert _wait(lambda: lb.received == n and len(latencies) == n - lb.lost, 10.0)  # the last one due ~120 ms after
     finally:
         stop.set()
         poller.join()

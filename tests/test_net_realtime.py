@@ -144,7 +144,9 @@ def test_robots_publish_ros_state_and_the_simulator_keeps_to_the_wall_clock(tmp_
             procs[name] = subprocess.Popen(cmds[name], env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                            text=True)
         for name, p in procs.items():
-            _, errs[name] = p.communicate(timeout=400)
+            # (the simulator's first: it waits up to --start-timeout, 900 s, for the others to build their robots and,
+            # on a cold kernel cache, compile them)
+            _, errs[name] = p.communicate(timeout=900)
             assert p.returncode in ((0, 3, 4) if name == "coordinator" else (0,)), errs[name]
         watcher.close()
         watcher_session.close()

@@ -217,7 +217,8 @@ class FakeVehicle:
     def _ground(self, dt: float) -> None:
         """Landed state, and PX4's auto-disarm COM_DISARM_LAND seconds after touching down (once it has flown since
         it was armed; in any mode: an offboard setpoint at the ground lands it too)."""
-        if self.pos[2] >= -GROUND_TOL_M:
+        # (not while climbing: at 3 m/s a 5 ms step rises 1.5 cm, and snapping it back kept a takeoff on the ground)
+        if self.pos[2] >= -GROUND_TOL_M and self.vel[2] >= 0.0:
             self.pos[2] = 0.0
             settled = self.mode is Mode.OFFBOARD and self.vel[2] >= 0.0   # not asked to climb
             if self.landed != LandedState.ON_GROUND and (
