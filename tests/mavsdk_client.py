@@ -18,6 +18,9 @@ from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
+# an arm or a mode seen in the 1 Hz HEARTBEAT: long for a loaded machine; the wait ends as soon as it is seen
+MODE_S = 10.0
+
 
 async def first(gen, timeout=10.0, cond=lambda x: True):   # BATTERY_STATUS comes at 0.5 Hz
     async def go():
@@ -116,7 +119,7 @@ async def main(port: int) -> dict:
         out["progress"] = await follow_progress(mission, 15.0)
         out["finished"] = await mission.is_mission_finished()
         out["rtl_s"] = await timed(action.return_to_launch())
-        out["rtl_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.RETURN_TO_LAUNCH, 10.0)).name
+        out["rtl_mode"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.RETURN_TO_LAUNCH, MODE_S)).name
         await until(tel.in_air, lambda x: not x, 15.0)
         home = await first(tel.subscribe_position())
         out["landed_at"] = [(home.latitude_deg - lat0) * 111_200.0, home.relative_altitude_m]
@@ -140,7 +143,7 @@ async def offboard(port: int) -> dict:
         out["active"] = await off.is_active()
         p1 = await tel.position_velocity_ned()
         await off.stop()
-        out["mode_after"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.HOLD, 10.0)).name
+        out["mode_after"] = FlightMode(await until(tel.flight_mode, lambda m: m == FlightMode.HOLD, MODE_S)).name
         out["north_m"] = p1.position.north_m - p0.position.north_m
     return out
 

@@ -21,12 +21,9 @@ from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
-from mavsdk_client import autopilot, first, follow_progress, item, timed, until
+from mavsdk_client import MODE_S, autopilot, first, follow_progress, item, timed, until
 
 M_PER_DEG = 111_200.0
-# an arm or a mode seen in the 1 Hz (simulated) HEARTBEAT: long for a run behind the wall clock on a loaded machine;
-# the wait ends as soon as it is seen
-MODE_S = 10.0
 
 
 def offset(lat0, lon0, north, east):

@@ -560,16 +560,15 @@ def test_takeoff_at_the_default_climb_leaves_the_ground_at_the_runners_rate():
     """Stepped every 5 ms (RealTimeLoop's 200 Hz) a takeoff at the default 3 m/s rises 1.5 cm a step, under the
     2 cm within which a vehicle at rest is put on the ground: it climbs (it used to be snapped back every step and
     stay on the ground until a step came late) and lands again on a LAND."""
-    from swarmgnc.mavlink.fake import LandedState
+    from swarmgnc.mavlink.vehicle import LandedState
     v = FakeVehicle()
     assert v.arm() and v.takeoff(v.home[2] + 3.0)
-    k = 0
     for k in range(1, 401):   # 2 s
         v.step(k * 0.005)
     assert v.pos[2] == pytest.approx(-3.0, abs=0.06) and v.landed == LandedState.IN_AIR and v.mode is Mode.HOLD
     assert v.land()
-    for j in range(1, 1001):  # 3 m at 1 m/s, then on the ground
-        v.step((k + j) * 0.005)
+    for k in range(401, 1401):  # 3 m at 1 m/s, then on the ground
+        v.step(k * 0.005)
     assert v.pos[2] == 0.0 and v.landed == LandedState.ON_GROUND
 
 

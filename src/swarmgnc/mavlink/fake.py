@@ -220,7 +220,7 @@ class FakeVehicle:
         # (not while climbing: at 3 m/s a 5 ms step rises 1.5 cm, and snapping it back kept a takeoff on the ground)
         if self.pos[2] >= -GROUND_TOL_M and self.vel[2] >= 0.0:
             self.pos[2] = 0.0
-            settled = self.mode is Mode.OFFBOARD and self.vel[2] >= 0.0   # not asked to climb
+            settled = self.mode is Mode.OFFBOARD   # (and not asked to climb: the test above)
             if self.landed != LandedState.ON_GROUND and (
                     settled or self.mode not in (Mode.TAKEOFF, Mode.MISSION, Mode.OFFBOARD)):
                 self.landed = LandedState.ON_GROUND
